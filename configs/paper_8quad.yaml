@@ -1,0 +1,51 @@
+# The paper's nominal scenario (Wang et al., ICRA 2018, Sec. VI): 8 quadrotors on a 2 kg
+# assembly, centro-symmetric ring, perfect sensing, no disturbances.
+name: paper_8quad
+payload:
+  mass: 2.0                      # kg, Sec. VI
+  inertia: [0.17, 0.17, 0.34]    # kg m^2, Sec. VI (the authors' code uses m/12, m/12, m/6)
+  gravity: 9.8                   # m/s^2, authors' code
+quadrotor:
+  rotor_layout: x                # eq. (1); "+" is the authors' code
+  moment_arm: 0.1414             # m, r of eq. (1): the authors' 0.2 m rotor arm on the diagonal (0.2/sqrt 2)
+  yaw_coefficient: 0.02          # m, c of eq. (1), authors' code
+  f_max: 0.9                     # N per rotor, Sec. VI (>= 6 quadrotors needed to hover)
+  motor_time_constant: 0.0       # s, ideal motors (the paper models none)
+attachments:
+  num_quadrotors: 8              # Sec. VI
+  layout: ring
+  radius: 0.5                    # m, nominal attachment distance, Sec. VI
+  phase: 0.0                     # rad
+  perturbation_radius: 0.0       # m (paper_robust: 0.05)
+gains:                           # on the total wrench, authors' code
+  kp: 4.0
+  kv: 6.0
+  kR: 15.0
+  kw: 8.0
+allocation:
+  method: analytic               # closed form of eqs. (17)-(25); "qp" solves them with OSQP
+  solver: osqp
+sim:
+  control_dt: 0.01               # s, 100 Hz control (not given by the paper; our choice)
+  physics_substeps: 5            # RK4 at 500 Hz (our choice; halving it changes errors < 1e-6 m)
+  max_steps: 2000                # 20 s episodes
+noise:                           # none in the nominal case; the authors' levels are in paper_robust
+  position: 0.0
+  velocity: 0.0
+  euler: 0.0
+  body_rate: 0.0
+disturbances:
+  mass_error: 0.0
+  inertia_error: 0.0
+  com_offset: 0.0
+  wind_force: [0.0, 0.0, 0.0]
+  gust_std: 0.0
+  gust_time_constant: 1.0
+reference:
+  name: figure_eight             # smooth 3D figure-eight (the paper's FMT* course is not published)
+  scale: 1.0                     # m, half-width of the figure-eight
+  period: 10.0                   # s per lap
+  height: 0.2                    # m, vertical oscillation amplitude (makes the path 3D)
+initial:
+  position_error: 0.0            # m (paper_robust: 0.1, Sec. VI)
+  attitude_error: 0.0            # rad

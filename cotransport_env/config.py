@@ -1,0 +1,378 @@
+"""Typed, frozen, validated configuration, loaded from YAML files in ``configs/``.
+
+A config is a tree of frozen dataclasses.  Every field has a docstring-style comment with its
+unit; :func:`validate` checks every value against its allowed range and raises
+:class:`ConfigError` naming the field (``payload.mass``) and that range.  Unknown YAML keys are
+errors.  Overrides use dotted paths (``payload.mass=2.5``) or the short aliases of
+:data:`ALIASES` (``num_quadrotors=16``), and pass through the same validation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
+from typing import Any, get_args, get_origin, get_type_hints
+
+import numpy as np
+import yaml
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+
+class ConfigError(ValueError):
+    """An invalid configuration value; the message names the field and the allowed range."""
+
+
+@dataclass(frozen=True)
+class PayloadConfig:
+    """The assembly (object plus attached quadrotors) as the robots know it (Sec. II, VI)."""
+
+    mass: float = 2.0  # kg, total assembly mass m (Sec. VI)
+    inertia: tuple[float, float, float] = (0.17, 0.17, 0.34)  # kg m^2, diag of J (Sec. VI)
+    gravity: float = 9.8  # m/s^2 (authors' code)
+
+
+@dataclass(frozen=True)
+class QuadrotorConfig:
+    """One quadrotor: rotor layout and limits (eq. 1)."""
+
+    rotor_layout: str = "x"  # "x" (eq. 1) or "+" (authors' code)
+    moment_arm: float = 0.1414  # m, r of eq. (1); see configs/paper_8quad.yaml for its source
+    yaw_coefficient: float = 0.02  # m, c of eq. (1) (authors' code)
+    f_max: float = 0.9  # N per rotor (Sec. VI)
+    motor_time_constant: float = 0.0  # s, first-order motor lag; 0 means none
+
+
+@dataclass(frozen=True)
+class AttachmentConfig:
+    """Where the robots sit on the object (Sec. II)."""
+
+    num_quadrotors: int = 8  # N
+    layout: str = "ring"  # "ring" (evenly spaced) or "explicit" (points below)
+    radius: float = 0.5  # m, ring radius d (Sec. VI)
+    phase: float = 0.0  # rad, angle of robot 0 on the ring
+    points: tuple[tuple[float, float], ...] = ()  # (d_i m, alpha_i rad) for layout "explicit"
+    perturbation_radius: float = 0.0  # m, uniform random shift per episode (Sec. VI: 0.05)
+
+
+@dataclass(frozen=True)
+class GainsConfig:
+    """SE(3) gains on the total wrench, eqs. (7)-(8)."""
+
+    kp: float = 4.0  # N/m (authors' code)
+    kv: float = 6.0  # N s/m
+    kR: float = 15.0  # N m / rad
+    kw: float = 8.0  # N m s / rad
+
+
+@dataclass(frozen=True)
+class AllocationConfig:
+    """Per-robot wrench allocation, eqs. (11)-(25)."""
+
+    method: str = "analytic"  # "analytic" (closed form) or "qp" (qpsolvers)
+    solver: str = "osqp"  # qpsolvers solver name for method "qp"
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Integration and timing."""
+
+    control_dt: float = 0.01  # s, control period (100 Hz)
+    physics_substeps: int = 5  # RK4 steps per control period (2 ms each)
+    max_steps: int = 2000  # control steps per episode (20 s at 100 Hz)
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """Independent zero-mean Gaussian sensor noise per robot (standard deviations)."""
+
+    position: float = 0.0  # m (authors' code: 0.02)
+    velocity: float = 0.0  # m/s (authors' code: 0.01)
+    euler: float = 0.0  # rad, on each ZYX Euler angle (authors' code: 0.003)
+    body_rate: float = 0.0  # rad/s (authors' code: 0.001)
+
+
+@dataclass(frozen=True)
+class DisturbanceConfig:
+    """What the robots do not know: model mismatch and wind, drawn per episode."""
+
+    mass_error: float = 0.0  # relative, true mass = m (1 + U(-x, x))
+    inertia_error: float = 0.0  # relative, per diagonal entry
+    com_offset: float = 0.0  # m, true centre of mass uniform in a disc of this radius (x-y)
+    wind_force: tuple[float, float, float] = (0.0, 0.0, 0.0)  # N, constant, inertial frame
+    gust_std: float = 0.0  # N, stationary std of an Ornstein-Uhlenbeck gust per axis
+    gust_time_constant: float = 1.0  # s, correlation time of the gust
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """The broadcast reference trajectory (named; see cotransport_env.references)."""
+
+    name: str = "figure_eight"  # hover, line, circle, figure_eight, waypoints
+    scale: float = 1.0  # m, size of the shape
+    period: float = 10.0  # s, time of one lap (circle, figure_eight) or of the line
+    height: float = 0.0  # m, vertical amplitude (z down) of the 3D variants
+
+
+@dataclass(frozen=True)
+class InitialConfig:
+    """Initial condition of each episode."""
+
+    position_error: float = 0.0  # m, initial position error uniform on a sphere of this radius
+    attitude_error: float = 0.0  # rad, initial tilt about a random horizontal axis
+
+
+@dataclass(frozen=True)
+class Config:
+    """A whole scenario."""
+
+    name: str = "paper_8quad"
+    payload: PayloadConfig = field(default_factory=PayloadConfig)
+    quadrotor: QuadrotorConfig = field(default_factory=QuadrotorConfig)
+    attachments: AttachmentConfig = field(default_factory=AttachmentConfig)
+    gains: GainsConfig = field(default_factory=GainsConfig)
+    allocation: AllocationConfig = field(default_factory=AllocationConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    initial: InitialConfig = field(default_factory=InitialConfig)
+
+
+ALIASES = {
+    "num_quadrotors": "attachments.num_quadrotors",
+    "max_steps": "sim.max_steps",
+    "mass": "payload.mass",
+    "f_max": "quadrotor.f_max",
+    "rotor_layout": "quadrotor.rotor_layout",
+}
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation
+
+
+def _require(ok: bool, name: str, value: object, allowed: str) -> None:
+    if not ok:
+        raise ConfigError(f"{name} = {value!r} is invalid; allowed: {allowed}")
+
+
+def _positive(name: str, value: float) -> None:
+    _require(math.isfinite(value) and value > 0, name, value, "a finite number > 0")
+
+
+def _nonnegative(name: str, value: float) -> None:
+    _require(math.isfinite(value) and value >= 0, name, value, "a finite number >= 0")
+
+
+def validate(cfg: Config) -> Config:
+    """Check every value of ``cfg``; return it unchanged or raise :class:`ConfigError`."""
+    _check_finite(cfg, "")
+    p, q, a = cfg.payload, cfg.quadrotor, cfg.attachments
+    _positive("payload.mass", p.mass)
+    _require(len(p.inertia) == 3, "payload.inertia", p.inertia, "three diagonal entries, kg m^2")
+    for k, v in enumerate(p.inertia):
+        _positive(f"payload.inertia[{k}]", v)
+    J = p.inertia
+    _require(
+        J[0] + J[1] >= J[2] and J[1] + J[2] >= J[0] and J[0] + J[2] >= J[1],
+        "payload.inertia", J, "principal moments obeying the triangle inequality",
+    )
+    _positive("payload.gravity", p.gravity)
+    _require(q.rotor_layout in ("x", "+"), "quadrotor.rotor_layout", q.rotor_layout, "'x' or '+'")
+    _positive("quadrotor.moment_arm", q.moment_arm)
+    _positive("quadrotor.yaw_coefficient", q.yaw_coefficient)
+    _positive("quadrotor.f_max", q.f_max)
+    _nonnegative("quadrotor.motor_time_constant", q.motor_time_constant)
+    _require(
+        isinstance(a.num_quadrotors, int) and a.num_quadrotors >= 1,
+        "attachments.num_quadrotors", a.num_quadrotors, "an integer >= 1",
+    )
+    _require(a.layout in ("ring", "explicit"), "attachments.layout", a.layout,
+             "'ring' or 'explicit'")
+    if a.layout == "ring":
+        _positive("attachments.radius", a.radius)
+    else:
+        _require(
+            len(a.points) == a.num_quadrotors, "attachments.points", a.points,
+            f"exactly num_quadrotors = {a.num_quadrotors} pairs (d_i, alpha_i)",
+        )
+        for k, pt in enumerate(a.points):
+            _require(len(pt) == 2, f"attachments.points[{k}]", pt, "a pair (d_i m, alpha_i rad)")
+            _nonnegative(f"attachments.points[{k}].d", pt[0])
+            _require(-np.pi - 1e-9 <= pt[1] <= np.pi + 1e-9, f"attachments.points[{k}].alpha",
+                     pt[1], "[-pi, pi] rad")
+    _nonnegative("attachments.perturbation_radius", a.perturbation_radius)
+    lift = 4 * q.f_max * a.num_quadrotors
+    weight = p.mass * p.gravity * (1 + cfg.disturbances.mass_error)
+    _require(
+        lift > weight, "quadrotor.f_max", q.f_max,
+        f"total thrust 4 * N * f_max > m g (1 + mass_error) = {weight:.3f} N; "
+        f"with N = {a.num_quadrotors} that is f_max > {weight / (4 * a.num_quadrotors):.4f} N",
+    )
+    for name in ("kp", "kv", "kR", "kw"):
+        _positive(f"gains.{name}", getattr(cfg.gains, name))
+    _require(cfg.allocation.method in ("analytic", "qp"), "allocation.method",
+             cfg.allocation.method, "'analytic' or 'qp'")
+    _positive("sim.control_dt", cfg.sim.control_dt)
+    _require(isinstance(cfg.sim.physics_substeps, int) and cfg.sim.physics_substeps >= 1,
+             "sim.physics_substeps", cfg.sim.physics_substeps, "an integer >= 1")
+    _require(isinstance(cfg.sim.max_steps, int) and cfg.sim.max_steps >= 1,
+             "sim.max_steps", cfg.sim.max_steps, "an integer >= 1")
+    for f in fields(NoiseConfig):
+        _nonnegative(f"noise.{f.name}", getattr(cfg.noise, f.name))
+    dist = cfg.disturbances
+    _require(0 <= dist.mass_error < 1, "disturbances.mass_error", dist.mass_error, "[0, 1)")
+    _require(0 <= dist.inertia_error < 1, "disturbances.inertia_error", dist.inertia_error,
+             "[0, 1)")
+    _nonnegative("disturbances.com_offset", dist.com_offset)
+    _nonnegative("disturbances.gust_std", dist.gust_std)
+    _positive("disturbances.gust_time_constant", dist.gust_time_constant)
+    _positive("reference.period", cfg.reference.period)
+    _nonnegative("reference.scale", cfg.reference.scale)
+    _nonnegative("initial.position_error", cfg.initial.position_error)
+    _require(0 <= cfg.initial.attitude_error < np.pi / 2, "initial.attitude_error",
+             cfg.initial.attitude_error, "[0, pi/2) rad")
+    return cfg
+
+
+def _check_finite(node: object, prefix: str) -> None:
+    if is_dataclass(node):
+        for f in fields(node):
+            child = getattr(node, f.name)
+            _check_finite(child, f"{prefix}{f.name}." if is_dataclass(child) else prefix + f.name)
+        return
+    values = node if isinstance(node, tuple) else (node,)
+    for v in np.ravel(np.asarray(values, dtype=object)):
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ConfigError(f"{prefix} = {node!r} is invalid; allowed: finite numbers (no NaN)")
+
+
+# ---------------------------------------------------------------------------------------------
+# Construction from dictionaries, YAML and overrides
+
+
+def _coerce(tp: Any, value: Any, name: str) -> Any:
+    """Convert a YAML value to the annotated field type, or raise a ConfigError."""
+    origin = get_origin(tp)
+    if is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{name} must be a mapping of its fields, got {value!r}")
+        return _from_dict(tp, value, name + ".")
+    if origin is tuple:
+        args = get_args(tp)
+        try:
+            items = list(value)
+        except TypeError:
+            raise ConfigError(f"{name} = {value!r} is invalid; allowed: a list") from None
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(args[0], v, f"{name}[{k}]") for k, v in enumerate(items))
+        if len(items) != len(args):
+            raise ConfigError(f"{name} = {value!r} is invalid; allowed: a list of {len(args)}")
+        return tuple(_coerce(t, v, f"{name}[{k}]") for k, (t, v) in enumerate(zip(args, items)))
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+            raise ConfigError(f"{name} = {value!r} is invalid; allowed: a number")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            raise ConfigError(f"{name} = {value!r} is invalid; allowed: an integer")
+        return int(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{name} = {value!r} is invalid; allowed: a string")
+        return value
+    return value
+
+
+def _from_dict(cls: type, data: dict, prefix: str = "") -> Any:
+    hints = get_type_hints(cls)
+    names = {f.name for f in fields(cls)}
+    unknown = set(data) - names
+    if unknown:
+        raise ConfigError(
+            f"unknown key(s) {sorted(prefix + k for k in unknown)}; allowed: {sorted(names)}"
+        )
+    kwargs = {k: _coerce(hints[k], v, prefix + k) for k, v in data.items()}
+    return cls(**kwargs)
+
+
+def from_dict(data: dict) -> Config:
+    """Build and validate a :class:`Config` from a nested dictionary (YAML layout)."""
+    return validate(_from_dict(Config, data))
+
+
+def to_dict(cfg: Config) -> dict:
+    """The nested-dictionary (YAML) form of ``cfg``; ``from_dict(to_dict(c)) == c``."""
+
+    def plain(v: Any) -> Any:
+        if isinstance(v, tuple):
+            return [plain(x) for x in v]
+        return v
+
+    def walk(node: Any) -> Any:
+        return {f.name: (walk(getattr(node, f.name)) if is_dataclass(getattr(node, f.name))
+                         else plain(getattr(node, f.name))) for f in fields(node)}
+
+    return walk(cfg)
+
+
+def load_config(config: str | Path | Config | None = None, **overrides: Any) -> Config:
+    """Load a config by name (``"paper_8quad"``), path, or object, then apply overrides.
+
+    Args:
+        config: a name of a file in ``configs/`` (without ``.yaml``), a path to a YAML file,
+            a :class:`Config`, or ``None`` for ``paper_8quad``.
+        **overrides: dotted paths (``payload.mass``) or aliases from :data:`ALIASES`; the
+            special key ``attachments`` takes a list of ``(d_i, alpha_i)`` pairs.
+    """
+    if config is None:
+        config = "paper_8quad"
+    if isinstance(config, Config):
+        data = to_dict(config)
+    else:
+        path = Path(config)
+        if path.suffix not in (".yaml", ".yml"):
+            path = CONFIG_DIR / f"{config}.yaml"
+        if not path.is_file():
+            known = sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
+            raise ConfigError(f"config {str(config)!r} not found; known names: {known}")
+        data = yaml.safe_load(path.read_text()) or {}
+        data.setdefault("name", path.stem)
+    for key, value in overrides.items():
+        _set_path(data, key, value)
+    return from_dict(data)
+
+
+def _set_path(data: dict, key: str, value: Any) -> None:
+    if key == "attachments" and not isinstance(value, dict):
+        points = [tuple(float(x) for x in pt) for pt in value]
+        att = data.setdefault("attachments", {})
+        att.update(layout="explicit", points=points, num_quadrotors=len(points))
+        return
+    path = ALIASES.get(key, key).split(".")
+    node = data
+    for part in path[:-1]:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"override {key!r}: {part!r} is not a section")
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if dataclasses.is_dataclass(value):
+        value = to_dict(value) if isinstance(value, Config) else dataclasses.asdict(value)
+    node[path[-1]] = value
+
+
+def with_overrides(cfg: Config, **overrides: Any) -> Config:
+    """A validated copy of ``cfg`` with overrides applied (see :func:`load_config`)."""
+    return load_config(cfg, **overrides)
+
+
+__all__ = [
+    "ALIASES", "AllocationConfig", "AttachmentConfig", "Config", "ConfigError",
+    "DisturbanceConfig", "GainsConfig", "InitialConfig", "NoiseConfig", "PayloadConfig",
+    "QuadrotorConfig", "ReferenceConfig", "SimConfig", "from_dict", "load_config", "replace",
+    "to_dict", "validate", "with_overrides",
+]
