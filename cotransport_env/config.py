@@ -271,7 +271,8 @@ def _coerce(tp: Any, value: Any, name: str) -> Any:
             return tuple(_coerce(args[0], v, f"{name}[{k}]") for k, v in enumerate(items))
         if len(items) != len(args):
             raise ConfigError(f"{name} = {value!r} is invalid; allowed: a list of {len(args)}")
-        return tuple(_coerce(t, v, f"{name}[{k}]") for k, (t, v) in enumerate(zip(args, items)))
+        pairs = enumerate(zip(args, items, strict=True))
+        return tuple(_coerce(t, v, f"{name}[{k}]") for k, (t, v) in pairs)
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
             raise ConfigError(f"{name} = {value!r} is invalid; allowed: a number")

@@ -1,0 +1,85 @@
+"""SE(3) control and flatness against finite differences and closed forms."""
+
+import numpy as np
+import pytest
+
+from cotransport_env.control import (
+    Gains,
+    attitude_from_heading,
+    flat_attitude,
+    se3_wrench,
+    thrust_direction_derivatives,
+)
+from cotransport_env.reference import BroadcastReference
+from cotransport_env.so3 import vee
+from tests.analytic import Hover, Lissajous
+
+G = 9.8
+
+
+def _R_des(ref, t):
+    s = ref.sample(t)
+    b3, _, _ = thrust_direction_derivatives(s.acc, s.jerk, s.snap, G)
+    return attitude_from_heading(b3, s.heading)
+
+
+def test_thrust_direction_derivatives_match_finite_differences():
+    traj = Lissajous()
+    t, h = np.linspace(0.3, 9.7, 25), 1e-4
+    def b3(tt):
+        d = traj.derivatives(tt, 4)
+        return thrust_direction_derivatives(d[2], d[3], d[4], G)
+    _, db3, ddb3 = b3(t)
+    fd1 = (b3(t + h)[0] - b3(t - h)[0]) / (2 * h)
+    fd2 = (b3(t + h)[1] - b3(t - h)[1]) / (2 * h)
+    np.testing.assert_allclose(db3, fd1, atol=1e-7)
+    np.testing.assert_allclose(ddb3, fd2, atol=1e-7)
+
+
+def test_flatness_rates_match_finite_differences_of_R_des():
+    """w_des and dw_des of the nominal reference equal finite differences of R_des (1e-5)."""
+    ref = BroadcastReference(Lissajous(), G)
+    t, h = np.linspace(0.5, 19.5, 40), 1e-3
+    s = ref.sample(t)
+    R, w, dw = flat_attitude(s.acc, s.jerk, s.snap, s.heading, G)
+    np.testing.assert_allclose(R, _R_des(ref, t), atol=1e-12)
+
+    def w_fd(tt):
+        Rp, Rm, R0 = _R_des(ref, tt + h), _R_des(ref, tt - h), _R_des(ref, tt)
+        return vee(np.swapaxes(R0, -1, -2) @ (Rp - Rm) / (2 * h))
+
+    np.testing.assert_allclose(w, w_fd(t), atol=1e-5)
+    np.testing.assert_allclose(dw, (w_fd(t + h) - w_fd(t - h)) / (2 * h), atol=1e-5)
+    assert np.max(np.abs(w[..., 2])) < 1e-12, "the paper's yaw choice: zero body-z rate"
+    assert np.max(np.linalg.norm(w, axis=-1)) > 0.05, "the test trajectory must rotate"
+
+
+def test_se3_wrench_on_the_nominal_state_is_the_flatness_feedforward():
+    """Zero tracking error: f_z = m |g e3 - acc|, tau = J dw + w x J w, zero errors."""
+    ref = BroadcastReference(Lissajous(), G)
+    s = ref.sample(np.linspace(0, 10, 7))
+    R, w, dw = flat_attitude(s.acc, s.jerk, s.snap, s.heading, G)
+    m, J = 2.0, np.diag([0.17, 0.17, 0.34])
+    cmd = se3_wrench(np.zeros_like(s.acc), np.zeros_like(s.acc), R, w, s.acc, s.jerk, s.snap,
+                     s.heading, m, J, Gains(4, 6, 15, 8), G)
+    np.testing.assert_allclose(cmd.wrench[:, 0],
+                               m * np.linalg.norm(G * np.array([0, 0, 1]) - s.acc, axis=-1))
+    tau = dw @ J.T + np.cross(w, w @ J.T)
+    np.testing.assert_allclose(cmd.wrench[:, 1:], tau, atol=1e-12)
+    np.testing.assert_allclose(cmd.e_R, 0, atol=1e-12)
+    np.testing.assert_allclose(cmd.e_w, 0, atol=1e-12)
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_se3_wrench_restoring_signs(axis):
+    """Displaced along +x/+y the force points back; tilted, the torque rotates back."""
+    ref = BroadcastReference(Hover(), G)
+    s = ref.sample(np.zeros(()))
+    e = np.zeros(3)
+    e[axis] = 0.1
+    cmd = se3_wrench(e, np.zeros(3), np.eye(3), np.zeros(3), s.acc, s.jerk, s.snap, s.heading,
+                     2.0, np.diag([0.17, 0.17, 0.34]), Gains(4, 6, 15, 8), G)
+    b3 = cmd.R_des[:, 2]
+    assert -b3[axis] * cmd.wrench[0] < 0, "thrust -f b3 must push back toward the reference"
+    # Level attitude: f_z = -F_des . e3 = m g exactly, whatever the horizontal error.
+    np.testing.assert_allclose(cmd.wrench[0], 2.0 * G, rtol=1e-12)

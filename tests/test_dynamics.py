@@ -1,0 +1,120 @@
+"""Rigid-body dynamics against closed forms and conservation laws."""
+
+import numpy as np
+import pytest
+
+from cotransport_env.dynamics import BodyParams, RigidState, assembly_mixing, body_wrench, step
+from cotransport_env.geometry import ring_layout
+from cotransport_env.so3 import from_euler_zyx
+
+G = 9.8
+J = np.diag([0.17, 0.17, 0.34])
+
+
+def _body(mixing, mass=2.0, inertia=J, lag=0.0):
+    batch = mixing.shape[:-3]
+    return BodyParams(mass=np.full(batch, mass), inertia=np.broadcast_to(inertia, batch + (3, 3)),
+                      mixing=mixing, gravity=G, f_max=0.9, motor_time_constant=lag)
+
+
+def _rest(batch=()):
+    return RigidState(np.zeros(batch + (3,)), np.zeros(batch + (3,)),
+                      np.broadcast_to(np.eye(3), batch + (3, 3)).copy(), np.zeros(batch + (3,)))
+
+
+def _ring_mixing(n=8, layout="x"):
+    d, a = ring_layout(n, 0.5)
+    return assembly_mixing(d, a, layout, 0.1414, 0.02)
+
+
+def test_hover_equilibrium_stays_put():
+    mix = _ring_mixing()[None]
+    body = _body(mix)
+    f = np.full((1, 8, 4), 2.0 * G / 32)
+    s = _rest((1,))
+    for _ in range(500):
+        s, _ = step(s, f, f, body, 0.01, 5)
+    assert np.abs(s.position).max() < 1e-9  # round-off only
+    assert np.abs(s.omega).max() < 1e-9
+
+
+def test_free_fall_matches_g_t2_over_2():
+    body = _body(_ring_mixing()[None])
+    s = _rest((1,))
+    zero = np.zeros((1, 8, 4))
+    for _ in range(100):
+        s, _ = step(s, zero, zero, body, 0.01, 5)
+    np.testing.assert_allclose(s.position[0], [0, 0, 0.5 * G * 1.0**2], rtol=1e-12)
+    np.testing.assert_allclose(s.velocity[0], [0, 0, G], rtol=1e-12)
+
+
+def test_torque_free_tumbling_conserves_momentum_energy_and_orthonormality():
+    """Inertial angular momentum R J w and kinetic energy are invariants of eq. (5)-(6)."""
+    inertia = np.diag([0.17, 0.25, 0.34])
+    body = BodyParams(mass=np.array([2.0]), inertia=inertia[None], mixing=np.zeros((1, 1, 4, 4)),
+                      gravity=0.0, f_max=0.9)
+    w0 = np.array([[1.0, 2.5, -0.7]])  # near the unstable middle axis: a hard test
+    s = RigidState(np.zeros((1, 3)), np.zeros((1, 3)), from_euler_zyx(np.array([[0.3, -0.2, 1]])),
+                   w0)
+    L0 = s.rotation[0] @ inertia @ w0[0]
+    E0 = 0.5 * w0[0] @ inertia @ w0[0]
+    zero = np.zeros((1, 1, 4))
+    for _ in range(10_000):
+        s, _ = step(s, zero, zero, body, 0.002, 1)
+    R, w = s.rotation[0], s.omega[0]
+    np.testing.assert_allclose(R @ inertia @ w, L0, atol=1e-7)
+    np.testing.assert_allclose(0.5 * w @ inertia @ w, E0, rtol=1e-7)
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-9)
+    assert abs(np.linalg.det(R) - 1) < 1e-9
+
+
+@pytest.mark.parametrize("layout", ["x", "+"])
+def test_eq2_wrench_equals_cross_products(layout):
+    """Sum of p_k x F_k over rotors plus drag torques, computed independently of eq. (2)."""
+    rng = np.random.default_rng(0)
+    d, a = rng.uniform(0.2, 1, 5), rng.uniform(-np.pi, np.pi, 5)
+    com = rng.normal(size=2) * 0.05
+    r, c = 0.15, 0.02
+    f = rng.uniform(0, 0.9, (5, 4))
+    w = body_wrench(assembly_mixing(d, a, layout, r, c, com), f)
+    arm = {"x": r * np.array([[1, 1], [-1, -1], [1, -1], [-1, 1]]),
+           "+": r * np.array([[1, 0], [-1, 0], [0, 1], [0, -1]])}[layout]
+    spin = np.array([1, 1, -1, -1])
+    tau = np.zeros(3)
+    for i in range(5):
+        for k in range(4):
+            p = np.array([d[i] * np.cos(a[i]) + arm[k, 0] - com[0],
+                          d[i] * np.sin(a[i]) + arm[k, 1] - com[1], 0.0])
+            tau += np.cross(p, [0, 0, -f[i, k]]) + [0, 0, c * spin[k] * f[i, k]]
+    np.testing.assert_allclose(w, np.concatenate([[f.sum()], tau]), atol=1e-12)
+
+
+def test_batched_equals_scalar():
+    rng = np.random.default_rng(1)
+    mix = np.stack([_ring_mixing(4), _ring_mixing(4, "+")])
+    body = _body(mix, lag=0.03)
+    s = RigidState(rng.normal(size=(2, 3)), rng.normal(size=(2, 3)),
+                   from_euler_zyx(rng.normal(size=(2, 3)) * 0.3), rng.normal(size=(2, 3)))
+    f = rng.uniform(0, 0.9, (2, 4, 4))
+    out, thrust = step(s, f, np.zeros_like(f), body, 0.01, 5)
+    for b in range(2):
+        sb = RigidState(*(x[b:b + 1] for x in (s.position, s.velocity, s.rotation, s.omega)))
+        ob, tb = step(sb, f[b:b + 1], np.zeros((1, 4, 4)), _body(mix[b:b + 1], lag=0.03), 0.01, 5)
+        np.testing.assert_allclose(ob.to_vector()[0], out.to_vector()[b], atol=1e-14)
+        np.testing.assert_allclose(tb[0], thrust[b], atol=1e-14)
+
+
+def test_motor_lag_is_first_order():
+    body = _body(_ring_mixing()[None], lag=0.05)
+    f0, cmd = np.zeros((1, 8, 4)), np.full((1, 8, 4), 0.5)
+    _, thrust = step(_rest((1,)), cmd, f0, body, 0.01, 5)
+    np.testing.assert_allclose(thrust, 0.5 * (1 - np.exp(-0.01 / 0.05)), rtol=1e-12)
+
+
+def test_state_vector_round_trip():
+    rng = np.random.default_rng(2)
+    x = np.concatenate([rng.normal(size=6), from_euler_zyx(rng.normal(size=3)).ravel(),
+                        rng.normal(size=3)])
+    np.testing.assert_array_equal(RigidState.from_vector(x).to_vector(), x)
+    with pytest.raises(ValueError, match="18"):
+        RigidState.from_vector(np.zeros(17))
