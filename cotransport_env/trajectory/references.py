@@ -1,0 +1,223 @@
+"""Named reference trajectories, all :class:`PiecewisePolynomial` that start and end at rest.
+
+Geometry (inertial frame, z down, metres; our choice, the paper does not fix it):
+
+- every reference starts at :data:`ORIGIN` ``(0, 0, -2)``, 2 m above the ground;
+- ``hover``: stay at the origin;
+- ``line``: ``scale`` metres along +x in ``period`` seconds, then back, repeated;
+- ``circle``: radius ``scale`` about ``ORIGIN + (0, scale, 0)``, starting at the origin towards
+  +x, with a vertical oscillation ``z = z0 - height sin(theta)``;
+- ``figure_eight``: ``x = scale sin(theta)``, ``y = (scale/2) sin(2 theta)``,
+  ``z = z0 - height sin(2 theta)``, centred on the origin (half-width ``scale``).
+
+``circle`` and ``figure_eight`` follow the phase ``theta(t)``: one lap per ``period`` seconds
+while cruising, entered and left through a smooth time warp over ``period / 2`` seconds (the
+angular rate follows the degree-9 smoothstep, so velocity..snap vanish at both ends).  They are
+built exactly from these analytic functions by per-segment Hermite interpolation of degree 9
+matching derivatives 0..4 at both ends of every segment, so the result is C^4 and within about
+1e-9 m of the analytic curve with :data:`SEGMENTS_PER_LAP` segments per lap.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+from numpy.polynomial import Polynomial
+
+from .polynomial import PiecewisePolynomial, _falling, concatenate
+
+ORIGIN = np.array([0.0, 0.0, -2.0])  # m, inertial, z down: 2 m above the ground
+SEGMENTS_PER_LAP = 16
+HERMITE_ORDER = 9  # matches derivatives 0..4 at both segment ends
+
+# Degree-9 smoothstep: h(0) = 0, h(1) = 1, derivatives 1..4 vanish at both ends.
+SMOOTHSTEP = Polynomial([0, 0, 0, 0, 0, 126, -420, 540, -315, 70])
+_SMOOTHSTEP_INTEGRAL = SMOOTHSTEP.integ()  # H(1) = 1/2 by symmetry
+
+# A curve in the phase theta: derivatives d^k p / d theta^k, k = 0..4, shape (5, n, 3).
+PhaseCurve = Callable[[np.ndarray], np.ndarray]
+
+
+def hover(duration: float = 1.0, position: np.ndarray | None = None) -> PiecewisePolynomial:
+    """Hold ``position`` (default :data:`ORIGIN`, m, inertial) for ``duration`` seconds."""
+    p = ORIGIN if position is None else np.asarray(position, float).reshape(3)
+    return PiecewisePolynomial(p.reshape(1, 3, 1), [max(float(duration), 1e-9)])
+
+
+def _smooth_leg(start: np.ndarray, end: np.ndarray, duration: float) -> PiecewisePolynomial:
+    """One degree-9 segment from ``start`` to ``end`` (m), at rest (velocity..snap) at both."""
+    coef = np.zeros((1, 3, 10))
+    s = SMOOTHSTEP.coef * duration ** -np.arange(10.0)
+    coef[0] = (end - start)[:, None] * s
+    coef[0, :, 0] += start
+    return PiecewisePolynomial(coef, [duration])
+
+
+def line(scale: float = 1.0, period: float = 10.0, legs: int = 1) -> PiecewisePolynomial:
+    """Out ``scale`` m along +x in ``period`` s, back again, ``legs`` legs in all."""
+    _check_positive(period=period)
+    if legs < 1:
+        raise ValueError(f"legs must be >= 1, got {legs}")
+    far = ORIGIN + np.array([float(scale), 0.0, 0.0])
+    ends = [ORIGIN, far]
+    return concatenate(
+        [_smooth_leg(ends[k % 2], ends[(k + 1) % 2], float(period)) for k in range(legs)]
+    )
+
+
+def _harmonic(terms: list[tuple[np.ndarray, float, float]], offset: np.ndarray) -> PhaseCurve:
+    """Curve ``offset + sum A sin(n theta + phi)``; returns its theta-derivatives 0..4."""
+
+    def curve(theta: np.ndarray) -> np.ndarray:
+        out = np.zeros((5, theta.size, 3))
+        out[0] += offset
+        for amp, n, phi in terms:
+            for k in range(5):
+                out[k] += np.outer(n**k * np.sin(n * theta + phi + k * np.pi / 2), amp)
+        return out
+
+    return curve
+
+
+def circle_curve(scale: float, height: float) -> PhaseCurve:
+    """Analytic circle of radius ``scale`` m through :data:`ORIGIN` (see module docstring)."""
+    return _harmonic(
+        [(np.array([scale, 0.0, -height]), 1.0, 0.0),
+         (np.array([0.0, scale, 0.0]), 1.0, -np.pi / 2)],
+        ORIGIN + np.array([0.0, scale, 0.0]),
+    )
+
+
+def figure_eight_curve(scale: float, height: float) -> PhaseCurve:
+    """Analytic figure-eight of half-width ``scale`` m centred on :data:`ORIGIN`."""
+    return _harmonic(
+        [(np.array([scale, 0.0, 0.0]), 1.0, 0.0), (np.array([0.0, scale / 2, -height]), 2.0, 0.0)],
+        ORIGIN,
+    )
+
+
+def phase(t: np.ndarray, period: float, laps: int) -> np.ndarray:
+    """Time warp ``theta(t)`` (rad) and its derivatives 0..4, shape (5,) + t.shape.
+
+    The rate is ``2 pi / period`` while cruising, ramped by the smoothstep over
+    ``period / 2`` s at both ends; ``theta`` runs from 0 to ``2 pi laps`` over
+    ``laps * period + period / 2`` seconds.
+    """
+    t = np.asarray(t, float)
+    w0, ramp = 2.0 * np.pi / period, period / 2.0
+    total = laps * period + ramp
+
+    def up(s: np.ndarray) -> np.ndarray:
+        u = np.clip(s / ramp, 0.0, 1.0)
+        return np.stack([w0 * ramp ** (1 - k) * _SMOOTHSTEP_INTEGRAL.deriv(k)(u) for k in range(5)])
+
+    early, late = up(t), up(total - t)
+    cruise = np.zeros((5,) + t.shape)
+    cruise[0] = w0 * (ramp / 2 + (t - ramp))
+    cruise[1] = w0
+    sign = -((-1.0) ** np.arange(5)).reshape((5,) + (1,) * t.ndim)
+    late = sign * late
+    late[0] += 2.0 * np.pi * laps
+    return np.where(t <= ramp, early, np.where(t >= total - ramp, late, cruise))
+
+
+def compose(curve: PhaseCurve, theta: np.ndarray) -> np.ndarray:
+    """Faa di Bruno: time derivatives 0..4 of ``curve(theta(t))``, shape (5, n, 3).
+
+    Args:
+        curve: theta-derivatives of the curve.
+        theta: shape (5, n), time derivatives 0..4 of the phase.
+    """
+    p = curve(theta[0])
+    s1, s2, s3, s4 = (theta[k][:, None] for k in range(1, 5))
+    return np.stack([
+        p[0],
+        p[1] * s1,
+        p[2] * s1**2 + p[1] * s2,
+        p[3] * s1**3 + 3 * p[2] * s1 * s2 + p[1] * s3,
+        p[4] * s1**4 + 6 * p[3] * s1**2 * s2 + p[2] * (3 * s2**2 + 4 * s1 * s3) + p[1] * s4,
+    ])
+
+
+def hermite(breaks: np.ndarray, derivs: np.ndarray) -> PiecewisePolynomial:
+    """Degree-9 Hermite interpolation matching derivatives 0..4 at every break.
+
+    Args:
+        breaks: shape (n+1,), increasing times, s.
+        derivs: shape (5, n+1, n_dims), derivatives 0..4 at the breaks (SI units).
+    """
+    h = np.diff(breaks)
+    K = HERMITE_ORDER
+    rows = [np.eye(K + 1)[k] * math.factorial(k) for k in range(5)]
+    rows += [_falling(K, k) for k in range(5)]
+    inverse = np.linalg.inv(np.array(rows))
+    scale = h[None, :, None] ** np.arange(5)[:, None, None]  # d/d tau = h d/dt
+    rhs = np.concatenate([derivs[:, :-1] * scale, derivs[:, 1:] * scale])  # (10, n, D)
+    c = np.einsum("jr,rnd->ndj", inverse, rhs)
+    return PiecewisePolynomial(c * h[:, None, None] ** -np.arange(K + 1.0), h)
+
+
+def periodic(curve: PhaseCurve, period: float, laps: int) -> PiecewisePolynomial:
+    """Hermite fit of ``curve(theta(t))`` for the warped phase of :func:`phase`."""
+    _check_positive(period=period)
+    if laps < 1:
+        raise ValueError(f"laps must be >= 1, got {laps}")
+    ramp = period / 2.0
+    n_ramp = SEGMENTS_PER_LAP // 2
+    n_cruise = max(1, SEGMENTS_PER_LAP * laps - n_ramp)
+    cruise_end = laps * period
+    breaks = np.concatenate([
+        np.linspace(0.0, ramp, n_ramp + 1),
+        np.linspace(ramp, cruise_end, n_cruise + 1)[1:],
+        np.linspace(cruise_end, cruise_end + ramp, n_ramp + 1)[1:],
+    ])
+    return hermite(breaks, compose(curve, phase(breaks, period, laps)))
+
+
+def circle(scale: float = 1.0, period: float = 10.0, height: float = 0.0,
+           laps: int = 1) -> PiecewisePolynomial:
+    """Circle of radius ``scale`` m through the origin, ``laps`` laps of ``period`` s."""
+    return periodic(circle_curve(scale, height), period, laps)
+
+
+def figure_eight(scale: float = 1.0, period: float = 10.0, height: float = 0.0,
+                 laps: int = 1) -> PiecewisePolynomial:
+    """Figure-eight of half-width ``scale`` m about the origin, ``laps`` laps of ``period`` s."""
+    return periodic(figure_eight_curve(scale, height), period, laps)
+
+
+def _check_positive(**values: float) -> None:
+    for name, v in values.items():
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be finite and > 0, got {v}")
+
+
+def _laps(duration: float, period: float) -> int:
+    """Fewest laps whose warped duration ``laps * period + period / 2`` covers ``duration``."""
+    return max(1, math.ceil((duration - period / 2.0) / period - 1e-12))
+
+
+def reference_from_config(ref: object, duration: float) -> PiecewisePolynomial:
+    """The named reference of a :class:`cotransport_env.config.ReferenceConfig`.
+
+    Args:
+        ref: a ``ReferenceConfig`` (``name``, ``scale`` m, ``period`` s, ``height`` m).
+        duration: the reference covers at least this many seconds (laps or legs as needed;
+            after its end the end point is held).
+    """
+    name = ref.name
+    scale, period, height = float(ref.scale), float(ref.period), float(ref.height)
+    _check_positive(period=period)
+    if name == "hover":
+        return hover(duration)
+    if name == "line":
+        return line(scale, period, legs=max(1, math.ceil(duration / period - 1e-12)))
+    if name == "circle":
+        return circle(scale, period, height, laps=_laps(duration, period))
+    if name == "figure_eight":
+        return figure_eight(scale, period, height, laps=_laps(duration, period))
+    raise ValueError(
+        f"reference name {name!r} is unknown; known: hover, line, circle, figure_eight"
+    )
