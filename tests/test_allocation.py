@@ -1,0 +1,288 @@
+"""Allocation of Section III (eqs. 11-25) against independent formulations and Proposition 1."""
+
+import numpy as np
+import pytest
+from scipy.optimize import linprog, lsq_linear
+
+from cotransport_env import allocation as al
+from cotransport_env.geometry import control_mixing, object_mixing, ring_layout
+
+C_YAW = 0.02  # m
+F_MAX = 0.9  # N
+LAYOUTS = [("x", 0.1414), ("+", 0.2)]  # (layout, moment arm m), configs/paper_8quad.yaml
+ROTORS = {  # rotor positions / r and spin signs, typed here from eq. (1) and the "+" layout
+    "x": (np.array([[1, 1], [-1, -1], [1, -1], [-1, 1]], float), np.array([1, 1, -1, -1.0])),
+    "+": (np.array([[1, 0], [-1, 0], [0, 1], [0, -1]], float), np.array([1, 1, -1, -1.0])),
+}
+
+
+def wc_independent(d, alpha, layout, r):
+    """W_c = Rc T M of eqs. (1), (2), (11), built here without the package, shape (4, 4)."""
+    pos, spin = ROTORS[layout]
+    m = np.stack([np.ones(4), -r * pos[:, 1], r * pos[:, 0], C_YAW * spin])
+    t = np.eye(4)
+    t[1, 0], t[2, 0] = -d * np.sin(alpha), d * np.cos(alpha)
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    rc = np.array([[1, 0, 0, 0], [0, ca, sa, 0], [0, -sa, ca, 0], [0, 0, 0, 1.0]])
+    return rc @ t @ m
+
+
+def random_shares(rng, n, fz=(1.0, 3.4), tau=0.1, yaw=0.012):
+    """Object-frame 1/N shares near hover (8 robots, 2 kg: 2.45 N), shape (n, 4)."""
+    return np.stack([rng.uniform(*fz, n), rng.normal(0, tau, n), rng.normal(0, tau, n),
+                     rng.normal(0, yaw, n)], axis=-1)
+
+
+def control_share(w, alpha):
+    """Eqs. (11)-(12), typed here; broadcasts w (..., 4) against alpha (...)."""
+    w = np.broadcast_to(w, np.broadcast_shapes(w.shape, np.shape(alpha) + (4,)))
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    return np.stack([w[..., 0], ca * w[..., 1] + sa * w[..., 2], -sa * w[..., 1] + ca * w[..., 2],
+                     w[..., 3]], axis=-1)
+
+
+def lp_reference(wc_mat, w_c, d):
+    """Eqs. (17), (18), (23), (25) and (24) (|.| as an epigraph) with HiGHS; None if infeasible."""
+    a_eq, b_eq = wc_mat[[0, 1, 3]], w_c[[0, 1, 3]]
+    g = wc_mat[2] - d * wc_mat[0]
+    lo = linprog(g, A_eq=a_eq, b_eq=b_eq, bounds=(0, F_MAX), method="highs")
+    if lo.status == 2:
+        return None
+    hi = linprog(-g, A_eq=a_eq, b_eq=b_eq, bounds=(0, F_MAX), method="highs")
+    p_min, p_max = lo.fun, -hi.fun
+    p_star = min(abs(p_min), abs(p_max))
+    bias = d * w_c[0]
+    tau_adj = bias - p_star + 2 * max(w_c[2], 0.0)  # eq. (25) as derived (module docstring)
+    row = np.append(wc_mat[2], 0.0)
+    eps = 1e-9  # lets the band meet the segment when they touch in one point
+    a_ub = np.stack([row - [0, 0, 0, 0, 1], -row - [0, 0, 0, 0, 1], row, -row])
+    b_ub = [tau_adj, -tau_adj, bias + p_star + eps, -(bias - p_star) + eps]
+    a_eq5 = np.hstack([a_eq, np.zeros((3, 1))])
+    opt = linprog([0, 0, 0, 0, 1.0], A_ub=a_ub, b_ub=b_ub, A_eq=a_eq5, b_eq=b_eq,
+                  bounds=[(0, F_MAX)] * 4 + [(0, None)], method="highs")
+    assert opt.status == 0
+    return p_min, p_max, opt.fun
+
+
+def test_control_mixing_matches_eq13_x():
+    rng = np.random.default_rng(1)
+    r, c = 0.1414, C_YAW
+    for d, a in zip(rng.uniform(0.2, 1, 20), rng.uniform(-np.pi, np.pi, 20), strict=True):
+        C, S = np.cos(a), np.sin(a)
+        eq13 = np.array([
+            [1, 1, 1, 1],
+            [-r * C + r * S, r * C - r * S, r * C + r * S, -r * C - r * S],
+            [d + r * C + r * S, d - r * C - r * S, d + r * C - r * S, d - r * C + r * S],
+            [c, c, -c, -c],
+        ])
+        np.testing.assert_allclose(control_mixing(d, a, "x", r, c), eq13, atol=1e-14)
+        np.testing.assert_allclose(wc_independent(d, a, "x", r), eq13, atol=1e-14)
+
+
+@pytest.mark.parametrize(("layout", "r"), LAYOUTS)
+def test_segment_closed_form_inverts_control_mixing(layout, r):
+    rng = np.random.default_rng(2)
+    w, d, a = random_shares(rng, 50), rng.uniform(0.2, 1, 50), rng.uniform(-np.pi, np.pi, 50)
+    w_c, f_base, n, _, _ = al._segment(w, d, a, al._mixing_inverse(layout, r, C_YAW), F_MAX)
+    y = rng.normal(size=50)
+    achieved = np.einsum("kij,kj->ki", control_mixing(d, a, layout, r, C_YAW),
+                         f_base + y[:, None] * n)
+    np.testing.assert_allclose(achieved, np.column_stack([w_c[:, :2], y, w_c[:, 3]]), atol=1e-12)
+    np.testing.assert_allclose(w_c, control_share(w, a), atol=1e-15)
+
+
+@pytest.mark.parametrize(("layout", "r"), LAYOUTS)
+def test_against_highs_lps(layout, r):
+    rng = np.random.default_rng(3 if layout == "x" else 4)
+    n, n_qp = 1000, 100  # qp route on the first 100 per layout (200 in all) to keep time down
+    w, d, a = random_shares(rng, n), rng.uniform(0.2, 1, n), rng.uniform(-np.pi, np.pi, n)
+    res = al.allocate(w, d, a, r, C_YAW, F_MAX, layout=layout)
+    qp = al.allocate(w[:n_qp], d[:n_qp], a[:n_qp], r, C_YAW, F_MAX, method="qp", layout=layout)
+    w_c = control_share(w, a)
+    n_feasible = n_infeasible = 0
+    for k in range(n):
+        mat = wc_independent(d[k], a[k], layout, r)
+        ref = lp_reference(mat, w_c[k], d[k])
+        routes = [res] + ([qp] if k < n_qp else [])
+        for out in routes:
+            assert out.feasible[k] == (ref is not None)
+            f = out.thrusts[k]
+            assert np.all((f >= 0) & (f <= F_MAX))
+            if ref is None:
+                continue
+            assert abs(out.p_min[k] - ref[0]) < 1e-6 and abs(out.p_max[k] - ref[1]) < 1e-6
+            assert abs(abs(mat[2] @ f - out.tau_cy_adjusted[k]) - ref[2]) < 1e-6
+        if ref is None:
+            n_infeasible += 1
+            continue
+        n_feasible += 1
+        err = np.abs(mat @ res.thrusts[k] - w_c[k])[[0, 1, 3]].max()
+        assert err < 1e-9
+    assert n_feasible >= 500 and n_infeasible >= 20
+
+
+def ring_trials(rng, n_robots, n_trials, layout, r, d=0.5):
+    """Random phases and commands on centro-symmetric rings; returns inputs and the result."""
+    phases = rng.uniform(-np.pi, np.pi, n_trials)
+    layouts = [ring_layout(n_robots, d, p) for p in phases]
+    dd = np.stack([lay[0] for lay in layouts])
+    aa = np.stack([lay[1] for lay in layouts])
+    share = random_shares(rng, n_trials, fz=(1.6, 3.0), tau=0.04, yaw=0.004)
+    res = al.allocate(share[:, None, :], dd, aa, r, C_YAW, F_MAX, layout=layout)
+    return share, dd, aa, res
+
+
+def total_wrench(dd, aa, thrusts, layout, r):
+    return np.einsum("tnij,tnj->ti", object_mixing(dd, aa, layout, r, C_YAW), thrusts)
+
+
+@pytest.mark.parametrize(("layout", "r"), LAYOUTS)
+@pytest.mark.parametrize("n_robots", [2, 4, 8, 16])
+def test_proposition1_exact(layout, r, n_robots):
+    rng = np.random.default_rng(10 * n_robots + len(layout))
+    share, dd, aa, res = ring_trials(rng, n_robots, 400, layout, r)
+    tau_cy = control_share(share[:, None, :], aa)[..., 2]
+    regime = (res.feasible & (res.p_min < 0) & (res.p_max > 0)
+              & (np.abs(tau_cy) <= res.p_star)).all(axis=1)
+    assert regime.sum() >= 50
+    total = total_wrench(dd, aa, res.thrusts, layout, r)
+    np.testing.assert_allclose(total[regime], n_robots * share[regime], rtol=0, atol=1e-9)
+
+
+def test_printed_eq25_fails_for_compact_attachment_and_derived_form_holds():
+    """d f_cz < p*: the printed incapable case (tau' = tau_cy) breaks Proposition 1."""
+    rng = np.random.default_rng(5)
+    layout, r, d = "x", 0.1414, 0.1
+    share, dd, aa, res = ring_trials(rng, 2, 300, layout, r, d=d)
+    w_c = control_share(share[:, None, :], aa)
+    bias = d * w_c[..., 0]
+    regime = (res.feasible & (res.p_min < 0) & (res.p_max > 0)
+              & (np.abs(w_c[..., 2]) <= res.p_star)).all(axis=1)
+    compact = regime & (bias < res.p_star).all(axis=1)
+    assert compact.sum() >= 20
+    total = total_wrench(dd, aa, res.thrusts, layout, r)
+    np.testing.assert_allclose(total[compact], 2 * share[compact], atol=1e-9)
+    tau_cy, p_star = w_c[..., 2], res.p_star
+    printed = np.where(tau_cy >= 0, 2 * tau_cy + bias - p_star, tau_cy)
+    y = np.clip(printed, bias - p_star, bias + p_star)  # eq. (24) with the printed (25)
+    pair_y = y[:, 0] - y[:, 1]  # the partner's y torque is negated in robot 0's control frame
+    assert np.abs(pair_y - 2 * tau_cy[:, 0])[compact].max() > 1e-3
+
+
+def test_printed_and_derived_eq25_agree_for_large_bias():
+    rng = np.random.default_rng(6)
+    share, dd, aa, res = ring_trials(rng, 8, 200, "x", 0.1414)
+    w_c = control_share(share[:, None, :], aa)
+    bias, tau_cy, p_star = 0.5 * w_c[..., 0], w_c[..., 2], res.p_star
+    ok = res.feasible & (bias >= p_star + np.abs(tau_cy))
+    assert ok.sum() > 1000
+    printed = np.where(tau_cy >= 0, 2 * tau_cy + bias - p_star, tau_cy)
+    lo, hi = bias + np.maximum(res.p_min, -p_star), bias + np.minimum(res.p_max, p_star)
+    np.testing.assert_allclose(np.clip(printed, lo, hi)[ok], res.y_torque[ok], atol=1e-9)
+
+
+@pytest.mark.parametrize(("layout", "r"), LAYOUTS)
+def test_segment_without_zero_takes_nearest_end(layout, r):
+    rng = np.random.default_rng(7)
+    n = 4000
+    w = random_shares(rng, n, fz=(0.3, 3.5), tau=0.3, yaw=0.02)
+    d, a = rng.uniform(0.2, 1, n), rng.uniform(-np.pi, np.pi, n)
+    res = al.allocate(w, d, a, r, C_YAW, F_MAX, layout=layout)
+    off = res.feasible & ((res.p_min > 1e-6) | (res.p_max < -1e-6))
+    assert off.sum() >= 5
+    end = np.where(res.p_min > 0, res.p_min, res.p_max)
+    np.testing.assert_allclose(res.p_star[off], np.abs(end[off]), atol=1e-12)
+    np.testing.assert_allclose(res.y_torque[off], (d * w[:, 0] + end)[off], atol=1e-9)
+    y_axis = np.column_stack([np.zeros(n), -np.sin(a), np.cos(a), np.zeros(n)])
+    for tau_cy in (-1.0, 0.0, 1.0):  # the thrusts do not depend on tau_cy there
+        moved = w - control_share(w, a)[:, 2:3] * y_axis + tau_cy * y_axis
+        np.testing.assert_allclose(control_share(moved, a)[:, 2], tau_cy, atol=1e-12)
+        out = al.allocate(moved, d, a, r, C_YAW, F_MAX, layout=layout)
+        np.testing.assert_allclose(out.thrusts[off], res.thrusts[off], atol=1e-12)
+
+
+@pytest.mark.parametrize(("layout", "r"), LAYOUTS)
+def test_pair_saturates_beyond_p_star(layout, r):
+    alpha = np.array([0.3, 0.3 - np.pi])
+    d = np.full(2, 0.5)
+    share = np.array([2.45, 0.02, 0.0, 0.003])
+    p_star = al.allocate(share, d, alpha, r, C_YAW, F_MAX, layout=layout).p_star[0]
+    ca, sa = np.cos(0.3), np.sin(0.3)
+    for tau_cy in (1.5 * p_star, -3 * p_star):  # robot 0's control-frame y torque
+        s = share.copy()
+        s[1:3] += tau_cy * np.array([-sa, ca])  # add it along robot 0's control y axis
+        res = al.allocate(s, d, alpha, r, C_YAW, F_MAX, layout=layout)
+        assert res.feasible.all() and (np.abs(control_share(s, alpha)[:, 2]) > res.p_star).all()
+        pair = control_share(total_wrench(d[None], alpha[None], res.thrusts[None], layout, r)[0],
+                             alpha[0])
+        want = 2 * control_share(s, alpha[0])
+        np.testing.assert_allclose(pair[[0, 1, 3]], want[[0, 1, 3]], atol=1e-9)
+        np.testing.assert_allclose(pair[2], 2 * np.sign(tau_cy) * res.p_star[0], atol=1e-9)
+
+
+def infeasible_problems(rng, n, layout, r):
+    w = random_shares(rng, 4 * n, fz=(2.5, 3.8), tau=0.3, yaw=0.04)
+    d, a = rng.uniform(0.2, 1, 4 * n), rng.uniform(-np.pi, np.pi, 4 * n)
+    bad = ~al.bias_torque_range(w, d, a, r, C_YAW, F_MAX, layout=layout)[2]
+    return w[bad][:n], d[bad][:n], a[bad][:n]
+
+
+@pytest.mark.parametrize(("layout", "r"), LAYOUTS)
+def test_fallback_matches_lsq_linear(layout, r):
+    rng = np.random.default_rng(8)
+    w, d, a = infeasible_problems(rng, 60, layout, r)
+    assert len(d) == 60
+    res = al.allocate(w, d, a, r, C_YAW, F_MAX, layout=layout)
+    qp = al.allocate(w[:10], d[:10], a[:10], r, C_YAW, F_MAX, method="qp", layout=layout)
+    assert not res.feasible.any() and res.fallback.all() and qp.fallback.all()
+    np.testing.assert_allclose(qp.thrusts, res.thrusts[:10], atol=1e-12)
+    s = np.array([1, 1 / r, 1 / r, 1 / r])
+    w_c = control_share(w, a)
+    for k in range(len(d)):
+        mat = s[:, None] * wc_independent(d[k], a[k], layout, r)
+        target = s * (w_c[k] + [0, 0, d[k] * w_c[k, 0], 0])
+        ref = lsq_linear(mat, target, bounds=(0, F_MAX), method="bvls", tol=1e-14)
+        cost = 0.5 * np.sum((mat @ res.thrusts[k] - target) ** 2)
+        assert abs(cost - ref.cost) < 1e-8 * max(1.0, ref.cost)
+        assert abs(res.residual[k] - np.sqrt(2 * ref.cost)) < 1e-6
+
+
+@pytest.mark.parametrize("method", ["analytic", "qp"])
+def test_non_finite_inputs_give_finite_thrusts(method):
+    w = np.array([[2.4, 0, 0, 0], [np.nan, 0, 0, 0], [2.4, np.inf, 0, 0], [2.0, 0, 0, 0]])
+    d = np.array([0.5, 0.5, 0.5, np.nan])
+    res = al.allocate(w, d, 0.2, 0.1414, C_YAW, F_MAX, method=method)
+    assert np.isfinite(res.thrusts).all()
+    assert res.feasible.tolist() == [True, False, False, False]
+    np.testing.assert_allclose(res.thrusts[1:], [[0] * 4, [0.6] * 4, [0.5] * 4])
+
+
+@pytest.mark.parametrize("method", ["analytic", "qp"])
+@pytest.mark.parametrize(("layout", "r"), LAYOUTS)
+def test_batched_equals_scalar(method, layout, r):
+    rng = np.random.default_rng(9)
+    w = np.concatenate([random_shares(rng, 4), infeasible_problems(rng, 2, layout, r)[0]])
+    w = w.reshape(2, 3, 4)
+    d, a = rng.uniform(0.2, 1, (2, 3)), rng.uniform(-np.pi, np.pi, (2, 3))
+    res = al.allocate(w, d, a, r, C_YAW, F_MAX, method=method, layout=layout)
+    assert res.thrusts.shape == (2, 3, 4) and res.feasible.shape == (2, 3)
+    assert not res.feasible.all()
+    for i, j in np.ndindex(2, 3):
+        one = al.allocate(w[i, j], d[i, j], a[i, j], r, C_YAW, F_MAX, method=method,
+                          layout=layout)
+        assert one.thrusts.shape == (4,) and one.feasible == res.feasible[i, j]
+        np.testing.assert_allclose(one.thrusts, res.thrusts[i, j], rtol=0, atol=1e-13)
+        np.testing.assert_allclose(one.p_star, res.p_star[i, j], rtol=0, atol=1e-13)
+
+
+def test_bias_torque_range_matches_allocate_and_broadcasts():
+    rng = np.random.default_rng(11)
+    w = random_shares(rng, 30).reshape(5, 6, 4)
+    p_min, p_max, feasible = al.bias_torque_range(w, 0.5, np.linspace(-3, 3, 6), 0.1414,
+                                                  C_YAW, F_MAX)
+    res = al.allocate(w, 0.5, np.linspace(-3, 3, 6), 0.1414, C_YAW, F_MAX)
+    assert p_min.shape == (5, 6)
+    np.testing.assert_array_equal(feasible, res.feasible)
+    np.testing.assert_array_equal(p_min, res.p_min)
+    np.testing.assert_array_equal(p_max, res.p_max)
+    assert np.isnan(p_min[~feasible]).all()
