@@ -74,10 +74,6 @@ class BodyParams:
     f_max: float
     motor_time_constant: float = 0.0
 
-    @property
-    def inertia_inv(self) -> np.ndarray:
-        """(..., 3, 3) kg^-1 m^-2."""
-        return np.linalg.inv(self.inertia)
 
 
 def assembly_mixing(
@@ -119,26 +115,28 @@ def body_wrench(mixing: np.ndarray, thrusts: np.ndarray) -> np.ndarray:
 
 def derivatives(
     state: RigidState, wrench: np.ndarray, body: BodyParams, external_force: np.ndarray,
+    inertia_inv: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Right-hand side of eqs. (3)-(6): ``(dh, dv, dR, dw)`` with the shapes of the state.
 
     Args:
         wrench: (..., 4) body wrench ``(f_z, tau)`` about the centre of mass, N and N m.
         external_force: (..., 3) N, inertial (wind).
+        inertia_inv: (..., 3, 3) inverse of ``body.inertia`` (computed once per control step).
     """
     R, w = state.rotation, state.omega
     f_z, tau = wrench[..., 0], wrench[..., 1:]
     m = body.mass[..., None]
     dv = body.gravity * E3 - R[..., :, 2] * (f_z[..., None] / m) + external_force / m
     Jw = np.einsum("...ij,...j->...i", body.inertia, w)
-    dw = np.einsum("...ij,...j->...i", body.inertia_inv, tau - np.cross(w, Jw))
+    dw = np.einsum("...ij,...j->...i", inertia_inv, tau - np.cross(w, Jw))
     dR = R @ hat(w)
     return state.velocity, dv, dR, dw
 
 
 def rk4_step(
     state: RigidState, wrench: np.ndarray, body: BodyParams, external_force: np.ndarray,
-    dt: float,
+    dt: float, inertia_inv: np.ndarray,
 ) -> RigidState:
     """One classical RK4 step of eqs. (3)-(6) with the wrench held constant, then R projected
     back onto SO(3)."""
@@ -147,10 +145,10 @@ def rk4_step(
         return RigidState(state.position + h * k[0], state.velocity + h * k[1],
                           state.rotation + h * k[2], state.omega + h * k[3])
 
-    k1 = derivatives(state, wrench, body, external_force)
-    k2 = derivatives(shifted(k1, dt / 2), wrench, body, external_force)
-    k3 = derivatives(shifted(k2, dt / 2), wrench, body, external_force)
-    k4 = derivatives(shifted(k3, dt), wrench, body, external_force)
+    k1 = derivatives(state, wrench, body, external_force, inertia_inv)
+    k2 = derivatives(shifted(k1, dt / 2), wrench, body, external_force, inertia_inv)
+    k3 = derivatives(shifted(k2, dt / 2), wrench, body, external_force, inertia_inv)
+    k4 = derivatives(shifted(k3, dt), wrench, body, external_force, inertia_inv)
     incr = [(a + 2 * b + 2 * c + e) * (dt / 6) for a, b, c, e in zip(k1, k2, k3, k4, strict=True)]
     return RigidState(state.position + incr[0], state.velocity + incr[1],
                       orthonormalize(state.rotation + incr[2]), state.omega + incr[3])
@@ -185,10 +183,11 @@ def step(
     lag = body.motor_time_constant
     decay = np.exp(-h / lag) if lag > 0 else 0.0
     thrust = motor_thrust
+    inertia_inv = np.linalg.inv(body.inertia)
     wrench = None if lag > 0 else body_wrench(body.mixing, cmd)
     for _ in range(substeps):
         if lag > 0:
             thrust = cmd + (thrust - cmd) * decay
             wrench = body_wrench(body.mixing, thrust)
-        state = rk4_step(state, wrench, body, external_force, h)
+        state = rk4_step(state, wrench, body, external_force, h, inertia_inv)
     return state, (thrust if lag > 0 else cmd)

@@ -1,0 +1,6 @@
+"""Policies behind one protocol (``baselines.protocol.Policy``)."""
+
+from baselines.distributed import DistributedWrenchController
+from baselines.protocol import Policy, action_to_thrust, thrust_to_action
+
+__all__ = ["DistributedWrenchController", "Policy", "action_to_thrust", "thrust_to_action"]

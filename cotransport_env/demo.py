@@ -1,0 +1,95 @@
+"""The main job: the paper's 8-quadrotor transport with the distributed wrench controller.
+
+``python -m cotransport_env.demo`` flies ``configs/paper_8quad.yaml`` (2 kg assembly, 8 robots
+on a 0.5 m ring, Sec. VI) along a smooth 3D figure-eight, prints a summary and writes plots like
+the paper's Fig. 8 (desired vs actual position, Euler angles) and Fig. 9 (|e_p|, |e_R|).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from baselines import DistributedWrenchController
+from cotransport_env.config import load_config
+from cotransport_env.rollout import Trace, fly
+
+
+def plot(trace: Trace, out: Path, title: str) -> list[Path]:
+    """Write fig8_tracking.png and fig9_errors.png into ``out``; return their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = trace.time
+    fig, ax = plt.subplots(3, 2, figsize=(10, 7), sharex=True)
+    for k, name in enumerate("xyz"):
+        ax[k, 0].plot(t, trace.reference[:, k], "--", label="desired")
+        ax[k, 0].plot(t, trace.position[:, k], label="actual")
+        ax[k, 0].set_ylabel(f"{name} [m]")
+    ax[0, 0].legend()
+    for k, name in enumerate(("roll", "pitch", "yaw")):
+        ax[k, 1].plot(t, np.degrees(trace.euler[:, k]))
+        ax[k, 1].set_ylabel(f"{name} [deg]")
+    ax[2, 0].set_xlabel("time [s]")
+    ax[2, 1].set_xlabel("time [s]")
+    fig.suptitle(f"{title}: position (z down) and Euler angles (cf. Fig. 8)")
+    fig.tight_layout()
+    paths = [out / "fig8_tracking.png", out / "fig9_errors.png"]
+    fig.savefig(paths[0], dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    ax[0].semilogy(t, np.maximum(trace.pos_error, 1e-9))
+    ax[0].set_ylabel("|e_p| [m]")
+    ax[1].semilogy(t, np.maximum(trace.att_error, 1e-9))
+    ax[1].set_ylabel("|e_R|")
+    ax[1].set_xlabel("time [s]")
+    fig.suptitle(f"{title}: tracking errors (cf. Fig. 9)")
+    fig.tight_layout()
+    fig.savefig(paths[1], dpi=110)
+    plt.close(fig)
+    return paths
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """Run the demo; returns the summary dictionary."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--config", default="paper_8quad", help="config name or YAML path")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=None, help="control steps (default: config)")
+    p.add_argument("--out", type=Path, default=Path("outputs/demo"), help="output folder")
+    p.add_argument("--no-plot", action="store_true")
+    args = p.parse_args(argv)
+    cfg = load_config(args.config)
+    ctrl = DistributedWrenchController.from_config(cfg)
+
+    def policy(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        out = ctrl.compute(obs)
+        return out.thrusts, out.allocation.fallback
+
+    trace = fly(cfg, policy, seed=args.seed, steps=args.steps)
+    summary = {"config": cfg.name, "num_quadrotors": cfg.attachments.num_quadrotors,
+               "mass_kg": cfg.payload.mass, "reference": cfg.reference.name,
+               "duration_s": float(trace.time[-1]), **trace.summary()}
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(f"{cfg.name}: {summary['num_quadrotors']} quadrotors, {cfg.payload.mass} kg payload, "
+          f"{cfg.reference.name} reference, {summary['duration_s']:.1f} s simulated")
+    print(f"  RMS position error   {1e3 * summary['rms_position_error_m']:9.4f} mm")
+    print(f"  max position error   {1e3 * summary['max_position_error_m']:9.4f} mm")
+    print(f"  max attitude error   {summary['max_attitude_error']:9.2e} (|e_R|, eq. 9)")
+    print(f"  allocation fallbacks {summary['allocation_fallbacks']:9d} (robot-steps)")
+    print(f"  wall time            {summary['wall_time_s']:9.2f} s")
+    if not args.no_plot:
+        for path in plot(trace, args.out, cfg.name):
+            print(f"  wrote {path}")
+    print(f"  wrote {args.out / 'summary.json'}")
+    return summary
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,194 @@
+"""A batch of ``B`` payload assemblies of ``N`` robots: episode sampling, sensing, stepping.
+
+This is the framework-free simulator that the PettingZoo environment (``B = 1``) and the
+batched vector environment share.  It owns the true state and the true (possibly mismatched)
+physical parameters; it hands out per-robot observations (see ``observation``) and takes rotor
+thrusts.  Randomness comes only from the generators passed in, one per environment, so that an
+environment evolves identically whether it is simulated alone or in a batch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from cotransport_env.config import Config
+from cotransport_env.control import Gains, flat_attitude, se3_wrench
+from cotransport_env.dynamics import BodyParams, RigidState, assembly_mixing, step
+from cotransport_env.geometry import perturb_layout, ring_layout
+from cotransport_env.observation import build_observations
+from cotransport_env.reference import BroadcastReference, ReferenceSample, Trajectory
+from cotransport_env.so3 import euler_zyx, from_euler_zyx
+
+
+def nominal_attachments(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
+    """The configured (unperturbed) attachment layout, ``d`` and ``alpha`` of shape (N,)."""
+    a = cfg.attachments
+    if a.layout == "ring":
+        return ring_layout(a.num_quadrotors, a.radius, a.phase)
+    pts = np.asarray(a.points, float).reshape(-1, 2)
+    return pts[:, 0].copy(), pts[:, 1].copy()
+
+
+def make_reference(cfg: Config, trajectory: Trajectory | None = None) -> BroadcastReference:
+    """The broadcast reference of a config, or of a given trajectory object."""
+    if trajectory is None:
+        from cotransport_env.trajectory import reference_from_config
+
+        duration = cfg.sim.max_steps * cfg.sim.control_dt
+        trajectory = reference_from_config(cfg.reference, duration)
+    return BroadcastReference(trajectory, cfg.payload.gravity)
+
+
+@dataclass
+class Episode:
+    """What is drawn at reset, per environment (leading axis B)."""
+
+    d: np.ndarray  # (B, N) m, true attachment distance (each robot knows its own exactly)
+    alpha: np.ndarray  # (B, N) rad
+    body: BodyParams  # true mass, inertia, centre of mass (in the mixing)
+    gust: np.ndarray  # (B, 3) N, current gust force, inertial
+
+
+class TransportSim:
+    """``B`` independent assemblies following one broadcast reference.
+
+    Args:
+        cfg: a validated config.
+        num_envs: ``B``.
+        trajectory: a trajectory object to follow instead of ``cfg.reference``.
+    """
+
+    def __init__(self, cfg: Config, num_envs: int = 1, trajectory: Trajectory | None = None):
+        self.cfg = cfg
+        self.num_envs = int(num_envs)
+        self.num_robots = cfg.attachments.num_quadrotors
+        self.reference = make_reference(cfg, trajectory)
+        self.nominal_mass = cfg.payload.mass
+        self.nominal_inertia = np.diag(cfg.payload.inertia)
+        self.gains = Gains(**vars(cfg.gains))
+        B, N = self.num_envs, self.num_robots
+        self.time = np.zeros(B)
+        self.steps = np.zeros(B, dtype=np.int64)
+        self.state = RigidState(np.zeros((B, 3)), np.zeros((B, 3)), np.tile(np.eye(3), (B, 1, 1)),
+                                np.zeros((B, 3)))
+        self.thrust = np.zeros((B, N, 4))
+        self.episode: Episode | None = None
+
+    # ------------------------------------------------------------------ episode sampling
+    def _draw(self, rng: np.random.Generator) -> dict:
+        """One environment's random episode parameters, in a fixed order of draws."""
+        cfg, N = self.cfg, self.num_robots
+        d, alpha = nominal_attachments(cfg)
+        if cfg.attachments.perturbation_radius > 0:
+            d, alpha = perturb_layout(d, alpha, cfg.attachments.perturbation_radius, rng)
+        dist = cfg.disturbances
+        mass = self.nominal_mass * (1 + dist.mass_error * rng.uniform(-1, 1))
+        J = np.asarray(cfg.payload.inertia) * (1 + dist.inertia_error * rng.uniform(-1, 1, 3))
+        rho, phi = dist.com_offset * np.sqrt(rng.uniform()), rng.uniform(-np.pi, np.pi)
+        com = rho * np.array([np.cos(phi), np.sin(phi)])
+        gust = dist.gust_std * rng.standard_normal(3)
+        e0 = rng.standard_normal(3)
+        e0 *= cfg.initial.position_error / max(np.linalg.norm(e0), 1e-12)
+        axis = rng.uniform(-np.pi, np.pi)
+        tilt = cfg.initial.attitude_error * np.array([np.cos(axis), np.sin(axis), 0.0])
+        return dict(d=d, alpha=alpha, mass=mass, J=J, com=com, gust=gust, e0=e0, tilt=tilt,
+                    N=N)
+
+    def reset(self, rngs: list[np.random.Generator], env_ids: np.ndarray | None = None,
+              state: np.ndarray | None = None) -> None:
+        """Start new episodes in ``env_ids`` (all by default), one generator each.
+
+        Args:
+            rngs: one generator per reset environment, in the order of ``env_ids``.
+            env_ids: indices into the batch; None for all.
+            state: optional (len(env_ids), 18) true initial states (see RigidState.to_vector)
+                instead of the sampled initial error.
+        """
+        ids = np.arange(self.num_envs) if env_ids is None else np.asarray(env_ids)
+        draws = [self._draw(rng) for rng in rngs]
+        if len(draws) != len(ids):
+            raise ValueError(f"need one generator per environment: {len(ids)}, got {len(rngs)}")
+        stack = {k: np.stack([dr[k] for dr in draws]) for k in draws[0]}
+        q = self.cfg.quadrotor
+        mixing = assembly_mixing(stack["d"], stack["alpha"], q.rotor_layout, q.moment_arm,
+                                 q.yaw_coefficient, stack["com"])
+        inertia = np.einsum("bi,ij->bij", stack["J"], np.eye(3))
+        if self.episode is None:
+            B = self.num_envs
+            self.episode = Episode(
+                d=np.zeros((B, self.num_robots)), alpha=np.zeros((B, self.num_robots)),
+                body=BodyParams(np.zeros(B), np.tile(np.eye(3), (B, 1, 1)),
+                                np.zeros((B, self.num_robots, 4, 4)), self.cfg.payload.gravity,
+                                q.f_max, q.motor_time_constant),
+                gust=np.zeros((B, 3)))
+        ep = self.episode
+        ep.d[ids], ep.alpha[ids], ep.gust[ids] = stack["d"], stack["alpha"], stack["gust"]
+        ep.body.mass[ids], ep.body.inertia[ids] = stack["mass"], inertia
+        ep.body.mixing[ids] = mixing
+        self.time[ids], self.steps[ids] = 0.0, 0
+        ref = self.reference.sample(np.zeros(len(ids)))
+        g = self.cfg.payload.gravity
+        R0, w0, _ = flat_attitude(ref.acc, ref.jerk, ref.snap, ref.heading, g)
+        x = np.concatenate([ref.position + stack["e0"], ref.velocity,
+                            (R0 @ _rotvec_matrix(stack["tilt"])).reshape(-1, 9), w0], -1)
+        if state is not None:
+            x = np.asarray(state, float).reshape(len(ids), 18)
+        s = RigidState.from_vector(x)
+        for name in ("position", "velocity", "rotation", "omega"):
+            getattr(self.state, name)[ids] = getattr(s, name)
+        hover = self.nominal_mass * self.cfg.payload.gravity / (4 * self.num_robots)
+        self.thrust[ids] = hover
+
+    # ------------------------------------------------------------------ sensing and stepping
+    def reference_now(self) -> ReferenceSample:
+        """The broadcast reference at every environment's current time, leading shape (B,)."""
+        return self.reference.sample(self.time)
+
+    def observe(self, rngs: list[np.random.Generator] | None = None) -> np.ndarray:
+        """Every robot's observation (B, N, OBS_DIM), float64, with independent sensor noise
+        drawn from ``rngs`` (one per environment) when the config has any."""
+        B, N, s, nz = self.num_envs, self.num_robots, self.state, self.cfg.noise
+        pos = np.broadcast_to(s.position[:, None], (B, N, 3))
+        vel = np.broadcast_to(s.velocity[:, None], (B, N, 3))
+        R = np.broadcast_to(s.rotation[:, None], (B, N, 3, 3))
+        w = np.broadcast_to(s.omega[:, None], (B, N, 3))
+        if rngs is not None and (nz.position or nz.velocity or nz.euler or nz.body_rate):
+            noise = np.stack([rng.standard_normal((N, 12)) for rng in rngs])
+            pos = pos + nz.position * noise[..., 0:3]
+            vel = vel + nz.velocity * noise[..., 3:6]
+            R = from_euler_zyx(euler_zyx(R) + nz.euler * noise[..., 6:9])
+            w = w + nz.body_rate * noise[..., 9:12]
+        return build_observations(pos, vel, R, w, self.reference_now(), self.episode.d,
+                                  self.episode.alpha, self.nominal_mass, self.nominal_inertia,
+                                  self.thrust)
+
+    def step(self, thrusts: np.ndarray, rngs: list[np.random.Generator] | None = None) -> None:
+        """Apply rotor thrust commands (B, N, 4) in N for one control period."""
+        cfg, ep = self.cfg, self.episode
+        dt = cfg.sim.control_dt
+        wind = np.asarray(cfg.disturbances.wind_force) + ep.gust
+        self.state, self.thrust = step(self.state, thrusts, self.thrust, ep.body, dt,
+                                       cfg.sim.physics_substeps, wind)
+        if cfg.disturbances.gust_std > 0 and rngs is not None:
+            a = np.exp(-dt / cfg.disturbances.gust_time_constant)
+            xi = np.stack([rng.standard_normal(3) for rng in rngs])
+            ep.gust = a * ep.gust + cfg.disturbances.gust_std * np.sqrt(1 - a * a) * xi
+        self.time += dt
+        self.steps += 1
+
+    def tracking_errors(self) -> tuple[np.ndarray, np.ndarray]:
+        """True position error (B, 3) in m and attitude error e_R (B, 3) of eq. (9), using the
+        SE(3) desired attitude computed from the true state."""
+        ref, s = self.reference_now(), self.state
+        cmd = se3_wrench(s.position - ref.position, s.velocity - ref.velocity, s.rotation,
+                         s.omega, ref.acc, ref.jerk, ref.snap, ref.heading, self.nominal_mass,
+                         self.nominal_inertia, self.gains, self.cfg.payload.gravity)
+        return s.position - ref.position, cmd.e_R
+
+
+def _rotvec_matrix(v: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of rotation vectors (..., 3) (Rodrigues)."""
+    return Rotation.from_rotvec(np.asarray(v).reshape(-1, 3)).as_matrix().reshape(v.shape + (3,))

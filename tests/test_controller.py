@@ -1,0 +1,61 @@
+"""The distributed controller uses only the robot's own observation."""
+
+import dataclasses
+
+import numpy as np
+
+from baselines import DistributedWrenchController, Policy, action_to_thrust
+from cotransport_env.config import load_config
+from cotransport_env.engine import TransportSim
+from cotransport_env.observation import OBS_DIM, OBS_SLICES
+
+
+def _obs(seed=0, **overrides):
+    cfg = load_config(**{"attachments.perturbation_radius": 0.05, "initial.position_error": 0.1,
+                         "noise.position": 0.02, **overrides})
+    sim = TransportSim(cfg, 1)
+    rngs = [np.random.default_rng(seed)]
+    sim.reset(rngs)
+    return cfg, sim.observe(rngs)[0]
+
+
+def test_conforms_to_the_policy_protocol_and_holds_no_robot_data():
+    cfg, _ = _obs()
+    ctrl = DistributedWrenchController.from_config(cfg)
+    assert isinstance(ctrl, Policy)
+    for f in dataclasses.fields(ctrl):
+        value = getattr(ctrl, f.name)
+        assert np.ndim(value) == 0 or f.name == "gains", f"{f.name} could carry robot data"
+    assert set(vars(ctrl.gains)) == {"kp", "kv", "kR", "kw"}
+
+
+def test_each_robot_action_depends_only_on_its_own_observation():
+    cfg, obs = _obs()
+    ctrl = DistributedWrenchController.from_config(cfg)
+    batch = ctrl.act(obs)
+    for i in range(len(obs)):
+        np.testing.assert_allclose(ctrl.act(obs[i]), batch[i], rtol=0, atol=1e-12)
+        other = obs.copy()
+        other[np.arange(len(obs)) != i] = np.random.default_rng(i).normal(size=OBS_DIM)
+        np.testing.assert_array_equal(ctrl.act(other)[i], batch[i])
+
+
+def test_actions_are_thrust_mode_units():
+    cfg, obs = _obs()
+    ctrl = DistributedWrenchController.from_config(cfg)
+    a = ctrl.act(obs)
+    assert a.shape == (cfg.attachments.num_quadrotors, 4)
+    assert np.all(np.abs(a) <= 1)
+    np.testing.assert_allclose(action_to_thrust(a, cfg.quadrotor.f_max), ctrl.thrusts(obs))
+
+
+def test_observation_reveals_no_peer_attachment():
+    """Changing another robot's attachment leaves robot 0's observation unchanged."""
+    pts = [(0.5, a) for a in np.linspace(-np.pi, np.pi, 8, endpoint=False)]
+    moved = list(pts)
+    moved[3] = (0.7, 0.3)
+    _, a = _obs(attachments=pts)
+    _, b = _obs(attachments=moved)
+    np.testing.assert_array_equal(a[0], b[0])
+    s = OBS_SLICES["attachment"]
+    assert not np.array_equal(a[3, s], b[3, s])
