@@ -37,6 +37,13 @@ Outside the regime of Proposition 1
       at ``d f_cz - p*``; the pair delivers ``2 p* sign(tau_cy)`` instead of ``2 tau_cy`` about
       the control y axis, every other row exactly.
 
+QP route (``method="qp"``, the cross-check)
+    (17)-(18) are LPs and (24) a QP (``min (w(3) - tau')^2``, same minimiser as ``|.|``) solved
+    one robot at a time through qpsolvers; OSQP runs tight (``eps 1e-10``, polishing) and is
+    retried looser if it stalls, and an LP is retried as the equivalent QP of
+    :func:`_extreme`.  When the band meets the segment in one point the LP vertex is that point.
+    A problem the solver cannot solve to ``QP_TOL`` is reported infeasible (then the fallback).
+
 Fallback (``feasible`` False, ``fallback`` True; never an exception, never NaN thrusts)
     - Problem (14) infeasible: box-constrained weighted least squares
       ``min ||S (W_c f - w_target)||^2, 0 <= f <= f_max`` with
@@ -68,10 +75,10 @@ import scipy.sparse as sp
 from cotransport_env.geometry import control_mixing, mixing_matrix
 
 FEASIBILITY_TOL = 1e-12
-"""N m: (14) is feasible when ``y_lo <= y_hi + FEASIBILITY_TOL`` (analytic) or when the solver's
-equality and box residuals are below ``QP_TOL`` (qp route)."""
+"""N m: the analytic route calls (14) feasible when ``y_lo <= y_hi + FEASIBILITY_TOL``."""
 QP_TOL = 1e-7
-"""N and N m: residual accepted from the QP solver before a problem is declared infeasible."""
+"""qp route: a solve counts only if qpsolvers' ``is_optimal(QP_TOL)`` holds (primal and dual
+residuals and duality gap); (14) is infeasible when no solve of the LPs (17)-(18) counts."""
 _OSQP_TIGHT = {"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": True, "max_iter": 20_000}
 _OSQP_TRIES = (  # tight first; looser runs whose polished vertex still passes the QP_TOL check
     _OSQP_TIGHT,
@@ -196,12 +203,9 @@ def bias_torque_range(
     """
     w, d, alpha = _broadcast(w_share, d, alpha)
     finite = _finite(w, d, alpha)
-    w, d, alpha = _sanitise(w, d, alpha, finite)
-    w_c, _, _, y_lo, y_hi = _segment(w, d, alpha, _mixing_inverse(layout, r, c), f_max)
-    feasible = finite & (y_lo <= y_hi + FEASIBILITY_TOL)
-    bias = d * w_c[..., 0]
-    p_min = np.where(feasible, np.minimum(y_lo, y_hi) - bias, np.nan)
-    p_max = np.where(feasible, y_hi - bias, np.nan)
+    out = _solve_analytic(*_sanitise(w, d, alpha, finite), layout, r, c, f_max)
+    feasible = finite & out["feasible"]
+    p_min, p_max = (np.where(feasible, out[key], np.nan) for key in ("p_min", "p_max"))
     return p_min, p_max, feasible
 
 
@@ -363,11 +367,10 @@ def _solve_qp(w: np.ndarray, d: np.ndarray, alpha: np.ndarray, layout: str, r: f
     mats = control_mixing(d, alpha, layout, r, c).reshape(-1, 4, 4)
     flat_wc, flat_d = w_c.reshape(-1, 4), d.reshape(-1)
     rows = [_qp_single(flat_wc[k], mats[k], flat_d[k], f_max, solver) for k in range(flat_d.size)]
-    out = {key: np.array([row[key] for row in rows]).reshape(shape + np.shape(rows[0][key]))
-           for key in rows[0]} if rows else {}
-    if not rows:
-        out = {k: np.zeros(shape) for k in ("p_min", "p_max", "p_star", "tau_adj", "y")}
-        out.update(feasible=np.zeros(shape, bool), thrusts=np.zeros(shape + (4,)))
+    out = {key: np.array([row[key] for row in rows], bool if key == "feasible" else float
+                         ).reshape(shape) for key in ("feasible", "p_min", "p_max", "p_star",
+                                                      "tau_adj", "y")}
+    out["thrusts"] = np.array([row["thrusts"] for row in rows], float).reshape(shape + (4,))
     out["w_c"] = w_c
     return out
 
