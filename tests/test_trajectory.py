@@ -162,3 +162,16 @@ def test_reference_from_config_covers_duration(name, duration):
 def test_reference_from_config_unknown_name():
     with pytest.raises(ValueError, match="unknown"):
         reference_from_config(ReferenceConfig(name="spiral"), 5.0)
+
+
+@pytest.mark.parametrize("name", ["waypoints", "fig5", "cluttered"])
+def test_waypoint_courses(name):
+    from cotransport_env.trajectory import COURSES
+
+    traj = reference_from_config(ReferenceConfig(name=name), 5.0)
+    waypoints, durations = COURSES[name]
+    np.testing.assert_allclose(traj.evaluate(np.concatenate([[0.0], np.cumsum(durations)])),
+                               waypoints, atol=1e-9)
+    d = traj.derivatives(np.array([0.0, traj.duration]), 4)
+    np.testing.assert_allclose(d[1:], 0.0, atol=1e-9)
+    np.testing.assert_allclose(d[0, 0], ORIGIN)

@@ -1,7 +1,16 @@
 """Reference trajectories: piecewise polynomials (eq. 33), min-snap (eq. 34), Algorithm 1."""
 
+from .flatness import NominalWrench, attitude_rates, nominal_wrench
+from .minsnap import min_snap, snap_cost, snap_hessian
+from .optimize import WrenchBox, fig5_box, optimize_durations, sample_times, violation
 from .polynomial import PiecewisePolynomial, concatenate
 from .references import (
+    CLUTTERED_DURATIONS,
+    CLUTTERED_WAYPOINTS,
+    COURSES,
+    FIG5_DURATIONS,
+    FIG5_HANDPICKED_DURATIONS,
+    FIG5_WAYPOINTS,
     ORIGIN,
     circle,
     circle_curve,
@@ -13,10 +22,15 @@ from .references import (
     line,
     phase,
     reference_from_config,
+    waypoint_course,
 )
 
 __all__ = [
-    "ORIGIN", "PiecewisePolynomial", "circle", "circle_curve", "compose", "concatenate",
-    "figure_eight", "figure_eight_curve", "hermite", "hover", "line", "phase",
-    "reference_from_config",
+    "CLUTTERED_DURATIONS", "CLUTTERED_WAYPOINTS", "COURSES", "FIG5_DURATIONS",
+    "FIG5_HANDPICKED_DURATIONS", "FIG5_WAYPOINTS", "NominalWrench", "ORIGIN",
+    "PiecewisePolynomial", "WrenchBox", "attitude_rates", "circle", "circle_curve", "compose",
+    "concatenate", "fig5_box", "figure_eight", "figure_eight_curve", "hermite", "hover",
+    "line", "min_snap", "nominal_wrench", "optimize_durations", "phase",
+    "reference_from_config", "sample_times", "snap_cost", "snap_hessian", "violation",
+    "waypoint_course",
 ]

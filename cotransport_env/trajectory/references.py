@@ -26,6 +26,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.polynomial import Polynomial
 
+from .minsnap import min_snap
 from .polynomial import PiecewisePolynomial, _falling, concatenate
 
 ORIGIN = np.array([0.0, 0.0, -2.0])  # m, inertial, z down: 2 m above the ground
@@ -202,12 +203,18 @@ def _laps(duration: float, period: float) -> int:
 def reference_from_config(ref: object, duration: float) -> PiecewisePolynomial:
     """The named reference of a :class:`cotransport_env.config.ReferenceConfig`.
 
+    ``waypoints`` (alias ``fig5``) and ``cluttered`` are the stored courses of
+    :func:`waypoint_course`; their ``scale``, ``period`` and ``height`` are ignored and the end
+    point is held after the course if ``duration`` is longer.
+
     Args:
         ref: a ``ReferenceConfig`` (``name``, ``scale`` m, ``period`` s, ``height`` m).
         duration: the reference covers at least this many seconds (laps or legs as needed;
             after its end the end point is held).
     """
     name = ref.name
+    if name in COURSES:
+        return waypoint_course(name)
     scale, period, height = float(ref.scale), float(ref.period), float(ref.height)
     _check_positive(period=period)
     if name == "hover":
@@ -219,5 +226,48 @@ def reference_from_config(ref: object, duration: float) -> PiecewisePolynomial:
     if name == "figure_eight":
         return figure_eight(scale, period, height, laps=_laps(duration, period))
     raise ValueError(
-        f"reference name {name!r} is unknown; known: hover, line, circle, figure_eight"
+        f"reference name {name!r} is unknown; known: hover, line, circle, figure_eight, "
+        f"{', '.join(COURSES)}"
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# Stored waypoint courses.  The paper's waypoints came from FMT* and are not published: these are
+# our choices (inertial, z down, m), flown as min-snap trajectories (eq. 34).  The optimised
+# durations are Algorithm 1's output (open loop, Fig. 5-7 bounds, m = 2 kg,
+# J = diag(0.17, 0.17, 0.34), default budget) rounded up to 0.1 ms and re-checked by
+# tests/test_optimize.py.
+
+FIG5_WAYPOINTS = np.array([
+    [0.0, 0.0, -2.0], [2.0, 1.0, -2.5], [4.0, 0.0, -3.0],
+    [5.0, -2.0, -2.5], [3.0, -3.0, -2.0], [1.0, -2.0, -2.0],
+])  # six waypoints of the Fig. 5-7 style example
+FIG5_HANDPICKED_DURATIONS = np.full(5, 4.0)  # s, snap-only with hand-picked times (violates)
+FIG5_DURATIONS = np.array([4.2919, 4.2192, 1.1498, 11.0929, 3.8094])  # s, Algorithm 1, T_max 10
+
+# Corridor along +x between x = 2 and 6 m, a turn, and a wall at x = 12 m to fly under
+# (0.8 m lower, like Fig. 10), ending 16 m away.
+CLUTTERED_WAYPOINTS = np.array([
+    [0.0, 0.0, -2.0], [2.0, 0.0, -2.0], [6.0, 0.0, -2.0], [8.0, 2.0, -2.5],
+    [10.0, 4.0, -2.0], [12.0, 4.0, -1.2], [14.0, 4.0, -2.0], [16.0, 6.0, -2.0],
+])
+CLUTTERED_DURATIONS = np.array([4.616, 5.0843, 2.7656, 3.8342, 5.1162, 2.477, 4.9386])  # T_max 20
+
+COURSES = {
+    "waypoints": (FIG5_WAYPOINTS, FIG5_DURATIONS),
+    "fig5": (FIG5_WAYPOINTS, FIG5_DURATIONS),
+    "cluttered": (CLUTTERED_WAYPOINTS, CLUTTERED_DURATIONS),
+}
+
+
+def waypoint_course(name: str = "fig5", durations: np.ndarray | None = None) -> PiecewisePolynomial:
+    """A stored course (``fig5``/``waypoints`` or ``cluttered``) as a min-snap trajectory.
+
+    Args:
+        name: key of :data:`COURSES`.
+        durations: segment times, s; default the stored Algorithm 1 result.
+    """
+    if name not in COURSES:
+        raise ValueError(f"course {name!r} is unknown; known: {', '.join(COURSES)}")
+    waypoints, stored = COURSES[name]
+    return min_snap(waypoints, stored if durations is None else durations)

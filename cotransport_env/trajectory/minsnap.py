@@ -1,0 +1,189 @@
+"""Minimum-snap polynomials through waypoints for fixed segment times (eq. 34).
+
+Problem (eq. 34), per dimension (the dimensions are decoupled): minimise
+``sum_i int_0^{T_i} |d^4 sigma_i / dt^4|^2 dt`` over the coefficients of eq. (33) subject to
+
+- ``sigma_i(0) = P_i`` and ``sigma_i(T_i) = P_{i+1}`` (every waypoint is passed);
+- derivatives 1..5 continuous at the ``n - 1`` junctions;
+- derivatives 1..4 zero at the start and at the end.
+
+That is ``2n + 5(n-1) + 8 = 7n + 3`` equalities; a single segment alone carries ten, so the
+order must be at least 9 (NOTES.md).  Both solution routes work in the normalised time
+``tau = t / T_i in [0, 1]`` of every segment with durations divided by their mean (the problem is
+invariant to a common time scale, and this keeps the matrices well conditioned); coefficients
+are converted back to seconds at the end.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import qpsolvers
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .polynomial import PiecewisePolynomial, _falling
+
+MIN_ORDER = 9
+SNAP = 4  # derivative order in the cost
+CONTINUITY = 5  # derivatives continuous at junctions
+REST = 4  # derivatives zero at both ends
+# OSQP is a first-order method: 1e-9 with polishing (an exact reduced-KKT refinement) is the
+# tightest setting that still converges on 50 segments; tighter stalls at max_iter.
+QP_OPTIONS = {"osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 50000, "polishing": True,
+                       "raise_error": False}}
+
+
+def snap_hessian(order: int, duration: float = 1.0) -> np.ndarray:
+    """Closed-form Hessian of ``int_0^T (d^4 p/dt^4)^2 dt`` in the coefficients of ``p``.
+
+    ``p(t) = sum_j a_j t^j``; the cost is ``a^T Q a`` with
+    ``Q_jk = j!/(j-4)! k!/(k-4)! T^(j+k-7) / (j+k-7)`` for ``j, k >= 4`` (zero otherwise).
+
+    Returns:
+        Shape (order+1, order+1), units of the coefficients' squared snap integral.
+    """
+    f = _falling(order, SNAP)
+    j = np.arange(order + 1)
+    power = j[:, None] + j[None, :] - (2 * SNAP - 1)
+    safe = np.where(power > 0, power, 1)
+    Q = np.outer(f, f) * float(duration) ** safe / safe
+    return np.where(power > 0, Q, 0.0)
+
+
+def _validate(waypoints: np.ndarray, durations: np.ndarray, order: int) -> None:
+    if waypoints.ndim != 2 or waypoints.shape[0] < 2 or waypoints.shape[1] not in (3, 4):
+        raise ValueError(
+            f"waypoints must have shape (n+1, 3 or 4) with n >= 1, got {waypoints.shape}"
+        )
+    if durations.shape != (waypoints.shape[0] - 1,):
+        raise ValueError(
+            f"durations must have shape ({waypoints.shape[0] - 1},), got {durations.shape}"
+        )
+    if not (np.all(np.isfinite(durations)) and np.all(durations > 0)):
+        raise ValueError(f"durations must be finite and > 0, got {durations}")
+    if not np.all(np.isfinite(waypoints)):
+        raise ValueError("waypoints must be finite")
+    if int(order) != order or order < MIN_ORDER:
+        raise ValueError(
+            f"order must be an integer >= {MIN_ORDER}: eq. (34) puts ten conditions on a single "
+            f"segment (positions at both ends, derivatives 1..4 at the rest ends), got {order}"
+        )
+
+
+def constraint_matrix(durations: np.ndarray, order: int) -> sp.csc_matrix:
+    """Equality constraints of eq. (34) on the normalised coefficients, shape (7n+3, n(L+1)).
+
+    Variables are stacked per segment, ``c[i, j]`` multiplying ``tau^j``; row order:
+    start positions (n), end positions (n), junction derivatives 1..5 (5(n-1)), start and end
+    derivatives 1..4 (8).  Derivative ``r`` is taken in (scaled) time, ``d/dt = T_i^-1 d/dtau``.
+    """
+    n, width = len(durations), order + 1
+    rows, cols, vals = [], [], []
+    row = 0
+
+    def put(seg: int, coeffs: np.ndarray, scale: float, r: int) -> None:
+        nz = np.nonzero(coeffs)[0]
+        rows.extend([r] * len(nz))
+        cols.extend(seg * width + nz)
+        vals.extend(coeffs[nz] * scale)
+
+    start = [np.eye(width)[r] * math.factorial(r) for r in range(CONTINUITY + 1)]
+    end = [_falling(order, r) for r in range(CONTINUITY + 1)]
+    for i in range(n):
+        put(i, start[0], 1.0, row)
+        put(i, end[0], 1.0, row + n)
+        row += 1
+    row += n
+    for i in range(n - 1):
+        for r in range(1, CONTINUITY + 1):
+            put(i, end[r], durations[i] ** -r, row)
+            put(i + 1, start[r], -(durations[i + 1] ** -r), row)
+            row += 1
+    for r in range(1, REST + 1):
+        put(0, start[r], durations[0] ** -r, row)
+        put(n - 1, end[r], durations[-1] ** -r, row + 1)
+        row += 2
+    return sp.csc_matrix((vals, (rows, cols)), shape=(row, n * width))
+
+
+def _rhs(waypoints: np.ndarray, n_rows: int) -> np.ndarray:
+    n = waypoints.shape[0] - 1
+    b = np.zeros((n_rows, waypoints.shape[1]))
+    b[:n] = waypoints[:-1]
+    b[n: 2 * n] = waypoints[1:]
+    return b
+
+
+def _cost_matrix(durations: np.ndarray, order: int) -> sp.csc_matrix:
+    Q1 = snap_hessian(order)
+    return sp.block_diag([Q1 * T ** -(2 * SNAP - 1) for T in durations], format="csc")
+
+
+def _solve_kkt(H: sp.csc_matrix, A: sp.csc_matrix, b: np.ndarray) -> np.ndarray:
+    """Direct KKT solve of ``min x^T H x  s.t.  A x = b`` for every column of ``b``."""
+    m = A.shape[0]
+    K = sp.bmat([[2.0 * H, A.T], [A, None]], format="csc")
+    rhs = np.vstack([np.zeros((H.shape[0], b.shape[1])), b])
+    x = spla.splu(K).solve(rhs)
+    if not np.all(np.isfinite(x)):
+        raise RuntimeError(f"min_snap: singular KKT system ({m} constraints)")
+    return x[: H.shape[0]]
+
+
+def _solve_qp(H: sp.csc_matrix, A: sp.csc_matrix, b: np.ndarray, solver: str) -> np.ndarray:
+    """Solve the same QP per dimension through qpsolvers."""
+    options = QP_OPTIONS.get(solver, {})
+    out = []
+    for d in range(b.shape[1]):
+        x = qpsolvers.solve_qp(2.0 * H, np.zeros(H.shape[0]), A=A, b=b[:, d], solver=solver,
+                               **options)
+        if x is None:
+            raise RuntimeError(f"min_snap: qpsolvers solver {solver!r} failed on dimension {d}")
+        out.append(x)
+    return np.stack(out, axis=1)
+
+
+def min_snap(waypoints: np.ndarray, durations: np.ndarray, order: int = MIN_ORDER,
+             method: str = "kkt", solver: str = "osqp") -> PiecewisePolynomial:
+    """Minimum-snap trajectory through ``waypoints`` with segment times ``durations`` (eq. 34).
+
+    Args:
+        waypoints: shape (n+1, n_dims), inertial positions in m (z down), optionally yaw in rad
+            as a fourth column.
+        durations: shape (n,), segment times ``T_i`` in s, all > 0.
+        order: polynomial order ``L`` of eq. (33), >= 9.
+        method: ``"kkt"`` (direct sparse LU of the KKT system) or ``"qp"`` (qpsolvers).
+        solver: qpsolvers solver name for ``method="qp"`` (default OSQP with tight tolerances).
+
+    Returns:
+        A :class:`PiecewisePolynomial` with n segments of order ``L``, time in seconds.
+    """
+    waypoints = np.asarray(waypoints, dtype=float)
+    durations = np.asarray(durations, dtype=float).reshape(-1)
+    _validate(waypoints, durations, order)
+    order = int(order)
+    scale = float(np.mean(durations))
+    scaled = durations / scale
+    A = constraint_matrix(scaled, order)
+    H = _cost_matrix(scaled, order)
+    b = _rhs(waypoints, A.shape[0])
+    if method == "kkt":
+        x = _solve_kkt(H, A, b)
+    elif method == "qp":
+        x = _solve_qp(H, A, b, solver)
+    else:
+        raise ValueError(f"method must be 'kkt' or 'qp', got {method!r}")
+    n, width = len(durations), order + 1
+    c = x.reshape(n, width, -1).transpose(0, 2, 1)  # (n, D, L+1) in tau
+    return PiecewisePolynomial(c * durations[:, None, None] ** -np.arange(width), durations)
+
+
+def snap_cost(traj: PiecewisePolynomial) -> np.ndarray:
+    """Closed-form ``sum_i int_0^{T_i} (d^4 sigma_i/dt^4)^2 dt`` per dimension, shape (n_dims,)."""
+    total = np.zeros(traj.n_dims)
+    for c, T in zip(traj.coefficients, traj.durations, strict=True):
+        Q = snap_hessian(traj.order, T)
+        total += np.einsum("dj,jk,dk->d", c, Q, c)
+    return total
