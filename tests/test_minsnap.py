@@ -14,7 +14,7 @@ def case(n, seed=0, dims=3):
     return rng.normal(size=(n + 1, dims)), rng.uniform(0.5, 3.0, n)
 
 
-@pytest.mark.parametrize("n", [1, 2, 5, 12])
+@pytest.mark.parametrize("n", [1, 2, 5, 12, 30])
 def test_kkt_and_qp_agree(n):
     W, T = case(n, seed=n)
     a, b = min_snap(W, T, method="kkt"), min_snap(W, T, method="qp", solver="osqp")

@@ -29,6 +29,7 @@ MIN_ORDER = 9
 SNAP = 4  # derivative order in the cost
 CONTINUITY = 5  # derivatives continuous at junctions
 REST = 4  # derivatives zero at both ends
+DENSE_KKT_MAX = 300  # KKT size up to which a dense solve is used (about 17 segments)
 # OSQP is a first-order method: 1e-9 with polishing (an exact reduced-KKT refinement) is the
 # tightest setting that still converges on 50 segments; tighter stalls at max_iter.
 QP_OPTIONS = {"osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 50000, "polishing": True,
@@ -80,32 +81,24 @@ def constraint_matrix(durations: np.ndarray, order: int) -> sp.csc_matrix:
     derivatives 1..4 (8).  Derivative ``r`` is taken in (scaled) time, ``d/dt = T_i^-1 d/dtau``.
     """
     n, width = len(durations), order + 1
-    rows, cols, vals = [], [], []
-    row = 0
-
-    def put(seg: int, coeffs: np.ndarray, scale: float, r: int) -> None:
-        nz = np.nonzero(coeffs)[0]
-        rows.extend([r] * len(nz))
-        cols.extend(seg * width + nz)
-        vals.extend(coeffs[nz] * scale)
-
-    start = [np.eye(width)[r] * math.factorial(r) for r in range(CONTINUITY + 1)]
-    end = [_falling(order, r) for r in range(CONTINUITY + 1)]
-    for i in range(n):
-        put(i, start[0], 1.0, row)
-        put(i, end[0], 1.0, row + n)
-        row += 1
-    row += n
+    r = np.arange(CONTINUITY + 1)
+    start = np.eye(width)[r] * np.array([math.factorial(k) for k in r])[:, None]  # (6, L+1)
+    end = np.stack([_falling(order, k) for k in r])
+    inv = np.asarray(durations, float)[:, None] ** -r  # (n, 6): d/dt = T^-1 d/dtau
+    A = np.zeros((7 * n + 3, n, width))
+    seg = np.arange(n)
+    A[seg, seg] = start[0]
+    A[n + seg, seg] = end[0]
+    k = np.arange(1, CONTINUITY + 1)
     for i in range(n - 1):
-        for r in range(1, CONTINUITY + 1):
-            put(i, end[r], durations[i] ** -r, row)
-            put(i + 1, start[r], -(durations[i + 1] ** -r), row)
-            row += 1
-    for r in range(1, REST + 1):
-        put(0, start[r], durations[0] ** -r, row)
-        put(n - 1, end[r], durations[-1] ** -r, row + 1)
-        row += 2
-    return sp.csc_matrix((vals, (rows, cols)), shape=(row, n * width))
+        rows = 2 * n + CONTINUITY * i + k - 1
+        A[rows, i] = end[k] * inv[i, k, None]
+        A[rows, i + 1] = -start[k] * inv[i + 1, k, None]
+    q = np.arange(1, REST + 1)
+    base = 2 * n + CONTINUITY * (n - 1)
+    A[base + 2 * (q - 1), 0] = start[q] * inv[0, q, None]
+    A[base + 2 * (q - 1) + 1, n - 1] = end[q] * inv[-1, q, None]
+    return sp.csc_matrix(A.reshape(7 * n + 3, n * width))
 
 
 def _rhs(waypoints: np.ndarray, n_rows: int) -> np.ndarray:
@@ -126,7 +119,10 @@ def _solve_kkt(H: sp.csc_matrix, A: sp.csc_matrix, b: np.ndarray) -> np.ndarray:
     m = A.shape[0]
     K = sp.bmat([[2.0 * H, A.T], [A, None]], format="csc")
     rhs = np.vstack([np.zeros((H.shape[0], b.shape[1])), b])
-    x = spla.splu(K).solve(rhs)
+    if K.shape[0] <= DENSE_KKT_MAX:  # LAPACK beats sparse LU overhead on small systems
+        x = np.linalg.solve(K.toarray(), rhs)
+    else:
+        x = spla.splu(K).solve(rhs)
     if not np.all(np.isfinite(x)):
         raise RuntimeError(f"min_snap: singular KKT system ({m} constraints)")
     return x[: H.shape[0]]
