@@ -14,13 +14,17 @@ def case(n, seed=0, dims=3):
     return rng.normal(size=(n + 1, dims)), rng.uniform(0.5, 3.0, n)
 
 
-@pytest.mark.parametrize("n", [1, 2, 5, 12, 30])
-def test_kkt_and_qp_agree(n):
-    W, T = case(n, seed=n)
+@pytest.mark.parametrize("n", [1, 2, 5, 12, 30, 50])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_kkt_and_qp_agree(n, seed):
+    W, T = case(n, seed=100 * n + seed)
     a, b = min_snap(W, T, method="kkt"), min_snap(W, T, method="qp", solver="osqp")
     t = np.linspace(0, a.duration, 2001)
-    for k in range(5):
+    for k in range(2):  # positions and velocities to 1e-6 m, m/s
         np.testing.assert_allclose(a.evaluate(t, k), b.evaluate(t, k), atol=1e-6)
+    for k in range(2, 6):  # OSQP is first order: higher derivatives to 1e-4 of their size
+        ref = a.evaluate(t, k)
+        np.testing.assert_allclose(b.evaluate(t, k), ref, atol=1e-4 * np.abs(ref).max())
     np.testing.assert_allclose(snap_cost(a), snap_cost(b), rtol=1e-6)
 
 

@@ -29,6 +29,7 @@ MIN_ORDER = 9
 SNAP = 4  # derivative order in the cost
 CONTINUITY = 5  # derivatives continuous at junctions
 REST = 4  # derivatives zero at both ends
+QP_RESIDUAL = 1e-8  # m, accepted constraint residual of a QP solution
 DENSE_KKT_MAX = 300  # KKT size up to which a dense solve is used (about 17 segments)
 # OSQP is a first-order method: 1e-9 with polishing (an exact reduced-KKT refinement) is the
 # tightest setting that still converges on 50 segments; tighter stalls at max_iter.
@@ -129,14 +130,21 @@ def _solve_kkt(H: sp.csc_matrix, A: sp.csc_matrix, b: np.ndarray) -> np.ndarray:
 
 
 def _solve_qp(H: sp.csc_matrix, A: sp.csc_matrix, b: np.ndarray, solver: str) -> np.ndarray:
-    """Solve the same QP per dimension through qpsolvers."""
+    """Solve the same QP per dimension through qpsolvers.
+
+    A first-order solver may stop at its iteration limit with an accurate point; the point is
+    accepted when the waypoint/continuity residual ``|A x - b|`` is below ``QP_RESIDUAL``.
+    """
     options = QP_OPTIONS.get(solver, {})
     out = []
     for d in range(b.shape[1]):
-        x = qpsolvers.solve_qp(2.0 * H, np.zeros(H.shape[0]), A=A, b=b[:, d], solver=solver,
-                               **options)
-        if x is None:
-            raise RuntimeError(f"min_snap: qpsolvers solver {solver!r} failed on dimension {d}")
+        problem = qpsolvers.Problem(2.0 * H, np.zeros(H.shape[0]), A=A, b=b[:, d])
+        sol = qpsolvers.solve_problem(problem, solver=solver, **options)
+        x = sol.x
+        residual = np.inf if x is None else float(np.max(np.abs(A @ x - b[:, d]), initial=0.0))
+        if not residual <= QP_RESIDUAL * (1.0 + np.max(np.abs(b[:, d]))):
+            raise RuntimeError(f"min_snap: qpsolvers solver {solver!r} failed on dimension {d} "
+                               f"(constraint residual {residual:.3g})")
         out.append(x)
     return np.stack(out, axis=1)
 
