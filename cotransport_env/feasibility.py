@@ -128,7 +128,10 @@ def closed_loop_wrench_bounds(p: ClosedLoopParams, mass: float, inertia: np.ndar
     each sample, which is the same bound applied pointwise.  ``(|e_p|, |e_v|)`` lie in the disc
     of eq. (28), so every linear form ``a |e_p| + b |e_v|`` is bounded by
     ``rho sqrt(a^2 + b^2)`` (Cauchy-Schwarz).  Eq. (30) is printed with ``sqrt(lambda_max(J))``;
-    ``|w x J w| <= lambda_max(J) |w|^2`` is the dimensionally consistent form we use.
+    ``|w x J w| <= lambda_max(J) |w|^2`` is the dimensionally consistent form we use.  The
+    acceleration norm printed inside X is the jerk term ``m |d^3 sigma/dt^3|`` of
+    ``dF_des/dt`` (the PDF extraction lost a dot); ``|dw_des|`` takes its nominal flatness
+    value, as the paper assumes after eq. (31).
     """
     e = tracking_error_bounds(p, mass, inertia)
     _, lmax = _eig(inertia)
