@@ -13,10 +13,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from baselines.protocol import thrust_to_action
-from cotransport_env.allocation import AllocationResult, allocate
+from cotransport_env import kernels
+from cotransport_env.allocation import AllocationResult, allocate, mixing_inverse
 from cotransport_env.config import Config
 from cotransport_env.control import Gains, WrenchCommand, se3_wrench
-from cotransport_env.observation import split_observation
+from cotransport_env.observation import OBS_DIM, split_observation
+
+if kernels.AVAILABLE:
+    from cotransport_env.kernels.control import controller_kernel
 
 
 @dataclass(frozen=True)
@@ -77,9 +81,35 @@ class DistributedWrenchController:
                          layout=self.rotor_layout, solver=self.solver)
         return ControlOutput(alloc.thrusts, cmd, alloc)
 
+    def thrusts_and_fallback(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rotor thrusts (..., 4) in N and the allocation-fallback flags (...).
+
+        The hot path: the compiled kernel (``kernels.control``) when Numba is installed and the
+        method is analytic, with the NumPy fallback of ``allocation`` for the rows whose problem
+        (14) is infeasible; otherwise :meth:`compute`.  Both give the same thrusts to round-off.
+        """
+        obs = np.asarray(obs)
+        if not (kernels.AVAILABLE and self.method == "analytic"):
+            out = self.compute(obs)
+            return out.thrusts, out.allocation.fallback
+        if obs.shape[-1:] != (OBS_DIM,):
+            raise ValueError(f"observation must have {OBS_DIM} entries, got shape {obs.shape}")
+        rows = np.ascontiguousarray(obs, dtype=float).reshape(-1, OBS_DIM)
+        thrusts = np.zeros((len(rows), 4))
+        feasible = np.zeros(len(rows), dtype=bool)
+        wrench = np.zeros((len(rows), 4))
+        g = self.gains
+        controller_kernel(rows, g.kp, g.kv, g.kR, g.kw, self.gravity,
+                          mixing_inverse(self.rotor_layout, self.moment_arm, self.yaw_coefficient),
+                          self.f_max, thrusts, feasible, wrench)
+        bad = ~feasible
+        if bad.any():
+            thrusts[bad] = self.compute(rows[bad]).thrusts
+        return thrusts.reshape(obs.shape[:-1] + (4,)), bad.reshape(obs.shape[:-1])
+
     def thrusts(self, obs: np.ndarray) -> np.ndarray:
         """Rotor thrusts (..., 4) in N."""
-        return self.compute(obs).thrusts
+        return self.thrusts_and_fallback(obs)[0]
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Thrust-mode action (..., 4) in [-1, 1]."""

@@ -20,9 +20,10 @@ from cotransport_env.config import load_config  # noqa: E402
 from cotransport_env.engine import TransportSim  # noqa: E402
 
 
-def measure(num_envs: int, num_quadrotors: int = 8, repeats: int = 200) -> dict:
+def measure(num_envs: int, num_quadrotors: int = 8, repeats: int = 200,
+            backend: str = "auto") -> dict:
     cfg = load_config(num_quadrotors=num_quadrotors, **{"initial.position_error": 0.1})
-    sim = TransportSim(cfg, num_envs)
+    sim = TransportSim(cfg, num_envs, backend=backend)
     rngs = [np.random.default_rng(k) for k in range(num_envs)]
     sim.reset(rngs)
     ctrl = DistributedWrenchController.from_config(cfg)
@@ -37,18 +38,21 @@ def measure(num_envs: int, num_quadrotors: int = 8, repeats: int = 200) -> dict:
     def full_step() -> None:
         sim.step(ctrl.thrusts(sim.observe()))
 
+    sim.reset(rngs)  # the physics timing above flew open loop; start the closed loop afresh
     total = median_time(full_step, repeats)
     agents = num_envs * num_quadrotors
-    return {"num_envs": num_envs, "num_quadrotors": num_quadrotors, "step_s": total,
-            "env_steps_per_s": num_envs / total, "agent_steps_per_s": agents / total, **parts}
+    return {"backend": sim.backend, "num_envs": num_envs, "num_quadrotors": num_quadrotors,
+            "step_s": total, "env_steps_per_s": num_envs / total, "agent_steps_per_s": agents / total, **parts}
 
 
 def main() -> None:
-    rows = [measure(1), measure(64, repeats=50), measure(1024, repeats=10)]
-    print(f"{'B':>6} {'N':>3} {'step [ms]':>10} {'observe':>9} {'control':>9} {'physics':>9} "
-          f"{'env-steps/s':>12} {'agent-steps/s':>14}")
+    rows = [measure(1, backend="numpy"), measure(1), measure(64, repeats=50),
+            measure(1024, repeats=10)]
+    print(f"{'physics':>8} {'B':>6} {'N':>3} {'step [ms]':>10} {'observe':>9} {'control':>9} "
+          f"{'physics':>9} {'env-steps/s':>12} {'agent-steps/s':>14}")
     for r in rows:
-        print(f"{r['num_envs']:6d} {r['num_quadrotors']:3d} {1e3 * r['step_s']:10.3f} "
+        print(f"{r['backend']:>8} {r['num_envs']:6d} {r['num_quadrotors']:3d} "
+              f"{1e3 * r['step_s']:10.3f} "
               f"{1e3 * r['observe_s']:9.3f} {1e3 * r['controller_s']:9.3f} "
               f"{1e3 * r['physics_s']:9.3f} {r['env_steps_per_s']:12.0f} "
               f"{r['agent_steps_per_s']:14.0f}")

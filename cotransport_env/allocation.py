@@ -114,7 +114,7 @@ class AllocationResult:
 
 
 @functools.lru_cache(maxsize=16)
-def _mixing_inverse(layout: str, r: float, c: float) -> np.ndarray:
+def mixing_inverse(layout: str, r: float, c: float) -> np.ndarray:
     """``M^{-1}`` of eq. (1), shape (4, 4), computed once per (layout, r, c)."""
     inv = np.linalg.inv(mixing_matrix(layout, r, c))
     inv.setflags(write=False)
@@ -276,7 +276,7 @@ def _fallback(
 def _solve_analytic(w: np.ndarray, d: np.ndarray, alpha: np.ndarray, layout: str, r: float,
                     c: float, f_max: float) -> dict[str, np.ndarray]:
     """Closed form of (14), (17), (18), (23)-(25) over any batch shape (finite inputs)."""
-    w_c, f_base, n, y_lo, y_hi = _segment(w, d, alpha, _mixing_inverse(layout, r, c), f_max)
+    w_c, f_base, n, y_lo, y_hi = _segment(w, d, alpha, mixing_inverse(layout, r, c), f_max)
     feasible = y_lo <= y_hi + FEASIBILITY_TOL
     bias = d * w_c[..., 0]
     with np.errstate(invalid="ignore"):
@@ -363,7 +363,7 @@ def _solve_qp(w: np.ndarray, d: np.ndarray, alpha: np.ndarray, layout: str, r: f
               f_max: float, solver: str) -> dict[str, np.ndarray]:
     """Loop of :func:`_qp_single` over a batch (finite inputs), same keys as the analytic."""
     shape = d.shape
-    w_c, *_ = _segment(w, d, alpha, _mixing_inverse(layout, r, c), f_max)
+    w_c, *_ = _segment(w, d, alpha, mixing_inverse(layout, r, c), f_max)
     mats = control_mixing(d, alpha, layout, r, c).reshape(-1, 4, 4)
     flat_wc, flat_d = w_c.reshape(-1, 4), d.reshape(-1)
     rows = [_qp_single(flat_wc[k], mats[k], flat_d[k], f_max, solver) for k in range(flat_d.size)]

@@ -67,11 +67,7 @@ def main(argv: list[str] | None = None) -> dict:
     cfg = load_config(args.config)
     ctrl = DistributedWrenchController.from_config(cfg)
 
-    def policy(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        out = ctrl.compute(obs)
-        return out.thrusts, out.allocation.fallback
-
-    trace = fly(cfg, policy, seed=args.seed, steps=args.steps)
+    trace = fly(cfg, ctrl.thrusts_and_fallback, seed=args.seed, steps=args.steps)
     summary = {"config": cfg.name, "num_quadrotors": cfg.attachments.num_quadrotors,
                "mass_kg": cfg.payload.mass, "reference": cfg.reference.name,
                "duration_s": float(trace.time[-1]), **trace.summary()}

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from cotransport_env import kernels
 from cotransport_env.config import Config
 from cotransport_env.control import Gains, flat_attitude, se3_wrench
 from cotransport_env.dynamics import BodyParams, RigidState, assembly_mixing, step
@@ -21,6 +22,9 @@ from cotransport_env.geometry import perturb_layout, ring_layout
 from cotransport_env.observation import build_observations
 from cotransport_env.reference import BroadcastReference, ReferenceSample, Trajectory
 from cotransport_env.so3 import euler_zyx, from_euler_zyx
+
+if kernels.AVAILABLE:
+    from cotransport_env.kernels.dynamics import step_kernel
 
 
 def nominal_attachments(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
@@ -59,9 +63,17 @@ class TransportSim:
         cfg: a validated config.
         num_envs: ``B``.
         trajectory: a trajectory object to follow instead of ``cfg.reference``.
+        backend: "numba" (compiled physics, ``kernels.dynamics``), "numpy" (the reference
+            implementation, ``dynamics.step``) or "auto" (numba when installed).
     """
 
-    def __init__(self, cfg: Config, num_envs: int = 1, trajectory: Trajectory | None = None):
+    def __init__(self, cfg: Config, num_envs: int = 1, trajectory: Trajectory | None = None,
+                 backend: str = "auto"):
+        if backend not in ("auto", "numba", "numpy"):
+            raise ValueError(f"backend must be 'auto', 'numba' or 'numpy', got {backend!r}")
+        if backend == "numba" and not kernels.AVAILABLE:
+            raise ImportError("backend 'numba' requested but numba is not installed")
+        self.backend = "numba" if backend == "auto" and kernels.AVAILABLE else backend
         self.cfg = cfg
         self.num_envs = int(num_envs)
         self.num_robots = cfg.attachments.num_quadrotors
@@ -72,10 +84,17 @@ class TransportSim:
         B, N = self.num_envs, self.num_robots
         self.time = np.zeros(B)
         self.steps = np.zeros(B, dtype=np.int64)
-        self.state = RigidState(np.zeros((B, 3)), np.zeros((B, 3)), np.tile(np.eye(3), (B, 1, 1)),
-                                np.zeros((B, 3)))
+        self.x = np.zeros((B, 18))  # true states, RigidState.to_vector layout
+        self.x[:, 6:15] = np.eye(3).ravel()
         self.thrust = np.zeros((B, N, 4))
         self.episode: Episode | None = None
+        self._inertia_inv = np.tile(np.eye(3), (B, 1, 1))
+
+    @property
+    def state(self) -> RigidState:
+        """The true states of all environments, as views into the (B, 18) buffer ``x``."""
+        x = self.x
+        return RigidState(x[:, 0:3], x[:, 3:6], x[:, 6:15].reshape(-1, 3, 3), x[:, 15:18])
 
     # ------------------------------------------------------------------ episode sampling
     def _draw(self, rng: np.random.Generator) -> dict:
@@ -136,9 +155,8 @@ class TransportSim:
                             (R0 @ _rotvec_matrix(stack["tilt"])).reshape(-1, 9), w0], -1)
         if state is not None:
             x = np.asarray(state, float).reshape(len(ids), 18)
-        s = RigidState.from_vector(x)
-        for name in ("position", "velocity", "rotation", "omega"):
-            getattr(self.state, name)[ids] = getattr(s, name)
+        self.x[ids] = x
+        self._inertia_inv[ids] = np.linalg.inv(inertia)
         hover = self.nominal_mass * self.cfg.payload.gravity / (4 * self.num_robots)
         self.thrust[ids] = hover
 
@@ -170,8 +188,15 @@ class TransportSim:
         cfg, ep = self.cfg, self.episode
         dt = cfg.sim.control_dt
         wind = np.asarray(cfg.disturbances.wind_force) + ep.gust
-        self.state, self.thrust = step(self.state, thrusts, self.thrust, ep.body, dt,
-                                       cfg.sim.physics_substeps, wind)
+        if self.backend == "numba":
+            cmd = np.clip(np.asarray(thrusts, float), 0.0, ep.body.f_max)
+            step_kernel(self.x, cmd, self.thrust, ep.body.mixing, ep.body.mass, ep.body.inertia,
+                        self._inertia_inv, ep.body.gravity, ep.body.motor_time_constant, dt,
+                        cfg.sim.physics_substeps, wind)
+        else:
+            state, self.thrust = step(self.state, thrusts, self.thrust, ep.body, dt,
+                                      cfg.sim.physics_substeps, wind)
+            self.x[:] = state.to_vector()
         if cfg.disturbances.gust_std > 0 and rngs is not None:
             a = np.exp(-dt / cfg.disturbances.gust_time_constant)
             xi = np.stack([rng.standard_normal(3) for rng in rngs])

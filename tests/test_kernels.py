@@ -1,0 +1,71 @@
+"""The compiled kernels reproduce the NumPy reference implementations."""
+
+import numpy as np
+import pytest
+
+from baselines import DistributedWrenchController
+from cotransport_env import kernels
+from cotransport_env.config import load_config
+from cotransport_env.dynamics import BodyParams, RigidState, assembly_mixing, step
+from cotransport_env.engine import TransportSim
+from cotransport_env.geometry import perturb_layout, ring_layout
+from cotransport_env.so3 import from_euler_zyx
+
+pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba not installed")
+
+
+@pytest.mark.parametrize("lag", [0.0, 0.03])
+def test_physics_kernel_equals_numpy_step(lag):
+    from cotransport_env.kernels.dynamics import step_kernel
+
+    rng = np.random.default_rng(0)
+    B, N = 6, 8
+    d, a = perturb_layout(*ring_layout(N, 0.5), 0.05, rng)
+    mix = np.stack([assembly_mixing(d, a, "x", 0.14, 0.02, rng.normal(size=2) * 0.02)
+                    for _ in range(B)])
+    J = np.diag([0.17, 0.2, 0.34]) * rng.uniform(0.9, 1.1, (B, 1, 1))
+    body = BodyParams(rng.uniform(1.8, 2.2, B), J, mix, 9.8, 0.9, lag)
+    s = RigidState(rng.normal(size=(B, 3)), rng.normal(size=(B, 3)),
+                   from_euler_zyx(rng.normal(size=(B, 3)) * 0.5), rng.normal(size=(B, 3)))
+    cmd, f0, wind = rng.uniform(0, 0.9, (B, N, 4)), rng.uniform(0, 0.9, (B, N, 4)), rng.normal(
+        size=(B, 3))
+    ref, thrust_ref = step(s, cmd, f0, body, 0.01, 5, wind)
+    x, thrust = s.to_vector().copy(), f0.copy()
+    step_kernel(x, cmd, thrust, mix, body.mass, J, np.linalg.inv(J), 9.8, lag, 0.01, 5, wind)
+    np.testing.assert_allclose(x, ref.to_vector(), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(thrust, thrust_ref, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("layout", ["x", "+"])
+def test_controller_kernel_equals_numpy_controller(layout):
+    """Noisy, perturbed, tilted observations, some with infeasible allocations or NaN."""
+    cfg = load_config(**{"quadrotor.rotor_layout": layout, "attachments.perturbation_radius": 0.05,
+                         "initial.position_error": 0.1, "initial.attitude_error": 0.05,
+                         "noise.position": 0.05, "noise.euler": 0.01, "noise.body_rate": 0.1})
+    sim = TransportSim(cfg, 64)
+    rngs = [np.random.default_rng(k) for k in range(64)]
+    sim.reset(rngs)
+    obs = sim.observe(rngs).reshape(-1, 44)
+    obs[5, 3] = np.nan
+    ctrl = DistributedWrenchController.from_config(cfg)
+    ref = ctrl.compute(obs)
+    thrusts, fallback = ctrl.thrusts_and_fallback(obs)
+    assert 0 < fallback.sum() < len(obs), "the test must exercise both paths"
+    np.testing.assert_array_equal(fallback, ref.allocation.fallback)
+    np.testing.assert_allclose(thrusts, ref.thrusts, rtol=0, atol=1e-12)
+    single, _ = ctrl.thrusts_and_fallback(obs[7])
+    np.testing.assert_allclose(single, ref.thrusts[7], rtol=0, atol=1e-12)
+
+
+def test_engine_backends_fly_the_same_trajectory():
+    cfg = load_config("paper_8quad", **{"initial.position_error": 0.1,
+                                        "quadrotor.motor_time_constant": 0.02})
+    ctrl = DistributedWrenchController.from_config(cfg)
+    traj = []
+    for backend in ("numpy", "numba"):
+        sim = TransportSim(cfg, 2, backend=backend)
+        sim.reset([np.random.default_rng(1), np.random.default_rng(2)])
+        for _ in range(300):
+            sim.step(ctrl.thrusts(sim.observe()))
+        traj.append(sim.x.copy())
+    np.testing.assert_allclose(traj[0], traj[1], rtol=0, atol=1e-10)
