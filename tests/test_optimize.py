@@ -19,7 +19,7 @@ from cotransport_env.trajectory import (
     violation,
     waypoint_course,
 )
-from cotransport_env.trajectory.flatness import _transported_frames
+from cotransport_env.trajectory.flatness import body_frames
 
 M, J, G = 2.0, np.array([0.17, 0.17, 0.34]), 9.8
 
@@ -34,8 +34,8 @@ def test_flatness_rates_match_finite_differences():
     np.testing.assert_allclose(np.gradient(nom.omega, dt, axis=0)[5:-5], nom.omega_dot[5:-5],
                                atol=1e-5)
     np.testing.assert_allclose(nom.thrust, M * np.linalg.norm(G * np.eye(3)[2] - nom.acc, axis=1))
-    # zero body-z rate along the parallel-transported frame: R^T dR = hat(w_B), w_B(z) = 0
-    R = _transported_frames(nom.b3)
+    # zero body-z rate along the yaw-integrated frame: R^T dR = hat(w_B), w_B(z) = 0
+    R = body_frames(traj, t, G)
     skew = np.einsum("nji,njk->nik", R, np.gradient(R, dt, axis=0))
     np.testing.assert_allclose(skew[5:-5, 0, 1], 0.0, atol=1e-5)
     wb = np.einsum("nji,nj->ni", R, nom.omega)

@@ -13,9 +13,9 @@ torque is ``tau_B = J dw_B + w_B x (J w_B)`` (the open-loop torque of Sec. V).
 If ``J = diag(a, a, b)`` (isotropic about body z, as in Sec. VI) then ``J v = a v`` for every
 ``v`` with zero z entry, so ``w_B x J w_B = 0`` and ``tau = a dw``: the torque is returned in
 the inertial frame, ``tau_I = a dw_I``, and no yaw is needed.  For any other ``J`` the body x axis
-is parallel-transported along ``b3`` (zero body-z rate) from ``b1 = e1`` projected at the first
-sample, so the samples must be in increasing time order and dense enough; the torque is then
-returned in the body frame.  ``|tau|`` is the same in both frames.
+follows the broadcast reference's yaw (zero body-z rate, integrated from yaw 0, see
+``cotransport_env.reference``); the torque is then returned in the body frame.  ``|tau|`` is
+the same in both frames.
 """
 
 from __future__ import annotations
@@ -23,6 +23,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from cotransport_env.control import flat_attitude, thrust_direction_derivatives
+from cotransport_env.reference import BroadcastReference
 
 from .polynomial import PiecewisePolynomial
 
@@ -53,21 +56,16 @@ class NominalWrench:
     acc: np.ndarray
 
 
-def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.sum(a * b, axis=-1, keepdims=True)
-
-
 def attitude_rates(acc: np.ndarray, jerk: np.ndarray, snap: np.ndarray,
                    gravity: float) -> tuple[np.ndarray, ...]:
-    """``b3``, ``|g e3 - acc|`` (m/s^2), ``w_I`` and ``dw_I`` from acc, jerk, snap (..., 3)."""
-    v = gravity * E3 - acc
-    dv, d2v = -jerk, -snap
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    b3 = v / n
-    dn = _dot(b3, dv)
-    db3 = (dv - b3 * dn) / n
-    d2b3 = (d2v - b3 * (_dot(db3, dv) + _dot(b3, d2v)) - 2.0 * db3 * dn) / n
-    return b3, n[..., 0], np.cross(b3, db3), np.cross(b3, d2b3)
+    """``b3``, ``|g e3 - acc|`` (m/s^2), ``w_I`` and ``dw_I`` from acc, jerk, snap (..., 3).
+
+    The derivatives of ``b3`` are those of the controller (``control``), so planner and
+    controller agree on the nominal rates.
+    """
+    b3, db3, d2b3 = thrust_direction_derivatives(acc, jerk, snap, gravity)
+    n = np.linalg.norm(gravity * E3 - acc, axis=-1)
+    return b3, n, np.cross(b3, db3), np.cross(b3, d2b3)
 
 
 def is_isotropic_about_z(inertia: np.ndarray) -> bool:
@@ -77,19 +75,11 @@ def is_isotropic_about_z(inertia: np.ndarray) -> bool:
     return bool(np.allclose(J, np.diag(np.diag(J))) and np.isclose(J[0, 0], J[1, 1]))
 
 
-def _transported_frames(b3: np.ndarray) -> np.ndarray:
-    """Rotations ``R = [b1 b2 b3]`` with b1 parallel-transported along ``b3``, shape (n, 3, 3)."""
-    R = np.empty(b3.shape[:-1] + (3, 3))
-    b1 = np.array([1.0, 0.0, 0.0])
-    for k in range(b3.shape[0]):
-        b1 = b1 - b3[k] * (b1 @ b3[k])
-        norm = np.linalg.norm(b1)
-        if norm < 1e-9:
-            b1 = np.cross(b3[k], np.array([0.0, 1.0, 0.0]))
-            norm = np.linalg.norm(b1)
-        b1 = b1 / norm
-        R[k] = np.stack([b1, np.cross(b3[k], b1), b3[k]], axis=-1)
-    return R
+def body_frames(traj: PiecewisePolynomial, t: np.ndarray, gravity: float) -> np.ndarray:
+    """Desired attitudes ``R`` (n, 3, 3) along ``traj`` with zero body-z rate: the broadcast
+    reference's integrated yaw (``reference.BroadcastReference``), starting at yaw 0."""
+    ref = BroadcastReference(traj, gravity).sample(t)
+    return flat_attitude(ref.acc, ref.jerk, ref.snap, ref.heading, gravity)[0]
 
 
 def nominal_wrench(traj: PiecewisePolynomial, t: np.ndarray, mass: float,
@@ -98,7 +88,7 @@ def nominal_wrench(traj: PiecewisePolynomial, t: np.ndarray, mass: float,
 
     Args:
         traj: reference position (first three dimensions used), inertial, m.
-        t: sample times, s, shape (n,), increasing (required for non-isotropic ``J``).
+        t: sample times, s, shape (n,).
         mass: assembly mass ``m``, kg.
         inertia: ``J``, kg m^2, shape (3,) diagonal or (3, 3), body frame.
         gravity: m/s^2.
@@ -111,7 +101,7 @@ def nominal_wrench(traj: PiecewisePolynomial, t: np.ndarray, mass: float,
     if is_isotropic_about_z(J):
         torque = J[0, 0] * dw
     else:
-        R = _transported_frames(b3)
+        R = body_frames(traj, t, gravity)
         wb = np.einsum("nji,nj->ni", R, w)
         dwb = np.einsum("nji,nj->ni", R, dw)
         torque = dwb @ J.T + np.cross(wb, wb @ J.T)
