@@ -49,3 +49,15 @@ reference:
 initial:
   position_error: 0.0            # m (paper_robust: 0.1, Sec. VI)
   attitude_error: 0.0            # rad
+env:                             # the RL task (cotransport_env.env documents the formulas)
+  action_mode: thrust            # "thrust": a in [-1, 1]^4 -> f in [0, f_max]; "residual": on the controller
+  residual_scale: 0.1            # N per rotor at |a| = 1 (residual mode), ~1/3 of hover thrust
+  alive_bonus: 1.0               # per step
+  position_weight: 1.0           # 1/m, times |e_p|
+  attitude_weight: 0.5           # times |e_R|
+  effort_weight: 0.1             # times mean ((f - f_hover) / f_max)^2
+  termination_penalty: 10.0      # once, at a termination
+  ground_z: 0.0                  # m, z down: the payload is on the ground when z >= 0
+  tilt_limit: 1.0                # rad (57 deg) between body and inertial z axes
+  tube_radius: 1.0               # m, largest tolerated |e_p|
+  nonfinite_action: raise        # "raise" or "replace" (NaN/inf -> 0, counted in infos)

@@ -1,10 +1,35 @@
 """cotransport-env: cooperative aerial transport with no peer communication.
 
 The numerical core (``geometry``, ``dynamics``, ``control``, ``allocation``, ``trajectory``,
-``feasibility``) is plain NumPy; the PettingZoo/Gymnasium environments sit on top of it.
+``feasibility``) is plain NumPy; the PettingZoo/Gymnasium environments sit on top of it:
+
+- ``parallel_env(config="paper_8quad", render_mode=None, **overrides)``: PettingZoo ParallelEnv
+  (``cotransport_env.env`` documents spaces, reward, terminations, infos and arguments);
+- ``env(...)``: its AEC version;
+- ``make_sb3_vec_env(num_envs, config, **overrides)``: the SB3 VecEnv with parameter sharing
+  (imported on first use: it loads stable-baselines3 and torch);
+- Gymnasium id ``cotransport_env/CoTransport-v0``: the centralised single-agent env.
 """
 
-from cotransport_env.config import Config, ConfigError, load_config
+from typing import Any
 
-__all__ = ["Config", "ConfigError", "load_config"]
+import gymnasium
+
+from cotransport_env.config import Config, ConfigError, load_config
+from cotransport_env.env import env, parallel_env
+
+if "cotransport_env/CoTransport-v0" not in gymnasium.registry:
+    gymnasium.register(id="cotransport_env/CoTransport-v0",
+                       entry_point="cotransport_env.single_agent:CoTransportEnv")
+
+
+def __getattr__(name: str) -> Any:
+    if name == "make_sb3_vec_env":
+        from cotransport_env.sb3 import make_sb3_vec_env
+
+        return make_sb3_vec_env
+    raise AttributeError(f"module 'cotransport_env' has no attribute {name!r}")
+
+
+__all__ = ["Config", "ConfigError", "env", "load_config", "make_sb3_vec_env", "parallel_env"]
 __version__ = "0.1.0"

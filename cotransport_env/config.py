@@ -125,6 +125,23 @@ class InitialConfig:
 
 
 @dataclass(frozen=True)
+class EnvConfig:
+    """The RL task on top of the simulator (see ``cotransport_env.env`` for the formulas)."""
+
+    action_mode: str = "thrust"  # "thrust" (a -> f in [0, f_max]) or "residual" (on the controller)
+    residual_scale: float = 0.1  # N per rotor, thrust correction at |a| = 1 in residual mode
+    alive_bonus: float = 1.0  # reward per step while flying
+    position_weight: float = 1.0  # 1/m, times |e_p|
+    attitude_weight: float = 0.5  # times |e_R| of eq. (9)
+    effort_weight: float = 0.1  # times mean ((f - f_hover) / f_max)^2 over all rotors
+    termination_penalty: float = 10.0  # subtracted once at a termination
+    ground_z: float = 0.0  # m, terminate when the payload z >= ground_z (z down: at or below)
+    tilt_limit: float = 1.0  # rad, terminate when the body z axis tilts more than this
+    tube_radius: float = 1.0  # m, terminate when |e_p| exceeds this
+    nonfinite_action: str = "raise"  # "raise" (ValueError) or "replace" (by 0, counted in infos)
+
+
+@dataclass(frozen=True)
 class Config:
     """A whole scenario."""
 
@@ -139,6 +156,7 @@ class Config:
     disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
     initial: InitialConfig = field(default_factory=InitialConfig)
+    env: EnvConfig = field(default_factory=EnvConfig)
 
 
 ALIASES = {
@@ -147,7 +165,10 @@ ALIASES = {
     "mass": "payload.mass",
     "f_max": "quadrotor.f_max",
     "rotor_layout": "quadrotor.rotor_layout",
+    "action_mode": "env.action_mode",
+    "residual_scale": "env.residual_scale",
 }
+"""Short override names; ``reference="circle"`` (a name) sets ``reference.name`` too."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -235,7 +256,22 @@ def validate(cfg: Config) -> Config:
     _nonnegative("initial.position_error", cfg.initial.position_error)
     _require(0 <= cfg.initial.attitude_error < np.pi / 2, "initial.attitude_error",
              cfg.initial.attitude_error, "[0, pi/2) rad")
+    _validate_env(cfg.env)
     return cfg
+
+
+def _validate_env(e: EnvConfig) -> None:
+    _require(e.action_mode in ("thrust", "residual"), "env.action_mode", e.action_mode,
+             "'thrust' or 'residual'")
+    _nonnegative("env.residual_scale", e.residual_scale)
+    for name in ("alive_bonus", "position_weight", "attitude_weight", "effort_weight",
+                 "termination_penalty"):
+        _nonnegative(f"env.{name}", getattr(e, name))
+    _require(math.isfinite(e.ground_z), "env.ground_z", e.ground_z, "a finite number, m")
+    _require(0 < e.tilt_limit <= np.pi, "env.tilt_limit", e.tilt_limit, "(0, pi] rad")
+    _positive("env.tube_radius", e.tube_radius)
+    _require(e.nonfinite_action in ("raise", "replace"), "env.nonfinite_action",
+             e.nonfinite_action, "'raise' or 'replace'")
 
 
 def _check_finite(node: object, prefix: str) -> None:
@@ -353,6 +389,9 @@ def _set_path(data: dict, key: str, value: Any) -> None:
         att = data.setdefault("attachments", {})
         att.update(layout="explicit", points=points, num_quadrotors=len(points))
         return
+    if key == "reference" and isinstance(value, str):
+        data.setdefault("reference", {})["name"] = value
+        return
     path = ALIASES.get(key, key).split(".")
     node = data
     for part in path[:-1]:
@@ -373,7 +412,8 @@ def with_overrides(cfg: Config, **overrides: Any) -> Config:
 
 __all__ = [
     "ALIASES", "AllocationConfig", "AttachmentConfig", "Config", "ConfigError",
-    "DisturbanceConfig", "GainsConfig", "InitialConfig", "NoiseConfig", "PayloadConfig",
+    "DisturbanceConfig", "EnvConfig", "GainsConfig", "InitialConfig", "NoiseConfig",
+    "PayloadConfig",
     "QuadrotorConfig", "ReferenceConfig", "SimConfig", "from_dict", "load_config", "replace",
     "to_dict", "validate", "with_overrides",
 ]

@@ -1,0 +1,278 @@
+"""The PettingZoo ``ParallelEnv``: N quadrotors carry one payload with no peer communication.
+
+This module only packs and unpacks dictionaries; the task (actions, reward, terminations) is
+``cotransport_env.tasks`` and the physics ``cotransport_env.engine``.
+
+## Agents
+``quad_0 ... quad_{N-1}``, any ``N >= 1``.  A nominal layout that is not centro-symmetric (odd N,
+explicit points) is allowed with a warning: Assumption 1, and with it Proposition 1, fails.
+
+## Observation space
+``Box(-inf, inf, (44,), float32)`` per agent: only that robot's own (noisy) measurement of the
+payload, the broadcast reference, its own attachment, the nominal m, J, N and its own last
+thrusts.  The layout table is in ``cotransport_env.observation`` (``OBS_FIELDS``);
+``cotransport_env.observation.split_observation(obs)`` returns named parts.
+
+## State space (centralised critics)
+``state()``: ``Box(-inf, inf, (18,), float64)``, the true payload state
+``[position(3) m, velocity(3) m/s, R row-major(9), body angular velocity(3) rad/s]``, inertial
+frame z down (``RigidState.to_vector``).
+
+## Action space
+``Box(-1, 1, (4,), float32)`` per agent, one entry per rotor of that robot (values outside are
+clipped; any real dtype is accepted).
+
+| ``env.action_mode`` | rotor thrust command (N)                                              |
+|---------------------|-----------------------------------------------------------------------|
+| ``"thrust"``        | ``f = (a + 1) / 2 * f_max``                                           |
+| ``"residual"``      | ``f = clip(f_ctrl + residual_scale * a, 0, f_max)``, ``f_ctrl`` from  |
+|                     | ``baselines.DistributedWrenchController`` on the agent's observation  |
+
+A zero residual reproduces thrust mode driven by the controller's ``act`` exactly.
+
+## Reward, termination, truncation
+One shared team reward (the same Python float for every agent), its formula and the
+termination rules in ``cotransport_env.tasks``; all agents terminate together; truncation when
+``sim.max_steps`` steps have passed (attribute ``max_steps``).  After either, ``agents`` is empty.
+
+## Infos (per live agent, after ``step``)
+| key                  | value                                                             |
+|----------------------|-------------------------------------------------------------------|
+| ``thrust``           | (4,) float64 applied thrust commands, N                           |
+| ``feasible``         | residual mode: problem (14) of this robot feasible; thrust: None  |
+| ``fallback``         | residual mode: allocation fell back (least squares); thrust: None |
+| ``position_error``   | ``|e_p|`` true, m; ``attitude_error``: ``|e_R|`` of eq. (9)        |
+| ``reward_terms``     | dict of the terms of ``tasks.REWARD_TERMS``; they sum to reward   |
+| ``termination``      | ``"nonfinite"``, ``"ground"``, ``"tilt"``, ``"tube"`` or None      |
+| ``nonfinite_replaced`` | entries of this agent's action replaced by 0 (``"replace"``)    |
+
+## Arguments of ``parallel_env(config="paper_8quad", render_mode=None, **overrides)``
+| argument      | meaning                                                                 |
+|---------------|-------------------------------------------------------------------------|
+| ``config``    | a name in ``configs/``, a YAML path or a ``Config``                     |
+| ``render_mode`` | None, ``"rgb_array"`` (uint8 image) or ``"human"`` (a window)         |
+| overrides     | dotted paths or aliases (``num_quadrotors``, ``action_mode``,            |
+|               | ``max_steps``, ``f_max``, ...), ``attachments=[(d, alpha), ...]``,        |
+|               | ``reference=`` a name or a trajectory object                            |
+
+## Reset
+``reset(seed=s)`` seeds the environment's one generator, ``numpy.random.default_rng(s)``, which
+draws every perturbation, sensor-noise sample and gust of the episodes that follow (a reset
+without a seed continues it).  ``options``: ``{"state": x}`` starts from the 18-vector ``x`` of
+``state()`` instead of the sampled initial error (other episode draws are unchanged); unknown
+keys are ignored with a warning.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import AECEnv, ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from cotransport_env.config import Config, load_config
+from cotransport_env.engine import nominal_attachments
+from cotransport_env.geometry import centro_symmetry
+from cotransport_env.observation import OBS_DIM
+from cotransport_env.reference import Trajectory
+from cotransport_env.tasks import StepResult, TransportTask
+
+RESET_OPTIONS = ("state",)
+
+
+def build_config(config: str | Path | Config | None = "paper_8quad",
+                 **overrides: Any) -> tuple[Config, Trajectory | None]:
+    """The validated config and the optional trajectory object of ``reference=``."""
+    trajectory = None
+    ref = overrides.get("reference")
+    if ref is not None and hasattr(ref, "derivatives"):
+        trajectory = overrides.pop("reference")
+    return load_config(config, **overrides), trajectory
+
+
+def check_layout(cfg: Config) -> None:
+    """Warn when the nominal attachment layout violates Assumption 1."""
+    d, alpha = nominal_attachments(cfg)
+    sym = centro_symmetry(d, alpha, tol=1e-6)
+    if not sym.symmetric:
+        warnings.warn(
+            f"attachment layout is not centro-symmetric (robots {list(sym.unpaired)} have no "
+            "opposite partner): Assumption 1 does not hold and the paper's controller loses "
+            "Proposition 1's exactness", UserWarning, stacklevel=3)
+
+
+class CoTransportParallelEnv(ParallelEnv):
+    """Cooperative transport, one agent per quadrotor (see the module docstring)."""
+
+    metadata = {"name": "cotransport_v0", "render_modes": ["human", "rgb_array"],
+                "render_fps": 25, "is_parallelizable": True}
+
+    def __init__(self, config: str | Path | Config | None = "paper_8quad",
+                 render_mode: str | None = None, **overrides: Any):
+        if render_mode not in (None, "human", "rgb_array"):
+            raise ValueError(f"render_mode {render_mode!r}; allowed: None, 'human', 'rgb_array'")
+        self.config, trajectory = build_config(config, **overrides)
+        check_layout(self.config)
+        self.render_mode = render_mode
+        self.max_steps = self.config.sim.max_steps
+        self._task = TransportTask(self.config, 1, trajectory)
+        n = self._task.num_robots
+        self.possible_agents = [f"quad_{i}" for i in range(n)]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self.observation_spaces = {a: spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+                                   for a in self.possible_agents}
+        self.action_spaces = {a: spaces.Box(-1.0, 1.0, (4,), np.float32)
+                              for a in self.possible_agents}
+        self.state_space = spaces.Box(-np.inf, np.inf, (18,), np.float64)
+        self._rng = np.random.default_rng()
+        self._renderer = None
+        self._trail: list[np.ndarray] = []
+        self.last_result: StepResult | None = None
+
+    # ------------------------------------------------------------------ spaces
+    # Built once in __init__ and returned by identity (PettingZoo's parallel_test checks it).
+    def observation_space(self, agent: str) -> spaces.Box:
+        """The float32 Box of ``agent``'s observation (the same object on every call)."""
+        return self.observation_spaces[self._check_agent(agent)]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        """The [-1, 1]^4 Box of ``agent``'s action (the same object on every call)."""
+        return self.action_spaces[self._check_agent(agent)]
+
+    def _check_agent(self, agent: str) -> str:
+        if agent not in self._index:
+            raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
+        return agent
+
+    @property
+    def sim(self):  # noqa: ANN201 (TransportSim, for tests and tools)
+        """The underlying ``TransportSim`` (one environment)."""
+        return self._task.sim
+
+    # ------------------------------------------------------------------ API
+    def reset(self, seed: int | None = None,
+              options: dict | None = None) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
+        """Start an episode; see the module docstring for ``seed`` and ``options``."""
+        options = dict(options or {})
+        unknown = set(options) - set(RESET_OPTIONS)
+        if unknown:  # a warning, not an error: PettingZoo's parallel_api_test passes one
+            warnings.warn(f"ignoring unknown reset option(s) {sorted(unknown)}; known: "
+                          f"{list(RESET_OPTIONS)}", UserWarning, stacklevel=2)
+        state = options.get("state")
+        if state is not None:
+            state = np.asarray(state, float)
+            if state.shape != (18,) or not np.all(np.isfinite(state)):
+                raise ValueError("options['state'] must be a finite 18-vector [position, "
+                                 f"velocity, R row-major, omega], got shape {state.shape}")
+            state = state[None]
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        obs = self._task.reset([self._rng], None, state)[0]
+        self.agents = list(self.possible_agents)
+        self._trail = [self._task.sim.state.position[0].copy()]
+        self.last_result = None
+        e_p, e_R = self._task.sim.tracking_errors()
+        info = {"position_error": float(np.linalg.norm(e_p[0])),
+                "attitude_error": float(np.linalg.norm(e_R[0]))}
+        return ({a: obs[i] for i, a in enumerate(self.agents)},
+                {a: dict(info) for a in self.agents})
+
+    def step(self, actions: Mapping[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        """One control period for every agent; actions ``{agent: (4,) in [-1, 1]}``."""
+        if not self.agents:
+            raise RuntimeError("the episode has ended (or reset() was never called): "
+                               "call reset() first")
+        stacked, replaced = self._stack_actions(actions)
+        res = self._task.step(stacked[None])
+        self.last_result = res
+        self._trail.append(self._task.sim.state.position[0].copy())
+        agents = self.agents
+        reward, term, trunc = float(res.reward[0]), bool(res.terminated[0]), bool(res.truncated[0])
+        obs = {a: res.obs[0, i] for i, a in enumerate(agents)}
+        infos = self._infos(res, replaced)
+        if term or trunc:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return (obs, {a: reward for a in agents}, {a: term for a in agents},
+                {a: trunc for a in agents}, infos)
+
+    def _infos(self, res: StepResult, replaced: np.ndarray) -> dict[str, dict]:
+        terms = {k: float(v[0]) for k, v in res.terms.items()}
+        common = {"position_error": float(np.linalg.norm(res.e_p[0])),
+                  "attitude_error": float(np.linalg.norm(res.e_R[0])),
+                  "termination": res.reason[0] or None}
+        out = {}
+        for i, a in enumerate(self.agents):
+            out[a] = dict(common, thrust=res.thrust[0, i].copy(), reward_terms=dict(terms),
+                          feasible=None if res.feasible is None else bool(res.feasible[0, i]),
+                          fallback=None if res.fallback is None else bool(res.fallback[0, i]),
+                          nonfinite_replaced=int(replaced[i]))
+        return out
+
+    def _stack_actions(self, actions: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        """Validated actions (N, 4) float64 and the count of replaced entries per agent."""
+        expect = "a real array of shape (4,) with entries in [-1, 1]"
+        if not isinstance(actions, Mapping):
+            raise ValueError(f"actions must be a dict {{agent: {expect}}} for agents "
+                             f"{self.agents}, got {type(actions).__name__}")
+        missing = [a for a in self.agents if a not in actions]
+        extra = [k for k in actions if k not in self.agents]
+        if missing or extra:
+            raise ValueError(f"actions must have exactly the live agents {self.agents}; "
+                             f"missing {missing}, unexpected {extra}")
+        out = np.empty((len(self.agents), 4))
+        replaced = np.zeros(len(self.agents), dtype=np.int64)
+        for i, agent in enumerate(self.agents):
+            a = np.asarray(actions[agent])
+            if a.dtype.kind not in "fiu" or a.shape != (4,):
+                raise ValueError(f"action of {agent} has dtype {a.dtype} and shape {a.shape}; "
+                                 f"expected {expect}")
+            a = a.astype(float)
+            bad = ~np.isfinite(a)
+            if bad.any():
+                if self.config.env.nonfinite_action == "raise":
+                    raise ValueError(f"action of {agent} = {a.tolist()} is not finite; expected "
+                                     f"{expect} (or set env.nonfinite_action='replace')")
+                a[bad], replaced[i] = 0.0, int(bad.sum())
+            out[i] = a
+        return out, replaced
+
+    def state(self) -> np.ndarray:
+        """The true payload state, float64 (18,) (see the module docstring)."""
+        return self._task.sim.state.to_vector()[0].copy()
+
+    def render(self) -> np.ndarray | None:
+        """An RGB uint8 image (``"rgb_array"``), a window update (``"human"``) or None."""
+        if self.render_mode is None:
+            warnings.warn("render() called with render_mode=None", UserWarning, stacklevel=2)
+            return None
+        from cotransport_env.render import TransportRenderer
+
+        if self._renderer is None:
+            self._renderer = TransportRenderer(self._task.sim, human=self.render_mode == "human")
+        return self._renderer.draw(np.asarray(self._trail))
+
+    def close(self) -> None:
+        """Close the rendering window, if any."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def parallel_env(config: str | Path | Config | None = "paper_8quad",
+                 render_mode: str | None = None, **overrides: Any) -> CoTransportParallelEnv:
+    """The PettingZoo parallel environment (see the module docstring for the arguments)."""
+    return CoTransportParallelEnv(config, render_mode, **overrides)
+
+
+def env(config: str | Path | Config | None = "paper_8quad", render_mode: str | None = None,
+        **overrides: Any) -> AECEnv:
+    """The AEC version of :func:`parallel_env` (PettingZoo's ``parallel_to_aec``)."""
+    return parallel_to_aec(parallel_env(config, render_mode, **overrides))

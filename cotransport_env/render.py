@@ -1,0 +1,127 @@
+"""Pictures and videos of a flight: matplotlib 3D (Agg off-screen), GIFs through imageio.
+
+The plot shows altitude up: the inertial frame is z down, so the vertical axis is ``-z``.
+Drawn: the payload outline (the attachment polygon), each quadrotor as a cross of its rotor
+arms coloured by its mean thrust (0 .. f_max), the reference path (dashed) and the flown path.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from cotransport_env.geometry import rotor_geometry
+
+FLIP = np.array([1.0, 1.0, -1.0])  # inertial z down -> plot z up
+
+
+class TransportRenderer:
+    """Draws one environment of a ``TransportSim`` (index ``env_index``).
+
+    Args:
+        sim: the simulator; its reference is sampled once for the path.
+        human: show the figure in a window (``plt.pause``) instead of off-screen.
+        size: image size in pixels (width, height).
+    """
+
+    def __init__(self, sim: object, human: bool = False, size: tuple[int, int] = (480, 480),
+                 env_index: int = 0):
+        import matplotlib
+
+        if not human:
+            matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+
+        self.sim, self.human, self.k = sim, human, env_index
+        self.plt = plt
+        dpi = 80
+        self.fig = plt.figure(figsize=(size[0] / dpi, size[1] / dpi), dpi=dpi)
+        self.ax = self.fig.add_subplot(projection="3d")
+        t = np.linspace(0.0, sim.reference.duration, 400)
+        self.path = sim.reference.sample(t).position * FLIP
+        q = sim.cfg.quadrotor
+        xy, _ = rotor_geometry(q.rotor_layout, q.moment_arm)
+        self.rotors = np.c_[xy, np.zeros(len(xy))]  # (4, 3) m, body frame
+
+    def draw(self, trail: np.ndarray) -> np.ndarray | None:
+        """Draw the current state with the flown ``trail`` (T, 3) m (inertial); returns the
+        RGB image (H, W, 3) uint8, or None in human mode."""
+        ax, sim, k = self.ax, self.sim, self.k
+        ax.cla()
+        p, R = sim.state.position[k], sim.state.rotation[k]
+        d, alpha = sim.episode.d[k], sim.episode.alpha[k]
+        attach = np.stack([d * np.cos(alpha), d * np.sin(alpha), np.zeros_like(d)], -1)
+        world = (p + attach @ R.T) * FLIP
+        order = np.argsort(alpha)
+        ring = world[np.r_[order, order[:1]]]
+        ax.plot(*self.path.T, "--", color="0.6", lw=1, label="reference")
+        trail = np.asarray(trail).reshape(-1, 3) * FLIP
+        ax.plot(*trail.T, color="tab:blue", lw=1.5, label="flown")
+        ax.plot(*ring.T, color="k", lw=2)
+        self._quads(attach, p, R, sim.thrust[k] / sim.cfg.quadrotor.f_max)
+        c = p * FLIP
+        span = max(1.0, float(np.ptp(self.path, axis=0).max()) / 2 + 0.5)
+        mid = 0.5 * (self.path.max(0) + self.path.min(0))
+        mid = np.where(np.all(np.isfinite(c)) & (np.abs(c - mid) < span).all(), mid, c)
+        for setter, m in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), mid, strict=True):
+            setter(m - span, m + span)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_zlabel("altitude -z (m)")
+        ax.set_title(f"t = {sim.time[k]:.2f} s")
+        ax.legend(loc="upper left", fontsize=7)
+        if self.human:
+            self.plt.pause(1e-3)
+            return None
+        self.fig.canvas.draw()
+        return np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
+
+    def _quads(self, attach: np.ndarray, p: np.ndarray, R: np.ndarray, load: np.ndarray) -> None:
+        """Each robot as its two rotor arms (rotors 0-1 and 2-3 are opposite), coloured by
+        its mean thrust / f_max (viridis)."""
+        cmap = self.plt.get_cmap("viridis")
+        for i, a in enumerate(attach):
+            rotors = (p + (a + self.rotors) @ R.T) * FLIP
+            colour = cmap(float(np.clip(np.mean(load[i]), 0, 1)))
+            for pair in ((0, 1), (2, 3)):
+                self.ax.plot(*rotors[list(pair)].T, color=colour, lw=2)
+
+    def close(self) -> None:
+        """Close the figure."""
+        self.plt.close(self.fig)
+
+
+def record_episode(env: object, policy: Callable[[dict], dict], path: str | Path,
+                   seed: int | None = None, max_frames: int = 200, every: int = 4,
+                   fps: int = 25) -> int:
+    """Fly one episode of a ``render_mode="rgb_array"`` parallel env and write a GIF (or MP4
+    if the suffix says so and imageio's ffmpeg plugin is installed).
+
+    Args:
+        env: a ``CoTransportParallelEnv`` made with ``render_mode="rgb_array"``.
+        policy: observations dict -> actions dict.
+        path: output file.
+        seed: reset seed.
+        max_frames: stop after this many frames; every: render every ``every`` steps.
+        fps: frames per second of the file.
+
+    Returns:
+        The number of frames written.
+    """
+    import imageio.v2 as imageio
+
+    obs, _ = env.reset(seed=seed)
+    frames, step = [env.render()], 0
+    while env.agents and len(frames) < max_frames:
+        obs, *_ = env.step(policy(obs))
+        step += 1
+        if step % every == 0:
+            frames.append(env.render())
+    path = Path(path)
+    if path.suffix.lower() == ".gif":
+        imageio.mimsave(path, frames, duration=1000.0 / fps, loop=0)
+    else:
+        imageio.mimsave(path, frames, fps=fps)
+    return len(frames)

@@ -1,0 +1,213 @@
+"""The transport task over a batch of ``B`` environments: actions, reward, terminations.
+
+Plain NumPy over the simulator core (no gymnasium or pettingzoo): the PettingZoo environment
+(``B = 1``), the centralised Gymnasium environment and the SB3 vector view (``B = M``) all step
+a :class:`TransportTask`, so an environment copy evolves identically alone or in a batch (one
+generator per copy drives its episode draws, sensor noise and gusts, in the order of
+``rollout.fly``).
+
+Reward (shared by the team, per environment and step; weights in ``cfg.env``)::
+
+    r = alive + position + attitude + effort + termination
+      = alive_bonus * (1 - done) - position_weight * |e_p| - attitude_weight * |e_R|
+        - effort_weight * mean_{i,k} ((f_ik - f_hover) / f_max)^2 - termination_penalty * done
+
+with ``e_p`` the true position error (m), ``e_R`` the attitude error of eq. (9) against the SE(3)
+desired attitude of the true state, ``f_ik`` the applied thrust commands, ``f_hover = m g / 4N``
+and ``done`` the termination flag of this step.  Non-finite errors count as 0 in the terms (the
+step is terminated and penalised instead).
+
+Terminations (any ends every agent of the environment at once):
+
+| name      | condition                                                   |
+|-----------|-------------------------------------------------------------|
+| nonfinite | a component of the true state is NaN or infinite            |
+| ground    | payload ``z >= env.ground_z`` (z down: at or below ground)  |
+| tilt      | angle between body and inertial z axes ``> env.tilt_limit`` |
+| tube      | ``|e_p| > env.tube_radius``                                 |
+
+Truncation: ``steps >= sim.max_steps`` without termination.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cotransport_env.config import Config
+from cotransport_env.engine import TransportSim
+from cotransport_env.reference import Trajectory
+
+TERMINATIONS = ("nonfinite", "ground", "tilt", "tube")
+Flags = np.ndarray | None
+REWARD_TERMS = ("alive", "position", "attitude", "effort", "termination")
+
+
+def termination_flags(cfg: Config, state_vector: np.ndarray, e_p: np.ndarray) -> dict:
+    """Termination conditions of the table above, each a bool array (B,).
+
+    Args:
+        cfg: scenario (its ``env`` section).
+        state_vector: (B, 18) true states (``RigidState.to_vector``).
+        e_p: (B, 3) true position errors, m.
+    """
+    e = cfg.env
+    with np.errstate(invalid="ignore"):
+        return {
+            "nonfinite": ~np.all(np.isfinite(state_vector), axis=-1),
+            "ground": state_vector[:, 2] >= e.ground_z,
+            "tilt": state_vector[:, 14] < np.cos(e.tilt_limit),  # R_zz = cos(tilt)
+            "tube": np.linalg.norm(e_p, axis=-1) > e.tube_radius,
+        }
+
+
+def reward_terms(cfg: Config, e_p: np.ndarray, e_R: np.ndarray, thrust: np.ndarray,
+                 terminated: np.ndarray) -> dict:
+    """The reward terms of the module formula, each (B,) float64; they sum to the reward.
+
+    Args:
+        cfg: scenario (``env`` weights, nominal mass, ``f_max``).
+        e_p, e_R: (B, 3) position (m) and attitude errors.
+        thrust: (B, N, 4) applied thrust commands, N.
+        terminated: (B,) bool.
+    """
+    e, q = cfg.env, cfg.quadrotor
+    N = thrust.shape[1]
+    f_hover = cfg.payload.mass * cfg.payload.gravity / (4 * N)
+    done = terminated.astype(float)
+    pos = np.nan_to_num(np.linalg.norm(e_p, axis=-1), nan=0.0, posinf=0.0)
+    att = np.nan_to_num(np.linalg.norm(e_R, axis=-1), nan=0.0, posinf=0.0)
+    effort = np.mean(((thrust - f_hover) / q.f_max) ** 2, axis=(1, 2))
+    return {
+        "alive": e.alive_bonus * (1.0 - done),
+        "position": -e.position_weight * pos,
+        "attitude": -e.attitude_weight * att,
+        "effort": -e.effort_weight * effort,
+        "termination": -e.termination_penalty * done,
+    }
+
+
+def action_to_thrust(actions: np.ndarray, f_max: float) -> np.ndarray:
+    """Thrust mode: actions (..., 4), clipped to [-1, 1], -> thrusts in [0, f_max] N."""
+    from baselines.protocol import action_to_thrust as linear
+
+    return np.clip(linear(np.clip(actions, -1.0, 1.0), f_max), 0.0, f_max)
+
+
+@dataclass
+class StepResult:
+    """One step of a batch of B environments of N robots.
+
+    Attributes:
+        obs: (B, N, OBS_DIM) float32 observations after the step (non-finite entries -> 0).
+        reward: (B,) float64; terms: its terms (see REWARD_TERMS), each (B,).
+        terminated, truncated: (B,) bool; reason: (B,) name of the termination or "".
+        thrust: (B, N, 4) applied thrust commands, N.
+        feasible, fallback: (B, N) bool allocation flags of the controller (residual mode), or
+            None in thrust mode (no allocation is solved there).
+        e_p, e_R: (B, 3) true position (m) and attitude errors.
+    """
+
+    obs: np.ndarray
+    reward: np.ndarray
+    terms: dict
+    terminated: np.ndarray
+    truncated: np.ndarray
+    reason: np.ndarray
+    thrust: np.ndarray
+    feasible: np.ndarray | None
+    fallback: np.ndarray | None
+    e_p: np.ndarray
+    e_R: np.ndarray
+
+
+class TransportTask:
+    """``B`` copies of the task, one generator each (see the module docstring).
+
+    Args:
+        cfg: validated scenario config.
+        num_envs: B.
+        trajectory: follow this trajectory object instead of ``cfg.reference``.
+    """
+
+    def __init__(self, cfg: Config, num_envs: int = 1, trajectory: Trajectory | None = None):
+        self.cfg = cfg
+        self.sim = TransportSim(cfg, num_envs, trajectory)
+        self.num_envs, self.num_robots = self.sim.num_envs, self.sim.num_robots
+        self.rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(num_envs)]
+        self.obs = np.zeros((num_envs, self.num_robots, 0), np.float32)
+        self.controller = None
+        if cfg.env.action_mode == "residual":
+            from baselines.distributed import DistributedWrenchController  # avoids a cycle
+
+            self.controller = DistributedWrenchController.from_config(cfg)
+
+    def reset(self, rngs: list[np.random.Generator], env_ids: np.ndarray | None = None,
+              state: np.ndarray | None = None) -> np.ndarray:
+        """Start episodes in ``env_ids`` (all by default) with these generators (kept for the
+        episode); returns the float32 observations (len(env_ids), N, OBS_DIM) of those."""
+        ids = np.arange(self.num_envs) if env_ids is None else np.asarray(env_ids)
+        for k, rng in zip(ids, rngs, strict=True):
+            self.rngs[k] = rng
+        self.sim.reset(list(rngs), ids, state)
+        if len(ids) == self.num_envs:
+            obs = self._observe(self.rngs)
+        else:
+            # observe() draws noise for every copy: give the others a throwaway generator so
+            # their own streams advance exactly as if they were alone.
+            spare = np.random.default_rng(0)
+            picked = set(ids.tolist())
+            obs = self._observe([r if k in picked else spare for k, r in enumerate(self.rngs)])
+        if self.obs.shape[-1] != obs.shape[-1]:
+            self.obs = np.zeros(obs.shape, np.float32)
+        self.obs[ids] = obs[ids]
+        return self.obs[ids].copy()
+
+    def _observe(self, rngs: list[np.random.Generator]) -> np.ndarray:
+        obs = self.sim.observe(rngs).astype(np.float32)
+        if not np.all(np.isfinite(obs)):
+            obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
+        return obs
+
+    def thrusts(self, actions: np.ndarray) -> tuple[np.ndarray, Flags, Flags]:
+        """Thrust commands (B, N, 4) and the controller's (feasible, fallback) flags (B, N)
+        (None in thrust mode) for actions (B, N, 4) (finite, any real dtype)."""
+        f_max = self.cfg.quadrotor.f_max
+        a = np.asarray(actions, float)
+        if self.controller is None:
+            return action_to_thrust(a, f_max), None, None
+        ctrl = self.controller
+        if hasattr(ctrl, "thrusts_and_fallback"):  # the path of ctrl.act(), compiled if possible
+            f_ctrl, fallback = ctrl.thrusts_and_fallback(self.obs)
+            feasible = ~fallback
+        else:
+            out = ctrl.compute(self.obs)
+            alloc = out.allocation
+            f_ctrl, feasible, fallback = out.thrusts, alloc.feasible, alloc.fallback
+        from baselines.protocol import thrust_to_action
+
+        # Through the same action mapping as thrust mode, so that a zero residual gives exactly
+        # the thrusts of thrust mode driven by ``controller.act``.
+        base = action_to_thrust(thrust_to_action(f_ctrl, f_max), f_max)
+        res = self.cfg.env.residual_scale * np.clip(a, -1.0, 1.0)
+        thrust = np.clip(base + res, 0.0, f_max)
+        return thrust, feasible, fallback
+
+    def step(self, actions: np.ndarray) -> StepResult:
+        """Advance every copy one control period with actions (B, N, 4)."""
+        thrust, feasible, fallback = self.thrusts(actions)
+        self.sim.step(thrust, self.rngs)
+        with np.errstate(invalid="ignore", over="ignore"):
+            e_p, e_R = self.sim.tracking_errors()
+        self.obs = self._observe(self.rngs)
+        flags = termination_flags(self.cfg, self.sim.state.to_vector(), e_p)
+        terminated = np.logical_or.reduce([flags[k] for k in TERMINATIONS])
+        reason = np.full(self.num_envs, "", dtype=object)
+        for name in reversed(TERMINATIONS):
+            reason[flags[name]] = name
+        truncated = (self.sim.steps >= self.cfg.sim.max_steps) & ~terminated
+        terms = reward_terms(self.cfg, e_p, e_R, thrust, terminated)
+        reward = np.sum([terms[k] for k in REWARD_TERMS], axis=0)
+        return StepResult(self.obs.copy(), reward, terms, terminated, truncated, reason, thrust,
+                          feasible, fallback, e_p, e_R)
