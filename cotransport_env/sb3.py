@@ -1,0 +1,178 @@
+"""The Stable-Baselines3 ``VecEnv`` view with parameter sharing: one sub-env per robot.
+
+``M`` copies of the task run as one batched ``TransportTask`` (``B = M``) with one generator per
+copy, so copy ``m`` evolves exactly as ``parallel_env(...)`` reset with the same seed.  Every
+robot of every copy is one sub-environment, index ``k = m * N + i`` (copy ``m``, robot ``quad_i``):
+
+| VecEnv item     | meaning                                                                  |
+|-----------------|--------------------------------------------------------------------------|
+| observation     | (M N, 44) float32, each robot's own observation (``observation.py``)     |
+| action          | (M N, 4) in [-1, 1], the robot's action (``env.action_mode``)            |
+| reward          | (M N,) float32, the copy's shared team reward, repeated for its robots   |
+| done            | (M N,) bool, the copy terminated or was truncated (all its robots)       |
+| infos[k]        | ``{}`` while flying; at the end of an episode ``terminal_observation``,    |
+|                 | ``TimeLimit.truncated`` (truncated and not terminated), ``termination``  |
+
+A finished copy is reset at once with its own generator (continued, as a seedless ``reset()``
+of the parallel env would), and its robots' observations are those of the new episode.
+``seed(s)`` gives sub-env ``k`` the seed ``s + k`` (SB3's convention); copy ``m`` uses the seed of
+its robot 0, ``s + m N``, at the next ``reset()``.  ``set_options({"state": x})`` works per copy
+in the same way (the options of robot 0 of each copy are used).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env.base_vec_env import (
+    VecEnv,
+    VecEnvIndices,
+    VecEnvObs,
+    VecEnvStepReturn,
+)
+
+from cotransport_env.config import Config
+from cotransport_env.env import build_config, check_layout
+from cotransport_env.observation import OBS_DIM
+from cotransport_env.tasks import TransportTask
+
+
+class CoTransportVecEnv(VecEnv):
+    """``num_envs`` copies x N robots as ``num_envs * N`` SB3 sub-environments.
+
+    Args:
+        num_envs: M, copies of the task.
+        config: a name in ``configs/``, a path or a ``Config``.
+        **overrides: as for ``parallel_env`` (including ``reference=`` a trajectory object).
+    """
+
+    def __init__(self, num_envs: int = 1, config: str | Path | Config | None = "paper_8quad",
+                 **overrides: Any):
+        if int(num_envs) < 1:
+            raise ValueError(f"num_envs = {num_envs!r}; allowed: an integer >= 1")
+        self.config, trajectory = build_config(config, **overrides)
+        check_layout(self.config)
+        self.render_mode = None
+        self.max_steps = self.config.sim.max_steps
+        self.num_copies = int(num_envs)
+        self.task = TransportTask(self.config, self.num_copies, trajectory)
+        self.num_robots = self.task.num_robots
+        self._actions: np.ndarray | None = None
+        super().__init__(self.num_copies * self.num_robots,
+                         spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32),
+                         spaces.Box(-1.0, 1.0, (4,), np.float32))
+
+    # ------------------------------------------------------------------ stepping
+    def reset(self) -> VecEnvObs:
+        """Reset every copy (with the seeds and options set by ``seed``/``set_options``)."""
+        N = self.num_robots
+        rngs, states = [], []
+        for m in range(self.num_copies):
+            s = self._seeds[m * N]
+            rngs.append(self.task.rngs[m] if s is None else np.random.default_rng(s))
+            states.append((self._options[m * N] or {}).get("state"))
+        state = None
+        if any(x is not None for x in states):
+            if any(x is None for x in states):
+                raise ValueError("options['state'] must be given for every copy or for none")
+            state = np.asarray(states, float).reshape(self.num_copies, 18)
+        obs = self.task.reset(rngs, None, state)
+        self._reset_seeds()
+        self._reset_options()
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return obs.reshape(self.num_envs, OBS_DIM)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        """Store the actions (M N, 4) for :meth:`step_wait`."""
+        self._actions = self._check_actions(actions)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        """Step every copy; auto-reset the finished ones (see the module docstring)."""
+        if self._actions is None:
+            raise RuntimeError("step_wait() called without step_async()")
+        M, N = self.num_copies, self.num_robots
+        res = self.task.step(self._actions.reshape(M, N, 4))
+        self._actions = None
+        obs = res.obs.reshape(self.num_envs, OBS_DIM)
+        done_copy = res.terminated | res.truncated
+        infos: list[dict] = [{} for _ in range(self.num_envs)]
+        ended = np.flatnonzero(done_copy)
+        for m in ended:
+            for k in range(m * N, (m + 1) * N):
+                infos[k] = {"terminal_observation": obs[k].copy(),
+                            "TimeLimit.truncated": bool(res.truncated[m]),
+                            "termination": res.reason[m] or None}
+        if len(ended):
+            fresh = self.task.reset([self.task.rngs[m] for m in ended], ended)
+            obs = obs.reshape(M, N, OBS_DIM)
+            obs[ended] = fresh
+            obs = obs.reshape(self.num_envs, OBS_DIM)
+        reward = np.repeat(res.reward, N).astype(np.float32)
+        return obs, reward, np.repeat(done_copy, N), infos
+
+    def _check_actions(self, actions: np.ndarray) -> np.ndarray:
+        a = np.asarray(actions)
+        expect = f"a real array of shape ({self.num_envs}, 4) with entries in [-1, 1]"
+        if a.dtype.kind not in "fiu" or a.shape != (self.num_envs, 4):
+            raise ValueError(f"actions have dtype {a.dtype} and shape {a.shape}; expected {expect}")
+        a = a.astype(float)
+        bad = ~np.isfinite(a)
+        if bad.any():
+            k = int(np.flatnonzero(bad.any(-1))[0])
+            if self.config.env.nonfinite_action == "raise":
+                raise ValueError(f"action of sub-env {k} (copy {k // self.num_robots}, quad_"
+                                 f"{k % self.num_robots}) = {a[k].tolist()} is not finite; "
+                                 f"expected {expect}")
+            a[bad] = 0.0
+        return a
+
+    def state(self) -> np.ndarray:
+        """True payload states of the copies (M, 18) float64 (layout of ``parallel_env``)."""
+        return self.task.sim.state.to_vector().copy()
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+    # ------------------------------------------------------------------ attributes
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        """The attribute of every indexed sub-env (they share this object's attributes)."""
+        value = getattr(self, attr_name)
+        return [value for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        """Set a shared attribute (every sub-env sees it, whatever ``indices`` says)."""
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:
+        """Call a method of this object once per indexed sub-env."""
+        method = getattr(self, method_name)
+        return [method(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
+        """Sub-envs are never wrapped in Gymnasium wrappers."""
+        return [False for _ in self._get_indices(indices)]
+
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Seeds ``seed + k`` for sub-env ``k``, used at the next :meth:`reset`."""
+        return super().seed(seed)
+
+
+def make_sb3_vec_env(num_envs: int = 1, config: str | Path | Config | None = "paper_8quad",
+                     seed: int | None = None, **overrides: Any) -> CoTransportVecEnv:
+    """An SB3 ``VecEnv`` of ``num_envs`` copies x N robots (see the module docstring).
+
+    Args:
+        num_envs: M copies.
+        config: a name in ``configs/``, a path or a ``Config``.
+        seed: if given, ``venv.seed(seed)`` is called (copy ``m`` starts from ``seed + m N``).
+        **overrides: config overrides, as for ``parallel_env``.
+    """
+    venv = CoTransportVecEnv(num_envs, config, **overrides)
+    if seed is not None:
+        venv.seed(seed)
+    return venv
