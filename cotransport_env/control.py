@@ -137,6 +137,42 @@ class WrenchCommand:
     e_w: np.ndarray
 
 
+def desired_force(
+    pos_error: np.ndarray, vel_error: np.ndarray, acc: np.ndarray, mass: float | np.ndarray,
+    gains: Gains, gravity: float,
+) -> np.ndarray:
+    """Eq. (7): ``F_des = -k_p e_p - k_v e_v - m g e3 + m acc``, (..., 3) N, inertial.
+
+    Args:
+        pos_error, vel_error: (..., 3) e_p (m) and e_v (m/s), inertial.
+        acc: (..., 3) reference acceleration, m/s^2.
+        mass: kg, scalar or (...).
+        gains: only k_p and k_v are used.
+        gravity: m/s^2.
+    """
+    m = np.asarray(mass, float)[..., None] if np.ndim(mass) else float(mass)
+    return -gains.kp * pos_error - gains.kv * vel_error - m * gravity * E3 + m * acc
+
+
+def attitude_error(
+    F_des: np.ndarray, heading: np.ndarray, R: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Desired attitude (``b3_des = -F_des / |F_des|`` and the heading) and eq. (9)'s ``e_R``.
+
+    Args:
+        F_des: (..., 3) desired force of eq. (7), N, inertial.
+        heading: (..., 2) ``(cos psi, sin psi)``.
+        R: (..., 3, 3) attitude.
+
+    Returns:
+        ``R_des`` (..., 3, 3) and ``e_R`` (..., 3).
+    """
+    b3_des = -F_des / np.linalg.norm(F_des, axis=-1, keepdims=True)
+    R_des = attitude_from_heading(b3_des, heading)
+    RtRd = np.swapaxes(R, -1, -2) @ R_des
+    return R_des, 0.5 * vee(np.swapaxes(RtRd, -1, -2) - RtRd)
+
+
 def se3_wrench(
     pos_error: np.ndarray, vel_error: np.ndarray, R: np.ndarray, omega: np.ndarray,
     acc: np.ndarray, jerk: np.ndarray, snap: np.ndarray, heading: np.ndarray,
@@ -153,14 +189,11 @@ def se3_wrench(
         mass: kg (scalar or (...)); inertia: (3, 3) or (..., 3, 3) kg m^2, body frame.
         gravity: m/s^2.
     """
-    m = np.asarray(mass, float)[..., None] if np.ndim(mass) else float(mass)
-    F_des = -gains.kp * pos_error - gains.kv * vel_error - m * gravity * E3 + m * acc
+    F_des = desired_force(pos_error, vel_error, acc, mass, gains, gravity)
     f_z = -np.sum(F_des * R[..., :, 2], axis=-1)
-    b3_des = -F_des / np.linalg.norm(F_des, axis=-1, keepdims=True)
-    R_des = attitude_from_heading(b3_des, heading)
+    R_des, e_R = attitude_error(F_des, heading, R)
     _, w_des, dw_des = flat_attitude(acc, jerk, snap, heading, gravity)
     RtRd = np.swapaxes(R, -1, -2) @ R_des
-    e_R = 0.5 * vee(np.swapaxes(R_des, -1, -2) @ R - RtRd)
     w_ref = _matvec(RtRd, w_des)
     e_w = omega - w_ref
     J = np.asarray(inertia, float)

@@ -16,15 +16,19 @@ from scipy.spatial.transform import Rotation
 
 from cotransport_env import kernels
 from cotransport_env.config import Config
-from cotransport_env.control import Gains, flat_attitude, se3_wrench
+from cotransport_env.control import Gains, attitude_error, desired_force, flat_attitude
 from cotransport_env.dynamics import BodyParams, RigidState, assembly_mixing, step
 from cotransport_env.geometry import perturb_layout, ring_layout
-from cotransport_env.observation import build_observations
+from cotransport_env.observation import OBS_DIM, build_observations
 from cotransport_env.reference import BroadcastReference, ReferenceSample, Trajectory
 from cotransport_env.so3 import euler_zyx, from_euler_zyx
+from cotransport_env.streams import NormalStream
 
 if kernels.AVAILABLE:
     from cotransport_env.kernels.dynamics import step_kernel
+    from cotransport_env.kernels.observe import observe_kernel, tracking_kernel
+
+_INERTIA6 = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
 
 
 def nominal_attachments(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
@@ -78,6 +82,9 @@ class TransportSim:
         self.num_envs = int(num_envs)
         self.num_robots = cfg.attachments.num_quadrotors
         self.reference = make_reference(cfg, trajectory)
+        # Every environment's time is a whole number of control periods, so the reference is
+        # tabulated once at those times and looked up (exactly the values sample() gives).
+        self._table = self.reference.sample(np.arange(cfg.sim.max_steps + 2) * cfg.sim.control_dt)
         self.nominal_mass = cfg.payload.mass
         self.nominal_inertia = np.diag(cfg.payload.inertia)
         self.gains = Gains(**vars(cfg.gains))
@@ -89,6 +96,8 @@ class TransportSim:
         self.thrust = np.zeros((B, N, 4))
         self.episode: Episode | None = None
         self._inertia_inv = np.tile(np.eye(3), (B, 1, 1))
+        self._sensor_noise = NormalStream(B, (N, 12))
+        self._gust_noise = NormalStream(B, (3,))
 
     @property
     def state(self) -> RigidState:
@@ -156,6 +165,8 @@ class TransportSim:
         if state is not None:
             x = np.asarray(state, float).reshape(len(ids), 18)
         self.x[ids] = x
+        self._sensor_noise.reset(ids)
+        self._gust_noise.reset(ids)
         self._inertia_inv[ids] = np.linalg.inv(inertia)
         hover = self.nominal_mass * self.cfg.payload.gravity / (4 * self.num_robots)
         self.thrust[ids] = hover
@@ -163,25 +174,38 @@ class TransportSim:
     # ------------------------------------------------------------------ sensing and stepping
     def reference_now(self) -> ReferenceSample:
         """The broadcast reference at every environment's current time, leading shape (B,)."""
+        if self.steps.max() < len(self._table.yaw):
+            return self._table.take(self.steps)
         return self.reference.sample(self.time)
 
     def observe(self, rngs: list[np.random.Generator] | None = None) -> np.ndarray:
         """Every robot's observation (B, N, OBS_DIM), float64, with independent sensor noise
         drawn from ``rngs`` (one per environment) when the config has any."""
         B, N, s, nz = self.num_envs, self.num_robots, self.state, self.cfg.noise
+        noise = None
+        if rngs is not None and (nz.position or nz.velocity or nz.euler or nz.body_rate):
+            noise = self._sensor_noise.next(rngs)
+        ref, ep = self.reference_now(), self.episode
+        if self.backend == "numba":
+            out = np.empty((B, N, OBS_DIM))
+            std = np.array([nz.position, nz.velocity, nz.euler, nz.body_rate])
+            J6 = np.array([self.nominal_inertia[i, j] for i, j in _INERTIA6])
+            observe_kernel(self.x, ref.position, ref.velocity, ref.acc, ref.jerk, ref.snap,
+                           ref.heading, ep.d, ep.alpha, float(self.nominal_mass), J6, float(N),
+                           self.thrust, np.zeros((0, 0, 12)) if noise is None else noise, std,
+                           out)
+            return out
         pos = np.broadcast_to(s.position[:, None], (B, N, 3))
         vel = np.broadcast_to(s.velocity[:, None], (B, N, 3))
         R = np.broadcast_to(s.rotation[:, None], (B, N, 3, 3))
         w = np.broadcast_to(s.omega[:, None], (B, N, 3))
-        if rngs is not None and (nz.position or nz.velocity or nz.euler or nz.body_rate):
-            noise = np.stack([rng.standard_normal((N, 12)) for rng in rngs])
+        if noise is not None:
             pos = pos + nz.position * noise[..., 0:3]
             vel = vel + nz.velocity * noise[..., 3:6]
             R = from_euler_zyx(euler_zyx(R) + nz.euler * noise[..., 6:9])
             w = w + nz.body_rate * noise[..., 9:12]
-        return build_observations(pos, vel, R, w, self.reference_now(), self.episode.d,
-                                  self.episode.alpha, self.nominal_mass, self.nominal_inertia,
-                                  self.thrust)
+        return build_observations(pos, vel, R, w, ref, ep.d, ep.alpha, self.nominal_mass,
+                                  self.nominal_inertia, self.thrust)
 
     def step(self, thrusts: np.ndarray, rngs: list[np.random.Generator] | None = None) -> None:
         """Apply rotor thrust commands (B, N, 4) in N for one control period."""
@@ -199,19 +223,25 @@ class TransportSim:
             self.x[:] = state.to_vector()
         if cfg.disturbances.gust_std > 0 and rngs is not None:
             a = np.exp(-dt / cfg.disturbances.gust_time_constant)
-            xi = np.stack([rng.standard_normal(3) for rng in rngs])
+            xi = self._gust_noise.next(rngs)
             ep.gust = a * ep.gust + cfg.disturbances.gust_std * np.sqrt(1 - a * a) * xi
-        self.time += dt
         self.steps += 1
+        self.time = self.steps * dt
 
     def tracking_errors(self) -> tuple[np.ndarray, np.ndarray]:
         """True position error (B, 3) in m and attitude error e_R (B, 3) of eq. (9), using the
         SE(3) desired attitude computed from the true state."""
         ref, s = self.reference_now(), self.state
-        cmd = se3_wrench(s.position - ref.position, s.velocity - ref.velocity, s.rotation,
-                         s.omega, ref.acc, ref.jerk, ref.snap, ref.heading, self.nominal_mass,
-                         self.nominal_inertia, self.gains, self.cfg.payload.gravity)
-        return s.position - ref.position, cmd.e_R
+        if self.backend == "numba":
+            e_p, e_R = np.empty((self.num_envs, 3)), np.empty((self.num_envs, 3))
+            tracking_kernel(self.x, ref.position, ref.velocity, ref.acc, ref.heading,
+                            float(self.nominal_mass), self.gains.kp, self.gains.kv,
+                            self.cfg.payload.gravity, e_p, e_R)
+            return e_p, e_R
+        e_p = s.position - ref.position
+        F = desired_force(e_p, s.velocity - ref.velocity, ref.acc, self.nominal_mass, self.gains,
+                          self.cfg.payload.gravity)
+        return e_p, attitude_error(F, ref.heading, s.rotation)[1]
 
 
 def _rotvec_matrix(v: np.ndarray) -> np.ndarray:

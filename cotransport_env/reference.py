@@ -9,7 +9,7 @@ looked up by time.  All robots therefore agree on it without communicating.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Protocol
 
 import numpy as np
@@ -54,6 +54,10 @@ class ReferenceSample:
     def heading(self) -> np.ndarray:
         """(..., 2) ``(cos psi, sin psi)``."""
         return np.stack([np.cos(self.yaw), np.sin(self.yaw)], -1)
+
+    def take(self, index: np.ndarray) -> ReferenceSample:
+        """The samples at ``index`` along the leading axis (a table lookup)."""
+        return ReferenceSample(*(getattr(self, f.name)[index] for f in fields(self)))
 
 
 class BroadcastReference:

@@ -69,3 +69,22 @@ def test_engine_backends_fly_the_same_trajectory():
             sim.step(ctrl.thrusts(sim.observe()))
         traj.append(sim.x.copy())
     np.testing.assert_allclose(traj[0], traj[1], rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("noisy", [False, True])
+def test_sensing_kernels_equal_numpy(noisy):
+    over = {"attachments.perturbation_radius": 0.05, "initial.position_error": 0.1,
+            "initial.attitude_error": 0.2}
+    if noisy:
+        over.update({"noise.position": 0.02, "noise.velocity": 0.01, "noise.euler": 0.003,
+                     "noise.body_rate": 0.001})
+    cfg = load_config(**over)
+    out = {}
+    for backend in ("numpy", "numba"):
+        sim = TransportSim(cfg, 5, backend=backend)
+        rngs = [np.random.default_rng(k) for k in range(5)]
+        sim.reset(rngs)
+        sim.steps[:] = [0, 3, 7, 100, 1999]
+        out[backend] = (sim.observe(rngs), *sim.tracking_errors())
+    for a, b in zip(out["numpy"], out["numba"], strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
