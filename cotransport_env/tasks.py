@@ -151,18 +151,27 @@ class TransportTask:
         for k, rng in zip(ids, rngs, strict=True):
             self.rngs[k] = rng
         self.sim.reset(list(rngs), ids, state)
-        if len(ids) == self.num_envs:
-            obs = self._observe(self.rngs)
-        else:
-            # observe() draws noise for every copy: give the others a throwaway generator so
-            # their own streams advance exactly as if they were alone.
-            spare = np.random.default_rng(0)
-            picked = set(ids.tolist())
-            obs = self._observe([r if k in picked else spare for k, r in enumerate(self.rngs)])
+        obs = self._observe(self.rngs) if len(ids) == self.num_envs else self._observe_some(ids)
         if self.obs.shape[-1] != obs.shape[-1]:
             self.obs = np.zeros(obs.shape, np.float32)
         self.obs[ids] = obs[ids]
         return self.obs[ids].copy()
+
+    def _observe_some(self, ids: np.ndarray) -> np.ndarray:
+        """Observe after resetting only ``ids``, leaving the other copies' noise streams as if
+        they had not been observed (``TransportSim.observe`` draws for every copy).
+
+        TODO(engine): replace by an ``env_ids`` argument of ``TransportSim.observe``.
+        """
+        others = np.setdiff1d(np.arange(self.num_envs), ids)
+        stream = getattr(self.sim, "_sensor_noise", None)
+        if stream is not None:  # block-buffered draws: a refill now is the refill due next
+            obs = self._observe(self.rngs)
+            stream.cursor[others] -= 1
+            return obs
+        spare = np.random.default_rng(0)  # direct draws: the others draw from a throwaway
+        keep = set(np.asarray(ids).tolist())
+        return self._observe([r if k in keep else spare for k, r in enumerate(self.rngs)])
 
     def _observe(self, rngs: list[np.random.Generator]) -> np.ndarray:
         obs = self.sim.observe(rngs).astype(np.float32)

@@ -93,3 +93,36 @@ def test_ppo_learns_a_few_steps_on_the_vec_env():
     model = PPO("MlpPolicy", venv, seed=0, n_steps=16, batch_size=64, n_epochs=1)
     model.learn(256)
     assert model.num_timesteps >= 256
+
+
+def test_staggered_auto_reset_keeps_every_copy_equal_to_its_parallel_env():
+    """Copy 0 starts falling at the ground and resets alone; the others must not notice."""
+    M, N, steps = 3, 8, 12
+    venv = _venv(M, max_steps=50)
+    probe = cotransport_env.parallel_env("paper_robust")
+    probe.reset(seed=0)
+    x = probe.state()
+    low = x.copy()
+    low[2], low[5] = -0.01, 2.0  # 1 cm above ground, falling at 2 m/s
+    states = [low, x, x]
+    venv.seed(7)
+    venv.set_options([{"state": states[m]} for m in range(M) for _ in range(N)])
+    got = [venv.reset()]
+    dones = []
+    for _ in range(steps):
+        obs, _, done, _ = venv.step(np.zeros((M * N, 4)))
+        got.append(obs)
+        dones.append(done.reshape(M, N)[:, 0])
+    dones = np.array(dones)
+    assert dones[:, 0].any() and not dones[:, 1:].any()
+    got = np.stack(got).reshape(steps + 1, M, N, OBS_DIM)
+    for m in range(M):
+        env = cotransport_env.parallel_env("paper_robust", max_steps=50)
+        obs, _ = env.reset(seed=7 + m * N, options={"state": states[m]})
+        want = [np.stack(list(obs.values()))]
+        for _ in range(steps):
+            obs, *_ = env.step({a: np.zeros(4) for a in env.agents})
+            if not env.agents:
+                obs, _ = env.reset()
+            want.append(np.stack(list(obs.values())))
+        np.testing.assert_array_equal(got[:, m], np.stack(want))

@@ -1,0 +1,72 @@
+"""No peer information: robot i's observation depends on nothing that belongs to robot j."""
+
+import numpy as np
+import pytest
+
+import cotransport_env
+from cotransport_env.observation import split_observation
+
+
+class _RowSwap:
+    """A generator whose sensor-noise draws (..., N, 12) have robot ``j``'s rows replaced."""
+
+    def __init__(self, rng, j):
+        self.rng, self.j = rng, j
+
+    def standard_normal(self, size=None):
+        x = self.rng.standard_normal(size)
+        if np.shape(x) and np.shape(x)[-1] == 12:
+            x[..., self.j, :] = 5.0  # robot j (the leading axes, if any, are steps)
+        return x
+
+    def __getattr__(self, name):
+        return getattr(self.rng, name)
+
+
+def _pair(seed=3):
+    """Two paper_robust envs in the same true state with the same reference time."""
+    envs = [cotransport_env.parallel_env("paper_robust", action_mode="residual") for _ in "ab"]
+    x = None
+    for env in envs:
+        env.reset(seed=seed)
+        x = env.state() if x is None else x
+        env.reset(seed=seed, options={"state": x})
+    return envs
+
+
+def _observe(env):
+    task = env._task
+    return task._observe(task.rngs)[0]
+
+
+@pytest.mark.parametrize("what", ["attachment", "thrust", "noise"])
+def test_other_robots_leave_my_observation_unchanged(what):
+    i, j = 2, 5
+    a, b = _pair()
+    sim = b.sim
+    if what == "attachment":
+        sim.episode.d[0, j] += 0.1
+        sim.episode.alpha[0, j] += 0.3
+    elif what == "thrust":
+        sim.thrust[0, j] = [0.0, 0.9, 0.1, 0.5]
+    if what == "noise":
+        # the same episode, but robot j's sensor-noise draws differ from the first reset on
+        x = a.state()
+        oa = np.stack(list(a.reset(seed=3, options={"state": x})[0].values()))
+        b._rng = _RowSwap(np.random.default_rng(3), j)
+        ob = np.stack(list(b.reset(options={"state": x})[0].values()))
+    else:
+        oa, ob = _observe(a), _observe(b)
+    np.testing.assert_array_equal(oa[i], ob[i])
+    for k in set(range(8)) - {j}:
+        np.testing.assert_array_equal(oa[k], ob[k])
+    assert not np.array_equal(oa[j], ob[j]), "the change must show in robot j's own view"
+
+
+def test_noise_is_independent_per_robot_and_peers_are_absent():
+    env = cotransport_env.parallel_env("paper_robust")
+    obs, _ = env.reset(seed=0)
+    parts = split_observation(np.stack(list(obs.values())))
+    assert np.unique(parts["pos_error"][:, 0]).size == 8, "each robot has its own noise draw"
+    np.testing.assert_array_equal(parts["ref_acc"], parts["ref_acc"][:1].repeat(8, 0))
+    assert np.unique(parts["attachment"][:, 0]).size == 8, "own perturbed attachment only"
