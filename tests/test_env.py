@@ -211,3 +211,26 @@ def test_64_quadrotors_run():
     while env.agents:
         obs, rew, term, trunc, infos = env.step({a: np.zeros(4) for a in env.agents})
     assert all(trunc.values()) and infos["quad_63"]["position_error"] < 0.01
+
+
+@pytest.mark.parametrize(
+    ("override", "field"),
+    [({"env.tilt_limit": 4.0}, "env.tilt_limit"), ({"residual_scale": -1.0}, "env.residual_scale"),
+     ({"env.tube_radius": 0.0}, "env.tube_radius"),
+     ({"env.nonfinite_action": "ignore"}, "env.nonfinite_action")],
+)
+def test_env_config_validation_names_the_field(override, field):
+    with pytest.raises(cotransport_env.ConfigError, match=field.replace(".", r"\.")):
+        cotransport_env.parallel_env(**override)
+
+
+def test_termination_ends_all_agents_together_with_the_penalty():
+    env = cotransport_env.parallel_env()
+    env.reset(seed=0)
+    x = env.state()
+    x[2], x[5] = -0.005, 1.0  # 5 mm above ground, falling
+    env.reset(seed=0, options={"state": x})
+    _, rew, term, trunc, infos = env.step({a: np.zeros(4) for a in env.agents})
+    assert all(term.values()) and not any(trunc.values()) and env.agents == []
+    assert infos["quad_3"]["termination"] == "ground"
+    assert infos["quad_3"]["reward_terms"]["termination"] == -10.0
