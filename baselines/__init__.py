@@ -1,6 +1,8 @@
 """Policies behind one protocol (``baselines.protocol.Policy``)."""
 
 from baselines.distributed import DistributedWrenchController
+from baselines.integral import IntegralGains, IntegralWrenchController
 from baselines.protocol import Policy, action_to_thrust, thrust_to_action
 
-__all__ = ["DistributedWrenchController", "Policy", "action_to_thrust", "thrust_to_action"]
+__all__ = ["DistributedWrenchController", "IntegralGains", "IntegralWrenchController", "Policy",
+           "action_to_thrust", "thrust_to_action"]

@@ -1,0 +1,134 @@
+"""The paper's distributed controller with integral action on position and attitude.
+
+The analytic baseline a control engineer tries first against the structural steady offset of
+NOTES.md (unbalanced band-edge torques outside Assumption 1, mass error, wind).  Each robot runs
+the SE(3) law of eqs. (7)-(10) on its own observation, with two extra terms, and allocates its
+1/N share by eqs. (11)-(25) exactly as :class:`DistributedWrenchController` does:
+
+- position: ``F_des = -k_p e_p - k_v e_v - k_ip I_p - m g e3 + m acc``, ``I_p = int e_p dt``
+  (implemented by handing eq. (7) the shifted error ``e_p + (k_ip / k_p) I_p``, so the desired
+  attitude of eq. (9) tilts with the integral force);
+- attitude: ``tau = tau_eq8 - k_iR I_R``, ``I_R = int e_R dt`` (body frame).
+
+Still decentralised: robot ``i`` integrates only the errors it computes from its own (noisy)
+observations; no robot sees another's integrator.  Anti-windup: each integral is clamped per
+axis so that ``|k_ip I_p| <= force_limit`` and ``|k_iR I_R| <= torque_limit``.
+
+Per-robot internal state: ``act``/``thrusts_and_fallback`` treat every row of the observation
+batch ``(..., OBS_DIM)`` as one robot and keep one integrator per row, so the caller must pass
+the same robots in the same order on every call of an episode and call :meth:`reset` (all rows)
+or :meth:`reset` with a boolean ``mask`` (some rows) when episodes start.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from baselines.distributed import DistributedWrenchController
+from baselines.protocol import thrust_to_action
+from cotransport_env.allocation import allocate
+from cotransport_env.config import Config
+from cotransport_env.control import se3_wrench
+from cotransport_env.observation import OBS_SLICES, split_observation
+
+
+@dataclass
+class IntegralGains:
+    """Integral gains on the total wrench and their anti-windup limits.
+
+    Attributes:
+        kip: N/(m s), position integral gain (Routh bound for the default loop: kip < kp kv / m).
+        kiR: N m/s, attitude integral gain (Routh bound: kiR < kR kw / J).
+        force_limit: N, largest integral force per inertial axis.
+        torque_limit: N m, largest integral torque per body axis.
+    """
+
+    kip: float = 2.0
+    kiR: float = 5.0
+    force_limit: float = 2.0
+    torque_limit: float = 0.3
+
+
+@dataclass
+class IntegralWrenchController:
+    """Eqs. (7)-(25) plus integral action, one integrator pair per robot row (see module).
+
+    Attributes:
+        base: the distributed controller (gains, rotor geometry, limits, gravity).
+        integral: integral gains and clamps.
+        dt: s, control period (time between calls).
+    """
+
+    base: DistributedWrenchController
+    integral: IntegralGains = field(default_factory=IntegralGains)
+    dt: float = 0.01
+    _ip: np.ndarray | None = field(default=None, repr=False)  # (..., 3) m s, inertial
+    _iR: np.ndarray | None = field(default=None, repr=False)  # (..., 3) s, body
+
+    @classmethod
+    def from_config(cls, cfg: Config, integral: IntegralGains | None = None,
+                    ) -> IntegralWrenchController:
+        """The controller of a scenario config, stepping at ``cfg.sim.control_dt``."""
+        return cls(DistributedWrenchController.from_config(cfg), integral or IntegralGains(),
+                   cfg.sim.control_dt)
+
+    @classmethod
+    def from_env(cls, env: object) -> IntegralWrenchController:
+        """The controller of an environment (anything with a ``config`` attribute)."""
+        return cls.from_config(env.config)
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Zero the integrators: all (``mask`` None, also forgets the batch shape) or the rows
+        where the boolean ``mask`` (batch shape) is True."""
+        if mask is None or self._ip is None:
+            self._ip = self._iR = None
+            return
+        self._ip[mask] = 0.0
+        self._iR[mask] = 0.0
+
+    @property
+    def integrals(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Copies of ``(I_p, I_R)`` (..., 3) in m s and s, or None before the first call."""
+        return None if self._ip is None else (self._ip.copy(), self._iR.copy())
+
+    def _state(self, shape: tuple[int, ...]) -> None:
+        if self._ip is None:
+            self._ip, self._iR = np.zeros(shape + (3,)), np.zeros(shape + (3,))
+        elif self._ip.shape[:-1] != shape:
+            raise ValueError(f"batch shape changed from {self._ip.shape[:-1]} to {shape} "
+                             "within an episode; call reset() first")
+
+    def thrusts_and_fallback(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rotor thrusts (..., 4) in N and allocation-fallback flags (...); advances the
+        integrators by one control period."""
+        obs = np.asarray(obs, float)
+        self._state(obs.shape[:-1])
+        g, b = self.integral, self.base
+        o = split_observation(obs)
+        self._ip = np.clip(self._ip + o["pos_error"] * self.dt,
+                           -g.force_limit / g.kip, g.force_limit / g.kip)
+        shifted = o["pos_error"] + (g.kip / b.gains.kp) * self._ip
+        cmd = se3_wrench(shifted, o["vel_error"], o["rotation"], o["omega"], o["ref_acc"],
+                         o["ref_jerk"], o["ref_snap"], o["heading"], o["mass"], o["inertia"],
+                         b.gains, b.gravity)
+        e_R = np.nan_to_num(cmd.e_R)
+        self._iR = np.clip(self._iR + e_R * self.dt,
+                           -g.torque_limit / g.kiR, g.torque_limit / g.kiR)
+        wrench = cmd.wrench.copy()
+        wrench[..., 1:] -= g.kiR * self._iR
+        d, cos_a, sin_a = np.moveaxis(obs[..., OBS_SLICES["attachment"]], -1, 0)
+        N = o["num_quadrotors"]
+        alloc = allocate(wrench / N[..., None], d, np.arctan2(sin_a, cos_a), b.moment_arm,
+                         b.yaw_coefficient, b.f_max, method=b.method, layout=b.rotor_layout,
+                         solver=b.solver)
+        return alloc.thrusts, alloc.fallback
+
+    def thrusts(self, obs: np.ndarray) -> np.ndarray:
+        """Rotor thrusts (..., 4) in N (advances the integrators)."""
+        return self.thrusts_and_fallback(obs)[0]
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Thrust-mode action (..., 4) in [-1, 1] (advances the integrators)."""
+        return thrust_to_action(self.thrusts(obs), self.base.f_max)

@@ -1,0 +1,157 @@
+"""The learned residual on top of the distributed controller, behind the Policy protocol.
+
+Each robot adds ``residual_scale * a`` (N per rotor, ``a`` in [-1, 1]^4) to the thrusts of
+:class:`DistributedWrenchController`, with ``a`` the deterministic output of one PPO policy
+shared by all robots (an SB3 zip) evaluated on that robot's features only.
+
+## Features (per robot, from its own observation stream; :class:`OwnErrorFeatures`)
+The memoryless observation shows only the current error, while the offsets to remove are
+steady; so each robot integrates its own errors (no peer data), as an integral controller
+would.  From the robot's observation and the controller's own SE(3) computation (eqs. 7-10):
+
+| name | frame | scale (divided by) | meaning                                        |
+|------|-------|--------------------|------------------------------------------------|
+| e_p  | body  | 0.05 m             | ``R^T e_p``                                    |
+| e_v  | body  | 0.1 m/s            | ``R^T e_v``                                    |
+| I_p  | body  | 0.1 m s            | ``R^T int e_p dt`` (clamped to +-0.5 m s)      |
+| e_R  | body  | 0.01               | eq. (9)                                        |
+| e_w  | body  | 0.1 rad/s          | eq. (10)                                       |
+| I_R  | body  | 0.02 s             | ``int e_R dt`` (clamped to +-0.2 s)            |
+
+The 18 error features ``x`` are stacked with their products by the robot's own attachment
+``(p_x, p_y) / 0.5 m`` (body frame, eq. 2): ``[x, x p_x, x p_y]``, 54 entries.  Every entry
+vanishes with the errors; the actor network has no biases and tanh (odd) activations, so the
+residual is exactly zero when a robot's errors are (see ``train/ppo_residual.py``).
+
+Per-robot internal state (the integrators): rows of the batch are robots; pass the same robots
+in the same order on every call of an episode and :meth:`ResidualPolicy.reset` at its start.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from baselines.distributed import DistributedWrenchController
+from baselines.protocol import thrust_to_action
+from cotransport_env.config import Config
+from cotransport_env.control import se3_wrench
+from cotransport_env.observation import split_observation
+
+SCALES = (0.05, 0.1, 0.1, 0.01, 0.1, 0.02)  # e_p, e_v, I_p, e_R, e_w, I_R (table above)
+IP_LIMIT, IR_LIMIT = 0.5, 0.2  # m s, s: anti-windup clamps of the integrals
+ARM_SCALE = 0.5  # m
+FEATURE_DIM = 54
+
+
+@dataclass
+class OwnErrorFeatures:
+    """Per-row error features with integrators (see the module table).
+
+    Attributes:
+        controller: supplies gains and gravity for e_R, e_w of eqs. (9)-(10).
+        dt: s, control period (time between calls).
+    """
+
+    controller: DistributedWrenchController
+    dt: float
+    _ip: np.ndarray | None = field(default=None, repr=False)  # (..., 3) m s, inertial
+    _iR: np.ndarray | None = field(default=None, repr=False)  # (..., 3) s, body
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Zero all integrators (``mask`` None, forgets the batch shape) or the masked rows."""
+        if mask is None or self._ip is None:
+            self._ip = self._iR = None
+            return
+        self._ip[mask] = 0.0
+        self._iR[mask] = 0.0
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """Features (..., FEATURE_DIM) float32 of observations (..., OBS_DIM); advances the
+        integrators by one control period."""
+        o = split_observation(np.asarray(obs, float))
+        shape = o["mass"].shape
+        if self._ip is None:
+            self._ip, self._iR = np.zeros(shape + (3,)), np.zeros(shape + (3,))
+        elif self._ip.shape[:-1] != shape:
+            raise ValueError(f"batch shape changed from {self._ip.shape[:-1]} to {shape}; "
+                             "call reset() first")
+        c = self.controller
+        cmd = se3_wrench(o["pos_error"], o["vel_error"], o["rotation"], o["omega"], o["ref_acc"],
+                         o["ref_jerk"], o["ref_snap"], o["heading"], o["mass"], o["inertia"],
+                         c.gains, c.gravity)
+        e_R, e_w = np.nan_to_num(cmd.e_R), np.nan_to_num(cmd.e_w)
+        self._ip = np.clip(self._ip + o["pos_error"] * self.dt, -IP_LIMIT, IP_LIMIT)
+        self._iR = np.clip(self._iR + e_R * self.dt, -IR_LIMIT, IR_LIMIT)
+        Rt = np.swapaxes(o["rotation"], -1, -2)
+        body = lambda v: np.einsum("...ij,...j->...i", Rt, v)  # noqa: E731
+        parts = (body(o["pos_error"]), body(o["vel_error"]), body(self._ip), e_R, e_w, self._iR)
+        x = np.concatenate([p / s for p, s in zip(parts, SCALES, strict=True)], -1)
+        d, cos_a, sin_a = np.moveaxis(o["attachment"], -1, 0)
+        px, py = (d * cos_a / ARM_SCALE)[..., None], (d * sin_a / ARM_SCALE)[..., None]
+        return np.nan_to_num(np.concatenate([x, x * px, x * py], -1)).astype(np.float32)
+
+
+class ResidualPolicy:
+    """Controller plus a learned residual, one robot per observation row (Policy protocol).
+
+    Args:
+        actor: maps features (n, FEATURE_DIM) float32 to actions (n, 4) (the deterministic
+            PPO output, clipped here to [-1, 1]).
+        cfg: the scenario (controller, ``env.residual_scale``, ``sim.control_dt``).
+        residual_scale: N per rotor at |a| = 1 (default ``cfg.env.residual_scale``).
+    """
+
+    def __init__(self, actor: object, cfg: Config, residual_scale: float | None = None):
+        self.actor = actor
+        self.controller = DistributedWrenchController.from_config(cfg)
+        self.features = OwnErrorFeatures(self.controller, cfg.sim.control_dt)
+        self.scale = cfg.env.residual_scale if residual_scale is None else residual_scale
+
+    @classmethod
+    def load(cls, path: str | Path, cfg: Config, residual_scale: float | None = None,
+             ) -> ResidualPolicy:
+        """The policy of an SB3 PPO zip (imports torch)."""
+        return cls(load_actor(path), cfg, residual_scale)
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Zero the integrators of all rows or of the rows of ``mask`` (episode starts)."""
+        self.features.reset(mask)
+
+    def residual(self, obs: np.ndarray) -> np.ndarray:
+        """Residual thrusts (..., 4) in N (advances the integrators)."""
+        x = self.features(obs)
+        a = np.asarray(self.actor(x.reshape(-1, FEATURE_DIM)), float).reshape(x.shape[:-1] + (4,))
+        return self.scale * np.clip(a, -1.0, 1.0)
+
+    def thrusts_and_fallback(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rotor thrusts (..., 4) in N and the controller's allocation-fallback flags (...)."""
+        f_ctrl, fallback = self.controller.thrusts_and_fallback(obs)
+        f = np.clip(f_ctrl + self.residual(obs), 0.0, self.controller.f_max)
+        return f, fallback
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Thrust-mode action (..., 4) in [-1, 1] (advances the integrators)."""
+        return thrust_to_action(self.thrusts_and_fallback(obs)[0], self.controller.f_max)
+
+
+def load_actor(path: str | Path) -> object:
+    """The deterministic actor ``features (n, 54) -> actions (n, 4)`` of an SB3 PPO zip."""
+    from stable_baselines3 import PPO
+
+    return policy_actor(PPO.load(str(path), device="cpu").policy)
+
+
+def policy_actor(policy: object) -> object:
+    """The deterministic actor (mean action, before clipping) of an SB3 ``ActorCriticPolicy``."""
+    import torch
+
+    def actor(x: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            t = torch.as_tensor(x, dtype=torch.float32, device=policy.device)
+            latent = policy.mlp_extractor.forward_actor(policy.extract_features(t))
+            return policy.action_net(latent).cpu().numpy()
+
+    return actor

@@ -1,0 +1,76 @@
+"""The integral baseline: Policy protocol, decentralised, anti-windup, removes the offset."""
+
+import numpy as np
+
+from baselines import DistributedWrenchController, Policy
+from baselines.integral import IntegralGains, IntegralWrenchController
+from cotransport_env.config import load_config
+from cotransport_env.engine import TransportSim
+from cotransport_env.observation import OBS_SLICES
+from cotransport_env.rollout import fly
+
+
+def _obs(cfg, seed=0):
+    sim = TransportSim(cfg, 1)
+    rng = [np.random.default_rng(seed)]
+    sim.reset(rng)
+    return sim.observe(rng)[0]  # (N, OBS_DIM)
+
+
+def test_protocol_and_action_range():
+    cfg = load_config("paper_robust")
+    pol = IntegralWrenchController.from_config(cfg)
+    assert isinstance(pol, Policy)
+    a = pol.act(_obs(cfg))
+    assert a.shape == (8, 4) and np.all(np.abs(a) <= 1.0)
+    pol.reset()
+    assert pol.integrals is None
+
+
+def test_decentralised_rows_do_not_interact():
+    cfg = load_config("paper_robust")
+    obs = _obs(cfg)
+    a, b = IntegralWrenchController.from_config(cfg), IntegralWrenchController.from_config(cfg)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        other = obs.copy()
+        other[1:] += rng.normal(0, 0.05, other[1:].shape)  # peers see something else
+        np.testing.assert_array_equal(a.act(obs)[0], b.act(other)[0])
+
+
+def test_anti_windup_clamp():
+    cfg = load_config("paper_8quad")
+    g = IntegralGains(kip=2.0, kiR=5.0, force_limit=0.5, torque_limit=0.1)
+    pol = IntegralWrenchController.from_config(cfg, g)
+    obs = _obs(cfg)
+    obs[:, OBS_SLICES["pos_error"]] = [0.3, 0.0, 0.0]
+    for _ in range(1000):  # 10 s of a 0.3 m error: unclamped I_p = 3 m s
+        pol.act(obs)
+    ip, _ = pol.integrals
+    np.testing.assert_allclose(ip[:, 0], g.force_limit / g.kip)
+
+
+def test_matches_controller_when_errors_vanish():
+    cfg = load_config("paper_8quad")
+    obs = _obs(cfg)
+    obs[:, OBS_SLICES["pos_error"]] = 0.0
+    ctrl = DistributedWrenchController.from_config(cfg)
+    pol = IntegralWrenchController.from_config(cfg)
+    ip, iR = pol.thrusts(obs), ctrl.compute(obs).thrusts
+    np.testing.assert_allclose(ip, iR, atol=1e-6)  # e_R ~ 0 at the flat attitude
+
+
+def test_removes_steady_offset_of_perturbed_attachments():
+    """paper_robust's 5 cm attachment perturbation, without sensor noise, hovering: the
+    controller settles centimetres off, the integral variant removes the offset."""
+    cfg = load_config("paper_robust", reference="hover", **{
+        "noise.position": 0.0, "noise.velocity": 0.0, "noise.euler": 0.0,
+        "noise.body_rate": 0.0})
+    steps, tail = 1500, slice(-200, None)  # 15 s, measure the last 2 s
+    offsets = {}
+    for name, make in (("controller", DistributedWrenchController.from_config),
+                       ("integral", IntegralWrenchController.from_config)):
+        offsets[name] = [np.mean(fly(cfg, make(cfg).thrusts_and_fallback, seed=s, steps=steps)
+                                 .pos_error[tail]) for s in (1, 2)]
+    assert min(offsets["controller"]) > 0.01  # the structural offset: centimetres
+    assert max(np.array(offsets["integral"]) / np.array(offsets["controller"])) < 0.2
