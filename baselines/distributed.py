@@ -17,7 +17,7 @@ from cotransport_env import kernels
 from cotransport_env.allocation import AllocationResult, allocate, mixing_inverse
 from cotransport_env.config import Config
 from cotransport_env.control import Gains, WrenchCommand, se3_wrench
-from cotransport_env.observation import OBS_DIM, split_observation
+from cotransport_env.observation import OBS_DIM, OBS_SLICES, split_observation
 
 if kernels.AVAILABLE:
     from cotransport_env.kernels.control import controller_kernel
@@ -104,7 +104,16 @@ class DistributedWrenchController:
                           self.f_max, thrusts, feasible, wrench)
         bad = ~feasible
         if bad.any():
-            thrusts[bad] = self.compute(rows[bad]).thrusts
+            finite = np.isfinite(rows).all(axis=-1)
+            lsq = bad & finite  # infeasible (14): the allocation's fallback on the kernel's wrench
+            if lsq.any():
+                att = rows[lsq][:, OBS_SLICES["attachment"]]
+                thrusts[lsq] = allocate(
+                    wrench[lsq] / rows[lsq][:, OBS_SLICES["num_quadrotors"]], att[:, 0],
+                    np.arctan2(att[:, 2], att[:, 1]), self.moment_arm, self.yaw_coefficient,
+                    self.f_max, layout=self.rotor_layout).thrusts
+            if (bad & ~finite).any():  # non-finite observation: the reference path end to end
+                thrusts[~finite] = self.compute(rows[~finite]).thrusts
         return thrusts.reshape(obs.shape[:-1] + (4,)), bad.reshape(obs.shape[:-1])
 
     def thrusts(self, obs: np.ndarray) -> np.ndarray:

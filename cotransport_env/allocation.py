@@ -72,6 +72,7 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as sp
 
+from cotransport_env import kernels
 from cotransport_env.geometry import control_mixing, mixing_matrix
 
 FEASIBILITY_TOL = 1e-12
@@ -261,14 +262,21 @@ def box_lsq(a: np.ndarray, b: np.ndarray, ub: float) -> np.ndarray:
 
 def _fallback(
     w_c: np.ndarray, d: np.ndarray, alpha: np.ndarray, layout: str, r: float, c: float,
-    f_max: float,
+    f_max: float, compiled: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted box least squares of the module docstring on k problems (inputs (k, ...))."""
+    """Weighted box least squares of the module docstring on k problems (inputs (k, ...));
+    ``compiled`` solves it with ``kernels.allocation.box_lsq_kernel`` (same enumeration)."""
     s = fallback_weights(r)
     target = w_c.copy()
     target[:, 2] += d * w_c[:, 0]
     a = s[:, None] * control_mixing(d, alpha, layout, r, c)
-    f = box_lsq(a, s * target, f_max)
+    if compiled:
+        from cotransport_env.kernels.allocation import box_lsq_kernel
+
+        f = np.empty((len(d), 4))
+        box_lsq_kernel(np.ascontiguousarray(a), np.ascontiguousarray(s * target), f_max, f)
+    else:
+        f = box_lsq(a, s * target, f_max)
     res = np.linalg.norm(np.einsum("kij,kj->ki", a, f) - s * target, axis=-1)
     return f, res
 
@@ -385,6 +393,7 @@ def allocate(
     method: str = "analytic",
     layout: str = "x",
     solver: str = "osqp",
+    backend: str = "auto",
 ) -> AllocationResult:
     """Rotor thrusts of eq. (24) with the compensation of eq. (25), and the fallback.
 
@@ -400,6 +409,9 @@ def allocate(
             a time; the cross-check).
         layout: ``"x"`` or ``"+"`` (see ``geometry.rotor_geometry``).
         solver: qpsolvers solver name for ``method="qp"``.
+        backend: for ``method="analytic"``: ``"numpy"`` (this module's closed form, the
+            reference), ``"numba"`` (``kernels.allocation``, the same arithmetic compiled) or
+            ``"auto"`` (numba when installed).  The fallback is this module's in both.
 
     Returns:
         :class:`AllocationResult` over the broadcast batch shape.
@@ -408,8 +420,12 @@ def allocate(
         raise ValueError(f"method must be 'analytic' or 'qp', got {method!r}")
     if not all(np.isfinite([r, c, f_max])) or min(r, f_max) <= 0:
         raise ValueError(f"need finite r > 0, c and f_max > 0, got {r}, {c}, {f_max}")
+    if backend not in ("auto", "numpy", "numba"):
+        raise ValueError(f"backend must be 'auto', 'numpy' or 'numba', got {backend!r}")
     r, c, f_max = float(r), float(c), float(f_max)
     w, d, alpha = _broadcast(w_share, d, alpha)
+    if method == "analytic" and backend != "numpy" and (kernels.AVAILABLE or backend == "numba"):
+        return _allocate_compiled(w, d, alpha, layout, r, c, f_max)
     finite = _finite(w, d, alpha)
     w, d, alpha = _sanitise(w, d, alpha, finite)
     if method == "analytic":
@@ -433,6 +449,35 @@ def allocate(
         p_star=undefined(out["p_star"]), tau_cy_adjusted=undefined(out["tau_adj"]),
         y_torque=np.einsum("...j,...j->...", thrusts, _y_row(d, alpha, layout, r, c)),
         residual=residual,
+    )
+
+
+def _allocate_compiled(w: np.ndarray, d: np.ndarray, alpha: np.ndarray, layout: str, r: float,
+                       c: float, f_max: float) -> AllocationResult:
+    """The analytic method through ``kernels.allocation``, with this module's fallback."""
+    from cotransport_env.kernels.allocation import allocate_kernel
+
+    shape = d.shape
+    w2 = np.ascontiguousarray(w, dtype=float).reshape(-1, 4)
+    d1 = np.ascontiguousarray(d, dtype=float).reshape(-1)
+    a1 = np.ascontiguousarray(alpha, dtype=float).reshape(-1)
+    M = d1.size
+    thrusts, w_c, out = np.empty((M, 4)), np.empty((M, 4)), np.empty((M, 5))
+    feasible, finite = np.empty(M, bool), np.empty(M, bool)
+    allocate_kernel(w2, d1, a1, mixing_inverse(layout, r, c), mixing_matrix(layout, r, c),
+                    f_max, thrusts, feasible, finite, out, w_c)
+    residual = np.zeros(M)
+    bad = np.flatnonzero(~feasible & finite)
+    if bad.size:
+        thrusts[bad], residual[bad] = _fallback(w_c[bad], d1[bad], a1[bad], layout, r, c, f_max,
+                                                compiled=True)
+        out[bad, 4] = np.einsum("kj,kj->k", thrusts[bad], _y_row(d1[bad], a1[bad], layout, r, c))
+    return AllocationResult(
+        thrusts=thrusts.reshape(shape + (4,)), feasible=feasible.reshape(shape),
+        fallback=~feasible.reshape(shape), p_min=out[:, 0].reshape(shape),
+        p_max=out[:, 1].reshape(shape), p_star=out[:, 2].reshape(shape),
+        tau_cy_adjusted=out[:, 3].reshape(shape), y_torque=out[:, 4].reshape(shape),
+        residual=residual.reshape(shape),
     )
 
 

@@ -283,6 +283,6 @@ def test_bias_torque_range_matches_allocate_and_broadcasts():
     res = al.allocate(w, 0.5, np.linspace(-3, 3, 6), 0.1414, C_YAW, F_MAX)
     assert p_min.shape == (5, 6)
     np.testing.assert_array_equal(feasible, res.feasible)
-    np.testing.assert_array_equal(p_min, res.p_min)
-    np.testing.assert_array_equal(p_max, res.p_max)
+    np.testing.assert_allclose(p_min, res.p_min, rtol=0, atol=1e-13)  # NaN where infeasible
+    np.testing.assert_allclose(p_max, res.p_max, rtol=0, atol=1e-13)
     assert np.isnan(p_min[~feasible]).all()

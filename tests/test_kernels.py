@@ -88,3 +88,35 @@ def test_sensing_kernels_equal_numpy(noisy):
         out[backend] = (sim.observe(rngs), *sim.tracking_errors())
     for a, b in zip(out["numpy"], out["numba"], strict=True):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("layout", ["x", "+"])
+def test_compiled_allocation_equals_numpy_closed_form(layout):
+    from cotransport_env.allocation import allocate
+
+    rng = np.random.default_rng(5)
+    n = 3000
+    w = np.stack([rng.uniform(0.5, 3.5, n), rng.normal(0, 0.1, n), rng.normal(0, 0.1, n),
+                  rng.normal(0, 0.01, n)], -1).reshape(30, 100, 4)
+    d, a = rng.uniform(0.05, 1.0, (30, 100)), rng.uniform(-np.pi, np.pi, (30, 100))
+    w[0, :3, 1] = [np.nan, np.inf, -np.inf]
+    ref = allocate(w, d, a, 0.1414, 0.02, 0.9, layout=layout, backend="numpy")
+    out = allocate(w, d, a, 0.1414, 0.02, 0.9, layout=layout, backend="numba")
+    assert 0 < ref.feasible.mean() < 1
+    for name in ("thrusts", "p_min", "p_max", "p_star", "tau_cy_adjusted", "y_torque",
+                 "residual"):
+        np.testing.assert_allclose(getattr(out, name), getattr(ref, name), rtol=0, atol=1e-12,
+                                   err_msg=name)
+    np.testing.assert_array_equal(out.feasible, ref.feasible)
+    np.testing.assert_array_equal(out.fallback, ref.fallback)
+
+
+def test_compiled_box_least_squares_equals_the_numpy_enumeration():
+    from cotransport_env.allocation import box_lsq
+    from cotransport_env.kernels.allocation import box_lsq_kernel
+
+    rng = np.random.default_rng(8)
+    a, b = rng.normal(size=(500, 4, 4)), 2 * rng.normal(size=(500, 4))
+    x = np.empty((500, 4))
+    box_lsq_kernel(a, b, 0.9, x)
+    np.testing.assert_allclose(x, box_lsq(a, b, 0.9), rtol=0, atol=1e-10)

@@ -97,10 +97,15 @@ def _se3(o, kp, kv, kR, kw, g, scratch, out):
 
 
 @njit(cache=True)
-def _allocate(wz, tx, ty, tz, d, ca, sa, minv, f_max, f, fb, nv):
-    """Analytic branch of ``allocation.allocate`` for one share; True when (14) is feasible."""
+def _allocate(wz, tx, ty, tz, d, ca, sa, minv, f_max, f, fb, nv, info):
+    """Analytic branch of ``allocation.allocate`` for one share; True when (14) is feasible.
+
+    Writes the thrusts into ``f`` (4,) and ``(p_min, p_max, p_star, tau_cy', y, tau_cx,
+    tau_cy)`` into ``info`` (7,); ``fb``, ``nv`` are (4,) work arrays.
+    """
     tcx = ca * tx + sa * ty
     tcy = -sa * tx + ca * ty
+    info[5], info[6] = tcx, tcy
     q1, q2 = ca * tcx + d * sa * wz, sa * tcx - d * ca * wz
     lo, hi = -np.inf, np.inf
     for k in range(4):
@@ -120,12 +125,13 @@ def _allocate(wz, tx, ty, tz, d, ca, sa, minv, f_max, f, fb, nv):
     bias = d * wz
     p_min = min(lo, hi) - bias
     p_max = hi - bias
-    p_star = min(abs(p_min), abs(p_max))
-    tau_adj = bias - p_star + 2.0 * max(tcy, 0.0)
-    y = min(max(tau_adj, bias - p_star), bias + p_star)
+    p_star = min(abs(p_min), abs(p_max))  # eq. (23)
+    tau_adj = bias - p_star + 2.0 * max(tcy, 0.0)  # eq. (25) as corrected in allocation
+    y = min(max(tau_adj, bias - p_star), bias + p_star)  # eq. (24): band, then segment
     y = min(max(y, lo), hi)
     for k in range(4):
         f[k] = min(max(fb[k] + y * nv[k], 0.0), f_max)
+    info[0], info[1], info[2], info[3], info[4] = p_min, p_max, p_star, tau_adj, y
     return True
 
 
@@ -138,7 +144,7 @@ def controller_kernel(obs, kp, kv, kR, kw, g, minv, f_max, thrusts, feasible, wr
     NumPy fallback.
     """
     scratch = np.empty((4, 3, 3))
-    fb, nv = np.empty(4), np.empty(4)
+    fb, nv, info = np.empty(4), np.empty(4), np.empty(7)
     for i in range(obs.shape[0]):
         o = obs[i]
         ok = True
@@ -153,4 +159,4 @@ def controller_kernel(obs, kp, kv, kR, kw, g, minv, f_max, thrusts, feasible, wr
         alpha = math.atan2(o[31], o[30])
         feasible[i] = _allocate(wrench[i, 0] / N, wrench[i, 1] / N, wrench[i, 2] / N,
                                 wrench[i, 3] / N, o[29], math.cos(alpha), math.sin(alpha),
-                                minv, f_max, thrusts[i], fb, nv)
+                                minv, f_max, thrusts[i], fb, nv, info)
