@@ -9,13 +9,14 @@ environment evolves identically whether it is simulated alone or in a batch.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from cotransport_env import kernels
-from cotransport_env.config import Config
+from cotransport_env.config import Config, ReferenceConfig
 from cotransport_env.control import Gains, attitude_error, desired_force, flat_attitude
 from cotransport_env.dynamics import BodyParams, RigidState, assembly_mixing, step
 from cotransport_env.geometry import perturb_layout, ring_layout
@@ -41,13 +42,23 @@ def nominal_attachments(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
 
 
 def make_reference(cfg: Config, trajectory: Trajectory | None = None) -> BroadcastReference:
-    """The broadcast reference of a config, or of a given trajectory object."""
-    if trajectory is None:
-        from cotransport_env.trajectory import reference_from_config
+    """The broadcast reference of a config, or of a given trajectory object.
 
-        duration = cfg.sim.max_steps * cfg.sim.control_dt
-        trajectory = reference_from_config(cfg.reference, duration)
-    return BroadcastReference(trajectory, cfg.payload.gravity)
+    A named reference is built once per (reference config, duration, gravity) and shared: its
+    yaw integration takes about half a second, and references are read-only.
+    """
+    if trajectory is not None:
+        return BroadcastReference(trajectory, cfg.payload.gravity)
+    return _named_reference(cfg.reference, cfg.sim.max_steps * cfg.sim.control_dt,
+                            cfg.payload.gravity)
+
+
+@functools.lru_cache(maxsize=32)
+def _named_reference(ref: ReferenceConfig, duration: float, gravity: float
+                     ) -> BroadcastReference:
+    from cotransport_env.trajectory import reference_from_config
+
+    return BroadcastReference(reference_from_config(ref, duration), gravity)
 
 
 @dataclass
@@ -178,13 +189,29 @@ class TransportSim:
             return self._table.take(self.steps)
         return self.reference.sample(self.time)
 
-    def observe(self, rngs: list[np.random.Generator] | None = None) -> np.ndarray:
+    def observe(self, rngs: list[np.random.Generator] | None = None,
+                env_ids: np.ndarray | None = None) -> np.ndarray:
         """Every robot's observation (B, N, OBS_DIM), float64, with independent sensor noise
-        drawn from ``rngs`` (one per environment) when the config has any."""
+        drawn from ``rngs`` (one per environment of the batch) when the config has any.
+
+        With ``env_ids`` only those environments are observed (and draw noise): the result is
+        (len(env_ids), N, OBS_DIM) and the other environments' noise streams are untouched.
+        """
+        if env_ids is not None:
+            ids = np.asarray(env_ids)
+            return self._observe(rngs, ids)[ids]
+        return self._observe(rngs, None)
+
+    def _observe(self, rngs: list[np.random.Generator] | None, ids: np.ndarray | None
+                 ) -> np.ndarray:
         B, N, s, nz = self.num_envs, self.num_robots, self.state, self.cfg.noise
         noise = None
         if rngs is not None and (nz.position or nz.velocity or nz.euler or nz.body_rate):
-            noise = self._sensor_noise.next(rngs)
+            if ids is None:
+                noise = self._sensor_noise.next(rngs)
+            else:
+                noise = np.zeros((B, N, 12))
+                noise[ids] = self._sensor_noise.next(rngs, ids)
         ref, ep = self.reference_now(), self.episode
         if self.backend == "numba":
             out = np.empty((B, N, OBS_DIM))

@@ -31,11 +31,14 @@ class NormalStream:
         """Discard the buffered draws of ``env_ids`` (their next draw starts a new block)."""
         self.cursor[env_ids] = self.block
 
-    def next(self, rngs: list[np.random.Generator]) -> np.ndarray:
-        """The next draw of every environment, shape (B,) + shape; ``rngs`` one per env."""
-        for b in np.flatnonzero(self.cursor >= self.block):
+    def next(self, rngs: list[np.random.Generator], env_ids: np.ndarray | None = None
+             ) -> np.ndarray:
+        """The next draw of environments ``env_ids`` (all by default), shape
+        (len(env_ids),) + shape; ``rngs`` holds one generator per environment of the batch."""
+        ids = np.arange(len(self.cursor)) if env_ids is None else np.asarray(env_ids)
+        for b in ids[self.cursor[ids] >= self.block]:
             self.buffer[b] = rngs[b].standard_normal((self.block,) + self.shape)
             self.cursor[b] = 0
-        out = self.buffer[np.arange(len(self.cursor)), self.cursor]
-        self.cursor += 1
+        out = self.buffer[ids, self.cursor[ids]]
+        self.cursor[ids] += 1
         return out

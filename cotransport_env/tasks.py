@@ -151,30 +151,16 @@ class TransportTask:
         for k, rng in zip(ids, rngs, strict=True):
             self.rngs[k] = rng
         self.sim.reset(list(rngs), ids, state)
-        obs = self._observe(self.rngs) if len(ids) == self.num_envs else self._observe_some(ids)
+        obs = self._observe(self.rngs, None if len(ids) == self.num_envs else ids)
         if self.obs.shape[-1] != obs.shape[-1]:
-            self.obs = np.zeros(obs.shape, np.float32)
-        self.obs[ids] = obs[ids]
-        return self.obs[ids].copy()
+            self.obs = np.zeros((self.num_envs,) + obs.shape[1:], np.float32)
+        self.obs[ids] = obs
+        return obs.copy()
 
-    def _observe_some(self, ids: np.ndarray) -> np.ndarray:
-        """Observe after resetting only ``ids``, leaving the other copies' noise streams as if
-        they had not been observed (``TransportSim.observe`` draws for every copy).
-
-        TODO(engine): replace by an ``env_ids`` argument of ``TransportSim.observe``.
-        """
-        others = np.setdiff1d(np.arange(self.num_envs), ids)
-        stream = getattr(self.sim, "_sensor_noise", None)
-        if stream is not None:  # block-buffered draws: a refill now is the refill due next
-            obs = self._observe(self.rngs)
-            stream.cursor[others] -= 1
-            return obs
-        spare = np.random.default_rng(0)  # direct draws: the others draw from a throwaway
-        keep = set(np.asarray(ids).tolist())
-        return self._observe([r if k in keep else spare for k, r in enumerate(self.rngs)])
-
-    def _observe(self, rngs: list[np.random.Generator]) -> np.ndarray:
-        obs = self.sim.observe(rngs).astype(np.float32)
+    def _observe(self, rngs: list[np.random.Generator], ids: np.ndarray | None = None
+                 ) -> np.ndarray:
+        """float32 observations of ``ids`` (all by default); only those draw sensor noise."""
+        obs = self.sim.observe(rngs, ids).astype(np.float32)
         if not np.all(np.isfinite(obs)):
             obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
         return obs
