@@ -42,7 +42,8 @@ def measure(num_envs: int, num_quadrotors: int = 8, repeats: int = 200,
     total = median_time(full_step, repeats)
     agents = num_envs * num_quadrotors
     return {"backend": sim.backend, "num_envs": num_envs, "num_quadrotors": num_quadrotors,
-            "step_s": total, "env_steps_per_s": num_envs / total, "agent_steps_per_s": agents / total, **parts}
+            "step_s": total, "env_steps_per_s": num_envs / total,
+            "agent_steps_per_s": agents / total, **parts}
 
 
 def main() -> None:

@@ -227,21 +227,28 @@ class CoTransportParallelEnv(ParallelEnv):
         if missing or extra:
             raise ValueError(f"actions must have exactly the live agents {self.agents}; "
                              f"missing {missing}, unexpected {extra}")
-        out = np.empty((len(self.agents), 4))
+        try:  # the common case in one conversion; the loop below only to name the culprit
+            out = np.array([actions[a] for a in self.agents], dtype=float)
+            ok = out.shape == (len(self.agents), 4) and all(
+                np.asarray(actions[a]).dtype.kind in "fiu" for a in self.agents)
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            for agent in self.agents:
+                a = np.asarray(actions[agent])
+                if a.dtype.kind not in "fiu" or a.shape != (4,):
+                    raise ValueError(f"action of {agent} has dtype {a.dtype} and shape "
+                                     f"{a.shape}; expected {expect}")
         replaced = np.zeros(len(self.agents), dtype=np.int64)
-        for i, agent in enumerate(self.agents):
-            a = np.asarray(actions[agent])
-            if a.dtype.kind not in "fiu" or a.shape != (4,):
-                raise ValueError(f"action of {agent} has dtype {a.dtype} and shape {a.shape}; "
-                                 f"expected {expect}")
-            a = a.astype(float)
-            bad = ~np.isfinite(a)
-            if bad.any():
-                if self.config.env.nonfinite_action == "raise":
-                    raise ValueError(f"action of {agent} = {a.tolist()} is not finite; expected "
-                                     f"{expect} (or set env.nonfinite_action='replace')")
-                a[bad], replaced[i] = 0.0, int(bad.sum())
-            out[i] = a
+        bad = ~np.isfinite(out)
+        if bad.any():
+            i = int(np.flatnonzero(bad.any(axis=1))[0])
+            if self.config.env.nonfinite_action == "raise":
+                raise ValueError(f"action of {self.agents[i]} = {out[i].tolist()} is not "
+                                 f"finite; expected {expect} (or set "
+                                 f"env.nonfinite_action='replace')")
+            replaced = bad.sum(axis=1)
+            out[bad] = 0.0
         return out, replaced
 
     def state(self) -> np.ndarray:

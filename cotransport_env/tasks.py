@@ -35,9 +35,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cotransport_env import kernels
 from cotransport_env.config import Config
 from cotransport_env.engine import TransportSim
 from cotransport_env.reference import Trajectory
+
+if kernels.AVAILABLE:
+    from cotransport_env.kernels.task import task_kernel
 
 TERMINATIONS = ("nonfinite", "ground", "tilt", "tube")
 Flags = np.ndarray | None
@@ -129,11 +133,13 @@ class TransportTask:
         cfg: validated scenario config.
         num_envs: B.
         trajectory: follow this trajectory object instead of ``cfg.reference``.
+        backend: the simulator backend (see ``engine.TransportSim``).
     """
 
-    def __init__(self, cfg: Config, num_envs: int = 1, trajectory: Trajectory | None = None):
+    def __init__(self, cfg: Config, num_envs: int = 1, trajectory: Trajectory | None = None,
+                 backend: str = "auto"):
         self.cfg = cfg
-        self.sim = TransportSim(cfg, num_envs, trajectory)
+        self.sim = TransportSim(cfg, num_envs, trajectory, backend)
         self.num_envs, self.num_robots = self.sim.num_envs, self.sim.num_robots
         self.rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(num_envs)]
         self.obs = np.zeros((num_envs, self.num_robots, 0), np.float32)
@@ -189,6 +195,32 @@ class TransportTask:
         thrust = np.clip(base + res, 0.0, f_max)
         return thrust, feasible, fallback
 
+    def _outcome(self, e_p: np.ndarray, e_R: np.ndarray, thrust: np.ndarray) -> tuple:
+        """Terminations, their reasons, reward terms and reward of the step just taken."""
+        cfg, B = self.cfg, self.num_envs
+        if self.sim.backend == "numba":
+            e = cfg.env
+            flags, terms, reward = np.empty((B, 4), bool), np.empty((B, 5)), np.empty(B)
+            weights = np.array([e.alive_bonus, e.position_weight, e.attitude_weight,
+                                e.effort_weight, e.termination_penalty])
+            f_hover = cfg.payload.mass * cfg.payload.gravity / (4 * self.num_robots)
+            task_kernel(self.sim.x, e_p, e_R, np.ascontiguousarray(thrust), f_hover,
+                        cfg.quadrotor.f_max, weights, e.ground_z, np.cos(e.tilt_limit),
+                        e.tube_radius, flags, terms, reward)
+            flag = dict(zip(TERMINATIONS, flags.T, strict=True))
+            term = dict(zip(REWARD_TERMS, terms.T, strict=True))
+            terminated = flags.any(axis=1)
+        else:
+            flag = termination_flags(cfg, self.sim.state.to_vector(), e_p)
+            terminated = np.logical_or.reduce([flag[k] for k in TERMINATIONS])
+            term = reward_terms(cfg, e_p, e_R, thrust, terminated)
+            reward = np.sum([term[k] for k in REWARD_TERMS], axis=0)
+        reason = np.full(B, "", dtype=object)
+        if terminated.any():
+            for name in reversed(TERMINATIONS):
+                reason[flag[name]] = name
+        return terminated, reason, term, reward
+
     def step(self, actions: np.ndarray) -> StepResult:
         """Advance every copy one control period with actions (B, N, 4)."""
         thrust, feasible, fallback = self.thrusts(actions)
@@ -196,13 +228,7 @@ class TransportTask:
         with np.errstate(invalid="ignore", over="ignore"):
             e_p, e_R = self.sim.tracking_errors()
         self.obs = self._observe(self.rngs)
-        flags = termination_flags(self.cfg, self.sim.state.to_vector(), e_p)
-        terminated = np.logical_or.reduce([flags[k] for k in TERMINATIONS])
-        reason = np.full(self.num_envs, "", dtype=object)
-        for name in reversed(TERMINATIONS):
-            reason[flags[name]] = name
+        terminated, reason, terms, reward = self._outcome(e_p, e_R, thrust)
         truncated = (self.sim.steps >= self.cfg.sim.max_steps) & ~terminated
-        terms = reward_terms(self.cfg, e_p, e_R, thrust, terminated)
-        reward = np.sum([terms[k] for k in REWARD_TERMS], axis=0)
         return StepResult(self.obs.copy(), reward, terms, terminated, truncated, reason, thrust,
                           feasible, fallback, e_p, e_R)

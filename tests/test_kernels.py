@@ -120,3 +120,29 @@ def test_compiled_box_least_squares_equals_the_numpy_enumeration():
     x = np.empty((500, 4))
     box_lsq_kernel(a, b, 0.9, x)
     np.testing.assert_allclose(x, box_lsq(a, b, 0.9), rtol=0, atol=1e-10)
+
+
+def test_task_outcome_kernel_equals_numpy():
+    """Rewards, terms, terminations and their reasons agree between the backends, including
+    environments that crash (ground, tilt, tube) under random thrusts."""
+    from cotransport_env.tasks import TransportTask
+
+    cfg = load_config("paper_robust", **{"env.tube_radius": 0.3, "env.tilt_limit": 0.5})
+    results = []
+    for backend in ("numpy", "numba"):
+        task = TransportTask(cfg, 16, backend=backend)
+        task.reset([np.random.default_rng(k) for k in range(16)])
+        rng = np.random.default_rng(99)
+        steps = []
+        for _ in range(80):
+            steps.append(task.step(rng.uniform(-1, 1, (16, 8, 4))))
+        results.append(steps)
+    ended = 0
+    for a, b in zip(*results, strict=True):
+        np.testing.assert_allclose(a.reward, b.reward, rtol=0, atol=1e-12)
+        for k in a.terms:
+            np.testing.assert_allclose(a.terms[k], b.terms[k], rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(a.terminated, b.terminated)
+        np.testing.assert_array_equal(a.reason, b.reason)
+        ended += a.terminated.sum()
+    assert ended > 0, "the test must see terminations"
