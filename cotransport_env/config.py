@@ -367,20 +367,38 @@ def load_config(config: str | Path | Config | None = None, **overrides: Any) -> 
     """
     if config is None:
         config = "paper_8quad"
-    if isinstance(config, Config):
-        data = to_dict(config)
-    else:
-        path = Path(config)
-        if path.suffix not in (".yaml", ".yml"):
-            path = CONFIG_DIR / f"{config}.yaml"
-        if not path.is_file():
-            known = sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
-            raise ConfigError(f"config {str(config)!r} not found; known names: {known}")
-        data = yaml.safe_load(path.read_text()) or {}
-        data.setdefault("name", path.stem)
+    data = to_dict(config) if isinstance(config, Config) else _read_yaml(config, ())
     for key, value in overrides.items():
         _set_path(data, key, value)
     return from_dict(data)
+
+
+def _read_yaml(config: str | Path, seen: tuple[str, ...]) -> dict:
+    """The YAML of a config name or path, with ``base: <name>`` resolved: the file's sections
+    are merged over its base's, field by field, so a scenario states only what it changes."""
+    path = Path(config)
+    if path.suffix not in (".yaml", ".yml"):
+        path = CONFIG_DIR / f"{config}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
+        raise ConfigError(f"config {str(config)!r} not found; known names: {known}")
+    if str(path) in seen:
+        raise ConfigError(f"config {path.stem!r}: 'base' chain loops through {list(seen)}")
+    data = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"config {path.stem!r} must be a mapping of sections")
+    base = data.pop("base", None)
+    name = data.get("name", path.stem)
+    if base is not None:
+        merged = _read_yaml(base, seen + (str(path),))
+        for key, value in data.items():
+            if isinstance(value, dict) and isinstance(merged.get(key), dict):
+                merged[key] = {**merged[key], **value}
+            else:
+                merged[key] = value
+        data = merged
+    data["name"] = name
+    return data
 
 
 def _set_path(data: dict, key: str, value: Any) -> None:

@@ -58,3 +58,20 @@ def test_explicit_attachment_override():
     cfg = load_config(attachments=[(0.5, 0.0), (0.4, 3.0), (0.6, -2.0)], f_max=2.0)
     assert cfg.attachments.layout == "explicit"
     assert cfg.attachments.num_quadrotors == 3
+
+
+def test_scenarios_inherit_from_their_base(tmp_path):
+    base, robust = load_config("paper_8quad"), load_config("paper_robust")
+    assert robust.name == "paper_robust"
+    assert robust.noise.position == 0.02 and robust.attachments.perturbation_radius == 0.05
+    assert robust.payload == base.payload and robust.gains == base.gains
+    assert load_config("hard").noise == robust.noise
+    child = tmp_path / "child.yaml"
+    child.write_text("base: paper_8quad\npayload:\n  mass: 2.5\n")
+    cfg = load_config(child)
+    assert cfg.name == "child" and cfg.payload.mass == 2.5
+    assert cfg.payload.inertia == base.payload.inertia
+    loop = tmp_path / "loop.yaml"
+    loop.write_text(f"base: {loop}\n")
+    with pytest.raises(ConfigError, match="loops"):
+        load_config(loop)
