@@ -1,0 +1,114 @@
+"""Reproduce the paper's Fig. 5-7: snap-only with hand-picked times against Algorithm 1.
+
+``python -m cotransport_env.trajectory.reproduce`` runs Algorithm 1 (open loop, the Fig. 5-7
+bounds ``f in [m g - 0.5, m g + 0.5]`` N and ``|tau| <= 0.01`` N m, m = 2 kg,
+J = diag(0.17, 0.17, 0.34)) on the stored six waypoints, prints the segment times and the
+worst (normalised, <= 0 where satisfied) violations of both trajectories, and writes
+``fig5_trajectory.png``, ``fig6_thrust.png`` and ``fig7_moments.png``.  The waypoints are
+ours (the paper's came from FMT* and are unpublished).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from cotransport_env.trajectory import (
+    FIG5_HANDPICKED_DURATIONS,
+    FIG5_WAYPOINTS,
+    fig5_box,
+    min_snap,
+    nominal_wrench,
+    optimize_durations,
+    violation,
+)
+
+MASS, INERTIA, G = 2.0, np.array([0.17, 0.17, 0.34]), 9.8
+
+
+def _plots(trajs: dict, box: object, out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = [out / "fig5_trajectory.png", out / "fig6_thrust.png", out / "fig7_moments.png"]
+    fig = plt.figure(figsize=(6, 5))
+    ax = fig.add_subplot(projection="3d")
+    for (label, traj), style in zip(trajs.items(), ("--", "-"), strict=True):
+        p = traj.evaluate(np.linspace(0, traj.duration, 800))
+        ax.plot(p[:, 0], p[:, 1], -p[:, 2], style, label=label)  # altitude = -z (z down)
+    ax.scatter(FIG5_WAYPOINTS[:, 0], FIG5_WAYPOINTS[:, 1], -FIG5_WAYPOINTS[:, 2], c="k")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("altitude [m]")
+    ax.legend()
+    fig.savefig(paths[0], dpi=110)
+    plt.close(fig)
+    fig6, ax6 = plt.subplots(figsize=(7, 3.5))
+    fig7, ax7 = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
+    for (label, traj), style in zip(trajs.items(), ("--", "-"), strict=True):
+        t = np.linspace(0, traj.duration, 2000)
+        nom = nominal_wrench(traj, t, MASS, INERTIA, G)
+        ax6.plot(t, nom.thrust, style, label=label)
+        for k in range(3):
+            ax7[k].plot(t, nom.torque[:, k], style, label=label)
+    for v in (box.f_lo, box.f_hi):
+        ax6.axhline(v, color="r", lw=0.8)
+    ax6.set_xlabel("time [s]")
+    ax6.set_ylabel("reference thrust [N]")
+    ax6.legend()
+    for k, name in enumerate("xyz"):
+        for v in (-box.tau_max, box.tau_max):
+            ax7[k].axhline(v, color="r", lw=0.8)
+        ax7[k].set_ylabel(f"tau_{name} [N m]")
+    ax7[0].legend()
+    ax7[2].set_xlabel("time [s]")
+    for f, path in ((fig6, paths[1]), (fig7, paths[2])):
+        f.tight_layout()
+        f.savefig(path, dpi=110)
+        plt.close(f)
+    return paths
+
+
+def _worst(traj: object, box: object) -> dict:
+    """Extremes of the nominal wrench, and the worst normalised violation both at Algorithm 1's
+    samples (64 per segment) and on a 16x finer grid (between those samples)."""
+    t = np.linspace(0, traj.duration, 4000)
+    nom = nominal_wrench(traj, t, MASS, INERTIA, G)
+    return {"duration_s": float(traj.duration), "thrust_min_N": float(nom.thrust.min()),
+            "thrust_max_N": float(nom.thrust.max()),
+            "torque_max_Nm": float(np.linalg.norm(nom.torque, axis=-1).max()),
+            "max_violation_at_samples": float(violation(traj, box, MASS, INERTIA, G).max()),
+            "max_violation_fine": float(violation(traj, box, MASS, INERTIA, G,
+                                                  per_segment=1024).max())}
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """Run Algorithm 1 and write the figures; returns the summary."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, default=Path("outputs/trajectory"))
+    p.add_argument("--t-max", type=float, default=10.0, help="T_max of Algorithm 1, s")
+    p.add_argument("--max-seconds", type=float, default=None, help="anytime budget, s")
+    args = p.parse_args(argv)
+    box = fig5_box(MASS, G)
+    hand = min_snap(FIG5_WAYPOINTS, FIG5_HANDPICKED_DURATIONS)
+    res = optimize_durations(FIG5_WAYPOINTS, box, MASS, INERTIA, G, t_max=args.t_max,
+                             max_seconds=args.max_seconds)
+    trajs = {"snap only, hand-picked times": hand, "Algorithm 1": res.trajectory}
+    summary = {"durations_s": res.durations.tolist(), "penalty": float(res.penalty),
+               "converged": bool(res.converged), "wall_time_s": float(res.wall_time),
+               **{label: _worst(tr, box) for label, tr in trajs.items()}}
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(json.dumps(summary, indent=2))
+    for path in _plots(trajs, box, args.out):
+        print(f"wrote {path}")
+    return summary
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,13 @@
+"""The Fig. 5-7 reproduction runs end to end and its trajectory meets the bounds it samples."""
+
+from cotransport_env.trajectory.reproduce import main
+
+
+def test_fig5_to_7_reproduction(tmp_path):
+    summary = main(["--out", str(tmp_path)])
+    alg, hand = summary["Algorithm 1"], summary["snap only, hand-picked times"]
+    assert summary["penalty"] == 0.0
+    assert alg["max_violation_at_samples"] <= 1e-9 < hand["max_violation_at_samples"]
+    assert alg["duration_s"] < 5 * 10.0  # shorter than the uniform T_max start
+    for name in ("fig5_trajectory.png", "fig6_thrust.png", "fig7_moments.png", "summary.json"):
+        assert (tmp_path / name).stat().st_size > 0
