@@ -41,7 +41,7 @@ QP route (``method="qp"``, the cross-check)
     (17)-(18) are LPs and (24) a QP (``min (w(3) - tau')^2``, same minimiser as ``|.|``) solved
     one robot at a time through qpsolvers; OSQP runs tight (``eps 1e-10``, polishing) and is
     retried looser if it stalls, and an LP is retried as the equivalent QP of
-    :func:`_extreme`.  When the band meets the segment in one point the LP vertex is that point.
+    :func:`allocation_qp._extreme`.  When the band meets the segment in one point the LP vertex is that point.
     A problem the solver cannot solve to ``allocation_qp.QP_TOL`` is reported infeasible (then
     the fallback).
 
@@ -75,6 +75,8 @@ from cotransport_env.geometry import control_mixing, mixing_matrix
 
 FEASIBILITY_TOL = 1e-12
 """N m: the analytic route calls (14) feasible when ``y_lo <= y_hi + FEASIBILITY_TOL``."""
+
+
 @dataclass(frozen=True)
 class AllocationResult:
     """Solution of (14)/(24) for a batch of robots; batch shape ``(...)``.
