@@ -41,9 +41,9 @@ QP route (``method="qp"``, the cross-check)
     (17)-(18) are LPs and (24) a QP (``min (w(3) - tau')^2``, same minimiser as ``|.|``) solved
     one robot at a time through qpsolvers; OSQP runs tight (``eps 1e-10``, polishing) and is
     retried looser if it stalls, and an LP is retried as the equivalent QP of
-    :func:`allocation_qp._extreme`.  When the band meets the segment in one point the LP vertex is that point.
-    A problem the solver cannot solve to ``allocation_qp.QP_TOL`` is reported infeasible (then
-    the fallback).
+    :func:`allocation_qp._extreme`.  When the band meets the segment in one point the LP vertex
+    is that point.  A problem the solver cannot solve to ``allocation_qp.QP_TOL`` is reported
+    infeasible (then the fallback).
 
 Fallback (``feasible`` False, ``fallback`` True; never an exception, never NaN thrusts)
     - Problem (14) infeasible: box-constrained weighted least squares

@@ -107,6 +107,7 @@ class TransportSim:
         self.thrust = np.zeros((B, N, 4))
         self.episode: Episode | None = None
         self._inertia_inv = np.tile(np.eye(3), (B, 1, 1))
+        self._inertia6 = np.array([self.nominal_inertia[i, j] for i, j in _INERTIA6])
         self._sensor_noise = NormalStream(B, (N, 12))
         self._gust_noise = NormalStream(B, (3,))
 
@@ -216,9 +217,9 @@ class TransportSim:
         if self.backend == "numba":
             out = np.empty((B, N, OBS_DIM))
             std = np.array([nz.position, nz.velocity, nz.euler, nz.body_rate])
-            J6 = np.array([self.nominal_inertia[i, j] for i, j in _INERTIA6])
             observe_kernel(self.x, ref.position, ref.velocity, ref.acc, ref.jerk, ref.snap,
-                           ref.heading, ep.d, ep.alpha, float(self.nominal_mass), J6, float(N),
+                           ref.heading, ep.d, ep.alpha, float(self.nominal_mass),
+                           self._inertia6, float(N),
                            self.thrust, np.zeros((0, 0, 12)) if noise is None else noise, std,
                            out)
             return out

@@ -49,11 +49,7 @@ class ReferenceSample:
     jerk: np.ndarray
     snap: np.ndarray
     yaw: np.ndarray
-
-    @property
-    def heading(self) -> np.ndarray:
-        """(..., 2) ``(cos psi, sin psi)``."""
-        return np.stack([np.cos(self.yaw), np.sin(self.yaw)], -1)
+    heading: np.ndarray
 
     def take(self, index: np.ndarray) -> ReferenceSample:
         """The samples at ``index`` along the leading axis (a table lookup)."""
@@ -102,4 +98,5 @@ class BroadcastReference:
         d = self.trajectory.derivatives(t, 4)[..., :3]
         tc = np.clip(t, 0.0, max(self.duration, 1e-9))
         yaw = self._yaw(tc.ravel())[0].reshape(t.shape)
-        return ReferenceSample(d[0], d[1], d[2], d[3], d[4], yaw)
+        heading = np.stack([np.cos(yaw), np.sin(yaw)], -1)
+        return ReferenceSample(d[0], d[1], d[2], d[3], d[4], yaw, heading)
