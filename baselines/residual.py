@@ -20,7 +20,7 @@ would.  From the robot's observation and the controller's own SE(3) computation 
 
 The 18 error features ``x`` are stacked with their products by the robot's own attachment
 ``(p_x, p_y) / 0.5 m`` (body frame, eq. 2): ``[x, x p_x, x p_y]``, 54 entries.  Every entry
-vanishes with the errors; the actor network has no biases and tanh (odd) activations, so the
+vanishes with the errors; the actor (linear, or an MLP with tanh layers) has no biases, so the
 residual is exactly zero when a robot's errors are (see ``train/ppo_residual.py``).
 
 Per-robot internal state (the integrators): rows of the batch are robots; pass the same robots

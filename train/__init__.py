@@ -1,0 +1,1 @@
+"""Training and evaluation entry points (``ppo_residual``, ``evaluate``) and their shared parts."""

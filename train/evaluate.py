@@ -118,11 +118,11 @@ def compare(summary: dict[str, dict]) -> dict[str, float | bool]:
 def print_table(results: dict) -> str:
     """The results as a text table (mean [95% CI]); also printed."""
     cols = ("rms_pos", "max_pos", "rms_att", "success", "effort", "fallbacks")
-    head = f"{'scenario':<13}{'method':<11}" + "".join(f"{c:>26}" for c in cols)
+    head = f"{'scenario':<13}{'method':<11}" + "".join(f"{c:>29}" for c in cols)
     lines = [head, "-" * len(head)]
     for scen, res in results.items():
         for method, s in res["summary"].items():
-            cells = "".join(f"{_fmt(s[c]):>26}" for c in cols)
+            cells = "".join(f"{_fmt(s[c]):>29}" for c in cols)
             lines.append(f"{scen:<13}{method:<11}{cells}")
         lines.append("  vs controller: " + ", ".join(
             f"{k} {v:+.1%}" if isinstance(v, float) else f"{k} {v}"
@@ -133,7 +133,7 @@ def print_table(results: dict) -> str:
 
 
 def _fmt(s: dict) -> str:
-    return f"{s['mean']:.4g} [{s['lo']:.3g}, {s['hi']:.3g}]"
+    return f" {s['mean']:.3g} [{s['lo']:.3g}, {s['hi']:.3g}]"
 
 
 def write_csv(results: dict, path: Path) -> None:
@@ -182,12 +182,13 @@ def hard_gif(cfg: Config, policies: dict[str, object], seed: int, path: Path,
 
     cfg = with_overrides(cfg, action_mode="thrust")
     panels = []
-    for _, pol in policies.items():
+    for method, pol in policies.items():
         task = TransportTask(cfg, 1)
-        obs = task.reset([np.random.default_rng(seed)])[None]
+        obs = task.reset([np.random.default_rng(seed)])
         if hasattr(pol, "reset"):
             pol.reset()
         ren, trail, frames = TransportRenderer(task.sim, size=(360, 360)), [], []
+        ren.fig.suptitle(method)
         for t in range(steps or cfg.sim.max_steps):
             res = task.step(thrust_to_action(pol.thrusts_and_fallback(obs)[0],
                                              cfg.quadrotor.f_max))

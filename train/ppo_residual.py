@@ -1,12 +1,14 @@
 """Train the decentralised residual (one PPO policy shared by all robots) on the controller.
 
-    python train/ppo_residual.py --config hard --total-timesteps 3000000 --seed 0
+    python train/ppo_residual.py --config hard --total-timesteps 12000000 --seed 0
 
 Every robot of every environment copy is one SB3 sub-env (``make_sb3_vec_env``, parameter
 sharing); the env runs in ``action_mode="residual"``; each robot's features come from its own
-observation stream (``baselines.residual.OwnErrorFeatures``).  The actor has no biases and a
-zero-initialised output layer, so training starts exactly from the controller and the residual
-vanishes with the robot's errors; it is bounded by ``env.residual_scale``.
+observation stream (``baselines.residual.OwnErrorFeatures``).  The actor (by default linear in
+the features; ``--actor-layers`` adds tanh layers) has no biases and a zero-initialised output
+layer, so training starts exactly from the controller and the residual vanishes with the
+robot's errors; it is bounded by ``env.residual_scale``.  Exploration is gSDE (noise held for
+``--sde-sample-freq`` steps per robot): white noise at 100 Hz barely moves the payload.
 
 Run folder (``--run-dir``, default ``runs/<config>_s<seed>_<YYYYmmdd-HHMMSS>``):
 ``args.json``, ``config.yaml`` (the full resolved config), ``tb/`` (TensorBoard), ``curve.csv``
@@ -47,7 +49,7 @@ class Args:
     """Command-line arguments (``--total-timesteps`` etc.)."""
 
     config: str = "hard"  # scenario name in configs/ or a YAML path
-    total_timesteps: int = 3_000_000  # robot-steps (sub-env steps) in total
+    total_timesteps: int = 12_000_000  # robot-steps (sub-env steps) in total
     seed: int = 0  # run seed: torch/PPO seed and training env seeds (train.common table)
     run_dir: str | None = None  # output folder (default runs/<config>_s<seed>_<time>)
     resume: str | None = None  # a run folder to continue
@@ -56,14 +58,15 @@ class Args:
     n_steps: int = 128  # rollout length per sub-env
     batch_size: int = 4096
     n_epochs: int = 5
-    learning_rate: float = 3e-4
+    learning_rate: float = 1e-3
     gamma: float = 0.99
     gae_lambda: float = 0.95
-    log_std_init: float = -2.0  # initial log exploration std (of the gSDE weights with use_sde)
-    hidden: int = 64  # actor and critic widths (two layers each)
+    log_std_init: float = -3.0  # initial log exploration std (of the gSDE weights with use_sde)
+    hidden: int = 64  # actor and critic widths
+    actor_layers: int = 0  # hidden tanh layers of the actor (0: linear; bias-free either way)
     use_sde: bool = True  # gSDE: exploration noise held for sde_sample_freq steps per robot
     sde_sample_freq: int = 50  # control steps (0.5 s) between noise draws; -1: once per rollout
-    eval_freq: int = 500_000  # robot-steps between validations
+    eval_freq: int = 400_000  # robot-steps between validations
     eval_episodes: int = 4  # validation episodes (seeds VALIDATION_SEED + k)
     eval_steps: int | None = None  # control steps per validation episode (default max_steps)
     progress_bar: bool = True
@@ -151,7 +154,7 @@ def build_model(args: Args, env: object, run_dir: Path) -> object:
     import torch
     from stable_baselines3 import PPO
 
-    kwargs = dict(net_arch=dict(pi=[args.hidden] * 2, vf=[args.hidden] * 2),
+    kwargs = dict(net_arch=dict(pi=[args.hidden] * args.actor_layers, vf=[args.hidden] * 2),
                   activation_fn=torch.nn.Tanh, log_std_init=args.log_std_init, ortho_init=True)
     model = PPO("MlpPolicy", env, n_steps=args.n_steps, batch_size=args.batch_size,
                 n_epochs=args.n_epochs, learning_rate=args.learning_rate, gamma=args.gamma,
@@ -238,6 +241,25 @@ def setup(args: Args) -> tuple[Args, Config, Path, object, dict]:
     return args, cfg, run_dir, model, {"wall_s": 0.0, "resumes": 0}
 
 
+def plot_curve(csv_path: Path, png_path: Path) -> None:
+    """Validation RMS position error vs robot-steps, controller alone as a reference line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data = np.atleast_2d(np.loadtxt(csv_path, delimiter=",", skiprows=1))
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(data[:, 0], data[:, 2], "o-", ms=3, label="controller + residual")
+    ax.plot(data[:, 0], data[:, 3], "--", label="controller alone")
+    ax.set_xlabel("robot-steps (SB3 timesteps)")
+    ax.set_ylabel("validation RMS |e_p| (m)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> Path:
     """Train (or resume) and return the run folder."""
     import torch
@@ -256,6 +278,8 @@ def main(argv: list[str] | None = None) -> Path:
     finally:
         state["wall_s"] += time.perf_counter() - state.pop("_start")
         save_checkpoint(run_dir, model, "last", state)
+    if (run_dir / "curve.csv").exists():
+        plot_curve(run_dir / "curve.csv", run_dir / "curve.png")
     print(f"run folder: {run_dir} ({model.num_timesteps} robot-steps, {state['wall_s']:.0f} s)")
     return run_dir
 
