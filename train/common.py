@@ -6,10 +6,12 @@ Seed ranges (disjoint, so evaluation never sees a training episode):
 |----------------------------|--------------------------------------------|
 | evaluation (``evaluate``)  | ``S, S+1, ...`` with S = 0 by default      |
 | validation during training | ``VALIDATION_SEED + k`` (900 000 + k)      |
-| training copies            | ``TRAIN_SEED_BASE + 1000 seed + m N``      |
+| training copies            | ``TRAIN_SEED_BASE + 100 000 seed + m N``   |
+| ... after the r-th resume  | the same plus ``1000 r``                   |
 
 Every copy's episodes after the first continue its generator, so all training draws come from
-generators seeded at or above ``TRAIN_SEED_BASE``.
+generators seeded at or above ``TRAIN_SEED_BASE`` (the ranges of different run seeds and resumes
+stay apart while ``M N < 1000`` and there are fewer than 100 resumes).
 """
 
 from __future__ import annotations
@@ -53,7 +55,7 @@ def atomic_write(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
 
 def train_seed(seed: int) -> int:
     """The VecEnv seed of training run ``seed`` (see the module table)."""
-    return TRAIN_SEED_BASE + 1000 * int(seed)
+    return TRAIN_SEED_BASE + 100_000 * int(seed)
 
 
 @dataclass

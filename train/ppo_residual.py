@@ -222,7 +222,7 @@ def setup(args: Args) -> tuple[Args, Config, Path, object, dict]:
         cfg = load_config(run_dir / "config.yaml")
         state = json.loads((run_dir / "state.json").read_text())
         state["resumes"] = state.get("resumes", 0) + 1
-        env = make_env(cfg, args.num_envs, train_seed(args.seed) + 500 * state["resumes"])
+        env = make_env(cfg, args.num_envs, train_seed(args.seed) + 1000 * state["resumes"])
         with (run_dir / "vecnormalize.pkl").open("rb") as f:
             norm = pickle.load(f)
         norm.set_venv(env.venv)
