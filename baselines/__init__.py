@@ -2,7 +2,7 @@
 
 from baselines.distributed import DistributedWrenchController
 from baselines.integral import IntegralGains, IntegralWrenchController
-from baselines.protocol import Policy, action_to_thrust, thrust_to_action
+from baselines.protocol import Policy, StatefulPolicy, action_to_thrust, thrust_to_action
 
 __all__ = ["DistributedWrenchController", "IntegralGains", "IntegralWrenchController", "Policy",
-           "action_to_thrust", "thrust_to_action"]
+           "StatefulPolicy", "action_to_thrust", "thrust_to_action"]

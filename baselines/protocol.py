@@ -19,6 +19,17 @@ class Policy(Protocol):
         ...
 
 
+@runtime_checkable
+class StatefulPolicy(Policy, Protocol):
+    """A policy with per-robot memory (integrators, filters): one state per observation row,
+    so callers keep the row order of a batch fixed and call ``reset`` at episode starts.  The
+    state of a row is built from that row's observations only, which keeps it decentralised."""
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Clear the state of the rows where ``mask`` is True (all rows when None)."""
+        ...
+
+
 def thrust_to_action(thrusts: np.ndarray, f_max: float) -> np.ndarray:
     """Rotor thrusts in [0, f_max] N -> thrust-mode action in [-1, 1]."""
     return 2.0 * np.asarray(thrusts) / f_max - 1.0
