@@ -168,6 +168,11 @@ def scaling(quick: bool) -> dict:
 
 
 def ppo_throughput(timesteps: int) -> dict:
+    """PPO learning throughput with the same rollout size (4096 transitions per update), batch
+    (512) and epochs (2) on both sides.  A transition of the batched view is one robot's step
+    (8 copies x 8 robots); one of SubprocVecEnv (8 workers) is a whole team's step of the
+    centralised env.  Transitions/s is the like-for-like number (PPO's work is per transition);
+    payload steps/s is reported too."""
     import gymnasium
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import SubprocVecEnv
@@ -177,8 +182,10 @@ def ppo_throughput(timesteps: int) -> dict:
                                             action_mode="residual")
     model = PPO("MlpPolicy", venv, n_steps=64, batch_size=512, n_epochs=2, seed=0, device="cpu")
     t0 = time.perf_counter()
-    model.learn(timesteps * 8)  # 8 robots per payload step: the same payload steps
-    out["batched_payload_steps_per_s"] = timesteps / (time.perf_counter() - t0)
+    model.learn(timesteps)
+    wall = time.perf_counter() - t0
+    out["batched"] = {"transitions_per_s": timesteps / wall,
+                      "payload_steps_per_s": timesteps / 8 / wall}
 
     def make() -> gymnasium.Env:
         import cotransport_env as ce  # noqa: F401 (registers the id in the worker)
@@ -190,9 +197,12 @@ def ppo_throughput(timesteps: int) -> dict:
     model = PPO("MlpPolicy", sub, n_steps=512, batch_size=512, n_epochs=2, seed=0, device="cpu")
     t0 = time.perf_counter()
     model.learn(timesteps)
-    out["subproc_payload_steps_per_s"] = timesteps / (time.perf_counter() - t0)
+    wall = time.perf_counter() - t0
     sub.close()
-    out["ratio"] = out["batched_payload_steps_per_s"] / out["subproc_payload_steps_per_s"]
+    out["subproc"] = {"transitions_per_s": timesteps / wall,
+                      "payload_steps_per_s": timesteps / wall}
+    ratio = out["batched"]["transitions_per_s"] / out["subproc"]["transitions_per_s"]
+    out["transitions_ratio"] = ratio
     return out
 
 
@@ -221,10 +231,11 @@ def main() -> None:
     for b, t in zip(s["B"], s["step_s_vs_B_at_N8"], strict=True):
         print(f"  N=8 B={b:5d}: {1e3 * t:8.3f} ms/step")
     print(f"scaling exponents: N {s['exponent_N']:.2f}, B {s['exponent_B']:.2f}")
-    res["ppo"] = ppo_throughput(2048 if quick else 8192)
-    print(f"PPO payload-steps/s: batched {res['ppo']['batched_payload_steps_per_s']:,.0f}, "
-          f"SubprocVecEnv {res['ppo']['subproc_payload_steps_per_s']:,.0f} "
-          f"(x{res['ppo']['ratio']:.1f})")
+    res["ppo"] = ppo_throughput(16384 if quick else 65536)
+    b, sp = res["ppo"]["batched"], res["ppo"]["subproc"]
+    print(f"PPO transitions/s: batched {b['transitions_per_s']:,.0f}, SubprocVecEnv "
+          f"{sp['transitions_per_s']:,.0f} (x{res['ppo']['transitions_ratio']:.1f}); payload "
+          f"steps/s {b['payload_steps_per_s']:,.0f} vs {sp['payload_steps_per_s']:,.0f}")
     print(f"wrote {write_result('speed', res)}")
 
 
