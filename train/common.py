@@ -16,10 +16,11 @@ stay apart while ``M N < 1000`` and there are fewer than 100 resumes).
 
 from __future__ import annotations
 
+import argparse
 import os
 import tempfile
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import IO, Any
 
@@ -31,6 +32,23 @@ from cotransport_env.tasks import TransportTask
 
 VALIDATION_SEED = 900_000
 TRAIN_SEED_BASE = 1_000_000
+
+
+def dataclass_parser(cls: type, description: str, types: dict[str, type] | None = None,
+                     list_help: str | None = None) -> argparse.ArgumentParser:
+    """An argument parser with one ``--flag`` per field of the dataclass ``cls`` (CleanRL
+    style): booleans as ``--x/--no-x``, lists repeatable, other fields typed by their default
+    or by ``types`` (for fields whose default is None)."""
+    p = argparse.ArgumentParser(description=description)
+    for name, default in asdict(cls()).items():
+        flag = "--" + name.replace("_", "-")
+        if isinstance(default, bool):
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=default)
+        elif isinstance(default, list):
+            p.add_argument(flag, action="append", default=[], help=list_help)
+        else:
+            p.add_argument(flag, type=(types or {}).get(name, type(default)), default=default)
+    return p
 
 
 def atomic_write(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:

@@ -14,7 +14,6 @@ and ``hard_episode.gif`` (one hard episode per method, side by side) into ``--ou
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import sys
@@ -28,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from baselines.distributed import DistributedWrenchController  # noqa: E402
 from baselines.integral import IntegralWrenchController  # noqa: E402
 from cotransport_env.config import Config, load_config, with_overrides  # noqa: E402
-from train.common import EpisodeStats, run_episodes  # noqa: E402
+from train.common import EpisodeStats, dataclass_parser, run_episodes  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_MODEL = ROOT / "models" / "residual_hard.zip"
@@ -53,16 +52,7 @@ class Args:
 
 def parse_args(argv: list[str] | None = None) -> Args:
     """Parse ``argv`` into :class:`Args`."""
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    for name, default in asdict(Args()).items():
-        flag = "--" + name.replace("_", "-")
-        if isinstance(default, bool):
-            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=default)
-        elif isinstance(default, list):
-            p.add_argument(flag, action="append", default=[])
-        else:
-            p.add_argument(flag, type={"json": str, "steps": int}.get(name, type(default)),
-                           default=default)
+    p = dataclass_parser(Args, __doc__.split("\n")[0], {"json": str, "steps": int})
     args = Args(**vars(p.parse_args(argv)))
     args.scenario = args.scenario or ["paper_8quad", "paper_robust", "hard"]
     args.method = args.method or list(METHODS)

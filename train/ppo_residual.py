@@ -20,7 +20,6 @@ Ctrl-C saves ``last`` before exiting.
 
 from __future__ import annotations
 
-import argparse
 import json
 import pickle
 import sys
@@ -41,7 +40,13 @@ from baselines.residual import (  # noqa: E402
     policy_actor,
 )
 from cotransport_env.config import Config, load_config, to_dict  # noqa: E402
-from train.common import VALIDATION_SEED, atomic_write, run_episodes, train_seed  # noqa: E402
+from train.common import (  # noqa: E402
+    VALIDATION_SEED,
+    atomic_write,
+    dataclass_parser,
+    run_episodes,
+    train_seed,
+)
 
 
 @dataclass
@@ -74,16 +79,9 @@ class Args:
 
 def parse_args(argv: list[str] | None = None) -> Args:
     """Parse ``argv`` into :class:`Args`."""
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    for name, default in asdict(Args()).items():
-        flag = "--" + name.replace("_", "-")
-        if isinstance(default, bool):
-            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=default)
-        elif isinstance(default, list):
-            p.add_argument(flag, action="append", default=[], help="key=value, repeatable")
-        else:
-            kind = {"run_dir": str, "resume": str, "eval_steps": int}.get(name, type(default))
-            p.add_argument(flag, type=kind, default=default)
+    p = dataclass_parser(Args, __doc__.split("\n")[0],
+                         {"run_dir": str, "resume": str, "eval_steps": int},
+                         list_help="key=value, repeatable")
     return Args(**vars(p.parse_args(argv)))
 
 
