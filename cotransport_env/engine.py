@@ -108,6 +108,9 @@ class TransportSim:
         self.episode: Episode | None = None
         self._inertia_inv = np.tile(np.eye(3), (B, 1, 1))
         self._inertia6 = np.array([self.nominal_inertia[i, j] for i, j in _INERTIA6])
+        nz = cfg.noise
+        self._noise_std = np.array([nz.position, nz.velocity, nz.euler, nz.body_rate])
+        self._no_noise = np.zeros((0, 0, 12))
         self._sensor_noise = NormalStream(B, (N, 12))
         self._gust_noise = NormalStream(B, (3,))
 
@@ -216,12 +219,11 @@ class TransportSim:
         ref, ep = self.reference_now(), self.episode
         if self.backend == "numba":
             out = np.empty((B, N, OBS_DIM))
-            std = np.array([nz.position, nz.velocity, nz.euler, nz.body_rate])
             observe_kernel(self.x, ref.position, ref.velocity, ref.acc, ref.jerk, ref.snap,
                            ref.heading, ep.d, ep.alpha, float(self.nominal_mass),
                            self._inertia6, float(N),
-                           self.thrust, np.zeros((0, 0, 12)) if noise is None else noise, std,
-                           out)
+                           self.thrust, self._no_noise if noise is None else noise,
+                           self._noise_std, out)
             return out
         pos = np.broadcast_to(s.position[:, None], (B, N, 3))
         vel = np.broadcast_to(s.velocity[:, None], (B, N, 3))
