@@ -104,17 +104,27 @@ class DistributedWrenchController:
                           self.f_max, thrusts, feasible, wrench)
         bad = ~feasible
         if bad.any():
-            finite = np.isfinite(rows).all(axis=-1)
-            lsq = bad & finite  # infeasible (14): the allocation's fallback on the kernel's wrench
-            if lsq.any():
-                att = rows[lsq][:, OBS_SLICES["attachment"]]
-                thrusts[lsq] = allocate(
-                    wrench[lsq] / rows[lsq][:, OBS_SLICES["num_quadrotors"]], att[:, 0],
-                    np.arctan2(att[:, 2], att[:, 1]), self.moment_arm, self.yaw_coefficient,
-                    self.f_max, layout=self.rotor_layout).thrusts
-            if (bad & ~finite).any():  # non-finite observation: the reference path end to end
-                thrusts[~finite] = self.compute(rows[~finite]).thrusts
+            self.repair(rows, thrusts, wrench, bad)
         return thrusts.reshape(obs.shape[:-1] + (4,)), bad.reshape(obs.shape[:-1])
+
+    def repair(self, rows: np.ndarray, thrusts: np.ndarray, wrench: np.ndarray,
+               bad: np.ndarray) -> None:
+        """The NumPy fallback for the rows the compiled controller left (``feasible`` False).
+
+        Args:
+            rows: (M, OBS_DIM) float64 observations; wrench: (M, 4) the kernel's total wrench.
+            thrusts: (M, 4) N, overwritten in the ``bad`` rows (M,).
+        """
+        finite = np.isfinite(rows).all(axis=-1)
+        lsq = bad & finite  # infeasible (14): the allocation's fallback on the kernel's wrench
+        if lsq.any():
+            att = rows[lsq][:, OBS_SLICES["attachment"]]
+            thrusts[lsq] = allocate(
+                wrench[lsq] / rows[lsq][:, OBS_SLICES["num_quadrotors"]], att[:, 0],
+                np.arctan2(att[:, 2], att[:, 1]), self.moment_arm, self.yaw_coefficient,
+                self.f_max, layout=self.rotor_layout).thrusts
+        if (bad & ~finite).any():  # non-finite observation: the reference path end to end
+            thrusts[~finite] = self.compute(rows[~finite]).thrusts
 
     def thrusts(self, obs: np.ndarray) -> np.ndarray:
         """Rotor thrusts (..., 4) in N."""

@@ -41,6 +41,7 @@ from cotransport_env.engine import TransportSim
 from cotransport_env.reference import Trajectory
 
 if kernels.AVAILABLE:
+    from cotransport_env.kernels import fused
     from cotransport_env.kernels.task import task_kernel
 
 TERMINATIONS = ("nonfinite", "ground", "tilt", "tube")
@@ -148,6 +149,7 @@ class TransportTask:
             from baselines.distributed import DistributedWrenchController  # avoids a cycle
 
             self.controller = DistributedWrenchController.from_config(cfg)
+        self._compiled = _CompiledStep(self) if _CompiledStep.applies(self) else None
 
     def reset(self, rngs: list[np.random.Generator], env_ids: np.ndarray | None = None,
               state: np.ndarray | None = None) -> np.ndarray:
@@ -222,7 +224,19 @@ class TransportTask:
         return terminated, reason, term, reward
 
     def step(self, actions: np.ndarray) -> StepResult:
-        """Advance every copy one control period with actions (B, N, 4)."""
+        """Advance every copy one control period with actions (B, N, 4).
+
+        With the numba backend one compiled call (``kernels.fused``) does the whole step;
+        :meth:`step_reference` is the same step in separate calls (the NumPy backend, other
+        controllers, and the rare cases the compiled step hands back)."""
+        if self._compiled is not None and self.controller is self._compiled.controller:
+            res = self._compiled.step(actions)
+            if res is not None:
+                return res
+        return self.step_reference(actions)
+
+    def step_reference(self, actions: np.ndarray) -> StepResult:
+        """:meth:`step` through ``thrusts``, ``sim.step``, ``sim.observe`` and the outcome."""
         thrust, feasible, fallback = self.thrusts(actions)
         self.sim.step(thrust, self.rngs)
         with np.errstate(invalid="ignore", over="ignore"):
@@ -232,3 +246,100 @@ class TransportTask:
         truncated = (self.sim.steps >= self.cfg.sim.max_steps) & ~terminated
         return StepResult(self.obs.copy(), reward, terms, terminated, truncated, reason, thrust,
                           feasible, fallback, e_p, e_R)
+
+
+class _CompiledStep:
+    """Constants and buffers of ``kernels.fused.task_step_kernel`` for one task (numba
+    backend, thrust mode or the analytic distributed controller); see :meth:`step`."""
+
+    @staticmethod
+    def applies(task: TransportTask) -> bool:
+        """Whether the compiled step reproduces ``task.step_reference`` for this task."""
+        from baselines.distributed import DistributedWrenchController
+
+        ctrl = task.controller
+        return task.sim.backend == "numba" and (ctrl is None or (
+            type(ctrl) is DistributedWrenchController and ctrl.method == "analytic"))
+
+    def __init__(self, task: TransportTask):
+        from cotransport_env.allocation import mixing_inverse
+
+        self.task, self.controller = task, task.controller
+        cfg, sim = task.cfg, task.sim
+        B, N = sim.num_envs, sim.num_robots
+        e, q, dist, dt = cfg.env, cfg.quadrotor, cfg.disturbances, cfg.sim.control_dt
+        p = np.zeros(fused.NUM_PARAMS)
+        p[fused.P_KP], p[fused.P_KV] = sim.gains.kp, sim.gains.kv
+        p[fused.P_KR], p[fused.P_KW] = sim.gains.kR, sim.gains.kw
+        p[fused.P_G], p[fused.P_FMAX] = cfg.payload.gravity, q.f_max
+        p[fused.P_RESIDUAL_SCALE] = e.residual_scale
+        p[fused.P_MASS], p[fused.P_N] = float(sim.nominal_mass), float(N)
+        p[fused.P_LAG], p[fused.P_DT] = q.motor_time_constant, dt
+        self.gusts = dist.gust_std > 0
+        if self.gusts:  # the arithmetic of TransportSim.step
+            a = np.exp(-dt / dist.gust_time_constant)
+            p[fused.P_GUST_A], p[fused.P_GUST_C] = a, dist.gust_std * np.sqrt(1 - a * a)
+        p[fused.P_FHOVER] = cfg.payload.mass * cfg.payload.gravity / (4 * N)
+        p[fused.P_GROUND_Z], p[fused.P_COS_TILT] = e.ground_z, np.cos(e.tilt_limit)
+        p[fused.P_TUBE] = e.tube_radius
+        p[fused.P_WEIGHTS:fused.P_WEIGHTS + 5] = (e.alive_bonus, e.position_weight,
+                                                  e.attitude_weight, e.effort_weight,
+                                                  e.termination_penalty)
+        self.p = p
+        ctrl = self.controller
+        self.minv = (np.zeros((4, 4)) if ctrl is None else
+                     mixing_inverse(ctrl.rotor_layout, ctrl.moment_arm, ctrl.yaw_coefficient))
+        nz = cfg.noise
+        self.noisy = bool(nz.position or nz.velocity or nz.euler or nz.body_rate)
+        t = sim._table
+        self.table = np.ascontiguousarray(
+            np.concatenate([t.position, t.velocity, t.acc, t.jerk, t.snap, t.heading], -1))
+        self.wind_force = np.asarray(dist.wind_force, float)
+        self.shape = (B, N, 4)
+        self.rows, self.obs64 = np.zeros((B * N, 44)), np.zeros((B, N, 44))
+        self.f_ctrl, self.wrench = np.zeros((B * N, 4)), np.zeros((B * N, 4))
+        self.wind, self.ref = np.zeros((B, 3)), np.zeros((B, fused.REF_COLUMNS))
+        self.no_xi = np.zeros((0, 3))
+
+    def step(self, actions: np.ndarray) -> StepResult | None:
+        """``task.step_reference(actions)``, bit for bit, or None (nothing changed) when the
+        actions are not (B, N, 4) or the step would leave the tabulated reference."""
+        task = self.task
+        sim, ep, obs = task.sim, task.sim.episode, task.obs
+        a = actions
+        if not (type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous):
+            a = np.ascontiguousarray(actions, dtype=float)
+        if a.shape != self.shape or ep is None or obs.shape[-1] != 44:
+            return None
+        B, N = self.shape[0], self.shape[1]
+        xi = sim._gust_noise.next(task.rngs) if self.gusts else self.no_xi
+        noise = sim._sensor_noise.next(task.rngs) if self.noisy else sim._no_noise
+        residual = self.controller is not None
+        thrust, feasible = np.empty(self.shape), np.empty((B, N), bool)
+        e_p, e_R, reward = np.empty((B, 3)), np.empty((B, 3)), np.empty(B)
+        flags, terms, done = np.empty((B, 4), bool), np.empty((B, 5)), np.empty((2, B), bool)
+        args = (self.p, task.cfg.sim.physics_substeps, task.cfg.sim.max_steps, self.minv, obs,
+                self.rows, self.f_ctrl, feasible, self.wrench, a, thrust, sim.x, sim.thrust,
+                ep.body.mixing, ep.body.mass, ep.body.inertia, sim._inertia_inv,
+                self.wind_force, ep.gust, xi, self.wind, sim.steps, sim.time, self.table,
+                self.ref, ep.d, ep.alpha, sim._inertia6, noise, sim._noise_std, self.obs64, e_p,
+                e_R, flags, terms, reward, done)
+        code = fused.task_step_kernel(True, residual, *args)
+        if code == fused.NEEDS_FALLBACK:
+            self.controller.repair(self.rows, self.f_ctrl, self.wrench, ~feasible.ravel())
+            code = fused.task_step_kernel(False, residual, *args)
+        if code == fused.TABLE_EXHAUSTED:
+            if self.gusts:
+                sim._gust_noise.unread()
+            if self.noisy:
+                sim._sensor_noise.unread()
+            return None
+        reason = np.full(B, "", dtype=object)
+        terminated = done[0]
+        if terminated.any():
+            for k in reversed(range(len(TERMINATIONS))):
+                reason[flags[:, k]] = TERMINATIONS[k]
+        fallback = None if residual is False else ~feasible
+        return StepResult(obs.copy(), reward, dict(zip(REWARD_TERMS, terms.T, strict=True)),
+                          terminated, done[1], reason, thrust, feasible if residual else None,
+                          fallback, e_p, e_R)
