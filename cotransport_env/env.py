@@ -65,6 +65,7 @@ keys are ignored with a warning.
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
@@ -191,30 +192,31 @@ class CoTransportParallelEnv(ParallelEnv):
         stacked, replaced = self._stack_actions(actions)
         res = self._task.step(stacked[None])
         self.last_result = res
-        self._trail.append(self._task.sim.state.position[0].copy())
+        self._trail.append(self._task.sim.x[0, 0:3].copy())  # the payload position
         agents = self.agents
         reward, term, trunc = float(res.reward[0]), bool(res.terminated[0]), bool(res.truncated[0])
-        obs = {a: res.obs[0, i] for i, a in enumerate(agents)}
+        obs = dict(zip(agents, res.obs[0], strict=True))
         infos = self._infos(res, replaced)
         if term or trunc:
             self.agents = []
         if self.render_mode == "human":
             self.render()
-        return (obs, {a: reward for a in agents}, {a: term for a in agents},
-                {a: trunc for a in agents}, infos)
+        return (obs, dict.fromkeys(agents, reward), dict.fromkeys(agents, term),
+                dict.fromkeys(agents, trunc), infos)
 
     def _infos(self, res: StepResult, replaced: np.ndarray) -> dict[str, dict]:
         terms = {k: float(v[0]) for k, v in res.terms.items()}
-        common = {"position_error": float(np.linalg.norm(res.e_p[0])),
-                  "attitude_error": float(np.linalg.norm(res.e_R[0])),
-                  "termination": res.reason[0] or None}
-        out = {}
-        for i, a in enumerate(self.agents):
-            out[a] = dict(common, thrust=res.thrust[0, i].copy(), reward_terms=dict(terms),
-                          feasible=None if res.feasible is None else bool(res.feasible[0, i]),
-                          fallback=None if res.fallback is None else bool(res.fallback[0, i]),
-                          nonfinite_replaced=int(replaced[i]))
-        return out
+        e_p, e_R = res.e_p[0], res.e_R[0]
+        pos, att = math.sqrt(e_p.dot(e_p)), math.sqrt(e_R.dot(e_R))  # np.linalg.norm of 1-D
+        reason = res.reason[0] or None
+        n = len(self.agents)
+        feasible = [None] * n if res.feasible is None else res.feasible[0].tolist()
+        fallback = [None] * n if res.fallback is None else res.fallback[0].tolist()
+        return {a: {"position_error": pos, "attitude_error": att, "termination": reason,
+                    "thrust": f, "reward_terms": terms.copy(), "feasible": ok, "fallback": fb,
+                    "nonfinite_replaced": r}
+                for a, f, ok, fb, r in zip(self.agents, res.thrust[0].copy(), feasible,
+                                           fallback, replaced.tolist(), strict=True)}
 
     def _stack_actions(self, actions: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         """Validated actions (N, 4) float64 and the count of replaced entries per agent."""
@@ -222,29 +224,32 @@ class CoTransportParallelEnv(ParallelEnv):
         if not isinstance(actions, Mapping):
             raise ValueError(f"actions must be a dict {{agent: {expect}}} for agents "
                              f"{self.agents}, got {type(actions).__name__}")
-        missing = [a for a in self.agents if a not in actions]
-        extra = [k for k in actions if k not in self.agents]
-        if missing or extra:
-            raise ValueError(f"actions must have exactly the live agents {self.agents}; "
+        agents = self.agents
+        if len(actions) != len(agents) or not all(a in actions for a in agents):
+            missing = [a for a in agents if a not in actions]
+            extra = [k for k in actions if k not in agents]
+            raise ValueError(f"actions must have exactly the live agents {agents}; "
                              f"missing {missing}, unexpected {extra}")
+        values = [actions[a] for a in agents]
         try:  # the common case in one conversion; the loop below only to name the culprit
-            out = np.array([actions[a] for a in self.agents], dtype=float)
-            ok = out.shape == (len(self.agents), 4) and all(
-                np.asarray(actions[a]).dtype.kind in "fiu" for a in self.agents)
+            out = np.array(values, dtype=float)
+            ok = out.shape == (len(agents), 4) and all(
+                (v.dtype if type(v) is np.ndarray else np.asarray(v).dtype).kind in "fiu"
+                for v in values)
         except (TypeError, ValueError):
             ok = False
         if not ok:
-            for agent in self.agents:
+            for agent in agents:
                 a = np.asarray(actions[agent])
                 if a.dtype.kind not in "fiu" or a.shape != (4,):
                     raise ValueError(f"action of {agent} has dtype {a.dtype} and shape "
                                      f"{a.shape}; expected {expect}")
-        replaced = np.zeros(len(self.agents), dtype=np.int64)
-        bad = ~np.isfinite(out)
-        if bad.any():
+        replaced = np.zeros(len(agents), dtype=np.int64)
+        if not np.isfinite(out).all():
+            bad = ~np.isfinite(out)
             i = int(np.flatnonzero(bad.any(axis=1))[0])
             if self.config.env.nonfinite_action == "raise":
-                raise ValueError(f"action of {self.agents[i]} = {out[i].tolist()} is not "
+                raise ValueError(f"action of {agents[i]} = {out[i].tolist()} is not "
                                  f"finite; expected {expect} (or set "
                                  f"env.nonfinite_action='replace')")
             replaced = bad.sum(axis=1)

@@ -300,6 +300,7 @@ class _CompiledStep:
         self.f_ctrl, self.wrench = np.zeros((B * N, 4)), np.zeros((B * N, 4))
         self.wind, self.ref = np.zeros((B, 3)), np.zeros((B, fused.REF_COLUMNS))
         self.no_xi = np.zeros((0, 3))
+        self.no_reason = np.full(B, "", dtype=object)
 
     def step(self, actions: np.ndarray) -> StepResult | None:
         """``task.step_reference(actions)``, bit for bit, or None (nothing changed) when the
@@ -334,12 +335,10 @@ class _CompiledStep:
             if self.noisy:
                 sim._sensor_noise.unread()
             return None
-        reason = np.full(B, "", dtype=object)
-        terminated = done[0]
-        if terminated.any():
+        reason = self.no_reason.copy()
+        if code == fused.DONE_TERMINATED:
             for k in reversed(range(len(TERMINATIONS))):
                 reason[flags[:, k]] = TERMINATIONS[k]
-        fallback = None if residual is False else ~feasible
         return StepResult(obs.copy(), reward, dict(zip(REWARD_TERMS, terms.T, strict=True)),
-                          terminated, done[1], reason, thrust, feasible if residual else None,
-                          fallback, e_p, e_R)
+                          done[0], done[1], reason, thrust, feasible if residual else None,
+                          ~feasible if residual else None, e_p, e_R)

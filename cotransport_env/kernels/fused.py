@@ -21,7 +21,7 @@ from cotransport_env.kernels.dynamics import step_kernel
 from cotransport_env.kernels.observe import observe_kernel, tracking_kernel
 from cotransport_env.kernels.task import task_kernel
 
-DONE, NEEDS_FALLBACK, TABLE_EXHAUSTED = 0, 1, 2
+DONE, DONE_TERMINATED, NEEDS_FALLBACK, TABLE_EXHAUSTED = 0, 1, 2, 3
 # Entries of the scalar parameter vector ``p`` of task_step_kernel.
 (P_KP, P_KV, P_KR, P_KW, P_G, P_FMAX, P_RESIDUAL_SCALE, P_MASS, P_N, P_LAG, P_DT, P_GUST_A,
  P_GUST_C, P_FHOVER, P_GROUND_Z, P_COS_TILT, P_TUBE) = range(17)
@@ -45,8 +45,8 @@ def task_step_kernel(run_controller, residual, p, substeps, max_steps, minv, obs
                      feasible, wrench, actions, thrust, x, motor, mixing, mass, inertia,
                      inertia_inv, wind_force, gust, xi, wind, steps, time, table, ref, d, alpha,
                      inertia6, noise, noise_std, obs64, e_p, e_R, flags, terms, reward, done):
-    """One step of ``TransportTask`` for every environment; returns DONE, or NEEDS_FALLBACK /
-    TABLE_EXHAUSTED with no state changed.
+    """One step of ``TransportTask`` for every environment; returns DONE (DONE_TERMINATED when
+    an environment terminated), or NEEDS_FALLBACK / TABLE_EXHAUSTED with no state changed.
 
     Args:
         run_controller: evaluate the controller on ``obs`` (else ``f_ctrl`` is given).
@@ -121,8 +121,11 @@ def task_step_kernel(run_controller, residual, p, substeps, max_steps, minv, obs
                 obs[b, n, k] = v if math.isfinite(v) else np.float32(0.0)
     task_kernel(x, e_p, e_R, thrust, p[P_FHOVER], f_max, p[P_WEIGHTS:P_WEIGHTS + 5],
                 p[P_GROUND_Z], p[P_COS_TILT], p[P_TUBE], flags, terms, reward)
+    code = DONE
     for b in range(B):
         term = flags[b, 0] or flags[b, 1] or flags[b, 2] or flags[b, 3]
         done[0, b] = term
         done[1, b] = steps[b] >= max_steps and not term
-    return DONE
+        if term:
+            code = DONE_TERMINATED
+    return code
