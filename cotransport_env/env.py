@@ -194,7 +194,7 @@ class CoTransportParallelEnv(ParallelEnv):
         self.last_result = res
         self._trail.append(self._task.sim.x[0, 0:3].copy())  # the payload position
         agents = self.agents
-        reward, term, trunc = float(res.reward[0]), bool(res.terminated[0]), bool(res.truncated[0])
+        reward, term, trunc = res.reward.item(0), res.terminated.item(0), res.truncated.item(0)
         obs = dict(zip(agents, res.obs[0], strict=True))
         infos = self._infos(res, replaced)
         if term or trunc:
@@ -205,7 +205,7 @@ class CoTransportParallelEnv(ParallelEnv):
                 dict.fromkeys(agents, trunc), infos)
 
     def _infos(self, res: StepResult, replaced: np.ndarray) -> dict[str, dict]:
-        terms = {k: float(v[0]) for k, v in res.terms.items()}
+        terms = {k: v.item(0) for k, v in res.terms.items()}
         e_p, e_R = res.e_p[0], res.e_R[0]
         pos, att = math.sqrt(e_p.dot(e_p)), math.sqrt(e_R.dot(e_R))  # np.linalg.norm of 1-D
         reason = res.reason[0] or None
@@ -245,7 +245,7 @@ class CoTransportParallelEnv(ParallelEnv):
                     raise ValueError(f"action of {agent} has dtype {a.dtype} and shape "
                                      f"{a.shape}; expected {expect}")
         replaced = np.zeros(len(agents), dtype=np.int64)
-        if not np.isfinite(out).all():
+        if np.count_nonzero(np.isfinite(out)) < out.size:  # half the cost of .all() here
             bad = ~np.isfinite(out)
             i = int(np.flatnonzero(bad.any(axis=1))[0])
             if self.config.env.nonfinite_action == "raise":

@@ -285,22 +285,25 @@ class _CompiledStep:
         p[fused.P_WEIGHTS:fused.P_WEIGHTS + 5] = (e.alive_bonus, e.position_weight,
                                                   e.attitude_weight, e.effort_weight,
                                                   e.termination_penalty)
-        self.p = p
         ctrl = self.controller
-        self.minv = (np.zeros((4, 4)) if ctrl is None else
-                     mixing_inverse(ctrl.rotor_layout, ctrl.moment_arm, ctrl.yaw_coefficient))
+        if ctrl is not None:
+            p[fused.P_MINV:fused.P_MINV + 16] = mixing_inverse(
+                ctrl.rotor_layout, ctrl.moment_arm, ctrl.yaw_coefficient).ravel()
+        p[fused.P_WIND:fused.P_WIND + 3] = dist.wind_force
+        p[fused.P_INERTIA6:fused.P_INERTIA6 + 6] = sim._inertia6
+        p[fused.P_NOISE_STD:fused.P_NOISE_STD + 4] = sim._noise_std
+        self.p = p
         nz = cfg.noise
         self.noisy = bool(nz.position or nz.velocity or nz.euler or nz.body_rate)
         t = sim._table
         self.table = np.ascontiguousarray(
             np.concatenate([t.position, t.velocity, t.acc, t.jerk, t.snap, t.heading], -1))
-        self.wind_force = np.asarray(dist.wind_force, float)
         self.shape = (B, N, 4)
-        self.rows, self.obs64 = np.zeros((B * N, 44)), np.zeros((B, N, 44))
-        self.f_ctrl, self.wrench = np.zeros((B * N, 4)), np.zeros((B * N, 4))
-        self.wind, self.ref = np.zeros((B, 3)), np.zeros((B, fused.REF_COLUMNS))
+        self.work = np.zeros(fused.work_size(B, N))
+        self.rows, self.f_ctrl, self.wrench = fused.work_views(self.work, B, N)[:3]
         self.no_xi = np.zeros((0, 3))
         self.no_reason = np.full(B, "", dtype=object)
+        self.flags = np.zeros((B, len(TERMINATIONS)), bool)
 
     def step(self, actions: np.ndarray) -> StepResult | None:
         """``task.step_reference(actions)``, bit for bit, or None (nothing changed) when the
@@ -318,13 +321,12 @@ class _CompiledStep:
         residual = self.controller is not None
         thrust, feasible = np.empty(self.shape), np.empty((B, N), bool)
         e_p, e_R, reward = np.empty((B, 3)), np.empty((B, 3)), np.empty(B)
-        flags, terms, done = np.empty((B, 4), bool), np.empty((B, 5)), np.empty((2, B), bool)
-        args = (self.p, task.cfg.sim.physics_substeps, task.cfg.sim.max_steps, self.minv, obs,
-                self.rows, self.f_ctrl, feasible, self.wrench, a, thrust, sim.x, sim.thrust,
-                ep.body.mixing, ep.body.mass, ep.body.inertia, sim._inertia_inv,
-                self.wind_force, ep.gust, xi, self.wind, sim.steps, sim.time, self.table,
-                self.ref, ep.d, ep.alpha, sim._inertia6, noise, sim._noise_std, self.obs64, e_p,
-                e_R, flags, terms, reward, done)
+        terms, done = np.empty((len(REWARD_TERMS), B)), np.empty((2, B), bool)
+        flags = self.flags  # only read here, for the reasons
+        args = (self.p, task.cfg.sim.physics_substeps, task.cfg.sim.max_steps, self.work, obs,
+                feasible, a, thrust, sim.x, sim.thrust, ep.body.mixing, ep.body.mass,
+                ep.body.inertia, sim._inertia_inv, ep.gust, xi, sim.steps, sim.time, self.table,
+                ep.d, ep.alpha, noise, e_p, e_R, flags, terms, reward, done)
         code = fused.task_step_kernel(True, residual, *args)
         if code == fused.NEEDS_FALLBACK:
             self.controller.repair(self.rows, self.f_ctrl, self.wrench, ~feasible.ravel())
@@ -339,6 +341,6 @@ class _CompiledStep:
         if code == fused.DONE_TERMINATED:
             for k in reversed(range(len(TERMINATIONS))):
                 reason[flags[:, k]] = TERMINATIONS[k]
-        return StepResult(obs.copy(), reward, dict(zip(REWARD_TERMS, terms.T, strict=True)),
+        return StepResult(obs.copy(), reward, dict(zip(REWARD_TERMS, terms, strict=True)),
                           done[0], done[1], reason, thrust, feasible if residual else None,
                           ~feasible if residual else None, e_p, e_R)
