@@ -221,11 +221,11 @@ class CoTransportParallelEnv(ParallelEnv):
     def _stack_actions(self, actions: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         """Validated actions (N, 4) float64 and the count of replaced entries per agent."""
         expect = "a real array of shape (4,) with entries in [-1, 1]"
-        if not isinstance(actions, Mapping):
+        if type(actions) is not dict and not isinstance(actions, Mapping):
             raise ValueError(f"actions must be a dict {{agent: {expect}}} for agents "
                              f"{self.agents}, got {type(actions).__name__}")
         agents = self.agents
-        if len(actions) != len(agents) or not all(a in actions for a in agents):
+        if actions.keys() != set(agents):
             missing = [a for a in agents if a not in actions]
             extra = [k for k in actions if k not in agents]
             raise ValueError(f"actions must have exactly the live agents {agents}; "
@@ -233,9 +233,9 @@ class CoTransportParallelEnv(ParallelEnv):
         values = [actions[a] for a in agents]
         try:  # the common case in one conversion; the loop below only to name the culprit
             out = np.array(values, dtype=float)
-            ok = out.shape == (len(agents), 4) and all(
-                (v.dtype if type(v) is np.ndarray else np.asarray(v).dtype).kind in "fiu"
-                for v in values)
+            ok = out.shape == (len(agents), 4) and (
+                all(type(v) is np.ndarray and v.dtype.kind in "fiu" for v in values)
+                or all(np.asarray(v).dtype.kind in "fiu" for v in values))
         except (TypeError, ValueError):
             ok = False
         if not ok:
