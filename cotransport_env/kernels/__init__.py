@@ -4,8 +4,9 @@
 
 The kernels are compiled on first use and cached (``cache=True``) in this folder's
 ``__pycache__``.  Numba checks a cached kernel against its own source file only: after editing
-a kernel that a kernel in another file calls (``control._attitude``, ``control._allocate``),
-delete ``cotransport_env/kernels/__pycache__`` so the callers are recompiled.  A fresh clone
+a kernel that a kernel in another file calls (``control._attitude``, ``control._allocate``;
+``fused.task_step_kernel`` calls the kernels of every other file here), delete
+``cotransport_env/kernels/__pycache__`` so the callers are recompiled.  A fresh clone
 (and so CI) always compiles from source.
 """
 
