@@ -41,6 +41,11 @@ def nominal_attachments(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
     return pts[:, 0].copy(), pts[:, 1].copy()
 
 
+def hover_thrust(cfg: Config) -> float:
+    """Nominal per-rotor hover thrust ``m g / (4 N)``, N (what every robot can compute)."""
+    return cfg.payload.mass * cfg.payload.gravity / (4 * cfg.attachments.num_quadrotors)
+
+
 def make_reference(cfg: Config, trajectory: Trajectory | None = None) -> BroadcastReference:
     """The broadcast reference of a config, or of a given trajectory object.
 
@@ -183,8 +188,7 @@ class TransportSim:
         self._sensor_noise.reset(ids)
         self._gust_noise.reset(ids)
         self._inertia_inv[ids] = np.linalg.inv(inertia)
-        hover = self.nominal_mass * self.cfg.payload.gravity / (4 * self.num_robots)
-        self.thrust[ids] = hover
+        self.thrust[ids] = hover_thrust(self.cfg)
 
     # ------------------------------------------------------------------ sensing and stepping
     def reference_now(self) -> ReferenceSample:

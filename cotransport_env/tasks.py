@@ -37,7 +37,7 @@ import numpy as np
 
 from cotransport_env import kernels
 from cotransport_env.config import Config
-from cotransport_env.engine import TransportSim
+from cotransport_env.engine import TransportSim, hover_thrust
 from cotransport_env.reference import Trajectory
 
 if kernels.AVAILABLE:
@@ -67,6 +67,18 @@ def termination_flags(cfg: Config, state_vector: np.ndarray, e_p: np.ndarray) ->
         }
 
 
+def termination_reasons(flags: np.ndarray) -> np.ndarray:
+    """(B,) object array: the first name of ``TERMINATIONS`` whose flag is set, else "".
+
+    Args:
+        flags: (B, len(TERMINATIONS)) bool, columns in ``TERMINATIONS`` order.
+    """
+    reason = np.full(len(flags), "", dtype=object)
+    for k in reversed(range(len(TERMINATIONS))):
+        reason[flags[:, k]] = TERMINATIONS[k]
+    return reason
+
+
 def reward_terms(cfg: Config, e_p: np.ndarray, e_R: np.ndarray, thrust: np.ndarray,
                  terminated: np.ndarray) -> dict:
     """The reward terms of the module formula, each (B,) float64; they sum to the reward.
@@ -78,8 +90,7 @@ def reward_terms(cfg: Config, e_p: np.ndarray, e_R: np.ndarray, thrust: np.ndarr
         terminated: (B,) bool.
     """
     e, q = cfg.env, cfg.quadrotor
-    N = thrust.shape[1]
-    f_hover = cfg.payload.mass * cfg.payload.gravity / (4 * N)
+    f_hover = hover_thrust(cfg)
     done = terminated.astype(float)
     pos = np.nan_to_num(np.linalg.norm(e_p, axis=-1), nan=0.0, posinf=0.0)
     att = np.nan_to_num(np.linalg.norm(e_R, axis=-1), nan=0.0, posinf=0.0)
@@ -205,8 +216,7 @@ class TransportTask:
             flags, terms, reward = np.empty((B, 4), bool), np.empty((B, 5)), np.empty(B)
             weights = np.array([e.alive_bonus, e.position_weight, e.attitude_weight,
                                 e.effort_weight, e.termination_penalty])
-            f_hover = cfg.payload.mass * cfg.payload.gravity / (4 * self.num_robots)
-            task_kernel(self.sim.x, e_p, e_R, np.ascontiguousarray(thrust), f_hover,
+            task_kernel(self.sim.x, e_p, e_R, np.ascontiguousarray(thrust), hover_thrust(cfg),
                         cfg.quadrotor.f_max, weights, e.ground_z, np.cos(e.tilt_limit),
                         e.tube_radius, flags, terms, reward)
             flag = dict(zip(TERMINATIONS, flags.T, strict=True))
@@ -217,10 +227,8 @@ class TransportTask:
             terminated = np.logical_or.reduce([flag[k] for k in TERMINATIONS])
             term = reward_terms(cfg, e_p, e_R, thrust, terminated)
             reward = np.sum([term[k] for k in REWARD_TERMS], axis=0)
-        reason = np.full(B, "", dtype=object)
-        if terminated.any():
-            for name in reversed(TERMINATIONS):
-                reason[flag[name]] = name
+        reason = termination_reasons(np.stack([flag[k] for k in TERMINATIONS], -1)) \
+            if terminated.any() else np.full(B, "", dtype=object)
         return terminated, reason, term, reward
 
     def step(self, actions: np.ndarray) -> StepResult:
@@ -279,7 +287,7 @@ class _CompiledStep:
         if self.gusts:  # the arithmetic of TransportSim.step
             a = np.exp(-dt / dist.gust_time_constant)
             p[fused.P_GUST_A], p[fused.P_GUST_C] = a, dist.gust_std * np.sqrt(1 - a * a)
-        p[fused.P_FHOVER] = cfg.payload.mass * cfg.payload.gravity / (4 * N)
+        p[fused.P_FHOVER] = hover_thrust(cfg)
         p[fused.P_GROUND_Z], p[fused.P_COS_TILT] = e.ground_z, np.cos(e.tilt_limit)
         p[fused.P_TUBE] = e.tube_radius
         p[fused.P_WEIGHTS:fused.P_WEIGHTS + 5] = (e.alive_bonus, e.position_weight,
@@ -337,10 +345,8 @@ class _CompiledStep:
             if self.noisy:
                 sim._sensor_noise.unread()
             return None
-        reason = self.no_reason.copy()
-        if code == fused.DONE_TERMINATED:
-            for k in reversed(range(len(TERMINATIONS))):
-                reason[flags[:, k]] = TERMINATIONS[k]
+        reason = termination_reasons(flags) if code == fused.DONE_TERMINATED else \
+            self.no_reason.copy()
         return StepResult(obs.copy(), reward, dict(zip(REWARD_TERMS, terms, strict=True)),
                           done[0], done[1], reason, thrust, feasible if residual else None,
                           ~feasible if residual else None, e_p, e_R)

@@ -28,6 +28,7 @@ import numpy as np
 
 from baselines.protocol import thrust_to_action
 from cotransport_env.config import Config, with_overrides
+from cotransport_env.engine import hover_thrust
 from cotransport_env.tasks import TransportTask
 
 VALIDATION_SEED = 900_000
@@ -120,8 +121,8 @@ def run_episodes(cfg: Config, policy: Any, seeds: list[int], steps: int | None =
     obs = task.reset([np.random.default_rng(s) for s in seeds])
     if hasattr(policy, "reset"):
         policy.reset()
-    f_max, N = cfg.quadrotor.f_max, task.num_robots
-    hover = cfg.payload.mass * cfg.payload.gravity / (4 * N)
+    f_max = cfg.quadrotor.f_max
+    hover = hover_thrust(cfg)
     alive = np.ones(K, bool)
     ep, eR = np.full((K, T), np.nan), np.full((K, T), np.nan)
     eff, fb, n = np.zeros(K), np.zeros(K), np.zeros(K)
