@@ -1,8 +1,13 @@
-"""Policies behind one protocol (``baselines.protocol.Policy``)."""
+"""Policies behind one protocol (``cotransport_env.control.policy.Policy``)."""
 
-from baselines.distributed import DistributedWrenchController
 from baselines.integral import IntegralGains, IntegralWrenchController
-from baselines.protocol import Policy, StatefulPolicy, action_to_thrust, thrust_to_action
+from cotransport_env.control.distributed import DistributedWrenchController
+from cotransport_env.control.policy import (
+           Policy,
+           StatefulPolicy,
+           action_to_thrust,
+           thrust_to_action,
+)
 
 __all__ = ["DistributedWrenchController", "IntegralGains", "IntegralWrenchController", "Policy",
            "StatefulPolicy", "action_to_thrust", "thrust_to_action"]

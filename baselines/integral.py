@@ -26,12 +26,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from baselines.distributed import DistributedWrenchController
-from baselines.protocol import thrust_to_action
-from cotransport_env.allocation import allocate
 from cotransport_env.config import Config
-from cotransport_env.control import se3_wrench
-from cotransport_env.observation import OBS_SLICES, split_observation
+from cotransport_env.control.allocation import allocate
+from cotransport_env.control.distributed import DistributedWrenchController
+from cotransport_env.control.policy import thrust_to_action
+from cotransport_env.control.se3 import se3_wrench
+from cotransport_env.sim.observation import OBS_SLICES, split_observation
 
 
 @dataclass

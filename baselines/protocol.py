@@ -1,40 +1,11 @@
-"""The one protocol every policy follows: a robot's observation in, its action out."""
+"""Kept so that ``from baselines.protocol import Policy`` keeps working; the protocol lives in
+``cotransport_env.control.policy``."""
 
-from __future__ import annotations
+from cotransport_env.control.policy import (
+    Policy,
+    StatefulPolicy,
+    action_to_thrust,
+    thrust_to_action,
+)
 
-from typing import Protocol, runtime_checkable
-
-import numpy as np
-
-
-@runtime_checkable
-class Policy(Protocol):
-    """A decentralised policy: ``act`` maps one robot's observation (..., OBS_DIM) to that
-    robot's action (..., 4) in the environment's thrust-mode units ([-1, 1] per rotor, linear
-    in [0, f_max]).  A batch of observations is a batch of robots; no call ever sees another
-    robot's observation alongside its own unless the caller stacks them as separate rows."""
-
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        """Action (..., 4) for observations (..., OBS_DIM)."""
-        ...
-
-
-@runtime_checkable
-class StatefulPolicy(Policy, Protocol):
-    """A policy with per-robot memory (integrators, filters): one state per observation row,
-    so callers keep the row order of a batch fixed and call ``reset`` at episode starts.  The
-    state of a row is built from that row's observations only, which keeps it decentralised."""
-
-    def reset(self, mask: np.ndarray | None = None) -> None:
-        """Clear the state of the rows where ``mask`` is True (all rows when None)."""
-        ...
-
-
-def thrust_to_action(thrusts: np.ndarray, f_max: float) -> np.ndarray:
-    """Rotor thrusts in [0, f_max] N -> thrust-mode action in [-1, 1]."""
-    return 2.0 * np.asarray(thrusts) / f_max - 1.0
-
-
-def action_to_thrust(action: np.ndarray, f_max: float) -> np.ndarray:
-    """Thrust-mode action in [-1, 1] -> rotor thrusts in [0, f_max] N."""
-    return 0.5 * (np.asarray(action) + 1.0) * f_max
+__all__ = ["Policy", "StatefulPolicy", "action_to_thrust", "thrust_to_action"]

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import scipy
 
-from cotransport_env.allocation import allocate
+from cotransport_env.control.allocation import allocate
 
 R, C, F_MAX = 0.1414, 0.02, 0.9  # m, m, N (configs/paper_8quad.yaml)
 OUT = Path(__file__).resolve().parent / "results" / "allocation.json"

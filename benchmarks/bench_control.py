@@ -17,7 +17,7 @@ from common import median_time, write_result  # noqa: E402
 
 from baselines import DistributedWrenchController  # noqa: E402
 from cotransport_env.config import load_config  # noqa: E402
-from cotransport_env.engine import TransportSim  # noqa: E402
+from cotransport_env.sim.simulator import TransportSim  # noqa: E402
 
 
 def measure(num_envs: int, num_quadrotors: int = 8, repeats: int = 200,

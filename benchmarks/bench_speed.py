@@ -30,9 +30,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import write_result  # noqa: E402
 
 import cotransport_env  # noqa: E402
-from cotransport_env.allocation import allocate  # noqa: E402
 from cotransport_env.config import load_config  # noqa: E402
-from cotransport_env.tasks import TransportTask  # noqa: E402
+from cotransport_env.control.allocation import allocate  # noqa: E402
+from cotransport_env.envs.task import TransportTask  # noqa: E402
 
 R, C, F_MAX = 0.1414, 0.02, 0.9
 
@@ -105,7 +105,7 @@ def allocation(n: int) -> dict:
     import osqp
     import scipy.sparse as sp
 
-    from cotransport_env.geometry import control_mixing
+    from cotransport_env.physics.geometry import control_mixing
 
     # Shares like the controller's in flight (8 robots, 2 kg, attachments 0.5 m +- 5 cm):
     # thrust around hover, torque shares of a few hundredths of a N m.

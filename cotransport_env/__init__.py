@@ -16,16 +16,16 @@ from typing import Any
 import gymnasium
 
 from cotransport_env.config import Config, ConfigError, load_config
-from cotransport_env.env import env, parallel_env
+from cotransport_env.envs.parallel import env, parallel_env
 
 if "cotransport_env/CoTransport-v0" not in gymnasium.registry:
     gymnasium.register(id="cotransport_env/CoTransport-v0",
-                       entry_point="cotransport_env.single_agent:CoTransportEnv")
+                       entry_point="cotransport_env.envs.single_agent:CoTransportEnv")
 
 
 def __getattr__(name: str) -> Any:
     if name == "make_sb3_vec_env":
-        from cotransport_env.sb3 import make_sb3_vec_env
+        from cotransport_env.envs.sb3 import make_sb3_vec_env
 
         return make_sb3_vec_env
     raise AttributeError(f"module 'cotransport_env' has no attribute {name!r}")

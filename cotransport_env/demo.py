@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines import DistributedWrenchController
 from cotransport_env.config import load_config
+from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.rollout import Trace, fly
 
 

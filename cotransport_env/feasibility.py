@@ -6,7 +6,7 @@ number of robots ``N``: ``(f_z, tau_x, tau_y, tau_z) / N`` in N and N m.
 
 Output space (eq. 32), membership of a control-frame share ``w_c`` of robot ``i``: the rows
 1, 2, 4 of ``W_c^i f = w_c`` must have a solution with ``0 <= f <= f_max`` (the segment of
-NOTES.md, from :func:`cotransport_env.allocation.bias_torque_range`), ``p_min <= 0 <= p_max``
+NOTES.md, from ``control.allocation.bias_torque_range``), ``p_min <= 0 <= p_max``
 so that the symmetric band of eq. (22)-(23) exists (otherwise eq. (26) has no solution), and
 ``|tau_cy| <= 2 p*``.  Everything here is exact (closed form) except where said otherwise.
 """
@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import ConvexHull
 
-from .allocation import bias_torque_range
-from .geometry import control_mixing, control_rotation
+from cotransport_env.control.allocation import bias_torque_range
+from cotransport_env.physics.geometry import control_mixing, control_rotation
 
 TOL = 1e-9  # N m, slack on the output-space inequalities
 

@@ -9,9 +9,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from cotransport_env.config import Config
-from cotransport_env.engine import TransportSim
-from cotransport_env.reference import Trajectory
-from cotransport_env.so3 import euler_zyx
+from cotransport_env.physics.so3 import euler_zyx
+from cotransport_env.sim.reference import Trajectory
+from cotransport_env.sim.simulator import TransportSim
 
 ThrustPolicy = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 """Observations (B, N, OBS_DIM) -> (rotor thrusts (B, N, 4) in N, fallback flags (B, N))."""

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog, lsq_linear
 
-from cotransport_env import allocation as al
-from cotransport_env.geometry import control_mixing, object_mixing, ring_layout
+from cotransport_env.control import allocation as al
+from cotransport_env.physics.geometry import control_mixing, object_mixing, ring_layout
 
 C_YAW = 0.02  # m
 F_MAX = 0.9  # N

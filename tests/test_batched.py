@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from cotransport_env.config import load_config
-from cotransport_env.tasks import TransportTask
+from cotransport_env.envs.task import TransportTask
 
 
 @pytest.mark.parametrize("B", [1, 3, 64])

@@ -3,15 +3,15 @@
 import numpy as np
 import pytest
 
-from cotransport_env.control import (
+from cotransport_env.control.se3 import (
     Gains,
     attitude_from_heading,
     flat_attitude,
     se3_wrench,
     thrust_direction_derivatives,
 )
-from cotransport_env.reference import BroadcastReference
-from cotransport_env.so3 import vee
+from cotransport_env.physics.so3 import vee
+from cotransport_env.sim.reference import BroadcastReference
 from tests.analytic import Hover, Lissajous
 
 G = 9.8

@@ -6,8 +6,8 @@ import numpy as np
 
 from baselines import DistributedWrenchController, Policy, action_to_thrust
 from cotransport_env.config import load_config
-from cotransport_env.engine import TransportSim
-from cotransport_env.observation import OBS_DIM, OBS_SLICES
+from cotransport_env.sim.observation import OBS_DIM, OBS_SLICES
+from cotransport_env.sim.simulator import TransportSim
 
 
 def _obs(seed=0, **overrides):

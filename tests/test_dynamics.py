@@ -3,9 +3,15 @@
 import numpy as np
 import pytest
 
-from cotransport_env.dynamics import BodyParams, RigidState, assembly_mixing, body_wrench, step
-from cotransport_env.geometry import ring_layout
-from cotransport_env.so3 import from_euler_zyx
+from cotransport_env.physics.dynamics import (
+    BodyParams,
+    RigidState,
+    assembly_mixing,
+    body_wrench,
+    step,
+)
+from cotransport_env.physics.geometry import ring_layout
+from cotransport_env.physics.so3 import from_euler_zyx
 
 G = 9.8
 J = np.diag([0.17, 0.17, 0.34])

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from cotransport_env import allocation
+from cotransport_env.control import allocation
 from cotransport_env.feasibility import (
     ClosedLoopParams,
     Robot,
@@ -19,7 +19,7 @@ from cotransport_env.feasibility import (
     p_star,
     tracking_error_bounds,
 )
-from cotransport_env.geometry import control_mixing, perturb_layout, ring_layout
+from cotransport_env.physics.geometry import control_mixing, perturb_layout, ring_layout
 
 J = np.array([0.17, 0.17, 0.34])
 

@@ -6,7 +6,7 @@ import pytest
 
 from cotransport_env import kernels
 from cotransport_env.config import load_config
-from cotransport_env.tasks import TransportTask
+from cotransport_env.envs.task import TransportTask
 
 pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba not installed")
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from cotransport_env.geometry import (
+from cotransport_env.physics.geometry import (
     centro_symmetry,
     control_mixing,
     mixing_matrix,

@@ -5,9 +5,9 @@ import numpy as np
 from baselines import DistributedWrenchController, Policy
 from baselines.integral import IntegralGains, IntegralWrenchController
 from cotransport_env.config import load_config
-from cotransport_env.engine import TransportSim
-from cotransport_env.observation import OBS_SLICES
 from cotransport_env.rollout import fly
+from cotransport_env.sim.observation import OBS_SLICES
+from cotransport_env.sim.simulator import TransportSim
 
 
 def _obs(cfg, seed=0):

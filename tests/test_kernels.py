@@ -6,10 +6,10 @@ import pytest
 from baselines import DistributedWrenchController
 from cotransport_env import kernels
 from cotransport_env.config import load_config
-from cotransport_env.dynamics import BodyParams, RigidState, assembly_mixing, step
-from cotransport_env.engine import TransportSim
-from cotransport_env.geometry import perturb_layout, ring_layout
-from cotransport_env.so3 import from_euler_zyx
+from cotransport_env.physics.dynamics import BodyParams, RigidState, assembly_mixing, step
+from cotransport_env.physics.geometry import perturb_layout, ring_layout
+from cotransport_env.physics.so3 import from_euler_zyx
+from cotransport_env.sim.simulator import TransportSim
 
 pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba not installed")
 
@@ -92,7 +92,7 @@ def test_sensing_kernels_equal_numpy(noisy):
 
 @pytest.mark.parametrize("layout", ["x", "+"])
 def test_compiled_allocation_equals_numpy_closed_form(layout):
-    from cotransport_env.allocation import allocate
+    from cotransport_env.control.allocation import allocate
 
     rng = np.random.default_rng(5)
     n = 3000
@@ -112,7 +112,7 @@ def test_compiled_allocation_equals_numpy_closed_form(layout):
 
 
 def test_compiled_box_least_squares_equals_the_numpy_enumeration():
-    from cotransport_env.allocation import box_lsq
+    from cotransport_env.control.allocation import box_lsq
     from cotransport_env.kernels.allocation import box_lsq_kernel
 
     rng = np.random.default_rng(8)
@@ -125,7 +125,7 @@ def test_compiled_box_least_squares_equals_the_numpy_enumeration():
 def test_task_outcome_kernel_equals_numpy():
     """Rewards, terms, terminations and their reasons agree between the backends, including
     environments that crash (ground, tilt, tube) under random thrusts."""
-    from cotransport_env.tasks import TransportTask
+    from cotransport_env.envs.task import TransportTask
 
     cfg = load_config("paper_robust", **{"env.tube_radius": 0.3, "env.tilt_limit": 0.5})
     results = []

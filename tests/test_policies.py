@@ -12,8 +12,8 @@ from baselines import (
     StatefulPolicy,
 )
 from cotransport_env.config import load_config
-from cotransport_env.engine import TransportSim
-from cotransport_env.observation import OBS_DIM
+from cotransport_env.sim.observation import OBS_DIM
+from cotransport_env.sim.simulator import TransportSim
 
 MODEL = Path(__file__).resolve().parent.parent / "models" / "residual_hard.zip"
 

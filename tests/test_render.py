@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import cotransport_env
-from cotransport_env.render import record_episode
+from cotransport_env.envs.render import record_episode
 
 
 @pytest.mark.parametrize("mode", ["thrust", "residual"])

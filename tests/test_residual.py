@@ -6,7 +6,7 @@ import pytest
 from baselines import DistributedWrenchController, Policy
 from baselines.residual import FEATURE_DIM, OwnErrorFeatures, ResidualPolicy
 from cotransport_env.config import load_config
-from cotransport_env.tasks import TransportTask
+from cotransport_env.envs.task import TransportTask
 from train.common import run_episodes
 
 

@@ -26,10 +26,10 @@ from typing import IO, Any
 
 import numpy as np
 
-from baselines.protocol import thrust_to_action
 from cotransport_env.config import Config, with_overrides
-from cotransport_env.engine import hover_thrust
-from cotransport_env.tasks import TransportTask
+from cotransport_env.control.policy import thrust_to_action
+from cotransport_env.envs.task import TransportTask
+from cotransport_env.sim.simulator import hover_thrust
 
 VALIDATION_SEED = 900_000
 TRAIN_SEED_BASE = 1_000_000

@@ -24,9 +24,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from baselines.distributed import DistributedWrenchController  # noqa: E402
 from baselines.integral import IntegralWrenchController  # noqa: E402
 from cotransport_env.config import Config, load_config, with_overrides  # noqa: E402
+from cotransport_env.control.distributed import DistributedWrenchController  # noqa: E402
 from train.common import EpisodeStats, dataclass_parser, run_episodes  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -166,9 +166,9 @@ def hard_gif(cfg: Config, policies: dict[str, object], seed: int, path: Path,
     """One episode (seed ``seed``) per method, rendered side by side into a GIF."""
     import imageio.v2 as imageio
 
-    from baselines.protocol import thrust_to_action
-    from cotransport_env.render import TransportRenderer
-    from cotransport_env.tasks import TransportTask
+    from cotransport_env.control.policy import thrust_to_action
+    from cotransport_env.envs.render import TransportRenderer
+    from cotransport_env.envs.task import TransportTask
 
     cfg = with_overrides(cfg, action_mode="thrust")
     panels = []

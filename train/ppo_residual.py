@@ -32,7 +32,6 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from baselines.distributed import DistributedWrenchController  # noqa: E402
 from baselines.residual import (  # noqa: E402
     FEATURE_DIM,
     OwnErrorFeatures,
@@ -40,6 +39,7 @@ from baselines.residual import (  # noqa: E402
     policy_actor,
 )
 from cotransport_env.config import Config, load_config, to_dict  # noqa: E402
+from cotransport_env.control.distributed import DistributedWrenchController  # noqa: E402
 from train.common import (  # noqa: E402
     VALIDATION_SEED,
     atomic_write,
@@ -95,7 +95,7 @@ def make_env(cfg: Config, num_envs: int, seed: int) -> object:
     """Feature VecEnv (see :func:`feature_vec_env`) under reward-only VecNormalize."""
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from cotransport_env.sb3 import make_sb3_vec_env
+    from cotransport_env.envs.sb3 import make_sb3_vec_env
 
     venv = feature_vec_env(make_sb3_vec_env(num_envs, cfg, seed=seed), cfg)
     return VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99)

@@ -1,10 +1,10 @@
-"""Compiled (Numba) RK4 physics: the same arithmetic as ``cotransport_env.dynamics.step``.
+"""Compiled (Numba) RK4 physics: the same arithmetic as ``cotransport_env.physics.dynamics.step``.
 
 Why compiled: one control step integrates ``physics_substeps`` RK4 steps of eqs. (3)-(6), some
 twenty evaluations of the right-hand side, each a dozen small NumPy calls; at one environment
 that is about 2 ms of interpreter overhead for microseconds of arithmetic (measured in
 ``benchmarks/bench_control.py``).  The kernel loops over environments and does the arithmetic
-on scalars.  ``cotransport_env.dynamics`` stays the reference implementation; the tests compare
+on scalars.  ``physics.dynamics`` stays the reference implementation; the tests compare
 the two to round-off.
 """
 

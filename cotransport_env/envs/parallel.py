@@ -1,7 +1,7 @@
 """The PettingZoo ``ParallelEnv``: N quadrotors carry one payload with no peer communication.
 
 This module only packs and unpacks dictionaries; the task (actions, reward, terminations) is
-``cotransport_env.tasks`` and the physics ``cotransport_env.engine``.
+``cotransport_env.envs.task`` and the physics ``cotransport_env.sim.simulator``.
 
 ## Agents
 ``quad_0 ... quad_{N-1}``, any ``N >= 1``.  A nominal layout that is not centro-symmetric (odd N,
@@ -10,8 +10,8 @@ explicit points) is allowed with a warning: Assumption 1, and with it Propositio
 ## Observation space
 ``Box(-inf, inf, (44,), float32)`` per agent: only that robot's own (noisy) measurement of the
 payload, the broadcast reference, its own attachment, the nominal m, J, N and its own last
-thrusts.  The layout table is in ``cotransport_env.observation`` (``OBS_FIELDS``);
-``cotransport_env.observation.split_observation(obs)`` returns named parts.
+thrusts.  The layout table is in ``cotransport_env.sim.observation`` (``OBS_FIELDS``);
+``cotransport_env.sim.observation.split_observation(obs)`` returns named parts.
 
 ## State space (centralised critics)
 ``state()``: ``Box(-inf, inf, (18,), float64)``, the true payload state
@@ -32,7 +32,7 @@ A zero residual reproduces thrust mode driven by the controller's ``act`` exactl
 
 ## Reward, termination, truncation
 One shared team reward (the same Python float for every agent), its formula and the
-termination rules in ``cotransport_env.tasks``; all agents terminate together; truncation when
+termination rules in ``cotransport_env.envs.task``; all agents terminate together; truncation when
 ``sim.max_steps`` steps have passed (attribute ``max_steps``).  After either, ``agents`` is empty.
 
 ## Infos (per live agent, after ``step``)
@@ -77,11 +77,11 @@ from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from cotransport_env.config import Config, load_config
-from cotransport_env.engine import nominal_attachments
-from cotransport_env.geometry import centro_symmetry
-from cotransport_env.observation import OBS_DIM
-from cotransport_env.reference import Trajectory
-from cotransport_env.tasks import StepResult, TransportTask
+from cotransport_env.envs.task import StepResult, TransportTask
+from cotransport_env.physics.geometry import centro_symmetry
+from cotransport_env.sim.observation import OBS_DIM
+from cotransport_env.sim.reference import Trajectory
+from cotransport_env.sim.simulator import nominal_attachments
 
 RESET_OPTIONS = ("state",)
 
@@ -265,7 +265,7 @@ class CoTransportParallelEnv(ParallelEnv):
         if self.render_mode is None:
             warnings.warn("render() called with render_mode=None", UserWarning, stacklevel=2)
             return None
-        from cotransport_env.render import TransportRenderer
+        from cotransport_env.envs.render import TransportRenderer
 
         if self._renderer is None:
             self._renderer = TransportRenderer(self._task.sim, human=self.render_mode == "human")

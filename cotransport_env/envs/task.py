@@ -37,8 +37,11 @@ import numpy as np
 
 from cotransport_env import kernels
 from cotransport_env.config import Config
-from cotransport_env.engine import TransportSim, hover_thrust
-from cotransport_env.reference import Trajectory
+from cotransport_env.control.distributed import DistributedWrenchController
+from cotransport_env.control.policy import action_to_thrust as linear_thrust
+from cotransport_env.control.policy import thrust_to_action
+from cotransport_env.sim.reference import Trajectory
+from cotransport_env.sim.simulator import TransportSim, hover_thrust
 
 if kernels.AVAILABLE:
     from cotransport_env.kernels import fused
@@ -106,9 +109,7 @@ def reward_terms(cfg: Config, e_p: np.ndarray, e_R: np.ndarray, thrust: np.ndarr
 
 def action_to_thrust(actions: np.ndarray, f_max: float) -> np.ndarray:
     """Thrust mode: actions (..., 4), clipped to [-1, 1], -> thrusts in [0, f_max] N."""
-    from baselines.protocol import action_to_thrust as linear
-
-    return np.clip(linear(np.clip(actions, -1.0, 1.0), f_max), 0.0, f_max)
+    return np.clip(linear_thrust(np.clip(actions, -1.0, 1.0), f_max), 0.0, f_max)
 
 
 @dataclass
@@ -157,8 +158,6 @@ class TransportTask:
         self.obs = np.zeros((num_envs, self.num_robots, 0), np.float32)
         self.controller = None
         if cfg.env.action_mode == "residual":
-            from baselines.distributed import DistributedWrenchController  # avoids a cycle
-
             self.controller = DistributedWrenchController.from_config(cfg)
         self._compiled = _CompiledStep(self) if _CompiledStep.applies(self) else None
 
@@ -199,8 +198,6 @@ class TransportTask:
             out = ctrl.compute(self.obs)
             alloc = out.allocation
             f_ctrl, feasible, fallback = out.thrusts, alloc.feasible, alloc.fallback
-        from baselines.protocol import thrust_to_action
-
         # Through the same action mapping as thrust mode, so that a zero residual gives exactly
         # the thrusts of thrust mode driven by ``controller.act``.
         base = action_to_thrust(thrust_to_action(f_ctrl, f_max), f_max)
@@ -263,14 +260,12 @@ class _CompiledStep:
     @staticmethod
     def applies(task: TransportTask) -> bool:
         """Whether the compiled step reproduces ``task.step_reference`` for this task."""
-        from baselines.distributed import DistributedWrenchController
-
         ctrl = task.controller
         return task.sim.backend == "numba" and (ctrl is None or (
             type(ctrl) is DistributedWrenchController and ctrl.method == "analytic"))
 
     def __init__(self, task: TransportTask):
-        from cotransport_env.allocation import mixing_inverse
+        from cotransport_env.control.allocation import mixing_inverse
 
         self.task, self.controller = task, task.controller
         cfg, sim = task.cfg, task.sim

@@ -15,7 +15,7 @@ from typing import Protocol
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from cotransport_env.control import heading_rate, thrust_direction_derivatives
+from cotransport_env.control.se3 import heading_rate, thrust_direction_derivatives
 
 
 class Trajectory(Protocol):

@@ -17,13 +17,13 @@ from scipy.spatial.transform import Rotation
 
 from cotransport_env import kernels
 from cotransport_env.config import Config, ReferenceConfig
-from cotransport_env.control import Gains, attitude_error, desired_force, flat_attitude
-from cotransport_env.dynamics import BodyParams, RigidState, assembly_mixing, step
-from cotransport_env.geometry import perturb_layout, ring_layout
-from cotransport_env.observation import OBS_DIM, build_observations
-from cotransport_env.reference import BroadcastReference, ReferenceSample, Trajectory
-from cotransport_env.so3 import euler_zyx, from_euler_zyx
-from cotransport_env.streams import NormalStream
+from cotransport_env.control.se3 import Gains, attitude_error, desired_force, flat_attitude
+from cotransport_env.physics.dynamics import BodyParams, RigidState, assembly_mixing, step
+from cotransport_env.physics.geometry import perturb_layout, ring_layout
+from cotransport_env.physics.so3 import euler_zyx, from_euler_zyx
+from cotransport_env.sim.observation import OBS_DIM, build_observations
+from cotransport_env.sim.reference import BroadcastReference, ReferenceSample, Trajectory
+from cotransport_env.sim.streams import NormalStream
 
 if kernels.AVAILABLE:
     from cotransport_env.kernels.dynamics import step_kernel

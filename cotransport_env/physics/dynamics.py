@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cotransport_env.geometry import object_mixing
-from cotransport_env.so3 import hat, orthonormalize
+from cotransport_env.physics.geometry import object_mixing
+from cotransport_env.physics.so3 import hat, orthonormalize
 
 E3 = np.array([0.0, 0.0, 1.0])
 

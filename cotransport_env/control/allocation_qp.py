@@ -15,8 +15,8 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as sp
 
-from cotransport_env.allocation import _segment, adjusted_torque, mixing_inverse
-from cotransport_env.geometry import control_mixing
+from cotransport_env.control.allocation import _segment, adjusted_torque, mixing_inverse
+from cotransport_env.physics.geometry import control_mixing
 
 QP_TOL = 1e-7
 """qp route: a solve counts only if qpsolvers' ``is_optimal(QP_TOL)`` holds (primal and dual

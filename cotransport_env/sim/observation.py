@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cotransport_env.reference import ReferenceSample
+from cotransport_env.sim.reference import ReferenceSample
 
 OBS_FIELDS: tuple[tuple[str, int], ...] = (
     ("pos_error", 3), ("vel_error", 3), ("rotation", 9), ("omega", 3),

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cotransport_env.geometry import rotor_geometry
+from cotransport_env.physics.geometry import rotor_geometry
 
 FLIP = np.array([1.0, 1.0, -1.0])  # inertial z down -> plot z up
 
