@@ -83,7 +83,8 @@ def test_control_mixing_matches_eq13_x():
 def test_segment_closed_form_inverts_control_mixing(layout, r):
     rng = np.random.default_rng(2)
     w, d, a = random_shares(rng, 50), rng.uniform(0.2, 1, 50), rng.uniform(-np.pi, np.pi, 50)
-    w_c, f_base, n, _, _ = al._segment(w, d, a, al.mixing_inverse(layout, r, C_YAW), F_MAX)
+    seg = al.feasible_segment(w, d, a, r, C_YAW, F_MAX, layout)
+    w_c, f_base, n = seg["w_c"], seg["f_base"], seg["n"]
     y = rng.normal(size=50)
     achieved = np.einsum("kij,kj->ki", control_mixing(d, a, layout, r, C_YAW),
                          f_base + y[:, None] * n)

@@ -36,7 +36,7 @@ def _pair(seed=3):
 
 def _observe(env):
     task = env._task
-    return task._observe(task.rngs)[0]
+    return task.sim.observe(task.rngs)[0]
 
 
 @pytest.mark.parametrize("what", ["attachment", "thrust", "noise"])

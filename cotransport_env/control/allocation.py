@@ -60,21 +60,35 @@ Fallback (``feasible`` False, ``fallback`` True; never an exception, never NaN t
       (a hover share: pure thrust, no torque about the quadrotor), zero if ``f_cz`` itself is
       not finite.
     ``p_min``, ``p_max``, ``p_star`` and ``tau_cy_adjusted`` are NaN wherever (14) is infeasible.
+    A problem whose numbers are too large for squares to be finite (``|w| ~ 1e155``) is solved
+    on the scaled problem ``b / s``, ``ub / s`` (the minimiser scales exactly), so the thrusts
+    stay in ``[0, f_max]`` whatever the input.
+
+Implementation
+    Each step is one compiled row function (``cotransport_env.jit``): :func:`segment_row`,
+    :func:`allocate_row`, :func:`control_mixing_row`, :func:`box_lsq_row`, :func:`fallback_row`
+    and :func:`allocate_share_row` (all of it for one robot); :func:`allocation_kernel` loops
+    the last over a batch, and the distributed controller calls it for each robot.
 """
 
 from __future__ import annotations
 
 import functools
-import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from cotransport_env import kernels
-from cotransport_env.physics.geometry import control_mixing, mixing_matrix
+from cotransport_env.control.compensation import adjusted_torque, deadband
+from cotransport_env.jit import kernel
+from cotransport_env.physics.geometry import mixing_matrix
 
 FEASIBILITY_TOL = 1e-12
 """N m: the analytic route calls (14) feasible when ``y_lo <= y_hi + FEASIBILITY_TOL``."""
+BOX_TOL = 1e-12
+"""Relative slack of the active-set test of :func:`box_lsq_row` (free variables in the box)."""
+INFO = ("p_min", "p_max", "p_star", "tau_cy_adjusted", "y_torque", "tau_cx", "tau_cy")
+"""Entries of the ``info`` (7,) row of :func:`allocate_row` and :func:`allocation_kernel`."""
 
 
 @dataclass(frozen=True)
@@ -116,56 +130,298 @@ def fallback_weights(r: float) -> np.ndarray:
     return np.array([1.0, 1.0 / r, 1.0 / r, 1.0 / r])
 
 
-def _broadcast(w_share: np.ndarray, d: np.ndarray, alpha: np.ndarray) -> tuple:
-    w = np.asarray(w_share, float)
-    d = np.asarray(d, float)
-    alpha = np.asarray(alpha, float)
-    if w.shape[-1:] != (4,):
-        raise ValueError(f"w_share must have shape (..., 4), got {w.shape}")
-    shape = np.broadcast_shapes(w.shape[:-1], d.shape, alpha.shape)
-    w = np.broadcast_to(w, shape + (4,))
-    return w, np.broadcast_to(d, shape), np.broadcast_to(alpha, shape)
+@kernel
+def segment_row(wz, tx, ty, tz, d, ca, sa, minv, f_max, fb, nv):
+    """Closed-form feasible segment of (14) for one share; returns ``(y_lo, y_hi, tau_cx,
+    tau_cy)`` (N m; empty when ``y_lo > y_hi``).
 
-
-def _segment(w: np.ndarray, d: np.ndarray, alpha: np.ndarray, minv: np.ndarray, f_max: float):
-    """Closed-form feasible segment of (14).
-
-    Returns:
-        ``w_c`` (..., 4) control-frame share (eq. 12), ``f_base`` and ``n`` (..., 4) with
-        ``f(y) = f_base + y n`` solving ``W_c f = (f_cz, tau_cx, y, tau_cz)``, and the y-torque
-        interval ``y_lo``, ``y_hi`` (...), N m (empty when ``y_lo > y_hi``).
+    ``fb`` and ``nv`` (4,) receive ``f_base`` and ``n`` with ``f(y) = f_base + y n`` solving
+    ``W_c f = (f_cz, tau_cx, y, tau_cz)``; ``(ca, sa)`` is ``(cos, sin)`` of the attachment
+    angle, ``minv`` (4, 4) the inverse of eq. (1).
     """
-    ca, sa = np.cos(alpha), np.sin(alpha)
-    f_cz, tau_x, tau_y, tau_z = np.moveaxis(w, -1, 0)
-    tau_cx = ca * tau_x + sa * tau_y  # eq. (11)
-    tau_cy = -sa * tau_x + ca * tau_y
-    w_c = np.stack([f_cz, tau_cx, tau_cy, tau_cz := tau_z], axis=-1)
+    tcx = ca * tx + sa * ty  # eq. (11)
+    tcy = -sa * tx + ca * ty
     # Rc^T (f_cz, tau_cx, y, tau_cz) = q0 + y e_y in the object frame; T^{-1} adds +d(s, -c) F.
-    q0 = np.stack([f_cz, ca * tau_cx + d * sa * f_cz, sa * tau_cx - d * ca * f_cz, tau_cz], -1)
-    qn = np.stack([np.zeros_like(ca), -sa, ca, np.zeros_like(ca)], axis=-1)
-    f_base = q0 @ minv.T
-    n = qn @ minv.T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        a = -f_base / n
-        b = (f_max - f_base) / n
-    inside = (f_base >= 0.0) & (f_base <= f_max)
-    lo = np.where(n > 0, a, np.where(n < 0, b, np.where(inside, -np.inf, np.inf)))
-    hi = np.where(n > 0, b, np.where(n < 0, a, np.where(inside, np.inf, -np.inf)))
-    return w_c, f_base, n, lo.max(axis=-1), hi.min(axis=-1)
+    q1, q2 = ca * tcx + d * sa * wz, sa * tcx - d * ca * wz
+    lo, hi = -np.inf, np.inf
+    for k in range(4):
+        fb[k] = minv[k, 0] * wz + minv[k, 1] * q1 + minv[k, 2] * q2 + minv[k, 3] * tz
+        nv[k] = -minv[k, 1] * sa + minv[k, 2] * ca
+    for k in range(4):
+        if nv[k] > 0:
+            lo = max(lo, -fb[k] / nv[k])
+            hi = min(hi, (f_max - fb[k]) / nv[k])
+        elif nv[k] < 0:
+            lo = max(lo, (f_max - fb[k]) / nv[k])
+            hi = min(hi, -fb[k] / nv[k])
+        elif not (0.0 <= fb[k] <= f_max):
+            lo, hi = np.inf, -np.inf
+    return lo, hi, tcx, tcy
 
 
-def adjusted_torque(tau_cy: np.ndarray, bias: np.ndarray, p_star: np.ndarray) -> np.ndarray:
-    """Eq. (25) as corrected in the module docstring: ``bias - p* + 2 max(tau_cy, 0)``.
+@kernel
+def allocate_row(wz, tx, ty, tz, d, ca, sa, minv, f_max, f, fb, nv, info):
+    """The analytic method for one share ``(wz, tx, ty, tz)`` (N, N m); True when (14) is
+    feasible, and then the thrusts of (24) in ``f`` (4,).
+
+    ``info`` (7,) receives ``INFO``: ``p_min, p_max, p_star, tau_cy', y`` (eqs. 17, 18, 23,
+    25, the y torque of the solution) and the control-frame ``tau_cx, tau_cy`` (eq. 11);
+    ``fb``, ``nv`` (4,) are scratch.
+    """
+    lo, hi, tcx, tcy = segment_row(wz, tx, ty, tz, d, ca, sa, minv, f_max, fb, nv)
+    info[5], info[6] = tcx, tcy
+    if not lo <= hi + FEASIBILITY_TOL:
+        return False
+    bias = d * wz
+    p_min = min(lo, hi) - bias
+    p_max = hi - bias
+    p_star = deadband(p_min, p_max)  # eq. (23)
+    tau_adj = adjusted_torque(tcy, bias, p_star)  # eq. (25)
+    y = min(max(tau_adj, bias - p_star), bias + p_star)  # eq. (24): band, then segment
+    y = min(max(y, lo), hi)
+    for k in range(4):
+        f[k] = min(max(fb[k] + y * nv[k], 0.0), f_max)
+    info[0], info[1], info[2], info[3], info[4] = p_min, p_max, p_star, tau_adj, y
+    return True
+
+
+@kernel
+def control_mixing_row(d, ca, sa, mix, out):
+    """Eq. (13): ``W_c = Rc T M`` (4, 4) into ``out``, whose rows are ``M_0``,
+    ``ca M_1 + sa M_2``, ``d M_0 - sa M_1 + ca M_2`` and ``M_3`` for eq. (1)'s ``mix``."""
+    for k in range(4):
+        out[0, k] = mix[0, k]
+        out[1, k] = ca * mix[1, k] + sa * mix[2, k]
+        out[2, k] = d * mix[0, k] - sa * mix[1, k] + ca * mix[2, k]
+        out[3, k] = mix[3, k]
+
+
+@kernel
+def _solve_small(G, h, n):
+    """Solve the leading n x n system ``G x = h`` in place (Gaussian elimination with partial
+    pivoting); the solution overwrites ``h[:n]``."""
+    for col in range(n):
+        piv = col
+        for r in range(col + 1, n):
+            if abs(G[r, col]) > abs(G[piv, col]):
+                piv = r
+        if piv != col:
+            for k in range(n):
+                G[col, k], G[piv, k] = G[piv, k], G[col, k]
+            h[col], h[piv] = h[piv], h[col]
+        for r in range(col + 1, n):
+            f = G[r, col] / G[col, col]
+            for k in range(col, n):
+                G[r, k] -= f * G[col, k]
+            h[r] -= f * h[col]
+    for col in range(n - 1, -1, -1):
+        s = h[col]
+        for k in range(col + 1, n):
+            s -= G[col, k] * h[k]
+        h[col] = s / G[col, col]
+
+
+@kernel
+def box_lsq_row(A, b, ub, x_out, G, h, x, free):
+    """Exact ``min ||A x - b||^2`` s.t. ``0 <= x <= ub`` for one full-rank 4x4 problem.
+
+    Enumerates the 3^4 active-set patterns (each variable at 0, at ``ub`` or free), solves each
+    reduced least-squares problem and keeps the feasible candidate of least residual; the
+    unconstrained optimum of the true active set is among them, so the result is exact.  The
+    problem is solved scaled by ``s = max(1, max |b|)`` (``b / s``, ``ub / s``, then ``x s``), so
+    that no square overflows.  ``G`` (4, 4), ``h``, ``x`` (4,) float and ``free`` (4,) int are
+    scratch; returns the residual ``||A x - b||``.
+    """
+    s = 1.0
+    for m in range(4):
+        s = max(s, abs(b[m]))
+    u = ub / s
+    best = np.inf
+    for k in range(4):
+        x_out[k] = 0.0
+    for p in range(81):
+        code, nf = p, 0
+        for k in range(4):  # digit 0: at 0, 1: at ub, 2: free
+            dig = code % 3
+            code //= 3
+            x[k] = u if dig == 1 else 0.0
+            if dig == 2:
+                free[nf] = k
+                nf += 1
+        if nf > 0:
+            for r in range(nf):
+                for c in range(nf):
+                    acc = 0.0
+                    for m in range(4):
+                        acc += A[m, free[r]] * A[m, free[c]]
+                    G[r, c] = acc
+                acc = 0.0
+                for m in range(4):
+                    res = b[m] / s
+                    for k in range(4):
+                        res -= A[m, k] * x[k]  # free entries of x are 0 here
+                    acc += A[m, free[r]] * res
+                h[r] = acc
+            _solve_small(G, h, nf)
+            ok = True
+            for r in range(nf):
+                if not (-BOX_TOL * u <= h[r] <= u * (1.0 + BOX_TOL)):
+                    ok = False
+                x[free[r]] = min(max(h[r], 0.0), u)
+            if not ok:
+                continue
+        cost = 0.0
+        for m in range(4):
+            res = -b[m] / s
+            for k in range(4):
+                res += A[m, k] * x[k]
+            cost += res * res
+        if cost < best:
+            best = cost
+            for k in range(4):
+                x_out[k] = x[k]
+    for k in range(4):
+        x_out[k] = min(max(x_out[k] * s, 0.0), ub)
+    return math.sqrt(best) * s
+
+
+@kernel
+def fallback_row(w_c, d, ca, sa, mix, r, f_max, f, work, free):
+    """The weighted box least squares of the module docstring for one robot: thrusts into
+    ``f`` (4,); returns the residual ``||S (W_c f - w_target)||`` (N).
 
     Args:
-        tau_cy: control-frame y-torque share, N m, shape (...).
-        bias: ``d f_cz``, N m, shape (...).
-        p_star: eq. (23), N m, shape (...).
+        w_c: (4,) control-frame share (eq. 12); d: m; ca, sa: cos, sin of the attachment angle.
+        mix: (4, 4) eq. (1); r: rotor arm, m (the weights ``S``); f_max: N.
+        work: (4, 4, 4) float scratch; free: (4,) int scratch.
+    """
+    A, G, v = work[0], work[1], work[2]
+    control_mixing_row(d, ca, sa, mix, A)
+    b = v[0]
+    for m in range(4):
+        wgt = 1.0 if m == 0 else 1.0 / r
+        b[m] = wgt * (w_c[m] + (d * w_c[0] if m == 2 else 0.0))
+        for k in range(4):
+            A[m, k] *= wgt
+    return box_lsq_row(A, b, f_max, f, G, v[1], v[2], free)
+
+
+@kernel
+def allocate_share_row(w, d, alpha, minv, mix, r, f_max, f, info, w_c, scratch, free):
+    """The whole allocation of one robot: the analytic method, the fallback where (14) is
+    infeasible, and the hover share for non-finite input (module docstring).
+
+    Args:
+        w: (4,) object-frame share, N and N m; d: m; alpha: rad.
+        minv, mix: (4, 4) eq. (1) and its inverse; r: rotor arm, m; f_max: N.
+        f: (4,) output thrusts, N, in [0, f_max].
+        info: (7,) output (``INFO``), the first four NaN where (14) is infeasible, the y torque
+            always that of the returned thrusts; w_c: (4,) output, eq. (12).
+        scratch: (6, 4, 4) float, free: (4,) int scratch.
 
     Returns:
-        ``tau_cy'``, N m, shape (...).
+        ``(feasible, finite, residual)``: (14) feasible, input finite, fallback residual (N).
     """
-    return bias - p_star + 2.0 * np.maximum(tau_cy, 0.0)
+    finite = math.isfinite(d) and math.isfinite(alpha)
+    for k in range(4):
+        finite = finite and math.isfinite(w[k])
+    if not finite:  # a hover share: equal rotor thrusts, no torque about the quadrotor
+        hover = w[0] / 4.0 if math.isfinite(w[0]) else 0.0
+        for k in range(4):
+            f[k] = min(max(hover, 0.0), f_max)
+            w_c[k] = 0.0
+        for k in range(7):
+            info[k] = np.nan
+        info[4] = 0.0
+        return False, False, 0.0
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    fb, nv = scratch[4, 0], scratch[4, 1]
+    feasible = allocate_row(w[0], w[1], w[2], w[3], d, ca, sa, minv, f_max, f, fb, nv, info)
+    w_c[0], w_c[1], w_c[2], w_c[3] = w[0], info[5], info[6], w[3]
+    residual = 0.0
+    if not feasible:
+        residual = fallback_row(w_c, d, ca, sa, mix, r, f_max, f, scratch[:4], free)
+        for k in range(4):
+            info[k] = np.nan
+    y = 0.0
+    for k in range(4):  # row 3 of W_c (eq. 13): d M_1 - sin(a) M_2 + cos(a) M_3
+        y += (d * mix[0, k] - sa * mix[1, k] + ca * mix[2, k]) * f[k]
+    info[4] = y
+    return feasible, True, residual
+
+
+@kernel
+def allocation_kernel(w, d, alpha, minv, mix, r, f_max, thrusts, feasible, finite, info, w_c,
+                      residual):
+    """:func:`allocate_share_row` for every row: w (M, 4), d, alpha (M,) in; thrusts (M, 4),
+    feasible, finite, residual (M,), info (M, 7), w_c (M, 4) out."""
+    scratch, free = np.empty((6, 4, 4)), np.empty(4, np.int64)
+    for i in range(w.shape[0]):
+        feasible[i], finite[i], residual[i] = allocate_share_row(
+            w[i], d[i], alpha[i], minv, mix, r, f_max, thrusts[i], info[i], w_c[i], scratch,
+            free)
+
+
+@kernel
+def _segment_rows(w, d, alpha, minv, f_max, f_base, n, bounds):
+    for i in range(w.shape[0]):
+        ca, sa = math.cos(alpha[i]), math.sin(alpha[i])
+        bounds[i, 0], bounds[i, 1], bounds[i, 2], bounds[i, 3] = segment_row(
+            w[i, 0], w[i, 1], w[i, 2], w[i, 3], d[i], ca, sa, minv, f_max, f_base[i], n[i])
+
+
+@kernel
+def _box_lsq_rows(a, b, ub, x):
+    G, v, free = np.empty((4, 4)), np.empty((2, 4)), np.empty(4, np.int64)
+    for i in range(a.shape[0]):
+        box_lsq_row(a[i], b[i], ub, x[i], G, v[0], v[1], free)
+
+
+@kernel
+def _fallback_rows(w_c, d, alpha, mix, r, f_max, thrusts, residual):
+    work, free = np.empty((4, 4, 4)), np.empty(4, np.int64)
+    for i in range(w_c.shape[0]):
+        residual[i] = fallback_row(w_c[i], d[i], math.cos(alpha[i]), math.sin(alpha[i]), mix, r,
+                                   f_max, thrusts[i], work, free)
+
+
+def _broadcast(w_share: np.ndarray, d: np.ndarray, alpha: np.ndarray) -> tuple:
+    """The problems as C-contiguous rows: w (M, 4), d, alpha (M,), and the batch shape."""
+    w = np.asarray(w_share, float)
+    if w.shape[-1:] != (4,):
+        raise ValueError(f"w_share must have shape (..., 4), got {w.shape}")
+    d, alpha = np.asarray(d, float), np.asarray(alpha, float)
+    shape = np.broadcast_shapes(w.shape[:-1], d.shape, alpha.shape)
+    rows = (np.ascontiguousarray(np.broadcast_to(w, shape + (4,)).reshape(-1, 4)),
+            np.ascontiguousarray(np.broadcast_to(d, shape).reshape(-1)),
+            np.ascontiguousarray(np.broadcast_to(alpha, shape).reshape(-1)))
+    return (*rows, shape)
+
+
+def _check_params(r: float, c: float, f_max: float) -> tuple[float, float, float]:
+    if not all(np.isfinite([r, c, f_max])) or min(r, f_max) <= 0:
+        raise ValueError(f"need finite r > 0, c and f_max > 0, got {r}, {c}, {f_max}")
+    return float(r), float(c), float(f_max)
+
+
+def feasible_segment(w_share: np.ndarray, d: np.ndarray, alpha: np.ndarray, r: float,
+                     c: float, f_max: float, layout: str = "x") -> dict[str, np.ndarray]:
+    """The feasible segment of (14) (:func:`segment_row`) for a batch of shares.
+
+    Returns:
+        ``f_base``, ``n`` (..., 4) with ``f(y) = f_base + y n``, the y-torque interval ``y_lo``,
+        ``y_hi`` (...) N m (empty when ``y_lo > y_hi``) and the control-frame share ``w_c``
+        (..., 4) of eqs. (11)-(12).
+    """
+    r, c, f_max = _check_params(r, c, f_max)
+    w, d1, a1, shape = _broadcast(w_share, d, alpha)
+    M = len(d1)
+    f_base, n, bounds = np.empty((M, 4)), np.empty((M, 4)), np.empty((M, 4))
+    _segment_rows(w, d1, a1, mixing_inverse(layout, r, c), f_max, f_base, n, bounds)
+    w_c = np.column_stack([w[:, 0], bounds[:, 2], bounds[:, 3], w[:, 3]])
+    return {"f_base": f_base.reshape(shape + (4,)), "n": n.reshape(shape + (4,)),
+            "y_lo": bounds[:, 0].reshape(shape), "y_hi": bounds[:, 1].reshape(shape),
+            "w_c": w_c.reshape(shape + (4,))}
 
 
 def bias_torque_range(
@@ -191,32 +447,13 @@ def bias_torque_range(
     Returns:
         ``p_min``, ``p_max`` (N m, NaN where infeasible) and ``feasible`` (bool), shape (...).
     """
-    w, d, alpha = _broadcast(w_share, d, alpha)
-    finite = _finite(w, d, alpha)
-    out = _solve_analytic(*_sanitise(w, d, alpha, finite), layout, r, c, f_max)
-    feasible = finite & out["feasible"]
-    p_min, p_max = (np.where(feasible, out[key], np.nan) for key in ("p_min", "p_max"))
-    return p_min, p_max, feasible
-
-
-def _finite(w: np.ndarray, d: np.ndarray, alpha: np.ndarray) -> np.ndarray:
-    return np.isfinite(w).all(axis=-1) & np.isfinite(d) & np.isfinite(alpha)
-
-
-def _sanitise(w: np.ndarray, d: np.ndarray, alpha: np.ndarray, finite: np.ndarray) -> tuple:
-    """Replace non-finite problems by a harmless one so no warning or NaN propagates."""
-    if finite.all():
-        return w, d, alpha
-    keep = finite[..., None]
-    return np.where(keep, w, 0.0), np.where(finite, d, 0.0), np.where(finite, alpha, 0.0)
+    res = allocate(w_share, d, alpha, r, c, f_max, layout=layout)
+    return res.p_min, res.p_max, res.feasible
 
 
 def box_lsq(a: np.ndarray, b: np.ndarray, ub: float) -> np.ndarray:
-    """Exact ``min ||a x - b||^2`` s.t. ``0 <= x <= ub`` for a batch of full-rank 4x4 problems.
-
-    Enumerates the 3^4 active-set patterns (each variable at 0, at ``ub`` or free), solves each
-    reduced least-squares problem in batch and keeps the feasible candidate of least residual;
-    the unconstrained optimum of the true active set is among them, so the result is exact.
+    """Exact ``min ||a x - b||^2`` s.t. ``0 <= x <= ub`` for a batch of full-rank 4x4 problems
+    (:func:`box_lsq_row` on each).
 
     Args:
         a: shape (k, 4, 4). b: shape (k, 4). ub: upper bound.
@@ -224,68 +461,11 @@ def box_lsq(a: np.ndarray, b: np.ndarray, ub: float) -> np.ndarray:
     Returns:
         ``x`` shape (k, 4).
     """
-    k = a.shape[0]
-    best = np.zeros((k, 4))
-    best_cost = np.full(k, np.inf)
-    for n_free in range(5):
-        for free in itertools.combinations(range(4), n_free):
-            fixed = [j for j in range(4) if j not in free]
-            values = ub * np.array(list(itertools.product((0.0, 1.0), repeat=len(fixed))))
-            x = np.zeros((k, len(values), 4))
-            x[:, :, fixed] = values
-            if free:
-                af = a[:, :, list(free)]
-                rhs = b[:, :, None] - a[:, :, fixed] @ values.T  # (k, 4, n_values)
-                sol = np.linalg.solve(np.swapaxes(af, 1, 2) @ af, np.swapaxes(af, 1, 2) @ rhs)
-                x[:, :, list(free)] = np.swapaxes(sol, 1, 2)
-            ok = ((x >= -1e-12) & (x <= ub + 1e-12)).all(axis=-1)
-            x = np.clip(x, 0.0, ub)
-            cost = np.where(ok, ((x @ np.swapaxes(a, 1, 2) - b[:, None]) ** 2).sum(-1), np.inf)
-            j = cost.argmin(axis=1)
-            c = cost[np.arange(k), j]
-            better = c < best_cost
-            best[better] = x[np.arange(k), j][better]
-            best_cost[better] = c[better]
-    return best
-
-
-def _fallback(
-    w_c: np.ndarray, d: np.ndarray, alpha: np.ndarray, layout: str, r: float, c: float,
-    f_max: float, compiled: bool = False,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted box least squares of the module docstring on k problems (inputs (k, ...));
-    ``compiled`` solves it with ``kernels.allocation.box_lsq_kernel`` (same enumeration)."""
-    s = fallback_weights(r)
-    target = w_c.copy()
-    target[:, 2] += d * w_c[:, 0]
-    a = s[:, None] * control_mixing(d, alpha, layout, r, c)
-    if compiled:
-        from cotransport_env.kernels.allocation import box_lsq_kernel
-
-        f = np.empty((len(d), 4))
-        box_lsq_kernel(np.ascontiguousarray(a), np.ascontiguousarray(s * target), f_max, f)
-    else:
-        f = box_lsq(a, s * target, f_max)
-    res = np.linalg.norm(np.einsum("kij,kj->ki", a, f) - s * target, axis=-1)
-    return f, res
-
-
-def _solve_analytic(w: np.ndarray, d: np.ndarray, alpha: np.ndarray, layout: str, r: float,
-                    c: float, f_max: float) -> dict[str, np.ndarray]:
-    """Closed form of (14), (17), (18), (23)-(25) over any batch shape (finite inputs)."""
-    w_c, f_base, n, y_lo, y_hi = _segment(w, d, alpha, mixing_inverse(layout, r, c), f_max)
-    feasible = y_lo <= y_hi + FEASIBILITY_TOL
-    bias = d * w_c[..., 0]
-    with np.errstate(invalid="ignore"):
-        p_min = np.minimum(y_lo, y_hi) - bias
-        p_max = y_hi - bias
-        p_star = np.minimum(np.abs(p_min), np.abs(p_max))  # eq. (23)
-        tau_adj = adjusted_torque(w_c[..., 2], bias, p_star)  # eq. (25)
-        # eq. (24): clip into the band, then into the segment (exact when they meet in a point)
-        y = np.clip(np.clip(tau_adj, bias - p_star, bias + p_star), y_lo, y_hi)
-        f = f_base + np.where(feasible, y, 0.0)[..., None] * n
-    return {"w_c": w_c, "feasible": feasible, "p_min": p_min, "p_max": p_max,
-            "p_star": p_star, "tau_adj": tau_adj, "y": y, "thrusts": np.clip(f, 0.0, f_max)}
+    a = np.ascontiguousarray(a, dtype=float)
+    b = np.ascontiguousarray(b, dtype=float)
+    x = np.empty((len(a), 4))
+    _box_lsq_rows(a, b, float(ub), x)
+    return x
 
 
 def allocate(
@@ -310,86 +490,52 @@ def allocate(
         r: rotor moment arm, m (eq. 1).
         c: yaw-torque coefficient, m (eq. 1).
         f_max: rotor thrust limit, N.
-        method: ``"analytic"`` (closed form, vectorised) or ``"qp"`` (qpsolvers, one problem at
+        method: ``"analytic"`` (closed form, compiled) or ``"qp"`` (qpsolvers, one problem at
             a time; the cross-check).
         layout: ``"x"`` or ``"+"`` (see ``geometry.rotor_geometry``).
         solver: qpsolvers solver name for ``method="qp"``.
-        backend: for ``method="analytic"``: ``"numpy"`` (this module's closed form, the
-            reference), ``"numba"`` (``kernels.allocation``, the same arithmetic compiled) or
-            ``"auto"`` (numba when installed).  The fallback is this module's in both.
+        backend: kept for compatibility; there is one implementation (``"auto"``, ``"numba"``
+            and ``"numpy"`` all run it; ``NUMBA_DISABLE_JIT=1`` runs it as plain Python).
 
     Returns:
         :class:`AllocationResult` over the broadcast batch shape.
     """
     if method not in ("analytic", "qp"):
         raise ValueError(f"method must be 'analytic' or 'qp', got {method!r}")
-    if not all(np.isfinite([r, c, f_max])) or min(r, f_max) <= 0:
-        raise ValueError(f"need finite r > 0, c and f_max > 0, got {r}, {c}, {f_max}")
     if backend not in ("auto", "numpy", "numba"):
         raise ValueError(f"backend must be 'auto', 'numpy' or 'numba', got {backend!r}")
-    r, c, f_max = float(r), float(c), float(f_max)
-    w, d, alpha = _broadcast(w_share, d, alpha)
-    if method == "analytic" and backend != "numpy" and (kernels.AVAILABLE or backend == "numba"):
-        return _allocate_compiled(w, d, alpha, layout, r, c, f_max)
-    finite = _finite(w, d, alpha)
-    w, d, alpha = _sanitise(w, d, alpha, finite)
-    if method == "analytic":
-        out = _solve_analytic(w, d, alpha, layout, r, c, f_max)
-    else:
-        from cotransport_env.control.allocation_qp import solve_qp  # qpsolvers only when asked for
+    r, c, f_max = _check_params(r, c, f_max)
+    w, d1, a1, shape = _broadcast(w_share, d, alpha)
+    M = len(d1)
+    thrusts, info, w_c = np.empty((M, 4)), np.empty((M, 7)), np.empty((M, 4))
+    feasible, finite, residual = np.empty(M, bool), np.empty(M, bool), np.empty(M)
+    mix = mixing_matrix(layout, r, c)
+    allocation_kernel(w, d1, a1, mixing_inverse(layout, r, c), mix, r, f_max, thrusts,
+                      feasible, finite, info, w_c, residual)
+    if method == "qp" and finite.any():
+        from cotransport_env.control.allocation_qp import solve_qp  # qpsolvers only if asked
 
-        out = solve_qp(w, d, alpha, layout, r, c, f_max, solver)
-    feasible = out["feasible"] & finite
-    thrusts = out["thrusts"].copy()
-    residual = np.zeros(d.shape)
-    bad = ~out["feasible"] & finite
-    if bad.any():
-        thrusts[bad], residual[bad] = _fallback(out["w_c"][bad], d[bad], alpha[bad], layout, r,
-                                                c, f_max)
-    hover = np.clip(np.nan_to_num(np.asarray(w_share, float)[..., 0], nan=0.0, posinf=0.0,
-                                  neginf=0.0) / 4.0, 0.0, f_max)
-    thrusts = np.where(finite[..., None], thrusts, np.broadcast_to(hover, d.shape)[..., None])
-    undefined = lambda x: np.where(feasible, x, np.nan)  # noqa: E731
-    return AllocationResult(
-        thrusts=thrusts, feasible=feasible, fallback=~feasible,
-        p_min=undefined(out["p_min"]), p_max=undefined(out["p_max"]),
-        p_star=undefined(out["p_star"]), tau_cy_adjusted=undefined(out["tau_adj"]),
-        y_torque=np.einsum("...j,...j->...", thrusts, _y_row(d, alpha, layout, r, c)),
-        residual=residual,
-    )
-
-
-def _allocate_compiled(w: np.ndarray, d: np.ndarray, alpha: np.ndarray, layout: str, r: float,
-                       c: float, f_max: float) -> AllocationResult:
-    """The analytic method through ``kernels.allocation``, with this module's fallback."""
-    from cotransport_env.kernels.allocation import allocate_kernel
-
-    shape = d.shape
-    w2 = np.ascontiguousarray(w, dtype=float).reshape(-1, 4)
-    d1 = np.ascontiguousarray(d, dtype=float).reshape(-1)
-    a1 = np.ascontiguousarray(alpha, dtype=float).reshape(-1)
-    M = d1.size
-    thrusts, w_c, out = np.empty((M, 4)), np.empty((M, 4)), np.empty((M, 5))
-    feasible, finite = np.empty(M, bool), np.empty(M, bool)
-    allocate_kernel(w2, d1, a1, mixing_inverse(layout, r, c), mixing_matrix(layout, r, c),
-                    f_max, thrusts, feasible, finite, out, w_c)
-    residual = np.zeros(M)
-    bad = np.flatnonzero(~feasible & finite)
-    if bad.size:
-        thrusts[bad], residual[bad] = _fallback(w_c[bad], d1[bad], a1[bad], layout, r, c, f_max,
-                                                compiled=True)
-        out[bad, 4] = np.einsum("kj,kj->k", thrusts[bad], _y_row(d1[bad], a1[bad], layout, r, c))
+        ok = np.flatnonzero(finite)
+        qp = solve_qp(w_c[ok], d1[ok], a1[ok], layout, r, c, f_max, solver)
+        feasible[ok], residual[ok] = qp["feasible"], 0.0
+        info[ok, :5] = np.column_stack([qp[k] for k in ("p_min", "p_max", "p_star", "tau_adj",
+                                                        "y")])
+        thrusts[ok] = qp["thrusts"]
+        bad = ok[~qp["feasible"]]
+        if bad.size:
+            f, res = np.empty((bad.size, 4)), np.empty(bad.size)
+            _fallback_rows(w_c[bad], d1[bad], a1[bad], mix, r, f_max, f, res)
+            thrusts[bad], residual[bad], info[bad, :4] = f, res, np.nan
+            info[bad, 4] = np.einsum("kj,kj->k", f, control_mixing_y(d1[bad], a1[bad], mix))
     return AllocationResult(
         thrusts=thrusts.reshape(shape + (4,)), feasible=feasible.reshape(shape),
-        fallback=~feasible.reshape(shape), p_min=out[:, 0].reshape(shape),
-        p_max=out[:, 1].reshape(shape), p_star=out[:, 2].reshape(shape),
-        tau_cy_adjusted=out[:, 3].reshape(shape), y_torque=out[:, 4].reshape(shape),
-        residual=residual.reshape(shape),
-    )
+        fallback=~feasible.reshape(shape), p_min=info[:, 0].reshape(shape),
+        p_max=info[:, 1].reshape(shape), p_star=info[:, 2].reshape(shape),
+        tau_cy_adjusted=info[:, 3].reshape(shape), y_torque=info[:, 4].reshape(shape),
+        residual=residual.reshape(shape))
 
 
-def _y_row(d: np.ndarray, alpha: np.ndarray, layout: str, r: float, c: float) -> np.ndarray:
+def control_mixing_y(d: np.ndarray, alpha: np.ndarray, mix: np.ndarray) -> np.ndarray:
     """Row 3 of ``W_c`` (eq. 13), shape (..., 4): ``d M_1 - sin(alpha) M_2 + cos(alpha) M_3``."""
-    m = mixing_matrix(layout, r, c)
     ca, sa = np.cos(alpha)[..., None], np.sin(alpha)[..., None]
-    return d[..., None] * m[0] - sa * m[1] + ca * m[2]
+    return np.asarray(d)[..., None] * mix[0] - sa * mix[1] + ca * mix[2]

@@ -15,7 +15,7 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as sp
 
-from cotransport_env.control.allocation import _segment, adjusted_torque, mixing_inverse
+from cotransport_env.control.compensation import adjusted_torque, deadband
 from cotransport_env.physics.geometry import control_mixing
 
 QP_TOL = 1e-7
@@ -81,9 +81,9 @@ def _qp_single(w_c: np.ndarray, wc_matrix: np.ndarray, d: float, f_max: float,
     if f_hi is None:
         return failed
     p_min, p_max = float(g_row @ f_lo), float(g_row @ f_hi)
-    p_star = min(abs(p_min), abs(p_max))
+    p_star = float(deadband(p_min, p_max))
     bias = d * w_c[0]
-    tau_adj = float(adjusted_torque(w_c[2], bias, p_star))
+    tau_adj = float(adjusted_torque(float(w_c[2]), bias, p_star))
     row = wc_matrix[2]
     slack = QP_TOL / 100
     if p_min >= -slack or p_max <= slack:  # (24)'s feasible set is the end nearest p = 0
@@ -98,19 +98,14 @@ def _qp_single(w_c: np.ndarray, wc_matrix: np.ndarray, d: float, f_max: float,
             "tau_adj": tau_adj, "y": float(row @ f), "thrusts": f}
 
 
-def solve_qp(w: np.ndarray, d: np.ndarray, alpha: np.ndarray, layout: str, r: float, c: float,
-              f_max: float, solver: str) -> dict[str, np.ndarray]:
-    """Loop of :func:`_qp_single` over a batch (finite inputs), same keys as the analytic."""
-    shape = d.shape
-    w_c, *_ = _segment(w, d, alpha, mixing_inverse(layout, r, c), f_max)
+def solve_qp(w_c: np.ndarray, d: np.ndarray, alpha: np.ndarray, layout: str, r: float, c: float,
+             f_max: float, solver: str) -> dict[str, np.ndarray]:
+    """Loop of :func:`_qp_single` over k problems (finite inputs): control-frame shares
+    ``w_c`` (k, 4) of eq. (12), attachments ``d``, ``alpha`` (k,); the keys ``feasible``,
+    ``p_min``, ``p_max``, ``p_star``, ``tau_adj``, ``y`` (k,) and ``thrusts`` (k, 4)."""
     mats = control_mixing(d, alpha, layout, r, c).reshape(-1, 4, 4)
-    flat_wc, flat_d = w_c.reshape(-1, 4), d.reshape(-1)
-    rows = [_qp_single(flat_wc[k], mats[k], flat_d[k], f_max, solver) for k in range(flat_d.size)]
-    out = {key: np.array([row[key] for row in rows], bool if key == "feasible" else float
-                         ).reshape(shape) for key in ("feasible", "p_min", "p_max", "p_star",
-                                                      "tau_adj", "y")}
-    out["thrusts"] = np.array([row["thrusts"] for row in rows], float).reshape(shape + (4,))
-    out["w_c"] = w_c
+    rows = [_qp_single(w_c[k], mats[k], float(d[k]), f_max, solver) for k in range(len(d))]
+    out = {key: np.array([row[key] for row in rows], bool if key == "feasible" else float)
+           for key in ("feasible", "p_min", "p_max", "p_star", "tau_adj", "y")}
+    out["thrusts"] = np.array([row["thrusts"] for row in rows], float).reshape(-1, 4)
     return out
-
-

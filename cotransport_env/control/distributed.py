@@ -4,23 +4,138 @@ Each robot, from its own observation only, computes the full SE(3) wrench (eqs. 
 1/N share and allocates it to its four rotors by eqs. (11)-(25).  The controller object holds the
 gains and the parameters every robot shares (rotor geometry, limits, gravity); the robot's own
 attachment, the nominal m, J and N arrive in the observation.  It keeps no per-robot state.
+
+:func:`controller_row` is the whole computation for one robot's observation row, compiled:
+:func:`control.se3.se3_row` on the row's fields, then
+:func:`control.allocation.allocate_share_row` on its share.  :func:`controller_kernel` loops it
+over rows (in parallel for large batches) and the environments' fused step calls it per robot.
+:meth:`DistributedWrenchController.compute` returns the intermediate results through the
+batched functions of ``se3`` and ``allocation``, which loop the same rows.
 """
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
+import numba
 import numpy as np
 
-from cotransport_env import kernels
 from cotransport_env.config import Config
-from cotransport_env.control.allocation import AllocationResult, allocate, mixing_inverse
-from cotransport_env.control.policy import thrust_to_action
-from cotransport_env.control.se3 import Gains, WrenchCommand, se3_wrench
-from cotransport_env.sim.observation import OBS_DIM, OBS_SLICES, split_observation
+from cotransport_env.control.actions import thrust_to_action
+from cotransport_env.control.allocation import (
+    AllocationResult,
+    allocate,
+    allocate_share_row,
+    mixing_inverse,
+)
+from cotransport_env.control.se3 import Gains, WrenchCommand, se3_row, se3_wrench
+from cotransport_env.jit import kernel
+from cotransport_env.physics.geometry import mixing_matrix
+from cotransport_env.sim.observation import (
+    ATTACHMENT,
+    HEADING,
+    INERTIA,
+    MASS,
+    NUM_QUADROTORS,
+    OBS_DIM,
+    OMEGA,
+    POS_ERROR,
+    REF_ACC,
+    REF_JERK,
+    REF_SNAP,
+    ROTATION,
+    VEL_ERROR,
+    split_observation,
+)
 
-if kernels.AVAILABLE:
-    from cotransport_env.kernels.control import controller_kernel
+CHUNK = 64
+"""Rows per task of the parallel :func:`controller_kernel` (scratch is allocated per chunk)."""
+PARALLEL_MIN_ROWS = 512
+"""Batches of at least this many rows run :func:`controller_kernel` on all Numba threads."""
+
+
+class ControllerParams(NamedTuple):
+    """What every robot's controller shares: gains, rotor geometry and limits.
+
+    Attributes:
+        kp, kv, kR, kw: SE(3) gains on the total wrench (N/m, N s/m, N m/rad, N m s/rad).
+        gravity: m/s^2.
+        minv, mix: (4, 4) eq. (1) inverted and itself.
+        r: rotor arm, m (the fallback weights); f_max: rotor limit, N.
+    """
+
+    kp: float
+    kv: float
+    kR: float
+    kw: float
+    gravity: float
+    minv: np.ndarray
+    mix: np.ndarray
+    r: float
+    f_max: float
+
+
+class ControllerScratch(NamedTuple):
+    """Work arrays of :func:`controller_row` (one set per thread)."""
+
+    se3: np.ndarray  # (5, 3, 3)
+    alloc: np.ndarray  # (6, 4, 4)
+    free: np.ndarray  # (4,) int64
+    vec: np.ndarray  # (5, 7): e_R, e_w, share, info, w_c
+
+
+def controller_scratch() -> ControllerScratch:
+    """A fresh :class:`ControllerScratch`."""
+    return ControllerScratch(np.empty((5, 3, 3)), np.empty((6, 4, 4)), np.empty(4, np.int64),
+                             np.empty((5, 7)))
+
+
+@kernel
+def new_scratch():
+    """:func:`controller_scratch` inside compiled code."""
+    return ControllerScratch(np.empty((5, 3, 3)), np.empty((6, 4, 4)), np.empty(4, np.int64),
+                             np.empty((5, 7)))
+
+
+@kernel
+def controller_row(o, c, s, f, wrench):
+    """Eqs. (7)-(25) for one robot's observation ``o`` (OBS_DIM,) float64: its thrusts into
+    ``f`` (4,) N and its estimate of the total SE(3) wrench into ``wrench`` (4,); returns True
+    when its problem (14) was feasible (False: fallback or non-finite input).
+
+    ``c`` is a :class:`ControllerParams`, ``s`` a :class:`ControllerScratch`.
+    """
+    v = s.vec
+    e_R, e_w, share, info, w_c = v[0, 0:3], v[1, 0:3], v[2, 0:4], v[3], v[4, 0:4]
+    se3_row(o[POS_ERROR:POS_ERROR + 3], o[VEL_ERROR:VEL_ERROR + 3], o[ROTATION:ROTATION + 9],
+            o[OMEGA:OMEGA + 3], o[REF_ACC:REF_ACC + 3], o[REF_JERK:REF_JERK + 3],
+            o[REF_SNAP:REF_SNAP + 3], o[HEADING:HEADING + 2], o[MASS], o[INERTIA:INERTIA + 6],
+            c.kp, c.kv, c.kR, c.kw, c.gravity, s.se3, wrench, e_R, e_w)
+    N = o[NUM_QUADROTORS]
+    for k in range(4):
+        share[k] = wrench[k] / N
+    alpha = math.atan2(o[ATTACHMENT + 2], o[ATTACHMENT + 1])
+    feasible, _, _ = allocate_share_row(share, o[ATTACHMENT], alpha, c.minv, c.mix, c.r,
+                                        c.f_max, f, info, w_c, s.alloc, s.free)
+    return feasible
+
+
+def _controller_rows(obs, c, thrusts, feasible, wrench):
+    M = obs.shape[0]
+    for chunk in numba.prange((M + CHUNK - 1) // CHUNK):
+        s = new_scratch()
+        for i in range(chunk * CHUNK, min(M, (chunk + 1) * CHUNK)):
+            feasible[i] = controller_row(obs[i], c, s, thrusts[i], wrench[i])
+
+
+controller_kernel = kernel(_controller_rows)
+"""The controller for every row: obs (M, OBS_DIM) float64 in; thrusts (M, 4) N, feasible (M,)
+and wrench (M, 4) out."""
+controller_kernel_parallel = kernel(_controller_rows, parallel=True)
+""":data:`controller_kernel` on all Numba threads."""
 
 
 @dataclass(frozen=True)
@@ -68,6 +183,14 @@ class DistributedWrenchController:
         """The controller of an environment (anything with a ``config`` attribute)."""
         return cls.from_config(env.config)
 
+    @functools.cached_property
+    def params(self) -> ControllerParams:
+        """The compiled controller's parameters."""
+        g, r, c = self.gains, float(self.moment_arm), float(self.yaw_coefficient)
+        return ControllerParams(float(g.kp), float(g.kv), float(g.kR), float(g.kw),
+                                float(self.gravity), mixing_inverse(self.rotor_layout, r, c),
+                                mixing_matrix(self.rotor_layout, r, c), r, float(self.f_max))
+
     def compute(self, obs: np.ndarray) -> ControlOutput:
         """Thrusts and intermediate results for observations (..., OBS_DIM)."""
         o = split_observation(np.asarray(obs, float))
@@ -84,47 +207,20 @@ class DistributedWrenchController:
     def thrusts_and_fallback(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Rotor thrusts (..., 4) in N and the allocation-fallback flags (...).
 
-        The hot path: the compiled kernel (``kernels.control``) when Numba is installed and the
-        method is analytic, with the NumPy fallback of ``allocation`` for the rows whose problem
-        (14) is infeasible; otherwise :meth:`compute`.  Both give the same thrusts to round-off.
+        The hot path: :func:`controller_kernel` for the analytic method, else :meth:`compute`.
         """
         obs = np.asarray(obs)
-        if not (kernels.AVAILABLE and self.method == "analytic"):
-            out = self.compute(obs)
-            return out.thrusts, out.allocation.fallback
         if obs.shape[-1:] != (OBS_DIM,):
             raise ValueError(f"observation must have {OBS_DIM} entries, got shape {obs.shape}")
+        if self.method != "analytic":
+            out = self.compute(obs)
+            return out.thrusts, out.allocation.fallback
         rows = np.ascontiguousarray(obs, dtype=float).reshape(-1, OBS_DIM)
-        thrusts = np.zeros((len(rows), 4))
-        feasible = np.zeros(len(rows), dtype=bool)
-        wrench = np.zeros((len(rows), 4))
-        g = self.gains
-        controller_kernel(rows, g.kp, g.kv, g.kR, g.kw, self.gravity,
-                          mixing_inverse(self.rotor_layout, self.moment_arm, self.yaw_coefficient),
-                          self.f_max, thrusts, feasible, wrench)
-        bad = ~feasible
-        if bad.any():
-            self.repair(rows, thrusts, wrench, bad)
-        return thrusts.reshape(obs.shape[:-1] + (4,)), bad.reshape(obs.shape[:-1])
-
-    def repair(self, rows: np.ndarray, thrusts: np.ndarray, wrench: np.ndarray,
-               bad: np.ndarray) -> None:
-        """The NumPy fallback for the rows the compiled controller left (``feasible`` False).
-
-        Args:
-            rows: (M, OBS_DIM) float64 observations; wrench: (M, 4) the kernel's total wrench.
-            thrusts: (M, 4) N, overwritten in the ``bad`` rows (M,).
-        """
-        finite = np.isfinite(rows).all(axis=-1)
-        lsq = bad & finite  # infeasible (14): the allocation's fallback on the kernel's wrench
-        if lsq.any():
-            att = rows[lsq][:, OBS_SLICES["attachment"]]
-            thrusts[lsq] = allocate(
-                wrench[lsq] / rows[lsq][:, OBS_SLICES["num_quadrotors"]], att[:, 0],
-                np.arctan2(att[:, 2], att[:, 1]), self.moment_arm, self.yaw_coefficient,
-                self.f_max, layout=self.rotor_layout).thrusts
-        if (bad & ~finite).any():  # non-finite observation: the reference path end to end
-            thrusts[~finite] = self.compute(rows[~finite]).thrusts
+        M = len(rows)
+        thrusts, feasible, wrench = np.empty((M, 4)), np.empty(M, bool), np.empty((M, 4))
+        run = controller_kernel_parallel if M >= PARALLEL_MIN_ROWS else controller_kernel
+        run(rows, self.params, thrusts, feasible, wrench)
+        return thrusts.reshape(obs.shape[:-1] + (4,)), ~feasible.reshape(obs.shape[:-1])
 
     def thrusts(self, obs: np.ndarray) -> np.ndarray:
         """Rotor thrusts (..., 4) in N."""

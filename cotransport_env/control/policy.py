@@ -6,6 +6,10 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from cotransport_env.control.actions import action_to_thrust, thrust_to_action
+
+__all__ = ["Policy", "StatefulPolicy", "action_to_thrust", "thrust_to_action"]
+
 
 @runtime_checkable
 class Policy(Protocol):
@@ -28,13 +32,3 @@ class StatefulPolicy(Policy, Protocol):
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Clear the state of the rows where ``mask`` is True (all rows when None)."""
         ...
-
-
-def thrust_to_action(thrusts: np.ndarray, f_max: float) -> np.ndarray:
-    """Rotor thrusts in [0, f_max] N -> thrust-mode action in [-1, 1]."""
-    return 2.0 * np.asarray(thrusts) / f_max - 1.0
-
-
-def action_to_thrust(action: np.ndarray, f_max: float) -> np.ndarray:
-    """Thrust-mode action in [-1, 1] -> rotor thrusts in [0, f_max] N."""
-    return 0.5 * (np.asarray(action) + 1.0) * f_max

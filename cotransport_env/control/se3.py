@@ -16,98 +16,144 @@ zero body-z rate the desired angular velocity in the inertial frame is ``b3 x db
 derivative ``b3 x d2b3``.
 
 Frames: inertial z down, body z down, ``R`` body-to-inertial; ``w`` in the body frame.
+
+Each equation is one compiled row function of one robot's (or one assembly's) quantities
+(``*_row``, see ``cotransport_env.jit``): rotations are nine consecutive entries, row-major; an
+inertia is its six entries ``(xx, yy, zz, xy, xz, yz)``.  The batched functions below are loops
+over those rows; the distributed controller and the simulator's tracking error call the rows.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from cotransport_env.physics.so3 import vee
+from cotransport_env.jit import kernel
+from cotransport_env.physics.so3 import cross
 
-E3 = np.array([0.0, 0.0, 1.0])
-
-
-def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.sum(a * b, axis=-1, keepdims=True)
+INERTIA6 = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+"""Matrix entries of the six inertia entries ``(xx, yy, zz, xy, xz, yz)`` of the row functions."""
 
 
-def _matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
-    return np.einsum("...ij,...j->...i", M, v)
-
-
-def _mT_v(R: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``R^T v`` for stacks: R (..., 3, 3), v (..., 3)."""
-    return np.einsum("...ji,...j->...i", R, v)
-
-
-def thrust_direction_derivatives(
-    acc: np.ndarray, jerk: np.ndarray, snap: np.ndarray, gravity: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Nominal body z axis and its first two time derivatives from the flat outputs.
+@kernel
+def thrust_direction_row(acc, jerk, snap, g, out):
+    """Nominal body z axis and its first two derivatives from the flat outputs (one row).
 
     ``b3 = u / |u|`` with ``u = g e3 - acc`` (the specific thrust direction, inertial, z down).
 
     Args:
-        acc, jerk, snap: (..., 3) reference derivatives, inertial, m/s^2, m/s^3, m/s^4.
-
-    Returns:
-        ``b3``, ``db3`` (1/s), ``d2b3`` (1/s^2), each (..., 3).
+        acc, jerk, snap: (3,) reference derivatives, inertial, m/s^2, m/s^3, m/s^4.
+        g: m/s^2.
+        out: (3, 3) output, rows ``b3``, ``db3`` (1/s) and ``d2b3`` (1/s^2).
     """
-    u = gravity * E3 - acc
-    du, ddu = -jerk, -snap
-    n = np.linalg.norm(u, axis=-1, keepdims=True)
-    b3 = u / n
-    dn = _dot(b3, du)
-    db3 = (du - b3 * dn) / n
-    ddn = _dot(db3, du) + _dot(b3, ddu)
-    ddb3 = (ddu - 2.0 * db3 * dn - b3 * ddn) / n
-    return b3, db3, ddb3
+    u0, u1, u2 = -acc[0], -acc[1], g - acc[2]
+    du0, du1, du2 = -jerk[0], -jerk[1], -jerk[2]
+    dd0, dd1, dd2 = -snap[0], -snap[1], -snap[2]
+    n = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+    b0, b1, b2 = u0 / n, u1 / n, u2 / n
+    dn = b0 * du0 + b1 * du1 + b2 * du2
+    d0, d1, d2 = (du0 - b0 * dn) / n, (du1 - b1 * dn) / n, (du2 - b2 * dn) / n
+    ddn = d0 * du0 + d1 * du1 + d2 * du2 + b0 * dd0 + b1 * dd1 + b2 * dd2
+    out[0, 0], out[0, 1], out[0, 2] = b0, b1, b2
+    out[1, 0], out[1, 1], out[1, 2] = d0, d1, d2
+    out[2, 0] = (dd0 - 2.0 * d0 * dn - b0 * ddn) / n
+    out[2, 1] = (dd1 - 2.0 * d1 * dn - b1 * ddn) / n
+    out[2, 2] = (dd2 - 2.0 * d2 * dn - b2 * ddn) / n
 
 
-def attitude_from_heading(b3: np.ndarray, heading: np.ndarray) -> np.ndarray:
-    """Rotation (..., 3, 3) with body z axis ``b3`` (..., 3) and x axis in the plane of ``b3`` and
-    ``b1c = (cos psi, sin psi, 0)``; ``heading`` is ``(cos psi, sin psi)`` (..., 2)."""
-    b1c = np.concatenate([heading, np.zeros(heading.shape[:-1] + (1,))], -1)
-    b2 = np.cross(b3, b1c)
-    b2 = b2 / np.linalg.norm(b2, axis=-1, keepdims=True)
-    b1 = np.cross(b2, b3)
-    return np.stack([b1, b2, b3], -1)
+@kernel
+def attitude_row(b30, b31, b32, h0, h1, R):
+    """Rotation ``R`` (3, 3) with body z axis ``b3`` and x axis in the plane of ``b3`` and
+    ``b1c = (cos psi, sin psi, 0)``, heading ``(h0, h1) = (cos psi, sin psi)``:
+    ``b2 = b3 x b1c / |.|``, ``b1 = b2 x b3``."""
+    c0, c1, c2 = cross(b30, b31, b32, h0, h1, 0.0)
+    nrm = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+    c0, c1, c2 = c0 / nrm, c1 / nrm, c2 / nrm
+    a0, a1, a2 = cross(c0, c1, c2, b30, b31, b32)
+    R[0, 0], R[1, 0], R[2, 0] = a0, a1, a2
+    R[0, 1], R[1, 1], R[2, 1] = c0, c1, c2
+    R[0, 2], R[1, 2], R[2, 2] = b30, b31, b32
 
 
-def heading_rate(b3: np.ndarray, db3: np.ndarray, heading: np.ndarray) -> np.ndarray:
-    """``dpsi/dt`` (rad/s, shape (...)) that keeps the desired body-z rate at zero.
+@kernel
+def flat_attitude_row(acc, jerk, snap, heading, g, B, R, w_des, dw_des):
+    """Nominal desired attitude ``R`` (3, 3), angular velocity ``w_des`` (3,) rad/s and
+    acceleration ``dw_des`` (3,) rad/s^2 (desired body frame) from flatness; ``B`` (3, 3)
+    scratch.  With zero body-z rate, ``w`` is ``b3 x db3`` and ``dw`` is ``b3 x d2b3``
+    (inertial), rotated into the desired body frame."""
+    thrust_direction_row(acc, jerk, snap, g, B)
+    attitude_row(B[0, 0], B[0, 1], B[0, 2], heading[0], heading[1], R)
+    wi = cross(B[0, 0], B[0, 1], B[0, 2], B[1, 0], B[1, 1], B[1, 2])
+    dwi = cross(B[0, 0], B[0, 1], B[0, 2], B[2, 0], B[2, 1], B[2, 2])
+    for i in range(3):
+        w_des[i] = R[0, i] * wi[0] + R[1, i] * wi[1] + R[2, i] * wi[2]
+        dw_des[i] = R[0, i] * dwi[0] + R[1, i] * dwi[1] + R[2, i] * dwi[2]
 
-    With ``R = attitude_from_heading(b3, heading)``, the body z rate is ``b2 . db1``; setting it
-    to zero gives ``dpsi = (b2 . db3)(b3 . c) / (b2 . c_perp)`` with ``c = (cos psi, sin psi, 0)``
-    and ``c_perp = (-sin psi, cos psi, 0)``.
-    """
-    R = attitude_from_heading(b3, heading)
-    b2 = R[..., :, 1]
-    c = np.concatenate([heading, np.zeros(heading.shape[:-1] + (1,))], -1)
-    c_perp = np.stack([-heading[..., 1], heading[..., 0], np.zeros(heading.shape[:-1])], -1)
-    return (_dot(b2, db3) * _dot(b3, c) / _dot(b2, c_perp))[..., 0]
+
+@kernel
+def desired_force_row(e_p, e_v, acc, m, kp, kv, g, F):
+    """Eq. (7): ``F = -k_p e_p - k_v e_v - m g e3 + m acc`` into ``F`` (3,), N, inertial."""
+    for k in range(3):
+        F[k] = -kp * e_p[k] - kv * e_v[k] + m * acc[k]
+    F[2] -= m * g
 
 
-def flat_attitude(
-    acc: np.ndarray, jerk: np.ndarray, snap: np.ndarray, heading: np.ndarray, gravity: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Nominal desired attitude, angular velocity and acceleration from flatness.
+@kernel
+def attitude_error_row(F, heading, R, R_des, A, e_R):
+    """Desired attitude ``R_des`` (3, 3) from ``b3_des = -F / |F|`` and the heading, and eq.
+    (9)'s ``e_R`` (3,) for the attitude ``R`` (9,) row-major; ``A`` (3, 3) gets ``R^T R_des``."""
+    nF = math.sqrt(F[0] * F[0] + F[1] * F[1] + F[2] * F[2])
+    attitude_row(-F[0] / nF, -F[1] / nF, -F[2] / nF, heading[0], heading[1], R_des)
+    for i in range(3):
+        for j in range(3):
+            A[i, j] = R[i] * R_des[0, j] + R[3 + i] * R_des[1, j] + R[6 + i] * R_des[2, j]
+    e_R[0] = 0.5 * (A[1, 2] - A[2, 1])  # vee(R_des^T R - R^T R_des) / 2
+    e_R[1] = 0.5 * (A[2, 0] - A[0, 2])
+    e_R[2] = 0.5 * (A[0, 1] - A[1, 0])
+
+
+@kernel
+def se3_row(e_p, e_v, R, w, acc, jerk, snap, heading, m, J, kp, kv, kR, kw, g, scratch,
+            wrench, e_R, e_w):
+    """Eqs. (7)-(10) for one (measured) state: the total wrench into ``wrench`` (4,).
 
     Args:
-        acc, jerk, snap: (..., 3) reference derivatives, inertial.
-        heading: (..., 2) ``(cos psi, sin psi)`` of the zero-body-z-rate yaw reference.
-
-    Returns:
-        ``R_des`` (..., 3, 3), ``w_des`` (..., 3) rad/s and ``dw_des`` (..., 3) rad/s^2, both in
-        the desired body frame (their z components are zero).
+        e_p, e_v: (3,) position (m) and velocity (m/s) errors, inertial.
+        R: (9,) measured attitude, row-major; w: (3,) measured body rates, rad/s.
+        acc, jerk, snap: (3,) reference derivatives; heading: (2,) ``(cos psi, sin psi)``.
+        m: kg; J: (6,) inertia entries (``INERTIA6``), kg m^2; kp, kv, kR, kw: gains; g: m/s^2.
+        scratch: (5, 3, 3) work array; its first matrix receives ``R_des``.
+        wrench: (4,) output ``(f_z, tau)``, N and N m; e_R, e_w: (3,) outputs, eqs. (9)-(10).
     """
-    b3, db3, ddb3 = thrust_direction_derivatives(acc, jerk, snap, gravity)
-    R = attitude_from_heading(b3, heading)
-    w = _mT_v(R, np.cross(b3, db3))
-    dw = _mT_v(R, np.cross(b3, ddb3))
-    return R, w, dw
+    R_des, Rn, A, B, v = scratch[0], scratch[1], scratch[2], scratch[3], scratch[4]
+    F = v[0]
+    desired_force_row(e_p, e_v, acc, m, kp, kv, g, F)
+    f_z = -(F[0] * R[2] + F[1] * R[5] + F[2] * R[8])  # -F_des . R e3
+    attitude_error_row(F, heading, R, R_des, A, e_R)
+    w_des, dw_des = v[1], v[2]
+    flat_attitude_row(acc, jerk, snap, heading, g, B, Rn, w_des, dw_des)
+    w_ref = F  # F is no longer needed
+    for i in range(3):
+        w_ref[i] = A[i, 0] * w_des[0] + A[i, 1] * w_des[1] + A[i, 2] * w_des[2]
+    for i in range(3):
+        e_w[i] = w[i] - w_ref[i]
+    w0, w1, w2 = w[0], w[1], w[2]
+    c0, c1, c2 = cross(w0, w1, w2, w_ref[0], w_ref[1], w_ref[2])
+    # hat(w) R^T R_des w_des - R^T R_des dw_des, the bracket of eq. (8)'s last term
+    ff0 = c0 - (A[0, 0] * dw_des[0] + A[0, 1] * dw_des[1] + A[0, 2] * dw_des[2])
+    ff1 = c1 - (A[1, 0] * dw_des[0] + A[1, 1] * dw_des[1] + A[1, 2] * dw_des[2])
+    ff2 = c2 - (A[2, 0] * dw_des[0] + A[2, 1] * dw_des[1] + A[2, 2] * dw_des[2])
+    Jxx, Jyy, Jzz, Jxy, Jxz, Jyz = J[0], J[1], J[2], J[3], J[4], J[5]
+    jw0 = Jxx * w0 + Jxy * w1 + Jxz * w2
+    jw1 = Jxy * w0 + Jyy * w1 + Jyz * w2
+    jw2 = Jxz * w0 + Jyz * w1 + Jzz * w2
+    g0, g1, g2 = cross(w0, w1, w2, jw0, jw1, jw2)
+    wrench[0] = f_z
+    wrench[1] = -kR * e_R[0] - kw * e_w[0] + g0 - (Jxx * ff0 + Jxy * ff1 + Jxz * ff2)
+    wrench[2] = -kR * e_R[1] - kw * e_w[1] + g1 - (Jxy * ff0 + Jyy * ff1 + Jyz * ff2)
+    wrench[3] = -kR * e_R[2] - kw * e_w[2] + g2 - (Jxz * ff0 + Jyz * ff1 + Jzz * ff2)
 
 
 @dataclass(frozen=True)
@@ -137,11 +183,133 @@ class WrenchCommand:
     e_w: np.ndarray
 
 
+@kernel
+def _thrust_direction_rows(acc, jerk, snap, g, out):
+    for i in range(acc.shape[0]):
+        thrust_direction_row(acc[i], jerk[i], snap[i], g, out[i])
+
+
+@kernel
+def _attitude_rows(b3, heading, out):
+    for i in range(b3.shape[0]):
+        attitude_row(b3[i, 0], b3[i, 1], b3[i, 2], heading[i, 0], heading[i, 1], out[i])
+
+
+@kernel
+def _flat_attitude_rows(acc, jerk, snap, heading, g, R, w, dw):
+    B = np.empty((3, 3))
+    for i in range(acc.shape[0]):
+        flat_attitude_row(acc[i], jerk[i], snap[i], heading[i], g, B, R[i], w[i], dw[i])
+
+
+@kernel
+def _desired_force_rows(e_p, e_v, acc, m, kp, kv, g, F):
+    for i in range(e_p.shape[0]):
+        desired_force_row(e_p[i], e_v[i], acc[i], m[i], kp, kv, g, F[i])
+
+
+@kernel
+def _attitude_error_rows(F, heading, R, R_des, e_R):
+    A = np.empty((3, 3))
+    for i in range(F.shape[0]):
+        attitude_error_row(F[i], heading[i], R[i], R_des[i], A, e_R[i])
+
+
+@kernel
+def _se3_rows(e_p, e_v, R, w, acc, jerk, snap, heading, m, J, kp, kv, kR, kw, g, wrench, R_des,
+              e_R, e_w):
+    scratch = np.empty((5, 3, 3))
+    for i in range(e_p.shape[0]):
+        se3_row(e_p[i], e_v[i], R[i], w[i], acc[i], jerk[i], snap[i], heading[i], m[i], J[i],
+                kp, kv, kR, kw, g, scratch, wrench[i], e_R[i], e_w[i])
+        R_des[i] = scratch[0]
+
+
+def _rows(batch: tuple, *arrays: tuple[np.ndarray, tuple]) -> list[np.ndarray]:
+    """Each ``(array, tail)`` broadcast to ``batch + tail``, as C-contiguous (M,) + tail."""
+    return [np.ascontiguousarray(np.broadcast_to(np.asarray(a, float), batch + tail)
+                                 .reshape((-1,) + tail)) for a, tail in arrays]
+
+
+def _batch(*arrays: tuple[np.ndarray, int]) -> tuple:
+    """Broadcast batch shape of arrays whose last ``k`` axes are not batch axes."""
+    return np.broadcast_shapes(*(np.shape(a)[:np.ndim(a) - k] for a, k in arrays))
+
+
+def thrust_direction_derivatives(
+    acc: np.ndarray, jerk: np.ndarray, snap: np.ndarray, gravity: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nominal body z axis and its first two time derivatives from the flat outputs
+    (:func:`thrust_direction_row` on each row).
+
+    Args:
+        acc, jerk, snap: (..., 3) reference derivatives, inertial, m/s^2, m/s^3, m/s^4.
+
+    Returns:
+        ``b3``, ``db3`` (1/s), ``d2b3`` (1/s^2), each (..., 3).
+    """
+    batch = _batch((acc, 1), (jerk, 1), (snap, 1))
+    a, j, s = _rows(batch, (acc, (3,)), (jerk, (3,)), (snap, (3,)))
+    out = np.empty((len(a), 3, 3))
+    _thrust_direction_rows(a, j, s, float(gravity), out)
+    out = out.reshape(batch + (3, 3))
+    return out[..., 0, :], out[..., 1, :], out[..., 2, :]
+
+
+def attitude_from_heading(b3: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """Rotation (..., 3, 3) with body z axis ``b3`` (..., 3) and x axis in the plane of ``b3`` and
+    ``b1c = (cos psi, sin psi, 0)``; ``heading`` is ``(cos psi, sin psi)`` (..., 2)."""
+    batch = _batch((b3, 1), (heading, 1))
+    b, h = _rows(batch, (b3, (3,)), (heading, (2,)))
+    out = np.empty((len(b), 3, 3))
+    _attitude_rows(b, h, out)
+    return out.reshape(batch + (3, 3))
+
+
+def heading_rate(b3: np.ndarray, db3: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """``dpsi/dt`` (rad/s, shape (...)) that keeps the desired body-z rate at zero.
+
+    With ``R = attitude_from_heading(b3, heading)``, the body z rate is ``b2 . db1``; setting it
+    to zero gives ``dpsi = (b2 . db3)(b3 . c) / (b2 . c_perp)`` with ``c = (cos psi, sin psi, 0)``
+    and ``c_perp = (-sin psi, cos psi, 0)``.
+    """
+    heading = np.asarray(heading, float)
+    b2 = attitude_from_heading(b3, heading)[..., :, 1]
+    zero = np.zeros(heading.shape[:-1])
+    c = np.stack([heading[..., 0], heading[..., 1], zero], -1)
+    c_perp = np.stack([-heading[..., 1], heading[..., 0], zero], -1)
+    dot = lambda a, b: np.sum(a * b, axis=-1)  # noqa: E731
+    return dot(b2, db3) * dot(b3, c) / dot(b2, c_perp)
+
+
+def flat_attitude(
+    acc: np.ndarray, jerk: np.ndarray, snap: np.ndarray, heading: np.ndarray, gravity: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nominal desired attitude, angular velocity and acceleration from flatness
+    (:func:`flat_attitude_row` on each row).
+
+    Args:
+        acc, jerk, snap: (..., 3) reference derivatives, inertial.
+        heading: (..., 2) ``(cos psi, sin psi)`` of the zero-body-z-rate yaw reference.
+
+    Returns:
+        ``R_des`` (..., 3, 3), ``w_des`` (..., 3) rad/s and ``dw_des`` (..., 3) rad/s^2, both in
+        the desired body frame (their z components are zero).
+    """
+    batch = _batch((acc, 1), (jerk, 1), (snap, 1), (heading, 1))
+    a, j, s, h = _rows(batch, (acc, (3,)), (jerk, (3,)), (snap, (3,)), (heading, (2,)))
+    M = len(a)
+    R, w, dw = np.empty((M, 3, 3)), np.empty((M, 3)), np.empty((M, 3))
+    _flat_attitude_rows(a, j, s, h, float(gravity), R, w, dw)
+    return R.reshape(batch + (3, 3)), w.reshape(batch + (3,)), dw.reshape(batch + (3,))
+
+
 def desired_force(
     pos_error: np.ndarray, vel_error: np.ndarray, acc: np.ndarray, mass: float | np.ndarray,
     gains: Gains, gravity: float,
 ) -> np.ndarray:
-    """Eq. (7): ``F_des = -k_p e_p - k_v e_v - m g e3 + m acc``, (..., 3) N, inertial.
+    """Eq. (7): ``F_des = -k_p e_p - k_v e_v - m g e3 + m acc``, (..., 3) N, inertial
+    (:func:`desired_force_row`).
 
     Args:
         pos_error, vel_error: (..., 3) e_p (m) and e_v (m/s), inertial.
@@ -150,14 +318,18 @@ def desired_force(
         gains: only k_p and k_v are used.
         gravity: m/s^2.
     """
-    m = np.asarray(mass, float)[..., None] if np.ndim(mass) else float(mass)
-    return -gains.kp * pos_error - gains.kv * vel_error - m * gravity * E3 + m * acc
+    batch = _batch((pos_error, 1), (vel_error, 1), (acc, 1), (mass, 0))
+    e_p, e_v, a, m = _rows(batch, (pos_error, (3,)), (vel_error, (3,)), (acc, (3,)), (mass, ()))
+    F = np.empty((len(e_p), 3))
+    _desired_force_rows(e_p, e_v, a, m, float(gains.kp), float(gains.kv), float(gravity), F)
+    return F.reshape(batch + (3,))
 
 
 def attitude_error(
     F_des: np.ndarray, heading: np.ndarray, R: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Desired attitude (``b3_des = -F_des / |F_des|`` and the heading) and eq. (9)'s ``e_R``.
+    """Desired attitude (``b3_des = -F_des / |F_des|`` and the heading) and eq. (9)'s ``e_R``
+    (:func:`attitude_error_row`).
 
     Args:
         F_des: (..., 3) desired force of eq. (7), N, inertial.
@@ -167,10 +339,18 @@ def attitude_error(
     Returns:
         ``R_des`` (..., 3, 3) and ``e_R`` (..., 3).
     """
-    b3_des = -F_des / np.linalg.norm(F_des, axis=-1, keepdims=True)
-    R_des = attitude_from_heading(b3_des, heading)
-    RtRd = np.swapaxes(R, -1, -2) @ R_des
-    return R_des, 0.5 * vee(np.swapaxes(RtRd, -1, -2) - RtRd)
+    batch = _batch((F_des, 1), (heading, 1), (R, 2))
+    F, h, Rf = _rows(batch, (F_des, (3,)), (heading, (2,)), (R, (3, 3)))
+    M = len(F)
+    R_des, e_R = np.empty((M, 3, 3)), np.empty((M, 3))
+    _attitude_error_rows(F, h, Rf.reshape(M, 9), R_des, e_R)
+    return R_des.reshape(batch + (3, 3)), e_R.reshape(batch + (3,))
+
+
+def inertia_entries(J: np.ndarray) -> np.ndarray:
+    """The six entries ``(xx, yy, zz, xy, xz, yz)`` (..., 6) of symmetric inertias (..., 3, 3)."""
+    J = np.asarray(J, float)
+    return np.stack([J[..., i, j] for i, j in INERTIA6], -1)
 
 
 def se3_wrench(
@@ -178,7 +358,7 @@ def se3_wrench(
     acc: np.ndarray, jerk: np.ndarray, snap: np.ndarray, heading: np.ndarray,
     mass: float | np.ndarray, inertia: np.ndarray, gains: Gains, gravity: float,
 ) -> WrenchCommand:
-    """Total SE(3) wrench of eqs. (7)-(10) for a batch of (measured) states.
+    """Total SE(3) wrench of eqs. (7)-(10) for a batch of (measured) states (:func:`se3_row`).
 
     Args:
         pos_error: (..., 3) ``e_p = h - sigma``, m, inertial.
@@ -189,17 +369,17 @@ def se3_wrench(
         mass: kg (scalar or (...)); inertia: (3, 3) or (..., 3, 3) kg m^2, body frame.
         gravity: m/s^2.
     """
-    F_des = desired_force(pos_error, vel_error, acc, mass, gains, gravity)
-    f_z = -np.sum(F_des * R[..., :, 2], axis=-1)
-    R_des, e_R = attitude_error(F_des, heading, R)
-    _, w_des, dw_des = flat_attitude(acc, jerk, snap, heading, gravity)
-    RtRd = np.swapaxes(R, -1, -2) @ R_des
-    w_ref = _matvec(RtRd, w_des)
-    e_w = omega - w_ref
-    J = np.asarray(inertia, float)
-    # J (hat(w) R^T R_des w_des - R^T R_des dw_des), the last term of eq. (8).
-    feedforward = np.cross(omega, w_ref) - np.einsum("...ij,...j->...i", RtRd, dw_des)
-    tau = (-gains.kR * e_R - gains.kw * e_w + np.cross(omega, _matvec(J, omega))
-           - _matvec(J, feedforward))
-    wrench = np.concatenate([f_z[..., None], tau], -1)
-    return WrenchCommand(wrench=wrench, R_des=R_des, e_R=e_R, e_w=e_w)
+    J6 = inertia_entries(inertia)
+    batch = _batch((pos_error, 1), (vel_error, 1), (R, 2), (omega, 1), (acc, 1), (jerk, 1),
+                   (snap, 1), (heading, 1), (mass, 0), (J6, 1))
+    e_p, e_v, Rf, w, a, j, s, h, m, Jr = _rows(
+        batch, (pos_error, (3,)), (vel_error, (3,)), (R, (3, 3)), (omega, (3,)), (acc, (3,)),
+        (jerk, (3,)), (snap, (3,)), (heading, (2,)), (mass, ()), (J6, (6,)))
+    M = len(e_p)
+    wrench, R_des, e_R, e_w = np.empty((M, 4)), np.empty((M, 3, 3)), np.empty((M, 3)), \
+        np.empty((M, 3))
+    _se3_rows(e_p, e_v, Rf.reshape(M, 9), w, a, j, s, h, m, Jr, float(gains.kp),
+              float(gains.kv), float(gains.kR), float(gains.kw), float(gravity), wrench, R_des,
+              e_R, e_w)
+    return WrenchCommand(wrench=wrench.reshape(batch + (4,)), R_des=R_des.reshape(batch + (3, 3)),
+                         e_R=e_R.reshape(batch + (3,)), e_w=e_w.reshape(batch + (3,)))

@@ -6,18 +6,27 @@ independent assemblies (environments); ``N`` robots of four rotors each act on e
 
 Frames: inertial z down (gravity ``+g e3``), body z down, ``R`` body-to-inertial.  All rotor
 thrusts act along ``-R e3``.
+
+Each equation is one compiled row function over one assembly's flat state vector ``y`` (18,):
+:func:`rhs` (eqs. 3-6), :func:`rk4_substep`, :func:`advance` (one control period with motor lag);
+:func:`step_kernel` loops :func:`advance` over a batch, and :func:`derivatives`, :func:`rk4_step`
+and :func:`step` are the batched NumPy-facing functions over the same rows.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
+from cotransport_env.jit import kernel
 from cotransport_env.physics.geometry import object_mixing
-from cotransport_env.physics.so3 import hat, orthonormalize
+from cotransport_env.physics.so3 import orthonormalize_row
 
-E3 = np.array([0.0, 0.0, 1.0])
+STATE_DIM = 18
+"""Length of a state vector ``[h(3), v(3), R row-major(9), w(3)]`` (``RigidState.to_vector``)."""
 
 
 @dataclass(frozen=True)
@@ -75,7 +84,6 @@ class BodyParams:
     motor_time_constant: float = 0.0
 
 
-
 def assembly_mixing(
     d: np.ndarray, alpha: np.ndarray, layout: str, r: float, c: float,
     com_offset: np.ndarray | None = None,
@@ -103,6 +111,140 @@ def assembly_mixing(
     return G
 
 
+@kernel
+def total_wrench(mixing, f, out):
+    """Sum over robots of ``mixing[n] @ f[n]``: mixing (N, 4, 4), f (N, 4) N -> out (4,)."""
+    for i in range(4):
+        out[i] = 0.0
+    for n in range(f.shape[0]):
+        for i in range(4):
+            s = 0.0
+            for j in range(4):
+                s += mixing[n, i, j] * f[n, j]
+            out[i] += s
+
+
+@kernel
+def rhs(y, F, tau, m, J, Jinv, g, fext, out):
+    """Eqs. (3)-(6) for one assembly: ``out = dy/dt`` (18,) for the state ``y`` (18,).
+
+    Args:
+        y: ``[h(3) m, v(3) m/s, R row-major(9), w(3) rad/s]``, inertial z down, w in body.
+        F: thrust magnitude ``f_z``, N (along ``-R e3``); tau: (3,) body torque, N m.
+        m: mass, kg; J, Jinv: (3, 3) inertia and its inverse, kg m^2, body frame.
+        g: m/s^2 (along ``+e3``); fext: (3,) external force, N, inertial.
+    """
+    w0, w1, w2 = y[15], y[16], y[17]
+    out[0], out[1], out[2] = y[3], y[4], y[5]
+    a = F / m
+    out[3] = -y[8] * a + fext[0] / m  # dv = g e3 - R e3 F / m + fext / m
+    out[4] = -y[11] * a + fext[1] / m
+    out[5] = g - y[14] * a + fext[2] / m
+    for i in range(3):  # dR = R hat(w): row i of R hat(w) is r_i x w
+        r0, r1, r2 = y[6 + 3 * i], y[7 + 3 * i], y[8 + 3 * i]
+        out[6 + 3 * i] = r1 * w2 - r2 * w1
+        out[7 + 3 * i] = r2 * w0 - r0 * w2
+        out[8 + 3 * i] = r0 * w1 - r1 * w0
+    jw0 = J[0, 0] * w0 + J[0, 1] * w1 + J[0, 2] * w2
+    jw1 = J[1, 0] * w0 + J[1, 1] * w1 + J[1, 2] * w2
+    jw2 = J[2, 0] * w0 + J[2, 1] * w1 + J[2, 2] * w2
+    m0 = tau[0] - (w1 * jw2 - w2 * jw1)  # J dw = tau - w x J w
+    m1 = tau[1] - (w2 * jw0 - w0 * jw2)
+    m2 = tau[2] - (w0 * jw1 - w1 * jw0)
+    for i in range(3):
+        out[15 + i] = Jinv[i, 0] * m0 + Jinv[i, 1] * m1 + Jinv[i, 2] * m2
+
+
+@kernel
+def rk4_substep(y, F, tau, m, J, Jinv, g, fext, h, work):
+    """One classical RK4 step of :func:`rhs` of length ``h`` (s) with the wrench held, then R
+    projected back onto SO(3); ``y`` (18,) in place, ``work`` (5, 18) scratch."""
+    k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
+    rhs(y, F, tau, m, J, Jinv, g, fext, k1)
+    for i in range(18):
+        tmp[i] = y[i] + 0.5 * h * k1[i]
+    rhs(tmp, F, tau, m, J, Jinv, g, fext, k2)
+    for i in range(18):
+        tmp[i] = y[i] + 0.5 * h * k2[i]
+    rhs(tmp, F, tau, m, J, Jinv, g, fext, k3)
+    for i in range(18):
+        tmp[i] = y[i] + h * k3[i]
+    rhs(tmp, F, tau, m, J, Jinv, g, fext, k4)
+    for i in range(18):
+        y[i] += (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) * (h / 6.0)
+    orthonormalize_row(y, 6, 2)
+
+
+@kernel
+def advance(y, cmd, thrust, mixing, m, J, Jinv, g, lag, dt, substeps, fext, work, W):
+    """One control period ``dt`` (s) of one assembly in ``substeps`` RK4 steps (in place).
+
+    The commands ``cmd`` (N, 4) N are held; with a motor time constant ``lag`` (s) the rotor
+    thrusts ``thrust`` (N, 4) follow them by the exact first-order response, updated at every
+    substep, else they equal the commands.  ``work`` (5, 18) and ``W`` (4,) are scratch.
+    """
+    h = dt / substeps
+    if lag <= 0:
+        for n in range(cmd.shape[0]):
+            for j in range(4):
+                thrust[n, j] = cmd[n, j]
+        total_wrench(mixing, cmd, W)
+    decay = math.exp(-h / lag) if lag > 0 else 0.0
+    for _ in range(substeps):
+        if lag > 0:
+            for n in range(cmd.shape[0]):
+                for j in range(4):
+                    thrust[n, j] = cmd[n, j] + (thrust[n, j] - cmd[n, j]) * decay
+            total_wrench(mixing, thrust, W)
+        rk4_substep(y, W[0], W[1:], m, J, Jinv, g, fext, h, work)
+
+
+@kernel(parallel=True)
+def step_kernel(x, cmd, thrust, mixing, mass, inertia, inertia_inv, g, lag, dt, substeps,
+                fext):
+    """:func:`advance` for every assembly of a batch, in parallel over the batch.
+
+    Args:
+        x: (B, 18) states, updated in place.
+        cmd: (B, N, 4) thrust commands, N (already saturated to [0, f_max]).
+        thrust: (B, N, 4) rotor thrusts, N, updated in place.
+        mixing: (B, N, 4, 4); mass (B,) kg; inertia, inertia_inv (B, 3, 3) kg m^2.
+        g: m/s^2; lag: motor time constant, s (0: none); dt: control period, s;
+        substeps: RK4 steps per period; fext: (B, 3) external force, N, inertial.
+    """
+    for b in numba.prange(x.shape[0]):
+        work, W = np.empty((5, 18)), np.empty(4)
+        advance(x[b], cmd[b], thrust[b], mixing[b], mass[b], inertia[b], inertia_inv[b], g, lag,
+                dt, substeps, fext[b], work, W)
+
+
+@kernel
+def _wrench_rows(mixing, thrusts, out):
+    for b in range(thrusts.shape[0]):
+        total_wrench(mixing[b], thrusts[b], out[b])
+
+
+@kernel
+def _rhs_rows(x, wrench, mass, inertia, inertia_inv, g, fext, out):
+    for b in range(x.shape[0]):
+        rhs(x[b], wrench[b, 0], wrench[b, 1:], mass[b], inertia[b], inertia_inv[b], g, fext[b],
+            out[b])
+
+
+@kernel
+def _rk4_rows(x, wrench, mass, inertia, inertia_inv, g, fext, h):
+    work = np.empty((5, 18))
+    for b in range(x.shape[0]):
+        rk4_substep(x[b], wrench[b, 0], wrench[b, 1:], mass[b], inertia[b], inertia_inv[b], g,
+                    fext[b], h, work)
+
+
+def _rows(a: np.ndarray, batch: tuple, tail: tuple) -> np.ndarray:
+    """``a`` broadcast to ``batch + tail`` as a new C-contiguous float64 (M,) + tail array."""
+    out = np.broadcast_to(np.asarray(a, float), batch + tail)
+    return np.array(out.reshape((-1,) + tail), order="C")
+
+
 def body_wrench(mixing: np.ndarray, thrusts: np.ndarray) -> np.ndarray:
     """Total body wrench ``(f_z, tau)`` of all robots, shape (..., 4).
 
@@ -110,28 +252,37 @@ def body_wrench(mixing: np.ndarray, thrusts: np.ndarray) -> np.ndarray:
         mixing: (..., N, 4, 4) from :func:`assembly_mixing`.
         thrusts: (..., N, 4) rotor thrusts, N.
     """
-    return np.einsum("...nij,...nj->...i", mixing, thrusts)
+    thrusts = np.asarray(thrusts, float)
+    batch, N = thrusts.shape[:-2], thrusts.shape[-2]
+    out = np.empty((int(np.prod(batch)), 4))
+    _wrench_rows(_rows(mixing, batch, (N, 4, 4)), _rows(thrusts, batch, (N, 4)), out)
+    return out.reshape(batch + (4,))
+
+
+def _body_rows(body: BodyParams, batch: tuple) -> tuple:
+    return (_rows(body.mass, batch, ()), _rows(body.inertia, batch, (3, 3)))
 
 
 def derivatives(
     state: RigidState, wrench: np.ndarray, body: BodyParams, external_force: np.ndarray,
     inertia_inv: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Right-hand side of eqs. (3)-(6): ``(dh, dv, dR, dw)`` with the shapes of the state.
+    """Right-hand side of eqs. (3)-(6) (:func:`rhs`): ``(dh, dv, dR, dw)`` with the shapes of
+    the state.
 
     Args:
         wrench: (..., 4) body wrench ``(f_z, tau)`` about the centre of mass, N and N m.
         external_force: (..., 3) N, inertial (wind).
-        inertia_inv: (..., 3, 3) inverse of ``body.inertia`` (computed once per control step).
+        inertia_inv: (..., 3, 3) inverse of ``body.inertia``.
     """
-    R, w = state.rotation, state.omega
-    f_z, tau = wrench[..., 0], wrench[..., 1:]
-    m = body.mass[..., None]
-    dv = body.gravity * E3 - R[..., :, 2] * (f_z[..., None] / m) + external_force / m
-    Jw = np.einsum("...ij,...j->...i", body.inertia, w)
-    dw = np.einsum("...ij,...j->...i", inertia_inv, tau - np.cross(w, Jw))
-    dR = R @ hat(w)
-    return state.velocity, dv, dR, dw
+    batch = state.position.shape[:-1]
+    x = _rows(state.to_vector(), batch, (STATE_DIM,))
+    out = np.empty_like(x)
+    mass, inertia = _body_rows(body, batch)
+    _rhs_rows(x, _rows(wrench, batch, (4,)), mass, inertia, _rows(inertia_inv, batch, (3, 3)),
+              float(body.gravity), _rows(external_force, batch, (3,)), out)
+    d = RigidState.from_vector(out.reshape(batch + (STATE_DIM,)))
+    return d.position, d.velocity, d.rotation, d.omega
 
 
 def rk4_step(
@@ -139,26 +290,21 @@ def rk4_step(
     dt: float, inertia_inv: np.ndarray,
 ) -> RigidState:
     """One classical RK4 step of eqs. (3)-(6) with the wrench held constant, then R projected
-    back onto SO(3)."""
-
-    def shifted(k: tuple, h: float) -> RigidState:
-        return RigidState(state.position + h * k[0], state.velocity + h * k[1],
-                          state.rotation + h * k[2], state.omega + h * k[3])
-
-    k1 = derivatives(state, wrench, body, external_force, inertia_inv)
-    k2 = derivatives(shifted(k1, dt / 2), wrench, body, external_force, inertia_inv)
-    k3 = derivatives(shifted(k2, dt / 2), wrench, body, external_force, inertia_inv)
-    k4 = derivatives(shifted(k3, dt), wrench, body, external_force, inertia_inv)
-    incr = [(a + 2 * b + 2 * c + e) * (dt / 6) for a, b, c, e in zip(k1, k2, k3, k4, strict=True)]
-    return RigidState(state.position + incr[0], state.velocity + incr[1],
-                      orthonormalize(state.rotation + incr[2]), state.omega + incr[3])
+    back onto SO(3) (:func:`rk4_substep`)."""
+    batch = state.position.shape[:-1]
+    x = _rows(state.to_vector(), batch, (STATE_DIM,))
+    mass, inertia = _body_rows(body, batch)
+    _rk4_rows(x, _rows(wrench, batch, (4,)), mass, inertia, _rows(inertia_inv, batch, (3, 3)),
+              float(body.gravity), _rows(external_force, batch, (3,)), float(dt))
+    return RigidState.from_vector(x.reshape(batch + (STATE_DIM,)))
 
 
 def step(
     state: RigidState, thrust_command: np.ndarray, motor_thrust: np.ndarray, body: BodyParams,
     dt: float, substeps: int, external_force: np.ndarray | None = None,
 ) -> tuple[RigidState, np.ndarray]:
-    """Advance the assemblies by one control period ``dt`` in ``substeps`` RK4 steps.
+    """Advance the assemblies by one control period ``dt`` in ``substeps`` RK4 steps
+    (:func:`advance` on each).
 
     The command is saturated to ``[0, f_max]``; with a motor time constant the rotor thrusts
     follow it by the exact first-order response, updated at every substep (zero-order hold
@@ -176,18 +322,15 @@ def step(
     Returns:
         The new state and the rotor thrusts at the end of the period, (..., N, 4).
     """
-    cmd = np.clip(thrust_command, 0.0, body.f_max)
-    if external_force is None:
-        external_force = np.zeros(state.position.shape)
-    h = dt / substeps
-    lag = body.motor_time_constant
-    decay = np.exp(-h / lag) if lag > 0 else 0.0
-    thrust = motor_thrust
-    inertia_inv = np.linalg.inv(body.inertia)
-    wrench = None if lag > 0 else body_wrench(body.mixing, cmd)
-    for _ in range(substeps):
-        if lag > 0:
-            thrust = cmd + (thrust - cmd) * decay
-            wrench = body_wrench(body.mixing, thrust)
-        state = rk4_step(state, wrench, body, external_force, h, inertia_inv)
-    return state, (thrust if lag > 0 else cmd)
+    batch = state.position.shape[:-1]
+    N = np.shape(thrust_command)[-2]
+    x = _rows(state.to_vector(), batch, (STATE_DIM,))
+    cmd = _rows(np.clip(thrust_command, 0.0, body.f_max), batch, (N, 4))
+    thrust = _rows(motor_thrust, batch, (N, 4))
+    ext = np.zeros(batch + (3,)) if external_force is None else external_force
+    mass, inertia = _body_rows(body, batch)
+    step_kernel(x, cmd, thrust, _rows(body.mixing, batch, (N, 4, 4)), mass, inertia,
+                np.linalg.inv(inertia), float(body.gravity), float(body.motor_time_constant),
+                float(dt), int(substeps), _rows(ext, batch, (3,)))
+    return (RigidState.from_vector(x.reshape(batch + (STATE_DIM,))),
+            thrust.reshape(batch + (N, 4)))

@@ -3,12 +3,19 @@
 Rotation matrices map body to inertial coordinates (``v_inertial = R @ v_body``); both frames
 are z down.  Euler angles are ZYX (yaw psi, pitch theta, roll phi): ``R = Rz(psi) Ry(theta)
 Rx(phi)``, returned and accepted in the order ``(phi, theta, psi)`` as the paper's state vector.
+
+Row functions (compiled, see ``cotransport_env.jit``) work on a rotation stored row-major in
+nine consecutive entries ``y[i:i + 9]`` of a flat vector, as in the simulator's state; the
+batched functions below are loops over them.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+from cotransport_env.jit import kernel
 
 
 def hat(v: np.ndarray) -> np.ndarray:
@@ -25,26 +32,99 @@ def vee(M: np.ndarray) -> np.ndarray:
     return np.stack([M[..., 2, 1], M[..., 0, 2], M[..., 1, 0]], -1)
 
 
-def orthonormalize(R: np.ndarray, iterations: int = 2) -> np.ndarray:
-    """Project near-rotations (..., 3, 3) onto SO(3) by Newton's iteration for the polar factor.
+@kernel
+def cross(a0, a1, a2, b0, b1, b2):
+    """``a x b`` of two 3-vectors given by components; returns a 3-tuple."""
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
+@kernel
+def orthonormalize_row(y, i, iterations):
+    """Newton's iteration for the polar factor on the rotation ``y[i:i+9]`` (in place).
 
     ``R <- R (3 I - R^T R) / 2`` converges quadratically while ``||R^T R - I|| < 1``; after an
     RK4 step the defect is about 1e-12, so two iterations reach machine precision.
     """
+    R = np.empty((3, 3))
+    S = np.empty((3, 3))
     for _ in range(iterations):
-        R = 0.5 * R @ (3.0 * np.eye(3) - np.swapaxes(R, -1, -2) @ R)
-    return R
+        for r in range(3):
+            for c in range(3):
+                R[r, c] = y[i + 3 * r + c]
+        for r in range(3):
+            for c in range(3):
+                S[r, c] = -(R[0, r] * R[0, c] + R[1, r] * R[1, c] + R[2, r] * R[2, c])
+            S[r, r] += 3.0
+        for r in range(3):
+            for c in range(3):
+                y[i + 3 * r + c] = 0.5 * (R[r, 0] * S[0, c] + R[r, 1] * S[1, c]
+                                          + R[r, 2] * S[2, c])
+
+
+@kernel
+def euler_zyx_row(y, i):
+    """ZYX angles ``(phi, theta, psi)`` of the rotation ``y[i:i+9]``; returns a 3-tuple."""
+    phi = math.atan2(y[i + 7], y[i + 8])
+    theta = -math.asin(min(1.0, max(-1.0, y[i + 6])))
+    psi = math.atan2(y[i + 3], y[i + 0])
+    return phi, theta, psi
+
+
+@kernel
+def from_euler_zyx_row(phi, theta, psi, out, i):
+    """``Rz(psi) Ry(theta) Rx(phi)`` into ``out[i:i+9]`` (row-major)."""
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    out[i + 0], out[i + 1], out[i + 2] = cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf
+    out[i + 3], out[i + 4], out[i + 5] = sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf
+    out[i + 6], out[i + 7], out[i + 8] = -st, ct * sf, ct * cf
+
+
+@kernel
+def _orthonormalize_rows(flat, iterations):
+    for m in range(flat.shape[0]):
+        orthonormalize_row(flat[m], 0, iterations)
+
+
+@kernel
+def _euler_rows(flat, out):
+    for m in range(flat.shape[0]):
+        out[m, 0], out[m, 1], out[m, 2] = euler_zyx_row(flat[m], 0)
+
+
+@kernel
+def _from_euler_rows(angles, out):
+    for m in range(angles.shape[0]):
+        from_euler_zyx_row(angles[m, 0], angles[m, 1], angles[m, 2], out[m], 0)
+
+
+def _rows(R: np.ndarray) -> np.ndarray:
+    R = np.asarray(R, float)
+    if R.shape[-2:] != (3, 3):
+        raise ValueError(f"rotations must have shape (..., 3, 3), got {R.shape}")
+    return np.array(R.reshape(-1, 9), dtype=float, order="C")
+
+
+def orthonormalize(R: np.ndarray, iterations: int = 2) -> np.ndarray:
+    """Project near-rotations (..., 3, 3) onto SO(3) (:func:`orthonormalize_row` on each)."""
+    flat = _rows(R)
+    _orthonormalize_rows(flat, int(iterations))
+    return flat.reshape(np.shape(R))
 
 
 def euler_zyx(R: np.ndarray) -> np.ndarray:
     """ZYX Euler angles ``(phi, theta, psi)`` in rad of rotations (..., 3, 3); shape (..., 3)."""
-    R = np.asarray(R, float)
-    flat = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_euler("ZYX")[:, ::-1]
-    return flat.reshape(R.shape[:-2] + (3,))
+    flat = _rows(R)
+    out = np.empty((len(flat), 3))
+    _euler_rows(flat, out)
+    return out.reshape(np.shape(R)[:-2] + (3,))
 
 
 def from_euler_zyx(angles: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) from ZYX Euler angles ``(phi, theta, psi)`` (..., 3)."""
     angles = np.asarray(angles, float)
-    flat = Rotation.from_euler("ZYX", angles.reshape(-1, 3)[:, ::-1]).as_matrix()
-    return flat.reshape(angles.shape[:-1] + (3, 3))
+    flat = np.ascontiguousarray(angles.reshape(-1, 3))
+    out = np.empty((len(flat), 9))
+    _from_euler_rows(flat, out)
+    return out.reshape(angles.shape[:-1] + (3, 3))

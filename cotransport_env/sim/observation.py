@@ -25,8 +25,12 @@ the nominal m, J, N are common knowledge; the attachment and last thrusts are th
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from cotransport_env.control.se3 import INERTIA6
+from cotransport_env.jit import kernel
 from cotransport_env.sim.reference import ReferenceSample
 
 OBS_FIELDS: tuple[tuple[str, int], ...] = (
@@ -47,7 +51,9 @@ def _slices() -> dict[str, slice]:
 OBS_SLICES: dict[str, slice] = _slices()
 OBS_DIM: int = sum(size for _, size in OBS_FIELDS)
 
-_INERTIA_INDEX = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+# First index of each field, for the compiled row functions (Numba freezes module integers).
+(POS_ERROR, VEL_ERROR, ROTATION, OMEGA, REF_ACC, REF_JERK, REF_SNAP, HEADING, ATTACHMENT, MASS,
+ INERTIA, NUM_QUADROTORS, LAST_THRUST) = (OBS_SLICES[name].start for name, _ in OBS_FIELDS)
 
 
 def split_observation(obs: np.ndarray) -> dict[str, np.ndarray]:
@@ -63,7 +69,7 @@ def split_observation(obs: np.ndarray) -> dict[str, np.ndarray]:
     parts["rotation"] = parts["rotation"].reshape(obs.shape[:-1] + (3, 3))
     v = parts["inertia"]
     J = np.empty(obs.shape[:-1] + (3, 3), obs.dtype)
-    for k, (i, j) in enumerate(_INERTIA_INDEX):
+    for k, (i, j) in enumerate(INERTIA6):
         J[..., i, j] = J[..., j, i] = v[..., k]
     parts["inertia"] = J
     parts["mass"] = parts["mass"][..., 0]
@@ -71,12 +77,54 @@ def split_observation(obs: np.ndarray) -> dict[str, np.ndarray]:
     return parts
 
 
+@kernel
+def observation_row(h, v, R, w, ref, d, alpha, mass, inertia6, num_robots, last_thrust, out):
+    """One robot's observation into ``out`` (OBS_DIM,), the layout of the module table.
+
+    Args:
+        h, v: (3,) the robot's measured position (m) and velocity (m/s), inertial.
+        R: (9,) its measured attitude, row-major; w: (3,) its measured body rates, rad/s.
+        ref: (17,) the broadcast reference: position, velocity, acc, jerk, snap (3 each) and
+            heading (2), as ``ReferenceSample.row``.
+        d, alpha: its own attachment, m and rad; mass: nominal kg; inertia6: (6,) nominal J
+            entries (``control.se3.INERTIA6``); num_robots: N; last_thrust: (4,) its own, N.
+    """
+    for k in range(3):
+        out[POS_ERROR + k] = h[k] - ref[k]
+        out[VEL_ERROR + k] = v[k] - ref[3 + k]
+        out[OMEGA + k] = w[k]
+        out[REF_ACC + k] = ref[6 + k]
+        out[REF_JERK + k] = ref[9 + k]
+        out[REF_SNAP + k] = ref[12 + k]
+    for k in range(9):
+        out[ROTATION + k] = R[k]
+    out[HEADING], out[HEADING + 1] = ref[15], ref[16]
+    out[ATTACHMENT] = d
+    out[ATTACHMENT + 1], out[ATTACHMENT + 2] = math.cos(alpha), math.sin(alpha)
+    out[MASS] = mass
+    for k in range(6):
+        out[INERTIA + k] = inertia6[k]
+    out[NUM_QUADROTORS] = num_robots
+    for k in range(4):
+        out[LAST_THRUST + k] = last_thrust[k]
+
+
+@kernel
+def _observation_rows(h, v, R, w, ref, d, alpha, mass, inertia6, last_thrust, out):
+    B, N = d.shape
+    for b in range(B):
+        for n in range(N):
+            observation_row(h[b, n], v[b, n], R[b, n], w[b, n], ref[b], d[b, n], alpha[b, n],
+                            mass, inertia6, float(N), last_thrust[b, n], out[b, n])
+
+
 def build_observations(
     position: np.ndarray, velocity: np.ndarray, rotation: np.ndarray, omega: np.ndarray,
     ref: ReferenceSample, d: np.ndarray, alpha: np.ndarray, mass: float, inertia: np.ndarray,
     last_thrust: np.ndarray,
 ) -> np.ndarray:
-    """Assemble every robot's observation, shape (B, N, OBS_DIM), float64.
+    """Assemble every robot's observation, shape (B, N, OBS_DIM), float64
+    (:func:`observation_row` on each robot).
 
     Args:
         position, velocity: (B, N, 3) each robot's measurement, inertial, m and m/s.
@@ -86,20 +134,15 @@ def build_observations(
         mass: nominal m, kg; inertia: nominal J (3, 3), kg m^2.
         last_thrust: (B, N, 4) each robot's last rotor thrusts, N.
     """
+    d = np.ascontiguousarray(d, dtype=float)
     B, N = d.shape
+    arr = lambda a, tail: np.ascontiguousarray(np.broadcast_to(a, (B, N) + tail), float)  # noqa: E731
     out = np.empty((B, N, OBS_DIM))
-    S = OBS_SLICES
-    out[..., S["pos_error"]] = position - ref.position[:, None]
-    out[..., S["vel_error"]] = velocity - ref.velocity[:, None]
-    out[..., S["rotation"]] = rotation.reshape(B, N, 9)
-    out[..., S["omega"]] = omega
-    out[..., S["ref_acc"]] = ref.acc[:, None]
-    out[..., S["ref_jerk"]] = ref.jerk[:, None]
-    out[..., S["ref_snap"]] = ref.snap[:, None]
-    out[..., S["heading"]] = ref.heading[:, None]
-    out[..., S["attachment"]] = np.stack([d, np.cos(alpha), np.sin(alpha)], -1)
-    out[..., S["mass"]] = mass
-    out[..., S["inertia"]] = [inertia[i, j] for i, j in _INERTIA_INDEX]
-    out[..., S["num_quadrotors"]] = N
-    out[..., S["last_thrust"]] = last_thrust
+    inertia = np.asarray(inertia, float)
+    _observation_rows(arr(position, (3,)), arr(velocity, (3,)),
+                      arr(np.reshape(rotation, (B, N, 9)), (9,)), arr(omega, (3,)),
+                      np.ascontiguousarray(ref.row(), float), d,
+                      np.ascontiguousarray(alpha, dtype=float), float(mass),
+                      np.array([inertia[i, j] for i, j in INERTIA6]), arr(last_thrust, (4,)),
+                      out)
     return out

@@ -3,7 +3,7 @@
 Every robot receives the same reference: position, velocity, acceleration, jerk and snap of
 ``sigma(t)`` and a heading ``psi(t)``.  The paper computes ``psi`` online so that the desired
 body-z angular rate is zero (Sec. III, after eq. 10); here it is integrated once, accurately, when
-the reference is built (``dpsi/dt`` from :func:`cotransport_env.control.heading_rate`), and
+the reference is built (``dpsi/dt`` from :func:`cotransport_env.control.se3.heading_rate`), and
 looked up by time.  All robots therefore agree on it without communicating.
 """
 
@@ -16,6 +16,9 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from cotransport_env.control.se3 import heading_rate, thrust_direction_derivatives
+
+REF_ROW = 17
+"""Length of :meth:`ReferenceSample.row`: position, velocity, acc, jerk, snap (3 each), heading."""
 
 
 class Trajectory(Protocol):
@@ -50,6 +53,12 @@ class ReferenceSample:
     snap: np.ndarray
     yaw: np.ndarray
     heading: np.ndarray
+
+    def row(self) -> np.ndarray:
+        """``[position, velocity, acc, jerk, snap, heading]`` (..., REF_ROW) float64: the form
+        in which the compiled row functions read the reference (``observation_row``)."""
+        return np.concatenate([self.position, self.velocity, self.acc, self.jerk, self.snap,
+                               self.heading], -1)
 
     def take(self, index: np.ndarray) -> ReferenceSample:
         """The samples at ``index`` along the leading axis (a table lookup)."""

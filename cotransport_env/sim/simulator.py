@@ -2,34 +2,64 @@
 
 This is the framework-free simulator that the PettingZoo environment (``B = 1``) and the
 batched vector environment share.  It owns the true state and the true (possibly mismatched)
-physical parameters; it hands out per-robot observations (see ``observation``) and takes rotor
-thrusts.  Randomness comes only from the generators passed in, one per environment, so that an
-environment evolves identically whether it is simulated alone or in a batch.
+physical parameters, published as one record, :class:`SimData` (every array with its shape and
+unit), and the constants of the scenario as another, :class:`SimParams`.  It hands out
+per-robot observations (see ``observation``) and takes rotor thrusts.  Randomness comes only
+from the generators passed in, one per environment, so that an environment evolves identically
+whether it is simulated alone or in a batch.
+
+The per-environment row functions :func:`advance_env`, :func:`observe_env` and
+:func:`tracking_env` are the simulator's step, sensing and true tracking error; its methods
+loop them over the batch, and the task's fused step (``envs.step``) calls the same functions.
+Nobody else writes the record.
+
+Sensor noise (per robot, independent): Gaussian on position (m), velocity (m/s), the ZYX Euler
+angles (rad) and the body rates (rad/s), standard deviations in ``cfg.noise``.  Gusts: a
+first-order Gauss-Markov force per environment, ``gust <- a gust + c xi`` with
+``a = exp(-dt / tau)`` and ``c = sigma sqrt(1 - a^2)`` (stationary standard deviation ``sigma``).
 """
 
 from __future__ import annotations
 
 import functools
+import math
+import os
 from dataclasses import dataclass
+from typing import NamedTuple
 
+import numba
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from cotransport_env import kernels
 from cotransport_env.config import Config, ReferenceConfig
-from cotransport_env.control.se3 import Gains, attitude_error, desired_force, flat_attitude
-from cotransport_env.physics.dynamics import BodyParams, RigidState, assembly_mixing, step
+from cotransport_env.control.se3 import (
+    Gains,
+    attitude_error_row,
+    desired_force_row,
+    flat_attitude,
+    inertia_entries,
+)
+from cotransport_env.jit import kernel
+from cotransport_env.physics.dynamics import (
+    STATE_DIM,
+    BodyParams,
+    RigidState,
+    advance,
+    assembly_mixing,
+)
 from cotransport_env.physics.geometry import perturb_layout, ring_layout
-from cotransport_env.physics.so3 import euler_zyx, from_euler_zyx
-from cotransport_env.sim.observation import OBS_DIM, build_observations
-from cotransport_env.sim.reference import BroadcastReference, ReferenceSample, Trajectory
+from cotransport_env.physics.so3 import euler_zyx_row, from_euler_zyx_row
+from cotransport_env.sim.observation import OBS_DIM, observation_row
+from cotransport_env.sim.reference import REF_ROW, BroadcastReference, ReferenceSample, Trajectory
 from cotransport_env.sim.streams import NormalStream
 
-if kernels.AVAILABLE:
-    from cotransport_env.kernels.dynamics import step_kernel
-    from cotransport_env.kernels.observe import observe_kernel, tracking_kernel
-
-_INERTIA6 = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+PARALLEL_MIN_ENVS = 64
+"""Batches of at least this many environments run the compiled loops over environments on all
+Numba threads (``numba.set_num_threads``); smaller ones run serially (thread start-up would
+cost more than it saves)."""
+TABLE_CHUNK = 4096
+"""The reference is tabulated at the control steps in chunks of this many rows as episodes
+advance, so that setup time and memory do not grow with ``max_steps``."""
 
 
 def nominal_attachments(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
@@ -66,64 +96,271 @@ def _named_reference(ref: ReferenceConfig, duration: float, gravity: float
     return BroadcastReference(reference_from_config(ref, duration), gravity)
 
 
-@dataclass
-class Episode:
-    """What is drawn at reset, per environment (leading axis B)."""
+class SimData(NamedTuple):
+    """The simulator's state: B assemblies of N robots, owned by :class:`TransportSim` and
+    advanced in place by its row functions.  Frames: inertial z down, body z down.
 
-    d: np.ndarray  # (B, N) m, true attachment distance (each robot knows its own exactly)
-    alpha: np.ndarray  # (B, N) rad
-    body: BodyParams  # true mass, inertia, centre of mass (in the mixing)
-    gust: np.ndarray  # (B, 3) N, current gust force, inertial
+    Attributes:
+        x: (B, 18) true states ``[h m, v m/s, R row-major (body to inertial), w rad/s body]``.
+        motor: (B, N, 4) rotor thrusts, N (lagging the commands with a motor time constant).
+        steps: (B,) int64 control steps since the environment's reset.
+        time: (B,) s, ``steps * control_dt``.
+        gust: (B, 3) N, current gust force, inertial.
+        d, alpha: (B, N) true attachment distance (m) and angle (rad); each robot knows its own.
+        mass: (B,) kg, true mass.
+        inertia, inertia_inv: (B, 3, 3) kg m^2, true inertia about the true centre of mass.
+        mixing: (B, N, 4, 4) rotor thrusts of each robot -> body wrench about the true centre of
+            mass (eqs. 1-2 with the centre-of-mass offset).
+    """
+
+    x: np.ndarray
+    motor: np.ndarray
+    steps: np.ndarray
+    time: np.ndarray
+    gust: np.ndarray
+    d: np.ndarray
+    alpha: np.ndarray
+    mass: np.ndarray
+    inertia: np.ndarray
+    inertia_inv: np.ndarray
+    mixing: np.ndarray
+
+
+class SimParams(NamedTuple):
+    """Constants of a simulator, from its config (and the tabulated reference).
+
+    Attributes:
+        gravity: m/s^2; f_max: rotor thrust limit, N; motor_time_constant: s (0: none).
+        control_dt: s; substeps: RK4 steps per control period.
+        wind: (3,) constant wind force, N, inertial.
+        gust_decay, gust_gain: ``a`` and ``c`` of the gust update (module docstring).
+        nominal_mass: kg; nominal_inertia6: (6,) kg m^2 (``control.se3.INERTIA6``): what the
+            robots are told (observation) and what the tracking error uses.
+        noise_std: (4,) sensor noise of position (m), velocity (m/s), Euler angles (rad) and
+            body rates (rad/s).
+        num_robots: N (float, as observed).
+        kp, kv: the eq. (7) gains of the desired attitude in the true tracking error.
+        reference: (T, REF_ROW) the broadcast reference at control steps ``0 .. T-1``
+            (``ReferenceSample.row``).
+    """
+
+    gravity: float
+    f_max: float
+    motor_time_constant: float
+    control_dt: float
+    substeps: int
+    wind: np.ndarray
+    gust_decay: float
+    gust_gain: float
+    nominal_mass: float
+    nominal_inertia6: np.ndarray
+    noise_std: np.ndarray
+    num_robots: float
+    kp: float
+    kv: float
+    reference: np.ndarray
+
+
+def gust_coefficients(cfg: Config) -> tuple[float, float]:
+    """``(a, c)`` of the gust update ``gust <- a gust + c xi`` (module docstring)."""
+    dist = cfg.disturbances
+    if dist.gust_std <= 0:
+        return 1.0, 0.0
+    a = math.exp(-cfg.sim.control_dt / dist.gust_time_constant)
+    return a, dist.gust_std * math.sqrt(1.0 - a * a)
+
+
+@kernel
+def advance_env(data, p, b, cmd, xi, work, W, fext):
+    """One control period of environment ``b``: the commands ``cmd`` (N, 4) N, saturated to
+    ``[0, f_max]`` in place, held over the period with the wind and the current gust; then the
+    gust update with the standard normals ``xi`` (3,) (ignored when ``gust_gain`` is 0) and the
+    clock.  ``work`` (5, 18), ``W`` (4,) and ``fext`` (3,) are scratch."""
+    for n in range(cmd.shape[0]):
+        for k in range(4):
+            c = cmd[n, k]
+            cmd[n, k] = c if c != c else min(max(c, 0.0), p.f_max)  # np.clip: NaN stays
+    for k in range(3):
+        fext[k] = p.wind[k] + data.gust[b, k]
+    advance(data.x[b], cmd, data.motor[b], data.mixing[b], data.mass[b], data.inertia[b],
+            data.inertia_inv[b], p.gravity, p.motor_time_constant, p.control_dt, p.substeps,
+            fext, work, W)
+    if p.gust_gain > 0:
+        for k in range(3):
+            data.gust[b, k] = p.gust_decay * data.gust[b, k] + p.gust_gain * xi[k]
+    data.steps[b] += 1
+    data.time[b] = data.steps[b] * p.control_dt
+
+
+@kernel
+def sense_row(x, noise, std, meas):
+    """One robot's measurement ``meas`` (18,) of the true state ``x`` (18,): noise (12,)
+    standard normals (position, velocity, Euler angles, rates) scaled by ``std`` (4,), or
+    the exact state when ``noise`` is empty."""
+    for k in range(STATE_DIM):
+        meas[k] = x[k]
+    if noise.shape[0] == 0:
+        return
+    for k in range(3):
+        meas[k] += std[0] * noise[k]
+        meas[3 + k] += std[1] * noise[3 + k]
+        meas[15 + k] += std[3] * noise[9 + k]
+    phi, theta, psi = euler_zyx_row(x, 6)
+    from_euler_zyx_row(phi + std[2] * noise[6], theta + std[2] * noise[7],
+                       psi + std[2] * noise[8], meas, 6)
+
+
+@kernel
+def observe_env(data, p, b, noise, out, meas):
+    """Every robot's observation of environment ``b`` into ``out`` (N, OBS_DIM) float64, with
+    its own sensor noise ``noise`` (N, 12) (shape (N, 0) for none); ``meas`` (18,) scratch."""
+    ref = p.reference[data.steps[b]]
+    for n in range(out.shape[0]):
+        sense_row(data.x[b], noise[n], p.noise_std, meas)
+        observation_row(meas[0:3], meas[3:6], meas[6:15], meas[15:18], ref, data.d[b, n],
+                        data.alpha[b, n], p.nominal_mass, p.nominal_inertia6, p.num_robots,
+                        data.motor[b, n], out[n])
+
+
+@kernel
+def tracking_env(data, p, b, e_p, e_R, scratch):
+    """True position error ``e_p`` (3,) m and eq. (9)'s ``e_R`` (3,) of environment ``b``,
+    against the SE(3) desired attitude of its true state (nominal mass, ``kp``, ``kv``);
+    ``scratch`` (3, 3, 3)."""
+    x, ref = data.x[b], p.reference[data.steps[b]]
+    F = scratch[2, 0]
+    for k in range(3):
+        e_p[k] = x[k] - ref[k]
+    desired_force_row(e_p, x[3:6] - ref[3:6], ref[6:9], p.nominal_mass, p.kp, p.kv, p.gravity,
+                      F)
+    attitude_error_row(F, ref[15:17], x[6:15], scratch[0], scratch[1], e_R)
+
+
+def _advance_all(data, p, cmd, xi):
+    for b in numba.prange(data.x.shape[0]):
+        advance_env(data, p, b, cmd[b], xi[b], np.empty((5, 18)), np.empty(4), np.empty(3))
+
+
+def _observe_all(data, p, noise, out):
+    for b in numba.prange(data.x.shape[0]):
+        observe_env(data, p, b, noise[b], out[b], np.empty(STATE_DIM))
+
+
+def _tracking_all(data, p, e_p, e_R):
+    for b in numba.prange(data.x.shape[0]):
+        tracking_env(data, p, b, e_p[b], e_R[b], np.empty((3, 3, 3)))
+
+
+advance_serial, advance_parallel = kernel(_advance_all), kernel(_advance_all, parallel=True)
+observe_serial, observe_parallel = kernel(_observe_all), kernel(_observe_all, parallel=True)
+tracking_serial, tracking_parallel = kernel(_tracking_all), kernel(_tracking_all, parallel=True)
 
 
 class TransportSim:
     """``B`` independent assemblies following one broadcast reference.
 
+    Attributes:
+        data: :class:`SimData`, the state (read it; only this class's methods advance it).
+        params: :class:`SimParams`, the scenario's constants.
+
     Args:
         cfg: a validated config.
         num_envs: ``B``.
         trajectory: a trajectory object to follow instead of ``cfg.reference``.
-        backend: "numba" (compiled physics, ``kernels.dynamics``), "numpy" (the reference
-            implementation, ``dynamics.step``) or "auto" (numba when installed).
+        backend: kept for compatibility; there is one implementation, compiled by Numba
+            (``NUMBA_DISABLE_JIT=1`` runs it as plain Python).
     """
 
     def __init__(self, cfg: Config, num_envs: int = 1, trajectory: Trajectory | None = None,
                  backend: str = "auto"):
         if backend not in ("auto", "numba", "numpy"):
             raise ValueError(f"backend must be 'auto', 'numba' or 'numpy', got {backend!r}")
-        if backend == "numba" and not kernels.AVAILABLE:
-            raise ImportError("backend 'numba' requested but numba is not installed")
-        self.backend = "numba" if backend == "auto" and kernels.AVAILABLE else backend
+        self.backend = "python" if os.environ.get("NUMBA_DISABLE_JIT") == "1" else "numba"
         self.cfg = cfg
         self.num_envs = int(num_envs)
         self.num_robots = cfg.attachments.num_quadrotors
         self.reference = make_reference(cfg, trajectory)
-        # Every environment's time is a whole number of control periods, so the reference is
-        # tabulated once at those times and looked up (exactly the values sample() gives).
-        self._table = self.reference.sample(np.arange(cfg.sim.max_steps + 2) * cfg.sim.control_dt)
         self.nominal_mass = cfg.payload.mass
         self.nominal_inertia = np.diag(cfg.payload.inertia)
         self.gains = Gains(**vars(cfg.gains))
         B, N = self.num_envs, self.num_robots
-        self.time = np.zeros(B)
-        self.steps = np.zeros(B, dtype=np.int64)
-        self.x = np.zeros((B, 18))  # true states, RigidState.to_vector layout
-        self.x[:, 6:15] = np.eye(3).ravel()
-        self.thrust = np.zeros((B, N, 4))
-        self.episode: Episode | None = None
-        self._inertia_inv = np.tile(np.eye(3), (B, 1, 1))
-        self._inertia6 = np.array([self.nominal_inertia[i, j] for i, j in _INERTIA6])
-        nz = cfg.noise
-        self._noise_std = np.array([nz.position, nz.velocity, nz.euler, nz.body_rate])
-        self._no_noise = np.zeros((0, 0, 12))
+        x = np.zeros((B, STATE_DIM))
+        x[:, 6:15] = np.eye(3).ravel()
+        eye = np.tile(np.eye(3), (B, 1, 1))
+        self.data = SimData(x=x, motor=np.zeros((B, N, 4)), steps=np.zeros(B, np.int64),
+                            time=np.zeros(B), gust=np.zeros((B, 3)), d=np.zeros((B, N)),
+                            alpha=np.zeros((B, N)), mass=np.full(B, cfg.payload.mass),
+                            inertia=eye.copy(), inertia_inv=eye.copy(),
+                            mixing=np.zeros((B, N, 4, 4)))
+        q, nz = cfg.quadrotor, cfg.noise
+        a, c = gust_coefficients(cfg)
+        self.params = SimParams(
+            gravity=float(cfg.payload.gravity), f_max=float(q.f_max),
+            motor_time_constant=float(q.motor_time_constant), control_dt=float(cfg.sim.control_dt),
+            substeps=int(cfg.sim.physics_substeps),
+            wind=np.asarray(cfg.disturbances.wind_force, float), gust_decay=a, gust_gain=c,
+            nominal_mass=float(self.nominal_mass),
+            nominal_inertia6=inertia_entries(self.nominal_inertia),
+            noise_std=np.array([nz.position, nz.velocity, nz.euler, nz.body_rate], float),
+            num_robots=float(N), kp=float(self.gains.kp), kv=float(self.gains.kv),
+            reference=np.zeros((0, REF_ROW)))
+        self.noisy = bool(self.params.noise_std.any())
+        self.ensure_reference(min(cfg.sim.max_steps + 2, TABLE_CHUNK))
         self._sensor_noise = NormalStream(B, (N, 12))
         self._gust_noise = NormalStream(B, (3,))
+        self._no_noise = np.zeros((B, N, 0))
+        self._no_xi = np.zeros((B, 3))
+        self._serial = B < PARALLEL_MIN_ENVS
+
+    # ------------------------------------------------------------------ views of the record
+    @property
+    def x(self) -> np.ndarray:
+        """(B, 18) true states (``SimData.x``)."""
+        return self.data.x
+
+    @property
+    def thrust(self) -> np.ndarray:
+        """(B, N, 4) rotor thrusts, N (``SimData.motor``)."""
+        return self.data.motor
+
+    @property
+    def steps(self) -> np.ndarray:
+        """(B,) control steps since reset."""
+        return self.data.steps
+
+    @property
+    def time(self) -> np.ndarray:
+        """(B,) s since reset."""
+        return self.data.time
 
     @property
     def state(self) -> RigidState:
         """The true states of all environments, as views into the (B, 18) buffer ``x``."""
-        x = self.x
+        x = self.data.x
         return RigidState(x[:, 0:3], x[:, 3:6], x[:, 6:15].reshape(-1, 3, 3), x[:, 15:18])
+
+    @property
+    def body(self) -> BodyParams:
+        """The true physical parameters of every environment (views into the record)."""
+        q = self.cfg.quadrotor
+        return BodyParams(self.data.mass, self.data.inertia, self.data.mixing,
+                          self.params.gravity, q.f_max, q.motor_time_constant)
+
+    @property
+    def episode(self) -> Episode:
+        """What was drawn at reset (attachments, true body, current gust)."""
+        return Episode(self.data.d, self.data.alpha, self.body, self.data.gust)
+
+    def ensure_reference(self, rows: int) -> None:
+        """Tabulate the reference at control steps ``0 .. rows-1`` at least (in chunks of
+        ``TABLE_CHUNK``; the table only grows)."""
+        have = len(self.params.reference)
+        if rows <= have:
+            return
+        want = max(rows, min(2 * have, have + TABLE_CHUNK), have + 1)
+        t = np.arange(have, want) * self.params.control_dt
+        table = np.concatenate([self.params.reference, self.reference.sample(t).row()])
+        self.params = self.params._replace(reference=np.ascontiguousarray(table))
 
     # ------------------------------------------------------------------ episode sampling
     def _draw(self, rng: np.random.Generator) -> dict:
@@ -153,49 +390,69 @@ class TransportSim:
             rngs: one generator per reset environment, in the order of ``env_ids``.
             env_ids: indices into the batch; None for all.
             state: optional (len(env_ids), 18) true initial states (see RigidState.to_vector)
-                instead of the sampled initial error.
+                instead of the sampled initial error; checked before anything changes
+                (finite, rotation block a proper rotation to 1e-6).
         """
         ids = np.arange(self.num_envs) if env_ids is None else np.asarray(env_ids)
-        draws = [self._draw(rng) for rng in rngs]
-        if len(draws) != len(ids):
+        if len(rngs) != len(ids):
             raise ValueError(f"need one generator per environment: {len(ids)}, got {len(rngs)}")
+        if state is not None:
+            state = check_states(state, len(ids))
+        draws = [self._draw(rng) for rng in rngs]
         stack = {k: np.stack([dr[k] for dr in draws]) for k in draws[0]}
         q = self.cfg.quadrotor
         mixing = assembly_mixing(stack["d"], stack["alpha"], q.rotor_layout, q.moment_arm,
                                  q.yaw_coefficient, stack["com"])
         inertia = np.einsum("bi,ij->bij", stack["J"], np.eye(3))
-        if self.episode is None:
-            B = self.num_envs
-            self.episode = Episode(
-                d=np.zeros((B, self.num_robots)), alpha=np.zeros((B, self.num_robots)),
-                body=BodyParams(np.zeros(B), np.tile(np.eye(3), (B, 1, 1)),
-                                np.zeros((B, self.num_robots, 4, 4)), self.cfg.payload.gravity,
-                                q.f_max, q.motor_time_constant),
-                gust=np.zeros((B, 3)))
-        ep = self.episode
-        ep.d[ids], ep.alpha[ids], ep.gust[ids] = stack["d"], stack["alpha"], stack["gust"]
-        ep.body.mass[ids], ep.body.inertia[ids] = stack["mass"], inertia
-        ep.body.mixing[ids] = mixing
-        self.time[ids], self.steps[ids] = 0.0, 0
-        ref = self.reference.sample(np.zeros(len(ids)))
-        g = self.cfg.payload.gravity
-        R0, w0, _ = flat_attitude(ref.acc, ref.jerk, ref.snap, ref.heading, g)
-        x = np.concatenate([ref.position + stack["e0"], ref.velocity,
-                            (R0 @ _rotvec_matrix(stack["tilt"])).reshape(-1, 9), w0], -1)
-        if state is not None:
-            x = np.asarray(state, float).reshape(len(ids), 18)
-        self.x[ids] = x
+        data = self.data
+        data.d[ids], data.alpha[ids], data.gust[ids] = stack["d"], stack["alpha"], stack["gust"]
+        data.mass[ids], data.inertia[ids] = stack["mass"], inertia
+        data.inertia_inv[ids] = np.linalg.inv(inertia)
+        data.mixing[ids] = mixing
+        data.time[ids], data.steps[ids] = 0.0, 0
+        if state is None:
+            ref = self.reference.sample(np.zeros(len(ids)))
+            R0, w0, _ = flat_attitude(ref.acc, ref.jerk, ref.snap, ref.heading,
+                                      self.params.gravity)
+            state = np.concatenate([ref.position + stack["e0"], ref.velocity,
+                                    (R0 @ _rotvec_matrix(stack["tilt"])).reshape(-1, 9), w0], -1)
+        data.x[ids] = state
         self._sensor_noise.reset(ids)
         self._gust_noise.reset(ids)
-        self._inertia_inv[ids] = np.linalg.inv(inertia)
-        self.thrust[ids] = hover_thrust(self.cfg)
+        data.motor[ids] = hover_thrust(self.cfg)
 
     # ------------------------------------------------------------------ sensing and stepping
     def reference_now(self) -> ReferenceSample:
         """The broadcast reference at every environment's current time, leading shape (B,)."""
-        if self.steps.max() < len(self._table.yaw):
-            return self._table.take(self.steps)
-        return self.reference.sample(self.time)
+        self.ensure_reference(int(self.data.steps.max()) + 2)
+        row = self.params.reference[self.data.steps]
+        return ReferenceSample(row[:, 0:3], row[:, 3:6], row[:, 6:9], row[:, 9:12],
+                               row[:, 12:15], np.arctan2(row[:, 16], row[:, 15]), row[:, 15:17])
+
+    def sensor_noise(self, rngs: list[np.random.Generator] | None,
+                     env_ids: np.ndarray | None = None) -> np.ndarray:
+        """The next sensor-noise draws (B, N, 12) of ``env_ids`` (others zero), or (B, N, 0)
+        when the config has none or ``rngs`` is None."""
+        if rngs is None or not self.noisy:
+            return self._no_noise
+        if env_ids is None:
+            return self._sensor_noise.next(rngs)
+        noise = np.zeros((self.num_envs, self.num_robots, 12))
+        noise[env_ids] = self._sensor_noise.next(rngs, env_ids)
+        return noise
+
+    def gust_noise(self, rngs: list[np.random.Generator] | None) -> np.ndarray:
+        """The next gust draws (B, 3), or zeros when the config has no gusts."""
+        if rngs is None or self.params.gust_gain <= 0:
+            return self._no_xi
+        return self._gust_noise.next(rngs)
+
+    def unread_noise(self) -> None:
+        """Give back the draws of the last :meth:`sensor_noise` and :meth:`gust_noise`."""
+        if self.noisy:
+            self._sensor_noise.unread()
+        if self.params.gust_gain > 0:
+            self._gust_noise.unread()
 
     def observe(self, rngs: list[np.random.Generator] | None = None,
                 env_ids: np.ndarray | None = None) -> np.ndarray:
@@ -205,77 +462,61 @@ class TransportSim:
         With ``env_ids`` only those environments are observed (and draw noise): the result is
         (len(env_ids), N, OBS_DIM) and the other environments' noise streams are untouched.
         """
-        if env_ids is not None:
-            ids = np.asarray(env_ids)
-            return self._observe(rngs, ids)[ids]
-        return self._observe(rngs, None)
-
-    def _observe(self, rngs: list[np.random.Generator] | None, ids: np.ndarray | None
-                 ) -> np.ndarray:
-        B, N, s, nz = self.num_envs, self.num_robots, self.state, self.cfg.noise
-        noise = None
-        if rngs is not None and (nz.position or nz.velocity or nz.euler or nz.body_rate):
-            if ids is None:
-                noise = self._sensor_noise.next(rngs)
-            else:
-                noise = np.zeros((B, N, 12))
-                noise[ids] = self._sensor_noise.next(rngs, ids)
-        ref, ep = self.reference_now(), self.episode
-        if self.backend == "numba":
-            out = np.empty((B, N, OBS_DIM))
-            observe_kernel(self.x, ref.position, ref.velocity, ref.acc, ref.jerk, ref.snap,
-                           ref.heading, ep.d, ep.alpha, float(self.nominal_mass),
-                           self._inertia6, float(N),
-                           self.thrust, self._no_noise if noise is None else noise,
-                           self._noise_std, out)
-            return out
-        pos = np.broadcast_to(s.position[:, None], (B, N, 3))
-        vel = np.broadcast_to(s.velocity[:, None], (B, N, 3))
-        R = np.broadcast_to(s.rotation[:, None], (B, N, 3, 3))
-        w = np.broadcast_to(s.omega[:, None], (B, N, 3))
-        if noise is not None:
-            pos = pos + nz.position * noise[..., 0:3]
-            vel = vel + nz.velocity * noise[..., 3:6]
-            R = from_euler_zyx(euler_zyx(R) + nz.euler * noise[..., 6:9])
-            w = w + nz.body_rate * noise[..., 9:12]
-        return build_observations(pos, vel, R, w, ref, ep.d, ep.alpha, self.nominal_mass,
-                                  self.nominal_inertia, self.thrust)
+        self.ensure_reference(int(self.data.steps.max()) + 2)
+        ids = None if env_ids is None else np.asarray(env_ids)
+        noise = self.sensor_noise(rngs, ids)
+        out = np.empty((self.num_envs, self.num_robots, OBS_DIM))
+        (observe_serial if self._serial else observe_parallel)(self.data, self.params, noise, out)
+        return out if ids is None else out[ids]
 
     def step(self, thrusts: np.ndarray, rngs: list[np.random.Generator] | None = None) -> None:
-        """Apply rotor thrust commands (B, N, 4) in N for one control period."""
-        cfg, ep = self.cfg, self.episode
-        dt = cfg.sim.control_dt
-        wind = np.asarray(cfg.disturbances.wind_force) + ep.gust
-        if self.backend == "numba":
-            cmd = np.clip(np.asarray(thrusts, float), 0.0, ep.body.f_max)
-            step_kernel(self.x, cmd, self.thrust, ep.body.mixing, ep.body.mass, ep.body.inertia,
-                        self._inertia_inv, ep.body.gravity, ep.body.motor_time_constant, dt,
-                        cfg.sim.physics_substeps, wind)
-        else:
-            state, self.thrust = step(self.state, thrusts, self.thrust, ep.body, dt,
-                                      cfg.sim.physics_substeps, wind)
-            self.x[:] = state.to_vector()
-        if cfg.disturbances.gust_std > 0 and rngs is not None:
-            a = np.exp(-dt / cfg.disturbances.gust_time_constant)
-            xi = self._gust_noise.next(rngs)
-            ep.gust = a * ep.gust + cfg.disturbances.gust_std * np.sqrt(1 - a * a) * xi
-        self.steps += 1
-        self.time = self.steps * dt
+        """Apply rotor thrust commands (B, N, 4) in N for one control period (saturated to
+        ``[0, f_max]``); gusts draw from ``rngs`` (none when None)."""
+        self.ensure_reference(int(self.data.steps.max()) + 2)
+        cmd = np.array(np.broadcast_to(np.asarray(thrusts, float),
+                                       (self.num_envs, self.num_robots, 4)))
+        xi = self.gust_noise(rngs)
+        (advance_serial if self._serial else advance_parallel)(self.data, self.params, cmd, xi)
 
     def tracking_errors(self) -> tuple[np.ndarray, np.ndarray]:
         """True position error (B, 3) in m and attitude error e_R (B, 3) of eq. (9), using the
         SE(3) desired attitude computed from the true state."""
-        ref, s = self.reference_now(), self.state
-        if self.backend == "numba":
-            e_p, e_R = np.empty((self.num_envs, 3)), np.empty((self.num_envs, 3))
-            tracking_kernel(self.x, ref.position, ref.velocity, ref.acc, ref.heading,
-                            float(self.nominal_mass), self.gains.kp, self.gains.kv,
-                            self.cfg.payload.gravity, e_p, e_R)
-            return e_p, e_R
-        e_p = s.position - ref.position
-        F = desired_force(e_p, s.velocity - ref.velocity, ref.acc, self.nominal_mass, self.gains,
-                          self.cfg.payload.gravity)
-        return e_p, attitude_error(F, ref.heading, s.rotation)[1]
+        self.ensure_reference(int(self.data.steps.max()) + 2)
+        e_p, e_R = np.empty((self.num_envs, 3)), np.empty((self.num_envs, 3))
+        (tracking_serial if self._serial else tracking_parallel)(self.data, self.params, e_p, e_R)
+        return e_p, e_R
+
+
+@dataclass(frozen=True)
+class Episode:
+    """What was drawn at reset, per environment (leading axis B); views into ``SimData``."""
+
+    d: np.ndarray  # (B, N) m, true attachment distance (each robot knows its own exactly)
+    alpha: np.ndarray  # (B, N) rad
+    body: BodyParams  # true mass, inertia, centre of mass (in the mixing)
+    gust: np.ndarray  # (B, 3) N, current gust force, inertial
+
+
+def check_states(state: np.ndarray, count: int) -> np.ndarray:
+    """``state`` as (count, 18) float64 true initial states, or a ValueError naming the entry:
+    every entry finite, and the rotation block (entries 6-14) a proper rotation
+    (``|R^T R - I| <= 1e-6`` and ``det R > 0``)."""
+    try:
+        x = np.asarray(state, float)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"state must be an array of numbers, got {type(state).__name__}") from err
+    if x.size != count * STATE_DIM:
+        raise ValueError(f"state must have {STATE_DIM} entries per environment "
+                         f"({count} environment(s)), got shape {x.shape}")
+    x = x.reshape(count, STATE_DIM)
+    if not np.isfinite(x).all():
+        raise ValueError("state entries must be finite (position, velocity, R, omega)")
+    R = x[:, 6:15].reshape(-1, 3, 3)
+    defect = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2))
+    if (defect > 1e-6).any() or (np.linalg.det(R) <= 0).any():
+        raise ValueError("state entries 6-14 must be a rotation matrix (row-major, R^T R = I "
+                         f"to 1e-6, det R = +1); largest |R^T R - I| is {defect.max():.3g}")
+    return x
 
 
 def _rotvec_matrix(v: np.ndarray) -> np.ndarray:

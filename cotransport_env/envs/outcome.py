@@ -1,0 +1,98 @@
+"""Reward terms and termination rules of the transport task (the formula and table of
+``cotransport_env.envs.task``), for one environment at a time: :func:`outcome_row`."""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from cotransport_env.config import Config
+from cotransport_env.jit import kernel
+from cotransport_env.sim.simulator import hover_thrust
+
+TERMINATIONS = ("nonfinite", "ground", "tilt", "tube")
+REWARD_TERMS = ("alive", "position", "attitude", "effort", "termination")
+
+
+class TaskParams(NamedTuple):
+    """Constants of the task (``cfg.env`` and the rotor limits).
+
+    Attributes:
+        residual: residual action mode (else thrust mode).
+        f_hover: nominal per-rotor hover thrust ``m g / 4N``, N; f_max: N.
+        residual_scale: N per unit of residual action.
+        weights: (5,) ``alive_bonus, position_weight, attitude_weight, effort_weight,
+            termination_penalty``.
+        ground_z: m; cos_tilt: cosine of ``tilt_limit``; tube: m; max_steps: truncation.
+    """
+
+    residual: bool
+    f_hover: float
+    f_max: float
+    residual_scale: float
+    weights: np.ndarray
+    ground_z: float
+    cos_tilt: float
+    tube: float
+    max_steps: int
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> TaskParams:
+        """The task constants of a scenario."""
+        e = cfg.env
+        return cls(e.action_mode == "residual", float(hover_thrust(cfg)),
+                   float(cfg.quadrotor.f_max), float(e.residual_scale),
+                   np.array([e.alive_bonus, e.position_weight, e.attitude_weight,
+                             e.effort_weight, e.termination_penalty], float),
+                   float(e.ground_z), float(math.cos(e.tilt_limit)), float(e.tube_radius),
+                   int(cfg.sim.max_steps))
+
+
+@kernel
+def outcome_row(x, e_p, e_R, thrust, tp, flags, terms):
+    """Termination flags (4,) in ``TERMINATIONS`` order and the reward terms (5,) in
+    ``REWARD_TERMS`` order of one environment; returns the reward (their sum).
+
+    Args:
+        x: (18,) true state; e_p, e_R: (3,) errors (m, -); thrust: (N, 4) applied, N.
+        tp: :class:`TaskParams`.
+    """
+    finite = True
+    for k in range(18):
+        finite = finite and math.isfinite(x[k])
+    ep = math.sqrt(e_p[0] ** 2 + e_p[1] ** 2 + e_p[2] ** 2)
+    eR = math.sqrt(e_R[0] ** 2 + e_R[1] ** 2 + e_R[2] ** 2)
+    flags[0] = not finite
+    flags[1] = x[2] >= tp.ground_z  # z down: at or below the ground
+    flags[2] = x[14] < tp.cos_tilt  # R_zz = cos(tilt): tilt > tilt_limit
+    flags[3] = ep > tp.tube
+    done = 1.0 if (flags[0] or flags[1] or flags[2] or flags[3]) else 0.0
+    ep = ep if math.isfinite(ep) else 0.0
+    eR = eR if math.isfinite(eR) else 0.0
+    effort = 0.0
+    for n in range(thrust.shape[0]):
+        for k in range(4):
+            u = (thrust[n, k] - tp.f_hover) / tp.f_max
+            effort += u * u
+    effort /= 4 * thrust.shape[0]
+    w = tp.weights
+    terms[0] = w[0] * (1.0 - done)
+    terms[1] = -w[1] * ep
+    terms[2] = -w[2] * eR
+    terms[3] = -w[3] * effort
+    terms[4] = -w[4] * done
+    return terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
+
+
+def termination_reasons(flags: np.ndarray) -> np.ndarray:
+    """(B,) object array: the first name of ``TERMINATIONS`` whose flag is set, else "".
+
+    Args:
+        flags: (B, len(TERMINATIONS)) bool, columns in ``TERMINATIONS`` order.
+    """
+    reason = np.full(len(flags), "", dtype=object)
+    for k in reversed(range(len(TERMINATIONS))):
+        reason[flags[:, k]] = TERMINATIONS[k]
+    return reason

@@ -1,0 +1,199 @@
+"""The task's step in one compiled call, for every environment of a batch.
+
+:func:`task_step` composes the row functions of the layers below, in this order, per
+environment (in parallel over environments for large batches): the distributed controller
+(:func:`control.distributed.controller_row`, residual mode), the action mapping
+(``control.actions``), the simulator's step (:func:`sim.simulator.advance_env`), the true
+tracking error and the observations (:func:`sim.simulator.tracking_env`,
+:func:`sim.simulator.observe_env`) and the reward and terminations
+(:func:`envs.outcome.outcome_row`).  :class:`StepRunner` draws the noise, checks the actions and
+packs the result; it is the only caller.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, NamedTuple
+
+import numba
+import numpy as np
+
+from cotransport_env.control.actions import residual_thrust, thrust_of_action
+from cotransport_env.control.distributed import (
+    DistributedWrenchController,
+    controller_row,
+    new_scratch,
+)
+from cotransport_env.envs.outcome import (
+    REWARD_TERMS,
+    outcome_row,
+    termination_reasons,
+)
+from cotransport_env.jit import entry_point, kernel
+from cotransport_env.physics.dynamics import STATE_DIM
+from cotransport_env.sim.observation import OBS_DIM
+from cotransport_env.sim.simulator import PARALLEL_MIN_ENVS, advance_env, observe_env, tracking_env
+
+if TYPE_CHECKING:
+    from cotransport_env.envs.task import TransportTask
+
+CHUNK_ENVS = 8
+"""Environments per task of the parallel loop (scratch arrays are allocated per chunk)."""
+
+
+class StepOutputs(NamedTuple):
+    """What :func:`task_step` writes, per step (fresh arrays, so results stay valid).
+
+    Attributes:
+        thrust: (B, N, 4) applied commands, N; f_ctrl: (B, N, 4) the controller's thrusts, N
+            (residual mode; given when the controller is not run in the kernel).
+        feasible: (B, N) bool allocation flags (residual mode).
+        e_p, e_R: (B, 3) true errors; flags: (B, 4) terminations (``TERMINATIONS`` order).
+        terms: (5, B) reward terms (``REWARD_TERMS`` order); reward: (B,).
+        done: (2, B) bool, terminated and truncated.
+    """
+
+    thrust: np.ndarray
+    f_ctrl: np.ndarray
+    feasible: np.ndarray
+    e_p: np.ndarray
+    e_R: np.ndarray
+    flags: np.ndarray
+    terms: np.ndarray
+    reward: np.ndarray
+    done: np.ndarray
+
+
+def _task_step(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out):
+    B, N = actions.shape[0], actions.shape[1]
+    for chunk in numba.prange((B + CHUNK_ENVS - 1) // CHUNK_ENVS):
+        s = new_scratch()
+        row, obs64, cmd = np.empty(OBS_DIM), np.empty((N, OBS_DIM)), np.empty((N, 4))
+        work, W, fext = np.empty((5, STATE_DIM)), np.empty(4), np.empty(3)
+        meas, ts, wrench = np.empty(STATE_DIM), np.empty((3, 3, 3)), np.empty(4)
+        for b in range(chunk * CHUNK_ENVS, min(B, (chunk + 1) * CHUNK_ENVS)):
+            if tp.residual and run_controller:
+                for n in range(N):
+                    for k in range(OBS_DIM):
+                        row[k] = obs[b, n, k]
+                    out.feasible[b, n] = controller_row(row, cp, s, out.f_ctrl[b, n], wrench)
+            for n in range(N):
+                for k in range(4):
+                    a = actions[b, n, k]
+                    if tp.residual:
+                        f = residual_thrust(a, out.f_ctrl[b, n, k], tp.f_max, tp.residual_scale)
+                    else:
+                        f = thrust_of_action(a, tp.f_max)
+                    out.thrust[b, n, k] = f
+                    cmd[n, k] = f
+            advance_env(data, sp, b, cmd, xi[b], work, W, fext)
+            tracking_env(data, sp, b, out.e_p[b], out.e_R[b], ts)
+            observe_env(data, sp, b, noise[b], obs64, meas)
+            for n in range(N):
+                for k in range(OBS_DIM):
+                    v = np.float32(obs64[n, k])  # as astype(np.float32), then nan_to_num
+                    obs[b, n, k] = v if math.isfinite(v) else np.float32(0.0)
+            out.reward[b] = outcome_row(data.x[b], out.e_p[b], out.e_R[b], out.thrust[b], tp,
+                                        out.flags[b], out.terms[:, b])
+            f = out.flags[b]
+            term = f[0] or f[1] or f[2] or f[3]
+            out.done[0, b] = term
+            out.done[1, b] = data.steps[b] >= tp.max_steps and not term
+
+
+task_step = kernel(_task_step)
+"""One task step of every environment (serial); arguments: the simulator's ``SimData`` and
+``SimParams``, ``TaskParams``, ``ControllerParams``, ``run_controller`` (evaluate the
+controller on ``obs``, else ``out.f_ctrl`` is given), actions (B, N, 4) float64, sensor noise
+(B, N, 12) or (B, N, 0), gust normals (B, 3), ``obs`` (B, N, OBS_DIM) float32 (read by the
+controller, then overwritten with the new observations) and :class:`StepOutputs`."""
+task_step_parallel = kernel(_task_step, parallel=True)
+""":data:`task_step` on all Numba threads, in chunks of ``CHUNK_ENVS`` environments."""
+
+
+@dataclass
+class StepResult:
+    """One step of a batch of B environments of N robots.
+
+    Attributes:
+        obs: (B, N, OBS_DIM) float32 observations after the step (non-finite entries -> 0).
+        reward: (B,) float64; terms: its terms (see REWARD_TERMS), each (B,).
+        terminated, truncated: (B,) bool; reason: (B,) name of the termination or "".
+        thrust: (B, N, 4) applied thrust commands, N.
+        feasible, fallback: (B, N) bool allocation flags of the controller (residual mode), or
+            None in thrust mode (no allocation is solved there).
+        e_p, e_R: (B, 3) true position (m) and attitude errors.
+    """
+
+    obs: np.ndarray
+    reward: np.ndarray
+    terms: dict
+    terminated: np.ndarray
+    truncated: np.ndarray
+    reason: np.ndarray
+    thrust: np.ndarray
+    feasible: np.ndarray | None
+    fallback: np.ndarray | None
+    e_p: np.ndarray
+    e_R: np.ndarray
+
+
+
+class StepRunner:
+    """The step of one :class:`~cotransport_env.envs.task.TransportTask`: checks the actions,
+    draws the noise, calls :data:`task_step` and packs a :class:`StepResult`."""
+
+    def __init__(self, task: TransportTask):
+        self.task = task
+        B, N = task.num_envs, task.num_robots
+        self.shape = (B, N, 4)
+        ctrl = task.controller
+        self.run_controller = ctrl is not None and ctrl.method == "analytic"
+        self.ctrl_params = (ctrl if ctrl is not None else _default_controller(task)).params
+        self.kernel = task_step if B < PARALLEL_MIN_ENVS else task_step_parallel
+        self.call = None  # the compiled entry point, once the argument types are known
+        self.no_reason = np.full(B, "", dtype=object)
+        self.actions = np.zeros(self.shape)
+
+    def _outputs(self) -> StepOutputs:
+        B, N = self.shape[0], self.shape[1]
+        return StepOutputs(np.empty(self.shape), np.zeros(self.shape), np.ones((B, N), bool),
+                           np.empty((B, 3)), np.empty((B, 3)), np.empty((B, 4), bool),
+                           np.empty((len(REWARD_TERMS), B)), np.empty(B),
+                           np.empty((2, B), bool))
+
+    def step(self, actions: np.ndarray) -> StepResult:
+        """:meth:`TransportTask.step` (see there)."""
+        task = self.task
+        sim, residual = task.sim, task.controller is not None
+        a = np.asarray(actions)
+        if a.shape != self.shape:
+            raise ValueError(f"actions must have shape {self.shape} (environments, robots, "
+                             f"rotors), got {a.shape}")
+        if sim.data.steps.max() + 2 > len(sim.params.reference):
+            sim.ensure_reference(int(sim.data.steps.max()) + 2)
+        np.copyto(self.actions, a, casting="unsafe")
+        out = self._outputs()
+        if residual and not self.run_controller:
+            f_ctrl, fallback = task.controller.thrusts_and_fallback(task.obs)
+            out.f_ctrl[:], out.feasible[:] = f_ctrl, ~fallback
+        xi = sim.gust_noise(task.rngs)
+        noise = sim.sensor_noise(task.rngs)
+        args = (sim.data, sim.params, task.params, self.ctrl_params, self.run_controller,
+                self.actions, noise, xi, task.obs, out)
+        if self.call is None:
+            self.call = entry_point(self.kernel, *args)
+        self.call(*args)
+        terminated, truncated = out.done[0], out.done[1]
+        reason = termination_reasons(out.flags) if terminated.any() else self.no_reason.copy()
+        return StepResult(task.obs.copy(), out.reward, dict(zip(REWARD_TERMS, out.terms,
+                                                                strict=True)),
+                          terminated, truncated, reason, out.thrust,
+                          out.feasible if residual else None,
+                          ~out.feasible if residual else None, out.e_p, out.e_R)
+
+
+def _default_controller(task: TransportTask) -> DistributedWrenchController:
+    """The scenario's controller (its parameters are passed, unused, in thrust mode)."""
+    return DistributedWrenchController.from_config(task.cfg)

@@ -1,0 +1,129 @@
+"""Numba compilation of the numerical core: one decorator, and an on-disk cache that cannot go
+stale.
+
+Every equation of the package is written once, as a function of one row (one robot, one
+assembly) decorated with :func:`kernel`; the batched public functions are loops over those rows,
+and the fused per-step path composes the same functions.  ``NUMBA_DISABLE_JIT=1`` runs all of it
+as plain Python (for debugging, and a CI subset).
+
+Cache.  Numba checks a cached kernel against its own source file only, so after an edit to a
+kernel that a kernel in another file calls, the caller's cache would be stale.  Here the cache
+lives in a folder named by a digest of every source file of the package: any edit selects a new,
+empty folder, and nothing is ever reused across different sources.  The folder is
+``$NUMBA_CACHE_DIR/<digest>`` when that variable is set, else
+``$XDG_CACHE_HOME/cotransport_env/numba/<digest>`` (``~/.cache/...``); when that is not
+writable, a temporary folder (with a warning).  Folders of other digests unused for a week are
+removed.
+
+Error model.  ``error_model="numpy"``: a division by zero gives inf or NaN as in NumPy instead
+of raising ``ZeroDivisionError`` in the middle of a step; the environments then terminate the
+episode with reason ``"nonfinite"``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import tempfile
+import time
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+
+import numba
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+STALE_AFTER_S = 7 * 24 * 3600.0
+
+
+def source_digest(root: Path = PACKAGE_DIR) -> str:
+    """Hex digest (16 characters) of the relative paths and contents of every ``.py`` file
+    under ``root``."""
+    h = hashlib.sha256(numba.__version__.encode())
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _writable(folder: Path) -> bool:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=folder).close()
+        return True
+    except OSError:
+        return False
+
+
+def _prune(parent: Path, keep: str) -> None:
+    """Remove sibling digest folders of ``keep`` that were not used for ``STALE_AFTER_S``."""
+    now = time.time()
+    try:
+        for other in parent.iterdir():
+            old = now - other.stat().st_mtime > STALE_AFTER_S
+            if other.name != keep and other.is_dir() and old:
+                shutil.rmtree(other, ignore_errors=True)
+    except OSError:
+        pass
+
+
+def cache_folder() -> Path:
+    """The cache folder for this source tree (see the module docstring), created."""
+    digest = source_digest()
+    user = os.environ.get("NUMBA_CACHE_DIR")
+    if user:
+        base = Path(user)
+    else:
+        xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+        base = Path(xdg) / "cotransport_env" / "numba"
+    folder = base / digest
+    if _writable(folder):
+        os.utime(folder)
+        _prune(base, digest)
+        return folder
+    fallback = Path(tempfile.gettempdir()) / f"cotransport_env-numba-{os.getuid()}" / digest
+    if not _writable(fallback):
+        fallback = Path(tempfile.mkdtemp(prefix="cotransport_env-numba-"))
+    warnings.warn(f"cotransport_env: the Numba cache folder {folder} is not writable; compiled "
+                  f"kernels are cached in {fallback} instead (set NUMBA_CACHE_DIR to choose)",
+                  RuntimeWarning, stacklevel=2)
+    return fallback
+
+
+CACHE_FOLDER = cache_folder()
+
+
+def _compile(fn: Callable, parallel: bool) -> Callable:
+    # Numba resolves a function's cache folder when caching is enabled, at decoration; the
+    # folder is set only for that moment so that other users of Numba keep their own.
+    saved = numba.config.CACHE_DIR
+    numba.config.CACHE_DIR = str(CACHE_FOLDER)
+    try:
+        return numba.njit(cache=True, error_model="numpy", parallel=parallel)(fn)
+    finally:
+        numba.config.CACHE_DIR = saved
+
+
+def kernel(fn: Callable | None = None, *, parallel: bool = False) -> Callable:
+    """``numba.njit`` with the package's options: cached (see above), NumPy error model, and
+    ``parallel`` for the loops over environments that use ``numba.prange``."""
+    if fn is None:
+        return lambda f: _compile(f, parallel)
+    return _compile(fn, parallel)
+
+
+def entry_point(dispatcher: Callable, *args: object) -> Callable:
+    """The compiled entry point of ``dispatcher`` for the types of ``args``.
+
+    Why: Numba types every argument on every call; for the record arguments of the fused step
+    (named tuples of arrays) that costs about 2 us per call, against about 1 us for the call
+    itself (measured at B = 1, N = 8).  The entry point skips the typing: callers must pass
+    arguments of exactly these types (the same buffers, or new ones made the same way).
+    Under ``NUMBA_DISABLE_JIT=1`` this is the plain Python function.
+    """
+    if not isinstance(dispatcher, numba.core.registry.CPUDispatcher):
+        return dispatcher
+    sig = tuple(numba.typeof(a) for a in args)
+    dispatcher.compile(sig)
+    return dispatcher.overloads[sig].entry_point
