@@ -20,10 +20,9 @@ from cotransport_env.config import load_config  # noqa: E402
 from cotransport_env.sim.simulator import TransportSim  # noqa: E402
 
 
-def measure(num_envs: int, num_quadrotors: int = 8, repeats: int = 200,
-            backend: str = "auto") -> dict:
+def measure(num_envs: int, num_quadrotors: int = 8, repeats: int = 200) -> dict:
     cfg = load_config(num_quadrotors=num_quadrotors, **{"initial.position_error": 0.1})
-    sim = TransportSim(cfg, num_envs, backend=backend)
+    sim = TransportSim(cfg, num_envs)
     rngs = [np.random.default_rng(k) for k in range(num_envs)]
     sim.reset(rngs)
     ctrl = DistributedWrenchController.from_config(cfg)
@@ -47,7 +46,7 @@ def measure(num_envs: int, num_quadrotors: int = 8, repeats: int = 200,
 
 
 def main() -> None:
-    rows = [measure(1, backend="numpy"), measure(1), measure(64, repeats=50),
+    rows = [measure(1), measure(64, repeats=50),
             measure(1024, repeats=10)]
     print(f"{'physics':>8} {'B':>6} {'N':>3} {'step [ms]':>10} {'observe':>9} {'control':>9} "
           f"{'physics':>9} {'env-steps/s':>12} {'agent-steps/s':>14}")

@@ -18,13 +18,13 @@ import platform
 import time
 from pathlib import Path
 
+import numba
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 import cotransport_env
 from baselines import DistributedWrenchController
-from cotransport_env import kernels
 
 OUT = Path(__file__).resolve().parent / "results" / "env.json"
 
@@ -102,7 +102,7 @@ def main() -> None:
     result = {
         "results": res,
         "config": "paper_8quad, N = 8",
-        "numba_kernels": bool(kernels.AVAILABLE),
+        "numba_threads": numba.get_num_threads(),
         "platform": {"python": platform.python_version(), "machine": platform.machine(),
                      "processor": platform.processor(), "system": platform.platform(),
                      "cpus": os.cpu_count(), "numpy": np.__version__},

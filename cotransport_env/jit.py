@@ -27,11 +27,18 @@ import os
 import shutil
 import tempfile
 import time
+import types
 import warnings
 from collections.abc import Callable
 from pathlib import Path
 
 import numba
+
+# Numba's OpenMP threads spin while they wait by default; on a machine whose other cores are
+# busy that made a parallel observation step at B = 1024 take 8.0 ms instead of 0.43 ms (two
+# cores, one loaded).  Passive waiting costs nothing measurable when the cores are free.  Set
+# before the OpenMP runtime starts; a value the user set wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 STALE_AFTER_S = 7 * 24 * 3600.0
@@ -94,23 +101,47 @@ def cache_folder() -> Path:
 CACHE_FOLDER = cache_folder()
 
 
-def _compile(fn: Callable, parallel: bool) -> Callable:
+def _compile(fn: Callable, parallel: bool, inline: bool) -> Callable:
     # Numba resolves a function's cache folder when caching is enabled, at decoration; the
     # folder is set only for that moment so that other users of Numba keep their own.
     saved = numba.config.CACHE_DIR
     numba.config.CACHE_DIR = str(CACHE_FOLDER)
     try:
-        return numba.njit(cache=True, error_model="numpy", parallel=parallel)(fn)
+        return numba.njit(cache=True, error_model="numpy", parallel=parallel,
+                          inline="always" if inline else "never")(fn)
     finally:
         numba.config.CACHE_DIR = saved
 
 
-def kernel(fn: Callable | None = None, *, parallel: bool = False) -> Callable:
-    """``numba.njit`` with the package's options: cached (see above), NumPy error model, and
-    ``parallel`` for the loops over environments that use ``numba.prange``."""
+def kernel(fn: Callable | None = None, *, parallel: bool = False, inline: bool = False
+           ) -> Callable:
+    """``numba.njit`` with the package's options: cached (see above), NumPy error model,
+    ``parallel`` for the loops over environments that use ``numba.prange``, and ``inline`` for
+    the row functions that hot loops call.
+
+    Why inline: every array passed to, or viewed in, a compiled call that is not inlined costs
+    an atomic reference-count increment and decrement; for the per-robot row functions that
+    made the loops about three times slower (``benchmarks/bench_trees.py``).  Inlined at Numba's
+    level, the pairs are pruned and the views are free.
+    """
     if fn is None:
-        return lambda f: _compile(f, parallel)
-    return _compile(fn, parallel)
+        return lambda f: _compile(f, parallel, inline)
+    return _compile(fn, parallel, inline)
+
+
+def serial_and_parallel(fn: Callable) -> tuple[Callable, Callable]:
+    """``fn`` (a loop over environments or rows with ``numba.prange``) compiled twice: serial,
+    and on all Numba threads.
+
+    The parallel one is compiled from a renamed copy of ``fn``: Numba's on-disk cache is keyed
+    by the function's name and signature, not by ``parallel``, so two variants of one function
+    would load each other's code.
+    """
+    twin = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + "_parallel",
+                              fn.__defaults__, fn.__closure__)
+    twin.__qualname__ = fn.__qualname__ + "_parallel"
+    twin.__doc__ = fn.__doc__
+    return kernel(fn), kernel(twin, parallel=True)
 
 
 def entry_point(dispatcher: Callable, *args: object) -> Callable:

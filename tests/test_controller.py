@@ -6,7 +6,7 @@ import numpy as np
 
 from baselines import DistributedWrenchController, Policy, action_to_thrust
 from cotransport_env.config import load_config
-from cotransport_env.sim.observation import OBS_DIM, OBS_SLICES
+from cotransport_env.control.observation import OBS_DIM, OBS_SLICES
 from cotransport_env.sim.simulator import TransportSim
 
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import cotransport_env
-from cotransport_env.sim.observation import split_observation
+from cotransport_env.control.observation import split_observation
 
 
 class _RowSwap:

@@ -12,7 +12,7 @@ from baselines import (
     StatefulPolicy,
 )
 from cotransport_env.config import load_config
-from cotransport_env.sim.observation import OBS_DIM
+from cotransport_env.control.observation import OBS_DIM
 from cotransport_env.sim.simulator import TransportSim
 
 MODEL = Path(__file__).resolve().parent.parent / "models" / "residual_hard.zip"

@@ -12,7 +12,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
 import cotransport_env
 from cotransport_env.envs.single_agent import CoTransportEnv
-from cotransport_env.sim.observation import OBS_DIM
+from cotransport_env.control.observation import OBS_DIM
 
 
 @pytest.mark.parametrize("mode", ["thrust", "residual"])

@@ -18,7 +18,7 @@ import numpy as np
 from cotransport_env.jit import kernel
 
 
-@kernel
+@kernel(inline=True)
 def clip(v, lo, hi):
     """``np.clip`` of one float: NaN stays NaN, and ``-0.0`` clipped at 0 gives ``0.0``."""
     if v != v:
@@ -27,19 +27,19 @@ def clip(v, lo, hi):
     return v if v < hi else hi
 
 
-@kernel
+@kernel(inline=True)
 def thrust_of_action(a, f_max):
     """Thrust mode: one action in [-1, 1] (clipped) -> rotor thrust in [0, f_max] N."""
     return clip(0.5 * (clip(a, -1.0, 1.0) + 1.0) * f_max, 0.0, f_max)
 
 
-@kernel
+@kernel(inline=True)
 def action_of_thrust(f, f_max):
     """One rotor thrust in [0, f_max] N -> its thrust-mode action in [-1, 1] (linear)."""
     return 2.0 * f / f_max - 1.0
 
 
-@kernel
+@kernel(inline=True)
 def residual_thrust(a, f_ctrl, f_max, scale):
     """Residual mode: the controller's thrust ``f_ctrl`` (N) plus ``scale`` (N) times the
     action ``a`` clipped to [-1, 1], in [0, f_max]."""

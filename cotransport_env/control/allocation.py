@@ -130,7 +130,7 @@ def fallback_weights(r: float) -> np.ndarray:
     return np.array([1.0, 1.0 / r, 1.0 / r, 1.0 / r])
 
 
-@kernel
+@kernel(inline=True)
 def segment_row(wz, tx, ty, tz, d, ca, sa, minv, f_max, fb, nv):
     """Closed-form feasible segment of (14) for one share; returns ``(y_lo, y_hi, tau_cx,
     tau_cy)`` (N m; empty when ``y_lo > y_hi``).
@@ -159,7 +159,7 @@ def segment_row(wz, tx, ty, tz, d, ca, sa, minv, f_max, fb, nv):
     return lo, hi, tcx, tcy
 
 
-@kernel
+@kernel(inline=True)
 def allocate_row(wz, tx, ty, tz, d, ca, sa, minv, f_max, f, fb, nv, info):
     """The analytic method for one share ``(wz, tx, ty, tz)`` (N, N m); True when (14) is
     feasible, and then the thrusts of (24) in ``f`` (4,).
@@ -185,7 +185,7 @@ def allocate_row(wz, tx, ty, tz, d, ca, sa, minv, f_max, f, fb, nv, info):
     return True
 
 
-@kernel
+@kernel(inline=True)
 def control_mixing_row(d, ca, sa, mix, out):
     """Eq. (13): ``W_c = Rc T M`` (4, 4) into ``out``, whose rows are ``M_0``,
     ``ca M_1 + sa M_2``, ``d M_0 - sa M_1 + ca M_2`` and ``M_3`` for eq. (1)'s ``mix``."""
@@ -306,27 +306,31 @@ def fallback_row(w_c, d, ca, sa, mix, r, f_max, f, work, free):
     return box_lsq_row(A, b, f_max, f, G, v[1], v[2], free)
 
 
-@kernel
-def allocate_share_row(w, d, alpha, minv, mix, r, f_max, f, info, w_c, scratch, free):
+@kernel(inline=True)
+def allocate_share_row(w0, w1, w2, w3, d, alpha, minv, mix, r, f_max, f, info, w_c, fb, nv,
+                       work, free):
     """The whole allocation of one robot: the analytic method, the fallback where (14) is
     infeasible, and the hover share for non-finite input (module docstring).
 
     Args:
-        w: (4,) object-frame share, N and N m; d: m; alpha: rad.
+        w0, w1, w2, w3: object-frame share ``(f_z, tau_x, tau_y, tau_z)``, N and N m.
+        d: m; alpha: rad, the robot's attachment.
         minv, mix: (4, 4) eq. (1) and its inverse; r: rotor arm, m; f_max: N.
         f: (4,) output thrusts, N, in [0, f_max].
         info: (7,) output (``INFO``), the first four NaN where (14) is infeasible, the y torque
             always that of the returned thrusts; w_c: (4,) output, eq. (12).
-        scratch: (6, 4, 4) float, free: (4,) int scratch.
+        fb, nv: (4,) float, work: (4, 4, 4) float, free: (4,) int scratch.
 
     Returns:
         ``(feasible, finite, residual)``: (14) feasible, input finite, fallback residual (N).
+
+    Every array argument is a whole array, never a view made in the caller's loop: in a hot
+    loop each view costs an atomic reference-count pair (see ``cotransport_env.jit``).
     """
-    finite = math.isfinite(d) and math.isfinite(alpha)
-    for k in range(4):
-        finite = finite and math.isfinite(w[k])
+    finite = (math.isfinite(d) and math.isfinite(alpha) and math.isfinite(w0)
+              and math.isfinite(w1) and math.isfinite(w2) and math.isfinite(w3))
     if not finite:  # a hover share: equal rotor thrusts, no torque about the quadrotor
-        hover = w[0] / 4.0 if math.isfinite(w[0]) else 0.0
+        hover = w0 / 4.0 if math.isfinite(w0) else 0.0
         for k in range(4):
             f[k] = min(max(hover, 0.0), f_max)
             w_c[k] = 0.0
@@ -335,12 +339,11 @@ def allocate_share_row(w, d, alpha, minv, mix, r, f_max, f, info, w_c, scratch, 
         info[4] = 0.0
         return False, False, 0.0
     ca, sa = math.cos(alpha), math.sin(alpha)
-    fb, nv = scratch[4, 0], scratch[4, 1]
-    feasible = allocate_row(w[0], w[1], w[2], w[3], d, ca, sa, minv, f_max, f, fb, nv, info)
-    w_c[0], w_c[1], w_c[2], w_c[3] = w[0], info[5], info[6], w[3]
+    feasible = allocate_row(w0, w1, w2, w3, d, ca, sa, minv, f_max, f, fb, nv, info)
+    w_c[0], w_c[1], w_c[2], w_c[3] = w0, info[5], info[6], w3
     residual = 0.0
     if not feasible:
-        residual = fallback_row(w_c, d, ca, sa, mix, r, f_max, f, scratch[:4], free)
+        residual = fallback_row(w_c, d, ca, sa, mix, r, f_max, f, work, free)
         for k in range(4):
             info[k] = np.nan
     y = 0.0
@@ -355,11 +358,17 @@ def allocation_kernel(w, d, alpha, minv, mix, r, f_max, thrusts, feasible, finit
                       residual):
     """:func:`allocate_share_row` for every row: w (M, 4), d, alpha (M,) in; thrusts (M, 4),
     feasible, finite, residual (M,), info (M, 7), w_c (M, 4) out."""
-    scratch, free = np.empty((6, 4, 4)), np.empty(4, np.int64)
+    f, inf, wc, fb, nv = np.empty(4), np.empty(7), np.empty(4), np.empty(4), np.empty(4)
+    work, free = np.empty((4, 4, 4)), np.empty(4, np.int64)
     for i in range(w.shape[0]):
         feasible[i], finite[i], residual[i] = allocate_share_row(
-            w[i], d[i], alpha[i], minv, mix, r, f_max, thrusts[i], info[i], w_c[i], scratch,
-            free)
+            w[i, 0], w[i, 1], w[i, 2], w[i, 3], d[i], alpha[i], minv, mix, r, f_max, f, inf, wc,
+            fb, nv, work, free)
+        for k in range(4):
+            thrusts[i, k] = f[k]
+            w_c[i, k] = wc[k]
+        for k in range(7):
+            info[i, k] = inf[k]
 
 
 @kernel

@@ -14,13 +14,13 @@ import numpy as np
 from cotransport_env.jit import kernel
 
 
-@kernel
+@kernel(inline=True)
 def deadband(p_min, p_max):
     """Eq. (23): ``p* = min(|p_min|, |p_max|)``, N m, from the bias range of eqs. (17)-(18)."""
     return np.minimum(np.abs(p_min), np.abs(p_max))
 
 
-@kernel
+@kernel(inline=True)
 def adjusted_torque(tau_cy, bias, p_star):
     """Eq. (25) as corrected in the module docstring: ``bias - p* + 2 max(tau_cy, 0)``.
 

@@ -31,25 +31,15 @@ from cotransport_env.control.allocation import (
     allocate_share_row,
     mixing_inverse,
 )
-from cotransport_env.control.se3 import Gains, WrenchCommand, se3_row, se3_wrench
-from cotransport_env.jit import kernel
-from cotransport_env.physics.geometry import mixing_matrix
-from cotransport_env.sim.observation import (
+from cotransport_env.control.observation import (
     ATTACHMENT,
-    HEADING,
-    INERTIA,
-    MASS,
     NUM_QUADROTORS,
     OBS_DIM,
-    OMEGA,
-    POS_ERROR,
-    REF_ACC,
-    REF_JERK,
-    REF_SNAP,
-    ROTATION,
-    VEL_ERROR,
     split_observation,
 )
+from cotransport_env.control.se3 import Gains, WrenchCommand, se3_row, se3_wrench
+from cotransport_env.jit import kernel, serial_and_parallel
+from cotransport_env.physics.geometry import mixing_matrix
 
 CHUNK = 64
 """Rows per task of the parallel :func:`controller_kernel` (scratch is allocated per chunk)."""
@@ -79,47 +69,50 @@ class ControllerParams(NamedTuple):
 
 
 class ControllerScratch(NamedTuple):
-    """Work arrays of :func:`controller_row` (one set per thread)."""
+    """Work arrays of :func:`controller_row` (one set per thread), all whole arrays."""
 
-    se3: np.ndarray  # (5, 3, 3)
-    alloc: np.ndarray  # (6, 4, 4)
+    R_des: np.ndarray  # (3, 3)
+    Rn: np.ndarray  # (3, 3)
+    A: np.ndarray  # (3, 3)
+    B: np.ndarray  # (3, 3)
+    F: np.ndarray  # (3,)
+    w_des: np.ndarray  # (3,)
+    dw_des: np.ndarray  # (3,)
+    e_R: np.ndarray  # (3,)
+    e_w: np.ndarray  # (3,)
+    info: np.ndarray  # (7,)
+    w_c: np.ndarray  # (4,)
+    fb: np.ndarray  # (4,)
+    nv: np.ndarray  # (4,)
+    work: np.ndarray  # (4, 4, 4)
     free: np.ndarray  # (4,) int64
-    vec: np.ndarray  # (5, 7): e_R, e_w, share, info, w_c
 
 
-def controller_scratch() -> ControllerScratch:
-    """A fresh :class:`ControllerScratch`."""
-    return ControllerScratch(np.empty((5, 3, 3)), np.empty((6, 4, 4)), np.empty(4, np.int64),
-                             np.empty((5, 7)))
-
-
-@kernel
+@kernel(inline=True)
 def new_scratch():
-    """:func:`controller_scratch` inside compiled code."""
-    return ControllerScratch(np.empty((5, 3, 3)), np.empty((6, 4, 4)), np.empty(4, np.int64),
-                             np.empty((5, 7)))
+    """A fresh :class:`ControllerScratch`."""
+    m, v = lambda: np.empty((3, 3)), lambda: np.empty(3)  # noqa: E731
+    return ControllerScratch(m(), m(), m(), m(), v(), v(), v(), v(), v(), np.empty(7),
+                             np.empty(4), np.empty(4), np.empty(4), np.empty((4, 4, 4)),
+                             np.empty(4, np.int64))
 
 
-@kernel
+@kernel(inline=True)
 def controller_row(o, c, s, f, wrench):
     """Eqs. (7)-(25) for one robot's observation ``o`` (OBS_DIM,) float64: its thrusts into
     ``f`` (4,) N and its estimate of the total SE(3) wrench into ``wrench`` (4,); returns True
     when its problem (14) was feasible (False: fallback or non-finite input).
 
-    ``c`` is a :class:`ControllerParams`, ``s`` a :class:`ControllerScratch`.
+    ``c`` is a :class:`ControllerParams`, ``s`` a :class:`ControllerScratch`; ``o``, ``f`` and
+    ``wrench`` are whole arrays (see ``cotransport_env.jit`` on views in hot loops).
     """
-    v = s.vec
-    e_R, e_w, share, info, w_c = v[0, 0:3], v[1, 0:3], v[2, 0:4], v[3], v[4, 0:4]
-    se3_row(o[POS_ERROR:POS_ERROR + 3], o[VEL_ERROR:VEL_ERROR + 3], o[ROTATION:ROTATION + 9],
-            o[OMEGA:OMEGA + 3], o[REF_ACC:REF_ACC + 3], o[REF_JERK:REF_JERK + 3],
-            o[REF_SNAP:REF_SNAP + 3], o[HEADING:HEADING + 2], o[MASS], o[INERTIA:INERTIA + 6],
-            c.kp, c.kv, c.kR, c.kw, c.gravity, s.se3, wrench, e_R, e_w)
+    se3_row(o, c.kp, c.kv, c.kR, c.kw, c.gravity, s.R_des, s.Rn, s.A, s.B, s.F, s.w_des,
+            s.dw_des, wrench, s.e_R, s.e_w)
     N = o[NUM_QUADROTORS]
-    for k in range(4):
-        share[k] = wrench[k] / N
     alpha = math.atan2(o[ATTACHMENT + 2], o[ATTACHMENT + 1])
-    feasible, _, _ = allocate_share_row(share, o[ATTACHMENT], alpha, c.minv, c.mix, c.r,
-                                        c.f_max, f, info, w_c, s.alloc, s.free)
+    feasible, _, _ = allocate_share_row(wrench[0] / N, wrench[1] / N, wrench[2] / N,
+                                        wrench[3] / N, o[ATTACHMENT], alpha, c.minv, c.mix, c.r,
+                                        c.f_max, f, s.info, s.w_c, s.fb, s.nv, s.work, s.free)
     return feasible
 
 
@@ -127,15 +120,19 @@ def _controller_rows(obs, c, thrusts, feasible, wrench):
     M = obs.shape[0]
     for chunk in numba.prange((M + CHUNK - 1) // CHUNK):
         s = new_scratch()
+        o, f, w = np.empty(obs.shape[1]), np.empty(4), np.empty(4)
         for i in range(chunk * CHUNK, min(M, (chunk + 1) * CHUNK)):
-            feasible[i] = controller_row(obs[i], c, s, thrusts[i], wrench[i])
+            for k in range(obs.shape[1]):
+                o[k] = obs[i, k]
+            feasible[i] = controller_row(o, c, s, f, w)
+            for k in range(4):
+                thrusts[i, k] = f[k]
+                wrench[i, k] = w[k]
 
 
-controller_kernel = kernel(_controller_rows)
-"""The controller for every row: obs (M, OBS_DIM) float64 in; thrusts (M, 4) N, feasible (M,)
-and wrench (M, 4) out."""
-controller_kernel_parallel = kernel(_controller_rows, parallel=True)
-""":data:`controller_kernel` on all Numba threads."""
+controller_kernel, controller_kernel_parallel = serial_and_parallel(_controller_rows)
+"""The controller for every row, serial and on all Numba threads: obs (M, OBS_DIM) float64 in;
+thrusts (M, 4) N, feasible (M,) and wrench (M, 4) out."""
 
 
 @dataclass(frozen=True)

@@ -18,9 +18,11 @@ derivative ``b3 x d2b3``.
 Frames: inertial z down, body z down, ``R`` body-to-inertial; ``w`` in the body frame.
 
 Each equation is one compiled row function of one robot's (or one assembly's) quantities
-(``*_row``, see ``cotransport_env.jit``): rotations are nine consecutive entries, row-major; an
-inertia is its six entries ``(xx, yy, zz, xy, xz, yz)``.  The batched functions below are loops
-over those rows; the distributed controller and the simulator's tracking error call the rows.
+(``*_row``, see ``cotransport_env.jit``) over scalars and whole arrays: a rotation is nine
+consecutive entries of an array, row-major; :func:`se3_row` reads one robot's observation row
+(``control.observation``), whose inertia is its six entries ``(xx, yy, zz, xy, xz, yz)``.
+The batched functions below are loops over those rows; the distributed controller and the
+simulator's tracking error call the rows.
 """
 
 from __future__ import annotations
@@ -30,27 +32,40 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cotransport_env.control.observation import (
+    HEADING,
+    INERTIA,
+    INERTIA6,
+    MASS,
+    OBS_DIM,
+    OBS_SLICES,
+    OMEGA,
+    POS_ERROR,
+    REF_ACC,
+    REF_JERK,
+    REF_SNAP,
+    ROTATION,
+    VEL_ERROR,
+)
 from cotransport_env.jit import kernel
 from cotransport_env.physics.so3 import cross
 
-INERTIA6 = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
-"""Matrix entries of the six inertia entries ``(xx, yy, zz, xy, xz, yz)`` of the row functions."""
 
-
-@kernel
-def thrust_direction_row(acc, jerk, snap, g, out):
+@kernel(inline=True)
+def thrust_direction_row(a0, a1, a2, j0, j1, j2, s0, s1, s2, g, out):
     """Nominal body z axis and its first two derivatives from the flat outputs (one row).
 
     ``b3 = u / |u|`` with ``u = g e3 - acc`` (the specific thrust direction, inertial, z down).
 
     Args:
-        acc, jerk, snap: (3,) reference derivatives, inertial, m/s^2, m/s^3, m/s^4.
+        a0, a1, a2 / j0, j1, j2 / s0, s1, s2: reference acceleration (m/s^2), jerk (m/s^3) and
+            snap (m/s^4), inertial.
         g: m/s^2.
         out: (3, 3) output, rows ``b3``, ``db3`` (1/s) and ``d2b3`` (1/s^2).
     """
-    u0, u1, u2 = -acc[0], -acc[1], g - acc[2]
-    du0, du1, du2 = -jerk[0], -jerk[1], -jerk[2]
-    dd0, dd1, dd2 = -snap[0], -snap[1], -snap[2]
+    u0, u1, u2 = -a0, -a1, g - a2
+    du0, du1, du2 = -j0, -j1, -j2
+    dd0, dd1, dd2 = -s0, -s1, -s2
     n = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
     b0, b1, b2 = u0 / n, u1 / n, u2 / n
     dn = b0 * du0 + b1 * du1 + b2 * du2
@@ -63,7 +78,7 @@ def thrust_direction_row(acc, jerk, snap, g, out):
     out[2, 2] = (dd2 - 2.0 * d2 * dn - b2 * ddn) / n
 
 
-@kernel
+@kernel(inline=True)
 def attitude_row(b30, b31, b32, h0, h1, R):
     """Rotation ``R`` (3, 3) with body z axis ``b3`` and x axis in the plane of ``b3`` and
     ``b1c = (cos psi, sin psi, 0)``, heading ``(h0, h1) = (cos psi, sin psi)``:
@@ -77,14 +92,15 @@ def attitude_row(b30, b31, b32, h0, h1, R):
     R[0, 2], R[1, 2], R[2, 2] = b30, b31, b32
 
 
-@kernel
-def flat_attitude_row(acc, jerk, snap, heading, g, B, R, w_des, dw_des):
+@kernel(inline=True)
+def flat_attitude_row(a0, a1, a2, j0, j1, j2, s0, s1, s2, h0, h1, g, B, R, w_des, dw_des):
     """Nominal desired attitude ``R`` (3, 3), angular velocity ``w_des`` (3,) rad/s and
-    acceleration ``dw_des`` (3,) rad/s^2 (desired body frame) from flatness; ``B`` (3, 3)
+    acceleration ``dw_des`` (3,) rad/s^2 (desired body frame) from flatness, for the reference
+    derivatives of :func:`thrust_direction_row` and the heading ``(h0, h1)``; ``B`` (3, 3)
     scratch.  With zero body-z rate, ``w`` is ``b3 x db3`` and ``dw`` is ``b3 x d2b3``
     (inertial), rotated into the desired body frame."""
-    thrust_direction_row(acc, jerk, snap, g, B)
-    attitude_row(B[0, 0], B[0, 1], B[0, 2], heading[0], heading[1], R)
+    thrust_direction_row(a0, a1, a2, j0, j1, j2, s0, s1, s2, g, B)
+    attitude_row(B[0, 0], B[0, 1], B[0, 2], h0, h1, R)
     wi = cross(B[0, 0], B[0, 1], B[0, 2], B[1, 0], B[1, 1], B[1, 2])
     dwi = cross(B[0, 0], B[0, 1], B[0, 2], B[2, 0], B[2, 1], B[2, 2])
     for i in range(3):
@@ -92,60 +108,65 @@ def flat_attitude_row(acc, jerk, snap, heading, g, B, R, w_des, dw_des):
         dw_des[i] = R[0, i] * dwi[0] + R[1, i] * dwi[1] + R[2, i] * dwi[2]
 
 
-@kernel
-def desired_force_row(e_p, e_v, acc, m, kp, kv, g, F):
-    """Eq. (7): ``F = -k_p e_p - k_v e_v - m g e3 + m acc`` into ``F`` (3,), N, inertial."""
-    for k in range(3):
-        F[k] = -kp * e_p[k] - kv * e_v[k] + m * acc[k]
-    F[2] -= m * g
+@kernel(inline=True)
+def desired_force_row(e0, e1, e2, v0, v1, v2, a0, a1, a2, m, kp, kv, g, F):
+    """Eq. (7): ``F = -k_p e_p - k_v e_v - m g e3 + m acc`` into ``F`` (3,), N, inertial, for
+    the position error ``(e0, e1, e2)`` m, velocity error ``(v0, v1, v2)`` m/s and reference
+    acceleration ``(a0, a1, a2)`` m/s^2."""
+    F[0] = -kp * e0 - kv * v0 + m * a0
+    F[1] = -kp * e1 - kv * v1 + m * a1
+    F[2] = -kp * e2 - kv * v2 + m * a2 - m * g
 
 
-@kernel
-def attitude_error_row(F, heading, R, R_des, A, e_R):
-    """Desired attitude ``R_des`` (3, 3) from ``b3_des = -F / |F|`` and the heading, and eq.
-    (9)'s ``e_R`` (3,) for the attitude ``R`` (9,) row-major; ``A`` (3, 3) gets ``R^T R_des``."""
+@kernel(inline=True)
+def attitude_error_row(F, h0, h1, R, i, R_des, A, e_R):
+    """Desired attitude ``R_des`` (3, 3) from ``b3_des = -F / |F|`` and the heading
+    ``(h0, h1)``, and eq. (9)'s ``e_R`` (3,) for the attitude stored row-major in
+    ``R[i:i+9]``; ``A`` (3, 3) gets ``R^T R_des``."""
     nF = math.sqrt(F[0] * F[0] + F[1] * F[1] + F[2] * F[2])
-    attitude_row(-F[0] / nF, -F[1] / nF, -F[2] / nF, heading[0], heading[1], R_des)
-    for i in range(3):
-        for j in range(3):
-            A[i, j] = R[i] * R_des[0, j] + R[3 + i] * R_des[1, j] + R[6 + i] * R_des[2, j]
+    attitude_row(-F[0] / nF, -F[1] / nF, -F[2] / nF, h0, h1, R_des)
+    for r in range(3):
+        for c in range(3):
+            A[r, c] = (R[i + r] * R_des[0, c] + R[i + 3 + r] * R_des[1, c]
+                       + R[i + 6 + r] * R_des[2, c])
     e_R[0] = 0.5 * (A[1, 2] - A[2, 1])  # vee(R_des^T R - R^T R_des) / 2
     e_R[1] = 0.5 * (A[2, 0] - A[0, 2])
     e_R[2] = 0.5 * (A[0, 1] - A[1, 0])
 
 
-@kernel
-def se3_row(e_p, e_v, R, w, acc, jerk, snap, heading, m, J, kp, kv, kR, kw, g, scratch,
-            wrench, e_R, e_w):
-    """Eqs. (7)-(10) for one (measured) state: the total wrench into ``wrench`` (4,).
+@kernel(inline=True)
+def se3_row(o, kp, kv, kR, kw, g, R_des, Rn, A, B, F, w_des, dw_des, wrench, e_R, e_w):
+    """Eqs. (7)-(10) for one robot's observation ``o`` (OBS_DIM,) (``control.observation``):
+    the total wrench into ``wrench`` (4,) ``(f_z, tau)``, N and N m, ``e_R``, ``e_w`` (3,)
+    of eqs. (9)-(10) and the desired attitude ``R_des`` (3, 3).
 
-    Args:
-        e_p, e_v: (3,) position (m) and velocity (m/s) errors, inertial.
-        R: (9,) measured attitude, row-major; w: (3,) measured body rates, rad/s.
-        acc, jerk, snap: (3,) reference derivatives; heading: (2,) ``(cos psi, sin psi)``.
-        m: kg; J: (6,) inertia entries (``INERTIA6``), kg m^2; kp, kv, kR, kw: gains; g: m/s^2.
-        scratch: (5, 3, 3) work array; its first matrix receives ``R_des``.
-        wrench: (4,) output ``(f_z, tau)``, N and N m; e_R, e_w: (3,) outputs, eqs. (9)-(10).
+    ``kp, kv, kR, kw`` are the gains and ``g`` gravity; ``Rn``, ``A``, ``B`` (3, 3) and ``F``,
+    ``w_des``, ``dw_des`` (3,) are scratch.  Every array is a whole array (no views; see
+    ``cotransport_env.jit``).
     """
-    R_des, Rn, A, B, v = scratch[0], scratch[1], scratch[2], scratch[3], scratch[4]
-    F = v[0]
-    desired_force_row(e_p, e_v, acc, m, kp, kv, g, F)
-    f_z = -(F[0] * R[2] + F[1] * R[5] + F[2] * R[8])  # -F_des . R e3
-    attitude_error_row(F, heading, R, R_des, A, e_R)
-    w_des, dw_des = v[1], v[2]
-    flat_attitude_row(acc, jerk, snap, heading, g, B, Rn, w_des, dw_des)
-    w_ref = F  # F is no longer needed
-    for i in range(3):
-        w_ref[i] = A[i, 0] * w_des[0] + A[i, 1] * w_des[1] + A[i, 2] * w_des[2]
-    for i in range(3):
-        e_w[i] = w[i] - w_ref[i]
-    w0, w1, w2 = w[0], w[1], w[2]
-    c0, c1, c2 = cross(w0, w1, w2, w_ref[0], w_ref[1], w_ref[2])
+    m = o[MASS]
+    desired_force_row(o[POS_ERROR], o[POS_ERROR + 1], o[POS_ERROR + 2], o[VEL_ERROR],
+                      o[VEL_ERROR + 1], o[VEL_ERROR + 2], o[REF_ACC], o[REF_ACC + 1],
+                      o[REF_ACC + 2], m, kp, kv, g, F)
+    R = ROTATION
+    f_z = -(F[0] * o[R + 2] + F[1] * o[R + 5] + F[2] * o[R + 8])  # -F_des . R e3
+    h0, h1 = o[HEADING], o[HEADING + 1]
+    attitude_error_row(F, h0, h1, o, R, R_des, A, e_R)
+    flat_attitude_row(o[REF_ACC], o[REF_ACC + 1], o[REF_ACC + 2], o[REF_JERK], o[REF_JERK + 1],
+                      o[REF_JERK + 2], o[REF_SNAP], o[REF_SNAP + 1], o[REF_SNAP + 2], h0, h1, g,
+                      B, Rn, w_des, dw_des)
+    w0, w1, w2 = o[OMEGA], o[OMEGA + 1], o[OMEGA + 2]
+    r0 = A[0, 0] * w_des[0] + A[0, 1] * w_des[1] + A[0, 2] * w_des[2]  # w_ref = R^T R_des w_des
+    r1 = A[1, 0] * w_des[0] + A[1, 1] * w_des[1] + A[1, 2] * w_des[2]
+    r2 = A[2, 0] * w_des[0] + A[2, 1] * w_des[1] + A[2, 2] * w_des[2]
+    e_w[0], e_w[1], e_w[2] = w0 - r0, w1 - r1, w2 - r2
+    c0, c1, c2 = cross(w0, w1, w2, r0, r1, r2)
     # hat(w) R^T R_des w_des - R^T R_des dw_des, the bracket of eq. (8)'s last term
     ff0 = c0 - (A[0, 0] * dw_des[0] + A[0, 1] * dw_des[1] + A[0, 2] * dw_des[2])
     ff1 = c1 - (A[1, 0] * dw_des[0] + A[1, 1] * dw_des[1] + A[1, 2] * dw_des[2])
     ff2 = c2 - (A[2, 0] * dw_des[0] + A[2, 1] * dw_des[1] + A[2, 2] * dw_des[2])
-    Jxx, Jyy, Jzz, Jxy, Jxz, Jyz = J[0], J[1], J[2], J[3], J[4], J[5]
+    J = INERTIA
+    Jxx, Jyy, Jzz, Jxy, Jxz, Jyz = o[J], o[J + 1], o[J + 2], o[J + 3], o[J + 4], o[J + 5]
     jw0 = Jxx * w0 + Jxy * w1 + Jxz * w2
     jw1 = Jxy * w0 + Jyy * w1 + Jyz * w2
     jw2 = Jxz * w0 + Jyz * w1 + Jzz * w2
@@ -185,44 +206,58 @@ class WrenchCommand:
 
 @kernel
 def _thrust_direction_rows(acc, jerk, snap, g, out):
+    B = np.empty((3, 3))
     for i in range(acc.shape[0]):
-        thrust_direction_row(acc[i], jerk[i], snap[i], g, out[i])
+        thrust_direction_row(acc[i, 0], acc[i, 1], acc[i, 2], jerk[i, 0], jerk[i, 1],
+                             jerk[i, 2], snap[i, 0], snap[i, 1], snap[i, 2], g, B)
+        out[i] = B
 
 
 @kernel
 def _attitude_rows(b3, heading, out):
+    R = np.empty((3, 3))
     for i in range(b3.shape[0]):
-        attitude_row(b3[i, 0], b3[i, 1], b3[i, 2], heading[i, 0], heading[i, 1], out[i])
+        attitude_row(b3[i, 0], b3[i, 1], b3[i, 2], heading[i, 0], heading[i, 1], R)
+        out[i] = R
 
 
 @kernel
 def _flat_attitude_rows(acc, jerk, snap, heading, g, R, w, dw):
-    B = np.empty((3, 3))
+    B, Ri, wi, dwi = np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3)
     for i in range(acc.shape[0]):
-        flat_attitude_row(acc[i], jerk[i], snap[i], heading[i], g, B, R[i], w[i], dw[i])
+        flat_attitude_row(acc[i, 0], acc[i, 1], acc[i, 2], jerk[i, 0], jerk[i, 1], jerk[i, 2],
+                          snap[i, 0], snap[i, 1], snap[i, 2], heading[i, 0], heading[i, 1], g,
+                          B, Ri, wi, dwi)
+        R[i], w[i], dw[i] = Ri, wi, dwi
 
 
 @kernel
 def _desired_force_rows(e_p, e_v, acc, m, kp, kv, g, F):
+    Fi = np.empty(3)
     for i in range(e_p.shape[0]):
-        desired_force_row(e_p[i], e_v[i], acc[i], m[i], kp, kv, g, F[i])
+        desired_force_row(e_p[i, 0], e_p[i, 1], e_p[i, 2], e_v[i, 0], e_v[i, 1], e_v[i, 2],
+                          acc[i, 0], acc[i, 1], acc[i, 2], m[i], kp, kv, g, Fi)
+        F[i] = Fi
 
 
 @kernel
 def _attitude_error_rows(F, heading, R, R_des, e_R):
-    A = np.empty((3, 3))
+    Fi, Rd, A, e = np.empty(3), np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
     for i in range(F.shape[0]):
-        attitude_error_row(F[i], heading[i], R[i], R_des[i], A, e_R[i])
+        Fi[:] = F[i]
+        attitude_error_row(Fi, heading[i, 0], heading[i, 1], R, 9 * i, Rd, A, e)
+        R_des[i], e_R[i] = Rd, e
 
 
 @kernel
-def _se3_rows(e_p, e_v, R, w, acc, jerk, snap, heading, m, J, kp, kv, kR, kw, g, wrench, R_des,
-              e_R, e_w):
-    scratch = np.empty((5, 3, 3))
-    for i in range(e_p.shape[0]):
-        se3_row(e_p[i], e_v[i], R[i], w[i], acc[i], jerk[i], snap[i], heading[i], m[i], J[i],
-                kp, kv, kR, kw, g, scratch, wrench[i], e_R[i], e_w[i])
-        R_des[i] = scratch[0]
+def _se3_rows(obs, kp, kv, kR, kw, g, wrench, R_des, e_R, e_w):
+    Rd, Rn, A, B = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    F, w_des, dw_des = np.empty(3), np.empty(3), np.empty(3)
+    o, W, eR, ew = np.empty(obs.shape[1]), np.empty(4), np.empty(3), np.empty(3)
+    for i in range(obs.shape[0]):
+        o[:] = obs[i]
+        se3_row(o, kp, kv, kR, kw, g, Rd, Rn, A, B, F, w_des, dw_des, W, eR, ew)
+        wrench[i], R_des[i], e_R[i], e_w[i] = W, Rd, eR, ew
 
 
 def _rows(batch: tuple, *arrays: tuple[np.ndarray, tuple]) -> list[np.ndarray]:
@@ -343,7 +378,7 @@ def attitude_error(
     F, h, Rf = _rows(batch, (F_des, (3,)), (heading, (2,)), (R, (3, 3)))
     M = len(F)
     R_des, e_R = np.empty((M, 3, 3)), np.empty((M, 3))
-    _attitude_error_rows(F, h, Rf.reshape(M, 9), R_des, e_R)
+    _attitude_error_rows(F, h, Rf.reshape(M * 9), R_des, e_R)
     return R_des.reshape(batch + (3, 3)), e_R.reshape(batch + (3,))
 
 
@@ -372,14 +407,18 @@ def se3_wrench(
     J6 = inertia_entries(inertia)
     batch = _batch((pos_error, 1), (vel_error, 1), (R, 2), (omega, 1), (acc, 1), (jerk, 1),
                    (snap, 1), (heading, 1), (mass, 0), (J6, 1))
-    e_p, e_v, Rf, w, a, j, s, h, m, Jr = _rows(
-        batch, (pos_error, (3,)), (vel_error, (3,)), (R, (3, 3)), (omega, (3,)), (acc, (3,)),
-        (jerk, (3,)), (snap, (3,)), (heading, (2,)), (mass, ()), (J6, (6,)))
-    M = len(e_p)
+    fields = {"pos_error": (pos_error, (3,)), "vel_error": (vel_error, (3,)),
+              "rotation": (np.reshape(R, np.shape(R)[:-2] + (9,)), (9,)),
+              "omega": (omega, (3,)), "ref_acc": (acc, (3,)), "ref_jerk": (jerk, (3,)),
+              "ref_snap": (snap, (3,)), "heading": (heading, (2,)), "mass": (mass, ()),
+              "inertia": (J6, (6,))}
+    M = int(np.prod(batch))
+    obs = np.zeros((M, OBS_DIM))
+    for name, (value, tail) in fields.items():
+        obs[:, OBS_SLICES[name]] = _rows(batch, (value, tail))[0].reshape(M, -1)
     wrench, R_des, e_R, e_w = np.empty((M, 4)), np.empty((M, 3, 3)), np.empty((M, 3)), \
         np.empty((M, 3))
-    _se3_rows(e_p, e_v, Rf.reshape(M, 9), w, a, j, s, h, m, Jr, float(gains.kp),
-              float(gains.kv), float(gains.kR), float(gains.kw), float(gravity), wrench, R_des,
-              e_R, e_w)
+    _se3_rows(obs, float(gains.kp), float(gains.kv), float(gains.kR), float(gains.kw),
+              float(gravity), wrench, R_des, e_R, e_w)
     return WrenchCommand(wrench=wrench.reshape(batch + (4,)), R_des=R_des.reshape(batch + (3, 3)),
                          e_R=e_R.reshape(batch + (3,)), e_w=e_w.reshape(batch + (3,)))

@@ -50,25 +50,27 @@ class TaskParams(NamedTuple):
                    int(cfg.sim.max_steps))
 
 
-@kernel
-def outcome_row(x, e_p, e_R, thrust, tp, flags, terms):
-    """Termination flags (4,) in ``TERMINATIONS`` order and the reward terms (5,) in
-    ``REWARD_TERMS`` order of one environment; returns the reward (their sum).
+@kernel(inline=True)
+def outcome_row(x, b, e_p, e_R, thrust, tp, flags, terms):
+    """Termination flags ``flags[b]`` (4,) in ``TERMINATIONS`` order and the reward terms
+    ``terms[:, b]`` (5,) in ``REWARD_TERMS`` order of environment ``b``; returns the reward
+    (their sum).
 
     Args:
-        x: (18,) true state; e_p, e_R: (3,) errors (m, -); thrust: (N, 4) applied, N.
-        tp: :class:`TaskParams`.
+        x: (B, 18) true states; e_p, e_R: (3,) errors (m, -) of environment ``b``;
+        thrust: (N, 4) its applied commands, N; tp: :class:`TaskParams`.
+        flags: (B, 4) bool and terms: (5, B) outputs.
     """
     finite = True
     for k in range(18):
-        finite = finite and math.isfinite(x[k])
+        finite = finite and math.isfinite(x[b, k])
     ep = math.sqrt(e_p[0] ** 2 + e_p[1] ** 2 + e_p[2] ** 2)
     eR = math.sqrt(e_R[0] ** 2 + e_R[1] ** 2 + e_R[2] ** 2)
-    flags[0] = not finite
-    flags[1] = x[2] >= tp.ground_z  # z down: at or below the ground
-    flags[2] = x[14] < tp.cos_tilt  # R_zz = cos(tilt): tilt > tilt_limit
-    flags[3] = ep > tp.tube
-    done = 1.0 if (flags[0] or flags[1] or flags[2] or flags[3]) else 0.0
+    flags[b, 0] = not finite
+    flags[b, 1] = x[b, 2] >= tp.ground_z  # z down: at or below the ground
+    flags[b, 2] = x[b, 14] < tp.cos_tilt  # R_zz = cos(tilt): tilt > tilt_limit
+    flags[b, 3] = ep > tp.tube
+    done = 1.0 if (flags[b, 0] or flags[b, 1] or flags[b, 2] or flags[b, 3]) else 0.0
     ep = ep if math.isfinite(ep) else 0.0
     eR = eR if math.isfinite(eR) else 0.0
     effort = 0.0
@@ -78,12 +80,12 @@ def outcome_row(x, e_p, e_R, thrust, tp, flags, terms):
             effort += u * u
     effort /= 4 * thrust.shape[0]
     w = tp.weights
-    terms[0] = w[0] * (1.0 - done)
-    terms[1] = -w[1] * ep
-    terms[2] = -w[2] * eR
-    terms[3] = -w[3] * effort
-    terms[4] = -w[4] * done
-    return terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
+    terms[0, b] = w[0] * (1.0 - done)
+    terms[1, b] = -w[1] * ep
+    terms[2, b] = -w[2] * eR
+    terms[3, b] = -w[3] * effort
+    terms[4, b] = -w[4] * done
+    return terms[0, b] + terms[1, b] + terms[2, b] + terms[3, b] + terms[4, b]
 
 
 def termination_reasons(flags: np.ndarray) -> np.ndarray:

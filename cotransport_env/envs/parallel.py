@@ -10,8 +10,8 @@ explicit points) is allowed with a warning: Assumption 1, and with it Propositio
 ## Observation space
 ``Box(-inf, inf, (44,), float32)`` per agent: only that robot's own (noisy) measurement of the
 payload, the broadcast reference, its own attachment, the nominal m, J, N and its own last
-thrusts.  The layout table is in ``cotransport_env.sim.observation`` (``OBS_FIELDS``);
-``cotransport_env.sim.observation.split_observation(obs)`` returns named parts.
+thrusts.  The layout table is in ``cotransport_env.control.observation`` (``OBS_FIELDS``);
+``cotransport_env.control.observation.split_observation(obs)`` returns named parts.
 
 ## State space (centralised critics)
 ``state()``: ``Box(-inf, inf, (18,), float64)``, the true payload state
@@ -77,9 +77,9 @@ from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from cotransport_env.config import Config, load_config
+from cotransport_env.control.observation import OBS_DIM
 from cotransport_env.envs.task import StepResult, TransportTask
 from cotransport_env.physics.geometry import centro_symmetry
-from cotransport_env.sim.observation import OBS_DIM
 from cotransport_env.sim.reference import Trajectory
 from cotransport_env.sim.simulator import nominal_attachments
 

@@ -36,9 +36,9 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 )
 
 from cotransport_env.config import Config
+from cotransport_env.control.observation import OBS_DIM
 from cotransport_env.envs.parallel import build_config, check_layout
 from cotransport_env.envs.task import TransportTask
-from cotransport_env.sim.observation import OBS_DIM
 
 
 class CoTransportVecEnv(VecEnv):

@@ -23,8 +23,8 @@ import gymnasium as gym
 import numpy as np
 
 from cotransport_env.config import Config
+from cotransport_env.control.observation import OBS_DIM
 from cotransport_env.envs.parallel import CoTransportParallelEnv
-from cotransport_env.sim.observation import OBS_DIM
 
 
 class CoTransportEnv(gym.Env):

@@ -21,18 +21,19 @@ import numpy as np
 
 from cotransport_env.control.actions import residual_thrust, thrust_of_action
 from cotransport_env.control.distributed import (
+    ControllerScratch,
     DistributedWrenchController,
     controller_row,
     new_scratch,
 )
+from cotransport_env.control.observation import OBS_DIM
 from cotransport_env.envs.outcome import (
     REWARD_TERMS,
     outcome_row,
     termination_reasons,
 )
-from cotransport_env.jit import entry_point, kernel
+from cotransport_env.jit import entry_point, kernel, serial_and_parallel
 from cotransport_env.physics.dynamics import STATE_DIM
-from cotransport_env.sim.observation import OBS_DIM
 from cotransport_env.sim.simulator import PARALLEL_MIN_ENVS, advance_env, observe_env, tracking_env
 
 if TYPE_CHECKING:
@@ -65,51 +66,87 @@ class StepOutputs(NamedTuple):
     done: np.ndarray
 
 
+class EnvScratch(NamedTuple):
+    """Work arrays of :func:`task_env` (one set per thread), all whole arrays."""
+
+    ctrl: ControllerScratch
+    row: np.ndarray  # (OBS_DIM,) float64 observation of one robot
+    obs64: np.ndarray  # (N, OBS_DIM)
+    cmd: np.ndarray  # (N, 4)
+    work: np.ndarray  # (5, STATE_DIM)
+    W: np.ndarray  # (4,)
+    fext: np.ndarray  # (3,)
+    meas: np.ndarray  # (STATE_DIM,)
+    wrench: np.ndarray  # (4,)
+    f: np.ndarray  # (4,)
+    e_p: np.ndarray  # (3,)
+    e_R: np.ndarray  # (3,)
+    F: np.ndarray  # (3,)
+    R_des: np.ndarray  # (3, 3)
+    A: np.ndarray  # (3, 3)
+
+
+@kernel(inline=True)
+def env_scratch(N):
+    """A fresh :class:`EnvScratch` for N robots."""
+    v3, m3 = lambda: np.empty(3), lambda: np.empty((3, 3))  # noqa: E731
+    return EnvScratch(new_scratch(), np.empty(OBS_DIM), np.empty((N, OBS_DIM)), np.empty((N, 4)),
+                      np.empty((5, STATE_DIM)), np.empty(4), v3(), np.empty(STATE_DIM),
+                      np.empty(4), np.empty(4), v3(), v3(), v3(), m3(), m3())
+
+
+@kernel
+def task_env(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out, b, s):
+    """The task step of environment ``b`` (see :data:`task_step`); ``s`` is its
+    :class:`EnvScratch`."""
+    N = actions.shape[1]
+    if tp.residual and run_controller:
+        for n in range(N):
+            for k in range(OBS_DIM):
+                s.row[k] = obs[b, n, k]
+            out.feasible[b, n] = controller_row(s.row, cp, s.ctrl, s.f, s.wrench)
+            for k in range(4):
+                out.f_ctrl[b, n, k] = s.f[k]
+    for n in range(N):
+        for k in range(4):
+            a = actions[b, n, k]
+            if tp.residual:
+                thrust = residual_thrust(a, out.f_ctrl[b, n, k], tp.f_max, tp.residual_scale)
+            else:
+                thrust = thrust_of_action(a, tp.f_max)
+            out.thrust[b, n, k] = thrust
+            s.cmd[n, k] = thrust
+    advance_env(data, sp, b, s.cmd, xi[b], s.work, s.W, s.fext)
+    tracking_env(data, sp, b, s.e_p, s.e_R, s.F, s.R_des, s.A)
+    for k in range(3):
+        out.e_p[b, k], out.e_R[b, k] = s.e_p[k], s.e_R[k]
+    observe_env(data, sp, b, noise[b], s.obs64, s.meas)
+    for n in range(N):
+        for k in range(OBS_DIM):
+            v = np.float32(s.obs64[n, k])  # as astype(np.float32), then nan_to_num
+            obs[b, n, k] = v if math.isfinite(v) else np.float32(0.0)
+    out.reward[b] = outcome_row(data.x, b, s.e_p, s.e_R, s.cmd, tp, out.flags, out.terms)
+    flags = out.flags
+    term = flags[b, 0] or flags[b, 1] or flags[b, 2] or flags[b, 3]
+    out.done[0, b] = term
+    out.done[1, b] = data.steps[b] >= tp.max_steps and not term
+
+
 def _task_step(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out):
     B, N = actions.shape[0], actions.shape[1]
     for chunk in numba.prange((B + CHUNK_ENVS - 1) // CHUNK_ENVS):
-        s = new_scratch()
-        row, obs64, cmd = np.empty(OBS_DIM), np.empty((N, OBS_DIM)), np.empty((N, 4))
-        work, W, fext = np.empty((5, STATE_DIM)), np.empty(4), np.empty(3)
-        meas, ts, wrench = np.empty(STATE_DIM), np.empty((3, 3, 3)), np.empty(4)
+        s = env_scratch(N)
         for b in range(chunk * CHUNK_ENVS, min(B, (chunk + 1) * CHUNK_ENVS)):
-            if tp.residual and run_controller:
-                for n in range(N):
-                    for k in range(OBS_DIM):
-                        row[k] = obs[b, n, k]
-                    out.feasible[b, n] = controller_row(row, cp, s, out.f_ctrl[b, n], wrench)
-            for n in range(N):
-                for k in range(4):
-                    a = actions[b, n, k]
-                    if tp.residual:
-                        f = residual_thrust(a, out.f_ctrl[b, n, k], tp.f_max, tp.residual_scale)
-                    else:
-                        f = thrust_of_action(a, tp.f_max)
-                    out.thrust[b, n, k] = f
-                    cmd[n, k] = f
-            advance_env(data, sp, b, cmd, xi[b], work, W, fext)
-            tracking_env(data, sp, b, out.e_p[b], out.e_R[b], ts)
-            observe_env(data, sp, b, noise[b], obs64, meas)
-            for n in range(N):
-                for k in range(OBS_DIM):
-                    v = np.float32(obs64[n, k])  # as astype(np.float32), then nan_to_num
-                    obs[b, n, k] = v if math.isfinite(v) else np.float32(0.0)
-            out.reward[b] = outcome_row(data.x[b], out.e_p[b], out.e_R[b], out.thrust[b], tp,
-                                        out.flags[b], out.terms[:, b])
-            f = out.flags[b]
-            term = f[0] or f[1] or f[2] or f[3]
-            out.done[0, b] = term
-            out.done[1, b] = data.steps[b] >= tp.max_steps and not term
+            task_env(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out, b, s)
 
 
-task_step = kernel(_task_step)
+task_step, task_step_parallel = serial_and_parallel(_task_step)
 """One task step of every environment (serial); arguments: the simulator's ``SimData`` and
 ``SimParams``, ``TaskParams``, ``ControllerParams``, ``run_controller`` (evaluate the
 controller on ``obs``, else ``out.f_ctrl`` is given), actions (B, N, 4) float64, sensor noise
 (B, N, 12) or (B, N, 0), gust normals (B, 3), ``obs`` (B, N, OBS_DIM) float32 (read by the
-controller, then overwritten with the new observations) and :class:`StepOutputs`."""
-task_step_parallel = kernel(_task_step, parallel=True)
-""":data:`task_step` on all Numba threads, in chunks of ``CHUNK_ENVS`` environments."""
+controller, then overwritten with the new observations) and :class:`StepOutputs`; the parallel
+variant runs chunks of ``CHUNK_ENVS`` environments on all Numba threads."""
 
 
 @dataclass
@@ -155,11 +192,13 @@ class StepRunner:
         self.call = None  # the compiled entry point, once the argument types are known
         self.no_reason = np.full(B, "", dtype=object)
         self.actions = np.zeros(self.shape)
+        self.f_ctrl, self.flags = np.zeros(self.shape), np.zeros((B, 4), bool)  # not returned
+        self.steps_bound = 0  # >= every copy's step count (resets only lower them)
 
     def _outputs(self) -> StepOutputs:
         B, N = self.shape[0], self.shape[1]
-        return StepOutputs(np.empty(self.shape), np.zeros(self.shape), np.ones((B, N), bool),
-                           np.empty((B, 3)), np.empty((B, 3)), np.empty((B, 4), bool),
+        return StepOutputs(np.empty(self.shape), self.f_ctrl, np.ones((B, N), bool),
+                           np.empty((B, 3)), np.empty((B, 3)), self.flags,
                            np.empty((len(REWARD_TERMS), B)), np.empty(B),
                            np.empty((2, B), bool))
 
@@ -171,8 +210,10 @@ class StepRunner:
         if a.shape != self.shape:
             raise ValueError(f"actions must have shape {self.shape} (environments, robots, "
                              f"rotors), got {a.shape}")
-        if sim.data.steps.max() + 2 > len(sim.params.reference):
-            sim.ensure_reference(int(sim.data.steps.max()) + 2)
+        self.steps_bound += 1
+        if self.steps_bound + 1 > len(sim.params.reference):
+            self.steps_bound = int(sim.data.steps.max()) + 1
+            sim.ensure_reference(self.steps_bound + 1)
         np.copyto(self.actions, a, casting="unsafe")
         out = self._outputs()
         if residual and not self.run_controller:

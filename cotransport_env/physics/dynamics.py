@@ -111,7 +111,7 @@ def assembly_mixing(
     return G
 
 
-@kernel
+@kernel(inline=True)
 def total_wrench(mixing, f, out):
     """Sum over robots of ``mixing[n] @ f[n]``: mixing (N, 4, 4), f (N, 4) N -> out (4,)."""
     for i in range(4):
@@ -124,7 +124,7 @@ def total_wrench(mixing, f, out):
             out[i] += s
 
 
-@kernel
+@kernel(inline=True)
 def rhs(y, F, tau, m, J, Jinv, g, fext, out):
     """Eqs. (3)-(6) for one assembly: ``out = dy/dt`` (18,) for the state ``y`` (18,).
 
@@ -155,7 +155,7 @@ def rhs(y, F, tau, m, J, Jinv, g, fext, out):
         out[15 + i] = Jinv[i, 0] * m0 + Jinv[i, 1] * m1 + Jinv[i, 2] * m2
 
 
-@kernel
+@kernel(inline=True)
 def rk4_substep(y, F, tau, m, J, Jinv, g, fext, h, work):
     """One classical RK4 step of :func:`rhs` of length ``h`` (s) with the wrench held, then R
     projected back onto SO(3); ``y`` (18,) in place, ``work`` (5, 18) scratch."""
@@ -175,7 +175,7 @@ def rk4_substep(y, F, tau, m, J, Jinv, g, fext, h, work):
     orthonormalize_row(y, 6, 2)
 
 
-@kernel
+@kernel(inline=True)
 def advance(y, cmd, thrust, mixing, m, J, Jinv, g, lag, dt, substeps, fext, work, W):
     """One control period ``dt`` (s) of one assembly in ``substeps`` RK4 steps (in place).
 

@@ -32,13 +32,13 @@ def vee(M: np.ndarray) -> np.ndarray:
     return np.stack([M[..., 2, 1], M[..., 0, 2], M[..., 1, 0]], -1)
 
 
-@kernel
+@kernel(inline=True)
 def cross(a0, a1, a2, b0, b1, b2):
     """``a x b`` of two 3-vectors given by components; returns a 3-tuple."""
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
-@kernel
+@kernel(inline=True)
 def orthonormalize_row(y, i, iterations):
     """Newton's iteration for the polar factor on the rotation ``y[i:i+9]`` (in place).
 
@@ -61,7 +61,7 @@ def orthonormalize_row(y, i, iterations):
                                           + R[r, 2] * S[2, c])
 
 
-@kernel
+@kernel(inline=True)
 def euler_zyx_row(y, i):
     """ZYX angles ``(phi, theta, psi)`` of the rotation ``y[i:i+9]``; returns a 3-tuple."""
     phi = math.atan2(y[i + 7], y[i + 8])
@@ -70,7 +70,7 @@ def euler_zyx_row(y, i):
     return phi, theta, psi
 
 
-@kernel
+@kernel(inline=True)
 def from_euler_zyx_row(phi, theta, psi, out, i):
     """``Rz(psi) Ry(theta) Rx(phi)`` into ``out[i:i+9]`` (row-major)."""
     cf, sf = math.cos(phi), math.sin(phi)

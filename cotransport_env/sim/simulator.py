@@ -32,6 +32,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from cotransport_env.config import Config, ReferenceConfig
+from cotransport_env.control.observation import OBS_DIM, observation_row
 from cotransport_env.control.se3 import (
     Gains,
     attitude_error_row,
@@ -39,7 +40,7 @@ from cotransport_env.control.se3 import (
     flat_attitude,
     inertia_entries,
 )
-from cotransport_env.jit import kernel
+from cotransport_env.jit import kernel, serial_and_parallel
 from cotransport_env.physics.dynamics import (
     STATE_DIM,
     BodyParams,
@@ -49,7 +50,6 @@ from cotransport_env.physics.dynamics import (
 )
 from cotransport_env.physics.geometry import perturb_layout, ring_layout
 from cotransport_env.physics.so3 import euler_zyx_row, from_euler_zyx_row
-from cotransport_env.sim.observation import OBS_DIM, observation_row
 from cotransport_env.sim.reference import REF_ROW, BroadcastReference, ReferenceSample, Trajectory
 from cotransport_env.sim.streams import NormalStream
 
@@ -170,7 +170,7 @@ def gust_coefficients(cfg: Config) -> tuple[float, float]:
     return a, dist.gust_std * math.sqrt(1.0 - a * a)
 
 
-@kernel
+@kernel(inline=True)
 def advance_env(data, p, b, cmd, xi, work, W, fext):
     """One control period of environment ``b``: the commands ``cmd`` (N, 4) N, saturated to
     ``[0, f_max]`` in place, held over the period with the wind and the current gust; then the
@@ -192,7 +192,7 @@ def advance_env(data, p, b, cmd, xi, work, W, fext):
     data.time[b] = data.steps[b] * p.control_dt
 
 
-@kernel
+@kernel(inline=True)
 def sense_row(x, noise, std, meas):
     """One robot's measurement ``meas`` (18,) of the true state ``x`` (18,): noise (12,)
     standard normals (position, velocity, Euler angles, rates) scaled by ``std`` (4,), or
@@ -210,7 +210,7 @@ def sense_row(x, noise, std, meas):
                        psi + std[2] * noise[8], meas, 6)
 
 
-@kernel
+@kernel(inline=True)
 def observe_env(data, p, b, noise, out, meas):
     """Every robot's observation of environment ``b`` into ``out`` (N, OBS_DIM) float64, with
     its own sensor noise ``noise`` (N, 12) (shape (N, 0) for none); ``meas`` (18,) scratch."""
@@ -222,18 +222,18 @@ def observe_env(data, p, b, noise, out, meas):
                         data.motor[b, n], out[n])
 
 
-@kernel
-def tracking_env(data, p, b, e_p, e_R, scratch):
+@kernel(inline=True)
+def tracking_env(data, p, b, e_p, e_R, F, R_des, A):
     """True position error ``e_p`` (3,) m and eq. (9)'s ``e_R`` (3,) of environment ``b``,
     against the SE(3) desired attitude of its true state (nominal mass, ``kp``, ``kv``);
-    ``scratch`` (3, 3, 3)."""
-    x, ref = data.x[b], p.reference[data.steps[b]]
-    F = scratch[2, 0]
+    ``F`` (3,), ``R_des`` and ``A`` (3, 3) scratch."""
+    x, ref, s = data.x, p.reference, data.steps[b]
     for k in range(3):
-        e_p[k] = x[k] - ref[k]
-    desired_force_row(e_p, x[3:6] - ref[3:6], ref[6:9], p.nominal_mass, p.kp, p.kv, p.gravity,
-                      F)
-    attitude_error_row(F, ref[15:17], x[6:15], scratch[0], scratch[1], e_R)
+        e_p[k] = x[b, k] - ref[s, k]
+    desired_force_row(e_p[0], e_p[1], e_p[2], x[b, 3] - ref[s, 3], x[b, 4] - ref[s, 4],
+                      x[b, 5] - ref[s, 5], ref[s, 6], ref[s, 7], ref[s, 8], p.nominal_mass,
+                      p.kp, p.kv, p.gravity, F)
+    attitude_error_row(F, ref[s, 15], ref[s, 16], x[b], 6, R_des, A, e_R)
 
 
 def _advance_all(data, p, cmd, xi):
@@ -248,12 +248,15 @@ def _observe_all(data, p, noise, out):
 
 def _tracking_all(data, p, e_p, e_R):
     for b in numba.prange(data.x.shape[0]):
-        tracking_env(data, p, b, e_p[b], e_R[b], np.empty((3, 3, 3)))
+        ep, eR, F = np.empty(3), np.empty(3), np.empty(3)
+        tracking_env(data, p, b, ep, eR, F, np.empty((3, 3)), np.empty((3, 3)))
+        for k in range(3):
+            e_p[b, k], e_R[b, k] = ep[k], eR[k]
 
 
-advance_serial, advance_parallel = kernel(_advance_all), kernel(_advance_all, parallel=True)
-observe_serial, observe_parallel = kernel(_observe_all), kernel(_observe_all, parallel=True)
-tracking_serial, tracking_parallel = kernel(_tracking_all), kernel(_tracking_all, parallel=True)
+advance_serial, advance_parallel = serial_and_parallel(_advance_all)
+observe_serial, observe_parallel = serial_and_parallel(_observe_all)
+tracking_serial, tracking_parallel = serial_and_parallel(_tracking_all)
 
 
 class TransportSim:

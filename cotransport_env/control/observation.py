@@ -26,12 +26,14 @@ the nominal m, J, N are common knowledge; the attachment and last thrusts are th
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from cotransport_env.control.se3 import INERTIA6
 from cotransport_env.jit import kernel
-from cotransport_env.sim.reference import ReferenceSample
+
+if TYPE_CHECKING:
+    from cotransport_env.sim.reference import ReferenceSample
 
 OBS_FIELDS: tuple[tuple[str, int], ...] = (
     ("pos_error", 3), ("vel_error", 3), ("rotation", 9), ("omega", 3),
@@ -50,6 +52,9 @@ def _slices() -> dict[str, slice]:
 
 OBS_SLICES: dict[str, slice] = _slices()
 OBS_DIM: int = sum(size for _, size in OBS_FIELDS)
+
+INERTIA6 = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+"""Matrix entries of the six ``inertia`` entries ``(xx, yy, zz, xy, xz, yz)``."""
 
 # First index of each field, for the compiled row functions (Numba freezes module integers).
 (POS_ERROR, VEL_ERROR, ROTATION, OMEGA, REF_ACC, REF_JERK, REF_SNAP, HEADING, ATTACHMENT, MASS,
@@ -77,7 +82,7 @@ def split_observation(obs: np.ndarray) -> dict[str, np.ndarray]:
     return parts
 
 
-@kernel
+@kernel(inline=True)
 def observation_row(h, v, R, w, ref, d, alpha, mass, inertia6, num_robots, last_thrust, out):
     """One robot's observation into ``out`` (OBS_DIM,), the layout of the module table.
 
@@ -87,7 +92,7 @@ def observation_row(h, v, R, w, ref, d, alpha, mass, inertia6, num_robots, last_
         ref: (17,) the broadcast reference: position, velocity, acc, jerk, snap (3 each) and
             heading (2), as ``ReferenceSample.row``.
         d, alpha: its own attachment, m and rad; mass: nominal kg; inertia6: (6,) nominal J
-            entries (``control.se3.INERTIA6``); num_robots: N; last_thrust: (4,) its own, N.
+            entries (``INERTIA6``); num_robots: N; last_thrust: (4,) its own, N.
     """
     for k in range(3):
         out[POS_ERROR + k] = h[k] - ref[k]

@@ -1,0 +1,72 @@
+"""Before/after speed of two source trees of this project, interleaved in one run.
+
+Run ``python benchmarks/bench_trees.py --before DIR [--after DIR] [--rounds 3]``, where each DIR
+is a checkout (``git worktree add /tmp/before <commit>``).  Every round measures, for each tree
+in turn and each in a fresh interpreter, the three speed targets of ``bench_speed.py`` with that
+tree's own ``bench_speed`` functions: ``parallel_env`` N = 8 against the dict-only floor (the
+same process), the SB3 VecEnv at 1024 x 8, and the analytic allocation at 10^6 problems.
+Alternating the trees spreads the machine's load over both; medians over rounds and the
+after/before ratios are printed and written to ``benchmarks/results/trees.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import write_result  # noqa: E402
+
+PROBE = """
+import json, sys
+sys.path[:0] = [{tree!r}, {tree!r} + "/benchmarks"]
+import bench_speed as b
+p = b.parallel_api(2000)
+v = b.vec_view(1024, 30)
+a = b.allocation(10**6)
+print(json.dumps({{"parallel_env_steps_per_s": p["env_steps_per_s"],
+                  "dict_floor_over_env": p["floor_over_env"],
+                  "vec_1024x8_agent_steps_per_s": v["agent_steps_per_s"],
+                  "allocation_problems_per_s": a["analytic_problems_per_s"]}}))
+"""
+
+
+def measure(tree: Path) -> dict:
+    """One fresh-interpreter measurement of ``tree`` (its working directory is the tree)."""
+    out = subprocess.run([sys.executable, "-c", PROBE.format(tree=str(tree))], cwd=tree,
+                         capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--before", type=Path, required=True, help="checkout measured first")
+    p.add_argument("--after", type=Path, default=Path(__file__).resolve().parents[1],
+                   help="checkout measured second (default: this one)")
+    p.add_argument("--rounds", type=int, default=3, help="alternations of the two trees")
+    args = p.parse_args()
+    trees = {"before": args.before.resolve(), "after": args.after.resolve()}
+    for tree in trees.values():  # compile (and cache) both trees' kernels before timing
+        measure(tree)
+    runs: dict[str, list[dict]] = {k: [] for k in trees}
+    for r in range(args.rounds):
+        for name, tree in trees.items():
+            runs[name].append(measure(tree))
+            print(f"round {r + 1} {name}: {runs[name][-1]}", flush=True)
+    med = {name: {k: float(np.median([m[k] for m in ms])) for k in ms[0]}
+           for name, ms in runs.items()}
+    ratio = {k: med["after"][k] / med["before"][k] for k in med["after"]}
+    print(f"{'median':<32} {'before':>14} {'after':>14} {'after/before':>13}")
+    for k in med["after"]:
+        print(f"{k:<32} {med['before'][k]:14,.2f} {med['after'][k]:14,.2f} {ratio[k]:13.2f}")
+    write_result("trees", {"trees": {k: str(v) for k, v in trees.items()}, "runs": runs,
+                           "median": med, "after_over_before": ratio})
+
+
+if __name__ == "__main__":
+    main()
