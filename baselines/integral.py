@@ -29,9 +29,9 @@ import numpy as np
 from cotransport_env.config import Config
 from cotransport_env.control.allocation import allocate
 from cotransport_env.control.distributed import DistributedWrenchController
+from cotransport_env.control.observation import OBS_SLICES, split_observation
 from cotransport_env.control.policy import thrust_to_action
 from cotransport_env.control.se3 import se3_wrench
-from cotransport_env.control.observation import OBS_SLICES, split_observation
 
 
 @dataclass

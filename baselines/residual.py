@@ -36,9 +36,9 @@ import numpy as np
 
 from cotransport_env.config import Config
 from cotransport_env.control.distributed import DistributedWrenchController
+from cotransport_env.control.observation import split_observation
 from cotransport_env.control.policy import thrust_to_action
 from cotransport_env.control.se3 import se3_wrench
-from cotransport_env.control.observation import split_observation
 
 SCALES = (0.05, 0.1, 0.1, 0.01, 0.1, 0.02)  # e_p, e_v, I_p, e_R, e_w, I_R (table above)
 IP_LIMIT, IR_LIMIT = 0.5, 0.2  # m s, s: anti-windup clamps of the integrals

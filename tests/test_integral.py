@@ -5,8 +5,8 @@ import numpy as np
 from baselines import DistributedWrenchController, Policy
 from baselines.integral import IntegralGains, IntegralWrenchController
 from cotransport_env.config import load_config
-from cotransport_env.rollout import fly
 from cotransport_env.control.observation import OBS_SLICES
+from cotransport_env.rollout import fly
 from cotransport_env.sim.simulator import TransportSim
 
 

@@ -11,8 +11,8 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
 import cotransport_env
-from cotransport_env.envs.single_agent import CoTransportEnv
 from cotransport_env.control.observation import OBS_DIM
+from cotransport_env.envs.single_agent import CoTransportEnv
 
 
 @pytest.mark.parametrize("mode", ["thrust", "residual"])
