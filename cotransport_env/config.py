@@ -10,6 +10,8 @@ errors.  Overrides use dotted paths (``payload.mass=2.5``) or the short aliases 
 from __future__ import annotations
 
 import dataclasses
+import re
+from collections.abc import Hashable
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any, get_args, get_origin, get_type_hints
@@ -193,17 +195,28 @@ def _coerce(tp: Any, value: Any, name: str) -> Any:
         return tuple(_coerce(t, v, f"{name}[{k}]") for k, (t, v) in pairs)
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-            raise ConfigError(f"{name} = {value!r} is invalid; allowed: a number")
+            raise ConfigError(f"{name} = {value!r} is invalid; allowed: a number"
+                              + _string_number_hint(value))
         return float(value)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-            raise ConfigError(f"{name} = {value!r} is invalid; allowed: an integer")
+            raise ConfigError(f"{name} = {value!r} is invalid; allowed: an integer"
+                              + _string_number_hint(value))
         return int(value)
     if tp is str:
         if not isinstance(value, str):
             raise ConfigError(f"{name} = {value!r} is invalid; allowed: a string")
         return value
     return value
+
+
+def _string_number_hint(value: Any) -> str:
+    if isinstance(value, str) and _YAML11_STRING_NUMBER.fullmatch(value.strip()):
+        return (f" (a string here: PyYAML, which follows YAML 1.1, reads {value} as a string; "
+                f"write {_yaml11_float(value.strip())})")
+    if isinstance(value, str):
+        return " (a string here; write the number unquoted)"
+    return ""
 
 
 def _from_dict(cls: type, data: dict, prefix: str = "") -> Any:
@@ -245,34 +258,127 @@ def load_config(config: str | Path | Config | None = None, **overrides: Any) -> 
         config: a name of a file in ``configs/`` (without ``.yaml``), a path to a YAML file,
             a :class:`Config`, or ``None`` for ``paper_8quad``.
         **overrides: dotted paths (``payload.mass``) or aliases from :data:`ALIASES`; the
-            special key ``attachments`` takes a list of ``(d_i, alpha_i)`` pairs.
+            special key ``attachments`` takes a list of ``(d_i, alpha_i)`` pairs (and sets
+            ``num_quadrotors`` to their number; giving a different ``num_quadrotors`` too is
+            an error).
     """
     if config is None:
         config = "paper_8quad"
     data = to_dict(config) if isinstance(config, Config) else _read_yaml(config, ())
+    _check_attachment_count(overrides)
     for key, value in overrides.items():
         _set_path(data, key, value)
     return from_dict(data)
 
 
-def _read_yaml(config: str | Path, seen: tuple[str, ...]) -> dict:
-    """The YAML of a config name or path, with ``base: <name>`` resolved: the file's sections
-    are merged over its base's, field by field, so a scenario states only what it changes."""
+def _check_attachment_count(overrides: dict) -> None:
+    points = overrides.get("attachments")
+    if points is None or isinstance(points, dict):
+        return
+    for key in ("num_quadrotors", "attachments.num_quadrotors"):
+        if key in overrides and overrides[key] != len(points):
+            raise ConfigError(
+                f"{key} = {overrides[key]!r} conflicts with the {len(points)} attachment points "
+                f"given; allowed: {len(points)} (or leave {key} out)")
+
+
+class UniqueKeyLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, except that a key repeated in one mapping is an error (YAML says
+    keys are unique; PyYAML silently keeps the last) and so is a plain scalar like ``1.0e6``,
+    which YAML 1.1 (PyYAML) reads as a string where YAML 1.2 and Python read a number."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        first: dict[Any, yaml.Node] = {}
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue
+            key = self.construct_object(key_node, deep=True)
+            if not isinstance(key, Hashable):
+                continue  # PyYAML's own error follows
+            if key in first:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r} (first given at line "
+                    f"{first[key].start_mark.line + 1}); allowed: each key once per section",
+                    key_node.start_mark)
+            first[key] = key_node
+        return super().construct_mapping(node, deep=deep)
+
+    def construct_yaml_str(self, node: yaml.ScalarNode) -> str:
+        value = super().construct_scalar(node)
+        if node.style is None and _YAML11_STRING_NUMBER.fullmatch(value):
+            raise yaml.constructor.ConstructorError(
+                None, None, f"{value} is read by PyYAML (YAML 1.1) as the string {value!r}, "
+                f"not a number; write it with a signed exponent and a decimal point, e.g. "
+                f"{_yaml11_float(value)}", node.start_mark)
+        return value
+
+
+UniqueKeyLoader.add_constructor("tag:yaml.org,2002:str", UniqueKeyLoader.construct_yaml_str)
+_YAML11_STRING_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
+
+
+def _yaml11_float(text: str) -> str:
+    """``1.0e6`` -> ``1.0e+6``, ``2e-3`` -> ``2.0e-3``: a spelling YAML 1.1 reads as a float."""
+    mantissa, exponent = re.split("[eE]", text)
+    if "." not in mantissa:
+        mantissa += ".0"
+    if exponent[0] not in "+-":
+        exponent = "+" + exponent
+    return f"{mantissa}e{exponent}"
+
+
+def parse_yaml(text: str, source: str) -> Any:
+    """``text`` parsed with :class:`UniqueKeyLoader`; any YAML error becomes a
+    :class:`ConfigError` that starts with ``source`` (a file name, or ``--override x``)."""
+    try:
+        return yaml.load(text, Loader=UniqueKeyLoader)  # noqa: S506 (a SafeLoader subclass)
+    except yaml.MarkedYAMLError as err:
+        mark = err.problem_mark or err.context_mark
+        where = f", line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        kind = "" if isinstance(err, yaml.constructor.ConstructorError) else "invalid YAML, "
+        raise ConfigError(f"{source}{where}: {kind}{err.problem or err.context}") from None
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{source}: invalid YAML: {err}") from None
+
+
+def _config_path(config: str | Path, including: Path | None) -> Path:
+    """A YAML path as given (relative to the including file's folder, if any), or the file of
+    a config name in ``configs/``."""
     path = Path(config)
     if path.suffix not in (".yaml", ".yml"):
-        path = CONFIG_DIR / f"{config}.yaml"
+        return CONFIG_DIR / f"{config}.yaml"
+    if including is not None and not path.is_absolute():
+        return including.parent / path
+    return path
+
+
+def _read_yaml(config: str | Path, seen: tuple[str, ...]) -> dict:
+    """The YAML of a config name or path, with ``base: <name or path>`` resolved: the file's
+    sections are merged over its base's, field by field, so a scenario states only what it
+    changes.  A relative ``base`` path is relative to the folder of the file that names it."""
+    path = _config_path(config, Path(seen[-1]) if seen else None)
     if not path.is_file():
         known = sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
-        raise ConfigError(f"config {str(config)!r} not found; known names: {known}")
-    if str(path) in seen:
-        raise ConfigError(f"config {path.stem!r}: 'base' chain loops through {list(seen)}")
-    data = yaml.safe_load(path.read_text()) or {}
+        where = f" (base of {seen[-1]})" if seen else ""
+        raise ConfigError(f"config {str(config)!r} not found{where}; a path to a .yaml file or "
+                          f"one of the names {known}")
+    if str(path.resolve()) in seen:
+        raise ConfigError(f"config {path}: 'base' chain loops through {list(seen)}")
+    data = parse_yaml(path.read_text(), f"config file {path}")
+    if data is None:
+        raise ConfigError(f"config file {path} is empty; allowed: a mapping of sections "
+                          f"(at least 'base: paper_8quad')")
     if not isinstance(data, dict):
-        raise ConfigError(f"config {path.stem!r} must be a mapping of sections")
+        raise ConfigError(f"config file {path} must be a mapping of sections, got "
+                          f"{type(data).__name__} {data!r}")
     base = data.pop("base", None)
     name = data.get("name", path.stem)
     if base is not None:
-        merged = _read_yaml(base, seen + (str(path),))
+        if not isinstance(base, str) or not base:
+            raise ConfigError(f"config file {path}: base = {base!r} is invalid; allowed: a "
+                              f"config name {sorted(p.stem for p in CONFIG_DIR.glob('*.yaml'))}"
+                              f" or a path to a .yaml file (relative to {path.parent})")
+        merged = _read_yaml(base, seen + (str(path.resolve()),))
         for key, value in data.items():
             if isinstance(value, dict) and isinstance(merged.get(key), dict):
                 merged[key] = {**merged[key], **value}

@@ -3,14 +3,39 @@ range, with errors that name the field (``payload.mass``) and that range."""
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import fields, is_dataclass
+from types import SimpleNamespace
 from typing import TYPE_CHECKING
 
 import numpy as np
+import qpsolvers
+
+from cotransport_env.trajectory import COURSES, reference_from_config
 
 if TYPE_CHECKING:
     from cotransport_env.config import Config, EnvConfig
+
+TIMED_REFERENCES = ("line", "circle", "figure_eight")
+"""References whose ``period`` (and ``scale``, ``height``) set their speed."""
+REFERENCE_NAMES = ("hover", *TIMED_REFERENCES, *COURSES)
+MIN_PERIOD_STEPS = 20
+"""``reference.period >= MIN_PERIOD_STEPS * sim.control_dt``: the fastest harmonic of a timed
+reference (two cycles per period for ``figure_eight``) then spans >= 10 control steps, five
+times the Nyquist rate of the controller that samples it."""
+COINCIDENT_POINTS = 1e-6
+"""m: two attachment points closer than this are the same point (two robots in one place)."""
+SAMPLES_PER_SEGMENT = 64
+"""Samples per polynomial segment when checking a reference's acceleration (segments are
+1/16 lap; the sampled maximum is within about 1e-3 relative of the true one)."""
+MAX_EPISODE_SECONDS = 3600.0
+MAX_STEPS = 360_000
+"""Bounds on ``sim.max_steps * sim.control_dt`` (s) and ``sim.max_steps``: the simulator
+tabulates the reference at every control step and integrates its yaw over the whole episode
+when it is built (measured: 18 s and 0.43 GB for 200 000 steps of ``figure_eight`` at 100 Hz,
+about linear in both), so an hour at 100 Hz is the largest episode whose setup stays under a
+minute and a gigabyte."""
 
 
 class ConfigError(ValueError):
@@ -57,16 +82,10 @@ def validate(cfg: Config) -> Config:
              "'ring' or 'explicit'")
     if a.layout == "ring":
         _positive("attachments.radius", a.radius)
+        _require(not a.points, "attachments.points", a.points,
+                 "no points with layout 'ring' (points are for layout 'explicit')")
     else:
-        _require(
-            len(a.points) == a.num_quadrotors, "attachments.points", a.points,
-            f"exactly num_quadrotors = {a.num_quadrotors} pairs (d_i, alpha_i)",
-        )
-        for k, pt in enumerate(a.points):
-            _require(len(pt) == 2, f"attachments.points[{k}]", pt, "a pair (d_i m, alpha_i rad)")
-            _nonnegative(f"attachments.points[{k}].d", pt[0])
-            _require(-np.pi - 1e-9 <= pt[1] <= np.pi + 1e-9, f"attachments.points[{k}].alpha",
-                     pt[1], "[-pi, pi] rad")
+        _validate_points(a.points, a.num_quadrotors)
     _nonnegative("attachments.perturbation_radius", a.perturbation_radius)
     lift = 4 * q.f_max * a.num_quadrotors
     weight = p.mass * p.gravity * (1 + cfg.disturbances.mass_error)
@@ -79,11 +98,10 @@ def validate(cfg: Config) -> Config:
         _positive(f"gains.{name}", getattr(cfg.gains, name))
     _require(cfg.allocation.method in ("analytic", "qp"), "allocation.method",
              cfg.allocation.method, "'analytic' or 'qp'")
-    _positive("sim.control_dt", cfg.sim.control_dt)
-    _require(isinstance(cfg.sim.physics_substeps, int) and cfg.sim.physics_substeps >= 1,
-             "sim.physics_substeps", cfg.sim.physics_substeps, "an integer >= 1")
-    _require(isinstance(cfg.sim.max_steps, int) and cfg.sim.max_steps >= 1,
-             "sim.max_steps", cfg.sim.max_steps, "an integer >= 1")
+    _require(cfg.allocation.solver in qpsolvers.available_solvers, "allocation.solver",
+             cfg.allocation.solver, f"an installed qpsolvers solver, one of "
+             f"{sorted(qpsolvers.available_solvers)}")
+    _validate_sim(cfg)
     for f in fields(cfg.noise):
         _nonnegative(f"noise.{f.name}", getattr(cfg.noise, f.name))
     dist = cfg.disturbances
@@ -93,13 +111,114 @@ def validate(cfg: Config) -> Config:
     _nonnegative("disturbances.com_offset", dist.com_offset)
     _nonnegative("disturbances.gust_std", dist.gust_std)
     _positive("disturbances.gust_time_constant", dist.gust_time_constant)
-    _positive("reference.period", cfg.reference.period)
-    _nonnegative("reference.scale", cfg.reference.scale)
     _nonnegative("initial.position_error", cfg.initial.position_error)
     _require(0 <= cfg.initial.attitude_error < np.pi / 2, "initial.attitude_error",
              cfg.initial.attitude_error, "[0, pi/2) rad")
     _validate_env(cfg.env)
+    _validate_reference(cfg)
     return cfg
+
+
+def _validate_points(points: tuple, num_quadrotors: int) -> None:
+    _require(len(points) == num_quadrotors, "attachments.points", points,
+             f"exactly num_quadrotors = {num_quadrotors} pairs (d_i, alpha_i)")
+    for k, pt in enumerate(points):
+        _require(len(pt) == 2, f"attachments.points[{k}]", pt, "a pair (d_i m, alpha_i rad)")
+        _nonnegative(f"attachments.points[{k}].d", pt[0])
+        _require(-np.pi - 1e-9 <= pt[1] <= np.pi + 1e-9, f"attachments.points[{k}].alpha",
+                 pt[1], "[-pi, pi] rad")
+    # Compared as positions: (0, a) is the centre for every a, and alpha = -pi is alpha = pi.
+    xy = np.array([(d * np.cos(al), d * np.sin(al)) for d, al in points]).reshape(-1, 2)
+    gap = np.linalg.norm(xy[:, None] - xy[None], axis=-1) + np.diag(np.full(len(xy), np.inf))
+    i, j = np.unravel_index(np.argmin(gap), gap.shape) if len(xy) > 1 else (0, 0)
+    _require(len(xy) < 2 or gap[i, j] > COINCIDENT_POINTS, f"attachments.points[{max(i, j)}]",
+             points[max(i, j)], f"a point at least {COINCIDENT_POINTS:g} m from every other "
+             f"(it coincides with attachments.points[{min(i, j)}] = {points[min(i, j)]})")
+
+
+def _validate_sim(cfg: Config) -> None:
+    sim = cfg.sim
+    _positive("sim.control_dt", sim.control_dt)
+    _require(isinstance(sim.physics_substeps, int) and sim.physics_substeps >= 1,
+             "sim.physics_substeps", sim.physics_substeps, "an integer >= 1")
+    _require(isinstance(sim.max_steps, int) and 1 <= sim.max_steps <= MAX_STEPS,
+             "sim.max_steps", sim.max_steps, f"an integer in [1, {MAX_STEPS}]")
+    duration = sim.max_steps * sim.control_dt
+    _require(duration <= MAX_EPISODE_SECONDS, "sim.max_steps", sim.max_steps,
+             f"max_steps * control_dt <= {MAX_EPISODE_SECONDS:g} s (here {duration:g} s); with "
+             f"control_dt = {sim.control_dt:g} s that is max_steps <= "
+             f"{math.floor(MAX_EPISODE_SECONDS / sim.control_dt + 1e-9)}")
+
+
+def _validate_reference(cfg: Config) -> None:
+    """The reference must be one the robots can follow at all (Sec. III, flatness): its nominal
+    body z axis ``b3 = (g e3 - acc) / |g e3 - acc|`` must tilt less than ``env.tilt_limit``
+    (or perfect tracking ends the episode) and less than pi/2, where the zero-body-z-rate yaw
+    (``sim.reference``) is undefined and its integration fails; and it must be resolved at the
+    control rate (:data:`MIN_PERIOD_STEPS`).  The nominal thrust is not bounded here: a
+    reference beyond the robots' wrench bounds is a scenario the paper studies (Sec. IV; its
+    hand-picked Fig. 5 times violate them and Algorithm 1 repairs them)."""
+    ref = cfg.reference
+    _require(ref.name in REFERENCE_NAMES, "reference.name", ref.name,
+             f"one of {list(REFERENCE_NAMES)}")
+    _positive("reference.period", ref.period)
+    _nonnegative("reference.scale", ref.scale)
+    if ref.name == "hover":
+        return
+    timed = ref.name in TIMED_REFERENCES
+    if timed:
+        fastest = MIN_PERIOD_STEPS * cfg.sim.control_dt
+        _require(ref.period >= fastest, "reference.period", ref.period,
+                 f">= {MIN_PERIOD_STEPS} control_dt = {fastest:g} s, so that the reference's "
+                 f"fastest harmonic spans >= 10 control steps")
+    acc1 = _unit_period_acceleration(ref.name, ref.scale, ref.height)
+    period = ref.period if timed else 1.0
+    tilt_max = min(cfg.env.tilt_limit, np.pi / 2)
+    tilt = _max_tilt(acc1 / period**2, cfg.payload.gravity)
+    if tilt < tilt_max:
+        return
+    demand = (f"tilts the body z axis up to {tilt:.4g} rad, and the largest allowed is "
+              f"min(env.tilt_limit, pi/2) = {tilt_max:.4g} rad")
+    if not timed:
+        _require(False, "reference.name", ref.name, f"a course these robots can fly; this one "
+                 f"{demand}")
+    slowest = _slowest_period(acc1, cfg.payload.gravity, tilt_max)
+    _require(False, "reference.period", ref.period,
+             f">= {slowest:.4g} s for this {ref.name} (scale {ref.scale:g} m, height "
+             f"{ref.height:g} m); at {ref.period:g} s its nominal attitude {demand}")
+
+
+@functools.lru_cache(maxsize=64)
+def _unit_period_acceleration(name: str, scale: float, height: float) -> np.ndarray:
+    """Reference acceleration (n, 3), m/s^2, sampled densely over two laps (or legs) flown at
+    ``period = 1 s``, the ramps in and out included; a timed reference's time is ``t / period``
+    throughout (phase and smoothstep), so at period ``P`` it is this divided by ``P**2``.
+    For a stored course: its own acceleration (``scale``, ``period``, ``height`` unused)."""
+    ref = SimpleNamespace(name=name, scale=scale, period=1.0, height=height)
+    traj = reference_from_config(ref, 2.0)
+    u = np.linspace(0.0, 1.0, SAMPLES_PER_SEGMENT + 1)
+    t = (traj.breaks[:-1, None] + traj.durations[:, None] * u).ravel()
+    return traj.derivatives(t, 2)[2, :, :3]
+
+
+def _max_tilt(acc: np.ndarray, gravity: float) -> float:
+    """Largest nominal tilt ``angle(b3, e3)`` (rad) along ``acc`` (n, 3), m/s^2."""
+    u = -acc
+    u[:, 2] += gravity
+    cos = u[:, 2] / np.maximum(np.linalg.norm(u, axis=-1), 1e-300)
+    return float(np.arccos(np.clip(cos, -1.0, 1.0)).max())
+
+
+def _slowest_period(acc1: np.ndarray, gravity: float, tilt_max: float) -> float:
+    """Smallest period (s) at which ``acc1 / period**2`` tilts less than ``tilt_max``
+    (bisection on ``1 / period**2``; the tilt grows with it for the shapes we ship)."""
+    lo, hi = 0.0, 1.0
+    while _max_tilt(acc1 * hi, gravity) < tilt_max:
+        lo, hi = hi, 2 * hi
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _max_tilt(acc1 * mid, gravity) < tilt_max else (lo, mid)
+    return float(1 / np.sqrt(lo)) if lo > 0 else math.inf
 
 
 def _validate_env(e: EnvConfig) -> None:
