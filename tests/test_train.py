@@ -42,7 +42,7 @@ def test_smoke_train_resume_evaluate(tmp_path):
     assert "rms_pos" in (out / "table.txt").read_text()
 
 
-def test_ctrl_c_saves_last(tmp_path, monkeypatch):
+def test_ctrl_c_saves_last_and_exits_130(tmp_path, monkeypatch):
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Interrupt(BaseCallback):
@@ -53,7 +53,9 @@ def test_ctrl_c_saves_last(tmp_path, monkeypatch):
 
     monkeypatch.setattr(ppo_residual, "validation_callback", lambda *a: Interrupt())
     run = tmp_path / "run"
-    ppo_residual.main(["--total-timesteps", "100000", "--run-dir", str(run)] + SMALL)
+    with pytest.raises(SystemExit) as stop:
+        ppo_residual.main(["--total-timesteps", "100000", "--run-dir", str(run)] + SMALL)
+    assert stop.value.code == 130
     assert 1500 <= _state(run)["num_timesteps"] < 100000
     assert (run / "last.zip").exists()
 

@@ -14,17 +14,27 @@ Run folder (``--run-dir``, default ``runs/<config>_s<seed>_<YYYYmmdd-HHMMSS>``):
 ``args.json``, ``config.yaml`` (the full resolved config), ``tb/`` (TensorBoard), ``curve.csv``
 (validation RMS position error vs timesteps, controller alone alongside), ``last.zip``,
 ``best.zip``, ``vecnormalize.pkl`` and ``state.json``; all checkpoints written atomically.
-``--resume RUN_DIR`` continues a run (model, reward-normalisation stats, timestep counter);
-Ctrl-C saves ``last`` before exiting.
+``--resume RUN_DIR`` continues a run (model, reward-normalisation stats, timestep counter) and
+refuses options that disagree with its ``args.json`` (only ``--total-timesteps`` and
+``--progress-bar`` may change); an existing ``--run-dir`` is refused unless ``--overwrite``.
+
+Faults: ``state.json`` is written last at every checkpoint, so a run killed at any instant
+resumes from the last complete checkpoint (losing at most the steps since) with ``curve.csv``
+cut back to it and without duplicate rows; SIGINT and SIGTERM save ``last`` and exit 130 and
+143.  ``wall_s`` (``state.json``) and the curve's wall clock add up across resumes.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import os
 import pickle
+import shutil
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -38,13 +48,20 @@ from baselines.residual import (  # noqa: E402
     ResidualPolicy,
     policy_actor,
 )
-from cotransport_env.config import Config, load_config, to_dict  # noqa: E402
+from cotransport_env.config import Config, ConfigError, load_config, parse_yaml, to_dict  # noqa: E402
 from cotransport_env.control.distributed import DistributedWrenchController  # noqa: E402
 from train.common import (  # noqa: E402
     VALIDATION_SEED,
+    Stop,
+    UsageError,
     atomic_write,
+    cli,
     dataclass_parser,
+    explicit_flags,
+    read_run_file,
+    remove_stale_temporaries,
     run_episodes,
+    stop_on_signals,
     train_seed,
 )
 
@@ -75,20 +92,73 @@ class Args:
     eval_episodes: int = 4  # validation episodes (seeds VALIDATION_SEED + k)
     eval_steps: int | None = None  # control steps per validation episode (default max_steps)
     progress_bar: bool = True
+    overwrite: bool = False  # replace the run files of an existing --run-dir
 
 
-def parse_args(argv: list[str] | None = None) -> Args:
-    """Parse ``argv`` into :class:`Args`."""
-    p = dataclass_parser(Args, __doc__.split("\n")[0],
-                         {"run_dir": str, "resume": str, "eval_steps": int},
-                         list_help="key=value, repeatable")
-    return Args(**vars(p.parse_args(argv)))
+RESUME_FLAGS = frozenset({"resume", "total_timesteps", "progress_bar"})
+"""The options ``--resume`` takes; any other must be left out or equal the run's own."""
+RUN_FILES = ("args.json", "config.yaml", "state.json", "last.zip", "best.zip",
+             "vecnormalize.pkl", "curve.csv", "curve.png", "tb")
+CURVE_HEADER = "timesteps,wall_s,rms_pos_residual_m,rms_pos_controller_m"
+_MIN_INT = {"total_timesteps": 1, "seed": 0, "num_envs": 1, "n_steps": 1, "batch_size": 1,
+            "n_epochs": 1, "hidden": 1, "actor_layers": 0, "sde_sample_freq": -1,
+            "eval_freq": 1, "eval_episodes": 1}
+"""Smallest value of each integer option (``seed >= 0`` keeps the training seeds above the
+validation seeds, see ``train.common``; ``sde_sample_freq = -1`` means once per rollout)."""
+_PARSER = dict(description=__doc__.split("\n")[0],
+               types={"run_dir": str, "resume": str, "eval_steps": int},
+               list_help="key=value, repeatable")
+
+
+def parse_args(argv: list[str] | None = None) -> tuple[Args, set[str]]:
+    """:class:`Args` from ``argv``, and the names of the options it gives explicitly."""
+    args = Args(**vars(dataclass_parser(Args, **_PARSER).parse_args(argv)))
+    return args, explicit_flags(Args, argv, **_PARSER)
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def check_args(args: Args, source: str = "") -> None:
+    """Every option against its allowed range (``source``: where they came from, if not the
+    command line); raises :class:`UsageError` before anything is written."""
+    def bad(name: str, allowed: str) -> UsageError:
+        return UsageError(f"{source}{_flag(name)} {getattr(args, name)!r} is invalid; "
+                          f"allowed: {allowed}")
+
+    minima = _MIN_INT | ({} if args.eval_steps is None else {"eval_steps": 1})
+    for name, low in minima.items():
+        v = getattr(args, name)
+        if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            raise bad(name, f"an integer >= {low}")
+    for name, ok, allowed in (("learning_rate", lambda v: 0 < v < math.inf, "a number > 0"),
+                              ("gamma", lambda v: 0 < v <= 1, "a number in (0, 1]"),
+                              ("gae_lambda", lambda v: 0 <= v <= 1, "a number in [0, 1]"),
+                              ("log_std_init", math.isfinite, "a finite number")):
+        v = getattr(args, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not ok(v):
+            raise bad(name, allowed)
+    if args.resume and args.overwrite:
+        raise UsageError("--overwrite cannot be combined with --resume (which continues a run)")
+    parse_overrides(args.override)
+
+
+def parse_overrides(override: list[str]) -> dict:
+    """``["payload.mass=2.5"]`` -> ``{"payload.mass": 2.5}``, values read as YAML."""
+    out = {}
+    for item in override:
+        key, eq, value = item.partition("=")
+        if not eq or not key.strip():
+            raise UsageError(f"--override {item!r} is invalid; allowed: key=value, e.g. "
+                             f"payload.mass=2.5 or num_quadrotors=16")
+        out[key.strip()] = parse_yaml(value, f"--override {item}")
+    return out
 
 
 def resolve_config(args: Args) -> Config:
     """The scenario with ``action_mode="residual"`` and the ``--override`` entries."""
-    overrides = {k: yaml.safe_load(v) for k, v in (o.split("=", 1) for o in args.override)}
-    return load_config(args.config, action_mode="residual", **overrides)
+    return load_config(args.config, action_mode="residual", **parse_overrides(args.override))
 
 
 def make_env(cfg: Config, num_envs: int, seed: int) -> object:
@@ -165,78 +235,189 @@ def build_model(args: Args, env: object, run_dir: Path) -> object:
     return model
 
 
-def save_checkpoint(run_dir: Path, model: object, name: str, state: dict) -> None:
-    """``<name>.zip`` (model), ``vecnormalize.pkl`` and ``state.json``, each atomically."""
-    atomic_write(run_dir / f"{name}.zip", model.save)
+def save_checkpoint(run_dir: Path, model: object, state: dict) -> None:
+    """``last.zip`` (model), ``vecnormalize.pkl`` and then ``state.json``, each atomically:
+    ``state.json`` is the commit point, so everything it describes is on disk before it."""
+    atomic_write(run_dir / "last.zip", model.save)
     env = model.get_env()
     atomic_write(run_dir / "vecnormalize.pkl", lambda f: pickle.dump(env, f))
-    state = dict(state, num_timesteps=int(model.num_timesteps), saved=name)
+    state["num_timesteps"] = int(model.num_timesteps)
     atomic_write(run_dir / "state.json", lambda f: f.write(json.dumps(state, indent=1).encode()))
 
 
-def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict) -> object:
+def append_row(curve: Path, row: str) -> None:
+    """Append one line to ``curve.csv`` and flush it to disk."""
+    with curve.open("a") as f:
+        f.write(row + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def repair_curve(curve: Path, upto: int, last_row: str | None) -> None:
+    """Make ``curve.csv`` agree with the checkpoint being resumed: rows of later timesteps (a
+    timeline the resume discards), repeated timesteps and partial lines removed; the
+    checkpoint's own validation row (``last_row``, kept in ``state.json``) restored."""
+    lines = curve.read_text().splitlines()[1:] if curve.exists() else []
+    rows: dict[int, str] = {}
+    for line in lines:
+        values = line.split(",")
+        try:
+            step, _ = int(values[0]), [float(x) for x in values[1:]]
+        except ValueError:
+            continue
+        if len(values) == 4 and step <= upto:
+            rows.setdefault(step, line)
+    if last_row:
+        rows[int(last_row.split(",")[0])] = last_row
+    text = "\n".join([CURVE_HEADER] + [rows[k] for k in sorted(rows)]) + "\n"
+    if not curve.exists() or curve.read_text() != text:
+        atomic_write(curve, lambda f: f.write(text.encode()))
+
+
+def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
+                        wall: Callable[[], float]) -> object:
     """Every ``eval_freq`` robot-steps: validation RMS position error of controller + residual
-    vs the controller alone (logged, appended to ``curve.csv``), saving ``best`` and ``last``."""
+    vs the controller alone, logged; ``best.zip`` if it improved, then the ``last``
+    checkpoint, and only then the row of ``curve.csv`` (so a kill cannot repeat it)."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     seeds = [VALIDATION_SEED + k for k in range(args.eval_episodes)]
     ctrl = DistributedWrenchController.from_config(cfg)
     base = float(np.mean(run_episodes(cfg, ctrl, seeds, args.eval_steps).rms_pos))
     curve = run_dir / "curve.csv"
-    if not curve.exists():
-        curve.write_text("timesteps,wall_s,rms_pos_residual_m,rms_pos_controller_m\n")
 
     class Validation(BaseCallback):
         def _on_step(self) -> bool:
             if self.num_timesteps - state.get("last_eval", -10 ** 12) < args.eval_freq:
                 return True
-            state["last_eval"] = self.num_timesteps
             pol = ResidualPolicy(policy_actor(self.model.policy), cfg)
             rms = float(np.mean(run_episodes(cfg, pol, seeds, args.eval_steps).rms_pos))
-            wall = state["wall_s"] + time.perf_counter() - state["_start"]
-            with curve.open("a") as f:
-                f.write(f"{self.num_timesteps},{wall:.1f},{rms:.6f},{base:.6f}\n")
             self.logger.record("validation/rms_pos_residual_m", rms)
             self.logger.record("validation/rms_pos_controller_m", base)
-            public = {k: v for k, v in state.items() if not k.startswith("_")}
+            row = f"{self.num_timesteps},{wall():.1f},{rms:.6f},{base:.6f}"
+            state.update(last_eval=self.num_timesteps, curve_row=row, wall_s=wall())
             if rms < state.get("best_rms", np.inf):
                 state["best_rms"] = rms
-                save_checkpoint(run_dir, self.model, "best", public | {"best_rms": rms})
-            save_checkpoint(run_dir, self.model, "last", public)
+                atomic_write(run_dir / "best.zip", self.model.save)
+            save_checkpoint(run_dir, self.model, state)
+            append_row(curve, row)
             return True
 
     return Validation()
 
 
-def setup(args: Args) -> tuple[Args, Config, Path, object, dict]:
-    """Run folder, config, model (fresh or resumed) and run state."""
-    from stable_baselines3 import PPO
-
-    if args.resume:
-        run_dir = Path(args.resume)
-        saved = json.loads((run_dir / "args.json").read_text())
-        saved.update(total_timesteps=args.total_timesteps, progress_bar=args.progress_bar)
-        args = Args(**saved)
-        cfg = load_config(run_dir / "config.yaml")
-        state = json.loads((run_dir / "state.json").read_text())
-        state["resumes"] = state.get("resumes", 0) + 1
-        env = make_env(cfg, args.num_envs, train_seed(args.seed) + 1000 * state["resumes"])
-        with (run_dir / "vecnormalize.pkl").open("rb") as f:
-            norm = pickle.load(f)
-        norm.set_venv(env.venv)
-        model = PPO.load(str(run_dir / "last.zip"), env=norm, device="cpu",
-                         tensorboard_log=str(run_dir / "tb"))
-        freeze_actor_biases(model.policy)
-        return args, cfg, run_dir, model, state
+def start_run(args: Args) -> tuple[Config, Path, object, dict]:
+    """A new run folder (refusing an existing one unless ``--overwrite``), its config and a
+    fresh model, checkpointed at step 0 so that the run can be resumed from the start."""
     cfg = resolve_config(args)
     stamp = time.strftime("%Y%m%d-%H%M%S")
     run_dir = Path(args.run_dir or f"runs/{Path(args.config).stem}_s{args.seed}_{stamp}")
+    clear_run_dir(run_dir, args.overwrite)
     run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "args.json").write_text(json.dumps(asdict(args) | {"run_dir": str(run_dir)},
-                                                  indent=1))
-    (run_dir / "config.yaml").write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    saved = json.dumps(asdict(args) | {"run_dir": str(run_dir), "overwrite": False}, indent=1)
+    atomic_write(run_dir / "args.json", lambda f: f.write(saved.encode()))
+    text = yaml.safe_dump(to_dict(cfg), sort_keys=False)
+    atomic_write(run_dir / "config.yaml", lambda f: f.write(text.encode()))
+    atomic_write(run_dir / "curve.csv", lambda f: f.write((CURVE_HEADER + "\n").encode()))
     model = build_model(args, make_env(cfg, args.num_envs, train_seed(args.seed)), run_dir)
-    return args, cfg, run_dir, model, {"wall_s": 0.0, "resumes": 0}
+    state = {"wall_s": 0.0, "resumes": 0}
+    save_checkpoint(run_dir, model, state)
+    return cfg, run_dir, model, state
+
+
+def clear_run_dir(run_dir: Path, overwrite: bool) -> None:
+    """Refuse a non-empty ``run_dir``, or with ``overwrite`` delete the run files in it."""
+    if run_dir.exists() and not run_dir.is_dir():
+        raise UsageError(f"--run-dir {run_dir} is a file; allowed: a new or empty folder")
+    if not run_dir.exists() or not any(run_dir.iterdir()):
+        return
+    present = [name for name in RUN_FILES if (run_dir / name).exists()]
+    if not overwrite:
+        held = ", ".join(present) or "no run files"
+        raise UsageError(
+            f"--run-dir {run_dir} already exists and is not empty ({held}); allowed: a new or "
+            f"empty folder, --resume {run_dir} to continue its run, or --overwrite to replace "
+            f"its run files")
+    for name in present:
+        path = run_dir / name
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    remove_stale_temporaries(run_dir)
+
+
+def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object, dict]:
+    """The run of ``args.resume``: every file checked (a bad one named) before the model is
+    loaded, options compared with the run's own, ``curve.csv`` cut back to the checkpoint."""
+    from stable_baselines3 import PPO
+
+    run_dir = Path(args.resume)
+    if not run_dir.is_dir():
+        raise UsageError(f"--resume {run_dir}: no such run folder")
+    saved = _saved_args(run_dir)
+    cfg_path = run_dir / "config.yaml"
+    if not cfg_path.is_file():
+        raise UsageError(f"{cfg_path} not found (the run's resolved config)")
+    try:
+        cfg = load_config(cfg_path)
+    except ConfigError as err:
+        raise UsageError(f"{cfg_path}: {err}") from None
+    _check_resume_options(args, given, saved, cfg, run_dir)
+    state = read_run_file(run_dir / "state.json", json.load, "the run state")
+    if not isinstance(state, dict) or not isinstance(state.get("num_timesteps"), int):
+        raise UsageError(f"{run_dir / 'state.json'} is unreadable (the run state: no "
+                         f"integer num_timesteps)")
+    norm = read_run_file(run_dir / "vecnormalize.pkl", pickle.load,
+                         "reward normalisation statistics")
+    last = run_dir / "last.zip"
+    hint = (f"; {run_dir / 'best.zip'} is there: copy it over last.zip to resume from the best "
+            f"checkpoint" if (run_dir / "best.zip").is_file() else "")
+    if not last.is_file():
+        raise UsageError(f"{last} not found (the last checkpoint){hint}")
+    remove_stale_temporaries(run_dir)
+    state["resumes"] = int(state.get("resumes", 0)) + 1
+    env = make_env(cfg, saved.num_envs, train_seed(saved.seed) + 1000 * state["resumes"])
+    norm.set_venv(env.venv)
+    model = read_run_file(last, lambda f: PPO.load(f, env=norm, device="cpu",
+                                                   tensorboard_log=str(run_dir / "tb")),
+                          "the last checkpoint", hint)
+    freeze_actor_biases(model.policy)
+    repair_curve(run_dir / "curve.csv", model.num_timesteps, state.get("curve_row"))
+    keep = {k: getattr(args, k) for k in ("total_timesteps", "progress_bar") if k in given}
+    return replace(saved, **keep), cfg, run_dir, model, state
+
+
+def _saved_args(run_dir: Path) -> Args:
+    path = run_dir / "args.json"
+    saved = read_run_file(path, json.load, "the run's arguments")
+    names = {f.name for f in fields(Args)}
+    if not isinstance(saved, dict) or set(saved) - names:
+        raise UsageError(f"{path} is unreadable (the run's arguments: unknown keys "
+                         f"{sorted(set(saved) - names) if isinstance(saved, dict) else saved})")
+    args = replace(Args(), **(saved | {"resume": str(run_dir)}))
+    check_args(args, f"{path}: ")
+    return args
+
+
+def _check_resume_options(args: Args, given: set[str], saved: Args, cfg: Config,
+                          run_dir: Path) -> None:
+    """Refuse options given with ``--resume`` that would be silently ignored."""
+    if "config" in given or "override" in given:
+        asked = replace(saved, **{k: getattr(args, k) for k in ("config", "override")
+                                  if k in given})
+        if resolve_config(asked) != cfg:
+            raise UsageError(
+                f"--config {asked.config} {' '.join('--override ' + o for o in asked.override)}"
+                f" is not the scenario of the run being resumed ({run_dir / 'config.yaml'}, "
+                f"from --config {saved.config}); allowed: leave --config and --override out "
+                f"with --resume")
+    for name in sorted(given - RESUME_FLAGS - {"config", "override"}):
+        mine, theirs = getattr(args, name), getattr(saved, name)
+        if name == "run_dir" and Path(mine).resolve() == run_dir.resolve():
+            continue
+        if mine != theirs:
+            raise UsageError(
+                f"{_flag(name)} {mine!r} does not match the run being resumed ({theirs!r} in "
+                f"{run_dir / 'args.json'}); allowed: leave {_flag(name)} out with --resume, or "
+                f"{theirs!r}")
 
 
 def plot_curve(csv_path: Path, png_path: Path) -> None:
@@ -259,28 +440,47 @@ def plot_curve(csv_path: Path, png_path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> Path:
-    """Train (or resume) and return the run folder."""
+    """Train (or resume) and return the run folder; a SIGINT or SIGTERM saves ``last`` and
+    exits 130 or 143 (``SystemExit``)."""
     import torch
 
     torch.set_num_threads(1)
-    args, cfg, run_dir, model, state = setup(parse_args(argv))
-    state["_start"] = time.perf_counter()
-    callback = validation_callback(args, cfg, run_dir, state)
-    remaining = args.total_timesteps - model.num_timesteps
-    try:
-        if remaining > 0:
-            model.learn(remaining, callback=callback, progress_bar=args.progress_bar,
-                        reset_num_timesteps=False, tb_log_name="ppo")
-    except KeyboardInterrupt:
-        print("interrupted: saving last checkpoint", file=sys.stderr)
-    finally:
-        state["wall_s"] += time.perf_counter() - state.pop("_start")
-        save_checkpoint(run_dir, model, "last", state)
+    args, given = parse_args(argv)
+    check_args(args)
+    stop = None
+    with stop_on_signals():
+        try:
+            if args.resume:
+                args, cfg, run_dir, model, state = resume_run(args, given)
+            else:
+                cfg, run_dir, model, state = start_run(args)
+        except Stop as err:  # nothing trained yet: the last complete checkpoint stands
+            raise SystemExit(err.exit_status) from None
+        start, wall0 = time.perf_counter(), float(state.get("wall_s", 0.0))
+
+        def wall() -> float:
+            return wall0 + time.perf_counter() - start
+
+        try:
+            callback = validation_callback(args, cfg, run_dir, state, wall)
+            remaining = args.total_timesteps - model.num_timesteps
+            if remaining > 0:
+                model.learn(remaining, callback=callback, progress_bar=args.progress_bar,
+                            reset_num_timesteps=False, tb_log_name="ppo")
+        except (Stop, KeyboardInterrupt) as err:
+            stop = err.exit_status if isinstance(err, Stop) else 130
+            print(f"interrupted ({str(err) or type(err).__name__}): saving the last checkpoint",
+                  file=sys.stderr)
+        finally:
+            state["wall_s"] = wall()
+            save_checkpoint(run_dir, model, state)
+    print(f"run folder: {run_dir} ({model.num_timesteps} robot-steps, {state['wall_s']:.0f} s)")
+    if stop is not None:
+        raise SystemExit(stop)
     if (run_dir / "curve.csv").exists():
         plot_curve(run_dir / "curve.csv", run_dir / "curve.png")
-    print(f"run folder: {run_dir} ({model.num_timesteps} robot-steps, {state['wall_s']:.0f} s)")
     return run_dir
 
 
 if __name__ == "__main__":
-    main()
+    cli(main, "ppo_residual.py")
