@@ -17,12 +17,10 @@ stay apart while ``M N < 1000`` and there are fewer than 100 resumes).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
-import signal
 import sys
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -99,60 +97,6 @@ def cli(main: Callable[[], Any], prog: str) -> None:
     except (UsageError, ConfigError) as err:
         print(f"{prog}: error: {' '.join(str(err).split())}", file=sys.stderr)
         raise SystemExit(2) from None
-
-
-class Stop(BaseException):
-    """Raised in the main thread by SIGINT or SIGTERM (see :func:`stop_on_signals`)."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-
-    @property
-    def exit_status(self) -> int:
-        """``128 + signal number``: 130 for SIGINT, 143 for SIGTERM (the shell's convention)."""
-        return 128 + self.signum
-
-
-@contextlib.contextmanager
-def stop_on_signals() -> Iterator[None]:
-    """Turn the first SIGINT or SIGTERM into :class:`Stop`; later ones are ignored (so that a
-    second Ctrl-C cannot break the checkpoint being saved), until the block ends."""
-    fired: list[int] = []
-
-    def handler(signum: int, frame: object) -> None:
-        if not fired:
-            fired.append(signum)
-            raise Stop(signum)
-
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-
-
-def remove_stale_temporaries(folder: str | Path) -> list[Path]:
-    """Delete the temporary files that :func:`atomic_write` leaves behind when its process is
-    killed (``.<name>.<random>.tmp``); returns them."""
-    stale = [p for p in Path(folder).glob(".*.tmp") if p.is_file()]
-    for p in stale:
-        p.unlink(missing_ok=True)
-    return stale
-
-
-def read_run_file(path: Path, read: Callable[[IO[bytes]], Any], what: str,
-                  hint: str = "") -> Any:
-    """``read(file)`` of a run-folder file, any failure a :class:`UsageError` naming it."""
-    if not path.is_file():
-        raise UsageError(f"{path} not found ({what}){hint}")
-    try:
-        with path.open("rb") as f:
-            return read(f)
-    except Exception as err:  # json, pickle and zip errors have no common base
-        raise UsageError(f"{path} is unreadable ({what}: {type(err).__name__}: {err}){hint}"
-                         ) from None
 
 
 def train_seed(seed: int) -> int:

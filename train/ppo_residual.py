@@ -28,9 +28,7 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import pickle
-import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -52,17 +50,24 @@ from cotransport_env.config import Config, ConfigError, load_config, parse_yaml,
 from cotransport_env.control.distributed import DistributedWrenchController  # noqa: E402
 from train.common import (  # noqa: E402
     VALIDATION_SEED,
-    Stop,
     UsageError,
     atomic_write,
     cli,
     dataclass_parser,
     explicit_flags,
+    run_episodes,
+    train_seed,
+)
+from train.run_folder import (  # noqa: E402
+    CURVE_HEADER,
+    StopRequest,
+    append_row,
+    clear_run_dir,
     read_run_file,
     remove_stale_temporaries,
-    run_episodes,
+    repair_curve,
+    save_checkpoint,
     stop_on_signals,
-    train_seed,
 )
 
 
@@ -97,9 +102,6 @@ class Args:
 
 RESUME_FLAGS = frozenset({"resume", "total_timesteps", "progress_bar"})
 """The options ``--resume`` takes; any other must be left out or equal the run's own."""
-RUN_FILES = ("args.json", "config.yaml", "state.json", "last.zip", "best.zip",
-             "vecnormalize.pkl", "curve.csv", "curve.png", "tb")
-CURVE_HEADER = "timesteps,wall_s,rms_pos_residual_m,rms_pos_controller_m"
 _MIN_INT = {"total_timesteps": 1, "seed": 0, "num_envs": 1, "n_steps": 1, "batch_size": 1,
             "n_epochs": 1, "hidden": 1, "actor_layers": 0, "sde_sample_freq": -1,
             "eval_freq": 1, "eval_episodes": 1}
@@ -235,45 +237,6 @@ def build_model(args: Args, env: object, run_dir: Path) -> object:
     return model
 
 
-def save_checkpoint(run_dir: Path, model: object, state: dict) -> None:
-    """``last.zip`` (model), ``vecnormalize.pkl`` and then ``state.json``, each atomically:
-    ``state.json`` is the commit point, so everything it describes is on disk before it."""
-    atomic_write(run_dir / "last.zip", model.save)
-    env = model.get_env()
-    atomic_write(run_dir / "vecnormalize.pkl", lambda f: pickle.dump(env, f))
-    state["num_timesteps"] = int(model.num_timesteps)
-    atomic_write(run_dir / "state.json", lambda f: f.write(json.dumps(state, indent=1).encode()))
-
-
-def append_row(curve: Path, row: str) -> None:
-    """Append one line to ``curve.csv`` and flush it to disk."""
-    with curve.open("a") as f:
-        f.write(row + "\n")
-        f.flush()
-        os.fsync(f.fileno())
-
-
-def repair_curve(curve: Path, upto: int, last_row: str | None) -> None:
-    """Make ``curve.csv`` agree with the checkpoint being resumed: rows of later timesteps (a
-    timeline the resume discards), repeated timesteps and partial lines removed; the
-    checkpoint's own validation row (``last_row``, kept in ``state.json``) restored."""
-    lines = curve.read_text().splitlines()[1:] if curve.exists() else []
-    rows: dict[int, str] = {}
-    for line in lines:
-        values = line.split(",")
-        try:
-            step, _ = int(values[0]), [float(x) for x in values[1:]]
-        except ValueError:
-            continue
-        if len(values) == 4 and step <= upto:
-            rows.setdefault(step, line)
-    if last_row:
-        rows[int(last_row.split(",")[0])] = last_row
-    text = "\n".join([CURVE_HEADER] + [rows[k] for k in sorted(rows)]) + "\n"
-    if not curve.exists() or curve.read_text() != text:
-        atomic_write(curve, lambda f: f.write(text.encode()))
-
-
 def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
                         wall: Callable[[], float]) -> object:
     """Every ``eval_freq`` robot-steps: validation RMS position error of controller + residual
@@ -323,25 +286,6 @@ def start_run(args: Args) -> tuple[Config, Path, object, dict]:
     state = {"wall_s": 0.0, "resumes": 0}
     save_checkpoint(run_dir, model, state)
     return cfg, run_dir, model, state
-
-
-def clear_run_dir(run_dir: Path, overwrite: bool) -> None:
-    """Refuse a non-empty ``run_dir``, or with ``overwrite`` delete the run files in it."""
-    if run_dir.exists() and not run_dir.is_dir():
-        raise UsageError(f"--run-dir {run_dir} is a file; allowed: a new or empty folder")
-    if not run_dir.exists() or not any(run_dir.iterdir()):
-        return
-    present = [name for name in RUN_FILES if (run_dir / name).exists()]
-    if not overwrite:
-        held = ", ".join(present) or "no run files"
-        raise UsageError(
-            f"--run-dir {run_dir} already exists and is not empty ({held}); allowed: a new or "
-            f"empty folder, --resume {run_dir} to continue its run, or --overwrite to replace "
-            f"its run files")
-    for name in present:
-        path = run_dir / name
-        shutil.rmtree(path) if path.is_dir() else path.unlink()
-    remove_stale_temporaries(run_dir)
 
 
 def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object, dict]:
@@ -439,44 +383,55 @@ def plot_curve(csv_path: Path, png_path: Path) -> None:
     plt.close(fig)
 
 
+def stop_callback(request: StopRequest) -> object:
+    """A callback that ends ``learn`` at the first step after a stop request."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class StopOnRequest(BaseCallback):
+        def _on_step(self) -> bool:
+            return not request
+
+    return StopOnRequest()
+
+
 def main(argv: list[str] | None = None) -> Path:
-    """Train (or resume) and return the run folder; a SIGINT or SIGTERM saves ``last`` and
-    exits 130 or 143 (``SystemExit``)."""
+    """Train (or resume) and return the run folder; a SIGINT or SIGTERM stops at the next
+    step, saves ``last`` and exits 130 or 143 (``SystemExit``)."""
     import torch
+    from stable_baselines3.common.callbacks import CallbackList
 
     torch.set_num_threads(1)
     args, given = parse_args(argv)
     check_args(args)
-    stop = None
-    with stop_on_signals():
-        try:
-            if args.resume:
-                args, cfg, run_dir, model, state = resume_run(args, given)
-            else:
-                cfg, run_dir, model, state = start_run(args)
-        except Stop as err:  # nothing trained yet: the last complete checkpoint stands
-            raise SystemExit(err.exit_status) from None
+    with stop_on_signals() as request:
+        if args.resume:
+            args, cfg, run_dir, model, state = resume_run(args, given)
+        else:
+            cfg, run_dir, model, state = start_run(args)
         start, wall0 = time.perf_counter(), float(state.get("wall_s", 0.0))
 
         def wall() -> float:
             return wall0 + time.perf_counter() - start
 
+        status = None
         try:
-            callback = validation_callback(args, cfg, run_dir, state, wall)
+            callback = CallbackList([validation_callback(args, cfg, run_dir, state, wall),
+                                     stop_callback(request)])
             remaining = args.total_timesteps - model.num_timesteps
-            if remaining > 0:
+            if remaining > 0 and not request:
                 model.learn(remaining, callback=callback, progress_bar=args.progress_bar,
                             reset_num_timesteps=False, tb_log_name="ppo")
-        except (Stop, KeyboardInterrupt) as err:
-            stop = err.exit_status if isinstance(err, Stop) else 130
-            print(f"interrupted ({str(err) or type(err).__name__}): saving the last checkpoint",
-                  file=sys.stderr)
+        except KeyboardInterrupt:  # SIGINT outside stop_on_signals' reach (a callback's own)
+            status = 130
         finally:
+            status = request.exit_status if request else status
+            if status is not None:
+                print("interrupted: saving the last checkpoint", file=sys.stderr)
             state["wall_s"] = wall()
             save_checkpoint(run_dir, model, state)
     print(f"run folder: {run_dir} ({model.num_timesteps} robot-steps, {state['wall_s']:.0f} s)")
-    if stop is not None:
-        raise SystemExit(stop)
+    if status is not None:
+        raise SystemExit(status)
     if (run_dir / "curve.csv").exists():
         plot_curve(run_dir / "curve.csv", run_dir / "curve.png")
     return run_dir

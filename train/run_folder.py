@@ -1,0 +1,154 @@
+"""The run folder of a training run: checkpoints, the validation curve, interruption.
+
+| file                 | written                              | role                         |
+|----------------------|--------------------------------------|------------------------------|
+| ``last.zip``         | at the start, every validation, end  | SB3 model to resume          |
+| ``best.zip``         | when the validation error improved   | best model (evaluation)      |
+| ``vecnormalize.pkl`` | after ``last.zip``                   | reward normalisation         |
+| ``state.json``       | after both: the commit point         | counters, ``wall_s``, best   |
+| ``curve.csv``        | one row after each checkpoint        | validation curve             |
+
+Every file is replaced atomically (``train.common.atomic_write``).  A run killed at any instant
+therefore resumes from the checkpoint that ``state.json`` describes, losing at most the steps
+since; :func:`repair_curve` cuts ``curve.csv`` back to that checkpoint, and
+:func:`remove_stale_temporaries` deletes what the kill left half-written.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import pickle
+import shutil
+import signal
+import sys
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import IO, Any
+
+from train.common import UsageError, atomic_write
+
+RUN_FILES = ("args.json", "config.yaml", "state.json", "last.zip", "best.zip",
+             "vecnormalize.pkl", "curve.csv", "curve.png", "tb")
+CURVE_HEADER = "timesteps,wall_s,rms_pos_residual_m,rms_pos_controller_m"
+
+
+class StopRequest:
+    """The first SIGINT or SIGTERM received inside :func:`stop_on_signals`, or None.
+
+    The signal only sets this; the training loop polls it between steps.  Raising from the
+    handler instead would interrupt whatever runs, an optimiser step included: the model would
+    be half-updated (Adam's state half-initialised) and its checkpoint impossible to resume.
+    """
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def __bool__(self) -> bool:
+        return self.signum is not None
+
+    @property
+    def exit_status(self) -> int:
+        """``128 + signal number``: 130 for SIGINT, 143 for SIGTERM (the shell's convention)."""
+        return 128 + int(self.signum)
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[StopRequest]:
+    """Record SIGINT and SIGTERM in a :class:`StopRequest` (later ones are ignored) until the
+    block ends; the previous handlers are restored after it."""
+    request = StopRequest()
+
+    def handler(signum: int, frame: object) -> None:
+        if request.signum is None:
+            request.signum = signum
+            print(f"{signal.Signals(signum).name}: stopping at the next step, then saving",
+                  file=sys.stderr)
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield request
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def remove_stale_temporaries(folder: str | Path) -> list[Path]:
+    """Delete the temporary files that :func:`atomic_write` leaves behind when its process is
+    killed (``.<name>.<random>.tmp``); returns them."""
+    stale = [p for p in Path(folder).glob(".*.tmp") if p.is_file()]
+    for p in stale:
+        p.unlink(missing_ok=True)
+    return stale
+
+
+def read_run_file(path: Path, read: Callable[[IO[bytes]], Any], what: str,
+                  hint: str = "") -> Any:
+    """``read(file)`` of a run-folder file, any failure a :class:`UsageError` naming it."""
+    if not path.is_file():
+        raise UsageError(f"{path} not found ({what}){hint}")
+    try:
+        with path.open("rb") as f:
+            return read(f)
+    except Exception as err:  # json, pickle and zip errors have no common base
+        raise UsageError(f"{path} is unreadable ({what}: {type(err).__name__}: {err}){hint}"
+                         ) from None
+
+
+def save_checkpoint(run_dir: Path, model: object, state: dict) -> None:
+    """``last.zip`` (model), ``vecnormalize.pkl`` and then ``state.json``, each atomically:
+    ``state.json`` is the commit point, so everything it describes is on disk before it."""
+    atomic_write(run_dir / "last.zip", model.save)
+    env = model.get_env()
+    atomic_write(run_dir / "vecnormalize.pkl", lambda f: pickle.dump(env, f))
+    state["num_timesteps"] = int(model.num_timesteps)
+    atomic_write(run_dir / "state.json", lambda f: f.write(json.dumps(state, indent=1).encode()))
+
+
+def append_row(curve: Path, row: str) -> None:
+    """Append one line to ``curve.csv`` and flush it to disk."""
+    with curve.open("a") as f:
+        f.write(row + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def repair_curve(curve: Path, upto: int, last_row: str | None) -> None:
+    """Make ``curve.csv`` agree with the checkpoint being resumed: rows of later timesteps (a
+    timeline the resume discards), repeated timesteps and partial lines removed; the
+    checkpoint's own validation row (``last_row``, kept in ``state.json``) restored."""
+    lines = curve.read_text().splitlines()[1:] if curve.exists() else []
+    rows: dict[int, str] = {}
+    for line in lines:
+        values = line.split(",")
+        try:
+            step, _ = int(values[0]), [float(x) for x in values[1:]]
+        except ValueError:
+            continue
+        if len(values) == 4 and step <= upto:
+            rows.setdefault(step, line)
+    if last_row:
+        rows[int(last_row.split(",")[0])] = last_row
+    text = "\n".join([CURVE_HEADER] + [rows[k] for k in sorted(rows)]) + "\n"
+    if not curve.exists() or curve.read_text() != text:
+        atomic_write(curve, lambda f: f.write(text.encode()))
+
+
+def clear_run_dir(run_dir: Path, overwrite: bool) -> None:
+    """Refuse a non-empty ``run_dir``, or with ``overwrite`` delete the run files in it."""
+    if run_dir.exists() and not run_dir.is_dir():
+        raise UsageError(f"--run-dir {run_dir} is a file; allowed: a new or empty folder")
+    if not run_dir.exists() or not any(run_dir.iterdir()):
+        return
+    present = [name for name in RUN_FILES if (run_dir / name).exists()]
+    if not overwrite:
+        held = ", ".join(present) or "no run files"
+        raise UsageError(
+            f"--run-dir {run_dir} already exists and is not empty ({held}); allowed: a new or "
+            f"empty folder, --resume {run_dir} to continue its run, or --overwrite to replace "
+            f"its run files")
+    for name in present:
+        path = run_dir / name
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    remove_stale_temporaries(run_dir)
