@@ -208,3 +208,19 @@ def test_cli_error_is_one_line(tmp_path):
     assert out.stderr.splitlines() == ["ppo_residual.py: error: --num-envs 0 is invalid; "
                                        "allowed: an integer >= 1"]
     assert not run.exists()
+
+
+def test_given_options():
+    assert ppo_residual.given_options(["--num-envs", "2", "--no-progress-bar", "--override",
+                                       "a=1"]) == {"num_envs", "progress_bar", "override"}
+    assert ppo_residual.given_options([]) == set()
+
+
+@pytest.mark.parametrize("value", ["1.5", "two"])
+def test_a_non_integer_num_envs_is_one_line(value, capsys):
+    with pytest.raises(SystemExit) as stop:
+        ppo_residual.parse_args(["--num-envs", value])
+    assert stop.value.code == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"{Path(sys.argv[0]).name}: error: argument --num-envs: invalid int value: '{value}' "
+        "(see --help)"]

@@ -36,12 +36,19 @@ VALIDATION_SEED = 900_000
 TRAIN_SEED_BASE = 1_000_000
 
 
+class _OneLineErrors(argparse.ArgumentParser):
+    """argparse, but a bad option is one line (``prog: error: ...``, exit 2), no usage dump."""
+
+    def error(self, message: str) -> None:  # noqa: D102 (argparse's hook)
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
 def dataclass_parser(cls: type, description: str, types: dict[str, type] | None = None,
                      list_help: str | None = None) -> argparse.ArgumentParser:
     """An argument parser with one ``--flag`` per field of the dataclass ``cls`` (CleanRL
     style): booleans as ``--x/--no-x``, lists repeatable, other fields typed by their default
     or by ``types`` (for fields whose default is None)."""
-    p = argparse.ArgumentParser(description=description)
+    p = _OneLineErrors(description=description)
     for name, default in asdict(cls()).items():
         flag = "--" + name.replace("_", "-")
         if isinstance(default, bool):

@@ -112,10 +112,14 @@ _PARSER = dict(description=__doc__.split("\n")[0],
                list_help="key=value, repeatable")
 
 
-def parse_args(argv: list[str] | None = None) -> tuple[Args, set[str]]:
-    """:class:`Args` from ``argv``, and the names of the options it gives explicitly."""
-    args = Args(**vars(dataclass_parser(Args, **_PARSER).parse_args(argv)))
-    return args, explicit_flags(Args, argv, **_PARSER)
+def parse_args(argv: list[str] | None = None) -> Args:
+    """Parse ``argv`` into :class:`Args`."""
+    return Args(**vars(dataclass_parser(Args, **_PARSER).parse_args(argv)))
+
+
+def given_options(argv: list[str] | None = None) -> set[str]:
+    """The fields of :class:`Args` whose options ``argv`` gives explicitly."""
+    return explicit_flags(Args, argv, **_PARSER)
 
 
 def _flag(name: str) -> str:
@@ -401,7 +405,7 @@ def main(argv: list[str] | None = None) -> Path:
     from stable_baselines3.common.callbacks import CallbackList
 
     torch.set_num_threads(1)
-    args, given = parse_args(argv)
+    args, given = parse_args(argv), given_options(argv)
     check_args(args)
     with stop_on_signals() as request:
         if args.resume:
