@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import tempfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -35,12 +36,19 @@ VALIDATION_SEED = 900_000
 TRAIN_SEED_BASE = 1_000_000
 
 
+class _OneLineErrors(argparse.ArgumentParser):
+    """argparse, but a bad option is one line (``prog: error: ...``, exit 2), no usage dump."""
+
+    def error(self, message: str) -> None:  # noqa: D102 (argparse's hook)
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
 def dataclass_parser(cls: type, description: str, types: dict[str, type] | None = None,
                      list_help: str | None = None) -> argparse.ArgumentParser:
     """An argument parser with one ``--flag`` per field of the dataclass ``cls`` (CleanRL
     style): booleans as ``--x/--no-x``, lists repeatable, other fields typed by their default
     or by ``types`` (for fields whose default is None)."""
-    p = argparse.ArgumentParser(description=description)
+    p = _OneLineErrors(description=description)
     for name, default in asdict(cls()).items():
         flag = "--" + name.replace("_", "-")
         if isinstance(default, bool):
@@ -70,6 +78,32 @@ def atomic_write(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+class UsageError(ValueError):
+    """Bad command-line input or run folder; :func:`cli` prints it as one line and exits 2."""
+
+
+def explicit_flags(cls: type, argv: list[str] | None, **parser_kwargs: Any) -> set[str]:
+    """The fields of ``cls`` whose options ``argv`` actually gives (``{"num_envs"}``), for
+    the parser ``dataclass_parser(cls, **parser_kwargs)``."""
+    unset = object()
+    parser = dataclass_parser(cls, **parser_kwargs)
+    parser.set_defaults(**{name: unset for name, v in asdict(cls()).items()
+                           if not isinstance(v, list)})
+    return {k for k, v in vars(parser.parse_args(argv)).items() if v is not unset and v != []}
+
+
+def cli(main: Callable[[], Any], prog: str) -> None:
+    """Run ``main()``; a :class:`UsageError` or ``ValueError`` from config validation becomes
+    ``<prog>: error: <message>`` on stderr and exit status 2 (argparse's convention)."""
+    from cotransport_env.config import ConfigError
+
+    try:
+        main()
+    except (UsageError, ConfigError) as err:
+        print(f"{prog}: error: {' '.join(str(err).split())}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 def train_seed(seed: int) -> int:
