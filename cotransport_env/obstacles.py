@@ -1,0 +1,200 @@
+"""Axis-aligned box obstacles and their distance to points and to the payload disc.
+
+Frame and units: the inertial frame, z down (altitude is ``-z``), metres.  An obstacle set is
+an array ``corners`` of shape (K, 2, 3): ``corners[k, 0]`` is the minimum corner and
+``corners[k, 1]`` the maximum corner of box ``k`` (``min < max`` componentwise).  ``K = 0`` is a
+valid, empty world.
+
+The payload assembly is a disc (a short cylinder): centre ``c`` (the assembly's centre of
+mass), radius ``R`` (attachment radius plus rotor arm), thickness ``h``, axis the body z axis
+``R_body e3``.  Everything here is NumPy, batched over leading axes, with no Python loop over
+environments, so one call per step serves B environments: ``centres`` (B, 3) and optionally
+``rotations`` (B, 3, 3) (body to inertial) give (B,) clearances.
+
+Exactness.  A vertical-axis cylinder is the product ``disc_xy x [c_z - h/2, c_z + h/2]`` and a
+box is ``rect_xy x [z_lo, z_hi]``; the distance between two product sets is
+``hypot(d_xy, d_z)`` of the distances of the factors, and the 2D disc-rectangle distance is the
+centre-to-rectangle distance minus ``R``.  So for an untilted disc the distance is exact.  A disc
+tilted by ``phi`` (``cos phi = |b3 . e3|``) lies inside the vertical cylinder of radius
+``R + (h/2) sin phi`` and half-height ``R sin phi + (h/2) cos phi``; that cylinder is used, which
+never misses a contact and overstates the vertical extent by about ``R phi`` (0.06 m at 5 deg
+for R = 0.7 m).  When the sets overlap the returned value is minus a penetration depth (the
+smaller of the horizontal and vertical overlaps), useful as a penalty, exact in sign.
+
+Why not a collision library: python-fcl and coal install here and are exact for tilted
+cylinders, but are called once per (environment, box) pair from Python; this vectorised test
+handles all pairs in one NumPy expression (measured in ``tests/test_obstacles.py::test_speed``
+and quoted in the report).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+
+import numpy as np
+
+E3 = np.array([0.0, 0.0, 1.0])
+
+
+def as_corners(obstacles: np.ndarray | Iterable | None) -> np.ndarray:
+    """Validate and return obstacle corners, shape (K, 2, 3), m, inertial, z down.
+
+    Args:
+        obstacles: ``None`` (no obstacles), an array-like (K, 2, 3) of ``[min, max]`` corners,
+            or an iterable of mappings ``{"min": (3,), "max": (3,)}`` (the config form).
+    """
+    if obstacles is None:
+        return np.zeros((0, 2, 3))
+    items = obstacles if isinstance(obstacles, np.ndarray) else list(obstacles)
+    if len(items) and isinstance(items[0], Mapping):
+        for k, box in enumerate(items):
+            if not isinstance(box, Mapping) or set(box) != {"min", "max"}:
+                raise ValueError(f"obstacles[{k}] must have exactly the keys 'min' and 'max', "
+                                 f"got {box!r}")
+        items = [[box["min"], box["max"]] for box in items]
+    corners = np.asarray(items, dtype=float)
+    if corners.size == 0:
+        return np.zeros((0, 2, 3))
+    if corners.ndim != 3 or corners.shape[1:] != (2, 3):
+        raise ValueError(f"obstacles must have shape (K, 2, 3) ([min, max] corners, m), got "
+                         f"{corners.shape}")
+    if not np.all(np.isfinite(corners)):
+        raise ValueError("obstacles: corners must be finite")
+    bad = np.flatnonzero(np.any(corners[:, 0] >= corners[:, 1], axis=-1))
+    if bad.size:
+        k = int(bad[0])
+        raise ValueError(f"obstacles[{k}]: need min < max in every axis, got min "
+                         f"{corners[k, 0].tolist()} max {corners[k, 1].tolist()}")
+    return corners
+
+
+def point_distance(points: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """Signed Euclidean distance from points to boxes, m (negative inside: minus the depth).
+
+    Args:
+        points: shape (..., 3), m, inertial.
+        corners: shape (K, 2, 3), see :func:`as_corners`.
+
+    Returns:
+        Shape (..., K).
+    """
+    p = np.asarray(points, float)[..., None, :]
+    lo, hi = corners[:, 0], corners[:, 1]
+    gap = np.maximum(lo - p, p - hi)  # (..., K, 3): > 0 outside along that axis
+    outside = np.linalg.norm(np.maximum(gap, 0.0), axis=-1)
+    inside = np.minimum(np.max(gap, axis=-1), 0.0)
+    return outside + inside
+
+
+def disc_extent(radius: float, thickness: float,
+                rotations: np.ndarray | None = None, axes: np.ndarray | None = None,
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Radius and half-height (m) of the vertical cylinder that holds the (tilted) disc.
+
+    Args:
+        radius, thickness: disc radius and thickness, m.
+        rotations: body-to-inertial rotations (..., 3, 3); the disc axis is ``R e3``.
+        axes: or directly the disc axes (..., 3), unit (e.g. the flatness ``b3``).
+
+    Returns:
+        ``(r, half)`` broadcastable over the leading axes (scalars if untilted).
+    """
+    if rotations is not None and axes is not None:
+        raise ValueError("give rotations or axes, not both")
+    if rotations is not None:
+        axes = np.asarray(rotations, float)[..., :, 2]
+    if axes is None:
+        return np.asarray(float(radius)), np.asarray(0.5 * thickness)
+    a = np.asarray(axes, float)
+    cos = np.clip(np.abs(a[..., 2]) / np.linalg.norm(a, axis=-1), 0.0, 1.0)
+    sin = np.sqrt(1.0 - cos**2)
+    return radius + 0.5 * thickness * sin, radius * sin + 0.5 * thickness * cos
+
+
+def disc_distance(centres: np.ndarray, corners: np.ndarray, radius: float, thickness: float,
+                  rotations: np.ndarray | None = None, axes: np.ndarray | None = None,
+                  ) -> np.ndarray:
+    """Signed distance from the payload disc to every box, m (<= 0: touching or overlapping).
+
+    Args:
+        centres: disc centres, shape (..., 3), m, inertial, z down.
+        corners: boxes, shape (K, 2, 3).
+        radius: disc radius ``R``, m, > 0.
+        thickness: disc thickness ``h``, m, >= 0.
+        rotations: optional body-to-inertial rotations (..., 3, 3); ``None``: horizontal disc.
+        axes: optional disc axes (..., 3) instead of ``rotations``.
+
+    Returns:
+        Shape (..., K).  Exact for a horizontal disc; a lower bound when tilted (module doc).
+    """
+    if not radius > 0 or not thickness >= 0:
+        raise ValueError(f"need radius > 0 and thickness >= 0, got {radius}, {thickness}")
+    c = np.asarray(centres, float)
+    r, half = disc_extent(radius, thickness, rotations, axes)
+    r, half = r[..., None], half[..., None]  # broadcast against K
+    lo, hi = corners[:, 0], corners[:, 1]  # (K, 3)
+    cxy = c[..., None, :2]
+    gap_xy = np.maximum(lo[:, :2] - cxy, cxy - hi[:, :2])  # (..., K, 2)
+    centre_rect = (np.linalg.norm(np.maximum(gap_xy, 0.0), axis=-1)
+                   + np.minimum(np.max(gap_xy, axis=-1), 0.0))
+    d_xy = centre_rect - r
+    cz = c[..., None, 2]
+    d_z = np.maximum(lo[:, 2] - (cz + half), (cz - half) - hi[:, 2])
+    apart = np.hypot(np.maximum(d_xy, 0.0), np.maximum(d_z, 0.0))
+    return np.where((d_xy > 0) | (d_z > 0), apart, np.maximum(d_xy, d_z))
+
+
+def disc_clearance(centres: np.ndarray, corners: np.ndarray, radius: float, thickness: float,
+                   rotations: np.ndarray | None = None, axes: np.ndarray | None = None,
+                   ) -> np.ndarray:
+    """Smallest :func:`disc_distance` over the boxes, m, shape (...,); ``inf`` if K = 0."""
+    d = disc_distance(centres, corners, radius, thickness, rotations, axes)
+    return np.min(d, axis=-1, initial=np.inf)
+
+
+def disc_touches(centres: np.ndarray, corners: np.ndarray, radius: float, thickness: float,
+                 rotations: np.ndarray | None = None, axes: np.ndarray | None = None,
+                 margin: float = 0.0) -> np.ndarray:
+    """Whether the disc is within ``margin`` m of any box, bool, shape (...,).
+
+    The per-step collision test of B environments: ``centres`` (B, 3), ``rotations``
+    (B, 3, 3) give (B,).
+    """
+    return disc_clearance(centres, corners, radius, thickness, rotations, axes) <= margin
+
+
+def polyline_distance(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """Euclidean distance from points to a polyline, m.
+
+    Args:
+        points: shape (..., 3).
+        vertices: polyline vertices, shape (n+1, 3), n >= 0 segments (a point if n = 0).
+
+    Returns:
+        Shape (...,).
+    """
+    p = np.asarray(points, float)[..., None, :]
+    v = np.asarray(vertices, float)
+    a, b = v[:-1], v[1:]
+    if len(a) == 0:
+        return np.linalg.norm(p[..., 0, :] - v[0], axis=-1)
+    ab = b - a
+    length2 = np.maximum(np.sum(ab * ab, axis=-1), 1e-300)
+    s = np.clip(np.sum((p - a) * ab, axis=-1) / length2, 0.0, 1.0)
+    return np.min(np.linalg.norm(p - (a + s[..., None] * ab), axis=-1), axis=-1)
+
+
+def segment_clear(a: np.ndarray, b: np.ndarray, corners: np.ndarray, radius: float,
+                  thickness: float, margin: float = 0.0, step: float = 0.02) -> np.ndarray:
+    """Whether straight moves of the horizontal disc from ``a`` to ``b`` stay ``> margin`` m
+    from every box, sampled every ``step`` m (plus both ends); bool, shape (...,).
+
+    Args:
+        a, b: segment ends, shape (..., 3), m, inertial.
+    """
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    n = int(np.ceil(np.max(np.linalg.norm(b - a, axis=-1), initial=0.0) / step)) + 1
+    s = np.linspace(0.0, 1.0, max(n, 2)).reshape((-1,) + (1,) * a.ndim)
+    pts = a + s * (b - a)  # (n_samples, ..., 3)
+    clear = disc_clearance(pts, corners, radius, thickness) > margin
+    return np.all(clear, axis=0)
