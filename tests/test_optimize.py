@@ -2,7 +2,9 @@
 
 import numpy as np
 import pytest
+from numpy.polynomial import Polynomial
 
+from cotransport_env import obstacles as ob
 from cotransport_env.feasibility import ClosedLoopParams, closed_loop_wrench_bounds
 from cotransport_env.trajectory import (
     CLUTTERED_DURATIONS,
@@ -16,6 +18,7 @@ from cotransport_env.trajectory import (
     nominal_wrench,
     optimize_durations,
     sample_times,
+    snap_cost,
     violation,
     waypoint_course,
 )
@@ -61,45 +64,146 @@ def test_handpicked_times_violate_and_stored_times_satisfy():
         assert violation(min_snap(W, T), box, M, J, G).max() <= 0
 
 
+def dense_wrench(traj, n=20011):
+    """Nominal wrench on a grid unrelated to the optimiser's samples."""
+    return nominal_wrench(traj, np.linspace(0, traj.duration, n), M, J, G)
+
+
 def test_algorithm1_on_reproduction_waypoints():
-    t_max = 10.0
-    res = optimize_durations(FIG5_WAYPOINTS, mass=M, inertia=J, gravity=G, t_max=t_max,
-                             progress=False)
-    assert res.success and res.penalty == 0.0
-    assert res.total_time < len(FIG5_DURATIONS) * t_max == res.initial_total_time
-    assert res.history and res.nfev > 0 and res.status in ("converged", "max_outer")
+    res = optimize_durations(FIG5_WAYPOINTS, mass=M, inertia=J, gravity=G, progress=False)
+    assert res.success and res.penalty == 0.0 and res.status == 0 and res.converged
+    assert "feasible" in res.message and "NOT" not in res.message
+    assert res.total_time < res.initial_total_time
+    assert res.history and res.nfev > 0
     traj = res.trajectory
     np.testing.assert_allclose(traj.durations, res.durations)
-    nom = nominal_wrench(traj, sample_times(traj, 64), M, J, G)
+    nom = dense_wrench(traj)
     box = fig5_box(M, G)
-    assert np.all((nom.thrust >= box.f_lo) & (nom.thrust <= box.f_hi))
-    assert np.all(np.linalg.norm(nom.torque, axis=1) <= box.tau_max)
-    # denser sampling than the optimiser's: at most a hair over the bound
-    dense = nominal_wrench(traj, sample_times(traj, 1000), M, J, G)
-    assert np.max(np.abs(dense.thrust - M * G)) <= 0.5 * (1 + 1e-2)
-    assert np.max(np.linalg.norm(dense.torque, axis=1)) <= 0.01 * (1 + 1e-2)
+    assert np.max(np.abs(nom.thrust - M * G)) <= 0.5 * (1 + 1e-6)
+    assert np.max(np.linalg.norm(nom.torque, axis=1)) <= box.tau_max * (1 + 1e-6)
+    # the bound is active: the result is not merely feasible but time-optimal along its ray
+    assert max(np.max(np.abs(nom.thrust - M * G)) / 0.5,
+               np.max(np.linalg.norm(nom.torque, axis=1)) / box.tau_max) > 1 - 1e-4
+    # the path stays near the waypoints (the old T_i = T_max start left them by 10 m)
+    assert ob.polyline_distance(traj.evaluate(np.linspace(0, traj.duration, 5000)),
+                                FIG5_WAYPOINTS).max() <= 1.0
+
+
+def smoothstep_extreme(k: int) -> float:
+    """max |h^(k)| on [0, 1] of the degree-9 smoothstep (the one-segment min-snap shape)."""
+    h = Polynomial([0, 0, 0, 0, 0, 126, -420, 540, -315, 70]).deriv(k)
+    crit = [r.real for r in h.deriv().roots() if abs(r.imag) < 1e-12 and 0 <= r.real <= 1]
+    return float(max(abs(h(x)) for x in [0.0, 1.0] + crit))
+
+
+@pytest.mark.parametrize("method", ["projected", "penalty"])
+def test_single_vertical_segment_matches_time_scaling(method):
+    # straight down by D: b3 = e3, zero torque, f = m |g - D h''(t/T) / T^2|, so the band
+    # |f - m g| <= 0.5 N gives T* = sqrt(m D max|h''| / 0.5) exactly
+    D = 1.5
+    W = np.array([[0.0, 0.0, -3.0], [0.0, 0.0, -3.0 + D]])
+    expected = np.sqrt(M * D * smoothstep_extreme(2) / 0.5)
+    res = optimize_durations(W, progress=False, method=method)
+    assert res.success
+    np.testing.assert_allclose(res.total_time, expected, rtol=1e-4)
+    assert res.total_time <= expected * (1 + 1e-9)  # sampled maxima never exceed the true one
+
+
+def test_snap_and_time_objective_closed_form():
+    # one segment: J(T) = S1 T^-7 + rho T with S1 = D^2 int (h'''')^2, minimised at
+    # T* = (7 S1 / rho)^(1/8); rho is chosen so T* is 1.5x the wrench-limited time
+    D = 1.5
+    W = np.array([[0.0, 0.0, -3.0], [0.0, 0.0, -3.0 + D]])
+    h4 = Polynomial([0, 0, 0, 0, 0, 126, -420, 540, -315, 70]).deriv(4)
+    S1 = D**2 * float((h4**2).integ()(1.0))
+    t_wrench = np.sqrt(M * D * smoothstep_extreme(2) / 0.5)
+    rho = 7 * S1 / (1.5 * t_wrench) ** 8
+    res = optimize_durations(W, objective="snap_time", rho=rho, progress=False, xatol=1e-5)
+    np.testing.assert_allclose(res.total_time, 1.5 * t_wrench, rtol=1e-3)
+    np.testing.assert_allclose(snap_cost(res.trajectory)[2], S1 * res.total_time**-7, rtol=1e-8)
+    assert res.success
+
+
+def test_result_independent_of_and_monotone_in_t_max():
+    free = optimize_durations(FIG5_WAYPOINTS, per_segment=32, progress=False)
+    longest = float(np.max(free.initial_durations))
+    totals = []
+    for factor in (1.02, 1.5, 3.0, 5.0):
+        res = optimize_durations(FIG5_WAYPOINTS, t_max=factor * longest, per_segment=32,
+                                 progress=False)
+        assert res.success and np.all(res.durations <= factor * longest)
+        totals.append(res.total_time)
+    assert all(b <= a * (1 + 1e-3) for a, b in zip(totals, totals[1:], strict=False))
+    assert max(totals[1:]) <= 1.02 * min(totals[1:])
+    assert totals[0] > 1.02 * totals[-1]  # where T_max binds it costs time: the test can fail
+
+
+def corridor_course():
+    return np.array([[0.0, 0.0, -2.0], [2.45, 0.41, -2.37], [1.01, 2.81, -2.31],
+                     [-1.58, 2.68, -2.66]])
+
+
+def test_corridor_respected():
+    W = corridor_course()
+    t = np.linspace(0, 1, 20011)
+    free = optimize_durations(W, corridor=None, per_segment=32, progress=False)
+    tight = optimize_durations(W, corridor=0.6, per_segment=32, progress=False)
+    far = [ob.polyline_distance(r.trajectory.evaluate(t * r.trajectory.duration), W).max()
+           for r in (free, tight)]
+    assert far[0] > 0.9  # unconstrained, the fastest path bulges almost 1 m out
+    assert tight.success and far[1] <= 0.6
+    assert tight.total_time >= free.total_time
+
+
+def test_obstacle_clearance_respected():
+    W = corridor_course()
+    box = ob.as_corners([{"min": [3.0, 1.8, -3.3], "max": [3.6, 2.4, -1.3]}])
+    t = np.linspace(0, 1, 20011)
+
+    def clearance(res):
+        traj = res.trajectory
+        nom = dense_wrench(traj)
+        return ob.disc_clearance(traj.evaluate(t * traj.duration), box, 0.7, 0.1,
+                                 axes=nom.b3).min()
+
+    blind = optimize_durations(W, per_segment=32, progress=False)
+    assert clearance(blind) < 0  # the fastest path clips the box
+    for margin in (0.0, 0.1):
+        res = optimize_durations(W, obstacles=box, clearance=margin, per_segment=32,
+                                 progress=False)
+        assert res.success and clearance(res) >= margin
+        assert res.fine_violation["clearance_m"] >= margin
+
+
+def test_infeasible_geometry_is_reported():
+    # two segments round a corner, a box 5 cm beyond the disc at the corner: no choice of
+    # ratios keeps the min-snap overshoot out, and the result says so
+    W = np.array([[0.0, 0.0, -2.0], [3.0, 0.0, -2.0], [3.0, 3.0, -2.0]])
+    box = ob.as_corners([{"min": [3.75, -2.0, -3.0], "max": [5.0, 2.0, -1.0]}])
+    res = optimize_durations(W, obstacles=box, per_segment=32, max_outer=3, progress=False)
+    assert not res.success and "NOT feasible" in res.message and "clearance" in res.message
 
 
 def test_anytime_budget_returns_a_result():
     res = optimize_durations(FIG5_WAYPOINTS, max_outer=1, progress=False)
-    assert res is not None and res.nit == 1 and res.status in ("max_outer", "converged")
-    assert res.penalty == 0.0  # restored or best feasible
+    assert res.nit == 1 and res.status == 1 and not res.converged and res.success
     res = optimize_durations(FIG5_WAYPOINTS, max_seconds=0.0, progress=False)
-    assert res.status == "max_seconds" and res.nit == 1 and not res.converged
-    assert res.total_time <= res.initial_total_time
+    assert res.status == 2 and res.nit == 1 and not res.converged
+    assert res.total_time <= res.initial_total_time * (1 + 1e-9) and res.success
+    assert "max_seconds" in res.message
 
 
 def test_closed_loop_mode():
     params = ClosedLoopParams(psi1=1e-7, e_p_max=0.01)
     box = WrenchBox(16.0, 23.2, 0.08)  # 8 robots x the per-robot box of test_feasibility
     res = optimize_durations(FIG5_WAYPOINTS, box=box, mode="closed_loop", closed_loop=params,
-                             t_max=10.0, max_outer=4, progress=False)
-    assert res.penalty == 0.0 and res.total_time < res.initial_total_time
+                             max_outer=4, per_segment=32, progress=False)
+    assert res.success and res.total_time < res.initial_total_time
     traj = res.trajectory
-    nom = nominal_wrench(traj, sample_times(traj, 64), M, J, G)
+    nom = dense_wrench(traj)
     cl = closed_loop_wrench_bounds(params, M, J, nom.thrust, nom.jerk, nom.omega_dot)
-    assert np.all(cl.thrust_lo >= box.f_lo) and np.all(cl.thrust_hi <= box.f_hi)
-    assert np.all(cl.torque <= box.tau_max)
+    assert np.all(cl.thrust_lo >= box.f_lo - 1e-6) and np.all(cl.thrust_hi <= box.f_hi + 1e-6)
+    assert np.all(cl.torque <= box.tau_max * (1 + 1e-4))  # between the 512 fine samples
 
 
 def test_bad_arguments():
@@ -107,9 +211,15 @@ def test_bad_arguments():
         optimize_durations(FIG5_WAYPOINTS, t_min=0.0, progress=False)
     with pytest.raises(ValueError, match="mode"):
         violation(min_snap(FIG5_WAYPOINTS, FIG5_DURATIONS), fig5_box(), M, J, mode="open")
+    with pytest.raises(ValueError, match="objective"):
+        optimize_durations(FIG5_WAYPOINTS, objective="snap", progress=False)
+    with pytest.raises(ValueError, match="corridor"):
+        optimize_durations(FIG5_WAYPOINTS, corridor=0.0, progress=False)
+    with pytest.raises(ValueError, match="fine_factor"):
+        optimize_durations(FIG5_WAYPOINTS, fine_factor=4, progress=False)
 
 
 @pytest.mark.slow
 def test_algorithm1_cluttered_course():
     res = optimize_durations(CLUTTERED_WAYPOINTS, t_max=20.0, progress=False)
-    assert res.penalty == 0.0 and res.total_time < res.initial_total_time
+    assert res.success and res.total_time < res.initial_total_time
