@@ -30,7 +30,10 @@ SNAP = 4  # derivative order in the cost
 CONTINUITY = 5  # derivatives continuous at junctions
 REST = 4  # derivatives zero at both ends
 QP_RESIDUAL = 1e-8  # m, accepted constraint residual of a QP solution
-DENSE_KKT_MAX = 300  # KKT size up to which a dense solve is used (about 17 segments)
+# KKT size up to which a dense solve is used (about 5 segments).  OpenBLAS runs LAPACK's gesv
+# multithreaded above about 100 unknowns: on a loaded 2-core machine a 122-unknown solve (7
+# segments) then took 75 ms instead of 0.1 ms, while SuperLU (single-threaded) takes 0.5 ms.
+DENSE_KKT_MAX = 100
 # OSQP is a first-order method: 1e-9 with polishing (an exact reduced-KKT refinement) is the
 # tightest setting that still converges on 50 segments; tighter stalls at max_iter.
 QP_OPTIONS = {"osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 50000, "polishing": True,
