@@ -2,10 +2,19 @@
 
 ``python -m cotransport_env.trajectory.reproduce`` runs Algorithm 1 (open loop, the Fig. 5-7
 bounds ``f in [m g - 0.5, m g + 0.5]`` N and ``|tau| <= 0.01`` N m, m = 2 kg,
-J = diag(0.17, 0.17, 0.34)) on the stored six waypoints, prints the segment times and the
-worst (normalised, <= 0 where satisfied) violations of both trajectories, and writes
-``fig5_trajectory.png``, ``fig6_thrust.png`` and ``fig7_moments.png``.  The waypoints are
-ours (the paper's came from FMT* and are unpublished).
+J = diag(0.17, 0.17, 0.34), corridor 1 m about the waypoint polyline) on the stored six
+waypoints, prints the segment times and the worst (normalised, <= 0 where satisfied)
+violations of both trajectories, and writes ``summary.json``, ``fig5_trajectory.png``,
+``fig6_thrust.png`` and ``fig7_moments.png``.  The waypoints are ours (the paper's came from
+FMT* and are unpublished).
+
+``--sweep 8 10 12 20`` adds one Algorithm 1 run per ``T_max`` and prints a table: total time,
+largest distance from the waypoint polyline, and the worst violation on the fine grid.
+
+Every number in ``summary.json`` is measured on the returned trajectory: ``penalty`` is the
+fine-grid penalty (the progress bar shows the best feasible total and the penalty of the
+current, not yet stretched, iterate), ``status``/``message`` say why the run stopped and
+whether it converged.
 """
 
 from __future__ import annotations
@@ -16,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cotransport_env.obstacles import polyline_distance
 from cotransport_env.trajectory import (
     FIG5_HANDPICKED_DURATIONS,
     FIG5_WAYPOINTS,
@@ -75,8 +85,8 @@ def _plots(trajs: dict, box: object, out: Path) -> list[Path]:
 
 
 def _worst(traj: object, box: object) -> dict:
-    """Extremes of the nominal wrench, and the worst normalised violation both at Algorithm 1's
-    samples (64 per segment) and on a 16x finer grid (between those samples)."""
+    """Extremes of the nominal wrench, the worst normalised violation at Algorithm 1's samples
+    (64 per segment) and on a 16x finer grid, and the largest distance from the polyline."""
     t = np.linspace(0, traj.duration, 4000)
     nom = nominal_wrench(traj, t, MASS, INERTIA, G)
     return {"duration_s": float(traj.duration), "thrust_min_N": float(nom.thrust.min()),
@@ -84,7 +94,32 @@ def _worst(traj: object, box: object) -> dict:
             "torque_max_Nm": float(np.linalg.norm(nom.torque, axis=-1).max()),
             "max_violation_at_samples": float(violation(traj, box, MASS, INERTIA, G).max()),
             "max_violation_fine": float(violation(traj, box, MASS, INERTIA, G,
-                                                  per_segment=1024).max())}
+                                                  per_segment=1024).max()),
+            "max_distance_from_polyline_m": float(polyline_distance(
+                traj.evaluate(np.linspace(0, traj.duration, 20001)), FIG5_WAYPOINTS).max())}
+
+
+def _run(t_max: float | None, max_seconds: float | None, method: str,
+         progress: bool = True) -> tuple[object, dict]:
+    box = fig5_box(MASS, G)
+    res = optimize_durations(FIG5_WAYPOINTS, box, MASS, INERTIA, G, t_max=t_max,
+                             max_seconds=max_seconds, method=method, progress=progress)
+    return res, {"t_max_s": t_max, "method": method, "durations_s": res.durations.tolist(),
+                 "total_time_s": float(res.total_time), "penalty": float(res.penalty),
+                 "success": bool(res.success), "converged": bool(res.converged),
+                 "status": int(res.status), "message": res.message,
+                 "fine_stretch": float(res.fine_stretch), "wall_time_s": float(res.wall_time),
+                 "fine_violation": {k: float(v) if np.isfinite(v) else None  # absent family
+                                    for k, v in res.fine_violation.items()}}
+
+
+def sweep(t_maxes: list[float], method: str = "projected") -> list[dict]:
+    """One Algorithm 1 run per ``T_max``; rows of the table printed by ``--sweep``."""
+    rows = []
+    for t_max in t_maxes:
+        res, row = _run(t_max, None, method, progress=False)
+        rows.append({**row, **_worst(res.trajectory, fig5_box(MASS, G))})
+    return rows
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -93,18 +128,29 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--out", type=Path, default=Path("outputs/trajectory"))
     p.add_argument("--t-max", type=float, default=10.0, help="T_max of Algorithm 1, s")
     p.add_argument("--max-seconds", type=float, default=None, help="anytime budget, s")
+    p.add_argument("--method", choices=("projected", "penalty"), default="projected",
+                   help="line-search trial points stretched to feasibility, or the paper's "
+                        "pure penalty")
+    p.add_argument("--sweep", type=float, nargs="*", default=None, metavar="T_MAX",
+                   help="also run these T_max values and print a table")
     args = p.parse_args(argv)
     box = fig5_box(MASS, G)
     hand = min_snap(FIG5_WAYPOINTS, FIG5_HANDPICKED_DURATIONS)
-    res = optimize_durations(FIG5_WAYPOINTS, box, MASS, INERTIA, G, t_max=args.t_max,
-                             max_seconds=args.max_seconds)
+    res, summary = _run(args.t_max, args.max_seconds, args.method)
     trajs = {"snap only, hand-picked times": hand, "Algorithm 1": res.trajectory}
-    summary = {"durations_s": res.durations.tolist(), "penalty": float(res.penalty),
-               "converged": bool(res.converged), "wall_time_s": float(res.wall_time),
-               **{label: _worst(tr, box) for label, tr in trajs.items()}}
+    summary.update({label: _worst(tr, box) for label, tr in trajs.items()})
+    if args.sweep:
+        summary["sweep"] = sweep(args.sweep, args.method)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(json.dumps(summary, indent=2))
+    print(json.dumps({k: v for k, v in summary.items() if k != "sweep"}, indent=2))
+    if args.sweep:
+        print(f"{'T_max s':>8} {'total s':>9} {'polyline m':>11} {'fine wrench':>12} "
+              f"{'success':>8}")
+        for row in summary["sweep"]:
+            print(f"{row['t_max_s']:>8g} {row['total_time_s']:>9.3f} "
+                  f"{row['max_distance_from_polyline_m']:>11.3f} "
+                  f"{row['max_violation_fine']:>12.2e} {row['success']!s:>8}")
     for path in _plots(trajs, box, args.out):
         print(f"wrote {path}")
     return summary

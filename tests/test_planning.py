@@ -1,0 +1,113 @@
+"""The planner's trajectories keep clear of the boxes: checked on dense grids, independently."""
+
+import numpy as np
+import pytest
+
+from cotransport_env import obstacles as ob
+from cotransport_env import planning
+from cotransport_env.trajectory import fig5_box, nominal_wrench
+
+M, J, G = 2.0, np.array([0.17, 0.17, 0.34]), 9.8
+R, H, CLEARANCE, CORRIDOR = 0.7, 0.1, 0.1, 0.15
+
+
+def tilted_disc_points(centre: np.ndarray, axis: np.ndarray, n_angle: int = 180) -> np.ndarray:
+    """Rim and face points of the disc (R, H) with the given axis, (M, 3)."""
+    u = np.cross(axis, [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(axis, u)
+    th = np.linspace(0, 2 * np.pi, n_angle, endpoint=False)
+    ring = np.cos(th)[:, None] * u + np.sin(th)[:, None] * v
+    rho = np.linspace(0, R, 15)[:, None, None]
+    return np.concatenate([(centre + s * 0.5 * H * axis + rho * ring).reshape(-1, 3)
+                           for s in (-1, 1)])
+
+
+def check_flyable(res, course):
+    """Clearance, corridor and wrench bounds of a planned trajectory on dense grids."""
+    traj, boxes = res.trajectory, course["obstacles"]
+    t = np.linspace(0, traj.duration, 20011)
+    p = traj.evaluate(t)
+    nom = nominal_wrench(traj, t, M, J, G)
+    clear = ob.disc_clearance(p, boxes, R, H, axes=nom.b3)
+    assert clear.min() >= CLEARANCE
+    # independent of the disc formula: surface points of the tilted disc at the closest times
+    for i in np.argsort(clear)[:40]:
+        pts = tilted_disc_points(p[i], nom.b3[i])
+        assert ob.point_distance(pts, boxes).min() >= CLEARANCE
+    assert ob.polyline_distance(p, res.waypoints).max() <= CORRIDOR
+    np.testing.assert_allclose(p[[0, -1]], np.stack([course["start"], course["goal"]]),
+                               atol=1e-9)
+    assert np.max(np.abs(nom.thrust - M * G)) <= 0.5 * (1 + 1e-4)
+    assert np.max(np.linalg.norm(nom.torque, axis=1)) <= fig5_box().tau_max * (1 + 1e-4)
+    return p
+
+
+def plan(course, **kwargs):
+    return planning.plan_path(course["start"], course["goal"], course["obstacles"],
+                              bounds=course["bounds"], clearance=CLEARANCE, corridor=CORRIDOR,
+                              payload_radius=R, payload_thickness=H, per_segment=32, **kwargs)
+
+
+def test_fig10_course_corridor_and_wall_to_pass_under():
+    course = planning.fig10_course()
+    res = plan(course)
+    assert res.success, res.message
+    p = check_flyable(res, course)
+    under = (p[:, 0] > 10.0 - R) & (p[:, 0] < 10.3 + R)
+    assert np.all(-p[under, 2] < 1.6 - 0.5 * H)  # under the wall's lower edge (altitude 1.6 m)
+    inside = (p[:, 0] > 3.0 - R) & (p[:, 0] < 7.0 + R)
+    assert np.all(np.abs(p[inside, 1]) < 1.3 - R)  # between the corridor walls
+    # the blind route (straight at 2 m altitude) would hit the wall
+    straight = np.linspace(course["start"], course["goal"], 500)
+    assert ob.disc_clearance(straight, course["obstacles"], R, H).min() < 0
+
+
+def test_random_course():
+    course = planning.random_course(np.random.default_rng(3))
+    res = plan(course, seed=3)
+    assert res.success, res.message
+    check_flyable(res, course)
+    blind = np.linspace(course["start"], course["goal"], 500)
+    assert ob.disc_clearance(blind, course["obstacles"], R, H).min() < 0  # boxes in the way
+
+
+def test_fmt_star_is_seeded_and_its_edges_are_free():
+    course = planning.fig10_course()
+    free = planning.FreeSpace(ob.as_corners(course["obstacles"]), course["bounds"], R, H,
+                              CLEARANCE + CORRIDOR)
+    paths = [planning.fmt_star(course["start"], course["goal"], free, 800,
+                               np.random.default_rng(s)) for s in (5, 5, 6)]
+    np.testing.assert_array_equal(paths[0], paths[1])
+    assert paths[0].shape != paths[2].shape or not np.array_equal(paths[0], paths[2])
+    for path in (paths[0], planning.shortcut(paths[0], free)):
+        s = np.linspace(0, 1, 400)[:, None, None]
+        pts = (path[:-1] + s * (path[1:] - path[:-1])).reshape(-1, 3)
+        assert ob.disc_clearance(pts, free.corners, R, H).min() > CLEARANCE + CORRIDOR
+    short = planning.shortcut(paths[0], free)
+    assert len(short) < len(paths[0])
+    assert (np.linalg.norm(np.diff(short, axis=0), axis=1).sum()
+            <= np.linalg.norm(np.diff(paths[0], axis=0), axis=1).sum())
+
+
+def test_blocked_and_bad_input():
+    course = planning.fig10_course()
+    wall = np.array([[[8.0, -3.5, -4.5], [8.3, 3.5, 0.0]]])  # floor to ceiling, wall to wall
+    with pytest.raises(RuntimeError, match="no path found"):
+        planning.plan(course["start"], course["goal"], np.concatenate([course["obstacles"],
+                                                                       wall]),
+                      bounds=course["bounds"], n_samples=300)
+    with pytest.raises(ValueError, match="start .* is not free"):
+        planning.plan([5.0, 2.0, -2.0], course["goal"], course["obstacles"],
+                      bounds=course["bounds"])
+    with pytest.raises(ValueError, match="planner"):
+        planning.plan(course["start"], course["goal"], course["obstacles"],
+                      bounds=course["bounds"], planner="rrt")
+
+
+def test_ompl_planner():
+    pytest.importorskip("ompl")
+    course = planning.fig10_course()
+    res = plan(course, planner="ompl", seed=1)
+    assert res.success, res.message
+    check_flyable(res, course)
