@@ -1,4 +1,4 @@
-"""The Fig. 5-7 reproduction runs end to end and its trajectory meets the bounds it samples."""
+"""The Fig. 5-7 reproduction runs end to end and its trajectory meets the bounds it reports."""
 
 from cotransport_env.trajectory.reproduce import main
 
@@ -6,8 +6,11 @@ from cotransport_env.trajectory.reproduce import main
 def test_fig5_to_7_reproduction(tmp_path):
     summary = main(["--out", str(tmp_path)])
     alg, hand = summary["Algorithm 1"], summary["snap only, hand-picked times"]
-    assert summary["penalty"] == 0.0
-    assert alg["max_violation_at_samples"] <= 1e-9 < hand["max_violation_at_samples"]
-    assert alg["duration_s"] < 5 * 10.0  # shorter than the uniform T_max start
+    assert summary["penalty"] == 0.0 and summary["success"]
+    assert summary["converged"] == (summary["status"] == 0) and summary["message"]
+    assert max(summary["durations_s"]) <= summary["t_max_s"]
+    assert alg["max_violation_fine"] <= 1e-9 < hand["max_violation_at_samples"]
+    assert alg["max_distance_from_polyline_m"] <= 1.0  # the default corridor
+    assert alg["duration_s"] < hand["duration_s"]
     for name in ("fig5_trajectory.png", "fig6_thrust.png", "fig7_moments.png", "summary.json"):
         assert (tmp_path / name).stat().st_size > 0
