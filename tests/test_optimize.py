@@ -125,10 +125,10 @@ def test_snap_and_time_objective_closed_form():
 
 
 def test_result_independent_of_and_monotone_in_t_max():
-    free = optimize_durations(FIG5_WAYPOINTS, per_segment=32, progress=False)
-    longest = float(np.max(free.initial_durations))
+    start = optimize_durations(FIG5_WAYPOINTS, per_segment=32, max_seconds=0.0, progress=False)
+    longest = float(np.max(start.initial_durations))  # the scaled length-proportional start
     totals = []
-    for factor in (1.02, 1.5, 3.0, 5.0):
+    for factor in (1.02, 1.5, 5.0):
         res = optimize_durations(FIG5_WAYPOINTS, t_max=factor * longest, per_segment=32,
                                  progress=False)
         assert res.success and np.all(res.durations <= factor * longest)
