@@ -15,7 +15,7 @@ import numpy as np
 
 from baselines import DistributedWrenchController
 from cotransport_env.config import load_config
-from cotransport_env.rollout import Trace, fly
+from cotransport_env.rollout import Trace, run_episodes, trace
 
 
 def plot(trace: Trace, out: Path, title: str) -> list[Path]:
@@ -67,10 +67,10 @@ def main(argv: list[str] | None = None) -> dict:
     cfg = load_config(args.config)
     ctrl = DistributedWrenchController.from_config(cfg)
 
-    trace = fly(cfg, ctrl.thrusts_and_fallback, seed=args.seed, steps=args.steps)
+    flight = trace(run_episodes(cfg, ctrl, [args.seed], args.steps, record=True))
     summary = {"config": cfg.name, "num_quadrotors": cfg.attachments.num_quadrotors,
                "mass_kg": cfg.payload.mass, "reference": cfg.reference.name,
-               "duration_s": float(trace.time[-1]), **trace.summary()}
+               "duration_s": float(flight.time[-1]), **flight.summary()}
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(f"{cfg.name}: {summary['num_quadrotors']} quadrotors, {cfg.payload.mass} kg payload, "
@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"  allocation fallbacks {summary['allocation_fallbacks']:9d} (robot-steps)")
     print(f"  wall time            {summary['wall_time_s']:9.2f} s")
     if not args.no_plot:
-        for path in plot(trace, args.out, cfg.name):
+        for path in plot(flight, args.out, cfg.name):
             print(f"  wrote {path}")
     print(f"  wrote {args.out / 'summary.json'}")
     return summary

@@ -4,7 +4,7 @@ Seed ranges (disjoint, so evaluation never sees a training episode):
 
 | use                        | seeds                                      |
 |----------------------------|--------------------------------------------|
-| evaluation (``evaluate``)  | ``S, S+1, ...`` with S = 0 by default      |
+| evaluation (``evaluate``)  | ``S, S+1, ...`` with S = 100 000 (default) |
 | validation during training | ``VALIDATION_SEED + k`` (900 000 + k)      |
 | training copies            | ``TRAIN_SEED_BASE + 100 000 seed + m N``   |
 | ... after the r-th resume  | the same plus ``1000 r``                   |
@@ -20,16 +20,13 @@ import argparse
 import os
 import tempfile
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import IO, Any
 
-import numpy as np
+from cotransport_env.rollout import Episodes, run_episodes  # noqa: F401 (re-exported)
 
-from baselines.protocol import thrust_to_action
-from cotransport_env.config import Config, with_overrides
-from cotransport_env.engine import hover_thrust
-from cotransport_env.tasks import TransportTask
+EpisodeStats = Episodes  # the episode runner lives in the package (cotransport_env.rollout)
 
 VALIDATION_SEED = 900_000
 TRAIN_SEED_BASE = 1_000_000
@@ -75,71 +72,3 @@ def atomic_write(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
 def train_seed(seed: int) -> int:
     """The VecEnv seed of training run ``seed`` (see the module table)."""
     return TRAIN_SEED_BASE + 100_000 * int(seed)
-
-
-@dataclass
-class EpisodeStats:
-    """Per-episode metrics of :func:`run_episodes`, each (K,) unless noted.
-
-    Attributes:
-        rms_pos, max_pos: m, RMS and max true ``|e_p|`` over the flown steps.
-        rms_att: RMS ``|e_R|`` (eq. 9).
-        success: 1.0 if the episode reached ``max_steps`` without termination.
-        effort: N, RMS over steps and rotors of the thrust command minus hover ``m g / 4N``.
-        fallbacks: allocation fallbacks (robot-steps) over the episode.
-        pos_error, att_error: (K, T) per-step ``|e_p|`` (m) and ``|e_R|``, NaN after a termination.
-        time: (T,) s.
-    """
-
-    rms_pos: np.ndarray
-    max_pos: np.ndarray
-    rms_att: np.ndarray
-    success: np.ndarray
-    effort: np.ndarray
-    fallbacks: np.ndarray
-    pos_error: np.ndarray
-    att_error: np.ndarray
-    time: np.ndarray
-
-    METRICS = ("rms_pos", "max_pos", "rms_att", "success", "effort", "fallbacks")
-
-
-def run_episodes(cfg: Config, policy: Any, seeds: list[int], steps: int | None = None,
-                 ) -> EpisodeStats:
-    """Fly one episode per seed, all in one batch, with a thrust policy.
-
-    Args:
-        cfg: scenario; episode ``k`` draws from ``numpy.random.default_rng(seeds[k])``.
-        policy: has ``thrusts_and_fallback(obs (K, N, OBS_DIM)) -> (thrusts N, flags)`` and
-            optionally ``reset()`` (called once before the first step).
-        seeds: episode seeds.
-        steps: control steps (default ``cfg.sim.max_steps``).
-    """
-    cfg = with_overrides(cfg, action_mode="thrust")
-    K, T = len(seeds), cfg.sim.max_steps if steps is None else steps
-    task = TransportTask(cfg, K)
-    obs = task.reset([np.random.default_rng(s) for s in seeds])
-    if hasattr(policy, "reset"):
-        policy.reset()
-    f_max = cfg.quadrotor.f_max
-    hover = hover_thrust(cfg)
-    alive = np.ones(K, bool)
-    ep, eR = np.full((K, T), np.nan), np.full((K, T), np.nan)
-    eff, fb, n = np.zeros(K), np.zeros(K), np.zeros(K)
-    for t in range(T):
-        thrusts, fallback = policy.thrusts_and_fallback(obs)
-        res = task.step(thrust_to_action(thrusts, f_max))
-        obs = res.obs
-        ep[alive, t] = np.linalg.norm(res.e_p[alive], axis=-1)
-        eR[alive, t] = np.linalg.norm(res.e_R[alive], axis=-1)
-        eff[alive] += np.mean((res.thrust[alive] - hover) ** 2, axis=(1, 2))
-        fb[alive] += np.sum(fallback[alive], axis=-1)
-        n[alive] += 1
-        alive &= ~res.terminated
-        if not alive.any():
-            break
-    return EpisodeStats(
-        rms_pos=np.sqrt(np.nanmean(ep ** 2, 1)), max_pos=np.nanmax(ep, 1),
-        rms_att=np.sqrt(np.nanmean(eR ** 2, 1)), success=alive.astype(float),
-        effort=np.sqrt(eff / np.maximum(n, 1)), fallbacks=fb, pos_error=ep, att_error=eR,
-        time=cfg.sim.control_dt * np.arange(1, T + 1))
