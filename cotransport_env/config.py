@@ -107,10 +107,12 @@ class DisturbanceConfig:
 class ReferenceConfig:
     """The broadcast reference trajectory (named; see cotransport_env.references)."""
 
-    name: str = "figure_eight"  # hover, line, circle, figure_eight, fig5 (= waypoints), cluttered
-    scale: float = 1.0  # m, size of the shape
+    name: str = "figure_eight"  # hover, line, circle, figure_eight, random, fig5 (= waypoints),
+    # cluttered
+    scale: float = 1.0  # m, size of the shape (random: half-width of the waypoint box)
     period: float = 10.0  # s, time of one lap (circle, figure_eight) or of the line
     height: float = 0.0  # m, vertical amplitude (z down) of the 3D variants
+    seed: int = 0  # random: seed of the course's generator (trajectory.random_course)
 
 
 @dataclass(frozen=True)

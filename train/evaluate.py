@@ -1,21 +1,34 @@
-"""Controller alone vs controller + learned residual vs integral baseline, on held-out seeds.
+"""Evaluate policies on suites of scenarios, paired by seed, with intervals.
 
-    python train/evaluate.py --model models/residual_hard.zip --episodes 20 --seed 0
+    python train/evaluate.py --suite paper --suite generalisation
+    python train/evaluate.py --scenario paper_robust --policy controller --policy residual
 
-For each scenario and method, ``K`` episodes with seeds ``S, S+1, ...`` (never used in
-training: see the seed table of ``train.common``).  Metrics per episode (``EpisodeStats``):
-RMS and max position error (m), RMS attitude error, success (no termination), control effort
-(RMS thrust minus hover, N), allocation fallbacks (robot-steps); each reported as the mean with
-a 95% Student-t confidence interval over episodes.  Writes ``results.csv``, the ``--json`` file,
-``errors_<scenario>.png`` (mean error vs time, all methods overlaid, as the paper's Fig. 9/11)
-and ``hard_episode.gif`` (one hard episode per method, side by side) into ``--out``.  The
-``controller`` and ``integral`` methods never import torch.
+Policies: ``controller`` (``baselines.DistributedWrenchController``), ``integral``
+(``baselines.IntegralWrenchController`` with its default gains), ``integral_tuned`` (the gains
+of ``configs/baselines/integral_tuned.yaml``, from ``train/tune_integral.py``), ``residual``
+(``--model``, default ``models/residual_hard.zip``) and any ``--extra-model NAME=PATH``
+(residual zips).  The first three are the baselines every other policy is compared with.
+
+Suites (``configs/suites``, see ``train/suite.py`` for the format and the seed table): every
+policy flies the same K episodes (default 50, seeds 100 000 + k) in each cell.  Metrics per
+episode (``cotransport_env.metrics``): whole-episode and steady-state (last half) RMS, max
+error, settling time to 2 cm, success, effort, fallbacks; means with 95 % intervals (t for
+means, Wilson for rates, bootstrap for counts); differences against each baseline and against
+the better baseline per metric with a paired 95 % t interval.  Everything named is checked
+(suites, scenarios, policies, models) before anything is flown.
+
+Writes into ``--out``: ``table.txt`` (printed too), ``results.csv``, ``comparisons.csv``,
+``results.json`` (or ``--json``; models recorded as repository-relative path or file name plus
+sha256), ``errors_<cell>.png`` (``--plots``) and ``hard_episode.gif`` (``--gif``, off by
+default: about 10 s per policy).  ``controller`` and ``integral`` never import torch.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
+import math
 import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -26,135 +39,220 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from baselines.distributed import DistributedWrenchController  # noqa: E402
 from baselines.integral import IntegralWrenchController  # noqa: E402
-from cotransport_env.config import Config, load_config, with_overrides  # noqa: E402
-from train.common import EpisodeStats, dataclass_parser, run_episodes  # noqa: E402
+from cotransport_env.config import Config, ConfigError, load_config  # noqa: E402
+from cotransport_env.metrics import t_interval  # noqa: E402
+from train.common import dataclass_parser  # noqa: E402
+from train.suite import (  # noqa: E402
+    SUITE_SEED,
+    CellRun,
+    Suite,
+    check_seeds,
+    evaluate_suite,
+    load_suite,
+    scenario_suite,
+)
+from train.tune_integral import TUNED_PATH, load_gains  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_MODEL = ROOT / "models" / "residual_hard.zip"
-METHODS = ("controller", "residual", "integral")
+BASELINES = ("controller", "integral", "integral_tuned")
+POLICIES = BASELINES + ("residual",)
+interval = t_interval  # mean and 95 % Student-t interval (kept for callers)
 
 
 @dataclass
 class Args:
     """Command-line arguments."""
 
-    model: str = str(DEFAULT_MODEL)  # SB3 PPO zip of a residual policy
-    scenario: list[str] = field(default_factory=list)  # default paper_8quad, paper_robust, hard
-    episodes: int = 20  # K episodes per scenario and method
-    seed: int = 0  # first evaluation seed
+    suite: list[str] = field(default_factory=list)  # suite names/paths (default: paper)
+    scenario: list[str] = field(default_factory=list)  # scenarios as one ad-hoc suite instead
+    policy: list[str] = field(default_factory=list)  # subset of POLICIES (default all)
+    method: list[str] = field(default_factory=list)  # alias of --policy
+    model: str = str(DEFAULT_MODEL)  # SB3 PPO zip of the residual policy
+    extra_model: list[str] = field(default_factory=list)  # more residual zips, NAME=PATH
+    episodes: int | None = None  # per cell and policy (default the suite's: 50)
+    seed: int = SUITE_SEED  # first episode seed (suite seeds stay below 900 000)
+    steps: int | None = None  # control steps per episode (default each cell's max_steps)
+    out: str = "outputs/eval"  # folder for the table, CSV, JSON, plots and GIF
     json: str | None = None  # results JSON (default <out>/results.json)
-    out: str = "outputs/eval"  # folder for CSV, plots and GIF
-    method: list[str] = field(default_factory=list)  # subset of METHODS (default all)
-    steps: int | None = None  # control steps per episode (default the scenario's max_steps)
-    gif: bool = True  # write the hard-episode GIF
-    plots: bool = True
+    plots: bool = True  # errors_<cell>.png per cell
+    gif: bool = False  # hard_episode.gif: one hard episode per policy, side by side
+    progress_bar: bool = True
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
-    """Parse ``argv`` into :class:`Args`."""
-    p = dataclass_parser(Args, __doc__.split("\n")[0], {"json": str, "steps": int})
-    args = Args(**vars(p.parse_args(argv)))
-    args.scenario = args.scenario or ["paper_8quad", "paper_robust", "hard"]
-    args.method = args.method or list(METHODS)
-    unknown = set(args.method) - set(METHODS)
-    if unknown:
-        p.error(f"unknown method(s) {sorted(unknown)}; choose from {METHODS}")
-    return args
+    """Parse ``argv`` into :class:`Args` (names are checked by :func:`prepare`)."""
+    p = dataclass_parser(Args, __doc__.split("\n")[0],
+                         {"json": str, "steps": int, "episodes": int})
+    return Args(**vars(p.parse_args(argv)))
 
 
-def make_policy(method: str, cfg: Config, actor: object | None) -> object:
-    """The policy of ``method`` for scenario ``cfg`` (the residual reuses ``actor``)."""
-    if method == "controller":
-        return DistributedWrenchController.from_config(cfg)
-    if method == "integral":
-        return IntegralWrenchController.from_config(cfg)
-    from baselines.residual import ResidualPolicy
-
-    return ResidualPolicy(actor, cfg)
-
-
-def interval(x: np.ndarray) -> tuple[float, float, float]:
-    """Mean and 95% Student-t confidence interval ``(mean, lo, hi)`` of samples ``x``."""
-    from scipy.stats import t
-
-    x = np.asarray(x, float)
-    m = float(np.mean(x))
-    if len(x) < 2:
-        return m, m, m
-    h = float(t.ppf(0.975, len(x) - 1) * np.std(x, ddof=1) / np.sqrt(len(x)))
-    return m, m - h, m + h
+def file_record(path: str | Path) -> dict:
+    """How a committed result names a file: its path relative to the repository if inside it,
+    else its file name, plus its sha256."""
+    path = Path(path).resolve()
+    try:
+        name = str(path.relative_to(ROOT))
+    except ValueError:
+        name = path.name
+    return {"path": name, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
 
 
-def summarise(stats: EpisodeStats) -> dict[str, dict[str, float]]:
-    """``{metric: {mean, lo, hi}}`` of one method on one scenario."""
-    return {k: dict(zip(("mean", "lo", "hi"), interval(getattr(stats, k)), strict=True))
-            for k in EpisodeStats.METRICS}
+def load_residual_actor(path: str | Path) -> object:
+    """The actor of a residual PPO zip, checked to be one (54 features in, 4 actions out)."""
+    from baselines.residual import FEATURE_DIM, policy_actor
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"model {str(path)!r}: no such file")
+    from stable_baselines3 import PPO
+
+    try:
+        model = PPO.load(str(p), device="cpu")
+    except Exception as err:  # noqa: BLE001 (any failure means: not a usable zip)
+        raise ValueError(f"model {str(path)!r}: not a loadable SB3 PPO zip "
+                         f"({type(err).__name__}: {err})") from None
+    obs, act = model.observation_space.shape, model.action_space.shape
+    if obs != (FEATURE_DIM,) or act != (4,):
+        raise ValueError(f"model {str(path)!r} takes observations {obs} and gives actions "
+                         f"{act}; a residual policy takes ({FEATURE_DIM},) features and gives "
+                         "(4,) actions (is it a model of another task?)")
+    return policy_actor(model.policy)
 
 
-def compare(summary: dict[str, dict]) -> dict[str, float | bool]:
-    """Relative change of RMS position error vs the controller alone, and whether the 95%
-    intervals are apart, for every other method."""
-    base = summary["controller"]["rms_pos"]
-    out: dict[str, float | bool] = {}
-    for method, s in summary.items():
-        if method == "controller":
-            continue
-        r = s["rms_pos"]
-        out[f"{method}_change"] = r["mean"] / base["mean"] - 1.0
-        out[f"{method}_apart"] = bool(r["hi"] < base["lo"] or r["lo"] > base["hi"])
+def make_policies(names: list[str], models: dict[str, str]) -> dict[str, object]:
+    """Factories ``cfg -> policy`` for the named policies; residual models are loaded and
+    checked here, once."""
+    out = {}
+    for name in names:
+        if name == "controller":
+            out[name] = DistributedWrenchController.from_config
+        elif name == "integral":
+            out[name] = IntegralWrenchController.from_config
+        elif name == "integral_tuned":
+            gains = load_gains(TUNED_PATH)
+            out[name] = lambda cfg, g=gains: IntegralWrenchController.from_config(cfg, g)
+        else:
+            from baselines.residual import ResidualPolicy
+
+            actor = load_residual_actor(models[name])
+            out[name] = lambda cfg, a=actor: ResidualPolicy(a, cfg)
     return out
 
 
-def print_table(results: dict) -> str:
-    """The results as a text table (mean [95% CI]); also printed."""
-    cols = ("rms_pos", "max_pos", "rms_att", "success", "effort", "fallbacks")
-    head = f"{'scenario':<13}{'method':<11}" + "".join(f"{c:>29}" for c in cols)
+def prepare(args: Args) -> tuple[list[Suite], dict[str, object], dict[str, str]]:
+    """Check everything named before anything is flown: suites (every cell loaded and
+    hover-checked), scenarios, policies, models, episodes, steps and seeds."""
+    if args.suite and args.scenario:
+        raise ValueError("give --suite or --scenario, not both")
+    suites = [scenario_suite(args.scenario)] if args.scenario else \
+        [load_suite(s) for s in (args.suite or ["paper"])]
+    for s in suites:
+        check_seeds(args.seed, s.episodes if args.episodes is None else args.episodes)
+    if args.steps is not None and args.steps < 1:
+        raise ValueError(f"--steps {args.steps}; allowed: an integer >= 1")
+    models = {"residual": args.model}
+    for item in args.extra_model:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path or name in POLICIES:
+            raise ValueError(f"--extra-model {item!r}: allowed: NAME=PATH with NAME not one of "
+                             f"{POLICIES}")
+        models[name] = path
+    names = (args.policy + args.method) or [p for p in POLICIES if p != "integral_tuned"
+                                             or TUNED_PATH.is_file()]
+    names += [n for n in models if n != "residual" and n not in names]
+    unknown = [n for n in names if n not in POLICIES and n not in models]
+    if unknown:
+        raise ValueError(f"unknown policy {unknown}; allowed: {list(POLICIES)} or an "
+                         "--extra-model name")
+    return suites, make_policies(list(dict.fromkeys(names)), models), models
+
+
+UNITS = {"rms_pos": 1e3, "ss_rms_pos": 1e3, "max_pos": 1e3}  # m -> mm in the table
+
+
+def _ci(s: dict, scale: float = 1.0) -> str:
+    m, lo, hi = (scale * s[k] for k in ("mean", "lo", "hi"))
+    return "n/a" if not math.isfinite(m) else f"{m:.3g} [{lo:.3g}, {hi:.3g}]"
+
+
+def format_table(results: dict) -> str:
+    """Mean [95 % interval] per cell and policy, then the paired differences (< 120 chars)."""
+    head = (f"{'cell':<13} {'policy':<15} {'rms_pos mm':>20} {'ss_rms_pos mm':>20} "
+            f"{'max_pos mm':>10} {'settle s':>8} {'success':>8} {'fallbacks':>9}")
     lines = [head, "-" * len(head)]
-    for scen, res in results.items():
-        for method, s in res["summary"].items():
-            cells = "".join(f"{_fmt(s[c]):>29}" for c in cols)
-            lines.append(f"{scen:<13}{method:<11}{cells}")
-        lines.append("  vs controller: " + ", ".join(
-            f"{k} {v:+.1%}" if isinstance(v, float) else f"{k} {v}"
-            for k, v in res["compare"].items()))
-    text = "\n".join(lines)
-    print(text)
-    return text
+    for cell, res in results.items():
+        for pol, s in res["summary"].items():
+            settle = s["settle_time"]["median"]
+            settle = f"{settle:.3g}" if math.isfinite(settle) else "never"
+            lines.append(
+                f"{cell:<13.13} {pol:<15.15} {_ci(s['rms_pos'], 1e3):>20} "
+                f"{_ci(s['ss_rms_pos'], 1e3):>20} {1e3 * s['max_pos']['mean']:>10.3g} "
+                f"{settle:>8} {100 * s['success']['mean']:>7.0f}% "
+                f"{s['fallbacks']['mean']:>9.3g}")
+        for pair, c in res["compare"].items():
+            pol, _, base = pair.partition(" - ")
+            if base != "best" and not (pol in BASELINES and base == "controller"):
+                continue
+            parts = [f"{m} {1e3 * c[m]['mean']:+.3g} [{1e3 * c[m]['lo']:+.3g}, "
+                     f"{1e3 * c[m]['hi']:+.3g}]" + (f" ({c[m]['baseline']})" if base == "best"
+                                                    else "") for m in ("rms_pos", "ss_rms_pos")]
+            lines.append(f"  {pair:<22} mm: " + ", ".join(parts))
+    return "\n".join(lines)
 
 
-def _fmt(s: dict) -> str:
-    return f" {s['mean']:.3g} [{s['lo']:.3g}, {s['hi']:.3g}]"
-
-
-def write_csv(results: dict, path: Path) -> None:
-    """One row per scenario, method and metric: mean, lo, hi."""
-    with path.open("w", newline="") as f:
+def write_csvs(results: dict, out: Path) -> None:
+    """``results.csv`` (cell, policy, metric: mean, interval) and ``comparisons.csv``."""
+    with (out / "results.csv").open("w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["scenario", "method", "metric", "mean", "ci95_lo", "ci95_hi"])
-        for scen, res in results.items():
-            for method, s in res["summary"].items():
+        w.writerow(["cell", "policy", "metric", "mean", "ci95_lo", "ci95_hi"])
+        for cell, res in results.items():
+            for pol, s in res["summary"].items():
                 for metric, v in s.items():
-                    w.writerow([scen, method, metric, v["mean"], v["lo"], v["hi"]])
+                    w.writerow([cell, pol, metric, v["mean"], v["lo"], v["hi"]])
+    with (out / "comparisons.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["cell", "policy", "baseline", "metric", "mean_difference", "ci95_lo",
+                    "ci95_hi", "pairs", "relative_change"])
+        for cell, res in results.items():
+            for pair, c in res["compare"].items():
+                pol, _, base = pair.partition(" - ")
+                for metric, v in c.items():
+                    w.writerow([cell, pol, v.get("baseline", base), metric, v["mean"], v["lo"],
+                                v["hi"], v["n"], v["relative"]])
 
 
-def plot_errors(scen: str, stats: dict[str, EpisodeStats], path: Path) -> None:
-    """Mean (line) and 25-75 % band of |e_p| and |e_R| vs time, methods overlaid."""
+def _jsonable(x: object) -> object:
+    """Non-finite floats -> None (strict JSON); numpy scalars -> Python."""
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def plot_errors(cell: str, runs: dict[str, CellRun], path: Path) -> None:
+    """Mean (line) and 25-75 % band of |e_p| and |e_R| vs time, policies overlaid."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    for method, st in stats.items():
-        for ax, e in zip(axes, (st.pos_error, st.att_error), strict=True):
-            line, = ax.plot(st.time, np.nanmean(e, 0), lw=1.2, label=method)
+    for pol, r in runs.items():
+        for ax, e in zip(axes, (r.pos_error, r.att_error), strict=True):
+            line, = ax.plot(r.time, np.nanmean(e, 0), lw=1.2, label=pol)
             lo, hi = np.nanpercentile(e, [25, 75], axis=0)
-            ax.fill_between(st.time, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+            ax.fill_between(r.time, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
     axes[0].set_ylabel("position error |e_p| (m)")
     axes[1].set_ylabel("attitude error |e_R|")
     axes[1].set_xlabel("time (s)")
-    axes[0].set_title(f"{scen}: mean over {len(next(iter(stats.values())).rms_pos)} episodes "
-                      "(band: 25-75 %)")
+    k = len(next(iter(runs.values())).pos_error)
+    axes[0].set_title(f"{cell}: mean over {k} episodes (band: 25-75 %)")
     axes[0].legend()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -162,75 +260,84 @@ def plot_errors(scen: str, stats: dict[str, EpisodeStats], path: Path) -> None:
 
 
 def hard_gif(cfg: Config, policies: dict[str, object], seed: int, path: Path,
-             every: int = 25, steps: int | None = None) -> None:
-    """One episode (seed ``seed``) per method, rendered side by side into a GIF."""
+             every: int = 25, steps: int | None = None) -> int:
+    """One episode (seed ``seed``) per policy, rendered side by side into a GIF; returns the
+    number of frames.  Prints what it does (rendering takes about 10 s per policy)."""
     import imageio.v2 as imageio
 
-    from baselines.protocol import thrust_to_action
     from cotransport_env.render import TransportRenderer
-    from cotransport_env.tasks import TransportTask
+    from cotransport_env.rollout import run_episodes
 
-    cfg = with_overrides(cfg, action_mode="thrust")
     panels = []
-    for method, pol in policies.items():
-        task = TransportTask(cfg, 1)
-        obs = task.reset([np.random.default_rng(seed)])
-        if hasattr(pol, "reset"):
-            pol.reset()
-        ren, trail, frames = TransportRenderer(task.sim, size=(360, 360)), [], []
-        ren.fig.suptitle(method)
-        for t in range(steps or cfg.sim.max_steps):
-            res = task.step(thrust_to_action(pol.thrusts_and_fallback(obs)[0],
-                                             cfg.quadrotor.f_max))
-            obs = res.obs
+    for name, factory in policies.items():
+        print(f"rendering {name} for {path.name} ...", flush=True)
+        frames, trail, ren = [], [], {}
+
+        def draw(task: object, t: int, frames: list = frames, trail: list = trail,
+                 ren: dict = ren, name: str = name) -> None:
+            if not ren:
+                ren["r"] = TransportRenderer(task.sim, size=(360, 360))
+                ren["r"].fig.suptitle(name)
             trail.append(task.sim.state.position[0].copy())
             if t % every == 0:
-                frames.append(ren.draw(np.asarray(trail)))
-            if res.terminated[0]:
-                break
-        ren.close()
+                frames.append(ren["r"].draw(np.asarray(trail)))
+
+        run_episodes(cfg, factory(cfg), [seed], steps, on_step=draw)
+        ren["r"].close()
         panels.append(frames)
     n = min(len(p) for p in panels)
     frames = [np.concatenate([p[i] for p in panels], axis=1) for i in range(n)]
     imageio.mimsave(path, frames, duration=1000.0 * every * cfg.sim.control_dt / 2, loop=0)
+    print(f"wrote {path} ({n} frames)")
+    return n
 
 
 def main(argv: list[str] | None = None) -> dict:
-    """Evaluate every method on every scenario; write table, CSV, JSON, plots and GIF."""
+    """Evaluate every policy on every cell; write table, CSVs, JSON, plots (and GIF).
+
+    Returns ``{cell: {summary, compare, ...}}`` over all suites run."""
     args = parse_args(argv)
+    suites, policies, models = prepare(args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    actor = None
-    if "residual" in args.method:
-        from baselines.residual import load_actor
-
-        actor = load_actor(args.model)
-    seeds = list(range(args.seed, args.seed + args.episodes))
-    results, stats_all = {}, {}
-    for scen in args.scenario:
-        cfg = load_config(scen)
-        stats = {m: run_episodes(cfg, make_policy(m, cfg, actor), seeds, args.steps)
-                 for m in args.method}
-        summary = {m: summarise(s) for m, s in stats.items()}
-        results[scen] = {"summary": summary, "seeds": seeds,
-                         "compare": compare(summary) if "controller" in summary else {},
-                         "episodes": {m: {k: getattr(s, k).tolist()
-                                          for k in EpisodeStats.METRICS}
-                                      for m, s in stats.items()}}
-        stats_all[scen] = stats
+    results, suite_meta = {}, {}
+    for suite in suites:
+        res, runs = evaluate_suite(suite, policies, args.episodes, args.seed, args.steps,
+                                   BASELINES, args.progress_bar)
+        results.update(res)
+        suite_meta[suite.name] = {"cells": list(res), "episodes": len(
+            next(iter(next(iter(runs.values())).values())).values["rms_pos"])}
         if args.plots:
-            plot_errors(scen, stats, out / f"errors_{scen}.png")
-    (out / "table.txt").write_text(print_table(results) + "\n")
-    write_csv(results, out / "results.csv")
-    meta = {"model": args.model if actor is not None else None, "args": asdict(args)}
+            for cell, cr in runs.items():
+                plot_errors(cell, cr, out / f"errors_{cell}.png")
+    text = format_table(results)
+    print(text)
+    (out / "table.txt").write_text(text + "\n")
+    write_csvs(results, out)
+    used = {n: file_record(p) for n, p in models.items() if n in policies}
+    if "integral_tuned" in policies:
+        used["integral_tuned"] = file_record(TUNED_PATH)
+    meta = {"models": used, "suites": suite_meta,
+            "args": asdict(args) | {"model": used.get("residual", {}).get("path"),
+                                    "extra_model": [f"{n}={used[n]['path']}" for n in used
+                                                    if n not in POLICIES]}}
     Path(args.json or out / "results.json").write_text(
-        json.dumps(meta | {"results": results}, indent=1))
+        json.dumps(_jsonable(meta | {"results": results}), indent=1))
     if args.gif:
-        cfg = load_config("hard")
-        hard_gif(cfg, {m: make_policy(m, cfg, actor) for m in args.method}, args.seed,
-                 out / "hard_episode.gif", steps=args.steps)
+        hard_gif(load_config("hard"), policies, args.seed, out / "hard_episode.gif",
+                 steps=args.steps)
     return results
 
 
+def cli(argv: list[str] | None = None) -> int:
+    """:func:`main` with bad input reported as one line and exit status 2."""
+    try:
+        main(argv)
+    except (ConfigError, ValueError, FileNotFoundError) as err:
+        print(f"evaluate.py: error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
 if __name__ == "__main__":
-    main()
+    sys.exit(cli())

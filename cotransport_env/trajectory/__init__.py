@@ -21,6 +21,7 @@ from .references import (
     hover,
     line,
     phase,
+    random_course,
     reference_from_config,
     waypoint_course,
 )
@@ -30,7 +31,7 @@ __all__ = [
     "FIG5_HANDPICKED_DURATIONS", "FIG5_WAYPOINTS", "NominalWrench", "ORIGIN",
     "PiecewisePolynomial", "WrenchBox", "attitude_rates", "circle", "circle_curve", "compose",
     "concatenate", "fig5_box", "figure_eight", "figure_eight_curve", "hermite", "hover",
-    "line", "min_snap", "nominal_wrench", "optimize_durations", "phase",
+    "line", "min_snap", "nominal_wrench", "optimize_durations", "phase", "random_course",
     "reference_from_config", "sample_times", "snap_cost", "snap_hessian", "violation",
     "waypoint_course",
 ]

@@ -8,7 +8,10 @@ Geometry (inertial frame, z down, metres; our choice, the paper does not fix it)
 - ``circle``: radius ``scale`` about ``ORIGIN + (0, scale, 0)``, starting at the origin towards
   +x, with a vertical oscillation ``z = z0 - height sin(theta)``;
 - ``figure_eight``: ``x = scale sin(theta)``, ``y = (scale/2) sin(2 theta)``,
-  ``z = z0 - height sin(2 theta)``, centred on the origin (half-width ``scale``).
+  ``z = z0 - height sin(2 theta)``, centred on the origin (half-width ``scale``);
+- ``random``: a seeded random smooth course (:func:`random_course`): min-snap through random
+  waypoints in a box of half-width ``scale`` about the origin, retimed so that its speed and
+  acceleration stay within :data:`RANDOM_MAX_SPEED` and :data:`RANDOM_MAX_ACC`.
 
 ``circle`` and ``figure_eight`` follow the phase ``theta(t)``: one lap per ``period`` seconds
 while cruising, entered and left through a smooth time warp over ``period / 2`` seconds (the
@@ -225,10 +228,51 @@ def reference_from_config(ref: object, duration: float) -> PiecewisePolynomial:
         return circle(scale, period, height, laps=_laps(duration, period))
     if name == "figure_eight":
         return figure_eight(scale, period, height, laps=_laps(duration, period))
+    if name == "random":
+        return random_course(getattr(ref, "seed", 0), duration, scale, period, height)
     raise ValueError(
         f"reference name {name!r} is unknown; known: hover, line, circle, figure_eight, "
-        f"{', '.join(COURSES)}"
+        f"random, {', '.join(COURSES)}"
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# Random smooth courses: a seeded distribution of references for generalisation tests.
+
+RANDOM_MAX_SPEED = 0.8  # m/s, largest speed of a random course (the figure-eight: 0.70)
+RANDOM_MAX_ACC = 0.8  # m/s^2, largest acceleration (the figure-eight: 0.49)
+RANDOM_SEGMENTS_PER_PERIOD = 4  # waypoint legs per ``period`` before slowing down
+_LIMIT_SAMPLES = 200  # per segment, where speed and acceleration are checked
+_LIMIT_MARGIN = 1.001  # slowed 0.1 % more than the samples ask: peaks between samples
+
+
+def random_course(seed: int, duration: float, scale: float = 1.0, period: float = 10.0,
+                  height: float = 0.2, max_speed: float = RANDOM_MAX_SPEED,
+                  max_acc: float = RANDOM_MAX_ACC) -> PiecewisePolynomial:
+    """A random smooth course drawn from ``numpy.random.default_rng(seed)``.
+
+    Waypoints: :data:`ORIGIN`, then points uniform in the box ``|x|, |y| <= scale``,
+    ``|z| <= height`` about it (m, inertial, z down); legs of ``period / 4`` s, as many as
+    cover ``duration``.  The min-snap trajectory through them (eq. 34, at rest at both ends) is
+    then retimed uniformly (``time_scaled``) so that one of its peak speed (m/s) and peak
+    acceleration (m/s^2) is 0.1 % below its limit and the other within it (peaks taken at 200
+    samples per segment): every course is as demanding as the limits allow.  A slowed course
+    may last longer than ``duration`` (the episode then ends before the course).
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"reference.seed must be an integer >= 0, got {seed!r}")
+    _check_positive(period=period, duration=duration, max_speed=max_speed, max_acc=max_acc)
+    rng = np.random.default_rng(int(seed))
+    leg = period / RANDOM_SEGMENTS_PER_PERIOD
+    n = max(2, math.ceil(duration / leg - 1e-12))
+    box = np.array([scale, scale, height], float)
+    points = ORIGIN + rng.uniform(-1.0, 1.0, (n, 3)) * box
+    traj = min_snap(np.vstack([ORIGIN, points]), np.full(n, leg))
+    t = np.linspace(0.0, traj.duration, _LIMIT_SAMPLES * n + 1)
+    speed = np.linalg.norm(traj.evaluate(t, 1), axis=-1).max()
+    acc = np.linalg.norm(traj.evaluate(t, 2), axis=-1).max()
+    slow = _LIMIT_MARGIN * max(speed / max_speed, math.sqrt(acc / max_acc))
+    return traj.time_scaled(slow) if slow > 1.0 else traj
 
 
 # ---------------------------------------------------------------------------------------------

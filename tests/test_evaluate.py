@@ -1,0 +1,177 @@
+"""The evaluation suites and train/evaluate.py: checks before flying, outputs, clear errors."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from cotransport_env.config import ConfigError  # noqa: E402
+from cotransport_env.engine import TransportSim  # noqa: E402
+from train import evaluate  # noqa: E402
+from train.suite import (  # noqa: E402
+    SUITE_SEED,
+    Cell,
+    Suite,
+    evaluate_suite,
+    hover_fraction,
+    load_suite,
+    suite_names,
+)
+
+FAST = ["--episodes", "2", "--steps", "20", "--no-plots", "--no-progress-bar"]
+
+
+def test_shipped_suites_load_and_every_cell_is_flyable():
+    assert {"paper", "generalisation"} <= set(suite_names())
+    gen = {c.name: c for c in load_suite("generalisation").cells}
+    assert np.isclose(hover_fraction(gen["n6"].config()), 2.0 * 9.8 / (24 * 0.9))  # 91 %
+    sizes = {gen[k].config().attachments.num_quadrotors for k in ("n6", "n12", "n16")}
+    assert sizes == {6, 12, 16}
+    refs = {gen[k].config().reference.name for k in ("circle", "waypoints", "random")}
+    assert refs == {"circle", "fig5", "random"}
+    for cell in gen.values():  # each keeps paper_robust's noise, perturbation, initial error
+        cfg = cell.config()
+        assert cfg.noise.position == 0.02 and cfg.attachments.perturbation_radius == 0.05
+        assert cfg.initial.position_error == 0.1 and hover_fraction(cfg) < 0.92
+
+
+def test_random_cell_flies_one_course_per_group():
+    cell = {c.name: c for c in load_suite("generalisation").cells}["random"]
+    groups = cell.groups(list(range(SUITE_SEED, SUITE_SEED + 50)))
+    assert len(groups) == 10 and all(len(s) == 5 for _, s in groups)
+    assert [cfg.reference.seed for cfg, s in groups] == [s[0] for _, s in groups]
+    a, b = (TransportSim(cfg, 1).reference.sample(np.array([5.0])).position for cfg, _ in
+            groups[:2])
+    assert not np.allclose(a, b)
+    with pytest.raises(ValueError, match="equal groups"):
+        cell.groups([1, 2, 3])
+
+
+def test_unflyable_and_bad_cells_fail_before_flying(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("cells:\n  n4: {base: paper_robust, overrides: {num_quadrotors: 4}}\n")
+    with pytest.raises(ConfigError, match="suite cell 'n4'.*f_max"):  # cannot hover
+        load_suite(bad)
+    bad.write_text("cells:\n  n6: {base: paper_robust, overrides: {num_quadrotors: 6, "
+                   "payload.mass: 2.1}}\n")
+    with pytest.raises(ConfigError, match="n6.*95% of f_max.*below 95%"):  # hovers, no margin
+        load_suite(bad)
+    bad.write_text("cells:\n  x: {base: paper_robust, overrides: {payload.mas: 2}}\n")
+    with pytest.raises(ConfigError, match="suite cell 'x'.*payload.mas"):
+        load_suite(bad)
+    bad.write_text("cells:\n  x: {base: paper_robust}\nepisodez: 3\n")
+    with pytest.raises(ConfigError, match="episodez"):
+        load_suite(bad)
+    with pytest.raises(ConfigError, match="known"):
+        load_suite("nope")
+
+
+def test_evaluate_suite_pairs_policies_on_the_same_seeds():
+    from baselines import DistributedWrenchController, IntegralWrenchController
+
+    suite = Suite("t", (Cell("robust", "paper_robust"),))
+    pols = {"controller": DistributedWrenchController.from_config,
+            "integral": IntegralWrenchController.from_config}
+    res, runs = evaluate_suite(suite, pols, episodes=3, steps=60, baselines=("controller",),
+                               progress=False)
+    r = res["robust"]
+    assert r["seeds"] == [SUITE_SEED, SUITE_SEED + 2]
+    d = np.subtract(r["episodes"]["integral"]["rms_pos"], r["episodes"]["controller"]["rms_pos"])
+    c = r["compare"]["integral - controller"]["rms_pos"]
+    assert np.isclose(c["mean"], d.mean()) and c["n"] == 3
+    assert r["compare"]["integral - best"]["rms_pos"]["baseline"] == "controller"
+    for k in ("rms_pos", "ss_rms_pos", "success", "fallbacks", "settle_time"):
+        assert k in r["summary"]["integral"]
+    with pytest.raises(ValueError, match="900000"):
+        evaluate_suite(suite, pols, episodes=3, seed0=899_999, progress=False)
+
+
+def test_cli_writes_narrow_table_and_portable_results(tmp_path):
+    out = tmp_path / "ev"
+    res = evaluate.main(["--scenario", "paper_robust", "--policy", "controller", "--policy",
+                         "integral", "--out", str(out)] + FAST)
+    assert set(res["paper_robust"]["summary"]) == {"controller", "integral"}
+    table = (out / "table.txt").read_text()
+    assert max(len(line) for line in table.splitlines()) < 120 and "rms_pos mm" in table
+    for name in ("results.csv", "comparisons.csv", "results.json"):
+        assert (out / name).exists()
+    data = json.loads((out / "results.json").read_text())  # strict JSON (no Infinity)
+    assert data["args"]["episodes"] == 2 and "residual" not in data["models"]
+
+
+def test_model_recorded_relative_to_the_repository(tmp_path):
+    rec = evaluate.file_record(ROOT / "models" / "residual_hard.zip")
+    assert rec["path"] == "models/residual_hard.zip" and len(rec["sha256"]) == 64
+    outside = tmp_path / "m.zip"
+    outside.write_bytes(b"x")
+    assert evaluate.file_record(outside)["path"] == "m.zip"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--scenario", "paper_robust", "--scenario", "nope"], "config 'nope' not found"),
+    (["--suite", "nope"], "suite 'nope' not found"),
+    (["--episodes", "0"], "episodes = 0"),
+    (["--steps", "0"], "--steps 0"),
+    (["--policy", "bogus"], "unknown policy"),
+    (["--model", "nope.zip"], "model 'nope.zip': no such file"),
+    (["--extra-model", "noequals"], "NAME=PATH"),
+])
+def test_bad_input_is_rejected_before_flying(tmp_path, argv, message):
+    with pytest.raises((ValueError, ConfigError, FileNotFoundError), match=message):
+        evaluate.main(argv + ["--out", str(tmp_path / "o"), "--no-progress-bar"])
+    assert not (tmp_path / "o").exists()  # nothing flown, nothing written
+
+
+def test_model_of_another_task_is_named(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    env = gym.make("Pendulum-v1")  # a PPO zip whose observations are not the residual features
+    path = tmp_path / "pendulum.zip"
+    PPO("MlpPolicy", env, n_steps=64, batch_size=64, device="cpu").save(path)
+    with pytest.raises(ValueError, match=r"takes observations \(3,\).*another task"):
+        evaluate.main(["--model", str(path), "--out", str(tmp_path / "o")] + FAST)
+    (tmp_path / "corrupt.zip").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="corrupt.zip.*not a loadable SB3 PPO zip"):
+        evaluate.main(["--model", str(tmp_path / "corrupt.zip"), "--out", str(tmp_path / "o")]
+                      + FAST)
+
+
+def test_cli_exits_with_one_clear_line():
+    r = subprocess.run([sys.executable, "train/evaluate.py", "--model", "nope.zip"], cwd=ROOT,
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == ["evaluate.py: error: model 'nope.zip': no such file"]
+
+
+def test_random_courses_are_seeded_smooth_and_bounded():
+    from cotransport_env.trajectory import ORIGIN, random_course
+    from cotransport_env.trajectory.references import RANDOM_MAX_ACC, RANDOM_MAX_SPEED
+
+    peaks = []
+    for seed in range(8):
+        tr = random_course(seed, 20.0)
+        t = np.linspace(0.0, tr.duration, 40001)
+        v = np.linalg.norm(tr.evaluate(t, 1), axis=-1).max()
+        a = np.linalg.norm(tr.evaluate(t, 2), axis=-1).max()
+        assert v <= RANDOM_MAX_SPEED and a <= RANDOM_MAX_ACC
+        peaks.append(max(v / RANDOM_MAX_SPEED, a / RANDOM_MAX_ACC))
+        np.testing.assert_allclose(tr.evaluate(0.0), ORIGIN, atol=1e-12)
+        for k in range(1, 5):  # at rest at both ends
+            np.testing.assert_allclose(tr.evaluate(np.array([0.0, tr.duration]), k), 0,
+                                       atol=1e-9)
+        assert tr.duration >= 20.0 - 1e-9
+    assert min(peaks) > 0.99  # retimed up to a limit, not arbitrarily slow
+    np.testing.assert_array_equal(random_course(3, 20.0).coefficients,
+                                  random_course(3, 20.0).coefficients)
+    assert not np.allclose(random_course(3, 20.0).evaluate(4.0),
+                           random_course(4, 20.0).evaluate(4.0))
+    with pytest.raises(ValueError, match="reference.seed"):
+        random_course(-1, 20.0)

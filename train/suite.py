@@ -1,0 +1,269 @@
+"""Evaluation suites: named sets of scenario cells (``configs/suites/*.yaml``) and their run.
+
+A suite YAML holds ``name``, ``description``, ``episodes`` (per cell and policy),
+``steady_fraction`` and ``settle_threshold`` (see ``cotransport_env.metrics``) and ``cells``:
+``{cell name: {base: <scenario>, overrides: {dotted.path: value}, references: <int>}}``.  A cell
+with ``references: R > 1`` (the ``random`` reference) flies R courses: its episodes are split into
+R equal groups and group g follows ``reference.seed`` = the seed of its first episode.
+
+Seeds (disjoint from everything training sees, see ``train.common``):
+
+| use                               | seeds                                   |
+|-----------------------------------|-----------------------------------------|
+| suite episodes (every cell)       | ``SUITE_SEED + k`` = 100 000 + k, k < K |
+| validation during training        | 900 000 + k                             |
+| training and tune_integral.py     | 1 000 000 and up                        |
+
+Every policy flies the same seeds in a cell, so comparisons are paired by seed.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from cotransport_env import metrics
+from cotransport_env.config import Config, ConfigError, load_config
+from cotransport_env.engine import hover_thrust
+from cotransport_env.rollout import run_episodes
+
+ROOT = Path(__file__).resolve().parents[1]
+SUITE_DIR = ROOT / "configs" / "suites"
+SUITE_SEED = 100_000
+SEED_LIMIT = 900_000  # validation seeds start here
+HOVER_LIMIT = 0.95  # largest hover thrust / f_max of a suite cell (N = 6 at 2 kg: 91 %)
+PolicyFactory = Callable[[Config], object]
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One scenario of a suite: ``load_config(base, **overrides)``.
+
+    Attributes:
+        name: cell name; base: scenario name or path; overrides: dotted paths -> values.
+        references: number of random courses (``reference.seed`` per group of episodes).
+    """
+
+    name: str
+    base: str
+    overrides: dict = field(default_factory=dict)
+    references: int = 1
+
+    def config(self, reference_seed: int | None = None) -> Config:
+        """The validated scenario (with ``reference.seed`` when given)."""
+        extra = {} if reference_seed is None else {"reference.seed": int(reference_seed)}
+        try:
+            return load_config(self.base, **self.overrides, **extra)
+        except ConfigError as err:
+            raise ConfigError(f"suite cell {self.name!r}: {err}") from None
+
+    def groups(self, seeds: list[int]) -> list[tuple[Config, list[int]]]:
+        """``(config, seeds)`` per course: one group, or ``references`` equal groups."""
+        if self.references == 1:
+            return [(self.config(), list(seeds))]
+        if len(seeds) % self.references:
+            raise ValueError(f"cell {self.name!r}: {len(seeds)} episodes do not split into "
+                             f"{self.references} equal groups (references)")
+        size = len(seeds) // self.references
+        parts = [list(seeds[g * size:(g + 1) * size]) for g in range(self.references)]
+        return [(self.config(part[0]), part) for part in parts]
+
+
+@dataclass(frozen=True)
+class Suite:
+    """A named set of cells and how they are scored (see the module docstring)."""
+
+    name: str
+    cells: tuple[Cell, ...]
+    description: str = ""
+    episodes: int = 50
+    steady_fraction: float = 0.5
+    settle_threshold: float = metrics.SETTLE_THRESHOLD
+
+
+_SUITE_KEYS = {"name", "description", "episodes", "steady_fraction", "settle_threshold", "cells"}
+_CELL_KEYS = {"base", "overrides", "references"}
+
+
+def suite_names() -> list[str]:
+    """Names of the suites in ``configs/suites``."""
+    return sorted(p.stem for p in SUITE_DIR.glob("*.yaml"))
+
+
+def load_suite(suite: str | Path) -> Suite:
+    """A suite by name (``configs/suites/<name>.yaml``) or path, every cell loaded and checked
+    (:func:`check_flyable`) so that a bad cell fails before anything is flown."""
+    path = Path(suite)
+    if path.suffix not in (".yaml", ".yml"):
+        path = SUITE_DIR / f"{suite}.yaml"
+    if not path.is_file():
+        raise ConfigError(f"suite {str(suite)!r} not found; known: {suite_names()}")
+    data = yaml.safe_load(path.read_text())
+    if not isinstance(data, dict) or not isinstance(data.get("cells"), dict) or not data["cells"]:
+        raise ConfigError(f"suite file {path}: needs a mapping with a non-empty 'cells' mapping")
+    unknown = set(data) - _SUITE_KEYS
+    if unknown:
+        raise ConfigError(f"suite file {path}: unknown key(s) {sorted(unknown)}; allowed: "
+                          f"{sorted(_SUITE_KEYS)}")
+    cells = []
+    for name, spec in data["cells"].items():
+        if not isinstance(spec, dict) or "base" not in spec or set(spec) - _CELL_KEYS:
+            raise ConfigError(f"suite file {path}: cell {name!r} must be a mapping with 'base' "
+                              f"and optionally 'overrides', 'references'; got {spec!r}")
+        refs = spec.get("references", 1)
+        if isinstance(refs, bool) or not isinstance(refs, int) or refs < 1:
+            raise ConfigError(f"suite file {path}: cell {name!r}: references = {refs!r}; "
+                              "allowed: an integer >= 1")
+        cells.append(Cell(str(name), str(spec["base"]), dict(spec.get("overrides") or {}),
+                          refs))
+    out = Suite(data.get("name", path.stem), tuple(cells), data.get("description", ""),
+                int(data.get("episodes", 50)), float(data.get("steady_fraction", 0.5)),
+                float(data.get("settle_threshold", metrics.SETTLE_THRESHOLD)))
+    for cell in out.cells:
+        check_flyable(cell.config(), cell.name)
+    return out
+
+
+def scenario_suite(names: list[str], episodes: int = 50) -> Suite:
+    """An ad-hoc suite of whole scenarios (``--scenario``), each loaded and checked."""
+    suite = Suite("scenarios", tuple(Cell(n, n) for n in names), episodes=episodes)
+    for cell in suite.cells:
+        check_flyable(cell.config(), cell.name)
+    return suite
+
+
+def hover_fraction(cfg: Config) -> float:
+    """Largest per-rotor hover thrust over ``f_max`` the episodes can draw: the true mass up
+    to ``m (1 + mass_error)`` shared by the 4N rotors of a level assembly."""
+    worst = hover_thrust(cfg) * (1.0 + cfg.disturbances.mass_error)
+    return worst / cfg.quadrotor.f_max
+
+
+def check_flyable(cfg: Config, name: str) -> float:
+    """Raise a ConfigError unless hover leaves a control margin (:func:`hover_fraction` below
+    :data:`HOVER_LIMIT`; config validation already rejects 100 %); returns the fraction."""
+    frac = hover_fraction(cfg)
+    if frac >= HOVER_LIMIT:
+        raise ConfigError(f"suite cell {name!r}: hover needs {frac:.0%} of f_max per rotor "
+                          f"(N = {cfg.attachments.num_quadrotors}, m = {cfg.payload.mass} kg); "
+                          f"allowed: below {HOVER_LIMIT:.0%}, to leave thrust for control")
+    return frac
+
+
+def check_seeds(seed0: int, episodes: int) -> list[int]:
+    """The suite seeds ``seed0 .. seed0 + episodes - 1``, which must stay below the validation
+    seeds (900 000)."""
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes = {episodes!r}; allowed: an integer >= 1")
+    if isinstance(seed0, bool) or not isinstance(seed0, int) or seed0 < 0 \
+            or seed0 + episodes > SEED_LIMIT:
+        raise ValueError(f"seed = {seed0!r}; allowed: an integer in [0, {SEED_LIMIT} - episodes]"
+                         " (validation and training seeds start at 900 000)")
+    return list(range(seed0, seed0 + episodes))
+
+
+@dataclass
+class CellRun:
+    """One policy on one cell: per-episode metrics and per-step mean curves.
+
+    Attributes:
+        values: metric name -> (K,) per-episode values (``metrics.episode_metrics``).
+        time: (T,) s; pos_error, att_error: (K, T) per-step errors (for plots).
+        wall: s, wall time of the flights.
+    """
+
+    values: dict[str, np.ndarray]
+    time: np.ndarray
+    pos_error: np.ndarray
+    att_error: np.ndarray
+    wall: float
+
+
+def fly_cell(suite: Suite, cell: Cell, factory: PolicyFactory, seeds: list[int],
+             steps: int | None = None) -> CellRun:
+    """Fly ``factory(cfg)`` on every episode of a cell (one batch per course)."""
+    parts, start = [], time.perf_counter()
+    for cfg, part in cell.groups(seeds):
+        ep = run_episodes(cfg, factory(cfg), part, steps)
+        parts.append((ep.metrics(suite.steady_fraction, None, suite.settle_threshold), ep))
+    values = {k: np.concatenate([p[0][k] for p in parts]) for k in parts[0][0]}
+    return CellRun(values, parts[0][1].time, np.concatenate([p[1].pos_error for p in parts]),
+                   np.concatenate([p[1].att_error for p in parts]), time.perf_counter() - start)
+
+
+COMPARED = ("rms_pos", "ss_rms_pos", "max_pos")
+
+
+def compare(runs: dict[str, CellRun], baselines: tuple[str, ...]) -> dict:
+    """Paired differences ``policy - baseline`` (same seeds) of :data:`COMPARED`, for every
+    policy against every baseline, and against the better baseline per metric (``best``:
+    the baseline with the lower mean in this cell)."""
+    base = [b for b in baselines if b in runs]
+    out: dict = {}
+    for p in runs:
+        for b in base:
+            if b != p:
+                out[f"{p} - {b}"] = {m: vars(metrics.paired_difference(
+                    runs[p].values[m], runs[b].values[m])) for m in COMPARED}
+    best = {m: min(base, key=lambda b: np.nanmean(runs[b].values[m])) for m in COMPARED} \
+        if base else {}
+    for p in runs:
+        if p not in base and best:
+            out[f"{p} - best"] = {m: vars(metrics.paired_difference(
+                runs[p].values[m], runs[best[m]].values[m])) | {"baseline": best[m]}
+                for m in COMPARED}
+    return out
+
+
+def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
+                   episodes: int | None = None, seed0: int = SUITE_SEED,
+                   steps: int | None = None, baselines: tuple[str, ...] = (),
+                   progress: bool = True) -> tuple[dict, dict[str, dict[str, CellRun]]]:
+    """Every policy on every cell of a suite, on the same seeds.
+
+    Args:
+        suite: a :class:`Suite` or a suite name/path (:func:`load_suite`).
+        policies: name -> factory ``cfg -> policy`` (the rollout convention).
+        episodes: per cell and policy (default the suite's, 50); seed0: first seed.
+        steps: control steps per episode (default each cell's ``sim.max_steps``).
+        baselines: names in ``policies`` that the others are compared against.
+        progress: a tqdm bar over (cell, policy).
+
+    Returns:
+        ``(results, runs)``: results ``{cell: {summary, compare, hover_fraction, wall_s,
+        episodes}}`` (JSON-ready) and the raw :class:`CellRun` per cell and policy.
+    """
+    from tqdm.auto import tqdm
+
+    suite = load_suite(suite) if not isinstance(suite, Suite) else suite
+    seeds = check_seeds(seed0, suite.episodes if episodes is None else episodes)
+    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int)
+                              or steps < 1):
+        raise ValueError(f"steps = {steps!r}; allowed: an integer >= 1 (or None)")
+    for cell in suite.cells:
+        cell.groups(seeds)  # equal course groups, before anything is flown
+    bar = tqdm(total=len(suite.cells) * len(policies), desc=suite.name, disable=not progress,
+               unit="run")
+    results, runs = {}, {}
+    for cell in suite.cells:
+        runs[cell.name] = {}
+        for name, factory in policies.items():
+            bar.set_postfix_str(f"{cell.name}: {name}")
+            runs[cell.name][name] = fly_cell(suite, cell, factory, seeds, steps)
+            bar.update()
+        cr = runs[cell.name]
+        results[cell.name] = {
+            "base": cell.base, "overrides": cell.overrides, "references": cell.references,
+            "hover_fraction": hover_fraction(cell.config()), "seeds": [seeds[0], seeds[-1]],
+            "summary": {p: metrics.summarise(r.values) for p, r in cr.items()},
+            "compare": compare(cr, baselines),
+            "wall_s": {p: r.wall for p, r in cr.items()},
+            "episodes": {p: {k: v.tolist() for k, v in r.values.items()} for p, r in cr.items()},
+        }
+    bar.close()
+    return results, runs
