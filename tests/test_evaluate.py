@@ -175,3 +175,9 @@ def test_random_courses_are_seeded_smooth_and_bounded():
                            random_course(4, 20.0).evaluate(4.0))
     with pytest.raises(ValueError, match="reference.seed"):
         random_course(-1, 20.0)
+
+
+def test_committed_results_name_no_machine_paths():
+    for path in (ROOT / "models").rglob("*.json"):
+        text = path.read_text()
+        assert '"/' not in text and ":\\\\" not in text, f"{path} records an absolute path"
