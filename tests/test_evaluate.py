@@ -181,3 +181,16 @@ def test_committed_results_name_no_machine_paths():
     for path in (ROOT / "models").rglob("*.json"):
         text = path.read_text()
         assert '"/' not in text and ":\\\\" not in text, f"{path} records an absolute path"
+
+
+def test_gif_is_written_and_announced(tmp_path, capsys):
+    from baselines import DistributedWrenchController, IntegralWrenchController
+    from cotransport_env.config import load_config
+
+    pols = {"controller": DistributedWrenchController.from_config,
+            "integral": IntegralWrenchController.from_config}
+    path = tmp_path / "hard.gif"
+    n = evaluate.hard_gif(load_config("hard"), pols, 0, path, every=10, steps=25)
+    assert n == 3 and path.stat().st_size > 0  # frames at steps 0, 10, 20
+    out = capsys.readouterr().out
+    assert "rendering controller" in out and f"wrote {path} (3 frames)" in out
