@@ -265,26 +265,12 @@ def hard_gif(cfg: Config, policies: dict[str, object], seed: int, path: Path,
     number of frames.  Prints what it does (rendering takes about 10 s per policy)."""
     import imageio.v2 as imageio
 
-    from cotransport_env.render import TransportRenderer
-    from cotransport_env.rollout import run_episodes
+    from cotransport_env.render import render_flight
 
     panels = []
     for name, factory in policies.items():
         print(f"rendering {name} for {path.name} ...", flush=True)
-        frames, trail, ren = [], [], {}
-
-        def draw(task: object, t: int, frames: list = frames, trail: list = trail,
-                 ren: dict = ren, name: str = name) -> None:
-            if not ren:
-                ren["r"] = TransportRenderer(task.sim, size=(360, 360))
-                ren["r"].fig.suptitle(name)
-            trail.append(task.sim.state.position[0].copy())
-            if t % every == 0:
-                frames.append(ren["r"].draw(np.asarray(trail)))
-
-        run_episodes(cfg, factory(cfg), [seed], steps, on_step=draw)
-        ren["r"].close()
-        panels.append(frames)
+        panels.append(render_flight(cfg, factory(cfg), seed, every, steps, title=name))
     n = min(len(p) for p in panels)
     frames = [np.concatenate([p[i] for p in panels], axis=1) for i in range(n)]
     imageio.mimsave(path, frames, duration=1000.0 * every * cfg.sim.control_dt / 2, loop=0)
