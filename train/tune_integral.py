@@ -12,7 +12,9 @@ Episodes: ``--episodes`` per cell with seeds ``TUNE_SEED + k`` (1 000 000 + k, t
 range of ``train.common``; the evaluation suites use 100 000 + k), in the cells ``paper_robust``
 (``configs/paper_robust.yaml``) and ``n6`` and ``wind`` of ``configs/suites/generalisation.yaml``.
 Objective (lower is better): the mean over cells of ``(whole-episode RMS + steady-state RMS) / 2``
-of ``|e_p|`` (m), each a mean over the cell's episodes; steady state is the last half.
+of ``|e_p|`` (m), each a mean over the cell's episodes; steady state is the last half.  The
+wind cell's errors are the largest, so it weighs most; scoring each cell relative to the
+default gains instead (equal weights) selects the same gains (recomputed from the sweep CSV).
 
 Writes ``configs/baselines/integral_tuned.yaml`` (the gains, loaded by :func:`load_gains`, plus
 the sweep's settings and scores) and ``configs/baselines/integral_sweep.csv`` (every candidate).
