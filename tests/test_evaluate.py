@@ -103,6 +103,7 @@ def test_cli_writes_narrow_table_and_portable_results(tmp_path):
         assert (out / name).exists()
     data = json.loads((out / "results.json").read_text())  # strict JSON (no Infinity)
     assert data["args"]["episodes"] == 2 and "residual" not in data["models"]
+    assert data["args"]["out"] == "ev"  # outside the repository: the name only
 
 
 def test_model_recorded_relative_to_the_repository(tmp_path):

@@ -87,15 +87,19 @@ def parse_args(argv: list[str] | None = None) -> Args:
     return Args(**vars(p.parse_args(argv)))
 
 
-def file_record(path: str | Path) -> dict:
-    """How a committed result names a file: its path relative to the repository if inside it,
-    else its file name, plus its sha256."""
+def portable(path: str | Path) -> str:
+    """A path as committed results record it: relative to the repository if inside it, else
+    its last component (never a machine's absolute path)."""
     path = Path(path).resolve()
     try:
-        name = str(path.relative_to(ROOT))
+        return str(path.relative_to(ROOT))
     except ValueError:
-        name = path.name
-    return {"path": name, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+        return path.name
+
+
+def file_record(path: str | Path) -> dict:
+    """How a committed result names a file: :func:`portable` path plus its sha256."""
+    return {"path": portable(path), "sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest()}
 
 
 def load_residual_actor(path: str | Path) -> object:
@@ -171,9 +175,20 @@ def prepare(args: Args) -> tuple[list[Suite], dict[str, object], dict[str, str]]
 UNITS = {"rms_pos": 1e3, "ss_rms_pos": 1e3, "max_pos": 1e3}  # m -> mm in the table
 
 
-def _ci(s: dict, scale: float = 1.0) -> str:
+def _ci(s: dict, scale: float = 1.0, sign: str = "") -> str:
+    """``mean [lo, hi]`` to 3 digits; the mean alone when the interval has no width."""
     m, lo, hi = (scale * s[k] for k in ("mean", "lo", "hi"))
-    return "n/a" if not math.isfinite(m) else f"{m:.3g} [{lo:.3g}, {hi:.3g}]"
+    if not math.isfinite(m):
+        return "n/a"
+    if f"{lo:.3g}" == f"{hi:.3g}" == f"{m:.3g}":
+        return f"{m:{sign}.3g}"
+    return f"{m:{sign}.3g} [{lo:{sign}.3g}, {hi:{sign}.3g}]"
+
+
+LEGEND = ("Indented rows: policy - baseline in mm, mean [paired 95 % t interval] of the "
+          "whole-episode (rms)\nand steady-state (ss, last half) RMS; 'best' is the better "
+          "baseline per metric (named).\nsettle s: median time to stay within 2 cm ('never': "
+          "half or more never do); fallbacks: mean robot-steps.")
 
 
 def format_table(results: dict) -> str:
@@ -194,11 +209,11 @@ def format_table(results: dict) -> str:
             pol, _, base = pair.partition(" - ")
             if base != "best" and not (pol in BASELINES and base == "controller"):
                 continue
-            parts = [f"{m} {1e3 * c[m]['mean']:+.3g} [{1e3 * c[m]['lo']:+.3g}, "
-                     f"{1e3 * c[m]['hi']:+.3g}]" + (f" ({c[m]['baseline']})" if base == "best"
-                                                    else "") for m in ("rms_pos", "ss_rms_pos")]
-            lines.append(f"  {pair:<22} mm: " + ", ".join(parts))
-    return "\n".join(lines)
+            parts = [f"{label} {_ci(c[m], 1e3, '+')}" + (f" ({c[m]['baseline']})"
+                                                         if base == "best" else "")
+                     for label, m in (("rms", "rms_pos"), ("ss", "ss_rms_pos"))]
+            lines.append(f"  {pair:<27} " + ", ".join(parts))
+    return "\n".join(lines + [LEGEND])
 
 
 def write_csvs(results: dict, out: Path) -> None:
@@ -291,8 +306,8 @@ def main(argv: list[str] | None = None) -> dict:
         res, runs = evaluate_suite(suite, policies, args.episodes, args.seed, args.steps,
                                    BASELINES, args.progress_bar)
         results.update(res)
-        suite_meta[suite.name] = {"cells": list(res), "episodes": len(
-            next(iter(next(iter(runs.values())).values())).values["rms_pos"])}
+        suite_meta[suite.name] = {"cells": list(res),
+                                  "episodes": args.episodes or suite.episodes}
         if args.plots:
             for cell, cr in runs.items():
                 plot_errors(cell, cr, out / f"errors_{cell}.png")
@@ -305,6 +320,8 @@ def main(argv: list[str] | None = None) -> dict:
         used["integral_tuned"] = file_record(TUNED_PATH)
     meta = {"models": used, "suites": suite_meta,
             "args": asdict(args) | {"model": used.get("residual", {}).get("path"),
+                                    "out": portable(out),
+                                    "json": args.json and portable(args.json),
                                     "extra_model": [f"{n}={used[n]['path']}" for n in used
                                                     if n not in POLICIES]}}
     Path(args.json or out / "results.json").write_text(
