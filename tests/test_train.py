@@ -37,7 +37,7 @@ def test_smoke_train_resume_evaluate(tmp_path):
     res = evaluate.main(["--model", str(run / "last.zip"), "--scenario", "paper_robust",
                          "--episodes", "2", "--steps", "40", "--out", str(out), "--no-gif"])
     summary = res["paper_robust"]["summary"]
-    assert set(summary) == {"controller", "residual", "integral"}
+    assert set(summary) == {"controller", "residual", "integral", "integral_tuned"}
     assert (out / "results.csv").exists() and (out / "results.json").exists()
     assert "rms_pos" in (out / "table.txt").read_text()
 
