@@ -19,7 +19,7 @@ if TYPE_CHECKING:
 
 TIMED_REFERENCES = ("line", "circle", "figure_eight")
 """References whose ``period`` (and ``scale``, ``height``) set their speed."""
-REFERENCE_NAMES = ("hover", *TIMED_REFERENCES, *COURSES)
+REFERENCE_NAMES = ("hover", *TIMED_REFERENCES, "random", *COURSES)
 MIN_PERIOD_STEPS = 20
 """``reference.period >= MIN_PERIOD_STEPS * sim.control_dt``: the fastest harmonic of a timed
 reference (two cycles per period for ``figure_eight``) then spans >= 10 control steps, five
@@ -164,6 +164,10 @@ def _validate_reference(cfg: Config) -> None:
     _positive("reference.period", ref.period)
     _nonnegative("reference.scale", ref.scale)
     if ref.name == "hover":
+        return
+    if ref.name == "random":  # speed and acceleration bounded by construction (random_course)
+        _require(isinstance(ref.seed, int) and ref.seed >= 0, "reference.seed", ref.seed,
+                 "an integer >= 0")
         return
     timed = ref.name in TIMED_REFERENCES
     if timed:
