@@ -4,11 +4,15 @@ The numerical core (``geometry``, ``dynamics``, ``control``, ``allocation``, ``t
 ``feasibility``) is plain NumPy; the PettingZoo/Gymnasium environments sit on top of it:
 
 - ``parallel_env(config="paper_8quad", render_mode=None, **overrides)``: PettingZoo ParallelEnv
-  (``cotransport_env.env`` documents spaces, reward, terminations, infos and arguments);
+  (``cotransport_env.envs.parallel`` documents spaces, reward, terminations, infos and arguments);
 - ``env(...)``: its AEC version;
 - ``make_sb3_vec_env(num_envs, config, **overrides)``: the SB3 VecEnv with parameter sharing
   (imported on first use: it loads stable-baselines3 and torch);
-- Gymnasium id ``cotransport_env/CoTransport-v0``: the centralised single-agent env.
+- Gymnasium id ``cotransport_env/CoTransport-v0``: the centralised single-agent env, registered
+  on import; ``gymnasium.make("cotransport_env:cotransport_env/CoTransport-v0")`` imports the
+  package itself (Gymnasium >= 1.0 has no plugin entry points).
+
+Pages per library (parallel, AEC, Gymnasium, SB3, TorchRL, RLlib, AgileRL) are in ``docs/``.
 """
 
 from typing import Any

@@ -70,14 +70,13 @@ def test_reward_terms_sum_to_the_reward_and_infos_are_complete():
         while env.agents:
             obs, rew, _, _, infos = env.step({a: rng.uniform(-1, 1, 4) for a in env.agents})
             for a, info in infos.items():
-                assert sum(info["reward_terms"][k] for k in REWARD_TERMS) == pytest.approx(rew[a])
+                assert sum(info[f"reward_{k}"] for k in REWARD_TERMS) == pytest.approx(rew[a])
                 assert info["thrust"].shape == (4,)
                 assert np.all((0 <= info["thrust"]) & (info["thrust"] <= 0.9))
                 assert info["position_error"] >= 0 and info["attitude_error"] >= 0
+                assert type(info["feasible"]) is bool and type(info["fallback"]) is bool
                 if mode == "thrust":
-                    assert info["feasible"] is None
-                else:
-                    assert isinstance(info["feasible"], bool)
+                    assert info["feasible"] is False and info["fallback"] is False
 
 
 def _rollout(env, seed, steps, rng_seed=7):
@@ -232,5 +231,6 @@ def test_termination_ends_all_agents_together_with_the_penalty():
     env.reset(seed=0, options={"state": x})
     _, rew, term, trunc, infos = env.step({a: np.zeros(4) for a in env.agents})
     assert all(term.values()) and not any(trunc.values()) and env.agents == []
-    assert infos["quad_3"]["termination"] == "ground"
-    assert infos["quad_3"]["reward_terms"]["termination"] == -10.0
+    assert infos["quad_3"]["terminated_ground"] is True
+    assert not any(infos["quad_3"][f"terminated_{k}"] for k in ("nonfinite", "tilt", "tube"))
+    assert infos["quad_3"]["reward_termination"] == -10.0

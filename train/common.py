@@ -38,17 +38,45 @@ TRAIN_SEED_BASE = 1_000_000
 def dataclass_parser(cls: type, description: str, types: dict[str, type] | None = None,
                      list_help: str | None = None) -> argparse.ArgumentParser:
     """An argument parser with one ``--flag`` per field of the dataclass ``cls`` (CleanRL
-    style): booleans as ``--x/--no-x``, lists repeatable, other fields typed by their default
-    or by ``types`` (for fields whose default is None)."""
+    style): booleans as ``--x/--no-x``, lists as ``--x a b`` (the flag may also repeat), other
+    fields typed by their default or by ``types`` (for fields whose default is None).  Each
+    flag's help is the field's trailing ``# comment`` or its docstring (a string right after
+    the field), followed by its default."""
+    import ast
+    import inspect
+    import io
+    import textwrap
+    import tokenize
+
+    source = textwrap.dedent(inspect.getsource(cls))
+    comments = {tok.start[0]: tok.string.lstrip("# ").strip()
+                for tok in tokenize.generate_tokens(io.StringIO(source).readline)
+                if tok.type == tokenize.COMMENT}
+    helps: dict[str, str] = {}
+    body = ast.parse(source).body[0].body
+    for node, after in zip(body, body[1:] + [None], strict=True):
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            text = comments.get(node.end_lineno, "")
+            if isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant) \
+                    and isinstance(after.value.value, str):
+                text = " ".join(after.value.value.split())
+            helps[node.target.id] = text
     p = argparse.ArgumentParser(description=description)
     for name, default in asdict(cls()).items():
         flag = "--" + name.replace("_", "-")
+        text = helps.get(name, "")
+        if isinstance(default, list):
+            text = f"{text} ({list_help or 'one or more; the flag may also repeat'})".strip()
+        if "default" not in text:  # comments such as "(default runs/...)" say it better
+            text = f"{text} (default: %(default)s)".strip()
         if isinstance(default, bool):
-            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=default)
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=default,
+                           help=text)
         elif isinstance(default, list):
-            p.add_argument(flag, action="append", default=[], help=list_help)
+            p.add_argument(flag, nargs="+", action="extend", default=[], help=text)
         else:
-            p.add_argument(flag, type=(types or {}).get(name, type(default)), default=default)
+            p.add_argument(flag, type=(types or {}).get(name, type(default)), default=default,
+                           help=text)
     return p
 
 

@@ -174,9 +174,12 @@ def save_checkpoint(run_dir: Path, model: object, name: str, state: dict) -> Non
     atomic_write(run_dir / "state.json", lambda f: f.write(json.dumps(state, indent=1).encode()))
 
 
-def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict) -> object:
-    """Every ``eval_freq`` robot-steps: validation RMS position error of controller + residual
-    vs the controller alone (logged, appended to ``curve.csv``), saving ``best`` and ``last``."""
+def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
+                        every: int | None = None) -> object:
+    """Every ``every`` robot-steps (default ``eval_freq``) and at the end of training:
+    validation RMS position error of controller + residual vs the controller alone (logged,
+    appended to ``curve.csv``), saving ``best`` and ``last``."""
+    every = args.eval_freq if every is None else every
     from stable_baselines3.common.callbacks import BaseCallback
 
     seeds = [VALIDATION_SEED + k for k in range(args.eval_episodes)]
@@ -188,8 +191,15 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict) -> 
 
     class Validation(BaseCallback):
         def _on_step(self) -> bool:
-            if self.num_timesteps - state.get("last_eval", -10 ** 12) < args.eval_freq:
-                return True
+            if self.num_timesteps - state.get("last_eval", -10 ** 12) >= every:
+                self._validate()
+            return True
+
+        def _on_training_end(self) -> None:  # the last update is made after the last step
+            if state.get("last_eval") != self.num_timesteps:
+                self._validate()
+
+        def _validate(self) -> None:
             state["last_eval"] = self.num_timesteps
             pol = ResidualPolicy(policy_actor(self.model.policy), cfg)
             rms = float(np.mean(run_episodes(cfg, pol, seeds, args.eval_steps).rms_pos))
@@ -203,7 +213,6 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict) -> 
                 state["best_rms"] = rms
                 save_checkpoint(run_dir, self.model, "best", public | {"best_rms": rms})
             save_checkpoint(run_dir, self.model, "last", public)
-            return True
 
     return Validation()
 
@@ -265,8 +274,12 @@ def main(argv: list[str] | None = None) -> Path:
     torch.set_num_threads(1)
     args, cfg, run_dir, model, state = setup(parse_args(argv))
     state["_start"] = time.perf_counter()
-    callback = validation_callback(args, cfg, run_dir, state)
-    remaining = args.total_timesteps - model.num_timesteps
+    # SB3 collects whole rollouts, so learn exactly the whole rollouts it will run (the
+    # progress bar's total), and validate at least 10 times (at most once per update).
+    rollout = args.n_steps * model.get_env().num_envs
+    remaining = -(-(args.total_timesteps - model.num_timesteps) // rollout) * rollout
+    every = min(args.eval_freq, max(rollout, remaining // 10))
+    callback = validation_callback(args, cfg, run_dir, state, every)
     try:
         if remaining > 0:
             model.learn(remaining, callback=callback, progress_bar=args.progress_bar,

@@ -33,18 +33,28 @@ A zero residual reproduces thrust mode driven by the controller's ``act`` exactl
 ## Reward, termination, truncation
 One shared team reward (the same Python float for every agent), its formula and the
 termination rules in ``cotransport_env.envs.task``; all agents terminate together; truncation when
-``sim.max_steps`` steps have passed (attribute ``max_steps``).  After either, ``agents`` is empty.
+``sim.max_steps`` steps have passed (attribute ``max_steps``; the argument ``max_cycles=``, the
+PettingZoo name, sets it too).  After either, ``agents`` is empty.
 
-## Infos (per live agent, after ``step``)
-| key                  | value                                                             |
-|----------------------|-------------------------------------------------------------------|
-| ``thrust``           | (4,) float64 applied thrust commands, N                           |
-| ``feasible``         | residual mode: problem (14) of this robot feasible; thrust: None  |
-| ``fallback``         | residual mode: allocation fell back (least squares); thrust: None |
-| ``position_error``   | ``|e_p|`` true, m; ``attitude_error``: ``|e_R|`` of eq. (9)        |
-| ``reward_terms``     | dict of the terms of ``tasks.REWARD_TERMS``; they sum to reward   |
-| ``termination``      | ``"nonfinite"``, ``"ground"``, ``"tilt"``, ``"tube"`` or None      |
-| ``nonfinite_replaced`` | entries of this agent's action replaced by 0 (``"replace"``)    |
+## Infos (per agent, the same keys and types at ``reset`` and after every ``step``)
+Numbers only (Python float/bool/int or a float64 array), so that TorchRL, RLlib and loggers can
+build a fixed spec from the reset infos (``INFO_KEYS``):
+
+| key                   | type         | value (at ``reset``)                                  |
+|-----------------------|--------------|-------------------------------------------------------|
+| ``position_error``    | float        | ``|e_p|`` true, m                                     |
+| ``attitude_error``    | float        | ``|e_R|`` of eq. (9)                                  |
+| ``thrust``            | (4,) float64 | applied thrust commands, N (reset: the rotors'        |
+|                       |              | initial thrust, hover ``m g / 4N``)                   |
+| ``feasible``          | bool         | residual mode: problem (14) of this robot feasible;   |
+|                       |              | thrust mode and at reset: False (nothing solved)      |
+| ``fallback``          | bool         | residual mode: the allocation fell back to least      |
+|                       |              | squares; thrust mode and at reset: False              |
+| ``nonfinite_replaced``| int          | entries of this action replaced by 0 (reset: 0)       |
+| ``reward_<term>``     | float        | per term of ``task.REWARD_TERMS`` (``reward_alive``,  |
+|                       |              | ..., ``reward_termination``); sum = reward (reset: 0) |
+| ``terminated_<name>`` | bool         | per name of ``task.TERMINATIONS`` (``terminated_tube``|
+|                       |              | ...): True for the first reason that ended the episode|
 
 ## Arguments of ``parallel_env(config="paper_8quad", render_mode=None, **overrides)``
 | argument      | meaning                                                                 |
@@ -52,8 +62,18 @@ termination rules in ``cotransport_env.envs.task``; all agents terminate togethe
 | ``config``    | a name in ``configs/``, a YAML path or a ``Config``                     |
 | ``render_mode`` | None, ``"rgb_array"`` (uint8 image) or ``"human"`` (a window)         |
 | overrides     | dotted paths or aliases (``num_quadrotors``, ``action_mode``,            |
-|               | ``max_steps``, ``f_max``, ...), ``attachments=[(d, alpha), ...]``,        |
-|               | ``reference=`` a name or a trajectory object                            |
+|               | ``max_steps`` or its PettingZoo alias ``max_cycles``, ``f_max``, ...),   |
+|               | ``attachments=[(d, alpha), ...]``, ``reference=`` a name or a trajectory |
+|               | object                                                                   |
+
+## Rendering
+``render()`` draws in ``render_mode``; ``render(mode)`` (as RLlib's ``ParallelPettingZooEnv``
+calls it) draws in ``mode`` instead, None meaning ``render_mode``.  ``metadata["render_fps"]`` is
+``1 / sim.control_dt`` (100 at 100 Hz): one frame per step plays in simulated time.
+
+## First use
+The compiled kernels (Numba) are built on the first step of a process whose kernel cache is
+cold, 15-25 s once; the first environment built then says so (``NumbaCompileWarning``).
 
 ## Reset
 ``reset(seed=s)`` seeds the environment's one generator, ``numpy.random.default_rng(s)``, which
@@ -76,19 +96,73 @@ from gymnasium import spaces
 from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
+from cotransport_env import kernels
 from cotransport_env.config import Config, load_config
-from cotransport_env.envs.task import StepResult, TransportTask
+from cotransport_env.envs.task import REWARD_TERMS, TERMINATIONS, StepResult, TransportTask
 from cotransport_env.physics.geometry import centro_symmetry
 from cotransport_env.sim.observation import OBS_DIM
 from cotransport_env.sim.reference import Trajectory
 from cotransport_env.sim.simulator import nominal_attachments
 
 RESET_OPTIONS = ("state",)
+RENDER_MODES = ("human", "rgb_array")
+REWARD_KEYS = tuple(f"reward_{k}" for k in REWARD_TERMS)
+TERMINATION_KEYS = tuple(f"terminated_{k}" for k in TERMINATIONS)
+INFO_KEYS = ("position_error", "attitude_error", "thrust", "feasible", "fallback",
+             "nonfinite_replaced", *REWARD_KEYS, *TERMINATION_KEYS)
+# The terminated_<reason> flags of each reason of ``StepResult.reason`` ("" = none).
+TERMINATION_FLAGS = {r: {k: r == name for k, name in zip(TERMINATION_KEYS, TERMINATIONS,
+                                                            strict=True)}
+                     for r in ("", *TERMINATIONS)}
+
+
+class NumbaCompileWarning(UserWarning):
+    """The compiled kernels are about to be built (once; they are cached on disk after)."""
+
+
+_compile_notice_given = False
+
+
+def kernels_cached() -> bool:
+    """Whether the compiled task step is already built in this process or cached on disk (a
+    Numba index file in its cache folder); True when Numba is absent (nothing to compile)."""
+    if not kernels.AVAILABLE:
+        return True
+    from cotransport_env.kernels import fused
+
+    kernel = fused.task_step_kernel
+    if kernel.signatures:
+        return True
+    name = getattr(kernel, "__qualname__", "task_step_kernel")
+    return any(Path(kernel.stats.cache_path).glob(f"fused.{name}-*.nbi"))
+
+
+def notify_first_compile() -> None:
+    """Warn once per process, before the first step of a cold kernel cache, that Numba compiles
+    the kernels now (15-25 s, once: later processes load them from the cache)."""
+    global _compile_notice_given
+    if _compile_notice_given:
+        return
+    _compile_notice_given = True
+    if not kernels_cached():
+        warnings.warn(
+            "cotransport_env: Numba compiles the simulation kernels on the first step "
+            "(about 15-25 s, once; they are cached on disk for later runs)",
+            NumbaCompileWarning, stacklevel=3)
 
 
 def build_config(config: str | Path | Config | None = "paper_8quad",
                  **overrides: Any) -> tuple[Config, Trajectory | None]:
-    """The validated config and the optional trajectory object of ``reference=``."""
+    """The validated config and the optional trajectory object of ``reference=``;
+    ``max_cycles`` (PettingZoo's name) is accepted as an alias of ``max_steps``."""
+    if "max_cycles" in overrides:
+        cycles = overrides.pop("max_cycles")
+        for key in ("max_steps", "sim.max_steps"):
+            if key in overrides and overrides[key] != cycles:
+                raise ValueError(f"max_cycles = {cycles!r} and {key} = {overrides[key]!r} "
+                                 "disagree; give one of them (max_cycles is an alias of "
+                                 "sim.max_steps)")
+        overrides["max_steps"] = cycles
     trajectory = None
     ref = overrides.get("reference")
     if ref is not None and hasattr(ref, "derivatives"):
@@ -110,17 +184,19 @@ def check_layout(cfg: Config) -> None:
 class CoTransportParallelEnv(ParallelEnv):
     """Cooperative transport, one agent per quadrotor (see the module docstring)."""
 
-    metadata = {"name": "cotransport_v0", "render_modes": ["human", "rgb_array"],
-                "render_fps": 25, "is_parallelizable": True}
+    metadata = {"name": "cotransport_v0", "render_modes": list(RENDER_MODES),
+                "render_fps": 100, "is_parallelizable": True}  # per instance: 1 / control_dt
 
     def __init__(self, config: str | Path | Config | None = "paper_8quad",
                  render_mode: str | None = None, **overrides: Any):
-        if render_mode not in (None, "human", "rgb_array"):
+        if render_mode not in (None, *RENDER_MODES):
             raise ValueError(f"render_mode {render_mode!r}; allowed: None, 'human', 'rgb_array'")
         self.config, trajectory = build_config(config, **overrides)
         check_layout(self.config)
         self.render_mode = render_mode
         self.max_steps = self.config.sim.max_steps
+        self.metadata = dict(type(self).metadata, render_fps=frames_per_second(self.config))
+        notify_first_compile()
         self._task = TransportTask(self.config, 1, trajectory)
         n = self._task.num_robots
         self.possible_agents = [f"quad_{i}" for i in range(n)]
@@ -132,7 +208,7 @@ class CoTransportParallelEnv(ParallelEnv):
                               for a in self.possible_agents}
         self.state_space = spaces.Box(-np.inf, np.inf, (18,), np.float64)
         self._rng = np.random.default_rng()
-        self._renderer = None
+        self._renderers: dict[str, object] = {}
         self._trail: list[np.ndarray] = []
         self.last_result: StepResult | None = None
 
@@ -180,9 +256,12 @@ class CoTransportParallelEnv(ParallelEnv):
         self.last_result = None
         e_p, e_R = self._task.sim.tracking_errors()
         info = {"position_error": float(np.linalg.norm(e_p[0])),
-                "attitude_error": float(np.linalg.norm(e_R[0]))}
+                "attitude_error": float(np.linalg.norm(e_R[0])), "feasible": False,
+                "fallback": False, "nonfinite_replaced": 0, **dict.fromkeys(REWARD_KEYS, 0.0),
+                **TERMINATION_FLAGS[""]}
+        thrust = self._task.sim.thrust[0]
         return ({a: obs[i] for i, a in enumerate(self.agents)},
-                {a: dict(info) for a in self.agents})
+                {a: info | {"thrust": thrust[i].copy()} for i, a in enumerate(self.agents)})
 
     def step(self, actions: Mapping[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         """One control period for every agent; actions ``{agent: (4,) in [-1, 1]}``."""
@@ -205,16 +284,16 @@ class CoTransportParallelEnv(ParallelEnv):
                 dict.fromkeys(agents, trunc), infos)
 
     def _infos(self, res: StepResult, replaced: np.ndarray) -> dict[str, dict]:
-        terms = {k: v.item(0) for k, v in res.terms.items()}
         e_p, e_R = res.e_p[0], res.e_R[0]
-        pos, att = math.sqrt(e_p.dot(e_p)), math.sqrt(e_R.dot(e_R))  # np.linalg.norm of 1-D
-        reason = res.reason[0] or None
+        base = {"position_error": math.sqrt(e_p.dot(e_p)),  # np.linalg.norm of a 1-D array
+                "attitude_error": math.sqrt(e_R.dot(e_R))}
+        for key, name in zip(REWARD_KEYS, REWARD_TERMS, strict=True):
+            base[key] = res.terms[name].item(0)
+        base.update(TERMINATION_FLAGS[res.reason[0]])
         n = len(self.agents)
-        feasible = [None] * n if res.feasible is None else res.feasible[0].tolist()
-        fallback = [None] * n if res.fallback is None else res.fallback[0].tolist()
-        return {a: {"position_error": pos, "attitude_error": att, "termination": reason,
-                    "thrust": f, "reward_terms": terms.copy(), "feasible": ok, "fallback": fb,
-                    "nonfinite_replaced": r}
+        feasible = [False] * n if res.feasible is None else res.feasible[0].tolist()
+        fallback = [False] * n if res.fallback is None else res.fallback[0].tolist()
+        return {a: base | {"thrust": f, "feasible": ok, "fallback": fb, "nonfinite_replaced": r}
                 for a, f, ok, fb, r in zip(self.agents, res.thrust[0].copy(), feasible,
                                            fallback, replaced.tolist(), strict=True)}
 
@@ -260,22 +339,35 @@ class CoTransportParallelEnv(ParallelEnv):
         """The true payload state, float64 (18,) (see the module docstring)."""
         return self._task.sim.state.to_vector()[0].copy()
 
-    def render(self) -> np.ndarray | None:
-        """An RGB uint8 image (``"rgb_array"``), a window update (``"human"``) or None."""
-        if self.render_mode is None:
+    def render(self, mode: str | None = None) -> np.ndarray | None:
+        """An RGB uint8 image (``"rgb_array"``), a window update (``"human"``) or None.
+
+        Args:
+            mode: draw in this mode instead of ``render_mode`` (None: ``render_mode``).
+        """
+        mode = self.render_mode if mode is None else mode
+        if mode is None:
             warnings.warn("render() called with render_mode=None", UserWarning, stacklevel=2)
             return None
+        if mode not in RENDER_MODES:
+            raise ValueError(f"render mode {mode!r}; allowed: None, 'human', 'rgb_array'")
         from cotransport_env.envs.render import TransportRenderer
 
-        if self._renderer is None:
-            self._renderer = TransportRenderer(self._task.sim, human=self.render_mode == "human")
-        return self._renderer.draw(np.asarray(self._trail))
+        if mode not in self._renderers:
+            self._renderers[mode] = TransportRenderer(self._task.sim, human=mode == "human")
+        return self._renderers[mode].draw(np.asarray(self._trail))
 
     def close(self) -> None:
-        """Close the rendering window, if any."""
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        """Close the rendering window or figure, if any."""
+        for renderer in self._renderers.values():
+            renderer.close()
+        self._renderers.clear()
+
+
+def frames_per_second(cfg: Config) -> int | float:
+    """``render_fps`` of one frame per control step, ``1 / sim.control_dt`` (an int if whole)."""
+    fps = 1.0 / cfg.sim.control_dt
+    return round(fps) if abs(fps - round(fps)) < 1e-9 * fps else fps
 
 
 def parallel_env(config: str | Path | Config | None = "paper_8quad",

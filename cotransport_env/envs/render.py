@@ -39,6 +39,7 @@ class TransportRenderer:
         dpi = 80
         self.fig = plt.figure(figsize=(size[0] / dpi, size[1] / dpi), dpi=dpi)
         self.ax = self.fig.add_subplot(projection="3d")
+        self.fig.subplots_adjust(left=0.0, right=0.92, bottom=0.04, top=0.93)
         t = np.linspace(0.0, sim.reference.duration, 400)
         self.path = sim.reference.sample(t).position * FLIP
         q = sim.cfg.quadrotor
@@ -67,9 +68,7 @@ class TransportRenderer:
         mid = np.where(np.all(np.isfinite(c)) & (np.abs(c - mid) < span).all(), mid, c)
         for setter, m in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), mid, strict=True):
             setter(m - span, m + span)
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-        ax.set_zlabel("altitude -z (m)")
+        self._axes_style()
         ax.set_title(f"t = {sim.time[k]:.2f} s")
         ax.legend(loc="upper left", fontsize=7)
         if self.human:
@@ -77,6 +76,18 @@ class TransportRenderer:
             return None
         self.fig.canvas.draw()
         return np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
+
+    def _axes_style(self) -> None:
+        """Three ticks per axis, small labels: the x and y labels meet at the front corner
+        of the box and overlap at matplotlib's default of five to seven ticks."""
+        from matplotlib.ticker import MaxNLocator
+
+        ax = self.ax
+        for axis, label in ((ax.xaxis, "x (m)"), (ax.yaxis, "y (m)"),
+                            (ax.zaxis, "altitude -z (m)")):
+            axis.set_major_locator(MaxNLocator(nbins=3))
+            axis.set_label_text(label, fontsize=8)
+        ax.tick_params(labelsize=7, pad=0)
 
     def _quads(self, attach: np.ndarray, p: np.ndarray, R: np.ndarray, load: np.ndarray) -> None:
         """Each robot as its two rotor arms (rotors 0-1 and 2-3 are opposite), coloured by

@@ -11,17 +11,23 @@ robot of every copy is one sub-environment, index ``k = m * N + i`` (copy ``m``,
 | reward          | (M N,) float32, the copy's shared team reward, repeated for its robots   |
 | done            | (M N,) bool, the copy terminated or was truncated (all its robots)       |
 | infos[k]        | ``{}`` while flying; at the end of an episode ``terminal_observation``,    |
-|                 | ``TimeLimit.truncated`` (truncated and not terminated), ``termination``  |
+|                 | ``TimeLimit.truncated`` (truncated and not terminated) and the bools     |
+|                 | ``terminated_<reason>`` of the parallel env (``parallel.TERMINATION_KEYS``)|
 
 A finished copy is reset at once with its own generator (continued, as a seedless ``reset()``
 of the parallel env would), and its robots' observations are those of the new episode.
 ``seed(s)`` gives sub-env ``k`` the seed ``s + k`` (SB3's convention); copy ``m`` uses the seed of
 its robot 0, ``s + m N``, at the next ``reset()``.  ``set_options({"state": x})`` works per copy
 in the same way (the options of robot 0 of each copy are used).
+
+``render_mode="rgb_array"`` makes ``get_images()`` return one picture per sub-env (the copy's
+scene, the same array for every robot of a copy, drawn once per call) and ``render()`` SB3's
+tiling of them (``render("human")`` shows that tiling through OpenCV, as SB3 does).
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -36,7 +42,13 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 )
 
 from cotransport_env.config import Config
-from cotransport_env.envs.parallel import build_config, check_layout
+from cotransport_env.envs.parallel import (
+    TERMINATION_FLAGS,
+    build_config,
+    check_layout,
+    frames_per_second,
+    notify_first_compile,
+)
 from cotransport_env.envs.task import TransportTask
 from cotransport_env.sim.observation import OBS_DIM
 
@@ -47,24 +59,32 @@ class CoTransportVecEnv(VecEnv):
     Args:
         num_envs: M, copies of the task.
         config: a name in ``configs/``, a path or a ``Config``.
+        render_mode: None or ``"rgb_array"`` (see the module docstring).
         **overrides: as for ``parallel_env`` (including ``reference=`` a trajectory object).
     """
 
     def __init__(self, num_envs: int = 1, config: str | Path | Config | None = "paper_8quad",
-                 **overrides: Any):
+                 render_mode: str | None = None, **overrides: Any):
         if int(num_envs) < 1:
             raise ValueError(f"num_envs = {num_envs!r}; allowed: an integer >= 1")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode {render_mode!r}; allowed: None, 'rgb_array' "
+                             "(SB3 shows 'rgb_array' images in a window with render('human'))")
         self.config, trajectory = build_config(config, **overrides)
         check_layout(self.config)
-        self.render_mode = None
+        notify_first_compile()
+        self.render_mode = render_mode
         self.max_steps = self.config.sim.max_steps
         self.num_copies = int(num_envs)
         self.task = TransportTask(self.config, self.num_copies, trajectory)
         self.num_robots = self.task.num_robots
         self._actions: np.ndarray | None = None
+        self._renderers: dict[int, object] = {}
+        self._trails: list[list[np.ndarray]] = [[] for _ in range(self.num_copies)]
         super().__init__(self.num_copies * self.num_robots,
                          spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32),
                          spaces.Box(-1.0, 1.0, (4,), np.float32))
+        self.metadata["render_fps"] = frames_per_second(self.config)
 
     # ------------------------------------------------------------------ stepping
     def reset(self) -> VecEnvObs:
@@ -81,6 +101,7 @@ class CoTransportVecEnv(VecEnv):
                 raise ValueError("options['state'] must be given for every copy or for none")
             state = np.asarray(states, float).reshape(self.num_copies, 18)
         obs = self.task.reset(rngs, None, state)
+        self._restart_trails(range(self.num_copies))
         self._reset_seeds()
         self._reset_options()
         self.reset_infos = [{} for _ in range(self.num_envs)]
@@ -105,12 +126,16 @@ class CoTransportVecEnv(VecEnv):
             for k in range(m * N, (m + 1) * N):
                 infos[k] = {"terminal_observation": obs[k].copy(),
                             "TimeLimit.truncated": bool(res.truncated[m]),
-                            "termination": res.reason[m] or None}
+                            **TERMINATION_FLAGS[res.reason[m]]}
+        if self.render_mode is not None:
+            for m, p in enumerate(self.task.sim.x[:, 0:3]):
+                self._trails[m].append(p.copy())
         if len(ended):
             fresh = self.task.reset([self.task.rngs[m] for m in ended], ended)
             obs = obs.reshape(M, N, OBS_DIM)
             obs[ended] = fresh
             obs = obs.reshape(self.num_envs, OBS_DIM)
+            self._restart_trails(ended)
         reward = np.repeat(res.reward, N).astype(np.float32)
         return obs, reward, np.repeat(done_copy, N), infos
 
@@ -134,8 +159,32 @@ class CoTransportVecEnv(VecEnv):
         """True payload states of the copies (M, 18) float64 (layout of ``parallel_env``)."""
         return self.task.sim.state.to_vector().copy()
 
+    def _restart_trails(self, copies: Sequence[int] | np.ndarray) -> None:
+        if self.render_mode is not None:
+            for m in copies:
+                self._trails[m] = [self.task.sim.state.position[m].copy()]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        """One RGB uint8 image (H, W, 3) per sub-env: copy ``m``'s scene for its N robots."""
+        if self.render_mode != "rgb_array":
+            warnings.warn(f"get_images() needs render_mode='rgb_array' (this VecEnv has "
+                          f"{self.render_mode!r}); returning None per sub-env", UserWarning,
+                          stacklevel=2)
+            return [None] * self.num_envs
+        from cotransport_env.envs.render import TransportRenderer
+
+        images = []
+        for m in range(self.num_copies):
+            if m not in self._renderers:
+                self._renderers[m] = TransportRenderer(self.task.sim, env_index=m)
+            images.append(self._renderers[m].draw(np.asarray(self._trails[m])))
+        return [images[k // self.num_robots] for k in range(self.num_envs)]
+
     def close(self) -> None:
-        """Nothing to release."""
+        """Close the figures of ``get_images``, if any."""
+        for renderer in self._renderers.values():
+            renderer.close()
+        self._renderers.clear()
 
     # ------------------------------------------------------------------ attributes
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
@@ -163,16 +212,18 @@ class CoTransportVecEnv(VecEnv):
 
 
 def make_sb3_vec_env(num_envs: int = 1, config: str | Path | Config | None = "paper_8quad",
-                     seed: int | None = None, **overrides: Any) -> CoTransportVecEnv:
+                     seed: int | None = None, render_mode: str | None = None,
+                     **overrides: Any) -> CoTransportVecEnv:
     """An SB3 ``VecEnv`` of ``num_envs`` copies x N robots (see the module docstring).
 
     Args:
         num_envs: M copies.
         config: a name in ``configs/``, a path or a ``Config``.
         seed: if given, ``venv.seed(seed)`` is called (copy ``m`` starts from ``seed + m N``).
+        render_mode: None or ``"rgb_array"`` (``get_images``, ``render``).
         **overrides: config overrides, as for ``parallel_env``.
     """
-    venv = CoTransportVecEnv(num_envs, config, **overrides)
+    venv = CoTransportVecEnv(num_envs, config, render_mode, **overrides)
     if seed is not None:
         venv.seed(seed)
     return venv
