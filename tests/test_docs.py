@@ -1,0 +1,32 @@
+"""Every ```python block of docs/*.md runs as written, in page order (a page's blocks share one
+namespace); a page whose ``<!-- requires: ... -->`` libraries are absent is skipped."""
+
+import re
+import warnings
+from pathlib import Path
+
+import pytest
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+PAGES = sorted(DOCS.glob("*.md"))
+
+
+def test_there_is_a_page_per_face():
+    assert {p.stem for p in PAGES} >= {"parallel", "aec", "gymnasium", "sb3", "torchrl",
+                                       "rllib", "agilerl"}
+
+
+@pytest.mark.parametrize("page", PAGES, ids=[p.stem for p in PAGES])
+def test_page_snippets_run(page, tmp_path, monkeypatch):
+    text = page.read_text()
+    needs = re.search(r"<!-- requires: (.*?) -->", text)
+    for module in (needs.group(1).split() if needs else []):
+        pytest.importorskip(module)
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert blocks, f"{page.name} has no runnable snippet"
+    monkeypatch.chdir(tmp_path)
+    namespace = {"__name__": f"docs_{page.stem}"}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for block in blocks:
+            exec(compile(block, str(page), "exec"), namespace)  # noqa: S102
