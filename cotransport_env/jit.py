@@ -144,6 +144,17 @@ def serial_and_parallel(fn: Callable) -> tuple[Callable, Callable]:
     return kernel(fn), kernel(twin, parallel=True)
 
 
+def is_cached(dispatcher: Callable) -> bool:
+    """Whether ``dispatcher`` is compiled in this process or has an index in the cache folder
+    (True under ``NUMBA_DISABLE_JIT=1``: nothing to compile)."""
+    if not isinstance(dispatcher, numba.core.registry.CPUDispatcher):
+        return True
+    if dispatcher.signatures:
+        return True
+    name = dispatcher.py_func.__qualname__
+    return any(Path(dispatcher.stats.cache_path).glob(f"*.{name}-*.nbi"))
+
+
 def entry_point(dispatcher: Callable, *args: object) -> Callable:
     """The compiled entry point of ``dispatcher`` for the types of ``args``.
 

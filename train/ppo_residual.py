@@ -242,10 +242,12 @@ def build_model(args: Args, env: object, run_dir: Path) -> object:
 
 
 def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
-                        wall: Callable[[], float]) -> object:
-    """Every ``eval_freq`` robot-steps: validation RMS position error of controller + residual
-    vs the controller alone, logged; ``best.zip`` if it improved, then the ``last``
-    checkpoint, and only then the row of ``curve.csv`` (so a kill cannot repeat it)."""
+                        wall: Callable[[], float], every: int | None = None) -> object:
+    """Every ``every`` robot-steps (default ``eval_freq``) and at the end of training:
+    validation RMS position error of controller + residual vs the controller alone, logged;
+    ``best.zip`` if it improved, then the ``last`` checkpoint, and only then the row of
+    ``curve.csv`` (so a kill cannot repeat it)."""
+    every = args.eval_freq if every is None else every
     from stable_baselines3.common.callbacks import BaseCallback
 
     seeds = [VALIDATION_SEED + k for k in range(args.eval_episodes)]
@@ -255,8 +257,15 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
 
     class Validation(BaseCallback):
         def _on_step(self) -> bool:
-            if self.num_timesteps - state.get("last_eval", -10 ** 12) < args.eval_freq:
-                return True
+            if self.num_timesteps - state.get("last_eval", -10 ** 12) >= every:
+                self._validate()
+            return True
+
+        def _on_training_end(self) -> None:  # the last update is made after the last step
+            if state.get("last_eval") != self.num_timesteps:
+                self._validate()
+
+        def _validate(self) -> None:
             pol = ResidualPolicy(policy_actor(self.model.policy), cfg)
             rms = float(np.mean(run_episodes(cfg, pol, seeds, args.eval_steps).rms_pos))
             self.logger.record("validation/rms_pos_residual_m", rms)
@@ -268,7 +277,6 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
                 atomic_write(run_dir / "best.zip", self.model.save)
             save_checkpoint(run_dir, self.model, state)
             append_row(curve, row)
-            return True
 
     return Validation()
 
@@ -417,11 +425,15 @@ def main(argv: list[str] | None = None) -> Path:
         def wall() -> float:
             return wall0 + time.perf_counter() - start
 
+        # SB3 collects whole rollouts, so learn exactly the whole rollouts it will run (the
+        # progress bar's total), and validate at least 10 times (at most once per update).
+        rollout = args.n_steps * model.get_env().num_envs
+        remaining = -(-(args.total_timesteps - model.num_timesteps) // rollout) * rollout
+        every = min(args.eval_freq, max(rollout, remaining // 10))
         status = None
         try:
-            callback = CallbackList([validation_callback(args, cfg, run_dir, state, wall),
+            callback = CallbackList([validation_callback(args, cfg, run_dir, state, wall, every),
                                      stop_callback(request)])
-            remaining = args.total_timesteps - model.num_timesteps
             if remaining > 0 and not request:
                 model.learn(remaining, callback=callback, progress_bar=args.progress_bar,
                             reset_num_timesteps=False, tb_log_name="ppo")
