@@ -14,10 +14,12 @@ Still decentralised: robot ``i`` integrates only the errors it computes from its
 observations; no robot sees another's integrator.  Anti-windup: each integral is clamped per
 axis so that ``|k_ip I_p| <= force_limit`` and ``|k_iR I_R| <= torque_limit``.
 
-Per-robot internal state: ``act``/``thrusts_and_fallback`` treat every row of the observation
-batch ``(..., OBS_DIM)`` as one robot and keep one integrator per row, so the caller must pass
-the same robots in the same order on every call of an episode and call :meth:`reset` (all rows)
-or :meth:`reset` with a boolean ``mask`` (some rows) when episodes start.
+Per-robot internal state: one integrator pair per robot.  ``act`` takes the dict
+``{agent: obs}`` of all agents (state kept per agent name) or observations (..., OBS_DIM) with
+one robot per row (state kept per row, so the rows must be the same robots in the same order on
+every call of an episode); ``thrusts_and_fallback`` takes the array form.  Call :meth:`reset`
+(all rows) or :meth:`reset` with a boolean ``mask`` (some rows) when episodes start.  Calling it
+one robot at a time raises ``ValueError`` (``cotransport_env.control.policy.RobotRows``).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ import numpy as np
 from cotransport_env.config import Config
 from cotransport_env.control.allocation import allocate
 from cotransport_env.control.distributed import DistributedWrenchController
-from cotransport_env.control.policy import thrust_to_action
+from cotransport_env.control.policy import AgentObs, RobotRows, thrust_to_action
 from cotransport_env.control.se3 import se3_wrench
 from cotransport_env.sim.observation import OBS_SLICES, split_observation
 
@@ -66,6 +68,7 @@ class IntegralWrenchController:
     dt: float = 0.01
     _ip: np.ndarray | None = field(default=None, repr=False)  # (..., 3) m s, inertial
     _iR: np.ndarray | None = field(default=None, repr=False)  # (..., 3) s, body
+    rows: RobotRows = field(default_factory=RobotRows, init=False, repr=False)
 
     @classmethod
     def from_config(cls, cfg: Config, integral: IntegralGains | None = None,
@@ -82,6 +85,7 @@ class IntegralWrenchController:
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Zero the integrators: all (``mask`` None, also forgets the batch shape) or the rows
         where the boolean ``mask`` (batch shape) is True."""
+        self.rows.reset(mask)
         if mask is None or self._ip is None:
             self._ip = self._iR = None
             return
@@ -93,18 +97,13 @@ class IntegralWrenchController:
         """Copies of ``(I_p, I_R)`` (..., 3) in m s and s, or None before the first call."""
         return None if self._ip is None else (self._ip.copy(), self._iR.copy())
 
-    def _state(self, shape: tuple[int, ...]) -> None:
-        if self._ip is None:
-            self._ip, self._iR = np.zeros(shape + (3,)), np.zeros(shape + (3,))
-        elif self._ip.shape[:-1] != shape:
-            raise ValueError(f"batch shape changed from {self._ip.shape[:-1]} to {shape} "
-                             "within an episode; call reset() first")
-
     def thrusts_and_fallback(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Rotor thrusts (..., 4) in N and allocation-fallback flags (...); advances the
         integrators by one control period."""
         obs = np.asarray(obs, float)
-        self._state(obs.shape[:-1])
+        self.rows.check(obs)
+        if self._ip is None:
+            self._ip, self._iR = np.zeros(obs.shape[:-1] + (3,)), np.zeros(obs.shape[:-1] + (3,))
         g, b = self.integral, self.base
         o = split_observation(obs)
         self._ip = np.clip(self._ip + o["pos_error"] * self.dt,
@@ -129,6 +128,8 @@ class IntegralWrenchController:
         """Rotor thrusts (..., 4) in N (advances the integrators)."""
         return self.thrusts_and_fallback(obs)[0]
 
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        """Thrust-mode action (..., 4) in [-1, 1] (advances the integrators)."""
-        return thrust_to_action(self.thrusts(obs), self.base.f_max)
+    def act(self, obs: np.ndarray | AgentObs) -> np.ndarray | dict[str, np.ndarray]:
+        """Thrust-mode actions (..., 4) in [-1, 1] for observations (..., OBS_DIM), or
+        ``{agent: action}`` for the dict of all agents (advances the integrators)."""
+        return self.rows.act_per_agent(
+            lambda rows: thrust_to_action(self.thrusts(rows), self.base.f_max), obs)

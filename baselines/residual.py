@@ -23,8 +23,11 @@ The 18 error features ``x`` are stacked with their products by the robot's own a
 vanishes with the errors; the actor (linear, or an MLP with tanh layers) has no biases, so the
 residual is exactly zero when a robot's errors are (see ``train/ppo_residual.py``).
 
-Per-robot internal state (the integrators): rows of the batch are robots; pass the same robots
-in the same order on every call of an episode and :meth:`ResidualPolicy.reset` at its start.
+Per-robot internal state (the integrators): ``act`` takes the dict ``{agent: obs}`` of all
+agents (state per agent name) or observations (..., OBS_DIM) with one robot per row (state per
+row: the same robots in the same order on every call of an episode); call
+:meth:`ResidualPolicy.reset` at episode starts.  Calling it one robot at a time raises
+``ValueError`` (``cotransport_env.control.policy.RobotRows``).
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ import numpy as np
 
 from cotransport_env.config import Config
 from cotransport_env.control.distributed import DistributedWrenchController
-from cotransport_env.control.policy import thrust_to_action
+from cotransport_env.control.policy import AgentObs, RobotRows, thrust_to_action
 from cotransport_env.control.se3 import se3_wrench
 from cotransport_env.sim.observation import split_observation
 
@@ -59,9 +62,11 @@ class OwnErrorFeatures:
     dt: float
     _ip: np.ndarray | None = field(default=None, repr=False)  # (..., 3) m s, inertial
     _iR: np.ndarray | None = field(default=None, repr=False)  # (..., 3) s, body
+    rows: RobotRows = field(default_factory=RobotRows, init=False, repr=False)
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Zero all integrators (``mask`` None, forgets the batch shape) or the masked rows."""
+        self.rows.reset(mask)
         if mask is None or self._ip is None:
             self._ip = self._iR = None
             return
@@ -72,12 +77,10 @@ class OwnErrorFeatures:
         """Features (..., FEATURE_DIM) float32 of observations (..., OBS_DIM); advances the
         integrators by one control period."""
         o = split_observation(np.asarray(obs, float))
+        self.rows.check(np.asarray(obs))
         shape = o["mass"].shape
         if self._ip is None:
             self._ip, self._iR = np.zeros(shape + (3,)), np.zeros(shape + (3,))
-        elif self._ip.shape[:-1] != shape:
-            raise ValueError(f"batch shape changed from {self._ip.shape[:-1]} to {shape}; "
-                             "call reset() first")
         c = self.controller
         cmd = se3_wrench(o["pos_error"], o["vel_error"], o["rotation"], o["omega"], o["ref_acc"],
                          o["ref_jerk"], o["ref_snap"], o["heading"], o["mass"], o["inertia"],
@@ -132,9 +135,12 @@ class ResidualPolicy:
         f = np.clip(f_ctrl + self.residual(obs), 0.0, self.controller.f_max)
         return f, fallback
 
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        """Thrust-mode action (..., 4) in [-1, 1] (advances the integrators)."""
-        return thrust_to_action(self.thrusts_and_fallback(obs)[0], self.controller.f_max)
+    def act(self, obs: np.ndarray | AgentObs) -> np.ndarray | dict[str, np.ndarray]:
+        """Thrust-mode actions (..., 4) in [-1, 1] for observations (..., OBS_DIM), or
+        ``{agent: action}`` for the dict of all agents (advances the integrators)."""
+        return self.features.rows.act_per_agent(
+            lambda rows: thrust_to_action(self.thrusts_and_fallback(rows)[0],
+                                          self.controller.f_max), obs)
 
 
 def load_actor(path: str | Path) -> object:

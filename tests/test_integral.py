@@ -32,9 +32,12 @@ def test_decentralised_rows_do_not_interact():
     obs = _obs(cfg)
     a, b = IntegralWrenchController.from_config(cfg), IntegralWrenchController.from_config(cfg)
     rng = np.random.default_rng(3)
+    att = OBS_SLICES["attachment"]
+    peers = obs[1:, att] + rng.normal(0, 0.05, obs[1:, att].shape)  # other robots, fixed
     for _ in range(20):
         other = obs.copy()
         other[1:] += rng.normal(0, 0.05, other[1:].shape)  # peers see something else
+        other[1:, att] = peers
         np.testing.assert_array_equal(a.act(obs)[0], b.act(other)[0])
 
 

@@ -7,6 +7,7 @@ from baselines import DistributedWrenchController, Policy
 from baselines.residual import FEATURE_DIM, OwnErrorFeatures, ResidualPolicy
 from cotransport_env.config import load_config
 from cotransport_env.envs.task import TransportTask
+from cotransport_env.sim.observation import OBS_SLICES
 from train.common import run_episodes
 
 
@@ -35,9 +36,12 @@ def test_each_robot_acts_from_its_own_observation():
     _, obs = _task(cfg)
     a, b = ResidualPolicy(_linear_actor(), cfg), ResidualPolicy(_linear_actor(), cfg)
     rng = np.random.default_rng(1)
+    att = OBS_SLICES["attachment"]
+    peers = obs[1:, att] + rng.normal(0, 0.05, obs[1:, att].shape)  # other robots, fixed
     for _ in range(10):  # the integrators too: robot 0's stream is all that matters
         other = obs.copy()
         other[1:] += rng.normal(0, 0.05, other[1:].shape).astype(np.float32)
+        other[1:, att] = peers
         np.testing.assert_array_equal(a.act(obs)[0], b.act(other)[0])
         assert not np.array_equal(a.act(obs)[1:], b.act(other)[1:])
 

@@ -15,7 +15,7 @@ import numpy as np
 from cotransport_env import kernels
 from cotransport_env.config import Config
 from cotransport_env.control.allocation import AllocationResult, allocate, mixing_inverse
-from cotransport_env.control.policy import thrust_to_action
+from cotransport_env.control.policy import AgentObs, act_per_agent, thrust_to_action
 from cotransport_env.control.se3 import Gains, WrenchCommand, se3_wrench
 from cotransport_env.sim.observation import OBS_DIM, OBS_SLICES, split_observation
 
@@ -130,6 +130,7 @@ class DistributedWrenchController:
         """Rotor thrusts (..., 4) in N."""
         return self.thrusts_and_fallback(obs)[0]
 
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        """Thrust-mode action (..., 4) in [-1, 1]."""
-        return thrust_to_action(self.thrusts(obs), self.f_max)
+    def act(self, obs: np.ndarray | AgentObs) -> np.ndarray | dict[str, np.ndarray]:
+        """Thrust-mode actions (..., 4) in [-1, 1] for observations (..., OBS_DIM), or
+        ``{agent: action}`` for ``{agent: observation}`` (one batched call)."""
+        return act_per_agent(lambda rows: thrust_to_action(self.thrusts(rows), self.f_max), obs)
