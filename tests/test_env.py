@@ -197,11 +197,35 @@ def test_observation_split_and_config_overrides():
 
 
 def test_trajectory_object_as_reference():
+    """The observation's reference terms and errors follow the given trajectory, evaluated at
+    t = k dt independently, and differ from those of the default reference."""
+    from baselines import DistributedWrenchController
+    from cotransport_env.sim.observation import split_observation
     from cotransport_env.trajectory import circle
 
-    env = cotransport_env.parallel_env(reference=circle(1.0, 10.0), max_steps=5)
-    env.reset(seed=0)
-    env.step({a: np.zeros(4) for a in env.agents})
+    traj = circle(1.0, 10.0)
+    env = cotransport_env.parallel_env(reference=traj, max_steps=150)
+    default = cotransport_env.parallel_env(max_steps=150)  # figure-eight, same seed and actions
+    ctrl = DistributedWrenchController.from_env(env)
+    dt = env.config.sim.control_dt
+    obs, _ = env.reset(seed=0)
+    obs_default, _ = default.reset(seed=0)
+    gap = 0.0
+    for k in range(150):
+        D = traj.derivatives(np.array(k * dt), 4)  # (5, 3): position ... snap, inertial
+        x = env.state()
+        o = split_observation(np.stack(list(obs.values())).astype(float))
+        for name, want in (("pos_error", x[:3] - D[0]), ("vel_error", x[3:6] - D[1]),
+                           ("ref_acc", D[2]), ("ref_jerk", D[3]), ("ref_snap", D[4])):
+            np.testing.assert_allclose(o[name], np.broadcast_to(want, o[name].shape),
+                                       rtol=1e-6, atol=1e-6, err_msg=f"{name} at step {k}")
+        od = split_observation(np.stack(list(obs_default.values())).astype(float))
+        gap = max(gap, np.abs(od["ref_acc"] - o["ref_acc"]).max())
+        actions = ctrl.act(obs)
+        obs, _, _, _, infos = env.step(actions)
+        obs_default, *_ = default.step(actions)
+    assert gap > 0.01, "the default reference must differ, or this test proves nothing"
+    assert max(info["position_error"] for info in infos.values()) < 1e-3, "tracks the circle"
 
 
 def test_64_quadrotors_run():

@@ -88,11 +88,17 @@ def test_each_copy_equals_the_parallel_env_with_its_seed_across_auto_reset():
         np.testing.assert_array_equal(got[k, m], want[k])
 
 
-def test_ppo_learns_a_few_steps_on_the_vec_env():
+def test_ppo_runs_and_updates_its_policy_on_the_vec_env():
+    """A smoke run: SB3 PPO collects rollouts through the VecEnv and takes gradient steps.
+    It does not show that PPO learns the task."""
     venv = VecNormalize(VecMonitor(_venv(2, max_steps=40)))
-    model = PPO("MlpPolicy", venv, seed=0, n_steps=16, batch_size=64, n_epochs=1)
+    model = PPO("MlpPolicy", venv, seed=0, n_steps=16, batch_size=64, n_epochs=1, device="cpu")
+    before = [p.detach().clone() for p in model.policy.parameters()]
     model.learn(256)
     assert model.num_timesteps >= 256
+    after = list(model.policy.parameters())
+    assert all(bool(p.isfinite().all()) for p in after)
+    assert any(not bool((a == b).all()) for a, b in zip(after, before, strict=True))
 
 
 def test_staggered_auto_reset_keeps_every_copy_equal_to_its_parallel_env():
