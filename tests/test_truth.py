@@ -82,6 +82,12 @@ def test_torque_equals_gyroscopic_term_on_a_turning_reference():
     np.testing.assert_allclose(cmd.e_w, 0.0, atol=1e-8)  # finite-difference error
     np.testing.assert_allclose(cmd.wrench[0], m * np.linalg.norm(u), rtol=1e-13)
     np.testing.assert_allclose(cmd.wrench[1:], np.cross(w_des, J_FULL @ w_des), atol=1e-8)
+    # off the desired rate, e_w = w - w_des: tau = -k_w e_w + w x J w - J (w x w_des)
+    w = w_des + np.array([0.4, -0.25, 0.3])
+    cmd = se3_wrench(zero, zero, R_des, w, acc, jerk, zero, heading, m, J_FULL, GAINS, G)
+    np.testing.assert_allclose(cmd.e_w, w - w_des, atol=1e-8)
+    np.testing.assert_allclose(cmd.wrench[1:], -GAINS.kw * (w - w_des) + np.cross(w, J_FULL @ w)
+                               - J_FULL @ np.cross(w, w_des), atol=1e-8)
 
 
 # ------------------------------------------------------------------- rigid body, eqs. (5)-(6)
@@ -126,6 +132,39 @@ def test_simulator_tumbling_conserves_momentum_and_energy(backend):
     np.testing.assert_allclose(R @ J @ w, L0, atol=1e-6)
     np.testing.assert_allclose(0.5 * w @ J @ w, E0, rtol=1e-7)
     assert np.linalg.norm(w - w0) > 0.1, "the tumble must change w, or this proves nothing"
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_simulator_free_fall_in_wind_is_uniformly_accelerated(backend):
+    """Zero thrust, constant wind F: ``h(t) = h0 + (g e3 + F / m) t^2 / 2`` exactly (RK4 is
+    exact for a constant acceleration), whatever the attitude does."""
+    F = (0.6, -0.35, 0.2)
+    cfg = load_config("paper_8quad", **{"disturbances.wind_force": F, "sim.max_steps": 50})
+    sim = TransportSim(cfg, 1, backend=backend)
+    sim.reset([np.random.default_rng(0)])
+    h0 = sim.state.position[0].copy()
+    for _ in range(50):
+        sim.step(np.zeros((1, 8, 4)))
+    a = G * np.array([0.0, 0.0, 1.0]) + np.array(F) / cfg.payload.mass
+    t = 50 * cfg.sim.control_dt
+    np.testing.assert_allclose(sim.state.position[0], h0 + 0.5 * a * t**2, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(sim.state.velocity[0], a * t, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_simulator_keeps_the_attitude_on_so3_in_a_fast_tumble(backend):
+    """A 25 rad/s tumble for 4 s: RK4 alone drifts off SO(3) by ~1e-7; the re-projection after
+    every substep keeps ``R^T R = I`` to round-off."""
+    cfg = load_config("paper_8quad", **{"payload.inertia": (0.17, 0.25, 0.34),
+                                        "sim.max_steps": 400})
+    sim = TransportSim(cfg, 1, backend=backend)
+    w0 = np.array([14.0, 18.0, -9.0])
+    sim.reset([np.random.default_rng(0)], state=np.concatenate([np.zeros(6), np.eye(3).ravel(),
+                                                                w0]))
+    for _ in range(400):
+        sim.step(np.zeros((1, 8, 4)))
+    R = sim.state.rotation[0]
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-13)
 
 
 def test_step_tumbling_with_full_inertia_conserves_momentum_and_energy():
