@@ -24,7 +24,6 @@ import numba
 import numpy as np
 
 from cotransport_env.config import Config
-from cotransport_env.control.actions import thrust_to_action
 from cotransport_env.control.allocation import (
     AllocationResult,
     allocate,
@@ -37,6 +36,7 @@ from cotransport_env.control.observation import (
     OBS_DIM,
     split_observation,
 )
+from cotransport_env.control.policy import AgentObs, act_per_agent, thrust_to_action
 from cotransport_env.control.se3 import Gains, WrenchCommand, se3_row, se3_wrench
 from cotransport_env.jit import kernel, serial_and_parallel
 from cotransport_env.physics.geometry import mixing_matrix
@@ -223,6 +223,7 @@ class DistributedWrenchController:
         """Rotor thrusts (..., 4) in N."""
         return self.thrusts_and_fallback(obs)[0]
 
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        """Thrust-mode action (..., 4) in [-1, 1]."""
-        return thrust_to_action(self.thrusts(obs), self.f_max)
+    def act(self, obs: np.ndarray | AgentObs) -> np.ndarray | dict[str, np.ndarray]:
+        """Thrust-mode actions (..., 4) in [-1, 1] for observations (..., OBS_DIM), or
+        ``{agent: action}`` for ``{agent: observation}`` (one batched call)."""
+        return act_per_agent(lambda rows: thrust_to_action(self.thrusts(rows), self.f_max), obs)

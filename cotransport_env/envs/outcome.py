@@ -98,3 +98,44 @@ def termination_reasons(flags: np.ndarray) -> np.ndarray:
     for k in reversed(range(len(TERMINATIONS))):
         reason[flags[:, k]] = TERMINATIONS[k]
     return reason
+
+
+@kernel
+def _outcome_rows(x, e_p, e_R, thrust, tp, flags, terms, reward):
+    for b in range(x.shape[0]):
+        reward[b] = outcome_row(x, b, e_p[b], e_R[b], thrust[b], tp, flags, terms)
+
+
+def outcome(cfg: Config, state_vector: np.ndarray, e_p: np.ndarray, e_R: np.ndarray,
+            thrust: np.ndarray) -> tuple[dict, dict, np.ndarray]:
+    """Terminations, reward terms and reward of a batch (:func:`outcome_row` on each).
+
+    Args:
+        cfg: scenario (its ``env`` section, the rotor limit and the nominal hover thrust).
+        state_vector: (B, 18) true states; e_p, e_R: (B, 3) errors; thrust: (B, N, 4) N.
+
+    Returns:
+        ``{name: (B,) bool}`` in ``TERMINATIONS`` order, ``{name: (B,)}`` in ``REWARD_TERMS``
+        order and the reward (B,).
+    """
+    x = np.ascontiguousarray(state_vector, dtype=float).reshape(-1, 18)
+    B = len(x)
+    rows = lambda a, tail: np.ascontiguousarray(np.broadcast_to(a, (B,) + tail), float)  # noqa: E731
+    thrust = np.asarray(thrust, float)
+    flags, terms, reward = np.empty((B, 4), bool), np.empty((len(REWARD_TERMS), B)), np.empty(B)
+    _outcome_rows(x, rows(e_p, (3,)), rows(e_R, (3,)), rows(thrust, thrust.shape[-2:]),
+                  TaskParams.from_config(cfg), flags, terms, reward)
+    return (dict(zip(TERMINATIONS, flags.T, strict=True)),
+            dict(zip(REWARD_TERMS, terms, strict=True)), reward)
+
+
+def termination_flags(cfg: Config, state_vector: np.ndarray, e_p: np.ndarray) -> dict:
+    """The termination conditions of a batch, each a bool array (B,) (:func:`outcome`).
+
+    Args:
+        cfg: scenario (its ``env`` section).
+        state_vector: (B, 18) true states; e_p: (B, 3) true position errors, m.
+    """
+    x = np.asarray(state_vector, float).reshape(-1, 18)
+    hover = np.full((len(x), cfg.attachments.num_quadrotors, 4), hover_thrust(cfg))
+    return outcome(cfg, x, e_p, np.zeros((len(x), 3)), hover)[0]
