@@ -1,7 +1,8 @@
 """cotransport-env: cooperative aerial transport with no peer communication.
 
-The numerical core (``geometry``, ``dynamics``, ``control``, ``allocation``, ``trajectory``,
-``feasibility``) is plain NumPy; the PettingZoo/Gymnasium environments sit on top of it:
+The numerical core (``physics``, ``control``, ``sim``, ``trajectory``, ``feasibility``) is plain
+functions over NumPy arrays, each equation one compiled row function (``jit``); the
+PettingZoo/Gymnasium environments (``envs``) sit on top of it:
 
 - ``parallel_env(config="paper_8quad", render_mode=None, **overrides)``: PettingZoo ParallelEnv
   (``cotransport_env.envs.parallel`` documents spaces, reward, terminations, infos and arguments);

@@ -107,7 +107,7 @@ class DisturbanceConfig:
 
 @dataclass(frozen=True)
 class ReferenceConfig:
-    """The broadcast reference trajectory (named; see cotransport_env.references)."""
+    """The broadcast reference trajectory (named; see ``cotransport_env.trajectory.references``)."""
 
     name: str = "figure_eight"  # hover, line, circle, figure_eight, random, fig5 (= waypoints),
     # cluttered
@@ -127,7 +127,7 @@ class InitialConfig:
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """The RL task on top of the simulator (see ``cotransport_env.env`` for the formulas)."""
+    """The RL task on top of the simulator (see ``cotransport_env.envs.task`` for the formulas)."""
 
     action_mode: str = "thrust"  # "thrust" (a -> f in [0, f_max]) or "residual" (on the controller)
     residual_scale: float = 0.1  # N per rotor, thrust correction at |a| = 1 in residual mode

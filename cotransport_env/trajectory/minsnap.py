@@ -23,7 +23,7 @@ import qpsolvers
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .polynomial import PiecewisePolynomial, _falling
+from .polynomial import PiecewisePolynomial, falling_factorial
 
 MIN_ORDER = 9
 SNAP = 4  # derivative order in the cost
@@ -49,7 +49,7 @@ def snap_hessian(order: int, duration: float = 1.0) -> np.ndarray:
     Returns:
         Shape (order+1, order+1), units of the coefficients' squared snap integral.
     """
-    f = _falling(order, SNAP)
+    f = falling_factorial(order, SNAP)
     j = np.arange(order + 1)
     power = j[:, None] + j[None, :] - (2 * SNAP - 1)
     safe = np.where(power > 0, power, 1)
@@ -87,7 +87,7 @@ def constraint_matrix(durations: np.ndarray, order: int) -> sp.csc_matrix:
     n, width = len(durations), order + 1
     r = np.arange(CONTINUITY + 1)
     start = np.eye(width)[r] * np.array([math.factorial(k) for k in r])[:, None]  # (6, L+1)
-    end = np.stack([_falling(order, k) for k in r])
+    end = np.stack([falling_factorial(order, k) for k in r])
     inv = np.asarray(durations, float)[:, None] ** -r  # (n, 6): d/dt = T^-1 d/dtau
     A = np.zeros((7 * n + 3, n, width))
     seg = np.arange(n)

@@ -15,7 +15,7 @@ import numpy as np
 MAX_CACHED_ORDER = 6  # derivative orders whose coefficient tables are built up front
 
 
-def _falling(order: int, k: int) -> np.ndarray:
+def falling_factorial(order: int, k: int) -> np.ndarray:
     """``j! / (j - k)!`` for ``j = 0..order`` (zero where ``j < k``), shape (order+1,)."""
     j = np.arange(order + 1)
     out = np.ones(order + 1)
@@ -73,7 +73,7 @@ class PiecewisePolynomial:
         K = self.order
         table = np.zeros((max_order + 1,) + self._c.shape)
         for k in range(max_order + 1):
-            table[k, ..., : K + 1 - k] = (self._c * _falling(K, k))[..., k:]
+            table[k, ..., : K + 1 - k] = (self._c * falling_factorial(K, k))[..., k:]
         return table
 
     @property
@@ -182,7 +182,7 @@ class PiecewisePolynomial:
         left = np.zeros((max_order + 1, self.n_segments, self.n_dims))
         right = np.zeros_like(left)
         for k in range(min(max_order, K) + 1):
-            ck = (self._c * _falling(K, k))[..., k:]
+            ck = (self._c * falling_factorial(K, k))[..., k:]
             left[k] = ck[..., 0]
             right[k] = np.sum(ck * self._T[:, None, None] ** np.arange(K + 1 - k), axis=-1)
         return left, right

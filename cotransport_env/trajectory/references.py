@@ -30,7 +30,7 @@ import numpy as np
 from numpy.polynomial import Polynomial
 
 from .minsnap import min_snap
-from .polynomial import PiecewisePolynomial, _falling, concatenate
+from .polynomial import PiecewisePolynomial, concatenate, falling_factorial
 
 ORIGIN = np.array([0.0, 0.0, -2.0])  # m, inertial, z down: 2 m above the ground
 SEGMENTS_PER_LAP = 16
@@ -155,7 +155,7 @@ def hermite(breaks: np.ndarray, derivs: np.ndarray) -> PiecewisePolynomial:
     h = np.diff(breaks)
     K = HERMITE_ORDER
     rows = [np.eye(K + 1)[k] * math.factorial(k) for k in range(5)]
-    rows += [_falling(K, k) for k in range(5)]
+    rows += [falling_factorial(K, k) for k in range(5)]
     inverse = np.linalg.inv(np.array(rows))
     scale = h[None, :, None] ** np.arange(5)[:, None, None]  # d/d tau = h d/dt
     rhs = np.concatenate([derivs[:, :-1] * scale, derivs[:, 1:] * scale])  # (10, n, D)
