@@ -357,18 +357,22 @@ def allocate_share_row(w0, w1, w2, w3, d, alpha, minv, mix, r, f_max, f, info, w
 def allocation_kernel(w, d, alpha, minv, mix, r, f_max, thrusts, feasible, finite, info, w_c,
                       residual):
     """:func:`allocate_share_row` for every row: w (M, 4), d, alpha (M,) in; thrusts (M, 4),
-    feasible, finite, residual (M,), info (M, 7), w_c (M, 4) out."""
+    feasible, finite, residual (M,) and info (M, 5) (the first five of ``INFO``) out; w_c
+    (M, 4) out, or shape (0, 4) when not wanted."""
     f, inf, wc, fb, nv = np.empty(4), np.empty(7), np.empty(4), np.empty(4), np.empty(4)
     work, free = np.empty((4, 4, 4)), np.empty(4, np.int64)
+    keep_wc = w_c.shape[0] > 0
     for i in range(w.shape[0]):
         feasible[i], finite[i], residual[i] = allocate_share_row(
             w[i, 0], w[i, 1], w[i, 2], w[i, 3], d[i], alpha[i], minv, mix, r, f_max, f, inf, wc,
             fb, nv, work, free)
         for k in range(4):
             thrusts[i, k] = f[k]
-            w_c[i, k] = wc[k]
-        for k in range(7):
+        for k in range(5):
             info[i, k] = inf[k]
+        if keep_wc:
+            for k in range(4):
+                w_c[i, k] = wc[k]
 
 
 @kernel
@@ -516,7 +520,8 @@ def allocate(
     r, c, f_max = _check_params(r, c, f_max)
     w, d1, a1, shape = _broadcast(w_share, d, alpha)
     M = len(d1)
-    thrusts, info, w_c = np.empty((M, 4)), np.empty((M, 7)), np.empty((M, 4))
+    thrusts, info = np.empty((M, 4)), np.empty((M, 5))
+    w_c = np.empty((M if method == "qp" else 0, 4))
     feasible, finite, residual = np.empty(M, bool), np.empty(M, bool), np.empty(M)
     mix = mixing_matrix(layout, r, c)
     allocation_kernel(w, d1, a1, mixing_inverse(layout, r, c), mix, r, f_max, thrusts,
@@ -527,8 +532,8 @@ def allocate(
         ok = np.flatnonzero(finite)
         qp = solve_qp(w_c[ok], d1[ok], a1[ok], layout, r, c, f_max, solver)
         feasible[ok], residual[ok] = qp["feasible"], 0.0
-        info[ok, :5] = np.column_stack([qp[k] for k in ("p_min", "p_max", "p_star", "tau_adj",
-                                                        "y")])
+        info[ok] = np.column_stack([qp[k] for k in ("p_min", "p_max", "p_star", "tau_adj",
+                                                    "y")])
         thrusts[ok] = qp["thrusts"]
         bad = ok[~qp["feasible"]]
         if bad.size:
