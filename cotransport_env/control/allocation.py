@@ -87,8 +87,8 @@ FEASIBILITY_TOL = 1e-12
 """N m: the analytic route calls (14) feasible when ``y_lo <= y_hi + FEASIBILITY_TOL``."""
 BOX_TOL = 1e-12
 """Relative slack of the active-set test of :func:`box_lsq_row` (free variables in the box)."""
-INFO = ("p_min", "p_max", "p_star", "tau_cy_adjusted", "y_torque", "tau_cx", "tau_cy")
-"""Entries of the ``info`` (7,) row of :func:`allocate_row` and :func:`allocation_kernel`."""
+INFO = ("p_min", "p_max", "p_star", "tau_cy_adjusted", "y_torque")
+"""Columns of the ``info`` rows of :func:`allocate_row` and :func:`allocation_kernel`."""
 
 
 @dataclass(frozen=True)
@@ -160,18 +160,18 @@ def segment_row(wz, tx, ty, tz, d, ca, sa, minv, f_max, fb, nv):
 
 
 @kernel(inline=True)
-def allocate_row(wz, tx, ty, tz, d, ca, sa, minv, f_max, f, fb, nv, info):
-    """The analytic method for one share ``(wz, tx, ty, tz)`` (N, N m); True when (14) is
-    feasible, and then the thrusts of (24) in ``f`` (4,).
+def allocate_row(wz, tx, ty, tz, d, ca, sa, minv, f_max, f, info, i, fb, nv):
+    """The analytic method for one share ``(wz, tx, ty, tz)`` (N, N m); returns
+    ``(feasible, tau_cx, tau_cy)``: whether (14) is feasible, and the control-frame torques of
+    eq. (11).  When feasible, the thrusts of (24) go to ``f[i]`` (of an (M, 4) array) and
+    ``info[i]`` (of an (M, 5) array) receives ``INFO``: ``p_min, p_max, p_star, tau_cy', y``
+    (eqs. 17, 18, 23, 25, the y torque of the solution).  ``fb``, ``nv`` (4,) are scratch.
 
-    ``info`` (7,) receives ``INFO``: ``p_min, p_max, p_star, tau_cy', y`` (eqs. 17, 18, 23,
-    25, the y torque of the solution) and the control-frame ``tau_cx, tau_cy`` (eq. 11);
-    ``fb``, ``nv`` (4,) are scratch.
+    Outputs are rows of whole arrays, written by index (see ``cotransport_env.jit``).
     """
     lo, hi, tcx, tcy = segment_row(wz, tx, ty, tz, d, ca, sa, minv, f_max, fb, nv)
-    info[5], info[6] = tcx, tcy
     if not lo <= hi + FEASIBILITY_TOL:
-        return False
+        return False, tcx, tcy
     bias = d * wz
     p_min = min(lo, hi) - bias
     p_max = hi - bias
@@ -180,9 +180,9 @@ def allocate_row(wz, tx, ty, tz, d, ca, sa, minv, f_max, f, fb, nv, info):
     y = min(max(tau_adj, bias - p_star), bias + p_star)  # eq. (24): band, then segment
     y = min(max(y, lo), hi)
     for k in range(4):
-        f[k] = min(max(fb[k] + y * nv[k], 0.0), f_max)
-    info[0], info[1], info[2], info[3], info[4] = p_min, p_max, p_star, tau_adj, y
-    return True
+        f[i, k] = min(max(fb[k] + y * nv[k], 0.0), f_max)
+    info[i, 0], info[i, 1], info[i, 2], info[i, 3], info[i, 4] = p_min, p_max, p_star, tau_adj, y
+    return True, tcx, tcy
 
 
 @kernel(inline=True)
@@ -307,7 +307,7 @@ def fallback_row(w_c, d, ca, sa, mix, r, f_max, f, work, free):
 
 
 @kernel(inline=True)
-def allocate_share_row(w0, w1, w2, w3, d, alpha, minv, mix, r, f_max, f, info, w_c, fb, nv,
+def allocate_share_row(w0, w1, w2, w3, d, alpha, minv, mix, r, f_max, f, info, i, w_c, fb, nv,
                        work, free):
     """The whole allocation of one robot: the analytic method, the fallback where (14) is
     infeasible, and the hover share for non-finite input (module docstring).
@@ -316,9 +316,10 @@ def allocate_share_row(w0, w1, w2, w3, d, alpha, minv, mix, r, f_max, f, info, w
         w0, w1, w2, w3: object-frame share ``(f_z, tau_x, tau_y, tau_z)``, N and N m.
         d: m; alpha: rad, the robot's attachment.
         minv, mix: (4, 4) eq. (1) and its inverse; r: rotor arm, m; f_max: N.
-        f: (4,) output thrusts, N, in [0, f_max].
-        info: (7,) output (``INFO``), the first four NaN where (14) is infeasible, the y torque
-            always that of the returned thrusts; w_c: (4,) output, eq. (12).
+        f, info, i: outputs at row ``i`` of f (M, 4), the thrusts in N in [0, f_max], and of
+            info (M, 5) (``INFO``), the first four NaN where (14) is infeasible and the y torque
+            always that of the returned thrusts.
+        w_c: (4,) output, the control-frame share of eq. (12).
         fb, nv: (4,) float, work: (4, 4, 4) float, free: (4,) int scratch.
 
     Returns:
@@ -332,24 +333,26 @@ def allocate_share_row(w0, w1, w2, w3, d, alpha, minv, mix, r, f_max, f, info, w
     if not finite:  # a hover share: equal rotor thrusts, no torque about the quadrotor
         hover = w0 / 4.0 if math.isfinite(w0) else 0.0
         for k in range(4):
-            f[k] = min(max(hover, 0.0), f_max)
+            f[i, k] = min(max(hover, 0.0), f_max)
             w_c[k] = 0.0
-        for k in range(7):
-            info[k] = np.nan
-        info[4] = 0.0
+        for k in range(4):
+            info[i, k] = np.nan
+        info[i, 4] = 0.0
         return False, False, 0.0
     ca, sa = math.cos(alpha), math.sin(alpha)
-    feasible = allocate_row(w0, w1, w2, w3, d, ca, sa, minv, f_max, f, fb, nv, info)
-    w_c[0], w_c[1], w_c[2], w_c[3] = w0, info[5], info[6], w3
+    feasible, tcx, tcy = allocate_row(w0, w1, w2, w3, d, ca, sa, minv, f_max, f, info, i, fb,
+                                      nv)
+    w_c[0], w_c[1], w_c[2], w_c[3] = w0, tcx, tcy, w3
     residual = 0.0
     if not feasible:
-        residual = fallback_row(w_c, d, ca, sa, mix, r, f_max, f, work, free)
+        residual = fallback_row(w_c, d, ca, sa, mix, r, f_max, fb, work, free)
         for k in range(4):
-            info[k] = np.nan
+            f[i, k] = fb[k]
+            info[i, k] = np.nan
     y = 0.0
     for k in range(4):  # row 3 of W_c (eq. 13): d M_1 - sin(a) M_2 + cos(a) M_3
-        y += (d * mix[0, k] - sa * mix[1, k] + ca * mix[2, k]) * f[k]
-    info[4] = y
+        y += (d * mix[0, k] - sa * mix[1, k] + ca * mix[2, k]) * f[i, k]
+    info[i, 4] = y
     return feasible, True, residual
 
 
@@ -357,19 +360,15 @@ def allocate_share_row(w0, w1, w2, w3, d, alpha, minv, mix, r, f_max, f, info, w
 def allocation_kernel(w, d, alpha, minv, mix, r, f_max, thrusts, feasible, finite, info, w_c,
                       residual):
     """:func:`allocate_share_row` for every row: w (M, 4), d, alpha (M,) in; thrusts (M, 4),
-    feasible, finite, residual (M,) and info (M, 5) (the first five of ``INFO``) out; w_c
-    (M, 4) out, or shape (0, 4) when not wanted."""
-    f, inf, wc, fb, nv = np.empty(4), np.empty(7), np.empty(4), np.empty(4), np.empty(4)
+    feasible, finite, residual (M,) and info (M, 5) (``INFO``) out; w_c (M, 4) out, or shape
+    (0, 4) when not wanted."""
+    wc, fb, nv = np.empty(4), np.empty(4), np.empty(4)
     work, free = np.empty((4, 4, 4)), np.empty(4, np.int64)
     keep_wc = w_c.shape[0] > 0
     for i in range(w.shape[0]):
         feasible[i], finite[i], residual[i] = allocate_share_row(
-            w[i, 0], w[i, 1], w[i, 2], w[i, 3], d[i], alpha[i], minv, mix, r, f_max, f, inf, wc,
-            fb, nv, work, free)
-        for k in range(4):
-            thrusts[i, k] = f[k]
-        for k in range(5):
-            info[i, k] = inf[k]
+            w[i, 0], w[i, 1], w[i, 2], w[i, 3], d[i], alpha[i], minv, mix, r, f_max, thrusts,
+            info, i, wc, fb, nv, work, free)
         if keep_wc:
             for k in range(4):
                 w_c[i, k] = wc[k]

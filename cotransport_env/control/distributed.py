@@ -80,7 +80,8 @@ class ControllerScratch(NamedTuple):
     dw_des: np.ndarray  # (3,)
     e_R: np.ndarray  # (3,)
     e_w: np.ndarray  # (3,)
-    info: np.ndarray  # (7,)
+    info: np.ndarray  # (1, 5)
+    f: np.ndarray  # (1, 4)
     w_c: np.ndarray  # (4,)
     fb: np.ndarray  # (4,)
     nv: np.ndarray  # (4,)
@@ -92,9 +93,9 @@ class ControllerScratch(NamedTuple):
 def new_scratch():
     """A fresh :class:`ControllerScratch`."""
     m, v = lambda: np.empty((3, 3)), lambda: np.empty(3)  # noqa: E731
-    return ControllerScratch(m(), m(), m(), m(), v(), v(), v(), v(), v(), np.empty(7),
-                             np.empty(4), np.empty(4), np.empty(4), np.empty((4, 4, 4)),
-                             np.empty(4, np.int64))
+    return ControllerScratch(m(), m(), m(), m(), v(), v(), v(), v(), v(), np.empty((1, 5)),
+                             np.empty((1, 4)), np.empty(4), np.empty(4), np.empty(4),
+                             np.empty((4, 4, 4)), np.empty(4, np.int64))
 
 
 @kernel(inline=True)
@@ -112,7 +113,10 @@ def controller_row(o, c, s, f, wrench):
     alpha = math.atan2(o[ATTACHMENT + 2], o[ATTACHMENT + 1])
     feasible, _, _ = allocate_share_row(wrench[0] / N, wrench[1] / N, wrench[2] / N,
                                         wrench[3] / N, o[ATTACHMENT], alpha, c.minv, c.mix, c.r,
-                                        c.f_max, f, s.info, s.w_c, s.fb, s.nv, s.work, s.free)
+                                        c.f_max, s.f, s.info, 0, s.w_c, s.fb, s.nv, s.work,
+                                        s.free)
+    for k in range(4):
+        f[k] = s.f[0, k]
     return feasible
 
 
