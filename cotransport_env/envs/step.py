@@ -100,33 +100,38 @@ def task_env(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out, b, 
     """The task step of environment ``b`` (see :data:`task_step`); ``s`` is its
     :class:`EnvScratch`."""
     N = actions.shape[1]
+    # Fields bound once: each read of a record field inside a loop is a reference-count pair.
+    row, f, wrench, cmd, obs64, ctrl = s.row, s.f, s.wrench, s.cmd, s.obs64, s.ctrl
+    feasible, f_ctrl, thrust_out = out.feasible, out.f_ctrl, out.thrust
     if tp.residual and run_controller:
         for n in range(N):
             for k in range(OBS_DIM):
-                s.row[k] = obs[b, n, k]
-            out.feasible[b, n] = controller_row(s.row, cp, s.ctrl, s.f, s.wrench)
+                row[k] = obs[b, n, k]
+            feasible[b, n] = controller_row(row, cp, ctrl, f, wrench)
             for k in range(4):
-                out.f_ctrl[b, n, k] = s.f[k]
+                f_ctrl[b, n, k] = f[k]
+    residual, f_max, scale = tp.residual, tp.f_max, tp.residual_scale
     for n in range(N):
         for k in range(4):
             a = actions[b, n, k]
-            if tp.residual:
-                thrust = residual_thrust(a, out.f_ctrl[b, n, k], tp.f_max, tp.residual_scale)
+            if residual:
+                thrust = residual_thrust(a, f_ctrl[b, n, k], f_max, scale)
             else:
-                thrust = thrust_of_action(a, tp.f_max)
-            out.thrust[b, n, k] = thrust
-            s.cmd[n, k] = thrust
-    advance_env(data, sp, b, s.cmd, xi[b], s.work, s.W, s.fext)
-    tracking_env(data, sp, b, s.e_p, s.e_R, s.F, s.R_des, s.A)
+                thrust = thrust_of_action(a, f_max)
+            thrust_out[b, n, k] = thrust
+            cmd[n, k] = thrust
+    e_p, e_R = s.e_p, s.e_R
+    advance_env(data, sp, b, cmd, xi[b], s.work, s.W, s.fext)
+    tracking_env(data, sp, b, e_p, e_R, s.F, s.R_des, s.A)
     for k in range(3):
-        out.e_p[b, k], out.e_R[b, k] = s.e_p[k], s.e_R[k]
-    observe_env(data, sp, b, noise[b], s.obs64, s.meas)
+        out.e_p[b, k], out.e_R[b, k] = e_p[k], e_R[k]
+    observe_env(data, sp, b, noise[b], obs64, s.meas)
     for n in range(N):
         for k in range(OBS_DIM):
-            v = np.float32(s.obs64[n, k])  # as astype(np.float32), then nan_to_num
+            v = np.float32(obs64[n, k])  # as astype(np.float32), then nan_to_num
             obs[b, n, k] = v if math.isfinite(v) else np.float32(0.0)
-    out.reward[b] = outcome_row(data.x, b, s.e_p, s.e_R, s.cmd, tp, out.flags, out.terms)
     flags = out.flags
+    out.reward[b] = outcome_row(data.x, b, e_p, e_R, cmd, tp, flags, out.terms)
     term = flags[b, 0] or flags[b, 1] or flags[b, 2] or flags[b, 3]
     out.done[0, b] = term
     out.done[1, b] = data.steps[b] >= tp.max_steps and not term

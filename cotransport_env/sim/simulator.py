@@ -214,12 +214,14 @@ def sense_row(x, noise, std, meas):
 def observe_env(data, p, b, noise, out, meas):
     """Every robot's observation of environment ``b`` into ``out`` (N, OBS_DIM) float64, with
     its own sensor noise ``noise`` (N, 12) (shape (N, 0) for none); ``meas`` (18,) scratch."""
-    ref = p.reference[data.steps[b]]
+    # Fields bound once (each read of a record field in a loop is a reference-count pair).
+    x, d, alpha, motor, std = data.x[b], data.d, data.alpha, data.motor, p.noise_std
+    ref, J6 = p.reference[data.steps[b]], p.nominal_inertia6
+    mass, N = p.nominal_mass, p.num_robots
     for n in range(out.shape[0]):
-        sense_row(data.x[b], noise[n], p.noise_std, meas)
-        observation_row(meas[0:3], meas[3:6], meas[6:15], meas[15:18], ref, data.d[b, n],
-                        data.alpha[b, n], p.nominal_mass, p.nominal_inertia6, p.num_robots,
-                        data.motor[b, n], out[n])
+        sense_row(x, noise[n], std, meas)
+        observation_row(meas[0:3], meas[3:6], meas[6:15], meas[15:18], ref, d[b, n],
+                        alpha[b, n], mass, J6, N, motor[b, n], out[n])
 
 
 @kernel(inline=True)
