@@ -31,6 +31,10 @@ class PayloadConfig:
     mass: float = 2.0  # kg, total assembly mass m (Sec. VI)
     inertia: tuple[float, float, float] = (0.17, 0.17, 0.34)  # kg m^2, diag of J (Sec. VI)
     gravity: float = 9.8  # m/s^2 (authors' code)
+    disc_thickness: float = 0.1  # m, thickness of the disc that bounds the assembly (collisions)
+    disc_margin: float = 0.0  # m, added to the disc radius (e.g. propeller radius, safety)
+    # The disc's radius is derived (obstacles.assembly_disc): largest attachment radius
+    # + attachments.perturbation_radius + disturbances.com_offset + rotor arm + disc_margin.
 
 
 @dataclass(frozen=True)
@@ -143,6 +147,14 @@ class EnvConfig:
 
 
 @dataclass(frozen=True)
+class BoxConfig:
+    """An axis-aligned box obstacle (inertial frame, z down: ``min[2]`` is its top)."""
+
+    min: tuple[float, float, float]  # m, minimum corner (x, y, z); required
+    max: tuple[float, float, float]  # m, maximum corner, > min in every axis; required
+
+
+@dataclass(frozen=True)
 class Config:
     """A whole scenario."""
 
@@ -158,6 +170,7 @@ class Config:
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
     initial: InitialConfig = field(default_factory=InitialConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
+    obstacles: tuple[BoxConfig, ...] = ()  # boxes; touching one ends the episode ("collision")
 
 
 ALIASES = {
@@ -229,6 +242,12 @@ def _from_dict(cls: type, data: dict, prefix: str = "") -> Any:
         raise ConfigError(
             f"unknown key(s) {sorted(prefix + k for k in unknown)}; allowed: {sorted(names)}"
         )
+    required = [f.name for f in fields(cls)
+                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+    missing = [k for k in required if k not in data]
+    if missing:
+        raise ConfigError(f"missing key(s) {[prefix + k for k in missing]}; required: "
+                          f"{required}")
     kwargs = {k: _coerce(hints[k], v, prefix + k) for k, v in data.items()}
     return cls(**kwargs)
 
@@ -242,6 +261,8 @@ def to_dict(cfg: Config) -> dict:
     """The nested-dictionary (YAML) form of ``cfg``; ``from_dict(to_dict(c)) == c``."""
 
     def plain(v: Any) -> Any:
+        if is_dataclass(v):
+            return walk(v)
         if isinstance(v, tuple):
             return [plain(x) for x in v]
         return v
@@ -397,6 +418,12 @@ def _set_path(data: dict, key: str, value: Any) -> None:
         att = data.setdefault("attachments", {})
         att.update(layout="explicit", points=points, num_quadrotors=len(points))
         return
+    if key == "obstacles" and value is not None and not isinstance(value, (dict, str)):
+        items = value.tolist() if isinstance(value, np.ndarray) else list(value)
+        data["obstacles"] = [box if isinstance(box, dict) else
+                             dataclasses.asdict(box) if dataclasses.is_dataclass(box) else
+                             {"min": list(box[0]), "max": list(box[1])} for box in items]
+        return
     if key == "reference" and isinstance(value, str):
         data.setdefault("reference", {})["name"] = value
         return
@@ -419,7 +446,7 @@ def with_overrides(cfg: Config, **overrides: Any) -> Config:
 
 
 __all__ = [
-    "ALIASES", "AllocationConfig", "AttachmentConfig", "Config", "ConfigError",
+    "ALIASES", "AllocationConfig", "AttachmentConfig", "BoxConfig", "Config", "ConfigError",
     "DisturbanceConfig", "EnvConfig", "GainsConfig", "InitialConfig", "NoiseConfig",
     "PayloadConfig",
     "QuadrotorConfig", "ReferenceConfig", "SimConfig", "from_dict", "load_config", "replace",

@@ -22,16 +22,25 @@ for R = 0.7 m).  When the sets overlap the returned value is minus a penetration
 smaller of the horizontal and vertical overlaps), useful as a penalty, exact in sign.
 
 Why not a collision library: python-fcl and coal install here and are exact for tilted
-cylinders, but are called once per (environment, box) pair from Python; this vectorised test
-handles all pairs in one NumPy expression (measured in ``tests/test_obstacles.py::test_speed``
-and quoted in the report).
+cylinders, but are called once per (environment, box) pair from Python, i.e. microseconds per
+pair and outside the compiled step.  The test here is a few flops per pair, written once as the
+compiled row function :func:`disc_box_distance`; the batched functions below loop over it, and
+the fused environment step calls it inside its compiled loop (reason ``"collision"``).  With
+no boxes (K = 0) that loop is empty.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+from cotransport_env.jit import kernel
+
+if TYPE_CHECKING:
+    from cotransport_env.config import Config
 
 E3 = np.array([0.0, 0.0, 1.0])
 
@@ -68,6 +77,29 @@ def as_corners(obstacles: np.ndarray | Iterable | None) -> np.ndarray:
     return corners
 
 
+def config_corners(cfg: Config) -> np.ndarray:
+    """The boxes of a scenario's ``obstacles`` section, (K, 2, 3) float64, m."""
+    return as_corners([{"min": box.min, "max": box.max} for box in cfg.obstacles])
+
+
+def assembly_disc(cfg: Config) -> tuple[float, float]:
+    """Radius and thickness (m) of the disc that holds the whole assembly of a scenario.
+
+    Radius: the largest nominal attachment radius ``d_i``, plus ``attachments.
+    perturbation_radius`` (each point may move that far), plus ``disturbances.com_offset`` (the
+    disc is centred on the true centre of mass, the state's position), plus the rotor arm (the
+    rotor-centre distance: ``moment_arm sqrt 2`` for the ``"x"`` layout, ``moment_arm`` for
+    ``"+"``), plus ``payload.disc_margin`` (propellers, safety).  The paper's assembly:
+    0.5 + 0.2 = 0.7 m.  Thickness: ``payload.disc_thickness``.
+    """
+    a, q = cfg.attachments, cfg.quadrotor
+    d = a.radius if a.layout == "ring" else max(pt[0] for pt in a.points)
+    arm = q.moment_arm * (math.sqrt(2.0) if q.rotor_layout == "x" else 1.0)
+    radius = (d + a.perturbation_radius + cfg.disturbances.com_offset + arm
+              + cfg.payload.disc_margin)
+    return float(radius), float(cfg.payload.disc_thickness)
+
+
 def point_distance(points: np.ndarray, corners: np.ndarray) -> np.ndarray:
     """Signed Euclidean distance from points to boxes, m (negative inside: minus the depth).
 
@@ -99,16 +131,66 @@ def disc_extent(radius: float, thickness: float,
     Returns:
         ``(r, half)`` broadcastable over the leading axes (scalars if untilted).
     """
+    cos = tilt_cosine(rotations, axes)
+    sin = np.sqrt(1.0 - cos**2)
+    return radius + 0.5 * thickness * sin, radius * sin + 0.5 * thickness * cos
+
+
+def tilt_cosine(rotations: np.ndarray | None = None, axes: np.ndarray | None = None,
+                ) -> np.ndarray:
+    """``|cos|`` of the angle between the disc axis and the vertical, in [0, 1], shape (...,)
+    (a 0-d array 1.0 when neither ``rotations`` (..., 3, 3) nor ``axes`` (..., 3) is given)."""
     if rotations is not None and axes is not None:
         raise ValueError("give rotations or axes, not both")
     if rotations is not None:
         axes = np.asarray(rotations, float)[..., :, 2]
     if axes is None:
-        return np.asarray(float(radius)), np.asarray(0.5 * thickness)
+        return np.asarray(1.0)
     a = np.asarray(axes, float)
-    cos = np.clip(np.abs(a[..., 2]) / np.linalg.norm(a, axis=-1), 0.0, 1.0)
-    sin = np.sqrt(1.0 - cos**2)
-    return radius + 0.5 * thickness * sin, radius * sin + 0.5 * thickness * cos
+    return np.clip(np.abs(a[..., 2]) / np.linalg.norm(a, axis=-1), 0.0, 1.0)
+
+
+@kernel(inline=True)
+def disc_box_distance(cx, cy, cz, cos_tilt, radius, thickness, corners, k):
+    """Signed distance (m) from the disc to box ``k``: the formula of the module docstring.
+
+    The one implementation of the disc-box test: the batched functions below and the
+    environments' ``"collision"`` termination (``envs.outcome.outcome_row``) both call it.
+
+    Args:
+        cx, cy, cz: disc centre, m, inertial, z down.
+        cos_tilt: ``|b3 . e3|`` of the unit disc axis ``b3``, in [0, 1].
+        radius, thickness: the disc, m.
+        corners: (K, 2, 3) boxes; k: the box.
+    """
+    sin = math.sqrt(max(1.0 - cos_tilt * cos_tilt, 0.0))
+    r = radius + 0.5 * thickness * sin
+    half = radius * sin + 0.5 * thickness * cos_tilt
+    gx = max(corners[k, 0, 0] - cx, cx - corners[k, 1, 0])
+    gy = max(corners[k, 0, 1] - cy, cy - corners[k, 1, 1])
+    centre_rect = math.hypot(max(gx, 0.0), max(gy, 0.0)) + min(max(gx, gy), 0.0)
+    d_xy = centre_rect - r
+    d_z = max(corners[k, 0, 2] - (cz + half), (cz - half) - corners[k, 1, 2])
+    if d_xy > 0.0 or d_z > 0.0:
+        return math.hypot(max(d_xy, 0.0), max(d_z, 0.0))
+    return max(d_xy, d_z)
+
+
+@kernel(inline=True)
+def disc_clearance_row(cx, cy, cz, cos_tilt, radius, thickness, corners):
+    """Smallest :func:`disc_box_distance` over the K boxes, m; ``inf`` when K = 0 (no work)."""
+    best = math.inf
+    for k in range(corners.shape[0]):
+        best = min(best, disc_box_distance(cx, cy, cz, cos_tilt, radius, thickness, corners, k))
+    return best
+
+
+@kernel
+def _disc_distance_rows(c, cos_tilt, radius, thickness, corners, out):
+    for i in range(c.shape[0]):
+        for k in range(corners.shape[0]):
+            out[i, k] = disc_box_distance(c[i, 0], c[i, 1], c[i, 2], cos_tilt[i], radius,
+                                          thickness, corners, k)
 
 
 def disc_distance(centres: np.ndarray, corners: np.ndarray, radius: float, thickness: float,
@@ -125,23 +207,22 @@ def disc_distance(centres: np.ndarray, corners: np.ndarray, radius: float, thick
         axes: optional disc axes (..., 3) instead of ``rotations``.
 
     Returns:
-        Shape (..., K).  Exact for a horizontal disc; a lower bound when tilted (module doc).
+        Shape (..., K) (leading axes broadcast between ``centres`` and the tilt).  Exact for a
+        horizontal disc; a lower bound when tilted (module doc).  Computed by
+        :func:`disc_box_distance` on every (row, box) pair in one compiled loop.
     """
     if not radius > 0 or not thickness >= 0:
         raise ValueError(f"need radius > 0 and thickness >= 0, got {radius}, {thickness}")
+    corners = np.ascontiguousarray(corners, dtype=float).reshape(-1, 2, 3)
     c = np.asarray(centres, float)
-    r, half = disc_extent(radius, thickness, rotations, axes)
-    r, half = r[..., None], half[..., None]  # broadcast against K
-    lo, hi = corners[:, 0], corners[:, 1]  # (K, 3)
-    cxy = c[..., None, :2]
-    gap_xy = np.maximum(lo[:, :2] - cxy, cxy - hi[:, :2])  # (..., K, 2)
-    centre_rect = (np.linalg.norm(np.maximum(gap_xy, 0.0), axis=-1)
-                   + np.minimum(np.max(gap_xy, axis=-1), 0.0))
-    d_xy = centre_rect - r
-    cz = c[..., None, 2]
-    d_z = np.maximum(lo[:, 2] - (cz + half), (cz - half) - hi[:, 2])
-    apart = np.hypot(np.maximum(d_xy, 0.0), np.maximum(d_z, 0.0))
-    return np.where((d_xy > 0) | (d_z > 0), apart, np.maximum(d_xy, d_z))
+    cos = tilt_cosine(rotations, axes)
+    lead = np.broadcast_shapes(c.shape[:-1], cos.shape)
+    rows = int(np.prod(lead, dtype=int))
+    c = np.ascontiguousarray(np.broadcast_to(c, lead + (3,))).reshape(rows, 3)
+    cos = np.ascontiguousarray(np.broadcast_to(cos, lead)).reshape(rows)
+    out = np.empty((rows, len(corners)))
+    _disc_distance_rows(c, cos, float(radius), float(thickness), corners, out)
+    return out.reshape(lead + (len(corners),))
 
 
 def disc_clearance(centres: np.ndarray, corners: np.ndarray, radius: float, thickness: float,

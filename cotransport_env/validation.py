@@ -69,6 +69,8 @@ def validate(cfg: Config) -> Config:
         "payload.inertia", J, "principal moments obeying the triangle inequality",
     )
     _positive("payload.gravity", p.gravity)
+    _nonnegative("payload.disc_thickness", p.disc_thickness)
+    _nonnegative("payload.disc_margin", p.disc_margin)
     _require(q.rotor_layout in ("x", "+"), "quadrotor.rotor_layout", q.rotor_layout, "'x' or '+'")
     _positive("quadrotor.moment_arm", q.moment_arm)
     _positive("quadrotor.yaw_coefficient", q.yaw_coefficient)
@@ -116,7 +118,21 @@ def validate(cfg: Config) -> Config:
              cfg.initial.attitude_error, "[0, pi/2) rad")
     _validate_env(cfg.env)
     _validate_reference(cfg)
+    _validate_obstacles(cfg.obstacles)
     return cfg
+
+
+def _validate_obstacles(boxes: tuple) -> None:
+    """Every box: finite corners (m) with ``min < max`` in each of x, y, z."""
+    for k, box in enumerate(boxes):
+        for end in ("min", "max"):
+            corner = getattr(box, end)
+            _require(len(corner) == 3 and all(math.isfinite(v) for v in corner),
+                     f"obstacles[{k}].{end}", corner, "three finite numbers (x, y, z), m")
+        for axis, name in enumerate("xyz"):
+            _require(box.min[axis] < box.max[axis], f"obstacles[{k}].max", box.max,
+                     f"greater than obstacles[{k}].min = {box.min} in every axis "
+                     f"(not in {name})")
 
 
 def _validate_points(points: tuple, num_quadrotors: int) -> None:

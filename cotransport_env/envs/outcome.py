@@ -10,9 +10,10 @@ import numpy as np
 
 from cotransport_env.config import Config
 from cotransport_env.jit import kernel
+from cotransport_env.obstacles import assembly_disc, config_corners, disc_clearance_row
 from cotransport_env.sim.simulator import hover_thrust
 
-TERMINATIONS = ("nonfinite", "ground", "tilt", "tube")
+TERMINATIONS = ("nonfinite", "ground", "tilt", "tube", "collision")
 REWARD_TERMS = ("alive", "position", "attitude", "effort", "termination")
 
 
@@ -26,6 +27,8 @@ class TaskParams(NamedTuple):
         weights: (5,) ``alive_bonus, position_weight, attitude_weight, effort_weight,
             termination_penalty``.
         ground_z: m; cos_tilt: cosine of ``tilt_limit``; tube: m; max_steps: truncation.
+        obstacles: (K, 2, 3) boxes of ``cfg.obstacles``, m (K = 0: no collision test);
+        disc_radius, disc_thickness: the assembly's disc (``obstacles.assembly_disc``), m.
     """
 
     residual: bool
@@ -37,6 +40,9 @@ class TaskParams(NamedTuple):
     cos_tilt: float
     tube: float
     max_steps: int
+    obstacles: np.ndarray
+    disc_radius: float
+    disc_thickness: float
 
     @classmethod
     def from_config(cls, cfg: Config) -> TaskParams:
@@ -47,19 +53,22 @@ class TaskParams(NamedTuple):
                    np.array([e.alive_bonus, e.position_weight, e.attitude_weight,
                              e.effort_weight, e.termination_penalty], float),
                    float(e.ground_z), float(math.cos(e.tilt_limit)), float(e.tube_radius),
-                   int(cfg.sim.max_steps))
+                   int(cfg.sim.max_steps), config_corners(cfg), *assembly_disc(cfg))
 
 
 @kernel(inline=True)
 def outcome_row(x, b, e_p, e_R, thrust, tp, flags, terms):
-    """Termination flags ``flags[b]`` (4,) in ``TERMINATIONS`` order and the reward terms
+    """Termination flags ``flags[b]`` (5,) in ``TERMINATIONS`` order and the reward terms
     ``terms[:, b]`` (5,) in ``REWARD_TERMS`` order of environment ``b``; returns the reward
     (their sum).
 
     Args:
         x: (B, 18) true states; e_p, e_R: (3,) errors (m, -) of environment ``b``;
         thrust: (N, 4) its applied commands, N; tp: :class:`TaskParams`.
-        flags: (B, 4) bool and terms: (5, B) outputs.
+        flags: (B, 5) bool and terms: (5, B) outputs.
+
+    ``"collision"``: the assembly's disc, centred on the state's position with the body z axis
+    ``R e3`` (so ``cos tilt = |R_zz|``), touches a box (``obstacles.disc_clearance_row <= 0``).
     """
     finite = True
     for k in range(18):
@@ -70,7 +79,10 @@ def outcome_row(x, b, e_p, e_R, thrust, tp, flags, terms):
     flags[b, 1] = x[b, 2] >= tp.ground_z  # z down: at or below the ground
     flags[b, 2] = x[b, 14] < tp.cos_tilt  # R_zz = cos(tilt): tilt > tilt_limit
     flags[b, 3] = ep > tp.tube
-    done = 1.0 if (flags[b, 0] or flags[b, 1] or flags[b, 2] or flags[b, 3]) else 0.0
+    flags[b, 4] = disc_clearance_row(x[b, 0], x[b, 1], x[b, 2], abs(x[b, 14]), tp.disc_radius,
+                                     tp.disc_thickness, tp.obstacles) <= 0.0
+    done = 1.0 if (flags[b, 0] or flags[b, 1] or flags[b, 2] or flags[b, 3]
+                   or flags[b, 4]) else 0.0
     ep = ep if math.isfinite(ep) else 0.0
     eR = eR if math.isfinite(eR) else 0.0
     effort = 0.0
@@ -122,7 +134,8 @@ def outcome(cfg: Config, state_vector: np.ndarray, e_p: np.ndarray, e_R: np.ndar
     B = len(x)
     rows = lambda a, tail: np.ascontiguousarray(np.broadcast_to(a, (B,) + tail), float)  # noqa: E731
     thrust = np.asarray(thrust, float)
-    flags, terms, reward = np.empty((B, 4), bool), np.empty((len(REWARD_TERMS), B)), np.empty(B)
+    flags = np.empty((B, len(TERMINATIONS)), bool)
+    terms, reward = np.empty((len(REWARD_TERMS), B)), np.empty(B)
     _outcome_rows(x, rows(e_p, (3,)), rows(e_R, (3,)), rows(thrust, thrust.shape[-2:]),
                   TaskParams.from_config(cfg), flags, terms, reward)
     return (dict(zip(TERMINATIONS, flags.T, strict=True)),

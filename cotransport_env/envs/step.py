@@ -29,6 +29,7 @@ from cotransport_env.control.distributed import (
 from cotransport_env.control.observation import OBS_DIM
 from cotransport_env.envs.outcome import (
     REWARD_TERMS,
+    TERMINATIONS,
     outcome_row,
     termination_reasons,
 )
@@ -50,7 +51,7 @@ class StepOutputs(NamedTuple):
         thrust: (B, N, 4) applied commands, N; f_ctrl: (B, N, 4) the controller's thrusts, N
             (residual mode; given when the controller is not run in the kernel).
         feasible: (B, N) bool allocation flags (residual mode).
-        e_p, e_R: (B, 3) true errors; flags: (B, 4) terminations (``TERMINATIONS`` order).
+        e_p, e_R: (B, 3) true errors; flags: (B, 5) terminations (``TERMINATIONS`` order).
         terms: (5, B) reward terms (``REWARD_TERMS`` order); reward: (B,).
         done: (2, B) bool, terminated and truncated.
     """
@@ -127,7 +128,7 @@ def task_env(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out, b, 
             obs[b, n, k] = v if math.isfinite(v) else np.float32(0.0)
     out.reward[b] = outcome_row(data.x, b, s.e_p, s.e_R, s.cmd, tp, out.flags, out.terms)
     flags = out.flags
-    term = flags[b, 0] or flags[b, 1] or flags[b, 2] or flags[b, 3]
+    term = flags[b, 0] or flags[b, 1] or flags[b, 2] or flags[b, 3] or flags[b, 4]
     out.done[0, b] = term
     out.done[1, b] = data.steps[b] >= tp.max_steps and not term
 
@@ -192,7 +193,8 @@ class StepRunner:
         self.call = None  # the compiled entry point, once the argument types are known
         self.no_reason = np.full(B, "", dtype=object)
         self.actions = np.zeros(self.shape)
-        self.f_ctrl, self.flags = np.zeros(self.shape), np.zeros((B, 4), bool)  # not returned
+        self.f_ctrl = np.zeros(self.shape)  # not returned
+        self.flags = np.zeros((B, len(TERMINATIONS)), bool)
         self.steps_bound = 0  # >= every copy's step count (resets only lower them)
 
     def _outputs(self) -> StepOutputs:

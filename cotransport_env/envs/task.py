@@ -25,6 +25,12 @@ Terminations (any ends every agent of the environment at once):
 | ground    | payload ``z >= env.ground_z`` (z down: at or below ground)  |
 | tilt      | angle between body and inertial z axes ``> env.tilt_limit`` |
 | tube      | ``|e_p| > env.tube_radius``                                 |
+| collision | the assembly's disc touches a box of ``cfg.obstacles``      |
+
+The disc (``obstacles.assembly_disc``) bounds the whole assembly: radius = largest attachment
+radius + perturbation + centre-of-mass offset + rotor arm + ``payload.disc_margin``, thickness
+``payload.disc_thickness``; tilted with the body (a conservative bound, ``obstacles``).  The
+robots do not observe the obstacles: avoiding them is the reference's job (``planning.plan``).
 
 Truncation: ``steps >= sim.max_steps`` without termination.
 
