@@ -2,7 +2,8 @@
 
 The plot shows altitude up: the inertial frame is z down, so the vertical axis is ``-z``.
 Drawn: the payload outline (the attachment polygon), each quadrotor as a cross of its rotor
-arms coloured by its mean thrust (0 .. f_max), the reference path (dashed) and the flown path.
+arms coloured by its mean thrust (0 .. f_max), the reference path (dashed), the flown path and
+the scenario's box obstacles (translucent grey, ``cfg.obstacles``).
 """
 
 from __future__ import annotations
@@ -12,9 +13,31 @@ from pathlib import Path
 
 import numpy as np
 
+from cotransport_env.obstacles import config_corners
 from cotransport_env.physics.geometry import rotor_geometry
 
 FLIP = np.array([1.0, 1.0, -1.0])  # inertial z down -> plot z up
+# The six faces of a box as indices into its corners, corner j = (x_j&1, y_j&2, z_j&4).
+BOX_FACES = ((0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5))
+
+
+def box_faces(corners: np.ndarray) -> list[np.ndarray]:
+    """The faces (4, 3) of boxes (K, 2, 3) (inertial, m) in plot coordinates (z up)."""
+    faces = []
+    for lo, hi in corners:
+        pts = np.array([[(hi if j & m else lo)[a] for a, m in enumerate((1, 2, 4))]
+                        for j in range(8)]) * FLIP
+        faces += [pts[list(f)] for f in BOX_FACES]
+    return faces
+
+
+def draw_boxes(ax: object, corners: np.ndarray) -> None:
+    """Translucent boxes (K, 2, 3) on a 3D axis."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    if len(corners):
+        ax.add_collection3d(Poly3DCollection(box_faces(corners), facecolor="0.5", alpha=0.25,
+                                             edgecolor="0.3", linewidth=0.5))
 
 
 class TransportRenderer:
@@ -45,6 +68,7 @@ class TransportRenderer:
         q = sim.cfg.quadrotor
         xy, _ = rotor_geometry(q.rotor_layout, q.moment_arm)
         self.rotors = np.c_[xy, np.zeros(len(xy))]  # (4, 3) m, body frame
+        self.boxes = config_corners(sim.cfg)
 
     def draw(self, trail: np.ndarray) -> np.ndarray | None:
         """Draw the current state with the flown ``trail`` (T, 3) m (inertial); returns the
@@ -61,6 +85,7 @@ class TransportRenderer:
         trail = np.asarray(trail).reshape(-1, 3) * FLIP
         ax.plot(*trail.T, color="tab:blue", lw=1.5, label="flown")
         ax.plot(*ring.T, color="k", lw=2)
+        draw_boxes(ax, self.boxes)
         self._quads(attach, p, R, sim.thrust[k] / sim.cfg.quadrotor.f_max)
         c = p * FLIP
         span = max(1.0, float(np.ptp(self.path, axis=0).max()) / 2 + 0.5)
