@@ -413,7 +413,7 @@ def _read_yaml(config: str | Path, seen: tuple[str, ...]) -> dict:
 
 
 def _set_path(data: dict, key: str, value: Any) -> None:
-    if key == "attachments" and not isinstance(value, dict):
+    if key == "attachments" and not isinstance(value, dict) and not is_dataclass(value):
         points = [tuple(float(x) for x in pt) for pt in value]
         att = data.setdefault("attachments", {})
         att.update(layout="explicit", points=points, num_quadrotors=len(points))

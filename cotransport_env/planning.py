@@ -307,6 +307,23 @@ def fig10_course() -> dict[str, np.ndarray]:
     }
 
 
+CLUTTERED_PLAN = {"clearance": 0.3, "corridor": 0.15, "payload_radius": 0.7,
+                  "payload_thickness": 0.1, "per_segment": 32, "seed": 0}
+"""The settings of the stored ``cluttered`` reference (``trajectory.references``): 0.3 m of
+clearance leaves room for tracking errors and the 5 cm attachment perturbations of
+``paper_robust`` (the disc grows to 0.75 m there)."""
+
+
+def cluttered_course() -> OptimizeResult:
+    """Plan the stored ``cluttered`` reference again: :func:`plan_path` on
+    :func:`fig10_course` with :data:`CLUTTERED_PLAN` (about 5 s).  Its ``waypoints`` and
+    ``trajectory.durations`` are ``references.CLUTTERED_WAYPOINTS`` and
+    ``CLUTTERED_DURATIONS``; ``configs/cluttered.yaml`` lists the same boxes."""
+    course = fig10_course()
+    return plan_path(course["start"], course["goal"], course["obstacles"],
+                     bounds=course["bounds"], **CLUTTERED_PLAN)
+
+
 def random_course(rng: np.random.Generator, n_boxes: int = 6) -> dict[str, np.ndarray]:
     """Random boxes (0.4-2.5 m sides) in a 12 x 8 x 3.5 m hall between fixed start and goal;
     boxes that would cover the start or goal region are redrawn.  Same keys as

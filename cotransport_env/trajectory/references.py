@@ -289,13 +289,18 @@ FIG5_WAYPOINTS = np.array([
 FIG5_HANDPICKED_DURATIONS = np.full(5, 4.0)  # s, snap-only with hand-picked times (violates)
 FIG5_DURATIONS = np.array([4.2919, 4.2192, 1.1498, 11.0929, 3.8094])  # s, Algorithm 1, T_max 10
 
-# Corridor along +x between x = 2 and 6 m, a turn, and a wall at x = 12 m to fly under
-# (0.8 m lower, like Fig. 10), ending 16 m away.
+# The Fig. 10 setting (planning.fig10_course: a corridor between two walls at x 3-7 m, then a
+# wall at x 10-10.3 m to pass under, altitudes 1.6-4.5 m), planned offline by planning.plan
+# (FMT*, shortcuts, Algorithm 1 with 0.3 m disc clearance; planning.cluttered_course() plans it
+# again in about 5 s).  configs/cluttered.yaml lists the same boxes.
 CLUTTERED_WAYPOINTS = np.array([
-    [0.0, 0.0, -2.0], [2.0, 0.0, -2.0], [6.0, 0.0, -2.0], [8.0, 2.0, -2.5],
-    [10.0, 4.0, -2.0], [12.0, 4.0, -1.2], [14.0, 4.0, -2.0], [16.0, 6.0, -2.0],
+    [0.0, 0.0, -2.0], [2.781804009, 0.022327766, -1.687033807],
+    [5.563608019, 0.044655531, -1.374067614], [8.345412028, 0.066983297, -1.06110142],
+    [9.736314033, 0.07814718, -0.904618324], [11.127216038, 0.089311063, -0.748135227],
+    [14.0, 0.0, -2.0],
 ])
-CLUTTERED_DURATIONS = np.array([4.616, 5.0843, 2.7656, 3.8342, 5.1162, 2.477, 4.9386])  # T_max 20
+CLUTTERED_DURATIONS = np.array([4.388726823, 1.630729244, 1.57378878, 1.042637398, 2.12366367,
+                                5.582627382])  # s, 16.34 s in all
 
 COURSES = {
     "waypoints": (FIG5_WAYPOINTS, FIG5_DURATIONS),
