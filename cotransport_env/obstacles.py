@@ -168,11 +168,13 @@ def disc_box_distance(cx, cy, cz, cos_tilt, radius, thickness, corners, k):
     half = radius * sin + 0.5 * thickness * cos_tilt
     gx = max(corners[k, 0, 0] - cx, cx - corners[k, 1, 0])
     gy = max(corners[k, 0, 1] - cy, cy - corners[k, 1, 1])
-    centre_rect = math.hypot(max(gx, 0.0), max(gy, 0.0)) + min(max(gx, gy), 0.0)
+    ox, oy = max(gx, 0.0), max(gy, 0.0)
+    centre_rect = math.sqrt(ox * ox + oy * oy) + min(max(gx, gy), 0.0)
     d_xy = centre_rect - r
     d_z = max(corners[k, 0, 2] - (cz + half), (cz - half) - corners[k, 1, 2])
     if d_xy > 0.0 or d_z > 0.0:
-        return math.hypot(max(d_xy, 0.0), max(d_z, 0.0))
+        ox, oz = max(d_xy, 0.0), max(d_z, 0.0)
+        return math.sqrt(ox * ox + oz * oz)  # metres: no overflow, unlike what hypot guards
     return max(d_xy, d_z)
 
 
