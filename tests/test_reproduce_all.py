@@ -1,0 +1,25 @@
+"""The one-command reproduction runs end to end (reduced) and its numbers are the truths it
+claims: Proposition 1 exact, the closed-form allocation equal to the LPs, no collisions."""
+
+import json
+
+from cotransport_env.reproduce import main
+
+
+def test_reduced_reproduction(tmp_path):
+    report = main(["--out", str(tmp_path), "--quick"])
+    assert report["fig4_max_error_in_band_Nm"] < 1e-12
+    p1 = report["proposition1"]
+    assert p1["pairs"] > 20 and p1["max_error_Nm"] < 1e-12
+    lp = report["allocation_vs_lp"]
+    assert lp["feasibility_agrees"] == lp["problems"] and lp["feasible"] > 0
+    assert lp["max_endpoint_error_Nm"] < 1e-7
+    for c in report["cluttered"].values():
+        assert c["collision_free"] == c["seeds"] and c["min_clearance_m"] > 0
+    for name in ("fig4_pair_torque.png", "fig5-7/fig5_trajectory.png", "fig8_tracking.png",
+                 "fig9_errors.png", "fig10_cluttered.png", "fig11_errors.png"):
+        assert (tmp_path / name).stat().st_size > 10_000, name
+        assert name in report["figures"]
+    md = (tmp_path / "report.md").read_text()
+    assert "python -m cotransport_env.reproduce --out" in md and "| nominal | 2/2 |" in md
+    assert json.loads((tmp_path / "report.json").read_text())["command"] == report["command"]
