@@ -80,12 +80,23 @@ cold, 15-25 s once; the first environment built then says so (``NumbaCompileWarn
 draws every perturbation, sensor-noise sample and gust of the episodes that follow (a reset
 without a seed continues it).  ``options``: ``{"state": x}`` starts from the 18-vector ``x`` of
 ``state()`` instead of the sampled initial error (other episode draws are unchanged); unknown
-keys are ignored with a warning.
+keys are ignored with a warning.  ``seed`` must be None or an integer >= 0, ``options`` None or a
+dict, and ``x`` finite with a proper rotation block (``sim.simulator.check_states``); a bad one
+raises ValueError before anything changes.  A finite but huge state (``|x| = 1e160``) is
+accepted and ends the first step cleanly (``terminated_tube``, or ``terminated_nonfinite``).
+
+## Errors
+Bad input raises ValueError naming the input and what is allowed, before any state changes:
+the config (``parallel_env(5)``), seeds, options, actions (shape, dtype, non-finite entries,
+Python ints beyond float64, torch tensors that require grad or are bfloat16).  ``render()``
+before the first ``reset()`` raises RuntimeError.  The AEC env (:func:`env`) checks each action
+at its own agent's turn.
 """
 
 from __future__ import annotations
 
 import math
+import reprlib
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
@@ -94,7 +105,8 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import AECEnv, ParallelEnv
-from pettingzoo.utils.conversions import parallel_to_aec
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from cotransport_env.config import Config, load_config
 from cotransport_env.control.observation import OBS_DIM
@@ -103,7 +115,7 @@ from cotransport_env.envs.task import REWARD_TERMS, TERMINATIONS, StepResult, Tr
 from cotransport_env.jit import is_cached
 from cotransport_env.physics.geometry import centro_symmetry
 from cotransport_env.sim.reference import Trajectory
-from cotransport_env.sim.simulator import nominal_attachments
+from cotransport_env.sim.simulator import check_states, nominal_attachments
 
 RESET_OPTIONS = ("state",)
 RENDER_MODES = ("human", "rgb_array")
@@ -147,6 +159,10 @@ def build_config(config: str | Path | Config | None = "paper_8quad",
                  **overrides: Any) -> tuple[Config, Trajectory | None]:
     """The validated config and the optional trajectory object of ``reference=``;
     ``max_cycles`` (PettingZoo's name) is accepted as an alias of ``max_steps``."""
+    if config is not None and not isinstance(config, str | Path | Config):
+        raise ValueError(f"config = {config!r} ({type(config).__name__}); allowed: a scenario "
+                         "name in configs/ (such as 'paper_8quad'), a YAML path, a Config or "
+                         "None (keyword overrides go by name: parallel_env(num_quadrotors=5))")
     if "max_cycles" in overrides:
         cycles = overrides.pop("max_cycles")
         for key in ("max_steps", "sim.max_steps"):
@@ -160,6 +176,39 @@ def build_config(config: str | Path | Config | None = "paper_8quad",
     if ref is not None and hasattr(ref, "derivatives"):
         trajectory = overrides.pop("reference")
     return load_config(config, **overrides), trajectory
+
+
+def check_seed(seed: object, name: str = "seed") -> int | None:
+    """``seed`` as a Python int (or None), or a ValueError: None or an integer >= 0."""
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValueError(f"{name} = {seed!r} ({type(seed).__name__}); allowed: None or an "
+                         "integer >= 0")
+    return int(seed)
+
+
+def check_reset_options(options: object, count: int = 1, name: str = "options",
+                        stacklevel: int = 3) -> np.ndarray | None:
+    """The (count, 18) start states of reset ``options`` (None if not given), or a ValueError
+    naming the option; unknown keys are ignored with a warning (``RESET_OPTIONS``)."""
+    if options is None:
+        return None
+    if not isinstance(options, Mapping):
+        raise ValueError(f"{name} = {options!r} ({type(options).__name__}); allowed: None or a "
+                         f"dict with the keys {list(RESET_OPTIONS)}, such as {{'state': x}}")
+    unknown = set(options) - set(RESET_OPTIONS)
+    if unknown:  # a warning, not an error: PettingZoo's parallel_api_test passes one
+        warnings.warn(f"ignoring unknown reset option(s) {sorted(map(str, unknown))} in {name}; "
+                      f"known: {list(RESET_OPTIONS)}", UserWarning, stacklevel=stacklevel)
+    state = options.get("state")
+    if state is None:
+        return None
+    try:
+        return check_states(state, count)
+    except ValueError as err:
+        raise ValueError(f"{name}['state']: {err}; expected the 18-vector of state() "
+                         "[position m, velocity m/s, R row-major, omega rad/s]") from err
 
 
 def check_layout(cfg: Config) -> None:
@@ -202,6 +251,7 @@ class CoTransportParallelEnv(ParallelEnv):
         self._rng = np.random.default_rng()
         self._renderers: dict[str, object] = {}
         self._trail: list[np.ndarray] = []
+        self._was_reset = False
         self.last_result: StepResult | None = None
 
     # ------------------------------------------------------------------ spaces
@@ -228,27 +278,20 @@ class CoTransportParallelEnv(ParallelEnv):
     def reset(self, seed: int | None = None,
               options: dict | None = None) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
         """Start an episode; see the module docstring for ``seed`` and ``options``."""
-        options = dict(options or {})
-        unknown = set(options) - set(RESET_OPTIONS)
-        if unknown:  # a warning, not an error: PettingZoo's parallel_api_test passes one
-            warnings.warn(f"ignoring unknown reset option(s) {sorted(unknown)}; known: "
-                          f"{list(RESET_OPTIONS)}", UserWarning, stacklevel=2)
-        state = options.get("state")
-        if state is not None:
-            state = np.asarray(state, float)
-            if state.shape != (18,) or not np.all(np.isfinite(state)):
-                raise ValueError("options['state'] must be a finite 18-vector [position, "
-                                 f"velocity, R row-major, omega], got shape {state.shape}")
-            state = state[None]
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
-        obs = self._task.reset([self._rng], None, state)[0]
+        seed = check_seed(seed)  # every input checked before anything changes
+        state = check_reset_options(options)
+        rng = self._rng if seed is None else np.random.default_rng(seed)
+        self.agents = []  # should the reset fail half-way, the env asks for a new reset
+        with np.errstate(over="ignore"):  # a huge finite start state overflows float32 obs
+            obs = self._task.reset([rng], None, state)[0]
+            e_p, e_R = self._task.sim.tracking_errors()
+        self._rng = rng
         self.agents = list(self.possible_agents)
         self._trail = [self._task.sim.state.position[0].copy()]
+        self._was_reset = True
         self.last_result = None
-        e_p, e_R = self._task.sim.tracking_errors()
-        info = {"position_error": float(np.linalg.norm(e_p[0])),
-                "attitude_error": float(np.linalg.norm(e_R[0])), "feasible": False,
+        info = {"position_error": math.hypot(*e_p[0].tolist()),  # no overflow at 1e160
+                "attitude_error": math.hypot(*e_R[0].tolist()), "feasible": False,
                 "fallback": False, "nonfinite_replaced": 0, **dict.fromkeys(REWARD_KEYS, 0.0),
                 **TERMINATION_FLAGS[""]}
         thrust = self._task.sim.thrust[0]
@@ -277,8 +320,8 @@ class CoTransportParallelEnv(ParallelEnv):
 
     def _infos(self, res: StepResult, replaced: np.ndarray) -> dict[str, dict]:
         e_p, e_R = res.e_p[0], res.e_R[0]
-        base = {"position_error": math.sqrt(e_p.dot(e_p)),  # np.linalg.norm of a 1-D array
-                "attitude_error": math.sqrt(e_R.dot(e_R))}
+        base = {"position_error": math.hypot(*e_p.tolist()),  # |e_p| without overflow
+                "attitude_error": math.hypot(*e_R.tolist())}
         for key, name in zip(REWARD_KEYS, REWARD_TERMS, strict=True):
             base[key] = res.terms[name].item(0)
         base.update(TERMINATION_FLAGS[res.reason[0]])
@@ -291,7 +334,7 @@ class CoTransportParallelEnv(ParallelEnv):
 
     def _stack_actions(self, actions: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         """Validated actions (N, 4) float64 and the count of replaced entries per agent."""
-        expect = "a real array of shape (4,) with entries in [-1, 1]"
+        expect = ACTION_EXPECTED
         if type(actions) is not dict and not isinstance(actions, Mapping):
             raise ValueError(f"actions must be a dict {{agent: {expect}}} for agents "
                              f"{self.agents}, got {type(actions).__name__}")
@@ -307,25 +350,29 @@ class CoTransportParallelEnv(ParallelEnv):
             ok = out.shape == (len(agents), 4) and (
                 all(type(v) is np.ndarray and v.dtype.kind in "fiu" for v in values)
                 or all(np.asarray(v).dtype.kind in "fiu" for v in values))
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError, RuntimeError):
             ok = False
         if not ok:
-            for agent in agents:
-                a = np.asarray(actions[agent])
-                if a.dtype.kind not in "fiu" or a.shape != (4,):
-                    raise ValueError(f"action of {agent} has dtype {a.dtype} and shape "
-                                     f"{a.shape}; expected {expect}")
+            out = np.array([action_row(agent, actions[agent]) for agent in agents])
         replaced = np.zeros(len(agents), dtype=np.int64)
         if np.count_nonzero(np.isfinite(out)) < out.size:  # half the cost of .all() here
             bad = ~np.isfinite(out)
             i = int(np.flatnonzero(bad.any(axis=1))[0])
             if self.config.env.nonfinite_action == "raise":
-                raise ValueError(f"action of {agents[i]} = {out[i].tolist()} is not "
-                                 f"finite; expected {expect} (or set "
-                                 f"env.nonfinite_action='replace')")
+                raise ValueError(nonfinite_message(agents[i], out[i]))
             replaced = bad.sum(axis=1)
             out[bad] = 0.0
         return out, replaced
+
+    def check_action(self, agent: str, action: Any) -> np.ndarray:
+        """``agent``'s action as float64 (4,), or the ValueError :meth:`step` would raise for it
+        (non-finite entries are kept when ``env.nonfinite_action`` is ``"replace"``)."""
+        if agent not in self.agents:
+            raise ValueError(f"{agent!r} is not a live agent; live agents: {self.agents}")
+        a = action_row(agent, action)
+        if self.config.env.nonfinite_action == "raise" and not np.isfinite(a).all():
+            raise ValueError(nonfinite_message(agent, a))
+        return a
 
     def state(self) -> np.ndarray:
         """The true payload state, float64 (18,) (see the module docstring)."""
@@ -338,6 +385,9 @@ class CoTransportParallelEnv(ParallelEnv):
             mode: draw in this mode instead of ``render_mode`` (None: ``render_mode``).
         """
         mode = self.render_mode if mode is None else mode
+        if not self._was_reset:
+            raise RuntimeError("render() before reset(): there is no episode to draw; call "
+                               "reset() first")
         if mode is None:
             warnings.warn("render() called with render_mode=None", UserWarning, stacklevel=2)
             return None
@@ -356,6 +406,54 @@ class CoTransportParallelEnv(ParallelEnv):
         self._renderers.clear()
 
 
+ACTION_EXPECTED = "a real array of shape (4,) with entries in [-1, 1]"
+
+
+def action_row(agent: str, action: Any) -> np.ndarray:
+    """``agent``'s action as float64 (4,) (entries may be non-finite), or a ValueError naming
+    the agent and what is accepted: any real array-like of shape (4,), NumPy or torch."""
+    detach = getattr(action, "detach", None)
+    if detach is not None and getattr(action, "requires_grad", False):
+        raise ValueError(f"action of {agent} is a tensor that requires grad; expected "
+                         f"{ACTION_EXPECTED} (pass tensor.detach())")
+    try:
+        a = np.asarray(action)
+        if a.dtype == object:  # Python ints beyond float64 end up here
+            a = np.asarray(action, dtype=float)
+    except OverflowError as err:
+        raise ValueError(f"action of {agent} = {reprlib.repr(action)} has an entry beyond the "
+                         f"float64 range (|x| < 1.8e308); expected {ACTION_EXPECTED}") from err
+    except (TypeError, ValueError, RuntimeError) as err:
+        dtype = getattr(action, "dtype", type(action).__name__)
+        raise ValueError(f"action of {agent} ({type(action).__name__}, dtype {dtype}) cannot "
+                         f"be read as a NumPy array ({err}); expected {ACTION_EXPECTED} "
+                         "(a torch bfloat16 tensor: pass tensor.float())") from err
+    if a.dtype.kind not in "fiu" or a.shape != (4,):
+        raise ValueError(f"action of {agent} has dtype {a.dtype} and shape {a.shape}; "
+                         f"expected {ACTION_EXPECTED}")
+    return a.astype(float)
+
+
+def nonfinite_message(agent: str, action: np.ndarray) -> str:
+    """The error of a non-finite action in ``env.nonfinite_action = "raise"`` mode."""
+    return (f"action of {agent} = {action.tolist()} is not finite; expected {ACTION_EXPECTED} "
+            "(or set env.nonfinite_action='replace')")
+
+
+class CheckedParallelToAEC(parallel_to_aec_wrapper):
+    """PettingZoo's ``parallel_to_aec`` wrapper that checks each action at its agent's own turn
+    (the parallel env only sees them at the last agent's turn): a rejected action raises the
+    parallel env's ValueError, is not stored, and the same agent is asked again."""
+
+    def step(self, action: Any) -> None:
+        """Store ``action`` for the current agent after checking it (see the class)."""
+        agent = self.agent_selection
+        live = not (self.terminations.get(agent) or self.truncations.get(agent))
+        if live and agent in self.env.agents:
+            self.env.check_action(agent, action)
+        super().step(action)
+
+
 def frames_per_second(cfg: Config) -> int | float:
     """``render_fps`` of one frame per control step, ``1 / sim.control_dt`` (an int if whole)."""
     fps = 1.0 / cfg.sim.control_dt
@@ -370,5 +468,7 @@ def parallel_env(config: str | Path | Config | None = "paper_8quad",
 
 def env(config: str | Path | Config | None = "paper_8quad", render_mode: str | None = None,
         **overrides: Any) -> AECEnv:
-    """The AEC version of :func:`parallel_env` (PettingZoo's ``parallel_to_aec``)."""
-    return parallel_to_aec(parallel_env(config, render_mode, **overrides))
+    """The AEC version of :func:`parallel_env` (PettingZoo's ``parallel_to_aec``, with each
+    action checked at its agent's own turn: :class:`CheckedParallelToAEC`)."""
+    return OrderEnforcingWrapper(CheckedParallelToAEC(parallel_env(config, render_mode,
+                                                                   **overrides)))
