@@ -189,16 +189,17 @@ def check_seed(seed: object, name: str = "seed") -> int | None:
 
 
 def check_reset_options(options: object, count: int = 1, name: str = "options",
-                        stacklevel: int = 3) -> np.ndarray | None:
+                        stacklevel: int = 3, warn: bool = True) -> np.ndarray | None:
     """The (count, 18) start states of reset ``options`` (None if not given), or a ValueError
-    naming the option; unknown keys are ignored with a warning (``RESET_OPTIONS``)."""
+    naming the option; unknown keys are ignored, with a warning if ``warn``
+    (``RESET_OPTIONS``)."""
     if options is None:
         return None
     if not isinstance(options, Mapping):
         raise ValueError(f"{name} = {options!r} ({type(options).__name__}); allowed: None or a "
                          f"dict with the keys {list(RESET_OPTIONS)}, such as {{'state': x}}")
     unknown = set(options) - set(RESET_OPTIONS)
-    if unknown:  # a warning, not an error: PettingZoo's parallel_api_test passes one
+    if unknown and warn:  # a warning, not an error: PettingZoo's parallel_api_test passes one
         warnings.warn(f"ignoring unknown reset option(s) {sorted(map(str, unknown))} in {name}; "
                       f"known: {list(RESET_OPTIONS)}", UserWarning, stacklevel=stacklevel)
     state = options.get("state")
@@ -412,25 +413,31 @@ ACTION_EXPECTED = "a real array of shape (4,) with entries in [-1, 1]"
 def action_row(agent: str, action: Any) -> np.ndarray:
     """``agent``'s action as float64 (4,) (entries may be non-finite), or a ValueError naming
     the agent and what is accepted: any real array-like of shape (4,), NumPy or torch."""
-    detach = getattr(action, "detach", None)
-    if detach is not None and getattr(action, "requires_grad", False):
-        raise ValueError(f"action of {agent} is a tensor that requires grad; expected "
-                         f"{ACTION_EXPECTED} (pass tensor.detach())")
+    return real_array(f"action of {agent}", action, (4,))
+
+
+def real_array(label: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` as a float64 array of ``shape`` (entries may be non-finite), or a ValueError
+    that starts with ``label`` and says what is accepted: a real array-like, NumPy or torch
+    (not a tensor that requires grad, not bfloat16), no Python int beyond float64."""
+    expect = f"a real array of shape {shape} with entries in [-1, 1]"
+    if hasattr(value, "detach") and getattr(value, "requires_grad", False):
+        raise ValueError(f"{label} is a tensor that requires grad; expected {expect} (pass "
+                         "tensor.detach())")
     try:
-        a = np.asarray(action)
+        a = np.asarray(value)
         if a.dtype == object:  # Python ints beyond float64 end up here
-            a = np.asarray(action, dtype=float)
+            a = np.asarray(value, dtype=float)
     except OverflowError as err:
-        raise ValueError(f"action of {agent} = {reprlib.repr(action)} has an entry beyond the "
-                         f"float64 range (|x| < 1.8e308); expected {ACTION_EXPECTED}") from err
+        raise ValueError(f"{label} = {reprlib.repr(value)} has an entry beyond the float64 "
+                         f"range (|x| < 1.8e308); expected {expect}") from err
     except (TypeError, ValueError, RuntimeError) as err:
-        dtype = getattr(action, "dtype", type(action).__name__)
-        raise ValueError(f"action of {agent} ({type(action).__name__}, dtype {dtype}) cannot "
-                         f"be read as a NumPy array ({err}); expected {ACTION_EXPECTED} "
-                         "(a torch bfloat16 tensor: pass tensor.float())") from err
-    if a.dtype.kind not in "fiu" or a.shape != (4,):
-        raise ValueError(f"action of {agent} has dtype {a.dtype} and shape {a.shape}; "
-                         f"expected {ACTION_EXPECTED}")
+        dtype = getattr(value, "dtype", type(value).__name__)
+        raise ValueError(f"{label} ({type(value).__name__}, dtype {dtype}) cannot be read as a "
+                         f"NumPy array ({err}); expected {expect} (a torch bfloat16 tensor: "
+                         "pass tensor.float())") from err
+    if a.dtype.kind not in "fiu" or a.shape != shape:
+        raise ValueError(f"{label} has dtype {a.dtype} and shape {a.shape}; expected {expect}")
     return a.astype(float)
 
 

@@ -18,7 +18,9 @@ A finished copy is reset at once with its own generator (continued, as a seedles
 of the parallel env would), and its robots' observations are those of the new episode.
 ``seed(s)`` gives sub-env ``k`` the seed ``s + k`` (SB3's convention); copy ``m`` uses the seed of
 its robot 0, ``s + m N``, at the next ``reset()``.  ``set_options({"state": x})`` works per copy
-in the same way (the options of robot 0 of each copy are used).
+in the same way (the options of robot 0 of each copy are used); ``set_options`` checks them at
+once, as the parallel env's ``reset`` does (finite state with a proper rotation, unknown keys
+ignored with a warning), and ``seed`` takes None or an integer >= 0.
 
 ``render_mode="rgb_array"`` makes ``get_images()`` return one picture per sub-env (the copy's
 scene, the same array for every robot of a copy, drawn once per call) and ``render()`` SB3's
@@ -27,6 +29,7 @@ tiling of them (``render("human")`` shows that tiling through OpenCV, as SB3 doe
 
 from __future__ import annotations
 
+import numbers
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -47,6 +50,8 @@ from cotransport_env.envs.parallel import (
     TERMINATION_FLAGS,
     build_config,
     check_layout,
+    check_reset_options,
+    check_seed,
     frames_per_second,
     notify_first_compile,
 )
@@ -65,8 +70,10 @@ class CoTransportVecEnv(VecEnv):
 
     def __init__(self, num_envs: int = 1, config: str | Path | Config | None = "paper_8quad",
                  render_mode: str | None = None, **overrides: Any):
-        if int(num_envs) < 1:
-            raise ValueError(f"num_envs = {num_envs!r}; allowed: an integer >= 1")
+        if (isinstance(num_envs, bool) or not isinstance(num_envs, numbers.Integral)
+                or num_envs < 1):
+            raise ValueError(f"num_envs = {num_envs!r} ({type(num_envs).__name__}); allowed: "
+                             "an integer >= 1")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode {render_mode!r}; allowed: None, 'rgb_array' "
                              "(SB3 shows 'rgb_array' images in a window with render('human'))")
@@ -94,12 +101,14 @@ class CoTransportVecEnv(VecEnv):
         for m in range(self.num_copies):
             s = self._seeds[m * N]
             rngs.append(self.task.rngs[m] if s is None else np.random.default_rng(s))
-            states.append((self._options[m * N] or {}).get("state"))
+            x = check_reset_options(self._options[m * N], 1, f"options of sub-env {m * N}",
+                                    warn=False)  # set_options warned
+            states.append(None if x is None else x[0])
         state = None
         if any(x is not None for x in states):
             if any(x is None for x in states):
                 raise ValueError("options['state'] must be given for every copy or for none")
-            state = np.asarray(states, float).reshape(self.num_copies, 18)
+            state = np.stack(states)
         obs = self.task.reset(rngs, None, state)
         self._restart_trails(range(self.num_copies))
         self._reset_seeds()
@@ -207,8 +216,26 @@ class CoTransportVecEnv(VecEnv):
         return [False for _ in self._get_indices(indices)]
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
-        """Seeds ``seed + k`` for sub-env ``k``, used at the next :meth:`reset`."""
-        return super().seed(seed)
+        """Seeds ``seed + k`` for sub-env ``k``, used at the next :meth:`reset`; ``seed`` None
+        or an integer >= 0 (ValueError otherwise)."""
+        return super().seed(check_seed(seed))
+
+    def set_options(self, options: list[dict] | dict | None = None) -> None:
+        """Reset options for the next :meth:`reset`, one dict for every sub-env or a list of
+        ``num_envs`` dicts, checked now as the parallel env checks them (ValueError naming the
+        sub-env; unknown keys are ignored with a warning) and stored only if all are valid."""
+        each = [options] * self.num_envs if options is None or isinstance(options, dict) \
+            else options
+        if not isinstance(each, Sequence) or len(each) != self.num_envs:
+            raise ValueError(f"options must be None, a dict or a list of {self.num_envs} dicts "
+                             f"(one per sub-env), got {type(options).__name__}"
+                             + (f" of length {len(each)}" if isinstance(each, Sequence) else ""))
+        if isinstance(options, dict):
+            check_reset_options(options, 1, "options", stacklevel=3)
+        else:
+            for k, o in enumerate(each):
+                check_reset_options(o, 1, f"options[{k}]", stacklevel=3)
+        super().set_options(options)
 
 
 def make_sb3_vec_env(num_envs: int = 1, config: str | Path | Config | None = "paper_8quad",

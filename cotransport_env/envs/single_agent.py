@@ -33,7 +33,12 @@ import numpy as np
 
 from cotransport_env.config import Config
 from cotransport_env.control.observation import OBS_DIM
-from cotransport_env.envs.parallel import CoTransportParallelEnv, frames_per_second
+from cotransport_env.envs.parallel import (
+    CoTransportParallelEnv,
+    check_seed,
+    frames_per_second,
+    real_array,
+)
 
 
 class CoTransportEnv(gym.Env):
@@ -59,16 +64,13 @@ class CoTransportEnv(gym.Env):
     def reset(self, *, seed: int | None = None,
               options: dict | None = None) -> tuple[np.ndarray, dict]:
         """Start an episode (seed and options as the parallel env's ``reset``)."""
-        super().reset(seed=seed)
+        super().reset(seed=check_seed(seed))
         obs, infos = self.par.reset(seed=seed, options=options)
         return self._concat(obs), self._merge(infos)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         """One control period; ``action`` (4 N,) in [-1, 1]."""
-        a = np.asarray(action)
-        if a.shape != self.action_space.shape:
-            raise ValueError(f"action has shape {a.shape}; expected {self.action_space.shape} "
-                             "(4 rotor entries per robot, in [-1, 1])")
+        a = real_array("action (4 rotor entries per robot)", action, self.action_space.shape)
         obs, rew, term, trunc, infos = self.par.step(
             {ag: a[4 * i: 4 * i + 4] for i, ag in enumerate(self.agents)})
         ag = self.agents[0]
