@@ -229,13 +229,19 @@ def box_lsq_row(A, b, ub, x_out, G, h, x, free):
     reduced least-squares problem and keeps the feasible candidate of least residual; the
     unconstrained optimum of the true active set is among them, so the result is exact.  The
     problem is solved scaled by ``s = max(1, max |b|)`` (``b / s``, ``ub / s``, then ``x s``), so
-    that no square overflows.  ``G`` (4, 4), ``h``, ``x`` (4,) float and ``free`` (4,) int are
-    scratch; returns the residual ``||A x - b||``.
+    that no square overflows, and candidates are compared by ``|A x|^2 - 2 b.A x`` (the
+    residual less its constant ``|b|^2``): when ``|b| >> ub`` the constant would swamp the
+    ``O(ub / s)`` differences between candidates and the first one would win.  ``G`` (4, 4),
+    ``h``, ``x`` (4,) float and ``free`` (4,) int are scratch; returns the residual
+    ``||A x - b||``.
     """
     s = 1.0
     for m in range(4):
         s = max(s, abs(b[m]))
     u = ub / s
+    bb = 0.0
+    for m in range(4):
+        bb += (b[m] / s) * (b[m] / s)
     best = np.inf
     for k in range(4):
         x_out[k] = 0.0
@@ -272,17 +278,17 @@ def box_lsq_row(A, b, ub, x_out, G, h, x, free):
                 continue
         cost = 0.0
         for m in range(4):
-            res = -b[m] / s
+            ax = 0.0
             for k in range(4):
-                res += A[m, k] * x[k]
-            cost += res * res
+                ax += A[m, k] * x[k]
+            cost += ax * (ax - 2.0 * b[m] / s)
         if cost < best:
             best = cost
             for k in range(4):
                 x_out[k] = x[k]
     for k in range(4):
         x_out[k] = min(max(x_out[k] * s, 0.0), ub)
-    return math.sqrt(best) * s
+    return math.sqrt(max(best + bb, 0.0)) * s
 
 
 @kernel

@@ -11,6 +11,20 @@ attachment, the nominal m, J and N arrive in the observation.  It keeps no per-r
 over rows (in parallel for large batches) and the environments' fused step calls it per robot.
 :meth:`DistributedWrenchController.compute` returns the intermediate results through the
 batched functions of ``se3`` and ``allocation``, which loop the same rows.
+
+Degenerate observations never raise and never give NaN: the thrusts are finite, in
+``[0, f_max]`` (actions in [-1, 1]), and flagged as a fallback.  Wherever the robot's share
+``w / N`` of the wrench is not finite, the allocation returns its hover share (see
+``control.allocation``): equal rotor thrusts ``clip(f_z / (4 N), 0, f_max)``, no torque about
+the quadrotor, and zero thrust if ``f_z / N`` itself is not finite.  So:
+
+- zero thrust (action -1) when ``f_z / N`` is not finite: ``N = 0`` (an all-zero observation),
+  a NaN or infinite error, reference, mass or attitude;
+- ``clip(f_z / (4 N), 0, f_max)`` on every rotor when only the torque is not finite: heading
+  ``(0, 0)`` (no desired attitude), a NaN or infinite angular velocity or inertia, or an error
+  so large that ``|F|`` overflows (``|pos_error| >= ~1e154`` with the paper's gains).
+
+Only malformed arrays raise ValueError (``OBS_DIM`` entries on the last axis, a real dtype).
 """
 
 from __future__ import annotations
@@ -139,6 +153,20 @@ controller_kernel, controller_kernel_parallel = serial_and_parallel(_controller_
 thrusts (M, 4) N, feasible (M,) and wrench (M, 4) out."""
 
 
+def check_observations(obs: object) -> np.ndarray:
+    """``obs`` as float64 (..., OBS_DIM), or a ValueError naming the shape or dtype (any
+    finite or non-finite real values are accepted: see the module docstring)."""
+    try:
+        a = np.asarray(obs)
+    except (TypeError, ValueError, RuntimeError) as err:
+        raise ValueError(f"observations must be a real array (..., {OBS_DIM}), got "
+                         f"{type(obs).__name__} ({err})") from err
+    if a.dtype.kind not in "fiu" or a.shape[-1:] != (OBS_DIM,):
+        raise ValueError(f"observations must be a real array (..., {OBS_DIM}), got dtype "
+                         f"{a.dtype} and shape {a.shape}")
+    return a.astype(float, copy=False)
+
+
 @dataclass(frozen=True)
 class ControlOutput:
     """Everything one call computes, batch shape (...) of robots."""
@@ -194,7 +222,7 @@ class DistributedWrenchController:
 
     def compute(self, obs: np.ndarray) -> ControlOutput:
         """Thrusts and intermediate results for observations (..., OBS_DIM)."""
-        o = split_observation(np.asarray(obs, float))
+        o = split_observation(check_observations(obs))
         N = o["num_quadrotors"]
         cmd = se3_wrench(o["pos_error"], o["vel_error"], o["rotation"], o["omega"], o["ref_acc"],
                          o["ref_jerk"], o["ref_snap"], o["heading"], o["mass"], o["inertia"],
@@ -210,9 +238,7 @@ class DistributedWrenchController:
 
         The hot path: :func:`controller_kernel` for the analytic method, else :meth:`compute`.
         """
-        obs = np.asarray(obs)
-        if obs.shape[-1:] != (OBS_DIM,):
-            raise ValueError(f"observation must have {OBS_DIM} entries, got shape {obs.shape}")
+        obs = check_observations(obs)
         if self.method != "analytic":
             out = self.compute(obs)
             return out.thrusts, out.allocation.fallback
