@@ -242,7 +242,7 @@ def box_lsq_row(A, b, ub, x_out, G, h, x, free):
     bb = 0.0
     for m in range(4):
         bb += (b[m] / s) * (b[m] / s)
-    best = np.inf
+    best, best_p = np.inf, 0
     for k in range(4):
         x_out[k] = 0.0
     for p in range(81):
@@ -283,11 +283,13 @@ def box_lsq_row(A, b, ub, x_out, G, h, x, free):
                 ax += A[m, k] * x[k]
             cost += ax * (ax - 2.0 * b[m] / s)
         if cost < best:
-            best = cost
+            best, best_p = cost, p
             for k in range(4):
                 x_out[k] = x[k]
-    for k in range(4):
-        x_out[k] = min(max(x_out[k] * s, 0.0), ub)
+    for k in range(4):  # bounds exactly (u s need not round back to ub)
+        dig = best_p % 3
+        best_p //= 3
+        x_out[k] = 0.0 if dig == 0 else ub if dig == 1 else min(max(x_out[k] * s, 0.0), ub)
     return math.sqrt(max(best + bb, 0.0)) * s
 
 
