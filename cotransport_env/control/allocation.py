@@ -58,7 +58,8 @@ Fallback (``feasible`` False, ``fallback`` True; never an exception, never NaN t
       quadrotor mixers do.  ``S W_c`` is invertible, so the minimiser is unique.
     - Non-finite ``w_share``, ``d`` or ``alpha``: equal rotor thrusts ``clip(f_cz / 4, 0, f_max)``
       (a hover share: pure thrust, no torque about the quadrotor), zero if ``f_cz`` itself is
-      not finite.
+      not finite.  The same where finite input overflows on the way (``|d| ~ 1e200``): such a
+      row is reported as non-finite input (``finite`` False, not sent to the QP).
     ``p_min``, ``p_max``, ``p_star`` and ``tau_cy_adjusted`` are NaN wherever (14) is infeasible.
     A problem whose numbers are too large for squares to be finite (``|w| ~ 1e155``) is solved
     on the scaled problem ``b / s``, ``ub / s`` (the minimiser scales exactly), so the thrusts
@@ -315,6 +316,20 @@ def fallback_row(w_c, d, ca, sa, mix, r, f_max, f, work, free):
 
 
 @kernel(inline=True)
+def hover_share_row(w0, f_max, f, info, i, w_c):
+    """The allocation of a share it cannot use, at row ``i`` of f (M, 4) and info (M, 5):
+    equal rotor thrusts ``clip(w0 / 4, 0, f_max)``, no torque about the quadrotor, zero if
+    ``w0`` is not finite; info NaN but the y torque 0; ``w_c`` (4,) zero."""
+    hover = w0 / 4.0 if math.isfinite(w0) else 0.0
+    for k in range(4):
+        f[i, k] = min(max(hover, 0.0), f_max)
+        w_c[k] = 0.0
+    for k in range(4):
+        info[i, k] = np.nan
+    info[i, 4] = 0.0
+
+
+@kernel(inline=True)
 def allocate_share_row(w0, w1, w2, w3, d, alpha, minv, mix, r, f_max, f, info, i, w_c, fb, nv,
                        work, free):
     """The whole allocation of one robot: the analytic method, the fallback where (14) is
@@ -338,14 +353,8 @@ def allocate_share_row(w0, w1, w2, w3, d, alpha, minv, mix, r, f_max, f, info, i
     """
     finite = (math.isfinite(d) and math.isfinite(alpha) and math.isfinite(w0)
               and math.isfinite(w1) and math.isfinite(w2) and math.isfinite(w3))
-    if not finite:  # a hover share: equal rotor thrusts, no torque about the quadrotor
-        hover = w0 / 4.0 if math.isfinite(w0) else 0.0
-        for k in range(4):
-            f[i, k] = min(max(hover, 0.0), f_max)
-            w_c[k] = 0.0
-        for k in range(4):
-            info[i, k] = np.nan
-        info[i, 4] = 0.0
+    if not finite:
+        hover_share_row(w0, f_max, f, info, i, w_c)
         return False, False, 0.0
     ca, sa = math.cos(alpha), math.sin(alpha)
     feasible, tcx, tcy = allocate_row(w0, w1, w2, w3, d, ca, sa, minv, f_max, f, info, i, fb,
@@ -357,6 +366,10 @@ def allocate_share_row(w0, w1, w2, w3, d, alpha, minv, mix, r, f_max, f, info, i
         for k in range(4):
             f[i, k] = fb[k]
             info[i, k] = np.nan
+    for k in range(4):  # finite input whose products overflow (|d| ~ 1e200 m) ends here too
+        if not math.isfinite(f[i, k]):
+            hover_share_row(w0, f_max, f, info, i, w_c)
+            return False, False, 0.0
     y = 0.0
     for k in range(4):  # row 3 of W_c (eq. 13): d M_1 - sin(a) M_2 + cos(a) M_3
         y += (d * mix[0, k] - sa * mix[1, k] + ca * mix[2, k]) * f[i, k]

@@ -16,7 +16,8 @@ Degenerate observations never raise and never give NaN: the thrusts are finite, 
 ``[0, f_max]`` (actions in [-1, 1]), and flagged as a fallback.  Wherever the robot's share
 ``w / N`` of the wrench is not finite, the allocation returns its hover share (see
 ``control.allocation``): equal rotor thrusts ``clip(f_z / (4 N), 0, f_max)``, no torque about
-the quadrotor, and zero thrust if ``f_z / N`` itself is not finite.  So:
+the quadrotor, and zero thrust if ``f_z / N`` itself is not finite (the same where a finite
+share overflows inside the allocation, as with an attachment distance of 1e200 m).  So:
 
 - zero thrust (action -1) when ``f_z / N`` is not finite: ``N = 0`` (an all-zero observation),
   a NaN or infinite error, reference, mass or attitude;
