@@ -297,6 +297,11 @@ def test_actions_that_cannot_be_float64_are_named(case):
     flat = value * 8 if case == "huge int" else value.repeat(8)  # (32,) for 8 robots
     with pytest.raises(ValueError, match=f"action .*{match}"):
         single.step(flat)
+    venv = make_sb3_vec_env(1)
+    venv.reset()
+    rows = [value] * 8 if case == "huge int" else value.repeat(8, 1)  # (8, 4)
+    with pytest.raises(ValueError, match=f"actions .*{match}"):
+        venv.step(rows)
 
 
 def test_float32_torch_actions_are_still_accepted():

@@ -54,6 +54,7 @@ from cotransport_env.envs.parallel import (
     check_seed,
     frames_per_second,
     notify_first_compile,
+    real_array,
 )
 from cotransport_env.envs.task import TransportTask
 
@@ -149,11 +150,8 @@ class CoTransportVecEnv(VecEnv):
         return obs, reward, np.repeat(done_copy, N), infos
 
     def _check_actions(self, actions: np.ndarray) -> np.ndarray:
-        a = np.asarray(actions)
         expect = f"a real array of shape ({self.num_envs}, 4) with entries in [-1, 1]"
-        if a.dtype.kind not in "fiu" or a.shape != (self.num_envs, 4):
-            raise ValueError(f"actions have dtype {a.dtype} and shape {a.shape}; expected {expect}")
-        a = a.astype(float)
+        a = real_array("actions (one row per sub-env)", actions, (self.num_envs, 4))
         bad = ~np.isfinite(a)
         if bad.any():
             k = int(np.flatnonzero(bad.any(-1))[0])
