@@ -58,7 +58,8 @@ Fallback (``feasible`` False, ``fallback`` True; never an exception, never NaN t
       quadrotor mixers do.  ``S W_c`` is invertible, so the minimiser is unique.
     - Non-finite ``w_share``, ``d`` or ``alpha``: equal rotor thrusts ``clip(f_cz / 4, 0, f_max)``
       (a hover share: pure thrust, no torque about the quadrotor), zero if ``f_cz`` itself is
-      not finite.
+      not finite.  The same where finite input overflows on the way (``|d| ~ 1e200``): such a
+      row is reported as non-finite input (``finite`` False, not sent to the QP).
     ``p_min``, ``p_max``, ``p_star`` and ``tau_cy_adjusted`` are NaN wherever (14) is infeasible.
     A problem whose numbers are too large for squares to be finite (``|w| ~ 1e155``) is solved
     on the scaled problem ``b / s``, ``ub / s`` (the minimiser scales exactly), so the thrusts
@@ -229,14 +230,20 @@ def box_lsq_row(A, b, ub, x_out, G, h, x, free):
     reduced least-squares problem and keeps the feasible candidate of least residual; the
     unconstrained optimum of the true active set is among them, so the result is exact.  The
     problem is solved scaled by ``s = max(1, max |b|)`` (``b / s``, ``ub / s``, then ``x s``), so
-    that no square overflows.  ``G`` (4, 4), ``h``, ``x`` (4,) float and ``free`` (4,) int are
-    scratch; returns the residual ``||A x - b||``.
+    that no square overflows, and candidates are compared by ``|A x|^2 - 2 b.A x`` (the
+    residual less its constant ``|b|^2``): when ``|b| >> ub`` the constant would swamp the
+    ``O(ub / s)`` differences between candidates and the first one would win.  ``G`` (4, 4),
+    ``h``, ``x`` (4,) float and ``free`` (4,) int are scratch; returns the residual
+    ``||A x - b||``.
     """
     s = 1.0
     for m in range(4):
         s = max(s, abs(b[m]))
     u = ub / s
-    best = np.inf
+    bb = 0.0
+    for m in range(4):
+        bb += (b[m] / s) * (b[m] / s)
+    best, best_p = np.inf, 0
     for k in range(4):
         x_out[k] = 0.0
     for p in range(81):
@@ -272,17 +279,19 @@ def box_lsq_row(A, b, ub, x_out, G, h, x, free):
                 continue
         cost = 0.0
         for m in range(4):
-            res = -b[m] / s
+            ax = 0.0
             for k in range(4):
-                res += A[m, k] * x[k]
-            cost += res * res
+                ax += A[m, k] * x[k]
+            cost += ax * (ax - 2.0 * b[m] / s)
         if cost < best:
-            best = cost
+            best, best_p = cost, p
             for k in range(4):
                 x_out[k] = x[k]
-    for k in range(4):
-        x_out[k] = min(max(x_out[k] * s, 0.0), ub)
-    return math.sqrt(best) * s
+    for k in range(4):  # bounds exactly (u s need not round back to ub)
+        dig = best_p % 3
+        best_p //= 3
+        x_out[k] = 0.0 if dig == 0 else ub if dig == 1 else min(max(x_out[k] * s, 0.0), ub)
+    return math.sqrt(max(best + bb, 0.0)) * s
 
 
 @kernel
@@ -304,6 +313,20 @@ def fallback_row(w_c, d, ca, sa, mix, r, f_max, f, work, free):
         for k in range(4):
             A[m, k] *= wgt
     return box_lsq_row(A, b, f_max, f, G, v[1], v[2], free)
+
+
+@kernel(inline=True)
+def hover_share_row(w0, f_max, f, info, i, w_c):
+    """The allocation of a share it cannot use, at row ``i`` of f (M, 4) and info (M, 5):
+    equal rotor thrusts ``clip(w0 / 4, 0, f_max)``, no torque about the quadrotor, zero if
+    ``w0`` is not finite; info NaN but the y torque 0; ``w_c`` (4,) zero."""
+    hover = w0 / 4.0 if math.isfinite(w0) else 0.0
+    for k in range(4):
+        f[i, k] = min(max(hover, 0.0), f_max)
+        w_c[k] = 0.0
+    for k in range(4):
+        info[i, k] = np.nan
+    info[i, 4] = 0.0
 
 
 @kernel(inline=True)
@@ -330,14 +353,8 @@ def allocate_share_row(w0, w1, w2, w3, d, alpha, minv, mix, r, f_max, f, info, i
     """
     finite = (math.isfinite(d) and math.isfinite(alpha) and math.isfinite(w0)
               and math.isfinite(w1) and math.isfinite(w2) and math.isfinite(w3))
-    if not finite:  # a hover share: equal rotor thrusts, no torque about the quadrotor
-        hover = w0 / 4.0 if math.isfinite(w0) else 0.0
-        for k in range(4):
-            f[i, k] = min(max(hover, 0.0), f_max)
-            w_c[k] = 0.0
-        for k in range(4):
-            info[i, k] = np.nan
-        info[i, 4] = 0.0
+    if not finite:
+        hover_share_row(w0, f_max, f, info, i, w_c)
         return False, False, 0.0
     ca, sa = math.cos(alpha), math.sin(alpha)
     feasible, tcx, tcy = allocate_row(w0, w1, w2, w3, d, ca, sa, minv, f_max, f, info, i, fb,
@@ -349,6 +366,10 @@ def allocate_share_row(w0, w1, w2, w3, d, alpha, minv, mix, r, f_max, f, info, i
         for k in range(4):
             f[i, k] = fb[k]
             info[i, k] = np.nan
+    for k in range(4):  # finite input whose products overflow (|d| ~ 1e200 m) ends here too
+        if not math.isfinite(f[i, k]):
+            hover_share_row(w0, f_max, f, info, i, w_c)
+            return False, False, 0.0
     y = 0.0
     for k in range(4):  # row 3 of W_c (eq. 13): d M_1 - sin(a) M_2 + cos(a) M_3
         y += (d * mix[0, k] - sa * mix[1, k] + ca * mix[2, k]) * f[i, k]
