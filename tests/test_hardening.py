@@ -13,6 +13,7 @@ from cotransport_env.config import load_config
 from cotransport_env.control.allocation import allocate, fallback_weights
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.control.observation import OBS_DIM, OBS_FIELDS
+from cotransport_env.envs.outcome import SO3_DEFECT
 from cotransport_env.envs.sb3 import make_sb3_vec_env
 from cotransport_env.envs.single_agent import CoTransportEnv
 from cotransport_env.physics.geometry import mixing_matrix
@@ -62,7 +63,10 @@ def test_divergent_flight_ends_nonfinite_without_raising():
     assert step < 1999 and term["quad_0"] and not trunc["quad_0"]
     flags = [k for k, v in info["quad_0"].items() if k.startswith("terminated_") and v]
     assert flags == ["terminated_nonfinite"]
-    assert not np.isfinite(env.state()).all()  # the reason is true of the state
+    x = env.state()  # the reason is true of the state: not finite, or R has left SO(3)
+    R = x[6:15].reshape(3, 3)
+    assert not np.isfinite(x).all() or np.abs(R.T @ R - np.eye(3)).max() > SO3_DEFECT
+    assert step < 400, "a diverged rotation must end the episode before it turns into NaN"
 
 
 def test_huge_finite_start_state_resets_whole_and_ends_at_the_first_step():

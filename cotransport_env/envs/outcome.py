@@ -13,6 +13,12 @@ from cotransport_env.jit import kernel
 from cotransport_env.obstacles import assembly_disc, config_corners, disc_clearance_row
 from cotransport_env.sim.simulator import hover_thrust
 
+SO3_DEFECT = 1e-6
+"""The ``nonfinite`` termination also ends an episode whose rotation has left SO(3) by more
+than this (``max |R^T R - I|``): the RK4 step has diverged (e.g. spin rates far beyond what the
+control period resolves), and its numbers no longer describe a rigid body.  A healthy step
+keeps the defect near 1e-15 (two Newton projections per substep)."""
+
 TERMINATIONS = ("nonfinite", "ground", "tilt", "tube", "collision")
 REWARD_TERMS = ("alive", "position", "attitude", "effort", "termination")
 
@@ -73,6 +79,13 @@ def outcome_row(x, b, e_p, e_R, thrust, tp, flags, terms):
     finite = True
     for k in range(18):
         finite = finite and math.isfinite(x[b, k])
+    defect = 0.0  # max |R^T R - I|: the integrator has diverged when R leaves SO(3)
+    for i in range(3):
+        for j in range(3):
+            dot = (x[b, 6 + i] * x[b, 6 + j] + x[b, 9 + i] * x[b, 9 + j]
+                   + x[b, 12 + i] * x[b, 12 + j])
+            defect = max(defect, abs(dot - (1.0 if i == j else 0.0)))
+    finite = finite and defect <= SO3_DEFECT
     ep = math.sqrt(e_p[0] ** 2 + e_p[1] ** 2 + e_p[2] ** 2)
     eR = math.sqrt(e_R[0] ** 2 + e_R[1] ** 2 + e_R[2] ** 2)
     flags[b, 0] = not finite

@@ -19,13 +19,14 @@ step is terminated and penalised instead).
 
 Terminations (any ends every agent of the environment at once):
 
-| name      | condition                                                   |
-|-----------|-------------------------------------------------------------|
-| nonfinite | a component of the true state is NaN or infinite            |
-| ground    | payload ``z >= env.ground_z`` (z down: at or below ground)  |
-| tilt      | angle between body and inertial z axes ``> env.tilt_limit`` |
-| tube      | ``|e_p| > env.tube_radius``                                 |
-| collision | the assembly's disc touches a box of ``cfg.obstacles``      |
+| name      | condition                                                        |
+|-----------|------------------------------------------------------------------|
+| nonfinite | a component of the true state is NaN or infinite, or R has left  |
+|           | SO(3) by more than ``outcome.SO3_DEFECT`` (a diverged step)      |
+| ground    | payload ``z >= env.ground_z`` (z down: at or below ground)       |
+| tilt      | angle between body and inertial z axes ``> env.tilt_limit``      |
+| tube      | ``|e_p| > env.tube_radius``                                      |
+| collision | the assembly's disc touches a box of ``cfg.obstacles``           |
 
 The disc (``obstacles.assembly_disc``) bounds the whole assembly: radius = largest attachment
 radius + perturbation + centre-of-mass offset + rotor arm + ``payload.disc_margin``, thickness
