@@ -23,6 +23,15 @@ The 18 error features ``x`` are stacked with their products by the robot's own a
 vanishes with the errors; the actor (linear, or an MLP with tanh layers) has no biases, so the
 residual is exactly zero when a robot's errors are (see ``train/ppo_residual.py``).
 
+## Base controller
+``base=None`` (the shipped ``models/residual_hard.zip``): the distributed controller of eqs.
+(7)-(25).  ``base=IntegralGains(...)``: the integral controller of ``baselines.integral`` with
+those gains, so that the residual starts from its steady state (about 3-4 mm on paper_robust)
+and has only to learn what integral action misses (transients, gusts, band-edge torques).  A
+model trained on a base records it in its zip (the model attribute ``residual_base``, see
+:func:`base_record`), and :meth:`ResidualPolicy.load` rebuilds it; zips without it (trained
+before) are on the plain controller.
+
 Per-robot internal state (the integrators): ``act`` takes the dict ``{agent: obs}`` of all
 agents (state per agent name) or observations (..., OBS_DIM) with one robot per row (state per
 row: the same robots in the same order on every call of an episode); call
@@ -37,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
+from baselines.integral import IntegralGains, IntegralWrenchController
 from cotransport_env.config import Config
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.control.observation import split_observation
@@ -105,23 +115,31 @@ class ResidualPolicy:
             PPO output, clipped here to [-1, 1]).
         cfg: the scenario (controller, ``env.residual_scale``, ``sim.control_dt``).
         residual_scale: N per rotor at |a| = 1 (default ``cfg.env.residual_scale``).
+        base: None (the distributed controller) or the gains of the integral controller the
+            residual is added to (see the module docstring).
     """
 
-    def __init__(self, actor: object, cfg: Config, residual_scale: float | None = None):
+    def __init__(self, actor: object, cfg: Config, residual_scale: float | None = None,
+                 base: IntegralGains | None = None):
         self.actor = actor
         self.controller = DistributedWrenchController.from_config(cfg)
+        self.base = self.controller if base is None else \
+            IntegralWrenchController.from_config(cfg, base)
         self.features = OwnErrorFeatures(self.controller, cfg.sim.control_dt)
         self.scale = cfg.env.residual_scale if residual_scale is None else residual_scale
 
     @classmethod
     def load(cls, path: str | Path, cfg: Config, residual_scale: float | None = None,
              ) -> ResidualPolicy:
-        """The policy of an SB3 PPO zip (imports torch)."""
-        return cls(load_actor(path), cfg, residual_scale)
+        """The policy of an SB3 PPO zip on the base it records (imports torch)."""
+        actor, base = load_actor_and_base(path)
+        return cls(actor, cfg, residual_scale, base)
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Zero the integrators of all rows or of the rows of ``mask`` (episode starts)."""
         self.features.reset(mask)
+        if self.base is not self.controller:
+            self.base.reset(mask)
 
     def residual(self, obs: np.ndarray) -> np.ndarray:
         """Residual thrusts (..., 4) in N (advances the integrators)."""
@@ -131,7 +149,7 @@ class ResidualPolicy:
 
     def thrusts_and_fallback(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Rotor thrusts (..., 4) in N and the controller's allocation-fallback flags (...)."""
-        f_ctrl, fallback = self.controller.thrusts_and_fallback(obs)
+        f_ctrl, fallback = self.base.thrusts_and_fallback(obs)
         f = np.clip(f_ctrl + self.residual(obs), 0.0, self.controller.f_max)
         return f, fallback
 
@@ -145,9 +163,40 @@ class ResidualPolicy:
 
 def load_actor(path: str | Path) -> object:
     """The deterministic actor ``features (n, 54) -> actions (n, 4)`` of an SB3 PPO zip."""
+    return load_actor_and_base(path)[0]
+
+
+def load_actor_and_base(path: str | Path) -> tuple[object, IntegralGains | None]:
+    """The actor of an SB3 PPO zip and the base it was trained on (:func:`base_from_record`
+    of its ``residual_base`` attribute; None when it has none)."""
     from stable_baselines3 import PPO
 
-    return policy_actor(PPO.load(str(path), device="cpu").policy)
+    model = PPO.load(str(path), device="cpu")
+    record = getattr(model, "residual_base", None)
+    try:
+        base = base_from_record(record)
+    except ValueError as err:
+        raise ValueError(f"model {str(path)!r}: {err}") from None
+    return policy_actor(model.policy), base
+
+
+def base_record(base: IntegralGains | None) -> dict:
+    """What a model stores as ``residual_base`` (JSON): the base controller's name and gains."""
+    if base is None:
+        return {"name": "controller"}
+    return {"name": "integral", "gains": {k: float(v) for k, v in vars(base).items()}}
+
+
+def base_from_record(record: dict | None) -> IntegralGains | None:
+    """Inverse of :func:`base_record`; ``None`` (no record) is the plain controller."""
+    if record is None or record == {"name": "controller"}:
+        return None
+    names = set(vars(IntegralGains()))
+    if (not isinstance(record, dict) or record.get("name") != "integral"
+            or not isinstance(record.get("gains"), dict) or set(record["gains"]) != names):
+        raise ValueError(f"residual_base {record!r}; allowed: {{'name': 'controller'}} or "
+                         f"{{'name': 'integral', 'gains': {{{', '.join(sorted(names))}}}}}")
+    return IntegralGains(**{k: float(v) for k, v in record["gains"].items()})
 
 
 def policy_actor(policy: object) -> object:

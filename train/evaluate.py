@@ -104,7 +104,13 @@ def file_record(path: str | Path) -> dict:
 
 def load_residual_actor(path: str | Path) -> object:
     """The actor of a residual PPO zip, checked to be one (54 features in, 4 actions out)."""
-    from baselines.residual import FEATURE_DIM, policy_actor
+    return load_residual(path)[0]
+
+
+def load_residual(path: str | Path) -> tuple[object, object]:
+    """The actor of a residual PPO zip (checked as in :func:`load_residual_actor`) and the
+    base it records (``baselines.residual.base_from_record``: None = the controller)."""
+    from baselines.residual import FEATURE_DIM, base_from_record, policy_actor
 
     p = Path(path)
     if not p.is_file():
@@ -121,7 +127,11 @@ def load_residual_actor(path: str | Path) -> object:
         raise ValueError(f"model {str(path)!r} takes observations {obs} and gives actions "
                          f"{act}; a residual policy takes ({FEATURE_DIM},) features and gives "
                          "(4,) actions (is it a model of another task?)")
-    return policy_actor(model.policy)
+    try:
+        base = base_from_record(getattr(model, "residual_base", None))
+    except ValueError as err:
+        raise ValueError(f"model {str(path)!r}: {err}") from None
+    return policy_actor(model.policy), base
 
 
 def make_policies(names: list[str], models: dict[str, str]) -> dict[str, object]:
@@ -139,8 +149,8 @@ def make_policies(names: list[str], models: dict[str, str]) -> dict[str, object]
         else:
             from baselines.residual import ResidualPolicy
 
-            actor = load_residual_actor(models[name])
-            out[name] = lambda cfg, a=actor: ResidualPolicy(a, cfg)
+            actor, base = load_residual(models[name])
+            out[name] = lambda cfg, a=actor, b=base: ResidualPolicy(a, cfg, base=b)
     return out
 
 

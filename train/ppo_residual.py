@@ -1,6 +1,16 @@
 """Train the decentralised residual (one PPO policy shared by all robots) on the controller.
 
     python train/ppo_residual.py --config hard --total-timesteps 12000000 --seed 0
+    python train/ppo_residual.py --config paper_robust --base integral_tuned \
+        --mixture residual_mix --total-timesteps 20000000 --seed 0
+
+``--base integral_tuned`` adds the residual to the tuned integral controller
+(``configs/baselines/integral_tuned.yaml``) instead of the plain controller; ``--mixture NAME``
+trains across the scenario distribution of ``configs/train/NAME.yaml`` (team sizes, radii,
+masses, references, wind; ``train/scenario_mix.py``) instead of ``--config`` alone, which then
+is only the first validation cell.  Either one runs the base controller in Python on
+thrust-mode copies (``train.scenario_mix.base_residual_vec_env``); the saved models record
+their base (``baselines.residual.base_record``) so that ``ResidualPolicy.load`` rebuilds it.
 
 Every robot of every environment copy is one SB3 sub-env (``make_sb3_vec_env``, parameter
 sharing); the env runs in ``action_mode="residual"``; each robot's features come from its own
@@ -40,10 +50,13 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from baselines.integral import IntegralGains, IntegralWrenchController  # noqa: E402
 from baselines.residual import (  # noqa: E402
     FEATURE_DIM,
     OwnErrorFeatures,
     ResidualPolicy,
+    base_from_record,
+    base_record,
     policy_actor,
 )
 from cotransport_env.config import Config, ConfigError, load_config, parse_yaml, to_dict  # noqa: E402
@@ -69,6 +82,14 @@ from train.run_folder import (  # noqa: E402
     save_checkpoint,
     stop_on_signals,
 )
+from train.scenario_mix import (  # noqa: E402
+    Mixture,
+    base_residual_vec_env,
+    load_mixture,
+    make_mixture_vec_env,
+    parse_mixture,
+)
+from train.tune_integral import TUNED_PATH, load_gains  # noqa: E402
 
 
 @dataclass
@@ -98,8 +119,12 @@ class Args:
     eval_steps: int | None = None  # control steps per validation episode (default max_steps)
     progress_bar: bool = True
     overwrite: bool = False  # replace the run files of an existing --run-dir
+    base: str = "controller"  # base of the residual: controller or integral_tuned
+    mixture: str | None = None  # training scenario distribution in configs/train/ (or a path)
 
 
+BASES = ("controller", "integral_tuned")
+"""The base controllers ``--base`` accepts."""
 RESUME_FLAGS = frozenset({"resume", "total_timesteps", "progress_bar"})
 """The options ``--resume`` takes; any other must be left out or equal the run's own."""
 _MIN_INT = {"total_timesteps": 1, "seed": 0, "num_envs": 1, "n_steps": 1, "batch_size": 1,
@@ -108,7 +133,7 @@ _MIN_INT = {"total_timesteps": 1, "seed": 0, "num_envs": 1, "n_steps": 1, "batch
 """Smallest value of each integer option (``seed >= 0`` keeps the training seeds above the
 validation seeds, see ``train.common``; ``sde_sample_freq = -1`` means once per rollout)."""
 _PARSER = dict(description=__doc__.split("\n")[0],
-               types={"run_dir": str, "resume": str, "eval_steps": int},
+               types={"run_dir": str, "resume": str, "eval_steps": int, "mixture": str},
                list_help="key=value, repeatable")
 
 
@@ -145,6 +170,8 @@ def check_args(args: Args, source: str = "") -> None:
         v = getattr(args, name)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not ok(v):
             raise bad(name, allowed)
+    if args.base not in BASES:
+        raise bad("base", " or ".join(BASES))
     if args.resume and args.overwrite:
         raise UsageError("--overwrite cannot be combined with --resume (which continues a run)")
     parse_overrides(args.override)
@@ -167,13 +194,31 @@ def resolve_config(args: Args) -> Config:
     return load_config(args.config, action_mode="residual", **parse_overrides(args.override))
 
 
-def make_env(cfg: Config, num_envs: int, seed: int) -> object:
-    """Feature VecEnv (see :func:`feature_vec_env`) under reward-only VecNormalize."""
+def base_gains(name: str) -> IntegralGains | None:
+    """The base of ``--base``: None (the controller) or the tuned integral gains."""
+    return None if name == "controller" else load_gains(TUNED_PATH)
+
+
+def make_env(cfg: Config, num_envs: int, seed: int, base: IntegralGains | None = None,
+             mixture: Mixture | None = None) -> object:
+    """Feature VecEnv under reward-only VecNormalize: on the controller in residual mode (see
+    :func:`feature_vec_env`) or, with an integral ``base`` or a ``mixture`` (whose copies then
+    replace the ``num_envs`` copies of ``cfg``), on the base run in Python over thrust-mode
+    copies (``train.scenario_mix``)."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     from cotransport_env.envs.sb3 import make_sb3_vec_env
 
-    venv = feature_vec_env(make_sb3_vec_env(num_envs, cfg, seed=seed), cfg)
+    if base is None and mixture is None:
+        venv = feature_vec_env(make_sb3_vec_env(num_envs, cfg, seed=seed), cfg)
+    else:
+        thrust_cfg = replace(cfg, env=replace(cfg.env, action_mode="thrust"))
+        raw = make_sb3_vec_env(num_envs, thrust_cfg, seed=seed) if mixture is None else \
+            make_mixture_vec_env(mixture, seed)
+        ctrl = DistributedWrenchController.from_config(cfg)
+        policy = ctrl if base is None else IntegralWrenchController.from_config(cfg, base)
+        venv = base_residual_vec_env(raw, policy, OwnErrorFeatures(ctrl, cfg.sim.control_dt),
+                                     cfg.env.residual_scale, ctrl.f_max)
     return VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99)
 
 
@@ -195,11 +240,14 @@ def feature_vec_env(venv: object, cfg: Config) -> object:
 
         def step_wait(self) -> tuple:
             obs, rew, done, infos = self.venv.step_wait()
-            for k in np.flatnonzero(done):  # terminal features, with the episode's integrators
-                terminal = infos[k]["terminal_observation"]
-                obs_k = obs.copy()
-                obs_k[k] = terminal
-                infos[k]["terminal_observation"] = self._peek(obs_k)[k]
+            ended = np.flatnonzero(done)
+            if len(ended):  # terminal features, with the episodes' integrators (all ended
+                last = obs.copy()  # rows at once: a copy's robots end together)
+                for k in ended:
+                    last[k] = infos[k]["terminal_observation"]
+                x = self._peek(last)
+                for k in ended:
+                    infos[k]["terminal_observation"] = x[k]
             self.features.reset(done)
             return self.features(obs), rew, done, infos
 
@@ -223,8 +271,9 @@ def freeze_actor_biases(policy: object) -> None:
                 m.bias.requires_grad_(False)
 
 
-def build_model(args: Args, env: object, run_dir: Path) -> object:
-    """A fresh PPO with the zero-start actor."""
+def build_model(args: Args, env: object, run_dir: Path, base: IntegralGains | None = None,
+                ) -> object:
+    """A fresh PPO with the zero-start actor, recording its ``base`` (None: the controller)."""
     import torch
     from stable_baselines3 import PPO
 
@@ -238,21 +287,41 @@ def build_model(args: Args, env: object, run_dir: Path) -> object:
     with torch.no_grad():
         model.policy.action_net.weight.zero_()
     freeze_actor_biases(model.policy)
+    model.residual_base = base_record(base)  # saved with every zip (SB3 keeps attributes)
     return model
 
 
+def validation_score(ep: object) -> tuple[float, float]:
+    """Mean whole-episode RMS and mean score ``(whole + last-half RMS) / 2`` of |e_p| (m)."""
+    err = np.nan_to_num(ep.pos_error, nan=1.0)  # a terminated episode counts 1 m after its end
+    whole = np.sqrt(np.mean(err ** 2, 1))
+    steady = np.sqrt(np.mean(err[:, err.shape[1] // 2:] ** 2, 1))
+    return float(np.mean(whole)), float(np.mean((whole + steady) / 2))
+
+
 def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
-                        wall: Callable[[], float], every: int | None = None) -> object:
+                        wall: Callable[[], float], every: int | None = None,
+                        base: IntegralGains | None = None, cells: tuple = ()) -> object:
     """Every ``every`` robot-steps (default ``eval_freq``) and at the end of training:
-    validation RMS position error of controller + residual vs the controller alone, logged;
-    ``best.zip`` if it improved, then the ``last`` checkpoint, and only then the row of
-    ``curve.csv`` (so a kill cannot repeat it)."""
+    validation RMS position error of base + residual vs the base alone (``base``: None = the
+    controller) on ``cfg`` and the extra ``cells``, means over cells, logged; ``best.zip`` if
+    the score improved (with ``--base controller`` and no cells: the whole-episode RMS, as
+    before; else the mean of whole-episode and last-half RMS), then the ``last`` checkpoint,
+    and only then the row of ``curve.csv`` (so a kill cannot repeat it)."""
     every = args.eval_freq if every is None else every
     from stable_baselines3.common.callbacks import BaseCallback
 
     seeds = [VALIDATION_SEED + k for k in range(args.eval_episodes)]
-    ctrl = DistributedWrenchController.from_config(cfg)
-    base = float(np.mean(run_episodes(cfg, ctrl, seeds, args.eval_steps).rms_pos))
+    cfgs = (cfg,) + tuple(cells)
+    by_steady = base is not None or bool(cells)
+
+    def fly(make: Callable[[Config], object]) -> tuple[float, float]:
+        scores = [validation_score(run_episodes(c, make(c), seeds, args.eval_steps))
+                  for c in cfgs]
+        whole, score = np.mean(scores, 0)
+        return float(whole), float(score if by_steady else whole)
+
+    reference = fly(lambda c: ResidualPolicy(lambda x: np.zeros((len(x), 4)), c, base=base))[0]
     curve = run_dir / "curve.csv"
 
     class Validation(BaseCallback):
@@ -266,14 +335,15 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
                 self._validate()
 
         def _validate(self) -> None:
-            pol = ResidualPolicy(policy_actor(self.model.policy), cfg)
-            rms = float(np.mean(run_episodes(cfg, pol, seeds, args.eval_steps).rms_pos))
+            actor = policy_actor(self.model.policy)
+            rms, score = fly(lambda c: ResidualPolicy(actor, c, base=base))
             self.logger.record("validation/rms_pos_residual_m", rms)
-            self.logger.record("validation/rms_pos_controller_m", base)
-            row = f"{self.num_timesteps},{wall():.1f},{rms:.6f},{base:.6f}"
+            self.logger.record("validation/rms_pos_controller_m", reference)
+            self.logger.record("validation/score_m", score)
+            row = f"{self.num_timesteps},{wall():.1f},{rms:.6f},{reference:.6f}"
             state.update(last_eval=self.num_timesteps, curve_row=row, wall_s=wall())
-            if rms < state.get("best_rms", np.inf):
-                state["best_rms"] = rms
+            if score < state.get("best_rms", np.inf):
+                state["best_rms"] = score
                 atomic_write(run_dir / "best.zip", self.model.save)
             save_checkpoint(run_dir, self.model, state)
             append_row(curve, row)
@@ -281,9 +351,11 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
     return Validation()
 
 
-def start_run(args: Args) -> tuple[Config, Path, object, dict]:
-    """A new run folder (refusing an existing one unless ``--overwrite``), its config and a
-    fresh model, checkpointed at step 0 so that the run can be resumed from the start."""
+def start_run(args: Args) -> tuple[Config, Path, object, dict, IntegralGains | None,
+                                   Mixture | None]:
+    """A new run folder (refusing an existing one unless ``--overwrite``), its config, a fresh
+    model (checkpointed at step 0 so that the run can be resumed from the start), its base and
+    mixture (also written to ``base.json`` and ``mixture.yaml``)."""
     cfg = resolve_config(args)
     stamp = time.strftime("%Y%m%d-%H%M%S")
     run_dir = Path(args.run_dir or f"runs/{Path(args.config).stem}_s{args.seed}_{stamp}")
@@ -294,13 +366,43 @@ def start_run(args: Args) -> tuple[Config, Path, object, dict]:
     text = yaml.safe_dump(to_dict(cfg), sort_keys=False)
     atomic_write(run_dir / "config.yaml", lambda f: f.write(text.encode()))
     atomic_write(run_dir / "curve.csv", lambda f: f.write((CURVE_HEADER + "\n").encode()))
-    model = build_model(args, make_env(cfg, args.num_envs, train_seed(args.seed)), run_dir)
+    base, mixture = base_gains(args.base), load_mixture(args.mixture) if args.mixture else None
+    base_text = json.dumps(base_record(base), indent=1)
+    atomic_write(run_dir / "base.json", lambda f: f.write(base_text.encode()))
+    if mixture is not None:
+        atomic_write(run_dir / "mixture.yaml", lambda f: f.write(mixture.text.encode()))
+    env = make_env(cfg, args.num_envs, train_seed(args.seed), base, mixture)
+    model = build_model(args, env, run_dir, base)
     state = {"wall_s": 0.0, "resumes": 0}
     save_checkpoint(run_dir, model, state)
-    return cfg, run_dir, model, state
+    return cfg, run_dir, model, state, base, mixture
 
 
-def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object, dict]:
+def run_base_and_mixture(run_dir: Path, saved: Args) -> tuple[IntegralGains | None,
+                                                               Mixture | None]:
+    """The base and mixture a run was started with (its ``base.json``, ``mixture.yaml``;
+    runs from before they existed: the controller, no mixture)."""
+    path = run_dir / "base.json"
+    record = read_run_file(path, json.load, "the run's base controller") if path.is_file() \
+        else None
+    try:
+        base = base_from_record(record)
+    except ValueError as err:
+        raise UsageError(f"{path}: {err}") from None
+    mixture = None
+    if saved.mixture:
+        path = run_dir / "mixture.yaml"
+        if not path.is_file():
+            raise UsageError(f"{path} not found (the run's scenario mixture)")
+        try:
+            mixture = parse_mixture(path.read_text(), str(path))
+        except ConfigError as err:
+            raise UsageError(str(err)) from None
+    return base, mixture
+
+
+def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object, dict,
+                                                    IntegralGains | None, Mixture | None]:
     """The run of ``args.resume``: every file checked (a bad one named) before the model is
     loaded, options compared with the run's own, ``curve.csv`` cut back to the checkpoint."""
     from stable_baselines3 import PPO
@@ -330,7 +432,9 @@ def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object,
         raise UsageError(f"{last} not found (the last checkpoint){hint}")
     remove_stale_temporaries(run_dir)
     state["resumes"] = int(state.get("resumes", 0)) + 1
-    env = make_env(cfg, saved.num_envs, train_seed(saved.seed) + 1000 * state["resumes"])
+    base, mixture = run_base_and_mixture(run_dir, saved)
+    env = make_env(cfg, saved.num_envs, train_seed(saved.seed) + 1000 * state["resumes"], base,
+                   mixture)
     norm.set_venv(env.venv)
     model = read_run_file(last, lambda f: PPO.load(f, env=norm, device="cpu",
                                                    tensorboard_log=str(run_dir / "tb")),
@@ -338,7 +442,7 @@ def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object,
     freeze_actor_biases(model.policy)
     repair_curve(run_dir / "curve.csv", model.num_timesteps, state.get("curve_row"))
     keep = {k: getattr(args, k) for k in ("total_timesteps", "progress_bar") if k in given}
-    return replace(saved, **keep), cfg, run_dir, model, state
+    return replace(saved, **keep), cfg, run_dir, model, state, base, mixture
 
 
 def _saved_args(run_dir: Path) -> Args:
@@ -417,9 +521,10 @@ def main(argv: list[str] | None = None) -> Path:
     check_args(args)
     with stop_on_signals() as request:
         if args.resume:
-            args, cfg, run_dir, model, state = resume_run(args, given)
+            args, cfg, run_dir, model, state, base, mixture = resume_run(args, given)
         else:
-            cfg, run_dir, model, state = start_run(args)
+            cfg, run_dir, model, state, base, mixture = start_run(args)
+        cells = () if mixture is None else mixture.validation
         start, wall0 = time.perf_counter(), float(state.get("wall_s", 0.0))
 
         def wall() -> float:
@@ -432,7 +537,8 @@ def main(argv: list[str] | None = None) -> Path:
         every = min(args.eval_freq, max(rollout, remaining // 10))
         status = None
         try:
-            callback = CallbackList([validation_callback(args, cfg, run_dir, state, wall, every),
+            callback = CallbackList([validation_callback(args, cfg, run_dir, state, wall, every,
+                                                         base, cells),
                                      stop_callback(request)])
             if remaining > 0 and not request:
                 model.learn(remaining, callback=callback, progress_bar=args.progress_bar,

@@ -1,0 +1,153 @@
+"""The training layers of train/scenario_mix.py against the environment's own paths, and the
+residual-on-a-base record that ResidualPolicy.load reads back."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from baselines.integral import IntegralGains, IntegralWrenchController
+from baselines.residual import (
+    FEATURE_DIM,
+    OwnErrorFeatures,
+    ResidualPolicy,
+    base_from_record,
+    base_record,
+)
+from cotransport_env.config import ConfigError, load_config
+from cotransport_env.control.distributed import DistributedWrenchController
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+pytest.importorskip("stable_baselines3")
+
+from train.scenario_mix import (  # noqa: E402
+    base_residual_vec_env,
+    load_mixture,
+    make_mixture_vec_env,
+    parse_mixture,
+)
+
+
+def test_base_record_round_trip_and_errors():
+    g = IntegralGains(kip=1.0, kiR=14.0, force_limit=1.0, torque_limit=0.6)
+    assert base_from_record(base_record(g)) == g
+    assert base_from_record(base_record(None)) is None
+    assert base_from_record(None) is None  # zips from before the record: the controller
+    with pytest.raises(ValueError, match="allowed: .*'name': 'integral'"):
+        base_from_record({"name": "integral", "gains": {"kip": 1.0}})
+
+
+def test_residual_on_the_controller_equals_the_compiled_residual_mode():
+    """The Python wrapper on the plain controller over thrust-mode copies flies exactly the
+    trajectory of the environment's own residual mode (compiled controller) for the same
+    actions: the two paths are independent implementations of f = f_ctrl + scale a."""
+    from cotransport_env.envs.sb3 import make_sb3_vec_env
+
+    cfg = load_config("paper_robust")
+    ctrl = DistributedWrenchController.from_config(cfg)
+    residual = make_sb3_vec_env(2, load_config("paper_robust", action_mode="residual"), seed=5)
+    wrapped = base_residual_vec_env(make_sb3_vec_env(2, cfg, seed=5), ctrl,
+                                    OwnErrorFeatures(ctrl, cfg.sim.control_dt),
+                                    cfg.env.residual_scale, ctrl.f_max)
+    obs_r = residual.reset()
+    wrapped.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        a = rng.uniform(-1, 1, (residual.num_envs, 4))
+        residual.step_async(a)
+        wrapped.step_async(a)
+        obs_r, rew_r, _, _ = residual.step_wait()
+        _, rew_w, _, _ = wrapped.step_wait()
+    np.testing.assert_allclose(wrapped.venv.task.sim.x, residual.task.sim.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(rew_w, rew_r, rtol=0, atol=1e-9)
+
+
+def test_zero_residual_on_the_integral_flies_the_integral_controller():
+    """With zero actions the wrapper is the integral controller: its payload states equal
+    those of IntegralWrenchController driving the same thrust-mode copies directly."""
+    from cotransport_env.control.policy import thrust_to_action
+    from cotransport_env.envs.sb3 import make_sb3_vec_env
+
+    cfg = load_config("paper_robust")
+    gains = IntegralGains(kip=1.0, kiR=14.0, force_limit=1.0, torque_limit=0.6)
+    ctrl = DistributedWrenchController.from_config(cfg)
+    wrapped = base_residual_vec_env(make_sb3_vec_env(2, cfg, seed=9),
+                                    IntegralWrenchController.from_config(cfg, gains),
+                                    OwnErrorFeatures(ctrl, cfg.sim.control_dt),
+                                    cfg.env.residual_scale, ctrl.f_max)
+    direct = make_sb3_vec_env(2, cfg, seed=9)
+    integral = IntegralWrenchController.from_config(cfg, gains)
+    x = wrapped.reset()
+    assert x.shape == (16, FEATURE_DIM)
+    obs = direct.reset()
+    for _ in range(40):
+        wrapped.step_async(np.zeros((16, 4)))
+        wrapped.step_wait()
+        direct.step_async(thrust_to_action(integral.thrusts(obs), ctrl.f_max))
+        obs = direct.step_wait()[0]
+    np.testing.assert_array_equal(wrapped.venv.task.sim.x, direct.task.sim.x)
+
+
+def test_mixture_concatenates_scenarios_with_distinct_seeds():
+    mix = parse_mixture("""
+copies:
+  - {base: paper_robust, copies: 2}
+  - {base: paper_robust, overrides: {attachments.num_quadrotors: 6}}
+validation:
+  - {base: hard}
+""")
+    venv = make_mixture_vec_env(mix, 1000)
+    assert venv.num_envs == 2 * 8 + 6
+    obs = venv.reset()
+    from cotransport_env.control.observation import split_observation
+    from cotransport_env.envs.sb3 import make_sb3_vec_env
+
+    n = split_observation(obs)["num_quadrotors"]
+    np.testing.assert_array_equal(n, [8] * 16 + [6] * 6)
+    # entry 1 is seeded after the 16 robots of entry 0: the same as on its own
+    alone = make_sb3_vec_env(1, mix.configs[1], seed=1016).reset()
+    np.testing.assert_array_equal(obs[16:], alone)
+    venv.step_async(np.zeros((22, 4)))
+    o, r, d, infos = venv.step_wait()
+    assert o.shape == (22, obs.shape[1]) and r.shape == d.shape == (22,) and len(infos) == 22
+
+
+@pytest.mark.parametrize("text, match", [
+    ("copies: []", "non-empty list"),
+    ("copies: [{base: paper_robust, copies: 0}]", r"copies\[0\].copies = 0; allowed"),
+    ("copies: [{base: paper_robust, overrides: {gains.kp: 3.0}}, {base: paper_robust}]",
+     "changes the controller's parameters"),
+    ("copies: [{base: paper_robust, colour: red}]", "allowed: a mapping with 'base'"),
+    ("copies: [{base: paper_robust, overrides: {payload.mass: -1}}]", r"copies\[0\]"),
+])
+def test_bad_mixture_is_refused_with_the_entry_named(text, match):
+    with pytest.raises(ConfigError, match=match):
+        parse_mixture(text)
+
+
+def test_shipped_mixture_spans_team_sizes_6_to_16():
+    mix = load_mixture("residual_mix")
+    sizes = {c.attachments.num_quadrotors for c in mix.configs}
+    assert min(sizes) == 6 and max(sizes) == 16
+    assert {c.env.action_mode for c in mix.configs} == {"thrust"}
+
+
+def test_residual_policy_on_integral_base_resets_both_integrators():
+    cfg = load_config("paper_robust")
+    gains = IntegralGains()
+    pol = ResidualPolicy(lambda x: np.zeros((len(x), 4)), cfg, base=gains)
+    ref = IntegralWrenchController.from_config(cfg, gains)
+    from cotransport_env.sim.simulator import TransportSim
+
+    sim = TransportSim(cfg, 1)
+    rngs = [np.random.default_rng(2)]
+    sim.reset(rngs)
+    for _episode in range(2):
+        for _ in range(5):
+            o = sim.observe(rngs)
+            f = ref.thrusts(o)
+            np.testing.assert_array_equal(pol.thrusts_and_fallback(o)[0], f)
+            sim.step(f, rngs)
+        pol.reset()
+        ref.reset()

@@ -1,0 +1,252 @@
+"""Training across a scenario distribution, on a base controller run in Python.
+
+Two SB3 ``VecEnv`` layers used by ``train/ppo_residual.py`` (``--mixture``, ``--base``):
+
+- :class:`MixtureVecEnv` concatenates thrust-mode task copies of *different* scenarios (team
+  size N, attachment radius, payload mass, reference, wind) into one VecEnv of
+  ``sum_j M_j N_j`` robots, so one shared policy meets all of them in every rollout.
+- :class:`BaseResidualVecEnv` turns a thrust-mode VecEnv into the residual task on any base
+  policy with per-robot state (e.g. the integral controller): each robot's action ``a`` in
+  [-1, 1]^4 adds ``residual_scale * a`` N to the base thrusts computed from that robot's own
+  observation, and each robot observes its own features (``baselines.residual``).
+
+A mixture file (YAML, ``configs/train/``) lists the copies and the validation cells::
+
+    name: residual_mix
+    overrides: {env.attitude_weight: 0.05}   # optional: applied to every copy (the reward)
+    copies:                      # each entry: a scenario, its overrides, how many copies
+      - {base: paper_robust, copies: 2}
+      - {base: paper_robust, overrides: {attachments.num_quadrotors: 6}}
+    validation:                  # extra validation cells (besides --config)
+      - {base: paper_robust, overrides: {attachments.num_quadrotors: 6}}
+
+All copies must share the controller's parameters (gains, rotor geometry, f_max, allocation),
+because one base controller serves every robot; :func:`load_mixture` checks it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from baselines.residual import FEATURE_DIM
+from cotransport_env.config import Config, ConfigError, load_config
+from cotransport_env.control.distributed import DistributedWrenchController
+from cotransport_env.control.policy import thrust_to_action
+
+ROOT = Path(__file__).resolve().parents[1]
+MIXTURE_DIR = ROOT / "configs" / "train"
+
+
+@dataclass(frozen=True)
+class Mixture:
+    """A resolved mixture file.
+
+    Attributes:
+        name: the file's ``name``.
+        configs: one thrust-mode ``Config`` per entry of ``copies``.
+        copies: task copies of each entry.
+        validation: extra validation cells (thrust-mode configs).
+        text: the file's text (copied into the run folder so that a resume rebuilds it).
+    """
+
+    name: str
+    configs: tuple[Config, ...]
+    copies: tuple[int, ...]
+    validation: tuple[Config, ...]
+    text: str
+
+
+def mixture_path(name: str | Path) -> Path:
+    """A mixture name in ``configs/train/`` or a YAML path."""
+    p = Path(name)
+    if p.suffix in (".yaml", ".yml") or p.is_file():
+        return p
+    return MIXTURE_DIR / f"{name}.yaml"
+
+
+def _entry_config(entry: Any, where: str, common: dict | None = None) -> Config:
+    if not isinstance(entry, dict) or "base" not in entry or \
+            set(entry) - {"base", "overrides", "copies"}:
+        raise ConfigError(f"{where}: {entry!r}; allowed: a mapping with 'base' (a scenario) and "
+                          f"optional 'overrides' (key: value) and 'copies' (integer >= 1)")
+    overrides = entry.get("overrides") or {}
+    if not isinstance(overrides, dict):
+        raise ConfigError(f"{where}.overrides: {overrides!r}; allowed: a mapping key: value")
+    try:
+        return load_config(entry["base"], **{"env.action_mode": "thrust", **(common or {}),
+                                             **overrides})
+    except ConfigError as err:
+        raise ConfigError(f"{where}: {err}") from None
+
+
+def parse_mixture(text: str, source: str = "mixture") -> Mixture:
+    """A :class:`Mixture` from YAML text (errors name the entry and the allowed values)."""
+    data = yaml.safe_load(text)
+    if not isinstance(data, dict) or not isinstance(data.get("copies"), list) \
+            or not data["copies"]:
+        raise ConfigError(f"{source}: 'copies' must be a non-empty list of scenario entries")
+    common = data.get("overrides") or {}
+    if not isinstance(common, dict):
+        raise ConfigError(f"{source}: overrides: {common!r}; allowed: a mapping key: value "
+                          "(applied to every training copy, not to the validation cells)")
+    configs, copies = [], []
+    for k, entry in enumerate(data["copies"]):
+        configs.append(_entry_config(entry, f"{source}: copies[{k}]", common))
+        n = entry.get("copies", 1)
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ConfigError(f"{source}: copies[{k}].copies = {n!r}; allowed: an integer >= 1")
+        copies.append(n)
+    validation = tuple(_entry_config(e, f"{source}: validation[{k}]")
+                       for k, e in enumerate(data.get("validation") or []))
+    ref = DistributedWrenchController.from_config(configs[0])
+    for k, cfg in enumerate(configs[1:] + list(validation), 1):
+        c = DistributedWrenchController.from_config(cfg)
+        if (c.gains, c.moment_arm, c.yaw_coefficient, c.f_max, c.rotor_layout, c.gravity,
+                c.method, c.solver) != (ref.gains, ref.moment_arm, ref.yaw_coefficient,
+                                        ref.f_max, ref.rotor_layout, ref.gravity, ref.method,
+                                        ref.solver):
+            raise ConfigError(f"{source}: entry {k} changes the controller's parameters (gains, "
+                              "rotor geometry, f_max, gravity or allocation); allowed: only the "
+                              "task (N, attachments, payload, reference, noise, wind)")
+    if sum(m * c.attachments.num_quadrotors for m, c in zip(copies, configs, strict=True)) >= 1000:
+        raise ConfigError(f"{source}: 1000 robots or more in total; the training seed ranges "
+                          "(train/common.py) allow fewer")
+    return Mixture(str(data.get("name", source)), tuple(configs), tuple(copies), validation,
+                   text)
+
+
+def load_mixture(name: str | Path) -> Mixture:
+    """:func:`parse_mixture` of a file in ``configs/train/`` or a path."""
+    path = mixture_path(name)
+    if not path.is_file():
+        raise ConfigError(f"mixture {str(name)!r}: no such file ({path})")
+    return parse_mixture(path.read_text(), str(path))
+
+
+def _vec_env_base() -> type:
+    from stable_baselines3.common.vec_env import VecEnv
+
+    return VecEnv
+
+
+def make_mixture_vec_env(mixture: Mixture, seed: int) -> object:
+    """A :class:`MixtureVecEnv` of every entry's copies; entry ``j`` is seeded with ``seed``
+    plus the number of robots before it, so every robot's seed is distinct (train/common.py)."""
+    from cotransport_env.envs.sb3 import make_sb3_vec_env
+
+    venvs, offset = [], 0
+    for cfg, m in zip(mixture.configs, mixture.copies, strict=True):
+        venvs.append(make_sb3_vec_env(m, cfg, seed=seed + offset))
+        offset += m * cfg.attachments.num_quadrotors
+    return MixtureVecEnv(venvs)
+
+
+class MixtureVecEnv(_vec_env_base()):
+    """Sub-VecEnvs (same spaces) side by side: sub-env indices run through them in order."""
+
+    def __init__(self, venvs: list) -> None:
+        self.venvs = list(venvs)
+        self.bounds = np.cumsum([0] + [v.num_envs for v in self.venvs])
+        super().__init__(int(self.bounds[-1]), self.venvs[0].observation_space,
+                         self.venvs[0].action_space)
+
+    def _split(self, indices: Any) -> list[tuple[object, list[int]]]:
+        idx = self._get_indices(indices)
+        out = []
+        for j, v in enumerate(self.venvs):
+            lo, hi = self.bounds[j], self.bounds[j + 1]
+            local = [int(i - lo) for i in idx if lo <= i < hi]
+            if local:
+                out.append((v, local))
+        return out
+
+    def reset(self) -> np.ndarray:
+        return np.concatenate([v.reset() for v in self.venvs])
+
+    def step_async(self, actions: np.ndarray) -> None:
+        for j, v in enumerate(self.venvs):
+            v.step_async(actions[self.bounds[j]:self.bounds[j + 1]])
+
+    def step_wait(self) -> tuple:
+        outs = [v.step_wait() for v in self.venvs]
+        infos = [i for o in outs for i in o[3]]
+        return (np.concatenate([o[0] for o in outs]), np.concatenate([o[1] for o in outs]),
+                np.concatenate([o[2] for o in outs]), infos)
+
+    def close(self) -> None:
+        for v in self.venvs:
+            v.close()
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list:
+        return [x for v, loc in self._split(indices) for x in v.get_attr(attr_name, loc)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        for v, loc in self._split(indices):
+            v.set_attr(attr_name, value, loc)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: Any = None,
+                   **method_kwargs: Any) -> list:
+        return [x for v, loc in self._split(indices)
+                for x in v.env_method(method_name, *method_args, indices=loc, **method_kwargs)]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+        return [x for v, loc in self._split(indices) for x in v.env_is_wrapped(wrapper_class, loc)]
+
+    def seed(self, seed: int | None = None) -> list:
+        return [x for j, v in enumerate(self.venvs)
+                for x in v.seed(None if seed is None else seed + int(self.bounds[j]))]
+
+
+def base_residual_vec_env(venv: object, base: object, features: object, scale: float,
+                          f_max: float) -> object:
+    """Wrap a thrust-mode VecEnv (one robot per sub-env, fixed order) into the residual task on
+    ``base`` (``thrusts_and_fallback(obs)``, ``reset(mask)``), observing ``features(obs)``
+    (an ``OwnErrorFeatures``); residual ``scale`` N per rotor at |a| = 1, thrusts clipped to
+    [0, f_max]."""
+    from gymnasium import spaces
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    class BaseResidualVecEnv(VecEnvWrapper):
+        def __init__(self) -> None:
+            box = spaces.Box(-np.inf, np.inf, (FEATURE_DIM,), np.float32)
+            super().__init__(venv, observation_space=box)
+            self.base, self.features = base, features
+            self._reset_base = getattr(base, "reset", lambda mask=None: None)  # stateless base
+            self._f: np.ndarray | None = None
+
+        def _prepare(self, obs: np.ndarray) -> np.ndarray:
+            self._f = self.base.thrusts_and_fallback(obs)[0]
+            return self.features(obs)
+
+        def reset(self) -> np.ndarray:
+            self.features.reset()
+            self._reset_base()
+            return self._prepare(self.venv.reset())
+
+        def step_async(self, actions: np.ndarray) -> None:
+            f = np.clip(self._f + scale * np.clip(np.asarray(actions, float), -1.0, 1.0),
+                        0.0, f_max)
+            self.venv.step_async(thrust_to_action(f, f_max))
+
+        def step_wait(self) -> tuple:
+            obs, rew, done, infos = self.venv.step_wait()
+            ended = np.flatnonzero(done)
+            if len(ended):  # terminal features, with the episodes' integrators
+                last = obs.copy()
+                for k in ended:
+                    last[k] = infos[k]["terminal_observation"]
+                saved = self.features._ip.copy(), self.features._iR.copy()
+                x = self.features(last)
+                self.features._ip, self.features._iR = saved
+                for k in ended:
+                    infos[k]["terminal_observation"] = x[k]
+            self.features.reset(done)
+            self._reset_base(done)
+            return self._prepare(obs), rew, done, infos
+
+    return BaseResidualVecEnv()
