@@ -151,3 +151,23 @@ def test_residual_policy_on_integral_base_resets_both_integrators():
             sim.step(f, rngs)
         pol.reset()
         ref.reset()
+
+
+@pytest.mark.parametrize("base", [None, IntegralGains()])
+def test_training_env_survives_episode_ends_with_terminal_features(base):
+    """All robots of a copy end together; their terminal features come from the episode's
+    integrators (the per-row peek of the first version was refused by RobotRows at the first
+    episode end, i.e. at step 2000 of every full-length training run)."""
+    from train.ppo_residual import make_env
+
+    cfg = load_config("hard", action_mode="residual", **{"sim.max_steps": 5})
+    env = make_env(cfg, 2, 0, base)
+    env.reset()
+    for t in range(6):
+        x, _, done, infos = env.step(np.zeros((env.num_envs, 4)))
+        assert done.all() == (t == 4) and done.any() == (t == 4)
+        if t == 4:
+            last = np.stack([i["terminal_observation"] for i in infos])
+            assert last.shape == (env.num_envs, FEATURE_DIM)
+            # I_p (entries 6:9) after 5 steps of the episode vs 1 step of the new one
+            assert np.all(np.abs(last[:, 6:9]).sum(1) > np.abs(x[:, 6:9]).sum(1))
