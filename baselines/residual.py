@@ -49,7 +49,7 @@ import numpy as np
 from baselines.integral import IntegralGains, IntegralWrenchController
 from cotransport_env.config import Config
 from cotransport_env.control.distributed import DistributedWrenchController
-from cotransport_env.control.observation import split_observation
+from cotransport_env.control.observation import OBS_SLICES, split_observation
 from cotransport_env.control.policy import AgentObs, RobotRows, thrust_to_action
 from cotransport_env.control.se3 import se3_wrench
 
@@ -83,6 +83,15 @@ class OwnErrorFeatures:
         self._ip[mask] = 0.0
         self._iR[mask] = 0.0
 
+    @property
+    def state(self) -> tuple:
+        """Copies of the per-row state (to peek at features without advancing them)."""
+        return tuple(None if a is None else a.copy() for a in (self._ip, self._iR))
+
+    @state.setter
+    def state(self, value: tuple) -> None:
+        self._ip, self._iR = value
+
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """Features (..., FEATURE_DIM) float32 of observations (..., OBS_DIM); advances the
         integrators by one control period."""
@@ -107,6 +116,61 @@ class OwnErrorFeatures:
         return np.nan_to_num(np.concatenate([x, x * px, x * py], -1)).astype(np.float32)
 
 
+GATE_TIME, GATE_SCALE = 0.5, 0.02  # s, m: the gate's low-pass time constant and scale
+FEATURE_KINDS = ("own", "gated")
+
+
+@dataclass
+class GatedErrorFeatures(OwnErrorFeatures):
+    """:class:`OwnErrorFeatures` times a gate ``g = r^2 / (1 + r^2)``, ``r = |p| / GATE_SCALE``,
+    with ``p`` the robot's own position error low-passed over ``GATE_TIME`` (first order,
+    inertial frame, reset with the integrators).
+
+    The gate keeps a linear residual from amplifying sensor noise where the base already holds
+    the payload: at the integral controller's steady state (|e_p| a few mm, 2 cm position noise
+    per robot of which about a tenth passes the filter) ``g`` is about 0.05, at the 0.1 m
+    initial error or in strong wind it is above 0.9.  Still the robot's own stream only.
+    """
+
+    _pf: np.ndarray | None = field(default=None, repr=False)  # (..., 3) m, filtered e_p
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """As :meth:`OwnErrorFeatures.reset`, also for the filtered error."""
+        if mask is None or self._pf is None:
+            self._pf = None
+        else:
+            self._pf[mask] = 0.0
+        super().reset(mask)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """Gated features (..., FEATURE_DIM) float32; advances integrators and filter."""
+        x = super().__call__(obs)
+        e_p = np.asarray(obs, float)[..., OBS_SLICES["pos_error"]]
+        if self._pf is None:
+            self._pf = np.zeros(e_p.shape)
+        self._pf = self._pf + (self.dt / GATE_TIME) * (np.nan_to_num(e_p) - self._pf)
+        r2 = np.sum(self._pf ** 2, -1, keepdims=True) / GATE_SCALE ** 2
+        return (x * (r2 / (1.0 + r2))).astype(np.float32)
+
+    @property
+    def state(self) -> tuple:
+        """Copies of the per-row state (to peek at features without advancing them)."""
+        return super().state + (None if self._pf is None else self._pf.copy(),)
+
+    @state.setter
+    def state(self, value: tuple) -> None:
+        OwnErrorFeatures.state.fset(self, value[:2])
+        self._pf = value[2]
+
+
+def make_features(kind: str, controller: DistributedWrenchController, dt: float,
+                  ) -> OwnErrorFeatures:
+    """The feature map ``kind`` (one of :data:`FEATURE_KINDS`)."""
+    if kind not in FEATURE_KINDS:
+        raise ValueError(f"features {kind!r}; allowed: {FEATURE_KINDS}")
+    return (OwnErrorFeatures if kind == "own" else GatedErrorFeatures)(controller, dt)
+
+
 class ResidualPolicy:
     """Controller plus a learned residual, one robot per observation row (Policy protocol).
 
@@ -115,25 +179,27 @@ class ResidualPolicy:
             PPO output, clipped here to [-1, 1]).
         cfg: the scenario (controller, ``env.residual_scale``, ``sim.control_dt``).
         residual_scale: N per rotor at |a| = 1 (default ``cfg.env.residual_scale``).
+        features: ``"own"`` (:class:`OwnErrorFeatures`) or ``"gated"``
+            (:class:`GatedErrorFeatures`).
         base: None (the distributed controller) or the gains of the integral controller the
             residual is added to (see the module docstring).
     """
 
     def __init__(self, actor: object, cfg: Config, residual_scale: float | None = None,
-                 base: IntegralGains | None = None):
+                 base: IntegralGains | None = None, features: str = "own"):
         self.actor = actor
         self.controller = DistributedWrenchController.from_config(cfg)
         self.base = self.controller if base is None else \
             IntegralWrenchController.from_config(cfg, base)
-        self.features = OwnErrorFeatures(self.controller, cfg.sim.control_dt)
+        self.features = make_features(features, self.controller, cfg.sim.control_dt)
         self.scale = cfg.env.residual_scale if residual_scale is None else residual_scale
 
     @classmethod
     def load(cls, path: str | Path, cfg: Config, residual_scale: float | None = None,
              ) -> ResidualPolicy:
         """The policy of an SB3 PPO zip on the base it records (imports torch)."""
-        actor, base = load_actor_and_base(path)
-        return cls(actor, cfg, residual_scale, base)
+        actor, base, features = load_actor_and_base(path)
+        return cls(actor, cfg, residual_scale, base, features)
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Zero the integrators of all rows or of the rows of ``mask`` (episode starts)."""
@@ -166,29 +232,41 @@ def load_actor(path: str | Path) -> object:
     return load_actor_and_base(path)[0]
 
 
-def load_actor_and_base(path: str | Path) -> tuple[object, IntegralGains | None]:
-    """The actor of an SB3 PPO zip and the base it was trained on (:func:`base_from_record`
-    of its ``residual_base`` attribute; None when it has none)."""
+def load_actor_and_base(path: str | Path) -> tuple[object, IntegralGains | None, str]:
+    """The actor of an SB3 PPO zip, the base and the feature kind it was trained with
+    (:func:`base_from_record` of its ``residual_base`` attribute; none: the controller and
+    ``"own"``)."""
     from stable_baselines3 import PPO
 
     model = PPO.load(str(path), device="cpu")
     record = getattr(model, "residual_base", None)
     try:
-        base = base_from_record(record)
+        base, features = base_from_record(record), features_from_record(record)
     except ValueError as err:
         raise ValueError(f"model {str(path)!r}: {err}") from None
-    return policy_actor(model.policy), base
+    return policy_actor(model.policy), base, features
 
 
-def base_record(base: IntegralGains | None) -> dict:
-    """What a model stores as ``residual_base`` (JSON): the base controller's name and gains."""
-    if base is None:
-        return {"name": "controller"}
-    return {"name": "integral", "gains": {k: float(v) for k, v in vars(base).items()}}
+def base_record(base: IntegralGains | None, features: str = "own") -> dict:
+    """What a model stores as ``residual_base`` (JSON): the base controller's name and gains
+    and the feature kind (left out when ``"own"``, as in zips from before it existed)."""
+    out = {"name": "controller"} if base is None else \
+        {"name": "integral", "gains": {k: float(v) for k, v in vars(base).items()}}
+    return out if features == "own" else out | {"features": features}
+
+
+def features_from_record(record: dict | None) -> str:
+    """The feature kind of a ``residual_base`` record (``"own"`` when absent)."""
+    kind = (record or {}).get("features", "own") if isinstance(record, dict) else "own"
+    if kind not in FEATURE_KINDS:
+        raise ValueError(f"residual_base features {kind!r}; allowed: {FEATURE_KINDS}")
+    return kind
 
 
 def base_from_record(record: dict | None) -> IntegralGains | None:
-    """Inverse of :func:`base_record`; ``None`` (no record) is the plain controller."""
+    """Inverse of :func:`base_record` for the base; ``None`` (no record) is the controller."""
+    if isinstance(record, dict):
+        record = {k: v for k, v in record.items() if k != "features"}
     if record is None or record == {"name": "controller"}:
         return None
     names = set(vars(IntegralGains()))

@@ -171,3 +171,32 @@ def test_training_env_survives_episode_ends_with_terminal_features(base):
             assert last.shape == (env.num_envs, FEATURE_DIM)
             # I_p (entries 6:9) after 5 steps of the episode vs 1 step of the new one
             assert np.all(np.abs(last[:, 6:9]).sum(1) > np.abs(x[:, 6:9]).sum(1))
+
+
+def test_gated_features_are_own_features_times_the_closed_form_gate():
+    """Constant own position error e: the filter after k calls is e (1 - (1 - dt/T)^k), and
+    the gated features are the plain ones times r^2 / (1 + r^2), r = |filter| / GATE_SCALE."""
+    from baselines.residual import GATE_SCALE, GATE_TIME, GatedErrorFeatures
+    from cotransport_env.control.observation import OBS_DIM, OBS_SLICES
+    from cotransport_env.sim.simulator import TransportSim
+
+    cfg = load_config("paper_robust")
+    ctrl = DistributedWrenchController.from_config(cfg)
+    dt = cfg.sim.control_dt
+    sim = TransportSim(cfg, 1)
+    rngs = [np.random.default_rng(1)]
+    sim.reset(rngs)
+    obs = sim.observe(rngs).reshape(-1, OBS_DIM)
+    e = np.array([0.03, -0.01, 0.02])
+    obs[:, OBS_SLICES["pos_error"]] = e
+    gated, plain = GatedErrorFeatures(ctrl, dt), OwnErrorFeatures(ctrl, dt)
+    for k in range(1, 60):
+        g, x = gated(obs), plain(obs)
+        r2 = np.sum((e * (1 - (1 - dt / GATE_TIME) ** k)) ** 2) / GATE_SCALE ** 2
+        np.testing.assert_allclose(g, x * (r2 / (1 + r2)), rtol=1e-6, atol=1e-7)
+    saved = gated.state
+    first = gated(obs)
+    gated.state = saved
+    np.testing.assert_array_equal(gated(obs), first)  # peeking leaves the state as it was
+    gated.reset()
+    assert np.all(np.abs(gated(obs)) <= np.abs(plain(obs)) * 0.01)  # a fresh filter: gate ~ 0

@@ -107,10 +107,11 @@ def load_residual_actor(path: str | Path) -> object:
     return load_residual(path)[0]
 
 
-def load_residual(path: str | Path) -> tuple[object, object]:
+def load_residual(path: str | Path) -> tuple[object, object, str]:
     """The actor of a residual PPO zip (checked as in :func:`load_residual_actor`) and the
-    base it records (``baselines.residual.base_from_record``: None = the controller)."""
-    from baselines.residual import FEATURE_DIM, base_from_record, policy_actor
+    base and feature kind it records (``baselines.residual.base_from_record``: None = the
+    controller)."""
+    from baselines.residual import FEATURE_DIM, base_from_record, features_from_record, policy_actor
 
     p = Path(path)
     if not p.is_file():
@@ -128,10 +129,11 @@ def load_residual(path: str | Path) -> tuple[object, object]:
                          f"{act}; a residual policy takes ({FEATURE_DIM},) features and gives "
                          "(4,) actions (is it a model of another task?)")
     try:
-        base = base_from_record(getattr(model, "residual_base", None))
+        record = getattr(model, "residual_base", None)
+        base, features = base_from_record(record), features_from_record(record)
     except ValueError as err:
         raise ValueError(f"model {str(path)!r}: {err}") from None
-    return policy_actor(model.policy), base
+    return policy_actor(model.policy), base, features
 
 
 def make_policies(names: list[str], models: dict[str, str]) -> dict[str, object]:
@@ -149,8 +151,9 @@ def make_policies(names: list[str], models: dict[str, str]) -> dict[str, object]
         else:
             from baselines.residual import ResidualPolicy
 
-            actor, base = load_residual(models[name])
-            out[name] = lambda cfg, a=actor, b=base: ResidualPolicy(a, cfg, base=b)
+            actor, base, kind = load_residual(models[name])
+            out[name] = lambda cfg, a=actor, b=base, k=kind: ResidualPolicy(a, cfg, base=b,
+                                                                            features=k)
     return out
 
 

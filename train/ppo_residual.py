@@ -53,10 +53,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from baselines.integral import IntegralGains, IntegralWrenchController  # noqa: E402
 from baselines.residual import (  # noqa: E402
     FEATURE_DIM,
+    FEATURE_KINDS,
     OwnErrorFeatures,
     ResidualPolicy,
     base_from_record,
     base_record,
+    make_features,
     policy_actor,
 )
 from cotransport_env.config import Config, ConfigError, load_config, parse_yaml, to_dict  # noqa: E402
@@ -121,6 +123,7 @@ class Args:
     overwrite: bool = False  # replace the run files of an existing --run-dir
     base: str = "controller"  # base of the residual: controller or integral_tuned
     mixture: str | None = None  # training scenario distribution in configs/train/ (or a path)
+    features: str = "own"  # residual features: own (OwnErrorFeatures) or gated (GatedErrorFeatures)
 
 
 BASES = ("controller", "integral_tuned")
@@ -172,6 +175,8 @@ def check_args(args: Args, source: str = "") -> None:
             raise bad(name, allowed)
     if args.base not in BASES:
         raise bad("base", " or ".join(BASES))
+    if args.features not in FEATURE_KINDS:
+        raise bad("features", " or ".join(FEATURE_KINDS))
     if args.resume and args.overwrite:
         raise UsageError("--overwrite cannot be combined with --resume (which continues a run)")
     parse_overrides(args.override)
@@ -200,16 +205,16 @@ def base_gains(name: str) -> IntegralGains | None:
 
 
 def make_env(cfg: Config, num_envs: int, seed: int, base: IntegralGains | None = None,
-             mixture: Mixture | None = None) -> object:
+             mixture: Mixture | None = None, features: str = "own") -> object:
     """Feature VecEnv under reward-only VecNormalize: on the controller in residual mode (see
     :func:`feature_vec_env`) or, with an integral ``base`` or a ``mixture`` (whose copies then
-    replace the ``num_envs`` copies of ``cfg``), on the base run in Python over thrust-mode
-    copies (``train.scenario_mix``)."""
+    replace the ``num_envs`` copies of ``cfg``) or other ``features``, on the base run in
+    Python over thrust-mode copies (``train.scenario_mix``)."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     from cotransport_env.envs.sb3 import make_sb3_vec_env
 
-    if base is None and mixture is None:
+    if base is None and mixture is None and features == "own":
         venv = feature_vec_env(make_sb3_vec_env(num_envs, cfg, seed=seed), cfg)
     else:
         thrust_cfg = replace(cfg, env=replace(cfg.env, action_mode="thrust"))
@@ -217,7 +222,7 @@ def make_env(cfg: Config, num_envs: int, seed: int, base: IntegralGains | None =
             make_mixture_vec_env(mixture, seed)
         ctrl = DistributedWrenchController.from_config(cfg)
         policy = ctrl if base is None else IntegralWrenchController.from_config(cfg, base)
-        venv = base_residual_vec_env(raw, policy, OwnErrorFeatures(ctrl, cfg.sim.control_dt),
+        venv = base_residual_vec_env(raw, policy, make_features(features, ctrl, cfg.sim.control_dt),
                                      cfg.env.residual_scale, ctrl.f_max)
     return VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99)
 
@@ -287,7 +292,7 @@ def build_model(args: Args, env: object, run_dir: Path, base: IntegralGains | No
     with torch.no_grad():
         model.policy.action_net.weight.zero_()
     freeze_actor_biases(model.policy)
-    model.residual_base = base_record(base)  # saved with every zip (SB3 keeps attributes)
+    model.residual_base = base_record(base, args.features)  # saved with every zip
     return model
 
 
@@ -321,7 +326,8 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
         whole, score = np.mean(scores, 0)
         return float(whole), float(score if by_steady else whole)
 
-    reference = fly(lambda c: ResidualPolicy(lambda x: np.zeros((len(x), 4)), c, base=base))[0]
+    reference = fly(lambda c: ResidualPolicy(lambda x: np.zeros((len(x), 4)), c, base=base,
+                                             features=args.features))[0]
     curve = run_dir / "curve.csv"
 
     class Validation(BaseCallback):
@@ -336,7 +342,8 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
 
         def _validate(self) -> None:
             actor = policy_actor(self.model.policy)
-            rms, score = fly(lambda c: ResidualPolicy(actor, c, base=base))
+            rms, score = fly(lambda c: ResidualPolicy(actor, c, base=base,
+                                                      features=args.features))
             self.logger.record("validation/rms_pos_residual_m", rms)
             self.logger.record("validation/rms_pos_controller_m", reference)
             self.logger.record("validation/score_m", score)
@@ -367,11 +374,11 @@ def start_run(args: Args) -> tuple[Config, Path, object, dict, IntegralGains | N
     atomic_write(run_dir / "config.yaml", lambda f: f.write(text.encode()))
     atomic_write(run_dir / "curve.csv", lambda f: f.write((CURVE_HEADER + "\n").encode()))
     base, mixture = base_gains(args.base), load_mixture(args.mixture) if args.mixture else None
-    base_text = json.dumps(base_record(base), indent=1)
+    base_text = json.dumps(base_record(base, args.features), indent=1)
     atomic_write(run_dir / "base.json", lambda f: f.write(base_text.encode()))
     if mixture is not None:
         atomic_write(run_dir / "mixture.yaml", lambda f: f.write(mixture.text.encode()))
-    env = make_env(cfg, args.num_envs, train_seed(args.seed), base, mixture)
+    env = make_env(cfg, args.num_envs, train_seed(args.seed), base, mixture, args.features)
     model = build_model(args, env, run_dir, base)
     state = {"wall_s": 0.0, "resumes": 0}
     save_checkpoint(run_dir, model, state)
@@ -434,7 +441,7 @@ def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object,
     state["resumes"] = int(state.get("resumes", 0)) + 1
     base, mixture = run_base_and_mixture(run_dir, saved)
     env = make_env(cfg, saved.num_envs, train_seed(saved.seed) + 1000 * state["resumes"], base,
-                   mixture)
+                   mixture, saved.features)
     norm.set_venv(env.venv)
     model = read_run_file(last, lambda f: PPO.load(f, env=norm, device="cpu",
                                                    tensorboard_log=str(run_dir / "tb")),

@@ -240,9 +240,9 @@ def base_residual_vec_env(venv: object, base: object, features: object, scale: f
                 last = obs.copy()
                 for k in ended:
                     last[k] = infos[k]["terminal_observation"]
-                saved = self.features._ip.copy(), self.features._iR.copy()
+                saved = self.features.state
                 x = self.features(last)
-                self.features._ip, self.features._iR = saved
+                self.features.state = saved
                 for k in ended:
                     infos[k]["terminal_observation"] = x[k]
             self.features.reset(done)
