@@ -9,7 +9,8 @@ from baselines import DistributedWrenchController, IntegralWrenchController
 from cotransport_env.config import Config
 
 MODEL = Path(__file__).resolve().parent.parent / "models" / "residual_hard.zip"
-NAMES = ("distributed", "integral", "residual")
+MIX_MODEL = Path(__file__).resolve().parent.parent / "models" / "residual.zip"
+NAMES = ("distributed", "integral", "residual", "residual_mix")
 
 
 @functools.cache
@@ -18,6 +19,15 @@ def residual_actor() -> object:
     from baselines.residual import load_actor
 
     return load_actor(MODEL)
+
+
+@functools.cache
+def mix_actor_and_base() -> tuple[object, object, str]:
+    """The actor of ``models/residual.zip``, the integral gains it records as its base and
+    its feature kind."""
+    from baselines.residual import load_actor_and_base
+
+    return load_actor_and_base(MIX_MODEL)
 
 
 def make_policy(name: str, cfg: Config) -> object:
@@ -30,4 +40,9 @@ def make_policy(name: str, cfg: Config) -> object:
         from baselines.residual import ResidualPolicy
 
         return ResidualPolicy(residual_actor(), cfg)
+    if name == "residual_mix":
+        from baselines.residual import ResidualPolicy
+
+        actor, base, features = mix_actor_and_base()
+        return ResidualPolicy(actor, cfg, base=base, features=features)
     raise ValueError(f"unknown policy {name!r}; shipped are {NAMES}")
