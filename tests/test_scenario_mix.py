@@ -200,3 +200,32 @@ def test_gated_features_are_own_features_times_the_closed_form_gate():
     np.testing.assert_array_equal(gated(obs), first)  # peeking leaves the state as it was
     gated.reset()
     assert np.all(np.abs(gated(obs)) <= np.abs(plain(obs)) * 0.01)  # a fresh filter: gate ~ 0
+
+
+def test_mixture_run_on_the_integral_resumes_with_its_base_and_mixture(tmp_path):
+    """A gated, integral-base mixture run: base.json and mixture.yaml in the folder, the base
+    recorded in every zip, and --resume rebuilds the same env from the run's own files even
+    after the original mixture file is gone."""
+    from baselines.residual import load_actor_and_base
+    from train import ppo_residual
+
+    mix = tmp_path / "mix.yaml"
+    mix.write_text("copies:\n  - {base: paper_robust}\n"
+                   "  - {base: paper_robust, overrides: {attachments.num_quadrotors: 6}}\n")
+    run = tmp_path / "run"
+    small = ["--n-steps", "32", "--batch-size", "224", "--n-epochs", "1", "--eval-freq", "2000",
+             "--eval-episodes", "1", "--eval-steps", "30", "--no-progress-bar"]
+    ppo_residual.main(["--config", "paper_robust", "--base", "integral_tuned", "--features",
+                       "gated", "--mixture", str(mix), "--total-timesteps", "900",
+                       "--run-dir", str(run)] + small)
+    assert (run / "mixture.yaml").read_text() == mix.read_text()
+    mix.unlink()
+    ppo_residual.main(["--resume", str(run), "--total-timesteps", "1400", "--no-progress-bar"])
+    _, base, kind = load_actor_and_base(run / "last.zip")
+    from train.tune_integral import TUNED_PATH, load_gains
+
+    assert base == load_gains(TUNED_PATH) and kind == "gated"
+    import json
+
+    state = json.loads((run / "state.json").read_text())
+    assert state["resumes"] == 1 and state["num_timesteps"] >= 1400

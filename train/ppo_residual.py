@@ -1,16 +1,20 @@
 """Train the decentralised residual (one PPO policy shared by all robots) on the controller.
 
     python train/ppo_residual.py --config hard --total-timesteps 12000000 --seed 0
-    python train/ppo_residual.py --config paper_robust --base integral_tuned \
-        --mixture residual_mix --total-timesteps 20000000 --seed 0
+    python train/ppo_residual.py --config hard --base integral_tuned --features gated \
+        --total-timesteps 8000000 --eval-freq 800000 --seed 0      # models/residual.zip
 
 ``--base integral_tuned`` adds the residual to the tuned integral controller
 (``configs/baselines/integral_tuned.yaml``) instead of the plain controller; ``--mixture NAME``
 trains across the scenario distribution of ``configs/train/NAME.yaml`` (team sizes, radii,
 masses, references, wind; ``train/scenario_mix.py``) instead of ``--config`` alone, which then
-is only the first validation cell.  Either one runs the base controller in Python on
-thrust-mode copies (``train.scenario_mix.base_residual_vec_env``); the saved models record
-their base (``baselines.residual.base_record``) so that ``ResidualPolicy.load`` rebuilds it.
+is only the first validation cell (so far mixtures made the validation error worse than the
+base alone, see models/README.md); ``--features gated`` gates the features by the robot's
+low-passed own position error (``baselines.residual.GatedErrorFeatures``).  Any of the three
+runs the base controller in Python on thrust-mode copies
+(``train.scenario_mix.base_residual_vec_env``); the saved models record their base and features
+(``baselines.residual.base_record``) so that ``ResidualPolicy.load`` rebuilds them.  Run
+folders then also hold ``base.json`` (and ``mixture.yaml``), which ``--resume`` reads.
 
 Every robot of every environment copy is one SB3 sub-env (``make_sb3_vec_env``, parameter
 sharing); the env runs in ``action_mode="residual"``; each robot's features come from its own

@@ -1,4 +1,6 @@
-# The training distribution of models/residual.zip (train/scenario_mix.py for the format).
+# A training distribution for the residual (train/scenario_mix.py for the format).  NOT the one
+# of models/residual.zip: in the runs of models/README.md training on it made the validation
+# error worse than the integral base alone (open problem, see there).
 # Every entry is paper_robust (sensor noise, 5 cm attachment perturbation, 0.1 m initial error)
 # with other team sizes (N 6-16), attachment radii, payload masses, references and wind; where
 # the evaluation suites (configs/suites) test a value, the training values sit beside it rather
