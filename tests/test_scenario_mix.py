@@ -1,0 +1,231 @@
+"""The training layers of train/scenario_mix.py against the environment's own paths, and the
+residual-on-a-base record that ResidualPolicy.load reads back."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from baselines.integral import IntegralGains, IntegralWrenchController
+from baselines.residual import (
+    FEATURE_DIM,
+    OwnErrorFeatures,
+    ResidualPolicy,
+    base_from_record,
+    base_record,
+)
+from cotransport_env.config import ConfigError, load_config
+from cotransport_env.control.distributed import DistributedWrenchController
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+pytest.importorskip("stable_baselines3")
+
+from train.scenario_mix import (  # noqa: E402
+    base_residual_vec_env,
+    load_mixture,
+    make_mixture_vec_env,
+    parse_mixture,
+)
+
+
+def test_base_record_round_trip_and_errors():
+    g = IntegralGains(kip=1.0, kiR=14.0, force_limit=1.0, torque_limit=0.6)
+    assert base_from_record(base_record(g)) == g
+    assert base_from_record(base_record(None)) is None
+    assert base_from_record(None) is None  # zips from before the record: the controller
+    with pytest.raises(ValueError, match="allowed: .*'name': 'integral'"):
+        base_from_record({"name": "integral", "gains": {"kip": 1.0}})
+
+
+def test_residual_on_the_controller_equals_the_compiled_residual_mode():
+    """The Python wrapper on the plain controller over thrust-mode copies flies exactly the
+    trajectory of the environment's own residual mode (compiled controller) for the same
+    actions: the two paths are independent implementations of f = f_ctrl + scale a."""
+    from cotransport_env.envs.sb3 import make_sb3_vec_env
+
+    cfg = load_config("paper_robust")
+    ctrl = DistributedWrenchController.from_config(cfg)
+    residual = make_sb3_vec_env(2, load_config("paper_robust", action_mode="residual"), seed=5)
+    wrapped = base_residual_vec_env(make_sb3_vec_env(2, cfg, seed=5), ctrl,
+                                    OwnErrorFeatures(ctrl, cfg.sim.control_dt),
+                                    cfg.env.residual_scale, ctrl.f_max)
+    obs_r = residual.reset()
+    wrapped.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        a = rng.uniform(-1, 1, (residual.num_envs, 4))
+        residual.step_async(a)
+        wrapped.step_async(a)
+        obs_r, rew_r, _, _ = residual.step_wait()
+        _, rew_w, _, _ = wrapped.step_wait()
+    np.testing.assert_allclose(wrapped.venv.task.sim.x, residual.task.sim.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(rew_w, rew_r, rtol=0, atol=1e-9)
+
+
+def test_zero_residual_on_the_integral_flies_the_integral_controller():
+    """With zero actions the wrapper is the integral controller: its payload states equal
+    those of IntegralWrenchController driving the same thrust-mode copies directly."""
+    from cotransport_env.control.policy import thrust_to_action
+    from cotransport_env.envs.sb3 import make_sb3_vec_env
+
+    cfg = load_config("paper_robust")
+    gains = IntegralGains(kip=1.0, kiR=14.0, force_limit=1.0, torque_limit=0.6)
+    ctrl = DistributedWrenchController.from_config(cfg)
+    wrapped = base_residual_vec_env(make_sb3_vec_env(2, cfg, seed=9),
+                                    IntegralWrenchController.from_config(cfg, gains),
+                                    OwnErrorFeatures(ctrl, cfg.sim.control_dt),
+                                    cfg.env.residual_scale, ctrl.f_max)
+    direct = make_sb3_vec_env(2, cfg, seed=9)
+    integral = IntegralWrenchController.from_config(cfg, gains)
+    x = wrapped.reset()
+    assert x.shape == (16, FEATURE_DIM)
+    obs = direct.reset()
+    for _ in range(40):
+        wrapped.step_async(np.zeros((16, 4)))
+        wrapped.step_wait()
+        direct.step_async(thrust_to_action(integral.thrusts(obs), ctrl.f_max))
+        obs = direct.step_wait()[0]
+    np.testing.assert_array_equal(wrapped.venv.task.sim.x, direct.task.sim.x)
+
+
+def test_mixture_concatenates_scenarios_with_distinct_seeds():
+    mix = parse_mixture("""
+copies:
+  - {base: paper_robust, copies: 2}
+  - {base: paper_robust, overrides: {attachments.num_quadrotors: 6}}
+validation:
+  - {base: hard}
+""")
+    venv = make_mixture_vec_env(mix, 1000)
+    assert venv.num_envs == 2 * 8 + 6
+    obs = venv.reset()
+    from cotransport_env.control.observation import split_observation
+    from cotransport_env.envs.sb3 import make_sb3_vec_env
+
+    n = split_observation(obs)["num_quadrotors"]
+    np.testing.assert_array_equal(n, [8] * 16 + [6] * 6)
+    # entry 1 is seeded after the 16 robots of entry 0: the same as on its own
+    alone = make_sb3_vec_env(1, mix.configs[1], seed=1016).reset()
+    np.testing.assert_array_equal(obs[16:], alone)
+    venv.step_async(np.zeros((22, 4)))
+    o, r, d, infos = venv.step_wait()
+    assert o.shape == (22, obs.shape[1]) and r.shape == d.shape == (22,) and len(infos) == 22
+
+
+@pytest.mark.parametrize("text, match", [
+    ("copies: []", "non-empty list"),
+    ("copies: [{base: paper_robust, copies: 0}]", r"copies\[0\].copies = 0; allowed"),
+    ("copies: [{base: paper_robust, overrides: {gains.kp: 3.0}}, {base: paper_robust}]",
+     "changes the controller's parameters"),
+    ("copies: [{base: paper_robust, colour: red}]", "allowed: a mapping with 'base'"),
+    ("copies: [{base: paper_robust, overrides: {payload.mass: -1}}]", r"copies\[0\]"),
+])
+def test_bad_mixture_is_refused_with_the_entry_named(text, match):
+    with pytest.raises(ConfigError, match=match):
+        parse_mixture(text)
+
+
+def test_shipped_mixture_spans_team_sizes_6_to_16():
+    mix = load_mixture("residual_mix")
+    sizes = {c.attachments.num_quadrotors for c in mix.configs}
+    assert min(sizes) == 6 and max(sizes) == 16
+    assert {c.env.action_mode for c in mix.configs} == {"thrust"}
+
+
+def test_residual_policy_on_integral_base_resets_both_integrators():
+    cfg = load_config("paper_robust")
+    gains = IntegralGains()
+    pol = ResidualPolicy(lambda x: np.zeros((len(x), 4)), cfg, base=gains)
+    ref = IntegralWrenchController.from_config(cfg, gains)
+    from cotransport_env.sim.simulator import TransportSim
+
+    sim = TransportSim(cfg, 1)
+    rngs = [np.random.default_rng(2)]
+    sim.reset(rngs)
+    for _episode in range(2):
+        for _ in range(5):
+            o = sim.observe(rngs)
+            f = ref.thrusts(o)
+            np.testing.assert_array_equal(pol.thrusts_and_fallback(o)[0], f)
+            sim.step(f, rngs)
+        pol.reset()
+        ref.reset()
+
+
+@pytest.mark.parametrize("base", [None, IntegralGains()])
+def test_training_env_survives_episode_ends_with_terminal_features(base):
+    """All robots of a copy end together; their terminal features come from the episode's
+    integrators (the per-row peek of the first version was refused by RobotRows at the first
+    episode end, i.e. at step 2000 of every full-length training run)."""
+    from train.ppo_residual import make_env
+
+    cfg = load_config("hard", action_mode="residual", **{"sim.max_steps": 5})
+    env = make_env(cfg, 2, 0, base)
+    env.reset()
+    for t in range(6):
+        x, _, done, infos = env.step(np.zeros((env.num_envs, 4)))
+        assert done.all() == (t == 4) and done.any() == (t == 4)
+        if t == 4:
+            last = np.stack([i["terminal_observation"] for i in infos])
+            assert last.shape == (env.num_envs, FEATURE_DIM)
+            # I_p (entries 6:9) after 5 steps of the episode vs 1 step of the new one
+            assert np.all(np.abs(last[:, 6:9]).sum(1) > np.abs(x[:, 6:9]).sum(1))
+
+
+def test_gated_features_are_own_features_times_the_closed_form_gate():
+    """Constant own position error e: the filter after k calls is e (1 - (1 - dt/T)^k), and
+    the gated features are the plain ones times r^2 / (1 + r^2), r = |filter| / GATE_SCALE."""
+    from baselines.residual import GATE_SCALE, GATE_TIME, GatedErrorFeatures
+    from cotransport_env.control.observation import OBS_DIM, OBS_SLICES
+    from cotransport_env.sim.simulator import TransportSim
+
+    cfg = load_config("paper_robust")
+    ctrl = DistributedWrenchController.from_config(cfg)
+    dt = cfg.sim.control_dt
+    sim = TransportSim(cfg, 1)
+    rngs = [np.random.default_rng(1)]
+    sim.reset(rngs)
+    obs = sim.observe(rngs).reshape(-1, OBS_DIM)
+    e = np.array([0.03, -0.01, 0.02])
+    obs[:, OBS_SLICES["pos_error"]] = e
+    gated, plain = GatedErrorFeatures(ctrl, dt), OwnErrorFeatures(ctrl, dt)
+    for k in range(1, 60):
+        g, x = gated(obs), plain(obs)
+        r2 = np.sum((e * (1 - (1 - dt / GATE_TIME) ** k)) ** 2) / GATE_SCALE ** 2
+        np.testing.assert_allclose(g, x * (r2 / (1 + r2)), rtol=1e-6, atol=1e-7)
+    saved = gated.state
+    first = gated(obs)
+    gated.state = saved
+    np.testing.assert_array_equal(gated(obs), first)  # peeking leaves the state as it was
+    gated.reset()
+    assert np.all(np.abs(gated(obs)) <= np.abs(plain(obs)) * 0.01)  # a fresh filter: gate ~ 0
+
+
+def test_mixture_run_on_the_integral_resumes_with_its_base_and_mixture(tmp_path):
+    """A gated, integral-base mixture run: base.json and mixture.yaml in the folder, the base
+    recorded in every zip, and --resume rebuilds the same env from the run's own files even
+    after the original mixture file is gone."""
+    from baselines.residual import load_actor_and_base
+    from train import ppo_residual
+
+    mix = tmp_path / "mix.yaml"
+    mix.write_text("copies:\n  - {base: paper_robust}\n"
+                   "  - {base: paper_robust, overrides: {attachments.num_quadrotors: 6}}\n")
+    run = tmp_path / "run"
+    small = ["--n-steps", "32", "--batch-size", "224", "--n-epochs", "1", "--eval-freq", "2000",
+             "--eval-episodes", "1", "--eval-steps", "30", "--no-progress-bar"]
+    ppo_residual.main(["--config", "paper_robust", "--base", "integral_tuned", "--features",
+                       "gated", "--mixture", str(mix), "--total-timesteps", "900",
+                       "--run-dir", str(run)] + small)
+    assert (run / "mixture.yaml").read_text() == mix.read_text()
+    mix.unlink()
+    ppo_residual.main(["--resume", str(run), "--total-timesteps", "1400", "--no-progress-bar"])
+    _, base, kind = load_actor_and_base(run / "last.zip")
+    from train.tune_integral import TUNED_PATH, load_gains
+
+    assert base == load_gains(TUNED_PATH) and kind == "gated"
+    import json
+
+    state = json.loads((run / "state.json").read_text())
+    assert state["resumes"] == 1 and state["num_timesteps"] >= 1400
