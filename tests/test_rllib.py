@@ -1,0 +1,89 @@
+"""train/rllib_ppo.py on a local Ray instance: two PPO iterations, a checkpoint, a resume, and
+the trained module behind the Policy protocol flying exactly as the env's residual mode.
+
+The slow tests need the ``rllib`` extra (its own venv, see the README); without ray they skip.
+"""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+import cotransport_env
+from cotransport_env.control.policy import Policy
+from train import rllib_ppo
+from train.common import UsageError
+
+TINY = ["--config", "paper_robust", "--max-cycles", "40", "--train-batch-size", "200",
+        "--minibatch-size", "100", "--num-epochs", "1", "--hidden", "16", "--checkpoint-every",
+        "1", "--seed", "3"]
+
+
+@pytest.mark.parametrize("flag, value, allowed", [
+    ("--action-mode", "torque", "residual, thrust"),
+    ("--num-env-runners", "-1", "integer >= 0"),
+    ("--train-batch-size", "0", "integer >= 1"),
+    ("--hidden", "x", "integers >= 1"),
+    ("--lr", "0", "float > 0"),
+])
+def test_bad_flags_are_refused_by_name(flag, value, allowed):
+    with pytest.raises(UsageError, match=f"{flag} .*allowed: .*{allowed}"):
+        rllib_ppo.parse_args([flag, value])
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    pytest.importorskip("ray.rllib")
+    import ray
+
+    ray.init(num_cpus=2, include_dashboard=False, ignore_reinit_error=True)
+    run_dir = tmp_path_factory.mktemp("rllib") / "run"
+    rllib_ppo.main(TINY + ["--total-timesteps", "400", "--run-dir", str(run_dir)])
+    yield run_dir
+    ray.shutdown()
+
+
+def _progress(run_dir):
+    with open(run_dir / "progress.csv") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.slow
+def test_two_iterations_checkpoint_and_resume(run):
+    rows = _progress(run)
+    assert [int(r["iteration"]) for r in rows] == [1, 2]
+    steps = [int(r["env_steps"]) for r in rows]
+    assert steps[0] >= 200 and steps[1] >= steps[0] + 200  # one batch of env steps each
+    assert (run / "checkpoint" / "learner_group").is_dir()
+    assert json.loads((run / "state.json").read_text())["iterations"] == 2
+
+    rllib_ppo.main(["--resume", str(run), "--total-timesteps", str(steps[1] + 1)])
+    rows = _progress(run)
+    assert [int(r["iteration"]) for r in rows] == [1, 2, 3]
+    assert int(rows[2]["env_steps"]) >= steps[1] + 200  # counted on from the checkpoint
+    state = json.loads((run / "state.json").read_text())
+    assert state["iterations"] == 3 and state["wall_s"] >= float(rows[1]["wall_s"])
+
+
+@pytest.mark.slow
+def test_policy_flies_as_the_envs_residual_mode(run):
+    """The adapter's thrust-mode actions reproduce, step for step, the env's own residual mode
+    driven by the module's raw actions (two environments, one seed)."""
+    policy = rllib_ppo.RLlibPolicy.load(run)
+    assert isinstance(policy, Policy) and policy.action_mode == "residual"
+    residual = cotransport_env.parallel_env("paper_robust", action_mode="residual")
+    thrust = cotransport_env.parallel_env("paper_robust", action_mode="thrust")
+    obs_r, _ = residual.reset(seed=11)
+    obs_t, _ = thrust.reset(seed=11)
+    moved = 0.0
+    for _ in range(30):
+        a = {k: policy.module_action(o) for k, o in obs_r.items()}
+        moved = max(moved, max(np.abs(v).max() for v in a.values()))
+        obs_r, *_ = residual.step(a)
+        obs_t, *_ = thrust.step(policy.act(obs_t))
+        for agent in obs_r:
+            np.testing.assert_allclose(obs_t[agent], obs_r[agent], rtol=0, atol=1e-6)
+    assert moved > 1e-3  # the module's residual is not zero, so the comparison means something
+    rows = np.stack(list(obs_t.values()))
+    np.testing.assert_array_equal(np.stack(list(policy.act(obs_t).values())), policy.act(rows))
