@@ -87,3 +87,35 @@ def test_policy_flies_as_the_envs_residual_mode(run):
     assert moved > 1e-3  # the module's residual is not zero, so the comparison means something
     rows = np.stack(list(obs_t.values()))
     np.testing.assert_array_equal(np.stack(list(policy.act(obs_t).values())), policy.act(rows))
+
+
+def test_sweep_trials_are_ppo_residual_command_lines():
+    from train import ppo_residual, sweep
+
+    args = sweep.parse_args(["--seeds", "4", "--learning-rate", "2e-4", "--total-timesteps", "64"])
+    assert (args.seeds, args.learning_rate) == ([4], [2e-4])
+    parsed = ppo_residual.parse_args(sweep.trial_argv(args, 4, 2e-4, "somewhere"))
+    assert (parsed.seed, parsed.learning_rate, parsed.total_timesteps, parsed.run_dir) == \
+        (4, 2e-4, 64, "somewhere")
+    with pytest.raises(UsageError, match="--learning-rate .*allowed: floats > 0"):
+        sweep.parse_args(["--learning-rate", "0"])
+
+
+@pytest.mark.slow
+def test_sweep_two_trials_one_table(run, tmp_path):
+    """Two trials (one seed, two learning rates) through Ray Tune; the table's numbers are
+    those of each trial's own curve.csv."""
+    from train import sweep
+
+    rows = sweep.main(["--seeds", "0", "--learning-rate", "1e-3", "3e-4", "--config",
+                       "paper_robust", "--total-timesteps", "256", "--out", str(tmp_path)])
+    assert sorted(r["learning_rate"] for r in rows) == [3e-4, 1e-3]
+    with open(tmp_path / "results.csv") as f:
+        table = list(csv.DictReader(f))
+    assert len(table) == 2 and (tmp_path / "table.txt").is_file()
+    for r in table:
+        curve = sweep.curve_summary(sweep.Path(r["run_dir"]) / "curve.csv")
+        assert curve["timesteps"] >= 256
+        assert float(r["rms_pos_final_m"]) == pytest.approx(curve["rms_pos_final_m"])
+        args = json.loads((sweep.Path(r["run_dir"]) / "args.json").read_text())
+        assert args["learning_rate"] == float(r["learning_rate"])

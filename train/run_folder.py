@@ -23,6 +23,7 @@ import pickle
 import shutil
 import signal
 import sys
+import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -57,7 +58,8 @@ class StopRequest:
 @contextlib.contextmanager
 def stop_on_signals() -> Iterator[StopRequest]:
     """Record SIGINT and SIGTERM in a :class:`StopRequest` (later ones are ignored) until the
-    block ends; the previous handlers are restored after it."""
+    block ends; the previous handlers are restored after it.  Outside the main thread (where
+    Python cannot install handlers) nothing is recorded: the caller's host stops the run."""
     request = StopRequest()
 
     def handler(signum: int, frame: object) -> None:
@@ -66,6 +68,9 @@ def stop_on_signals() -> Iterator[StopRequest]:
             print(f"{signal.Signals(signum).name}: stopping at the next step, then saving",
                   file=sys.stderr)
 
+    if threading.current_thread() is not threading.main_thread():
+        yield request  # signals reach only the main thread (e.g. a Ray Tune trial's runner)
+        return
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield request
