@@ -119,3 +119,31 @@ def test_sweep_two_trials_one_table(run, tmp_path):
         assert float(r["rms_pos_final_m"]) == pytest.approx(curve["rms_pos_final_m"])
         args = json.loads((sweep.Path(r["run_dir"]) / "args.json").read_text())
         assert args["learning_rate"] == float(r["learning_rate"])
+
+
+@pytest.mark.slow
+def test_policy_runs_in_the_evaluation_suite(run):
+    """The RLlib policy flies the suite's paired episodes beside the controller baseline."""
+    from cotransport_env.control.distributed import DistributedWrenchController
+    from train.suite import evaluate_suite, scenario_suite
+
+    policies = {"controller": DistributedWrenchController.from_config,
+                "rllib": lambda cfg: rllib_ppo.RLlibPolicy.load(run, cfg)}
+    results, runs = evaluate_suite(scenario_suite(["paper_robust"], episodes=2), policies,
+                                   steps=50, baselines=("controller",), progress=False)
+    summary = results["paper_robust"]["summary"]
+    assert set(summary) == {"controller", "rllib"}
+    assert np.isfinite(summary["rllib"]["rms_pos"]["mean"])
+
+
+@pytest.mark.slow
+def test_evaluate_cli_flies_an_rllib_run(run, tmp_path):
+    from train import evaluate
+
+    results = evaluate.main(["--scenario", "paper_robust", "--policy", "controller", "--rllib",
+                             f"ppo={run}", "--episodes", "2", "--steps", "50", "--out",
+                             str(tmp_path), "--no-plots", "--no-progress-bar"])
+    assert set(results["paper_robust"]["summary"]) == {"controller", "ppo"}
+    meta = json.loads((tmp_path / "results.json").read_text())
+    assert meta["models"]["ppo"]["path"].endswith("module_state.pkl")
+    assert meta["args"]["rllib"] == [f"ppo={meta['models']['ppo']['path']}"]

@@ -7,7 +7,9 @@ Policies: ``controller`` (``baselines.DistributedWrenchController``), ``integral
 (``baselines.IntegralWrenchController`` with its default gains), ``integral_tuned`` (the gains
 of ``configs/baselines/integral_tuned.yaml``, from ``train/tune_integral.py``), ``residual``
 (``--model``, default ``models/residual_hard.zip``) and any ``--extra-model NAME=PATH``
-(residual zips).  The first three are the baselines every other policy is compared with.
+(residual zips) and any ``--rllib NAME=RUN_DIR`` (runs of ``train/rllib_ppo.py``, through
+``train.rllib_ppo.RLlibPolicy``; needs the ``rllib`` extra).  The first three are the
+baselines every other policy is compared with.
 
 Suites (``configs/suites``, see ``train/suite.py`` for the format and the seed table): every
 policy flies the same K episodes (default 50, seeds 100 000 + k) in each cell.  Metrics per
@@ -70,6 +72,7 @@ class Args:
     method: list[str] = field(default_factory=list)  # alias of --policy
     model: str = str(DEFAULT_MODEL)  # SB3 PPO zip of the residual policy
     extra_model: list[str] = field(default_factory=list)  # more residual zips, NAME=PATH
+    rllib: list[str] = field(default_factory=list)  # train/rllib_ppo.py runs, NAME=RUN_DIR
     episodes: int | None = None  # per cell and policy (default the suite's: 50)
     seed: int = SUITE_SEED  # first episode seed (suite seeds stay below 900 000)
     steps: int | None = None  # control steps per episode (default each cell's max_steps)
@@ -136,6 +139,12 @@ def make_policies(names: list[str], models: dict[str, str]) -> dict[str, object]
         elif name == "integral_tuned":
             gains = load_gains(TUNED_PATH)
             out[name] = lambda cfg, g=gains: IntegralWrenchController.from_config(cfg, g)
+        elif str(models[name]).startswith(RLLIB):
+            from train.rllib_ppo import RLlibPolicy
+
+            run_dir = models[name][len(RLLIB):]
+            RLlibPolicy.load(run_dir)  # checked once, here
+            out[name] = lambda cfg, d=run_dir: RLlibPolicy.load(d, cfg)
         else:
             from baselines.residual import ResidualPolicy
 
@@ -162,6 +171,12 @@ def prepare(args: Args) -> tuple[list[Suite], dict[str, object], dict[str, str]]
             raise ValueError(f"--extra-model {item!r}: allowed: NAME=PATH with NAME not one of "
                              f"{POLICIES}")
         models[name] = path
+    for item in args.rllib:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path or name in models or name in POLICIES:
+            raise ValueError(f"--rllib {item!r}: allowed: NAME=RUN_DIR with a NAME not used "
+                             "by another policy")
+        models[name] = RLLIB + path
     names = (args.policy + args.method) or [p for p in POLICIES if p != "integral_tuned"
                                              or TUNED_PATH.is_file()]
     names += [n for n in models if n != "residual" and n not in names]
@@ -170,6 +185,16 @@ def prepare(args: Args) -> tuple[list[Suite], dict[str, object], dict[str, str]]
         raise ValueError(f"unknown policy {unknown}; allowed: {list(POLICIES)} or an "
                          "--extra-model name")
     return suites, make_policies(list(dict.fromkeys(names)), models), models
+
+
+RLLIB = "rllib:"  # marks a --rllib run folder among the models
+
+
+def rllib_module_file(model: str) -> Path:
+    """The weights file of the shared module of a ``--rllib`` run (what results record)."""
+    from train.rllib_ppo import module_dir
+
+    return module_dir(model[len(RLLIB):]) / "module_state.pkl"
 
 
 UNITS = {"rms_pos": 1e3, "ss_rms_pos": 1e3, "max_pos": 1e3}  # m -> mm in the table
@@ -315,7 +340,8 @@ def main(argv: list[str] | None = None) -> dict:
     print(text)
     (out / "table.txt").write_text(text + "\n")
     write_csvs(results, out)
-    used = {n: file_record(p) for n, p in models.items() if n in policies}
+    used = {n: file_record(p) if not p.startswith(RLLIB) else file_record(rllib_module_file(p))
+            for n, p in models.items() if n in policies}
     if "integral_tuned" in policies:
         used["integral_tuned"] = file_record(TUNED_PATH)
     meta = {"models": used, "suites": suite_meta,
@@ -323,7 +349,10 @@ def main(argv: list[str] | None = None) -> dict:
                                     "out": portable(out),
                                     "json": args.json and portable(args.json),
                                     "extra_model": [f"{n}={used[n]['path']}" for n in used
-                                                    if n not in POLICIES]}}
+                                                    if n not in POLICIES
+                                                    and not models[n].startswith(RLLIB)],
+                                    "rllib": [f"{n}={used[n]['path']}" for n in used
+                                              if models[n].startswith(RLLIB)]}}
     Path(args.json or out / "results.json").write_text(
         json.dumps(_jsonable(meta | {"results": results}), indent=1))
     if args.gif:

@@ -226,6 +226,11 @@ def main(argv: list[str] | None = None) -> Path:
     return run_dir
 
 
+def module_dir(run_dir: str | Path) -> Path:
+    """Where a run folder's checkpoint keeps the shared policy's module."""
+    return Path(run_dir) / "checkpoint" / "learner_group" / "learner" / "rl_module" / POLICY_ID
+
+
 class RLlibPolicy:
     """A trained RLlib module behind the ``Policy`` protocol (stateless, batched).
 
@@ -254,8 +259,7 @@ class RLlibPolicy:
         ``cfg`` defaults to the run's scenario."""
         from ray.rllib.core.rl_module.rl_module import RLModule
 
-        run_dir = Path(run_dir)
-        path = run_dir / "checkpoint" / "learner_group" / "learner" / "rl_module" / POLICY_ID
+        run_dir, path = Path(run_dir), module_dir(run_dir)
         if not path.is_dir():
             raise FileNotFoundError(f"{run_dir}: no RLlib checkpoint of policy {POLICY_ID!r} "
                                     f"(looked for {path})")
