@@ -5,8 +5,8 @@
 Each setting builds the algorithm of ``train/rllib_ppo.py`` (residual mode, paper_robust, 8
 robots, 200-step episodes, 2000 env steps per iteration, 4 SGD epochs), trains one warm-up
 iteration (Numba kernels load, workers start), then ``--iterations`` timed ones.  Reported per
-setting: env steps per second of whole iterations (sampling and learning) and of sampling
-alone (RLlib's ``env_runner_sampling_timer``).  Writes ``benchmarks/results/rllib.json``.
+setting: env steps per second of whole iterations (sampling and learning; one env step moves
+all 8 robots, so agent steps are 8x).  Writes ``benchmarks/results/rllib.json``.
 The machine's load average is recorded next to the numbers: on a shared machine they move
 with it.
 """
@@ -33,17 +33,15 @@ def measure(runners: int, iterations: int, batch: int) -> dict:
     algo = rllib_ppo.build_config(args).build_algo()
     try:
         before = rllib_ppo.iteration_row(algo.train(), 0, 0.0)[1]  # warm-up
-        sample_s, t0 = 0.0, time.perf_counter()
+        t0 = time.perf_counter()
         for _ in range(iterations):
             result = algo.train()
-            sample_s += float(result.get("timers", {}).get("env_runner_sampling_timer", 0.0))
         wall = time.perf_counter() - t0
         done = rllib_ppo.iteration_row(result, 0, 0.0)[1] - before
     finally:
         algo.stop()
     return {"env_runners": runners, "iterations": iterations, "env_steps": done,
             "wall_s": round(wall, 2), "env_steps_per_s": round(done / wall, 1),
-            "sampling_env_steps_per_s": round(done / sample_s, 1) if sample_s else None,
             "load_avg_1min": round(os.getloadavg()[0], 2)}
 
 
