@@ -58,10 +58,16 @@ def test_two_iterations_checkpoint_and_resume(run):
     assert (run / "checkpoint" / "learner_group").is_dir()
     assert json.loads((run / "state.json").read_text())["iterations"] == 2
 
-    rllib_ppo.main(["--resume", str(run), "--total-timesteps", str(steps[1] + 1)])
+    with open(run / "progress.csv", "a") as f:  # as a run killed after its checkpoint leaves it
+        f.write("3,999999,0.0,40.0,99.0\n")
+    with pytest.raises(UsageError, match="--lr 0.1 disagrees with the run's 0.0003"):
+        rllib_ppo.main(["--resume", str(run), "--lr", "0.1"])
+    # the resumed run samples on a remote env runner instead of the driver
+    rllib_ppo.main(["--resume", str(run), "--total-timesteps", str(steps[1] + 1),
+                    "--num-env-runners", "1"])
     rows = _progress(run)
     assert [int(r["iteration"]) for r in rows] == [1, 2, 3]
-    assert int(rows[2]["env_steps"]) >= steps[1] + 200  # counted on from the checkpoint
+    assert steps[1] + 200 <= int(rows[2]["env_steps"]) < 999_999  # on from the checkpoint
     state = json.loads((run / "state.json").read_text())
     assert state["iterations"] == 3 and state["wall_s"] >= float(rows[1]["wall_s"])
 

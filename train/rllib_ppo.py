@@ -17,7 +17,9 @@ Run folder (``--run-dir``, default ``runs/rllib_<config>_s<seed>_<YYYYmmdd-HHMMS
 clock), ``checkpoint/`` (``Algorithm.save_to_path``, replaced after every ``--checkpoint-every``
 iterations and at the end) and ``state.json`` (written last: iterations, env steps, wall time).
 ``--resume RUN_DIR`` restores the algorithm from its checkpoint and trains on until
-``--total-timesteps`` (the other options come from its ``args.json``).
+``--total-timesteps``; the other options come from its ``args.json``, and only
+``--address``, ``--num-env-runners`` and ``--num-envs-per-env-runner`` may differ from it (a
+run can move to a cluster), any other option given must agree.
 
 The trained policy runs behind the project's ``Policy`` protocol: :class:`RLlibPolicy`
 (``RLlibPolicy.load(RUN_DIR)``) gives thrust-mode actions for ``{agent: obs}`` or rows, so the
@@ -42,7 +44,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from cotransport_env.config import Config, load_config  # noqa: E402
 from cotransport_env.control.distributed import DistributedWrenchController  # noqa: E402
 from cotransport_env.control.policy import AgentObs, act_per_agent, thrust_to_action  # noqa: E402
-from train.common import UsageError, atomic_write, cli, dataclass_parser  # noqa: E402
+from train.common import (  # noqa: E402
+    UsageError,
+    atomic_write,
+    cli,
+    dataclass_parser,
+    explicit_flags,
+)
 
 ENV_NAME = "cotransport_parallel"
 POLICY_ID = "shared"
@@ -72,10 +80,16 @@ class Args:
     resume: str | None = None  # run folder to continue
 
 
+RESUME_FLAGS = frozenset({"resume", "total_timesteps", "address", "num_env_runners",
+                          "num_envs_per_env_runner"})
+"""The options a ``--resume`` may change; any other given must equal the run's own."""
+_PARSER = dict(description=__doc__.split("\n")[0],
+               types={"run_dir": str, "address": str, "resume": str})
+
+
 def parse_args(argv: list[str] | None = None) -> Args:
     """Parse ``argv`` into :class:`Args` and check the values."""
-    p = dataclass_parser(Args, __doc__.split("\n")[0],
-                         {"run_dir": str, "address": str, "resume": str})
+    p = dataclass_parser(Args, **_PARSER)
     args = Args(**vars(p.parse_args(argv)))
     try:
         args.hidden = [int(h) for h in args.hidden] or list(DEFAULT_HIDDEN)
@@ -163,49 +177,64 @@ def save_checkpoint(algo: object, run_dir: Path) -> Path:
     return final
 
 
+def cut_progress(path: Path, iterations: int) -> None:
+    """Drop the ``progress.csv`` rows after iteration ``iterations`` (those a killed run wrote
+    after its last checkpoint), so a resumed run does not repeat them."""
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    keep = [rows[0]] + [r for r in rows[1:] if int(r[0]) <= iterations]
+    if len(keep) < len(rows):
+        atomic_write(path, lambda f: f.write("".join(",".join(r) + "\n" for r in keep).encode()))
+
+
 def write_json(path: Path, obj: dict) -> None:
     """``obj`` as indented JSON, written atomically."""
     atomic_write(path, lambda f: f.write(json.dumps(obj, indent=2).encode()))
 
 
-def start(args: Args) -> tuple[Args, Path, object, dict]:
-    """A new run folder and algorithm, or (``--resume``) the saved ones."""
-    from ray.rllib.algorithms.algorithm import Algorithm
-
+def start(args: Args, given: set[str]) -> tuple[Args, Path, object, dict]:
+    """A new run folder and algorithm, or (``--resume``) the saved ones; ``given``: the
+    options given on the command line."""
     if args.resume:
         run_dir = Path(args.resume)
         if not (run_dir / "state.json").is_file():
             raise UsageError(f"--resume {args.resume}: no state.json (not a finished checkpoint "
                              "of train/rllib_ppo.py)")
         saved = json.loads((run_dir / "args.json").read_text())
-        saved.update(total_timesteps=args.total_timesteps, resume=args.resume,
-                     address=args.address, num_env_runners=args.num_env_runners)
-        args = Args(**saved)
+        for name in sorted(given - RESUME_FLAGS):
+            if getattr(args, name) != saved[name]:
+                raise UsageError(f"--{name.replace('_', '-')} {getattr(args, name)} disagrees "
+                                 f"with the run's {saved[name]}; allowed with --resume: the "
+                                 f"run's own value, or change only {sorted(RESUME_FLAGS)}")
+        args = Args(**saved | {name: getattr(args, name) for name in RESUME_FLAGS
+                               if name in given or name == "total_timesteps"})
         check_args(args)
-        build_config(args)  # registers the env before the checkpoint rebuilds the algorithm
-        algo = Algorithm.from_checkpoint(str((run_dir / "checkpoint").resolve()))
-        return args, run_dir, algo, json.loads((run_dir / "state.json").read_text())
+        state = json.loads((run_dir / "state.json").read_text())
+        cut_progress(run_dir / "progress.csv", state["iterations"])
+        algo = build_config(args).build_algo()
+        algo.restore_from_path(str((run_dir / "checkpoint").resolve()))
+        return args, run_dir, algo, state
     run_dir = Path(args.run_dir or f"runs/rllib_{Path(args.config).stem}_s{args.seed}_"
                    f"{time.strftime('%Y%m%d-%H%M%S')}")
     if (run_dir / "state.json").exists():
         raise UsageError(f"--run-dir {run_dir} holds a run already; continue it with --resume")
+    load_config(args.config)  # a bad scenario fails here, not inside a Ray worker
     run_dir.mkdir(parents=True, exist_ok=True)
     write_json(run_dir / "args.json", asdict(args))
     with open(run_dir / "progress.csv", "w", newline="") as f:
         csv.writer(f).writerow(PROGRESS_HEADER)
-    load_config(args.config)  # a bad scenario fails here, not inside a Ray worker
     return args, run_dir, build_config(args).build_algo(), {"iterations": 0, "env_steps": 0,
                                                             "wall_s": 0.0}
 
 
 def main(argv: list[str] | None = None) -> Path:
     """Train until ``--total-timesteps`` env steps; returns the run folder."""
-    args = parse_args(argv)
+    args, given = parse_args(argv), explicit_flags(Args, argv, **_PARSER)
     import ray
 
     ray.init(address=args.address, ignore_reinit_error=True,
              runtime_env={"env_vars": {"PYTHONPATH": str(Path(__file__).resolve().parents[1])}})
-    args, run_dir, algo, state = start(args)
+    args, run_dir, algo, state = start(args, given)
     t0, wall0 = time.perf_counter(), state["wall_s"]
     try:
         while state["env_steps"] < args.total_timesteps:
