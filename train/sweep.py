@@ -149,10 +149,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
         if result.error is not None:
             raise RuntimeError(f"trial {result.path} failed: {result.error}")
         m, p = result.metrics, result.config
-        rows.append({"trial": Path(result.path).name.split("_")[1] if "_" in
-                     Path(result.path).name else Path(result.path).name,
-                     "seed": p["seed"], "learning_rate": p["learning_rate"],
-                     **{k: m[k] for k in COLUMNS[3:]}})
+        rows.append({"trial": m.get("trial_id", Path(result.path).name), "seed": p["seed"],
+                     "learning_rate": p["learning_rate"], **{k: m[k] for k in COLUMNS[3:]}})
     rows.sort(key=lambda r: (r["learning_rate"], r["seed"]))
     with open(out / "results.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=COLUMNS)
