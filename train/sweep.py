@@ -10,7 +10,9 @@ rate of the grid; ``--trial-args`` passes any other ``ppo_residual.py`` flags to
 (the default is a tiny budget: 2 env copies, short rollouts, one short validation episode).
 Trials run as Ray schedules them (``--cpus-per-trial`` each), on this machine or across a
 cluster: the script is the same, only ``--address`` changes.  Every node needs this checkout
-at the same path (the workers import ``train`` from it) and the ``rllib`` and ``train`` extras.
+at the same path (the workers import ``train`` from it) and the ``rllib`` and ``train`` extras;
+on several nodes ``--out`` must be a folder every node mounts (Ray Tune copies each trial's
+folder there; the table itself is built from the reported numbers).
 
 Writes into ``--out`` (default ``runs/sweep_<YYYYmmdd-HHMMSS>``): Ray Tune's experiment folder
 (``tune/``, one trial folder each, holding its ``ppo_residual`` run folder ``run/``) and the
@@ -150,7 +152,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
             raise RuntimeError(f"trial {result.path} failed: {result.error}")
         m, p = result.metrics, result.config
         rows.append({"trial": m.get("trial_id", Path(result.path).name), "seed": p["seed"],
-                     "learning_rate": p["learning_rate"], **{k: m[k] for k in COLUMNS[3:]}})
+                     "learning_rate": p["learning_rate"], **{k: m[k] for k in COLUMNS[3:-1]},
+                     "run_dir": str(Path(result.path) / "run")})  # the copy under --out
     rows.sort(key=lambda r: (r["learning_rate"], r["seed"]))
     with open(out / "results.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=COLUMNS)
