@@ -344,15 +344,14 @@ def main(argv: list[str] | None = None) -> dict:
             for n, p in models.items() if n in policies}
     if "integral_tuned" in policies:
         used["integral_tuned"] = file_record(TUNED_PATH)
+    rllib = [n for n in used if str(models.get(n, "")).startswith(RLLIB)]
     meta = {"models": used, "suites": suite_meta,
             "args": asdict(args) | {"model": used.get("residual", {}).get("path"),
                                     "out": portable(out),
                                     "json": args.json and portable(args.json),
                                     "extra_model": [f"{n}={used[n]['path']}" for n in used
-                                                    if n not in POLICIES
-                                                    and not models[n].startswith(RLLIB)],
-                                    "rllib": [f"{n}={used[n]['path']}" for n in used
-                                              if models[n].startswith(RLLIB)]}}
+                                                    if n not in POLICIES and n not in rllib],
+                                    "rllib": [f"{n}={used[n]['path']}" for n in rllib]}}
     Path(args.json or out / "results.json").write_text(
         json.dumps(_jsonable(meta | {"results": results}), indent=1))
     if args.gif:
