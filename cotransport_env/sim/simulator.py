@@ -238,22 +238,40 @@ def tracking_env(data, p, b, e_p, e_R, F, R_des, A):
     attitude_error_row(F, ref[s, 15], ref[s, 16], x[b], 6, R_des, A, e_R)
 
 
+@kernel
+def _advance_one(data, p, b, cmd, xi):
+    advance_env(data, p, b, cmd[b], xi[b], np.empty((5, 18)), np.empty(4), np.empty(3))
+
+
+@kernel
+def _observe_one(data, p, b, noise, out):
+    observe_env(data, p, b, noise[b], out[b], np.empty(STATE_DIM))
+
+
+@kernel
+def _tracking_one(data, p, b, e_p, e_R):
+    ep, eR, F = np.empty(3), np.empty(3), np.empty(3)
+    tracking_env(data, p, b, ep, eR, F, np.empty((3, 3)), np.empty((3, 3)))
+    for k in range(3):
+        e_p[b, k], e_R[b, k] = ep[k], eR[k]
+
+
+# The bodies of the loops over environments are calls of non-inlined functions: inlined into a
+# prange body, writes through the record's fields (data.steps[b] += 1, data.gust[b, k] = ...)
+# were lost in the parallel variant (Numba 0.68; tests/test_sim_truth.py catches it).
 def _advance_all(data, p, cmd, xi):
     for b in numba.prange(data.x.shape[0]):
-        advance_env(data, p, b, cmd[b], xi[b], np.empty((5, 18)), np.empty(4), np.empty(3))
+        _advance_one(data, p, b, cmd, xi)
 
 
 def _observe_all(data, p, noise, out):
     for b in numba.prange(data.x.shape[0]):
-        observe_env(data, p, b, noise[b], out[b], np.empty(STATE_DIM))
+        _observe_one(data, p, b, noise, out)
 
 
 def _tracking_all(data, p, e_p, e_R):
     for b in numba.prange(data.x.shape[0]):
-        ep, eR, F = np.empty(3), np.empty(3), np.empty(3)
-        tracking_env(data, p, b, ep, eR, F, np.empty((3, 3)), np.empty((3, 3)))
-        for k in range(3):
-            e_p[b, k], e_R[b, k] = ep[k], eR[k]
+        _tracking_one(data, p, b, e_p, e_R)
 
 
 advance_serial, advance_parallel = serial_and_parallel(_advance_all)

@@ -1,0 +1,99 @@
+"""The simulator's sensing and disturbances against independent truth: every observation field
+recomputed from the true state and the trajectory itself, and the gust process against the
+closed-form statistics of a first-order Gauss-Markov process."""
+
+import numpy as np
+
+from cotransport_env.config import load_config
+from cotransport_env.control.observation import split_observation
+from cotransport_env.sim.simulator import TransportSim
+
+
+def test_noiseless_observation_fields_equal_the_state_and_the_reference():
+    cfg = load_config("paper_robust", **{"noise.position": 0.0, "noise.velocity": 0.0,
+                                         "noise.euler": 0.0, "noise.body_rate": 0.0})
+    sim = TransportSim(cfg, 3)
+    rngs = [np.random.default_rng(k) for k in range(3)]
+    sim.reset(rngs)
+    for _ in range(37):
+        sim.step(np.full((3, sim.num_robots, 4), 0.6), rngs)
+    o = split_observation(sim.observe(rngs))
+    t = sim.time[0]
+    d = sim.reference.trajectory.derivatives(np.asarray(t), 4)[..., :3]
+    x = sim.x
+    np.testing.assert_allclose(o["pos_error"], np.broadcast_to(x[:, None, 0:3] - d[0],
+                                                               o["pos_error"].shape), atol=1e-12)
+    np.testing.assert_allclose(o["vel_error"], np.broadcast_to(x[:, None, 3:6] - d[1],
+                                                               o["vel_error"].shape), atol=1e-12)
+    for name, k in (("ref_acc", 2), ("ref_jerk", 3), ("ref_snap", 4)):
+        np.testing.assert_allclose(o[name], np.broadcast_to(d[k], o[name].shape), atol=1e-9)
+    np.testing.assert_allclose(o["rotation"], np.broadcast_to(
+        x[:, None, 6:15].reshape(3, 1, 3, 3), o["rotation"].shape), atol=0)
+    np.testing.assert_allclose(o["omega"], np.broadcast_to(x[:, None, 15:18], o["omega"].shape))
+    d_true, a_true = sim.data.d, sim.data.alpha  # each robot's own, perturbed attachment
+    np.testing.assert_allclose(o["attachment"][..., 0], d_true)
+    np.testing.assert_allclose(o["attachment"][..., 1], np.cos(a_true), atol=1e-15)
+    np.testing.assert_allclose(o["attachment"][..., 2], np.sin(a_true), atol=1e-15)
+    np.testing.assert_allclose(o["last_thrust"], sim.thrust)
+    assert (o["num_quadrotors"] == sim.num_robots).all()
+    np.testing.assert_allclose(o["mass"], cfg.payload.mass)
+
+
+def test_gusts_have_the_stationary_std_and_the_autocorrelation_of_their_time_constant():
+    sigma, tau = 0.3, 0.5
+    cfg = load_config("paper_8quad", **{"disturbances.gust_std": sigma,
+                                        "disturbances.gust_time_constant": tau})
+    B, steps = 4000, 60
+    sim = TransportSim(cfg, B)
+    rngs = [np.random.default_rng(10_000 + k) for k in range(B)]
+    sim.reset(rngs)
+    hover = np.full((B, sim.num_robots, 4), cfg.payload.mass * 9.8 / (4 * sim.num_robots))
+    g = [sim.data.gust.copy()]
+    for _ in range(steps):
+        sim.step(hover, rngs)
+        g.append(sim.data.gust.copy())
+    g = np.array(g)  # (steps + 1, B, 3); drawn from the stationary law at reset
+    a = np.exp(-cfg.sim.control_dt / tau)
+    std = g.std(axis=1).mean(axis=0)  # per axis, averaged over time
+    np.testing.assert_allclose(std, sigma, rtol=0.05)
+    lag = 10
+    rho = np.mean(g[lag:] * g[:-lag]) / np.mean(g * g)
+    assert abs(rho - a ** lag) < 0.03, (rho, a ** lag)
+
+
+def test_simulator_methods_give_the_same_environments_serially_and_in_parallel():
+    """B = 2 runs the serial loops, B = 100 the parallel ones (``PARALLEL_MIN_ENVS``); the first
+    two environments, with the same generators, must agree exactly."""
+    cfg = load_config("hard")
+    out = {}
+    for B in (2, 100):
+        sim = TransportSim(cfg, B)
+        rngs = [np.random.default_rng(k) for k in range(B)]
+        sim.reset(rngs)
+        for _ in range(20):
+            sim.step(np.full((B, sim.num_robots, 4), 0.6), rngs)
+        out[B] = (sim.x[:2].copy(), sim.data.gust[:2].copy(), sim.steps[:2].copy(),
+                  sim.observe(rngs)[:2], sim.tracking_errors()[0][:2])
+    for serial, parallel in zip(out[2], out[100], strict=True):
+        np.testing.assert_array_equal(serial, parallel)
+
+
+def test_sensor_noise_has_the_configured_standard_deviation_per_field():
+    cfg = load_config("paper_robust")  # noise: position 0.02 m, velocity 0.01 m/s, ...
+    nz, B = cfg.noise, 400
+    sim = TransportSim(cfg, B)
+    rngs = [np.random.default_rng(20_000 + k) for k in range(B)]
+    sim.reset(rngs)
+    o = split_observation(sim.observe(rngs))  # B x N robots, each with its own draw
+    x = sim.x[:, None]
+    truth = {"pos_error": o["pos_error"] - (x[..., 0:3] - sim.reference_now().position[:, None]),
+             "vel_error": o["vel_error"] - (x[..., 3:6] - sim.reference_now().velocity[:, None]),
+             "omega": o["omega"] - x[..., 15:18]}
+    for name, std in (("pos_error", nz.position), ("vel_error", nz.velocity),
+                      ("omega", nz.body_rate)):
+        np.testing.assert_allclose(truth[name].std(), std, rtol=0.05, err_msg=name)
+    R_true = x[..., 6:15].reshape(B, 1, 3, 3)
+    angle = np.arccos(np.clip((np.trace(np.swapaxes(R_true, -1, -2) @ o["rotation"],
+                                        axis1=-2, axis2=-1) - 1) / 2, -1, 1))
+    # three independent N(0, s^2) Euler increments at small tilt: E[angle^2] ~= 3 s^2
+    np.testing.assert_allclose(np.sqrt(np.mean(angle ** 2)), np.sqrt(3) * nz.euler, rtol=0.1)
