@@ -97,3 +97,25 @@ def test_sensor_noise_has_the_configured_standard_deviation_per_field():
                                         axis1=-2, axis2=-1) - 1) / 2, -1, 1))
     # three independent N(0, s^2) Euler increments at small tilt: E[angle^2] ~= 3 s^2
     np.testing.assert_allclose(np.sqrt(np.mean(angle ** 2)), np.sqrt(3) * nz.euler, rtol=0.1)
+
+
+def test_reward_terms_equal_their_formulas():
+    """Each reward term of ``envs.task``'s formula, recomputed by hand for random errors and
+    thrusts (the effort term is a penalty: never positive)."""
+    from cotransport_env.envs.outcome import outcome
+    from cotransport_env.sim.simulator import hover_thrust
+
+    cfg = load_config("paper_robust")
+    e, rng, B, N = cfg.env, np.random.default_rng(3), 16, cfg.attachments.num_quadrotors
+    x = np.zeros((B, 18))
+    x[:, 2], x[:, 6:15] = -1.0, np.eye(3).ravel()
+    e_p, e_R = rng.normal(0, 0.05, (B, 3)), rng.normal(0, 0.01, (B, 3))
+    f = rng.uniform(0, cfg.quadrotor.f_max, (B, N, 4))
+    flags, terms, reward = outcome(cfg, x, e_p, e_R, f)
+    assert not any(v.any() for v in flags.values())
+    effort = np.mean(((f - hover_thrust(cfg)) / cfg.quadrotor.f_max) ** 2, axis=(1, 2))
+    np.testing.assert_allclose(terms["effort"], -e.effort_weight * effort, rtol=1e-12)
+    np.testing.assert_allclose(terms["position"], -e.position_weight * np.linalg.norm(e_p, axis=1))
+    np.testing.assert_allclose(terms["attitude"], -e.attitude_weight * np.linalg.norm(e_R, axis=1))
+    np.testing.assert_allclose(terms["alive"], e.alive_bonus)
+    np.testing.assert_allclose(reward, sum(terms.values()), rtol=1e-12)
