@@ -535,7 +535,8 @@ def check_states(state: np.ndarray, count: int) -> np.ndarray:
     if not np.isfinite(x).all():
         raise ValueError("state entries must be finite (position, velocity, R, omega)")
     R = x[:, 6:15].reshape(-1, 3, 3)
-    defect = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2))
+    with np.errstate(over="ignore", invalid="ignore"):  # |R| ~ 1e300: inf, then rejected
+        defect = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2))
     if (defect > 1e-6).any() or (np.linalg.det(R) <= 0).any():
         raise ValueError("state entries 6-14 must be a rotation matrix (row-major, R^T R = I "
                          f"to 1e-6, det R = +1); largest |R^T R - I| is {defect.max():.3g}")
