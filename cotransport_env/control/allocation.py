@@ -81,13 +81,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from cotransport_env.control.compensation import adjusted_torque, deadband
+from cotransport_env.control.fallback import box_lsq, fallback_row, fallback_weights
 from cotransport_env.jit import kernel
 from cotransport_env.physics.geometry import mixing_matrix
 
 FEASIBILITY_TOL = 1e-12
 """N m: the analytic route calls (14) feasible when ``y_lo <= y_hi + FEASIBILITY_TOL``."""
-BOX_TOL = 1e-12
-"""Relative slack of the active-set test of :func:`box_lsq_row` (free variables in the box)."""
+__all__ = ["FEASIBILITY_TOL", "INFO", "AllocationResult", "allocate", "allocate_share_row",
+           "bias_torque_range", "box_lsq", "fallback_weights", "feasible_segment",
+           "mixing_inverse"]
+
 INFO = ("p_min", "p_max", "p_star", "tau_cy_adjusted", "y_torque")
 """Columns of the ``info`` rows of :func:`allocate_row` and :func:`allocation_kernel`."""
 
@@ -124,11 +127,6 @@ def mixing_inverse(layout: str, r: float, c: float) -> np.ndarray:
     inv = np.linalg.inv(mixing_matrix(layout, r, c))
     inv.setflags(write=False)
     return inv
-
-
-def fallback_weights(r: float) -> np.ndarray:
-    """Row weights ``S`` of the fallback, shape (4,): thrust 1, torques ``1/r`` (1/m)."""
-    return np.array([1.0, 1.0 / r, 1.0 / r, 1.0 / r])
 
 
 @kernel(inline=True)
@@ -184,135 +182,6 @@ def allocate_row(wz, tx, ty, tz, d, ca, sa, minv, f_max, f, info, i, fb, nv):
         f[i, k] = min(max(fb[k] + y * nv[k], 0.0), f_max)
     info[i, 0], info[i, 1], info[i, 2], info[i, 3], info[i, 4] = p_min, p_max, p_star, tau_adj, y
     return True, tcx, tcy
-
-
-@kernel(inline=True)
-def control_mixing_row(d, ca, sa, mix, out):
-    """Eq. (13): ``W_c = Rc T M`` (4, 4) into ``out``, whose rows are ``M_0``,
-    ``ca M_1 + sa M_2``, ``d M_0 - sa M_1 + ca M_2`` and ``M_3`` for eq. (1)'s ``mix``."""
-    for k in range(4):
-        out[0, k] = mix[0, k]
-        out[1, k] = ca * mix[1, k] + sa * mix[2, k]
-        out[2, k] = d * mix[0, k] - sa * mix[1, k] + ca * mix[2, k]
-        out[3, k] = mix[3, k]
-
-
-@kernel
-def _solve_small(G, h, n):
-    """Solve the leading n x n system ``G x = h`` in place (Gaussian elimination with partial
-    pivoting); the solution overwrites ``h[:n]``."""
-    for col in range(n):
-        piv = col
-        for r in range(col + 1, n):
-            if abs(G[r, col]) > abs(G[piv, col]):
-                piv = r
-        if piv != col:
-            for k in range(n):
-                G[col, k], G[piv, k] = G[piv, k], G[col, k]
-            h[col], h[piv] = h[piv], h[col]
-        for r in range(col + 1, n):
-            f = G[r, col] / G[col, col]
-            for k in range(col, n):
-                G[r, k] -= f * G[col, k]
-            h[r] -= f * h[col]
-    for col in range(n - 1, -1, -1):
-        s = h[col]
-        for k in range(col + 1, n):
-            s -= G[col, k] * h[k]
-        h[col] = s / G[col, col]
-
-
-@kernel
-def box_lsq_row(A, b, ub, x_out, G, h, x, free):
-    """Exact ``min ||A x - b||^2`` s.t. ``0 <= x <= ub`` for one full-rank 4x4 problem.
-
-    Enumerates the 3^4 active-set patterns (each variable at 0, at ``ub`` or free), solves each
-    reduced least-squares problem and keeps the feasible candidate of least residual; the
-    unconstrained optimum of the true active set is among them, so the result is exact.  The
-    problem is solved scaled by ``s = max(1, max |b|)`` (``b / s``, ``ub / s``, then ``x s``), so
-    that no square overflows, and candidates are compared by ``|A x|^2 - 2 b.A x`` (the
-    residual less its constant ``|b|^2``): when ``|b| >> ub`` the constant would swamp the
-    ``O(ub / s)`` differences between candidates and the first one would win.  ``G`` (4, 4),
-    ``h``, ``x`` (4,) float and ``free`` (4,) int are scratch; returns the residual
-    ``||A x - b||``.
-    """
-    s = 1.0
-    for m in range(4):
-        s = max(s, abs(b[m]))
-    u = ub / s
-    bb = 0.0
-    for m in range(4):
-        bb += (b[m] / s) * (b[m] / s)
-    best, best_p = np.inf, 0
-    for k in range(4):
-        x_out[k] = 0.0
-    for p in range(81):
-        code, nf = p, 0
-        for k in range(4):  # digit 0: at 0, 1: at ub, 2: free
-            dig = code % 3
-            code //= 3
-            x[k] = u if dig == 1 else 0.0
-            if dig == 2:
-                free[nf] = k
-                nf += 1
-        if nf > 0:
-            for r in range(nf):
-                for c in range(nf):
-                    acc = 0.0
-                    for m in range(4):
-                        acc += A[m, free[r]] * A[m, free[c]]
-                    G[r, c] = acc
-                acc = 0.0
-                for m in range(4):
-                    res = b[m] / s
-                    for k in range(4):
-                        res -= A[m, k] * x[k]  # free entries of x are 0 here
-                    acc += A[m, free[r]] * res
-                h[r] = acc
-            _solve_small(G, h, nf)
-            ok = True
-            for r in range(nf):
-                if not (-BOX_TOL * u <= h[r] <= u * (1.0 + BOX_TOL)):
-                    ok = False
-                x[free[r]] = min(max(h[r], 0.0), u)
-            if not ok:
-                continue
-        cost = 0.0
-        for m in range(4):
-            ax = 0.0
-            for k in range(4):
-                ax += A[m, k] * x[k]
-            cost += ax * (ax - 2.0 * b[m] / s)
-        if cost < best:
-            best, best_p = cost, p
-            for k in range(4):
-                x_out[k] = x[k]
-    for k in range(4):  # bounds exactly (u s need not round back to ub)
-        dig = best_p % 3
-        best_p //= 3
-        x_out[k] = 0.0 if dig == 0 else ub if dig == 1 else min(max(x_out[k] * s, 0.0), ub)
-    return math.sqrt(max(best + bb, 0.0)) * s
-
-
-@kernel
-def fallback_row(w_c, d, ca, sa, mix, r, f_max, f, work, free):
-    """The weighted box least squares of the module docstring for one robot: thrusts into
-    ``f`` (4,); returns the residual ``||S (W_c f - w_target)||`` (N).
-
-    Args:
-        w_c: (4,) control-frame share (eq. 12); d: m; ca, sa: cos, sin of the attachment angle.
-        mix: (4, 4) eq. (1); r: rotor arm, m (the weights ``S``); f_max: N.
-        work: (4, 4, 4) float scratch; free: (4,) int scratch.
-    """
-    A, G, v = work[0], work[1], work[2]
-    control_mixing_row(d, ca, sa, mix, A)
-    b = v[0]
-    for m in range(4):
-        wgt = 1.0 if m == 0 else 1.0 / r
-        b[m] = wgt * (w_c[m] + (d * w_c[0] if m == 2 else 0.0))
-        for k in range(4):
-            A[m, k] *= wgt
-    return box_lsq_row(A, b, f_max, f, G, v[1], v[2], free)
 
 
 @kernel(inline=True)
@@ -404,13 +273,6 @@ def _segment_rows(w, d, alpha, minv, f_max, f_base, n, bounds):
 
 
 @kernel
-def _box_lsq_rows(a, b, ub, x):
-    G, v, free = np.empty((4, 4)), np.empty((2, 4)), np.empty(4, np.int64)
-    for i in range(a.shape[0]):
-        box_lsq_row(a[i], b[i], ub, x[i], G, v[0], v[1], free)
-
-
-@kernel
 def _fallback_rows(w_c, d, alpha, mix, r, f_max, thrusts, residual):
     work, free = np.empty((4, 4, 4)), np.empty(4, np.int64)
     for i in range(w_c.shape[0]):
@@ -482,23 +344,6 @@ def bias_torque_range(
     """
     res = allocate(w_share, d, alpha, r, c, f_max, layout=layout)
     return res.p_min, res.p_max, res.feasible
-
-
-def box_lsq(a: np.ndarray, b: np.ndarray, ub: float) -> np.ndarray:
-    """Exact ``min ||a x - b||^2`` s.t. ``0 <= x <= ub`` for a batch of full-rank 4x4 problems
-    (:func:`box_lsq_row` on each).
-
-    Args:
-        a: shape (k, 4, 4). b: shape (k, 4). ub: upper bound.
-
-    Returns:
-        ``x`` shape (k, 4).
-    """
-    a = np.ascontiguousarray(a, dtype=float)
-    b = np.ascontiguousarray(b, dtype=float)
-    x = np.empty((len(a), 4))
-    _box_lsq_rows(a, b, float(ub), x)
-    return x
 
 
 def allocate(
