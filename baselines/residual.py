@@ -57,6 +57,7 @@ SCALES = (0.05, 0.1, 0.1, 0.01, 0.1, 0.02)  # e_p, e_v, I_p, e_R, e_w, I_R (tabl
 IP_LIMIT, IR_LIMIT = 0.5, 0.2  # m s, s: anti-windup clamps of the integrals
 ARM_SCALE = 0.5  # m
 FEATURE_DIM = 54
+TEAM_SIZE_REFERENCE = 8  # robots: a team-scaled residual is as strong as trained at this N
 
 
 @dataclass
@@ -183,23 +184,28 @@ class ResidualPolicy:
             (:class:`GatedErrorFeatures`).
         base: None (the distributed controller) or the gains of the integral controller the
             residual is added to (see the module docstring).
+        team_scaled: multiply each robot's residual by ``TEAM_SIZE_REFERENCE / N`` (N from
+            the robot's own observation), so that the team's summed residual wrench does not
+            grow with the team size.
     """
 
     def __init__(self, actor: object, cfg: Config, residual_scale: float | None = None,
-                 base: IntegralGains | None = None, features: str = "own"):
+                 base: IntegralGains | None = None, features: str = "own",
+                 team_scaled: bool = False):
         self.actor = actor
         self.controller = DistributedWrenchController.from_config(cfg)
         self.base = self.controller if base is None else \
             IntegralWrenchController.from_config(cfg, base)
         self.features = make_features(features, self.controller, cfg.sim.control_dt)
         self.scale = cfg.env.residual_scale if residual_scale is None else residual_scale
+        self.team_scaled = bool(team_scaled)
 
     @classmethod
     def load(cls, path: str | Path, cfg: Config, residual_scale: float | None = None,
              ) -> ResidualPolicy:
-        """The policy of an SB3 PPO zip on the base it records (imports torch)."""
-        actor, base, features = load_actor_and_base(path)
-        return cls(actor, cfg, residual_scale, base, features)
+        """The policy of an SB3 PPO zip with the options it records (imports torch)."""
+        actor, options = load_actor_and_options(path)
+        return cls(actor, cfg, residual_scale, **options)
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Zero the integrators of all rows or of the rows of ``mask`` (episode starts)."""
@@ -211,7 +217,11 @@ class ResidualPolicy:
         """Residual thrusts (..., 4) in N (advances the integrators)."""
         x = self.features(obs)
         a = np.asarray(self.actor(x.reshape(-1, FEATURE_DIM)), float).reshape(x.shape[:-1] + (4,))
-        return self.scale * np.clip(a, -1.0, 1.0)
+        scale = self.scale
+        if self.team_scaled:
+            n = np.asarray(obs, float)[..., OBS_SLICES["num_quadrotors"]]
+            scale = self.scale * TEAM_SIZE_REFERENCE / np.maximum(n, 1.0)
+        return scale * np.clip(a, -1.0, 1.0)
 
     def thrusts_and_fallback(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Rotor thrusts (..., 4) in N and the controller's allocation-fallback flags (...)."""
@@ -229,30 +239,41 @@ class ResidualPolicy:
 
 def load_actor(path: str | Path) -> object:
     """The deterministic actor ``features (n, 54) -> actions (n, 4)`` of an SB3 PPO zip."""
-    return load_actor_and_base(path)[0]
+    return load_actor_and_options(path)[0]
 
 
-def load_actor_and_base(path: str | Path) -> tuple[object, IntegralGains | None, str]:
-    """The actor of an SB3 PPO zip, the base and the feature kind it was trained with
-    (:func:`base_from_record` of its ``residual_base`` attribute; none: the controller and
-    ``"own"``)."""
+def load_actor_and_options(path: str | Path) -> tuple[object, dict]:
+    """The actor of an SB3 PPO zip and the :class:`ResidualPolicy` options it was trained with
+    (:func:`policy_options` of its ``residual_base`` attribute)."""
     from stable_baselines3 import PPO
 
     model = PPO.load(str(path), device="cpu")
-    record = getattr(model, "residual_base", None)
     try:
-        base, features = base_from_record(record), features_from_record(record)
+        options = policy_options(getattr(model, "residual_base", None))
     except ValueError as err:
         raise ValueError(f"model {str(path)!r}: {err}") from None
-    return policy_actor(model.policy), base, features
+    return policy_actor(model.policy), options
 
 
-def base_record(base: IntegralGains | None, features: str = "own") -> dict:
-    """What a model stores as ``residual_base`` (JSON): the base controller's name and gains
-    and the feature kind (left out when ``"own"``, as in zips from before it existed)."""
+def base_record(base: IntegralGains | None, features: str = "own", team_scaled: bool = False,
+                ) -> dict:
+    """What a model stores as ``residual_base`` (JSON): the base controller's name and gains,
+    the feature kind and ``team_scaled`` (each left out at its default, as in zips from before
+    it existed)."""
     out = {"name": "controller"} if base is None else \
         {"name": "integral", "gains": {k: float(v) for k, v in vars(base).items()}}
-    return out if features == "own" else out | {"features": features}
+    out = out if features == "own" else out | {"features": features}
+    return out | {"team_scaled": True} if team_scaled else out
+
+
+def policy_options(record: dict | None) -> dict:
+    """The :class:`ResidualPolicy` keyword options (``base``, ``features``, ``team_scaled``)
+    of a ``residual_base`` record (None: a zip from before the record, on the controller)."""
+    team = record.get("team_scaled", False) if isinstance(record, dict) else False
+    if not isinstance(team, bool):
+        raise ValueError(f"residual_base team_scaled {team!r}; allowed: true or false")
+    return {"base": base_from_record(record), "features": features_from_record(record),
+            "team_scaled": team}
 
 
 def features_from_record(record: dict | None) -> str:
@@ -266,7 +287,7 @@ def features_from_record(record: dict | None) -> str:
 def base_from_record(record: dict | None) -> IntegralGains | None:
     """Inverse of :func:`base_record` for the base; ``None`` (no record) is the controller."""
     if isinstance(record, dict):
-        record = {k: v for k, v in record.items() if k != "features"}
+        record = {k: v for k, v in record.items() if k not in ("features", "team_scaled")}
     if record is None or record == {"name": "controller"}:
         return None
     names = set(vars(IntegralGains()))

@@ -22,12 +22,12 @@ def residual_actor() -> object:
 
 
 @functools.cache
-def mix_actor_and_base() -> tuple[object, object, str]:
-    """The actor of ``models/residual.zip``, the integral gains it records as its base and
-    its feature kind."""
-    from baselines.residual import load_actor_and_base
+def mix_actor_and_options() -> tuple[object, dict]:
+    """The actor of ``models/residual.zip`` and the ``ResidualPolicy`` options it records
+    (its base's integral gains, feature kind, team scaling)."""
+    from baselines.residual import load_actor_and_options
 
-    return load_actor_and_base(MIX_MODEL)
+    return load_actor_and_options(MIX_MODEL)
 
 
 def make_policy(name: str, cfg: Config) -> object:
@@ -43,6 +43,6 @@ def make_policy(name: str, cfg: Config) -> object:
     if name == "residual_mix":
         from baselines.residual import ResidualPolicy
 
-        actor, base, features = mix_actor_and_base()
-        return ResidualPolicy(actor, cfg, base=base, features=features)
+        actor, options = mix_actor_and_options()
+        return ResidualPolicy(actor, cfg, **options)
     raise ValueError(f"unknown policy {name!r}; shipped are {NAMES}")

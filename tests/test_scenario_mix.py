@@ -36,6 +36,13 @@ def test_base_record_round_trip_and_errors():
     assert base_from_record(None) is None  # zips from before the record: the controller
     with pytest.raises(ValueError, match="allowed: .*'name': 'integral'"):
         base_from_record({"name": "integral", "gains": {"kip": 1.0}})
+    from baselines.residual import policy_options
+
+    assert policy_options(base_record(g, "gated", team_scaled=True)) == \
+        {"base": g, "features": "gated", "team_scaled": True}
+    assert policy_options(None) == {"base": None, "features": "own", "team_scaled": False}
+    with pytest.raises(ValueError, match="team_scaled 'yes'; allowed: true or false"):
+        policy_options({"name": "controller", "team_scaled": "yes"})
 
 
 def test_residual_on_the_controller_equals_the_compiled_residual_mode():
@@ -206,7 +213,7 @@ def test_mixture_run_on_the_integral_resumes_with_its_base_and_mixture(tmp_path)
     """A gated, integral-base mixture run: base.json and mixture.yaml in the folder, the base
     recorded in every zip, and --resume rebuilds the same env from the run's own files even
     after the original mixture file is gone."""
-    from baselines.residual import load_actor_and_base
+    from baselines.residual import load_actor_and_options
     from train import ppo_residual
 
     mix = tmp_path / "mix.yaml"
@@ -221,7 +228,8 @@ def test_mixture_run_on_the_integral_resumes_with_its_base_and_mixture(tmp_path)
     assert (run / "mixture.yaml").read_text() == mix.read_text()
     mix.unlink()
     ppo_residual.main(["--resume", str(run), "--total-timesteps", "1400", "--no-progress-bar"])
-    _, base, kind = load_actor_and_base(run / "last.zip")
+    _, options = load_actor_and_options(run / "last.zip")
+    base, kind = options["base"], options["features"]
     from train.tune_integral import TUNED_PATH, load_gains
 
     assert base == load_gains(TUNED_PATH) and kind == "gated"

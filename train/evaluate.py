@@ -110,11 +110,10 @@ def load_residual_actor(path: str | Path) -> object:
     return load_residual(path)[0]
 
 
-def load_residual(path: str | Path) -> tuple[object, object, str]:
+def load_residual(path: str | Path) -> tuple[object, dict]:
     """The actor of a residual PPO zip (checked as in :func:`load_residual_actor`) and the
-    base and feature kind it records (``baselines.residual.base_from_record``: None = the
-    controller)."""
-    from baselines.residual import FEATURE_DIM, base_from_record, features_from_record, policy_actor
+    ``ResidualPolicy`` options it records (``baselines.residual.policy_options``)."""
+    from baselines.residual import FEATURE_DIM, policy_actor, policy_options
 
     p = Path(path)
     if not p.is_file():
@@ -132,11 +131,10 @@ def load_residual(path: str | Path) -> tuple[object, object, str]:
                          f"{act}; a residual policy takes ({FEATURE_DIM},) features and gives "
                          "(4,) actions (is it a model of another task?)")
     try:
-        record = getattr(model, "residual_base", None)
-        base, features = base_from_record(record), features_from_record(record)
+        options = policy_options(getattr(model, "residual_base", None))
     except ValueError as err:
         raise ValueError(f"model {str(path)!r}: {err}") from None
-    return policy_actor(model.policy), base, features
+    return policy_actor(model.policy), options
 
 
 def make_policies(names: list[str], models: dict[str, str]) -> dict[str, object]:
@@ -160,9 +158,8 @@ def make_policies(names: list[str], models: dict[str, str]) -> dict[str, object]
         else:
             from baselines.residual import ResidualPolicy
 
-            actor, base, kind = load_residual(models[name])
-            out[name] = lambda cfg, a=actor, b=base, k=kind: ResidualPolicy(a, cfg, base=b,
-                                                                            features=k)
+            actor, options = load_residual(models[name])
+            out[name] = lambda cfg, a=actor, o=options: ResidualPolicy(a, cfg, **o)
     return out
 
 

@@ -1,0 +1,126 @@
+"""train/ars_residual.py: the ARS update, the score, the batched population and the run folder."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from baselines.residual import FEATURE_DIM, ResidualPolicy
+from cotransport_env.config import load_config
+from cotransport_env.rollout import run_episodes
+from train import ars_residual as ars
+from train.common import UsageError
+from train.tune_integral import load_gains
+
+
+def test_ars_step_by_hand():
+    theta = np.zeros(2)
+    deltas = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+    r_plus, r_minus = np.array([3.0, 0.0, 1.0]), np.array([1.0, 2.0, 0.0])
+    # top 2 by max(r+, r-): direction 0 (3) and direction 1 (2); returns 3, 0, 1, 2 -> std
+    spread = np.std([3.0, 0.0, 1.0, 2.0])
+    expected = 0.5 / (2 * spread) * ((3 - 1) * deltas[0] + (0 - 2) * deltas[1])
+    np.testing.assert_allclose(ars.ars_step(theta, deltas, r_plus, r_minus, 2, 0.5), expected)
+    flat = np.ones(3)
+    np.testing.assert_array_equal(ars.ars_step(theta, deltas, flat, flat, 2, 0.5), theta)
+
+
+def test_ars_step_climbs_a_quadratic():
+    target = np.array([[0.3, -0.2, 0.5], [0.1, 0.0, -0.4]])
+    reward = lambda th: -np.sum((th - target) ** 2)  # noqa: E731
+    theta, rng = np.zeros_like(target), np.random.default_rng(0)
+    for _ in range(300):
+        d = rng.standard_normal((8,) + theta.shape)
+        rp = np.array([reward(theta + 0.05 * x) for x in d])
+        rm = np.array([reward(theta - 0.05 * x) for x in d])
+        theta = ars.ars_step(theta, d, rp, rm, 4, 0.02)
+    assert np.abs(theta - target).max() < 0.03
+
+
+def test_relative_score_by_hand():
+    base = np.array([0.02, 0.02, 0.02])
+    whole = np.array([0.02, 0.02 * np.e, np.nan])
+    ss = np.array([0.02, 0.02, 0.01])
+    np.testing.assert_allclose(ars.relative_score(whole, ss, base, base),
+                               [0.0, -0.5, -ars.TERMINATION_PENALTY])
+
+
+def test_population_equals_members_flown_alone():
+    """The batched population (one task, members side by side) against each member flown in
+    its own task with its own policy: the same per-episode errors."""
+    cfg = load_config("paper_robust", **{"attachments.num_quadrotors": 6})
+    rng = np.random.default_rng(1)
+    weights = 0.3 * rng.standard_normal((3, 4, FEATURE_DIM))
+    seeds, steps, gains = [1_000_003, 1_000_004], 60, load_gains()
+    whole, ss = ars.episode_scores(weights, cfg, gains, seeds, steps)
+    for p, w in enumerate(weights):
+        alone = ResidualPolicy(lambda x, w=w: x @ w.T, cfg, base=gains, features="own",
+                               team_scaled=True)
+        m = run_episodes(cfg, alone, seeds, steps).metrics()
+        np.testing.assert_allclose(whole[p], m["rms_pos"], rtol=1e-12)
+        np.testing.assert_allclose(ss[p], m["ss_rms_pos"], rtol=1e-12)
+    assert not np.allclose(whole[0], whole[1])  # the members do differ
+
+
+def test_zip_round_trip(tmp_path):
+    theta = np.random.default_rng(2).standard_normal((4, FEATURE_DIM))
+    ars.ppo_zip(theta, load_gains(), tmp_path / "w.zip")
+    cfg = load_config("paper_robust")
+    policy = ResidualPolicy.load(tmp_path / "w.zip", cfg)
+    x = np.random.default_rng(3).standard_normal((5, FEATURE_DIM)).astype(np.float32)
+    np.testing.assert_allclose(policy.actor(x), x @ theta.T.astype(np.float32), rtol=1e-5,
+                               atol=1e-5)
+    assert policy.base is not policy.controller and policy.base.integral == load_gains()
+    assert policy.team_scaled
+    np.testing.assert_allclose(ars.initial_weights(str(tmp_path / "w.zip")), theta, atol=1e-6)
+
+
+def test_team_scaling_halves_each_robots_residual_at_16_robots():
+    """The same features give each robot 8/N of the unscaled residual (N its own count)."""
+    actor = lambda x: np.full((len(x), 4), 0.5)  # noqa: E731
+    for n, factor in ((8, 1.0), (16, 0.5), (6, 8 / 6)):
+        cfg = load_config("paper_robust", **{"attachments.num_quadrotors": n})
+        obs = np.asarray(_first_obs(cfg))
+        plain = ResidualPolicy(actor, cfg).residual(obs)
+        scaled = ResidualPolicy(actor, cfg, team_scaled=True).residual(obs)
+        np.testing.assert_allclose(plain, 0.5 * cfg.env.residual_scale)
+        np.testing.assert_allclose(scaled, factor * plain)
+
+
+def _first_obs(cfg):
+    from cotransport_env.sim.simulator import TransportSim
+
+    sim = TransportSim(cfg, 1)
+    rngs = [np.random.default_rng(0)]
+    sim.reset(rngs)
+    return sim.observe(rngs)[0]
+
+
+SMALL = ["--iterations", "2", "--directions", "2", "--top", "1", "--scenarios", "1",
+         "--episodes", "1", "--validate-every", "1", "--validation-episodes", "1",
+         "--steps", "20"]
+
+
+def test_resume_continues_the_same_run(tmp_path):
+    straight = ars.main(SMALL + ["--run-dir", str(tmp_path / "a")])
+    ars.main(SMALL[:1] + ["1"] + SMALL[2:] + ["--run-dir", str(tmp_path / "b")])
+    resumed = ars.main(["--resume", str(tmp_path / "b"), "--iterations", "2"])
+    a, b = (json.loads((d / "state.json").read_text()) for d in (straight, resumed))
+    assert a["iteration"] == b["iteration"] == 2
+    np.testing.assert_array_equal(a["theta"], b["theta"])
+    assert np.abs(np.asarray(a["theta"])).max() > 0
+    rows = (resumed / "curve.csv").read_text().splitlines()
+    assert [r.split(",")[0] for r in rows[1:]] == ["0", "1"]
+    assert (resumed / "best.zip").is_file() and (resumed / "last.zip").is_file()
+
+
+@pytest.mark.parametrize("flag, value, needle", [
+    ("--top", "20", "--top 20; allowed: 1 .. --directions"),
+    ("--noise", "0", "--noise 0.0; allowed: a finite number > 0"),
+    ("--episodes", "0", "--episodes 0; allowed: an integer >= 1"),
+])
+def test_bad_options_name_the_option(tmp_path, flag, value, needle):
+    with pytest.raises(UsageError, match=needle.replace(".", r"\.")):
+        ars.main(["--run-dir", str(tmp_path / "r"), flag, value])

@@ -1,0 +1,319 @@
+"""Augmented random search (ARS) for the decentralised linear residual on the integral base.
+
+    python train/ars_residual.py --run-dir runs/ars_s0
+
+trains the shipped ``models/residual.zip``: one linear, bias-free map ``a = W x`` (W: 4 x 54)
+shared by every robot, from the robot's own error features ``x``
+(``baselines.residual.OwnErrorFeatures``, its own observation stream only) to a thrust residual
+``residual_scale * clip(a, -1, 1)`` N per rotor on top of the tuned integral controller.
+
+## Why random search and not PPO here
+The metric a user checks first on a long mission is the steady-state error, and after the 0.1 m
+initial error the integral controller's error is a slow mode: RMS over 2 s windows falls from
+24 mm (4-6 s) to 2.5 mm (18-20 s) on paper_robust.  PPO with ``gamma = 0.99`` at 100 Hz sees a
+1 s horizon, so what a residual does to the integrator's windup is invisible to it; the PPO
+residuals of ``models/README.md`` win the whole-episode RMS and lose the steady state.  ARS
+(Mania, Guy and Recht, "Simple random search of static linear policies is competitive for
+reinforcement learning", NeurIPS 2018; version V1-t: top-b directions, step scaled by the std of
+their returns) optimises the episode metric itself:
+
+    r(W) = - mean over episodes of (log(rms / rms_base) + log(ss / ss_base)) / 2
+
+with ``rms`` the whole-episode and ``ss`` the last-half RMS position error of the policy and
+``*_base`` those of the integral base alone on the same episode (the same seed and scenario), so
+that every scenario weighs the same whatever its error scale.  An episode that terminates
+scores at most ``-TERMINATION_PENALTY``.  Each iteration draws ``--scenarios`` entries of the
+training mixture (``configs/train/ars_mix.yaml``) and, for each, flies the unperturbed ``W``,
+the base and ``W +- noise * delta_j`` (j < ``--directions``) on the same ``--episodes`` seeds
+in one batched task (common random numbers; sb3-contrib's ARS evaluates one perturbation at a
+time through a single-agent env, about 60x slower here, and its models are not PPO zips).
+
+## Run folder (``--run-dir``)
+``state.json`` (iteration, W, the best W and its validation score, wall time: written
+atomically after every iteration, the commit point of ``--resume``), ``curve.csv`` (one row per
+iteration), ``best.zip``/``last.zip`` (SB3 PPO zips whose linear actor is ``W``, loadable by
+``baselines.residual.ResidualPolicy.load``), ``args.json``.  Validation every
+``--validate-every`` iterations on the mixture's validation cells (seeds 900 000 + k); the best
+``W`` by validation score is ``best.zip``.  SIGINT/SIGTERM stop after the current iteration
+(exit 130/143).
+
+Seeds: iteration ``t`` of run seed ``s`` draws episode seeds ``TRAIN_SEED_BASE + 100 000 s +
+E t + e`` (e < E) and its directions and scenarios from ``numpy.random.default_rng((s, t))``,
+so a resumed run is the uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+if __package__ in (None, ""):  # python train/ars_residual.py: make `train` importable
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from baselines.integral import IntegralGains  # noqa: E402
+from baselines.residual import FEATURE_DIM, ResidualPolicy, base_record  # noqa: E402
+from cotransport_env.config import Config  # noqa: E402
+from cotransport_env.rollout import run_episodes  # noqa: E402
+from train.common import (  # noqa: E402
+    VALIDATION_SEED,
+    UsageError,
+    atomic_write,
+    cli,
+    dataclass_parser,
+    train_seed,
+)
+from train.run_folder import clear_run_dir, read_run_file, stop_on_signals  # noqa: E402
+from train.scenario_mix import Mixture, load_mixture  # noqa: E402
+from train.tune_integral import load_gains  # noqa: E402
+
+TERMINATION_PENALTY = 2.0  # an episode that ends early scores at most -2 (e^2 = 7.4x worse)
+CURVE_HEADER = "iteration,wall_s,train_score,validation_score"
+
+
+@dataclass
+class Args:
+    """Command-line arguments (``--iterations`` etc.)."""
+
+    mixture: str = "ars_mix"  # training distribution in configs/train/ (or a YAML path)
+    iterations: int = 60  # ARS updates
+    directions: int = 16  # perturbation directions per iteration (each flown + and -)
+    top: int = 8  # best directions kept per update (ARS's b)
+    noise: float = 0.1  # std of the perturbation of each entry of W
+    step_size: float = 0.05  # ARS step (scaled by the std of the kept returns)
+    scenarios: int = 4  # mixture entries drawn per iteration
+    episodes: int = 2  # episodes per scenario and perturbation (same seeds for all)
+    validate_every: int = 5  # iterations between validations
+    validation_episodes: int = 6  # per validation cell (seeds VALIDATION_SEED + k)
+    steps: int | None = None  # control steps per episode (default each scenario's max_steps)
+    seed: int = 0  # run seed (directions, scenario draws, episode seeds)
+    run_dir: str | None = None  # output folder (default runs/ars_s<seed>_<time>)
+    resume: str | None = None  # a run folder to continue
+    overwrite: bool = False  # replace the run files of an existing --run-dir
+    team_scaled: bool = True  # residual x 8 / N per robot (the team's sum independent of N)
+    init: str | None = None  # start from this residual zip's linear actor (default W = 0)
+
+
+RESUME_FLAGS = frozenset({"resume", "iterations"})
+
+
+def population_actor(weights: np.ndarray, robots: int | None = None) -> object:
+    """The actor of P linear residuals flown side by side: ``weights`` (P, 4, F); features
+    (P * E * N, F) in episode-major order, episodes grouped by member (member p flies episodes
+    p E .. p E + E - 1) -> actions (P * E * N, 4)."""
+    weights = np.asarray(weights, float)
+
+    def actor(x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, float).reshape(len(weights), -1, weights.shape[-1])
+        return np.einsum("paf,pnf->pna", weights, x).reshape(-1, 4)
+
+    return actor
+
+
+def episode_scores(weights: np.ndarray, cfg: Config, base: IntegralGains, seeds: list[int],
+                   steps: int | None = None, team_scaled: bool = True,
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Whole-episode and last-half RMS position error (m), each (P, E), of the P residuals
+    ``weights`` (P, 4, F) on the episodes ``seeds`` (E), all in one batched task; terminated
+    episodes are NaN."""
+    P, E = len(weights), len(seeds)
+    policy = ResidualPolicy(population_actor(weights), cfg, base=base, features="own",
+                            team_scaled=team_scaled)
+    ep = run_episodes(cfg, policy, [s for _ in range(P) for s in seeds], steps)
+    m = ep.metrics()
+    bad = ep.terminated | ~np.isfinite(m["rms_pos"]) | ~np.isfinite(m["ss_rms_pos"])
+    whole, ss = (np.where(bad, np.nan, m[k]).reshape(P, E) for k in ("rms_pos", "ss_rms_pos"))
+    return whole, ss
+
+
+def relative_score(whole: np.ndarray, ss: np.ndarray, whole_base: np.ndarray,
+                   ss_base: np.ndarray) -> np.ndarray:
+    """Per-episode score ``-(log(whole / whole_base) + log(ss / ss_base)) / 2`` (higher is
+    better, 0 = the base), at most ``-TERMINATION_PENALTY`` where an episode terminated (NaN)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = -0.5 * (np.log(whole / whole_base) + np.log(ss / ss_base))
+    return np.where(np.isfinite(r), np.minimum(r, np.inf), -TERMINATION_PENALTY)
+
+
+def ars_step(theta: np.ndarray, deltas: np.ndarray, r_plus: np.ndarray, r_minus: np.ndarray,
+             top: int, step_size: float) -> np.ndarray:
+    """One ARS V1-t update: ``theta + step / (b sigma_R) sum_{top b} (r+ - r-) delta`` over the
+    ``top`` directions with the largest ``max(r+, r-)``; ``sigma_R`` is the std of their 2b
+    returns (no step when it is zero).  ``deltas`` (D, *theta.shape), ``r_plus``/``r_minus``
+    (D,)."""
+    order = np.argsort(-np.maximum(r_plus, r_minus), kind="stable")[:top]
+    spread = np.std(np.concatenate([r_plus[order], r_minus[order]]))
+    if not spread > 0:
+        return theta.copy()
+    diff = (r_plus[order] - r_minus[order]).reshape((-1,) + (1,) * theta.ndim)
+    return theta + step_size / (len(order) * spread) * np.sum(diff * deltas[order], axis=0)
+
+
+def check_args(args: Args) -> None:
+    """Every option in its range (:class:`UsageError` naming the option)."""
+    ints = {"iterations": 1, "directions": 1, "top": 1, "scenarios": 1, "episodes": 1,
+            "validate_every": 1, "validation_episodes": 1, "seed": 0}
+    for name, low in ints.items():
+        v = getattr(args, name)
+        if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            raise UsageError(f"--{name.replace('_', '-')} {v!r}; allowed: an integer >= {low}")
+    if args.top > args.directions:
+        raise UsageError(f"--top {args.top}; allowed: 1 .. --directions ({args.directions})")
+    for name in ("noise", "step_size"):
+        v = getattr(args, name)
+        if not (np.isfinite(v) and v > 0):
+            raise UsageError(f"--{name.replace('_', '-')} {v!r}; allowed: a finite number > 0")
+    if args.steps is not None and args.steps < 1:
+        raise UsageError(f"--steps {args.steps}; allowed: an integer >= 1 or omitted")
+
+
+def validate(theta: np.ndarray, mixture: Mixture, base: IntegralGains, args: Args) -> float:
+    """Mean :func:`relative_score` of ``theta`` over the validation cells (seeds
+    ``VALIDATION_SEED + k``)."""
+    seeds = [VALIDATION_SEED + k for k in range(args.validation_episodes)]
+    scores = []
+    for cfg in mixture.validation or mixture.configs[:1]:
+        whole, ss = episode_scores(np.stack([theta, np.zeros_like(theta)]), cfg, base, seeds,
+                                   args.steps, args.team_scaled)
+        scores.append(relative_score(whole[0], ss[0], whole[1], ss[1]).mean())
+    return float(np.mean(scores))
+
+
+def iteration(theta: np.ndarray, t: int, args: Args, mixture: Mixture, base: IntegralGains,
+              ) -> tuple[np.ndarray, float]:
+    """ARS iteration ``t``: the updated ``theta`` and the training score of ``theta`` (mean
+    relative score of the unperturbed W on this iteration's episodes)."""
+    rng = np.random.default_rng((args.seed, t))
+    weights = np.asarray(mixture.copies, float)
+    entries = rng.choice(len(mixture.configs), size=args.scenarios, p=weights / weights.sum())
+    deltas = rng.standard_normal((args.directions,) + theta.shape)
+    members = np.concatenate([theta[None], np.zeros_like(theta)[None],
+                              theta + args.noise * deltas, theta - args.noise * deltas])
+    seed0 = train_seed(args.seed) + args.episodes * args.scenarios * t
+    r = np.zeros((len(members), 0))
+    for j, entry in enumerate(entries):
+        seeds = [seed0 + args.episodes * j + e for e in range(args.episodes)]
+        whole, ss = episode_scores(members, mixture.configs[entry], base, seeds, args.steps,
+                                   args.team_scaled)
+        r = np.concatenate([r, relative_score(whole, ss, whole[1], ss[1])], axis=1)
+    mean = r.mean(axis=1)
+    D = args.directions
+    return (ars_step(theta, deltas, mean[2:2 + D], mean[2 + D:], args.top, args.step_size),
+            float(mean[0]))
+
+
+def ppo_zip(theta: np.ndarray, base: IntegralGains, path: Path, team_scaled: bool = True,
+            ) -> None:
+    """Write ``theta`` as the linear actor of an SB3 PPO zip (``residual_base`` recorded), so
+    that ``ResidualPolicy.load`` and ``train/evaluate.py`` fly it like every residual."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import PPO
+
+    class Features(gym.Env):  # the spaces only; never stepped
+        observation_space = gym.spaces.Box(-np.inf, np.inf, (FEATURE_DIM,), np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+
+    model = PPO("MlpPolicy", Features(), device="cpu", seed=0, n_steps=64, batch_size=64,
+                policy_kwargs=dict(net_arch=dict(pi=[], vf=[64, 64]), log_std_init=-3.0))
+    with torch.no_grad():
+        model.policy.action_net.weight.copy_(torch.as_tensor(theta, dtype=torch.float32))
+        model.policy.action_net.bias.zero_()
+    model.residual_base = base_record(base, "own", team_scaled)
+
+    def write(f: io.BufferedWriter) -> None:
+        buf = io.BytesIO()
+        model.save(buf)
+        f.write(buf.getvalue())
+
+    atomic_write(path, write)
+
+
+def initial_weights(path: str) -> np.ndarray:
+    """The (4, FEATURE_DIM) weights of a linear residual zip (``--init``)."""
+    from baselines.residual import load_actor
+
+    if not Path(path).is_file():
+        raise UsageError(f"--init {path}: no such file; allowed: a residual zip")
+    actor = load_actor(path)
+    theta = np.asarray(actor(np.eye(FEATURE_DIM, dtype=np.float32)), float).T
+    x = np.random.default_rng(0).standard_normal((8, FEATURE_DIM)).astype(np.float32)
+    if not np.allclose(actor(x), x @ theta.T.astype(np.float32), atol=1e-4):
+        raise UsageError(f"--init {path}: its actor is not linear and bias-free; allowed: a "
+                         "zip of train/ars_residual.py or a linear train/ppo_residual.py run")
+    return theta
+
+
+def save_state(run_dir: Path, state: dict) -> None:
+    """``state.json`` atomically (the commit point)."""
+    atomic_write(run_dir / "state.json", lambda f: f.write(json.dumps(state, indent=1).encode()))
+
+
+def open_run(args: Args) -> tuple[Args, Path, dict]:
+    """The run folder, the (resumed) arguments and the state to continue from."""
+    if args.resume is None:
+        run_dir = Path(args.run_dir or f"runs/ars_s{args.seed}_{time.strftime('%Y%m%d_%H%M%S')}")
+        clear_run_dir(run_dir, args.overwrite)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write(run_dir / "args.json", lambda f: f.write(json.dumps(asdict(args), indent=1)
+                                                                .encode()))
+        (run_dir / "curve.csv").write_text(CURVE_HEADER + "\n")
+        theta = np.zeros((4, FEATURE_DIM)) if args.init is None else initial_weights(args.init)
+        return args, run_dir, {"iteration": 0, "theta": theta.tolist(), "best": None,
+                               "best_theta": theta.tolist(), "wall_s": 0.0}
+    run_dir = Path(args.resume)
+    saved = read_run_file(run_dir / "args.json", json.load, "the run's options")
+    state = read_run_file(run_dir / "state.json", json.load, "the checkpoint")
+    iterations = args.iterations
+    args = Args(**{**saved, "resume": str(run_dir), "iterations": iterations})
+    lines = (run_dir / "curve.csv").read_text().splitlines()
+    kept = [ln for ln in lines[1:] if ln.split(",")[0].isdigit()
+            and int(ln.split(",")[0]) < state["iteration"] and len(ln.split(",")) == 4]
+    atomic_write(run_dir / "curve.csv",
+                 lambda f: f.write("\n".join([CURVE_HEADER] + kept).encode() + b"\n"))
+    return args, run_dir, state
+
+
+def main(argv: list[str] | None = None) -> Path:
+    """Train (or resume) and return the run folder."""
+    parser = dataclass_parser(Args, __doc__.splitlines()[0], types={"steps": int, "run_dir": str,
+                                                                      "resume": str, "init": str})
+    args = Args(**vars(parser.parse_args(argv)))
+    check_args(args)
+    args, run_dir, state = open_run(args)
+    mixture = load_mixture(args.mixture)
+    base = load_gains()
+    theta = np.asarray(state["theta"], float)
+    start = time.time() - state["wall_s"]
+    with stop_on_signals() as stop:
+        while state["iteration"] < args.iterations and not stop:
+            t = state["iteration"]
+            theta, train_score = iteration(theta, t, args, mixture, base)
+            val = float("nan")
+            if (t + 1) % args.validate_every == 0 or t + 1 == args.iterations:
+                val = validate(theta, mixture, base, args)
+                if state["best"] is None or val > state["best"]:
+                    state["best"], state["best_theta"] = val, theta.tolist()
+                    ppo_zip(theta, base, run_dir / "best.zip", args.team_scaled)
+            ppo_zip(theta, base, run_dir / "last.zip", args.team_scaled)
+            state.update(iteration=t + 1, theta=theta.tolist(), wall_s=time.time() - start)
+            with (run_dir / "curve.csv").open("a") as f:
+                csv.writer(f).writerow([t, f"{state['wall_s']:.1f}", f"{train_score:.5f}",
+                                        "" if np.isnan(val) else f"{val:.5f}"])
+            save_state(run_dir, state)
+            print(f"iteration {t + 1}/{args.iterations}: train score {train_score:+.4f}"
+                  + ("" if np.isnan(val) else f", validation {val:+.4f}")
+                  + f" ({state['wall_s']:.0f} s)", flush=True)
+    if stop:
+        raise SystemExit(stop.exit_status)
+    return run_dir
+
+
+if __name__ == "__main__":
+    cli(main, "ars_residual.py")
