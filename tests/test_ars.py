@@ -113,7 +113,7 @@ def test_resume_continues_the_same_run(tmp_path):
     assert np.abs(np.asarray(a["theta"])).max() > 0
     rows = (resumed / "curve.csv").read_text().splitlines()
     assert [r.split(",")[0] for r in rows[1:]] == ["0", "1"]
-    assert (resumed / "best.zip").is_file() and (resumed / "last.zip").is_file()
+    assert all((resumed / f).is_file() for f in ("best.zip", "last.zip", "curve.png"))
 
 
 @pytest.mark.parametrize("flag, value, needle", [

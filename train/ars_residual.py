@@ -31,11 +31,11 @@ time through a single-agent env, about 60x slower here, and its models are not P
 ## Run folder (``--run-dir``)
 ``state.json`` (iteration, W, the best W and its validation score, wall time: written
 atomically after every iteration, the commit point of ``--resume``), ``curve.csv`` (one row per
-iteration), ``best.zip``/``last.zip`` (SB3 PPO zips whose linear actor is ``W``, loadable by
-``baselines.residual.ResidualPolicy.load``), ``args.json``.  Validation every
-``--validate-every`` iterations on the mixture's validation cells (seeds 900 000 + k); the best
-``W`` by validation score is ``best.zip``.  SIGINT/SIGTERM stop after the current iteration
-(exit 130/143).
+iteration) and ``curve.png`` (at the end), ``best.zip``/``last.zip`` (SB3 PPO zips whose linear
+actor is ``W``, loadable by ``baselines.residual.ResidualPolicy.load``), ``args.json``.
+Validation every ``--validate-every`` iterations on the mixture's validation cells (seeds
+900 000 + k); the best ``W`` by validation score is ``best.zip``.  SIGINT/SIGTERM stop after the
+current iteration (exit 130/143).
 
 Seeds: iteration ``t`` of run seed ``s`` draws episode seeds ``TRAIN_SEED_BASE + 100 000 s +
 E t + e`` (e < E) and its directions and scenarios from ``numpy.random.default_rng((s, t))``,
@@ -280,6 +280,31 @@ def open_run(args: Args) -> tuple[Args, Path, dict]:
     return args, run_dir, state
 
 
+def plot_curve(run_dir: Path) -> None:
+    """``curve.png``: training and validation score per iteration (0 = the integral base)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with (run_dir / "curve.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    it = np.array([int(r["iteration"]) + 1 for r in rows])
+    train = np.array([float(r["train_score"]) for r in rows])
+    val = np.array([float(r["validation_score"] or "nan") for r in rows])
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(it, train, ".", color="0.6", label="training episodes (drawn scenarios)")
+    ok = np.isfinite(val)
+    ax.plot(it[ok], val[ok], "o-", ms=4, label="validation cells")
+    ax.axhline(0.0, ls="--", color="k", lw=0.8, label="tuned integral alone")
+    ax.set_xlabel("ARS iteration")
+    ax.set_ylabel("score: -mean log(error / base error)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(run_dir / "curve.png", dpi=110)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> Path:
     """Train (or resume) and return the run folder."""
     parser = dataclass_parser(Args, __doc__.splitlines()[0], types={"steps": int, "run_dir": str,
@@ -312,6 +337,7 @@ def main(argv: list[str] | None = None) -> Path:
                   + f" ({state['wall_s']:.0f} s)", flush=True)
     if stop:
         raise SystemExit(stop.exit_status)
+    plot_curve(run_dir)
     return run_dir
 
 
