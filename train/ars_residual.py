@@ -82,12 +82,12 @@ class Args:
     """Command-line arguments (``--iterations`` etc.)."""
 
     mixture: str = "ars_mix"  # training distribution in configs/train/ (or a YAML path)
-    iterations: int = 60  # ARS updates
-    directions: int = 16  # perturbation directions per iteration (each flown + and -)
-    top: int = 8  # best directions kept per update (ARS's b)
+    iterations: int = 50  # ARS updates
+    directions: int = 12  # perturbation directions per iteration (each flown + and -)
+    top: int = 6  # best directions kept per update (ARS's b)
     noise: float = 0.1  # std of the perturbation of each entry of W
     step_size: float = 0.05  # ARS step (scaled by the std of the kept returns)
-    scenarios: int = 4  # mixture entries drawn per iteration
+    scenarios: int = 3  # mixture entries drawn per iteration
     episodes: int = 2  # episodes per scenario and perturbation (same seeds for all)
     validate_every: int = 5  # iterations between validations
     validation_episodes: int = 6  # per validation cell (seeds VALIDATION_SEED + k)
