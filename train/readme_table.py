@@ -1,0 +1,107 @@
+"""The README's results table, made from the ``results.json`` of a suite run.
+
+    python train/evaluate.py --suite paper --suite generalisation --policy controller \\
+        --policy integral_tuned --policy residual --out models/residual_eval --no-plots
+    python train/readme_table.py models/residual_eval/results.json --update README.md
+
+One row per suite cell: whole-episode / steady-state (last half) RMS position error in mm of the
+controller, the tuned integral and the learned policy, the learned policy's paired difference
+to the better of the two baselines (per metric, mean [95 % t interval]) and the verdict of issue
+9's item 2: ``win`` when both intervals lie below zero (on ``paper_8quad``, which has no
+randomness: both means within +5 % of the better baseline).  With ``--update`` the table
+replaces the text between the README's ``<!-- results-table -->`` markers, so the README shows
+exactly what the suite command measured (``tests/test_readme_table.py`` checks it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+START, END = "<!-- results-table:start -->", "<!-- results-table:end -->"
+BASELINES = ("controller", "integral_tuned")
+METRICS = ("rms_pos", "ss_rms_pos")
+DETERMINISTIC_TOLERANCE = 0.05  # paper_8quad: within +5 % of the better baseline
+
+
+def _mm(x: float) -> str:
+    return f"{1e3 * x:.3g}" if math.isfinite(x) else "n/a"
+
+
+def _pair(summary: dict) -> str:
+    return " / ".join(_mm(summary[m]["mean"]) for m in METRICS)
+
+
+def verdict(cell: str, compare: dict) -> str:
+    """``win``/``loss``/``not apart`` of the learned policy against the better baseline."""
+    if all(compare[m]["lo"] == compare[m]["hi"] for m in METRICS):  # no randomness
+        ok = all(compare[m]["relative"] <= DETERMINISTIC_TOLERANCE for m in METRICS)
+        return "win (within +5 %)" if ok else "loss (over +5 %)"
+    if all(compare[m]["hi"] < 0 for m in METRICS):
+        return "win"
+    if any(compare[m]["lo"] > 0 for m in METRICS):
+        return "loss"
+    return "not apart"
+
+
+def table(results: dict, policy: str = "residual") -> str:
+    """The markdown table (see the module docstring) of ``results`` (``results.json``'s
+    ``results``: ``{cell: {summary, compare}}``)."""
+    head = ("| cell | controller | tuned integral | learned residual | "
+            "residual - best, whole | residual - best, steady | verdict |")
+    lines = [head, "|---|---|---|---|---|---|---|"]
+    for cell, res in results.items():
+        s, c = res["summary"], res["compare"][f"{policy} - best"]
+        diffs = []
+        for m in METRICS:
+            d = c[m]
+            rel = f"{100 * d['relative']:+.0f} %"
+            interval = "" if d["lo"] == d["hi"] else \
+                f" [{1e3 * d['lo']:+.2g}, {1e3 * d['hi']:+.2g}]"
+            diffs.append(f"{1e3 * d['mean']:+.2g}{interval} ({rel}, vs {d['baseline']})")
+        lines.append(f"| {cell} | {_pair(s['controller'])} | {_pair(s['integral_tuned'])} | "
+                     f"{_pair(s[policy])} | {diffs[0]} | {diffs[1]} | {verdict(cell, c)} |")
+    return "\n".join(lines)
+
+
+def update(readme: Path, text: str) -> bool:
+    """Replace the README's table between the markers; True if it changed."""
+    old = readme.read_text()
+    if START not in old or END not in old:
+        raise ValueError(f"{readme}: no {START} ... {END} markers")
+    head, rest = old.split(START, 1)
+    new = f"{head}{START}\n{text}\n{END}{rest.split(END, 1)[1]}"
+    readme.write_text(new)
+    return new != old
+
+
+def readme_table(readme: Path) -> str:
+    """The table now between the README's markers."""
+    return readme.read_text().split(START, 1)[1].split(END, 1)[0].strip("\n")
+
+
+def main(argv: list[str] | None = None) -> str:
+    """Print (and with ``--update`` write) the table of a ``results.json``."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("results", help="results.json of train/evaluate.py --suite ...")
+    p.add_argument("--policy", default="residual", help="the learned policy's name")
+    p.add_argument("--update", metavar="README", help="write the table into this README")
+    a = p.parse_args(argv)
+    results = json.loads(Path(a.results).read_text())["results"]
+    missing = [n for n in BASELINES + (a.policy,)
+               if any(n not in r["summary"] for r in results.values())]
+    if missing:
+        p.error(f"{a.results} has no results for {missing}; run evaluate.py with "
+                f"--policy {' --policy '.join(BASELINES)} and the learned policy")
+    text = table(results, a.policy)
+    print(text)
+    if a.update:
+        update(Path(a.update), text)
+    return text
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
