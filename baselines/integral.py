@@ -97,9 +97,10 @@ class IntegralWrenchController:
         """Copies of ``(I_p, I_R)`` (..., 3) in m s and s, or None before the first call."""
         return None if self._ip is None else (self._ip.copy(), self._iR.copy())
 
-    def thrusts_and_fallback(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Rotor thrusts (..., 4) in N and allocation-fallback flags (...); advances the
-        integrators by one control period."""
+    def wrench(self, obs: np.ndarray) -> np.ndarray:
+        """Total desired wrench (..., 4) ``(f_z, tau)`` in N and N m, body frame, of each row's
+        observation: eqs. (7)-(10) with the integral terms of the module docstring.  Advances
+        the integrators by one control period (one state per row, see the module)."""
         obs = np.asarray(obs, float)
         self.rows.check(obs)
         if self._ip is None:
@@ -117,9 +118,16 @@ class IntegralWrenchController:
                            -g.torque_limit / g.kiR, g.torque_limit / g.kiR)
         wrench = cmd.wrench.copy()
         wrench[..., 1:] -= g.kiR * self._iR
+        return wrench
+
+    def thrusts_and_fallback(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rotor thrusts (..., 4) in N and allocation-fallback flags (...); advances the
+        integrators by one control period."""
+        obs = np.asarray(obs, float)
+        wrench, b = self.wrench(obs), self.base
         d, cos_a, sin_a = np.moveaxis(obs[..., OBS_SLICES["attachment"]], -1, 0)
-        N = o["num_quadrotors"]
-        alloc = allocate(wrench / N[..., None], d, np.arctan2(sin_a, cos_a), b.moment_arm,
+        N = obs[..., OBS_SLICES["num_quadrotors"]]
+        alloc = allocate(wrench / N, d, np.arctan2(sin_a, cos_a), b.moment_arm,
                          b.yaw_coefficient, b.f_max, method=b.method, layout=b.rotor_layout,
                          solver=b.solver)
         return alloc.thrusts, alloc.fallback
