@@ -1,5 +1,6 @@
 """Policies behind one protocol (``cotransport_env.control.policy.Policy``)."""
 
+from baselines.centralised import CentralisedReference
 from baselines.integral import IntegralGains, IntegralWrenchController
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.control.policy import (
@@ -9,5 +10,6 @@ from cotransport_env.control.policy import (
            thrust_to_action,
 )
 
-__all__ = ["DistributedWrenchController", "IntegralGains", "IntegralWrenchController", "Policy",
-           "StatefulPolicy", "action_to_thrust", "thrust_to_action"]
+__all__ = ["CentralisedReference", "DistributedWrenchController", "IntegralGains",
+           "IntegralWrenchController", "Policy", "StatefulPolicy", "action_to_thrust",
+           "thrust_to_action"]

@@ -24,6 +24,14 @@ Intervals (all two-sided, default 95 %):
   (:func:`bootstrap_interval`), inside [min, max] of the data;
 - comparisons of two policies on the same seeds: the mean paired difference with a paired t
   interval, or a paired bootstrap (:func:`paired_difference`).
+
+Share of the gap closed (:func:`gap_closed`), per cell and metric, from the means of a learned
+policy ``p``, the better analytic baseline ``b`` and the centralised-information reference
+``c`` (``baselines.centralised``, the limit a no-communication policy can approach):
+``(b - p) / (b - c)``.  0 means no better than the baseline, 1 means as good as the reference
+(above 1: better than it, below 0: worse than the baseline); not defined (NaN) when the gap
+``b - c`` is not positive (the reference is no better than the baseline) or any mean is not
+finite.
 """
 
 from __future__ import annotations
@@ -222,6 +230,24 @@ def paired_difference(a: np.ndarray, b: np.ndarray, confidence: float = 0.95,
     with np.errstate(invalid="ignore", divide="ignore"):
         rel = float(np.mean(a[ok]) / np.mean(b[ok]) - 1.0) if ok.any() else np.nan
     return PairedDifference(m, lo, hi, int(ok.sum()), method, rel)
+
+
+def gap_closed(policy: np.ndarray | float, baseline: np.ndarray | float,
+               reference: np.ndarray | float) -> np.ndarray | float:
+    """Share of the gap closed, ``(baseline - policy) / (baseline - reference)``, elementwise
+    (module docstring); NaN where ``baseline - reference <= 0`` or an input is not finite.
+
+    Args:
+        policy, baseline, reference: means of one lower-is-better metric (same unit), e.g. the
+            whole-episode RMS of a learned policy, of the better analytic baseline and of the
+            centralised reference in one cell; arrays broadcast.
+    """
+    p, b, c = (np.asarray(x, float) for x in (policy, baseline, reference))
+    gap = b - c
+    ok = np.isfinite(p) & np.isfinite(gap) & (gap > 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.where(ok, (b - p) / np.where(ok, gap, 1.0), np.nan)
+    return float(out) if out.ndim == 0 else out
 
 
 def summarise(values: dict[str, np.ndarray], confidence: float = 0.95

@@ -6,14 +6,22 @@ training validation (``train/ppo_residual.py``) and the tests.
 
 Policy calling convention (the project's documented one, ``cotransport_env.control.policy``):
 
-1. ``policy.reset()`` once before the first step, if the policy has it;
-2. every step, with ``obs`` the (K, N, OBS_DIM) observations of all K episodes (robots in agent
+1. ``policy.bind(sim)`` once after the batch is reset, if the policy has it (see below);
+2. ``policy.reset()`` once before the first step, if the policy has it;
+3. every step, with ``obs`` the (K, N, OBS_DIM) observations of all K episodes (robots in agent
    order, the same rows every step):
 
    - ``policy.thrusts_and_fallback(obs) -> (thrusts (K, N, 4) N, fallback (K, N) bool)`` if the
      policy has it (the baselines do; the fallback flags are counted);
    - else ``policy.act(obs) -> actions (K, N, 4)`` in thrust-mode units [-1, 1]; fallbacks are
      then unknown: counted as 0 and ``Episodes.fallbacks_known`` is False.
+
+``bind`` is the privileged hook, for references that are not policies of the environment's
+no-communication setting (``baselines.centralised``): ``sim`` is the batch's
+:class:`~cotransport_env.sim.simulator.TransportSim` just after its reset, and the policy may
+read its public record ``sim.data`` (:class:`~cotransport_env.sim.simulator.SimData`: true
+attachments, mass, mixing) and ``sim.params`` (:class:`~cotransport_env.sim.simulator.SimParams`),
+never write them.  A decentralised policy has no ``bind`` and never sees the simulator.
 
 The batch runs in thrust mode (``env.action_mode`` is overridden), so episode ``k`` evolves as
 it would alone in ``CoTransportParallelEnv(cfg)`` reset with seed ``seeds[k]``.  Episodes that
@@ -117,7 +125,8 @@ def run_episodes(cfg: Config, policy: object, seeds: Sequence[int], steps: int |
 
     Args:
         cfg: scenario; episode ``k`` draws from ``numpy.random.default_rng(seeds[k])``.
-        policy: see the module docstring (``thrusts_and_fallback`` or ``act``, ``reset``).
+        policy: see the module docstring (``thrusts_and_fallback`` or ``act``, ``reset``,
+            ``bind``).
         seeds: K episode seeds, integers >= 0.
         steps: control steps (default ``cfg.sim.max_steps``; more extends the episode).
         trajectory: follow this instead of ``cfg.reference``.
@@ -132,6 +141,8 @@ def run_episodes(cfg: Config, policy: object, seeds: Sequence[int], steps: int |
     K, N, f_max = len(seeds), cfg.attachments.num_quadrotors, cfg.quadrotor.f_max
     task = TransportTask(cfg, K, trajectory)
     obs = task.reset([np.random.default_rng(int(s)) for s in seeds])
+    if hasattr(policy, "bind"):
+        policy.bind(task.sim)
     if hasattr(policy, "reset"):
         policy.reset()
     known = hasattr(policy, "thrusts_and_fallback")

@@ -101,3 +101,20 @@ def test_count_intervals_cannot_go_negative():
     assert s["fallbacks"]["lo"] >= 0.0
     assert s["success"]["hi"] <= 1.0 and s["success"]["mean"] == 0.98
     assert np.isclose(s["rms_pos"]["mean"], 0.015)
+
+
+def test_gap_closed_by_hand_and_its_undefined_cases():
+    # baseline 25 mm, reference 22 mm, policy 23.5 mm: (25 - 23.5) / (25 - 22) = 1.5 / 3 = 0.5
+    assert metrics.gap_closed(23.5, 25.0, 22.0) == pytest.approx(0.5)
+    assert metrics.gap_closed(25.0, 25.0, 22.0) == 0.0  # no better than the baseline
+    assert metrics.gap_closed(22.0, 25.0, 22.0) == pytest.approx(1.0)  # reaches the limit
+    assert metrics.gap_closed(28.0, 25.0, 22.0) == pytest.approx(-1.0)  # 3 mm worse: -3 / 3
+    assert metrics.gap_closed(21.0, 25.0, 22.0) == pytest.approx(4.0 / 3.0)  # beats the limit
+    # gap <= 0 (reference no better than the baseline) or non-finite input: not defined
+    assert np.isnan(metrics.gap_closed(20.0, 22.0, 22.0))
+    assert np.isnan(metrics.gap_closed(20.0, 22.0, 25.0))
+    assert np.isnan(metrics.gap_closed(np.nan, 25.0, 22.0))
+    assert np.isnan(metrics.gap_closed(20.0, np.inf, 22.0))
+    got = metrics.gap_closed(np.array([4.0, 1.0, 3.0]), np.array([4.1, 4.1, 3.0]),
+                             np.array([1.3, 1.3, 3.5]))
+    np.testing.assert_allclose(got, [0.1 / 2.8, 3.1 / 2.8, np.nan])
