@@ -195,3 +195,40 @@ def test_gif_is_written_and_announced(tmp_path, capsys):
     assert n == 3 and path.stat().st_size > 0  # frames at steps 0, 10, 20
     out = capsys.readouterr().out
     assert "rendering controller" in out and f"wrote {path} (3 frames)" in out
+
+
+def test_gap_closed_between_the_best_baseline_and_the_centralised_reference():
+    from baselines import CentralisedReference, DistributedWrenchController
+    from baselines import IntegralWrenchController as Learned  # stands in for a learned policy
+
+    suite = Suite("t", (Cell("robust", "paper_robust"),))
+    pols = {"controller": DistributedWrenchController.from_config, "learned": Learned.from_config,
+            "centralised": CentralisedReference.from_config,
+            "centralised_pd": lambda cfg: CentralisedReference.from_config(cfg, integral=False)}
+    res, _ = evaluate_suite(suite, pols, episodes=2, steps=300, baselines=("controller",),
+                            references=evaluate.REFERENCES, progress=False)
+    r = res["robust"]
+    assert set(r["gap_closed"]) == {"learned"}
+    for m in ("rms_pos", "ss_rms_pos"):
+        mean = {p: np.mean(r["episodes"][p][m]) for p in pols}
+        ref = min(evaluate.REFERENCES, key=mean.get)
+        g = r["gap_closed"]["learned"][m]
+        assert g["baseline"] == "controller" and g["reference"] == ref
+        want = (mean["controller"] - mean["learned"]) / (mean["controller"] - mean[ref])
+        assert np.isclose(g["share"], want) and 0 < want < 1
+
+
+def test_cli_flies_the_centralised_rows_and_tables_the_gap(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    out = tmp_path / "ev"
+    res = evaluate.main(["--scenario", "paper_robust", "--policy", "controller", "--policy",
+                         "centralised", "--policy", "centralised_pd", "--extra-model",
+                         f"learned={ROOT / 'models' / 'residual_hard.zip'}", "--out",
+                         str(out)] + FAST)
+    assert set(res["paper_robust"]["summary"]) == {"controller", "centralised",
+                                                   "centralised_pd", "learned"}
+    assert set(res["paper_robust"]["gap_closed"]) == {"learned"}
+    table = (out / "table.txt").read_text()
+    assert "learned gap closed" in table and max(len(x) for x in table.splitlines()) < 120
+    rows = (out / "gap_closed.csv").read_text().splitlines()
+    assert rows[0].startswith("cell,policy,metric,share") and len(rows) == 3

@@ -11,6 +11,14 @@ of ``configs/baselines/integral_tuned.yaml``, from ``train/tune_integral.py``), 
 ``train.rllib_ppo.RLlibPolicy``; needs the ``rllib`` extra).  The first three are the
 baselines every other policy is compared with.
 
+The upper row: ``centralised`` (``baselines.CentralisedReference`` with the tuned integral
+gains) and ``centralised_pd`` (the same without integral action) are NOT policies of the
+environment's no-communication setting: they fuse all robots' measurements and allocate all
+4N rotors jointly with the true attachments (``baselines/centralised.py``).  For every other
+non-baseline policy the table gives its share of the gap closed per cell and metric,
+``(best baseline - policy) / (best baseline - best reference)`` of the means
+(``cotransport_env.metrics.gap_closed``; "n/a" where the gap is not positive).
+
 Suites (``configs/suites``, see ``train/suite.py`` for the format and the seed table): every
 policy flies the same K episodes (default 50, seeds 100 000 + k) in each cell.  Metrics per
 episode (``cotransport_env.metrics``): whole-episode and steady-state (last half) RMS, max
@@ -20,6 +28,7 @@ the better baseline per metric with a paired 95 % t interval.  Everything named 
 (suites, scenarios, policies, models) before anything is flown.
 
 Writes into ``--out``: ``table.txt`` (printed too), ``results.csv``, ``comparisons.csv``,
+``gap_closed.csv``,
 ``results.json`` (or ``--json``; models recorded as repository-relative path or file name plus
 sha256), ``errors_<cell>.png`` (``--plots``) and ``hard_episode.gif`` (``--gif``, off by
 default: about 10 s per policy).  ``controller`` and ``integral`` never import torch.
@@ -39,6 +48,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from baselines.centralised import CentralisedReference  # noqa: E402
 from baselines.integral import IntegralWrenchController  # noqa: E402
 from cotransport_env.config import Config, ConfigError, load_config  # noqa: E402
 from cotransport_env.control.distributed import DistributedWrenchController  # noqa: E402
@@ -58,7 +68,8 @@ from train.tune_integral import TUNED_PATH, load_gains  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_MODEL = ROOT / "models" / "residual_hard.zip"
 BASELINES = ("controller", "integral", "integral_tuned")
-POLICIES = BASELINES + ("residual",)
+REFERENCES = ("centralised", "centralised_pd")  # the upper row (module docstring)
+POLICIES = BASELINES + ("residual",) + REFERENCES
 interval = t_interval  # mean and 95 % Student-t interval (kept for callers)
 
 
@@ -151,6 +162,11 @@ def make_policies(names: list[str], models: dict[str, str]) -> dict[str, object]
         elif name == "integral_tuned":
             gains = load_gains(TUNED_PATH)
             out[name] = lambda cfg, g=gains: IntegralWrenchController.from_config(cfg, g)
+        elif name == "centralised":
+            gains = load_gains(TUNED_PATH)
+            out[name] = lambda cfg, g=gains: CentralisedReference.from_config(cfg, g)
+        elif name == "centralised_pd":
+            out[name] = lambda cfg: CentralisedReference.from_config(cfg, integral=False)
         elif str(models[name]).startswith(RLLIB):
             from train.rllib_ppo import RLlibPolicy
 
@@ -190,8 +206,8 @@ def prepare(args: Args) -> tuple[list[Suite], dict[str, object], dict[str, str]]
             raise ValueError(f"--rllib {item!r}: allowed: NAME=RUN_DIR with a NAME not used "
                              "by another policy")
         models[name] = RLLIB + path
-    names = (args.policy + args.method) or [p for p in POLICIES if p != "integral_tuned"
-                                             or TUNED_PATH.is_file()]
+    names = (args.policy + args.method) or [
+        p for p in POLICIES if p not in ("integral_tuned", "centralised") or TUNED_PATH.is_file()]
     names += [n for n in models if n != "residual" and n not in names]
     unknown = [n for n in names if n not in POLICIES and n not in models]
     if unknown:
@@ -226,7 +242,10 @@ def _ci(s: dict, scale: float = 1.0, sign: str = "") -> str:
 LEGEND = ("Indented rows: policy - baseline in mm, mean [paired 95 % t interval] of the "
           "whole-episode (rms)\nand steady-state (ss, last half) RMS; 'best' is the better "
           "baseline per metric (named).\nsettle s: median time to stay within 2 cm ('never': "
-          "half or more never do); fallbacks: mean robot-steps.")
+          "half or more never do); fallbacks: mean robot-steps.\n'gap closed': (best "
+          "baseline - policy) / (best baseline - best centralised reference), of the means "
+          "(n/a: no gap);\nthe centralised rows fuse all robots' measurements and know the true "
+          "attachments: not policies of the setting.")
 
 
 def format_table(results: dict) -> str:
@@ -251,11 +270,22 @@ def format_table(results: dict) -> str:
                                                          if base == "best" else "")
                      for label, m in (("rms", "rms_pos"), ("ss", "ss_rms_pos"))]
             lines.append(f"  {pair:<27} " + ", ".join(parts))
+        for pol, g in res.get("gap_closed", {}).items():
+            parts = [f"{label} {_share(g[m]['share'])} ({g[m]['baseline']} -> "
+                     f"{g[m]['reference']})" for label, m in (("rms", "rms_pos"),
+                                                              ("ss", "ss_rms_pos"))]
+            lines.append(f"  {pol + ' gap closed':<27} " + ", ".join(parts))
     return "\n".join(lines + [LEGEND])
 
 
+def _share(x: float | None) -> str:
+    """A share of the gap closed as a percentage, "n/a" where not defined."""
+    return "n/a" if x is None or not math.isfinite(x) else f"{100 * x:.0f} %"
+
+
 def write_csvs(results: dict, out: Path) -> None:
-    """``results.csv`` (cell, policy, metric: mean, interval) and ``comparisons.csv``."""
+    """``results.csv`` (cell, policy, metric: mean, interval), ``comparisons.csv`` and
+    ``gap_closed.csv`` (share of the gap closed per cell, policy and metric)."""
     with (out / "results.csv").open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["cell", "policy", "metric", "mean", "ci95_lo", "ci95_hi"])
@@ -273,6 +303,15 @@ def write_csvs(results: dict, out: Path) -> None:
                 for metric, v in c.items():
                     w.writerow([cell, pol, v.get("baseline", base), metric, v["mean"], v["lo"],
                                 v["hi"], v["n"], v["relative"]])
+    with (out / "gap_closed.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["cell", "policy", "metric", "share", "mean", "baseline", "baseline_mean",
+                    "reference", "reference_mean"])
+        for cell, res in results.items():
+            for pol, g in res.get("gap_closed", {}).items():
+                for metric, v in g.items():
+                    w.writerow([cell, pol, metric, v["share"], v["mean"], v["baseline"],
+                                v["baseline_mean"], v["reference"], v["reference_mean"]])
 
 
 def _jsonable(x: object) -> object:
@@ -342,7 +381,7 @@ def main(argv: list[str] | None = None) -> dict:
     results, suite_meta = {}, {}
     for suite in suites:
         res, runs = evaluate_suite(suite, policies, args.episodes, args.seed, args.steps,
-                                   BASELINES, args.progress_bar)
+                                   BASELINES, args.progress_bar, REFERENCES)
         results.update(res)
         suite_meta[suite.name] = {"cells": list(res),
                                   "episodes": args.episodes or suite.episodes}

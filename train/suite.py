@@ -220,10 +220,42 @@ def compare(runs: dict[str, CellRun], baselines: tuple[str, ...]) -> dict:
     return out
 
 
+GAP_METRICS = ("rms_pos", "ss_rms_pos")
+
+
+def gap_closed(runs: dict[str, CellRun], baselines: tuple[str, ...],
+               references: tuple[str, ...]) -> dict:
+    """Share of the gap closed (``metrics.gap_closed``) of every policy that is neither a
+    baseline nor a reference, per metric of :data:`GAP_METRICS`: between the better baseline
+    and the better reference (``baselines.centralised`` rows) of this cell, by their means.
+
+    Returns ``{policy: {metric: {share, mean, baseline, baseline_mean, reference,
+    reference_mean}}}`` (``share`` NaN where not defined); empty without a baseline and a
+    reference among ``runs``."""
+    base = [b for b in baselines if b in runs]
+    refs = [r for r in references if r in runs]
+    if not base or not refs:
+        return {}
+    mean = {p: {m: float(np.nanmean(r.values[m])) for m in GAP_METRICS} for p, r in runs.items()}
+    out: dict = {}
+    for p in runs:
+        if p in base or p in refs:
+            continue
+        out[p] = {}
+        for m in GAP_METRICS:
+            b = min(base, key=lambda n: mean[n][m])
+            c = min(refs, key=lambda n: mean[n][m])
+            out[p][m] = {"share": metrics.gap_closed(mean[p][m], mean[b][m], mean[c][m]),
+                         "mean": mean[p][m], "baseline": b, "baseline_mean": mean[b][m],
+                         "reference": c, "reference_mean": mean[c][m]}
+    return out
+
+
 def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
                    episodes: int | None = None, seed0: int = SUITE_SEED,
                    steps: int | None = None, baselines: tuple[str, ...] = (),
-                   progress: bool = True) -> tuple[dict, dict[str, dict[str, CellRun]]]:
+                   progress: bool = True, references: tuple[str, ...] = (),
+                   ) -> tuple[dict, dict[str, dict[str, CellRun]]]:
     """Every policy on every cell of a suite, on the same seeds.
 
     Args:
@@ -233,10 +265,14 @@ def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
         steps: control steps per episode (default each cell's ``sim.max_steps``).
         baselines: names in ``policies`` that the others are compared against.
         progress: a tqdm bar over (cell, policy).
+        references: names in ``policies`` of centralised-information references (the upper
+            row, not policies of the setting): each other non-baseline policy's share of the
+            gap closed (:func:`gap_closed`).
 
     Returns:
-        ``(results, runs)``: results ``{cell: {summary, compare, hover_fraction, wall_s,
-        episodes}}`` (JSON-ready) and the raw :class:`CellRun` per cell and policy.
+        ``(results, runs)``: results ``{cell: {summary, compare, gap_closed,
+        hover_fraction, wall_s, episodes}}`` (JSON-ready) and the raw :class:`CellRun` per
+        cell and policy.
     """
     from tqdm.auto import tqdm
 
@@ -262,6 +298,7 @@ def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
             "hover_fraction": hover_fraction(cell.config()), "seeds": [seeds[0], seeds[-1]],
             "summary": {p: metrics.summarise(r.values) for p, r in cr.items()},
             "compare": compare(cr, baselines),
+            "gap_closed": gap_closed(cr, baselines, references),
             "wall_s": {p: r.wall for p, r in cr.items()},
             "episodes": {p: {k: v.tolist() for k, v in r.values.items()} for p, r in cr.items()},
         }
