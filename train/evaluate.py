@@ -243,9 +243,10 @@ LEGEND = ("Indented rows: policy - baseline in mm, mean [paired 95 % t interval]
           "whole-episode (rms)\nand steady-state (ss, last half) RMS; 'best' is the better "
           "baseline per metric (named).\nsettle s: median time to stay within 2 cm ('never': "
           "half or more never do); fallbacks: mean robot-steps.\n'gap closed': (best "
-          "baseline - policy) / (best baseline - best centralised reference), of the means "
-          "(n/a: no gap);\nthe centralised rows fuse all robots' measurements and know the true "
-          "attachments: not policies of the setting.")
+          "baseline - policy) / (best baseline - best centralised row (named)) of the means, "
+          "'of' the gap\nin mm (n/a: no gap); the centralised rows fuse all robots' "
+          "measurements and know the true attachments:\nnot policies of the setting, and "
+          "limits of information at the baselines' gains, not of control.")
 
 
 def format_table(results: dict) -> str:
@@ -271,16 +272,19 @@ def format_table(results: dict) -> str:
                      for label, m in (("rms", "rms_pos"), ("ss", "ss_rms_pos"))]
             lines.append(f"  {pair:<27} " + ", ".join(parts))
         for pol, g in res.get("gap_closed", {}).items():
-            parts = [f"{label} {_share(g[m]['share'])} ({g[m]['baseline']} -> "
-                     f"{g[m]['reference']})" for label, m in (("rms", "rms_pos"),
-                                                              ("ss", "ss_rms_pos"))]
+            parts = [f"{label} {_share(g[m])} ({g[m]['reference']})"
+                     for label, m in (("rms", "rms_pos"), ("ss", "ss_rms_pos"))]
             lines.append(f"  {pol + ' gap closed':<27} " + ", ".join(parts))
     return "\n".join(lines + [LEGEND])
 
 
-def _share(x: float | None) -> str:
-    """A share of the gap closed as a percentage, "n/a" where not defined."""
-    return "n/a" if x is None or not math.isfinite(x) else f"{100 * x:.0f} %"
+def _share(g: dict) -> str:
+    """A share of the gap closed as a percentage of the gap in mm, "n/a" where not defined."""
+    gap = 1e3 * (g["baseline_mean"] - g["reference_mean"])
+    x = g["share"]
+    if x is None or not math.isfinite(x):
+        return f"n/a (gap {gap:.3g} mm)"
+    return f"{100 * x:.0f} % of {gap:.3g} mm"
 
 
 def write_csvs(results: dict, out: Path) -> None:
