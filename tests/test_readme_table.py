@@ -36,7 +36,11 @@ def test_table_row_by_hand():
                          "ss_rms_pos": _d(-0.001, -0.0015, -0.0005, -0.25)}}}}
     row = rt.table(results).splitlines()[2]
     assert row == ("| c | 60 / 50 | 25 / 4 | 20 / 3 | -5 [-6, -4] (-20 %, vs integral_tuned) | "
-                   "-1 [-1.5, -0.5] (-25 %, vs integral_tuned) | win |")
+                   "-1 [-1.5, -0.5] (-25 %, vs integral_tuned) | win | n/a | n/a |")
+    gap = {m: {"reference_mean": r, "share": sh}
+           for m, r, sh in (("rms_pos", 0.015, 0.5), ("ss_rms_pos", 0.001, float("nan")))}
+    results["c"]["gap_closed"] = {"residual": gap}
+    assert rt.table(results).splitlines()[2].endswith("| win | 15 / 1 | 50 % / n/a |")
 
 
 def test_readme_shows_the_committed_suite_run(tmp_path):

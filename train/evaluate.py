@@ -6,7 +6,7 @@
 Policies: ``controller`` (``baselines.DistributedWrenchController``), ``integral``
 (``baselines.IntegralWrenchController`` with its default gains), ``integral_tuned`` (the gains
 of ``configs/baselines/integral_tuned.yaml``, from ``train/tune_integral.py``), ``residual``
-(``--model``, default ``models/residual_hard.zip``) and any ``--extra-model NAME=PATH``
+(``--model``, default ``models/residual.zip``) and any ``--extra-model NAME=PATH``
 (residual zips) and any ``--rllib NAME=RUN_DIR`` (runs of ``train/rllib_ppo.py``, through
 ``train.rllib_ppo.RLlibPolicy``; needs the ``rllib`` extra).  The first three are the
 baselines every other policy is compared with.
@@ -66,7 +66,7 @@ from train.suite import (  # noqa: E402
 from train.tune_integral import TUNED_PATH, load_gains  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_MODEL = ROOT / "models" / "residual_hard.zip"
+DEFAULT_MODEL = ROOT / "models" / "residual.zip"
 BASELINES = ("controller", "integral", "integral_tuned")
 REFERENCES = ("centralised", "centralised_pd")  # the upper row (module docstring)
 POLICIES = BASELINES + ("residual",) + REFERENCES

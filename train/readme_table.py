@@ -8,7 +8,9 @@ One row per suite cell: whole-episode / steady-state (last half) RMS position er
 controller, the tuned integral and the learned policy, the learned policy's paired difference
 to the better of the two baselines (per metric, mean [95 % t interval]) and the verdict of issue
 9's item 2: ``win`` when both intervals lie below zero (on ``paper_8quad``, which has no
-randomness: both means within +5 % of the better baseline).  With ``--update`` the table
+randomness: both means within +5 % of the better baseline); then the better of the centralised
+rows (``baselines.centralised``: the limit with communication) and the learned policy's share
+of the gap closed between the better baseline and it (n/a where the gap is not positive).  With ``--update`` the table
 replaces the text between the README's ``<!-- results-table -->`` markers, so the README shows
 exactly what the suite command measured (``tests/test_readme_table.py`` checks it).
 """
@@ -47,12 +49,25 @@ def verdict(cell: str, compare: dict) -> str:
     return "not apart"
 
 
+def _limit(res: dict, policy: str) -> tuple[str, str]:
+    """The better centralised row (whole / steady, mm) and the policy's share of the gap
+    closed (``res["gap_closed"]``, see ``train.suite.gap_closed``)."""
+    gap = res.get("gap_closed", {}).get(policy)
+    if not gap:
+        return "n/a", "n/a"
+    limit = " / ".join(_mm(gap[m]["reference_mean"]) for m in METRICS)
+    share = " / ".join("n/a" if not math.isfinite(gap[m]["share"]) else
+                       f"{100 * gap[m]['share']:.0f} %" for m in METRICS)
+    return limit, share
+
+
 def table(results: dict, policy: str = "residual") -> str:
     """The markdown table (see the module docstring) of ``results`` (``results.json``'s
-    ``results``: ``{cell: {summary, compare}}``)."""
+    ``results``: ``{cell: {summary, compare, gap_closed}}``)."""
     head = ("| cell | controller | tuned integral | learned residual | "
-            "residual - best, whole | residual - best, steady | verdict |")
-    lines = [head, "|---|---|---|---|---|---|---|"]
+            "residual - best, whole | residual - best, steady | verdict | "
+            "communication limit | gap closed |")
+    lines = [head, "|---|---|---|---|---|---|---|---|---|"]
     for cell, res in results.items():
         s, c = res["summary"], res["compare"][f"{policy} - best"]
         diffs = []
@@ -62,8 +77,10 @@ def table(results: dict, policy: str = "residual") -> str:
             interval = "" if d["lo"] == d["hi"] else \
                 f" [{1e3 * d['lo']:+.2g}, {1e3 * d['hi']:+.2g}]"
             diffs.append(f"{1e3 * d['mean']:+.2g}{interval} ({rel}, vs {d['baseline']})")
+        limit, share = _limit(res, policy)
         lines.append(f"| {cell} | {_pair(s['controller'])} | {_pair(s['integral_tuned'])} | "
-                     f"{_pair(s[policy])} | {diffs[0]} | {diffs[1]} | {verdict(cell, c)} |")
+                     f"{_pair(s[policy])} | {diffs[0]} | {diffs[1]} | {verdict(cell, c)} | "
+                     f"{limit} | {share} |")
     return "\n".join(lines)
 
 
