@@ -10,9 +10,10 @@ to the better of the two baselines (per metric, mean [95 % t interval]) and the 
 9's item 2: ``win`` when both intervals lie below zero (on ``paper_8quad``, which has no
 randomness: both means within +5 % of the better baseline); then the better of the centralised
 rows (``baselines.centralised``: the limit with communication) and the learned policy's share
-of the gap closed between the better baseline and it (n/a where the gap is not positive).  With ``--update`` the table
-replaces the text between the README's ``<!-- results-table -->`` markers, so the README shows
-exactly what the suite command measured (``tests/test_readme_table.py`` checks it).
+of the gap closed between the better baseline and it (n/a where the gap is not positive).
+With ``--update`` the table replaces the text between the README's ``<!-- results-table -->``
+markers, so the README shows exactly what the suite command measured
+(``tests/test_readme_table.py`` checks it).
 """
 
 from __future__ import annotations
