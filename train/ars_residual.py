@@ -29,7 +29,7 @@ in one batched task (common random numbers; sb3-contrib's ARS evaluates one pert
 time through a single-agent env, about 60x slower here, and its models are not PPO zips).
 
 ## Run folder (``--run-dir``)
-``state.json`` (iteration, W, the best W and its validation score, wall time: written
+``state.json`` (iteration, W, the best W and its validation score, wall and CPU time: written
 atomically after every iteration, the commit point of ``--resume``), ``curve.csv`` (one row per
 iteration) and ``curve.png`` (at the end), ``best.zip``/``last.zip`` (SB3 PPO zips whose linear
 actor is ``W``, loadable by ``baselines.residual.ResidualPolicy.load``), ``args.json``.
@@ -82,7 +82,7 @@ class Args:
     """Command-line arguments (``--iterations`` etc.)."""
 
     mixture: str = "ars_mix"  # training distribution in configs/train/ (or a YAML path)
-    iterations: int = 50  # ARS updates
+    iterations: int = 100  # ARS updates
     directions: int = 12  # perturbation directions per iteration (each flown + and -)
     top: int = 6  # best directions kept per update (ARS's b)
     noise: float = 0.1  # std of the perturbation of each entry of W
@@ -316,6 +316,7 @@ def main(argv: list[str] | None = None) -> Path:
     base = load_gains()
     theta = np.asarray(state["theta"], float)
     start = time.time() - state["wall_s"]
+    cpu0 = time.process_time() - state.get("cpu_s", 0.0)
     with stop_on_signals() as stop:
         while state["iteration"] < args.iterations and not stop:
             t = state["iteration"]
@@ -327,7 +328,8 @@ def main(argv: list[str] | None = None) -> Path:
                     state["best"], state["best_theta"] = val, theta.tolist()
                     ppo_zip(theta, base, run_dir / "best.zip", args.team_scaled)
             ppo_zip(theta, base, run_dir / "last.zip", args.team_scaled)
-            state.update(iteration=t + 1, theta=theta.tolist(), wall_s=time.time() - start)
+            state.update(iteration=t + 1, theta=theta.tolist(), wall_s=time.time() - start,
+                         cpu_s=time.process_time() - cpu0)
             with (run_dir / "curve.csv").open("a") as f:
                 csv.writer(f).writerow([t, f"{state['wall_s']:.1f}", f"{train_score:.5f}",
                                         "" if np.isnan(val) else f"{val:.5f}"])
