@@ -2,7 +2,7 @@
 
     python train/ppo_residual.py --config hard --total-timesteps 12000000 --seed 0
     python train/ppo_residual.py --config hard --base integral_tuned --features gated \
-        --total-timesteps 8000000 --eval-freq 800000 --seed 0      # models/residual.zip
+        --total-timesteps 8000000 --eval-freq 800000 --seed 0      # models/residual_ppo_gated.zip
 
 ``--base integral_tuned`` adds the residual to the tuned integral controller
 (``configs/baselines/integral_tuned.yaml``) instead of the plain controller; ``--mixture NAME``

@@ -1,5 +1,5 @@
 # A training distribution for the residual (train/scenario_mix.py for the format).  NOT the one
-# of models/residual.zip: in the runs of models/README.md training on it made the validation
+# of models/residual.zip nor of residual_ppo_gated.zip: in the runs of models/README.md training on it made the validation
 # error worse than the integral base alone (open problem, see there).
 # Every entry is paper_robust (sensor noise, 5 cm attachment perturbation, 0.1 m initial error)
 # with other team sizes (N 6-16), attachment radii, payload masses, references and wind; where
