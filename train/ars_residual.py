@@ -82,7 +82,7 @@ class Args:
     """Command-line arguments (``--iterations`` etc.)."""
 
     mixture: str = "ars_mix"  # training distribution in configs/train/ (or a YAML path)
-    iterations: int = 100  # ARS updates
+    iterations: int = 50  # ARS updates
     directions: int = 12  # perturbation directions per iteration (each flown + and -)
     top: int = 6  # best directions kept per update (ARS's b)
     noise: float = 0.1  # std of the perturbation of each entry of W
