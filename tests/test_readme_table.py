@@ -28,19 +28,29 @@ def test_verdicts(whole, ss, want):
 
 
 def test_table_row_by_hand():
+    """Per metric the better of controller and tuned integral by mean; the footnote counts
+    the cells won against every baseline run (``- best``, here also the default integral)."""
     s = lambda w, ss: {"rms_pos": {"mean": w}, "ss_rms_pos": {"mean": ss}}  # noqa: E731
+    vs_tuned = {"rms_pos": _d(-0.005, -0.006, -0.004, -0.2),
+                "ss_rms_pos": _d(-0.001, -0.0015, -0.0005, -0.25)}
+    vs_ctrl = {"rms_pos": _d(-0.04, -0.05, -0.03, -0.6), "ss_rms_pos": _d(-0.047, -0.05, -0.04,
+                                                                          -0.9)}
     results = {"c": {"summary": {"controller": s(0.06, 0.05), "integral_tuned": s(0.025, 0.004),
                                  "residual": s(0.02, 0.003)},
-                     "compare": {"residual - best": {
-                         "rms_pos": _d(-0.005, -0.006, -0.004, -0.2),
-                         "ss_rms_pos": _d(-0.001, -0.0015, -0.0005, -0.25)}}}}
-    row = rt.table(results).splitlines()[2]
-    assert row == ("| c | 60 / 50 | 25 / 4 | 20 / 3 | -5 [-6, -4] (-20 %, vs integral_tuned) | "
-                   "-1 [-1.5, -0.5] (-25 %, vs integral_tuned) | win | n/a | n/a |")
+                     "compare": {"residual - integral_tuned": vs_tuned,
+                                 "residual - controller": vs_ctrl,
+                                 "residual - best": {"rms_pos": vs_tuned["rms_pos"],
+                                                     "ss_rms_pos": _d(1e-4, -1e-4, 3e-4)}}}}
+    lines = rt.table(results).splitlines()
+    assert lines[2] == ("| c | 60 / 50 | 25 / 4 | 20 / 3 | -5 [-6, -4] (-20 %, vs integral_tuned)"
+                        " | -1 [-1.5, -0.5] (-25 %, vs integral_tuned) | win | n/a | n/a |")
+    assert lines[-1].endswith("wins in 0 of 1 cells.")
     gap = {m: {"reference_mean": r, "share": sh}
-           for m, r, sh in (("rms_pos", 0.015, 0.5), ("ss_rms_pos", 0.001, float("nan")))}
+           for m, r, sh in (("rms_pos", 0.015, 0.5), ("ss_rms_pos", 0.001, None))}
     results["c"]["gap_closed"] = {"residual": gap}
     assert rt.table(results).splitlines()[2].endswith("| win | 15 / 1 | 50 % / n/a |")
+    results["c"]["summary"]["controller"] = s(0.06, 0.002)  # now the better in steady state
+    assert "-47 [-50, -40] (-90 %, vs controller) | win" in rt.table(results)
 
 
 def test_readme_shows_the_committed_suite_run(tmp_path):

@@ -4,13 +4,14 @@
         --policy integral_tuned --policy residual --out models/residual_eval --no-plots
     python train/readme_table.py models/residual_eval/results.json --update README.md
 
-One row per suite cell: whole-episode / steady-state (last half) RMS position error in mm of the
-controller, the tuned integral and the learned policy, the learned policy's paired difference
-to the better of the two baselines (per metric, mean [95 % t interval]) and the verdict of issue
-9's item 2: ``win`` when both intervals lie below zero (on ``paper_8quad``, which has no
-randomness: both means within +5 % of the better baseline); then the better of the centralised
-rows (``baselines.centralised``: the limit with communication) and the learned policy's share
-of the gap closed between the better baseline and it (n/a where the gap is not positive).
+One row per suite cell: whole-episode / steady-state (last half) RMS position error in mm of
+the controller, the tuned integral and the learned policy; the learned policy's paired
+difference to the better of these two baselines (per metric, mean [95 % t interval], as issue
+9 asks); the verdict of issue 9's item 2: ``win`` when both intervals lie below zero (on
+``paper_8quad``, which has no randomness: both means within +5 % of the better baseline); then
+the better of the centralised rows (``baselines.centralised``: the limit with communication)
+and the learned policy's share of the gap closed between the better baseline and it (n/a where
+the gap is not positive).
 With ``--update`` the table replaces the text between the README's ``<!-- results-table -->``
 markers, so the README shows exactly what the suite command measured
 (``tests/test_readme_table.py`` checks it).
@@ -30,8 +31,13 @@ METRICS = ("rms_pos", "ss_rms_pos")
 DETERMINISTIC_TOLERANCE = 0.05  # paper_8quad: within +5 % of the better baseline
 
 
-def _mm(x: float) -> str:
-    return f"{1e3 * x:.3g}" if math.isfinite(x) else "n/a"
+def _num(x: float | None) -> float:
+    """A JSON number (``null``: not finite) as a float."""
+    return math.nan if x is None else float(x)
+
+
+def _mm(x: float | None) -> str:
+    return f"{1e3 * _num(x):.3g}" if math.isfinite(_num(x)) else "n/a"
 
 
 def _pair(summary: dict) -> str:
@@ -57,9 +63,19 @@ def _limit(res: dict, policy: str) -> tuple[str, str]:
     if not gap:
         return "n/a", "n/a"
     limit = " / ".join(_mm(gap[m]["reference_mean"]) for m in METRICS)
-    share = " / ".join("n/a" if not math.isfinite(gap[m]["share"]) else
+    share = " / ".join("n/a" if not math.isfinite(_num(gap[m]["share"])) else
                        f"{100 * gap[m]['share']:.0f} %" for m in METRICS)
     return limit, share
+
+
+def against_best(res: dict, policy: str) -> dict:
+    """Per metric, the paired difference of ``policy`` to the better (lower mean) of
+    :data:`BASELINES` in this cell (``compare["<policy> - <baseline>"]``, with ``baseline``)."""
+    s, out = res["summary"], {}
+    for m in METRICS:
+        b = min(BASELINES, key=lambda n: _num(s[n][m]["mean"]))
+        out[m] = res["compare"][f"{policy} - {b}"][m] | {"baseline": b}
+    return out
 
 
 def table(results: dict, policy: str = "residual") -> str:
@@ -70,7 +86,7 @@ def table(results: dict, policy: str = "residual") -> str:
             "communication limit | gap closed |")
     lines = [head, "|---|---|---|---|---|---|---|---|---|"]
     for cell, res in results.items():
-        s, c = res["summary"], res["compare"][f"{policy} - best"]
+        s, c = res["summary"], against_best(res, policy)
         diffs = []
         for m in METRICS:
             d = c[m]
@@ -82,6 +98,11 @@ def table(results: dict, policy: str = "residual") -> str:
         lines.append(f"| {cell} | {_pair(s['controller'])} | {_pair(s['integral_tuned'])} | "
                      f"{_pair(s[policy])} | {diffs[0]} | {diffs[1]} | {verdict(cell, c)} | "
                      f"{limit} | {share} |")
+    strict = [cell for cell, res in results.items()
+              if f"{policy} - best" in res["compare"]
+              and verdict(cell, res["compare"][f"{policy} - best"]).startswith("win")]
+    lines.append(f"\nAgainst the better of all baselines run (also the default-gain integral): "
+                 f"wins in {len(strict)} of {len(results)} cells.")
     return "\n".join(lines)
 
 
