@@ -63,3 +63,16 @@ def test_readme_shows_the_committed_suite_run(tmp_path):
     copy.write_text(f"x\n{rt.START}\nold\n{rt.END}\ny\n")
     rt.update(copy, want)
     assert rt.readme_table(copy) == want and copy.read_text().startswith("x\n")
+
+
+def test_seeds_table_by_hand():
+    s = lambda w, ss: {"rms_pos": {"mean": w}, "ss_rms_pos": {"mean": ss}}  # noqa: E731
+    win = {"rms_pos": _d(-1e-3, -2e-3, -5e-4), "ss_rms_pos": _d(-1e-4, -2e-4, -5e-5)}
+    lose = {"rms_pos": _d(-1e-3, -2e-3, -5e-4), "ss_rms_pos": _d(1e-4, -2e-4, 3e-4)}
+    results = {"c": {"summary": {"controller": s(0.06, 0.05), "integral_tuned": s(0.025, 0.004),
+                                 "a": s(0.02, 0.003), "b": s(0.022, 0.005)},
+                     "compare": {"a - integral_tuned": win, "b - integral_tuned": lose,
+                                 "a - controller": win, "b - controller": win}}}
+    lines = rt.seeds_table(results, ["a", "b"]).splitlines()
+    assert lines[2] == "| c | whole | 25 (integral_tuned) | 20 | 22 | 21 (20-22) | 2/2 |"
+    assert lines[3] == "| c | steady | 4 (integral_tuned) | 3 | 5 | 4 (3-5) | 1/2 |"

@@ -106,6 +106,26 @@ def table(results: dict, policy: str = "residual") -> str:
     return "\n".join(lines)
 
 
+def seeds_table(results: dict, policies: list[str]) -> str:
+    """Training seeds side by side: per cell and metric the better baseline's mean, each seed's
+    mean (mm), their mean (min-max) and how many seeds win (:func:`verdict` per metric)."""
+    lines = ["| cell | metric | better baseline | " + " | ".join(policies)
+             + " | seeds mean (min-max) | seeds that win |",
+             "|---|---|---|" + "---|" * len(policies) + "---|---|"]
+    for cell, res in results.items():
+        against = {p: against_best(res, p) for p in policies}
+        for m, label in zip(METRICS, ("whole", "steady"), strict=True):
+            b = against[policies[0]][m]["baseline"]
+            v = [_num(res["summary"][p][m]["mean"]) for p in policies]
+            wins = sum(verdict(cell, {k: against[p][m] for k in METRICS}).startswith("win")
+                       for p in policies)
+            lines.append(f"| {cell} | {label} | {_mm(res['summary'][b][m]['mean'])} ({b}) | "
+                         + " | ".join(_mm(x) for x in v)
+                         + f" | {_mm(sum(v) / len(v))} ({_mm(min(v))}-{_mm(max(v))}) | "
+                         f"{wins}/{len(policies)} |")
+    return "\n".join(lines)
+
+
 def update(readme: Path, text: str) -> bool:
     """Replace the README's table between the markers; True if it changed."""
     old = readme.read_text()
@@ -128,8 +148,14 @@ def main(argv: list[str] | None = None) -> str:
     p.add_argument("results", help="results.json of train/evaluate.py --suite ...")
     p.add_argument("--policy", default="residual", help="the learned policy's name")
     p.add_argument("--update", metavar="README", help="write the table into this README")
+    p.add_argument("--seeds", nargs="+", metavar="POLICY",
+                   help="instead: the training-seed table of these policies")
     a = p.parse_args(argv)
     results = json.loads(Path(a.results).read_text())["results"]
+    if a.seeds:
+        text = seeds_table(results, a.seeds)
+        print(text)
+        return text
     missing = [n for n in BASELINES + (a.policy,)
                if any(n not in r["summary"] for r in results.values())]
     if missing:
