@@ -1,0 +1,78 @@
+"""train/readme_table.py: the verdicts by hand, and the README's table is the suite run's."""
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from train import readme_table as rt  # noqa: E402
+
+
+def _d(mean, lo, hi, rel=0.0, base="integral_tuned"):
+    return {"mean": mean, "lo": lo, "hi": hi, "relative": rel, "baseline": base}
+
+
+@pytest.mark.parametrize("whole, ss, want", [
+    (_d(-2e-3, -3e-3, -1e-3), _d(-1e-4, -2e-4, -1e-5), "win"),
+    (_d(-2e-3, -3e-3, -1e-3), _d(1e-4, -2e-4, 3e-4), "not apart"),
+    (_d(-2e-3, -3e-3, -1e-3), _d(1e-3, 5e-4, 2e-3), "loss"),
+    (_d(1e-5, 1e-5, 1e-5, 0.04), _d(-1e-5, -1e-5, -1e-5, -0.1), "win (within +5 %)"),
+    (_d(1e-5, 1e-5, 1e-5, 0.06), _d(-1e-5, -1e-5, -1e-5, -0.1), "loss (over +5 %)"),
+])
+def test_verdicts(whole, ss, want):
+    assert rt.verdict("cell", {"rms_pos": whole, "ss_rms_pos": ss}) == want
+
+
+def test_table_row_by_hand():
+    """Per metric the better of controller and tuned integral by mean; the footnote counts
+    the cells won against every baseline run (``- best``, here also the default integral)."""
+    s = lambda w, ss: {"rms_pos": {"mean": w}, "ss_rms_pos": {"mean": ss}}  # noqa: E731
+    vs_tuned = {"rms_pos": _d(-0.005, -0.006, -0.004, -0.2),
+                "ss_rms_pos": _d(-0.001, -0.0015, -0.0005, -0.25)}
+    vs_ctrl = {"rms_pos": _d(-0.04, -0.05, -0.03, -0.6), "ss_rms_pos": _d(-0.047, -0.05, -0.04,
+                                                                          -0.9)}
+    results = {"c": {"summary": {"controller": s(0.06, 0.05), "integral_tuned": s(0.025, 0.004),
+                                 "residual": s(0.02, 0.003)},
+                     "compare": {"residual - integral_tuned": vs_tuned,
+                                 "residual - controller": vs_ctrl,
+                                 "residual - best": {"rms_pos": vs_tuned["rms_pos"],
+                                                     "ss_rms_pos": _d(1e-4, -1e-4, 3e-4)}}}}
+    lines = rt.table(results).splitlines()
+    assert lines[2] == ("| c | 60 / 50 | 25 / 4 | 20 / 3 | -5 [-6, -4] (-20 %, vs integral_tuned)"
+                        " | -1 [-1.5, -0.5] (-25 %, vs integral_tuned) | win | n/a | n/a |")
+    assert lines[-1].endswith("wins in 0 of 1 cells.")
+    gap = {m: {"reference_mean": r, "share": sh}
+           for m, r, sh in (("rms_pos", 0.015, 0.5), ("ss_rms_pos", 0.001, None))}
+    results["c"]["gap_closed"] = {"residual": gap}
+    assert rt.table(results).splitlines()[2].endswith("| win | 15 / 1 | 50 % / n/a |")
+    results["c"]["summary"]["controller"] = s(0.06, 0.002)  # now the better in steady state
+    assert "-47 [-50, -40] (-90 %, vs controller) | win" in rt.table(results)
+
+
+def test_readme_shows_the_committed_suite_run(tmp_path):
+    """The README's table is exactly what readme_table.py makes of the shipped results.json,
+    and --update writes it between the markers."""
+    results = json.loads((ROOT / "models" / "residual_eval" / "results.json").read_text())
+    want = rt.table(results["results"])
+    assert rt.readme_table(ROOT / "README.md") == want
+    copy = tmp_path / "README.md"
+    copy.write_text(f"x\n{rt.START}\nold\n{rt.END}\ny\n")
+    rt.update(copy, want)
+    assert rt.readme_table(copy) == want and copy.read_text().startswith("x\n")
+
+
+def test_seeds_table_by_hand():
+    s = lambda w, ss: {"rms_pos": {"mean": w}, "ss_rms_pos": {"mean": ss}}  # noqa: E731
+    win = {"rms_pos": _d(-1e-3, -2e-3, -5e-4), "ss_rms_pos": _d(-1e-4, -2e-4, -5e-5)}
+    lose = {"rms_pos": _d(-1e-3, -2e-3, -5e-4), "ss_rms_pos": _d(1e-4, -2e-4, 3e-4)}
+    results = {"c": {"summary": {"controller": s(0.06, 0.05), "integral_tuned": s(0.025, 0.004),
+                                 "a": s(0.02, 0.003), "b": s(0.022, 0.005)},
+                     "compare": {"a - integral_tuned": win, "b - integral_tuned": lose,
+                                 "a - controller": win, "b - controller": win}}}
+    lines = rt.seeds_table(results, ["a", "b"]).splitlines()
+    assert lines[2] == "| c | whole | 25 (integral_tuned) | 20 | 22 | 21 (20-22) | 2/2 |"
+    assert lines[3] == "| c | steady | 4 (integral_tuned) | 3 | 5 | 4 (3-5) | 1/2 |"
