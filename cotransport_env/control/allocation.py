@@ -81,7 +81,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cotransport_env.control.compensation import adjusted_torque, deadband
-from cotransport_env.control.fallback import box_lsq, fallback_row, fallback_weights
+from cotransport_env.control.fallback import box_lsq, fallback_row, fallback_share, fallback_weights
 from cotransport_env.jit import kernel
 from cotransport_env.physics.geometry import mixing_matrix
 
@@ -199,8 +199,7 @@ def hover_share_row(w0, f_max, f, info, i, w_c):
 
 
 @kernel(inline=True)
-def allocate_share_row(w0, w1, w2, w3, d, alpha, minv, mix, r, f_max, f, info, i, w_c, fb, nv,
-                       work, free):
+def allocate_share_row(w0, w1, w2, w3, d, alpha, minv, mix, r, f_max, f, info, i, w_c, fb, nv):
     """The whole allocation of one robot: the analytic method, the fallback where (14) is
     infeasible, and the hover share for non-finite input (module docstring).
 
@@ -212,7 +211,7 @@ def allocate_share_row(w0, w1, w2, w3, d, alpha, minv, mix, r, f_max, f, info, i
             info (M, 5) (``INFO``), the first four NaN where (14) is infeasible and the y torque
             always that of the returned thrusts.
         w_c: (4,) output, the control-frame share of eq. (12).
-        fb, nv: (4,) float, work: (4, 4, 4) float, free: (4,) int scratch.
+        fb, nv: (4,) float scratch.
 
     Returns:
         ``(feasible, finite, residual)``: (14) feasible, input finite, fallback residual (N).
@@ -231,9 +230,9 @@ def allocate_share_row(w0, w1, w2, w3, d, alpha, minv, mix, r, f_max, f, info, i
     w_c[0], w_c[1], w_c[2], w_c[3] = w0, tcx, tcy, w3
     residual = 0.0
     if not feasible:
-        residual = fallback_row(w_c, d, ca, sa, mix, r, f_max, fb, work, free)
+        f[i, 0], f[i, 1], f[i, 2], f[i, 3], residual = fallback_share(w0, tcx, tcy, w3, d, ca,
+                                                                      sa, mix, r, f_max)
         for k in range(4):
-            f[i, k] = fb[k]
             info[i, k] = np.nan
     for k in range(4):  # finite input whose products overflow (|d| ~ 1e200 m) ends here too
         if not math.isfinite(f[i, k]):
@@ -253,12 +252,11 @@ def allocation_kernel(w, d, alpha, minv, mix, r, f_max, thrusts, feasible, finit
     feasible, finite, residual (M,) and info (M, 5) (``INFO``) out; w_c (M, 4) out, or shape
     (0, 4) when not wanted."""
     wc, fb, nv = np.empty(4), np.empty(4), np.empty(4)
-    work, free = np.empty((4, 4, 4)), np.empty(4, np.int64)
     keep_wc = w_c.shape[0] > 0
     for i in range(w.shape[0]):
         feasible[i], finite[i], residual[i] = allocate_share_row(
             w[i, 0], w[i, 1], w[i, 2], w[i, 3], d[i], alpha[i], minv, mix, r, f_max, thrusts,
-            info, i, wc, fb, nv, work, free)
+            info, i, wc, fb, nv)
         if keep_wc:
             for k in range(4):
                 w_c[i, k] = wc[k]

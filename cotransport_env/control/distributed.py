@@ -5,10 +5,11 @@ Each robot, from its own observation only, computes the full SE(3) wrench (eqs. 
 gains and the parameters every robot shares (rotor geometry, limits, gravity); the robot's own
 attachment, the nominal m, J and N arrive in the observation.  It keeps no per-robot state.
 
-:func:`controller_row` is the whole computation for one robot's observation row, compiled:
-:func:`control.se3.se3_row` on the row's fields, then
-:func:`control.allocation.allocate_share_row` on its share.  :func:`controller_kernel` loops it
-over rows (in parallel for large batches) and the environments' fused step calls it per robot.
+:func:`controller_block` is the whole computation for a block of robots' observation rows,
+compiled: :func:`control.se3.se3_row` on each row's fields (its reference part once per block
+when the rows share a reference), then :func:`control.allocation.allocate_share_row` on its
+share.  :func:`controller_kernel` runs it over chunks of rows (in parallel for large batches)
+and the environments' fused step once per environment.
 :meth:`DistributedWrenchController.compute` returns the intermediate results through the
 batched functions of ``se3`` and ``allocation``, which loop the same rows.
 
@@ -52,7 +53,13 @@ from cotransport_env.control.observation import (
     split_observation,
 )
 from cotransport_env.control.policy import AgentObs, act_per_agent, thrust_to_action
-from cotransport_env.control.se3 import Gains, WrenchCommand, se3_row, se3_wrench
+from cotransport_env.control.se3 import (
+    Gains,
+    WrenchCommand,
+    flat_reference_row,
+    se3_feedback_row,
+    se3_wrench,
+)
 from cotransport_env.jit import kernel, serial_and_parallel
 from cotransport_env.physics.geometry import mixing_matrix
 
@@ -84,7 +91,7 @@ class ControllerParams(NamedTuple):
 
 
 class ControllerScratch(NamedTuple):
-    """Work arrays of :func:`controller_row` (one set per thread), all whole arrays."""
+    """Work arrays of :func:`controller_block` (one set per thread), all whole arrays."""
 
     R_des: np.ndarray  # (3, 3)
     Rn: np.ndarray  # (3, 3)
@@ -100,8 +107,8 @@ class ControllerScratch(NamedTuple):
     w_c: np.ndarray  # (4,)
     fb: np.ndarray  # (4,)
     nv: np.ndarray  # (4,)
-    work: np.ndarray  # (4, 4, 4)
-    free: np.ndarray  # (4,) int64
+    o: np.ndarray  # (OBS_DIM,) one observation row, float64
+    wrench: np.ndarray  # (4,)
 
 
 @kernel(inline=True)
@@ -110,43 +117,61 @@ def new_scratch():
     m, v = lambda: np.empty((3, 3)), lambda: np.empty(3)  # noqa: E731
     return ControllerScratch(m(), m(), m(), m(), v(), v(), v(), v(), v(), np.empty((1, 5)),
                              np.empty((1, 4)), np.empty(4), np.empty(4), np.empty(4),
-                             np.empty((4, 4, 4)), np.empty(4, np.int64))
+                             np.empty(OBS_DIM), np.empty(4))
 
 
 @kernel(inline=True)
-def controller_row(o, c, s, f, wrench):
-    """Eqs. (7)-(25) for one robot's observation ``o`` (OBS_DIM,) float64: its thrusts into
-    ``f`` (4,) N and its estimate of the total SE(3) wrench into ``wrench`` (4,); returns True
-    when its problem (14) was feasible (False: fallback or non-finite input).
+def controller_block(obs, c, s, shared_reference, thrusts, feasible, wrench):
+    """Eqs. (7)-(25) for every robot's observation row of ``obs`` (M, OBS_DIM) (any real
+    dtype, computed in float64): thrusts into ``thrusts`` (M, 4) N, ``feasible`` (M,) True
+    where the robot's problem (14) was feasible (False: fallback or non-finite input), and its
+    estimate of the total SE(3) wrench into ``wrench`` (M, 4) (pass shape (0, 4) to skip).
 
-    ``c`` is a :class:`ControllerParams`, ``s`` a :class:`ControllerScratch`; ``o``, ``f`` and
-    ``wrench`` are whole arrays (see ``cotransport_env.jit`` on views in hot loops).
+    Per row: :func:`control.se3.flat_reference_row` and :func:`control.se3.se3_feedback_row`
+    (together ``se3_row``) on the row's fields, then
+    :func:`control.allocation.allocate_share_row` on the robot's share ``w / N``.  With
+    ``shared_reference`` the rows observe one broadcast reference (the robots of one
+    environment), and its flat attitude is computed once, from row 0.
+
+    ``c`` is a :class:`ControllerParams`, ``s`` a :class:`ControllerScratch`.  Why a block and
+    not a row: the fields of the records are bound once here; read inside the loop over rows,
+    each read is an atomic reference-count pair, and the controller ran twice as slowly.
     """
-    se3_row(o, c.kp, c.kv, c.kR, c.kw, c.gravity, s.R_des, s.Rn, s.A, s.B, s.F, s.w_des,
-            s.dw_des, wrench, s.e_R, s.e_w)
-    N = o[NUM_QUADROTORS]
-    alpha = math.atan2(o[ATTACHMENT + 2], o[ATTACHMENT + 1])
-    feasible, _, _ = allocate_share_row(wrench[0] / N, wrench[1] / N, wrench[2] / N,
-                                        wrench[3] / N, o[ATTACHMENT], alpha, c.minv, c.mix, c.r,
-                                        c.f_max, s.f, s.info, 0, s.w_c, s.fb, s.nv, s.work,
-                                        s.free)
-    for k in range(4):
-        f[k] = s.f[0, k]
-    return feasible
+    kp, kv, kR, kw, g, minv, mix, r, f_max = c.kp, c.kv, c.kR, c.kw, c.gravity, c.minv, c.mix, \
+        c.r, c.f_max
+    R_des, Rn, A, B, F, w_des, dw_des, e_R, e_w = s.R_des, s.Rn, s.A, s.B, s.F, s.w_des, \
+        s.dw_des, s.e_R, s.e_w
+    f, info, w_c, fb, nv, o, w = s.f, s.info, s.w_c, s.fb, s.nv, s.o, s.wrench
+    keep = wrench.shape[0] > 0
+    for i in range(obs.shape[0]):
+        for k in range(OBS_DIM):
+            o[k] = obs[i, k]
+        if i == 0 or not shared_reference:
+            flat_reference_row(o, g, B, Rn, w_des, dw_des)
+        se3_feedback_row(o, w_des, dw_des, kp, kv, kR, kw, g, R_des, A, F, w, e_R, e_w)
+        N = o[NUM_QUADROTORS]
+        alpha = math.atan2(o[ATTACHMENT + 2], o[ATTACHMENT + 1])
+        feasible[i], _, _ = allocate_share_row(w[0] / N, w[1] / N, w[2] / N, w[3] / N,
+                                               o[ATTACHMENT], alpha, minv, mix, r, f_max, f,
+                                               info, 0, w_c, fb, nv)
+        for k in range(4):
+            thrusts[i, k] = f[0, k]
+        if keep:
+            for k in range(4):
+                wrench[i, k] = w[k]
+
+
+@kernel
+def _controller_chunk(obs, c, lo, hi, thrusts, feasible, wrench):
+    controller_block(obs[lo:hi], c, new_scratch(), False, thrusts[lo:hi], feasible[lo:hi],
+                     wrench[lo:hi])
 
 
 def _controller_rows(obs, c, thrusts, feasible, wrench):
     M = obs.shape[0]
     for chunk in numba.prange((M + CHUNK - 1) // CHUNK):
-        s = new_scratch()
-        o, f, w = np.empty(obs.shape[1]), np.empty(4), np.empty(4)
-        for i in range(chunk * CHUNK, min(M, (chunk + 1) * CHUNK)):
-            for k in range(obs.shape[1]):
-                o[k] = obs[i, k]
-            feasible[i] = controller_row(o, c, s, f, w)
-            for k in range(4):
-                thrusts[i, k] = f[k]
-                wrench[i, k] = w[k]
+        _controller_chunk(obs, c, chunk * CHUNK, min(M, (chunk + 1) * CHUNK), thrusts,
+                          feasible, wrench)
 
 
 controller_kernel, controller_kernel_parallel = serial_and_parallel(_controller_rows)

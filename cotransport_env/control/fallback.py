@@ -152,6 +152,22 @@ def fallback_row(w_c, d, ca, sa, mix, r, f_max, f, work, free):
 
 
 @kernel
+def fallback_share(w0, w1, w2, w3, d, ca, sa, mix, r, f_max):
+    """:func:`fallback_row` for the control-frame share ``(w0, w1, w2, w3)`` with its own
+    scratch: returns ``(f0, f1, f2, f3, residual)``, thrusts in N and the residual (N).
+
+    Why scalars in and out: hot loops (the analytic allocation, the controller) call this on
+    their rare infeasible rows only, but passing the loop's own scratch arrays to a call that
+    is not inlined let them escape, and the whole loop ran about 20% slower
+    (``benchmarks/bench_speed.py``); allocating here costs only the rows that need it.
+    """
+    w_c, f = np.array([w0, w1, w2, w3]), np.empty(4)
+    residual = fallback_row(w_c, d, ca, sa, mix, r, f_max, f, np.empty((4, 4, 4)),
+                            np.empty(4, np.int64))
+    return f[0], f[1], f[2], f[3], residual
+
+
+@kernel
 def _box_lsq_rows(a, b, ub, x):
     G, v, free = np.empty((4, 4)), np.empty((2, 4)), np.empty(4, np.int64)
     for i in range(a.shape[0]):

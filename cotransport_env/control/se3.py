@@ -142,19 +142,38 @@ def se3_row(o, kp, kv, kR, kw, g, R_des, Rn, A, B, F, w_des, dw_des, wrench, e_R
 
     ``kp, kv, kR, kw`` are the gains and ``g`` gravity; ``Rn``, ``A``, ``B`` (3, 3) and ``F``,
     ``w_des``, ``dw_des`` (3,) are scratch.  Every array is a whole array (no views; see
-    ``cotransport_env.jit``).
+    ``cotransport_env.jit``).  It is :func:`flat_reference_row` (what depends only on the
+    broadcast reference) followed by :func:`se3_feedback_row` (what depends on the robot's
+    measurement).
     """
+    flat_reference_row(o, g, B, Rn, w_des, dw_des)
+    se3_feedback_row(o, w_des, dw_des, kp, kv, kR, kw, g, R_des, A, F, wrench, e_R, e_w)
+
+
+@kernel(inline=True)
+def flat_reference_row(o, g, B, Rn, w_des, dw_des):
+    """The part of eqs. (7)-(10) that depends on the broadcast reference only: the nominal
+    ``Rn`` (3, 3), ``w_des`` and ``dw_des`` (3,) of :func:`flat_attitude_row` from the
+    reference fields of the observation row ``o`` (OBS_DIM,); ``B`` (3, 3) scratch.  The same
+    for every robot that observes the same reference."""
+    flat_attitude_row(o[REF_ACC], o[REF_ACC + 1], o[REF_ACC + 2], o[REF_JERK], o[REF_JERK + 1],
+                      o[REF_JERK + 2], o[REF_SNAP], o[REF_SNAP + 1], o[REF_SNAP + 2], o[HEADING],
+                      o[HEADING + 1], g, B, Rn, w_des, dw_des)
+
+
+@kernel(inline=True)
+def se3_feedback_row(o, w_des, dw_des, kp, kv, kR, kw, g, R_des, A, F, wrench, e_R, e_w):
+    """Eqs. (7)-(10) for one robot's observation ``o`` (OBS_DIM,) given the nominal
+    ``w_des``, ``dw_des`` (3,) of its reference (:func:`flat_reference_row`): the total wrench
+    into ``wrench`` (4,), ``e_R``, ``e_w`` (3,) and ``R_des`` (3, 3); ``A`` (3, 3) gets
+    ``R^T R_des`` and ``F`` (3,) eq. (7)'s force."""
     m = o[MASS]
     desired_force_row(o[POS_ERROR], o[POS_ERROR + 1], o[POS_ERROR + 2], o[VEL_ERROR],
                       o[VEL_ERROR + 1], o[VEL_ERROR + 2], o[REF_ACC], o[REF_ACC + 1],
                       o[REF_ACC + 2], m, kp, kv, g, F)
     R = ROTATION
     f_z = -(F[0] * o[R + 2] + F[1] * o[R + 5] + F[2] * o[R + 8])  # -F_des . R e3
-    h0, h1 = o[HEADING], o[HEADING + 1]
-    attitude_error_row(F, h0, h1, o, R, R_des, A, e_R)
-    flat_attitude_row(o[REF_ACC], o[REF_ACC + 1], o[REF_ACC + 2], o[REF_JERK], o[REF_JERK + 1],
-                      o[REF_JERK + 2], o[REF_SNAP], o[REF_SNAP + 1], o[REF_SNAP + 2], h0, h1, g,
-                      B, Rn, w_des, dw_des)
+    attitude_error_row(F, o[HEADING], o[HEADING + 1], o, R, R_des, A, e_R)
     w0, w1, w2 = o[OMEGA], o[OMEGA + 1], o[OMEGA + 2]
     r0 = A[0, 0] * w_des[0] + A[0, 1] * w_des[1] + A[0, 2] * w_des[2]  # w_ref = R^T R_des w_des
     r1 = A[1, 0] * w_des[0] + A[1, 1] * w_des[1] + A[1, 2] * w_des[2]

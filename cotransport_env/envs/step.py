@@ -23,7 +23,7 @@ from cotransport_env.control.actions import residual_thrust, thrust_of_action
 from cotransport_env.control.distributed import (
     ControllerScratch,
     DistributedWrenchController,
-    controller_row,
+    controller_block,
     new_scratch,
 )
 from cotransport_env.control.observation import OBS_DIM
@@ -71,15 +71,13 @@ class EnvScratch(NamedTuple):
     """Work arrays of :func:`task_env` (one set per thread), all whole arrays."""
 
     ctrl: ControllerScratch
-    row: np.ndarray  # (OBS_DIM,) float64 observation of one robot
     obs64: np.ndarray  # (N, OBS_DIM)
     cmd: np.ndarray  # (N, 4)
     work: np.ndarray  # (5, STATE_DIM)
     W: np.ndarray  # (4,)
     fext: np.ndarray  # (3,)
     meas: np.ndarray  # (STATE_DIM,)
-    wrench: np.ndarray  # (4,)
-    f: np.ndarray  # (4,)
+    no_wrench: np.ndarray  # (0, 4): the controller's wrench is not kept
     e_p: np.ndarray  # (3,)
     e_R: np.ndarray  # (3,)
     F: np.ndarray  # (3,)
@@ -91,9 +89,9 @@ class EnvScratch(NamedTuple):
 def env_scratch(N):
     """A fresh :class:`EnvScratch` for N robots."""
     v3, m3 = lambda: np.empty(3), lambda: np.empty((3, 3))  # noqa: E731
-    return EnvScratch(new_scratch(), np.empty(OBS_DIM), np.empty((N, OBS_DIM)), np.empty((N, 4)),
+    return EnvScratch(new_scratch(), np.empty((N, OBS_DIM)), np.empty((N, 4)),
                       np.empty((5, STATE_DIM)), np.empty(4), v3(), np.empty(STATE_DIM),
-                      np.empty(4), np.empty(4), v3(), v3(), v3(), m3(), m3())
+                      np.empty((0, 4)), v3(), v3(), v3(), m3(), m3())
 
 
 @kernel
@@ -102,15 +100,10 @@ def task_env(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out, b, 
     :class:`EnvScratch`."""
     N = actions.shape[1]
     # Fields bound once: each read of a record field inside a loop is a reference-count pair.
-    row, f, wrench, cmd, obs64, ctrl = s.row, s.f, s.wrench, s.cmd, s.obs64, s.ctrl
-    feasible, f_ctrl, thrust_out = out.feasible, out.f_ctrl, out.thrust
-    if tp.residual and run_controller:
-        for n in range(N):
-            for k in range(OBS_DIM):
-                row[k] = obs[b, n, k]
-            feasible[b, n] = controller_row(row, cp, ctrl, f, wrench)
-            for k in range(4):
-                f_ctrl[b, n, k] = f[k]
+    cmd, obs64 = s.cmd, s.obs64
+    f_ctrl, thrust_out = out.f_ctrl, out.thrust
+    if tp.residual and run_controller:  # the robots of one environment share its reference
+        controller_block(obs[b], cp, s.ctrl, True, f_ctrl[b], out.feasible[b], s.no_wrench)
     residual, f_max, scale = tp.residual, tp.f_max, tp.residual_scale
     for n in range(N):
         for k in range(4):
