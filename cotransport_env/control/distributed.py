@@ -121,7 +121,7 @@ def new_scratch():
 
 
 @kernel(inline=True)
-def controller_block(obs, c, s, shared_reference, thrusts, feasible, wrench):
+def controller_block(obs, c, s, group, thrusts, feasible, wrench):
     """Eqs. (7)-(25) for every robot's observation row of ``obs`` (M, OBS_DIM) (any real
     dtype, computed in float64): thrusts into ``thrusts`` (M, 4) N, ``feasible`` (M,) True
     where the robot's problem (14) was feasible (False: fallback or non-finite input), and its
@@ -129,9 +129,10 @@ def controller_block(obs, c, s, shared_reference, thrusts, feasible, wrench):
 
     Per row: :func:`control.se3.flat_reference_row` and :func:`control.se3.se3_feedback_row`
     (together ``se3_row``) on the row's fields, then
-    :func:`control.allocation.allocate_share_row` on the robot's share ``w / N``.  With
-    ``shared_reference`` the rows observe one broadcast reference (the robots of one
-    environment), and its flat attitude is computed once, from row 0.
+    :func:`control.allocation.allocate_share_row` on the robot's share ``w / N``.  Rows come
+    in groups of ``group`` that observe one broadcast reference (the N robots of one
+    environment; 1: every row its own), whose flat attitude is computed once per group, from
+    its first row.
 
     ``c`` is a :class:`ControllerParams`, ``s`` a :class:`ControllerScratch`.  Why a block and
     not a row: the fields of the records are bound once here; read inside the loop over rows,
@@ -146,7 +147,7 @@ def controller_block(obs, c, s, shared_reference, thrusts, feasible, wrench):
     for i in range(obs.shape[0]):
         for k in range(OBS_DIM):
             o[k] = obs[i, k]
-        if i == 0 or not shared_reference:
+        if i % group == 0:
             flat_reference_row(o, g, B, Rn, w_des, dw_des)
         se3_feedback_row(o, w_des, dw_des, kp, kv, kR, kw, g, R_des, A, F, w, e_R, e_w)
         N = o[NUM_QUADROTORS]
@@ -163,7 +164,7 @@ def controller_block(obs, c, s, shared_reference, thrusts, feasible, wrench):
 
 @kernel
 def _controller_chunk(obs, c, lo, hi, thrusts, feasible, wrench):
-    controller_block(obs[lo:hi], c, new_scratch(), False, thrusts[lo:hi], feasible[lo:hi],
+    controller_block(obs[lo:hi], c, new_scratch(), 1, thrusts[lo:hi], feasible[lo:hi],
                      wrench[lo:hi])
 
 

@@ -1,18 +1,17 @@
 """The task's step in one compiled call, for every environment of a batch.
 
-:func:`task_step` composes the row functions of the layers below, in this order, per
-environment (in parallel over environments for large batches): the distributed controller
-(:func:`control.distributed.controller_row`, residual mode), the action mapping
-(``control.actions``), the simulator's step (:func:`sim.simulator.advance_env`), the true
-tracking error and the observations (:func:`sim.simulator.tracking_env`,
-:func:`sim.simulator.observe_env`) and the reward and terminations
+:func:`task_step` composes the functions of the layers below, in this order, over chunks of
+``CHUNK_ENVS`` environments (in parallel over chunks for large batches): the distributed
+controller (:func:`control.distributed.controller_block`, residual mode), the action mapping
+(``control.actions``), the simulator's step (:func:`sim.simulator.advance_envs`), the true
+tracking error and the observations (:func:`sim.simulator.tracking_envs`,
+:func:`sim.simulator.observe_envs`) and the reward and terminations
 (:func:`envs.outcome.outcome_row`).  :class:`StepRunner` draws the noise, checks the actions and
 packs the result; it is the only caller.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -35,14 +34,16 @@ from cotransport_env.envs.outcome import (
 )
 from cotransport_env.jit import entry_point, kernel, serial_and_parallel
 from cotransport_env.physics.dynamics import STATE_DIM
-from cotransport_env.sim.simulator import PARALLEL_MIN_ENVS, advance_env, observe_env, tracking_env
+from cotransport_env.sim.simulator import (
+    CHUNK_ENVS,
+    PARALLEL_MIN_ENVS,
+    advance_envs,
+    observe_envs,
+    tracking_envs,
+)
 
 if TYPE_CHECKING:
     from cotransport_env.envs.task import TransportTask
-
-CHUNK_ENVS = 8
-"""Environments per task of the parallel loop (scratch arrays are allocated per chunk)."""
-
 
 class StepOutputs(NamedTuple):
     """What :func:`task_step` writes, per step (fresh arrays, so results stay valid).
@@ -54,6 +55,7 @@ class StepOutputs(NamedTuple):
         e_p, e_R: (B, 3) true errors; flags: (B, 5) terminations (``TERMINATIONS`` order).
         terms: (5, B) reward terms (``REWARD_TERMS`` order); reward: (B,).
         done: (2, B) bool, terminated and truncated.
+        command: (B, N, 4) the commands saturated to ``[0, f_max]`` (work, not returned).
     """
 
     thrust: np.ndarray
@@ -65,78 +67,74 @@ class StepOutputs(NamedTuple):
     terms: np.ndarray
     reward: np.ndarray
     done: np.ndarray
+    command: np.ndarray
 
 
-class EnvScratch(NamedTuple):
-    """Work arrays of :func:`task_env` (one set per thread), all whole arrays."""
+class ChunkScratch(NamedTuple):
+    """Work arrays of :func:`task_chunk` (one set per chunk), all whole arrays."""
 
     ctrl: ControllerScratch
-    obs64: np.ndarray  # (N, OBS_DIM)
-    cmd: np.ndarray  # (N, 4)
     work: np.ndarray  # (5, STATE_DIM)
     W: np.ndarray  # (4,)
     fext: np.ndarray  # (3,)
     meas: np.ndarray  # (STATE_DIM,)
+    row: np.ndarray  # (OBS_DIM,)
     no_wrench: np.ndarray  # (0, 4): the controller's wrench is not kept
-    e_p: np.ndarray  # (3,)
-    e_R: np.ndarray  # (3,)
     F: np.ndarray  # (3,)
     R_des: np.ndarray  # (3, 3)
     A: np.ndarray  # (3, 3)
 
 
 @kernel(inline=True)
-def env_scratch(N):
-    """A fresh :class:`EnvScratch` for N robots."""
-    v3, m3 = lambda: np.empty(3), lambda: np.empty((3, 3))  # noqa: E731
-    return EnvScratch(new_scratch(), np.empty((N, OBS_DIM)), np.empty((N, 4)),
-                      np.empty((5, STATE_DIM)), np.empty(4), v3(), np.empty(STATE_DIM),
-                      np.empty((0, 4)), v3(), v3(), v3(), m3(), m3())
+def chunk_scratch():
+    """A fresh :class:`ChunkScratch`."""
+    return ChunkScratch(new_scratch(), np.empty((5, STATE_DIM)), np.empty(4), np.empty(3),
+                        np.empty(STATE_DIM), np.empty(OBS_DIM), np.empty((0, 4)), np.empty(3),
+                        np.empty((3, 3)), np.empty((3, 3)))
 
 
 @kernel
-def task_env(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out, b, s):
-    """The task step of environment ``b`` (see :data:`task_step`); ``s`` is its
-    :class:`EnvScratch`."""
-    N = actions.shape[1]
-    # Fields bound once: each read of a record field inside a loop is a reference-count pair.
-    cmd, obs64 = s.cmd, s.obs64
-    f_ctrl, thrust_out = out.f_ctrl, out.thrust
-    if tp.residual and run_controller:  # the robots of one environment share its reference
-        controller_block(obs[b], cp, s.ctrl, True, f_ctrl[b], out.feasible[b], s.no_wrench)
+def task_chunk(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out, lo, hi):
+    """The task step of environments ``lo .. hi-1`` (see :data:`task_step`), phase by phase
+    over the block (the environments are independent): each phase binds its records' fields
+    once per block."""
+    B, N = actions.shape[0], actions.shape[1]
+    s = chunk_scratch()
+    f_ctrl, thrust_out, cmd = out.f_ctrl, out.thrust, out.command
+    if tp.residual and run_controller:  # the N robots of one environment share its reference
+        rows, r0, r1 = obs.reshape((B * N, OBS_DIM)), lo * N, hi * N
+        controller_block(rows[r0:r1], cp, s.ctrl, N, f_ctrl.reshape((B * N, 4))[r0:r1],
+                         out.feasible.reshape(B * N)[r0:r1], s.no_wrench)
     residual, f_max, scale = tp.residual, tp.f_max, tp.residual_scale
-    for n in range(N):
-        for k in range(4):
-            a = actions[b, n, k]
-            if residual:
-                thrust = residual_thrust(a, f_ctrl[b, n, k], f_max, scale)
-            else:
-                thrust = thrust_of_action(a, f_max)
-            thrust_out[b, n, k] = thrust
-            cmd[n, k] = thrust
-    e_p, e_R = s.e_p, s.e_R
-    advance_env(data, sp, b, cmd, xi[b], s.work, s.W, s.fext)
-    tracking_env(data, sp, b, e_p, e_R, s.F, s.R_des, s.A)
-    for k in range(3):
-        out.e_p[b, k], out.e_R[b, k] = e_p[k], e_R[k]
-    observe_env(data, sp, b, noise[b], obs64, s.meas)
-    for n in range(N):
-        for k in range(OBS_DIM):
-            v = np.float32(obs64[n, k])  # as astype(np.float32), then nan_to_num
-            obs[b, n, k] = v if math.isfinite(v) else np.float32(0.0)
-    flags = out.flags
-    out.reward[b] = outcome_row(data.x, b, e_p, e_R, cmd, tp, flags, out.terms)
-    term = flags[b, 0] or flags[b, 1] or flags[b, 2] or flags[b, 3] or flags[b, 4]
-    out.done[0, b] = term
-    out.done[1, b] = data.steps[b] >= tp.max_steps and not term
+    for b in range(lo, hi):
+        for n in range(N):
+            for k in range(4):
+                a = actions[b, n, k]
+                if residual:
+                    thrust = residual_thrust(a, f_ctrl[b, n, k], f_max, scale)
+                else:
+                    thrust = thrust_of_action(a, f_max)
+                thrust_out[b, n, k] = thrust
+                cmd[b, n, k] = thrust
+    advance_envs(data, sp, lo, hi, cmd, xi, s.work, s.W, s.fext)
+    e_p, e_R = out.e_p, out.e_R
+    tracking_envs(data, sp, lo, hi, e_p, e_R, s.F, s.R_des, s.A)
+    observe_envs(data, sp, lo, hi, noise, obs, True, s.meas, s.row)  # float32, non-finite -> 0
+    x, steps, flags, terms, reward, done = data.x, data.steps, out.flags, out.terms, \
+        out.reward, out.done
+    max_steps = tp.max_steps
+    for b in range(lo, hi):
+        reward[b] = outcome_row(x, b, e_p[b], e_R[b], cmd[b], tp, flags, terms)
+        term = flags[b, 0] or flags[b, 1] or flags[b, 2] or flags[b, 3] or flags[b, 4]
+        done[0, b] = term
+        done[1, b] = steps[b] >= max_steps and not term
 
 
 def _task_step(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out):
-    B, N = actions.shape[0], actions.shape[1]
+    B = actions.shape[0]
     for chunk in numba.prange((B + CHUNK_ENVS - 1) // CHUNK_ENVS):
-        s = env_scratch(N)
-        for b in range(chunk * CHUNK_ENVS, min(B, (chunk + 1) * CHUNK_ENVS)):
-            task_env(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out, b, s)
+        task_chunk(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out,
+                   chunk * CHUNK_ENVS, min(B, (chunk + 1) * CHUNK_ENVS))
 
 
 task_step, task_step_parallel = serial_and_parallel(_task_step)
@@ -192,6 +190,7 @@ class StepRunner:
         self.no_reason = np.full(B, "", dtype=object)
         self.actions = np.zeros(self.shape)
         self.f_ctrl = np.zeros(self.shape)  # not returned
+        self.command = np.zeros(self.shape)  # not returned
         self.flags = np.zeros((B, len(TERMINATIONS)), bool)
         self.steps_bound = 0  # >= every copy's step count (resets only lower them)
 
@@ -200,7 +199,7 @@ class StepRunner:
         return StepOutputs(np.empty(self.shape), self.f_ctrl, np.ones((B, N), bool),
                            np.empty((B, 3)), np.empty((B, 3)), self.flags,
                            np.empty((len(REWARD_TERMS), B)), np.empty(B),
-                           np.empty((2, B), bool))
+                           np.empty((2, B), bool), self.command)
 
     def step(self, actions: np.ndarray) -> StepResult:
         """:meth:`TransportTask.step` (see there)."""

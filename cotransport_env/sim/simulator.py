@@ -8,9 +8,10 @@ per-robot observations (see ``observation``) and takes rotor thrusts.  Randomnes
 from the generators passed in, one per environment, so that an environment evolves identically
 whether it is simulated alone or in a batch.
 
-The per-environment row functions :func:`advance_env`, :func:`observe_env` and
-:func:`tracking_env` are the simulator's step, sensing and true tracking error; its methods
-loop them over the batch, and the task's fused step (``envs.step``) calls the same functions.
+The functions :func:`advance_envs`, :func:`observe_envs` and :func:`tracking_envs` (over a
+block of environments) are the simulator's step, sensing and true tracking error; its methods
+run them over chunks of the batch, and the task's fused step (``envs.step``) calls the same
+functions.
 Nobody else writes the record.
 
 Sensor noise (per robot, independent): Gaussian on position (m), velocity (m/s), the ZYX Euler
@@ -171,25 +172,36 @@ def gust_coefficients(cfg: Config) -> tuple[float, float]:
 
 
 @kernel(inline=True)
-def advance_env(data, p, b, cmd, xi, work, W, fext):
-    """One control period of environment ``b``: the commands ``cmd`` (N, 4) N, saturated to
-    ``[0, f_max]`` in place, held over the period with the wind and the current gust; then the
-    gust update with the standard normals ``xi`` (3,) (ignored when ``gust_gain`` is 0) and the
-    clock.  ``work`` (5, 18), ``W`` (4,) and ``fext`` (3,) are scratch."""
-    for n in range(cmd.shape[0]):
-        for k in range(4):
-            c = cmd[n, k]
-            cmd[n, k] = c if c != c else min(max(c, 0.0), p.f_max)  # np.clip: NaN stays
-    for k in range(3):
-        fext[k] = p.wind[k] + data.gust[b, k]
-    advance(data.x[b], cmd, data.motor[b], data.mixing[b], data.mass[b], data.inertia[b],
-            data.inertia_inv[b], p.gravity, p.motor_time_constant, p.control_dt, p.substeps,
-            fext, work, W)
-    if p.gust_gain > 0:
+def advance_envs(data, p, lo, hi, cmd, xi, work, W, fext):
+    """One control period of environments ``lo .. hi-1``: the commands ``cmd[b]`` (of (B, N,
+    4), N), saturated to ``[0, f_max]`` in place, held over the period with the wind and the
+    current gust; then the gust update with the standard normals ``xi[b]`` (of (B, 3);
+    ignored when ``gust_gain`` is 0) and the clock.  ``work`` (5, 18), ``W`` (4,) and ``fext``
+    (3,) are scratch.
+
+    A block of environments, not one: the record's fields are bound once here (each read of
+    a field is an atomic reference-count pair; per environment they cost a fifth of the step).
+    """
+    x, motor, mixing, mass, inertia, inertia_inv = data.x, data.motor, data.mixing, data.mass, \
+        data.inertia, data.inertia_inv
+    gust, steps, time = data.gust, data.steps, data.time
+    wind, f_max, gravity, lag, dt = p.wind, p.f_max, p.gravity, p.motor_time_constant, \
+        p.control_dt
+    substeps, decay, gain = p.substeps, p.gust_decay, p.gust_gain
+    for b in range(lo, hi):
+        for n in range(cmd.shape[1]):
+            for k in range(4):
+                c = cmd[b, n, k]
+                cmd[b, n, k] = c if c != c else min(max(c, 0.0), f_max)  # np.clip: NaN stays
         for k in range(3):
-            data.gust[b, k] = p.gust_decay * data.gust[b, k] + p.gust_gain * xi[k]
-    data.steps[b] += 1
-    data.time[b] = data.steps[b] * p.control_dt
+            fext[k] = wind[k] + gust[b, k]
+        advance(x[b], cmd[b], motor[b], mixing[b], mass[b], inertia[b], inertia_inv[b], gravity,
+                lag, dt, substeps, fext, work, W)
+        if gain > 0:
+            for k in range(3):
+                gust[b, k] = decay * gust[b, k] + gain * xi[b, k]
+        steps[b] += 1
+        time[b] = steps[b] * dt
 
 
 @kernel(inline=True)
@@ -211,67 +223,82 @@ def sense_row(x, noise, std, meas):
 
 
 @kernel(inline=True)
-def observe_env(data, p, b, noise, out, meas):
-    """Every robot's observation of environment ``b`` into ``out`` (N, OBS_DIM) float64, with
-    its own sensor noise ``noise`` (N, 12) (shape (N, 0) for none); ``meas`` (18,) scratch."""
-    # Fields bound once (each read of a record field in a loop is a reference-count pair).
-    x, d, alpha, motor, std = data.x[b], data.d, data.alpha, data.motor, p.noise_std
-    ref, J6 = p.reference[data.steps[b]], p.nominal_inertia6
+def observe_envs(data, p, lo, hi, noise, out, finite_only, meas, row):
+    """Every robot's observation of environments ``lo .. hi-1`` into ``out[b]`` (of (B, N,
+    OBS_DIM), float64 or float32: each entry rounded to ``out``'s dtype, then, with
+    ``finite_only``, replaced by 0 where that is not finite), with its own sensor noise
+    ``noise[b]`` (of (B, N, 12); shape (B, N, 0) for none); ``meas`` (18,) and ``row``
+    (OBS_DIM,) float64 scratch.  Fields bound once per block (see :func:`advance_envs`)."""
+    x, d, alpha, motor, steps = data.x, data.d, data.alpha, data.motor, data.steps
+    std, reference, J6 = p.noise_std, p.reference, p.nominal_inertia6
     mass, N = p.nominal_mass, p.num_robots
-    for n in range(out.shape[0]):
-        sense_row(x, noise[n], std, meas)
-        observation_row(meas[0:3], meas[3:6], meas[6:15], meas[15:18], ref, d[b, n],
-                        alpha[b, n], mass, J6, N, motor[b, n], out[n])
+    for b in range(lo, hi):
+        xb, ref = x[b], reference[steps[b]]
+        for n in range(out.shape[1]):
+            sense_row(xb, noise[b, n], std, meas)
+            observation_row(meas[0:3], meas[3:6], meas[6:15], meas[15:18], ref, d[b, n],
+                            alpha[b, n], mass, J6, N, motor[b, n], row)
+            for k in range(OBS_DIM):
+                out[b, n, k] = row[k]
+                if finite_only and not math.isfinite(out[b, n, k]):
+                    out[b, n, k] = 0.0
 
 
 @kernel(inline=True)
-def tracking_env(data, p, b, e_p, e_R, F, R_des, A):
-    """True position error ``e_p`` (3,) m and eq. (9)'s ``e_R`` (3,) of environment ``b``,
-    against the SE(3) desired attitude of its true state (nominal mass, ``kp``, ``kv``);
-    ``F`` (3,), ``R_des`` and ``A`` (3, 3) scratch."""
-    x, ref, s = data.x, p.reference, data.steps[b]
-    for k in range(3):
-        e_p[k] = x[b, k] - ref[s, k]
-    desired_force_row(e_p[0], e_p[1], e_p[2], x[b, 3] - ref[s, 3], x[b, 4] - ref[s, 4],
-                      x[b, 5] - ref[s, 5], ref[s, 6], ref[s, 7], ref[s, 8], p.nominal_mass,
-                      p.kp, p.kv, p.gravity, F)
-    attitude_error_row(F, ref[s, 15], ref[s, 16], x[b], 6, R_des, A, e_R)
+def tracking_envs(data, p, lo, hi, e_p, e_R, F, R_des, A):
+    """True position errors ``e_p[b]`` (of (B, 3)) m and eq. (9)'s ``e_R[b]`` (of (B, 3)) of
+    environments ``lo .. hi-1``, against the SE(3) desired attitude of the true state (nominal
+    mass, ``kp``, ``kv``); ``F`` (3,), ``R_des`` and ``A`` (3, 3) scratch."""
+    x, ref, steps = data.x, p.reference, data.steps
+    mass, kp, kv, g = p.nominal_mass, p.kp, p.kv, p.gravity
+    for b in range(lo, hi):
+        s = steps[b]
+        for k in range(3):
+            e_p[b, k] = x[b, k] - ref[s, k]
+        desired_force_row(e_p[b, 0], e_p[b, 1], e_p[b, 2], x[b, 3] - ref[s, 3],
+                          x[b, 4] - ref[s, 4], x[b, 5] - ref[s, 5], ref[s, 6], ref[s, 7],
+                          ref[s, 8], mass, kp, kv, g, F)
+        attitude_error_row(F, ref[s, 15], ref[s, 16], x[b], 6, R_des, A, e_R[b])
+
+
+CHUNK_ENVS = 8
+"""Environments per task of the loops over environments (scratch is allocated per chunk)."""
 
 
 @kernel
-def _advance_one(data, p, b, cmd, xi):
-    advance_env(data, p, b, cmd[b], xi[b], np.empty((5, 18)), np.empty(4), np.empty(3))
+def _advance_chunk(data, p, lo, hi, cmd, xi):
+    advance_envs(data, p, lo, hi, cmd, xi, np.empty((5, 18)), np.empty(4), np.empty(3))
 
 
 @kernel
-def _observe_one(data, p, b, noise, out):
-    observe_env(data, p, b, noise[b], out[b], np.empty(STATE_DIM))
+def _observe_chunk(data, p, lo, hi, noise, out):
+    observe_envs(data, p, lo, hi, noise, out, False, np.empty(STATE_DIM), np.empty(OBS_DIM))
 
 
 @kernel
-def _tracking_one(data, p, b, e_p, e_R):
-    ep, eR, F = np.empty(3), np.empty(3), np.empty(3)
-    tracking_env(data, p, b, ep, eR, F, np.empty((3, 3)), np.empty((3, 3)))
-    for k in range(3):
-        e_p[b, k], e_R[b, k] = ep[k], eR[k]
+def _tracking_chunk(data, p, lo, hi, e_p, e_R):
+    tracking_envs(data, p, lo, hi, e_p, e_R, np.empty(3), np.empty((3, 3)), np.empty((3, 3)))
 
 
-# The bodies of the loops over environments are calls of non-inlined functions: inlined into a
+# The bodies of the loops over chunks are calls of non-inlined functions: inlined into a
 # prange body, writes through the record's fields (data.steps[b] += 1, data.gust[b, k] = ...)
 # were lost in the parallel variant (Numba 0.68; tests/test_sim_truth.py catches it).
 def _advance_all(data, p, cmd, xi):
-    for b in numba.prange(data.x.shape[0]):
-        _advance_one(data, p, b, cmd, xi)
+    B = data.x.shape[0]
+    for c in numba.prange((B + CHUNK_ENVS - 1) // CHUNK_ENVS):
+        _advance_chunk(data, p, c * CHUNK_ENVS, min(B, (c + 1) * CHUNK_ENVS), cmd, xi)
 
 
 def _observe_all(data, p, noise, out):
-    for b in numba.prange(data.x.shape[0]):
-        _observe_one(data, p, b, noise, out)
+    B = data.x.shape[0]
+    for c in numba.prange((B + CHUNK_ENVS - 1) // CHUNK_ENVS):
+        _observe_chunk(data, p, c * CHUNK_ENVS, min(B, (c + 1) * CHUNK_ENVS), noise, out)
 
 
 def _tracking_all(data, p, e_p, e_R):
-    for b in numba.prange(data.x.shape[0]):
-        _tracking_one(data, p, b, e_p, e_R)
+    B = data.x.shape[0]
+    for c in numba.prange((B + CHUNK_ENVS - 1) // CHUNK_ENVS):
+        _tracking_chunk(data, p, c * CHUNK_ENVS, min(B, (c + 1) * CHUNK_ENVS), e_p, e_R)
 
 
 advance_serial, advance_parallel = serial_and_parallel(_advance_all)
