@@ -87,7 +87,8 @@ class ChunkScratch(NamedTuple):
 
 @kernel(inline=True)
 def chunk_scratch():
-    """A fresh :class:`ChunkScratch`."""
+    """A fresh :class:`ChunkScratch` (separate allocations: views of one buffer, which may
+    alias, made the step 20% slower)."""
     return ChunkScratch(new_scratch(), np.empty((5, STATE_DIM)), np.empty(4), np.empty(3),
                         np.empty(STATE_DIM), np.empty(OBS_DIM), np.empty((0, 4)), np.empty(3),
                         np.empty((3, 3)), np.empty((3, 3)))
@@ -97,7 +98,7 @@ def chunk_scratch():
 def task_chunk(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out, lo, hi):
     """The task step of environments ``lo .. hi-1`` (see :data:`task_step`), phase by phase
     over the block (the environments are independent): each phase binds its records' fields
-    once per block."""
+    once per block.  Returns the number of environments of the block that terminated."""
     B, N = actions.shape[0], actions.shape[1]
     s = chunk_scratch()
     f_ctrl, thrust_out, cmd = out.f_ctrl, out.thrust, out.command
@@ -122,19 +123,22 @@ def task_chunk(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out, l
     observe_envs(data, sp, lo, hi, noise, obs, True, s.meas, s.row)  # float32, non-finite -> 0
     x, steps, flags, terms, reward, done = data.x, data.steps, out.flags, out.terms, \
         out.reward, out.done
-    max_steps = tp.max_steps
+    max_steps, ended = tp.max_steps, 0
     for b in range(lo, hi):
         reward[b] = outcome_row(x, b, e_p[b], e_R[b], cmd[b], tp, flags, terms)
         term = flags[b, 0] or flags[b, 1] or flags[b, 2] or flags[b, 3] or flags[b, 4]
         done[0, b] = term
         done[1, b] = steps[b] >= max_steps and not term
+        ended += 1 if term else 0
+    return ended
 
 
 def _task_step(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out):
-    B = actions.shape[0]
+    B, ended = actions.shape[0], 0
     for chunk in numba.prange((B + CHUNK_ENVS - 1) // CHUNK_ENVS):
-        task_chunk(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out,
-                   chunk * CHUNK_ENVS, min(B, (chunk + 1) * CHUNK_ENVS))
+        ended += task_chunk(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out,
+                            chunk * CHUNK_ENVS, min(B, (chunk + 1) * CHUNK_ENVS))
+    return ended
 
 
 task_step, task_step_parallel = serial_and_parallel(_task_step)
@@ -142,8 +146,9 @@ task_step, task_step_parallel = serial_and_parallel(_task_step)
 ``SimParams``, ``TaskParams``, ``ControllerParams``, ``run_controller`` (evaluate the
 controller on ``obs``, else ``out.f_ctrl`` is given), actions (B, N, 4) float64, sensor noise
 (B, N, 12) or (B, N, 0), gust normals (B, 3), ``obs`` (B, N, OBS_DIM) float32 (read by the
-controller, then overwritten with the new observations) and :class:`StepOutputs`; the parallel
-variant runs chunks of ``CHUNK_ENVS`` environments on all Numba threads."""
+controller, then overwritten with the new observations) and :class:`StepOutputs`; returns the
+number of environments that terminated.  The parallel variant runs chunks of ``CHUNK_ENVS``
+environments on all Numba threads."""
 
 
 @dataclass
@@ -224,11 +229,12 @@ class StepRunner:
                 self.actions, noise, xi, task.obs, out)
         if self.call is None:
             self.call = entry_point(self.kernel, *args)
-        self.call(*args)
+        ended = self.call(*args)
         terminated, truncated = out.done[0], out.done[1]
-        reason = termination_reasons(out.flags) if terminated.any() else self.no_reason.copy()
-        return StepResult(task.obs.copy(), out.reward, dict(zip(REWARD_TERMS, out.terms,
-                                                                strict=True)),
+        reason = termination_reasons(out.flags) if ended else self.no_reason.copy()
+        terms = out.terms  # indexed: iterating the rows of an array costs twice as much
+        return StepResult(task.obs.copy(), out.reward,
+                          {name: terms[j] for j, name in enumerate(REWARD_TERMS)},
                           terminated, truncated, reason, out.thrust,
                           out.feasible if residual else None,
                           ~out.feasible if residual else None, out.e_p, out.e_R)
