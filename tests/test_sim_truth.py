@@ -3,10 +3,12 @@ recomputed from the true state and the trajectory itself, and the gust process a
 closed-form statistics of a first-order Gauss-Markov process."""
 
 import numpy as np
+import pytest
 
 from cotransport_env.config import load_config
 from cotransport_env.control.observation import split_observation
-from cotransport_env.sim.simulator import TransportSim
+from cotransport_env.envs.task import TransportTask
+from cotransport_env.sim.simulator import CHUNK_ENVS, PARALLEL_MIN_ENVS, TransportSim
 
 
 def test_noiseless_observation_fields_equal_the_state_and_the_reference():
@@ -76,6 +78,45 @@ def test_simulator_methods_give_the_same_environments_serially_and_in_parallel()
                   sim.observe(rngs)[:2], sim.tracking_errors()[0][:2])
     for serial, parallel in zip(out[2], out[100], strict=True):
         np.testing.assert_array_equal(serial, parallel)
+
+
+@pytest.mark.parametrize("mode", ["residual", "thrust"])
+def test_task_step_gives_each_environment_the_same_alone_and_in_a_parallel_batch(mode):
+    """The fused task step at B = 100 (parallel, chunks of ``CHUNK_ENVS``, the last one
+    partial) against each of three environments flown alone (B = 1, serial) with the same
+    generators and actions: the first, one inside a later chunk and the last must agree bit
+    for bit in every output, with sensor noise, gusts and random actions (``hard``)."""
+    B, picks, steps = 100, (0, CHUNK_ENVS + 1, 99), 25
+    assert B >= PARALLEL_MIN_ENVS and B % CHUNK_ENVS
+    cfg = load_config("hard", action_mode=mode, max_steps=20)  # truncations and resets too
+
+    def fly(ids):
+        task = TransportTask(cfg, len(ids))
+        task.reset([np.random.default_rng(k) for k in ids])
+        acts = [np.random.default_rng(1000 + k) for k in ids]
+        rows = []
+        for _ in range(steps):
+            a = np.stack([r.uniform(-1, 1, (task.num_robots, 4)) for r in acts])
+            res = task.step(a)
+            rows.append((res.obs, res.reward, np.stack(list(res.terms.values())), res.thrust,
+                         res.e_p, res.e_R, res.terminated, res.truncated, res.reason,
+                         res.feasible))
+            ended = np.flatnonzero(res.terminated | res.truncated)
+            if len(ended):
+                task.reset([task.rngs[m] for m in ended], ended)
+        return rows
+
+    batch = fly(range(B))
+    for k in picks:
+        for t, (alone, inside) in enumerate(zip(fly([k]), batch, strict=True)):
+            for name, x, y in zip(("obs", "reward", "terms", "thrust", "e_p", "e_R",
+                                   "terminated", "truncated", "reason", "feasible"),
+                                  alone, inside, strict=True):
+                if x is None:
+                    assert y is None
+                    continue
+                x, y = (x[:, 0], y[:, k]) if name == "terms" else (x[0], y[k])
+                np.testing.assert_array_equal(x, y, err_msg=f"env {k}, step {t}, {name}")
 
 
 def test_sensor_noise_has_the_configured_standard_deviation_per_field():
