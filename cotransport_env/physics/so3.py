@@ -44,21 +44,28 @@ def orthonormalize_row(y, i, iterations):
 
     ``R <- R (3 I - R^T R) / 2`` converges quadratically while ``||R^T R - I|| < 1``; after an
     RK4 step the defect is about 1e-12, so two iterations reach machine precision.
+    Scalars, not (3, 3) work arrays: two allocations per call were a third of the dynamics
+    step.  ``S = 3 I - R^T R`` is symmetric (products commute exactly).
     """
-    R = np.empty((3, 3))
-    S = np.empty((3, 3))
     for _ in range(iterations):
-        for r in range(3):
-            for c in range(3):
-                R[r, c] = y[i + 3 * r + c]
-        for r in range(3):
-            for c in range(3):
-                S[r, c] = -(R[0, r] * R[0, c] + R[1, r] * R[1, c] + R[2, r] * R[2, c])
-            S[r, r] += 3.0
-        for r in range(3):
-            for c in range(3):
-                y[i + 3 * r + c] = 0.5 * (R[r, 0] * S[0, c] + R[r, 1] * S[1, c]
-                                          + R[r, 2] * S[2, c])
+        r00, r01, r02 = y[i], y[i + 1], y[i + 2]
+        r10, r11, r12 = y[i + 3], y[i + 4], y[i + 5]
+        r20, r21, r22 = y[i + 6], y[i + 7], y[i + 8]
+        s00 = -(r00 * r00 + r10 * r10 + r20 * r20) + 3.0
+        s11 = -(r01 * r01 + r11 * r11 + r21 * r21) + 3.0
+        s22 = -(r02 * r02 + r12 * r12 + r22 * r22) + 3.0
+        s01 = -(r00 * r01 + r10 * r11 + r20 * r21)
+        s02 = -(r00 * r02 + r10 * r12 + r20 * r22)
+        s12 = -(r01 * r02 + r11 * r12 + r21 * r22)
+        y[i], y[i + 1], y[i + 2] = (0.5 * (r00 * s00 + r01 * s01 + r02 * s02),
+                                    0.5 * (r00 * s01 + r01 * s11 + r02 * s12),
+                                    0.5 * (r00 * s02 + r01 * s12 + r02 * s22))
+        y[i + 3], y[i + 4], y[i + 5] = (0.5 * (r10 * s00 + r11 * s01 + r12 * s02),
+                                        0.5 * (r10 * s01 + r11 * s11 + r12 * s12),
+                                        0.5 * (r10 * s02 + r11 * s12 + r12 * s22))
+        y[i + 6], y[i + 7], y[i + 8] = (0.5 * (r20 * s00 + r21 * s01 + r22 * s02),
+                                        0.5 * (r20 * s01 + r21 * s11 + r22 * s12),
+                                        0.5 * (r20 * s02 + r21 * s12 + r22 * s22))
 
 
 @kernel(inline=True)
