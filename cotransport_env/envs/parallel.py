@@ -320,16 +320,18 @@ class CoTransportParallelEnv(ParallelEnv):
                 dict.fromkeys(agents, trunc), infos)
 
     def _infos(self, res: StepResult, replaced: np.ndarray) -> dict[str, dict]:
-        e_p, e_R = res.e_p[0], res.e_R[0]
-        base = {"position_error": math.hypot(*e_p.tolist()),  # |e_p| without overflow
-                "attitude_error": math.hypot(*e_R.tolist())}
-        for key, name in zip(REWARD_KEYS, REWARD_TERMS, strict=True):
-            base[key] = res.terms[name].item(0)
+        # tolist() of the whole (1, k) arrays, [0] after: no array view per call (B = 1
+        # steps are ~30 us, and each view costs ~0.1 us)
+        base = {"position_error": math.hypot(*res.e_p.tolist()[0]),  # |e_p| without overflow
+                "attitude_error": math.hypot(*res.e_R.tolist()[0])}
+        for key, term in zip(REWARD_KEYS, res.terms.values(), strict=True):
+            base[key] = term.item(0)
         base.update(TERMINATION_FLAGS[res.reason[0]])
         n = len(self.agents)
-        feasible = [False] * n if res.feasible is None else res.feasible[0].tolist()
-        fallback = [False] * n if res.fallback is None else res.fallback[0].tolist()
-        return {a: base | {"thrust": f, "feasible": ok, "fallback": fb, "nonfinite_replaced": r}
+        feasible = [False] * n if res.feasible is None else res.feasible.tolist()[0]
+        fallback = [False] * n if res.fallback is None else res.fallback.tolist()[0]
+        # dict(base, **keys): a third cheaper than base | {...}
+        return {a: dict(base, thrust=f, feasible=ok, fallback=fb, nonfinite_replaced=r)
                 for a, f, ok, fb, r in zip(self.agents, res.thrust[0].copy(), feasible,
                                            fallback, replaced.tolist(), strict=True)}
 
