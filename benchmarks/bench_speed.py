@@ -114,11 +114,12 @@ def allocation(n: int) -> dict:
                   rng.normal(0, 0.002, n)], -1)
     d, a = rng.uniform(0.45, 0.55, n), rng.uniform(-np.pi, np.pi, n)
     allocate(w, d, a, R, C, F_MAX)  # warm-up: compile, and touch the output pages once
-    times = []
+    times, cpu = [], []
     for _ in range(5):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = allocate(w, d, a, R, C, F_MAX)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     analytic = n / float(np.median(times))
     # OSQP directly, warm-started: min (w3 - tau')^2 s.t. rows 1, 2, 4 of W_c f fixed, box.
     m = 300
@@ -139,7 +140,9 @@ def allocation(n: int) -> dict:
                       Ax=sp.csc_matrix(Ak).data, l=lo, u=hi)
         solver.solve()
     osqp_rate = m / (time.perf_counter() - t0)
-    return {"batch": n, "analytic_problems_per_s": analytic, "feasible_fraction":
+    return {"batch": n, "analytic_problems_per_s": analytic,
+            "analytic_problems_per_cpu_s": n / min(cpu),  # what other jobs cannot take away
+            "feasible_fraction":
             float(res.feasible.mean()), "osqp_warm_problems_per_s": osqp_rate,
             "ratio": analytic / osqp_rate, "targets": {"problems_per_s": 1e7, "ratio": 1000}}
 
@@ -222,7 +225,8 @@ def main() -> None:
               "agent-steps/s")
     res["allocation"] = allocation(10**6)
     a = res["allocation"]
-    print(f"allocation: {a['analytic_problems_per_s']:,.0f} problems/s; OSQP warm "
+    print(f"allocation: {a['analytic_problems_per_s']:,.0f} problems/s "
+          f"({a['analytic_problems_per_cpu_s']:,.0f} per CPU-second); OSQP warm "
           f"{a['osqp_warm_problems_per_s']:,.0f}/s; ratio {a['ratio']:,.0f}")
     res["scaling"] = scaling(quick)
     s = res["scaling"]

@@ -4,7 +4,9 @@ Run ``python benchmarks/bench_trees.py --before DIR [--after DIR] [--rounds 3]``
 is a checkout (``git worktree add /tmp/before <commit>``).  Every round measures, for each tree
 in turn and each in a fresh interpreter, the three speed targets of ``bench_speed.py`` with that
 tree's own ``bench_speed`` functions: ``parallel_env`` N = 8 against the dict-only floor (the
-same process), the SB3 VecEnv at 1024 x 8, and the analytic allocation at 10^6 problems.
+same process), the SB3 VecEnv at 1024 x 8, and the analytic allocation at 10^6 problems; and,
+as CPU time (min over repeats, robust to other jobs on the machine), the ``parallel_env`` step
+and the allocation.
 Alternating the trees spreads the machine's load over both; medians over rounds and the
 after/before ratios are printed and written to ``benchmarks/results/trees.json``.
 """
@@ -23,16 +25,43 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import write_result  # noqa: E402
 
 PROBE = """
-import json, sys
+import json, sys, time
 sys.path[:0] = [{tree!r}, {tree!r} + "/benchmarks"]
+import numpy as np
 import bench_speed as b
+import cotransport_env
+from cotransport_env.allocation import allocate
+
+
+def cpu_per_call(fn, calls, repeats=7):  # min over repeats of CPU seconds per call
+    fn()
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.process_time()
+        for _ in range(calls):
+            fn()
+        best = min(best, (time.process_time() - t0) / calls)
+    return best
+
+
 p = b.parallel_api(2000)
 v = b.vec_view(1024, 30)
 a = b.allocation(10**6)
+env = cotransport_env.parallel_env("paper_8quad", action_mode="residual", max_steps=20_000)
+env.reset(seed=0)
+zero = {{k: np.zeros(4, np.float32) for k in env.agents}}
+rng = np.random.default_rng(0)
+n = 10**6
+w = np.stack([rng.uniform(2.0, 2.9, n), rng.normal(0, 0.02, n), rng.normal(0, 0.02, n),
+              rng.normal(0, 0.002, n)], -1)
+d, al = rng.uniform(0.45, 0.55, n), rng.uniform(-np.pi, np.pi, n)
 print(json.dumps({{"parallel_env_steps_per_s": p["env_steps_per_s"],
                   "dict_floor_over_env": p["floor_over_env"],
                   "vec_1024x8_agent_steps_per_s": v["agent_steps_per_s"],
-                  "allocation_problems_per_s": a["analytic_problems_per_s"]}}))
+                  "allocation_problems_per_s": a["analytic_problems_per_s"],
+                  "parallel_env_cpu_us_per_step": 1e6 * cpu_per_call(lambda: env.step(zero), 2000),
+                  "allocation_problems_per_cpu_s": n / cpu_per_call(
+                      lambda: allocate(w, d, al, b.R, b.C, b.F_MAX), 1, 5)}}))
 """
 
 
