@@ -3,7 +3,8 @@
 Run ``python benchmarks/bench_peers.py`` after ``pip install -c constraints.txt -e ".[bench]"``
 (VMAS; absent peers are skipped).  Each window runs every entry for a fixed number of steps
 in turn, so the machine's load falls on all of them alike; the table gives medians over
-windows of agent-steps per second, and writes ``benchmarks/results/peers.json``.
+windows of agent-steps per second and, per entry, the median over windows of its ratio to the
+VMAS run of the same window; it writes ``benchmarks/results/peers.json``.
 
 Entries (all at ``--copies`` environments of 8 agents, torch with one thread):
 
@@ -102,13 +103,19 @@ def main() -> None:
                 fn()
             rates[name].append(agents[name] * n / (time.perf_counter() - t0))
     med = {k: float(np.median(v)) for k, v in rates.items()}
-    print(f"{'entry':<20} {'agent-steps/s':>15} {'x VMAS':>8}")
+    # Per window, each entry against the VMAS run next to it in time: on a machine shared
+    # with other jobs the load moves between windows, and this ratio follows it less.
+    per_window = {k: float(np.median(np.divide(v, rates["vmas_transport"])))
+                  for k, v in rates.items()} if "vmas_transport" in rates else {}
+    print(f"{'entry':<20} {'agent-steps/s':>15} {'x VMAS':>8} {'x VMAS/window':>14}")
     for k, v in med.items():
         ratio = v / med["vmas_transport"] if "vmas_transport" in med else float("nan")
-        print(f"{k:<20} {v:15,.0f} {ratio:8.2f}")
+        print(f"{k:<20} {v:15,.0f} {ratio:8.2f} {per_window.get(k, float('nan')):14.2f}")
     write_result("peers", {"copies": args.copies, "windows": args.windows,
                            "numba_threads": all_threads, "median_agent_steps_per_s": med,
                            "windows_agent_steps_per_s": rates,
+                           "median_of_window_ratios_to_vmas": per_window,
+                           "load_average": os.getloadavg(),
                            "platform": {"python": platform.python_version(),
                                         "cpus": os.cpu_count(), "machine": platform.machine()}})
 
