@@ -34,7 +34,7 @@ from cotransport_env.envs.outcome import (
 )
 from cotransport_env.jit import entry_point, kernel, serial_and_parallel
 from cotransport_env.physics.dynamics import STATE_DIM
-from cotransport_env.sim.simulator import (
+from cotransport_env.sim.record import (
     CHUNK_ENVS,
     PARALLEL_MIN_ENVS,
     advance_envs,

@@ -1,0 +1,231 @@
+"""The simulator's record and the compiled functions that advance and read it.
+
+:class:`SimData` is the state of ``B`` assemblies of ``N`` robots (every array with its shape
+and unit), :class:`SimParams` the constants of a scenario.  :func:`advance_envs`,
+:func:`observe_envs` and :func:`tracking_envs` (over a block of environments) are the
+simulator's step, sensing and true tracking error; the loops below run them over chunks of
+``CHUNK_ENVS`` environments, serially or on all Numba threads, and the task's fused step
+(``envs.step``) calls the same functions.  ``sim.simulator.TransportSim`` owns the record
+and is its only writer through these functions.
+
+Sensor noise and gusts: see ``sim.simulator``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from cotransport_env.control.observation import OBS_DIM, observation_row
+from cotransport_env.control.se3 import attitude_error_row, desired_force_row
+from cotransport_env.jit import kernel, serial_and_parallel
+from cotransport_env.physics.dynamics import STATE_DIM, advance
+from cotransport_env.physics.so3 import euler_zyx_row, from_euler_zyx_row
+
+PARALLEL_MIN_ENVS = 64
+"""Batches of at least this many environments run the compiled loops over environments on all
+Numba threads (``numba.set_num_threads``); smaller ones run serially (thread start-up would
+cost more than it saves)."""
+
+
+class SimData(NamedTuple):
+    """The simulator's state: B assemblies of N robots, owned by :class:`TransportSim` and
+    advanced in place by its row functions.  Frames: inertial z down, body z down.
+
+    Attributes:
+        x: (B, 18) true states ``[h m, v m/s, R row-major (body to inertial), w rad/s body]``.
+        motor: (B, N, 4) rotor thrusts, N (lagging the commands with a motor time constant).
+        steps: (B,) int64 control steps since the environment's reset.
+        time: (B,) s, ``steps * control_dt``.
+        gust: (B, 3) N, current gust force, inertial.
+        d, alpha: (B, N) true attachment distance (m) and angle (rad); each robot knows its own.
+        mass: (B,) kg, true mass.
+        inertia, inertia_inv: (B, 3, 3) kg m^2, true inertia about the true centre of mass.
+        mixing: (B, N, 4, 4) rotor thrusts of each robot -> body wrench about the true centre of
+            mass (eqs. 1-2 with the centre-of-mass offset).
+    """
+
+    x: np.ndarray
+    motor: np.ndarray
+    steps: np.ndarray
+    time: np.ndarray
+    gust: np.ndarray
+    d: np.ndarray
+    alpha: np.ndarray
+    mass: np.ndarray
+    inertia: np.ndarray
+    inertia_inv: np.ndarray
+    mixing: np.ndarray
+
+
+class SimParams(NamedTuple):
+    """Constants of a simulator, from its config (and the tabulated reference).
+
+    Attributes:
+        gravity: m/s^2; f_max: rotor thrust limit, N; motor_time_constant: s (0: none).
+        control_dt: s; substeps: RK4 steps per control period.
+        wind: (3,) constant wind force, N, inertial.
+        gust_decay, gust_gain: ``a`` and ``c`` of the gust update (module docstring).
+        nominal_mass: kg; nominal_inertia6: (6,) kg m^2 (``control.se3.INERTIA6``): what the
+            robots are told (observation) and what the tracking error uses.
+        noise_std: (4,) sensor noise of position (m), velocity (m/s), Euler angles (rad) and
+            body rates (rad/s).
+        num_robots: N (float, as observed).
+        kp, kv: the eq. (7) gains of the desired attitude in the true tracking error.
+        reference: (T, REF_ROW) the broadcast reference at control steps ``0 .. T-1``
+            (``ReferenceSample.row``).
+    """
+
+    gravity: float
+    f_max: float
+    motor_time_constant: float
+    control_dt: float
+    substeps: int
+    wind: np.ndarray
+    gust_decay: float
+    gust_gain: float
+    nominal_mass: float
+    nominal_inertia6: np.ndarray
+    noise_std: np.ndarray
+    num_robots: float
+    kp: float
+    kv: float
+    reference: np.ndarray
+
+
+@kernel(inline=True)
+def advance_envs(data, p, lo, hi, cmd, xi, work, W, fext):
+    """One control period of environments ``lo .. hi-1``: the commands ``cmd[b]`` (of (B, N,
+    4), N), saturated to ``[0, f_max]`` in place, held over the period with the wind and the
+    current gust; then the gust update with the standard normals ``xi[b]`` (of (B, 3);
+    ignored when ``gust_gain`` is 0) and the clock.  ``work`` (5, 18), ``W`` (4,) and ``fext``
+    (3,) are scratch.
+
+    A block of environments, not one: the record's fields are bound once here (each read of
+    a field is an atomic reference-count pair; per environment they cost a fifth of the step).
+    """
+    x, motor, mixing, mass, inertia, inertia_inv = data.x, data.motor, data.mixing, data.mass, \
+        data.inertia, data.inertia_inv
+    gust, steps, time = data.gust, data.steps, data.time
+    wind, f_max, gravity, lag, dt = p.wind, p.f_max, p.gravity, p.motor_time_constant, \
+        p.control_dt
+    substeps, decay, gain = p.substeps, p.gust_decay, p.gust_gain
+    for b in range(lo, hi):
+        for n in range(cmd.shape[1]):
+            for k in range(4):
+                c = cmd[b, n, k]
+                cmd[b, n, k] = c if c != c else min(max(c, 0.0), f_max)  # np.clip: NaN stays
+        for k in range(3):
+            fext[k] = wind[k] + gust[b, k]
+        advance(x[b], cmd[b], motor[b], mixing[b], mass[b], inertia[b], inertia_inv[b], gravity,
+                lag, dt, substeps, fext, work, W)
+        if gain > 0:
+            for k in range(3):
+                gust[b, k] = decay * gust[b, k] + gain * xi[b, k]
+        steps[b] += 1
+        time[b] = steps[b] * dt
+
+
+@kernel(inline=True)
+def sense_row(x, noise, std, meas):
+    """One robot's measurement ``meas`` (18,) of the true state ``x`` (18,): noise (12,)
+    standard normals (position, velocity, Euler angles, rates) scaled by ``std`` (4,), or
+    the exact state when ``noise`` is empty."""
+    for k in range(STATE_DIM):
+        meas[k] = x[k]
+    if noise.shape[0] == 0:
+        return
+    for k in range(3):
+        meas[k] += std[0] * noise[k]
+        meas[3 + k] += std[1] * noise[3 + k]
+        meas[15 + k] += std[3] * noise[9 + k]
+    phi, theta, psi = euler_zyx_row(x, 6)
+    from_euler_zyx_row(phi + std[2] * noise[6], theta + std[2] * noise[7],
+                       psi + std[2] * noise[8], meas, 6)
+
+
+@kernel(inline=True)
+def observe_envs(data, p, lo, hi, noise, out, finite_only, meas, row):
+    """Every robot's observation of environments ``lo .. hi-1`` into ``out[b]`` (of (B, N,
+    OBS_DIM), float64 or float32: each entry rounded to ``out``'s dtype, then, with
+    ``finite_only``, replaced by 0 where that is not finite), with its own sensor noise
+    ``noise[b]`` (of (B, N, 12); shape (B, N, 0) for none); ``meas`` (18,) and ``row``
+    (OBS_DIM,) float64 scratch.  Fields bound once per block (see :func:`advance_envs`)."""
+    x, d, alpha, motor, steps = data.x, data.d, data.alpha, data.motor, data.steps
+    std, reference, J6 = p.noise_std, p.reference, p.nominal_inertia6
+    mass, N = p.nominal_mass, p.num_robots
+    for b in range(lo, hi):
+        xb, ref = x[b], reference[steps[b]]
+        for n in range(out.shape[1]):
+            sense_row(xb, noise[b, n], std, meas)
+            observation_row(meas[0:3], meas[3:6], meas[6:15], meas[15:18], ref, d[b, n],
+                            alpha[b, n], mass, J6, N, motor[b, n], row)
+            for k in range(OBS_DIM):
+                out[b, n, k] = row[k]
+                if finite_only and not math.isfinite(out[b, n, k]):
+                    out[b, n, k] = 0.0
+
+
+@kernel(inline=True)
+def tracking_envs(data, p, lo, hi, e_p, e_R, F, R_des, A):
+    """True position errors ``e_p[b]`` (of (B, 3)) m and eq. (9)'s ``e_R[b]`` (of (B, 3)) of
+    environments ``lo .. hi-1``, against the SE(3) desired attitude of the true state (nominal
+    mass, ``kp``, ``kv``); ``F`` (3,), ``R_des`` and ``A`` (3, 3) scratch."""
+    x, ref, steps = data.x, p.reference, data.steps
+    mass, kp, kv, g = p.nominal_mass, p.kp, p.kv, p.gravity
+    for b in range(lo, hi):
+        s = steps[b]
+        for k in range(3):
+            e_p[b, k] = x[b, k] - ref[s, k]
+        desired_force_row(e_p[b, 0], e_p[b, 1], e_p[b, 2], x[b, 3] - ref[s, 3],
+                          x[b, 4] - ref[s, 4], x[b, 5] - ref[s, 5], ref[s, 6], ref[s, 7],
+                          ref[s, 8], mass, kp, kv, g, F)
+        attitude_error_row(F, ref[s, 15], ref[s, 16], x[b], 6, R_des, A, e_R[b])
+
+
+CHUNK_ENVS = 8
+"""Environments per task of the loops over environments (scratch is allocated per chunk)."""
+
+
+@kernel
+def _advance_chunk(data, p, lo, hi, cmd, xi):
+    advance_envs(data, p, lo, hi, cmd, xi, np.empty((5, 18)), np.empty(4), np.empty(3))
+
+
+@kernel
+def _observe_chunk(data, p, lo, hi, noise, out):
+    observe_envs(data, p, lo, hi, noise, out, False, np.empty(STATE_DIM), np.empty(OBS_DIM))
+
+
+@kernel
+def _tracking_chunk(data, p, lo, hi, e_p, e_R):
+    tracking_envs(data, p, lo, hi, e_p, e_R, np.empty(3), np.empty((3, 3)), np.empty((3, 3)))
+
+
+# The bodies of the loops over chunks are calls of non-inlined functions: inlined into a
+# prange body, writes through the record's fields (data.steps[b] += 1, data.gust[b, k] = ...)
+# were lost in the parallel variant (Numba 0.68; tests/test_sim_truth.py catches it).
+def _advance_all(data, p, cmd, xi):
+    B = data.x.shape[0]
+    for c in numba.prange((B + CHUNK_ENVS - 1) // CHUNK_ENVS):
+        _advance_chunk(data, p, c * CHUNK_ENVS, min(B, (c + 1) * CHUNK_ENVS), cmd, xi)
+
+
+def _observe_all(data, p, noise, out):
+    B = data.x.shape[0]
+    for c in numba.prange((B + CHUNK_ENVS - 1) // CHUNK_ENVS):
+        _observe_chunk(data, p, c * CHUNK_ENVS, min(B, (c + 1) * CHUNK_ENVS), noise, out)
+
+
+def _tracking_all(data, p, e_p, e_R):
+    B = data.x.shape[0]
+    for c in numba.prange((B + CHUNK_ENVS - 1) // CHUNK_ENVS):
+        _tracking_chunk(data, p, c * CHUNK_ENVS, min(B, (c + 1) * CHUNK_ENVS), e_p, e_R)
+
+
+advance_serial, advance_parallel = serial_and_parallel(_advance_all)
+observe_serial, observe_parallel = serial_and_parallel(_observe_all)
+tracking_serial, tracking_parallel = serial_and_parallel(_tracking_all)
