@@ -46,15 +46,17 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 
 from cotransport_env.config import Config
 from cotransport_env.control.observation import OBS_DIM
-from cotransport_env.envs.parallel import (
-    TERMINATION_FLAGS,
+from cotransport_env.envs.checks import (
     build_config,
     check_layout,
     check_reset_options,
     check_seed,
+    real_array,
+)
+from cotransport_env.envs.parallel import (
+    TERMINATION_FLAGS,
     frames_per_second,
     notify_first_compile,
-    real_array,
 )
 from cotransport_env.envs.task import TransportTask
 

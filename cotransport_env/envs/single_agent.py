@@ -33,12 +33,8 @@ import numpy as np
 
 from cotransport_env.config import Config
 from cotransport_env.control.observation import OBS_DIM
-from cotransport_env.envs.parallel import (
-    CoTransportParallelEnv,
-    check_seed,
-    frames_per_second,
-    real_array,
-)
+from cotransport_env.envs.checks import check_seed, real_array
+from cotransport_env.envs.parallel import CoTransportParallelEnv, frames_per_second
 
 
 class CoTransportEnv(gym.Env):

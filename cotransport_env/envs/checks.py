@@ -1,0 +1,129 @@
+"""Checks of what users pass to the environments, shared by the PettingZoo, Gymnasium and
+SB3 views: configs and overrides, seeds, reset options, actions.  Each returns the value in
+the form the task uses or raises a ValueError naming the argument and what is accepted.
+"""
+
+from __future__ import annotations
+
+import reprlib
+import warnings
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cotransport_env.config import Config, load_config
+from cotransport_env.physics.geometry import centro_symmetry
+from cotransport_env.sim.reference import Trajectory
+from cotransport_env.sim.simulator import check_states, nominal_attachments
+
+RESET_OPTIONS = ("state",)
+
+
+def build_config(config: str | Path | Config | None = "paper_8quad",
+                 **overrides: Any) -> tuple[Config, Trajectory | None]:
+    """The validated config and the optional trajectory object of ``reference=``;
+    ``max_cycles`` (PettingZoo's name) is accepted as an alias of ``max_steps``."""
+    if config is not None and not isinstance(config, str | Path | Config):
+        raise ValueError(f"config = {config!r} ({type(config).__name__}); allowed: a scenario "
+                         "name in configs/ (such as 'paper_8quad'), a YAML path, a Config or "
+                         "None (keyword overrides go by name: parallel_env(num_quadrotors=5))")
+    if "max_cycles" in overrides:
+        cycles = overrides.pop("max_cycles")
+        for key in ("max_steps", "sim.max_steps"):
+            if key in overrides and overrides[key] != cycles:
+                raise ValueError(f"max_cycles = {cycles!r} and {key} = {overrides[key]!r} "
+                                 "disagree; give one of them (max_cycles is an alias of "
+                                 "sim.max_steps)")
+        overrides["max_steps"] = cycles
+    trajectory = None
+    ref = overrides.get("reference")
+    if ref is not None and hasattr(ref, "derivatives"):
+        trajectory = overrides.pop("reference")
+    return load_config(config, **overrides), trajectory
+
+
+def check_seed(seed: object, name: str = "seed") -> int | None:
+    """``seed`` as a Python int (or None), or a ValueError: None or an integer >= 0."""
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValueError(f"{name} = {seed!r} ({type(seed).__name__}); allowed: None or an "
+                         "integer >= 0")
+    return int(seed)
+
+
+def check_reset_options(options: object, count: int = 1, name: str = "options",
+                        stacklevel: int = 3, warn: bool = True) -> np.ndarray | None:
+    """The (count, 18) start states of reset ``options`` (None if not given), or a ValueError
+    naming the option; unknown keys are ignored, with a warning if ``warn``
+    (``RESET_OPTIONS``)."""
+    if options is None:
+        return None
+    if not isinstance(options, Mapping):
+        raise ValueError(f"{name} = {options!r} ({type(options).__name__}); allowed: None or a "
+                         f"dict with the keys {list(RESET_OPTIONS)}, such as {{'state': x}}")
+    unknown = set(options) - set(RESET_OPTIONS)
+    if unknown and warn:  # a warning, not an error: PettingZoo's parallel_api_test passes one
+        warnings.warn(f"ignoring unknown reset option(s) {sorted(map(str, unknown))} in {name}; "
+                      f"known: {list(RESET_OPTIONS)}", UserWarning, stacklevel=stacklevel)
+    state = options.get("state")
+    if state is None:
+        return None
+    try:
+        return check_states(state, count)
+    except ValueError as err:
+        raise ValueError(f"{name}['state']: {err}; expected the 18-vector of state() "
+                         "[position m, velocity m/s, R row-major, omega rad/s]") from err
+
+
+def check_layout(cfg: Config) -> None:
+    """Warn when the nominal attachment layout violates Assumption 1."""
+    d, alpha = nominal_attachments(cfg)
+    sym = centro_symmetry(d, alpha, tol=1e-6)
+    if not sym.symmetric:
+        warnings.warn(
+            f"attachment layout is not centro-symmetric (robots {list(sym.unpaired)} have no "
+            "opposite partner): Assumption 1 does not hold and the paper's controller loses "
+            "Proposition 1's exactness", UserWarning, stacklevel=3)
+
+
+ACTION_EXPECTED = "a real array of shape (4,) with entries in [-1, 1]"
+
+
+def action_row(agent: str, action: Any) -> np.ndarray:
+    """``agent``'s action as float64 (4,) (entries may be non-finite), or a ValueError naming
+    the agent and what is accepted: any real array-like of shape (4,), NumPy or torch."""
+    return real_array(f"action of {agent}", action, (4,))
+
+
+def real_array(label: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` as a float64 array of ``shape`` (entries may be non-finite), or a ValueError
+    that starts with ``label`` and says what is accepted: a real array-like, NumPy or torch
+    (not a tensor that requires grad, not bfloat16), no Python int beyond float64."""
+    expect = f"a real array of shape {shape} with entries in [-1, 1]"
+    if hasattr(value, "detach") and getattr(value, "requires_grad", False):
+        raise ValueError(f"{label} is a tensor that requires grad; expected {expect} (pass "
+                         "tensor.detach())")
+    try:
+        a = np.asarray(value)
+        if a.dtype == object:  # Python ints beyond float64 end up here
+            a = np.asarray(value, dtype=float)
+    except OverflowError as err:
+        raise ValueError(f"{label} = {reprlib.repr(value)} has an entry beyond the float64 "
+                         f"range (|x| < 1.8e308); expected {expect}") from err
+    except (TypeError, ValueError, RuntimeError) as err:
+        dtype = getattr(value, "dtype", type(value).__name__)
+        raise ValueError(f"{label} ({type(value).__name__}, dtype {dtype}) cannot be read as a "
+                         f"NumPy array ({err}); expected {expect} (a torch bfloat16 tensor: "
+                         "pass tensor.float())") from err
+    if a.dtype.kind not in "fiu" or a.shape != shape:
+        raise ValueError(f"{label} has dtype {a.dtype} and shape {a.shape}; expected {expect}")
+    return a.astype(float)
+
+
+def nonfinite_message(agent: str, action: np.ndarray) -> str:
+    """The error of a non-finite action in ``env.nonfinite_action = "raise"`` mode."""
+    return (f"action of {agent} = {action.tolist()} is not finite; expected {ACTION_EXPECTED} "
+            "(or set env.nonfinite_action='replace')")
