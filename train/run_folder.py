@@ -31,7 +31,8 @@ from typing import IO, Any
 from train.common import UsageError, atomic_write
 
 RUN_FILES = ("args.json", "config.yaml", "state.json", "last.zip", "best.zip",
-             "vecnormalize.pkl", "curve.csv", "curve.png", "tb")
+             "vecnormalize.pkl", "curve.csv", "curve.png", "tb",
+             "last.pt", "best.pt")  # the last two: train/ippo.py and train/mappo.py
 CURVE_HEADER = "timesteps,wall_s,rms_pos_residual_m,rms_pos_controller_m"
 
 

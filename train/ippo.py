@@ -1,0 +1,52 @@
+"""IPPO: independent PPO for the robots, one shared actor, a critic on each robot's own view.
+
+    python train/ippo.py --config paper_robust --total-timesteps 20000000 --seed 0 \
+        --run-dir runs/ippo_thrust [--mode thrust|residual] [--wall-budget 1800]
+
+Decentralised training and execution (de Witt et al. 2020, "Is independent learning all you
+need in the StarCraft multi-agent challenge?"): every robot is an agent with the same actor
+(parameter sharing) and the same critic network, each evaluated on that robot's own observation
+only, ``V(o_i)``; the advantage of robot i comes from its own value estimates and the shared
+team reward.  ``--mode thrust`` learns the four rotor thrusts from scratch (``env.action_mode``
+thrust, a in [-1, 1] -> f in [0, f_max]); ``--mode residual`` learns a correction of
+``env.residual_scale`` N per rotor at most on top of the distributed controller.
+
+Options, run folder, seeds, checkpoints, ``--resume``, ``--overwrite`` and signals: see
+``train/marl_run.py``; the saved policy (``best.pt``) flies in the evaluation suite with
+``python train/evaluate.py --suite paper --extra-model ippo=RUN_DIR/best.pt``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from cotransport_env.control.observation import OBS_DIM  # noqa: E402
+from train.common import cli  # noqa: E402
+from train.marl_common import ValueNet  # noqa: E402
+from train.marl_run import train  # noqa: E402
+
+
+class OwnObservationCritic(torch.nn.Module):
+    """``V(o_i)``: one network applied to every robot's own normalised observation."""
+
+    def __init__(self, hidden: int = 64):
+        super().__init__()
+        self.value = ValueNet(OBS_DIM, hidden)
+
+    def forward(self, obs: torch.Tensor, central: torch.Tensor) -> torch.Tensor:
+        """Values (..., N) of observations (..., N, OBS_DIM); ``central`` is not used."""
+        return self.value(obs)
+
+
+def main(argv: list[str] | None = None) -> Path:
+    """Train (or resume) IPPO; returns the run folder."""
+    return train(argv, "ippo", OwnObservationCritic, __doc__.split("\n")[0])
+
+
+if __name__ == "__main__":
+    cli(main, "ippo.py")

@@ -1,0 +1,53 @@
+"""MAPPO: PPO with one shared actor on each robot's own view and a centralised critic.
+
+    python train/mappo.py --config paper_robust --total-timesteps 20000000 --seed 0 \
+        --run-dir runs/mappo_thrust [--mode thrust|residual] [--wall-budget 1800]
+
+Centralised training, decentralised execution (Yu et al. 2022, "The surprising effectiveness
+of PPO in cooperative multi-agent games"): the actor is the same as IPPO's, one network shared
+by every robot and fed that robot's own observation only; the critic sees the team's state,
+``V(s)`` with ``s`` = ``env.state()`` plus the true tracking errors, reference acceleration and
+episode clock (``train.marl_common.central_state``), one value per environment copy given to
+all its robots (the team reward is shared).  The critic is used only to train: the deployed
+policy never sees ``s``.  ``--mode thrust`` learns the rotor thrusts from scratch,
+``--mode residual`` a bounded correction on top of the distributed controller.
+
+Options, run folder, seeds, checkpoints, ``--resume``, ``--overwrite`` and signals: see
+``train/marl_run.py``; the saved policy (``best.pt``) flies in the evaluation suite with
+``python train/evaluate.py --suite paper --extra-model mappo=RUN_DIR/best.pt``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from train.common import cli  # noqa: E402
+from train.marl_common import CENTRAL_DIM, ValueNet  # noqa: E402
+from train.marl_run import train  # noqa: E402
+
+
+class CentralCritic(torch.nn.Module):
+    """``V(s)``: one value per copy from its normalised centralised state, for every robot."""
+
+    def __init__(self, hidden: int = 64):
+        super().__init__()
+        self.value = ValueNet(CENTRAL_DIM, hidden)
+
+    def forward(self, obs: torch.Tensor, central: torch.Tensor) -> torch.Tensor:
+        """Values (..., N) for observations (..., N, OBS_DIM) (only their shape is used) and
+        centralised states (..., CENTRAL_DIM)."""
+        return self.value(central)[..., None].expand(obs.shape[:-1])
+
+
+def main(argv: list[str] | None = None) -> Path:
+    """Train (or resume) MAPPO; returns the run folder."""
+    return train(argv, "mappo", CentralCritic, __doc__.split("\n")[0])
+
+
+if __name__ == "__main__":
+    cli(main, "mappo.py")

@@ -1,0 +1,418 @@
+"""The training loop and run folder of ``train/ippo.py`` and ``train/mappo.py`` (CleanRL style).
+
+B copies of the scenario run as one batched ``TransportTask`` (``--num-envs`` B, all N robots
+of a copy stepped together, copies reset alone when they end, copy m seeded
+``train.common.train_seed(seed) + m N``, plus ``1000 r`` after the r-th resume).  Each update
+collects ``--n-steps`` steps of every copy with the shared actor, computes GAE on the scaled
+team reward (``marl_common.RewardScaler``) with the algorithm's critic, and makes
+``--update-epochs`` clipped-PPO passes (``marl_common.ppo_update``).  Timesteps count
+robot-steps (B N per step), as ``train/ppo_residual.py`` does.
+
+Run folder (``--run-dir``, default ``runs/<algo>_<mode>_<config>_s<seed>_<YYYYmmdd-HHMMSS>``):
+``args.json``, ``config.yaml`` (the full resolved config), ``curve.csv`` (validation RMS of the
+policy, in the ``rms_pos_residual_m`` column, and of the controller alone vs robot-steps),
+``last.pt`` (everything to resume: networks, optimiser, normalisers, counters), ``best.pt``
+(the policy of the best validation score, ``marl_common.MarlPolicy``) and ``state.json``
+(written last, the commit point; ``wall_s`` and ``cpu_s`` add up across resumes).
+``--resume RUN_DIR`` continues a run; only ``--total-timesteps``, ``--wall-budget`` and
+``--progress-bar`` may change.  SIGINT and SIGTERM stop after the current step, save ``last``
+(the state after the last complete update) and exit 130 and 143.  ``--wall-budget S`` ends the
+run at the first update after S seconds of wall time: the fixed-budget benchmark rows.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+from cotransport_env.config import ConfigError, load_config, to_dict
+from cotransport_env.control.distributed import DistributedWrenchController
+from cotransport_env.envs.task import TransportTask
+from train.common import (
+    VALIDATION_SEED,
+    UsageError,
+    atomic_write,
+    dataclass_parser,
+    explicit_flags,
+    run_episodes,
+    train_seed,
+)
+from train.marl_common import (
+    CENTRAL_DIM,
+    MODES,
+    Actor,
+    MarlPolicy,
+    Normaliser,
+    RewardScaler,
+    central_state,
+    gae,
+    policy_record,
+    ppo_update,
+)
+from train.ppo_residual import parse_overrides, validation_score
+from train.run_folder import (
+    CURVE_HEADER,
+    StopRequest,
+    append_row,
+    clear_run_dir,
+    read_run_file,
+    remove_stale_temporaries,
+    repair_curve,
+    stop_on_signals,
+)
+
+
+@dataclass
+class Args:
+    """Command-line arguments of ``train/ippo.py`` and ``train/mappo.py``."""
+
+    config: str = "paper_robust"  # scenario name in configs/ or a YAML path
+    mode: str = "thrust"  # thrust (rotor thrusts from scratch) or residual (on the controller)
+    total_timesteps: int = 20_000_000  # robot-steps in total
+    wall_budget: float | None = None  # s of wall time after which training ends (default none)
+    seed: int = 0  # run seed: torch seed and training env seeds (train.common table)
+    run_dir: str | None = None  # output folder (default runs/<algo>_<mode>_<config>_s<seed>_<time>)
+    resume: str | None = None  # a run folder to continue
+    overwrite: bool = False  # replace the run files of an existing --run-dir
+    override: list[str] = field(default_factory=list)  # config overrides key=value
+    num_envs: int = 16  # environment copies B (x N robots per step)
+    n_steps: int = 128  # rollout length per copy
+    num_minibatches: int = 4
+    update_epochs: int = 5
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_coef: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    log_std_init: float = -1.0  # initial log std of the Gaussian actions (action units)
+    hidden: int = 64  # actor and critic widths (two tanh layers each)
+    eval_freq: int = 2_000_000  # robot-steps between validations
+    eval_episodes: int = 4  # validation episodes (seeds VALIDATION_SEED + k)
+    eval_steps: int | None = None  # control steps per validation episode (default max_steps)
+    progress_bar: bool = True
+
+
+RESUME_FLAGS = frozenset({"resume", "total_timesteps", "wall_budget", "progress_bar"})
+_MIN_INT = {"total_timesteps": 1, "seed": 0, "num_envs": 1, "n_steps": 1, "num_minibatches": 1,
+            "update_epochs": 1, "hidden": 1, "eval_freq": 1, "eval_episodes": 1}
+_POSITIVE = ("learning_rate", "clip_coef", "max_grad_norm")
+_PARSER = dict(types={"run_dir": str, "resume": str, "eval_steps": int, "wall_budget": float},
+               list_help="key=value, repeatable")
+
+
+def parse_args(argv: list[str] | None, description: str) -> tuple[Args, set[str]]:
+    """:class:`Args` of ``argv`` and the names of the options it gives explicitly."""
+    args = Args(**vars(dataclass_parser(Args, description, **_PARSER).parse_args(argv)))
+    return args, explicit_flags(Args, argv, description=description, **_PARSER)
+
+
+def check_args(args: Args, source: str = "") -> None:
+    """Every option against its allowed range; :class:`UsageError` naming the flag."""
+    def bad(name: str, allowed: str) -> UsageError:
+        return UsageError(f"{source}--{name.replace('_', '-')} {getattr(args, name)!r} is "
+                          f"invalid; allowed: {allowed}")
+
+    minima = _MIN_INT | ({} if args.eval_steps is None else {"eval_steps": 1})
+    for name, low in minima.items():
+        v = getattr(args, name)
+        if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            raise bad(name, f"an integer >= {low}")
+    for name in _POSITIVE + ("wall_budget",) * (args.wall_budget is not None):
+        if not 0 < getattr(args, name) < math.inf:
+            raise bad(name, "a number > 0")
+    for name in ("gamma", "gae_lambda"):
+        if not 0 <= getattr(args, name) <= 1:
+            raise bad(name, "a number in [0, 1]")
+    for name in ("ent_coef", "vf_coef"):
+        if not 0 <= getattr(args, name) < math.inf:
+            raise bad(name, "a number >= 0")
+    if not math.isfinite(args.log_std_init):
+        raise bad("log_std_init", "a finite number")
+    if args.mode not in MODES:
+        raise bad("mode", " or ".join(MODES))
+    if args.resume and args.overwrite:
+        raise UsageError("--overwrite cannot be combined with --resume (which continues a run)")
+    parse_overrides(args.override)
+
+
+class TeamBatch:
+    """B copies of the task with auto-reset: observations (B, N, OBS_DIM), the centralised
+    state (B, CENTRAL_DIM) and, at each step, the team reward and the copies that ended."""
+
+    def __init__(self, cfg: object, num_envs: int, seed: int):
+        self.task = TransportTask(cfg, num_envs)
+        N = self.task.num_robots
+        self.obs = self.task.reset([np.random.default_rng(seed + m * N) for m in range(num_envs)])
+        self.central = central_state(self.task)
+        self.length, self.ret = np.zeros(num_envs, int), np.zeros(num_envs)
+        self.finished: list[tuple[int, float]] = []  # (steps, return) of ended episodes
+
+    def step(self, actions: np.ndarray) -> tuple:
+        """``(reward, terminated, truncated, terminal_obs, terminal_central)`` of one step of
+        actions (B, N, 4); ``self.obs``/``self.central`` then hold the next (reset) inputs."""
+        res = self.task.step(actions)
+        term_obs, term_central = res.obs, central_state(self.task)
+        ended = np.flatnonzero(res.terminated | res.truncated)
+        self.length += 1
+        self.ret += res.reward
+        self.finished += [(int(self.length[m]), float(self.ret[m])) for m in ended]
+        self.length[ended], self.ret[ended] = 0, 0.0
+        self.obs = res.obs.copy()
+        if len(ended):
+            self.obs[ended] = self.task.reset([self.task.rngs[m] for m in ended], ended)
+        self.central = central_state(self.task) if len(ended) else term_central
+        return res.reward, res.terminated, res.truncated, term_obs, term_central
+
+
+class Trainer:
+    """Networks, optimiser, normalisers and counters of one run (all in ``last.pt``)."""
+
+    def __init__(self, args: Args, algo: str, make_critic: Callable[[int], torch.nn.Module]):
+        torch.manual_seed(args.seed)
+        self.args, self.algo = args, algo
+        self.actor = Actor(args.hidden, args.log_std_init)
+        self.critic = make_critic(args.hidden)
+        self.optimizer = torch.optim.Adam(list(self.actor.parameters())
+                                          + list(self.critic.parameters()),
+                                          lr=args.learning_rate, eps=1e-5)
+        from cotransport_env.control.observation import OBS_DIM
+
+        self.obs_norm, self.central_norm = Normaliser(OBS_DIM), Normaliser(CENTRAL_DIM)
+        self.rewards = RewardScaler(args.num_envs, args.gamma)
+        self.generator = torch.Generator().manual_seed(args.seed)
+        self.num_timesteps = 0
+
+    def policy(self) -> dict:
+        """The current policy file's dict."""
+        return policy_record(self.actor, self.obs_norm, self.algo, self.args.mode,
+                             self.args.hidden)
+
+    def state_dict(self) -> dict:
+        """Everything to resume."""
+        return {"policy": self.policy(), "critic": self.critic.state_dict(),
+                "optimizer": self.optimizer.state_dict(), "obs_norm": self.obs_norm.state_dict(),
+                "central_norm": self.central_norm.state_dict(),
+                "reward_stats": self.rewards.stats.state_dict(),
+                "num_timesteps": self.num_timesteps, "generator": self.generator.get_state()}
+
+    def load_state_dict(self, d: dict) -> None:
+        """Inverse of :meth:`state_dict` (the env's running returns restart at 0)."""
+        self.actor.load_state_dict(d["policy"]["actor"])
+        self.critic.load_state_dict(d["critic"])
+        self.optimizer.load_state_dict(d["optimizer"])
+        self.obs_norm.load_state_dict(d["obs_norm"])
+        self.central_norm.load_state_dict(d["central_norm"])
+        self.rewards.stats.load_state_dict(d["reward_stats"])
+        self.num_timesteps = int(d["num_timesteps"])
+        self.generator.set_state(d["generator"])
+
+    def inputs(self, obs: np.ndarray, central: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """Normalised tensors, folding the raw inputs into the statistics first."""
+        self.obs_norm.update(obs)
+        self.central_norm.update(central)
+        return torch.as_tensor(self.obs_norm(obs)), torch.as_tensor(self.central_norm(central))
+
+    def collect(self, env: TeamBatch, request: StopRequest) -> dict | None:
+        """One rollout of ``n_steps`` (None if a stop was requested during it)."""
+        T, (B, N) = self.args.n_steps, env.obs.shape[:2]
+        buf = {k: [] for k in ("obs", "central", "actions", "logp", "values", "rewards",
+                               "terminated", "ended", "boot")}
+        for _ in range(T):
+            if request:
+                return None
+            o, c = self.inputs(env.obs, env.central)
+            with torch.no_grad():
+                dist = self.actor.dist(o)
+                a = dist.sample()
+                buf["logp"].append(dist.log_prob(a).sum(-1))
+                buf["values"].append(self.critic(o, c))
+            reward, term, trunc, t_obs, t_central = env.step(a.numpy().clip(-1, 1))
+            boot = torch.zeros(B, N)
+            if trunc.any():  # bootstrap truncated copies from their terminal observation
+                with torch.no_grad():
+                    boot = self.critic(torch.as_tensor(self.obs_norm(t_obs)),
+                                       torch.as_tensor(self.central_norm(t_central)))
+            for k, v in (("obs", o), ("central", c), ("actions", a), ("terminated", term),
+                         ("ended", term | trunc), ("boot", boot),
+                         ("rewards", self.rewards(reward, term | trunc))):
+                buf[k].append(v)
+        with torch.no_grad():
+            last = self.critic(*self.inputs(env.obs, env.central))
+        return self._advantages(buf, last, N)
+
+    def _advantages(self, buf: dict, last: torch.Tensor, N: int) -> dict:
+        values = torch.stack(buf["values"]).numpy()
+        ended = np.stack(buf["ended"])[..., None].repeat(N, -1)
+        terminated = np.stack(buf["terminated"])[..., None].repeat(N, -1)
+        nxt = np.concatenate([values[1:], last.numpy()[None]])
+        nxt = np.where(ended, np.stack(buf["boot"]), nxt)
+        nxt[terminated] = 0.0
+        rewards = np.stack(buf["rewards"])[..., None].repeat(N, -1)
+        adv, ret = gae(rewards, values, nxt, ended, self.args.gamma, self.args.gae_lambda)
+
+        def flat(x: torch.Tensor | np.ndarray) -> torch.Tensor:
+            x = torch.as_tensor(np.asarray(x), dtype=torch.float32)
+            return x.reshape((-1,) + tuple(x.shape[2:]))
+
+        return {"obs": flat(torch.stack(buf["obs"])), "central": flat(torch.stack(buf["central"])),
+                "actions": flat(torch.stack(buf["actions"])),
+                "logp": flat(torch.stack(buf["logp"])), "adv": flat(adv), "returns": flat(ret)}
+
+    def update(self, batch: dict) -> dict[str, float]:
+        """The PPO passes over one rollout."""
+        a = self.args
+        return ppo_update(self.actor, self.critic, self.optimizer, batch, a.update_epochs,
+                          a.num_minibatches, a.clip_coef, a.ent_coef, a.vf_coef,
+                          a.max_grad_norm, self.generator)
+
+
+def resolve_config(args: Args) -> object:
+    """The scenario in the run's mode with the ``--override`` entries."""
+    return load_config(args.config, action_mode=args.mode, **parse_overrides(args.override))
+
+
+def checkpoint(run_dir: Path, trainer: Trainer, state: dict) -> None:
+    """``last.pt`` and then ``state.json`` (the commit point), each atomically."""
+    atomic_write(run_dir / "last.pt", lambda f: torch.save(trainer.state_dict(), f))
+    state["num_timesteps"] = trainer.num_timesteps
+    atomic_write(run_dir / "state.json", lambda f: f.write(json.dumps(state, indent=1).encode()))
+
+
+def start_run(args: Args, algo: str, make_critic: Callable) -> tuple:
+    """A new run folder (refusing a non-empty one unless ``--overwrite``) and trainer."""
+    cfg = resolve_config(args)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    run_dir = Path(args.run_dir or
+                   f"runs/{algo}_{args.mode}_{Path(args.config).stem}_s{args.seed}_{stamp}")
+    clear_run_dir(run_dir, args.overwrite)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    saved = json.dumps(asdict(args) | {"run_dir": str(run_dir), "overwrite": False,
+                                       "algo": algo}, indent=1)
+    atomic_write(run_dir / "args.json", lambda f: f.write(saved.encode()))
+    text = yaml.safe_dump(to_dict(cfg), sort_keys=False)
+    atomic_write(run_dir / "config.yaml", lambda f: f.write(text.encode()))
+    atomic_write(run_dir / "curve.csv", lambda f: f.write((CURVE_HEADER + "\n").encode()))
+    trainer = Trainer(args, algo, make_critic)
+    state = {"wall_s": 0.0, "cpu_s": 0.0, "resumes": 0}
+    checkpoint(run_dir, trainer, state)
+    return args, cfg, run_dir, trainer, state
+
+
+def resume_run(args: Args, given: set[str], algo: str, make_critic: Callable) -> tuple:
+    """The run of ``args.resume``, its files checked and its options compared with ``given``."""
+    run_dir = Path(args.resume)
+    if not run_dir.is_dir():
+        raise UsageError(f"--resume {run_dir}: no such run folder")
+    saved = read_run_file(run_dir / "args.json", json.load, "the run's arguments")
+    names = {f.name for f in fields(Args)}
+    if not isinstance(saved, dict) or saved.get("algo") != algo or set(saved) - names - {"algo"}:
+        raise UsageError(f"{run_dir / 'args.json'} is not a run of {algo}.py")
+    saved = replace(Args(), **{k: v for k, v in saved.items() if k != "algo"})
+    check_args(saved, f"{run_dir / 'args.json'}: ")
+    for name in sorted(given - RESUME_FLAGS):
+        mine, theirs = getattr(args, name), getattr(saved, name)
+        if name == "run_dir" and Path(mine).resolve() == run_dir.resolve():
+            continue
+        if mine != theirs:
+            raise UsageError(f"--{name.replace('_', '-')} {mine!r} does not match the run being "
+                             f"resumed ({theirs!r} in {run_dir / 'args.json'}); allowed with "
+                             f"--resume: leave it out, or change only "
+                             f"{sorted(f.replace('_', '-') for f in RESUME_FLAGS)}")
+    try:
+        cfg = load_config(run_dir / "config.yaml")
+    except (ConfigError, FileNotFoundError) as err:
+        raise UsageError(f"{run_dir / 'config.yaml'}: {err}") from None
+    state = read_run_file(run_dir / "state.json", json.load, "the run state")
+    remove_stale_temporaries(run_dir)
+    trainer = Trainer(saved, algo, make_critic)
+    trainer.load_state_dict(read_run_file(run_dir / "last.pt", lambda f: torch.load(
+        f, weights_only=True), "the last checkpoint"))
+    state["resumes"] = int(state.get("resumes", 0)) + 1
+    repair_curve(run_dir / "curve.csv", trainer.num_timesteps, state.get("curve_row"))
+    keep = {k: getattr(args, k) for k in RESUME_FLAGS - {"resume"} if k in given}
+    return replace(saved, resume=str(run_dir), **keep), cfg, run_dir, trainer, state
+
+
+def validate(args: Args, cfg: object, run_dir: Path, trainer: Trainer, state: dict,
+             wall: float, reference: float, env: TeamBatch) -> None:
+    """Validation RMS of the deterministic policy vs the controller; ``best.pt`` if the
+    whole-episode RMS improved, then ``last`` and only then the ``curve.csv`` row."""
+    seeds = [VALIDATION_SEED + k for k in range(args.eval_episodes)]
+    rms = validation_score(run_episodes(cfg, MarlPolicy(trainer.policy(), cfg), seeds,
+                                        args.eval_steps))[0]
+    row = f"{trainer.num_timesteps},{wall:.1f},{rms:.6f},{reference:.6f}"
+    state.update(last_eval=trainer.num_timesteps, curve_row=row, wall_s=wall)
+    if rms < state.get("best_rms", np.inf):
+        state["best_rms"] = rms
+        atomic_write(run_dir / "best.pt", lambda f: torch.save(trainer.policy(), f))
+    checkpoint(run_dir, trainer, state)
+    append_row(run_dir / "curve.csv", row)
+    length, ret = np.mean(env.finished, 0) if env.finished else (np.nan, np.nan)
+    env.finished.clear()
+    print(f"{trainer.num_timesteps:>10} robot-steps  {wall:7.0f} s  validation RMS "
+          f"{1e3 * rms:7.1f} mm (controller {1e3 * reference:.1f} mm)  training episodes "
+          f"since: {length:6.0f} steps, return {ret:8.1f}", flush=True)
+
+
+def train(argv: list[str] | None, algo: str, make_critic: Callable[[int], torch.nn.Module],
+          description: str) -> Path:
+    """Train (or resume) ``algo`` with the critic ``make_critic(hidden)``; returns the run
+    folder.  A SIGINT or SIGTERM saves ``last`` and exits 130 or 143 (``SystemExit``)."""
+    torch.set_num_threads(1)
+    args, given = parse_args(argv, description)
+    check_args(args)
+    with stop_on_signals() as request:
+        args, cfg, run_dir, trainer, state = (resume_run if args.resume else start_run)(
+            *((args, given) if args.resume else (args,)), algo, make_critic)
+        env = TeamBatch(cfg, args.num_envs, train_seed(args.seed) + 1000 * state["resumes"])
+        seeds = [VALIDATION_SEED + k for k in range(args.eval_episodes)]
+        reference = validation_score(run_episodes(
+            cfg, DistributedWrenchController.from_config(cfg), seeds, args.eval_steps))[0]
+        t0, c0 = time.perf_counter(), time.process_time()
+        wall0, cpu0 = float(state["wall_s"]), float(state.get("cpu_s", 0.0))
+
+        def wall() -> float:
+            return wall0 + time.perf_counter() - t0
+
+        per_update = args.n_steps * env.obs.shape[0] * env.obs.shape[1]
+        bar = None
+        if args.progress_bar:
+            from tqdm import tqdm
+
+            bar = tqdm(total=args.total_timesteps, initial=trainer.num_timesteps, unit="step")
+        while trainer.num_timesteps < args.total_timesteps and not request and not (
+                args.wall_budget and wall() >= args.wall_budget):
+            batch = trainer.collect(env, request)
+            if batch is None:
+                break
+            losses = trainer.update(batch)
+            trainer.num_timesteps += per_update
+            if bar is not None:
+                bar.update(per_update)
+                bar.set_postfix(kl=f"{losses['approx_kl']:.3g}", v=f"{losses['value']:.3g}")
+            state["cpu_s"] = cpu0 + time.process_time() - c0
+            if trainer.num_timesteps - state.get("last_eval", 0) >= args.eval_freq:
+                validate(args, cfg, run_dir, trainer, state, wall(), reference, env)
+        if bar is not None:
+            bar.close()
+        state["cpu_s"] = cpu0 + time.process_time() - c0
+        if not request and state.get("last_eval") != trainer.num_timesteps:
+            validate(args, cfg, run_dir, trainer, state, wall(), reference, env)
+        state["wall_s"] = wall()
+        checkpoint(run_dir, trainer, state)
+    print(f"run folder: {run_dir} ({trainer.num_timesteps} robot-steps, "
+          f"{state['wall_s']:.0f} s wall, {state['cpu_s']:.0f} s CPU)")
+    if request:
+        print("interrupted: saved the last checkpoint", flush=True)
+        raise SystemExit(request.exit_status)
+    return run_dir
