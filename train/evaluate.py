@@ -7,9 +7,10 @@ Policies: ``controller`` (``baselines.DistributedWrenchController``), ``integral
 (``baselines.IntegralWrenchController`` with its default gains), ``integral_tuned`` (the gains
 of ``configs/baselines/integral_tuned.yaml``, from ``train/tune_integral.py``), ``residual``
 (``--model``, default ``models/residual_hard.zip``) and any ``--extra-model NAME=PATH``
-(residual zips) and any ``--rllib NAME=RUN_DIR`` (runs of ``train/rllib_ppo.py``, through
-``train.rllib_ppo.RLlibPolicy``; needs the ``rllib`` extra).  The first three are the
-baselines every other policy is compared with.
+(residual zips, or ``.pt`` policies of ``train/ippo.py`` and ``train/mappo.py`` through
+``train.marl_common.MarlPolicy``) and any ``--rllib NAME=RUN_DIR`` (runs of
+``train/rllib_ppo.py``, through ``train.rllib_ppo.RLlibPolicy``; needs the ``rllib`` extra).
+The first three are the baselines every other policy is compared with.
 
 Suites (``configs/suites``, see ``train/suite.py`` for the format and the seed table): every
 policy flies the same K episodes (default 50, seeds 100 000 + k) in each cell.  Metrics per
@@ -71,7 +72,7 @@ class Args:
     policy: list[str] = field(default_factory=list)  # subset of POLICIES (default all)
     method: list[str] = field(default_factory=list)  # alias of --policy
     model: str = str(DEFAULT_MODEL)  # SB3 PPO zip of the residual policy
-    extra_model: list[str] = field(default_factory=list)  # more residual zips, NAME=PATH
+    extra_model: list[str] = field(default_factory=list)  # NAME=PATH: residual .zip, IPPO/MAPPO .pt
     rllib: list[str] = field(default_factory=list)  # train/rllib_ppo.py runs, NAME=RUN_DIR
     episodes: int | None = None  # per cell and policy (default the suite's: 50)
     seed: int = SUITE_SEED  # first episode seed (suite seeds stay below 900 000)
@@ -157,6 +158,11 @@ def make_policies(names: list[str], models: dict[str, str]) -> dict[str, object]
             run_dir = models[name][len(RLLIB):]
             RLlibPolicy.load(run_dir)  # checked once, here
             out[name] = lambda cfg, d=run_dir: RLlibPolicy.load(d, cfg)
+        elif str(models[name]).endswith(".pt"):
+            from train.marl_common import MarlPolicy
+
+            MarlPolicy.load(models[name], load_config("paper_8quad"))  # checked once, here
+            out[name] = lambda cfg, p=models[name]: MarlPolicy.load(p, cfg)
         else:
             from baselines.residual import ResidualPolicy
 
