@@ -10,7 +10,10 @@ from cotransport_env.config import Config
 
 MODEL = Path(__file__).resolve().parent.parent / "models" / "residual_hard.zip"
 MIX_MODEL = Path(__file__).resolve().parent.parent / "models" / "residual.zip"
-NAMES = ("distributed", "integral", "residual", "residual_mix")
+MAPPO_MODEL = Path(__file__).resolve().parent.parent / "models" / "marl" / "mappo_thrust.pt"
+NAMES = ("distributed", "integral", "residual", "residual_mix", "mappo")
+"""``mappo``: thrust from scratch (``train/mappo.py``); the IPPO row is not here, as it does not
+fly paper_robust to the time limit (``models/marl/README.md``)."""
 
 
 @functools.cache
@@ -45,4 +48,8 @@ def make_policy(name: str, cfg: Config) -> object:
 
         actor, base, features = mix_actor_and_base()
         return ResidualPolicy(actor, cfg, base=base, features=features)
+    if name == "mappo":
+        from train.marl_common import MarlPolicy
+
+        return MarlPolicy.load(MAPPO_MODEL, cfg)
     raise ValueError(f"unknown policy {name!r}; shipped are {NAMES}")
