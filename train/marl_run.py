@@ -16,7 +16,8 @@ policy, in the ``rms_pos_residual_m`` column, and of the controller alone vs rob
 (written last, the commit point; ``wall_s`` and ``cpu_s`` add up across resumes).
 ``--resume RUN_DIR`` continues a run; only ``--total-timesteps``, ``--wall-budget`` and
 ``--progress-bar`` may change.  SIGINT and SIGTERM stop after the current step, save ``last``
-(the state after the last complete update) and exit 130 and 143.  ``--wall-budget S`` ends the
+(networks and optimiser as after the last complete update; the input statistics also hold the
+interrupted rollout's steps) and exit 130 and 143.  ``--wall-budget S`` ends the
 run at the first update after S seconds of wall time: the fixed-budget benchmark rows.
 """
 
@@ -35,6 +36,7 @@ import yaml
 
 from cotransport_env.config import ConfigError, load_config, to_dict
 from cotransport_env.control.distributed import DistributedWrenchController
+from cotransport_env.control.observation import OBS_DIM
 from cotransport_env.envs.task import TransportTask
 from train.common import (
     VALIDATION_SEED,
@@ -185,8 +187,6 @@ class Trainer:
         self.optimizer = torch.optim.Adam(list(self.actor.parameters())
                                           + list(self.critic.parameters()),
                                           lr=args.learning_rate, eps=1e-5)
-        from cotransport_env.control.observation import OBS_DIM
-
         self.obs_norm, self.central_norm = Normaliser(OBS_DIM), Normaliser(CENTRAL_DIM)
         self.rewards = RewardScaler(args.num_envs, args.gamma)
         self.generator = torch.Generator().manual_seed(args.seed)
