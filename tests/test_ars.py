@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -117,10 +118,10 @@ def test_resume_continues_the_same_run(tmp_path):
 
 
 @pytest.mark.parametrize("flag, value, needle", [
-    ("--top", "20", "--top 20; allowed: 1 .. --directions"),
-    ("--noise", "0", "--noise 0.0; allowed: a finite number > 0"),
-    ("--episodes", "0", "--episodes 0; allowed: an integer >= 1"),
+    ("--top", "20", "--top 20 is invalid; allowed: 1 .. --directions (12)"),
+    ("--noise", "0", "--noise 0.0 is invalid; allowed: a finite number > 0"),
+    ("--episodes", "0", "--episodes 0 is invalid; allowed: an integer >= 1"),
 ])
 def test_bad_options_name_the_option(tmp_path, flag, value, needle):
-    with pytest.raises(UsageError, match=needle.replace(".", r"\.")):
+    with pytest.raises(UsageError, match=re.escape(needle)):
         ars.main(["--run-dir", str(tmp_path / "r"), flag, value])

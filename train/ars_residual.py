@@ -65,8 +65,10 @@ from train.common import (  # noqa: E402
     VALIDATION_SEED,
     UsageError,
     atomic_write,
+    check_integers,
     cli,
     dataclass_parser,
+    option_error,
     train_seed,
 )
 from train.run_folder import clear_run_dir, read_run_file, stop_on_signals  # noqa: E402
@@ -157,20 +159,14 @@ def ars_step(theta: np.ndarray, deltas: np.ndarray, r_plus: np.ndarray, r_minus:
 
 def check_args(args: Args) -> None:
     """Every option in its range (:class:`UsageError` naming the option)."""
-    ints = {"iterations": 1, "directions": 1, "top": 1, "scenarios": 1, "episodes": 1,
-            "validate_every": 1, "validation_episodes": 1, "seed": 0}
-    for name, low in ints.items():
-        v = getattr(args, name)
-        if isinstance(v, bool) or not isinstance(v, int) or v < low:
-            raise UsageError(f"--{name.replace('_', '-')} {v!r}; allowed: an integer >= {low}")
+    check_integers(args, {"iterations": 1, "directions": 1, "top": 1, "scenarios": 1,
+                          "episodes": 1, "validate_every": 1, "validation_episodes": 1,
+                          "seed": 0} | ({} if args.steps is None else {"steps": 1}))
     if args.top > args.directions:
-        raise UsageError(f"--top {args.top}; allowed: 1 .. --directions ({args.directions})")
+        raise option_error(args, "top", f"1 .. --directions ({args.directions})")
     for name in ("noise", "step_size"):
-        v = getattr(args, name)
-        if not (np.isfinite(v) and v > 0):
-            raise UsageError(f"--{name.replace('_', '-')} {v!r}; allowed: a finite number > 0")
-    if args.steps is not None and args.steps < 1:
-        raise UsageError(f"--steps {args.steps}; allowed: an integer >= 1 or omitted")
+        if not (np.isfinite(getattr(args, name)) and getattr(args, name) > 0):
+            raise option_error(args, name, "a finite number > 0")
 
 
 def validate(theta: np.ndarray, mixture: Mixture, base: IntegralGains, args: Args) -> float:

@@ -131,6 +131,23 @@ def cli(main: Callable[[], Any], prog: str) -> None:
         raise SystemExit(2) from None
 
 
+def option_error(args: object, name: str, allowed: str, source: str = "") -> UsageError:
+    """``<source>--<name> <value> is invalid; allowed: <allowed>`` for the field ``name`` of a
+    training script's options ``args`` (``source``: where they came from, if not the command
+    line)."""
+    return UsageError(f"{source}--{name.replace('_', '-')} {getattr(args, name)!r} is invalid; "
+                      f"allowed: {allowed}")
+
+
+def check_integers(args: object, minima: dict[str, int], source: str = "") -> None:
+    """Each field in ``minima`` an integer (not a bool) at least its minimum, else
+    :func:`option_error`."""
+    for name, low in minima.items():
+        v = getattr(args, name)
+        if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            raise option_error(args, name, f"an integer >= {low}", source)
+
+
 def train_seed(seed: int) -> int:
     """The VecEnv seed of training run ``seed`` (see the module table)."""
     return TRAIN_SEED_BASE + 100_000 * int(seed)

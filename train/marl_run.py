@@ -42,8 +42,10 @@ from train.common import (
     VALIDATION_SEED,
     UsageError,
     atomic_write,
+    check_integers,
     dataclass_parser,
     explicit_flags,
+    option_error,
     run_episodes,
     train_seed,
 )
@@ -121,14 +123,10 @@ def parse_args(argv: list[str] | None, description: str) -> tuple[Args, set[str]
 def check_args(args: Args, source: str = "") -> None:
     """Every option against its allowed range; :class:`UsageError` naming the flag."""
     def bad(name: str, allowed: str) -> UsageError:
-        return UsageError(f"{source}--{name.replace('_', '-')} {getattr(args, name)!r} is "
-                          f"invalid; allowed: {allowed}")
+        return option_error(args, name, allowed, source)
 
-    minima = _MIN_INT | ({} if args.eval_steps is None else {"eval_steps": 1})
-    for name, low in minima.items():
-        v = getattr(args, name)
-        if isinstance(v, bool) or not isinstance(v, int) or v < low:
-            raise bad(name, f"an integer >= {low}")
+    check_integers(args, _MIN_INT | ({} if args.eval_steps is None else {"eval_steps": 1}),
+                   source)
     for name in _POSITIVE + ("wall_budget",) * (args.wall_budget is not None):
         if not 0 < getattr(args, name) < math.inf:
             raise bad(name, "a number > 0")

@@ -71,9 +71,11 @@ from train.common import (  # noqa: E402
     VALIDATION_SEED,
     UsageError,
     atomic_write,
+    check_integers,
     cli,
     dataclass_parser,
     explicit_flags,
+    option_error,
     run_episodes,
     train_seed,
 )
@@ -162,14 +164,10 @@ def check_args(args: Args, source: str = "") -> None:
     """Every option against its allowed range (``source``: where they came from, if not the
     command line); raises :class:`UsageError` before anything is written."""
     def bad(name: str, allowed: str) -> UsageError:
-        return UsageError(f"{source}{_flag(name)} {getattr(args, name)!r} is invalid; "
-                          f"allowed: {allowed}")
+        return option_error(args, name, allowed, source)
 
-    minima = _MIN_INT | ({} if args.eval_steps is None else {"eval_steps": 1})
-    for name, low in minima.items():
-        v = getattr(args, name)
-        if isinstance(v, bool) or not isinstance(v, int) or v < low:
-            raise bad(name, f"an integer >= {low}")
+    check_integers(args, _MIN_INT | ({} if args.eval_steps is None else {"eval_steps": 1}),
+                   source)
     for name, ok, allowed in (("learning_rate", lambda v: 0 < v < math.inf, "a number > 0"),
                               ("gamma", lambda v: 0 < v <= 1, "a number in (0, 1]"),
                               ("gae_lambda", lambda v: 0 <= v <= 1, "a number in [0, 1]"),
