@@ -45,7 +45,6 @@ so a resumed run is the uninterrupted one.
 from __future__ import annotations
 
 import csv
-import io
 import json
 import sys
 import time
@@ -140,7 +139,7 @@ def relative_score(whole: np.ndarray, ss: np.ndarray, whole_base: np.ndarray,
     better, 0 = the base), at most ``-TERMINATION_PENALTY`` where an episode terminated (NaN)."""
     with np.errstate(divide="ignore", invalid="ignore"):
         r = -0.5 * (np.log(whole / whole_base) + np.log(ss / ss_base))
-    return np.where(np.isfinite(r), np.minimum(r, np.inf), -TERMINATION_PENALTY)
+    return np.where(np.isfinite(r), r, -TERMINATION_PENALTY)
 
 
 def ars_step(theta: np.ndarray, deltas: np.ndarray, r_plus: np.ndarray, r_minus: np.ndarray,
@@ -222,13 +221,7 @@ def ppo_zip(theta: np.ndarray, base: IntegralGains, path: Path, team_scaled: boo
         model.policy.action_net.weight.copy_(torch.as_tensor(theta, dtype=torch.float32))
         model.policy.action_net.bias.zero_()
     model.residual_base = base_record(base, "own", team_scaled)
-
-    def write(f: io.BufferedWriter) -> None:
-        buf = io.BytesIO()
-        model.save(buf)
-        f.write(buf.getvalue())
-
-    atomic_write(path, write)
+    atomic_write(path, model.save)
 
 
 def initial_weights(path: str) -> np.ndarray:
