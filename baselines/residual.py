@@ -48,6 +48,7 @@ import numpy as np
 
 from baselines.integral import IntegralGains, IntegralWrenchController
 from cotransport_env.config import Config
+from cotransport_env.control.actions import margin_clip
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.control.observation import OBS_SLICES, split_observation
 from cotransport_env.control.policy import AgentObs, RobotRows, thrust_to_action
@@ -187,11 +188,14 @@ class ResidualPolicy:
         team_scaled: multiply each robot's residual by ``TEAM_SIZE_REFERENCE / N`` (N from
             the robot's own observation), so that the team's summed residual wrench does not
             grow with the team size.
+        margin_clipped: clip each rotor's residual to the margin its base thrust leaves both
+            ways (``cotransport_env.control.actions.margin_clip``), so that near a thrust
+            limit the residual is cut symmetrically rather than on one side only.
     """
 
     def __init__(self, actor: object, cfg: Config, residual_scale: float | None = None,
                  base: IntegralGains | None = None, features: str = "own",
-                 team_scaled: bool = False):
+                 team_scaled: bool = False, margin_clipped: bool = False):
         self.actor = actor
         self.controller = DistributedWrenchController.from_config(cfg)
         self.base = self.controller if base is None else \
@@ -199,6 +203,7 @@ class ResidualPolicy:
         self.features = make_features(features, self.controller, cfg.sim.control_dt)
         self.scale = cfg.env.residual_scale if residual_scale is None else residual_scale
         self.team_scaled = bool(team_scaled)
+        self.margin_clipped = bool(margin_clipped)
 
     @classmethod
     def load(cls, path: str | Path, cfg: Config, residual_scale: float | None = None,
@@ -226,8 +231,10 @@ class ResidualPolicy:
     def thrusts_and_fallback(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Rotor thrusts (..., 4) in N and the controller's allocation-fallback flags (...)."""
         f_ctrl, fallback = self.base.thrusts_and_fallback(obs)
-        f = np.clip(f_ctrl + self.residual(obs), 0.0, self.controller.f_max)
-        return f, fallback
+        r, f_max = self.residual(obs), self.controller.f_max
+        if self.margin_clipped:
+            r = margin_clip(r, f_ctrl, f_max)
+        return np.clip(f_ctrl + r, 0.0, f_max), fallback
 
     def act(self, obs: np.ndarray | AgentObs) -> np.ndarray | dict[str, np.ndarray]:
         """Thrust-mode actions (..., 4) in [-1, 1] for observations (..., OBS_DIM), or
@@ -255,25 +262,32 @@ def load_actor_and_options(path: str | Path) -> tuple[object, dict]:
     return policy_actor(model.policy), options
 
 
+SWITCHES = ("team_scaled", "margin_clipped")  # the boolean options a record may hold
+
+
 def base_record(base: IntegralGains | None, features: str = "own", team_scaled: bool = False,
-                ) -> dict:
+                margin_clipped: bool = False) -> dict:
     """What a model stores as ``residual_base`` (JSON): the base controller's name and gains,
-    the feature kind and ``team_scaled`` (each left out at its default, as in zips from before
-    it existed)."""
+    the feature kind and the :data:`SWITCHES` (each left out at its default, as in zips from
+    before it existed)."""
     out = {"name": "controller"} if base is None else \
         {"name": "integral", "gains": {k: float(v) for k, v in vars(base).items()}}
     out = out if features == "own" else out | {"features": features}
-    return out | {"team_scaled": True} if team_scaled else out
+    on = {"team_scaled": team_scaled, "margin_clipped": margin_clipped}
+    return out | {k: True for k, v in on.items() if v}
 
 
 def policy_options(record: dict | None) -> dict:
-    """The :class:`ResidualPolicy` keyword options (``base``, ``features``, ``team_scaled``)
-    of a ``residual_base`` record (None: a zip from before the record, on the controller)."""
-    team = record.get("team_scaled", False) if isinstance(record, dict) else False
-    if not isinstance(team, bool):
-        raise ValueError(f"residual_base team_scaled {team!r}; allowed: true or false")
-    return {"base": base_from_record(record), "features": features_from_record(record),
-            "team_scaled": team}
+    """The :class:`ResidualPolicy` keyword options (``base``, ``features`` and the
+    :data:`SWITCHES`) of a ``residual_base`` record (None: a zip from before the record, on
+    the controller)."""
+    out = {"base": base_from_record(record), "features": features_from_record(record)}
+    for name in SWITCHES:
+        value = record.get(name, False) if isinstance(record, dict) else False
+        if not isinstance(value, bool):
+            raise ValueError(f"residual_base {name} {value!r}; allowed: true or false")
+        out[name] = value
+    return out
 
 
 def features_from_record(record: dict | None) -> str:
@@ -287,7 +301,7 @@ def features_from_record(record: dict | None) -> str:
 def base_from_record(record: dict | None) -> IntegralGains | None:
     """Inverse of :func:`base_record` for the base; ``None`` (no record) is the controller."""
     if isinstance(record, dict):
-        record = {k: v for k, v in record.items() if k not in ("features", "team_scaled")}
+        record = {k: v for k, v in record.items() if k not in ("features",) + SWITCHES}
     if record is None or record == {"name": "controller"}:
         return None
     names = set(vars(IntegralGains()))

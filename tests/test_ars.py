@@ -8,6 +8,7 @@ import re
 import numpy as np
 import pytest
 
+from baselines.integral import IntegralWrenchController
 from baselines.residual import FEATURE_DIM, ResidualPolicy
 from cotransport_env.config import load_config
 from cotransport_env.rollout import run_episodes
@@ -58,7 +59,7 @@ def test_population_equals_members_flown_alone():
     whole, ss = ars.episode_scores(weights, cfg, gains, seeds, steps)
     for p, w in enumerate(weights):
         alone = ResidualPolicy(lambda x, w=w: x @ w.T, cfg, base=gains, features="own",
-                               team_scaled=True)
+                               team_scaled=True, margin_clipped=True)
         m = run_episodes(cfg, alone, seeds, steps).metrics()
         np.testing.assert_allclose(whole[p], m["rms_pos"], rtol=1e-12)
         np.testing.assert_allclose(ss[p], m["ss_rms_pos"], rtol=1e-12)
@@ -74,7 +75,7 @@ def test_zip_round_trip(tmp_path):
     np.testing.assert_allclose(policy.actor(x), x @ theta.T.astype(np.float32), rtol=1e-5,
                                atol=1e-5)
     assert policy.base is not policy.controller and policy.base.integral == load_gains()
-    assert policy.team_scaled
+    assert policy.team_scaled and policy.margin_clipped
     np.testing.assert_allclose(ars.initial_weights(str(tmp_path / "w.zip")), theta, atol=1e-6)
 
 
@@ -125,3 +126,38 @@ def test_resume_continues_the_same_run(tmp_path):
 def test_bad_options_name_the_option(tmp_path, flag, value, needle):
     with pytest.raises(UsageError, match=re.escape(needle)):
         ars.main(["--run-dir", str(tmp_path / "r"), flag, value])
+
+
+def test_margin_clip_is_odd_and_keeps_the_sum_in_range():
+    """By hand: a 0.5 N residual on rotors at 0.2, 3.0 and 6.9 N of f_max = 7 N keeps 0.2, 0.5
+    and 0.1 N; the clip is odd, the sum stays in [0, f_max] and away from the limits nothing
+    changes."""
+    from cotransport_env.control.actions import margin_clip
+
+    f_base = np.array([0.2, 3.0, 6.9])
+    np.testing.assert_allclose(margin_clip(np.full(3, 0.5), f_base, 7.0), [0.2, 0.5, 0.1])
+    rng = np.random.default_rng(5)
+    f_base, r = rng.uniform(0, 7, 1000), rng.normal(0, 2, 1000)
+    clipped = margin_clip(r, f_base, 7.0)
+    np.testing.assert_array_equal(margin_clip(-r, f_base, 7.0), -clipped)
+    assert np.all((f_base + clipped >= 0) & (f_base + clipped <= 7.0))
+    free = np.minimum(f_base, 7.0 - f_base) >= np.abs(r)
+    np.testing.assert_array_equal(clipped[free], r[free])
+
+
+def test_margin_clipped_policy_cuts_the_residual_symmetrically_near_saturation():
+    """With the base near f_max (6 robots, hover at 91 %), a policy whose residual is +-c gives
+    thrust changes of equal size both ways when margin-clipped, and not without the clip."""
+    cfg = load_config("paper_robust", **{"attachments.num_quadrotors": 6})
+    obs = np.asarray(_first_obs(cfg))
+    out = {}
+    for clipped in (False, True):
+        for sign in (1.0, -1.0):
+            pol = ResidualPolicy(lambda x, s=sign: np.full((len(x), 4), s), cfg,
+                                 base=load_gains(), margin_clipped=clipped)
+            f, _ = pol.thrusts_and_fallback(obs)
+            f_base, _ = IntegralWrenchController.from_config(cfg, load_gains()) \
+                .thrusts_and_fallback(obs)  # a fresh base: the policy's has advanced
+            out[clipped, sign] = f - f_base
+    np.testing.assert_allclose(out[True, 1.0], -out[True, -1.0], atol=1e-12)
+    assert not np.allclose(out[False, 1.0], -out[False, -1.0])

@@ -52,13 +52,15 @@ def _stream(cfg, steps=4, copies=1, seed=0):
 
 def test_shipped_model_records_the_tuned_integral_base():
     _, options = mix_actor_and_options()
-    assert options == {"base": load_gains(TUNED_PATH), "features": "own", "team_scaled": True}
+    assert options == {"base": load_gains(TUNED_PATH), "features": "own", "team_scaled": True,
+                       "margin_clipped": True}
 
 
 @pytest.mark.parametrize("name, cfg", _cells(), ids=[n for n, _ in _cells()])
 def test_loads_for_every_scenario_as_base_plus_own_residual(name, cfg):
     """ResidualPolicy.load on any scenario: thrusts = clip(integral + scale clip(actor(x)))
-    with x the robot's own (gated) features, recomputed here from the parts."""
+    with x the robot's own (gated) features, the residual cut to the rotor's margin both ways
+    when the model records it, recomputed here from the parts."""
     pol = ResidualPolicy.load(MIX_MODEL, cfg)
     actor, options = mix_actor_and_options()
     base = IntegralWrenchController.from_config(cfg, options["base"])
@@ -73,6 +75,9 @@ def test_loads_for_every_scenario_as_base_plus_own_residual(name, cfg):
         x = feats(obs)
         assert x.shape == (len(obs), FEATURE_DIM)
         r = scale * np.clip(actor(x), -1, 1)
+        if options["margin_clipped"]:  # at most what the rotor has left, up and down
+            room = np.minimum(f_base, base.base.f_max - f_base)
+            r = np.clip(r, -room, room)
         want = np.clip(f_base + r, 0.0, base.base.f_max)
         # the actor runs in float32: 0.1 N x its resolution
         np.testing.assert_allclose(f, want, rtol=0, atol=1e-7)

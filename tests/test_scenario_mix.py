@@ -39,8 +39,13 @@ def test_base_record_round_trip_and_errors():
     from baselines.residual import policy_options
 
     assert policy_options(base_record(g, "gated", team_scaled=True)) == \
-        {"base": g, "features": "gated", "team_scaled": True}
-    assert policy_options(None) == {"base": None, "features": "own", "team_scaled": False}
+        {"base": g, "features": "gated", "team_scaled": True, "margin_clipped": False}
+    assert policy_options(base_record(g, margin_clipped=True)) == \
+        {"base": g, "features": "own", "team_scaled": False, "margin_clipped": True}
+    assert policy_options(None) == {"base": None, "features": "own", "team_scaled": False,
+                                    "margin_clipped": False}
+    with pytest.raises(ValueError, match="margin_clipped 1; allowed: true or false"):
+        policy_options({"name": "controller", "margin_clipped": 1})
     with pytest.raises(ValueError, match="team_scaled 'yes'; allowed: true or false"):
         policy_options({"name": "controller", "team_scaled": "yes"})
 

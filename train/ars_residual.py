@@ -5,7 +5,9 @@
 trains the shipped ``models/residual.zip``: one linear, bias-free map ``a = W x`` (W: 4 x 54)
 shared by every robot, from the robot's own error features ``x``
 (``baselines.residual.OwnErrorFeatures``, its own observation stream only) to a thrust residual
-``residual_scale * clip(a, -1, 1)`` N per rotor on top of the tuned integral controller.
+``residual_scale * clip(a, -1, 1)`` N per rotor on top of the tuned integral controller,
+scaled by 8/N (``--team-scaled``) and clipped to the margin the base thrust leaves both ways
+(``--margin-clipped``; ``cotransport_env.control.actions.margin_clip``).
 
 ## Why random search and not PPO here
 The metric a user checks first on a long mission is the steady-state error, and after the 0.1 m
@@ -98,10 +100,17 @@ class Args:
     resume: str | None = None  # a run folder to continue
     overwrite: bool = False  # replace the run files of an existing --run-dir
     team_scaled: bool = True  # residual x 8 / N per robot (the team's sum independent of N)
+    margin_clipped: bool = True  # residual clipped to the base thrust's margin both ways
     init: str | None = None  # start from this residual zip's linear actor (default W = 0)
 
 
 RESUME_FLAGS = frozenset({"resume", "iterations"})
+DEFAULT_SWITCHES = {"team_scaled": True, "margin_clipped": True}
+
+
+def switches(args: Args) -> dict:
+    """The ``ResidualPolicy`` switches (``baselines.residual.SWITCHES``) of a run."""
+    return {"team_scaled": args.team_scaled, "margin_clipped": args.margin_clipped}
 
 
 def population_actor(weights: np.ndarray, robots: int | None = None) -> object:
@@ -118,14 +127,15 @@ def population_actor(weights: np.ndarray, robots: int | None = None) -> object:
 
 
 def episode_scores(weights: np.ndarray, cfg: Config, base: IntegralGains, seeds: list[int],
-                   steps: int | None = None, team_scaled: bool = True,
+                   steps: int | None = None, options: dict | None = None,
                    ) -> tuple[np.ndarray, np.ndarray]:
     """Whole-episode and last-half RMS position error (m), each (P, E), of the P residuals
-    ``weights`` (P, 4, F) on the episodes ``seeds`` (E), all in one batched task; terminated
-    episodes are NaN."""
+    ``weights`` (P, 4, F) on the episodes ``seeds`` (E), all in one batched task, with the
+    policy switches ``options`` (default :data:`DEFAULT_SWITCHES`); terminated episodes are
+    NaN."""
     P, E = len(weights), len(seeds)
     policy = ResidualPolicy(population_actor(weights), cfg, base=base, features="own",
-                            team_scaled=team_scaled)
+                            **(DEFAULT_SWITCHES if options is None else options))
     ep = run_episodes(cfg, policy, [s for _ in range(P) for s in seeds], steps)
     m = ep.metrics()
     bad = ep.terminated | ~np.isfinite(m["rms_pos"]) | ~np.isfinite(m["ss_rms_pos"])
@@ -175,7 +185,7 @@ def validate(theta: np.ndarray, mixture: Mixture, base: IntegralGains, args: Arg
     scores = []
     for cfg in mixture.validation or mixture.configs[:1]:
         whole, ss = episode_scores(np.stack([theta, np.zeros_like(theta)]), cfg, base, seeds,
-                                   args.steps, args.team_scaled)
+                                   args.steps, switches(args))
         scores.append(relative_score(whole[0], ss[0], whole[1], ss[1]).mean())
     return float(np.mean(scores))
 
@@ -195,7 +205,7 @@ def iteration(theta: np.ndarray, t: int, args: Args, mixture: Mixture, base: Int
     for j, entry in enumerate(entries):
         seeds = [seed0 + args.episodes * j + e for e in range(args.episodes)]
         whole, ss = episode_scores(members, mixture.configs[entry], base, seeds, args.steps,
-                                   args.team_scaled)
+                                   switches(args))
         r = np.concatenate([r, relative_score(whole, ss, whole[1], ss[1])], axis=1)
     mean = r.mean(axis=1)
     D = args.directions
@@ -203,7 +213,7 @@ def iteration(theta: np.ndarray, t: int, args: Args, mixture: Mixture, base: Int
             float(mean[0]))
 
 
-def ppo_zip(theta: np.ndarray, base: IntegralGains, path: Path, team_scaled: bool = True,
+def ppo_zip(theta: np.ndarray, base: IntegralGains, path: Path, options: dict | None = None,
             ) -> None:
     """Write ``theta`` as the linear actor of an SB3 PPO zip (``residual_base`` recorded), so
     that ``ResidualPolicy.load`` and ``train/evaluate.py`` fly it like every residual."""
@@ -220,7 +230,8 @@ def ppo_zip(theta: np.ndarray, base: IntegralGains, path: Path, team_scaled: boo
     with torch.no_grad():
         model.policy.action_net.weight.copy_(torch.as_tensor(theta, dtype=torch.float32))
         model.policy.action_net.bias.zero_()
-    model.residual_base = base_record(base, "own", team_scaled)
+    model.residual_base = base_record(base, "own",
+                                      **(DEFAULT_SWITCHES if options is None else options))
     atomic_write(path, model.save)
 
 
@@ -315,8 +326,8 @@ def main(argv: list[str] | None = None) -> Path:
                 val = validate(theta, mixture, base, args)
                 if state["best"] is None or val > state["best"]:
                     state["best"], state["best_theta"] = val, theta.tolist()
-                    ppo_zip(theta, base, run_dir / "best.zip", args.team_scaled)
-            ppo_zip(theta, base, run_dir / "last.zip", args.team_scaled)
+                    ppo_zip(theta, base, run_dir / "best.zip", switches(args))
+            ppo_zip(theta, base, run_dir / "last.zip", switches(args))
             state.update(iteration=t + 1, theta=theta.tolist(), wall_s=time.time() - start,
                          cpu_s=time.process_time() - cpu0)
             with (run_dir / "curve.csv").open("a") as f:

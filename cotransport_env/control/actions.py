@@ -47,6 +47,22 @@ def residual_thrust(a, f_ctrl, f_max, scale):
     return clip(base + scale * clip(a, -1.0, 1.0), 0.0, f_max)
 
 
+def margin_clip(residual: np.ndarray, f_base: np.ndarray, f_max: float) -> np.ndarray:
+    """A thrust residual (N, any shape) clipped per rotor to ``+-min(f_base, f_max - f_base)``,
+    the margin the rotor has both ways from its base thrust ``f_base`` (N, same shape, in
+    [0, f_max]).
+
+    Clipping ``f_base + residual`` to [0, f_max] alone truncates a residual on one side only
+    when the rotor is near a limit, so a zero-mean correction (noise-driven, say) turns into a
+    biased one that the base's integrators must then fight.  With this clip the sum stays in
+    [0, f_max] and the clipped residual is odd in the residual: ``margin_clip(-r) ==
+    -margin_clip(r)``.
+    """
+    f_base = np.asarray(f_base, float)
+    margin = np.maximum(np.minimum(f_base, f_max - f_base), 0.0)
+    return np.clip(np.asarray(residual, float), -margin, margin)
+
+
 @kernel
 def _thrusts_of_actions(a, f_max, out):
     for i in range(a.shape[0]):
