@@ -69,7 +69,7 @@ Implementation
     Each step is one compiled row function (``cotransport_env.jit``): :func:`segment_row`,
     :func:`allocate_row`, :func:`control_mixing_row`, :func:`box_lsq_row`, :func:`fallback_row`
     and :func:`allocate_share_row` (all of it for one robot); :func:`allocation_kernel` loops
-    the last over a batch, and the distributed controller calls it for each robot.
+    the last over a batch (on all Numba threads for large batches), and the distributed controller calls it for each robot.
 """
 
 from __future__ import annotations
@@ -78,13 +78,19 @@ import functools
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from cotransport_env.control.compensation import adjusted_torque, deadband
 from cotransport_env.control.fallback import box_lsq, fallback_row, fallback_share, fallback_weights
-from cotransport_env.jit import kernel
+from cotransport_env.jit import kernel, serial_and_parallel
 from cotransport_env.physics.geometry import mixing_matrix
 
+ALLOCATION_CHUNK = 1024
+"""Problems per task of the parallel allocation loop."""
+PARALLEL_MIN_PROBLEMS = 8192
+"""Batches of at least this many problems are allocated on all Numba threads
+(``numba.set_num_threads``); smaller ones serially (thread start-up would cost more)."""
 FEASIBILITY_TOL = 1e-12
 """N m: the analytic route calls (14) feasible when ``y_lo <= y_hi + FEASIBILITY_TOL``."""
 __all__ = ["FEASIBILITY_TOL", "INFO", "AllocationResult", "allocate", "allocate_share_row",
@@ -246,20 +252,35 @@ def allocate_share_row(w0, w1, w2, w3, d, alpha, minv, mix, r, f_max, f, info, i
 
 
 @kernel
-def allocation_kernel(w, d, alpha, minv, mix, r, f_max, thrusts, feasible, finite, info, w_c,
-                      residual):
-    """:func:`allocate_share_row` for every row: w (M, 4), d, alpha (M,) in; thrusts (M, 4),
-    feasible, finite, residual (M,) and info (M, 5) (``INFO``) out; w_c (M, 4) out, or shape
-    (0, 4) when not wanted."""
+def allocation_block(w, d, alpha, minv, mix, r, f_max, thrusts, feasible, finite, info, w_c,
+                     residual, lo, hi):
+    """:func:`allocate_share_row` for rows ``lo .. hi-1``: w (M, 4), d, alpha (M,) in;
+    thrusts (M, 4), feasible, finite, residual (M,) and info (M, 5) (``INFO``) out; w_c (M, 4)
+    out, or shape (0, 4) when not wanted."""
     wc, fb, nv = np.empty(4), np.empty(4), np.empty(4)
     keep_wc = w_c.shape[0] > 0
-    for i in range(w.shape[0]):
+    for i in range(lo, hi):
         feasible[i], finite[i], residual[i] = allocate_share_row(
             w[i, 0], w[i, 1], w[i, 2], w[i, 3], d[i], alpha[i], minv, mix, r, f_max, thrusts,
             info, i, wc, fb, nv)
         if keep_wc:
             for k in range(4):
                 w_c[i, k] = wc[k]
+
+
+def _allocation_rows(w, d, alpha, minv, mix, r, f_max, thrusts, feasible, finite, info, w_c,
+                     residual):
+    M = w.shape[0]
+    for chunk in numba.prange((M + ALLOCATION_CHUNK - 1) // ALLOCATION_CHUNK):
+        allocation_block(w, d, alpha, minv, mix, r, f_max, thrusts, feasible, finite, info, w_c,
+                         residual, chunk * ALLOCATION_CHUNK,
+                         min(M, (chunk + 1) * ALLOCATION_CHUNK))
+
+
+allocation_kernel, allocation_kernel_parallel = serial_and_parallel(_allocation_rows)
+""":func:`allocation_block` over all rows, serial and on all Numba threads (in chunks of
+``ALLOCATION_CHUNK`` rows; :func:`allocate` takes the parallel one from
+``PARALLEL_MIN_PROBLEMS`` problems on)."""
 
 
 @kernel
@@ -387,8 +408,9 @@ def allocate(
     w_c = np.empty((M if method == "qp" else 0, 4))
     feasible, finite, residual = np.empty(M, bool), np.empty(M, bool), np.empty(M)
     mix = mixing_matrix(layout, r, c)
-    allocation_kernel(w, d1, a1, mixing_inverse(layout, r, c), mix, r, f_max, thrusts,
-                      feasible, finite, info, w_c, residual)
+    run = allocation_kernel_parallel if M >= PARALLEL_MIN_PROBLEMS else allocation_kernel
+    run(w, d1, a1, mixing_inverse(layout, r, c), mix, r, f_max, thrusts, feasible, finite, info,
+        w_c, residual)
     if method == "qp" and finite.any():
         from cotransport_env.control.allocation_qp import solve_qp  # qpsolvers only if asked
 
