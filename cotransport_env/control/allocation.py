@@ -69,7 +69,8 @@ Implementation
     Each step is one compiled row function (``cotransport_env.jit``): :func:`segment_row`,
     :func:`allocate_row`, :func:`control_mixing_row`, :func:`box_lsq_row`, :func:`fallback_row`
     and :func:`allocate_share_row` (all of it for one robot); :func:`allocation_kernel` loops
-    the last over a batch (on all Numba threads for large batches), and the distributed controller calls it for each robot.
+    the last over a batch (on all Numba threads for large batches), and the distributed
+    controller calls it for each robot.
 """
 
 from __future__ import annotations
@@ -154,11 +155,13 @@ def segment_row(wz, tx, ty, tz, d, ca, sa, minv, f_max, fb, nv):
         nv[k] = -minv[k, 1] * sa + minv[k, 2] * ca
     for k in range(4):
         if nv[k] > 0:
-            lo = max(lo, -fb[k] / nv[k])
-            hi = min(hi, (f_max - fb[k]) / nv[k])
+            q = 1.0 / nv[k]
+            lo = max(lo, -fb[k] * q)
+            hi = min(hi, (f_max - fb[k]) * q)
         elif nv[k] < 0:
-            lo = max(lo, (f_max - fb[k]) / nv[k])
-            hi = min(hi, -fb[k] / nv[k])
+            q = 1.0 / nv[k]
+            lo = max(lo, (f_max - fb[k]) * q)
+            hi = min(hi, -fb[k] * q)
         elif not (0.0 <= fb[k] <= f_max):
             lo, hi = np.inf, -np.inf
     return lo, hi, tcx, tcy
@@ -205,13 +208,25 @@ def hover_share_row(w0, f_max, f, info, i, w_c):
 
 
 @kernel(inline=True)
-def allocate_share_row(w0, w1, w2, w3, d, alpha, minv, mix, r, f_max, f, info, i, w_c, fb, nv):
+def unit_direction(c, s):
+    """``(cos a, sin a)`` of ``a = atan2(s, c)``: ``(c, s) / |(c, s)|``, without the three
+    transcendental calls (a seventh of the controller's time per robot), and through
+    ``atan2`` where the norm is 0, infinite or NaN (so ``(0, 0)`` gives angle 0, as before)."""
+    h = math.sqrt(c * c + s * s)
+    if 0.0 < h < np.inf:
+        return c / h, s / h
+    a = math.atan2(s, c)
+    return math.cos(a), math.sin(a)
+
+
+@kernel(inline=True)
+def allocate_share_row(w0, w1, w2, w3, d, ca, sa, minv, mix, r, f_max, f, info, i, w_c, fb, nv):
     """The whole allocation of one robot: the analytic method, the fallback where (14) is
     infeasible, and the hover share for non-finite input (module docstring).
 
     Args:
         w0, w1, w2, w3: object-frame share ``(f_z, tau_x, tau_y, tau_z)``, N and N m.
-        d: m; alpha: rad, the robot's attachment.
+        d: m; ca, sa: cosine and sine of the angle, the robot's attachment (eq. 2).
         minv, mix: (4, 4) eq. (1) and its inverse; r: rotor arm, m; f_max: N.
         f, info, i: outputs at row ``i`` of f (M, 4), the thrusts in N in [0, f_max], and of
             info (M, 5) (``INFO``), the first four NaN where (14) is infeasible and the y torque
@@ -225,12 +240,12 @@ def allocate_share_row(w0, w1, w2, w3, d, alpha, minv, mix, r, f_max, f, info, i
     Every array argument is a whole array, never a view made in the caller's loop: in a hot
     loop each view costs an atomic reference-count pair (see ``cotransport_env.jit``).
     """
-    finite = (math.isfinite(d) and math.isfinite(alpha) and math.isfinite(w0)
-              and math.isfinite(w1) and math.isfinite(w2) and math.isfinite(w3))
+    finite = (math.isfinite(d) and math.isfinite(ca) and math.isfinite(sa)
+              and math.isfinite(w0) and math.isfinite(w1) and math.isfinite(w2)
+              and math.isfinite(w3))
     if not finite:
         hover_share_row(w0, f_max, f, info, i, w_c)
         return False, False, 0.0
-    ca, sa = math.cos(alpha), math.sin(alpha)
     feasible, tcx, tcy = allocate_row(w0, w1, w2, w3, d, ca, sa, minv, f_max, f, info, i, fb,
                                       nv)
     w_c[0], w_c[1], w_c[2], w_c[3] = w0, tcx, tcy, w3
@@ -260,9 +275,10 @@ def allocation_block(w, d, alpha, minv, mix, r, f_max, thrusts, feasible, finite
     wc, fb, nv = np.empty(4), np.empty(4), np.empty(4)
     keep_wc = w_c.shape[0] > 0
     for i in range(lo, hi):
+        a = alpha[i]
         feasible[i], finite[i], residual[i] = allocate_share_row(
-            w[i, 0], w[i, 1], w[i, 2], w[i, 3], d[i], alpha[i], minv, mix, r, f_max, thrusts,
-            info, i, wc, fb, nv)
+            w[i, 0], w[i, 1], w[i, 2], w[i, 3], d[i], math.cos(a), math.sin(a), minv, mix, r,
+            f_max, thrusts, info, i, wc, fb, nv)
         if keep_wc:
             for k in range(4):
                 w_c[i, k] = wc[k]

@@ -32,7 +32,6 @@ Only malformed arrays raise ValueError (``OBS_DIM`` entries on the last axis, a 
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -45,6 +44,7 @@ from cotransport_env.control.allocation import (
     allocate,
     allocate_share_row,
     mixing_inverse,
+    unit_direction,
 )
 from cotransport_env.control.observation import (
     ATTACHMENT,
@@ -151,9 +151,10 @@ def controller_block(obs, c, s, group, thrusts, feasible, wrench):
             flat_reference_row(o, g, B, Rn, w_des, dw_des)
         se3_feedback_row(o, w_des, dw_des, kp, kv, kR, kw, g, R_des, A, F, w, e_R, e_w)
         N = o[NUM_QUADROTORS]
-        alpha = math.atan2(o[ATTACHMENT + 2], o[ATTACHMENT + 1])
-        feasible[i], _, _ = allocate_share_row(w[0] / N, w[1] / N, w[2] / N, w[3] / N,
-                                               o[ATTACHMENT], alpha, minv, mix, r, f_max, f,
+        ca, sa = unit_direction(o[ATTACHMENT + 1], o[ATTACHMENT + 2])
+        q = 1.0 / N  # the robot's share w / N
+        feasible[i], _, _ = allocate_share_row(w[0] * q, w[1] * q, w[2] * q, w[3] * q,
+                                               o[ATTACHMENT], ca, sa, minv, mix, r, f_max, f,
                                                info, 0, w_c, fb, nv)
         for k in range(4):
             thrusts[i, k] = f[0, k]
