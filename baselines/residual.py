@@ -32,6 +32,13 @@ model trained on a base records it in its zip (the model attribute ``residual_ba
 :func:`base_record`), and :meth:`ResidualPolicy.load` rebuilds it; zips without it (trained
 before) are on the plain controller.
 
+Switches recorded in the zip (``SWITCHES``): ``team_scaled`` multiplies each robot's residual
+by 8/N (N from its own observation); ``margin_clipped`` cuts each rotor's residual to the margin
+its base thrust leaves both ways, ``+-min(f_base, f_max - f_base)``
+(``cotransport_env.control.actions.margin_clip``).  Without it, a rotor near f_max (6 robots
+hover at 91 % of it) passes the negative half of a zero-mean residual and clips the positive
+half, a bias that the base's integrators then have to fight.
+
 Per-robot internal state (the integrators): ``act`` takes the dict ``{agent: obs}`` of all
 agents (state per agent name) or observations (..., OBS_DIM) with one robot per row (state per
 row: the same robots in the same order on every call of an episode); call

@@ -49,6 +49,14 @@ def test_relative_score_by_hand():
                                [0.0, -0.5, -ars.TERMINATION_PENALTY])
 
 
+def test_loss_aversion_weighs_only_the_episodes_worse_than_the_base():
+    base = np.array([0.02, 0.02, 0.02])
+    whole = np.array([0.02 / np.e, 0.02 * np.e, np.nan])
+    ss = base.copy()
+    np.testing.assert_allclose(ars.relative_score(whole, ss, base, base, loss_aversion=2.0),
+                               [0.5, -1.5, -3 * ars.TERMINATION_PENALTY])
+
+
 def test_population_equals_members_flown_alone():
     """The batched population (one task, members side by side) against each member flown in
     its own task with its own policy: the same per-episode errors."""

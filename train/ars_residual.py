@@ -101,6 +101,7 @@ class Args:
     overwrite: bool = False  # replace the run files of an existing --run-dir
     team_scaled: bool = True  # residual x 8 / N per robot (the team's sum independent of N)
     margin_clipped: bool = True  # residual clipped to the base thrust's margin both ways
+    loss_aversion: float = 0.0  # an episode worse than the base scores (1 + this) x its loss
     init: str | None = None  # start from this residual zip's linear actor (default W = 0)
 
 
@@ -144,12 +145,14 @@ def episode_scores(weights: np.ndarray, cfg: Config, base: IntegralGains, seeds:
 
 
 def relative_score(whole: np.ndarray, ss: np.ndarray, whole_base: np.ndarray,
-                   ss_base: np.ndarray) -> np.ndarray:
-    """Per-episode score ``-(log(whole / whole_base) + log(ss / ss_base)) / 2`` (higher is
-    better, 0 = the base), at most ``-TERMINATION_PENALTY`` where an episode terminated (NaN)."""
+                   ss_base: np.ndarray, loss_aversion: float = 0.0) -> np.ndarray:
+    """Per-episode score ``r = -(log(whole / whole_base) + log(ss / ss_base)) / 2`` (higher is
+    better, 0 = the base), at most ``-TERMINATION_PENALTY`` where an episode terminated (NaN);
+    an episode worse than the base counts ``1 + loss_aversion`` times (``r + a min(r, 0)``)."""
     with np.errstate(divide="ignore", invalid="ignore"):
         r = -0.5 * (np.log(whole / whole_base) + np.log(ss / ss_base))
-    return np.where(np.isfinite(r), r, -TERMINATION_PENALTY)
+    r = np.where(np.isfinite(r), r, -TERMINATION_PENALTY)
+    return r + loss_aversion * np.minimum(r, 0.0)
 
 
 def ars_step(theta: np.ndarray, deltas: np.ndarray, r_plus: np.ndarray, r_minus: np.ndarray,
@@ -176,6 +179,8 @@ def check_args(args: Args) -> None:
     for name in ("noise", "step_size"):
         if not (np.isfinite(getattr(args, name)) and getattr(args, name) > 0):
             raise option_error(args, name, "a finite number > 0")
+    if not (np.isfinite(args.loss_aversion) and args.loss_aversion >= 0):
+        raise option_error(args, "loss_aversion", "a finite number >= 0")
 
 
 def validate(theta: np.ndarray, mixture: Mixture, base: IntegralGains, args: Args) -> float:
@@ -186,7 +191,8 @@ def validate(theta: np.ndarray, mixture: Mixture, base: IntegralGains, args: Arg
     for cfg in mixture.validation or mixture.configs[:1]:
         whole, ss = episode_scores(np.stack([theta, np.zeros_like(theta)]), cfg, base, seeds,
                                    args.steps, switches(args))
-        scores.append(relative_score(whole[0], ss[0], whole[1], ss[1]).mean())
+        scores.append(relative_score(whole[0], ss[0], whole[1], ss[1],
+                                     args.loss_aversion).mean())
     return float(np.mean(scores))
 
 
@@ -206,7 +212,8 @@ def iteration(theta: np.ndarray, t: int, args: Args, mixture: Mixture, base: Int
         seeds = [seed0 + args.episodes * j + e for e in range(args.episodes)]
         whole, ss = episode_scores(members, mixture.configs[entry], base, seeds, args.steps,
                                    switches(args))
-        r = np.concatenate([r, relative_score(whole, ss, whole[1], ss[1])], axis=1)
+        r = np.concatenate([r, relative_score(whole, ss, whole[1], ss[1], args.loss_aversion)],
+                           axis=1)
     mean = r.mean(axis=1)
     D = args.directions
     return (ars_step(theta, deltas, mean[2:2 + D], mean[2 + D:], args.top, args.step_size),
