@@ -24,11 +24,15 @@ their returns) optimises the episode metric itself:
 with ``rms`` the whole-episode and ``ss`` the last-half RMS position error of the policy and
 ``*_base`` those of the integral base alone on the same episode (the same seed and scenario), so
 that every scenario weighs the same whatever its error scale.  An episode that terminates
-scores at most ``-TERMINATION_PENALTY``.  Each iteration draws ``--scenarios`` entries of the
-training mixture (``configs/train/ars_mix.yaml``) and, for each, flies the unperturbed ``W``,
-the base and ``W +- noise * delta_j`` (j < ``--directions``) on the same ``--episodes`` seeds
-in one batched task (common random numbers; sb3-contrib's ARS evaluates one perturbation at a
-time through a single-agent env, about 60x slower here, and its models are not PPO zips).
+scores at most ``-TERMINATION_PENALTY``, and an episode worse than the base counts
+``1 + --loss-aversion`` times (default 3 times): the evaluation asks for a paired interval
+below zero, which a few bad episodes spoil, and near saturation (6 robots hover at 91 % of
+f_max) a linear residual had rare episodes far worse than the base.  Each iteration draws
+``--scenarios`` entries of the training mixture (``configs/train/ars_mix.yaml``) and, for
+each, flies the unperturbed ``W``, the base and ``W +- noise * delta_j`` (j < ``--directions``)
+on the same ``--episodes`` seeds in one batched task (common random numbers; sb3-contrib's
+ARS evaluates one perturbation at a time through a single-agent env, about 60x slower here, and
+its models are not PPO zips).
 
 ## Run folder (``--run-dir``)
 ``state.json`` (iteration, W, the best W and its validation score, wall and CPU time: written
@@ -101,7 +105,7 @@ class Args:
     overwrite: bool = False  # replace the run files of an existing --run-dir
     team_scaled: bool = True  # residual x 8 / N per robot (the team's sum independent of N)
     margin_clipped: bool = True  # residual clipped to the base thrust's margin both ways
-    loss_aversion: float = 0.0  # an episode worse than the base scores (1 + this) x its loss
+    loss_aversion: float = 2.0  # an episode worse than the base scores (1 + this) x its loss
     init: str | None = None  # start from this residual zip's linear actor (default W = 0)
 
 

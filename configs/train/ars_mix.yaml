@@ -4,11 +4,12 @@
 # payload mass, reference or disturbance.  Where the evaluation suites (configs/suites) test a
 # value, the training values sit beside it rather than on it (except the bounds N = 6 and 16),
 # and the random courses use their own reference seeds.  `copies` weights how often an entry is
-# drawn per iteration.
+# drawn per iteration; N = 6 (hover at 91 % of f_max, where saturation episodes are rare and
+# costly) has 4 of 20.
 name: ars_mix
 copies:
   - {base: paper_robust, copies: 2}
-  - {base: paper_robust, overrides: {attachments.num_quadrotors: 6}, copies: 2}
+  - {base: paper_robust, overrides: {attachments.num_quadrotors: 6}, copies: 4}
   - {base: paper_robust, overrides: {attachments.num_quadrotors: 7, attachments.radius: 0.45}}
   - {base: paper_robust, overrides: {attachments.num_quadrotors: 10, payload.mass: 2.2,
                                      payload.inertia: [0.187, 0.187, 0.374]}}
