@@ -34,11 +34,13 @@ from pathlib import Path
 
 import numba
 
-# Numba's OpenMP threads spin while they wait by default; on a machine whose other cores are
-# busy that made a parallel observation step at B = 1024 take 8.0 ms instead of 0.43 ms (two
-# cores, one loaded).  Passive waiting costs nothing measurable when the cores are free.  Set
-# before the OpenMP runtime starts; a value the user set wins.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# Threads: Numba's default threading layer (OpenMP here) with its default wait policy.  The
+# package sets nothing in the process environment.  It once set ``OMP_WAIT_POLICY=PASSIVE``,
+# because spinning OpenMP threads slowed a parallel step at B = 1024 from 0.43 to 8.0 ms when
+# the other core was busy.  That setting also reached PyTorch's OpenMP threads in the same
+# process: SB3 PPO at 128 x 8 learned at 65,000 instead of 150,000 transitions/s, and at 8 x 8
+# 2.7x slower.  On a machine whose cores are busy with other jobs, set OMP_WAIT_POLICY=PASSIVE
+# or NUMBA_NUM_THREADS=1 yourself (README, Benchmarks).
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 STALE_AFTER_S = 7 * 24 * 3600.0

@@ -68,3 +68,15 @@ def test_cache_folder_is_named_by_the_sources(tmp_path):
     assert jit.source_digest(copy) != jit.source_digest(jit.PACKAGE_DIR)
     assert jit.CACHE_FOLDER.name == jit.source_digest()
     assert cotransport_env.__file__.startswith(str(jit.PACKAGE_DIR))
+
+
+def test_import_leaves_the_process_environment_alone():
+    """The package sets no environment variable (an OMP_WAIT_POLICY set at import reached
+    PyTorch's OpenMP threads too and made SB3 PPO 2.3-2.7x slower)."""
+    probe = ("import json, os; before = dict(os.environ); import cotransport_env; "
+             "env = cotransport_env.parallel_env(); env.reset(seed=0); "
+             "print(json.dumps(sorted(set(os.environ.items()) ^ set(before.items()))))")
+    clean = {k: v for k, v in os.environ.items() if not k.startswith(("OMP_", "NUMBA_THREAD"))}
+    out = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, env=clean, capture_output=True,
+                         text=True, check=True)
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
