@@ -287,3 +287,38 @@ def test_bias_torque_range_matches_allocate_and_broadcasts():
     np.testing.assert_allclose(p_min, res.p_min, rtol=0, atol=1e-13)  # NaN where infeasible
     np.testing.assert_allclose(p_max, res.p_max, rtol=0, atol=1e-13)
     assert np.isnan(p_min[~feasible]).all()
+
+
+def test_large_batches_on_all_threads_equal_small_serial_batches():
+    """From PARALLEL_MIN_PROBLEMS problems on, allocate() runs on all Numba threads; the same
+    problems in serial slices give the same bits (fallback rows included)."""
+    from cotransport_env.control.allocation import PARALLEL_MIN_PROBLEMS
+
+    rng = np.random.default_rng(11)
+    n = PARALLEL_MIN_PROBLEMS + 1500
+    w = np.column_stack([rng.uniform(0.5, 3.5, n), rng.normal(0, 0.3, (n, 2)),
+                         rng.normal(0, 0.05, n)])
+    d, a = rng.uniform(0.1, 1.0, n), rng.uniform(-np.pi, np.pi, n)
+    whole = al.allocate(w, d, a, 0.1414, 0.02, 0.9)
+    assert 0 < whole.fallback.sum() < n
+    for lo in range(0, n, 1000):
+        part = al.allocate(w[lo:lo + 1000], d[lo:lo + 1000], a[lo:lo + 1000], 0.1414, 0.02, 0.9)
+        np.testing.assert_array_equal(part.thrusts, whole.thrusts[lo:lo + 1000])
+        np.testing.assert_array_equal(part.p_star, whole.p_star[lo:lo + 1000])
+
+
+def test_unit_direction_is_the_direction_of_atan2():
+    """(c, s) / |(c, s)| against (cos, sin) of atan2(s, c), and atan2's answers where the norm
+    is 0, infinite or NaN."""
+    import math
+
+    from cotransport_env.control.allocation import unit_direction
+
+    rng = np.random.default_rng(12)
+    for c, s in rng.normal(0, 1, (200, 2)) * 10.0 ** rng.uniform(-6, 6, (200, 1)):
+        a = math.atan2(s, c)
+        np.testing.assert_allclose(unit_direction(c, s), (math.cos(a), math.sin(a)), rtol=0,
+                                   atol=4e-16)
+    assert unit_direction(0.0, 0.0) == (1.0, 0.0)
+    np.testing.assert_allclose(unit_direction(np.inf, 1.0), (1.0, 0.0))
+    assert all(math.isnan(v) for v in unit_direction(np.nan, 1.0))
