@@ -59,3 +59,24 @@ def test_observation_reveals_no_peer_attachment():
     np.testing.assert_array_equal(a[0], b[0])
     s = OBS_SLICES["attachment"]
     assert not np.array_equal(a[3, s], b[3, s])
+
+
+def test_compiled_path_and_compute_agree_bitwise_on_noisy_observations():
+    """thrusts_and_fallback (the compiled controller_block) and compute() (the batched se3 and
+    allocate functions over the same row functions) give the same bits on real observations."""
+    import cotransport_env
+    from cotransport_env.config import load_config
+    from cotransport_env.control.distributed import DistributedWrenchController
+
+    env = cotransport_env.parallel_env("paper_robust", action_mode="residual")
+    ctrl = DistributedWrenchController.from_config(load_config("paper_robust"))
+    rows = []
+    obs, _ = env.reset(seed=3)
+    for _ in range(25):
+        rows.append(np.stack([obs[a] for a in env.agents]))
+        obs, *_ = env.step({a: np.zeros(4, np.float32) for a in env.agents})
+    rows = np.concatenate(rows)
+    f, fallback = ctrl.thrusts_and_fallback(rows)
+    out = ctrl.compute(rows)
+    np.testing.assert_array_equal(out.thrusts, f)
+    np.testing.assert_array_equal(out.allocation.fallback, fallback)

@@ -61,7 +61,7 @@ def test_controller_on_extreme_observations():
     np.testing.assert_array_equal(out.allocation.fallback, fallback)
     # the documented degenerate case: a non-finite share gets the hover share (or zero)
     with np.errstate(all="ignore"):
-        share = out.command.wrench / obs[:, [NUM_QUADROTORS]]
+        share = out.command.wrench * (1.0 / obs[:, [NUM_QUADROTORS]])  # w * (1/N), as computed
     bad = ~np.isfinite(share).all(axis=1)
     assert bad.sum() > 100 and (~bad).sum() > 100  # both kinds are exercised
     hover = np.where(np.isfinite(share[bad, 0]), np.clip(share[bad, 0] / 4, 0, ctrl.f_max), 0.0)

@@ -267,30 +267,48 @@ def allocate_share_row(w0, w1, w2, w3, d, ca, sa, minv, mix, r, f_max, f, info, 
 
 
 @kernel
-def allocation_block(w, d, alpha, minv, mix, r, f_max, thrusts, feasible, finite, info, w_c,
-                     residual, lo, hi):
-    """:func:`allocate_share_row` for rows ``lo .. hi-1``: w (M, 4), d, alpha (M,) in;
+def allocation_block(w, d, alpha, direction, minv, mix, r, f_max, thrusts, feasible, finite,
+                     info, w_c, residual, lo, hi):
+    """:func:`allocate_share_row` for rows ``lo .. hi-1``: w (M, 4), d, alpha (M,) in, and
+    the angle's (cos, sin) as direction (M, 2), or shape (0, 2) to take cos and sin of alpha;
     thrusts (M, 4), feasible, finite, residual (M,) and info (M, 5) (``INFO``) out; w_c (M, 4)
     out, or shape (0, 4) when not wanted."""
     wc, fb, nv = np.empty(4), np.empty(4), np.empty(4)
-    keep_wc = w_c.shape[0] > 0
+    keep_wc, given = w_c.shape[0] > 0, direction.shape[0] > 0
     for i in range(lo, hi):
-        a = alpha[i]
+        if given:
+            ca, sa = direction[i, 0], direction[i, 1]
+        else:
+            ca, sa = math.cos(alpha[i]), math.sin(alpha[i])
         feasible[i], finite[i], residual[i] = allocate_share_row(
-            w[i, 0], w[i, 1], w[i, 2], w[i, 3], d[i], math.cos(a), math.sin(a), minv, mix, r,
-            f_max, thrusts, info, i, wc, fb, nv)
+            w[i, 0], w[i, 1], w[i, 2], w[i, 3], d[i], ca, sa, minv, mix, r, f_max, thrusts,
+            info, i, wc, fb, nv)
         if keep_wc:
             for k in range(4):
                 w_c[i, k] = wc[k]
 
 
-def _allocation_rows(w, d, alpha, minv, mix, r, f_max, thrusts, feasible, finite, info, w_c,
-                     residual):
+def _allocation_rows(w, d, alpha, direction, minv, mix, r, f_max, thrusts, feasible, finite,
+                     info, w_c, residual):
     M = w.shape[0]
     for chunk in numba.prange((M + ALLOCATION_CHUNK - 1) // ALLOCATION_CHUNK):
-        allocation_block(w, d, alpha, minv, mix, r, f_max, thrusts, feasible, finite, info, w_c,
-                         residual, chunk * ALLOCATION_CHUNK,
+        allocation_block(w, d, alpha, direction, minv, mix, r, f_max, thrusts, feasible, finite,
+                         info, w_c, residual, chunk * ALLOCATION_CHUNK,
                          min(M, (chunk + 1) * ALLOCATION_CHUNK))
+
+
+@kernel
+def _unit_rows(c, s, out):
+    for i in range(c.shape[0]):
+        out[i, 0], out[i, 1] = unit_direction(c[i], s[i])
+
+
+def unit_directions(c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """:func:`unit_direction` of every entry: ``c``, ``s`` (...) -> (..., 2) ``(cos, sin)``."""
+    c, s = np.broadcast_arrays(np.asarray(c, float), np.asarray(s, float))
+    out = np.empty((c.size, 2))
+    _unit_rows(np.ascontiguousarray(c).reshape(-1), np.ascontiguousarray(s).reshape(-1), out)
+    return out.reshape(c.shape + (2,))
 
 
 allocation_kernel, allocation_kernel_parallel = serial_and_parallel(_allocation_rows)
@@ -392,6 +410,7 @@ def allocate(
     layout: str = "x",
     solver: str = "osqp",
     backend: str = "auto",
+    direction: np.ndarray | None = None,
 ) -> AllocationResult:
     """Rotor thrusts of eq. (24) with the compensation of eq. (25), and the fallback.
 
@@ -409,6 +428,9 @@ def allocate(
         solver: qpsolvers solver name for ``method="qp"``.
         backend: kept for compatibility; there is one implementation (``"auto"``, ``"numba"``
             and ``"numpy"`` all run it; ``NUMBA_DISABLE_JIT=1`` runs it as plain Python).
+        direction: optional ``(cos alpha, sin alpha)``, shape (..., 2) broadcastable, used by
+            the analytic route instead of the cosine and sine of ``alpha`` (the distributed
+            controller passes the unit vector of its observation, :func:`unit_direction`).
 
     Returns:
         :class:`AllocationResult` over the broadcast batch shape.
@@ -425,8 +447,10 @@ def allocate(
     feasible, finite, residual = np.empty(M, bool), np.empty(M, bool), np.empty(M)
     mix = mixing_matrix(layout, r, c)
     run = allocation_kernel_parallel if M >= PARALLEL_MIN_PROBLEMS else allocation_kernel
-    run(w, d1, a1, mixing_inverse(layout, r, c), mix, r, f_max, thrusts, feasible, finite, info,
-        w_c, residual)
+    rows = np.empty((0, 2)) if direction is None else np.ascontiguousarray(
+        np.broadcast_to(np.asarray(direction, float), shape + (2,)).reshape(-1, 2))
+    run(w, d1, a1, rows, mixing_inverse(layout, r, c), mix, r, f_max, thrusts, feasible, finite,
+        info, w_c, residual)
     if method == "qp" and finite.any():
         from cotransport_env.control.allocation_qp import solve_qp  # qpsolvers only if asked
 

@@ -45,6 +45,7 @@ from cotransport_env.control.allocation import (
     allocate_share_row,
     mixing_inverse,
     unit_direction,
+    unit_directions,
 )
 from cotransport_env.control.observation import (
     ATTACHMENT,
@@ -256,9 +257,12 @@ class DistributedWrenchController:
                          o["ref_jerk"], o["ref_snap"], o["heading"], o["mass"], o["inertia"],
                          self.gains, self.gravity)
         d, cos_a, sin_a = np.moveaxis(o["attachment"], -1, 0)
-        alloc = allocate(cmd.wrench / N[..., None], d, np.arctan2(sin_a, cos_a), self.moment_arm,
-                         self.yaw_coefficient, self.f_max, method=self.method,
-                         layout=self.rotor_layout, solver=self.solver)
+        with np.errstate(divide="ignore"):  # N = 0: a non-finite share (the hover share)
+            q = 1.0 / N  # the share as w * (1 / N), as controller_block computes it
+        alloc = allocate(cmd.wrench * q[..., None], d, np.arctan2(sin_a, cos_a),
+                         self.moment_arm, self.yaw_coefficient, self.f_max, method=self.method,
+                         layout=self.rotor_layout, solver=self.solver,
+                         direction=unit_directions(cos_a, sin_a))
         return ControlOutput(alloc.thrusts, cmd, alloc)
 
     def thrusts_and_fallback(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
