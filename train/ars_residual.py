@@ -63,7 +63,12 @@ if __package__ in (None, ""):  # python train/ars_residual.py: make `train` impo
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from baselines.integral import IntegralGains  # noqa: E402
-from baselines.residual import FEATURE_DIM, ResidualPolicy, base_record  # noqa: E402
+from baselines.residual import (  # noqa: E402
+    FEATURE_DIM,
+    SWITCHES,
+    ResidualPolicy,
+    base_record,
+)
 from cotransport_env.config import Config  # noqa: E402
 from cotransport_env.rollout import run_episodes  # noqa: E402
 from train.common import (  # noqa: E402
@@ -110,12 +115,14 @@ class Args:
 
 
 RESUME_FLAGS = frozenset({"resume", "iterations"})
-DEFAULT_SWITCHES = {"team_scaled": True, "margin_clipped": True}
 
 
 def switches(args: Args) -> dict:
     """The ``ResidualPolicy`` switches (``baselines.residual.SWITCHES``) of a run."""
-    return {"team_scaled": args.team_scaled, "margin_clipped": args.margin_clipped}
+    return {name: getattr(args, name) for name in SWITCHES}
+
+
+DEFAULT_SWITCHES = switches(Args())
 
 
 def population_actor(weights: np.ndarray, robots: int | None = None) -> object:
