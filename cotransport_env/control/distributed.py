@@ -7,7 +7,7 @@ attachment, the nominal m, J and N arrive in the observation.  It keeps no per-r
 
 :func:`controller_block` is the whole computation for a block of robots' observation rows,
 compiled: :func:`control.se3.se3_row` on each row's fields (its reference part once per block
-when the rows share a reference), then :func:`control.allocation.allocate_share_row` on its
+when the rows share a reference), then :func:`control.allocation_rows.allocate_share_row` on its
 share.  :func:`controller_kernel` runs it over chunks of rows (in parallel for large batches)
 and the environments' fused step once per environment.
 :meth:`DistributedWrenchController.compute` returns the intermediate results through the
@@ -42,11 +42,10 @@ from cotransport_env.config import Config
 from cotransport_env.control.allocation import (
     AllocationResult,
     allocate,
-    allocate_share_row,
     mixing_inverse,
-    unit_direction,
     unit_directions,
 )
+from cotransport_env.control.allocation_rows import allocate_share_row, unit_direction
 from cotransport_env.control.observation import (
     ATTACHMENT,
     NUM_QUADROTORS,
@@ -130,7 +129,7 @@ def controller_block(obs, c, s, group, thrusts, feasible, wrench):
 
     Per row: :func:`control.se3.flat_reference_row` and :func:`control.se3.se3_feedback_row`
     (together ``se3_row``) on the row's fields, then
-    :func:`control.allocation.allocate_share_row` on the robot's share ``w / N``.  Rows come
+    :func:`control.allocation_rows.allocate_share_row` on the robot's share ``w / N``.  Rows come
     in groups of ``group`` that observe one broadcast reference (the N robots of one
     environment; 1: every row its own), whose flat attitude is computed once per group, from
     its first row.
