@@ -10,10 +10,16 @@ Cache.  Numba checks a cached kernel against its own source file only, so after 
 kernel that a kernel in another file calls, the caller's cache would be stale.  Here the cache
 lives in a folder named by a digest of every source file of the package: any edit selects a new,
 empty folder, and nothing is ever reused across different sources.  The folder is
-``$NUMBA_CACHE_DIR/<digest>`` when that variable is set, else
+``$NUMBA_CACHE_DIR/cotransport_env-numba/<digest>`` when that variable is set, else
 ``$XDG_CACHE_HOME/cotransport_env/numba/<digest>`` (``~/.cache/...``); when that is not
-writable, a temporary folder (with a warning).  Folders of other digests unused for a week are
-removed.
+writable, a temporary folder (with a warning).
+
+Pruning.  ``NUMBA_CACHE_DIR`` is shared with Numba and every other project that uses it (and is
+sometimes ``.`` or the system temp folder), so the package deletes only what it made itself: in
+its own folder (the parent of the digest folders, tagged with a ``CACHEDIR.TAG`` that says so),
+a folder named by a digest, unused for a week, holding nothing but Numba's cache files
+(``*.nbi``, ``*.nbc``, in Numba's per-source subfolders).  Anything else, there or beside it,
+is never touched.
 
 Error model.  ``error_model="numpy"``: a division by zero gives inf or NaN as in NumPy instead
 of raising ``ZeroDivisionError`` in the middle of a step; the environments then terminate the
@@ -24,6 +30,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 import tempfile
 import time
@@ -65,13 +72,52 @@ def _writable(folder: Path) -> bool:
         return False
 
 
+CACHE_TAG = "CACHEDIR.TAG"
+CACHE_TAG_TEXT = ("Signature: 8a477f597d28d172789f06886806bc55\n"
+                  "# cotransport_env's Numba cache (cotransport_env/jit.py): digest-named folders\n"
+                  "# of compiled kernels, each removed after a week unused.\n")
+DIGEST_NAME = re.compile(r"[0-9a-f]{16}")
+CACHE_FILE_SUFFIXES = (".nbi", ".nbc")
+
+
+def _tag(base: Path) -> bool:
+    """Whether ``base`` is the package's own cache parent: tagged with :data:`CACHE_TAG`, which
+    is written when ``base`` holds nothing but digest folders (a folder the package made, or an
+    older cache of the same layout)."""
+    tag = base / CACHE_TAG
+    if tag.is_file():
+        return tag.read_text().startswith(CACHE_TAG_TEXT.split("\n")[0])
+    if any(p.name != CACHE_TAG and not (DIGEST_NAME.fullmatch(p.name) and p.is_dir())
+           for p in base.iterdir()):
+        return False  # somebody else's folder: never tag, never prune
+    tag.write_text(CACHE_TAG_TEXT)
+    return True
+
+
+def _is_ours(folder: Path) -> bool:
+    """A digest-named real folder holding only Numba cache files (``*.nbi``, ``*.nbc``, in
+    Numba's per-source subfolders), and no links."""
+    if folder.is_symlink() or not folder.is_dir() or not DIGEST_NAME.fullmatch(folder.name):
+        return False
+    for root, dirs, files in os.walk(folder):
+        paths = [Path(root, d) for d in dirs] + [Path(root, f) for f in files]
+        if any(p.is_symlink() for p in paths) or \
+                any(not f.endswith(CACHE_FILE_SUFFIXES) for f in files):
+            return False
+    return True
+
+
 def _prune(parent: Path, keep: str) -> None:
-    """Remove sibling digest folders of ``keep`` that were not used for ``STALE_AFTER_S``."""
+    """Remove the digest folders in ``parent`` other than ``keep`` that the package made and
+    did not use for ``STALE_AFTER_S`` (see the module docstring); nothing when ``parent`` is
+    not the package's own folder."""
     now = time.time()
     try:
+        if not _tag(parent):
+            return
         for other in parent.iterdir():
-            old = now - other.stat().st_mtime > STALE_AFTER_S
-            if other.name != keep and other.is_dir() and old:
+            if other.name != keep and _is_ours(other) \
+                    and now - other.stat().st_mtime > STALE_AFTER_S:
                 shutil.rmtree(other, ignore_errors=True)
     except OSError:
         pass
@@ -82,7 +128,7 @@ def cache_folder() -> Path:
     digest = source_digest()
     user = os.environ.get("NUMBA_CACHE_DIR")
     if user:
-        base = Path(user)
+        base = Path(user) / "cotransport_env-numba"  # not importable: never shadows the package
     else:
         xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
         base = Path(xdg) / "cotransport_env" / "numba"

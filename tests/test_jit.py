@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -80,3 +81,61 @@ def test_import_leaves_the_process_environment_alone():
     out = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, env=clean, capture_output=True,
                          text=True, check=True)
     assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+
+
+def _aged(path: Path, days: float = 10.0) -> Path:
+    old = time.time() - days * 24 * 3600
+    os.utime(path, (old, old))
+    return path
+
+
+def test_import_deletes_only_the_packages_own_stale_cache_folders(tmp_path):
+    """``NUMBA_CACHE_DIR`` is shared (often ``.`` or the temp folder): importing the package
+    must remove only old digest folders it made itself, in its own tagged folder.  The import
+    once deleted every subfolder older than a week, ``src/`` and ``docs/`` of the working
+    directory among them."""
+    user = tmp_path / "my_important_dir"
+    user.mkdir()
+    (user / "thesis.tex").write_text("years of work")
+    _aged(user)
+    lookalike = tmp_path / "0123456789abcdef"  # digest-named, but not in our folder
+    lookalike.mkdir()
+    (lookalike / "x.nbi").write_bytes(b"")
+    _aged(lookalike)
+    ours = tmp_path / "cotransport_env-numba"
+    stale = ours / "fedcba9876543210"  # a digest folder of ours, old: removed
+    sub = stale / ("physics_" + "0" * 40)
+    sub.mkdir(parents=True)
+    (sub / "so3.rotation-1.py311.nbi").write_bytes(b"")
+    (sub / "so3.rotation-1.py311.1.nbc").write_bytes(b"")
+    _aged(stale)
+    mixed = ours / "aaaaaaaaaaaaaaaa"  # digest-named but holding a user's file: kept
+    mixed.mkdir()
+    (mixed / "notes.txt").write_text("not a cache file")
+    _aged(mixed)
+    fresh = ours / "bbbbbbbbbbbbbbbb"  # ours, used yesterday: kept
+    fresh.mkdir()
+    _aged(fresh, 1.0)
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    subprocess.run([sys.executable, "-c", "import cotransport_env"], cwd=ROOT, env=env,
+                   check=True, capture_output=True)
+    assert (user / "thesis.tex").read_text() == "years of work"
+    assert (lookalike / "x.nbi").exists()
+    assert not stale.exists()
+    assert (mixed / "notes.txt").exists() and fresh.is_dir()
+    assert (ours / jit.CACHE_TAG).read_text().startswith("Signature: 8a477f597d28d172789f")
+    assert (ours / jit.source_digest()).is_dir()
+
+
+def test_an_untagged_folder_named_like_ours_is_never_pruned(tmp_path):
+    """A user's own ``cotransport_env-numba`` folder under ``NUMBA_CACHE_DIR`` (not made by the
+    package: it holds other things) is neither tagged nor pruned."""
+    theirs = tmp_path / "cotransport_env-numba"
+    old_digest = theirs / "fedcba9876543210"
+    old_digest.mkdir(parents=True)
+    _aged(old_digest)
+    (theirs / "setup.py").write_text("")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    subprocess.run([sys.executable, "-c", "import cotransport_env"], cwd=ROOT, env=env,
+                   check=True, capture_output=True)
+    assert old_digest.is_dir() and not (theirs / jit.CACHE_TAG).exists()
