@@ -54,6 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from baselines.integral import IntegralGains, IntegralWrenchController
+from baselines.model_file import ModelBytes, ModelFileError, NumpyActor, read_actor_and_record
 from cotransport_env.config import Config
 from cotransport_env.control.actions import margin_clip
 from cotransport_env.control.distributed import DistributedWrenchController
@@ -215,7 +216,8 @@ class ResidualPolicy:
     @classmethod
     def load(cls, path: str | Path, cfg: Config, residual_scale: float | None = None,
              ) -> ResidualPolicy:
-        """The policy of an SB3 PPO zip with the options it records (imports torch)."""
+        """The policy of a policy file with the options it records: an ``.npz`` (NumPy only),
+        or an SB3 PPO ``.zip`` (imports torch; nothing in it is unpickled)."""
         actor, options = load_actor_and_options(path)
         return cls(actor, cfg, residual_scale, **options)
 
@@ -251,22 +253,22 @@ class ResidualPolicy:
                                           self.controller.f_max), obs)
 
 
-def load_actor(path: str | Path) -> object:
-    """The deterministic actor ``features (n, 54) -> actions (n, 4)`` of an SB3 PPO zip."""
+def load_actor(path: str | Path) -> NumpyActor:
+    """The deterministic actor ``features (n, 54) -> actions (n, 4)`` of a policy file."""
     return load_actor_and_options(path)[0]
 
 
-def load_actor_and_options(path: str | Path) -> tuple[object, dict]:
-    """The actor of an SB3 PPO zip and the :class:`ResidualPolicy` options it was trained with
-    (:func:`policy_options` of its ``residual_base`` attribute)."""
-    from stable_baselines3 import PPO
-
-    model = PPO.load(str(path), device="cpu")
+def load_actor_and_options(path: str | Path | ModelBytes) -> tuple[NumpyActor, dict]:
+    """The actor of a policy file (``.npz``, or an SB3 PPO ``.zip`` read without unpickling;
+    ``baselines.model_file``) and the :class:`ResidualPolicy` options it was trained with
+    (:func:`policy_options` of its ``residual_base`` record)."""
+    model = path if isinstance(path, ModelBytes) else ModelBytes.read(path)
+    actor, record = read_actor_and_record(model)
     try:
-        options = policy_options(getattr(model, "residual_base", None))
+        options = policy_options(record)
     except ValueError as err:
-        raise ValueError(f"model {str(path)!r}: {err}") from None
-    return policy_actor(model.policy), options
+        raise ModelFileError(f"model {str(model.path)!r}: {err}") from None
+    return actor, options
 
 
 SWITCHES = ("team_scaled", "margin_clipped")  # the boolean options a record may hold

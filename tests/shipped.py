@@ -1,4 +1,4 @@
-"""The shipped policies, built fresh per call; the SB3 model is loaded once per test session."""
+"""The shipped policies, built fresh per call; each policy file is loaded once per test session."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from pathlib import Path
 from baselines import DistributedWrenchController, IntegralWrenchController
 from cotransport_env.config import Config
 
-MODEL = Path(__file__).resolve().parent.parent / "models" / "residual_hard.zip"
-MIX_MODEL = Path(__file__).resolve().parent.parent / "models" / "residual.zip"
+MODEL = Path(__file__).resolve().parent.parent / "models" / "residual_hard.npz"
+MIX_MODEL = Path(__file__).resolve().parent.parent / "models" / "residual.npz"
 MAPPO_MODEL = Path(__file__).resolve().parent.parent / "models" / "marl" / "mappo_thrust.pt"
 NAMES = ("distributed", "integral", "residual", "residual_mix", "mappo")
 """``mappo``: thrust from scratch (``train/mappo.py``); the IPPO row is not here, as it does not
@@ -18,7 +18,7 @@ fly paper_robust to the time limit (``models/marl/README.md``)."""
 
 @functools.cache
 def residual_actor() -> object:
-    """The deterministic actor of ``models/residual_hard.zip`` (imports torch and SB3 once)."""
+    """The deterministic actor of ``models/residual_hard.npz`` (NumPy only)."""
     from baselines.residual import load_actor
 
     return load_actor(MODEL)
@@ -26,7 +26,7 @@ def residual_actor() -> object:
 
 @functools.cache
 def mix_actor_and_options() -> tuple[object, dict]:
-    """The actor of ``models/residual.zip`` and the ``ResidualPolicy`` options it records
+    """The actor of ``models/residual.npz`` and the ``ResidualPolicy`` options it records
     (its base's integral gains, feature kind, team scaling)."""
     from baselines.residual import load_actor_and_options
 

@@ -37,10 +37,11 @@ its models are not PPO zips).
 ## Run folder (``--run-dir``)
 ``state.json`` (iteration, W, the best W and its validation score, wall and CPU time: written
 atomically after every iteration, the commit point of ``--resume``), ``curve.csv`` (one row per
-iteration) and ``curve.png`` (at the end), ``best.zip``/``last.zip`` (SB3 PPO zips whose linear
-actor is ``W``, loadable by ``baselines.residual.ResidualPolicy.load``), ``args.json``.
-Validation every ``--validate-every`` iterations on the mixture's validation cells (seeds
-900 000 + k); the best ``W`` by validation score is ``best.zip``.  SIGINT/SIGTERM stop after the
+iteration) and ``curve.png`` (at the end), ``best.npz``/``last.npz`` (policy files, weights
+only, whose linear actor is ``W``; ``baselines.model_file``) with ``best.zip``/``last.zip`` (the
+same as SB3 PPO zips), each loadable by ``baselines.residual.ResidualPolicy.load``,
+``args.json``.  Validation every ``--validate-every`` iterations on the mixture's validation
+cells (seeds 900 000 + k); the best ``W`` by validation score is ``best.npz``.  SIGINT/SIGTERM stop after the
 current iteration (exit 130/143).
 
 Seeds: iteration ``t`` of run seed ``s`` draws episode seeds ``TRAIN_SEED_BASE + 100 000 s +
@@ -63,6 +64,7 @@ if __package__ in (None, ""):  # python train/ars_residual.py: make `train` impo
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from baselines.integral import IntegralGains  # noqa: E402
+from baselines.model_file import ModelFileError, NumpyActor, policy_file_bytes  # noqa: E402
 from baselines.residual import (  # noqa: E402
     FEATURE_DIM,
     SWITCHES,
@@ -70,11 +72,11 @@ from baselines.residual import (  # noqa: E402
     base_record,
 )
 from cotransport_env.config import Config  # noqa: E402
+from cotransport_env.files import atomic_write  # noqa: E402
 from cotransport_env.rollout import run_episodes  # noqa: E402
 from train.common import (  # noqa: E402
     VALIDATION_SEED,
     UsageError,
-    atomic_write,
     check_integers,
     cli,
     dataclass_parser,
@@ -233,7 +235,8 @@ def iteration(theta: np.ndarray, t: int, args: Args, mixture: Mixture, base: Int
 
 def ppo_zip(theta: np.ndarray, base: IntegralGains, path: Path, options: dict | None = None,
             ) -> None:
-    """Write ``theta`` as the linear actor of an SB3 PPO zip (``residual_base`` recorded), so
+    """Write ``theta`` as the linear actor of an SB3 PPO zip (``residual_base`` recorded), and
+    the same as a policy file beside it (``.npz``, ``baselines.model_file``: weights only), so
     that ``ResidualPolicy.load`` and ``train/evaluate.py`` fly it like every residual."""
     import gymnasium as gym
     import torch
@@ -251,15 +254,22 @@ def ppo_zip(theta: np.ndarray, base: IntegralGains, path: Path, options: dict | 
     model.residual_base = base_record(base, "own",
                                       **(DEFAULT_SWITCHES if options is None else options))
     atomic_write(path, model.save)
+    actor = NumpyActor((np.asarray(theta, np.float32),), (np.zeros(4, np.float32),))
+    data = policy_file_bytes(actor, model.residual_base)
+    atomic_write(path.with_suffix(".npz"), lambda f: f.write(data))
 
 
 def initial_weights(path: str) -> np.ndarray:
-    """The (4, FEATURE_DIM) weights of a linear residual zip (``--init``)."""
+    """The (4, FEATURE_DIM) weights of a linear residual policy file (``--init``: ``.npz`` or
+    an SB3 zip, read without unpickling)."""
     from baselines.residual import load_actor
 
     if not Path(path).is_file():
-        raise UsageError(f"--init {path}: no such file; allowed: a residual zip")
-    actor = load_actor(path)
+        raise UsageError(f"--init {path}: no such file; allowed: a residual .npz or .zip")
+    try:
+        actor = load_actor(path)
+    except ModelFileError as err:
+        raise UsageError(f"--init: {err}") from None
     theta = np.asarray(actor(np.eye(FEATURE_DIM, dtype=np.float32)), float).T
     x = np.random.default_rng(0).standard_normal((8, FEATURE_DIM)).astype(np.float32)
     if not np.allclose(actor(x), x @ theta.T.astype(np.float32), atol=1e-4):

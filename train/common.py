@@ -17,13 +17,10 @@ stay apart while ``M N < 1000`` and there are fewer than 100 resumes).
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-import tempfile
 from collections.abc import Callable
 from dataclasses import asdict
-from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 from cotransport_env.rollout import Episodes, run_episodes  # noqa: F401 (re-exported)
 
@@ -83,26 +80,6 @@ def dataclass_parser(cls: type, description: str, types: dict[str, type] | None 
             p.add_argument(flag, type=(types or {}).get(name, type(default)), default=default,
                            help=text)
     return p
-
-
-def atomic_write(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
-    """Write a file through ``write(fileobj)`` atomically: a temporary file in the same folder,
-    flushed and fsync'ed, then ``os.replace``d over ``path``.  If ``write`` raises, ``path`` is
-    untouched and the temporary file removed."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600 files
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 class UsageError(ValueError):

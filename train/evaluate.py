@@ -6,8 +6,8 @@
 Policies: ``controller`` (``baselines.DistributedWrenchController``), ``integral``
 (``baselines.IntegralWrenchController`` with its default gains), ``integral_tuned`` (the gains
 of ``configs/baselines/integral_tuned.yaml``, from ``train/tune_integral.py``), ``residual``
-(``--model``, default ``models/residual.zip``) and any ``--extra-model NAME=PATH``
-(residual zips, or ``.pt`` policies of ``train/ippo.py`` and ``train/mappo.py`` through
+(``--model``, default ``models/residual.npz``) and any ``--extra-model NAME=PATH``
+(residual policy files, ``.npz`` or SB3 ``.zip``, or ``.pt`` policies of ``train/ippo.py`` and ``train/mappo.py`` through
 ``train.marl_common.MarlPolicy``) and any ``--rllib NAME=RUN_DIR`` (runs of
 ``train/rllib_ppo.py``, through ``train.rllib_ppo.RLlibPolicy``; needs the ``rllib`` extra).
 The first three are the baselines every other policy is compared with.
@@ -65,7 +65,7 @@ from train.suite import (  # noqa: E402
 from train.tune_integral import TUNED_PATH, load_gains  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_MODEL = ROOT / "models" / "residual.zip"
+DEFAULT_MODEL = ROOT / "models" / "residual.npz"
 BASELINES = ("controller", "integral", "integral_tuned")
 REFERENCES = ("centralised", "centralised_pd")  # the upper row (module docstring)
 POLICIES = BASELINES + ("residual",) + REFERENCES
@@ -80,7 +80,7 @@ class Args:
     scenario: list[str] = field(default_factory=list)  # scenarios as one ad-hoc suite instead
     policy: list[str] = field(default_factory=list)  # subset of POLICIES (default all)
     method: list[str] = field(default_factory=list)  # alias of --policy
-    model: str = str(DEFAULT_MODEL)  # SB3 PPO zip of the residual policy
+    model: str = str(DEFAULT_MODEL)  # residual policy file (.npz, or an SB3 PPO .zip)
     extra_model: list[str] = field(default_factory=list)  # NAME=PATH: residual .zip, IPPO/MAPPO .pt
     rllib: list[str] = field(default_factory=list)  # train/rllib_ppo.py runs, NAME=RUN_DIR
     episodes: int | None = None  # per cell and policy (default the suite's: 50)
@@ -115,42 +115,25 @@ def file_record(path: str | Path) -> dict:
     return {"path": portable(path), "sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest()}
 
 
-def load_residual_actor(path: str | Path) -> object:
-    """The actor of a residual PPO zip, checked to be one (54 features in, 4 actions out)."""
-    return load_residual(path)[0]
+def load_residual(path: str | Path) -> tuple[object, dict, dict]:
+    """The actor of a residual policy file (``.npz``, or an SB3 zip read without unpickling;
+    checked: 54 features in, 4 actions out), the ``ResidualPolicy`` options it records, and
+    the file's record (:func:`file_record` of exactly the bytes that were loaded)."""
+    from baselines.model_file import ModelBytes
+    from baselines.residual import load_actor_and_options
+
+    model = ModelBytes.read(path)
+    actor, options = load_actor_and_options(model)
+    return actor, options, {"path": portable(path), "sha256": model.sha256}
 
 
-def load_residual(path: str | Path) -> tuple[object, dict]:
-    """The actor of a residual PPO zip (checked as in :func:`load_residual_actor`) and the
-    ``ResidualPolicy`` options it records (``baselines.residual.policy_options``)."""
-    from baselines.residual import FEATURE_DIM, policy_actor, policy_options
-
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"model {str(path)!r}: no such file")
-    from stable_baselines3 import PPO
-
-    try:
-        model = PPO.load(str(p), device="cpu")
-    except Exception as err:  # noqa: BLE001 (any failure means: not a usable zip)
-        raise ValueError(f"model {str(path)!r}: not a loadable SB3 PPO zip "
-                         f"({type(err).__name__}: {err})") from None
-    obs, act = model.observation_space.shape, model.action_space.shape
-    if obs != (FEATURE_DIM,) or act != (4,):
-        raise ValueError(f"model {str(path)!r} takes observations {obs} and gives actions "
-                         f"{act}; a residual policy takes ({FEATURE_DIM},) features and gives "
-                         "(4,) actions (is it a model of another task?)")
-    try:
-        options = policy_options(getattr(model, "residual_base", None))
-    except ValueError as err:
-        raise ValueError(f"model {str(path)!r}: {err}") from None
-    return policy_actor(model.policy), options
-
-
-def make_policies(names: list[str], models: dict[str, str]) -> dict[str, object]:
-    """Factories ``cfg -> policy`` for the named policies; residual models are loaded and
-    checked here, once."""
-    out = {}
+def make_policies(names: list[str], models: dict[str, str],
+                  records: dict[str, dict] | None = None) -> dict[str, object]:
+    """Factories ``cfg -> policy`` for the named policies; models are loaded and checked here,
+    once, and their :func:`file_record` put in ``records`` at that moment (a residual's is
+    the hash of exactly the bytes loaded)."""
+    out: dict[str, object] = {}
+    records = {} if records is None else records
     for name in names:
         if name == "controller":
             out[name] = DistributedWrenchController.from_config
@@ -178,14 +161,18 @@ def make_policies(names: list[str], models: dict[str, str]) -> dict[str, object]
         else:
             from baselines.residual import ResidualPolicy
 
-            actor, options = load_residual(models[name])
+            actor, options, records[name] = load_residual(models[name])
             out[name] = lambda cfg, a=actor, o=options: ResidualPolicy(a, cfg, **o)
+        if name in models and name not in records:  # hashed when checked, before flying
+            p = models[name]
+            records[name] = file_record(rllib_module_file(p) if p.startswith(RLLIB) else p)
     return out
 
 
-def prepare(args: Args) -> tuple[list[Suite], dict[str, object], dict[str, str]]:
+def prepare(args: Args) -> tuple[list[Suite], dict[str, object], dict[str, str], dict]:
     """Check everything named before anything is flown: suites (every cell loaded and
-    hover-checked), scenarios, policies, models, episodes, steps and seeds."""
+    hover-checked), scenarios, policies, models, episodes, steps and seeds.  Returns the
+    suites, the policy factories, the model paths by name and the models' file records."""
     if args.suite and args.scenario:
         raise ValueError("give --suite or --scenario, not both")
     suites = [scenario_suite(args.scenario)] if args.scenario else \
@@ -214,7 +201,9 @@ def prepare(args: Args) -> tuple[list[Suite], dict[str, object], dict[str, str]]
     if unknown:
         raise ValueError(f"unknown policy {unknown}; allowed: {list(POLICIES)} or an "
                          "--extra-model name")
-    return suites, make_policies(list(dict.fromkeys(names)), models), models
+    records: dict[str, dict] = {}
+    policies = make_policies(list(dict.fromkeys(names)), models, records)
+    return suites, policies, models, records
 
 
 RLLIB = "rllib:"  # marks a --rllib run folder among the models
@@ -251,7 +240,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     Returns ``{cell: {summary, compare, ...}}`` over all suites run."""
     args = parse_args(argv)
-    suites, policies, models = prepare(args)
+    suites, policies, models, records = prepare(args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results, suite_meta = {}, {}
@@ -268,8 +257,7 @@ def main(argv: list[str] | None = None) -> dict:
     print(text)
     (out / "table.txt").write_text(text + "\n")
     write_csvs(results, out)
-    used = {n: file_record(p) if not p.startswith(RLLIB) else file_record(rllib_module_file(p))
-            for n, p in models.items() if n in policies}
+    used = {n: r for n, r in records.items() if n in policies}
     if "integral_tuned" in policies:
         used["integral_tuned"] = file_record(TUNED_PATH)
     rllib = [n for n in used if str(models.get(n, "")).startswith(RLLIB)]

@@ -38,10 +38,10 @@ from cotransport_env.config import ConfigError, load_config, to_dict
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.control.observation import OBS_DIM
 from cotransport_env.envs.task import TransportTask
+from cotransport_env.files import atomic_write
 from train.common import (
     VALIDATION_SEED,
     UsageError,
-    atomic_write,
     check_integers,
     dataclass_parser,
     explicit_flags,

@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import json
 import math
-import pickle
 import sys
 import time
 from collections.abc import Callable
@@ -55,6 +54,13 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from baselines.integral import IntegralGains, IntegralWrenchController  # noqa: E402
+from baselines.model_file import (  # noqa: E402
+    ModelBytes,
+    ModelFileError,
+    actor_of_policy,
+    load_ppo,
+    policy_file_bytes,
+)
 from baselines.residual import (  # noqa: E402
     FEATURE_DIM,
     FEATURE_KINDS,
@@ -67,10 +73,10 @@ from baselines.residual import (  # noqa: E402
 )
 from cotransport_env.config import Config, ConfigError, load_config, parse_yaml, to_dict  # noqa: E402
 from cotransport_env.control.distributed import DistributedWrenchController  # noqa: E402
+from cotransport_env.files import atomic_write  # noqa: E402
 from train.common import (  # noqa: E402
     VALIDATION_SEED,
     UsageError,
-    atomic_write,
     check_integers,
     cli,
     dataclass_parser,
@@ -87,6 +93,7 @@ from train.run_folder import (  # noqa: E402
     read_run_file,
     remove_stale_temporaries,
     repair_curve,
+    restore_normaliser,
     save_checkpoint,
     stop_on_signals,
 )
@@ -354,6 +361,9 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
             if score < state.get("best_rms", np.inf):
                 state["best_rms"] = score
                 atomic_write(run_dir / "best.zip", self.model.save)
+                policy_file = policy_file_bytes(actor_of_policy(self.model.policy),
+                                                self.model.residual_base)
+                atomic_write(run_dir / "best.npz", lambda f: f.write(policy_file))
             save_checkpoint(run_dir, self.model, state)
             append_row(curve, row)
 
@@ -414,7 +424,6 @@ def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object,
                                                     IntegralGains | None, Mixture | None]:
     """The run of ``args.resume``: every file checked (a bad one named) before the model is
     loaded, options compared with the run's own, ``curve.csv`` cut back to the checkpoint."""
-    from stable_baselines3 import PPO
 
     run_dir = Path(args.resume)
     if not run_dir.is_dir():
@@ -432,8 +441,6 @@ def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object,
     if not isinstance(state, dict) or not isinstance(state.get("num_timesteps"), int):
         raise UsageError(f"{run_dir / 'state.json'} is unreadable (the run state: no "
                          f"integer num_timesteps)")
-    norm = read_run_file(run_dir / "vecnormalize.pkl", pickle.load,
-                         "reward normalisation statistics")
     last = run_dir / "last.zip"
     hint = (f"; {run_dir / 'best.zip'} is there: copy it over last.zip to resume from the best "
             f"checkpoint" if (run_dir / "best.zip").is_file() else "")
@@ -444,10 +451,12 @@ def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object,
     base, mixture = run_base_and_mixture(run_dir, saved)
     env = make_env(cfg, saved.num_envs, train_seed(saved.seed) + 1000 * state["resumes"], base,
                    mixture, saved.features)
-    norm.set_venv(env.venv)
-    model = read_run_file(last, lambda f: PPO.load(f, env=norm, device="cpu",
-                                                   tensorboard_log=str(run_dir / "tb")),
-                          "the last checkpoint", hint)
+    restore_normaliser(run_dir / "vecnormalize.npz", env)
+    try:
+        model = load_ppo(ModelBytes.read(last), env=env, device="cpu",
+                         tensorboard_log=str(run_dir / "tb"))
+    except ModelFileError as err:
+        raise UsageError(f"{err} (the last checkpoint){hint}") from None
     freeze_actor_biases(model.policy)
     repair_curve(run_dir / "curve.csv", model.num_timesteps, state.get("curve_row"))
     keep = {k: getattr(args, k) for k in ("total_timesteps", "progress_bar") if k in given}

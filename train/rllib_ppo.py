@@ -44,9 +44,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from cotransport_env.config import Config, load_config  # noqa: E402
 from cotransport_env.control.distributed import DistributedWrenchController  # noqa: E402
 from cotransport_env.control.policy import AgentObs, act_per_agent, thrust_to_action  # noqa: E402
+from cotransport_env.files import atomic_write  # noqa: E402
 from train.common import (  # noqa: E402
     UsageError,
-    atomic_write,
     cli,
     dataclass_parser,
     explicit_flags,

@@ -4,13 +4,13 @@
 |----------------------|--------------------------------------|------------------------------|
 | ``last.zip``         | at the start, every validation, end  | SB3 model to resume          |
 | ``best.zip``         | when the validation error improved   | best model (evaluation)      |
-| ``vecnormalize.pkl`` | after ``last.zip``                   | reward normalisation         |
+| ``vecnormalize.npz`` | after ``last.zip``                   | reward normalisation (arrays)|
 | ``state.json``       | after both: the commit point         | counters, ``wall_s``, best   |
 | ``curve.csv``        | one row after each checkpoint        | validation curve             |
 
-Every file is replaced atomically (``train.common.atomic_write``).  A run killed at any instant
-therefore resumes from the checkpoint that ``state.json`` describes, losing at most the steps
-since; :func:`repair_curve` cuts ``curve.csv`` back to that checkpoint, and
+Every file is replaced atomically (``cotransport_env.files.atomic_write``).  A run killed at any
+instant therefore resumes from the checkpoint that ``state.json`` describes, losing at most the
+steps since; :func:`repair_curve` cuts ``curve.csv`` back to that checkpoint, and
 :func:`remove_stale_temporaries` deletes what the kill left half-written.
 """
 
@@ -19,7 +19,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import pickle
 import shutil
 import signal
 import sys
@@ -28,11 +27,14 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
-from train.common import UsageError, atomic_write
+import numpy as np
+
+from cotransport_env.files import atomic_write
+from train.common import UsageError
 
 RUN_FILES = ("args.json", "config.yaml", "state.json", "last.zip", "best.zip",
-             "vecnormalize.pkl", "curve.csv", "curve.png", "tb",
-             "last.pt", "best.pt")  # the last two: train/ippo.py and train/mappo.py
+             "vecnormalize.npz", "curve.csv", "curve.png", "tb",
+             "last.pt", "best.pt", "best.npz", "last.npz")  # the last two: train/ippo.py and train/mappo.py
 CURVE_HEADER = "timesteps,wall_s,rms_pos_residual_m,rms_pos_controller_m"
 
 
@@ -102,12 +104,69 @@ def read_run_file(path: Path, read: Callable[[IO[bytes]], Any], what: str,
                          ) from None
 
 
+SCALARS = ("clip_obs", "clip_reward", "gamma", "epsilon", "norm_obs", "norm_reward")
+
+
+def normaliser_arrays(norm: object) -> dict[str, np.ndarray]:
+    """The statistics of an SB3 ``VecNormalize`` as named arrays: the return statistics and
+    the per-copy discounted returns, the observation statistics when it normalises those,
+    and its settings."""
+    out = {"ret_mean": norm.ret_rms.mean, "ret_var": norm.ret_rms.var,
+           "ret_count": norm.ret_rms.count, "returns": norm.returns}
+    if norm.norm_obs:
+        out |= {"obs_mean": norm.obs_rms.mean, "obs_var": norm.obs_rms.var,
+                "obs_count": norm.obs_rms.count}
+    return {k: np.asarray(v) for k, v in out.items()} | \
+        {k: np.asarray(getattr(norm, k)) for k in SCALARS}
+
+
+def normaliser_bytes(norm: object) -> bytes:
+    """:func:`normaliser_arrays` as an ``.npz`` of numbers (never a pickle: a pickle can run
+    code when loaded)."""
+    import io
+
+    buf = io.BytesIO()
+    np.savez(buf, **normaliser_arrays(norm))
+    return buf.getvalue()
+
+
+def restore_normaliser(path: Path, norm: object) -> None:
+    """Set the statistics of the fresh ``VecNormalize`` ``norm`` from ``path``
+    (:func:`normaliser_bytes`), each entry checked for name, shape, finiteness and sign against
+    ``norm``'s own (a :class:`UsageError` naming the file and the entry otherwise)."""
+    def read(f: IO[bytes]) -> dict:
+        with np.load(f, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+
+    stats = read_run_file(path, read, "reward normalisation statistics")
+    want = normaliser_arrays(norm)
+    if set(stats) != set(want):
+        raise UsageError(f"{path}: entries {sorted(stats)}; allowed: exactly {sorted(want)}")
+    for name, value in stats.items():
+        shape = want[name].shape
+        if value.shape != shape or value.dtype.kind not in "fiub" or not np.all(np.isfinite(value)):
+            raise UsageError(f"{path}: {name} has shape {value.shape} ({value.dtype}); allowed: "
+                             f"finite numbers of shape {shape}")
+        if name.endswith(("_var", "_count")) and np.any(value < 0):
+            raise UsageError(f"{path}: {name} is negative; allowed: >= 0")
+    for name in SCALARS:
+        if not np.isclose(float(stats[name]), float(want[name])):
+            raise UsageError(f"{path}: {name} {stats[name].item()}; this run uses "
+                             f"{want[name].item()}")
+    rms_of = {"ret": norm.ret_rms} | ({"obs": norm.obs_rms} if norm.norm_obs else {})
+    for prefix, rms in rms_of.items():
+        rms.mean = stats[f"{prefix}_mean"].astype(float)
+        rms.var = stats[f"{prefix}_var"].astype(float)
+        rms.count = float(stats[f"{prefix}_count"])
+    norm.returns = stats["returns"].astype(float)
+
+
 def save_checkpoint(run_dir: Path, model: object, state: dict) -> None:
-    """``last.zip`` (model), ``vecnormalize.pkl`` and then ``state.json``, each atomically:
+    """``last.zip`` (model), ``vecnormalize.npz`` and then ``state.json``, each atomically:
     ``state.json`` is the commit point, so everything it describes is on disk before it."""
     atomic_write(run_dir / "last.zip", model.save)
-    env = model.get_env()
-    atomic_write(run_dir / "vecnormalize.pkl", lambda f: pickle.dump(env, f))
+    data = normaliser_bytes(model.get_env())
+    atomic_write(run_dir / "vecnormalize.npz", lambda f: f.write(data))
     state["num_timesteps"] = int(model.num_timesteps)
     atomic_write(run_dir / "state.json", lambda f: f.write(json.dumps(state, indent=1).encode()))
 

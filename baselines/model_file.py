@@ -1,0 +1,381 @@
+"""Residual policy files: a weights-only format that cannot run code, and SB3 zips loaded
+without unpickling.
+
+Why: SB3 stores several attributes of a model in its zip as base64 cloudpickle (the
+``:serialized:`` entries of ``data``) and unpickles them on ``PPO.load``.  Pickle can run any
+code, so a model file from elsewhere was a program: a copy of ``models/residual.zip`` with one
+added entry ran ``os.system`` under ``ResidualPolicy.load``.
+
+## The policy file (``.npz``, what ``models/`` ships)
+A NumPy archive read with ``allow_pickle=False`` (strings and numbers only):
+
+| key          | dtype   | shape                 | meaning                                      |
+|--------------|---------|-----------------------|----------------------------------------------|
+| ``format``   | str     | ()                    | ``FORMAT``                                   |
+| ``options``  | str     | ()                    | JSON: the ``residual_base`` record of the    |
+|              |         |                       | model (``baselines.residual.base_record``)   |
+| ``activation`` | str   | ()                    | hidden-layer activation, one of ACTIVATIONS  |
+| ``weight_k`` | float32 | (out_k, in_k)         | layer k, ``k = 0 .. L``; ``in_0 = 54``       |
+| ``bias_k``   | float32 | (out_k,)              | ``out_L = 4`` (the four rotor residuals)     |
+
+The actor is ``a = W_L h_L + b_L`` with ``h_0 = x`` (the features) and ``h_{k+1} =
+act(W_k h_k + b_k)``: the deterministic output of SB3's ``ActorCriticPolicy`` (mean action,
+before clipping).  Every array is checked at load (names, shapes chaining from 54 to 4,
+finiteness).  ``export_npz`` writes one from an SB3 zip.
+
+## SB3 zips (training checkpoints; ``--resume``, ``--init``, older models)
+:func:`load_ppo` reads ``data`` as JSON first.  Each ``:serialized:`` entry a PPO model of this
+project has is rebuilt from the readable fields SB3 writes beside it (spaces from their bounds,
+schedules from their ``ConstantSchedule(val=...)`` text, the policy and buffer classes by name,
+``policy_kwargs`` from its fields with the activation from an allow-list) and handed to SB3 as
+``custom_objects``, so SB3 skips it.  Any other serialized entry is refused before SB3 runs, and
+SB3's unpickler is replaced by one that raises for the duration of the load, so nothing is
+unpickled.  SB3 reads the ``.pth`` tensors with ``torch.load(weights_only=True)``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import json
+import re
+import zipfile
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cotransport_env.files import atomic_write
+
+FORMAT = "cotransport_env.residual_policy.v1"
+FEATURE_DIM, ACTION_DIM = 54, 4  # baselines.residual.FEATURE_DIM; rotor residuals per robot
+ACTIVATIONS = ("tanh", "relu")
+TORCH_ACTIVATIONS = {"<class 'torch.nn.modules.activation.Tanh'>": "tanh",
+                     "<class 'torch.nn.modules.activation.ReLU'>": "relu"}
+NOT_NEEDED = ("_last_obs", "_last_episode_starts", "_last_original_obs", "ep_info_buffer",
+              "ep_success_buffer")  # run-time buffers SB3 rebuilds when they are None
+POLICY_KWARGS = ("net_arch", "activation_fn", "log_std_init", "ortho_init")
+
+
+class ModelFileError(ValueError):
+    """A model file that cannot be used; the message names the file and what is wrong."""
+
+
+@dataclass(frozen=True)
+class ModelBytes:
+    """The bytes of a model file as read once: what is loaded and what results record.
+
+    Attributes:
+        path: the file.
+        data: its contents.
+    """
+
+    path: Path
+    data: bytes
+
+    @property
+    def sha256(self) -> str:
+        """Hex sha256 of exactly the bytes loaded."""
+        return hashlib.sha256(self.data).hexdigest()
+
+    @classmethod
+    def read(cls, path: str | Path) -> ModelBytes:
+        """Read ``path`` (a missing file is a :class:`ModelFileError` naming it)."""
+        p = Path(path)
+        if not p.is_file():
+            raise ModelFileError(f"model {str(path)!r}: no such file; allowed: a residual "
+                                 f"policy .npz or an SB3 PPO .zip")
+        return cls(p, p.read_bytes())
+
+
+@dataclass(frozen=True)
+class NumpyActor:
+    """The deterministic residual actor as NumPy arrays (see the module table).
+
+    Attributes:
+        weights: ``W_k`` (out_k, in_k) float32.
+        biases: ``b_k`` (out_k,) float32.
+        activation: hidden-layer activation (one of :data:`ACTIVATIONS`).
+    """
+
+    weights: tuple[np.ndarray, ...]
+    biases: tuple[np.ndarray, ...]
+    activation: str = "tanh"
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Actions (n, 4) float32 of features (n, 54)."""
+        act = np.tanh if self.activation == "tanh" else (lambda v: np.maximum(v, 0.0))
+        h = np.asarray(x, np.float32)
+        for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            h = h @ w.T + b
+            if k < len(self.weights) - 1:
+                h = act(h)
+        return h
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The ``weight_k`` and ``bias_k`` entries of the policy file."""
+        out = {}
+        for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            out[f"weight_{k}"], out[f"bias_{k}"] = w, b
+        return out
+
+
+def check_actor(actor: NumpyActor, where: str) -> NumpyActor:
+    """``actor`` if its layers chain from 54 features to 4 actions and are finite."""
+    if actor.activation not in ACTIVATIONS:
+        raise ModelFileError(f"{where}: activation {actor.activation!r}; allowed: "
+                             f"{ACTIVATIONS}")
+    width = FEATURE_DIM
+    for k, (w, b) in enumerate(zip(actor.weights, actor.biases, strict=True)):
+        if w.ndim != 2 or w.shape[1] != width or b.shape != (w.shape[0],):
+            raise ModelFileError(
+                f"{where}: weight_{k} {w.shape} and bias_{k} {b.shape}; allowed: ({'n'}, "
+                f"{width}) and (n,) (layers chain from {FEATURE_DIM} features to "
+                f"{ACTION_DIM} actions)")
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
+            raise ModelFileError(f"{where}: weight_{k} or bias_{k} is not finite")
+        width = w.shape[0]
+    if not actor.weights or width != ACTION_DIM:
+        raise ModelFileError(f"{where}: the last layer gives {width} actions; allowed: "
+                             f"{ACTION_DIM} (is it a model of another task?)")
+    return actor
+
+
+# ---------------------------------------------------------------------------------------------
+# The .npz policy file
+
+
+def policy_file_bytes(actor: NumpyActor, options: dict) -> bytes:
+    """The ``.npz`` policy file of ``actor`` with the ``residual_base`` record ``options``."""
+    check_actor(actor, "policy file")
+    buf = io.BytesIO()
+    np.savez(buf, format=np.array(FORMAT), options=np.array(json.dumps(options, sort_keys=True)),
+             activation=np.array(actor.activation),
+             **{k: np.asarray(v, np.float32) for k, v in actor.arrays().items()})
+    return buf.getvalue()
+
+
+def read_policy_file(model: ModelBytes) -> tuple[NumpyActor, dict]:
+    """The actor and ``residual_base`` record of a ``.npz`` policy file, every entry checked."""
+    where = f"model {str(model.path)!r}"
+    try:
+        with np.load(io.BytesIO(model.data), allow_pickle=False) as z:
+            entries = {k: z[k] for k in z.files}
+    except Exception as err:  # noqa: BLE001 (zip, format and pickle refusals alike)
+        raise ModelFileError(f"{where}: not a readable .npz policy file ({type(err).__name__}: "
+                             f"{err})") from None
+    if str(entries.get("format", "")) != FORMAT:
+        raise ModelFileError(f"{where}: format {str(entries.get('format'))!r}; allowed: "
+                             f"{FORMAT!r}")
+    n = sum(1 for k in entries if k.startswith("weight_"))
+    expected = {"format", "options", "activation"} | {f"{p}_{k}" for k in range(n)
+                                                      for p in ("weight", "bias")}
+    if set(entries) != expected:
+        raise ModelFileError(f"{where}: entries {sorted(entries)}; allowed: exactly "
+                             f"{sorted(expected)}")
+    try:
+        options = json.loads(str(entries["options"]))
+    except json.JSONDecodeError as err:
+        raise ModelFileError(f"{where}: options is not JSON ({err})") from None
+    if not (options is None or isinstance(options, dict)):
+        raise ModelFileError(f"{where}: options {options!r}; allowed: a JSON object")
+    layers = [(entries[f"weight_{k}"], entries[f"bias_{k}"]) for k in range(n)]
+    if any(a.dtype.kind != "f" for layer in layers for a in layer):
+        raise ModelFileError(f"{where}: weights must be floating point arrays")
+    actor = NumpyActor(tuple(w.astype(np.float32) for w, _ in layers),
+                       tuple(b.astype(np.float32) for _, b in layers),
+                       str(entries["activation"]))
+    return check_actor(actor, where), options
+
+
+# ---------------------------------------------------------------------------------------------
+# SB3 zips without unpickling
+
+
+def read_zip_data(model: ModelBytes) -> dict:
+    """The ``data`` JSON of an SB3 zip (read as JSON only; nothing is unpickled)."""
+    where = f"model {str(model.path)!r}"
+    try:
+        with zipfile.ZipFile(io.BytesIO(model.data)) as z:
+            data = json.loads(z.read("data"))
+    except zipfile.BadZipFile:
+        raise ModelFileError(f"{where}: not a zip archive (truncated, or another kind of file); "
+                             f"allowed: a residual policy .npz or an SB3 PPO .zip") from None
+    except KeyError:
+        raise ModelFileError(f"{where}: a zip without SB3's 'data' entry; allowed: an SB3 PPO "
+                             f".zip") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ModelFileError(f"{where}: its 'data' entry is not JSON ({err})") from None
+    if not isinstance(data, dict):
+        raise ModelFileError(f"{where}: its 'data' entry is not a JSON object")
+    return data
+
+
+def serialized_keys(data: dict) -> list[str]:
+    """The entries of ``data`` that SB3 would unpickle."""
+    return [k for k, v in data.items() if isinstance(v, dict) and ":serialized:" in v]
+
+
+def _class_name(item: dict) -> str:
+    """``ActorCriticPolicy`` from SB3's readable ``__init__`` field of a serialized class."""
+    m = re.match(r"<function (\w+)\.__init__ at", str(item.get("__init__", "")))
+    return f"{item.get('__module__')}.{m.group(1) if m else '?'}"
+
+
+def _box(item: dict, key: str, where: str) -> object:
+    import gymnasium as gym
+
+    if item.get(":type:") != "<class 'gymnasium.spaces.box.Box'>":
+        raise ModelFileError(f"{where}: {key} is {item.get(':type:')}; allowed: a Box")
+    try:
+        shape, dtype = tuple(int(n) for n in item["_shape"]), np.dtype(item["dtype"])
+        low, high = (np.array(str(item[b]).strip("[]").split(), float).astype(dtype)
+                     for b in ("low", "high"))
+        return gym.spaces.Box(low.reshape(shape), high.reshape(shape), shape, dtype)
+    except (KeyError, TypeError, ValueError) as err:
+        raise ModelFileError(f"{where}: {key} has unreadable bounds ({err})") from None
+
+
+def _schedule(item: dict, key: str, where: str) -> object:
+    from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule
+
+    m = re.fullmatch(r"ConstantSchedule\(val=([-+0-9.eE]+|inf)\)",
+                     str(item.get("value_schedule", "")))
+    if item.get(":type:") != "<class 'stable_baselines3.common.utils.FloatSchedule'>" or not m:
+        raise ModelFileError(f"{where}: {key} is {item.get('value_schedule')!r}; allowed: a "
+                             f"constant schedule")
+    return FloatSchedule(ConstantSchedule(float(m.group(1))))
+
+
+def _policy_kwargs(item: dict, where: str) -> dict:
+    import torch
+
+    extra = sorted(set(item) - {":type:", ":serialized:"} - set(POLICY_KWARGS))
+    if extra or item.get(":type:") != "<class 'dict'>":
+        raise ModelFileError(f"{where}: policy_kwargs has {extra or item.get(':type:')}; "
+                             f"allowed: {list(POLICY_KWARGS)}")
+    out = {k: item[k] for k in POLICY_KWARGS if k in item}
+    if "activation_fn" in out:
+        name = TORCH_ACTIVATIONS.get(out["activation_fn"])
+        if name is None:
+            raise ModelFileError(f"{where}: activation_fn {out['activation_fn']!r}; allowed: "
+                                 f"{list(TORCH_ACTIVATIONS)}")
+        out["activation_fn"] = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[name]
+    return out
+
+
+def custom_objects(data: dict, where: str) -> dict:
+    """Replacements for every serialized entry of ``data``, rebuilt from readable fields; a
+    :class:`ModelFileError` for any entry a PPO model of this project does not have."""
+    from stable_baselines3.common.buffers import RolloutBuffer
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    classes = {"policy_class": ("stable_baselines3.common.policies.ActorCriticPolicy",
+                                ActorCriticPolicy),
+               "rollout_buffer_class": ("stable_baselines3.common.buffers.RolloutBuffer",
+                                        RolloutBuffer)}
+    out: dict = {}
+    for key in serialized_keys(data):
+        item = data[key]
+        if key in classes:
+            name, cls = classes[key]
+            if _class_name(item) != name:
+                raise ModelFileError(f"{where}: {key} is {_class_name(item)}; allowed: {name}")
+            out[key] = cls
+        elif key in ("observation_space", "action_space"):
+            out[key] = _box(item, key, where)
+        elif key in ("clip_range", "lr_schedule"):
+            out[key] = _schedule(item, key, where)
+        elif key == "policy_kwargs":
+            out[key] = _policy_kwargs(item, where)
+        elif key in NOT_NEEDED:
+            out[key] = None
+        else:
+            raise ModelFileError(f"{where}: holds a pickled entry {key!r} that a residual PPO "
+                                 f"model does not have; refused (unpickling can run code)")
+    return out
+
+
+class _NoUnpickling:
+    """Stands in for ``cloudpickle`` in SB3's ``save_util`` during a load."""
+
+    @staticmethod
+    def loads(*_: object, **__: object) -> None:
+        raise ModelFileError("SB3 tried to unpickle an entry; refused")
+
+    def __getattr__(self, name: str) -> object:
+        import cloudpickle
+
+        return getattr(cloudpickle, name)
+
+
+@contextlib.contextmanager
+def no_unpickling() -> Iterator[None]:
+    """SB3's ``save_util`` with an unpickler that raises (for the duration of a load)."""
+    from stable_baselines3.common import save_util
+
+    saved = save_util.cloudpickle
+    save_util.cloudpickle = _NoUnpickling()
+    try:
+        yield
+    finally:
+        save_util.cloudpickle = saved
+
+
+def load_ppo(model: ModelBytes, **kwargs: object) -> object:
+    """``PPO.load`` of ``model`` with nothing unpickled (see the module docstring), checked to
+    be a residual model (54 features in, 4 actions out); ``kwargs`` go to ``PPO.load``."""
+    from stable_baselines3 import PPO
+
+    where = f"model {str(model.path)!r}"
+    data = read_zip_data(model)
+    objects = custom_objects(data, where) | dict(kwargs.pop("custom_objects", None) or {})
+    obs, act = (getattr(objects.get(k), "shape", None) for k in ("observation_space",
+                                                                 "action_space"))
+    if obs != (FEATURE_DIM,) or act != (ACTION_DIM,):
+        raise ModelFileError(f"{where} takes observations {obs} and gives actions {act}; a "
+                             f"residual policy takes ({FEATURE_DIM},) features and gives "
+                             f"({ACTION_DIM},) actions (is it a model of another task?)")
+    try:
+        with no_unpickling():
+            return PPO.load(io.BytesIO(model.data), custom_objects=objects, **kwargs)
+    except ModelFileError:
+        raise
+    except Exception as err:  # noqa: BLE001 (torch, zip and SB3 errors alike: not usable)
+        raise ModelFileError(f"{where}: not a loadable SB3 PPO zip ({type(err).__name__}: "
+                             f"{err})") from None
+
+
+def actor_of_policy(policy: object) -> NumpyActor:
+    """The deterministic actor of an SB3 ``ActorCriticPolicy`` as arrays (MLP extractor's
+    policy net, then the action net)."""
+    import torch
+
+    linears = [m for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)]
+    activations = {type(m).__name__.lower() for m in policy.mlp_extractor.policy_net
+                   if not isinstance(m, torch.nn.Linear)}
+    layers = linears + [policy.action_net]
+    as_array = lambda t: t.detach().cpu().numpy().astype(np.float32)  # noqa: E731
+    return NumpyActor(tuple(as_array(m.weight) for m in layers),
+                      tuple(as_array(m.bias) if m.bias is not None else
+                            np.zeros(m.out_features, np.float32) for m in layers),
+                      activations.pop() if activations else "tanh")
+
+
+def read_actor_and_record(model: ModelBytes) -> tuple[NumpyActor, dict | None]:
+    """The actor and ``residual_base`` record of a policy file or an SB3 zip (by content: an
+    ``.npz`` holds ``format``; a zip without it is read as SB3's)."""
+    if model.path.suffix == ".npz":
+        return read_policy_file(model)
+    ppo = load_ppo(model, device="cpu")
+    where = f"model {str(model.path)!r}"
+    return check_actor(actor_of_policy(ppo.policy), where), getattr(ppo, "residual_base", None)
+
+
+def export_npz(zip_path: str | Path, npz_path: str | Path) -> Path:
+    """Write the ``.npz`` policy file of an SB3 residual zip (atomically); returns its path."""
+    actor, record = read_actor_and_record(ModelBytes.read(zip_path))
+    data = policy_file_bytes(actor, record or {"name": "controller"})
+    return atomic_write(npz_path, lambda f: f.write(data))

@@ -1,0 +1,66 @@
+"""Result files written so that nothing is ever half-written: :func:`atomic_write`.
+
+A file is written to a temporary file in its own folder, flushed and fsync'ed, then renamed
+over the target (``os.replace``, atomic on POSIX).  A failure at any point (a full disk, a
+kill) leaves the previous file as it was; a failure is a :class:`WriteError` whose message is
+one line naming the file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO, Any
+
+
+class WriteError(OSError):
+    """A file could not be written; the previous one, if any, is unchanged."""
+
+    def __str__(self) -> str:
+        return (f"could not write {self.filename}: {self.strerror} (nothing was replaced; the "
+                f"previous file, if any, is unchanged)")
+
+
+def atomic_write(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
+    """Write ``path`` through ``write(fileobj)`` atomically (see the module docstring); returns
+    ``path``.  If ``write`` raises, ``path`` is untouched and the temporary file removed; an
+    ``OSError`` (full disk, no permission) becomes a :class:`WriteError` naming ``path``."""
+    path = Path(path)
+    tmp = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp creates 0600 files
+        os.replace(tmp, path)
+    except WriteError:
+        raise
+    except OSError as err:
+        raise WriteError(err.errno, err.strerror or str(err), str(path)) from None
+    finally:
+        if tmp is not None and Path(tmp).exists():
+            Path(tmp).unlink(missing_ok=True)
+    return path
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    """:func:`atomic_write` of ``text`` (UTF-8)."""
+    return atomic_write(path, lambda f: f.write(text.encode()))
+
+
+def write_json(path: str | Path, obj: Any, indent: int | None = 1) -> Path:
+    """:func:`atomic_write` of ``obj`` as JSON (serialised first: a value that is not JSON
+    fails before anything is written)."""
+    return write_text(path, json.dumps(obj, indent=indent) + ("\n" if indent else ""))
+
+
+def save_figure(fig: Any, path: str | Path, **kwargs: Any) -> Path:
+    """:func:`atomic_write` of a matplotlib figure (format from the suffix of ``path``)."""
+    fmt = kwargs.pop("format", Path(path).suffix.lstrip(".") or "png")
+    return atomic_write(path, lambda f: fig.savefig(f, format=fmt, **kwargs))
