@@ -6,7 +6,6 @@ Run ``python benchmarks/bench_allocation.py``; prints a table and writes
 
 from __future__ import annotations
 
-import json
 import platform
 import time
 from pathlib import Path
@@ -15,6 +14,7 @@ import numpy as np
 import scipy
 
 from cotransport_env.control.allocation import allocate
+from cotransport_env.files import write_json
 
 R, C, F_MAX = 0.1414, 0.02, 0.9  # m, m, N (configs/paper_8quad.yaml)
 OUT = Path(__file__).resolve().parent / "results" / "allocation.json"
@@ -72,7 +72,7 @@ def main() -> None:
           f"{qp['problems']} problems")
     print(f"speed-up per problem at batch 1e6: {ratio:.0f}x")
     OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text(json.dumps(result, indent=2) + "\n")
+    write_json(OUT, result, indent=2)
     print(f"wrote {OUT}")
 
 

@@ -12,7 +12,6 @@ Run ``python benchmarks/bench_env.py``; prints a table and writes
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import time
@@ -25,6 +24,7 @@ from pettingzoo import ParallelEnv
 
 import cotransport_env
 from baselines import DistributedWrenchController
+from cotransport_env.files import write_json
 
 OUT = Path(__file__).resolve().parent / "results" / "env.json"
 
@@ -110,7 +110,7 @@ def main() -> None:
     for k, v in res.items():
         print(f"{k:48s} {v:12.1f}")
     OUT.parent.mkdir(exist_ok=True)
-    OUT.write_text(json.dumps(result, indent=2) + "\n")
+    write_json(OUT, result, indent=2)
     print(f"wrote {OUT}")
 
 

@@ -14,7 +14,6 @@ there at K = 30.
 
 from __future__ import annotations
 
-import json
 import platform
 import time
 from pathlib import Path
@@ -24,6 +23,7 @@ import numpy as np
 from cotransport_env.config import load_config
 from cotransport_env.envs.outcome import outcome
 from cotransport_env.envs.task import TransportTask
+from cotransport_env.files import write_json
 from cotransport_env.planning import fig10_course
 
 OUT = Path(__file__).resolve().parent / "results" / "obstacles.json"
@@ -84,8 +84,8 @@ def main() -> None:
             rows.append({"B": B, "K": k, "us_per_step": us})
             print(f"B = {B:5d}  K = {k:3d}  {us:10.1f} us/step")
     OUT.parent.mkdir(exist_ok=True)
-    OUT.write_text(json.dumps({"rows": rows, "platform": platform.platform(),
-                               "processor": platform.processor()}, indent=1))
+    write_json(OUT, {"rows": rows, "platform": platform.platform(),
+                     "processor": platform.processor()})
 
 
 if __name__ == "__main__":

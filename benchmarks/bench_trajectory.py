@@ -7,7 +7,6 @@ Usage: ``python benchmarks/bench_trajectory.py [--repeats 20]``; prints a table 
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import time
 from pathlib import Path
@@ -16,6 +15,7 @@ import numpy as np
 import qpsolvers
 import scipy
 
+from cotransport_env.files import write_json
 from cotransport_env.trajectory import FIG5_WAYPOINTS, min_snap, optimize_durations
 
 OUT = Path(__file__).resolve().parent / "results" / "trajectory.json"
@@ -60,7 +60,7 @@ def main() -> None:
     print(f"Algorithm 1 (fig5): {wall:.2f} s wall, total time {res.initial_total_time:.2f} -> "
           f"{res.total_time:.3f} s, penalty {res.penalty}, {res.status}, {res.nfev} evaluations")
     OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text(json.dumps(results, indent=2))
+    write_json(OUT, results, indent=2)
     print(f"wrote {OUT}")
 
 

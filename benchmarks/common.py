@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import time
@@ -11,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import scipy
+
+from cotransport_env.files import write_json
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -39,5 +40,5 @@ def write_result(name: str, data: dict) -> Path:
     """Write ``data`` plus machine info to ``benchmarks/results/<name>.json``."""
     RESULTS.mkdir(parents=True, exist_ok=True)
     path = RESULTS / f"{name}.json"
-    path.write_text(json.dumps({"machine": machine_info(), **data}, indent=2))
+    write_json(path, {"machine": machine_info(), **data}, indent=2)
     return path

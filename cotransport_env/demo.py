@@ -8,13 +8,13 @@ the paper's Fig. 8 (desired vs actual position, Euler angles) and Fig. 9 (|e_p|,
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 
 from cotransport_env.config import load_config
 from cotransport_env.control.distributed import DistributedWrenchController
+from cotransport_env.files import one_line_errors, save_figure, write_json
 from cotransport_env.rollout import Trace, run_episodes, trace
 
 
@@ -40,7 +40,7 @@ def plot(trace: Trace, out: Path, title: str) -> list[Path]:
     fig.suptitle(f"{title}: position (z down) and Euler angles (cf. Fig. 8)")
     fig.tight_layout()
     paths = [out / "fig8_tracking.png", out / "fig9_errors.png"]
-    fig.savefig(paths[0], dpi=110)
+    save_figure(fig, paths[0], dpi=110)
     plt.close(fig)
     fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     ax[0].semilogy(t, np.maximum(trace.pos_error, 1e-9))
@@ -50,7 +50,7 @@ def plot(trace: Trace, out: Path, title: str) -> list[Path]:
     ax[1].set_xlabel("time [s]")
     fig.suptitle(f"{title}: tracking errors (cf. Fig. 9)")
     fig.tight_layout()
-    fig.savefig(paths[1], dpi=110)
+    save_figure(fig, paths[1], dpi=110)
     plt.close(fig)
     return paths
 
@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> dict:
                "mass_kg": cfg.payload.mass, "reference": cfg.reference.name,
                "duration_s": float(flight.time[-1]), **flight.summary()}
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_json(args.out / "summary.json", summary, indent=2)
     print(f"{cfg.name}: {summary['num_quadrotors']} quadrotors, {cfg.payload.mass} kg payload, "
           f"{cfg.reference.name} reference, {summary['duration_s']:.1f} s simulated")
     print(f"  RMS position error   {1e3 * summary['rms_position_error_m']:9.4f} mm")
@@ -88,4 +88,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    one_line_errors(main, "demo")

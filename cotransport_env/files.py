@@ -8,10 +8,13 @@ one line naming the file.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import os
+import sys
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
@@ -22,6 +25,17 @@ class WriteError(OSError):
     def __str__(self) -> str:
         return (f"could not write {self.filename}: {self.strerror} (nothing was replaced; the "
                 f"previous file, if any, is unchanged)")
+
+
+def one_line_errors(main: Callable[[], Any], prog: str,
+                    errors: tuple[type[BaseException], ...] = ()) -> Any:
+    """Run ``main()``; a :class:`WriteError` (or one of ``errors``) becomes ``<prog>: error:
+    <message>`` on one line of stderr and exit status 2 (argparse's convention)."""
+    try:
+        return main()
+    except (WriteError, *errors) as err:
+        print(f"{prog}: error: {' '.join(str(err).split())}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 def atomic_write(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
@@ -52,6 +66,15 @@ def atomic_write(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
 def write_text(path: str | Path, text: str) -> Path:
     """:func:`atomic_write` of ``text`` (UTF-8)."""
     return atomic_write(path, lambda f: f.write(text.encode()))
+
+
+@contextlib.contextmanager
+def text_file(path: str | Path) -> Iterator[io.StringIO]:
+    """A text buffer (``newline=""``, for :mod:`csv`) written to ``path`` atomically when the
+    block ends without an error; nothing is written otherwise."""
+    buf = io.StringIO(newline="")
+    yield buf
+    write_text(path, buf.getvalue())
 
 
 def write_json(path: str | Path, obj: Any, indent: int | None = 1) -> Path:

@@ -37,6 +37,7 @@ from cotransport_env.control.allocation import allocate, feasible_segment
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.demo import plot as demo_plot
 from cotransport_env.envs.render import FLIP, draw_boxes
+from cotransport_env.files import one_line_errors, save_figure, write_text
 from cotransport_env.physics.geometry import control_mixing, ring_layout
 from cotransport_env.rollout import run_episodes, trace
 
@@ -146,7 +147,7 @@ def _fig4(profile: dict, path: Path) -> Path:
     ax[1].set_ylim(-2.5, 2.5)
     fig.suptitle("Fig. 4: a pair's y-torque profile at hover thrust")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -225,7 +226,7 @@ def _fig10(result: dict, path: Path) -> Path:
     ax.view_init(elev=35, azim=-75)
     ax.legend(loc="upper left", fontsize=7)
     ax.set_title("Fig. 10: through the corridor and under the wall")
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    save_figure(fig, path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
 
@@ -298,8 +299,8 @@ def main(argv: list[str] | None = None) -> dict:
                            for k, v in clut.items()}
     report["wall_time_s"] = time.perf_counter() - started
     report["figures"] = [str(f.relative_to(out)) for f in figures]
-    (out / "report.json").write_text(json.dumps(report, indent=2, default=float))
-    (out / "report.md").write_text(_markdown(report, quick))
+    write_text(out / "report.json", json.dumps(report, indent=2, default=float))
+    write_text(out / "report.md", _markdown(report, quick))
     print(f"wrote {out / 'report.md'} and {len(figures)} figures in "
           f"{report['wall_time_s']:.0f} s")
     return report
@@ -376,4 +377,4 @@ them by `planning.plan` (stored), a "collision" ends an episode:
 
 
 if __name__ == "__main__":
-    main()
+    one_line_errors(main, "reproduce")

@@ -140,7 +140,7 @@ def test_model_of_another_task_is_named(tmp_path):
     with pytest.raises(ValueError, match=r"takes observations \(3,\).*another task"):
         evaluate.main(["--model", str(path), "--out", str(tmp_path / "o")] + FAST)
     (tmp_path / "corrupt.zip").write_bytes(b"not a zip")
-    with pytest.raises(ValueError, match="corrupt.zip.*not a loadable SB3 PPO zip"):
+    with pytest.raises(ValueError, match="corrupt.zip.*not a zip archive"):
         evaluate.main(["--model", str(tmp_path / "corrupt.zip"), "--out", str(tmp_path / "o")]
                       + FAST)
 
@@ -149,7 +149,9 @@ def test_cli_exits_with_one_clear_line():
     r = subprocess.run([sys.executable, "train/evaluate.py", "--model", "nope.zip"], cwd=ROOT,
                        capture_output=True, text=True)
     assert r.returncode == 2
-    assert r.stderr.strip().splitlines() == ["evaluate.py: error: model 'nope.zip': no such file"]
+    assert r.stderr.strip().splitlines() == [
+        "evaluate.py: error: model 'nope.zip': no such file; allowed: a residual policy .npz "
+        "or an SB3 PPO .zip"]
 
 
 def test_random_courses_are_seeded_smooth_and_bounded():

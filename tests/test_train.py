@@ -26,7 +26,8 @@ def _state(run):
 def test_smoke_train_resume_evaluate(tmp_path):
     run = tmp_path / "run"
     ppo_residual.main(["--total-timesteps", "3000", "--run-dir", str(run)] + SMALL)
-    for name in ("last.zip", "best.zip", "vecnormalize.pkl", "config.yaml", "curve.csv"):
+    for name in ("last.zip", "best.zip", "best.npz", "vecnormalize.npz", "config.yaml",
+                 "curve.csv"):
         assert (run / name).exists(), name
     first = _state(run)["num_timesteps"]
     assert first >= 3000

@@ -41,8 +41,8 @@ iteration) and ``curve.png`` (at the end), ``best.npz``/``last.npz`` (policy fil
 only, whose linear actor is ``W``; ``baselines.model_file``) with ``best.zip``/``last.zip`` (the
 same as SB3 PPO zips), each loadable by ``baselines.residual.ResidualPolicy.load``,
 ``args.json``.  Validation every ``--validate-every`` iterations on the mixture's validation
-cells (seeds 900 000 + k); the best ``W`` by validation score is ``best.npz``.  SIGINT/SIGTERM stop after the
-current iteration (exit 130/143).
+cells (seeds 900 000 + k); the best ``W`` by validation score is ``best.npz``.  SIGINT/SIGTERM
+stop after the current iteration (exit 130/143).
 
 Seeds: iteration ``t`` of run seed ``s`` draws episode seeds ``TRAIN_SEED_BASE + 100 000 s +
 E t + e`` (e < E) and its directions and scenarios from ``numpy.random.default_rng((s, t))``,
@@ -72,7 +72,7 @@ from baselines.residual import (  # noqa: E402
     base_record,
 )
 from cotransport_env.config import Config  # noqa: E402
-from cotransport_env.files import atomic_write  # noqa: E402
+from cotransport_env.files import atomic_write, save_figure  # noqa: E402
 from cotransport_env.rollout import run_episodes  # noqa: E402
 from train.common import (  # noqa: E402
     VALIDATION_SEED,
@@ -329,7 +329,7 @@ def plot_curve(run_dir: Path) -> None:
     ax.set_ylabel("score: -mean log(error / base error)")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(run_dir / "curve.png", dpi=110)
+    save_figure(fig, run_dir / "curve.png", dpi=110)
     plt.close(fig)
 
 

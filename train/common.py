@@ -17,7 +17,6 @@ stay apart while ``M N < 1000`` and there are fewer than 100 resumes).
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Callable
 from dataclasses import asdict
 from typing import Any
@@ -97,15 +96,13 @@ def explicit_flags(cls: type, argv: list[str] | None, **parser_kwargs: Any) -> s
 
 
 def cli(main: Callable[[], Any], prog: str) -> None:
-    """Run ``main()``; a :class:`UsageError` or ``ValueError`` from config validation becomes
-    ``<prog>: error: <message>`` on stderr and exit status 2 (argparse's convention)."""
+    """Run ``main()``; a :class:`UsageError`, a config validation error or a file that could
+    not be written (full disk: ``cotransport_env.files.WriteError``) becomes ``<prog>: error:
+    <message>`` on one line of stderr and exit status 2 (argparse's convention)."""
     from cotransport_env.config import ConfigError
+    from cotransport_env.files import one_line_errors
 
-    try:
-        main()
-    except (UsageError, ConfigError) as err:
-        print(f"{prog}: error: {' '.join(str(err).split())}", file=sys.stderr)
-        raise SystemExit(2) from None
+    one_line_errors(main, prog, (UsageError, ConfigError))
 
 
 def option_error(args: object, name: str, allowed: str, source: str = "") -> UsageError:

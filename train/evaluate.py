@@ -7,9 +7,10 @@ Policies: ``controller`` (``baselines.DistributedWrenchController``), ``integral
 (``baselines.IntegralWrenchController`` with its default gains), ``integral_tuned`` (the gains
 of ``configs/baselines/integral_tuned.yaml``, from ``train/tune_integral.py``), ``residual``
 (``--model``, default ``models/residual.npz``) and any ``--extra-model NAME=PATH``
-(residual policy files, ``.npz`` or SB3 ``.zip``, or ``.pt`` policies of ``train/ippo.py`` and ``train/mappo.py`` through
-``train.marl_common.MarlPolicy``) and any ``--rllib NAME=RUN_DIR`` (runs of
-``train/rllib_ppo.py``, through ``train.rllib_ppo.RLlibPolicy``; needs the ``rllib`` extra).
+(residual policy files, ``.npz`` or SB3 ``.zip``, or ``.pt`` policies of ``train/ippo.py`` and
+``train/mappo.py`` through ``train.marl_common.MarlPolicy``) and any ``--rllib NAME=RUN_DIR``
+(runs of ``train/rllib_ppo.py``, through ``train.rllib_ppo.RLlibPolicy``; needs the ``rllib``
+extra).
 The first three are the baselines every other policy is compared with.
 
 The upper row: ``centralised`` (``baselines.CentralisedReference`` with the tuned integral
@@ -38,7 +39,6 @@ default: about 10 s per policy).  ``controller`` and ``integral`` never import t
 from __future__ import annotations
 
 import hashlib
-import json
 import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -51,6 +51,7 @@ from baselines.centralised import CentralisedReference  # noqa: E402
 from baselines.integral import IntegralWrenchController  # noqa: E402
 from cotransport_env.config import Config, ConfigError, load_config  # noqa: E402
 from cotransport_env.control.distributed import DistributedWrenchController  # noqa: E402
+from cotransport_env.files import WriteError, write_json, write_text  # noqa: E402
 from cotransport_env.metrics import t_interval  # noqa: E402
 from train.common import dataclass_parser  # noqa: E402
 from train.report import format_table, jsonable, plot_errors, write_csvs  # noqa: E402
@@ -255,7 +256,7 @@ def main(argv: list[str] | None = None) -> dict:
                 plot_errors(cell, cr, out / f"errors_{cell}.png")
     text = format_table(results, BASELINES)
     print(text)
-    (out / "table.txt").write_text(text + "\n")
+    write_text(out / "table.txt", text + "\n")
     write_csvs(results, out)
     used = {n: r for n, r in records.items() if n in policies}
     if "integral_tuned" in policies:
@@ -268,8 +269,7 @@ def main(argv: list[str] | None = None) -> dict:
                                     "extra_model": [f"{n}={used[n]['path']}" for n in used
                                                     if n not in POLICIES and n not in rllib],
                                     "rllib": [f"{n}={used[n]['path']}" for n in rllib]}}
-    Path(args.json or out / "results.json").write_text(
-        json.dumps(jsonable(meta | {"results": results}), indent=1))
+    write_json(Path(args.json or out / "results.json"), jsonable(meta | {"results": results}))
     if args.gif:
         hard_gif(load_config("hard"), policies, args.seed, out / "hard_episode.gif",
                  steps=args.steps)
@@ -280,7 +280,7 @@ def cli(argv: list[str] | None = None) -> int:
     """:func:`main` with bad input reported as one line and exit status 2."""
     try:
         main(argv)
-    except (ConfigError, ValueError, FileNotFoundError) as err:
+    except (ConfigError, ValueError, FileNotFoundError, WriteError) as err:
         print(f"evaluate.py: error: {err}", file=sys.stderr)
         return 2
     return 0

@@ -27,7 +27,8 @@ robot's errors; it is bounded by ``env.residual_scale``.  Exploration is gSDE (n
 Run folder (``--run-dir``, default ``runs/<config>_s<seed>_<YYYYmmdd-HHMMSS>``):
 ``args.json``, ``config.yaml`` (the full resolved config), ``tb/`` (TensorBoard), ``curve.csv``
 (validation RMS position error vs timesteps, controller alone alongside), ``last.zip``,
-``best.zip``, ``vecnormalize.pkl`` and ``state.json``; all checkpoints written atomically.
+``best.zip`` (with ``best.npz``, its policy file), ``vecnormalize.npz`` and ``state.json``; all
+checkpoints written atomically.
 ``--resume RUN_DIR`` continues a run (model, reward-normalisation stats, timestep counter) and
 refuses options that disagree with its ``args.json`` (only ``--total-timesteps`` and
 ``--progress-bar`` may change); an existing ``--run-dir`` is refused unless ``--overwrite``.
@@ -73,7 +74,7 @@ from baselines.residual import (  # noqa: E402
 )
 from cotransport_env.config import Config, ConfigError, load_config, parse_yaml, to_dict  # noqa: E402
 from cotransport_env.control.distributed import DistributedWrenchController  # noqa: E402
-from cotransport_env.files import atomic_write  # noqa: E402
+from cotransport_env.files import atomic_write, save_figure  # noqa: E402
 from train.common import (  # noqa: E402
     VALIDATION_SEED,
     UsageError,
@@ -456,7 +457,7 @@ def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object,
         model = load_ppo(ModelBytes.read(last), env=env, device="cpu",
                          tensorboard_log=str(run_dir / "tb"))
     except ModelFileError as err:
-        raise UsageError(f"{err} (the last checkpoint){hint}") from None
+        raise UsageError(f"{last} is unreadable (the last checkpoint: {err}){hint}") from None
     freeze_actor_biases(model.policy)
     repair_curve(run_dir / "curve.csv", model.num_timesteps, state.get("curve_row"))
     keep = {k: getattr(args, k) for k in ("total_timesteps", "progress_bar") if k in given}
@@ -513,7 +514,7 @@ def plot_curve(csv_path: Path, png_path: Path) -> None:
     ax.set_ylabel("validation RMS |e_p| (m)")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(png_path, dpi=110)
+    save_figure(fig, png_path, dpi=110)
     plt.close(fig)
 
 

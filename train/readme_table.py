@@ -25,6 +25,8 @@ import math
 import sys
 from pathlib import Path
 
+from cotransport_env.files import one_line_errors, write_text
+
 START, END = "<!-- results-table:start -->", "<!-- results-table:end -->"
 BASELINES = ("controller", "integral_tuned")
 METRICS = ("rms_pos", "ss_rms_pos")
@@ -133,7 +135,7 @@ def update(readme: Path, text: str) -> bool:
         raise ValueError(f"{readme}: no {START} ... {END} markers")
     head, rest = old.split(START, 1)
     new = f"{head}{START}\n{text}\n{END}{rest.split(END, 1)[1]}"
-    readme.write_text(new)
+    write_text(readme, new)
     return new != old
 
 
@@ -169,4 +171,4 @@ def main(argv: list[str] | None = None) -> str:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    one_line_errors(lambda: main(sys.argv[1:]), "readme_table.py")

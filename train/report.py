@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cotransport_env.files import save_figure, text_file
 from train.suite import CellRun
 
 UNITS = {"rms_pos": 1e3, "ss_rms_pos": 1e3, "max_pos": 1e3}  # m -> mm in the table
@@ -77,14 +78,14 @@ def _share(g: dict) -> str:
 def write_csvs(results: dict, out: Path) -> None:
     """``results.csv`` (cell, policy, metric: mean, interval), ``comparisons.csv`` and
     ``gap_closed.csv`` (share of the gap closed per cell, policy and metric)."""
-    with (out / "results.csv").open("w", newline="") as f:
+    with text_file(out / "results.csv") as f:
         w = csv.writer(f)
         w.writerow(["cell", "policy", "metric", "mean", "ci95_lo", "ci95_hi"])
         for cell, res in results.items():
             for pol, s in res["summary"].items():
                 for metric, v in s.items():
                     w.writerow([cell, pol, metric, v["mean"], v["lo"], v["hi"]])
-    with (out / "comparisons.csv").open("w", newline="") as f:
+    with text_file(out / "comparisons.csv") as f:
         w = csv.writer(f)
         w.writerow(["cell", "policy", "baseline", "metric", "mean_difference", "ci95_lo",
                     "ci95_hi", "pairs", "relative_change"])
@@ -94,7 +95,7 @@ def write_csvs(results: dict, out: Path) -> None:
                 for metric, v in c.items():
                     w.writerow([cell, pol, v.get("baseline", base), metric, v["mean"], v["lo"],
                                 v["hi"], v["n"], v["relative"]])
-    with (out / "gap_closed.csv").open("w", newline="") as f:
+    with text_file(out / "gap_closed.csv") as f:
         w = csv.writer(f)
         w.writerow(["cell", "policy", "metric", "share", "mean", "baseline", "baseline_mean",
                     "reference", "reference_mean"])
@@ -138,5 +139,5 @@ def plot_errors(cell: str, runs: dict[str, CellRun], path: Path) -> None:
     axes[0].set_title(f"{cell}: mean over {k} episodes (band: 25-75 %)")
     axes[0].legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)

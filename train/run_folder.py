@@ -32,9 +32,9 @@ import numpy as np
 from cotransport_env.files import atomic_write
 from train.common import UsageError
 
-RUN_FILES = ("args.json", "config.yaml", "state.json", "last.zip", "best.zip",
-             "vecnormalize.npz", "curve.csv", "curve.png", "tb",
-             "last.pt", "best.pt", "best.npz", "last.npz")  # the last two: train/ippo.py and train/mappo.py
+RUN_FILES = ("args.json", "config.yaml", "state.json", "last.zip", "best.zip", "last.npz",
+             "best.npz", "vecnormalize.npz", "curve.csv", "curve.png", "tb",
+             "last.pt", "best.pt")  # the last two: train/ippo.py and train/mappo.py
 CURVE_HEADER = "timesteps,wall_s,rms_pos_residual_m,rms_pos_controller_m"
 
 

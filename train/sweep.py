@@ -24,6 +24,7 @@ controller alone (m), robot-steps and wall time.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import sys
 import time
@@ -32,6 +33,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from cotransport_env.files import write_text
 from train.common import UsageError, cli, dataclass_parser  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -155,12 +157,13 @@ def main(argv: list[str] | None = None) -> list[dict]:
                      "learning_rate": p["learning_rate"], **{k: m[k] for k in COLUMNS[3:-1]},
                      "run_dir": str(Path(result.path) / "run")})  # the copy under --out
     rows.sort(key=lambda r: (r["learning_rate"], r["seed"]))
-    with open(out / "results.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS)
-        w.writeheader()
-        w.writerows(rows)
+    f = io.StringIO(newline="")
+    w = csv.DictWriter(f, fieldnames=COLUMNS)
+    w.writeheader()
+    w.writerows(rows)
+    write_text(out / "results.csv", f.getvalue())
     table = format_table(rows)
-    (out / "table.txt").write_text(table + "\n")
+    write_text(out / "table.txt", table + "\n")
     print(table)
     print(f"results: {out / 'results.csv'}")
     return rows

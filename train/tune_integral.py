@@ -23,6 +23,7 @@ the sweep's settings and scores) and ``configs/baselines/integral_sweep.csv`` (e
 from __future__ import annotations
 
 import csv
+import io
 import sys
 import time
 from dataclasses import asdict, dataclass, fields
@@ -35,6 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from baselines.integral import IntegralGains, IntegralWrenchController  # noqa: E402
 from cotransport_env.config import ConfigError  # noqa: E402
+from cotransport_env.files import one_line_errors, write_text
 from train.common import TRAIN_SEED_BASE, dataclass_parser  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -151,15 +153,16 @@ def write(args: Args, gains: IntegralGains, rows: list[dict], wall: float) -> No
     }
     head = ("# IntegralGains tuned by train/tune_integral.py on training seeds only (see its\n"
             "# docstring); loaded by train.tune_integral.load_gains. Regenerate, do not edit.\n")
-    out.write_text(head + yaml.safe_dump(doc, sort_keys=False))
+    write_text(out, head + yaml.safe_dump(doc, sort_keys=False))
     keys = [k for k in rows[0] if k not in ("stage", "gains")]
-    with out.with_name("integral_sweep.csv").open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["stage", "kip", "kiR", "force_limit", "torque_limit"] + keys)
-        for r in rows:
-            g = r["gains"]
-            w.writerow([r["stage"], g.kip, g.kiR, g.force_limit, g.torque_limit]
-                       + [f"{r[k]:.6g}" for k in keys])
+    f = io.StringIO(newline="")
+    w = csv.writer(f)
+    w.writerow(["stage", "kip", "kiR", "force_limit", "torque_limit"] + keys)
+    for r in rows:
+        g = r["gains"]
+        w.writerow([r["stage"], g.kip, g.kiR, g.force_limit, g.torque_limit]
+                   + [f"{r[k]:.6g}" for k in keys])
+    write_text(out.with_name("integral_sweep.csv"), f.getvalue())
 
 
 def main(argv: list[str] | None = None) -> IntegralGains:
@@ -177,4 +180,4 @@ def main(argv: list[str] | None = None) -> IntegralGains:
 
 
 if __name__ == "__main__":
-    main()
+    one_line_errors(main, "tune_integral.py")

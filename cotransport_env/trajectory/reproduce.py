@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cotransport_env.files import one_line_errors, save_figure, write_json
 from cotransport_env.obstacles import polyline_distance
 from cotransport_env.trajectory import (
     FIG5_HANDPICKED_DURATIONS,
@@ -56,7 +57,7 @@ def _plots(trajs: dict, box: object, out: Path) -> list[Path]:
     ax.set_ylabel("y [m]")
     ax.set_zlabel("altitude [m]")
     ax.legend()
-    fig.savefig(paths[0], dpi=110)
+    save_figure(fig, paths[0], dpi=110)
     plt.close(fig)
     fig6, ax6 = plt.subplots(figsize=(7, 3.5))
     fig7, ax7 = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
@@ -79,7 +80,7 @@ def _plots(trajs: dict, box: object, out: Path) -> list[Path]:
     ax7[2].set_xlabel("time [s]")
     for f, path in ((fig6, paths[1]), (fig7, paths[2])):
         f.tight_layout()
-        f.savefig(path, dpi=110)
+        save_figure(f, path, dpi=110)
         plt.close(f)
     return paths
 
@@ -142,7 +143,7 @@ def main(argv: list[str] | None = None) -> dict:
     if args.sweep:
         summary["sweep"] = sweep(args.sweep, args.method)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_json(args.out / "summary.json", summary, indent=2)
     print(json.dumps({k: v for k, v in summary.items() if k != "sweep"}, indent=2))
     if args.sweep:
         print(f"{'T_max s':>8} {'total s':>9} {'polyline m':>11} {'fine wrench':>12} "
@@ -157,4 +158,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    one_line_errors(main, "trajectory.reproduce")

@@ -1,0 +1,250 @@
+"""Model files that cannot run code (issue 19, items 4, 5, 9, 12): the shipped ``.npz`` policy
+files equal their SB3 zips; a zip with a pickled payload is refused by every loader and the
+payload never runs; normaliser statistics are arrays; bad files are named in one line."""
+
+import base64
+import io
+import json
+import shutil
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+import cloudpickle  # noqa: E402
+
+from baselines.model_file import (  # noqa: E402
+    FORMAT,
+    ModelBytes,
+    ModelFileError,
+    NumpyActor,
+    policy_file_bytes,
+    read_policy_file,
+)
+from baselines.residual import ResidualPolicy, load_actor_and_options, policy_actor  # noqa: E402
+from cotransport_env.config import load_config  # noqa: E402
+from train import ars_residual, evaluate  # noqa: E402
+from train.common import UsageError  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+MODELS = ROOT / "models"
+
+
+class _Payload:
+    """Unpickling this creates ``marker``: the stand-in for ``os.system``."""
+
+    def __init__(self, marker: Path):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.touch, (self.marker,))
+
+
+def _with_entry(src: Path, dst: Path, key: str, marker: Path, keep_readable: bool = False) -> Path:
+    """A copy of the zip ``src`` whose ``data`` has a pickled payload under ``key`` (a new
+    entry, or an existing serialized one with its readable fields kept)."""
+    payload = base64.b64encode(cloudpickle.dumps(_Payload(marker))).decode()
+    with zipfile.ZipFile(src) as z:
+        files = {n: z.read(n) for n in z.namelist()}
+    data = json.loads(files["data"])
+    item = dict(data[key]) if keep_readable else {":type:": "<class 'object'>"}
+    data[key] = item | {":serialized:": payload}
+    files["data"] = json.dumps(data).encode()
+    with zipfile.ZipFile(dst, "w") as z:
+        for name, content in files.items():
+            z.writestr(name, content)
+    return dst
+
+
+@pytest.fixture
+def evil(tmp_path):
+    marker = tmp_path / "PWNED"
+    return _with_entry(MODELS / "residual.zip", tmp_path / "evil.zip", "payload", marker), marker
+
+
+def test_payload_fixture_runs_code_when_unpickled(tmp_path):
+    """The payload is real: plain SB3 loading runs it (what every loader did before)."""
+    from stable_baselines3 import PPO
+
+    marker = tmp_path / "PWNED"
+    path = _with_entry(MODELS / "residual.zip", tmp_path / "evil.zip", "payload", marker)
+    PPO.load(path, device="cpu")
+    assert marker.exists()
+
+
+def test_residual_policy_load_refuses_an_unknown_pickled_entry(evil):
+    path, marker = evil
+    with pytest.raises(ModelFileError, match=r"pickled entry 'payload'.*refused"):
+        ResidualPolicy.load(path, load_config("paper_8quad"))
+    assert not marker.exists()
+
+
+def test_a_payload_in_a_known_entry_is_never_unpickled(tmp_path):
+    """An entry the loader knows (``lr_schedule``) with its readable fields intact but a
+    payload as its pickle: rebuilt from the readable fields, the pickle is never touched."""
+    marker = tmp_path / "PWNED"
+    path = _with_entry(MODELS / "residual.zip", tmp_path / "m.zip", "lr_schedule", marker, True)
+    actor, options = load_actor_and_options(path)
+    assert not marker.exists()
+    assert options == load_actor_and_options(MODELS / "residual.zip")[1]
+
+
+def test_evaluate_extra_model_refuses_the_payload(evil, tmp_path, capsys):
+    path, marker = evil
+    status = evaluate.cli(["--scenario", "paper_8quad", "--episodes", "1", "--steps", "3",
+                           "--policy", "controller", "--extra-model", f"evil={path}",
+                           "--out", str(tmp_path / "out")])
+    assert status == 2 and not marker.exists()
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "pickled entry 'payload'" in err
+
+
+def test_ars_init_refuses_the_payload(evil):
+    path, marker = evil
+    with pytest.raises(UsageError, match=r"--init: .*pickled entry 'payload'"):
+        ars_residual.initial_weights(str(path))
+    assert not marker.exists()
+
+
+def test_ppo_resume_refuses_a_payload_in_last_zip_and_a_pickled_normaliser(tmp_path):
+    from train import ppo_residual
+
+    run = tmp_path / "run"
+    small = ["--num-envs", "1", "--n-steps", "32", "--batch-size", "32", "--n-epochs", "1",
+             "--eval-freq", "1000", "--eval-episodes", "1", "--eval-steps", "10",
+             "--no-progress-bar"]
+    ppo_residual.main(["--total-timesteps", "40", "--run-dir", str(run)] + small)
+    good = (run / "last.zip").read_bytes()
+    marker = tmp_path / "PWNED"
+    _with_entry(run / "last.zip", run / "last.zip", "payload", marker)
+    with pytest.raises(UsageError, match=r"last\.zip is unreadable .*pickled entry 'payload'"):
+        ppo_residual.main(["--resume", str(run), "--total-timesteps", "80"])
+    assert not marker.exists()
+    (run / "last.zip").write_bytes(good)
+    obj = np.array([_Payload(marker)], dtype=object)  # np.save pickles object arrays
+    stats = dict(np.load(run / "vecnormalize.npz"))
+    np.savez(run / "vecnormalize.npz", **(stats | {"returns": obj}))
+    with pytest.raises(UsageError, match=r"vecnormalize\.npz is unreadable"):
+        ppo_residual.main(["--resume", str(run), "--total-timesteps", "80"])
+    assert not marker.exists()
+    np.savez(run / "vecnormalize.npz", **(stats | {"ret_var": -np.ones(())}))
+    with pytest.raises(UsageError, match=r"vecnormalize\.npz: ret_var is negative"):
+        ppo_residual.main(["--resume", str(run), "--total-timesteps", "80"])
+    np.savez(run / "vecnormalize.npz", **stats)
+    ppo_residual.main(["--resume", str(run), "--total-timesteps", "80"])
+    assert json.loads((run / "state.json").read_text())["num_timesteps"] >= 80
+
+
+@pytest.mark.parametrize("name", ["residual", "residual_hard", "residual_ppo_gated"])
+def test_shipped_policy_files_equal_their_sb3_zips(name):
+    """The ``.npz`` actor against SB3's own torch forward pass of the zip (an independent
+    implementation), on random features; the records agree."""
+    from stable_baselines3 import PPO
+
+    model = PPO.load(MODELS / f"{name}.zip", device="cpu")
+    torch_actor = policy_actor(model.policy)
+    npz_actor, options = load_actor_and_options(MODELS / f"{name}.npz")
+    x = np.random.default_rng(3).standard_normal((256, 54)).astype(np.float32) * 3
+    np.testing.assert_allclose(npz_actor(x), torch_actor(x), atol=2e-5, rtol=1e-5)
+    assert options == load_actor_and_options(MODELS / f"{name}.zip")[1]
+
+
+def _entries(name="residual"):
+    with np.load(MODELS / f"{name}.npz", allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+def _npz(tmp_path, entries):
+    path = tmp_path / "m.npz"
+    np.savez(path, **entries)
+    return path
+
+
+@pytest.mark.parametrize("change, match", [
+    (lambda e: e | {"weight_0": e["weight_0"][:, :10]}, r"weight_0 \(4, 10\).*chain from 54"),
+    (lambda e: e | {"weight_0": np.where(np.arange(54) == 7, np.nan, e["weight_0"])},
+     r"weight_0 or bias_0 is not finite"),
+    (lambda e: e | {"weight_0": np.zeros((3, 54), np.float32), "bias_0": np.zeros(3)},
+     r"gives 3 actions; allowed: 4"),
+    (lambda e: {k: v for k, v in e.items() if k != "bias_0"}, r"entries .*allowed: exactly"),
+    (lambda e: e | {"format": np.array("something else")}, r"format 'something else'"),
+    (lambda e: e | {"options": np.array("{not json")}, r"options is not JSON"),
+    (lambda e: e | {"activation": np.array("sigmoid")}, r"activation 'sigmoid'"),
+    (lambda e: e | {"weight_0": np.array([object()] * 4, dtype=object)},
+     r"not a readable \.npz policy file"),
+])
+def test_a_damaged_policy_file_is_named(tmp_path, change, match):
+    path = _npz(tmp_path, change(_entries()))
+    with pytest.raises(ModelFileError, match=match) as err:
+        load_actor_and_options(path)
+    assert str(path) in str(err.value) and "\n" not in str(err.value)
+
+
+def test_policy_file_round_trip_of_a_tanh_mlp():
+    """Hand-computed forward pass of a two-layer tanh actor through write and read."""
+    rng = np.random.default_rng(0)
+    w0 = rng.standard_normal((8, 54)).astype(np.float32)
+    b0 = rng.standard_normal(8).astype(np.float32)
+    w1, b1 = rng.standard_normal((4, 8)).astype(np.float32), np.zeros(4, np.float32)
+    data = policy_file_bytes(NumpyActor((w0, w1), (b0, b1)), {"name": "controller"})
+    actor, record = read_policy_file(ModelBytes(Path("x.npz"), data))
+    x = rng.standard_normal((5, 54)).astype(np.float32)
+    np.testing.assert_allclose(actor(x), np.tanh(x @ w0.T + b0) @ w1.T + b1, rtol=1e-5, atol=1e-6)
+    assert record == {"name": "controller"}
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        assert str(z["format"]) == FORMAT
+
+
+def _pendulum_zip(path):
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    PPO("MlpPolicy", gym.make("Pendulum-v1"), n_steps=64, device="cpu").save(path)
+    return path
+
+
+def _written(path, data):
+    path.write_bytes(data)
+    return path
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda d: _pendulum_zip(d / "pendulum.zip"),
+     r"takes observations \(3,\) and gives actions \(1,\).*another task"),
+    (lambda d: _written(d / "cut.zip", (MODELS / "residual.zip").read_bytes()[:4000]),
+     r"not a zip archive \(truncated"),
+    (lambda d: _written(d / "args.json", b'{"a": 1}'), r"not a zip archive"),
+    (lambda d: d / "missing.zip", r"'[^']*missing\.zip': no such file"),
+])
+def test_unusable_model_files_give_one_line_naming_them(tmp_path, make, match):
+    path = make(tmp_path)
+    with pytest.raises(ModelFileError, match=match) as err:
+        ResidualPolicy.load(path, load_config("paper_8quad"))
+    assert "\n" not in str(err.value) and ".zip.zip" not in str(err.value)
+
+
+def test_evaluation_records_the_hash_of_the_bytes_it_loaded(tmp_path):
+    """The model file is replaced after it was loaded: the results still name what flew."""
+    import hashlib
+
+    model = shutil.copy(MODELS / "residual.npz", tmp_path / "m.npz")
+    flown = hashlib.sha256(Path(model).read_bytes()).hexdigest()
+    original = evaluate.make_policies
+
+    def swap_after_loading(*args, **kwargs):
+        out = original(*args, **kwargs)
+        shutil.copy(MODELS / "residual_hard.npz", model)
+        return out
+
+    evaluate.make_policies = swap_after_loading
+    try:
+        evaluate.main(["--scenario", "paper_8quad", "--episodes", "1", "--steps", "3",
+                       "--policy", "controller", "residual", "--model", str(model),
+                       "--out", str(tmp_path / "out")])
+    finally:
+        evaluate.make_policies = original
+    meta = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert meta["models"]["residual"]["sha256"] == flown
