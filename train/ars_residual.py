@@ -83,7 +83,13 @@ from train.common import (  # noqa: E402
     option_error,
     train_seed,
 )
-from train.run_folder import clear_run_dir, read_run_file, stop_on_signals  # noqa: E402
+from train.run_folder import (  # noqa: E402
+    clear_run_dir,
+    lock_run_dir,
+    read_run_file,
+    releases_run_locks,
+    stop_on_signals,
+)
 from train.scenario_mix import Mixture, load_mixture  # noqa: E402
 from train.tune_integral import load_gains  # noqa: E402
 
@@ -287,6 +293,7 @@ def open_run(args: Args) -> tuple[Args, Path, dict]:
     """The run folder, the (resumed) arguments and the state to continue from."""
     if args.resume is None:
         run_dir = Path(args.run_dir or f"runs/ars_s{args.seed}_{time.strftime('%Y%m%d_%H%M%S')}")
+        lock_run_dir(run_dir)
         clear_run_dir(run_dir, args.overwrite)
         run_dir.mkdir(parents=True, exist_ok=True)
         atomic_write(run_dir / "args.json", lambda f: f.write(json.dumps(asdict(args), indent=1)
@@ -296,6 +303,9 @@ def open_run(args: Args) -> tuple[Args, Path, dict]:
         return args, run_dir, {"iteration": 0, "theta": theta.tolist(), "best": None,
                                "best_theta": theta.tolist(), "wall_s": 0.0}
     run_dir = Path(args.resume)
+    if not run_dir.is_dir():
+        raise UsageError(f"--resume {run_dir}: no such run folder")
+    lock_run_dir(run_dir, "--resume")
     saved = read_run_file(run_dir / "args.json", json.load, "the run's options")
     state = read_run_file(run_dir / "state.json", json.load, "the checkpoint")
     iterations = args.iterations
@@ -333,8 +343,9 @@ def plot_curve(run_dir: Path) -> None:
     plt.close(fig)
 
 
+@releases_run_locks
 def main(argv: list[str] | None = None) -> Path:
-    """Train (or resume) and return the run folder."""
+    """Train (or resume) and return the run folder (locked for the run's life)."""
     parser = dataclass_parser(Args, __doc__.splitlines()[0], types={"steps": int, "run_dir": str,
                                                                       "resume": str, "init": str})
     args = Args(**vars(parser.parse_args(argv)))

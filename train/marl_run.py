@@ -67,7 +67,9 @@ from train.run_folder import (
     StopRequest,
     append_row,
     clear_run_dir,
+    lock_run_dir,
     read_run_file,
+    releases_run_locks,
     remove_stale_temporaries,
     repair_curve,
     stop_on_signals,
@@ -292,6 +294,7 @@ def start_run(args: Args, algo: str, make_critic: Callable) -> tuple:
     stamp = time.strftime("%Y%m%d-%H%M%S")
     run_dir = Path(args.run_dir or
                    f"runs/{algo}_{args.mode}_{Path(args.config).stem}_s{args.seed}_{stamp}")
+    lock_run_dir(run_dir)
     clear_run_dir(run_dir, args.overwrite)
     run_dir.mkdir(parents=True, exist_ok=True)
     saved = json.dumps(asdict(args) | {"run_dir": str(run_dir), "overwrite": False,
@@ -311,6 +314,7 @@ def resume_run(args: Args, given: set[str], algo: str, make_critic: Callable) ->
     run_dir = Path(args.resume)
     if not run_dir.is_dir():
         raise UsageError(f"--resume {run_dir}: no such run folder")
+    lock_run_dir(run_dir, "--resume")
     saved = read_run_file(run_dir / "args.json", json.load, "the run's arguments")
     names = {f.name for f in fields(Args)}
     if not isinstance(saved, dict) or saved.get("algo") != algo or set(saved) - names - {"algo"}:
@@ -362,6 +366,7 @@ def validate(args: Args, cfg: object, run_dir: Path, trainer: Trainer, state: di
           f"since: {length:6.0f} steps, return {ret:8.1f}", flush=True)
 
 
+@releases_run_locks
 def train(argv: list[str] | None, algo: str, make_critic: Callable[[int], torch.nn.Module],
           description: str) -> Path:
     """Train (or resume) ``algo`` with the critic ``make_critic(hidden)``; returns the run

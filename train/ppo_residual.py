@@ -91,7 +91,9 @@ from train.run_folder import (  # noqa: E402
     StopRequest,
     append_row,
     clear_run_dir,
+    lock_run_dir,
     read_run_file,
+    releases_run_locks,
     remove_stale_temporaries,
     repair_curve,
     restore_normaliser,
@@ -379,6 +381,7 @@ def start_run(args: Args) -> tuple[Config, Path, object, dict, IntegralGains | N
     cfg = resolve_config(args)
     stamp = time.strftime("%Y%m%d-%H%M%S")
     run_dir = Path(args.run_dir or f"runs/{Path(args.config).stem}_s{args.seed}_{stamp}")
+    lock_run_dir(run_dir)
     clear_run_dir(run_dir, args.overwrite)
     run_dir.mkdir(parents=True, exist_ok=True)
     saved = json.dumps(asdict(args) | {"run_dir": str(run_dir), "overwrite": False}, indent=1)
@@ -429,6 +432,7 @@ def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object,
     run_dir = Path(args.resume)
     if not run_dir.is_dir():
         raise UsageError(f"--resume {run_dir}: no such run folder")
+    lock_run_dir(run_dir, "--resume")
     saved = _saved_args(run_dir)
     cfg_path = run_dir / "config.yaml"
     if not cfg_path.is_file():
@@ -529,8 +533,10 @@ def stop_callback(request: StopRequest) -> object:
     return StopOnRequest()
 
 
+@releases_run_locks
 def main(argv: list[str] | None = None) -> Path:
-    """Train (or resume) and return the run folder; a SIGINT or SIGTERM stops at the next
+    """Train (or resume) and return the run folder (locked for the run's life: a second run
+    on the same folder is refused); a SIGINT or SIGTERM stops at the next
     step, saves ``last`` and exits 130 or 143 (``SystemExit``)."""
     import torch
     from stable_baselines3.common.callbacks import CallbackList

@@ -51,6 +51,7 @@ from train.common import (  # noqa: E402
     dataclass_parser,
     explicit_flags,
 )
+from train.run_folder import lock_run_dir, releases_run_locks  # noqa: E402
 
 ENV_NAME = "cotransport_parallel"
 POLICY_ID = "shared"
@@ -200,6 +201,7 @@ def start(args: Args, given: set[str]) -> tuple[Args, Path, object, dict]:
         if not (run_dir / "state.json").is_file():
             raise UsageError(f"--resume {args.resume}: no state.json (not a finished checkpoint "
                              "of train/rllib_ppo.py)")
+        lock_run_dir(run_dir, "--resume")
         saved = json.loads((run_dir / "args.json").read_text())
         for name in sorted(given - RESUME_FLAGS):
             if getattr(args, name) != saved[name]:
@@ -216,6 +218,7 @@ def start(args: Args, given: set[str]) -> tuple[Args, Path, object, dict]:
         return args, run_dir, algo, state
     run_dir = Path(args.run_dir or f"runs/rllib_{Path(args.config).stem}_s{args.seed}_"
                    f"{time.strftime('%Y%m%d-%H%M%S')}")
+    lock_run_dir(run_dir)
     if (run_dir / "state.json").exists():
         raise UsageError(f"--run-dir {run_dir} holds a run already; continue it with --resume")
     load_config(args.config)  # a bad scenario fails here, not inside a Ray worker
@@ -227,6 +230,7 @@ def start(args: Args, given: set[str]) -> tuple[Args, Path, object, dict]:
                                                             "wall_s": 0.0}
 
 
+@releases_run_locks
 def main(argv: list[str] | None = None) -> Path:
     """Train until ``--total-timesteps`` env steps; returns the run folder."""
     args, given = parse_args(argv), explicit_flags(Args, argv, **_PARSER)

@@ -82,6 +82,57 @@ def stop_on_signals() -> Iterator[StopRequest]:
             signal.signal(s, h)
 
 
+LOCK_FILE = ".lock"  # held with flock(LOCK_EX) by the run using the folder; holds its pid
+_HELD: dict[Path, int] = {}  # run folder (resolved) -> the lock's descriptor in this process
+
+
+def lock_run_dir(run_dir: Path, flag: str = "--run-dir") -> None:
+    """Take ``run_dir``'s exclusive lock (``run_dir/.lock``, ``fcntl.flock``) for this process
+    until :func:`release_run_locks`, creating the folder; a folder another process holds is a
+    :class:`UsageError` naming that process.  The kernel drops the lock when its process ends,
+    however it ends, so a killed run never leaves the folder locked.  Taking a lock this
+    process holds already is a no-op."""
+    import fcntl
+
+    key = run_dir.resolve()
+    if key in _HELD:
+        return
+    if run_dir.exists() and not run_dir.is_dir():
+        raise UsageError(f"{flag} {run_dir} is a file; allowed: a new or empty folder")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    fd = os.open(run_dir / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        raise UsageError(f"{flag} {run_dir} is in use by another run (pid {holder}); allowed: "
+                         f"a folder no other run is using (wait for it, or stop it)") from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    _HELD[key] = fd
+
+
+def release_run_locks() -> None:
+    """Release every run-folder lock this process holds (the end of a run)."""
+    while _HELD:
+        os.close(_HELD.popitem()[1])  # closing the descriptor releases its flock
+
+
+def releases_run_locks(main: Callable) -> Callable:
+    """``main`` that releases the run-folder locks it took when it returns or raises."""
+    import functools
+
+    @functools.wraps(main)
+    def wrapped(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return main(*args, **kwargs)
+        finally:
+            release_run_locks()
+
+    return wrapped
+
+
 def remove_stale_temporaries(folder: str | Path) -> list[Path]:
     """Delete the temporary files that :func:`atomic_write` leaves behind when its process is
     killed (``.<name>.<random>.tmp``); returns them."""
@@ -201,10 +252,11 @@ def repair_curve(curve: Path, upto: int, last_row: str | None) -> None:
 
 
 def clear_run_dir(run_dir: Path, overwrite: bool) -> None:
-    """Refuse a non-empty ``run_dir``, or with ``overwrite`` delete the run files in it."""
+    """Refuse a non-empty ``run_dir`` (its lock file aside), or with ``overwrite`` delete the
+    run files in it; call it with the folder's lock held (:func:`lock_run_dir`)."""
     if run_dir.exists() and not run_dir.is_dir():
         raise UsageError(f"--run-dir {run_dir} is a file; allowed: a new or empty folder")
-    if not run_dir.exists() or not any(run_dir.iterdir()):
+    if not run_dir.exists() or all(p.name == LOCK_FILE for p in run_dir.iterdir()):
         return
     present = [name for name in RUN_FILES if (run_dir / name).exists()]
     if not overwrite:

@@ -35,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cotransport_env.files import write_text
 from train.common import UsageError, cli, dataclass_parser  # noqa: E402
+from train.run_folder import lock_run_dir, releases_run_locks  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_TRIAL = ["--num-envs", "2", "--n-steps", "64", "--batch-size", "256", "--n-epochs", "2",
@@ -128,6 +129,7 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+@releases_run_locks
 def main(argv: list[str] | None = None) -> list[dict]:
     """Run the grid; write and print the table; return its rows."""
     args = parse_args(argv)
@@ -138,7 +140,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     from ray import tune
 
     out = Path(args.out or f"runs/sweep_{time.strftime('%Y%m%d-%H%M%S')}").resolve()
-    out.mkdir(parents=True, exist_ok=True)
+    lock_run_dir(out, "--out")
     ray.init(address=args.address, ignore_reinit_error=True, include_dashboard=False,
              runtime_env={"env_vars": {"PYTHONPATH": str(ROOT)}})
     tuner = tune.Tuner(
