@@ -16,6 +16,9 @@ attachments:
   layout: ring
   radius: 0.5                    # m, nominal attachment distance, Sec. VI
   phase: 0.0                     # rad
+  angle_jitter: 0.0              # rad, per-episode angle draws (configs/suites/stress.yaml)
+  radius_spread: []              # m, [min, max] per-episode radius draws; [] for none
+  random_hover_limit: 0.9        # layout "random" only: redraw until hover needs <= 0.9 f_max
   perturbation_radius: 0.0       # m (paper_robust: 0.05)
 gains:                           # on the total wrench, authors' code
   kp: 4.0
@@ -38,6 +41,7 @@ disturbances:
   mass_error: 0.0
   inertia_error: 0.0
   com_offset: 0.0
+  com_offset_mode: disc          # "disc" (uniform in it) or "circle" (fixed magnitude)
   wind_force: [0.0, 0.0, 0.0]
   gust_std: 0.0
   gust_time_constant: 1.0

@@ -53,11 +53,20 @@ class AttachmentConfig:
     """Where the robots sit on the object (Sec. II)."""
 
     num_quadrotors: int = 8  # N
-    layout: str = "ring"  # "ring" (evenly spaced) or "explicit" (points below)
+    layout: str = "ring"  # "ring" (evenly spaced), "explicit" (points below) or "random"
+    # (drawn per episode: d_i ~ U(radius_spread), alpha_i ~ U(-pi, pi), all independent)
     radius: float = 0.5  # m, ring radius d (Sec. VI)
     phase: float = 0.0  # rad, angle of robot 0 on the ring
     points: tuple[tuple[float, float], ...] = ()  # (d_i m, alpha_i rad) for layout "explicit"
+    angle_jitter: float = 0.0  # rad, ring/explicit: alpha_i + U(-x, x) per robot and episode
+    radius_spread: tuple[float, ...] = ()  # m, (min, max): ring: d_i ~ U(min, max) per robot
+    # and episode instead of radius; random: the range of d_i (required); () for none
+    random_hover_limit: float = 0.9  # random: redraw until a level hover is possible with no
+    # rotor above this fraction of f_max (feasibility.min_hover_fraction, at m g (1 + mass_error))
     perturbation_radius: float = 0.0  # m, uniform random shift per episode (Sec. VI: 0.05)
+    # Draw order per episode (simulator.draw_attachments): the layout (random, or the nominal
+    # one with radius_spread then angle_jitter), then perturbation_radius.  Every robot knows its
+    # own drawn point (it is in its observation), as with the perturbation (authors' code).
 
 
 @dataclass(frozen=True)
@@ -103,7 +112,9 @@ class DisturbanceConfig:
 
     mass_error: float = 0.0  # relative, true mass = m (1 + U(-x, x))
     inertia_error: float = 0.0  # relative, per diagonal entry
-    com_offset: float = 0.0  # m, true centre of mass uniform in a disc of this radius (x-y)
+    com_offset: float = 0.0  # m, true centre of mass offset (x-y), drawn as com_offset_mode says
+    com_offset_mode: str = "disc"  # "disc": uniform in the disc of radius com_offset; "circle":
+    # at exactly com_offset in a uniform direction (a constant torque m g com_offset)
     wind_force: tuple[float, float, float] = (0.0, 0.0, 0.0)  # N, constant, inertial frame
     gust_std: float = 0.0  # N, stationary std of an Ornstein-Uhlenbeck gust per axis
     gust_time_constant: float = 1.0  # s, correlation time of the gust

@@ -16,10 +16,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import linprog
 from scipy.spatial import ConvexHull
 
-from cotransport_env.control.allocation import bias_torque_range
-from cotransport_env.physics.geometry import control_mixing, control_rotation
+from cotransport_env.control.allocation import allocate, bias_torque_range
+from cotransport_env.physics.geometry import control_mixing, control_rotation, object_mixing
 
 TOL = 1e-9  # N m, slack on the output-space inequalities
 
@@ -220,6 +221,63 @@ def achievable(w_c: np.ndarray, robot: Robot) -> np.ndarray:
     W = control_mixing(robot.d, robot.alpha, robot.layout, robot.r, robot.c)
     f = np.linalg.solve(W, np.asarray(w_c, float)[..., None])[..., 0]
     return np.all((f >= -TOL) & (f <= robot.f_max + TOL), axis=-1)
+
+
+def hover_imbalance(thrust: float, robot: Robot) -> np.ndarray:
+    """Static torque (N m) that the paper's allocation leaves at a level hover.
+
+    Every robot allocates its share ``(thrust / N, 0, 0, 0)`` of a pure-thrust command by
+    eqs. (14)-(25) (``control.allocation.allocate``); the result is the sum of the robots'
+    object-frame wrenches (eq. 2 on eq. 1), torque part, about the object origin (the nominal
+    centre of mass), body frame, z down.  Zero under Assumption 1 (Proposition 1); otherwise the
+    torque that the SE(3) loop must hold against with an attitude error (or integral action).
+    Each robot's own rotors give ``-p*`` about its control y axis and its thrust
+    ``d_i thrust / N``, so the sum is
+    ``sum_i (d_i thrust / N - p*_i) (-sin alpha_i, cos alpha_i, 0)``.
+
+    Args:
+        thrust: total thrust ``m g``, N.
+        robot: the fleet, ``d`` and ``alpha`` of shape (..., N).
+
+    Returns:
+        (..., 3) ``(tau_x, tau_y, tau_z)``, N m.
+    """
+    d, alpha = np.broadcast_arrays(np.asarray(robot.d, float), np.asarray(robot.alpha, float))
+    if d.ndim == 0:
+        d, alpha = d[None], alpha[None]
+    share = np.array([thrust / d.shape[-1], 0.0, 0.0, 0.0])
+    f = allocate(share, d, alpha, robot.r, robot.c, robot.f_max, layout=robot.layout).thrusts
+    wrench = np.einsum("...ij,...j->...i", object_mixing(d, alpha, robot.layout, robot.r,
+                                                         robot.c), f)
+    return wrench[..., 1:].sum(axis=-2)
+
+
+def min_hover_fraction(thrust: float, robot: Robot) -> float:
+    """Smallest largest rotor thrust, over ``f_max``, with which the fleet holds a level hover.
+
+    The linear program ``max t`` over ``0 <= g <= 1`` (one entry per rotor, ``4N``) with
+    ``sum_i G_i g_i = t (thrust, 0, 0, 0)`` (``G_i`` eq. 2 on eq. 1, about the object origin:
+    thrust, no torque about any axis) gives ``f = f_max g / t``, whose largest entry is
+    ``f_max / t``; the result is ``1 / (t f_max)`` in units of ``f_max``.  Any allocation,
+    centralised or not, needs at least this; a centro-symmetric ring has ``thrust / (4 N f_max)``
+    up to the rotors' small yaw and arm terms.  ``inf`` where no allocation exists (the origin
+    outside the rotors' hull).  Solved by ``scipy.optimize.linprog`` (HiGHS).
+
+    Args:
+        thrust: total thrust ``m g``, N (> 0).
+        robot: the fleet, ``d`` and ``alpha`` of shape (N,).
+    """
+    G = object_mixing(np.atleast_1d(robot.d), np.atleast_1d(robot.alpha), robot.layout,
+                      robot.r, robot.c)
+    A = np.concatenate(list(G), axis=1)
+    n = A.shape[1]
+    target = np.array([[thrust], [0.0], [0.0], [0.0]])
+    cost = np.zeros(n + 1)
+    cost[-1] = -1.0
+    res = linprog(cost, A_eq=np.hstack([A, -target]), b_eq=np.zeros(4),
+                  bounds=[(0.0, 1.0)] * n + [(0.0, None)], method="highs")
+    t = res.x[-1] if res.status == 0 else 0.0
+    return float(1.0 / (t * robot.f_max)) if t > 0 else float("inf")
 
 
 def ball_polytope(radius: float, n_points: int = 200) -> np.ndarray:

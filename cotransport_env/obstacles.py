@@ -85,7 +85,8 @@ def config_corners(cfg: Config) -> np.ndarray:
 def assembly_disc(cfg: Config) -> tuple[float, float]:
     """Radius and thickness (m) of the disc that holds the whole assembly of a scenario.
 
-    Radius: the largest nominal attachment radius ``d_i``, plus ``attachments.
+    Radius: the largest attachment radius ``d_i`` (nominal, or the top of
+    ``attachments.radius_spread`` where radii are drawn), plus ``attachments.
     perturbation_radius`` (each point may move that far), plus ``disturbances.com_offset`` (the
     disc is centred on the true centre of mass, the state's position), plus the rotor arm (the
     rotor-centre distance: ``moment_arm sqrt 2`` for the ``"x"`` layout, ``moment_arm`` for
@@ -93,7 +94,10 @@ def assembly_disc(cfg: Config) -> tuple[float, float]:
     0.5 + 0.2 = 0.7 m.  Thickness: ``payload.disc_thickness``.
     """
     a, q = cfg.attachments, cfg.quadrotor
-    d = a.radius if a.layout == "ring" else max(pt[0] for pt in a.points)
+    if a.radius_spread:
+        d = a.radius_spread[1]
+    else:
+        d = a.radius if a.layout == "ring" else max(pt[0] for pt in a.points)
     arm = q.moment_arm * (math.sqrt(2.0) if q.rotor_layout == "x" else 1.0)
     radius = (d + a.perturbation_radius + cfg.disturbances.com_offset + arm
               + cfg.payload.disc_margin)

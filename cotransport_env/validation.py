@@ -15,7 +15,7 @@ import qpsolvers
 from cotransport_env.trajectory import COURSES, reference_from_config
 
 if TYPE_CHECKING:
-    from cotransport_env.config import Config, EnvConfig
+    from cotransport_env.config import AttachmentConfig, Config, EnvConfig
 
 TIMED_REFERENCES = ("line", "circle", "figure_eight")
 """References whose ``period`` (and ``scale``, ``height``) set their speed."""
@@ -24,6 +24,10 @@ MIN_PERIOD_STEPS = 20
 """``reference.period >= MIN_PERIOD_STEPS * sim.control_dt``: the fastest harmonic of a timed
 reference (two cycles per period for ``figure_eight``) then spans >= 10 control steps, five
 times the Nyquist rate of the controller that samples it."""
+LAYOUTS = ("ring", "explicit", "random")
+"""``attachments.layout``: evenly spaced, given points, or drawn per episode."""
+COM_OFFSET_MODES = ("disc", "circle")
+"""``disturbances.com_offset_mode``: uniform in the disc, or on its circle (fixed magnitude)."""
 COINCIDENT_POINTS = 1e-6
 """m: two attachment points closer than this are the same point (two robots in one place)."""
 SAMPLES_PER_SEGMENT = 64
@@ -80,15 +84,7 @@ def validate(cfg: Config) -> Config:
         isinstance(a.num_quadrotors, int) and a.num_quadrotors >= 1,
         "attachments.num_quadrotors", a.num_quadrotors, "an integer >= 1",
     )
-    _require(a.layout in ("ring", "explicit"), "attachments.layout", a.layout,
-             "'ring' or 'explicit'")
-    if a.layout == "ring":
-        _positive("attachments.radius", a.radius)
-        _require(not a.points, "attachments.points", a.points,
-                 "no points with layout 'ring' (points are for layout 'explicit')")
-    else:
-        _validate_points(a.points, a.num_quadrotors)
-    _nonnegative("attachments.perturbation_radius", a.perturbation_radius)
+    _validate_layout(a)
     lift = 4 * q.f_max * a.num_quadrotors
     weight = p.mass * p.gravity * (1 + cfg.disturbances.mass_error)
     _require(
@@ -111,6 +107,8 @@ def validate(cfg: Config) -> Config:
     _require(0 <= dist.inertia_error < 1, "disturbances.inertia_error", dist.inertia_error,
              "[0, 1)")
     _nonnegative("disturbances.com_offset", dist.com_offset)
+    _require(dist.com_offset_mode in COM_OFFSET_MODES, "disturbances.com_offset_mode",
+             dist.com_offset_mode, " or ".join(repr(k) for k in COM_OFFSET_MODES))
     _nonnegative("disturbances.gust_std", dist.gust_std)
     _positive("disturbances.gust_time_constant", dist.gust_time_constant)
     _nonnegative("initial.position_error", cfg.initial.position_error)
@@ -133,6 +131,36 @@ def _validate_obstacles(boxes: tuple) -> None:
             _require(box.min[axis] < box.max[axis], f"obstacles[{k}].max", box.max,
                      f"greater than obstacles[{k}].min = {box.min} in every axis "
                      f"(not in {name})")
+
+
+def _validate_layout(a: AttachmentConfig) -> None:
+    """The layout and its per-episode draws (``config.AttachmentConfig``)."""
+    _require(a.layout in LAYOUTS, "attachments.layout", a.layout,
+             " or ".join(repr(k) for k in LAYOUTS))
+    if a.layout == "explicit":
+        _validate_points(a.points, a.num_quadrotors)
+    else:
+        _require(not a.points, "attachments.points", a.points,
+                 f"no points with layout {a.layout!r} (points are for layout 'explicit')")
+    if a.layout == "ring":
+        _positive("attachments.radius", a.radius)
+    spread = a.radius_spread
+    _require(len(spread) in (0, 2), "attachments.radius_spread", spread,
+             "[] (none) or [min, max] in m")
+    if spread:
+        _require(0 <= spread[0] <= spread[1] and spread[1] > 0, "attachments.radius_spread",
+                 spread, "[min, max] m with 0 <= min <= max and max > 0")
+    _require(a.layout != "random" or bool(spread), "attachments.radius_spread", spread,
+             "[min, max] m, required with layout 'random' (the range of every d_i)")
+    _require(a.layout != "explicit" or not spread, "attachments.radius_spread", spread,
+             "[] with layout 'explicit' (the points give every d_i; use 'ring' or 'random')")
+    _require(0 <= a.angle_jitter <= np.pi, "attachments.angle_jitter", a.angle_jitter,
+             "[0, pi] rad")
+    _require(a.layout != "random" or a.angle_jitter == 0, "attachments.angle_jitter",
+             a.angle_jitter, "0 with layout 'random' (its angles are uniform already)")
+    _require(0 < a.random_hover_limit <= 1, "attachments.random_hover_limit",
+             a.random_hover_limit, "(0, 1], a fraction of f_max")
+    _nonnegative("attachments.perturbation_radius", a.perturbation_radius)
 
 
 def _validate_points(points: tuple, num_quadrotors: int) -> None:

@@ -29,6 +29,7 @@ import yaml
 
 from cotransport_env import metrics
 from cotransport_env.config import Config, ConfigError, load_config
+from cotransport_env.envs.checks import check_layout
 from cotransport_env.rollout import run_episodes
 from cotransport_env.sim.simulator import hover_thrust
 
@@ -146,12 +147,14 @@ def hover_fraction(cfg: Config) -> float:
 
 def check_flyable(cfg: Config, name: str) -> float:
     """Raise a ConfigError unless hover leaves a control margin (:func:`hover_fraction` below
-    :data:`HOVER_LIMIT`; config validation already rejects 100 %); returns the fraction."""
+    :data:`HOVER_LIMIT`; config validation already rejects 100 %), and warn where the paper's
+    controller cannot fly the layout (``envs.checks.check_layout``); returns the fraction."""
     frac = hover_fraction(cfg)
     if frac >= HOVER_LIMIT:
         raise ConfigError(f"suite cell {name!r}: hover needs {frac:.0%} of f_max per rotor "
                           f"(N = {cfg.attachments.num_quadrotors}, m = {cfg.payload.mass} kg); "
                           f"allowed: below {HOVER_LIMIT:.0%}, to leave thrust for control")
+    check_layout(cfg)
     return frac
 
 

@@ -5,6 +5,7 @@ the form the task uses or raises a ValueError naming the argument and what is ac
 
 from __future__ import annotations
 
+import functools
 import reprlib
 import warnings
 from collections.abc import Mapping
@@ -14,9 +15,15 @@ from typing import Any
 import numpy as np
 
 from cotransport_env.config import Config, load_config
+from cotransport_env.feasibility import Robot, hover_imbalance
 from cotransport_env.physics.geometry import centro_symmetry
 from cotransport_env.sim.reference import Trajectory
-from cotransport_env.sim.simulator import check_states, nominal_attachments
+from cotransport_env.sim.simulator import (
+    check_states,
+    draw_attachments,
+    drawn_layout,
+    nominal_attachments,
+)
 
 RESET_OPTIONS = ("state",)
 
@@ -78,15 +85,58 @@ def check_reset_options(options: object, count: int = 1, name: str = "options",
                          "[position m, velocity m/s, R row-major, omega rad/s]") from err
 
 
+LAYOUT_DRAWS = 64
+"""Layouts drawn (generator seed 0) to state the torque imbalance of a per-episode layout."""
+
+
 def check_layout(cfg: Config) -> None:
-    """Warn when the nominal attachment layout violates Assumption 1."""
+    """Warn where the paper's controller cannot fly the layout as designed (Assumption 1: every
+    robot has a centro-symmetric partner), naming the static torque imbalance that its
+    allocation leaves at a level hover (``feasibility.hover_imbalance``, N m).
+
+    - A fixed (nominal) layout that is not centro-symmetric: the unpaired robots and the
+      imbalance.
+    - A layout drawn per episode (``simulator.drawn_layout``: ``layout: random``,
+      ``radius_spread``, ``angle_jitter``): drawn layouts are in general not centro-symmetric;
+      the median and largest imbalance over :data:`LAYOUT_DRAWS` draws.  One message per
+      scenario, so Python's warning filter shows it once.
+    ``perturbation_radius`` alone (the paper's own robustness study) does not warn."""
+    if drawn_layout(cfg):
+        tau = np.linalg.norm(_drawn_imbalance(cfg), axis=-1)
+        a = cfg.attachments
+        how = ", ".join(f"{k} = {v}" for k, v in (("layout", a.layout), ("radius_spread",
+                        list(a.radius_spread)), ("angle_jitter", a.angle_jitter)) if v)
+        warnings.warn(
+            f"attachment layout drawn per episode ({how}): drawn layouts are in general not "
+            "centro-symmetric, so Assumption 1 fails and the paper's controller loses "
+            "Proposition 1's exactness; the static torque imbalance its allocation leaves at "
+            f"hover, over {LAYOUT_DRAWS} draws: median {np.median(tau):.3f} N m, largest "
+            f"{tau.max():.3f} N m", UserWarning, stacklevel=3)
+        return
     d, alpha = nominal_attachments(cfg)
     sym = centro_symmetry(d, alpha, tol=1e-6)
     if not sym.symmetric:
+        tau = hover_imbalance(cfg.payload.mass * cfg.payload.gravity, _fleet(cfg, d, alpha))
         warnings.warn(
             f"attachment layout is not centro-symmetric (robots {list(sym.unpaired)} have no "
             "opposite partner): Assumption 1 does not hold and the paper's controller loses "
-            "Proposition 1's exactness", UserWarning, stacklevel=3)
+            "Proposition 1's exactness; its allocation leaves a static torque imbalance of "
+            f"{np.linalg.norm(tau):.3f} N m at hover (tau_x, tau_y = {tau[0]:.3f}, "
+            f"{tau[1]:.3f} N m, body frame)", UserWarning, stacklevel=3)
+
+
+def _fleet(cfg: Config, d: np.ndarray, alpha: np.ndarray) -> Robot:
+    q = cfg.quadrotor
+    return Robot(d, alpha, q.moment_arm, q.yaw_coefficient, q.f_max, q.rotor_layout)
+
+
+@functools.lru_cache(maxsize=16)
+def _drawn_imbalance(cfg: Config) -> np.ndarray:
+    """(LAYOUT_DRAWS, 3) hover imbalance, N m, of layouts drawn from generator seed 0."""
+    rng = np.random.default_rng(0)
+    d, alpha = (np.stack(x) for x in zip(*(draw_attachments(cfg, rng)
+                                            for _ in range(LAYOUT_DRAWS)), strict=True))
+    return hover_imbalance(cfg.payload.mass * cfg.payload.gravity, _fleet(cfg, d, alpha))
 
 
 ACTION_EXPECTED = "a real array of shape (4,) with entries in [-1, 1]"

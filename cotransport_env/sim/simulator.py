@@ -33,13 +33,14 @@ from scipy.spatial.transform import Rotation
 from cotransport_env.config import Config, ReferenceConfig
 from cotransport_env.control.observation import OBS_DIM
 from cotransport_env.control.se3 import Gains, flat_attitude, inertia_entries
+from cotransport_env.feasibility import Robot, min_hover_fraction
 from cotransport_env.physics.dynamics import (
     STATE_DIM,
     BodyParams,
     RigidState,
     assembly_mixing,
 )
-from cotransport_env.physics.geometry import perturb_layout, ring_layout
+from cotransport_env.physics.geometry import perturb_layout, ring_layout, wrap_angle
 from cotransport_env.sim.record import (
     CHUNK_ENVS,
     PARALLEL_MIN_ENVS,
@@ -59,10 +60,10 @@ from cotransport_env.sim.record import (
 from cotransport_env.sim.reference import REF_ROW, BroadcastReference, ReferenceSample, Trajectory
 from cotransport_env.sim.streams import NormalStream
 
-__all__ = ["CHUNK_ENVS", "PARALLEL_MIN_ENVS", "TABLE_CHUNK", "Episode", "SimData", "SimParams",
-           "TransportSim", "advance_envs", "check_states", "gust_coefficients", "hover_thrust",
-           "make_reference", "nominal_attachments", "observe_envs", "sense_row",
-           "tracking_envs"]
+__all__ = ["CHUNK_ENVS", "MAX_LAYOUT_DRAWS", "PARALLEL_MIN_ENVS", "TABLE_CHUNK", "Episode",
+           "SimData", "SimParams", "TransportSim", "advance_envs", "check_states",
+           "draw_attachments", "drawn_layout", "gust_coefficients", "hover_thrust",
+           "make_reference", "nominal_attachments", "observe_envs", "sense_row", "tracking_envs"]
 
 TABLE_CHUNK = 4096
 """The reference is tabulated at the control steps in chunks of this many rows as episodes
@@ -70,12 +71,75 @@ advance, so that setup time and memory do not grow with ``max_steps``."""
 
 
 def nominal_attachments(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
-    """The configured (unperturbed) attachment layout, ``d`` and ``alpha`` of shape (N,)."""
+    """The configured (undrawn) attachment layout, ``d`` and ``alpha`` of shape (N,): the ring
+    or the explicit points (a ValueError for layout ``"random"``, which has none)."""
     a = cfg.attachments
+    if a.layout == "random":
+        raise ValueError("attachments.layout 'random' has no nominal layout; it is drawn per "
+                         "episode (draw_attachments)")
     if a.layout == "ring":
         return ring_layout(a.num_quadrotors, a.radius, a.phase)
     pts = np.asarray(a.points, float).reshape(-1, 2)
     return pts[:, 0].copy(), pts[:, 1].copy()
+
+
+def drawn_layout(cfg: Config) -> bool:
+    """Whether the layout itself is drawn per episode (``layout: random``, ``radius_spread`` or
+    ``angle_jitter``); ``perturbation_radius`` alone does not count."""
+    a = cfg.attachments
+    return a.layout == "random" or bool(a.radius_spread) or a.angle_jitter > 0
+
+
+MAX_LAYOUT_DRAWS = 1000
+"""Draws of a ``"random"`` layout before :func:`draw_attachments` gives up (ValueError)."""
+
+
+def draw_attachments(cfg: Config, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """One episode's true attachment layout ``d`` (N,) m and ``alpha`` (N,) rad in [-pi, pi).
+
+    Draws, in this order and only where configured (so that other scenarios' streams do not
+    move): layout ``"random"``: ``d_i ~ U(radius_spread)`` then ``alpha_i ~ U(-pi, pi)``,
+    independent; otherwise the nominal layout, then ``d_i ~ U(radius_spread)`` (ring), then
+    ``alpha_i += U(-angle_jitter, angle_jitter)``; last, ``perturbation_radius``
+    (``geometry.perturb_layout``).  Each robot observes its own drawn point.
+
+    A ``"random"`` layout is drawn again (all of the above) until the assembly can hold a level
+    hover at the worst mass ``m g (1 + mass_error)`` with no rotor above
+    ``attachments.random_hover_limit`` f_max (``feasibility.min_hover_fraction``): about half
+    of the independent draws of 8 points at 0.3-0.8 m cannot hover at all, whatever the
+    controller.  A ValueError after :data:`MAX_LAYOUT_DRAWS` draws (a scenario whose layouts
+    almost never hover)."""
+    a = cfg.attachments
+    if a.layout != "random":
+        return _draw_layout(cfg, rng)
+    thrust = cfg.payload.mass * cfg.payload.gravity * (1 + cfg.disturbances.mass_error)
+    q = cfg.quadrotor
+    for _ in range(MAX_LAYOUT_DRAWS):
+        d, alpha = _draw_layout(cfg, rng)
+        fleet = Robot(d, alpha, q.moment_arm, q.yaw_coefficient, q.f_max, q.rotor_layout)
+        if min_hover_fraction(thrust, fleet) <= a.random_hover_limit:
+            return d, alpha
+    raise ValueError(f"attachments.layout 'random': none of {MAX_LAYOUT_DRAWS} drawn layouts "
+                     f"can hover with every rotor below random_hover_limit = "
+                     f"{a.random_hover_limit} f_max; allowed: a scenario whose layouts can "
+                     "(more robots, a larger f_max, a lighter payload or a higher limit)")
+
+
+def _draw_layout(cfg: Config, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """One draw of :func:`draw_attachments` (without the hover condition)."""
+    a, N = cfg.attachments, cfg.attachments.num_quadrotors
+    if a.layout == "random":
+        d = rng.uniform(a.radius_spread[0], a.radius_spread[1], N)
+        alpha = rng.uniform(-np.pi, np.pi, N)
+    else:
+        d, alpha = nominal_attachments(cfg)
+        if a.radius_spread:
+            d = rng.uniform(a.radius_spread[0], a.radius_spread[1], N)
+        if a.angle_jitter > 0:
+            alpha = wrap_angle(alpha + rng.uniform(-a.angle_jitter, a.angle_jitter, N))
+    if a.perturbation_radius > 0:
+        d, alpha = perturb_layout(d, alpha, a.perturbation_radius, rng)
+    return d, alpha
 
 
 def hover_thrust(cfg: Config) -> float:
@@ -222,13 +286,13 @@ class TransportSim:
     def _draw(self, rng: np.random.Generator) -> dict:
         """One environment's random episode parameters, in a fixed order of draws."""
         cfg, N = self.cfg, self.num_robots
-        d, alpha = nominal_attachments(cfg)
-        if cfg.attachments.perturbation_radius > 0:
-            d, alpha = perturb_layout(d, alpha, cfg.attachments.perturbation_radius, rng)
+        d, alpha = draw_attachments(cfg, rng)
         dist = cfg.disturbances
         mass = self.nominal_mass * (1 + dist.mass_error * rng.uniform(-1, 1))
         J = np.asarray(cfg.payload.inertia) * (1 + dist.inertia_error * rng.uniform(-1, 1, 3))
-        rho, phi = dist.com_offset * np.sqrt(rng.uniform()), rng.uniform(-np.pi, np.pi)
+        u = rng.uniform()  # drawn in both modes, so the later draws do not move
+        rho = dist.com_offset * (np.sqrt(u) if dist.com_offset_mode == "disc" else 1.0)
+        phi = rng.uniform(-np.pi, np.pi)
         com = rho * np.array([np.cos(phi), np.sin(phi)])
         gust = dist.gust_std * rng.standard_normal(3)
         e0 = rng.standard_normal(3)
