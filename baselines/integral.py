@@ -69,6 +69,9 @@ class IntegralWrenchController:
     _ip: np.ndarray | None = field(default=None, repr=False)  # (..., 3) m s, inertial
     _iR: np.ndarray | None = field(default=None, repr=False)  # (..., 3) s, body
     rows: RobotRows = field(default_factory=RobotRows, init=False, repr=False)
+    attitude_errors: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+    """``(e_R, e_w)`` (..., 3) of the last :meth:`wrench` call: eqs. (9)-(10) against this
+    controller's own desired attitude (tilted by the integral force), body frame."""
 
     @classmethod
     def from_config(cls, cfg: Config, integral: IntegralGains | None = None,
@@ -114,6 +117,7 @@ class IntegralWrenchController:
                          o["ref_jerk"], o["ref_snap"], o["heading"], o["mass"], o["inertia"],
                          b.gains, b.gravity)
         e_R = np.nan_to_num(cmd.e_R)
+        self.attitude_errors = (e_R, np.nan_to_num(cmd.e_w))
         self._iR = np.clip(self._iR + e_R * self.dt,
                            -g.torque_limit / g.kiR, g.torque_limit / g.kiR)
         wrench = cmd.wrench.copy()

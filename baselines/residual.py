@@ -127,7 +127,6 @@ class OwnErrorFeatures:
 
 
 GATE_TIME, GATE_SCALE = 0.5, 0.02  # s, m: the gate's low-pass time constant and scale
-FEATURE_KINDS = ("own", "gated")
 
 
 @dataclass
@@ -173,11 +172,76 @@ class GatedErrorFeatures(OwnErrorFeatures):
         self._pf = value[2]
 
 
+LEAK_TIME = 2.0  # s: time constant of the leaky integrals of EquilibriumFeatures
+
+
+@dataclass
+class EquilibriumFeatures(OwnErrorFeatures):
+    """Error features that vanish at the equilibrium the base's integral action reaches.
+
+    Under a constant disturbance (wind, an unknown centre of mass) the integral base settles
+    where its own errors are zero, with nonzero integrators and an attitude tilted by its
+    integral force.  :class:`OwnErrorFeatures` do not vanish there: their ``I_p`` and ``I_R``
+    hold the integrators' settled values and their ``e_R`` is measured against the plain
+    controller's attitude, so a linear residual adds a constant that the base must fight.
+    Here, in the slots of the module table:
+
+    | slot | feature                                                                  |
+    |------|--------------------------------------------------------------------------|
+    | e_p, e_v | as :class:`OwnErrorFeatures` (zero at the equilibrium)               |
+    | I_p  | leaky integral ``L' = e_p - L / LEAK_TIME`` of ``R^T``-rotated e_p (its  |
+    |      | rate is the error, so it decays to zero wherever e_p does)               |
+    | e_R, e_w | eqs. (9)-(10) against the base's own desired attitude (the integral  |
+    |      | controller's ``attitude_errors``, tilted by its integral force)          |
+    | I_R  | leaky integral of that e_R                                               |
+
+    Same scales, same products by the attachment: FEATURE_DIM entries, each zero where the
+    base's errors are.  ``base``: the controller whose errors are used; it must have been
+    stepped on the same observations first (``ResidualPolicy`` does so).  Without an
+    integral base (the plain controller) e_R and e_w are those of eqs. (9)-(10).
+    """
+
+    base: object | None = None
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """Features (..., FEATURE_DIM) float32; advances the leaky integrals."""
+        errors = getattr(self.base, "attitude_errors", None)
+        o = split_observation(np.asarray(obs, float))
+        self.rows.check(np.asarray(obs))
+        shape = o["mass"].shape
+        if self._ip is None:
+            self._ip, self._iR = np.zeros(shape + (3,)), np.zeros(shape + (3,))
+        if errors is None:
+            c = self.controller
+            cmd = se3_wrench(o["pos_error"], o["vel_error"], o["rotation"], o["omega"],
+                             o["ref_acc"], o["ref_jerk"], o["ref_snap"], o["heading"],
+                             o["mass"], o["inertia"], c.gains, c.gravity)
+            errors = (cmd.e_R, cmd.e_w)
+        e_R, e_w = (np.nan_to_num(np.broadcast_to(e, shape + (3,))) for e in errors)
+        Rt = np.swapaxes(o["rotation"], -1, -2)
+        body = lambda v: np.einsum("...ij,...j->...i", Rt, v)  # noqa: E731
+        e_p = body(o["pos_error"])
+        leak = self.dt / LEAK_TIME
+        self._ip = self._ip * (1.0 - leak) + e_p * self.dt
+        self._iR = self._iR * (1.0 - leak) + e_R * self.dt
+        parts = (e_p, body(o["vel_error"]), self._ip, e_R, e_w, self._iR)
+        x = np.concatenate([p / s for p, s in zip(parts, SCALES, strict=True)], -1)
+        d, cos_a, sin_a = np.moveaxis(o["attachment"], -1, 0)
+        px, py = (d * cos_a / ARM_SCALE)[..., None], (d * sin_a / ARM_SCALE)[..., None]
+        return np.nan_to_num(np.concatenate([x, x * px, x * py], -1)).astype(np.float32)
+
+
+FEATURE_KINDS = ("own", "gated", "equilibrium")
+
+
 def make_features(kind: str, controller: DistributedWrenchController, dt: float,
-                  ) -> OwnErrorFeatures:
-    """The feature map ``kind`` (one of :data:`FEATURE_KINDS`)."""
+                  base: object | None = None) -> OwnErrorFeatures:
+    """The feature map ``kind`` (one of :data:`FEATURE_KINDS`); ``base``: the controller the
+    residual is added to (used by ``"equilibrium"``)."""
     if kind not in FEATURE_KINDS:
         raise ValueError(f"features {kind!r}; allowed: {FEATURE_KINDS}")
+    if kind == "equilibrium":
+        return EquilibriumFeatures(controller, dt, base=base)
     return (OwnErrorFeatures if kind == "own" else GatedErrorFeatures)(controller, dt)
 
 
@@ -189,8 +253,8 @@ class ResidualPolicy:
             PPO output, clipped here to [-1, 1]).
         cfg: the scenario (controller, ``env.residual_scale``, ``sim.control_dt``).
         residual_scale: N per rotor at |a| = 1 (default ``cfg.env.residual_scale``).
-        features: ``"own"`` (:class:`OwnErrorFeatures`) or ``"gated"``
-            (:class:`GatedErrorFeatures`).
+        features: ``"own"`` (:class:`OwnErrorFeatures`), ``"gated"``
+            (:class:`GatedErrorFeatures`) or ``"equilibrium"`` (:class:`EquilibriumFeatures`).
         base: None (the distributed controller) or the gains of the integral controller the
             residual is added to (see the module docstring).
         team_scaled: multiply each robot's residual by ``TEAM_SIZE_REFERENCE / N`` (N from
@@ -208,7 +272,7 @@ class ResidualPolicy:
         self.controller = DistributedWrenchController.from_config(cfg)
         self.base = self.controller if base is None else \
             IntegralWrenchController.from_config(cfg, base)
-        self.features = make_features(features, self.controller, cfg.sim.control_dt)
+        self.features = make_features(features, self.controller, cfg.sim.control_dt, self.base)
         self.scale = cfg.env.residual_scale if residual_scale is None else residual_scale
         self.team_scaled = bool(team_scaled)
         self.margin_clipped = bool(margin_clipped)

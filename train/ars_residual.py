@@ -67,6 +67,7 @@ from baselines.integral import IntegralGains  # noqa: E402
 from baselines.model_file import ModelFileError, NumpyActor, policy_file_bytes  # noqa: E402
 from baselines.residual import (  # noqa: E402
     FEATURE_DIM,
+    FEATURE_KINDS,
     SWITCHES,
     ResidualPolicy,
     base_record,
@@ -120,14 +121,17 @@ class Args:
     margin_clipped: bool = True  # residual clipped to the base thrust's margin both ways
     loss_aversion: float = 2.0  # an episode worse than the base scores (1 + this) x its loss
     init: str | None = None  # start from this residual zip's linear actor (default W = 0)
+    features: str = "own"  # feature map (baselines.residual.FEATURE_KINDS; "equilibrium":
+    # zero where the base's integral action settles, e.g. under a constant wind)
 
 
 RESUME_FLAGS = frozenset({"resume", "iterations"})
 
 
 def switches(args: Args) -> dict:
-    """The ``ResidualPolicy`` switches (``baselines.residual.SWITCHES``) of a run."""
-    return {name: getattr(args, name) for name in SWITCHES}
+    """The ``ResidualPolicy`` options of a run: the switches (``baselines.residual.SWITCHES``)
+    and the feature kind."""
+    return {name: getattr(args, name) for name in SWITCHES} | {"features": args.features}
 
 
 DEFAULT_SWITCHES = switches(Args())
@@ -154,7 +158,7 @@ def episode_scores(weights: np.ndarray, cfg: Config, base: IntegralGains, seeds:
     policy switches ``options`` (default :data:`DEFAULT_SWITCHES`); terminated episodes are
     NaN."""
     P, E = len(weights), len(seeds)
-    policy = ResidualPolicy(population_actor(weights), cfg, base=base, features="own",
+    policy = ResidualPolicy(population_actor(weights), cfg, base=base,
                             **(DEFAULT_SWITCHES if options is None else options))
     ep = run_episodes(cfg, policy, [s for _ in range(P) for s in seeds], steps)
     m = ep.metrics()
@@ -200,6 +204,8 @@ def check_args(args: Args) -> None:
             raise option_error(args, name, "a finite number > 0")
     if not (np.isfinite(args.loss_aversion) and args.loss_aversion >= 0):
         raise option_error(args, "loss_aversion", "a finite number >= 0")
+    if args.features not in FEATURE_KINDS:
+        raise option_error(args, "features", " or ".join(FEATURE_KINDS))
 
 
 def validate(theta: np.ndarray, mixture: Mixture, base: IntegralGains, args: Args) -> float:
@@ -257,8 +263,8 @@ def ppo_zip(theta: np.ndarray, base: IntegralGains, path: Path, options: dict | 
     with torch.no_grad():
         model.policy.action_net.weight.copy_(torch.as_tensor(theta, dtype=torch.float32))
         model.policy.action_net.bias.zero_()
-    model.residual_base = base_record(base, "own",
-                                      **(DEFAULT_SWITCHES if options is None else options))
+    options = dict(DEFAULT_SWITCHES if options is None else options)
+    model.residual_base = base_record(base, options.pop("features", "own"), **options)
     atomic_write(path, model.save)
     actor = NumpyActor((np.asarray(theta, np.float32),), (np.zeros(4, np.float32),))
     data = policy_file_bytes(actor, model.residual_base)
