@@ -414,15 +414,24 @@ def _read_yaml(config: str | Path, seen: tuple[str, ...]) -> dict:
 
 def _set_path(data: dict, key: str, value: Any) -> None:
     if key == "attachments" and not isinstance(value, dict) and not is_dataclass(value):
-        points = [tuple(float(x) for x in pt) for pt in value]
+        try:
+            if isinstance(value, str) or any(isinstance(pt, str) for pt in value):
+                raise TypeError
+            points = [tuple(float(x) for x in pt) for pt in value]
+        except (TypeError, ValueError):
+            raise ConfigError(f"attachments = {value!r} is invalid; allowed: a list of "
+                              f"(d_i m, alpha_i rad) pairs, or a mapping of the attachments "
+                              f"section") from None
         att = data.setdefault("attachments", {})
         att.update(layout="explicit", points=points, num_quadrotors=len(points))
         return
     if key == "obstacles" and value is not None and not isinstance(value, (dict, str)):
-        items = value.tolist() if isinstance(value, np.ndarray) else list(value)
-        data["obstacles"] = [box if isinstance(box, dict) else
-                             dataclasses.asdict(box) if dataclasses.is_dataclass(box) else
-                             {"min": list(box[0]), "max": list(box[1])} for box in items]
+        try:
+            items = value.tolist() if isinstance(value, np.ndarray) else list(value)
+        except TypeError:
+            raise ConfigError(f"obstacles = {value!r} is invalid; allowed: a list of boxes")\
+                from None
+        data["obstacles"] = [_box_dict(box, k) for k, box in enumerate(items)]
         return
     if key == "reference" and isinstance(value, str):
         data.setdefault("reference", {})["name"] = value
@@ -440,6 +449,39 @@ def _set_path(data: dict, key: str, value: Any) -> None:
     node[path[-1]] = value
 
 
+def _box_dict(box: Any, k: int) -> Any:
+    """One box of an ``obstacles`` override in the YAML form: a mapping (checked later) as it
+    is, a :class:`BoxConfig`, or a pair of corners ``(min, max)``."""
+    if isinstance(box, dict):
+        return box
+    if dataclasses.is_dataclass(box):
+        return dataclasses.asdict(box)
+    try:
+        return {"min": list(box[0]), "max": list(box[1])}
+    except (TypeError, IndexError, KeyError):
+        raise ConfigError(f"obstacles[{k}] = {box!r} is invalid; allowed: a mapping "
+                          f"{{min: [x, y, z], max: [x, y, z]}} or a pair of corners") from None
+
+
+def check_entry(base: Any, overrides: Any, where: str) -> tuple[str, dict]:
+    """A scenario that another file names (a suite cell, a training-mixture entry), checked
+    before :func:`load_config` is called with it: ``base`` a config name or ``.yaml`` path (a
+    non-empty string) and ``overrides`` a mapping of dotted paths or aliases (strings) to
+    values.  Returns ``(base, dict(overrides))``; errors start with ``where``."""
+    if not isinstance(base, str) or not base:
+        raise ConfigError(f"{where}: base = {base!r} is invalid; allowed: a config name "
+                          f"{sorted(p.stem for p in CONFIG_DIR.glob('*.yaml'))} or a path to a "
+                          f".yaml file")
+    if not isinstance(overrides, dict):
+        raise ConfigError(f"{where}: overrides = {overrides!r} is invalid; allowed: a mapping "
+                          f"of dotted paths to values, e.g. {{payload.mass: 2.5}}")
+    for key in overrides:
+        if not isinstance(key, str):
+            raise ConfigError(f"{where}: overrides key {key!r} is invalid; allowed: a string "
+                              f"(a dotted path such as payload.mass)")
+    return base, dict(overrides)
+
+
 def with_overrides(cfg: Config, **overrides: Any) -> Config:
     """A validated copy of ``cfg`` with overrides applied (see :func:`load_config`)."""
     return load_config(cfg, **overrides)
@@ -449,6 +491,6 @@ __all__ = [
     "ALIASES", "AllocationConfig", "AttachmentConfig", "BoxConfig", "Config", "ConfigError",
     "DisturbanceConfig", "EnvConfig", "GainsConfig", "InitialConfig", "NoiseConfig",
     "PayloadConfig",
-    "QuadrotorConfig", "ReferenceConfig", "SimConfig", "from_dict", "load_config", "replace",
-    "to_dict", "validate", "with_overrides",
+    "QuadrotorConfig", "ReferenceConfig", "SimConfig", "check_entry", "from_dict", "load_config",
+    "replace", "to_dict", "validate", "with_overrides",
 ]

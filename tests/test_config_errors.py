@@ -191,3 +191,21 @@ def test_num_quadrotors_conflicting_with_points(tmp_path):
 def test_unknown_qp_solver():
     with pytest.raises(ConfigError, match=r"allocation\.solver = 'bogus'.*'osqp'"):
         load_config(**{"allocation.solver": "bogus"})
+
+
+@pytest.mark.parametrize("overrides, match", [  # issue 19: as a suite cell or mixture gives them
+    ({"attachments": 5}, r"attachments = 5 is invalid; allowed: a list of \(d_i m, alpha_i"),
+    ({"attachments": None}, r"attachments = None is invalid"),
+    ({"attachments": ["ab", "cd"]}, r"attachments = \['ab', 'cd'\] is invalid"),
+    ({"attachments": [["a", 1]]}, r"attachments = \[\['a', 1\]\] is invalid"),
+    ({"obstacles": 5}, r"obstacles = 5 is invalid; allowed: a list of boxes"),
+    ({"obstacles": [5]}, r"obstacles\[0\] = 5 is invalid; allowed: a mapping"),
+    ({"obstacles": [[1, 2]]}, r"obstacles\[0\] = \[1, 2\] is invalid"),
+])
+def test_shorthand_overrides_of_the_wrong_shape_are_named(overrides, match):
+    with pytest.raises(ConfigError, match=match):
+        load_config("paper_8quad", **overrides)
+    corners = [[[5.0, 5.0, -1.0], [6.0, 6.0, 0.0]]]  # the accepted forms still load
+    assert load_config(obstacles=corners).obstacles[0].min == (5.0, 5.0, -1.0)
+    assert load_config(attachments=[(0.5, 0.0), (0.5, 3.0)], f_max=3.0).attachments.points[1] \
+        == (0.5, 3.0)
