@@ -72,6 +72,55 @@ def test_unflyable_and_bad_cells_fail_before_flying(tmp_path):
         load_suite("nope")
 
 
+ONE_CELL = "cells:\n  a: {base: paper_8quad}\n"
+
+
+@pytest.mark.parametrize("text, match", [  # issue 19, item 6
+    ("cells:\n  a: {base: paper_8quad}\n  a: {base: paper_robust}\n", r"duplicate key 'a'"),
+    ("steady_fraction: 2.0\n" + ONE_CELL, r"steady_fraction = 2\.0 .*allowed: .*\(0, 1\]"),
+    ("steady_fraction: 0\n" + ONE_CELL, r"steady_fraction = 0.*\(0, 1\]"),
+    ("steady_fraction: .nan\n" + ONE_CELL, r"steady_fraction = nan.*finite"),
+    ("settle_threshold: -1\n" + ONE_CELL, r"settle_threshold = -1.*> 0"),
+    ("settle_threshold: .inf\n" + ONE_CELL, r"settle_threshold = inf.*finite"),
+    ("episodes: 0\n" + ONE_CELL, r"episodes = 0 .*allowed: an integer in \[1, 800000\]"),
+    ("episodes: 2.7\n" + ONE_CELL, r"episodes = 2\.7 .*an integer"),
+    ("episodes: true\n" + ONE_CELL, r"episodes = True .*an integer"),
+    ("name: [1, 2]\n" + ONE_CELL, r"name = \[1, 2\] .*a non-empty string"),
+    ("description: 5\n" + ONE_CELL, r"description = 5 .*a string"),
+    ("episodes: 7\ncells:\n  r: {base: paper_8quad, references: 2}\n",
+     r"episodes = 7 .*multiple of .*'r'.* 2"),
+    ("cells:\n  a: {base: paper_8quad, references: 2.0}\n", r"'a': references = 2\.0"),
+    ("cells:\n  a: {base: [paper_8quad]}\n", r"'a': base = \['paper_8quad'\]"),
+    ("cells:\n  a: {base: paper_8quad, overrides: [1]}\n", r"'a': overrides = \[1\]"),
+    ("cells:\n  a: {base: paper_8quad, overrides: {1: 2}}\n", r"'a': overrides key 1"),
+    ("cells:\n  a: {base: paper_8quad, colour: red}\n", r"'a': unknown key.*'colour'"),
+    ("cells:\n  7: {base: paper_8quad}\n", r"cell name = 7 .*a non-empty string"),
+    ("cells:\n  a: {base: paper_8quad}\nepisodes: 1.0e3\n", r"line 3.*1\.0e\+3"),
+])
+def test_every_suite_field_is_checked_with_its_range_before_anything_flies(
+        tmp_path, monkeypatch, text, match):
+    path = tmp_path / "s.yaml"
+    path.write_text(text)
+    monkeypatch.setattr("train.suite.run_episodes", lambda *a, **k: pytest.fail("flown"))
+    with pytest.raises(ConfigError, match=match) as err:
+        evaluate_suite(path, {"c": lambda cfg: None}, progress=False)
+    assert str(err.value).startswith(f"suite file {path}") and "\n" not in str(err.value)
+    with pytest.raises(ConfigError, match=match):
+        load_suite(path)
+
+
+def test_suites_built_in_code_are_checked_as_the_files_are():
+    cell = Cell("a", "paper_8quad")
+    with pytest.raises(ConfigError, match=r"steady_fraction = 2\.0"):
+        Suite("s", (cell,), steady_fraction=2.0)
+    with pytest.raises(ConfigError, match=r"cell names \(\['a'\] given twice\)"):
+        Suite("s", (cell, Cell("a", "paper_robust")))
+    with pytest.raises(ConfigError, match=r"suite cell 'a': references = 0"):
+        Cell("a", "paper_8quad", references=0)
+    s = Suite("s", [cell], episodes=np.int64(4), steady_fraction=1)
+    assert s.cells == (cell,) and type(s.episodes) is int and type(s.steady_fraction) is float
+
+
 def test_evaluate_suite_pairs_policies_on_the_same_seeds():
     from baselines import DistributedWrenchController, IntegralWrenchController
 

@@ -19,16 +19,17 @@ Every policy flies the same seeds in a cell, so comparisons are paired by seed.
 
 from __future__ import annotations
 
+import math
+import numbers
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from cotransport_env import metrics
-from cotransport_env.config import Config, ConfigError, load_config
+from cotransport_env.config import Config, ConfigError, check_entry, load_config, parse_yaml
 from cotransport_env.rollout import run_episodes
 from cotransport_env.sim.simulator import hover_thrust
 
@@ -40,19 +41,46 @@ HOVER_LIMIT = 0.95  # largest hover thrust / f_max of a suite cell (N = 6 at 2 k
 PolicyFactory = Callable[[Config], object]
 
 
+def _check(ok: bool, name: str, value: object, allowed: str) -> None:
+    if not ok:
+        raise ConfigError(f"{name} = {value!r} is invalid; allowed: {allowed}")
+
+
+def _integer(value: object) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def _finite(value: object) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) \
+        and math.isfinite(value)
+
+
 @dataclass(frozen=True)
 class Cell:
-    """One scenario of a suite: ``load_config(base, **overrides)``.
+    """One scenario of a suite: ``load_config(base, **overrides)``, checked when built
+    (:class:`ConfigError` naming the cell and the field).
 
     Attributes:
-        name: cell name; base: scenario name or path; overrides: dotted paths -> values.
-        references: number of random courses (``reference.seed`` per group of episodes).
+        name: cell name (a non-empty string); base: scenario name or ``.yaml`` path;
+        overrides: dotted paths -> values.
+        references: number of random courses (``reference.seed`` per group of episodes), an
+            integer >= 1.
     """
 
     name: str
     base: str
     overrides: dict = field(default_factory=dict)
     references: int = 1
+
+    def __post_init__(self) -> None:
+        _check(isinstance(self.name, str) and self.name != "", "suite cell name", self.name,
+               "a non-empty string")
+        where = f"suite cell {self.name!r}"
+        base, overrides = check_entry(self.base, self.overrides, where)
+        _check(_integer(self.references) and self.references >= 1,
+               f"{where}: references", self.references, "an integer >= 1")
+        object.__setattr__(self, "overrides", overrides)
+        object.__setattr__(self, "references", int(self.references))
 
     def config(self, reference_seed: int | None = None) -> Config:
         """The validated scenario (with ``reference.seed`` when given)."""
@@ -76,7 +104,19 @@ class Cell:
 
 @dataclass(frozen=True)
 class Suite:
-    """A named set of cells and how they are scored (see the module docstring)."""
+    """A named set of cells and how they are scored (see the module docstring), checked when
+    built: every field against its range (:class:`ConfigError` naming the field).
+
+    Attributes:
+        name: a non-empty string; cells: a non-empty tuple of :class:`Cell` with distinct
+            names; description: a string.
+        episodes: per cell and policy, an integer in ``[1, SEED_LIMIT - SUITE_SEED]`` (the
+            suite seeds stay below the validation seeds) and a multiple of every cell's
+            ``references``.
+        steady_fraction: the last fraction of each episode scored as steady state, in (0, 1]
+            (``metrics.steady_window``).
+        settle_threshold: m, the settling band of ``|e_p|``, finite and > 0.
+    """
 
     name: str
     cells: tuple[Cell, ...]
@@ -84,6 +124,32 @@ class Suite:
     episodes: int = 50
     steady_fraction: float = 0.5
     settle_threshold: float = metrics.SETTLE_THRESHOLD
+
+    def __post_init__(self) -> None:
+        _check(isinstance(self.name, str) and self.name != "", "name", self.name,
+               "a non-empty string")
+        _check(isinstance(self.description, str), "description", self.description, "a string")
+        cells = tuple(self.cells) if isinstance(self.cells, (tuple, list)) else None
+        _check(bool(cells) and all(isinstance(c, Cell) for c in cells), "cells", self.cells,
+               "a non-empty sequence of suite cells")
+        names = [c.name for c in cells]
+        twice = [n for n in names if names.count(n) > 1]
+        _check(not twice, "cells", names, f"distinct cell names ({twice[:1]} given twice)")
+        top = SEED_LIMIT - SUITE_SEED
+        _check(_integer(self.episodes) and 1 <= self.episodes <= top, "episodes", self.episodes,
+               f"an integer in [1, {top}] (suite seeds {SUITE_SEED} + k stay below the "
+               f"validation seeds {SEED_LIMIT})")
+        for c in cells:
+            _check(self.episodes % c.references == 0, "episodes", self.episodes,
+                   f"a multiple of every cell's references (cell {c.name!r}: {c.references})")
+        _check(_finite(self.steady_fraction) and 0 < self.steady_fraction <= 1,
+               "steady_fraction", self.steady_fraction, "a finite number in (0, 1]")
+        _check(_finite(self.settle_threshold) and self.settle_threshold > 0, "settle_threshold",
+               self.settle_threshold, "a finite number > 0, m")
+        for name, value in (("cells", cells), ("episodes", int(self.episodes)),
+                            ("steady_fraction", float(self.steady_fraction)),
+                            ("settle_threshold", float(self.settle_threshold))):
+            object.__setattr__(self, name, value)
 
 
 _SUITE_KEYS = {"name", "description", "episodes", "steady_fraction", "settle_threshold", "cells"}
@@ -96,37 +162,47 @@ def suite_names() -> list[str]:
 
 
 def load_suite(suite: str | Path) -> Suite:
-    """A suite by name (``configs/suites/<name>.yaml``) or path, every cell loaded and checked
-    (:func:`check_flyable`) so that a bad cell fails before anything is flown."""
+    """A suite by name (``configs/suites/<name>.yaml``) or path, read with the unique-key
+    loader (``config.parse_yaml``), every field checked (:class:`Suite`, :class:`Cell`) and
+    every cell loaded and checked (:func:`check_flyable`), so that a bad file fails before
+    anything is flown; errors start with the file."""
     path = Path(suite)
     if path.suffix not in (".yaml", ".yml"):
         path = SUITE_DIR / f"{suite}.yaml"
     if not path.is_file():
         raise ConfigError(f"suite {str(suite)!r} not found; known: {suite_names()}")
-    data = yaml.safe_load(path.read_text())
+    try:
+        out = _parse_suite(parse_yaml(path.read_text(), f"suite file {path}"), path.stem)
+        for cell in out.cells:
+            check_flyable(cell.config(), cell.name)
+    except ConfigError as err:
+        text = str(err)
+        raise ConfigError(text if text.startswith(f"suite file {path}")
+                          else f"suite file {path}: {text}") from None
+    return out
+
+
+def _parse_suite(data: object, default_name: str) -> Suite:
+    """The :class:`Suite` of a parsed suite file (unknown keys are errors)."""
     if not isinstance(data, dict) or not isinstance(data.get("cells"), dict) or not data["cells"]:
-        raise ConfigError(f"suite file {path}: needs a mapping with a non-empty 'cells' mapping")
+        raise ConfigError("needs a mapping with a non-empty 'cells' mapping (cell name: "
+                          "{base: <scenario>, overrides: {...}, references: R})")
     unknown = set(data) - _SUITE_KEYS
     if unknown:
-        raise ConfigError(f"suite file {path}: unknown key(s) {sorted(unknown)}; allowed: "
+        raise ConfigError(f"unknown key(s) {sorted(unknown, key=str)}; allowed: "
                           f"{sorted(_SUITE_KEYS)}")
     cells = []
     for name, spec in data["cells"].items():
-        if not isinstance(spec, dict) or "base" not in spec or set(spec) - _CELL_KEYS:
-            raise ConfigError(f"suite file {path}: cell {name!r} must be a mapping with 'base' "
-                              f"and optionally 'overrides', 'references'; got {spec!r}")
-        refs = spec.get("references", 1)
-        if isinstance(refs, bool) or not isinstance(refs, int) or refs < 1:
-            raise ConfigError(f"suite file {path}: cell {name!r}: references = {refs!r}; "
-                              "allowed: an integer >= 1")
-        cells.append(Cell(str(name), str(spec["base"]), dict(spec.get("overrides") or {}),
-                          refs))
-    out = Suite(data.get("name", path.stem), tuple(cells), data.get("description", ""),
-                int(data.get("episodes", 50)), float(data.get("steady_fraction", 0.5)),
-                float(data.get("settle_threshold", metrics.SETTLE_THRESHOLD)))
-    for cell in out.cells:
-        check_flyable(cell.config(), cell.name)
-    return out
+        if not isinstance(spec, dict) or "base" not in spec:
+            raise ConfigError(f"suite cell {name!r} = {spec!r} is invalid; allowed: a mapping "
+                              "with 'base' and optionally 'overrides', 'references'")
+        extra = set(spec) - _CELL_KEYS
+        if extra:
+            raise ConfigError(f"suite cell {name!r}: unknown key(s) {sorted(extra, key=str)}; "
+                              f"allowed: {sorted(_CELL_KEYS)}")
+        cells.append(Cell(name, spec["base"], spec.get("overrides", {}),
+                          spec.get("references", 1)))
+    return Suite(**{"name": default_name, **data, "cells": tuple(cells)})
 
 
 def scenario_suite(names: list[str], episodes: int = 50) -> Suite:
