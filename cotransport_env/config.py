@@ -466,12 +466,18 @@ def _box_dict(box: Any, k: int) -> Any:
 def check_entry(base: Any, overrides: Any, where: str) -> tuple[str, dict]:
     """A scenario that another file names (a suite cell, a training-mixture entry), checked
     before :func:`load_config` is called with it: ``base`` a config name or ``.yaml`` path (a
-    non-empty string) and ``overrides`` a mapping of dotted paths or aliases (strings) to
-    values.  Returns ``(base, dict(overrides))``; errors start with ``where``."""
+    non-empty string) and ``overrides`` as :func:`check_overrides` wants them.  Returns
+    ``(base, dict(overrides))``; errors start with ``where``."""
     if not isinstance(base, str) or not base:
         raise ConfigError(f"{where}: base = {base!r} is invalid; allowed: a config name "
                           f"{sorted(p.stem for p in CONFIG_DIR.glob('*.yaml'))} or a path to a "
                           f".yaml file")
+    return base, check_overrides(overrides, where)
+
+
+def check_overrides(overrides: Any, where: str) -> dict:
+    """``overrides`` that another file gives for :func:`load_config`, as a dict: a mapping of
+    dotted paths or aliases (strings) to values; errors start with ``where``."""
     if not isinstance(overrides, dict):
         raise ConfigError(f"{where}: overrides = {overrides!r} is invalid; allowed: a mapping "
                           f"of dotted paths to values, e.g. {{payload.mass: 2.5}}")
@@ -479,7 +485,7 @@ def check_entry(base: Any, overrides: Any, where: str) -> tuple[str, dict]:
         if not isinstance(key, str):
             raise ConfigError(f"{where}: overrides key {key!r} is invalid; allowed: a string "
                               f"(a dotted path such as payload.mass)")
-    return base, dict(overrides)
+    return dict(overrides)
 
 
 def with_overrides(cfg: Config, **overrides: Any) -> Config:
@@ -491,6 +497,7 @@ __all__ = [
     "ALIASES", "AllocationConfig", "AttachmentConfig", "BoxConfig", "Config", "ConfigError",
     "DisturbanceConfig", "EnvConfig", "GainsConfig", "InitialConfig", "NoiseConfig",
     "PayloadConfig",
-    "QuadrotorConfig", "ReferenceConfig", "SimConfig", "check_entry", "from_dict", "load_config",
+    "QuadrotorConfig", "ReferenceConfig", "SimConfig", "check_entry", "check_overrides",
+    "from_dict", "load_config",
     "replace", "to_dict", "validate", "with_overrides",
 ]

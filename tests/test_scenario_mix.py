@@ -138,6 +138,38 @@ def test_bad_mixture_is_refused_with_the_entry_named(text, match):
         parse_mixture(text)
 
 
+@pytest.mark.parametrize("text, match", [  # issue 19, item 7
+    ("copies: [{base: paper_robust}]\ncopies: [{base: hard}]", r"line 2.*duplicate key 'copies'"),
+    ("copies: [{base: paper_robust, overrides: {payload.mass: 2.1, payload.mass: 2.2}}]",
+     r"duplicate key 'payload.mass'"),
+    ("overrides: {env.attitude_weight: 0.1, env.attitude_weight: 0.2}\n"
+     "copies: [{base: paper_robust}]", r"duplicate key 'env.attitude_weight'"),
+    ("copies: [{base: paper_robust}]\nvalidaton: [{base: hard}]",
+     r"unknown key\(s\) \['validaton'\]; allowed: \['copies', 'name', 'overrides', 'validation'\]"),
+    ("name: [1, 2]\ncopies: [{base: paper_robust}]", r"name = \[1, 2\] is invalid; allowed: a "),
+    ("copies: [{base: paper_robust}]\nvalidation: {base: hard}", r"validation = .*a list"),
+    ("copies: [{base: paper_robust}]\nvalidation:", r"validation = None .*a list"),
+    ("overrides:\ncopies: [{base: paper_robust}]", r"overrides = None .*a mapping"),
+    ("copies: [{base: 5}]", r"copies\[0\]: base = 5 is invalid; allowed: a config name"),
+    ("copies: [{base: null}]", r"copies\[0\]: base = None is invalid"),
+    ("copies: [{base: paper_robust, overrides: {1: 2}}]", r"copies\[0\]: overrides key 1"),
+    ("copies: [{base: paper_robust, overrides: [1]}]", r"copies\[0\]: overrides = \[1\]"),
+    ("copies: [{base: paper_robust, copies: 2.0}]", r"copies\[0\]\.copies = 2\.0"),
+    ("copies: [{base: paper_robust}]\nvalidation: [{base: paper_robust, copies: 2}]",
+     r"validation\[0\]: .*'copies'.*allowed: a mapping with 'base'"),
+    ("copies: [{base: paper_robust}, {base: paper_robust, overrides: {gains.kp: 3.0}}]",
+     r"copies\[1\] changes the controller's parameters"),
+    ("copies: [{base: paper_robust}]\nvalidation: [{base: paper_robust, overrides: "
+     "{gains.kp: 3.0}}]", r"validation\[0\] changes the controller's parameters"),
+    ("copies: [{base: paper_robust, copies: 200}]", r"copies: 1600 robots .*fewer than 1000"),
+    ("copies: [{base: paper_robust}]\nname: 1.0e3", r"line 2.*1\.0e\+3"),
+])
+def test_mixture_files_are_read_with_the_scenario_loaders_checks(text, match):
+    with pytest.raises(ConfigError, match=match) as err:
+        parse_mixture(text, "m.yaml")
+    assert str(err.value).startswith("m.yaml") and "\n" not in str(err.value)
+
+
 def test_shipped_mixture_spans_team_sizes_6_to_16():
     mix = load_mixture("residual_mix")
     sizes = {c.attachments.num_quadrotors for c in mix.configs}

@@ -20,8 +20,10 @@ A mixture file (YAML, ``configs/train/``) lists the copies and the validation ce
     validation:                  # extra validation cells (besides --config)
       - {base: paper_robust, overrides: {attachments.num_quadrotors: 6}}
 
-All copies must share the controller's parameters (gains, rotor geometry, f_max, allocation),
-because one base controller serves every robot; :func:`load_mixture` checks it.
+It is read as the scenario configs are (``config.parse_yaml``): a key given twice anywhere,
+and any key other than those above, is an error.  All copies must share the controller's
+parameters (gains, rotor geometry, f_max, allocation), because one base controller serves
+every robot; :func:`load_mixture` checks it.
 """
 
 from __future__ import annotations
@@ -31,10 +33,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from baselines.residual import FEATURE_DIM
-from cotransport_env.config import Config, ConfigError, load_config
+from cotransport_env.config import (
+    Config,
+    ConfigError,
+    check_entry,
+    check_overrides,
+    load_config,
+    parse_yaml,
+)
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.control.policy import thrust_to_action
 
@@ -69,55 +77,78 @@ def mixture_path(name: str | Path) -> Path:
     return MIXTURE_DIR / f"{name}.yaml"
 
 
-def _entry_config(entry: Any, where: str, common: dict | None = None) -> Config:
-    if not isinstance(entry, dict) or "base" not in entry or \
-            set(entry) - {"base", "overrides", "copies"}:
-        raise ConfigError(f"{where}: {entry!r}; allowed: a mapping with 'base' (a scenario) and "
-                          f"optional 'overrides' (key: value) and 'copies' (integer >= 1)")
-    overrides = entry.get("overrides") or {}
-    if not isinstance(overrides, dict):
-        raise ConfigError(f"{where}.overrides: {overrides!r}; allowed: a mapping key: value")
+_MIXTURE_KEYS = ("copies", "name", "overrides", "validation")
+
+
+def _entry_config(entry: Any, where: str, keys: tuple[str, ...], common: dict) -> Config:
+    """The thrust-mode config of one ``copies`` or ``validation`` entry."""
+    if not isinstance(entry, dict) or "base" not in entry or set(entry) - set(keys):
+        counted = " and 'copies' (an integer >= 1)" if "copies" in keys else ""
+        raise ConfigError(f"{where}: {entry!r} is invalid; allowed: a mapping with 'base' (a "
+                          f"scenario) and optional 'overrides' (key: value){counted}")
+    base, overrides = check_entry(entry["base"], entry.get("overrides", {}), where)
     try:
-        return load_config(entry["base"], **{"env.action_mode": "thrust", **(common or {}),
-                                             **overrides})
+        return load_config(base, **{"env.action_mode": "thrust", **common, **overrides})
     except ConfigError as err:
         raise ConfigError(f"{where}: {err}") from None
 
 
 def parse_mixture(text: str, source: str = "mixture") -> Mixture:
-    """A :class:`Mixture` from YAML text (errors name the entry and the allowed values)."""
-    data = yaml.safe_load(text)
+    """A :class:`Mixture` from YAML text, read as the scenario configs are
+    (``config.parse_yaml``: a key given twice anywhere is an error) and with unknown keys
+    rejected; errors are one line that starts with ``source`` and names the entry and the
+    allowed values."""
+    data = parse_yaml(text, source)
     if not isinstance(data, dict) or not isinstance(data.get("copies"), list) \
             or not data["copies"]:
         raise ConfigError(f"{source}: 'copies' must be a non-empty list of scenario entries")
-    common = data.get("overrides") or {}
-    if not isinstance(common, dict):
-        raise ConfigError(f"{source}: overrides: {common!r}; allowed: a mapping key: value "
-                          "(applied to every training copy, not to the validation cells)")
+    unknown = set(data) - set(_MIXTURE_KEYS)
+    if unknown:
+        raise ConfigError(f"{source}: unknown key(s) {sorted(unknown, key=str)}; allowed: "
+                          f"{list(_MIXTURE_KEYS)}")
+    name = data.get("name", source)
+    if not isinstance(name, str) or not name:
+        raise ConfigError(f"{source}: name = {name!r} is invalid; allowed: a non-empty string")
+    common = check_overrides(data.get("overrides", {}), source)  # every copy, not validation
+    entries = data.get("validation", [])
+    if not isinstance(entries, list):
+        raise ConfigError(f"{source}: validation = {entries!r} is invalid; allowed: a list of "
+                          "scenario entries (may be empty)")
     configs, copies = [], []
     for k, entry in enumerate(data["copies"]):
-        configs.append(_entry_config(entry, f"{source}: copies[{k}]", common))
+        configs.append(_entry_config(entry, f"{source}: copies[{k}]",
+                                     ("base", "overrides", "copies"), common))
         n = entry.get("copies", 1)
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise ConfigError(f"{source}: copies[{k}].copies = {n!r}; allowed: an integer >= 1")
         copies.append(n)
-    validation = tuple(_entry_config(e, f"{source}: validation[{k}]")
-                       for k, e in enumerate(data.get("validation") or []))
+    validation = tuple(_entry_config(e, f"{source}: validation[{k}]", ("base", "overrides"), {})
+                       for k, e in enumerate(entries))
+    _check_one_controller(configs, validation, source)
+    robots = sum(m * c.attachments.num_quadrotors for m, c in zip(copies, configs, strict=True))
+    if robots >= 1000:
+        raise ConfigError(f"{source}: copies: {robots} robots in total (copies[k].copies times "
+                          f"N); allowed: fewer than 1000 (the training seed ranges, "
+                          f"train/common.py)")
+    return Mixture(name, tuple(configs), tuple(copies), validation, text)
+
+
+def _check_one_controller(configs: list[Config], validation: tuple[Config, ...],
+                          source: str) -> None:
+    """Every entry must share the controller's parameters with ``copies[0]``."""
     ref = DistributedWrenchController.from_config(configs[0])
-    for k, cfg in enumerate(configs[1:] + list(validation), 1):
+    named = [(f"copies[{k}]", c) for k, c in enumerate(configs)][1:] \
+        + [(f"validation[{k}]", c) for k, c in enumerate(validation)]
+    for where, cfg in named:
         c = DistributedWrenchController.from_config(cfg)
         if (c.gains, c.moment_arm, c.yaw_coefficient, c.f_max, c.rotor_layout, c.gravity,
                 c.method, c.solver) != (ref.gains, ref.moment_arm, ref.yaw_coefficient,
                                         ref.f_max, ref.rotor_layout, ref.gravity, ref.method,
                                         ref.solver):
-            raise ConfigError(f"{source}: entry {k} changes the controller's parameters (gains, "
-                              "rotor geometry, f_max, gravity or allocation); allowed: only the "
-                              "task (N, attachments, payload, reference, noise, wind)")
-    if sum(m * c.attachments.num_quadrotors for m, c in zip(copies, configs, strict=True)) >= 1000:
-        raise ConfigError(f"{source}: 1000 robots or more in total; the training seed ranges "
-                          "(train/common.py) allow fewer")
-    return Mixture(str(data.get("name", source)), tuple(configs), tuple(copies), validation,
-                   text)
+            raise ConfigError(f"{source}: {where} changes the controller's parameters (gains, "
+                              "rotor geometry, f_max, gravity or allocation) of copies[0]; "
+                              "allowed: only the task (N, attachments, payload, reference, "
+                              "noise, wind)")
 
 
 def load_mixture(name: str | Path) -> Mixture:
