@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import qpsolvers
 
+from cotransport_env.obstacles import assembly_disc, config_corners, disc_distance
 from cotransport_env.trajectory import COURSES, reference_from_config
 
 if TYPE_CHECKING:
@@ -119,6 +120,7 @@ def validate(cfg: Config) -> Config:
     _validate_env(cfg.env)
     _validate_reference(cfg)
     _validate_obstacles(cfg.obstacles)
+    _validate_start(cfg)
     return cfg
 
 
@@ -133,6 +135,41 @@ def _validate_obstacles(boxes: tuple) -> None:
             _require(box.min[axis] < box.max[axis], f"obstacles[{k}].max", box.max,
                      f"greater than obstacles[{k}].min = {box.min} in every axis "
                      f"(not in {name})")
+
+
+def _validate_start(cfg: Config) -> None:
+    """No episode may start touching a box (it would end at its first step with
+    ``"collision"``): the assembly's disc (``obstacles.assembly_disc``, which already holds the
+    attachment perturbation and the centre-of-mass offset) at the reference's start, tilted by
+    the nominal tilt there plus ``initial.attitude_error``, must be more than
+    ``initial.position_error`` from every box, since the reset moves the start by exactly that
+    distance in a uniform direction (``sim.simulator``).  The clearance is the one the
+    environments test each step (``obstacles.disc_distance``, conservative when tilted)."""
+    if not cfg.obstacles:
+        return
+    start, acc = _reference_start(cfg.reference)
+    tilt = min(_max_tilt(acc[None], cfg.payload.gravity) + cfg.initial.attitude_error,
+               np.pi / 2)
+    radius, thickness = assembly_disc(cfg)
+    axis = np.array([np.sin(tilt), 0.0, np.cos(tilt)])
+    clear = disc_distance(start, config_corners(cfg), radius, thickness, axes=axis)
+    error = cfg.initial.position_error
+    for k, box in enumerate(cfg.obstacles):
+        _require(clear[k] > error, f"obstacles[{k}]", {"min": box.min, "max": box.max},
+                 f"a box clear of every start: more than initial.position_error = {error:g} m "
+                 f"from the assembly's disc at the reference's start "
+                 f"{np.round(start, 4).tolist()} m (disc radius {radius:.4g} m, thickness "
+                 f"{thickness:.4g} m, tilt up to {tilt:.4g} rad); its clearance is "
+                 f"{clear[k]:.4g} m{' (the disc touches or overlaps it)' if clear[k] <= 0 else ''}"
+                 f", so episodes would start in collision")
+
+
+@functools.lru_cache(maxsize=64)
+def _reference_start(ref: object) -> tuple[np.ndarray, np.ndarray]:
+    """Position (3,) m and acceleration (3,) m/s^2 of a reference at t = 0 (inertial, z down),
+    where every episode starts (before its initial error)."""
+    d = reference_from_config(ref, ref.period).derivatives(0.0, 2)
+    return d[0, :3], d[2, :3]
 
 
 def _validate_points(points: tuple, num_quadrotors: int) -> None:

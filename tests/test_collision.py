@@ -1,11 +1,13 @@
 """The "collision" termination: the assembly disc against the config's boxes, checked against
 hand-placed contacts, sampled disc surfaces and the public batched distance."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from cotransport_env import obstacles as ob
-from cotransport_env.config import ConfigError, load_config
+from cotransport_env.config import BoxConfig, ConfigError, load_config
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.envs.outcome import TaskParams
 from cotransport_env.envs.task import termination_flags
@@ -117,13 +119,59 @@ def test_fused_step_terminates_at_the_first_contact_of_the_public_test():
 def test_parallel_env_infos_report_the_collision():
     from cotransport_env.envs.parallel import CoTransportParallelEnv
 
-    box = {"min": [-3.0, -3.0, -1.97], "max": [3.0, 3.0, 0.0]}  # under the start
+    box = {"min": [-3.0, -3.0, -1.0], "max": [3.0, 3.0, 0.0]}  # top 1 m under the start
     env = CoTransportParallelEnv(load_config("paper_8quad", obstacles=[box]))
-    obs, _ = env.reset(seed=0)
+    on_top = states(np.array([[0.0, 0.0, -1.03]]))[0]  # disc half-thickness 0.05 m
+    obs, _ = env.reset(seed=0, options={"state": on_top})
     _, _, term, _, infos = env.step({a: np.zeros(4) for a in env.agents})
     assert all(term.values())
     assert infos["quad_0"]["terminated_collision"] is True
     assert not infos["quad_0"]["terminated_ground"]
+
+
+# Issue 19, item 8: a start inside or touching a box.  Exact numbers as above: R = 0.75 m,
+# h = 0.125 m, the hover reference at ORIGIN = (0, 0, -2).
+EXACT = {"reference": "hover", "rotor_layout": "+", "quadrotor.moment_arm": 0.25,
+         "payload.disc_thickness": 0.125}
+START = np.array([0.0, 0.0, -2.0])
+
+
+def side_box(gap):
+    """A box whose -x face is ``gap`` m from the disc's edge at the start."""
+    return {"min": [0.75 + gap, -1.0, -3.0], "max": [2.0, 1.0, 0.0]}
+
+
+@pytest.mark.parametrize("box, extra", [
+    ({"min": [-1.0, -1.0, -2.5], "max": [1.0, 1.0, -1.5]}, {}),  # the start inside
+    (side_box(0.0), {}),  # touching the disc's edge
+    ({"min": [-1.0, -1.0, -2.0 + 0.0625], "max": [1.0, 1.0, 0.0]}, {}),  # under its bottom face
+    (side_box(0.04), {"initial.position_error": 0.05}),  # a start 0.05 m toward it overlaps
+    ({"min": [-1.0, -1.0, -2.0 + 0.0625 + 0.01], "max": [1.0, 1.0, 0.0]},
+     {"initial.attitude_error": 0.1}),  # 1 cm below: a 0.1 rad tilt reaches it
+])
+def test_a_start_that_touches_a_box_is_rejected_naming_the_box(box, extra):
+    far = {"min": [20.0, 20.0, -1.0], "max": [21.0, 21.0, 0.0]}
+    with pytest.raises(ConfigError, match=r"obstacles\[1\] = \{'min': \(.*\), 'max': \(.*\)\} "
+                       r"is invalid; allowed: a box clear of every start") as err:
+        load_config("paper_8quad", obstacles=[far, box], **EXACT, **extra)
+    assert "\n" not in str(err.value)
+    # the truth: the environment's own collision test at a start that the reset can draw
+    # (an error of exactly initial.position_error toward the box, a tilt of attitude_error)
+    cfg = dataclasses.replace(load_config("paper_8quad", **EXACT), obstacles=(BoxConfig(**box),))
+    e0 = extra.get("initial.position_error", 0.0) * np.array([1.0, 0.0, 0.0])
+    tilt = extra.get("initial.attitude_error")
+    assert collides(cfg, [START + e0], None if tilt is None else
+                    rotation(np.array([tilt, 0.0, 0.0]))[None])[0]
+
+
+def test_a_start_clear_of_every_box_by_more_than_its_initial_error_loads():
+    assert load_config("paper_8quad", obstacles=[side_box(1e-9)], **EXACT)
+    assert load_config("paper_8quad", obstacles=[side_box(0.05 + 1e-9)],
+                       **EXACT, **{"initial.position_error": 0.05})
+    assert load_config("cluttered").obstacles
+    robust = load_config("paper_robust")  # noise, 5 cm perturbation, 0.1 m initial error
+    assert load_config("cluttered", initial=robust.initial,
+                       **{"attachments.perturbation_radius": 0.05}).initial.position_error == 0.1
 
 
 @pytest.mark.parametrize("box, field", [
