@@ -1,16 +1,22 @@
 """Float64 extremes (|x| up to 1e300, NaN, inf) for the controller, the allocation API and reset
 states (issue 12): no exception except the documented ValueErrors, thrusts finite and in
 ``[0, f_max]``, the documented degenerate thrusts, fallback solutions that satisfy the box
-least-squares optimality conditions, and every episode either finite or cleanly terminated."""
+least-squares optimality conditions, and every episode either finite or cleanly terminated.
+Random mutations of suite and training-mixture YAML (issue 19): a valid object or a one-line
+ConfigError that names the file and the part mutated, never another exception."""
 
+import copy
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from scipy.spatial.transform import Rotation
 
 import cotransport_env
-from cotransport_env.config import load_config
+from cotransport_env.config import ConfigError, load_config
 from cotransport_env.control.allocation import allocate, fallback_weights
 from cotransport_env.control.distributed import PARALLEL_MIN_ROWS, DistributedWrenchController
 from cotransport_env.control.observation import NUM_QUADROTORS, OBS_FIELDS
@@ -168,3 +174,153 @@ def test_invalid_reset_states_are_rejected_and_change_nothing():
             env.reset(options={"state": x})
         np.testing.assert_array_equal(env.state(), before)
         assert env.agents == env.possible_agents
+
+
+# ---------------------------------------------------------------- suite and mixture YAML
+ROOT = Path(__file__).resolve().parents[1]
+VALUES = [-1, 0, 1, 2, 2.7, 7, 10**6, 10**300, 1e300, -1e300, math.nan, math.inf, "x", "",
+          "paper_robust", "1.0e3", True, None, [], [1, 2], [[0.5, 0.0]], {}, {"a": 1},
+          {"base": "hard"}]
+KEYS = ["colour", "validaton", "episodez", "base", "overrides", "references", "copies", "name",
+        "description", "episodes", "steady_fraction", "payload.mass", "attachments",
+        "obstacles", "reference", "num_quadrotors", "payload.mass.x", "reference.seed",
+        "initial.position_error", "gains.kp", 1, ""]
+
+
+def _paths(node, prefix=()):
+    items = node.items() if isinstance(node, dict) else enumerate(node) \
+        if isinstance(node, list) else ()
+    out = []
+    for k, v in items:
+        out += [prefix + (k,)] + _paths(v, prefix + (k,))
+    return out
+
+
+def _pick(rng, pool):
+    return copy.deepcopy(pool[rng.integers(len(pool))])
+
+
+def mutate(rng, data):
+    """One random edit of a parsed YAML tree: replace, delete, add or rename a node.
+    Returns the new tree and the path of the edit (for a rename or an addition: both keys)."""
+    data = copy.deepcopy(data)
+    path = _paths(data)[rng.integers(len(_paths(data)))]
+    parent = data
+    for k in path[:-1]:
+        parent = parent[k]
+    key, op = path[-1], ("replace", "delete", "add", "rename")[rng.integers(4)]
+    if op == "replace":
+        parent[key] = _pick(rng, VALUES)
+    elif op == "delete":
+        del parent[key]
+    elif op == "add":
+        target, where = (parent[key], path) if isinstance(parent[key], (dict, list)) \
+            else (parent, path[:-1])
+        if isinstance(target, list):
+            target.append(_pick(rng, VALUES))
+            path = where + (len(target) - 1,)
+        else:
+            new = _pick(rng, KEYS)
+            target[new] = _pick(rng, VALUES)
+            path = where + (new, key) if where == path[:-1] else where + (new,)
+    elif isinstance(parent, dict):
+        new = _pick(rng, KEYS)
+        parent[new] = parent.pop(key)
+        path = path[:-1] + (new, key)
+    return data, path
+
+
+def mutate_text(rng, text):
+    """One random edit of the text: a line deleted, doubled or moved, a character inserted,
+    or the text cut short."""
+    lines = text.splitlines(keepends=True)
+    k = int(rng.integers(len(lines)))
+    op = rng.integers(5)
+    if op == 0:
+        del lines[k]
+    elif op == 1:
+        lines.insert(k, lines[k])
+    elif op == 2:
+        lines.insert(int(rng.integers(len(lines))), lines.pop(k))
+    elif op == 3:
+        at = int(rng.integers(len(lines[k]) + 1))
+        lines[k] = lines[k][:at] + ":[{-# \t'\"&*!"[rng.integers(12)] + lines[k][at:]
+    else:
+        return text[:rng.integers(len(text))]
+    return "".join(lines)
+
+
+def suite_anchors(path):
+    """What an error must name after an edit at ``path`` of a suite file."""
+    if path[0] == "cells" and len(path) > 1:
+        return {repr(path[1])}
+    return {str(k) for k in path[:2]}
+
+
+def mixture_anchors(path):
+    """What an error must name after an edit at ``path`` of a mixture file."""
+    top = str(path[0])
+    if top in ("copies", "validation") and len(path) > 1 and isinstance(path[1], int):
+        return {f"{top}[{path[1]}]", f"{top}[0]", f"{top}:", f"'{top}'"}
+    if top == "overrides":  # applied to every copy
+        return {"overrides", "copies["} | {str(k) for k in path[1:2]}
+    return {str(k) for k in path[:2]}
+
+
+def fuzz(rng, text, load, source, anchors, count):
+    """``count`` tree edits and ``count // 2`` text edits of ``text``; returns how many
+    loaded and how many were refused."""
+    tree = yaml.safe_load(text)
+    outcome = {"loaded": 0, "refused": 0}
+    cases = [mutate(rng, tree) for _ in range(count)]
+    cases = [(yaml.safe_dump(d, sort_keys=False), p) for d, p in cases]
+    cases += [(mutate_text(rng, text), None) for _ in range(count // 2)]
+    for mutated, path in cases:
+        try:
+            load(mutated)
+        except ConfigError as err:  # a ValueError
+            msg = str(err)
+            assert msg.startswith(source) and "\n" not in msg, (mutated, msg)
+            at_line = msg.startswith(f"{source}, line ")  # a YAML error: line and column
+            assert path is None or at_line or any(a in msg for a in anchors(path)), (path, msg)
+            outcome["refused"] += 1
+        else:
+            outcome["loaded"] += 1
+    return outcome
+
+
+def test_random_suite_files_load_or_name_the_field(tmp_path):
+    sys.path.insert(0, str(ROOT))
+    from train.suite import Suite, load_suite
+
+    gen = yaml.safe_load((ROOT / "configs/suites/generalisation.yaml").read_text())
+    gen["cells"] = {k: gen["cells"][k] for k in ("n6", "waypoints", "random")}
+    rng = np.random.default_rng(19)
+    path = tmp_path / "s.yaml"
+
+    def load(text):
+        path.write_text(text)
+        suite = load_suite(path)
+        assert isinstance(suite, Suite) and suite.cells and suite.episodes >= 1
+        assert all(c.config().name for c in suite.cells)
+
+    totals = [fuzz(rng, text, load, f"suite file {path}", suite_anchors, 80) for text in (
+        (ROOT / "configs/suites/paper.yaml").read_text(), yaml.safe_dump(gen, sort_keys=False))]
+    assert all(t["loaded"] >= 10 and t["refused"] >= 40 for t in totals), totals
+
+
+def test_random_mixture_files_load_or_name_the_field():
+    sys.path.insert(0, str(ROOT))
+    pytest.importorskip("stable_baselines3")
+    from train.scenario_mix import Mixture, parse_mixture
+
+    mix = yaml.safe_load((ROOT / "configs/train/residual_mix.yaml").read_text())
+    mix["copies"] = mix["copies"][:3] + mix["copies"][-1:]
+    rng = np.random.default_rng(20)
+
+    def load(text):
+        m = parse_mixture(text, "m.yaml")
+        assert isinstance(m, Mixture) and len(m.configs) == len(m.copies) >= 1
+
+    t = fuzz(rng, yaml.safe_dump(mix, sort_keys=False), load, "m.yaml", mixture_anchors, 120)
+    assert t["loaded"] >= 10 and t["refused"] >= 60, t
