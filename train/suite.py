@@ -4,7 +4,10 @@ A suite YAML holds ``name``, ``description``, ``episodes`` (per cell and policy)
 ``steady_fraction`` and ``settle_threshold`` (see ``cotransport_env.metrics``) and ``cells``:
 ``{cell name: {base: <scenario>, overrides: {dotted.path: value}, references: <int>}}``.  A cell
 with ``references: R > 1`` (the ``random`` reference) flies R courses: its episodes are split into
-R equal groups and group g follows ``reference.seed`` = the seed of its first episode.
+R equal groups and group g follows ``reference.seed`` = the seed of its first episode.  The file
+is read as the scenario configs are (``config.parse_yaml``: a key given twice, such as two
+cells of one name, is an error), other keys are errors, and every field is checked against its
+range (:class:`Suite`, :class:`Cell`) before anything is flown.
 
 Seeds (disjoint from everything training sees, see ``train.common``):
 
