@@ -7,9 +7,12 @@ and the fused per-step path composes the same functions.  ``NUMBA_DISABLE_JIT=1`
 as plain Python (for debugging, and a CI subset).
 
 Cache.  Numba checks a cached kernel against its own source file only, so after an edit to a
-kernel that a kernel in another file calls, the caller's cache would be stale.  Here the cache
-lives in a folder named by a digest of every source file of the package: any edit selects a new,
-empty folder, and nothing is ever reused across different sources.  The folder is
+kernel that a kernel in another file calls, the caller's cache would be stale.  Here the kernels
+of each module are cached in a folder named by a digest of that module's source and of every
+package module it imports, transitively (:func:`module_digests`; a kernel can call only what
+its module imports): an edit selects new, empty folders for exactly the modules whose compiled
+code may depend on it, and nothing is ever reused across different sources, while an edit of a
+module no kernel module imports (``metrics.py``, say) recompiles nothing.  The folders are
 ``$NUMBA_CACHE_DIR/cotransport_env-numba/<digest>`` when that variable is set, else
 ``$XDG_CACHE_HOME/cotransport_env/numba/<digest>`` (``~/.cache/...``); when that is not
 writable, a temporary folder (with a warning).
@@ -53,14 +56,60 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 STALE_AFTER_S = 7 * 24 * 3600.0
 
 
-def source_digest(root: Path = PACKAGE_DIR) -> str:
-    """Hex digest (16 characters) of the relative paths and contents of every ``.py`` file
-    under ``root``."""
-    h = hashlib.sha256(numba.__version__.encode())
-    for path in sorted(root.rglob("*.py")):
-        h.update(str(path.relative_to(root)).encode())
-        h.update(path.read_bytes())
-    return h.hexdigest()[:16]
+def _module_name(path: Path, root: Path) -> str:
+    parts = path.relative_to(root.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+IMPORT = re.compile(rb"^[ \t]*from[ \t]+(\.*)([\w.]*)[ \t]+import[ \t]+(\([^)]*\)|[^\n#]*)"
+                    rb"|^[ \t]*import[ \t]+([^\n#]+)", re.M)
+
+
+def imports(source: bytes, package: str, modules: set[str]) -> set[str]:
+    """The package modules that ``source`` (a module of ``package``) imports anywhere, in
+    functions too: ``import a.b``, ``from a.b import c`` (and ``a.b.c`` when that is a module),
+    relative imports resolved against ``package``.  A text scan, not a parse (``ast`` took
+    2 s of every import on a loaded machine): it may also see an import in a docstring,
+    which only adds a dependency, never loses one (``tests/test_jit.py`` checks it against
+    ``ast``)."""
+    out = set()
+    for dots, module, names, plain in IMPORT.findall(source):
+        if plain:
+            out |= {n.split()[0] for n in plain.decode().split(",") if n.strip()}
+            continue
+        up = package.split(".")[:len(package.split(".")) - max(len(dots) - 1, 0)]
+        base = ".".join(up + [module.decode()] if dots and module else
+                        up if dots else [module.decode()])
+        words = names.decode().strip("()").replace("\n", " ").split(",")
+        out |= {base} | {f"{base}.{w.split()[0]}" for w in words if w.strip()}
+    return out & modules
+
+
+def module_digests(root: Path = PACKAGE_DIR) -> dict[str, str]:
+    """Hex digest (16 characters) of each module of the package under ``root``, over its own
+    source and the sources of every package module it imports, transitively (and Numba's
+    version).  A kernel can call only what its module imports, so an edit changes the digest
+    of exactly the modules whose compiled code may depend on it."""
+    paths = {_module_name(p, root): p for p in sorted(root.rglob("*.py"))}
+    own, deps = {}, {}
+    for name, path in paths.items():
+        source = path.read_bytes()
+        own[name] = hashlib.sha256(str(path.relative_to(root)).encode() + b"\0" + source
+                                   ).hexdigest()
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        deps[name] = imports(source, package, set(paths))
+    out = {}
+    for name in paths:
+        seen, todo = {name}, [name]
+        while todo:
+            for dep in deps[todo.pop()] - seen:
+                seen.add(dep)
+                todo.append(dep)
+        h = hashlib.sha256(numba.__version__.encode())
+        for dep in sorted(seen):
+            h.update(own[dep].encode())
+        out[name] = h.hexdigest()[:16]
+    return out
 
 
 def _writable(folder: Path) -> bool:
@@ -107,53 +156,60 @@ def _is_ours(folder: Path) -> bool:
     return True
 
 
-def _prune(parent: Path, keep: str) -> None:
-    """Remove the digest folders in ``parent`` other than ``keep`` that the package made and
-    did not use for ``STALE_AFTER_S`` (see the module docstring); nothing when ``parent`` is
-    not the package's own folder."""
+def _prune(parent: Path, keep: set[str]) -> None:
+    """Remove the digest folders in ``parent`` not in ``keep`` that the package made and did
+    not use for ``STALE_AFTER_S`` (see the module docstring); nothing when ``parent`` is not
+    the package's own folder."""
     now = time.time()
     try:
         if not _tag(parent):
             return
         for other in parent.iterdir():
-            if other.name != keep and _is_ours(other) \
+            if other.name not in keep and _is_ours(other) \
                     and now - other.stat().st_mtime > STALE_AFTER_S:
                 shutil.rmtree(other, ignore_errors=True)
     except OSError:
         pass
 
 
-def cache_folder() -> Path:
-    """The cache folder for this source tree (see the module docstring), created."""
-    digest = source_digest()
+def cache_root() -> Path:
+    """The folder of the per-module cache folders (see the module docstring), created."""
     user = os.environ.get("NUMBA_CACHE_DIR")
     if user:
         base = Path(user) / "cotransport_env-numba"  # not importable: never shadows the package
     else:
         xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
         base = Path(xdg) / "cotransport_env" / "numba"
-    folder = base / digest
-    if _writable(folder):
-        os.utime(folder)
-        _prune(base, digest)
-        return folder
-    fallback = Path(tempfile.gettempdir()) / f"cotransport_env-numba-{os.getuid()}" / digest
+    if _writable(base):
+        return base
+    fallback = Path(tempfile.gettempdir()) / f"cotransport_env-numba-{os.getuid()}"
     if not _writable(fallback):
         fallback = Path(tempfile.mkdtemp(prefix="cotransport_env-numba-"))
-    warnings.warn(f"cotransport_env: the Numba cache folder {folder} is not writable; compiled "
+    warnings.warn(f"cotransport_env: the Numba cache folder {base} is not writable; compiled "
                   f"kernels are cached in {fallback} instead (set NUMBA_CACHE_DIR to choose)",
                   RuntimeWarning, stacklevel=2)
     return fallback
 
 
-CACHE_FOLDER = cache_folder()
+CACHE_ROOT = cache_root()
+DIGESTS = module_digests()
+_prune(CACHE_ROOT, set(DIGESTS.values()))
+
+
+def cache_folder(module: str) -> Path:
+    """The cache folder of the kernels of ``module`` (``CACHE_ROOT/<its digest>``), created
+    and marked as used (its modification time: what pruning reads)."""
+    folder = CACHE_ROOT / DIGESTS[module]
+    folder.mkdir(parents=True, exist_ok=True)
+    os.utime(folder)
+    return folder
 
 
 def _compile(fn: Callable, parallel: bool, inline: bool) -> Callable:
     # Numba resolves a function's cache folder when caching is enabled, at decoration; the
     # folder is set only for that moment so that other users of Numba keep their own.
     saved = numba.config.CACHE_DIR
-    numba.config.CACHE_DIR = str(CACHE_FOLDER)
+    numba.config.CACHE_DIR = str(cache_folder(fn.__module__))
     try:
         return numba.njit(cache=True, error_model="numpy", parallel=parallel,
                           inline="always" if inline else "never")(fn)

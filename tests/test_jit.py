@@ -60,15 +60,75 @@ def test_unwritable_cache_folder_falls_back_with_a_warning(tmp_path):
     assert len(run["result"]["thrusts"]) == 40
 
 
-def test_cache_folder_is_named_by_the_sources(tmp_path):
+def _ast_graph(root: Path) -> dict[str, set[str]]:
+    """Each module's package imports, by ``ast`` (the independent truth for jit.imports)."""
+    import ast
+
+    names = {jit._module_name(p, root): p for p in root.rglob("*.py")}
+    graph = {}
+    for name, path in names.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        found = set()
+        for node in ast.walk(ast.parse(path.read_bytes())):
+            if isinstance(node, ast.Import):
+                found |= {a.name for a in node.names}
+            elif isinstance(node, ast.ImportFrom):
+                up = package.split(".")[:len(package.split(".")) - max(node.level - 1, 0)]
+                base = ".".join(up + ([node.module] if node.module else [])) if node.level \
+                    else node.module
+                found |= {base} | {f"{base}.{a.name}" for a in node.names}
+        graph[name] = found & set(names)
+    return graph
+
+
+def _importers(graph: dict[str, set[str]], module: str) -> set[str]:
+    """``module`` and every module that imports it, transitively."""
+    out, grew = {module}, True
+    while grew:
+        new = {m for m, deps in graph.items() if deps & out} - out
+        out |= new
+        grew = bool(new)
+    return out
+
+
+def test_the_import_scan_finds_every_import_ast_finds():
+    graph = _ast_graph(jit.PACKAGE_DIR)
+    for name, path in {jit._module_name(p, jit.PACKAGE_DIR): p
+                       for p in jit.PACKAGE_DIR.rglob("*.py")}.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        assert graph[name] <= jit.imports(path.read_bytes(), package, set(graph)), name
+
+
+def test_an_edit_selects_new_cache_folders_for_exactly_the_modules_that_depend_on_it(tmp_path):
+    """The digest of a module changes exactly when it or a module it imports (transitively)
+    changes: an edit never meets a stale cache, and an edit of a module no kernel module
+    imports recompiles nothing."""
     copy = tmp_path / "cotransport_env"
     shutil.copytree(jit.PACKAGE_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    assert jit.source_digest(copy) == jit.source_digest(jit.PACKAGE_DIR)
-    callee = copy / "physics" / "so3.py"  # a file whose functions other files' kernels call
-    callee.write_text(callee.read_text() + "\n# an edit\n")
-    assert jit.source_digest(copy) != jit.source_digest(jit.PACKAGE_DIR)
-    assert jit.CACHE_FOLDER.name == jit.source_digest()
+    before = jit.module_digests(copy)
+    assert before == jit.module_digests(jit.PACKAGE_DIR) == jit.DIGESTS
+    graph = _ast_graph(copy)
+    for edited, module in (("physics/so3.py", "cotransport_env.physics.so3"),
+                           ("metrics.py", "cotransport_env.metrics")):
+        path = copy / edited
+        path.write_text(path.read_text() + "\n# an edit\n")
+        after = jit.module_digests(copy)
+        changed = {m for m in before if after[m] != before[m]}
+        assert changed == _importers(graph, module), edited
+        before = after
+    assert "cotransport_env.envs.step" in _importers(graph, "cotransport_env.physics.so3")
+    assert "cotransport_env.physics.dynamics" not in _importers(graph, "cotransport_env.metrics")
     assert cotransport_env.__file__.startswith(str(jit.PACKAGE_DIR))
+
+
+def test_kernels_are_cached_in_their_modules_folder():
+    from cotransport_env.physics import so3
+
+    kernels = [v for v in vars(so3).values() if hasattr(v, "stats") and hasattr(v, "py_func")]
+    assert kernels, "so3 defines kernels"
+    folder = jit.cache_folder("cotransport_env.physics.so3")
+    assert folder == jit.CACHE_ROOT / jit.DIGESTS["cotransport_env.physics.so3"]
+    assert all(Path(k.stats.cache_path).is_relative_to(folder) for k in kernels)
 
 
 def test_import_leaves_the_process_environment_alone():
@@ -124,7 +184,7 @@ def test_import_deletes_only_the_packages_own_stale_cache_folders(tmp_path):
     assert not stale.exists()
     assert (mixed / "notes.txt").exists() and fresh.is_dir()
     assert (ours / jit.CACHE_TAG).read_text().startswith("Signature: 8a477f597d28d172789f")
-    assert (ours / jit.source_digest()).is_dir()
+    assert (ours / jit.DIGESTS["cotransport_env.physics.so3"]).is_dir()
 
 
 def test_an_untagged_folder_named_like_ours_is_never_pruned(tmp_path):
