@@ -7,7 +7,10 @@ Run ``python benchmarks/bench_env.py``; prints a table and writes
   inside the env on every robot's float32 observation), env steps/s;
 - parallel API, N = 8, thrust mode with ``DistributedWrenchController.act`` outside the env;
 - a trivial ParallelEnv that only moves dicts for 8 agents (the dict-API floor), and the ratio;
-- the SB3 VecEnv view (residual mode, zero residual), agent-steps/s for M copies x 8 robots.
+- the SB3 VecEnv view (residual mode, zero residual), agent-steps/s for M copies x 8 robots;
+- building ``parallel_env(num_quadrotors=N)`` for N = 8 ... 4096 (the validation limit), s,
+  median of 3, and the fitted exponent of the time in N over 512 ... 4096 (1 is linear; the
+  former pairwise centro-symmetry check made it 2: 12 s at N = 2000).
 """
 
 from __future__ import annotations
@@ -80,6 +83,20 @@ def time_vec(m: int, steps: int) -> float:
     return steps * venv.num_envs / (time.perf_counter() - start)
 
 
+BUILD_NS = (8, 64, 512, 1024, 2048, 4096)
+
+
+def build_seconds(n: int, repeats: int = 3) -> float:
+    """Median wall time, s, of ``parallel_env(num_quadrotors=n)`` (config, layout checks,
+    simulator and the per-agent spaces; no reset, so no kernel compilation)."""
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        cotransport_env.parallel_env(num_quadrotors=n)
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
 def main() -> None:
     zero = {f"quad_{i}": np.zeros(4, np.float32) for i in range(8)}
     residual = cotransport_env.parallel_env(action_mode="residual")
@@ -99,16 +116,22 @@ def main() -> None:
         "parallel_residual_zero_steps_per_s"]
     for m in (1, 16, 64):
         res[f"sb3_vec_M{m}_agent_steps_per_s"] = time_vec(m, 1000 if m < 64 else 300)
+    build = {n: build_seconds(n) for n in BUILD_NS}
+    res |= {f"parallel_env_build_N{n}_s": t for n, t in build.items()}
+    big = [n for n in BUILD_NS if n >= 512]
+    res["parallel_env_build_exponent_in_N"] = float(np.polyfit(
+        np.log(big), np.log([build[n] for n in big]), 1)[0])
     result = {
         "results": res,
-        "config": "paper_8quad, N = 8",
+        "config": "paper_8quad, N = 8 (the build rows: N as named)",
         "numba_threads": numba.get_num_threads(),
         "platform": {"python": platform.python_version(), "machine": platform.machine(),
                      "processor": platform.processor(), "system": platform.platform(),
                      "cpus": os.cpu_count(), "numpy": np.__version__},
     }
     for k, v in res.items():
-        print(f"{k:48s} {v:12.1f}")
+        print(f"{k:48s} {v:12.3f}" if k.startswith("parallel_env_build") else
+              f"{k:48s} {v:12.1f}")
     OUT.parent.mkdir(exist_ok=True)
     OUT.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {OUT}")

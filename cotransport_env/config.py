@@ -52,7 +52,7 @@ class QuadrotorConfig:
 class AttachmentConfig:
     """Where the robots sit on the object (Sec. II)."""
 
-    num_quadrotors: int = 8  # N
+    num_quadrotors: int = 8  # N, 1 to validation.MAX_QUADROTORS (4096)
     layout: str = "ring"  # "ring" (evenly spaced) or "explicit" (points below)
     radius: float = 0.5  # m, ring radius d (Sec. VI)
     phase: float = 0.0  # rad, angle of robot 0 on the ring

@@ -29,6 +29,11 @@ COINCIDENT_POINTS = 1e-6
 SAMPLES_PER_SEGMENT = 64
 """Samples per polynomial segment when checking a reference's acceleration (segments are
 1/16 lap; the sampled maximum is within about 1e-3 relative of the true one)."""
+MAX_QUADROTORS = 4096
+"""Largest ``attachments.num_quadrotors``: building an env is O(N log N) in the robots (the
+pairing of :func:`cotransport_env.physics.geometry.centro_symmetry`) and a step O(N), so 4096
+robots build in about a second (``benchmarks/bench_env.py``); the bound keeps a typo such
+as ``num_quadrotors: 100000`` from stalling the setup and the observation dicts."""
 MAX_EPISODE_SECONDS = 3600.0
 MAX_STEPS = 360_000
 """Bounds on ``sim.max_steps * sim.control_dt`` (s) and ``sim.max_steps``: the simulator
@@ -77,8 +82,8 @@ def validate(cfg: Config) -> Config:
     _positive("quadrotor.f_max", q.f_max)
     _nonnegative("quadrotor.motor_time_constant", q.motor_time_constant)
     _require(
-        isinstance(a.num_quadrotors, int) and a.num_quadrotors >= 1,
-        "attachments.num_quadrotors", a.num_quadrotors, "an integer >= 1",
+        isinstance(a.num_quadrotors, int) and 1 <= a.num_quadrotors <= MAX_QUADROTORS,
+        "attachments.num_quadrotors", a.num_quadrotors, f"an integer in [1, {MAX_QUADROTORS}]",
     )
     _require(a.layout in ("ring", "explicit"), "attachments.layout", a.layout,
              "'ring' or 'explicit'")

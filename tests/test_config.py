@@ -27,7 +27,7 @@ def test_paper_numbers_are_configured_directly():
 
 
 @pytest.mark.parametrize("override, field, allowed", [
-    ({"num_quadrotors": 0}, "attachments.num_quadrotors", ">= 1"),
+    ({"num_quadrotors": 0}, "attachments.num_quadrotors", "[1, 4096]"),
     ({"mass": -1.0}, "payload.mass", "> 0"),
     ({"payload.inertia": [0.17, 0.0, 0.34]}, "payload.inertia[1]", "> 0"),
     ({"f_max": 0.0}, "quadrotor.f_max", "> 0"),

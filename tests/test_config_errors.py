@@ -12,7 +12,12 @@ import pytest
 from cotransport_env.config import ConfigError, load_config, parse_yaml
 from cotransport_env.sim.reference import BroadcastReference
 from cotransport_env.trajectory import reference_from_config, waypoint_course
-from cotransport_env.validation import MAX_EPISODE_SECONDS, MAX_STEPS, MIN_PERIOD_STEPS
+from cotransport_env.validation import (
+    MAX_EPISODE_SECONDS,
+    MAX_QUADROTORS,
+    MAX_STEPS,
+    MIN_PERIOD_STEPS,
+)
 
 
 def _slowest_circle_period(cfg):
@@ -191,3 +196,15 @@ def test_num_quadrotors_conflicting_with_points(tmp_path):
 def test_unknown_qp_solver():
     with pytest.raises(ConfigError, match=r"allocation\.solver = 'bogus'.*'osqp'"):
         load_config(**{"allocation.solver": "bogus"})
+
+
+def test_num_quadrotors_is_bounded():
+    """Issue 19 item 11: N up to the documented MAX_QUADROTORS (4096) loads, one more is
+    refused in one line naming the field and the range (100 000 used to stall the env build)."""
+    assert MAX_QUADROTORS == 4096
+    assert load_config(num_quadrotors=MAX_QUADROTORS).attachments.num_quadrotors == 4096
+    for n in (MAX_QUADROTORS + 1, 100_000, 0):
+        with pytest.raises(ConfigError, match=re.escape(
+                f"attachments.num_quadrotors = {n} is invalid; allowed: an integer in "
+                "[1, 4096]")):
+            load_config(num_quadrotors=n)

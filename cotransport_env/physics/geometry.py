@@ -14,9 +14,11 @@ and spins (``rho x (-f e3) = f (-y, x, 0)``), never typed in per layout.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import KDTree
 
 ROTOR_LAYOUTS = ("x", "+")
 
@@ -172,22 +174,45 @@ class Symmetry:
 def centro_symmetry(d: np.ndarray, alpha: np.ndarray, tol: float = 1e-9) -> Symmetry:
     """Check Assumption 1 and pair the robots whose attachment points are opposite.
 
+    Greedy in robot order: robot ``i`` (not yet paired, ``d_i > tol``) takes, among the robots
+    ``j > i`` not yet paired, the one with the smallest gap ``|p_j + p_i|`` (the lowest index
+    among equal gaps), if that gap is ``<= tol``.  The candidates within ``tol`` of ``-p_i``
+    come from a k-d tree (``scipy.spatial.KDTree``), so the cost is O(N log N + K) for K
+    candidate pairs (K <= N when the points are more than ``tol`` apart), not O(N^2).
+
     Args:
-        d: shape (N,), m.
-        alpha: shape (N,), rad.
-        tol: distance tolerance between ``p_j`` and ``-p_i``, m.
+        d: shape (N,), m, finite.
+        alpha: shape (N,), rad, finite.
+        tol: distance tolerance between ``p_j`` and ``-p_i``, m, finite and >= 0.
     """
     d = np.asarray(d, float)
     alpha = np.asarray(alpha, float)
+    if d.ndim != 1 or d.shape != alpha.shape:
+        raise ValueError(f"d and alpha must have the same shape (N,), got {d.shape} and "
+                         f"{alpha.shape}")
+    if not (np.all(np.isfinite(d)) and np.all(np.isfinite(alpha))):
+        raise ValueError("d (m) and alpha (rad) must be finite")
+    if not (math.isfinite(tol) and tol >= 0):
+        raise ValueError(f"tol = {tol!r} is invalid; allowed: a finite number >= 0 m")
     p = np.stack([d * np.cos(alpha), d * np.sin(alpha)], axis=-1)
-    free = list(range(len(d)))
+    # A superset of the partners within tol: the radius is widened so that the tree's own
+    # rounding never drops one; the gap below decides, computed as np.linalg.norm always was.
+    near = (KDTree(p).query_ball_point(-p, tol * (1 + 1e-6) + 1e-150) if len(p)
+            else [])
+    free = np.ones(len(p), bool)
     pairs = []
-    while free:
-        i = free.pop(0)
-        gaps = [np.linalg.norm(p[j] + p[i]) for j in free]
-        k = int(np.argmin(gaps)) if gaps else -1
-        if k >= 0 and gaps[k] <= tol and d[i] > tol:
-            pairs.append((i, free.pop(k)))
+    for i in range(len(p)):
+        if not free[i]:
+            continue
+        free[i] = False
+        cands = sorted(j for j in near[i] if free[j])
+        if not cands or not d[i] > tol:
+            continue
+        gaps = [np.linalg.norm(p[j] + p[i]) for j in cands]
+        k = int(np.argmin(gaps))
+        if gaps[k] <= tol:
+            pairs.append((i, cands[k]))
+            free[cands[k]] = False
     paired = {i for pair in pairs for i in pair}
     unpaired = tuple(i for i in range(len(d)) if i not in paired)
     return Symmetry(symmetric=not unpaired, pairs=tuple(pairs), unpaired=unpaired)
