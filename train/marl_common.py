@@ -18,6 +18,7 @@ loaded by :meth:`MarlPolicy.load` (``train/evaluate.py --extra-model NAME=PATH.p
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -29,9 +30,12 @@ from cotransport_env.config import Config
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.control.observation import OBS_DIM
 from cotransport_env.control.policy import AgentObs, act_per_agent, thrust_to_action
+from train.state_checks import check_adam_state, check_tensor, check_tensors, one_line
 
 FORMAT = "cotransport-marl-1"
 MODES = ("thrust", "residual")
+ALGOS = ("ippo", "mappo")
+RECORD_KEYS = ("format", "algo", "mode", "hidden", "actor", "obs_mean", "obs_var")
 CENTRAL_DIM = 31
 """Entries of :func:`central_state`."""
 
@@ -86,10 +90,26 @@ class Normaliser:
         return {"mean": torch.tensor(self.mean), "var": torch.tensor(self.var),
                 "count": float(self.count)}
 
-    def load_state_dict(self, d: Mapping) -> None:
-        """Inverse of :meth:`state_dict`."""
-        self.mean, self.var = d["mean"].numpy().copy(), d["var"].numpy().copy()
-        self.count = float(d["count"])
+    def load_state_dict(self, d: Mapping, what: str = "normaliser") -> None:
+        """Inverse of :meth:`state_dict`; a ValueError naming ``what`` and the entry unless
+        ``mean`` and ``var`` are finite (D,) tensors, ``var > 0``, and ``count`` a finite
+        number > 0."""
+        if not isinstance(d, Mapping) or set(d) != {"mean", "var", "count"}:
+            raise ValueError(f"{what} is not a normaliser state; expected a dict of mean, var "
+                             "and count")
+        self.set_moments(d["mean"], d["var"], (f"{what}['mean']", f"{what}['var']"))
+        count = d["count"]
+        if isinstance(count, bool) or not isinstance(count, int | float) or not (
+                math.isfinite(count) and count > 0):
+            raise ValueError(f"{what}['count'] = {count!r}; expected a finite number > 0")
+        self.count = float(count)
+
+    def set_moments(self, mean: object, var: object, names: tuple[str, str]) -> None:
+        """Take ``mean`` and ``var`` tensors (D,), checked finite with ``var > 0`` (a
+        ValueError naming the tensor by ``names`` otherwise)."""
+        check_tensor(names[0], mean, self.mean.shape)
+        check_tensor(names[1], var, self.var.shape, positive=True)
+        self.mean, self.var = mean.double().numpy().copy(), var.double().numpy().copy()
 
 
 class RewardScaler:
@@ -219,6 +239,61 @@ def ppo_update(actor: Actor, critic: nn.Module, optimizer: torch.optim.Optimizer
     return {k: float(v.detach()) for k, v in out.items()} | {"entropy": float(entropy.detach())}
 
 
+def actor_template(hidden: int) -> dict[str, torch.Tensor]:
+    """The state dict an ``Actor(hidden)`` loads, as shapes only (meta tensors: no memory)."""
+    with torch.device("meta"):
+        return Actor(hidden).state_dict()
+
+
+def check_policy_record(record: object) -> None:
+    """ValueError unless ``record`` is a policy file's dict (:func:`policy_record`): the
+    format, one of :data:`ALGOS` and :data:`MODES`, ``hidden`` an integer >= 1, ``actor`` the
+    finite tensors of ``Actor(hidden)`` with their shapes, ``obs_mean`` and ``obs_var``
+    finite (OBS_DIM,) tensors with ``obs_var > 0``.  The message names the entry."""
+    if not isinstance(record, Mapping) or record.get("format") != FORMAT:
+        got = record.get("format") if isinstance(record, Mapping) else type(record).__name__
+        raise ValueError(f"not an IPPO/MAPPO policy record (format {got!r}; expected "
+                         f"{FORMAT!r})")
+    missing = [k for k in RECORD_KEYS if k not in record]
+    if missing:
+        raise ValueError(f"the policy record has no {missing}; it needs {list(RECORD_KEYS)}")
+    for key, allowed in (("mode", MODES), ("algo", ALGOS)):
+        if record[key] not in allowed:
+            raise ValueError(f"{key} = {record[key]!r}; expected one of {allowed}")
+    hidden = record["hidden"]
+    if isinstance(hidden, bool) or not isinstance(hidden, int) or hidden < 1:
+        raise ValueError(f"hidden = {hidden!r}; expected an integer >= 1")
+    check_tensors("actor", record["actor"], actor_template(hidden), f" (hidden = {hidden})")
+    Normaliser(OBS_DIM).set_moments(record["obs_mean"], record["obs_var"],
+                                    ("obs_mean", "obs_var"))
+
+
+def check_checkpoint(d: object, mine: Mapping, optimizer: torch.optim.Optimizer) -> None:
+    """ValueError naming the entry unless ``d`` (a ``last.pt``) can resume the trainer whose
+    own ``state_dict()`` is ``mine``: every entry there, a policy record
+    (:func:`check_policy_record`) of the same algo, mode and hidden, the critic's tensors, an
+    Adam state for ``optimizer`` (``state_checks.check_adam_state``), ``num_timesteps`` an
+    integer >= 0 and a generator state of the same size.  (The normalisers check themselves
+    as they load.)"""
+    missing = [k for k in mine if not isinstance(d, Mapping) or k not in d]
+    if missing:
+        raise ValueError(f"not a checkpoint of this trainer: no {missing}")
+    check_policy_record(d["policy"])
+    for key in ("algo", "mode", "hidden"):
+        if d["policy"][key] != mine["policy"][key]:
+            raise ValueError(f"policy[{key!r}] = {d['policy'][key]!r}; this run has "
+                             f"{mine['policy'][key]!r}")
+    check_tensors("critic", d["critic"], mine["critic"])
+    check_adam_state(d["optimizer"], optimizer)
+    steps, gen = d["num_timesteps"], d["generator"]
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+        raise ValueError(f"num_timesteps = {steps!r}; expected an integer >= 0")
+    if not isinstance(gen, torch.Tensor) or (gen.dtype, gen.shape) != (
+            mine["generator"].dtype, mine["generator"].shape):
+        raise ValueError(f"generator is not a torch.Generator state (a uint8 tensor of shape "
+                         f"{tuple(mine['generator'].shape)})")
+
+
 def policy_record(actor: Actor, obs_norm: Normaliser, algo: str, mode: str,
                   hidden: int) -> dict:
     """What a policy file holds (see the module docstring)."""
@@ -241,23 +316,21 @@ class MarlPolicy:
     """
 
     def __init__(self, record: Mapping, cfg: Config):
-        if record.get("format") != FORMAT or record.get("mode") not in MODES:
-            raise ValueError(f"not an IPPO/MAPPO policy record (format {record.get('format')!r},"
-                             f" mode {record.get('mode')!r}; expected {FORMAT!r} and one of "
-                             f"{MODES})")
+        check_policy_record(record)
         self.algo, self.mode = record["algo"], record["mode"]
-        self.actor = Actor(int(record["hidden"]))
+        self.actor = Actor(record["hidden"])
         self.actor.load_state_dict(record["actor"])
         self.actor.eval()
         self.norm = Normaliser(OBS_DIM)
-        self.norm.mean, self.norm.var = record["obs_mean"].numpy(), record["obs_var"].numpy()
+        self.norm.set_moments(record["obs_mean"], record["obs_var"], ("obs_mean", "obs_var"))
         self.controller = DistributedWrenchController.from_config(cfg)
         self.scale = cfg.env.residual_scale
 
     @classmethod
     def load(cls, path: str | Path, cfg: Config) -> MarlPolicy:
         """The policy of a ``.pt`` file of ``train/ippo.py`` or ``train/mappo.py`` (``best.pt``
-        or ``last.pt`` of a run folder)."""
+        or ``last.pt`` of a run folder), checked by :func:`check_policy_record`; any failure
+        is a one-line ``ValueError`` (``FileNotFoundError`` for a missing file) naming it."""
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"model {str(path)!r}: no such file")
@@ -265,12 +338,13 @@ class MarlPolicy:
             record = torch.load(path, map_location="cpu", weights_only=True)
         except Exception as err:  # noqa: BLE001 (any failure means: not a policy file)
             raise ValueError(f"model {str(path)!r}: not a loadable torch file "
-                             f"({type(err).__name__}: {err})") from None
-        record = record.get("policy", record) if isinstance(record, dict) else {}
+                             f"({one_line(err)})") from None
+        record = record.get("policy", record) if isinstance(record, dict) else record
         try:
-            return cls(record, cfg)
+            check_policy_record(record)
         except ValueError as err:
             raise ValueError(f"model {str(path)!r}: {err}") from None
+        return cls(record, cfg)
 
     def action(self, obs: np.ndarray) -> np.ndarray:
         """The actor's deterministic action (..., 4), unclipped, for observations

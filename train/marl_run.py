@@ -57,6 +57,7 @@ from train.marl_common import (
     Normaliser,
     RewardScaler,
     central_state,
+    check_checkpoint,
     gae,
     policy_record,
     ppo_update,
@@ -204,14 +205,16 @@ class Trainer:
                 "num_timesteps": self.num_timesteps, "generator": self.generator.get_state()}
 
     def load_state_dict(self, d: dict) -> None:
-        """Inverse of :meth:`state_dict` (the env's running returns restart at 0)."""
+        """Inverse of :meth:`state_dict` (the env's running returns restart at 0), checked
+        first (``marl_common.check_checkpoint``): a ``ValueError`` naming the entry."""
+        check_checkpoint(d, self.state_dict(), self.optimizer)
+        self.obs_norm.load_state_dict(d["obs_norm"], "obs_norm")
+        self.central_norm.load_state_dict(d["central_norm"], "central_norm")
+        self.rewards.stats.load_state_dict(d["reward_stats"], "reward_stats")
         self.actor.load_state_dict(d["policy"]["actor"])
         self.critic.load_state_dict(d["critic"])
         self.optimizer.load_state_dict(d["optimizer"])
-        self.obs_norm.load_state_dict(d["obs_norm"])
-        self.central_norm.load_state_dict(d["central_norm"])
-        self.rewards.stats.load_state_dict(d["reward_stats"])
-        self.num_timesteps = int(d["num_timesteps"])
+        self.num_timesteps = d["num_timesteps"]
         self.generator.set_state(d["generator"])
 
     def inputs(self, obs: np.ndarray, central: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
@@ -333,8 +336,13 @@ def resume_run(args: Args, given: set[str], algo: str, make_critic: Callable) ->
     state = read_run_file(run_dir / "state.json", json.load, "the run state")
     remove_stale_temporaries(run_dir)
     trainer = Trainer(saved, algo, make_critic)
-    trainer.load_state_dict(read_run_file(run_dir / "last.pt", lambda f: torch.load(
-        f, weights_only=True), "the last checkpoint"))
+    last = read_run_file(run_dir / "last.pt", lambda f: torch.load(f, weights_only=True),
+                         "the last checkpoint")
+    try:
+        trainer.load_state_dict(last)
+    except ValueError as err:
+        raise UsageError(f"{run_dir / 'last.pt'} is corrupt (the last checkpoint): {err}"
+                         ) from None
     state["resumes"] = int(state.get("resumes", 0)) + 1
     repair_curve(run_dir / "curve.csv", trainer.num_timesteps, state.get("curve_row"))
     keep = {k: getattr(args, k) for k in RESUME_FLAGS - {"resume"} if k in given}
