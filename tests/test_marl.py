@@ -284,6 +284,49 @@ def test_a_sound_policy_file_loads_and_acts_as_saved(tmp_path):
                                   MarlPolicy(record, cfg).act(obs))
 
 
+EVAL = ["--scenario", "paper_8quad", "--policy", "controller", "--episodes", "1", "--steps",
+        "5", "--no-plots", "--no-progress-bar"]
+
+
+@pytest.mark.parametrize("corrupt, message", [
+    (_set("hidden", 32), r"tensor actor\['mean.0.weight'\] has shape \(16, 44\)"),
+    (lambda r: r.pop("actor"), r"the policy record has no \['actor'\]"),
+    (_set("obs_var", lambda v: v * np.nan), r"tensor obs_var has non-finite entries"),
+])
+def test_evaluate_names_a_corrupt_policy_file_in_one_line(tmp_path, capsys, corrupt, message):
+    record = _record()
+    corrupt(record)
+    torch.save(record, tmp_path / "bad.pt")
+    argv = EVAL + ["--extra-model", f"net={tmp_path / 'bad.pt'}", "--out", str(tmp_path / "o")]
+    assert evaluate.cli(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("evaluate.py: error: model '"), err
+    assert str(tmp_path / "bad.pt") in err and re.search(message, err), err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("suffix, loader", [(".pt", "MarlPolicy.load"), (".zip", "load_residual")])
+def test_evaluate_turns_any_model_load_failure_into_one_line(tmp_path, capsys, monkeypatch,
+                                                             suffix, loader):
+    """Whatever a loader raises (here a multi-line RuntimeError or a KeyError that does not
+    name the file), evaluate.py reports one line that names the model file, exit status 2."""
+    from train import marl_common
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("size mismatch\n\tfor mean.0.weight") if suffix == ".pt" \
+            else KeyError("policy_class")
+
+    monkeypatch.setattr(*((marl_common.MarlPolicy, "load", boom) if suffix == ".pt"
+                          else (evaluate, "load_residual", boom)))
+    path = tmp_path / f"m{suffix}"
+    path.write_bytes(b"x")
+    assert evaluate.cli(EVAL + ["--extra-model", f"m={path}", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    kind = "RuntimeError: size mismatch for mean.0.weight" if suffix == ".pt" else \
+        "KeyError: 'policy_class'"
+    assert err == f"evaluate.py: error: model {str(path)!r}: {kind}\n", (loader, err)
+
+
 def _fresh_run(tmp_path):
     """A run folder of ippo.py (no training) whose last.pt holds Adam state after one step."""
     args = marl_run.Args(config="paper_8quad", hidden=16, num_envs=2,

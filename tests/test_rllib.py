@@ -5,7 +5,9 @@ The slow tests need the ``rllib`` extra (its own venv, see the README); without 
 """
 
 import csv
+import importlib.util
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -153,3 +155,48 @@ def test_evaluate_cli_flies_an_rllib_run(run, tmp_path):
     meta = json.loads((tmp_path / "results.json").read_text())
     assert meta["models"]["ppo"]["path"].endswith("module_state.pkl")
     assert meta["args"]["rllib"] == [f"ppo={meta['models']['ppo']['path']}"]
+
+
+def _eval_rllib(run_dir, out, capsys):
+    from train import evaluate
+
+    code = evaluate.cli(["--scenario", "paper_8quad", "--policy", "controller", "--rllib",
+                         f"r={run_dir}", "--episodes", "1", "--steps", "5", "--no-plots",
+                         "--no-progress-bar", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and str(run_dir) in err, err
+    assert not out.exists()
+    return err
+
+
+def test_evaluate_checks_an_rllib_folder_before_ray(tmp_path, capsys):
+    """--rllib r=DIR: the folder, its args.json and its checkpoint are checked first, each
+    failure one line naming it, whether or not Ray is installed (issue 19 item 14)."""
+    run_dir = tmp_path / "run"
+    assert "no such run folder" in _eval_rllib(run_dir, tmp_path / "o", capsys)
+    run_dir.mkdir()
+    assert "args.json not found" in _eval_rllib(run_dir, tmp_path / "o", capsys)
+    (run_dir / "args.json").write_text('{"config": "paper_8quad"}')
+    assert "not the args.json of a train/rllib_ppo.py run" in _eval_rllib(
+        run_dir, tmp_path / "o", capsys)
+    (run_dir / "args.json").write_text('{"config": "paper_8quad", "action_mode": "thrust"}')
+    assert "no RLlib checkpoint of policy 'shared'" in _eval_rllib(run_dir, tmp_path / "o",
+                                                                    capsys)
+
+
+def test_evaluate_without_ray_names_the_venv_and_extra(tmp_path, capsys):
+    """A complete-looking run folder in an environment without Ray: one line saying which
+    venv and extra it needs (the README's), not a ModuleNotFoundError."""
+    if importlib.util.find_spec("ray") is not None:
+        pytest.skip("Ray is installed here")
+    run_dir = tmp_path / "run"
+    rllib_ppo.module_dir(run_dir).mkdir(parents=True)
+    (run_dir / "args.json").write_text('{"config": "paper_8quad", "action_mode": "thrust"}')
+    err = _eval_rllib(run_dir, tmp_path / "o", capsys)
+    assert f"the RLlib run {run_dir} needs Ray RLlib" in err
+    assert rllib_ppo.RLLIB_SETUP in err
+    assert ('python -m venv .venv-rllib && . .venv-rllib/bin/activate && pip install -c '
+            'constraints-rllib.txt -e ".[rllib,train]"') in err
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    assert 'pip install -c constraints-rllib.txt -e ".[rllib,train]"' in readme
+    assert "python -m venv .venv-rllib" in readme

@@ -40,8 +40,10 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
@@ -70,6 +72,7 @@ BASELINES = ("controller", "integral", "integral_tuned")
 REFERENCES = ("centralised", "centralised_pd")  # the upper row (module docstring)
 POLICIES = BASELINES + ("residual",) + REFERENCES
 interval = t_interval  # mean and 95 % Student-t interval (kept for callers)
+T = TypeVar("T")
 
 
 @dataclass
@@ -214,7 +217,24 @@ def prepare(args: Args) -> tuple[list[Suite], dict[str, object], dict[str, str]]
     if unknown:
         raise ValueError(f"unknown policy {unknown}; allowed: {list(POLICIES)} or an "
                          "--extra-model name")
-    return suites, make_policies(list(dict.fromkeys(names)), models), models
+    policies = {}
+    for n in dict.fromkeys(names):
+        policies |= load_model(models[n], lambda n=n: make_policies([n], models)) \
+            if n in models else make_policies([n], models)
+    return suites, policies, models
+
+
+def load_model(model: str, load: Callable[[], T]) -> T:
+    """``load()`` for the model file (or ``--rllib`` run folder) ``model``: any failure is a
+    one-line ``ValueError`` naming it (a message that names it already is kept)."""
+    shown = model[len(RLLIB):] if model.startswith(RLLIB) else model
+    try:
+        return load()
+    except Exception as err:  # noqa: BLE001 (torch, SB3, zip and Ray errors share no base)
+        text = " ".join(str(err).split())
+        if shown not in text:
+            text = f"model {shown!r}: {type(err).__name__}: {text}"
+        raise ValueError(text) from None
 
 
 RLLIB = "rllib:"  # marks a --rllib run folder among the models
@@ -293,7 +313,7 @@ def cli(argv: list[str] | None = None) -> int:
     try:
         main(argv)
     except (ConfigError, ValueError, FileNotFoundError) as err:
-        print(f"evaluate.py: error: {err}", file=sys.stderr)
+        print(f"evaluate.py: error: {' '.join(str(err).split())}", file=sys.stderr)
         return 2
     return 0
 

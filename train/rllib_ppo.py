@@ -51,11 +51,27 @@ from train.common import (  # noqa: E402
     dataclass_parser,
     explicit_flags,
 )
+from train.run_folder import read_run_file  # noqa: E402
 
 ENV_NAME = "cotransport_parallel"
 POLICY_ID = "shared"
 DEFAULT_HIDDEN = (64, 64)
 PROGRESS_HEADER = ["iteration", "env_steps", "episode_return_mean", "episode_len_mean", "wall_s"]
+RLLIB_SETUP = ('python -m venv .venv-rllib && . .venv-rllib/bin/activate && '
+               'pip install -c constraints-rllib.txt -e ".[rllib,train]"')
+"""Where Ray RLlib lives (README, "Training across machines on Ray"): a venv of its own, as
+RLlib pins gymnasium 1.2.2."""
+
+
+def require_rllib(what: str) -> None:
+    """A :class:`UsageError` saying which venv and extra ``what`` needs, unless Ray RLlib
+    imports."""
+    try:
+        import ray.rllib  # noqa: F401
+    except ImportError as err:
+        raise UsageError(f"{what} needs Ray RLlib, which this Python cannot import ({err}); it "
+                         f"has a venv of its own: {RLLIB_SETUP} (README, \"Training across "
+                         "machines on Ray\")") from None
 
 
 @dataclass
@@ -230,6 +246,7 @@ def start(args: Args, given: set[str]) -> tuple[Args, Path, object, dict]:
 def main(argv: list[str] | None = None) -> Path:
     """Train until ``--total-timesteps`` env steps; returns the run folder."""
     args, given = parse_args(argv), explicit_flags(Args, argv, **_PARSER)
+    require_rllib("train/rllib_ppo.py")
     import ray
 
     ray.init(address=args.address, ignore_reinit_error=True,
@@ -285,15 +302,29 @@ class RLlibPolicy:
     @classmethod
     def load(cls, run_dir: str | Path, cfg: Config | None = None) -> RLlibPolicy:
         """The policy of a run folder of this script (its checkpoint's ``shared`` module).
-        ``cfg`` defaults to the run's scenario."""
-        from ray.rllib.core.rl_module.rl_module import RLModule
-
+        ``cfg`` defaults to the run's scenario.  The folder is checked before Ray is imported
+        (``FileNotFoundError`` or ``ValueError`` naming it); without Ray, a
+        :class:`UsageError` says which venv and extra the run needs."""
         run_dir, path = Path(run_dir), module_dir(run_dir)
+        if not run_dir.is_dir():
+            raise FileNotFoundError(f"{run_dir}: no such run folder (of train/rllib_ppo.py)")
+        saved = read_run_file(run_dir / "args.json", json.load, "the run's arguments")
+        if not (isinstance(saved, dict) and isinstance(saved.get("config"), str)
+                and saved.get("action_mode") in ("residual", "thrust")):
+            raise ValueError(f"{run_dir / 'args.json'} is not the args.json of a "
+                             "train/rllib_ppo.py run (a config name and an action_mode of "
+                             "residual or thrust)")
         if not path.is_dir():
             raise FileNotFoundError(f"{run_dir}: no RLlib checkpoint of policy {POLICY_ID!r} "
                                     f"(looked for {path})")
-        saved = json.loads((run_dir / "args.json").read_text())
-        module = RLModule.from_checkpoint(str(path.resolve()))
+        require_rllib(f"the RLlib run {run_dir}")
+        from ray.rllib.core.rl_module.rl_module import RLModule
+
+        try:
+            module = RLModule.from_checkpoint(str(path.resolve()))
+        except Exception as err:  # noqa: BLE001 (any failure means: not a loadable module)
+            raise ValueError(f"{path}: not a loadable RLlib module ({type(err).__name__}: "
+                             f"{' '.join(str(err).split())})") from None
         return cls(module, cfg or load_config(saved["config"]), saved["action_mode"])
 
     def module_action(self, obs: np.ndarray) -> np.ndarray:
