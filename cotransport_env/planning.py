@@ -35,7 +35,14 @@ from scipy.spatial import cKDTree
 
 from . import obstacles as obst
 from .trajectory import PiecewisePolynomial, WrenchBox, fig5_box, min_snap, optimize_durations
-from .trajectory.optimize import Constraints, initial_durations, stretch_factor, violations
+from .trajectory.arguments import SAME_POINT, check_number, check_point, invalid
+from .trajectory.optimize import (
+    Constraints,
+    check_options,
+    initial_durations,
+    stretch_factor,
+    violations,
+)
 
 START_SAMPLES = 32  # per segment, for the geometric check of Algorithm 1's start
 GROUND_CLEARANCE = 0.5  # m, default lowest altitude of the sampled workspace (z <= -0.5)
@@ -199,6 +206,31 @@ def _start_trajectory(waypoints: np.ndarray, c: Constraints) -> PiecewisePolynom
     return traj if max(v["corridor"], v["clearance"]) > 0.0 else None
 
 
+def _check_arguments(start: object, goal: object, bounds: object, planner: object,
+                     n_samples: object, seed: object, max_refinements: object,
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`plan_path`'s own arguments (Algorithm 1's go to ``check_options``); returns
+    ``start`` and ``goal`` as (3,) arrays."""
+    start, goal = check_point("start", start), check_point("goal", goal)
+    if np.linalg.norm(goal - start) < SAME_POINT:
+        raise invalid("goal", goal, f"a point at least {SAME_POINT:g} m from start = "
+                      f"{start.tolist()} (there is no path to plan)")
+    if bounds is not None:
+        try:
+            b = np.asarray(bounds, float)
+        except (TypeError, ValueError, OverflowError):
+            b = np.zeros(0)
+        if b.shape != (2, 3) or not (np.all(np.isfinite(b)) and np.all(b[0] < b[1])):
+            raise invalid("bounds", bounds, "None or [[x, y, z] min, [x, y, z] max], finite, m, "
+                          "min < max")
+    if planner not in ("fmt", "ompl"):
+        raise invalid("planner", planner, "'fmt' or 'ompl'")
+    check_number("n_samples", n_samples, 1, integer=True)
+    check_number("seed", seed, 0, integer=True)
+    check_number("max_refinements", max_refinements, 0, integer=True)
+    return start, goal
+
+
 def plan_path(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBox | None = None,
               *, bounds: np.ndarray | None = None, payload_radius: float = 0.7,
               payload_thickness: float = 0.1, clearance: float = 0.1, corridor: float = 0.15,
@@ -209,7 +241,8 @@ def plan_path(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBo
     """Plan from ``start`` to ``goal`` (3,) m around ``obstacles``; the full result.
 
     Args:
-        start, goal: payload centre positions, m, inertial, z down; both must be free.
+        start, goal: payload centre positions, m, inertial, z down; both must be free, and
+            apart.
         obstacles: boxes, see :func:`cotransport_env.obstacles.as_corners`.
         box: net-wrench bounds for Algorithm 1 (default: Fig. 5-7's for ``mass``).
         bounds: sampling box (2, 3) m (default :func:`default_bounds`).
@@ -217,12 +250,17 @@ def plan_path(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBo
         clearance: smallest disc-to-box distance of the trajectory, m, >= 0.
         corridor: largest distance of the trajectory from the waypoint polyline, m, > 0.
         planner: ``"fmt"`` (ours, NumPy) or ``"ompl"`` (OMPL's FMT*, optional extra ``plan``).
-        n_samples: FMT* samples.
-        seed: seeds the sampler (``numpy.random.default_rng(seed)``; OMPL's RNG for "ompl").
-        max_refinements: waypoint insertions when Algorithm 1's result is not feasible.
-        mass, inertia, gravity: assembly model for the wrench bounds.
+        n_samples: FMT* samples, >= 1.
+        seed: integer >= 0, seeds the sampler (``numpy.random.default_rng(seed)``; OMPL's RNG
+            for "ompl").
+        max_refinements: waypoint insertions when Algorithm 1's result is not feasible,
+            >= 0.
+        mass, inertia, gravity: assembly model for the wrench bounds (kg > 0, kg m^2, m/s^2).
         algorithm1: further keyword arguments of ``optimize_durations`` (``t_max``,
             ``per_segment``, ``objective``, ...).
+
+    Every argument is checked before any work: a ``ValueError`` naming it and the allowed
+    values.
 
     Returns:
         ``OptimizeResult`` with ``trajectory`` (``None`` if no path), ``waypoints`` (m, (M, 3)),
@@ -230,9 +268,12 @@ def plan_path(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBo
         ``refinements``, ``success``, ``message``.
     """
     corners = obst.as_corners(obstacles)
-    start, goal = np.asarray(start, float).reshape(3), np.asarray(goal, float).reshape(3)
-    if not corridor > 0 or not clearance >= 0:
-        raise ValueError(f"need corridor > 0 and clearance >= 0 m, got {corridor}, {clearance}")
+    start, goal = _check_arguments(start, goal, bounds, planner, n_samples, seed,
+                                   max_refinements)
+    options = {"progress": False, **algorithm1}
+    check_options(box=box, mass=mass, inertia=inertia, gravity=gravity, corridor=corridor,
+                  payload_radius=payload_radius, payload_thickness=payload_thickness,
+                  clearance=clearance, **options)
     bounds = default_bounds(start, goal, corners) if bounds is None else np.asarray(bounds,
                                                                                    float)
     free = FreeSpace(corners, bounds, payload_radius, payload_thickness, clearance + corridor)
@@ -243,16 +284,13 @@ def plan_path(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBo
                              f"and lie inside bounds {bounds.tolist()}")
     if planner == "fmt":
         raw = fmt_star(start, goal, free, n_samples, np.random.default_rng(seed))
-    elif planner == "ompl":
-        raw = ompl_fmt(start, goal, free, n_samples, seed)
     else:
-        raise ValueError(f"planner must be 'fmt' or 'ompl', got {planner!r}")
+        raw = ompl_fmt(start, goal, free, n_samples, seed)
     if raw is None:
         return OptimizeResult(trajectory=None, waypoints=None, raw_path=None, optimization=None,
                               refinements=0, success=False,
                               message=f"{planner}: no path found with {n_samples} samples")
     waypoints = shortcut(raw, free)
-    options = {"progress": False, **algorithm1}
     user = Constraints(fig5_box(mass, gravity) if box is None else box, mass,
                        np.asarray(inertia, float), gravity, polyline=None, corridor=corridor,
                        obstacles=corners, payload_radius=payload_radius,

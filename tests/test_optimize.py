@@ -219,6 +219,65 @@ def test_bad_arguments():
         optimize_durations(FIG5_WAYPOINTS, fine_factor=4, progress=False)
 
 
+LINE = np.array([[0.0, 0.0, -2.0], [1.0, 0.0, -2.0], [2.0, 1.0, -2.0]])
+
+
+@pytest.mark.parametrize("waypoints, kwargs, message", [
+    ([[0, 0, -2], [1, 0, -2], [1, 0, -2], [2, 1, -2]], {},  # was SciPy's bracket error
+     r"waypoints\[2\] = \[1.0, 0.0, -2.0\] is invalid; allowed: a position at least 1e-06 m "
+     r"from waypoints\[1\]"),
+    ([[0, 0, -2], [0, 0, -2]], {}, r"waypoints\[1\] = .* at least 1e-06 m from waypoints\[0\]"),
+    ([[0, 0, -2, 0.0], [0, 0, -2, 1.0]], {}, r"waypoints\[1\] = \[0.0, 0.0, -2.0\] is invalid"),
+    ([[0, 0, -2], [1, np.nan, -2], [2, 1, -2]], {},  # used to blame the durations
+     r"waypoints\[1\] = \[1.0, nan, -2.0\] is invalid; allowed: finite numbers"),
+    ([[0, 0, -2]], {}, r"waypoints = .* is invalid; allowed: an array \(n\+1, 3\)"),
+    (LINE, {"mass": 0.0}, r"mass = 0.0 is invalid; allowed: a finite number > 0 kg"),
+    (LINE, {"inertia": [0.17, -0.17, 0.34]}, r"inertia = \[0.17, -0.17, 0.34\] is invalid"),
+    (LINE, {"inertia": [[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 1.0]]},
+     r"inertia = .* symmetric positive definite"),
+    (LINE, {"gravity": -9.8}, r"gravity = -9.8 is invalid"),
+    (LINE, {"box": WrenchBox(1.0, 1.0, 0.01)}, r"box = .* finite f_lo < f_hi"),
+    (LINE, {"box": WrenchBox(19.0, 20.0, 0.0)}, r"box = .* tau_max > 0"),
+    (LINE, {"t_max": -1.0}, r"t_max = -1.0 is invalid; allowed: a finite number > 0 s"),
+    (LINE, {"t_min": 2.0, "t_max": 1.0}, r"t_min = 2.0 is invalid; allowed: 0 < t_min < t_max"),
+    (LINE, {"rho": 0.0}, r"rho = 0.0 is invalid"),
+    (LINE, {"max_outer": 0}, r"max_outer = 0 is invalid; allowed: an integer >= 1"),
+    (LINE, {"max_outer": 2.0}, r"max_outer = 2.0 is invalid; allowed: an integer >= 1"),
+    (LINE, {"max_seconds": -1.0}, r"max_seconds = -1.0 is invalid"),
+    (LINE, {"rtol": np.nan}, r"rtol = nan is invalid"),
+    (LINE, {"xatol": 0.0}, r"xatol = 0.0 is invalid; allowed: a finite number > 0 s"),
+    (LINE, {"per_segment": 0}, r"per_segment = 0 is invalid; allowed: an integer >= 1"),
+    (LINE, {"fine_factor": 15}, r"fine_factor = 15 is invalid; allowed: an integer >= 16"),
+    (LINE, {"order": 8}, r"order = 8 is invalid; allowed: an integer >= 9"),
+    (LINE, {"clearance": -0.1}, r"clearance = -0.1 is invalid; allowed: a finite number >= 0 m"),
+    (LINE, {"corridor": np.inf}, r"corridor = inf is invalid"),
+    (LINE, {"method": "newton"}, r"method = 'newton' is invalid; allowed: 'projected' or"),
+])
+def test_bad_arguments_are_named_before_any_work(monkeypatch, waypoints, kwargs, message):
+    """Issue 19 item 15: one ValueError line naming the argument and the allowed values,
+    before the first min-snap solve."""
+    from cotransport_env.trajectory import optimize
+
+    def no_work(*args, **kw):
+        raise AssertionError("Algorithm 1 started before its arguments were checked")
+
+    monkeypatch.setattr(optimize, "min_snap", no_work)
+    with pytest.raises(ValueError, match=message) as err:
+        optimize_durations(np.array(waypoints, float), progress=False, **kwargs)
+    assert "\n" not in str(err.value)
+
+
+def test_consecutive_waypoints_at_the_same_point_limit():
+    """Exactly SAME_POINT apart is a segment; a hair closer is the same point."""
+    from cotransport_env.trajectory.arguments import SAME_POINT, check_waypoints
+
+    w = np.array([[0.0, 0.0, -2.0], [SAME_POINT, 0.0, -2.0]])
+    assert np.linalg.norm(w[1] - w[0]) == SAME_POINT
+    np.testing.assert_array_equal(check_waypoints(w), w)
+    with pytest.raises(ValueError, match=r"waypoints\[1\]"):
+        check_waypoints(w * [0.999, 1, 1])
+
+
 @pytest.mark.slow
 def test_algorithm1_cluttered_course():
     res = optimize_durations(CLUTTERED_WAYPOINTS, t_max=20.0, progress=False)

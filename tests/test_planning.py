@@ -5,7 +5,7 @@ import pytest
 
 from cotransport_env import obstacles as ob
 from cotransport_env import planning
-from cotransport_env.trajectory import fig5_box, nominal_wrench
+from cotransport_env.trajectory import WrenchBox, fig5_box, nominal_wrench
 
 M, J, G = 2.0, np.array([0.17, 0.17, 0.34]), 9.8
 R, H, CLEARANCE, CORRIDOR = 0.7, 0.1, 0.1, 0.15
@@ -103,6 +103,58 @@ def test_blocked_and_bad_input():
     with pytest.raises(ValueError, match="planner"):
         planning.plan(course["start"], course["goal"], course["obstacles"],
                       bounds=course["bounds"], planner="rrt")
+
+
+def _no_work(*args, **kwargs):
+    raise AssertionError("the planner started working before its arguments were checked")
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"goal": [np.inf, 0.0, -2.0]},  # was an OverflowError from the sampler
+     r"goal = \[inf, 0.0, -2.0\] is invalid; allowed: three finite numbers \(x, y, z\), m"),
+    ({"start": [np.nan, 0.0, -2.0]}, r"start = \[nan, 0.0, -2.0\] is invalid"),  # "not free"
+    ({"goal": [0.0, 0.0]}, r"goal = \[0.0, 0.0\] is invalid; allowed: three finite numbers"),
+    ({"goal": [0.0, 0.0, -2.0]},  # start == goal: SciPy's "lower bound exceeds the upper bound"
+     r"goal = \[0.0, 0.0, -2.0\] is invalid; allowed: a point at least 1e-06 m from start"),
+    ({"n_samples": 0}, r"n_samples = 0 is invalid; allowed: an integer >= 1"),  # concatenate
+    ({"n_samples": -5}, r"n_samples = -5 is invalid; allowed: an integer >= 1"),
+    ({"n_samples": 2.5}, r"n_samples = 2.5 is invalid; allowed: an integer >= 1"),
+    ({"mass": 0.0}, r"mass = 0.0 is invalid; allowed: a finite number > 0 kg"),  # success=True
+    ({"mass": np.nan}, r"mass = nan is invalid"),
+    ({"max_refinements": -1}, r"max_refinements = -1 is invalid; allowed: an integer >= 0"),
+    ({"seed": -1}, r"seed = -1 is invalid; allowed: an integer >= 0"),
+    ({"planner": "rrt"}, r"planner = 'rrt' is invalid; allowed: 'fmt' or 'ompl'"),
+    ({"bounds": [[0.0, 0.0, 0.0], [-1.0, 1.0, 1.0]]}, r"bounds = .* is invalid; allowed: None"),
+    ({"corridor": 0.0}, r"corridor = 0.0 is invalid; allowed: a finite number > 0"),
+    ({"clearance": np.inf}, r"clearance = inf is invalid; allowed: a finite number >= 0 m"),
+    ({"payload_radius": -0.7}, r"payload_radius = -0.7 is invalid"),
+    ({"inertia": (0.17, 0.0, 0.34)}, r"inertia = \(0.17, 0.0, 0.34\) is invalid"),
+    ({"box": WrenchBox(30.0, 20.0, 0.01)}, r"box = .* is invalid; allowed: None or a WrenchBox"),
+    ({"per_segment": 0}, r"per_segment = 0 is invalid; allowed: an integer >= 1"),
+    ({"per_segmnet": 32}, r"Algorithm 1 options: got an unexpected keyword argument "
+                          r"'per_segmnet'; allowed: box, mass, .*, per_segment, "),
+])
+def test_bad_arguments_are_named_before_any_work(monkeypatch, kwargs, message):
+    """Issue 19 item 15: each bad argument of plan/plan_path is one ValueError line naming it
+    and the allowed values, raised before FMT* or Algorithm 1 start."""
+    monkeypatch.setattr(planning, "fmt_star", _no_work)
+    monkeypatch.setattr(planning, "optimize_durations", _no_work)
+    args = {"start": [0.0, 0.0, -2.0], "goal": [3.0, 0.0, -2.0], "obstacles": []} | kwargs
+    for fn in (planning.plan, planning.plan_path):
+        with pytest.raises(ValueError, match=message) as err:
+            fn(**args)
+        assert "\n" not in str(err.value)
+
+
+def test_goal_at_the_same_point_limit(monkeypatch):
+    """A goal SAME_POINT (1e-6 m) from the start is a path to plan; closer is the same point."""
+    from cotransport_env.trajectory.arguments import SAME_POINT
+
+    monkeypatch.setattr(planning, "fmt_star", lambda *args: None)  # "no path": work started
+    res = planning.plan_path([0.0, 0.0, -2.0], [SAME_POINT, 0.0, -2.0], [])
+    assert not res.success and "no path found" in res.message
+    with pytest.raises(ValueError, match="at least 1e-06 m from start"):
+        planning.plan_path([0.0, 0.0, -2.0], [0.999 * SAME_POINT, 0.0, -2.0], [])
 
 
 def test_ompl_planner():

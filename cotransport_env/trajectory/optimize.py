@@ -44,6 +44,7 @@ Where the paper is silent (and why):
 
 from __future__ import annotations
 
+import inspect
 import time
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -54,6 +55,7 @@ from tqdm.auto import tqdm
 
 from .. import obstacles as obst
 from ..feasibility import ClosedLoopParams, closed_loop_wrench_bounds
+from .arguments import check_algorithm1
 from .flatness import NominalWrench, nominal_wrench
 from .minsnap import min_snap, snap_cost
 from .polynomial import PiecewisePolynomial
@@ -333,9 +335,11 @@ def optimize_durations(
     """Algorithm 1: shortest segment times whose min-snap trajectory meets the constraints.
 
     Args:
-        waypoints: shape (n+1, 3) (or 4 with yaw), inertial, m, z down.
+        waypoints: shape (n+1, 3) (or 4 with yaw), inertial, m, z down; consecutive positions
+            at least ``arguments.SAME_POINT`` (1e-6 m) apart.
         box: net-wrench bounds (default :func:`fig5_box` for ``mass``, ``gravity``).
-        mass, inertia, gravity: assembly mass (kg), ``J`` diagonal (3,) or (3, 3) kg m^2, m/s^2.
+        mass, inertia, gravity: assembly mass (kg, > 0), ``J`` diagonal (3,) or (3, 3) kg m^2
+            (positive definite), g (m/s^2, > 0).
         mode: ``"open_loop"`` or ``"closed_loop"`` (see :func:`violation`).
         closed_loop: :class:`cotransport_env.feasibility.ClosedLoopParams` for closed loop.
         t_max: largest segment time ``T_max`` (s), ``None`` for none.
@@ -345,19 +349,22 @@ def optimize_durations(
         payload_radius, payload_thickness: the payload disc for the clearance, m.
         clearance: smallest allowed distance from the disc to a box, m, >= 0.
         objective: ``"time"`` (``J = sum T``) or ``"snap_time"`` (``J = snap + rho sum T``).
-        rho: time weight of ``"snap_time"``, m^2/s^8 (snap cost per second of flight).
+        rho: time weight of ``"snap_time"``, m^2/s^8 (snap cost per second of flight), > 0.
         method: ``"projected"`` (default: every trial point of a line search is first stretched
             uniformly to zero wrench violation, so the penalty carries only the corridor,
             clearance and ``T_max``) or ``"penalty"`` (the paper's: every constraint in the
             penalty, line searches clipped to ``T_max``).
-        max_outer: outer iterations (penalty updates) at most.
+        max_outer: outer iterations (penalty updates) at most, >= 1.
         max_seconds: wall-time budget, checked after every line search; ``None`` for none.
         rtol: relative change of the objective that counts as converged.
         xatol: line-search tolerance on ``T_i``, s.
-        per_segment: constraint samples per segment during the optimisation.
+        per_segment: constraint samples per segment during the optimisation, >= 1.
         fine_factor: the final check uses ``fine_factor * per_segment`` samples, >= 16.
-        order: polynomial order of eq. (34).
+        order: polynomial order of eq. (34), >= 9.
         progress: show a tqdm bar over the line searches.
+
+    Every argument is checked first (``trajectory.arguments.check_algorithm1``): a
+    ``ValueError`` naming it and the allowed values.
 
     Returns:
         ``OptimizeResult`` with ``durations`` (n,) s (also ``x``), ``trajectory``,
@@ -369,16 +376,9 @@ def optimize_durations(
         (0 converged, 1 max_outer, 2 max_seconds), ``message``, ``nit``, ``nfev``,
         ``wall_time`` s.
     """
+    check_algorithm1(locals())  # every argument, before any work
     waypoints = np.asarray(waypoints, float)
     t_max = np.inf if t_max is None else float(t_max)
-    if not 0 < t_min < t_max:
-        raise ValueError(f"need 0 < t_min < t_max, got t_min={t_min}, t_max={t_max}")
-    if objective not in ("time", "snap_time"):
-        raise ValueError(f"objective must be 'time' or 'snap_time', got {objective!r}")
-    if method not in ("projected", "penalty"):
-        raise ValueError(f"method must be 'projected' or 'penalty', got {method!r}")
-    if fine_factor < 16:
-        raise ValueError(f"fine_factor must be >= 16, got {fine_factor}")
     user = Constraints(fig5_box(mass, gravity) if box is None else box, mass,
                        np.asarray(inertia, float), gravity, mode, closed_loop,
                        polyline=waypoints[:, :3], corridor=corridor,
@@ -436,6 +436,19 @@ def optimize_durations(
     bar.close()
     return _finish(problem, user, T0, least[1] if best is None else best, history, status,
                    start, t_max, fine_factor)
+
+
+def check_options(**options: Any) -> None:
+    """Check keyword arguments of :func:`optimize_durations` (all but ``waypoints``, which may
+    not exist yet) before any work: one-line ``ValueError`` naming the argument."""
+    signature = inspect.signature(optimize_durations)
+    try:
+        bound = signature.bind(None, **options)
+    except TypeError as err:
+        allowed = ", ".join(list(signature.parameters)[1:])
+        raise ValueError(f"Algorithm 1 options: {err}; allowed: {allowed}") from None
+    bound.apply_defaults()
+    check_algorithm1(bound.arguments)
 
 
 def _total(T: np.ndarray | None) -> float:
