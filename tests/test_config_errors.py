@@ -12,7 +12,12 @@ import pytest
 from cotransport_env.config import ConfigError, load_config, parse_yaml
 from cotransport_env.sim.reference import BroadcastReference
 from cotransport_env.trajectory import reference_from_config, waypoint_course
-from cotransport_env.validation import MAX_EPISODE_SECONDS, MAX_STEPS, MIN_PERIOD_STEPS
+from cotransport_env.validation import (
+    MAX_EPISODE_SECONDS,
+    MAX_QUADROTORS,
+    MAX_STEPS,
+    MIN_PERIOD_STEPS,
+)
 
 
 def _slowest_circle_period(cfg):
@@ -209,3 +214,15 @@ def test_shorthand_overrides_of_the_wrong_shape_are_named(overrides, match):
     assert load_config(obstacles=corners).obstacles[0].min == (5.0, 5.0, -1.0)
     assert load_config(attachments=[(0.5, 0.0), (0.5, 3.0)], f_max=3.0).attachments.points[1] \
         == (0.5, 3.0)
+
+
+def test_num_quadrotors_is_bounded():
+    """Issue 19 item 11: N up to the documented MAX_QUADROTORS (4096) loads, one more is
+    refused in one line naming the field and the range (100 000 used to stall the env build)."""
+    assert MAX_QUADROTORS == 4096
+    assert load_config(num_quadrotors=MAX_QUADROTORS).attachments.num_quadrotors == 4096
+    for n in (MAX_QUADROTORS + 1, 100_000, 0):
+        with pytest.raises(ConfigError, match=re.escape(
+                f"attachments.num_quadrotors = {n} is invalid; allowed: an integer in "
+                "[1, 4096]")):
+            load_config(num_quadrotors=n)
