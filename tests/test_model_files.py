@@ -234,9 +234,10 @@ def test_evaluation_records_the_hash_of_the_bytes_it_loaded(tmp_path):
     flown = hashlib.sha256(Path(model).read_bytes()).hexdigest()
     original = evaluate.make_policies
 
-    def swap_after_loading(*args, **kwargs):
-        out = original(*args, **kwargs)
-        shutil.copy(MODELS / "residual_hard.npz", model)
+    def swap_after_loading(names, *args, **kwargs):
+        out = original(names, *args, **kwargs)
+        if "residual" in names:
+            shutil.copy(MODELS / "residual_hard.npz", model)
         return out
 
     evaluate.make_policies = swap_after_loading
