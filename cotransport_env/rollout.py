@@ -70,6 +70,8 @@ class Episodes:
             (only with ``record=True``).
         euler: (K, T, 3) rad, true ZYX Euler angles (phi, theta, psi), or None.
         wall_time: s spent in the loop.
+        tube_radius: m, the scenario's ``env.tube_radius``: what each step after a termination
+            counts in the position metrics (``metrics`` module docstring).
     """
 
     seeds: np.ndarray
@@ -86,6 +88,7 @@ class Episodes:
     reference: np.ndarray | None
     euler: np.ndarray | None
     wall_time: float
+    tube_radius: float
 
     @property
     def success(self) -> np.ndarray:
@@ -94,15 +97,18 @@ class Episodes:
 
     @property
     def rms_pos(self) -> np.ndarray:
-        """(K,) m, whole-episode RMS position error (``metrics.rms``)."""
-        return metrics.rms(self.pos_error)
+        """(K,) m, whole-episode RMS position error over the horizon, each step after a
+        termination counted at ``tube_radius`` (``metrics.count_crashes``)."""
+        return metrics.rms(metrics.count_crashes(self.pos_error, self.steps, self.terminated,
+                                                 self.tube_radius, "pos_error"))
 
     def metrics(self, steady_fraction: float = 0.5, steady_start: float | None = None,
                 settle_threshold: float = metrics.SETTLE_THRESHOLD) -> dict[str, np.ndarray]:
-        """Per-episode metrics (``metrics.episode_metrics``), each (K,)."""
+        """Per-episode metrics (``metrics.episode_metrics``, crashes counted), each (K,)."""
         return metrics.episode_metrics(
             self.time, self.pos_error, self.att_error, self.effort, self.fallbacks,
-            self.terminated, steady_fraction, steady_start, settle_threshold)
+            self.terminated, self.steps, self.tube_radius, steady_fraction, steady_start,
+            settle_threshold)
 
 
 def _check(seeds: Sequence[int], steps: int | None) -> np.ndarray:
@@ -183,7 +189,8 @@ def run_episodes(cfg: Config, policy: object, seeds: Sequence[int], steps: int |
     return Episodes(seeds=seeds, time=cfg.sim.control_dt * np.arange(1, T + 1), **rec,
                     fallbacks_known=known, terminated=~alive, reason=reason, steps=steps_flown,
                     position=states.get("position"), reference=states.get("reference"),
-                    euler=states.get("euler"), wall_time=wall)
+                    euler=states.get("euler"), wall_time=wall,
+                    tube_radius=float(cfg.env.tube_radius))
 
 
 @dataclass(frozen=True)

@@ -87,6 +87,14 @@ def test_terminated_episodes_are_nan_afterwards():
         assert ep.pos_error[k, n - 1] > 0.3 and np.all(np.isnan(ep.pos_error[k, n:]))
     m = ep.metrics()
     assert np.all(m["success"] == 0) and np.all(m["settle_time"] == np.inf)
+    # the unflown rest of the horizon counts at the tube radius, 0.3 m (metrics module)
+    for k in range(2):
+        n, flown = ep.steps[k], ep.pos_error[k, :ep.steps[k]]
+        want = np.sqrt((np.sum(flown ** 2) + (300 - n) * 0.3 ** 2) / 300)
+        assert m["rms_pos"][k] == pytest.approx(want, rel=1e-12)
+        assert ep.rms_pos[k] == m["rms_pos"][k]
+        assert m["ss_rms_pos"][k] == pytest.approx(0.3, rel=1e-12)  # crashed before 1.5 s
+    assert ep.tube_radius == 0.3
 
 
 def test_bad_arguments_are_rejected():
