@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -14,10 +15,15 @@ sys.path.insert(0, str(ROOT))
 from cotransport_env.config import ConfigError  # noqa: E402
 from cotransport_env.sim.simulator import TransportSim  # noqa: E402
 from train import evaluate  # noqa: E402
+from train.common import UNRECORDED, model_seeds  # noqa: E402
+from train.report import format_table  # noqa: E402
 from train.suite import (  # noqa: E402
+    COMPARED,
     SUITE_SEED,
     Cell,
+    SeenSeedWarning,
     Suite,
+    check_seeds,
     evaluate_suite,
     hover_fraction,
     load_suite,
@@ -88,8 +94,78 @@ def test_evaluate_suite_pairs_policies_on_the_same_seeds():
     assert r["compare"]["integral - best"]["rms_pos"]["baseline"] == "controller"
     for k in ("rms_pos", "ss_rms_pos", "success", "fallbacks", "settle_time"):
         assert k in r["summary"]["integral"]
-    with pytest.raises(ValueError, match="900000"):
-        evaluate_suite(suite, pols, episodes=3, seed0=899_999, progress=False)
+    with pytest.raises(ValueError, match="seed = -1; allowed: an integer >= 0"):
+        evaluate_suite(suite, pols, episodes=3, seed0=-1, progress=False)
+
+
+def test_any_seed_is_allowed_and_seen_seeds_are_warned_about():
+    seen = {"residual": {"training": range(1_000_000, 1_100_000),
+                         "validation": range(900_000, 1_000_000)}}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no warning on fresh seeds, however large
+        assert check_seeds(5_000_000, 3, seen) == [5_000_000, 5_000_001, 5_000_002]
+        assert check_seeds(899_997, 3, seen)[-1] == 899_999  # the last one below validation
+    with pytest.warns(SeenSeedWarning, match=r"seeds 900000 \.\. 900001 are among the "
+                      r"validation seeds of 'residual' \(900000 \.\. 999999\)"):
+        check_seeds(899_999, 3, seen)
+    with pytest.warns(SeenSeedWarning, match="1099999 are among the training seeds"):
+        check_seeds(1_099_999, 2, seen)
+    for bad in (-1, 1.5, True, "3"):
+        with pytest.raises(ValueError, match="allowed: an integer >= 0"):
+            check_seeds(bad, 3)
+
+
+def test_seen_seeds_come_from_the_record_kept_with_each_model(tmp_path):
+    """models/residual_args.json (run seed 0) gives its training block and the validation
+    range; a model without a record counts as having seen everything from 900 000 on; the
+    tuned gains were tuned in run seed 0's block; the plain controller has seen nothing."""
+    models = {"residual": str(ROOT / "models" / "residual.zip"),
+              "s1": str(ROOT / "models" / "residual_seeds" / "residual_s1.zip")}
+    seen = evaluate.seen_seeds(["controller", "integral_tuned", "residual", "s1"], models)
+    assert seen["residual"] == {"training": range(1_000_000, 1_100_000),
+                                "validation": range(900_000, 1_000_000)}
+    assert seen["s1"] == {"any": UNRECORDED} and UNRECORDED.start == 900_000
+    assert seen["integral_tuned"] == {"tuning": range(1_000_000, 1_100_000)}
+    assert "controller" not in seen
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "args.json").write_text(json.dumps({"seed": 3}))
+    assert model_seeds(run / "best.zip")["training"] == range(1_300_000, 1_400_000)
+    (run / "args.json").write_text(json.dumps({"seed": -2}))
+    with pytest.raises(ValueError, match="args.json: training record: seed = -2"):
+        model_seeds(run / "best.zip")
+
+
+def test_a_policy_that_crashes_at_once_loses_every_verdict():
+    """All rotors off from the first step: the payload falls out of the 1 m tube within the
+    1 s horizon.  Through the suite's compare path every episode is a pair, the crash loses
+    both metrics against every baseline, and the verdict is a loss on success first."""
+    from baselines import DistributedWrenchController, IntegralWrenchController
+    from train import readme_table as rt
+    from train.tune_integral import load_gains
+
+    class Off:
+        def thrusts_and_fallback(self, obs):
+            return np.zeros(obs.shape[:-1] + (4,)), np.zeros(obs.shape[:-1], bool)
+
+    gains = load_gains()
+    pols = {"controller": DistributedWrenchController.from_config,
+            "integral_tuned": lambda cfg: IntegralWrenchController.from_config(cfg, gains),
+            "off": lambda cfg: Off()}
+    res, runs = evaluate_suite(Suite("t", (Cell("robust", "paper_robust"),)), pols, episodes=4,
+                               steps=100, baselines=("controller", "integral_tuned"),
+                               progress=False)
+    r = res["robust"]
+    assert r["summary"]["off"]["success"]["mean"] == 0.0
+    assert r["summary"]["controller"]["success"]["mean"] == 1.0
+    assert np.all(runs["robust"]["off"].values["ss_rms_pos"] > 0.5)  # crashed before 0.5 s
+    for pair in ("off - controller", "off - integral_tuned", "off - best"):
+        for m in COMPARED:
+            c = r["compare"][pair][m]
+            assert c["n"] == 4 and c["lo"] > 0, (pair, m, c)
+    assert rt.verdict("robust", rt.against_best(r, "off")) == "loss (success)"
+    assert rt.verdict("robust", rt.against_all(r, "off")) == "loss (success)"
+    assert "0 [0, 49]" in format_table(res, ("controller", "integral_tuned"))  # Wilson, 0 of 4
 
 
 def test_cli_writes_narrow_table_and_portable_results(tmp_path):

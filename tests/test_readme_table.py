@@ -12,8 +12,9 @@ sys.path.insert(0, str(ROOT))
 from train import readme_table as rt  # noqa: E402
 
 
-def _d(mean, lo, hi, rel=0.0, base="integral_tuned"):
-    return {"mean": mean, "lo": lo, "hi": hi, "relative": rel, "baseline": base}
+def _d(mean, lo, hi, rel=0.0, base="integral_tuned", success=0.0):
+    return {"mean": mean, "lo": lo, "hi": hi, "relative": rel, "baseline": base,
+            "success_difference": success}
 
 
 @pytest.mark.parametrize("whole, ss, want", [
@@ -22,6 +23,12 @@ def _d(mean, lo, hi, rel=0.0, base="integral_tuned"):
     (_d(-2e-3, -3e-3, -1e-3), _d(1e-3, 5e-4, 2e-3), "loss"),
     (_d(1e-5, 1e-5, 1e-5, 0.04), _d(-1e-5, -1e-5, -1e-5, -0.1), "win (within +5 %)"),
     (_d(1e-5, 1e-5, 1e-5, 0.06), _d(-1e-5, -1e-5, -1e-5, -0.1), "loss (over +5 %)"),
+    # a lower success rate loses whatever the errors (issue 18); a higher one still wins
+    (_d(-2e-3, -3e-3, -1e-3, success=-0.02), _d(-1e-4, -2e-4, -1e-5, success=-0.02),
+     "loss (success)"),
+    (_d(1e-5, 1e-5, 1e-5, 0.04), _d(-1e-5, -1e-5, -1e-5, -0.1, success=-0.02),
+     "loss (success)"),
+    (_d(-2e-3, -3e-3, -1e-3, success=0.02), _d(-1e-4, -2e-4, -1e-5, success=0.02), "win"),
 ])
 def test_verdicts(whole, ss, want):
     assert rt.verdict("cell", {"rms_pos": whole, "ss_rms_pos": ss}) == want
@@ -30,7 +37,10 @@ def test_verdicts(whole, ss, want):
 def test_table_row_by_hand():
     """Per metric the better of controller and tuned integral by mean; the footnote counts
     the cells won against every baseline run (``- best``, here also the default integral)."""
-    s = lambda w, ss: {"rms_pos": {"mean": w}, "ss_rms_pos": {"mean": ss}}  # noqa: E731
+    def s(w, ss, ok=1.0, lo=0.93):
+        return {"rms_pos": {"mean": w}, "ss_rms_pos": {"mean": ss},
+                "success": {"mean": ok, "lo": lo, "hi": 1.0}}
+
     vs_tuned = {"rms_pos": _d(-0.005, -0.006, -0.004, -0.2),
                 "ss_rms_pos": _d(-0.001, -0.0015, -0.0005, -0.25)}
     vs_ctrl = {"rms_pos": _d(-0.04, -0.05, -0.03, -0.6), "ss_rms_pos": _d(-0.047, -0.05, -0.04,
@@ -43,14 +53,18 @@ def test_table_row_by_hand():
                                                      "ss_rms_pos": _d(1e-4, -1e-4, 3e-4)}}}}
     lines = rt.table(results).splitlines()
     assert lines[2] == ("| c | 60 / 50 | 25 / 4 | 20 / 3 | -5 [-6, -4] (-20 %, vs integral_tuned)"
-                        " | -1 [-1.5, -0.5] (-25 %, vs integral_tuned) | win | n/a | n/a |")
+                        " | -1 [-1.5, -0.5] (-25 %, vs integral_tuned) | 100 [93, 100] | win | "
+                        "n/a | n/a |")
     assert lines[-1].endswith("wins in 0 of 1 cells.")
     gap = {m: {"reference_mean": r, "share": sh}
            for m, r, sh in (("rms_pos", 0.015, 0.5), ("ss_rms_pos", 0.001, None))}
     results["c"]["gap_closed"] = {"residual": gap}
     assert rt.table(results).splitlines()[2].endswith("| win | 15 / 1 | 50 % / n/a |")
     results["c"]["summary"]["controller"] = s(0.06, 0.002)  # now the better in steady state
-    assert "-47 [-50, -40] (-90 %, vs controller) | win" in rt.table(results)
+    assert "-47 [-50, -40] (-90 %, vs controller) | 100 [93, 100] | win" in rt.table(results)
+    # one episode of 50 lost: 98 [89, 100] %, below the baselines' 100 %: a loss
+    results["c"]["summary"]["residual"]["success"] = {"mean": 0.98, "lo": 0.894, "hi": 0.996}
+    assert "| 98 [89, 100] | loss (success) |" in rt.table(results)
 
 
 def test_readme_shows_the_committed_suite_run(tmp_path):
@@ -66,7 +80,9 @@ def test_readme_shows_the_committed_suite_run(tmp_path):
 
 
 def test_seeds_table_by_hand():
-    s = lambda w, ss: {"rms_pos": {"mean": w}, "ss_rms_pos": {"mean": ss}}  # noqa: E731
+    def s(w, ss):
+        return {"rms_pos": {"mean": w}, "ss_rms_pos": {"mean": ss}, "success": {"mean": 1.0}}
+
     win = {"rms_pos": _d(-1e-3, -2e-3, -5e-4), "ss_rms_pos": _d(-1e-4, -2e-4, -5e-5)}
     lose = {"rms_pos": _d(-1e-3, -2e-3, -5e-4), "ss_rms_pos": _d(1e-4, -2e-4, 3e-4)}
     results = {"c": {"summary": {"controller": s(0.06, 0.05), "integral_tuned": s(0.025, 0.004),

@@ -72,6 +72,7 @@ from baselines.residual import (  # noqa: E402
 from cotransport_env.config import Config  # noqa: E402
 from cotransport_env.rollout import run_episodes  # noqa: E402
 from train.common import (  # noqa: E402
+    SEED_BLOCK,
     VALIDATION_SEED,
     UsageError,
     atomic_write,
@@ -187,6 +188,10 @@ def check_args(args: Args) -> None:
                           "seed": 0} | ({} if args.steps is None else {"steps": 1}))
     if args.top > args.directions:
         raise option_error(args, "top", f"1 .. --directions ({args.directions})")
+    per_iteration = args.episodes * args.scenarios
+    if per_iteration * args.iterations > SEED_BLOCK:  # the run's seeds stay in its block
+        raise option_error(args, "iterations", f"1 .. {SEED_BLOCK // per_iteration} (at most "
+                           f"{SEED_BLOCK} training episodes per run seed, train.common)")
     for name in ("noise", "step_size"):
         if not (np.isfinite(getattr(args, name)) and getattr(args, name) > 0):
             raise option_error(args, name, "a finite number > 0")
@@ -330,6 +335,7 @@ def main(argv: list[str] | None = None) -> Path:
     args = Args(**vars(parser.parse_args(argv)))
     check_args(args)
     args, run_dir, state = open_run(args)
+    check_args(args)  # a resumed run: its saved options with the new --iterations
     mixture = load_mixture(args.mixture)
     base = load_gains()
     theta = np.asarray(state["theta"], float)

@@ -11,12 +11,27 @@ Seed ranges (disjoint, so evaluation never sees a training episode):
 
 Every copy's episodes after the first continue its generator, so all training draws come from
 generators seeded at or above ``TRAIN_SEED_BASE`` (the ranges of different run seeds and resumes
-stay apart while ``M N < 1000`` and there are fewer than 100 resumes).
+stay apart while ``M N < 1000`` and there are fewer than 100 resumes; ARS draws
+``train_seed(seed) + E t + e`` for iteration t, below ``SEED_BLOCK`` by its option check).
+
+What a model has seen (:func:`run_seeds`, from the ``args.json`` recorded with it): the rule is
+the table's, per run seed ``s``, and holds for every training script of this repository:
+
+| use        | seeds                                                                   |
+|------------|-------------------------------------------------------------------------|
+| training   | the run seed's block ``train_seed(s) .. train_seed(s) + SEED_BLOCK - 1`` |
+| validation | ``VALIDATION_SEED .. TRAIN_SEED_BASE - 1`` (``VALIDATION_SEED + k``)      |
+
+The block covers every copy, resume and iteration of the run; the validation range covers any
+number of validation episodes.  Both are supersets of what the run flew: a warning on them may
+be about a seed the run never drew, never the other way round.  A model without a record
+(no ``args.json``) counts as having seen every seed from ``VALIDATION_SEED`` on.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import tempfile
@@ -31,6 +46,8 @@ EpisodeStats = Episodes  # the episode runner lives in the package (cotransport_
 
 VALIDATION_SEED = 900_000
 TRAIN_SEED_BASE = 1_000_000
+SEED_BLOCK = 100_000  # training seeds of one run seed: train_seed(s) + [0, SEED_BLOCK)
+UNRECORDED = range(VALIDATION_SEED, 2 ** 63)  # what a model without an args record may have seen
 
 
 class _OneLineErrors(argparse.ArgumentParser):
@@ -151,3 +168,45 @@ def check_integers(args: object, minima: dict[str, int], source: str = "") -> No
 def train_seed(seed: int) -> int:
     """The VecEnv seed of training run ``seed`` (see the module table)."""
     return TRAIN_SEED_BASE + 100_000 * int(seed)
+
+
+def run_seeds(args: dict | None) -> dict[str, range]:
+    """The seeds a training run may have flown, ``{"training": range, "validation": range}``,
+    by the module's rule from its recorded options ``args`` (``args.json``: its ``seed``);
+    ``{"any": UNRECORDED}`` for ``None`` (no record)."""
+    if args is None:
+        return {"any": UNRECORDED}
+    seed = args.get("seed")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"training record: seed = {seed!r}; allowed: an integer >= 0")
+    start = train_seed(seed)
+    return {"training": range(start, start + SEED_BLOCK),
+            "validation": range(VALIDATION_SEED, TRAIN_SEED_BASE)}
+
+
+def args_record(model: str | Path) -> Path | None:
+    """The ``args.json`` recorded with a model file: ``<stem>_args.json`` beside it (the
+    shipped models, ``models/residual_args.json``), else ``args.json`` in its folder (a run
+    folder's ``best.zip``, ``last.zip``), else None."""
+    model = Path(model)
+    for path in (model.with_name(f"{model.stem}_args.json"), model.with_name("args.json")):
+        if path.is_file():
+            return path
+    return None
+
+
+def model_seeds(model: str | Path) -> dict[str, range]:
+    """:func:`run_seeds` of the record :func:`args_record` finds for ``model``."""
+    path = args_record(model)
+    if path is None:
+        return run_seeds(None)
+    try:
+        args = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise ValueError(f"{path}: not a readable training record ({err})") from None
+    if not isinstance(args, dict):
+        raise ValueError(f"{path}: a training record must be a JSON object")
+    try:
+        return run_seeds(args)
+    except ValueError as err:
+        raise ValueError(f"{path}: {err}") from None

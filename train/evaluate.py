@@ -21,12 +21,15 @@ non-baseline policy the table gives its share of the gap closed per cell and met
 (``cotransport_env.metrics.gap_closed``; "n/a" where the gap is not positive).
 
 Suites (``configs/suites``, see ``train/suite.py`` for the format and the seed table): every
-policy flies the same K episodes (default 50, seeds 100 000 + k) in each cell.  Metrics per
-episode (``cotransport_env.metrics``): whole-episode and steady-state (last half) RMS, max
-error, settling time to 2 cm, success, effort, fallbacks; means with 95 % intervals (t for
-means, Wilson for rates, bootstrap for counts); differences against each baseline and against
-the better baseline per metric with a paired 95 % t interval.  Everything named is checked
-(suites, scenarios, policies, models) before anything is flown.
+policy flies the same K episodes (default 50, seeds 100 000 + k; ``--seed`` any integer >= 0)
+in each cell.  Where those seeds overlap what a model was trained, tuned or validated on
+(:func:`seen_seeds`), a ``SeenSeedWarning`` says so.  Metrics per episode
+(``cotransport_env.metrics``, a crash counted over the rest of the horizon): whole-episode and
+steady-state (last half) RMS, max error, settling time to 2 cm, success, effort, fallbacks;
+means with 95 % intervals (t for means, Wilson for rates, bootstrap for counts); differences
+against each baseline and against the better baseline per metric with a paired 95 % t
+interval over every episode.  Everything named is checked (suites, scenarios, policies,
+models) before anything is flown.
 
 Writes into ``--out``: ``table.txt`` (printed too), ``results.csv``, ``comparisons.csv``,
 ``gap_closed.csv``,
@@ -52,7 +55,7 @@ from baselines.integral import IntegralWrenchController  # noqa: E402
 from cotransport_env.config import Config, ConfigError, load_config  # noqa: E402
 from cotransport_env.control.distributed import DistributedWrenchController  # noqa: E402
 from cotransport_env.metrics import t_interval  # noqa: E402
-from train.common import dataclass_parser  # noqa: E402
+from train.common import SEED_BLOCK, dataclass_parser, model_seeds  # noqa: E402
 from train.report import format_table, jsonable, plot_errors, write_csvs  # noqa: E402
 from train.suite import (  # noqa: E402
     SUITE_SEED,
@@ -62,7 +65,7 @@ from train.suite import (  # noqa: E402
     load_suite,
     scenario_suite,
 )
-from train.tune_integral import TUNED_PATH, load_gains  # noqa: E402
+from train.tune_integral import TUNE_SEED, TUNED_PATH, load_gains  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_MODEL = ROOT / "models" / "residual.zip"
@@ -84,7 +87,7 @@ class Args:
     extra_model: list[str] = field(default_factory=list)  # NAME=PATH: residual .zip, IPPO/MAPPO .pt
     rllib: list[str] = field(default_factory=list)  # train/rllib_ppo.py runs, NAME=RUN_DIR
     episodes: int | None = None  # per cell and policy (default the suite's: 50)
-    seed: int = SUITE_SEED  # first episode seed (suite seeds stay below 900 000)
+    seed: int = SUITE_SEED  # first episode seed, any integer >= 0
     steps: int | None = None  # control steps per episode (default each cell's max_steps)
     out: str = "outputs/eval"  # folder for the table, CSV, JSON, plots and GIF
     json: str | None = None  # results JSON (default <out>/results.json)
@@ -218,6 +221,26 @@ def prepare(args: Args) -> tuple[list[Suite], dict[str, object], dict[str, str]]
 
 
 RLLIB = "rllib:"  # marks a --rllib run folder among the models
+TUNED = ("integral_tuned", "centralised")  # the policies that fly the tuned integral gains
+
+
+def seen_seeds(names: list[str], models: dict[str, str]) -> dict[str, dict[str, range]]:
+    """``{policy: {use: range}}``: the seeds each named policy's model may have been trained,
+    tuned or validated on, for ``train.suite.check_seeds``'s warning.
+
+    Residual zips and ``.pt`` policies: ``train.common.model_seeds`` (the ``args.json``
+    recorded with the model; without one, every seed from 900 000 on).  The tuned gains
+    (:data:`TUNED`): ``tune_integral.py`` flies ``TUNE_SEED + k``, inside run seed 0's training
+    block.  ``--rllib`` runs are not checked (RLlib seeds its env runners itself); the plain
+    controller and the default-gain integral have seen nothing."""
+    seen = {}
+    for name in names:
+        path = models.get(name)
+        if name in TUNED:
+            seen[name] = {"tuning": range(TUNE_SEED, TUNE_SEED + SEED_BLOCK)}
+        elif path is not None and not str(path).startswith(RLLIB):
+            seen[name] = model_seeds(path)
+    return seen
 
 
 def rllib_module_file(model: str) -> Path:
@@ -257,7 +280,8 @@ def main(argv: list[str] | None = None) -> dict:
     results, suite_meta = {}, {}
     for suite in suites:
         res, runs = evaluate_suite(suite, policies, args.episodes, args.seed, args.steps,
-                                   BASELINES, args.progress_bar, REFERENCES)
+                                   BASELINES, args.progress_bar, REFERENCES,
+                                   seen_seeds(list(policies), models))
         results.update(res)
         suite_meta[suite.name] = {"cells": list(res),
                                   "episodes": args.episodes or suite.episodes}

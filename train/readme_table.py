@@ -6,12 +6,14 @@
 
 One row per suite cell: whole-episode / steady-state (last half) RMS position error in mm of
 the controller, the tuned integral and the learned policy; the learned policy's paired
-difference to the better of these two baselines (per metric, mean [95 % t interval], as issue
-9 asks); the verdict of issue 9's item 2: ``win`` when both intervals lie below zero (on
-``paper_8quad``, which has no randomness: both means within +5 % of the better baseline); then
-the better of the centralised rows (``baselines.centralised``: the limit with communication)
-and the learned policy's share of the gap closed between the better baseline and it (n/a where
-the gap is not positive).
+difference to the better of these two baselines (per metric, mean [95 % t interval over every
+episode], as issue 9 asks); the learned policy's success rate [Wilson 95 % interval]; the
+verdict (:func:`verdict`): ``win`` when both intervals lie below zero (on ``paper_8quad``,
+which has no randomness: both means within +5 % of the better baseline) and the success rate
+is no lower than that baseline's (issue 18: a crash never wins); then the better of the
+centralised rows (``baselines.centralised``: the limit with communication) and the learned
+policy's share of the gap closed between the better baseline and it (n/a where the gap is not
+positive).
 With ``--update`` the table replaces the text between the README's ``<!-- results-table -->``
 markers, so the README shows exactly what the suite command measured
 (``tests/test_readme_table.py`` checks it).
@@ -44,8 +46,21 @@ def _pair(summary: dict) -> str:
     return " / ".join(_mm(summary[m]["mean"]) for m in METRICS)
 
 
+def rate(s: dict) -> str:
+    """A rate's ``{mean, lo, hi}`` (``metrics.summarise``) as ``percent [Wilson 95 %
+    interval]`` in whole percents."""
+    if not math.isfinite(_num(s["mean"])):
+        return "n/a"
+    return f"{100 * s['mean']:.0f} [{100 * s['lo']:.0f}, {100 * s['hi']:.0f}]"
+
+
 def verdict(cell: str, compare: dict) -> str:
-    """``win``/``loss``/``not apart`` of the learned policy against the better baseline."""
+    """``win``/``loss``/``not apart`` of the learned policy against the better baseline, per
+    metric ``compare[m]`` (a paired difference with ``success_difference``, the policy's
+    success rate minus that baseline's: :func:`against_best`).  A lower success rate is a
+    loss whatever the errors."""
+    if any(compare[m]["success_difference"] < 0 for m in METRICS):
+        return "loss (success)"
     if all(compare[m]["lo"] == compare[m]["hi"] for m in METRICS):  # no randomness
         ok = all(compare[m]["relative"] <= DETERMINISTIC_TOLERANCE for m in METRICS)
         return "win (within +5 %)" if ok else "loss (over +5 %)"
@@ -68,23 +83,39 @@ def _limit(res: dict, policy: str) -> tuple[str, str]:
     return limit, share
 
 
+def _success_difference(res: dict, policy: str, baseline: str) -> float:
+    """Success rate of ``policy`` minus that of ``baseline`` in a cell (same episodes)."""
+    s = res["summary"]
+    return _num(s[policy]["success"]["mean"]) - _num(s[baseline]["success"]["mean"])
+
+
 def against_best(res: dict, policy: str) -> dict:
     """Per metric, the paired difference of ``policy`` to the better (lower mean) of
-    :data:`BASELINES` in this cell (``compare["<policy> - <baseline>"]``, with ``baseline``)."""
+    :data:`BASELINES` in this cell (``compare["<policy> - <baseline>"]``), with ``baseline``
+    and ``success_difference`` (:func:`verdict`)."""
     s, out = res["summary"], {}
     for m in METRICS:
         b = min(BASELINES, key=lambda n: _num(s[n][m]["mean"]))
-        out[m] = res["compare"][f"{policy} - {b}"][m] | {"baseline": b}
+        out[m] = res["compare"][f"{policy} - {b}"][m] | {
+            "baseline": b, "success_difference": _success_difference(res, policy, b)}
     return out
+
+
+def against_all(res: dict, policy: str) -> dict:
+    """Per metric, ``compare["<policy> - best"]`` (the better of every baseline run, named in
+    its ``baseline``) with ``success_difference`` (:func:`verdict`)."""
+    c = res["compare"][f"{policy} - best"]
+    return {m: c[m] | {"success_difference": _success_difference(res, policy, c[m]["baseline"])}
+            for m in METRICS}
 
 
 def table(results: dict, policy: str = "residual") -> str:
     """The markdown table (see the module docstring) of ``results`` (``results.json``'s
     ``results``: ``{cell: {summary, compare, gap_closed}}``)."""
     head = ("| cell | controller | tuned integral | learned residual | "
-            "residual - best, whole | residual - best, steady | verdict | "
+            "residual - best, whole | residual - best, steady | success % | verdict | "
             "communication limit | gap closed |")
-    lines = [head, "|---|---|---|---|---|---|---|---|---|"]
+    lines = [head, "|---|---|---|---|---|---|---|---|---|---|"]
     for cell, res in results.items():
         s, c = res["summary"], against_best(res, policy)
         diffs = []
@@ -96,11 +127,12 @@ def table(results: dict, policy: str = "residual") -> str:
             diffs.append(f"{1e3 * d['mean']:+.2g}{interval} ({rel}, vs {d['baseline']})")
         limit, share = _limit(res, policy)
         lines.append(f"| {cell} | {_pair(s['controller'])} | {_pair(s['integral_tuned'])} | "
-                     f"{_pair(s[policy])} | {diffs[0]} | {diffs[1]} | {verdict(cell, c)} | "
+                     f"{_pair(s[policy])} | {diffs[0]} | {diffs[1]} | "
+                     f"{rate(s[policy]['success'])} | {verdict(cell, c)} | "
                      f"{limit} | {share} |")
     strict = [cell for cell, res in results.items()
               if f"{policy} - best" in res["compare"]
-              and verdict(cell, res["compare"][f"{policy} - best"]).startswith("win")]
+              and verdict(cell, against_all(res, policy)).startswith("win")]
     lines.append(f"\nAgainst the better of all baselines run (also the default-gain integral): "
                  f"wins in {len(strict)} of {len(results)} cells.")
     return "\n".join(lines)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from train.readme_table import rate
 from train.suite import CellRun
 
 UNITS = {"rms_pos": 1e3, "ss_rms_pos": 1e3, "max_pos": 1e3}  # m -> mm in the table
@@ -28,7 +29,9 @@ def _ci(s: dict, scale: float = 1.0, sign: str = "") -> str:
 LEGEND = ("Indented rows: policy - baseline in mm, mean [paired 95 % t interval] of the "
           "whole-episode (rms)\nand steady-state (ss, last half) RMS; 'best' is the better "
           "baseline per metric (named).\nsettle s: median time to stay within 2 cm ('never': "
-          "half or more never do); fallbacks: mean robot-steps.\n'gap closed': (best "
+          "half or more never do); fallbacks: mean robot-steps.\nsuccess: episodes not "
+          "terminated [Wilson 95 % interval]; a terminated episode counts at the tube radius\n"
+          "(position) and |e_R| = 1 (attitude) for the rest of the horizon.\n'gap closed': (best "
           "baseline - policy) / (best baseline - best centralised row (named)) of the means, "
           "'of' the gap\nin mm (n/a: no gap); the centralised rows fuse all robots' "
           "measurements and know the true attachments:\nnot policies of the setting, and "
@@ -39,7 +42,7 @@ def format_table(results: dict, baselines: tuple[str, ...]) -> str:
     """Mean [95 % interval] per cell and policy, then the paired differences (< 120 chars);
     ``baselines``: the policies compared with the controller only."""
     head = (f"{'cell':<13} {'policy':<15} {'rms_pos mm':>20} {'ss_rms_pos mm':>20} "
-            f"{'max_pos mm':>10} {'settle s':>8} {'success':>8} {'fallbacks':>9}")
+            f"{'max_pos mm':>10} {'settle s':>8} {'success %':>13} {'fallbacks':>9}")
     lines = [head, "-" * len(head)]
     for cell, res in results.items():
         for pol, s in res["summary"].items():
@@ -48,7 +51,7 @@ def format_table(results: dict, baselines: tuple[str, ...]) -> str:
             lines.append(
                 f"{cell:<13.13} {pol:<15.15} {_ci(s['rms_pos'], 1e3):>20} "
                 f"{_ci(s['ss_rms_pos'], 1e3):>20} {1e3 * s['max_pos']['mean']:>10.3g} "
-                f"{settle:>8} {100 * s['success']['mean']:>7.0f}% "
+                f"{settle:>8} {rate(s['success']):>13} "
                 f"{s['fallbacks']['mean']:>9.3g}")
         for pair, c in res["compare"].items():
             pol, _, base = pair.partition(" - ")

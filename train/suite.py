@@ -6,7 +6,7 @@ A suite YAML holds ``name``, ``description``, ``episodes`` (per cell and policy)
 with ``references: R > 1`` (the ``random`` reference) flies R courses: its episodes are split into
 R equal groups and group g follows ``reference.seed`` = the seed of its first episode.
 
-Seeds (disjoint from everything training sees, see ``train.common``):
+Seeds (see ``train.common`` for the training side):
 
 | use                               | seeds                                   |
 |-----------------------------------|-----------------------------------------|
@@ -14,13 +14,18 @@ Seeds (disjoint from everything training sees, see ``train.common``):
 | validation during training        | 900 000 + k                             |
 | training and tune_integral.py     | 1 000 000 and up                        |
 
-Every policy flies the same seeds in a cell, so comparisons are paired by seed.
+Any non-negative first seed is allowed (:func:`check_seeds`); where the episodes overlap the
+seeds an evaluated model was trained or validated on (``train.common.run_seeds``), a
+:class:`SeenSeedWarning` says so: those results are not held out.  Every policy flies the same
+seeds in a cell, so comparisons are paired by seed, over every episode (a crash counts,
+``cotransport_env.metrics``).
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,7 +40,6 @@ from cotransport_env.sim.simulator import hover_thrust
 ROOT = Path(__file__).resolve().parents[1]
 SUITE_DIR = ROOT / "configs" / "suites"
 SUITE_SEED = 100_000
-SEED_LIMIT = 900_000  # validation seeds start here
 HOVER_LIMIT = 0.95  # largest hover thrust / f_max of a suite cell (N = 6 at 2 kg: 91 %)
 PolicyFactory = Callable[[Config], object]
 
@@ -155,16 +159,33 @@ def check_flyable(cfg: Config, name: str) -> float:
     return frac
 
 
-def check_seeds(seed0: int, episodes: int) -> list[int]:
-    """The suite seeds ``seed0 .. seed0 + episodes - 1``, which must stay below the validation
-    seeds (900 000)."""
+class SeenSeedWarning(UserWarning):
+    """Evaluation seeds that an evaluated model was trained or validated on."""
+
+
+def check_seeds(seed0: int, episodes: int,
+                seen: Mapping[str, Mapping[str, range]] | None = None) -> list[int]:
+    """The suite seeds ``seed0 .. seed0 + episodes - 1`` (any integer ``seed0 >= 0``).
+
+    Args:
+        seed0: first seed; episodes: how many (>= 1).
+        seen: ``{policy: {use: range}}``, the seeds each evaluated model was trained or
+            validated on (``use``: "training", "validation"; ``train.common.run_seeds``).
+            Each overlap with the suite seeds gives a :class:`SeenSeedWarning`.
+    """
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes = {episodes!r}; allowed: an integer >= 1")
-    if isinstance(seed0, bool) or not isinstance(seed0, int) or seed0 < 0 \
-            or seed0 + episodes > SEED_LIMIT:
-        raise ValueError(f"seed = {seed0!r}; allowed: an integer in [0, {SEED_LIMIT} - episodes]"
-                         " (validation and training seeds start at 900 000)")
-    return list(range(seed0, seed0 + episodes))
+    if isinstance(seed0, bool) or not isinstance(seed0, int) or seed0 < 0:
+        raise ValueError(f"seed = {seed0!r}; allowed: an integer >= 0")
+    seeds = range(seed0, seed0 + episodes)
+    for policy, uses in (seen or {}).items():
+        for use, r in uses.items():
+            lo, hi = max(seeds.start, r.start), min(seeds.stop, r.stop)
+            if lo < hi:
+                warnings.warn(f"seeds {lo} .. {hi - 1} are among the {use} seeds of {policy!r} "
+                              f"({r.start} .. {r.stop - 1}): its results there are not held "
+                              "out", SeenSeedWarning, stacklevel=2)
+    return list(seeds)
 
 
 @dataclass
@@ -200,9 +221,9 @@ COMPARED = ("rms_pos", "ss_rms_pos", "max_pos")
 
 
 def compare(runs: dict[str, CellRun], baselines: tuple[str, ...]) -> dict:
-    """Paired differences ``policy - baseline`` (same seeds) of :data:`COMPARED`, for every
-    policy against every baseline, and against the better baseline per metric (``best``:
-    the baseline with the lower mean in this cell)."""
+    """Paired differences ``policy - baseline`` (same seeds, every episode a pair) of
+    :data:`COMPARED`, for every policy against every baseline, and against the better baseline
+    per metric (``best``: the baseline with the lower mean in this cell)."""
     base = [b for b in baselines if b in runs]
     out: dict = {}
     for p in runs:
@@ -210,7 +231,7 @@ def compare(runs: dict[str, CellRun], baselines: tuple[str, ...]) -> dict:
             if b != p:
                 out[f"{p} - {b}"] = {m: vars(metrics.paired_difference(
                     runs[p].values[m], runs[b].values[m])) for m in COMPARED}
-    best = {m: min(base, key=lambda b: np.nanmean(runs[b].values[m])) for m in COMPARED} \
+    best = {m: min(base, key=lambda b: np.mean(runs[b].values[m])) for m in COMPARED} \
         if base else {}
     for p in runs:
         if p not in base and best:
@@ -236,7 +257,7 @@ def gap_closed(runs: dict[str, CellRun], baselines: tuple[str, ...],
     refs = [r for r in references if r in runs]
     if not base or not refs:
         return {}
-    mean = {p: {m: float(np.nanmean(r.values[m])) for m in GAP_METRICS} for p, r in runs.items()}
+    mean = {p: {m: float(np.mean(r.values[m])) for m in GAP_METRICS} for p, r in runs.items()}
     out: dict = {}
     for p in runs:
         if p in base or p in refs:
@@ -255,6 +276,7 @@ def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
                    episodes: int | None = None, seed0: int = SUITE_SEED,
                    steps: int | None = None, baselines: tuple[str, ...] = (),
                    progress: bool = True, references: tuple[str, ...] = (),
+                   seen: Mapping[str, Mapping[str, range]] | None = None,
                    ) -> tuple[dict, dict[str, dict[str, CellRun]]]:
     """Every policy on every cell of a suite, on the same seeds.
 
@@ -268,6 +290,7 @@ def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
         references: names in ``policies`` of centralised-information references (the upper
             row, not policies of the setting): each other non-baseline policy's share of the
             gap closed (:func:`gap_closed`).
+        seen: the seeds each model was trained or validated on (:func:`check_seeds` warns).
 
     Returns:
         ``(results, runs)``: results ``{cell: {summary, compare, gap_closed,
@@ -277,7 +300,7 @@ def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
     from tqdm.auto import tqdm
 
     suite = load_suite(suite) if not isinstance(suite, Suite) else suite
-    seeds = check_seeds(seed0, suite.episodes if episodes is None else episodes)
+    seeds = check_seeds(seed0, suite.episodes if episodes is None else episodes, seen)
     if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int)
                               or steps < 1):
         raise ValueError(f"steps = {steps!r}; allowed: an integer >= 1 (or None)")
