@@ -130,6 +130,8 @@ def test_resume_continues_the_same_run(tmp_path):
     ("--top", "20", "--top 20 is invalid; allowed: 1 .. --directions (12)"),
     ("--noise", "0", "--noise 0.0 is invalid; allowed: a finite number > 0"),
     ("--episodes", "0", "--episodes 0 is invalid; allowed: an integer >= 1"),
+    # 2 episodes x 3 scenarios per iteration: 16 666 iterations fill a run seed's 100 000 seeds
+    ("--iterations", "16667", "--iterations 16667 is invalid; allowed: 1 .. 16666"),
 ])
 def test_bad_options_name_the_option(tmp_path, flag, value, needle):
     with pytest.raises(UsageError, match=re.escape(needle)):

@@ -69,6 +69,7 @@ from cotransport_env.config import Config, ConfigError, load_config, parse_yaml,
 from cotransport_env.control.distributed import DistributedWrenchController  # noqa: E402
 from train.common import (  # noqa: E402
     VALIDATION_SEED,
+    Episodes,
     UsageError,
     atomic_write,
     check_integers,
@@ -298,11 +299,11 @@ def build_model(args: Args, env: object, run_dir: Path, base: IntegralGains | No
     return model
 
 
-def validation_score(ep: object) -> tuple[float, float]:
-    """Mean whole-episode RMS and mean score ``(whole + last-half RMS) / 2`` of |e_p| (m)."""
-    err = np.nan_to_num(ep.pos_error, nan=1.0)  # a terminated episode counts 1 m after its end
-    whole = np.sqrt(np.mean(err ** 2, 1))
-    steady = np.sqrt(np.mean(err[:, err.shape[1] // 2:] ** 2, 1))
+def validation_score(ep: Episodes) -> tuple[float, float]:
+    """Mean whole-episode RMS and mean score ``(whole + last-half RMS) / 2`` of |e_p| (m), a
+    terminated episode counted at the tube radius after its end (``Episodes.metrics``)."""
+    m = ep.metrics()
+    whole, steady = m["rms_pos"], m["ss_rms_pos"]
     return float(np.mean(whole)), float(np.mean((whole + steady) / 2))
 
 

@@ -133,7 +133,7 @@ def table(results: dict, policy: str = "residual") -> str:
     strict = [cell for cell, res in results.items()
               if f"{policy} - best" in res["compare"]
               and verdict(cell, against_all(res, policy)).startswith("win")]
-    lines.append(f"\nAgainst the better of all baselines run (also the default-gain integral): "
+    lines.append(f"\nAgainst the better of every baseline run (`- best`): "
                  f"wins in {len(strict)} of {len(results)} cells.")
     return "\n".join(lines)
 

@@ -35,6 +35,7 @@ import yaml
 from cotransport_env import metrics
 from cotransport_env.config import Config, ConfigError, load_config
 from cotransport_env.rollout import run_episodes
+from cotransport_env.sim.reference import Trajectory
 from cotransport_env.sim.simulator import hover_thrust
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -206,11 +207,12 @@ class CellRun:
 
 
 def fly_cell(suite: Suite, cell: Cell, factory: PolicyFactory, seeds: list[int],
-             steps: int | None = None) -> CellRun:
-    """Fly ``factory(cfg)`` on every episode of a cell (one batch per course)."""
+             steps: int | None = None, trajectory: Trajectory | None = None) -> CellRun:
+    """Fly ``factory(cfg)`` on every episode of a cell (one batch per course), following
+    ``trajectory`` instead of the cell's reference when given."""
     parts, start = [], time.perf_counter()
     for cfg, part in cell.groups(seeds):
-        ep = run_episodes(cfg, factory(cfg), part, steps)
+        ep = run_episodes(cfg, factory(cfg), part, steps, trajectory)
         parts.append((ep.metrics(suite.steady_fraction, None, suite.settle_threshold), ep))
     values = {k: np.concatenate([p[0][k] for p in parts]) for k in parts[0][0]}
     return CellRun(values, parts[0][1].time, np.concatenate([p[1].pos_error for p in parts]),
@@ -277,6 +279,7 @@ def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
                    steps: int | None = None, baselines: tuple[str, ...] = (),
                    progress: bool = True, references: tuple[str, ...] = (),
                    seen: Mapping[str, Mapping[str, range]] | None = None,
+                   trajectories: Mapping[str, Trajectory] | None = None,
                    ) -> tuple[dict, dict[str, dict[str, CellRun]]]:
     """Every policy on every cell of a suite, on the same seeds.
 
@@ -291,6 +294,8 @@ def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
             row, not policies of the setting): each other non-baseline policy's share of the
             gap closed (:func:`gap_closed`).
         seen: the seeds each model was trained or validated on (:func:`check_seeds` warns).
+        trajectories: cell name -> a course its episodes follow instead of its reference
+            (a course that no config names, e.g. ``train/outside.py``'s authors' course).
 
     Returns:
         ``(results, runs)``: results ``{cell: {summary, compare, gap_closed,
@@ -306,6 +311,11 @@ def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
         raise ValueError(f"steps = {steps!r}; allowed: an integer >= 1 (or None)")
     for cell in suite.cells:
         cell.groups(seeds)  # equal course groups, before anything is flown
+    trajectories = dict(trajectories or {})
+    unknown = set(trajectories) - {c.name for c in suite.cells}
+    if unknown:
+        raise ValueError(f"trajectories for {sorted(unknown)}: not cells of suite "
+                         f"{suite.name!r}")
     bar = tqdm(total=len(suite.cells) * len(policies), desc=suite.name, disable=not progress,
                unit="run")
     results, runs = {}, {}
@@ -313,7 +323,8 @@ def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
         runs[cell.name] = {}
         for name, factory in policies.items():
             bar.set_postfix_str(f"{cell.name}: {name}")
-            runs[cell.name][name] = fly_cell(suite, cell, factory, seeds, steps)
+            runs[cell.name][name] = fly_cell(suite, cell, factory, seeds, steps,
+                                             trajectories.get(cell.name))
             bar.update()
         cr = runs[cell.name]
         results[cell.name] = {
