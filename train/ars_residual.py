@@ -37,11 +37,12 @@ its models are not PPO zips).
 ## Run folder (``--run-dir``)
 ``state.json`` (iteration, W, the best W and its validation score, wall and CPU time: written
 atomically after every iteration, the commit point of ``--resume``), ``curve.csv`` (one row per
-iteration) and ``curve.png`` (at the end), ``best.zip``/``last.zip`` (SB3 PPO zips whose linear
-actor is ``W``, loadable by ``baselines.residual.ResidualPolicy.load``), ``args.json``.
-Validation every ``--validate-every`` iterations on the mixture's validation cells (seeds
-900 000 + k); the best ``W`` by validation score is ``best.zip``.  SIGINT/SIGTERM stop after the
-current iteration (exit 130/143).
+iteration) and ``curve.png`` (at the end), ``best.npz``/``last.npz`` (policy files, weights
+only, whose linear actor is ``W``; ``baselines.model_file``) with ``best.zip``/``last.zip`` (the
+same as SB3 PPO zips), each loadable by ``baselines.residual.ResidualPolicy.load``,
+``args.json``.  Validation every ``--validate-every`` iterations on the mixture's validation
+cells (seeds 900 000 + k); the best ``W`` by validation score is ``best.npz``.  SIGINT/SIGTERM
+stop after the current iteration (exit 130/143).
 
 Seeds: iteration ``t`` of run seed ``s`` draws episode seeds ``TRAIN_SEED_BASE + 100 000 s +
 E t + e`` (e < E) and its directions and scenarios from ``numpy.random.default_rng((s, t))``,
@@ -63,6 +64,7 @@ if __package__ in (None, ""):  # python train/ars_residual.py: make `train` impo
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from baselines.integral import IntegralGains  # noqa: E402
+from baselines.model_file import ModelFileError, NumpyActor, policy_file_bytes  # noqa: E402
 from baselines.residual import (  # noqa: E402
     FEATURE_DIM,
     SWITCHES,
@@ -70,19 +72,25 @@ from baselines.residual import (  # noqa: E402
     base_record,
 )
 from cotransport_env.config import Config  # noqa: E402
+from cotransport_env.files import atomic_write, save_figure  # noqa: E402
 from cotransport_env.rollout import run_episodes  # noqa: E402
 from train.common import (  # noqa: E402
     SEED_BLOCK,
     VALIDATION_SEED,
     UsageError,
-    atomic_write,
     check_integers,
     cli,
     dataclass_parser,
     option_error,
     train_seed,
 )
-from train.run_folder import clear_run_dir, read_run_file, stop_on_signals  # noqa: E402
+from train.run_folder import (  # noqa: E402
+    clear_run_dir,
+    lock_run_dir,
+    read_run_file,
+    releases_run_locks,
+    stop_on_signals,
+)
 from train.scenario_mix import Mixture, load_mixture  # noqa: E402
 from train.tune_integral import load_gains  # noqa: E402
 
@@ -238,7 +246,8 @@ def iteration(theta: np.ndarray, t: int, args: Args, mixture: Mixture, base: Int
 
 def ppo_zip(theta: np.ndarray, base: IntegralGains, path: Path, options: dict | None = None,
             ) -> None:
-    """Write ``theta`` as the linear actor of an SB3 PPO zip (``residual_base`` recorded), so
+    """Write ``theta`` as the linear actor of an SB3 PPO zip (``residual_base`` recorded), and
+    the same as a policy file beside it (``.npz``, ``baselines.model_file``: weights only), so
     that ``ResidualPolicy.load`` and ``train/evaluate.py`` fly it like every residual."""
     import gymnasium as gym
     import torch
@@ -256,15 +265,22 @@ def ppo_zip(theta: np.ndarray, base: IntegralGains, path: Path, options: dict | 
     model.residual_base = base_record(base, "own",
                                       **(DEFAULT_SWITCHES if options is None else options))
     atomic_write(path, model.save)
+    actor = NumpyActor((np.asarray(theta, np.float32),), (np.zeros(4, np.float32),))
+    data = policy_file_bytes(actor, model.residual_base)
+    atomic_write(path.with_suffix(".npz"), lambda f: f.write(data))
 
 
 def initial_weights(path: str) -> np.ndarray:
-    """The (4, FEATURE_DIM) weights of a linear residual zip (``--init``)."""
+    """The (4, FEATURE_DIM) weights of a linear residual policy file (``--init``: ``.npz`` or
+    an SB3 zip, read without unpickling)."""
     from baselines.residual import load_actor
 
     if not Path(path).is_file():
-        raise UsageError(f"--init {path}: no such file; allowed: a residual zip")
-    actor = load_actor(path)
+        raise UsageError(f"--init {path}: no such file; allowed: a residual .npz or .zip")
+    try:
+        actor = load_actor(path)
+    except ModelFileError as err:
+        raise UsageError(f"--init: {err}") from None
     theta = np.asarray(actor(np.eye(FEATURE_DIM, dtype=np.float32)), float).T
     x = np.random.default_rng(0).standard_normal((8, FEATURE_DIM)).astype(np.float32)
     if not np.allclose(actor(x), x @ theta.T.astype(np.float32), atol=1e-4):
@@ -282,6 +298,7 @@ def open_run(args: Args) -> tuple[Args, Path, dict]:
     """The run folder, the (resumed) arguments and the state to continue from."""
     if args.resume is None:
         run_dir = Path(args.run_dir or f"runs/ars_s{args.seed}_{time.strftime('%Y%m%d_%H%M%S')}")
+        lock_run_dir(run_dir)
         clear_run_dir(run_dir, args.overwrite)
         run_dir.mkdir(parents=True, exist_ok=True)
         atomic_write(run_dir / "args.json", lambda f: f.write(json.dumps(asdict(args), indent=1)
@@ -291,6 +308,9 @@ def open_run(args: Args) -> tuple[Args, Path, dict]:
         return args, run_dir, {"iteration": 0, "theta": theta.tolist(), "best": None,
                                "best_theta": theta.tolist(), "wall_s": 0.0}
     run_dir = Path(args.resume)
+    if not run_dir.is_dir():
+        raise UsageError(f"--resume {run_dir}: no such run folder")
+    lock_run_dir(run_dir, "--resume")
     saved = read_run_file(run_dir / "args.json", json.load, "the run's options")
     state = read_run_file(run_dir / "state.json", json.load, "the checkpoint")
     iterations = args.iterations
@@ -324,12 +344,13 @@ def plot_curve(run_dir: Path) -> None:
     ax.set_ylabel("score: -mean log(error / base error)")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(run_dir / "curve.png", dpi=110)
+    save_figure(fig, run_dir / "curve.png", dpi=110)
     plt.close(fig)
 
 
+@releases_run_locks
 def main(argv: list[str] | None = None) -> Path:
-    """Train (or resume) and return the run folder."""
+    """Train (or resume) and return the run folder (locked for the run's life)."""
     parser = dataclass_parser(Args, __doc__.splitlines()[0], types={"steps": int, "run_dir": str,
                                                                       "resume": str, "init": str})
     args = Args(**vars(parser.parse_args(argv)))

@@ -32,13 +32,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import sys
-import tempfile
 from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 from cotransport_env.rollout import Episodes, run_episodes  # noqa: F401 (re-exported)
 
@@ -102,26 +99,6 @@ def dataclass_parser(cls: type, description: str, types: dict[str, type] | None 
     return p
 
 
-def atomic_write(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
-    """Write a file through ``write(fileobj)`` atomically: a temporary file in the same folder,
-    flushed and fsync'ed, then ``os.replace``d over ``path``.  If ``write`` raises, ``path`` is
-    untouched and the temporary file removed."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600 files
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
 class UsageError(ValueError):
     """Bad command-line input or run folder; :func:`cli` prints it as one line and exits 2."""
 
@@ -137,15 +114,13 @@ def explicit_flags(cls: type, argv: list[str] | None, **parser_kwargs: Any) -> s
 
 
 def cli(main: Callable[[], Any], prog: str) -> None:
-    """Run ``main()``; a :class:`UsageError` or ``ValueError`` from config validation becomes
-    ``<prog>: error: <message>`` on stderr and exit status 2 (argparse's convention)."""
+    """Run ``main()``; a :class:`UsageError`, a config validation error or a file that could
+    not be written (full disk: ``cotransport_env.files.WriteError``) becomes ``<prog>: error:
+    <message>`` on one line of stderr and exit status 2 (argparse's convention)."""
     from cotransport_env.config import ConfigError
+    from cotransport_env.files import one_line_errors
 
-    try:
-        main()
-    except (UsageError, ConfigError) as err:
-        print(f"{prog}: error: {' '.join(str(err).split())}", file=sys.stderr)
-        raise SystemExit(2) from None
+    one_line_errors(main, prog, (UsageError, ConfigError))
 
 
 def option_error(args: object, name: str, allowed: str, source: str = "") -> UsageError:

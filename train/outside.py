@@ -5,7 +5,7 @@
     python train/outside.py --smoke                       # 2 episodes of one scenario, 50 steps
 
 Flies the controller, the tuned integral and a learned residual (``--model``, default
-``models/residual.zip``) on :data:`SCENARIOS`, none of which is in ``configs/``, each on the
+``models/residual.npz``) on :data:`SCENARIOS`, none of which is in ``configs/``, each on the
 same fresh seeds (default 5 000 000 + k: in no training block of run seeds below 40, and far
 from the suites' and the validation seeds; ``train.common``), through the suite machinery
 (``train.suite.evaluate_suite``: crashes counted, paired by seed, every episode a pair).
@@ -24,14 +24,13 @@ inertias scale with the mass as in ``configs/suites/generalisation.yaml``):
   (theirs starts at (0, 0, 0), our ground).
 
 Writes into ``--out`` (default ``outputs/outside``), each file atomically
-(``train.common.atomic_write``): ``table.md`` (printed: the README-style table of
+(``cotransport_env.files``): ``table.md`` (printed: the README-style table of
 ``train/readme_table.py``, with verdicts), ``table.txt`` (the full table of
 ``train/evaluate.py``) and ``results.json``.
 """
 
 from __future__ import annotations
 
-import json
 import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -41,15 +40,10 @@ import numpy as np
 if __package__ in (None, ""):  # python train/outside.py: make `train` importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from cotransport_env.files import write_json, write_text  # noqa: E402
 from cotransport_env.trajectory import ORIGIN, min_snap  # noqa: E402
 from cotransport_env.trajectory.polynomial import PiecewisePolynomial  # noqa: E402
-from train.common import (  # noqa: E402
-    UsageError,
-    atomic_write,
-    check_integers,
-    cli,
-    dataclass_parser,
-)
+from train.common import UsageError, check_integers, cli, dataclass_parser  # noqa: E402
 from train.evaluate import (  # noqa: E402
     DEFAULT_MODEL,
     file_record,
@@ -60,6 +54,7 @@ from train.evaluate import (  # noqa: E402
 from train.readme_table import table  # noqa: E402
 from train.report import format_table, jsonable  # noqa: E402
 from train.suite import Cell, Suite, check_flyable, evaluate_suite  # noqa: E402
+from train.tune_integral import TUNED_PATH  # noqa: E402
 
 OUTSIDE_SEED = 5_000_000
 POLICIES = ("controller", "integral_tuned", "residual")
@@ -124,7 +119,7 @@ class Args:
     episodes: int = 30  # per scenario and policy
     seed: int = OUTSIDE_SEED  # first episode seed (every scenario flies the same seeds)
     only: list[str] = field(default_factory=list)  # scenario names (default all)
-    model: str = str(DEFAULT_MODEL)  # the learned residual (SB3 PPO zip)
+    model: str = str(DEFAULT_MODEL)  # the learned residual (.npz policy file or SB3 zip)
     steps: int | None = None  # control steps per episode (default each scenario's max_steps)
     smoke: bool = False  # a check that it runs: 2 episodes of the first scenario, 50 steps
     out: str = "outputs/outside"  # folder for table.md, table.txt and results.json
@@ -152,9 +147,9 @@ def run(args: Args) -> dict:
     check_integers(args, {"episodes": 1, "seed": 0} | ({} if args.steps is None
                                                        else {"steps": 1}))
     suite = outside_suite(args.only, args.episodes)
-    models = {"residual": args.model}
+    models, records = {"residual": args.model}, {}
     try:
-        policies = make_policies(list(POLICIES), models)
+        policies = make_policies(list(POLICIES), models, records)
     except (FileNotFoundError, ValueError) as err:
         raise UsageError(f"--model: {err}") from None
     courses = {n: authors_course() for n in ("authors_course",)
@@ -165,16 +160,14 @@ def run(args: Args) -> dict:
     markdown = table(results)
     print(markdown)
     out = Path(args.out)
-    meta = {"models": {"residual": file_record(args.model)},
+    meta = {"models": records | {"integral_tuned": file_record(TUNED_PATH)},
             "args": asdict(args) | {"model": portable(args.model), "out": portable(out)},
             "scenarios": {c.name: {"base": c.base, "overrides": c.overrides}
                           | ({"course": "authors (train/outside.py)"} if c.name in courses
                              else {}) for c in suite.cells}}
-    for name, text in (("table.md", markdown + "\n"),
-                       ("table.txt", format_table(results, BASELINES) + "\n"),
-                       ("results.json", json.dumps(jsonable(meta | {"results": results}),
-                                                   indent=1))):
-        atomic_write(out / name, lambda f, t=text: f.write(t.encode()))
+    write_text(out / "table.md", markdown + "\n")
+    write_text(out / "table.txt", format_table(results, BASELINES) + "\n")
+    write_json(out / "results.json", jsonable(meta | {"results": results}))
     return results
 
 

@@ -27,7 +27,8 @@ robot's errors; it is bounded by ``env.residual_scale``.  Exploration is gSDE (n
 Run folder (``--run-dir``, default ``runs/<config>_s<seed>_<YYYYmmdd-HHMMSS>``):
 ``args.json``, ``config.yaml`` (the full resolved config), ``tb/`` (TensorBoard), ``curve.csv``
 (validation RMS position error vs timesteps, controller alone alongside), ``last.zip``,
-``best.zip``, ``vecnormalize.pkl`` and ``state.json``; all checkpoints written atomically.
+``best.zip`` (with ``best.npz``, its policy file), ``vecnormalize.npz`` and ``state.json``; all
+checkpoints written atomically.
 ``--resume RUN_DIR`` continues a run (model, reward-normalisation stats, timestep counter) and
 refuses options that disagree with its ``args.json`` (only ``--total-timesteps`` and
 ``--progress-bar`` may change); an existing ``--run-dir`` is refused unless ``--overwrite``.
@@ -42,7 +43,6 @@ from __future__ import annotations
 
 import json
 import math
-import pickle
 import sys
 import time
 from collections.abc import Callable
@@ -55,6 +55,13 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from baselines.integral import IntegralGains, IntegralWrenchController  # noqa: E402
+from baselines.model_file import (  # noqa: E402
+    ModelBytes,
+    ModelFileError,
+    actor_of_policy,
+    load_ppo,
+    policy_file_bytes,
+)
 from baselines.residual import (  # noqa: E402
     FEATURE_DIM,
     FEATURE_KINDS,
@@ -67,11 +74,11 @@ from baselines.residual import (  # noqa: E402
 )
 from cotransport_env.config import Config, ConfigError, load_config, parse_yaml, to_dict  # noqa: E402
 from cotransport_env.control.distributed import DistributedWrenchController  # noqa: E402
+from cotransport_env.files import atomic_write, save_figure  # noqa: E402
 from train.common import (  # noqa: E402
     VALIDATION_SEED,
     Episodes,
     UsageError,
-    atomic_write,
     check_integers,
     cli,
     dataclass_parser,
@@ -85,9 +92,12 @@ from train.run_folder import (  # noqa: E402
     StopRequest,
     append_row,
     clear_run_dir,
+    lock_run_dir,
     read_run_file,
+    releases_run_locks,
     remove_stale_temporaries,
     repair_curve,
+    restore_normaliser,
     save_checkpoint,
     stop_on_signals,
 )
@@ -355,6 +365,9 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
             if score < state.get("best_rms", np.inf):
                 state["best_rms"] = score
                 atomic_write(run_dir / "best.zip", self.model.save)
+                policy_file = policy_file_bytes(actor_of_policy(self.model.policy),
+                                                self.model.residual_base)
+                atomic_write(run_dir / "best.npz", lambda f: f.write(policy_file))
             save_checkpoint(run_dir, self.model, state)
             append_row(curve, row)
 
@@ -369,6 +382,7 @@ def start_run(args: Args) -> tuple[Config, Path, object, dict, IntegralGains | N
     cfg = resolve_config(args)
     stamp = time.strftime("%Y%m%d-%H%M%S")
     run_dir = Path(args.run_dir or f"runs/{Path(args.config).stem}_s{args.seed}_{stamp}")
+    lock_run_dir(run_dir)
     clear_run_dir(run_dir, args.overwrite)
     run_dir.mkdir(parents=True, exist_ok=True)
     saved = json.dumps(asdict(args) | {"run_dir": str(run_dir), "overwrite": False}, indent=1)
@@ -415,11 +429,11 @@ def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object,
                                                     IntegralGains | None, Mixture | None]:
     """The run of ``args.resume``: every file checked (a bad one named) before the model is
     loaded, options compared with the run's own, ``curve.csv`` cut back to the checkpoint."""
-    from stable_baselines3 import PPO
 
     run_dir = Path(args.resume)
     if not run_dir.is_dir():
         raise UsageError(f"--resume {run_dir}: no such run folder")
+    lock_run_dir(run_dir, "--resume")
     saved = _saved_args(run_dir)
     cfg_path = run_dir / "config.yaml"
     if not cfg_path.is_file():
@@ -433,8 +447,6 @@ def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object,
     if not isinstance(state, dict) or not isinstance(state.get("num_timesteps"), int):
         raise UsageError(f"{run_dir / 'state.json'} is unreadable (the run state: no "
                          f"integer num_timesteps)")
-    norm = read_run_file(run_dir / "vecnormalize.pkl", pickle.load,
-                         "reward normalisation statistics")
     last = run_dir / "last.zip"
     hint = (f"; {run_dir / 'best.zip'} is there: copy it over last.zip to resume from the best "
             f"checkpoint" if (run_dir / "best.zip").is_file() else "")
@@ -445,10 +457,12 @@ def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object,
     base, mixture = run_base_and_mixture(run_dir, saved)
     env = make_env(cfg, saved.num_envs, train_seed(saved.seed) + 1000 * state["resumes"], base,
                    mixture, saved.features)
-    norm.set_venv(env.venv)
-    model = read_run_file(last, lambda f: PPO.load(f, env=norm, device="cpu",
-                                                   tensorboard_log=str(run_dir / "tb")),
-                          "the last checkpoint", hint)
+    restore_normaliser(run_dir / "vecnormalize.npz", env)
+    try:
+        model = load_ppo(ModelBytes.read(last), env=env, device="cpu",
+                         tensorboard_log=str(run_dir / "tb"))
+    except ModelFileError as err:
+        raise UsageError(f"{last} is unreadable (the last checkpoint: {err}){hint}") from None
     freeze_actor_biases(model.policy)
     repair_curve(run_dir / "curve.csv", model.num_timesteps, state.get("curve_row"))
     keep = {k: getattr(args, k) for k in ("total_timesteps", "progress_bar") if k in given}
@@ -505,7 +519,7 @@ def plot_curve(csv_path: Path, png_path: Path) -> None:
     ax.set_ylabel("validation RMS |e_p| (m)")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(png_path, dpi=110)
+    save_figure(fig, png_path, dpi=110)
     plt.close(fig)
 
 
@@ -520,8 +534,10 @@ def stop_callback(request: StopRequest) -> object:
     return StopOnRequest()
 
 
+@releases_run_locks
 def main(argv: list[str] | None = None) -> Path:
-    """Train (or resume) and return the run folder; a SIGINT or SIGTERM stops at the next
+    """Train (or resume) and return the run folder (locked for the run's life: a second run
+    on the same folder is refused); a SIGINT or SIGTERM stops at the next
     step, saves ``last`` and exits 130 or 143 (``SystemExit``)."""
     import torch
     from stable_baselines3.common.callbacks import CallbackList

@@ -24,6 +24,7 @@ controller alone (m), robot-steps and wall time.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import sys
 import time
@@ -32,7 +33,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from cotransport_env.files import write_text
 from train.common import UsageError, cli, dataclass_parser  # noqa: E402
+from train.run_folder import lock_run_dir, releases_run_locks  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_TRIAL = ["--num-envs", "2", "--n-steps", "64", "--batch-size", "256", "--n-epochs", "2",
@@ -126,6 +129,7 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+@releases_run_locks
 def main(argv: list[str] | None = None) -> list[dict]:
     """Run the grid; write and print the table; return its rows."""
     args = parse_args(argv)
@@ -136,7 +140,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     from ray import tune
 
     out = Path(args.out or f"runs/sweep_{time.strftime('%Y%m%d-%H%M%S')}").resolve()
-    out.mkdir(parents=True, exist_ok=True)
+    lock_run_dir(out, "--out")
     ray.init(address=args.address, ignore_reinit_error=True, include_dashboard=False,
              runtime_env={"env_vars": {"PYTHONPATH": str(ROOT)}})
     tuner = tune.Tuner(
@@ -155,12 +159,13 @@ def main(argv: list[str] | None = None) -> list[dict]:
                      "learning_rate": p["learning_rate"], **{k: m[k] for k in COLUMNS[3:-1]},
                      "run_dir": str(Path(result.path) / "run")})  # the copy under --out
     rows.sort(key=lambda r: (r["learning_rate"], r["seed"]))
-    with open(out / "results.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS)
-        w.writeheader()
-        w.writerows(rows)
+    f = io.StringIO(newline="")
+    w = csv.DictWriter(f, fieldnames=COLUMNS)
+    w.writeheader()
+    w.writerows(rows)
+    write_text(out / "results.csv", f.getvalue())
     table = format_table(rows)
-    (out / "table.txt").write_text(table + "\n")
+    write_text(out / "table.txt", table + "\n")
     print(table)
     print(f"results: {out / 'results.csv'}")
     return rows
