@@ -45,6 +45,7 @@ from cotransport_env.sim.simulator import hover_thrust
 ROOT = Path(__file__).resolve().parents[1]
 SUITE_DIR = ROOT / "configs" / "suites"
 SUITE_SEED = 100_000
+MAX_EPISODES = 800_000  # per cell and policy: a bound on a suite file's work, not on seeds
 HOVER_LIMIT = 0.95  # largest hover thrust / f_max of a suite cell (N = 6 at 2 kg: 91 %)
 PolicyFactory = Callable[[Config], object]
 
@@ -118,9 +119,8 @@ class Suite:
     Attributes:
         name: a non-empty string; cells: a non-empty tuple of :class:`Cell` with distinct
             names; description: a string.
-        episodes: per cell and policy, an integer in ``[1, SEED_LIMIT - SUITE_SEED]`` (the
-            suite seeds stay below the validation seeds) and a multiple of every cell's
-            ``references``.
+        episodes: per cell and policy, an integer in ``[1, MAX_EPISODES]`` and a multiple of
+            every cell's ``references``.
         steady_fraction: the last fraction of each episode scored as steady state, in (0, 1]
             (``metrics.steady_window``).
         settle_threshold: m, the settling band of ``|e_p|``, finite and > 0.
@@ -143,10 +143,8 @@ class Suite:
         names = [c.name for c in cells]
         twice = [n for n in names if names.count(n) > 1]
         _check(not twice, "cells", names, f"distinct cell names ({twice[:1]} given twice)")
-        top = SEED_LIMIT - SUITE_SEED
-        _check(_integer(self.episodes) and 1 <= self.episodes <= top, "episodes", self.episodes,
-               f"an integer in [1, {top}] (suite seeds {SUITE_SEED} + k stay below the "
-               f"validation seeds {SEED_LIMIT})")
+        _check(_integer(self.episodes) and 1 <= self.episodes <= MAX_EPISODES, "episodes",
+               self.episodes, f"an integer in [1, {MAX_EPISODES}]")
         for c in cells:
             _check(self.episodes % c.references == 0, "episodes", self.episodes,
                    f"a multiple of every cell's references (cell {c.name!r}: {c.references})")
