@@ -52,7 +52,7 @@ class QuadrotorConfig:
 class AttachmentConfig:
     """Where the robots sit on the object (Sec. II)."""
 
-    num_quadrotors: int = 8  # N
+    num_quadrotors: int = 8  # N, 1 to validation.MAX_QUADROTORS (4096)
     layout: str = "ring"  # "ring" (evenly spaced), "explicit" (points below) or "random"
     # (drawn per episode: d_i ~ U(radius_spread), alpha_i ~ U(-pi, pi), all independent)
     radius: float = 0.5  # m, ring radius d (Sec. VI)
@@ -425,15 +425,24 @@ def _read_yaml(config: str | Path, seen: tuple[str, ...]) -> dict:
 
 def _set_path(data: dict, key: str, value: Any) -> None:
     if key == "attachments" and not isinstance(value, dict) and not is_dataclass(value):
-        points = [tuple(float(x) for x in pt) for pt in value]
+        try:
+            if isinstance(value, str) or any(isinstance(pt, str) for pt in value):
+                raise TypeError
+            points = [tuple(float(x) for x in pt) for pt in value]
+        except (TypeError, ValueError):
+            raise ConfigError(f"attachments = {value!r} is invalid; allowed: a list of "
+                              f"(d_i m, alpha_i rad) pairs, or a mapping of the attachments "
+                              f"section") from None
         att = data.setdefault("attachments", {})
         att.update(layout="explicit", points=points, num_quadrotors=len(points))
         return
     if key == "obstacles" and value is not None and not isinstance(value, (dict, str)):
-        items = value.tolist() if isinstance(value, np.ndarray) else list(value)
-        data["obstacles"] = [box if isinstance(box, dict) else
-                             dataclasses.asdict(box) if dataclasses.is_dataclass(box) else
-                             {"min": list(box[0]), "max": list(box[1])} for box in items]
+        try:
+            items = value.tolist() if isinstance(value, np.ndarray) else list(value)
+        except TypeError:
+            raise ConfigError(f"obstacles = {value!r} is invalid; allowed: a list of boxes")\
+                from None
+        data["obstacles"] = [_box_dict(box, k) for k, box in enumerate(items)]
         return
     if key == "reference" and isinstance(value, str):
         data.setdefault("reference", {})["name"] = value
@@ -451,6 +460,45 @@ def _set_path(data: dict, key: str, value: Any) -> None:
     node[path[-1]] = value
 
 
+def _box_dict(box: Any, k: int) -> Any:
+    """One box of an ``obstacles`` override in the YAML form: a mapping (checked later) as it
+    is, a :class:`BoxConfig`, or a pair of corners ``(min, max)``."""
+    if isinstance(box, dict):
+        return box
+    if dataclasses.is_dataclass(box):
+        return dataclasses.asdict(box)
+    try:
+        return {"min": list(box[0]), "max": list(box[1])}
+    except (TypeError, IndexError, KeyError):
+        raise ConfigError(f"obstacles[{k}] = {box!r} is invalid; allowed: a mapping "
+                          f"{{min: [x, y, z], max: [x, y, z]}} or a pair of corners") from None
+
+
+def check_entry(base: Any, overrides: Any, where: str) -> tuple[str, dict]:
+    """A scenario that another file names (a suite cell, a training-mixture entry), checked
+    before :func:`load_config` is called with it: ``base`` a config name or ``.yaml`` path (a
+    non-empty string) and ``overrides`` as :func:`check_overrides` wants them.  Returns
+    ``(base, dict(overrides))``; errors start with ``where``."""
+    if not isinstance(base, str) or not base:
+        raise ConfigError(f"{where}: base = {base!r} is invalid; allowed: a config name "
+                          f"{sorted(p.stem for p in CONFIG_DIR.glob('*.yaml'))} or a path to a "
+                          f".yaml file")
+    return base, check_overrides(overrides, where)
+
+
+def check_overrides(overrides: Any, where: str) -> dict:
+    """``overrides`` that another file gives for :func:`load_config`, as a dict: a mapping of
+    dotted paths or aliases (strings) to values; errors start with ``where``."""
+    if not isinstance(overrides, dict):
+        raise ConfigError(f"{where}: overrides = {overrides!r} is invalid; allowed: a mapping "
+                          f"of dotted paths to values, e.g. {{payload.mass: 2.5}}")
+    for key in overrides:
+        if not isinstance(key, str):
+            raise ConfigError(f"{where}: overrides key {key!r} is invalid; allowed: a string "
+                              f"(a dotted path such as payload.mass)")
+    return dict(overrides)
+
+
 def with_overrides(cfg: Config, **overrides: Any) -> Config:
     """A validated copy of ``cfg`` with overrides applied (see :func:`load_config`)."""
     return load_config(cfg, **overrides)
@@ -460,6 +508,7 @@ __all__ = [
     "ALIASES", "AllocationConfig", "AttachmentConfig", "BoxConfig", "Config", "ConfigError",
     "DisturbanceConfig", "EnvConfig", "GainsConfig", "InitialConfig", "NoiseConfig",
     "PayloadConfig",
-    "QuadrotorConfig", "ReferenceConfig", "SimConfig", "from_dict", "load_config", "replace",
-    "to_dict", "validate", "with_overrides",
+    "QuadrotorConfig", "ReferenceConfig", "SimConfig", "check_entry", "check_overrides",
+    "from_dict", "load_config",
+    "replace", "to_dict", "validate", "with_overrides",
 ]

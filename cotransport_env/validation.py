@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import qpsolvers
 
+from cotransport_env.obstacles import assembly_disc, config_corners, disc_distance
 from cotransport_env.trajectory import COURSES, reference_from_config
 
 if TYPE_CHECKING:
@@ -33,6 +34,11 @@ COINCIDENT_POINTS = 1e-6
 SAMPLES_PER_SEGMENT = 64
 """Samples per polynomial segment when checking a reference's acceleration (segments are
 1/16 lap; the sampled maximum is within about 1e-3 relative of the true one)."""
+MAX_QUADROTORS = 4096
+"""Largest ``attachments.num_quadrotors``: building an env is O(N log N) in the robots (the
+pairing of :func:`cotransport_env.physics.geometry.centro_symmetry`) and a step O(N), so 4096
+robots build in about a second (``benchmarks/bench_env.py``); the bound keeps a typo such
+as ``num_quadrotors: 100000`` from stalling the setup and the observation dicts."""
 MAX_EPISODE_SECONDS = 3600.0
 MAX_STEPS = 360_000
 """Bounds on ``sim.max_steps * sim.control_dt`` (s) and ``sim.max_steps``: the simulator
@@ -81,8 +87,8 @@ def validate(cfg: Config) -> Config:
     _positive("quadrotor.f_max", q.f_max)
     _nonnegative("quadrotor.motor_time_constant", q.motor_time_constant)
     _require(
-        isinstance(a.num_quadrotors, int) and a.num_quadrotors >= 1,
-        "attachments.num_quadrotors", a.num_quadrotors, "an integer >= 1",
+        isinstance(a.num_quadrotors, int) and 1 <= a.num_quadrotors <= MAX_QUADROTORS,
+        "attachments.num_quadrotors", a.num_quadrotors, f"an integer in [1, {MAX_QUADROTORS}]",
     )
     _validate_layout(a)
     lift = 4 * q.f_max * a.num_quadrotors
@@ -117,6 +123,7 @@ def validate(cfg: Config) -> Config:
     _validate_env(cfg.env)
     _validate_reference(cfg)
     _validate_obstacles(cfg.obstacles)
+    _validate_start(cfg)
     return cfg
 
 
@@ -161,6 +168,41 @@ def _validate_layout(a: AttachmentConfig) -> None:
     _require(0 < a.random_hover_limit <= 1, "attachments.random_hover_limit",
              a.random_hover_limit, "(0, 1], a fraction of f_max")
     _nonnegative("attachments.perturbation_radius", a.perturbation_radius)
+
+
+def _validate_start(cfg: Config) -> None:
+    """No episode may start touching a box (it would end at its first step with
+    ``"collision"``): the assembly's disc (``obstacles.assembly_disc``, which already holds the
+    attachment perturbation and the centre-of-mass offset) at the reference's start, tilted by
+    the nominal tilt there plus ``initial.attitude_error``, must be more than
+    ``initial.position_error`` from every box, since the reset moves the start by exactly that
+    distance in a uniform direction (``sim.simulator``).  The clearance is the one the
+    environments test each step (``obstacles.disc_distance``, conservative when tilted)."""
+    if not cfg.obstacles:
+        return
+    start, acc = _reference_start(cfg.reference)
+    tilt = min(_max_tilt(acc[None], cfg.payload.gravity) + cfg.initial.attitude_error,
+               np.pi / 2)
+    radius, thickness = assembly_disc(cfg)
+    axis = np.array([np.sin(tilt), 0.0, np.cos(tilt)])
+    clear = disc_distance(start, config_corners(cfg), radius, thickness, axes=axis)
+    error = cfg.initial.position_error
+    for k, box in enumerate(cfg.obstacles):
+        _require(clear[k] > error, f"obstacles[{k}]", {"min": box.min, "max": box.max},
+                 f"a box clear of every start: more than initial.position_error = {error:g} m "
+                 f"from the assembly's disc at the reference's start "
+                 f"{np.round(start, 4).tolist()} m (disc radius {radius:.4g} m, thickness "
+                 f"{thickness:.4g} m, tilt up to {tilt:.4g} rad); its clearance is "
+                 f"{clear[k]:.4g} m{' (the disc touches or overlaps it)' if clear[k] <= 0 else ''}"
+                 f", so episodes would start in collision")
+
+
+@functools.lru_cache(maxsize=64)
+def _reference_start(ref: object) -> tuple[np.ndarray, np.ndarray]:
+    """Position (3,) m and acceleration (3,) m/s^2 of a reference at t = 0 (inertial, z down),
+    where every episode starts (before its initial error)."""
+    d = reference_from_config(ref, ref.period).derivatives(0.0, 2)
+    return d[0, :3], d[2, :3]
 
 
 def _validate_points(points: tuple, num_quadrotors: int) -> None:

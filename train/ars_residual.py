@@ -67,6 +67,7 @@ from baselines.integral import IntegralGains  # noqa: E402
 from baselines.model_file import ModelFileError, NumpyActor, policy_file_bytes  # noqa: E402
 from baselines.residual import (  # noqa: E402
     FEATURE_DIM,
+    FEATURE_KINDS,
     SWITCHES,
     ResidualPolicy,
     base_record,
@@ -75,6 +76,7 @@ from cotransport_env.config import Config  # noqa: E402
 from cotransport_env.files import atomic_write, save_figure  # noqa: E402
 from cotransport_env.rollout import run_episodes  # noqa: E402
 from train.common import (  # noqa: E402
+    SEED_BLOCK,
     VALIDATION_SEED,
     UsageError,
     check_integers,
@@ -120,14 +122,17 @@ class Args:
     margin_clipped: bool = True  # residual clipped to the base thrust's margin both ways
     loss_aversion: float = 2.0  # an episode worse than the base scores (1 + this) x its loss
     init: str | None = None  # start from this residual zip's linear actor (default W = 0)
+    features: str = "own"  # feature map (baselines.residual.FEATURE_KINDS; "equilibrium":
+    # zero where the base's integral action settles, e.g. under a constant wind)
 
 
 RESUME_FLAGS = frozenset({"resume", "iterations"})
 
 
 def switches(args: Args) -> dict:
-    """The ``ResidualPolicy`` switches (``baselines.residual.SWITCHES``) of a run."""
-    return {name: getattr(args, name) for name in SWITCHES}
+    """The ``ResidualPolicy`` options of a run: the switches (``baselines.residual.SWITCHES``)
+    and the feature kind."""
+    return {name: getattr(args, name) for name in SWITCHES} | {"features": args.features}
 
 
 DEFAULT_SWITCHES = switches(Args())
@@ -154,7 +159,7 @@ def episode_scores(weights: np.ndarray, cfg: Config, base: IntegralGains, seeds:
     policy switches ``options`` (default :data:`DEFAULT_SWITCHES`); terminated episodes are
     NaN."""
     P, E = len(weights), len(seeds)
-    policy = ResidualPolicy(population_actor(weights), cfg, base=base, features="own",
+    policy = ResidualPolicy(population_actor(weights), cfg, base=base,
                             **(DEFAULT_SWITCHES if options is None else options))
     ep = run_episodes(cfg, policy, [s for _ in range(P) for s in seeds], steps)
     m = ep.metrics()
@@ -195,11 +200,17 @@ def check_args(args: Args) -> None:
                           "seed": 0} | ({} if args.steps is None else {"steps": 1}))
     if args.top > args.directions:
         raise option_error(args, "top", f"1 .. --directions ({args.directions})")
+    per_iteration = args.episodes * args.scenarios
+    if per_iteration * args.iterations > SEED_BLOCK:  # the run's seeds stay in its block
+        raise option_error(args, "iterations", f"1 .. {SEED_BLOCK // per_iteration} (at most "
+                           f"{SEED_BLOCK} training episodes per run seed, train.common)")
     for name in ("noise", "step_size"):
         if not (np.isfinite(getattr(args, name)) and getattr(args, name) > 0):
             raise option_error(args, name, "a finite number > 0")
     if not (np.isfinite(args.loss_aversion) and args.loss_aversion >= 0):
         raise option_error(args, "loss_aversion", "a finite number >= 0")
+    if args.features not in FEATURE_KINDS:
+        raise option_error(args, "features", " or ".join(FEATURE_KINDS))
 
 
 def validate(theta: np.ndarray, mixture: Mixture, base: IntegralGains, args: Args) -> float:
@@ -257,8 +268,8 @@ def ppo_zip(theta: np.ndarray, base: IntegralGains, path: Path, options: dict | 
     with torch.no_grad():
         model.policy.action_net.weight.copy_(torch.as_tensor(theta, dtype=torch.float32))
         model.policy.action_net.bias.zero_()
-    model.residual_base = base_record(base, "own",
-                                      **(DEFAULT_SWITCHES if options is None else options))
+    options = dict(DEFAULT_SWITCHES if options is None else options)
+    model.residual_base = base_record(base, options.pop("features", "own"), **options)
     atomic_write(path, model.save)
     actor = NumpyActor((np.asarray(theta, np.float32),), (np.zeros(4, np.float32),))
     data = policy_file_bytes(actor, model.residual_base)
@@ -351,6 +362,7 @@ def main(argv: list[str] | None = None) -> Path:
     args = Args(**vars(parser.parse_args(argv)))
     check_args(args)
     args, run_dir, state = open_run(args)
+    check_args(args)  # a resumed run: its saved options with the new --iterations
     mixture = load_mixture(args.mixture)
     base = load_gains()
     theta = np.asarray(state["theta"], float)

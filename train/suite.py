@@ -4,9 +4,12 @@ A suite YAML holds ``name``, ``description``, ``episodes`` (per cell and policy)
 ``steady_fraction`` and ``settle_threshold`` (see ``cotransport_env.metrics``) and ``cells``:
 ``{cell name: {base: <scenario>, overrides: {dotted.path: value}, references: <int>}}``.  A cell
 with ``references: R > 1`` (the ``random`` reference) flies R courses: its episodes are split into
-R equal groups and group g follows ``reference.seed`` = the seed of its first episode.
+R equal groups and group g follows ``reference.seed`` = the seed of its first episode.  The file
+is read as the scenario configs are (``config.parse_yaml``: a key given twice, such as two
+cells of one name, is an error), other keys are errors, and every field is checked against its
+range (:class:`Suite`, :class:`Cell`) before anything is flown.
 
-Seeds (disjoint from everything training sees, see ``train.common``):
+Seeds (see ``train.common`` for the training side):
 
 | use                               | seeds                                   |
 |-----------------------------------|-----------------------------------------|
@@ -14,46 +17,80 @@ Seeds (disjoint from everything training sees, see ``train.common``):
 | validation during training        | 900 000 + k                             |
 | training and tune_integral.py     | 1 000 000 and up                        |
 
-Every policy flies the same seeds in a cell, so comparisons are paired by seed.
+Any non-negative first seed is allowed (:func:`check_seeds`); where the episodes overlap the
+seeds an evaluated model was trained or validated on (``train.common.run_seeds``), a
+:class:`SeenSeedWarning` says so: those results are not held out.  Every policy flies the same
+seeds in a cell, so comparisons are paired by seed, over every episode (a crash counts,
+``cotransport_env.metrics``).
 """
 
 from __future__ import annotations
 
+import math
+import numbers
 import time
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from cotransport_env import metrics
-from cotransport_env.config import Config, ConfigError, load_config
+from cotransport_env.config import Config, ConfigError, check_entry, load_config, parse_yaml
 from cotransport_env.envs.checks import check_layout
 from cotransport_env.rollout import run_episodes
+from cotransport_env.sim.reference import Trajectory
 from cotransport_env.sim.simulator import hover_thrust
 
 ROOT = Path(__file__).resolve().parents[1]
 SUITE_DIR = ROOT / "configs" / "suites"
 SUITE_SEED = 100_000
-SEED_LIMIT = 900_000  # validation seeds start here
+MAX_EPISODES = 800_000  # per cell and policy: a bound on a suite file's work, not on seeds
 HOVER_LIMIT = 0.95  # largest hover thrust / f_max of a suite cell (N = 6 at 2 kg: 91 %)
 PolicyFactory = Callable[[Config], object]
 
 
+def _check(ok: bool, name: str, value: object, allowed: str) -> None:
+    if not ok:
+        raise ConfigError(f"{name} = {value!r} is invalid; allowed: {allowed}")
+
+
+def _integer(value: object) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def _finite(value: object) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) \
+        and math.isfinite(value)
+
+
 @dataclass(frozen=True)
 class Cell:
-    """One scenario of a suite: ``load_config(base, **overrides)``.
+    """One scenario of a suite: ``load_config(base, **overrides)``, checked when built
+    (:class:`ConfigError` naming the cell and the field).
 
     Attributes:
-        name: cell name; base: scenario name or path; overrides: dotted paths -> values.
-        references: number of random courses (``reference.seed`` per group of episodes).
+        name: cell name (a non-empty string); base: scenario name or ``.yaml`` path;
+        overrides: dotted paths -> values.
+        references: number of random courses (``reference.seed`` per group of episodes), an
+            integer >= 1.
     """
 
     name: str
     base: str
     overrides: dict = field(default_factory=dict)
     references: int = 1
+
+    def __post_init__(self) -> None:
+        _check(isinstance(self.name, str) and self.name != "", "suite cell name", self.name,
+               "a non-empty string")
+        where = f"suite cell {self.name!r}"
+        base, overrides = check_entry(self.base, self.overrides, where)
+        _check(_integer(self.references) and self.references >= 1,
+               f"{where}: references", self.references, "an integer >= 1")
+        object.__setattr__(self, "overrides", overrides)
+        object.__setattr__(self, "references", int(self.references))
 
     def config(self, reference_seed: int | None = None) -> Config:
         """The validated scenario (with ``reference.seed`` when given)."""
@@ -77,7 +114,18 @@ class Cell:
 
 @dataclass(frozen=True)
 class Suite:
-    """A named set of cells and how they are scored (see the module docstring)."""
+    """A named set of cells and how they are scored (see the module docstring), checked when
+    built: every field against its range (:class:`ConfigError` naming the field).
+
+    Attributes:
+        name: a non-empty string; cells: a non-empty tuple of :class:`Cell` with distinct
+            names; description: a string.
+        episodes: per cell and policy, an integer in ``[1, MAX_EPISODES]`` and a multiple of
+            every cell's ``references``.
+        steady_fraction: the last fraction of each episode scored as steady state, in (0, 1]
+            (``metrics.steady_window``).
+        settle_threshold: m, the settling band of ``|e_p|``, finite and > 0.
+    """
 
     name: str
     cells: tuple[Cell, ...]
@@ -85,6 +133,30 @@ class Suite:
     episodes: int = 50
     steady_fraction: float = 0.5
     settle_threshold: float = metrics.SETTLE_THRESHOLD
+
+    def __post_init__(self) -> None:
+        _check(isinstance(self.name, str) and self.name != "", "name", self.name,
+               "a non-empty string")
+        _check(isinstance(self.description, str), "description", self.description, "a string")
+        cells = tuple(self.cells) if isinstance(self.cells, (tuple, list)) else None
+        _check(bool(cells) and all(isinstance(c, Cell) for c in cells), "cells", self.cells,
+               "a non-empty sequence of suite cells")
+        names = [c.name for c in cells]
+        twice = [n for n in names if names.count(n) > 1]
+        _check(not twice, "cells", names, f"distinct cell names ({twice[:1]} given twice)")
+        _check(_integer(self.episodes) and 1 <= self.episodes <= MAX_EPISODES, "episodes",
+               self.episodes, f"an integer in [1, {MAX_EPISODES}]")
+        for c in cells:
+            _check(self.episodes % c.references == 0, "episodes", self.episodes,
+                   f"a multiple of every cell's references (cell {c.name!r}: {c.references})")
+        _check(_finite(self.steady_fraction) and 0 < self.steady_fraction <= 1,
+               "steady_fraction", self.steady_fraction, "a finite number in (0, 1]")
+        _check(_finite(self.settle_threshold) and self.settle_threshold > 0, "settle_threshold",
+               self.settle_threshold, "a finite number > 0, m")
+        for name, value in (("cells", cells), ("episodes", int(self.episodes)),
+                            ("steady_fraction", float(self.steady_fraction)),
+                            ("settle_threshold", float(self.settle_threshold))):
+            object.__setattr__(self, name, value)
 
 
 _SUITE_KEYS = {"name", "description", "episodes", "steady_fraction", "settle_threshold", "cells"}
@@ -97,37 +169,47 @@ def suite_names() -> list[str]:
 
 
 def load_suite(suite: str | Path) -> Suite:
-    """A suite by name (``configs/suites/<name>.yaml``) or path, every cell loaded and checked
-    (:func:`check_flyable`) so that a bad cell fails before anything is flown."""
+    """A suite by name (``configs/suites/<name>.yaml``) or path, read with the unique-key
+    loader (``config.parse_yaml``), every field checked (:class:`Suite`, :class:`Cell`) and
+    every cell loaded and checked (:func:`check_flyable`), so that a bad file fails before
+    anything is flown; errors start with the file."""
     path = Path(suite)
     if path.suffix not in (".yaml", ".yml"):
         path = SUITE_DIR / f"{suite}.yaml"
     if not path.is_file():
         raise ConfigError(f"suite {str(suite)!r} not found; known: {suite_names()}")
-    data = yaml.safe_load(path.read_text())
+    try:
+        out = _parse_suite(parse_yaml(path.read_text(), f"suite file {path}"), path.stem)
+        for cell in out.cells:
+            check_flyable(cell.config(), cell.name)
+    except ConfigError as err:
+        text = str(err)
+        raise ConfigError(text if text.startswith(f"suite file {path}")
+                          else f"suite file {path}: {text}") from None
+    return out
+
+
+def _parse_suite(data: object, default_name: str) -> Suite:
+    """The :class:`Suite` of a parsed suite file (unknown keys are errors)."""
     if not isinstance(data, dict) or not isinstance(data.get("cells"), dict) or not data["cells"]:
-        raise ConfigError(f"suite file {path}: needs a mapping with a non-empty 'cells' mapping")
+        raise ConfigError("needs a mapping with a non-empty 'cells' mapping (cell name: "
+                          "{base: <scenario>, overrides: {...}, references: R})")
     unknown = set(data) - _SUITE_KEYS
     if unknown:
-        raise ConfigError(f"suite file {path}: unknown key(s) {sorted(unknown)}; allowed: "
+        raise ConfigError(f"unknown key(s) {sorted(unknown, key=str)}; allowed: "
                           f"{sorted(_SUITE_KEYS)}")
     cells = []
     for name, spec in data["cells"].items():
-        if not isinstance(spec, dict) or "base" not in spec or set(spec) - _CELL_KEYS:
-            raise ConfigError(f"suite file {path}: cell {name!r} must be a mapping with 'base' "
-                              f"and optionally 'overrides', 'references'; got {spec!r}")
-        refs = spec.get("references", 1)
-        if isinstance(refs, bool) or not isinstance(refs, int) or refs < 1:
-            raise ConfigError(f"suite file {path}: cell {name!r}: references = {refs!r}; "
-                              "allowed: an integer >= 1")
-        cells.append(Cell(str(name), str(spec["base"]), dict(spec.get("overrides") or {}),
-                          refs))
-    out = Suite(data.get("name", path.stem), tuple(cells), data.get("description", ""),
-                int(data.get("episodes", 50)), float(data.get("steady_fraction", 0.5)),
-                float(data.get("settle_threshold", metrics.SETTLE_THRESHOLD)))
-    for cell in out.cells:
-        check_flyable(cell.config(), cell.name)
-    return out
+        if not isinstance(spec, dict) or "base" not in spec:
+            raise ConfigError(f"suite cell {name!r} = {spec!r} is invalid; allowed: a mapping "
+                              "with 'base' and optionally 'overrides', 'references'")
+        extra = set(spec) - _CELL_KEYS
+        if extra:
+            raise ConfigError(f"suite cell {name!r}: unknown key(s) {sorted(extra, key=str)}; "
+                              f"allowed: {sorted(_CELL_KEYS)}")
+        cells.append(Cell(name, spec["base"], spec.get("overrides", {}),
+                          spec.get("references", 1)))
+    return Suite(**{"name": default_name, **data, "cells": tuple(cells)})
 
 
 def scenario_suite(names: list[str], episodes: int = 50) -> Suite:
@@ -158,16 +240,33 @@ def check_flyable(cfg: Config, name: str) -> float:
     return frac
 
 
-def check_seeds(seed0: int, episodes: int) -> list[int]:
-    """The suite seeds ``seed0 .. seed0 + episodes - 1``, which must stay below the validation
-    seeds (900 000)."""
+class SeenSeedWarning(UserWarning):
+    """Evaluation seeds that an evaluated model was trained or validated on."""
+
+
+def check_seeds(seed0: int, episodes: int,
+                seen: Mapping[str, Mapping[str, range]] | None = None) -> list[int]:
+    """The suite seeds ``seed0 .. seed0 + episodes - 1`` (any integer ``seed0 >= 0``).
+
+    Args:
+        seed0: first seed; episodes: how many (>= 1).
+        seen: ``{policy: {use: range}}``, the seeds each evaluated model was trained or
+            validated on (``use``: "training", "validation"; ``train.common.run_seeds``).
+            Each overlap with the suite seeds gives a :class:`SeenSeedWarning`.
+    """
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes = {episodes!r}; allowed: an integer >= 1")
-    if isinstance(seed0, bool) or not isinstance(seed0, int) or seed0 < 0 \
-            or seed0 + episodes > SEED_LIMIT:
-        raise ValueError(f"seed = {seed0!r}; allowed: an integer in [0, {SEED_LIMIT} - episodes]"
-                         " (validation and training seeds start at 900 000)")
-    return list(range(seed0, seed0 + episodes))
+    if isinstance(seed0, bool) or not isinstance(seed0, int) or seed0 < 0:
+        raise ValueError(f"seed = {seed0!r}; allowed: an integer >= 0")
+    seeds = range(seed0, seed0 + episodes)
+    for policy, uses in (seen or {}).items():
+        for use, r in uses.items():
+            lo, hi = max(seeds.start, r.start), min(seeds.stop, r.stop)
+            if lo < hi:
+                warnings.warn(f"seeds {lo} .. {hi - 1} are among the {use} seeds of {policy!r} "
+                              f"({r.start} .. {r.stop - 1}): its results there are not held "
+                              "out", SeenSeedWarning, stacklevel=2)
+    return list(seeds)
 
 
 @dataclass
@@ -188,11 +287,12 @@ class CellRun:
 
 
 def fly_cell(suite: Suite, cell: Cell, factory: PolicyFactory, seeds: list[int],
-             steps: int | None = None) -> CellRun:
-    """Fly ``factory(cfg)`` on every episode of a cell (one batch per course)."""
+             steps: int | None = None, trajectory: Trajectory | None = None) -> CellRun:
+    """Fly ``factory(cfg)`` on every episode of a cell (one batch per course), following
+    ``trajectory`` instead of the cell's reference when given."""
     parts, start = [], time.perf_counter()
     for cfg, part in cell.groups(seeds):
-        ep = run_episodes(cfg, factory(cfg), part, steps)
+        ep = run_episodes(cfg, factory(cfg), part, steps, trajectory)
         parts.append((ep.metrics(suite.steady_fraction, None, suite.settle_threshold), ep))
     values = {k: np.concatenate([p[0][k] for p in parts]) for k in parts[0][0]}
     return CellRun(values, parts[0][1].time, np.concatenate([p[1].pos_error for p in parts]),
@@ -203,9 +303,9 @@ COMPARED = ("rms_pos", "ss_rms_pos", "max_pos")
 
 
 def compare(runs: dict[str, CellRun], baselines: tuple[str, ...]) -> dict:
-    """Paired differences ``policy - baseline`` (same seeds) of :data:`COMPARED`, for every
-    policy against every baseline, and against the better baseline per metric (``best``:
-    the baseline with the lower mean in this cell)."""
+    """Paired differences ``policy - baseline`` (same seeds, every episode a pair) of
+    :data:`COMPARED`, for every policy against every baseline, and against the better baseline
+    per metric (``best``: the baseline with the lower mean in this cell)."""
     base = [b for b in baselines if b in runs]
     out: dict = {}
     for p in runs:
@@ -213,7 +313,7 @@ def compare(runs: dict[str, CellRun], baselines: tuple[str, ...]) -> dict:
             if b != p:
                 out[f"{p} - {b}"] = {m: vars(metrics.paired_difference(
                     runs[p].values[m], runs[b].values[m])) for m in COMPARED}
-    best = {m: min(base, key=lambda b: np.nanmean(runs[b].values[m])) for m in COMPARED} \
+    best = {m: min(base, key=lambda b: np.mean(runs[b].values[m])) for m in COMPARED} \
         if base else {}
     for p in runs:
         if p not in base and best:
@@ -239,7 +339,7 @@ def gap_closed(runs: dict[str, CellRun], baselines: tuple[str, ...],
     refs = [r for r in references if r in runs]
     if not base or not refs:
         return {}
-    mean = {p: {m: float(np.nanmean(r.values[m])) for m in GAP_METRICS} for p, r in runs.items()}
+    mean = {p: {m: float(np.mean(r.values[m])) for m in GAP_METRICS} for p, r in runs.items()}
     out: dict = {}
     for p in runs:
         if p in base or p in refs:
@@ -258,6 +358,8 @@ def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
                    episodes: int | None = None, seed0: int = SUITE_SEED,
                    steps: int | None = None, baselines: tuple[str, ...] = (),
                    progress: bool = True, references: tuple[str, ...] = (),
+                   seen: Mapping[str, Mapping[str, range]] | None = None,
+                   trajectories: Mapping[str, Trajectory] | None = None,
                    ) -> tuple[dict, dict[str, dict[str, CellRun]]]:
     """Every policy on every cell of a suite, on the same seeds.
 
@@ -271,6 +373,9 @@ def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
         references: names in ``policies`` of centralised-information references (the upper
             row, not policies of the setting): each other non-baseline policy's share of the
             gap closed (:func:`gap_closed`).
+        seen: the seeds each model was trained or validated on (:func:`check_seeds` warns).
+        trajectories: cell name -> a course its episodes follow instead of its reference
+            (a course that no config names, e.g. ``train/outside.py``'s authors' course).
 
     Returns:
         ``(results, runs)``: results ``{cell: {summary, compare, gap_closed,
@@ -280,12 +385,17 @@ def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
     from tqdm.auto import tqdm
 
     suite = load_suite(suite) if not isinstance(suite, Suite) else suite
-    seeds = check_seeds(seed0, suite.episodes if episodes is None else episodes)
+    seeds = check_seeds(seed0, suite.episodes if episodes is None else episodes, seen)
     if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int)
                               or steps < 1):
         raise ValueError(f"steps = {steps!r}; allowed: an integer >= 1 (or None)")
     for cell in suite.cells:
         cell.groups(seeds)  # equal course groups, before anything is flown
+    trajectories = dict(trajectories or {})
+    unknown = set(trajectories) - {c.name for c in suite.cells}
+    if unknown:
+        raise ValueError(f"trajectories for {sorted(unknown)}: not cells of suite "
+                         f"{suite.name!r}")
     bar = tqdm(total=len(suite.cells) * len(policies), desc=suite.name, disable=not progress,
                unit="run")
     results, runs = {}, {}
@@ -293,7 +403,8 @@ def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
         runs[cell.name] = {}
         for name, factory in policies.items():
             bar.set_postfix_str(f"{cell.name}: {name}")
-            runs[cell.name][name] = fly_cell(suite, cell, factory, seeds, steps)
+            runs[cell.name][name] = fly_cell(suite, cell, factory, seeds, steps,
+                                             trajectories.get(cell.name))
             bar.update()
         cr = runs[cell.name]
         results[cell.name] = {
