@@ -1,6 +1,6 @@
 """Evaluate policies on suites of scenarios, paired by seed, with intervals.
 
-    python train/evaluate.py --suite paper --suite generalisation
+    python train/evaluate.py                   # the three suites: paper, generalisation, stress
     python train/evaluate.py --scenario paper_robust --policy controller --policy residual
 
 Policies: ``controller`` (``baselines.DistributedWrenchController``), ``integral``
@@ -21,7 +21,8 @@ non-baseline policy the table gives its share of the gap closed per cell and met
 ``(best baseline - policy) / (best baseline - best reference)`` of the means
 (``cotransport_env.metrics.gap_closed``; "n/a" where the gap is not positive).
 
-Suites (``configs/suites``, see ``train/suite.py`` for the format and the seed table): every
+Suites (``configs/suites``, see ``train/suite.py`` for the format and the seed table; by
+default all of :data:`DEFAULT_SUITES`): every
 policy flies the same K episodes (default 50, seeds 100 000 + k; ``--seed`` any integer >= 0)
 in each cell.  Where those seeds overlap what a model was trained, tuned or validated on
 (:func:`seen_seeds`), a ``SeenSeedWarning`` says so.  Metrics per episode
@@ -75,6 +76,7 @@ DEFAULT_MODEL = ROOT / "models" / "residual.npz"
 BASELINES = ("controller", "integral", "integral_tuned")
 REFERENCES = ("centralised", "centralised_pd")  # the upper row (module docstring)
 POLICIES = BASELINES + ("residual",) + REFERENCES
+DEFAULT_SUITES = ("paper", "generalisation", "stress")  # the default run: every suite
 interval = t_interval  # mean and 95 % Student-t interval (kept for callers)
 T = TypeVar("T")
 
@@ -83,7 +85,7 @@ T = TypeVar("T")
 class Args:
     """Command-line arguments."""
 
-    suite: list[str] = field(default_factory=list)  # suite names/paths (default: paper)
+    suite: list[str] = field(default_factory=list)  # suite names/paths (default: DEFAULT_SUITES)
     scenario: list[str] = field(default_factory=list)  # scenarios as one ad-hoc suite instead
     policy: list[str] = field(default_factory=list)  # subset of POLICIES (default all)
     method: list[str] = field(default_factory=list)  # alias of --policy
@@ -183,7 +185,7 @@ def prepare(args: Args) -> tuple[list[Suite], dict[str, object], dict[str, str],
     if args.suite and args.scenario:
         raise ValueError("give --suite or --scenario, not both")
     suites = [scenario_suite(args.scenario)] if args.scenario else \
-        [load_suite(s) for s in (args.suite or ["paper"])]
+        [load_suite(s) for s in (args.suite or list(DEFAULT_SUITES))]
     for s in suites:
         check_seeds(args.seed, s.episodes if args.episodes is None else args.episodes)
     if args.steps is not None and args.steps < 1:
