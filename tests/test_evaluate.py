@@ -271,8 +271,8 @@ def test_model_of_another_task_is_named(tmp_path):
 
 
 def test_cli_exits_with_one_clear_line():
-    r = subprocess.run([sys.executable, "train/evaluate.py", "--model", "nope.zip"], cwd=ROOT,
-                       capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "train/evaluate.py", "--suite", "paper", "--model",
+                        "nope.zip"], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 2
     assert r.stderr.strip().splitlines() == [
         "evaluate.py: error: model 'nope.zip': no such file; allowed: a residual policy .npz "
