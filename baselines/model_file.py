@@ -131,9 +131,8 @@ def check_actor(actor: NumpyActor, where: str) -> NumpyActor:
     for k, (w, b) in enumerate(zip(actor.weights, actor.biases, strict=True)):
         if w.ndim != 2 or w.shape[1] != width or b.shape != (w.shape[0],):
             raise ModelFileError(
-                f"{where}: weight_{k} {w.shape} and bias_{k} {b.shape}; allowed: ({'n'}, "
-                f"{width}) and (n,) (layers chain from {FEATURE_DIM} features to "
-                f"{ACTION_DIM} actions)")
+                f"{where}: weight_{k} {w.shape} and bias_{k} {b.shape}; allowed: (n, {width}) "
+                f"and (n,) (layers chain from {FEATURE_DIM} features to {ACTION_DIM} actions)")
         if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
             raise ModelFileError(f"{where}: weight_{k} or bias_{k} is not finite")
         width = w.shape[0]
@@ -365,8 +364,8 @@ def actor_of_policy(policy: object) -> NumpyActor:
 
 
 def read_actor_and_record(model: ModelBytes) -> tuple[NumpyActor, dict | None]:
-    """The actor and ``residual_base`` record of a policy file or an SB3 zip (by content: an
-    ``.npz`` holds ``format``; a zip without it is read as SB3's)."""
+    """The actor and ``residual_base`` record of a policy file (suffix ``.npz``) or else an
+    SB3 zip (:func:`load_ppo`)."""
     if model.path.suffix == ".npz":
         return read_policy_file(model)
     ppo = load_ppo(model, device="cpu")

@@ -31,6 +31,7 @@ episode with reason ``"nonfinite"``.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import re
@@ -77,9 +78,9 @@ def imports(source: bytes, package: str, modules: set[str]) -> set[str]:
         if plain:
             out |= {n.split()[0] for n in plain.decode().split(",") if n.strip()}
             continue
-        up = package.split(".")[:len(package.split(".")) - max(len(dots) - 1, 0)]
-        base = ".".join(up + [module.decode()] if dots and module else
-                        up if dots else [module.decode()])
+        parts = package.split(".")
+        up = parts[:len(parts) - len(dots) + 1] if dots else []  # "." is package itself
+        base = ".".join(up + ([module.decode()] if module else []))
         words = names.decode().strip("()").replace("\n", " ").split(",")
         out |= {base} | {f"{base}.{w.split()[0]}" for w in words if w.strip()}
     return out & modules
@@ -196,6 +197,7 @@ DIGESTS = module_digests()
 _prune(CACHE_ROOT, set(DIGESTS.values()))
 
 
+@functools.cache
 def cache_folder(module: str) -> Path:
     """The cache folder of the kernels of ``module`` (``CACHE_ROOT/<its digest>``), created
     and marked as used (its modification time: what pruning reads)."""
