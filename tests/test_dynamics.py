@@ -54,6 +54,7 @@ def test_free_fall_matches_g_t2_over_2():
     np.testing.assert_allclose(s.velocity[0], [0, 0, G], rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_torque_free_tumbling_conserves_momentum_energy_and_orthonormality():
     """Inertial angular momentum R J w and kinetic energy are invariants of eq. (5)-(6)."""
     inertia = np.diag([0.17, 0.25, 0.34])

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import cotransport_env
 from cotransport_env import jit
@@ -52,6 +53,7 @@ def test_plain_python_run_gives_the_compiled_results():
     assert abs(python["reward"] - compiled["reward"]) < 1e-9
 
 
+@pytest.mark.slow
 def test_unwritable_cache_folder_falls_back_with_a_warning(tmp_path):
     blocker = tmp_path / "not_a_folder"
     blocker.write_text("a file where the cache folder should be")

@@ -124,6 +124,7 @@ def test_snap_and_time_objective_closed_form():
     assert res.success
 
 
+@pytest.mark.slow
 def test_result_independent_of_and_monotone_in_t_max():
     start = optimize_durations(FIG5_WAYPOINTS, per_segment=32, max_seconds=0.0, progress=False)
     longest = float(np.max(start.initial_durations))  # the scaled length-proportional start

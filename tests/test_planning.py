@@ -63,6 +63,7 @@ def test_fig10_course_corridor_and_wall_to_pass_under():
     assert ob.disc_clearance(straight, course["obstacles"], R, H).min() < 0
 
 
+@pytest.mark.slow
 def test_random_course():
     course = planning.random_course(np.random.default_rng(3))
     res = plan(course, seed=3)

@@ -1,8 +1,11 @@
 """The Fig. 5-7 reproduction runs end to end and its trajectory meets the bounds it reports."""
 
+import pytest
+
 from cotransport_env.trajectory.reproduce import main
 
 
+@pytest.mark.slow
 def test_fig5_to_7_reproduction(tmp_path):
     summary = main(["--out", str(tmp_path)])
     alg, hand = summary["Algorithm 1"], summary["snap only, hand-picked times"]

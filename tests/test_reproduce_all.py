@@ -3,9 +3,12 @@ claims: Proposition 1 exact, the closed-form allocation equal to the LPs, no col
 
 import json
 
+import pytest
+
 from cotransport_env.reproduce import main
 
 
+@pytest.mark.slow
 def test_reduced_reproduction(tmp_path):
     report = main(["--out", str(tmp_path), "--quick"])
     assert report["fig4_max_error_in_band_Nm"] < 1e-12

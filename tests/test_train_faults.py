@@ -76,7 +76,7 @@ def _train_until_validated(run, rows):
 
 
 @pytest.mark.parametrize("signum, status", [
-    (signal.SIGTERM, 143),
+    pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow),
     pytest.param(signal.SIGINT, 130, marks=pytest.mark.slow),
     pytest.param(signal.SIGKILL, -signal.SIGKILL, marks=pytest.mark.slow),
 ])
