@@ -21,7 +21,6 @@ from typing import Any
 import gymnasium
 
 from cotransport_env.config import Config, ConfigError, load_config
-from cotransport_env.envs.parallel import env, parallel_env
 
 if "cotransport_env/CoTransport-v0" not in gymnasium.registry:
     gymnasium.register(id="cotransport_env/CoTransport-v0",
@@ -29,6 +28,12 @@ if "cotransport_env/CoTransport-v0" not in gymnasium.registry:
 
 
 def __getattr__(name: str) -> Any:
+    # The environments load the compiled core; importing any submodule runs this file first, so
+    # they are imported on first use, and ``import cotransport_env.config`` stays light.
+    if name in ("env", "parallel_env"):
+        from cotransport_env.envs import parallel
+
+        return getattr(parallel, name)
     if name == "make_sb3_vec_env":
         from cotransport_env.envs.sb3 import make_sb3_vec_env
 

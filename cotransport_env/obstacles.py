@@ -40,7 +40,7 @@ import numpy as np
 from cotransport_env.jit import kernel
 
 if TYPE_CHECKING:
-    from cotransport_env.config import Config
+    from cotransport_env.schema import Config
 
 E3 = np.array([0.0, 0.0, 1.0])
 

@@ -247,3 +247,41 @@ def fly(cfg: Config, policy: ThrustPolicy | object, seed: int = 0, steps: int | 
     if not (hasattr(policy, "thrusts_and_fallback") or hasattr(policy, "act")):
         policy = _Callable(policy)
     return trace(run_episodes(cfg, policy, [seed], steps, trajectory, record=True))
+
+
+def render_flight(cfg: object, policy: object, seed: int = 0, every: int = 25,
+                  steps: int | None = None, size: tuple[int, int] = (360, 360),
+                  title: str | None = None) -> list[np.ndarray]:
+    """Frames of one episode flown by :func:`run_episodes`, drawn by
+    :class:`~cotransport_env.envs.render.TransportRenderer`.
+
+    Args:
+        cfg: scenario config; policy: any policy of the runner's convention.
+        seed: episode seed; every: draw every ``every`` control steps (from step 0).
+        steps: control steps (default ``cfg.sim.max_steps``); size: pixels (width, height).
+        title: figure title (e.g. the policy name).
+
+    Returns:
+        RGB images (H, W, 3) uint8, one per drawn step, until the episode ends.
+    """
+    from cotransport_env.envs.render import TransportRenderer  # matplotlib only if asked
+
+    frames: list[np.ndarray] = []
+    trail: list[np.ndarray] = []
+    state: dict = {}
+
+    def draw(task: object, t: int) -> None:
+        if not state:
+            state["renderer"] = TransportRenderer(task.sim, size=size)
+            if title:
+                state["renderer"].fig.suptitle(title)
+        trail.append(task.sim.state.position[0].copy())
+        if t % every == 0:
+            frames.append(state["renderer"].draw(np.asarray(trail)))
+
+    try:
+        run_episodes(cfg, policy, [seed], steps, on_step=draw)
+    finally:
+        if state:
+            state["renderer"].close()
+    return frames

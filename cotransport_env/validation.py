@@ -1,5 +1,13 @@
 """Validation of a :class:`cotransport_env.config.Config`: every value against its allowed
-range, with errors that name the field (``payload.mass``) and that range."""
+range, with errors that name the field (``payload.mass``) and that range.
+
+Some ranges depend on the world the config describes: a reference must be flyable (its nominal
+tilt, from :mod:`cotransport_env.trajectory.references`) and no episode may start touching a box
+(:mod:`cotransport_env.obstacles`).  Those modules are below this one (they take arrays and
+never read a config) but load SciPy and Numba, so they are imported where those checks run,
+not with this module: ``import cotransport_env.config`` (a command's ``--help``) stays light.
+The same holds for ``qpsolvers``, asked only for its installed solvers.
+"""
 
 from __future__ import annotations
 
@@ -10,17 +18,12 @@ from types import SimpleNamespace
 from typing import TYPE_CHECKING
 
 import numpy as np
-import qpsolvers
-
-from cotransport_env.obstacles import assembly_disc, config_corners, disc_distance
-from cotransport_env.trajectory import COURSES, reference_from_config
 
 if TYPE_CHECKING:
-    from cotransport_env.config import AttachmentConfig, Config, EnvConfig
+    from cotransport_env.schema import AttachmentConfig, Config, EnvConfig
 
 TIMED_REFERENCES = ("line", "circle", "figure_eight")
 """References whose ``period`` (and ``scale``, ``height``) set their speed."""
-REFERENCE_NAMES = ("hover", *TIMED_REFERENCES, "random", *COURSES)
 MIN_PERIOD_STEPS = 20
 """``reference.period >= MIN_PERIOD_STEPS * sim.control_dt``: the fastest harmonic of a timed
 reference (two cycles per period for ``figure_eight``) then spans >= 10 control steps, five
@@ -50,6 +53,22 @@ minute and a gigabyte."""
 
 class ConfigError(ValueError):
     """An invalid configuration value; the message names the field and the allowed range."""
+
+
+def reference_names() -> tuple[str, ...]:
+    """Allowed ``reference.name`` values: hover, the timed shapes, random and the stored
+    courses (:data:`cotransport_env.trajectory.references.COURSES`)."""
+    from cotransport_env.trajectory.references import COURSES
+
+    return ("hover", *TIMED_REFERENCES, "random", *COURSES)
+
+
+@functools.cache
+def qp_solvers() -> tuple[str, ...]:
+    """The qpsolvers solvers installed here (``qpsolvers.available_solvers``)."""
+    import qpsolvers
+
+    return tuple(qpsolvers.available_solvers)
 
 
 def _require(ok: bool, name: str, value: object, allowed: str) -> None:
@@ -102,9 +121,9 @@ def validate(cfg: Config) -> Config:
         _positive(f"gains.{name}", getattr(cfg.gains, name))
     _require(cfg.allocation.method in ("analytic", "qp"), "allocation.method",
              cfg.allocation.method, "'analytic' or 'qp'")
-    _require(cfg.allocation.solver in qpsolvers.available_solvers, "allocation.solver",
+    _require(cfg.allocation.solver in qp_solvers(), "allocation.solver",
              cfg.allocation.solver, f"an installed qpsolvers solver, one of "
-             f"{sorted(qpsolvers.available_solvers)}")
+             f"{sorted(qp_solvers())}")
     _validate_sim(cfg)
     for f in fields(cfg.noise):
         _nonnegative(f"noise.{f.name}", getattr(cfg.noise, f.name))
@@ -180,6 +199,8 @@ def _validate_start(cfg: Config) -> None:
     environments test each step (``obstacles.disc_distance``, conservative when tilted)."""
     if not cfg.obstacles:
         return
+    from cotransport_env.obstacles import assembly_disc, config_corners, disc_distance
+
     start, acc = _reference_start(cfg.reference)
     tilt = min(_max_tilt(acc[None], cfg.payload.gravity) + cfg.initial.attitude_error,
                np.pi / 2)
@@ -201,6 +222,8 @@ def _validate_start(cfg: Config) -> None:
 def _reference_start(ref: object) -> tuple[np.ndarray, np.ndarray]:
     """Position (3,) m and acceleration (3,) m/s^2 of a reference at t = 0 (inertial, z down),
     where every episode starts (before its initial error)."""
+    from cotransport_env.trajectory.references import reference_from_config
+
     d = reference_from_config(ref, ref.period).derivatives(0.0, 2)
     return d[0, :3], d[2, :3]
 
@@ -245,8 +268,8 @@ def _validate_reference(cfg: Config) -> None:
     reference beyond the robots' wrench bounds is a scenario the paper studies (Sec. IV; its
     hand-picked Fig. 5 times violate them and Algorithm 1 repairs them)."""
     ref = cfg.reference
-    _require(ref.name in REFERENCE_NAMES, "reference.name", ref.name,
-             f"one of {list(REFERENCE_NAMES)}")
+    names = reference_names()
+    _require(ref.name in names, "reference.name", ref.name, f"one of {list(names)}")
     _positive("reference.period", ref.period)
     _nonnegative("reference.scale", ref.scale)
     if ref.name == "hover":
@@ -284,6 +307,8 @@ def _unit_period_acceleration(name: str, scale: float, height: float) -> np.ndar
     ``period = 1 s``, the ramps in and out included; a timed reference's time is ``t / period``
     throughout (phase and smoothstep), so at period ``P`` it is this divided by ``P**2``.
     For a stored course: its own acceleration (``scale``, ``period``, ``height`` unused)."""
+    from cotransport_env.trajectory.references import reference_from_config
+
     ref = SimpleNamespace(name=name, scale=scale, period=1.0, height=height)
     traj = reference_from_config(ref, 2.0)
     u = np.linspace(0.0, 1.0, SAMPLES_PER_SEGMENT + 1)

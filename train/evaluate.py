@@ -266,7 +266,7 @@ def hard_gif(cfg: Config, policies: dict[str, object], seed: int, path: Path,
     number of frames.  Prints what it does (rendering takes about 10 s per policy)."""
     import imageio.v2 as imageio
 
-    from cotransport_env.envs.render import render_flight
+    from cotransport_env.rollout import render_flight
 
     panels = []
     for name, factory in policies.items():

@@ -6,14 +6,14 @@ controller (:func:`control.distributed.controller_block`, residual mode), the ac
 (``control.actions``), the simulator's step (:func:`sim.simulator.advance_envs`), the true
 tracking error and the observations (:func:`sim.simulator.tracking_envs`,
 :func:`sim.simulator.observe_envs`) and the reward and terminations
-(:func:`envs.outcome.outcome_row`).  :class:`StepRunner` draws the noise, checks the actions and
-packs the result; it is the only caller.
+(:func:`envs.outcome.outcome_row`).  :class:`envs.task.StepRunner` draws the noise, checks the
+actions and packs the result; it is the only caller.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -21,29 +21,20 @@ import numpy as np
 from cotransport_env.control.actions import residual_thrust, thrust_of_action
 from cotransport_env.control.distributed import (
     ControllerScratch,
-    DistributedWrenchController,
     controller_block,
     new_scratch,
 )
 from cotransport_env.control.observation import OBS_DIM
-from cotransport_env.envs.outcome import (
-    REWARD_TERMS,
-    TERMINATIONS,
-    outcome_row,
-    termination_reasons,
-)
-from cotransport_env.jit import entry_point, kernel, serial_and_parallel
+from cotransport_env.envs.outcome import outcome_row
+from cotransport_env.jit import kernel, serial_and_parallel
 from cotransport_env.physics.dynamics import STATE_DIM
 from cotransport_env.sim.record import (
     CHUNK_ENVS,
-    PARALLEL_MIN_ENVS,
     advance_envs,
     observe_envs,
     tracking_envs,
 )
 
-if TYPE_CHECKING:
-    from cotransport_env.envs.task import TransportTask
 
 class StepOutputs(NamedTuple):
     """What :func:`task_step` writes, per step (fresh arrays, so results stay valid).
@@ -176,70 +167,3 @@ class StepResult:
     fallback: np.ndarray | None
     e_p: np.ndarray
     e_R: np.ndarray
-
-
-
-class StepRunner:
-    """The step of one :class:`~cotransport_env.envs.task.TransportTask`: checks the actions,
-    draws the noise, calls :data:`task_step` and packs a :class:`StepResult`."""
-
-    def __init__(self, task: TransportTask):
-        self.task = task
-        B, N = task.num_envs, task.num_robots
-        self.shape = (B, N, 4)
-        ctrl = task.controller
-        self.run_controller = ctrl is not None and ctrl.method == "analytic"
-        self.ctrl_params = (ctrl if ctrl is not None else _default_controller(task)).params
-        self.kernel = task_step if B < PARALLEL_MIN_ENVS else task_step_parallel
-        self.call = None  # the compiled entry point, once the argument types are known
-        self.no_reason = np.full(B, "", dtype=object)
-        self.actions = np.zeros(self.shape)
-        self.f_ctrl = np.zeros(self.shape)  # not returned
-        self.command = np.zeros(self.shape)  # not returned
-        self.flags = np.zeros((B, len(TERMINATIONS)), bool)
-        self.steps_bound = 0  # >= every copy's step count (resets only lower them)
-
-    def _outputs(self) -> StepOutputs:
-        B, N = self.shape[0], self.shape[1]
-        return StepOutputs(np.empty(self.shape), self.f_ctrl, np.ones((B, N), bool),
-                           np.empty((B, 3)), np.empty((B, 3)), self.flags,
-                           np.empty((len(REWARD_TERMS), B)), np.empty(B),
-                           np.empty((2, B), bool), self.command)
-
-    def step(self, actions: np.ndarray) -> StepResult:
-        """:meth:`TransportTask.step` (see there)."""
-        task = self.task
-        sim, residual = task.sim, task.controller is not None
-        a = np.asarray(actions)
-        if a.shape != self.shape:
-            raise ValueError(f"actions must have shape {self.shape} (environments, robots, "
-                             f"rotors), got {a.shape}")
-        self.steps_bound += 1
-        if self.steps_bound + 1 > len(sim.params.reference):
-            self.steps_bound = int(sim.data.steps.max()) + 1
-            sim.ensure_reference(self.steps_bound + 1)
-        np.copyto(self.actions, a, casting="unsafe")
-        out = self._outputs()
-        if residual and not self.run_controller:
-            f_ctrl, fallback = task.controller.thrusts_and_fallback(task.obs)
-            out.f_ctrl[:], out.feasible[:] = f_ctrl, ~fallback
-        xi = sim.gust_noise(task.rngs)
-        noise = sim.sensor_noise(task.rngs)
-        args = (sim.data, sim.params, task.params, self.ctrl_params, self.run_controller,
-                self.actions, noise, xi, task.obs, out)
-        if self.call is None:
-            self.call = entry_point(self.kernel, *args)
-        ended = self.call(*args)
-        terminated, truncated = out.done[0], out.done[1]
-        reason = termination_reasons(out.flags) if ended else self.no_reason.copy()
-        terms = out.terms  # indexed: iterating the rows of an array costs twice as much
-        return StepResult(task.obs.copy(), out.reward,
-                          {name: terms[j] for j, name in enumerate(REWARD_TERMS)},
-                          terminated, truncated, reason, out.thrust,
-                          out.feasible if residual else None,
-                          ~out.feasible if residual else None, out.e_p, out.e_R)
-
-
-def _default_controller(task: TransportTask) -> DistributedWrenchController:
-    """The scenario's controller (its parameters are passed, unused, in thrust mode)."""
-    return DistributedWrenchController.from_config(task.cfg)

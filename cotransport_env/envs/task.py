@@ -52,8 +52,11 @@ from cotransport_env.envs.outcome import (
     TaskParams,
     outcome,
     termination_flags,
+    termination_reasons,
 )
-from cotransport_env.envs.step import StepResult, StepRunner
+from cotransport_env.envs.step import StepOutputs, StepResult, task_step, task_step_parallel
+from cotransport_env.jit import entry_point
+from cotransport_env.sim.record import PARALLEL_MIN_ENVS
 from cotransport_env.sim.reference import Trajectory
 from cotransport_env.sim.simulator import TransportSim
 
@@ -104,3 +107,69 @@ class TransportTask:
         """Advance every copy one control period with actions (B, N, 4) (finite, any real
         dtype), in one compiled call."""
         return self._runner.step(actions)
+
+
+class StepRunner:
+    """The step of one :class:`~cotransport_env.envs.task.TransportTask`: checks the actions,
+    draws the noise, calls :data:`task_step` and packs a :class:`StepResult`."""
+
+    def __init__(self, task: TransportTask):
+        self.task = task
+        B, N = task.num_envs, task.num_robots
+        self.shape = (B, N, 4)
+        ctrl = task.controller
+        self.run_controller = ctrl is not None and ctrl.method == "analytic"
+        self.ctrl_params = (ctrl if ctrl is not None else _default_controller(task)).params
+        self.kernel = task_step if B < PARALLEL_MIN_ENVS else task_step_parallel
+        self.call = None  # the compiled entry point, once the argument types are known
+        self.no_reason = np.full(B, "", dtype=object)
+        self.actions = np.zeros(self.shape)
+        self.f_ctrl = np.zeros(self.shape)  # not returned
+        self.command = np.zeros(self.shape)  # not returned
+        self.flags = np.zeros((B, len(TERMINATIONS)), bool)
+        self.steps_bound = 0  # >= every copy's step count (resets only lower them)
+
+    def _outputs(self) -> StepOutputs:
+        B, N = self.shape[0], self.shape[1]
+        return StepOutputs(np.empty(self.shape), self.f_ctrl, np.ones((B, N), bool),
+                           np.empty((B, 3)), np.empty((B, 3)), self.flags,
+                           np.empty((len(REWARD_TERMS), B)), np.empty(B),
+                           np.empty((2, B), bool), self.command)
+
+    def step(self, actions: np.ndarray) -> StepResult:
+        """:meth:`TransportTask.step` (see there)."""
+        task = self.task
+        sim, residual = task.sim, task.controller is not None
+        a = np.asarray(actions)
+        if a.shape != self.shape:
+            raise ValueError(f"actions must have shape {self.shape} (environments, robots, "
+                             f"rotors), got {a.shape}")
+        self.steps_bound += 1
+        if self.steps_bound + 1 > len(sim.params.reference):
+            self.steps_bound = int(sim.data.steps.max()) + 1
+            sim.ensure_reference(self.steps_bound + 1)
+        np.copyto(self.actions, a, casting="unsafe")
+        out = self._outputs()
+        if residual and not self.run_controller:
+            f_ctrl, fallback = task.controller.thrusts_and_fallback(task.obs)
+            out.f_ctrl[:], out.feasible[:] = f_ctrl, ~fallback
+        xi = sim.gust_noise(task.rngs)
+        noise = sim.sensor_noise(task.rngs)
+        args = (sim.data, sim.params, task.params, self.ctrl_params, self.run_controller,
+                self.actions, noise, xi, task.obs, out)
+        if self.call is None:
+            self.call = entry_point(self.kernel, *args)
+        ended = self.call(*args)
+        terminated, truncated = out.done[0], out.done[1]
+        reason = termination_reasons(out.flags) if ended else self.no_reason.copy()
+        terms = out.terms  # indexed: iterating the rows of an array costs twice as much
+        return StepResult(task.obs.copy(), out.reward,
+                          {name: terms[j] for j, name in enumerate(REWARD_TERMS)},
+                          terminated, truncated, reason, out.thrust,
+                          out.feasible if residual else None,
+                          ~out.feasible if residual else None, out.e_p, out.e_R)
+
+
+def _default_controller(task: TransportTask) -> DistributedWrenchController:
+    """The scenario's controller (its parameters are passed, unused, in thrust mode)."""
+    return DistributedWrenchController.from_config(task.cfg)

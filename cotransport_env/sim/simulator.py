@@ -59,6 +59,7 @@ from cotransport_env.sim.record import (
 )
 from cotransport_env.sim.reference import REF_ROW, BroadcastReference, ReferenceSample, Trajectory
 from cotransport_env.sim.streams import NormalStream
+from cotransport_env.trajectory.references import reference_from_config
 
 __all__ = ["CHUNK_ENVS", "MAX_LAYOUT_DRAWS", "PARALLEL_MIN_ENVS", "TABLE_CHUNK", "Episode",
            "SimData", "SimParams", "TransportSim", "advance_envs", "check_states",
@@ -162,8 +163,6 @@ def make_reference(cfg: Config, trajectory: Trajectory | None = None) -> Broadca
 @functools.lru_cache(maxsize=32)
 def _named_reference(ref: ReferenceConfig, duration: float, gravity: float
                      ) -> BroadcastReference:
-    from cotransport_env.trajectory import reference_from_config
-
     return BroadcastReference(reference_from_config(ref, duration), gravity)
 
 
