@@ -249,7 +249,7 @@ def fly(cfg: Config, policy: ThrustPolicy | object, seed: int = 0, steps: int | 
     return trace(run_episodes(cfg, policy, [seed], steps, trajectory, record=True))
 
 
-def render_flight(cfg: object, policy: object, seed: int = 0, every: int = 25,
+def render_flight(cfg: Config, policy: object, seed: int = 0, every: int = 25,
                   steps: int | None = None, size: tuple[int, int] = (360, 360),
                   title: str | None = None) -> list[np.ndarray]:
     """Frames of one episode flown by :func:`run_episodes`, drawn by

@@ -1,22 +1,11 @@
 """The package's layers import downwards only, and ``import cotransport_env.config`` stays light.
 
-The layer order, from the bottom (the README's Layout section states the same order, and
-:func:`test_the_readme_states_this_order` keeps the two equal):
-
-- ``files jit metrics schema``: file writing, Numba options, statistics, the config dataclasses;
-- ``physics``, ``obstacles``, ``control`` (without ``distributed``), ``feasibility``, ``sim``
-  (without ``simulator``), ``trajectory``: the numerical core, plain functions over arrays that
-  never read a :class:`~cotransport_env.config.Config`;
-- ``validation``, ``config``: the allowed range of every value and the YAML loader;
-- ``control.distributed sim.simulator``: the controller and the simulator built from a config;
-- ``envs``: the environments;
-- ``rollout``, then ``demo planning reproduce allocation``: episode runners and the paper's
-  figures.
-
-A module's layer is that of the longest entry that names it or a package holding it.  Every
-import counts: module level, inside functions, and under ``if TYPE_CHECKING:`` (a type-only
-import still shows a layer reaching upwards).  An import may stay within its layer; the module
-graph must then have no cycle.  The package's own ``__init__`` (its public face) sits on top.
+The order is :data:`LAYERS`, written here once; the README's Layout section states it, and
+:func:`test_the_readme_states_this_order` keeps the two equal.  A module's layer is that of the
+longest entry naming it or a package holding it.  Every import counts: module level, inside
+functions, and under ``if TYPE_CHECKING:`` (a type-only import still shows a layer reaching
+upwards).  An import may stay within its layer; the module graph must then have no cycle.  The
+package's own ``__init__`` (its public face) sits on top.
 """
 
 import ast
@@ -30,18 +19,21 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "cotransport_env"
 
 LAYERS = (
-    ("files", "jit", "metrics", "schema"),
+    ("files", "jit", "metrics", "schema"),  # files, Numba, statistics, the config dataclasses
+    # the numerical core: plain functions over arrays, never reading a Config
     ("physics",),
     ("obstacles",),
-    ("control",),
+    ("control",),  # without control.distributed (below)
     ("feasibility",),
-    ("sim",),
+    ("sim",),  # without sim.simulator (below)
     ("trajectory",),
+    # the allowed ranges (using the core where a range depends on the world) and the loader
     ("validation",),
     ("config",),
+    # built from a config
     ("control.distributed", "sim.simulator"),
     ("envs",),
-    ("rollout",),
+    ("rollout",),  # the episode runner
     ("demo", "planning", "reproduce", "allocation"),
 )
 """Bottom first; names relative to the package."""
