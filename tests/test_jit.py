@@ -134,7 +134,9 @@ def test_kernels_are_cached_in_their_modules_folder():
 def test_import_leaves_the_process_environment_alone():
     """The package sets no environment variable (an OMP_WAIT_POLICY set at import reached
     PyTorch's OpenMP threads too and made SB3 PPO 2.3-2.7x slower)."""
-    probe = ("import json, os; before = dict(os.environ); import cotransport_env; "
+    # pettingzoo sets SDL_AUDIODRIVER and PYGAME_HIDE_SUPPORT_PROMPT when imported: imported
+    # first, so that what is compared is what this package sets.
+    probe = ("import json, os, pettingzoo; before = dict(os.environ); import cotransport_env; "
              "env = cotransport_env.parallel_env(); env.reset(seed=0); "
              "print(json.dumps(sorted(set(os.environ.items()) ^ set(before.items()))))")
     clean = {k: v for k, v in os.environ.items() if not k.startswith(("OMP_", "NUMBA_THREAD"))}
@@ -150,8 +152,8 @@ def _aged(path: Path, days: float = 10.0) -> Path:
 
 
 def test_import_deletes_only_the_packages_own_stale_cache_folders(tmp_path):
-    """``NUMBA_CACHE_DIR`` is shared (often ``.`` or the temp folder): importing the package
-    must remove only old digest folders it made itself, in its own tagged folder.  The import
+    """``NUMBA_CACHE_DIR`` is shared (often ``.`` or the temp folder): importing the compiled
+    core must remove only old digest folders it made itself, in its own tagged folder.  The import
     once deleted every subfolder older than a week, ``src/`` and ``docs/`` of the working
     directory among them."""
     user = tmp_path / "my_important_dir"
@@ -177,8 +179,9 @@ def test_import_deletes_only_the_packages_own_stale_cache_folders(tmp_path):
     fresh.mkdir()
     _aged(fresh, 1.0)
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
-    subprocess.run([sys.executable, "-c", "import cotransport_env"], cwd=ROOT, env=env,
-                   check=True, capture_output=True)
+    # the compiled core (the package face imports it on first use of an environment)
+    subprocess.run([sys.executable, "-c", "import cotransport_env.envs.parallel"], cwd=ROOT,
+                   env=env, check=True, capture_output=True)
     assert (user / "thesis.tex").read_text() == "years of work"
     assert (lookalike / "x.nbi").exists()
     assert not stale.exists()
