@@ -15,7 +15,8 @@ N per rotor at |a| = 1), ``thrust`` learns the rotor thrusts from scratch.
 Run folder (``--run-dir``, default ``runs/rllib_<config>_s<seed>_<YYYYmmdd-HHMMSS>``):
 ``args.json``, ``progress.csv`` (one row per iteration: env steps, mean episode return, wall
 clock), ``checkpoint/`` (``Algorithm.save_to_path``, replaced after every ``--checkpoint-every``
-iterations and at the end) and ``state.json`` (written last: iterations, env steps, wall time).
+iterations and at the end) and ``state.json`` (written last: iterations, env steps, wall time,
+the nodes the env runners sampled on).
 ``--resume RUN_DIR`` restores the algorithm from its checkpoint and trains on until
 ``--total-timesteps``; the other options come from its ``args.json``, and only
 ``--address``, ``--num-env-runners`` and ``--num-envs-per-env-runner`` may differ from it (a
@@ -245,6 +246,19 @@ def start(args: Args, given: set[str]) -> tuple[Args, Path, object, dict]:
                                                             "wall_s": 0.0}
 
 
+def env_runner_nodes(algo: object) -> list[str]:
+    """Ray node ids (hex) that the remote env runners sampled on; empty when sampling runs in
+    the driver (``--num-env-runners 0``). Recorded in ``state.json`` so that a cluster run
+    shows where its samples came from."""
+    import ray
+
+    group = algo.env_runner_group
+    if group.num_remote_env_runners() == 0:
+        return []
+    return sorted(set(group.foreach_env_runner(
+        lambda runner: ray.get_runtime_context().get_node_id(), local_env_runner=False)))
+
+
 @releases_run_locks
 def main(argv: list[str] | None = None) -> Path:
     """Train until ``--total-timesteps`` env steps; returns the run folder."""
@@ -263,7 +277,8 @@ def main(argv: list[str] | None = None) -> Path:
             row = iteration_row(result, state["iterations"] + 1, wall)
             with open(run_dir / "progress.csv", "a", newline="") as f:
                 csv.writer(f).writerow(row)
-            state = {"iterations": row[0], "env_steps": row[1], "wall_s": round(wall, 3)}
+            state = {"iterations": row[0], "env_steps": row[1], "wall_s": round(wall, 3),
+                     "env_runner_nodes": env_runner_nodes(algo)}
             print(f"iter {row[0]:4d}  env steps {row[1]:9d}  return {row[2]:9.3f}  "
                   f"{row[1] / max(wall, 1e-9):7.0f} steps/s", flush=True)
             done = state["env_steps"] >= args.total_timesteps

@@ -18,7 +18,7 @@ Writes into ``--out`` (default ``runs/sweep_<YYYYmmdd-HHMMSS>``): Ray Tune's exp
 (``tune/``, one trial folder each, holding its ``ppo_residual`` run folder ``run/``) and the
 table: ``results.csv`` and ``table.txt`` (printed too), one row per trial: seed, learning
 rate, final and best validation RMS position error of the residual policy and of the
-controller alone (m), robot-steps and wall time.
+controller alone (m), robot-steps, wall time and the Ray node id the trial ran on.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 TINY_TRIAL = ["--num-envs", "2", "--n-steps", "64", "--batch-size", "256", "--n-epochs", "2",
               "--eval-episodes", "1", "--eval-steps", "200", "--no-progress-bar"]
 COLUMNS = ["trial", "seed", "learning_rate", "rms_pos_final_m", "rms_pos_best_m",
-           "rms_pos_controller_m", "timesteps", "wall_s", "run_dir"]
+           "rms_pos_controller_m", "timesteps", "wall_s", "node_id", "run_dir"]
 
 
 @dataclass
@@ -110,8 +110,11 @@ def make_trainable(args: Args) -> object:
         run_dir = Path(tune.get_context().get_trial_dir()) / "run"
         t0 = time.perf_counter()
         ppo_residual.main(trial_argv(args, params["seed"], params["learning_rate"], run_dir))
+        import ray
+
         tune.report({**curve_summary(run_dir / "curve.csv"), "run_dir": str(run_dir),
-                     "wall_s": round(time.perf_counter() - t0, 1)})
+                     "wall_s": round(time.perf_counter() - t0, 1),
+                     "node_id": ray.get_runtime_context().get_node_id()})
 
     return trainable
 
@@ -119,13 +122,13 @@ def make_trainable(args: Args) -> object:
 def format_table(rows: list[dict]) -> str:
     """One line per trial, the columns of ``results.csv`` in mm where they are lengths."""
     head = (f"{'trial':<16} {'seed':>4} {'lr':>8} {'final mm':>9} {'best mm':>9} "
-            f"{'ctrl mm':>9} {'steps':>8} {'wall s':>7}")
+            f"{'ctrl mm':>9} {'steps':>8} {'wall s':>7} {'node':>8}")
     lines = [head, "-" * len(head)]
     for r in rows:
         lines.append(f"{r['trial']:<16} {r['seed']:>4} {r['learning_rate']:>8.1e} "
                      f"{1e3 * r['rms_pos_final_m']:>9.2f} {1e3 * r['rms_pos_best_m']:>9.2f} "
                      f"{1e3 * r['rms_pos_controller_m']:>9.2f} {r['timesteps']:>8} "
-                     f"{r['wall_s']:>7.1f}")
+                     f"{r['wall_s']:>7.1f} {r['node_id'][:8]:>8}")
     return "\n".join(lines)
 
 
