@@ -47,11 +47,11 @@ def test_spaces_flags_and_episode_end():
     a = env.possible_agents[0]
     assert env.observation_space(a) is env.observation_space(a)
     assert env.action_space(a) is env.action_space(a)
-    assert env.observation_space(a).dtype == np.float32 and env.state_space.dtype == np.float64
+    assert env.observation_space(a).dtype == np.float32 and env.state_space.dtype == np.float32
     obs, infos = env.reset(seed=0)
     assert set(infos) == set(env.agents)
     assert obs[a].dtype == np.float32 and obs[a].shape == (OBS_DIM,)
-    assert env.state().shape == (18,) and env.state().dtype == np.float64
+    assert env.state().shape == (18,) and env.state().dtype == np.float32
     for _ in range(3):
         obs, rew, term, trunc, infos = env.step({ag: np.zeros(4) for ag in env.agents})
         assert all(type(v) is float for v in rew.values())

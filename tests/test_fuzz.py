@@ -140,7 +140,7 @@ def test_extreme_reset_states_step_finite_or_terminate_cleanly(mode):
                   Rotation.random(random_state=rng.integers(2**31)).as_matrix().ravel(),
                   extreme(rng, 3, special=0.0)]
         obs, info = env.reset(seed=trial, options={"state": x})
-        np.testing.assert_array_equal(env.state(), x)
+        np.testing.assert_array_equal(env.sim.state.to_vector()[0], x)
         assert all(np.isfinite(o).all() for o in obs.values())
         for _ in range(3):
             actions = {a: rng.uniform(-1, 1, 4) for a in env.agents}
@@ -149,7 +149,7 @@ def test_extreme_reset_states_step_finite_or_terminate_cleanly(mode):
             assert math.isfinite(rew["quad_0"]), x
             flags = [k for k, v in info["quad_0"].items() if k.startswith("terminated_") and v]
             assert len(flags) == term["quad_0"], (x, flags)
-            if not np.isfinite(env.state()).all():
+            if not np.isfinite(env.sim.state.to_vector()).all():
                 assert flags == ["terminated_nonfinite"], x
             thrust = np.array([i["thrust"] for i in info.values()])
             assert np.isfinite(thrust).all() and (thrust >= 0).all()

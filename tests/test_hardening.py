@@ -63,7 +63,8 @@ def test_divergent_flight_ends_nonfinite_without_raising():
     assert step < 1999 and term["quad_0"] and not trunc["quad_0"]
     flags = [k for k, v in info["quad_0"].items() if k.startswith("terminated_") and v]
     assert flags == ["terminated_nonfinite"]
-    x = env.state()  # the reason is true of the state: not finite, or R has left SO(3)
+    x = env.sim.state.to_vector()[0]  # the reason is true of the state: not finite, or R has
+    # left SO(3)
     R = x[6:15].reshape(3, 3)
     assert not np.isfinite(x).all() or np.abs(R.T @ R - np.eye(3)).max() > SO3_DEFECT
     assert step < 400, "a diverged rotation must end the episode before it turns into NaN"
@@ -75,7 +76,8 @@ def test_huge_finite_start_state_resets_whole_and_ends_at_the_first_step():
     x = start_state((1e160, 0.0, -2.0))
     obs, info = env.reset(options={"state": x})
     assert env.agents == env.possible_agents and set(obs) == set(env.agents)
-    np.testing.assert_array_equal(env.state(), x)
+    np.testing.assert_array_equal(env.sim.state.to_vector()[0], x)  # exact, in float64
+    assert env.state()[0] == np.inf  # beyond float32's range
     # the reference is within metres of the origin: |e_p| is 1e160 to many digits
     assert info["quad_0"]["position_error"] == pytest.approx(1e160, rel=1e-9)
     assert all(np.isfinite(o).all() for o in obs.values())

@@ -14,9 +14,11 @@ thrusts.  The layout table is in ``cotransport_env.control.observation`` (``OBS_
 ``cotransport_env.control.observation.split_observation(obs)`` returns named parts.
 
 ## State space (centralised critics)
-``state()``: ``Box(-inf, inf, (18,), float64)``, the true payload state
+``state()``: ``Box(-inf, inf, (18,), float32)``, the true payload state
 ``[position(3) m, velocity(3) m/s, R row-major(9), body angular velocity(3) rad/s]``, inertial
-frame z down (``RigidState.to_vector``).
+frame z down (``RigidState.to_vector``), in float32 like the observations, since critics take
+both in one dtype (a finite state beyond float32's range reads as inf).  The exact float64
+state is ``env.sim.state.to_vector()[0]``; either is accepted as ``options={"state": x}``.
 
 ## Action space
 ``Box(-1, 1, (4,), float32)`` per agent, one entry per rotor of that robot (values outside are
@@ -191,7 +193,7 @@ class CoTransportParallelEnv(ParallelEnv):
                                    for a in self.possible_agents}
         self.action_spaces = {a: spaces.Box(-1.0, 1.0, (4,), np.float32)
                               for a in self.possible_agents}
-        self.state_space = spaces.Box(-np.inf, np.inf, (18,), np.float64)
+        self.state_space = spaces.Box(-np.inf, np.inf, (18,), np.float32)
         self._rng = np.random.default_rng()
         self._renderers: dict[str, object] = {}
         self._trail: list[np.ndarray] = []
@@ -321,8 +323,9 @@ class CoTransportParallelEnv(ParallelEnv):
         return a
 
     def state(self) -> np.ndarray:
-        """The true payload state, float64 (18,) (see the module docstring)."""
-        return self._task.sim.state.to_vector()[0].copy()
+        """The true payload state, float32 (18,) (see the module docstring)."""
+        with np.errstate(over="ignore"):
+            return self._task.sim.x[0].astype(np.float32)
 
     def render(self, mode: str | None = None) -> np.ndarray | None:
         """An RGB uint8 image (``"rgb_array"``), a window update (``"human"``) or None.

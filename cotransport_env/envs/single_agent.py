@@ -94,7 +94,7 @@ class CoTransportEnv(gym.Env):
         return np.concatenate([obs[a] for a in self.agents]).astype(np.float32, copy=False)
 
     def state(self) -> np.ndarray:
-        """The true payload state (18,) float64 (see ``cotransport_env.env``)."""
+        """The true payload state (18,) float32 (see ``cotransport_env.envs.parallel``)."""
         return self.par.state()
 
     def render(self) -> np.ndarray | None:
