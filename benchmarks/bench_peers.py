@@ -15,6 +15,11 @@ Entries (all at ``--copies`` environments of 8 agents, torch with one thread):
 - ``ours_task_all``: the same on all Numba threads (``numba.get_num_threads()``).
 - ``ours_sb3_vec``: the SB3 VecEnv view (what PPO sees), all threads.
 - ``dict_floor``: a dict-only ParallelEnv step of 8 agents (no physics; a B = 1 reference).
+- ``vmas_torchrl``: VMAS ``transport`` through TorchRL's ``VmasEnv`` (8 agents, one group),
+  ``step_and_maybe_reset`` of zero actions, as TorchRL's collectors step it.
+- ``ours_torchrl``: ``cotransport_env.integrations.torchrl.CoTransportTorchEnv`` (residual mode,
+  all Numba threads), stepped the same way; the last column of its row and of the printed
+  ``x VmasEnv`` line is against ``vmas_torchrl`` in the same window.
 """
 
 from __future__ import annotations
@@ -54,6 +59,45 @@ def vmas_entry(copies: int):  # noqa: ANN201 (a step closure or None)
     return lambda: env.step(acts)
 
 
+def torchrl_step(env):  # noqa: ANN201 (a step closure)
+    """``step_and_maybe_reset`` of zero actions, the collectors' call."""
+    import torch
+
+    td = env.reset()
+    zero = env.full_action_spec.zero()
+    state = {"td": td}
+
+    def step() -> None:
+        torch.set_num_threads(1)
+        td = state["td"].update(zero)
+        _, state["td"] = env.step_and_maybe_reset(td)
+    return step
+
+
+def vmas_torchrl_entry(copies: int):  # noqa: ANN201
+    try:
+        from torchrl.envs.libs.vmas import VmasEnv
+    except ImportError:
+        return None
+    try:
+        env = VmasEnv("transport", num_envs=copies, device="cpu", n_agents=AGENTS,
+                      continuous_actions=True, seed=0)
+    except ImportError:  # vmas absent
+        return None
+    return torchrl_step(env)
+
+
+def ours_torchrl_entry(copies: int):  # noqa: ANN201
+    try:
+        from cotransport_env.integrations.torchrl import CoTransportTorchEnv
+    except ImportError:
+        return None
+    env = CoTransportTorchEnv(copies, "paper_8quad", seed=0, action_mode="residual",
+                              max_steps=100_000)
+    step = torchrl_step(env)
+    return lambda: (numba.set_num_threads(numba.config.NUMBA_NUM_THREADS), step())
+
+
 def task_entry(copies: int, threads: int):  # noqa: ANN201
     cfg = load_config("paper_8quad", action_mode="residual", max_steps=100_000)
     task = TransportTask(cfg, copies)
@@ -85,7 +129,9 @@ def main() -> None:
     entries = {"vmas_transport": vmas_entry(args.copies),
                "ours_task_1thread": task_entry(args.copies, 1),
                "ours_task_all": task_entry(args.copies, all_threads),
-               "ours_sb3_vec": vec_entry(args.copies)}
+               "ours_sb3_vec": vec_entry(args.copies),
+               "vmas_torchrl": vmas_torchrl_entry(args.copies),
+               "ours_torchrl": ours_torchrl_entry(args.copies)}
     entries = {k: v for k, v in entries.items() if v is not None}
     floor = DictFloor(AGENTS)
     zero = {a: np.zeros(4, np.float32) for a in floor.agents}
@@ -111,7 +157,13 @@ def main() -> None:
     for k, v in med.items():
         ratio = v / med["vmas_transport"] if "vmas_transport" in med else float("nan")
         print(f"{k:<20} {v:15,.0f} {ratio:8.2f} {per_window.get(k, float('nan')):14.2f}")
+    torchrl_ratio = None
+    if {"vmas_torchrl", "ours_torchrl"} <= rates.keys():
+        torchrl_ratio = float(np.median(np.divide(rates["ours_torchrl"],
+                                                  rates["vmas_torchrl"])))
+        print(f"ours_torchrl x VmasEnv (median of window ratios): {torchrl_ratio:.2f}")
     write_result("peers", {"copies": args.copies, "windows": args.windows,
+                           "median_of_window_ratios_ours_torchrl_to_vmas_torchrl": torchrl_ratio,
                            "numba_threads": all_threads, "median_agent_steps_per_s": med,
                            "windows_agent_steps_per_s": rates,
                            "median_of_window_ratios_to_vmas": per_window,

@@ -52,7 +52,7 @@ from cotransport_env.envs.parallel import (
     TERMINATION_KEYS,
     notify_first_compile,
 )
-from cotransport_env.envs.task import TERMINATIONS, StepResult, TransportTask
+from cotransport_env.envs.task import TERMINATIONS, TransportTask
 from cotransport_env.physics.dynamics import STATE_DIM
 
 __all__ = ["CoTransportTorchEnv", "make_torchrl_env"]
@@ -138,57 +138,44 @@ class CoTransportTorchEnv(EnvBase):
         if len(ids):
             task.reset(rngs, ids)
         # Rows of copies not reset are taken from the caller's tensordict by TorchRL
-        # (``_update_during_reset``): their values here are the current ones, infos zero.
+        # (``_update_during_reset``): here they hold the current values and zero infos.
         with np.errstate(over="ignore"):
             e_p, e_R = task.sim.tracking_errors()
-        info = {k: torch.zeros(B, N, dtype=torch.bool) for k in BOOL_INFO}
-        info |= {k: torch.zeros(B, N) for k in REWARD_KEYS}
-        info["position_error"] = _per_agent(np.linalg.norm(e_p, axis=-1), N)
-        info["attitude_error"] = _per_agent(np.linalg.norm(e_R, axis=-1), N)
-        info["thrust"] = _tensor(task.sim.thrust, torch.float32)
-        info["nonfinite_replaced"] = torch.zeros(B, N, dtype=torch.int64)
-        no = torch.zeros(B, 1, dtype=torch.bool)
+        floats = np.zeros((B, len(FLOAT_INFO)), np.float32)
+        floats[:, 0], floats[:, 1] = _norm(e_p), _norm(e_R)
+        no = np.zeros((B, 1), bool)
+        info = _info_tensors(floats, np.zeros((B, len(TERMINATIONS)), bool), None, None,
+                             task.sim.thrust, np.zeros((B, N), np.int64))
         return self._pack(task.obs, info, None, no, no, no)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         actions = tensordict.get((self.group, "action")).detach().cpu().numpy()
         actions, replaced = self._check_actions(actions)
         res = self.task.step(actions)
-        return self._pack(res.obs, self._infos(res, replaced), res.reward,
-                          _tensor(res.terminated[:, None], torch.bool),
-                          _tensor(res.truncated[:, None], torch.bool),
-                          _tensor((res.terminated | res.truncated)[:, None], torch.bool))
-
-    # ------------------------------------------------------------------ packing
-    def _infos(self, res: StepResult, replaced: np.ndarray) -> dict[str, torch.Tensor]:
-        B, N = self.task.num_envs, self.num_agents
-        info = {"position_error": _per_agent(np.linalg.norm(res.e_p, axis=-1), N),
-                "attitude_error": _per_agent(np.linalg.norm(res.e_R, axis=-1), N),
-                "thrust": _tensor(res.thrust, torch.float32),
-                "nonfinite_replaced": torch.from_numpy(replaced)}
-        for key, term in zip(REWARD_KEYS, res.terms.values(), strict=True):
-            info[key] = _per_agent(term, N)
+        floats = np.empty((self.task.num_envs, len(FLOAT_INFO)), np.float32)
+        with np.errstate(over="ignore"):
+            floats[:, 0], floats[:, 1] = _norm(res.e_p), _norm(res.e_R)
+        for j, term in enumerate(res.terms.values(), start=2):
+            floats[:, j] = term
         flags = res.reason[:, None] == np.array(TERMINATIONS, dtype=object)  # (B, reasons)
-        for j, key in enumerate(TERMINATION_KEYS):
-            info[key] = _per_agent(flags[:, j], N, torch.bool)
-        no = torch.zeros(B, N, dtype=torch.bool)
-        info["feasible"] = no if res.feasible is None else _tensor(res.feasible, torch.bool)
-        info["fallback"] = no if res.fallback is None else _tensor(res.fallback, torch.bool)
-        return info
+        info = _info_tensors(floats, flags, res.feasible, res.fallback, res.thrust, replaced)
+        return self._pack(res.obs, info, res.reward, res.terminated[:, None],
+                          res.truncated[:, None], (res.terminated | res.truncated)[:, None])
 
     def _pack(self, obs: np.ndarray, info: dict, reward: np.ndarray | None,
-              terminated: torch.Tensor, truncated: torch.Tensor,
-              done: torch.Tensor) -> TensorDictBase:
+              terminated: np.ndarray, truncated: np.ndarray, done: np.ndarray) -> TensorDictBase:
         B, N = self.task.num_envs, self.num_agents
         with np.errstate(over="ignore"):  # a huge finite state overflows float32: inf
             state = self.task.sim.x.astype(np.float32)
-        agents = {"observation": _tensor(obs, torch.float32),
+        agents = {"observation": torch.from_numpy(np.array(obs, np.float32)),
                   "info": TensorDict(info, batch_size=(B, N))}
         if reward is not None:
-            agents["reward"] = _per_agent(reward, N).unsqueeze(-1)
+            agents["reward"] = torch.from_numpy(
+                np.repeat(reward.astype(np.float32)[:, None, None], N, axis=1))
         out = TensorDict({self.group: TensorDict(agents, batch_size=(B, N)),
-                          "state": torch.from_numpy(state), "done": done,
-                          "terminated": terminated, "truncated": truncated}, batch_size=(B,))
+                          "state": torch.from_numpy(state), "done": torch.from_numpy(done),
+                          "terminated": torch.from_numpy(terminated),
+                          "truncated": torch.from_numpy(truncated)}, batch_size=(B,))
         return out if self.device == torch.device("cpu") else out.to(self.device)
 
     def _check_actions(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -211,15 +198,29 @@ class CoTransportTorchEnv(EnvBase):
         return a, bad.sum(-1).astype(np.int64)
 
 
-def _tensor(a: np.ndarray, dtype: torch.dtype) -> torch.Tensor:
-    """A tensor of ``a`` in ``dtype`` (one whole-array copy, none if the dtype matches)."""
-    return torch.from_numpy(np.ascontiguousarray(a)).to(dtype)
+def _norm(v: np.ndarray) -> np.ndarray:
+    """Euclidean norms of the rows of (B, 3)."""
+    return np.sqrt(np.einsum("bi,bi->b", v, v))
 
 
-def _per_agent(v: np.ndarray, N: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
-    """(B,) per-copy values as (B, N), the same value for each robot (contiguous: TorchRL
-    writes into these tensors at partial resets)."""
-    return _tensor(v, dtype).unsqueeze(-1).expand(-1, N).contiguous()
+def _info_tensors(floats: np.ndarray, flags: np.ndarray, feasible: np.ndarray | None,
+                  fallback: np.ndarray | None, thrust: np.ndarray,
+                  replaced: np.ndarray) -> dict[str, torch.Tensor]:
+    """The info tensors (B, N[, 4]) from per-copy floats (B, FLOAT_INFO) and termination
+    flags (B, TERMINATIONS), per-robot allocation flags (B, N) (None: False) and thrusts
+    (B, N, 4): one copy into one buffer per dtype, each key a view of it."""
+    B, N = thrust.shape[:2]
+    f = torch.from_numpy(np.repeat(floats[:, None, :], N, axis=1))
+    b = np.zeros((B, N, len(BOOL_INFO)), bool)
+    if feasible is not None:
+        b[..., 0], b[..., 1] = feasible, fallback
+    b[..., 2:] = flags[:, None, :]
+    b = torch.from_numpy(b)
+    info = {k: f[..., j] for j, k in enumerate(FLOAT_INFO)}
+    info |= {k: b[..., j] for j, k in enumerate(BOOL_INFO)}
+    info["thrust"] = torch.from_numpy(thrust.astype(np.float32))
+    info["nonfinite_replaced"] = torch.from_numpy(replaced)
+    return info
 
 
 def make_torchrl_env(num_envs: int = 1, config: str | Path | Config | None = "paper_8quad",
