@@ -17,9 +17,9 @@ Entries (all at ``--copies`` environments of 8 agents, torch with one thread):
 - ``dict_floor``: a dict-only ParallelEnv step of 8 agents (no physics; a B = 1 reference).
 - ``vmas_torchrl``: VMAS ``transport`` through TorchRL's ``VmasEnv`` (8 agents, one group),
   ``step_and_maybe_reset`` of zero actions, as TorchRL's collectors step it.
-- ``ours_torchrl``: ``cotransport_env.integrations.torchrl.CoTransportTorchEnv`` (residual mode,
-  all Numba threads), stepped the same way; the last column of its row and of the printed
-  ``x VmasEnv`` line is against ``vmas_torchrl`` in the same window.
+- ``ours_torchrl_1thread``, ``ours_torchrl``: ``cotransport_env.integrations.torchrl.
+  CoTransportTorchEnv`` (residual mode) on one and on all Numba threads, stepped the same way;
+  the printed ``x VmasEnv`` lines are medians over windows of the ratio to ``vmas_torchrl``.
 """
 
 from __future__ import annotations
@@ -87,7 +87,7 @@ def vmas_torchrl_entry(copies: int):  # noqa: ANN201
     return torchrl_step(env)
 
 
-def ours_torchrl_entry(copies: int):  # noqa: ANN201
+def ours_torchrl_entry(copies: int, threads: int):  # noqa: ANN201
     try:
         from cotransport_env.integrations.torchrl import CoTransportTorchEnv
     except ImportError:
@@ -95,7 +95,7 @@ def ours_torchrl_entry(copies: int):  # noqa: ANN201
     env = CoTransportTorchEnv(copies, "paper_8quad", seed=0, action_mode="residual",
                               max_steps=100_000)
     step = torchrl_step(env)
-    return lambda: (numba.set_num_threads(numba.config.NUMBA_NUM_THREADS), step())
+    return lambda: (numba.set_num_threads(threads), step())
 
 
 def task_entry(copies: int, threads: int):  # noqa: ANN201
@@ -131,7 +131,8 @@ def main() -> None:
                "ours_task_all": task_entry(args.copies, all_threads),
                "ours_sb3_vec": vec_entry(args.copies),
                "vmas_torchrl": vmas_torchrl_entry(args.copies),
-               "ours_torchrl": ours_torchrl_entry(args.copies)}
+               "ours_torchrl_1thread": ours_torchrl_entry(args.copies, 1),
+               "ours_torchrl": ours_torchrl_entry(args.copies, all_threads)}
     entries = {k: v for k, v in entries.items() if v is not None}
     floor = DictFloor(AGENTS)
     zero = {a: np.zeros(4, np.float32) for a in floor.agents}
@@ -157,13 +158,13 @@ def main() -> None:
     for k, v in med.items():
         ratio = v / med["vmas_transport"] if "vmas_transport" in med else float("nan")
         print(f"{k:<20} {v:15,.0f} {ratio:8.2f} {per_window.get(k, float('nan')):14.2f}")
-    torchrl_ratio = None
-    if {"vmas_torchrl", "ours_torchrl"} <= rates.keys():
-        torchrl_ratio = float(np.median(np.divide(rates["ours_torchrl"],
-                                                  rates["vmas_torchrl"])))
-        print(f"ours_torchrl x VmasEnv (median of window ratios): {torchrl_ratio:.2f}")
+    torchrl_ratio = {}
+    for k in ("ours_torchrl_1thread", "ours_torchrl"):
+        if {"vmas_torchrl", k} <= rates.keys():
+            torchrl_ratio[k] = float(np.median(np.divide(rates[k], rates["vmas_torchrl"])))
+            print(f"{k} x VmasEnv (median of window ratios): {torchrl_ratio[k]:.2f}")
     write_result("peers", {"copies": args.copies, "windows": args.windows,
-                           "median_of_window_ratios_ours_torchrl_to_vmas_torchrl": torchrl_ratio,
+                           "median_of_window_ratios_to_vmas_torchrl": torchrl_ratio,
                            "numba_threads": all_threads, "median_agent_steps_per_s": med,
                            "windows_agent_steps_per_s": rates,
                            "median_of_window_ratios_to_vmas": per_window,

@@ -116,6 +116,12 @@ def test_nonfinite_actions_raise_or_are_replaced_and_counted():
     assert replaced.tolist() == [[0, 0, 0, 0], [0, 0, 1, 0]]
 
 
+def test_step_before_reset_is_refused():
+    env = CoTransportTorchEnv(2, "paper_8quad", **SMALL)
+    with pytest.raises(RuntimeError, match=r"reset\(\) first"):
+        env.step(env.full_action_spec.zero())
+
+
 def test_bad_arguments_name_the_field():
     with pytest.raises(ValueError, match="num_envs = 0"):
         CoTransportTorchEnv(0)

@@ -95,6 +95,7 @@ class CoTransportTorchEnv(EnvBase):
         self.max_steps = self.config.sim.max_steps
         self._residual = self.task.controller is not None
         self._pending: list[np.random.Generator | None] = [None] * self.task.num_envs
+        self._was_reset = False
         self._make_specs()
         if seed is not None:
             self.set_seed(seed)
@@ -137,6 +138,7 @@ class CoTransportTorchEnv(EnvBase):
             self._pending[m] = None
         if len(ids):
             task.reset(rngs, ids)
+        self._was_reset = True
         # Rows of copies not reset are taken from the caller's tensordict by TorchRL
         # (``_update_during_reset``): here they hold the current values and zero infos.
         with np.errstate(over="ignore"):
@@ -149,6 +151,8 @@ class CoTransportTorchEnv(EnvBase):
         return self._pack(task.obs, info, None, no, no, no)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if not self._was_reset:
+            raise RuntimeError("step() before reset(): call reset() first")
         actions = tensordict.get((self.group, "action")).detach().cpu().numpy()
         actions, replaced = self._check_actions(actions)
         res = self.task.step(actions)
@@ -157,7 +161,9 @@ class CoTransportTorchEnv(EnvBase):
             floats[:, 0], floats[:, 1] = _norm(res.e_p), _norm(res.e_R)
         for j, term in enumerate(res.terms.values(), start=2):
             floats[:, j] = term
-        flags = res.reason[:, None] == np.array(TERMINATIONS, dtype=object)  # (B, reasons)
+        flags = np.zeros((self.task.num_envs, len(TERMINATIONS)), bool)
+        ended = np.flatnonzero(res.terminated)  # reasons are names: compare only those
+        flags[ended] = res.reason[ended, None] == np.array(TERMINATIONS, dtype=object)
         info = _info_tensors(floats, flags, res.feasible, res.fallback, res.thrust, replaced)
         return self._pack(res.obs, info, res.reward, res.terminated[:, None],
                           res.truncated[:, None], (res.terminated | res.truncated)[:, None])
@@ -167,7 +173,7 @@ class CoTransportTorchEnv(EnvBase):
         B, N = self.task.num_envs, self.num_agents
         with np.errstate(over="ignore"):  # a huge finite state overflows float32: inf
             state = self.task.sim.x.astype(np.float32)
-        agents = {"observation": torch.from_numpy(np.array(obs, np.float32)),
+        agents = {"observation": torch.from_numpy(np.asarray(obs, np.float32)),
                   "info": TensorDict(info, batch_size=(B, N))}
         if reward is not None:
             agents["reward"] = torch.from_numpy(
