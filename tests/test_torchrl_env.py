@@ -27,7 +27,10 @@ def test_check_env_specs_and_rollout_truncates_at_max_steps(mode):
     check_env_specs(env)
     assert env.batch_size == (3,) and env.reset_keys == ["_reset"]
     assert env.full_observation_spec["state"].dtype == torch.float32
+    first = env.reset()
+    kept = first.clone()
     td = env.rollout(30, break_when_any_done=False)
+    assert (first == kept).all(), "a step changed the tensors of an earlier reset"
     assert td["next", "agents", "observation"].shape == (3, 30, 4, 44)
     assert set(td["next", "agents", "info"].keys()) == set(INFO_KEYS)
     assert td["next", "state"].dtype == torch.float32

@@ -93,7 +93,6 @@ class CoTransportTorchEnv(EnvBase):
         self.num_agents = self.task.num_robots
         self.agent_names = [f"quad_{i}" for i in range(self.num_agents)]
         self.max_steps = self.config.sim.max_steps
-        self._residual = self.task.controller is not None
         self._pending: list[np.random.Generator | None] = [None] * self.task.num_envs
         self._was_reset = False
         self._make_specs()
@@ -148,7 +147,7 @@ class CoTransportTorchEnv(EnvBase):
         no = np.zeros((B, 1), bool)
         info = _info_tensors(floats, np.zeros((B, len(TERMINATIONS)), bool), None, None,
                              task.sim.thrust, np.zeros((B, N), np.int64))
-        return self._pack(task.obs, info, None, no, no, no)
+        return self._pack(task.obs.copy(), info, None, no, no, no)  # the task steps task.obs
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         if not self._was_reset:
