@@ -72,6 +72,9 @@ def dense_wrench(traj, n=20011):
 def test_algorithm1_on_reproduction_waypoints():
     res = optimize_durations(FIG5_WAYPOINTS, mass=M, inertia=J, gravity=G, progress=False)
     assert res.success and res.penalty == 0.0 and res.status == 0 and res.converged
+    # the stored course (the `waypoints` reference) is what the algorithm returns today
+    np.testing.assert_allclose(res.durations, FIG5_DURATIONS, rtol=1e-5)
+    assert len(res.waypoints) == len(FIG5_WAYPOINTS) and not res.notes  # nothing inserted
     assert "feasible" in res.message and "NOT" not in res.message
     assert res.total_time < res.initial_total_time
     assert res.history and res.nfev > 0
@@ -128,15 +131,19 @@ def test_snap_and_time_objective_closed_form():
 def test_result_independent_of_and_monotone_in_t_max():
     start = optimize_durations(FIG5_WAYPOINTS, per_segment=32, max_seconds=0.0, progress=False)
     longest = float(np.max(start.initial_durations))  # the scaled length-proportional start
-    totals = []
+    totals, fixed = [], None
     for factor in (1.02, 1.5, 5.0):
         res = optimize_durations(FIG5_WAYPOINTS, t_max=factor * longest, per_segment=32,
                                  progress=False)
         assert res.success and np.all(res.durations <= factor * longest)
         totals.append(res.total_time)
+        if factor == 1.02:
+            assert len(res.waypoints) > len(FIG5_WAYPOINTS)  # the bound binds: a leg is cut
+            fixed = optimize_durations(FIG5_WAYPOINTS, t_max=factor * longest, per_segment=32,
+                                       insert=False, progress=False)
     assert all(b <= a * (1 + 1e-3) for a, b in zip(totals, totals[1:], strict=False))
-    assert max(totals[1:]) <= 1.02 * min(totals[1:])
-    assert totals[0] > 1.02 * totals[-1]  # where T_max binds it costs time: the test can fail
+    assert max(totals) <= 1.02 * min(totals)  # cut where T_max binds: the total barely moves
+    assert fixed.success and fixed.total_time > 1.02 * totals[-1]  # without the cut it costs
 
 
 def corridor_course():
@@ -181,7 +188,8 @@ def test_infeasible_geometry_is_reported():
     # ratios keeps the min-snap overshoot out, and the result says so
     W = np.array([[0.0, 0.0, -2.0], [3.0, 0.0, -2.0], [3.0, 3.0, -2.0]])
     box = ob.as_corners([{"min": [3.75, -2.0, -3.0], "max": [5.0, 2.0, -1.0]}])
-    res = optimize_durations(W, obstacles=box, per_segment=32, max_outer=3, progress=False)
+    res = optimize_durations(W, obstacles=box, per_segment=32, max_outer=3, insert=False,
+                             progress=False)
     assert not res.success and "NOT feasible" in res.message and "clearance" in res.message
 
 
@@ -278,6 +286,23 @@ def test_consecutive_waypoints_at_the_same_point_limit():
     with pytest.raises(ValueError, match=r"waypoints\[1\]"):
         check_waypoints(w * [0.999, 1, 1])
 
+
+@pytest.mark.parametrize("length", [1e-6, 1e-5, 1e-4, 1e-3])
+def test_short_single_segment_closed_form(length):
+    """A leg of 1e-6..1e-3 m used to end with durations inf (the start's stretch was capped
+    at 1e3).  Horizontal: the tilt rate drives the torque, |tau| = J_xx D max|h''''| / (g T^4)
+    to first order in D, so T* = (J_xx D max|h''''| / (g tau_max))^(1/4).  Vertical: the band
+    |f - m g| <= 0.5 N gives T* = sqrt(m D max|h''| / 0.5), raised to t_min = 0.05 s."""
+    flat = optimize_durations(np.array([[0.0, 0.0, -2.0], [length, 0.0, -2.0]]),
+                              progress=False)
+    expected = (J[0] * length * smoothstep_extreme(4) / (G * 0.01)) ** 0.25
+    assert flat.success and np.all(np.isfinite(flat.durations))
+    np.testing.assert_allclose(flat.total_time, expected, rtol=1e-3)
+    D = 2 * length  # a vertical step of 1e-6 m rounds below SAME_POINT at z = -2
+    up = optimize_durations(np.array([[0.0, 0.0, -2.0], [0.0, 0.0, -2.0 + D]]), progress=False)
+    assert up.success
+    np.testing.assert_allclose(up.total_time, max(0.05, np.sqrt(M * D * smoothstep_extreme(2)
+                                                                / 0.5)), rtol=1e-4)
 
 @pytest.mark.slow
 def test_algorithm1_cluttered_course():

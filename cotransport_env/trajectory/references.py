@@ -275,6 +275,34 @@ def random_course(seed: int, duration: float, scale: float = 1.0, period: float 
     return traj.time_scaled(slow) if slow > 1.0 else traj
 
 
+
+RANDOM_WAYPOINT_GAP = 1.0  # m, smallest distance between consecutive random waypoints
+
+
+def random_waypoints(seed: int) -> np.ndarray:
+    """A seeded random waypoint course for Algorithm 1, drawn from ``default_rng(seed)``.
+
+    5 to 8 waypoints (drawn), uniform in a box of side ``L`` (drawn uniform in 10-20 m) in x
+    and y and ``L / 4`` in altitude above 1 m (m, inertial, z down), consecutive ones at least
+    :data:`RANDOM_WAYPOINT_GAP` apart (redrawn otherwise).
+
+    Returns:
+        Shape (n, 3), n in 5..8.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed = {seed!r} is invalid; allowed: an integer >= 0")
+    rng = np.random.default_rng(int(seed))
+    n, side = int(rng.integers(5, 9)), float(rng.uniform(10.0, 20.0))
+    box = np.array([side, side, side / 4])
+    points = [rng.uniform(0.0, 1.0, 3) * box]
+    while len(points) < n:
+        p = rng.uniform(0.0, 1.0, 3) * box
+        if np.linalg.norm(p - points[-1]) >= RANDOM_WAYPOINT_GAP:
+            points.append(p)
+    w = np.array(points)
+    w[:, 2] = -1.0 - w[:, 2]
+    return w
+
 # ---------------------------------------------------------------------------------------------
 # Stored waypoint courses.  The paper's waypoints came from FMT* and are not published: these are
 # our choices (inertial, z down, m), flown as min-snap trajectories (eq. 34).  The optimised

@@ -1,0 +1,276 @@
+"""The constraint model of Algorithm 1: the normalised violation ``delta(t)`` (eq. 35).
+
+Every constraint is sampled densely along the whole trajectory and normalised so that it is
+dimensionless and ``<= 0`` where met:
+
+- wrench (speed dependent): open loop ``(f - f_hi) / h``, ``(f_lo - f) / h`` with
+  ``h = (f_hi - f_lo) / 2`` and ``(|tau| - tau_max) / tau_max``; closed loop the same with the
+  bounds of eqs. (29)-(31) in place of the nominal values;
+- corridor (geometric): ``(d - radius) / radius``, ``d`` the distance of the position from the
+  waypoint polyline;
+- clearance (geometric): ``(margin - c) / R`` with ``c`` the distance of the payload disc
+  (radius ``R``, tilted along the flatness ``b3``) from the boxes
+  (:mod:`cotransport_env.obstacles`).
+
+The penalty of Algorithm 1 is ``P = max(max_t delta(t), 0)`` (:func:`penalty_of`).  A min-snap
+trajectory keeps its path under a uniform time scaling (eq. 34 is invariant to it), so the
+smallest wrench-feasible scaling (:func:`stretch_factor`) needs no re-solve: the derivatives at
+the samples are computed once and rescaled (``d^k sigma / dt^k`` by ``s^-k``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+from scipy.optimize import brentq
+
+from .. import obstacles as obst
+from ..control.se3 import thrust_direction_derivatives
+from ..feasibility import ClosedLoopParams, closed_loop_wrench_bounds
+from .flatness import NominalWrench, is_isotropic_about_z, nominal_wrench
+from .polynomial import PiecewisePolynomial
+
+GEOMETRY_MARGIN = 0.005  # m, corridor and clearance tightened while optimising (optimize.py)
+GEOMETRIC = ("corridor", "clearance")  # constraint families a time scaling cannot fix
+FAMILIES = ("wrench", *GEOMETRIC)
+FACTOR_MAX = 2.0**20  # stretch_factor looks for factors in [2^-20, 2^20]
+
+
+@dataclass(frozen=True)
+class WrenchBox:
+    """Bounds on the net wrench of the assembly: thrust in [f_lo, f_hi] N, |tau| <= tau_max N m.
+
+    Fig. 5-7 use ``[m g - 0.5, m g + 0.5]`` N and 0.01 N m (see :func:`fig5_box`).
+    """
+
+    f_lo: float
+    f_hi: float
+    tau_max: float
+
+
+def fig5_box(mass: float = 2.0, gravity: float = 9.8) -> WrenchBox:
+    """The fixed inner approximation of Fig. 5-7: ``f in [m g - 0.5, m g + 0.5]``, 0.01 N m."""
+    return WrenchBox(mass * gravity - 0.5, mass * gravity + 0.5, 0.01)
+
+
+@dataclass(frozen=True)
+class Constraints:
+    """Everything ``delta(t)`` needs.  Wrench part: bounds, model and mode; geometric part:
+    corridor radius about the waypoint polyline and the box obstacles for the payload disc.
+
+    Attributes:
+        box: net-wrench bounds.
+        mass, inertia, gravity: kg, ``J`` (3,) diagonal or (3, 3) kg m^2, m/s^2.
+        mode: ``"open_loop"`` or ``"closed_loop"`` (eqs. 29-31 with ``closed_loop`` params).
+        polyline: waypoint positions (n+1, 3), m, inertial.
+        corridor: largest distance from ``polyline``, m, or ``None`` for no corridor.
+        obstacles: boxes (K, 2, 3), m, inertial, z down (:func:`obstacles.as_corners`).
+        payload_radius, payload_thickness: the disc, m.
+        clearance: smallest allowed disc-to-box distance, m.
+    """
+
+    box: WrenchBox
+    mass: float = 2.0
+    inertia: np.ndarray = field(default_factory=lambda: np.array([0.17, 0.17, 0.34]))
+    gravity: float = 9.8
+    mode: str = "open_loop"
+    closed_loop: ClosedLoopParams | None = None
+    polyline: np.ndarray | None = None
+    corridor: float | None = None
+    obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 3)))
+    payload_radius: float = 0.7
+    payload_thickness: float = 0.1
+    clearance: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("open_loop", "closed_loop"):
+            raise ValueError(f"mode must be 'open_loop' or 'closed_loop', got {self.mode!r}")
+        if self.corridor is not None and not self.corridor > 0:
+            raise ValueError(f"corridor must be > 0 m or None, got {self.corridor}")
+        if not self.clearance >= 0:
+            raise ValueError(f"clearance must be >= 0 m, got {self.clearance}")
+
+    @cached_property
+    def isotropic(self) -> bool:
+        """``J = diag(a, a, b)``: the torque is ``a dw`` and needs no yaw (flatness.py)."""
+        return is_isotropic_about_z(self.inertia)
+
+
+def sample_times(traj: PiecewisePolynomial, per_segment: int) -> np.ndarray:
+    """``per_segment`` evenly spaced times in every segment plus the end, s, increasing."""
+    tau = np.arange(per_segment) / per_segment
+    t = traj.breaks[:-1, None] + traj.durations[:, None] * tau
+    return np.append(t.reshape(-1), traj.duration)
+
+
+def wrench_delta(thrust: np.ndarray, torque_norm: np.ndarray, jerk: np.ndarray,
+                 omega_dot: np.ndarray, c: Constraints) -> np.ndarray:
+    """Normalised wrench violation (<= 0 where met) from the nominal thrust (N), ``|tau|``
+    (N m), jerk (m/s^3, (..., 3)) and ``dw`` (rad/s^2, (..., 3)); shape that of ``thrust``."""
+    if c.mode == "open_loop":
+        lo = hi = thrust
+        tau = torque_norm
+    else:
+        params = c.closed_loop if c.closed_loop is not None else ClosedLoopParams()
+        cl = closed_loop_wrench_bounds(params, c.mass, c.inertia, thrust, jerk, omega_dot)
+        lo, hi, tau = cl.thrust_lo, cl.thrust_hi, cl.torque
+    half = 0.5 * (c.box.f_hi - c.box.f_lo)
+    return np.maximum.reduce([(hi - c.box.f_hi) / half, (c.box.f_lo - lo) / half,
+                              (tau - c.box.tau_max) / c.box.tau_max])
+
+
+def _nominal_delta(nom: NominalWrench, c: Constraints) -> np.ndarray:
+    return wrench_delta(nom.thrust, np.linalg.norm(nom.torque, axis=-1), nom.jerk,
+                        nom.omega_dot, c)
+
+
+def violation(traj: PiecewisePolynomial, box: WrenchBox, mass: float, inertia: np.ndarray,
+              gravity: float = 9.8, mode: str = "open_loop", closed_loop: Any = None,
+              per_segment: int = 64) -> np.ndarray:
+    """Normalised wrench violation ``delta(t)`` at the samples (<= 0 where satisfied).
+
+    Args:
+        traj: reference, inertial, m.
+        box: net-wrench bounds.
+        mass, inertia, gravity: assembly mass (kg), ``J`` (kg m^2), g (m/s^2).
+        mode: ``"open_loop"`` (nominal wrench from flatness) or ``"closed_loop"`` (eqs. 29-31).
+        closed_loop: :class:`cotransport_env.feasibility.ClosedLoopParams` for closed loop.
+        per_segment: samples per segment.
+
+    Returns:
+        Shape (n_samples,).
+    """
+    c = Constraints(box, mass, np.asarray(inertia, float), gravity, mode, closed_loop)
+    t = sample_times(traj, per_segment)
+    return _nominal_delta(nominal_wrench(traj, t, mass, c.inertia, gravity), c)
+
+
+def _worst(delta: np.ndarray) -> float:
+    return float(np.max(delta)) if np.all(np.isfinite(delta)) else np.inf
+
+
+def violations(traj: PiecewisePolynomial, c: Constraints, per_segment: int = 64,
+               wrench: bool = True) -> dict[str, float]:
+    """Worst normalised violation of each constraint family at the samples (<= 0: met).
+
+    Returns:
+        ``{"wrench", "corridor", "clearance"}`` (dimensionless, see the module docstring;
+        ``-inf`` for an absent family) and ``"corridor_m"`` (largest distance from the
+        polyline, m) and ``"clearance_m"`` (smallest disc-to-box distance, m).
+        ``wrench=False``: the geometric families only (``"wrench"`` is ``-inf``).
+    """
+    per = segment_violations(traj, c, per_segment, wrench)
+    out = {k: float(np.max(v)) for k, v in per.items()}
+    out["wrench"] = _worst(per["wrench"]) if wrench else -np.inf
+    out["clearance_m"] = float(np.min(per["clearance_m"]))
+    return out
+
+
+def segment_violations(traj: PiecewisePolynomial, c: Constraints, per_segment: int = 64,
+                       wrench: bool = True) -> dict[str, np.ndarray]:
+    """:func:`violations` per segment: each family's worst value, shape (n_segments,).
+
+    The end sample counts for the last segment; a sample at a junction belongs to the
+    segment that starts there.  ``wrench=False`` leaves the wrench out (``-inf``), and with it
+    the flatness evaluation where no obstacle needs the disc's tilt.
+    """
+    t = sample_times(traj, per_segment)
+    n = traj.n_segments
+    nom = (nominal_wrench(traj, t, c.mass, c.inertia, c.gravity)
+           if wrench or len(c.obstacles) else None)
+
+    def per_seg(x: np.ndarray, reduce: Any = np.max) -> np.ndarray:
+        body = reduce(x[:-1].reshape(n, per_segment), axis=1)
+        body[-1] = reduce([body[-1], x[-1]])
+        return body
+
+    out = {"wrench": per_seg(_nominal_delta(nom, c)) if wrench else np.full(n, -np.inf),
+           "corridor": np.full(n, -np.inf), "clearance": np.full(n, -np.inf),
+           "corridor_m": np.zeros(n), "clearance_m": np.full(n, np.inf)}
+    pos = traj.evaluate(t)[:, :3]
+    if c.polyline is not None:
+        out["corridor_m"] = per_seg(obst.polyline_distance(pos, c.polyline))
+        if c.corridor is not None:
+            out["corridor"] = (out["corridor_m"] - c.corridor) / c.corridor
+    if len(c.obstacles):
+        gap = obst.disc_clearance(pos, c.obstacles, c.payload_radius, c.payload_thickness,
+                                  axes=nom.b3)
+        out["clearance_m"] = per_seg(gap, np.min)
+        out["clearance"] = (c.clearance - out["clearance_m"]) / c.payload_radius
+    return out
+
+
+def penalty_of(v: dict[str, Any], families: tuple[str, ...] = FAMILIES) -> float:
+    """``P = max(max over the families, 0)`` of a :func:`violations` dict."""
+    return max(max(float(np.max(v[k])) for k in families), 0.0)
+
+
+def scaled_wrench_max(traj: PiecewisePolynomial, c: Constraints, per_segment: int = 64,
+                      ) -> Any:
+    """``g(s)``: the worst wrench violation of ``traj.time_scaled(s)`` at the samples, for an
+    array of factors ``s`` (K,) at once; returns (K,), ``inf`` where not finite.
+
+    The samples sit at the same fractions of every segment for any ``s``, so the derivatives
+    are computed once: ``acc / s^2``, ``jerk / s^3``, ``snap / s^4``.  An inertia that is not
+    isotropic about z needs the integrated yaw, which changes with ``s``: that case re-samples
+    the scaled trajectory.
+    """
+    if not c.isotropic:
+        def g_serial(s: np.ndarray) -> np.ndarray:
+            return np.array([_worst(_nominal_delta(nominal_wrench(
+                traj.time_scaled(x), sample_times(traj.time_scaled(x), per_segment), c.mass,
+                c.inertia, c.gravity), c)) for x in np.atleast_1d(s)])
+        return g_serial
+    d = traj.derivatives(sample_times(traj, per_segment), 4)[2:, :, :3]  # (3, N, 3)
+    a = float(np.asarray(c.inertia, float).reshape(-1)[0])
+    up = c.gravity * np.array([0.0, 0.0, 1.0])
+
+    def g(s: np.ndarray) -> np.ndarray:
+        s = np.atleast_1d(np.asarray(s, float))[:, None, None]
+        acc, jerk, snap = d[0] / s**2, d[1] / s**3, d[2] / s**4
+        b3, _, d2b3 = thrust_direction_derivatives(acc, jerk, snap, c.gravity)
+        along = np.sum(b3 * d2b3, axis=-1)  # |b3 x d2b3|^2 = |d2b3|^2 - (b3 . d2b3)^2
+        dw = np.sqrt(np.maximum(np.sum(d2b3 * d2b3, axis=-1) - along * along, 0.0))
+        thrust = c.mass * np.sqrt(np.sum((up - acc) ** 2, axis=-1))
+        delta = wrench_delta(thrust, a * dw, np.sqrt(np.sum(jerk * jerk, axis=-1)), dw, c)
+        worst = np.max(delta, axis=1)
+        return np.where(np.all(np.isfinite(delta), axis=1), worst, np.inf)
+    return g
+
+
+def stretch_factor(traj: PiecewisePolynomial, c: Constraints, per_segment: int = 64,
+                   factor_max: float = FACTOR_MAX, guess: float = 1.0) -> float:
+    """Smallest uniform time factor ``s`` with zero wrench violation at the samples.
+
+    ``traj.time_scaled(s)`` is the min-snap trajectory of the durations ``s T`` (eq. 34 is
+    invariant to a common time scale), so no re-solve is needed.  The bracket grows from
+    ``guess`` by factors 1.03, 1.06, 1.12, ... (a good guess, such as the factor of a nearby
+    trajectory, brackets in one or two evaluations), then Brent's root finder locates the
+    boundary; the returned factor meets the bounds.  ``inf`` if ``factor_max`` does not;
+    ``1 / factor_max`` if that already does.
+    """
+    g = scaled_wrench_max(traj, c, per_segment)
+
+    def g1(s: float) -> float:
+        return min(float(g(np.array([s]))[0]), 1e300)  # brentq needs finite values
+
+    s0 = float(np.clip(guess, 1.0 / factor_max, factor_max))
+    step, ok = 1.03, g1(s0) <= 0.0
+    lo, hi = (max(s0 / step, 1.0 / factor_max), s0) if ok else (s0, min(s0 * step, factor_max))
+    while (g1(lo) <= 0.0) if ok else (g1(hi) > 0.0):
+        if ok and lo <= 1.0 / factor_max:
+            return lo
+        if not ok and hi >= factor_max:
+            return np.inf
+        step *= step
+        lo, hi = ((max(lo / step, 1.0 / factor_max), lo) if ok
+                  else (hi, min(hi * step, factor_max)))
+    s = brentq(g1, lo, hi, xtol=1e-12 * lo, rtol=1e-10)
+    for _ in range(60):  # step to the feasible side of the boundary
+        if g1(s) <= 0.0:
+            return float(s)
+        s = min(s * (1.0 + 1e-9) + 1e-12 * lo, hi)
+    return hi

@@ -1,0 +1,137 @@
+"""Waypoint insertion for Algorithm 1: split legs on their straight line (Richter, Bry, Roy).
+
+Two things no choice of segment times can fix, and that an extra waypoint on the leg's straight
+line does fix:
+
+- a min-snap segment that bulges out of its corridor (or into an obstacle): the path between
+  sparse waypoints is set by the time ratios alone, and near a sharp corner no ratio keeps it
+  close.  A midpoint halves the free length, and the overshoot shrinks with it (Richter, Bry
+  and Roy 2013, Sec. 5: "add a waypoint halfway along the straight line and re-solve");
+- a leg that needs more than ``T_max``: a piece of a leg can be flown in less time than the
+  whole, so a leg split into ``k`` pieces fits under ``T_max`` however long it is.
+
+A point on the straight line between two waypoints lies on the waypoint polyline, so the
+corridor (about the user's polyline) is the same for the refined set.  A min-snap trajectory
+through an extra point that it already passes at the matching time is unchanged (the old one is
+feasible for the new problem and optimal for a larger one), so a split costs time only where the
+path has to move towards the line.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .constraints import Constraints, segment_violations, stretch_factor
+from .minsnap import min_snap
+
+MAX_SEGMENT_FACTOR = 16  # the refined set has at most this many times the user's segments
+
+
+def leg_lengths(waypoints: np.ndarray) -> np.ndarray:
+    """Length of every leg, m, shape (n,)."""
+    return np.linalg.norm(np.diff(np.asarray(waypoints, float)[:, :3], axis=0), axis=1)
+
+
+def initial_durations(waypoints: np.ndarray) -> np.ndarray:
+    """Times proportional to the segment lengths (s per m, before scaling), shape (n,).
+
+    Segments shorter than a tenth of the mean length get a tenth of the mean.
+    """
+    length = leg_lengths(waypoints)
+    return np.maximum(length, 0.1 * max(float(np.mean(length)), 1e-3))
+
+
+def start_durations(waypoints: np.ndarray, c: Constraints, per_segment: int,
+                    t_min: float) -> np.ndarray:
+    """Algorithm 1's start: :func:`initial_durations` scaled uniformly to the smallest factor
+    with zero wrench violation at the samples, then raised to ``t_min``; s, shape (n,)."""
+    alpha = initial_durations(waypoints)
+    s = stretch_factor(min_snap(waypoints, alpha), c, per_segment)
+    if not np.isfinite(s):
+        raise RuntimeError("Algorithm 1: no uniform time scaling of the start meets the wrench "
+                           "bounds (the box excludes hover?)")
+    return np.maximum(s * alpha, t_min)
+
+
+def leg_times_alone(waypoints: np.ndarray, c: Constraints, per_segment: int) -> np.ndarray:
+    """Shortest time of every leg flown alone, at rest at both ends, within the wrench bounds
+    at the samples (one min-snap segment stretched to the bound), s, shape (n,)."""
+    w = np.asarray(waypoints, float)
+    return np.array([stretch_factor(min_snap(w[i: i + 2], np.ones(1)), c, per_segment)
+                     for i in range(len(w) - 1)])
+
+
+def split(waypoints: np.ndarray, owner: np.ndarray, durations: np.ndarray,
+          pieces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split segment ``i`` into ``pieces[i]`` equal pieces on its straight line.
+
+    Args:
+        waypoints: (n+1, 3 or 4); yaw (if any) is interpolated linearly too.
+        owner: (n,) index of the user's leg each segment lies on.
+        durations: (n,) s; a split segment's time is shared equally.
+        pieces: (n,) integers >= 1.
+
+    Returns:
+        The refined waypoints (m+1, ...), owners (m,) and durations (m,), m = sum(pieces).
+    """
+    points, owners, times = [waypoints[:1]], [], []
+    for i, k in enumerate(np.asarray(pieces, int)):
+        f = np.arange(1, k + 1)[:, None] / k
+        points.append(waypoints[i] + f * (waypoints[i + 1] - waypoints[i]))
+        owners += [owner[i]] * k
+        times += [durations[i] / k] * k
+    points = np.vstack(points)
+    points[np.cumsum(pieces)] = waypoints[1:]  # the user's points exactly, not re-rounded
+    return points, np.array(owners), np.array(times)
+
+
+def pieces_for_start(waypoints: np.ndarray, durations: np.ndarray, c: Constraints,
+                     per_segment: int, t_max: float) -> np.ndarray:
+    """How many pieces each segment of the start needs: ``ceil(T_i / T_max)`` for a segment
+    longer than ``T_max``, 2 for one that leaves the corridor or meets an obstacle, else 1."""
+    need = np.maximum(np.ceil(durations / t_max - 1e-12), 1).astype(int)
+    if c.corridor is not None or len(c.obstacles):
+        v = segment_violations(min_snap(waypoints, durations), c, per_segment)
+        out = (v["corridor"] > 0.0) | (v["clearance"] > 0.0)
+        need = np.where(out, np.maximum(need, 2), need)
+    return need
+
+
+def refine_start(waypoints: np.ndarray, c: Constraints, per_segment: int, t_min: float,
+                 t_max: float, max_segments: int,
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """Insert waypoints until the start (:func:`start_durations`) has every segment within
+    ``T_max`` and inside the corridor and clear of the obstacles at the samples.
+
+    Returns:
+        Refined waypoints (m+1, ...), owners (m,) (the user's leg of each segment), the start
+        durations (m,) s, and whether the start met everything before ``max_segments``.
+    """
+    w = np.asarray(waypoints, float)
+    owner = np.arange(len(w) - 1)
+    T = start_durations(w, c, per_segment, t_min)
+    while True:
+        pieces = pieces_for_start(w, T, c, per_segment, t_max)
+        if np.all(pieces == 1):
+            return w, owner, T, True
+        if int(np.sum(pieces)) > max_segments:
+            return w, owner, T, False
+        w, owner, _ = split(w, owner, T, pieces)
+        T = start_durations(w, c, per_segment, t_min)
+
+
+def legs_over(alone: np.ndarray, waypoints: np.ndarray, t_max: float) -> list[str]:
+    """One sentence per leg whose :func:`leg_times_alone` exceeds ``T_max``."""
+    length = leg_lengths(waypoints)
+    return [f"leg {i} (waypoints[{i}] -> waypoints[{i + 1}], {length[i]:.3g} m) needs "
+            f"{alone[i]:.3g} s on its own, more than T_max = {t_max:g} s"
+            for i in np.flatnonzero(alone > t_max)]
+
+
+def max_segments_for(n_legs: int, t_max: float, alone: np.ndarray) -> int:
+    """Segment budget of the refinement: :data:`MAX_SEGMENT_FACTOR` per leg, and enough for
+    every leg to fit under ``T_max`` twice over."""
+    fit = sum(math.ceil(2 * a / t_max) for a in alone if np.isfinite(a))
+    return max(MAX_SEGMENT_FACTOR * n_legs, fit)
