@@ -129,21 +129,23 @@ def test_snap_and_time_objective_closed_form():
 
 @pytest.mark.slow
 def test_result_independent_of_and_monotone_in_t_max():
-    start = optimize_durations(FIG5_WAYPOINTS, per_segment=32, max_seconds=0.0, progress=False)
-    longest = float(np.max(start.initial_durations))  # the scaled length-proportional start
-    totals, fixed = [], None
-    for factor in (1.02, 1.5, 5.0):
+    free = optimize_durations(FIG5_WAYPOINTS, per_segment=32, progress=False)
+    longest = float(np.max(free.durations))
+    t = np.linspace(0.0, 1.0, 4001)
+    for factor in (0.4, 1.5):  # binds (each leg cut in time) and does not
         res = optimize_durations(FIG5_WAYPOINTS, t_max=factor * longest, per_segment=32,
                                  progress=False)
         assert res.success and np.all(res.durations <= factor * longest)
-        totals.append(res.total_time)
-        if factor == 1.02:
-            assert len(res.waypoints) > len(FIG5_WAYPOINTS)  # the bound binds: a leg is cut
-            fixed = optimize_durations(FIG5_WAYPOINTS, t_max=factor * longest, per_segment=32,
-                                       insert=False, progress=False)
-    assert all(b <= a * (1 + 1e-3) for a, b in zip(totals, totals[1:], strict=False))
-    assert max(totals) <= 1.02 * min(totals)  # cut where T_max binds: the total barely moves
-    assert fixed.success and fixed.total_time > 1.02 * totals[-1]  # without the cut it costs
+        assert (len(res.durations) > len(free.durations)) == (factor < 1)
+        np.testing.assert_allclose(res.total_time, free.total_time, rtol=1e-5)  # final grid
+        np.testing.assert_allclose(res.trajectory.evaluate(t * res.trajectory.duration),
+                                   free.trajectory.evaluate(t * free.trajectory.duration),
+                                   atol=1e-6)
+    # the printed algorithm (the bound inside the search) pays for a bound that binds
+    start = float(np.max(free.initial_durations))  # the scaled length-proportional start
+    fixed = optimize_durations(FIG5_WAYPOINTS, t_max=1.02 * start, per_segment=32,
+                               insert=False, progress=False)
+    assert fixed.success and fixed.total_time > 1.02 * free.total_time
 
 
 def corridor_course():
@@ -174,7 +176,7 @@ def test_obstacle_clearance_respected():
         return ob.disc_clearance(traj.evaluate(t * traj.duration), box, 0.7, 0.1,
                                  axes=nom.b3).min()
 
-    blind = optimize_durations(W, per_segment=32, progress=False)
+    blind = optimize_durations(W, per_segment=32, insert=False, progress=False)
     assert clearance(blind) < 0  # the fastest path clips the box
     for margin in (0.0, 0.1):
         res = optimize_durations(W, obstacles=box, clearance=margin, per_segment=32,

@@ -1,20 +1,15 @@
-"""Waypoint insertion for Algorithm 1: split legs on their straight line (Richter, Bry, Roy).
+"""Waypoint insertion for Algorithm 1 (Richter, Bry and Roy 2013, Sec. 5).
 
-Two things no choice of segment times can fix, and that an extra waypoint on the leg's straight
-line does fix:
+Two things no choice of segment times fixes, and that extra waypoints do:
 
 - a min-snap segment that bulges out of its corridor (or into an obstacle): the path between
   sparse waypoints is set by the time ratios alone, and near a sharp corner no ratio keeps it
-  close.  A midpoint halves the free length, and the overshoot shrinks with it (Richter, Bry
-  and Roy 2013, Sec. 5: "add a waypoint halfway along the straight line and re-solve");
-- a leg that needs more than ``T_max``: a piece of a leg can be flown in less time than the
-  whole, so a leg split into ``k`` pieces fits under ``T_max`` however long it is.
-
-A point on the straight line between two waypoints lies on the waypoint polyline, so the
-corridor (about the user's polyline) is the same for the refined set.  A min-snap trajectory
-through an extra point that it already passes at the matching time is unchanged (the old one is
-feasible for the new problem and optimal for a larger one), so a split costs time only where the
-path has to move towards the line.
+  close.  A waypoint halfway along the leg's straight line (:func:`split`) halves the free
+  length, and the overshoot shrinks with it.  A point on that line lies on the waypoint
+  polyline, so the corridor (about the user's polyline) is the same for the refined set;
+- a segment longer than ``T_max``: :func:`split_in_time` cuts it in time, with waypoints where
+  the trajectory already is.  The min-snap trajectory through them is the same trajectory (it
+  meets the extra conditions and is optimal without them), so the cut costs nothing.
 """
 
 from __future__ import annotations
@@ -25,6 +20,7 @@ import numpy as np
 
 from .constraints import Constraints, segment_violations, stretch_factor
 from .minsnap import min_snap
+from .polynomial import PiecewisePolynomial
 
 MAX_SEGMENT_FACTOR = 16  # the refined set has at most this many times the user's segments
 
@@ -130,8 +126,36 @@ def legs_over(alone: np.ndarray, waypoints: np.ndarray, t_max: float) -> list[st
             for i in np.flatnonzero(alone > t_max)]
 
 
-def max_segments_for(n_legs: int, t_max: float, alone: np.ndarray) -> int:
-    """Segment budget of the refinement: :data:`MAX_SEGMENT_FACTOR` per leg, and enough for
-    every leg to fit under ``T_max`` twice over."""
-    fit = sum(math.ceil(2 * a / t_max) for a in alone if np.isfinite(a))
-    return max(MAX_SEGMENT_FACTOR * n_legs, fit)
+def split_in_time(traj: PiecewisePolynomial, waypoints: np.ndarray, owner: np.ndarray,
+                  t_max: float) -> tuple[PiecewisePolynomial, np.ndarray, np.ndarray]:
+    """The same trajectory with every segment longer than ``t_max`` cut into ``k`` pieces of
+    equal time.
+
+    Each piece is the segment's own polynomial re-expanded about the piece's start (Taylor
+    coefficients ``sigma^(j)(t_0) / j!``, exact up to rounding), so the path, the wrench and
+    the total time are unchanged and ``T_max`` never changes the result.  (Re-solving eq. (34)
+    through the cut points would not give it back exactly: the rest conditions on the 4th
+    derivative make the optimum depend on the polynomial space, which a cut enlarges; on a
+    10 m course the two differ by about 1 mm.)
+
+    Args:
+        traj: trajectory through ``waypoints`` (n segments).
+        waypoints: (n+1, 3 or 4); owner: (n,) the user's leg of each segment.
+        t_max: largest segment time, s.
+
+    Returns:
+        The cut trajectory (every segment shorter than ``t_max``), its waypoints (m+1, ...)
+        (``waypoints`` with the positions at the cuts) and the owners (m,).
+    """
+    T = traj.durations
+    pieces = np.maximum(np.ceil(T / (t_max * (1.0 - 1e-9))), 1).astype(int)
+    seg = np.repeat(np.arange(len(T)), pieces)
+    j = np.concatenate([np.arange(k) for k in pieces])
+    starts = traj.breaks[seg] + T[seg] * j / pieces[seg]
+    d = traj.derivatives(starts, traj.order)  # (order+1, m, dims)
+    c = np.moveaxis(d, 0, -1) / np.array([math.factorial(k) for k in range(traj.order + 1)])
+    cut = PiecewisePolynomial(c, T[seg] / pieces[seg])
+    inner = np.flatnonzero(j > 0)
+    points = np.insert(waypoints, np.repeat(np.arange(1, len(T) + 1), pieces - 1),
+                       d[0][inner, : waypoints.shape[1]], axis=0)
+    return cut, points, np.asarray(owner)[seg]

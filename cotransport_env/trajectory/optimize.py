@@ -14,20 +14,23 @@ printed paper" says why):
 - Start.  Times proportional to the segment lengths, scaled uniformly to the smallest factor
   with zero wrench violation (:func:`.constraints.stretch_factor`).  The paper's start
   ``T_i = T_max`` made the result depend on ``T_max`` and left the waypoints by 10 m.
-- Waypoint insertion, before the search (:mod:`.insertion`).  A segment of the start that
-  leaves the corridor (or meets an obstacle) gets a midpoint on its straight line, and one
-  longer than ``T_max`` is cut into ``ceil(T_i / T_max)`` pieces, until the start meets both.
-  After a search, segments that end at the ``T_max`` bound or fail the fine-grid geometric
-  check are halved in the same way and the search runs again from the halved times (at most
-  ``max_rounds`` searches).  Legs that need more than ``T_max`` on their own (at rest at both
-  ends) are named in ``notes`` and the message.
+- Waypoint insertion (:mod:`.insertion`, ``insert=True``).  Before the search, a segment of
+  the start that leaves the corridor (or meets an obstacle) gets a midpoint on its straight
+  line until none does; after a search, segments that fail the fine-grid geometric check are
+  halved in the same way and the search runs again from the halved times (at most
+  ``max_rounds`` searches).  ``T_max`` is met after the search by cutting every longer segment
+  in time, with waypoints where the trajectory already is: the trajectory does not change, so
+  ``T_max`` never changes the result.  Legs that need more than ``T_max`` on their own (at rest
+  at both ends) are named in ``notes`` and the message.  ``insert=False``: the user's
+  waypoints, and ``T_max`` bounds the search as in the paper.
 - Line search: SciPy's bounded Brent method on ``[T_i / 2, 2 T_i]`` clipped to
   ``[t_min, T_max]``, keeping the incumbent unless the search improves on it.
 - ``method="projected"`` (default): every trial point is stretched uniformly to zero wrench
   violation first, so the penalty carries the corridor, the clearance and ``T_max`` only.
 - Every outer iterate is stretched to zero wrench penalty; the best such point with zero total
   penalty is the incumbent.  Converged: the incumbent's objective changed by less than
-  ``rtol`` over an outer iteration and the iterate needs a stretch below ``1 + rtol``.
+  ``rtol`` over an outer iteration and the iterate is feasible once stretched, by a factor
+  below ``1 + rtol`` (an infeasible iterate raises ``r`` and goes on).
 - The corridor radius and the clearance are tightened by ``GEOMETRY_MARGIN`` (5 mm) while
   optimising, so that a constraint met at the samples is still met between them.
 - Final check on a grid ``fine_factor`` times finer: a last uniform stretch makes the wrench
@@ -60,12 +63,13 @@ from .constraints import (
     violations,
 )
 from .insertion import (
+    MAX_SEGMENT_FACTOR,
     initial_durations,
     leg_times_alone,
     legs_over,
-    max_segments_for,
     refine_start,
     split,
+    split_in_time,
 )
 from .minsnap import min_snap, snap_cost
 from .polynomial import PiecewisePolynomial
@@ -75,7 +79,6 @@ __all__ = ["Constraints", "WrenchBox", "check_options", "fig5_box", "initial_dur
 
 BRACKET = 2.0  # line search on [T_i / BRACKET, BRACKET T_i]
 T_MAX_HEADROOM = 0.01  # projected: the penalty keeps T <= T_max / 1.01 for the final stretch
-AT_T_MAX = 0.995  # a segment above this fraction of the searched T_max bound is halved
 STATUS = {0: "converged: the objective changed by less than rtol over an outer iteration at a "
              "nearly feasible iterate",
           1: "stopped at max_outer outer iterations before converging",
@@ -207,8 +210,9 @@ def optimize_durations(
             uniformly to zero wrench violation, so the penalty carries only the corridor,
             clearance and ``T_max``) or ``"penalty"`` (the paper's: every constraint in the
             penalty, line searches clipped to ``T_max``).
-        insert: add waypoints on the legs' straight lines where the corridor, the clearance
-            or ``T_max`` needs them (module docstring); ``False``: the user's waypoints only.
+        insert: add waypoints on the legs' straight lines where the corridor or the clearance
+            needs them, and cut segments longer than ``T_max`` in time (module docstring);
+            ``False``: the user's waypoints only, ``T_max`` bounding the search.
         max_rounds: searches at most (each after a round of insertions), >= 1.
         max_outer: outer iterations (penalty updates) of one search at most, >= 1.
         max_seconds: wall-time budget, checked after every line search; ``None`` for none.
@@ -223,8 +227,8 @@ def optimize_durations(
     ``ValueError`` naming it and the allowed values.
 
     Returns:
-        ``OptimizeResult`` with ``waypoints`` (m+1, ...) (the user's with the inserted ones;
-        ``min_snap(waypoints, durations)`` is the trajectory), ``leg`` (m,) (the user's leg
+        ``OptimizeResult`` with ``waypoints`` (m+1, ...) (the user's with the inserted ones:
+        the trajectory passes every one at the segment ends), ``leg`` (m,) (the user's leg
         of every segment), ``notes`` (legs that need more than ``T_max`` on their own, and
         insertions that hit the segment budget), ``durations`` (m,) s (also ``x``),
         ``trajectory``, ``total_time`` s, ``initial_durations`` (m,) s (the scaled start of
@@ -247,13 +251,15 @@ def optimize_durations(
                        payload_thickness=payload_thickness, clearance=clearance)
     c = replace(user, clearance=clearance + GEOMETRY_MARGIN, corridor=None if corridor is None
                 else max(corridor - GEOMETRY_MARGIN, 0.5 * corridor))
-    searched = t_max / (1.0 + T_MAX_HEADROOM)  # projected: T_max in the penalty, with headroom
+    # With insertion, T_max is met by cutting long segments in time after the search (free:
+    # see insertion.split_in_time); without, it bounds the search (with headroom when projected).
+    searched = np.inf if insert else t_max / (1.0 + T_MAX_HEADROOM)
     alone = leg_times_alone(waypoints, c, per_segment)
     notes = legs_over(alone, waypoints, t_max)
-    budget = max_segments_for(len(alone), searched, alone)
+    budget = MAX_SEGMENT_FACTOR * len(alone)
     w, leg, T0 = waypoints, np.arange(len(alone)), None
     if insert:
-        w, leg, T0, met = refine_start(waypoints, c, per_segment, t_min, searched, budget)
+        w, leg, T0, met = refine_start(waypoints, c, per_segment, t_min, np.inf, budget)
         if not met:
             notes.append(f"waypoint insertion stopped at {len(leg)} segments (budget {budget})")
     deadline = None if max_seconds is None else start + max_seconds
@@ -261,23 +267,30 @@ def optimize_durations(
     while True:
         problem = _Problem(w, c, order, per_segment, objective, rho, t_min, searched,
                            method == "projected")
-        T, T0, status = _search(problem, T0, leg, t_min, t_max, method, max_outer, deadline, rtol,
-                                xatol, progress, history, start)
+        T, T0, status = _search(problem, T0, leg, t_min, searched * (1.0 + T_MAX_HEADROOM),
+                                method, max_outer, deadline, rtol, xatol, progress, history,
+                                start)
         rounds += 1
-        results.append(_finish(problem, user, T0, T, status, t_max, fine_factor,
-                               {"waypoints": w, "leg": leg}))
-        pieces = _pieces_after(problem, user, T, searched, fine_factor * per_segment)
+        results.append((problem, T0, T, status, _finish(
+            problem, user, T0, T, status, np.inf if insert else t_max, fine_factor,
+            {"waypoints": w, "leg": leg})))
+        pieces = _pieces_after(problem, user, T, fine_factor * per_segment)
         if not insert or rounds >= max_rounds or status == 2 or np.all(pieces == 1):
             break
         if int(np.sum(pieces)) > budget:
             notes.append(f"waypoint insertion stopped at {len(leg)} segments (budget {budget})")
             break
         w, leg, T0 = split(w, leg, T, pieces)
-    res = min(results, key=lambda r: (not r.success, r.fun))  # a later round may lose
+    problem, T0, T, status, res = min(results, key=lambda r: (not r[-1].success, r[-1].fun))
+    if insert and np.isfinite(t_max):  # a later round may lose, hence the min above
+        cut, w, leg = split_in_time(res.trajectory, res.waypoints, res.leg, t_max)
+        res = _finish(problem, user, T0, cut.durations, status, t_max, fine_factor,
+                      {"waypoints": w, "leg": leg}, cut)
     if notes:
         res.message += "; " + "; ".join(notes)
     res.update(notes=notes, rounds=rounds, history=history, nit=len(history),
-               nfev=sum(r.nfev for r in results), wall_time=time.perf_counter() - start)
+               nfev=sum(r[0].evaluations for r in results),
+               wall_time=time.perf_counter() - start)
     return res
 
 
@@ -330,7 +343,7 @@ def _search(problem: _Problem, T_init: np.ndarray | None, leg: np.ndarray, t_min
         bar.set_postfix(best_total=f"{_total(best):.3f}", iterate_penalty=f"{iterate:.1e}")
         if status == 2:
             break
-        if (previous is not None and best is not None and factor <= 1.0 + rtol
+        if (previous is not None and best is not None and factor <= 1.0 + rtol and pen == 0.0
                 and abs(previous - problem.cost(best)) <= rtol * previous):
             status = 0
             break
@@ -339,14 +352,13 @@ def _search(problem: _Problem, T_init: np.ndarray | None, leg: np.ndarray, t_min
     return (least[1] if best is None else best), T0, status
 
 
-def _pieces_after(problem: _Problem, user: Constraints, T: np.ndarray, searched: float,
-                  fine: int) -> np.ndarray:
-    """Segments to halve after a search: at the ``T_max`` bound, or out of the corridor or
-    too near an obstacle on the fine grid (after the final stretch)."""
+def _pieces_after(problem: _Problem, user: Constraints, T: np.ndarray, fine: int,
+                  ) -> np.ndarray:
+    """Segments to halve on their straight line after a search: out of the corridor or too
+    near an obstacle on the fine grid (after the final stretch)."""
     _, traj = problem.stretched(T, per_segment=fine)
     v = segment_violations(traj, user, fine)
-    halve = (traj.durations >= AT_T_MAX * searched) | (v["corridor"] > 0) | (v["clearance"] > 0)
-    return np.where(halve, 2, 1)
+    return np.where((v["corridor"] > 0) | (v["clearance"] > 0), 2, 1)
 
 
 def check_options(**options: Any) -> None:
@@ -367,11 +379,12 @@ def _total(T: np.ndarray | None) -> float:
 
 
 def _finish(problem: _Problem, user: Constraints, T0: np.ndarray, T: np.ndarray,
-            status: int, t_max: float, fine_factor: int, extra: dict) -> OptimizeResult:
-    """Fine-grid check and last uniform stretch of one search; its result (module
-    docstring)."""
+            status: int, t_max: float, fine_factor: int, extra: dict,
+            traj: PiecewisePolynomial | None = None) -> OptimizeResult:
+    """Fine-grid check and last uniform stretch of one search (of ``traj``, default the
+    min-snap trajectory of ``T``); its result (module docstring)."""
     fine = fine_factor * problem.per_segment
-    traj = problem.trajectory(T)
+    traj = problem.trajectory(T) if traj is None else traj
     factor = stretch_factor(traj, problem.c, fine)
     if np.isfinite(factor) and factor > 1.0:
         traj = traj.time_scaled(factor)
@@ -396,7 +409,7 @@ def _finish(problem: _Problem, user: Constraints, T0: np.ndarray, T: np.ndarray,
     if inserted:
         message += f"; {inserted} waypoints inserted"
     return OptimizeResult(
-        durations=T, x=T, trajectory=traj, total_time=float(np.sum(T)), fun=problem.cost(T),
+        durations=T, x=T, trajectory=traj, total_time=float(np.sum(T)), fun=problem.cost(T, traj),
         initial_durations=T0, initial_total_time=float(np.sum(T0)), violation=coarse,
         fine_violation=checked, penalty=penalty_of(checked),
         max_violation=float(checked["wrench"]),

@@ -307,15 +307,16 @@ def random_waypoints(seed: int) -> np.ndarray:
 # Stored waypoint courses.  The paper's waypoints came from FMT* and are not published: these are
 # our choices (inertial, z down, m), flown as min-snap trajectories (eq. 34).  The optimised
 # durations are Algorithm 1's output (open loop, Fig. 5-7 bounds, m = 2 kg,
-# J = diag(0.17, 0.17, 0.34), default budget) rounded up to 0.1 ms and re-checked by
-# tests/test_optimize.py.
+# J = diag(0.17, 0.17, 0.34), default budget) to 10 digits; tests/test_optimize.py checks that
+# Algorithm 1 still returns them (FIG5) and that they meet the bounds.
 
 FIG5_WAYPOINTS = np.array([
     [0.0, 0.0, -2.0], [2.0, 1.0, -2.5], [4.0, 0.0, -3.0],
     [5.0, -2.0, -2.5], [3.0, -3.0, -2.0], [1.0, -2.0, -2.0],
 ])  # six waypoints of the Fig. 5-7 style example
 FIG5_HANDPICKED_DURATIONS = np.full(5, 4.0)  # s, snap-only with hand-picked times (violates)
-FIG5_DURATIONS = np.array([4.2919, 4.2192, 1.1498, 11.0929, 3.8094])  # s, Algorithm 1, T_max 10
+FIG5_DURATIONS = np.array([4.727776759, 2.025026906, 2.601683783, 2.249450734,
+                           4.479040644])  # s, 16.08 s in all: Algorithm 1, T_max 10
 
 # The Fig. 10 setting (planning.fig10_course: a corridor between two walls at x 3-7 m, then a
 # wall at x 10-10.3 m to pass under, altitudes 1.6-4.5 m), planned offline by planning.plan

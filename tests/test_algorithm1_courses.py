@@ -1,0 +1,115 @@
+"""Algorithm 1 on seeded random waypoint courses: waypoint insertion holds the corridor by
+construction, and T_max does not change the result (issue 20, item 2)."""
+
+import numpy as np
+import pytest
+
+from cotransport_env import obstacles as ob
+from cotransport_env.trajectory import (
+    fig5_box,
+    min_snap,
+    nominal_wrench,
+    optimize_durations,
+    random_waypoints,
+)
+from cotransport_env.trajectory.constraints import Constraints, violations
+from cotransport_env.trajectory.insertion import refine_start, split, split_in_time
+
+M, J, G = 2.0, np.array([0.17, 0.17, 0.34]), 9.8
+T_MAXES = (5.0, 10.0, 20.0)
+DENSE = 20001  # samples of the whole trajectory for the corridor and wrench checks
+
+
+def test_random_waypoints_are_seeded_and_in_their_box():
+    for seed in range(20):
+        w = random_waypoints(seed)
+        np.testing.assert_array_equal(w, random_waypoints(seed))
+        assert 5 <= len(w) <= 8 and w.shape[1] == 3
+        assert np.all(np.linalg.norm(np.diff(w, axis=0), axis=1) >= 1.0)
+        span = w.max(0) - w.min(0)
+        assert span[:2].max() <= 20.0 and span[2] <= 5.0 and np.all(w[:, 2] <= -1.0)
+    assert not np.array_equal(random_waypoints(0), random_waypoints(1))
+    with pytest.raises(ValueError, match="seed"):
+        random_waypoints(-1)
+
+
+def test_split_on_the_line_keeps_the_polyline_and_the_user_points():
+    w = random_waypoints(3)
+    n = len(w) - 1
+    pieces = np.arange(n) % 3 + 1
+    out, owner, T = split(w, np.arange(n), np.ones(n), pieces)
+    assert len(out) == pieces.sum() + 1 and len(T) == len(owner) == pieces.sum()
+    np.testing.assert_array_equal(out[np.r_[0, np.cumsum(pieces)]], w)  # exact, not rounded
+    assert ob.polyline_distance(out, w).max() < 1e-12
+    np.testing.assert_array_equal(owner, np.repeat(np.arange(n), pieces))
+    np.testing.assert_allclose(np.bincount(owner, T), 1.0)
+
+
+def test_split_in_time_is_the_same_trajectory():
+    """Cutting segments in time re-expands each polynomial about the cut: the same trajectory
+    (to rounding), every piece within T_max, the cut points on it, and still C^5."""
+    w = random_waypoints(5)
+    traj = min_snap(w, np.linspace(4.0, 11.0, len(w) - 1))
+    cut, out, owner = split_in_time(traj, w, np.arange(len(w) - 1), 3.0)
+    assert np.all(cut.durations <= 3.0) and cut.n_segments > traj.n_segments
+    np.testing.assert_allclose(cut.duration, traj.duration, rtol=1e-14)
+    t = np.linspace(0.0, traj.duration, 4001)
+    for k in range(6):
+        ref = traj.evaluate(t, k)
+        np.testing.assert_allclose(cut.evaluate(t, k), ref, atol=1e-9 * (1 + np.abs(ref).max()))
+    np.testing.assert_allclose(cut.evaluate(cut.breaks)[:, :3], out, atol=1e-9)
+    np.testing.assert_array_equal(out[np.r_[0, np.flatnonzero(np.diff(owner)) + 1, -1]], w)
+    left, right = cut.segment_end_derivatives(5)
+    np.testing.assert_allclose(left[:, 1:], right[:, :-1], atol=1e-7 * (1 + np.abs(left).max()))
+
+
+def test_insertion_brings_the_start_into_the_corridor():
+    """The length-proportional start of a random course bulges out of the 1 m corridor (no
+    time ratio fixes that); after insertion the start is inside on a dense check."""
+    w = random_waypoints(0)
+    c = Constraints(fig5_box(M, G), M, J, G, polyline=w, corridor=1.0)
+    before, _, T_before, _ = refine_start(w, c, 32, 0.05, np.inf, 1)  # budget 1: no insertion
+    assert violations(min_snap(before, T_before), c, 256)["corridor"] > 0
+    after, leg, T, met = refine_start(w, c, 32, 0.05, np.inf, 200)
+    assert met and len(after) > len(w) and np.all(np.diff(leg) >= 0)
+    assert violations(min_snap(after, T), c, 256)["corridor_m"] <= 1.0
+
+
+def check_course(res, w, t_max):
+    """Success, T_max, and the corridor and the wrench on a dense grid unrelated to the
+    optimiser's samples."""
+    assert res.success, res.message
+    assert np.all(res.durations <= t_max)
+    traj = res.trajectory
+    t = np.linspace(0.0, traj.duration, DENSE)
+    assert ob.polyline_distance(traj.evaluate(t), w).max() <= 1.0
+    nom = nominal_wrench(traj, t, M, J, G)
+    assert np.max(np.abs(nom.thrust - M * G)) <= 0.5 * (1 + 1e-6)
+    assert np.max(np.linalg.norm(nom.torque, axis=1)) <= 0.01 * (1 + 1e-6)
+    np.testing.assert_allclose(res.trajectory.evaluate(traj.breaks)[:, :3],
+                               res.waypoints[:, :3], atol=1e-7)
+
+
+def agree(w, **kwargs):
+    results = [optimize_durations(w, t_max=t_max, progress=False, **kwargs)
+               for t_max in T_MAXES]
+    for res, t_max in zip(results, T_MAXES, strict=True):
+        check_course(res, w, t_max)
+    totals = [r.total_time for r in results]
+    assert max(totals) <= 1.02 * min(totals), totals
+    # a looser bound never does worse (the same search; the final check's grid is finer for
+    # more pieces, hence the 1e-5)
+    assert all(b <= a * (1 + 1e-5) for a, b in zip(totals, totals[1:], strict=False)), totals
+    return results
+
+
+def test_random_course_agrees_across_t_max_and_holds_the_corridor():
+    results = agree(random_waypoints(14), per_segment=32, max_outer=2)
+    assert results[0].notes and "leg " in results[0].message  # a leg needs more than 5 s
+    assert len(results[0].durations) > len(results[-1].durations)  # cut in time
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(4))
+def test_random_course_family(seed):
+    agree(random_waypoints(seed))
