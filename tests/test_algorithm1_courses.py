@@ -104,7 +104,7 @@ def agree(w, **kwargs):
 
 
 def test_random_course_agrees_across_t_max_and_holds_the_corridor():
-    results = agree(random_waypoints(14), per_segment=32, max_outer=2)
+    results = agree(random_waypoints(14), per_segment=16, fine_factor=64, max_outer=1)
     assert results[0].notes and "leg " in results[0].message  # a leg needs more than 5 s
     assert len(results[0].durations) > len(results[-1].durations)  # cut in time
 
