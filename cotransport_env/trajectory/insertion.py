@@ -8,8 +8,8 @@ Two things no choice of segment times fixes, and that extra waypoints do:
   length, and the overshoot shrinks with it.  A point on that line lies on the waypoint
   polyline, so the corridor (about the user's polyline) is the same for the refined set;
 - a segment longer than ``T_max``: :func:`split_in_time` cuts it in time, with waypoints where
-  the trajectory already is.  The min-snap trajectory through them is the same trajectory (it
-  meets the extra conditions and is optimal without them), so the cut costs nothing.
+  the trajectory already is, each piece the segment's own polynomial: the trajectory does not
+  change, so the cut costs nothing.
 """
 
 from __future__ import annotations
