@@ -15,7 +15,7 @@ from pettingzoo.test import max_cycles_test, render_test, seed_test, state_test
 
 import cotransport_env
 from cotransport_env.envs.parallel import INFO_KEYS, NumbaCompileWarning, kernels_cached
-from cotransport_env.envs.render import TransportRenderer
+from cotransport_env.envs.render import MatplotlibRenderer
 from cotransport_env.envs.task import REWARD_TERMS, TERMINATIONS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -214,7 +214,7 @@ def test_tick_labels_and_axis_labels_do_not_collide(size, monkeypatch):
     monkeypatch.setattr(Text, "draw", recording_draw)
     env = cotransport_env.parallel_env("hard")
     env.reset(seed=0)
-    renderer = TransportRenderer(env.sim, size=(size, size))
+    renderer = MatplotlibRenderer(env.sim, size=(size, size))
     renderer.draw(np.zeros((1, 3)))
     frame, ax = renderer.fig.bbox, renderer.ax
     texts = []

@@ -1,4 +1,8 @@
-"""Pictures and videos of a flight: matplotlib 3D (Agg off-screen), GIFs through imageio.
+"""Pictures and videos of a flight, GIFs through imageio.
+
+``TransportRenderer`` (what ``render()`` uses) is the fast 2D rasteriser of ``envs.raster``
+(about 2 ms a frame); :class:`MatplotlibRenderer` draws the same scene with matplotlib 3D
+(Agg off-screen; about 0.1-1.5 s a frame), kept for figures that need matplotlib's axes.
 
 The plot shows altitude up: the inertial frame is z down, so the vertical axis is ``-z``.
 Drawn: the payload outline (the attachment polygon), each quadrotor as a cross of its rotor
@@ -13,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cotransport_env.envs.raster import RasterRenderer
 from cotransport_env.obstacles import config_corners
 from cotransport_env.physics.geometry import rotor_geometry
 
@@ -40,7 +45,10 @@ def draw_boxes(ax: object, corners: np.ndarray) -> None:
                                              edgecolor="0.3", linewidth=0.5))
 
 
-class TransportRenderer:
+TransportRenderer = RasterRenderer
+
+
+class MatplotlibRenderer:
     """Draws one environment of a ``TransportSim`` (index ``env_index``).
 
     Args:
@@ -185,9 +193,7 @@ def render_flight(cfg: object, policy: object, seed: int = 0, every: int = 25,
 
     def draw(task: object, t: int) -> None:
         if not state:
-            state["renderer"] = TransportRenderer(task.sim, size=size)
-            if title:
-                state["renderer"].fig.suptitle(title)
+            state["renderer"] = TransportRenderer(task.sim, size=size, title=title)
         trail.append(task.sim.state.position[0].copy())
         if t % every == 0:
             frames.append(state["renderer"].draw(np.asarray(trail)))
