@@ -159,6 +159,11 @@ class ReplayScene:
         self.server, self.replay = server, replay
         scene, gui = server.scene, server.gui
         scene.set_up_direction("+z")
+        path = replay.path * FLIP
+        mid = 0.5 * (path.max(0) + path.min(0))
+        reach = max(2.0, float(np.ptp(path, axis=0).max()))
+        server.initial_camera.look_at = tuple(mid)
+        server.initial_camera.position = tuple(mid + reach * np.array([0.45, -0.8, 0.55]))
         scene.add_grid("/ground", width=40.0, height=40.0, cell_size=1.0, position=(0, 0, 0))
         self.payload = scene.add_frame("/bodies/payload", axes_length=0.3, axes_radius=0.015)
         ring = replay.attach[np.argsort(np.arctan2(replay.attach[:, 1], replay.attach[:, 0]))]
@@ -186,7 +191,6 @@ class ReplayScene:
         self.thrust = scene.add_arrows("/thrust", np.zeros((replay.num_robots, 2, 3)),
                                        colors=(0, 0, 0), shaft_radius=0.015, head_radius=0.04,
                                        head_length=0.06)
-        path = replay.path * FLIP
         scene.add_line_segments("/reference", np.stack([path[:-1], path[1:]], 1),
                                 colors=(150, 150, 150), thickness=0.02)
         self.reference_now = scene.add_icosphere("/reference_now", radius=0.05,

@@ -72,6 +72,19 @@ def _browser_or_skip():
     return browser, driver
 
 
+def _screenshot(chrome, tries=12):
+    """A PNG of the page; chromedriver gives up after 10 s when software WebGL keeps the
+    renderer busy on a loaded machine, so try again."""
+    from selenium.common.exceptions import TimeoutException
+
+    for _ in range(tries - 1):
+        try:
+            return chrome.get_screenshot_as_png()
+        except TimeoutException:
+            time.sleep(2)
+    return chrome.get_screenshot_as_png()
+
+
 @pytest.mark.slow
 def test_headless_chromium_shows_the_scene(replay, tmp_path):
     browser, driver = _browser_or_skip()
@@ -85,26 +98,30 @@ def test_headless_chromium_shows_the_scene(replay, tmp_path):
     options = webdriver.ChromeOptions()
     options.binary_location = browser
     for flag in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage",
-                 "--window-size=800,600", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+                 "--window-size=640,480", "--force-device-scale-factor=1", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
                  "--ignore-gpu-blocklist"):
         options.add_argument(flag)
+    options.page_load_strategy = "none"  # the page keeps its websocket open
     chrome = webdriver.Chrome(service=Service(driver), options=options)
+    chrome.set_script_timeout(300)
+    chrome.set_page_load_timeout(300)  # chromedriver waits on a busy renderer this long
     try:
         chrome.get("http://127.0.0.1:8097")
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 120
         while not scene.server.get_clients() and time.monotonic() < deadline:
             time.sleep(0.5)
         assert scene.server.get_clients(), "the page connected to the server"
         scene.slider.value = len(replay.time) - 1  # pose at the end: the flown path is drawn
         time.sleep(8)  # the client builds the scene (WebGL through SwiftShader)
-        png = chrome.get_screenshot_as_png()
+        png = _screenshot(chrome)
+        page = chrome.execute_script("return document.body.innerText")
     finally:
         chrome.quit()
         names = scene.node_names()
         scene.server.stop()
     (tmp_path / "viewer.png").write_bytes(png)
     img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(float)
-    assert img.shape[0] >= 400 and img.shape[1] >= 600
+    assert img.shape[0] >= 300 and img.shape[1] >= 600
     # Not blank: a uniform page has zero variance; the scene has grid, boxes and bodies.
     assert img.std() > 5, f"pixel standard deviation {img.std():.2f}"
     assert len(np.unique(img.reshape(-1, 3), axis=0)) > 50, "more than a few flat colours"
@@ -114,3 +131,5 @@ def test_headless_chromium_shows_the_scene(replay, tmp_path):
     boxes = {n for n in names if n.startswith("/obstacles/")}
     assert boxes == {f"/obstacles/box_{k}" for k in range(len(replay.obstacles))}
     assert {"/thrust", "/reference", "/flown", "/reference_now"} <= set(names)
+    # The page rendered the replay's controls (the slider at the last kept step).
+    assert "step" in page and f"{replay.time[-1]:.2f}" in page, page
