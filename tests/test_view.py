@@ -116,6 +116,8 @@ def test_headless_chromium_shows_the_scene(replay, tmp_path):
         time.sleep(8)  # the client builds the scene (WebGL through SwiftShader)
         png = _screenshot(chrome)
         page = chrome.execute_script("return document.body.innerText")
+        inputs = chrome.execute_script(
+            "return Array.from(document.querySelectorAll('input')).map(e => e.value)")
     finally:
         chrome.quit()
         names = scene.node_names()
@@ -132,5 +134,6 @@ def test_headless_chromium_shows_the_scene(replay, tmp_path):
     boxes = {n for n in names if n.startswith("/obstacles/")}
     assert boxes == {f"/obstacles/box_{k}" for k in range(len(replay.obstacles))}
     assert {"/thrust", "/reference", "/flown", "/reference_now"} <= set(names)
-    # The page rendered the replay's controls (the slider at the last kept step).
-    assert "step" in page and f"{replay.time[-1]:.2f}" in page, page
+    # The page shows the replay's controls, moved by the server to the last kept step.
+    assert "Connected" in page and "step" in page and "play" in page, page
+    assert str(len(replay.time) - 1) in inputs and f"{replay.time[-1]:.2f}" in inputs, inputs

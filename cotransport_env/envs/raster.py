@@ -237,7 +237,7 @@ class RasterRenderer:
         trail = trail[np.all(np.isfinite(trail), axis=1)]
         if len(trail) > 1:
             px, _ = self._px(trail)
-            draw.line([tuple(q) for q in px], fill=FLOWN, width=2 * s, joint="curve")
+            draw.line(px.ravel().tolist(), fill=FLOWN, width=2 * s)
         _, depth = self._px(c)
         items = [(float(dz), "box", i) for i, dz in
                  enumerate(self._px(self.box_points.mean(1))[1])] if len(self.boxes) else []
@@ -277,15 +277,16 @@ class RasterRenderer:
         draw.line([tuple(q) for q in ring], fill=PAYLOAD, width=2 * s, joint="curve")
         colours = viridis(load)
         up = -(R[:, 2]) * FLIP  # body -z (thrust direction), plot frame
-        for i, a in enumerate(attach):
-            colour = tuple(int(v) for v in colours[i])
-            rotors, _ = self._px((p + (a + self.rotors) @ R.T) * FLIP)
+        N = len(attach)
+        tips = world + THRUST_ARROW * np.clip(load, 0.0, 1.5)[:, None] * up
+        rotors = (p + (attach[:, None] + self.rotors) @ R.T) * FLIP  # (N, 4, 3)
+        px, _ = self._px(np.concatenate([rotors.reshape(-1, 3), world, tips]))
+        rotors, bases, tips = px[:4 * N].reshape(N, 4, 2), px[4 * N:5 * N], px[5 * N:]
+        for i in range(N):
+            colour = tuple(colours[i].tolist())
             for pair in ((0, 1), (2, 3)):
-                draw.line([tuple(rotors[j]) for j in pair], fill=colour, width=2 * s)
-            base = world[i]
-            tip = base + THRUST_ARROW * float(np.clip(load[i], 0.0, 1.5)) * up
-            (b, t), _ = self._px(np.stack([base, tip]))
-            _arrow(draw, b, t, colour, s)
+                draw.line(rotors[i, list(pair)].ravel().tolist(), fill=colour, width=2 * s)
+            _arrow(draw, bases[i], tips[i], colour, s)
 
     def _show(self, image: np.ndarray) -> None:
         import matplotlib.pyplot as plt
@@ -319,7 +320,7 @@ def _dashed(draw: object, px: np.ndarray, colour: tuple, width: int, dash: float
     for j in range(1, len(px)):
         if on[j] != on[start] or j == len(px) - 1:
             if on[start] and j > start:
-                draw.line([tuple(q) for q in px[start:j + 1]], fill=colour, width=width)
+                draw.line(px[start:j + 1].ravel().tolist(), fill=colour, width=width)
             start = j
 
 
