@@ -74,3 +74,57 @@ def test_rgb_array_shows_the_obstacles():
         env.close()
     changed = np.any(images[0] != images[1], axis=-1)
     assert changed.mean() > 0.05, "the walls cover part of the picture"
+
+
+def test_raster_projection_is_matplotlibs_default_view():
+    """Our orthographic projection and matplotlib's (``proj_type="ortho"``, elevation 30,
+    azimuth -60, equal cube) differ only by a 2D affine map: a different view direction would
+    leave a residual on random 3D points."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d import proj3d
+
+    from cotransport_env.envs.raster import project, view_basis
+
+    pts = np.random.default_rng(0).uniform(-1.0, 1.0, (50, 3))
+    fig = plt.figure()
+    ax = fig.add_subplot(projection="3d", proj_type="ortho")
+    ax.view_init(elev=30, azim=-60)
+    ax.set_box_aspect((1, 1, 1))
+    for setter in (ax.set_xlim, ax.set_ylim, ax.set_zlim):
+        setter(-1, 1)
+    x, y, _ = proj3d.proj_transform(*pts.T, ax.get_proj())
+    plt.close(fig)
+    ours, _ = project(pts, view_basis(), np.zeros(3), 100.0, np.array([240.0, 240.0]))
+    A = np.c_[x, y, np.ones_like(x)]
+    fit, *_ = np.linalg.lstsq(A, ours, rcond=None)
+    assert np.abs(A @ fit - ours).max() < 1e-6 * 100
+    wrong, _ = project(pts, view_basis(-50.0, 30.0), np.zeros(3), 100.0, np.zeros(2))
+    fit, *_ = np.linalg.lstsq(A, wrong, rcond=None)
+    assert np.abs(A @ fit - wrong).max() > 1.0, "the check can tell views apart"
+
+
+def test_raster_draws_each_robot_where_it_projects_in_its_thrust_colour():
+    from cotransport_env.envs.raster import FLIP, SUPERSAMPLE, RasterRenderer, viridis
+
+    env = cotransport_env.parallel_env(render_mode="rgb_array", num_quadrotors=4, f_max=2.0,
+                                       max_steps=5)
+    env.reset(seed=0)
+    env.step({a: np.zeros(4) for a in env.agents})
+    sim = env.sim
+    renderer = RasterRenderer(sim)
+    img = renderer.draw(sim.state.position[:1]).astype(int)
+    p, R = sim.state.position[0], sim.state.rotation[0]
+    d, alpha = sim.episode.d[0], sim.episode.alpha[0]
+    attach = np.stack([d * np.cos(alpha), d * np.sin(alpha), np.zeros_like(d)], -1)
+    load = sim.thrust[0].mean(-1) / sim.cfg.quadrotor.f_max
+    for a, colour in zip(attach, viridis(load), strict=True):
+        rotor = (p + (a + renderer.rotors[0]) @ R.T) * FLIP  # rotor 0 ends an arm
+        (u, v), _ = renderer._px(rotor)
+        u, v = int(u / SUPERSAMPLE), int(v / SUPERSAMPLE)
+        patch = img[v - 2:v + 3, u - 2:u + 3].reshape(-1, 3)
+        assert np.abs(patch - colour).sum(-1).min() < 60, (u, v, colour)
+    renderer.close()
+    env.close()
