@@ -163,8 +163,11 @@ class ReplayScene:
         mid = 0.5 * (path.max(0) + path.min(0))
         reach = max(2.0, float(np.ptp(path, axis=0).max()))
         server.initial_camera.look_at = tuple(mid)
-        server.initial_camera.position = tuple(mid + reach * np.array([0.45, -0.8, 0.55]))
-        scene.add_grid("/ground", width=40.0, height=40.0, cell_size=1.0, position=(0, 0, 0))
+        # From the -y side and above, far enough that the whole path is in view.
+        server.initial_camera.position = tuple(mid + reach * np.array([0.2, -0.9, 0.75]))
+        side = float(np.ceil(reach + 4.0))
+        scene.add_grid("/ground", width=side, height=side, cell_size=1.0,
+                       position=(float(mid[0]), float(mid[1]), 0.0))
         self.payload = scene.add_frame("/bodies/payload", axes_length=0.3, axes_radius=0.015)
         ring = replay.attach[np.argsort(np.arctan2(replay.attach[:, 1], replay.attach[:, 0]))]
         if len(ring) > 2:  # the attachment polygon as a fan of triangles, body frame shown

@@ -98,7 +98,7 @@ def test_headless_chromium_shows_the_scene(replay, tmp_path):
     options = webdriver.ChromeOptions()
     options.binary_location = browser
     for flag in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage",
-                 "--window-size=640,480", "--force-device-scale-factor=1",
+                 "--window-size=800,700", "--force-device-scale-factor=1",
                  "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
                  "--ignore-gpu-blocklist"):
         options.add_argument(flag)

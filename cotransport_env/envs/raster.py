@@ -11,13 +11,16 @@ the scenario's box obstacles (translucent grey), the time as title and a legend.
 Drawn with PIL's ``ImageDraw`` at twice the size and box-filtered down (antialiasing); the
 obstacles and the assembly are painted back to front (painter's algorithm on each box's centre
 depth against the payload's).  The panes, grid, labels, legend and reference are one cached
-background per view cube (the cube only moves when the payload leaves it).  About 2 ms a frame
-at 480 x 480 (``benchmarks/bench_render.py``), against about 0.1-1.5 s for matplotlib 3D.
+background per view cube (the cube only moves when the payload leaves it).  Measured by
+``benchmarks/bench_render.py`` at 480 x 480 on a loaded 2-core machine: 120-165 frames/s of one
+core's CPU time, 20-25x matplotlib 3D.
 
 The numerical part is plain NumPy: :func:`view_basis` and :func:`project`.
 """
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 
@@ -80,17 +83,16 @@ def nice_step(span: float, bins: int = 3) -> float:
 
 def viridis(x: np.ndarray) -> np.ndarray:
     """(..., 3) uint8 viridis colours of ``x`` in [0, 1] (clipped)."""
-    return _VIRIDIS[np.clip((np.asarray(x) * 255).round().astype(int), 0, 255)]
+    return _viridis_table()[np.clip((np.asarray(x) * 255).round().astype(int), 0, 255)]
 
 
+@functools.cache
 def _viridis_table() -> np.ndarray:
+    """(256, 3) uint8, matplotlib's viridis (imported on first use, not with the module)."""
     from matplotlib import colormaps
 
     return (colormaps["viridis"](np.linspace(0.0, 1.0, 256))[:, :3] * 255).round().astype(
         np.uint8)
-
-
-_VIRIDIS = _viridis_table()
 
 
 class RasterRenderer:
