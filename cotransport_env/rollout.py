@@ -272,9 +272,7 @@ def render_flight(cfg: Config, policy: object, seed: int = 0, every: int = 25,
 
     def draw(task: object, t: int) -> None:
         if not state:
-            state["renderer"] = TransportRenderer(task.sim, size=size)
-            if title:
-                state["renderer"].fig.suptitle(title)
+            state["renderer"] = TransportRenderer(task.sim, size=size, title=title)
         trail.append(task.sim.state.position[0].copy())
         if t % every == 0:
             frames.append(state["renderer"].draw(np.asarray(trail)))

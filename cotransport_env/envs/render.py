@@ -1,4 +1,9 @@
-"""Pictures and videos of a flight: matplotlib 3D (Agg off-screen), GIFs through imageio.
+"""Pictures and videos of a flight, GIFs through imageio.
+
+``TransportRenderer`` (what ``render()`` uses) is the fast 2D rasteriser of ``envs.raster``
+(120-165 frames/s of one core at 480 x 480, ``benchmarks/bench_render.py``);
+:class:`MatplotlibRenderer` draws the same scene with matplotlib 3D (Agg off-screen; 20-25x
+slower), kept for figures that need matplotlib's axes.
 
 The plot shows altitude up: the inertial frame is z down, so the vertical axis is ``-z``.
 Drawn: the payload outline (the attachment polygon), each quadrotor as a cross of its rotor
@@ -13,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cotransport_env.envs.raster import RasterRenderer
 from cotransport_env.obstacles import config_corners
 from cotransport_env.physics.geometry import rotor_geometry
 
@@ -40,7 +46,10 @@ def draw_boxes(ax: object, corners: np.ndarray) -> None:
                                              edgecolor="0.3", linewidth=0.5))
 
 
-class TransportRenderer:
+TransportRenderer = RasterRenderer
+
+
+class MatplotlibRenderer:
     """Draws one environment of a ``TransportSim`` (index ``env_index``).
 
     Args:
