@@ -122,24 +122,6 @@ def point_distance(points: np.ndarray, corners: np.ndarray) -> np.ndarray:
     return outside + inside
 
 
-def disc_extent(radius: float, thickness: float,
-                rotations: np.ndarray | None = None, axes: np.ndarray | None = None,
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """Radius and half-height (m) of the vertical cylinder that holds the (tilted) disc.
-
-    Args:
-        radius, thickness: disc radius and thickness, m.
-        rotations: body-to-inertial rotations (..., 3, 3); the disc axis is ``R e3``.
-        axes: or directly the disc axes (..., 3), unit (e.g. the flatness ``b3``).
-
-    Returns:
-        ``(r, half)`` broadcastable over the leading axes (scalars if untilted).
-    """
-    cos = tilt_cosine(rotations, axes)
-    sin = np.sqrt(1.0 - cos**2)
-    return radius + 0.5 * thickness * sin, radius * sin + 0.5 * thickness * cos
-
-
 def tilt_cosine(rotations: np.ndarray | None = None, axes: np.ndarray | None = None,
                 ) -> np.ndarray:
     """``|cos|`` of the angle between the disc axis and the vertical, in [0, 1], shape (...,)

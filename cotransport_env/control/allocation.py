@@ -94,7 +94,7 @@ from cotransport_env.control.allocation_rows import (
 )
 from cotransport_env.control.fallback import box_lsq, fallback_row, fallback_weights
 from cotransport_env.jit import kernel
-from cotransport_env.physics.geometry import mixing_matrix
+from cotransport_env.physics.geometry import control_mixing_entry, mixing_matrix
 
 __all__ = ["FEASIBILITY_TOL", "INFO", "PARALLEL_MIN_PROBLEMS", "AllocationResult", "allocate",
            "allocate_share_row", "bias_torque_range", "box_lsq", "fallback_weights",
@@ -158,11 +158,16 @@ def _segment_rows(w, d, alpha, minv, f_max, f_base, n, bounds):
 
 
 @kernel
-def _fallback_rows(w_c, d, alpha, mix, r, f_max, thrusts, residual):
+def _fallback_rows(w_c, d, alpha, mix, r, f_max, thrusts, residual, y):
+    """:func:`fallback_row` on every row; ``y`` (M,) receives the achieved control-frame
+    y torque (row 3 of eq. 13 times the thrusts), N m."""
     work, free = np.empty((4, 4, 4)), np.empty(4, np.int64)
     for i in range(w_c.shape[0]):
-        residual[i] = fallback_row(w_c[i], d[i], math.cos(alpha[i]), math.sin(alpha[i]), mix, r,
-                                   f_max, thrusts[i], work, free)
+        ca, sa = math.cos(alpha[i]), math.sin(alpha[i])
+        residual[i] = fallback_row(w_c[i], d[i], ca, sa, mix, r, f_max, thrusts[i], work, free)
+        y[i] = 0.0
+        for k in range(4):
+            y[i] += control_mixing_entry(d[i], ca, sa, mix, 2, k) * thrusts[i, k]
 
 
 def _broadcast(w_share: np.ndarray, d: np.ndarray, alpha: np.ndarray) -> tuple:
@@ -294,10 +299,9 @@ def allocate(
         thrusts[ok] = qp["thrusts"]
         bad = ok[~qp["feasible"]]
         if bad.size:
-            f, res = np.empty((bad.size, 4)), np.empty(bad.size)
-            _fallback_rows(w_c[bad], d1[bad], a1[bad], mix, r, f_max, f, res)
-            thrusts[bad], residual[bad], info[bad, :4] = f, res, np.nan
-            info[bad, 4] = np.einsum("kj,kj->k", f, control_mixing_y(d1[bad], a1[bad], mix))
+            f, res, y = np.empty((bad.size, 4)), np.empty(bad.size), np.empty(bad.size)
+            _fallback_rows(w_c[bad], d1[bad], a1[bad], mix, r, f_max, f, res, y)
+            thrusts[bad], residual[bad], info[bad, :4], info[bad, 4] = f, res, np.nan, y
     return AllocationResult(
         thrusts=thrusts.reshape(shape + (4,)), feasible=feasible.reshape(shape),
         fallback=~feasible.reshape(shape), p_min=info[:, 0].reshape(shape),
@@ -305,8 +309,3 @@ def allocate(
         tau_cy_adjusted=info[:, 3].reshape(shape), y_torque=info[:, 4].reshape(shape),
         residual=residual.reshape(shape))
 
-
-def control_mixing_y(d: np.ndarray, alpha: np.ndarray, mix: np.ndarray) -> np.ndarray:
-    """Row 3 of ``W_c`` (eq. 13), shape (..., 4): ``d M_1 - sin(alpha) M_2 + cos(alpha) M_3``."""
-    ca, sa = np.cos(alpha)[..., None], np.sin(alpha)[..., None]
-    return np.asarray(d)[..., None] * mix[0] - sa * mix[1] + ca * mix[2]

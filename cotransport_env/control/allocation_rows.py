@@ -19,6 +19,7 @@ import numpy as np
 from cotransport_env.control.compensation import adjusted_torque, deadband
 from cotransport_env.control.fallback import fallback_share
 from cotransport_env.jit import kernel, serial_and_parallel
+from cotransport_env.physics.geometry import control_mixing_entry
 
 ALLOCATION_CHUNK = 1024
 """Problems per task of the parallel allocation loop."""
@@ -155,8 +156,8 @@ def allocate_share_row(w0, w1, w2, w3, d, ca, sa, minv, mix, r, f_max, f, info, 
             hover_share_row(w0, f_max, f, info, i, w_c)
             return False, False, 0.0
     y = 0.0
-    for k in range(4):  # row 3 of W_c (eq. 13): d M_1 - sin(a) M_2 + cos(a) M_3
-        y += (d * mix[0, k] - sa * mix[1, k] + ca * mix[2, k]) * f[i, k]
+    for k in range(4):  # the y torque: row 3 of W_c (eq. 13) times the thrusts
+        y += control_mixing_entry(d, ca, sa, mix, 2, k) * f[i, k]
     info[i, 4] = y
     return feasible, True, residual
 

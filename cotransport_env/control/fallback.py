@@ -1,9 +1,10 @@
 """The fallback allocation of ``control.allocation`` (its module docstring, "Fallback"): an exact
 box-constrained weighted least squares per robot, used where problem (14) is infeasible.
 
-:func:`fallback_row` builds the weighted problem from eq. (13) (:func:`control_mixing_row`) and
-solves it with :func:`box_lsq_row`, which enumerates the 3^4 active sets; :func:`box_lsq` is the
-batched form.  All are compiled row functions (``cotransport_env.jit``).
+:func:`fallback_row` builds the weighted problem from eq. (13)
+(``physics.geometry.control_mixing_entry``) and solves it with :func:`box_lsq_row`, which
+enumerates the 3^4 active sets; :func:`box_lsq` is the batched form.  All are compiled row
+functions (``cotransport_env.jit``).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import math
 import numpy as np
 
 from cotransport_env.jit import kernel
+from cotransport_env.physics.geometry import control_mixing_entry
 
 BOX_TOL = 1e-12
 """Relative slack of the active-set test of :func:`box_lsq_row` (free variables in the box)."""
@@ -20,17 +22,6 @@ BOX_TOL = 1e-12
 def fallback_weights(r: float) -> np.ndarray:
     """Row weights ``S`` of the fallback, shape (4,): thrust 1, torques ``1/r`` (1/m)."""
     return np.array([1.0, 1.0 / r, 1.0 / r, 1.0 / r])
-
-
-@kernel(inline=True)
-def control_mixing_row(d, ca, sa, mix, out):
-    """Eq. (13): ``W_c = Rc T M`` (4, 4) into ``out``, whose rows are ``M_0``,
-    ``ca M_1 + sa M_2``, ``d M_0 - sa M_1 + ca M_2`` and ``M_3`` for eq. (1)'s ``mix``."""
-    for k in range(4):
-        out[0, k] = mix[0, k]
-        out[1, k] = ca * mix[1, k] + sa * mix[2, k]
-        out[2, k] = d * mix[0, k] - sa * mix[1, k] + ca * mix[2, k]
-        out[3, k] = mix[3, k]
 
 
 @kernel
@@ -141,13 +132,12 @@ def fallback_row(w_c, d, ca, sa, mix, r, f_max, f, work, free):
         work: (4, 4, 4) float scratch; free: (4,) int scratch.
     """
     A, G, v = work[0], work[1], work[2]
-    control_mixing_row(d, ca, sa, mix, A)
     b = v[0]
     for m in range(4):
         wgt = 1.0 if m == 0 else 1.0 / r
         b[m] = wgt * (w_c[m] + (d * w_c[0] if m == 2 else 0.0))
         for k in range(4):
-            A[m, k] *= wgt
+            A[m, k] = control_mixing_entry(d, ca, sa, mix, m, k) * wgt
     return box_lsq_row(A, b, f_max, f, G, v[1], v[2], free)
 
 

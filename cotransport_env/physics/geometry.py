@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import KDTree
 
+from cotransport_env.jit import kernel
+
 ROTOR_LAYOUTS = ("x", "+")
 
 
@@ -110,13 +112,49 @@ def object_mixing(d: np.ndarray, alpha: np.ndarray, layout: str, r: float, c: fl
     return attachment_matrix(d, alpha) @ mixing_matrix(layout, r, c)
 
 
+@kernel(inline=True)
+def control_mixing_entry(d, ca, sa, mix, m, k):
+    """Eq. (13): entry ``(m, k)`` of ``W_c^i = Rc T M``, rotor thrust ``k`` -> control-frame
+    wrench row ``m`` of robot ``i``; the one place the package writes eq. (13).
+
+    ``Rc`` (eq. 11), ``T`` (eq. 2) and ``M`` = ``mix`` (4, 4) (eq. 1) multiply out to the rows
+    ``M_0``, ``ca M_1 + sa M_2``, ``d M_0 - sa M_1 + ca M_2`` and ``M_3``, with ``d`` (m) the
+    attachment distance and ``(ca, sa)`` the cosine and sine of the attachment angle.  Compiled
+    (``cotransport_env.jit``) and inlined: the allocation rows call it with a constant ``m``.
+    """
+    if m == 1:
+        return ca * mix[1, k] + sa * mix[2, k]
+    if m == 2:
+        return d * mix[0, k] - sa * mix[1, k] + ca * mix[2, k]
+    return mix[m, k]
+
+
+@kernel
+def _control_mixing_rows(d, alpha, mix, out):
+    for i in range(d.shape[0]):
+        ca, sa = math.cos(alpha[i]), math.sin(alpha[i])
+        for m in range(4):
+            for k in range(4):
+                out[i, m, k] = control_mixing_entry(d[i], ca, sa, mix, m, k)
+
+
 def control_mixing(d: np.ndarray, alpha: np.ndarray, layout: str, r: float, c: float) -> np.ndarray:
-    """Eq. (13): ``W_c^i``, rotor thrusts -> wrench in robot ``i``'s control frame.
+    """Eq. (13): ``W_c^i``, rotor thrusts -> wrench in robot ``i``'s control frame
+    (:func:`control_mixing_entry` on every entry).
+
+    Args:
+        d: attachment distance, m, shape (...).
+        alpha: attachment angle, rad, shape (...) broadcastable.
+        layout, r, c: eq. (1) (see :func:`mixing_matrix`).
 
     Returns:
         Shape (..., 4, 4).
     """
-    return control_rotation(alpha) @ object_mixing(d, alpha, layout, r, c)
+    d, alpha = np.broadcast_arrays(np.asarray(d, float), np.asarray(alpha, float))
+    out = np.empty((d.size, 4, 4))
+    _control_mixing_rows(np.ascontiguousarray(d).reshape(-1),
+                         np.ascontiguousarray(alpha).reshape(-1), mixing_matrix(layout, r, c), out)
+    return out.reshape(d.shape + (4, 4))
 
 
 # ---------------------------------------------------------------------------------------------
