@@ -162,7 +162,7 @@ def read_policy_file(model: ModelBytes) -> tuple[NumpyActor, dict]:
     try:
         with np.load(io.BytesIO(model.data), allow_pickle=False) as z:
             entries = {k: z[k] for k in z.files}
-    except Exception as err:  # noqa: BLE001 (zip, format and pickle refusals alike)
+    except Exception as err:  # zip, format and pickle refusals alike
         raise ModelFileError(f"{where}: not a readable .npz policy file ({type(err).__name__}: "
                              f"{err})") from None
     if str(entries.get("format", "")) != FORMAT:
@@ -342,7 +342,7 @@ def load_ppo(model: ModelBytes, **kwargs: object) -> object:
             return PPO.load(io.BytesIO(model.data), custom_objects=objects, **kwargs)
     except ModelFileError:
         raise
-    except Exception as err:  # noqa: BLE001 (torch, zip and SB3 errors alike: not usable)
+    except Exception as err:  # torch, zip and SB3 errors alike: not usable
         raise ModelFileError(f"{where}: not a loadable SB3 PPO zip ({type(err).__name__}: "
                              f"{err})") from None
 

@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import median_time, write_result  # noqa: E402
+from common import median_time, write_result
 
-from baselines import DistributedWrenchController  # noqa: E402
-from cotransport_env.config import load_config  # noqa: E402
-from cotransport_env.sim.simulator import TransportSim  # noqa: E402
+from baselines import DistributedWrenchController
+from cotransport_env.config import load_config
+from cotransport_env.sim.simulator import TransportSim
 
 
 def measure(num_envs: int, num_quadrotors: int = 8, repeats: int = 200) -> dict:

@@ -27,12 +27,12 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import write_result  # noqa: E402
+from common import write_result
 
-import cotransport_env  # noqa: E402
-from cotransport_env.config import load_config  # noqa: E402
-from cotransport_env.control.allocation import allocate  # noqa: E402
-from cotransport_env.envs.task import TransportTask  # noqa: E402
+import cotransport_env
+from cotransport_env.config import load_config
+from cotransport_env.control.allocation import allocate
+from cotransport_env.envs.task import TransportTask
 
 R, C, F_MAX = 0.1414, 0.02, 0.9
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import write_result  # noqa: E402
+from common import write_result
 
 PROBE = """
 import json, sys, time
@@ -30,7 +30,7 @@ sys.path[:0] = [{tree!r}, {tree!r} + "/benchmarks"]
 import numpy as np
 import bench_speed as b
 import cotransport_env
-from cotransport_env.allocation import allocate
+from cotransport_env.control.allocation import allocate
 
 
 def cpu_per_call(fn, calls, repeats=7):  # min over repeats of CPU seconds per call

@@ -19,8 +19,8 @@ Policy calling convention (the project's documented one, ``cotransport_env.contr
 ``bind`` is the privileged hook, for references that are not policies of the environment's
 no-communication setting (``baselines.centralised``): ``sim`` is the batch's
 :class:`~cotransport_env.sim.simulator.TransportSim` just after its reset, and the policy may
-read its public record ``sim.data`` (:class:`~cotransport_env.sim.simulator.SimData`: true
-attachments, mass, mixing) and ``sim.params`` (:class:`~cotransport_env.sim.simulator.SimParams`),
+read its public record ``sim.data`` (:class:`~cotransport_env.sim.record.SimData`: true
+attachments, mass, mixing) and ``sim.params`` (:class:`~cotransport_env.sim.record.SimParams`),
 never write them.  A decentralised policy has no ``bind`` and never sees the simulator.
 
 The batch runs in thrust mode (``env.action_mode`` is overridden), so episode ``k`` evolves as
@@ -64,7 +64,7 @@ class Episodes:
             ``m g / 4N``.
         fallbacks: (K, T) robots whose allocation (14) fell back that step (0 if unknown).
         fallbacks_known: False when the policy gave no fallback flags (``act`` only).
-        terminated: (K,) bool; reason: (K,) termination name or "" (``envs.task.TERMINATIONS``).
+        terminated: (K,) bool; reason: (K,) termination name or "" (``envs.outcome.TERMINATIONS``).
         steps: (K,) int, control steps flown before the end (T if not terminated).
         position, reference: (K, T, 3) m, true and desired position (inertial, z down), or None
             (only with ``record=True``).

@@ -9,8 +9,7 @@ import pytest
 from cotransport_env import obstacles as ob
 from cotransport_env.config import BoxConfig, ConfigError, load_config
 from cotransport_env.control.distributed import DistributedWrenchController
-from cotransport_env.envs.outcome import TaskParams
-from cotransport_env.envs.task import termination_flags
+from cotransport_env.envs.outcome import TaskParams, termination_flags
 from cotransport_env.rollout import run_episodes
 from tests.test_obstacles import disc_surface
 

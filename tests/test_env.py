@@ -10,7 +10,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 import cotransport_env
 from baselines import DistributedWrenchController, thrust_to_action
 from cotransport_env.control.observation import OBS_DIM, split_observation
-from cotransport_env.envs.task import REWARD_TERMS
+from cotransport_env.envs.outcome import REWARD_TERMS
 
 FLEETS = [(1, 5.0), (2, 3.0), (8, 0.9)]  # (N, f_max): the fleet must lift 2 kg
 

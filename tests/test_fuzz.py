@@ -17,8 +17,9 @@ from scipy.spatial.transform import Rotation
 
 import cotransport_env
 from cotransport_env.config import ConfigError, load_config
-from cotransport_env.control.allocation import allocate, fallback_weights
+from cotransport_env.control.allocation import allocate
 from cotransport_env.control.distributed import PARALLEL_MIN_ROWS, DistributedWrenchController
+from cotransport_env.control.fallback import fallback_weights
 from cotransport_env.control.observation import NUM_QUADROTORS, OBS_FIELDS
 from cotransport_env.physics.geometry import mixing_matrix
 

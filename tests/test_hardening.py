@@ -10,8 +10,9 @@ from pettingzoo.test import api_test
 
 import cotransport_env
 from cotransport_env.config import load_config
-from cotransport_env.control.allocation import allocate, fallback_weights
+from cotransport_env.control.allocation import allocate
 from cotransport_env.control.distributed import DistributedWrenchController
+from cotransport_env.control.fallback import fallback_weights
 from cotransport_env.control.observation import OBS_DIM, OBS_FIELDS
 from cotransport_env.envs.outcome import SO3_DEFECT
 from cotransport_env.envs.sb3 import make_sb3_vec_env

@@ -23,7 +23,7 @@ def _example() -> str:
 
 def _run(code: str, scope: dict | None = None) -> dict:
     scope = dict(scope or {})
-    exec(compile(code, str(README), "exec"), scope)  # noqa: S102 (our own README)
+    exec(compile(code, str(README), "exec"), scope)  # our own README
     return scope
 
 

@@ -21,8 +21,8 @@ from tests.shipped import MIX_MODEL, mix_actor_and_options
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 pytest.importorskip("stable_baselines3")
 
-from train.suite import load_suite  # noqa: E402
-from train.tune_integral import TUNED_PATH, load_gains  # noqa: E402
+from train.suite import load_suite
+from train.tune_integral import TUNED_PATH, load_gains
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = sorted(p.stem for p in (ROOT / "configs").glob("*.yaml"))

@@ -21,7 +21,7 @@ from cotransport_env.control.distributed import DistributedWrenchController
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 pytest.importorskip("stable_baselines3")
 
-from train.scenario_mix import (  # noqa: E402
+from train.scenario_mix import (
     base_residual_vec_env,
     load_mixture,
     make_mixture_vec_env,

@@ -20,7 +20,7 @@ from cotransport_env.config import load_config
 from cotransport_env.control.allocation import allocate
 from cotransport_env.control.observation import OBS_DIM, OBS_SLICES
 from cotransport_env.control.se3 import Gains, se3_wrench
-from cotransport_env.envs.task import termination_flags
+from cotransport_env.envs.outcome import termination_flags
 from cotransport_env.physics.dynamics import BodyParams, RigidState, derivatives, step
 from cotransport_env.physics.geometry import object_mixing
 from cotransport_env.physics.so3 import from_euler_zyx
@@ -113,14 +113,13 @@ def test_torque_free_derivatives_conserve_momentum_and_energy_exactly():
     np.testing.assert_allclose(dR, R @ np.cross(w[:, None, :], -np.eye(3)[None]), atol=1e-15)
 
 
-@pytest.mark.parametrize("backend", ["auto"])  # one implementation (see jit.py)
-def test_simulator_tumbling_conserves_momentum_and_energy(backend):
-    """The simulator (either backend) with zero thrust, a non-symmetric inertia and a fast
+def test_simulator_tumbling_conserves_momentum_and_energy():
+    """The simulator with zero thrust, a non-symmetric inertia and a fast
     tumble about no principal axis: gravity acts at the centre of mass, so the inertial angular
     momentum ``R J w`` and the rotational energy stay constant (RK4 error only)."""
     cfg = load_config("paper_8quad", **{"payload.inertia": (0.17, 0.25, 0.34),
                                         "sim.max_steps": 200})
-    sim = TransportSim(cfg, 1, backend=backend)
+    sim = TransportSim(cfg, 1)
     w0 = np.array([1.0, 2.5, -0.7])
     R0 = from_euler_zyx(np.array([0.3, -0.2, 1.0]))
     sim.reset([np.random.default_rng(0)], state=np.concatenate([np.zeros(6), R0.ravel(), w0]))
@@ -134,13 +133,12 @@ def test_simulator_tumbling_conserves_momentum_and_energy(backend):
     assert np.linalg.norm(w - w0) > 0.1, "the tumble must change w, or this proves nothing"
 
 
-@pytest.mark.parametrize("backend", ["auto"])  # one implementation (see jit.py)
-def test_simulator_free_fall_in_wind_is_uniformly_accelerated(backend):
+def test_simulator_free_fall_in_wind_is_uniformly_accelerated():
     """Zero thrust, constant wind F: ``h(t) = h0 + (g e3 + F / m) t^2 / 2`` exactly (RK4 is
     exact for a constant acceleration), whatever the attitude does."""
     F = (0.6, -0.35, 0.2)
     cfg = load_config("paper_8quad", **{"disturbances.wind_force": F, "sim.max_steps": 50})
-    sim = TransportSim(cfg, 1, backend=backend)
+    sim = TransportSim(cfg, 1)
     sim.reset([np.random.default_rng(0)])
     h0 = sim.state.position[0].copy()
     for _ in range(50):
@@ -151,13 +149,12 @@ def test_simulator_free_fall_in_wind_is_uniformly_accelerated(backend):
     np.testing.assert_allclose(sim.state.velocity[0], a * t, rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.parametrize("backend", ["auto"])  # one implementation (see jit.py)
-def test_simulator_keeps_the_attitude_on_so3_in_a_fast_tumble(backend):
+def test_simulator_keeps_the_attitude_on_so3_in_a_fast_tumble():
     """A 25 rad/s tumble for 4 s: RK4 alone drifts off SO(3) by ~1e-7; the re-projection after
     every substep keeps ``R^T R = I`` to round-off."""
     cfg = load_config("paper_8quad", **{"payload.inertia": (0.17, 0.25, 0.34),
                                         "sim.max_steps": 400})
-    sim = TransportSim(cfg, 1, backend=backend)
+    sim = TransportSim(cfg, 1)
     w0 = np.array([14.0, 18.0, -9.0])
     sim.reset([np.random.default_rng(0)], state=np.concatenate([np.zeros(6), np.eye(3).ravel(),
                                                                 w0]))
@@ -228,9 +225,8 @@ def _problems(seed, layout):
     return w0, d, alpha
 
 
-@pytest.mark.parametrize("backend", ["auto"])  # one implementation (see jit.py)
 @pytest.mark.parametrize("layout", ["x", "+"])
-def test_feasibility_at_the_boundary_agrees_with_an_independent_lp(layout, backend):
+def test_feasibility_at_the_boundary_agrees_with_an_independent_lp(layout):
     """Problems 1e-8 N m (yaw torque) past the boundary of (14) are infeasible, problems 1e-8
     and 1e-11 N m inside it feasible, with thrusts meeting the equalities.  The tolerance
     (``FEASIBILITY_TOL`` = 1e-12 N m on the y-torque interval) promises no more than this:
@@ -242,7 +238,7 @@ def test_feasibility_at_the_boundary_agrees_with_an_independent_lp(layout, backe
         for edge, out in zip(_yaw_range(w0, d, alpha, layout), (-1.0, 1.0), strict=True):
             for delta, expect in ((1e-8, False), (-1e-8, True), (-1e-11, True), (1e-11, None)):
                 w = np.r_[w0[:3], edge + out * delta]
-                res = allocate(w, d, alpha, R_ARM, C_YAW, F_MAX, layout=layout, backend=backend)
+                res = allocate(w, d, alpha, R_ARM, C_YAW, F_MAX, layout=layout)
                 where = f"seed {seed}, {'upper' if out > 0 else 'lower'} edge {delta:+.0e}"
                 if expect is not None:
                     assert bool(res.feasible) == expect, where

@@ -14,8 +14,6 @@ from cotransport_env.files import save_figure, text_file
 from train.readme_table import rate
 from train.suite import CellRun
 
-UNITS = {"rms_pos": 1e3, "ss_rms_pos": 1e3, "max_pos": 1e3}  # m -> mm in the table
-
 
 def _ci(s: dict, scale: float = 1.0, sign: str = "") -> str:
     """``mean [lo, hi]`` to 3 digits; the mean alone when the interval has no width."""

@@ -83,23 +83,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from cotransport_env.control.allocation_rows import (
-    FEASIBILITY_TOL,
-    INFO,
     PARALLEL_MIN_PROBLEMS,
-    allocate_share_row,
     allocation_kernel,
     allocation_kernel_parallel,
     segment_row,
     unit_direction,
 )
-from cotransport_env.control.fallback import box_lsq, fallback_row, fallback_weights
+from cotransport_env.control.fallback import fallback_row
 from cotransport_env.jit import kernel
 from cotransport_env.physics.geometry import control_mixing_entry, mixing_matrix
 
-__all__ = ["FEASIBILITY_TOL", "INFO", "PARALLEL_MIN_PROBLEMS", "AllocationResult", "allocate",
-           "allocate_share_row", "bias_torque_range", "box_lsq", "fallback_weights",
-           "feasible_segment", "mixing_inverse", "segment_row", "unit_direction",
-           "unit_directions"]
+__all__ = ["AllocationResult", "allocate", "bias_torque_range", "feasible_segment",
+           "mixing_inverse", "unit_directions"]
 
 @dataclass(frozen=True)
 class AllocationResult:
@@ -246,7 +241,6 @@ def allocate(
     method: str = "analytic",
     layout: str = "x",
     solver: str = "osqp",
-    backend: str = "auto",
     direction: np.ndarray | None = None,
 ) -> AllocationResult:
     """Rotor thrusts of eq. (24) with the compensation of eq. (25), and the fallback.
@@ -263,8 +257,6 @@ def allocate(
             a time; the cross-check).
         layout: ``"x"`` or ``"+"`` (see ``geometry.rotor_geometry``).
         solver: qpsolvers solver name for ``method="qp"``.
-        backend: kept for compatibility; there is one implementation (``"auto"``, ``"numba"``
-            and ``"numpy"`` all run it; ``NUMBA_DISABLE_JIT=1`` runs it as plain Python).
         direction: optional ``(cos alpha, sin alpha)``, shape (..., 2) broadcastable, used by
             the analytic route instead of the cosine and sine of ``alpha`` (the distributed
             controller passes the unit vector of its observation, :func:`unit_direction`).
@@ -274,8 +266,6 @@ def allocate(
     """
     if method not in ("analytic", "qp"):
         raise ValueError(f"method must be 'analytic' or 'qp', got {method!r}")
-    if backend not in ("auto", "numpy", "numba"):
-        raise ValueError(f"backend must be 'auto', 'numpy' or 'numba', got {backend!r}")
     r, c, f_max = _check_params(r, c, f_max)
     w, d1, a1, shape = _broadcast(w_share, d, alpha)
     M = len(d1)

@@ -29,14 +29,10 @@ robot knows where it is attached, never where the others are.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from cotransport_env.jit import kernel
-
-if TYPE_CHECKING:
-    from cotransport_env.sim.reference import ReferenceSample
 
 OBS_FIELDS: tuple[tuple[str, int], ...] = (
     ("pos_error", 3), ("vel_error", 3), ("rotation", 9), ("omega", 3),
@@ -115,42 +111,3 @@ def observation_row(h, v, R, w, ref, d, alpha, mass, inertia6, num_robots, last_
     out[NUM_QUADROTORS] = num_robots
     for k in range(4):
         out[LAST_THRUST + k] = last_thrust[k]
-
-
-@kernel
-def _observation_rows(h, v, R, w, ref, d, alpha, mass, inertia6, last_thrust, out):
-    B, N = d.shape
-    for b in range(B):
-        for n in range(N):
-            observation_row(h[b, n], v[b, n], R[b, n], w[b, n], ref[b], d[b, n], alpha[b, n],
-                            mass, inertia6, float(N), last_thrust[b, n], out[b, n])
-
-
-def build_observations(
-    position: np.ndarray, velocity: np.ndarray, rotation: np.ndarray, omega: np.ndarray,
-    ref: ReferenceSample, d: np.ndarray, alpha: np.ndarray, mass: float, inertia: np.ndarray,
-    last_thrust: np.ndarray,
-) -> np.ndarray:
-    """Assemble every robot's observation, shape (B, N, OBS_DIM), float64
-    (:func:`observation_row` on each robot).
-
-    Args:
-        position, velocity: (B, N, 3) each robot's measurement, inertial, m and m/s.
-        rotation: (B, N, 3, 3) each robot's measured attitude; omega: (B, N, 3) rad/s.
-        ref: the broadcast reference at each environment's time, leading shape (B,).
-        d, alpha: (B, N) each robot's own attachment, m and rad.
-        mass: nominal m, kg; inertia: nominal J (3, 3), kg m^2.
-        last_thrust: (B, N, 4) each robot's last rotor thrusts, N.
-    """
-    d = np.ascontiguousarray(d, dtype=float)
-    B, N = d.shape
-    arr = lambda a, tail: np.ascontiguousarray(np.broadcast_to(a, (B, N) + tail), float)  # noqa: E731
-    out = np.empty((B, N, OBS_DIM))
-    inertia = np.asarray(inertia, float)
-    _observation_rows(arr(position, (3,)), arr(velocity, (3,)),
-                      arr(np.reshape(rotation, (B, N, 9)), (9,)), arr(omega, (3,)),
-                      np.ascontiguousarray(ref.row(), float), d,
-                      np.ascontiguousarray(alpha, dtype=float), float(mass),
-                      np.array([inertia[i, j] for i, j in INERTIA6]), arr(last_thrust, (4,)),
-                      out)
-    return out

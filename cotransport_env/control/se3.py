@@ -251,15 +251,6 @@ def _flat_attitude_rows(acc, jerk, snap, heading, g, R, w, dw):
 
 
 @kernel
-def _desired_force_rows(e_p, e_v, acc, m, kp, kv, g, F):
-    Fi = np.empty(3)
-    for i in range(e_p.shape[0]):
-        desired_force_row(e_p[i, 0], e_p[i, 1], e_p[i, 2], e_v[i, 0], e_v[i, 1], e_v[i, 2],
-                          acc[i, 0], acc[i, 1], acc[i, 2], m[i], kp, kv, g, Fi)
-        F[i] = Fi
-
-
-@kernel
 def _attitude_error_rows(F, heading, R, R_des, e_R):
     Fi, Rd, A, e = np.empty(3), np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
     for i in range(F.shape[0]):
@@ -356,27 +347,6 @@ def flat_attitude(
     R, w, dw = np.empty((M, 3, 3)), np.empty((M, 3)), np.empty((M, 3))
     _flat_attitude_rows(a, j, s, h, float(gravity), R, w, dw)
     return R.reshape(batch + (3, 3)), w.reshape(batch + (3,)), dw.reshape(batch + (3,))
-
-
-def desired_force(
-    pos_error: np.ndarray, vel_error: np.ndarray, acc: np.ndarray, mass: float | np.ndarray,
-    gains: Gains, gravity: float,
-) -> np.ndarray:
-    """Eq. (7): ``F_des = -k_p e_p - k_v e_v - m g e3 + m acc``, (..., 3) N, inertial
-    (:func:`desired_force_row`).
-
-    Args:
-        pos_error, vel_error: (..., 3) e_p (m) and e_v (m/s), inertial.
-        acc: (..., 3) reference acceleration, m/s^2.
-        mass: kg, scalar or (...).
-        gains: only k_p and k_v are used.
-        gravity: m/s^2.
-    """
-    batch = _batch((pos_error, 1), (vel_error, 1), (acc, 1), (mass, 0))
-    e_p, e_v, a, m = _rows(batch, (pos_error, (3,)), (vel_error, (3,)), (acc, (3,)), (mass, ()))
-    F = np.empty((len(e_p), 3))
-    _desired_force_rows(e_p, e_v, a, m, float(gains.kp), float(gains.kv), float(gravity), F)
-    return F.reshape(batch + (3,))
 
 
 def attitude_error(

@@ -51,10 +51,12 @@ build a fixed spec from the reset infos (``INFO_KEYS``):
 | ``fallback``          | bool         | residual mode: the allocation fell back to least      |
 |                       |              | squares; thrust mode and at reset: False              |
 | ``nonfinite_replaced``| int          | entries of this action replaced by 0 (reset: 0)       |
-| ``reward_<term>``     | float        | per term of ``task.REWARD_TERMS`` (``reward_alive``,  |
-|                       |              | ..., ``reward_termination``); sum = reward (reset: 0) |
-| ``terminated_<name>`` | bool         | per name of ``task.TERMINATIONS`` (``terminated_tube``|
-|                       |              | ...): True for the first reason that ended the episode|
+| ``reward_<term>``     | float        | per term of ``outcome.REWARD_TERMS``                  |
+|                       |              | (``reward_alive``, ..., ``reward_termination``);      |
+|                       |              | sum = reward (reset: 0)                               |
+| ``terminated_<name>`` | bool         | per name of ``outcome.TERMINATIONS``                  |
+|                       |              | (``terminated_tube``, ...): True for the first reason |
+|                       |              | that ended the episode                                |
 
 ## Arguments of ``parallel_env(config="paper_8quad", render_mode=None, **overrides)``
 | argument      | meaning                                                                 |
@@ -120,8 +122,9 @@ from cotransport_env.envs.checks import (
     nonfinite_message,
     real_array,
 )
-from cotransport_env.envs.step import task_step
-from cotransport_env.envs.task import REWARD_TERMS, TERMINATIONS, StepResult, TransportTask
+from cotransport_env.envs.outcome import REWARD_TERMS, TERMINATIONS
+from cotransport_env.envs.step import StepResult, task_step
+from cotransport_env.envs.task import TransportTask
 from cotransport_env.jit import is_cached
 
 __all__ = ["ACTION_EXPECTED", "INFO_KEYS", "RESET_OPTIONS", "TERMINATION_FLAGS",
@@ -250,7 +253,7 @@ class CoTransportParallelEnv(ParallelEnv):
         stacked, replaced = self._stack_actions(actions)
         res = self._task.step(stacked[None])
         self.last_result = res
-        self._trail.append(self._task.sim.x[0, 0:3].copy())  # the payload position
+        self._trail.append(self._task.sim.state.position[0].copy())
         agents = self.agents
         reward, term, trunc = res.reward.item(0), res.terminated.item(0), res.truncated.item(0)
         obs = dict(zip(agents, res.obs[0], strict=True))

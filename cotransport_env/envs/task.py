@@ -46,19 +46,12 @@ import numpy as np
 
 from cotransport_env.config import Config
 from cotransport_env.control.distributed import DistributedWrenchController
-from cotransport_env.envs.outcome import (
-    REWARD_TERMS,
-    TERMINATIONS,
-    TaskParams,
-    outcome,
-    termination_flags,
-)
+from cotransport_env.envs.outcome import TaskParams
 from cotransport_env.envs.step import StepResult, StepRunner
 from cotransport_env.sim.reference import Trajectory
 from cotransport_env.sim.simulator import TransportSim
 
-__all__ = ["REWARD_TERMS", "TERMINATIONS", "StepResult", "TransportTask", "outcome",
-           "termination_flags"]
+__all__ = ["TransportTask"]
 
 
 class TransportTask:
@@ -68,13 +61,11 @@ class TransportTask:
         cfg: validated scenario config.
         num_envs: B.
         trajectory: follow this trajectory object instead of ``cfg.reference``.
-        backend: kept for compatibility (see ``sim.simulator.TransportSim``).
     """
 
-    def __init__(self, cfg: Config, num_envs: int = 1, trajectory: Trajectory | None = None,
-                 backend: str = "auto"):
+    def __init__(self, cfg: Config, num_envs: int = 1, trajectory: Trajectory | None = None):
         self.cfg = cfg
-        self.sim = TransportSim(cfg, num_envs, trajectory, backend)
+        self.sim = TransportSim(cfg, num_envs, trajectory)
         self.num_envs, self.num_robots = self.sim.num_envs, self.sim.num_robots
         self.rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(num_envs)]
         self.obs = np.zeros((num_envs, self.num_robots, 0), np.float32)

@@ -9,8 +9,8 @@ thrusts act along ``-R e3``.
 
 Each equation is one compiled row function over one assembly's flat state vector ``y`` (18,):
 :func:`rhs` (eqs. 3-6), :func:`rk4_substep`, :func:`advance` (one control period with motor lag);
-:func:`step_kernel` loops :func:`advance` over a batch, and :func:`derivatives`, :func:`rk4_step`
-and :func:`step` are the batched NumPy-facing functions over the same rows.
+:func:`step_kernel` loops :func:`advance` over a batch, and :func:`derivatives` and :func:`step`
+are the batched NumPy-facing functions over the same rows.
 """
 
 from __future__ import annotations
@@ -25,8 +25,27 @@ from cotransport_env.jit import kernel
 from cotransport_env.physics.geometry import object_mixing
 from cotransport_env.physics.so3 import orthonormalize_row
 
+# The state vector ``y`` (18,) of one assembly, ``[h(3), v(3), R row-major(9), w(3)]``
+# (``RigidState.to_vector``): where each part starts, for the compiled row functions (Numba
+# freezes module integers) and NumPy code alike.  Code outside ``physics`` reads the state
+# through these names, never through bare indices.
+STATE_POS = 0
+"""Position ``h`` (3,), m, inertial, z down: ``y[STATE_POS + 2]`` is the height's negative."""
+STATE_VEL = 3
+"""Velocity ``v`` (3,), m/s, inertial."""
+STATE_ROT = 6
+"""Attitude ``R`` (9,), body to inertial, row-major: ``R[i, j]`` is ``y[STATE_ROT + 3 i + j]``."""
+STATE_OMEGA = 15
+"""Body angular velocity ``w`` (3,), rad/s, body frame."""
+STATE_RZZ = STATE_ROT + 8
+"""``R[2, 2] = e3 . R e3``: the cosine of the angle between the body and inertial z axes."""
 STATE_DIM = 18
-"""Length of a state vector ``[h(3), v(3), R row-major(9), w(3)]`` (``RigidState.to_vector``)."""
+"""Length of a state vector."""
+STATE_SLICES = {"position": slice(STATE_POS, STATE_POS + 3),
+                "velocity": slice(STATE_VEL, STATE_VEL + 3),
+                "rotation": slice(STATE_ROT, STATE_ROT + 9),
+                "omega": slice(STATE_OMEGA, STATE_OMEGA + 3)}
+"""The four parts as slices of the last axis (NumPy code)."""
 
 
 @dataclass(frozen=True)
@@ -56,10 +75,12 @@ class RigidState:
     def from_vector(cls, x: np.ndarray) -> RigidState:
         """Inverse of :meth:`to_vector`; ``x`` shape (..., 18)."""
         x = np.asarray(x, float)
-        if x.shape[-1] != 18:
-            raise ValueError(f"state vector must have 18 entries, got shape {x.shape}")
-        return cls(x[..., 0:3].copy(), x[..., 3:6].copy(),
-                   x[..., 6:15].reshape(x.shape[:-1] + (3, 3)).copy(), x[..., 15:18].copy())
+        if x.shape[-1] != STATE_DIM:
+            raise ValueError(f"state vector must have {STATE_DIM} entries, got shape {x.shape}")
+        s = STATE_SLICES
+        return cls(x[..., s["position"]].copy(), x[..., s["velocity"]].copy(),
+                   x[..., s["rotation"]].reshape(x.shape[:-1] + (3, 3)).copy(),
+                   x[..., s["omega"]].copy())
 
 
 @dataclass(frozen=True)
@@ -231,14 +252,6 @@ def _rhs_rows(x, wrench, mass, inertia, inertia_inv, g, fext, out):
             out[b])
 
 
-@kernel
-def _rk4_rows(x, wrench, mass, inertia, inertia_inv, g, fext, h):
-    work = np.empty((5, 18))
-    for b in range(x.shape[0]):
-        rk4_substep(x[b], wrench[b, 0], wrench[b, 1:], mass[b], inertia[b], inertia_inv[b], g,
-                    fext[b], h, work)
-
-
 def _rows(a: np.ndarray, batch: tuple, tail: tuple) -> np.ndarray:
     """``a`` broadcast to ``batch + tail`` as a new C-contiguous float64 (M,) + tail array."""
     out = np.broadcast_to(np.asarray(a, float), batch + tail)
@@ -283,20 +296,6 @@ def derivatives(
               float(body.gravity), _rows(external_force, batch, (3,)), out)
     d = RigidState.from_vector(out.reshape(batch + (STATE_DIM,)))
     return d.position, d.velocity, d.rotation, d.omega
-
-
-def rk4_step(
-    state: RigidState, wrench: np.ndarray, body: BodyParams, external_force: np.ndarray,
-    dt: float, inertia_inv: np.ndarray,
-) -> RigidState:
-    """One classical RK4 step of eqs. (3)-(6) with the wrench held constant, then R projected
-    back onto SO(3) (:func:`rk4_substep`)."""
-    batch = state.position.shape[:-1]
-    x = _rows(state.to_vector(), batch, (STATE_DIM,))
-    mass, inertia = _body_rows(body, batch)
-    _rk4_rows(x, _rows(wrench, batch, (4,)), mass, inertia, _rows(inertia_inv, batch, (3, 3)),
-              float(body.gravity), _rows(external_force, batch, (3,)), float(dt))
-    return RigidState.from_vector(x.reshape(batch + (STATE_DIM,)))
 
 
 def step(

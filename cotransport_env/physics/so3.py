@@ -18,17 +18,8 @@ import numpy as np
 from cotransport_env.jit import kernel
 
 
-def hat(v: np.ndarray) -> np.ndarray:
-    """Hat map R^3 -> so(3), ``hat(a) @ b == cross(a, b)``; (..., 3) -> (..., 3, 3)."""
-    v = np.asarray(v)
-    z = np.zeros(v.shape[:-1])
-    x, y, w = v[..., 0], v[..., 1], v[..., 2]
-    return np.stack([np.stack([z, -w, y], -1), np.stack([w, z, -x], -1),
-                     np.stack([-y, x, z], -1)], -2)
-
-
 def vee(M: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`hat` on skew matrices; (..., 3, 3) -> (..., 3)."""
+    """The vector ``v`` of skew ``M`` (``M @ b == cross(v, b)``); (..., 3, 3) -> (..., 3)."""
     return np.stack([M[..., 2, 1], M[..., 0, 2], M[..., 1, 0]], -1)
 
 
@@ -89,12 +80,6 @@ def from_euler_zyx_row(phi, theta, psi, out, i):
 
 
 @kernel
-def _orthonormalize_rows(flat, iterations):
-    for m in range(flat.shape[0]):
-        orthonormalize_row(flat[m], 0, iterations)
-
-
-@kernel
 def _euler_rows(flat, out):
     for m in range(flat.shape[0]):
         out[m, 0], out[m, 1], out[m, 2] = euler_zyx_row(flat[m], 0)
@@ -111,13 +96,6 @@ def _rows(R: np.ndarray) -> np.ndarray:
     if R.shape[-2:] != (3, 3):
         raise ValueError(f"rotations must have shape (..., 3, 3), got {R.shape}")
     return np.array(R.reshape(-1, 9), dtype=float, order="C")
-
-
-def orthonormalize(R: np.ndarray, iterations: int = 2) -> np.ndarray:
-    """Project near-rotations (..., 3, 3) onto SO(3) (:func:`orthonormalize_row` on each)."""
-    flat = _rows(R)
-    _orthonormalize_rows(flat, int(iterations))
-    return flat.reshape(np.shape(R))
 
 
 def euler_zyx(R: np.ndarray) -> np.ndarray:

@@ -9,7 +9,7 @@ looked up by time.  All robots therefore agree on it without communicating.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -60,10 +60,6 @@ class ReferenceSample:
         return np.concatenate([self.position, self.velocity, self.acc, self.jerk, self.snap,
                                self.heading], -1)
 
-    def take(self, index: np.ndarray) -> ReferenceSample:
-        """The samples at ``index`` along the leading axis (a table lookup)."""
-        return ReferenceSample(*(getattr(self, f.name)[index] for f in fields(self)))
-
 
 class BroadcastReference:
     """A trajectory with its zero-body-z-rate yaw, sampled by time.
@@ -87,7 +83,7 @@ class BroadcastReference:
         """Seconds of motion; the reference holds still afterwards."""
         return float(self.trajectory.duration)
 
-    def _integrate_yaw(self, psi0: float):  # noqa: ANN202 (scipy's OdeSolution)
+    def _integrate_yaw(self, psi0: float):  # scipy's OdeSolution
         def rhs(t: float, psi: np.ndarray) -> np.ndarray:
             d = self.trajectory.derivatives(np.asarray(t), 3)[..., :3]
             b3, db3, _ = thrust_direction_derivatives(d[2], d[3], np.zeros(3), self.gravity)

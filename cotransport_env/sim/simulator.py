@@ -36,34 +36,29 @@ from cotransport_env.control.se3 import Gains, flat_attitude, inertia_entries
 from cotransport_env.feasibility import Robot, min_hover_fraction
 from cotransport_env.physics.dynamics import (
     STATE_DIM,
+    STATE_SLICES,
     BodyParams,
     RigidState,
     assembly_mixing,
 )
 from cotransport_env.physics.geometry import perturb_layout, ring_layout, wrap_angle
 from cotransport_env.sim.record import (
-    CHUNK_ENVS,
     PARALLEL_MIN_ENVS,
     SimData,
     SimParams,
-    advance_envs,
     advance_parallel,
     advance_serial,
-    observe_envs,
     observe_parallel,
     observe_serial,
-    sense_row,
-    tracking_envs,
     tracking_parallel,
     tracking_serial,
 )
 from cotransport_env.sim.reference import REF_ROW, BroadcastReference, ReferenceSample, Trajectory
 from cotransport_env.sim.streams import NormalStream
 
-__all__ = ["CHUNK_ENVS", "MAX_LAYOUT_DRAWS", "PARALLEL_MIN_ENVS", "TABLE_CHUNK", "Episode",
-           "SimData", "SimParams", "TransportSim", "advance_envs", "check_states",
+__all__ = ["MAX_LAYOUT_DRAWS", "TABLE_CHUNK", "Episode", "TransportSim", "check_states",
            "draw_attachments", "drawn_layout", "gust_coefficients", "hover_thrust",
-           "make_reference", "nominal_attachments", "observe_envs", "sense_row", "tracking_envs"]
+           "make_reference", "nominal_attachments"]
 
 TABLE_CHUNK = 4096
 """The reference is tabulated at the control steps in chunks of this many rows as episodes
@@ -187,14 +182,12 @@ class TransportSim:
         cfg: a validated config.
         num_envs: ``B``.
         trajectory: a trajectory object to follow instead of ``cfg.reference``.
-        backend: kept for compatibility; there is one implementation, compiled by Numba
-            (``NUMBA_DISABLE_JIT=1`` runs it as plain Python).
+
+    There is one implementation, compiled by Numba; ``NUMBA_DISABLE_JIT=1`` runs it as plain
+    Python, and ``backend`` says which of the two runs (``"numba"`` or ``"python"``).
     """
 
-    def __init__(self, cfg: Config, num_envs: int = 1, trajectory: Trajectory | None = None,
-                 backend: str = "auto"):
-        if backend not in ("auto", "numba", "numpy"):
-            raise ValueError(f"backend must be 'auto', 'numba' or 'numpy', got {backend!r}")
+    def __init__(self, cfg: Config, num_envs: int = 1, trajectory: Trajectory | None = None):
         self.backend = "python" if os.environ.get("NUMBA_DISABLE_JIT") == "1" else "numba"
         self.cfg = cfg
         self.num_envs = int(num_envs)
@@ -205,7 +198,7 @@ class TransportSim:
         self.gains = Gains(**vars(cfg.gains))
         B, N = self.num_envs, self.num_robots
         x = np.zeros((B, STATE_DIM))
-        x[:, 6:15] = np.eye(3).ravel()
+        x[:, STATE_SLICES["rotation"]] = np.eye(3).ravel()
         eye = np.tile(np.eye(3), (B, 1, 1))
         self.data = SimData(x=x, motor=np.zeros((B, N, 4)), steps=np.zeros(B, np.int64),
                             time=np.zeros(B), gust=np.zeros((B, 3)), d=np.zeros((B, N)),
@@ -256,8 +249,9 @@ class TransportSim:
     @property
     def state(self) -> RigidState:
         """The true states of all environments, as views into the (B, 18) buffer ``x``."""
-        x = self.data.x
-        return RigidState(x[:, 0:3], x[:, 3:6], x[:, 6:15].reshape(-1, 3, 3), x[:, 15:18])
+        x, s = self.data.x, STATE_SLICES
+        return RigidState(x[:, s["position"]], x[:, s["velocity"]],
+                          x[:, s["rotation"]].reshape(-1, 3, 3), x[:, s["omega"]])
 
     @property
     def body(self) -> BodyParams:
@@ -367,13 +361,6 @@ class TransportSim:
             return self._no_xi
         return self._gust_noise.next(rngs)
 
-    def unread_noise(self) -> None:
-        """Give back the draws of the last :meth:`sensor_noise` and :meth:`gust_noise`."""
-        if self.noisy:
-            self._sensor_noise.unread()
-        if self.params.gust_gain > 0:
-            self._gust_noise.unread()
-
     def observe(self, rngs: list[np.random.Generator] | None = None,
                 env_ids: np.ndarray | None = None) -> np.ndarray:
         """Every robot's observation (B, N, OBS_DIM), float64, with independent sensor noise
@@ -431,7 +418,7 @@ def check_states(state: np.ndarray, count: int) -> np.ndarray:
     x = x.reshape(count, STATE_DIM)
     if not np.isfinite(x).all():
         raise ValueError("state entries must be finite (position, velocity, R, omega)")
-    R = x[:, 6:15].reshape(-1, 3, 3)
+    R = x[:, STATE_SLICES["rotation"]].reshape(-1, 3, 3)
     with np.errstate(over="ignore", invalid="ignore"):  # |R| ~ 1e300: inf, then rejected
         defect = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2))
     if (defect > 1e-6).any() or (np.linalg.det(R) <= 0).any():

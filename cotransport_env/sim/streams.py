@@ -43,8 +43,3 @@ class NormalStream:
         self.cursor[ids] += 1
         return out
 
-    def unread(self, env_ids: np.ndarray | None = None) -> None:
-        """Push back the last draw of ``env_ids`` (all by default): the next call returns it
-        again.  Valid once after :meth:`next`; a block refilled by that call stays drawn."""
-        ids = slice(None) if env_ids is None else np.asarray(env_ids)
-        self.cursor[ids] -= 1
