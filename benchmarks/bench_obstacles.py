@@ -24,6 +24,7 @@ from cotransport_env.config import load_config
 from cotransport_env.envs.outcome import outcome
 from cotransport_env.envs.task import TransportTask
 from cotransport_env.files import write_json
+from cotransport_env.physics.dynamics import RigidState
 from cotransport_env.planning import fig10_course
 
 OUT = Path(__file__).resolve().parent / "results" / "obstacles.json"
@@ -62,8 +63,8 @@ def step_times(B: int, ks: tuple[int, ...], steps: int, rounds: int) -> list[flo
 def outcome_ns(k: int, B: int = 100_000, rounds: int = 5) -> float:
     """Best ns per environment of ``outcome`` with K boxes (horizontal discs at hover)."""
     cfg = load_config("paper_8quad", obstacles=boxes(k) if k else [])
-    x = np.zeros((B, 18))
-    x[:, 2], x[:, 6:15] = -2.0, np.eye(3).ravel()
+    x = RigidState(np.array([0.0, 0.0, -2.0]), np.zeros(3), np.eye(3), np.zeros(3)).to_vector()
+    x = np.tile(x, (B, 1))  # hover at 2 m altitude, level
     e, f = np.zeros((B, 3)), np.full((B, 8, 4), 0.6)
     outcome(cfg, x[:2], e[:2], e[:2], f[:2])
     best = np.inf

@@ -4,6 +4,13 @@ import numpy as np
 import pytest
 
 from cotransport_env.physics.dynamics import (
+    STATE_DIM,
+    STATE_OMEGA,
+    STATE_POS,
+    STATE_ROT,
+    STATE_RZZ,
+    STATE_SLICES,
+    STATE_VEL,
     BodyParams,
     RigidState,
     assembly_mixing,
@@ -15,6 +22,27 @@ from cotransport_env.physics.so3 import from_euler_zyx
 
 G = 9.8
 J = np.diag([0.17, 0.17, 0.34])
+
+
+def test_state_names_point_at_the_parts_of_the_state_vector():
+    """The named offsets (what code outside ``physics`` reads the state through) against the
+    layout ``to_vector`` writes, with every entry distinct."""
+    R = from_euler_zyx(np.array([0.3, -0.2, 1.0]))
+    h, v, w = np.array([1.0, 2.0, 3.0]), np.array([4.0, 5.0, 6.0]), np.array([7.0, 8.0, 9.0])
+    x = RigidState(h, v, R, w).to_vector()
+    assert x.shape == (STATE_DIM,)
+    for k in range(3):
+        assert x[STATE_POS + k] == h[k] and x[STATE_VEL + k] == v[k]
+        assert x[STATE_OMEGA + k] == w[k]
+        for j in range(3):
+            assert x[STATE_ROT + 3 * k + j] == R[k, j]
+    assert x[STATE_RZZ] == R[2, 2]
+    for name, want in (("position", h), ("velocity", v), ("rotation", R.ravel()),
+                       ("omega", w)):
+        np.testing.assert_array_equal(x[STATE_SLICES[name]], want)
+    back = RigidState.from_vector(x)
+    np.testing.assert_array_equal(back.rotation, R)
+    np.testing.assert_array_equal(back.omega, w)
 
 
 def _body(mixing, mass=2.0, inertia=J, lag=0.0):

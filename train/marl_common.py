@@ -60,7 +60,7 @@ def central_state(task: object) -> np.ndarray:
     e_p, e_R = sim.tracking_errors()
     ref = sim.reference_now()
     clock = sim.steps[:, None] / task.cfg.sim.max_steps
-    out = np.concatenate([x, e_p, x[:, 3:6] - ref.velocity, e_R, ref.acc, clock], 1)
+    out = np.concatenate([x, e_p, sim.state.velocity - ref.velocity, e_R, ref.acc, clock], 1)
     return np.nan_to_num(out.astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0)
 
 

@@ -11,6 +11,7 @@ import numpy as np
 from cotransport_env.config import Config
 from cotransport_env.jit import kernel
 from cotransport_env.obstacles import assembly_disc, config_corners, disc_clearance_row
+from cotransport_env.physics.dynamics import STATE_DIM, STATE_POS, STATE_ROT, STATE_RZZ
 from cotransport_env.sim.simulator import hover_thrust
 
 SO3_DEFECT = 1e-6
@@ -77,23 +78,25 @@ def outcome_row(x, b, e_p, e_R, thrust, tp, flags, terms):
     ``R e3`` (so ``cos tilt = |R_zz|``), touches a box (``obstacles.disc_clearance_row <= 0``).
     """
     finite = True
-    for k in range(18):
+    for k in range(STATE_DIM):
         finite = finite and math.isfinite(x[b, k])
     defect = 0.0  # max |R^T R - I|: the integrator has diverged when R leaves SO(3)
     for i in range(3):
         for j in range(3):
-            dot = (x[b, 6 + i] * x[b, 6 + j] + x[b, 9 + i] * x[b, 9 + j]
-                   + x[b, 12 + i] * x[b, 12 + j])
+            dot = 0.0  # (R^T R)[i, j]
+            for r in range(3):
+                dot += x[b, STATE_ROT + 3 * r + i] * x[b, STATE_ROT + 3 * r + j]
             defect = max(defect, abs(dot - (1.0 if i == j else 0.0)))
     finite = finite and defect <= SO3_DEFECT
     ep = math.sqrt(e_p[0] ** 2 + e_p[1] ** 2 + e_p[2] ** 2)
     eR = math.sqrt(e_R[0] ** 2 + e_R[1] ** 2 + e_R[2] ** 2)
     flags[b, 0] = not finite
-    flags[b, 1] = x[b, 2] >= tp.ground_z  # z down: at or below the ground
-    flags[b, 2] = x[b, 14] < tp.cos_tilt  # R_zz = cos(tilt): tilt > tilt_limit
+    h = STATE_POS
+    flags[b, 1] = x[b, h + 2] >= tp.ground_z  # z down: at or below the ground
+    flags[b, 2] = x[b, STATE_RZZ] < tp.cos_tilt  # R_zz = cos(tilt): tilt > tilt_limit
     flags[b, 3] = ep > tp.tube
-    flags[b, 4] = disc_clearance_row(x[b, 0], x[b, 1], x[b, 2], abs(x[b, 14]), tp.disc_radius,
-                                     tp.disc_thickness, tp.obstacles) <= 0.0
+    flags[b, 4] = disc_clearance_row(x[b, h], x[b, h + 1], x[b, h + 2], abs(x[b, STATE_RZZ]),
+                                     tp.disc_radius, tp.disc_thickness, tp.obstacles) <= 0.0
     done = 1.0 if (flags[b, 0] or flags[b, 1] or flags[b, 2] or flags[b, 3]
                    or flags[b, 4]) else 0.0
     ep = ep if math.isfinite(ep) else 0.0
@@ -143,7 +146,7 @@ def outcome(cfg: Config, state_vector: np.ndarray, e_p: np.ndarray, e_R: np.ndar
         ``{name: (B,) bool}`` in ``TERMINATIONS`` order, ``{name: (B,)}`` in ``REWARD_TERMS``
         order and the reward (B,).
     """
-    x = np.ascontiguousarray(state_vector, dtype=float).reshape(-1, 18)
+    x = np.ascontiguousarray(state_vector, dtype=float).reshape(-1, STATE_DIM)
     B = len(x)
     rows = lambda a, tail: np.ascontiguousarray(np.broadcast_to(a, (B,) + tail), float)  # noqa: E731
     thrust = np.asarray(thrust, float)
@@ -162,6 +165,6 @@ def termination_flags(cfg: Config, state_vector: np.ndarray, e_p: np.ndarray) ->
         cfg: scenario (its ``env`` section).
         state_vector: (B, 18) true states; e_p: (B, 3) true position errors, m.
     """
-    x = np.asarray(state_vector, float).reshape(-1, 18)
+    x = np.asarray(state_vector, float).reshape(-1, STATE_DIM)
     hover = np.full((len(x), cfg.attachments.num_quadrotors, 4), hover_thrust(cfg))
     return outcome(cfg, x, e_p, np.zeros((len(x), 3)), hover)[0]

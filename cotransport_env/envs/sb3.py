@@ -140,7 +140,7 @@ class CoTransportVecEnv(VecEnv):
                             "TimeLimit.truncated": bool(res.truncated[m]),
                             **TERMINATION_FLAGS[res.reason[m]]}
         if self.render_mode is not None:
-            for m, p in enumerate(self.task.sim.x[:, 0:3]):
+            for m, p in enumerate(self.task.sim.state.position):
                 self._trails[m].append(p.copy())
         if len(ended):
             fresh = self.task.reset([self.task.rngs[m] for m in ended], ended)

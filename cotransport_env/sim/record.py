@@ -22,7 +22,14 @@ import numpy as np
 from cotransport_env.control.observation import OBS_DIM, observation_row
 from cotransport_env.control.se3 import attitude_error_row, desired_force_row
 from cotransport_env.jit import kernel, serial_and_parallel
-from cotransport_env.physics.dynamics import STATE_DIM, advance
+from cotransport_env.physics.dynamics import (
+    STATE_DIM,
+    STATE_OMEGA,
+    STATE_POS,
+    STATE_ROT,
+    STATE_VEL,
+    advance,
+)
 from cotransport_env.physics.so3 import euler_zyx_row, from_euler_zyx_row
 
 PARALLEL_MIN_ENVS = 64
@@ -139,12 +146,12 @@ def sense_row(x, noise, std, meas):
     if noise.shape[0] == 0:
         return
     for k in range(3):
-        meas[k] += std[0] * noise[k]
-        meas[3 + k] += std[1] * noise[3 + k]
-        meas[15 + k] += std[3] * noise[9 + k]
-    phi, theta, psi = euler_zyx_row(x, 6)
+        meas[STATE_POS + k] += std[0] * noise[k]
+        meas[STATE_VEL + k] += std[1] * noise[3 + k]
+        meas[STATE_OMEGA + k] += std[3] * noise[9 + k]
+    phi, theta, psi = euler_zyx_row(x, STATE_ROT)
     from_euler_zyx_row(phi + std[2] * noise[6], theta + std[2] * noise[7],
-                       psi + std[2] * noise[8], meas, 6)
+                       psi + std[2] * noise[8], meas, STATE_ROT)
 
 
 @kernel(inline=True)
@@ -161,7 +168,9 @@ def observe_envs(data, p, lo, hi, noise, out, finite_only, meas, row):
         xb, ref = x[b], reference[steps[b]]
         for n in range(out.shape[1]):
             sense_row(xb, noise[b, n], std, meas)
-            observation_row(meas[0:3], meas[3:6], meas[6:15], meas[15:18], ref, d[b, n],
+            observation_row(meas[STATE_POS:STATE_POS + 3], meas[STATE_VEL:STATE_VEL + 3],
+                            meas[STATE_ROT:STATE_ROT + 9], meas[STATE_OMEGA:STATE_OMEGA + 3],
+                            ref, d[b, n],
                             alpha[b, n], mass, J6, N, motor[b, n], row)
             for k in range(OBS_DIM):
                 out[b, n, k] = row[k]
@@ -179,11 +188,12 @@ def tracking_envs(data, p, lo, hi, e_p, e_R, F, R_des, A):
     for b in range(lo, hi):
         s = steps[b]
         for k in range(3):
-            e_p[b, k] = x[b, k] - ref[s, k]
-        desired_force_row(e_p[b, 0], e_p[b, 1], e_p[b, 2], x[b, 3] - ref[s, 3],
-                          x[b, 4] - ref[s, 4], x[b, 5] - ref[s, 5], ref[s, 6], ref[s, 7],
+            e_p[b, k] = x[b, STATE_POS + k] - ref[s, k]
+        v = STATE_VEL
+        desired_force_row(e_p[b, 0], e_p[b, 1], e_p[b, 2], x[b, v] - ref[s, 3],
+                          x[b, v + 1] - ref[s, 4], x[b, v + 2] - ref[s, 5], ref[s, 6], ref[s, 7],
                           ref[s, 8], mass, kp, kv, g, F)
-        attitude_error_row(F, ref[s, 15], ref[s, 16], x[b], 6, R_des, A, e_R[b])
+        attitude_error_row(F, ref[s, 15], ref[s, 16], x[b], STATE_ROT, R_des, A, e_R[b])
 
 
 CHUNK_ENVS = 8
@@ -192,7 +202,8 @@ CHUNK_ENVS = 8
 
 @kernel
 def _advance_chunk(data, p, lo, hi, cmd, xi):
-    advance_envs(data, p, lo, hi, cmd, xi, np.empty((5, 18)), np.empty(4), np.empty(3))
+    advance_envs(data, p, lo, hi, cmd, xi, np.empty((5, STATE_DIM)), np.empty(4),
+                 np.empty(3))
 
 
 @kernel
