@@ -16,7 +16,7 @@ import scipy
 from cotransport_env.control.allocation import allocate
 from cotransport_env.files import write_json
 
-R, C, F_MAX = 0.1414, 0.02, 0.9  # m, m, N (configs/paper_8quad.yaml)
+R, C, F_MAX = 0.1414, 0.02, 0.9  # m, m, N (config.QuadrotorConfig, paper_8quad)
 OUT = Path(__file__).resolve().parent / "results" / "allocation.json"
 
 

@@ -11,5 +11,4 @@ disturbances:
   inertia_error: 0.1             # relative, per diagonal entry
   com_offset: 0.02               # m, uniform in a disc in x-y
   wind_force: [0.2, 0.0, 0.0]    # N, constant, inertial
-  gust_std: 0.3                  # N, stationary std per axis
-  gust_time_constant: 1.0        # s
+  gust_std: 0.3                  # N, stationary std per axis (correlation time: the 1 s default)

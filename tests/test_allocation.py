@@ -9,7 +9,7 @@ from cotransport_env.physics.geometry import control_mixing, object_mixing, ring
 
 C_YAW = 0.02  # m
 F_MAX = 0.9  # N
-LAYOUTS = [("x", 0.1414), ("+", 0.2)]  # (layout, moment arm m), configs/paper_8quad.yaml
+LAYOUTS = [("x", 0.1414), ("+", 0.2)]  # (layout, moment arm m): config.QuadrotorConfig
 ROTORS = {  # rotor positions / r and spin signs, typed here from eq. (1) and the "+" layout
     "x": (np.array([[1, 1], [-1, -1], [1, -1], [-1, 1]], float), np.array([1, 1, -1, -1.0])),
     "+": (np.array([[1, 0], [-1, 0], [0, 1], [0, -1]], float), np.array([1, 1, -1, -1.0])),
@@ -292,7 +292,7 @@ def test_bias_torque_range_matches_allocate_and_broadcasts():
 def test_large_batches_on_all_threads_equal_small_serial_batches():
     """From PARALLEL_MIN_PROBLEMS problems on, allocate() runs on all Numba threads; the same
     problems in serial slices give the same bits (fallback rows included)."""
-    from cotransport_env.control.allocation import PARALLEL_MIN_PROBLEMS
+    from cotransport_env.control.allocation_rows import PARALLEL_MIN_PROBLEMS
 
     rng = np.random.default_rng(11)
     n = PARALLEL_MIN_PROBLEMS + 1500
@@ -312,7 +312,7 @@ def test_unit_direction_is_the_direction_of_atan2():
     is 0, infinite or NaN."""
     import math
 
-    from cotransport_env.control.allocation import unit_direction
+    from cotransport_env.control.allocation_rows import unit_direction
 
     rng = np.random.default_rng(12)
     for c, s in rng.normal(0, 1, (200, 2)) * 10.0 ** rng.uniform(-6, 6, (200, 1)):

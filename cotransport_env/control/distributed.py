@@ -38,7 +38,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from cotransport_env.config import Config
+from cotransport_env.config import Config, PayloadConfig, QuadrotorConfig
 from cotransport_env.control.allocation import (
     AllocationResult,
     allocate,
@@ -114,7 +114,7 @@ class ControllerScratch(NamedTuple):
 @kernel(inline=True)
 def new_scratch():
     """A fresh :class:`ControllerScratch`."""
-    m, v = lambda: np.empty((3, 3)), lambda: np.empty(3)  # noqa: E731
+    m, v = lambda: np.empty((3, 3)), lambda: np.empty(3)
     return ControllerScratch(m(), m(), m(), m(), v(), v(), v(), v(), v(), np.empty((1, 5)),
                              np.empty((1, 4)), np.empty(4), np.empty(4), np.empty(4),
                              np.empty(OBS_DIM), np.empty(4))
@@ -222,8 +222,8 @@ class DistributedWrenchController:
     moment_arm: float
     yaw_coefficient: float
     f_max: float
-    rotor_layout: str = "x"
-    gravity: float = 9.8
+    rotor_layout: str = QuadrotorConfig.rotor_layout
+    gravity: float = PayloadConfig.gravity
     method: str = "analytic"
     solver: str = "osqp"
 

@@ -83,7 +83,7 @@ def body_frames(traj: PiecewisePolynomial, t: np.ndarray, gravity: float) -> np.
 
 
 def nominal_wrench(traj: PiecewisePolynomial, t: np.ndarray, mass: float,
-                   inertia: np.ndarray, gravity: float = 9.8) -> NominalWrench:
+                   inertia: np.ndarray, gravity: float) -> NominalWrench:
     """Open-loop thrust and torque along ``traj`` at times ``t`` (Sec. V, NOTES.md).
 
     Args:
