@@ -29,8 +29,7 @@ class PayloadConfig:
     """The assembly (object plus attached quadrotors) as the robots know it (Sec. II, VI)."""
 
     mass: float = 2.0  # kg, total assembly mass m (Sec. VI)
-    inertia: tuple[float, float, float] = (0.17, 0.17, 0.34)  # kg m^2, diag of J (Sec. VI;
-    # the authors' code uses m/12, m/12, m/6)
+    inertia: tuple[float, float, float] = (0.17, 0.17, 0.34)  # kg m^2, diag of J (Sec. VI)
     gravity: float = 9.8  # m/s^2 (authors' code)
     disc_thickness: float = 0.1  # m, thickness of the disc that bounds the assembly (collisions)
     disc_margin: float = 0.0  # m, added to the disc radius (e.g. propeller radius, safety)
@@ -43,19 +42,17 @@ class QuadrotorConfig:
     """One quadrotor: rotor layout and limits (eq. 1)."""
 
     rotor_layout: str = "x"  # "x" (eq. 1) or "+" (authors' code)
-    moment_arm: float = 0.1414  # m, r of eq. (1): the authors' 0.2 m rotor arm on the diagonal
-    # (0.2 / sqrt 2)
+    moment_arm: float = 0.1414  # m, r of eq. (1); see configs/paper_8quad.yaml for its source
     yaw_coefficient: float = 0.02  # m, c of eq. (1) (authors' code)
-    f_max: float = 0.9  # N per rotor (Sec. VI; >= 6 quadrotors needed to hover 2 kg)
-    motor_time_constant: float = 0.0  # s, first-order motor lag; 0 means none (the paper models
-    # none)
+    f_max: float = 0.9  # N per rotor (Sec. VI)
+    motor_time_constant: float = 0.0  # s, first-order motor lag; 0 means none
 
 
 @dataclass(frozen=True)
 class AttachmentConfig:
     """Where the robots sit on the object (Sec. II)."""
 
-    num_quadrotors: int = 8  # N, 1 to validation.MAX_QUADROTORS (4096) (Sec. VI: 8)
+    num_quadrotors: int = 8  # N, 1 to validation.MAX_QUADROTORS (4096)
     layout: str = "ring"  # "ring" (evenly spaced), "explicit" (points below) or "random"
     # (drawn per episode: d_i ~ U(radius_spread), alpha_i ~ U(-pi, pi), all independent)
     radius: float = 0.5  # m, ring radius d (Sec. VI)
@@ -94,9 +91,8 @@ class AllocationConfig:
 class SimConfig:
     """Integration and timing."""
 
-    control_dt: float = 0.01  # s, control period (100 Hz; not given by the paper, our choice)
-    physics_substeps: int = 5  # RK4 steps per control period (2 ms each; our choice: halving
-    # it changes the tracking errors by < 1e-6 m)
+    control_dt: float = 0.01  # s, control period (100 Hz)
+    physics_substeps: int = 5  # RK4 steps per control period (2 ms each)
     max_steps: int = 2000  # control steps per episode (20 s at 100 Hz)
 
 
@@ -369,7 +365,7 @@ def parse_yaml(text: str, source: str) -> Any:
     """``text`` parsed with :class:`UniqueKeyLoader`; any YAML error becomes a
     :class:`ConfigError` that starts with ``source`` (a file name, or ``--override x``)."""
     try:
-        return yaml.load(text, Loader=UniqueKeyLoader)  # a SafeLoader subclass
+        return yaml.load(text, Loader=UniqueKeyLoader)  # noqa: S506 (a SafeLoader subclass)
     except yaml.MarkedYAMLError as err:
         mark = err.problem_mark or err.context_mark
         where = f", line {mark.line + 1}, column {mark.column + 1}" if mark else ""

@@ -14,9 +14,9 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-import cloudpickle
+import cloudpickle  # noqa: E402
 
-from baselines.model_file import (
+from baselines.model_file import (  # noqa: E402
     FORMAT,
     ModelBytes,
     ModelFileError,
@@ -24,10 +24,10 @@ from baselines.model_file import (
     policy_file_bytes,
     read_policy_file,
 )
-from baselines.residual import ResidualPolicy, load_actor_and_options, policy_actor
-from cotransport_env.config import load_config
-from train import ars_residual, evaluate
-from train.common import UsageError
+from baselines.residual import ResidualPolicy, load_actor_and_options, policy_actor  # noqa: E402
+from cotransport_env.config import load_config  # noqa: E402
+from train import ars_residual, evaluate  # noqa: E402
+from train.common import UsageError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT / "models"

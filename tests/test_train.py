@@ -10,8 +10,8 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from cotransport_env.files import atomic_write
-from train import evaluate, ppo_residual
+from cotransport_env.files import atomic_write  # noqa: E402
+from train import evaluate, ppo_residual  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ["--num-envs", "2", "--n-steps", "64", "--batch-size", "256", "--n-epochs", "2",

@@ -111,3 +111,4 @@ def observation_row(h, v, R, w, ref, d, alpha, mass, inertia6, num_robots, last_
     out[NUM_QUADROTORS] = num_robots
     for k in range(4):
         out[LAST_THRUST + k] = last_thrust[k]
+

@@ -3,9 +3,9 @@
 :func:`task_step` composes the functions of the layers below, in this order, over chunks of
 ``CHUNK_ENVS`` environments (in parallel over chunks for large batches): the distributed
 controller (:func:`control.distributed.controller_block`, residual mode), the action mapping
-(``control.actions``), the simulator's step (:func:`sim.record.advance_envs`), the true
-tracking error and the observations (:func:`sim.record.tracking_envs`,
-:func:`sim.record.observe_envs`) and the reward and terminations
+(``control.actions``), the simulator's step (:func:`sim.simulator.advance_envs`), the true
+tracking error and the observations (:func:`sim.simulator.tracking_envs`,
+:func:`sim.simulator.observe_envs`) and the reward and terminations
 (:func:`envs.outcome.outcome_row`).  :class:`StepRunner` draws the noise, checks the actions and
 packs the result; it is the only caller.
 """

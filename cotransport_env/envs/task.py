@@ -46,12 +46,19 @@ import numpy as np
 
 from cotransport_env.config import Config
 from cotransport_env.control.distributed import DistributedWrenchController
-from cotransport_env.envs.outcome import TaskParams
+from cotransport_env.envs.outcome import (
+    REWARD_TERMS,
+    TERMINATIONS,
+    TaskParams,
+    outcome,
+    termination_flags,
+)
 from cotransport_env.envs.step import StepResult, StepRunner
 from cotransport_env.sim.reference import Trajectory
 from cotransport_env.sim.simulator import TransportSim
 
-__all__ = ["TransportTask"]
+__all__ = ["REWARD_TERMS", "TERMINATIONS", "StepResult", "TransportTask", "outcome",
+           "termination_flags"]
 
 
 class TransportTask:
