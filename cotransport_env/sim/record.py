@@ -170,8 +170,7 @@ def observe_envs(data, p, lo, hi, noise, out, finite_only, meas, row):
             sense_row(xb, noise[b, n], std, meas)
             observation_row(meas[STATE_POS:STATE_POS + 3], meas[STATE_VEL:STATE_VEL + 3],
                             meas[STATE_ROT:STATE_ROT + 9], meas[STATE_OMEGA:STATE_OMEGA + 3],
-                            ref, d[b, n],
-                            alpha[b, n], mass, J6, N, motor[b, n], row)
+                            ref, d[b, n], alpha[b, n], mass, J6, N, motor[b, n], row)
             for k in range(OBS_DIM):
                 out[b, n, k] = row[k]
                 if finite_only and not math.isfinite(out[b, n, k]):
