@@ -30,17 +30,17 @@ import numba
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_speed import DictFloor
-from common import write_result
+from bench_speed import DictFloor  # noqa: E402
+from common import write_result  # noqa: E402
 
-import cotransport_env
-from cotransport_env.config import load_config
-from cotransport_env.envs.task import TransportTask
+import cotransport_env  # noqa: E402
+from cotransport_env.config import load_config  # noqa: E402
+from cotransport_env.envs.task import TransportTask  # noqa: E402
 
 AGENTS = 8
 
 
-def vmas_entry(copies: int):  # a step closure or None
+def vmas_entry(copies: int):  # noqa: ANN201 (a step closure or None)
     try:
         import torch
         import vmas
@@ -54,7 +54,7 @@ def vmas_entry(copies: int):  # a step closure or None
     return lambda: env.step(acts)
 
 
-def task_entry(copies: int, threads: int):
+def task_entry(copies: int, threads: int):  # noqa: ANN201
     cfg = load_config("paper_8quad", action_mode="residual", max_steps=100_000)
     task = TransportTask(cfg, copies)
     task.reset([np.random.default_rng(k) for k in range(copies)])
@@ -66,7 +66,7 @@ def task_entry(copies: int, threads: int):
     return step
 
 
-def vec_entry(copies: int):
+def vec_entry(copies: int):  # noqa: ANN201
     venv = cotransport_env.make_sb3_vec_env(num_envs=copies, config="paper_8quad",
                                             action_mode="residual", max_steps=100_000)
     venv.seed(0)

@@ -29,4 +29,4 @@ def test_page_snippets_run(page, tmp_path, monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for block in blocks:
-            exec(compile(block, str(page), "exec"), namespace)
+            exec(compile(block, str(page), "exec"), namespace)  # noqa: S102
