@@ -25,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 
-from cotransport_env.config import PayloadConfig
 from cotransport_env.files import one_line_errors, save_figure, write_json
 from cotransport_env.obstacles import polyline_distance
 from cotransport_env.trajectory import (
@@ -38,9 +37,7 @@ from cotransport_env.trajectory import (
     violation,
 )
 
-NOMINAL = PayloadConfig()
-"""The paper's assembly (Sec. VI; the defaults of ``config.PayloadConfig``)."""
-MASS, INERTIA, G = NOMINAL.mass, np.array(NOMINAL.inertia), NOMINAL.gravity
+MASS, INERTIA, G = 2.0, np.array([0.17, 0.17, 0.34]), 9.8
 
 
 def _plots(trajs: dict, box: object, out: Path) -> list[Path]:
