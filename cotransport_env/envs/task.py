@@ -71,13 +71,11 @@ class TransportTask:
         cfg: validated scenario config.
         num_envs: B.
         trajectory: follow this trajectory object instead of ``cfg.reference``.
-        backend: kept for compatibility (see ``sim.simulator.TransportSim``).
     """
 
-    def __init__(self, cfg: Config, num_envs: int = 1, trajectory: Trajectory | None = None,
-                 backend: str = "auto"):
+    def __init__(self, cfg: Config, num_envs: int = 1, trajectory: Trajectory | None = None):
         self.cfg = cfg
-        self.sim = TransportSim(cfg, num_envs, trajectory, backend)
+        self.sim = TransportSim(cfg, num_envs, trajectory)
         self.num_envs, self.num_robots = self.sim.num_envs, self.sim.num_robots
         self.rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(num_envs)]
         self.obs = np.zeros((num_envs, self.num_robots, 0), np.float32)
