@@ -8,7 +8,7 @@ PettingZoo/Gymnasium environments (``envs``) sit on top of it:
   (``cotransport_env.envs.parallel`` documents spaces, reward, terminations, infos and arguments);
 - ``env(...)``: its AEC version;
 - ``make_sb3_vec_env(num_envs, config, **overrides)``: the SB3 VecEnv with parameter sharing
-  (imported on first use: it loads stable-baselines3 and torch);
+  (it loads stable-baselines3 and torch);
 - Gymnasium id ``cotransport_env/CoTransport-v0``: the centralised single-agent env, registered
   on import; ``gymnasium.make("cotransport_env:cotransport_env/CoTransport-v0")`` imports the
   package itself (Gymnasium >= 1.0 has no plugin entry points).
@@ -20,19 +20,23 @@ from typing import Any
 
 import gymnasium
 
-from cotransport_env.config import Config, ConfigError, load_config
-from cotransport_env.envs.parallel import env, parallel_env
-
 if "cotransport_env/CoTransport-v0" not in gymnasium.registry:
     gymnasium.register(id="cotransport_env/CoTransport-v0",
                        entry_point="cotransport_env.envs.single_agent:CoTransportEnv")
 
+# Imported on first use, so that ``import cotransport_env.<module>`` (a command's ``--help``
+# among them) loads only that module and not the compiled core.
+_LAZY = {"Config": "cotransport_env.config", "ConfigError": "cotransport_env.config",
+         "load_config": "cotransport_env.config", "env": "cotransport_env.envs.parallel",
+         "parallel_env": "cotransport_env.envs.parallel",
+         "make_sb3_vec_env": "cotransport_env.envs.sb3"}
+
 
 def __getattr__(name: str) -> Any:
-    if name == "make_sb3_vec_env":
-        from cotransport_env.envs.sb3 import make_sb3_vec_env
+    if name in _LAZY:
+        import importlib
 
-        return make_sb3_vec_env
+        return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'cotransport_env' has no attribute {name!r}")
 
 

@@ -12,7 +12,8 @@ from baselines.integral import IntegralWrenchController
 from baselines.residual import FEATURE_DIM, ResidualPolicy
 from cotransport_env.config import load_config
 from cotransport_env.rollout import run_episodes
-from train import ars_residual as ars
+from train import ars_residual
+from train import ars_run as ars
 from train.common import UsageError
 from train.tune_integral import load_gains
 
@@ -114,9 +115,9 @@ SMALL = ["--iterations", "2", "--directions", "2", "--top", "1", "--scenarios", 
 
 
 def test_resume_continues_the_same_run(tmp_path):
-    straight = ars.main(SMALL + ["--run-dir", str(tmp_path / "a")])
-    ars.main(SMALL[:1] + ["1"] + SMALL[2:] + ["--run-dir", str(tmp_path / "b")])
-    resumed = ars.main(["--resume", str(tmp_path / "b"), "--iterations", "2"])
+    straight = ars_residual.main(SMALL + ["--run-dir", str(tmp_path / "a")])
+    ars_residual.main(SMALL[:1] + ["1"] + SMALL[2:] + ["--run-dir", str(tmp_path / "b")])
+    resumed = ars_residual.main(["--resume", str(tmp_path / "b"), "--iterations", "2"])
     a, b = (json.loads((d / "state.json").read_text()) for d in (straight, resumed))
     assert a["iteration"] == b["iteration"] == 2
     np.testing.assert_array_equal(a["theta"], b["theta"])
@@ -135,7 +136,7 @@ def test_resume_continues_the_same_run(tmp_path):
 ])
 def test_bad_options_name_the_option(tmp_path, flag, value, needle):
     with pytest.raises(UsageError, match=re.escape(needle)):
-        ars.main(["--run-dir", str(tmp_path / "r"), flag, value])
+        ars_residual.main(["--run-dir", str(tmp_path / "r"), flag, value])
 
 
 def test_margin_clip_is_odd_and_keeps_the_sum_in_range():

@@ -19,13 +19,15 @@ from baselines import DistributedWrenchController, Policy  # noqa: E402
 from cotransport_env.config import load_config  # noqa: E402
 from cotransport_env.control.observation import OBS_SLICES  # noqa: E402
 from cotransport_env.envs.task import TransportTask  # noqa: E402
+from cotransport_env.rollout import run_episodes  # noqa: E402
 from train import evaluate, ippo, mappo, marl_run  # noqa: E402
-from train.common import UsageError, run_episodes  # noqa: E402
+from train.common import UsageError  # noqa: E402
 from train.marl_common import (  # noqa: E402
     CENTRAL_DIM,
     Actor,
     MarlPolicy,
     Normaliser,
+    OwnObservationCritic,
     central_state,
     gae,
     policy_record,
@@ -331,7 +333,7 @@ def _fresh_run(tmp_path):
     """A run folder of ippo.py (no training) whose last.pt holds Adam state after one step."""
     args = marl_run.Args(config="paper_8quad", hidden=16, num_envs=2,
                          run_dir=str(tmp_path / "run"))
-    _, _, run_dir, trainer, state = marl_run.start_run(args, "ippo", ippo.OwnObservationCritic)
+    _, _, run_dir, trainer, state = marl_run.start_run(args, "ippo", OwnObservationCritic)
     loss = sum(p.sum() for p in trainer.actor.parameters()) + sum(
         p.sum() for p in trainer.critic.parameters())
     loss.backward()
@@ -374,12 +376,12 @@ def test_resume_refuses_a_corrupt_last_checkpoint(tmp_path, corrupt, message):
     finite, variances > 0) and refuses a corrupt one in one line naming the file."""
     args, run_dir = _fresh_run(tmp_path)
     resume = marl_run.Args(resume=str(run_dir))
-    marl_run.resume_run(resume, {"resume"}, "ippo", ippo.OwnObservationCritic)  # sound: loads
+    marl_run.resume_run(resume, {"resume"}, "ippo", OwnObservationCritic)  # sound: loads
     d = torch.load(run_dir / "last.pt", weights_only=True)
     corrupt(d)
     torch.save(d, run_dir / "last.pt")
     with pytest.raises(UsageError) as err:
-        marl_run.resume_run(resume, {"resume"}, "ippo", ippo.OwnObservationCritic)
+        marl_run.resume_run(resume, {"resume"}, "ippo", OwnObservationCritic)
     text = str(err.value)
     assert text.startswith(f"{run_dir / 'last.pt'} is corrupt (the last checkpoint): ")
     assert "\n" not in text and re.search(message, text), text

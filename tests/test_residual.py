@@ -8,7 +8,7 @@ from baselines.residual import FEATURE_DIM, OwnErrorFeatures, ResidualPolicy
 from cotransport_env.config import load_config
 from cotransport_env.control.observation import OBS_SLICES
 from cotransport_env.envs.task import TransportTask
-from train.common import run_episodes
+from cotransport_env.rollout import run_episodes
 
 
 def _linear_actor(seed=0):
@@ -83,7 +83,8 @@ def test_deployment_matches_the_training_env():
 @pytest.mark.parametrize("name", ["hard"])
 def test_fresh_ppo_policy_is_the_controller(name, tmp_path):
     pytest.importorskip("stable_baselines3")
-    from train.ppo_residual import build_model, make_env, parse_args, resolve_config
+    from train.ppo_residual import parse_args
+    from train.ppo_run import build_model, make_env, resolve_config
 
     args = parse_args(["--num-envs", "1", "--n-steps", "8", "--batch-size", "8"])
     cfg = resolve_config(args)

@@ -1,4 +1,7 @@
-"""Shared pieces of training and evaluation: atomic files, the feature VecEnv, batched episodes.
+"""Shared pieces of the commands in ``train/``: option parsing, usage errors, the seed ranges.
+
+Imports only the standard library, so that every command parses its options (and answers
+``--help``) before it loads the numerical core.
 
 Seed ranges (disjoint, so evaluation never sees a training episode):
 
@@ -32,14 +35,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
-
-from cotransport_env.rollout import Episodes, run_episodes  # noqa: F401 (re-exported)
-
-EpisodeStats = Episodes  # the episode runner lives in the package (cotransport_env.rollout)
 
 VALIDATION_SEED = 900_000
 TRAIN_SEED_BASE = 1_000_000
@@ -55,12 +55,14 @@ class _OneLineErrors(argparse.ArgumentParser):
 
 
 def dataclass_parser(cls: type, description: str, types: dict[str, type] | None = None,
-                     list_help: str | None = None) -> argparse.ArgumentParser:
+                     list_help: str | None = None, choices: dict[str, tuple] | None = None,
+                     ) -> argparse.ArgumentParser:
     """An argument parser with one ``--flag`` per field of the dataclass ``cls`` (CleanRL
     style): booleans as ``--x/--no-x``, lists as ``--x a b`` (the flag may also repeat), other
     fields typed by their default or by ``types`` (for fields whose default is None).  Each
     flag's help is the field's trailing ``# comment`` or its docstring (a string right after
-    the field), followed by its default."""
+    the field, or a comment line right below it), followed by its default; ``choices`` lists
+    the allowed values of the fields that have a fixed set."""
     import ast
     import inspect
     import io
@@ -68,14 +70,17 @@ def dataclass_parser(cls: type, description: str, types: dict[str, type] | None 
     import tokenize
 
     source = textwrap.dedent(inspect.getsource(cls))
-    comments = {tok.start[0]: tok.string.lstrip("# ").strip()
-                for tok in tokenize.generate_tokens(io.StringIO(source).readline)
-                if tok.type == tokenize.COMMENT}
+    tokens = [tok for tok in tokenize.generate_tokens(io.StringIO(source).readline)
+              if tok.type == tokenize.COMMENT]
+    comments = {tok.start[0]: tok.string.lstrip("# ").strip() for tok in tokens}
+    alone = {tok.start[0] for tok in tokens if tok.line.lstrip().startswith("#")}
     helps: dict[str, str] = {}
     body = ast.parse(source).body[0].body
     for node, after in zip(body, body[1:] + [None], strict=True):
         if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
-            text = comments.get(node.end_lineno, "")
+            text, line = comments.get(node.end_lineno, ""), node.end_lineno + 1
+            while text and line in alone:  # a comment continued on the lines below
+                text, line = f"{text} {comments[line]}", line + 1
             if isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant) \
                     and isinstance(after.value.value, str):
                 text = " ".join(after.value.value.split())
@@ -84,6 +89,7 @@ def dataclass_parser(cls: type, description: str, types: dict[str, type] | None 
     for name, default in asdict(cls()).items():
         flag = "--" + name.replace("_", "-")
         text = helps.get(name, "")
+        allowed = {"choices": (choices or {})[name]} if name in (choices or {}) else {}
         if isinstance(default, list):
             text = f"{text} ({list_help or 'one or more; the flag may also repeat'})".strip()
         if "default" not in text:  # comments such as "(default runs/...)" say it better
@@ -92,10 +98,10 @@ def dataclass_parser(cls: type, description: str, types: dict[str, type] | None 
             p.add_argument(flag, action=argparse.BooleanOptionalAction, default=default,
                            help=text)
         elif isinstance(default, list):
-            p.add_argument(flag, nargs="+", action="extend", default=[], help=text)
+            p.add_argument(flag, nargs="+", action="extend", default=[], help=text, **allowed)
         else:
             p.add_argument(flag, type=(types or {}).get(name, type(default)), default=default,
-                           help=text)
+                           help=text, **allowed)
     return p
 
 
@@ -113,14 +119,55 @@ def explicit_flags(cls: type, argv: list[str] | None, **parser_kwargs: Any) -> s
     return {k for k, v in vars(parser.parse_args(argv)).items() if v is not unset and v != []}
 
 
-def cli(main: Callable[[], Any], prog: str) -> None:
+def cli(main: Callable[[], Any], prog: str) -> Any:
     """Run ``main()``; a :class:`UsageError`, a config validation error or a file that could
     not be written (full disk: ``cotransport_env.files.WriteError``) becomes ``<prog>: error:
-    <message>`` on one line of stderr and exit status 2 (argparse's convention)."""
-    from cotransport_env.config import ConfigError
-    from cotransport_env.files import one_line_errors
+    <message>`` on one line of stderr and exit status 2 (argparse's convention).  Imports
+    nothing itself: an error of a module that ``main`` never loaded cannot have happened."""
+    try:
+        return main()
+    except Exception as err:
+        usage = [UsageError] + [getattr(sys.modules[module], name)
+                                for module, name in (("cotransport_env.config", "ConfigError"),
+                                                     ("cotransport_env.files", "WriteError"))
+                                if module in sys.modules]
+        if not isinstance(err, tuple(usage)):
+            raise
+        print(f"{prog}: error: {' '.join(str(err).split())}", file=sys.stderr)
+        raise SystemExit(2) from None
 
-    one_line_errors(main, prog, (UsageError, ConfigError))
+
+def parse_overrides(override: list[str]) -> dict:
+    """``["payload.mass=2.5"]`` -> ``{"payload.mass": 2.5}``, values read as YAML (the
+    ``--override key=value`` of every command; keys are checked when the config is built)."""
+    from cotransport_env.config import parse_yaml
+
+    out = {}
+    for item in override:
+        key, eq, value = item.partition("=")
+        if not eq or not key.strip():
+            raise UsageError(f"--override {item!r} is invalid; allowed: key=value, e.g. "
+                             f"payload.mass=2.5 or num_quadrotors=16")
+        out[key.strip()] = parse_yaml(value, f"--override {item}")
+    return out
+
+
+def rounding_note(total: int, done: int, n_steps: int, robots: int) -> str:
+    """What a trainer will run for ``--total-timesteps total`` robot-steps when ``done`` are
+    already done and it collects whole rollouts of ``n_steps`` control steps of ``robots``
+    robots (all environment copies together: one control step of the batch is ``robots``
+    robot-steps): the number of rollouts and robot-steps, and the rounding if any."""
+    rollout = n_steps * robots
+    rollouts = max(0, -(-(total - done) // rollout))
+    runs = done + rollouts * rollout
+    note = (f"--total-timesteps {total} robot-steps: {rollouts} rollouts of {rollout} "
+            f"robot-steps ({n_steps} control steps x {robots} robots), "
+            f"{rollouts * n_steps} control steps of the batch")
+    if done:
+        note += f" after the {done} done"
+    if runs != max(total, done):
+        note += f"; rounded up to whole rollouts: {runs} robot-steps in total"
+    return note
 
 
 def option_error(args: object, name: str, allowed: str, source: str = "") -> UsageError:

@@ -18,34 +18,20 @@ Options, run folder, seeds, checkpoints, ``--resume``, ``--overwrite`` and signa
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
-import torch
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from cotransport_env.control.observation import OBS_DIM  # noqa: E402
-from train.common import cli  # noqa: E402
-from train.marl_common import ValueNet  # noqa: E402
-from train.marl_run import train  # noqa: E402
-
-
-class OwnObservationCritic(torch.nn.Module):
-    """``V(o_i)``: one network applied to every robot's own normalised observation."""
-
-    def __init__(self, hidden: int = 64):
-        super().__init__()
-        self.value = ValueNet(OBS_DIM, hidden)
-
-    def forward(self, obs: torch.Tensor, central: torch.Tensor) -> torch.Tensor:
-        """Values (..., N) of observations (..., N, OBS_DIM); ``central`` is not used."""
-        return self.value(obs)
+from train.common import cli
+from train.marl_options import parse_args
 
 
 def main(argv: list[str] | None = None) -> Path:
-    """Train (or resume) IPPO; returns the run folder."""
-    return train(argv, "ippo", OwnObservationCritic, __doc__.split("\n")[0])
+    """Train (or resume) IPPO; returns the run folder.  The options are parsed and
+    checked before torch and the numerical core are imported."""
+    args, given = parse_args(argv, __doc__.split("\n")[0])
+    from train.marl_common import OwnObservationCritic
+    from train.marl_run import train
+
+    return train(args, given, "ippo", OwnObservationCritic)
 
 
 if __name__ == "__main__":

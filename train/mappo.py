@@ -19,34 +19,20 @@ Options, run folder, seeds, checkpoints, ``--resume``, ``--overwrite`` and signa
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
-import torch
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from train.common import cli  # noqa: E402
-from train.marl_common import CENTRAL_DIM, ValueNet  # noqa: E402
-from train.marl_run import train  # noqa: E402
-
-
-class CentralCritic(torch.nn.Module):
-    """``V(s)``: one value per copy from its normalised centralised state, for every robot."""
-
-    def __init__(self, hidden: int = 64):
-        super().__init__()
-        self.value = ValueNet(CENTRAL_DIM, hidden)
-
-    def forward(self, obs: torch.Tensor, central: torch.Tensor) -> torch.Tensor:
-        """Values (..., N) for observations (..., N, OBS_DIM) (only their shape is used) and
-        centralised states (..., CENTRAL_DIM)."""
-        return self.value(central)[..., None].expand(obs.shape[:-1])
+from train.common import cli
+from train.marl_options import parse_args
 
 
 def main(argv: list[str] | None = None) -> Path:
-    """Train (or resume) MAPPO; returns the run folder."""
-    return train(argv, "mappo", CentralCritic, __doc__.split("\n")[0])
+    """Train (or resume) MAPPO; returns the run folder.  The options are parsed and
+    checked before torch and the numerical core are imported."""
+    args, given = parse_args(argv, __doc__.split("\n")[0])
+    from train.marl_common import CentralCritic
+    from train.marl_run import train
+
+    return train(args, given, "mappo", CentralCritic)
 
 
 if __name__ == "__main__":

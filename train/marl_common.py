@@ -30,10 +30,10 @@ from cotransport_env.config import Config
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.control.observation import OBS_DIM
 from cotransport_env.control.policy import AgentObs, act_per_agent, thrust_to_action
+from train.marl_options import MODES
 from train.state_checks import check_adam_state, check_tensor, check_tensors, one_line
 
 FORMAT = "cotransport-marl-1"
-MODES = ("thrust", "residual")
 ALGOS = ("ippo", "mappo")
 RECORD_KEYS = ("format", "algo", "mode", "hidden", "actor", "obs_mean", "obs_var")
 CENTRAL_DIM = 31
@@ -163,6 +163,33 @@ class ValueNet(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:  # noqa: D102
         return self.net(x).squeeze(-1)
+
+
+class OwnObservationCritic(nn.Module):
+    """IPPO's critic ``V(o_i)``: one network applied to every robot's own normalised
+    observation."""
+
+    def __init__(self, hidden: int = 64):
+        super().__init__()
+        self.value = ValueNet(OBS_DIM, hidden)
+
+    def forward(self, obs: torch.Tensor, central: torch.Tensor) -> torch.Tensor:
+        """Values (..., N) of observations (..., N, OBS_DIM); ``central`` is not used."""
+        return self.value(obs)
+
+
+class CentralCritic(nn.Module):
+    """MAPPO's critic ``V(s)``: one value per copy from its normalised centralised state, for
+    every robot."""
+
+    def __init__(self, hidden: int = 64):
+        super().__init__()
+        self.value = ValueNet(CENTRAL_DIM, hidden)
+
+    def forward(self, obs: torch.Tensor, central: torch.Tensor) -> torch.Tensor:
+        """Values (..., N) for observations (..., N, OBS_DIM) (only their shape is used) and
+        centralised states (..., CENTRAL_DIM)."""
+        return self.value(central)[..., None].expand(obs.shape[:-1])
 
 
 def gae(rewards: np.ndarray, values: np.ndarray, next_values: np.ndarray, ended: np.ndarray,

@@ -24,10 +24,9 @@ run at the first update after S seconds of wall time: the fixed-budget benchmark
 from __future__ import annotations
 
 import json
-import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -39,19 +38,16 @@ from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.control.observation import OBS_DIM
 from cotransport_env.envs.task import TransportTask
 from cotransport_env.files import atomic_write
+from cotransport_env.rollout import run_episodes
 from train.common import (
     VALIDATION_SEED,
     UsageError,
-    check_integers,
-    dataclass_parser,
-    explicit_flags,
-    option_error,
-    run_episodes,
+    parse_overrides,
+    rounding_note,
     train_seed,
 )
 from train.marl_common import (
     CENTRAL_DIM,
-    MODES,
     Actor,
     MarlPolicy,
     Normaliser,
@@ -62,7 +58,8 @@ from train.marl_common import (
     policy_record,
     ppo_update,
 )
-from train.ppo_residual import parse_overrides, validation_score
+from train.marl_options import RESUME_FLAGS, Args, check_args
+from train.ppo_run import validation_score
 from train.run_folder import (
     CURVE_HEADER,
     StopRequest,
@@ -75,77 +72,6 @@ from train.run_folder import (
     repair_curve,
     stop_on_signals,
 )
-
-
-@dataclass
-class Args:
-    """Command-line arguments of ``train/ippo.py`` and ``train/mappo.py``."""
-
-    config: str = "paper_robust"  # scenario name in configs/ or a YAML path
-    mode: str = "thrust"  # thrust (rotor thrusts from scratch) or residual (on the controller)
-    total_timesteps: int = 20_000_000  # robot-steps in total
-    wall_budget: float | None = None  # s of wall time after which training ends (default none)
-    seed: int = 0  # run seed: torch seed and training env seeds (train.common table)
-    run_dir: str | None = None  # output folder (default runs/<algo>_<mode>_<config>_s<seed>_<time>)
-    resume: str | None = None  # a run folder to continue
-    overwrite: bool = False  # replace the run files of an existing --run-dir
-    override: list[str] = field(default_factory=list)  # config overrides key=value
-    num_envs: int = 16  # environment copies B (x N robots per step)
-    n_steps: int = 128  # rollout length per copy
-    num_minibatches: int = 4
-    update_epochs: int = 5
-    learning_rate: float = 3e-4
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    clip_coef: float = 0.2
-    ent_coef: float = 0.0
-    vf_coef: float = 0.5
-    max_grad_norm: float = 0.5
-    log_std_init: float = -1.0  # initial log std of the Gaussian actions (action units)
-    hidden: int = 64  # actor and critic widths (two tanh layers each)
-    eval_freq: int = 2_000_000  # robot-steps between validations
-    eval_episodes: int = 4  # validation episodes (seeds VALIDATION_SEED + k)
-    eval_steps: int | None = None  # control steps per validation episode (default max_steps)
-    progress_bar: bool = True
-
-
-RESUME_FLAGS = frozenset({"resume", "total_timesteps", "wall_budget", "progress_bar"})
-_MIN_INT = {"total_timesteps": 1, "seed": 0, "num_envs": 1, "n_steps": 1, "num_minibatches": 1,
-            "update_epochs": 1, "hidden": 1, "eval_freq": 1, "eval_episodes": 1}
-_POSITIVE = ("learning_rate", "clip_coef", "max_grad_norm")
-_PARSER = dict(types={"run_dir": str, "resume": str, "eval_steps": int, "wall_budget": float},
-               list_help="key=value, repeatable")
-
-
-def parse_args(argv: list[str] | None, description: str) -> tuple[Args, set[str]]:
-    """:class:`Args` of ``argv`` and the names of the options it gives explicitly."""
-    args = Args(**vars(dataclass_parser(Args, description, **_PARSER).parse_args(argv)))
-    return args, explicit_flags(Args, argv, description=description, **_PARSER)
-
-
-def check_args(args: Args, source: str = "") -> None:
-    """Every option against its allowed range; :class:`UsageError` naming the flag."""
-    def bad(name: str, allowed: str) -> UsageError:
-        return option_error(args, name, allowed, source)
-
-    check_integers(args, _MIN_INT | ({} if args.eval_steps is None else {"eval_steps": 1}),
-                   source)
-    for name in _POSITIVE + ("wall_budget",) * (args.wall_budget is not None):
-        if not 0 < getattr(args, name) < math.inf:
-            raise bad(name, "a number > 0")
-    for name in ("gamma", "gae_lambda"):
-        if not 0 <= getattr(args, name) <= 1:
-            raise bad(name, "a number in [0, 1]")
-    for name in ("ent_coef", "vf_coef"):
-        if not 0 <= getattr(args, name) < math.inf:
-            raise bad(name, "a number >= 0")
-    if not math.isfinite(args.log_std_init):
-        raise bad("log_std_init", "a finite number")
-    if args.mode not in MODES:
-        raise bad("mode", " or ".join(MODES))
-    if args.resume and args.overwrite:
-        raise UsageError("--overwrite cannot be combined with --resume (which continues a run)")
-    parse_overrides(args.override)
 
 
 class TeamBatch:
@@ -375,12 +301,12 @@ def validate(args: Args, cfg: object, run_dir: Path, trainer: Trainer, state: di
 
 
 @releases_run_locks
-def train(argv: list[str] | None, algo: str, make_critic: Callable[[int], torch.nn.Module],
-          description: str) -> Path:
-    """Train (or resume) ``algo`` with the critic ``make_critic(hidden)``; returns the run
-    folder.  A SIGINT or SIGTERM saves ``last`` and exits 130 or 143 (``SystemExit``)."""
+def train(args: Args, given: set[str], algo: str,
+          make_critic: Callable[[int], torch.nn.Module]) -> Path:
+    """Train (or resume) ``algo`` with the options ``args`` (``given``: those the command line
+    gave) and the critic ``make_critic(hidden)``; returns the run folder.  A SIGINT or SIGTERM
+    saves ``last`` and exits 130 or 143 (``SystemExit``)."""
     torch.set_num_threads(1)
-    args, given = parse_args(argv, description)
     check_args(args)
     with stop_on_signals() as request:
         args, cfg, run_dir, trainer, state = (resume_run if args.resume else start_run)(
@@ -396,6 +322,8 @@ def train(argv: list[str] | None, algo: str, make_critic: Callable[[int], torch.
             return wall0 + time.perf_counter() - t0
 
         per_update = args.n_steps * env.obs.shape[0] * env.obs.shape[1]
+        print(rounding_note(args.total_timesteps, trainer.num_timesteps, args.n_steps,
+                            env.obs.shape[0] * env.obs.shape[1]), flush=True)
         bar = None
         if args.progress_bar:
             from tqdm import tqdm

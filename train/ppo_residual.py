@@ -41,74 +41,19 @@ cut back to it and without duplicate rows; SIGINT and SIGTERM save ``last`` and 
 
 from __future__ import annotations
 
-import json
 import math
-import sys
-import time
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-import yaml
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from baselines.integral import IntegralGains, IntegralWrenchController  # noqa: E402
-from baselines.model_file import (  # noqa: E402
-    ModelBytes,
-    ModelFileError,
-    actor_of_policy,
-    load_ppo,
-    policy_file_bytes,
-)
-from baselines.residual import (  # noqa: E402
-    FEATURE_DIM,
-    FEATURE_KINDS,
-    OwnErrorFeatures,
-    ResidualPolicy,
-    base_from_record,
-    base_record,
-    make_features,
-    policy_actor,
-)
-from cotransport_env.config import Config, ConfigError, load_config, parse_yaml, to_dict  # noqa: E402
-from cotransport_env.control.distributed import DistributedWrenchController  # noqa: E402
-from cotransport_env.files import atomic_write, save_figure  # noqa: E402
-from train.common import (  # noqa: E402
-    VALIDATION_SEED,
-    Episodes,
+from train.common import (
     UsageError,
     check_integers,
     cli,
     dataclass_parser,
     explicit_flags,
     option_error,
-    run_episodes,
-    train_seed,
+    parse_overrides,
 )
-from train.run_folder import (  # noqa: E402
-    CURVE_HEADER,
-    StopRequest,
-    append_row,
-    clear_run_dir,
-    lock_run_dir,
-    read_run_file,
-    releases_run_locks,
-    remove_stale_temporaries,
-    repair_curve,
-    restore_normaliser,
-    save_checkpoint,
-    stop_on_signals,
-)
-from train.scenario_mix import (  # noqa: E402
-    Mixture,
-    base_residual_vec_env,
-    load_mixture,
-    make_mixture_vec_env,
-    parse_mixture,
-)
-from train.tune_integral import TUNED_PATH, load_gains  # noqa: E402
 
 
 @dataclass
@@ -116,18 +61,19 @@ class Args:
     """Command-line arguments (``--total-timesteps`` etc.)."""
 
     config: str = "hard"  # scenario name in configs/ or a YAML path
-    total_timesteps: int = 12_000_000  # robot-steps (sub-env steps) in total
+    total_timesteps: int = 12_000_000  # robot-steps in total: one control step of the batch is
+    # num_envs x N robot-steps; rounded up to whole rollouts (printed at the start)
     seed: int = 0  # run seed: torch/PPO seed and training env seeds (train.common table)
     run_dir: str | None = None  # output folder (default runs/<config>_s<seed>_<time>)
     resume: str | None = None  # a run folder to continue
     num_envs: int = 16  # environment copies (x N robots = SB3 sub-envs)
     override: list[str] = field(default_factory=list)  # config overrides key=value
     n_steps: int = 128  # rollout length per sub-env
-    batch_size: int = 4096
-    n_epochs: int = 5
-    learning_rate: float = 1e-3
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
+    batch_size: int = 4096  # minibatch size of the PPO updates (robot-steps)
+    n_epochs: int = 5  # passes over each rollout
+    learning_rate: float = 1e-3  # Adam step size
+    gamma: float = 0.99  # discount factor per control step (100 Hz)
+    gae_lambda: float = 0.95  # GAE lambda
     log_std_init: float = -3.0  # initial log exploration std (of the gSDE weights with use_sde)
     hidden: int = 64  # actor and critic widths
     actor_layers: int = 0  # hidden tanh layers of the actor (0: linear; bias-free either way)
@@ -136,14 +82,16 @@ class Args:
     eval_freq: int = 400_000  # robot-steps between validations
     eval_episodes: int = 4  # validation episodes (seeds VALIDATION_SEED + k)
     eval_steps: int | None = None  # control steps per validation episode (default max_steps)
-    progress_bar: bool = True
+    progress_bar: bool = True  # a tqdm bar of the robot-steps
     overwrite: bool = False  # replace the run files of an existing --run-dir
     base: str = "controller"  # base of the residual: controller or integral_tuned
     mixture: str | None = None  # training scenario distribution in configs/train/ (or a path)
-    features: str = "own"  # residual features: own (OwnErrorFeatures) or gated (GatedErrorFeatures)
+    features: str = "own"  # residual features (baselines.residual.FEATURE_KINDS)
 
 
 BASES = ("controller", "integral_tuned")
+FEATURES = ("own", "gated", "equilibrium")
+"""``baselines.residual.FEATURE_KINDS`` (tests check they agree), here without its imports."""
 """The base controllers ``--base`` accepts."""
 RESUME_FLAGS = frozenset({"resume", "total_timesteps", "progress_bar"})
 """The options ``--resume`` takes; any other must be left out or equal the run's own."""
@@ -154,7 +102,8 @@ _MIN_INT = {"total_timesteps": 1, "seed": 0, "num_envs": 1, "n_steps": 1, "batch
 validation seeds, see ``train.common``; ``sde_sample_freq = -1`` means once per rollout)."""
 _PARSER = dict(description=__doc__.split("\n")[0],
                types={"run_dir": str, "resume": str, "eval_steps": int, "mixture": str},
-               list_help="key=value, repeatable")
+               list_help="key=value, repeatable",
+               choices={"base": BASES, "features": FEATURES})
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
@@ -167,7 +116,7 @@ def given_options(argv: list[str] | None = None) -> set[str]:
     return explicit_flags(Args, argv, **_PARSER)
 
 
-def _flag(name: str) -> str:
+def flag(name: str) -> str:
     return "--" + name.replace("_", "-")
 
 
@@ -188,401 +137,23 @@ def check_args(args: Args, source: str = "") -> None:
             raise bad(name, allowed)
     if args.base not in BASES:
         raise bad("base", " or ".join(BASES))
-    if args.features not in FEATURE_KINDS:
-        raise bad("features", " or ".join(FEATURE_KINDS))
+    if args.features not in FEATURES:
+        raise bad("features", " or ".join(FEATURES))
     if args.resume and args.overwrite:
         raise UsageError("--overwrite cannot be combined with --resume (which continues a run)")
     parse_overrides(args.override)
 
 
-def parse_overrides(override: list[str]) -> dict:
-    """``["payload.mass=2.5"]`` -> ``{"payload.mass": 2.5}``, values read as YAML."""
-    out = {}
-    for item in override:
-        key, eq, value = item.partition("=")
-        if not eq or not key.strip():
-            raise UsageError(f"--override {item!r} is invalid; allowed: key=value, e.g. "
-                             f"payload.mass=2.5 or num_quadrotors=16")
-        out[key.strip()] = parse_yaml(value, f"--override {item}")
-    return out
 
 
-def resolve_config(args: Args) -> Config:
-    """The scenario with ``action_mode="residual"`` and the ``--override`` entries."""
-    return load_config(args.config, action_mode="residual", **parse_overrides(args.override))
-
-
-def base_gains(name: str) -> IntegralGains | None:
-    """The base of ``--base``: None (the controller) or the tuned integral gains."""
-    return None if name == "controller" else load_gains(TUNED_PATH)
-
-
-def make_env(cfg: Config, num_envs: int, seed: int, base: IntegralGains | None = None,
-             mixture: Mixture | None = None, features: str = "own") -> object:
-    """Feature VecEnv under reward-only VecNormalize: on the controller in residual mode (see
-    :func:`feature_vec_env`) or, with an integral ``base`` or a ``mixture`` (whose copies then
-    replace the ``num_envs`` copies of ``cfg``) or other ``features``, on the base run in
-    Python over thrust-mode copies (``train.scenario_mix``)."""
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    from cotransport_env.envs.sb3 import make_sb3_vec_env
-
-    if base is None and mixture is None and features == "own":
-        venv = feature_vec_env(make_sb3_vec_env(num_envs, cfg, seed=seed), cfg)
-    else:
-        thrust_cfg = replace(cfg, env=replace(cfg.env, action_mode="thrust"))
-        raw = make_sb3_vec_env(num_envs, thrust_cfg, seed=seed) if mixture is None else \
-            make_mixture_vec_env(mixture, seed)
-        ctrl = DistributedWrenchController.from_config(cfg)
-        policy = ctrl if base is None else IntegralWrenchController.from_config(cfg, base)
-        venv = base_residual_vec_env(raw, policy, make_features(features, ctrl, cfg.sim.control_dt),
-                                     cfg.env.residual_scale, ctrl.f_max)
-    return VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99)
-
-
-def feature_vec_env(venv: object, cfg: Config) -> object:
-    """Wrap a residual-mode SB3 VecEnv so that each sub-env (robot) observes its own features."""
-    from gymnasium import spaces
-    from stable_baselines3.common.vec_env import VecEnvWrapper
-
-    class FeatureVecEnv(VecEnvWrapper):
-        def __init__(self) -> None:
-            box = spaces.Box(-np.inf, np.inf, (FEATURE_DIM,), np.float32)
-            super().__init__(venv, observation_space=box)
-            self.features = OwnErrorFeatures(DistributedWrenchController.from_config(cfg),
-                                             cfg.sim.control_dt)
-
-        def reset(self) -> np.ndarray:
-            self.features.reset()
-            return self.features(self.venv.reset())
-
-        def step_wait(self) -> tuple:
-            obs, rew, done, infos = self.venv.step_wait()
-            ended = np.flatnonzero(done)
-            if len(ended):  # terminal features, with the episodes' integrators (all ended
-                last = obs.copy()  # rows at once: a copy's robots end together)
-                for k in ended:
-                    last[k] = infos[k]["terminal_observation"]
-                x = self._peek(last)
-                for k in ended:
-                    infos[k]["terminal_observation"] = x[k]
-            self.features.reset(done)
-            return self.features(obs), rew, done, infos
-
-        def _peek(self, obs: np.ndarray) -> np.ndarray:
-            saved = self.features._ip.copy(), self.features._iR.copy()
-            out = self.features(obs)
-            self.features._ip, self.features._iR = saved
-            return out
-
-    return FeatureVecEnv()
-
-
-def freeze_actor_biases(policy: object) -> None:
-    """Zero and freeze the actor's biases; zero the output layer (residual starts at 0)."""
-    import torch
-
-    with torch.no_grad():
-        for m in list(policy.mlp_extractor.policy_net.modules()) + [policy.action_net]:
-            if isinstance(m, torch.nn.Linear) and m.bias is not None:
-                m.bias.zero_()
-                m.bias.requires_grad_(False)
-
-
-def build_model(args: Args, env: object, run_dir: Path, base: IntegralGains | None = None,
-                ) -> object:
-    """A fresh PPO with the zero-start actor, recording its ``base`` (None: the controller)."""
-    import torch
-    from stable_baselines3 import PPO
-
-    kwargs = dict(net_arch=dict(pi=[args.hidden] * args.actor_layers, vf=[args.hidden] * 2),
-                  activation_fn=torch.nn.Tanh, log_std_init=args.log_std_init, ortho_init=True)
-    model = PPO("MlpPolicy", env, n_steps=args.n_steps, batch_size=args.batch_size,
-                n_epochs=args.n_epochs, learning_rate=args.learning_rate, gamma=args.gamma,
-                gae_lambda=args.gae_lambda, seed=args.seed, device="cpu", verbose=0,
-                use_sde=args.use_sde, sde_sample_freq=args.sde_sample_freq,
-                policy_kwargs=kwargs, tensorboard_log=str(run_dir / "tb"))
-    with torch.no_grad():
-        model.policy.action_net.weight.zero_()
-    freeze_actor_biases(model.policy)
-    model.residual_base = base_record(base, args.features)  # saved with every zip
-    return model
-
-
-def validation_score(ep: Episodes) -> tuple[float, float]:
-    """Mean whole-episode RMS and mean score ``(whole + last-half RMS) / 2`` of |e_p| (m), a
-    terminated episode counted at the tube radius after its end (``Episodes.metrics``)."""
-    m = ep.metrics()
-    whole, steady = m["rms_pos"], m["ss_rms_pos"]
-    return float(np.mean(whole)), float(np.mean((whole + steady) / 2))
-
-
-def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
-                        wall: Callable[[], float], every: int | None = None,
-                        base: IntegralGains | None = None, cells: tuple = ()) -> object:
-    """Every ``every`` robot-steps (default ``eval_freq``) and at the end of training:
-    validation RMS position error of base + residual vs the base alone (``base``: None = the
-    controller) on ``cfg`` and the extra ``cells``, means over cells, logged; ``best.zip`` if
-    the score improved (with ``--base controller`` and no cells: the whole-episode RMS, as
-    before; else the mean of whole-episode and last-half RMS), then the ``last`` checkpoint,
-    and only then the row of ``curve.csv`` (so a kill cannot repeat it)."""
-    every = args.eval_freq if every is None else every
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    seeds = [VALIDATION_SEED + k for k in range(args.eval_episodes)]
-    cfgs = (cfg,) + tuple(cells)
-    by_steady = base is not None or bool(cells)
-
-    def fly(make: Callable[[Config], object]) -> tuple[float, float]:
-        scores = [validation_score(run_episodes(c, make(c), seeds, args.eval_steps))
-                  for c in cfgs]
-        whole, score = np.mean(scores, 0)
-        return float(whole), float(score if by_steady else whole)
-
-    reference = fly(lambda c: ResidualPolicy(lambda x: np.zeros((len(x), 4)), c, base=base,
-                                             features=args.features))[0]
-    curve = run_dir / "curve.csv"
-
-    class Validation(BaseCallback):
-        def _on_step(self) -> bool:
-            if self.num_timesteps - state.get("last_eval", -10 ** 12) >= every:
-                self._validate()
-            return True
-
-        def _on_training_end(self) -> None:  # the last update is made after the last step
-            if state.get("last_eval") != self.num_timesteps:
-                self._validate()
-
-        def _validate(self) -> None:
-            actor = policy_actor(self.model.policy)
-            rms, score = fly(lambda c: ResidualPolicy(actor, c, base=base,
-                                                      features=args.features))
-            self.logger.record("validation/rms_pos_residual_m", rms)
-            self.logger.record("validation/rms_pos_controller_m", reference)
-            self.logger.record("validation/score_m", score)
-            row = f"{self.num_timesteps},{wall():.1f},{rms:.6f},{reference:.6f}"
-            state.update(last_eval=self.num_timesteps, curve_row=row, wall_s=wall())
-            if score < state.get("best_rms", np.inf):
-                state["best_rms"] = score
-                atomic_write(run_dir / "best.zip", self.model.save)
-                policy_file = policy_file_bytes(actor_of_policy(self.model.policy),
-                                                self.model.residual_base)
-                atomic_write(run_dir / "best.npz", lambda f: f.write(policy_file))
-            save_checkpoint(run_dir, self.model, state)
-            append_row(curve, row)
-
-    return Validation()
-
-
-def start_run(args: Args) -> tuple[Config, Path, object, dict, IntegralGains | None,
-                                   Mixture | None]:
-    """A new run folder (refusing an existing one unless ``--overwrite``), its config, a fresh
-    model (checkpointed at step 0 so that the run can be resumed from the start), its base and
-    mixture (also written to ``base.json`` and ``mixture.yaml``)."""
-    cfg = resolve_config(args)
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    run_dir = Path(args.run_dir or f"runs/{Path(args.config).stem}_s{args.seed}_{stamp}")
-    lock_run_dir(run_dir)
-    clear_run_dir(run_dir, args.overwrite)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    saved = json.dumps(asdict(args) | {"run_dir": str(run_dir), "overwrite": False}, indent=1)
-    atomic_write(run_dir / "args.json", lambda f: f.write(saved.encode()))
-    text = yaml.safe_dump(to_dict(cfg), sort_keys=False)
-    atomic_write(run_dir / "config.yaml", lambda f: f.write(text.encode()))
-    atomic_write(run_dir / "curve.csv", lambda f: f.write((CURVE_HEADER + "\n").encode()))
-    base, mixture = base_gains(args.base), load_mixture(args.mixture) if args.mixture else None
-    base_text = json.dumps(base_record(base, args.features), indent=1)
-    atomic_write(run_dir / "base.json", lambda f: f.write(base_text.encode()))
-    if mixture is not None:
-        atomic_write(run_dir / "mixture.yaml", lambda f: f.write(mixture.text.encode()))
-    env = make_env(cfg, args.num_envs, train_seed(args.seed), base, mixture, args.features)
-    model = build_model(args, env, run_dir, base)
-    state = {"wall_s": 0.0, "resumes": 0}
-    save_checkpoint(run_dir, model, state)
-    return cfg, run_dir, model, state, base, mixture
-
-
-def run_base_and_mixture(run_dir: Path, saved: Args) -> tuple[IntegralGains | None,
-                                                               Mixture | None]:
-    """The base and mixture a run was started with (its ``base.json``, ``mixture.yaml``;
-    runs from before they existed: the controller, no mixture)."""
-    path = run_dir / "base.json"
-    record = read_run_file(path, json.load, "the run's base controller") if path.is_file() \
-        else None
-    try:
-        base = base_from_record(record)
-    except ValueError as err:
-        raise UsageError(f"{path}: {err}") from None
-    mixture = None
-    if saved.mixture:
-        path = run_dir / "mixture.yaml"
-        if not path.is_file():
-            raise UsageError(f"{path} not found (the run's scenario mixture)")
-        try:
-            mixture = parse_mixture(path.read_text(), str(path))
-        except ConfigError as err:
-            raise UsageError(str(err)) from None
-    return base, mixture
-
-
-def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object, dict,
-                                                    IntegralGains | None, Mixture | None]:
-    """The run of ``args.resume``: every file checked (a bad one named) before the model is
-    loaded, options compared with the run's own, ``curve.csv`` cut back to the checkpoint."""
-
-    run_dir = Path(args.resume)
-    if not run_dir.is_dir():
-        raise UsageError(f"--resume {run_dir}: no such run folder")
-    lock_run_dir(run_dir, "--resume")
-    saved = _saved_args(run_dir)
-    cfg_path = run_dir / "config.yaml"
-    if not cfg_path.is_file():
-        raise UsageError(f"{cfg_path} not found (the run's resolved config)")
-    try:
-        cfg = load_config(cfg_path)
-    except ConfigError as err:
-        raise UsageError(f"{cfg_path}: {err}") from None
-    _check_resume_options(args, given, saved, cfg, run_dir)
-    state = read_run_file(run_dir / "state.json", json.load, "the run state")
-    if not isinstance(state, dict) or not isinstance(state.get("num_timesteps"), int):
-        raise UsageError(f"{run_dir / 'state.json'} is unreadable (the run state: no "
-                         f"integer num_timesteps)")
-    last = run_dir / "last.zip"
-    hint = (f"; {run_dir / 'best.zip'} is there: copy it over last.zip to resume from the best "
-            f"checkpoint" if (run_dir / "best.zip").is_file() else "")
-    if not last.is_file():
-        raise UsageError(f"{last} not found (the last checkpoint){hint}")
-    remove_stale_temporaries(run_dir)
-    state["resumes"] = int(state.get("resumes", 0)) + 1
-    base, mixture = run_base_and_mixture(run_dir, saved)
-    env = make_env(cfg, saved.num_envs, train_seed(saved.seed) + 1000 * state["resumes"], base,
-                   mixture, saved.features)
-    restore_normaliser(run_dir / "vecnormalize.npz", env)
-    try:
-        model = load_ppo(ModelBytes.read(last), env=env, device="cpu",
-                         tensorboard_log=str(run_dir / "tb"))
-    except ModelFileError as err:
-        raise UsageError(f"{last} is unreadable (the last checkpoint: {err}){hint}") from None
-    freeze_actor_biases(model.policy)
-    repair_curve(run_dir / "curve.csv", model.num_timesteps, state.get("curve_row"))
-    keep = {k: getattr(args, k) for k in ("total_timesteps", "progress_bar") if k in given}
-    return replace(saved, **keep), cfg, run_dir, model, state, base, mixture
-
-
-def _saved_args(run_dir: Path) -> Args:
-    path = run_dir / "args.json"
-    saved = read_run_file(path, json.load, "the run's arguments")
-    names = {f.name for f in fields(Args)}
-    if not isinstance(saved, dict) or set(saved) - names:
-        raise UsageError(f"{path} is unreadable (the run's arguments: unknown keys "
-                         f"{sorted(set(saved) - names) if isinstance(saved, dict) else saved})")
-    args = replace(Args(), **(saved | {"resume": str(run_dir)}))
-    check_args(args, f"{path}: ")
-    return args
-
-
-def _check_resume_options(args: Args, given: set[str], saved: Args, cfg: Config,
-                          run_dir: Path) -> None:
-    """Refuse options given with ``--resume`` that would be silently ignored."""
-    if "config" in given or "override" in given:
-        asked = replace(saved, **{k: getattr(args, k) for k in ("config", "override")
-                                  if k in given})
-        if resolve_config(asked) != cfg:
-            raise UsageError(
-                f"--config {asked.config} {' '.join('--override ' + o for o in asked.override)}"
-                f" is not the scenario of the run being resumed ({run_dir / 'config.yaml'}, "
-                f"from --config {saved.config}); allowed: leave --config and --override out "
-                f"with --resume")
-    for name in sorted(given - RESUME_FLAGS - {"config", "override"}):
-        mine, theirs = getattr(args, name), getattr(saved, name)
-        if name == "run_dir" and Path(mine).resolve() == run_dir.resolve():
-            continue
-        if mine != theirs:
-            raise UsageError(
-                f"{_flag(name)} {mine!r} does not match the run being resumed ({theirs!r} in "
-                f"{run_dir / 'args.json'}); allowed: leave {_flag(name)} out with --resume, or "
-                f"{theirs!r}")
-
-
-def plot_curve(csv_path: Path, png_path: Path) -> None:
-    """Validation RMS position error vs robot-steps, controller alone as a reference line."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    data = np.atleast_2d(np.loadtxt(csv_path, delimiter=",", skiprows=1))
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot(data[:, 0], data[:, 2], "o-", ms=3, label="controller + residual")
-    ax.plot(data[:, 0], data[:, 3], "--", label="controller alone")
-    ax.set_xlabel("robot-steps (SB3 timesteps)")
-    ax.set_ylabel("validation RMS |e_p| (m)")
-    ax.legend()
-    fig.tight_layout()
-    save_figure(fig, png_path, dpi=110)
-    plt.close(fig)
-
-
-def stop_callback(request: StopRequest) -> object:
-    """A callback that ends ``learn`` at the first step after a stop request."""
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    class StopOnRequest(BaseCallback):
-        def _on_step(self) -> bool:
-            return not request
-
-    return StopOnRequest()
-
-
-@releases_run_locks
 def main(argv: list[str] | None = None) -> Path:
-    """Train (or resume) and return the run folder (locked for the run's life: a second run
-    on the same folder is refused); a SIGINT or SIGTERM stops at the next
-    step, saves ``last`` and exits 130 or 143 (``SystemExit``)."""
-    import torch
-    from stable_baselines3.common.callbacks import CallbackList
-
-    torch.set_num_threads(1)
+    """Train (or resume) and return the run folder (``train.ppo_run.train``); the options are
+    parsed and checked before the numerical core is imported."""
     args, given = parse_args(argv), given_options(argv)
     check_args(args)
-    with stop_on_signals() as request:
-        if args.resume:
-            args, cfg, run_dir, model, state, base, mixture = resume_run(args, given)
-        else:
-            cfg, run_dir, model, state, base, mixture = start_run(args)
-        cells = () if mixture is None else mixture.validation
-        start, wall0 = time.perf_counter(), float(state.get("wall_s", 0.0))
+    from train.ppo_run import train
 
-        def wall() -> float:
-            return wall0 + time.perf_counter() - start
-
-        # SB3 collects whole rollouts, so learn exactly the whole rollouts it will run (the
-        # progress bar's total), and validate at least 10 times (at most once per update).
-        rollout = args.n_steps * model.get_env().num_envs
-        remaining = -(-(args.total_timesteps - model.num_timesteps) // rollout) * rollout
-        every = min(args.eval_freq, max(rollout, remaining // 10))
-        status = None
-        try:
-            callback = CallbackList([validation_callback(args, cfg, run_dir, state, wall, every,
-                                                         base, cells),
-                                     stop_callback(request)])
-            if remaining > 0 and not request:
-                model.learn(remaining, callback=callback, progress_bar=args.progress_bar,
-                            reset_num_timesteps=False, tb_log_name="ppo")
-        except KeyboardInterrupt:  # SIGINT outside stop_on_signals' reach (a callback's own)
-            status = 130
-        finally:
-            status = request.exit_status if request else status
-            if status is not None:
-                print("interrupted: saving the last checkpoint", file=sys.stderr)
-            state["wall_s"] = wall()
-            save_checkpoint(run_dir, model, state)
-    print(f"run folder: {run_dir} ({model.num_timesteps} robot-steps, {state['wall_s']:.0f} s)")
-    if status is not None:
-        raise SystemExit(status)
-    if (run_dir / "curve.csv").exists():
-        plot_curve(run_dir / "curve.csv", run_dir / "curve.png")
-    return run_dir
+    return train(args, given)
 
 
 if __name__ == "__main__":

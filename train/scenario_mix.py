@@ -28,6 +28,7 @@ every robot; :func:`load_mixture` checks it.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -67,6 +68,15 @@ class Mixture:
     copies: tuple[int, ...]
     validation: tuple[Config, ...]
     text: str
+
+    def with_overrides(self, overrides: dict) -> Mixture:
+        """The mixture with ``overrides`` (``--override``, parsed) applied to every training
+        entry and validation cell (a bad key or value: ``ConfigError`` naming it)."""
+        if not overrides:
+            return self
+        return dataclasses.replace(
+            self, configs=tuple(load_config(c, **overrides) for c in self.configs),
+            validation=tuple(load_config(c, **overrides) for c in self.validation))
 
 
 def mixture_path(name: str | Path) -> Path:
