@@ -22,7 +22,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.common import write_result  # noqa: E402
-from train import rllib_ppo  # noqa: E402
+from train import rllib_ppo, rllib_run  # noqa: E402
 
 
 def measure(runners: int, iterations: int, batch: int) -> dict:
@@ -30,14 +30,14 @@ def measure(runners: int, iterations: int, batch: int) -> dict:
     args = rllib_ppo.parse_args(["--max-cycles", "200", "--train-batch-size", str(batch),
                                  "--minibatch-size", "1000", "--num-epochs", "4",
                                  "--num-env-runners", str(runners)])
-    algo = rllib_ppo.build_config(args).build_algo()
+    algo = rllib_run.build_config(args).build_algo()
     try:
-        before = rllib_ppo.iteration_row(algo.train(), 0, 0.0)[1]  # warm-up
+        before = rllib_run.iteration_row(algo.train(), 0, 0.0)[1]  # warm-up
         t0 = time.perf_counter()
         for _ in range(iterations):
             result = algo.train()
         wall = time.perf_counter() - t0
-        done = rllib_ppo.iteration_row(result, 0, 0.0)[1] - before
+        done = rllib_run.iteration_row(result, 0, 0.0)[1] - before
     finally:
         algo.stop()
     return {"env_runners": runners, "iterations": iterations, "env_steps": done,

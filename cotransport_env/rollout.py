@@ -66,6 +66,8 @@ class Episodes:
         fallbacks_known: False when the policy gave no fallback flags (``act`` only).
         terminated: (K,) bool; reason: (K,) termination name or "" (``envs.task.TERMINATIONS``).
         steps: (K,) int, control steps flown before the end (T if not terminated).
+        returns: (K,) the episode's return: the sum of the env's rewards over the steps flown
+            (``envs.task``; thrust mode, whatever the policy).
         position, reference: (K, T, 3) m, true and desired position (inertial, z down), or None
             (only with ``record=True``).
         euler: (K, T, 3) rad, true ZYX Euler angles (phi, theta, psi), or None.
@@ -84,6 +86,7 @@ class Episodes:
     terminated: np.ndarray
     reason: np.ndarray
     steps: np.ndarray
+    returns: np.ndarray
     position: np.ndarray | None
     reference: np.ndarray | None
     euler: np.ndarray | None
@@ -156,7 +159,7 @@ def run_episodes(cfg: Config, policy: object, seeds: Sequence[int], steps: int |
     rec = {k: np.full((K, T), np.nan) for k in ("pos_error", "att_error", "effort", "fallbacks")}
     states = {k: np.full((K, T, 3), np.nan) for k in ("position", "reference", "euler")} \
         if record else {}
-    alive, steps_flown = np.ones(K, bool), np.full(K, T)
+    alive, steps_flown, returns = np.ones(K, bool), np.full(K, T), np.zeros(K)
     reason = np.full(K, "", dtype=object)
     start = time.perf_counter()
     for t in range(T):
@@ -169,6 +172,7 @@ def run_episodes(cfg: Config, policy: object, seeds: Sequence[int], steps: int |
         res = task.step(action.reshape(K, N, 4))
         obs = res.obs
         a = alive
+        returns[a] += res.reward[a]
         rec["pos_error"][a, t] = np.linalg.norm(res.e_p[a], axis=-1)
         rec["att_error"][a, t] = np.linalg.norm(res.e_R[a], axis=-1)
         rec["effort"][a, t] = np.sqrt(np.mean((res.thrust[a] - hover) ** 2, axis=(1, 2)))
@@ -188,6 +192,7 @@ def run_episodes(cfg: Config, policy: object, seeds: Sequence[int], steps: int |
     wall = time.perf_counter() - start
     return Episodes(seeds=seeds, time=cfg.sim.control_dt * np.arange(1, T + 1), **rec,
                     fallbacks_known=known, terminated=~alive, reason=reason, steps=steps_flown,
+                    returns=returns,
                     position=states.get("position"), reference=states.get("reference"),
                     euler=states.get("euler"), wall_time=wall,
                     tube_radius=float(cfg.env.tube_radius))

@@ -14,7 +14,7 @@ sys.path.insert(0, str(ROOT))
 
 from cotransport_env.config import ConfigError  # noqa: E402
 from cotransport_env.sim.simulator import TransportSim  # noqa: E402
-from train import evaluate  # noqa: E402
+from train import eval_run, evaluate  # noqa: E402
 from train.common import UNRECORDED, model_seeds  # noqa: E402
 from train.report import format_table  # noqa: E402
 from train.suite import (  # noqa: E402
@@ -170,7 +170,7 @@ def test_seen_seeds_come_from_the_record_kept_with_each_model(tmp_path):
     tuned gains were tuned in run seed 0's block; the plain controller has seen nothing."""
     models = {"residual": str(ROOT / "models" / "residual.zip"),
               "s1": str(ROOT / "models" / "residual_seeds" / "residual_s1.zip")}
-    seen = evaluate.seen_seeds(["controller", "integral_tuned", "residual", "s1"], models)
+    seen = eval_run.seen_seeds(["controller", "integral_tuned", "residual", "s1"], models)
     assert seen["residual"] == {"training": range(1_000_000, 1_100_000),
                                 "validation": range(900_000, 1_000_000)}
     assert seen["s1"] == {"any": UNRECORDED} and UNRECORDED.start == 900_000
@@ -232,11 +232,11 @@ def test_cli_writes_narrow_table_and_portable_results(tmp_path):
 
 
 def test_model_recorded_relative_to_the_repository(tmp_path):
-    rec = evaluate.file_record(ROOT / "models" / "residual_hard.zip")
+    rec = eval_run.file_record(ROOT / "models" / "residual_hard.zip")
     assert rec["path"] == "models/residual_hard.zip" and len(rec["sha256"]) == 64
     outside = tmp_path / "m.zip"
     outside.write_bytes(b"x")
-    assert evaluate.file_record(outside)["path"] == "m.zip"
+    assert eval_run.file_record(outside)["path"] == "m.zip"
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -318,7 +318,7 @@ def test_gif_is_written_and_announced(tmp_path, capsys):
     pols = {"controller": DistributedWrenchController.from_config,
             "integral": IntegralWrenchController.from_config}
     path = tmp_path / "hard.gif"
-    n = evaluate.hard_gif(load_config("hard"), pols, 0, path, every=10, steps=25)
+    n = eval_run.hard_gif(load_config("hard"), pols, 0, path, every=10, steps=25)
     assert n == 3 and path.stat().st_size > 0  # frames at steps 0, 10, 20
     out = capsys.readouterr().out
     assert "rendering controller" in out and f"wrote {path} (3 frames)" in out

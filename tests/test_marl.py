@@ -20,7 +20,7 @@ from cotransport_env.config import load_config  # noqa: E402
 from cotransport_env.control.observation import OBS_SLICES  # noqa: E402
 from cotransport_env.envs.task import TransportTask  # noqa: E402
 from cotransport_env.rollout import run_episodes  # noqa: E402
-from train import evaluate, ippo, mappo, marl_run  # noqa: E402
+from train import eval_run, evaluate, ippo, mappo, marl_run  # noqa: E402
 from train.common import UsageError  # noqa: E402
 from train.marl_common import (  # noqa: E402
     CENTRAL_DIM,
@@ -197,7 +197,7 @@ def test_smoke_train_resume_evaluate(tmp_path, script, mode):
     script.main(["--resume", str(run), "--total-timesteps", "700"])
     assert _curve_steps(run) == [256, 512, 768]
     assert json.loads((run / "state.json").read_text())["resumes"] == 1
-    factory = evaluate.make_policies(["net"], {"net": str(run / "best.pt")})["net"]
+    factory = eval_run.make_policies(["net"], {"net": str(run / "best.pt")})["net"]
     cfg = load_config("paper_8quad")
     ep = run_episodes(cfg, factory(cfg), [0], steps=5)
     assert np.isfinite(ep.pos_error).all()

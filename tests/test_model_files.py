@@ -26,7 +26,7 @@ from baselines.model_file import (  # noqa: E402
 )
 from baselines.residual import ResidualPolicy, load_actor_and_options, policy_actor  # noqa: E402
 from cotransport_env.config import load_config  # noqa: E402
-from train import ars_residual, evaluate  # noqa: E402
+from train import ars_run, eval_run, evaluate  # noqa: E402
 from train.common import UsageError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -105,7 +105,7 @@ def test_evaluate_extra_model_refuses_the_payload(evil, tmp_path, capsys):
 def test_ars_init_refuses_the_payload(evil):
     path, marker = evil
     with pytest.raises(UsageError, match=r"--init: .*pickled entry 'payload'"):
-        ars_residual.initial_weights(str(path))
+        ars_run.initial_weights(str(path))
     assert not marker.exists()
 
 
@@ -232,7 +232,7 @@ def test_evaluation_records_the_hash_of_the_bytes_it_loaded(tmp_path):
 
     model = shutil.copy(MODELS / "residual.npz", tmp_path / "m.npz")
     flown = hashlib.sha256(Path(model).read_bytes()).hexdigest()
-    original = evaluate.make_policies
+    original = eval_run.make_policies
 
     def swap_after_loading(names, *args, **kwargs):
         out = original(names, *args, **kwargs)
@@ -240,12 +240,12 @@ def test_evaluation_records_the_hash_of_the_bytes_it_loaded(tmp_path):
             shutil.copy(MODELS / "residual_hard.npz", model)
         return out
 
-    evaluate.make_policies = swap_after_loading
+    eval_run.make_policies = swap_after_loading
     try:
         evaluate.main(["--scenario", "paper_8quad", "--episodes", "1", "--steps", "3",
                        "--policy", "controller", "residual", "--model", str(model),
                        "--out", str(tmp_path / "out")])
     finally:
-        evaluate.make_policies = original
+        eval_run.make_policies = original
     meta = json.loads((tmp_path / "out" / "results.json").read_text())
     assert meta["models"]["residual"]["sha256"] == flown

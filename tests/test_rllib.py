@@ -14,7 +14,7 @@ import pytest
 
 import cotransport_env
 from cotransport_env.control.policy import Policy
-from train import rllib_ppo
+from train import rllib_ppo, rllib_run
 from train.common import UsageError
 
 TINY = ["--config", "paper_robust", "--max-cycles", "40", "--train-batch-size", "200",
@@ -78,7 +78,7 @@ def test_two_iterations_checkpoint_and_resume(run):
 def test_policy_flies_as_the_envs_residual_mode(run):
     """The adapter's thrust-mode actions reproduce, step for step, the env's own residual mode
     driven by the module's raw actions (two environments, one seed)."""
-    policy = rllib_ppo.RLlibPolicy.load(run)
+    policy = rllib_run.RLlibPolicy.load(run)
     assert isinstance(policy, Policy) and policy.action_mode == "residual"
     residual = cotransport_env.parallel_env("paper_robust", action_mode="residual")
     thrust = cotransport_env.parallel_env("paper_robust", action_mode="thrust")
@@ -136,7 +136,7 @@ def test_policy_runs_in_the_evaluation_suite(run):
     from train.suite import evaluate_suite, scenario_suite
 
     policies = {"controller": DistributedWrenchController.from_config,
-                "rllib": lambda cfg: rllib_ppo.RLlibPolicy.load(run, cfg)}
+                "rllib": lambda cfg: rllib_run.RLlibPolicy.load(run, cfg)}
     results, runs = evaluate_suite(scenario_suite(["paper_robust"], episodes=2), policies,
                                    steps=50, baselines=("controller",), progress=False)
     summary = results["paper_robust"]["summary"]
@@ -190,7 +190,7 @@ def test_evaluate_without_ray_names_the_venv_and_extra(tmp_path, capsys):
     if importlib.util.find_spec("ray") is not None:
         pytest.skip("Ray is installed here")
     run_dir = tmp_path / "run"
-    rllib_ppo.module_dir(run_dir).mkdir(parents=True)
+    rllib_run.module_dir(run_dir).mkdir(parents=True)
     (run_dir / "args.json").write_text('{"config": "paper_8quad", "action_mode": "thrust"}')
     err = _eval_rllib(run_dir, tmp_path / "o", capsys)
     assert f"the RLlib run {run_dir} needs Ray RLlib" in err

@@ -11,6 +11,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from cotransport_env.files import atomic_write  # noqa: E402
+from cotransport_env.metrics import t_interval  # noqa: E402
 from train import evaluate, ppo_residual  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -83,7 +84,7 @@ def test_interrupted_save_keeps_the_previous_checkpoint(tmp_path):
 
 
 def test_confidence_interval():
-    m, lo, hi = evaluate.interval(np.array([1.0, 2.0, 3.0, 4.0]))
+    m, lo, hi = t_interval(np.array([1.0, 2.0, 3.0, 4.0]))
     assert m == 2.5 and lo < m < hi and np.isclose(hi - m, 3.182446 * np.std([1, 2, 3, 4],
                                                                               ddof=1) / 2)
 

@@ -26,7 +26,7 @@ from baselines.residual import (
 )
 from cotransport_env.config import Config
 from cotransport_env.files import atomic_write, save_figure
-from cotransport_env.rollout import run_episodes
+from cotransport_env.rollout import Episodes, run_episodes
 from train.ars_residual import Args, check_args
 from train.common import (
     VALIDATION_SEED,
@@ -41,6 +41,7 @@ from train.run_folder import (
     releases_run_locks,
     stop_on_signals,
 )
+from train.scalars import ScalarLog, validation_scalars
 from train.scenario_mix import Mixture, load_mixture
 from train.tune_integral import load_gains
 
@@ -70,21 +71,34 @@ def population_actor(weights: np.ndarray, robots: int | None = None) -> object:
     return actor
 
 
+def population_episodes(weights: np.ndarray, cfg: Config, base: IntegralGains,
+                        seeds: list[int], steps: int | None = None,
+                        options: dict | None = None) -> Episodes:
+    """The P residuals ``weights`` (P, 4, F) on the episodes ``seeds`` (E), all in one
+    batched task (episode ``p E + e``: member p, seed e), with the policy switches
+    ``options`` (default :data:`DEFAULT_SWITCHES`)."""
+    policy = ResidualPolicy(population_actor(weights), cfg, base=base,
+                            **(DEFAULT_SWITCHES if options is None else options))
+    return run_episodes(cfg, policy, [s for _ in range(len(weights)) for s in seeds], steps)
+
+
+def member_scores(ep: Episodes, members: int) -> tuple[np.ndarray, np.ndarray]:
+    """Whole-episode and last-half RMS position error (m), each (P, E), of the episodes of
+    :func:`population_episodes` with P = ``members``; terminated episodes are NaN."""
+    m = ep.metrics()
+    bad = ep.terminated | ~np.isfinite(m["rms_pos"]) | ~np.isfinite(m["ss_rms_pos"])
+    whole, ss = (np.where(bad, np.nan, m[k]).reshape(members, -1)
+                 for k in ("rms_pos", "ss_rms_pos"))
+    return whole, ss
+
+
 def episode_scores(weights: np.ndarray, cfg: Config, base: IntegralGains, seeds: list[int],
                    steps: int | None = None, options: dict | None = None,
                    ) -> tuple[np.ndarray, np.ndarray]:
-    """Whole-episode and last-half RMS position error (m), each (P, E), of the P residuals
-    ``weights`` (P, 4, F) on the episodes ``seeds`` (E), all in one batched task, with the
-    policy switches ``options`` (default :data:`DEFAULT_SWITCHES`); terminated episodes are
-    NaN."""
-    P, E = len(weights), len(seeds)
-    policy = ResidualPolicy(population_actor(weights), cfg, base=base,
-                            **(DEFAULT_SWITCHES if options is None else options))
-    ep = run_episodes(cfg, policy, [s for _ in range(P) for s in seeds], steps)
-    m = ep.metrics()
-    bad = ep.terminated | ~np.isfinite(m["rms_pos"]) | ~np.isfinite(m["ss_rms_pos"])
-    whole, ss = (np.where(bad, np.nan, m[k]).reshape(P, E) for k in ("rms_pos", "ss_rms_pos"))
-    return whole, ss
+    """:func:`member_scores` of :func:`population_episodes`: whole-episode and last-half RMS
+    position error (m), each (P, E); terminated episodes are NaN."""
+    return member_scores(population_episodes(weights, cfg, base, seeds, steps, options),
+                         len(weights))
 
 
 def relative_score(whole: np.ndarray, ss: np.ndarray, whole_base: np.ndarray,
@@ -112,17 +126,20 @@ def ars_step(theta: np.ndarray, deltas: np.ndarray, r_plus: np.ndarray, r_minus:
     return theta + step_size / (len(order) * spread) * np.sum(diff * deltas[order], axis=0)
 
 
-def validate(theta: np.ndarray, mixture: Mixture, base: IntegralGains, args: Args) -> float:
+def validate(theta: np.ndarray, mixture: Mixture, base: IntegralGains, args: Args,
+             ) -> tuple[float, dict]:
     """Mean :func:`relative_score` of ``theta`` over the validation cells (seeds
-    ``VALIDATION_SEED + k``)."""
+    ``VALIDATION_SEED + k``) and its ``train.scalars``."""
     seeds = [VALIDATION_SEED + k for k in range(args.validation_episodes)]
-    scores = []
+    scores, flown = [], []
     for cfg in mixture.validation or mixture.configs[:1]:
-        whole, ss = episode_scores(np.stack([theta, np.zeros_like(theta)]), cfg, base, seeds,
-                                   args.steps, switches(args))
+        ep = population_episodes(np.stack([theta, np.zeros_like(theta)]), cfg, base, seeds,
+                                 args.steps, switches(args))
+        whole, ss = member_scores(ep, 2)
         scores.append(relative_score(whole[0], ss[0], whole[1], ss[1],
                                      args.loss_aversion).mean())
-    return float(np.mean(scores))
+        flown.append(ep)
+    return float(np.mean(scores)), validation_scalars(flown, slice(0, len(seeds)))
 
 
 def iteration(theta: np.ndarray, t: int, args: Args, mixture: Mixture, base: IntegralGains,
@@ -264,13 +281,15 @@ def train(args: Args) -> Path:
     theta = np.asarray(state["theta"], float)
     start = time.time() - state["wall_s"]
     cpu0 = time.process_time() - state.get("cpu_s", 0.0)
+    log = ScalarLog(run_dir)
     with stop_on_signals() as stop:
         while state["iteration"] < args.iterations and not stop:
             t = state["iteration"]
             theta, train_score = iteration(theta, t, args, mixture, base)
             val = float("nan")
             if (t + 1) % args.validate_every == 0 or t + 1 == args.iterations:
-                val = validate(theta, mixture, base, args)
+                val, scalars = validate(theta, mixture, base, args)
+                log.write(scalars, t + 1)
                 if state["best"] is None or val > state["best"]:
                     state["best"], state["best_theta"] = val, theta.tolist()
                     ppo_zip(theta, base, run_dir / "best.zip", switches(args))

@@ -72,6 +72,7 @@ from train.run_folder import (
     repair_curve,
     stop_on_signals,
 )
+from train.scalars import ScalarLog, validation_scalars
 
 
 class TeamBatch:
@@ -280,12 +281,14 @@ def resume_run(args: Args, given: set[str], algo: str, make_critic: Callable) ->
 
 
 def validate(args: Args, cfg: object, run_dir: Path, trainer: Trainer, state: dict,
-             wall: float, reference: float, env: TeamBatch) -> None:
-    """Validation RMS of the deterministic policy vs the controller; ``best.pt`` if the
-    whole-episode RMS improved, then ``last`` and only then the ``curve.csv`` row."""
+             wall: float, reference: float, env: TeamBatch, log: ScalarLog) -> None:
+    """Validation RMS of the deterministic policy vs the controller (and the
+    ``train.scalars`` into ``log``); ``best.pt`` if the whole-episode RMS improved, then
+    ``last`` and only then the ``curve.csv`` row."""
     seeds = [VALIDATION_SEED + k for k in range(args.eval_episodes)]
-    rms = validation_score(run_episodes(cfg, MarlPolicy(trainer.policy(), cfg), seeds,
-                                        args.eval_steps))[0]
+    flown = run_episodes(cfg, MarlPolicy(trainer.policy(), cfg), seeds, args.eval_steps)
+    rms = validation_score(flown)[0]
+    log.write(validation_scalars([flown]), trainer.num_timesteps)
     row = f"{trainer.num_timesteps},{wall:.1f},{rms:.6f},{reference:.6f}"
     state.update(last_eval=trainer.num_timesteps, curve_row=row, wall_s=wall)
     if rms < state.get("best_rms", np.inf):
@@ -322,6 +325,7 @@ def train(args: Args, given: set[str], algo: str,
             return wall0 + time.perf_counter() - t0
 
         per_update = args.n_steps * env.obs.shape[0] * env.obs.shape[1]
+        log = ScalarLog(run_dir)
         print(rounding_note(args.total_timesteps, trainer.num_timesteps, args.n_steps,
                             env.obs.shape[0] * env.obs.shape[1]), flush=True)
         bar = None
@@ -341,12 +345,12 @@ def train(args: Args, given: set[str], algo: str,
                 bar.set_postfix(kl=f"{losses['approx_kl']:.3g}", v=f"{losses['value']:.3g}")
             state["cpu_s"] = cpu0 + time.process_time() - c0
             if trainer.num_timesteps - state.get("last_eval", 0) >= args.eval_freq:
-                validate(args, cfg, run_dir, trainer, state, wall(), reference, env)
+                validate(args, cfg, run_dir, trainer, state, wall(), reference, env, log)
         if bar is not None:
             bar.close()
         state["cpu_s"] = cpu0 + time.process_time() - c0
         if not request and state.get("last_eval") != trainer.num_timesteps:
-            validate(args, cfg, run_dir, trainer, state, wall(), reference, env)
+            validate(args, cfg, run_dir, trainer, state, wall(), reference, env, log)
         state["wall_s"] = wall()
         checkpoint(run_dir, trainer, state)
     print(f"run folder: {run_dir} ({trainer.num_timesteps} robot-steps, "

@@ -44,13 +44,8 @@ from cotransport_env.files import write_json, write_text  # noqa: E402
 from cotransport_env.trajectory import ORIGIN, min_snap  # noqa: E402
 from cotransport_env.trajectory.polynomial import PiecewisePolynomial  # noqa: E402
 from train.common import UsageError, check_integers, cli, dataclass_parser  # noqa: E402
-from train.evaluate import (  # noqa: E402
-    DEFAULT_MODEL,
-    file_record,
-    make_policies,
-    portable,
-    seen_seeds,
-)
+from train.eval_run import file_record, make_policies, portable, seen_seeds  # noqa: E402
+from train.evaluate import DEFAULT_MODEL  # noqa: E402
 from train.readme_table import table  # noqa: E402
 from train.report import format_table, jsonable  # noqa: E402
 from train.suite import Cell, Suite, check_flyable, evaluate_suite  # noqa: E402

@@ -59,6 +59,7 @@ from train.run_folder import (
     save_checkpoint,
     stop_on_signals,
 )
+from train.scalars import ScalarLog, validation_scalars
 from train.scenario_mix import (
     Mixture,
     base_residual_vec_env,
@@ -184,7 +185,8 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
                         base: IntegralGains | None = None, cells: tuple = ()) -> object:
     """Every ``every`` robot-steps (default ``eval_freq``) and at the end of training:
     validation RMS position error of base + residual vs the base alone (``base``: None = the
-    controller) on ``cfg`` and the extra ``cells``, means over cells, logged; ``best.zip`` if
+    controller) on ``cfg`` and the extra ``cells``, means over cells, logged (and the
+    ``train.scalars`` in ``tb/``); ``best.zip`` if
     the score improved (with ``--base controller`` and no cells: the whole-episode RMS, as
     before; else the mean of whole-episode and last-half RMS), then the ``last`` checkpoint,
     and only then the row of ``curve.csv`` (so a kill cannot repeat it)."""
@@ -195,15 +197,15 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
     cfgs = (cfg,) + tuple(cells)
     by_steady = base is not None or bool(cells)
 
-    def fly(make: Callable[[Config], object]) -> tuple[float, float]:
-        scores = [validation_score(run_episodes(c, make(c), seeds, args.eval_steps))
-                  for c in cfgs]
-        whole, score = np.mean(scores, 0)
-        return float(whole), float(score if by_steady else whole)
+    def fly(make: Callable[[Config], object]) -> tuple[float, float, list[Episodes]]:
+        flown = [run_episodes(c, make(c), seeds, args.eval_steps) for c in cfgs]
+        whole, score = np.mean([validation_score(ep) for ep in flown], 0)
+        return float(whole), float(score if by_steady else whole), flown
 
     reference = fly(lambda c: ResidualPolicy(lambda x: np.zeros((len(x), 4)), c, base=base,
                                              features=args.features))[0]
     curve = run_dir / "curve.csv"
+    log = ScalarLog(run_dir)
 
     class Validation(BaseCallback):
         def _on_step(self) -> bool:
@@ -217,8 +219,9 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
 
         def _validate(self) -> None:
             actor = policy_actor(self.model.policy)
-            rms, score = fly(lambda c: ResidualPolicy(actor, c, base=base,
-                                                      features=args.features))
+            rms, score, flown = fly(lambda c: ResidualPolicy(actor, c, base=base,
+                                                             features=args.features))
+            log.write(validation_scalars(flown), self.num_timesteps)
             self.logger.record("validation/rms_pos_residual_m", rms)
             self.logger.record("validation/rms_pos_controller_m", reference)
             self.logger.record("validation/score_m", score)

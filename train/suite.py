@@ -42,10 +42,10 @@ from cotransport_env.envs.checks import check_layout
 from cotransport_env.rollout import run_episodes
 from cotransport_env.sim.reference import Trajectory
 from cotransport_env.sim.simulator import hover_thrust
+from train.common import SUITE_SEED
 
 ROOT = Path(__file__).resolve().parents[1]
 SUITE_DIR = ROOT / "configs" / "suites"
-SUITE_SEED = 100_000
 MAX_EPISODES = 800_000  # per cell and policy: a bound on a suite file's work, not on seeds
 HOVER_LIMIT = 0.95  # largest hover thrust / f_max of a suite cell (N = 6 at 2 kg: 91 %)
 PolicyFactory = Callable[[Config], object]
