@@ -2,6 +2,7 @@
 
 from baselines.centralised import CentralisedReference
 from baselines.integral import IntegralGains, IntegralWrenchController
+from baselines.residual import ResidualPolicy
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.control.policy import (
            Policy,
@@ -11,5 +12,5 @@ from cotransport_env.control.policy import (
 )
 
 __all__ = ["CentralisedReference", "DistributedWrenchController", "IntegralGains",
-           "IntegralWrenchController", "Policy", "StatefulPolicy", "action_to_thrust",
-           "thrust_to_action"]
+           "IntegralWrenchController", "Policy", "ResidualPolicy", "StatefulPolicy",
+           "action_to_thrust", "thrust_to_action"]

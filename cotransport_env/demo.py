@@ -9,18 +9,23 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
+from cotransport_env.files import one_line_errors
 
-from cotransport_env.config import load_config
-from cotransport_env.control.distributed import DistributedWrenchController
-from cotransport_env.files import one_line_errors, save_figure, write_json
-from cotransport_env.rollout import Trace, run_episodes, trace
+if TYPE_CHECKING:
+    from cotransport_env.rollout import Trace
+
+# NumPy and the compiled core are imported by the functions that use them, after the options
+# are parsed, so that ``--help`` answers at once.
 
 
 def plot(trace: Trace, out: Path, title: str) -> list[Path]:
     """Write fig8_tracking.png and fig9_errors.png into ``out``; return their paths."""
     import matplotlib
+    import numpy as np
+
+    from cotransport_env.files import save_figure
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -55,15 +60,30 @@ def plot(trace: Trace, out: Path, title: str) -> list[Path]:
     return paths
 
 
+def parser() -> argparse.ArgumentParser:
+    """The demo's options."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--config", default="paper_8quad",
+                   help="scenario name in configs/ or a YAML path (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="episode seed: initial errors, noise, disturbances (default: 0)")
+    p.add_argument("--steps", type=int, default=None,
+                   help="control steps at 100 Hz (default: the config's sim.max_steps)")
+    p.add_argument("--out", type=Path, default=Path("outputs/demo"),
+                   help="output folder for summary.json and the figures (default: %(default)s)")
+    p.add_argument("--no-plot", action="store_true",
+                   help="skip fig8_tracking.png and fig9_errors.png")
+    return p
+
+
 def main(argv: list[str] | None = None) -> dict:
     """Run the demo; returns the summary dictionary."""
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--config", default="paper_8quad", help="config name or YAML path")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, default=None, help="control steps (default: config)")
-    p.add_argument("--out", type=Path, default=Path("outputs/demo"), help="output folder")
-    p.add_argument("--no-plot", action="store_true")
-    args = p.parse_args(argv)
+    args = parser().parse_args(argv)
+    from cotransport_env.config import load_config
+    from cotransport_env.control.distributed import DistributedWrenchController
+    from cotransport_env.files import write_json
+    from cotransport_env.rollout import run_episodes, trace
+
     cfg = load_config(args.config)
     ctrl = DistributedWrenchController.from_config(cfg)
 
@@ -87,5 +107,10 @@ def main(argv: list[str] | None = None) -> dict:
     return summary
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """The command: ``python -m cotransport_env.demo`` or ``cotransport-demo``."""
     one_line_errors(main, "demo")
+
+
+if __name__ == "__main__":
+    cli()

@@ -1,1 +1,26 @@
-"""Training and evaluation entry points (``ppo_residual``, ``evaluate``) and their shared parts."""
+"""Training and evaluation: the commands, and the library modules they share.
+
+Commands (each parses its options before it imports the numerical core, so ``--help`` answers
+at once; ``python train/<name>.py`` or the console script of ``pyproject.toml``):
+
+| command                | console script              | what it does                          |
+|------------------------|-----------------------------|---------------------------------------|
+| ``evaluate.py``        | ``cotransport-evaluate``    | policies on the suites, with intervals |
+| ``ars_residual.py``    | ``cotransport-train-ars``   | the shipped ARS residual              |
+| ``ppo_residual.py``    | ``cotransport-train-ppo``   | PPO residual (SB3)                    |
+| ``ippo.py``            | ``cotransport-train-ippo``  | IPPO                                  |
+| ``mappo.py``           | ``cotransport-train-mappo`` | MAPPO                                 |
+| ``rllib_ppo.py``       | ``cotransport-train-rllib`` | multi-agent PPO on Ray RLlib          |
+| ``sweep.py``           | ``cotransport-sweep``       | a Ray Tune grid of ``ppo_residual``   |
+| ``tune_integral.py``   | ``cotransport-tune-integral`` | the integral baseline's gains     |
+| ``outside.py``         |                             | scenarios outside the suites          |
+| ``readme_table.py``    |                             | the README's results table            |
+
+Every trainer takes ``--override key=value`` (config entries, as ``evaluate.py`` does) and
+writes the same TensorBoard scalars under ``<run-dir>/tb`` (``scalars``).
+
+Library modules (running one says so and exits 1): ``common`` (options, seeds), ``suite``,
+``report``, ``scalars``, ``run_folder``, ``scenario_mix``, ``state_checks``, ``marl_common``,
+``marl_options``, and the work behind each command: ``eval_run``, ``ppo_run``, ``ars_run``,
+``marl_run``, ``rllib_run``.
+"""

@@ -139,7 +139,12 @@ def main(argv: list[str] | None = None) -> Path:
     return train(args)
 
 
+def console() -> None:
+    """The command: ``python train/ars_residual.py`` or its console script (``pyproject.toml``)."""
+    cli(main)
+
+
 if __name__ == "__main__":
-    cli(main, "ars_residual.py")
+    console()
 
 

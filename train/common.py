@@ -120,11 +120,13 @@ def explicit_flags(cls: type, argv: list[str] | None, **parser_kwargs: Any) -> s
     return {k for k, v in vars(parser.parse_args(argv)).items() if v is not unset and v != []}
 
 
-def cli(main: Callable[[], Any], prog: str) -> Any:
+def cli(main: Callable[[], Any], prog: str | None = None) -> Any:
     """Run ``main()``; a :class:`UsageError`, a config validation error or a file that could
     not be written (full disk: ``cotransport_env.files.WriteError``) becomes ``<prog>: error:
-    <message>`` on one line of stderr and exit status 2 (argparse's convention).  Imports
-    nothing itself: an error of a module that ``main`` never loaded cannot have happened."""
+    <message>`` on one line of stderr and exit status 2 (argparse's convention; ``prog``
+    defaults to the command's name, as argparse's does).  Imports nothing itself: an error of
+    a module that ``main`` never loaded cannot have happened."""
+    prog = prog or Path(sys.argv[0]).name
     try:
         return main()
     except Exception as err:
@@ -233,3 +235,8 @@ def model_seeds(model: str | Path) -> dict[str, range]:
         return run_seeds(args)
     except ValueError as err:
         raise ValueError(f"{path}: {err}") from None
+
+
+if __name__ == "__main__":
+    raise SystemExit(f"{__file__}: a library module of train/, not a command (see "
+                     "train/__init__.py)")

@@ -115,5 +115,10 @@ def cli(argv: list[str] | None = None) -> int:
     return 0
 
 
-if __name__ == "__main__":
+def console() -> None:
+    """The command: ``python train/evaluate.py`` or ``cotransport-evaluate``."""
     sys.exit(cli())
+
+
+if __name__ == "__main__":
+    console()

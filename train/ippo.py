@@ -34,5 +34,10 @@ def main(argv: list[str] | None = None) -> Path:
     return train(args, given, "ippo", OwnObservationCritic)
 
 
+def console() -> None:
+    """The command: ``python train/ippo.py`` or its console script (``pyproject.toml``)."""
+    cli(main)
+
+
 if __name__ == "__main__":
-    cli(main, "ippo.py")
+    console()

@@ -35,5 +35,10 @@ def main(argv: list[str] | None = None) -> Path:
     return train(args, given, "mappo", CentralCritic)
 
 
+def console() -> None:
+    """The command: ``python train/mappo.py`` or its console script (``pyproject.toml``)."""
+    cli(main)
+
+
 if __name__ == "__main__":
-    cli(main, "mappo.py")
+    console()

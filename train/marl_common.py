@@ -393,3 +393,8 @@ class MarlPolicy:
         """Thrust-mode actions (..., 4) for observations (..., OBS_DIM), or ``{agent: action}``
         for ``{agent: observation}``."""
         return act_per_agent(self._act_rows, obs)
+
+
+if __name__ == "__main__":
+    raise SystemExit(f"{__file__}: a library module of train/, not a command (see "
+                     "train/__init__.py)")

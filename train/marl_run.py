@@ -359,3 +359,8 @@ def train(args: Args, given: set[str], algo: str,
         print("interrupted: saved the last checkpoint", flush=True)
         raise SystemExit(request.exit_status)
     return run_dir
+
+
+if __name__ == "__main__":
+    raise SystemExit(f"{__file__}: a library module of train/, not a command (see "
+                     "train/__init__.py)")

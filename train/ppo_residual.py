@@ -156,5 +156,10 @@ def main(argv: list[str] | None = None) -> Path:
     return train(args, given)
 
 
+def console() -> None:
+    """The command: ``python train/ppo_residual.py`` or its console script (``pyproject.toml``)."""
+    cli(main)
+
+
 if __name__ == "__main__":
-    cli(main, "ppo_residual.py")
+    console()

@@ -130,5 +130,10 @@ def main(argv: list[str] | None = None) -> Path:
     return train(args, given)
 
 
+def console() -> None:
+    """The command: ``python train/rllib_ppo.py`` or its console script (``pyproject.toml``)."""
+    cli(main)
+
+
 if __name__ == "__main__":
-    cli(main, "rllib_ppo.py")
+    console()

@@ -269,3 +269,8 @@ def clear_run_dir(run_dir: Path, overwrite: bool) -> None:
         path = run_dir / name
         shutil.rmtree(path) if path.is_dir() else path.unlink()
     remove_stale_temporaries(run_dir)
+
+
+if __name__ == "__main__":
+    raise SystemExit(f"{__file__}: a library module of train/, not a command (see "
+                     "train/__init__.py)")

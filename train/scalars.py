@@ -56,3 +56,8 @@ class ScalarLog:
     def close(self) -> None:
         """Flush and close the event file."""
         self.writer.close()
+
+
+if __name__ == "__main__":
+    raise SystemExit(f"{__file__}: a library module of train/, not a command (see "
+                     "train/__init__.py)")

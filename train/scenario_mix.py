@@ -291,3 +291,8 @@ def base_residual_vec_env(venv: object, base: object, features: object, scale: f
             return self._prepare(obs), rew, done, infos
 
     return BaseResidualVecEnv()
+
+
+if __name__ == "__main__":
+    raise SystemExit(f"{__file__}: a library module of train/, not a command (see "
+                     "train/__init__.py)")

@@ -111,3 +111,8 @@ def check_adam_state(state: object, optimizer: torch.optim.Optimizer) -> None:
         check_tensor(f"{what}['exp_avg_sq']", entry["exp_avg_sq"], tuple(p.shape))
         if not bool((entry["exp_avg_sq"] >= 0).all()):
             raise ValueError(f"tensor {what}['exp_avg_sq'] has entries < 0; expected >= 0")
+
+
+if __name__ == "__main__":
+    raise SystemExit(f"{__file__}: a library module of train/, not a command (see "
+                     "train/__init__.py)")

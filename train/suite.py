@@ -418,3 +418,8 @@ def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
         }
     bar.close()
     return results, runs
+
+
+if __name__ == "__main__":
+    raise SystemExit(f"{__file__}: a library module of train/, not a command (see "
+                     "train/__init__.py)")

@@ -26,16 +26,11 @@ from __future__ import annotations
 import csv
 import io
 import math
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from cotransport_env.files import write_text
-from train.common import UsageError, cli, dataclass_parser  # noqa: E402
-from train.run_folder import lock_run_dir, releases_run_locks  # noqa: E402
+from train.common import UsageError, cli, dataclass_parser
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_TRIAL = ["--num-envs", "2", "--n-steps", "64", "--batch-size", "256", "--n-epochs", "2",
@@ -52,7 +47,8 @@ class Args:
     seeds: list[int] = field(default_factory=list)  # run seeds (default 0)
     learning_rate: list[float] = field(default_factory=list)  # grid (default 1e-3 3e-4)
     total_timesteps: int = 4096  # robot-steps per trial
-    trial_args: str = " ".join(TINY_TRIAL)  # other ppo_residual.py flags of every trial
+    trial_args: str = " ".join(TINY_TRIAL)  # other ppo_residual.py flags of every trial (its
+    # --override key=value among them)
     address: str | None = None  # Ray cluster to join ("auto", "HEAD_IP:6379"); default local
     cpus_per_trial: float = 1.0  # Ray CPUs reserved per trial
     out: str | None = None  # output folder (default runs/sweep_<time>)
@@ -129,15 +125,25 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-@releases_run_locks
 def main(argv: list[str] | None = None) -> list[dict]:
-    """Run the grid; write and print the table; return its rows."""
+    """Run the grid; write and print the table; return its rows.  The options are parsed
+    and checked before Ray and the numerical core are imported."""
     args = parse_args(argv)
     from train import ppo_residual
+    from train.run_folder import releases_run_locks
 
     ppo_residual.parse_args(trial_argv(args, 0, 1e-3, Path("x")))  # bad trial flags fail here
+    return releases_run_locks(run_grid)(args)
+
+
+def run_grid(args: Args) -> list[dict]:
+    """The Tune grid of ``args``: written into ``--out`` (locked while it runs), printed, and
+    returned as rows."""
     import ray
     from ray import tune
+
+    from cotransport_env.files import write_text
+    from train.run_folder import lock_run_dir
 
     out = Path(args.out or f"runs/sweep_{time.strftime('%Y%m%d-%H%M%S')}").resolve()
     lock_run_dir(out, "--out")
@@ -171,5 +177,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
     return rows
 
 
+def console() -> None:
+    """The command: ``python train/sweep.py`` or its console script (``pyproject.toml``)."""
+    cli(main)
+
+
 if __name__ == "__main__":
-    cli(main, "sweep.py")
+    console()

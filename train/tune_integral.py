@@ -24,20 +24,19 @@ from __future__ import annotations
 
 import csv
 import io
-import sys
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-import yaml
+from train.common import TRAIN_SEED_BASE, cli, dataclass_parser
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+if TYPE_CHECKING:
+    from baselines.integral import IntegralGains
 
-from baselines.integral import IntegralGains, IntegralWrenchController  # noqa: E402
-from cotransport_env.config import ConfigError  # noqa: E402
-from cotransport_env.files import one_line_errors, write_text
-from train.common import TRAIN_SEED_BASE, dataclass_parser  # noqa: E402
+# The controller, NumPy and YAML are imported in the functions that use them, so that
+# ``--help`` answers before the numerical core is loaded (``load_gains`` is also a library
+# function of the trainers and the evaluation).
 
 ROOT = Path(__file__).resolve().parents[1]
 TUNED_PATH = ROOT / "configs" / "baselines" / "integral_tuned.yaml"
@@ -51,6 +50,11 @@ REFINE = (0.7, 1.0, 1.4)
 
 def load_gains(path: str | Path = TUNED_PATH) -> IntegralGains:
     """The ``integral`` section of a tuned-gains YAML as :class:`IntegralGains`."""
+    import yaml
+
+    from baselines.integral import IntegralGains
+    from cotransport_env.config import ConfigError
+
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"tuned integral gains {str(path)!r}: no such file (run "
@@ -74,7 +78,7 @@ class Args:
 
     episodes: int = 20  # per cell and candidate
     out: str = str(TUNED_PATH)  # the tuned-gains YAML (the sweep CSV goes beside it)
-    progress_bar: bool = True
+    progress_bar: bool = True  # a tqdm bar of the candidates
 
 
 def tuning_cells() -> list:
@@ -87,6 +91,9 @@ def tuning_cells() -> list:
 
 def score(gains: IntegralGains, cells: list, seeds: list[int]) -> dict[str, float]:
     """Per-cell ``(rms + steady rms) / 2`` (m) and their mean ``objective``."""
+    import numpy as np
+
+    from baselines.integral import IntegralWrenchController
     from cotransport_env.rollout import run_episodes
 
     out = {}
@@ -102,6 +109,8 @@ def score(gains: IntegralGains, cells: list, seeds: list[int]) -> dict[str, floa
 def sweep(args: Args) -> tuple[IntegralGains, list[dict]]:
     """The three stages of the module docstring; returns the best gains and every row."""
     from tqdm.auto import tqdm
+
+    from baselines.integral import IntegralGains
 
     cells, seeds = tuning_cells(), [TUNE_SEED + k for k in range(args.episodes)]
     rows: list[dict] = []
@@ -134,6 +143,11 @@ def sweep(args: Args) -> tuple[IntegralGains, list[dict]]:
 
 def write(args: Args, gains: IntegralGains, rows: list[dict], wall: float) -> None:
     """The tuned YAML and the sweep CSV (see the module docstring)."""
+    import yaml
+
+    from baselines.integral import IntegralGains
+    from cotransport_env.files import write_text
+
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     default = next(r for r in rows if r["gains"] == IntegralGains())
@@ -179,5 +193,10 @@ def main(argv: list[str] | None = None) -> IntegralGains:
     return gains
 
 
+def console() -> None:
+    """The command: ``python train/tune_integral.py`` or its console script (``pyproject.toml``)."""
+    cli(main)
+
+
 if __name__ == "__main__":
-    one_line_errors(main, "tune_integral.py")
+    console()
