@@ -204,9 +204,12 @@ def test_smoke_train_resume_evaluate(tmp_path, script, mode):
     assert MarlPolicy.load(run / "last.pt", cfg).mode == mode
 
 
-def test_bad_options_and_files_are_named(tmp_path):
-    with pytest.raises(UsageError, match="--mode 'torque' is invalid"):
+def test_bad_options_and_files_are_named(tmp_path, capsys):
+    with pytest.raises(SystemExit) as stop:  # a choice of the parser: one line, exit 2
         ippo.main(["--mode", "torque", "--run-dir", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and err.count("\n") == 1
+    assert "--mode: invalid choice: 'torque' (choose from 'thrust', 'residual')" in err
     with pytest.raises(UsageError, match="--gae-lambda 1.5 is invalid"):
         mappo.main(["--gae-lambda", "1.5", "--run-dir", str(tmp_path / "r")])
     assert not (tmp_path / "r").exists()

@@ -22,8 +22,15 @@ TINY = ["--config", "paper_robust", "--max-cycles", "40", "--train-batch-size", 
         "1", "--seed", "3"]
 
 
+def test_action_mode_is_a_choice_of_the_parser(capsys):
+    with pytest.raises(SystemExit) as stop:
+        rllib_ppo.parse_args(["--action-mode", "torque"])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and err.count("\n") == 1
+    assert "--action-mode: invalid choice: 'torque' (choose from 'residual', 'thrust')" in err
+
+
 @pytest.mark.parametrize("flag, value, allowed", [
-    ("--action-mode", "torque", "residual, thrust"),
     ("--num-env-runners", "-1", "integer >= 0"),
     ("--train-batch-size", "0", "integer >= 1"),
     ("--hidden", "x", "integers >= 1"),
@@ -49,6 +56,24 @@ def run(tmp_path_factory):
 def _progress(run_dir):
     with open(run_dir / "progress.csv") as f:
         return list(csv.DictReader(f))
+
+
+@pytest.mark.slow
+def test_validation_scalars_at_each_checkpoint(run):
+    """``train.scalars`` in ``<run>/tb`` at the env steps of each checkpoint (every
+    iteration here), read back with TensorBoard's reader (before the resume adds more)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from train.scalars import TAGS
+
+    acc = EventAccumulator(str(run / "tb"))
+    acc.Reload()
+    assert set(TAGS) <= set(acc.Tags()["scalars"])
+    steps = [int(r["env_steps"]) for r in _progress(run)][:2]
+    for tag in TAGS:
+        assert [e.step for e in acc.Scalars(tag)][:2] == steps
+        assert all(np.isfinite(e.value) for e in acc.Scalars(tag))
+    assert all(e.value in (0.0, 1.0) for e in acc.Scalars("validation/success"))
 
 
 @pytest.mark.slow

@@ -31,25 +31,21 @@ Writes into ``--out`` (default ``outputs/outside``), each file atomically
 
 from __future__ import annotations
 
-import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-if __package__ in (None, ""):  # python train/outside.py: make `train` importable
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from cotransport_env.files import write_json, write_text  # noqa: E402
-from cotransport_env.trajectory import ORIGIN, min_snap  # noqa: E402
-from cotransport_env.trajectory.polynomial import PiecewisePolynomial  # noqa: E402
-from train.common import UsageError, check_integers, cli, dataclass_parser  # noqa: E402
-from train.eval_run import file_record, make_policies, portable, seen_seeds  # noqa: E402
-from train.evaluate import DEFAULT_MODEL  # noqa: E402
-from train.readme_table import table  # noqa: E402
-from train.report import format_table, jsonable  # noqa: E402
-from train.suite import Cell, Suite, check_flyable, evaluate_suite  # noqa: E402
-from train.tune_integral import TUNED_PATH  # noqa: E402
+from cotransport_env.files import write_json, write_text
+from cotransport_env.trajectory import ORIGIN, min_snap
+from cotransport_env.trajectory.polynomial import PiecewisePolynomial
+from train.common import UsageError, check_integers, cli, dataclass_parser
+from train.eval_run import file_record, make_policies, portable, seen_seeds
+from train.evaluate import DEFAULT_MODEL
+from train.readme_table import table
+from train.report import format_table, jsonable
+from train.suite import Cell, Suite, check_flyable, evaluate_suite
+from train.tune_integral import TUNED_PATH
 
 OUTSIDE_SEED = 5_000_000
 POLICIES = ("controller", "integral_tuned", "residual")
