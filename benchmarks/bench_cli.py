@@ -31,6 +31,8 @@ COMMANDS = {
     "train/rllib_ppo.py": ["train/rllib_ppo.py"],
     "train/sweep.py": ["train/sweep.py"],
     "train/tune_integral.py": ["train/tune_integral.py"],
+    "train/outside.py": ["train/outside.py"],
+    "train/readme_table.py": ["train/readme_table.py"],
     "python -m cotransport_env.demo": ["-m", "cotransport_env.demo"],
 }
 

@@ -25,6 +25,8 @@ COMMANDS = {  # name -> the command line before the options
     "rllib_ppo": ["train/rllib_ppo.py"],
     "sweep": ["train/sweep.py"],
     "tune_integral": ["train/tune_integral.py"],
+    "outside": ["train/outside.py"],
+    "readme_table": ["train/readme_table.py"],
     "demo": ["-m", "cotransport_env.demo"],
 }
 MODULES = {"demo": "cotransport_env.demo"}  # the others are train.<name>
@@ -124,7 +126,7 @@ def test_train_scripts_edit_no_sys_path():
         assert "noqa: E402" not in text, path.name
 
 
-@pytest.mark.parametrize("name", ["report", "suite", "common", "ppo_run"])
+@pytest.mark.parametrize("name", ["report", "suite", "common", "ppo_run", "outside_run"])
 def test_library_modules_do_not_pretend_to_be_commands(name):
     out = subprocess.run([sys.executable, f"train/{name}.py"], cwd=ROOT, env=_env(),
                          capture_output=True, text=True, timeout=300)

@@ -30,3 +30,12 @@ def test_page_snippets_run(page, tmp_path, monkeypatch):
         warnings.simplefilter("ignore")
         for block in blocks:
             exec(compile(block, str(page), "exec"), namespace)  # noqa: S102
+
+
+def test_no_page_calls_a_policy_robot_by_robot():
+    """The README's rule (call a policy once with every agent's observation: the stateful ones
+    refuse a call per robot) holds in every page's snippets."""
+    per_robot = re.compile(r"\{\s*\w+\s*:\s*\w+\.act\(")
+    for page in PAGES:
+        for block in re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S):
+            assert not per_robot.search(block), f"{page.name}: {per_robot.search(block)[0]}"

@@ -22,5 +22,5 @@ writes the same TensorBoard scalars under ``<run-dir>/tb`` (``scalars``).
 Library modules (running one says so and exits 1): ``common`` (options, seeds), ``suite``,
 ``report``, ``scalars``, ``run_folder``, ``scenario_mix``, ``state_checks``, ``marl_common``,
 ``marl_options``, and the work behind each command: ``eval_run``, ``ppo_run``, ``ars_run``,
-``marl_run``, ``rllib_run``.
+``marl_run``, ``rllib_run``, ``outside_run``.
 """
