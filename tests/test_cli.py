@@ -89,9 +89,11 @@ def _choices() -> dict:
 @pytest.mark.parametrize("name", list(COMMANDS))
 def test_every_option_has_a_description_and_fixed_sets_their_choices(name, monkeypatch):
     parser = command_parser(name, monkeypatch)
+    formatter = parser._get_formatter()
     for action in parser._actions:
         flag = action.option_strings[-1] if action.option_strings else action.dest
-        text = re.sub(r"\(default:? [^)]*\)", "", action.help or "")
+        shown = formatter._expand_help(action) if action.help else ""
+        text = re.sub(r"\(default:? [^)]*\)", "", shown)
         assert re.search(r"[a-z]{3}", text), f"{name} {flag}: no description ({action.help!r})"
     choices = {flag: allowed for (cmd, flag), allowed in _choices().items() if cmd == name}
     for action in parser._actions:

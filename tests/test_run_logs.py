@@ -113,7 +113,7 @@ def test_ars_writes_the_scalars_at_each_validation(tmp_path):
     ars_residual.main(["--iterations", "2", "--directions", "2", "--top", "1", "--scenarios",
                        "1", "--episodes", "1", "--validate-every", "1",
                        "--validation-episodes", "1", "--steps", "20", "--run-dir", str(run),
-                       "--override", "disturbances.wind_mean=[0.0, 0.0, 0.0]"])
+                       "--override", "disturbances.gust_std=0.0"])
     logged = read_scalars(run)
     assert set(TAGS) <= set(logged)
     assert [s for s, _ in logged["validation/rms_whole_m"]] == [1, 2]
@@ -126,12 +126,12 @@ def test_evaluate_applies_overrides_to_every_cell(capsys, tmp_path):
     from train import eval_run, evaluate
 
     args = evaluate.parse_args(["--scenario", "paper_8quad", "paper_robust", "--policy",
-                                "controller", "--override", "payload.mass=2.3",
-                                "--override", "num_quadrotors=6"])
+                                "controller", "--override", "payload.mass=1.8",
+                                "--override", "num_quadrotors=12"])
     suites, *_ = eval_run.prepare(args)
     for cell in suites[0].cells:
         cfg = cell.config()
-        assert cfg.payload.mass == 2.3 and cfg.attachments.num_quadrotors == 6
+        assert cfg.payload.mass == 1.8 and cfg.attachments.num_quadrotors == 12
     code = evaluate.cli(["--scenario", "paper_8quad", "--policy", "controller", "--override",
                          "payload.nope=1", "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
@@ -143,10 +143,10 @@ def test_ars_applies_overrides_to_every_scenario_and_cell():
     from train.common import parse_overrides
     from train.scenario_mix import load_mixture
 
-    args = ars_residual.parse_args(["--override", "payload.mass=2.3"])
+    args = ars_residual.parse_args(["--override", "payload.mass=1.8"])
     mixture = load_mixture(args.mixture).with_overrides(parse_overrides(args.override))
     assert len(mixture.configs) > 1 and mixture.validation
-    assert {c.payload.mass for c in mixture.configs + mixture.validation} == {2.3}
+    assert {c.payload.mass for c in mixture.configs + mixture.validation} == {1.8}
     assert {c.env.action_mode for c in mixture.configs} == {"thrust"}  # the rest is kept
 
 
@@ -155,8 +155,8 @@ def test_rllib_env_config_carries_overrides():
     from train import rllib_ppo
     from train.rllib_run import env_config, run_config
 
-    args = rllib_ppo.parse_args(["--override", "payload.mass=2.3", "--override",
-                                 "num_quadrotors=6"])
+    args = rllib_ppo.parse_args(["--override", "payload.mass=1.8", "--override",
+                                 "num_quadrotors=12"])
     env = cotransport_env.parallel_env(**env_config(args))
-    assert len(env.possible_agents) == 6
-    assert run_config(args).payload.mass == 2.3
+    assert len(env.possible_agents) == 12
+    assert run_config(args).payload.mass == 1.8
