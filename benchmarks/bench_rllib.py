@@ -22,12 +22,12 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.common import write_result  # noqa: E402
-from train import rllib_ppo, rllib_run  # noqa: E402
+from train import rllib_options, rllib_run  # noqa: E402
 
 
 def measure(runners: int, iterations: int, batch: int) -> dict:
     """Throughput of ``iterations`` PPO iterations with ``runners`` env runners."""
-    args = rllib_ppo.parse_args(["--max-cycles", "200", "--train-batch-size", str(batch),
+    args = rllib_options.parse_args(["--max-cycles", "200", "--train-batch-size", str(batch),
                                  "--minibatch-size", "1000", "--num-epochs", "4",
                                  "--num-env-runners", str(runners)])
     algo = rllib_run.build_config(args).build_algo()

@@ -76,14 +76,14 @@ def command_parser(name: str, monkeypatch: pytest.MonkeyPatch) -> argparse.Argum
 
 def _choices() -> dict:
     from baselines.residual import FEATURE_KINDS
-    from train import ppo_residual, rllib_ppo
+    from train import ppo_options, rllib_options
     from train.marl_common import MODES
 
-    return {("ppo_residual", "--base"): ppo_residual.BASES,
+    return {("ppo_residual", "--base"): ppo_options.BASES,
             ("ppo_residual", "--features"): FEATURE_KINDS,
             ("ars_residual", "--features"): FEATURE_KINDS,
             ("ippo", "--mode"): MODES, ("mappo", "--mode"): MODES,
-            ("rllib_ppo", "--action-mode"): rllib_ppo.ACTION_MODES}
+            ("rllib_ppo", "--action-mode"): rllib_options.ACTION_MODES}
 
 
 @pytest.mark.parametrize("name", list(COMMANDS))
@@ -101,7 +101,7 @@ def test_every_option_has_a_description_and_fixed_sets_their_choices(name, monke
             assert tuple(action.choices or ()) == tuple(choices[flag]), (name, flag)
             assert f"{{{','.join(choices[flag])}}}" in parser.format_help()
     if name == "evaluate":
-        from train.evaluate import POLICIES
+        from train.eval_options import POLICIES
 
         policy = next(a for a in parser._actions if "--policy" in a.option_strings)
         assert all(p in policy.help for p in POLICIES), policy.help

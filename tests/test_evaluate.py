@@ -14,7 +14,7 @@ sys.path.insert(0, str(ROOT))
 
 from cotransport_env.config import ConfigError  # noqa: E402
 from cotransport_env.sim.simulator import TransportSim  # noqa: E402
-from train import eval_run, evaluate  # noqa: E402
+from train import eval_options, eval_run, evaluate  # noqa: E402
 from train.common import UNRECORDED, model_seeds  # noqa: E402
 from train.report import format_table  # noqa: E402
 from train.suite import (  # noqa: E402
@@ -333,12 +333,12 @@ def test_gap_closed_between_the_best_baseline_and_the_centralised_reference():
             "centralised": CentralisedReference.from_config,
             "centralised_pd": lambda cfg: CentralisedReference.from_config(cfg, integral=False)}
     res, _ = evaluate_suite(suite, pols, episodes=2, steps=300, baselines=("controller",),
-                            references=evaluate.REFERENCES, progress=False)
+                            references=eval_options.REFERENCES, progress=False)
     r = res["robust"]
     assert set(r["gap_closed"]) == {"learned"}
     for m in ("rms_pos", "ss_rms_pos"):
         mean = {p: np.mean(r["episodes"][p][m]) for p in pols}
-        ref = min(evaluate.REFERENCES, key=mean.get)
+        ref = min(eval_options.REFERENCES, key=mean.get)
         g = r["gap_closed"]["learned"][m]
         assert g["baseline"] == "controller" and g["reference"] == ref
         want = (mean["controller"] - mean["learned"]) / (mean["controller"] - mean[ref])

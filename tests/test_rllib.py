@@ -14,7 +14,7 @@ import pytest
 
 import cotransport_env
 from cotransport_env.control.policy import Policy
-from train import rllib_ppo, rllib_run
+from train import rllib_options, rllib_ppo, rllib_run
 from train.common import UsageError
 
 TINY = ["--config", "paper_robust", "--max-cycles", "40", "--train-batch-size", "200",
@@ -24,7 +24,7 @@ TINY = ["--config", "paper_robust", "--max-cycles", "40", "--train-batch-size", 
 
 def test_action_mode_is_a_choice_of_the_parser(capsys):
     with pytest.raises(SystemExit) as stop:
-        rllib_ppo.parse_args(["--action-mode", "torque"])
+        rllib_options.parse_args(["--action-mode", "torque"])
     err = capsys.readouterr().err
     assert stop.value.code == 2 and err.count("\n") == 1
     assert "--action-mode: invalid choice: 'torque' (choose from 'residual', 'thrust')" in err
@@ -38,7 +38,7 @@ def test_action_mode_is_a_choice_of_the_parser(capsys):
 ])
 def test_bad_flags_are_refused_by_name(flag, value, allowed):
     with pytest.raises(UsageError, match=f"{flag} .*allowed: .*{allowed}"):
-        rllib_ppo.parse_args([flag, value])
+        rllib_options.parse_args([flag, value])
 
 
 @pytest.fixture(scope="module")
@@ -123,11 +123,11 @@ def test_policy_flies_as_the_envs_residual_mode(run):
 
 
 def test_sweep_trials_are_ppo_residual_command_lines():
-    from train import ppo_residual, sweep
+    from train import ppo_options, sweep
 
     args = sweep.parse_args(["--seeds", "4", "--learning-rate", "2e-4", "--total-timesteps", "64"])
     assert (args.seeds, args.learning_rate) == ([4], [2e-4])
-    parsed = ppo_residual.parse_args(sweep.trial_argv(args, 4, 2e-4, "somewhere"))
+    parsed = ppo_options.parse_args(sweep.trial_argv(args, 4, 2e-4, "somewhere"))
     assert (parsed.seed, parsed.learning_rate, parsed.total_timesteps, parsed.run_dir) == \
         (4, 2e-4, 64, "somewhere")
     with pytest.raises(UsageError, match="--learning-rate .*allowed: floats > 0"):
@@ -219,7 +219,7 @@ def test_evaluate_without_ray_names_the_venv_and_extra(tmp_path, capsys):
     (run_dir / "args.json").write_text('{"config": "paper_8quad", "action_mode": "thrust"}')
     err = _eval_rllib(run_dir, tmp_path / "o", capsys)
     assert f"the RLlib run {run_dir} needs Ray RLlib" in err
-    assert rllib_ppo.RLLIB_SETUP in err
+    assert rllib_options.RLLIB_SETUP in err
     assert ('python -m venv .venv-rllib && . .venv-rllib/bin/activate && pip install -c '
             'constraints-rllib.txt -e ".[rllib,train]"') in err
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()

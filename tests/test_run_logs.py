@@ -123,9 +123,9 @@ def test_ars_writes_the_scalars_at_each_validation(tmp_path):
 
 
 def test_evaluate_applies_overrides_to_every_cell(capsys, tmp_path):
-    from train import eval_run, evaluate
+    from train import eval_options, eval_run, evaluate
 
-    args = evaluate.parse_args(["--scenario", "paper_8quad", "paper_robust", "--policy",
+    args = eval_options.parse_args(["--scenario", "paper_8quad", "paper_robust", "--policy",
                                 "controller", "--override", "payload.mass=1.8",
                                 "--override", "num_quadrotors=12"])
     suites, *_ = eval_run.prepare(args)
@@ -139,11 +139,11 @@ def test_evaluate_applies_overrides_to_every_cell(capsys, tmp_path):
 
 
 def test_ars_applies_overrides_to_every_scenario_and_cell():
-    from train import ars_residual
+    from train import ars_options
     from train.common import parse_overrides
     from train.scenario_mix import load_mixture
 
-    args = ars_residual.parse_args(["--override", "payload.mass=1.8"])
+    args = ars_options.parse_args(["--override", "payload.mass=1.8"])
     mixture = load_mixture(args.mixture).with_overrides(parse_overrides(args.override))
     assert len(mixture.configs) > 1 and mixture.validation
     assert {c.payload.mass for c in mixture.configs + mixture.validation} == {1.8}
@@ -152,10 +152,10 @@ def test_ars_applies_overrides_to_every_scenario_and_cell():
 
 def test_rllib_env_config_carries_overrides():
     import cotransport_env
-    from train import rllib_ppo
+    from train import rllib_options
     from train.rllib_run import env_config, run_config
 
-    args = rllib_ppo.parse_args(["--override", "payload.mass=1.8", "--override",
+    args = rllib_options.parse_args(["--override", "payload.mass=1.8", "--override",
                                  "num_quadrotors=12"])
     env = cotransport_env.parallel_env(**env_config(args))
     assert len(env.possible_agents) == 12

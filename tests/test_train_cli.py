@@ -7,12 +7,12 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from train import evaluate, ppo_residual  # noqa: E402
+from train import eval_options, ppo_options, ppo_residual  # noqa: E402
 from train.common import dataclass_parser  # noqa: E402
 
 
 def test_help_shows_every_flag_with_its_description_and_default():
-    text = dataclass_parser(ppo_residual.Args, "x").format_help()
+    text = dataclass_parser(ppo_options.Args, "x").format_help()
     flat = " ".join(text.split())
     assert "--num-envs NUM_ENVS environment copies (x N robots = SB3 sub-envs) (default: 16)" \
         in flat
@@ -22,12 +22,12 @@ def test_help_shows_every_flag_with_its_description_and_default():
 
 
 def test_list_flags_take_several_values_and_repeat():
-    args = evaluate.parse_args(["--scenario", "hard", "paper_8quad", "--scenario", "paper_robust",
-                                "--method", "controller"])
+    args = eval_options.parse_args(["--scenario", "hard", "paper_8quad", "--scenario",
+                                    "paper_robust", "--method", "controller"])
     assert args.scenario == ["hard", "paper_8quad", "paper_robust"]
     assert args.method == ["controller"]
     with pytest.raises(SystemExit):
-        evaluate.parse_args(["--scenario"])
+        eval_options.parse_args(["--scenario"])
 
 
 def test_short_run_validates_each_update_and_the_bar_ends_at_its_total(tmp_path, monkeypatch):

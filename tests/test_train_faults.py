@@ -16,7 +16,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from cotransport_env.config import ConfigError  # noqa: E402
-from train import ppo_residual, run_folder  # noqa: E402
+from train import ppo_options, ppo_residual, run_folder  # noqa: E402
 from train.common import UsageError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -211,15 +211,15 @@ def test_cli_error_is_one_line(tmp_path):
 
 
 def test_given_options():
-    assert ppo_residual.given_options(["--num-envs", "2", "--no-progress-bar", "--override",
+    assert ppo_options.given_options(["--num-envs", "2", "--no-progress-bar", "--override",
                                        "a=1"]) == {"num_envs", "progress_bar", "override"}
-    assert ppo_residual.given_options([]) == set()
+    assert ppo_options.given_options([]) == set()
 
 
 @pytest.mark.parametrize("value", ["1.5", "two"])
 def test_a_non_integer_num_envs_is_one_line(value, capsys):
     with pytest.raises(SystemExit) as stop:
-        ppo_residual.parse_args(["--num-envs", value])
+        ppo_options.parse_args(["--num-envs", value])
     assert stop.value.code == 2
     assert capsys.readouterr().err.splitlines() == [
         f"{Path(sys.argv[0]).name}: error: argument --num-envs: invalid int value: '{value}' "

@@ -27,7 +27,7 @@ from baselines.residual import (
 from cotransport_env.config import Config
 from cotransport_env.files import atomic_write, save_figure
 from cotransport_env.rollout import Episodes, run_episodes
-from train.ars_residual import Args, check_args
+from train.ars_options import Args, check_args
 from train.common import (
     VALIDATION_SEED,
     UsageError,

@@ -22,7 +22,7 @@ from cotransport_env.config import Config, load_config
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.files import write_json, write_text
 from train.common import SEED_BLOCK, model_seeds, parse_overrides
-from train.evaluate import BASELINES, DEFAULT_SUITES, POLICIES, REFERENCES, ROOT, Args
+from train.eval_options import BASELINES, DEFAULT_SUITES, POLICIES, REFERENCES, ROOT, Args
 from train.report import format_table, jsonable, plot_errors, write_csvs
 from train.suite import (
     Suite,

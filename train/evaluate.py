@@ -43,58 +43,15 @@ default: about 10 s per policy).  ``controller`` and ``integral`` never import t
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass, field
-from pathlib import Path
 
-from train.common import SUITE_SEED, dataclass_parser
-
-ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_MODEL = ROOT / "models" / "residual.npz"
-BASELINES = ("controller", "integral", "integral_tuned")
-REFERENCES = ("centralised", "centralised_pd")  # the upper row (module docstring)
-POLICIES = BASELINES + ("residual",) + REFERENCES
-DEFAULT_SUITES = ("paper", "generalisation", "stress")  # the default run: every suite
-
-
-@dataclass
-class Args:
-    """Command-line arguments."""
-
-    suite: list[str] = field(default_factory=list)  # suite names in configs/suites/ or paths
-    # (default: paper, generalisation and stress)
-    scenario: list[str] = field(default_factory=list)  # scenarios as one ad-hoc suite instead
-    policy: list[str] = field(default_factory=list)  # policies to fly: controller, integral,
-    # integral_tuned, residual, centralised, centralised_pd, or an --extra-model or --rllib
-    # NAME (default: all six)
-    method: list[str] = field(default_factory=list)  # alias of --policy
-    model: str = str(DEFAULT_MODEL)  # residual policy file (.npz, or an SB3 PPO .zip)
-    extra_model: list[str] = field(default_factory=list)  # NAME=PATH: residual .zip, IPPO/MAPPO .pt
-    rllib: list[str] = field(default_factory=list)  # train/rllib_ppo.py runs, NAME=RUN_DIR
-    # (needs the rllib extra)
-    override: list[str] = field(default_factory=list)  # config overrides key=value, applied to
-    # every cell of every suite
-    episodes: int | None = None  # per cell and policy (default the suite's: 50)
-    seed: int = SUITE_SEED  # first episode seed, any integer >= 0
-    steps: int | None = None  # control steps per episode (default each cell's max_steps)
-    out: str = "outputs/eval"  # folder for the table, CSV, JSON, plots and GIF
-    json: str | None = None  # results JSON (default <out>/results.json)
-    plots: bool = True  # errors_<cell>.png per cell
-    gif: bool = False  # hard_episode.gif: one hard episode per policy, side by side
-    progress_bar: bool = True  # a tqdm bar per cell
-
-
-def parse_args(argv: list[str] | None = None) -> Args:
-    """Parse ``argv`` into :class:`Args` (names are checked by ``train.eval_run.prepare``)."""
-    p = dataclass_parser(Args, __doc__.split("\n")[0],
-                         {"json": str, "steps": int, "episodes": int})
-    return Args(**vars(p.parse_args(argv)))
+from train.eval_options import parse_args
 
 
 def main(argv: list[str] | None = None) -> dict:
     """Evaluate every policy on every cell; write table, CSVs, JSON, plots (and GIF); returns
     ``{cell: {summary, compare, ...}}`` over all suites run (``train.eval_run.evaluate``).
     The options are parsed before the numerical core is imported."""
-    args = parse_args(argv)
+    args = parse_args(argv, __doc__.split("\n")[0])
     from train.eval_run import evaluate
 
     return evaluate(args)

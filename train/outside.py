@@ -34,7 +34,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from train.common import cli, dataclass_parser
-from train.evaluate import DEFAULT_MODEL
+from train.eval_options import DEFAULT_MODEL
 
 OUTSIDE_SEED = 5_000_000
 

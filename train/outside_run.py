@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import asdict
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -17,11 +18,13 @@ from cotransport_env.trajectory import ORIGIN, min_snap
 from cotransport_env.trajectory.polynomial import PiecewisePolynomial
 from train.common import UsageError, check_integers
 from train.eval_run import file_record, make_policies, portable, seen_seeds
-from train.outside import Args
 from train.readme_table import table
 from train.report import format_table, jsonable
 from train.suite import Cell, Suite, check_flyable, evaluate_suite
 from train.tune_integral import TUNED_PATH
+
+if TYPE_CHECKING:
+    from train.outside import Args
 
 POLICIES = ("controller", "integral_tuned", "residual")
 BASELINES = ("controller", "integral_tuned")

@@ -41,115 +41,16 @@ cut back to it and without duplicate rows; SIGINT and SIGTERM save ``last`` and 
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
 from pathlib import Path
 
-from train.common import (
-    UsageError,
-    check_integers,
-    cli,
-    dataclass_parser,
-    explicit_flags,
-    option_error,
-    parse_overrides,
-)
-
-
-@dataclass
-class Args:
-    """Command-line arguments (``--total-timesteps`` etc.)."""
-
-    config: str = "hard"  # scenario name in configs/ or a YAML path
-    total_timesteps: int = 12_000_000  # robot-steps in total: one control step of the batch is
-    # num_envs x N robot-steps; rounded up to whole rollouts (printed at the start)
-    seed: int = 0  # run seed: torch/PPO seed and training env seeds (train.common table)
-    run_dir: str | None = None  # output folder (default runs/<config>_s<seed>_<time>)
-    resume: str | None = None  # a run folder to continue
-    num_envs: int = 16  # environment copies (x N robots = SB3 sub-envs)
-    override: list[str] = field(default_factory=list)  # config overrides key=value
-    n_steps: int = 128  # rollout length per sub-env
-    batch_size: int = 4096  # minibatch size of the PPO updates (robot-steps)
-    n_epochs: int = 5  # passes over each rollout
-    learning_rate: float = 1e-3  # Adam step size
-    gamma: float = 0.99  # discount factor per control step (100 Hz)
-    gae_lambda: float = 0.95  # GAE lambda
-    log_std_init: float = -3.0  # initial log exploration std (of the gSDE weights with use_sde)
-    hidden: int = 64  # actor and critic widths
-    actor_layers: int = 0  # hidden tanh layers of the actor (0: linear; bias-free either way)
-    use_sde: bool = True  # gSDE: exploration noise held for sde_sample_freq steps per robot
-    sde_sample_freq: int = 50  # control steps (0.5 s) between noise draws; -1: once per rollout
-    eval_freq: int = 400_000  # robot-steps between validations
-    eval_episodes: int = 4  # validation episodes (seeds VALIDATION_SEED + k)
-    eval_steps: int | None = None  # control steps per validation episode (default max_steps)
-    progress_bar: bool = True  # a tqdm bar of the robot-steps
-    overwrite: bool = False  # replace the run files of an existing --run-dir
-    base: str = "controller"  # base of the residual: controller or integral_tuned
-    mixture: str | None = None  # training scenario distribution in configs/train/ (or a path)
-    features: str = "own"  # residual features (baselines.residual.FEATURE_KINDS)
-
-
-BASES = ("controller", "integral_tuned")
-FEATURES = ("own", "gated", "equilibrium")
-"""``baselines.residual.FEATURE_KINDS`` (tests check they agree), here without its imports."""
-"""The base controllers ``--base`` accepts."""
-RESUME_FLAGS = frozenset({"resume", "total_timesteps", "progress_bar"})
-"""The options ``--resume`` takes; any other must be left out or equal the run's own."""
-_MIN_INT = {"total_timesteps": 1, "seed": 0, "num_envs": 1, "n_steps": 1, "batch_size": 1,
-            "n_epochs": 1, "hidden": 1, "actor_layers": 0, "sde_sample_freq": -1,
-            "eval_freq": 1, "eval_episodes": 1}
-"""Smallest value of each integer option (``seed >= 0`` keeps the training seeds above the
-validation seeds, see ``train.common``; ``sde_sample_freq = -1`` means once per rollout)."""
-_PARSER = dict(description=__doc__.split("\n")[0],
-               types={"run_dir": str, "resume": str, "eval_steps": int, "mixture": str},
-               list_help="key=value, repeatable",
-               choices={"base": BASES, "features": FEATURES})
-
-
-def parse_args(argv: list[str] | None = None) -> Args:
-    """Parse ``argv`` into :class:`Args`."""
-    return Args(**vars(dataclass_parser(Args, **_PARSER).parse_args(argv)))
-
-
-def given_options(argv: list[str] | None = None) -> set[str]:
-    """The fields of :class:`Args` whose options ``argv`` gives explicitly."""
-    return explicit_flags(Args, argv, **_PARSER)
-
-
-def flag(name: str) -> str:
-    return "--" + name.replace("_", "-")
-
-
-def check_args(args: Args, source: str = "") -> None:
-    """Every option against its allowed range (``source``: where they came from, if not the
-    command line); raises :class:`UsageError` before anything is written."""
-    def bad(name: str, allowed: str) -> UsageError:
-        return option_error(args, name, allowed, source)
-
-    check_integers(args, _MIN_INT | ({} if args.eval_steps is None else {"eval_steps": 1}),
-                   source)
-    for name, ok, allowed in (("learning_rate", lambda v: 0 < v < math.inf, "a number > 0"),
-                              ("gamma", lambda v: 0 < v <= 1, "a number in (0, 1]"),
-                              ("gae_lambda", lambda v: 0 <= v <= 1, "a number in [0, 1]"),
-                              ("log_std_init", math.isfinite, "a finite number")):
-        v = getattr(args, name)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not ok(v):
-            raise bad(name, allowed)
-    if args.base not in BASES:
-        raise bad("base", " or ".join(BASES))
-    if args.features not in FEATURES:
-        raise bad("features", " or ".join(FEATURES))
-    if args.resume and args.overwrite:
-        raise UsageError("--overwrite cannot be combined with --resume (which continues a run)")
-    parse_overrides(args.override)
-
-
+from train.common import cli
+from train.ppo_options import check_args, given_options, parse_args
 
 
 def main(argv: list[str] | None = None) -> Path:
     """Train (or resume) and return the run folder (``train.ppo_run.train``); the options are
     parsed and checked before the numerical core is imported."""
-    args, given = parse_args(argv), given_options(argv)
+    args, given = parse_args(argv, __doc__.split("\n")[0]), given_options(argv)
     check_args(args)
     from train.ppo_run import train
 

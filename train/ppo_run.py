@@ -44,7 +44,7 @@ from train.common import (
     rounding_note,
     train_seed,
 )
-from train.ppo_residual import RESUME_FLAGS, Args, check_args, flag
+from train.ppo_options import RESUME_FLAGS, Args, check_args, flag
 from train.run_folder import (
     CURVE_HEADER,
     StopRequest,

@@ -26,7 +26,7 @@ from train.common import (
     UsageError,
     parse_overrides,
 )
-from train.rllib_ppo import (
+from train.rllib_options import (
     ENV_NAME,
     POLICY_ID,
     PROGRESS_HEADER,

@@ -129,10 +129,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
     """Run the grid; write and print the table; return its rows.  The options are parsed
     and checked before Ray and the numerical core are imported."""
     args = parse_args(argv)
-    from train import ppo_residual
+    from train import ppo_options
     from train.run_folder import releases_run_locks
 
-    ppo_residual.parse_args(trial_argv(args, 0, 1e-3, Path("x")))  # bad trial flags fail here
+    ppo_options.parse_args(trial_argv(args, 0, 1e-3, Path("x")))  # bad trial flags fail here
     return releases_run_locks(run_grid)(args)
 
 
