@@ -40,7 +40,8 @@ atomically after every iteration, the commit point of ``--resume``), ``curve.csv
 iteration) and ``curve.png`` (at the end), ``best.npz``/``last.npz`` (policy files, weights
 only, whose linear actor is ``W``; ``baselines.model_file``) with ``best.zip``/``last.zip`` (the
 same as SB3 PPO zips), each loadable by ``baselines.residual.ResidualPolicy.load``,
-``args.json``.  Validation every ``--validate-every`` iterations on the mixture's validation
+``args.json`` and ``tb/`` (TensorBoard: the scalars of ``train.scalars`` at each validation,
+by iteration).  Validation every ``--validate-every`` iterations on the mixture's validation
 cells (seeds 900 000 + k); the best ``W`` by validation score is ``best.npz``.  SIGINT/SIGTERM
 stop after the current iteration (exit 130/143).
 

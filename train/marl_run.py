@@ -12,7 +12,8 @@ Run folder (``--run-dir``, default ``runs/<algo>_<mode>_<config>_s<seed>_<YYYYmm
 ``args.json``, ``config.yaml`` (the full resolved config), ``curve.csv`` (validation RMS of the
 policy, in the ``rms_pos_residual_m`` column, and of the controller alone vs robot-steps),
 ``last.pt`` (everything to resume: networks, optimiser, normalisers, counters), ``best.pt``
-(the policy of the best validation score, ``marl_common.MarlPolicy``) and ``state.json``
+(the policy of the best validation score, ``marl_common.MarlPolicy``), ``tb/`` (TensorBoard:
+the scalars of ``train.scalars`` at each validation) and ``state.json``
 (written last, the commit point; ``wall_s`` and ``cpu_s`` add up across resumes).
 ``--resume RUN_DIR`` continues a run; only ``--total-timesteps``, ``--wall-budget`` and
 ``--progress-bar`` may change.  SIGINT and SIGTERM stop after the current step, save ``last``

@@ -25,7 +25,8 @@ robot's errors; it is bounded by ``env.residual_scale``.  Exploration is gSDE (n
 ``--sde-sample-freq`` steps per robot): white noise at 100 Hz barely moves the payload.
 
 Run folder (``--run-dir``, default ``runs/<config>_s<seed>_<YYYYmmdd-HHMMSS>``):
-``args.json``, ``config.yaml`` (the full resolved config), ``tb/`` (TensorBoard), ``curve.csv``
+``args.json``, ``config.yaml`` (the full resolved config), ``tb/`` (TensorBoard: the validation
+scalars of ``train.scalars``, and SB3's own in ``tb/ppo_<k>``), ``curve.csv``
 (validation RMS position error vs timesteps, controller alone alongside), ``last.zip``,
 ``best.zip`` (with ``best.npz``, its policy file), ``vecnormalize.npz`` and ``state.json``; all
 checkpoints written atomically.

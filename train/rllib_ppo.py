@@ -15,7 +15,9 @@ N per rotor at |a| = 1), ``thrust`` learns the rotor thrusts from scratch.
 Run folder (``--run-dir``, default ``runs/rllib_<config>_s<seed>_<YYYYmmdd-HHMMSS>``):
 ``args.json``, ``progress.csv`` (one row per iteration: env steps, mean episode return, wall
 clock), ``checkpoint/`` (``Algorithm.save_to_path``, replaced after every ``--checkpoint-every``
-iterations and at the end) and ``state.json`` (written last: iterations, env steps, wall time).
+iterations and at the end), ``tb/`` (TensorBoard: the scalars of ``train.scalars``, from
+``--eval-episodes`` validation episodes at each checkpoint) and ``state.json`` (written last:
+iterations, env steps, wall time).
 ``--resume RUN_DIR`` restores the algorithm from its checkpoint and trains on until
 ``--total-timesteps``; the other options come from its ``args.json``, and only
 ``--address``, ``--num-env-runners`` and ``--num-envs-per-env-runner`` may differ from it (a
