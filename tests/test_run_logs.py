@@ -51,6 +51,7 @@ def test_returns_are_the_parallel_envs_summed_rewards():
         assert ep.returns[k] == pytest.approx(total, rel=1e-9, abs=1e-9)
 
 
+@pytest.mark.slow
 def test_ppo_writes_the_scalars_of_its_curve(tmp_path, capsys):
     """3000 robot-steps in rollouts of 64 x 2 copies x 8 robots: the rounding is printed; the
     scalars are at the curve's steps with its RMS; the first validation (before any update,
