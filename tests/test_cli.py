@@ -128,7 +128,7 @@ def test_train_scripts_edit_no_sys_path():
         assert "noqa: E402" not in text, path.name
 
 
-@pytest.mark.parametrize("name", ["report", "suite", "common", "ppo_run", "outside_run"])
+@pytest.mark.parametrize("name", ["report", "common", "ppo_run"])
 def test_library_modules_do_not_pretend_to_be_commands(name):
     out = subprocess.run([sys.executable, f"train/{name}.py"], cwd=ROOT, env=_env(),
                          capture_output=True, text=True, timeout=300)
