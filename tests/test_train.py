@@ -12,7 +12,7 @@ pytest.importorskip("stable_baselines3")
 
 from cotransport_env.files import atomic_write  # noqa: E402
 from cotransport_env.metrics import t_interval  # noqa: E402
-from train import evaluate, ppo_residual  # noqa: E402
+from train import evaluate, ppo_residual, ppo_run  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ["--num-envs", "2", "--n-steps", "64", "--batch-size", "256", "--n-epochs", "2",
@@ -55,7 +55,7 @@ def test_ctrl_c_saves_last_and_exits_130(tmp_path, monkeypatch):
                 raise KeyboardInterrupt
             return True
 
-    monkeypatch.setattr(ppo_residual, "validation_callback", lambda *a: Interrupt())
+    monkeypatch.setattr(ppo_run, "validation_callback", lambda *a: Interrupt())
     run = tmp_path / "run"
     with pytest.raises(SystemExit) as stop:
         ppo_residual.main(["--total-timesteps", "100000", "--run-dir", str(run)] + SMALL)
