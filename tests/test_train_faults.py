@@ -133,7 +133,9 @@ def test_existing_run_dir_needs_resume_or_overwrite(run_copy):
     new = _state(run_copy)["num_timesteps"]
     assert new < 2500  # a new run, not the old one continued
     assert max(r[0] for r in _curve(run_copy)) <= new  # none of the old run's rows
-    assert len(list((run_copy / "tb").iterdir())) == 1
+    tb = list((run_copy / "tb").iterdir())  # the new run's only: SB3's folder and our scalars
+    assert len([p for p in tb if p.is_dir()]) == 1
+    assert len([p for p in tb if p.name.startswith("events.out.tfevents")]) == 1
 
 
 @pytest.mark.parametrize("option, match", [
