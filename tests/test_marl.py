@@ -322,7 +322,7 @@ def test_evaluate_turns_any_model_load_failure_into_one_line(tmp_path, capsys, m
             else KeyError("policy_class")
 
     monkeypatch.setattr(*((marl_common.MarlPolicy, "load", boom) if suffix == ".pt"
-                          else (evaluate, "load_residual", boom)))
+                          else (eval_run, "load_residual", boom)))
     path = tmp_path / f"m{suffix}"
     path.write_bytes(b"x")
     assert evaluate.cli(EVAL + ["--extra-model", f"m={path}", "--out", str(tmp_path)]) == 2
