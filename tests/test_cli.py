@@ -163,3 +163,12 @@ def test_rounding_note_says_what_runs():
     assert "1 rollouts" in resumed and "after the 16384 done" in resumed
     assert "32768 robot-steps in total" in resumed
     assert "0 rollouts" in rounding_note(100, 16384, 128, 128)
+
+
+def test_residual_policy_is_exported_from_baselines():
+    """The README names ``ResidualPolicy`` beside the controller: ``from baselines import``."""
+    import baselines
+    from baselines import ResidualPolicy
+    from baselines.residual import ResidualPolicy as defined
+
+    assert ResidualPolicy is defined and "ResidualPolicy" in baselines.__all__
