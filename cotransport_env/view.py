@@ -1,9 +1,10 @@
 """A 3D replay of one episode in the browser (viser).
 
-    python -m cotransport_env.view --config cluttered --policy residual
+    python -m train.view --config cluttered --policy residual     # or: cotransport-view ...
 
-flies one episode with the episode runner (``rollout.run_episodes``) and serves an interactive
-replay at http://localhost:8080: the payload, each robot with its thrust arrow (body up, length
+(the command lives in ``train/view.py``, since it picks the policy from ``baselines/``) flies
+one episode with the episode runner (``rollout.run_episodes``) and serves an interactive replay
+at http://localhost:8080: the payload, each robot with its thrust arrow (body up, length
 ``THRUST_ARROW`` m at f_max, coloured by mean thrust / f_max), the reference path and the
 reference point now, the flown path up to now, the obstacles, a time slider and a play
 button.  Needs the ``view`` extra (``pip install -c constraints-view.txt -e ".[view]"`` in a
@@ -21,18 +22,13 @@ is testable without the extra.
 
 from __future__ import annotations
 
-import argparse
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from cotransport_env.envs.raster import FLIP, THRUST_ARROW, viridis
 
-ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_MODEL = ROOT / "models" / "residual.npz"
-POLICIES = ("controller", "integral", "residual", "centralised")
 F = np.diag(FLIP)
 
 
@@ -114,29 +110,6 @@ def record_replay(cfg: object, policy: object, seed: int = 0, steps: int | None 
                   attach=geometry["attach"], rotors=np.c_[xy, np.zeros(len(xy))],
                   obstacles=config_corners(cfg), f_max=float(q.f_max),
                   reason=str(ep.reason[0]))
-
-
-def make_policy(name: str, cfg: object, model: str | Path = DEFAULT_MODEL) -> object:
-    """The policy ``name`` (one of :data:`POLICIES`) for ``cfg``; ``residual`` loads ``model``
-    (``.npz`` or SB3 ``.zip``), ``centralised`` is the privileged reference without integral
-    action (``baselines.CentralisedReference``)."""
-    from baselines import (
-        CentralisedReference,
-        DistributedWrenchController,
-        IntegralWrenchController,
-    )
-
-    if name == "controller":
-        return DistributedWrenchController.from_config(cfg)
-    if name == "integral":
-        return IntegralWrenchController.from_config(cfg)
-    if name == "residual":
-        from baselines.residual import ResidualPolicy
-
-        return ResidualPolicy.load(model, cfg)
-    if name == "centralised":
-        return CentralisedReference.from_config(cfg, integral=False)
-    raise ValueError(f"--policy {name!r}; allowed: {', '.join(POLICIES)}")
 
 
 def _wxyz(R: np.ndarray) -> np.ndarray:
@@ -258,52 +231,3 @@ def serve(replay: Replay, host: str = "127.0.0.1", port: int = 8080) -> ReplaySc
             "(in a venv of its own, docs/viewer.md)") from e
     server = viser.ViserServer(host=host, port=port, verbose=False)
     return ReplayScene(server, replay)
-
-
-def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    """Command-line arguments (module docstring)."""
-    p = argparse.ArgumentParser(prog="python -m cotransport_env.view",
-                                description=__doc__.split("\n\n")[0])
-    p.add_argument("--config", default="paper_8quad", help="scenario name or YAML path")
-    p.add_argument("--policy", default="controller", choices=POLICIES,
-                   help="who flies the episode")
-    p.add_argument("--model", default=str(DEFAULT_MODEL),
-                   help="residual policy file for --policy residual (.npz or SB3 .zip)")
-    p.add_argument("--seed", type=int, default=0, help="episode seed (integer >= 0)")
-    p.add_argument("--steps", type=int, default=None,
-                   help="control steps to fly (default: the scenario's sim.max_steps)")
-    p.add_argument("--every", type=int, default=2, help="keep every k-th control step")
-    p.add_argument("--host", default="127.0.0.1", help="address to serve on")
-    p.add_argument("--port", type=int, default=8080, help="port to serve on")
-    p.add_argument("--fps", type=float, default=25.0, help="replay frames per second (play)")
-    p.add_argument("--duration", type=float, default=None,
-                   help="stop serving after this many seconds (default: until Ctrl-C)")
-    return p.parse_args(argv)
-
-
-def main(argv: list[str] | None = None) -> None:
-    """Fly, then serve until Ctrl-C (or ``--duration``)."""
-    args = parse_args(argv)
-    if args.fps <= 0:
-        raise SystemExit(f"--fps {args.fps}; allowed: a number > 0")
-    from cotransport_env.config import load_config
-
-    cfg = load_config(args.config)
-    policy = make_policy(args.policy, cfg, args.model)
-    print(f"flying {args.config} with {args.policy} (seed {args.seed}) ...", flush=True)
-    replay = record_replay(cfg, policy, args.seed, args.steps, args.every)
-    scene = serve(replay, args.host, args.port)
-    print(f"replay of {len(replay.time)} frames ({replay.time[-1]:.2f} s) at "
-          f"http://{args.host}:{args.port}  (Ctrl-C to stop)", flush=True)
-    end = None if args.duration is None else time.monotonic() + args.duration
-    try:
-        while end is None or time.monotonic() < end:
-            scene.tick(args.fps)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        scene.server.stop()
-
-
-if __name__ == "__main__":
-    main()

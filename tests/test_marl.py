@@ -19,13 +19,15 @@ from baselines import DistributedWrenchController, Policy  # noqa: E402
 from cotransport_env.config import load_config  # noqa: E402
 from cotransport_env.control.observation import OBS_SLICES  # noqa: E402
 from cotransport_env.envs.task import TransportTask  # noqa: E402
-from train import evaluate, ippo, mappo, marl_run  # noqa: E402
-from train.common import UsageError, run_episodes  # noqa: E402
+from cotransport_env.rollout import run_episodes  # noqa: E402
+from train import eval_run, evaluate, ippo, mappo, marl_run  # noqa: E402
+from train.common import UsageError  # noqa: E402
 from train.marl_common import (  # noqa: E402
     CENTRAL_DIM,
     Actor,
     MarlPolicy,
     Normaliser,
+    OwnObservationCritic,
     central_state,
     gae,
     policy_record,
@@ -195,16 +197,19 @@ def test_smoke_train_resume_evaluate(tmp_path, script, mode):
     script.main(["--resume", str(run), "--total-timesteps", "700"])
     assert _curve_steps(run) == [256, 512, 768]
     assert json.loads((run / "state.json").read_text())["resumes"] == 1
-    factory = evaluate.make_policies(["net"], {"net": str(run / "best.pt")})["net"]
+    factory = eval_run.make_policies(["net"], {"net": str(run / "best.pt")})["net"]
     cfg = load_config("paper_8quad")
     ep = run_episodes(cfg, factory(cfg), [0], steps=5)
     assert np.isfinite(ep.pos_error).all()
     assert MarlPolicy.load(run / "last.pt", cfg).mode == mode
 
 
-def test_bad_options_and_files_are_named(tmp_path):
-    with pytest.raises(UsageError, match="--mode 'torque' is invalid"):
+def test_bad_options_and_files_are_named(tmp_path, capsys):
+    with pytest.raises(SystemExit) as stop:  # a choice of the parser: one line, exit 2
         ippo.main(["--mode", "torque", "--run-dir", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and err.count("\n") == 1
+    assert "--mode: invalid choice: 'torque' (choose from 'thrust', 'residual')" in err
     with pytest.raises(UsageError, match="--gae-lambda 1.5 is invalid"):
         mappo.main(["--gae-lambda", "1.5", "--run-dir", str(tmp_path / "r")])
     assert not (tmp_path / "r").exists()
@@ -317,7 +322,7 @@ def test_evaluate_turns_any_model_load_failure_into_one_line(tmp_path, capsys, m
             else KeyError("policy_class")
 
     monkeypatch.setattr(*((marl_common.MarlPolicy, "load", boom) if suffix == ".pt"
-                          else (evaluate, "load_residual", boom)))
+                          else (eval_run, "load_residual", boom)))
     path = tmp_path / f"m{suffix}"
     path.write_bytes(b"x")
     assert evaluate.cli(EVAL + ["--extra-model", f"m={path}", "--out", str(tmp_path)]) == 2
@@ -331,7 +336,7 @@ def _fresh_run(tmp_path):
     """A run folder of ippo.py (no training) whose last.pt holds Adam state after one step."""
     args = marl_run.Args(config="paper_8quad", hidden=16, num_envs=2,
                          run_dir=str(tmp_path / "run"))
-    _, _, run_dir, trainer, state = marl_run.start_run(args, "ippo", ippo.OwnObservationCritic)
+    _, _, run_dir, trainer, state = marl_run.start_run(args, "ippo", OwnObservationCritic)
     loss = sum(p.sum() for p in trainer.actor.parameters()) + sum(
         p.sum() for p in trainer.critic.parameters())
     loss.backward()
@@ -374,12 +379,12 @@ def test_resume_refuses_a_corrupt_last_checkpoint(tmp_path, corrupt, message):
     finite, variances > 0) and refuses a corrupt one in one line naming the file."""
     args, run_dir = _fresh_run(tmp_path)
     resume = marl_run.Args(resume=str(run_dir))
-    marl_run.resume_run(resume, {"resume"}, "ippo", ippo.OwnObservationCritic)  # sound: loads
+    marl_run.resume_run(resume, {"resume"}, "ippo", OwnObservationCritic)  # sound: loads
     d = torch.load(run_dir / "last.pt", weights_only=True)
     corrupt(d)
     torch.save(d, run_dir / "last.pt")
     with pytest.raises(UsageError) as err:
-        marl_run.resume_run(resume, {"resume"}, "ippo", ippo.OwnObservationCritic)
+        marl_run.resume_run(resume, {"resume"}, "ippo", OwnObservationCritic)
     text = str(err.value)
     assert text.startswith(f"{run_dir / 'last.pt'} is corrupt (the last checkpoint): ")
     assert "\n" not in text and re.search(message, text), text

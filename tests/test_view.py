@@ -17,7 +17,8 @@ from scipy.spatial.transform import Rotation
 
 from cotransport_env.config import load_config
 from cotransport_env.envs.raster import FLIP
-from cotransport_env.view import make_policy, parse_args, record_replay
+from cotransport_env.view import record_replay
+from train.view import make_policy, parse_args
 
 
 @pytest.fixture(scope="module")
