@@ -1,16 +1,28 @@
-"""From box obstacles to a flyable reference: FMT* waypoints, shortcuts, then Algorithm 1.
+"""From box obstacles to a flyable reference: a voxel certificate, FMT* waypoints, shortcuts,
+Algorithm 1, and a certified last stretch.
 
-Pipeline of :func:`plan` (inertial frame, z down, metres, seconds):
+Pipeline of :func:`plan` (inertial frame, z down, metres, seconds), all within ``budget``
+(default :data:`BUDGET`, 60 s on 2 cores; no new step starts after it):
 
+0. Before any sampling, the voxel check of :mod:`cotransport_env.connectivity` at
+   ``resolutions`` (coarse to fine, until one decides).  A point is free when the horizontal
+   payload disc keeps more than ``clearance + corridor`` from every box.  If the possibly free
+   cells do not connect start and goal, no free path exists and the result says so:
+   ``"no path exists (free space disconnected at resolution r m)"``.
 1. Geometric path for the payload centre by FMT* (Janson, Schmerling, Clark and Pavone 2015,
-   the planner the paper used) over ``n_samples`` uniform samples of the free workspace.  A
-   point is free when the horizontal payload disc keeps more than ``clearance + corridor`` from
-   every box (:func:`cotransport_env.obstacles.disc_clearance`); an edge is free when its points
-   every ``step`` metres are.  ``planner="fmt"`` (default) is our NumPy/SciPy implementation
-   below, seeded by ``seed``; ``planner="ompl"`` runs OMPL's FMT* (``pip install
-   cotransport-env[plan]``) with the same validity test.
+   the planner the paper used) over ``n_samples`` uniform samples of the free workspace; an
+   edge is free when its points every ``step`` metres are (``FreeSpace.segment``).
+   ``planner="fmt"`` (default) is our NumPy/SciPy implementation (:mod:`.sampling`), seeded by
+   ``seed``; ``planner="ompl"`` runs OMPL's FMT* (``pip install cotransport-env[plan]``) with
+   the same validity test, in a fresh process per call so that the seed decides the result.
+   If that finds nothing: when the voxel check connected start and goal through surely free
+   cells, FMT* again with those cell centres added to its samples, and failing that the voxel
+   path itself (free by construction); otherwise FMT* with twice the samples each time while
+   the budget lasts, then ``"none found within budget (...; give more time/samples)"``.
 2. Greedy shortcutting (keep the farthest visible waypoint) removes the sampling zig-zag.
-3. Algorithm 1 (:func:`cotransport_env.trajectory.optimize_durations`) on those waypoints with
+3. Algorithm 1 (:func:`cotransport_env.trajectory.optimize_durations`, ``per_segment``
+   :data:`PER_SEGMENT` unless given: its geometric constraints carry their own 5 mm margin and
+   step 4 certifies the wrench, so a coarser grid costs little) on those waypoints with
    the corridor radius ``corridor`` about them and the disc clearance (tilted along the
    flatness ``b3``) in its penalty.  A min-snap curve within ``corridor`` of a polyline that
    keeps ``clearance + corridor`` keeps ``clearance`` itself (distance is 1-Lipschitz), so the
@@ -20,22 +32,28 @@ Pipeline of :func:`plan` (inertial frame, z down, metres, seconds):
    from its chord is added as a waypoint (cheap: one min-snap solve per check); so Algorithm 1
    starts feasible.  If its result still fails the fine-grid check, the same refinement and a
    new run follow.  At most ``max_refinements`` insertions in all.
+4. The last uniform stretch is certified, not sampled (:mod:`.trajectory.bounds`): the
+   open-loop wrench is proved inside the box at every time by Bernstein bounds on each
+   segment, so it holds on any grid (Algorithm 1's own stretch, on 16 x ``per_segment``
+   samples, left breaches of about 1e-5 between them).
 """
 
 from __future__ import annotations
 
-import heapq
-import math
+import time
 from dataclasses import replace
 from typing import Any
 
 import numpy as np
 from scipy.optimize import OptimizeResult
-from scipy.spatial import cKDTree
 
 from . import obstacles as obst
+from .connectivity import RESOLUTIONS, Certificate, FreeSpace, connectivity
+from .sampling import fmt_star, ompl_fmt, shortcut
 from .trajectory import PiecewisePolynomial, WrenchBox, fig5_box, min_snap, optimize_durations
 from .trajectory.arguments import SAME_POINT, check_number, check_point, invalid
+from .trajectory.bounds import certified_stretch
+from .trajectory.flatness import is_isotropic_about_z
 from .trajectory.optimize import (
     Constraints,
     check_options,
@@ -43,9 +61,14 @@ from .trajectory.optimize import (
     stretch_factor,
     violations,
 )
+from .worlds import random_world
 
 START_SAMPLES = 32  # per segment, for the geometric check of Algorithm 1's start
 GROUND_CLEARANCE = 0.5  # m, default lowest altitude of the sampled workspace (z <= -0.5)
+BUDGET = 60.0  # s, default wall-time budget of plan_path (2 cores)
+PER_SEGMENT = 32  # Algorithm 1's samples per segment here (its own default: 64), see below
+__all__ = ["BUDGET", "CLUTTERED_PLAN", "cluttered_course", "default_bounds", "fig10_course",
+           "plan", "plan_path", "random_course", "random_world"]
 
 
 def default_bounds(start: np.ndarray, goal: np.ndarray, corners: np.ndarray) -> np.ndarray:
@@ -56,132 +79,6 @@ def default_bounds(start: np.ndarray, goal: np.ndarray, corners: np.ndarray) -> 
     hi[2] = -GROUND_CLEARANCE
     lo[2] = min(lo[2], min(start[2], goal[2]) - 1.0)
     return np.stack([lo, hi])
-
-
-class FreeSpace:
-    """Validity tests for the payload centre: the horizontal disc keeps more than ``margin``.
-
-    Args:
-        corners: boxes (K, 2, 3), m.
-        bounds: sampling box (2, 3), m.
-        radius, thickness: payload disc, m.
-        margin: required disc-to-box distance, m.
-        step: edge sampling step, m.
-    """
-
-    def __init__(self, corners: np.ndarray, bounds: np.ndarray, radius: float,
-                 thickness: float, margin: float, step: float = 0.02) -> None:
-        self.corners, self.bounds = corners, bounds
-        self.radius, self.thickness, self.margin, self.step = radius, thickness, margin, step
-
-    def points(self, p: np.ndarray) -> np.ndarray:
-        """Bool (...,): inside ``bounds`` and clear."""
-        inside = np.all((p >= self.bounds[0]) & (p <= self.bounds[1]), axis=-1)
-        return inside & (obst.disc_clearance(p, self.corners, self.radius, self.thickness)
-                         > self.margin)
-
-    def segment(self, a: np.ndarray, b: np.ndarray) -> bool:
-        """Whether the straight move from ``a`` to ``b`` (3,) stays free."""
-        n = max(int(math.ceil(float(np.linalg.norm(b - a)) / self.step)) + 1, 2)
-        return bool(np.all(self.points(a + np.linspace(0, 1, n)[:, None] * (b - a))))
-
-
-def fmt_star(start: np.ndarray, goal: np.ndarray, free: FreeSpace, n_samples: int,
-             rng: np.random.Generator, radius_factor: float = 1.5) -> np.ndarray | None:
-    """FMT* (Janson et al. 2015, Alg. 2) from ``start`` to ``goal``; path (M, 3) or ``None``.
-
-    Samples are uniform in ``free.bounds`` and rejected when not free, until ``n_samples``.
-    The connection radius is ``r_n = radius_factor * 2 (1/d)^(1/d) (mu/zeta_d)^(1/d)
-    (log n / n)^(1/d)`` with ``d = 3``, ``mu`` the free volume estimated from the rejection
-    rate and ``zeta_3 = 4 pi / 3``; ``radius_factor > 1`` is the asymptotic-optimality
-    condition.  Edges are collision-checked lazily, once per candidate connection.
-    """
-    lo, hi = free.bounds
-    samples, drawn = [], 0
-    while sum(len(s) for s in samples) < n_samples and drawn < 50 * n_samples:
-        cand = rng.uniform(lo, hi, (n_samples, 3))
-        drawn += n_samples
-        samples.append(cand[free.points(cand)])
-    pts = np.vstack([start[None], np.vstack(samples)[:n_samples], goal[None]])
-    n, d = len(pts), 3
-    mu = float(np.prod(hi - lo)) * (n - 2) / max(drawn, 1)
-    r = (radius_factor * 2 * (1 / d) ** (1 / d) * (mu / (4 * math.pi / 3)) ** (1 / d)
-         * (math.log(n) / n) ** (1 / d))
-    tree = cKDTree(pts)
-    near = tree.query_ball_point(pts, r)
-    cost = np.full(n, np.inf)
-    parent = np.full(n, -1)
-    unvisited = np.ones(n, bool)
-    is_open = np.zeros(n, bool)
-    cost[0], unvisited[0], is_open[0] = 0.0, False, True
-    heap, z, g = [(0.0, 0)], 0, n - 1
-    while z != g:
-        for x in [x for x in near[z] if unvisited[x]]:
-            ys = [y for y in near[x] if is_open[y]]
-            c = cost[ys] + np.linalg.norm(pts[ys] - pts[x], axis=1)
-            y = ys[int(np.argmin(c))]
-            if free.segment(pts[y], pts[x]):
-                cost[x], parent[x] = float(np.min(c)), y
-                unvisited[x], is_open[x] = False, True
-                heapq.heappush(heap, (cost[x], x))
-        is_open[z] = False
-        while heap and not is_open[heap[0][1]]:
-            heapq.heappop(heap)
-        if not heap:
-            return None
-        z = heap[0][1]
-    path = [g]
-    while path[-1] != 0:
-        path.append(int(parent[path[-1]]))
-    return pts[path[::-1]]
-
-
-def ompl_fmt(start: np.ndarray, goal: np.ndarray, free: FreeSpace, n_samples: int,
-             seed: int, seconds: float = 10.0) -> np.ndarray | None:
-    """OMPL's FMT* with the same validity test (needs the optional ``ompl`` package)."""
-    try:
-        from ompl import base as ob
-        from ompl import geometric as og
-        from ompl import util as ou
-    except ImportError as err:
-        raise ImportError("planner='ompl' needs OMPL: pip install 'cotransport-env[plan]'") from err
-    ou.setLogLevel(ou.LogLevel.LOG_WARN)
-    ou.RNG.setSeed(int(seed) + 1)  # OMPL treats seed 0 as "unset"
-    space = ob.RealVectorStateSpace(3)
-    bounds = ob.RealVectorBounds(3)
-    for k in range(3):
-        bounds.setLow(k, float(free.bounds[0, k]))
-        bounds.setHigh(k, float(free.bounds[1, k]))
-    space.setBounds(bounds)
-    ss = og.SimpleSetup(space)
-    ss.setStateValidityChecker(lambda s: bool(free.points(np.array([s[0], s[1], s[2]]))))
-    si = ss.getSpaceInformation()
-    si.setStateValidityCheckingResolution(free.step / float(np.max(free.bounds[1]
-                                                                    - free.bounds[0])))
-    a, b = space.allocState(), space.allocState()
-    for k in range(3):
-        a[k], b[k] = float(start[k]), float(goal[k])
-    ss.setStartAndGoalStates(a, b)
-    planner = og.FMT(si)
-    planner.setNumSamples(int(n_samples))
-    ss.setPlanner(planner)
-    if not ss.solve(seconds) or not ss.haveExactSolutionPath():
-        return None
-    path = ss.getSolutionPath()
-    return np.array([[path.getState(i)[k] for k in range(3)]
-                     for i in range(path.getStateCount())])
-
-
-def shortcut(path: np.ndarray, free: FreeSpace) -> np.ndarray:
-    """Greedy shortcutting: from each kept waypoint jump to the farthest visible one."""
-    keep, i = [0], 0
-    while i < len(path) - 1:
-        j = len(path) - 1
-        while j > i + 1 and not free.segment(path[i], path[j]):
-            j -= 1
-        keep.append(j)
-        i = j
-    return path[keep]
 
 
 def _refine(waypoints: np.ndarray, traj: PiecewisePolynomial) -> np.ndarray:
@@ -207,8 +104,8 @@ def _start_trajectory(waypoints: np.ndarray, c: Constraints) -> PiecewisePolynom
 
 
 def _check_arguments(start: object, goal: object, bounds: object, planner: object,
-                     n_samples: object, seed: object, max_refinements: object,
-                     ) -> tuple[np.ndarray, np.ndarray]:
+                     n_samples: object, seed: object, max_refinements: object, budget: object,
+                     resolutions: object) -> tuple[np.ndarray, np.ndarray]:
     """:func:`plan_path`'s own arguments (Algorithm 1's go to ``check_options``); returns
     ``start`` and ``goal`` as (3,) arrays."""
     start, goal = check_point("start", start), check_point("goal", goal)
@@ -228,14 +125,70 @@ def _check_arguments(start: object, goal: object, bounds: object, planner: objec
     check_number("n_samples", n_samples, 1, integer=True)
     check_number("seed", seed, 0, integer=True)
     check_number("max_refinements", max_refinements, 0, integer=True)
+    check_number("budget", budget, 0, above=True, unit="s")
+    try:
+        r = np.asarray(resolutions, float)
+    except (TypeError, ValueError, OverflowError):
+        r = np.zeros(0)
+    if r.ndim != 1 or not len(r) or not np.all(np.isfinite(r) & (r > 0)):
+        raise invalid("resolutions", resolutions, "a non-empty sequence of cell sides > 0, m, "
+                      "coarse to fine")
     return start, goal
+
+
+def _geometric_path(start: np.ndarray, goal: np.ndarray, free: FreeSpace, planner: str,
+                    n_samples: int, seed: int, cert: Certificate, deadline: float,
+                    ) -> tuple[np.ndarray | None, list[str]]:
+    """The first free path of the refinement ladder (module docstring, step 2) and what was
+    tried: the planner with ``n_samples``; then, if the voxel check connected start and goal,
+    FMT* seeded with its voxel path and, failing that, the voxel path itself; otherwise FMT*
+    with twice the samples each time while the budget lasts."""
+    t = time.perf_counter()
+    if planner == "fmt":
+        raw = fmt_star(start, goal, free, n_samples, np.random.default_rng(seed))
+    else:
+        raw = ompl_fmt(start, goal, free, n_samples, seed, max(deadline - t, 1.0))
+    tried = [f"{planner} with {n_samples} samples"]
+    if raw is not None:
+        return raw, tried
+    if cert.status == "connected":
+        raw = fmt_star(start, goal, free, n_samples, np.random.default_rng(seed),
+                       seeds=cert.path[1:-1])
+        tried.append(f"fmt with {n_samples} samples and the {len(cert.path) - 2} voxel centres")
+        if raw is not None:
+            return raw, tried
+        return cert.path, [*tried, "the voxel path"]
+    n, last = n_samples, time.perf_counter() - t
+    while time.perf_counter() + 2.5 * last < deadline:  # twice the samples: over twice the time
+        n, t = 2 * n, time.perf_counter()
+        raw = fmt_star(start, goal, free, n, np.random.default_rng(seed))
+        tried.append(f"fmt with {n} samples")
+        if raw is not None:
+            return raw, tried
+        last = time.perf_counter() - t
+    return None, tried
+
+
+def _failure(cert: Certificate, message: str, tried: list[str], t0: float) -> OptimizeResult:
+    return OptimizeResult(trajectory=None, waypoints=None, raw_path=None, optimization=None,
+                          refinements=0, success=False, certificate=cert, tried=tried,
+                          wrench_stretch=None, seconds=time.perf_counter() - t0,
+                          message=message)
+
+
+def _verdict(cert: Certificate) -> str:
+    if cert.status == "connected":
+        return f"connected at resolution {cert.resolution:.3g} m"
+    return (f"not disconnected at resolution {cert.resolution:.3g} m, nor connected through "
+            "surely free cells")
 
 
 def plan_path(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBox | None = None,
               *, bounds: np.ndarray | None = None, payload_radius: float = 0.7,
               payload_thickness: float = 0.1, clearance: float = 0.1, corridor: float = 0.15,
               planner: str = "fmt", n_samples: int = 1500, seed: int = 0,
-              max_refinements: int = 4, mass: float = 2.0,
+              max_refinements: int = 4, budget: float = BUDGET,
+              resolutions: tuple[float, ...] = RESOLUTIONS, mass: float = 2.0,
               inertia: np.ndarray = (0.17, 0.17, 0.34), gravity: float = 9.8,
               **algorithm1: Any) -> OptimizeResult:
     """Plan from ``start`` to ``goal`` (3,) m around ``obstacles``; the full result.
@@ -250,11 +203,15 @@ def plan_path(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBo
         clearance: smallest disc-to-box distance of the trajectory, m, >= 0.
         corridor: largest distance of the trajectory from the waypoint polyline, m, > 0.
         planner: ``"fmt"`` (ours, NumPy) or ``"ompl"`` (OMPL's FMT*, optional extra ``plan``).
-        n_samples: FMT* samples, >= 1.
+        n_samples: FMT* samples of the first try, >= 1.
         seed: integer >= 0, seeds the sampler (``numpy.random.default_rng(seed)``; OMPL's RNG
-            for "ompl").
+            for "ompl", in a fresh process: ``sampling.ompl_fmt``).
         max_refinements: waypoint insertions when Algorithm 1's result is not feasible,
             >= 0.
+        budget: wall time, s, > 0, after which no new step starts (module docstring); the
+            geometric search stops, and Algorithm 1 gets the rest as ``max_seconds`` unless
+            that is given.
+        resolutions: cell sides (m, coarse to fine) of the voxel check, run before sampling.
         mass, inertia, gravity: assembly model for the wrench bounds (kg > 0, kg m^2, m/s^2).
         algorithm1: further keyword arguments of ``optimize_durations`` (``t_max``,
             ``per_segment``, ``objective``, ...).
@@ -264,13 +221,17 @@ def plan_path(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBo
 
     Returns:
         ``OptimizeResult`` with ``trajectory`` (``None`` if no path), ``waypoints`` (m, (M, 3)),
-        ``raw_path`` (FMT* vertices), ``optimization`` (Algorithm 1's last result),
-        ``refinements``, ``success``, ``message``.
+        ``raw_path`` (the geometric path), ``certificate`` (``connectivity.Certificate``),
+        ``tried`` (the geometric attempts), ``optimization`` (Algorithm 1's last result),
+        ``wrench_stretch`` (the certified last stretch), ``refinements``, ``seconds``,
+        ``success`` and ``message``; a failure's message starts with ``"no path exists"``
+        (proved) or ``"none found within budget"``.
     """
+    t0 = time.perf_counter()
     corners = obst.as_corners(obstacles)
     start, goal = _check_arguments(start, goal, bounds, planner, n_samples, seed,
-                                   max_refinements)
-    options = {"progress": False, **algorithm1}
+                                   max_refinements, budget, resolutions)
+    options = {"progress": False, "per_segment": PER_SEGMENT, **algorithm1}
     check_options(box=box, mass=mass, inertia=inertia, gravity=gravity, corridor=corridor,
                   payload_radius=payload_radius, payload_thickness=payload_thickness,
                   clearance=clearance, **options)
@@ -282,14 +243,15 @@ def plan_path(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBo
             raise ValueError(f"{name} {p.tolist()} is not free: the payload disc must keep "
                              f"clearance + corridor = {clearance + corridor} m from every box "
                              f"and lie inside bounds {bounds.tolist()}")
-    if planner == "fmt":
-        raw = fmt_star(start, goal, free, n_samples, np.random.default_rng(seed))
-    else:
-        raw = ompl_fmt(start, goal, free, n_samples, seed)
+    deadline = t0 + budget
+    cert = connectivity(free, start, goal, tuple(float(r) for r in resolutions), deadline)
+    if cert.status == "disconnected":
+        return _failure(cert, "no path exists (free space disconnected at resolution "
+                              f"{cert.resolution:.3g} m)", [], t0)
+    raw, tried = _geometric_path(start, goal, free, planner, n_samples, seed, cert, deadline)
     if raw is None:
-        return OptimizeResult(trajectory=None, waypoints=None, raw_path=None, optimization=None,
-                              refinements=0, success=False,
-                              message=f"{planner}: no path found with {n_samples} samples")
+        return _failure(cert, f"none found within budget ({_verdict(cert)}; give more time/"
+                              f"samples): tried {', '.join(tried)}", tried, t0)
     waypoints = shortcut(raw, free)
     user = Constraints(fig5_box(mass, gravity) if box is None else box, mass,
                        np.asarray(inertia, float), gravity, polyline=None, corridor=corridor,
@@ -302,23 +264,52 @@ def plan_path(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBo
             break
         waypoints, refinement = _refine(waypoints, start_traj), refinement + 1
     while True:
+        left = {} if "max_seconds" in algorithm1 else {
+            "max_seconds": max(deadline - time.perf_counter(), 1.0)}
         res = optimize_durations(waypoints, box, mass, inertia, gravity, corridor=corridor,
                                  obstacles=corners, payload_radius=payload_radius,
                                  payload_thickness=payload_thickness, clearance=clearance,
-                                 **options)
-        if res.success or refinement >= max_refinements:
+                                 **options | left)
+        if (res.success or refinement >= max_refinements
+                or time.perf_counter() > deadline):
             break
         waypoints, refinement = _refine(waypoints, res.trajectory), refinement + 1
-    return OptimizeResult(trajectory=res.trajectory, waypoints=waypoints, raw_path=raw,
-                          optimization=res, refinements=refinement, success=bool(res.success),
-                          message=f"{len(waypoints)} waypoints, {refinement} refinements; "
-                                  f"Algorithm 1: {res.message}")
+    traj, stretch, success = _certify_wrench(res, replace(user, polyline=waypoints[:, :3]),
+                                             options)
+    message = (f"{len(waypoints)} waypoints, {refinement} refinements; Algorithm 1: "
+               f"{res.message}")
+    if not success:
+        message = f"none found within budget ({_verdict(cert)}; {message})"
+    return OptimizeResult(trajectory=traj, waypoints=waypoints, raw_path=raw,
+                          certificate=cert, tried=tried, optimization=res,
+                          wrench_stretch=stretch, refinements=refinement, success=success,
+                          seconds=time.perf_counter() - t0, message=message)
+
+
+def _certify_wrench(res: OptimizeResult, c: Constraints, options: dict,
+                    ) -> tuple[PiecewisePolynomial, float | None, bool]:
+    """Algorithm 1's trajectory stretched uniformly until its open-loop wrench is proved
+    inside the box at every time (``trajectory.bounds``; only for the open-loop mode and an
+    inertia isotropic about body z, else unchanged, ``None``), and whether it is feasible."""
+    traj = res.trajectory
+    if not res.success or options.get("mode", "open_loop") != "open_loop" or not (
+            is_isotropic_about_z(c.inertia)):
+        return traj, None, bool(res.success)
+    s = certified_stretch(traj, c.box, c.mass, c.inertia, c.gravity)
+    if not np.isfinite(s):
+        return traj, s, False
+    traj = traj.time_scaled(s) if s > 1.0 else traj
+    fine = options.get("per_segment", 64) * options.get("fine_factor", 16)
+    v = violations(traj, c, fine)
+    t_max = options.get("t_max")
+    long = t_max is not None and np.any(traj.durations > t_max * (1 + 1e-12))
+    return traj, s, bool(max(v["corridor"], v["clearance"]) <= 0.0 and not long)
 
 
 def plan(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBox | None = None,
          **kwargs: Any) -> PiecewisePolynomial:
     """:func:`plan_path`'s trajectory; raises ``RuntimeError`` with the reason if it is not
-    feasible (no path, or Algorithm 1's result fails the fine-grid check)."""
+    feasible (``"no path exists ..."``, proved, or ``"none found within budget ..."``)."""
     res = plan_path(start, goal, obstacles, box, **kwargs)
     if not res.success:
         raise RuntimeError(f"plan: {res.message}")

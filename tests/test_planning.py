@@ -93,7 +93,8 @@ def test_fmt_star_is_seeded_and_its_edges_are_free():
 def test_blocked_and_bad_input():
     course = planning.fig10_course()
     wall = np.array([[[8.0, -3.5, -4.5], [8.3, 3.5, 0.0]]])  # floor to ceiling, wall to wall
-    with pytest.raises(RuntimeError, match="no path found"):
+    with pytest.raises(RuntimeError, match=r"no path exists \(free space disconnected at "
+                                           r"resolution 0.2 m\)"):
         planning.plan(course["start"], course["goal"], np.concatenate([course["obstacles"],
                                                                        wall]),
                       bounds=course["bounds"], n_samples=300)
@@ -131,12 +132,17 @@ def _no_work(*args, **kwargs):
     ({"inertia": (0.17, 0.0, 0.34)}, r"inertia = \(0.17, 0.0, 0.34\) is invalid"),
     ({"box": WrenchBox(30.0, 20.0, 0.01)}, r"box = .* is invalid; allowed: None or a WrenchBox"),
     ({"per_segment": 0}, r"per_segment = 0 is invalid; allowed: an integer >= 1"),
+    ({"budget": 0.0}, r"budget = 0.0 is invalid; allowed: a finite number > 0 s"),
+    ({"resolutions": (0.1, -0.05)}, r"resolutions = \(0.1, -0.05\) is invalid; allowed: a "
+                                    r"non-empty sequence of cell sides > 0"),
+    ({"resolutions": ()}, r"resolutions = \(\) is invalid"),
     ({"per_segmnet": 32}, r"Algorithm 1 options: got an unexpected keyword argument "
                           r"'per_segmnet'; allowed: box, mass, .*, per_segment, "),
 ])
 def test_bad_arguments_are_named_before_any_work(monkeypatch, kwargs, message):
     """Issue 19 item 15: each bad argument of plan/plan_path is one ValueError line naming it
     and the allowed values, raised before FMT* or Algorithm 1 start."""
+    monkeypatch.setattr(planning, "connectivity", _no_work)
     monkeypatch.setattr(planning, "fmt_star", _no_work)
     monkeypatch.setattr(planning, "optimize_durations", _no_work)
     args = {"start": [0.0, 0.0, -2.0], "goal": [3.0, 0.0, -2.0], "obstacles": []} | kwargs
@@ -150,9 +156,15 @@ def test_goal_at_the_same_point_limit(monkeypatch):
     """A goal SAME_POINT (1e-6 m) from the start is a path to plan; closer is the same point."""
     from cotransport_env.trajectory.arguments import SAME_POINT
 
-    monkeypatch.setattr(planning, "fmt_star", lambda *args: None)  # "no path": work started
-    res = planning.plan_path([0.0, 0.0, -2.0], [SAME_POINT, 0.0, -2.0], [])
-    assert not res.success and "no path found" in res.message
+    class Started(Exception):
+        pass
+
+    def started(*args, **kwargs):
+        raise Started
+
+    monkeypatch.setattr(planning, "connectivity", started)  # the first step of the work
+    with pytest.raises(Started):
+        planning.plan_path([0.0, 0.0, -2.0], [SAME_POINT, 0.0, -2.0], [])
     with pytest.raises(ValueError, match="at least 1e-06 m from start"):
         planning.plan_path([0.0, 0.0, -2.0], [0.999 * SAME_POINT, 0.0, -2.0], [])
 
@@ -163,3 +175,20 @@ def test_ompl_planner():
     res = plan(course, planner="ompl", seed=1)
     assert res.success, res.message
     check_flyable(res, course)
+
+
+@pytest.mark.slow
+def test_ompl_is_repeatable_for_a_seed():
+    """Issue 20: OMPL's RNG seed takes effect only before its first RNG exists, so a second
+    call in one process sampled differently ("Random number generation already started").
+    Each call now runs in a fresh process: same seed, same path; another seed, another."""
+    pytest.importorskip("ompl")
+    from cotransport_env.sampling import ompl_fmt
+
+    box = np.array([[[1.5, -0.5, -3.0], [2.5, 0.5, -0.5]]])
+    free = planning.FreeSpace(box, np.array([[-0.5, -2, -3], [4.5, 2, -0.5]]), 0.3, 0.1, 0.1)
+    a, b = np.array([0.0, 0.0, -1.5]), np.array([4.0, 0.0, -1.5])
+    paths = [ompl_fmt(a, b, free, 100, seed, 600.0) for seed in (1, 1, 2)]
+    assert all(p is not None for p in paths)
+    np.testing.assert_array_equal(paths[0], paths[1])
+    assert paths[0].shape != paths[2].shape or not np.array_equal(paths[0], paths[2])

@@ -1,0 +1,128 @@
+"""The voxel certificate against brute force: dense point checks of every cell, SciPy's flood
+fill of the same cells, and a flood fill of a fine lattice of free points on small worlds."""
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from cotransport_env import connectivity as cn
+from cotransport_env import obstacles as ob
+from cotransport_env import worlds
+
+R, H, MARGIN = 0.3, 0.1, 0.1
+BOUNDS = np.array([[0.0, 0.0, -1.2], [3.0, 2.0, -0.2]])
+
+
+def small_world(rng: np.random.Generator, k: int, wall: bool = False) -> cn.FreeSpace:
+    """``k`` random boxes; with ``wall``, also a wall across x = 1.5 m with a hole that the
+    disc may or may not fit through (it needs half-widths 0.4 m across, 0.15 m vertically)."""
+    lo = rng.uniform(BOUNDS[0] - 0.3, BOUNDS[1], (k, 3))
+    boxes = np.stack([lo, lo + rng.uniform([0.1, 0.1, 0.1], [1.0, 1.5, 1.0], (k, 3))], axis=1)
+    if wall:
+        (y0, y1), (z0, z1) = 1.0 + np.array([-1, 1]) * rng.uniform(0.3, 0.5), -0.7 + np.array(
+            [-1, 1]) * rng.uniform(0.1, 0.2)
+        x0, x1 = 1.4, 1.6
+        hole = [[[x0, -1, -2], [x1, y0, 1]], [[x0, y1, -2], [x1, 3, 1]],
+                [[x0, y0, -2], [x1, y1, z0]], [[x0, y0, z1], [x1, y1, 1]]]
+        boxes = np.concatenate([boxes, np.array(hole, float)])
+    return cn.FreeSpace(boxes, BOUNDS, R, H, MARGIN)
+
+
+def cell_points(grid: cn.Grid, n: int = 5) -> np.ndarray:
+    """An n^3 lattice in every cell, corners included: (nx, ny, nz, n^3, 3), m."""
+    u = np.linspace(0, 1, n)
+    offs = np.stack(np.meshgrid(u, u, u, indexing="ij"), -1).reshape(-1, 3)
+    idx = np.stack(np.meshgrid(*[np.arange(s) for s in grid.shape], indexing="ij"), -1)
+    return grid.lo + (idx[..., None, :] + offs) * grid.cell
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_cell_states_against_dense_points(seed):
+    """Blocked cells have no free point, surely free cells no blocked one; and the surely free
+    test is exact: a cell it rejects has a point within margin (to the lattice's spacing)."""
+    free = small_world(np.random.default_rng(seed), 4)
+    grid = cn.Grid.tiling(BOUNDS, 0.15)
+    possibly, surely = cn.cell_states(free, grid)
+    pts = cell_points(grid)
+    clear = ob.disc_clearance(pts, free.corners, R, H)
+    is_free = clear > MARGIN
+    assert not np.any(is_free[~possibly])
+    assert np.all(is_free[surely])
+    spacing = float(np.linalg.norm(grid.cell)) / 4 / 2  # half a lattice diagonal
+    assert np.all(clear.min(-1)[~surely] <= MARGIN + spacing)
+    blocked_by_one = np.zeros(grid.shape, bool)  # the blocked test is exact box by box
+    for box in free.corners:
+        blocked_by_one |= np.all(ob.disc_clearance(pts, box[None], R, H) <= MARGIN, axis=-1)
+    np.testing.assert_array_equal(~possibly, blocked_by_one)
+    assert 0 < possibly.sum() < possibly.size and 0 < surely.sum()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_breadth_first_search_against_scipy_labels(seed):
+    rng = np.random.default_rng(seed)
+    mask = rng.random((13, 9, 7)) < 0.55
+    cells = np.argwhere(mask)
+    for diagonal, structure in ((False, ndimage.generate_binary_structure(3, 1)),
+                                (True, np.ones((3, 3, 3)))):
+        labels, _ = ndimage.label(mask, structure)
+        for _ in range(20):
+            a, b = (tuple(int(v) for v in cells[rng.integers(len(cells))]) for _ in range(2))
+            path = cn.cell_path(mask, a, b, diagonal)
+            assert (path is not None) == (labels[a] == labels[b])
+            if path is not None:
+                assert tuple(path[0]) == a and tuple(path[-1]) == b
+                assert np.all(mask[tuple(path.T)])
+                steps = np.abs(np.diff(path, axis=0))
+                assert np.all(steps.max(1) == 1) and (diagonal or np.all(steps.sum(1) == 1))
+    assert cn.cell_path(mask, (0, 0, 0), (0, 0, 0), False) is None or mask[0, 0, 0]
+
+
+def lattice_connected(free: cn.FreeSpace, start: np.ndarray, goal: np.ndarray,
+                      spacing: float) -> bool:
+    """Brute force: flood fill (26 neighbours) of the free points of a fine lattice, start and
+    goal joined to their nearest lattice points."""
+    axes = [np.arange(lo, hi + 1e-9, spacing) for lo, hi in zip(*BOUNDS, strict=True)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1)
+    ok = free.points(pts)
+    labels, _ = ndimage.label(ok, np.ones((3, 3, 3)))
+    a, b = (tuple(np.round((p - BOUNDS[0]) / spacing).astype(int)) for p in (start, goal))
+    return bool(ok[a] and ok[b] and labels[a] == labels[b])
+
+
+def test_certificate_against_a_brute_force_flood_fill():
+    """Random small worlds: "disconnected" never where the fine lattice connects, "connected"
+    only with a free voxel path (checked every 5 mm); most worlds decided at 5 cm."""
+    rng = np.random.default_rng(7)
+    start, goal = np.array([0.1, 0.1, -0.3]), np.array([2.9, 1.9, -1.1])
+    outcomes = []
+    for i in range(40):
+        free = small_world(rng, 3, wall=i % 2 == 1)
+        if not (free.points(start) and free.points(goal)):
+            continue
+        cert = cn.connectivity(free, start, goal, (0.2, 0.1, 0.05))
+        truth = lattice_connected(free, start, goal, 0.02)
+        outcomes.append((cert.status, truth))
+        if cert.status == "disconnected":
+            assert not truth
+        if cert.status == "connected":
+            assert truth
+            p = cert.path
+            n = int(np.ceil(np.linalg.norm(np.diff(p, axis=0), axis=1).max() / 0.005)) + 1
+            s = np.linspace(0, 1, n)[:, None, None]
+            assert np.all(free.points(p[:-1] + s * (p[1:] - p[:-1])))
+    status = [o[0] for o in outcomes]
+    assert len(outcomes) >= 15 and status.count("undecided") <= len(outcomes) // 5
+    assert "connected" in status and "disconnected" in status
+
+
+@pytest.mark.parametrize("slack", [0.06, -0.06])
+def test_a_slot_of_known_slack_is_decided_at_a_quarter_of_its_slack(slack):
+    """A floor-to-ceiling slot 6 cm wider (narrower) than the disc needs: connected
+    (disconnected) by 2.5 cm."""
+    w = worlds.random_world(0)
+    w["obstacles"] = np.array(worlds._wall(np.random.default_rng(1), 5.0, "slot", slack,
+                                           0.7, 0.1, 0.25))
+    free = cn.FreeSpace(w["obstacles"], w["bounds"], 0.7, 0.1, 0.25)
+    cert = cn.connectivity(free, w["start"], w["goal"], (0.2, 0.1, 0.05, 0.025))
+    assert cert.status == ("connected" if slack > 0 else "disconnected")
+    assert slack < 0 or cert.resolution < 0.1  # 20 cm cells cannot fit in a 6 cm passage
