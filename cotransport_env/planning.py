@@ -66,6 +66,7 @@ from .worlds import random_world
 START_SAMPLES = 32  # per segment, for the geometric check of Algorithm 1's start
 GROUND_CLEARANCE = 0.5  # m, default lowest altitude of the sampled workspace (z <= -0.5)
 BUDGET = 60.0  # s, default wall-time budget of plan_path (2 cores)
+FINISH = 5.0  # s of the budget kept for the certified stretch and the checks after Algorithm 1
 PER_SEGMENT = 32  # Algorithm 1's samples per segment here (its own default: 64), see below
 __all__ = ["BUDGET", "CLUTTERED_PLAN", "cluttered_course", "default_bounds", "fig10_course",
            "plan", "plan_path", "random_course", "random_world"]
@@ -265,7 +266,7 @@ def plan_path(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBo
         waypoints, refinement = _refine(waypoints, start_traj), refinement + 1
     while True:
         left = {} if "max_seconds" in algorithm1 else {
-            "max_seconds": max(deadline - time.perf_counter(), 1.0)}
+            "max_seconds": max(deadline - FINISH - time.perf_counter(), 1.0)}
         res = optimize_durations(waypoints, box, mass, inertia, gravity, corridor=corridor,
                                  obstacles=corners, payload_radius=payload_radius,
                                  payload_thickness=payload_thickness, clearance=clearance,
@@ -337,10 +338,11 @@ def fig10_course() -> dict[str, np.ndarray]:
 
 
 CLUTTERED_PLAN = {"clearance": 0.3, "corridor": 0.15, "payload_radius": 0.7,
-                  "payload_thickness": 0.1, "per_segment": 32, "seed": 0}
+                  "payload_thickness": 0.1, "per_segment": 32, "seed": 0, "budget": 3600.0}
 """The settings of the stored ``cluttered`` reference (``trajectory.references``): 0.3 m of
 clearance leaves room for tracking errors and the 5 cm attachment perturbations of
-``paper_robust`` (the disc grows to 0.75 m there)."""
+``paper_robust`` (the disc grows to 0.75 m there); a budget that never binds, so that the
+reference does not depend on the machine's speed."""
 
 
 def cluttered_course() -> OptimizeResult:

@@ -25,6 +25,8 @@ from scipy.spatial import cKDTree
 
 from .connectivity import FreeSpace
 
+NO_LIMIT = 1e9  # s, OMPL's time limit when none is wanted
+
 
 def fmt_star(start: np.ndarray, goal: np.ndarray, free: FreeSpace, n_samples: int,
              rng: np.random.Generator, radius_factor: float = 1.5,
@@ -81,11 +83,17 @@ def fmt_star(start: np.ndarray, goal: np.ndarray, free: FreeSpace, n_samples: in
 
 
 def ompl_fmt(start: np.ndarray, goal: np.ndarray, free: FreeSpace, n_samples: int,
-             seed: int, seconds: float = 10.0) -> np.ndarray | None:
+             seed: int, seconds: float | None = None) -> np.ndarray | None:
     """OMPL's FMT* with the same validity test (needs the optional ``ompl`` package), run in a
-    fresh child process so that ``seed`` decides the result (module docstring)."""
+    fresh child process so that ``seed`` decides the result (module docstring).
+
+    ``seconds``: OMPL's time limit, ``None`` for none.  FMT* ends by itself once its
+    ``n_samples`` are used; a limit that stops it earlier makes the result depend on the
+    machine's speed (a 10 s limit once did: "no path" on the first call, which also loaded
+    the compiled validity test, and a path on the second).
+    """
     args = (np.asarray(start, float), np.asarray(goal, float), free, int(n_samples), int(seed),
-            float(seconds))
+            NO_LIMIT if seconds is None else float(seconds))
     done = subprocess.run([sys.executable, "-m", __name__], input=pickle.dumps(args),
                           capture_output=True, check=False)
     if done.returncode != 0:
@@ -104,6 +112,7 @@ def _ompl_child(start: np.ndarray, goal: np.ndarray, free: FreeSpace, n_samples:
         raise ImportError("planner='ompl' needs OMPL: pip install 'cotransport-env[plan]'") from err
     ou.setLogLevel(ou.LogLevel.LOG_WARN)
     ou.RNG.setSeed(seed + 1)  # before any OMPL object; OMPL treats seed 0 as "unset"
+    free.points(np.asarray(start, float))  # load the compiled test before the clock runs
     space = ob.RealVectorStateSpace(3)
     bounds = ob.RealVectorBounds(3)
     for k in range(3):

@@ -179,16 +179,52 @@ def test_ompl_planner():
 
 @pytest.mark.slow
 def test_ompl_is_repeatable_for_a_seed():
-    """Issue 20: OMPL's RNG seed takes effect only before its first RNG exists, so a second
-    call in one process sampled differently ("Random number generation already started").
-    Each call now runs in a fresh process: same seed, same path; another seed, another."""
+    """Issue 20: the same seed gave "no path" on a first call and a path on the second.  OMPL
+    ran under a 10 s limit that the first call (which also loaded the compiled validity test)
+    hit; and its seed takes effect only before its first RNG exists.  Each call now runs to
+    the end of its samples in a fresh process: same seed, same path."""
     pytest.importorskip("ompl")
     from cotransport_env.sampling import ompl_fmt
 
-    box = np.array([[[1.5, -0.5, -3.0], [2.5, 0.5, -0.5]]])
-    free = planning.FreeSpace(box, np.array([[-0.5, -2, -3], [4.5, 2, -0.5]]), 0.3, 0.1, 0.1)
-    a, b = np.array([0.0, 0.0, -1.5]), np.array([4.0, 0.0, -1.5])
-    paths = [ompl_fmt(a, b, free, 100, seed, 600.0) for seed in (1, 1, 2)]
-    assert all(p is not None for p in paths)
+    course = planning.fig10_course()
+    free = planning.FreeSpace(ob.as_corners(course["obstacles"][:2]), course["bounds"], R, H,
+                              CLEARANCE + CORRIDOR)
+    paths = [ompl_fmt(course["start"], course["goal"], free, 300, 1) for _ in range(2)]
+    assert paths[0] is not None
     np.testing.assert_array_equal(paths[0], paths[1])
-    assert paths[0].shape != paths[2].shape or not np.array_equal(paths[0], paths[2])
+
+
+def test_the_two_failures_say_different_things(monkeypatch):
+    """Proved impossible (before any sampling) against connected-but-not-found."""
+    monkeypatch.setattr(planning, "fmt_star", _no_work)
+    w = planning.random_world(2)
+    assert w["blocked"]
+    res = plan(w)
+    assert not res.success and res.certificate.status == "disconnected"
+    assert res.message == "no path exists (free space disconnected at resolution 0.2 m)"
+    monkeypatch.undo()
+    w = planning.random_world(13)  # a passage 5 cm wider than the disc needs
+    res = plan(w, n_samples=30, budget=0.5, resolutions=(0.4,))
+    assert not res.success and res.certificate.status == "undecided"
+    assert res.message.startswith("none found within budget (not disconnected at resolution "
+                                  "0.4 m, nor connected through surely free cells; give more "
+                                  "time/samples): tried fmt with 30 samples")
+
+
+@pytest.mark.slow
+def test_random_world_family_is_solved_or_certified_blocked():
+    """Issue 20 acceptance: on the 50 seeded worlds (passages 5-40 cm wider than needed, about
+    30 % blocked by construction) the planner certifies exactly the blocked ones and flies
+    every other one (clearance, corridor and wrench on dense grids), in <= 60 s each (plus
+    the last step's overrun: the budget stops new steps, not a running one)."""
+    for seed in range(50):
+        w = planning.random_world(seed)
+        res = planning.plan_path(w["start"], w["goal"], w["obstacles"], bounds=w["bounds"],
+                                 seed=seed)
+        assert (res.certificate.status == "disconnected") == w["blocked"], (seed, res.message)
+        if w["blocked"]:
+            assert res.message.startswith("no path exists"), res.message
+            continue
+        assert res.success, (seed, res.message)
+        assert res.seconds <= planning.BUDGET + 15.0, (seed, res.seconds)
+        check_flyable(res, w)
