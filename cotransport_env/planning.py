@@ -209,9 +209,10 @@ def plan_path(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBo
             for "ompl", in a fresh process: ``sampling.ompl_fmt``).
         max_refinements: waypoint insertions when Algorithm 1's result is not feasible,
             >= 0.
-        budget: wall time, s, > 0, after which no new step starts (module docstring); the
-            geometric search stops, and Algorithm 1 gets the rest as ``max_seconds`` unless
-            that is given.
+        budget: wall time, s, > 0, after which no new step starts (module docstring): the
+            geometric search stops, and Algorithm 1 gets the rest less :data:`FINISH` as
+            ``max_seconds`` unless that is given (it returns its best feasible iterate).  A
+            budget that binds makes the result depend on the machine's speed.
         resolutions: cell sides (m, coarse to fine) of the voxel check, run before sampling.
         mass, inertia, gravity: assembly model for the wrench bounds (kg > 0, kg m^2, m/s^2).
         algorithm1: further keyword arguments of ``optimize_durations`` (``t_max``,

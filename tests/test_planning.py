@@ -5,7 +5,7 @@ import pytest
 
 from cotransport_env import obstacles as ob
 from cotransport_env import planning
-from cotransport_env.trajectory import WrenchBox, fig5_box, nominal_wrench
+from cotransport_env.trajectory import WrenchBox, bounds, fig5_box, nominal_wrench
 
 M, J, G = 2.0, np.array([0.17, 0.17, 0.34]), 9.8
 R, H, CLEARANCE, CORRIDOR = 0.7, 0.1, 0.1, 0.15
@@ -38,8 +38,10 @@ def check_flyable(res, course):
     assert ob.polyline_distance(p, res.waypoints).max() <= CORRIDOR
     np.testing.assert_allclose(p[[0, -1]], np.stack([course["start"], course["goal"]]),
                                atol=1e-9)
-    assert np.max(np.abs(nom.thrust - M * G)) <= 0.5 * (1 + 1e-4)
-    assert np.max(np.linalg.norm(nom.torque, axis=1)) <= fig5_box().tau_max * (1 + 1e-4)
+    # issue 20: the wrench holds between any samples, to 1e-9 relative (certified stretch)
+    assert np.max(np.abs(nom.thrust - M * G)) <= 0.5 * (1 + 1e-9)
+    assert np.max(np.linalg.norm(nom.torque, axis=1)) <= fig5_box().tau_max * (1 + 1e-9)
+    assert bounds.wrench_certified(traj, fig5_box(), M, J, G)
     return p
 
 
@@ -212,19 +214,20 @@ def test_the_two_failures_say_different_things(monkeypatch):
 
 
 @pytest.mark.slow
-def test_random_world_family_is_solved_or_certified_blocked():
-    """Issue 20 acceptance: on the 50 seeded worlds (passages 5-40 cm wider than needed, about
-    30 % blocked by construction) the planner certifies exactly the blocked ones and flies
-    every other one (clearance, corridor and wrench on dense grids), in <= 60 s each (plus
-    the last step's overrun: the budget stops new steps, not a running one)."""
-    for seed in range(50):
-        w = planning.random_world(seed)
-        res = planning.plan_path(w["start"], w["goal"], w["obstacles"], bounds=w["bounds"],
-                                 seed=seed)
-        assert (res.certificate.status == "disconnected") == w["blocked"], (seed, res.message)
-        if w["blocked"]:
-            assert res.message.startswith("no path exists"), res.message
-            continue
-        assert res.success, (seed, res.message)
-        assert res.seconds <= planning.BUDGET + 15.0, (seed, res.seconds)
-        check_flyable(res, w)
+@pytest.mark.parametrize("seed", range(50))
+def test_random_world_family_is_solved_or_certified_blocked(seed):
+    """Issue 20 acceptance, one world per case (``benchmarks/bench_planner.py`` runs all 50 and
+    writes the times): on the seeded worlds (passages 5-40 cm wider than needed, about 30 %
+    blocked by construction) the planner certifies exactly the blocked ones and flies every
+    other one (clearance, corridor and wrench on dense grids), in <= 60 s each (plus the last
+    step's overrun: the budget stops new steps, not a running one)."""
+    w = planning.random_world(seed)
+    res = planning.plan_path(w["start"], w["goal"], w["obstacles"], bounds=w["bounds"],
+                             seed=seed)
+    assert (res.certificate.status == "disconnected") == w["blocked"], res.message
+    if w["blocked"]:
+        assert res.message.startswith("no path exists"), res.message
+        return
+    assert res.success, res.message
+    assert res.seconds <= planning.BUDGET + 15.0
+    check_flyable(res, w)

@@ -299,8 +299,11 @@ CLUTTERED_WAYPOINTS = np.array([
     [9.736314033, 0.07814718, -0.904618324], [11.127216038, 0.089311063, -0.748135227],
     [14.0, 0.0, -2.0],
 ])
-CLUTTERED_DURATIONS = np.array([4.388726823, 1.630729244, 1.57378878, 1.042637398, 2.12366367,
-                                5.582627382])  # s, 16.34 s in all
+CLUTTERED_DURATIONS = np.array([4.388729641, 1.630730349, 1.573788623, 1.042638015,
+                                2.123667332, 5.582627762])  # s, 16.34 s in all
+# (Issue 20: the planner's last stretch is now certified at every time, a factor 1.0000003
+# here; Algorithm 1's own result had already moved by up to 3.0e-6 s from the values stored
+# before, which the slow test's 1e-6 s tolerance no longer accepted.)
 
 COURSES = {
     "waypoints": (FIG5_WAYPOINTS, FIG5_DURATIONS),
