@@ -273,13 +273,13 @@ def certify(free: FreeSpace, start: np.ndarray, goal: np.ndarray,
     def done(status: str, path: np.ndarray | None = None) -> Certificate:
         return Certificate(status, res, path, grid.shape, time.perf_counter() - t0)
 
-    if cell_path(possibly, grid.index(start), grid.index(goal), diagonal=True) is None:
-        return done("disconnected")
     a, b = _entry(free, grid, surely, start), _entry(free, grid, surely, goal)
     cells = None if a is None or b is None else cell_path(surely, a, b, diagonal=False)
-    if cells is None:
-        return done("undecided")
-    return done("connected", np.vstack([start, grid.centre(cells), goal]))
+    if cells is not None:  # surely free cells are possibly free: no need to search those
+        return done("connected", np.vstack([start, grid.centre(cells), goal]))
+    if cell_path(possibly, grid.index(start), grid.index(goal), diagonal=True) is None:
+        return done("disconnected")
+    return done("undecided")
 
 
 def connectivity(free: FreeSpace, start: np.ndarray, goal: np.ndarray,

@@ -31,7 +31,9 @@ Pipeline of :func:`plan` (inertial frame, z down, metres, seconds), all within `
    violates the corridor or the clearance, the midpoint of the segment that strays farthest
    from its chord is added as a waypoint (cheap: one min-snap solve per check); so Algorithm 1
    starts feasible.  If its result still fails the fine-grid check, the same refinement and a
-   new run follow.  At most ``max_refinements`` insertions in all.
+   new run follow.  At most ``max_refinements`` insertions; if Algorithm 1 still fails,
+   up to :data:`EXTRA_REFINEMENTS` more while the budget lasts (inserting until its start is
+   feasible, then running it again).
 4. The last uniform stretch is certified, not sampled (:mod:`.trajectory.bounds`): the
    open-loop wrench is proved inside the box at every time by Bernstein bounds on each
    segment, so it holds on any grid (Algorithm 1's own stretch, on 16 x ``per_segment``
@@ -67,6 +69,7 @@ START_SAMPLES = 32  # per segment, for the geometric check of Algorithm 1's star
 GROUND_CLEARANCE = 0.5  # m, default lowest altitude of the sampled workspace (z <= -0.5)
 BUDGET = 60.0  # s, default wall-time budget of plan_path (2 cores)
 FINISH = 5.0  # s of the budget kept for the certified stretch and the checks after Algorithm 1
+EXTRA_REFINEMENTS = 12  # further insertions after max_refinements, only if Algorithm 1 failed
 PER_SEGMENT = 32  # Algorithm 1's samples per segment here (its own default: 64), see below
 __all__ = ["BUDGET", "CLUTTERED_PLAN", "cluttered_course", "default_bounds", "fig10_course",
            "plan", "plan_path", "random_course", "random_world"]
@@ -265,17 +268,27 @@ def plan_path(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBo
         if start_traj is None:
             break
         waypoints, refinement = _refine(waypoints, start_traj), refinement + 1
-    while True:
+    def run_algorithm1(waypoints: np.ndarray) -> OptimizeResult:
         left = {} if "max_seconds" in algorithm1 else {
             "max_seconds": max(deadline - FINISH - time.perf_counter(), 1.0)}
-        res = optimize_durations(waypoints, box, mass, inertia, gravity, corridor=corridor,
-                                 obstacles=corners, payload_radius=payload_radius,
-                                 payload_thickness=payload_thickness, clearance=clearance,
-                                 **options | left)
+        return optimize_durations(waypoints, box, mass, inertia, gravity, corridor=corridor,
+                                  obstacles=corners, payload_radius=payload_radius,
+                                  payload_thickness=payload_thickness, clearance=clearance,
+                                  **options | left)
+
+    while True:
+        res = run_algorithm1(waypoints)
         if (res.success or refinement >= max_refinements
                 or time.perf_counter() > deadline):
             break
         waypoints, refinement = _refine(waypoints, res.trajectory), refinement + 1
+    while (not res.success and refinement < max_refinements + EXTRA_REFINEMENTS
+           and time.perf_counter() < deadline - FINISH):  # failed: more waypoints, again
+        start_traj = _start_trajectory(waypoints, replace(user, polyline=waypoints[:, :3]))
+        waypoints = _refine(waypoints, res.trajectory if start_traj is None else start_traj)
+        refinement += 1
+        if _start_trajectory(waypoints, replace(user, polyline=waypoints[:, :3])) is None:
+            res = run_algorithm1(waypoints)
     traj, stretch, success = _certify_wrench(res, replace(user, polyline=waypoints[:, :3]),
                                              options)
     message = (f"{len(waypoints)} waypoints, {refinement} refinements; Algorithm 1: "
