@@ -22,7 +22,7 @@ LAYERS = (
     ("files", "jit", "metrics", "schema"),  # files, Numba, statistics, the config dataclasses
     # the numerical core: plain functions over arrays, never reading a Config
     ("physics",),
-    ("obstacles",),
+    ("obstacles", "connectivity", "sampling", "worlds"),  # boxes, free space, sampled paths
     ("control",),  # without control.distributed (below)
     ("feasibility",),
     ("sim",),  # without sim.simulator (below)
