@@ -5,7 +5,7 @@ import pytest
 
 from cotransport_env import obstacles as ob
 from cotransport_env import planning
-from cotransport_env.trajectory import WrenchBox, fig5_box, nominal_wrench
+from cotransport_env.trajectory import WrenchBox, bounds, fig5_box, nominal_wrench
 
 M, J, G = 2.0, np.array([0.17, 0.17, 0.34]), 9.8
 R, H, CLEARANCE, CORRIDOR = 0.7, 0.1, 0.1, 0.15
@@ -38,8 +38,10 @@ def check_flyable(res, course):
     assert ob.polyline_distance(p, res.waypoints).max() <= CORRIDOR
     np.testing.assert_allclose(p[[0, -1]], np.stack([course["start"], course["goal"]]),
                                atol=1e-9)
-    assert np.max(np.abs(nom.thrust - M * G)) <= 0.5 * (1 + 1e-4)
-    assert np.max(np.linalg.norm(nom.torque, axis=1)) <= fig5_box().tau_max * (1 + 1e-4)
+    # issue 20: the wrench holds between any samples, to 1e-9 relative (certified stretch)
+    assert np.max(np.abs(nom.thrust - M * G)) <= 0.5 * (1 + 1e-9)
+    assert np.max(np.linalg.norm(nom.torque, axis=1)) <= fig5_box().tau_max * (1 + 1e-9)
+    assert bounds.wrench_certified(traj, fig5_box(), M, J, G)
     return p
 
 
@@ -94,7 +96,8 @@ def test_fmt_star_is_seeded_and_its_edges_are_free():
 def test_blocked_and_bad_input():
     course = planning.fig10_course()
     wall = np.array([[[8.0, -3.5, -4.5], [8.3, 3.5, 0.0]]])  # floor to ceiling, wall to wall
-    with pytest.raises(RuntimeError, match="no path found"):
+    with pytest.raises(RuntimeError, match=r"no path exists \(free space disconnected at "
+                                           r"resolution 0.2 m\)"):
         planning.plan(course["start"], course["goal"], np.concatenate([course["obstacles"],
                                                                        wall]),
                       bounds=course["bounds"], n_samples=300)
@@ -132,12 +135,17 @@ def _no_work(*args, **kwargs):
     ({"inertia": (0.17, 0.0, 0.34)}, r"inertia = \(0.17, 0.0, 0.34\) is invalid"),
     ({"box": WrenchBox(30.0, 20.0, 0.01)}, r"box = .* is invalid; allowed: None or a WrenchBox"),
     ({"per_segment": 0}, r"per_segment = 0 is invalid; allowed: an integer >= 1"),
+    ({"budget": 0.0}, r"budget = 0.0 is invalid; allowed: a finite number > 0 s"),
+    ({"resolutions": (0.1, -0.05)}, r"resolutions = \(0.1, -0.05\) is invalid; allowed: a "
+                                    r"non-empty sequence of cell sides > 0"),
+    ({"resolutions": ()}, r"resolutions = \(\) is invalid"),
     ({"per_segmnet": 32}, r"Algorithm 1 options: got an unexpected keyword argument "
                           r"'per_segmnet'; allowed: box, mass, .*, per_segment, "),
 ])
 def test_bad_arguments_are_named_before_any_work(monkeypatch, kwargs, message):
     """Issue 19 item 15: each bad argument of plan/plan_path is one ValueError line naming it
     and the allowed values, raised before FMT* or Algorithm 1 start."""
+    monkeypatch.setattr(planning, "connectivity", _no_work)
     monkeypatch.setattr(planning, "fmt_star", _no_work)
     monkeypatch.setattr(planning, "optimize_durations", _no_work)
     args = {"start": [0.0, 0.0, -2.0], "goal": [3.0, 0.0, -2.0], "obstacles": []} | kwargs
@@ -151,9 +159,15 @@ def test_goal_at_the_same_point_limit(monkeypatch):
     """A goal SAME_POINT (1e-6 m) from the start is a path to plan; closer is the same point."""
     from cotransport_env.trajectory.arguments import SAME_POINT
 
-    monkeypatch.setattr(planning, "fmt_star", lambda *args: None)  # "no path": work started
-    res = planning.plan_path([0.0, 0.0, -2.0], [SAME_POINT, 0.0, -2.0], [])
-    assert not res.success and "no path found" in res.message
+    class Started(Exception):
+        pass
+
+    def started(*args, **kwargs):
+        raise Started
+
+    monkeypatch.setattr(planning, "connectivity", started)  # the first step of the work
+    with pytest.raises(Started):
+        planning.plan_path([0.0, 0.0, -2.0], [SAME_POINT, 0.0, -2.0], [])
     with pytest.raises(ValueError, match="at least 1e-06 m from start"):
         planning.plan_path([0.0, 0.0, -2.0], [0.999 * SAME_POINT, 0.0, -2.0], [])
 
@@ -164,3 +178,57 @@ def test_ompl_planner():
     res = plan(course, planner="ompl", seed=1)
     assert res.success, res.message
     check_flyable(res, course)
+
+
+@pytest.mark.slow
+def test_ompl_is_repeatable_for_a_seed():
+    """Issue 20: the same seed gave "no path" on a first call and a path on the second.  OMPL
+    ran under a 10 s limit that the first call (which also loaded the compiled validity test)
+    hit; and its seed takes effect only before its first RNG exists.  Each call now runs to
+    the end of its samples in a fresh process: same seed, same path."""
+    pytest.importorskip("ompl")
+    from cotransport_env.sampling import ompl_fmt
+
+    course = planning.fig10_course()
+    free = planning.FreeSpace(ob.as_corners(course["obstacles"][:2]), course["bounds"], R, H,
+                              CLEARANCE + CORRIDOR)
+    paths = [ompl_fmt(course["start"], course["goal"], free, 300, 1) for _ in range(2)]
+    assert paths[0] is not None
+    np.testing.assert_array_equal(paths[0], paths[1])
+
+
+def test_the_two_failures_say_different_things(monkeypatch):
+    """Proved impossible (before any sampling) against connected-but-not-found."""
+    monkeypatch.setattr(planning, "fmt_star", _no_work)
+    w = planning.random_world(2)
+    assert w["blocked"]
+    res = plan(w)
+    assert not res.success and res.certificate.status == "disconnected"
+    assert res.message == "no path exists (free space disconnected at resolution 0.2 m)"
+    monkeypatch.undo()
+    w = planning.random_world(13)  # a passage 5 cm wider than the disc needs
+    res = plan(w, n_samples=30, budget=0.5, resolutions=(0.4,))
+    assert not res.success and res.certificate.status == "undecided"
+    assert res.message.startswith("none found within budget (not disconnected at resolution "
+                                  "0.4 m, nor connected through surely free cells; give more "
+                                  "time/samples): tried fmt with 30 samples")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(50))
+def test_random_world_family_is_solved_or_certified_blocked(seed):
+    """Issue 20 acceptance, one world per case (``benchmarks/bench_planner.py`` runs all 50 and
+    writes the times): on the seeded worlds (passages 5-40 cm wider than needed, about 30 %
+    blocked by construction) the planner certifies exactly the blocked ones and flies every
+    other one (clearance, corridor and wrench on dense grids), in <= 60 s each (plus the last
+    step's overrun: the budget stops new steps, not a running one)."""
+    w = planning.random_world(seed)
+    res = planning.plan_path(w["start"], w["goal"], w["obstacles"], bounds=w["bounds"],
+                             seed=seed)
+    assert (res.certificate.status == "disconnected") == w["blocked"], res.message
+    if w["blocked"]:
+        assert res.message.startswith("no path exists"), res.message
+        return
+    assert res.success, res.message
+    assert res.seconds <= planning.BUDGET + 15.0
+    check_flyable(res, w)
