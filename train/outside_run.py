@@ -24,7 +24,7 @@ from train.suite import Cell, Suite, check_flyable, evaluate_suite
 from train.tune_integral import TUNED_PATH
 
 if TYPE_CHECKING:
-    from train.outside import Args
+    from train.outside_options import Args
 
 POLICIES = ("controller", "integral_tuned", "residual")
 BASELINES = ("controller", "integral_tuned")
