@@ -95,8 +95,6 @@ def check_args(args: Args, source: str = "") -> None:
     parse_overrides(args.override)
 
 
-
-
 if __name__ == "__main__":
     raise SystemExit(f"{__file__}: a library module of train/, not a command (see "
                      "train/__init__.py)")
