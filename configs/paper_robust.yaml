@@ -10,4 +10,7 @@ noise:                           # independent Gaussian noise per robot, authors
   euler: 0.003                   # rad, on each ZYX Euler angle
   body_rate: 0.001               # rad/s
 initial:
-  position_error: 0.1            # m, Sec. VI
+  position_error: 0.1            # m, Sec. VI ("up to 0.1 m"); the default mode "sphere" puts
+                                 # every start exactly 0.1 m off, the paper's worst case, which
+                                 # the committed evaluations use; position_error_mode: ball reads
+                                 # "up to" literally (uniform in the ball)

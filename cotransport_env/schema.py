@@ -123,7 +123,10 @@ class ReferenceConfig:
 class InitialConfig:
     """Initial condition of each episode."""
 
-    position_error: float = 0.0  # m, initial position error uniform on a sphere of this radius
+    position_error: float = 0.0  # m, radius of the initial position error (see the mode)
+    # "sphere": the error is exactly position_error long, in a uniform direction; "ball":
+    # uniform in the ball of that radius (the paper's "up to 0.1 m" read literally)
+    position_error_mode: str = "sphere"
     attitude_error: float = 0.0  # rad, initial tilt about a random horizontal axis
 
 

@@ -31,6 +31,7 @@ times the Nyquist rate of the controller that samples it."""
 LAYOUTS = ("ring", "explicit", "random")
 """``attachments.layout``: evenly spaced, given points, or drawn per episode."""
 COM_OFFSET_MODES = ("disc", "circle")
+POSITION_ERROR_MODES = ("sphere", "ball")
 """``disturbances.com_offset_mode``: uniform in the disc, or on its circle (fixed magnitude)."""
 COINCIDENT_POINTS = 1e-6
 """m: two attachment points closer than this are the same point (two robots in one place)."""
@@ -137,6 +138,9 @@ def validate(cfg: Config) -> Config:
     _nonnegative("disturbances.gust_std", dist.gust_std)
     _positive("disturbances.gust_time_constant", dist.gust_time_constant)
     _nonnegative("initial.position_error", cfg.initial.position_error)
+    _require(cfg.initial.position_error_mode in POSITION_ERROR_MODES,
+             "initial.position_error_mode", cfg.initial.position_error_mode,
+             " or ".join(repr(k) for k in POSITION_ERROR_MODES))
     _require(0 <= cfg.initial.attitude_error < np.pi / 2, "initial.attitude_error",
              cfg.initial.attitude_error, "[0, pi/2) rad")
     _validate_env(cfg.env)

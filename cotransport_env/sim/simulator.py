@@ -292,6 +292,8 @@ class TransportSim:
         e0 *= cfg.initial.position_error / max(np.linalg.norm(e0), 1e-12)
         axis = rng.uniform(-np.pi, np.pi)
         tilt = cfg.initial.attitude_error * np.array([np.cos(axis), np.sin(axis), 0.0])
+        if cfg.initial.position_error_mode == "ball":  # drawn last: no other draw moves
+            e0 *= rng.uniform() ** (1 / 3)  # P(|e0| <= s r) = s^3, uniform in the ball
         return dict(d=d, alpha=alpha, mass=mass, J=J, com=com, gust=gust, e0=e0, tilt=tilt,
                     N=N)
 
