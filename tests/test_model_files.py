@@ -113,7 +113,7 @@ def test_ppo_resume_refuses_a_payload_in_last_zip_and_a_pickled_normaliser(tmp_p
     from train import ppo_residual
 
     run = tmp_path / "run"
-    small = ["--num-envs", "1", "--n-steps", "32", "--batch-size", "32", "--n-epochs", "1",
+    small = ["--config", "hard", "--mixture", "none", "--num-envs", "1", "--n-steps", "32", "--batch-size", "32", "--n-epochs", "1",
              "--eval-freq", "1000", "--eval-episodes", "1", "--eval-steps", "10",
              "--no-progress-bar"]
     ppo_residual.main(["--total-timesteps", "40", "--run-dir", str(run)] + small)

@@ -99,7 +99,7 @@ def test_a_folder_holding_only_its_lock_file_counts_as_empty(tmp_path):
 def test_two_runs_started_together_on_one_folder(tmp_path):
     """Two real CLI runs at the same moment: exactly one trains, the other is refused."""
     run = tmp_path / "run"
-    cmd = [sys.executable, "train/ppo_residual.py", "--run-dir", str(run), "--num-envs", "1",
+    cmd = [sys.executable, "train/ppo_residual.py", "--run-dir", str(run), "--config", "hard", "--mixture", "none", "--num-envs", "1",
            "--n-steps", "32", "--batch-size", "32", "--n-epochs", "1", "--eval-episodes", "1",
            "--eval-steps", "10", "--total-timesteps", "64", "--no-progress-bar"]
     env = dict(os.environ, PYTHONPATH=str(ROOT))

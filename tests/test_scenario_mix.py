@@ -260,7 +260,7 @@ def test_mixture_run_on_the_integral_resumes_with_its_base_and_mixture(tmp_path)
     small = ["--n-steps", "32", "--batch-size", "224", "--n-epochs", "1", "--eval-freq", "2000",
              "--eval-episodes", "1", "--eval-steps", "30", "--no-progress-bar"]
     ppo_residual.main(["--config", "paper_robust", "--base", "integral_tuned", "--features",
-                       "gated", "--mixture", str(mix), "--total-timesteps", "900",
+                       "gated", "--init", "none", "--mixture", str(mix), "--total-timesteps", "900",
                        "--run-dir", str(run)] + small)
     assert (run / "mixture.yaml").read_text() == mix.read_text()
     mix.unlink()

@@ -14,7 +14,7 @@ from cotransport_env.files import atomic_write  # noqa: E402
 from train import evaluate, ppo_residual  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = ["--num-envs", "2", "--n-steps", "64", "--batch-size", "256", "--n-epochs", "2",
+SMALL = ["--config", "hard", "--mixture", "none", "--num-envs", "2", "--n-steps", "64", "--batch-size", "256", "--n-epochs", "2",
          "--eval-freq", "2000", "--eval-episodes", "1", "--eval-steps", "40",
          "--no-progress-bar"]
 

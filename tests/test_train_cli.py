@@ -17,7 +17,7 @@ def test_help_shows_every_flag_with_its_description_and_default():
     assert "--num-envs NUM_ENVS environment copies (x N robots = SB3 sub-envs) (default: 16)" \
         in flat
     assert "--use-sde, --no-use-sde gSDE: exploration noise held" in flat
-    assert "(default: True)" in flat and "(default: 400000)" in flat
+    assert "(default: True)" in flat and "(default: 200000)" in flat
     assert "output folder (default runs/<config>_s<seed>_<time>)" in flat
 
 
@@ -45,7 +45,7 @@ def test_short_run_validates_each_update_and_the_bar_ends_at_its_total(tmp_path,
 
     monkeypatch.setattr(callbacks.ProgressBarCallback, "_on_training_end", record_end)
     run = tmp_path / "run"
-    ppo_residual.main(["--total-timesteps", "3000", "--run-dir", str(run), "--num-envs", "2",
+    ppo_residual.main(["--total-timesteps", "3000", "--run-dir", str(run), "--config", "hard", "--mixture", "none", "--num-envs", "2",
                        "--n-steps", "64", "--batch-size", "256", "--n-epochs", "1",
                        "--eval-episodes", "1", "--eval-steps", "20", "--progress-bar"])
     assert seen == {"total": 3072, "n": 3072}

@@ -20,7 +20,7 @@ from train import ppo_residual, run_folder  # noqa: E402
 from train.common import UsageError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = ["--num-envs", "2", "--n-steps", "64", "--batch-size", "256", "--n-epochs", "2",
+SMALL = ["--config", "hard", "--mixture", "none", "--num-envs", "2", "--n-steps", "64", "--batch-size", "256", "--n-epochs", "2",
          "--eval-freq", "1000", "--eval-episodes", "1", "--eval-steps", "40",
          "--no-progress-bar"]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))

@@ -1,20 +1,35 @@
 """Train the decentralised residual (one PPO policy shared by all robots) on the controller.
 
-    python train/ppo_residual.py --config hard --total-timesteps 12000000 --seed 0
-    python train/ppo_residual.py --config hard --base integral_tuned --features gated \
-        --total-timesteps 8000000 --eval-freq 800000 --seed 0      # models/residual_ppo_gated.zip
+    python train/ppo_residual.py                   # models/residual_ppo.zip (the default recipe)
+    python train/ppo_residual.py --config hard --mixture none --base controller --init none \
+        --actor-layers 0 --reward env --no-team-scaled --no-margin-clipped --gamma 0.99 \
+        --learning-rate 1e-3 --batch-size 4096 --critic-warmup 0 \
+        --total-timesteps 12000000                # models/residual_hard.zip (the first recipe)
+
+## The default recipe (``train/ppo_recipe.py``)
+PPO fine-tunes the shipped ARS residual (``--init models/residual.npz``, ``train/ars_residual.py``)
+on its own base and switches (the tuned integral controller, team-scaled, margin-clipped),
+across the ARS training mixture (``--mixture ars_mix``).  The actor is that linear map plus a
+ReLU correction whose output layer starts at zero (one bias-free ReLU MLP,
+``ppo_recipe.passthrough_layers``), so training starts exactly at the ARS residual; for the
+first ``--critic-warmup`` robot-steps only the critic learns.  ``gamma = 0.999`` (a 10 s
+horizon at 100 Hz, the integral base's slow mode) with GAE; the reward is
+``-log(1 + (|e_p| / 2 mm)^2)`` per step (``--reward log``), which weighs a relative gain in
+the steady state as much as one in the transient; ``best.zip`` is chosen by ARS's relative
+score against the base on the validation cells.  With ``--init none`` the actor starts at
+zero (tanh layers), as the earlier recipes did.
 
 ``--base integral_tuned`` adds the residual to the tuned integral controller
 (``configs/baselines/integral_tuned.yaml``) instead of the plain controller; ``--mixture NAME``
 trains across the scenario distribution of ``configs/train/NAME.yaml`` (team sizes, radii,
 masses, references, wind; ``train/scenario_mix.py``) instead of ``--config`` alone, which then
-is only the first validation cell (so far mixtures made the validation error worse than the
-base alone, see models/README.md); ``--features gated`` gates the features by the robot's
+is only the first validation cell; ``--features gated`` gates the features by the robot's
 low-passed own position error (``baselines.residual.GatedErrorFeatures``).  Any of the three
 runs the base controller in Python on thrust-mode copies
-(``train.scenario_mix.base_residual_vec_env``); the saved models record their base and features
-(``baselines.residual.base_record``) so that ``ResidualPolicy.load`` rebuilds them.  Run
-folders then also hold ``base.json`` (and ``mixture.yaml``), which ``--resume`` reads.
+(``train.scenario_mix.base_residual_vec_env``); the saved models record their base, features
+and switches (``baselines.residual.base_record``) so that ``ResidualPolicy.load`` rebuilds
+them.  Run folders then also hold ``base.json`` (and ``mixture.yaml``), which ``--resume``
+reads.
 
 Every robot of every environment copy is one SB3 sub-env (``make_sb3_vec_env``, parameter
 sharing); the env runs in ``action_mode="residual"``; each robot's features come from its own
@@ -69,6 +84,7 @@ from baselines.residual import (  # noqa: E402
     ResidualPolicy,
     base_from_record,
     base_record,
+    load_actor_and_options,
     make_features,
     policy_actor,
 )
@@ -77,7 +93,6 @@ from cotransport_env.control.distributed import DistributedWrenchController  # n
 from cotransport_env.files import atomic_write, save_figure  # noqa: E402
 from train.common import (  # noqa: E402
     VALIDATION_SEED,
-    Episodes,
     UsageError,
     check_integers,
     cli,
@@ -86,6 +101,13 @@ from train.common import (  # noqa: E402
     option_error,
     run_episodes,
     train_seed,
+)
+from train.ppo_recipe import (  # noqa: E402
+    PASS,
+    init_from_linear,
+    log_reward_vec_env,
+    position_reward_config,
+    relative_validation,
 )
 from train.run_folder import (  # noqa: E402
     CURVE_HEADER,
@@ -115,41 +137,50 @@ from train.tune_integral import TUNED_PATH, load_gains  # noqa: E402
 class Args:
     """Command-line arguments (``--total-timesteps`` etc.)."""
 
-    config: str = "hard"  # scenario name in configs/ or a YAML path
-    total_timesteps: int = 12_000_000  # robot-steps (sub-env steps) in total
+    config: str = "paper_robust"  # scenario name in configs/ or a YAML path
+    total_timesteps: int = 1_200_000  # robot-steps (sub-env steps) in total
     seed: int = 0  # run seed: torch/PPO seed and training env seeds (train.common table)
     run_dir: str | None = None  # output folder (default runs/<config>_s<seed>_<time>)
     resume: str | None = None  # a run folder to continue
     num_envs: int = 16  # environment copies (x N robots = SB3 sub-envs)
     override: list[str] = field(default_factory=list)  # config overrides key=value
     n_steps: int = 128  # rollout length per sub-env
-    batch_size: int = 4096
+    batch_size: int = 8192
     n_epochs: int = 5
-    learning_rate: float = 1e-3
-    gamma: float = 0.99
+    learning_rate: float = 1e-4
+    gamma: float = 0.999  # 10 s at 100 Hz: the integral base's slow mode
     gae_lambda: float = 0.95
     log_std_init: float = -3.0  # initial log exploration std (of the gSDE weights with use_sde)
-    hidden: int = 64  # actor and critic widths
-    actor_layers: int = 0  # hidden tanh layers of the actor (0: linear; bias-free either way)
+    hidden: int = 64  # actor and critic widths (with --init: free actor units, see ppo_recipe)
+    actor_layers: int = 1  # hidden layers of the actor (0: linear; bias-free either way)
     use_sde: bool = True  # gSDE: exploration noise held for sde_sample_freq steps per robot
     sde_sample_freq: int = 50  # control steps (0.5 s) between noise draws; -1: once per rollout
-    eval_freq: int = 400_000  # robot-steps between validations
+    eval_freq: int = 200_000  # robot-steps between validations
     eval_episodes: int = 4  # validation episodes (seeds VALIDATION_SEED + k)
     eval_steps: int | None = None  # control steps per validation episode (default max_steps)
     progress_bar: bool = True
     overwrite: bool = False  # replace the run files of an existing --run-dir
-    base: str = "controller"  # base of the residual: controller or integral_tuned
-    mixture: str | None = None  # training scenario distribution in configs/train/ (or a path)
-    features: str = "own"  # residual features: own (OwnErrorFeatures) or gated (GatedErrorFeatures)
+    base: str = "integral_tuned"  # base of the residual: controller or integral_tuned
+    mixture: str = "ars_mix"  # training scenarios in configs/train/ or a path; none: --config
+    features: str = "own"  # residual features (baselines.residual.FEATURE_KINDS)
+    init: str = "models/residual.npz"  # linear residual to start from (+ ReLU part); none: 0
+    team_scaled: bool = True  # residual x 8 / N per robot (as the ARS residual)
+    margin_clipped: bool = True  # residual clipped to the base thrust's margin both ways
+    reward: str = "log"  # log: -log(1 + (|e_p| / 2 mm)^2) per step (ppo_recipe); env: the env's
+    critic_warmup: int = 200_000  # robot-steps at the start with the actor frozen
 
 
 BASES = ("controller", "integral_tuned")
 """The base controllers ``--base`` accepts."""
+REWARDS = ("log", "env")
+"""The rewards ``--reward`` accepts (``train.ppo_recipe``)."""
+NONE = "none"
+"""``--mixture none`` and ``--init none``: no mixture (``--config`` alone), a zero start."""
 RESUME_FLAGS = frozenset({"resume", "total_timesteps", "progress_bar"})
 """The options ``--resume`` takes; any other must be left out or equal the run's own."""
 _MIN_INT = {"total_timesteps": 1, "seed": 0, "num_envs": 1, "n_steps": 1, "batch_size": 1,
             "n_epochs": 1, "hidden": 1, "actor_layers": 0, "sde_sample_freq": -1,
-            "eval_freq": 1, "eval_episodes": 1}
+            "eval_freq": 1, "eval_episodes": 1, "critic_warmup": 0}
 """Smallest value of each integer option (``seed >= 0`` keeps the training seeds above the
 validation seeds, see ``train.common``; ``sde_sample_freq = -1`` means once per rollout)."""
 _PARSER = dict(description=__doc__.split("\n")[0],
@@ -190,9 +221,23 @@ def check_args(args: Args, source: str = "") -> None:
         raise bad("base", " or ".join(BASES))
     if args.features not in FEATURE_KINDS:
         raise bad("features", " or ".join(FEATURE_KINDS))
+    if args.reward not in REWARDS:
+        raise bad("reward", " or ".join(REWARDS))
+    if optional(args.init) is not None and args.actor_layers < 1:
+        raise bad("actor_layers", f"an integer >= 1 with --init (or --init {NONE})")
     if args.resume and args.overwrite:
         raise UsageError("--overwrite cannot be combined with --resume (which continues a run)")
     parse_overrides(args.override)
+
+
+def optional(value: str | None) -> str | None:
+    """None for ``none`` (or None): ``--mixture none``, ``--init none``."""
+    return None if value is None or value.lower() == NONE else value
+
+
+def switches(args: Args) -> dict:
+    """The ``ResidualPolicy`` switches of a run (``baselines.residual.SWITCHES``)."""
+    return {"team_scaled": args.team_scaled, "margin_clipped": args.margin_clipped}
 
 
 def parse_overrides(override: list[str]) -> dict:
@@ -218,26 +263,43 @@ def base_gains(name: str) -> IntegralGains | None:
 
 
 def make_env(cfg: Config, num_envs: int, seed: int, base: IntegralGains | None = None,
-             mixture: Mixture | None = None, features: str = "own") -> object:
-    """Feature VecEnv under reward-only VecNormalize: on the controller in residual mode (see
-    :func:`feature_vec_env`) or, with an integral ``base`` or a ``mixture`` (whose copies then
-    replace the ``num_envs`` copies of ``cfg``) or other ``features``, on the base run in
-    Python over thrust-mode copies (``train.scenario_mix``)."""
+             mixture: Mixture | None = None, features: str = "own", team_scaled: bool = False,
+             margin_clipped: bool = False, reward: str = "env", gamma: float = 0.99) -> object:
+    """Feature VecEnv under reward-only VecNormalize (discount ``gamma``): on the controller in
+    residual mode (see :func:`feature_vec_env`) or, with an integral ``base`` or a ``mixture``
+    (whose copies then replace the ``num_envs`` copies of ``cfg``), other ``features`` or a
+    switch (``team_scaled``, ``margin_clipped``, as ``ResidualPolicy`` applies them), on the
+    base run in Python over thrust-mode copies (``train.scenario_mix``).  ``reward="log"``:
+    ``train.ppo_recipe.log_error_reward`` instead of the env's."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     from cotransport_env.envs.sb3 import make_sb3_vec_env
 
-    if base is None and mixture is None and features == "own":
+    shaped = reward == "log"
+    task = position_reward_config if shaped else (lambda c: c)
+    if base is None and mixture is None and features == "own" and not shaped \
+            and not (team_scaled or margin_clipped):
         venv = feature_vec_env(make_sb3_vec_env(num_envs, cfg, seed=seed), cfg)
     else:
-        thrust_cfg = replace(cfg, env=replace(cfg.env, action_mode="thrust"))
+        thrust_cfg = task(replace(cfg, env=replace(cfg.env, action_mode="thrust")))
         raw = make_sb3_vec_env(num_envs, thrust_cfg, seed=seed) if mixture is None else \
-            make_mixture_vec_env(mixture, seed)
+            make_mixture_vec_env(replace(mixture, configs=tuple(task(c) for c in
+                                                                 mixture.configs)), seed)
         ctrl = DistributedWrenchController.from_config(cfg)
         policy = ctrl if base is None else IntegralWrenchController.from_config(cfg, base)
-        venv = base_residual_vec_env(raw, policy, make_features(features, ctrl, cfg.sim.control_dt),
-                                     cfg.env.residual_scale, ctrl.f_max)
-    return VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99)
+        feats = make_features(features, ctrl, cfg.sim.control_dt, policy)
+        venv = base_residual_vec_env(raw, policy, feats, cfg.env.residual_scale, ctrl.f_max,
+                                     team_scaled=team_scaled, margin_clipped=margin_clipped)
+        if shaped:
+            venv = log_reward_vec_env(venv, cfg.env.tube_radius)
+    return VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=gamma)
+
+
+def run_env(args: Args, cfg: Config, seed: int, base: IntegralGains | None,
+            mixture: Mixture | None) -> object:
+    """:func:`make_env` with the run's options."""
+    return make_env(cfg, args.num_envs, seed, base, mixture, args.features, args.team_scaled,
+                    args.margin_clipped, args.reward, args.gamma)
 
 
 def feature_vec_env(venv: object, cfg: Config) -> object:
@@ -289,14 +351,38 @@ def freeze_actor_biases(policy: object) -> None:
                 m.bias.requires_grad_(False)
 
 
+def linear_init(args: Args, base: IntegralGains | None) -> np.ndarray | None:
+    """The linear residual W (4, 54) of ``--init`` (None for ``none``), which must be a
+    bias-free linear policy file on the run's base, features and switches."""
+    path = optional(args.init)
+    if path is None:
+        return None
+    try:
+        actor, options = load_actor_and_options(path)
+    except ModelFileError as err:
+        raise UsageError(f"--init {path}: {err}") from None
+    mine = {"base": base, "features": args.features} | switches(args)
+    if len(actor.weights) != 1 or np.any(actor.biases[0]) or options != mine:
+        raise UsageError(f"--init {path}: a {len(actor.weights)}-layer actor with options "
+                         f"{options}; allowed: a bias-free linear residual with the run's "
+                         f"options {mine} (--base, --features, --team-scaled, "
+                         f"--margin-clipped)")
+    return actor.weights[0]
+
+
 def build_model(args: Args, env: object, run_dir: Path, base: IntegralGains | None = None,
                 ) -> object:
-    """A fresh PPO with the zero-start actor, recording its ``base`` (None: the controller)."""
+    """A fresh PPO recording its ``base`` (None: the controller): with ``--init``, the actor
+    is that linear residual plus a zero-initialised ReLU correction
+    (``train.ppo_recipe.init_from_linear``); else the zero-start actor (tanh layers)."""
     import torch
     from stable_baselines3 import PPO
 
-    kwargs = dict(net_arch=dict(pi=[args.hidden] * args.actor_layers, vf=[args.hidden] * 2),
-                  activation_fn=torch.nn.Tanh, log_std_init=args.log_std_init, ortho_init=True)
+    linear = linear_init(args, base)
+    width = args.hidden if linear is None else args.hidden + PASS
+    kwargs = dict(net_arch=dict(pi=[width] * args.actor_layers, vf=[args.hidden] * 2),
+                  activation_fn=torch.nn.Tanh if linear is None else torch.nn.ReLU,
+                  log_std_init=args.log_std_init, ortho_init=True)
     model = PPO("MlpPolicy", env, n_steps=args.n_steps, batch_size=args.batch_size,
                 n_epochs=args.n_epochs, learning_rate=args.learning_rate, gamma=args.gamma,
                 gae_lambda=args.gae_lambda, seed=args.seed, device="cpu", verbose=0,
@@ -304,17 +390,11 @@ def build_model(args: Args, env: object, run_dir: Path, base: IntegralGains | No
                 policy_kwargs=kwargs, tensorboard_log=str(run_dir / "tb"))
     with torch.no_grad():
         model.policy.action_net.weight.zero_()
+    if linear is not None:
+        init_from_linear(model.policy, linear, args.hidden, args.actor_layers, args.seed)
     freeze_actor_biases(model.policy)
-    model.residual_base = base_record(base, args.features)  # saved with every zip
+    model.residual_base = base_record(base, args.features, **switches(args))  # in every zip
     return model
-
-
-def validation_score(ep: Episodes) -> tuple[float, float]:
-    """Mean whole-episode RMS and mean score ``(whole + last-half RMS) / 2`` of |e_p| (m), a
-    terminated episode counted at the tube radius after its end (``Episodes.metrics``)."""
-    m = ep.metrics()
-    whole, steady = m["rms_pos"], m["ss_rms_pos"]
-    return float(np.mean(whole)), float(np.mean((whole + steady) / 2))
 
 
 def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
@@ -324,23 +404,35 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
     validation RMS position error of base + residual vs the base alone (``base``: None = the
     controller) on ``cfg`` and the extra ``cells``, means over cells, logged; ``best.zip`` if
     the score improved (with ``--base controller`` and no cells: the whole-episode RMS, as
-    before; else the mean of whole-episode and last-half RMS), then the ``last`` checkpoint,
-    and only then the row of ``curve.csv`` (so a kill cannot repeat it)."""
+    before; with ``--reward log``: minus ARS's relative score against the base on the same
+    episodes, ``train.ppo_recipe.relative_validation``; else the mean of whole-episode and
+    last-half RMS), then the ``last`` checkpoint, and only then the row of ``curve.csv`` (so a
+    kill cannot repeat it); the scores are also kept in ``state.json`` (``scores``)."""
     every = args.eval_freq if every is None else every
     from stable_baselines3.common.callbacks import BaseCallback
 
     seeds = [VALIDATION_SEED + k for k in range(args.eval_episodes)]
     cfgs = (cfg,) + tuple(cells)
     by_steady = base is not None or bool(cells)
+    relative = args.reward == "log"
+    options = {"base": base, "features": args.features} | switches(args)
+
+    def episodes(make: Callable[[Config], object]) -> list[dict]:
+        return [run_episodes(c, make(c), seeds, args.eval_steps).metrics() for c in cfgs]
 
     def fly(make: Callable[[Config], object]) -> tuple[float, float]:
-        scores = [validation_score(run_episodes(c, make(c), seeds, args.eval_steps))
-                  for c in cfgs]
-        whole, score = np.mean(scores, 0)
-        return float(whole), float(score if by_steady else whole)
+        runs = episodes(make)
+        whole = float(np.mean([np.mean(m["rms_pos"]) for m in runs]))
+        if relative:
+            return whole, -float(np.mean([relative_validation(
+                m["rms_pos"], m["ss_rms_pos"], b["rms_pos"], b["ss_rms_pos"])
+                for m, b in zip(runs, base_runs, strict=True)]))
+        steady = float(np.mean([np.mean((m["rms_pos"] + m["ss_rms_pos"]) / 2) for m in runs]))
+        return whole, steady if by_steady else whole
 
-    reference = fly(lambda c: ResidualPolicy(lambda x: np.zeros((len(x), 4)), c, base=base,
-                                             features=args.features))[0]
+    base_runs = episodes(lambda c: ResidualPolicy(lambda x: np.zeros((len(x), 4)), c,
+                                                  **options))
+    reference = float(np.mean([np.mean(m["rms_pos"]) for m in base_runs]))
     curve = run_dir / "curve.csv"
 
     class Validation(BaseCallback):
@@ -355,13 +447,13 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
 
         def _validate(self) -> None:
             actor = policy_actor(self.model.policy)
-            rms, score = fly(lambda c: ResidualPolicy(actor, c, base=base,
-                                                      features=args.features))
+            rms, score = fly(lambda c: ResidualPolicy(actor, c, **options))
             self.logger.record("validation/rms_pos_residual_m", rms)
             self.logger.record("validation/rms_pos_controller_m", reference)
             self.logger.record("validation/score_m", score)
             row = f"{self.num_timesteps},{wall():.1f},{rms:.6f},{reference:.6f}"
-            state.update(last_eval=self.num_timesteps, curve_row=row, wall_s=wall())
+            state.update(last_eval=self.num_timesteps, curve_row=row, wall_s=wall(),
+                         scores=state.get("scores", []) + [[self.num_timesteps, score]])
             if score < state.get("best_rms", np.inf):
                 state["best_rms"] = score
                 atomic_write(run_dir / "best.zip", self.model.save)
@@ -390,12 +482,13 @@ def start_run(args: Args) -> tuple[Config, Path, object, dict, IntegralGains | N
     text = yaml.safe_dump(to_dict(cfg), sort_keys=False)
     atomic_write(run_dir / "config.yaml", lambda f: f.write(text.encode()))
     atomic_write(run_dir / "curve.csv", lambda f: f.write((CURVE_HEADER + "\n").encode()))
-    base, mixture = base_gains(args.base), load_mixture(args.mixture) if args.mixture else None
+    name = optional(args.mixture)
+    base, mixture = base_gains(args.base), load_mixture(name) if name else None
     base_text = json.dumps(base_record(base, args.features), indent=1)
     atomic_write(run_dir / "base.json", lambda f: f.write(base_text.encode()))
     if mixture is not None:
         atomic_write(run_dir / "mixture.yaml", lambda f: f.write(mixture.text.encode()))
-    env = make_env(cfg, args.num_envs, train_seed(args.seed), base, mixture, args.features)
+    env = run_env(args, cfg, train_seed(args.seed), base, mixture)
     model = build_model(args, env, run_dir, base)
     state = {"wall_s": 0.0, "resumes": 0}
     save_checkpoint(run_dir, model, state)
@@ -414,7 +507,7 @@ def run_base_and_mixture(run_dir: Path, saved: Args) -> tuple[IntegralGains | No
     except ValueError as err:
         raise UsageError(f"{path}: {err}") from None
     mixture = None
-    if saved.mixture:
+    if optional(saved.mixture):
         path = run_dir / "mixture.yaml"
         if not path.is_file():
             raise UsageError(f"{path} not found (the run's scenario mixture)")
@@ -455,8 +548,7 @@ def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object,
     remove_stale_temporaries(run_dir)
     state["resumes"] = int(state.get("resumes", 0)) + 1
     base, mixture = run_base_and_mixture(run_dir, saved)
-    env = make_env(cfg, saved.num_envs, train_seed(saved.seed) + 1000 * state["resumes"], base,
-                   mixture, saved.features)
+    env = run_env(saved, cfg, train_seed(saved.seed) + 1000 * state["resumes"], base, mixture)
     restore_normaliser(run_dir / "vecnormalize.npz", env)
     try:
         model = load_ppo(ModelBytes.read(last), env=env, device="cpu",
@@ -523,6 +615,28 @@ def plot_curve(csv_path: Path, png_path: Path) -> None:
     plt.close(fig)
 
 
+def warmup_callback(steps: int) -> object:
+    """A callback that freezes the actor (its weights and exploration std) for the first
+    ``steps`` robot-steps, so that the critic learns the returns of the starting policy
+    before any policy gradient step (a random critic's advantages would first undo the ARS
+    start); biases stay frozen throughout (``freeze_actor_biases``)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Warmup(BaseCallback):
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_end(self) -> None:
+            policy, frozen = self.model.policy, self.num_timesteps < steps
+            actor = list(policy.mlp_extractor.policy_net.parameters()) + \
+                list(policy.action_net.parameters()) + [policy.log_std]
+            for p in actor:
+                if p.ndim > 1 or p is policy.log_std:
+                    p.requires_grad_(not frozen)
+
+    return Warmup()
+
+
 def stop_callback(request: StopRequest) -> object:
     """A callback that ends ``learn`` at the first step after a stop request."""
     from stable_baselines3.common.callbacks import BaseCallback
@@ -565,6 +679,7 @@ def main(argv: list[str] | None = None) -> Path:
         try:
             callback = CallbackList([validation_callback(args, cfg, run_dir, state, wall, every,
                                                          base, cells),
+                                     warmup_callback(args.critic_warmup),
                                      stop_callback(request)])
             if remaining > 0 and not request:
                 model.learn(remaining, callback=callback, progress_bar=args.progress_bar,

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.residual import FEATURE_DIM
+from baselines.residual import FEATURE_DIM, TEAM_SIZE_REFERENCE
 from cotransport_env.config import (
     Config,
     ConfigError,
@@ -43,7 +43,9 @@ from cotransport_env.config import (
     load_config,
     parse_yaml,
 )
+from cotransport_env.control.actions import margin_clip
 from cotransport_env.control.distributed import DistributedWrenchController
+from cotransport_env.control.observation import OBS_SLICES
 from cotransport_env.control.policy import thrust_to_action
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -234,10 +236,13 @@ class MixtureVecEnv(_vec_env_base()):
 
 
 def base_residual_vec_env(venv: object, base: object, features: object, scale: float,
-                          f_max: float) -> object:
+                          f_max: float, team_scaled: bool = False,
+                          margin_clipped: bool = False) -> object:
     """Wrap a thrust-mode VecEnv (one robot per sub-env, fixed order) into the residual task on
     ``base`` (``thrusts_and_fallback(obs)``, ``reset(mask)``), observing ``features(obs)``
-    (an ``OwnErrorFeatures``); residual ``scale`` N per rotor at |a| = 1, thrusts clipped to
+    (an ``OwnErrorFeatures``); residual ``scale`` N per rotor at |a| = 1 (times 8 / N with
+    ``team_scaled``, N from the robot's observation; cut to the base thrust's margin with
+    ``margin_clipped``: ``baselines.residual.ResidualPolicy``'s switches), thrusts clipped to
     [0, f_max]."""
     from gymnasium import spaces
     from stable_baselines3.common.vec_env import VecEnvWrapper
@@ -249,9 +254,13 @@ def base_residual_vec_env(venv: object, base: object, features: object, scale: f
             self.base, self.features = base, features
             self._reset_base = getattr(base, "reset", lambda mask=None: None)  # stateless base
             self._f: np.ndarray | None = None
+            self._scale: np.ndarray | float = scale
 
         def _prepare(self, obs: np.ndarray) -> np.ndarray:
             self._f = self.base.thrusts_and_fallback(obs)[0]
+            if team_scaled:
+                n = np.asarray(obs, float)[..., OBS_SLICES["num_quadrotors"]]
+                self._scale = scale * TEAM_SIZE_REFERENCE / np.maximum(n, 1.0)
             return self.features(obs)
 
         def reset(self) -> np.ndarray:
@@ -260,8 +269,10 @@ def base_residual_vec_env(venv: object, base: object, features: object, scale: f
             return self._prepare(self.venv.reset())
 
         def step_async(self, actions: np.ndarray) -> None:
-            f = np.clip(self._f + scale * np.clip(np.asarray(actions, float), -1.0, 1.0),
-                        0.0, f_max)
+            r = self._scale * np.clip(np.asarray(actions, float), -1.0, 1.0)
+            if margin_clipped:
+                r = margin_clip(r, self._f, f_max)
+            f = np.clip(self._f + r, 0.0, f_max)
             self.venv.step_async(thrust_to_action(f, f_max))
 
         def step_wait(self) -> tuple:

@@ -1,0 +1,161 @@
+"""The default recipe of train/ppo_residual.py: PPO on top of the ARS residual
+(train/ppo_recipe.py)."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from baselines.model_file import FEATURE_DIM  # noqa: E402
+from baselines.residual import ResidualPolicy, load_actor, policy_actor  # noqa: E402
+from cotransport_env.config import load_config  # noqa: E402
+from cotransport_env.rollout import run_episodes  # noqa: E402
+from train import ppo_recipe, ppo_residual  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+ARS = ROOT / "models" / "residual.npz"
+
+
+@pytest.mark.parametrize("layers", [1, 2])
+def test_passthrough_mlp_is_the_linear_map_at_the_start(layers):
+    """relu(x) - relu(-x) = x: the MLP with V = 0 is exactly W x, for any x."""
+    rng = np.random.default_rng(1)
+    W = rng.standard_normal((4, FEATURE_DIM)).astype(np.float32)
+    actor = ppo_recipe.passthrough_layers(W, 16, layers, rng)
+    assert [w.shape for w in actor.weights] == [(124, 54)] + [(124, 124)] * (layers - 1) + \
+        [(4, 124)] and actor.activation == "relu"
+    x = 5 * rng.standard_normal((300, FEATURE_DIM)).astype(np.float32)
+    np.testing.assert_allclose(actor(x), x @ W.T, rtol=1e-5, atol=1e-4)
+    assert np.all(actor(np.zeros((1, FEATURE_DIM))) == 0)  # bias-free: zero errors, zero action
+
+
+def test_log_reward_by_hand():
+    e0, tube = ppo_recipe.E0, 1.0
+    r = ppo_recipe.log_error_reward(np.array([0.0, e0, 3 * e0, e0]),
+                                    np.array([False, False, False, True]), tube)
+    cost_tube = ppo_recipe.TERMINATION_STEPS * np.log(1 + (tube / e0) ** 2)
+    np.testing.assert_allclose(r, [0.0, -np.log(2), -np.log(10), -np.log(2) - cost_tube],
+                               rtol=1e-6)
+
+
+def _observations(cfg, steps=60):
+    """Observations (K, N, 44) of a few steps of the tuned-integral flight (3 episodes)."""
+    from cotransport_env.envs.task import TransportTask
+
+    task = TransportTask(cfg, 3)
+    obs = task.reset([np.random.default_rng(s) for s in (5, 6, 7)])
+    pol = ResidualPolicy.load(ARS, cfg)
+    pol.reset()
+    out = []
+    for _ in range(steps):
+        out.append(obs.copy())
+        f, _ = pol.thrusts_and_fallback(obs)
+        from cotransport_env.control.policy import thrust_to_action
+
+        obs = task.step(thrust_to_action(f, pol.controller.f_max)).obs
+    return out
+
+
+@pytest.mark.parametrize("scenario", ["paper_robust", "n6"])
+def test_default_recipe_starts_exactly_at_the_ars_residual(scenario, tmp_path):
+    """At initialisation the default actor's thrusts are the shipped ARS residual's, both
+    through ResidualPolicy (evaluation) and through the training env's step (training), on
+    a saturated team (N = 6: the margin clip acts) and the paper's team."""
+    args = ppo_residual.parse_args(["--mixture", "none", "--n-steps", "4", "--batch-size", "32",
+                                    "--num-envs", "1"])
+    cfg = load_config(scenario) if scenario != "n6" else \
+        load_config("paper_robust", **{"attachments.num_quadrotors": 6})
+    base = ppo_residual.base_gains(args.base)
+    env = ppo_residual.run_env(args, ppo_residual.resolve_config(args), 0, base, None)
+    model = ppo_residual.build_model(args, env, tmp_path, base)
+    ppo = ResidualPolicy(policy_actor(model.policy), cfg, base=base, features="own",
+                         team_scaled=True, margin_clipped=True)
+    ars = ResidualPolicy.load(ARS, cfg)
+    ppo.reset(), ars.reset()
+    for obs in _observations(cfg):
+        f_ppo, f_ars = ppo.thrusts_and_fallback(obs)[0], ars.thrusts_and_fallback(obs)[0]
+        np.testing.assert_allclose(f_ppo, f_ars, rtol=0, atol=1e-5)  # N
+    # the zip records the options that rebuild the same policy
+    model.save(tmp_path / "m.zip")
+    again = ResidualPolicy.load(tmp_path / "m.zip", cfg)
+    assert again.team_scaled and again.margin_clipped and again.base is not again.controller
+
+
+def test_training_env_applies_the_residual_as_the_policy_does():
+    """The training env's thrusts (team scale 8/N, margin clip) equal ResidualPolicy's for the
+    same actions; the old wrapper added scale * a, clipped at [0, f_max] only."""
+    from train.scenario_mix import base_residual_vec_env
+
+    cfg = load_config("paper_robust", **{"attachments.num_quadrotors": 6})
+    base = ppo_residual.base_gains("integral_tuned")
+    actor = load_actor(ARS)
+    ref = ResidualPolicy(actor, cfg, base=base, team_scaled=True, margin_clipped=True)
+    ref.reset()
+    sent = []
+
+    class Raw:  # a thrust-mode VecEnv replaying fixed observations, recording the actions
+        num_envs, observation_space, action_space = 6, None, None
+
+        def __init__(self, frames):
+            self.frames, self.t = frames, 0
+            import gymnasium
+
+            self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (44,))
+            self.action_space = gymnasium.spaces.Box(-1, 1, (4,))
+            self.render_mode = None
+
+        def reset(self):
+            self.t = 0
+            return self.frames[0]
+
+        def step_async(self, a):
+            sent.append(np.array(a))
+
+        def step_wait(self):
+            self.t += 1
+            return self.frames[self.t], np.zeros(6), np.zeros(6, bool), [{}] * 6
+
+    frames = [o[0] for o in _observations(cfg, 30)]
+    from baselines.integral import IntegralWrenchController
+    from baselines.residual import OwnErrorFeatures
+    from cotransport_env.control.distributed import DistributedWrenchController
+    from cotransport_env.control.policy import thrust_to_action
+
+    ctrl = DistributedWrenchController.from_config(cfg)
+    env = base_residual_vec_env(Raw(frames), IntegralWrenchController.from_config(cfg, base),
+                                OwnErrorFeatures(ctrl, cfg.sim.control_dt),
+                                cfg.env.residual_scale, ctrl.f_max, team_scaled=True,
+                                margin_clipped=True)
+    x = env.reset()
+    for t in range(len(frames) - 1):
+        env.step_async(actor(x))
+        want = thrust_to_action(ref.thrusts_and_fallback(frames[t])[0], ctrl.f_max)
+        np.testing.assert_allclose(sent[-1], want, atol=1e-5)
+        x = env.step_wait()[0]
+
+
+@pytest.mark.slow
+def test_default_recipe_trains_a_few_hundred_steps_and_resumes(tmp_path):
+    """The plain command's recipe (mixture, ARS start, log reward, critic warm-up), shrunk:
+    it trains, validates against the base by the relative score, resumes, and its best.npz
+    is the ReLU actor that starts at the ARS residual."""
+    run = tmp_path / "run"
+    small = ["--n-steps", "2", "--batch-size", "167", "--n-epochs", "1", "--eval-freq", "300",
+             "--eval-episodes", "1", "--eval-steps", "30", "--critic-warmup", "300",
+             "--no-progress-bar"]
+    ppo_residual.main(["--total-timesteps", "300", "--run-dir", str(run)] + small)
+    state = json.loads((run / "state.json").read_text())
+    assert state["num_timesteps"] >= 300 and len(state["scores"]) >= 1
+    ppo_residual.main(["--resume", str(run), "--total-timesteps", "700", "--no-progress-bar"])
+    state = json.loads((run / "state.json").read_text())
+    assert state["num_timesteps"] >= 700 and state["resumes"] == 1
+    steps = [s for s, _ in state["scores"]]
+    assert steps == sorted(set(steps))
+    actor = load_actor(run / "best.npz")
+    assert actor.activation == "relu" and len(actor.weights) == 2
+    cfg = load_config("paper_robust")
+    ep = run_episodes(cfg, ResidualPolicy.load(run / "best.npz", cfg), [3], 20)
+    assert not ep.terminated.any()
