@@ -138,7 +138,8 @@ def test_ppo_resume_refuses_a_payload_in_last_zip_and_a_pickled_normaliser(tmp_p
     assert json.loads((run / "state.json").read_text())["num_timesteps"] >= 80
 
 
-@pytest.mark.parametrize("name", ["residual", "residual_hard", "residual_ppo_gated"])
+@pytest.mark.parametrize("name", ["residual", "residual_hard", "residual_ppo_gated",
+                                  "residual_ppo"])
 def test_shipped_policy_files_equal_their_sb3_zips(name):
     """The ``.npz`` actor against SB3's own torch forward pass of the zip (an independent
     implementation), on random features; the records agree."""
