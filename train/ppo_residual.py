@@ -3,7 +3,7 @@
     python train/ppo_residual.py                   # models/residual_ppo.zip (the default recipe)
     python train/ppo_residual.py --config hard --mixture none --base controller --init none \
         --actor-layers 0 --reward env --no-team-scaled --no-margin-clipped --gamma 0.99 \
-        --learning-rate 1e-3 --batch-size 4096 --critic-warmup 0 \
+        --learning-rate 1e-3 --batch-size 4096 --eval-freq 400000 --critic-warmup 0 \
         --total-timesteps 12000000                # models/residual_hard.zip (the first recipe)
 
 ## The default recipe (``train/ppo_recipe.py``)
