@@ -93,6 +93,7 @@ from cotransport_env.control.distributed import DistributedWrenchController  # n
 from cotransport_env.files import atomic_write, save_figure  # noqa: E402
 from train.common import (  # noqa: E402
     VALIDATION_SEED,
+    Episodes,
     UsageError,
     check_integers,
     cli,
@@ -395,6 +396,14 @@ def build_model(args: Args, env: object, run_dir: Path, base: IntegralGains | No
     freeze_actor_biases(model.policy)
     model.residual_base = base_record(base, args.features, **switches(args))  # in every zip
     return model
+
+
+def validation_score(ep: Episodes) -> tuple[float, float]:
+    """Mean whole-episode RMS and mean score ``(whole + last-half RMS) / 2`` of |e_p| (m), a
+    terminated episode counted at the tube radius after its end (``Episodes.metrics``)."""
+    m = ep.metrics()
+    whole, steady = m["rms_pos"], m["ss_rms_pos"]
+    return float(np.mean(whole)), float(np.mean((whole + steady) / 2))
 
 
 def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
