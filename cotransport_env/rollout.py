@@ -19,8 +19,8 @@ Policy calling convention (the project's documented one, ``cotransport_env.contr
 ``bind`` is the privileged hook, for references that are not policies of the environment's
 no-communication setting (``baselines.centralised``): ``sim`` is the batch's
 :class:`~cotransport_env.sim.simulator.TransportSim` just after its reset, and the policy may
-read its public record ``sim.data`` (:class:`~cotransport_env.sim.simulator.SimData`: true
-attachments, mass, mixing) and ``sim.params`` (:class:`~cotransport_env.sim.simulator.SimParams`),
+read its public record ``sim.data`` (:class:`~cotransport_env.sim.record.SimData`: true
+attachments, mass, mixing) and ``sim.params`` (:class:`~cotransport_env.sim.record.SimParams`),
 never write them.  A decentralised policy has no ``bind`` and never sees the simulator.
 
 The batch runs in thrust mode (``env.action_mode`` is overridden), so episode ``k`` evolves as
@@ -64,8 +64,10 @@ class Episodes:
             ``m g / 4N``.
         fallbacks: (K, T) robots whose allocation (14) fell back that step (0 if unknown).
         fallbacks_known: False when the policy gave no fallback flags (``act`` only).
-        terminated: (K,) bool; reason: (K,) termination name or "" (``envs.task.TERMINATIONS``).
+        terminated: (K,) bool; reason: (K,) termination name or "" (``envs.outcome.TERMINATIONS``).
         steps: (K,) int, control steps flown before the end (T if not terminated).
+        returns: (K,) the episode's return: the sum of the env's rewards over the steps flown
+            (``envs.task``; thrust mode, whatever the policy).
         position, reference: (K, T, 3) m, true and desired position (inertial, z down), or None
             (only with ``record=True``).
         euler: (K, T, 3) rad, true ZYX Euler angles (phi, theta, psi), or None.
@@ -84,6 +86,7 @@ class Episodes:
     terminated: np.ndarray
     reason: np.ndarray
     steps: np.ndarray
+    returns: np.ndarray
     position: np.ndarray | None
     reference: np.ndarray | None
     euler: np.ndarray | None
@@ -156,7 +159,7 @@ def run_episodes(cfg: Config, policy: object, seeds: Sequence[int], steps: int |
     rec = {k: np.full((K, T), np.nan) for k in ("pos_error", "att_error", "effort", "fallbacks")}
     states = {k: np.full((K, T, 3), np.nan) for k in ("position", "reference", "euler")} \
         if record else {}
-    alive, steps_flown = np.ones(K, bool), np.full(K, T)
+    alive, steps_flown, returns = np.ones(K, bool), np.full(K, T), np.zeros(K)
     reason = np.full(K, "", dtype=object)
     start = time.perf_counter()
     for t in range(T):
@@ -169,6 +172,7 @@ def run_episodes(cfg: Config, policy: object, seeds: Sequence[int], steps: int |
         res = task.step(action.reshape(K, N, 4))
         obs = res.obs
         a = alive
+        returns[a] += res.reward[a]
         rec["pos_error"][a, t] = np.linalg.norm(res.e_p[a], axis=-1)
         rec["att_error"][a, t] = np.linalg.norm(res.e_R[a], axis=-1)
         rec["effort"][a, t] = np.sqrt(np.mean((res.thrust[a] - hover) ** 2, axis=(1, 2)))
@@ -188,6 +192,7 @@ def run_episodes(cfg: Config, policy: object, seeds: Sequence[int], steps: int |
     wall = time.perf_counter() - start
     return Episodes(seeds=seeds, time=cfg.sim.control_dt * np.arange(1, T + 1), **rec,
                     fallbacks_known=known, terminated=~alive, reason=reason, steps=steps_flown,
+                    returns=returns,
                     position=states.get("position"), reference=states.get("reference"),
                     euler=states.get("euler"), wall_time=wall,
                     tube_radius=float(cfg.env.tube_radius))
@@ -247,3 +252,39 @@ def fly(cfg: Config, policy: ThrustPolicy | object, seed: int = 0, steps: int | 
     if not (hasattr(policy, "thrusts_and_fallback") or hasattr(policy, "act")):
         policy = _Callable(policy)
     return trace(run_episodes(cfg, policy, [seed], steps, trajectory, record=True))
+
+
+def render_flight(cfg: Config, policy: object, seed: int = 0, every: int = 25,
+                  steps: int | None = None, size: tuple[int, int] = (360, 360),
+                  title: str | None = None) -> list[np.ndarray]:
+    """Frames of one episode flown by :func:`run_episodes`, drawn by
+    :class:`~cotransport_env.envs.render.TransportRenderer`.
+
+    Args:
+        cfg: scenario config; policy: any policy of the runner's convention.
+        seed: episode seed; every: draw every ``every`` control steps (from step 0).
+        steps: control steps (default ``cfg.sim.max_steps``); size: pixels (width, height).
+        title: figure title (e.g. the policy name).
+
+    Returns:
+        RGB images (H, W, 3) uint8, one per drawn step, until the episode ends.
+    """
+    from cotransport_env.envs.render import TransportRenderer  # matplotlib only if asked
+
+    frames: list[np.ndarray] = []
+    trail: list[np.ndarray] = []
+    state: dict = {}
+
+    def draw(task: object, t: int) -> None:
+        if not state:
+            state["renderer"] = TransportRenderer(task.sim, size=size, title=title)
+        trail.append(task.sim.state.position[0].copy())
+        if t % every == 0:
+            frames.append(state["renderer"].draw(np.asarray(trail)))
+
+    try:
+        run_episodes(cfg, policy, [seed], steps, on_step=draw)
+    finally:
+        if state:
+            state["renderer"].close()
+    return frames

@@ -13,7 +13,7 @@ from baselines.model_file import FEATURE_DIM  # noqa: E402
 from baselines.residual import ResidualPolicy, load_actor, policy_actor  # noqa: E402
 from cotransport_env.config import load_config  # noqa: E402
 from cotransport_env.rollout import run_episodes  # noqa: E402
-from train import ppo_recipe, ppo_residual  # noqa: E402
+from train import ppo_options, ppo_recipe, ppo_residual, ppo_run  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 ARS = ROOT / "models" / "residual.npz"
@@ -64,13 +64,13 @@ def test_default_recipe_starts_exactly_at_the_ars_residual(scenario, tmp_path):
     """At initialisation the default actor's thrusts are the shipped ARS residual's, both
     through ResidualPolicy (evaluation) and through the training env's step (training), on
     a saturated team (N = 6: the margin clip acts) and the paper's team."""
-    args = ppo_residual.parse_args(["--mixture", "none", "--n-steps", "4", "--batch-size", "32",
-                                    "--num-envs", "1"])
+    args = ppo_options.parse_args(["--mixture", "none", "--n-steps", "4", "--batch-size", "32",
+                                   "--num-envs", "1"])
     cfg = load_config(scenario) if scenario != "n6" else \
         load_config("paper_robust", **{"attachments.num_quadrotors": 6})
-    base = ppo_residual.base_gains(args.base)
-    env = ppo_residual.run_env(args, ppo_residual.resolve_config(args), 0, base, None)
-    model = ppo_residual.build_model(args, env, tmp_path, base)
+    base = ppo_run.base_gains(args.base)
+    env = ppo_run.run_env(args, ppo_run.resolve_config(args), 0, base, None)
+    model = ppo_run.build_model(args, env, tmp_path, base)
     ppo = ResidualPolicy(policy_actor(model.policy), cfg, base=base, features="own",
                          team_scaled=True, margin_clipped=True)
     ars = ResidualPolicy.load(ARS, cfg)
@@ -90,7 +90,7 @@ def test_training_env_applies_the_residual_as_the_policy_does():
     from train.scenario_mix import base_residual_vec_env
 
     cfg = load_config("paper_robust", **{"attachments.num_quadrotors": 6})
-    base = ppo_residual.base_gains("integral_tuned")
+    base = ppo_run.base_gains("integral_tuned")
     actor = load_actor(ARS)
     ref = ResidualPolicy(actor, cfg, base=base, team_scaled=True, margin_clipped=True)
     ref.reset()

@@ -14,7 +14,7 @@ import pytest
 
 import cotransport_env
 from cotransport_env.control.policy import Policy
-from train import rllib_ppo
+from train import rllib_options, rllib_ppo, rllib_run
 from train.common import UsageError
 
 TINY = ["--config", "paper_robust", "--max-cycles", "40", "--train-batch-size", "200",
@@ -22,8 +22,15 @@ TINY = ["--config", "paper_robust", "--max-cycles", "40", "--train-batch-size", 
         "1", "--seed", "3"]
 
 
+def test_action_mode_is_a_choice_of_the_parser(capsys):
+    with pytest.raises(SystemExit) as stop:
+        rllib_options.parse_args(["--action-mode", "torque"])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and err.count("\n") == 1
+    assert "--action-mode: invalid choice: 'torque' (choose from 'residual', 'thrust')" in err
+
+
 @pytest.mark.parametrize("flag, value, allowed", [
-    ("--action-mode", "torque", "residual, thrust"),
     ("--num-env-runners", "-1", "integer >= 0"),
     ("--train-batch-size", "0", "integer >= 1"),
     ("--hidden", "x", "integers >= 1"),
@@ -31,7 +38,7 @@ TINY = ["--config", "paper_robust", "--max-cycles", "40", "--train-batch-size", 
 ])
 def test_bad_flags_are_refused_by_name(flag, value, allowed):
     with pytest.raises(UsageError, match=f"{flag} .*allowed: .*{allowed}"):
-        rllib_ppo.parse_args([flag, value])
+        rllib_options.parse_args([flag, value])
 
 
 @pytest.fixture(scope="module")
@@ -49,6 +56,24 @@ def run(tmp_path_factory):
 def _progress(run_dir):
     with open(run_dir / "progress.csv") as f:
         return list(csv.DictReader(f))
+
+
+@pytest.mark.slow
+def test_validation_scalars_at_each_checkpoint(run):
+    """``train.scalars`` in ``<run>/tb`` at the env steps of each checkpoint (every
+    iteration here), read back with TensorBoard's reader (before the resume adds more)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from train.scalars import TAGS
+
+    acc = EventAccumulator(str(run / "tb"))
+    acc.Reload()
+    assert set(TAGS) <= set(acc.Tags()["scalars"])
+    steps = [int(r["env_steps"]) for r in _progress(run)][:2]
+    for tag in TAGS:
+        assert [e.step for e in acc.Scalars(tag)][:2] == steps
+        assert all(np.isfinite(e.value) for e in acc.Scalars(tag))
+    assert all(e.value in (0.0, 1.0) for e in acc.Scalars("validation/success"))
 
 
 @pytest.mark.slow
@@ -78,7 +103,7 @@ def test_two_iterations_checkpoint_and_resume(run):
 def test_policy_flies_as_the_envs_residual_mode(run):
     """The adapter's thrust-mode actions reproduce, step for step, the env's own residual mode
     driven by the module's raw actions (two environments, one seed)."""
-    policy = rllib_ppo.RLlibPolicy.load(run)
+    policy = rllib_run.RLlibPolicy.load(run)
     assert isinstance(policy, Policy) and policy.action_mode == "residual"
     residual = cotransport_env.parallel_env("paper_robust", action_mode="residual")
     thrust = cotransport_env.parallel_env("paper_robust", action_mode="thrust")
@@ -98,11 +123,11 @@ def test_policy_flies_as_the_envs_residual_mode(run):
 
 
 def test_sweep_trials_are_ppo_residual_command_lines():
-    from train import ppo_residual, sweep
+    from train import ppo_options, sweep
 
     args = sweep.parse_args(["--seeds", "4", "--learning-rate", "2e-4", "--total-timesteps", "64"])
     assert (args.seeds, args.learning_rate) == ([4], [2e-4])
-    parsed = ppo_residual.parse_args(sweep.trial_argv(args, 4, 2e-4, "somewhere"))
+    parsed = ppo_options.parse_args(sweep.trial_argv(args, 4, 2e-4, "somewhere"))
     assert (parsed.seed, parsed.learning_rate, parsed.total_timesteps, parsed.run_dir) == \
         (4, 2e-4, 64, "somewhere")
     with pytest.raises(UsageError, match="--learning-rate .*allowed: floats > 0"):
@@ -136,7 +161,7 @@ def test_policy_runs_in_the_evaluation_suite(run):
     from train.suite import evaluate_suite, scenario_suite
 
     policies = {"controller": DistributedWrenchController.from_config,
-                "rllib": lambda cfg: rllib_ppo.RLlibPolicy.load(run, cfg)}
+                "rllib": lambda cfg: rllib_run.RLlibPolicy.load(run, cfg)}
     results, runs = evaluate_suite(scenario_suite(["paper_robust"], episodes=2), policies,
                                    steps=50, baselines=("controller",), progress=False)
     summary = results["paper_robust"]["summary"]
@@ -190,11 +215,11 @@ def test_evaluate_without_ray_names_the_venv_and_extra(tmp_path, capsys):
     if importlib.util.find_spec("ray") is not None:
         pytest.skip("Ray is installed here")
     run_dir = tmp_path / "run"
-    rllib_ppo.module_dir(run_dir).mkdir(parents=True)
+    rllib_run.module_dir(run_dir).mkdir(parents=True)
     (run_dir / "args.json").write_text('{"config": "paper_8quad", "action_mode": "thrust"}')
     err = _eval_rllib(run_dir, tmp_path / "o", capsys)
     assert f"the RLlib run {run_dir} needs Ray RLlib" in err
-    assert rllib_ppo.RLLIB_SETUP in err
+    assert rllib_options.RLLIB_SETUP in err
     assert ('python -m venv .venv-rllib && . .venv-rllib/bin/activate && pip install -c '
             'constraints-rllib.txt -e ".[rllib,train]"') in err
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()

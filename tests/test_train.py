@@ -11,10 +11,12 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from cotransport_env.files import atomic_write  # noqa: E402
-from train import evaluate, ppo_residual  # noqa: E402
+from cotransport_env.metrics import t_interval  # noqa: E402
+from train import evaluate, ppo_residual, ppo_run  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = ["--config", "hard", "--mixture", "none", "--num-envs", "2", "--n-steps", "64", "--batch-size", "256", "--n-epochs", "2",
+SMALL = ["--config", "hard", "--mixture", "none", "--num-envs", "2", "--n-steps", "64",
+         "--batch-size", "256", "--n-epochs", "2",
          "--eval-freq", "2000", "--eval-episodes", "1", "--eval-steps", "40",
          "--no-progress-bar"]
 
@@ -54,7 +56,7 @@ def test_ctrl_c_saves_last_and_exits_130(tmp_path, monkeypatch):
                 raise KeyboardInterrupt
             return True
 
-    monkeypatch.setattr(ppo_residual, "validation_callback", lambda *a: Interrupt())
+    monkeypatch.setattr(ppo_run, "validation_callback", lambda *a: Interrupt())
     run = tmp_path / "run"
     with pytest.raises(SystemExit) as stop:
         ppo_residual.main(["--total-timesteps", "100000", "--run-dir", str(run)] + SMALL)
@@ -83,7 +85,7 @@ def test_interrupted_save_keeps_the_previous_checkpoint(tmp_path):
 
 
 def test_confidence_interval():
-    m, lo, hi = evaluate.interval(np.array([1.0, 2.0, 3.0, 4.0]))
+    m, lo, hi = t_interval(np.array([1.0, 2.0, 3.0, 4.0]))
     assert m == 2.5 and lo < m < hi and np.isclose(hi - m, 3.182446 * np.std([1, 2, 3, 4],
                                                                               ddof=1) / 2)
 

@@ -16,11 +16,12 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from cotransport_env.config import ConfigError  # noqa: E402
-from train import ppo_residual, run_folder  # noqa: E402
+from train import ppo_options, ppo_residual, run_folder  # noqa: E402
 from train.common import UsageError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = ["--config", "hard", "--mixture", "none", "--num-envs", "2", "--n-steps", "64", "--batch-size", "256", "--n-epochs", "2",
+SMALL = ["--config", "hard", "--mixture", "none", "--num-envs", "2", "--n-steps", "64",
+         "--batch-size", "256", "--n-epochs", "2",
          "--eval-freq", "1000", "--eval-episodes", "1", "--eval-steps", "40",
          "--no-progress-bar"]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))
@@ -76,7 +77,7 @@ def _train_until_validated(run, rows):
 
 
 @pytest.mark.parametrize("signum, status", [
-    (signal.SIGTERM, 143),
+    pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow),
     pytest.param(signal.SIGINT, 130, marks=pytest.mark.slow),
     pytest.param(signal.SIGKILL, -signal.SIGKILL, marks=pytest.mark.slow),
 ])
@@ -133,7 +134,9 @@ def test_existing_run_dir_needs_resume_or_overwrite(run_copy):
     new = _state(run_copy)["num_timesteps"]
     assert new < 2500  # a new run, not the old one continued
     assert max(r[0] for r in _curve(run_copy)) <= new  # none of the old run's rows
-    assert len(list((run_copy / "tb").iterdir())) == 1
+    tb = list((run_copy / "tb").iterdir())  # the new run's only: SB3's folder and our scalars
+    assert len([p for p in tb if p.is_dir()]) == 1
+    assert len([p for p in tb if p.name.startswith("events.out.tfevents")]) == 1
 
 
 @pytest.mark.parametrize("option, match", [
@@ -211,15 +214,15 @@ def test_cli_error_is_one_line(tmp_path):
 
 
 def test_given_options():
-    assert ppo_residual.given_options(["--num-envs", "2", "--no-progress-bar", "--override",
+    assert ppo_options.given_options(["--num-envs", "2", "--no-progress-bar", "--override",
                                        "a=1"]) == {"num_envs", "progress_bar", "override"}
-    assert ppo_residual.given_options([]) == set()
+    assert ppo_options.given_options([]) == set()
 
 
 @pytest.mark.parametrize("value", ["1.5", "two"])
 def test_a_non_integer_num_envs_is_one_line(value, capsys):
     with pytest.raises(SystemExit) as stop:
-        ppo_residual.parse_args(["--num-envs", value])
+        ppo_options.parse_args(["--num-envs", value])
     assert stop.value.code == 2
     assert capsys.readouterr().err.splitlines() == [
         f"{Path(sys.argv[0]).name}: error: argument --num-envs: invalid int value: '{value}' "

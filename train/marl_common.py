@@ -30,10 +30,10 @@ from cotransport_env.config import Config
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.control.observation import OBS_DIM
 from cotransport_env.control.policy import AgentObs, act_per_agent, thrust_to_action
+from train.marl_options import MODES
 from train.state_checks import check_adam_state, check_tensor, check_tensors, one_line
 
 FORMAT = "cotransport-marl-1"
-MODES = ("thrust", "residual")
 ALGOS = ("ippo", "mappo")
 RECORD_KEYS = ("format", "algo", "mode", "hidden", "actor", "obs_mean", "obs_var")
 CENTRAL_DIM = 31
@@ -60,7 +60,7 @@ def central_state(task: object) -> np.ndarray:
     e_p, e_R = sim.tracking_errors()
     ref = sim.reference_now()
     clock = sim.steps[:, None] / task.cfg.sim.max_steps
-    out = np.concatenate([x, e_p, x[:, 3:6] - ref.velocity, e_R, ref.acc, clock], 1)
+    out = np.concatenate([x, e_p, sim.state.velocity - ref.velocity, e_R, ref.acc, clock], 1)
     return np.nan_to_num(out.astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0)
 
 
@@ -163,6 +163,33 @@ class ValueNet(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:  # noqa: D102
         return self.net(x).squeeze(-1)
+
+
+class OwnObservationCritic(nn.Module):
+    """IPPO's critic ``V(o_i)``: one network applied to every robot's own normalised
+    observation."""
+
+    def __init__(self, hidden: int = 64):
+        super().__init__()
+        self.value = ValueNet(OBS_DIM, hidden)
+
+    def forward(self, obs: torch.Tensor, central: torch.Tensor) -> torch.Tensor:
+        """Values (..., N) of observations (..., N, OBS_DIM); ``central`` is not used."""
+        return self.value(obs)
+
+
+class CentralCritic(nn.Module):
+    """MAPPO's critic ``V(s)``: one value per copy from its normalised centralised state, for
+    every robot."""
+
+    def __init__(self, hidden: int = 64):
+        super().__init__()
+        self.value = ValueNet(CENTRAL_DIM, hidden)
+
+    def forward(self, obs: torch.Tensor, central: torch.Tensor) -> torch.Tensor:
+        """Values (..., N) for observations (..., N, OBS_DIM) (only their shape is used) and
+        centralised states (..., CENTRAL_DIM)."""
+        return self.value(central)[..., None].expand(obs.shape[:-1])
 
 
 def gae(rewards: np.ndarray, values: np.ndarray, next_values: np.ndarray, ended: np.ndarray,
@@ -366,3 +393,8 @@ class MarlPolicy:
         """Thrust-mode actions (..., 4) for observations (..., OBS_DIM), or ``{agent: action}``
         for ``{agent: observation}``."""
         return act_per_agent(self._act_rows, obs)
+
+
+if __name__ == "__main__":
+    raise SystemExit(f"{__file__}: a library module of train/, not a command (see "
+                     "train/__init__.py)")

@@ -123,9 +123,14 @@ def init_from_linear(policy: object, linear: np.ndarray, hidden: int, layers: in
 
 def relative_validation(whole: np.ndarray, steady: np.ndarray, whole_base: np.ndarray,
                         steady_base: np.ndarray, loss_aversion: float = 2.0) -> float:
-    """Mean ARS score (``train.ars_residual.relative_score``) of per-episode RMS errors
+    """Mean ARS score (``train.ars_run.relative_score``) of per-episode RMS errors
     against the base's on the same episodes; higher is better, 0 = the base."""
-    from train.ars_residual import relative_score
+    from train.ars_run import relative_score
 
     return float(np.mean(relative_score(whole, steady, whole_base, steady_base,
                                         loss_aversion)))
+
+
+if __name__ == "__main__":
+    raise SystemExit(f"{__file__}: a library module of train/, not a command (see "
+                     "train/__init__.py)")

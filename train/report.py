@@ -14,8 +14,6 @@ from cotransport_env.files import save_figure, text_file
 from train.readme_table import rate
 from train.suite import CellRun
 
-UNITS = {"rms_pos": 1e3, "ss_rms_pos": 1e3, "max_pos": 1e3}  # m -> mm in the table
-
 
 def _ci(s: dict, scale: float = 1.0, sign: str = "") -> str:
     """``mean [lo, hi]`` to 3 digits; the mean alone when the interval has no width."""
@@ -144,3 +142,8 @@ def plot_errors(cell: str, runs: dict[str, CellRun], path: Path) -> None:
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
     plt.close(fig)
+
+
+if __name__ == "__main__":
+    raise SystemExit(f"{__file__}: a library module of train/, not a command (see "
+                     "train/__init__.py)")

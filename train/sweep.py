@@ -18,7 +18,7 @@ Writes into ``--out`` (default ``runs/sweep_<YYYYmmdd-HHMMSS>``): Ray Tune's exp
 (``tune/``, one trial folder each, holding its ``ppo_residual`` run folder ``run/``) and the
 table: ``results.csv`` and ``table.txt`` (printed too), one row per trial: seed, learning
 rate, final and best validation RMS position error of the residual policy and of the
-controller alone (m), robot-steps and wall time.
+controller alone (m), robot-steps, wall time and the Ray node id the trial ran on.
 """
 
 from __future__ import annotations
@@ -26,22 +26,17 @@ from __future__ import annotations
 import csv
 import io
 import math
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from cotransport_env.files import write_text
-from train.common import UsageError, cli, dataclass_parser  # noqa: E402
-from train.run_folder import lock_run_dir, releases_run_locks  # noqa: E402
+from train.common import UsageError, cli, dataclass_parser
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_TRIAL = ["--num-envs", "2", "--n-steps", "64", "--batch-size", "256", "--n-epochs", "2",
               "--eval-episodes", "1", "--eval-steps", "200", "--no-progress-bar"]
 COLUMNS = ["trial", "seed", "learning_rate", "rms_pos_final_m", "rms_pos_best_m",
-           "rms_pos_controller_m", "timesteps", "wall_s", "run_dir"]
+           "rms_pos_controller_m", "timesteps", "wall_s", "node_id", "run_dir"]
 
 
 @dataclass
@@ -52,7 +47,8 @@ class Args:
     seeds: list[int] = field(default_factory=list)  # run seeds (default 0)
     learning_rate: list[float] = field(default_factory=list)  # grid (default 1e-3 3e-4)
     total_timesteps: int = 4096  # robot-steps per trial
-    trial_args: str = " ".join(TINY_TRIAL)  # other ppo_residual.py flags of every trial
+    trial_args: str = " ".join(TINY_TRIAL)  # other ppo_residual.py flags of every trial (its
+    # --override key=value among them)
     address: str | None = None  # Ray cluster to join ("auto", "HEAD_IP:6379"); default local
     cpus_per_trial: float = 1.0  # Ray CPUs reserved per trial
     out: str | None = None  # output folder (default runs/sweep_<time>)
@@ -110,8 +106,11 @@ def make_trainable(args: Args) -> object:
         run_dir = Path(tune.get_context().get_trial_dir()) / "run"
         t0 = time.perf_counter()
         ppo_residual.main(trial_argv(args, params["seed"], params["learning_rate"], run_dir))
+        import ray
+
         tune.report({**curve_summary(run_dir / "curve.csv"), "run_dir": str(run_dir),
-                     "wall_s": round(time.perf_counter() - t0, 1)})
+                     "wall_s": round(time.perf_counter() - t0, 1),
+                     "node_id": ray.get_runtime_context().get_node_id()})
 
     return trainable
 
@@ -119,25 +118,35 @@ def make_trainable(args: Args) -> object:
 def format_table(rows: list[dict]) -> str:
     """One line per trial, the columns of ``results.csv`` in mm where they are lengths."""
     head = (f"{'trial':<16} {'seed':>4} {'lr':>8} {'final mm':>9} {'best mm':>9} "
-            f"{'ctrl mm':>9} {'steps':>8} {'wall s':>7}")
+            f"{'ctrl mm':>9} {'steps':>8} {'wall s':>7} {'node':>8}")
     lines = [head, "-" * len(head)]
     for r in rows:
         lines.append(f"{r['trial']:<16} {r['seed']:>4} {r['learning_rate']:>8.1e} "
                      f"{1e3 * r['rms_pos_final_m']:>9.2f} {1e3 * r['rms_pos_best_m']:>9.2f} "
                      f"{1e3 * r['rms_pos_controller_m']:>9.2f} {r['timesteps']:>8} "
-                     f"{r['wall_s']:>7.1f}")
+                     f"{r['wall_s']:>7.1f} {r['node_id'][:8]:>8}")
     return "\n".join(lines)
 
 
-@releases_run_locks
 def main(argv: list[str] | None = None) -> list[dict]:
-    """Run the grid; write and print the table; return its rows."""
+    """Run the grid; write and print the table; return its rows.  The options are parsed
+    and checked before Ray and the numerical core are imported."""
     args = parse_args(argv)
-    from train import ppo_residual
+    from train import ppo_options
+    from train.run_folder import releases_run_locks
 
-    ppo_residual.parse_args(trial_argv(args, 0, 1e-3, Path("x")))  # bad trial flags fail here
+    ppo_options.parse_args(trial_argv(args, 0, 1e-3, Path("x")))  # bad trial flags fail here
+    return releases_run_locks(run_grid)(args)
+
+
+def run_grid(args: Args) -> list[dict]:
+    """The Tune grid of ``args``: written into ``--out`` (locked while it runs), printed, and
+    returned as rows."""
     import ray
     from ray import tune
+
+    from cotransport_env.files import write_text
+    from train.run_folder import lock_run_dir
 
     out = Path(args.out or f"runs/sweep_{time.strftime('%Y%m%d-%H%M%S')}").resolve()
     lock_run_dir(out, "--out")
@@ -171,5 +180,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
     return rows
 
 
+def console() -> None:
+    """The command: ``python train/sweep.py`` or its console script (``pyproject.toml``)."""
+    cli(main)
+
+
 if __name__ == "__main__":
-    cli(main, "sweep.py")
+    console()

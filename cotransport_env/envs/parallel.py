@@ -14,9 +14,11 @@ thrusts.  The layout table is in ``cotransport_env.control.observation`` (``OBS_
 ``cotransport_env.control.observation.split_observation(obs)`` returns named parts.
 
 ## State space (centralised critics)
-``state()``: ``Box(-inf, inf, (18,), float64)``, the true payload state
+``state()``: ``Box(-inf, inf, (18,), float32)``, the true payload state
 ``[position(3) m, velocity(3) m/s, R row-major(9), body angular velocity(3) rad/s]``, inertial
-frame z down (``RigidState.to_vector``).
+frame z down (``RigidState.to_vector``), in float32 like the observations, since critics take
+both in one dtype (a finite state beyond float32's range reads as inf).  The exact float64
+state is ``env.sim.state.to_vector()[0]``; either is accepted as ``options={"state": x}``.
 
 ## Action space
 ``Box(-1, 1, (4,), float32)`` per agent, one entry per rotor of that robot (values outside are
@@ -51,10 +53,12 @@ build a fixed spec from the reset infos (``INFO_KEYS``):
 | ``fallback``          | bool         | residual mode: the allocation fell back to least      |
 |                       |              | squares; thrust mode and at reset: False              |
 | ``nonfinite_replaced``| int          | entries of this action replaced by 0 (reset: 0)       |
-| ``reward_<term>``     | float        | per term of ``task.REWARD_TERMS`` (``reward_alive``,  |
-|                       |              | ..., ``reward_termination``); sum = reward (reset: 0) |
-| ``terminated_<name>`` | bool         | per name of ``task.TERMINATIONS`` (``terminated_tube``|
-|                       |              | ...): True for the first reason that ended the episode|
+| ``reward_<term>``     | float        | per term of ``outcome.REWARD_TERMS``                  |
+|                       |              | (``reward_alive``, ..., ``reward_termination``);      |
+|                       |              | sum = reward (reset: 0)                               |
+| ``terminated_<name>`` | bool         | per name of ``outcome.TERMINATIONS``                  |
+|                       |              | (``terminated_tube``, ...): True for the first reason |
+|                       |              | that ended the episode                                |
 
 ## Arguments of ``parallel_env(config="paper_8quad", render_mode=None, **overrides)``
 | argument      | meaning                                                                 |
@@ -120,8 +124,9 @@ from cotransport_env.envs.checks import (
     nonfinite_message,
     real_array,
 )
-from cotransport_env.envs.step import task_step
-from cotransport_env.envs.task import REWARD_TERMS, TERMINATIONS, StepResult, TransportTask
+from cotransport_env.envs.outcome import REWARD_TERMS, TERMINATIONS
+from cotransport_env.envs.step import StepResult, task_step
+from cotransport_env.envs.task import TransportTask
 from cotransport_env.jit import is_cached
 
 __all__ = ["ACTION_EXPECTED", "INFO_KEYS", "RESET_OPTIONS", "TERMINATION_FLAGS",
@@ -191,7 +196,7 @@ class CoTransportParallelEnv(ParallelEnv):
                                    for a in self.possible_agents}
         self.action_spaces = {a: spaces.Box(-1.0, 1.0, (4,), np.float32)
                               for a in self.possible_agents}
-        self.state_space = spaces.Box(-np.inf, np.inf, (18,), np.float64)
+        self.state_space = spaces.Box(-np.inf, np.inf, (18,), np.float32)
         self._rng = np.random.default_rng()
         self._renderers: dict[str, object] = {}
         self._trail: list[np.ndarray] = []
@@ -250,7 +255,7 @@ class CoTransportParallelEnv(ParallelEnv):
         stacked, replaced = self._stack_actions(actions)
         res = self._task.step(stacked[None])
         self.last_result = res
-        self._trail.append(self._task.sim.x[0, 0:3].copy())  # the payload position
+        self._trail.append(self._task.sim.state.position[0].copy())
         agents = self.agents
         reward, term, trunc = res.reward.item(0), res.terminated.item(0), res.truncated.item(0)
         obs = dict(zip(agents, res.obs[0], strict=True))
@@ -321,8 +326,9 @@ class CoTransportParallelEnv(ParallelEnv):
         return a
 
     def state(self) -> np.ndarray:
-        """The true payload state, float64 (18,) (see the module docstring)."""
-        return self._task.sim.state.to_vector()[0].copy()
+        """The true payload state, float32 (18,) (see the module docstring)."""
+        with np.errstate(over="ignore"):
+            return self._task.sim.x[0].astype(np.float32)
 
     def render(self, mode: str | None = None) -> np.ndarray | None:
         """An RGB uint8 image (``"rgb_array"``), a window update (``"human"``) or None.

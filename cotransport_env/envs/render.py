@@ -1,4 +1,9 @@
-"""Pictures and videos of a flight: matplotlib 3D (Agg off-screen), GIFs through imageio.
+"""Pictures and videos of a flight, GIFs through imageio.
+
+``TransportRenderer`` (what ``render()`` uses) is the fast 2D rasteriser of ``envs.raster``
+(120-165 frames/s of one core at 480 x 480, ``benchmarks/bench_render.py``);
+:class:`MatplotlibRenderer` draws the same scene with matplotlib 3D (Agg off-screen; 20-25x
+slower), kept for figures that need matplotlib's axes.
 
 The plot shows altitude up: the inertial frame is z down, so the vertical axis is ``-z``.
 Drawn: the payload outline (the attachment polygon), each quadrotor as a cross of its rotor
@@ -13,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cotransport_env.envs.raster import RasterRenderer
 from cotransport_env.obstacles import config_corners
 from cotransport_env.physics.geometry import rotor_geometry
 
@@ -40,7 +46,10 @@ def draw_boxes(ax: object, corners: np.ndarray) -> None:
                                              edgecolor="0.3", linewidth=0.5))
 
 
-class TransportRenderer:
+TransportRenderer = RasterRenderer
+
+
+class MatplotlibRenderer:
     """Draws one environment of a ``TransportSim`` (index ``env_index``).
 
     Args:
@@ -161,40 +170,3 @@ def record_episode(env: object, policy: Callable[[dict], dict], path: str | Path
     else:
         imageio.mimsave(path, frames, fps=fps)
     return len(frames)
-
-
-def render_flight(cfg: object, policy: object, seed: int = 0, every: int = 25,
-                  steps: int | None = None, size: tuple[int, int] = (360, 360),
-                  title: str | None = None) -> list[np.ndarray]:
-    """Frames of one episode flown by the episode runner (``rollout.run_episodes``).
-
-    Args:
-        cfg: scenario config; policy: any policy of the runner's convention.
-        seed: episode seed; every: draw every ``every`` control steps (from step 0).
-        steps: control steps (default ``cfg.sim.max_steps``); size: pixels (width, height).
-        title: figure title (e.g. the policy name).
-
-    Returns:
-        RGB images (H, W, 3) uint8, one per drawn step, until the episode ends.
-    """
-    from cotransport_env.rollout import run_episodes
-
-    frames: list[np.ndarray] = []
-    trail: list[np.ndarray] = []
-    state: dict = {}
-
-    def draw(task: object, t: int) -> None:
-        if not state:
-            state["renderer"] = TransportRenderer(task.sim, size=size)
-            if title:
-                state["renderer"].fig.suptitle(title)
-        trail.append(task.sim.state.position[0].copy())
-        if t % every == 0:
-            frames.append(state["renderer"].draw(np.asarray(trail)))
-
-    try:
-        run_episodes(cfg, policy, [seed], steps, on_step=draw)
-    finally:
-        if state:
-            state["renderer"].close()
-    return frames

@@ -275,19 +275,48 @@ def random_course(seed: int, duration: float, scale: float = 1.0, period: float 
     return traj.time_scaled(slow) if slow > 1.0 else traj
 
 
+
+RANDOM_WAYPOINT_GAP = 1.0  # m, smallest distance between consecutive random waypoints
+
+
+def random_waypoints(seed: int) -> np.ndarray:
+    """A seeded random waypoint course for Algorithm 1, drawn from ``default_rng(seed)``.
+
+    5 to 8 waypoints (drawn), uniform in a box of side ``L`` (drawn uniform in 10-20 m) in x
+    and y and ``L / 4`` in altitude above 1 m (m, inertial, z down), consecutive ones at least
+    :data:`RANDOM_WAYPOINT_GAP` apart (redrawn otherwise).
+
+    Returns:
+        Shape (n, 3), n in 5..8.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed = {seed!r} is invalid; allowed: an integer >= 0")
+    rng = np.random.default_rng(int(seed))
+    n, side = int(rng.integers(5, 9)), float(rng.uniform(10.0, 20.0))
+    box = np.array([side, side, side / 4])
+    points = [rng.uniform(0.0, 1.0, 3) * box]
+    while len(points) < n:
+        p = rng.uniform(0.0, 1.0, 3) * box
+        if np.linalg.norm(p - points[-1]) >= RANDOM_WAYPOINT_GAP:
+            points.append(p)
+    w = np.array(points)
+    w[:, 2] = -1.0 - w[:, 2]
+    return w
+
 # ---------------------------------------------------------------------------------------------
 # Stored waypoint courses.  The paper's waypoints came from FMT* and are not published: these are
 # our choices (inertial, z down, m), flown as min-snap trajectories (eq. 34).  The optimised
 # durations are Algorithm 1's output (open loop, Fig. 5-7 bounds, m = 2 kg,
-# J = diag(0.17, 0.17, 0.34), default budget) rounded up to 0.1 ms and re-checked by
-# tests/test_optimize.py.
+# J = diag(0.17, 0.17, 0.34), default budget) to 10 digits; tests/test_optimize.py checks that
+# Algorithm 1 still returns them (FIG5) and that they meet the bounds.
 
 FIG5_WAYPOINTS = np.array([
     [0.0, 0.0, -2.0], [2.0, 1.0, -2.5], [4.0, 0.0, -3.0],
     [5.0, -2.0, -2.5], [3.0, -3.0, -2.0], [1.0, -2.0, -2.0],
 ])  # six waypoints of the Fig. 5-7 style example
 FIG5_HANDPICKED_DURATIONS = np.full(5, 4.0)  # s, snap-only with hand-picked times (violates)
-FIG5_DURATIONS = np.array([4.2919, 4.2192, 1.1498, 11.0929, 3.8094])  # s, Algorithm 1, T_max 10
+FIG5_DURATIONS = np.array([4.727776759, 2.025026906, 2.601683783, 2.249450734,
+                           4.479040644])  # s, 16.08 s in all: Algorithm 1, T_max 10
 
 # The Fig. 10 setting (planning.fig10_course: a corridor between two walls at x 3-7 m, then a
 # wall at x 10-10.3 m to pass under, altitudes 1.6-4.5 m), planned offline by planning.plan
