@@ -81,6 +81,7 @@ def _choices() -> dict:
 
     return {("ppo_residual", "--base"): ppo_options.BASES,
             ("ppo_residual", "--features"): FEATURE_KINDS,
+            ("ppo_residual", "--reward"): ppo_options.REWARDS,
             ("ars_residual", "--features"): FEATURE_KINDS,
             ("ippo", "--mode"): MODES, ("mappo", "--mode"): MODES,
             ("rllib_ppo", "--action-mode"): rllib_options.ACTION_MODES}

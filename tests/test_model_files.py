@@ -113,7 +113,8 @@ def test_ppo_resume_refuses_a_payload_in_last_zip_and_a_pickled_normaliser(tmp_p
     from train import ppo_residual
 
     run = tmp_path / "run"
-    small = ["--num-envs", "1", "--n-steps", "32", "--batch-size", "32", "--n-epochs", "1",
+    small = ["--config", "hard", "--mixture", "none", "--num-envs", "1", "--n-steps", "32",
+             "--batch-size", "32", "--n-epochs", "1",
              "--eval-freq", "1000", "--eval-episodes", "1", "--eval-steps", "10",
              "--no-progress-bar"]
     ppo_residual.main(["--total-timesteps", "40", "--run-dir", str(run)] + small)
@@ -138,7 +139,8 @@ def test_ppo_resume_refuses_a_payload_in_last_zip_and_a_pickled_normaliser(tmp_p
     assert json.loads((run / "state.json").read_text())["num_timesteps"] >= 80
 
 
-@pytest.mark.parametrize("name", ["residual", "residual_hard", "residual_ppo_gated"])
+@pytest.mark.parametrize("name", ["residual", "residual_hard", "residual_ppo_gated",
+                                  "residual_ppo"])
 def test_shipped_policy_files_equal_their_sb3_zips(name):
     """The ``.npz`` actor against SB3's own torch forward pass of the zip (an independent
     implementation), on random features; the records agree."""

@@ -15,6 +15,10 @@ from cotransport_env.rollout import run_episodes
 from train.common import VALIDATION_SEED
 from train.scalars import TAGS
 
+PLAIN = ["--mixture", "none", "--base", "controller", "--init", "none", "--actor-layers", "0",
+         "--reward", "env", "--no-team-scaled", "--no-margin-clipped"]
+"""``train/ppo_residual.py``'s plain recipe: the residual on the controller alone, zero start."""
+
 pytest.importorskip("torch")
 pytest.importorskip("tensorboard")
 
@@ -63,7 +67,7 @@ def test_ppo_writes_the_scalars_of_its_curve(tmp_path, capsys):
     ppo_residual.main(["--config", "paper_robust", "--total-timesteps", "3000", "--run-dir",
                        str(run), "--num-envs", "2", "--n-steps", "64", "--batch-size", "256",
                        "--n-epochs", "1", "--eval-episodes", "1", "--eval-steps", "20",
-                       "--no-progress-bar", "--override", "payload.mass=2.1"])
+                       "--no-progress-bar", "--override", "payload.mass=2.1"] + PLAIN)
     out = capsys.readouterr().out
     assert ("--total-timesteps 3000 robot-steps: 3 rollouts of 1024 robot-steps (64 control "
             "steps x 16 robots)") in out and "3072 robot-steps in total" in out
@@ -149,6 +153,18 @@ def test_ars_applies_overrides_to_every_scenario_and_cell():
     assert len(mixture.configs) > 1 and mixture.validation
     assert {c.payload.mass for c in mixture.configs + mixture.validation} == {1.8}
     assert {c.env.action_mode for c in mixture.configs} == {"thrust"}  # the rest is kept
+
+
+def test_ppo_applies_overrides_to_every_scenario_and_cell():
+    """The default recipe trains on a mixture: ``--override`` reaches its every entry and
+    validation cell (not only ``--config``, the first cell)."""
+    from train import ppo_options, ppo_run
+
+    args = ppo_options.parse_args(["--override", "payload.mass=1.8"])
+    mixture = ppo_run.run_mixture(args)
+    assert len(mixture.configs) > 1 and mixture.validation
+    assert {c.payload.mass for c in mixture.configs + mixture.validation} == {1.8}
+    assert ppo_run.run_mixture(ppo_options.parse_args(["--mixture", "none"])) is None
 
 
 def test_rllib_env_config_carries_overrides():

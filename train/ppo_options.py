@@ -24,8 +24,8 @@ from train.common import (
 class Args:
     """Command-line arguments (``--total-timesteps`` etc.)."""
 
-    config: str = "hard"  # scenario name in configs/ or a YAML path
-    total_timesteps: int = 12_000_000  # robot-steps in total: one control step of the batch is
+    config: str = "paper_robust"  # scenario name in configs/ or a YAML path
+    total_timesteps: int = 1_200_000  # robot-steps in total: one control step of the batch is
     # num_envs x N robot-steps; rounded up to whole rollouts (printed at the start)
     seed: int = 0  # run seed: torch/PPO seed and training env seeds (train.common table)
     run_dir: str | None = None  # output folder (default runs/<config>_s<seed>_<time>)
@@ -33,40 +33,49 @@ class Args:
     num_envs: int = 16  # environment copies (x N robots = SB3 sub-envs)
     override: list[str] = field(default_factory=list)  # config overrides key=value
     n_steps: int = 128  # rollout length per sub-env
-    batch_size: int = 4096  # minibatch size of the PPO updates (robot-steps)
+    batch_size: int = 8192  # minibatch size of the PPO updates (robot-steps)
     n_epochs: int = 5  # passes over each rollout
-    learning_rate: float = 1e-3  # Adam step size
-    gamma: float = 0.99  # discount factor per control step (100 Hz)
+    learning_rate: float = 1e-4  # Adam step size
+    gamma: float = 0.999  # discount per control step (100 Hz): 10 s, the integral base's slow mode
     gae_lambda: float = 0.95  # GAE lambda
     log_std_init: float = -3.0  # initial log exploration std (of the gSDE weights with use_sde)
-    hidden: int = 64  # actor and critic widths
-    actor_layers: int = 0  # hidden tanh layers of the actor (0: linear; bias-free either way)
+    hidden: int = 64  # actor and critic widths (with --init: free actor units, see ppo_recipe)
+    actor_layers: int = 1  # hidden layers of the actor (0: linear; bias-free either way)
     use_sde: bool = True  # gSDE: exploration noise held for sde_sample_freq steps per robot
     sde_sample_freq: int = 50  # control steps (0.5 s) between noise draws; -1: once per rollout
-    eval_freq: int = 400_000  # robot-steps between validations
+    eval_freq: int = 200_000  # robot-steps between validations
     eval_episodes: int = 4  # validation episodes (seeds VALIDATION_SEED + k)
     eval_steps: int | None = None  # control steps per validation episode (default max_steps)
     progress_bar: bool = True  # a tqdm bar of the robot-steps
     overwrite: bool = False  # replace the run files of an existing --run-dir
-    base: str = "controller"  # base of the residual: controller or integral_tuned
-    mixture: str | None = None  # training scenario distribution in configs/train/ (or a path)
+    base: str = "integral_tuned"  # base of the residual: controller or integral_tuned
+    mixture: str = "ars_mix"  # training scenarios in configs/train/ or a path; none: --config
     features: str = "own"  # residual features (baselines.residual.FEATURE_KINDS)
+    init: str = "models/residual.npz"  # linear residual to start from (+ ReLU part); none: 0
+    team_scaled: bool = True  # residual x 8 / N per robot (as the ARS residual)
+    margin_clipped: bool = True  # residual clipped to the base thrust's margin both ways
+    reward: str = "log"  # log: -log(1 + (|e_p| / 2 mm)^2) per step (ppo_recipe); env: the env's
+    critic_warmup: int = 200_000  # robot-steps at the start with the actor frozen
 
 
 BASES = ("controller", "integral_tuned")
+"""The base controllers ``--base`` accepts."""
 FEATURES = ("own", "gated", "equilibrium")
 """``baselines.residual.FEATURE_KINDS`` (tests check they agree), here without its imports."""
-"""The base controllers ``--base`` accepts."""
+REWARDS = ("log", "env")
+"""The rewards ``--reward`` accepts (``train.ppo_recipe``)."""
+NONE = "none"
+"""``--mixture none`` and ``--init none``: no mixture (``--config`` alone), a zero start."""
 RESUME_FLAGS = frozenset({"resume", "total_timesteps", "progress_bar"})
 """The options ``--resume`` takes; any other must be left out or equal the run's own."""
 _MIN_INT = {"total_timesteps": 1, "seed": 0, "num_envs": 1, "n_steps": 1, "batch_size": 1,
             "n_epochs": 1, "hidden": 1, "actor_layers": 0, "sde_sample_freq": -1,
-            "eval_freq": 1, "eval_episodes": 1}
+            "eval_freq": 1, "eval_episodes": 1, "critic_warmup": 0}
 """Smallest value of each integer option (``seed >= 0`` keeps the training seeds above the
 validation seeds, see ``train.common``; ``sde_sample_freq = -1`` means once per rollout)."""
 _PARSER = dict(types={"run_dir": str, "resume": str, "eval_steps": int, "mixture": str},
                list_help="key=value, repeatable",
-               choices={"base": BASES, "features": FEATURES})
+               choices={"base": BASES, "features": FEATURES, "reward": REWARDS})
 
 
 def parse_args(argv: list[str] | None = None, description: str | None = None) -> Args:
@@ -102,9 +111,23 @@ def check_args(args: Args, source: str = "") -> None:
         raise bad("base", " or ".join(BASES))
     if args.features not in FEATURES:
         raise bad("features", " or ".join(FEATURES))
+    if args.reward not in REWARDS:
+        raise bad("reward", " or ".join(REWARDS))
+    if optional(args.init) is not None and args.actor_layers < 1:
+        raise bad("actor_layers", f"an integer >= 1 with --init (or --init {NONE})")
     if args.resume and args.overwrite:
         raise UsageError("--overwrite cannot be combined with --resume (which continues a run)")
     parse_overrides(args.override)
+
+
+def optional(value: str | None) -> str | None:
+    """None for ``none`` (or None): ``--mixture none``, ``--init none``."""
+    return None if value is None or value.lower() == NONE else value
+
+
+def switches(args: Args) -> dict:
+    """The ``ResidualPolicy`` switches of a run (``baselines.residual.SWITCHES``)."""
+    return {"team_scaled": args.team_scaled, "margin_clipped": args.margin_clipped}
 
 
 if __name__ == "__main__":

@@ -1,20 +1,35 @@
 """Train the decentralised residual (one PPO policy shared by all robots) on the controller.
 
-    python train/ppo_residual.py --config hard --total-timesteps 12000000 --seed 0
-    python train/ppo_residual.py --config hard --base integral_tuned --features gated \
-        --total-timesteps 8000000 --eval-freq 800000 --seed 0      # models/residual_ppo_gated.zip
+    python train/ppo_residual.py                   # models/residual_ppo.zip (the default recipe)
+    python train/ppo_residual.py --config hard --mixture none --base controller --init none \
+        --actor-layers 0 --reward env --no-team-scaled --no-margin-clipped --gamma 0.99 \
+        --learning-rate 1e-3 --batch-size 4096 --eval-freq 400000 --critic-warmup 0 \
+        --total-timesteps 12000000                # models/residual_hard.zip (the first recipe)
+
+## The default recipe (``train/ppo_recipe.py``)
+PPO fine-tunes the shipped ARS residual (``--init models/residual.npz``, ``train/ars_residual.py``)
+on its own base and switches (the tuned integral controller, team-scaled, margin-clipped),
+across the ARS training mixture (``--mixture ars_mix``).  The actor is that linear map plus a
+ReLU correction whose output layer starts at zero (one bias-free ReLU MLP,
+``ppo_recipe.passthrough_layers``), so training starts exactly at the ARS residual; for the
+first ``--critic-warmup`` robot-steps only the critic learns.  ``gamma = 0.999`` (a 10 s
+horizon at 100 Hz, the integral base's slow mode) with GAE; the reward is
+``-log(1 + (|e_p| / 2 mm)^2)`` per step (``--reward log``), which weighs a relative gain in
+the steady state as much as one in the transient; ``best.zip`` is chosen by ARS's relative
+score against the base on the validation cells.  With ``--init none`` the actor starts at
+zero (tanh layers), as the earlier recipes did.
 
 ``--base integral_tuned`` adds the residual to the tuned integral controller
 (``configs/baselines/integral_tuned.yaml``) instead of the plain controller; ``--mixture NAME``
 trains across the scenario distribution of ``configs/train/NAME.yaml`` (team sizes, radii,
 masses, references, wind; ``train/scenario_mix.py``) instead of ``--config`` alone, which then
-is only the first validation cell (so far mixtures made the validation error worse than the
-base alone, see models/README.md); ``--features gated`` gates the features by the robot's
+is only the first validation cell; ``--features gated`` gates the features by the robot's
 low-passed own position error (``baselines.residual.GatedErrorFeatures``).  Any of the three
 runs the base controller in Python on thrust-mode copies
-(``train.scenario_mix.base_residual_vec_env``); the saved models record their base and features
-(``baselines.residual.base_record``) so that ``ResidualPolicy.load`` rebuilds them.  Run
-folders then also hold ``base.json`` (and ``mixture.yaml``), which ``--resume`` reads.
+(``train.scenario_mix.base_residual_vec_env``); the saved models record their base, features
+and switches (``baselines.residual.base_record``) so that ``ResidualPolicy.load`` rebuilds
+them.  Run folders then also hold ``base.json`` (and ``mixture.yaml``), which ``--resume``
+reads.
 
 Every robot of every environment copy is one SB3 sub-env (``make_sb3_vec_env``, parameter
 sharing); the env runs in ``action_mode="residual"``; each robot's features come from its own

@@ -30,6 +30,7 @@ from baselines.residual import (
     ResidualPolicy,
     base_from_record,
     base_record,
+    load_actor_and_options,
     make_features,
     policy_actor,
 )
@@ -44,7 +45,14 @@ from train.common import (
     rounding_note,
     train_seed,
 )
-from train.ppo_options import RESUME_FLAGS, Args, check_args, flag
+from train.ppo_options import RESUME_FLAGS, Args, check_args, flag, optional, switches
+from train.ppo_recipe import (
+    PASS,
+    init_from_linear,
+    log_reward_vec_env,
+    position_reward_config,
+    relative_validation,
+)
 from train.run_folder import (
     CURVE_HEADER,
     StopRequest,
@@ -81,26 +89,43 @@ def base_gains(name: str) -> IntegralGains | None:
 
 
 def make_env(cfg: Config, num_envs: int, seed: int, base: IntegralGains | None = None,
-             mixture: Mixture | None = None, features: str = "own") -> object:
-    """Feature VecEnv under reward-only VecNormalize: on the controller in residual mode (see
-    :func:`feature_vec_env`) or, with an integral ``base`` or a ``mixture`` (whose copies then
-    replace the ``num_envs`` copies of ``cfg``) or other ``features``, on the base run in
-    Python over thrust-mode copies (``train.scenario_mix``)."""
+             mixture: Mixture | None = None, features: str = "own", team_scaled: bool = False,
+             margin_clipped: bool = False, reward: str = "env", gamma: float = 0.99) -> object:
+    """Feature VecEnv under reward-only VecNormalize (discount ``gamma``): on the controller in
+    residual mode (see :func:`feature_vec_env`) or, with an integral ``base`` or a ``mixture``
+    (whose copies then replace the ``num_envs`` copies of ``cfg``), other ``features`` or a
+    switch (``team_scaled``, ``margin_clipped``, as ``ResidualPolicy`` applies them), on the
+    base run in Python over thrust-mode copies (``train.scenario_mix``).  ``reward="log"``:
+    ``train.ppo_recipe.log_error_reward`` instead of the env's."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     from cotransport_env.envs.sb3 import make_sb3_vec_env
 
-    if base is None and mixture is None and features == "own":
+    shaped = reward == "log"
+    task = position_reward_config if shaped else (lambda c: c)
+    if base is None and mixture is None and features == "own" and not shaped \
+            and not (team_scaled or margin_clipped):
         venv = feature_vec_env(make_sb3_vec_env(num_envs, cfg, seed=seed), cfg)
     else:
-        thrust_cfg = replace(cfg, env=replace(cfg.env, action_mode="thrust"))
+        thrust_cfg = task(replace(cfg, env=replace(cfg.env, action_mode="thrust")))
         raw = make_sb3_vec_env(num_envs, thrust_cfg, seed=seed) if mixture is None else \
-            make_mixture_vec_env(mixture, seed)
+            make_mixture_vec_env(replace(mixture, configs=tuple(task(c) for c in
+                                                                 mixture.configs)), seed)
         ctrl = DistributedWrenchController.from_config(cfg)
         policy = ctrl if base is None else IntegralWrenchController.from_config(cfg, base)
-        venv = base_residual_vec_env(raw, policy, make_features(features, ctrl, cfg.sim.control_dt),
-                                     cfg.env.residual_scale, ctrl.f_max)
-    return VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99)
+        feats = make_features(features, ctrl, cfg.sim.control_dt, policy)
+        venv = base_residual_vec_env(raw, policy, feats, cfg.env.residual_scale, ctrl.f_max,
+                                     team_scaled=team_scaled, margin_clipped=margin_clipped)
+        if shaped:
+            venv = log_reward_vec_env(venv, cfg.env.tube_radius)
+    return VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=gamma)
+
+
+def run_env(args: Args, cfg: Config, seed: int, base: IntegralGains | None,
+            mixture: Mixture | None) -> object:
+    """:func:`make_env` with the run's options."""
+    return make_env(cfg, args.num_envs, seed, base, mixture, args.features, args.team_scaled,
+                    args.margin_clipped, args.reward, args.gamma)
 
 
 def feature_vec_env(venv: object, cfg: Config) -> object:
@@ -152,14 +177,38 @@ def freeze_actor_biases(policy: object) -> None:
                 m.bias.requires_grad_(False)
 
 
+def linear_init(args: Args, base: IntegralGains | None) -> np.ndarray | None:
+    """The linear residual W (4, 54) of ``--init`` (None for ``none``), which must be a
+    bias-free linear policy file on the run's base, features and switches."""
+    path = optional(args.init)
+    if path is None:
+        return None
+    try:
+        actor, options = load_actor_and_options(path)
+    except ModelFileError as err:
+        raise UsageError(f"--init {path}: {err}") from None
+    mine = {"base": base, "features": args.features} | switches(args)
+    if len(actor.weights) != 1 or np.any(actor.biases[0]) or options != mine:
+        raise UsageError(f"--init {path}: a {len(actor.weights)}-layer actor with options "
+                         f"{options}; allowed: a bias-free linear residual with the run's "
+                         f"options {mine} (--base, --features, --team-scaled, "
+                         f"--margin-clipped)")
+    return actor.weights[0]
+
+
 def build_model(args: Args, env: object, run_dir: Path, base: IntegralGains | None = None,
                 ) -> object:
-    """A fresh PPO with the zero-start actor, recording its ``base`` (None: the controller)."""
+    """A fresh PPO recording its ``base`` (None: the controller): with ``--init``, the actor
+    is that linear residual plus a zero-initialised ReLU correction
+    (``train.ppo_recipe.init_from_linear``); else the zero-start actor (tanh layers)."""
     import torch
     from stable_baselines3 import PPO
 
-    kwargs = dict(net_arch=dict(pi=[args.hidden] * args.actor_layers, vf=[args.hidden] * 2),
-                  activation_fn=torch.nn.Tanh, log_std_init=args.log_std_init, ortho_init=True)
+    linear = linear_init(args, base)
+    width = args.hidden if linear is None else args.hidden + PASS
+    kwargs = dict(net_arch=dict(pi=[width] * args.actor_layers, vf=[args.hidden] * 2),
+                  activation_fn=torch.nn.Tanh if linear is None else torch.nn.ReLU,
+                  log_std_init=args.log_std_init, ortho_init=True)
     model = PPO("MlpPolicy", env, n_steps=args.n_steps, batch_size=args.batch_size,
                 n_epochs=args.n_epochs, learning_rate=args.learning_rate, gamma=args.gamma,
                 gae_lambda=args.gae_lambda, seed=args.seed, device="cpu", verbose=0,
@@ -167,8 +216,10 @@ def build_model(args: Args, env: object, run_dir: Path, base: IntegralGains | No
                 policy_kwargs=kwargs, tensorboard_log=str(run_dir / "tb"))
     with torch.no_grad():
         model.policy.action_net.weight.zero_()
+    if linear is not None:
+        init_from_linear(model.policy, linear, args.hidden, args.actor_layers, args.seed)
     freeze_actor_biases(model.policy)
-    model.residual_base = base_record(base, args.features)  # saved with every zip
+    model.residual_base = base_record(base, args.features, **switches(args))  # in every zip
     return model
 
 
@@ -186,24 +237,38 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
     """Every ``every`` robot-steps (default ``eval_freq``) and at the end of training:
     validation RMS position error of base + residual vs the base alone (``base``: None = the
     controller) on ``cfg`` and the extra ``cells``, means over cells, logged (and the
-    ``train.scalars`` in ``tb/``); ``best.zip`` if
-    the score improved (with ``--base controller`` and no cells: the whole-episode RMS, as
-    before; else the mean of whole-episode and last-half RMS), then the ``last`` checkpoint,
-    and only then the row of ``curve.csv`` (so a kill cannot repeat it)."""
+    ``train.scalars`` in ``tb/``); ``best.zip`` if the score improved (with ``--base
+    controller`` and no cells: the whole-episode RMS, as before; with ``--reward log``: minus
+    ARS's relative score against the base on the same episodes,
+    ``train.ppo_recipe.relative_validation``; else the mean of whole-episode and last-half
+    RMS), then the ``last`` checkpoint, and only then the row of ``curve.csv`` (so a kill
+    cannot repeat it); the scores are also kept in ``state.json`` (``scores``)."""
     every = args.eval_freq if every is None else every
     from stable_baselines3.common.callbacks import BaseCallback
 
     seeds = [VALIDATION_SEED + k for k in range(args.eval_episodes)]
     cfgs = (cfg,) + tuple(cells)
     by_steady = base is not None or bool(cells)
+    relative = args.reward == "log"
+    options = {"base": base, "features": args.features} | switches(args)
+
+    def episodes(make: Callable[[Config], object]) -> list[Episodes]:
+        return [run_episodes(c, make(c), seeds, args.eval_steps) for c in cfgs]
 
     def fly(make: Callable[[Config], object]) -> tuple[float, float, list[Episodes]]:
-        flown = [run_episodes(c, make(c), seeds, args.eval_steps) for c in cfgs]
-        whole, score = np.mean([validation_score(ep) for ep in flown], 0)
-        return float(whole), float(score if by_steady else whole), flown
+        flown = episodes(make)
+        whole, steady = np.mean([validation_score(ep) for ep in flown], 0)
+        if relative:
+            runs = [ep.metrics() for ep in flown]
+            return float(whole), -float(np.mean([relative_validation(
+                m["rms_pos"], m["ss_rms_pos"], b["rms_pos"], b["ss_rms_pos"])
+                for m, b in zip(runs, base_runs, strict=True)])), flown
+        return float(whole), float(steady if by_steady else whole), flown
 
-    reference = fly(lambda c: ResidualPolicy(lambda x: np.zeros((len(x), 4)), c, base=base,
-                                             features=args.features))[0]
+    base_flown = episodes(lambda c: ResidualPolicy(lambda x: np.zeros((len(x), 4)), c,
+                                                   **options))
+    base_runs = [ep.metrics() for ep in base_flown]
+    reference = float(np.mean([validation_score(ep)[0] for ep in base_flown]))
     curve = run_dir / "curve.csv"
     log = ScalarLog(run_dir)
 
@@ -219,14 +284,14 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
 
         def _validate(self) -> None:
             actor = policy_actor(self.model.policy)
-            rms, score, flown = fly(lambda c: ResidualPolicy(actor, c, base=base,
-                                                             features=args.features))
+            rms, score, flown = fly(lambda c: ResidualPolicy(actor, c, **options))
             log.write(validation_scalars(flown), self.num_timesteps)
             self.logger.record("validation/rms_pos_residual_m", rms)
             self.logger.record("validation/rms_pos_controller_m", reference)
             self.logger.record("validation/score_m", score)
             row = f"{self.num_timesteps},{wall():.1f},{rms:.6f},{reference:.6f}"
-            state.update(last_eval=self.num_timesteps, curve_row=row, wall_s=wall())
+            state.update(last_eval=self.num_timesteps, curve_row=row, wall_s=wall(),
+                         scores=state.get("scores", []) + [[self.num_timesteps, score]])
             if score < state.get("best_rms", np.inf):
                 state["best_rms"] = score
                 atomic_write(run_dir / "best.zip", self.model.save)
@@ -255,16 +320,26 @@ def start_run(args: Args) -> tuple[Config, Path, object, dict, IntegralGains | N
     text = yaml.safe_dump(to_dict(cfg), sort_keys=False)
     atomic_write(run_dir / "config.yaml", lambda f: f.write(text.encode()))
     atomic_write(run_dir / "curve.csv", lambda f: f.write((CURVE_HEADER + "\n").encode()))
-    base, mixture = base_gains(args.base), load_mixture(args.mixture) if args.mixture else None
+    base, mixture = base_gains(args.base), run_mixture(args)
     base_text = json.dumps(base_record(base, args.features), indent=1)
     atomic_write(run_dir / "base.json", lambda f: f.write(base_text.encode()))
     if mixture is not None:
         atomic_write(run_dir / "mixture.yaml", lambda f: f.write(mixture.text.encode()))
-    env = make_env(cfg, args.num_envs, train_seed(args.seed), base, mixture, args.features)
+    env = run_env(args, cfg, train_seed(args.seed), base, mixture)
     model = build_model(args, env, run_dir, base)
     state = {"wall_s": 0.0, "resumes": 0}
     save_checkpoint(run_dir, model, state)
     return cfg, run_dir, model, state, base, mixture
+
+
+def run_mixture(args: Args) -> Mixture | None:
+    """The training mixture of ``--mixture`` (None for ``none``) with the ``--override``
+    entries applied to every training entry and validation cell, as ``train/ars_residual.py``
+    does (a bad one: ``ConfigError`` naming it)."""
+    name = optional(args.mixture)
+    if name is None:
+        return None
+    return load_mixture(name).with_overrides(parse_overrides(args.override))
 
 
 def run_base_and_mixture(run_dir: Path, saved: Args) -> tuple[IntegralGains | None,
@@ -279,12 +354,13 @@ def run_base_and_mixture(run_dir: Path, saved: Args) -> tuple[IntegralGains | No
     except ValueError as err:
         raise UsageError(f"{path}: {err}") from None
     mixture = None
-    if saved.mixture:
+    if optional(saved.mixture):
         path = run_dir / "mixture.yaml"
         if not path.is_file():
             raise UsageError(f"{path} not found (the run's scenario mixture)")
         try:
-            mixture = parse_mixture(path.read_text(), str(path))
+            mixture = parse_mixture(path.read_text(), str(path)).with_overrides(
+                parse_overrides(saved.override))
         except ConfigError as err:
             raise UsageError(str(err)) from None
     return base, mixture
@@ -320,8 +396,7 @@ def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object,
     remove_stale_temporaries(run_dir)
     state["resumes"] = int(state.get("resumes", 0)) + 1
     base, mixture = run_base_and_mixture(run_dir, saved)
-    env = make_env(cfg, saved.num_envs, train_seed(saved.seed) + 1000 * state["resumes"], base,
-                   mixture, saved.features)
+    env = run_env(saved, cfg, train_seed(saved.seed) + 1000 * state["resumes"], base, mixture)
     restore_normaliser(run_dir / "vecnormalize.npz", env)
     try:
         model = load_ppo(ModelBytes.read(last), env=env, device="cpu",
@@ -388,6 +463,28 @@ def plot_curve(csv_path: Path, png_path: Path) -> None:
     plt.close(fig)
 
 
+def warmup_callback(steps: int) -> object:
+    """A callback that freezes the actor (its weights and exploration std) for the first
+    ``steps`` robot-steps, so that the critic learns the returns of the starting policy
+    before any policy gradient step (a random critic's advantages would first undo the ARS
+    start); biases stay frozen throughout (``freeze_actor_biases``)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Warmup(BaseCallback):
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_end(self) -> None:
+            policy, frozen = self.model.policy, self.num_timesteps < steps
+            actor = list(policy.mlp_extractor.policy_net.parameters()) + \
+                list(policy.action_net.parameters()) + [policy.log_std]
+            for p in actor:
+                if p.ndim > 1 or p is policy.log_std:
+                    p.requires_grad_(not frozen)
+
+    return Warmup()
+
+
 def stop_callback(request: StopRequest) -> object:
     """A callback that ends ``learn`` at the first step after a stop request."""
     from stable_baselines3.common.callbacks import BaseCallback
@@ -432,6 +529,7 @@ def train(args: Args, given: set[str]) -> Path:
         try:
             callback = CallbackList([validation_callback(args, cfg, run_dir, state, wall, every,
                                                          base, cells),
+                                     warmup_callback(args.critic_warmup),
                                      stop_callback(request)])
             if remaining > 0 and not request:
                 model.learn(remaining, callback=callback, progress_bar=args.progress_bar,
