@@ -8,6 +8,7 @@ the paper's Fig. 8 (desired vs actual position, Euler angles) and Fig. 9 (|e_p|,
 from __future__ import annotations
 
 import argparse
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -81,16 +82,24 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser().parse_args(argv)
     from cotransport_env.config import load_config
     from cotransport_env.control.distributed import DistributedWrenchController
+    from cotransport_env.envs.step import task_step
     from cotransport_env.files import write_json
+    from cotransport_env.jit import is_cached
     from cotransport_env.rollout import run_episodes, trace
 
     cfg = load_config(args.config)
     ctrl = DistributedWrenchController.from_config(cfg)
 
-    flight = trace(run_episodes(cfg, ctrl, [args.seed], args.steps, record=True))
+    # The first step is timed apart: on a cold Numba cache it is the compilation (tens of s).
+    cached = is_cached(task_step)
+    marks = [time.perf_counter()]
+    flight = trace(run_episodes(cfg, ctrl, [args.seed], args.steps, record=True,
+                                on_step=lambda task, t: marks.append(time.perf_counter())))
     summary = {"config": cfg.name, "num_quadrotors": cfg.attachments.num_quadrotors,
                "mass_kg": cfg.payload.mass, "reference": cfg.reference.name,
-               "duration_s": float(flight.time[-1]), **flight.summary()}
+               "duration_s": float(flight.time[-1]), **flight.summary(),
+               "kernels_were_cached": cached, "first_step_s": marks[1] - marks[0],
+               "simulation_s": marks[-1] - marks[1]}
     args.out.mkdir(parents=True, exist_ok=True)
     write_json(args.out / "summary.json", summary, indent=2)
     print(f"{cfg.name}: {summary['num_quadrotors']} quadrotors, {cfg.payload.mass} kg payload, "
@@ -99,7 +108,11 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"  max position error   {1e3 * summary['max_position_error_m']:9.4f} mm")
     print(f"  max attitude error   {summary['max_attitude_error']:9.2e} (|e_R|, eq. 9)")
     print(f"  allocation fallbacks {summary['allocation_fallbacks']:9d} (robot-steps)")
-    print(f"  wall time            {summary['wall_time_s']:9.2f} s")
+    how = "loading the cached kernels" if cached else \
+        "compiling the kernels (cold cache; python -m cotransport_env.precompile builds them)"
+    print(f"  first step           {summary['first_step_s']:9.2f} s (set-up, {how})")
+    print(f"  simulation           {summary['simulation_s']:9.2f} s "
+          f"(the other {len(marks) - 2} steps)")
     if not args.no_plot:
         for path in plot(flight, args.out, cfg.name):
             print(f"  wrote {path}")

@@ -77,7 +77,9 @@ calls it) draws in ``mode`` instead, None meaning ``render_mode``.  ``metadata["
 
 ## First use
 The compiled kernels (Numba) are built on the first step of a process whose kernel cache is
-cold, 15-25 s once; the first environment built then says so (``NumbaCompileWarning``).
+cold: 40-150 s on 2 cores, idle to busy, once; the first environment built
+then says so (``NumbaCompileWarning``).  ``python -m cotransport_env.precompile`` builds them
+ahead, with a progress bar.
 
 ## Reset
 ``reset(seed=s)`` seeds the environment's one generator, ``numpy.random.default_rng(s)``, which
@@ -150,6 +152,8 @@ class NumbaCompileWarning(UserWarning):
 
 
 _compile_notice_given = False
+COMPILE_TIME = "40-150 s on 2 cores, idle to busy"
+"""Import to first step on a cold cache, measured: 39 s idle, 98-148 s with the other core busy."""
 
 
 def kernels_cached() -> bool:
@@ -159,15 +163,16 @@ def kernels_cached() -> bool:
 
 def notify_first_compile() -> None:
     """Warn once per process, before the first step of a cold kernel cache, that Numba compiles
-    the kernels now (15-25 s, once: later processes load them from the cache)."""
+    the kernels now (see :data:`COMPILE_TIME`; once: later processes load them from the cache)."""
     global _compile_notice_given
     if _compile_notice_given:
         return
     _compile_notice_given = True
     if not kernels_cached():
         warnings.warn(
-            "cotransport_env: Numba compiles the simulation kernels on the first step "
-            "(about 15-25 s, once; they are cached on disk for later runs)",
+            f"cotransport_env: Numba compiles the simulation kernels before the first step "
+            f"({COMPILE_TIME}; once: they are cached on disk for later runs). "
+            f"'python -m cotransport_env.precompile' builds them ahead, with a progress bar",
             NumbaCompileWarning, stacklevel=3)
 
 
