@@ -3,11 +3,11 @@
 ``python -m cotransport_env.precompile`` compiles (or loads from the on-disk cache,
 ``cotransport_env.jit``) every Numba kernel a first run needs, group by group with a progress
 bar, and prints the time of each group and the total.  It does so by running what a user runs,
-once each: a ``parallel_env()`` built, reset and stepped (one copy: the serial step), a batched
-task of ``PARALLEL_MIN_ENVS`` copies (the parallel step, as ``make_sb3_vec_env`` and the trainers
-use it), and the distributed controller on one and on many rows.  Running the code paths,
-rather than listing signatures, compiles exactly the types they pass.  A second run only loads
-the cache and takes seconds.
+once each: a ``parallel_env()`` built, reset and stepped (one copy: the serial step; a tick
+each), a batched task of ``PARALLEL_MIN_ENVS`` copies (the parallel step, as
+``make_sb3_vec_env`` and the trainers use it), and the distributed controller on one and on
+many rows.  Running the code paths, rather than listing signatures, compiles exactly the types
+they pass.  A second run only loads the cache and takes seconds.
 """
 
 from __future__ import annotations
@@ -21,18 +21,25 @@ from collections.abc import Callable
 # ``--help`` answers at once.
 
 
-def _parallel_env(config: str) -> None:
-    import numpy as np
-
+def _build(config: str, made: dict) -> None:
     from cotransport_env.envs.parallel import parallel_env
 
-    env = parallel_env(config)
-    env.reset(seed=0)
+    made["env"] = parallel_env(config)
+
+
+def _reset(config: str, made: dict) -> None:
+    made["env"].reset(seed=0)
+
+
+def _step(config: str, made: dict) -> None:
+    import numpy as np
+
+    env = made.pop("env")
     env.step({a: np.zeros(4, np.float32) for a in env.agents})
     env.close()
 
 
-def _batched_task(config: str) -> None:
+def _batched_task(config: str, made: dict) -> None:
     import numpy as np
 
     from cotransport_env.config import load_config
@@ -44,7 +51,7 @@ def _batched_task(config: str) -> None:
     task.step(np.zeros((PARALLEL_MIN_ENVS, task.num_robots, 4)))
 
 
-def _controller(config: str) -> None:
+def _controller(config: str, made: dict) -> None:
     import numpy as np
 
     from cotransport_env.config import load_config
@@ -60,12 +67,15 @@ def _controller(config: str) -> None:
     ctrl.thrusts_and_fallback(np.repeat(obs, rows, axis=0))  # parallel kernel
 
 
-GROUPS: dict[str, Callable[[str], None]] = {
-    "environment (parallel_env: build, reset, step)": _parallel_env,
+GROUPS: dict[str, Callable[[str, dict], None]] = {
+    "environment: parallel_env()": _build,
+    "environment: reset": _reset,
+    "environment: first step": _step,
     "batched task (parallel step)": _batched_task,
     "distributed controller (serial and parallel)": _controller,
 }
-"""Label -> the run that compiles that group's kernels, in the order of a first run."""
+"""Label -> the run that compiles that group's kernels, in the order of a first run (the
+environment's three share one environment through the dictionary they are passed)."""
 
 
 def parser() -> argparse.ArgumentParser:
@@ -90,12 +100,14 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     times = {"import": time.perf_counter() - start}
     print(f"cotransport_env: {'compiling' if cold else 'loading'} the Numba kernels "
           f"(cache: {CACHE_ROOT})")
+    print(f"  {'import':48s} {times['import']:7.1f} s")
+    made: dict = {}
     with warnings.catch_warnings(), tqdm(GROUPS.items(), unit="group") as bar:
         warnings.simplefilter("ignore", parallel.NumbaCompileWarning)  # this is the compile
         for label, run in bar:
-            bar.set_description(label.split(" (")[0])
+            bar.set_description(label.split(" (")[0].split(":")[0])
             t = time.perf_counter()
-            run(args.config)
+            run(args.config, made)
             times[label] = time.perf_counter() - t
             bar.write(f"  {label:48s} {times[label]:7.1f} s")
     times["total"] = time.perf_counter() - start

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from cotransport_env.precompile import GROUPS
+
 ROOT = Path(__file__).resolve().parents[1]
 HEAVY = {"numba", "scipy", "torch", "stable_baselines3"}
 
@@ -55,7 +57,8 @@ def test_precompile_fills_an_empty_cache(tmp_path):
     out = _run(["-m", "cotransport_env.precompile"], env)
     assert out.returncode == 0, out.stderr[-2000:]
     assert re.search(r"total \(with the import\)\s+[\d.]+ s; kernels cached: True", out.stdout)
-    assert len(re.findall(r"^  \S.* +[\d.]+ s$", out.stdout, flags=re.M)) == 3, out.stdout
+    timed = re.findall(r"^  (\S.*?) +[\d.]+ s$", out.stdout, flags=re.M)
+    assert timed == ["import", *GROUPS], out.stdout
     after = _run(["-c", CACHED], env)
     assert after.returncode == 0, after.stderr[-2000:]
     assert all(json.loads(after.stdout).values()), after.stdout
