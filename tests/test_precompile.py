@@ -80,3 +80,15 @@ def test_demo_prints_first_step_apart_from_the_simulation(tmp_path, capsys):
     saved = json.loads((tmp_path / "summary.json").read_text())
     assert saved["first_step_s"] == summary["first_step_s"]
     assert isinstance(saved["kernels_were_cached"], bool)
+
+
+def test_compile_warning_names_the_measured_time_and_the_command(monkeypatch):
+    import cotransport_env.envs.parallel as parallel
+
+    monkeypatch.setattr(parallel, "_compile_notice_given", False)
+    monkeypatch.setattr(parallel, "kernels_cached", lambda: False)  # a cold cache
+    with pytest.warns(parallel.NumbaCompileWarning) as caught:
+        parallel.notify_first_compile()
+    text = str(caught[0].message)
+    assert "python -m cotransport_env.precompile" in text
+    assert re.search(r"\b\d+-\d+ s on 2 cores\b", text), text
