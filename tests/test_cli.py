@@ -28,8 +28,9 @@ COMMANDS = {  # name -> the command line before the options
     "outside": ["train/outside.py"],
     "readme_table": ["train/readme_table.py"],
     "demo": ["-m", "cotransport_env.demo"],
+    "precompile": ["-m", "cotransport_env.precompile"],
 }
-MODULES = {"demo": "cotransport_env.demo"}  # the others are train.<name>
+MODULES = {"demo": "cotransport_env.demo", "precompile": "cotransport_env.precompile"}  # the others are train.<name>
 
 
 def _env() -> dict:
