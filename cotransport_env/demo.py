@@ -108,9 +108,9 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"  max position error   {1e3 * summary['max_position_error_m']:9.4f} mm")
     print(f"  max attitude error   {summary['max_attitude_error']:9.2e} (|e_R|, eq. 9)")
     print(f"  allocation fallbacks {summary['allocation_fallbacks']:9d} (robot-steps)")
-    how = "loading the cached kernels" if cached else \
-        "compiling the kernels (cold cache; python -m cotransport_env.precompile builds them)"
-    print(f"  first step           {summary['first_step_s']:9.2f} s (set-up, {how})")
+    how = "kernels loaded from the cache" if cached else \
+        "Numba compilation, cold cache: python -m cotransport_env.precompile builds it ahead"
+    print(f"  first step           {summary['first_step_s']:9.2f} s (set-up; {how})")
     print(f"  simulation           {summary['simulation_s']:9.2f} s "
           f"(the other {len(marks) - 2} steps)")
     if not args.no_plot:

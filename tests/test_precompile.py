@@ -69,7 +69,7 @@ def test_demo_prints_first_step_apart_from_the_simulation(tmp_path, capsys):
 
     summary = demo.main(["--steps", "4", "--no-plot", "--out", str(tmp_path)])
     text = capsys.readouterr().out
-    first = re.search(r"^  first step +([\d.]+) s \(set-up, (loading the cached|compiling)",
+    first = re.search(r"^  first step +([\d.]+) s \(set-up; (kernels loaded|Numba compilation)",
                       text, flags=re.M)
     rest = re.search(r"^  simulation +([\d.]+) s \(the other 3 steps\)$", text, flags=re.M)
     assert first and rest, text
