@@ -30,7 +30,8 @@ COMMANDS = {  # name -> the command line before the options
     "demo": ["-m", "cotransport_env.demo"],
     "precompile": ["-m", "cotransport_env.precompile"],
 }
-MODULES = {"demo": "cotransport_env.demo", "precompile": "cotransport_env.precompile"}  # the others are train.<name>
+# the others are train.<name>
+MODULES = {"demo": "cotransport_env.demo", "precompile": "cotransport_env.precompile"}
 
 
 def _env() -> dict:
