@@ -226,3 +226,19 @@ def test_num_quadrotors_is_bounded():
                 f"attachments.num_quadrotors = {n} is invalid; allowed: an integer in "
                 "[1, 4096]")):
             load_config(num_quadrotors=n)
+
+
+def test_mass_error_range_boundary_with_ample_thrust():
+    """``mass_error`` lies in [0, 1): 1 itself is refused by the range check, not only by the
+    hover check (f_max = 1000 N lifts any payload mass error)."""
+    strong = {"quadrotor.f_max": 1000.0}
+    assert load_config(**strong, **{"disturbances.mass_error": 0.999}).disturbances.mass_error \
+        == 0.999
+    with pytest.raises(ConfigError, match=r"disturbances\.mass_error.*\[0, 1\)"):
+        load_config(**strong, **{"disturbances.mass_error": 1.0})
+
+
+def test_tilt_limit_pi_is_the_largest_allowed():
+    assert load_config(**{"env.tilt_limit": math.pi}).env.tilt_limit == math.pi
+    with pytest.raises(ConfigError, match=r"env\.tilt_limit.*\(0, pi\]"):
+        load_config(**{"env.tilt_limit": math.nextafter(math.pi, 4.0)})
