@@ -164,6 +164,46 @@ def test_any_seed_is_allowed_and_seen_seeds_are_warned_about():
             check_seeds(bad, 3)
 
 
+def test_check_seeds_boundaries():
+    """Seed 0 and a single episode are allowed; suite seeds that end just where a seen range
+    begins, or begin just where it ends, overlap nothing."""
+    seen = {"residual": {"training": range(10, 20)}}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert check_seeds(0, 1) == [0]
+        assert check_seeds(0, 10, seen) == list(range(10))
+        assert check_seeds(20, 1, seen) == [20]
+    with pytest.warns(SeenSeedWarning, match=r"seeds 19 \.\. 19 are among the training"):
+        check_seeds(19, 1, seen)
+    with pytest.warns(SeenSeedWarning, match=r"seeds 10 \.\. 10 are among the training"):
+        check_seeds(0, 11, seen)
+    with pytest.raises(ValueError, match="episodes = 0; allowed: an integer >= 1"):
+        check_seeds(0, 0)
+
+
+def test_compare_against_best_picks_the_lower_mean_baseline():
+    """Two baselines with different means per metric: ``best`` is, per metric, the one with
+    the lower mean, and the paired difference is taken against it."""
+    from train.suite import CellRun, compare
+
+    def run(**values):
+        t = np.zeros(2)
+        return CellRun({k: np.asarray(v, float) for k, v in values.items()}, t,
+                       np.zeros((3, 2)), np.zeros((3, 2)), 0.0)
+
+    runs = {"a": run(rms_pos=[1.0, 1.1, 1.2], ss_rms_pos=[5.0, 5.0, 5.0], max_pos=[2, 2, 2]),
+            "b": run(rms_pos=[3.0, 3.0, 3.0], ss_rms_pos=[0.5, 0.6, 0.7], max_pos=[9, 9, 9]),
+            "p": run(rms_pos=[2.0, 2.0, 2.0], ss_rms_pos=[1.0, 1.0, 1.0], max_pos=[4, 4, 4])}
+    out = compare(runs, ("a", "b"))
+    best = out["p - best"]
+    assert {m: best[m]["baseline"] for m in COMPARED} == \
+        {"rms_pos": "a", "ss_rms_pos": "b", "max_pos": "a"}
+    assert np.isclose(best["rms_pos"]["mean"], 2.0 - 1.1)
+    assert np.isclose(best["ss_rms_pos"]["mean"], 1.0 - 0.6)
+    assert np.isclose(best["max_pos"]["mean"], 2.0)
+    assert "a - best" not in out and "b - best" not in out
+
+
 def test_seen_seeds_come_from_the_record_kept_with_each_model(tmp_path):
     """models/residual_args.json (run seed 0) gives its training block and the validation
     range; a model without a record counts as having seen everything from 900 000 on; the
