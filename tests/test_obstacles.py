@@ -135,3 +135,16 @@ def test_config_form_and_bad_input():
         ob.as_corners(np.zeros((2, 3)))
     with pytest.raises(ValueError, match="radius"):
         ob.disc_distance(np.zeros(3), corners, 0.0, 0.1)
+
+
+def test_a_disc_exactly_touching_a_box_touches():
+    """Contact is ``clearance <= margin``: a horizontal disc (R = 0.5 m) whose rim reaches the
+    box face exactly (clearance 0, all numbers exact in binary) touches; 1/4 m further it does
+    not, unless the margin is that 1/4 m."""
+    box = np.array([[[1.0, -1.0, -1.0], [2.0, 1.0, 1.0]]])
+    at, off = np.array([0.5, 0.0, 0.0]), np.array([0.25, 0.0, 0.0])
+    assert ob.disc_clearance(at, box, 0.5, 0.1) == 0.0
+    assert ob.disc_clearance(off, box, 0.5, 0.1) == 0.25
+    assert ob.disc_touches(at, box, 0.5, 0.1)
+    assert not ob.disc_touches(off, box, 0.5, 0.1)
+    assert ob.disc_touches(off, box, 0.5, 0.1, margin=0.25)
