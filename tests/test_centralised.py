@@ -125,6 +125,21 @@ def test_mean_rotation_is_a_rotation_and_scipys_mean():
     assert np.linalg.det(nearest_rotation(reflection)) == pytest.approx(1.0)
 
 
+def test_nearest_rotation_of_a_matrix_with_negative_determinant():
+    """``M = R1 diag(3, 2, -1) R2`` (det < 0): its SVD has ``U = R1``, ``S = (3, 2, 1)``,
+    ``V^T = diag(1, 1, -1) R2``, so the reflection fix flips the smallest singular direction
+    and the nearest rotation is ``R1 R2`` in closed form; scipy's ``align_vectors`` (maximises
+    ``trace(R^T M)`` for vectors ``M[:, i]`` onto ``e_i``) agrees."""
+    R1, R2 = Rotation.random(2, random_state=11).as_matrix()
+    M = R1 @ np.diag([3.0, 2.0, -1.0]) @ R2
+    assert np.linalg.det(M) < 0
+    np.testing.assert_allclose(nearest_rotation(M), R1 @ R2, atol=1e-12)
+    aligned, _ = Rotation.align_vectors(M.T, np.eye(3))
+    np.testing.assert_allclose(nearest_rotation(M), aligned.as_matrix(), atol=1e-9)
+    batch = np.stack([M, R1 @ np.diag([1.0, 0.5, 0.2]) @ R2])  # a batch, one det > 0
+    np.testing.assert_allclose(nearest_rotation(batch), [R1 @ R2, R1 @ R2], atol=1e-12)
+
+
 @pytest.mark.parametrize("integral", [False, True])
 def test_nominal_wrench_is_the_se3_wrench(integral):
     cfg = load_config("paper_8quad")  # no noise, no perturbation: nominal geometry
