@@ -322,3 +322,27 @@ def test_unit_direction_is_the_direction_of_atan2():
     assert unit_direction(0.0, 0.0) == (1.0, 0.0)
     np.testing.assert_allclose(unit_direction(np.inf, 1.0), (1.0, 0.0))
     assert all(math.isnan(v) for v in unit_direction(np.nan, 1.0))
+
+
+def test_box_lsq_with_an_interior_optimum_matches_lsq_linear():
+    """Problems whose optimum has no active bound (``b = A x*``, ``x*`` strictly inside the
+    box): only the all-free active-set pattern reaches it; ``box_lsq`` must return ``x*``, as
+    scipy's bounded least squares does, with zero residual.  A second batch with bounds
+    active checks the same against ``lsq_linear``."""
+    from cotransport_env.control.fallback import box_lsq
+
+    rng = np.random.default_rng(21)
+    a = rng.normal(size=(8, 4, 4)) + 3 * np.eye(4)
+    x_star = rng.uniform(0.2, 0.8, (8, 4)) * F_MAX
+    b = np.einsum("kij,kj->ki", a, x_star)
+    x = box_lsq(a, b, F_MAX)
+    for k in range(8):
+        ref = lsq_linear(a[k], b[k], bounds=(0, F_MAX), method="bvls", tol=1e-14)
+        np.testing.assert_allclose(ref.x, x_star[k], atol=1e-9)
+        np.testing.assert_allclose(x[k], ref.x, atol=1e-9)
+    b_out = b + rng.normal(0, 3 * F_MAX, b.shape)  # most optima now on the bounds
+    x = box_lsq(a, b_out, F_MAX)
+    for k in range(8):
+        ref = lsq_linear(a[k], b_out[k], bounds=(0, F_MAX), method="bvls", tol=1e-14)
+        cost = 0.5 * np.sum((a[k] @ x[k] - b_out[k]) ** 2)
+        assert abs(cost - ref.cost) < 1e-8 * max(1.0, ref.cost)
