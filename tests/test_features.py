@@ -65,3 +65,62 @@ def test_own_features_do_not(means):
     slots = {"I_p": slice(6, 9), "e_R": slice(9, 12)}
     for name, s in slots.items():
         assert wind[s].max() > 10 * max(calm[s].max(), 0.05), name
+
+
+def hand_observations() -> np.ndarray:
+    """Two robots' observations (2, OBS_DIM) filled field by field (module table of
+    ``control.observation``): a 0.9 rad attitude error, different attachments (p_x != p_y)."""
+    from scipy.spatial.transform import Rotation
+
+    from cotransport_env.control.observation import OBS_DIM, OBS_SLICES
+
+    obs = np.zeros((2, OBS_DIM))
+    fill = {"pos_error": [0.03, -0.02, 0.01], "vel_error": [0.1, 0.2, -0.1],
+            "rotation": Rotation.from_rotvec([0.6, -0.4, 0.5]).as_matrix().ravel(),
+            "omega": [0.1, -0.2, 0.3], "heading": [1.0, 0.0], "mass": [2.0],
+            "inertia": [0.17, 0.17, 0.34, 0.0, 0.0, 0.0], "num_quadrotors": [8.0]}
+    for name, v in fill.items():
+        obs[:, OBS_SLICES[name]] = v
+    for i, (d, alpha) in enumerate([(0.5, 0.3), (0.4, 2.0)]):
+        obs[i, OBS_SLICES["attachment"]] = [d, np.cos(alpha), np.sin(alpha)]
+    return obs
+
+
+def test_own_and_gated_features_match_their_documented_definitions():
+    """The 54 features after 40 steps of a constant observation, computed here from the module
+    table of ``baselines.residual``: ``x = (R^T e_p / 0.05, R^T e_v / 0.1, R^T clip(sum e_p dt,
+    0.5) / 0.1, e_R / 0.01, e_w / 0.1, clip(sum e_R dt, 0.2) / 0.02)`` (eqs. 9-10 from
+    ``se3_wrench``), stacked ``[x, x p_x, x p_y]`` with ``(p_x, p_y) = d (cos a, sin a) / 0.5``;
+    the gated ones times ``r^2 / (1 + r^2)``, ``r = |p_f| / 0.02 m`` of the first-order filtered
+    ``e_p`` (``p_f = e_p (1 - (1 - dt / 0.5)^n)`` for a constant error from zero)."""
+    from baselines.residual import GatedErrorFeatures, OwnErrorFeatures
+    from cotransport_env.control.distributed import DistributedWrenchController
+    from cotransport_env.control.observation import split_observation
+    from cotransport_env.control.se3 import se3_wrench
+
+    cfg = load_config("paper_8quad")
+    obs, dt, n = hand_observations(), 0.02, 40
+    o = split_observation(obs)
+    c = DistributedWrenchController.from_config(cfg)
+    cmd = se3_wrench(o["pos_error"], o["vel_error"], o["rotation"], o["omega"], o["ref_acc"],
+                     o["ref_jerk"], o["ref_snap"], o["heading"], o["mass"], o["inertia"],
+                     c.gains, c.gravity)
+    i_R = np.clip(n * dt * cmd.e_R, -0.2, 0.2)
+    assert np.any(np.abs(n * dt * cmd.e_R) > 0.25) and np.all(np.abs(n * dt * cmd.e_R) < 0.5)
+    Rt = np.swapaxes(o["rotation"], -1, -2)
+    body = lambda v: np.einsum("kij,kj->ki", Rt, v)  # noqa: E731
+    x = np.concatenate([body(o["pos_error"]) / 0.05, body(o["vel_error"]) / 0.1,
+                        body(np.clip(n * dt * o["pos_error"], -0.5, 0.5)) / 0.1,
+                        cmd.e_R / 0.01, cmd.e_w / 0.1, i_R / 0.02], -1)
+    d, alpha = np.array([0.5, 0.4]), np.array([0.3, 2.0])
+    px, py = (d * np.cos(alpha) / 0.5)[:, None], (d * np.sin(alpha) / 0.5)[:, None]
+    want = np.concatenate([x, x * px, x * py], -1)
+    p_f = o["pos_error"] * (1 - (1 - dt / 0.5) ** n)
+    r2 = np.sum(p_f**2, -1, keepdims=True) / 0.02**2
+    assert np.all(np.abs(r2 - 1) > 0.5)  # a gate and its inverse differ
+    for kind, expected in ((OwnErrorFeatures, want), (GatedErrorFeatures, want * r2 / (1 + r2))):
+        f = kind(c, dt)
+        for _ in range(n):
+            got = f(obs)
+        assert got.shape == (2, 54)
+        np.testing.assert_allclose(got, expected, rtol=2e-6, atol=1e-6, err_msg=kind.__name__)
