@@ -45,6 +45,20 @@ def test_flatness_rates_match_finite_differences():
     np.testing.assert_allclose(skew[5:-5, 2, 1], wb[5:-5, 0], atol=1e-5)
 
 
+def test_sample_times_cover_every_segment_and_the_end():
+    """``per_segment`` evenly spaced times from each segment's start (its end excluded, it is
+    the next one's start), then the trajectory's end: ``n_seg * per + 1`` increasing times
+    from 0 to the duration."""
+    traj = waypoint_course("fig5", FIG5_HANDPICKED_DURATIONS)
+    ends = np.concatenate([[0.0], np.cumsum(FIG5_HANDPICKED_DURATIONS)])
+    want = np.concatenate([np.linspace(a, b, 5, endpoint=False)
+                           for a, b in zip(ends[:-1], ends[1:], strict=True)] + [ends[-1:]])
+    t = sample_times(traj, 5)
+    assert len(t) == 5 * len(FIG5_HANDPICKED_DURATIONS) + 1
+    np.testing.assert_allclose(t, want, rtol=0, atol=1e-12)
+    assert t[0] == 0.0 and t[-1] == traj.duration and np.all(np.diff(t) > 0)
+
+
 def test_non_isotropic_inertia_integrates_yaw():
     traj = waypoint_course("fig5", FIG5_HANDPICKED_DURATIONS)
     t = sample_times(traj, 200)
