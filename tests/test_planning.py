@@ -232,3 +232,23 @@ def test_random_world_family_is_solved_or_certified_blocked(seed):
     assert res.success, res.message
     assert res.seconds <= planning.BUDGET + 15.0
     check_flyable(res, w)
+
+
+def test_start_trajectory_is_refined_for_the_clearance_alone():
+    """A straight two-waypoint start (inside any corridor) passing 0.5 m from a box (horizontal
+    disc: the box face at y = 1.2 m less R = 0.7 m): Algorithm 1's start is returned for
+    refinement when the required clearance is 1 m, and accepted (``None``) at 0.1 m."""
+    from dataclasses import replace
+
+    from cotransport_env.trajectory.constraints import Constraints
+
+    waypoints = np.array([[0.0, 0.0, -2.0], [10.0, 0.0, -2.0]])
+    box = np.array([[[4.0, 1.2, -3.0], [6.0, 2.0, -1.0]]])
+    c = Constraints(fig5_box(M, G), M, J, G, polyline=waypoints, corridor=1.0, obstacles=box,
+                    payload_radius=R, payload_thickness=H, clearance=0.1)
+    assert planning._start_trajectory(waypoints, c) is None
+    traj = planning._start_trajectory(waypoints, replace(c, clearance=1.0))
+    assert traj is not None
+    p = traj.evaluate(np.linspace(0.0, traj.duration, 201))[:, :3]
+    np.testing.assert_allclose(p[:, 1:], [[0.0, -2.0]] * 201, atol=1e-9)  # corridor met
+    assert 0.4 < ob.disc_clearance(p, box, R, H).min() <= 0.5 + 1e-9 < 1.0
