@@ -309,8 +309,6 @@ def train(args: Args) -> Path:
     return run_dir
 
 
-
-
 if __name__ == "__main__":
     raise SystemExit(f"{__file__}: a library module of train/, not a command (see "
                      "train/__init__.py)")

@@ -127,8 +127,6 @@ def run(args: Args) -> dict:
     return results
 
 
-
-
 if __name__ == "__main__":
     raise SystemExit(f"{__file__}: a library module of train/, not a command (see "
                      "train/__init__.py)")

@@ -550,8 +550,6 @@ def train(args: Args, given: set[str]) -> Path:
     return run_dir
 
 
-
-
 if __name__ == "__main__":
     raise SystemExit(f"{__file__}: a library module of train/, not a command (see "
                      "train/__init__.py)")

@@ -301,8 +301,6 @@ class RLlibPolicy:
         return act_per_agent(self._act_rows, obs)
 
 
-
-
 if __name__ == "__main__":
     raise SystemExit(f"{__file__}: a library module of train/, not a command (see "
                      "train/__init__.py)")
