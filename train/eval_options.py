@@ -44,6 +44,8 @@ class Args:
     plots: bool = True  # errors_<cell>.png per cell
     gif: bool = False  # hard_episode.gif: one hard episode per policy, side by side
     progress_bar: bool = True  # a tqdm bar per cell
+    jobs: int = 0  # worker processes flying the runs; 0: auto (one per CPU, at most 4, when
+    # the evaluation is large enough to pay for starting them: train/flights.py)
 
 
 def parse_args(argv: list[str] | None = None, description: str | None = None) -> Args:

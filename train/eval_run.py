@@ -10,7 +10,9 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import asdict
+from functools import partial
 from pathlib import Path
 from typing import TypeVar
 
@@ -23,6 +25,7 @@ from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.files import write_json, write_text
 from train.common import SEED_BLOCK, model_seeds, parse_overrides
 from train.eval_options import BASELINES, DEFAULT_SUITES, POLICIES, REFERENCES, ROOT, Args
+from train.flights import resolve_jobs, worker_pool
 from train.report import format_table, jsonable, plot_errors, write_csvs
 from train.suite import (
     Suite,
@@ -119,6 +122,8 @@ def prepare(args: Args) -> tuple[list[Suite], dict[str, object], dict[str, str],
         check_seeds(args.seed, s.episodes if args.episodes is None else args.episodes)
     if args.steps is not None and args.steps < 1:
         raise ValueError(f"--steps {args.steps}; allowed: an integer >= 1")
+    if args.jobs < 0:
+        raise ValueError(f"--jobs {args.jobs}; allowed: an integer >= 0 (0: auto)")
     models = {"residual": args.model}
     for item in args.extra_model:
         name, sep, path = item.partition("=")
@@ -144,6 +149,18 @@ def prepare(args: Args) -> tuple[list[Suite], dict[str, object], dict[str, str],
         policies |= load_model(models[n], lambda n=n: make_policies([n], models, records)) \
             if n in models else make_policies([n], models, records)
     return suites, policies, models, records
+
+
+def policy_factories(args: Args) -> dict[str, object]:
+    """The policy factories of :func:`prepare` alone (what each worker process builds)."""
+    return prepare(args)[1]
+
+
+def evaluation_work(args: Args, suites: list[Suite], policies: int) -> int:
+    """Episode-steps the evaluation flies, summed over every run (``train.flights``)."""
+    return policies * sum((args.episodes or s.episodes)
+                          * (args.steps or c.config().sim.max_steps)
+                          for s in suites for c in s.cells)
 
 
 def with_overrides(suite: Suite, overrides: dict) -> Suite:
@@ -227,16 +244,21 @@ def evaluate(args: Args) -> dict:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results, suite_meta = {}, {}
-    for suite in suites:
-        res, runs = evaluate_suite(suite, policies, args.episodes, args.seed, args.steps,
-                                   BASELINES, args.progress_bar, REFERENCES,
-                                   seen_seeds(list(policies), models))
-        results.update(res)
-        suite_meta[suite.name] = {"cells": list(res),
-                                  "episodes": args.episodes or suite.episodes}
-        if args.plots:
-            for cell, cr in runs.items():
-                plot_errors(cell, cr, out / f"errors_{cell}.png")
+    jobs = resolve_jobs(args.jobs, evaluation_work(args, suites, len(policies)),
+                        sum(len(s.cells) for s in suites) * len(policies))
+    with ExitStack() as stack:
+        pool = stack.enter_context(worker_pool(jobs, partial(policy_factories, args))) \
+            if jobs > 1 else None
+        for suite in suites:
+            res, runs = evaluate_suite(suite, policies, args.episodes, args.seed, args.steps,
+                                       BASELINES, args.progress_bar, REFERENCES,
+                                       seen_seeds(list(policies), models), pool=pool)
+            results.update(res)
+            suite_meta[suite.name] = {"cells": list(res),
+                                      "episodes": args.episodes or suite.episodes}
+            if args.plots:
+                for cell, cr in runs.items():
+                    plot_errors(cell, cr, out / f"errors_{cell}.png")
     text = format_table(results, BASELINES)
     print(text)
     write_text(out / "table.txt", text + "\n")
@@ -245,7 +267,7 @@ def evaluate(args: Args) -> dict:
     if "integral_tuned" in policies:
         used["integral_tuned"] = file_record(TUNED_PATH)
     rllib = [n for n in used if str(models.get(n, "")).startswith(RLLIB)]
-    meta = {"models": used, "suites": suite_meta,
+    meta = {"models": used, "suites": suite_meta, "jobs": jobs,
             "args": asdict(args) | {"model": used.get("residual", {}).get("path"),
                                     "out": portable(out),
                                     "json": args.json and portable(args.json),

@@ -31,6 +31,7 @@ import numbers
 import time
 import warnings
 from collections.abc import Callable, Mapping
+from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,6 +44,7 @@ from cotransport_env.rollout import run_episodes
 from cotransport_env.sim.reference import Trajectory
 from cotransport_env.sim.simulator import hover_thrust
 from train.common import SUITE_SEED
+from train.flights import worker_policy
 
 ROOT = Path(__file__).resolve().parents[1]
 SUITE_DIR = ROOT / "configs" / "suites"
@@ -299,6 +301,13 @@ def fly_cell(suite: Suite, cell: Cell, factory: PolicyFactory, seeds: list[int],
                    np.concatenate([p[1].att_error for p in parts]), time.perf_counter() - start)
 
 
+def fly_run(suite: Suite, cell: Cell, name: str, seeds: list[int], steps: int | None,
+            trajectory: Trajectory | None) -> CellRun:
+    """:func:`fly_cell` in a worker process, with its factory ``name``
+    (``train.flights.worker_policy``)."""
+    return fly_cell(suite, cell, worker_policy(name), seeds, steps, trajectory)
+
+
 COMPARED = ("rms_pos", "ss_rms_pos", "max_pos")
 
 
@@ -360,6 +369,7 @@ def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
                    progress: bool = True, references: tuple[str, ...] = (),
                    seen: Mapping[str, Mapping[str, range]] | None = None,
                    trajectories: Mapping[str, Trajectory] | None = None,
+                   pool: Executor | None = None,
                    ) -> tuple[dict, dict[str, dict[str, CellRun]]]:
     """Every policy on every cell of a suite, on the same seeds.
 
@@ -376,6 +386,9 @@ def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
         seen: the seeds each model was trained or validated on (:func:`check_seeds` warns).
         trajectories: cell name -> a course its episodes follow instead of its reference
             (a course that no config names, e.g. ``train/outside.py``'s authors' course).
+        pool: worker processes (``train.flights.worker_pool``) that fly the runs, holding
+            the same factories under the same names; None: this process flies them.  The
+            results are the same either way.
 
     Returns:
         ``(results, runs)``: results ``{cell: {summary, compare, gap_closed,
@@ -398,14 +411,25 @@ def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
                          f"{suite.name!r}")
     bar = tqdm(total=len(suite.cells) * len(policies), desc=suite.name, disable=not progress,
                unit="run")
+    flown = {}
+    if pool is None:
+        for cell in suite.cells:
+            for name, factory in policies.items():
+                bar.set_postfix_str(f"{cell.name}: {name}")
+                flown[cell.name, name] = fly_cell(suite, cell, factory, seeds, steps,
+                                                  trajectories.get(cell.name))
+                bar.update()
+    else:
+        futures = {pool.submit(fly_run, suite, cell, name, seeds, steps,
+                               trajectories.get(cell.name)): (cell.name, name)
+                   for cell in suite.cells for name in policies}
+        for future in as_completed(futures):
+            flown[futures[future]] = future.result()
+            bar.set_postfix_str(": ".join(futures[future]))
+            bar.update()
     results, runs = {}, {}
     for cell in suite.cells:
-        runs[cell.name] = {}
-        for name, factory in policies.items():
-            bar.set_postfix_str(f"{cell.name}: {name}")
-            runs[cell.name][name] = fly_cell(suite, cell, factory, seeds, steps,
-                                             trajectories.get(cell.name))
-            bar.update()
+        runs[cell.name] = {name: flown[cell.name, name] for name in policies}
         cr = runs[cell.name]
         results[cell.name] = {
             "base": cell.base, "overrides": cell.overrides, "references": cell.references,

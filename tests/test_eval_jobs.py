@@ -1,0 +1,59 @@
+"""The evaluation's worker processes (``train.flights``): the same numbers as one process, and
+the auto rule that decides when to start them."""
+
+import json
+
+import pytest
+
+from train.eval_options import parse_args
+from train.eval_run import evaluation_work, prepare
+from train.evaluate import main
+from train.flights import AUTO_MAX_JOBS, AUTO_MIN_WORK, available_cpus, resolve_jobs
+
+
+def test_two_workers_give_the_results_of_one_process(tmp_path):
+    """Every number of results.json (per-episode metrics, summaries, paired comparisons) is
+    equal, bit for bit; only the wall times differ."""
+    common = ["--scenario", "paper_robust", "--scenario", "hard", "--policy", "controller",
+              "--policy", "residual", "--episodes", "2", "--steps", "30", "--no-plots",
+              "--no-progress-bar"]
+    got = {}
+    for jobs in (1, 2):
+        main(common + ["--jobs", str(jobs), "--out", str(tmp_path / f"j{jobs}")])
+        record = json.loads((tmp_path / f"j{jobs}" / "results.json").read_text())
+        assert record["jobs"] == jobs  # the worker count used (an explicit one as given)
+        got[jobs] = record["results"]
+    assert list(got[1]) == list(got[2]) == ["paper_robust", "hard"]
+    for cell, one in got[1].items():
+        two = got[2][cell]
+        assert list(one["summary"]) == list(two["summary"]) == ["controller", "residual"]
+        for key in one:
+            if key != "wall_s":
+                assert one[key] == two[key], (cell, key)
+
+
+def test_auto_uses_workers_only_for_large_evaluations():
+    assert resolve_jobs(0, AUTO_MIN_WORK - 1, 100) == 1
+    assert resolve_jobs(0, AUTO_MIN_WORK, 1) == 1  # one run: nothing to share
+    assert resolve_jobs(0, AUTO_MIN_WORK, 100) == max(1, min(available_cpus(), AUTO_MAX_JOBS))
+    assert resolve_jobs(0, AUTO_MIN_WORK, 2) == max(1, min(available_cpus(), 2))
+    assert resolve_jobs(3, 0, 1) == 3  # an explicit count is used as given
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="jobs"):
+            resolve_jobs(bad, AUTO_MIN_WORK, 100)
+
+
+def test_the_default_run_is_large_and_a_test_run_is_not():
+    """The default run (three suites, 50 episodes, every policy) is past the threshold; a run
+    of the size the tests use is far below it, so it stays in one process."""
+    args = parse_args([])
+    suites, policies, _, _ = prepare(args)
+    assert evaluation_work(args, suites, len(policies)) >= 10 * AUTO_MIN_WORK
+    small = parse_args(["--suite", "paper", "--episodes", "2", "--steps", "50"])
+    suites, policies, _, _ = prepare(small)
+    assert evaluation_work(small, suites, len(policies)) < AUTO_MIN_WORK / 100
+
+
+def test_negative_jobs_is_refused_before_anything_flies(tmp_path):
+    with pytest.raises(ValueError, match="--jobs -1; allowed: an integer >= 0"):
+        main(["--scenario", "paper_8quad", "--jobs", "-1", "--out", str(tmp_path)])

@@ -1,0 +1,73 @@
+"""Worker processes for the evaluation: the (cell, policy) runs of a suite flown in parallel.
+
+Each run is independent and deterministic (a fresh policy from its factory, episodes seeded
+by their own seeds), so flying the runs in other processes changes no number, only the wall
+time (``tests/test_eval_jobs.py`` checks that two workers give the results of one process).
+Most of a run's time is single-threaded (Numba's parallel loops start only at large batches),
+so on 2 cores two workers about halve the default run of the three suites.
+
+Workers start with ``spawn``, not ``fork``: a forked child of a process that has already used
+Numba's thread pool or torch can deadlock.  Each worker builds the policy factories once, at
+start, from a picklable callable (``train.eval_run.policy_factories`` bound to the parsed
+options); the parent has already checked every name and model, and shown the warnings of
+loading the cells, so the workers do not repeat them.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import warnings
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+
+AUTO_MAX_JOBS = 4
+"""Most worker processes ``jobs = 0`` (auto) starts, however many CPUs there are."""
+AUTO_MIN_WORK = 1_000_000
+"""Episode-steps (summed over every run) from which ``jobs = 0`` uses workers: below it, a run
+takes about a minute or less in one process, and starting workers (a few seconds each, to
+import the package and load the compiled kernels) is not worth it."""
+
+_POLICIES: dict[str, Callable] = {}
+
+
+def _start(build: Callable[[], dict[str, Callable]]) -> None:
+    warnings.simplefilter("ignore")  # the parent has shown each warning once
+    _POLICIES.update(build())
+
+
+def worker_policy(name: str) -> Callable:
+    """The factory ``name`` of this worker (``train.suite.fly_run`` flies it)."""
+    return _POLICIES[name]
+
+
+def available_cpus() -> int:
+    """CPUs this process may run on (its affinity where the OS tells it)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def resolve_jobs(jobs: int, work: int, runs: int) -> int:
+    """Worker processes to use: ``jobs`` when it is positive; for ``jobs = 0`` (auto), one (no
+    workers) when the whole evaluation holds fewer than :data:`AUTO_MIN_WORK` episode-steps
+    or a single run, else the available CPUs, at most :data:`AUTO_MAX_JOBS` and ``runs``."""
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 0:
+        raise ValueError(f"jobs = {jobs!r}; allowed: an integer >= 0 (0: auto)")
+    if jobs:
+        return jobs
+    if work < AUTO_MIN_WORK or runs < 2:
+        return 1
+    return max(1, min(available_cpus(), AUTO_MAX_JOBS, runs))
+
+
+def worker_pool(jobs: int, build: Callable[[], dict[str, Callable]]) -> ProcessPoolExecutor:
+    """``jobs`` spawned workers, each holding ``build()``'s policy factories (see module)."""
+    return ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_start, initargs=(build,))
+
+
+if __name__ == "__main__":
+    raise SystemExit(f"{__file__}: a library module of train/, not a command (see "
+                     "train/__init__.py)")
