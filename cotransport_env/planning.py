@@ -63,7 +63,7 @@ from .trajectory.optimize import (
     stretch_factor,
     violations,
 )
-from .worlds import random_world
+from .worlds import maneuvers_world, random_world
 
 START_SAMPLES = 32  # per segment, for the geometric check of Algorithm 1's start
 GROUND_CLEARANCE = 0.5  # m, default lowest altitude of the sampled workspace (z <= -0.5)
@@ -367,6 +367,14 @@ def cluttered_course() -> OptimizeResult:
     course = fig10_course()
     return plan_path(course["start"], course["goal"], course["obstacles"],
                      bounds=course["bounds"], **CLUTTERED_PLAN)
+
+
+def maneuvers_course() -> OptimizeResult:
+    """Plan the stored ``maneuvers`` reference again: :func:`plan_path` on
+    :func:`~cotransport_env.worlds.maneuvers_world` with :data:`CLUTTERED_PLAN` (about a
+    minute on 2 cores); ``references.MANEUVERS_WAYPOINTS`` and ``MANEUVERS_DURATIONS``."""
+    w = maneuvers_world()
+    return plan_path(w["start"], w["goal"], w["obstacles"], bounds=w["bounds"], **CLUTTERED_PLAN)
 
 
 def random_course(rng: np.random.Generator, n_boxes: int = 6) -> dict[str, np.ndarray]:

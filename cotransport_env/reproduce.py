@@ -6,17 +6,23 @@
   with the compensation of eqs. (22)-(25), against the desired ``2 tau_cy`` (Proposition 1);
 - ``fig5-7/``: Algorithm 1 against snap-only with hand-picked times
   (:mod:`cotransport_env.trajectory.reproduce`);
-- ``fig8_tracking.png`` (nominal figure-eight), ``fig9_errors.png`` (5 cm attachment errors)
-  and ``fig11_errors.png`` (those plus sensor noise and a 0.1 m initial error), flown by the
-  distributed controller (:func:`cotransport_env.demo.plot`);
-- ``fig10_cluttered.png``: the Fig. 10 flight through the corridor and under the wall
-  (``configs/cluttered.yaml``) with the boxes, the reference and the flown paths;
-- ``report.md``: the tables (Proposition 1 check, allocation against linear programs, tracking
-  errors, the cluttered flight over seeds), each with the command that made it, and
-  ``report.json`` with the same numbers.
+- the Fig. 10 course (:data:`COURSE`, ``configs/maneuvers.yaml``: over a wall, under a wall,
+  around a pillar) flown over 20 seeds: ``fig8_tracking.png`` (seed 0, nominal: desired and
+  flown position, Euler angles), ``fig9_errors.png`` (5 cm attachment errors) and
+  ``fig11_errors.png`` (those plus sensor noise and an initial error) as the mean and 10-90 %
+  band of ``|e_p|`` and ``|e_R|`` (arrays in ``bands.npz``), and ``fig10_course.png``: the
+  boxes, the reference, the flown paths and snapshots of the assembly;
+- ``report.md``: the tables (Proposition 1 check, allocation against linear programs, the
+  course flights: collisions, clearance, tracking errors), each with the command that made it,
+  and ``report.json`` with the same numbers.
+
+The package flies the paper's controller only: it never imports ``baselines``.  The second
+panel of Figs. 9 and 11 (the tuned integral controller and the learned residual) comes from
+``python -m train.reproduce --out DIR``, which runs this module's :func:`main` with those
+policies as ``peers``.
 
 ``--quick`` runs a reduced version (fewer samples, seeds and steps; Algorithm 1 under a time
-budget) for the tests.  The full run takes about a minute on two cores once compiled.
+budget) for the tests.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ import json
 import shutil
 import tempfile
 import time
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -36,12 +43,19 @@ from cotransport_env.config import Config, load_config, with_overrides
 from cotransport_env.control.allocation import allocate, feasible_segment
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.demo import plot as demo_plot
-from cotransport_env.envs.render import FLIP, draw_boxes
+from cotransport_env.figures import error_bands, plot_bands, plot_course, snapshot_recorder
 from cotransport_env.files import one_line_errors, save_figure, write_text
 from cotransport_env.physics.geometry import control_mixing, ring_layout
-from cotransport_env.rollout import run_episodes, trace
+from cotransport_env.rollout import Episodes, run_episodes, trace
+from cotransport_env.trajectory.references import waypoint_course
 
 COMMAND = "python -m cotransport_env.reproduce --out {out}"
+COURSE = "maneuvers"  # the Fig. 10 course: configs/maneuvers.yaml
+PAPER = "paper's controller"
+SNAPSHOTS = 7  # assembly snapshots along the nominal flight in Fig. 10
+
+PolicyFactory = Callable[[Config], object]
+"""A scenario config -> a policy of the runner's convention (``rollout`` module docstring)."""
 
 
 def _robot(cfg: Config) -> tuple[float, float, float, str]:
@@ -162,73 +176,89 @@ def _robust_sections(cfg: Config, full: bool) -> Config:
     return with_overrides(cfg, **over)
 
 
-def tracking(cfg: Config, seed: int, steps: int | None) -> tuple[dict, object]:
-    flight = trace(run_episodes(cfg, DistributedWrenchController.from_config(cfg), [seed],
-                                steps, record=True))
-    return flight.summary(), flight
-
-
-def fly_with_clearance(cfg: Config, seeds: list[int], steps: int | None = None
-                       ) -> tuple[object, np.ndarray]:
-    """Episodes (recorded) of the distributed controller and the clearance (m) of the true,
-    tilted assembly disc to the scenario's boxes after every step, shape (T, len(seeds))."""
+def fly_with_clearance(cfg: Config, policy: object, seeds: list[int], steps: int | None = None,
+                       on_step: Callable | None = None) -> tuple[Episodes, np.ndarray]:
+    """Episodes (recorded) of ``policy`` and the clearance (m) of the true, tilted assembly
+    disc to the scenario's boxes after every step, shape (T, len(seeds)) (NaN once ended);
+    ``on_step`` is called after the clearance, as in ``run_episodes``."""
     R, h = ob.assembly_disc(cfg)
     boxes, clear = ob.config_corners(cfg), []
 
     def watch(task: object, t: int) -> None:
         s = task.sim.state
         clear.append(ob.disc_clearance(s.position, boxes, R, h, rotations=s.rotation))
+        if on_step is not None:
+            on_step(task, t)
 
-    ep = run_episodes(cfg, DistributedWrenchController.from_config(cfg), seeds, steps,
-                      record=True, on_step=watch)
-    return ep, np.array(clear)
+    ep = run_episodes(cfg, policy, seeds, steps, record=True, on_step=watch)
+    clear = np.array(clear)
+    clear[np.arange(len(clear))[:, None] >= ep.steps[None, :]] = np.nan
+    return ep, clear
 
 
-def cluttered(seeds: list[int], steps: int | None) -> dict:
-    """Fly ``cluttered`` nominally and under the paper_robust conditions over ``seeds``."""
-    out = {}
-    for name in ("nominal", "paper_robust"):
-        cfg = load_config("cluttered")
-        cfg = _robust_sections(cfg, True) if name == "paper_robust" else cfg
-        R = ob.assembly_disc(cfg)[0]
-        ep, clear = fly_with_clearance(cfg, seeds, steps)
-        m = np.nanmin(clear, axis=0)
-        out[name] = {"episodes": ep, "collision_free": int(np.sum(ep.reason == "")),
-                     "collisions": int(np.sum(ep.reason == "collision")),
-                     "seeds": len(seeds), "min_clearance_m": float(m.min()),
-                     "median_min_clearance_m": float(np.median(m)),
-                     "max_position_error_m": float(np.nanmax(ep.pos_error)),
-                     "disc_radius_m": R, "cfg": cfg}
+def course_flights(seeds: list[int], steps: int | None,
+                   peers: Mapping[str, PolicyFactory]) -> dict:
+    """The Fig. 10 course (:data:`COURSE`) flown over ``seeds``: nominal by the paper's
+    controller (with :data:`SNAPSHOTS` snapshots of seed ``seeds[0]``), and under Fig. 9's
+    (attachment errors) and Fig. 11's (paper_robust) conditions by the controller and every
+    peer.  Returns ``{conditions: {policy: row}}``, each row with the episodes, the
+    clearance summary and the error bands, and ``"snapshots"``."""
+    base = load_config(COURSE)
+    policies = {PAPER: DistributedWrenchController.from_config, **peers}
+    runs = {"nominal": (base, {PAPER: policies[PAPER]}),
+            "fig9 5 cm attachment errors": (_robust_sections(base, False), policies),
+            "fig11 paper_robust": (_robust_sections(base, True), policies)}
+    dt = base.sim.control_dt
+    flown = min(waypoint_course(COURSE).duration, dt * (steps or base.sim.max_steps))
+    record, shots = snapshot_recorder(np.linspace(0.0, flown, SNAPSHOTS), dt)
+    out: dict = {}
+    for name, (cfg, factories) in runs.items():
+        out[name] = {}
+        for label, factory in factories.items():
+            ep, clear = fly_with_clearance(cfg, factory(cfg), seeds, steps,
+                                           record if name == "nominal" else None)
+            m = np.nanmin(clear, axis=0)
+            score = ep.metrics()
+            out[name][label] = {
+                "episodes": ep, "bands": error_bands(ep), "seeds": len(seeds),
+                "collision_free": int(np.sum(ep.reason == "")),
+                "collisions": int(np.sum(ep.reason == "collision")),
+                "min_clearance_m": float(m.min()), "median_min_clearance_m": float(np.median(m)),
+                "rms_position_error_m": float(np.mean(score["rms_pos"])),
+                "ss_rms_position_error_m": float(np.mean(score["ss_rms_pos"])),
+                "max_position_error_m": float(np.max(score["max_pos"])),
+                "max_attitude_error": float(np.nanmax(ep.att_error)),
+                "allocation_fallbacks": int(np.nansum(ep.fallbacks)),
+                "disc_radius_m": ob.assembly_disc(cfg)[0]}
+    out["snapshots"], out["cfg"] = shots, base
     return out
 
 
-def _fig10(result: dict, path: Path) -> Path:
-    import matplotlib.pyplot as plt
-
-    fig = plt.figure(figsize=(9, 5))
-    ax = fig.add_subplot(projection="3d")
-    nominal = result["nominal"]
-    draw_boxes(ax, ob.config_corners(nominal["cfg"]))
-    ep = nominal["episodes"]
-    ax.plot(*(ep.reference[0] * FLIP).T, "--", color="0.4", lw=1, label="reference")
-    ax.plot(*(ep.position[0] * FLIP).T, color="tab:blue", lw=2, label="flown, nominal")
-    robust = result["paper_robust"]["episodes"]
-    for k in range(min(5, len(robust.seeds))):
-        ax.plot(*(robust.position[k] * FLIP).T, color="tab:orange", lw=0.8,
-                label="flown, paper_robust" if k == 0 else None)
-    ax.set_xlim(-1, 15)
-    ax.set_ylim(-3.5, 3.5)
-    ax.set_zlim(0, 4.5)
-    ax.set_box_aspect((16, 7, 4.5))
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_zlabel("altitude (m)")
-    ax.view_init(elev=35, azim=-75)
-    ax.legend(loc="upper left", fontsize=7)
-    ax.set_title("Fig. 10: through the corridor and under the wall")
-    save_figure(fig, path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return path
+def _figures(flights: dict, out: Path) -> list[Path]:
+    """Figs. 8 (seed 0, nominal), 9 and 11 (bands; a second panel for the peers) and 10."""
+    nominal = flights["nominal"][PAPER]["episodes"]
+    with tempfile.TemporaryDirectory() as folder:  # keep the one figure the paper has
+        made = demo_plot(trace(nominal), Path(folder), f"Fig. 10 course ({COURSE})")
+        paths = [Path(shutil.move(made[0], out / "fig8_tracking.png"))]
+    for name, file, title in (
+            ("fig9 5 cm attachment errors", "fig9_errors.png", "Fig. 9: 5 cm attachment errors"),
+            ("fig11 paper_robust", "fig11_errors.png",
+             "Fig. 11: attachment errors, sensor noise and an initial error (paper_robust)")):
+        rows = flights[name]
+        panels = [{PAPER: rows[PAPER]["bands"]}]
+        if len(rows) > 1:
+            panels.append({k: v["bands"] for k, v in rows.items() if k != PAPER})
+        paths.append(plot_bands(panels, out / file, f"{title}, the Fig. 10 course"))
+    cfg, robust = flights["cfg"], flights["fig11 paper_robust"][PAPER]["episodes"]
+    q = cfg.quadrotor
+    paths.append(plot_course(
+        ob.config_corners(cfg), waypoint_course(COURSE).evaluate(
+            np.linspace(0.0, waypoint_course(COURSE).duration, 2000)),
+        {"flown, nominal": nominal.position[:1], "flown, paper_robust": robust.position[:5]},
+        flights["snapshots"], q.rotor_layout, q.moment_arm, out / "fig10_course.png",
+        "Fig. 10: over a wall, under a wall, around a pillar (snapshots of the nominal "
+        "flight)"))
+    return paths
 
 
 def _table(header: list[str], rows: list[list]) -> str:
@@ -238,19 +268,27 @@ def _table(header: list[str], rows: list[list]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> dict:
-    """Run everything; returns the numbers of ``report.json``."""
+def main(argv: list[str] | None = None, peers: Mapping[str, PolicyFactory] | None = None,
+         command: str = COMMAND) -> dict:
+    """Run everything; returns the numbers of ``report.json``.
+
+    ``peers``: further policies for the second panel of Figs. 9 and 11 and the course table,
+    ``{label: factory(cfg) -> policy}`` (the runner's convention, ``rollout``); the package
+    has none of its own (``train.reproduce`` passes the tuned integral and the learned
+    residual).  ``command``: how the report names the command that made it."""
+    peers = dict(peers or {})
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("outputs/reproduce"))
     p.add_argument("--quick", action="store_true", help="reduced version (tests)")
-    p.add_argument("--seeds", type=int, default=None, help="seeds of the cluttered flights")
+    p.add_argument("--seeds", type=int, default=None, help="seeds of the course flights "
+                   "(default 20; --quick: 2)")
     args = p.parse_args(argv)
     import matplotlib
 
     matplotlib.use("Agg")
     out, quick = args.out, args.quick
     out.mkdir(parents=True, exist_ok=True)
-    cmd = COMMAND.format(out=out) + (" --quick" if quick else "")
+    cmd = command.format(out=out) + (" --quick" if quick else "")
     rng = np.random.default_rng(0)
     started = time.perf_counter()
     cfg = load_config("paper_8quad")
@@ -276,27 +314,19 @@ def main(argv: list[str] | None = None) -> dict:
     report["algorithm1"]["handpicked_total_s"] = traj["snap only, hand-picked times"][
         "duration_s"]
 
-    steps = 300 if quick else None
-    scenarios = {"fig8 nominal (paper_8quad)": (cfg, "fig8_tracking.png", None),
-                 "fig9 5 cm attachment errors": (_robust_sections(cfg, False), None,
-                                                  "fig9_errors.png"),
-                 "fig11 paper_robust": (_robust_sections(cfg, True), None, "fig11_errors.png")}
-    report["tracking"] = {}
-    for name, (c, keep_tracking, keep_errors) in scenarios.items():
-        summary, flight = tracking(c, 0, steps)
-        report["tracking"][name] = summary
-        with tempfile.TemporaryDirectory() as folder:  # keep the one figure the paper has
-            for path in demo_plot(flight, Path(folder), name):
-                target = {"fig8_tracking.png": keep_tracking,
-                          "fig9_errors.png": keep_errors}.get(path.name)
-                if target:
-                    figures.append(Path(shutil.move(path, out / target)))
-
     seeds = list(range(args.seeds if args.seeds else (2 if quick else 20)))
-    clut = cluttered(seeds, 400 if quick else None)
-    figures.append(_fig10(clut, out / "fig10_cluttered.png"))
-    report["cluttered"] = {k: {m: v[m] for m in v if m not in ("episodes", "cfg")}
-                           for k, v in clut.items()}
+    flights = course_flights(seeds, 300 if quick else None, peers)
+    figures += _figures(flights, out)
+    report["course"] = {name: {label: {k: v for k, v in row.items()
+                                       if k not in ("episodes", "bands")}
+                               for label, row in rows.items()}
+                        for name, rows in flights.items() if name not in ("snapshots", "cfg")}
+    report["snapshot_times_s"] = [s.time for s in flights["snapshots"]]
+    arrays = {f"{name[:5]}/{label}/{q}/{part}": getattr(b, part)
+              for name, rows in flights.items() if name.startswith("fig")
+              for label, row in rows.items() for q, b in row["bands"].items()
+              for part in ("time", "mean", "low", "high")}
+    np.savez_compressed(out / "bands.npz", **arrays)
     report["wall_time_s"] = time.perf_counter() - started
     report["figures"] = [str(f.relative_to(out)) for f in figures]
     write_text(out / "report.json", json.dumps(report, indent=2, default=float))
@@ -309,12 +339,12 @@ def main(argv: list[str] | None = None) -> dict:
 def _markdown(r: dict, quick: bool) -> str:
     cmd = r["command"]
     p1, lp, a1 = r["proposition1"], r["allocation_vs_lp"], r["algorithm1"]
-    track = [[name, 1e3 * s["rms_position_error_m"], 1e3 * s["max_position_error_m"],
-              s["max_attitude_error"], s["allocation_fallbacks"]]
-             for name, s in r["tracking"].items()]
-    clut = [[name, f"{c['collision_free']}/{c['seeds']}", c["collisions"], c["disc_radius_m"],
-             c["min_clearance_m"], c["median_min_clearance_m"], c["max_position_error_m"]]
-            for name, c in r["cluttered"].items()]
+    course = [[name, label, f"{c['collision_free']}/{c['seeds']}", c["min_clearance_m"],
+               1e3 * c["rms_position_error_m"], 1e3 * c["ss_rms_position_error_m"],
+               1e3 * c["max_position_error_m"], c["max_attitude_error"],
+               c["allocation_fallbacks"]]
+              for name, rows in r["course"].items() for label, c in rows.items()]
+    seeds = next(iter(r["course"]["nominal"].values()))["seeds"]
     note = ("\n**Reduced run (`--quick`)**: fewer samples, seeds and steps; not the paper's "
             "numbers.\n" if quick else "")
     return f"""# The paper reproduced
@@ -354,25 +384,22 @@ violate the bounds; segment times {a1['durations_s']} s; see `fig5-7/summary.jso
 ![Fig. 5](fig5-7/fig5_trajectory.png) ![Fig. 6](fig5-7/fig6_thrust.png)
 ![Fig. 7](fig5-7/fig7_moments.png)
 
-## Fig. 8, 9 and 11: tracking errors of the distributed controller
+## Fig. 8-11: the Fig. 10 course
 
-Figure-eight reference, seed 0 (like `python -m cotransport_env.demo`):
+`configs/{COURSE}.yaml`: from the start, over a wall standing on the floor, under a wall hanging
+from the ceiling and around a floor-to-ceiling pillar (`worlds.maneuvers_world`); the reference
+was planned around the boxes by `planning.maneuvers_course` (stored; a "collision" ends an
+episode). Fig. 8 is seed 0 of the nominal flight; Figs. 9 and 11 show the mean and the 10-90 %
+band over {seeds} seeds (`bands.npz` has the arrays), the paper's controller on the left and,
+where given, the project's other policies on the right; a step after a termination counts at
+the scenario's tube radius. Means over the seeds of per-seed RMS; "steady" is the last half:
 
-{_table(["scenario", "RMS abs(e_p) (mm)", "max abs(e_p) (mm)", "max abs(e_R)", "fallbacks"],
-        track)}
+{_table(["conditions", "policy", "collision-free", "min clearance (m)", "RMS abs(e_p) (mm)",
+         "steady RMS (mm)", "max abs(e_p) (mm)", "max abs(e_R)", "fallbacks"], course)}
 
 ![Fig. 8](fig8_tracking.png) ![Fig. 9](fig9_errors.png) ![Fig. 11](fig11_errors.png)
 
-## Fig. 10: the cluttered flight
-
-`configs/cluttered.yaml`: a corridor and a wall to pass under, the reference planned around
-them by `planning.plan` (stored), a "collision" ends an episode:
-
-{_table(["conditions", "collision-free", "collisions", "disc radius (m)",
-         "min clearance (m)", "median of per-seed min clearance (m)", "max abs(e_p) (m)"],
-        clut)}
-
-![Fig. 10](fig10_cluttered.png)
+![Fig. 10](fig10_course.png)
 """
 
 

@@ -101,3 +101,30 @@ def random_world(seed: int, *, payload_radius: float = 0.7, payload_thickness: f
     bounds = np.array([[-1.0, -HALL_Y, HALL_Z[0]], [length + 1.0, HALL_Y, HALL_Z[1]]])
     return {"start": start, "goal": goal, "obstacles": np.array(boxes), "bounds": bounds,
             "blocked": is_blocked, "slack": slack, "kinds": kinds}
+
+
+def maneuvers_world() -> dict:
+    """The Fig. 10 course of the reproduction (our numbers; the paper's are unpublished): one
+    manoeuvre per box, so that the path must change altitude twice and turn aside once.
+
+    Along x from ``start`` (0, 0) to ``goal`` (15, 0), both 1.5 m high, in a hall closed at
+    ``|y| = 3.5`` m, altitudes 0.5-4 m (``bounds``):
+
+    - ``"over"``: a wall across the hall at x 3-3.3 m from the floor to 2 m altitude;
+    - ``"under"``: a wall across the hall at x 7-7.3 m from 1.6 m altitude to the ceiling;
+    - ``"around"``: a pillar at x 10.5-11.5 m, ``|y| <= 1``, floor to ceiling.
+
+    Returns ``start``, ``goal`` (3,), ``obstacles`` (3, 2, 3), ``bounds`` (2, 3) (the keys of
+    ``planning.fig10_course``) and ``maneuvers`` (the manoeuvre of each box, in order).
+    """
+    return {
+        "start": np.array([0.0, 0.0, -1.5]),
+        "goal": np.array([15.0, 0.0, -1.5]),
+        "obstacles": np.array([
+            [[3.0, -3.5, -2.0], [3.3, 3.5, 0.0]],
+            [[7.0, -3.5, -4.5], [7.3, 3.5, -1.6]],
+            [[10.5, -1.0, -4.5], [11.5, 1.0, 0.0]],
+        ]),
+        "bounds": np.array([[-1.0, -3.5, -4.0], [16.0, 3.5, -0.5]]),
+        "maneuvers": ("over", "under", "around"),
+    }

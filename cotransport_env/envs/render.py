@@ -46,6 +46,22 @@ def draw_boxes(ax: object, corners: np.ndarray) -> None:
                                              edgecolor="0.3", linewidth=0.5))
 
 
+def draw_assembly(ax: object, attach: np.ndarray, position: np.ndarray, rotation: np.ndarray,
+                  rotors: np.ndarray, colours: object = "k") -> None:
+    """The assembly on a 3D axis: the payload outline (the attachment points (N, 3), body
+    frame, joined in angle order) and each robot's two rotor arms (rotors (4, 3), body frame
+    of the robot; rotors 0-1 and 2-3 are opposite), at ``position`` (3,) m and ``rotation``
+    (3, 3) body to inertial.  ``colours``: one colour for all robots or one per robot."""
+    world = (position + attach @ rotation.T) * FLIP
+    order = np.argsort(np.arctan2(attach[:, 1], attach[:, 0]))
+    ax.plot(*world[np.r_[order, order[:1]]].T, color="k", lw=2)
+    per_robot = colours if isinstance(colours, (list, tuple)) else [colours] * len(attach)
+    for a, colour in zip(attach, per_robot, strict=True):
+        arms = (position + (a + rotors) @ rotation.T) * FLIP
+        for pair in ((0, 1), (2, 3)):
+            ax.plot(*arms[list(pair)].T, color=colour, lw=2)
+
+
 TransportRenderer = RasterRenderer
 
 
@@ -87,15 +103,13 @@ class MatplotlibRenderer:
         p, R = sim.state.position[k], sim.state.rotation[k]
         d, alpha = sim.episode.d[k], sim.episode.alpha[k]
         attach = np.stack([d * np.cos(alpha), d * np.sin(alpha), np.zeros_like(d)], -1)
-        world = (p + attach @ R.T) * FLIP
-        order = np.argsort(alpha)
-        ring = world[np.r_[order, order[:1]]]
         ax.plot(*self.path.T, "--", color="0.6", lw=1, label="reference")
         trail = np.asarray(trail).reshape(-1, 3) * FLIP
         ax.plot(*trail.T, color="tab:blue", lw=1.5, label="flown")
-        ax.plot(*ring.T, color="k", lw=2)
         draw_boxes(ax, self.boxes)
-        self._quads(attach, p, R, sim.thrust[k] / sim.cfg.quadrotor.f_max)
+        cmap = self.plt.get_cmap("viridis")  # each robot by its mean thrust / f_max
+        load = np.mean(sim.thrust[k], axis=-1) / sim.cfg.quadrotor.f_max
+        draw_assembly(ax, attach, p, R, self.rotors, [cmap(float(v)) for v in np.clip(load, 0, 1)])
         c = p * FLIP
         span = max(1.0, float(np.ptp(self.path, axis=0).max()) / 2 + 0.5)
         mid = 0.5 * (self.path.max(0) + self.path.min(0))
@@ -122,16 +136,6 @@ class MatplotlibRenderer:
             axis.set_major_locator(MaxNLocator(nbins=3))
             axis.set_label_text(label, fontsize=8)
         ax.tick_params(labelsize=7, pad=0)
-
-    def _quads(self, attach: np.ndarray, p: np.ndarray, R: np.ndarray, load: np.ndarray) -> None:
-        """Each robot as its two rotor arms (rotors 0-1 and 2-3 are opposite), coloured by
-        its mean thrust / f_max (viridis)."""
-        cmap = self.plt.get_cmap("viridis")
-        for i, a in enumerate(attach):
-            rotors = (p + (a + self.rotors) @ R.T) * FLIP
-            colour = cmap(float(np.clip(np.mean(load[i]), 0, 1)))
-            for pair in ((0, 1), (2, 3)):
-                self.ax.plot(*rotors[list(pair)].T, color=colour, lw=2)
 
     def close(self) -> None:
         """Close the figure."""

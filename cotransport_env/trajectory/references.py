@@ -206,7 +206,7 @@ def _laps(duration: float, period: float) -> int:
 def reference_from_config(ref: object, duration: float) -> PiecewisePolynomial:
     """The named reference of a :class:`cotransport_env.config.ReferenceConfig`.
 
-    ``waypoints`` (alias ``fig5``) and ``cluttered`` are the stored courses of
+    ``waypoints`` (alias ``fig5``), ``cluttered`` and ``maneuvers`` are the stored courses of
     :func:`waypoint_course`; their ``scale``, ``period`` and ``height`` are ignored and the end
     point is held after the course if ``duration`` is longer.
 
@@ -334,15 +334,34 @@ CLUTTERED_DURATIONS = np.array([4.388729641, 1.630730349, 1.573788623, 1.0426380
 # here; Algorithm 1's own result had already moved by up to 3.0e-6 s from the values stored
 # before, which the slow test's 1e-6 s tolerance no longer accepted.)
 
+# The reproduction's Fig. 10 course (worlds.maneuvers_world: over a wall, under a wall, around a
+# pillar), planned offline with the same settings (planning.maneuvers_course() plans it again,
+# in one to two minutes): the break points of the planned trajectory (Algorithm 1 added one
+# waypoint to the planner's ten) and its segment times.
+# configs/maneuvers.yaml lists the same boxes.
+MANEUVERS_WAYPOINTS = np.array([
+    [0.0, 0.0, -1.5], [2.865000245, -1.134535416, -2.857402417],
+    [4.075531886, -1.447979304, -2.597249947], [5.353451208, -1.794920346, -1.67055292],
+    [6.631370531, -2.141861388, -0.743855893], [7.952589249, -2.224691635, -0.796341098],
+    [9.273807968, -2.307521882, -0.848826302], [10.595026686, -2.390352129, -0.901311507],
+    [11.916245405, -2.473182377, -0.953796712], [13.458122702, -1.236591188, -1.226898356],
+    [15.0, 0.0, -1.5],
+])
+MANEUVERS_DURATIONS = np.array([6.036973014, 2.146064656, 2.166559917, 2.474518429,
+                                2.185936741, 1.407312728, 1.273242215, 1.581453387,
+                                2.098568047, 4.015327728])  # s, 25.39 s in all
+
 COURSES = {
     "waypoints": (FIG5_WAYPOINTS, FIG5_DURATIONS),
     "fig5": (FIG5_WAYPOINTS, FIG5_DURATIONS),
     "cluttered": (CLUTTERED_WAYPOINTS, CLUTTERED_DURATIONS),
+    "maneuvers": (MANEUVERS_WAYPOINTS, MANEUVERS_DURATIONS),
 }
 
 
 def waypoint_course(name: str = "fig5", durations: np.ndarray | None = None) -> PiecewisePolynomial:
-    """A stored course (``fig5``/``waypoints`` or ``cluttered``) as a min-snap trajectory.
+    """A stored course (``fig5``/``waypoints``, ``cluttered`` or ``maneuvers``) as a min-snap
+    trajectory.
 
     Args:
         name: key of :data:`COURSES`.

@@ -1,0 +1,51 @@
+"""The whole reproduction with the project's own policies beside the paper's controller.
+
+    python -m train.reproduce --out DIR [--quick] [--seeds K]
+
+runs :func:`cotransport_env.reproduce.main` (same options, same files) with two peers in the
+second panel of Figs. 9 and 11 and in the course table: the integral controller with the tuned
+gains of ``configs/baselines/integral_tuned.yaml`` (``train/tune_integral.py``) and the learned
+residual ``models/residual.npz`` (``baselines.residual.ResidualPolicy``).  The package never
+imports ``baselines``, so it takes the policies as factories and this command, which may, hands
+them in (as ``train.view`` does for ``cotransport_env.view``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from cotransport_env.files import one_line_errors
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL = ROOT / "models" / "residual.npz"
+COMMAND = "python -m train.reproduce --out {out}"
+TUNED = "tuned integral"
+RESIDUAL = "learned residual"
+
+
+def peers(model: str | Path = MODEL) -> dict:
+    """``{label: factory(cfg) -> policy}``: the tuned integral controller and the learned
+    residual loaded from ``model`` (``.npz``)."""
+    from baselines import IntegralWrenchController
+    from baselines.residual import ResidualPolicy
+    from train.tune_integral import load_gains
+
+    gains = load_gains()
+    return {TUNED: lambda cfg: IntegralWrenchController.from_config(cfg, gains),
+            RESIDUAL: lambda cfg: ResidualPolicy.load(model, cfg)}
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """Run the reproduction with :func:`peers`; returns the numbers of ``report.json``."""
+    from cotransport_env.reproduce import main as reproduce
+
+    return reproduce(argv, peers=peers(), command=COMMAND)
+
+
+def console() -> None:
+    """The command ``python -m train.reproduce``."""
+    one_line_errors(main, "train.reproduce")
+
+
+if __name__ == "__main__":
+    console()
