@@ -1,4 +1,10 @@
-"""The reproduction's flight figures: error bands over seeds, and a course with snapshots.
+"""The reproduction's flights of Figs. 8-11 and their figures: error bands, snapshots.
+
+:func:`course_flights` flies the Fig. 10 course (:data:`COURSE`) over many seeds, nominally
+and under Fig. 9's and Fig. 11's conditions, with the paper's controller and any ``peers``
+(policy factories handed in by the caller: the package never imports ``baselines``, so
+``train.reproduce`` passes the tuned integral and the learned residual); :func:`course_figures`
+draws them.  The pieces:
 
 - :func:`error_bands` and :func:`plot_bands` (Figs. 9 and 11): ``|e_p|`` (m) and ``|e_R|``
   (-) of eq. (9) over many seeds, as the mean and the 10-90 % band at every control step.  A
@@ -13,19 +19,32 @@ Frames: inertial, z down; plots show altitude ``-z`` up (``envs.render.FLIP``).
 
 from __future__ import annotations
 
+import shutil
+import tempfile
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from cotransport_env import obstacles as ob
+from cotransport_env.config import Config, load_config, with_overrides
+from cotransport_env.control.distributed import DistributedWrenchController
+from cotransport_env.demo import plot as demo_plot
 from cotransport_env.envs.render import FLIP, draw_assembly, draw_boxes
 from cotransport_env.files import save_figure
 from cotransport_env.metrics import ATT_ERROR_MAX, count_crashes
 from cotransport_env.physics.geometry import rotor_geometry
-from cotransport_env.rollout import Episodes
+from cotransport_env.rollout import Episodes, run_episodes, trace
+from cotransport_env.trajectory.references import waypoint_course
 
 BAND = (10.0, 90.0)  # percentiles of the band
+COURSE = "maneuvers"  # the Fig. 10 course: configs/maneuvers.yaml
+PAPER = "paper's controller"
+SNAPSHOTS = 7  # assembly snapshots along the nominal flight in Fig. 10
+
+PolicyFactory = Callable[[Config], object]
+"""A scenario config -> a policy of the runner's convention (``rollout`` module docstring)."""
 
 
 @dataclass(frozen=True)
@@ -168,3 +187,99 @@ def plot_course(corners: np.ndarray, reference: np.ndarray, flown: Mapping[str, 
     save_figure(fig, path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+def _robust_sections(cfg: Config, full: bool) -> Config:
+    """``cfg`` with paper_robust's attachment errors (and, if ``full``, noise and the initial
+    error)."""
+    r = load_config("paper_robust")
+    over = {"attachments": r.attachments}
+    if full:
+        over |= {"noise": r.noise, "initial": r.initial}
+    return with_overrides(cfg, **over)
+
+
+def fly_with_clearance(cfg: Config, policy: object, seeds: list[int], steps: int | None = None,
+                       on_step: Callable | None = None) -> tuple[Episodes, np.ndarray]:
+    """Episodes (recorded) of ``policy`` and the clearance (m) of the true, tilted assembly
+    disc to the scenario's boxes after every step, shape (T, len(seeds)) (NaN once ended);
+    ``on_step`` is called after the clearance, as in ``run_episodes``."""
+    R, h = ob.assembly_disc(cfg)
+    boxes, clear = ob.config_corners(cfg), []
+
+    def watch(task: object, t: int) -> None:
+        s = task.sim.state
+        clear.append(ob.disc_clearance(s.position, boxes, R, h, rotations=s.rotation))
+        if on_step is not None:
+            on_step(task, t)
+
+    ep = run_episodes(cfg, policy, seeds, steps, record=True, on_step=watch)
+    clear = np.array(clear)
+    clear[np.arange(len(clear))[:, None] >= ep.steps[None, :]] = np.nan
+    return ep, clear
+
+
+def course_flights(seeds: list[int], steps: int | None,
+                   peers: Mapping[str, PolicyFactory]) -> dict:
+    """The Fig. 10 course (:data:`COURSE`) flown over ``seeds``: nominal by the paper's
+    controller (with :data:`SNAPSHOTS` snapshots of seed ``seeds[0]``), and under Fig. 9's
+    (attachment errors) and Fig. 11's (paper_robust) conditions by the controller and every
+    peer.  Returns ``{conditions: {policy: row}}``, each row with the episodes, the
+    clearance summary and the error bands, and ``"snapshots"``."""
+    base = load_config(COURSE)
+    policies = {PAPER: DistributedWrenchController.from_config, **peers}
+    runs = {"nominal": (base, {PAPER: policies[PAPER]}),
+            "fig9 5 cm attachment errors": (_robust_sections(base, False), policies),
+            "fig11 paper_robust": (_robust_sections(base, True), policies)}
+    dt = base.sim.control_dt
+    flown = min(waypoint_course(COURSE).duration, dt * (steps or base.sim.max_steps))
+    record, shots = snapshot_recorder(np.linspace(0.0, flown, SNAPSHOTS), dt)
+    out: dict = {}
+    for name, (cfg, factories) in runs.items():
+        out[name] = {}
+        for label, factory in factories.items():
+            ep, clear = fly_with_clearance(cfg, factory(cfg), seeds, steps,
+                                           record if name == "nominal" else None)
+            m = np.nanmin(clear, axis=0)
+            score = ep.metrics()
+            out[name][label] = {
+                "episodes": ep, "bands": error_bands(ep), "seeds": len(seeds),
+                "collision_free": int(np.sum(ep.reason == "")),
+                "collisions": int(np.sum(ep.reason == "collision")),
+                "min_clearance_m": float(m.min()), "median_min_clearance_m": float(np.median(m)),
+                "rms_position_error_m": float(np.mean(score["rms_pos"])),
+                "ss_rms_position_error_m": float(np.mean(score["ss_rms_pos"])),
+                "max_position_error_m": float(np.max(score["max_pos"])),
+                "max_attitude_error": float(np.nanmax(ep.att_error)),
+                "allocation_fallbacks": int(np.nansum(ep.fallbacks)),
+                "disc_radius_m": ob.assembly_disc(cfg)[0]}
+    out["snapshots"], out["cfg"] = shots, base
+    return out
+
+
+def course_figures(flights: dict, out: Path) -> list[Path]:
+    """Figs. 8 (seed 0, nominal), 9 and 11 (bands; a second panel for the peers) and 10 of
+    :func:`course_flights` into ``out``; returns their paths."""
+    nominal = flights["nominal"][PAPER]["episodes"]
+    with tempfile.TemporaryDirectory() as folder:  # keep the one figure the paper has
+        made = demo_plot(trace(nominal), Path(folder), f"Fig. 10 course ({COURSE})")
+        paths = [Path(shutil.move(made[0], out / "fig8_tracking.png"))]
+    for name, file, title in (
+            ("fig9 5 cm attachment errors", "fig9_errors.png", "Fig. 9: 5 cm attachment errors"),
+            ("fig11 paper_robust", "fig11_errors.png",
+             "Fig. 11: attachment errors, sensor noise and an initial error (paper_robust)")):
+        rows = flights[name]
+        panels = [{PAPER: rows[PAPER]["bands"]}]
+        if len(rows) > 1:
+            panels.append({k: v["bands"] for k, v in rows.items() if k != PAPER})
+        paths.append(plot_bands(panels, out / file, f"{title}, the Fig. 10 course"))
+    cfg, robust = flights["cfg"], flights["fig11 paper_robust"][PAPER]["episodes"]
+    q = cfg.quadrotor
+    paths.append(plot_course(
+        ob.config_corners(cfg), waypoint_course(COURSE).evaluate(
+            np.linspace(0.0, waypoint_course(COURSE).duration, 2000)),
+        {"flown, nominal": nominal.position[:1], "flown, paper_robust": robust.position[:5]},
+        flights["snapshots"], q.rotor_layout, q.moment_arm, out / "fig10_course.png",
+        "Fig. 10: over a wall, under a wall, around a pillar (snapshots of the nominal "
+        "flight)"))
+    return paths
