@@ -220,7 +220,7 @@ def main(argv: list[str] | None = None, peers: Mapping[str, PolicyFactory] | Non
                                for label, row in rows.items()}
                         for name, rows in flights.items() if name not in ("snapshots", "cfg")}
     report["snapshot_times_s"] = [s.time for s in flights["snapshots"]]
-    arrays = {f"{name[:5]}/{label}/{q}/{part}": getattr(b, part)
+    arrays = {f"{name.split()[0]}/{label}/{q}/{part}": getattr(b, part)
               for name, rows in flights.items() if name.startswith("fig")
               for label, row in rows.items() for q, b in row["bands"].items()
               for part in ("time", "mean", "low", "high")}

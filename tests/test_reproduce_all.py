@@ -3,6 +3,7 @@ claims: Proposition 1 exact, the closed-form allocation equal to the LPs, no col
 
 import json
 
+import numpy as np
 import pytest
 
 from cotransport_env.reproduce import main
@@ -17,12 +18,18 @@ def test_reduced_reproduction(tmp_path):
     lp = report["allocation_vs_lp"]
     assert lp["feasibility_agrees"] == lp["problems"] and lp["feasible"] > 0
     assert lp["max_endpoint_error_Nm"] < 1e-7
-    for c in report["cluttered"].values():
-        assert c["collision_free"] == c["seeds"] and c["min_clearance_m"] > 0
+    for rows in report["course"].values():
+        for c in rows.values():
+            assert c["collision_free"] == c["seeds"] and c["min_clearance_m"] > 0
     for name in ("fig4_pair_torque.png", "fig5-7/fig5_trajectory.png", "fig8_tracking.png",
-                 "fig9_errors.png", "fig10_cluttered.png", "fig11_errors.png"):
+                 "fig9_errors.png", "fig10_course.png", "fig11_errors.png"):
         assert (tmp_path / name).stat().st_size > 10_000, name
         assert name in report["figures"]
     md = (tmp_path / "report.md").read_text()
-    assert "python -m cotransport_env.reproduce --out" in md and "| nominal | 2/2 |" in md
+    assert "python -m cotransport_env.reproduce --out" in md
+    assert "| nominal | paper's controller | 2/2 |" in md
+    assert "python -m cotransport_env.tables --out" in md and "| 2 | under |" in md
     assert json.loads((tmp_path / "report.json").read_text())["command"] == report["command"]
+    bands = np.load(tmp_path / "bands.npz")
+    assert {"fig9/paper's controller/pos_error/mean", "fig11/paper's controller/att_error/high"
+            } <= set(bands.files)
