@@ -46,7 +46,6 @@ from cotransport_env.physics.geometry import control_mixing, ring_layout
 COMMAND = "python -m cotransport_env.reproduce --out {out}"
 TABLES = ["--worlds", "4", "--courses", "1"]  # cotransport_env.tables, small enough for here
 QUICK_TABLES = ["--worlds", "2", "--first-world", "1", "--courses", "0"]
-FULL_TABLES = "python -m cotransport_env.tables --out docs/reproduce/tables"  # the defaults
 
 
 
@@ -304,7 +303,7 @@ the scenario's tube radius. Means over the seeds of per-seed RMS; "steady" is th
 ## The planner and Algorithm 1 on random families
 
 The first worlds and courses of the seeded families, in this run; the full families (50 worlds,
-10 courses) take about an hour: `{FULL_TABLES}`, precomputed in the repository's
+10 courses) take about an hour: `{tables.FULL_COMMAND}`, precomputed in the repository's
 [docs/reproduce/tables/tables.md](tables/tables.md) (seconds depend on the machine and its
 load; the other columns do not while no budget binds).
 

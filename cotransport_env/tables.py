@@ -40,6 +40,7 @@ from cotransport_env.trajectory import (
 from cotransport_env.trajectory.insertion import leg_lengths
 
 COMMAND = "python -m cotransport_env.tables"
+FULL_COMMAND = f"{COMMAND} --out docs/reproduce/tables"  # the defaults: the committed copy
 MASS, INERTIA, G = 2.0, np.array([0.17, 0.17, 0.34]), 9.8
 T_MAXES = (5.0, 10.0, 20.0)
 DENSE = 20001  # samples of a whole trajectory for the dense checks
