@@ -226,6 +226,9 @@ def course_flights(seeds: list[int], steps: int | None,
     (attachment errors) and Fig. 11's (paper_robust) conditions by the controller and every
     peer.  Returns ``{conditions: {policy: row}}``, each row with the episodes, the
     clearance summary and the error bands, and ``"snapshots"``."""
+    if PAPER in peers:
+        raise ValueError(f"peers: the label {PAPER!r} is the paper's controller's; name the "
+                         "peer otherwise")
     base = load_config(COURSE)
     policies = {PAPER: DistributedWrenchController.from_config, **peers}
     runs = {"nominal": (base, {PAPER: policies[PAPER]}),

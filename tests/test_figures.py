@@ -145,6 +145,11 @@ def test_bands_over_20_seeds_with_a_peer_panel(tmp_path, monkeypatch):
         assert len(axes[0].collections) == 1  # the band
 
 
+def test_a_peer_cannot_replace_the_papers_controller():
+    with pytest.raises(ValueError, match="peers: the label"):
+        figures.course_flights([0], 1, {figures.PAPER: DistributedWrenchController.from_config})
+
+
 def test_snapshots_are_the_assembly_at_the_asked_times(tmp_path, monkeypatch):
     """The recorder keeps episode 0 at the nearest control steps; the drawn assembly has one
     payload ring and two rotor arms per robot for each snapshot."""
@@ -182,3 +187,24 @@ def test_the_stored_course_is_what_the_planner_gives():
     tr = res.trajectory
     np.testing.assert_allclose(tr.evaluate(tr.breaks)[:, :3], MANEUVERS_WAYPOINTS, atol=1e-6)
     np.testing.assert_allclose(tr.durations, MANEUVERS_DURATIONS, atol=1e-6)
+
+
+def test_train_reproduce_hands_in_the_tuned_integral_and_the_shipped_residual():
+    """The peers of the second panel are what the README says: the integral controller with
+    the gains of configs/baselines/integral_tuned.yaml (not the defaults) and the residual of
+    models/residual.npz, each built for the scenario it is given."""
+    from baselines import IntegralWrenchController
+    from baselines.integral import IntegralGains
+    from baselines.residual import ResidualPolicy
+    from train import reproduce
+    from train.tune_integral import load_gains
+
+    cfg = load_config(figures.COURSE)
+    made = {label: factory(cfg) for label, factory in reproduce.peers().items()}
+    assert set(made) == {reproduce.TUNED, reproduce.RESIDUAL}
+    tuned = made[reproduce.TUNED]
+    assert isinstance(tuned, IntegralWrenchController)
+    assert tuned.integral == load_gains() != IntegralGains()
+    assert tuned.dt == cfg.sim.control_dt
+    assert isinstance(made[reproduce.RESIDUAL], ResidualPolicy)
+    assert reproduce.MODEL.name == "residual.npz" and reproduce.MODEL.is_file()
