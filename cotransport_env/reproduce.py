@@ -224,8 +224,9 @@ def main(argv: list[str] | None = None, peers: Mapping[str, PolicyFactory] | Non
               for label, row in rows.items() for q, b in row["bands"].items()
               for part in ("time", "mean", "low", "high")}
     np.savez_compressed(out / "bands.npz", **arrays)
-    small = tables.parser().parse_args(["--out", str(out), *(QUICK_TABLES if quick else TABLES)])
-    report["tables"] = tables.run(small, progress=False)
+    options = QUICK_TABLES if quick else TABLES
+    report["tables"] = tables.run(tables.parser().parse_args(options), progress=False)
+    report["tables"]["command"] = " ".join([tables.COMMAND, *options])  # writes nothing here
     report["wall_time_s"] = time.perf_counter() - started
     report["figures"] = [str(f.relative_to(out)) for f in figures]
     write_text(out / "report.json", json.dumps(report, indent=2, default=float))
@@ -302,10 +303,11 @@ the scenario's tube radius. Means over the seeds of per-seed RMS; "steady" is th
 
 ## The planner and Algorithm 1 on random families
 
-The first worlds and courses of the seeded families, in this run; the full families (50 worlds,
-10 courses) take about an hour: `{tables.FULL_COMMAND}`, precomputed in the repository's
-[docs/reproduce/tables/tables.md](tables/tables.md) (seconds depend on the machine and its
-load; the other columns do not while no budget binds).
+The first worlds and courses of the seeded families, in this run. The full families (50
+worlds, 10 courses) take about an hour, so they have their own command,
+`{tables.FULL_COMMAND}`, and a precomputed copy in the repository:
+[docs/reproduce/tables/tables.md](tables/tables.md). Seconds depend on the machine and its
+load; the other columns do not while no budget binds.
 
 {tables.markdown(r["tables"])}"""
 
