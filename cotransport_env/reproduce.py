@@ -219,7 +219,7 @@ def main(argv: list[str] | None = None, peers: Mapping[str, PolicyFactory] | Non
                                for label, row in rows.items()}
                         for name, rows in flights.items() if name not in ("snapshots", "cfg")}
     report["snapshot_times_s"] = [s.time for s in flights["snapshots"]]
-    arrays = {f"{name.split()[0]}/{label}/{q}/{part}": getattr(b, part)
+    arrays = {f"{name.split()[0]}/{label}/{q}/{part}": getattr(b, part).astype(np.float32)
               for name, rows in flights.items() if name.startswith("fig")
               for label, row in rows.items() for q, b in row["bands"].items()
               for part in ("time", "mean", "low", "high")}
@@ -290,9 +290,10 @@ violate the bounds; segment times {a1['durations_s']} s; see `fig5-7/summary.jso
 from the ceiling and around a floor-to-ceiling pillar (`worlds.maneuvers_world`); the reference
 was planned around the boxes by `planning.maneuvers_course` (stored; a "collision" ends an
 episode). Fig. 8 is seed 0 of the nominal flight; Figs. 9 and 11 show the mean and the 10-90 %
-band over {seeds} seeds (`bands.npz` has the arrays), the paper's controller on the left and,
-where given, the project's other policies on the right; a step after a termination counts at
-the scenario's tube radius. Means over the seeds of per-seed RMS; "steady" is the last half:
+band over {seeds} seeds (`bands.npz` has the arrays, float32), the paper's controller on the
+left and, where given, the project's other policies on the right (the peers of
+`python -m train.reproduce`); a step after a termination counts at the scenario's tube radius.
+Means over the seeds of per-seed RMS; "steady" is the last half:
 
 {_table(["conditions", "policy", "collision-free", "min clearance (m)", "RMS abs(e_p) (mm)",
          "steady RMS (mm)", "max abs(e_p) (mm)", "max abs(e_R)", "fallbacks"], course)}
