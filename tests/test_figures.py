@@ -55,7 +55,7 @@ def test_a_crash_counts_at_the_tube_radius_and_never_narrows_the_band():
     assert bands["pos_error"].terminated == 1
 
 
-def test_the_course_is_the_maneuvers_world_and_fig8_flies_it():
+def test_the_course_config_is_the_maneuvers_world_and_its_stored_reference():
     cfg = load_config(figures.COURSE)
     w = maneuvers_world()
     np.testing.assert_array_equal(ob.config_corners(cfg), w["obstacles"])
