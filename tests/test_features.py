@@ -44,7 +44,8 @@ def settled_feature_means(kind: str, cfg, seen) -> np.ndarray:
 @pytest.fixture(scope="module")
 def means():
     out = {}
-    for w, v in (("calm", (0.0, 0.0, 0.0)), ("wind", (0.5, 0.3, 0.0))):
+    for w, v in (("calm", (0.0, 0.0, 0.0)), ("wind", (0.5, 0.3, 0.0)),
+                 ("vertical", (0.2, -0.2, 0.3))):
         cfg, seen = flown_observations(list(v))
         for k in ("own", "equilibrium"):
             out[k, w] = settled_feature_means(k, cfg, seen)
@@ -52,10 +53,13 @@ def means():
 
 
 def test_equilibrium_features_vanish_under_a_constant_wind(means):
-    """Every feature's settled mean under 0.58 N of constant wind is within noise of its value
-    in calm air (sensor noise alone): at most twice it, or 0.05 scaled units."""
-    calm, wind = means["equilibrium", "calm"], means["equilibrium", "wind"]
-    assert np.all(wind <= np.maximum(2.0 * calm, 0.05)), np.round(np.c_[calm, wind], 3)
+    """Every feature's settled mean under 0.58 N of constant horizontal wind, and under 0.41 N
+    with a downward part, is within noise of its value in calm air (sensor noise alone): at
+    most twice it, or 0.05 scaled units."""
+    calm = means["equilibrium", "calm"]
+    for case in ("wind", "vertical"):  # the stress suite's wind_0.58xy and wind_0.41xyz
+        wind = means["equilibrium", case]
+        assert np.all(wind <= np.maximum(2.0 * calm, 0.05)), (case, np.round(np.c_[calm, wind], 3))
 
 
 def test_own_features_do_not(means):
