@@ -49,6 +49,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -89,14 +90,42 @@ def train_ours(name: str, seed: int, frames: int, work: Path, python: str,
         cmd_run = cmd + (["--overwrite"] if run.exists() else [])
         print("$", " ".join(cmd_run), flush=True)
         load = os.getloadavg()[0]
-        subprocess.run(cmd_run, check=True, cwd=ROOT,
-                       env=os.environ | {"PYTHONPATH": str(ROOT)})
+        with subprocess.Popen(cmd_run, cwd=ROOT, env=os.environ | {"PYTHONPATH": str(ROOT)},
+                              stdout=subprocess.PIPE, text=True) as proc, \
+                run.with_suffix(".log").open("w") as log:
+            for line in proc.stdout:
+                print(line, end="", flush=True)
+                log.write(line)
+        if proc.returncode:
+            raise SystemExit(f"{' '.join(cmd_run)} exited with status {proc.returncode}")
         (run / "load.json").write_text(json.dumps({"load_avg_1min_at_start": load}))
     state = json.loads((run / "state.json").read_text())
     load = json.loads((run / "load.json").read_text()) if (run / "load.json").is_file() else {}
     return {"row": name, "seed": seed, "command": " ".join(cmd), "run_dir": str(run),
+            "curve": ours_curve(run.with_suffix(".log"), N),
             "frames": state["num_timesteps"] // N, "robot_steps": state["num_timesteps"],
             "wall_s": round(state["wall_s"], 1), "cpu_s": round(state["cpu_s"], 1), **load}
+
+
+def ours_curve(log: Path, N: int) -> list[list[float]]:
+    """``[frames, mean return of the training episodes that ended since the last
+    validation]`` from a ``train/ippo.py`` log (its validation lines); empty without one."""
+    if not log.is_file():
+        return []
+    pattern = re.compile(r"^\s*(\d+) robot-steps .*training episodes since:\s+\S+ steps, "
+                         r"return\s+(\S+)")
+    rows = [pattern.match(line) for line in log.read_text().splitlines()]
+    return [[int(m[1]) // N, float(m[2])] for m in rows if m]
+
+
+def benchmarl_curve(run_dir: str) -> list[list[float]]:
+    """``[frames, mean return of the episodes that ended in the batch]`` per iteration, from
+    BenchMARL's CSV log (``collection/reward/episode_reward_mean``)."""
+    files = sorted(Path(run_dir).rglob("collection_reward_episode_reward_mean.csv"))
+    if not files:
+        return []
+    rows = [line.split(",") for line in files[0].read_text().split()]
+    return [[6000 * (int(i) + 1), float(v)] for i, v in rows]
 
 
 def _ours_steps(run: Path) -> int:
@@ -135,7 +164,7 @@ def train_benchmarl(seed: int, frames: int, epochs: int, work: Path) -> tuple[di
         exp = benchmarl_experiment(seed, frames, epochs, folder / "reload")
         ckpt = torch.load(record["checkpoint"], weights_only=False)
         exp.load_state_dict(ckpt)
-        return record, exp
+        return record | {"curve": benchmarl_curve(record["run_dir"])}, exp
     folder.mkdir(parents=True, exist_ok=True)
     exp = benchmarl_experiment(seed, frames, epochs, folder)
     load = os.getloadavg()[0]
@@ -149,7 +178,7 @@ def train_benchmarl(seed: int, frames: int, epochs: int, work: Path) -> tuple[di
               "wall_s": round(wall, 1), "cpu_s": round(cpu, 1), "load_avg_1min_at_start": load,
               "checkpoint": str(ckpts[-1]) if ckpts else None}
     done.write_text(json.dumps(record, indent=1))
-    return record, exp
+    return record | {"curve": benchmarl_curve(record["run_dir"])}, exp
 
 
 # ---------------------------------------------------------------------- policies
@@ -211,6 +240,27 @@ def table(rows: list[dict], episodes: int, horizon: int) -> str:
     return "\n".join(out) + "\n"
 
 
+def curve_table(rows: list[dict], frames: int, points: int = 4) -> str:
+    """Mean training-episode return of each trained row at ``points`` equally spaced frame
+    counts (each curve's entry nearest to them)."""
+    at = [frames * (k + 1) // points for k in range(points)]
+    out = ["Mean return of the training episodes (ours: those that ended since the previous "
+           "validation; BenchMARL: those that ended in the batch), at the entry nearest to "
+           "each frame count:", "",
+           "| row | seed | " + " | ".join(f"{f:,} frames" for f in at) + " |",
+           "|---|---|" + "---|" * len(at)]
+    seen = set()
+    for r in rows:
+        if not r.get("curve") or (r["row"], r["seed"]) in seen:
+            continue
+        seen.add((r["row"], r["seed"]))
+        curve = np.asarray(r["curve"], float)
+        cells = [curve[np.argmin(np.abs(curve[:, 0] - f)), 1] for f in at]
+        out.append(f"| {r['row']} | {r['seed']} | " + " | ".join(f"{v:.1f}" for v in cells)
+                   + " |")
+    return "\n".join(out) + "\n"
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--frames", type=int, default=768_000,
@@ -260,7 +310,7 @@ def main(argv: list[str] | None = None) -> None:
                 rows.append(rec | {"policy": "final" if which == "last" else "best.pt",
                                    "eval": evaluate(pol, cfg, seeds)})
             print(table(rows, a.episodes, cfg.sim.max_steps), flush=True)
-    md = table(rows, a.episodes, cfg.sim.max_steps)
+    md = table(rows, a.episodes, cfg.sim.max_steps) + "\n" + curve_table(rows, a.frames)
     print(md)
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
