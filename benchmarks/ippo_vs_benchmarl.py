@@ -1,7 +1,7 @@
 """Our IPPO (``train/ippo.py``) against BenchMARL's IPPO: same task, same frames, same seeds.
 
-    .venv-benchmarl/bin/python benchmarks/ippo_vs_benchmarl.py --frames 768000 --seeds 0 \
-        [--ours-python python] [--episodes 20] [--out benchmarks/results/ippo_vs_benchmarl]
+    .venv-benchmarl/bin/python benchmarks/ippo_vs_benchmarl.py --frames 384000 --seeds 0 \
+        --rows ours benchmarl [--bm-epochs 4] [--episodes 20] [--ours-python python]
 
 Run it with BenchMARL's venv (``docs/benchmarl.md``); our trainer runs as a subprocess in the
 project's own environment (``--ours-python``, default ``python``: the one with tensorboard).
@@ -13,8 +13,12 @@ policy commands the 32 rotor thrusts from scratch), N = 8, the scenario's horizo
 
 Budget: the same number of environment frames for every row, counted as BenchMARL counts them
 (one frame = one control step of one environment copy, all N robots; our robot-steps are
-N frames).  ``--frames`` is rounded up to whole rollouts by both trainers; the default 768 000
-is a whole number of both (128 BenchMARL batches of 6000, 375 of our rollouts of 16 x 128).
+N frames), and the same optimiser steps per frame.  ``--frames`` is rounded up to whole
+rollouts by both trainers (BenchMARL: batches of 6000; ours: 16 copies x 128 steps = 2048).
+BenchMARL's default ``on_policy_n_minibatch_iters`` = 45 makes 675 optimiser steps of 400
+copy-steps per batch of 6000 frames (about 5 min of one core per batch here: 3 M frames would
+take days); ``--bm-epochs 4`` gives 60 steps per 6000 frames, as ours (5 epochs of 4
+minibatches per 2048 frames: 58.6).
 
 Rows, each trained with run seed s for every ``--seeds`` s:
 
@@ -22,13 +26,14 @@ Rows, each trained with run seed s for every ``--seeds`` s:
 |---------------------|---------------------------------------------------------------------|
 | ``ours``            | ``train/ippo.py`` with its default options                          |
 | ``benchmarl``       | BenchMARL's IPPO with its default experiment, algorithm and MLP     |
-|                     | configs (``conf/``): only ``max_n_frames`` set, its evaluation off  |
-| ``mappo``           | ``train/mappo.py`` with its default options: the same actor and      |
+|                     | configs (``conf/``) except ``max_n_frames`` and                     |
+|                     | ``on_policy_n_minibatch_iters`` (``--bm-epochs``); evaluation off   |
+| ``mappo``           | ``train/mappo.py`` with its default options: the same actor and     |
 |                     | trainer with a centralised critic (what this budget buys it)        |
 | ``ours_bm_hparams`` | (``--cross``) ours with BenchMARL's numbers where ours has the knob: |
 |                     | lr 5e-5, lambda 0.9, 256 x 256 tanh, 10 copies x 600 steps, 15     |
-|                     | minibatches of 400 copy-steps, 3 epochs (45 minibatch steps),      |
-|                     | critic weight 1, grad clip 5                                        |
+|                     | minibatches of 400 copy-steps, ``--bm-epochs`` epochs, critic      |
+|                     | weight 1, grad clip 5                                               |
 
 Every row's final policy (deterministic: our Gaussian's clipped mean, BenchMARL's
 ``ExplorationType.DETERMINISTIC`` TanhNormal action) then flies the same ``--episodes``
@@ -71,7 +76,7 @@ SCENARIO = "paper_robust"
 # model/layers/mlp.yaml) in our trainer's options, where it has one.
 BM_AS_OURS = ["--learning-rate", "5e-5", "--gae-lambda", "0.9", "--hidden", "256",
               "--num-envs", "10", "--n-steps", "600", "--num-minibatches", "15",
-              "--update-epochs", "3", "--vf-coef", "1.0", "--max-grad-norm", "5.0"]
+              "--vf-coef", "1.0", "--max-grad-norm", "5.0"]  # and --update-epochs bm_epochs
 
 
 # ---------------------------------------------------------------------- training
@@ -263,7 +268,7 @@ def curve_table(rows: list[dict], frames: int, points: int = 4) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--frames", type=int, default=768_000,
+    p.add_argument("--frames", type=int, default=384_000,
                    help="environment frames per run (one control step of one copy)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0])
     p.add_argument("--bm-epochs", type=int, default=4,
@@ -302,7 +307,8 @@ def main(argv: list[str] | None = None) -> None:
                 rows.append(rec | {"policy": "final", "eval": evaluate(BenchmarlPolicy(exp),
                                                                         cfg, seeds)})
                 continue
-            extra = BM_AS_OURS if name == "ours_bm_hparams" else []
+            extra = (BM_AS_OURS + ["--update-epochs", str(a.bm_epochs)]
+                     if name == "ours_bm_hparams" else [])
             rec = train_ours(name, s, a.frames, work, a.ours_python, extra)
             run = Path(rec["run_dir"])
             for which in ("last", "best"):
