@@ -91,7 +91,7 @@ def train_ours(name: str, seed: int, frames: int, work: Path, python: str,
     cmd = [python, str(ROOT / "train" / script), "--config", SCENARIO, "--mode", "thrust",
            "--seed", str(seed), "--total-timesteps", str(frames * N), "--run-dir", str(run),
            "--no-progress-bar", "--eval-freq", str(max(1, frames * N // 4)), *extra]
-    if not (run / "state.json").is_file() or _ours_steps(run) < frames * N:
+    if not finished(work, name, seed, frames):
         cmd_run = cmd + (["--overwrite"] if run.exists() else [])
         print("$", " ".join(cmd_run), flush=True)
         load = os.getloadavg()[0]
@@ -131,6 +131,15 @@ def benchmarl_curve(run_dir: str) -> list[list[float]]:
         return []
     rows = [line.split(",") for line in files[0].read_text().split()]
     return [[6000 * (int(i) + 1), float(v)] for i, v in rows]
+
+
+def finished(work: Path, name: str, seed: int, frames: int) -> bool:
+    """Whether row ``name`` of ``seed`` has a finished run of ``frames`` frames in ``work``."""
+    run = work / f"{name}_s{seed}"
+    if name == "benchmarl":
+        return (run / "done.json").is_file()
+    N = load_config(SCENARIO).attachments.num_quadrotors
+    return (run / "state.json").is_file() and _ours_steps(run) >= frames * N
 
 
 def _ours_steps(run: Path) -> int:
@@ -246,21 +255,25 @@ def table(rows: list[dict], episodes: int, horizon: int) -> str:
 
 
 def curve_table(rows: list[dict], frames: int, points: int = 4) -> str:
-    """Mean training-episode return of each trained row at ``points`` equally spaced frame
-    counts (each curve's entry nearest to them)."""
-    at = [frames * (k + 1) // points for k in range(points)]
-    out = ["Mean return of the training episodes (ours: those that ended since the previous "
-           "validation; BenchMARL: those that ended in the batch), at the entry nearest to "
-           "each frame count:", "",
-           "| row | seed | " + " | ".join(f"{f:,} frames" for f in at) + " |",
-           "|---|---|" + "---|" * len(at)]
+    """Mean training-episode return of each trained row over ``points`` equal spans of
+    frames: the mean of its curve's entries in each span (ours has one entry per span, at its
+    validation; BenchMARL one per batch of 6000)."""
+    spacing = frames / points
+    out = ["Mean return of the training episodes that ended in each span of frames (ours: "
+           "those since the previous validation; BenchMARL: the mean of its batches' means):",
+           "", "| row | seed | " + " | ".join(
+               f"{round(k * spacing):,}-{round((k + 1) * spacing):,}" for k in range(points))
+           + " |", "|---|---|" + "---|" * points]
     seen = set()
     for r in rows:
         if not r.get("curve") or (r["row"], r["seed"]) in seen:
             continue
         seen.add((r["row"], r["seed"]))
         curve = np.asarray(r["curve"], float)
-        cells = [curve[np.argmin(np.abs(curve[:, 0] - f)), 1] for f in at]
+        # span of each entry; 5 % slack: ours' last rollout ends a little past each point
+        span = np.clip(np.ceil(curve[:, 0] / spacing - 0.05), 1, points).astype(int) - 1
+        cells = [curve[span == k, 1].mean() if np.any(span == k) else np.nan
+                 for k in range(points)]
         out.append(f"| {r['row']} | {r['seed']} | " + " | ".join(f"{v:.1f}" for v in cells)
                    + " |")
     return "\n".join(out) + "\n"
@@ -282,6 +295,9 @@ def main(argv: list[str] | None = None) -> None:
                    choices=["ours", "benchmarl", "ours_bm_hparams", "mappo"],
                    help="train and evaluate only these rows (default: ours, benchmarl, mappo "
                         "and, with --cross, ours_bm_hparams)")
+    p.add_argument("--no-train", action="store_true",
+                   help="evaluate only the rows whose runs under --work are finished; skip "
+                        "the others")
     p.add_argument("--ours-python", default="python",
                    help="the interpreter that runs train/ippo.py (the project's environment)")
     p.add_argument("--work", default="runs/ippo_vs_benchmarl", help="training run folders")
@@ -302,6 +318,9 @@ def main(argv: list[str] | None = None) -> None:
              "eval": evaluate(DistributedWrenchController.from_config(cfg), cfg, seeds)}]
     for s in a.seeds:
         for name in rows_wanted:
+            if a.no_train and not finished(work, name, s, a.frames):
+                print(f"--no-train: skipping {name} seed {s} (no finished run under {work})")
+                continue
             if name == "benchmarl":
                 rec, exp = train_benchmarl(s, a.frames, a.bm_epochs, work)
                 rows.append(rec | {"policy": "final", "eval": evaluate(BenchmarlPolicy(exp),
