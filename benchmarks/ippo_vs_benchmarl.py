@@ -33,7 +33,7 @@ Rows, each trained with run seed s for every ``--seeds`` s:
 | ``ours_bm_hparams`` | (``--cross``) ours with BenchMARL's numbers where ours has the knob: |
 |                     | lr 5e-5, lambda 0.9, 256 x 256 tanh, 10 copies x 600 steps, 15     |
 |                     | minibatches of 400 copy-steps, ``--bm-epochs`` epochs, critic      |
-|                     | weight 1, grad clip 5                                               |
+|                     | weight 1, grad clip 5, initial action scale 1 (log std 0)           |
 
 Every row's final policy (deterministic: our Gaussian's clipped mean, BenchMARL's
 ``ExplorationType.DETERMINISTIC`` TanhNormal action) then flies the same ``--episodes``
@@ -76,7 +76,8 @@ SCENARIO = "paper_robust"
 # model/layers/mlp.yaml) in our trainer's options, where it has one.
 BM_AS_OURS = ["--learning-rate", "5e-5", "--gae-lambda", "0.9", "--hidden", "256",
               "--num-envs", "10", "--n-steps", "600", "--num-minibatches", "15",
-              "--vf-coef", "1.0", "--max-grad-norm", "5.0"]  # and --update-epochs bm_epochs
+              "--vf-coef", "1.0", "--max-grad-norm", "5.0",
+              "--log-std-init", "0.0"]  # and --update-epochs bm_epochs
 
 
 # ---------------------------------------------------------------------- training
