@@ -52,6 +52,7 @@ from scipy.optimize import OptimizeResult
 from . import obstacles as obst
 from .connectivity import RESOLUTIONS, Certificate, FreeSpace, connectivity
 from .sampling import fmt_star, ompl_fmt, shortcut
+from .schema import PayloadConfig
 from .trajectory import PiecewisePolynomial, WrenchBox, fig5_box, min_snap, optimize_durations
 from .trajectory.arguments import SAME_POINT, check_number, check_point, invalid
 from .trajectory.bounds import certified_stretch
@@ -192,8 +193,9 @@ def plan_path(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBo
               payload_thickness: float = 0.1, clearance: float = 0.1, corridor: float = 0.15,
               planner: str = "fmt", n_samples: int = 1500, seed: int = 0,
               max_refinements: int = 4, budget: float = BUDGET,
-              resolutions: tuple[float, ...] = RESOLUTIONS, mass: float = 2.0,
-              inertia: np.ndarray = (0.17, 0.17, 0.34), gravity: float = 9.8,
+              resolutions: tuple[float, ...] = RESOLUTIONS, mass: float = PayloadConfig.mass,
+              inertia: np.ndarray = PayloadConfig.inertia,
+              gravity: float = PayloadConfig.gravity,
               **algorithm1: Any) -> OptimizeResult:
     """Plan from ``start`` to ``goal`` (3,) m around ``obstacles``; the full result.
 

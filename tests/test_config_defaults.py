@@ -65,3 +65,85 @@ def test_a_scenario_file_states_only_what_differs(name):
         if path == "name" or _plain(node) == _plain(value):
             restated.append(f"{path}: {value!r}")
     assert not restated, f"configs/{name}.yaml restates {restated}"
+
+
+# The nominal assembly (mass, inertia, g) of the functions that take it as keyword defaults:
+# module, and the functions or classes whose ``mass``/``inertia``/``gravity`` defaults it has.
+NOMINAL_DEFAULTS = {
+    "cotransport_env.trajectory.constraints": ("fig5_box", "Constraints", "violation"),
+    "cotransport_env.trajectory.optimize": ("optimize_durations",),
+    "cotransport_env.planning": ("plan_path",),
+}
+NOMINAL = ("mass", "inertia", "gravity")
+
+
+def _default_nodes(module: str) -> dict:
+    """``{(function or class, parameter): default's AST node}`` for the ``NOMINAL`` parameters
+    (``field(default_factory=lambda: ...)`` gives the lambda's body) of ``module``'s source."""
+    import ast
+    import importlib.util
+
+    tree = ast.parse(Path(importlib.util.find_spec(module).origin).read_text())
+    out = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.FunctionDef):
+            args = node.args.args + node.args.kwonlyargs
+            defaults = [None] * (len(node.args.args) - len(node.args.defaults)) + \
+                node.args.defaults + node.args.kw_defaults
+            out |= {(node.name, a.arg): d for a, d in zip(args, defaults, strict=True)
+                    if a.arg in NOMINAL and d is not None}
+        elif isinstance(node, ast.ClassDef):
+            for item in node.body:
+                if isinstance(item, ast.AnnAssign) and item.target.id in NOMINAL:
+                    value = item.value
+                    if isinstance(value, ast.Call) and value.keywords:
+                        value = value.keywords[0].value.body  # field(default_factory=lambda)
+                    out[(node.name, item.target.id)] = value
+    return out
+
+
+@pytest.mark.parametrize("module", sorted(NOMINAL_DEFAULTS))
+def test_nominal_assembly_defaults_read_the_schema(module):
+    """Every default mass, inertia and g is read from ``PayloadConfig`` (no literal copy that
+    could drift from it), and the values agree with ``PayloadConfig()``."""
+    import ast
+    import importlib
+    import inspect
+
+    import numpy as np
+
+    from cotransport_env.schema import PayloadConfig
+
+    nodes = _default_nodes(module)
+    owners = {owner for owner, _ in nodes}
+    assert owners == set(NOMINAL_DEFAULTS[module]), owners
+    literal = [f"{owner}({name}=...)" for (owner, name), node in nodes.items()
+               if not any(isinstance(n, ast.Name) and n.id == "PayloadConfig"
+                          for n in ast.walk(node))]
+    assert not literal, f"{module}: defaults not read from PayloadConfig: {literal}"
+    mod, nominal = importlib.import_module(module), PayloadConfig()
+    for owner in NOMINAL_DEFAULTS[module]:
+        obj = getattr(mod, owner)
+        if inspect.isclass(obj):
+            import dataclasses
+
+            values = {f.name: (f.default_factory() if f.default_factory is not
+                               dataclasses.MISSING else f.default)
+                      for f in dataclasses.fields(obj) if f.name in NOMINAL}
+        else:
+            values = {k: p.default for k, p in inspect.signature(obj).parameters.items()
+                      if p.default is not inspect.Parameter.empty}
+        for name in NOMINAL:
+            if name in values:
+                assert np.array_equal(values[name], getattr(nominal, name)), (owner, name)
+
+
+def test_fig5_reproduction_flies_the_nominal_assembly():
+    import numpy as np
+
+    from cotransport_env.schema import PayloadConfig
+    from cotransport_env.trajectory import reproduce
+
+    p = PayloadConfig()
+    assert (reproduce.MASS, reproduce.G) == (p.mass, p.gravity)
+    assert np.array_equal(reproduce.INERTIA, p.inertia)

@@ -30,6 +30,7 @@ from scipy.optimize import brentq
 from .. import obstacles as obst
 from ..control.se3 import thrust_direction_derivatives
 from ..feasibility import ClosedLoopParams, closed_loop_wrench_bounds
+from ..schema import PayloadConfig
 from .flatness import NominalWrench, is_isotropic_about_z, nominal_wrench
 from .polynomial import PiecewisePolynomial
 
@@ -51,7 +52,8 @@ class WrenchBox:
     tau_max: float
 
 
-def fig5_box(mass: float = 2.0, gravity: float = 9.8) -> WrenchBox:
+def fig5_box(mass: float = PayloadConfig.mass,
+             gravity: float = PayloadConfig.gravity) -> WrenchBox:
     """The fixed inner approximation of Fig. 5-7: ``f in [m g - 0.5, m g + 0.5]``, 0.01 N m."""
     return WrenchBox(mass * gravity - 0.5, mass * gravity + 0.5, 0.01)
 
@@ -73,9 +75,9 @@ class Constraints:
     """
 
     box: WrenchBox
-    mass: float = 2.0
-    inertia: np.ndarray = field(default_factory=lambda: np.array([0.17, 0.17, 0.34]))
-    gravity: float = 9.8
+    mass: float = PayloadConfig.mass
+    inertia: np.ndarray = field(default_factory=lambda: np.array(PayloadConfig.inertia))
+    gravity: float = PayloadConfig.gravity
     mode: str = "open_loop"
     closed_loop: ClosedLoopParams | None = None
     polyline: np.ndarray | None = None
@@ -128,7 +130,8 @@ def _nominal_delta(nom: NominalWrench, c: Constraints) -> np.ndarray:
 
 
 def violation(traj: PiecewisePolynomial, box: WrenchBox, mass: float, inertia: np.ndarray,
-              gravity: float = 9.8, mode: str = "open_loop", closed_loop: Any = None,
+              gravity: float = PayloadConfig.gravity, mode: str = "open_loop",
+              closed_loop: Any = None,
               per_segment: int = 64) -> np.ndarray:
     """Normalised wrench violation ``delta(t)`` at the samples (<= 0 where satisfied).
 

@@ -50,6 +50,7 @@ from scipy.optimize import OptimizeResult, minimize_scalar
 from tqdm.auto import tqdm
 
 from .. import obstacles as obst
+from ..schema import PayloadConfig
 from .arguments import check_algorithm1
 from .constraints import (
     GEOMETRIC,
@@ -161,9 +162,9 @@ class _Problem:
 def optimize_durations(
     waypoints: np.ndarray,
     box: WrenchBox | None = None,
-    mass: float = 2.0,
-    inertia: np.ndarray = (0.17, 0.17, 0.34),
-    gravity: float = 9.8,
+    mass: float = PayloadConfig.mass,
+    inertia: np.ndarray = PayloadConfig.inertia,
+    gravity: float = PayloadConfig.gravity,
     mode: str = "open_loop",
     closed_loop: Any = None,
     t_max: float | None = None,

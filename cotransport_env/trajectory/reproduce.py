@@ -27,6 +27,7 @@ import numpy as np
 
 from cotransport_env.files import one_line_errors, save_figure, write_json
 from cotransport_env.obstacles import polyline_distance
+from cotransport_env.schema import PayloadConfig
 from cotransport_env.trajectory import (
     FIG5_HANDPICKED_DURATIONS,
     FIG5_WAYPOINTS,
@@ -37,7 +38,8 @@ from cotransport_env.trajectory import (
     violation,
 )
 
-MASS, INERTIA, G = 2.0, np.array([0.17, 0.17, 0.34]), 9.8
+# The nominal assembly of Sec. VI: the payload defaults of the config schema.
+MASS, INERTIA, G = PayloadConfig.mass, np.array(PayloadConfig.inertia), PayloadConfig.gravity
 
 
 def _plots(trajs: dict, box: object, out: Path) -> list[Path]:
