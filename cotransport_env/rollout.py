@@ -67,7 +67,7 @@ class Episodes:
         terminated: (K,) bool; reason: (K,) termination name or "" (``envs.outcome.TERMINATIONS``).
         steps: (K,) int, control steps flown before the end (T if not terminated).
         returns: (K,) the episode's return: the sum of the env's rewards over the steps flown
-            (``envs.task``; thrust mode, whatever the policy).
+            (``envs.outcome``; thrust mode, whatever the policy).
         position, reference: (K, T, 3) m, true and desired position (inertial, z down), or None
             (only with ``record=True``).
         euler: (K, T, 3) rad, true ZYX Euler angles (phi, theta, psi), or None.

@@ -132,7 +132,7 @@ class InitialConfig:
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """The RL task on top of the simulator (see ``cotransport_env.envs.task`` for the formulas)."""
+    """The RL task on top of the simulator (``cotransport_env.envs.outcome`` has the formulas)."""
 
     action_mode: str = "thrust"  # "thrust" (a -> f in [0, f_max]) or "residual" (on the controller)
     residual_scale: float = 0.1  # N per rotor, thrust correction at |a| = 1 in residual mode

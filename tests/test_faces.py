@@ -14,9 +14,9 @@ import pytest
 from pettingzoo.test import max_cycles_test, render_test, seed_test, state_test
 
 import cotransport_env
+from cotransport_env.envs.outcome import REWARD_TERMS, TERMINATIONS
 from cotransport_env.envs.parallel import INFO_KEYS, NumbaCompileWarning, kernels_cached
 from cotransport_env.envs.render import MatplotlibRenderer
-from cotransport_env.envs.task import REWARD_TERMS, TERMINATIONS
 
 ROOT = Path(__file__).resolve().parents[1]
 GYM_ID = "cotransport_env/CoTransport-v0"

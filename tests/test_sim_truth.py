@@ -142,7 +142,7 @@ def test_sensor_noise_has_the_configured_standard_deviation_per_field():
 
 
 def test_reward_terms_equal_their_formulas():
-    """Each reward term of ``envs.task``'s formula, recomputed by hand for random errors and
+    """Each reward term of ``envs.outcome``'s formula, recomputed by hand for random errors and
     thrusts (the effort term is a penalty: never positive)."""
     from cotransport_env.envs.outcome import outcome
     from cotransport_env.sim.simulator import hover_thrust

@@ -1,5 +1,35 @@
-"""Reward terms and termination rules of the transport task (the formula and table of
-``cotransport_env.envs.task``), for one environment at a time: :func:`outcome_row`."""
+"""Reward terms and termination rules of the transport task, for one environment at a time:
+:func:`outcome_row` codes the formula and the table below (``envs.task`` steps it).
+
+Reward (shared by the team, per environment and step; weights in ``cfg.env``)::
+
+    r = alive + position + attitude + effort + termination
+      = alive_bonus * (1 - done) - position_weight * |e_p| - attitude_weight * |e_R|
+        - effort_weight * mean_{i,k} ((f_ik - f_hover) / f_max)^2 - termination_penalty * done
+
+with ``e_p`` the true position error (m), ``e_R`` the attitude error of eq. (9) against the SE(3)
+desired attitude of the true state, ``f_ik`` the applied thrust commands, ``f_hover = m g / 4N``
+and ``done`` the termination flag of this step.  Non-finite errors count as 0 in the terms (the
+step is terminated and penalised instead).
+
+Terminations (any ends every agent of the environment at once):
+
+| name      | condition                                                        |
+|-----------|------------------------------------------------------------------|
+| nonfinite | a component of the true state is NaN or infinite, or R has left  |
+|           | SO(3) by more than :data:`SO3_DEFECT` (a diverged step)          |
+| ground    | payload ``z >= env.ground_z`` (z down: at or below ground)       |
+| tilt      | angle between body and inertial z axes ``> env.tilt_limit``      |
+| tube      | ``|e_p| > env.tube_radius``                                      |
+| collision | the assembly's disc touches a box of ``cfg.obstacles``           |
+
+The disc (``obstacles.assembly_disc``) bounds the whole assembly: radius = largest attachment
+radius + perturbation + centre-of-mass offset + rotor arm + ``payload.disc_margin``, thickness
+``payload.disc_thickness``; tilted with the body (a conservative bound, ``obstacles``).  The
+robots do not observe the obstacles: avoiding them is the reference's job (``planning.plan``).
+
+Truncation (``steps >= sim.max_steps`` without termination) is the caller's: ``envs.task``.
+"""
 
 from __future__ import annotations
 

@@ -34,9 +34,9 @@ A zero residual reproduces thrust mode driven by the controller's ``act`` exactl
 
 ## Reward, termination, truncation
 One shared team reward (the same Python float for every agent), its formula and the
-termination rules in ``cotransport_env.envs.task``; all agents terminate together; truncation when
-``sim.max_steps`` steps have passed (attribute ``max_steps``; the argument ``max_cycles=``, the
-PettingZoo name, sets it too).  After either, ``agents`` is empty.
+termination rules in ``cotransport_env.envs.outcome``; all agents terminate together;
+truncation when ``sim.max_steps`` steps have passed (attribute ``max_steps``; the argument
+``max_cycles=``, the PettingZoo name, sets it too).  After either, ``agents`` is empty.
 
 ## Infos (per agent, the same keys and types at ``reset`` and after every ``step``)
 Numbers only (Python float/bool/int or a float64 array), so that TorchRL, RLlib and loggers can

@@ -6,38 +6,13 @@ a :class:`TransportTask`, so an environment copy evolves identically alone or in
 generator per copy drives its episode draws, sensor noise and gusts, in the order of
 ``rollout.fly``).
 
-Reward (shared by the team, per environment and step; weights in ``cfg.env``)::
-
-    r = alive + position + attitude + effort + termination
-      = alive_bonus * (1 - done) - position_weight * |e_p| - attitude_weight * |e_R|
-        - effort_weight * mean_{i,k} ((f_ik - f_hover) / f_max)^2 - termination_penalty * done
-
-with ``e_p`` the true position error (m), ``e_R`` the attitude error of eq. (9) against the SE(3)
-desired attitude of the true state, ``f_ik`` the applied thrust commands, ``f_hover = m g / 4N``
-and ``done`` the termination flag of this step.  Non-finite errors count as 0 in the terms (the
-step is terminated and penalised instead).
-
-Terminations (any ends every agent of the environment at once):
-
-| name      | condition                                                        |
-|-----------|------------------------------------------------------------------|
-| nonfinite | a component of the true state is NaN or infinite, or R has left  |
-|           | SO(3) by more than ``outcome.SO3_DEFECT`` (a diverged step)      |
-| ground    | payload ``z >= env.ground_z`` (z down: at or below ground)       |
-| tilt      | angle between body and inertial z axes ``> env.tilt_limit``      |
-| tube      | ``|e_p| > env.tube_radius``                                      |
-| collision | the assembly's disc touches a box of ``cfg.obstacles``           |
-
-The disc (``obstacles.assembly_disc``) bounds the whole assembly: radius = largest attachment
-radius + perturbation + centre-of-mass offset + rotor arm + ``payload.disc_margin``, thickness
-``payload.disc_thickness``; tilted with the body (a conservative bound, ``obstacles``).  The
-robots do not observe the obstacles: avoiding them is the reference's job (``planning.plan``).
-
+The reward and the terminations are documented where they are coded: the formula and the
+table in :mod:`cotransport_env.envs.outcome` (:func:`~cotransport_env.envs.outcome.outcome_row`).
 Truncation: ``steps >= sim.max_steps`` without termination.
 
 One step is one compiled call, :func:`cotransport_env.envs.step.task_step`: the controller
 (residual mode), the action mapping (``control.actions``), the simulator's own step, sensing and
-tracking error (``sim.simulator``), and :func:`outcome_row` (this table and the formula above).
+tracking error (``sim.simulator``), and :func:`~cotransport_env.envs.outcome.outcome_row`.
 """
 
 from __future__ import annotations
@@ -50,8 +25,6 @@ from cotransport_env.envs.outcome import (
     REWARD_TERMS,
     TERMINATIONS,
     TaskParams,
-    outcome,
-    termination_flags,
     termination_reasons,
 )
 from cotransport_env.envs.step import StepOutputs, StepResult, task_step, task_step_parallel
@@ -60,8 +33,7 @@ from cotransport_env.sim.record import PARALLEL_MIN_ENVS
 from cotransport_env.sim.reference import Trajectory
 from cotransport_env.sim.simulator import TransportSim
 
-__all__ = ["REWARD_TERMS", "TERMINATIONS", "StepResult", "TransportTask", "outcome",
-           "termination_flags"]
+__all__ = ["TransportTask"]
 
 
 class TransportTask:

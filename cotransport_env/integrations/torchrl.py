@@ -12,7 +12,7 @@ default ``"agents"``) with a leading agent axis, as TorchRL's ``VmasEnv`` lays o
 |                                  |               |         | (``control.observation``)       |
 | ``(group, "action")``            | (B, N, 4)     | float32 | in [-1, 1] (``env.action_mode``)|
 | ``(group, "reward")``            | (B, N, 1)     | float32 | the copy's team reward, per     |
-|                                  |               |         | robot (``envs.task``)           |
+|                                  |               |         | robot (``envs.outcome``)        |
 | ``(group, "info", key)``         | (B, N[, 4])   | float32,| ``parallel.INFO_KEYS``, the     |
 |                                  |               | bool or | same keys, values and dtypes as |
 |                                  |               | int64   | the parallel env's infos        |
@@ -47,12 +47,13 @@ from torchrl.envs import EnvBase
 from cotransport_env.config import Config
 from cotransport_env.control.observation import OBS_DIM
 from cotransport_env.envs.checks import build_config, check_layout, check_seed
+from cotransport_env.envs.outcome import TERMINATIONS
 from cotransport_env.envs.parallel import (
     REWARD_KEYS,
     TERMINATION_KEYS,
     notify_first_compile,
 )
-from cotransport_env.envs.task import TERMINATIONS, TransportTask
+from cotransport_env.envs.task import TransportTask
 from cotransport_env.physics.dynamics import STATE_DIM
 
 __all__ = ["CoTransportTorchEnv", "make_torchrl_env"]
