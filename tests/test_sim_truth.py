@@ -161,3 +161,50 @@ def test_reward_terms_equal_their_formulas():
     np.testing.assert_allclose(terms["attitude"], -e.attitude_weight * np.linalg.norm(e_R, axis=1))
     np.testing.assert_allclose(terms["alive"], e.alive_bonus)
     np.testing.assert_allclose(reward, sum(terms.values()), rtol=1e-12)
+
+
+def test_the_reference_row_puts_each_part_where_its_name_says():
+    """``ReferenceSample.row`` writes, and ``from_row`` and the observation read, each part of
+    the packed reference at its named slice (``REF_ROW_SLICES``), against the trajectory's own
+    derivatives."""
+    from cotransport_env.control.observation import REF_ROW, REF_ROW_SLICES
+    from cotransport_env.sim.reference import ReferenceSample
+
+    rng = np.random.default_rng(5)
+    psi = rng.uniform(-np.pi, np.pi, 4)
+    parts = {name: rng.normal(size=(4, 3)) for name in ("position", "velocity", "acc", "jerk",
+                                                        "snap")}
+    parts["heading"] = np.stack([np.cos(psi), np.sin(psi)], -1)
+    row = ReferenceSample(**parts, yaw=psi).row()
+    assert row.shape == (4, REF_ROW) and REF_ROW == 17
+    back = ReferenceSample.from_row(row)
+    for name, s in REF_ROW_SLICES.items():
+        np.testing.assert_array_equal(row[:, s], parts[name], err_msg=name)
+        np.testing.assert_array_equal(getattr(back, name), parts[name], err_msg=name)
+    np.testing.assert_allclose(back.yaw, psi, rtol=0, atol=1e-12)
+
+    cfg = load_config("paper_8quad")  # no sensor noise
+    sim = TransportSim(cfg, 2)
+    sim.reset([np.random.default_rng(k) for k in range(2)])
+    for _ in range(150):  # hover open loop while the reference moves away
+        sim.step(np.full((2, sim.num_robots, 4), cfg.payload.mass * cfg.payload.gravity
+                         / (4 * sim.num_robots)))
+    t = sim.time
+    d = sim.reference.trajectory.derivatives(np.asarray(t, float), 4)[..., :3]  # (5, B, 3)
+    now = sim.reference_now()
+    for k, name in enumerate(("position", "velocity", "acc", "jerk", "snap")):
+        np.testing.assert_allclose(getattr(now, name), d[k], rtol=1e-12, atol=1e-12,
+                                   err_msg=name)
+    e_p, _ = sim.tracking_errors()
+    np.testing.assert_allclose(e_p, sim.x[:, 0:3] - d[0], atol=1e-12)
+    o = split_observation(sim.observe(None))
+    x = sim.x[:, None]
+    assert np.all(np.abs(d[:, :, :2]) > 1e-4), d  # every part moves (none is mistaken for another)
+    for name, k, part in (("pos_error", 0, slice(0, 3)), ("vel_error", 1, slice(3, 6))):
+        np.testing.assert_allclose(o[name], np.broadcast_to(x[..., part] - d[k][:, None],
+                                                            o[name].shape), atol=1e-12)
+    for k, name in ((2, "ref_acc"), (3, "ref_jerk"), (4, "ref_snap")):
+        np.testing.assert_allclose(o[name], np.broadcast_to(d[k][:, None], o[name].shape),
+                                   atol=1e-12, err_msg=name)
+    np.testing.assert_allclose(o["heading"], np.broadcast_to(now.heading[:, None],
+                                                             o["heading"].shape), atol=1e-12)

@@ -41,16 +41,30 @@ OBS_FIELDS: tuple[tuple[str, int], ...] = (
 )
 
 
-def _slices() -> dict[str, slice]:
+def _slices(fields: tuple[tuple[str, int], ...]) -> dict[str, slice]:
     out, start = {}, 0
-    for name, size in OBS_FIELDS:
+    for name, size in fields:
         out[name] = slice(start, start + size)
         start += size
     return out
 
 
-OBS_SLICES: dict[str, slice] = _slices()
+OBS_SLICES: dict[str, slice] = _slices(OBS_FIELDS)
 OBS_DIM: int = sum(size for _, size in OBS_FIELDS)
+
+REF_ROW_FIELDS: tuple[tuple[str, int], ...] = (
+    ("position", 3), ("velocity", 3), ("acc", 3), ("jerk", 3), ("snap", 3), ("heading", 2),
+)
+"""The packed broadcast reference row (``sim.reference.ReferenceSample.row``, the attribute
+names of ``ReferenceSample``), inertial, z down: m, m/s, m/s^2, m/s^3, m/s^4 and
+``(cos psi, sin psi)``.  Written here, below ``sim``, because the observation reads it."""
+REF_ROW_SLICES: dict[str, slice] = _slices(REF_ROW_FIELDS)
+REF_ROW: int = sum(size for _, size in REF_ROW_FIELDS)
+"""Length of a reference row."""
+# First index of each part of the row, for the compiled row functions (and NumPy code): code
+# reads the reference row through these names, never through bare indices.
+(REF_ROW_POS, REF_ROW_VEL, REF_ROW_ACC, REF_ROW_JERK, REF_ROW_SNAP, REF_ROW_HEADING) = (
+    REF_ROW_SLICES[name].start for name, _ in REF_ROW_FIELDS)
 
 INERTIA6 = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
 """Matrix entries of the six ``inertia`` entries ``(xx, yy, zz, xy, xz, yz)``."""
@@ -88,21 +102,20 @@ def observation_row(h, v, R, w, ref, d, alpha, mass, inertia6, num_robots, last_
     Args:
         h, v: (3,) the robot's measured position (m) and velocity (m/s), inertial.
         R: (9,) its measured attitude, row-major; w: (3,) its measured body rates, rad/s.
-        ref: (17,) the broadcast reference: position, velocity, acc, jerk, snap (3 each) and
-            heading (2), as ``ReferenceSample.row``.
+        ref: (REF_ROW,) the broadcast reference row (``REF_ROW_FIELDS``).
         d, alpha: its own attachment, m and rad; mass: nominal kg; inertia6: (6,) nominal J
             entries (``INERTIA6``); num_robots: N; last_thrust: (4,) its own, N.
     """
     for k in range(3):
-        out[POS_ERROR + k] = h[k] - ref[k]
-        out[VEL_ERROR + k] = v[k] - ref[3 + k]
+        out[POS_ERROR + k] = h[k] - ref[REF_ROW_POS + k]
+        out[VEL_ERROR + k] = v[k] - ref[REF_ROW_VEL + k]
         out[OMEGA + k] = w[k]
-        out[REF_ACC + k] = ref[6 + k]
-        out[REF_JERK + k] = ref[9 + k]
-        out[REF_SNAP + k] = ref[12 + k]
+        out[REF_ACC + k] = ref[REF_ROW_ACC + k]
+        out[REF_JERK + k] = ref[REF_ROW_JERK + k]
+        out[REF_SNAP + k] = ref[REF_ROW_SNAP + k]
     for k in range(9):
         out[ROTATION + k] = R[k]
-    out[HEADING], out[HEADING + 1] = ref[15], ref[16]
+    out[HEADING], out[HEADING + 1] = ref[REF_ROW_HEADING], ref[REF_ROW_HEADING + 1]
     out[ATTACHMENT] = d
     out[ATTACHMENT + 1], out[ATTACHMENT + 2] = math.cos(alpha), math.sin(alpha)
     out[MASS] = mass

@@ -19,7 +19,14 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from cotransport_env.control.observation import OBS_DIM, observation_row
+from cotransport_env.control.observation import (
+    OBS_DIM,
+    REF_ROW_ACC,
+    REF_ROW_HEADING,
+    REF_ROW_POS,
+    REF_ROW_VEL,
+    observation_row,
+)
 from cotransport_env.control.se3 import attitude_error_row, desired_force_row
 from cotransport_env.jit import kernel, serial_and_parallel
 from cotransport_env.physics.dynamics import (
@@ -187,12 +194,12 @@ def tracking_envs(data, p, lo, hi, e_p, e_R, F, R_des, A):
     for b in range(lo, hi):
         s = steps[b]
         for k in range(3):
-            e_p[b, k] = x[b, STATE_POS + k] - ref[s, k]
-        v = STATE_VEL
-        desired_force_row(e_p[b, 0], e_p[b, 1], e_p[b, 2], x[b, v] - ref[s, 3],
-                          x[b, v + 1] - ref[s, 4], x[b, v + 2] - ref[s, 5], ref[s, 6], ref[s, 7],
-                          ref[s, 8], mass, kp, kv, g, F)
-        attitude_error_row(F, ref[s, 15], ref[s, 16], x[b], STATE_ROT, R_des, A, e_R[b])
+            e_p[b, k] = x[b, STATE_POS + k] - ref[s, REF_ROW_POS + k]
+        v, rv, ra, rh = STATE_VEL, REF_ROW_VEL, REF_ROW_ACC, REF_ROW_HEADING
+        desired_force_row(e_p[b, 0], e_p[b, 1], e_p[b, 2], x[b, v] - ref[s, rv],
+                          x[b, v + 1] - ref[s, rv + 1], x[b, v + 2] - ref[s, rv + 2],
+                          ref[s, ra], ref[s, ra + 1], ref[s, ra + 2], mass, kp, kv, g, F)
+        attitude_error_row(F, ref[s, rh], ref[s, rh + 1], x[b], STATE_ROT, R_des, A, e_R[b])
 
 
 CHUNK_ENVS = 8

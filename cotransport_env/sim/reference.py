@@ -15,10 +15,8 @@ from typing import Protocol
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from cotransport_env.control.observation import REF_ROW_FIELDS, REF_ROW_SLICES
 from cotransport_env.control.se3 import heading_rate, thrust_direction_derivatives
-
-REF_ROW = 17
-"""Length of :meth:`ReferenceSample.row`: position, velocity, acc, jerk, snap (3 each), heading."""
 
 
 class Trajectory(Protocol):
@@ -55,10 +53,17 @@ class ReferenceSample:
     heading: np.ndarray
 
     def row(self) -> np.ndarray:
-        """``[position, velocity, acc, jerk, snap, heading]`` (..., REF_ROW) float64: the form
-        in which the compiled row functions read the reference (``observation_row``)."""
-        return np.concatenate([self.position, self.velocity, self.acc, self.jerk, self.snap,
-                               self.heading], -1)
+        """``[position, velocity, acc, jerk, snap, heading]`` (..., REF_ROW) float64, in the
+        layout ``control.observation.REF_ROW_FIELDS``: the form in which the compiled row
+        functions read the reference (``observation_row``)."""
+        return np.concatenate([getattr(self, name) for name, _ in REF_ROW_FIELDS], -1)
+
+    @classmethod
+    def from_row(cls, row: np.ndarray) -> ReferenceSample:
+        """The sample of rows (..., REF_ROW) (:meth:`row`); ``yaw`` from the heading."""
+        parts = {name: row[..., s] for name, s in REF_ROW_SLICES.items()}
+        heading = parts["heading"]
+        return cls(**parts, yaw=np.arctan2(heading[..., 1], heading[..., 0]))
 
 
 class BroadcastReference:

@@ -31,7 +31,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from cotransport_env.config import Config, ReferenceConfig
-from cotransport_env.control.observation import OBS_DIM
+from cotransport_env.control.observation import OBS_DIM, REF_ROW
 from cotransport_env.control.se3 import Gains, flat_attitude, inertia_entries
 from cotransport_env.feasibility import Robot, min_hover_fraction
 from cotransport_env.physics.dynamics import (
@@ -53,7 +53,7 @@ from cotransport_env.sim.record import (
     tracking_parallel,
     tracking_serial,
 )
-from cotransport_env.sim.reference import REF_ROW, BroadcastReference, ReferenceSample, Trajectory
+from cotransport_env.sim.reference import BroadcastReference, ReferenceSample, Trajectory
 from cotransport_env.sim.streams import NormalStream
 from cotransport_env.trajectory.references import reference_from_config
 
@@ -340,9 +340,7 @@ class TransportSim:
     def reference_now(self) -> ReferenceSample:
         """The broadcast reference at every environment's current time, leading shape (B,)."""
         self.ensure_reference(int(self.data.steps.max()) + 2)
-        row = self.params.reference[self.data.steps]
-        return ReferenceSample(row[:, 0:3], row[:, 3:6], row[:, 6:9], row[:, 9:12],
-                               row[:, 12:15], np.arctan2(row[:, 16], row[:, 15]), row[:, 15:17])
+        return ReferenceSample.from_row(self.params.reference[self.data.steps])
 
     def sensor_noise(self, rngs: list[np.random.Generator] | None,
                      env_ids: np.ndarray | None = None) -> np.ndarray:
