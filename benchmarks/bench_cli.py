@@ -35,8 +35,7 @@ COMMANDS = {
     "train/readme_table.py": ["train/readme_table.py"],
     "python -m cotransport_env.demo": ["-m", "cotransport_env.demo"],
     "python -m cotransport_env.reproduce": ["-m", "cotransport_env.reproduce"],
-    "python -m cotransport_env.trajectory.reproduce": ["-m",
-                                                       "cotransport_env.trajectory.reproduce"],
+    "python -m cotransport_env.trajectory.fig5_7": ["-m", "cotransport_env.trajectory.fig5_7"],
 }
 
 

@@ -5,7 +5,7 @@
 - ``fig4_pair_torque.png``: a pair's y-torque profile (eqs. 19-21) without compensation, and
   with the compensation of eqs. (22)-(25), against the desired ``2 tau_cy`` (Proposition 1);
 - ``fig5-7/``: Algorithm 1 against snap-only with hand-picked times
-  (:mod:`cotransport_env.trajectory.reproduce`);
+  (:mod:`cotransport_env.trajectory.fig5_7`);
 - ``fig8_tracking.png`` (nominal figure-eight), ``fig9_errors.png`` (5 cm attachment errors)
   and ``fig11_errors.png`` (those plus sensor noise and a 0.1 m initial error), flown by the
   distributed controller (:func:`cotransport_env.demo.plot`);
@@ -264,7 +264,7 @@ def main(argv: list[str] | None = None) -> dict:
     report["proposition1"] = proposition1_check(cfg, 200 if quick else 5000, rng)
     report["allocation_vs_lp"] = allocation_vs_lp(cfg, 50 if quick else 1000, rng)
 
-    from cotransport_env.trajectory.reproduce import main as fig5_7
+    from cotransport_env.trajectory.fig5_7 import main as fig5_7
 
     budget = ["--max-seconds", "3"] if quick else []
     traj = fig5_7(["--out", str(out / "fig5-7"), *budget])
@@ -347,7 +347,7 @@ The closed-form y-torque interval of problem (14) against HiGHS (min and max of 
 
 ## Fig. 5-7: Algorithm 1
 
-Same as `python -m cotransport_env.trajectory.reproduce --out fig5-7`: total
+Same as `python -m cotransport_env.trajectory.fig5_7 --out fig5-7`: total
 {a1['total_s']:.2f} s against {a1['handpicked_total_s']:.2f} s of hand-picked times that
 violate the bounds; segment times {a1['durations_s']} s; see `fig5-7/summary.json`.
 

@@ -41,7 +41,7 @@ from cotransport_env import metrics
 from cotransport_env.config import Config, with_overrides
 from cotransport_env.envs.task import TransportTask
 from cotransport_env.physics.so3 import euler_zyx
-from cotransport_env.sim.reference import Trajectory
+from cotransport_env.sim.broadcast import Trajectory
 from cotransport_env.sim.simulator import hover_thrust
 
 ThrustPolicy = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]

@@ -267,7 +267,7 @@ def _validate_reference(cfg: Config) -> None:
     """The reference must be one the robots can follow at all (Sec. III, flatness): its nominal
     body z axis ``b3 = (g e3 - acc) / |g e3 - acc|`` must tilt less than ``env.tilt_limit``
     (or perfect tracking ends the episode) and less than pi/2, where the zero-body-z-rate yaw
-    (``sim.reference``) is undefined and its integration fails; and it must be resolved at the
+    (``sim.broadcast``) is undefined and its integration fails; and it must be resolved at the
     control rate (:data:`MIN_PERIOD_STEPS`).  The nominal thrust is not bounded here: a
     reference beyond the robots' wrench bounds is a scenario the paper studies (Sec. IV; its
     hand-picked Fig. 5 times violate them and Algorithm 1 repairs them)."""

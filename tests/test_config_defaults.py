@@ -142,8 +142,8 @@ def test_fig5_reproduction_flies_the_nominal_assembly():
     import numpy as np
 
     from cotransport_env.schema import PayloadConfig
-    from cotransport_env.trajectory import reproduce
+    from cotransport_env.trajectory import fig5_7
 
     p = PayloadConfig()
-    assert (reproduce.MASS, reproduce.G) == (p.mass, p.gravity)
-    assert np.array_equal(reproduce.INERTIA, p.inertia)
+    assert (fig5_7.MASS, fig5_7.G) == (p.mass, p.gravity)
+    assert np.array_equal(fig5_7.INERTIA, p.inertia)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from cotransport_env.config import ConfigError, load_config, parse_yaml
-from cotransport_env.sim.reference import BroadcastReference
+from cotransport_env.sim.broadcast import BroadcastReference
 from cotransport_env.trajectory import reference_from_config, waypoint_course
 from cotransport_env.validation import (
     MAX_EPISODE_SECONDS,

@@ -11,7 +11,7 @@ from cotransport_env.control.se3 import (
     thrust_direction_derivatives,
 )
 from cotransport_env.physics.so3 import vee
-from cotransport_env.sim.reference import BroadcastReference
+from cotransport_env.sim.broadcast import BroadcastReference
 from tests.analytic import Hover, Lissajous
 
 G = 9.8

@@ -2,7 +2,7 @@
 
 import pytest
 
-from cotransport_env.trajectory.reproduce import main
+from cotransport_env.trajectory.fig5_7 import main
 
 
 @pytest.mark.slow

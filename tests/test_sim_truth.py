@@ -168,7 +168,7 @@ def test_the_reference_row_puts_each_part_where_its_name_says():
     the packed reference at its named slice (``REF_ROW_SLICES``), against the trajectory's own
     derivatives."""
     from cotransport_env.control.observation import REF_ROW, REF_ROW_SLICES
-    from cotransport_env.sim.reference import ReferenceSample
+    from cotransport_env.sim.broadcast import ReferenceSample
 
     rng = np.random.default_rng(5)
     psi = rng.uniform(-np.pi, np.pi, 4)

@@ -40,7 +40,7 @@ from cotransport_env import metrics
 from cotransport_env.config import Config, ConfigError, check_entry, load_config, parse_yaml
 from cotransport_env.envs.checks import check_layout
 from cotransport_env.rollout import run_episodes
-from cotransport_env.sim.reference import Trajectory
+from cotransport_env.sim.broadcast import Trajectory
 from cotransport_env.sim.simulator import hover_thrust
 from train.common import SUITE_SEED
 
@@ -326,8 +326,8 @@ def compare(runs: dict[str, CellRun], baselines: tuple[str, ...]) -> dict:
 GAP_METRICS = ("rms_pos", "ss_rms_pos")
 
 
-def gap_closed(runs: dict[str, CellRun], baselines: tuple[str, ...],
-               references: tuple[str, ...]) -> dict:
+def gap_table(runs: dict[str, CellRun], baselines: tuple[str, ...],
+              references: tuple[str, ...]) -> dict:
     """Share of the gap closed (``metrics.gap_closed``) of every policy that is neither a
     baseline nor a reference, per metric of :data:`GAP_METRICS`: between the better baseline
     and the better reference (``baselines.centralised`` rows) of this cell, by their means.
@@ -412,7 +412,7 @@ def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
             "hover_fraction": hover_fraction(cell.config()), "seeds": [seeds[0], seeds[-1]],
             "summary": {p: metrics.summarise(r.values) for p, r in cr.items()},
             "compare": compare(cr, baselines),
-            "gap_closed": gap_closed(cr, baselines, references),
+            "gap_closed": gap_table(cr, baselines, references),
             "wall_s": {p: r.wall for p, r in cr.items()},
             "episodes": {p: {k: v.tolist() for k, v in r.values.items()} for p, r in cr.items()},
         }

@@ -55,7 +55,7 @@ OBS_DIM: int = sum(size for _, size in OBS_FIELDS)
 REF_ROW_FIELDS: tuple[tuple[str, int], ...] = (
     ("position", 3), ("velocity", 3), ("acc", 3), ("jerk", 3), ("snap", 3), ("heading", 2),
 )
-"""The packed broadcast reference row (``sim.reference.ReferenceSample.row``, the attribute
+"""The packed broadcast reference row (``sim.broadcast.ReferenceSample.row``, the attribute
 names of ``ReferenceSample``), inertial, z down: m, m/s, m/s^2, m/s^3, m/s^4 and
 ``(cos psi, sin psi)``.  Written here, below ``sim``, because the observation reads it."""
 REF_ROW_SLICES: dict[str, slice] = _slices(REF_ROW_FIELDS)

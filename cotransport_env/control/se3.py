@@ -11,7 +11,7 @@ The desired attitude is built from ``b3_des`` and a broadcast heading ``b1c = (c
 0)`` (``b2 = b3 x b1c / |.|``, ``b1 = b2 x b3``).  As the paper does after eq. (31), ``w_des`` and
 ``dw_des`` are their nominal values from flatness (jerk and snap of the reference).  The yaw
 reference is the one with zero desired body-z rate (the paper's choice), obtained by
-integrating :func:`heading_rate` along the reference (see ``cotransport_env.sim.reference``).  With
+integrating :func:`heading_rate` along the reference (see ``cotransport_env.sim.broadcast``).  With
 zero body-z rate the desired angular velocity in the inertial frame is ``b3 x db3`` and its
 derivative ``b3 x d2b3``.
 

@@ -17,7 +17,7 @@ import numpy as np
 from cotransport_env.config import Config, load_config
 from cotransport_env.feasibility import Robot, hover_imbalance
 from cotransport_env.physics.geometry import centro_symmetry
-from cotransport_env.sim.reference import Trajectory
+from cotransport_env.sim.broadcast import Trajectory
 from cotransport_env.sim.simulator import (
     check_states,
     draw_attachments,

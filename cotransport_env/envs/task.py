@@ -29,8 +29,8 @@ from cotransport_env.envs.outcome import (
 )
 from cotransport_env.envs.step import StepOutputs, StepResult, task_step, task_step_parallel
 from cotransport_env.jit import entry_point
+from cotransport_env.sim.broadcast import Trajectory
 from cotransport_env.sim.record import PARALLEL_MIN_ENVS
-from cotransport_env.sim.reference import Trajectory
 from cotransport_env.sim.simulator import TransportSim
 
 __all__ = ["TransportTask"]

@@ -1,3 +1,3 @@
-"""The batched simulator: the broadcast reference (``reference``), per-robot observations
+"""The batched simulator: the broadcast reference (``broadcast``), per-robot observations
 (``observation``), per-environment noise streams (``streams``) and the simulator that owns the
 true state and advances it (``simulator``)."""

@@ -42,6 +42,7 @@ from cotransport_env.physics.dynamics import (
     assembly_mixing,
 )
 from cotransport_env.physics.geometry import perturb_layout, ring_layout, wrap_angle
+from cotransport_env.sim.broadcast import BroadcastReference, ReferenceSample, Trajectory
 from cotransport_env.sim.record import (
     PARALLEL_MIN_ENVS,
     SimData,
@@ -53,7 +54,6 @@ from cotransport_env.sim.record import (
     tracking_parallel,
     tracking_serial,
 )
-from cotransport_env.sim.reference import BroadcastReference, ReferenceSample, Trajectory
 from cotransport_env.sim.streams import NormalStream
 from cotransport_env.trajectory.references import reference_from_config
 

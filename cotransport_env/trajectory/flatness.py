@@ -14,7 +14,7 @@ If ``J = diag(a, a, b)`` (isotropic about body z, as in Sec. VI) then ``J v = a 
 ``v`` with zero z entry, so ``w_B x J w_B = 0`` and ``tau = a dw``: the torque is returned in
 the inertial frame, ``tau_I = a dw_I``, and no yaw is needed.  For any other ``J`` the body x axis
 follows the broadcast reference's yaw (zero body-z rate, integrated from yaw 0, see
-``cotransport_env.sim.reference``); the torque is then returned in the body frame.  ``|tau|`` is
+``cotransport_env.sim.broadcast``); the torque is then returned in the body frame.  ``|tau|`` is
 the same in both frames.
 """
 
@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cotransport_env.control.se3 import flat_attitude, thrust_direction_derivatives
-from cotransport_env.sim.reference import BroadcastReference
+from cotransport_env.sim.broadcast import BroadcastReference
 
 from .polynomial import PiecewisePolynomial
 

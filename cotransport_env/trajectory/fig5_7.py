@@ -1,6 +1,6 @@
 """Reproduce the paper's Fig. 5-7: snap-only with hand-picked times against Algorithm 1.
 
-``python -m cotransport_env.trajectory.reproduce`` runs Algorithm 1 (open loop, the Fig. 5-7
+``python -m cotransport_env.trajectory.fig5_7`` runs Algorithm 1 (open loop, the Fig. 5-7
 bounds ``f in [m g - 0.5, m g + 0.5]`` N and ``|tau| <= 0.01`` N m, m = 2 kg,
 J = diag(0.17, 0.17, 0.34), corridor 1 m about the waypoint polyline) on the stored six
 waypoints, prints the segment times and the worst (normalised, <= 0 where satisfied)
@@ -160,4 +160,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    one_line_errors(main, "trajectory.reproduce")
+    one_line_errors(main, "trajectory.fig5_7")
