@@ -13,7 +13,13 @@ from cotransport_env.trajectory import (
     random_waypoints,
 )
 from cotransport_env.trajectory.constraints import Constraints, violations
-from cotransport_env.trajectory.insertion import refine_start, split, split_in_time
+from cotransport_env.trajectory.insertion import (
+    initial_durations,
+    pieces_for_start,
+    refine_start,
+    split,
+    split_in_time,
+)
 
 M, J, G = 2.0, np.array([0.17, 0.17, 0.34]), 9.8
 T_MAXES = (5.0, 10.0, 20.0)
@@ -61,6 +67,37 @@ def test_split_in_time_is_the_same_trajectory():
     np.testing.assert_array_equal(out[np.r_[0, np.flatnonzero(np.diff(owner)) + 1, -1]], w)
     left, right = cut.segment_end_derivatives(5)
     np.testing.assert_allclose(left[:, 1:], right[:, :-1], atol=1e-7 * (1 + np.abs(left).max()))
+
+
+def test_split_in_time_cuts_at_exactly_t_max_into_the_fewest_shorter_pieces():
+    """``split_in_time`` returns segments shorter than ``T_max`` (its docstring): one of
+    exactly ``k T_max`` needs ``k + 1`` pieces, one just below ``T_max`` none, and no segment
+    gets more pieces than that (issue 21 mutant: the 1 - 1e-9 guard turned into 1 + 1e-9)."""
+    w = random_waypoints(5)[:5]
+    T = np.array([3.0, 6.0, 3.0 * (1 - 1e-6), 7.5])
+    cut, _, owner = split_in_time(min_snap(w, T), w, np.arange(4), 3.0)
+    pieces = np.bincount(owner, minlength=4)
+    np.testing.assert_array_equal(pieces, [2, 3, 1, 3])
+    assert np.all(cut.durations < 3.0)
+    assert np.all(T / np.maximum(pieces - 1, 1)[:] >= 3.0 * (1 - 1e-6))  # none fewer would do
+
+
+def test_start_pieces_are_ceil_of_t_over_t_max():
+    """``pieces_for_start`` without corridor or obstacles: ``ceil(T_i / T_max)``, so a
+    segment of exactly ``k T_max`` gets ``k`` pieces and one a little longer ``k + 1``
+    (issue 21 mutant: ceil turned into floor + 1)."""
+    w = random_waypoints(5)[:6]
+    T = np.array([2.0, 2.0 + 1e-6, 1.0, 0.5, 3.0])
+    need = pieces_for_start(w, T, Constraints(fig5_box()), 16, 1.0)
+    np.testing.assert_array_equal(need, [2, 3, 1, 1, 3])
+
+
+def test_initial_durations_give_short_legs_a_tenth_of_the_mean():
+    """Times proportional to the leg lengths, a leg shorter than a tenth of the mean length
+    raised to a tenth of it (by hand; issue 21 mutant: a hundredth)."""
+    w = np.array([[0.0, 0, 0], [1.0, 0, 0], [1.0, 2.0, 0], [1.0, 2.0, 0.03]])
+    mean = (1.0 + 2.0 + 0.03) / 3
+    np.testing.assert_allclose(initial_durations(w), [1.0, 2.0, 0.1 * mean], rtol=1e-15)
 
 
 def test_insertion_brings_the_start_into_the_corridor():

@@ -128,3 +128,13 @@ def test_raster_draws_each_robot_where_it_projects_in_its_thrust_colour():
         assert np.abs(patch - colour).sum(-1).min() < 60, (u, v, colour)
     renderer.close()
     env.close()
+
+
+def test_nice_step_at_the_ends_of_the_1_2_5_ladder():
+    """A span of exactly ``bins`` steps of 1, 2, 5 or 10 (times a power of ten) uses that step;
+    a little more, the next (by hand; issue 21 mutant: ``>=`` turned into ``>``)."""
+    from cotransport_env.envs.raster import nice_step
+
+    for span, step in ((3.0, 1.0), (6.0, 2.0), (15.0, 5.0), (30.0, 10.0), (0.6, 0.2),
+                       (3.3, 2.0), (6.6, 5.0), (16.0, 10.0)):
+        assert nice_step(span, 3) == pytest.approx(step, rel=1e-12), span

@@ -207,6 +207,7 @@ def main() -> None:
         raise SystemExit(1 if bad else 0)
     tree = args.workdir / "tree"
     tree.mkdir(parents=True, exist_ok=True)
+    source = commit(ROOT)  # what the copy is of
     copy_tree(ROOT, tree)
     if not args.no_baseline:
         tests = tuple(dict.fromkeys(t for m in mutants for t in m.tests))
@@ -229,7 +230,7 @@ def main() -> None:
         ran = {o.id for o in outcomes}
         old = [Outcome(**o) for o in json.loads(args.out.read_text())["outcomes"]]
         outcomes = [o for o in old if o.id not in ran] + outcomes
-    result = {"commit": commit(ROOT), "list": str(args.list.resolve().relative_to(ROOT))
+    result = {"commit": source, "list": str(args.list.resolve().relative_to(ROOT))
               if args.list.resolve().is_relative_to(ROOT) else str(args.list),
               **score(outcomes), "outcomes": [asdict(o) for o in outcomes]}
     s = score(outcomes)
