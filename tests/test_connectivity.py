@@ -126,3 +126,93 @@ def test_a_slot_of_known_slack_is_decided_at_a_quarter_of_its_slack(slack):
     cert = cn.connectivity(free, w["start"], w["goal"], (0.2, 0.1, 0.05, 0.025))
     assert cert.status == ("connected" if slack > 0 else "disconnected")
     assert slack < 0 or cert.resolution < 0.1  # 20 cm cells cannot fit in a 6 cm passage
+
+
+# Exact geometry for the boundary tests: a box filling x >= 1 (y, z inside it), a disc of
+# radius 1/4 and a margin of 1/8, so that the disc-to-box distance is d = 1 - x - 1/4 exactly
+# (binary fractions) for centres at x < 3/4.
+WALL = np.array([[[1.0, -5.0, -5.0], [2.0, 5.0, 5.0]]])
+R4, M8 = 0.25, 0.125
+AT_MARGIN = 1.0 - R4 - M8  # x where d = margin
+
+
+def test_free_space_is_the_closed_box_and_strictly_more_than_the_margin():
+    """``bounds`` is closed (a centre on its faces is inside) and a centre is free only when
+    the disc keeps *more* than ``margin`` (issue 21 mutants: ``<=`` turned into ``<``,
+    ``>`` into ``>=``)."""
+    bounds = np.array([[0.0, -0.5, -0.5], [AT_MARGIN, 0.5, 0.5]])
+    free = cn.FreeSpace(np.zeros((0, 2, 3)), bounds, R4, 0.1, M8)
+    corners = np.stack(np.meshgrid(*bounds.T, indexing="ij"), -1).reshape(-1, 3)
+    assert free.points(corners).all()
+    assert not free.points(bounds[1] + [1e-12, 0, 0]) and not free.points(bounds[0] - 1e-12)
+    walled = cn.FreeSpace(WALL, np.array([[0.0, -0.5, -0.5], [0.9, 0.5, 0.5]]), R4, 0.1, M8)
+    assert float(ob.disc_clearance(np.array([AT_MARGIN, 0, 0]), WALL, R4, 0.1)) == M8
+    assert not walled.points(np.array([AT_MARGIN, 0.0, 0.0]))  # exactly the margin: not free
+    assert walled.points(np.array([AT_MARGIN - 1e-12, 0.0, 0.0]))
+
+
+def test_cell_tests_keep_eps_on_their_safe_side():
+    """A cell whose face is free by half of ``EPS`` stays possibly free (some point of it is
+    free), and a cell whose face is within ``margin`` by half of ``EPS`` is not surely free
+    (a point of it is not free), whatever the rounding (issue 21 mutants: the two ``EPS``
+    signs flipped)."""
+    half = 0.5 * cn.EPS
+    # One cell per axis (resolution 0.1): x from a free face to 0.1 m nearer the wall.
+    lo = AT_MARGIN - half
+    outer = cn.FreeSpace(WALL, np.array([[lo, -0.05, -0.05], [lo + 0.1, 0.05, 0.05]]), R4, 0.1,
+                         M8)
+    face = np.array([lo, 0.0, 0.0])
+    assert outer.points(face)  # truth: the face is free, so the cell is not blocked
+    possibly, surely = cn.cell_states(outer, cn.Grid.tiling(outer.bounds, 0.1))
+    assert possibly.shape == (1, 1, 1) and possibly[0, 0, 0] and not surely[0, 0, 0]
+    # One cell whose far face reaches the margin by half of EPS.
+    hi = AT_MARGIN + half
+    inner = cn.FreeSpace(WALL, np.array([[hi - 0.1, -0.05, -0.05], [hi, 0.05, 0.05]]), R4, 0.1,
+                         M8)
+    assert not inner.points(np.array([hi, 0.0, 0.0]))  # truth: that face is not free
+    possibly, surely = cn.cell_states(inner, cn.Grid.tiling(inner.bounds, 0.1))
+    assert possibly[0, 0, 0] and not surely[0, 0, 0]
+
+
+def test_cells_within_the_margin_above_a_box_are_not_surely_free():
+    """Cells whose vertical gap to a box is less than ``h / 2 + margin`` but more than
+    ``h / 2`` plus a cell are visited too, against dense points of every cell (issue 21
+    mutant: the vertical reach without the margin)."""
+    slab = np.array([[[-5.0, -5.0, -0.8], [5.0, 5.0, -0.7]]])  # z down: the slab below
+    bounds = np.array([[-0.2, -0.2, -1.2], [0.2, 0.2, -0.8 - 0.14]])  # gap 0.14 m at most
+    free = cn.FreeSpace(slab, bounds, R4, 0.1, M8)
+    grid = cn.Grid.tiling(bounds, 0.05)
+    _, surely = cn.cell_states(free, grid)
+    pts = cell_points(grid)
+    ok = free.points(pts.reshape(-1, 3)).reshape(pts.shape[:-1]).all(-1)
+    assert not free.points(bounds[1])  # the lowest centres are within the margin
+    assert not np.any(surely & ~ok), "a cell with a point within the margin is surely free"
+    assert surely.any()  # the top of the box is far enough
+
+
+def test_start_is_not_joined_to_a_cell_across_a_wall():
+    """A start whose only surely free cells within reach lie across a slab spanning the whole
+    box: no straight free move reaches them, so the answer is never "connected" (the slab
+    leaves no path); issue 21 mutant: the entry move unchecked."""
+    slab = np.array([[[-5.0, -5.0, -0.8], [5.0, 5.0, -0.7]]])
+    bounds = np.array([[-0.4, -0.4, -1.02], [0.4, 0.4, -0.2]])
+    free = cn.FreeSpace(slab, bounds, R4, 0.1, M8)
+    start, goal = np.array([0.0, 0.0, -1.0]), np.array([0.0, 0.0, -0.25])
+    assert free.points(start) and free.points(goal)
+    cert = cn.certify(free, start, goal, 0.2)
+    assert cert.status == "disconnected"
+
+
+def test_a_cell_within_eps_beyond_the_margin_is_not_surely_free():
+    """The surely free test keeps ``EPS`` on its safe side at the far end of a box's reach
+    too: a cell whose nearest face is ``EPS / 2`` beyond the margin (free by less than
+    ``EPS``) still counts as touched, so the cells visited per box must reach it (issue 21
+    mutant: the last cell of ``Grid.block`` by floor instead of ceil)."""
+    wall = np.array([[[-2.0, -5.0, -5.0], [-1.0, 5.0, 5.0]]])  # d = x + 3/4 for x > -3/4
+    lo = -1.0 + R4 + M8 + 0.5 * cn.EPS
+    free = cn.FreeSpace(wall, np.array([[lo, -0.05, -0.05], [lo + 0.1, 0.05, 0.05]]), R4, 0.1,
+                        M8)
+    d = float(ob.disc_clearance(np.array([lo, 0.0, 0.0]), wall, R4, 0.1))
+    assert M8 < d <= M8 + cn.EPS
+    _, surely = cn.cell_states(free, cn.Grid.tiling(free.bounds, 0.1))
+    assert surely.shape == (1, 1, 1) and not surely[0, 0, 0]

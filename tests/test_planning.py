@@ -252,3 +252,42 @@ def test_start_trajectory_is_refined_for_the_clearance_alone():
     p = traj.evaluate(np.linspace(0.0, traj.duration, 201))[:, :3]
     np.testing.assert_allclose(p[:, 1:], [[0.0, -2.0]] * 201, atol=1e-9)  # corridor met
     assert 0.4 < ob.disc_clearance(p, box, R, H).min() <= 0.5 + 1e-9 < 1.0
+
+
+def _empty_box():
+    from cotransport_env.connectivity import FreeSpace
+
+    bounds = np.array([[0.0, 0.0, -2.0], [4.0, 2.0, -1.0]])
+    free = FreeSpace(np.zeros((0, 2, 3)), bounds, 0.3, 0.1, 0.1)
+    return free, np.array([0.2, 0.2, -1.8]), np.array([3.8, 1.8, -1.2])
+
+
+def _length(path):
+    return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+
+
+def test_fmt_star_in_free_space_is_near_the_straight_line():
+    """Without obstacles the optimum is the straight segment: FMT* (asymptotically optimal)
+    comes within a few per cent of it at 800 samples, and finds a path with only 30
+    (issue 21 mutants: the parent of largest cost, the connection radius halved)."""
+    from cotransport_env.sampling import fmt_star
+
+    free, start, goal = _empty_box()
+    straight = float(np.linalg.norm(goal - start))
+    ratios = [_length(fmt_star(start, goal, free, 800, np.random.default_rng(s))) / straight
+              for s in range(5)]
+    assert np.mean(ratios) <= 1.06, ratios  # measured 1.03 (the worst parent: 1.14)
+    assert all(fmt_star(start, goal, free, 30, np.random.default_rng(s)) is not None
+               for s in range(5))
+
+
+def test_fmt_star_uses_the_seed_points():
+    """Seed points on the straight segment join the samples: with 3 samples of its own FMT*
+    then follows them (issue 21 mutant: the seeds dropped)."""
+    from cotransport_env.sampling import fmt_star
+
+    free, start, goal = _empty_box()
+    seeds = np.linspace(start, goal, 40)[1:-1]
+    path = fmt_star(start, goal, free, 3, np.random.default_rng(0), seeds=seeds)
+    assert path is not None
+    assert _length(path) == pytest.approx(float(np.linalg.norm(goal - start)), rel=1e-9)
