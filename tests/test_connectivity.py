@@ -216,3 +216,40 @@ def test_a_cell_within_eps_beyond_the_margin_is_not_surely_free():
     assert M8 < d <= M8 + cn.EPS
     _, surely = cn.cell_states(free, cn.Grid.tiling(free.bounds, 0.1))
     assert surely.shape == (1, 1, 1) and not surely[0, 0, 0]
+
+
+def _walls(world):
+    """``(x0, x1)`` of each wall of a ``random_world``, in the order of its ``kinds``: the x
+    ranges of the boxes that are not pillars (a pillar is at most 0.8 m wide in y)."""
+    boxes = world["obstacles"]
+    wall = boxes[(boxes[:, 1, 1] - boxes[:, 0, 1]) > 0.8 + 1e-9]
+    return sorted({(float(b[0, 0]), float(b[1, 0])) for b in wall})
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_random_world_passages_have_their_stated_slack(seed):
+    """Brute force in the plane through the middle of each wall: the free centres (disc
+    radius R, thickness h, margin m) span ``slack`` along the passage's tight axis (y for a
+    slot, z otherwise) to the grid step, and a blocked world's closed wall has none (issue 21
+    mutants: the vertical margin left out, the blocked wall's slack not negated)."""
+    R, h, m = 0.7, 0.1, 0.25
+    w = worlds.random_world(seed)
+    walls = _walls(w)
+    assert len(walls) == len(w["kinds"]) == len(w["slack"])
+    free = cn.FreeSpace(w["obstacles"], w["bounds"], R, h, m)
+    step = 0.01
+    y = np.arange(-worlds.HALL_Y, worlds.HALL_Y + 1e-9, step)
+    z = np.arange(worlds.HALL_Z[0], worlds.HALL_Z[1] + 1e-9, step)
+    Y, Z = np.meshgrid(y, z, indexing="ij")
+    closed = 0
+    for (x0, x1), kind, slack in zip(walls, w["kinds"], w["slack"], strict=True):
+        pts = np.stack([np.full(Y.shape, 0.5 * (x0 + x1)), Y, Z], -1)
+        ok = free.points(pts.reshape(-1, 3)).reshape(Y.shape)
+        if kind == "solid" or slack < 0:
+            closed += 1
+            assert not ok.any(), (kind, slack)
+            continue
+        along = Y[ok] if kind == "slot" else Z[ok]
+        extent = float(along.max() - along.min())
+        assert slack - 2 * step - 1e-9 <= extent <= slack + 1e-9, (kind, slack, extent)
+    assert closed == int(w["blocked"])
