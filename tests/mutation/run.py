@@ -21,9 +21,11 @@ Safety: the working tree is never written.  Its files (``git ls-files``: tracked
 but not ignored, as they are on disk) are copied into ``--workdir`` (default
 ``$TMPDIR/cotransport-mutation``), every mutant is written into that copy and restored from
 the original text in a ``finally`` (also on Ctrl-C), and the tests run there with
-``PYTHONPATH`` set to the copy.  The copy keeps its path between runs, and the package's Numba
-cache is keyed by the digest of each module's relative path and source (``jit.py``), so only
-the modules that a mutant changes (and the modules importing them) compile again.
+``PYTHONPATH`` set to the copy.  The copy keeps its path between runs: the package's Numba
+cache folders are named by the digest of each module's source (``jit.py``) and Numba's own
+entries by the source file's absolute path, so a new ``--workdir`` compiles every kernel once
+(minutes), and after that only the modules that a mutant changes (and the modules importing
+them) compile again.
 
 Before the mutants, the union of their tests runs on the unmutated copy; a failure there stops
 the run (a mutant cannot be judged against tests that already fail).  Tests run under
