@@ -120,3 +120,17 @@ def test_certified_stretch_holds_where_the_sampled_one_breaches():
 def test_anisotropic_inertia_is_refused():
     with pytest.raises(ValueError, match=r"inertia = .* is invalid for the certified bound"):
         bd.certified_stretch(fig5_trajectory(), fig5_box(), M, [0.17, 0.2, 0.34], G)
+
+
+def test_a_piece_undecided_at_max_depth_is_not_proved():
+    """``(x - 1/3)^2 - eps`` dips below zero only near x = 1/3, which no dyadic end point
+    within three halvings reaches: with ``max_depth = 3`` it is not proved (it is negative),
+    and neither is the nonnegative ``(x - 1/3)^2``, whose piece at 1/3 keeps a negative
+    coefficient at every depth; a positive one is proved (issue 21 mutant: an undecided piece
+    counted as proved)."""
+    dip = bd.bernstein_from_monomial(P.polyfromroots([1 / 3, 1 / 3]) - [1e-6, 0, 0])[None]
+    assert P.polyval(1 / 3, P.polyfromroots([1 / 3, 1 / 3]) - [1e-6, 0, 0]) < 0  # truth
+    assert not bd.nonnegative(dip, max_depth=3)
+    touch = bd.bernstein_from_monomial(P.polyfromroots([1 / 3, 1 / 3]))[None]
+    assert not bd.nonnegative(touch)
+    assert bd.nonnegative(touch + 1e-3)

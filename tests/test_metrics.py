@@ -197,3 +197,12 @@ def test_attitude_error_max_is_the_largest_e_R_of_eq_9():
     e_R = 0.5 * np.stack([A[:, 2, 1], A[:, 0, 2], A[:, 1, 0]], axis=-1)
     norm = np.linalg.norm(e_R, axis=-1)
     assert norm.max() <= metrics.ATT_ERROR_MAX and norm.max() > 0.99
+
+
+def test_a_terminated_episode_never_settles_even_inside_the_band():
+    """The unflown steps count at the tube radius; with a tube narrower than the settling
+    band they would sit inside it, yet a terminated episode still never settles (module
+    table; issue 21 mutant: the termination check dropped)."""
+    m = _crashed_at_half_time(0.5 * metrics.SETTLE_THRESHOLD)
+    assert m["settle_time"][0] == np.inf and m["settled"][0] == 0.0
+    assert np.isfinite(m["settle_time"][1]) and m["settled"][1] == 1.0
