@@ -195,10 +195,14 @@ def test_start_is_not_joined_to_a_cell_across_a_wall():
     box: no straight free move reaches them, so the answer is never "connected" (the slab
     leaves no path); issue 21 mutant: the entry move unchecked."""
     slab = np.array([[[-5.0, -5.0, -0.8], [5.0, 5.0, -0.7]]])
-    bounds = np.array([[-0.4, -0.4, -1.02], [0.4, 0.4, -0.2]])
+    bounds = np.array([[-0.4, -0.4, -1.02], [0.4, 0.4, -0.3]])  # 4 x 4 x 4 cells
     free = cn.FreeSpace(slab, bounds, R4, 0.1, M8)
-    start, goal = np.array([0.0, 0.0, -1.0]), np.array([0.0, 0.0, -0.25])
+    start, goal = np.array([0.0, 0.0, -1.0]), np.array([0.0, 0.0, -0.32])
     assert free.points(start) and free.points(goal)
+    grid = cn.Grid.tiling(bounds, 0.2)
+    _, surely = cn.cell_states(free, grid)
+    assert grid.shape == (4, 4, 4) and not surely[..., :3].any() and surely[..., 3].all()
+    assert grid.index(start)[2] == 0  # its only surely free cells: 3 cells away, across
     cert = cn.certify(free, start, goal, 0.2)
     assert cert.status == "disconnected"
 
