@@ -15,7 +15,10 @@ the root), ``find`` (a snippet that must occur exactly once in the file), ``repl
 mutant breaks).  A mutant is *killed* when its tests fail (pytest exit status 1), stop on a
 collection or import error (2), or time out; it *survives* when they pass (0).  Any other status
 (no tests collected, a usage error) and a ``find`` that no longer occurs exactly once make the
-mutant *invalid*: fix the list.  The score is killed / (killed + survived).
+mutant *invalid*: fix the list.  A mutant that survives and whose entry states why no test can
+tell it from the original (``equivalent = "..."``, e.g. a change that only matters for inputs
+that rounding never produces) counts as *equivalent*.  The score is killed / (killed +
+survived).
 
 Safety: the working tree is never written.  Its files (``git ls-files``: tracked and untracked
 but not ignored, as they are on disk) are copied into ``--workdir`` (default
@@ -48,7 +51,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 LIST = Path(__file__).with_name("mutants.toml")
-KILLED, SURVIVED, INVALID = "killed", "survived", "invalid"
+KILLED, SURVIVED, INVALID, EQUIVALENT = "killed", "survived", "invalid", "equivalent"
 
 
 @dataclass(frozen=True)
@@ -61,6 +64,7 @@ class Mutant:
     replace: str
     tests: tuple[str, ...]
     why: str = ""
+    equivalent: str = ""
 
 
 @dataclass
@@ -90,7 +94,7 @@ def load(path: Path) -> list[Mutant]:
             raise SystemExit(f"{path}: mutant id {row['id']!r} appears twice")
         seen.add(row["id"])
         out.append(Mutant(row["id"], row["file"], row["find"], row["replace"],
-                          tuple(row["tests"]), row.get("why", "")))
+                          tuple(row["tests"]), row.get("why", ""), row.get("equivalent", "")))
     return out
 
 
@@ -160,12 +164,16 @@ def run_mutant(m: Mutant, tree: Path, timeout: float) -> Outcome:
     finally:
         path.write_text(original)
         os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns))
-    return Outcome(m.id, m.file, judge(detail), detail, time.perf_counter() - t0, m.why)
+    status = judge(detail)
+    if status == SURVIVED and m.equivalent:
+        status, detail = EQUIVALENT, f"{detail}; equivalent: {m.equivalent}"
+    return Outcome(m.id, m.file, status, detail, time.perf_counter() - t0, m.why)
 
 
 def score(outcomes: list[Outcome]) -> dict:
-    """Counts and ``killed / (killed + survived)``."""
-    n = {s: sum(o.status == s for o in outcomes) for s in (KILLED, SURVIVED, INVALID)}
+    """Counts and ``killed / (killed + survived)`` (equivalent mutants, listed as such, left
+    out)."""
+    n = {s: sum(o.status == s for o in outcomes) for s in (KILLED, SURVIVED, INVALID, EQUIVALENT)}
     judged = n[KILLED] + n[SURVIVED]
     return {**n, "score": n[KILLED] / judged if judged else float("nan")}
 
@@ -236,8 +244,8 @@ def main() -> None:
               if args.list.resolve().is_relative_to(ROOT) else str(args.list),
               **score(outcomes), "outcomes": [asdict(o) for o in outcomes]}
     s = score(outcomes)
-    print(f"killed {s[KILLED]}, survived {s[SURVIVED]}, invalid {s[INVALID]}: "
-          f"score {s['score']:.0%}")
+    print(f"killed {s[KILLED]}, survived {s[SURVIVED]}, equivalent {s[EQUIVALENT]}, "
+          f"invalid {s[INVALID]}: score {s['score']:.0%}")
     for o in outcomes:
         if o.status != KILLED:
             print(f"  {o.status}: {o.id} ({o.file}): {o.why or o.detail}")
