@@ -151,3 +151,18 @@ def test_random_course_agrees_across_t_max_and_holds_the_corridor():
 @pytest.mark.parametrize("seed", range(4))
 def test_random_course_family(seed):
     agree(random_waypoints(seed), wrench_rtol=1e-5)
+
+
+def test_a_start_segment_that_meets_an_obstacle_is_split_in_two():
+    """``pieces_for_start``: a straight segment passing 0.5 m from a box (horizontal disc of
+    radius 0.7 m: the box face at y = 1.2 m) needs 2 pieces when the clearance asked is 1 m,
+    with no corridor at all, and 1 at 0.1 m (issue 21 mutant: the clearance ignored)."""
+    w = np.array([[0.0, 0.0, -2.0], [10.0, 0.0, -2.0]])
+    box = np.array([[[4.0, 1.2, -3.0], [6.0, 2.0, -1.0]]])
+
+    def need(clearance):
+        c = Constraints(fig5_box(M, G), M, J, G, obstacles=box, payload_radius=0.7,
+                        payload_thickness=0.1, clearance=clearance)
+        return pieces_for_start(w, np.array([8.0]), c, 32, 100.0).tolist()
+
+    assert need(1.0) == [2] and need(0.1) == [1]
