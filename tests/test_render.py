@@ -138,3 +138,33 @@ def test_nice_step_at_the_ends_of_the_1_2_5_ladder():
     for span, step in ((3.0, 1.0), (6.0, 2.0), (15.0, 5.0), (30.0, 10.0), (0.6, 0.2),
                        (3.3, 2.0), (6.6, 5.0), (16.0, 10.0)):
         assert nice_step(span, 3) == pytest.approx(step, rel=1e-12), span
+
+
+def test_raster_view_is_not_mirrored():
+    """The raster's screen right is matplotlib's right and its up is matplotlib's up (pixel
+    rows grow downwards): the affine map between the two projections is ``diag(s, -s)``, s >
+    0, not a half turn of the image (issue 21 mutant: the right axis negated)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d import proj3d
+
+    from cotransport_env.envs.raster import project, view_basis
+
+    pts = np.random.default_rng(1).uniform(-1.0, 1.0, (50, 3))
+    fig = plt.figure()
+    ax = fig.add_subplot(projection="3d", proj_type="ortho")
+    ax.view_init(elev=30, azim=-60)
+    ax.set_box_aspect((1, 1, 1))
+    for setter in (ax.set_xlim, ax.set_ylim, ax.set_zlim):
+        setter(-1, 1)
+    x, y, _ = proj3d.proj_transform(*pts.T, ax.get_proj())
+    plt.close(fig)
+    ours, _ = project(pts, view_basis(), np.zeros(3), 100.0, np.array([240.0, 240.0]))
+    A = np.c_[x, y, np.ones_like(x)]
+    fit, *_ = np.linalg.lstsq(A, ours, rcond=None)
+    linear = fit[:2]  # rows: matplotlib x, y; columns: pixel column, row
+    assert linear[0, 0] > 0 and linear[1, 1] < 0
+    np.testing.assert_allclose([linear[0, 1], linear[1, 0]], 0.0, atol=1e-6 * 100)
+    np.testing.assert_allclose(linear[0, 0], -linear[1, 1], rtol=1e-6)
