@@ -76,10 +76,9 @@ def test_rgb_array_shows_the_obstacles():
     assert changed.mean() > 0.05, "the walls cover part of the picture"
 
 
-def test_raster_projection_is_matplotlibs_default_view():
-    """Our orthographic projection and matplotlib's (``proj_type="ortho"``, elevation 30,
-    azimuth -60, equal cube) differ only by a 2D affine map: a different view direction would
-    leave a residual on random 3D points."""
+def _both_projections(seed):
+    """Random points (50, 3), matplotlib's projection of them (``proj_type="ortho"``,
+    elevation 30, azimuth -60, equal cube) as ``[x, y, 1]`` rows, and our pixels (50, 2)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -88,7 +87,7 @@ def test_raster_projection_is_matplotlibs_default_view():
 
     from cotransport_env.envs.raster import project, view_basis
 
-    pts = np.random.default_rng(0).uniform(-1.0, 1.0, (50, 3))
+    pts = np.random.default_rng(seed).uniform(-1.0, 1.0, (50, 3))
     fig = plt.figure()
     ax = fig.add_subplot(projection="3d", proj_type="ortho")
     ax.view_init(elev=30, azim=-60)
@@ -98,7 +97,16 @@ def test_raster_projection_is_matplotlibs_default_view():
     x, y, _ = proj3d.proj_transform(*pts.T, ax.get_proj())
     plt.close(fig)
     ours, _ = project(pts, view_basis(), np.zeros(3), 100.0, np.array([240.0, 240.0]))
-    A = np.c_[x, y, np.ones_like(x)]
+    return pts, np.c_[x, y, np.ones_like(x)], ours
+
+
+def test_raster_projection_is_matplotlibs_default_view():
+    """Our orthographic projection and matplotlib's (``proj_type="ortho"``, elevation 30,
+    azimuth -60, equal cube) differ only by a 2D affine map: a different view direction would
+    leave a residual on random 3D points."""
+    from cotransport_env.envs.raster import project, view_basis
+
+    pts, A, ours = _both_projections(0)
     fit, *_ = np.linalg.lstsq(A, ours, rcond=None)
     assert np.abs(A @ fit - ours).max() < 1e-6 * 100
     wrong, _ = project(pts, view_basis(-50.0, 30.0), np.zeros(3), 100.0, np.zeros(2))
@@ -144,25 +152,7 @@ def test_raster_view_is_not_mirrored():
     """The raster's screen right is matplotlib's right and its up is matplotlib's up (pixel
     rows grow downwards): the affine map between the two projections is ``diag(s, -s)``, s >
     0, not a half turn of the image (issue 21 mutant: the right axis negated)."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-    from mpl_toolkits.mplot3d import proj3d
-
-    from cotransport_env.envs.raster import project, view_basis
-
-    pts = np.random.default_rng(1).uniform(-1.0, 1.0, (50, 3))
-    fig = plt.figure()
-    ax = fig.add_subplot(projection="3d", proj_type="ortho")
-    ax.view_init(elev=30, azim=-60)
-    ax.set_box_aspect((1, 1, 1))
-    for setter in (ax.set_xlim, ax.set_ylim, ax.set_zlim):
-        setter(-1, 1)
-    x, y, _ = proj3d.proj_transform(*pts.T, ax.get_proj())
-    plt.close(fig)
-    ours, _ = project(pts, view_basis(), np.zeros(3), 100.0, np.array([240.0, 240.0]))
-    A = np.c_[x, y, np.ones_like(x)]
+    _, A, ours = _both_projections(1)
     fit, *_ = np.linalg.lstsq(A, ours, rcond=None)
     linear = fit[:2]  # rows: matplotlib x, y; columns: pixel column, row
     assert linear[0, 0] > 0 and linear[1, 1] < 0
