@@ -195,8 +195,16 @@ def test_the_reference_row_puts_each_part_where_its_name_says():
     for k, name in enumerate(("position", "velocity", "acc", "jerk", "snap")):
         np.testing.assert_allclose(getattr(now, name), d[k], rtol=1e-12, atol=1e-12,
                                    err_msg=name)
-    e_p, _ = sim.tracking_errors()
+    e_p, e_R = sim.tracking_errors()
     np.testing.assert_allclose(e_p, sim.x[:, 0:3] - d[0], atol=1e-12)
+    from cotransport_env.control.se3 import attitude_error
+
+    m, g = cfg.payload.mass, cfg.payload.gravity  # eq. (7) by hand, then eq. (9)
+    F = -sim.gains.kp * e_p - sim.gains.kv * (sim.x[:, 3:6] - d[1]) + m * d[2]
+    F[:, 2] -= m * g
+    heading = sim.reference.sample(np.asarray(t, float)).heading
+    _, want = attitude_error(F, heading, sim.x[:, 6:15].reshape(-1, 3, 3))
+    np.testing.assert_allclose(e_R, want, rtol=1e-9, atol=1e-12)
     o = split_observation(sim.observe(None))
     x = sim.x[:, None]
     assert np.all(np.abs(d[:, :, :2]) > 1e-4), d  # every part moves (none is mistaken for another)
