@@ -41,7 +41,7 @@ from cotransport_env import metrics
 from cotransport_env.config import Config, with_overrides
 from cotransport_env.envs.task import TransportTask
 from cotransport_env.physics.so3 import euler_zyx
-from cotransport_env.sim.reference import Trajectory
+from cotransport_env.sim.broadcast import Trajectory
 from cotransport_env.sim.simulator import hover_thrust
 
 ThrustPolicy = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -67,7 +67,7 @@ class Episodes:
         terminated: (K,) bool; reason: (K,) termination name or "" (``envs.outcome.TERMINATIONS``).
         steps: (K,) int, control steps flown before the end (T if not terminated).
         returns: (K,) the episode's return: the sum of the env's rewards over the steps flown
-            (``envs.task``; thrust mode, whatever the policy).
+            (``envs.outcome``; thrust mode, whatever the policy).
         position, reference: (K, T, 3) m, true and desired position (inertial, z down), or None
             (only with ``record=True``).
         euler: (K, T, 3) rad, true ZYX Euler angles (phi, theta, psi), or None.

@@ -1,6 +1,6 @@
 """Reproduce the paper's Fig. 5-7: snap-only with hand-picked times against Algorithm 1.
 
-``python -m cotransport_env.trajectory.reproduce`` runs Algorithm 1 (open loop, the Fig. 5-7
+``python -m cotransport_env.trajectory.fig5_7`` runs Algorithm 1 (open loop, the Fig. 5-7
 bounds ``f in [m g - 0.5, m g + 0.5]`` N and ``|tau| <= 0.01`` N m, m = 2 kg,
 J = diag(0.17, 0.17, 0.34), corridor 1 m about the waypoint polyline) on the stored six
 waypoints, prints the segment times and the worst (normalised, <= 0 where satisfied)
@@ -27,6 +27,7 @@ import numpy as np
 
 from cotransport_env.files import one_line_errors, save_figure, write_json
 from cotransport_env.obstacles import polyline_distance
+from cotransport_env.schema import PayloadConfig
 from cotransport_env.trajectory import (
     FIG5_HANDPICKED_DURATIONS,
     FIG5_WAYPOINTS,
@@ -37,7 +38,8 @@ from cotransport_env.trajectory import (
     violation,
 )
 
-MASS, INERTIA, G = 2.0, np.array([0.17, 0.17, 0.34]), 9.8
+# The nominal assembly of Sec. VI: the payload defaults of the config schema.
+MASS, INERTIA, G = PayloadConfig.mass, np.array(PayloadConfig.inertia), PayloadConfig.gravity
 
 
 def _plots(trajs: dict, box: object, out: Path) -> list[Path]:
@@ -158,4 +160,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    one_line_errors(main, "trajectory.reproduce")
+    one_line_errors(main, "trajectory.fig5_7")
