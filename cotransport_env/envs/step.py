@@ -1,11 +1,11 @@
 """The task's step in one compiled call, for every environment of a batch.
 
-:func:`task_step` composes the functions of the layers below, in this order, over chunks of
-``CHUNK_ENVS`` environments (in parallel over chunks for large batches): the distributed
-controller (:func:`control.distributed.controller_block`, residual mode), the action mapping
-(``control.actions``), the simulator's step (:func:`sim.simulator.advance_envs`), the true
-tracking error and the observations (:func:`sim.simulator.tracking_envs`,
-:func:`sim.simulator.observe_envs`) and the reward and terminations
+:func:`task_step` runs these phases, in this order, over chunks of ``CHUNK_ENVS`` environments
+(in parallel over chunks for large batches): the distributed controller
+(:func:`control.distributed.controller_block`, residual mode), the action mapping
+(``control.actions``), the simulator's step (:func:`sim.record.advance_chunk`), the true
+tracking error and the observations (:func:`sim.record.tracking_chunk`,
+:func:`sim.record.observe_chunk_finite`) and the reward and terminations
 (:func:`envs.outcome.outcome_row`).  :class:`envs.task.StepRunner` draws the noise, checks the
 actions and packs the result; it is the only caller.
 """
@@ -19,20 +19,14 @@ import numba
 import numpy as np
 
 from cotransport_env.control.actions import residual_thrust, thrust_of_action
-from cotransport_env.control.distributed import (
-    ControllerScratch,
-    controller_block,
-    new_scratch,
-)
-from cotransport_env.control.observation import OBS_DIM
+from cotransport_env.control.distributed import controller_block, new_scratch
 from cotransport_env.envs.outcome import outcome_row
 from cotransport_env.jit import kernel, serial_and_parallel
-from cotransport_env.physics.dynamics import STATE_DIM
 from cotransport_env.sim.record import (
     CHUNK_ENVS,
-    advance_envs,
-    observe_envs,
-    tracking_envs,
+    advance_chunk,
+    observe_chunk_finite,
+    tracking_chunk,
 )
 
 
@@ -47,6 +41,9 @@ class StepOutputs(NamedTuple):
         terms: (5, B) reward terms (``REWARD_TERMS`` order); reward: (B,).
         done: (2, B) bool, terminated and truncated.
         command: (B, N, 4) the commands saturated to ``[0, f_max]`` (work, not returned).
+        f_rows, feasible_rows: ``f_ctrl`` and ``feasible`` viewed as (B N, 4) and (B N,) (the
+            controller's rows; reshaped in the compiled code, the shape check's error message
+            alone took 7 s to compile).
     """
 
     thrust: np.ndarray
@@ -59,44 +56,35 @@ class StepOutputs(NamedTuple):
     reward: np.ndarray
     done: np.ndarray
     command: np.ndarray
-
-
-class ChunkScratch(NamedTuple):
-    """Work arrays of :func:`task_chunk` (one set per chunk), all whole arrays."""
-
-    ctrl: ControllerScratch
-    work: np.ndarray  # (5, STATE_DIM)
-    W: np.ndarray  # (4,)
-    fext: np.ndarray  # (3,)
-    meas: np.ndarray  # (STATE_DIM,)
-    row: np.ndarray  # (OBS_DIM,)
-    no_wrench: np.ndarray  # (0, 4): the controller's wrench is not kept
-    F: np.ndarray  # (3,)
-    R_des: np.ndarray  # (3, 3)
-    A: np.ndarray  # (3, 3)
-
-
-@kernel(inline=True)
-def chunk_scratch():
-    """A fresh :class:`ChunkScratch` (separate allocations: views of one buffer, which may
-    alias, made the step 20% slower)."""
-    return ChunkScratch(new_scratch(), np.empty((5, STATE_DIM)), np.empty(4), np.empty(3),
-                        np.empty(STATE_DIM), np.empty(OBS_DIM), np.empty((0, 4)), np.empty(3),
-                        np.empty((3, 3)), np.empty((3, 3)))
+    f_rows: np.ndarray
+    feasible_rows: np.ndarray
 
 
 @kernel
-def task_chunk(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out, lo, hi):
+def _controller_envs(rows, cp, group, r0, r1, f_ctrl, feasible):
+    """The controller on observation rows ``r0 .. r1-1`` of ``rows`` (B N, OBS_DIM) float32,
+    in groups of ``group`` robots sharing a reference: thrusts into ``f_ctrl`` (B N, 4) N,
+    flags into ``feasible`` (B N,)."""
+    controller_block(rows[r0:r1], cp, new_scratch(), group, f_ctrl[r0:r1], feasible[r0:r1],
+                     np.empty((0, 4)))
+
+
+@kernel
+def task_chunk(data, sp, tp, cp, actions, noise, xi, obs, rows, out, lo, hi):
     """The task step of environments ``lo .. hi-1`` (see :data:`task_step`), phase by phase
-    over the block (the environments are independent): each phase binds its records' fields
-    once per block.  Returns the number of environments of the block that terminated."""
-    B, N = actions.shape[0], actions.shape[1]
-    s = chunk_scratch()
+    over the block (the environments are independent).  Returns the number of environments of
+    the block that terminated.
+
+    Why each phase is its own compiled function and not inlined: inlined, this was one
+    function of every equation of the package, and Numba took about 80 s (CPU, 2 cores) to
+    compile it; apart, each phase compiles once, the simulator's phases are the very functions
+    that ``reset`` compiled already, and a phase the call does not need (the controller in
+    thrust mode: ``cp`` is None) is never compiled.  The calls cost a few reference counts per
+    block of environments, nothing measurable (``benchmarks/bench_trees.py``)."""
+    N = actions.shape[1]
     f_ctrl, thrust_out, cmd = out.f_ctrl, out.thrust, out.command
-    if tp.residual and run_controller:  # the N robots of one environment share its reference
-        rows, r0, r1 = obs.reshape((B * N, OBS_DIM)), lo * N, hi * N
-        controller_block(rows[r0:r1], cp, s.ctrl, N, f_ctrl.reshape((B * N, 4))[r0:r1],
-                         out.feasible.reshape(B * N)[r0:r1], s.no_wrench)
+    if cp is not None:  # the N robots of one environment share its reference
+        _controller_envs(rows, cp, N, lo * N, hi * N, out.f_rows, out.feasible_rows)
     residual, f_max, scale = tp.residual, tp.f_max, tp.residual_scale
     for b in range(lo, hi):
         for n in range(N):
@@ -108,10 +96,10 @@ def task_chunk(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out, l
                     thrust = thrust_of_action(a, f_max)
                 thrust_out[b, n, k] = thrust
                 cmd[b, n, k] = thrust
-    advance_envs(data, sp, lo, hi, cmd, xi, s.work, s.W, s.fext)
+    advance_chunk(data, sp, lo, hi, cmd, xi)
     e_p, e_R = out.e_p, out.e_R
-    tracking_envs(data, sp, lo, hi, e_p, e_R, s.F, s.R_des, s.A)
-    observe_envs(data, sp, lo, hi, noise, obs, True, s.meas, s.row)  # float32, non-finite -> 0
+    tracking_chunk(data, sp, lo, hi, e_p, e_R)
+    observe_chunk_finite(data, sp, lo, hi, noise, obs)
     x, steps, flags, terms, reward, done = data.x, data.steps, out.flags, out.terms, \
         out.reward, out.done
     max_steps, ended = tp.max_steps, 0
@@ -124,20 +112,21 @@ def task_chunk(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out, l
     return ended
 
 
-def _task_step(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out):
+def _task_step(data, sp, tp, cp, actions, noise, xi, obs, rows, out):
     B, ended = actions.shape[0], 0
     for chunk in numba.prange((B + CHUNK_ENVS - 1) // CHUNK_ENVS):
-        ended += task_chunk(data, sp, tp, cp, run_controller, actions, noise, xi, obs, out,
+        ended += task_chunk(data, sp, tp, cp, actions, noise, xi, obs, rows, out,
                             chunk * CHUNK_ENVS, min(B, (chunk + 1) * CHUNK_ENVS))
     return ended
 
 
 task_step, task_step_parallel = serial_and_parallel(_task_step)
 """One task step of every environment (serial); arguments: the simulator's ``SimData`` and
-``SimParams``, ``TaskParams``, ``ControllerParams``, ``run_controller`` (evaluate the
-controller on ``obs``, else ``out.f_ctrl`` is given), actions (B, N, 4) float64, sensor noise
-(B, N, 12) or (B, N, 0), gust normals (B, 3), ``obs`` (B, N, OBS_DIM) float32 (read by the
-controller, then overwritten with the new observations) and :class:`StepOutputs`; returns the
+``SimParams``, ``TaskParams``, ``ControllerParams`` to evaluate the controller on ``obs``
+(residual mode), or None (thrust mode, or ``out.f_ctrl`` is given), actions (B, N, 4) float64,
+sensor noise (B, N, 12) or (B, N, 0), gust normals (B, 3), ``obs`` (B, N, OBS_DIM) float32
+(read by the controller, then overwritten with the new observations), ``rows``, the same
+array viewed as (B N, OBS_DIM), and :class:`StepOutputs`; returns the
 number of environments that terminated.  The parallel variant runs chunks of ``CHUNK_ENVS``
 environments on all Numba threads."""
 

@@ -117,22 +117,27 @@ class StepRunner:
         self.shape = (B, N, 4)
         ctrl = task.controller
         self.run_controller = ctrl is not None and ctrl.method == "analytic"
-        self.ctrl_params = (ctrl if ctrl is not None else _default_controller(task)).params
+        # None: the kernel is compiled without the controller (thrust mode, or the QP method
+        # outside the kernel)
+        self.ctrl_params = ctrl.params if self.run_controller else None
         self.kernel = task_step if B < PARALLEL_MIN_ENVS else task_step_parallel
         self.call = None  # the compiled entry point, once the argument types are known
         self.no_reason = np.full(B, "", dtype=object)
         self.actions = np.zeros(self.shape)
         self.f_ctrl = np.zeros(self.shape)  # not returned
+        self.f_rows = self.f_ctrl.reshape(B * N, 4)
         self.command = np.zeros(self.shape)  # not returned
         self.flags = np.zeros((B, len(TERMINATIONS)), bool)
         self.steps_bound = 0  # >= every copy's step count (resets only lower them)
 
     def _outputs(self) -> StepOutputs:
         B, N = self.shape[0], self.shape[1]
-        return StepOutputs(np.empty(self.shape), self.f_ctrl, np.ones((B, N), bool),
+        feasible = np.ones((B, N), bool)
+        return StepOutputs(np.empty(self.shape), self.f_ctrl, feasible,
                            np.empty((B, 3)), np.empty((B, 3)), self.flags,
                            np.empty((len(REWARD_TERMS), B)), np.empty(B),
-                           np.empty((2, B), bool), self.command)
+                           np.empty((2, B), bool), self.command, self.f_rows,
+                           feasible.reshape(B * N))
 
     def step(self, actions: np.ndarray) -> StepResult:
         """:meth:`TransportTask.step` (see there)."""
@@ -153,8 +158,9 @@ class StepRunner:
             out.f_ctrl[:], out.feasible[:] = f_ctrl, ~fallback
         xi = sim.gust_noise(task.rngs)
         noise = sim.sensor_noise(task.rngs)
-        args = (sim.data, sim.params, task.params, self.ctrl_params, self.run_controller,
-                self.actions, noise, xi, task.obs, out)
+        obs = task.obs
+        args = (sim.data, sim.params, task.params, self.ctrl_params, self.actions, noise, xi,
+                obs, obs.reshape(obs.shape[0] * obs.shape[1], obs.shape[2]), out)
         if self.call is None:
             self.call = entry_point(self.kernel, *args)
         ended = self.call(*args)
@@ -167,7 +173,3 @@ class StepRunner:
                           out.feasible if residual else None,
                           ~out.feasible if residual else None, out.e_p, out.e_R)
 
-
-def _default_controller(task: TransportTask) -> DistributedWrenchController:
-    """The scenario's controller (its parameters are passed, unused, in thrust mode)."""
-    return DistributedWrenchController.from_config(task.cfg)

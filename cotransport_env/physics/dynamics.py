@@ -180,17 +180,18 @@ def rhs(y, F, tau, m, J, Jinv, g, fext, out):
 def rk4_substep(y, F, tau, m, J, Jinv, g, fext, h, work):
     """One classical RK4 step of :func:`rhs` of length ``h`` (s) with the wrench held, then R
     projected back onto SO(3); ``y`` (18,) in place, ``work`` (5, 18) scratch."""
+    # One call of rhs in a loop over the stages, not four: each inlined copy of rhs costs
+    # Numba seconds of compile time, and the loop runs as fast.
     k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
-    rhs(y, F, tau, m, J, Jinv, g, fext, k1)
     for i in range(18):
-        tmp[i] = y[i] + 0.5 * h * k1[i]
-    rhs(tmp, F, tau, m, J, Jinv, g, fext, k2)
-    for i in range(18):
-        tmp[i] = y[i] + 0.5 * h * k2[i]
-    rhs(tmp, F, tau, m, J, Jinv, g, fext, k3)
-    for i in range(18):
-        tmp[i] = y[i] + h * k3[i]
-    rhs(tmp, F, tau, m, J, Jinv, g, fext, k4)
+        tmp[i] = y[i]
+    for stage in range(4):  # k_s = rhs(y + c_s h k_{s-1}), c = 0, 1/2, 1/2, 1
+        k = work[stage]
+        rhs(tmp, F, tau, m, J, Jinv, g, fext, k)
+        if stage < 3:
+            c = h if stage == 2 else 0.5 * h
+            for i in range(18):
+                tmp[i] = y[i] + c * k[i]
     for i in range(18):
         y[i] += (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) * (h / 6.0)
     orthonormalize_row(y, 6, 2)
@@ -209,13 +210,13 @@ def advance(y, cmd, thrust, mixing, m, J, Jinv, g, lag, dt, substeps, fext, work
         for n in range(cmd.shape[0]):
             for j in range(4):
                 thrust[n, j] = cmd[n, j]
-        total_wrench(mixing, cmd, W)
     decay = math.exp(-h / lag) if lag > 0 else 0.0
-    for _ in range(substeps):
+    for sub in range(substeps):
         if lag > 0:
             for n in range(cmd.shape[0]):
                 for j in range(4):
                     thrust[n, j] = cmd[n, j] + (thrust[n, j] - cmd[n, j]) * decay
+        if lag > 0 or sub == 0:  # without lag the wrench is held (one inlined copy)
             total_wrench(mixing, thrust, W)
         rk4_substep(y, W[0], W[1:], m, J, Jinv, g, fext, h, work)
 

@@ -200,18 +200,25 @@ CHUNK_ENVS = 8
 
 
 @kernel
-def _advance_chunk(data, p, lo, hi, cmd, xi):
+def advance_chunk(data, p, lo, hi, cmd, xi):
     advance_envs(data, p, lo, hi, cmd, xi, np.empty((5, STATE_DIM)), np.empty(4),
                  np.empty(3))
 
 
 @kernel
-def _observe_chunk(data, p, lo, hi, noise, out):
+def observe_chunk(data, p, lo, hi, noise, out):
     observe_envs(data, p, lo, hi, noise, out, False, np.empty(STATE_DIM), np.empty(OBS_DIM))
 
 
 @kernel
-def _tracking_chunk(data, p, lo, hi, e_p, e_R):
+def observe_chunk_finite(data, p, lo, hi, noise, out):
+    """:func:`observe_envs` into ``out`` (B, N, OBS_DIM) float32 with non-finite entries 0 (the
+    task's observations)."""
+    observe_envs(data, p, lo, hi, noise, out, True, np.empty(STATE_DIM), np.empty(OBS_DIM))
+
+
+@kernel
+def tracking_chunk(data, p, lo, hi, e_p, e_R):
     tracking_envs(data, p, lo, hi, e_p, e_R, np.empty(3), np.empty((3, 3)), np.empty((3, 3)))
 
 
@@ -221,19 +228,19 @@ def _tracking_chunk(data, p, lo, hi, e_p, e_R):
 def _advance_all(data, p, cmd, xi):
     B = data.x.shape[0]
     for c in numba.prange((B + CHUNK_ENVS - 1) // CHUNK_ENVS):
-        _advance_chunk(data, p, c * CHUNK_ENVS, min(B, (c + 1) * CHUNK_ENVS), cmd, xi)
+        advance_chunk(data, p, c * CHUNK_ENVS, min(B, (c + 1) * CHUNK_ENVS), cmd, xi)
 
 
 def _observe_all(data, p, noise, out):
     B = data.x.shape[0]
     for c in numba.prange((B + CHUNK_ENVS - 1) // CHUNK_ENVS):
-        _observe_chunk(data, p, c * CHUNK_ENVS, min(B, (c + 1) * CHUNK_ENVS), noise, out)
+        observe_chunk(data, p, c * CHUNK_ENVS, min(B, (c + 1) * CHUNK_ENVS), noise, out)
 
 
 def _tracking_all(data, p, e_p, e_R):
     B = data.x.shape[0]
     for c in numba.prange((B + CHUNK_ENVS - 1) // CHUNK_ENVS):
-        _tracking_chunk(data, p, c * CHUNK_ENVS, min(B, (c + 1) * CHUNK_ENVS), e_p, e_R)
+        tracking_chunk(data, p, c * CHUNK_ENVS, min(B, (c + 1) * CHUNK_ENVS), e_p, e_R)
 
 
 advance_serial, advance_parallel = serial_and_parallel(_advance_all)
