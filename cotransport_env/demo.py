@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser().parse_args(argv)
     from cotransport_env.config import load_config
     from cotransport_env.control.distributed import DistributedWrenchController
-    from cotransport_env.envs.step import task_step
+    from cotransport_env.envs.step import task_chunk
     from cotransport_env.files import write_json
     from cotransport_env.jit import is_cached
     from cotransport_env.rollout import run_episodes, trace
@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> dict:
     ctrl = DistributedWrenchController.from_config(cfg)
 
     # The first step is timed apart: on a cold Numba cache it is the compilation (tens of s).
-    cached = is_cached(task_step)
+    cached = is_cached(task_chunk)
     marks = [time.perf_counter()]
     flight = trace(run_episodes(cfg, ctrl, [args.seed], args.steps, record=True,
                                 on_step=lambda task, t: marks.append(time.perf_counter())))

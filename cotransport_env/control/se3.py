@@ -223,31 +223,28 @@ class WrenchCommand:
     e_w: np.ndarray
 
 
+# The rows below write into views of the outputs: ``out[i] = B`` (an array assignment) made
+# Numba compile its shape-mismatch error message, 7 s of a first run.
 @kernel
 def _thrust_direction_rows(acc, jerk, snap, g, out):
-    B = np.empty((3, 3))
     for i in range(acc.shape[0]):
         thrust_direction_row(acc[i, 0], acc[i, 1], acc[i, 2], jerk[i, 0], jerk[i, 1],
-                             jerk[i, 2], snap[i, 0], snap[i, 1], snap[i, 2], g, B)
-        out[i] = B
+                             jerk[i, 2], snap[i, 0], snap[i, 1], snap[i, 2], g, out[i])
 
 
 @kernel
 def _attitude_rows(b3, heading, out):
-    R = np.empty((3, 3))
     for i in range(b3.shape[0]):
-        attitude_row(b3[i, 0], b3[i, 1], b3[i, 2], heading[i, 0], heading[i, 1], R)
-        out[i] = R
+        attitude_row(b3[i, 0], b3[i, 1], b3[i, 2], heading[i, 0], heading[i, 1], out[i])
 
 
 @kernel
 def _flat_attitude_rows(acc, jerk, snap, heading, g, R, w, dw):
-    B, Ri, wi, dwi = np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3)
+    B = np.empty((3, 3))
     for i in range(acc.shape[0]):
         flat_attitude_row(acc[i, 0], acc[i, 1], acc[i, 2], jerk[i, 0], jerk[i, 1], jerk[i, 2],
                           snap[i, 0], snap[i, 1], snap[i, 2], heading[i, 0], heading[i, 1], g,
-                          B, Ri, wi, dwi)
-        R[i], w[i], dw[i] = Ri, wi, dwi
+                          B, R[i], w[i], dw[i])
 
 
 @kernel

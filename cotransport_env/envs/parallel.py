@@ -127,7 +127,7 @@ from cotransport_env.envs.checks import (
     real_array,
 )
 from cotransport_env.envs.outcome import REWARD_TERMS, TERMINATIONS
-from cotransport_env.envs.step import StepResult, task_step
+from cotransport_env.envs.step import StepResult, task_chunk
 from cotransport_env.envs.task import TransportTask
 from cotransport_env.jit import is_cached
 
@@ -158,7 +158,7 @@ COMPILE_TIME = "40-150 s on 2 cores, idle to busy"
 
 def kernels_cached() -> bool:
     """Whether the compiled task step is already built in this process or cached on disk."""
-    return is_cached(task_step)
+    return is_cached(task_chunk)
 
 
 def notify_first_compile() -> None:

@@ -1,11 +1,12 @@
 """The task's step in one compiled call, for every environment of a batch.
 
-:func:`task_step` runs these phases, in this order, over chunks of ``CHUNK_ENVS`` environments
-(in parallel over chunks for large batches): the distributed controller
+:func:`task_chunk` runs these phases, in this order, over a block of environments (all of a
+small batch; chunks of ``CHUNK_ENVS`` in parallel for large batches,
+:data:`task_step_parallel`): the distributed controller
 (:func:`control.distributed.controller_block`, residual mode), the action mapping
 (``control.actions``), the simulator's step (:func:`sim.record.advance_chunk`), the true
 tracking error and the observations (:func:`sim.record.tracking_chunk`,
-:func:`sim.record.observe_chunk_finite`) and the reward and terminations
+:func:`sim.record.observe_chunk`) and the reward and terminations
 (:func:`envs.outcome.outcome_row`).  :class:`envs.task.StepRunner` draws the noise, checks the
 actions and packs the result; it is the only caller.
 """
@@ -21,17 +22,17 @@ import numpy as np
 from cotransport_env.control.actions import residual_thrust, thrust_of_action
 from cotransport_env.control.distributed import controller_block, new_scratch
 from cotransport_env.envs.outcome import outcome_row
-from cotransport_env.jit import kernel, serial_and_parallel
+from cotransport_env.jit import kernel
 from cotransport_env.sim.record import (
     CHUNK_ENVS,
     advance_chunk,
-    observe_chunk_finite,
+    observe_chunk,
     tracking_chunk,
 )
 
 
 class StepOutputs(NamedTuple):
-    """What :func:`task_step` writes, per step (fresh arrays, so results stay valid).
+    """What :func:`task_chunk` writes, per step (fresh arrays, so results stay valid).
 
     Attributes:
         thrust: (B, N, 4) applied commands, N; f_ctrl: (B, N, 4) the controller's thrusts, N
@@ -71,7 +72,8 @@ def _controller_envs(rows, cp, group, r0, r1, f_ctrl, feasible):
 
 @kernel
 def task_chunk(data, sp, tp, cp, actions, noise, xi, obs, rows, out, lo, hi):
-    """The task step of environments ``lo .. hi-1`` (see :data:`task_step`), phase by phase
+    """The task step of environments ``lo .. hi-1`` (see :data:`task_step_parallel` for the
+    arguments), phase by phase
     over the block (the environments are independent).  Returns the number of environments of
     the block that terminated.
 
@@ -99,7 +101,7 @@ def task_chunk(data, sp, tp, cp, actions, noise, xi, obs, rows, out, lo, hi):
     advance_chunk(data, sp, lo, hi, cmd, xi)
     e_p, e_R = out.e_p, out.e_R
     tracking_chunk(data, sp, lo, hi, e_p, e_R)
-    observe_chunk_finite(data, sp, lo, hi, noise, obs)
+    observe_chunk(data, sp, lo, hi, noise, obs)  # float32: non-finite -> 0
     x, steps, flags, terms, reward, done = data.x, data.steps, out.flags, out.terms, \
         out.reward, out.done
     max_steps, ended = tp.max_steps, 0
@@ -120,15 +122,16 @@ def _task_step(data, sp, tp, cp, actions, noise, xi, obs, rows, out):
     return ended
 
 
-task_step, task_step_parallel = serial_and_parallel(_task_step)
-"""One task step of every environment (serial); arguments: the simulator's ``SimData`` and
+task_step_parallel = kernel(_task_step, parallel=True)
+"""One task step of every environment, chunks of ``CHUNK_ENVS`` environments on all Numba
+threads (batches of ``PARALLEL_MIN_ENVS`` or more; smaller ones call :func:`task_chunk` once
+over all environments, ``lo, hi = 0, B``); arguments: the simulator's ``SimData`` and
 ``SimParams``, ``TaskParams``, ``ControllerParams`` to evaluate the controller on ``obs``
 (residual mode), or None (thrust mode, or ``out.f_ctrl`` is given), actions (B, N, 4) float64,
 sensor noise (B, N, 12) or (B, N, 0), gust normals (B, 3), ``obs`` (B, N, OBS_DIM) float32
 (read by the controller, then overwritten with the new observations), ``rows``, the same
 array viewed as (B N, OBS_DIM), and :class:`StepOutputs`; returns the
-number of environments that terminated.  The parallel variant runs chunks of ``CHUNK_ENVS``
-environments on all Numba threads."""
+number of environments that terminated."""
 
 
 @dataclass

@@ -35,7 +35,7 @@ robots do not observe the obstacles: avoiding them is the reference's job (``pla
 
 Truncation: ``steps >= sim.max_steps`` without termination.
 
-One step is one compiled call, :func:`cotransport_env.envs.step.task_step`: the controller
+One step is one compiled call, :func:`cotransport_env.envs.step.task_chunk`: the controller
 (residual mode), the action mapping (``control.actions``), the simulator's own step, sensing and
 tracking error (``sim.simulator``), and :func:`outcome_row` (this table and the formula above).
 """
@@ -54,7 +54,7 @@ from cotransport_env.envs.outcome import (
     termination_flags,
     termination_reasons,
 )
-from cotransport_env.envs.step import StepOutputs, StepResult, task_step, task_step_parallel
+from cotransport_env.envs.step import StepOutputs, StepResult, task_chunk, task_step_parallel
 from cotransport_env.jit import entry_point
 from cotransport_env.sim.record import PARALLEL_MIN_ENVS
 from cotransport_env.sim.reference import Trajectory
@@ -94,8 +94,8 @@ class TransportTask:
         self.sim.reset(rngs, ids, state)
         for k, rng in zip(ids, rngs, strict=True):
             self.rngs[k] = rng
-        obs = self.sim.observe(self.rngs, None if len(ids) == self.num_envs else ids)
-        obs = np.nan_to_num(obs.astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+        obs = self.sim.observe(self.rngs, None if len(ids) == self.num_envs else ids,
+                               np.float32)  # non-finite entries 0
         if self.obs.shape[-1] != obs.shape[-1]:
             self.obs = np.zeros((self.num_envs,) + obs.shape[1:], np.float32)
         self.obs[ids] = obs
@@ -109,7 +109,8 @@ class TransportTask:
 
 class StepRunner:
     """The step of one :class:`~cotransport_env.envs.task.TransportTask`: checks the actions,
-    draws the noise, calls :data:`task_step` and packs a :class:`StepResult`."""
+    draws the noise, calls :func:`task_chunk` (or its parallel loop) and packs a
+    :class:`StepResult`."""
 
     def __init__(self, task: TransportTask):
         self.task = task
@@ -120,7 +121,9 @@ class StepRunner:
         # None: the kernel is compiled without the controller (thrust mode, or the QP method
         # outside the kernel)
         self.ctrl_params = ctrl.params if self.run_controller else None
-        self.kernel = task_step if B < PARALLEL_MIN_ENVS else task_step_parallel
+        serial = B < PARALLEL_MIN_ENVS  # serial: one block of all environments
+        self.kernel = task_chunk if serial else task_step_parallel
+        self.block = (0, B) if serial else ()
         self.call = None  # the compiled entry point, once the argument types are known
         self.no_reason = np.full(B, "", dtype=object)
         self.actions = np.zeros(self.shape)
@@ -160,7 +163,7 @@ class StepRunner:
         noise = sim.sensor_noise(task.rngs)
         obs = task.obs
         args = (sim.data, sim.params, task.params, self.ctrl_params, self.actions, noise, xi,
-                obs, obs.reshape(obs.shape[0] * obs.shape[1], obs.shape[2]), out)
+                obs, obs.reshape(obs.shape[0] * obs.shape[1], obs.shape[2]), out) + self.block
         if self.call is None:
             self.call = entry_point(self.kernel, *args)
         ended = self.call(*args)

@@ -21,7 +21,7 @@ import numpy as np
 
 from cotransport_env.control.observation import OBS_DIM, observation_row
 from cotransport_env.control.se3 import attitude_error_row, desired_force_row
-from cotransport_env.jit import kernel, serial_and_parallel
+from cotransport_env.jit import kernel
 from cotransport_env.physics.dynamics import (
     STATE_DIM,
     STATE_OMEGA,
@@ -207,14 +207,12 @@ def advance_chunk(data, p, lo, hi, cmd, xi):
 
 @kernel
 def observe_chunk(data, p, lo, hi, noise, out):
-    observe_envs(data, p, lo, hi, noise, out, False, np.empty(STATE_DIM), np.empty(OBS_DIM))
-
-
-@kernel
-def observe_chunk_finite(data, p, lo, hi, noise, out):
-    """:func:`observe_envs` into ``out`` (B, N, OBS_DIM) float32 with non-finite entries 0 (the
-    task's observations)."""
-    observe_envs(data, p, lo, hi, noise, out, True, np.empty(STATE_DIM), np.empty(OBS_DIM))
+    """:func:`observe_envs` with its own scratch; non-finite entries are 0 in a float32 ``out``
+    (the task's observations, in its reset and its step: one compiled signature) and kept in a
+    float64 one.  (A flag argument would not do: the step's constant ``True`` is typed as a
+    literal, a second signature to compile.)"""
+    observe_envs(data, p, lo, hi, noise, out, out.itemsize == 4, np.empty(STATE_DIM),
+                 np.empty(OBS_DIM))
 
 
 @kernel
@@ -243,6 +241,9 @@ def _tracking_all(data, p, e_p, e_R):
         tracking_chunk(data, p, c * CHUNK_ENVS, min(B, (c + 1) * CHUNK_ENVS), e_p, e_R)
 
 
-advance_serial, advance_parallel = serial_and_parallel(_advance_all)
-observe_serial, observe_parallel = serial_and_parallel(_observe_all)
-tracking_serial, tracking_parallel = serial_and_parallel(_tracking_all)
+# Serial callers (B < PARALLEL_MIN_ENVS) call the chunk functions once over all environments
+# (``lo, hi = 0, B``; the environments are independent, so the result is the same): a serial
+# loop over chunks would be one more function to compile on a first run.
+advance_parallel = kernel(_advance_all, parallel=True)
+observe_parallel = kernel(_observe_all, parallel=True)
+tracking_parallel = kernel(_tracking_all, parallel=True)

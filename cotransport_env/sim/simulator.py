@@ -46,12 +46,12 @@ from cotransport_env.sim.record import (
     PARALLEL_MIN_ENVS,
     SimData,
     SimParams,
+    advance_chunk,
     advance_parallel,
-    advance_serial,
+    observe_chunk,
     observe_parallel,
-    observe_serial,
+    tracking_chunk,
     tracking_parallel,
-    tracking_serial,
 )
 from cotransport_env.sim.reference import REF_ROW, BroadcastReference, ReferenceSample, Trajectory
 from cotransport_env.sim.streams import NormalStream
@@ -363,18 +363,26 @@ class TransportSim:
         return self._gust_noise.next(rngs)
 
     def observe(self, rngs: list[np.random.Generator] | None = None,
-                env_ids: np.ndarray | None = None) -> np.ndarray:
+                env_ids: np.ndarray | None = None, dtype: type = np.float64) -> np.ndarray:
         """Every robot's observation (B, N, OBS_DIM), float64, with independent sensor noise
         drawn from ``rngs`` (one per environment of the batch) when the config has any.
 
         With ``env_ids`` only those environments are observed (and draw noise): the result is
         (len(env_ids), N, OBS_DIM) and the other environments' noise streams are untouched.
+        ``dtype=np.float32``: the task's observations, each entry rounded to float32 and 0
+        where that is not finite (``nan_to_num(obs.astype(float32), nan=0, posinf=0,
+        neginf=0)``, computed by the kernel of the task's step).
         """
         self.ensure_reference(int(self.data.steps.max()) + 2)
         ids = None if env_ids is None else np.asarray(env_ids)
         noise = self.sensor_noise(rngs, ids)
-        out = np.empty((self.num_envs, self.num_robots, OBS_DIM))
-        (observe_serial if self._serial else observe_parallel)(self.data, self.params, noise, out)
+        out = np.empty((self.num_envs, self.num_robots, OBS_DIM), dtype)
+        if out.dtype not in (np.float64, np.float32):
+            raise ValueError(f"dtype must be float64 or float32, got {out.dtype}")
+        if self._serial:
+            observe_chunk(self.data, self.params, 0, self.num_envs, noise, out)
+        else:
+            observe_parallel(self.data, self.params, noise, out)
         return out if ids is None else out[ids]
 
     def step(self, thrusts: np.ndarray, rngs: list[np.random.Generator] | None = None) -> None:
@@ -384,14 +392,20 @@ class TransportSim:
         cmd = np.array(np.broadcast_to(np.asarray(thrusts, float),
                                        (self.num_envs, self.num_robots, 4)))
         xi = self.gust_noise(rngs)
-        (advance_serial if self._serial else advance_parallel)(self.data, self.params, cmd, xi)
+        if self._serial:
+            advance_chunk(self.data, self.params, 0, self.num_envs, cmd, xi)
+        else:
+            advance_parallel(self.data, self.params, cmd, xi)
 
     def tracking_errors(self) -> tuple[np.ndarray, np.ndarray]:
         """True position error (B, 3) in m and attitude error e_R (B, 3) of eq. (9), using the
         SE(3) desired attitude computed from the true state."""
         self.ensure_reference(int(self.data.steps.max()) + 2)
         e_p, e_R = np.empty((self.num_envs, 3)), np.empty((self.num_envs, 3))
-        (tracking_serial if self._serial else tracking_parallel)(self.data, self.params, e_p, e_R)
+        if self._serial:
+            tracking_chunk(self.data, self.params, 0, self.num_envs, e_p, e_R)
+        else:
+            tracking_parallel(self.data, self.params, e_p, e_R)
         return e_p, e_R
 
 
