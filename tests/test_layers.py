@@ -34,7 +34,7 @@ LAYERS = (
     ("control.distributed", "sim.simulator"),
     ("envs",),
     ("rollout",),  # the episode runner
-    ("demo", "precompile", "planning", "reproduce", "integrations", "view"),
+    ("demo", "precompile", "planning", "reproduce", "reproduce_run", "integrations", "view"),
 )
 """Bottom first; names relative to the package."""
 

@@ -132,3 +132,20 @@ def test_staggered_auto_reset_keeps_every_copy_equal_to_its_parallel_env():
                 obs, _ = env.reset()
             want.append(np.stack(list(obs.values())))
         np.testing.assert_array_equal(got[:, m], np.stack(want))
+
+
+def test_vec_env_state_is_float32_like_the_observations():
+    """Critics take ``state()`` beside the float32 observations (issue 22: a float64 state
+    crashed BenchMARL's MAPPO): each copy's row is its true state rounded to float32."""
+    M, N = 2, 8
+    venv = _venv(M)
+    probe = cotransport_env.parallel_env("paper_robust")
+    probe.reset(seed=0)
+    x = probe.state().astype(float)
+    x2 = x.copy()
+    x2[0] += 0.25
+    venv.set_options([{"state": s} for s in (x, x2) for _ in range(N)])
+    obs = venv.reset()
+    got = venv.state()
+    assert got.dtype == obs.dtype == np.float32 and got.shape == (M, 18)
+    np.testing.assert_array_equal(got, np.stack([x, x2]).astype(np.float32))

@@ -165,8 +165,10 @@ class CoTransportVecEnv(VecEnv):
         return a
 
     def state(self) -> np.ndarray:
-        """True payload states of the copies (M, 18) float64 (layout of ``parallel_env``)."""
-        return self.task.sim.state.to_vector().copy()
+        """True payload states of the copies (M, 18) float32, like the observations (layout
+        and rounding of ``parallel_env().state()``: critics take it beside them)."""
+        with np.errstate(over="ignore"):
+            return self.task.sim.state.to_vector().astype(np.float32)
 
     def _restart_trails(self, copies: Sequence[int] | np.ndarray) -> None:
         if self.render_mode is not None:

@@ -1,0 +1,357 @@
+"""The computations, figures and report of ``python -m cotransport_env.reproduce`` (the command
+and its options are in :mod:`cotransport_env.reproduce`, which imports this module after
+parsing them, so that ``--help`` answers without the numerical core)."""
+
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import linprog
+
+from cotransport_env import obstacles as ob
+from cotransport_env.config import Config, load_config, with_overrides
+from cotransport_env.control.allocation import allocate, feasible_segment
+from cotransport_env.control.distributed import DistributedWrenchController
+from cotransport_env.demo import plot as demo_plot
+from cotransport_env.envs.render import FLIP, draw_boxes
+from cotransport_env.files import save_figure, write_text
+from cotransport_env.physics.geometry import control_mixing, ring_layout
+from cotransport_env.rollout import run_episodes, trace
+
+COMMAND = "python -m cotransport_env.reproduce --out {out}"
+
+
+def _robot(cfg: Config) -> tuple[float, float, float, str]:
+    q = cfg.quadrotor
+    return q.moment_arm, q.yaw_coefficient, q.f_max, q.rotor_layout
+
+
+def pair_profile(cfg: Config, tau: np.ndarray) -> dict[str, np.ndarray]:
+    """The y-torque (N m, object frame = robot i's control frame, ``alpha_i = 0``) of the pair
+    (i, j), ``alpha_j = -pi``, at hover thrust, for commands ``tau_cy^i = tau`` (so
+    ``tau_cy^j = -tau``).
+
+    Returns ``tau``, ``i`` and ``j`` (each robot's output without compensation: problem (14)
+    with the y row replaced by its nearest feasible value, eqs. 19-20; j's in i's frame),
+    ``pair`` (their sum, eq. 21), ``compensated`` (both with eqs. 22-25) and ``p_star``.
+    """
+    r, c, f_max, layout = _robot(cfg)
+    N, d = cfg.attachments.num_quadrotors, cfg.attachments.radius
+    w = np.stack([np.full_like(tau, cfg.payload.mass * cfg.payload.gravity / N), 0 * tau, tau,
+                  0 * tau], -1)
+    out = {"tau": tau}
+    comp = []
+    for name, alpha, sign in (("i", 0.0, 1.0), ("j", -np.pi, -1.0)):
+        seg = feasible_segment(w, d, alpha, r, c, f_max, layout)
+        out[name] = sign * np.clip(seg["w_c"][:, 2], seg["y_lo"], seg["y_hi"])
+        res = allocate(w, d, alpha, r, c, f_max, layout=layout)
+        comp.append(sign * res.y_torque)
+        out["p_star"] = res.p_star
+    out["pair"] = out["i"] + out["j"]
+    out["compensated"] = comp[0] + comp[1]
+    return out
+
+
+def proposition1_check(cfg: Config, n: int, rng: np.random.Generator) -> dict:
+    """Pairs of a centro-symmetric ring under random shares: where every robot has
+    ``p_min < 0 < p_max`` and ``|tau_cy| <= p*``, the pair's y-torque must be ``2 tau_cy^i``
+    exactly (Proposition 1).  Returns the count and the largest error, N m."""
+    r, c, f_max, layout = _robot(cfg)
+    N = cfg.attachments.num_quadrotors
+    d, alpha = ring_layout(N, cfg.attachments.radius)
+    hover = cfg.payload.mass * cfg.payload.gravity / N
+    w = np.column_stack([hover * rng.uniform(0.8, 1.2, n), rng.normal(0, 0.05, (n, 3))])
+    res = allocate(w[:, None, :], d, alpha, r, c, f_max, layout=layout)  # (n, N)
+    cy = -np.sin(alpha) * w[:, 1:2] + np.cos(alpha) * w[:, 2:3]  # control-frame y commands
+    half = N // 2
+    pair = res.y_torque[:, :half] - res.y_torque[:, half:]  # partner at alpha - pi, frame flip
+    ok = (res.feasible & (res.p_min < 0) & (res.p_max > 0)
+          & (np.abs(cy) <= res.p_star)).reshape(n, N)
+    both = ok[:, :half] & ok[:, half:]
+    err = np.abs(pair - 2 * cy[:, :half])[both]
+    return {"pairs": int(both.sum()), "of": int(both.size),
+            "max_error_Nm": float(err.max()) if err.size else float("nan")}
+
+
+def allocation_vs_lp(cfg: Config, n: int, rng: np.random.Generator) -> dict:
+    """The closed-form y-torque interval of (14) (:func:`feasible_segment`) against scipy's
+    HiGHS: min and max of row 3 of ``W_c f`` over ``0 <= f <= f_max`` with rows 1, 2, 4 fixed;
+    and feasibility agreement.  Returns counts and the largest end-point difference, N m."""
+    r, c, f_max, layout = _robot(cfg)
+    N = cfg.attachments.num_quadrotors
+    hover = cfg.payload.mass * cfg.payload.gravity / N
+    w = np.column_stack([hover * rng.uniform(0.5, 1.5, n), rng.normal(0, 0.03, (n, 3))])
+    d = rng.uniform(0.2, 0.8, n)
+    alpha = rng.uniform(-np.pi, np.pi, n)
+    seg = feasible_segment(w, d, alpha, r, c, f_max, layout)
+    W = control_mixing(d, alpha, layout, r, c)
+    worst, agree, feasible = 0.0, 0, 0
+    for k in range(n):
+        rows = W[k][[0, 1, 3]]
+        b = seg["w_c"][k][[0, 1, 3]]
+        ends = []
+        for sign in (1.0, -1.0):
+            lp = linprog(sign * W[k][2], A_eq=rows, b_eq=b, bounds=[(0, f_max)] * 4,
+                         method="highs")
+            ends.append(sign * lp.fun if lp.status == 0 else np.nan)
+        lp_ok = np.isfinite(ends[0])
+        ours_ok = seg["y_lo"][k] <= seg["y_hi"][k] + 1e-12
+        agree += lp_ok == ours_ok
+        if lp_ok and ours_ok:
+            feasible += 1
+            worst = max(worst, abs(ends[0] - seg["y_lo"][k]), abs(ends[1] - seg["y_hi"][k]))
+    return {"problems": n, "feasibility_agrees": int(agree), "feasible": feasible,
+            "max_endpoint_error_Nm": worst}
+
+
+def _fig4(profile: dict, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    t = profile["tau"]
+    ax[0].plot(t, profile["i"], label="robot i (19)")
+    ax[0].plot(t, profile["j"], label="robot j in i's frame (20)")
+    ax[1].plot(t, profile["pair"], "b", label="pair, uncompensated (21)")
+    ax[1].plot(t, profile["compensated"], "r", lw=1, label="pair, compensated (22)-(25)")
+    ax[1].plot(t, 2 * t, "g--", label="desired 2 tau_cy")
+    p = float(np.nanmin(profile["p_star"]))
+    ax[1].axvspan(-p, p, color="0.9", label="|tau_cy| <= p*")
+    for a in ax:
+        a.set_xlabel("tau_cy^i (N m)")
+        a.set_ylabel("y-torque (N m)")
+        a.legend(fontsize=7)
+        a.grid(alpha=0.3)
+    ax[1].set_ylim(-2.5, 2.5)
+    fig.suptitle("Fig. 4: a pair's y-torque profile at hover thrust")
+    fig.tight_layout()
+    save_figure(fig, path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _robust_sections(cfg: Config, full: bool) -> Config:
+    """``cfg`` with paper_robust's attachment errors (and, if ``full``, noise and the initial
+    error)."""
+    r = load_config("paper_robust")
+    over = {"attachments": r.attachments}
+    if full:
+        over |= {"noise": r.noise, "initial": r.initial}
+    return with_overrides(cfg, **over)
+
+
+def tracking(cfg: Config, seed: int, steps: int | None) -> tuple[dict, object]:
+    flight = trace(run_episodes(cfg, DistributedWrenchController.from_config(cfg), [seed],
+                                steps, record=True))
+    return flight.summary(), flight
+
+
+def fly_with_clearance(cfg: Config, seeds: list[int], steps: int | None = None
+                       ) -> tuple[object, np.ndarray]:
+    """Episodes (recorded) of the distributed controller and the clearance (m) of the true,
+    tilted assembly disc to the scenario's boxes after every step, shape (T, len(seeds))."""
+    R, h = ob.assembly_disc(cfg)
+    boxes, clear = ob.config_corners(cfg), []
+
+    def watch(task: object, t: int) -> None:
+        s = task.sim.state
+        clear.append(ob.disc_clearance(s.position, boxes, R, h, rotations=s.rotation))
+
+    ep = run_episodes(cfg, DistributedWrenchController.from_config(cfg), seeds, steps,
+                      record=True, on_step=watch)
+    return ep, np.array(clear)
+
+
+def cluttered(seeds: list[int], steps: int | None) -> dict:
+    """Fly ``cluttered`` nominally and under the paper_robust conditions over ``seeds``."""
+    out = {}
+    for name in ("nominal", "paper_robust"):
+        cfg = load_config("cluttered")
+        cfg = _robust_sections(cfg, True) if name == "paper_robust" else cfg
+        R = ob.assembly_disc(cfg)[0]
+        ep, clear = fly_with_clearance(cfg, seeds, steps)
+        m = np.nanmin(clear, axis=0)
+        out[name] = {"episodes": ep, "collision_free": int(np.sum(ep.reason == "")),
+                     "collisions": int(np.sum(ep.reason == "collision")),
+                     "seeds": len(seeds), "min_clearance_m": float(m.min()),
+                     "median_min_clearance_m": float(np.median(m)),
+                     "max_position_error_m": float(np.nanmax(ep.pos_error)),
+                     "disc_radius_m": R, "cfg": cfg}
+    return out
+
+
+def _fig10(result: dict, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(9, 5))
+    ax = fig.add_subplot(projection="3d")
+    nominal = result["nominal"]
+    draw_boxes(ax, ob.config_corners(nominal["cfg"]))
+    ep = nominal["episodes"]
+    ax.plot(*(ep.reference[0] * FLIP).T, "--", color="0.4", lw=1, label="reference")
+    ax.plot(*(ep.position[0] * FLIP).T, color="tab:blue", lw=2, label="flown, nominal")
+    robust = result["paper_robust"]["episodes"]
+    for k in range(min(5, len(robust.seeds))):
+        ax.plot(*(robust.position[k] * FLIP).T, color="tab:orange", lw=0.8,
+                label="flown, paper_robust" if k == 0 else None)
+    ax.set_xlim(-1, 15)
+    ax.set_ylim(-3.5, 3.5)
+    ax.set_zlim(0, 4.5)
+    ax.set_box_aspect((16, 7, 4.5))
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("altitude (m)")
+    ax.view_init(elev=35, azim=-75)
+    ax.legend(loc="upper left", fontsize=7)
+    ax.set_title("Fig. 10: through the corridor and under the wall")
+    save_figure(fig, path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def _table(header: list[str], rows: list[list]) -> str:
+    fmt = lambda v: f"{v:.4g}" if isinstance(v, float) else str(v)  # noqa: E731
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(fmt(v) for v in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> dict:
+    """Run everything for the parsed options of ``python -m cotransport_env.reproduce``;
+    returns the numbers of ``report.json``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    out, quick = args.out, args.quick
+    out.mkdir(parents=True, exist_ok=True)
+    cmd = COMMAND.format(out=out) + (" --quick" if quick else "")
+    rng = np.random.default_rng(0)
+    started = time.perf_counter()
+    cfg = load_config("paper_8quad")
+    report: dict = {"command": cmd}
+
+    profile = pair_profile(cfg, np.linspace(-2.0, 2.0, 401 if not quick else 81))
+    figures = [_fig4(profile, out / "fig4_pair_torque.png")]
+    band = np.abs(profile["tau"]) <= np.nanmin(profile["p_star"])
+    report["fig4_max_error_in_band_Nm"] = float(np.max(np.abs(
+        profile["compensated"] - 2 * profile["tau"])[band]))
+    report["proposition1"] = proposition1_check(cfg, 200 if quick else 5000, rng)
+    report["allocation_vs_lp"] = allocation_vs_lp(cfg, 50 if quick else 1000, rng)
+
+    from cotransport_env.trajectory.reproduce import main as fig5_7
+
+    budget = ["--max-seconds", "3"] if quick else []
+    traj = fig5_7(["--out", str(out / "fig5-7"), *budget])
+    figures += sorted((out / "fig5-7").glob("*.png"))
+    report["algorithm1"] = {k: traj[k] for k in ("success", "converged", "t_max_s")
+                            if k in traj}
+    report["algorithm1"]["durations_s"] = traj.get("durations_s")
+    report["algorithm1"]["total_s"] = traj["Algorithm 1"]["duration_s"]
+    report["algorithm1"]["handpicked_total_s"] = traj["snap only, hand-picked times"][
+        "duration_s"]
+
+    steps = 300 if quick else None
+    scenarios = {"fig8 nominal (paper_8quad)": (cfg, "fig8_tracking.png", None),
+                 "fig9 5 cm attachment errors": (_robust_sections(cfg, False), None,
+                                                  "fig9_errors.png"),
+                 "fig11 paper_robust": (_robust_sections(cfg, True), None, "fig11_errors.png")}
+    report["tracking"] = {}
+    for name, (c, keep_tracking, keep_errors) in scenarios.items():
+        summary, flight = tracking(c, 0, steps)
+        report["tracking"][name] = summary
+        with tempfile.TemporaryDirectory() as folder:  # keep the one figure the paper has
+            for path in demo_plot(flight, Path(folder), name):
+                target = {"fig8_tracking.png": keep_tracking,
+                          "fig9_errors.png": keep_errors}.get(path.name)
+                if target:
+                    figures.append(Path(shutil.move(path, out / target)))
+
+    seeds = list(range(args.seeds if args.seeds else (2 if quick else 20)))
+    clut = cluttered(seeds, 400 if quick else None)
+    figures.append(_fig10(clut, out / "fig10_cluttered.png"))
+    report["cluttered"] = {k: {m: v[m] for m in v if m not in ("episodes", "cfg")}
+                           for k, v in clut.items()}
+    report["wall_time_s"] = time.perf_counter() - started
+    report["figures"] = [str(f.relative_to(out)) for f in figures]
+    write_text(out / "report.json", json.dumps(report, indent=2, default=float))
+    write_text(out / "report.md", _markdown(report, quick))
+    print(f"wrote {out / 'report.md'} and {len(figures)} figures in "
+          f"{report['wall_time_s']:.0f} s")
+    return report
+
+
+def _markdown(r: dict, quick: bool) -> str:
+    cmd = r["command"]
+    p1, lp, a1 = r["proposition1"], r["allocation_vs_lp"], r["algorithm1"]
+    track = [[name, 1e3 * s["rms_position_error_m"], 1e3 * s["max_position_error_m"],
+              s["max_attitude_error"], s["allocation_fallbacks"]]
+             for name, s in r["tracking"].items()]
+    clut = [[name, f"{c['collision_free']}/{c['seeds']}", c["collisions"], c["disc_radius_m"],
+             c["min_clearance_m"], c["median_min_clearance_m"], c["max_position_error_m"]]
+            for name, c in r["cluttered"].items()]
+    note = ("\n**Reduced run (`--quick`)**: fewer samples, seeds and steps; not the paper's "
+            "numbers.\n" if quick else "")
+    return f"""# The paper reproduced
+
+Made by `{cmd}` in {r['wall_time_s']:.0f} s; every table and figure below comes from that
+command (`report.json` has the same numbers).{note}
+
+## Fig. 4 and Proposition 1: a pair's y-torque
+
+![Fig. 4](fig4_pair_torque.png)
+
+Without compensation the pair's output (blue) has a deadband and +1 slopes (eq. 21); with
+eqs. (22)-(25) it is the desired `2 tau_cy` (green) inside `|tau_cy| <= p*`: largest error
+{r['fig4_max_error_in_band_Nm']:.2e} N m on the figure's sweep.
+
+Random shares on the 8-robot ring (function `reproduce_run.proposition1_check`):
+
+{_table(["pairs meeting the conditions", "pairs", "max abs(pair - 2 tau_cy) (N m)"],
+        [[p1["pairs"], p1["of"], p1["max_error_Nm"]]])}
+
+## Allocation against linear programs
+
+The closed-form y-torque interval of problem (14) against HiGHS (min and max of row 3 of
+`W_c f`, rows 1, 2, 4 fixed, `0 <= f <= f_max`), random shares, distances and angles
+(`reproduce_run.allocation_vs_lp`):
+
+{_table(["problems", "feasibility agrees", "feasible", "max end-point difference (N m)"],
+        [[lp["problems"], lp["feasibility_agrees"], lp["feasible"],
+          lp["max_endpoint_error_Nm"]]])}
+
+## Fig. 5-7: Algorithm 1
+
+Same as `python -m cotransport_env.trajectory.reproduce --out fig5-7`: total
+{a1['total_s']:.2f} s against {a1['handpicked_total_s']:.2f} s of hand-picked times that
+violate the bounds; segment times {a1['durations_s']} s; see `fig5-7/summary.json`.
+
+![Fig. 5](fig5-7/fig5_trajectory.png) ![Fig. 6](fig5-7/fig6_thrust.png)
+![Fig. 7](fig5-7/fig7_moments.png)
+
+## Fig. 8, 9 and 11: tracking errors of the distributed controller
+
+Figure-eight reference, seed 0 (like `python -m cotransport_env.demo`):
+
+{_table(["scenario", "RMS abs(e_p) (mm)", "max abs(e_p) (mm)", "max abs(e_R)", "fallbacks"],
+        track)}
+
+![Fig. 8](fig8_tracking.png) ![Fig. 9](fig9_errors.png) ![Fig. 11](fig11_errors.png)
+
+## Fig. 10: the cluttered flight
+
+`configs/cluttered.yaml`: a corridor and a wall to pass under, the reference planned around
+them by `planning.plan` (stored), a "collision" ends an episode:
+
+{_table(["conditions", "collision-free", "collisions", "disc radius (m)",
+         "min clearance (m)", "median of per-seed min clearance (m)", "max abs(e_p) (m)"],
+        clut)}
+
+![Fig. 10](fig10_cluttered.png)
+"""
+
