@@ -77,9 +77,10 @@ calls it) draws in ``mode`` instead, None meaning ``render_mode``.  ``metadata["
 
 ## First use
 The compiled kernels (Numba) are built on the first step of a process whose kernel cache is
-cold: 40-150 s on 2 cores, idle to busy, once; the first environment built
-then says so (``NumbaCompileWarning``).  ``python -m cotransport_env.precompile`` builds them
-ahead, with a progress bar.
+cold, once: about 20 s of CPU on 2 cores (50-170 s of wall time measured on a busy machine);
+the first environment built then says so (``NumbaCompileWarning``).  Only what the call needs
+is compiled: the serial step below 64 copies, the controller in residual mode only.
+``python -m cotransport_env.precompile`` builds them ahead, with a progress bar.
 
 ## Reset
 ``reset(seed=s)`` seeds the environment's one generator, ``numpy.random.default_rng(s)``, which
@@ -152,8 +153,11 @@ class NumbaCompileWarning(UserWarning):
 
 
 _compile_notice_given = False
-COMPILE_TIME = "40-150 s on 2 cores, idle to busy"
-"""Import to first step on a cold cache, measured: 39 s idle, 98-148 s with the other core busy."""
+COMPILE_TIME = "about 20 s of CPU on 2 cores; 50-170 s of wall time on a busy machine"
+"""``parallel_env()`` to first step on an empty cache, measured by
+``benchmarks/bench_cold_start.py`` on 2 shared cores: 18-21 s of user CPU, 48 s wall at load
+average 10 and 170 s at 13 (before the compile cuts of issue 22: 65-72 s of CPU; 39 s wall
+idle and 98-148 s busy)."""
 
 
 def kernels_cached() -> bool:
