@@ -124,7 +124,7 @@ def report(checkout: str, row: dict, top: int) -> None:
     print(f"  parallel_env() to first step: wall {tot['env_to_step_wall_s']:.2f} s, user CPU "
           f"{tot['env_to_step_cpu_s']:.2f} s; import to first step: wall "
           f"{tot['import_to_step_wall_s']:.2f} s, CPU {tot['import_to_step_cpu_s']:.2f} s")
-    outer = [c for c in row["compiles"]]
+    outer = row["compiles"]
     print(f"  {len(outer)} compilations, {sum(row['signatures'].values())} signatures in "
           f"{len(row['signatures'])} dispatchers; slowest (exclusive s, inclusive s):")
     for c in sorted(outer, key=lambda c: -c["exclusive_s"])[:top]:
@@ -147,18 +147,24 @@ def main(argv: list[str] | None = None) -> dict:
             row = one_run(r, args.config)
             runs[str(r)].append(row)
             report(str(r), row, args.top)
-    summary = {r: {k: statistics.median(totals(row)[k] for row in rows)
-                   for k in totals(rows[0])} for r, rows in runs.items()}
+            result = write(args, runs)  # after every run: a long session keeps what it has
     print("median over runs:")
-    for r, s in summary.items():
+    for r, s in result["summary"].items():
         print(f"  {r}: parallel_env() to first step wall {s['env_to_step_wall_s']:.2f} s, "
               f"CPU {s['env_to_step_cpu_s']:.2f} s; import to first step wall "
               f"{s['import_to_step_wall_s']:.2f} s, CPU {s['import_to_step_cpu_s']:.2f} s")
+    print(f"wrote {args.out}")
+    return result
+
+
+def write(args: argparse.Namespace, runs: dict[str, list[dict]]) -> dict:
+    """The result so far (medians over the runs done), written to ``args.out``."""
+    summary = {r: {k: statistics.median(totals(row)[k] for row in rows)
+                   for k in totals(rows[0])} for r, rows in runs.items() if rows}
     result = {"config": args.config, "runs": args.runs, "cpus": os.cpu_count(),
               "date": time.strftime("%Y-%m-%d %H:%M:%S"), "summary": summary, "raw": runs}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {args.out}")
     return result
 
 
