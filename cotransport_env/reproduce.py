@@ -6,25 +6,38 @@
   with the compensation of eqs. (22)-(25), against the desired ``2 tau_cy`` (Proposition 1);
 - ``fig5-7/``: Algorithm 1 against snap-only with hand-picked times
   (:mod:`cotransport_env.trajectory.reproduce`);
-- ``fig8_tracking.png`` (nominal figure-eight), ``fig9_errors.png`` (5 cm attachment errors)
-  and ``fig11_errors.png`` (those plus sensor noise and a 0.1 m initial error), flown by the
-  distributed controller (:func:`cotransport_env.demo.plot`);
-- ``fig10_cluttered.png``: the Fig. 10 flight through the corridor and under the wall
-  (``configs/cluttered.yaml``) with the boxes, the reference and the flown paths;
-- ``report.md``: the tables (Proposition 1 check, allocation against linear programs, tracking
-  errors, the cluttered flight over seeds), each with the command that made it, and
-  ``report.json`` with the same numbers.
+- the Fig. 10 course (:data:`COURSE`, ``configs/maneuvers.yaml``: over a wall, under a wall,
+  around a pillar) flown over 20 seeds: ``fig8_tracking.png`` (seed 0, nominal: desired and
+  flown position, Euler angles), ``fig9_errors.png`` (5 cm attachment errors) and
+  ``fig11_errors.png`` (those plus sensor noise and an initial error) as the mean and 10-90 %
+  band of ``|e_p|`` and ``|e_R|`` (arrays in ``bands.npz``), and ``fig10_course.png``: the
+  boxes, the reference, the flown paths and snapshots of the assembly;
+- ``report.md``: the tables (Proposition 1 check, allocation against linear programs, the
+  course flights: collisions, clearance, tracking errors), each with the command that made it,
+  and ``report.json`` with the same numbers.
+
+The package flies the paper's controller only: it never imports ``baselines``.  The second
+panel of Figs. 9 and 11 (the tuned integral controller and the learned residual) comes from
+``python -m train.reproduce --out DIR``, which runs this module's :func:`main` with those
+policies as ``peers``.
 
 ``--quick`` runs a reduced version (fewer samples, seeds and steps; Algorithm 1 under a time
-budget) for the tests.  The full run takes about a minute on two cores once compiled.
+budget) for the tests.
 """
 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from cotransport_env.figures import PolicyFactory
 
 # Standard library only up to the parsing: the work is in ``cotransport_env.reproduce_run``.
+
+COMMAND = "python -m cotransport_env.reproduce --out {out}"
 
 
 def parser() -> argparse.ArgumentParser:
@@ -32,19 +45,24 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("outputs/reproduce"),
                    help="folder of the figures and the report (default: %(default)s)")
-    p.add_argument("--quick", action="store_true",
-                   help="reduced version: fewer samples, seeds and steps (for the tests)")
-    p.add_argument("--seeds", type=int, default=None,
-                   help="seeds of the cluttered flights (default: 20, 2 with --quick)")
+    p.add_argument("--quick", action="store_true", help="reduced version (tests)")
+    p.add_argument("--seeds", type=int, default=None, help="seeds of the course flights "
+                   "(default 20; --quick: 2)")
     return p
 
 
-def main(argv: list[str] | None = None) -> dict:
-    """Run everything; returns the numbers of ``report.json``."""
+def main(argv: list[str] | None = None, peers: Mapping[str, PolicyFactory] | None = None,
+         command: str = COMMAND) -> dict:
+    """Run everything; returns the numbers of ``report.json``.
+
+    ``peers``: further policies for the second panel of Figs. 9 and 11 and the course table,
+    ``{label: factory(cfg) -> policy}`` (the runner's convention, ``rollout``); the package
+    has none of its own (``train.reproduce`` passes the tuned integral and the learned
+    residual).  ``command``: how the report names the command that made it."""
     args = parser().parse_args(argv)
     from cotransport_env.reproduce_run import run
 
-    return run(args)
+    return run(args, peers, command)
 
 
 if __name__ == "__main__":
