@@ -77,7 +77,7 @@ calls it) draws in ``mode`` instead, None meaning ``render_mode``.  ``metadata["
 
 ## First use
 The compiled kernels (Numba) are built on the first step of a process whose kernel cache is
-cold, once: about 20 s of CPU on 2 cores (50-170 s of wall time measured on a busy machine);
+cold, once: 16 s on 2 idle cores (50-170 s measured on a busy machine);
 the first environment built then says so (``NumbaCompileWarning``).  Only what the call needs
 is compiled: the serial step below 64 copies, the controller in residual mode only.
 ``python -m cotransport_env.precompile`` builds them ahead, with a progress bar.
@@ -153,11 +153,11 @@ class NumbaCompileWarning(UserWarning):
 
 
 _compile_notice_given = False
-COMPILE_TIME = "about 20 s of CPU on 2 cores; 50-170 s of wall time on a busy machine"
+COMPILE_TIME = "16 s on 2 idle cores, 50-170 s on a busy machine"
 """``parallel_env()`` to first step on an empty cache, measured by
-``benchmarks/bench_cold_start.py`` on 2 shared cores: 18-21 s of user CPU, 48 s wall at load
-average 10 and 170 s at 13 (before the compile cuts of issue 22: 65-72 s of CPU; 39 s wall
-idle and 98-148 s busy)."""
+``benchmarks/bench_cold_start.py`` on 2 cores: 15.6 s idle (15.3 s of CPU), 48 s wall at load
+average 10 and 170 s at 13 (18-21 s of CPU); before the compile cuts of issue 22, 61.5 s
+idle in the same run and 65-74 s of CPU busy."""
 
 
 def kernels_cached() -> bool:
