@@ -34,7 +34,8 @@ LAYERS = (
     ("control.distributed", "sim.simulator"),
     ("envs",),
     ("rollout",),  # the episode runner
-    ("demo", "precompile", "planning", "reproduce", "figures", "tables", "integrations", "view"),
+    ("demo", "precompile", "planning", "reproduce", "reproduce_run", "figures", "tables",
+     "integrations", "view"),
 )
 """Bottom first; names relative to the package."""
 

@@ -77,9 +77,10 @@ calls it) draws in ``mode`` instead, None meaning ``render_mode``.  ``metadata["
 
 ## First use
 The compiled kernels (Numba) are built on the first step of a process whose kernel cache is
-cold: 40-150 s on 2 cores, idle to busy, once; the first environment built
-then says so (``NumbaCompileWarning``).  ``python -m cotransport_env.precompile`` builds them
-ahead, with a progress bar.
+cold, once: 16 s on 2 idle cores (50-170 s measured on a busy machine);
+the first environment built then says so (``NumbaCompileWarning``).  Only what the call needs
+is compiled: the serial step below 64 copies, the controller in residual mode only.
+``python -m cotransport_env.precompile`` builds them ahead, with a progress bar.
 
 ## Reset
 ``reset(seed=s)`` seeds the environment's one generator, ``numpy.random.default_rng(s)``, which
@@ -127,7 +128,7 @@ from cotransport_env.envs.checks import (
     real_array,
 )
 from cotransport_env.envs.outcome import REWARD_TERMS, TERMINATIONS
-from cotransport_env.envs.step import StepResult, task_step
+from cotransport_env.envs.step import StepResult, task_chunk
 from cotransport_env.envs.task import TransportTask
 from cotransport_env.jit import is_cached
 
@@ -152,13 +153,16 @@ class NumbaCompileWarning(UserWarning):
 
 
 _compile_notice_given = False
-COMPILE_TIME = "40-150 s on 2 cores, idle to busy"
-"""Import to first step on a cold cache, measured: 39 s idle, 98-148 s with the other core busy."""
+COMPILE_TIME = "16 s on 2 idle cores, 50-170 s on a busy machine"
+"""``parallel_env()`` to first step on an empty cache, measured by
+``benchmarks/bench_cold_start.py`` on 2 cores: 15.6 s idle (15.3 s of CPU), 48 s wall at load
+average 10 and 170 s at 13 (18-21 s of CPU); before the compile cuts of issue 22, 61.5 s
+idle in the same run and 65-74 s of CPU busy."""
 
 
 def kernels_cached() -> bool:
     """Whether the compiled task step is already built in this process or cached on disk."""
-    return is_cached(task_step)
+    return is_cached(task_chunk)
 
 
 def notify_first_compile() -> None:

@@ -10,7 +10,7 @@ The reward and the terminations are documented where they are coded: the formula
 table in :mod:`cotransport_env.envs.outcome` (:func:`~cotransport_env.envs.outcome.outcome_row`).
 Truncation: ``steps >= sim.max_steps`` without termination.
 
-One step is one compiled call, :func:`cotransport_env.envs.step.task_step`: the controller
+One step is one compiled call, :func:`cotransport_env.envs.step.task_chunk`: the controller
 (residual mode), the action mapping (``control.actions``), the simulator's own step, sensing and
 tracking error (``sim.simulator``), and :func:`~cotransport_env.envs.outcome.outcome_row`.
 """
@@ -27,7 +27,7 @@ from cotransport_env.envs.outcome import (
     TaskParams,
     termination_reasons,
 )
-from cotransport_env.envs.step import StepOutputs, StepResult, task_step, task_step_parallel
+from cotransport_env.envs.step import StepOutputs, StepResult, task_chunk, task_step_parallel
 from cotransport_env.jit import entry_point
 from cotransport_env.sim.broadcast import Trajectory
 from cotransport_env.sim.record import PARALLEL_MIN_ENVS
@@ -66,8 +66,8 @@ class TransportTask:
         self.sim.reset(rngs, ids, state)
         for k, rng in zip(ids, rngs, strict=True):
             self.rngs[k] = rng
-        obs = self.sim.observe(self.rngs, None if len(ids) == self.num_envs else ids)
-        obs = np.nan_to_num(obs.astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+        obs = self.sim.observe(self.rngs, None if len(ids) == self.num_envs else ids,
+                               np.float32)  # non-finite entries 0
         if self.obs.shape[-1] != obs.shape[-1]:
             self.obs = np.zeros((self.num_envs,) + obs.shape[1:], np.float32)
         self.obs[ids] = obs
@@ -81,7 +81,8 @@ class TransportTask:
 
 class StepRunner:
     """The step of one :class:`~cotransport_env.envs.task.TransportTask`: checks the actions,
-    draws the noise, calls :data:`task_step` and packs a :class:`StepResult`."""
+    draws the noise, calls :func:`task_chunk` (or its parallel loop) and packs a
+    :class:`StepResult`."""
 
     def __init__(self, task: TransportTask):
         self.task = task
@@ -89,22 +90,29 @@ class StepRunner:
         self.shape = (B, N, 4)
         ctrl = task.controller
         self.run_controller = ctrl is not None and ctrl.method == "analytic"
-        self.ctrl_params = (ctrl if ctrl is not None else _default_controller(task)).params
-        self.kernel = task_step if B < PARALLEL_MIN_ENVS else task_step_parallel
+        # None: the kernel is compiled without the controller (thrust mode, or the QP method
+        # outside the kernel)
+        self.ctrl_params = ctrl.params if self.run_controller else None
+        serial = B < PARALLEL_MIN_ENVS  # serial: one block of all environments
+        self.kernel = task_chunk if serial else task_step_parallel
+        self.block = (0, B) if serial else ()
         self.call = None  # the compiled entry point, once the argument types are known
         self.no_reason = np.full(B, "", dtype=object)
         self.actions = np.zeros(self.shape)
         self.f_ctrl = np.zeros(self.shape)  # not returned
+        self.f_rows = self.f_ctrl.reshape(B * N, 4)
         self.command = np.zeros(self.shape)  # not returned
         self.flags = np.zeros((B, len(TERMINATIONS)), bool)
         self.steps_bound = 0  # >= every copy's step count (resets only lower them)
 
     def _outputs(self) -> StepOutputs:
         B, N = self.shape[0], self.shape[1]
-        return StepOutputs(np.empty(self.shape), self.f_ctrl, np.ones((B, N), bool),
+        feasible = np.ones((B, N), bool)
+        return StepOutputs(np.empty(self.shape), self.f_ctrl, feasible,
                            np.empty((B, 3)), np.empty((B, 3)), self.flags,
                            np.empty((len(REWARD_TERMS), B)), np.empty(B),
-                           np.empty((2, B), bool), self.command)
+                           np.empty((2, B), bool), self.command, self.f_rows,
+                           feasible.reshape(B * N))
 
     def step(self, actions: np.ndarray) -> StepResult:
         """:meth:`TransportTask.step` (see there)."""
@@ -125,8 +133,9 @@ class StepRunner:
             out.f_ctrl[:], out.feasible[:] = f_ctrl, ~fallback
         xi = sim.gust_noise(task.rngs)
         noise = sim.sensor_noise(task.rngs)
-        args = (sim.data, sim.params, task.params, self.ctrl_params, self.run_controller,
-                self.actions, noise, xi, task.obs, out)
+        obs = task.obs
+        args = (sim.data, sim.params, task.params, self.ctrl_params, self.actions, noise, xi,
+                obs, obs.reshape(obs.shape[0] * obs.shape[1], obs.shape[2]), out) + self.block
         if self.call is None:
             self.call = entry_point(self.kernel, *args)
         ended = self.call(*args)
@@ -139,7 +148,3 @@ class StepRunner:
                           out.feasible if residual else None,
                           ~out.feasible if residual else None, out.e_p, out.e_R)
 
-
-def _default_controller(task: TransportTask) -> DistributedWrenchController:
-    """The scenario's controller (its parameters are passed, unused, in thrust mode)."""
-    return DistributedWrenchController.from_config(task.cfg)

@@ -28,7 +28,7 @@ from cotransport_env.control.observation import (
     observation_row,
 )
 from cotransport_env.control.se3 import attitude_error_row, desired_force_row
-from cotransport_env.jit import kernel, serial_and_parallel
+from cotransport_env.jit import kernel
 from cotransport_env.physics.dynamics import (
     STATE_DIM,
     STATE_OMEGA,
@@ -207,18 +207,23 @@ CHUNK_ENVS = 8
 
 
 @kernel
-def _advance_chunk(data, p, lo, hi, cmd, xi):
+def advance_chunk(data, p, lo, hi, cmd, xi):
     advance_envs(data, p, lo, hi, cmd, xi, np.empty((5, STATE_DIM)), np.empty(4),
                  np.empty(3))
 
 
 @kernel
-def _observe_chunk(data, p, lo, hi, noise, out):
-    observe_envs(data, p, lo, hi, noise, out, False, np.empty(STATE_DIM), np.empty(OBS_DIM))
+def observe_chunk(data, p, lo, hi, noise, out):
+    """:func:`observe_envs` with its own scratch; non-finite entries are 0 in a float32 ``out``
+    (the task's observations, in its reset and its step: one compiled signature) and kept in a
+    float64 one.  (A flag argument would not do: the step's constant ``True`` is typed as a
+    literal, a second signature to compile.)"""
+    observe_envs(data, p, lo, hi, noise, out, out.itemsize == 4, np.empty(STATE_DIM),
+                 np.empty(OBS_DIM))
 
 
 @kernel
-def _tracking_chunk(data, p, lo, hi, e_p, e_R):
+def tracking_chunk(data, p, lo, hi, e_p, e_R):
     tracking_envs(data, p, lo, hi, e_p, e_R, np.empty(3), np.empty((3, 3)), np.empty((3, 3)))
 
 
@@ -228,21 +233,24 @@ def _tracking_chunk(data, p, lo, hi, e_p, e_R):
 def _advance_all(data, p, cmd, xi):
     B = data.x.shape[0]
     for c in numba.prange((B + CHUNK_ENVS - 1) // CHUNK_ENVS):
-        _advance_chunk(data, p, c * CHUNK_ENVS, min(B, (c + 1) * CHUNK_ENVS), cmd, xi)
+        advance_chunk(data, p, c * CHUNK_ENVS, min(B, (c + 1) * CHUNK_ENVS), cmd, xi)
 
 
 def _observe_all(data, p, noise, out):
     B = data.x.shape[0]
     for c in numba.prange((B + CHUNK_ENVS - 1) // CHUNK_ENVS):
-        _observe_chunk(data, p, c * CHUNK_ENVS, min(B, (c + 1) * CHUNK_ENVS), noise, out)
+        observe_chunk(data, p, c * CHUNK_ENVS, min(B, (c + 1) * CHUNK_ENVS), noise, out)
 
 
 def _tracking_all(data, p, e_p, e_R):
     B = data.x.shape[0]
     for c in numba.prange((B + CHUNK_ENVS - 1) // CHUNK_ENVS):
-        _tracking_chunk(data, p, c * CHUNK_ENVS, min(B, (c + 1) * CHUNK_ENVS), e_p, e_R)
+        tracking_chunk(data, p, c * CHUNK_ENVS, min(B, (c + 1) * CHUNK_ENVS), e_p, e_R)
 
 
-advance_serial, advance_parallel = serial_and_parallel(_advance_all)
-observe_serial, observe_parallel = serial_and_parallel(_observe_all)
-tracking_serial, tracking_parallel = serial_and_parallel(_tracking_all)
+# Serial callers (B < PARALLEL_MIN_ENVS) call the chunk functions once over all environments
+# (``lo, hi = 0, B``; the environments are independent, so the result is the same): a serial
+# loop over chunks would be one more function to compile on a first run.
+advance_parallel = kernel(_advance_all, parallel=True)
+observe_parallel = kernel(_observe_all, parallel=True)
+tracking_parallel = kernel(_tracking_all, parallel=True)
