@@ -142,8 +142,8 @@ def test_fig5_reproduction_flies_the_nominal_assembly():
     import numpy as np
 
     from cotransport_env.schema import PayloadConfig
-    from cotransport_env.trajectory import fig5_7
+    from cotransport_env.trajectory import fig5_7_run
 
     p = PayloadConfig()
-    assert (fig5_7.MASS, fig5_7.G) == (p.mass, p.gravity)
-    assert np.array_equal(fig5_7.INERTIA, p.inertia)
+    assert (fig5_7_run.MASS, fig5_7_run.G) == (p.mass, p.gravity)
+    assert np.array_equal(fig5_7_run.INERTIA, p.inertia)

@@ -91,4 +91,6 @@ def test_compile_warning_names_the_measured_time_and_the_command(monkeypatch):
         parallel.notify_first_compile()
     text = str(caught[0].message)
     assert "python -m cotransport_env.precompile" in text
-    assert re.search(r"\b\d+-\d+ s on 2 cores\b", text), text
+    # the measured idle figure (benchmarks/bench_cold_start.py) and the range under load
+    assert re.search(r"\b\d+ s on 2 idle cores\b", text), text
+    assert re.search(r"\b\d+-\d+ s on a busy machine\b", text), text
