@@ -7,8 +7,9 @@ tree's own ``bench_speed`` functions: ``parallel_env`` N = 8 against the dict-on
 same process), the SB3 VecEnv at 1024 x 8, and the analytic allocation at 10^6 problems; and,
 as CPU time (min over repeats, robust to other jobs on the machine), the ``parallel_env`` step
 and the allocation.
-Alternating the trees spreads the machine's load over both; medians over rounds and the
-after/before ratios are printed and written to ``benchmarks/results/trees.json``.
+Alternating the trees, in an order that flips every round, spreads the machine's load over
+both; medians over rounds and the after/before ratios are printed and written to
+``benchmarks/results/trees.json``.
 """
 
 from __future__ import annotations
@@ -74,17 +75,18 @@ def measure(tree: Path) -> dict:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--before", type=Path, required=True, help="checkout measured first")
+    p.add_argument("--before", type=Path, required=True, help="checkout measured as before")
     p.add_argument("--after", type=Path, default=Path(__file__).resolve().parents[1],
-                   help="checkout measured second (default: this one)")
+                   help="checkout measured as after (default: this one)")
     p.add_argument("--rounds", type=int, default=3, help="alternations of the two trees")
     args = p.parse_args()
     trees = {"before": args.before.resolve(), "after": args.after.resolve()}
     for tree in trees.values():  # compile (and cache) both trees' kernels before timing
         measure(tree)
     runs: dict[str, list[dict]] = {k: [] for k in trees}
-    for r in range(args.rounds):
-        for name, tree in trees.items():
+    for r in range(args.rounds):  # the order flips every round: neither tree always runs first
+        for name in (("before", "after") if r % 2 == 0 else ("after", "before")):
+            tree = trees[name]
             runs[name].append(measure(tree))
             print(f"round {r + 1} {name}: {runs[name][-1]}", flush=True)
     med = {name: {k: float(np.median([m[k] for m in ms])) for k in ms[0]}
