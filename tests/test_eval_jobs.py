@@ -2,13 +2,26 @@
 the auto rule that decides when to start them."""
 
 import json
+import time
+import warnings
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
+import train.flights as flights
+from baselines.integral import IntegralWrenchController
+from cotransport_env.control.distributed import DistributedWrenchController
 from train.eval_options import parse_args
 from train.eval_run import evaluation_work, prepare
 from train.evaluate import main
-from train.flights import AUTO_MAX_JOBS, AUTO_MIN_WORK, available_cpus, resolve_jobs
+from train.flights import (
+    AUTO_MAX_JOBS,
+    AUTO_MIN_WORK,
+    available_cpus,
+    resolve_jobs,
+    start_worker,
+)
+from train.suite import evaluate_suite, scenario_suite
 
 
 def test_two_workers_give_the_results_of_one_process(tmp_path):
@@ -57,3 +70,25 @@ def test_the_default_run_is_large_and_a_test_run_is_not():
 def test_negative_jobs_is_refused_before_anything_flies(tmp_path):
     with pytest.raises(ValueError, match="--jobs -1; allowed: an integer >= 0"):
         main(["--scenario", "paper_8quad", "--jobs", "-1", "--out", str(tmp_path)])
+
+
+def test_auto_starts_no_more_workers_than_runs(monkeypatch):
+    monkeypatch.setattr(flights, "available_cpus", lambda: 8)
+    assert resolve_jobs(0, AUTO_MIN_WORK, 3) == 3
+    assert resolve_jobs(0, AUTO_MIN_WORK, 100) == AUTO_MAX_JOBS
+
+
+def test_runs_keep_the_callers_order_whatever_order_they_finish_in():
+    """The first policy's run finishes last (its factory waits); the results still list the
+    policies in the order given, as one process would."""
+    def slow(cfg):
+        time.sleep(1.0)
+        return DistributedWrenchController.from_config(cfg)
+
+    policies = {"controller": slow, "integral": IntegralWrenchController.from_config}
+    with warnings.catch_warnings(), ThreadPoolExecutor(
+            2, initializer=start_worker, initargs=(lambda: policies,)) as pool:
+        results, runs = evaluate_suite(scenario_suite(["paper_8quad"], 1), policies, steps=5,
+                                       progress=False, pool=pool)
+    assert list(runs["paper_8quad"]) == ["controller", "integral"]
+    assert list(results["paper_8quad"]["summary"]) == ["controller", "integral"]

@@ -31,7 +31,8 @@ import the package and load the compiled kernels) is not worth it."""
 _POLICIES: dict[str, Callable] = {}
 
 
-def _start(build: Callable[[], dict[str, Callable]]) -> None:
+def start_worker(build: Callable[[], dict[str, Callable]]) -> None:
+    """A worker's initializer: hold ``build()``'s factories (and show no warnings again)."""
     warnings.simplefilter("ignore")  # the parent has shown each warning once
     _POLICIES.update(build())
 
@@ -65,7 +66,7 @@ def resolve_jobs(jobs: int, work: int, runs: int) -> int:
 def worker_pool(jobs: int, build: Callable[[], dict[str, Callable]]) -> ProcessPoolExecutor:
     """``jobs`` spawned workers, each holding ``build()``'s policy factories (see module)."""
     return ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_start, initargs=(build,))
+                               initializer=start_worker, initargs=(build,))
 
 
 if __name__ == "__main__":
