@@ -24,6 +24,10 @@ a folder named by a digest, unused for a week, holding nothing but Numba's cache
 (``*.nbi``, ``*.nbc``, in Numba's per-source subfolders).  Anything else, there or beside it,
 is never touched.
 
+Plain forms.  A wrapper called on a handful of rows (the reference's yaw integration, one
+environment's initial attitude) runs its kernel's Python code (:func:`plain`,
+:func:`rows_kernel`): on a first run that saves the compile, and warm it is as fast.
+
 Error model.  ``error_model="numpy"``: a division by zero gives inf or NaN as in NumPy instead
 of raising ``ZeroDivisionError`` in the middle of a step; the environments then terminate the
 episode with reason ``"nonfinite"``.
@@ -248,6 +252,41 @@ def serial_and_parallel(fn: Callable) -> tuple[Callable, Callable]:
     twin.__qualname__ = fn.__qualname__ + "_parallel"
     twin.__doc__ = fn.__doc__
     return kernel(fn), kernel(twin, parallel=True)
+
+
+PLAIN_ROWS = 16
+"""Batches of at most this many rows may run a kernel as plain Python (:func:`plain`): on a
+first run, compiling a small row kernel costs 0.4-1 s of CPU, a row in Python 20-50 us."""
+
+
+@functools.cache
+def plain(dispatcher: Callable) -> Callable:
+    """The plain-Python form of a kernel: its Python function, with every kernel it calls
+    (the globals of its module that are kernels) replaced by their plain forms, recursively;
+    the same code as under ``NUMBA_DISABLE_JIT=1``, for this one call tree.
+
+    Why: a call that runs a few rows once (the reference's yaw integration, one environment's
+    initial attitude) is cheaper in Python than its compile on a first run, and no slower warm
+    (``benchmarks/bench_cold_start.py``).  Anything that is not a Numba dispatcher is returned
+    as it is.
+    """
+    if not isinstance(dispatcher, numba.core.registry.CPUDispatcher):
+        return dispatcher
+    fn = dispatcher.py_func
+    scope = dict(fn.__globals__)
+    for name in fn.__code__.co_names:
+        value = scope.get(name)
+        if isinstance(value, numba.core.registry.CPUDispatcher):
+            scope[name] = plain(value)
+    twin = types.FunctionType(fn.__code__, scope, fn.__name__, fn.__defaults__,
+                              fn.__closure__)
+    twin.__qualname__, twin.__doc__ = fn.__qualname__, fn.__doc__
+    return twin
+
+
+def rows_kernel(dispatcher: Callable, rows: int) -> Callable:
+    """``dispatcher`` itself, or its :func:`plain` form for at most :data:`PLAIN_ROWS` rows."""
+    return plain(dispatcher) if rows <= PLAIN_ROWS else dispatcher
 
 
 def is_cached(dispatcher: Callable) -> bool:

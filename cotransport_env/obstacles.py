@@ -164,7 +164,7 @@ def disc_box_distance(cx, cy, cz, cos_tilt, radius, thickness, corners, k):
     return max(d_xy, d_z)
 
 
-@kernel(inline=True)
+@kernel
 def disc_clearance_row(cx, cy, cz, cos_tilt, radius, thickness, corners):
     """Smallest :func:`disc_box_distance` over the K boxes, m; ``inf`` when K = 0 (no work)."""
     best = math.inf

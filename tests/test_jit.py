@@ -204,3 +204,49 @@ def test_an_untagged_folder_named_like_ours_is_never_pruned(tmp_path):
     subprocess.run([sys.executable, "-c", "import cotransport_env"], cwd=ROOT, env=env,
                    check=True, capture_output=True)
     assert old_digest.is_dir() and not (theirs / jit.CACHE_TAG).exists()
+
+
+def test_plain_form_matches_the_compiled_kernel_and_calls_no_kernel():
+    from cotransport_env.control import se3
+
+    rng = np.random.default_rng(3)
+    M = jit.PLAIN_ROWS + 40  # compiled: more rows than the plain route takes
+    acc, jerk, snap = rng.normal(0, 2, (M, 3)), rng.normal(0, 3, (M, 3)), rng.normal(0, 5, (M, 3))
+    yaw = rng.uniform(-3, 3, M)
+    heading = np.stack([np.cos(yaw), np.sin(yaw)], -1)
+    compiled = se3.flat_attitude(acc, jerk, snap, heading, 9.8)
+    few = slice(0, jit.PLAIN_ROWS)
+    plain = se3.flat_attitude(acc[few], jerk[few], snap[few], heading[few], 9.8)
+    for p, c in zip(plain, compiled, strict=True):
+        np.testing.assert_allclose(p, c[few], rtol=0, atol=1e-14)
+    twin = jit.plain(se3._flat_attitude_rows)
+    assert twin is jit.plain(se3._flat_attitude_rows)  # built once
+    assert not hasattr(twin, "overloads")
+    called = [twin.__globals__[n] for n in twin.__code__.co_names if n in twin.__globals__]
+    assert called and not any(isinstance(f, type(se3._flat_attitude_rows)) for f in called)
+    assert jit.plain(np.sum) is np.sum
+
+
+SMALL_ROWS_PROBE = """
+import json, numpy as np
+from cotransport_env.control import se3
+R, w, dw = se3.flat_attitude(np.array([0.1, -0.2, 0.3]), np.zeros(3), np.zeros(3),
+                             np.array([1.0, 0.0]), 9.8)
+se3.thrust_direction_derivatives(np.ones(3), np.zeros(3), np.zeros(3), 9.8)
+se3.attitude_from_heading(np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0]))
+kernels = [se3._flat_attitude_rows, se3._thrust_direction_rows, se3._attitude_rows,
+           se3.flat_attitude_row, se3.thrust_direction_row, se3.attitude_row]
+print(json.dumps({"compiled": sum(len(k.signatures) for k in kernels), "R": R.tolist()}))
+"""
+
+
+def test_a_few_rows_run_as_python_and_compile_nothing(tmp_path):
+    """The reference's yaw integration and one environment's initial attitude call these
+    wrappers with one row at a time; on a first run they must not wait for a compile."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path), "XDG_CACHE_HOME": str(tmp_path)}
+    out = subprocess.run([sys.executable, "-c", SMALL_ROWS_PROBE], cwd=ROOT, env=env,
+                         capture_output=True, text=True, check=True)
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result["compiled"] == 0
+    R = np.array(result["R"])
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)

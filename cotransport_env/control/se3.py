@@ -47,7 +47,7 @@ from cotransport_env.control.observation import (
     ROTATION,
     VEL_ERROR,
 )
-from cotransport_env.jit import kernel
+from cotransport_env.jit import kernel, rows_kernel
 from cotransport_env.physics.so3 import cross
 
 
@@ -293,7 +293,7 @@ def thrust_direction_derivatives(
     batch = _batch((acc, 1), (jerk, 1), (snap, 1))
     a, j, s = _rows(batch, (acc, (3,)), (jerk, (3,)), (snap, (3,)))
     out = np.empty((len(a), 3, 3))
-    _thrust_direction_rows(a, j, s, float(gravity), out)
+    rows_kernel(_thrust_direction_rows, len(a))(a, j, s, float(gravity), out)
     out = out.reshape(batch + (3, 3))
     return out[..., 0, :], out[..., 1, :], out[..., 2, :]
 
@@ -304,7 +304,7 @@ def attitude_from_heading(b3: np.ndarray, heading: np.ndarray) -> np.ndarray:
     batch = _batch((b3, 1), (heading, 1))
     b, h = _rows(batch, (b3, (3,)), (heading, (2,)))
     out = np.empty((len(b), 3, 3))
-    _attitude_rows(b, h, out)
+    rows_kernel(_attitude_rows, len(b))(b, h, out)
     return out.reshape(batch + (3, 3))
 
 
@@ -342,7 +342,7 @@ def flat_attitude(
     a, j, s, h = _rows(batch, (acc, (3,)), (jerk, (3,)), (snap, (3,)), (heading, (2,)))
     M = len(a)
     R, w, dw = np.empty((M, 3, 3)), np.empty((M, 3)), np.empty((M, 3))
-    _flat_attitude_rows(a, j, s, h, float(gravity), R, w, dw)
+    rows_kernel(_flat_attitude_rows, M)(a, j, s, h, float(gravity), R, w, dw)
     return R.reshape(batch + (3, 3)), w.reshape(batch + (3,)), dw.reshape(batch + (3,))
 
 

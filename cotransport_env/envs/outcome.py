@@ -125,8 +125,9 @@ def outcome_row(x, b, e_p, e_R, thrust, tp, flags, terms):
     flags[b, 1] = x[b, h + 2] >= tp.ground_z  # z down: at or below the ground
     flags[b, 2] = x[b, STATE_RZZ] < tp.cos_tilt  # R_zz = cos(tilt): tilt > tilt_limit
     flags[b, 3] = ep > tp.tube
-    flags[b, 4] = disc_clearance_row(x[b, h], x[b, h + 1], x[b, h + 2], abs(x[b, STATE_RZZ]),
-                                     tp.disc_radius, tp.disc_thickness, tp.obstacles) <= 0.0
+    flags[b, 4] = tp.obstacles.shape[0] > 0 and disc_clearance_row(
+        x[b, h], x[b, h + 1], x[b, h + 2], abs(x[b, STATE_RZZ]), tp.disc_radius,
+        tp.disc_thickness, tp.obstacles) <= 0.0
     done = 1.0 if (flags[b, 0] or flags[b, 1] or flags[b, 2] or flags[b, 3]
                    or flags[b, 4]) else 0.0
     ep = ep if math.isfinite(ep) else 0.0
