@@ -29,6 +29,7 @@ COMMANDS = {  # name -> the command line before the options
     "readme_table": ["train/readme_table.py"],
     "demo": ["-m", "cotransport_env.demo"],
     "precompile": ["-m", "cotransport_env.precompile"],
+    "reproduce": ["-m", "train.reproduce"],
 }
 # the others are train.<name>
 MODULES = {"demo": "cotransport_env.demo", "precompile": "cotransport_env.precompile"}
@@ -117,7 +118,7 @@ def test_every_command_has_a_console_script_that_resolves():
     scripts = project["project"]["scripts"]
     assert {"cotransport-demo", "cotransport-evaluate", "cotransport-train-ars",
             "cotransport-train-ppo", "cotransport-train-ippo", "cotransport-train-mappo",
-            "cotransport-train-rllib"} <= set(scripts)
+            "cotransport-train-rllib", "cotransport-reproduce"} <= set(scripts)
     for target in scripts.values():
         module, _, func = target.partition(":")
         assert callable(getattr(importlib.import_module(module), func)), target

@@ -16,7 +16,7 @@ at once; ``python train/<name>.py`` or the console script of ``pyproject.toml``)
 | ``view.py``            | ``cotransport-view``        | a 3D replay in the browser (viser)    |
 | ``outside.py``         |                             | scenarios outside the suites          |
 | ``readme_table.py``    |                             | the README's results table            |
-| ``reproduce.py``       |                             | the paper's figures, with the peers   |
+| ``reproduce.py``       | ``cotransport-reproduce``   | the paper's figures, with the peers   |
 
 Every trainer takes ``--override key=value`` (config entries, as ``evaluate.py`` does) and
 writes the same TensorBoard scalars under ``<run-dir>/tb`` (``scalars``).

@@ -36,10 +36,14 @@ def peers(model: str | Path = MODEL) -> dict:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    """Run the reproduction with :func:`peers`; returns the numbers of ``report.json``."""
-    from cotransport_env.reproduce import main as reproduce
+    """Run the reproduction with :func:`peers`; returns the numbers of ``report.json``.  The
+    options are parsed before anything numerical is imported (``--help`` answers at once)."""
+    from cotransport_env.reproduce import parser
 
-    return reproduce(argv, peers=peers(), command=COMMAND)
+    args = parser().parse_args(argv)
+    from cotransport_env.reproduce_run import run
+
+    return run(args, peers(), COMMAND)
 
 
 def console() -> None:
