@@ -21,7 +21,8 @@ from train.flights import (
     resolve_jobs,
     start_worker,
 )
-from train.suite import evaluate_suite, scenario_suite
+from train.scoring import evaluate_suite
+from train.suite import scenario_suite
 
 
 def test_two_workers_give_the_results_of_one_process(tmp_path):

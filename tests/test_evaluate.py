@@ -15,16 +15,14 @@ sys.path.insert(0, str(ROOT))
 from cotransport_env.config import ConfigError  # noqa: E402
 from cotransport_env.sim.simulator import TransportSim  # noqa: E402
 from train import eval_options, eval_run, evaluate  # noqa: E402
-from train.common import UNRECORDED, model_seeds  # noqa: E402
+from train.common import SUITE_SEED, UNRECORDED, model_seeds  # noqa: E402
 from train.report import format_table  # noqa: E402
+from train.scoring import COMPARED, evaluate_suite  # noqa: E402
 from train.suite import (  # noqa: E402
-    COMPARED,
-    SUITE_SEED,
     Cell,
     SeenSeedWarning,
     Suite,
     check_seeds,
-    evaluate_suite,
     hover_fraction,
     load_suite,
     suite_names,
@@ -107,7 +105,7 @@ def test_every_suite_field_is_checked_with_its_range_before_anything_flies(
         tmp_path, monkeypatch, text, match):
     path = tmp_path / "s.yaml"
     path.write_text(text)
-    monkeypatch.setattr("train.suite.run_episodes", lambda *a, **k: pytest.fail("flown"))
+    monkeypatch.setattr("train.scoring.run_episodes", lambda *a, **k: pytest.fail("flown"))
     with pytest.raises(ConfigError, match=match) as err:
         evaluate_suite(path, {"c": lambda cfg: None}, progress=False)
     assert str(err.value).startswith(f"suite file {path}") and "\n" not in str(err.value)
@@ -184,7 +182,7 @@ def test_check_seeds_boundaries():
 def test_compare_against_best_picks_the_lower_mean_baseline():
     """Two baselines with different means per metric: ``best`` is, per metric, the one with
     the lower mean, and the paired difference is taken against it."""
-    from train.suite import CellRun, compare
+    from train.scoring import CellRun, compare
 
     def run(**values):
         t = np.zeros(2)

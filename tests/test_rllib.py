@@ -158,7 +158,8 @@ def test_sweep_two_trials_one_table(run, tmp_path):
 def test_policy_runs_in_the_evaluation_suite(run):
     """The RLlib policy flies the suite's paired episodes beside the controller baseline."""
     from cotransport_env.control.distributed import DistributedWrenchController
-    from train.suite import evaluate_suite, scenario_suite
+    from train.scoring import evaluate_suite
+    from train.suite import scenario_suite
 
     policies = {"controller": DistributedWrenchController.from_config,
                 "rllib": lambda cfg: rllib_run.RLlibPolicy.load(run, cfg)}

@@ -27,14 +27,8 @@ from train.common import SEED_BLOCK, model_seeds, parse_overrides
 from train.eval_options import BASELINES, DEFAULT_SUITES, POLICIES, REFERENCES, ROOT, Args
 from train.flights import resolve_jobs, worker_pool
 from train.report import format_table, jsonable, plot_errors, write_csvs
-from train.suite import (
-    Suite,
-    check_flyable,
-    check_seeds,
-    evaluate_suite,
-    load_suite,
-    scenario_suite,
-)
+from train.scoring import evaluate_suite
+from train.suite import Suite, check_flyable, check_seeds, load_suite, scenario_suite
 from train.tune_integral import TUNE_SEED, TUNED_PATH, load_gains
 
 T = TypeVar("T")

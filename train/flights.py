@@ -38,7 +38,7 @@ def start_worker(build: Callable[[], dict[str, Callable]]) -> None:
 
 
 def worker_policy(name: str) -> Callable:
-    """The factory ``name`` of this worker (``train.suite.fly_run`` flies it)."""
+    """The factory ``name`` of this worker (``train.scoring.fly_run`` flies it)."""
     return _POLICIES[name]
 
 

@@ -8,7 +8,7 @@ Flies the controller, the tuned integral and a learned residual (``--model``, de
 ``models/residual.npz``) on :data:`SCENARIOS`, none of which is in ``configs/``, each on the
 same fresh seeds (default 5 000 000 + k: in no training block of run seeds below 40, and far
 from the suites' and the validation seeds; ``train.common``), through the suite machinery
-(``train.suite.evaluate_suite``: crashes counted, paired by seed, every episode a pair).
+(``train.scoring.evaluate_suite``: crashes counted, paired by seed, every episode a pair).
 
 Scenarios (every one is ``paper_robust`` or ``hard`` with one or two things changed; payload
 inertias scale with the mass as in ``configs/suites/generalisation.yaml``):

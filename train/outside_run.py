@@ -20,7 +20,8 @@ from train.common import UsageError, check_integers
 from train.eval_run import file_record, make_policies, portable, seen_seeds
 from train.readme_table import table
 from train.report import format_table, jsonable
-from train.suite import Cell, Suite, check_flyable, evaluate_suite
+from train.scoring import evaluate_suite
+from train.suite import Cell, Suite, check_flyable
 from train.tune_integral import TUNED_PATH
 
 if TYPE_CHECKING:

@@ -75,7 +75,7 @@ def verdict(cell: str, compare: dict) -> str:
 
 def _limit(res: dict, policy: str) -> tuple[str, str]:
     """The better centralised row (whole / steady, mm) and the policy's share of the gap
-    closed (``res["gap_closed"]``, see ``train.suite.gap_table``)."""
+    closed (``res["gap_closed"]``, see ``train.scoring.gap_table``)."""
     gap = res.get("gap_closed", {}).get(policy)
     if not gap:
         return "n/a", "n/a"

@@ -1,6 +1,6 @@
 """What ``train/evaluate.py`` writes: the text table, the CSVs, the JSON and the error plots
 of a suite run's results (``{cell: {summary, compare, gap_closed, ...}}``, see
-``train.suite.evaluate_suite``)."""
+``train.scoring.evaluate_suite``)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import numpy as np
 
 from cotransport_env.files import save_figure, text_file
 from train.readme_table import rate
-from train.suite import CellRun
+from train.scoring import CellRun
 
 
 def _ci(s: dict, scale: float = 1.0, sign: str = "") -> str:
