@@ -13,7 +13,7 @@ from baselines.model_file import FEATURE_DIM  # noqa: E402
 from baselines.residual import ResidualPolicy, load_actor, policy_actor  # noqa: E402
 from cotransport_env.config import load_config  # noqa: E402
 from cotransport_env.rollout import run_episodes  # noqa: E402
-from train import ppo_options, ppo_recipe, ppo_residual, ppo_run  # noqa: E402
+from train import ppo_model, ppo_options, ppo_recipe, ppo_residual, ppo_run  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 ARS = ROOT / "models" / "residual.npz"
@@ -69,8 +69,8 @@ def test_default_recipe_starts_exactly_at_the_ars_residual(scenario, tmp_path):
     cfg = load_config(scenario) if scenario != "n6" else \
         load_config("paper_robust", **{"attachments.num_quadrotors": 6})
     base = ppo_run.base_gains(args.base)
-    env = ppo_run.run_env(args, ppo_run.resolve_config(args), 0, base, None)
-    model = ppo_run.build_model(args, env, tmp_path, base)
+    env = ppo_model.run_env(args, ppo_run.resolve_config(args), 0, base, None)
+    model = ppo_model.build_model(args, env, tmp_path, base)
     ppo = ResidualPolicy(policy_actor(model.policy), cfg, base=base, features="own",
                          team_scaled=True, margin_clipped=True)
     ars = ResidualPolicy.load(ARS, cfg)

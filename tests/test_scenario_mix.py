@@ -202,7 +202,7 @@ def test_training_env_survives_episode_ends_with_terminal_features(base):
     """All robots of a copy end together; their terminal features come from the episode's
     integrators (the per-row peek of the first version was refused by RobotRows at the first
     episode end, i.e. at step 2000 of every full-length training run)."""
-    from train.ppo_run import make_env
+    from train.ppo_model import make_env
 
     cfg = load_config("hard", action_mode="residual", **{"sim.max_steps": 5})
     env = make_env(cfg, 2, 0, base)
