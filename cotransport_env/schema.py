@@ -51,7 +51,7 @@ class AttachmentConfig:
     random_hover_limit: float = 0.9  # random: redraw until a level hover is possible with no
     # rotor above this fraction of f_max (feasibility.min_hover_fraction, at m g (1 + mass_error))
     perturbation_radius: float = 0.0  # m, uniform random shift per episode (Sec. VI: 0.05)
-    # Draw order per episode (simulator.draw_attachments): the layout (random, or the nominal
+    # Draw order per episode (sim.layouts.draw_attachments): the layout (random, or the nominal
     # one with radius_spread then angle_jitter), then perturbation_radius.  Every robot knows its
     # own drawn point (it is in its observation), as with the perturbation (authors' code).
 

@@ -31,7 +31,7 @@ LAYERS = (
     ("validation",),
     ("config",),
     # built from a config
-    ("control.distributed", "sim.simulator"),
+    ("control.distributed", "sim.layouts", "sim.simulator"),
     ("envs",),
     ("rollout",),  # the episode runner
     ("demo", "precompile", "planning", "reproduce", "reproduce_run", "figures", "tables",

@@ -13,8 +13,9 @@ from cotransport_env.feasibility import Robot, hover_imbalance, min_hover_fracti
 from cotransport_env.obstacles import assembly_disc
 from cotransport_env.physics.dynamics import assembly_mixing
 from cotransport_env.physics.geometry import object_mixing, perturb_layout, ring_layout
-from cotransport_env.sim import simulator
-from cotransport_env.sim.simulator import TransportSim, draw_attachments
+from cotransport_env.sim import layouts
+from cotransport_env.sim.layouts import draw_attachments
+from cotransport_env.sim.simulator import TransportSim
 
 JITTER = {"attachments.angle_jitter": 0.3}
 SPREAD = {"attachments.radius_spread": [0.3, 0.8]}
@@ -66,7 +67,7 @@ def test_random_layouts_are_off_centre_and_can_hover():
 
 
 def test_a_random_layout_that_never_hovers_is_refused(monkeypatch):
-    monkeypatch.setattr(simulator, "MAX_LAYOUT_DRAWS", 3)
+    monkeypatch.setattr(layouts, "MAX_LAYOUT_DRAWS", 3)
     cfg = load_config("paper_8quad", **RANDOM, **{"attachments.random_hover_limit": 0.5})
     with pytest.raises(ValueError, match="random_hover_limit = 0.5"):
         draw_attachments(cfg, np.random.default_rng(0))  # the uniform hover alone needs 68 %

@@ -19,7 +19,7 @@
 # with J scaled with m (the same shape, 0.085 m per principal moment, as generalisation.yaml).
 #
 # Layouts off the ring, drawn per episode from the episode's generator
-# (cotransport_env.sim.simulator.draw_attachments), before the 5 cm perturbation:
+# (cotransport_env.sim.layouts.draw_attachments), before the 5 cm perturbation:
 #   ring_jitter:  the ring's angles alpha_i + U(-0.3, 0.3) rad each (the ring spacing is
 #                 0.785 rad), d_i = 0.5 m;
 #   ring_spread:  the ring's angles, d_i ~ U(0.3, 0.8) m each;

@@ -22,7 +22,7 @@ Frames: inertial z down; body z down; ``R`` maps body to inertial (b -> i).
 Measurements are each robot's own (with independent noise when configured); the reference and
 the nominal m, J, N are common knowledge; the attachment and last thrusts are the robot's own.
 The attachment is the robot's true point as drawn for the episode (the ring or explicit point,
-or a layout drawn per episode, then the perturbation: ``sim.simulator.draw_attachments``): each
+or a layout drawn per episode, then the perturbation: ``sim.layouts.draw_attachments``): each
 robot knows where it is attached, never where the others are.
 """
 

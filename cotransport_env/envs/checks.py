@@ -18,12 +18,8 @@ from cotransport_env.config import Config, load_config
 from cotransport_env.feasibility import Robot, hover_imbalance
 from cotransport_env.physics.geometry import centro_symmetry
 from cotransport_env.sim.broadcast import Trajectory
-from cotransport_env.sim.simulator import (
-    check_states,
-    draw_attachments,
-    drawn_layout,
-    nominal_attachments,
-)
+from cotransport_env.sim.layouts import draw_attachments, drawn_layout, nominal_attachments
+from cotransport_env.sim.simulator import check_states
 
 RESET_OPTIONS = ("state",)
 
@@ -96,7 +92,7 @@ def check_layout(cfg: Config) -> None:
 
     - A fixed (nominal) layout that is not centro-symmetric: the unpaired robots and the
       imbalance.
-    - A layout drawn per episode (``simulator.drawn_layout``: ``layout: random``,
+    - A layout drawn per episode (``sim.layouts.drawn_layout``: ``layout: random``,
       ``radius_spread``, ``angle_jitter``): drawn layouts are in general not centro-symmetric;
       the median and largest imbalance over :data:`LAYOUT_DRAWS` draws.  One message per
       scenario, so Python's warning filter shows it once.

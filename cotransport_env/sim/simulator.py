@@ -6,7 +6,8 @@ physical parameters, published as one record, :class:`SimData` (every array with
 unit), and the constants of the scenario as another, :class:`SimParams`.  It hands out
 per-robot observations (see ``observation``) and takes rotor thrusts.  Randomness comes only
 from the generators passed in, one per environment, so that an environment evolves identically
-whether it is simulated alone or in a batch.
+whether it is simulated alone or in a batch.  Each episode's attachment layout is drawn by
+``sim.layouts``.
 
 The functions :func:`advance_envs`, :func:`observe_envs` and :func:`tracking_envs` (over a
 block of environments, in ``sim.record`` with the record itself) are the simulator's step,
@@ -33,7 +34,6 @@ from scipy.spatial.transform import Rotation
 from cotransport_env.config import Config, ReferenceConfig
 from cotransport_env.control.observation import OBS_DIM, REF_ROW
 from cotransport_env.control.se3 import Gains, flat_attitude, inertia_entries
-from cotransport_env.feasibility import Robot, min_hover_fraction
 from cotransport_env.physics.dynamics import (
     STATE_DIM,
     STATE_SLICES,
@@ -41,8 +41,8 @@ from cotransport_env.physics.dynamics import (
     RigidState,
     assembly_mixing,
 )
-from cotransport_env.physics.geometry import perturb_layout, ring_layout, wrap_angle
 from cotransport_env.sim.broadcast import BroadcastReference, ReferenceSample, Trajectory
+from cotransport_env.sim.layouts import draw_attachments
 from cotransport_env.sim.record import (
     PARALLEL_MIN_ENVS,
     SimData,
@@ -57,85 +57,12 @@ from cotransport_env.sim.record import (
 from cotransport_env.sim.streams import NormalStream
 from cotransport_env.trajectory.references import reference_from_config
 
-__all__ = ["MAX_LAYOUT_DRAWS", "TABLE_CHUNK", "Episode", "TransportSim", "check_states",
-           "draw_attachments", "drawn_layout", "gust_coefficients", "hover_thrust",
-           "make_reference", "nominal_attachments"]
+__all__ = ["TABLE_CHUNK", "Episode", "TransportSim", "check_states", "gust_coefficients",
+           "hover_thrust", "make_reference"]
 
 TABLE_CHUNK = 4096
 """The reference is tabulated at the control steps in chunks of this many rows as episodes
 advance, so that setup time and memory do not grow with ``max_steps``."""
-
-
-def nominal_attachments(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
-    """The configured (undrawn) attachment layout, ``d`` and ``alpha`` of shape (N,): the ring
-    or the explicit points (a ValueError for layout ``"random"``, which has none)."""
-    a = cfg.attachments
-    if a.layout == "random":
-        raise ValueError("attachments.layout 'random' has no nominal layout; it is drawn per "
-                         "episode (draw_attachments)")
-    if a.layout == "ring":
-        return ring_layout(a.num_quadrotors, a.radius, a.phase)
-    pts = np.asarray(a.points, float).reshape(-1, 2)
-    return pts[:, 0].copy(), pts[:, 1].copy()
-
-
-def drawn_layout(cfg: Config) -> bool:
-    """Whether the layout itself is drawn per episode (``layout: random``, ``radius_spread`` or
-    ``angle_jitter``); ``perturbation_radius`` alone does not count."""
-    a = cfg.attachments
-    return a.layout == "random" or bool(a.radius_spread) or a.angle_jitter > 0
-
-
-MAX_LAYOUT_DRAWS = 1000
-"""Draws of a ``"random"`` layout before :func:`draw_attachments` gives up (ValueError)."""
-
-
-def draw_attachments(cfg: Config, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """One episode's true attachment layout ``d`` (N,) m and ``alpha`` (N,) rad in [-pi, pi).
-
-    Draws, in this order and only where configured (so that other scenarios' streams do not
-    move): layout ``"random"``: ``d_i ~ U(radius_spread)`` then ``alpha_i ~ U(-pi, pi)``,
-    independent; otherwise the nominal layout, then ``d_i ~ U(radius_spread)`` (ring), then
-    ``alpha_i += U(-angle_jitter, angle_jitter)``; last, ``perturbation_radius``
-    (``geometry.perturb_layout``).  Each robot observes its own drawn point.
-
-    A ``"random"`` layout is drawn again (all of the above) until the assembly can hold a level
-    hover at the worst mass ``m g (1 + mass_error)`` with no rotor above
-    ``attachments.random_hover_limit`` f_max (``feasibility.min_hover_fraction``): about half
-    of the independent draws of 8 points at 0.3-0.8 m cannot hover at all, whatever the
-    controller.  A ValueError after :data:`MAX_LAYOUT_DRAWS` draws (a scenario whose layouts
-    almost never hover)."""
-    a = cfg.attachments
-    if a.layout != "random":
-        return _draw_layout(cfg, rng)
-    thrust = cfg.payload.mass * cfg.payload.gravity * (1 + cfg.disturbances.mass_error)
-    q = cfg.quadrotor
-    for _ in range(MAX_LAYOUT_DRAWS):
-        d, alpha = _draw_layout(cfg, rng)
-        fleet = Robot(d, alpha, q.moment_arm, q.yaw_coefficient, q.f_max, q.rotor_layout)
-        if min_hover_fraction(thrust, fleet) <= a.random_hover_limit:
-            return d, alpha
-    raise ValueError(f"attachments.layout 'random': none of {MAX_LAYOUT_DRAWS} drawn layouts "
-                     f"can hover with every rotor below random_hover_limit = "
-                     f"{a.random_hover_limit} f_max; allowed: a scenario whose layouts can "
-                     "(more robots, a larger f_max, a lighter payload or a higher limit)")
-
-
-def _draw_layout(cfg: Config, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """One draw of :func:`draw_attachments` (without the hover condition)."""
-    a, N = cfg.attachments, cfg.attachments.num_quadrotors
-    if a.layout == "random":
-        d = rng.uniform(a.radius_spread[0], a.radius_spread[1], N)
-        alpha = rng.uniform(-np.pi, np.pi, N)
-    else:
-        d, alpha = nominal_attachments(cfg)
-        if a.radius_spread:
-            d = rng.uniform(a.radius_spread[0], a.radius_spread[1], N)
-        if a.angle_jitter > 0:
-            alpha = wrap_angle(alpha + rng.uniform(-a.angle_jitter, a.angle_jitter, N))
-    if a.perturbation_radius > 0:
-        d, alpha = perturb_layout(d, alpha, a.perturbation_radius, rng)
-    return d, alpha
 
 
 def hover_thrust(cfg: Config) -> float:
