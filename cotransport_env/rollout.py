@@ -41,8 +41,8 @@ from cotransport_env import metrics
 from cotransport_env.config import Config, with_overrides
 from cotransport_env.envs.task import TransportTask
 from cotransport_env.physics.so3 import euler_zyx
+from cotransport_env.schema import hover_thrust
 from cotransport_env.sim.broadcast import Trajectory
-from cotransport_env.sim.simulator import hover_thrust
 
 ThrustPolicy = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 """Observations (B, N, OBS_DIM) -> (rotor thrusts (B, N, 4) in N, fallback flags (B, N))."""

@@ -172,3 +172,12 @@ class Config:
     initial: InitialConfig = field(default_factory=InitialConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
     obstacles: tuple[BoxConfig, ...] = ()  # boxes; touching one ends the episode ("collision")
+
+
+def hover_thrust(cfg: Config) -> float:
+    """Nominal per-rotor hover thrust ``m g / (4 N)``, N (what every robot can compute).
+
+    Here, beside the schema it reads, so that the compiled modules that need it (the reward's
+    effort term in ``envs.outcome``) do not import the simulator: a kernel module's cache
+    folder follows everything it imports (``cotransport_env.jit``)."""
+    return cfg.payload.mass * cfg.payload.gravity / (4 * cfg.attachments.num_quadrotors)

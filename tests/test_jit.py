@@ -120,6 +120,9 @@ def test_an_edit_selects_new_cache_folders_for_exactly_the_modules_that_depend_o
         before = after
     assert "cotransport_env.envs.step" in _importers(graph, "cotransport_env.physics.so3")
     assert "cotransport_env.physics.dynamics" not in _importers(graph, "cotransport_env.metrics")
+    # the step's kernels do not follow the simulator's Python glue (layouts, references, resets)
+    assert not {"cotransport_env.envs.step", "cotransport_env.envs.outcome"} & _importers(
+        graph, "cotransport_env.sim.simulator")
     assert cotransport_env.__file__.startswith(str(jit.PACKAGE_DIR))
 
 

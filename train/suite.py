@@ -35,7 +35,7 @@ from pathlib import Path
 from cotransport_env import metrics
 from cotransport_env.config import Config, ConfigError, check_entry, load_config, parse_yaml
 from cotransport_env.envs.checks import check_layout
-from cotransport_env.sim.simulator import hover_thrust
+from cotransport_env.schema import hover_thrust
 
 ROOT = Path(__file__).resolve().parents[1]
 SUITE_DIR = ROOT / "configs" / "suites"

@@ -41,6 +41,7 @@ from cotransport_env.physics.dynamics import (
     RigidState,
     assembly_mixing,
 )
+from cotransport_env.schema import hover_thrust
 from cotransport_env.sim.broadcast import BroadcastReference, ReferenceSample, Trajectory
 from cotransport_env.sim.layouts import draw_attachments
 from cotransport_env.sim.record import (
@@ -58,16 +59,11 @@ from cotransport_env.sim.streams import NormalStream
 from cotransport_env.trajectory.references import reference_from_config
 
 __all__ = ["TABLE_CHUNK", "Episode", "TransportSim", "check_states", "gust_coefficients",
-           "hover_thrust", "make_reference"]
+           "make_reference"]
 
 TABLE_CHUNK = 4096
 """The reference is tabulated at the control steps in chunks of this many rows as episodes
 advance, so that setup time and memory do not grow with ``max_steps``."""
-
-
-def hover_thrust(cfg: Config) -> float:
-    """Nominal per-rotor hover thrust ``m g / (4 N)``, N (what every robot can compute)."""
-    return cfg.payload.mass * cfg.payload.gravity / (4 * cfg.attachments.num_quadrotors)
 
 
 def make_reference(cfg: Config, trajectory: Trajectory | None = None) -> BroadcastReference:
