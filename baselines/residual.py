@@ -37,7 +37,11 @@ by 8/N (N from its own observation); ``margin_clipped`` cuts each rotor's residu
 its base thrust leaves both ways, ``+-min(f_base, f_max - f_base)``
 (``cotransport_env.control.actions.margin_clip``).  Without it, a rotor near f_max (6 robots
 hover at 91 % of it) passes the negative half of a zero-mean residual and clips the positive
-half, a bias that the base's integrators then have to fight.
+half, a bias that the base's integrators then have to fight.  ``saturation_gated`` zeroes a
+robot's residual on the steps where its own allocation falls back (problem (14) infeasible),
+in a team whose nominal hover needs more than ``SATURATION_GATE[0]`` of f_max (full at
+``SATURATION_GATE[1]``; :func:`saturation_gate`): there a linear residual trained on teams with
+more margin fed the slow limit cycle of an almost saturated team, and the base alone did better.
 
 Per-robot internal state (the integrators): ``act`` takes the dict ``{agent: obs}`` of all
 agents (state per agent name) or observations (..., OBS_DIM) with one robot per row (state per
@@ -67,6 +71,7 @@ IP_LIMIT, IR_LIMIT = 0.5, 0.2  # m s, s: anti-windup clamps of the integrals
 ARM_SCALE = 0.5  # m
 FEATURE_DIM = 54
 TEAM_SIZE_REFERENCE = 8  # robots: a team-scaled residual is as strong as trained at this N
+SATURATION_GATE = (0.91, 0.92)  # nominal hover thrust / f_max where the gate starts and is full
 
 
 @dataclass
@@ -234,6 +239,18 @@ class EquilibriumFeatures(OwnErrorFeatures):
 FEATURE_KINDS = ("own", "gated", "equilibrium")
 
 
+def saturation_gate(obs: np.ndarray, f_max: float, gravity: float,
+                    band: tuple[float, float] = SATURATION_GATE) -> np.ndarray:
+    """How much of a robot's residual the fallback gate removes, (...) in [0, 1], from its own
+    observations (..., OBS_DIM): its nominal hover fraction ``h = m g / (4 N f_max)`` (nominal
+    mass ``m``, team size ``N``; every rotor's share of a level hover) mapped linearly from 0 at
+    ``band[0]`` to 1 at ``band[1]``.  ``f_max`` in N, ``gravity`` in m/s^2."""
+    lo, hi = band
+    o = split_observation(np.asarray(obs, float))
+    h = o["mass"] * gravity / (4.0 * np.maximum(o["num_quadrotors"], 1.0) * f_max)
+    return np.clip((h - lo) / (hi - lo), 0.0, 1.0)
+
+
 def make_features(kind: str, controller: DistributedWrenchController, dt: float,
                   base: object | None = None) -> OwnErrorFeatures:
     """The feature map ``kind`` (one of :data:`FEATURE_KINDS`); ``base``: the controller the
@@ -263,11 +280,15 @@ class ResidualPolicy:
         margin_clipped: clip each rotor's residual to the margin its base thrust leaves both
             ways (``cotransport_env.control.actions.margin_clip``), so that near a thrust
             limit the residual is cut symmetrically rather than on one side only.
+        saturation_gated: scale each robot's residual by ``1 - g`` on the steps where its own
+            allocation falls back, ``g`` the :func:`saturation_gate` of its observation
+            (1 in a team near saturation, 0 with a margin); elsewhere unchanged.
     """
 
     def __init__(self, actor: object, cfg: Config, residual_scale: float | None = None,
                  base: IntegralGains | None = None, features: str = "own",
-                 team_scaled: bool = False, margin_clipped: bool = False):
+                 team_scaled: bool = False, margin_clipped: bool = False,
+                 saturation_gated: bool = False):
         self.actor = actor
         self.controller = DistributedWrenchController.from_config(cfg)
         self.base = self.controller if base is None else \
@@ -276,6 +297,7 @@ class ResidualPolicy:
         self.scale = cfg.env.residual_scale if residual_scale is None else residual_scale
         self.team_scaled = bool(team_scaled)
         self.margin_clipped = bool(margin_clipped)
+        self.saturation_gated = bool(saturation_gated)
 
     @classmethod
     def load(cls, path: str | Path, cfg: Config, residual_scale: float | None = None,
@@ -305,6 +327,9 @@ class ResidualPolicy:
         """Rotor thrusts (..., 4) in N and the controller's allocation-fallback flags (...)."""
         f_ctrl, fallback = self.base.thrusts_and_fallback(obs)
         r, f_max = self.residual(obs), self.controller.f_max
+        if self.saturation_gated:
+            gate = saturation_gate(obs, f_max, self.controller.gravity)
+            r = r * (1.0 - gate * np.asarray(fallback, float))[..., None]
         if self.margin_clipped:
             r = margin_clip(r, f_ctrl, f_max)
         return np.clip(f_ctrl + r, 0.0, f_max), fallback
@@ -335,18 +360,19 @@ def load_actor_and_options(path: str | Path | ModelBytes) -> tuple[NumpyActor, d
     return actor, options
 
 
-SWITCHES = ("team_scaled", "margin_clipped")  # the boolean options a record may hold
+SWITCHES = ("team_scaled", "margin_clipped", "saturation_gated")  # booleans a record may hold
 
 
 def base_record(base: IntegralGains | None, features: str = "own", team_scaled: bool = False,
-                margin_clipped: bool = False) -> dict:
+                margin_clipped: bool = False, saturation_gated: bool = False) -> dict:
     """What a model stores as ``residual_base`` (JSON): the base controller's name and gains,
     the feature kind and the :data:`SWITCHES` (each left out at its default, as in zips from
     before it existed)."""
     out = {"name": "controller"} if base is None else \
         {"name": "integral", "gains": {k: float(v) for k, v in vars(base).items()}}
     out = out if features == "own" else out | {"features": features}
-    on = {"team_scaled": team_scaled, "margin_clipped": margin_clipped}
+    on = {"team_scaled": team_scaled, "margin_clipped": margin_clipped,
+          "saturation_gated": saturation_gated}
     return out | {k: True for k, v in on.items() if v}
 
 

@@ -38,12 +38,14 @@ def test_base_record_round_trip_and_errors():
         base_from_record({"name": "integral", "gains": {"kip": 1.0}})
     from baselines.residual import policy_options
 
+    off = {"team_scaled": False, "margin_clipped": False, "saturation_gated": False}
     assert policy_options(base_record(g, "gated", team_scaled=True)) == \
-        {"base": g, "features": "gated", "team_scaled": True, "margin_clipped": False}
+        {"base": g, "features": "gated"} | off | {"team_scaled": True}
     assert policy_options(base_record(g, margin_clipped=True)) == \
-        {"base": g, "features": "own", "team_scaled": False, "margin_clipped": True}
-    assert policy_options(None) == {"base": None, "features": "own", "team_scaled": False,
-                                    "margin_clipped": False}
+        {"base": g, "features": "own"} | off | {"margin_clipped": True}
+    assert policy_options(base_record(g, saturation_gated=True)) == \
+        {"base": g, "features": "own"} | off | {"saturation_gated": True}
+    assert policy_options(None) == {"base": None, "features": "own"} | off
     with pytest.raises(ValueError, match="margin_clipped 1; allowed: true or false"):
         policy_options({"name": "controller", "margin_clipped": 1})
     with pytest.raises(ValueError, match="team_scaled 'yes'; allowed: true or false"):

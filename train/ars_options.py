@@ -43,6 +43,8 @@ class Args:
     overwrite: bool = False  # replace the run files of an existing --run-dir
     team_scaled: bool = True  # residual x 8 / N per robot (the team's sum independent of N)
     margin_clipped: bool = True  # residual clipped to the base thrust's margin both ways
+    saturation_gated: bool = False  # residual zeroed where the own allocation falls back, in
+    # a team near saturation (baselines.residual.saturation_gate)
     loss_aversion: float = 2.0  # an episode worse than the base scores (1 + this) x its loss
     init: str | None = None  # start from this residual zip's linear actor (default W = 0)
     features: str = "own"  # feature map (baselines.residual.FEATURE_KINDS; "equilibrium":
