@@ -42,6 +42,8 @@ robot's residual on the steps where its own allocation falls back (problem (14) 
 in a team whose nominal hover needs more than ``SATURATION_GATE[0]`` of f_max (full at
 ``SATURATION_GATE[1]``; :func:`saturation_gate`): there a linear residual trained on teams with
 more margin fed the slow limit cycle of an almost saturated team, and the base alone did better.
+``saturation_scheduled`` builds the integral base with its attitude gains scheduled on the same
+gate (``SATURATION_ATTITUDE_GAIN`` times at full gate; ``baselines.integral``).
 
 Per-robot internal state (the integrators): ``act`` takes the dict ``{agent: obs}`` of all
 agents (state per agent name) or observations (..., OBS_DIM) with one robot per row (state per
@@ -57,7 +59,12 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.integral import IntegralGains, IntegralWrenchController
+from baselines.integral import (
+    SATURATION_ATTITUDE_GAIN,
+    IntegralGains,
+    IntegralWrenchController,
+    saturation_gate,
+)
 from baselines.model_file import ModelBytes, ModelFileError, NumpyActor, read_actor_and_record
 from cotransport_env.config import Config
 from cotransport_env.control.actions import margin_clip
@@ -71,7 +78,6 @@ IP_LIMIT, IR_LIMIT = 0.5, 0.2  # m s, s: anti-windup clamps of the integrals
 ARM_SCALE = 0.5  # m
 FEATURE_DIM = 54
 TEAM_SIZE_REFERENCE = 8  # robots: a team-scaled residual is as strong as trained at this N
-SATURATION_GATE = (0.91, 0.92)  # nominal hover thrust / f_max where the gate starts and is full
 
 
 @dataclass
@@ -239,17 +245,6 @@ class EquilibriumFeatures(OwnErrorFeatures):
 FEATURE_KINDS = ("own", "gated", "equilibrium")
 
 
-def saturation_gate(obs: np.ndarray, f_max: float, gravity: float,
-                    band: tuple[float, float] = SATURATION_GATE) -> np.ndarray:
-    """How much of a robot's residual the fallback gate removes, (...) in [0, 1], from its own
-    observations (..., OBS_DIM): its nominal hover fraction ``h = m g / (4 N f_max)`` (nominal
-    mass ``m``, team size ``N``; every rotor's share of a level hover) mapped linearly from 0 at
-    ``band[0]`` to 1 at ``band[1]``.  ``f_max`` in N, ``gravity`` in m/s^2."""
-    lo, hi = band
-    o = split_observation(np.asarray(obs, float))
-    h = o["mass"] * gravity / (4.0 * np.maximum(o["num_quadrotors"], 1.0) * f_max)
-    return np.clip((h - lo) / (hi - lo), 0.0, 1.0)
-
 
 def make_features(kind: str, controller: DistributedWrenchController, dt: float,
                   base: object | None = None) -> OwnErrorFeatures:
@@ -283,16 +278,22 @@ class ResidualPolicy:
         saturation_gated: scale each robot's residual by ``1 - g`` on the steps where its own
             allocation falls back, ``g`` the :func:`saturation_gate` of its observation
             (1 in a team near saturation, 0 with a margin); elsewhere unchanged.
+        saturation_scheduled: the integral base's attitude gains scheduled on that gate
+            (``IntegralWrenchController.saturation_gain`` = ``SATURATION_ATTITUDE_GAIN``);
+            needs an integral ``base``.
     """
 
     def __init__(self, actor: object, cfg: Config, residual_scale: float | None = None,
                  base: IntegralGains | None = None, features: str = "own",
                  team_scaled: bool = False, margin_clipped: bool = False,
-                 saturation_gated: bool = False):
+                 saturation_gated: bool = False, saturation_scheduled: bool = False):
+        if saturation_scheduled and base is None:
+            raise ValueError("saturation_scheduled True needs an integral base; allowed: "
+                             "base=IntegralGains(...) or saturation_scheduled False")
         self.actor = actor
         self.controller = DistributedWrenchController.from_config(cfg)
-        self.base = self.controller if base is None else \
-            IntegralWrenchController.from_config(cfg, base)
+        self.base = self.controller if base is None else IntegralWrenchController.from_config(
+            cfg, base, SATURATION_ATTITUDE_GAIN if saturation_scheduled else 1.0)
         self.features = make_features(features, self.controller, cfg.sim.control_dt, self.base)
         self.scale = cfg.env.residual_scale if residual_scale is None else residual_scale
         self.team_scaled = bool(team_scaled)
@@ -360,11 +361,13 @@ def load_actor_and_options(path: str | Path | ModelBytes) -> tuple[NumpyActor, d
     return actor, options
 
 
-SWITCHES = ("team_scaled", "margin_clipped", "saturation_gated")  # booleans a record may hold
+SWITCHES = ("team_scaled", "margin_clipped", "saturation_gated", "saturation_scheduled")
+"""The boolean options a record may hold."""
 
 
 def base_record(base: IntegralGains | None, features: str = "own", team_scaled: bool = False,
-                margin_clipped: bool = False, saturation_gated: bool = False) -> dict:
+                margin_clipped: bool = False, saturation_gated: bool = False,
+                saturation_scheduled: bool = False) -> dict:
     """What a model stores as ``residual_base`` (JSON): the base controller's name and gains,
     the feature kind and the :data:`SWITCHES` (each left out at its default, as in zips from
     before it existed)."""
@@ -372,7 +375,7 @@ def base_record(base: IntegralGains | None, features: str = "own", team_scaled: 
         {"name": "integral", "gains": {k: float(v) for k, v in vars(base).items()}}
     out = out if features == "own" else out | {"features": features}
     on = {"team_scaled": team_scaled, "margin_clipped": margin_clipped,
-          "saturation_gated": saturation_gated}
+          "saturation_gated": saturation_gated, "saturation_scheduled": saturation_scheduled}
     return out | {k: True for k, v in on.items() if v}
 
 

@@ -4,13 +4,8 @@ saturation, nothing changed in a team with a margin, and still each robot's own 
 import numpy as np
 import pytest
 
-from baselines.integral import IntegralWrenchController
-from baselines.residual import (
-    FEATURE_DIM,
-    SATURATION_GATE,
-    ResidualPolicy,
-    saturation_gate,
-)
+from baselines.integral import SATURATION_GATE, IntegralWrenchController, saturation_gate
+from baselines.residual import FEATURE_DIM, ResidualPolicy
 from cotransport_env.config import load_config
 from cotransport_env.control.observation import OBS_DIM, OBS_SLICES
 from cotransport_env.envs.task import TransportTask
@@ -117,3 +112,36 @@ def test_an_ars_run_records_the_gate_in_its_policy_files(tmp_path):
         policy = ResidualPolicy.load(tmp_path / name, cfg)
         assert policy.saturation_gated and policy.team_scaled and policy.margin_clipped
     assert not ars.switches(parse_args([]))["saturation_gated"]
+
+
+def test_the_scheduled_base_is_the_integral_with_twice_the_attitude_gains_near_saturation():
+    """Near saturation (gate 1) the scheduled base flies exactly the integral controller of a
+    config whose kR and kw are SATURATION_ATTITUDE_GAIN times larger (a second route: the
+    compiled SE(3) law with those gains); with a margin (gate 0) exactly the unscheduled one."""
+    from baselines.integral import SATURATION_ATTITUDE_GAIN
+
+    for overrides, factor in ((NEAR_SATURATION, SATURATION_ATTITUDE_GAIN),
+                              ({"attachments.num_quadrotors": 6}, 1.0)):
+        cfg = load_config("paper_robust", **overrides)
+        gains = {"gains.kR": factor * cfg.gains.kR, "gains.kw": factor * cfg.gains.kw}
+        raised = load_config("paper_robust", **overrides, **gains)
+        scheduled = IntegralWrenchController.from_config(cfg, load_gains(),
+                                                         SATURATION_ATTITUDE_GAIN)
+        plain = IntegralWrenchController.from_config(raised, load_gains())
+        eps = [run_episodes(cfg, p, [5, 6], steps=300) for p in (scheduled, plain)]
+        np.testing.assert_allclose(eps[0].pos_error, eps[1].pos_error, rtol=0, atol=1e-9)
+
+
+def test_a_scheduled_residual_policy_records_and_rebuilds_its_base(tmp_path):
+    from baselines.integral import SATURATION_ATTITUDE_GAIN
+    from baselines.model_file import NumpyActor, policy_file_bytes
+    from baselines.residual import base_record
+
+    record = base_record(load_gains(), "equilibrium", saturation_scheduled=True)
+    zero = NumpyActor((np.zeros((4, FEATURE_DIM), np.float32),), (np.zeros(4, np.float32),))
+    (tmp_path / "z.npz").write_bytes(policy_file_bytes(zero, record))
+    cfg = load_config("paper_robust", **NEAR_SATURATION)
+    policy = ResidualPolicy.load(tmp_path / "z.npz", cfg)
+    assert policy.base.saturation_gain == SATURATION_ATTITUDE_GAIN
+    with pytest.raises(ValueError, match="saturation_scheduled True needs an integral base"):
+        ResidualPolicy(_actor(), cfg, saturation_scheduled=True)

@@ -38,7 +38,8 @@ def test_base_record_round_trip_and_errors():
         base_from_record({"name": "integral", "gains": {"kip": 1.0}})
     from baselines.residual import policy_options
 
-    off = {"team_scaled": False, "margin_clipped": False, "saturation_gated": False}
+    off = {"team_scaled": False, "margin_clipped": False, "saturation_gated": False,
+           "saturation_scheduled": False}
     assert policy_options(base_record(g, "gated", team_scaled=True)) == \
         {"base": g, "features": "gated"} | off | {"team_scaled": True}
     assert policy_options(base_record(g, margin_clipped=True)) == \

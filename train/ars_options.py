@@ -44,7 +44,9 @@ class Args:
     team_scaled: bool = True  # residual x 8 / N per robot (the team's sum independent of N)
     margin_clipped: bool = True  # residual clipped to the base thrust's margin both ways
     saturation_gated: bool = False  # residual zeroed where the own allocation falls back, in
-    # a team near saturation (baselines.residual.saturation_gate)
+    # a team near saturation (baselines.integral.saturation_gate)
+    saturation_scheduled: bool = False  # the base's attitude gains raised on that gate
+    # (baselines.integral.SATURATION_ATTITUDE_GAIN)
     loss_aversion: float = 2.0  # an episode worse than the base scores (1 + this) x its loss
     init: str | None = None  # start from this residual zip's linear actor (default W = 0)
     features: str = "own"  # feature map (baselines.residual.FEATURE_KINDS; "equilibrium":
