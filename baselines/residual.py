@@ -37,7 +37,13 @@ by 8/N (N from its own observation); ``margin_clipped`` cuts each rotor's residu
 its base thrust leaves both ways, ``+-min(f_base, f_max - f_base)``
 (``cotransport_env.control.actions.margin_clip``).  Without it, a rotor near f_max (6 robots
 hover at 91 % of it) passes the negative half of a zero-mean residual and clips the positive
-half, a bias that the base's integrators then have to fight.
+half, a bias that the base's integrators then have to fight.  ``saturation_gated`` zeroes a
+robot's residual on the steps where its own allocation falls back (problem (14) infeasible),
+in a team whose nominal hover needs more than ``SATURATION_GATE[0]`` of f_max (full at
+``SATURATION_GATE[1]``; :func:`saturation_gate`): there a linear residual trained on teams with
+more margin fed the slow limit cycle of an almost saturated team, and the base alone did better.
+``saturation_scheduled`` builds the integral base with its attitude gains scheduled on the same
+gate (``SATURATION_ATTITUDE_GAIN`` times at full gate; ``baselines.integral``).
 
 Per-robot internal state (the integrators): ``act`` takes the dict ``{agent: obs}`` of all
 agents (state per agent name) or observations (..., OBS_DIM) with one robot per row (state per
@@ -53,7 +59,12 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.integral import IntegralGains, IntegralWrenchController
+from baselines.integral import (
+    SATURATION_ATTITUDE_GAIN,
+    IntegralGains,
+    IntegralWrenchController,
+    saturation_gate,
+)
 from baselines.model_file import ModelBytes, ModelFileError, NumpyActor, read_actor_and_record
 from cotransport_env.config import Config
 from cotransport_env.control.actions import margin_clip
@@ -234,6 +245,7 @@ class EquilibriumFeatures(OwnErrorFeatures):
 FEATURE_KINDS = ("own", "gated", "equilibrium")
 
 
+
 def make_features(kind: str, controller: DistributedWrenchController, dt: float,
                   base: object | None = None) -> OwnErrorFeatures:
     """The feature map ``kind`` (one of :data:`FEATURE_KINDS`); ``base``: the controller the
@@ -263,19 +275,30 @@ class ResidualPolicy:
         margin_clipped: clip each rotor's residual to the margin its base thrust leaves both
             ways (``cotransport_env.control.actions.margin_clip``), so that near a thrust
             limit the residual is cut symmetrically rather than on one side only.
+        saturation_gated: scale each robot's residual by ``1 - g`` on the steps where its own
+            allocation falls back, ``g`` the :func:`saturation_gate` of its observation
+            (1 in a team near saturation, 0 with a margin); elsewhere unchanged.
+        saturation_scheduled: the integral base's attitude gains scheduled on that gate
+            (``IntegralWrenchController.saturation_gain`` = ``SATURATION_ATTITUDE_GAIN``);
+            needs an integral ``base``.
     """
 
     def __init__(self, actor: object, cfg: Config, residual_scale: float | None = None,
                  base: IntegralGains | None = None, features: str = "own",
-                 team_scaled: bool = False, margin_clipped: bool = False):
+                 team_scaled: bool = False, margin_clipped: bool = False,
+                 saturation_gated: bool = False, saturation_scheduled: bool = False):
+        if saturation_scheduled and base is None:
+            raise ValueError("saturation_scheduled True needs an integral base; allowed: "
+                             "base=IntegralGains(...) or saturation_scheduled False")
         self.actor = actor
         self.controller = DistributedWrenchController.from_config(cfg)
-        self.base = self.controller if base is None else \
-            IntegralWrenchController.from_config(cfg, base)
+        self.base = self.controller if base is None else IntegralWrenchController.from_config(
+            cfg, base, SATURATION_ATTITUDE_GAIN if saturation_scheduled else 1.0)
         self.features = make_features(features, self.controller, cfg.sim.control_dt, self.base)
         self.scale = cfg.env.residual_scale if residual_scale is None else residual_scale
         self.team_scaled = bool(team_scaled)
         self.margin_clipped = bool(margin_clipped)
+        self.saturation_gated = bool(saturation_gated)
 
     @classmethod
     def load(cls, path: str | Path, cfg: Config, residual_scale: float | None = None,
@@ -305,6 +328,9 @@ class ResidualPolicy:
         """Rotor thrusts (..., 4) in N and the controller's allocation-fallback flags (...)."""
         f_ctrl, fallback = self.base.thrusts_and_fallback(obs)
         r, f_max = self.residual(obs), self.controller.f_max
+        if self.saturation_gated:
+            gate = saturation_gate(obs, f_max, self.controller.gravity)
+            r = r * (1.0 - gate * np.asarray(fallback, float))[..., None]
         if self.margin_clipped:
             r = margin_clip(r, f_ctrl, f_max)
         return np.clip(f_ctrl + r, 0.0, f_max), fallback
@@ -335,18 +361,21 @@ def load_actor_and_options(path: str | Path | ModelBytes) -> tuple[NumpyActor, d
     return actor, options
 
 
-SWITCHES = ("team_scaled", "margin_clipped")  # the boolean options a record may hold
+SWITCHES = ("team_scaled", "margin_clipped", "saturation_gated", "saturation_scheduled")
+"""The boolean options a record may hold."""
 
 
 def base_record(base: IntegralGains | None, features: str = "own", team_scaled: bool = False,
-                margin_clipped: bool = False) -> dict:
+                margin_clipped: bool = False, saturation_gated: bool = False,
+                saturation_scheduled: bool = False) -> dict:
     """What a model stores as ``residual_base`` (JSON): the base controller's name and gains,
     the feature kind and the :data:`SWITCHES` (each left out at its default, as in zips from
     before it existed)."""
     out = {"name": "controller"} if base is None else \
         {"name": "integral", "gains": {k: float(v) for k, v in vars(base).items()}}
     out = out if features == "own" else out | {"features": features}
-    on = {"team_scaled": team_scaled, "margin_clipped": margin_clipped}
+    on = {"team_scaled": team_scaled, "margin_clipped": margin_clipped,
+          "saturation_gated": saturation_gated, "saturation_scheduled": saturation_scheduled}
     return out | {k: True for k, v in on.items() if v}
 
 
