@@ -66,12 +66,22 @@ class IntegralGains:
         kiR: N m/s, attitude integral gain (Routh bound: kiR < kR kw / J).
         force_limit: N, largest integral force per inertial axis.
         torque_limit: N m, largest integral torque per body axis.
+        kip_z: N/(m s), the position integral gain of the vertical (inertial z) axis, or None
+            for ``kip``.  A residual on top of this base adds its own stiffness, most along
+            z (the collective thrust), and the integral then settles that many times slower
+            (``models/README.md``, ``residual_stress``); a larger vertical gain restores it.
     """
 
     kip: float = 2.0
     kiR: float = 5.0
     force_limit: float = 2.0
     torque_limit: float = 0.3
+    kip_z: float | None = None
+
+    @property
+    def position_gains(self) -> np.ndarray:
+        """(3,) N/(m s): ``(kip, kip, kip_z)``, inertial axes."""
+        return np.array([self.kip, self.kip, self.kip if self.kip_z is None else self.kip_z])
 
 
 @dataclass
@@ -134,9 +144,10 @@ class IntegralWrenchController:
             self._ip, self._iR = np.zeros(obs.shape[:-1] + (3,)), np.zeros(obs.shape[:-1] + (3,))
         g, b = self.integral, self.base
         o = split_observation(obs)
+        kip = g.position_gains
         self._ip = np.clip(self._ip + o["pos_error"] * self.dt,
-                           -g.force_limit / g.kip, g.force_limit / g.kip)
-        shifted = o["pos_error"] + (g.kip / b.gains.kp) * self._ip
+                           -g.force_limit / kip, g.force_limit / kip)
+        shifted = o["pos_error"] + (kip / b.gains.kp) * self._ip
         cmd = se3_wrench(shifted, o["vel_error"], o["rotation"], o["omega"], o["ref_acc"],
                          o["ref_jerk"], o["ref_snap"], o["heading"], o["mass"], o["inertia"],
                          b.gains, b.gravity)

@@ -372,7 +372,8 @@ def base_record(base: IntegralGains | None, features: str = "own", team_scaled: 
     the feature kind and the :data:`SWITCHES` (each left out at its default, as in zips from
     before it existed)."""
     out = {"name": "controller"} if base is None else \
-        {"name": "integral", "gains": {k: float(v) for k, v in vars(base).items()}}
+        {"name": "integral", "gains": {k: float(v) for k, v in vars(base).items()
+                                       if v is not None}}
     out = out if features == "own" else out | {"features": features}
     on = {"team_scaled": team_scaled, "margin_clipped": margin_clipped,
           "saturation_gated": saturation_gated, "saturation_scheduled": saturation_scheduled}
@@ -406,11 +407,13 @@ def base_from_record(record: dict | None) -> IntegralGains | None:
         record = {k: v for k, v in record.items() if k not in ("features",) + SWITCHES}
     if record is None or record == {"name": "controller"}:
         return None
-    names = set(vars(IntegralGains()))
+    names, optional = set(vars(IntegralGains())), {"kip_z"}  # optional: later additions
     if (not isinstance(record, dict) or record.get("name") != "integral"
-            or not isinstance(record.get("gains"), dict) or set(record["gains"]) != names):
+            or not isinstance(record.get("gains"), dict)
+            or not names - optional <= set(record["gains"]) <= names):
         raise ValueError(f"residual_base {record!r}; allowed: {{'name': 'controller'}} or "
-                         f"{{'name': 'integral', 'gains': {{{', '.join(sorted(names))}}}}}")
+                         f"{{'name': 'integral', 'gains': {{{', '.join(sorted(names))}}}}} "
+                         f"({', '.join(sorted(optional))} optional)")
     return IntegralGains(**{k: float(v) for k, v in record["gains"].items()})
 
 

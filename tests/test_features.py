@@ -2,6 +2,8 @@
 ``"equilibrium"`` features vanish once the integral base has settled, while the ``"own"``
 features hold the integrators' settled values and the tilt of the base's attitude."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -11,6 +13,7 @@ from baselines.residual import ResidualPolicy
 from cotransport_env.config import load_config, with_overrides
 from train.tune_integral import load_gains
 
+ROOT = Path(__file__).resolve().parents[1]
 STEPS, LAST = 1800, 400  # 18 s; features averaged over the last 4 s
 
 
@@ -128,3 +131,28 @@ def test_own_and_gated_features_match_their_documented_definitions():
             got = f(obs)
         assert got.shape == (2, 54)
         np.testing.assert_allclose(got, expected, rtol=2e-6, atol=1e-6, err_msg=kind.__name__)
+
+
+@pytest.mark.slow
+def test_the_stress_residual_holds_height_under_a_vertical_wind():
+    """The features vanish at the base's equilibrium, but a residual adds its own stiffness,
+    and the base's integrator then settles that much slower: with the tuned ``k_ip`` the
+    equilibrium residual still sat 3-4 mm low (high) under a steady 0.3 N push down (up) after
+    10-20 s, in calm air it does not.  ``models/residual_stress.npz`` flies the same weights
+    on a base with ``k_ip`` 2 and a vertical ``k_ip_z`` 8 (``IntegralGains.kip_z``); its mean
+    vertical error over the last half is then within 1.5 mm (fresh seeds, not the suites')."""
+    from cotransport_env.rollout import run_episodes
+
+    base = ResidualPolicy.load  # both files record their base and switches
+    for push in (0.3, -0.3):
+        cfg = with_overrides(load_config("paper_robust"),
+                             **{"disturbances.wind_force": [0.0, 0.0, push],
+                                "disturbances.gust_std": 0.0})
+        z = {}
+        for name in ("residual_equilibrium", "residual_stress"):
+            ep = run_episodes(cfg, base(ROOT / "models" / f"{name}.npz", cfg), [8101, 8102, 8103],
+                              record=True)
+            e = ep.position - ep.reference
+            z[name] = 1e3 * np.mean(e[:, ep.time > 0.5 * ep.time[-1], 2]) * np.sign(push)
+        assert z["residual_equilibrium"] > 2.5, z  # the settled offset, along the push
+        assert abs(z["residual_stress"]) < 1.5, z

@@ -77,3 +77,44 @@ def test_removes_steady_offset_of_perturbed_attachments():
                                  .pos_error[tail]) for s in (1, 2)]
     assert min(offsets["controller"]) > 0.01  # the structural offset: centimetres
     assert max(np.array(offsets["integral"]) / np.array(offsets["controller"])) < 0.2
+
+
+def test_vertical_integral_gain_acts_on_z_alone():
+    """``kip_z`` is the z entry of the position integral gain: with the error on one axis the
+    controller equals the one whose scalar ``kip`` is that axis's gain, and the clamp is the
+    force limit over that gain."""
+    cfg = load_config("paper_8quad")
+    base = _obs(cfg)
+
+    def run(gains, axis, steps=50):
+        pol = IntegralWrenchController.from_config(cfg, gains)
+        obs = base.copy()
+        obs[:, OBS_SLICES["pos_error"]] = 0.0
+        obs[:, OBS_SLICES["pos_error"].start + axis] = 0.02
+        for _ in range(steps):
+            out = pol.wrench(obs)
+        return out, pol.integrals[0]
+
+    split = IntegralGains(kip=2.0, kiR=5.0, kip_z=8.0)
+    for axis, same in ((0, IntegralGains(kip=2.0, kiR=5.0)), (2, IntegralGains(kip=8.0, kiR=5.0))):
+        np.testing.assert_array_equal(run(split, axis)[0], run(same, axis)[0])
+    assert not np.allclose(run(split, 2)[0], run(IntegralGains(kip=2.0, kiR=5.0), 2)[0])
+    _, ip = run(IntegralGains(kip=2.0, kiR=5.0, force_limit=0.5, kip_z=8.0), 2, steps=3000)
+    np.testing.assert_allclose(ip[:, 2], 0.5 / 8.0)
+    np.testing.assert_array_equal(IntegralGains(kip=3.0).position_gains, [3.0, 3.0, 3.0])
+
+
+def test_policy_files_record_the_vertical_gain_and_older_files_load():
+    from baselines.residual import base_from_record, base_record
+
+    g = IntegralGains(kip=2.0, kiR=14.0, force_limit=1.0, torque_limit=0.6, kip_z=8.0)
+    assert base_from_record(base_record(g)) == g
+    old = base_record(IntegralGains(1.0, 14.0, 1.0, 0.6))
+    assert "kip_z" not in old["gains"] and base_from_record(old).kip_z is None
+    bad = {"name": "integral", "gains": {"kip": 1.0, "kip_z": 2.0}}
+    try:
+        base_from_record(bad)
+    except ValueError as err:
+        assert "kip_z optional" in str(err)
+    else:
+        raise AssertionError("a record without kiR must be refused")

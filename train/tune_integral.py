@@ -61,10 +61,10 @@ def load_gains(path: str | Path = TUNED_PATH) -> IntegralGains:
                                 "train/tune_integral.py)")
     data = yaml.safe_load(path.read_text()) or {}
     gains = data.get("integral") if isinstance(data, dict) else None
-    names = {f.name for f in fields(IntegralGains)}
-    if not isinstance(gains, dict) or set(gains) != names:
-        raise ConfigError(f"{path}: 'integral' must map exactly {sorted(names)} to numbers, "
-                          f"got {gains!r}")
+    names, optional = {f.name for f in fields(IntegralGains)}, {"kip_z"}
+    if not isinstance(gains, dict) or not names - optional <= set(gains) <= names:
+        raise ConfigError(f"{path}: 'integral' must map exactly {sorted(names - optional)} "
+                          f"(and optionally {sorted(optional)}) to numbers, got {gains!r}")
     bad = [k for k, v in gains.items() if isinstance(v, bool) or not isinstance(v, (int, float))
            or not v > 0]
     if bad:
