@@ -2,9 +2,13 @@
 the auto rule that decides when to start them."""
 
 import json
+import signal
+import subprocess
+import sys
 import time
 import warnings
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import pytest
 
@@ -93,3 +97,37 @@ def test_runs_keep_the_callers_order_whatever_order_they_finish_in():
                                        progress=False, pool=pool)
     assert list(runs["paper_8quad"]) == ["controller", "integral"]
     assert list(results["paper_8quad"]["summary"]) == ["controller", "integral"]
+
+
+KILLED_PROBE = """
+import sys, time
+from train.flights import worker_pool
+pool = worker_pool(2, dict)
+futures = [pool.submit(time.sleep, 120) for _ in range(2)]
+time.sleep(3)  # both workers started and busy
+print(" ".join(str(p) for p in pool._processes), flush=True)
+time.sleep(120)
+"""
+
+
+def test_workers_exit_when_the_evaluation_is_killed():
+    """A killed evaluation (SIGKILL: no clean-up runs) leaves no worker flying on."""
+    root = Path(__file__).resolve().parents[1]
+    probe = subprocess.Popen([sys.executable, "-c", KILLED_PROBE], cwd=root,
+                             stdout=subprocess.PIPE, text=True)
+    workers = [int(p) for p in probe.stdout.readline().split()]
+    assert len(workers) == 2
+    probe.send_signal(signal.SIGKILL)
+    probe.wait()
+
+    def alive(pid: int) -> bool:
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                return f.read().split()[2] != "Z"
+        except FileNotFoundError:
+            return False
+
+    deadline = time.monotonic() + 15
+    while any(alive(p) for p in workers) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not any(alive(p) for p in workers)

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import threading
+import time
 import warnings
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -31,8 +33,29 @@ import the package and load the compiled kernels) is not worth it."""
 _POLICIES: dict[str, Callable] = {}
 
 
-def start_worker(build: Callable[[], dict[str, Callable]]) -> None:
-    """A worker's initializer: hold ``build()``'s factories (and show no warnings again)."""
+PARENT_POLL_S = 1.0
+"""s between a worker's checks that the evaluation that started it is still running."""
+
+
+def exit_with_parent(parent: int, poll: float = PARENT_POLL_S) -> threading.Thread:
+    """A daemon thread that ends this process once ``parent`` (a process id) is gone: a worker
+    whose evaluation was killed would otherwise fly its run to the end (minutes of CPU) before
+    it finds the queue closed.  Polls ``os.getppid()``, which changes when the parent dies."""
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll)
+        os._exit(1)
+
+    thread = threading.Thread(target=watch, name="exit-with-parent", daemon=True)
+    thread.start()
+    return thread
+
+
+def start_worker(build: Callable[[], dict[str, Callable]], parent: int | None = None) -> None:
+    """A worker's initializer: hold ``build()``'s factories (and show no warnings again), and
+    exit when ``parent`` (the evaluation's process id) dies."""
+    if parent is not None:
+        exit_with_parent(parent)
     warnings.simplefilter("ignore")  # the parent has shown each warning once
     _POLICIES.update(build())
 
@@ -66,7 +89,7 @@ def resolve_jobs(jobs: int, work: int, runs: int) -> int:
 def worker_pool(jobs: int, build: Callable[[], dict[str, Callable]]) -> ProcessPoolExecutor:
     """``jobs`` spawned workers, each holding ``build()``'s policy factories (see module)."""
     return ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=start_worker, initargs=(build,))
+                               initializer=start_worker, initargs=(build, os.getpid()))
 
 
 if __name__ == "__main__":
