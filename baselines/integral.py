@@ -43,6 +43,11 @@ from cotransport_env.control.se3 import se3_wrench
 
 SATURATION_GATE = (0.91, 0.92)  # nominal hover thrust / f_max where the gate starts and is full
 SATURATION_ATTITUDE_GAIN = 2.0  # the scheduled attitude gains' factor at full gate
+VERTICAL_GAIN_BAND = (0.80, 0.88)
+"""Nominal hover fractions over which ``kip_z`` fades back to ``kip`` (full below, none
+above): a team near saturation has no collective thrust to spare for a faster vertical
+integral (beside the stress suite's saturated teams, N = 5-7 at 93-95 % hover and N = 6 at
+91 %, ``kip_z`` 8 undid the scheduled base's gain there)."""
 
 
 def saturation_gate(obs: np.ndarray, f_max: float, gravity: float,
@@ -70,6 +75,7 @@ class IntegralGains:
             for ``kip``.  A residual on top of this base adds its own stiffness, most along
             z (the collective thrust), and the integral then settles that many times slower
             (``models/README.md``, ``residual_stress``); a larger vertical gain restores it.
+            Faded back to ``kip`` in teams near saturation (:data:`VERTICAL_GAIN_BAND`).
     """
 
     kip: float = 2.0
@@ -134,6 +140,17 @@ class IntegralWrenchController:
         """Copies of ``(I_p, I_R)`` (..., 3) in m s and s, or None before the first call."""
         return None if self._ip is None else (self._ip.copy(), self._iR.copy())
 
+    def position_gains(self, obs: np.ndarray) -> np.ndarray:
+        """(..., 3) N/(m s): the position integral gains of each row, ``(kip, kip, kip_z)``
+        with ``kip_z`` faded back to ``kip`` over :data:`VERTICAL_GAIN_BAND` of the row's own
+        nominal hover fraction (:func:`saturation_gate`)."""
+        g, b = self.integral, self.base
+        gains = np.broadcast_to(g.position_gains, obs.shape[:-1] + (3,)).copy()
+        if g.kip_z is not None and g.kip_z != g.kip:
+            near = saturation_gate(obs, b.f_max, b.gravity, VERTICAL_GAIN_BAND)
+            gains[..., 2] = g.kip_z + (g.kip - g.kip_z) * near
+        return gains
+
     def wrench(self, obs: np.ndarray) -> np.ndarray:
         """Total desired wrench (..., 4) ``(f_z, tau)`` in N and N m, body frame, of each row's
         observation: eqs. (7)-(10) with the integral terms of the module docstring.  Advances
@@ -144,7 +161,7 @@ class IntegralWrenchController:
             self._ip, self._iR = np.zeros(obs.shape[:-1] + (3,)), np.zeros(obs.shape[:-1] + (3,))
         g, b = self.integral, self.base
         o = split_observation(obs)
-        kip = g.position_gains
+        kip = self.position_gains(obs)
         self._ip = np.clip(self._ip + o["pos_error"] * self.dt,
                            -g.force_limit / kip, g.force_limit / kip)
         shifted = o["pos_error"] + (kip / b.gains.kp) * self._ip
