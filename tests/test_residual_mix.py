@@ -53,7 +53,8 @@ def _stream(cfg, steps=4, copies=1, seed=0):
 def test_shipped_model_records_the_tuned_integral_base():
     _, options = mix_actor_and_options()
     assert options == {"base": load_gains(TUNED_PATH), "features": "own", "team_scaled": True,
-                       "margin_clipped": True}
+                       "margin_clipped": True, "saturation_gated": False,
+                       "saturation_scheduled": False}
 
 
 @pytest.mark.parametrize("name, cfg", _cells(), ids=[n for n, _ in _cells()])

@@ -127,8 +127,10 @@ def optional(value: str | None) -> str | None:
 
 
 def switches(args: Args) -> dict:
-    """The ``ResidualPolicy`` switches of a run (``baselines.residual.SWITCHES``)."""
-    return {"team_scaled": args.team_scaled, "margin_clipped": args.margin_clipped}
+    """The ``ResidualPolicy`` switches of a run (``baselines.residual.SWITCHES``); PPO runs
+    have no saturation switches (always off)."""
+    return {"team_scaled": args.team_scaled, "margin_clipped": args.margin_clipped,
+            "saturation_gated": False, "saturation_scheduled": False}
 
 
 if __name__ == "__main__":
