@@ -51,7 +51,7 @@ class AttachmentConfig:
     random_hover_limit: float = 0.9  # random: redraw until a level hover is possible with no
     # rotor above this fraction of f_max (feasibility.min_hover_fraction, at m g (1 + mass_error))
     perturbation_radius: float = 0.0  # m, uniform random shift per episode (Sec. VI: 0.05)
-    # Draw order per episode (simulator.draw_attachments): the layout (random, or the nominal
+    # Draw order per episode (sim.layouts.draw_attachments): the layout (random, or the nominal
     # one with radius_spread then angle_jitter), then perturbation_radius.  Every robot knows its
     # own drawn point (it is in its observation), as with the perturbation (authors' code).
 
@@ -172,3 +172,12 @@ class Config:
     initial: InitialConfig = field(default_factory=InitialConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
     obstacles: tuple[BoxConfig, ...] = ()  # boxes; touching one ends the episode ("collision")
+
+
+def hover_thrust(cfg: Config) -> float:
+    """Nominal per-rotor hover thrust ``m g / (4 N)``, N (what every robot can compute).
+
+    Here, beside the schema it reads, so that the compiled modules that need it (the reward's
+    effort term in ``envs.outcome``) do not import the simulator: a kernel module's cache
+    folder follows everything it imports (``cotransport_env.jit``)."""
+    return cfg.payload.mass * cfg.payload.gravity / (4 * cfg.attachments.num_quadrotors)

@@ -16,16 +16,16 @@ at once; ``python train/<name>.py`` or the console script of ``pyproject.toml``)
 | ``view.py``            | ``cotransport-view``        | a 3D replay in the browser (viser)    |
 | ``outside.py``         |                             | scenarios outside the suites          |
 | ``readme_table.py``    |                             | the README's results table            |
-| ``reproduce.py``       |                             | the paper's figures, with the peers   |
+| ``reproduce.py``       | ``cotransport-reproduce``   | the paper's figures, with the peers   |
 
 Every trainer takes ``--override key=value`` (config entries, as ``evaluate.py`` does) and
 writes the same TensorBoard scalars under ``<run-dir>/tb`` (``scalars``).
 
-Library modules (running one says so and exits 1): ``common`` (option parsing, seeds),
-``suite``, ``flights`` (its worker processes), ``report``, ``scalars``, ``run_folder``,
+Library modules (running one says so and exits 1): ``common`` (option parsing, seeds), ``suite``
+(the suite files), ``scoring`` (flying and scoring them), ``flights`` (its worker processes),
+``ppo_model`` (what ``ppo_residual`` trains), ``report``, ``scalars``, ``run_folder``,
 ``scenario_mix``, ``state_checks``, ``marl_common``; each command's options (standard library
 only: ``eval_options``, ``ppo_options``, ``ars_options``, ``marl_options``, ``rllib_options``,
-``outside_options``) and
-the work behind it, imported once the options are checked (``eval_run``, ``ppo_run``,
-``ars_run``, ``marl_run``, ``rllib_run``, ``outside_run``).
+``outside_options``) and the work behind it, imported once the options are checked
+(``eval_run``, ``ppo_run``, ``ars_run``, ``marl_run``, ``rllib_run``, ``outside_run``).
 """

@@ -42,7 +42,7 @@ from cotransport_env.config import Config
 from cotransport_env.jit import kernel
 from cotransport_env.obstacles import assembly_disc, config_corners, disc_clearance_row
 from cotransport_env.physics.dynamics import STATE_DIM, STATE_POS, STATE_ROT, STATE_RZZ
-from cotransport_env.sim.simulator import hover_thrust
+from cotransport_env.schema import hover_thrust
 
 SO3_DEFECT = 1e-6
 """The ``nonfinite`` termination also ends an episode whose rotation has left SO(3) by more
@@ -125,8 +125,9 @@ def outcome_row(x, b, e_p, e_R, thrust, tp, flags, terms):
     flags[b, 1] = x[b, h + 2] >= tp.ground_z  # z down: at or below the ground
     flags[b, 2] = x[b, STATE_RZZ] < tp.cos_tilt  # R_zz = cos(tilt): tilt > tilt_limit
     flags[b, 3] = ep > tp.tube
-    flags[b, 4] = disc_clearance_row(x[b, h], x[b, h + 1], x[b, h + 2], abs(x[b, STATE_RZZ]),
-                                     tp.disc_radius, tp.disc_thickness, tp.obstacles) <= 0.0
+    flags[b, 4] = tp.obstacles.shape[0] > 0 and disc_clearance_row(
+        x[b, h], x[b, h + 1], x[b, h + 2], abs(x[b, STATE_RZZ]), tp.disc_radius,
+        tp.disc_thickness, tp.obstacles) <= 0.0
     done = 1.0 if (flags[b, 0] or flags[b, 1] or flags[b, 2] or flags[b, 3]
                    or flags[b, 4]) else 0.0
     ep = ep if math.isfinite(ep) else 0.0
