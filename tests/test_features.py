@@ -139,7 +139,7 @@ def test_the_stress_residual_holds_height_under_a_vertical_wind():
     and the base's integrator then settles that much slower: with the tuned ``k_ip`` the
     equilibrium residual still sat 3-4 mm low (high) under a steady 0.3 N push down (up) after
     10-20 s, in calm air it does not.  ``models/residual_stress.npz`` flies the same weights
-    on a base with ``k_ip`` 2 and a vertical ``k_ip_z`` 8 (``IntegralGains.kip_z``); its mean
+    on the tuned base with a vertical ``kip_z`` 8 (``IntegralGains.kip_z``); its mean
     vertical error over the last half is then within 1.5 mm (fresh seeds, not the suites')."""
     from cotransport_env.rollout import run_episodes
 

@@ -118,3 +118,21 @@ def test_policy_files_record_the_vertical_gain_and_older_files_load():
         assert "kip_z optional" in str(err)
     else:
         raise AssertionError("a record without kiR must be refused")
+
+
+def test_vertical_gain_fades_back_near_saturation():
+    """``kip_z`` applies in full below VERTICAL_GAIN_BAND's start, not at all above its end,
+    linearly between, each row by its own nominal hover fraction m g / (4 N f_max)."""
+    from baselines.integral import VERTICAL_GAIN_BAND
+
+    lo, hi = VERTICAL_GAIN_BAND
+    g = IntegralGains(kip=1.0, kiR=5.0, kip_z=8.0)
+    for fraction, expected in ((lo - 0.05, 8.0), (hi + 0.01, 1.0), ((lo + hi) / 2, 4.5)):
+        cfg = load_config("paper_8quad")
+        m, grav, n = cfg.payload.mass, cfg.payload.gravity, cfg.attachments.num_quadrotors
+        f_max = m * grav / (4 * n * fraction)
+        cfg = load_config("paper_8quad", **{"quadrotor.f_max": f_max})
+        pol = IntegralWrenchController.from_config(cfg, g)
+        gains = pol.position_gains(_obs(cfg))
+        np.testing.assert_allclose(gains[:, :2], 1.0)
+        np.testing.assert_allclose(gains[:, 2], expected, rtol=1e-9)
