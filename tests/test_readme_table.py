@@ -71,7 +71,10 @@ def test_readme_shows_the_committed_suite_run(tmp_path):
     """The README's table is exactly what readme_table.py makes of the shipped results.json,
     and --update writes it between the markers."""
     results = json.loads((ROOT / "models" / "residual_eval" / "results.json").read_text())
-    want = rt.table(results["results"])
+    from train.eval_options import DEFAULT_MODEL
+
+    assert rt.SHIPPED == DEFAULT_MODEL.relative_to(ROOT).as_posix()
+    want = rt.table(results["results"], rt.shipped_policy(results))
     assert rt.readme_table(ROOT / "README.md") == want
     copy = tmp_path / "README.md"
     copy.write_text(f"x\n{rt.START}\nold\n{rt.END}\ny\n")

@@ -6,7 +6,7 @@
 Policies: ``controller`` (``baselines.DistributedWrenchController``), ``integral``
 (``baselines.IntegralWrenchController`` with its default gains), ``integral_tuned`` (the gains
 of ``configs/baselines/integral_tuned.yaml``, from ``train/tune_integral.py``), ``residual``
-(``--model``, default ``models/residual.npz``) and any ``--extra-model NAME=PATH``
+(``--model``, default ``models/residual_stress.npz``) and any ``--extra-model NAME=PATH``
 (residual policy files, ``.npz`` or SB3 ``.zip``, or ``.pt`` policies of ``train/ippo.py`` and
 ``train/mappo.py`` through ``train.marl_common.MarlPolicy``) and any ``--rllib NAME=RUN_DIR``
 (runs of ``train/rllib_ppo.py``, through ``train.rllib_run.RLlibPolicy``; needs the ``rllib``

@@ -18,7 +18,7 @@ from train.common import (
     option_error,
     parse_overrides,
 )
-from train.eval_options import DEFAULT_MODEL  # models/residual.npz, wherever run from
+from train.eval_options import ARS_MODEL  # models/residual.npz, wherever run from
 
 
 @dataclass
@@ -52,7 +52,7 @@ class Args:
     base: str = "integral_tuned"  # base of the residual: controller or integral_tuned
     mixture: str = "ars_mix"  # training scenarios in configs/train/ or a path; none: --config
     features: str = "own"  # residual features (baselines.residual.FEATURE_KINDS)
-    init: str = str(DEFAULT_MODEL)  # linear residual to start from (+ ReLU part); none: 0
+    init: str = str(ARS_MODEL)  # linear residual to start from (+ ReLU part); none: 0
     team_scaled: bool = True  # residual x 8 / N per robot (as the ARS residual)
     margin_clipped: bool = True  # residual clipped to the base thrust's margin both ways
     reward: str = "log"  # log: -log(1 + (|e_p| / 2 mm)^2) per step (ppo_recipe); env: the env's

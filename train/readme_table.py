@@ -176,16 +176,29 @@ def readme_table(readme: Path) -> str:
     return readme.read_text().split(START, 1)[1].split(END, 1)[0].strip("\n")
 
 
+SHIPPED = "models/residual_stress.npz"
+"""The shipped learned policy (``train.eval_options.DEFAULT_MODEL``, as a run records it)."""
+
+
+def shipped_policy(run: dict) -> str:
+    """The name under which a ``results.json`` flew :data:`SHIPPED` (``residual`` in a default
+    run, the ``--extra-model`` name otherwise), else ``residual``."""
+    names = [n for n, m in run.get("models", {}).items() if m.get("path") == SHIPPED]
+    return names[0] if names else "residual"
+
+
 def main(argv: list[str] | None = None) -> str:
     """Print (and with ``--update`` write) the table of a ``results.json``."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("results", help="results.json of train/evaluate.py --suite ...")
-    p.add_argument("--policy", default="residual", help="the learned policy's name")
+    p.add_argument("--policy", help="the learned policy's name (default: the one that flew "
+                   f"{SHIPPED})")
     p.add_argument("--update", metavar="README", help="write the table into this README")
     p.add_argument("--seeds", nargs="+", metavar="POLICY",
                    help="instead: the training-seed table of these policies")
     a = p.parse_args(argv)
-    results = json.loads(Path(a.results).read_text())["results"]
+    run = json.loads(Path(a.results).read_text())
+    results, a.policy = run["results"], a.policy or shipped_policy(run)
     if a.seeds:
         text = seeds_table(results, a.seeds)
         print(text)

@@ -5,7 +5,7 @@
 runs :func:`cotransport_env.reproduce.main` (same options, same files) with two peers in the
 second panel of Figs. 9 and 11 and in the course table: the integral controller with the tuned
 gains of ``configs/baselines/integral_tuned.yaml`` (``train/tune_integral.py``) and the learned
-residual ``models/residual.npz`` (``baselines.residual.ResidualPolicy``).  The package never
+residual ``models/residual_stress.npz`` (``baselines.residual.ResidualPolicy``).  The package never
 imports ``baselines``, so it takes the policies as factories and this command, which may, hands
 them in (as ``train.view`` does for ``cotransport_env.view``).
 """
@@ -17,7 +17,7 @@ from pathlib import Path
 from cotransport_env.files import one_line_errors
 
 ROOT = Path(__file__).resolve().parents[1]
-MODEL = ROOT / "models" / "residual.npz"
+MODEL = ROOT / "models" / "residual_stress.npz"
 COMMAND = "python -m train.reproduce --out {out}"
 TUNED = "tuned integral"
 RESIDUAL = "learned residual"

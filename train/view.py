@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_MODEL = ROOT / "models" / "residual.npz"
+DEFAULT_MODEL = ROOT / "models" / "residual_stress.npz"
 POLICIES = ("controller", "integral", "residual", "centralised")
 
 
