@@ -56,10 +56,24 @@ def saturation_gate(obs: np.ndarray, f_max: float, gravity: float,
     (..., OBS_DIM): its nominal hover fraction ``h = m g / (4 N f_max)`` (nominal mass ``m``,
     team size ``N``; every rotor's share of a level hover) mapped linearly from 0 at
     ``band[0]`` to 1 at ``band[1]``.  ``f_max`` in N, ``gravity`` in m/s^2."""
+    return band_gate(hover_fraction(split_observation(np.asarray(obs, float)), f_max, gravity),
+                     band)
+
+
+def hover_fraction(o: dict, f_max: float, gravity: float) -> np.ndarray:
+    """(...) the nominal hover fraction ``m g / (4 N f_max)`` of split observations ``o``
+    (``split_observation``)."""
+    return o["mass"] * gravity / (4.0 * np.maximum(o["num_quadrotors"], 1.0) * f_max)
+
+
+def band_gate(h: np.ndarray, band: tuple[float, float]) -> np.ndarray:
+    """``h`` mapped linearly from 0 at ``band[0]`` to 1 at ``band[1]``, clipped to [0, 1]."""
     lo, hi = band
-    o = split_observation(np.asarray(obs, float))
-    h = o["mass"] * gravity / (4.0 * np.maximum(o["num_quadrotors"], 1.0) * f_max)
     return np.clip((h - lo) / (hi - lo), 0.0, 1.0)
+
+
+OPTIONAL_GAINS = frozenset({"kip_z"})
+"""``IntegralGains`` fields that records and YAML files may leave out (added later)."""
 
 
 @dataclass
@@ -143,12 +157,17 @@ class IntegralWrenchController:
     def position_gains(self, obs: np.ndarray) -> np.ndarray:
         """(..., 3) N/(m s): the position integral gains of each row, ``(kip, kip, kip_z)``
         with ``kip_z`` faded back to ``kip`` over :data:`VERTICAL_GAIN_BAND` of the row's own
-        nominal hover fraction (:func:`saturation_gate`)."""
-        g, b = self.integral, self.base
-        gains = np.broadcast_to(g.position_gains, obs.shape[:-1] + (3,)).copy()
+        nominal hover fraction (:func:`hover_fraction`)."""
+        b = self.base
+        return self._position_gains(hover_fraction(split_observation(np.asarray(obs, float)),
+                                                   b.f_max, b.gravity))
+
+    def _position_gains(self, h: np.ndarray) -> np.ndarray:
+        """:meth:`position_gains` at hover fractions ``h`` (...)."""
+        g = self.integral
+        gains = np.broadcast_to(g.position_gains, h.shape + (3,)).copy()
         if g.kip_z is not None and g.kip_z != g.kip:
-            near = saturation_gate(obs, b.f_max, b.gravity, VERTICAL_GAIN_BAND)
-            gains[..., 2] = g.kip_z + (g.kip - g.kip_z) * near
+            gains[..., 2] = g.kip_z + (g.kip - g.kip_z) * band_gate(h, VERTICAL_GAIN_BAND)
         return gains
 
     def wrench(self, obs: np.ndarray) -> np.ndarray:
@@ -161,7 +180,8 @@ class IntegralWrenchController:
             self._ip, self._iR = np.zeros(obs.shape[:-1] + (3,)), np.zeros(obs.shape[:-1] + (3,))
         g, b = self.integral, self.base
         o = split_observation(obs)
-        kip = self.position_gains(obs)
+        h = hover_fraction(o, b.f_max, b.gravity)  # constant per row; both schedules read it
+        kip = self._position_gains(h)
         self._ip = np.clip(self._ip + o["pos_error"] * self.dt,
                            -g.force_limit / kip, g.force_limit / kip)
         shifted = o["pos_error"] + (kip / b.gains.kp) * self._ip
@@ -175,7 +195,7 @@ class IntegralWrenchController:
         wrench = cmd.wrench.copy()
         wrench[..., 1:] -= g.kiR * self._iR
         if self.saturation_gain != 1.0:  # eq. (8)'s feedback terms, scaled per row
-            extra = (self.saturation_gain - 1.0) * saturation_gate(obs, b.f_max, b.gravity)
+            extra = (self.saturation_gain - 1.0) * band_gate(h, SATURATION_GATE)
             wrench[..., 1:] -= extra[..., None] * (b.gains.kR * self.attitude_errors[0]
                                                    + b.gains.kw * self.attitude_errors[1])
         return wrench

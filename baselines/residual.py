@@ -60,6 +60,7 @@ from pathlib import Path
 import numpy as np
 
 from baselines.integral import (
+    OPTIONAL_GAINS,
     SATURATION_ATTITUDE_GAIN,
     IntegralGains,
     IntegralWrenchController,
@@ -407,7 +408,7 @@ def base_from_record(record: dict | None) -> IntegralGains | None:
         record = {k: v for k, v in record.items() if k not in ("features",) + SWITCHES}
     if record is None or record == {"name": "controller"}:
         return None
-    names, optional = set(vars(IntegralGains())), {"kip_z"}  # optional: later additions
+    names, optional = set(vars(IntegralGains())), OPTIONAL_GAINS
     if (not isinstance(record, dict) or record.get("name") != "integral"
             or not isinstance(record.get("gains"), dict)
             or not names - optional <= set(record["gains"]) <= names):

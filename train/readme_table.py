@@ -28,6 +28,7 @@ import sys
 from pathlib import Path
 
 from cotransport_env.files import one_line_errors, write_text
+from train.eval_options import DEFAULT_MODEL, ROOT
 
 START, END = "<!-- results-table:start -->", "<!-- results-table:end -->"
 BASELINES = ("controller", "integral_tuned")
@@ -176,8 +177,8 @@ def readme_table(readme: Path) -> str:
     return readme.read_text().split(START, 1)[1].split(END, 1)[0].strip("\n")
 
 
-SHIPPED = "models/residual_stress.npz"
-"""The shipped learned policy (``train.eval_options.DEFAULT_MODEL``, as a run records it)."""
+SHIPPED = DEFAULT_MODEL.relative_to(ROOT).as_posix()
+"""The shipped learned policy's path, as a run records it."""
 
 
 def shipped_policy(run: dict) -> str:

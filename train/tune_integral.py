@@ -52,7 +52,7 @@ def load_gains(path: str | Path = TUNED_PATH) -> IntegralGains:
     """The ``integral`` section of a tuned-gains YAML as :class:`IntegralGains`."""
     import yaml
 
-    from baselines.integral import IntegralGains
+    from baselines.integral import OPTIONAL_GAINS, IntegralGains
     from cotransport_env.config import ConfigError
 
     path = Path(path)
@@ -61,7 +61,7 @@ def load_gains(path: str | Path = TUNED_PATH) -> IntegralGains:
                                 "train/tune_integral.py)")
     data = yaml.safe_load(path.read_text()) or {}
     gains = data.get("integral") if isinstance(data, dict) else None
-    names, optional = {f.name for f in fields(IntegralGains)}, {"kip_z"}
+    names, optional = {f.name for f in fields(IntegralGains)}, OPTIONAL_GAINS
     if not isinstance(gains, dict) or not names - optional <= set(gains) <= names:
         raise ConfigError(f"{path}: 'integral' must map exactly {sorted(names - optional)} "
                           f"(and optionally {sorted(optional)}) to numbers, got {gains!r}")

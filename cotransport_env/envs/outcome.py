@@ -125,6 +125,7 @@ def outcome_row(x, b, e_p, e_R, thrust, tp, flags, terms):
     flags[b, 1] = x[b, h + 2] >= tp.ground_z  # z down: at or below the ground
     flags[b, 2] = x[b, STATE_RZZ] < tp.cos_tilt  # R_zz = cos(tilt): tilt > tilt_limit
     flags[b, 3] = ep > tp.tube
+    # no call without boxes (the clearance is then inf): the step's common case pays nothing
     flags[b, 4] = tp.obstacles.shape[0] > 0 and disc_clearance_row(
         x[b, h], x[b, h + 1], x[b, h + 2], abs(x[b, STATE_RZZ]), tp.disc_radius,
         tp.disc_thickness, tp.obstacles) <= 0.0
