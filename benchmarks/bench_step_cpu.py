@@ -13,13 +13,14 @@ Prints min and median per checkout and the after/before ratios, and writes
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import statistics
 import subprocess
 import sys
 from pathlib import Path
+
+from common import alternate, two_trees
 
 RESULTS = Path(__file__).resolve().parent / "results" / "step_cpu.json"
 PROBE = r"""
@@ -66,19 +67,9 @@ def measure(tree: Path) -> dict:
 
 
 def main() -> dict:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--before", type=Path, required=True, help="checkout measured as before")
-    p.add_argument("--after", type=Path, default=Path(__file__).resolve().parents[1],
-                   help="checkout measured as after (default: this one)")
-    p.add_argument("--rounds", type=int, default=4, help="rounds (each runs both trees)")
-    args = p.parse_args()
-    trees = {"before": args.before.resolve(), "after": args.after.resolve()}
-    runs: dict[str, list[dict]] = {k: [] for k in trees}
+    trees, rounds = two_trees(__doc__.splitlines()[0], 4)
     load0 = os.getloadavg()[0]
-    for r in range(args.rounds):
-        for name in (("before", "after") if r % 2 == 0 else ("after", "before")):
-            runs[name].append(measure(trees[name]))
-            print(f"round {r + 1} {name}: {runs[name][-1]}", flush=True)
+    runs = alternate(trees, rounds, measure)
     keys = list(runs["before"][0])
     table = {k: {name: {"min": min(m[k] for m in ms), "median": statistics.median(m[k] for m in ms)}
                  for name, ms in runs.items()} for k in keys}
@@ -89,7 +80,7 @@ def main() -> dict:
         row["after_over_before_median"] = a["median"] / b["median"]
         print(f"{k:<26} {b['min']:11.1f} {b['median']:9.1f} {a['min']:10.1f} "
               f"{a['median']:9.1f} {row['after_over_before_median']:22.3f}")
-    result = {"trees": {k: str(v) for k, v in trees.items()}, "rounds": args.rounds,
+    result = {"trees": {k: str(v) for k, v in trees.items()}, "rounds": rounds,
               "load_average": [load0, os.getloadavg()[0]], "table": table, "runs": runs}
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(result, indent=2) + "\n")

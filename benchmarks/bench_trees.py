@@ -14,7 +14,6 @@ both; medians over rounds and the after/before ratios are printed and written to
 
 from __future__ import annotations
 
-import argparse
 import json
 import subprocess
 import sys
@@ -23,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import write_result
+from common import alternate, two_trees, write_result
 
 PROBE = """
 import json, sys, time
@@ -74,21 +73,10 @@ def measure(tree: Path) -> dict:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--before", type=Path, required=True, help="checkout measured as before")
-    p.add_argument("--after", type=Path, default=Path(__file__).resolve().parents[1],
-                   help="checkout measured as after (default: this one)")
-    p.add_argument("--rounds", type=int, default=3, help="alternations of the two trees")
-    args = p.parse_args()
-    trees = {"before": args.before.resolve(), "after": args.after.resolve()}
+    trees, rounds = two_trees(__doc__.splitlines()[0], 3)
     for tree in trees.values():  # compile (and cache) both trees' kernels before timing
         measure(tree)
-    runs: dict[str, list[dict]] = {k: [] for k in trees}
-    for r in range(args.rounds):  # the order flips every round: neither tree always runs first
-        for name in (("before", "after") if r % 2 == 0 else ("after", "before")):
-            tree = trees[name]
-            runs[name].append(measure(tree))
-            print(f"round {r + 1} {name}: {runs[name][-1]}", flush=True)
+    runs = alternate(trees, rounds, measure)
     med = {name: {k: float(np.median([m[k] for m in ms])) for k in ms[0]}
            for name, ms in runs.items()}
     ratio = {k: med["after"][k] / med["before"][k] for k in med["after"]}

@@ -42,3 +42,30 @@ def write_result(name: str, data: dict) -> Path:
     path = RESULTS / f"{name}.json"
     write_json(path, {"machine": machine_info(), **data}, indent=2)
     return path
+
+
+def two_trees(description: str, rounds: int) -> tuple[dict[str, Path], int]:
+    """The options of a benchmark of two checkouts, parsed: ``--before DIR`` (required),
+    ``--after DIR`` (default: this checkout) and ``--rounds`` (default ``rounds``); returns
+    ``({"before": dir, "after": dir}, rounds)``."""
+    import argparse
+
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--before", type=Path, required=True, help="checkout measured as before")
+    p.add_argument("--after", type=Path, default=Path(__file__).resolve().parents[1],
+                   help="checkout measured as after (default: this one)")
+    p.add_argument("--rounds", type=int, default=rounds, help="rounds (each runs both trees)")
+    args = p.parse_args()
+    return {"before": args.before.resolve(), "after": args.after.resolve()}, args.rounds
+
+
+def alternate(trees: dict[str, Path], rounds: int, measure: Callable[[Path], dict],
+              ) -> dict[str, list[dict]]:
+    """``measure(tree)`` of both trees, ``rounds`` times, the order flipping every round so
+    that neither tree always runs first on a machine whose load drifts; each result printed."""
+    runs: dict[str, list[dict]] = {k: [] for k in trees}
+    for r in range(rounds):
+        for name in (("before", "after") if r % 2 == 0 else ("after", "before")):
+            runs[name].append(measure(trees[name]))
+            print(f"round {r + 1} {name}: {runs[name][-1]}", flush=True)
+    return runs
