@@ -315,26 +315,43 @@ class ResidualPolicy:
         if self.base is not self.controller:
             self.base.reset(mask)
 
-    def residual(self, obs: np.ndarray) -> np.ndarray:
-        """Residual thrusts (..., 4) in N (advances the integrators)."""
+    def actions(self, obs: np.ndarray) -> np.ndarray:
+        """The actor's raw actions (..., 4) on each row's features (advances the
+        integrators)."""
         x = self.features(obs)
-        a = np.asarray(self.actor(x.reshape(-1, FEATURE_DIM)), float).reshape(x.shape[:-1] + (4,))
+        a = np.asarray(self.actor(x.reshape(-1, FEATURE_DIM)), float)
+        return a.reshape(x.shape[:-1] + (4,))
+
+    def residual(self, obs: np.ndarray, actions: np.ndarray | None = None) -> np.ndarray:
+        """Residual thrusts (..., 4) in N: ``residual_scale`` (times 8 / N with
+        ``team_scaled``) times the clipped ``actions`` (default: :meth:`actions` of ``obs``,
+        which advances the integrators)."""
+        a = self.actions(obs) if actions is None else np.asarray(actions, float)
         scale = self.scale
         if self.team_scaled:
             n = np.asarray(obs, float)[..., OBS_SLICES["num_quadrotors"]]
             scale = self.scale * TEAM_SIZE_REFERENCE / np.maximum(n, 1.0)
         return scale * np.clip(a, -1.0, 1.0)
 
-    def thrusts_and_fallback(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Rotor thrusts (..., 4) in N and the controller's allocation-fallback flags (...)."""
-        f_ctrl, fallback = self.base.thrusts_and_fallback(obs)
-        r, f_max = self.residual(obs), self.controller.f_max
+    def combine(self, obs: np.ndarray, f_base: np.ndarray, fallback: np.ndarray,
+                actions: np.ndarray) -> np.ndarray:
+        """Rotor thrusts (..., 4) in N: the base's ``f_base`` (..., 4) N plus the residual
+        of ``actions`` (..., 4) under the switches (``fallback`` (...): the base's
+        allocation-fallback flags, read by ``saturation_gated``), clipped to [0, f_max].
+        The one place the switches act: evaluation (:meth:`thrusts_and_fallback`) and the
+        PPO training env (``train.scenario_mix.base_residual_vec_env``) both call it."""
+        r, f_max = self.residual(obs, actions), self.controller.f_max
         if self.saturation_gated:
             gate = saturation_gate(obs, f_max, self.controller.gravity)
             r = r * (1.0 - gate * np.asarray(fallback, float))[..., None]
         if self.margin_clipped:
-            r = margin_clip(r, f_ctrl, f_max)
-        return np.clip(f_ctrl + r, 0.0, f_max), fallback
+            r = margin_clip(r, f_base, f_max)
+        return np.clip(f_base + r, 0.0, f_max)
+
+    def thrusts_and_fallback(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rotor thrusts (..., 4) in N and the controller's allocation-fallback flags (...)."""
+        f_base, fallback = self.base.thrusts_and_fallback(obs)
+        return self.combine(obs, f_base, fallback, self.actions(obs)), fallback
 
     def act(self, obs: np.ndarray | AgentObs) -> np.ndarray | dict[str, np.ndarray]:
         """Thrust-mode actions (..., 4) in [-1, 1] for observations (..., OBS_DIM), or

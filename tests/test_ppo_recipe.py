@@ -10,7 +10,11 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from baselines.model_file import FEATURE_DIM  # noqa: E402
-from baselines.residual import ResidualPolicy, load_actor, policy_actor  # noqa: E402
+from baselines.residual import (  # noqa: E402
+    ResidualPolicy,
+    load_actor,
+    load_actor_and_options,
+)
 from cotransport_env.config import load_config  # noqa: E402
 from cotransport_env.rollout import run_episodes  # noqa: E402
 from train import ppo_model, ppo_options, ppo_recipe, ppo_residual, ppo_run  # noqa: E402
@@ -59,40 +63,52 @@ def _observations(cfg, steps=60):
     return out
 
 
+SHIPPED = ROOT / "models" / "residual_stress.npz"
+ARS_OPTIONS = ["--init", str(ARS), "--features", "own", "--base", "integral_tuned",
+               "--no-saturation-gated"]
+"""The options of a run on models/residual.npz (own features, no vertical gain or switches)."""
+
+
+def _team(scenario):
+    return load_config("paper_robust", **{"attachments.num_quadrotors": 6}) \
+        if scenario == "n6" else load_config(scenario)
+
+
+@pytest.mark.parametrize("start", ["shipped", "ars"])
 @pytest.mark.parametrize("scenario", ["paper_robust", "n6"])
-def test_default_recipe_starts_exactly_at_the_ars_residual(scenario, tmp_path):
-    """At initialisation the default actor's thrusts are the shipped ARS residual's, both
-    through ResidualPolicy (evaluation) and through the training env's step (training), on
-    a saturated team (N = 6: the margin clip acts) and the paper's team."""
+def test_recipe_starts_exactly_at_its_init(scenario, start, tmp_path):
+    """At initialisation the actor's thrusts are those of its ``--init`` file (by default
+    the shipped policy, with its base, features and saturation switches), through
+    ResidualPolicy on the options the zip records, on a saturated team (N = 6: the margin
+    clip, the saturation gate and the gain schedule act) and the paper's team."""
+    init = SHIPPED if start == "shipped" else ARS
     args = ppo_options.parse_args(["--mixture", "none", "--n-steps", "4", "--batch-size", "32",
-                                   "--num-envs", "1"])
-    cfg = load_config(scenario) if scenario != "n6" else \
-        load_config("paper_robust", **{"attachments.num_quadrotors": 6})
+                                   "--num-envs", "1"] + ([] if start == "shipped" else
+                                                          ARS_OPTIONS))
+    cfg = _team(scenario)
     base = ppo_run.base_gains(args.base)
     env = ppo_model.run_env(args, ppo_run.resolve_config(args), 0, base, None)
     model = ppo_model.build_model(args, env, tmp_path, base)
-    ppo = ResidualPolicy(policy_actor(model.policy), cfg, base=base, features="own",
-                         team_scaled=True, margin_clipped=True)
-    ars = ResidualPolicy.load(ARS, cfg)
-    ppo.reset(), ars.reset()
-    for obs in _observations(cfg):
-        f_ppo, f_ars = ppo.thrusts_and_fallback(obs)[0], ars.thrusts_and_fallback(obs)[0]
-        np.testing.assert_allclose(f_ppo, f_ars, rtol=0, atol=1e-5)  # N
-    # the zip records the options that rebuild the same policy
     model.save(tmp_path / "m.zip")
-    again = ResidualPolicy.load(tmp_path / "m.zip", cfg)
-    assert again.team_scaled and again.margin_clipped and again.base is not again.controller
+    ppo, ref = ResidualPolicy.load(tmp_path / "m.zip", cfg), ResidualPolicy.load(init, cfg)
+    assert ppo.saturation_gated == ref.saturation_gated == (start == "shipped")
+    ppo.reset(), ref.reset()
+    for obs in _observations(cfg):
+        f_ppo, f_ref = ppo.thrusts_and_fallback(obs)[0], ref.thrusts_and_fallback(obs)[0]
+        np.testing.assert_allclose(f_ppo, f_ref, rtol=0, atol=1e-5)  # N
 
 
-def test_training_env_applies_the_residual_as_the_policy_does():
-    """The training env's thrusts (team scale 8/N, margin clip) equal ResidualPolicy's for the
-    same actions; the old wrapper added scale * a, clipped at [0, f_max] only."""
+@pytest.mark.parametrize("init", [SHIPPED, ARS])
+def test_training_env_applies_the_residual_as_the_policy_does(init):
+    """The training env's thrusts equal those of the policy file flown by ResidualPolicy for
+    the same actions, on a team near saturation (N = 6) where every switch acts; the env of
+    session 8 applied no saturation gate, so a PPO start on the shipped policy flew another
+    policy than the one it was initialised from."""
     from train.scenario_mix import base_residual_vec_env
 
-    cfg = load_config("paper_robust", **{"attachments.num_quadrotors": 6})
-    base = ppo_run.base_gains("integral_tuned")
-    actor = load_actor(ARS)
-    ref = ResidualPolicy(actor, cfg, base=base, team_scaled=True, margin_clipped=True)
+    cfg = _team("n6")
+    actor, options = load_actor_and_options(init)
+    ref = ResidualPolicy(actor, cfg, **options)
     ref.reset()
     sent = []
 
@@ -119,22 +135,43 @@ def test_training_env_applies_the_residual_as_the_policy_does():
             return self.frames[self.t], np.zeros(6), np.zeros(6, bool), [{}] * 6
 
     frames = [o[0] for o in _observations(cfg, 30)]
-    from baselines.integral import IntegralWrenchController
-    from baselines.residual import OwnErrorFeatures
-    from cotransport_env.control.distributed import DistributedWrenchController
     from cotransport_env.control.policy import thrust_to_action
 
-    ctrl = DistributedWrenchController.from_config(cfg)
-    env = base_residual_vec_env(Raw(frames), IntegralWrenchController.from_config(cfg, base),
-                                OwnErrorFeatures(ctrl, cfg.sim.control_dt),
-                                cfg.env.residual_scale, ctrl.f_max, team_scaled=True,
-                                margin_clipped=True)
+    env = base_residual_vec_env(Raw(frames), ResidualPolicy(None, cfg, **options))
     x = env.reset()
+    gated = 0
     for t in range(len(frames) - 1):
         env.step_async(actor(x))
-        want = thrust_to_action(ref.thrusts_and_fallback(frames[t])[0], ctrl.f_max)
-        np.testing.assert_allclose(sent[-1], want, atol=1e-5)
+        f, fallback = ref.thrusts_and_fallback(frames[t])
+        gated += int(np.any(fallback))
+        np.testing.assert_allclose(sent[-1], thrust_to_action(f, ref.controller.f_max),
+                                   atol=1e-5)
         x = env.step_wait()[0]
+    assert gated > 0  # the saturation gate had steps to act on
+
+
+def test_frozen_linear_part_moves_only_the_correction(tmp_path):
+    """With --no-train-linear a PPO update changes U and V (the ReLU correction) and leaves
+    every weight of the linear part W x (pass-through units, output [W, -W]) as it was."""
+    args = ppo_options.parse_args(["--mixture", "none", "--n-steps", "8", "--batch-size", "64",
+                                   "--num-envs", "1", "--n-epochs", "2", "--no-train-linear",
+                                   "--learning-rate", "1e-2", "--hidden", "8"])
+    base = ppo_run.base_gains(args.base)
+    env = ppo_model.run_env(args, ppo_run.resolve_config(args), 0, base, None)
+    model = ppo_model.build_model(args, env, tmp_path, base)
+    before = [w.copy() for w in load_actor(_saved(model, tmp_path / "a.zip")).weights]
+    model.learn(64)
+    after = load_actor(_saved(model, tmp_path / "b.zip")).weights
+    h = args.hidden
+    np.testing.assert_array_equal(after[0][h:], before[0][h:])
+    np.testing.assert_array_equal(after[-1][:, h:], before[-1][:, h:])
+    assert not np.array_equal(after[-1][:, :h], before[-1][:, :h])  # V moved
+    assert not np.array_equal(after[0][:h], before[0][:h])  # U moved
+
+
+def _saved(model, path):
+    model.save(path)
+    return path
 
 
 @pytest.mark.slow

@@ -90,7 +90,8 @@ def test_fresh_ppo_policy_is_the_controller(name, tmp_path):
     args = parse_args(["--num-envs", "1", "--n-steps", "8", "--batch-size", "8", "--config",
                        name, "--base", "controller", "--mixture", "none", "--init", "none",
                        "--actor-layers", "0", "--reward", "env", "--no-team-scaled",
-                       "--no-margin-clipped"])  # the plain recipe (before the ARS start)
+                       "--no-margin-clipped", "--features", "own", "--no-saturation-gated"])
+    # the plain recipe (before the ARS start)
     cfg = resolve_config(args)
     model = build_model(args, make_env(cfg, 1, 0), tmp_path)
     from baselines.residual import policy_actor

@@ -16,7 +16,8 @@ from train.common import VALIDATION_SEED
 from train.scalars import TAGS
 
 PLAIN = ["--mixture", "none", "--base", "controller", "--init", "none", "--actor-layers", "0",
-         "--reward", "env", "--no-team-scaled", "--no-margin-clipped"]
+         "--reward", "env", "--no-team-scaled", "--no-margin-clipped", "--features", "own",
+         "--no-saturation-gated"]
 """``train/ppo_residual.py``'s plain recipe: the residual on the controller alone, zero start."""
 
 pytest.importorskip("torch")

@@ -60,11 +60,8 @@ def test_residual_on_the_controller_equals_the_compiled_residual_mode():
     from cotransport_env.envs.sb3 import make_sb3_vec_env
 
     cfg = load_config("paper_robust")
-    ctrl = DistributedWrenchController.from_config(cfg)
     residual = make_sb3_vec_env(2, load_config("paper_robust", action_mode="residual"), seed=5)
-    wrapped = base_residual_vec_env(make_sb3_vec_env(2, cfg, seed=5), ctrl,
-                                    OwnErrorFeatures(ctrl, cfg.sim.control_dt),
-                                    cfg.env.residual_scale, ctrl.f_max)
+    wrapped = base_residual_vec_env(make_sb3_vec_env(2, cfg, seed=5), ResidualPolicy(None, cfg))
     obs_r = residual.reset()
     wrapped.reset()
     rng = np.random.default_rng(0)
@@ -88,9 +85,7 @@ def test_zero_residual_on_the_integral_flies_the_integral_controller():
     gains = IntegralGains(kip=1.0, kiR=14.0, force_limit=1.0, torque_limit=0.6)
     ctrl = DistributedWrenchController.from_config(cfg)
     wrapped = base_residual_vec_env(make_sb3_vec_env(2, cfg, seed=9),
-                                    IntegralWrenchController.from_config(cfg, gains),
-                                    OwnErrorFeatures(ctrl, cfg.sim.control_dt),
-                                    cfg.env.residual_scale, ctrl.f_max)
+                                    ResidualPolicy(None, cfg, base=gains))
     direct = make_sb3_vec_env(2, cfg, seed=9)
     integral = IntegralWrenchController.from_config(cfg, gains)
     x = wrapped.reset()

@@ -11,14 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.integral import IntegralGains, IntegralWrenchController
+from baselines.integral import IntegralGains
 from baselines.model_file import ModelFileError
 from baselines.residual import (
     FEATURE_DIM,
     OwnErrorFeatures,
+    ResidualPolicy,
     base_record,
     load_actor_and_options,
-    make_features,
 )
 from cotransport_env.config import Config
 from cotransport_env.control.distributed import DistributedWrenchController
@@ -29,13 +29,14 @@ from train.scenario_mix import Mixture, base_residual_vec_env, make_mixture_vec_
 
 
 def make_env(cfg: Config, num_envs: int, seed: int, base: IntegralGains | None = None,
-             mixture: Mixture | None = None, features: str = "own", team_scaled: bool = False,
-             margin_clipped: bool = False, reward: str = "env", gamma: float = 0.99) -> object:
+             mixture: Mixture | None = None, features: str = "own", reward: str = "env",
+             gamma: float = 0.99, **switches: bool) -> object:
     """Feature VecEnv under reward-only VecNormalize (discount ``gamma``): on the controller in
     residual mode (see :func:`feature_vec_env`) or, with an integral ``base`` or a ``mixture``
     (whose copies then replace the ``num_envs`` copies of ``cfg``), other ``features`` or a
-    switch (``team_scaled``, ``margin_clipped``, as ``ResidualPolicy`` applies them), on the
-    base run in Python over thrust-mode copies (``train.scenario_mix``).  ``reward="log"``:
+    switch on (``baselines.residual.SWITCHES``), on the base run in Python over thrust-mode
+    copies: the residual task of ``ResidualPolicy(cfg, base, features, switches)``
+    (``train.scenario_mix.base_residual_vec_env``).  ``reward="log"``:
     ``train.ppo_recipe.log_error_reward`` instead of the env's."""
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -44,18 +45,15 @@ def make_env(cfg: Config, num_envs: int, seed: int, base: IntegralGains | None =
     shaped = reward == "log"
     task = position_reward_config if shaped else (lambda c: c)
     if base is None and mixture is None and features == "own" and not shaped \
-            and not (team_scaled or margin_clipped):
+            and not any(switches.values()):
         venv = feature_vec_env(make_sb3_vec_env(num_envs, cfg, seed=seed), cfg)
     else:
         thrust_cfg = task(replace(cfg, env=replace(cfg.env, action_mode="thrust")))
         raw = make_sb3_vec_env(num_envs, thrust_cfg, seed=seed) if mixture is None else \
             make_mixture_vec_env(replace(mixture, configs=tuple(task(c) for c in
                                                                  mixture.configs)), seed)
-        ctrl = DistributedWrenchController.from_config(cfg)
-        policy = ctrl if base is None else IntegralWrenchController.from_config(cfg, base)
-        feats = make_features(features, ctrl, cfg.sim.control_dt, policy)
-        venv = base_residual_vec_env(raw, policy, feats, cfg.env.residual_scale, ctrl.f_max,
-                                     team_scaled=team_scaled, margin_clipped=margin_clipped)
+        policy = ResidualPolicy(None, cfg, base=base, features=features, **switches)
+        venv = base_residual_vec_env(raw, policy)
         if shaped:
             venv = log_reward_vec_env(venv, cfg.env.tube_radius)
     return VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=gamma)
@@ -64,8 +62,8 @@ def make_env(cfg: Config, num_envs: int, seed: int, base: IntegralGains | None =
 def run_env(args: Args, cfg: Config, seed: int, base: IntegralGains | None,
             mixture: Mixture | None) -> object:
     """:func:`make_env` with the run's options."""
-    return make_env(cfg, args.num_envs, seed, base, mixture, args.features, args.team_scaled,
-                    args.margin_clipped, args.reward, args.gamma)
+    return make_env(cfg, args.num_envs, seed, base, mixture, args.features, args.reward,
+                    args.gamma, **switches(args))
 
 
 def feature_vec_env(venv: object, cfg: Config) -> object:
@@ -117,6 +115,27 @@ def freeze_actor_biases(policy: object) -> None:
                 m.bias.requires_grad_(False)
 
 
+def freeze_linear_part(policy: object, hidden: int) -> None:
+    """Keep the linear part ``W x`` of a :func:`train.ppo_recipe.init_from_linear` actor
+    fixed: gradient hooks zero the gradients of every weight outside the ``hidden`` free
+    units (the identity pass-through units and their output weights ``[W, -W]``), so that
+    PPO trains only the ReLU correction ``V relu(U x)`` (Adam moves no weight whose gradient
+    was always zero).  Hooks are not saved in a zip: a resume calls this again."""
+    import torch
+
+    linears = [m for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)]
+    linears.append(policy.action_net)
+    for i, m in enumerate(linears):
+        mask = torch.zeros_like(m.weight)
+        if i == len(linears) - 1:
+            mask[:, :hidden] = 1.0  # V
+        elif i == 0:
+            mask[:hidden] = 1.0  # U
+        else:
+            mask[:hidden, :hidden] = 1.0
+        m.weight.register_hook(lambda g, mask=mask: g * mask)
+
+
 def linear_init(args: Args, base: IntegralGains | None) -> np.ndarray | None:
     """The linear residual W (4, 54) of ``--init`` (None for ``none``), which must be a
     bias-free linear policy file on the run's base, features and switches."""
@@ -158,6 +177,8 @@ def build_model(args: Args, env: object, run_dir: Path, base: IntegralGains | No
         model.policy.action_net.weight.zero_()
     if linear is not None:
         init_from_linear(model.policy, linear, args.hidden, args.actor_layers, args.seed)
+        if not args.train_linear:
+            freeze_linear_part(model.policy, args.hidden)
     freeze_actor_biases(model.policy)
     model.residual_base = base_record(base, args.features, **switches(args))  # in every zip
     return model

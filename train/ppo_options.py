@@ -18,7 +18,7 @@ from train.common import (
     option_error,
     parse_overrides,
 )
-from train.eval_options import ARS_MODEL  # models/residual.npz, wherever run from
+from train.eval_options import DEFAULT_MODEL  # models/residual_stress.npz, wherever run from
 
 
 @dataclass
@@ -49,24 +49,37 @@ class Args:
     eval_steps: int | None = None  # control steps per validation episode (default max_steps)
     progress_bar: bool = True  # a tqdm bar of the robot-steps
     overwrite: bool = False  # replace the run files of an existing --run-dir
-    base: str = "integral_tuned"  # base of the residual: controller or integral_tuned
-    mixture: str = "ars_mix"  # training scenarios in configs/train/ or a path; none: --config
-    features: str = "own"  # residual features (baselines.residual.FEATURE_KINDS)
-    init: str = str(ARS_MODEL)  # linear residual to start from (+ ReLU part); none: 0
+    base: str = "integral_stress"  # base of the residual (BASES): controller, integral_tuned
+    # or integral_stress (the shipped policy's: integral_tuned with kip_z = STRESS_KIP_Z and
+    # its attitude gains scheduled near saturation)
+    mixture: str = "ars_stress_mix"  # training scenarios in configs/train/ or a path; none:
+    # --config alone
+    features: str = "equilibrium"  # residual features (baselines.residual.FEATURE_KINDS)
+    init: str = str(DEFAULT_MODEL)  # linear residual to start from (+ ReLU part); none: 0
+    train_linear: bool = True  # PPO also trains the --init linear part (else only the ReLU
+    # correction on top of it)
     team_scaled: bool = True  # residual x 8 / N per robot (as the ARS residual)
     margin_clipped: bool = True  # residual clipped to the base thrust's margin both ways
+    saturation_gated: bool = True  # residual zeroed where the robot's own allocation falls
+    # back, in a team near saturation (baselines.integral.saturation_gate)
     reward: str = "log"  # log: -log(1 + (|e_p| / 2 mm)^2) per step (ppo_recipe); env: the env's
     critic_warmup: int = 200_000  # robot-steps at the start with the actor frozen
 
 
-BASES = ("controller", "integral_tuned")
+BASES = ("controller", "integral_tuned", "integral_stress")
 """The base controllers ``--base`` accepts."""
+STRESS_KIP_Z = 8.0
+"""N/(m s): the vertical position integral gain of the ``integral_stress`` base (the shipped
+``models/residual_stress.npz``'s, ``baselines.integral.IntegralGains.kip_z``)."""
 FEATURES = ("own", "gated", "equilibrium")
 """``baselines.residual.FEATURE_KINDS`` (tests check they agree), here without its imports."""
 REWARDS = ("log", "env")
 """The rewards ``--reward`` accepts (``train.ppo_recipe``)."""
 NONE = "none"
 """``--mixture none`` and ``--init none``: no mixture (``--config`` alone), a zero start."""
+LEGACY = {"saturation_gated": False, "train_linear": True}
+"""What a run whose ``args.json`` predates an option ran with (no saturation gate, every
+weight trained)."""
 RESUME_FLAGS = frozenset({"resume", "total_timesteps", "progress_bar"})
 """The options ``--resume`` takes; any other must be left out or equal the run's own."""
 _MIN_INT = {"total_timesteps": 1, "seed": 0, "num_envs": 1, "n_steps": 1, "batch_size": 1,
@@ -114,6 +127,9 @@ def check_args(args: Args, source: str = "") -> None:
         raise bad("features", " or ".join(FEATURES))
     if args.reward not in REWARDS:
         raise bad("reward", " or ".join(REWARDS))
+    if optional(args.init) is None and not args.train_linear:
+        raise bad("train_linear", f"True without --init (there is no linear part: --init "
+                  f"{NONE})")
     if optional(args.init) is not None and args.actor_layers < 1:
         raise bad("actor_layers", f"an integer >= 1 with --init (or --init {NONE})")
     if args.resume and args.overwrite:
@@ -127,10 +143,10 @@ def optional(value: str | None) -> str | None:
 
 
 def switches(args: Args) -> dict:
-    """The ``ResidualPolicy`` switches of a run (``baselines.residual.SWITCHES``); PPO trains
-    without the saturation switches (an ``--init`` that has them is refused)."""
+    """The ``ResidualPolicy`` switches of a run (``baselines.residual.SWITCHES``)."""
     return {"team_scaled": args.team_scaled, "margin_clipped": args.margin_clipped,
-            "saturation_gated": False, "saturation_scheduled": False}
+            "saturation_gated": args.saturation_gated,
+            "saturation_scheduled": args.base == "integral_stress"}
 
 
 if __name__ == "__main__":

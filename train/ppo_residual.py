@@ -2,17 +2,23 @@
 
     python train/ppo_residual.py                   # models/residual_ppo.zip (the default recipe)
     python train/ppo_residual.py --config hard --mixture none --base controller --init none \
-        --actor-layers 0 --reward env --no-team-scaled --no-margin-clipped --gamma 0.99 \
+        --actor-layers 0 --reward env --no-team-scaled --no-margin-clipped --features own \
+        --no-saturation-gated --gamma 0.99 \
         --learning-rate 1e-3 --batch-size 4096 --eval-freq 400000 --critic-warmup 0 \
         --total-timesteps 12000000                # models/residual_hard.zip (the first recipe)
 
 ## The default recipe (``train/ppo_recipe.py``)
-PPO fine-tunes the shipped ARS residual (``--init models/residual.npz``, ``train/ars_residual.py``)
-on its own base and switches (the tuned integral controller, team-scaled, margin-clipped),
-across the ARS training mixture (``--mixture ars_mix``).  The actor is that linear map plus a
+PPO fine-tunes the shipped residual (``--init models/residual_stress.npz``) on its own base,
+features and switches: the tuned integral controller with the vertical gain ``kip_z`` and its
+attitude gains scheduled near saturation (``--base integral_stress``), equilibrium features
+(``--features equilibrium``), team-scaled, margin-clipped and saturation-gated, across the
+mixture it was trained on (``--mixture ars_stress_mix``).  The training env applies the
+residual through ``ResidualPolicy.combine``, the function evaluation flies, so a run starts
+exactly at the policy of its ``--init``.  The actor is that linear map plus a
 ReLU correction whose output layer starts at zero (one bias-free ReLU MLP,
 ``ppo_recipe.passthrough_layers``), so training starts exactly at the ARS residual; for the
-first ``--critic-warmup`` robot-steps only the critic learns.  ``gamma = 0.999`` (a 10 s
+first ``--critic-warmup`` robot-steps only the critic learns; ``--no-train-linear`` keeps the
+linear part fixed and trains the correction alone.  ``gamma = 0.999`` (a 10 s
 horizon at 100 Hz, the integral base's slow mode) with GAE; the reward is
 ``-log(1 + (|e_p| / 2 mm)^2)`` per step (``--reward log``), which weighs a relative gain in
 the steady state as much as one in the transient; ``best.zip`` is chosen by ARS's relative

@@ -31,8 +31,17 @@ from cotransport_env.config import Config, ConfigError, load_config, to_dict
 from cotransport_env.files import atomic_write, save_figure
 from cotransport_env.rollout import Episodes, run_episodes
 from train.common import VALIDATION_SEED, UsageError, parse_overrides, rounding_note, train_seed
-from train.ppo_model import build_model, freeze_actor_biases, run_env
-from train.ppo_options import RESUME_FLAGS, Args, check_args, flag, optional, switches
+from train.ppo_model import build_model, freeze_actor_biases, freeze_linear_part, run_env
+from train.ppo_options import (
+    LEGACY,
+    RESUME_FLAGS,
+    STRESS_KIP_Z,
+    Args,
+    check_args,
+    flag,
+    optional,
+    switches,
+)
 from train.ppo_recipe import relative_validation
 from train.run_folder import (
     CURVE_HEADER,
@@ -59,8 +68,13 @@ def resolve_config(args: Args) -> Config:
 
 
 def base_gains(name: str) -> IntegralGains | None:
-    """The base of ``--base``: None (the controller) or the tuned integral gains."""
-    return None if name == "controller" else load_gains(TUNED_PATH)
+    """The gains of ``--base`` ``name``: None (the controller), the tuned integral gains, or
+    those with the vertical gain ``STRESS_KIP_Z`` (``integral_stress``, whose attitude-gain
+    schedule is the switch ``saturation_scheduled``, ``train.ppo_options.switches``)."""
+    if name == "controller":
+        return None
+    gains = load_gains(TUNED_PATH)
+    return replace(gains, kip_z=STRESS_KIP_Z) if name == "integral_stress" else gains
 
 
 def validation_score(ep: Episodes) -> tuple[float, float]:
@@ -161,7 +175,7 @@ def start_run(args: Args) -> tuple[Config, Path, object, dict, IntegralGains | N
     atomic_write(run_dir / "config.yaml", lambda f: f.write(text.encode()))
     atomic_write(run_dir / "curve.csv", lambda f: f.write((CURVE_HEADER + "\n").encode()))
     base, mixture = base_gains(args.base), run_mixture(args)
-    base_text = json.dumps(base_record(base, args.features), indent=1)
+    base_text = json.dumps(base_record(base, args.features, **switches(args)), indent=1)
     atomic_write(run_dir / "base.json", lambda f: f.write(base_text.encode()))
     if mixture is not None:
         atomic_write(run_dir / "mixture.yaml", lambda f: f.write(mixture.text.encode()))
@@ -244,6 +258,8 @@ def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object,
     except ModelFileError as err:
         raise UsageError(f"{last} is unreadable (the last checkpoint: {err}){hint}") from None
     freeze_actor_biases(model.policy)
+    if optional(saved.init) is not None and not saved.train_linear:
+        freeze_linear_part(model.policy, saved.hidden)
     repair_curve(run_dir / "curve.csv", model.num_timesteps, state.get("curve_row"))
     keep = {k: getattr(args, k) for k in ("total_timesteps", "progress_bar") if k in given}
     return replace(saved, **keep), cfg, run_dir, model, state, base, mixture
@@ -256,7 +272,7 @@ def _saved_args(run_dir: Path) -> Args:
     if not isinstance(saved, dict) or set(saved) - names:
         raise UsageError(f"{path} is unreadable (the run's arguments: unknown keys "
                          f"{sorted(set(saved) - names) if isinstance(saved, dict) else saved})")
-    args = replace(Args(), **(saved | {"resume": str(run_dir)}))
+    args = replace(Args(), **(LEGACY | saved | {"resume": str(run_dir)}))
     check_args(args, f"{path}: ")
     return args
 

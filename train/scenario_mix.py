@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.residual import FEATURE_DIM, TEAM_SIZE_REFERENCE
+from baselines.residual import FEATURE_DIM, ResidualPolicy
 from cotransport_env.config import (
     Config,
     ConfigError,
@@ -44,9 +44,7 @@ from cotransport_env.config import (
     load_config,
     parse_yaml,
 )
-from cotransport_env.control.actions import margin_clip
 from cotransport_env.control.distributed import DistributedWrenchController
-from cotransport_env.control.observation import OBS_SLICES
 from cotransport_env.control.policy import thrust_to_action
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -245,15 +243,12 @@ class MixtureVecEnv(_vec_env_base()):
                 for x in v.seed(None if seed is None else seed + int(self.bounds[j]))]
 
 
-def base_residual_vec_env(venv: object, base: object, features: object, scale: float,
-                          f_max: float, team_scaled: bool = False,
-                          margin_clipped: bool = False) -> object:
-    """Wrap a thrust-mode VecEnv (one robot per sub-env, fixed order) into the residual task on
-    ``base`` (``thrusts_and_fallback(obs)``, ``reset(mask)``), observing ``features(obs)``
-    (an ``OwnErrorFeatures``); residual ``scale`` N per rotor at |a| = 1 (times 8 / N with
-    ``team_scaled``, N from the robot's observation; cut to the base thrust's margin with
-    ``margin_clipped``: ``baselines.residual.ResidualPolicy``'s switches), thrusts clipped to
-    [0, f_max]."""
+def base_residual_vec_env(venv: object, policy: ResidualPolicy) -> object:
+    """Wrap a thrust-mode VecEnv (one robot per sub-env, fixed order) into the residual task
+    of ``policy`` (a :class:`~baselines.residual.ResidualPolicy`, whose actor is not used):
+    each robot observes ``policy.features`` of its own observation, and its action is turned
+    into rotor thrusts by ``policy.combine`` on the base's thrusts, exactly as the policy
+    flies in evaluation (its scale, team scale, margin clip and saturation gate)."""
     from gymnasium import spaces
     from stable_baselines3.common.vec_env import VecEnvWrapper
 
@@ -261,29 +256,21 @@ def base_residual_vec_env(venv: object, base: object, features: object, scale: f
         def __init__(self) -> None:
             box = spaces.Box(-np.inf, np.inf, (FEATURE_DIM,), np.float32)
             super().__init__(venv, observation_space=box)
-            self.base, self.features = base, features
-            self._reset_base = getattr(base, "reset", lambda mask=None: None)  # stateless base
-            self._f: np.ndarray | None = None
-            self._scale: np.ndarray | float = scale
+            self.policy, self.features = policy, policy.features
+            self._obs = self._f = self._fallback = None
 
         def _prepare(self, obs: np.ndarray) -> np.ndarray:
-            self._f = self.base.thrusts_and_fallback(obs)[0]
-            if team_scaled:
-                n = np.asarray(obs, float)[..., OBS_SLICES["num_quadrotors"]]
-                self._scale = scale * TEAM_SIZE_REFERENCE / np.maximum(n, 1.0)
+            self._obs = obs
+            self._f, self._fallback = self.policy.base.thrusts_and_fallback(obs)
             return self.features(obs)
 
         def reset(self) -> np.ndarray:
-            self.features.reset()
-            self._reset_base()
+            self.policy.reset()
             return self._prepare(self.venv.reset())
 
         def step_async(self, actions: np.ndarray) -> None:
-            r = self._scale * np.clip(np.asarray(actions, float), -1.0, 1.0)
-            if margin_clipped:
-                r = margin_clip(r, self._f, f_max)
-            f = np.clip(self._f + r, 0.0, f_max)
-            self.venv.step_async(thrust_to_action(f, f_max))
+            f = self.policy.combine(self._obs, self._f, self._fallback, actions)
+            self.venv.step_async(thrust_to_action(f, self.policy.controller.f_max))
 
         def step_wait(self) -> tuple:
             obs, rew, done, infos = self.venv.step_wait()
@@ -297,8 +284,7 @@ def base_residual_vec_env(venv: object, base: object, features: object, scale: f
                 self.features.state = saved
                 for k in ended:
                     infos[k]["terminal_observation"] = x[k]
-            self.features.reset(done)
-            self._reset_base(done)
+            self.policy.reset(done)
             return self._prepare(obs), rew, done, infos
 
     return BaseResidualVecEnv()
