@@ -196,3 +196,33 @@ def test_default_recipe_trains_a_few_hundred_steps_and_resumes(tmp_path):
     cfg = load_config("paper_robust")
     ep = run_episodes(cfg, ResidualPolicy.load(run / "best.npz", cfg), [3], 20)
     assert not ep.terminated.any()
+
+
+def test_team_noise_shares_one_draw_per_team_and_keeps_each_robots_marginal(tmp_path):
+    """--team-noise: after every gSDE draw the robots of one task copy hold the same
+    exploration matrix and robots of different copies do not (a mixture of N = 8 and N = 6
+    teams); each matrix is still one N(0, std^2) draw, so a robot's action keeps its
+    marginal: over many draws the entries' standard deviation is the policy's std."""
+    import torch
+
+    mix = tmp_path / "mix.yaml"
+    mix.write_text("copies:\n  - {base: paper_robust, copies: 2}\n"
+                   "  - {base: paper_robust, overrides: {attachments.num_quadrotors: 6}}\n")
+    args = ppo_options.parse_args(["--mixture", str(mix), "--n-steps", "8", "--batch-size",
+                                   "64", "--team-noise"])
+    base = ppo_run.base_gains(args.base)
+    env = ppo_model.run_env(args, ppo_run.resolve_config(args), 0, base,
+                            ppo_run.run_mixture(args))
+    assert env.num_envs == 22 and env.teams.tolist() == [0] * 8 + [1] * 8 + [2] * 6
+    model = ppo_model.build_model(args, env, tmp_path, base)
+    draws = []
+    for _ in range(200):
+        model.policy.reset_noise(env.num_envs)
+        E = model.policy.action_dist.exploration_matrices
+        for team in (range(8), range(8, 16), range(16, 22)):
+            assert all(torch.equal(E[i], E[team[0]]) for i in team)
+        assert not torch.equal(E[0], E[8]) and not torch.equal(E[8], E[16])
+        draws.append(E[0].detach().numpy().copy())
+    std = model.policy.action_dist.get_std(model.policy.log_std).detach().numpy()
+    ratio = np.std(draws, axis=0) / std
+    assert abs(np.median(ratio) - 1) < 0.05

@@ -136,6 +136,29 @@ def freeze_linear_part(policy: object, hidden: int) -> None:
         m.weight.register_hook(lambda g, mask=mask: g * mask)
 
 
+def share_team_noise(policy: object, teams: np.ndarray) -> None:
+    """gSDE exploration shared by each team: every time SB3 draws the exploration matrices
+    (one per sub-env, i.e. per robot), each robot gets its team's (``teams``: (num_envs,)
+    team index per sub-env, ``CoTransportVecEnv.teams``).  A robot's action noise is then
+    ``latent(x_i) E_team``: the team's robots perturb one shared policy the same way, as
+    ARS's parameter noise does, so the team's payload feels N times one robot's
+    perturbation instead of sqrt(N) times.  Each robot's action keeps its marginal
+    distribution (the log-probabilities PPO uses are unchanged).  Not saved in a zip: a
+    resume calls this again."""
+    import torch
+
+    index = torch.as_tensor(np.asarray(teams, np.int64))
+    draw = policy.reset_noise
+
+    def reset_noise(n_envs: int = 1) -> None:
+        draw(n_envs)
+        if n_envs == len(index):
+            dist = policy.action_dist
+            dist.exploration_matrices = dist.exploration_matrices[index]
+
+    policy.reset_noise = reset_noise
+
+
 def linear_init(args: Args, base: IntegralGains | None) -> np.ndarray | None:
     """The linear residual W (4, 54) of ``--init`` (None for ``none``), which must be a
     bias-free linear policy file on the run's base, features and switches."""
@@ -180,6 +203,8 @@ def build_model(args: Args, env: object, run_dir: Path, base: IntegralGains | No
         if not args.train_linear:
             freeze_linear_part(model.policy, args.hidden)
     freeze_actor_biases(model.policy)
+    if args.team_noise:
+        share_team_noise(model.policy, env.teams)
     model.residual_base = base_record(base, args.features, **switches(args))  # in every zip
     return model
 

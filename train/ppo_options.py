@@ -44,6 +44,8 @@ class Args:
     actor_layers: int = 1  # hidden layers of the actor (0: linear; bias-free either way)
     use_sde: bool = True  # gSDE: exploration noise held for sde_sample_freq steps per robot
     sde_sample_freq: int = 50  # control steps (0.5 s) between noise draws; -1: once per rollout
+    team_noise: bool = False  # one gSDE noise draw per team, shared by its robots
+    # (train.ppo_model.share_team_noise)
     eval_freq: int = 200_000  # robot-steps between validations
     eval_episodes: int = 4  # validation episodes (seeds VALIDATION_SEED + k)
     eval_steps: int | None = None  # control steps per validation episode (default max_steps)
@@ -77,7 +79,7 @@ REWARDS = ("log", "env")
 """The rewards ``--reward`` accepts (``train.ppo_recipe``)."""
 NONE = "none"
 """``--mixture none`` and ``--init none``: no mixture (``--config`` alone), a zero start."""
-LEGACY = {"saturation_gated": False, "train_linear": True}
+LEGACY = {"saturation_gated": False, "train_linear": True, "team_noise": False}
 """What a run whose ``args.json`` predates an option ran with (no saturation gate, every
 weight trained)."""
 RESUME_FLAGS = frozenset({"resume", "total_timesteps", "progress_bar"})
@@ -127,6 +129,8 @@ def check_args(args: Args, source: str = "") -> None:
         raise bad("features", " or ".join(FEATURES))
     if args.reward not in REWARDS:
         raise bad("reward", " or ".join(REWARDS))
+    if args.team_noise and not args.use_sde:
+        raise bad("team_noise", "False without --use-sde (the shared draw is gSDE's)")
     if optional(args.init) is None and not args.train_linear:
         raise bad("train_linear", f"True without --init (there is no linear part: --init "
                   f"{NONE})")

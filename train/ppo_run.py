@@ -31,7 +31,13 @@ from cotransport_env.config import Config, ConfigError, load_config, to_dict
 from cotransport_env.files import atomic_write, save_figure
 from cotransport_env.rollout import Episodes, run_episodes
 from train.common import VALIDATION_SEED, UsageError, parse_overrides, rounding_note, train_seed
-from train.ppo_model import build_model, freeze_actor_biases, freeze_linear_part, run_env
+from train.ppo_model import (
+    build_model,
+    freeze_actor_biases,
+    freeze_linear_part,
+    run_env,
+    share_team_noise,
+)
 from train.ppo_options import (
     LEGACY,
     RESUME_FLAGS,
@@ -260,6 +266,8 @@ def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object,
     freeze_actor_biases(model.policy)
     if optional(saved.init) is not None and not saved.train_linear:
         freeze_linear_part(model.policy, saved.hidden)
+    if saved.team_noise:
+        share_team_noise(model.policy, env.teams)
     repair_curve(run_dir / "curve.csv", model.num_timesteps, state.get("curve_row"))
     keep = {k: getattr(args, k) for k in ("total_timesteps", "progress_bar") if k in given}
     return replace(saved, **keep), cfg, run_dir, model, state, base, mixture

@@ -206,6 +206,17 @@ class MixtureVecEnv(_vec_env_base()):
                 out.append((v, local))
         return out
 
+    @property
+    def teams(self) -> np.ndarray:
+        """(num_envs,) int: the team (task copy) of each sub-env, numbered across the
+        sub-VecEnvs."""
+        out, offset = [], 0
+        for v in self.venvs:
+            t = np.asarray(v.teams)
+            out.append(t + offset)
+            offset += int(t.max()) + 1
+        return np.concatenate(out)
+
     def reset(self) -> np.ndarray:
         return np.concatenate([v.reset() for v in self.venvs])
 

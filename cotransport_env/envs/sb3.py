@@ -96,6 +96,11 @@ class CoTransportVecEnv(VecEnv):
                          spaces.Box(-1.0, 1.0, (4,), np.float32))
         self.metadata["render_fps"] = frames_per_second(self.config)
 
+    @property
+    def teams(self) -> np.ndarray:
+        """(num_envs,) int: the task copy (team) that each sub-env (robot) belongs to."""
+        return np.repeat(np.arange(self.num_copies), self.num_robots)
+
     # ------------------------------------------------------------------ stepping
     def reset(self) -> VecEnvObs:
         """Reset every copy (with the seeds and options set by ``seed``/``set_options``)."""
