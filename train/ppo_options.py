@@ -26,7 +26,7 @@ class Args:
     """Command-line arguments (``--total-timesteps`` etc.)."""
 
     config: str = "paper_robust"  # scenario name in configs/ or a YAML path
-    total_timesteps: int = 1_200_000  # robot-steps in total: one control step of the batch is
+    total_timesteps: int = 3_000_000  # robot-steps in total: one control step of the batch is
     # num_envs x N robot-steps; rounded up to whole rollouts (printed at the start)
     seed: int = 0  # run seed: torch/PPO seed and training env seeds (train.common table)
     run_dir: str | None = None  # output folder (default runs/<config>_s<seed>_<time>)
@@ -44,7 +44,7 @@ class Args:
     actor_layers: int = 1  # hidden layers of the actor (0: linear; bias-free either way)
     use_sde: bool = True  # gSDE: exploration noise held for sde_sample_freq steps per robot
     sde_sample_freq: int = 50  # control steps (0.5 s) between noise draws; -1: once per rollout
-    team_noise: bool = False  # one gSDE noise draw per team, shared by its robots
+    team_noise: bool = True  # one gSDE noise draw per team, shared by its robots
     # (train.ppo_model.share_team_noise)
     eval_freq: int = 200_000  # robot-steps between validations
     eval_episodes: int = 4  # validation episodes (seeds VALIDATION_SEED + k)
