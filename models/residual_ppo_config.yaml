@@ -60,6 +60,7 @@ reference:
   seed: 0
 initial:
   position_error: 0.1
+  position_error_mode: sphere
   attitude_error: 0.0
 env:
   action_mode: residual

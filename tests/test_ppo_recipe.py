@@ -226,3 +226,24 @@ def test_team_noise_shares_one_draw_per_team_and_keeps_each_robots_marginal(tmp_
     std = model.policy.action_dist.get_std(model.policy.log_std).detach().numpy()
     ratio = np.std(draws, axis=0) / std
     assert abs(np.median(ratio) - 1) < 0.05
+
+
+def test_a_checkpoint_replaces_the_start_only_beyond_the_noise():
+    """beats_start by hand: per episode the score is -(log(w / w0) + log(s / s0)) / 2; equal
+    episodes do not beat the start, 10 % lower RMS on every episode does (score log(1/0.9)
+    each, zero spread), and a mean gain carried by half the episodes against losses on the
+    other half does not (its t interval straddles zero)."""
+    rng = np.random.default_rng(0)
+    start = [{"rms_pos": rng.uniform(0.02, 0.05, 6), "ss_rms_pos": rng.uniform(0.002, 0.005, 6)}
+             for _ in range(3)]
+
+    def scaled(f):
+        return [{k: m[k] * f for k in m} for m in start]
+
+    assert not ppo_recipe.beats_start(scaled(1.0), start)
+    assert ppo_recipe.beats_start(scaled(0.9), start)
+    mixed = scaled(np.array([0.7, 1.15] * 3))  # mean score +0.11, but half the episodes lose
+    r = -np.log([0.7, 1.15] * 9)
+    assert r.mean() > 0
+    assert not ppo_recipe.beats_start(mixed, start)
+    assert not ppo_recipe.beats_start(scaled(1.05), start)

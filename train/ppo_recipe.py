@@ -1,9 +1,10 @@
-"""The pieces of ``train/ppo_residual.py``'s default recipe: PPO on top of the ARS residual.
+"""The pieces of ``train/ppo_residual.py``'s default recipe: PPO on top of the shipped residual.
 
-The shipped ARS residual (``models/residual.npz``: a linear map ``a = W x`` of the robot's own
-features, team-scaled and margin-clipped on the tuned integral base) already wins both suites;
-PPO at 100 Hz with ``gamma = 0.99`` alone did not (``models/README.md``).  Here PPO starts from
-it and learns a nonlinear correction:
+The shipped residual (``models/residual_stress.npz``: a linear map ``a = W x`` of the robot's
+own equilibrium features, trained by ARS, on the tuned integral base with ``kip_z`` and the
+saturation switches) wins all three suites; PPO at 100 Hz from zero did not
+(``models/README.md``).  Here PPO starts from it (or from any bias-free linear policy file,
+``--init``) and learns a nonlinear correction:
 
     a(x) = W x + V relu(U x)            (W: 4 x 54 from ARS; U: H x 54; V: 4 x H, V = 0 at start)
 
@@ -12,7 +13,9 @@ SB3's ``MlpPolicy`` hold it unchanged: since ``x = relu(x) - relu(-x)``, the hid
 ``[U; I; -I] x`` (H + 108 units) and the output layer ``[V, W, -W]``; further hidden layers
 pass the 108 identity units through (``relu`` of a non-negative value is itself).  At the
 start the actor's action equals the ARS residual's exactly (:func:`init_from_linear`), and PPO
-trains every weight, the ARS part included.
+trains every weight, the ARS part included (``--no-train-linear``: the correction alone,
+``train.ppo_model.freeze_linear_part``).  Exploration is gSDE with one draw per team
+(``train.ppo_model.share_team_noise``).
 
 Reward (:class:`LogErrorReward`): ``-log(1 + (|e_p| / E0)^2)`` per step, from the true payload
 error (the env's reward with every weight but the position one at zero is ``-|e_p|``).  It
@@ -24,7 +27,9 @@ makes the steady state worth a tenth of the transient.  A termination costs
 Validation (:func:`relative_validation`): ARS's score ``-(log(rms / rms_base) + log(ss /
 ss_base)) / 2`` per episode against the base alone on the same seeds, loss-averse, averaged
 over the mixture's validation cells, so that ``best.zip`` is chosen by the metric of the
-verdict and not by the error in metres (which the large errors of wind cells dominate).
+verdict and not by the error in metres (which the large errors of wind cells dominate).  A
+later checkpoint replaces the start as ``best.zip`` only if it also beats the start on the same
+episodes beyond their noise (:func:`beats_start`).
 """
 
 from __future__ import annotations
@@ -129,6 +134,25 @@ def relative_validation(whole: np.ndarray, steady: np.ndarray, whole_base: np.nd
 
     return float(np.mean(relative_score(whole, steady, whole_base, steady_base,
                                         loss_aversion)))
+
+
+def beats_start(runs: list[dict], start: list[dict], confidence: float = 0.95) -> bool:
+    """Whether a candidate is better than the run's starting policy on the same validation
+    episodes, beyond their noise: per episode (every cell's, pooled) ARS's score of the
+    candidate's whole-episode and last-half RMS against the start's
+    (``train.ars_run.relative_score``, no loss aversion), and the lower end of its
+    ``confidence`` t interval above zero.  ``runs``, ``start``: per cell, the
+    ``Episodes.metrics()`` (or their ``rms_pos`` and ``ss_rms_pos`` lists).  Without it a
+    run's ``best.zip`` is whichever update the validation noise favoured most."""
+    from cotransport_env.metrics import t_interval
+    from train.ars_run import relative_score
+
+    r = np.concatenate([relative_score(np.asarray(m["rms_pos"], float),
+                                       np.asarray(m["ss_rms_pos"], float),
+                                       np.asarray(s["rms_pos"], float),
+                                       np.asarray(s["ss_rms_pos"], float))
+                        for m, s in zip(runs, start, strict=True)])
+    return len(r) > 1 and t_interval(r, confidence)[1] > 0.0
 
 
 if __name__ == "__main__":

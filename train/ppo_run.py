@@ -48,7 +48,7 @@ from train.ppo_options import (
     optional,
     switches,
 )
-from train.ppo_recipe import relative_validation
+from train.ppo_recipe import beats_start, relative_validation
 from train.run_folder import (
     CURVE_HEADER,
     StopRequest,
@@ -100,9 +100,10 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
     ``train.scalars`` in ``tb/``); ``best.zip`` if the score improved (with ``--base
     controller`` and no cells: the whole-episode RMS, as before; with ``--reward log``: minus
     ARS's relative score against the base on the same episodes,
-    ``train.ppo_recipe.relative_validation``; else the mean of whole-episode and last-half
-    RMS), then the ``last`` checkpoint, and only then the row of ``curve.csv`` (so a kill
-    cannot repeat it); the scores are also kept in ``state.json`` (``scores``)."""
+    ``train.ppo_recipe.relative_validation``, and then only a checkpoint that beats the
+    run's start beyond the noise, ``ppo_recipe.beats_start``; else the mean of whole-episode
+    and last-half RMS), then the ``last`` checkpoint, and only then the row of ``curve.csv``
+    (so a kill cannot repeat it); the scores are also kept in ``state.json`` (``scores``)."""
     every = args.eval_freq if every is None else every
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -124,6 +125,20 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
                 m["rms_pos"], m["ss_rms_pos"], b["rms_pos"], b["ss_rms_pos"])
                 for m, b in zip(runs, base_runs, strict=True)])), flown
         return float(whole), float(steady if by_steady else whole), flown
+
+    def better(score: float, flown: list[Episodes]) -> bool:
+        """A new best: a lower score and, with the relative score, better than the run's
+        first validation (its start, kept in ``state.json``) beyond the episodes' noise."""
+        if not score < state.get("best_rms", np.inf):
+            return False
+        runs = [{k: [float(v) for v in ep.metrics()[k]] for k in ("rms_pos", "ss_rms_pos")}
+                for ep in flown]
+        if not relative:
+            return True
+        if "start_runs" not in state:
+            state["start_runs"] = runs
+            return True
+        return beats_start(runs, state["start_runs"])
 
     base_flown = episodes(lambda c: ResidualPolicy(lambda x: np.zeros((len(x), 4)), c,
                                                    **options))
@@ -152,7 +167,7 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
             row = f"{self.num_timesteps},{wall():.1f},{rms:.6f},{reference:.6f}"
             state.update(last_eval=self.num_timesteps, curve_row=row, wall_s=wall(),
                          scores=state.get("scores", []) + [[self.num_timesteps, score]])
-            if score < state.get("best_rms", np.inf):
+            if better(score, flown):
                 state["best_rms"] = score
                 atomic_write(run_dir / "best.zip", self.model.save)
                 policy_file = policy_file_bytes(actor_of_policy(self.model.policy),
