@@ -15,9 +15,6 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_MODEL = ROOT / "models" / "residual_stress.npz"
 """The shipped learned policy (``models/README.md``): what ``--model`` and the ``residual``
 row fly."""
-ARS_MODEL = ROOT / "models" / "residual.npz"
-"""The ARS residual on the robots' own error features (``train/ppo_residual.py`` starts
-from it)."""
 BASELINES = ("controller", "integral", "integral_tuned")
 REFERENCES = ("centralised", "centralised_pd")  # the upper row (module docstring)
 POLICIES = BASELINES + ("residual",) + REFERENCES
