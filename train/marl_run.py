@@ -60,7 +60,6 @@ from train.marl_common import (
     ppo_update,
 )
 from train.marl_options import RESUME_FLAGS, Args, check_args
-from train.ppo_run import validation_score
 from train.run_folder import (
     CURVE_HEADER,
     StopRequest,
@@ -73,7 +72,7 @@ from train.run_folder import (
     repair_curve,
     stop_on_signals,
 )
-from train.scalars import ScalarLog, validation_scalars
+from train.scalars import ScalarLog, validation_scalars, validation_score
 
 
 class TeamBatch:

@@ -63,7 +63,7 @@ from train.run_folder import (
     save_checkpoint,
     stop_on_signals,
 )
-from train.scalars import ScalarLog, validation_scalars
+from train.scalars import ScalarLog, validation_scalars, validation_score
 from train.scenario_mix import Mixture, load_mixture, parse_mixture
 from train.tune_integral import TUNED_PATH, load_gains
 
@@ -81,14 +81,6 @@ def base_gains(name: str) -> IntegralGains | None:
         return None
     gains = load_gains(TUNED_PATH)
     return replace(gains, kip_z=STRESS_KIP_Z) if name == "integral_stress" else gains
-
-
-def validation_score(ep: Episodes) -> tuple[float, float]:
-    """Mean whole-episode RMS and mean score ``(whole + last-half RMS) / 2`` of |e_p| (m), a
-    terminated episode counted at the tube radius after its end (``Episodes.metrics``)."""
-    m = ep.metrics()
-    whole, steady = m["rms_pos"], m["ss_rms_pos"]
-    return float(np.mean(whole)), float(np.mean((whole + steady) / 2))
 
 
 def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,

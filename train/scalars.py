@@ -26,6 +26,14 @@ TAGS = ("validation/rms_whole_m", "validation/rms_steady_m", "validation/success
         "validation/return")
 
 
+def validation_score(ep: Episodes) -> tuple[float, float]:
+    """Mean whole-episode RMS and mean score ``(whole + last-half RMS) / 2`` of |e_p| (m), a
+    terminated episode counted at the tube radius after its end (``Episodes.metrics``)."""
+    m = ep.metrics()
+    whole, steady = m["rms_pos"], m["ss_rms_pos"]
+    return float(np.mean(whole)), float(np.mean((whole + steady) / 2))
+
+
 def validation_scalars(episodes: Sequence[Episodes], rows: slice = slice(None)) -> dict:
     """``{tag: value}`` of :data:`TAGS` over the episodes ``rows`` of each of ``episodes``
     (one :class:`Episodes` per validation cell)."""
