@@ -6,6 +6,7 @@ plus a ReLU correction, ``train.ppo_recipe``).  The run around them: ``train.ppo
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -191,11 +192,14 @@ def build_model(args: Args, env: object, run_dir: Path, base: IntegralGains | No
     kwargs = dict(net_arch=dict(pi=[width] * args.actor_layers, vf=[args.hidden] * 2),
                   activation_fn=torch.nn.Tanh if linear is None else torch.nn.ReLU,
                   log_std_init=args.log_std_init, ortho_init=True)
-    model = PPO("MlpPolicy", env, n_steps=args.n_steps, batch_size=args.batch_size,
-                n_epochs=args.n_epochs, learning_rate=args.learning_rate, gamma=args.gamma,
-                gae_lambda=args.gae_lambda, seed=args.seed, device="cpu", verbose=0,
-                use_sde=args.use_sde, sde_sample_freq=args.sde_sample_freq,
-                policy_kwargs=kwargs, tensorboard_log=str(run_dir / "tb"))
+    with warnings.catch_warnings():  # a mixture's rollout is rarely a multiple of the batch:
+        # the run prints its minibatches in one line instead (train.ppo_run.train)
+        warnings.filterwarnings("ignore", message="You have specified a mini-batch size")
+        model = PPO("MlpPolicy", env, n_steps=args.n_steps, batch_size=args.batch_size,
+                    n_epochs=args.n_epochs, learning_rate=args.learning_rate, gamma=args.gamma,
+                    gae_lambda=args.gae_lambda, seed=args.seed, device="cpu", verbose=0,
+                    use_sde=args.use_sde, sde_sample_freq=args.sde_sample_freq,
+                    policy_kwargs=kwargs, tensorboard_log=str(run_dir / "tb"))
     with torch.no_grad():
         model.policy.action_net.weight.zero_()
     if linear is not None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import asdict, fields, replace
 from pathlib import Path
@@ -266,8 +267,10 @@ def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object,
     env = run_env(saved, cfg, train_seed(saved.seed) + 1000 * state["resumes"], base, mixture)
     restore_normaliser(run_dir / "vecnormalize.npz", env)
     try:
-        model = load_ppo(ModelBytes.read(last), env=env, device="cpu",
-                         tensorboard_log=str(run_dir / "tb"))
+        with warnings.catch_warnings():  # the minibatch line is printed (train)
+            warnings.filterwarnings("ignore", message="You have specified a mini-batch size")
+            model = load_ppo(ModelBytes.read(last), env=env, device="cpu",
+                             tensorboard_log=str(run_dir / "tb"))
     except ModelFileError as err:
         raise UsageError(f"{last} is unreadable (the last checkpoint: {err}){hint}") from None
     freeze_actor_biases(model.policy)
@@ -394,6 +397,10 @@ def train(args: Args, given: set[str]) -> Path:
         remaining = -(-(args.total_timesteps - model.num_timesteps) // rollout) * rollout
         print(rounding_note(args.total_timesteps, model.num_timesteps, args.n_steps,
                             model.get_env().num_envs), flush=True)
+        batches, rest = divmod(rollout, args.batch_size)
+        if rest:
+            print(f"--batch-size {args.batch_size}: {batches} minibatches of {args.batch_size} "
+                  f"and one of {rest} robot-steps per epoch of each rollout", flush=True)
         every = min(args.eval_freq, max(rollout, remaining // 10))
         status = None
         try:
