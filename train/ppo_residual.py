@@ -21,29 +21,32 @@ first ``--critic-warmup`` robot-steps only the critic learns; ``--no-train-linea
 linear part fixed and trains the correction alone.  ``gamma = 0.999`` (a 10 s
 horizon at 100 Hz, the integral base's slow mode) with GAE; the reward is
 ``-log(1 + (|e_p| / 2 mm)^2)`` per step (``--reward log``), which weighs a relative gain in
-the steady state as much as one in the transient; ``best.zip`` is chosen by ARS's relative
-score against the base on the validation cells.  With ``--init none`` the actor starts at
-zero (tanh layers), as the earlier recipes did.
+the steady state as much as one in the transient; exploration is gSDE with one noise draw per
+team, shared by its robots (``--team-noise``); ``best.zip`` is chosen by ARS's relative score
+against the base on the validation cells, and replaces the start only where it beats the start
+on the same episodes beyond their noise (``ppo_recipe.beats_start``).  The outcome of the
+default run, and what else was tried: ``models/README.md`` (``residual_ppo.zip``: no update
+beat the start).
 
-``--base integral_tuned`` adds the residual to the tuned integral controller
-(``configs/baselines/integral_tuned.yaml``) instead of the plain controller; ``--mixture NAME``
-trains across the scenario distribution of ``configs/train/NAME.yaml`` (team sizes, radii,
-masses, references, wind; ``train/scenario_mix.py``) instead of ``--config`` alone, which then
-is only the first validation cell; ``--features gated`` gates the features by the robot's
-low-passed own position error (``baselines.residual.GatedErrorFeatures``).  Any of the three
-runs the base controller in Python on thrust-mode copies
-(``train.scenario_mix.base_residual_vec_env``); the saved models record their base, features
-and switches (``baselines.residual.base_record``) so that ``ResidualPolicy.load`` rebuilds
-them.  Run folders then also hold ``base.json`` (and ``mixture.yaml``), which ``--resume``
-reads.
+Other recipes: ``--init none`` starts the actor at zero (tanh layers, by default linear:
+``--actor-layers``), as the earlier recipes did; ``--base controller`` adds the residual to the
+plain controller, ``--base integral_tuned`` to the tuned integral controller
+(``configs/baselines/integral_tuned.yaml``) without ``kip_z`` and the schedule;
+``--mixture NAME`` trains across the scenario distribution of ``configs/train/NAME.yaml`` (team
+sizes, radii, masses, references, wind; ``train/scenario_mix.py``), ``--mixture none`` on
+``--config`` alone; ``--features own`` or ``gated`` (``baselines.residual.FEATURE_KINDS``).
+With the plain controller, no mixture, own features, no switch and ``--reward env`` the env is
+the compiled residual mode (``action_mode="residual"``); otherwise the base runs in Python on
+thrust-mode copies (``train.scenario_mix.base_residual_vec_env``).  The saved models record
+their base, features and switches (``baselines.residual.base_record``) so that
+``ResidualPolicy.load`` rebuilds them; run folders also hold ``base.json`` (and
+``mixture.yaml``), which ``--resume`` reads.
 
 Every robot of every environment copy is one SB3 sub-env (``make_sb3_vec_env``, parameter
-sharing); the env runs in ``action_mode="residual"``; each robot's features come from its own
-observation stream (``baselines.residual.OwnErrorFeatures``).  The actor (by default linear in
-the features; ``--actor-layers`` adds tanh layers) has no biases and a zero-initialised output
-layer, so training starts exactly from the controller and the residual vanishes with the
-robot's errors; it is bounded by ``env.residual_scale``.  Exploration is gSDE (noise held for
-``--sde-sample-freq`` steps per robot): white noise at 100 Hz barely moves the payload.
+sharing), and each robot's features come from its own observation stream.  The actor has no
+biases, so the residual vanishes with the robot's features; it is bounded by
+``env.residual_scale``.  gSDE holds its noise for ``--sde-sample-freq`` steps: white noise at
+100 Hz barely moves the payload.
 
 Run folder (``--run-dir``, default ``runs/<config>_s<seed>_<YYYYmmdd-HHMMSS>``):
 ``args.json``, ``config.yaml`` (the full resolved config), ``tb/`` (TensorBoard: the validation
