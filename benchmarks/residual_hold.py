@@ -58,7 +58,9 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--model", default=str(DEFAULT_MODEL))
     args = p.parse_args(argv)
     seeds = [SEED + k for k in range(args.episodes)]
-    out: dict = {"model": args.model, "seeds": [seeds[0], seeds[-1]], "cells": {}}
+    model = Path(args.model).resolve()
+    shown = str(model.relative_to(ROOT)) if model.is_relative_to(ROOT) else str(model)
+    out: dict = {"model": shown, "seeds": [seeds[0], seeds[-1]], "cells": {}}
     for name, over in CELLS.items():
         cfg = load_config("hard") if over is None else load_config("paper_robust", **over)
         runs = {}
