@@ -272,3 +272,18 @@ def test_mixture_run_on_the_integral_resumes_with_its_base_and_mixture(tmp_path)
 
     state = json.loads((run / "state.json").read_text())
     assert state["resumes"] == 1 and state["num_timesteps"] >= 1400
+
+
+def test_a_layout_warning_names_its_mixture_entry():
+    """The load-time warning of a layout without centro-symmetric pairs says which copies
+    entry of the mixture it is about (the default PPO run's N = 7 entry printed it unnamed)."""
+    mix = parse_mixture("""
+name: two_teams
+copies:
+  - {base: paper_robust}
+  - {base: paper_robust, overrides: {attachments.num_quadrotors: 7, attachments.radius: 0.45}}
+""")
+    with pytest.warns(UserWarning, match=r"mixture 'two_teams', copies entry 2 \(N = 7, "
+                                         r"radius 0.45 m\): attachment layout is not centro"):
+        venv = make_mixture_vec_env(mix, 0)
+    assert venv.num_envs == 15

@@ -29,6 +29,7 @@ every robot; :func:`load_mixture` checks it.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -181,8 +182,15 @@ def make_mixture_vec_env(mixture: Mixture, seed: int) -> object:
     from cotransport_env.envs.sb3 import make_sb3_vec_env
 
     venvs, offset = [], 0
-    for cfg, m in zip(mixture.configs, mixture.copies, strict=True):
-        venvs.append(make_sb3_vec_env(m, cfg, seed=seed + offset))
+    for j, (cfg, m) in enumerate(zip(mixture.configs, mixture.copies, strict=True)):
+        with warnings.catch_warnings(record=True) as caught:  # a layout warning names its entry
+            warnings.simplefilter("always")
+            venvs.append(make_sb3_vec_env(m, cfg, seed=seed + offset))
+        for w in caught:
+            att = cfg.attachments
+            warnings.warn(f"mixture {mixture.name!r}, copies entry {j + 1} (N = "
+                          f"{att.num_quadrotors}, radius {att.radius} m): {w.message}",
+                          w.category, stacklevel=2)
         offset += m * cfg.attachments.num_quadrotors
     return MixtureVecEnv(venvs)
 
