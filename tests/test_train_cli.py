@@ -14,8 +14,8 @@ from train.common import dataclass_parser  # noqa: E402
 def test_help_shows_every_flag_with_its_description_and_default():
     text = dataclass_parser(ppo_options.Args, "x").format_help()
     flat = " ".join(text.split())
-    assert "--num-envs NUM_ENVS environment copies (x N robots = SB3 sub-envs) (default: 16)" \
-        in flat
+    assert "--num-envs NUM_ENVS environment copies (x N robots = SB3 sub-envs) of --config; " \
+        "with a --mixture its copies instead (then unused) (default: 16)" in flat
     assert "--use-sde, --no-use-sde gSDE: exploration noise held" in flat
     assert "(default: True)" in flat and "(default: 200000)" in flat
     assert "output folder (default runs/<config>_s<seed>_<time>)" in flat

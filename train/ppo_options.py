@@ -31,7 +31,8 @@ class Args:
     seed: int = 0  # run seed: torch/PPO seed and training env seeds (train.common table)
     run_dir: str | None = None  # output folder (default runs/<config>_s<seed>_<time>)
     resume: str | None = None  # a run folder to continue
-    num_envs: int = 16  # environment copies (x N robots = SB3 sub-envs)
+    num_envs: int = 16  # environment copies (x N robots = SB3 sub-envs) of --config; with a
+    # --mixture its copies instead (then unused)
     override: list[str] = field(default_factory=list)  # config overrides key=value
     n_steps: int = 128  # rollout length per sub-env
     batch_size: int = 8192  # minibatch size of the PPO updates (robot-steps)
