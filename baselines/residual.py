@@ -315,18 +315,23 @@ class ResidualPolicy:
         if self.base is not self.controller:
             self.base.reset(mask)
 
-    def actions(self, obs: np.ndarray) -> np.ndarray:
-        """The actor's raw actions (..., 4) on each row's features (advances the
-        integrators)."""
-        x = self.features(obs)
-        a = np.asarray(self.actor(x.reshape(-1, FEATURE_DIM)), float)
-        return a.reshape(x.shape[:-1] + (4,))
+    def base_and_features(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One step of the base and then of the features (in that order: the equilibrium
+        features read the errors the base computed on this step): the base's thrusts
+        (..., 4) N, its fallback flags (...) and the features (..., FEATURE_DIM)."""
+        f_base, fallback = self.base.thrusts_and_fallback(obs)
+        return f_base, fallback, self.features(obs)
+
+    def actions(self, x: np.ndarray) -> np.ndarray:
+        """The actor's raw actions (..., 4) on features ``x`` (..., FEATURE_DIM)."""
+        a = np.asarray(self.actor(np.reshape(x, (-1, FEATURE_DIM))), float)
+        return a.reshape(np.shape(x)[:-1] + (4,))
 
     def residual(self, obs: np.ndarray, actions: np.ndarray | None = None) -> np.ndarray:
         """Residual thrusts (..., 4) in N: ``residual_scale`` (times 8 / N with
-        ``team_scaled``) times the clipped ``actions`` (default: :meth:`actions` of ``obs``,
-        which advances the integrators)."""
-        a = self.actions(obs) if actions is None else np.asarray(actions, float)
+        ``team_scaled``) times the clipped ``actions`` (default: the actor's on the features
+        of ``obs``, which advances the integrators)."""
+        a = self.actions(self.features(obs)) if actions is None else np.asarray(actions, float)
         scale = self.scale
         if self.team_scaled:
             n = np.asarray(obs, float)[..., OBS_SLICES["num_quadrotors"]]
@@ -350,8 +355,8 @@ class ResidualPolicy:
 
     def thrusts_and_fallback(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Rotor thrusts (..., 4) in N and the controller's allocation-fallback flags (...)."""
-        f_base, fallback = self.base.thrusts_and_fallback(obs)
-        return self.combine(obs, f_base, fallback, self.actions(obs)), fallback
+        f_base, fallback, x = self.base_and_features(obs)
+        return self.combine(obs, f_base, fallback, self.actions(x)), fallback
 
     def act(self, obs: np.ndarray | AgentObs) -> np.ndarray | dict[str, np.ndarray]:
         """Thrust-mode actions (..., 4) in [-1, 1] for observations (..., OBS_DIM), or

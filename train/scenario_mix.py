@@ -280,8 +280,8 @@ def base_residual_vec_env(venv: object, policy: ResidualPolicy) -> object:
 
         def _prepare(self, obs: np.ndarray) -> np.ndarray:
             self._obs = obs
-            self._f, self._fallback = self.policy.base.thrusts_and_fallback(obs)
-            return self.features(obs)
+            self._f, self._fallback, x = self.policy.base_and_features(obs)
+            return x
 
         def reset(self) -> np.ndarray:
             self.policy.reset()
