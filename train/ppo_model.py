@@ -7,6 +7,8 @@ plus a ReLU correction, ``train.ppo_recipe``).  The run around them: ``train.ppo
 from __future__ import annotations
 
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
@@ -160,6 +162,28 @@ def share_team_noise(policy: object, teams: np.ndarray) -> None:
     policy.reset_noise = reset_noise
 
 
+def apply_run_hooks(model: object, args: Args, env: object) -> None:
+    """What a zip does not hold, applied to a fresh model and again to a resumed one: the
+    actor's biases frozen at zero, the linear part frozen with ``--no-train-linear``
+    (:func:`freeze_linear_part`) and the team noise of ``--team-noise``
+    (:func:`share_team_noise`, over ``env.teams``)."""
+    freeze_actor_biases(model.policy)
+    if optional(args.init) is not None and not args.train_linear:
+        freeze_linear_part(model.policy, args.hidden)
+    if args.team_noise:
+        share_team_noise(model.policy, env.teams)
+
+
+@contextmanager
+def minibatch_warning_off() -> Iterator[None]:
+    """SB3's multi-line warning that a rollout is not a multiple of ``--batch-size`` (a
+    mixture's rarely is) silenced while a PPO is built or loaded: ``train.ppo_run.train``
+    prints the minibatches in one line instead."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="You have specified a mini-batch size")
+        yield
+
+
 def linear_init(args: Args, base: IntegralGains | None) -> np.ndarray | None:
     """The linear residual W (4, 54) of ``--init`` (None for ``none``), which must be a
     bias-free linear policy file on the run's base, features and switches."""
@@ -192,9 +216,7 @@ def build_model(args: Args, env: object, run_dir: Path, base: IntegralGains | No
     kwargs = dict(net_arch=dict(pi=[width] * args.actor_layers, vf=[args.hidden] * 2),
                   activation_fn=torch.nn.Tanh if linear is None else torch.nn.ReLU,
                   log_std_init=args.log_std_init, ortho_init=True)
-    with warnings.catch_warnings():  # a mixture's rollout is rarely a multiple of the batch:
-        # the run prints its minibatches in one line instead (train.ppo_run.train)
-        warnings.filterwarnings("ignore", message="You have specified a mini-batch size")
+    with minibatch_warning_off():
         model = PPO("MlpPolicy", env, n_steps=args.n_steps, batch_size=args.batch_size,
                     n_epochs=args.n_epochs, learning_rate=args.learning_rate, gamma=args.gamma,
                     gae_lambda=args.gae_lambda, seed=args.seed, device="cpu", verbose=0,
@@ -204,11 +226,7 @@ def build_model(args: Args, env: object, run_dir: Path, base: IntegralGains | No
         model.policy.action_net.weight.zero_()
     if linear is not None:
         init_from_linear(model.policy, linear, args.hidden, args.actor_layers, args.seed)
-        if not args.train_linear:
-            freeze_linear_part(model.policy, args.hidden)
-    freeze_actor_biases(model.policy)
-    if args.team_noise:
-        share_team_noise(model.policy, env.teams)
+    apply_run_hooks(model, args, env)
     model.residual_base = base_record(base, args.features, **switches(args))  # in every zip
     return model
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import sys
 import time
-import warnings
 from collections.abc import Callable
 from dataclasses import asdict, fields, replace
 from pathlib import Path
@@ -32,13 +31,7 @@ from cotransport_env.config import Config, ConfigError, load_config, to_dict
 from cotransport_env.files import atomic_write, save_figure
 from cotransport_env.rollout import Episodes, run_episodes
 from train.common import VALIDATION_SEED, UsageError, parse_overrides, rounding_note, train_seed
-from train.ppo_model import (
-    build_model,
-    freeze_actor_biases,
-    freeze_linear_part,
-    run_env,
-    share_team_noise,
-)
+from train.ppo_model import apply_run_hooks, build_model, minibatch_warning_off, run_env
 from train.ppo_options import (
     LEGACY,
     RESUME_FLAGS,
@@ -124,10 +117,10 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
         first validation (its start, kept in ``state.json``) beyond the episodes' noise."""
         if not score < state.get("best_rms", np.inf):
             return False
-        runs = [{k: [float(v) for v in ep.metrics()[k]] for k in ("rms_pos", "ss_rms_pos")}
-                for ep in flown]
         if not relative:
             return True
+        runs = [{k: [float(v) for v in ep.metrics()[k]] for k in ("rms_pos", "ss_rms_pos")}
+                for ep in flown]
         if "start_runs" not in state:
             state["start_runs"] = runs
             return True
@@ -267,17 +260,12 @@ def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object,
     env = run_env(saved, cfg, train_seed(saved.seed) + 1000 * state["resumes"], base, mixture)
     restore_normaliser(run_dir / "vecnormalize.npz", env)
     try:
-        with warnings.catch_warnings():  # the minibatch line is printed (train)
-            warnings.filterwarnings("ignore", message="You have specified a mini-batch size")
+        with minibatch_warning_off():
             model = load_ppo(ModelBytes.read(last), env=env, device="cpu",
                              tensorboard_log=str(run_dir / "tb"))
     except ModelFileError as err:
         raise UsageError(f"{last} is unreadable (the last checkpoint: {err}){hint}") from None
-    freeze_actor_biases(model.policy)
-    if optional(saved.init) is not None and not saved.train_linear:
-        freeze_linear_part(model.policy, saved.hidden)
-    if saved.team_noise:
-        share_team_noise(model.policy, env.teams)
+    apply_run_hooks(model, saved, env)
     repair_curve(run_dir / "curve.csv", model.num_timesteps, state.get("curve_row"))
     keep = {k: getattr(args, k) for k in ("total_timesteps", "progress_bar") if k in given}
     return replace(saved, **keep), cfg, run_dir, model, state, base, mixture
