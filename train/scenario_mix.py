@@ -47,6 +47,7 @@ from cotransport_env.config import (
 )
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.control.policy import thrust_to_action
+from cotransport_env.envs.checks import LayoutWarning
 
 ROOT = Path(__file__).resolve().parents[1]
 MIXTURE_DIR = ROOT / "configs" / "train"
@@ -184,13 +185,14 @@ def make_mixture_vec_env(mixture: Mixture, seed: int) -> object:
     venvs, offset = [], 0
     for j, (cfg, m) in enumerate(zip(mixture.configs, mixture.copies, strict=True)):
         with warnings.catch_warnings(record=True) as caught:  # a layout warning names its entry
-            warnings.simplefilter("always")
+            warnings.simplefilter("always", LayoutWarning)
             venvs.append(make_sb3_vec_env(m, cfg, seed=seed + offset))
         for w in caught:
             att = cfg.attachments
-            warnings.warn(f"mixture {mixture.name!r}, copies entry {j + 1} (N = "
-                          f"{att.num_quadrotors}, radius {att.radius} m): {w.message}",
-                          w.category, stacklevel=2)
+            named = f"mixture {mixture.name!r}, copies entry {j + 1} (N = " \
+                f"{att.num_quadrotors}, radius {att.radius} m): " \
+                if issubclass(w.category, LayoutWarning) else ""
+            warnings.warn(f"{named}{w.message}", w.category, stacklevel=2)
         offset += m * cfg.attachments.num_quadrotors
     return MixtureVecEnv(venvs)
 

@@ -85,6 +85,11 @@ LAYOUT_DRAWS = 64
 """Layouts drawn (generator seed 0) to state the torque imbalance of a per-episode layout."""
 
 
+class LayoutWarning(UserWarning):
+    """:func:`check_layout`'s warning: the paper's controller cannot fly the layout as
+    designed (its own category, so that a caller can name the scenario it is about)."""
+
+
 def check_layout(cfg: Config) -> None:
     """Warn where the paper's controller cannot fly the layout as designed (Assumption 1: every
     robot has a centro-symmetric partner), naming the static torque imbalance that its
@@ -107,7 +112,7 @@ def check_layout(cfg: Config) -> None:
             "centro-symmetric, so Assumption 1 fails and the paper's controller loses "
             "Proposition 1's exactness; the static torque imbalance its allocation leaves at "
             f"hover, over {LAYOUT_DRAWS} draws: median {np.median(tau):.3f} N m, largest "
-            f"{tau.max():.3f} N m", UserWarning, stacklevel=3)
+            f"{tau.max():.3f} N m", LayoutWarning, stacklevel=3)
         return
     d, alpha = nominal_attachments(cfg)
     sym = centro_symmetry(d, alpha, tol=1e-6)
@@ -118,7 +123,7 @@ def check_layout(cfg: Config) -> None:
             "opposite partner): Assumption 1 does not hold and the paper's controller loses "
             "Proposition 1's exactness; its allocation leaves a static torque imbalance of "
             f"{np.linalg.norm(tau):.3f} N m at hover (tau_x, tau_y = {tau[0]:.3f}, "
-            f"{tau[1]:.3f} N m, body frame)", UserWarning, stacklevel=3)
+            f"{tau[1]:.3f} N m, body frame)", LayoutWarning, stacklevel=3)
 
 
 def _fleet(cfg: Config, d: np.ndarray, alpha: np.ndarray) -> Robot:
