@@ -50,7 +50,7 @@ import numpy as np
 from cotransport_env.files import atomic_write
 
 FORMAT = "cotransport_env.residual_policy.v1"
-FEATURE_DIM, ACTION_DIM = 54, 4  # baselines.residual.FEATURE_DIM; rotor residuals per robot
+FEATURE_DIM, ACTION_DIM = 54, 4  # features per robot (baselines.features); rotor residuals
 ACTIVATIONS = ("tanh", "relu")
 TORCH_ACTIVATIONS = {"<class 'torch.nn.modules.activation.Tanh'>": "tanh",
                      "<class 'torch.nn.modules.activation.ReLU'>": "relu"}

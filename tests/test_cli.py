@@ -78,7 +78,7 @@ def command_parser(name: str, monkeypatch: pytest.MonkeyPatch) -> argparse.Argum
 
 
 def _choices() -> dict:
-    from baselines.residual import FEATURE_KINDS
+    from baselines.features import FEATURE_KINDS
     from train import ppo_options, rllib_options
     from train.marl_common import MODES
 

@@ -100,7 +100,7 @@ def test_own_and_gated_features_match_their_documented_definitions():
     ``se3_wrench``), stacked ``[x, x p_x, x p_y]`` with ``(p_x, p_y) = d (cos a, sin a) / 0.5``;
     the gated ones times ``r^2 / (1 + r^2)``, ``r = |p_f| / 0.02 m`` of the first-order filtered
     ``e_p`` (``p_f = e_p (1 - (1 - dt / 0.5)^n)`` for a constant error from zero)."""
-    from baselines.residual import GatedErrorFeatures, OwnErrorFeatures
+    from baselines.features import GatedErrorFeatures, OwnErrorFeatures
     from cotransport_env.control.distributed import DistributedWrenchController
     from cotransport_env.control.observation import split_observation
     from cotransport_env.control.se3 import se3_wrench

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from baselines import DistributedWrenchController, Policy
-from baselines.residual import FEATURE_DIM, OwnErrorFeatures, ResidualPolicy
+from baselines.features import OwnErrorFeatures
+from baselines.residual import FEATURE_DIM, ResidualPolicy
 from cotransport_env.config import load_config
 from cotransport_env.control.observation import OBS_SLICES
 from cotransport_env.envs.task import TransportTask

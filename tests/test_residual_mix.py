@@ -10,8 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from baselines.features import make_features
 from baselines.integral import IntegralWrenchController
-from baselines.residual import FEATURE_DIM, TEAM_SIZE_REFERENCE, ResidualPolicy, make_features
+from baselines.residual import FEATURE_DIM, TEAM_SIZE_REFERENCE, ResidualPolicy
 from cotransport_env.config import load_config
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.control.observation import OBS_DIM

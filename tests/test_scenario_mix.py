@@ -7,14 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from baselines.features import OwnErrorFeatures
 from baselines.integral import IntegralGains, IntegralWrenchController
-from baselines.residual import (
-    FEATURE_DIM,
-    OwnErrorFeatures,
-    ResidualPolicy,
-    base_from_record,
-    base_record,
-)
+from baselines.residual import FEATURE_DIM, ResidualPolicy, base_from_record, base_record
 from cotransport_env.config import ConfigError, load_config
 from cotransport_env.control.distributed import DistributedWrenchController
 
@@ -218,7 +213,7 @@ def test_training_env_survives_episode_ends_with_terminal_features(base):
 def test_gated_features_are_own_features_times_the_closed_form_gate():
     """Constant own position error e: the filter after k calls is e (1 - (1 - dt/T)^k), and
     the gated features are the plain ones times r^2 / (1 + r^2), r = |filter| / GATE_SCALE."""
-    from baselines.residual import GATE_SCALE, GATE_TIME, GatedErrorFeatures
+    from baselines.features import GATE_SCALE, GATE_TIME, GatedErrorFeatures
     from cotransport_env.control.observation import OBS_DIM, OBS_SLICES
     from cotransport_env.sim.simulator import TransportSim
 

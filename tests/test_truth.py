@@ -14,8 +14,9 @@ import pytest
 from scipy.optimize import linprog
 
 from baselines import DistributedWrenchController
+from baselines.features import IP_LIMIT, IR_LIMIT, SCALES, OwnErrorFeatures
 from baselines.integral import IntegralWrenchController
-from baselines.residual import IP_LIMIT, IR_LIMIT, SCALES, OwnErrorFeatures, ResidualPolicy
+from baselines.residual import ResidualPolicy
 from cotransport_env.config import load_config
 from cotransport_env.control.allocation import allocate
 from cotransport_env.control.observation import OBS_DIM, OBS_SLICES

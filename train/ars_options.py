@@ -19,7 +19,7 @@ from train.common import (
 )
 
 FEATURES = ("own", "gated", "equilibrium")
-"""``baselines.residual.FEATURE_KINDS`` (tests check they agree), here without its imports."""
+"""``baselines.features.FEATURE_KINDS`` (tests check they agree), here without its imports."""
 
 
 @dataclass
@@ -49,7 +49,7 @@ class Args:
     # (baselines.integral.SATURATION_ATTITUDE_GAIN)
     loss_aversion: float = 2.0  # an episode worse than the base scores (1 + this) x its loss
     init: str | None = None  # start from this residual zip's linear actor (default W = 0)
-    features: str = "own"  # feature map (baselines.residual.FEATURE_KINDS; "equilibrium":
+    features: str = "own"  # feature map (baselines.features.FEATURE_KINDS; "equilibrium":
     # zero where the base's integral action settles, e.g. under a constant wind)
     override: list[str] = field(default_factory=list)  # config overrides key=value, applied to
     # every training scenario and validation cell of the mixture

@@ -4,7 +4,7 @@
 
 trains the shipped ``models/residual.zip``: one linear, bias-free map ``a = W x`` (W: 4 x 54)
 shared by every robot, from the robot's own error features ``x``
-(``baselines.residual.OwnErrorFeatures``, its own observation stream only) to a thrust residual
+(``baselines.features.OwnErrorFeatures``, its own observation stream only) to a thrust residual
 ``residual_scale * clip(a, -1, 1)`` N per rotor on top of the tuned integral controller,
 scaled by 8/N (``--team-scaled``) and clipped to the margin the base thrust leaves both ways
 (``--margin-clipped``; ``cotransport_env.control.actions.margin_clip``).

@@ -14,15 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
+from baselines.features import OwnErrorFeatures
 from baselines.integral import IntegralGains
 from baselines.model_file import ModelFileError
-from baselines.residual import (
-    FEATURE_DIM,
-    OwnErrorFeatures,
-    ResidualPolicy,
-    base_record,
-    load_actor_and_options,
-)
+from baselines.residual import FEATURE_DIM, ResidualPolicy, base_record, load_actor_and_options
 from cotransport_env.config import Config
 from cotransport_env.control.distributed import DistributedWrenchController
 from train.common import UsageError

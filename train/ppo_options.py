@@ -57,7 +57,7 @@ class Args:
     # its attitude gains scheduled near saturation)
     mixture: str = "ars_stress_mix"  # training scenarios in configs/train/ or a path; none:
     # --config alone
-    features: str = "equilibrium"  # residual features (baselines.residual.FEATURE_KINDS)
+    features: str = "equilibrium"  # residual features (baselines.features.FEATURE_KINDS)
     init: str = str(DEFAULT_MODEL)  # linear residual to start from (+ ReLU part); none: 0
     train_linear: bool = True  # PPO also trains the --init linear part (else only the ReLU
     # correction on top of it)
@@ -75,7 +75,7 @@ STRESS_KIP_Z = 8.0
 """N/(m s): the vertical position integral gain of the ``integral_stress`` base (the shipped
 ``models/residual_stress.npz``'s, ``baselines.integral.IntegralGains.kip_z``)."""
 FEATURES = ("own", "gated", "equilibrium")
-"""``baselines.residual.FEATURE_KINDS`` (tests check they agree), here without its imports."""
+"""``baselines.features.FEATURE_KINDS`` (tests check they agree), here without its imports."""
 REWARDS = ("log", "env")
 """The rewards ``--reward`` accepts (``train.ppo_recipe``)."""
 NONE = "none"

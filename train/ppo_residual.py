@@ -34,7 +34,7 @@ plain controller, ``--base integral_tuned`` to the tuned integral controller
 (``configs/baselines/integral_tuned.yaml``) without ``kip_z`` and the schedule;
 ``--mixture NAME`` trains across the scenario distribution of ``configs/train/NAME.yaml`` (team
 sizes, radii, masses, references, wind; ``train/scenario_mix.py``), ``--mixture none`` on
-``--config`` alone; ``--features own`` or ``gated`` (``baselines.residual.FEATURE_KINDS``).
+``--config`` alone; ``--features own`` or ``gated`` (``baselines.features.FEATURE_KINDS``).
 With the plain controller, no mixture, own features, no switch and ``--reward env`` the env is
 the compiled residual mode (``action_mode="residual"``); otherwise the base runs in Python on
 thrust-mode copies (``train.scenario_mix.base_residual_vec_env``).  The saved models record
