@@ -167,7 +167,7 @@ class EquilibriumFeatures(OwnErrorFeatures):
     |      | controller's ``attitude_errors``, tilted by its integral force)          |
     | I_R  | leaky integral of that e_R                                               |
 
-    Same scales, same products by the attachment: FEATURE_DIM entries, each zero where the
+    Same scales, same products by the attachment: FEATURE_DIM (54) entries, each zero where the
     base's errors are.  ``base``: the controller whose errors are used; it must have been
     stepped on the same observations first (``ResidualPolicy`` does so).  Without an
     integral base (the plain controller) e_R and e_w are those of eqs. (9)-(10).

@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.features import FEATURE_DIM, FEATURE_KINDS, make_features
+from baselines.features import FEATURE_KINDS, make_features
 from baselines.integral import (
     OPTIONAL_GAINS,
     SATURATION_ATTITUDE_GAIN,
@@ -51,7 +51,13 @@ from baselines.integral import (
     IntegralWrenchController,
     saturation_gate,
 )
-from baselines.model_file import ModelBytes, ModelFileError, NumpyActor, read_actor_and_record
+from baselines.model_file import (
+    FEATURE_DIM,
+    ModelBytes,
+    ModelFileError,
+    NumpyActor,
+    read_actor_and_record,
+)
 from cotransport_env.config import Config
 from cotransport_env.control.actions import margin_clip
 from cotransport_env.control.distributed import DistributedWrenchController
