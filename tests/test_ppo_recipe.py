@@ -247,3 +247,27 @@ def test_a_checkpoint_replaces_the_start_only_beyond_the_noise():
     assert r.mean() > 0
     assert not ppo_recipe.beats_start(mixed, start)
     assert not ppo_recipe.beats_start(scaled(1.05), start)
+
+
+def test_a_resumed_run_keeps_what_its_zip_does_not_hold(tmp_path):
+    """No zip holds the frozen linear part, the frozen biases or the team noise: a resumed run
+    has them again (gradients reach V only, biases take none, one draw per team)."""
+    import torch
+
+    run = tmp_path / "run"
+    small = ["--mixture", "none", "--num-envs", "2", "--n-steps", "4", "--batch-size", "32",
+             "--eval-episodes", "1", "--eval-steps", "5", "--critic-warmup", "0", "--hidden",
+             "8", "--no-train-linear", "--no-progress-bar"]
+    ppo_residual.main(["--total-timesteps", "64", "--run-dir", str(run)] + small)
+    argv = ["--resume", str(run)]
+    model = ppo_run.resume_run(ppo_options.parse_args(argv), ppo_options.given_options(argv))[3]
+    policy = model.policy
+    policy.reset_noise(16)
+    E = policy.action_dist.exploration_matrices
+    assert all(torch.equal(E[i], E[0]) for i in range(8)) and not torch.equal(E[0], E[8])
+    x = torch.randn(5, FEATURE_DIM)
+    policy.action_net(policy.mlp_extractor.forward_actor(x)).sum().backward()
+    grad = policy.action_net.weight.grad
+    assert grad[:, :8].abs().max() > 0 and grad[:, 8:].abs().max() == 0  # V only, not [W, -W]
+    assert not any(m.bias.requires_grad for m in [policy.action_net] + [
+        m for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)])

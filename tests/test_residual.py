@@ -101,3 +101,27 @@ def test_fresh_ppo_policy_is_the_controller(name, tmp_path):
     ctrl = DistributedWrenchController.from_config(load_config(name))
     _, obs = _task(load_config(name))
     np.testing.assert_array_equal(pol.act(obs), ctrl.act(obs))
+
+
+def test_equilibrium_features_read_the_bases_errors_of_the_same_step():
+    """base_and_features steps the base first: the e_R and e_w slots (9:12, 12:15) of the
+    equilibrium features are the base's attitude errors of that very step, scaled."""
+    from baselines.features import SCALES
+    from baselines.integral import IntegralGains
+    from cotransport_env.control.policy import thrust_to_action
+    from cotransport_env.envs.task import TransportTask
+
+    cfg = load_config("hard")
+    pol = ResidualPolicy(lambda x: np.zeros((len(x), 4)), cfg, base=IntegralGains(),
+                         features="equilibrium")
+    task = TransportTask(cfg, 1)
+    obs = task.reset([np.random.default_rng(4)])[0]
+    pol.reset()
+    for _ in range(30):
+        f, fallback, x = pol.base_and_features(obs)
+        e_R, e_w = pol.base.attitude_errors
+        np.testing.assert_allclose(x[:, 9:12], np.nan_to_num(e_R) / SCALES[3], rtol=1e-5,
+                                   atol=1e-5)
+        np.testing.assert_allclose(x[:, 12:15], np.nan_to_num(e_w) / SCALES[4], rtol=1e-5,
+                                   atol=1e-5)
+        obs = task.step(thrust_to_action(f, pol.controller.f_max)[None]).obs[0]

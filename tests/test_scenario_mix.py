@@ -282,3 +282,26 @@ copies:
                                          r"radius 0.45 m\): attachment layout is not centro"):
         venv = make_mixture_vec_env(mix, 0)
     assert venv.num_envs == 15
+
+
+def test_other_warnings_of_an_entry_pass_unchanged(monkeypatch):
+    """Only the layout warning is about the entry: any other warning raised while an entry's
+    env is built (the first-compile notice) keeps its text and category."""
+    import warnings
+
+    import cotransport_env.envs.sb3 as sb3
+    from cotransport_env.envs.parallel import NumbaCompileWarning
+
+    build = sb3.make_sb3_vec_env
+
+    def noisy(*args, **kwargs):
+        warnings.warn("compiling the kernels", NumbaCompileWarning, stacklevel=2)
+        return build(*args, **kwargs)
+
+    monkeypatch.setattr(sb3, "make_sb3_vec_env", noisy)
+    mix = parse_mixture("copies:\n  - {base: paper_robust}\n")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        make_mixture_vec_env(mix, 0)
+    compile_notes = [w for w in caught if issubclass(w.category, NumbaCompileWarning)]
+    assert [str(w.message) for w in compile_notes] == ["compiling the kernels"]
