@@ -3,10 +3,11 @@
     python benchmarks/bench_planner.py [--worlds 50] [--first 0] [--name planner_worlds]
 
 For each ``planning.random_world(seed)`` (walls with passages 5-40 cm wider than the disc needs,
-about 30 % blocked) this runs ``planning.plan_path`` with its defaults (60 s budget) and
-records the certificate (status, resolution), what the geometric search tried, success, the
-message and the seconds.  Prints one line per world and the time distribution (min, median,
-90 %, max) of the feasible and the blocked worlds; writes ``results/<name>.json``.
+about 30 % blocked) this runs ``planning.plan_path`` with its defaults (count budgets, no
+time limit) and records the certificate (status, resolution), what the geometric search
+tried, success, the message and the seconds.  Prints one line per world and the time
+distribution (min, median, 90 %, max) of the feasible and the blocked worlds; writes
+``results/<name>.json``.
 The first world pays the Numba compilation unless the cache is warm.  The rows and the summary
 are ``cotransport_env.tables``' (``python -m cotransport_env.tables`` makes the same rows as a
 table, with Algorithm 1's).

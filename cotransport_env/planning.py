@@ -1,8 +1,10 @@
 """From box obstacles to a flyable reference: a voxel certificate, FMT* waypoints, shortcuts,
 Algorithm 1, and a certified last stretch.
 
-Pipeline of :func:`plan` (inertial frame, z down, metres, seconds), all within ``budget``
-(default :data:`BUDGET`, 60 s on 2 cores; no new step starts after it):
+Pipeline of :func:`plan` (inertial frame, z down, metres, seconds).  Every step has a count
+for its budget (samples, doublings, refinements, Algorithm 1's outer iterations), so the
+result is a function of the inputs and ``seed`` alone; the optional ``time_limit`` is a
+safety stop only, and a result it cut short says so (``status == "time limit"``):
 
 0. Before any sampling, the voxel check of :mod:`cotransport_env.connectivity` at
    ``resolutions`` (coarse to fine, until one decides).  A point is free when the horizontal
@@ -17,8 +19,8 @@ Pipeline of :func:`plan` (inertial frame, z down, metres, seconds), all within `
    the same validity test, in a fresh process per call so that the seed decides the result.
    If that finds nothing: when the voxel check connected start and goal through surely free
    cells, FMT* again with those cell centres added to its samples, and failing that the voxel
-   path itself (free by construction); otherwise FMT* with twice the samples each time while
-   the budget lasts, then ``"none found within budget (...; give more time/samples)"``.
+   path itself (free by construction); otherwise FMT* with twice the samples each time, at
+   most ``doublings`` times, then ``"none found within budget (...; give more samples)"``.
 2. Greedy shortcutting (keep the farthest visible waypoint) removes the sampling zig-zag.
 3. Algorithm 1 (:func:`cotransport_env.trajectory.optimize_durations`, ``per_segment``
    :data:`PER_SEGMENT` unless given: its geometric constraints carry their own 5 mm margin and
@@ -32,8 +34,8 @@ Pipeline of :func:`plan` (inertial frame, z down, metres, seconds), all within `
    from its chord is added as a waypoint (cheap: one min-snap solve per check); so Algorithm 1
    starts feasible.  If its result still fails the fine-grid check, the same refinement and a
    new run follow.  At most ``max_refinements`` insertions; if Algorithm 1 still fails,
-   up to :data:`EXTRA_REFINEMENTS` more while the budget lasts (inserting until its start is
-   feasible, then running it again).
+   up to :data:`EXTRA_REFINEMENTS` more (inserting until its start is feasible, then running
+   it again).
 4. The last uniform stretch is certified, not sampled (:mod:`.trajectory.bounds`): the
    open-loop wrench is proved inside the box at every time by Bernstein bounds on each
    segment, so it holds on any grid (Algorithm 1's own stretch, on 16 x ``per_segment``
@@ -42,6 +44,7 @@ Pipeline of :func:`plan` (inertial frame, z down, metres, seconds), all within `
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import replace
 from typing import Any
@@ -68,11 +71,11 @@ from .worlds import maneuvers_world, random_world
 
 START_SAMPLES = 32  # per segment, for the geometric check of Algorithm 1's start
 GROUND_CLEARANCE = 0.5  # m, default lowest altitude of the sampled workspace (z <= -0.5)
-BUDGET = 60.0  # s, default wall-time budget of plan_path (2 cores)
-FINISH = 5.0  # s of the budget kept for the certified stretch and the checks after Algorithm 1
+DOUBLINGS = 3  # FMT* retries with twice the samples, when the voxel check did not connect
 EXTRA_REFINEMENTS = 12  # further insertions after max_refinements, only if Algorithm 1 failed
 PER_SEGMENT = 32  # Algorithm 1's samples per segment here (its own default: 64), see below
-__all__ = ["BUDGET", "CLUTTERED_PLAN", "cluttered_course", "default_bounds", "fig10_course",
+STATUS = ("found", "no path exists", "none found", "time limit")  # plan_path's result.status
+__all__ = ["CLUTTERED_PLAN", "cluttered_course", "default_bounds", "fig10_course",
            "plan", "plan_path", "random_course", "random_world"]
 
 
@@ -108,9 +111,28 @@ def _start_trajectory(waypoints: np.ndarray, c: Constraints) -> PiecewisePolynom
     return traj if max(v["corridor"], v["clearance"]) > 0.0 else None
 
 
+class SafetyStop:
+    """The optional wall-clock safety stop of :func:`plan_path` (``seconds``: ``None`` for
+    none).  ``fired()`` is checked before each step; once it returns ``True`` it stays so,
+    and the result reports ``status == "time limit"``."""
+
+    def __init__(self, seconds: float | None) -> None:
+        self.seconds = seconds
+        self.end = math.inf if seconds is None else time.perf_counter() + seconds
+        self.hit = False
+
+    def fired(self) -> bool:
+        self.hit = self.hit or time.perf_counter() > self.end
+        return self.hit
+
+    def left(self) -> float | None:
+        """Seconds left (>= 0), ``None`` without a limit."""
+        return None if self.seconds is None else max(self.end - time.perf_counter(), 0.0)
+
+
 def _check_arguments(start: object, goal: object, bounds: object, planner: object,
-                     n_samples: object, seed: object, max_refinements: object, budget: object,
-                     resolutions: object) -> tuple[np.ndarray, np.ndarray]:
+                     counts: dict[str, object], time_limit: object, resolutions: object,
+                     ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`plan_path`'s own arguments (Algorithm 1's go to ``check_options``); returns
     ``start`` and ``goal`` as (3,) arrays."""
     start, goal = check_point("start", start), check_point("goal", goal)
@@ -127,10 +149,10 @@ def _check_arguments(start: object, goal: object, bounds: object, planner: objec
                           "min < max")
     if planner not in ("fmt", "ompl"):
         raise invalid("planner", planner, "'fmt' or 'ompl'")
-    check_number("n_samples", n_samples, 1, integer=True)
-    check_number("seed", seed, 0, integer=True)
-    check_number("max_refinements", max_refinements, 0, integer=True)
-    check_number("budget", budget, 0, above=True, unit="s")
+    for name, value in counts.items():
+        check_number(name, value, 1 if name == "n_samples" else 0, integer=True)
+    if time_limit is not None:
+        check_number("time_limit", time_limit, 0, above=True, unit="s (or None)")
     try:
         r = np.asarray(resolutions, float)
     except (TypeError, ValueError, OverflowError):
@@ -142,17 +164,16 @@ def _check_arguments(start: object, goal: object, bounds: object, planner: objec
 
 
 def _geometric_path(start: np.ndarray, goal: np.ndarray, free: FreeSpace, planner: str,
-                    n_samples: int, seed: int, cert: Certificate, deadline: float,
-                    ) -> tuple[np.ndarray | None, list[str]]:
-    """The first free path of the refinement ladder (module docstring, step 2) and what was
+                    n_samples: int, doublings: int, seed: int, cert: Certificate,
+                    stop: SafetyStop) -> tuple[np.ndarray | None, list[str]]:
+    """The first free path of the refinement ladder (module docstring, step 1) and what was
     tried: the planner with ``n_samples``; then, if the voxel check connected start and goal,
     FMT* seeded with its voxel path and, failing that, the voxel path itself; otherwise FMT*
-    with twice the samples each time while the budget lasts."""
-    t = time.perf_counter()
+    with twice the samples each time, ``doublings`` times at most."""
     if planner == "fmt":
         raw = fmt_star(start, goal, free, n_samples, np.random.default_rng(seed))
     else:
-        raw = ompl_fmt(start, goal, free, n_samples, seed, max(deadline - t, 1.0))
+        raw = ompl_fmt(start, goal, free, n_samples, seed, stop.left())
     tried = [f"{planner} with {n_samples} samples"]
     if raw is not None:
         return raw, tried
@@ -163,22 +184,29 @@ def _geometric_path(start: np.ndarray, goal: np.ndarray, free: FreeSpace, planne
         if raw is not None:
             return raw, tried
         return cert.path, [*tried, "the voxel path"]
-    n, last = n_samples, time.perf_counter() - t
-    while time.perf_counter() + 2.5 * last < deadline:  # twice the samples: over twice the time
-        n, t = 2 * n, time.perf_counter()
+    n = n_samples
+    for _ in range(doublings):
+        if stop.fired():
+            break
+        n *= 2
         raw = fmt_star(start, goal, free, n, np.random.default_rng(seed))
         tried.append(f"fmt with {n} samples")
         if raw is not None:
             return raw, tried
-        last = time.perf_counter() - t
     return None, tried
 
 
-def _failure(cert: Certificate, message: str, tried: list[str], t0: float) -> OptimizeResult:
-    return OptimizeResult(trajectory=None, waypoints=None, raw_path=None, optimization=None,
-                          refinements=0, success=False, certificate=cert, tried=tried,
-                          wrench_stretch=None, seconds=time.perf_counter() - t0,
-                          message=message)
+def _result(status: str, message: str, stop: SafetyStop, t0: float, **fields: Any,
+            ) -> OptimizeResult:
+    """``plan_path``'s result; a fired safety stop overrides ``status`` and says so first."""
+    if stop.hit:
+        status = "time limit"
+        message = (f"stopped by the time_limit safety stop ({stop.seconds:g} s), the result "
+                   f"depends on the machine's speed: {message}")
+    empty = dict(trajectory=None, waypoints=None, raw_path=None, optimization=None,
+                 refinements=0, success=False, tried=[], wrench_stretch=None)
+    return OptimizeResult(**(empty | fields), status=status, message=message,
+                          seconds=time.perf_counter() - t0)
 
 
 def _verdict(cert: Certificate) -> str:
@@ -191,8 +219,8 @@ def _verdict(cert: Certificate) -> str:
 def plan_path(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBox | None = None,
               *, bounds: np.ndarray | None = None, payload_radius: float = 0.7,
               payload_thickness: float = 0.1, clearance: float = 0.1, corridor: float = 0.15,
-              planner: str = "fmt", n_samples: int = 1500, seed: int = 0,
-              max_refinements: int = 4, budget: float = BUDGET,
+              planner: str = "fmt", n_samples: int = 1500, doublings: int = DOUBLINGS,
+              seed: int = 0, max_refinements: int = 4, time_limit: float | None = None,
               resolutions: tuple[float, ...] = RESOLUTIONS, mass: float = PayloadConfig.mass,
               inertia: np.ndarray = PayloadConfig.inertia,
               gravity: float = PayloadConfig.gravity,
@@ -210,18 +238,20 @@ def plan_path(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBo
         corridor: largest distance of the trajectory from the waypoint polyline, m, > 0.
         planner: ``"fmt"`` (ours, NumPy) or ``"ompl"`` (OMPL's FMT*, optional extra ``plan``).
         n_samples: FMT* samples of the first try, >= 1.
+        doublings: FMT* retries with twice the samples when the first try fails and the voxel
+            check did not connect start and goal, >= 0.
         seed: integer >= 0, seeds the sampler (``numpy.random.default_rng(seed)``; OMPL's RNG
             for "ompl", in a fresh process: ``sampling.ompl_fmt``).
         max_refinements: waypoint insertions when Algorithm 1's result is not feasible,
-            >= 0.
-        budget: wall time, s, > 0, after which no new step starts (module docstring): the
-            geometric search stops, and Algorithm 1 gets the rest less :data:`FINISH` as
-            ``max_seconds`` unless that is given (it returns its best feasible iterate).  A
-            budget that binds makes the result depend on the machine's speed.
+            >= 0 (and :data:`EXTRA_REFINEMENTS` more if it still fails).
+        time_limit: a wall-clock safety stop, s, > 0, or ``None`` (default): no new step
+            starts after it and Algorithm 1 gets what is left as ``max_seconds``.  A result
+            it cut short has ``status == "time limit"``: it depends on the machine's speed,
+            every other result only on the arguments.
         resolutions: cell sides (m, coarse to fine) of the voxel check, run before sampling.
         mass, inertia, gravity: assembly model for the wrench bounds (kg > 0, kg m^2, m/s^2).
         algorithm1: further keyword arguments of ``optimize_durations`` (``t_max``,
-            ``per_segment``, ``objective``, ...).
+            ``per_segment``, ``max_outer``, ``objective``, ...).
 
     Every argument is checked before any work: a ``ValueError`` naming it and the allowed
     values.
@@ -231,13 +261,17 @@ def plan_path(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBo
         ``raw_path`` (the geometric path), ``certificate`` (``connectivity.Certificate``),
         ``tried`` (the geometric attempts), ``optimization`` (Algorithm 1's last result),
         ``wrench_stretch`` (the certified last stretch), ``refinements``, ``seconds``,
-        ``success`` and ``message``; a failure's message starts with ``"no path exists"``
-        (proved) or ``"none found within budget"``.
+        ``success``, ``status`` (one of :data:`STATUS`) and ``message``; a failure's message
+        starts with ``"no path exists"`` (proved) or ``"none found within budget"`` (the
+        counts ran out), or, when the safety stop fired, with ``"stopped by the time_limit"``.
     """
     t0 = time.perf_counter()
+    stop = SafetyStop(time_limit)
     corners = obst.as_corners(obstacles)
-    start, goal = _check_arguments(start, goal, bounds, planner, n_samples, seed,
-                                   max_refinements, budget, resolutions)
+    start, goal = _check_arguments(start, goal, bounds, planner,
+                                   {"n_samples": n_samples, "doublings": doublings,
+                                    "seed": seed, "max_refinements": max_refinements},
+                                   time_limit, resolutions)
     options = {"progress": False, "per_segment": PER_SEGMENT, **algorithm1}
     check_options(box=box, mass=mass, inertia=inertia, gravity=gravity, corridor=corridor,
                   payload_radius=payload_radius, payload_thickness=payload_thickness,
@@ -250,57 +284,71 @@ def plan_path(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBo
             raise ValueError(f"{name} {p.tolist()} is not free: the payload disc must keep "
                              f"clearance + corridor = {clearance + corridor} m from every box "
                              f"and lie inside bounds {bounds.tolist()}")
-    deadline = t0 + budget
-    cert = connectivity(free, start, goal, tuple(float(r) for r in resolutions), deadline)
+    cert = connectivity(free, start, goal, tuple(float(r) for r in resolutions), stop.end)
     if cert.status == "disconnected":
-        return _failure(cert, "no path exists (free space disconnected at resolution "
-                              f"{cert.resolution:.3g} m)", [], t0)
-    raw, tried = _geometric_path(start, goal, free, planner, n_samples, seed, cert, deadline)
+        return _result("no path exists", "no path exists (free space disconnected at "
+                       f"resolution {cert.resolution:.3g} m)", stop, t0, certificate=cert)
+    stop.hit = stop.hit or (cert.status == "undecided" and stop.fired())
+    raw, tried = _geometric_path(start, goal, free, planner, n_samples, doublings, seed, cert,
+                                 stop)
     if raw is None:
-        return _failure(cert, f"none found within budget ({_verdict(cert)}; give more time/"
-                              f"samples): tried {', '.join(tried)}", tried, t0)
-    waypoints = shortcut(raw, free)
+        return _result("none found", f"none found within budget ({_verdict(cert)}; give more "
+                       f"samples): tried {', '.join(tried)}", stop, t0, certificate=cert,
+                       tried=tried)
     user = Constraints(fig5_box(mass, gravity) if box is None else box, mass,
                        np.asarray(inertia, float), gravity, polyline=None, corridor=corridor,
                        obstacles=corners, payload_radius=payload_radius,
                        payload_thickness=payload_thickness, clearance=clearance)
-    refinement = 0
-    while refinement < max_refinements:  # cheap: make Algorithm 1's start feasible first
-        start_traj = _start_trajectory(waypoints, replace(user, polyline=waypoints[:, :3]))
-        if start_traj is None:
-            break
-        waypoints, refinement = _refine(waypoints, start_traj), refinement + 1
-    def run_algorithm1(waypoints: np.ndarray) -> OptimizeResult:
-        left = {} if "max_seconds" in algorithm1 else {
-            "max_seconds": max(deadline - FINISH - time.perf_counter(), 1.0)}
-        return optimize_durations(waypoints, box, mass, inertia, gravity, corridor=corridor,
-                                  obstacles=corners, payload_radius=payload_radius,
-                                  payload_thickness=payload_thickness, clearance=clearance,
-                                  **options | left)
-
-    while True:
-        res = run_algorithm1(waypoints)
-        if (res.success or refinement >= max_refinements
-                or time.perf_counter() > deadline):
-            break
-        waypoints, refinement = _refine(waypoints, res.trajectory), refinement + 1
-    while (not res.success and refinement < max_refinements + EXTRA_REFINEMENTS
-           and time.perf_counter() < deadline - FINISH):  # failed: more waypoints, again
-        start_traj = _start_trajectory(waypoints, replace(user, polyline=waypoints[:, :3]))
-        waypoints = _refine(waypoints, res.trajectory if start_traj is None else start_traj)
-        refinement += 1
-        if _start_trajectory(waypoints, replace(user, polyline=waypoints[:, :3])) is None:
-            res = run_algorithm1(waypoints)
+    options |= {"box": box, "mass": mass, "inertia": inertia, "gravity": gravity,
+                "corridor": corridor, "obstacles": corners, "payload_radius": payload_radius,
+                "payload_thickness": payload_thickness, "clearance": clearance}
+    waypoints, res, refinement = _optimise(shortcut(raw, free), user, options,
+                                           max_refinements, stop)
     traj, stretch, success = _certify_wrench(res, replace(user, polyline=waypoints[:, :3]),
                                              options)
     message = (f"{len(waypoints)} waypoints, {refinement} refinements; Algorithm 1: "
                f"{res.message}")
     if not success:
         message = f"none found within budget ({_verdict(cert)}; {message})"
-    return OptimizeResult(trajectory=traj, waypoints=waypoints, raw_path=raw,
-                          certificate=cert, tried=tried, optimization=res,
-                          wrench_stretch=stretch, refinements=refinement, success=success,
-                          seconds=time.perf_counter() - t0, message=message)
+    return _result("found" if success else "none found", message, stop, t0, trajectory=traj,
+                   waypoints=waypoints, raw_path=raw, certificate=cert, tried=tried,
+                   optimization=res, wrench_stretch=stretch, refinements=refinement,
+                   success=success)
+
+
+def _optimise(waypoints: np.ndarray, user: Constraints, options: dict, max_refinements: int,
+              stop: SafetyStop) -> tuple[np.ndarray, OptimizeResult, int]:
+    """Steps 2-3 of the module docstring from the shortcut path ``waypoints``: the waypoints,
+    Algorithm 1's last result and the number of refinements."""
+    def start_of(w: np.ndarray) -> PiecewisePolynomial | None:
+        return _start_trajectory(w, replace(user, polyline=w[:, :3]))
+
+    def run_algorithm1(w: np.ndarray) -> OptimizeResult:
+        limit = {} if stop.seconds is None or "max_seconds" in options else {
+            "max_seconds": stop.left()}
+        res = optimize_durations(w, **options | limit)
+        stop.hit = stop.hit or res.status == 2
+        return res
+
+    refinement = 0
+    while refinement < max_refinements:  # cheap: make Algorithm 1's start feasible first
+        start_traj = start_of(waypoints)
+        if start_traj is None:
+            break
+        waypoints, refinement = _refine(waypoints, start_traj), refinement + 1
+    while True:
+        res = run_algorithm1(waypoints)
+        if res.success or refinement >= max_refinements or stop.fired():
+            break
+        waypoints, refinement = _refine(waypoints, res.trajectory), refinement + 1
+    while (not res.success and refinement < max_refinements + EXTRA_REFINEMENTS
+           and not stop.fired()):  # failed: more waypoints, again
+        start_traj = start_of(waypoints)
+        waypoints = _refine(waypoints, res.trajectory if start_traj is None else start_traj)
+        refinement += 1
+        if start_of(waypoints) is None:
+            res = run_algorithm1(waypoints)
+    return waypoints, res, refinement
 
 
 def _certify_wrench(res: OptimizeResult, c: Constraints, options: dict,
@@ -354,11 +402,10 @@ def fig10_course() -> dict[str, np.ndarray]:
 
 
 CLUTTERED_PLAN = {"clearance": 0.3, "corridor": 0.15, "payload_radius": 0.7,
-                  "payload_thickness": 0.1, "per_segment": 32, "seed": 0, "budget": 3600.0}
+                  "payload_thickness": 0.1, "per_segment": 32, "seed": 0}
 """The settings of the stored ``cluttered`` reference (``trajectory.references``): 0.3 m of
 clearance leaves room for tracking errors and the 5 cm attachment perturbations of
-``paper_robust`` (the disc grows to 0.75 m there); a budget that never binds, so that the
-reference does not depend on the machine's speed."""
+``paper_robust`` (the disc grows to 0.75 m there)."""
 
 
 def cluttered_course() -> OptimizeResult:

@@ -21,8 +21,8 @@ panel of Figs. 9 and 11 (the tuned integral controller and the learned residual)
 ``python -m train.reproduce --out DIR``, which runs this module's :func:`main` with those
 policies as ``peers``.
 
-``--quick`` runs a reduced version (fewer samples, seeds and steps; Algorithm 1 under a time
-budget) for the tests.
+``--quick`` runs a reduced version (fewer samples, seeds and steps; Algorithm 1 with two
+outer iterations) for the tests.
 """
 
 from __future__ import annotations

@@ -169,7 +169,7 @@ def run(args: argparse.Namespace, peers: Mapping[str, PolicyFactory] | None,
 
     from cotransport_env.trajectory.fig5_7 import main as fig5_7
 
-    budget = ["--max-seconds", "3"] if quick else []
+    budget = ["--max-outer", "2"] if quick else []
     traj = fig5_7(["--out", str(out / "fig5-7"), *budget])
     figures += sorted((out / "fig5-7").glob("*.png"))
     report["algorithm1"] = {k: traj[k] for k in ("success", "converged", "t_max_s")
@@ -276,7 +276,7 @@ The first worlds and courses of the seeded families, in this run. The full famil
 worlds, 10 courses) take about an hour, so they have their own command,
 `{tables.FULL_COMMAND}`, and a precomputed copy in the repository:
 [docs/reproduce/tables/tables.md](tables/tables.md). Seconds depend on the machine and its
-load; the other columns do not while no budget binds.
+load; the other columns do not (every budget is a count).
 
 {tables.markdown(r["tables"])}"""
 

@@ -4,10 +4,11 @@
 
 - **Planner**: for each :func:`cotransport_env.worlds.random_world` ``(seed)`` (walls with
   passages 5-40 cm wider than the disc needs, about 30 % blocked by construction),
-  :func:`cotransport_env.planning.plan_path` with its defaults (60 s budget, seed = the world's
-  seed): the voxel certificate, success, the seconds, and on a dense check (20 001 samples) of
-  the trajectory the smallest clearance of the tilted disc, the largest distance from the
-  waypoint polyline and the largest relative wrench violation (<= 0: met).
+  :func:`cotransport_env.planning.plan_path` with its defaults (count budgets, no time
+  limit; seed = the world's seed): the voxel certificate, success, the seconds, and on a
+  dense check (20 001 samples) of the trajectory the smallest clearance of the tilted disc,
+  the largest distance from the waypoint polyline and the largest relative wrench violation
+  (<= 0: met).
 - **Algorithm 1**: for each :func:`cotransport_env.trajectory.random_waypoints` ``(seed)``,
   ``optimize_durations`` (Fig. 5-7 bounds, 1 m corridor, defaults) at each ``T_max`` of
   :data:`T_MAXES`: the total time, success, the segments after insertion, and the spread
@@ -15,8 +16,7 @@
 
 Writes ``DIR/tables.json`` (every row) and ``DIR/tables.md`` (the two tables, the time
 distribution of the planner, and the command).  Seconds depend on the machine and its load;
-every other column is a deterministic function of the seeds while no budget binds (the
-planner's 60 s; Algorithm 1 has none here).
+every other column is a deterministic function of the seeds (every budget is a count).
 """
 
 from __future__ import annotations

@@ -135,7 +135,8 @@ def _no_work(*args, **kwargs):
     ({"inertia": (0.17, 0.0, 0.34)}, r"inertia = \(0.17, 0.0, 0.34\) is invalid"),
     ({"box": WrenchBox(30.0, 20.0, 0.01)}, r"box = .* is invalid; allowed: None or a WrenchBox"),
     ({"per_segment": 0}, r"per_segment = 0 is invalid; allowed: an integer >= 1"),
-    ({"budget": 0.0}, r"budget = 0.0 is invalid; allowed: a finite number > 0 s"),
+    ({"time_limit": 0.0}, r"time_limit = 0.0 is invalid; allowed: a finite number > 0 s"),
+    ({"doublings": -1}, r"doublings = -1 is invalid; allowed: an integer >= 0"),
     ({"resolutions": (0.1, -0.05)}, r"resolutions = \(0.1, -0.05\) is invalid; allowed: a "
                                     r"non-empty sequence of cell sides > 0"),
     ({"resolutions": ()}, r"resolutions = \(\) is invalid"),
@@ -198,20 +199,37 @@ def test_ompl_is_repeatable_for_a_seed():
 
 
 def test_the_two_failures_say_different_things(monkeypatch):
-    """Proved impossible (before any sampling) against connected-but-not-found."""
+    """Proved impossible (before any sampling) against connected-but-not-found.  The second
+    world runs out of a count (30 samples, no doublings), never of time, so the outcome is
+    the same on an idle and on a loaded machine (issue 30: a 0.5 s budget failed as asked
+    only under load)."""
     monkeypatch.setattr(planning, "fmt_star", _no_work)
     w = planning.random_world(2)
     assert w["blocked"]
     res = plan(w)
     assert not res.success and res.certificate.status == "disconnected"
+    assert res.status == "no path exists"
     assert res.message == "no path exists (free space disconnected at resolution 0.2 m)"
     monkeypatch.undo()
     w = planning.random_world(13)  # a passage 5 cm wider than the disc needs
-    res = plan(w, n_samples=30, budget=0.5, resolutions=(0.4,))
+    res = plan(w, n_samples=30, doublings=0, resolutions=(0.4,))
     assert not res.success and res.certificate.status == "undecided"
-    assert res.message.startswith("none found within budget (not disconnected at resolution "
-                                  "0.4 m, nor connected through surely free cells; give more "
-                                  "time/samples): tried fmt with 30 samples")
+    assert res.status == "none found" and res.tried == ["fmt with 30 samples"]
+    assert res.message == ("none found within budget (not disconnected at resolution 0.4 m, "
+                           "nor connected through surely free cells; give more samples): "
+                           "tried fmt with 30 samples")
+    res = plan(w, n_samples=30, doublings=2, resolutions=(0.4,))
+    assert res.tried == ["fmt with 30 samples", "fmt with 60 samples", "fmt with 120 samples"]
+
+
+def test_the_safety_stop_reports_itself():
+    """A time limit that has passed before the first check stops the planner; the result says
+    so in its status and its message (the only result that depends on the clock)."""
+    w = planning.random_world(13)
+    res = plan(w, n_samples=30, resolutions=(0.4,), time_limit=1e-9)
+    assert res.status == "time limit" and not res.success
+    assert res.message.startswith("stopped by the time_limit safety stop (1e-09 s)")
+    assert res.tried == ["fmt with 30 samples"]  # no doubling started after the stop
 
 
 @pytest.mark.slow
@@ -220,8 +238,7 @@ def test_random_world_family_is_solved_or_certified_blocked(seed):
     """Issue 20 acceptance, one world per case (``benchmarks/bench_planner.py`` runs all 50 and
     writes the times): on the seeded worlds (passages 5-40 cm wider than needed, about 30 %
     blocked by construction) the planner certifies exactly the blocked ones and flies every
-    other one (clearance, corridor and wrench on dense grids), in <= 60 s each (plus the last
-    step's overrun: the budget stops new steps, not a running one)."""
+    other one (clearance, corridor and wrench on dense grids); the times are the benchmark's."""
     w = planning.random_world(seed)
     res = planning.plan_path(w["start"], w["goal"], w["obstacles"], bounds=w["bounds"],
                              seed=seed)
@@ -229,8 +246,7 @@ def test_random_world_family_is_solved_or_certified_blocked(seed):
     if w["blocked"]:
         assert res.message.startswith("no path exists"), res.message
         return
-    assert res.success, res.message
-    assert res.seconds <= planning.BUDGET + 15.0
+    assert res.success and res.status == "found", res.message
     check_flyable(res, w)
 
 

@@ -32,7 +32,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("outputs/trajectory"),
                    help="folder of summary.json and the figures (default: %(default)s)")
     p.add_argument("--t-max", type=float, default=10.0, help="T_max of Algorithm 1, s")
-    p.add_argument("--max-seconds", type=float, default=None, help="anytime budget, s")
+    p.add_argument("--max-outer", type=int, default=8,
+                   help="Algorithm 1's outer iterations at most (a count, so that the result "
+                        "does not depend on the machine's speed; default: %(default)s)")
     p.add_argument("--method", choices=("projected", "penalty"), default="projected",
                    help="line-search trial points stretched to feasibility, or the paper's "
                         "pure penalty")

@@ -88,11 +88,11 @@ def _worst(traj: object, box: object) -> dict:
                 traj.evaluate(np.linspace(0, traj.duration, 20001)), FIG5_WAYPOINTS).max())}
 
 
-def _run(t_max: float | None, max_seconds: float | None, method: str,
+def _run(t_max: float | None, max_outer: int, method: str,
          progress: bool = True) -> tuple[object, dict]:
     box = fig5_box(MASS, G)
     res = optimize_durations(FIG5_WAYPOINTS, box, MASS, INERTIA, G, t_max=t_max,
-                             max_seconds=max_seconds, method=method, progress=progress)
+                             max_outer=max_outer, method=method, progress=progress)
     return res, {"t_max_s": t_max, "method": method, "durations_s": res.durations.tolist(),
                  "total_time_s": float(res.total_time), "penalty": float(res.penalty),
                  "success": bool(res.success), "converged": bool(res.converged),
@@ -102,11 +102,11 @@ def _run(t_max: float | None, max_seconds: float | None, method: str,
                                     for k, v in res.fine_violation.items()}}
 
 
-def sweep(t_maxes: list[float], method: str = "projected") -> list[dict]:
+def sweep(t_maxes: list[float], method: str = "projected", max_outer: int = 8) -> list[dict]:
     """One Algorithm 1 run per ``T_max``; rows of the table printed by ``--sweep``."""
     rows = []
     for t_max in t_maxes:
-        res, row = _run(t_max, None, method, progress=False)
+        res, row = _run(t_max, max_outer, method, progress=False)
         rows.append({**row, **_worst(res.trajectory, fig5_box(MASS, G))})
     return rows
 
@@ -116,11 +116,11 @@ def run(args: argparse.Namespace) -> dict:
     cotransport_env.trajectory.fig5_7`` and write the figures; returns the summary."""
     box = fig5_box(MASS, G)
     hand = min_snap(FIG5_WAYPOINTS, FIG5_HANDPICKED_DURATIONS)
-    res, summary = _run(args.t_max, args.max_seconds, args.method)
+    res, summary = _run(args.t_max, args.max_outer, args.method)
     trajs = {"snap only, hand-picked times": hand, "Algorithm 1": res.trajectory}
     summary.update({label: _worst(tr, box) for label, tr in trajs.items()})
     if args.sweep:
-        summary["sweep"] = sweep(args.sweep, args.method)
+        summary["sweep"] = sweep(args.sweep, args.method, args.max_outer)
     args.out.mkdir(parents=True, exist_ok=True)
     write_json(args.out / "summary.json", summary, indent=2)
     print(json.dumps({k: v for k, v in summary.items() if k != "sweep"}, indent=2))
