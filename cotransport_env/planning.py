@@ -36,10 +36,10 @@ safety stop only, and a result it cut short says so (``status == "time limit"``)
    new run follow.  At most ``max_refinements`` insertions; if Algorithm 1 still fails,
    up to :data:`EXTRA_REFINEMENTS` more (inserting until its start is feasible, then running
    it again).
-4. The last uniform stretch is certified, not sampled (:mod:`.trajectory.bounds`): the
-   open-loop wrench is proved inside the box at every time by Bernstein bounds on each
-   segment, so it holds on any grid (Algorithm 1's own stretch, on 16 x ``per_segment``
-   samples, left breaches of about 1e-5 between them).
+4. Algorithm 1's last uniform stretch is certified, not sampled (its ``certify=True``,
+   :mod:`.trajectory.bounds`): the open-loop wrench is proved inside the box at every time
+   by Bernstein bounds on each segment, so it holds on any grid (the stretch on 16 x
+   ``per_segment`` samples alone left breaches of about 1e-5 between them).
 """
 
 from __future__ import annotations
@@ -58,8 +58,6 @@ from .sampling import fmt_star, ompl_fmt, shortcut
 from .schema import PayloadConfig
 from .trajectory import PiecewisePolynomial, WrenchBox, fig5_box, min_snap, optimize_durations
 from .trajectory.arguments import SAME_POINT, check_number, check_point, invalid
-from .trajectory.bounds import certified_stretch
-from .trajectory.flatness import is_isotropic_about_z
 from .trajectory.optimize import (
     Constraints,
     check_options,
@@ -304,15 +302,15 @@ def plan_path(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBo
                 "payload_thickness": payload_thickness, "clearance": clearance}
     waypoints, res, refinement = _optimise(shortcut(raw, free), user, options,
                                            max_refinements, stop)
-    traj, stretch, success = _certify_wrench(res, replace(user, polyline=waypoints[:, :3]),
-                                             options)
+    success = bool(res.success)
     message = (f"{len(waypoints)} waypoints, {refinement} refinements; Algorithm 1: "
                f"{res.message}")
     if not success:
         message = f"none found within budget ({_verdict(cert)}; {message})"
-    return _result("found" if success else "none found", message, stop, t0, trajectory=traj,
-                   waypoints=waypoints, raw_path=raw, certificate=cert, tried=tried,
-                   optimization=res, wrench_stretch=stretch, refinements=refinement,
+    return _result("found" if success else "none found", message, stop, t0,
+                   trajectory=res.trajectory, waypoints=waypoints, raw_path=raw,
+                   certificate=cert, tried=tried, optimization=res,
+                   wrench_stretch=res.certified_stretch, refinements=refinement,
                    success=success)
 
 
@@ -349,26 +347,6 @@ def _optimise(waypoints: np.ndarray, user: Constraints, options: dict, max_refin
         if start_of(waypoints) is None:
             res = run_algorithm1(waypoints)
     return waypoints, res, refinement
-
-
-def _certify_wrench(res: OptimizeResult, c: Constraints, options: dict,
-                    ) -> tuple[PiecewisePolynomial, float | None, bool]:
-    """Algorithm 1's trajectory stretched uniformly until its open-loop wrench is proved
-    inside the box at every time (``trajectory.bounds``; only for the open-loop mode and an
-    inertia isotropic about body z, else unchanged, ``None``), and whether it is feasible."""
-    traj = res.trajectory
-    if not res.success or options.get("mode", "open_loop") != "open_loop" or not (
-            is_isotropic_about_z(c.inertia)):
-        return traj, None, bool(res.success)
-    s = certified_stretch(traj, c.box, c.mass, c.inertia, c.gravity)
-    if not np.isfinite(s):
-        return traj, s, False
-    traj = traj.time_scaled(s) if s > 1.0 else traj
-    fine = options.get("per_segment", 64) * options.get("fine_factor", 16)
-    v = violations(traj, c, fine)
-    t_max = options.get("t_max")
-    long = t_max is not None and np.any(traj.durations > t_max * (1 + 1e-12))
-    return traj, s, bool(max(v["corridor"], v["clearance"]) <= 0.0 and not long)
 
 
 def plan(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBox | None = None,

@@ -6,6 +6,7 @@ import pytest
 
 from cotransport_env import obstacles as ob
 from cotransport_env.trajectory import (
+    bounds,
     fig5_box,
     min_snap,
     nominal_wrench,
@@ -112,11 +113,14 @@ def test_insertion_brings_the_start_into_the_corridor():
     assert violations(min_snap(after, T), c, 256)["corridor_m"] <= 1.0
 
 
-def check_course(res, w, t_max, wrench_rtol=1e-6):
+def check_course(res, w, t_max, wrench_rtol=1e-9):
     """Success, T_max, and the corridor and the wrench on a dense grid unrelated to the
-    optimiser's samples.  The wrench is met at the final check's samples (1024 per segment by
-    default); between them a peak can stand higher, by 2.2e-6 of the bound on seed 2."""
+    optimiser's samples.  The wrench is certified at every time (issue 30: the fine grid's
+    samples alone left a peak 2.2e-6 of the bound above it on seed 2), so the dense grid
+    meets it to rounding."""
     assert res.success, res.message
+    assert res.wrench_certified and bounds.wrench_certified(res.trajectory, fig5_box(M, G), M,
+                                                            J, G)
     assert np.all(res.durations <= t_max)
     traj = res.trajectory
     t = np.linspace(0.0, traj.duration, DENSE)
@@ -128,7 +132,7 @@ def check_course(res, w, t_max, wrench_rtol=1e-6):
                                res.waypoints[:, :3], atol=1e-7)
 
 
-def agree(w, wrench_rtol=1e-6, **kwargs):
+def agree(w, wrench_rtol=1e-9, **kwargs):
     results = [optimize_durations(w, t_max=t_max, progress=False, **kwargs)
                for t_max in T_MAXES]
     for res, t_max in zip(results, T_MAXES, strict=True):
@@ -148,9 +152,38 @@ def test_random_course_agrees_across_t_max_and_holds_the_corridor():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("seed", range(5))
 def test_random_course_family(seed):
-    agree(random_waypoints(seed), wrench_rtol=1e-5)
+    agree(random_waypoints(seed))
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_what_algorithm1_returns_is_certified_and_without_it_is_not(seed):
+    """Issue 30 item 2: on random courses Algorithm 1's fine-grid stretch alone is not proved
+    (``certify=False``: ``bounds.wrench_certified`` False on both), its default is, and the
+    certified stretch is the small last factor (below 1e-4) on the same trajectory."""
+    w = random_waypoints(seed)
+    cheap = {"t_max": 10.0, "per_segment": 16, "max_outer": 1, "progress": False}
+    sampled = optimize_durations(w, certify=False, **cheap)
+    assert sampled.success and sampled.wrench_certified is None
+    assert not bounds.wrench_certified(sampled.trajectory, fig5_box(M, G), M, J, G)
+    res = optimize_durations(w, **cheap)
+    check_course(res, w, 10.0)
+    assert 1.0 < res.certified_stretch < 1.0 + 1e-4
+    np.testing.assert_allclose(res.total_time, res.certified_stretch * sampled.total_time,
+                               rtol=1e-9)
+    assert "wrench certified at every time" in res.message
+
+
+def test_the_certificate_is_out_of_scope_in_closed_loop():
+    """Closed loop (and an anisotropic J) is outside the certificate: ``None``, fine grid."""
+    from cotransport_env.feasibility import ClosedLoopParams
+    from cotransport_env.trajectory import FIG5_WAYPOINTS, WrenchBox
+
+    res = optimize_durations(FIG5_WAYPOINTS, box=WrenchBox(16.0, 23.2, 0.08), mode="closed_loop",
+                             closed_loop=ClosedLoopParams(psi1=1e-7, e_p_max=0.01),
+                             max_outer=1, per_segment=16, progress=False)
+    assert res.wrench_certified is None and res.certified_stretch is None
 
 
 def test_a_start_segment_that_meets_an_obstacle_is_split_in_two():

@@ -120,10 +120,14 @@ def test_single_vertical_segment_matches_time_scaling(method):
     D = 1.5
     W = np.array([[0.0, 0.0, -3.0], [0.0, 0.0, -3.0 + D]])
     expected = np.sqrt(M * D * smoothstep_extreme(2) / 0.5)
+    sampled = optimize_durations(W, progress=False, method=method, certify=False)
+    assert sampled.success
+    np.testing.assert_allclose(sampled.total_time, expected, rtol=1e-4)
+    assert sampled.total_time <= expected * (1 + 1e-9)  # sampled maxima never exceed the true
+    # certified (the default): never below T*, and above it by at most the bisection's 1e-7
     res = optimize_durations(W, progress=False, method=method)
-    assert res.success
-    np.testing.assert_allclose(res.total_time, expected, rtol=1e-4)
-    assert res.total_time <= expected * (1 + 1e-9)  # sampled maxima never exceed the true one
+    assert res.success and res.wrench_certified
+    assert expected * (1 - 1e-12) <= res.total_time <= expected * (1 + 2e-7)
 
 
 def test_snap_and_time_objective_closed_form():

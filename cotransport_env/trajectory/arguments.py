@@ -130,8 +130,9 @@ def check_algorithm1(a: Mapping) -> None:
     check_number("rho", a["rho"], 0.0, above=True, unit="m^2/s^8")
     check_number("max_outer", a["max_outer"], 1, integer=True)
     check_number("max_rounds", a["max_rounds"], 1, integer=True)
-    if not isinstance(a["insert"], bool | np.bool_):
-        raise invalid("insert", a["insert"], "True or False")
+    for name in ("insert", "certify"):
+        if not isinstance(a[name], bool | np.bool_):
+            raise invalid(name, a[name], "True or False")
     if a["max_seconds"] is not None:
         check_number("max_seconds", a["max_seconds"], 0.0, unit="s (or None)")
     check_number("rtol", a["rtol"], 0.0)

@@ -36,6 +36,12 @@ printed paper" says why):
 - Final check on a grid ``fine_factor`` times finer: a last uniform stretch makes the wrench
   exactly feasible there, and the geometric violations there are reported
   (``fine_violation``); ``success`` means all of them are <= 0 and no segment exceeds ``T_max``.
+- Certified wrench (``certify=True``, the default).  Samples, however fine, leave breaches
+  between them (about 1e-5 relative on the fine grid).  So the best result is stretched
+  uniformly once more, by the smallest factor that :mod:`.bounds` proves keeps the open-loop
+  wrench inside the box at every time (a factor of 1 + 1e-6 or so), before ``T_max`` is met
+  by cutting in time.  Only for the open-loop mode with ``J`` isotropic about body z (the
+  certificate's scope); elsewhere ``wrench_certified`` is ``None`` and the fine grid decides.
 """
 
 from __future__ import annotations
@@ -52,6 +58,7 @@ from tqdm.auto import tqdm
 from .. import obstacles as obst
 from ..schema import PayloadConfig
 from .arguments import check_algorithm1
+from .bounds import certified_stretch, wrench_certified
 from .constraints import (
     GEOMETRIC,
     GEOMETRY_MARGIN,
@@ -187,6 +194,7 @@ def optimize_durations(
     per_segment: int = 64,
     fine_factor: int = 16,
     order: int = 9,
+    certify: bool = True,
     progress: bool = True,
 ) -> OptimizeResult:
     """Algorithm 1: shortest segment times whose min-snap trajectory meets the constraints.
@@ -222,6 +230,8 @@ def optimize_durations(
         per_segment: constraint samples per segment during the optimisation, >= 1.
         fine_factor: the final check uses ``fine_factor * per_segment`` samples, >= 16.
         order: polynomial order of eq. (34), >= 9.
+        certify: stretch the result until its open-loop wrench is proved inside ``box`` at
+            every time (module docstring); ``False``: the fine grid's stretch only.
         progress: show a tqdm bar over the line searches.
 
     Every argument is checked first (``trajectory.arguments.check_algorithm1``): a
@@ -237,7 +247,10 @@ def optimize_durations(
         :func:`.constraints.violations` at the optimisation samples and on the fine grid),
         ``penalty`` (on the fine grid), ``fine_stretch`` (the last uniform factor),
         ``history`` (one dict per outer iteration), ``rounds`` (searches run), ``converged``,
-        ``success`` (every constraint met on the fine grid and ``T <= T_max``), ``status``
+        ``certified_stretch`` (the certificate's factor, ``None`` when not asked or out of its
+        scope), ``wrench_certified`` (``bounds.wrench_certified`` of the returned trajectory,
+        ``None`` likewise), ``success`` (every constraint met on the fine grid, ``T <= T_max``,
+        and the wrench certified when it was asked and in scope), ``status``
         (0 converged, 1 max_outer, 2 max_seconds), ``message``, ``nit``, ``nfev``,
         ``wall_time`` s.
     """
@@ -283,13 +296,32 @@ def optimize_durations(
             break
         w, leg, T0 = split(w, leg, T, pieces)
     problem, T0, T, status, res = min(results, key=lambda r: (not r[-1].success, r[-1].fun))
+    scope = certify and mode == "open_loop" and user.isotropic
+    stretch = None
+    if scope and res.success:  # before the cut in time, which may leave pieces at T_max
+        stretch = certified_stretch(res.trajectory, user.box, mass, inertia, gravity)
+        if np.isfinite(stretch) and stretch > 1.0:
+            res = _finish(problem, user, T0, stretch * res.durations, status,
+                          np.inf if insert else t_max, fine_factor,
+                          {"waypoints": res.waypoints, "leg": res.leg},
+                          res.trajectory.time_scaled(stretch))
     if insert and np.isfinite(t_max):  # a later round may lose, hence the min above
         cut, w, leg = split_in_time(res.trajectory, res.waypoints, res.leg, t_max)
         res = _finish(problem, user, T0, cut.durations, status, t_max, fine_factor,
                       {"waypoints": w, "leg": leg}, cut)
+    certified = (bool(wrench_certified(res.trajectory, user.box, mass, inertia, gravity))
+                 if scope else None)
+    if certified is False and res.success:
+        res.success = False
+        res.message += ("; NOT feasible: the wrench is not certified between the samples ("
+                        + ("no stretch up to 1e3 proved it" if stretch is None
+                           or not np.isfinite(stretch) else f"stretch {stretch:.9g}") + ")")
+    elif certified and stretch is not None:
+        res.message += f"; wrench certified at every time (stretch {stretch:.9g})"
     if notes:
         res.message += "; " + "; ".join(notes)
     res.update(notes=notes, rounds=rounds, history=history, nit=len(history),
+               certified_stretch=stretch, wrench_certified=certified,
                nfev=sum(r[0].evaluations for r in results),
                wall_time=time.perf_counter() - start)
     return res
