@@ -10,14 +10,20 @@ The certificate (:func:`certify`) tiles ``bounds`` with cells of side at most ``
 them in two ways, each conservative in the direction its claim needs:
 
 - *Possibly free* (an over-approximation, for "no path exists").  A cell is marked blocked
-  only when one box ``k`` blocks all of it: ``d_k <= margin`` at its 8 corners.  That is exact
-  for one box, because ``{p : d_k(p) <= margin}`` is the Minkowski sum of the box, the disc and
-  a ball, a convex set, which holds the cell if it holds its corners; a cell covered only by
-  the union of several boxes stays possibly free (a miss that can only cost a certificate,
-  never make a false one).  A continuous free path from start to goal passes through a chain
-  of cells in which consecutive cells share at least a point, so it would connect the two
-  cells in the 26-neighbour graph of possibly free cells.  *If they are not connected there,
-  no free path exists*: that is the certificate, true at every resolution it is given.
+  when the boxes together cover it: every point ``p`` of it has ``d_k(p) <= margin`` for some
+  ``k``.  Each ``S_k = {p : d_k(p) <= margin}`` is convex (the Minkowski sum of the box, the
+  disc and a ball), so one box covers the cell if it holds its 8 corners, and covers a
+  cross-section of the cell (a rectangle across one axis) if it holds its 4 corners; the
+  cross-sections that ``S_k`` covers form an interval along that axis, whose ends follow in
+  closed form from the distance along the 4 corner lines (:func:`_line_interval`).  So the
+  union covers the cell when, along one axis, the boxes' intervals together cover the cell's
+  extent (two walls that each cover half of a cell, a slot with no slack).  A cell that
+  fails that test is halved along every axis and its 8 parts tested again, ``SPLITS`` times;
+  a cell still not covered stays possibly free (a miss costs a certificate, never makes a
+  false one).  A continuous free path from start to goal passes through a chain of cells in
+  which consecutive cells share at least a point, so it would connect the two cells in the
+  26-neighbour graph of possibly free cells.  *If they are not connected there, no free path
+  exists*: that is the certificate, true at every resolution it is given (to ``EPS``, below).
 - *Surely free* (an under-approximation, for "connected").  A cell is surely free when every
   point of it is free: ``min_k min_{p in cell} d_k(p) > margin``.  The inner minimum is exact
   and cheap: ``d_k`` is the product-set distance ``hypot(d_xy, d_z)`` of a disc-to-rectangle
@@ -30,7 +36,11 @@ them in two ways, each conservative in the direction its claim needs:
 
 Cells on neither side make the answer "undecided at r"; halving ``r`` decides every world
 whose passages are more than about ``2 r`` wider (or narrower) than the disc needs.
-Floating-point: both tests keep ``EPS`` (1e-9 m) on their safe side.
+Floating-point: both tests compare with ``margin + EPS`` (``EPS`` = 1e-9 m).  For "surely
+free" that is the safe side.  For "blocked" it is the tolerance of the claim: "no path exists"
+means that every path from start to goal comes within ``margin + EPS`` of a box, so a passage
+with no slack at all (its free centres a plane of measure zero, not free since free is strict)
+is closed, as is one narrower than ``EPS`` (rounding of the distances is about 1e-15 m).
 """
 
 from __future__ import annotations
@@ -48,6 +58,7 @@ EPS = 1e-9  # m, kept on the safe side of both cell tests
 RESOLUTIONS = (0.2, 0.1, 0.05, 0.025)  # m, the default ladder of :func:`connectivity`
 MAX_CELLS = 40_000_000  # a finer grid than this is not built (memory: about 10 bytes a cell)
 ENTRY_CELLS = 3  # start and goal join a surely free cell at most this many cells away
+SPLITS = 2  # halvings of a cell that no single axis of box intervals covers
 
 
 class FreeSpace:
@@ -126,8 +137,8 @@ def _mark_box(box: np.ndarray, grown: np.ndarray, lo: np.ndarray, cell: np.ndarr
               first: np.ndarray, last: np.ndarray, radius: float, thickness: float,
               margin: float, blocked: np.ndarray, touched: np.ndarray) -> None:
     """Mark the cells ``first..last-1`` (3,) int of one box (``box`` and ``grown``: (1, 2, 3)):
-    ``touched`` where the cell's minimum of ``d`` is ``<= margin + EPS`` (``grown`` by half a
-    cell), ``blocked`` where ``d <= margin - EPS`` at all 8 corners."""
+    ``touched`` counts the boxes whose ``d`` has its minimum over the cell ``<= margin + EPS``
+    (``grown`` by half a cell), ``blocked`` where ``d <= margin + EPS`` at all 8 corners."""
     n0, n1, n2 = last[0] - first[0], last[1] - first[1], last[2] - first[2]
     inside = np.empty((n0 + 1, n1 + 1, n2 + 1), np.bool_)
     for a in range(n0 + 1):
@@ -137,7 +148,7 @@ def _mark_box(box: np.ndarray, grown: np.ndarray, lo: np.ndarray, cell: np.ndarr
                 y = lo[1] + (first[1] + b) * cell[1]
                 z = lo[2] + (first[2] + c) * cell[2]
                 d = obst.disc_box_distance(x, y, z, 1.0, radius, thickness, box, 0)
-                inside[a, b, c] = d <= margin - EPS
+                inside[a, b, c] = d <= margin + EPS
     for a in range(n0):
         for b in range(n1):
             for c in range(n2):
@@ -147,7 +158,7 @@ def _mark_box(box: np.ndarray, grown: np.ndarray, lo: np.ndarray, cell: np.ndarr
                 z = lo[2] + (k + 0.5) * cell[2]
                 if obst.disc_box_distance(x, y, z, 1.0, radius, thickness, grown, 0) <= (
                         margin + EPS):
-                    touched[i, j, k] = True
+                    touched[i, j, k] += 1
                 if (inside[a, b, c] and inside[a + 1, b, c] and inside[a, b + 1, c]
                         and inside[a, b, c + 1] and inside[a + 1, b + 1, c]
                         and inside[a + 1, b, c + 1] and inside[a, b + 1, c + 1]
@@ -155,12 +166,113 @@ def _mark_box(box: np.ndarray, grown: np.ndarray, lo: np.ndarray, cell: np.ndarr
                     blocked[i, j, k] = True
 
 
+@kernel
+def _line_interval(box: np.ndarray, axis: int, u: float, v: float, radius: float,
+                   half: float, margin: float) -> tuple[float, float]:
+    """The centres ``p`` on the line along ``axis`` (0, 1, 2) through the other two
+    coordinates ``(u, v)`` (in axis order) with ``d(p) <= margin`` for the box ``box``
+    (2, 3), an interval ``(lo, hi)`` m (``lo > hi``: empty): :func:`obstacles.disc_box_distance`
+    of the horizontal disc (radius, half the thickness) solved for that coordinate."""
+    if axis == 2:  # the horizontal distance d_xy is fixed, d_z = margin-wide band in z
+        gx = max(box[0, 0] - u, u - box[1, 0])
+        gy = max(box[0, 1] - v, v - box[1, 1])
+        ox, oy = max(gx, 0.0), max(gy, 0.0)
+        e = max(math.sqrt(ox * ox + oy * oy) + min(max(gx, gy), 0.0) - radius, 0.0)
+        if e > margin:
+            return 1.0, -1.0
+        tau = math.sqrt(margin * margin - e * e)
+        return box[0, 2] - half - tau, box[1, 2] + half + tau
+    other, w, z = 1 - axis, u, v  # the other horizontal axis, its coordinate, and z
+    dz = max(max(box[0, 2] - (z + half), (z - half) - box[1, 2]), 0.0)
+    if dz > margin:
+        return 1.0, -1.0
+    reach = radius + math.sqrt(margin * margin - dz * dz)  # centre-to-rectangle distance
+    g = max(box[0, other] - w, w - box[1, other])
+    if g > reach:
+        return 1.0, -1.0
+    sigma = reach if g <= 0.0 else math.sqrt(reach * reach - g * g)
+    return box[0, axis] - sigma, box[1, axis] + sigma
+
+
+@kernel
+def _covered(boxes: np.ndarray, lo: np.ndarray, hi: np.ndarray, radius: float, half: float,
+             margin: float) -> bool:
+    """Whether the union of the sets ``d_k <= margin`` of ``boxes`` (K, 2, 3) covers the
+    cell ``[lo, hi]`` (3,) m along one axis: every cross-section of the cell across it lies in
+    one ``S_k`` (module docstring)."""
+    n = boxes.shape[0]
+    start = np.empty(n)
+    stop = np.empty(n)
+    for axis in range(3):
+        a, b = (1, 2) if axis == 0 else ((0, 2) if axis == 1 else (0, 1))
+        for k in range(n):
+            s, t = -np.inf, np.inf
+            for cu in (lo[a], hi[a]):
+                for cv in (lo[b], hi[b]):
+                    s1, t1 = _line_interval(boxes[k], axis, cu, cv, radius, half, margin)
+                    s, t = max(s, s1), min(t, t1)
+            start[k], stop[k] = s, t
+        pos = lo[axis]
+        while True:  # sweep: the farthest reach of the intervals that hold pos
+            best = pos
+            for k in range(n):
+                if start[k] <= pos and start[k] <= stop[k]:
+                    best = max(best, stop[k])
+            if best >= hi[axis]:
+                return True
+            if best <= pos:
+                break
+            pos = best
+    return False
+
+
+@kernel
+def _cover_cells(corners: np.ndarray, reach: np.ndarray, lo: np.ndarray, cell: np.ndarray,
+                 candidates: np.ndarray, radius: float, thickness: float, margin: float,
+                 splits: int, blocked: np.ndarray) -> None:
+    """Mark ``blocked`` the ``candidates`` (C, 3) int cells that the union of the boxes
+    covers (:func:`_covered`), each halved along every axis up to ``splits`` times."""
+    half = 0.5 * thickness
+    near = np.empty(corners.shape[0], np.int64)
+    for m in range(candidates.shape[0]):
+        c_lo = lo + candidates[m] * cell
+        c_hi = c_lo + cell
+        n = 0
+        for k in range(corners.shape[0]):
+            if np.all(corners[k, 0] - reach <= c_hi) and np.all(corners[k, 1] + reach >= c_lo):
+                near[n] = k
+                n += 1
+        boxes = corners[near[:n]]
+        stack = [(c_lo, c_hi, 0)]
+        ok = True
+        while stack and ok:
+            s_lo, s_hi, depth = stack.pop()
+            if _covered(boxes, s_lo, s_hi, radius, half, margin):
+                continue
+            if depth == splits:
+                ok = False
+                break
+            mid = 0.5 * (s_lo + s_hi)
+            for octant in range(8):
+                a_lo, a_hi = s_lo.copy(), s_hi.copy()
+                for ax in range(3):
+                    if (octant >> ax) & 1:
+                        a_lo[ax] = mid[ax]
+                    else:
+                        a_hi[ax] = mid[ax]
+                stack.append((a_lo, a_hi, depth + 1))
+        if ok:
+            i, j, k = candidates[m]
+            blocked[i, j, k] = True
+
+
 def cell_states(free: FreeSpace, grid: Grid) -> tuple[np.ndarray, np.ndarray]:
     """``(possibly_free, surely_free)`` bool arrays of ``grid.shape`` (module docstring)."""
     blocked = np.zeros(grid.shape, bool)
-    touched = np.zeros(grid.shape, bool)  # some point of the cell may be within margin
+    touched = np.zeros(grid.shape, np.int32)  # boxes within margin of some point of the cell
     half = 0.5 * grid.cell
-    for box in np.asarray(free.corners, float).reshape(-1, 2, 3):
+    corners = np.ascontiguousarray(free.corners, float).reshape(-1, 2, 3)
+    for box in corners:
         sl = grid.block(box[0] - reach(free) - grid.cell, box[1] + reach(free) + grid.cell)
         first = np.array([s.start for s in sl], np.int64)
         last = np.array([s.stop for s in sl], np.int64)
@@ -169,7 +281,12 @@ def cell_states(free: FreeSpace, grid: Grid) -> tuple[np.ndarray, np.ndarray]:
         _mark_box(box[None].copy(), np.stack([box[0] - half, box[1] + half])[None], grid.lo,
                   grid.cell, first, last, float(free.radius), float(free.thickness),
                   float(free.margin), blocked, touched)
-    return ~blocked, ~touched
+    candidates = np.argwhere((touched >= 2) & ~blocked).astype(np.int64)
+    if len(candidates):
+        _cover_cells(corners, reach(free) + EPS, grid.lo, grid.cell, candidates,
+                     float(free.radius), float(free.thickness), float(free.margin) + EPS,
+                     SPLITS, blocked)
+    return ~blocked, touched == 0
 
 
 @kernel

@@ -7,7 +7,7 @@ from scipy import ndimage
 
 from cotransport_env import connectivity as cn
 from cotransport_env import obstacles as ob
-from cotransport_env import worlds
+from cotransport_env import planning, worlds
 
 R, H, MARGIN = 0.3, 0.1, 0.1
 BOUNDS = np.array([[0.0, 0.0, -1.2], [3.0, 2.0, -0.2]])
@@ -53,7 +53,7 @@ def test_cell_states_against_dense_points(seed):
     blocked_by_one = np.zeros(grid.shape, bool)  # the blocked test is exact box by box
     for box in free.corners:
         blocked_by_one |= np.all(ob.disc_clearance(pts, box[None], R, H) <= MARGIN, axis=-1)
-    np.testing.assert_array_equal(~possibly, blocked_by_one)
+    assert np.all(~possibly[blocked_by_one])  # and the union blocks more, never a free point
     assert 0 < possibly.sum() < possibly.size and 0 < surely.sum()
 
 
@@ -152,26 +152,128 @@ def test_free_space_is_the_closed_box_and_strictly_more_than_the_margin():
 
 
 def test_cell_tests_keep_eps_on_their_safe_side():
-    """A cell whose face is free by half of ``EPS`` stays possibly free (some point of it is
-    free), and a cell whose face is within ``margin`` by half of ``EPS`` is not surely free
-    (a point of it is not free), whatever the rounding (issue 21 mutants: the two ``EPS``
-    signs flipped)."""
-    half = 0.5 * cn.EPS
-    # One cell per axis (resolution 0.1): x from a free face to 0.1 m nearer the wall.
-    lo = AT_MARGIN - half
-    outer = cn.FreeSpace(WALL, np.array([[lo, -0.05, -0.05], [lo + 0.1, 0.05, 0.05]]), R4, 0.1,
-                         M8)
-    face = np.array([lo, 0.0, 0.0])
-    assert outer.points(face)  # truth: the face is free, so the cell is not blocked
-    possibly, surely = cn.cell_states(outer, cn.Grid.tiling(outer.bounds, 0.1))
-    assert possibly.shape == (1, 1, 1) and possibly[0, 0, 0] and not surely[0, 0, 0]
+    """``margin + EPS`` is the threshold of both cell tests: a cell whose face is free by
+    ``2 EPS`` stays possibly free, one whose face is free by only ``EPS / 2`` counts as
+    blocked (the claim's tolerance), and a cell whose face is within ``margin`` by half of
+    ``EPS`` is not surely free (a point of it is not free), whatever the rounding (issue 21
+    mutants: the ``EPS`` signs flipped)."""
+    def one_cell(lo):
+        free = cn.FreeSpace(WALL, np.array([[lo, -0.05, -0.05], [lo + 0.1, 0.05, 0.05]]), R4,
+                            0.1, M8)
+        possibly, surely = cn.cell_states(free, cn.Grid.tiling(free.bounds, 0.1))
+        assert possibly.shape == (1, 1, 1)
+        return free, possibly[0, 0, 0], surely[0, 0, 0]
+
+    # One cell per axis (resolution 0.1): x from a face to 0.1 m nearer the wall.
+    free, possibly, surely = one_cell(AT_MARGIN - 2 * cn.EPS)
+    assert free.points(np.array([AT_MARGIN - 2 * cn.EPS, 0.0, 0.0]))  # free by 2 EPS
+    assert possibly and not surely
+    free, possibly, surely = one_cell(AT_MARGIN - 0.5 * cn.EPS)
+    assert not possibly and not surely  # free by EPS / 2 only: within the tolerance
     # One cell whose far face reaches the margin by half of EPS.
-    hi = AT_MARGIN + half
+    hi = AT_MARGIN + 0.5 * cn.EPS
     inner = cn.FreeSpace(WALL, np.array([[hi - 0.1, -0.05, -0.05], [hi, 0.05, 0.05]]), R4, 0.1,
                          M8)
     assert not inner.points(np.array([hi, 0.0, 0.0]))  # truth: that face is not free
     possibly, surely = cn.cell_states(inner, cn.Grid.tiling(inner.bounds, 0.1))
     assert possibly[0, 0, 0] and not surely[0, 0, 0]
+
+
+def _two_walls(axis, gap):
+    """Two boxes filling the half-spaces below and above a plane across ``axis``, whose sets
+    ``d <= margin`` (disc R4, thickness 0.1, margin M8) meet at 0 (``gap`` 0) or leave a
+    ``gap`` m wide strip about 0 where the disc is free; one 0.2 m cell about the origin."""
+    reach = R4 + M8 if axis < 2 else 0.05 + M8
+    lo, hi = np.full((2, 3), -5.0), np.full((2, 3), 5.0)
+    hi[0, axis], lo[1, axis] = -reach, reach + gap
+    boxes = np.stack([lo, hi], axis=1)
+    free = cn.FreeSpace(boxes, np.array([[-0.1] * 3, [0.1] * 3]), R4, 0.1, M8)
+    return free, cn.Grid.tiling(free.bounds, 0.2)
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_two_half_covering_boxes_block_the_cell_together(axis):
+    """Issue 30 item 3, by hand: each box covers half of the cell and neither all of it (a
+    corner of the cell is free of each), so the single-box test never blocked it; together
+    they cover it.  Apart by 4 EPS, the strip between them is free and the cell stays
+    possibly free."""
+    free, grid = _two_walls(axis, 0.0)
+    corner = np.full(3, 0.1)
+    for box in free.corners:
+        assert np.min(ob.disc_clearance(np.stack([corner, -corner]), box[None], R4, 0.1)) <= M8
+        assert np.max(ob.disc_clearance(np.stack([corner, -corner]), box[None], R4, 0.1)) > M8
+    possibly, surely = cn.cell_states(free, grid)
+    assert grid.shape == (1, 1, 1) and not possibly[0, 0, 0] and not surely[0, 0, 0]
+    free, grid = _two_walls(axis, 4 * cn.EPS)
+    middle = np.zeros(3)
+    middle[axis] = 2 * cn.EPS
+    assert free.points(middle)
+    possibly, _ = cn.cell_states(free, grid)
+    assert possibly[0, 0, 0]
+
+
+def test_three_boxes_that_cover_a_cell_only_in_parts(monkeypatch):
+    """A 0.2 m cell about the origin: one box's set is x <= 0, one's y >= 0, and a third's
+    rounded corner (its rectangle's corner at (0.25, -0.25), 0.354 m from the origin) holds
+    the quadrant x, y > 0 left over, but no cross-section of the cell along any axis lies in a
+    single set: the cell's halves do (``SPLITS``)."""
+    big, reach = 5.0, R4 + M8
+    boxes = np.array([[[-big, -big, -big], [-reach, big, big]],
+                      [[-big, reach, -big], [big, big, big]],
+                      [[0.25, -big, -big], [big, -0.25, big]]])
+    free = cn.FreeSpace(boxes, np.array([[-0.1] * 3, [0.1] * 3]), R4, 0.1, M8)
+    grid = cn.Grid.tiling(free.bounds, 0.2)
+    pts = cell_points(grid, 21).reshape(-1, 3)
+    assert not free.points(pts).any()  # truth on a lattice
+    assert not cn.cell_states(free, grid)[0][0, 0, 0]
+    monkeypatch.setattr(cn, "SPLITS", 0)
+    assert cn.cell_states(free, grid)[0][0, 0, 0]
+
+
+def test_line_intervals_are_the_disc_distance_solved():
+    """``_line_interval`` against the distance it inverts: at its ends ``d = margin`` (to
+    1e-9), inside ``d <= margin``, just outside ``d > margin``, and empty where no point of
+    the line comes within ``margin`` (random boxes and lines along each axis)."""
+    rng = np.random.default_rng(4)
+    margin, half = 0.3, 0.05
+    t = np.linspace(-6.0, 6.0, 4001)
+    for _ in range(200):
+        lo = rng.uniform(-1.0, 1.0, 3)
+        box = np.stack([lo, lo + rng.uniform(0.1, 1.5, 3)])
+        axis = int(rng.integers(3))
+        u, v = rng.uniform(-2.0, 2.0, 2)
+        pts = np.zeros((len(t), 3))
+        pts[:, axis] = t
+        pts[:, [k for k in range(3) if k != axis]] = (u, v)
+        d = ob.disc_clearance(pts, box[None], R4, 2 * half)
+        a, b = cn._line_interval(box, axis, u, v, R4, half, margin)
+        inside = (t >= a) & (t <= b)
+        assert np.all(d[inside] <= margin + 1e-9)
+        assert np.all(d[~inside] > margin - 1e-2)  # within a step of t near the ends
+        if a <= b:
+            ends = np.zeros((2, 3))
+            ends[:, axis] = (a, b)
+            ends[:, [k for k in range(3) if k != axis]] = (u, v)
+            np.testing.assert_allclose(ob.disc_clearance(ends, box[None], R4, 2 * half),
+                                       margin, atol=1e-9)
+        else:
+            assert d.min() > margin - 1e-2
+
+
+@pytest.mark.parametrize("slack", [0.0, -0.02])
+def test_a_slot_with_no_slack_is_decided(slack):
+    """Issue 30: the 1.90 m slot (exactly the disc's 1.4 m plus twice the 0.25 m margin) was
+    "none found within budget" after 30 s; each cell in it is covered only by both sides.  Its
+    free centres are a plane where ``d = margin`` exactly, not free: "no path exists", as for
+    the slot 2 cm narrower."""
+    w = worlds.random_world(0)
+    w["obstacles"] = np.array(worlds._wall(np.random.default_rng(1), 5.0, "slot", slack,
+                                           0.7, 0.1, 0.25))
+    free = cn.FreeSpace(w["obstacles"], w["bounds"], 0.7, 0.1, 0.25)
+    cert = cn.connectivity(free, w["start"], w["goal"])
+    assert cert.status == "disconnected"
+    res = planning.plan_path(w["start"], w["goal"], w["obstacles"], bounds=w["bounds"])
+    assert res.status == "no path exists" and res.message.startswith("no path exists")
 
 
 def test_cells_within_the_margin_above_a_box_are_not_surely_free():
