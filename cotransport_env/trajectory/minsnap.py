@@ -16,12 +16,13 @@ are converted back to seconds at the end.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 import qpsolvers
+import scipy.linalg as sla
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from .polynomial import PiecewisePolynomial, falling_factorial
 
@@ -30,10 +31,6 @@ SNAP = 4  # derivative order in the cost
 CONTINUITY = 5  # derivatives continuous at junctions
 REST = 4  # derivatives zero at both ends
 QP_RESIDUAL = 1e-8  # m, accepted constraint residual of a QP solution
-# KKT size up to which a dense solve is used (about 5 segments).  OpenBLAS runs LAPACK's gesv
-# multithreaded above about 100 unknowns: on a loaded 2-core machine a 122-unknown solve (7
-# segments) then took 75 ms instead of 0.1 ms, while SuperLU (single-threaded) takes 0.5 ms.
-DENSE_KKT_MAX = 100
 # OSQP is a first-order method: 1e-9 with polishing (an exact reduced-KKT refinement) is the
 # tightest setting that still converges on 50 segments; tighter stalls at max_iter.
 QP_OPTIONS = {"osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 50000, "polishing": True,
@@ -77,8 +74,8 @@ def _validate(waypoints: np.ndarray, durations: np.ndarray, order: int) -> None:
         )
 
 
-def constraint_matrix(durations: np.ndarray, order: int) -> sp.csc_matrix:
-    """Equality constraints of eq. (34) on the normalised coefficients, shape (7n+3, n(L+1)).
+def constraint_array(durations: np.ndarray, order: int) -> np.ndarray:
+    """Equality constraints of eq. (34) on the normalised coefficients, dense (7n+3, n(L+1)).
 
     Variables are stacked per segment, ``c[i, j]`` multiplying ``tau^j``; row order:
     start positions (n), end positions (n), junction derivatives 1..5 (5(n-1)), start and end
@@ -102,7 +99,7 @@ def constraint_matrix(durations: np.ndarray, order: int) -> sp.csc_matrix:
     base = 2 * n + CONTINUITY * (n - 1)
     A[base + 2 * (q - 1), 0] = start[q] * inv[0, q, None]
     A[base + 2 * (q - 1) + 1, n - 1] = end[q] * inv[-1, q, None]
-    return sp.csc_matrix(A.reshape(7 * n + 3, n * width))
+    return A.reshape(7 * n + 3, n * width)
 
 
 def _rhs(waypoints: np.ndarray, n_rows: int) -> np.ndarray:
@@ -118,18 +115,51 @@ def _cost_matrix(durations: np.ndarray, order: int) -> sp.csc_matrix:
     return sp.block_diag([Q1 * T ** -(2 * SNAP - 1) for T in durations], format="csc")
 
 
-def _solve_kkt(H: sp.csc_matrix, A: sp.csc_matrix, b: np.ndarray) -> np.ndarray:
-    """Direct KKT solve of ``min x^T H x  s.t.  A x = b`` for every column of ``b``."""
-    m = A.shape[0]
-    K = sp.bmat([[2.0 * H, A.T], [A, None]], format="csc")
-    rhs = np.vstack([np.zeros((H.shape[0], b.shape[1])), b])
-    if K.shape[0] <= DENSE_KKT_MAX:  # LAPACK beats sparse LU overhead on small systems
-        x = np.linalg.solve(K.toarray(), rhs)
-    else:
-        x = spla.splu(K).solve(rhs)
+@functools.cache
+def _band_order(n: int, width: int) -> np.ndarray:
+    """Where each unknown of the KKT system (the ``n width`` coefficients, then one multiplier
+    per row of :func:`constraint_array`) goes in an order that keeps the matrix banded:
+    the start's rest rows, then per segment its coefficients, its two position rows and the
+    junction rows to the next segment, then the end's rest rows.  Every row then couples
+    unknowns at most about two segments' widths apart.  Shape (n width + 7n + 3,)."""
+    nx, base = n * width, 2 * n + CONTINUITY * (n - 1)
+    order = [nx + base + 2 * q for q in range(REST)]
+    for i in range(n):
+        order += [*range(i * width, (i + 1) * width), nx + i, nx + n + i]
+        if i < n - 1:
+            order += [nx + 2 * n + CONTINUITY * i + k for k in range(CONTINUITY)]
+    order += [nx + base + 2 * q + 1 for q in range(REST)]
+    position = np.empty(len(order), np.int64)
+    position[order] = np.arange(len(order))
+    return position
+
+
+def _solve_kkt(durations: np.ndarray, order: int, b: np.ndarray) -> np.ndarray:
+    """Direct solve of ``min x^T H x  s.t.  A x = b`` (every column of ``b``) through the KKT
+    system ``[[2H, A^T], [A, 0]]``, reordered by :func:`_band_order` into a band of width
+    about 40 and factored by LAPACK's banded LU with partial pivoting (``gbsv``: O(n) and
+    single-threaded; a dense ``gesv`` above about 100 unknowns ran multithreaded in OpenBLAS
+    and took 75 ms instead of 0.1 ms on a loaded 2-core machine)."""
+    n, width = len(durations), order + 1
+    nx = n * width
+    Q = 2.0 * snap_hessian(order)[None] * durations[:, None, None] ** -(2 * SNAP - 1)
+    seg, j, k = np.nonzero(Q)
+    A = constraint_array(durations, order)
+    ai, aj = np.nonzero(A)
+    rows = np.concatenate([seg * width + j, nx + ai, aj])
+    cols = np.concatenate([seg * width + k, aj, nx + ai])
+    vals = np.concatenate([Q[seg, j, k], A[ai, aj], A[ai, aj]])
+    position = _band_order(n, width)
+    pi, pj = position[rows], position[cols]
+    lower, upper = int(np.max(pi - pj)), int(np.max(pj - pi))
+    band = np.zeros((lower + upper + 1, nx + len(A)))
+    band[upper + pi - pj, pj] = vals
+    rhs = np.zeros((nx + len(A), b.shape[1]))
+    rhs[position[nx:]] = b
+    x = sla.solve_banded((lower, upper), band, rhs, check_finite=False)[position[:nx]]
     if not np.all(np.isfinite(x)):
-        raise RuntimeError(f"min_snap: singular KKT system ({m} constraints)")
-    return x[: H.shape[0]]
+        raise RuntimeError(f"min_snap: singular KKT system ({len(A)} constraints)")
+    return x
 
 
 def _solve_qp(H: sp.csc_matrix, A: sp.csc_matrix, b: np.ndarray, solver: str) -> np.ndarray:
@@ -161,7 +191,7 @@ def min_snap(waypoints: np.ndarray, durations: np.ndarray, order: int = MIN_ORDE
             as a fourth column.
         durations: shape (n,), segment times ``T_i`` in s, all > 0.
         order: polynomial order ``L`` of eq. (33), >= 9.
-        method: ``"kkt"`` (direct sparse LU of the KKT system) or ``"qp"`` (qpsolvers).
+        method: ``"kkt"`` (direct banded LU of the KKT system) or ``"qp"`` (qpsolvers).
         solver: qpsolvers solver name for ``method="qp"`` (default OSQP with tight tolerances).
 
     Returns:
@@ -173,13 +203,12 @@ def min_snap(waypoints: np.ndarray, durations: np.ndarray, order: int = MIN_ORDE
     order = int(order)
     scale = float(np.mean(durations))
     scaled = durations / scale
-    A = constraint_matrix(scaled, order)
-    H = _cost_matrix(scaled, order)
-    b = _rhs(waypoints, A.shape[0])
+    b = _rhs(waypoints, 7 * len(durations) + 3)
     if method == "kkt":
-        x = _solve_kkt(H, A, b)
+        x = _solve_kkt(scaled, order, b)
     elif method == "qp":
-        x = _solve_qp(H, A, b, solver)
+        x = _solve_qp(_cost_matrix(scaled, order), sp.csc_matrix(constraint_array(scaled, order)),
+                      b, solver)
     else:
         raise ValueError(f"method must be 'kkt' or 'qp', got {method!r}")
     n, width = len(durations), order + 1
