@@ -2,11 +2,28 @@
 claims: Proposition 1 exact, the closed-form allocation equal to the LPs, no collisions."""
 
 import json
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from cotransport_env.reproduce import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def broken_links(md_file: Path) -> list[str]:
+    """The relative link and image targets of a Markdown file that do not exist beside it."""
+    targets = re.findall(r"\]\(([^)\s]+)\)", md_file.read_text())
+    return [t for t in targets if "://" not in t and not t.startswith("#")
+            and not (md_file.parent / t.split("#")[0]).exists()]
+
+
+def test_the_committed_reports_links_resolve():
+    """Issue 30 item 5: every link of the shipped report and tables names a file there."""
+    for md in sorted((ROOT / "docs" / "reproduce").rglob("*.md")):
+        assert broken_links(md) == [], md
 
 
 @pytest.mark.slow
@@ -26,6 +43,7 @@ def test_reduced_reproduction(tmp_path):
         assert (tmp_path / name).stat().st_size > 10_000, name
         assert name in report["figures"]
     md = (tmp_path / "report.md").read_text()
+    assert broken_links(tmp_path / "report.md") == []  # issue 30: tables/tables.md was one
     assert "python -m cotransport_env.reproduce --out" in md
     assert "| nominal | paper's controller | 2/2 |" in md
     assert "python -m cotransport_env.tables --out" in md and "| 2 | under |" in md
