@@ -17,8 +17,8 @@ controller).  What it assumes, each step:
    (``cotransport_env.control.se3``), with the integral action of
    :class:`baselines.integral.IntegralWrenchController` by default (one integrator pair per
    environment, not per robot; the suites pass the tuned gains of
-   ``configs/baselines/integral_tuned.yaml``), so that it is an upper bound of the analytic
-   baselines.  Nominal mass and inertia, as every robot is told.
+   ``cotransport_env/data/configs/baselines/integral_tuned.yaml``), so that it is an upper bound of
+   the analytic baselines.  Nominal mass and inertia, as every robot is told.
 3. **True attachments, joint allocation.**  After each reset, :meth:`CentralisedReference.bind`
    reads the episode's TRUE (perturbed) attachments ``d, alpha`` from the simulator's public
    record (``SimData``) and builds ``A`` (4, 4N), all rotor thrusts -> payload body wrench

@@ -86,10 +86,11 @@ class IntegralGains:
         force_limit: N, largest integral force per inertial axis.
         torque_limit: N m, largest integral torque per body axis.
         kip_z: N/(m s), the position integral gain of the vertical (inertial z) axis, or None
-            for ``kip``.  A residual on top of this base adds its own stiffness, most along
-            z (the collective thrust), and the integral then settles that many times slower
-            (``models/README.md``, ``residual_stress``); a larger vertical gain restores it.
-            Faded back to ``kip`` in teams near saturation (:data:`VERTICAL_GAIN_BAND`).
+            for ``kip``.  A residual on top of this base adds its own stiffness, most along z (the
+            collective thrust), and the integral then settles that many times slower
+            (``cotransport_env/data/models/README.md``, ``residual_stress``); a larger vertical gain
+            restores it. Faded back to ``kip`` in teams near saturation
+            (:data:`VERTICAL_GAIN_BAND`).
     """
 
     kip: float = 2.0

@@ -1,12 +1,12 @@
 """Residual policy files: a weights-only format that cannot run code, and SB3 zips loaded
 without unpickling.
 
-Why: SB3 stores several attributes of a model in its zip as base64 cloudpickle (the
-``:serialized:`` entries of ``data``) and unpickles them on ``PPO.load``.  Pickle can run any
-code, so a model file from elsewhere was a program: a copy of ``models/residual.zip`` with one
-added entry ran ``os.system`` under ``ResidualPolicy.load``.
+Why: SB3 stores several attributes of a model in its zip as base64 cloudpickle (the ``:serialized:``
+entries of ``data``) and unpickles them on ``PPO.load``.  Pickle can run any code, so a model file
+from elsewhere was a program: a copy of ``cotransport_env/data/models/residual.zip`` with one added
+entry ran ``os.system`` under ``ResidualPolicy.load``.
 
-## The policy file (``.npz``, what ``models/`` ships)
+## The policy file (``.npz``, what ``cotransport_env/data/models/`` ships)
 A NumPy archive read with ``allow_pickle=False`` (strings and numbers only):
 
 | key          | dtype   | shape                 | meaning                                      |

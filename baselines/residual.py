@@ -9,13 +9,13 @@ Each robot's features come from its own observation stream only (``baselines.fea
 own errors and their integrals, 54 entries, and the gated and equilibrium variants).
 
 ## Base controller
-``base=None`` (the shipped ``models/residual_hard.zip``): the distributed controller of eqs.
-(7)-(25).  ``base=IntegralGains(...)``: the integral controller of ``baselines.integral`` with
-those gains, so that the residual starts from its steady state (about 3-4 mm on paper_robust)
-and has only to learn what integral action misses (transients, gusts, band-edge torques).  A
-model trained on a base records it in its zip (the model attribute ``residual_base``, see
-:func:`base_record`), and :meth:`ResidualPolicy.load` rebuilds it; zips without it (trained
-before) are on the plain controller.
+``base=None`` (the shipped ``cotransport_env/data/models/residual_hard.zip``): the distributed
+controller of eqs. (7)-(25).  ``base=IntegralGains(...)``: the integral controller of
+``baselines.integral`` with those gains, so that the residual starts from its steady state (about
+3-4 mm on paper_robust) and has only to learn what integral action misses (transients, gusts,
+band-edge torques).  A model trained on a base records it in its zip (the model attribute
+``residual_base``, see :func:`base_record`), and :meth:`ResidualPolicy.load` rebuilds it; zips
+without it (trained before) are on the plain controller.
 
 Switches recorded in the zip (``SWITCHES``): ``team_scaled`` multiplies each robot's residual
 by 8/N (N from its own observation); ``margin_clipped`` cuts each rotor's residual to the margin

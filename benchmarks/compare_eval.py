@@ -1,6 +1,6 @@
 """Compare the per-metric means of two ``train/evaluate.py`` result files.
 
-Run ``python benchmarks/compare_eval.py models/residual_hard_eval/results.json
+Run ``python benchmarks/compare_eval.py cotransport_env/data/models/residual_hard_eval/results.json
 OUT/results.json [--tol 1e-9]``: every mean of the first file (scenario, policy, metric) is
 compared with the second's; prints the largest absolute difference and each one above ``tol``,
 and exits with status 1 if there is any.

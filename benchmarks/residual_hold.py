@@ -29,6 +29,7 @@ from baselines.residual import ResidualPolicy  # noqa: E402
 from benchmarks.common import write_result  # noqa: E402
 from cotransport_env.config import load_config  # noqa: E402
 from cotransport_env.metrics import paired_difference  # noqa: E402
+from cotransport_env.package_data import data_relative  # noqa: E402
 from cotransport_env.rollout import run_episodes  # noqa: E402
 from train.eval_options import DEFAULT_MODEL  # noqa: E402
 
@@ -59,7 +60,7 @@ def main(argv: list[str] | None = None) -> dict:
     args = p.parse_args(argv)
     seeds = [SEED + k for k in range(args.episodes)]
     model = Path(args.model).resolve()
-    shown = str(model.relative_to(ROOT)) if model.is_relative_to(ROOT) else str(model)
+    shown = data_relative(model) or str(model)
     out: dict = {"model": shown, "seeds": [seeds[0], seeds[-1]], "cells": {}}
     for name, over in CELLS.items():
         cfg = load_config("hard") if over is None else load_config("paper_robust", **over)

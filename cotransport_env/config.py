@@ -1,4 +1,4 @@
-"""Typed, frozen, validated configuration, loaded from YAML files in ``configs/``.
+"""Typed, frozen, validated configuration, loaded from YAML files in ``data/configs/``.
 
 A config is a tree of frozen dataclasses (defined in :mod:`cotransport_env.schema`, re-exported
 here).  Every field has a docstring-style comment with its unit; :func:`validate` (in
@@ -20,6 +20,7 @@ from typing import Any, get_args, get_origin, get_type_hints
 import numpy as np
 import yaml
 
+from cotransport_env.package_data import CONFIG_DIR
 from cotransport_env.schema import (
     AllocationConfig,
     AttachmentConfig,
@@ -36,8 +37,6 @@ from cotransport_env.schema import (
     SimConfig,
 )
 from cotransport_env.validation import ConfigError, validate
-
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 
 ALIASES = {
     "num_quadrotors": "attachments.num_quadrotors",
@@ -144,8 +143,8 @@ def load_config(config: str | Path | Config | None = None, **overrides: Any) -> 
     """Load a config by name (``"paper_8quad"``), path, or object, then apply overrides.
 
     Args:
-        config: a name of a file in ``configs/`` (without ``.yaml``), a path to a YAML file,
-            a :class:`Config`, or ``None`` for ``paper_8quad``.
+        config: a name of a file in ``cotransport_env/data/configs/`` (without ``.yaml``), a path to
+            a YAML file, a :class:`Config`, or ``None`` for ``paper_8quad``.
         **overrides: dotted paths (``payload.mass``) or aliases from :data:`ALIASES`; the
             special key ``attachments`` takes a list of ``(d_i, alpha_i)`` pairs (and sets
             ``num_quadrotors`` to their number; giving a different ``num_quadrotors`` too is
@@ -232,7 +231,7 @@ def parse_yaml(text: str, source: str) -> Any:
 
 def _config_path(config: str | Path, including: Path | None) -> Path:
     """A YAML path as given (relative to the including file's folder, if any), or the file of
-    a config name in ``configs/``."""
+    a config name in ``cotransport_env/data/configs/``."""
     path = Path(config)
     if path.suffix not in (".yaml", ".yml"):
         return CONFIG_DIR / f"{config}.yaml"

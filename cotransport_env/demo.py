@@ -1,8 +1,9 @@
 """The main job: the paper's 8-quadrotor transport with the distributed wrench controller.
 
-``python -m cotransport_env.demo`` flies ``configs/paper_8quad.yaml`` (2 kg assembly, 8 robots
-on a 0.5 m ring, Sec. VI) along a smooth 3D figure-eight, prints a summary and writes plots like
-the paper's Fig. 8 (desired vs actual position, Euler angles) and Fig. 9 (|e_p|, |e_R|).
+``python -m cotransport_env.demo`` flies ``cotransport_env/data/configs/paper_8quad.yaml`` (2 kg
+assembly, 8 robots on a 0.5 m ring, Sec. VI) along a smooth 3D figure-eight, prints a summary and
+writes plots like the paper's Fig. 8 (desired vs actual position, Euler angles) and Fig. 9 (|e_p|,
+|e_R|).
 """
 
 from __future__ import annotations
@@ -65,7 +66,8 @@ def parser() -> argparse.ArgumentParser:
     """The demo's options."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--config", default="paper_8quad",
-                   help="scenario name in configs/ or a YAML path (default: %(default)s)")
+                   help="scenario name in cotransport_env/data/configs/ or a YAML path "
+                        "(default: %(default)s)")
     p.add_argument("--seed", type=int, default=0,
                    help="episode seed: initial errors, noise, disturbances (default: 0)")
     p.add_argument("--steps", type=int, default=None,

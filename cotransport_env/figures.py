@@ -39,7 +39,7 @@ from cotransport_env.rollout import Episodes, run_episodes, trace
 from cotransport_env.trajectory.references import waypoint_course
 
 BAND = (10.0, 90.0)  # percentiles of the band
-COURSE = "maneuvers"  # the Fig. 10 course: configs/maneuvers.yaml
+COURSE = "maneuvers"  # the Fig. 10 course: cotransport_env/data/configs/maneuvers.yaml
 PAPER = "paper's controller"
 SNAPSHOTS = 7  # assembly snapshots along the nominal flight in Fig. 10
 

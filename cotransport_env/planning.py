@@ -362,10 +362,10 @@ reference does not depend on the machine's speed."""
 
 
 def cluttered_course() -> OptimizeResult:
-    """Plan the stored ``cluttered`` reference again: :func:`plan_path` on
-    :func:`fig10_course` with :data:`CLUTTERED_PLAN` (about 5 s).  Its ``waypoints`` and
-    ``trajectory.durations`` are ``references.CLUTTERED_WAYPOINTS`` and
-    ``CLUTTERED_DURATIONS``; ``configs/cluttered.yaml`` lists the same boxes."""
+    """Plan the stored ``cluttered`` reference again: :func:`plan_path` on :func:`fig10_course` with
+    :data:`CLUTTERED_PLAN` (about 5 s).  Its ``waypoints`` and ``trajectory.durations`` are
+    ``references.CLUTTERED_WAYPOINTS`` and ``CLUTTERED_DURATIONS``;
+    ``cotransport_env/data/configs/cluttered.yaml`` lists the same boxes."""
     course = fig10_course()
     return plan_path(course["start"], course["goal"], course["obstacles"],
                      bounds=course["bounds"], **CLUTTERED_PLAN)

@@ -82,8 +82,8 @@ def parser() -> argparse.ArgumentParser:
     """The command's options."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--config", default="paper_8quad",
-                   help="scenario name in configs/ or a YAML path whose kernels to build "
-                        "(default: %(default)s)")
+                   help="scenario name in cotransport_env/data/configs/ or a YAML path whose "
+                        "kernels to build (default: %(default)s)")
     return p
 
 

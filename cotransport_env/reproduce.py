@@ -6,9 +6,9 @@
   with the compensation of eqs. (22)-(25), against the desired ``2 tau_cy`` (Proposition 1);
 - ``fig5-7/``: Algorithm 1 against snap-only with hand-picked times
   (:mod:`cotransport_env.trajectory.fig5_7`);
-- the Fig. 10 course (:data:`COURSE`, ``configs/maneuvers.yaml``: over a wall, under a wall,
-  around a pillar) flown over 20 seeds: ``fig8_tracking.png`` (seed 0, nominal: desired and
-  flown position, Euler angles), ``fig9_errors.png`` (5 cm attachment errors) and
+- the Fig. 10 course (:data:`COURSE`, ``cotransport_env/data/configs/maneuvers.yaml``: over a wall,
+  under a wall, around a pillar) flown over 20 seeds: ``fig8_tracking.png`` (seed 0, nominal:
+  desired and flown position, Euler angles), ``fig9_errors.png`` (5 cm attachment errors) and
   ``fig11_errors.png`` (those plus sensor noise and an initial error) as the mean and 10-90 %
   band of ``|e_p|`` and ``|e_R|`` (arrays in ``bands.npz``), and ``fig10_course.png``: the
   boxes, the reference, the flown paths and snapshots of the assembly;

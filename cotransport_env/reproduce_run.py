@@ -254,8 +254,9 @@ violate the bounds; segment times {a1['durations_s']} s; see `fig5-7/summary.jso
 
 ## Fig. 8-11: the Fig. 10 course
 
-`configs/{COURSE}.yaml`: from the start, over a wall standing on the floor, under a wall hanging
-from the ceiling and around a floor-to-ceiling pillar (`worlds.maneuvers_world`); the reference
+`cotransport_env/data/configs/{COURSE}.yaml`: from the start, over a wall standing on the floor,
+under a wall hanging from the ceiling and around a floor-to-ceiling pillar
+(`worlds.maneuvers_world`); the reference
 was planned around the boxes by `planning.maneuvers_course` (stored; a "collision" ends an
 episode). Fig. 8 is seed 0 of the nominal flight; Figs. 9 and 11 show the mean and the 10-90 %
 band over {seeds} seeds (`bands.npz` has the arrays, float32), the paper's controller on the

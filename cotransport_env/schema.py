@@ -29,7 +29,7 @@ class QuadrotorConfig:
     """One quadrotor: rotor layout and limits (eq. 1)."""
 
     rotor_layout: str = "x"  # "x" (eq. 1) or "+" (authors' code)
-    moment_arm: float = 0.1414  # m, r of eq. (1); see configs/paper_8quad.yaml for its source
+    moment_arm: float = 0.1414  # m, r of eq. (1); source: data/configs/paper_8quad.yaml
     yaw_coefficient: float = 0.02  # m, c of eq. (1) (authors' code)
     f_max: float = 0.9  # N per rotor (Sec. VI)
     motor_time_constant: float = 0.0  # s, first-order motor lag; 0 means none

@@ -3,22 +3,22 @@
 from __future__ import annotations
 
 import functools
-from pathlib import Path
 
 from baselines import DistributedWrenchController, IntegralWrenchController
 from cotransport_env.config import Config
+from cotransport_env.package_data import MODEL_DIR
 
-MODEL = Path(__file__).resolve().parent.parent / "models" / "residual_hard.npz"
-MIX_MODEL = Path(__file__).resolve().parent.parent / "models" / "residual.npz"
-MAPPO_MODEL = Path(__file__).resolve().parent.parent / "models" / "marl" / "mappo_thrust.pt"
+MODEL = MODEL_DIR / "residual_hard.npz"
+MIX_MODEL = MODEL_DIR / "residual.npz"
+MAPPO_MODEL = MODEL_DIR / "marl" / "mappo_thrust.pt"
 NAMES = ("distributed", "integral", "residual", "residual_mix", "mappo")
 """``mappo``: thrust from scratch (``train/mappo.py``); the IPPO row is not here, as it does not
-fly paper_robust to the time limit (``models/marl/README.md``)."""
+fly paper_robust to the time limit (``cotransport_env/data/models/marl/README.md``)."""
 
 
 @functools.cache
 def residual_actor() -> object:
-    """The deterministic actor of ``models/residual_hard.npz`` (NumPy only)."""
+    """The deterministic actor of ``cotransport_env/data/models/residual_hard.npz`` (NumPy only)."""
     from baselines.residual import load_actor
 
     return load_actor(MODEL)
@@ -26,8 +26,8 @@ def residual_actor() -> object:
 
 @functools.cache
 def mix_actor_and_options() -> tuple[object, dict]:
-    """The actor of ``models/residual.npz`` and the ``ResidualPolicy`` options it records
-    (its base's integral gains, feature kind, team scaling)."""
+    """The actor of ``cotransport_env/data/models/residual.npz`` and the ``ResidualPolicy`` options
+    it records (its base's integral gains, feature kind, team scaling)."""
     from baselines.residual import load_actor_and_options
 
     return load_actor_and_options(MIX_MODEL)

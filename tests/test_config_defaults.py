@@ -1,9 +1,9 @@
 """Config defaults have one home: the dataclasses of ``cotransport_env.config``.
 
-A scenario file states only what differs from what it would be without that entry (the
-dataclass defaults, or its ``base``), and every shipped scenario resolves exactly as it did
-when the YAML files still restated the defaults (``data/resolved_configs.json``, written by the
-code of commit a329659 with ``to_dict(load_config(name))`` for every ``configs/*.yaml`` and
+A scenario file states only what differs from what it would be without that entry (the dataclass
+defaults, or its ``base``), and every shipped scenario resolves exactly as it did when the YAML
+files still restated the defaults (``data/resolved_configs.json``, written by the code of commit
+a329659 with ``to_dict(load_config(name))`` for every ``cotransport_env/data/configs/*.yaml`` and
 ``to_dict(Config())``).
 """
 
@@ -64,7 +64,7 @@ def test_a_scenario_file_states_only_what_differs(name):
             node = node[part]
         if path == "name" or _plain(node) == _plain(value):
             restated.append(f"{path}: {value!r}")
-    assert not restated, f"configs/{name}.yaml restates {restated}"
+    assert not restated, f"cotransport_env/data/configs/{name}.yaml restates {restated}"
 
 
 # The nominal assembly (mass, inertia, g) of the functions that take it as keyword defaults:

@@ -25,7 +25,7 @@ class _RowSwap:
         return getattr(self.rng, name)
 
 
-LAYOUTS = {  # the ring of paper_robust and the layouts drawn per episode (configs/suites/stress)
+LAYOUTS = {  # the ring of paper_robust and the layouts drawn per episode (the stress suite)
     "ring": {},
     "jitter": {"attachments.angle_jitter": 0.3},
     "spread": {"attachments.radius_spread": [0.3, 0.8]},

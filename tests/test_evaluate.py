@@ -13,6 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from cotransport_env.config import ConfigError  # noqa: E402
+from cotransport_env.package_data import MODEL_DIR  # noqa: E402
 from train import eval_run, evaluate  # noqa: E402
 from train.common import UNRECORDED, model_seeds  # noqa: E402
 
@@ -20,11 +21,11 @@ FAST = ["--episodes", "2", "--steps", "20", "--no-plots", "--no-progress-bar"]
 
 
 def test_seen_seeds_come_from_the_record_kept_with_each_model(tmp_path):
-    """models/residual_args.json (run seed 0) gives its training block and the validation
-    range; a model without a record counts as having seen everything from 900 000 on; the
+    """cotransport_env/data/models/residual_args.json (run seed 0) gives its training block and the
+    validation range; a model without a record counts as having seen everything from 900 000 on; the
     tuned gains were tuned in run seed 0's block; the plain controller has seen nothing."""
-    models = {"residual": str(ROOT / "models" / "residual.zip"),
-              "s1": str(ROOT / "models" / "residual_seeds" / "residual_s1.zip")}
+    models = {"residual": str(MODEL_DIR / "residual.zip"),
+              "s1": str(MODEL_DIR / "residual_seeds" / "residual_s1.zip")}
     seen = eval_run.seen_seeds(["controller", "integral_tuned", "residual", "s1"], models)
     assert seen["residual"] == {"training": range(1_000_000, 1_100_000),
                                 "validation": range(900_000, 1_000_000)}
@@ -55,7 +56,7 @@ def test_cli_writes_narrow_table_and_portable_results(tmp_path):
 
 
 def test_model_recorded_relative_to_the_repository(tmp_path):
-    rec = eval_run.file_record(ROOT / "models" / "residual_hard.zip")
+    rec = eval_run.file_record(MODEL_DIR / "residual_hard.zip")
     assert rec["path"] == "models/residual_hard.zip" and len(rec["sha256"]) == 64
     outside = tmp_path / "m.zip"
     outside.write_bytes(b"x")
@@ -129,7 +130,7 @@ def test_random_courses_are_seeded_smooth_and_bounded():
 
 
 def test_committed_results_name_no_machine_paths():
-    for path in (ROOT / "models").rglob("*.json"):
+    for path in MODEL_DIR.rglob("*.json"):
         text = path.read_text()
         assert '"/' not in text and ":\\\\" not in text, f"{path} records an absolute path"
 
@@ -152,7 +153,7 @@ def test_cli_flies_the_centralised_rows_and_tables_the_gap(tmp_path):
     out = tmp_path / "ev"
     res = evaluate.main(["--scenario", "paper_robust", "--policy", "controller", "--policy",
                          "centralised", "--policy", "centralised_pd", "--extra-model",
-                         f"learned={ROOT / 'models' / 'residual_hard.zip'}", "--out",
+                         f"learned={MODEL_DIR / 'residual_hard.zip'}", "--out",
                          str(out)] + FAST)
     assert set(res["paper_robust"]["summary"]) == {"controller", "centralised",
                                                    "centralised_pd", "learned"}

@@ -2,7 +2,6 @@
 ``"equilibrium"`` features vanish once the integral base has settled, while the ``"own"``
 features hold the integrators' settled values and the tilt of the base's attitude."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,9 +10,9 @@ import cotransport_env
 from baselines.integral import IntegralWrenchController
 from baselines.residual import ResidualPolicy
 from cotransport_env.config import load_config, with_overrides
+from cotransport_env.package_data import MODEL_DIR
 from train.tune_integral import load_gains
 
-ROOT = Path(__file__).resolve().parents[1]
 STEPS, LAST = 1800, 400  # 18 s; features averaged over the last 4 s
 
 
@@ -135,12 +134,12 @@ def test_own_and_gated_features_match_their_documented_definitions():
 
 @pytest.mark.slow
 def test_the_stress_residual_holds_height_under_a_vertical_wind():
-    """The features vanish at the base's equilibrium, but a residual adds its own stiffness,
-    and the base's integrator then settles that much slower: with the tuned ``k_ip`` the
-    equilibrium residual still sat 3-4 mm low (high) under a steady 0.3 N push down (up) after
-    10-20 s, in calm air it does not.  ``models/residual_stress.npz`` flies the same weights
-    on the tuned base with a vertical ``kip_z`` 8 (``IntegralGains.kip_z``); its mean
-    vertical error over the last half is then within 1.5 mm (fresh seeds, not the suites')."""
+    """The features vanish at the base's equilibrium, but a residual adds its own stiffness, and the
+    base's integrator then settles that much slower: with the tuned ``k_ip`` the equilibrium
+    residual still sat 3-4 mm low (high) under a steady 0.3 N push down (up) after 10-20 s, in calm
+    air it does not.  ``cotransport_env/data/models/residual_stress.npz`` flies the same weights on
+    the tuned base with a vertical ``kip_z`` 8 (``IntegralGains.kip_z``); its mean vertical error
+    over the last half is then within 1.5 mm (fresh seeds, not the suites')."""
     from cotransport_env.rollout import run_episodes
 
     base = ResidualPolicy.load  # both files record their base and switches
@@ -150,7 +149,7 @@ def test_the_stress_residual_holds_height_under_a_vertical_wind():
                                 "disturbances.gust_std": 0.0})
         z = {}
         for name in ("residual_equilibrium", "residual_stress"):
-            ep = run_episodes(cfg, base(ROOT / "models" / f"{name}.npz", cfg), [8101, 8102, 8103],
+            ep = run_episodes(cfg, base(MODEL_DIR / f"{name}.npz", cfg), [8101, 8102, 8103],
                               record=True)
             e = ep.position - ep.reference
             z[name] = 1e3 * np.mean(e[:, ep.time > 0.5 * ep.time[-1], 2]) * np.sign(push)

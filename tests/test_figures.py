@@ -190,9 +190,10 @@ def test_the_stored_course_is_what_the_planner_gives():
 
 
 def test_train_reproduce_hands_in_the_tuned_integral_and_the_shipped_residual():
-    """The peers of the second panel are what the README says: the integral controller with
-    the gains of configs/baselines/integral_tuned.yaml (not the defaults) and the residual of
-    models/residual_stress.npz, each built for the scenario it is given."""
+    """The peers of the second panel are what the README says: the integral controller with the
+    gains of cotransport_env/data/configs/baselines/integral_tuned.yaml (not the defaults) and the
+    residual of cotransport_env/data/models/residual_stress.npz, each built for the scenario it is
+    given."""
     from baselines import IntegralWrenchController
     from baselines.integral import IntegralGains
     from baselines.residual import ResidualPolicy
@@ -207,4 +208,5 @@ def test_train_reproduce_hands_in_the_tuned_integral_and_the_shipped_residual():
     assert tuned.integral == load_gains() != IntegralGains()
     assert tuned.dt == cfg.sim.control_dt
     assert isinstance(made[reproduce.RESIDUAL], ResidualPolicy)
-    assert reproduce.MODEL.name == "residual_stress.npz" and reproduce.MODEL.is_file()
+    shipped = reproduce.DEFAULT_MODEL
+    assert shipped.name == "residual_stress.npz" and shipped.is_file()

@@ -21,6 +21,7 @@ from cotransport_env.control.allocation import allocate
 from cotransport_env.control.distributed import PARALLEL_MIN_ROWS, DistributedWrenchController
 from cotransport_env.control.fallback import fallback_weights
 from cotransport_env.control.observation import NUM_QUADROTORS, OBS_FIELDS
+from cotransport_env.package_data import CONFIG_DIR
 from cotransport_env.physics.geometry import mixing_matrix
 
 pytestmark = pytest.mark.slow
@@ -294,7 +295,7 @@ def test_random_suite_files_load_or_name_the_field(tmp_path):
     sys.path.insert(0, str(ROOT))
     from train.suite import Suite, load_suite
 
-    gen = yaml.safe_load((ROOT / "configs/suites/generalisation.yaml").read_text())
+    gen = yaml.safe_load((CONFIG_DIR / "suites" / "generalisation.yaml").read_text())
     gen["cells"] = {k: gen["cells"][k] for k in ("n6", "waypoints", "random")}
     rng = np.random.default_rng(19)
     path = tmp_path / "s.yaml"
@@ -306,7 +307,7 @@ def test_random_suite_files_load_or_name_the_field(tmp_path):
         assert all(c.config().name for c in suite.cells)
 
     totals = [fuzz(rng, text, load, f"suite file {path}", suite_anchors, 80) for text in (
-        (ROOT / "configs/suites/paper.yaml").read_text(), yaml.safe_dump(gen, sort_keys=False))]
+        (CONFIG_DIR / "suites" / "paper.yaml").read_text(), yaml.safe_dump(gen, sort_keys=False))]
     assert all(t["loaded"] >= 10 and t["refused"] >= 40 for t in totals), totals
 
 
@@ -315,7 +316,7 @@ def test_random_mixture_files_load_or_name_the_field():
     pytest.importorskip("stable_baselines3")
     from train.scenario_mix import Mixture, parse_mixture
 
-    mix = yaml.safe_load((ROOT / "configs/train/residual_mix.yaml").read_text())
+    mix = yaml.safe_load((CONFIG_DIR / "train" / "residual_mix.yaml").read_text())
     mix["copies"] = mix["copies"][:3] + mix["copies"][-1:]
     rng = np.random.default_rng(20)
 

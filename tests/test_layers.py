@@ -19,7 +19,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "cotransport_env"
 
 LAYERS = (
-    ("files", "jit", "metrics", "schema"),  # files, Numba, statistics, the config dataclasses
+    ("files", "jit", "metrics", "package_data", "schema"),  # files, Numba, statistics, data
+    # folder, the config dataclasses
     # the numerical core: plain functions over arrays, never reading a Config
     ("physics",),
     ("obstacles", "connectivity", "sampling", "worlds"),  # boxes, free space, sampled paths
@@ -160,7 +161,7 @@ def test_importing_the_config_loads_no_numerics():
     heavy = {"scipy.optimize", "qpsolvers", "numba", "torch", "cotransport_env.jit"}
     assert not heavy & loaded, sorted(heavy & loaded)
     ours = {m for m in loaded if m.startswith(PACKAGE)}
-    assert ours <= {PACKAGE, f"{PACKAGE}.config", f"{PACKAGE}.schema",
+    assert ours <= {PACKAGE, f"{PACKAGE}.config", f"{PACKAGE}.package_data", f"{PACKAGE}.schema",
                     f"{PACKAGE}.validation"}, sorted(ours)
 
 

@@ -26,11 +26,11 @@ from baselines.model_file import (  # noqa: E402
 )
 from baselines.residual import ResidualPolicy, load_actor_and_options, policy_actor  # noqa: E402
 from cotransport_env.config import load_config  # noqa: E402
+from cotransport_env.package_data import MODEL_DIR
 from train import ars_run, eval_run, evaluate  # noqa: E402
 from train.common import UsageError  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-MODELS = ROOT / "models"
+MODELS = MODEL_DIR
 
 
 class _Payload:

@@ -1,4 +1,5 @@
-"""train/outside.py: the scenarios outside configs/ load, and its smoke mode writes its table."""
+"""train/outside.py: the scenarios outside cotransport_env/data/configs/ load, and its smoke mode
+writes its table."""
 
 import json
 import sys

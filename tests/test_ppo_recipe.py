@@ -2,7 +2,6 @@
 (train/ppo_recipe.py)."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,11 +15,11 @@ from baselines.residual import (  # noqa: E402
     load_actor_and_options,
 )
 from cotransport_env.config import load_config  # noqa: E402
+from cotransport_env.package_data import MODEL_DIR
 from cotransport_env.rollout import run_episodes  # noqa: E402
 from train import ppo_model, ppo_options, ppo_recipe, ppo_residual, ppo_run  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-ARS = ROOT / "models" / "residual.npz"
+ARS = MODEL_DIR / "residual.npz"
 
 
 @pytest.mark.parametrize("layers", [1, 2])
@@ -63,10 +62,11 @@ def _observations(cfg, steps=60):
     return out
 
 
-SHIPPED = ROOT / "models" / "residual_stress.npz"
+SHIPPED = MODEL_DIR / "residual_stress.npz"
 ARS_OPTIONS = ["--init", str(ARS), "--features", "own", "--base", "integral_tuned",
                "--no-saturation-gated"]
-"""The options of a run on models/residual.npz (own features, no vertical gain or switches)."""
+"""The options of a run on cotransport_env/data/models/residual.npz (own features, no vertical
+gain or switches)."""
 
 
 def _team(scenario):

@@ -9,6 +9,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from cotransport_env.package_data import MODEL_DIR  # noqa: E402
 from train import readme_table as rt  # noqa: E402
 
 
@@ -70,10 +71,11 @@ def test_table_row_by_hand():
 def test_readme_shows_the_committed_suite_run(tmp_path):
     """The README's table is exactly what readme_table.py makes of the shipped results.json,
     and --update writes it between the markers."""
-    results = json.loads((ROOT / "models" / "residual_eval" / "results.json").read_text())
+    results = json.loads((MODEL_DIR / "residual_eval" / "results.json").read_text())
     from train.eval_options import DEFAULT_MODEL
+    from train.eval_run import portable
 
-    assert rt.SHIPPED == DEFAULT_MODEL.relative_to(ROOT).as_posix()
+    assert rt.SHIPPED == "models/residual_stress.npz" == portable(DEFAULT_MODEL)
     want = rt.table(results["results"], rt.shipped_policy(results))
     assert rt.readme_table(ROOT / "README.md") == want
     copy = tmp_path / "README.md"

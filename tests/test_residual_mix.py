@@ -1,6 +1,6 @@
-"""models/residual.zip (the residual on the tuned integral controller, trained across a scenario
-mixture): it loads for every scenario and suite cell with the options it records, it is that
-base plus a bounded (team-scaled) residual of the robot's own features, and it is
+"""cotransport_env/data/models/residual.zip (the residual on the tuned integral controller, trained
+across a scenario mixture): it loads for every scenario and suite cell with the options it records,
+it is that base plus a bounded (team-scaled) residual of the robot's own features, and it is
 decentralised (a robot flown alone on its own observation stream acts exactly as it does inside
 the team)."""
 
@@ -22,11 +22,11 @@ from tests.shipped import MIX_MODEL, mix_actor_and_options
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 pytest.importorskip("stable_baselines3")
 
+from cotransport_env.package_data import CONFIG_DIR
 from train.suite import load_suite
 from train.tune_integral import TUNED_PATH, load_gains
 
-ROOT = Path(__file__).resolve().parents[1]
-SCENARIOS = sorted(p.stem for p in (ROOT / "configs").glob("*.yaml"))
+SCENARIOS = sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
 
 
 def _cells():

@@ -1,5 +1,5 @@
-"""The stress suite (configs/suites/stress.yaml) holds what issue 18 item 2 asks for, and every
-cell validates."""
+"""The stress suite (cotransport_env/data/configs/suites/stress.yaml) holds what issue 18 item 2
+asks for, and every cell validates."""
 
 import math
 import warnings

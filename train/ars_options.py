@@ -26,7 +26,7 @@ FEATURES = ("own", "gated", "equilibrium")
 class Args:
     """Command-line arguments (``--iterations`` etc.)."""
 
-    mixture: str = "ars_mix"  # training distribution in configs/train/ (or a YAML path)
+    mixture: str = "ars_mix"  # training distribution: a name in data/configs/train/ or a path
     iterations: int = 50  # ARS updates
     directions: int = 12  # perturbation directions per iteration (each flown + and -)
     top: int = 6  # best directions kept per update (ARS's b)

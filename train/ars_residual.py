@@ -2,8 +2,8 @@
 
     python train/ars_residual.py --run-dir runs/ars_s0
 
-trains the shipped ``models/residual.zip``: one linear, bias-free map ``a = W x`` (W: 4 x 54)
-shared by every robot, from the robot's own error features ``x``
+trains the shipped ``cotransport_env/data/models/residual.zip``: one linear, bias-free map ``a = W
+x`` (W: 4 x 54) shared by every robot, from the robot's own error features ``x``
 (``baselines.features.OwnErrorFeatures``, its own observation stream only) to a thrust residual
 ``residual_scale * clip(a, -1, 1)`` N per rotor on top of the tuned integral controller,
 scaled by 8/N (``--team-scaled``) and clipped to the margin the base thrust leaves both ways
@@ -12,9 +12,9 @@ scaled by 8/N (``--team-scaled``) and clipped to the margin the base thrust leav
 ## Why random search and not PPO here
 The metric a user checks first on a long mission is the steady-state error, and after the 0.1 m
 initial error the integral controller's error is a slow mode: RMS over 2 s windows falls from
-24 mm (4-6 s) to 2.5 mm (18-20 s) on paper_robust.  PPO with ``gamma = 0.99`` at 100 Hz sees a
-1 s horizon, so what a residual does to the integrator's windup is invisible to it; the PPO
-residuals of ``models/README.md`` win the whole-episode RMS and lose the steady state.  ARS
+24 mm (4-6 s) to 2.5 mm (18-20 s) on paper_robust.  PPO with ``gamma = 0.99`` at 100 Hz sees a 1 s
+horizon, so what a residual does to the integrator's windup is invisible to it; the PPO residuals of
+``cotransport_env/data/models/README.md`` win the whole-episode RMS and lose the steady state.  ARS
 (Mania, Guy and Recht, "Simple random search of static linear policies is competitive for
 reinforcement learning", NeurIPS 2018; version V1-t: top-b directions, step scaled by the std of
 their returns) optimises the episode metric itself:
@@ -28,9 +28,10 @@ scores at most ``-TERMINATION_PENALTY``, and an episode worse than the base coun
 ``1 + --loss-aversion`` times (default 3 times): the evaluation asks for a paired interval
 below zero, which a few bad episodes spoil, and near saturation (6 robots hover at 91 % of
 f_max) a linear residual had rare episodes far worse than the base.  Each iteration draws
-``--scenarios`` entries of the training mixture (``configs/train/ars_mix.yaml``) and, for
-each, flies the unperturbed ``W``, the base and ``W +- noise * delta_j`` (j < ``--directions``)
-on the same ``--episodes`` seeds in one batched task (common random numbers; sb3-contrib's
+``--scenarios`` entries of the training mixture
+(``cotransport_env/data/configs/train/ars_mix.yaml``) and, for each, flies the unperturbed ``W``,
+the base and ``W +- noise * delta_j`` (j < ``--directions``) on the same ``--episodes`` seeds in one
+batched task (common random numbers; sb3-contrib's
 ARS evaluates one perturbation at a time through a single-agent env, about 60x slower here, and
 its models are not PPO zips).
 

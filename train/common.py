@@ -210,9 +210,9 @@ def run_seeds(args: dict | None) -> dict[str, range]:
 
 
 def args_record(model: str | Path) -> Path | None:
-    """The ``args.json`` recorded with a model file: ``<stem>_args.json`` beside it (the
-    shipped models, ``models/residual_args.json``), else ``args.json`` in its folder (a run
-    folder's ``best.zip``, ``last.zip``), else None."""
+    """The ``args.json`` recorded with a model file: ``<stem>_args.json`` beside it (the shipped
+    models, ``cotransport_env/data/models/residual_args.json``), else ``args.json`` in its folder (a
+    run folder's ``best.zip``, ``last.zip``), else None."""
     model = Path(model)
     for path in (model.with_name(f"{model.stem}_args.json"), model.with_name("args.json")):
         if path.is_file():

@@ -9,12 +9,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from cotransport_env.package_data import MODEL_DIR
 from train.common import SUITE_SEED, dataclass_parser
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_MODEL = ROOT / "models" / "residual_stress.npz"
-"""The shipped learned policy (``models/README.md``): what ``--model`` and the ``residual``
-row fly."""
+DEFAULT_MODEL = MODEL_DIR / "residual_stress.npz"
+"""The shipped learned policy (``cotransport_env/data/models/README.md``): what ``--model`` and the
+``residual`` row fly."""
 BASELINES = ("controller", "integral", "integral_tuned")
 REFERENCES = ("centralised", "centralised_pd")  # the upper row (module docstring)
 POLICIES = BASELINES + ("residual",) + REFERENCES
@@ -25,7 +26,7 @@ DEFAULT_SUITES = ("paper", "generalisation", "stress")  # the default run: every
 class Args:
     """Command-line arguments."""
 
-    suite: list[str] = field(default_factory=list)  # suite names in configs/suites/ or paths
+    suite: list[str] = field(default_factory=list)  # names in data/configs/suites/ or paths
     # (default: paper, generalisation and stress)
     scenario: list[str] = field(default_factory=list)  # scenarios as one ad-hoc suite instead
     policy: list[str] = field(default_factory=list)  # policies to fly: controller, integral,

@@ -23,6 +23,7 @@ from baselines.integral import IntegralWrenchController
 from cotransport_env.config import Config, load_config
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.files import write_json, write_text
+from cotransport_env.package_data import data_relative
 from train.common import SEED_BLOCK, model_seeds, parse_overrides
 from train.eval_options import BASELINES, DEFAULT_SUITES, POLICIES, REFERENCES, ROOT, Args
 from train.flights import resolve_jobs, worker_pool
@@ -35,9 +36,14 @@ T = TypeVar("T")
 
 
 def portable(path: str | Path) -> str:
-    """A path as committed results record it: relative to the repository if inside it, else
-    its last component (never a machine's absolute path)."""
+    """A path as committed results record it: a shipped file relative to the package's data
+    folder (``models/residual_stress.npz``, the same from a clone and from a wheel), else
+    relative to the repository if inside it, else its last component (never a machine's
+    absolute path)."""
     path = Path(path).resolve()
+    shipped = data_relative(path)
+    if shipped is not None:
+        return shipped
     try:
         return str(path.relative_to(ROOT))
     except ValueError:

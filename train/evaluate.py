@@ -4,11 +4,12 @@
     python train/evaluate.py --scenario paper_robust --policy controller --policy residual
 
 Policies: ``controller`` (``baselines.DistributedWrenchController``), ``integral``
-(``baselines.IntegralWrenchController`` with its default gains), ``integral_tuned`` (the gains
-of ``configs/baselines/integral_tuned.yaml``, from ``train/tune_integral.py``), ``residual``
-(``--model``, default ``models/residual_stress.npz``) and any ``--extra-model NAME=PATH``
-(residual policy files, ``.npz`` or SB3 ``.zip``, or ``.pt`` policies of ``train/ippo.py`` and
-``train/mappo.py`` through ``train.marl_common.MarlPolicy``) and any ``--rllib NAME=RUN_DIR``
+(``baselines.IntegralWrenchController`` with its default gains), ``integral_tuned`` (the gains of
+``cotransport_env/data/configs/baselines/integral_tuned.yaml``, from ``train/tune_integral.py``),
+``residual`` (``--model``, default ``cotransport_env/data/models/residual_stress.npz``) and any
+``--extra-model NAME=PATH`` (residual policy files, ``.npz`` or SB3 ``.zip``, or ``.pt`` policies of
+``train/ippo.py`` and ``train/mappo.py`` through ``train.marl_common.MarlPolicy``) and any ``--rllib
+NAME=RUN_DIR``
 (runs of ``train/rllib_ppo.py``, through ``train.rllib_run.RLlibPolicy``; needs the ``rllib``
 extra).
 The first three are the baselines every other policy is compared with.
@@ -21,8 +22,8 @@ non-baseline policy the table gives its share of the gap closed per cell and met
 ``(best baseline - policy) / (best baseline - best reference)`` of the means
 (``cotransport_env.metrics.gap_closed``; "n/a" where the gap is not positive).
 
-Suites (``configs/suites``, see ``train/suite.py`` for the format and the seed table; by
-default all of :data:`DEFAULT_SUITES`): every
+Suites (``cotransport_env/data/configs/suites``, see ``train/suite.py`` for the format and the seed
+table; by default all of :data:`DEFAULT_SUITES`): every
 policy flies the same K episodes (default 50, seeds 100 000 + k; ``--seed`` any integer >= 0)
 in each cell.  Where those seeds overlap what a model was trained, tuned or validated on
 (:func:`seen_seeds`), a ``SeenSeedWarning`` says so.  Metrics per episode

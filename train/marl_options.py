@@ -27,7 +27,7 @@ MODES = ("thrust", "residual")
 class Args:
     """Command-line arguments of ``train/ippo.py`` and ``train/mappo.py``."""
 
-    config: str = "paper_robust"  # scenario name in configs/ or a YAML path
+    config: str = "paper_robust"  # scenario name in cotransport_env/data/configs/ or a YAML path
     mode: str = "thrust"  # thrust (rotor thrusts from scratch) or residual (on the controller)
     total_timesteps: int = 20_000_000  # robot-steps in total: one control step of the batch is
     # num_envs x N robot-steps; rounded up to whole rollouts (printed at the start)

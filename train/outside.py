@@ -1,19 +1,21 @@
-"""Scenarios and seeds outside this repository's suites: the check of ``models/README.md``.
+"""Scenarios and seeds outside this repository's suites: the check of
+``cotransport_env/data/models/README.md``.
 
     python train/outside.py                               # every scenario, 30 episodes each
     python train/outside.py --only n20 wind_const_x --episodes 10
     python train/outside.py --smoke                       # 2 episodes of one scenario, 50 steps
 
 Flies the controller, the tuned integral and a learned residual (``--model``, default
-``models/residual_stress.npz``) on :data:`SCENARIOS`, none of which is in ``configs/``, each on the
-same fresh seeds (default 5 000 000 + k: in no training block of run seeds below 40, and far
-from the suites' and the validation seeds; ``train.common``), through the suite machinery
-(``train.scoring.evaluate_suite``: crashes counted, paired by seed, every episode a pair).
+``cotransport_env/data/models/residual_stress.npz``) on :data:`SCENARIOS`, none of which is in
+``cotransport_env/data/configs/``, each on the same fresh seeds (default 5 000 000 + k: in no
+training block of run seeds below 40, and far from the suites' and the validation seeds;
+``train.common``), through the suite machinery (``train.scoring.evaluate_suite``: crashes counted,
+paired by seed, every episode a pair).
+ Scenarios (every one is ``paper_robust`` or ``hard`` with one or two things changed; payload
+inertias scale with the mass as in ``cotransport_env/data/configs/suites/generalisation.yaml``):
 
-Scenarios (every one is ``paper_robust`` or ``hard`` with one or two things changed; payload
-inertias scale with the mass as in ``configs/suites/generalisation.yaml``):
-
-- the ten of ``models/README.md``'s table (``n9_r0.6`` .. ``n11_gusts``), as described there;
+- the ten of ``cotransport_env/data/models/README.md``'s table (``n9_r0.6`` .. ``n11_gusts``), as
+  described there;
 - the twelve of issue 18 (``n20`` .. ``n5_fmax_min``), as its text describes them.  Where the
   issue gives no number, the value here is our reading and the scenario's comment says so:
   ``inertia_mismatch`` +-20 % per axis, ``fast_course`` a 7 s lap, ``motor_lag_x2`` twice

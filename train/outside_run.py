@@ -38,7 +38,7 @@ def _mass(m: float) -> dict:
 
 R = "paper_robust"
 SCENARIOS = (
-    # models/README.md's table
+    # cotransport_env/data/models/README.md's table
     Cell("n9_r0.6", R, {"attachments.num_quadrotors": 9, "attachments.radius": 0.6}),
     Cell("n14_2.1kg", R, {"attachments.num_quadrotors": 14, **_mass(2.1)}),
     Cell("n7", R, {"attachments.num_quadrotors": 7}),
@@ -93,7 +93,7 @@ def outside_suite(names: list[str], episodes: int) -> Suite:
     cells = tuple(known[n] for n in dict.fromkeys(names)) if names else SCENARIOS
     for cell in cells:
         check_flyable(cell.config(), cell.name)
-    return Suite("outside", cells, "scenarios outside configs/ (train/outside.py)",
+    return Suite("outside", cells, "scenarios outside data/configs/ (train/outside.py)",
                  episodes=episodes)
 
 

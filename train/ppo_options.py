@@ -18,14 +18,14 @@ from train.common import (
     option_error,
     parse_overrides,
 )
-from train.eval_options import DEFAULT_MODEL  # models/residual_stress.npz, wherever run from
+from train.eval_options import DEFAULT_MODEL
 
 
 @dataclass
 class Args:
     """Command-line arguments (``--total-timesteps`` etc.)."""
 
-    config: str = "paper_robust"  # scenario name in configs/ or a YAML path
+    config: str = "paper_robust"  # scenario name in cotransport_env/data/configs/ or a YAML path
     total_timesteps: int = 3_000_000  # robot-steps in total: one control step of the batch is
     # num_envs x N robot-steps; rounded up to whole rollouts (printed at the start)
     seed: int = 0  # run seed: torch/PPO seed and training env seeds (train.common table)
@@ -55,7 +55,7 @@ class Args:
     base: str = "integral_stress"  # base of the residual (BASES): controller, integral_tuned
     # or integral_stress (the shipped policy's: integral_tuned with kip_z = STRESS_KIP_Z and
     # its attitude gains scheduled near saturation)
-    mixture: str = "ars_stress_mix"  # training scenarios in configs/train/ or a path; none:
+    mixture: str = "ars_stress_mix"  # training scenarios in data/configs/train/ or a path; none:
     # --config alone
     features: str = "equilibrium"  # residual features (baselines.features.FEATURE_KINDS)
     init: str = str(DEFAULT_MODEL)  # linear residual to start from (+ ReLU part); none: 0
@@ -73,7 +73,8 @@ BASES = ("controller", "integral_tuned", "integral_stress")
 """The base controllers ``--base`` accepts."""
 STRESS_KIP_Z = 8.0
 """N/(m s): the vertical position integral gain of the ``integral_stress`` base (the shipped
-``models/residual_stress.npz``'s, ``baselines.integral.IntegralGains.kip_z``)."""
+``cotransport_env/data/models/residual_stress.npz``'s,
+``baselines.integral.IntegralGains.kip_z``)."""
 FEATURES = ("own", "gated", "equilibrium")
 """``baselines.features.FEATURE_KINDS`` (tests check they agree), here without its imports."""
 REWARDS = ("log", "env")

@@ -1,10 +1,10 @@
 """The pieces of ``train/ppo_residual.py``'s default recipe: PPO on top of the shipped residual.
 
-The shipped residual (``models/residual_stress.npz``: a linear map ``a = W x`` of the robot's
-own equilibrium features, trained by ARS, on the tuned integral base with ``kip_z`` and the
-saturation switches) wins all three suites; PPO at 100 Hz from zero did not
-(``models/README.md``).  Here PPO starts from it (or from any bias-free linear policy file,
-``--init``) and learns a nonlinear correction:
+The shipped residual (``cotransport_env/data/models/residual_stress.npz``: a linear map ``a = W x``
+of the robot's own equilibrium features, trained by ARS, on the tuned integral base with ``kip_z``
+and the saturation switches) wins all three suites; PPO at 100 Hz from zero did not
+(``cotransport_env/data/models/README.md``).  Here PPO starts from it (or from any bias-free linear
+policy file, ``--init``) and learns a nonlinear correction:
 
     a(x) = W x + V relu(U x)            (W: 4 x 54 from ARS; U: H x 54; V: 4 x H, V = 0 at start)
 

@@ -8,9 +8,9 @@
         --total-timesteps 12000000                # models/residual_hard.zip (the first recipe)
 
 ## The default recipe (``train/ppo_recipe.py``)
-PPO fine-tunes the shipped residual (``--init models/residual_stress.npz``) on its own base,
-features and switches: the tuned integral controller with the vertical gain ``kip_z`` and its
-attitude gains scheduled near saturation (``--base integral_stress``), equilibrium features
+PPO fine-tunes the shipped residual (``--init cotransport_env/data/models/residual_stress.npz``) on
+its own base, features and switches: the tuned integral controller with the vertical gain ``kip_z``
+and its attitude gains scheduled near saturation (``--base integral_stress``), equilibrium features
 (``--features equilibrium``), team-scaled, margin-clipped and saturation-gated, across the
 mixture it was trained on (``--mixture ars_stress_mix``).  The training env applies the
 residual through ``ResidualPolicy.combine``, the function evaluation flies, so a run starts
@@ -24,17 +24,18 @@ horizon at 100 Hz, the integral base's slow mode) with GAE; the reward is
 the steady state as much as one in the transient; exploration is gSDE with one noise draw per
 team, shared by its robots (``--team-noise``); ``best.zip`` is chosen by ARS's relative score
 against the base on the validation cells, and replaces the start only where it beats the start
-on the same episodes beyond their noise (``ppo_recipe.beats_start``).  The outcome of the
-default run, and what else was tried: ``models/README.md`` (``residual_ppo.zip``: no update
-beat the start).
+on the same episodes beyond their noise (``ppo_recipe.beats_start``).  The outcome of the default
+run, and what else was tried: ``cotransport_env/data/models/README.md`` (``residual_ppo.zip``: no
+update beat the start).
 
 Other recipes: ``--init none`` starts the actor at zero (tanh layers, by default linear:
 ``--actor-layers``), as the earlier recipes did; ``--base controller`` adds the residual to the
 plain controller, ``--base integral_tuned`` to the tuned integral controller
-(``configs/baselines/integral_tuned.yaml``) without ``kip_z`` and the schedule;
-``--mixture NAME`` trains across the scenario distribution of ``configs/train/NAME.yaml`` (team
-sizes, radii, masses, references, wind; ``train/scenario_mix.py``), ``--mixture none`` on
-``--config`` alone; ``--features own`` or ``gated`` (``baselines.features.FEATURE_KINDS``).
+(``cotransport_env/data/configs/baselines/integral_tuned.yaml``) without ``kip_z`` and the schedule;
+``--mixture NAME`` trains across the scenario distribution of
+``cotransport_env/data/configs/train/NAME.yaml`` (team sizes, radii, masses, references, wind;
+``train/scenario_mix.py``), ``--mixture none`` on ``--config`` alone; ``--features own`` or
+``gated`` (``baselines.features.FEATURE_KINDS``).
 With the plain controller, no mixture, own features, no switch and ``--reward env`` the env is
 the compiled residual mode (``action_mode="residual"``); otherwise the base runs in Python on
 thrust-mode copies (``train.scenario_mix.base_residual_vec_env``).  The saved models record

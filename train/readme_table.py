@@ -1,8 +1,10 @@
 """The README's results table, made from the ``results.json`` of a suite run.
 
     python train/evaluate.py --suite paper --suite generalisation --policy controller \\
-        --policy integral_tuned --policy residual --out models/residual_eval --no-plots
-    python train/readme_table.py models/residual_eval/results.json --update README.md
+        --policy integral_tuned --policy residual --no-plots \\
+        --out cotransport_env/data/models/residual_eval
+    python train/readme_table.py cotransport_env/data/models/residual_eval/results.json \\
+        --update README.md
 
 One row per suite cell: whole-episode / steady-state (last half) RMS position error in mm of
 the controller, the tuned integral and the learned policy; the learned policy's paired
@@ -28,7 +30,8 @@ import sys
 from pathlib import Path
 
 from cotransport_env.files import one_line_errors, write_text
-from train.eval_options import DEFAULT_MODEL, ROOT
+from cotransport_env.package_data import data_relative
+from train.eval_options import DEFAULT_MODEL
 
 START, END = "<!-- results-table:start -->", "<!-- results-table:end -->"
 BASELINES = ("controller", "integral_tuned")
@@ -177,7 +180,7 @@ def readme_table(readme: Path) -> str:
     return readme.read_text().split(START, 1)[1].split(END, 1)[0].strip("\n")
 
 
-SHIPPED = DEFAULT_MODEL.relative_to(ROOT).as_posix()
+SHIPPED = data_relative(DEFAULT_MODEL)
 """The shipped learned policy's path, as a run records it."""
 
 

@@ -3,11 +3,12 @@
     python -m train.reproduce --out DIR [--quick] [--seeds K]
 
 runs :func:`cotransport_env.reproduce.main` (same options, same files) with two peers in the
-second panel of Figs. 9 and 11 and in the course table: the integral controller with the tuned
-gains of ``configs/baselines/integral_tuned.yaml`` (``train/tune_integral.py``) and the learned
-residual ``models/residual_stress.npz`` (``baselines.residual.ResidualPolicy``).  The package never
-imports ``baselines``, so it takes the policies as factories and this command, which may, hands
-them in (as ``train.view`` does for ``cotransport_env.view``).
+second panel of Figs. 9 and 11 and in the course table: the integral controller with the tuned gains
+of ``cotransport_env/data/configs/baselines/integral_tuned.yaml`` (``train/tune_integral.py``) and
+the learned residual ``cotransport_env/data/models/residual_stress.npz``
+(``baselines.residual.ResidualPolicy``).  The package never imports ``baselines``, so it takes the
+policies as factories and this command, which may, hands them in (as ``train.view`` does for
+``cotransport_env.view``).
 """
 
 from __future__ import annotations
@@ -15,15 +16,14 @@ from __future__ import annotations
 from pathlib import Path
 
 from cotransport_env.files import one_line_errors
+from train.eval_options import DEFAULT_MODEL
 
-ROOT = Path(__file__).resolve().parents[1]
-MODEL = ROOT / "models" / "residual_stress.npz"
 COMMAND = "python -m train.reproduce --out {out}"
 TUNED = "tuned integral"
 RESIDUAL = "learned residual"
 
 
-def peers(model: str | Path = MODEL) -> dict:
+def peers(model: str | Path = DEFAULT_MODEL) -> dict:
     """``{label: factory(cfg) -> policy}``: the tuned integral controller and the learned
     residual loaded from ``model`` (``.npz``)."""
     from baselines import IntegralWrenchController

@@ -37,7 +37,7 @@ def require_rllib(what: str) -> None:
 class Args:
     """Command-line arguments."""
 
-    config: str = "paper_robust"  # scenario name (configs/) or YAML path
+    config: str = "paper_robust"  # scenario name (cotransport_env/data/configs/) or YAML path
     action_mode: str = "residual"  # residual (on top of the controller) or thrust
     override: list[str] = field(default_factory=list)  # config overrides key=value
     max_cycles: int = 500  # control steps per training episode (PettingZoo's max_cycles)

@@ -10,7 +10,8 @@ Two SB3 ``VecEnv`` layers used by ``train/ppo_residual.py`` (``--mixture``, ``--
   [-1, 1]^4 adds ``residual_scale * a`` N to the base thrusts computed from that robot's own
   observation, and each robot observes its own features (``baselines.residual``).
 
-A mixture file (YAML, ``configs/train/``) lists the copies and the validation cells::
+A mixture file (YAML, ``cotransport_env/data/configs/train/``) lists the copies and the validation
+cells::
 
     name: residual_mix
     overrides: {env.attitude_weight: 0.05}   # optional: applied to every copy (the reward)
@@ -48,9 +49,9 @@ from cotransport_env.config import (
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.control.policy import thrust_to_action
 from cotransport_env.envs.checks import LayoutWarning
+from cotransport_env.package_data import CONFIG_DIR
 
-ROOT = Path(__file__).resolve().parents[1]
-MIXTURE_DIR = ROOT / "configs" / "train"
+MIXTURE_DIR = CONFIG_DIR / "train"
 
 
 @dataclass(frozen=True)
@@ -82,7 +83,7 @@ class Mixture:
 
 
 def mixture_path(name: str | Path) -> Path:
-    """A mixture name in ``configs/train/`` or a YAML path."""
+    """A mixture name in ``cotransport_env/data/configs/train/`` or a YAML path."""
     p = Path(name)
     if p.suffix in (".yaml", ".yml") or p.is_file():
         return p
@@ -164,7 +165,7 @@ def _check_one_controller(configs: list[Config], validation: tuple[Config, ...],
 
 
 def load_mixture(name: str | Path) -> Mixture:
-    """:func:`parse_mixture` of a file in ``configs/train/`` or a path."""
+    """:func:`parse_mixture` of a file in ``cotransport_env/data/configs/train/`` or a path."""
     path = mixture_path(name)
     if not path.is_file():
         raise ConfigError(f"mixture {str(name)!r}: no such file ({path})")

@@ -1,5 +1,6 @@
-"""Evaluation suites: the file format of named sets of scenario cells (``configs/suites/*.yaml``),
-and the checks of their cells and seeds (flying a suite: ``train.scoring``).
+"""Evaluation suites: the file format of named sets of scenario cells
+(``cotransport_env/data/configs/suites/*.yaml``), and the checks of their cells and seeds (flying a
+suite: ``train.scoring``).
 
 A suite YAML holds ``name``, ``description``, ``episodes`` (per cell and policy),
 ``steady_fraction`` and ``settle_threshold`` (see ``cotransport_env.metrics``) and ``cells``:
@@ -35,10 +36,10 @@ from pathlib import Path
 from cotransport_env import metrics
 from cotransport_env.config import Config, ConfigError, check_entry, load_config, parse_yaml
 from cotransport_env.envs.checks import check_layout
+from cotransport_env.package_data import CONFIG_DIR
 from cotransport_env.schema import hover_thrust
 
-ROOT = Path(__file__).resolve().parents[1]
-SUITE_DIR = ROOT / "configs" / "suites"
+SUITE_DIR = CONFIG_DIR / "suites"
 MAX_EPISODES = 800_000  # per cell and policy: a bound on a suite file's work, not on seeds
 HOVER_LIMIT = 0.95  # largest hover thrust / f_max of a suite cell (N = 6 at 2 kg: 91 %)
 
@@ -156,14 +157,14 @@ _CELL_KEYS = {"base", "overrides", "references"}
 
 
 def suite_names() -> list[str]:
-    """Names of the suites in ``configs/suites``."""
+    """Names of the suites in ``cotransport_env/data/configs/suites``."""
     return sorted(p.stem for p in SUITE_DIR.glob("*.yaml"))
 
 
 def load_suite(suite: str | Path) -> Suite:
-    """A suite by name (``configs/suites/<name>.yaml``) or path, read with the unique-key
-    loader (``config.parse_yaml``), every field checked (:class:`Suite`, :class:`Cell`) and
-    every cell loaded and checked (:func:`check_flyable`), so that a bad file fails before
+    """A suite by name (``cotransport_env/data/configs/suites/<name>.yaml``) or path, read with the
+    unique-key loader (``config.parse_yaml``), every field checked (:class:`Suite`, :class:`Cell`)
+    and every cell loaded and checked (:func:`check_flyable`), so that a bad file fails before
     anything is flown; errors start with the file."""
     path = Path(suite)
     if path.suffix not in (".yaml", ".yml"):

@@ -43,7 +43,7 @@ COLUMNS = ["trial", "seed", "learning_rate", "rms_pos_final_m", "rms_pos_best_m"
 class Args:
     """Command-line arguments."""
 
-    config: str = "hard"  # scenario of every trial (configs/ name or YAML path)
+    config: str = "hard"  # scenario of every trial (data/configs/ name or YAML path)
     seeds: list[int] = field(default_factory=list)  # run seeds (default 0)
     learning_rate: list[float] = field(default_factory=list)  # grid (default 1e-3 3e-4)
     total_timesteps: int = 4096  # robot-steps per trial

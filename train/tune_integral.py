@@ -10,14 +10,16 @@ A documented three-stage search; every candidate flies the same episodes:
 
 Episodes: ``--episodes`` per cell with seeds ``TUNE_SEED + k`` (1 000 000 + k, the training
 range of ``train.common``; the evaluation suites use 100 000 + k), in the cells ``paper_robust``
-(``configs/paper_robust.yaml``) and ``n6`` and ``wind`` of ``configs/suites/generalisation.yaml``.
-Objective (lower is better): the mean over cells of ``(whole-episode RMS + steady-state RMS) / 2``
+(``cotransport_env/data/configs/paper_robust.yaml``) and ``n6`` and ``wind`` of
+``cotransport_env/data/configs/suites/generalisation.yaml``. Objective (lower is better): the mean
+over cells of ``(whole-episode RMS + steady-state RMS) / 2``
 of ``|e_p|`` (m), each a mean over the cell's episodes; steady state is the last half.  The
 wind cell's errors are the largest, so it weighs most; scoring each cell relative to the
 default gains instead (equal weights) selects the same gains (recomputed from the sweep CSV).
 
-Writes ``configs/baselines/integral_tuned.yaml`` (the gains, loaded by :func:`load_gains`, plus
-the sweep's settings and scores) and ``configs/baselines/integral_sweep.csv`` (every candidate).
+Writes ``cotransport_env/data/configs/baselines/integral_tuned.yaml`` (the gains, loaded by
+:func:`load_gains`, plus the sweep's settings and scores) and
+``cotransport_env/data/configs/baselines/integral_sweep.csv`` (every candidate).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from cotransport_env.package_data import CONFIG_DIR
 from train.common import TRAIN_SEED_BASE, cli, dataclass_parser
 
 if TYPE_CHECKING:
@@ -38,8 +41,7 @@ if TYPE_CHECKING:
 # ``--help`` answers before the numerical core is loaded (``load_gains`` is also a library
 # function of the trainers and the evaluation).
 
-ROOT = Path(__file__).resolve().parents[1]
-TUNED_PATH = ROOT / "configs" / "baselines" / "integral_tuned.yaml"
+TUNED_PATH = CONFIG_DIR / "baselines" / "integral_tuned.yaml"
 TUNE_SEED = TRAIN_SEED_BASE
 KIP_GRID = (1.0, 2.0, 3.0, 4.0, 6.0, 8.0)  # below the Routh bound kp kv / m = 12 N/(m s)
 KIR_GRID = (2.5, 5.0, 10.0, 20.0, 40.0)

@@ -14,8 +14,8 @@ import argparse
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_MODEL = ROOT / "models" / "residual_stress.npz"
+from train.eval_options import DEFAULT_MODEL
+
 POLICIES = ("controller", "integral", "residual", "centralised")
 
 

@@ -30,8 +30,9 @@ def build_config(config: str | Path | Config | None = "paper_8quad",
     ``max_cycles`` (PettingZoo's name) is accepted as an alias of ``max_steps``."""
     if config is not None and not isinstance(config, str | Path | Config):
         raise ValueError(f"config = {config!r} ({type(config).__name__}); allowed: a scenario "
-                         "name in configs/ (such as 'paper_8quad'), a YAML path, a Config or "
-                         "None (keyword overrides go by name: parallel_env(num_quadrotors=5))")
+                         "name in cotransport_env/data/configs/ (such as 'paper_8quad'), a YAML "
+                         "path, a Config or None (keyword overrides go by name: "
+                         "parallel_env(num_quadrotors=5))")
     if "max_cycles" in overrides:
         cycles = overrides.pop("max_cycles")
         for key in ("max_steps", "sim.max_steps"):

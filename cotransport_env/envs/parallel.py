@@ -63,7 +63,7 @@ build a fixed spec from the reset infos (``INFO_KEYS``):
 ## Arguments of ``parallel_env(config="paper_8quad", render_mode=None, **overrides)``
 | argument      | meaning                                                                 |
 |---------------|-------------------------------------------------------------------------|
-| ``config``    | a name in ``configs/``, a YAML path or a ``Config``                     |
+| ``config``    | a name in ``cotransport_env/data/configs/``, a YAML path or a ``Config`` |
 | ``render_mode`` | None, ``"rgb_array"`` (uint8 image) or ``"human"`` (a window)         |
 | overrides     | dotted paths or aliases (``num_quadrotors``, ``action_mode``,            |
 |               | ``max_steps`` or its PettingZoo alias ``max_cycles``, ``f_max``, ...),   |

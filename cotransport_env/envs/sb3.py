@@ -66,7 +66,7 @@ class CoTransportVecEnv(VecEnv):
 
     Args:
         num_envs: M, copies of the task.
-        config: a name in ``configs/``, a path or a ``Config``.
+        config: a name in ``cotransport_env/data/configs/``, a path or a ``Config``.
         render_mode: None or ``"rgb_array"`` (see the module docstring).
         **overrides: as for ``parallel_env`` (including ``reference=`` a trajectory object).
     """
@@ -252,7 +252,7 @@ def make_sb3_vec_env(num_envs: int = 1, config: str | Path | Config | None = "pa
 
     Args:
         num_envs: M copies.
-        config: a name in ``configs/``, a path or a ``Config``.
+        config: a name in ``cotransport_env/data/configs/``, a path or a ``Config``.
         seed: if given, ``venv.seed(seed)`` is called (copy ``m`` starts from ``seed + m N``).
         render_mode: None or ``"rgb_array"`` (``get_images``, ``render``).
         **overrides: config overrides, as for ``parallel_env``.

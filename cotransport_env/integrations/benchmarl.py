@@ -1,4 +1,4 @@
-"""BenchMARL tasks: the scenarios of ``configs/`` on the batched TorchRL env.
+"""BenchMARL tasks: the scenarios of ``cotransport_env/data/configs/`` on the batched TorchRL env.
 
 BenchMARL (``pip install -c constraints-benchmarl.txt -e ".[benchmarl]"``, in a venv of its own:
 it pins torchrl < 0.12) keeps its tasks inside its own package; a third-party task is a
@@ -9,7 +9,7 @@ layout), loaded by :meth:`CoTransportTask.get_from_yaml` and checked against
 
 | task                        | scenario                                              |
 |-----------------------------|-------------------------------------------------------|
-| ``CoTransportTask.PAPER_8QUAD``  | ``configs/paper_8quad.yaml`` (nominal, Sec. VI)  |
+| ``CoTransportTask.PAPER_8QUAD``  | ``paper_8quad.yaml`` (nominal, Sec. VI)          |
 | ``CoTransportTask.PAPER_ROBUST`` | noise, perturbed attachments, initial error      |
 | ``CoTransportTask.HARD``         | those plus model mismatch, gusts and motor lag   |
 | ``CoTransportTask.CLUTTERED``    | the Fig. 10 obstacle course                      |
@@ -55,7 +55,7 @@ class TaskConfig:
     """A task's YAML file (``conf/task/cotransport/<task>.yaml``).
 
     Attributes:
-        scenario: a name in ``configs/`` or a YAML path.
+        scenario: a name in ``cotransport_env/data/configs/`` or a YAML path.
         action_mode: ``"residual"`` or ``"thrust"`` (``env.action_mode``).
         max_steps: episode length in control steps; None keeps the scenario's.
         overrides: further config overrides by dotted path (``{"env.tube_radius": 0.5}``).
@@ -76,7 +76,7 @@ class TaskConfig:
             raise ValueError(f"{where}: unknown key(s) {unknown}; allowed: {names}")
         if not isinstance(data.get("scenario"), str):
             raise ValueError(f"{where}: scenario = {data.get('scenario')!r}; allowed: a name in "
-                             "configs/ or a YAML path")
+                             "cotransport_env/data/configs/ or a YAML path")
         cfg = cls(**data)
         if cfg.action_mode not in ACTION_MODES:
             raise ValueError(f"{where}: action_mode = {cfg.action_mode!r}; allowed: "
@@ -179,7 +179,8 @@ class CoTransportClass(TaskClass):
 
 
 class CoTransportTask(Task):
-    """The scenarios of ``configs/`` as BenchMARL tasks (see the module docstring)."""
+    """The scenarios of ``cotransport_env/data/configs/`` as BenchMARL tasks (see the module
+    docstring)."""
 
     PAPER_8QUAD = None
     PAPER_ROBUST = None
@@ -268,7 +269,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                         "maddpg, iddpg)")
     p.add_argument("--task", default="paper_robust",
                    choices=[t.name.lower() for t in CoTransportTask],
-                   help="scenario of configs/ (default: paper_robust)")
+                   help="scenario of cotransport_env/data/configs/ (default: paper_robust)")
     p.add_argument("--seed", type=int, default=0, help="experiment seed (default: 0)")
     p.add_argument("--max-n-iters", type=int, default=None,
                    help="stop after this many collection iterations (default: BenchMARL's "

@@ -67,7 +67,7 @@ class CoTransportTorchEnv(EnvBase):
 
     Args:
         num_envs: B, the batch size.
-        config: a name in ``configs/``, a YAML path or a ``Config``.
+        config: a name in ``cotransport_env/data/configs/``, a YAML path or a ``Config``.
         seed: if given, ``set_seed(seed)`` (copy ``m`` starts from ``seed + m``).
         device: where the tensors live (the simulation runs on the CPU).
         group: the name of the agent group.

@@ -321,7 +321,7 @@ FIG5_DURATIONS = np.array([4.727776759, 2.025026906, 2.601683783, 2.249450734,
 # The Fig. 10 setting (planning.fig10_course: a corridor between two walls at x 3-7 m, then a
 # wall at x 10-10.3 m to pass under, altitudes 1.6-4.5 m), planned offline by planning.plan
 # (FMT*, shortcuts, Algorithm 1 with 0.3 m disc clearance; planning.cluttered_course() plans it
-# again in about 5 s).  configs/cluttered.yaml lists the same boxes.
+# again in about 5 s).  cotransport_env/data/configs/cluttered.yaml lists the same boxes.
 CLUTTERED_WAYPOINTS = np.array([
     [0.0, 0.0, -2.0], [2.781804009, 0.022327766, -1.687033807],
     [5.563608019, 0.044655531, -1.374067614], [8.345412028, 0.066983297, -1.06110142],
@@ -338,7 +338,7 @@ CLUTTERED_DURATIONS = np.array([4.388729641, 1.630730349, 1.573788623, 1.0426380
 # pillar), planned offline with the same settings (planning.maneuvers_course() plans it again,
 # in one to two minutes): the break points of the planned trajectory (Algorithm 1 added one
 # waypoint to the planner's ten) and its segment times.
-# configs/maneuvers.yaml lists the same boxes.
+# cotransport_env/data/configs/maneuvers.yaml lists the same boxes.
 MANEUVERS_WAYPOINTS = np.array([
     [0.0, 0.0, -1.5], [2.865000245, -1.134535416, -2.857402417],
     [4.075531886, -1.447979304, -2.597249947], [5.353451208, -1.794920346, -1.67055292],

@@ -2,7 +2,7 @@ defaults:
   - cotransport_cluttered_config
   - _self_
 
-# cotransport-env's configs/cluttered.yaml as a BenchMARL task (cotransport_env.integrations.benchmarl).
+# cotransport-env's cotransport_env/data/configs/cluttered.yaml as a BenchMARL task (cotransport_env.integrations.benchmarl).
 scenario: cluttered
 # "residual": the distributed controller flies and the policy adds a residual to each rotor's
 # thrust; "thrust": the policy commands the thrusts alone.

@@ -2,7 +2,7 @@ defaults:
   - cotransport_paper_8quad_config
   - _self_
 
-# cotransport-env's configs/paper_8quad.yaml as a BenchMARL task (cotransport_env.integrations.benchmarl).
+# cotransport-env's cotransport_env/data/configs/paper_8quad.yaml as a BenchMARL task (cotransport_env.integrations.benchmarl).
 scenario: paper_8quad
 # "residual": the distributed controller flies and the policy adds a residual to each rotor's
 # thrust; "thrust": the policy commands the thrusts alone.

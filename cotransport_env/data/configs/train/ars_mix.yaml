@@ -1,9 +1,12 @@
-# The training distribution of the equilibrium-feature residual (train/ars_residual.py
-# --mixture ars_stress_mix --features equilibrium): every entry of ars_mix.yaml, plus constant
-# disturbances without gusts (winds of several directions and sizes, one with a vertical
-# component, and an unknown payload centre of mass) and a team near saturation.  The values sit
-# beside those of the stress suite (configs/suites/stress.yaml), not on them.
-name: ars_stress_mix
+# The training distribution of cotransport_env/data/models/residual.zip (train/ars_residual.py; format: see
+# train/scenario_mix.py).  Every entry is paper_robust (sensor noise, 5 cm attachment
+# perturbation, 0.1 m initial error) with another team size (N 6-16), attachment radius,
+# payload mass, reference or disturbance.  Where the evaluation suites (cotransport_env/data/configs/suites) test a
+# value, the training values sit beside it rather than on it (except the bounds N = 6 and 16),
+# and the random courses use their own reference seeds.  `copies` weights how often an entry is
+# drawn per iteration; N = 6 (hover at 91 % of f_max, where saturation episodes are rare and
+# costly) has 4 of 20.
+name: ars_mix
 copies:
   - {base: paper_robust, copies: 2}
   - {base: paper_robust, overrides: {attachments.num_quadrotors: 6}, copies: 4}
@@ -28,12 +31,6 @@ copies:
                                      disturbances.gust_std: 0.5,
                                      disturbances.gust_time_constant: 0.7}}
   - {base: hard, copies: 2}
-  - {base: paper_robust, overrides: {disturbances.wind_force: [0.25, 0.1, 0.0]}}
-  - {base: paper_robust, overrides: {disturbances.wind_force: [-0.4, 0.2, 0.0]}}
-  - {base: paper_robust, overrides: {disturbances.wind_force: [0.0, -0.35, 0.15]}}
-  - {base: paper_robust, overrides: {disturbances.wind_force: [0.15, 0.3, -0.2]}}
-  - {base: paper_robust, overrides: {disturbances.com_offset: 0.04}}
-  - {base: paper_robust, overrides: {payload.mass: 2.55, payload.inertia: [0.21675, 0.21675, 0.4335]}}
 validation:                      # validation seeds 900 000 + k
   - {base: paper_robust}
   - {base: paper_robust, overrides: {attachments.num_quadrotors: 6}}
@@ -42,5 +39,3 @@ validation:                      # validation seeds 900 000 + k
                                      disturbances.gust_std: 0.45,
                                      disturbances.gust_time_constant: 1.0}}
   - {base: hard}
-  - {base: paper_robust, overrides: {disturbances.wind_force: [0.35, -0.15, 0.0]}}
-  - {base: paper_robust, overrides: {disturbances.wind_force: [-0.1, 0.2, 0.25]}}

@@ -1,4 +1,4 @@
-# The paper's scenarios (configs/*.yaml) as an evaluation suite: python train/evaluate.py --suite paper
+# The paper's scenarios (cotransport_env/data/configs/*.yaml) as an evaluation suite: python train/evaluate.py --suite paper
 # Seeds: episode k of every cell uses seed 100000 + k (see train/evaluate.py for the seed table).
 name: paper
 description: the paper's nominal, robustness and hard scenarios

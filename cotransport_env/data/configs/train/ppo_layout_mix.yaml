@@ -1,6 +1,6 @@
-# Tried for train/ppo_residual.py (session 9, models/README.md, the PPO section): every entry of
+# Tried for train/ppo_residual.py (session 9, cotransport_env/data/models/README.md, the PPO section): every entry of
 # ars_stress_mix.yaml plus layouts off the ring (jittered angles, spread radii), beside the
-# stress suite's ring_jitter and ring_spread cells (configs/suites/stress.yaml), not on them.
+# stress suite's ring_jitter and ring_spread cells (cotransport_env/data/configs/suites/stress.yaml), not on them.
 name: ppo_layout_mix
 copies:
   - {base: paper_robust, copies: 2}

@@ -1,9 +1,9 @@
 # A training distribution for the residual (train/scenario_mix.py for the format).  NOT the one
-# of models/residual.zip nor of residual_ppo_gated.zip: in the runs of models/README.md training on it made the validation
+# of cotransport_env/data/models/residual.zip nor of residual_ppo_gated.zip: in the runs of cotransport_env/data/models/README.md training on it made the validation
 # error worse than the integral base alone (open problem, see there).
 # Every entry is paper_robust (sensor noise, 5 cm attachment perturbation, 0.1 m initial error)
 # with other team sizes (N 6-16), attachment radii, payload masses, references and wind; where
-# the evaluation suites (configs/suites) test a value, the training values sit beside it rather
+# the evaluation suites (cotransport_env/data/configs/suites) test a value, the training values sit beside it rather
 # than on it (except the bounds N = 6 and 16), and the random courses use their own seeds.
 name: residual_mix
 # The reward of every training copy: with the integral base the steady position error is a few
