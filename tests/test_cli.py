@@ -125,6 +125,21 @@ def test_every_command_has_a_console_script_that_resolves():
     assert "train*" in project["tool"]["setuptools"]["packages"]["find"]["include"]
 
 
+SCRIPTS = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+
+
+@pytest.mark.parametrize("name", sorted(SCRIPTS))
+def test_every_console_script_names_itself_in_its_usage(name):
+    """``cotransport-view --help`` said ``usage: python -m train.view`` (issue 35 item 5)."""
+    target = SCRIPTS[name]
+    module, _, func = target.partition(":")
+    code = f"import sys; sys.argv = [{name!r}, '--help']; import {module}; {module}.{func}()"
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=_env(),
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.startswith(f"usage: {name} "), out.stdout[:200]
+
+
 def test_train_scripts_edit_no_sys_path():
     for path in sorted((ROOT / "train").glob("*.py")):
         text = path.read_text()

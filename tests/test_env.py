@@ -35,6 +35,27 @@ def test_pettingzoo_checkers(n, f_max, mode):
         api_test(parallel_to_aec(_make(n, f_max, mode, max_steps=25)), num_cycles=30)
 
 
+def test_unknown_reset_options_are_said_once_per_env():
+    """PettingZoo's parallel_api_test resets with ``options={"options": 1}``: one warning for
+    the env however often it resets (issue 35 item 5), again for a new key or a new env."""
+    def unknown(record):
+        return [str(w.message) for w in record if "unknown reset option" in str(w.message)]
+
+    env = cotransport_env.parallel_env(max_steps=25)
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")  # not Python's once-per-line filter: the env's own
+        parallel_api_test(env, num_cycles=5)
+        for seed in range(3):
+            env.reset(seed=seed, options={"options": 1})
+    assert len(unknown(rec)) == 1 and "['options']" in unknown(rec)[0]
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        env.reset(options={"options": 1, "bogus": 2})  # only the new key
+        cotransport_env.parallel_env(max_steps=25).reset(options={"options": 1})
+    assert [m.split(" in ")[0].split("(s) ")[1] for m in unknown(rec)] == [
+        "['bogus']", "['options']"]
+
+
 def test_aec_factory_and_agents():
     aec = cotransport_env.env(max_steps=5)
     aec.reset(seed=1)

@@ -44,8 +44,7 @@ def make_policy(name: str, cfg: object, model: str | Path = DEFAULT_MODEL) -> ob
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """Command-line arguments (module docstring)."""
-    p = argparse.ArgumentParser(prog="python -m train.view",
-                                description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--config", default="paper_8quad", help="scenario name or YAML path")
     p.add_argument("--policy", default="controller", choices=POLICIES,
                    help="who flies the episode")

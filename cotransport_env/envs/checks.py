@@ -59,19 +59,23 @@ def check_seed(seed: object, name: str = "seed") -> int | None:
 
 
 def check_reset_options(options: object, count: int = 1, name: str = "options",
-                        stacklevel: int = 3, warn: bool = True) -> np.ndarray | None:
+                        stacklevel: int = 3, warned: set[str] | None = None) -> np.ndarray | None:
     """The (count, 18) start states of reset ``options`` (None if not given), or a ValueError
-    naming the option; unknown keys are ignored, with a warning if ``warn``
-    (``RESET_OPTIONS``)."""
+    naming the option.  Unknown keys are ignored with a warning (``RESET_OPTIONS``): once per
+    key for a caller that passes its ``warned`` set (the keys it was warned about, updated
+    here; an env warns once, not at every reset), else at every call."""
     if options is None:
         return None
     if not isinstance(options, Mapping):
         raise ValueError(f"{name} = {options!r} ({type(options).__name__}); allowed: None or a "
                          f"dict with the keys {list(RESET_OPTIONS)}, such as {{'state': x}}")
-    unknown = set(options) - set(RESET_OPTIONS)
-    if unknown and warn:  # a warning, not an error: PettingZoo's parallel_api_test passes one
-        warnings.warn(f"ignoring unknown reset option(s) {sorted(map(str, unknown))} in {name}; "
-                      f"known: {list(RESET_OPTIONS)}", UserWarning, stacklevel=stacklevel)
+    unknown = {str(k) for k in options} - set(RESET_OPTIONS) - (warned or set())
+    if unknown:  # a warning, not an error: PettingZoo's parallel_api_test passes one
+        again = "" if warned is None else " (said once per env)"
+        warnings.warn(f"ignoring unknown reset option(s) {sorted(unknown)} in {name}; "
+                      f"known: {list(RESET_OPTIONS)}{again}", UserWarning, stacklevel=stacklevel)
+        if warned is not None:
+            warned |= unknown
     state = options.get("state")
     if state is None:
         return None

@@ -207,6 +207,7 @@ class CoTransportParallelEnv(ParallelEnv):
                               for a in self.possible_agents}
         self.state_space = spaces.Box(-np.inf, np.inf, (18,), np.float32)
         self._rng = np.random.default_rng()
+        self._warned_options: set[str] = set()  # unknown reset-option keys already warned of
         self._renderers: dict[str, object] = {}
         self._trail: list[np.ndarray] = []
         self._was_reset = False
@@ -237,7 +238,7 @@ class CoTransportParallelEnv(ParallelEnv):
               options: dict | None = None) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
         """Start an episode; see the module docstring for ``seed`` and ``options``."""
         seed = check_seed(seed)  # every input checked before anything changes
-        state = check_reset_options(options)
+        state = check_reset_options(options, warned=self._warned_options)
         rng = self._rng if seed is None else np.random.default_rng(seed)
         self.agents = []  # should the reset fail half-way, the env asks for a new reset
         with np.errstate(over="ignore"):  # a huge finite start state overflows float32 obs

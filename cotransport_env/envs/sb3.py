@@ -91,6 +91,7 @@ class CoTransportVecEnv(VecEnv):
         self._actions: np.ndarray | None = None
         self._renderers: dict[int, object] = {}
         self._trails: list[list[np.ndarray]] = [[] for _ in range(self.num_copies)]
+        self._warned_options: set[str] = set()  # unknown reset-option keys already warned of
         super().__init__(self.num_copies * self.num_robots,
                          spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32),
                          spaces.Box(-1.0, 1.0, (4,), np.float32))
@@ -110,7 +111,7 @@ class CoTransportVecEnv(VecEnv):
             s = self._seeds[m * N]
             rngs.append(self.task.rngs[m] if s is None else np.random.default_rng(s))
             x = check_reset_options(self._options[m * N], 1, f"options of sub-env {m * N}",
-                                    warn=False)  # set_options warned
+                                    warned=self._warned_options)  # set_options warned
             states.append(None if x is None else x[0])
         state = None
         if any(x is not None for x in states):
@@ -238,10 +239,10 @@ class CoTransportVecEnv(VecEnv):
                              f"(one per sub-env), got {type(options).__name__}"
                              + (f" of length {len(each)}" if isinstance(each, Sequence) else ""))
         if isinstance(options, dict):
-            check_reset_options(options, 1, "options", stacklevel=3)
+            check_reset_options(options, 1, "options", 3, self._warned_options)
         else:
             for k, o in enumerate(each):
-                check_reset_options(o, 1, f"options[{k}]", stacklevel=3)
+                check_reset_options(o, 1, f"options[{k}]", 3, self._warned_options)
         super().set_options(options)
 
 
