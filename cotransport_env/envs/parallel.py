@@ -63,7 +63,7 @@ build a fixed spec from the reset infos (``INFO_KEYS``):
 ## Arguments of ``parallel_env(config="paper_8quad", render_mode=None, **overrides)``
 | argument      | meaning                                                                 |
 |---------------|-------------------------------------------------------------------------|
-| ``config``    | a name in ``configs/``, a YAML path or a ``Config``                     |
+| ``config``    | a name in ``cotransport_env/data/configs/``, a YAML path or a ``Config`` |
 | ``render_mode`` | None, ``"rgb_array"`` (uint8 image) or ``"human"`` (a window)         |
 | overrides     | dotted paths or aliases (``num_quadrotors``, ``action_mode``,            |
 |               | ``max_steps`` or its PettingZoo alias ``max_cycles``, ``f_max``, ...),   |
@@ -207,6 +207,7 @@ class CoTransportParallelEnv(ParallelEnv):
                               for a in self.possible_agents}
         self.state_space = spaces.Box(-np.inf, np.inf, (18,), np.float32)
         self._rng = np.random.default_rng()
+        self._warned_options: set[str] = set()  # unknown reset-option keys already warned of
         self._renderers: dict[str, object] = {}
         self._trail: list[np.ndarray] = []
         self._was_reset = False
@@ -237,7 +238,7 @@ class CoTransportParallelEnv(ParallelEnv):
               options: dict | None = None) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
         """Start an episode; see the module docstring for ``seed`` and ``options``."""
         seed = check_seed(seed)  # every input checked before anything changes
-        state = check_reset_options(options)
+        state = check_reset_options(options, warned=self._warned_options)
         rng = self._rng if seed is None else np.random.default_rng(seed)
         self.agents = []  # should the reset fail half-way, the env asks for a new reset
         with np.errstate(over="ignore"):  # a huge finite start state overflows float32 obs
