@@ -1,8 +1,11 @@
 """The native batched TorchRL env (``cotransport_env.integrations.torchrl``): TorchRL's own spec
 checker, each copy against the PettingZoo env with the same seed (including partial resets),
-bad actions, and TorchRL's multi-agent PPO tutorial loop."""
+bad actions, the attributes TorchRL's tutorials read from ``VmasEnv``, and TorchRL's multi-agent
+PPO tutorial: its loop, and (slow) its own code with only the env line changed."""
 
+import runpy
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +21,7 @@ from torchrl.envs.utils import check_env_specs  # noqa: E402
 from cotransport_env.integrations.torchrl import CoTransportTorchEnv  # noqa: E402
 
 SMALL = {"num_quadrotors": 4, "f_max": 1.8}  # 4 robots that lift the 2 kg payload
+TUTORIAL = Path(__file__).resolve().parent / "tutorials" / "torchrl_multiagent_ppo.py"
 
 
 @pytest.mark.parametrize("mode", ["thrust", "residual"])
@@ -158,7 +162,7 @@ def test_multi_agent_ppo_tutorial_loop_trains():
     n_obs = env.observation_spec["agents", "observation"].shape[-1]
     n_act = env.full_action_spec["agents", "action"].shape[-1]
     actor_net = nn.Sequential(
-        MultiAgentMLP(n_agent_inputs=n_obs, n_agent_outputs=2 * n_act, n_agents=4,
+        MultiAgentMLP(n_agent_inputs=n_obs, n_agent_outputs=2 * n_act, n_agents=env.n_agents,
                       centralised=False, share_params=True, depth=2, num_cells=32,
                       activation_class=nn.Tanh),
         NormalParamExtractor())
@@ -172,7 +176,8 @@ def test_multi_agent_ppo_tutorial_loop_trains():
                                                      "high": spec.space.high[0, 0]},
                                 return_log_prob=True)
     critic = TensorDictModule(
-        MultiAgentMLP(n_agent_inputs=n_obs, n_agent_outputs=1, n_agents=4, centralised=True,
+        MultiAgentMLP(n_agent_inputs=n_obs, n_agent_outputs=1, n_agents=env.n_agents,
+                      centralised=True,
                       share_params=True, depth=2, num_cells=32, activation_class=nn.Tanh),
         in_keys=[("agents", "observation")], out_keys=[("agents", "state_value")])
     collector = Collector(env, policy, frames_per_batch=B * T, total_frames=B * T * iters)
@@ -215,3 +220,57 @@ def test_multi_agent_ppo_tutorial_loop_trains():
     moved = [not torch.equal(a, p) for a, p in zip(before, loss_module.parameters(),
                                                    strict=True)]
     assert all(moved)
+
+
+def test_the_attributes_vmas_env_gives_tutorials():
+    """What TorchRL's multi-agent tutorials read from ``VmasEnv``, with its layout: one group
+    ``agents`` of every robot, reward (B, N, 1) and action (B, N, 4) under it, done flags (B, 1)
+    per copy; through a ``TransformedEnv`` too, as the tutorials wrap it."""
+    from torchrl.envs import RewardSum, TransformedEnv
+
+    env = CoTransportTorchEnv(3, "paper_robust", max_steps=5, **SMALL)
+    assert (env.n_agents, env.num_envs) == (4, 3)
+    assert env.group_map == {"agents": ["quad_0", "quad_1", "quad_2", "quad_3"]}
+    assert env.agent_names_to_indices_map == {f"quad_{i}": i for i in range(4)}
+    assert not env.het_specs and env.het_specs_map == {"agents": False}
+    assert env.continuous_actions
+    assert env.reward_key == ("agents", "reward") and env.action_key == ("agents", "action")
+    assert env.full_reward_spec[env.reward_key].shape == (3, 4, 1)
+    assert env.full_action_spec[env.action_key].shape == (3, 4, 4)
+    assert env.full_action_spec_unbatched[env.action_key].shape == (4, 4)
+    assert set(env.done_keys) >= {"done", "terminated"}
+    assert all(env.full_done_spec[k].shape == (3, 1) for k in env.done_keys)
+    wrapped = TransformedEnv(env, RewardSum(in_keys=[env.reward_key],
+                                            out_keys=[("agents", "episode_reward")]))
+    assert wrapped.n_agents == 4 and wrapped.group_map == env.group_map
+    assert CoTransportTorchEnv(1, "paper_robust", group="quads", **SMALL).group_map == {
+        "quads": ["quad_0", "quad_1", "quad_2", "quad_3"]}
+
+
+@pytest.mark.slow
+def test_torchrl_multi_agent_ppo_tutorial_runs_with_only_the_env_line_changed():
+    """TorchRL's tutorial file as written (``tests/tutorials/``, its docstring says which
+    lines differ): 2 iterations of 60 team frames on 6 copies of 8 robots.  The logged episode
+    reward is the sum of the rewards of the episode (every copy flies exactly one 10-step
+    episode per batch), and Adam took every step the loop asks for."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    if not hasattr(__import__("torchrl.collectors").collectors, "Collector"):
+        pytest.skip("the tutorial for torchrl 0.15 uses Collector (torchrl >= 0.12)")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ns = runpy.run_path(str(TUTORIAL), run_name="tutorial")
+    env, data = ns["env"], ns["tensordict_data"]
+    assert env.n_agents == 8 and data.batch_size == (6, 10)
+    rewards = data["next", "agents", "reward"]
+    assert rewards.shape == (6, 10, 8, 1) and torch.isfinite(rewards).all()
+    done = data["next", "agents", "done"]
+    assert done[:, -1].all() and not done[:, :-1].any(), "each copy truncates at step 10"
+    torch.testing.assert_close(data["next", "agents", "episode_reward"][done],
+                               rewards.sum(1).expand(6, 8, 1)[done[:, -1]])
+    assert len(ns["episode_reward_mean_list"]) == 2
+    assert all(np.isfinite(ns["episode_reward_mean_list"]))
+    steps = 2 * 2 * (60 // 30)  # n_iters x num_epochs x minibatches per epoch
+    params = list(ns["loss_module"].parameters())
+    assert all(int(ns["optim"].state[p]["step"]) == steps for p in params)

@@ -21,6 +21,13 @@ default ``"agents"``) with a leading agent axis, as TorchRL's ``VmasEnv`` lays o
 | ``"done"``, ``"terminated"``,    | (B, 1)        | bool    | per copy: all its robots end    |
 | ``"truncated"``                  |               |         | together                        |
 
+The attributes TorchRL's multi-agent tutorials read from ``VmasEnv`` are here too, so that a
+tutorial runs with only its env line changed: ``n_agents`` (N), ``num_envs`` (B), ``group_map``
+(``{group: agent_names}``), ``agent_names``, ``agent_names_to_indices_map``, ``het_specs``
+(False: every robot has the same specs), ``continuous_actions`` (True), and through
+``EnvBase`` ``reward_key`` ``(group, "reward")``, ``action_key`` ``(group, "action")`` and
+``done_keys``, laid out as VMAS lays them out.
+
 Resets: TorchRL resets the copies whose ``done`` is set (``step_and_maybe_reset``, collectors,
 ``rollout``) by passing ``"_reset"`` (B, 1); only those copies start new episodes, each with its
 own generator (continued, as a seedless ``reset()`` of the parallel env).  ``set_seed(s)`` gives
@@ -91,8 +98,7 @@ class CoTransportTorchEnv(EnvBase):
         self.task = TransportTask(self.config, int(num_envs), trajectory)
         super().__init__(batch_size=torch.Size([self.task.num_envs]), device=device)
         self.group = group
-        self.num_agents = self.task.num_robots
-        self.agent_names = [f"quad_{i}" for i in range(self.num_agents)]
+        self.agent_names = [f"quad_{i}" for i in range(self.n_agents)]
         self.max_steps = self.config.sim.max_steps
         self._pending: list[np.random.Generator | None] = [None] * self.task.num_envs
         self._was_reset = False
@@ -100,9 +106,39 @@ class CoTransportTorchEnv(EnvBase):
         if seed is not None:
             self.set_seed(seed)
 
+    continuous_actions = True
+    het_specs = False
+
+    @property
+    def n_agents(self) -> int:
+        """N, the robots of the one agent group (``VmasEnv.n_agents``)."""
+        return self.task.num_robots
+
+    num_agents = n_agents
+
+    @property
+    def num_envs(self) -> int:
+        """B, the copies stepped together (``VmasEnv.num_envs``)."""
+        return self.task.num_envs
+
+    @property
+    def group_map(self) -> dict[str, list[str]]:
+        """``{group: agent_names}``: one group of every robot (``VmasEnv.group_map``)."""
+        return {self.group: list(self.agent_names)}
+
+    @property
+    def agent_names_to_indices_map(self) -> dict[str, int]:
+        """Each robot's index on the agent axis of the group's tensors."""
+        return {name: i for i, name in enumerate(self.agent_names)}
+
+    @property
+    def het_specs_map(self) -> dict[str, bool]:
+        """``{group: False}``: the group's robots share one spec (``VmasEnv.het_specs_map``)."""
+        return {self.group: self.het_specs}
+
     # ------------------------------------------------------------------ specs
     def _make_specs(self) -> None:
-        B, N, g = self.task.num_envs, self.num_agents, self.group
+        B, N, g = self.task.num_envs, self.n_agents, self.group
         info = {k: Unbounded((B, N), dtype=torch.float32) for k in FLOAT_INFO}
         info |= {k: Categorical(2, (B, N), dtype=torch.bool) for k in BOOL_INFO}
         info["thrust"] = Unbounded((B, N, 4), dtype=torch.float32)
@@ -129,7 +165,7 @@ class CoTransportTorchEnv(EnvBase):
             self._pending = [np.random.default_rng(seed + m) for m in range(self.task.num_envs)]
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
-        task, B, N = self.task, self.task.num_envs, self.num_agents
+        task, B, N = self.task, self.task.num_envs, self.n_agents
         mask = None if tensordict is None else tensordict.get("_reset", None)
         ids = (np.arange(B) if mask is None
                else np.flatnonzero(mask.reshape(B, -1).any(-1).cpu().numpy()))
@@ -170,7 +206,7 @@ class CoTransportTorchEnv(EnvBase):
 
     def _pack(self, obs: np.ndarray, info: dict, reward: np.ndarray | None,
               terminated: np.ndarray, truncated: np.ndarray, done: np.ndarray) -> TensorDictBase:
-        B, N = self.task.num_envs, self.num_agents
+        B, N = self.task.num_envs, self.n_agents
         with np.errstate(over="ignore"):  # a huge finite state overflows float32: inf
             state = self.task.sim.x.astype(np.float32)
         agents = {"observation": torch.from_numpy(np.asarray(obs, np.float32)),
@@ -187,7 +223,7 @@ class CoTransportTorchEnv(EnvBase):
     def _check_actions(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Actions (B, N, 4) with non-finite entries raised on or replaced by 0, and the
         count of replaced entries per robot (B, N) int64."""
-        B, N = self.task.num_envs, self.num_agents
+        B, N = self.task.num_envs, self.n_agents
         if a.shape != (B, N, 4):
             raise ValueError(f"actions {(self.group, 'action')} must have shape ({B}, {N}, 4) "
                              f"(environments, robots, rotors) with entries in [-1, 1], got "
