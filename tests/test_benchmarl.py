@@ -1,8 +1,11 @@
 """The BenchMARL tasks (``cotransport_env.integrations.benchmarl``), in BenchMARL's venv
-(``docs/benchmarl.md``): the task specs, and 2 iterations each of MAPPO, IPPO and MASAC through
-the documented command."""
+(``docs/benchmarl.md``): the task specs, Hydra composing them through the search-path plugin,
+and 2 iterations each of MAPPO, IPPO and MASAC through the documented command and of MAPPO
+through BenchMARL's own ``python -m benchmarl.run``."""
 
 import csv
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -81,6 +84,46 @@ def test_mappo_critic_reads_the_state(tmp_path):
     assert "state" in critic.in_keys
 
 
+def _compose(*overrides: str):  # noqa: ANN202 (an omegaconf DictConfig)
+    """BenchMARL's run.py config (its ``conf/``, as ``python -m benchmarl.run`` composes it)."""
+    from hydra import compose, initialize_config_module
+
+    with initialize_config_module("benchmarl.conf", version_base=None):
+        return compose("config", overrides=["algorithm=mappo", *overrides])
+
+
+def test_hydra_finds_every_task_through_the_plugin_with_its_schema():
+    """BenchMARL's own config composes ``task=cotransport/<task>`` (the plugin appends our
+    ``conf/``), the task is in BenchMARL's registry, and the schema refuses an unknown key."""
+    from benchmarl.environments import task_config_registry
+    from benchmarl.hydra_config import load_task_config_from_hydra
+    from hydra.errors import ConfigCompositionException
+
+    for t in CoTransportTask:
+        name = f"cotransport/{t.name.lower()}"
+        cfg = _compose(f"task={name}", "task.max_steps=7")
+        assert task_config_registry[name] is t
+        task = load_task_config_from_hydra(cfg.task, name)
+        assert task.config == {**t.get_from_yaml().config, "max_steps": 7}
+    with pytest.raises(ConfigCompositionException, match="max_step"):
+        _compose("task=cotransport/paper_robust", "task.max_step=7")
+
+
+def test_the_plugin_leaves_other_hydra_apps_alone():
+    from hydra._internal.config_search_path_impl import ConfigSearchPathImpl
+
+    from hydra_plugins.cotransport_env_tasks.cotransport_searchpath import CoTransportSearchPath
+
+    other = ConfigSearchPathImpl()
+    other.append("main", "pkg://someapp.conf")
+    CoTransportSearchPath().manipulate_search_path(other)
+    assert [e.provider for e in other.get_path()] == ["main"]
+    ours = ConfigSearchPathImpl()
+    ours.append("main", "file:///somewhere/benchmarl/conf")
+    CoTransportSearchPath().manipulate_search_path(ours)
+    assert [e.path for e in ours.get_path()][1] == f"file://{TASK_DIR.parents[1]}"
+
+
 def _scalar(run: Path, name: str) -> list[float]:
     (path,) = run.rglob(f"scalars/{name}.csv")
     return [float(row[-1]) for row in csv.reader(path.open())]
@@ -98,3 +141,20 @@ def test_two_iterations_of_each_algorithm(algorithm, tmp_path):
     for key in INFO_KEYS:
         assert _scalar(tmp_path, f"collection_agents_info_{key}")
     assert _scalar(tmp_path, "episode_truncated")
+
+
+@pytest.mark.slow
+def test_benchmarl_own_command_runs_a_task(tmp_path):
+    """``python -m benchmarl.run algorithm=mappo task=cotransport/paper_robust``, as BenchMARL
+    users run everything, with a tiny budget: 2 iterations on the 4-robot fleet."""
+    tiny = [o for o in TINY if not o.startswith("task.overrides")]  # Hydra sets keys with +
+    cmd = [sys.executable, "-m", "benchmarl.run", "algorithm=mappo",
+           "task=cotransport/paper_robust", "experiment.loggers=[csv]",
+           "experiment.max_n_iters=2", "experiment.max_n_frames=null", *tiny,
+           "+task.overrides.num_quadrotors=4", "+task.overrides.f_max=1.8",
+           f"hydra.run.dir={tmp_path}"]
+    out = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=1800)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert _scalar(tmp_path, "counters_iter") == [0.0, 1.0]
+    assert _scalar(tmp_path, "counters_total_frames")[-1] == 320
+    assert _scalar(tmp_path, "collection_agents_info_position_error")

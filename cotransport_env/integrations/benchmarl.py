@@ -2,7 +2,8 @@
 
 BenchMARL (``pip install -c constraints-benchmarl.txt -e ".[benchmarl]"``, in a venv of its own:
 it pins torchrl < 0.12) keeps its tasks inside its own package; a third-party task is a
-``TaskClass`` and a ``Task`` enum with one YAML file per task, as here.  The YAML files are in
+``TaskClass`` and a ``Task`` enum with one YAML file per task, as here, and :func:`register`
+adds them to BenchMARL's registry.  The YAML files are in
 ``cotransport_env/integrations/conf/task/cotransport/`` (BenchMARL's ``conf/task/<env>/``
 layout), loaded by :meth:`CoTransportTask.get_from_yaml` and checked against
 :class:`TaskConfig` (unknown keys are errors).
@@ -22,8 +23,11 @@ under ``("agents", "info")``, which BenchMARL logs as ``collection/agents/info/<
 batch: ``episode/position_error`` (m, at the last step), ``episode/truncated`` (the share that
 ran to ``max_steps``) and ``episode/terminated_<reason>`` (the share ended by each reason).
 
-Run an algorithm on a task (the Python API; BenchMARL's ``run.py`` only knows its own tasks)::
+Run an algorithm on a task with BenchMARL's own command (Hydra finds the tasks through the
+search-path plugin in ``hydra_plugins/cotransport_env_tasks``, which calls :func:`register`),
+or with this module's::
 
+    python -m benchmarl.run algorithm=mappo task=cotransport/paper_robust experiment.loggers=[csv]
     python -m cotransport_env.integrations.benchmarl --algorithm mappo --task paper_robust
 """
 
@@ -45,7 +49,9 @@ from torchrl.envs import EnvBase
 from cotransport_env.envs.parallel import TERMINATION_KEYS
 from cotransport_env.integrations.torchrl import CoTransportTorchEnv
 
-TASK_DIR = Path(__file__).resolve().parent / "conf" / "task" / "cotransport"
+CONF_DIR = Path(__file__).resolve().parent / "conf"
+"""A Hydra config folder: ``task/cotransport/<task>.yaml``, BenchMARL's layout."""
+TASK_DIR = CONF_DIR / "task" / "cotransport"
 GROUP = "agents"
 ACTION_MODES = ("residual", "thrust")
 
@@ -199,6 +205,23 @@ class CoTransportTask(Task):
         data.pop("defaults", None)  # hydra's schema line, as BenchMARL's loader drops it
         cfg = TaskConfig.from_dict(data, str(path))
         return self.get_task(config=vars(cfg))
+
+
+def register() -> None:
+    """Make the tasks known to BenchMARL's Hydra runner (``python -m benchmarl.run
+    task=cotransport/<task>``): each :class:`CoTransportTask` in BenchMARL's
+    ``task_config_registry`` and :class:`TaskConfig` in Hydra's ConfigStore as the schema the
+    task YAML files name (``cotransport_<task>_config``).  The Hydra plugin of
+    ``hydra_plugins/cotransport_env_tasks`` calls it; calling it again changes nothing."""
+    from benchmarl.environments import task_config_registry
+    from hydra.core.config_store import ConfigStore
+
+    store = ConfigStore.instance()
+    for task in CoTransportTask:
+        name = task.name.lower()
+        task_config_registry[f"{CoTransportClass.env_name()}/{name}"] = task
+        store.store(name=f"{CoTransportClass.env_name()}_{name}_config", group="task",
+                    node=TaskConfig)
 
 
 # ---------------------------------------------------------------------- command line
