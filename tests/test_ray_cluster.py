@@ -7,7 +7,7 @@ Ray entry points joining it by ``--address`` as they would join a real cluster.
 - ``train/sweep.py``: each node offers one CPU and each trial needs one, so two trials running
   together must take one node each; ``results.csv`` records the node of every trial.
 
-Both need the ``rllib`` extra (its own venv, see the README); without ray they skip.
+Both need the ``rllib`` extra (its own venv, see docs/rllib.md); without ray they skip.
 """
 
 import csv

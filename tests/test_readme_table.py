@@ -67,19 +67,51 @@ def test_table_row_by_hand():
     assert "| 98 [89, 100] | loss (success) |" in rt.table(results)
 
 
-def test_readme_shows_the_committed_suite_run(tmp_path):
-    """The README's table is exactly what readme_table.py makes of the shipped results.json,
-    and --update writes it between the markers."""
-    results = json.loads((ROOT / "models" / "residual_eval" / "results.json").read_text())
+def test_readme_and_results_page_show_the_committed_suite_run(tmp_path):
+    """docs/results.md's table and the README's short one are exactly what readme_table.py
+    makes of the shipped results.json, and --update writes each between its markers."""
+    run = json.loads((ROOT / "models" / "residual_eval" / "results.json").read_text())
     from train.eval_options import DEFAULT_MODEL
 
     assert rt.SHIPPED == DEFAULT_MODEL.relative_to(ROOT).as_posix()
-    want = rt.table(results["results"], rt.shipped_policy(results))
-    assert rt.readme_table(ROOT / "README.md") == want
-    copy = tmp_path / "README.md"
-    copy.write_text(f"x\n{rt.START}\nold\n{rt.END}\ny\n")
-    rt.update(copy, want)
-    assert rt.readme_table(copy) == want and copy.read_text().startswith("x\n")
+    policy = rt.shipped_policy(run)
+    full, short = rt.table(run["results"], policy), rt.summary(run, policy)
+    assert rt.readme_table(ROOT / "docs" / "results.md") == full
+    assert rt.readme_table(ROOT / "README.md", rt.SUMMARY) == short
+    readme, page = tmp_path / "README.md", tmp_path / "results.md"
+    readme.write_text(f"x\n{rt.SUMMARY[0]}\nold\n{rt.SUMMARY[1]}\ny\n")
+    page.write_text(f"a\n{rt.START}\nold\n{rt.END}\nb\n")
+    rt.main([str(ROOT / "models" / "residual_eval" / "results.json"), "--update", str(readme),
+             str(page)])
+    assert rt.readme_table(readme, rt.SUMMARY) == short and readme.read_text().startswith("x\n")
+    assert rt.readme_table(page) == full and page.read_text().endswith(f"{rt.END}\nb\n")
+    plain = tmp_path / "plain.md"
+    plain.write_text("no tables\n")
+    with pytest.raises(ValueError, match="plain.md: none of the markers"):
+        rt.update_files([plain], {rt.TABLE: full, rt.SUMMARY: short})
+
+
+def test_summary_by_hand():
+    """The paper suite's rows, and the cells won counted per suite."""
+    def s(w, ss):
+        return {"rms_pos": {"mean": w}, "ss_rms_pos": {"mean": ss},
+                "success": {"mean": 1.0, "lo": 0.93, "hi": 1.0}}
+
+    win = {"rms_pos": _d(-1e-3, -2e-3, -5e-4), "ss_rms_pos": _d(-1e-4, -2e-4, -5e-5)}
+    lose = {"rms_pos": _d(1e-3, 5e-4, 2e-3), "ss_rms_pos": _d(-1e-4, -2e-4, -5e-5)}
+
+    def cell(compare):
+        return {"summary": {"controller": s(0.06, 0.05), "integral_tuned": s(0.025, 0.004),
+                            "residual": s(0.02, 0.003)},
+                "compare": {"residual - integral_tuned": compare,
+                            "residual - controller": win}}
+
+    run = {"suites": {"paper": {"cells": ["a"]}, "other": {"cells": ["b", "c"]}},
+           "results": {"a": cell(win), "b": cell(win), "c": cell(lose)}}
+    lines = rt.summary(run).splitlines()
+    assert lines[2] == "| a | 60 / 50 | 25 / 4 | 20 / 3 | 100 [93, 100] | win |"
+    assert len(lines) == 5 and "Wins in 2 of 3 cells" in lines[-1]
+    assert "(paper 1 of 1, other 1 of 2)" in lines[-1]
 
 
 def test_seeds_table_by_hand():

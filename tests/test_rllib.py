@@ -1,7 +1,7 @@
 """train/rllib_ppo.py on a local Ray instance: two PPO iterations, a checkpoint, a resume, and
 the trained module behind the Policy protocol flying exactly as the env's residual mode.
 
-The slow tests need the ``rllib`` extra (its own venv, see the README); without ray they skip.
+The slow tests need the ``rllib`` extra (its own venv, see docs/rllib.md); without ray they skip.
 """
 
 import csv
@@ -212,7 +212,7 @@ def test_evaluate_checks_an_rllib_folder_before_ray(tmp_path, capsys):
 
 def test_evaluate_without_ray_names_the_venv_and_extra(tmp_path, capsys):
     """A complete-looking run folder in an environment without Ray: one line saying which
-    venv and extra it needs (the README's), not a ModuleNotFoundError."""
+    venv and extra it needs (docs/rllib.md's), not a ModuleNotFoundError."""
     if importlib.util.find_spec("ray") is not None:
         pytest.skip("Ray is installed here")
     run_dir = tmp_path / "run"
@@ -223,6 +223,6 @@ def test_evaluate_without_ray_names_the_venv_and_extra(tmp_path, capsys):
     assert rllib_options.RLLIB_SETUP in err
     assert ('python -m venv .venv-rllib && . .venv-rllib/bin/activate && pip install -c '
             'constraints-rllib.txt -e ".[rllib,train]"') in err
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    assert 'pip install -c constraints-rllib.txt -e ".[rllib,train]"' in readme
-    assert "python -m venv .venv-rllib" in readme
+    page = (Path(__file__).resolve().parents[1] / "docs" / "rllib.md").read_text()
+    assert 'pip install -c constraints-rllib.txt -e ".[rllib,train]"' in page
+    assert "python -m venv .venv-rllib" in page

@@ -15,7 +15,7 @@ at once; ``python train/<name>.py`` or the console script of ``pyproject.toml``)
 | ``tune_integral.py``   | ``cotransport-tune-integral`` | the integral baseline's gains     |
 | ``view.py``            | ``cotransport-view``        | a 3D replay in the browser (viser)    |
 | ``outside.py``         |                             | scenarios outside the suites          |
-| ``readme_table.py``    |                             | the README's results table            |
+| ``readme_table.py``    |                             | README and docs/results.md tables     |
 | ``reproduce.py``       | ``cotransport-reproduce``   | the paper's figures, with the peers   |
 
 Every trainer takes ``--override key=value`` (config entries, as ``evaluate.py`` does) and

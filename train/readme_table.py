@@ -1,8 +1,12 @@
-"""The README's results table, made from the ``results.json`` of a suite run.
+"""The results tables of the README and of docs/results.md, made from a suite run's
+``results.json``.
 
     python train/evaluate.py --suite paper --suite generalisation --policy controller \\
         --policy integral_tuned --policy residual --out models/residual_eval --no-plots
-    python train/readme_table.py models/residual_eval/results.json --update README.md
+    python train/readme_table.py models/residual_eval/results.json \\
+        --update README.md docs/results.md
+
+The full table (:func:`table`, docs/results.md):
 
 One row per suite cell: whole-episode / steady-state (last half) RMS position error in mm of
 the controller, the tuned integral and the learned policy; the learned policy's paired
@@ -14,9 +18,10 @@ is no lower than that baseline's (issue 18: a crash never wins); then the better
 centralised rows (``baselines.centralised``: the limit with communication) and the learned
 policy's share of the gap closed between the better baseline and it (n/a where the gap is not
 positive).
-With ``--update`` the table replaces the text between the README's ``<!-- results-table -->``
-markers, so the README shows exactly what the suite command measured
-(``tests/test_readme_table.py`` checks it).
+The README's short table (:func:`summary`) has the paper suite's cells and the count of cells
+won per suite.  With ``--update`` each file's tables are replaced between their markers
+(``<!-- results-table -->`` for the full table, ``<!-- results-summary -->`` for the short one),
+so both show exactly what the suite command measured (``tests/test_readme_table.py`` checks it).
 """
 
 from __future__ import annotations
@@ -31,6 +36,8 @@ from cotransport_env.files import one_line_errors, write_text
 from train.eval_options import DEFAULT_MODEL, ROOT
 
 START, END = "<!-- results-table:start -->", "<!-- results-table:end -->"
+SUMMARY = ("<!-- results-summary:start -->", "<!-- results-summary:end -->")
+TABLE = (START, END)
 BASELINES = ("controller", "integral_tuned")
 METRICS = ("rms_pos", "ss_rms_pos")
 DETERMINISTIC_TOLERANCE = 0.05  # paper_8quad: within +5 % of the better baseline
@@ -141,6 +148,32 @@ def table(results: dict, policy: str = "residual") -> str:
     return "\n".join(lines)
 
 
+def summary(run: dict, policy: str = "residual", suite: str = "paper") -> str:
+    """The short table of ``run`` (a whole ``results.json``): per cell of ``suite``, the
+    whole / steady RMS (mm) of the controller, the tuned integral and ``policy``, its success
+    rate and :func:`verdict`; then the cells ``policy`` wins in each suite."""
+    results = run["results"]
+    lines = ["| cell | the paper's controller | tuned integral | learned residual | success % | "
+             "verdict |", "|---|---|---|---|---|---|"]
+    for cell in run["suites"][suite]["cells"]:
+        s = results[cell]["summary"]
+        lines.append(f"| {cell} | {_pair(s['controller'])} | {_pair(s['integral_tuned'])} | "
+                     f"{_pair(s[policy])} | {rate(s[policy]['success'])} | "
+                     f"{verdict(cell, against_best(results[cell], policy))} |")
+
+    def wins(cells: list[str]) -> int:
+        return sum(verdict(c, against_best(results[c], policy)).startswith("win")
+                   for c in cells)
+
+    every = list(results)
+    per_suite = ", ".join(f"{name} {wins(v['cells'])} of {len(v['cells'])}"
+                          for name, v in run["suites"].items())
+    lines.append(f"\nWins in {wins(every)} of {len(every)} cells against the better of the two "
+                 f"baselines ({per_suite}); every cell, with its intervals: "
+                 "[docs/results.md](docs/results.md).")
+    return "\n".join(lines)
+
+
 def seeds_table(results: dict, policies: list[str]) -> str:
     """Training seeds side by side: per cell and metric the better baseline's mean, each seed's
     mean (mm), their mean (min-max) and how many seeds win (:func:`verdict` per metric)."""
@@ -161,20 +194,34 @@ def seeds_table(results: dict, policies: list[str]) -> str:
     return "\n".join(lines)
 
 
-def update(readme: Path, text: str) -> bool:
-    """Replace the README's table between the markers; True if it changed."""
+def update(readme: Path, text: str, markers: tuple[str, str] = TABLE) -> bool:
+    """Replace the text between ``markers`` in ``readme``; True if it changed."""
+    start, end = markers
     old = readme.read_text()
-    if START not in old or END not in old:
-        raise ValueError(f"{readme}: no {START} ... {END} markers")
-    head, rest = old.split(START, 1)
-    new = f"{head}{START}\n{text}\n{END}{rest.split(END, 1)[1]}"
+    if start not in old or end not in old:
+        raise ValueError(f"{readme}: no {start} ... {end} markers")
+    head, rest = old.split(start, 1)
+    new = f"{head}{start}\n{text}\n{end}{rest.split(end, 1)[1]}"
     write_text(readme, new)
     return new != old
 
 
-def readme_table(readme: Path) -> str:
-    """The table now between the README's markers."""
-    return readme.read_text().split(START, 1)[1].split(END, 1)[0].strip("\n")
+def readme_table(readme: Path, markers: tuple[str, str] = TABLE) -> str:
+    """The text now between ``markers`` in ``readme``."""
+    start, end = markers
+    return readme.read_text().split(start, 1)[1].split(end, 1)[0].strip("\n")
+
+
+def update_files(paths: list[Path], tables: dict[tuple[str, str], str]) -> None:
+    """Write each table of ``tables`` (markers: text) into every file of ``paths`` that has
+    its markers; ValueError naming a file that has none of them."""
+    for path in paths:
+        text = path.read_text()
+        present = [m for m in tables if m[0] in text and m[1] in text]
+        if not present:
+            raise ValueError(f"{path}: none of the markers {[m[0] for m in tables]}")
+        for markers in present:
+            update(path, tables[markers], markers)
 
 
 SHIPPED = DEFAULT_MODEL.relative_to(ROOT).as_posix()
@@ -194,7 +241,9 @@ def main(argv: list[str] | None = None) -> str:
     p.add_argument("results", help="results.json of train/evaluate.py --suite ...")
     p.add_argument("--policy", help="the learned policy's name (default: the one that flew "
                    f"{SHIPPED})")
-    p.add_argument("--update", metavar="README", help="write the table into this README")
+    p.add_argument("--update", nargs="+", metavar="FILE", default=[],
+                   help="write the tables into these files, between their markers "
+                        "(README.md: the short table; docs/results.md: the full one)")
     p.add_argument("--seeds", nargs="+", metavar="POLICY",
                    help="instead: the training-seed table of these policies")
     a = p.parse_args(argv)
@@ -211,8 +260,7 @@ def main(argv: list[str] | None = None) -> str:
                 f"--policy {' --policy '.join(BASELINES)} and the learned policy")
     text = table(results, a.policy)
     print(text)
-    if a.update:
-        update(Path(a.update), text)
+    update_files([Path(f) for f in a.update], {TABLE: text, SUMMARY: summary(run, a.policy)})
     return text
 
 

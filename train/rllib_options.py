@@ -18,8 +18,8 @@ DEFAULT_HIDDEN = (64, 64)
 PROGRESS_HEADER = ["iteration", "env_steps", "episode_return_mean", "episode_len_mean", "wall_s"]
 RLLIB_SETUP = ('python -m venv .venv-rllib && . .venv-rllib/bin/activate && '
                'pip install -c constraints-rllib.txt -e ".[rllib,train]"')
-"""Where Ray RLlib lives (README, "Training across machines on Ray"): a venv of its own, as
-RLlib pins gymnasium 1.2.2."""
+"""Where Ray RLlib lives (docs/rllib.md, "Training across machines on Ray"): a venv of its own,
+as RLlib pins gymnasium 1.2.2."""
 
 
 def require_rllib(what: str) -> None:
@@ -29,8 +29,8 @@ def require_rllib(what: str) -> None:
         import ray.rllib  # noqa: F401
     except ImportError as err:
         raise UsageError(f"{what} needs Ray RLlib, which this Python cannot import ({err}); it "
-                         f"has a venv of its own: {RLLIB_SETUP} (README, \"Training across "
-                         "machines on Ray\")") from None
+                         f"has a venv of its own: {RLLIB_SETUP} (docs/rllib.md, \"Training "
+                         "across machines on Ray\")") from None
 
 
 @dataclass
