@@ -3,11 +3,13 @@ served scene in headless Chromium.
 
 The replay tests need only NumPy and SciPy.  The browser test needs the ``view`` extra (viser,
 in its own venv: docs/viewer.md), selenium, and the Debian packages ``chromium`` and
-``chromium-driver``; it skips cleanly without them.
+``chromium-driver``; it skips cleanly without them (CI's ``.ci/run`` installs them and makes a
+missing one a failure).
 """
 
 import importlib.util
 import io
+import os
 import shutil
 import time
 
@@ -64,12 +66,16 @@ def test_bad_policy_is_refused_by_name():
 
 
 def _browser_or_skip():
+    """Chromium and its driver; without them a skip, or a failure under
+    ``COTRANSPORT_REQUIRE_BROWSER=1`` (CI's ``.ci/run``, which installs them, so that the test
+    cannot pass there by skipping)."""
+    give_up = pytest.fail if os.environ.get("COTRANSPORT_REQUIRE_BROWSER") == "1" else pytest.skip
     for module in ("viser", "selenium", "PIL"):
         if importlib.util.find_spec(module) is None:
-            pytest.skip(f"{module} is not installed (the view extra: docs/viewer.md)")
+            give_up(f"{module} is not installed (the view extra: docs/viewer.md)")
     browser, driver = shutil.which("chromium"), shutil.which("chromedriver")
     if browser is None or driver is None:
-        pytest.skip("headless Chromium needs the Debian packages chromium and chromium-driver")
+        give_up("headless Chromium needs the Debian packages chromium and chromium-driver")
     return browser, driver
 
 
