@@ -1,8 +1,8 @@
 """The package's layers import downwards only, and ``import cotransport_env.config`` stays light.
 
-The order is :data:`LAYERS`, written here once; the README's Layout section states it, and
-:func:`test_the_readme_states_this_order` keeps the two equal.  A module's layer is that of the
-longest entry naming it or a package holding it.  Every import counts: module level, inside
+The order is :data:`LAYERS`, written here once; the README's Layout section and
+docs/architecture.md state it, and a test keeps the three equal.  A module's layer is that of
+the longest entry naming it or a package holding it.  Every import counts: module level, inside
 functions, and under ``if TYPE_CHECKING:`` (a type-only import still shows a layer reaching
 upwards).  An import may stay within its layer; the module graph must then have no cycle.  The
 package's own ``__init__`` (its public face) sits on top.
@@ -14,6 +14,8 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "cotransport_env"
@@ -143,9 +145,10 @@ def test_the_checker_sees_function_local_and_type_only_imports(tmp_path):
                      "cotransport_env.physics.geometry"}
 
 
-def test_the_readme_states_this_order():
+@pytest.mark.parametrize("page", ["README.md", "docs/architecture.md"])
+def test_the_readme_and_the_architecture_page_state_this_order(page):
     order = " < ".join(" ".join(names) for names in LAYERS)
-    text = " ".join((ROOT / "README.md").read_text().split())
+    text = " ".join((ROOT / page).read_text().split())
     assert f"Layers, from the bottom: {order}." in text
 
 
