@@ -4,6 +4,12 @@
 assembly, 8 robots on a 0.5 m ring, Sec. VI) along a smooth 3D figure-eight, prints a summary and
 writes plots like the paper's Fig. 8 (desired vs actual position, Euler angles) and Fig. 9 (|e_p|,
 |e_R|).
+
+Before it flies it builds the compiled kernels of ``cotransport_env.precompile`` (on an empty
+cache a line says so first, and a progress bar by kernel group runs when the output is a
+terminal), so that what a user runs next (``parallel_env()``, ``make_sb3_vec_env``, the
+trainers) finds them built.  Its timers share one clock: ``total_s = build_s + first_step_s +
+rest_s`` (``build_s`` holds the imports and ``kernels_s``, the kernel groups).
 """
 
 from __future__ import annotations
@@ -82,26 +88,34 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> dict:
     """Run the demo; returns the summary dictionary."""
     args = parser().parse_args(argv)
+    start = time.perf_counter()
+    print(f"demo: {args.config} with the distributed wrench controller, seed {args.seed}",
+          flush=True)  # before the imports, which take seconds on a busy machine
     from cotransport_env.config import load_config
     from cotransport_env.control.distributed import DistributedWrenchController
-    from cotransport_env.envs.step import task_chunk
+    from cotransport_env.envs.parallel import kernels_cached
     from cotransport_env.files import write_json
-    from cotransport_env.jit import is_cached
+    from cotransport_env.jit import CACHE_ROOT
+    from cotransport_env.precompile import COLD_NOTICE, warm_up
     from cotransport_env.rollout import run_episodes, trace
 
     cfg = load_config(args.config)
+    cached = kernels_cached()
+    if not cached:
+        print(f"{COLD_NOTICE} (cache: {CACHE_ROOT})", flush=True)
+    kernels = warm_up(args.config, lines=not cached)
     ctrl = DistributedWrenchController.from_config(cfg)
-
-    # The first step is timed apart: on a cold Numba cache it is the compilation (tens of s).
-    cached = is_cached(task_chunk)
     marks = [time.perf_counter()]
     flight = trace(run_episodes(cfg, ctrl, [args.seed], args.steps, record=True,
                                 on_step=lambda task, t: marks.append(time.perf_counter())))
+    end = time.perf_counter()
     summary = {"config": cfg.name, "num_quadrotors": cfg.attachments.num_quadrotors,
                "mass_kg": cfg.payload.mass, "reference": cfg.reference.name,
                "duration_s": float(flight.time[-1]), **flight.summary(),
-               "kernels_were_cached": cached, "first_step_s": marks[1] - marks[0],
-               "simulation_s": marks[-1] - marks[1]}
+               "kernels_were_cached": cached, "build_s": marks[0] - start,
+               "kernels_s": sum(kernels.values()), "first_step_s": marks[1] - marks[0],
+               "rest_s": end - marks[1], "total_s": end - start}
+    del summary["wall_time_s"]  # the loop's own timer, started after the set-up: not this clock
     args.out.mkdir(parents=True, exist_ok=True)
     write_json(args.out / "summary.json", summary, indent=2)
     print(f"{cfg.name}: {summary['num_quadrotors']} quadrotors, {cfg.payload.mass} kg payload, "
@@ -110,11 +124,12 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"  max position error   {1e3 * summary['max_position_error_m']:9.4f} mm")
     print(f"  max attitude error   {summary['max_attitude_error']:9.2e} (|e_R|, eq. 9)")
     print(f"  allocation fallbacks {summary['allocation_fallbacks']:9d} (robot-steps)")
-    how = "kernels loaded from the cache" if cached else \
-        "Numba compilation, cold cache: python -m cotransport_env.precompile builds it ahead"
-    print(f"  first step           {summary['first_step_s']:9.2f} s (set-up; {how})")
-    print(f"  simulation           {summary['simulation_s']:9.2f} s "
-          f"(the other {len(marks) - 2} steps)")
+    how = "loaded from the cache" if cached else "compiled"
+    print(f"  build                {summary['build_s']:9.2f} s (imports, config; kernels {how}: "
+          f"{summary['kernels_s']:.2f} s)")
+    print(f"  first step           {summary['first_step_s']:9.2f} s")
+    print(f"  {f'other {len(marks) - 2} steps':20s} {summary['rest_s']:9.2f} s")
+    print(f"  total                {summary['total_s']:9.2f} s (build + first step + other steps)")
     if not args.no_plot:
         for path in plot(flight, args.out, cfg.name):
             print(f"  wrote {path}")

@@ -1,21 +1,25 @@
 """Build the compiled kernels now, so that the first run does not wait for them.
 
 ``python -m cotransport_env.precompile`` compiles (or loads from the on-disk cache,
-``cotransport_env.jit``) every Numba kernel a first run needs, group by group with a progress
-bar, and prints the time of each group and the total.  It does so by running what a user runs,
+``cotransport_env.jit``) every Numba kernel a first run needs, group by group, and prints the
+time of each group and the total: one line per group, and a progress bar while it runs when the
+output is a terminal (a file gets the lines alone).  It does so by running what a user runs,
 once each: a ``parallel_env()`` built, reset and stepped (one copy: the serial step; a tick
 each), a batched task of ``PARALLEL_MIN_ENVS`` copies (the parallel step, as
 ``make_sb3_vec_env`` and the trainers use it), and the distributed controller on one and on
 many rows.  Running the code paths, rather than listing signatures, compiles exactly the types
-they pass.  A second run only loads the cache and takes seconds.
+they pass.  A second run only loads the cache and takes seconds.  The demo runs the same groups
+(:func:`warm_up`) before it flies, so that a user's next step finds them built.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 import warnings
 from collections.abc import Callable
+from typing import TextIO
 
 # NumPy and the compiled core are imported by the groups, after the options are parsed, so that
 # ``--help`` answers at once.
@@ -76,6 +80,46 @@ GROUPS: dict[str, Callable[[str, dict], None]] = {
 }
 """Label -> the run that compiles that group's kernels, in the order of a first run (the
 environment's three share one environment through the dictionary they are passed)."""
+COLD_TIME = "about 35 s on an idle core, minutes on a busy machine"
+"""What :data:`GROUPS` take on an empty cache: 35.1 s of CPU (33.2 s user, 1.9 s system) for
+``python -m cotransport_env.precompile`` with an empty ``NUMBA_CACHE_DIR`` on 2 cores of an AMD EPYC
+(family 26, AVX-512; ``lscpu``) at load average 14, where it took 179 s of wall time.  Numba
+compiles on one thread, so an idle core takes about the CPU time
+(``benchmarks/bench_cold_start.py``: ``parallel_env()`` to first step, 15.6 s wall for 15.3 s of
+CPU)."""
+COLD_NOTICE = (f"compiling the Numba kernels of the environment, the batched task and the "
+               f"controller, once: {COLD_TIME}; later runs load them from the cache in seconds")
+"""The line printed before the groups run on an empty cache."""
+
+
+def _line(label: str, seconds: float) -> str:
+    return f"  {label:48s} {seconds:7.1f} s"
+
+
+def warm_up(config: str, out: TextIO | None = None, lines: bool = True,
+            groups: dict[str, Callable[[str, dict], None]] | None = None) -> dict[str, float]:
+    """Run every group of ``groups`` (default :data:`GROUPS`) for ``config``; returns
+    ``{label: seconds}``.  Prints one line per group to ``out`` (default stdout) as it ends if
+    ``lines``, and a progress bar by group while they run only if ``out`` is a terminal."""
+    from tqdm import tqdm
+
+    import cotransport_env.envs.parallel as parallel  # the compiled core: loads Numba
+
+    out = sys.stdout if out is None else out
+    times: dict[str, float] = {}
+    made: dict = {}
+    with warnings.catch_warnings(), tqdm((groups or GROUPS).items(), unit="group", file=out,
+                                         leave=False, disable=not out.isatty()) as bar:
+        warnings.simplefilter("ignore", parallel.NumbaCompileWarning)  # this is the compile
+        for label, run in bar:
+            bar.set_description(label.split(" (")[0].split(":")[0])
+            t = time.perf_counter()
+            run(config, made)
+            times[label] = time.perf_counter() - t
+            if lines:
+                tqdm.write(_line(label, times[label]), file=out)
+                out.flush()  # a file sees each group as it ends
+    return times
 
 
 def parser() -> argparse.ArgumentParser:
@@ -90,28 +134,18 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> dict[str, float]:
     """Run every group; returns ``{label: seconds}`` with ``"total"``."""
     args = parser().parse_args(argv)
-    from tqdm import tqdm
-
     start = time.perf_counter()
     import cotransport_env.envs.parallel as parallel  # the compiled core: loads Numba
     from cotransport_env.jit import CACHE_ROOT
 
     cold = not parallel.kernels_cached()
     times = {"import": time.perf_counter() - start}
-    print(f"cotransport_env: {'compiling' if cold else 'loading'} the Numba kernels "
-          f"(cache: {CACHE_ROOT})")
-    print(f"  {'import':48s} {times['import']:7.1f} s")
-    made: dict = {}
-    with warnings.catch_warnings(), tqdm(GROUPS.items(), unit="group") as bar:
-        warnings.simplefilter("ignore", parallel.NumbaCompileWarning)  # this is the compile
-        for label, run in bar:
-            bar.set_description(label.split(" (")[0].split(":")[0])
-            t = time.perf_counter()
-            run(args.config, made)
-            times[label] = time.perf_counter() - t
-            bar.write(f"  {label:48s} {times[label]:7.1f} s")
+    print(f"cotransport_env: {COLD_NOTICE if cold else 'loading the Numba kernels'} "
+          f"(cache: {CACHE_ROOT})", flush=True)
+    print(_line("import", times["import"]), flush=True)
+    times |= warm_up(args.config)
     times["total"] = time.perf_counter() - start
-    print(f"  {'total (with the import)':48s} {times['total']:7.1f} s; "
+    print(f"{_line('total (with the import)', times['total'])}; "
           f"kernels cached: {parallel.kernels_cached()}")
     return times
 

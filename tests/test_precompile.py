@@ -1,7 +1,10 @@
-"""A first run that does not surprise (issue 22 item 4): ``python -m cotransport_env.precompile``
-answers ``--help`` without the compiled core and leaves every kernel of a first run in the
-cache; the demo prints the first step (the compilation, on a cold cache) apart from the rest."""
+"""A first run that does not surprise (issue 22 item 4, issue 35 item 1):
+``python -m cotransport_env.precompile`` answers ``--help`` without the compiled core, leaves
+every kernel of a first run in the cache and prints clean lines to a file; the demo says what
+it compiles before the imports that take seconds, leaves the cache as precompile does, and its
+timers add up on one clock."""
 
+import io
 import json
 import os
 import re
@@ -30,10 +33,18 @@ print(json.dumps({"kernels_cached": kernels_cached(),
 """Prints which kernels the cache holds (a fresh process: nothing compiled in it yet)."""
 
 
-def _run(args: list[str], env: dict | None = None) -> subprocess.CompletedProcess:
+def _run(args: list[str], env: dict | None = None, cwd: Path = ROOT,
+         merged: bool = False) -> subprocess.CompletedProcess:
+    """``python args``; ``merged``: stderr into stdout in the order written (``> file 2>&1``)."""
     env = os.environ | {"PYTHONPATH": str(ROOT)} | (env or {})
-    return subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True,
-                          text=True, timeout=1800)
+    return subprocess.run([sys.executable, *args], cwd=cwd, env=env, stdout=subprocess.PIPE,
+                          stderr=subprocess.STDOUT if merged else subprocess.PIPE, text=True,
+                          timeout=3600)
+
+
+def _clean(text: str) -> None:
+    """Lines as a file should get them: no carriage returns, no progress bar."""
+    assert "\r" not in text and "group/s" not in text and "%|" not in text, text
 
 
 def test_help_parses_before_the_numerical_core():
@@ -54,8 +65,10 @@ def test_precompile_fills_an_empty_cache(tmp_path):
     before = _run(["-c", CACHED], env)
     assert before.returncode == 0, before.stderr[-2000:]
     assert not any(json.loads(before.stdout).values()), before.stdout
-    out = _run(["-m", "cotransport_env.precompile"], env)
-    assert out.returncode == 0, out.stderr[-2000:]
+    out = _run(["-m", "cotransport_env.precompile"], env, merged=True)  # > file 2>&1
+    assert out.returncode == 0, out.stdout[-2000:]
+    _clean(out.stdout)
+    assert out.stdout.startswith("cotransport_env: compiling the Numba kernels"), out.stdout
     assert re.search(r"total \(with the import\)\s+[\d.]+ s; kernels cached: True", out.stdout)
     timed = re.findall(r"^  (\S.*?) +[\d.]+ s$", out.stdout, flags=re.M)
     assert timed == ["import", *GROUPS], out.stdout
@@ -64,22 +77,80 @@ def test_precompile_fills_an_empty_cache(tmp_path):
     assert all(json.loads(after.stdout).values()), after.stdout
 
 
-def test_demo_prints_first_step_apart_from_the_simulation(tmp_path, capsys):
+@pytest.mark.slow
+def test_a_cold_demo_says_so_first_and_leaves_what_precompile_would(tmp_path):
+    """On an empty cache, run as ``python -m cotransport_env.demo > file 2>&1`` from an empty
+    folder: its first line comes before Numba is imported, the compile notice (with its
+    duration) before the first kernel group, the lines are clean, and afterwards a new process
+    finds every kernel that precompile builds."""
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    (tmp_path / "work").mkdir()
+    out = _run(["-X", "importtime", "-m", "cotransport_env.demo", "--steps", "5", "--no-plot",
+                "--out", "demo"], env, cwd=tmp_path / "work", merged=True)
+    assert out.returncode == 0, out.stdout[-3000:]
+    _clean(out.stdout)
+    lines = out.stdout.splitlines()
+    said = [k for k, line in enumerate(lines) if not line.startswith("import time:")]
+    # importtime reports a module when it is loaded: numba's first submodule comes soonest
+    numba = next(k for k, line in enumerate(lines) if re.search(r"\|\s+numba(\.|$)", line))
+    assert lines[said[0]].startswith("demo: paper_8quad") and said[0] < numba
+    notice = next(k for k in said if lines[k].startswith("compiling the Numba kernels"))
+    assert re.search(r"once: about \d+ s on an idle core", lines[notice]), lines[notice]
+    timed = [re.match(r"^  (\S.*?) +[\d.]+ s$", lines[k]) for k in said if k > notice]
+    assert [m[1] for m in timed if m][:len(GROUPS)] == list(GROUPS)
+    summary = json.loads((tmp_path / "work" / "demo" / "summary.json").read_text())
+    assert summary["kernels_were_cached"] is False
+    after = _run(["-c", CACHED], env)
+    assert after.returncode == 0, after.stderr[-2000:]
+    assert all(json.loads(after.stdout).values()), after.stdout
+
+
+def test_demo_timers_add_up_on_one_clock(tmp_path, capsys):
     from cotransport_env import demo
 
     summary = demo.main(["--steps", "4", "--no-plot", "--out", str(tmp_path)])
     text = capsys.readouterr().out
-    first = re.search(r"^  first step +([\d.]+) s \(set-up; (kernels loaded|Numba compilation)",
-                      text, flags=re.M)
-    rest = re.search(r"^  simulation +([\d.]+) s \(the other 3 steps\)$", text, flags=re.M)
-    assert first and rest, text
-    assert "wall time" not in text
-    # The loop's own timer (which starts after the set-up) covers the three later steps.
-    assert 0 < summary["simulation_s"] <= summary["wall_time_s"]
-    assert summary["first_step_s"] > 0
+    assert text.startswith("demo: paper_8quad with the distributed wrench controller, seed 0\n")
+    parts = summary["build_s"] + summary["first_step_s"] + summary["rest_s"]
+    assert summary["total_s"] == pytest.approx(parts, rel=1e-12)
+    assert 0 < summary["kernels_s"] < summary["build_s"] and summary["first_step_s"] > 0
+    assert "wall_time_s" not in summary  # the loop's own timer started elsewhere
+    shown = {name: float(value) for name, value in re.findall(
+        r"^  (build|first step|other 3 steps|total) +([\d.]+) s", text, flags=re.M)}
+    assert shown == {"build": round(summary["build_s"], 2),
+                     "first step": round(summary["first_step_s"], 2),
+                     "other 3 steps": round(summary["rest_s"], 2),
+                     "total": round(summary["total_s"], 2)}, text
     saved = json.loads((tmp_path / "summary.json").read_text())
-    assert saved["first_step_s"] == summary["first_step_s"]
+    assert saved["total_s"] == summary["total_s"]
     assert isinstance(saved["kernels_were_cached"], bool)
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+@pytest.mark.parametrize("stream", [io.StringIO, _Terminal])
+def test_warm_up_draws_a_bar_only_on_a_terminal(stream):
+    from cotransport_env.precompile import warm_up
+
+    ran = []
+    groups = {f"group {k}": lambda config, made, k=k: ran.append((config, k)) for k in range(3)}
+    out = stream()
+    times = warm_up("hard", out, groups=groups)
+    assert ran == [("hard", 0), ("hard", 1), ("hard", 2)] and list(times) == list(groups)
+    text = out.getvalue()
+    lines = [line for line in re.split(r"[\r\n]", text) if line.startswith("  group")]
+    assert [line.split()[1] for line in lines] == ["0", "1", "2"]
+    if stream is _Terminal:
+        assert "group/s" in text  # the bar, redrawn in place
+    else:
+        _clean(text)
+        assert text.splitlines() == lines
+    quiet = stream()
+    warm_up("hard", quiet, lines=False, groups=groups)
+    assert "  group" not in quiet.getvalue()
 
 
 def test_compile_warning_names_the_measured_time_and_the_command(monkeypatch):
