@@ -19,6 +19,7 @@ from cotransport_env.physics.dynamics import (
 )
 from cotransport_env.physics.geometry import ring_layout
 from cotransport_env.physics.so3 import from_euler_zyx
+from tests.replay import record, replay
 
 G = 9.8
 J = np.diag([0.17, 0.17, 0.34])
@@ -144,6 +145,42 @@ def test_motor_lag_is_first_order():
     f0, cmd = np.zeros((1, 8, 4)), np.full((1, 8, 4), 0.5)
     _, thrust = step(_rest((1,)), cmd, f0, body, 0.01, 5)
     np.testing.assert_allclose(thrust, 0.5 * (1 - np.exp(-0.01 / 0.05)), rtol=1e-12)
+
+
+def test_lagged_vertical_climb_matches_the_closed_form():
+    """From rest, level, every rotor commanded from 0 to c with lag tau: the thrust is
+    ``F(t) = F_c (1 - exp(-t / tau))``, so ``v_z = g t - (F_c / m)(t - tau (1 - e))`` and
+    ``z = g t^2 / 2 - (F_c / m)(t^2 / 2 - tau t + tau^2 (1 - e))`` with ``e = exp(-t / tau)``.
+    What is left is RK4's (Simpson's rule's) error on the exponential, 5e-10 m/s and 1.3e-10 m;
+    holding the end-of-substep thrust over the substep misses v by 1.1e-2 m/s and z by 7e-4 m,
+    holding the substep mean misses z by 3.7e-6 m."""
+    tau, m, dt, periods = 0.05, 2.0, 0.01, 10
+    body = _body(_ring_mixing()[None], mass=m, lag=tau)
+    cmd = np.full((1, 8, 4), 0.8)
+    s, thrust = _rest((1,)), np.zeros((1, 8, 4))
+    for _ in range(periods):
+        s, thrust = step(s, cmd, thrust, body, dt, 5)
+    t, F = periods * dt, 32 * 0.8
+    e = np.exp(-t / tau)
+    v = G * t - F / m * (t - tau * (1 - e))
+    z = G * t**2 / 2 - F / m * (t**2 / 2 - tau * t + tau**2 * (1 - e))
+    assert s.velocity[0, 2] == pytest.approx(v, abs=1e-9)
+    assert s.position[0, 2] == pytest.approx(z, abs=1e-9)
+    np.testing.assert_allclose(thrust, 0.8 * (1 - e), rtol=1e-12)
+
+
+def test_motor_lag_keeps_the_step_better_than_second_order_on_hard():
+    """Issue 34: the recorded commands of a 5 s ``hard`` episode (20 ms lag, wind, gusts,
+    CoM offset), replayed open loop: the position drift against 320 substeps per period is at
+    most 1e-4 m at the default 5 substeps and falls at least 8x per halving of the substep
+    (the exact lag at RK4's stage times gives 16x)."""
+    rec = record("hard", 500)
+    np.testing.assert_array_equal(replay(rec, 5)[-1], rec.x_end)
+    ref = replay(rec, 320)[:, STATE_SLICES["position"]]
+    drift = [np.linalg.norm(replay(rec, n)[:, STATE_SLICES["position"]] - ref, axis=-1).max()
+             for n in (5, 10, 20)]
+    assert drift[0] <= 1e-4, drift
+    assert drift[0] >= 8 * drift[1] and drift[1] >= 8 * drift[2], drift
 
 
 def test_state_vector_round_trip():

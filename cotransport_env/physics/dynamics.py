@@ -177,17 +177,23 @@ def rhs(y, F, tau, m, J, Jinv, g, fext, out):
 
 
 @kernel(inline=True)
-def rk4_substep(y, F, tau, m, J, Jinv, g, fext, h, work):
-    """One classical RK4 step of :func:`rhs` of length ``h`` (s) with the wrench held, then R
-    projected back onto SO(3); ``y`` (18,) in place, ``work`` (5, 18) scratch."""
+def rk4_substep(y, W, m, J, Jinv, g, fext, h, work):
+    """One classical RK4 step of :func:`rhs` of length ``h`` (s), then R projected back onto
+    SO(3); ``y`` (18,) in place, ``work`` (5, 18) scratch.
+
+    ``W`` (3, 4): the body wrench ``(f_z, tau)`` (N, N m) at the start, the middle and the end
+    of the substep (:func:`motor_stages`), so that a wrench that varies in time enters every
+    stage at that stage's time and the step keeps RK4's fourth order.
+    """
     # One call of rhs in a loop over the stages, not four: each inlined copy of rhs costs
     # Numba seconds of compile time, and the loop runs as fast.
     k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
     for i in range(18):
         tmp[i] = y[i]
-    for stage in range(4):  # k_s = rhs(y + c_s h k_{s-1}), c = 0, 1/2, 1/2, 1
+    for stage in range(4):  # k_s = rhs(t + c_s h, y + c_s h k_{s-1}), c = 0, 1/2, 1/2, 1
         k = work[stage]
-        rhs(tmp, F, tau, m, J, Jinv, g, fext, k)
+        w = W[(stage + 1) // 2]
+        rhs(tmp, w[0], w[1:], m, J, Jinv, g, fext, k)
         if stage < 3:
             c = h if stage == 2 else 0.5 * h
             for i in range(18):
@@ -198,27 +204,57 @@ def rk4_substep(y, F, tau, m, J, Jinv, g, fext, h, work):
 
 
 @kernel(inline=True)
+def motor_stages(mixing, cmd, thrust, lag, h, W):
+    """The first-order motor lag over one RK4 substep of length ``h`` (s), exactly.
+
+    A rotor thrust ``f`` with time constant ``lag`` (s) follows its held command ``c`` as
+    ``f(t) = c + (f(0) - c) exp(-t / lag)``; without lag (``lag <= 0``) it is ``c`` at once.
+    Writes the body wrench of all robots at ``t = 0, h/2, h`` into ``W`` (3, 4) for
+    :func:`rk4_substep`'s stages and advances ``thrust`` (N, 4) N to ``t = h``; ``mixing``
+    (N, 4, 4), ``cmd`` (N, 4) N.
+
+    Why at the stage times: holding the end-of-substep thrust over the substep made the step
+    first order (0.34 m of open-loop drift over 5 s on ``hard`` at 5 substeps), holding the
+    substep mean second order (6.4e-5 m, 4x less per halving); the exact response at RK4's
+    stage times keeps its fourth order (2.5e-7 m, 16x; ``benchmarks/bench_motor_lag.py``).
+    """
+    start = 1.0 if lag > 0 else 0.0
+    mid = math.exp(-0.5 * h / lag) if lag > 0 else 0.0
+    end = math.exp(-h / lag) if lag > 0 else 0.0
+    for r in range(3):
+        for i in range(4):
+            W[r, i] = 0.0
+    for n in range(cmd.shape[0]):
+        for i in range(4):  # per robot, then summed: the order of total_wrench
+            s0, s1, s2 = 0.0, 0.0, 0.0
+            for j in range(4):
+                c, a = cmd[n, j], mixing[n, i, j]
+                f0 = thrust[n, j] - c if lag > 0 else 0.0
+                s0 += a * (c + f0 * start)
+                s1 += a * (c + f0 * mid)
+                s2 += a * (c + f0 * end)
+            W[0, i] += s0
+            W[1, i] += s1
+            W[2, i] += s2
+        for j in range(4):
+            c = cmd[n, j]
+            thrust[n, j] = c + (thrust[n, j] - c) * end if lag > 0 else c
+
+
+@kernel(inline=True)
 def advance(y, cmd, thrust, mixing, m, J, Jinv, g, lag, dt, substeps, fext, work, W):
     """One control period ``dt`` (s) of one assembly in ``substeps`` RK4 steps (in place).
 
     The commands ``cmd`` (N, 4) N are held; with a motor time constant ``lag`` (s) the rotor
-    thrusts ``thrust`` (N, 4) follow them by the exact first-order response, updated at every
-    substep, else they equal the commands.  ``work`` (5, 18) and ``W`` (4,) are scratch.
+    thrusts ``thrust`` (N, 4) follow them by the exact first-order response, evaluated at
+    every RK4 stage (:func:`motor_stages`), else they equal the commands.  ``work`` (5, 18)
+    and ``W`` (3, 4) are scratch.
     """
     h = dt / substeps
-    if lag <= 0:
-        for n in range(cmd.shape[0]):
-            for j in range(4):
-                thrust[n, j] = cmd[n, j]
-    decay = math.exp(-h / lag) if lag > 0 else 0.0
     for sub in range(substeps):
-        if lag > 0:
-            for n in range(cmd.shape[0]):
-                for j in range(4):
-                    thrust[n, j] = cmd[n, j] + (thrust[n, j] - cmd[n, j]) * decay
-        if lag > 0 or sub == 0:  # without lag the wrench is held (one inlined copy)
-            total_wrench(mixing, thrust, W)
-        rk4_substep(y, W[0], W[1:], m, J, Jinv, g, fext, h, work)
+        if lag > 0 or sub == 0:  # without lag the wrench is held
+            motor_stages(mixing, cmd, thrust, lag, h, W)
+        rk4_substep(y, W, m, J, Jinv, g, fext, h, work)
 
 
 @kernel(parallel=True)
@@ -235,7 +271,7 @@ def step_kernel(x, cmd, thrust, mixing, mass, inertia, inertia_inv, g, lag, dt, 
         substeps: RK4 steps per period; fext: (B, 3) external force, N, inertial.
     """
     for b in numba.prange(x.shape[0]):
-        work, W = np.empty((5, 18)), np.empty(4)
+        work, W = np.empty((5, 18)), np.empty((3, 4))
         advance(x[b], cmd[b], thrust[b], mixing[b], mass[b], inertia[b], inertia_inv[b], g, lag,
                 dt, substeps, fext[b], work, W)
 
@@ -307,8 +343,7 @@ def step(
     (:func:`advance` on each).
 
     The command is saturated to ``[0, f_max]``; with a motor time constant the rotor thrusts
-    follow it by the exact first-order response, updated at every substep (zero-order hold
-    within a substep).
+    follow it by the exact first-order response, evaluated at every RK4 stage.
 
     Args:
         state: batch of states, leading shape (...).

@@ -115,7 +115,7 @@ def advance_envs(data, p, lo, hi, cmd, xi, work, W, fext):
     """One control period of environments ``lo .. hi-1``: the commands ``cmd[b]`` (of (B, N,
     4), N), saturated to ``[0, f_max]`` in place, held over the period with the wind and the
     current gust; then the gust update with the standard normals ``xi[b]`` (of (B, 3);
-    ignored when ``gust_gain`` is 0) and the clock.  ``work`` (5, 18), ``W`` (4,) and ``fext``
+    ignored when ``gust_gain`` is 0) and the clock.  ``work`` (5, 18), ``W`` (3, 4) and ``fext``
     (3,) are scratch.
 
     A block of environments, not one: the record's fields are bound once here (each read of
@@ -208,7 +208,7 @@ CHUNK_ENVS = 8
 
 @kernel
 def advance_chunk(data, p, lo, hi, cmd, xi):
-    advance_envs(data, p, lo, hi, cmd, xi, np.empty((5, STATE_DIM)), np.empty(4),
+    advance_envs(data, p, lo, hi, cmd, xi, np.empty((5, STATE_DIM)), np.empty((3, 4)),
                  np.empty(3))
 
 
