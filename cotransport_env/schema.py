@@ -98,7 +98,7 @@ class DisturbanceConfig:
     """What the robots do not know: model mismatch and wind, drawn per episode."""
 
     mass_error: float = 0.0  # relative, true mass = m (1 + U(-x, x))
-    inertia_error: float = 0.0  # relative, per diagonal entry
+    inertia_error: float = 0.0  # relative, per diagonal entry, redrawn until a body can have it
     com_offset: float = 0.0  # m, true centre of mass offset (x-y), drawn as com_offset_mode says
     com_offset_mode: str = "disc"  # "disc": uniform in the disc of radius com_offset; "circle":
     # at exactly com_offset in a uniform direction (a constant torque m g com_offset)
@@ -172,6 +172,22 @@ class Config:
     initial: InitialConfig = field(default_factory=InitialConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
     obstacles: tuple[BoxConfig, ...] = ()  # boxes; touching one ends the episode ("collision")
+
+
+def broken_triangle_inequality(J: tuple[float, float, float]) -> str | None:
+    """The first triangle inequality that the principal moments ``J = (J_x, J_y, J_z)``
+    (kg m^2) break, as text with the numbers (``"J_x + J_y >= J_z (here 0.1 + 0.1 < 0.34)"``),
+    or None when all three hold.
+
+    Every rigid body's principal moments obey them: ``J_x + J_y - J_z = 2 int z^2 dm >= 0``
+    (body axes), and so on; equality is a body flat in that plane.  MuJoCo refuses a body that
+    breaks one.
+    """
+    for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+        if not J[i] + J[j] >= J[k]:
+            return (f"J_{'xyz'[i]} + J_{'xyz'[j]} >= J_{'xyz'[k]} "
+                    f"(here {J[i]:g} + {J[j]:g} < {J[k]:g})")
+    return None
 
 
 def hover_thrust(cfg: Config) -> float:

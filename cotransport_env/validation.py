@@ -19,6 +19,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from cotransport_env.schema import broken_triangle_inequality
+
 if TYPE_CHECKING:
     from cotransport_env.schema import AttachmentConfig, Config, EnvConfig
 
@@ -93,11 +95,10 @@ def validate(cfg: Config) -> Config:
     _require(len(p.inertia) == 3, "payload.inertia", p.inertia, "three diagonal entries, kg m^2")
     for k, v in enumerate(p.inertia):
         _positive(f"payload.inertia[{k}]", v)
-    J = p.inertia
-    _require(
-        J[0] + J[1] >= J[2] and J[1] + J[2] >= J[0] and J[0] + J[2] >= J[1],
-        "payload.inertia", J, "principal moments obeying the triangle inequality",
-    )
+    broken = broken_triangle_inequality(p.inertia)
+    _require(broken is None, "payload.inertia", p.inertia,
+             "principal moments a rigid body can have (J_x + J_y >= J_z, J_y + J_z >= J_x, "
+             f"J_z + J_x >= J_y); these break {broken}")
     _positive("payload.gravity", p.gravity)
     _nonnegative("payload.disc_thickness", p.disc_thickness)
     _nonnegative("payload.disc_margin", p.disc_margin)

@@ -4,12 +4,13 @@ closed-form statistics of a first-order Gauss-Markov process."""
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from cotransport_env.config import load_config
 from cotransport_env.control.observation import split_observation
 from cotransport_env.envs.task import TransportTask
 from cotransport_env.sim.record import CHUNK_ENVS, PARALLEL_MIN_ENVS
-from cotransport_env.sim.simulator import TransportSim
+from cotransport_env.sim.simulator import TransportSim, draw_inertia
 
 
 def test_noiseless_observation_fields_equal_the_state_and_the_reference():
@@ -62,6 +63,42 @@ def test_gusts_have_the_stationary_std_and_the_autocorrelation_of_their_time_con
     lag = 10
     rho = np.mean(g[lag:] * g[:-lag]) / np.mean(g * g)
     assert abs(rho - a ** lag) < 0.03, (rho, a ** lag)
+
+
+def _flat_disc_uz_cdf(z):
+    """CDF of ``u_z`` for the flat nominal disc with ``error <= 1/2``: u uniform on the cube
+    conditioned on ``u_x + u_y >= 2 u_z``, density ``P(u_x + u_y >= 2 z)``
+    (``draw_inertia``'s docstring)."""
+    z = np.asarray(z)
+    return np.where(z < 0, (z + 1) - (z + 1) ** 3 / 6, 1 - (1 - z) ** 3 / 6)
+
+
+def test_drawn_inertias_can_exist_and_follow_the_conditioned_uniform_law():
+    """Issue 34: 2000 ``hard`` draws around the flat disc (0.17, 0.17, 0.34), +-10 %: every one
+    obeys the triangle inequalities (independent draws broke ``J_x + J_y >= J_z`` in 1019 of
+    2000), ``u_z`` follows the closed-form law of the conditioned uniform (KS), and ``u_x``,
+    ``u_y`` have its mean 1/6."""
+    cfg = load_config("hard")
+    B = 2000
+    sim = TransportSim(cfg, B)
+    sim.reset([np.random.default_rng(40_000 + k) for k in range(B)])
+    J = np.diagonal(sim.data.inertia, axis1=1, axis2=2)
+    assert (J[:, 0] + J[:, 1] >= J[:, 2]).all()
+    assert (J[:, 1] + J[:, 2] >= J[:, 0]).all() and (J[:, 2] + J[:, 0] >= J[:, 1]).all()
+    u = (J / np.asarray(cfg.payload.inertia) - 1) / cfg.disturbances.inertia_error
+    assert np.abs(u).max() <= 1 + 1e-12
+    assert stats.kstest(u[:, 2], _flat_disc_uz_cdf).pvalue > 1e-3
+    np.testing.assert_allclose(u[:, :2].mean(axis=0), 1 / 6, atol=0.05)  # std of a mean 0.012
+    np.testing.assert_allclose(np.linalg.inv(sim.data.inertia), sim.data.inertia_inv)
+
+
+def test_inertia_draws_give_up_after_their_budget_with_the_fields_named():
+    """Near a rod (J_x ~ 0) with a +-90 % error almost no draw can exist (|J_y - J_z| <= J_x):
+    the draw stops after ``MAX_INERTIA_DRAWS`` with an error naming both fields."""
+    with pytest.raises(ValueError, match="disturbances.inertia_error.*payload.inertia"):
+        draw_inertia((1e-6, 1.0, 1.0), 0.9, np.random.default_rng(0))
+    J = draw_inertia((0.17, 0.17, 0.34), 0.0, np.random.default_rng(0))
+    np.testing.assert_array_equal(J, (0.17, 0.17, 0.34))  # the flat disc itself can exist
 
 
 def test_simulator_methods_give_the_same_environments_serially_and_in_parallel():

@@ -41,7 +41,7 @@ from cotransport_env.physics.dynamics import (
     RigidState,
     assembly_mixing,
 )
-from cotransport_env.schema import hover_thrust
+from cotransport_env.schema import broken_triangle_inequality, hover_thrust
 from cotransport_env.sim.broadcast import BroadcastReference, ReferenceSample, Trajectory
 from cotransport_env.sim.layouts import draw_attachments
 from cotransport_env.sim.record import (
@@ -58,8 +58,8 @@ from cotransport_env.sim.record import (
 from cotransport_env.sim.streams import NormalStream
 from cotransport_env.trajectory.references import reference_from_config
 
-__all__ = ["TABLE_CHUNK", "Episode", "TransportSim", "check_states", "gust_coefficients",
-           "make_reference"]
+__all__ = ["MAX_INERTIA_DRAWS", "TABLE_CHUNK", "Episode", "TransportSim", "check_states",
+           "draw_inertia", "gust_coefficients", "make_reference"]
 
 TABLE_CHUNK = 4096
 """The reference is tabulated at the control steps in chunks of this many rows as episodes
@@ -91,6 +91,36 @@ def gust_coefficients(cfg: Config) -> tuple[float, float]:
         return 1.0, 0.0
     a = math.exp(-cfg.sim.control_dt / dist.gust_time_constant)
     return a, dist.gust_std * math.sqrt(1.0 - a * a)
+
+
+MAX_INERTIA_DRAWS = 1000
+"""Draws of :func:`draw_inertia` before it gives up (a budget, not a clock)."""
+
+
+def draw_inertia(nominal: tuple[float, float, float], error: float,
+                 rng: np.random.Generator) -> np.ndarray:
+    """True principal moments (3,) kg m^2 of one episode, body frame: a body that can exist.
+
+    Rejection: ``J_k = nominal_k (1 + error u_k)`` with ``u ~ U(-1, 1)^3`` independent, drawn
+    again until ``J`` obeys the triangle inequalities (:func:`broken_triangle_inequality`).
+    The result is the independent uniform law conditioned on them: uniform on the part of the
+    box of +-``error`` that a mass distribution can have.  For the flat nominal disc (0.17,
+    0.17, 0.34), on ``J_x + J_y = J_z``, that is half the box (for ``error <= 1/2`` the other
+    two inequalities cannot break): ``u_z`` has density ``1 - (1 + z)^2 / 2`` on [-1, 0] and
+    ``(1 - z)^2 / 2`` on [0, 1], mean -5/12 (``J_z`` 4.2 % light at ``error`` 0.1), and
+    ``u_x``, ``u_y`` mean +1/6 each.  Each redraw takes three more numbers from ``rng``, so
+    the episode's later draws depend on how many there were; with ``error = 0`` there is none.
+    Raises ValueError after :data:`MAX_INERTIA_DRAWS` draws (a nominal close to a rod, a large
+    error).
+    """
+    J0 = np.asarray(nominal, float)
+    for _ in range(MAX_INERTIA_DRAWS):
+        J = J0 * (1 + error * rng.uniform(-1, 1, 3))
+        if broken_triangle_inequality(J) is None:
+            return J
+    raise ValueError(f"disturbances.inertia_error = {error:g}: no inertia within it of "
+                     f"payload.inertia = {tuple(nominal)} obeyed the triangle inequalities in "
+                     f"{MAX_INERTIA_DRAWS} draws; lower inertia_error")
 
 
 class TransportSim:
@@ -205,7 +235,7 @@ class TransportSim:
         d, alpha = draw_attachments(cfg, rng)
         dist = cfg.disturbances
         mass = self.nominal_mass * (1 + dist.mass_error * rng.uniform(-1, 1))
-        J = np.asarray(cfg.payload.inertia) * (1 + dist.inertia_error * rng.uniform(-1, 1, 3))
+        J = draw_inertia(cfg.payload.inertia, dist.inertia_error, rng)
         u = rng.uniform()  # drawn in both modes, so the later draws do not move
         rho = dist.com_offset * (np.sqrt(u) if dist.com_offset_mode == "disc" else 1.0)
         phi = rng.uniform(-np.pi, np.pi)
