@@ -99,10 +99,10 @@ class DisturbanceConfig:
 
     mass_error: float = 0.0  # relative, true mass = m (1 + U(-x, x))
     inertia_error: float = 0.0  # relative, per diagonal entry, redrawn until a body can have it
-    com_offset: float = 0.0  # m, true centre of mass offset (x-y), drawn as com_offset_mode says
+    com_offset: float = 0.0  # m, true CoM offset, in the x-y plane, drawn as com_offset_mode says
     com_offset_mode: str = "disc"  # "disc": uniform in the disc of radius com_offset; "circle":
     # at exactly com_offset in a uniform direction (a constant torque m g com_offset)
-    wind_force: tuple[float, float, float] = (0.0, 0.0, 0.0)  # N, constant, inertial frame
+    wind_force: tuple[float, float, float] = (0.0, 0.0, 0.0)  # N, constant, inertial, at the CoM
     gust_std: float = 0.0  # N, stationary std of an Ornstein-Uhlenbeck gust per axis
     gust_time_constant: float = 1.0  # s, correlation time of the gust
 

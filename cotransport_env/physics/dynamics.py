@@ -89,7 +89,9 @@ class BodyParams:
 
     Attributes:
         mass: (...) kg.
-        inertia: (..., 3, 3) kg m^2 about the true centre of mass, body frame.
+        inertia: (..., 3, 3) kg m^2 about the true centre of mass, body frame.  Modelling
+            choice: the simulator puts the drawn principal moments here as they are, with no
+            parallel-axis shift for the centre-of-mass offset (``docs/physics.md``).
         mixing: (..., N, 4, 4) rotor thrusts of robot i -> its body wrench
             ``(F, tau_x, tau_y, tau_z)`` about the true centre of mass (eqs. 1-2).
         gravity: m/s^2.
@@ -113,7 +115,8 @@ def assembly_mixing(
 
     Eq. (2) gives the wrench about the object origin; a centre of mass displaced by
     ``com_offset = (c_x, c_y)`` (body frame, m) adds ``F (c_y, -c_x)`` to the x/y torques,
-    since ``-(c x (-F e3)) = F (c_y, -c_x, 0)``.
+    since ``-(c x (-F e3)) = F (c_y, -c_x, 0)``.  Modelling choice: the offset lies in the
+    body x-y plane, the plane of the attachments (``docs/physics.md``).
 
     Args:
         d, alpha: (..., N) attachment distances (m) and angles (rad).
@@ -153,7 +156,8 @@ def rhs(y, F, tau, m, J, Jinv, g, fext, out):
         y: ``[h(3) m, v(3) m/s, R row-major(9), w(3) rad/s]``, inertial z down, w in body.
         F: thrust magnitude ``f_z``, N (along ``-R e3``); tau: (3,) body torque, N m.
         m: mass, kg; J, Jinv: (3, 3) inertia and its inverse, kg m^2, body frame.
-        g: m/s^2 (along ``+e3``); fext: (3,) external force, N, inertial.
+        g: m/s^2 (along ``+e3``); fext: (3,) external force, N, inertial.  Modelling
+            choice: it acts at the centre of mass, so it adds no torque (``docs/physics.md``).
     """
     w0, w1, w2 = y[15], y[16], y[17]
     out[0], out[1], out[2] = y[3], y[4], y[5]

@@ -19,6 +19,10 @@ Sensor noise (per robot, independent): Gaussian on position (m), velocity (m/s),
 angles (rad) and the body rates (rad/s), standard deviations in ``cfg.noise``.  Gusts: a
 first-order Gauss-Markov force per environment, ``gust <- a gust + c xi`` with
 ``a = exp(-dt / tau)`` and ``c = sigma sqrt(1 - a^2)`` (stationary standard deviation ``sigma``).
+
+Modelling choices of the true body, each lifted as ``docs/physics.md`` says: the centre-of-mass
+offset lies in the body x-y plane; the inertia is the drawn one about the true centre of mass,
+with no parallel-axis shift; the wind and the gusts act at the centre of mass, with no torque.
 """
 
 from __future__ import annotations
@@ -100,6 +104,9 @@ MAX_INERTIA_DRAWS = 1000
 def draw_inertia(nominal: tuple[float, float, float], error: float,
                  rng: np.random.Generator) -> np.ndarray:
     """True principal moments (3,) kg m^2 of one episode, body frame: a body that can exist.
+
+    Modelling choice: ``J`` is about the true centre of mass as drawn, with no parallel-axis
+    shift for the centre-of-mass offset (``docs/physics.md``).
 
     Rejection: ``J_k = nominal_k (1 + error u_k)`` with ``u ~ U(-1, 1)^3`` independent, drawn
     again until ``J`` obeys the triangle inequalities (:func:`broken_triangle_inequality`).
@@ -237,6 +244,7 @@ class TransportSim:
         mass = self.nominal_mass * (1 + dist.mass_error * rng.uniform(-1, 1))
         J = draw_inertia(cfg.payload.inertia, dist.inertia_error, rng)
         u = rng.uniform()  # drawn in both modes, so the later draws do not move
+        # The offset lies in the body x-y plane (module docstring).
         rho = dist.com_offset * (np.sqrt(u) if dist.com_offset_mode == "disc" else 1.0)
         phi = rng.uniform(-np.pi, np.pi)
         com = rho * np.array([np.cos(phi), np.sin(phi)])
