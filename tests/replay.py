@@ -23,6 +23,7 @@ class Recording:
         x0: (18,) true initial state (``RigidState.to_vector``).
         thrust0: (N, 4) N, rotor thrusts at reset.
         body: the true parameters drawn at reset, batch shape (1,).
+        d, alpha: (N,) m and rad, the true attachment points (object frame).
         commands: (T, N, 4) N, saturated thrust commands of every control period.
         forces: (T, 3) N, inertial, wind plus gust held over every period.
         x_end: (18,) the simulator's state after the T periods.
@@ -32,6 +33,8 @@ class Recording:
     x0: np.ndarray
     thrust0: np.ndarray
     body: BodyParams
+    d: np.ndarray
+    alpha: np.ndarray
     commands: np.ndarray
     forces: np.ndarray
     x_end: np.ndarray
@@ -54,8 +57,8 @@ def record(scenario: str, steps: int, seed: int = 0, **overrides: object) -> Rec
         commands.append(np.clip(thrusts[0], 0.0, cfg.quadrotor.f_max))
         forces.append(wind + sim.data.gust[0])
         sim.step(thrusts, rngs)
-    return Recording(cfg, x0, thrust0, body, np.array(commands), np.array(forces),
-                     sim.x[0].copy())
+    return Recording(cfg, x0, thrust0, body, sim.data.d[0].copy(), sim.data.alpha[0].copy(),
+                     np.array(commands), np.array(forces), sim.x[0].copy())
 
 
 def replay(rec: Recording, substeps: int) -> np.ndarray:
