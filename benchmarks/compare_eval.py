@@ -3,7 +3,8 @@
 Run ``python benchmarks/compare_eval.py models/residual_hard_eval/results.json
 OUT/results.json [--tol 1e-9]``: every mean of the first file (scenario, policy, metric) is
 compared with the second's; prints the largest absolute difference and each one above ``tol``,
-and exits with status 1 if there is any.
+and exits with status 1 if there is any.  ``--common``: only the cells (scenarios) and policies
+both files hold, the others named (a re-run of the cells a change can move).
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ def main() -> None:
     p.add_argument("reference", help="results.json whose means are the reference")
     p.add_argument("candidate", help="results.json to compare")
     p.add_argument("--tol", type=float, default=1e-9, help="largest allowed |difference|")
+    p.add_argument("--common", action="store_true",
+                   help="compare only the cells and policies both files hold")
     args = p.parse_args()
     with open(args.reference) as f:
         ref = json.load(f)["results"]
@@ -26,7 +29,13 @@ def main() -> None:
         new = json.load(f)["results"]
     worst, count, bad = 0.0, 0, []
     for scenario, r in ref.items():
+        if args.common and scenario not in new:
+            print("only in the reference:", scenario)
+            continue
         for policy, metrics in r["summary"].items():
+            if args.common and policy not in new[scenario]["summary"]:
+                print("only in the reference:", scenario, policy)
+                continue
             for metric, v in metrics.items():
                 x, y = v["mean"], new[scenario]["summary"][policy][metric]["mean"]
                 count += 1
