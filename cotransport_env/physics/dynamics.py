@@ -8,7 +8,8 @@ Frames: inertial z down (gravity ``+g e3``), body z down, ``R`` body-to-inertial
 thrusts act along ``-R e3``.
 
 Each equation is one compiled row function over one assembly's flat state vector ``y`` (18,):
-:func:`rhs` (eqs. 3-6), :func:`rk4_substep`, :func:`advance` (one control period with motor lag);
+:func:`rhs` (eqs. 3-6), :func:`rk4_substep`, :func:`motor_stages` (the motor lag at RK4's stage
+times), :func:`advance` (one control period);
 :func:`step_kernel` loops :func:`advance` over a batch, and :func:`derivatives` and :func:`step`
 are the batched NumPy-facing functions over the same rows.
 """
@@ -217,10 +218,10 @@ def motor_stages(mixing, cmd, thrust, lag, h, W):
     :func:`rk4_substep`'s stages and advances ``thrust`` (N, 4) N to ``t = h``; ``mixing``
     (N, 4, 4), ``cmd`` (N, 4) N.
 
-    Why at the stage times: holding the end-of-substep thrust over the substep made the step
-    first order (0.34 m of open-loop drift over 5 s on ``hard`` at 5 substeps), holding the
-    substep mean second order (6.4e-5 m, 4x less per halving); the exact response at RK4's
-    stage times keeps its fourth order (2.5e-7 m, 16x; ``benchmarks/bench_motor_lag.py``).
+    Why at the stage times: on one ``hard`` episode replayed open loop for 5 s at 5 substeps,
+    against 320, holding the end-of-substep thrust over the substep drifted 0.34 m (first
+    order), holding the substep mean 6.4e-5 m (second order, 4x less per halving), the exact
+    response at RK4's stage times 2.5e-7 m (fourth order, 16x; ``benchmarks/bench_motor_lag.py``).
     """
     start = 1.0 if lag > 0 else 0.0
     mid = math.exp(-0.5 * h / lag) if lag > 0 else 0.0
