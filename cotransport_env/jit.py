@@ -14,8 +14,11 @@ its module imports): an edit selects new, empty folders for exactly the modules 
 code may depend on it, and nothing is ever reused across different sources, while an edit of a
 module no kernel module imports (``metrics.py``, say) recompiles nothing.  The folders are
 ``$NUMBA_CACHE_DIR/cotransport_env-numba/<digest>`` when that variable is set, else
-``$XDG_CACHE_HOME/cotransport_env/numba/<digest>`` (``~/.cache/...``); when that is not
-writable, a temporary folder (with a warning).
+``$XDG_CACHE_HOME/cotransport_env/numba/<digest>`` (``~/.cache/...``).  That folder must be
+private: owned by the user and writable by nobody else (Numba unpickles the index files it
+finds, so a planted one runs code).  When it is not private or not writable, or there is no
+home folder, the kernels go to ``$TMPDIR/cotransport_env-numba-<uid>`` if that is private too,
+else to a new ``mkdtemp`` folder (with a warning).
 
 Pruning.  ``NUMBA_CACHE_DIR`` is shared with Numba and every other project that uses it (and is
 sometimes ``.`` or the system temp folder), so the package deletes only what it made itself: in
@@ -40,6 +43,7 @@ import hashlib
 import os
 import re
 import shutil
+import stat
 import tempfile
 import time
 import types
@@ -117,13 +121,48 @@ def module_digests(root: Path = PACKAGE_DIR) -> dict[str, str]:
     return out
 
 
-def _writable(folder: Path) -> bool:
+def _unusable(folder: Path) -> str | None:
+    """Why ``folder`` cannot hold the kernel cache, or None when it can: it is created (mode
+    0700) or exists, is a folder owned by this user that no other user can write to, and takes
+    a file.
+
+    Why the owner and mode (the check ``ssh`` makes of ``~/.ssh``): Numba unpickles the index
+    files (``*.nbi``) it finds in a cache folder, so whoever can write one there runs code in
+    this process at the first step.
+    """
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        tempfile.TemporaryFile(dir=folder).close()
-        return True
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            folder.mkdir(mode=0o700)
+        except FileExistsError:
+            pass
+        info = folder.stat()
     except OSError:
-        return False
+        return "is not writable"
+    if not stat.S_ISDIR(info.st_mode):
+        return "is not a folder"
+    if os.name == "posix":
+        if info.st_uid != os.getuid():
+            return f"is owned by another user (uid {info.st_uid})"
+        if info.st_mode & 0o022:
+            return (f"is writable by other users (mode {stat.S_IMODE(info.st_mode):04o}; "
+                    f"chmod go-w it to use it)")
+    try:
+        tempfile.TemporaryFile(dir=folder).close()
+    except OSError:
+        return "is not writable"
+    return None
+
+
+def _home_cache() -> Path | None:
+    """``$XDG_CACHE_HOME``, else ``~/.cache``; None when neither names an absolute folder (a
+    relative XDG path is to be ignored, says the XDG specification; ``HOME=''`` would give
+    ``/.cache``)."""
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    if os.path.isabs(xdg):
+        return Path(xdg)
+    home = os.environ["HOME"] if "HOME" in os.environ else str(Path.home())
+    return Path(home) / ".cache" if os.path.isabs(home) else None
 
 
 CACHE_TAG = "CACHEDIR.TAG"
@@ -178,21 +217,26 @@ def _prune(parent: Path, keep: set[str]) -> None:
 
 
 def cache_root() -> Path:
-    """The folder of the per-module cache folders (see the module docstring), created."""
+    """The folder of the per-module cache folders (see the module docstring), created, and
+    private to this user (:func:`_unusable`)."""
     user = os.environ.get("NUMBA_CACHE_DIR")
+    home = _home_cache()
     if user:
         base = Path(user) / "cotransport_env-numba"  # not importable: never shadows the package
+    elif home is not None:
+        base = home / "cotransport_env" / "numba"
     else:
-        xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-        base = Path(xdg) / "cotransport_env" / "numba"
-    if _writable(base):
+        base = None
+    why = _unusable(base) if base is not None else None
+    if base is not None and why is None:
         return base
     fallback = Path(tempfile.gettempdir()) / f"cotransport_env-numba-{os.getuid()}"
-    if not _writable(fallback):
+    if _unusable(fallback) is not None:  # planted by somebody else, say: a fresh one
         fallback = Path(tempfile.mkdtemp(prefix="cotransport_env-numba-"))
-    warnings.warn(f"cotransport_env: the Numba cache folder {base} is not writable; compiled "
-                  f"kernels are cached in {fallback} instead (set NUMBA_CACHE_DIR to choose)",
-                  RuntimeWarning, stacklevel=2)
+    cause = (f"the Numba cache folder {base} {why}" if base is not None else
+             f"no cache folder: HOME ({os.environ.get('HOME')!r}) is not an absolute path")
+    warnings.warn(f"cotransport_env: {cause}; compiled kernels are cached in {fallback} "
+                  f"instead (set NUMBA_CACHE_DIR to choose)", RuntimeWarning, stacklevel=2)
     return fallback
 
 

@@ -253,3 +253,83 @@ def test_a_few_rows_run_as_python_and_compile_nothing(tmp_path):
     assert result["compiled"] == 0
     R = np.array(result["R"])
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+
+
+@pytest.fixture
+def cache_env(tmp_path, monkeypatch):
+    """``cache_root`` in a sandbox: no cache variable set, ``$TMPDIR`` in ``tmp_path``."""
+    for name in ("NUMBA_CACHE_DIR", "XDG_CACHE_HOME"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    temp = tmp_path / "tmp"
+    temp.mkdir()
+    monkeypatch.setattr(jit.tempfile, "tempdir", str(temp))
+    return tmp_path
+
+
+def _planted(folder: Path, mode: int = 0o777) -> Path:
+    """A cache folder another user prepared, with an index file that Numba would unpickle."""
+    folder.mkdir(parents=True)
+    (folder / "so3.rotation-1.py311.nbi").write_bytes(b"cos\nsystem\n(S'touch pwned'\ntR.")
+    folder.chmod(mode)
+    return folder
+
+
+def _private_to_me(folder: Path) -> bool:
+    info = folder.stat()
+    return info.st_uid == os.getuid() and not info.st_mode & 0o077
+
+
+def test_a_planted_fallback_cache_folder_is_never_used(cache_env, monkeypatch):
+    """The fallback's name is predictable (``$TMPDIR/cotransport_env-numba-<uid>``): a folder
+    made there by somebody else, writable by all, is refused for a fresh private one."""
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(cache_env / "a_file"))
+    (cache_env / "a_file").write_text("")
+    planted = _planted(cache_env / "tmp" / f"cotransport_env-numba-{os.getuid()}")
+    with pytest.warns(RuntimeWarning, match="is not writable"):
+        root = jit.cache_root()
+    assert root != planted and root.parent == cache_env / "tmp" and _private_to_me(root)
+
+
+def test_a_fallback_owned_by_another_user_is_never_used(cache_env, monkeypatch):
+    """Mode 0700 is not enough: the folder must be this user's (faked here by another uid, so
+    that the test runs without root)."""
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(cache_env / "a_file"))
+    (cache_env / "a_file").write_text("")
+    other = os.getuid() + 1
+    monkeypatch.setattr(jit.os, "getuid", lambda: other)
+    theirs = _planted(cache_env / "tmp" / f"cotransport_env-numba-{other}", 0o700)
+    with pytest.warns(RuntimeWarning):
+        root = jit.cache_root()
+    assert root != theirs and root.parent == cache_env / "tmp"
+    assert jit._unusable(theirs) == f"is owned by another user (uid {os.stat(theirs).st_uid})"
+
+
+@pytest.mark.parametrize("where", ["NUMBA_CACHE_DIR", "XDG_CACHE_HOME"])
+def test_a_configured_cache_folder_others_can_write_is_refused(cache_env, monkeypatch, where):
+    monkeypatch.setenv(where, str(cache_env / "cache"))
+    inner = ("cotransport_env-numba",) if where == "NUMBA_CACHE_DIR" else ("cotransport_env",
+                                                                            "numba")
+    planted = _planted(cache_env.joinpath("cache", *inner))
+    with pytest.warns(RuntimeWarning, match=f"{planted} is writable by other users .mode 0777"):
+        root = jit.cache_root()
+    assert root != planted and _private_to_me(root)
+
+
+def test_a_new_cache_folder_is_made_private(cache_env, monkeypatch):
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(cache_env / "cache"))
+    assert jit.cache_root() == cache_env / "cache" / "cotransport_env-numba"
+    assert _private_to_me(cache_env / "cache" / "cotransport_env-numba")
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    assert jit.cache_root() == cache_env / "home" / ".cache" / "cotransport_env" / "numba"
+    assert _private_to_me(jit.cache_root())
+
+
+@pytest.mark.parametrize("home", ["", "relative/home"])
+def test_an_empty_home_falls_back_as_an_unwritable_folder_does(cache_env, monkeypatch, home):
+    """``HOME=''`` once put the cache in ``/.cache``."""
+    monkeypatch.setenv("HOME", home)
+    monkeypatch.setenv("XDG_CACHE_HOME", "also/relative")  # ignored, as XDG says
+    with pytest.warns(RuntimeWarning, match="HOME .* is not an absolute path"):
+        root = jit.cache_root()
+    assert root.parent == cache_env / "tmp" and _private_to_me(root)
