@@ -117,7 +117,10 @@ SMALL = ["--iterations", "2", "--directions", "2", "--top", "1", "--scenarios", 
 def test_resume_continues_the_same_run(tmp_path):
     straight = ars_residual.main(SMALL + ["--run-dir", str(tmp_path / "a")])
     ars_residual.main(SMALL[:1] + ["1"] + SMALL[2:] + ["--run-dir", str(tmp_path / "b")])
+    (tmp_path / "b" / ".last.zip.k9x2.tmp").write_text("a kill -9 during the write")
+    (tmp_path / "b" / ".backup.tmp").write_text("not ours")
     resumed = ars_residual.main(["--resume", str(tmp_path / "b"), "--iterations", "2"])
+    assert not (resumed / ".last.zip.k9x2.tmp").exists() and (resumed / ".backup.tmp").exists()
     a, b = (json.loads((d / "state.json").read_text()) for d in (straight, resumed))
     assert a["iteration"] == b["iteration"] == 2
     np.testing.assert_array_equal(a["theta"], b["theta"])

@@ -39,6 +39,7 @@ from train.run_folder import (
     lock_run_dir,
     read_run_file,
     releases_run_locks,
+    remove_stale_temporaries,
     stop_on_signals,
 )
 from train.scalars import ScalarLog, validation_scalars
@@ -233,6 +234,7 @@ def open_run(args: Args) -> tuple[Args, Path, dict]:
     if not run_dir.is_dir():
         raise UsageError(f"--resume {run_dir}: no such run folder")
     lock_run_dir(run_dir, "--resume")
+    remove_stale_temporaries(run_dir)
     saved = read_run_file(run_dir / "args.json", json.load, "the run's options")
     state = read_run_file(run_dir / "state.json", json.load, "the checkpoint")
     iterations = args.iterations

@@ -7,11 +7,15 @@
 | ``vecnormalize.npz`` | after ``last.zip``                   | reward normalisation (arrays)|
 | ``state.json``       | after both: the commit point         | counters, ``wall_s``, best   |
 | ``curve.csv``        | one row after each checkpoint        | validation curve             |
+| ``.cotransport_env-run`` | when the run folder is made      | marker: a run folder of ours |
 
 Every file is replaced atomically (``cotransport_env.files.atomic_write``).  A run killed at any
 instant therefore resumes from the checkpoint that ``state.json`` describes, losing at most the
 steps since; :func:`repair_curve` cuts ``curve.csv`` back to that checkpoint, and
 :func:`remove_stale_temporaries` deletes what the kill left half-written.
+
+``--overwrite`` deletes only what a run of ours wrote (:func:`overwritten`), and only in a
+folder that carries the marker :data:`RUN_MARKER`; it never follows a link.
 """
 
 from __future__ import annotations
@@ -19,7 +23,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import shutil
 import signal
 import sys
 import threading
@@ -33,8 +36,12 @@ from cotransport_env.files import atomic_write
 from train.common import UsageError
 
 RUN_FILES = ("args.json", "config.yaml", "state.json", "last.zip", "best.zip", "last.npz",
-             "best.npz", "vecnormalize.npz", "curve.csv", "curve.png", "tb",
-             "last.pt", "best.pt")  # the last two: train/ippo.py and train/mappo.py
+             "best.npz", "vecnormalize.npz", "curve.csv", "curve.png", "base.json",
+             "mixture.yaml", "tb", "last.pt", "best.pt")  # .pt: train/ippo.py, train/mappo.py
+RUN_MARKER = ".cotransport_env-run"
+RUN_MARKER_TEXT = ("A run folder made by cotransport_env's train/ scripts: --overwrite deletes "
+                   "the run files in it\n(train/run_folder.py: RUN_FILES) and nothing else.\n")
+TB_EVENTS = "events.out.tfevents."  # TensorBoard's event files: ours in tb/ and tb/<SB3 run>/
 CURVE_HEADER = "timesteps,wall_s,rms_pos_residual_m,rms_pos_controller_m"
 
 
@@ -84,6 +91,7 @@ def stop_on_signals() -> Iterator[StopRequest]:
 
 LOCK_FILE = ".lock"  # held with flock(LOCK_EX) by the run using the folder; holds its pid
 _HELD: dict[Path, int] = {}  # run folder (resolved) -> the lock's descriptor in this process
+_MADE: set[Path] = set()  # the run folders (resolved) whose lock file this process created
 
 
 def lock_run_dir(run_dir: Path, flag: str = "--run-dir") -> None:
@@ -97,10 +105,17 @@ def lock_run_dir(run_dir: Path, flag: str = "--run-dir") -> None:
     key = run_dir.resolve()
     if key in _HELD:
         return
+    if run_dir.is_symlink():
+        raise UsageError(f"{flag} {run_dir} is a symbolic link to {key}; allowed: a real "
+                         f"folder (give {key} itself to use that one)")
     if run_dir.exists() and not run_dir.is_dir():
         raise UsageError(f"{flag} {run_dir} is a file; allowed: a new or empty folder")
     run_dir.mkdir(parents=True, exist_ok=True)
-    fd = os.open(run_dir / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fd = os.open(run_dir / LOCK_FILE, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o644)
+        _MADE.add(key)
+    except FileExistsError:
+        fd = os.open(run_dir / LOCK_FILE, os.O_RDWR)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
@@ -117,6 +132,18 @@ def release_run_locks() -> None:
     """Release every run-folder lock this process holds (the end of a run)."""
     while _HELD:
         os.close(_HELD.popitem()[1])  # closing the descriptor releases its flock
+    _MADE.clear()
+
+
+def _leave(run_dir: Path) -> None:
+    """Release ``run_dir``'s lock and delete its lock file if this process made it: a folder
+    that is not ours is left as it was found."""
+    key = run_dir.resolve()
+    if key in _HELD:
+        os.close(_HELD.pop(key))
+    if key in _MADE:
+        _MADE.discard(key)
+        (run_dir / LOCK_FILE).unlink(missing_ok=True)
 
 
 def releases_run_locks(main: Callable) -> Callable:
@@ -133,10 +160,17 @@ def releases_run_locks(main: Callable) -> Callable:
     return wrapped
 
 
+def _temporaries(folder: Path) -> list[Path]:
+    """What :func:`atomic_write` leaves of the run files when its process is killed
+    (``.<name>.<random>.tmp``)."""
+    return sorted(p for name in RUN_FILES for p in folder.glob(f".{name}.*.tmp")
+                  if p.is_file() and not p.is_symlink())
+
+
 def remove_stale_temporaries(folder: str | Path) -> list[Path]:
-    """Delete the temporary files that :func:`atomic_write` leaves behind when its process is
-    killed (``.<name>.<random>.tmp``); returns them."""
-    stale = [p for p in Path(folder).glob(".*.tmp") if p.is_file()]
+    """Delete the temporaries of the run files in ``folder`` (:func:`_temporaries`), and no
+    other file; returns them."""
+    stale = _temporaries(Path(folder))
     for p in stale:
         p.unlink(missing_ok=True)
     return stale
@@ -251,24 +285,79 @@ def repair_curve(curve: Path, upto: int, last_row: str | None) -> None:
         atomic_write(curve, lambda f: f.write(text.encode()))
 
 
+def overwritten(run_dir: Path) -> list[Path]:
+    """What ``--overwrite`` deletes in ``run_dir`` (a folder carrying :data:`RUN_MARKER`), in
+    order: the files named in :data:`RUN_FILES` (a link: the link itself, never its target),
+    TensorBoard's event files in ``tb/`` and its subfolders, the temporaries of those names,
+    then the folders of ``tb/`` that this empties.  Anything else stays."""
+    files = []
+    for name in RUN_FILES:
+        path = run_dir / name
+        if path.is_symlink() or (path.is_file() and name != "tb"):
+            files.append(path)
+        elif name == "tb" and path.is_dir():
+            files += sorted(p for p in [*path.glob(TB_EVENTS + "*"), *path.glob(f"*/{TB_EVENTS}*")]
+                            if p.is_file() and not p.is_symlink() and not p.parent.is_symlink())
+    files += _temporaries(run_dir)
+    tb = run_dir / "tb"
+    if not tb.is_dir() or tb.is_symlink():
+        return files
+    gone = set(files)
+    folders = [d for d in sorted(tb.iterdir()) if d.is_dir() and not d.is_symlink()
+               and all(p in gone for p in d.iterdir())]
+    if all(p in gone or p in folders for p in tb.iterdir()):
+        folders.append(tb)
+    return files + folders
+
+
+def _tree(folder: Path) -> list[Path]:
+    """Every file, link and empty folder under ``folder`` but our lock and marker, links not
+    followed."""
+    out = []
+    for root, dirs, files in os.walk(folder):
+        out += [Path(root, n) for n in files] + [Path(root, n) for n in dirs if
+                                                 Path(root, n).is_symlink() or
+                                                 not any(Path(root, n).iterdir())]
+    return sorted(p for p in out if p.parent != folder or p.name not in (LOCK_FILE, RUN_MARKER))
+
+
+def _names(run_dir: Path, paths: list[Path], most: int | None = None) -> str:
+    names = [str(p.relative_to(run_dir)) + ("/" if p.is_dir() and not p.is_symlink() else "")
+             for p in paths]
+    if most is not None and len(names) > most:
+        names = names[:most] + [f"and {len(names) - most} more"]
+    return ", ".join(names) or "nothing"
+
+
 def clear_run_dir(run_dir: Path, overwrite: bool) -> None:
-    """Refuse a non-empty ``run_dir`` (its lock file aside), or with ``overwrite`` delete the
-    run files in it; call it with the folder's lock held (:func:`lock_run_dir`)."""
+    """Make ``run_dir`` a new run's folder, marked with :data:`RUN_MARKER`: it must be empty
+    (its lock file aside), or with ``overwrite`` a marked folder, whose run files are deleted
+    (:func:`overwritten`, and nothing else).  A refusal lists exactly what ``--overwrite``
+    would delete.  Call it with the folder's lock held (:func:`lock_run_dir`)."""
     if run_dir.exists() and not run_dir.is_dir():
         raise UsageError(f"--run-dir {run_dir} is a file; allowed: a new or empty folder")
-    if not run_dir.exists() or all(p.name == LOCK_FILE for p in run_dir.iterdir()):
-        return
-    present = [name for name in RUN_FILES if (run_dir / name).exists()]
-    if not overwrite:
-        held = ", ".join(present) or "no run files"
+    held = sorted(p for p in run_dir.iterdir() if p.name not in (LOCK_FILE, RUN_MARKER)) \
+        if run_dir.exists() else []
+    if held and not (run_dir / RUN_MARKER).is_file():
+        _leave(run_dir)
         raise UsageError(
-            f"--run-dir {run_dir} already exists and is not empty ({held}); allowed: a new or "
-            f"empty folder, --resume {run_dir} to continue its run, or --overwrite to replace "
-            f"its run files")
-    for name in present:
-        path = run_dir / name
-        shutil.rmtree(path) if path.is_dir() else path.unlink()
-    remove_stale_temporaries(run_dir)
+            f"--run-dir {run_dir} already exists and is not empty ({_names(run_dir, held, 10)}), "
+            f"and no run of ours made it (it has no {RUN_MARKER} marker), so --overwrite "
+            f"deletes nothing in it; allowed: a new or empty folder, or --resume {run_dir} if "
+            f"it is a run folder of ours")
+    doomed = overwritten(run_dir) if held else []
+    if held and not overwrite:
+        kept = [p for p in _tree(run_dir) if p not in doomed
+                and not any(d in p.parents for d in doomed)]
+        raise UsageError(
+            f"--run-dir {run_dir} already exists and is not empty; allowed: a new or empty "
+            f"folder, --resume {run_dir} to continue its run, or --overwrite to replace its "
+            f"run files. --overwrite would delete: {_names(run_dir, doomed)}"
+            + (f"; and keep: {_names(run_dir, kept, 10)}" if kept else ""))
+    for path in doomed:
+        path.rmdir() if path.is_dir() and not path.is_symlink() else path.unlink()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write(run_dir / RUN_MARKER, lambda f: f.write(RUN_MARKER_TEXT.encode()))
 
 
 if __name__ == "__main__":

@@ -1,0 +1,107 @@
+"""``--overwrite`` deletes only what a run of ours wrote (issue 31, items 2 and 17): a folder
+without our marker is refused, a symlinked run folder is never followed, the refusal lists
+exactly what ``--overwrite`` deletes, and a resume removes only our own temporaries."""
+
+import os
+import re
+from pathlib import Path
+
+import pytest
+
+from train import ars_residual, run_folder
+from train.common import UsageError
+
+
+def _tree(folder: Path) -> dict[str, bytes | None]:
+    """Relative path -> contents (None for a folder), links not followed."""
+    out = {}
+    for root, dirs, files in os.walk(folder):
+        for name in dirs:
+            out[str(Path(root, name).relative_to(folder))] = None
+        for name in files:
+            out[str(Path(root, name).relative_to(folder))] = Path(root, name).read_bytes()
+    return out
+
+
+def _users_folder(folder: Path) -> Path:
+    """A user's folder whose names look like a run's (the issue's case)."""
+    (folder / "tb").mkdir(parents=True)
+    (folder / "state.json").write_text('{"mine": 1}')
+    (folder / "curve.csv").write_text("my,own,data\n")
+    (folder / "tb" / "events.mine").write_text("my tensorboard")
+    (folder / ".backup.tmp").write_text("my backup")
+    return folder
+
+
+@pytest.fixture(autouse=True)
+def _release():
+    yield
+    run_folder.release_run_locks()
+
+
+def test_a_symlinked_run_folder_is_never_followed(tmp_path):
+    mine = _users_folder(tmp_path / "mine")
+    before = _tree(mine)
+    link = tmp_path / "run"
+    link.symlink_to(mine)
+    for extra in ([], ["--overwrite"]):
+        with pytest.raises(UsageError, match=rf"--run-dir {link} is a symbolic link to {mine}"):
+            ars_residual.main(["--run-dir", str(link), "--iterations", "1"] + extra)
+    with pytest.raises(UsageError, match="is a symbolic link"):
+        ars_residual.main(["--resume", str(link)])
+    assert _tree(mine) == before
+
+
+def test_overwrite_deletes_nothing_in_a_folder_no_run_of_ours_made(tmp_path):
+    mine = _users_folder(tmp_path / "mine")
+    before = _tree(mine)
+    with pytest.raises(UsageError, match=r"no run of ours made it .* --overwrite deletes nothing"):
+        ars_residual.main(["--run-dir", str(mine), "--iterations", "1", "--overwrite"])
+    assert _tree(mine) == before
+
+
+def _marked_run(run: Path) -> Path:
+    """A run folder of ours, after a run and with the user's files added to it."""
+    run_folder.lock_run_dir(run)
+    run_folder.clear_run_dir(run, overwrite=False)
+    (run / "tb" / "PPO_1").mkdir(parents=True)
+    for name in ("state.json", "curve.csv", "last.zip", "tb/events.out.tfevents.1.host",
+                 "tb/PPO_1/events.out.tfevents.2.host", ".last.zip.x1y2.tmp"):
+        (run / name).write_text("ours")
+    (run / "tb" / "mine").mkdir()
+    for name in ("tb/events.mine", "tb/mine/notes.txt", ".backup.tmp", "notes.txt"):
+        (run / name).write_text("the user's")
+    (tmp_path_target := run.parent / "elsewhere").mkdir()
+    (tmp_path_target / "keep.txt").write_text("not in the run folder")
+    (run / "best.zip").symlink_to(tmp_path_target / "keep.txt")
+    return run
+
+
+def test_the_refusal_lists_exactly_what_overwrite_deletes(tmp_path):
+    run = _marked_run(tmp_path / "run")
+    with pytest.raises(UsageError, match="already exists and is not empty") as refusal:
+        run_folder.clear_run_dir(run, overwrite=False)
+    listed = re.search(r"--overwrite would delete: (.*?)(; and keep: |$)", str(refusal.value))
+    listed = {name.rstrip("/") for name in listed.group(1).split(", ")}
+    before = _tree(run)
+    run_folder.clear_run_dir(run, overwrite=True)
+    after = _tree(run)
+    deleted = set(before) - set(after) - {"best.zip"}  # a link: os.walk lists no target
+    assert deleted | {"best.zip"} == listed
+    assert listed == {"state.json", "curve.csv", "last.zip", "best.zip",
+                      "tb/events.out.tfevents.1.host", "tb/PPO_1/events.out.tfevents.2.host",
+                      "tb/PPO_1", ".last.zip.x1y2.tmp"}
+    assert not (run / "best.zip").is_symlink()
+    assert (tmp_path / "elsewhere" / "keep.txt").read_text() == "not in the run folder"
+    for name in ("tb/events.mine", "tb/mine/notes.txt", ".backup.tmp", "notes.txt"):
+        assert after[name] == b"the user's"
+    assert (run / run_folder.RUN_MARKER).is_file()  # still ours, for the next --overwrite
+
+
+def test_a_resume_removes_only_our_own_temporaries(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / ".last.zip.k9x2.tmp").write_text("half a checkpoint")
+    (run / ".backup.tmp").write_text("the user's")
+    assert run_folder.remove_stale_temporaries(run) == [run / ".last.zip.k9x2.tmp"]
+    assert sorted(p.name for p in run.iterdir()) == [".backup.tmp"]
