@@ -54,6 +54,35 @@ def test_cli_writes_narrow_table_and_portable_results(tmp_path):
     assert data["args"]["out"] == "ev"  # outside the repository: the name only
 
 
+def test_an_earlier_evaluation_is_replaced_only_with_overwrite(tmp_path):
+    """A second run into the same ``--out`` once exited 0 and replaced ``results.json``."""
+    out = tmp_path / "ev"
+    argv = ["--scenario", "paper_robust", "--policy", "controller", "--out", str(out)] + FAST
+    evaluate.main(argv)
+    before = (out / "results.json").read_bytes()
+    (out / "results.json").write_bytes(before.replace(b'"jobs"', b'"jobs_marked"'))
+    with pytest.raises(ValueError, match=rf"--out {out} holds the results of an earlier "
+                                         rf"evaluation \({out / 'comparisons.csv'}, .*"
+                                         rf"--overwrite to replace them"):
+        evaluate.main(argv)
+    assert b'"jobs_marked"' in (out / "results.json").read_bytes()
+    evaluate.main(argv + ["--overwrite"])
+    again, first = (json.loads(t)["results"]["paper_robust"]
+                    for t in ((out / "results.json").read_text(), before))
+    assert again["episodes"] == first["episodes"] and again["summary"] == first["summary"]
+    assert b'"jobs_marked"' not in (out / "results.json").read_bytes()
+
+
+def test_an_output_folder_that_cannot_be_written_is_one_line(tmp_path, capsys):
+    (tmp_path / "a_file").write_text("")
+    out = tmp_path / "a_file" / "ev"
+    assert evaluate.cli(["--scenario", "paper_robust", "--policy", "controller", "--out",
+                         str(out)] + FAST) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"evaluate.py: error: could not write {out}: Not a directory (nothing was replaced; "
+        f"the previous file, if any, is unchanged)"]
+
+
 def test_model_recorded_relative_to_the_repository(tmp_path):
     rec = eval_run.file_record(ROOT / "models" / "residual_hard.zip")
     assert rec["path"] == "models/residual_hard.zip" and len(rec["sha256"]) == 64
@@ -70,6 +99,9 @@ def test_model_recorded_relative_to_the_repository(tmp_path):
     (["--policy", "bogus"], "unknown policy"),
     (["--model", "nope.zip"], "model 'nope.zip': no such file"),
     (["--extra-model", "noequals"], "NAME=PATH"),
+    (["--extra-model", "a=models/residual_stress.npz", "--extra-model", "a=models/residual.npz",
+      "--scenario", "paper_robust", "--policy", "controller", "--episodes", "1", "--steps", "1"],
+     r"'a=models/residual.npz': the name 'a' is given twice \(also a=models/residual_stress"),
 ])
 def test_bad_input_is_rejected_before_flying(tmp_path, argv, message):
     with pytest.raises((ValueError, ConfigError, FileNotFoundError), match=message):

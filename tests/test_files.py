@@ -65,7 +65,7 @@ def test_evaluate_on_a_full_disk_keeps_previous_results(tmp_path, full_disk, cap
         (out / name).write_text(f"previous {name}")
     status = evaluate.cli(["--scenario", "paper_8quad", "--episodes", "1", "--steps", "3",
                            "--policy", "controller", "--no-plots", "--no-progress-bar",
-                           "--out", str(out)])
+                           "--out", str(out), "--overwrite"])
     err = capsys.readouterr().err.strip().splitlines()
     assert status == 2 and len(err) == 1
     assert err[0].startswith("evaluate.py: error: could not write ") and str(out) in err[0]
@@ -117,7 +117,8 @@ def test_training_on_a_full_disk_ends_in_one_line(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2, r.stderr
     assert len(lines) == 1 and lines[0].startswith("ars_residual.py: error: could not write ")
-    assert "args.json" in lines[0] and "No space left on device" in lines[0]
+    # the first file a run writes: the marker of its folder (train/run_folder.py)
+    assert ".cotransport_env-run" in lines[0] and "No space left on device" in lines[0]
 
 
 def test_figures_are_written_atomically(tmp_path, full_disk):

@@ -43,6 +43,7 @@ class Args:
     steps: int | None = None  # control steps per episode (default each cell's max_steps)
     out: str = "outputs/eval"  # folder for the table, CSV, JSON, plots and GIF
     json: str | None = None  # results JSON (default <out>/results.json)
+    overwrite: bool = False  # replace the results of an earlier evaluation in --out (--json)
     plots: bool = True  # errors_<cell>.png per cell
     gif: bool = False  # hard_episode.gif: one hard episode per policy, side by side
     progress_bar: bool = True  # a tqdm bar per cell

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import tempfile
 from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import asdict
@@ -22,7 +23,7 @@ from baselines.centralised import CentralisedReference
 from baselines.integral import IntegralWrenchController
 from cotransport_env.config import Config, load_config
 from cotransport_env.control.distributed import DistributedWrenchController
-from cotransport_env.files import write_json, write_text
+from cotransport_env.files import WriteError, write_json, write_text
 from train.common import SEED_BLOCK, model_seeds, parse_overrides
 from train.eval_options import BASELINES, DEFAULT_SUITES, POLICIES, REFERENCES, ROOT, Args
 from train.flights import resolve_jobs, worker_pool
@@ -124,6 +125,9 @@ def prepare(args: Args) -> tuple[list[Suite], dict[str, object], dict[str, str],
         if not sep or not name or not path or name in POLICIES:
             raise ValueError(f"--extra-model {item!r}: allowed: NAME=PATH with NAME not one of "
                              f"{POLICIES}")
+        if name in models:
+            raise ValueError(f"--extra-model {item!r}: the name {name!r} is given twice (also "
+                             f"{name}={models[name]}); allowed: a different NAME per model")
         models[name] = path
     for item in args.rllib:
         name, sep, path = item.partition("=")
@@ -230,13 +234,38 @@ def hard_gif(cfg: Config, policies: dict[str, object], seed: int, path: Path,
     return n
 
 
+RESULT_FILES = ("table.txt", "results.csv", "comparisons.csv", "gap_closed.csv", "results.json",
+                "hard_episode.gif", "errors_*.png")  # what evaluate writes into --out
+
+
+def results_folder(args: Args) -> Path:
+    """``--out``, created: a folder holding no earlier results (:data:`RESULT_FILES`, and
+    ``--json``) unless ``--overwrite`` (a ``ValueError`` listing them), and one that can be
+    written (a ``WriteError`` otherwise)."""
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file; allowed: a folder")
+    earlier = sorted(str(p) for n in RESULT_FILES for p in out.glob(n)) if out.is_dir() else []
+    if args.json and Path(args.json).exists():
+        earlier.append(args.json)
+    if earlier and not args.overwrite:
+        raise ValueError(f"--out {out} holds the results of an earlier evaluation "
+                         f"({', '.join(earlier)}); allowed: a new folder, or --overwrite to "
+                         f"replace them")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=out).close()
+    except OSError as err:
+        raise WriteError(err.errno, err.strerror, str(out)) from None
+    return out
+
+
 def evaluate(args: Args) -> dict:
     """Evaluate every policy on every cell; write table, CSVs, JSON, plots (and GIF).
 
     Returns ``{cell: {summary, compare, ...}}`` over all suites run."""
     suites, policies, models, records = prepare(args)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = results_folder(args)
     results, suite_meta = {}, {}
     jobs = resolve_jobs(args.jobs, evaluation_work(args, suites, len(policies)),
                         sum(len(s.cells) for s in suites) * len(policies))

@@ -37,7 +37,9 @@ Writes into ``--out``: ``table.txt`` (printed too), ``results.csv``, ``compariso
 ``gap_closed.csv``,
 ``results.json`` (or ``--json``; models recorded as repository-relative path or file name plus
 sha256), ``errors_<cell>.png`` (``--plots``) and ``hard_episode.gif`` (``--gif``, off by
-default: about 10 s per policy).  ``controller`` and ``integral`` never import torch.
+default: about 10 s per policy).  An ``--out`` (or ``--json``) holding the results of an
+earlier evaluation is refused unless ``--overwrite``.  ``controller`` and ``integral`` never
+import torch.
 """
 
 from __future__ import annotations
