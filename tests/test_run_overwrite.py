@@ -105,3 +105,28 @@ def test_a_resume_removes_only_our_own_temporaries(tmp_path):
     (run / ".backup.tmp").write_text("the user's")
     assert run_folder.remove_stale_temporaries(run) == [run / ".last.zip.k9x2.tmp"]
     assert sorted(p.name for p in run.iterdir()) == [".backup.tmp"]
+
+
+def test_a_run_folder_that_cannot_be_written_is_one_line(tmp_path, monkeypatch, capsys):
+    """A read-only --run-dir once ended in ``OSError: [Errno 30]`` from ``lock_run_dir``."""
+    import errno
+
+    from train.common import cli
+
+    (tmp_path / "a_file").write_text("")
+    below_a_file = tmp_path / "a_file" / "run"
+    read_only = tmp_path / "ro" / "run"
+
+    def refuse(path, flags, mode=0o777):
+        raise OSError(errno.EROFS, "Read-only file system", path)
+
+    for run, why in ((below_a_file, "Not a directory"), (read_only, "Read-only file system")):
+        if run is read_only:
+            monkeypatch.setattr(run_folder.os, "open", refuse)
+        with pytest.raises(SystemExit) as stop:
+            cli(lambda run=run: ars_residual.main(["--run-dir", str(run), "--iterations", "1"]),
+                "ars_residual.py")
+        assert stop.value.code == 2
+        assert capsys.readouterr().err.splitlines() == [
+            f"ars_residual.py: error: --run-dir {run} cannot be written ({why}); allowed: a "
+            f"folder this user can write to"]

@@ -110,12 +110,16 @@ def lock_run_dir(run_dir: Path, flag: str = "--run-dir") -> None:
                          f"folder (give {key} itself to use that one)")
     if run_dir.exists() and not run_dir.is_dir():
         raise UsageError(f"{flag} {run_dir} is a file; allowed: a new or empty folder")
-    run_dir.mkdir(parents=True, exist_ok=True)
     try:
-        fd = os.open(run_dir / LOCK_FILE, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o644)
-        _MADE.add(key)
-    except FileExistsError:
-        fd = os.open(run_dir / LOCK_FILE, os.O_RDWR)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            fd = os.open(run_dir / LOCK_FILE, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o644)
+            _MADE.add(key)
+        except FileExistsError:
+            fd = os.open(run_dir / LOCK_FILE, os.O_RDWR)
+    except OSError as err:
+        raise UsageError(f"{flag} {run_dir} cannot be written ({err.strerror}); allowed: a "
+                         f"folder this user can write to") from None
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
