@@ -78,7 +78,8 @@ OPTIONAL_GAINS = frozenset({"kip_z"})
 
 @dataclass
 class IntegralGains:
-    """Integral gains on the total wrench and their anti-windup limits.
+    """Integral gains on the total wrench and their anti-windup limits, each a finite number
+    > 0 (``ValueError`` naming the field otherwise).
 
     Attributes:
         kip: N/(m s), position integral gain (Routh bound for the default loop: kip < kp kv / m).
@@ -97,6 +98,17 @@ class IntegralGains:
     force_limit: float = 2.0
     torque_limit: float = 0.3
     kip_z: float | None = None
+
+    def __post_init__(self) -> None:
+        # Gains come from files too (a model's residual_base record, a tuned-gains YAML): a
+        # NaN force_limit loaded and flew out of the tube after 47 steps, and "1e400" was inf.
+        for name, value in vars(self).items():
+            if value is None and name in OPTIONAL_GAINS:
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) \
+                    or not 0.0 < float(value) < np.inf:
+                raise ValueError(f"{name} = {value!r}; allowed: a finite number > 0")
+            setattr(self, name, float(value))
 
     @property
     def position_gains(self) -> np.ndarray:

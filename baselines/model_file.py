@@ -21,7 +21,14 @@ A NumPy archive read with ``allow_pickle=False`` (strings and numbers only):
 The actor is ``a = W_L h_L + b_L`` with ``h_0 = x`` (the features) and ``h_{k+1} =
 act(W_k h_k + b_k)``: the deterministic output of SB3's ``ActorCriticPolicy`` (mean action,
 before clipping).  Every array is checked at load (names, shapes chaining from 54 to 4,
-finiteness).  ``export_npz`` writes one from an SB3 zip.
+finiteness), and so is every gain of the record (``baselines.integral.IntegralGains``: the
+ranges of the tuned-gains YAML).  ``export_npz`` writes one from an SB3 zip.
+
+## Sizes (checked before anything is decompressed)
+A model file, and the sum of the uncompressed sizes its archive declares, are at most
+:data:`MAX_MODEL_BYTES`; a zip's ``data`` entry at most :data:`MAX_DATA_BYTES`; an array's
+declared shape must fit in the bytes its entry declares.  Python's ``zipfile`` never expands
+an entry beyond its declared size, so these bound the memory and time of a load.
 
 ## SB3 zips (training checkpoints; ``--resume``, ``--init``, older models)
 :func:`load_ppo` reads ``data`` as JSON first.  Each ``:serialized:`` entry a PPO model of this
@@ -59,6 +66,15 @@ NOT_NEEDED = ("_last_obs", "_last_episode_starts", "_last_original_obs", "ep_inf
 POLICY_KWARGS = ("net_arch", "activation_fn", "log_std_init", "ortho_init")
 
 
+MAX_MODEL_BYTES = 64 * 2**20
+"""Largest model file, and largest sum of the uncompressed sizes of its archive's entries
+(bytes).  A residual MLP of 16 M float32 parameters fits; the shipped files are under 0.3 MB,
+and a 0.88 MB ``.npz`` that declared a (4, 56 623 104) array took 2 GB and 61 s to refuse."""
+MAX_DATA_BYTES = 4 * 2**20
+"""Largest ``data`` entry of an SB3 zip (the JSON of the model's attributes; the shipped ones
+are under 0.14 MB)."""
+
+
 class ModelFileError(ValueError):
     """A model file that cannot be used; the message names the file and what is wrong."""
 
@@ -87,6 +103,10 @@ class ModelBytes:
         if not p.is_file():
             raise ModelFileError(f"model {str(path)!r}: no such file; allowed: a residual "
                                  f"policy .npz or an SB3 PPO .zip")
+        size = p.stat().st_size
+        if size > MAX_MODEL_BYTES:
+            raise ModelFileError(f"model {str(path)!r}: {size} bytes; allowed: at most "
+                                 f"{MAX_MODEL_BYTES} (baselines.model_file.MAX_MODEL_BYTES)")
         return cls(p, p.read_bytes())
 
 
@@ -142,6 +162,43 @@ def check_actor(actor: NumpyActor, where: str) -> NumpyActor:
     return actor
 
 
+def open_archive(model: ModelBytes, kind: str) -> zipfile.ZipFile:
+    """The zip archive of ``model`` (an ``.npz`` is one too), its declared sizes checked
+    against :data:`MAX_MODEL_BYTES` before anything is decompressed (``kind``: what the file
+    should be, for the message)."""
+    where = f"model {str(model.path)!r}"
+    try:
+        archive = zipfile.ZipFile(io.BytesIO(model.data))
+    except zipfile.BadZipFile:
+        raise ModelFileError(f"{where}: not a zip archive (truncated, or another kind of file); "
+                             f"allowed: {kind}") from None
+    declared = sum(info.file_size for info in archive.infolist())
+    if declared > MAX_MODEL_BYTES:
+        biggest = max(archive.infolist(), key=lambda info: info.file_size)
+        raise ModelFileError(f"{where}: its entries expand to {declared} bytes ({biggest.filename}"
+                             f": {biggest.file_size}); allowed: at most {MAX_MODEL_BYTES} "
+                             f"(baselines.model_file.MAX_MODEL_BYTES)")
+    return archive
+
+
+def check_array_headers(archive: zipfile.ZipFile, where: str) -> None:
+    """Every ``.npy`` entry of ``archive`` declares a shape that fits in the bytes the entry
+    declares (read from its header alone)."""
+    for info in archive.infolist():
+        try:
+            with archive.open(info) as f:
+                version = np.lib.format.read_magic(f)
+                shape, _, dtype = (np.lib.format.read_array_header_1_0(f) if version == (1, 0)
+                                   else np.lib.format.read_array_header_2_0(f))
+        except Exception as err:  # a header that is not one: np.load names it below
+            raise ModelFileError(f"{where}: entry {info.filename!r} is not a NumPy array "
+                                 f"({type(err).__name__}: {err})") from None
+        need = int(np.prod(shape, dtype=object)) * dtype.itemsize
+        if need > info.file_size:
+            raise ModelFileError(f"{where}: entry {info.filename!r} declares shape {shape} "
+                                 f"({dtype}, {need} bytes) but holds {info.file_size} bytes")
+
+
 # ---------------------------------------------------------------------------------------------
 # The .npz policy file
 
@@ -159,6 +216,8 @@ def policy_file_bytes(actor: NumpyActor, options: dict) -> bytes:
 def read_policy_file(model: ModelBytes) -> tuple[NumpyActor, dict]:
     """The actor and ``residual_base`` record of a ``.npz`` policy file, every entry checked."""
     where = f"model {str(model.path)!r}"
+    with open_archive(model, "a residual policy .npz") as archive:
+        check_array_headers(archive, where)
     try:
         with np.load(io.BytesIO(model.data), allow_pickle=False) as z:
             entries = {k: z[k] for k in z.files}
@@ -197,11 +256,13 @@ def read_zip_data(model: ModelBytes) -> dict:
     """The ``data`` JSON of an SB3 zip (read as JSON only; nothing is unpickled)."""
     where = f"model {str(model.path)!r}"
     try:
-        with zipfile.ZipFile(io.BytesIO(model.data)) as z:
+        with open_archive(model, "a residual policy .npz or an SB3 PPO .zip") as z:
+            size = z.getinfo("data").file_size
+            if size > MAX_DATA_BYTES:
+                raise ModelFileError(f"{where}: its 'data' entry is {size} bytes; allowed: at "
+                                     f"most {MAX_DATA_BYTES} (baselines.model_file."
+                                     f"MAX_DATA_BYTES)")
             data = json.loads(z.read("data"))
-    except zipfile.BadZipFile:
-        raise ModelFileError(f"{where}: not a zip archive (truncated, or another kind of file); "
-                             f"allowed: a residual policy .npz or an SB3 PPO .zip") from None
     except KeyError:
         raise ModelFileError(f"{where}: a zip without SB3's 'data' entry; allowed: an SB3 PPO "
                              f".zip") from None

@@ -246,7 +246,10 @@ def base_from_record(record: dict | None) -> IntegralGains | None:
         raise ValueError(f"residual_base {record!r}; allowed: {{'name': 'controller'}} or "
                          f"{{'name': 'integral', 'gains': {{{', '.join(sorted(names))}}}}} "
                          f"({', '.join(sorted(optional))} optional)")
-    return IntegralGains(**{k: float(v) for k, v in record["gains"].items()})
+    try:
+        return IntegralGains(**record["gains"])
+    except ValueError as err:
+        raise ValueError(f"residual_base gains.{err}") from None
 
 
 def policy_actor(policy: object) -> object:

@@ -79,7 +79,8 @@ class SimConfig:
     """Integration and timing."""
 
     control_dt: float = 0.01  # s, control period (100 Hz)
-    physics_substeps: int = 5  # RK4 steps per control period (2 ms each)
+    physics_substeps: int = 5  # RK4 steps per control period (2 ms each), 1 to
+    # validation.MAX_PHYSICS_SUBSTEPS (1000)
     max_steps: int = 2000  # control steps per episode (20 s at 100 Hz)
 
 

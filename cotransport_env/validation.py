@@ -50,6 +50,11 @@ tabulates the reference at every control step and integrates its yaw over the wh
 when it is built (measured: 18 s and 0.43 GB for 200 000 steps of ``figure_eight`` at 100 Hz,
 about linear in both), so an hour at 100 Hz is the largest episode whose setup stays under a
 minute and a gigabyte."""
+MAX_PHYSICS_SUBSTEPS = 1000
+"""Largest ``sim.physics_substeps``: the RK4 steps of one control step, the work of a step
+(about 0.8 us each at N = 8, so 1000 take about a millisecond; 10**7 validated and took 8.2 s
+per control step).  At 100 Hz that is a physics step of 10 us, far below the fastest time
+constant of the model."""
 
 
 class ConfigError(ValueError):
@@ -252,8 +257,9 @@ def _validate_points(points: tuple, num_quadrotors: int) -> None:
 def _validate_sim(cfg: Config) -> None:
     sim = cfg.sim
     _positive("sim.control_dt", sim.control_dt)
-    _require(isinstance(sim.physics_substeps, int) and sim.physics_substeps >= 1,
-             "sim.physics_substeps", sim.physics_substeps, "an integer >= 1")
+    _require(isinstance(sim.physics_substeps, int)
+             and 1 <= sim.physics_substeps <= MAX_PHYSICS_SUBSTEPS, "sim.physics_substeps",
+             sim.physics_substeps, f"an integer in [1, {MAX_PHYSICS_SUBSTEPS}]")
     _require(isinstance(sim.max_steps, int) and 1 <= sim.max_steps <= MAX_STEPS,
              "sim.max_steps", sim.max_steps, f"an integer in [1, {MAX_STEPS}]")
     duration = sim.max_steps * sim.control_dt

@@ -14,6 +14,7 @@ from cotransport_env.sim.broadcast import BroadcastReference
 from cotransport_env.trajectory import reference_from_config, waypoint_course
 from cotransport_env.validation import (
     MAX_EPISODE_SECONDS,
+    MAX_PHYSICS_SUBSTEPS,
     MAX_QUADROTORS,
     MAX_STEPS,
     MIN_PERIOD_STEPS,
@@ -98,6 +99,16 @@ def test_episode_length_is_bounded():
         load_config(max_steps=40_000, **{"sim.control_dt": 0.1, "reference": "hover"})
     cfg = load_config(max_steps=MAX_STEPS, **{"sim.control_dt": 0.01})
     assert cfg.sim.max_steps * cfg.sim.control_dt == MAX_EPISODE_SECONDS
+
+
+def test_the_work_of_one_step_is_bounded():
+    """``sim.physics_substeps`` 10**9 validated; at 10**7 one control step took 8.2 s."""
+    for n in (MAX_PHYSICS_SUBSTEPS + 1, 10**9):
+        with pytest.raises(ConfigError, match=rf"sim.physics_substeps = {n} is invalid; allowed: an "
+                                              rf"integer in \[1, {MAX_PHYSICS_SUBSTEPS}\]"):
+            load_config(**{"sim.physics_substeps": n})
+    assert load_config(**{"sim.physics_substeps": MAX_PHYSICS_SUBSTEPS}).sim.physics_substeps \
+        == MAX_PHYSICS_SUBSTEPS
 
 
 def test_unknown_reference_name():

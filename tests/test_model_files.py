@@ -5,6 +5,7 @@ payload never runs; normaliser statistics are arrays; bad files are named in one
 import base64
 import io
 import json
+import re
 import shutil
 import zipfile
 from pathlib import Path
@@ -251,3 +252,113 @@ def test_evaluation_records_the_hash_of_the_bytes_it_loaded(tmp_path):
         eval_run.make_policies = original
     meta = json.loads((tmp_path / "out" / "results.json").read_text())
     assert meta["models"]["residual"]["sha256"] == flown
+
+
+def _with_gain(record: dict, value: object) -> dict:
+    return record | {"gains": record["gains"] | {"force_limit": value}}
+
+
+BAD_GAINS = [(float("nan"), "nan"), (-50.0, "-50.0"), ("1e400", "'1e400'"),
+             (float("inf"), "inf"), (0, "0"), (True, "True")]
+
+
+@pytest.mark.parametrize("value, shown", BAD_GAINS)
+def test_every_gain_of_a_policy_file_is_checked(tmp_path, value, shown):
+    """The weights were checked, the base's gains never: NaN, -50 or "1e400" (inf) loaded."""
+    entries = _entries("residual_stress")
+    record = _with_gain(json.loads(str(entries["options"])), value)
+    path = _npz(tmp_path, entries | {"options": np.array(json.dumps(record))})
+    with pytest.raises(ModelFileError, match=rf"{path}.*residual_base gains.force_limit = "
+                                             rf"{re.escape(shown)}; allowed: a finite number > 0"):
+        load_actor_and_options(path)
+
+
+def test_every_gain_of_a_zip_is_checked(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    with zipfile.ZipFile(MODELS / "residual_equilibrium.zip") as z:
+        files = {n: z.read(n) for n in z.namelist()}
+    data = json.loads(files["data"])
+    data["residual_base"] = _with_gain(data["residual_base"], float("nan"))
+    files["data"] = json.dumps(data).encode()
+    path = tmp_path / "nan_gain.zip"
+    with zipfile.ZipFile(path, "w") as z:
+        for name, content in files.items():
+            z.writestr(name, content)
+    with pytest.raises(ModelFileError, match=r"nan_gain.zip.*gains.force_limit = nan"):
+        load_actor_and_options(path)
+
+
+@pytest.mark.parametrize("text, shown", [(".nan", "nan"), ("-50", "-50"), ("1.0e+400", "inf"),
+                                         ("'1e400'", "'1e400'")])
+def test_the_tuned_gains_yaml_has_the_same_ranges(tmp_path, text, shown):
+    from cotransport_env.config import ConfigError
+    from train.tune_integral import load_gains
+
+    path = tmp_path / "gains.yaml"
+    path.write_text("integral: {kip: 1.0, kiR: 14.0, torque_limit: 0.6, force_limit: "
+                    f"{text}}}\n")
+    with pytest.raises(ConfigError, match=rf"integral.force_limit = {re.escape(shown)}; "
+                                          rf"allowed: a finite number > 0"):
+        load_gains(path)
+
+
+def _zip_of(path: Path, files: dict[str, bytes]) -> Path:
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, content in files.items():
+            z.writestr(name, content)
+    return path
+
+
+def test_an_archive_is_bounded_before_it_is_expanded(tmp_path, monkeypatch):
+    """A 0.88 MB .npz declaring a (4, 56 623 104) array took 2 GB and 61 s before its shape
+    was refused: the declared sizes are checked first (the limit lowered here, so that the
+    test builds a small file)."""
+    from baselines import model_file
+
+    monkeypatch.setattr(model_file, "MAX_MODEL_BYTES", 2**20)
+    entries = _entries() | {"weight_0": np.zeros((4, 2**18), np.float32)}  # 4 MiB
+    path = tmp_path / "bomb.npz"
+    np.savez_compressed(path, **entries)
+    assert path.stat().st_size < 2**16
+    monkeypatch.setattr(np, "load", lambda *a, **k: pytest.fail("read before it was bounded"))
+    with pytest.raises(ModelFileError, match=r"bomb.npz.*expand to \d+ bytes \(weight_0.npy: "
+                                             r"4194432\); allowed: at most 1048576"):
+        load_actor_and_options(path)
+    big = _written(tmp_path / "big.npz", b"\0" * (2**20 + 1))
+    with pytest.raises(ModelFileError, match=r"big.npz'?: 1048577 bytes; allowed: at most"):
+        load_actor_and_options(big)
+
+
+def _npy(array: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, array)
+    return buf.getvalue()
+
+
+def test_an_array_header_that_declares_more_than_its_entry_holds_is_named(tmp_path):
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "<f4", "fortran_order": False,
+                                                  "shape": (4, 10**9)})
+    files = {f"{k}.npy": _npy(v) for k, v in _entries().items()}
+    files["weight_0.npy"] = header.getvalue() + b"\0" * 64
+    path = _zip_of(tmp_path / "liar.npz", files)
+    with pytest.raises(ModelFileError, match=r"liar.npz.*entry 'weight_0.npy' declares shape "
+                                             r"\(4, 1000000000\) \(float32, 16000000000 bytes\) "
+                                             r"but holds \d+ bytes"):
+        load_actor_and_options(path)
+
+
+def test_a_zip_data_entry_is_bounded_before_it_is_read(tmp_path):
+    """A 0.5 MB zip whose ``data`` was 500 MB of spaces was read in full, then refused for
+    the wrong reason; here 5 MiB of spaces before valid JSON, which loaded."""
+    from baselines.model_file import MAX_DATA_BYTES
+
+    with zipfile.ZipFile(MODELS / "residual.zip") as z:
+        files = {n: z.read(n) for n in z.namelist()}
+    files["data"] = b" " * (MAX_DATA_BYTES + 1) + files["data"]
+    path = _zip_of(tmp_path / "spaces.zip", files)
+    assert path.stat().st_size < 2**20
+    with pytest.raises(ModelFileError, match=rf"spaces.zip.*'data' entry is "
+                                             rf"{len(files['data'])} bytes; allowed: at most "
+                                             rf"{MAX_DATA_BYTES}"):
+        load_actor_and_options(path)

@@ -65,11 +65,10 @@ def load_gains(path: str | Path = TUNED_PATH) -> IntegralGains:
     if not isinstance(gains, dict) or not names - optional <= set(gains) <= names:
         raise ConfigError(f"{path}: 'integral' must map exactly {sorted(names - optional)} "
                           f"(and optionally {sorted(optional)}) to numbers, got {gains!r}")
-    bad = [k for k, v in gains.items() if isinstance(v, bool) or not isinstance(v, (int, float))
-           or not v > 0]
-    if bad:
-        raise ConfigError(f"{path}: integral.{bad[0]} = {gains[bad[0]]!r}; allowed: a number > 0")
-    return IntegralGains(**{k: float(v) for k, v in gains.items()})
+    try:
+        return IntegralGains(**gains)
+    except ValueError as err:
+        raise ConfigError(f"{path}: integral.{err}") from None
 
 
 @dataclass
