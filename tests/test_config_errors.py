@@ -104,8 +104,8 @@ def test_episode_length_is_bounded():
 def test_the_work_of_one_step_is_bounded():
     """``sim.physics_substeps`` 10**9 validated; at 10**7 one control step took 8.2 s."""
     for n in (MAX_PHYSICS_SUBSTEPS + 1, 10**9):
-        with pytest.raises(ConfigError, match=rf"sim.physics_substeps = {n} is invalid; allowed: an "
-                                              rf"integer in \[1, {MAX_PHYSICS_SUBSTEPS}\]"):
+        with pytest.raises(ConfigError, match=rf"sim.physics_substeps = {n} is invalid; allowed: "
+                                              rf"an integer in \[1, {MAX_PHYSICS_SUBSTEPS}\]"):
             load_config(**{"sim.physics_substeps": n})
     assert load_config(**{"sim.physics_substeps": MAX_PHYSICS_SUBSTEPS}).sim.physics_substeps \
         == MAX_PHYSICS_SUBSTEPS
