@@ -235,16 +235,17 @@ def read_policy_file(model: ModelBytes) -> tuple[NumpyActor, dict]:
                              f"{sorted(expected)}")
     try:
         options = json.loads(str(entries["options"]))
-    except json.JSONDecodeError as err:
-        raise ModelFileError(f"{where}: options is not JSON ({err})") from None
+    except (json.JSONDecodeError, RecursionError) as err:  # 5000 levels deep: RecursionError
+        raise ModelFileError(f"{where}: options is not JSON of a record ({err})") from None
     if not (options is None or isinstance(options, dict)):
         raise ModelFileError(f"{where}: options {options!r}; allowed: a JSON object")
     layers = [(entries[f"weight_{k}"], entries[f"bias_{k}"]) for k in range(n)]
     if any(a.dtype.kind != "f" for layer in layers for a in layer):
         raise ModelFileError(f"{where}: weights must be floating point arrays")
-    actor = NumpyActor(tuple(w.astype(np.float32) for w, _ in layers),
-                       tuple(b.astype(np.float32) for _, b in layers),
-                       str(entries["activation"]))
+    with np.errstate(over="ignore"):  # beyond float32: inf, which check_actor refuses
+        actor = NumpyActor(tuple(w.astype(np.float32) for w, _ in layers),
+                           tuple(b.astype(np.float32) for _, b in layers),
+                           str(entries["activation"]))
     return check_actor(actor, where), options
 
 
@@ -266,7 +267,7 @@ def read_zip_data(model: ModelBytes) -> dict:
     except KeyError:
         raise ModelFileError(f"{where}: a zip without SB3's 'data' entry; allowed: an SB3 PPO "
                              f".zip") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as err:
         raise ModelFileError(f"{where}: its 'data' entry is not JSON ({err})") from None
     if not isinstance(data, dict):
         raise ModelFileError(f"{where}: its 'data' entry is not a JSON object")

@@ -103,6 +103,11 @@ def _string_number_hint(value: Any) -> str:
 def _from_dict(cls: type, data: dict, prefix: str = "") -> Any:
     hints = get_type_hints(cls)
     names = {f.name for f in fields(cls)}
+    odd = [k for k in data if not isinstance(k, str)]
+    if odd:  # YAML reads "1: 2" as an integer key
+        raise ConfigError(f"key {odd[0]!r} ({type(odd[0]).__name__}) in "
+                          f"{prefix.rstrip('.') or 'the config'} is invalid; allowed: one of "
+                          f"{sorted(names)}")
     unknown = set(data) - names
     if unknown:
         raise ConfigError(
@@ -171,10 +176,29 @@ def _check_attachment_count(overrides: dict) -> None:
                 f"given; allowed: {len(points)} (or leave {key} out)")
 
 
+MAX_YAML_DEPTH = 64
+"""Deepest nesting of a YAML document (a config is 4 levels deep): PyYAML composes nodes
+recursively, and 5000 levels ended in a ``RecursionError``."""
+
+
 class UniqueKeyLoader(yaml.SafeLoader):
     """PyYAML's safe loader, except that a key repeated in one mapping is an error (YAML says
-    keys are unique; PyYAML silently keeps the last) and so is a plain scalar like ``1.0e6``,
-    which YAML 1.1 (PyYAML) reads as a string where YAML 1.2 and Python read a number."""
+    keys are unique; PyYAML silently keeps the last), so is a plain scalar like ``1.0e6``,
+    which YAML 1.1 (PyYAML) reads as a string where YAML 1.2 and Python read a number, and so
+    is nesting deeper than :data:`MAX_YAML_DEPTH`."""
+
+    depth = 0
+
+    def compose_node(self, parent: yaml.Node | None, index: object) -> yaml.Node:
+        self.depth += 1
+        try:
+            if self.depth > MAX_YAML_DEPTH:
+                raise yaml.composer.ComposerError(
+                    None, None, f"nested more than {MAX_YAML_DEPTH} levels deep; allowed: at "
+                    f"most {MAX_YAML_DEPTH}", self.peek_event().start_mark)
+            return super().compose_node(parent, index)
+        finally:
+            self.depth -= 1
 
     def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
         first: dict[Any, yaml.Node] = {}

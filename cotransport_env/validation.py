@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import math
+import numbers
 from dataclasses import fields, is_dataclass
 from types import SimpleNamespace
 from typing import TYPE_CHECKING
@@ -50,6 +51,13 @@ tabulates the reference at every control step and integrates its yaw over the wh
 when it is built (measured: 18 s and 0.43 GB for 200 000 steps of ``figure_eight`` at 100 Hz,
 about linear in both), so an hour at 100 Hz is the largest episode whose setup stays under a
 minute and a gigabyte."""
+MAX_ROBOT_ROWS = 2**22
+"""Largest ``num_envs * num_quadrotors`` of one batch (simulator, task, environments): a robot
+row takes about :data:`BYTES_PER_ROBOT_ROW` of memory, so the largest batch needs about 16 GiB.
+``num_envs = 10**9`` once failed with a bare ``MemoryError`` for 134 GiB at its first array."""
+BYTES_PER_ROBOT_ROW = 4096
+"""Bytes of memory per robot row of a batch, measured (``tracemalloc`` peak over construction,
+reset and a step: 3.9-4.0 KB at N = 16 and 64)."""
 MAX_PHYSICS_SUBSTEPS = 1000
 """Largest ``sim.physics_substeps``: the RK4 steps of one control step, the work of a step
 (about 0.8 us each at N = 8, so 1000 take about a millisecond; 10**7 validated and took 8.2 s
@@ -59,6 +67,22 @@ constant of the model."""
 
 class ConfigError(ValueError):
     """An invalid configuration value; the message names the field and the allowed range."""
+
+
+def check_num_envs(num_envs: object, num_robots: int) -> int:
+    """``num_envs`` (B) as an int if it is an integer >= 1 with ``B * num_robots`` at most
+    :data:`MAX_ROBOT_ROWS`; a ``ValueError`` naming it, the range and the memory it would
+    need otherwise."""
+    if isinstance(num_envs, bool) or not isinstance(num_envs, numbers.Integral) or num_envs < 1:
+        raise ValueError(f"num_envs = {num_envs!r} is invalid; allowed: an integer >= 1")
+    most = MAX_ROBOT_ROWS // num_robots
+    if num_envs > most:
+        need = num_envs * num_robots * BYTES_PER_ROBOT_ROW / 2**30
+        raise ValueError(f"num_envs = {num_envs} is invalid; allowed: at most {most} with "
+                         f"{num_robots} robots (num_envs * N <= {MAX_ROBOT_ROWS} robot rows, "
+                         f"about {BYTES_PER_ROBOT_ROW} bytes each): this batch would need about "
+                         f"{need:.4g} GiB of memory")
+    return int(num_envs)
 
 
 def reference_names() -> tuple[str, ...]:

@@ -253,3 +253,34 @@ def test_tilt_limit_pi_is_the_largest_allowed():
     assert load_config(**{"env.tilt_limit": math.pi}).env.tilt_limit == math.pi
     with pytest.raises(ConfigError, match=r"env\.tilt_limit.*\(0, pi\]"):
         load_config(**{"env.tilt_limit": math.nextafter(math.pi, 4.0)})
+
+
+def test_yaml_nesting_is_bounded_with_the_line_named(tmp_path):
+    """5000 levels raised a ``RecursionError``; the limit holds at exactly its depth."""
+    from cotransport_env.config import MAX_YAML_DEPTH
+
+    assert parse_yaml("[" * MAX_YAML_DEPTH + "]" * MAX_YAML_DEPTH, "x.yaml") is not None
+    with pytest.raises(ConfigError, match=rf"^x.yaml, line 1, column {MAX_YAML_DEPTH + 1}: "
+                                          rf"invalid YAML, nested more than {MAX_YAML_DEPTH} "
+                                          rf"levels deep"):
+        parse_yaml("[" * (MAX_YAML_DEPTH + 1) + "]" * (MAX_YAML_DEPTH + 1), "x.yaml")
+    path = tmp_path / "deep.yaml"
+    path.write_text("payload:\n  mass: " + "[" * 5000 + "]" * 5000 + "\n")
+    with pytest.raises(ConfigError, match=r"deep.yaml, line 2, .*nested more than"):
+        load_config(path)
+
+
+@pytest.mark.parametrize("text, where", [("1: 2\n", "the config"),
+                                         ("payload:\n  mass: 2.0\n  3: 4\n", "payload")])
+def test_a_key_that_is_not_a_string_is_named(tmp_path, text, where):
+    """``1: 2`` raised ``TypeError: can only concatenate str`` (config.py), also through
+    ``evaluate.py --scenario``."""
+    from train import evaluate
+
+    path = tmp_path / "int_key.yaml"
+    path.write_text(text)
+    key = text.split(":")[-2].split()[-1]
+    with pytest.raises(ConfigError, match=rf"key {key} \(int\) in {where} is invalid; allowed: "
+                                          rf"one of \["):
+        load_config(path)
+    assert evaluate.cli(["--scenario", str(path), "--out", str(tmp_path / "o")]) == 2

@@ -325,3 +325,97 @@ def test_random_mixture_files_load_or_name_the_field():
 
     t = fuzz(rng, yaml.safe_dump(mix, sort_keys=False), load, "m.yaml", mixture_anchors, 120)
     assert t["loaded"] >= 10 and t["refused"] >= 60, t
+
+
+# ---------------------------------------------------------------- policy files
+def _npy_bytes(array):
+    import io
+
+    buf = io.BytesIO()
+    np.save(buf, array)
+    return buf.getvalue()
+
+
+def _mutated_arrays(rng, entries):
+    """One random edit of a policy file's arrays: a shape cut or grown, a value made extreme, a
+    dtype changed, a layer dropped, or an array header that declares a huge shape."""
+    entries = dict(entries)
+    layers = [k for k in entries if k.startswith(("weight_", "bias_"))]
+    name = layers[rng.integers(len(layers))]
+    a, op = entries[name], rng.integers(6)
+    if op == 0:
+        entries[name] = a[..., : max(0, a.shape[-1] - int(rng.integers(1, 4)))]
+    elif op == 1:
+        entries[name] = np.concatenate([a, a[..., :1]], axis=-1)
+    elif op == 2:
+        entries[name] = np.where(rng.random(a.shape) < 0.01, extreme(rng, a.shape), a)
+    elif op == 3:
+        entries[name] = a.astype(rng.choice([np.int8, np.float16, np.complex64, np.bool_]))
+    elif op == 4:
+        del entries[name]
+    else:
+        return entries, name  # the header of this one lies (see _policy_file)
+    return entries, None
+
+
+def _policy_file(path, entries, lying=None):
+    import io
+    import zipfile
+
+    files = {f"{k}.npy": _npy_bytes(v) for k, v in entries.items()}
+    if lying is not None:
+        header = io.BytesIO()
+        np.lib.format.write_array_header_1_0(header, {"descr": "<f4", "fortran_order": False,
+                                                      "shape": (4, 56_623_104)})
+        files[f"{lying}.npy"] = header.getvalue() + b"\0" * 256
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, content in files.items():
+            z.writestr(name, content)
+    return path
+
+
+def test_random_policy_files_load_or_name_the_fault(tmp_path):
+    """Random edits of a shipped policy file (its gains and switches, its arrays' shapes,
+    values and dtypes, array headers that declare 0.9 GB, the bytes cut short or flipped): a
+    policy with finite gains and actions, or a one-line ModelFileError naming the file, never
+    another exception (issue 31)."""
+    import json
+
+    sys.path.insert(0, str(ROOT))
+    from baselines.model_file import ModelFileError
+    from baselines.residual import load_actor_and_options
+
+    with np.load(ROOT / "models" / "residual_stress.npz", allow_pickle=False) as z:
+        shipped = {k: z[k] for k in z.files}
+    record = json.loads(str(shipped["options"]))
+    rng = np.random.default_rng(31)
+    probe = rng.standard_normal((16, 54)).astype(np.float32)
+    outcome = {"loaded": 0, "refused": 0}
+    for case in range(300):
+        kind, path = case % 3, tmp_path / f"m{case}.npz"
+        if kind == 0:
+            options = mutate(rng, record)[0]
+            _policy_file(path, shipped | {"options": np.array(json.dumps(options))})
+        elif kind == 1:
+            _policy_file(path, *_mutated_arrays(rng, shipped))
+        else:
+            data = bytearray((ROOT / "models" / "residual_stress.npz").read_bytes())
+            if rng.random() < 0.5:
+                data = data[: rng.integers(len(data))]
+            else:
+                for at in rng.integers(len(data), size=int(rng.integers(1, 8))):
+                    data[at] ^= 1 << int(rng.integers(8))
+            path.write_bytes(bytes(data))
+        try:
+            actor, options = load_actor_and_options(path)
+        except ModelFileError as err:
+            msg = str(err)
+            assert str(path) in msg and "\n" not in msg, msg
+            outcome["refused"] += 1
+            continue
+        base = options["base"]
+        if base is not None:
+            assert all(np.isfinite(v) and v > 0 for v in vars(base).values() if v is not None)
+        assert np.isfinite(actor(probe)).all()
+        outcome["loaded"] += 1
+    assert outcome["loaded"] >= 20 and outcome["refused"] >= 100, outcome

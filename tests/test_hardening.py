@@ -2,6 +2,7 @@
 nothing changes on a rejection; degenerate numbers end an episode cleanly instead of raising."""
 
 import math
+import re
 import warnings
 
 import numpy as np
@@ -356,3 +357,26 @@ def test_config_of_the_wrong_type_is_named(config):
         cotransport_env.parallel_env(config)
     with pytest.raises(ValueError, match="config = .*allowed: a scenario name"):
         make_sb3_vec_env(1, config)
+
+
+@pytest.mark.parametrize("num_envs", [-1, 0, 1.5, True, "2"])
+def test_a_batch_size_must_be_a_positive_integer(num_envs):
+    """``TransportTask(cfg, -1)`` gave numpy's "negative dimensions"; B = 0 was accepted."""
+    from cotransport_env.envs.task import TransportTask
+
+    with pytest.raises(ValueError, match=rf"num_envs = {re.escape(repr(num_envs))} is invalid; "
+                                         rf"allowed: an integer >= 1"):
+        TransportTask(load_config("paper_8quad"), num_envs)
+
+
+def test_a_batch_too_large_for_memory_names_the_memory_it_would_need():
+    """B = 10**9 gave a bare ``MemoryError`` for 134 GiB (its first array)."""
+    from cotransport_env.envs.task import TransportTask
+    from cotransport_env.validation import MAX_ROBOT_ROWS, check_num_envs
+
+    with pytest.raises(ValueError, match=r"num_envs = 1000000000 is invalid; allowed: at most "
+                                         r"524288 with 8 robots .*would need about 3.052e\+04 GiB"):
+        TransportTask(load_config("paper_8quad"), 10**9)
+    assert check_num_envs(MAX_ROBOT_ROWS // 8, 8) == MAX_ROBOT_ROWS // 8  # the limit itself
+    with pytest.raises(ValueError, match="at most 524288"):
+        check_num_envs(MAX_ROBOT_ROWS // 8 + 1, 8)

@@ -175,6 +175,8 @@ def _npz(tmp_path, entries):
     (lambda e: {k: v for k, v in e.items() if k != "bias_0"}, r"entries .*allowed: exactly"),
     (lambda e: e | {"format": np.array("something else")}, r"format 'something else'"),
     (lambda e: e | {"options": np.array("{not json")}, r"options is not JSON"),
+    (lambda e: e | {"options": np.array('{"a": ' * 5000 + "1" + "}" * 5000)},
+     r"options is not JSON of a record \(maximum recursion depth"),
     (lambda e: e | {"activation": np.array("sigmoid")}, r"activation 'sigmoid'"),
     (lambda e: e | {"weight_0": np.array([object()] * 4, dtype=object)},
      r"not a readable \.npz policy file"),
@@ -259,7 +261,7 @@ def _with_gain(record: dict, value: object) -> dict:
 
 
 BAD_GAINS = [(float("nan"), "nan"), (-50.0, "-50.0"), ("1e400", "'1e400'"),
-             (float("inf"), "inf"), (0, "0"), (True, "True")]
+             (float("inf"), "inf"), (0, "0"), (True, "True"), ([1.0], "[1.0]")]
 
 
 @pytest.mark.parametrize("value, shown", BAD_GAINS)

@@ -57,6 +57,7 @@ from cotransport_env.sim.record import (
 )
 from cotransport_env.sim.streams import NormalStream
 from cotransport_env.trajectory.references import reference_from_config
+from cotransport_env.validation import check_num_envs
 
 __all__ = ["TABLE_CHUNK", "Episode", "TransportSim", "check_states", "gust_coefficients",
            "make_reference"]
@@ -102,7 +103,8 @@ class TransportSim:
 
     Args:
         cfg: a validated config.
-        num_envs: ``B``.
+        num_envs: ``B``, an integer >= 1 with ``B * N`` at most
+            :data:`cotransport_env.validation.MAX_ROBOT_ROWS` (the memory bound).
         trajectory: a trajectory object to follow instead of ``cfg.reference``.
 
     There is one implementation, compiled by Numba; ``NUMBA_DISABLE_JIT=1`` runs it as plain
@@ -112,8 +114,8 @@ class TransportSim:
     def __init__(self, cfg: Config, num_envs: int = 1, trajectory: Trajectory | None = None):
         self.backend = "python" if os.environ.get("NUMBA_DISABLE_JIT") == "1" else "numba"
         self.cfg = cfg
-        self.num_envs = int(num_envs)
         self.num_robots = cfg.attachments.num_quadrotors
+        self.num_envs = check_num_envs(num_envs, self.num_robots)
         self.reference = make_reference(cfg, trajectory)
         self.nominal_mass = cfg.payload.mass
         self.nominal_inertia = np.diag(cfg.payload.inertia)
