@@ -380,3 +380,63 @@ def test_a_batch_too_large_for_memory_names_the_memory_it_would_need():
     assert check_num_envs(MAX_ROBOT_ROWS // 8, 8) == MAX_ROBOT_ROWS // 8  # the limit itself
     with pytest.raises(ValueError, match="at most 524288"):
         check_num_envs(MAX_ROBOT_ROWS // 8 + 1, 8)
+
+
+def test_state_before_reset_raises_as_step_does():
+    """``state()`` before ``reset()`` returned zeros."""
+    env = cotransport_env.parallel_env()
+    with pytest.raises(RuntimeError, match=r"state\(\) before reset\(\).*call reset\(\) first"):
+        env.state()
+    with pytest.raises(RuntimeError, match=r"call reset\(\) first"):
+        env.step({})
+    env.reset(seed=0)
+    np.testing.assert_array_equal(env.state()[:3], env.sim.state.position[0].astype(np.float32))
+
+
+@pytest.mark.parametrize("make", [cotransport_env.parallel_env, CoTransportEnv])
+def test_an_env_pickled_after_a_step_continues_as_the_original(make):
+    """Pickling after the first step raised ``cannot pickle '_dynfunc._Closure'``."""
+    import pickle
+
+    env = make()
+    env.reset(seed=3)
+    parallel = not isinstance(env, CoTransportEnv)
+    act = ({a: np.full(4, 0.1) for a in env.agents} if parallel
+           else np.full(env.action_space.shape, 0.1, np.float32))
+    env.step(act)
+    twin = pickle.loads(pickle.dumps(env))
+    for _ in range(3):
+        mine, theirs = env.step(act), twin.step(act)
+        flat = [np.concatenate([np.ravel(v) for v in r.values()]) if isinstance(r, dict)
+                else np.ravel(r) for r in (mine[0], theirs[0])]
+        np.testing.assert_array_equal(*flat)  # noise drawn from the pickled generators
+    np.testing.assert_array_equal(env.state(), twin.state())
+
+
+def test_a_step_from_a_second_thread_during_a_step_is_refused(monkeypatch):
+    """One env stepped from two threads once gave ``zip() argument 2 is longer``."""
+    import threading
+
+    env = cotransport_env.parallel_env()
+    env.reset(seed=0)
+    act = {a: np.zeros(4) for a in env.agents}
+    inside, release = threading.Event(), threading.Event()
+    step = env._task.step
+
+    def slow_step(actions):
+        inside.set()
+        release.wait(30)
+        return step(actions)
+
+    monkeypatch.setattr(env._task, "step", slow_step)
+    first = threading.Thread(target=env.step, args=(act,))
+    first.start()
+    assert inside.wait(30)
+    try:
+        with pytest.raises(RuntimeError, match="not thread-safe; use one env per thread"):
+            env.step(act)
+    finally:
+        release.set()
+        first.join()
+    monkeypatch.undo()
+    env.step(act)  # the flag is down again after the first step ended

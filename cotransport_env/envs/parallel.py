@@ -97,7 +97,14 @@ Bad input raises ValueError naming the input and what is allowed, before any sta
 the config (``parallel_env(5)``), seeds, options, actions (shape, dtype, non-finite entries,
 Python ints beyond float64, torch tensors that require grad or are bfloat16).  ``render()``
 before the first ``reset()`` raises RuntimeError.  The AEC env (:func:`env`) checks each action
-at its own agent's turn.
+at its own agent's turn.  ``render()`` and ``state()`` before the first ``reset()`` raise
+RuntimeError, as ``step()`` does.
+
+## Threads and pickling
+An env is not thread-safe: step it from one thread at a time (one env per thread).  A
+``step()`` that starts while another ``step()`` of the same env runs raises RuntimeError (a
+flag, not a lock: it catches the usual overlap, not every one).  An env pickles before and
+after its first step, and the copy continues exactly as the original would.
 """
 
 from __future__ import annotations
@@ -210,6 +217,7 @@ class CoTransportParallelEnv(ParallelEnv):
         self._renderers: dict[str, object] = {}
         self._trail: list[np.ndarray] = []
         self._was_reset = False
+        self._stepping = False  # inside step(): a second, concurrent step() is refused
         self.last_result: StepResult | None = None
 
     # ------------------------------------------------------------------ spaces
@@ -261,6 +269,16 @@ class CoTransportParallelEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("the episode has ended (or reset() was never called): "
                                "call reset() first")
+        if self._stepping:
+            raise RuntimeError("step() while another step() of this env runs (from another "
+                               "thread?): an env is not thread-safe; use one env per thread")
+        self._stepping = True
+        try:
+            return self._step(actions)
+        finally:
+            self._stepping = False
+
+    def _step(self, actions: Mapping[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         stacked, replaced = self._stack_actions(actions)
         res = self._task.step(stacked[None])
         self.last_result = res
@@ -336,6 +354,9 @@ class CoTransportParallelEnv(ParallelEnv):
 
     def state(self) -> np.ndarray:
         """The true payload state, float32 (18,) (see the module docstring)."""
+        if not self._was_reset:
+            raise RuntimeError("state() before reset(): there is no episode yet; call reset() "
+                               "first")
         with np.errstate(over="ignore"):
             return self._task.sim.x[0].astype(np.float32)
 

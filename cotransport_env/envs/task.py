@@ -105,6 +105,11 @@ class StepRunner:
         self.flags = np.zeros((B, len(TERMINATIONS)), bool)
         self.steps_bound = 0  # >= every copy's step count (resets only lower them)
 
+    def __getstate__(self) -> dict:
+        # The compiled entry point is a Numba closure, which pickle refuses (an env pickled
+        # after its first step raised); the next step looks it up again.
+        return self.__dict__ | {"call": None}
+
     def _outputs(self) -> StepOutputs:
         B, N = self.shape[0], self.shape[1]
         feasible = np.ones((B, N), bool)
