@@ -35,7 +35,7 @@ from cotransport_env.schema import (
     ReferenceConfig,
     SimConfig,
 )
-from cotransport_env.validation import ConfigError, validate
+from cotransport_env.validation import ConfigError, shown, validate
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 
@@ -60,33 +60,33 @@ def _coerce(tp: Any, value: Any, name: str) -> Any:
     origin = get_origin(tp)
     if is_dataclass(tp):
         if not isinstance(value, dict):
-            raise ConfigError(f"{name} must be a mapping of its fields, got {value!r}")
+            raise ConfigError(f"{name} must be a mapping of its fields, got {shown(value)}")
         return _from_dict(tp, value, name + ".")
     if origin is tuple:
         args = get_args(tp)
         try:
             items = list(value)
         except TypeError:
-            raise ConfigError(f"{name} = {value!r} is invalid; allowed: a list") from None
+            raise ConfigError(f"{name} = {shown(value)} is invalid; allowed: a list") from None
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_coerce(args[0], v, f"{name}[{k}]") for k, v in enumerate(items))
         if len(items) != len(args):
-            raise ConfigError(f"{name} = {value!r} is invalid; allowed: a list of {len(args)}")
+            raise ConfigError(f"{name} = {shown(value)} is invalid; allowed: a list of {len(args)}")
         pairs = enumerate(zip(args, items, strict=True))
         return tuple(_coerce(t, v, f"{name}[{k}]") for k, (t, v) in pairs)
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-            raise ConfigError(f"{name} = {value!r} is invalid; allowed: a number"
+            raise ConfigError(f"{name} = {shown(value)} is invalid; allowed: a number"
                               + _string_number_hint(value))
         return float(value)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-            raise ConfigError(f"{name} = {value!r} is invalid; allowed: an integer"
+            raise ConfigError(f"{name} = {shown(value)} is invalid; allowed: an integer"
                               + _string_number_hint(value))
         return int(value)
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{name} = {value!r} is invalid; allowed: a string")
+            raise ConfigError(f"{name} = {shown(value)} is invalid; allowed: a string")
         return value
     return value
 
@@ -105,7 +105,7 @@ def _from_dict(cls: type, data: dict, prefix: str = "") -> Any:
     names = {f.name for f in fields(cls)}
     odd = [k for k in data if not isinstance(k, str)]
     if odd:  # YAML reads "1: 2" as an integer key
-        raise ConfigError(f"key {odd[0]!r} ({type(odd[0]).__name__}) in "
+        raise ConfigError(f"key {shown(odd[0])} ({type(odd[0]).__name__}) in "
                           f"{prefix.rstrip('.') or 'the config'} is invalid; allowed: one of "
                           f"{sorted(names)}")
     unknown = set(data) - names
@@ -210,7 +210,7 @@ class UniqueKeyLoader(yaml.SafeLoader):
                 continue  # PyYAML's own error follows
             if key in first:
                 raise yaml.constructor.ConstructorError(
-                    None, None, f"duplicate key {key!r} (first given at line "
+                    None, None, f"duplicate key {shown(key)} (first given at line "
                     f"{first[key].start_mark.line + 1}); allowed: each key once per section",
                     key_node.start_mark)
             first[key] = key_node
@@ -220,7 +220,7 @@ class UniqueKeyLoader(yaml.SafeLoader):
         value = super().construct_scalar(node)
         if node.style is None and _YAML11_STRING_NUMBER.fullmatch(value):
             raise yaml.constructor.ConstructorError(
-                None, None, f"{value} is read by PyYAML (YAML 1.1) as the string {value!r}, "
+                None, None, f"{value} is read by PyYAML (YAML 1.1) as the string {shown(value)}, "
                 f"not a number; write it with a signed exponent and a decimal point, e.g. "
                 f"{_yaml11_float(value)}", node.start_mark)
         return value
@@ -283,12 +283,12 @@ def _read_yaml(config: str | Path, seen: tuple[str, ...]) -> dict:
                           f"(at least 'base: paper_8quad')")
     if not isinstance(data, dict):
         raise ConfigError(f"config file {path} must be a mapping of sections, got "
-                          f"{type(data).__name__} {data!r}")
+                          f"{type(data).__name__} {shown(data)}")
     base = data.pop("base", None)
     name = data.get("name", path.stem)
     if base is not None:
         if not isinstance(base, str) or not base:
-            raise ConfigError(f"config file {path}: base = {base!r} is invalid; allowed: a "
+            raise ConfigError(f"config file {path}: base = {shown(base)} is invalid; allowed: a "
                               f"config name {sorted(p.stem for p in CONFIG_DIR.glob('*.yaml'))}"
                               f" or a path to a .yaml file (relative to {path.parent})")
         merged = _read_yaml(base, seen + (str(path.resolve()),))
@@ -309,7 +309,7 @@ def _set_path(data: dict, key: str, value: Any) -> None:
                 raise TypeError
             points = [tuple(float(x) for x in pt) for pt in value]
         except (TypeError, ValueError):
-            raise ConfigError(f"attachments = {value!r} is invalid; allowed: a list of "
+            raise ConfigError(f"attachments = {shown(value)} is invalid; allowed: a list of "
                               f"(d_i m, alpha_i rad) pairs, or a mapping of the attachments "
                               f"section") from None
         att = data.setdefault("attachments", {})
@@ -319,7 +319,7 @@ def _set_path(data: dict, key: str, value: Any) -> None:
         try:
             items = value.tolist() if isinstance(value, np.ndarray) else list(value)
         except TypeError:
-            raise ConfigError(f"obstacles = {value!r} is invalid; allowed: a list of boxes")\
+            raise ConfigError(f"obstacles = {shown(value)} is invalid; allowed: a list of boxes")\
                 from None
         data["obstacles"] = [_box_dict(box, k) for k, box in enumerate(items)]
         return
@@ -331,7 +331,7 @@ def _set_path(data: dict, key: str, value: Any) -> None:
     for part in path[:-1]:
         node = node.setdefault(part, {})
         if not isinstance(node, dict):
-            raise ConfigError(f"override {key!r}: {part!r} is not a section")
+            raise ConfigError(f"override {shown(key)}: {shown(part)} is not a section")
     if isinstance(value, np.ndarray):
         value = value.tolist()
     if dataclasses.is_dataclass(value):
@@ -349,7 +349,7 @@ def _box_dict(box: Any, k: int) -> Any:
     try:
         return {"min": list(box[0]), "max": list(box[1])}
     except (TypeError, IndexError, KeyError):
-        raise ConfigError(f"obstacles[{k}] = {box!r} is invalid; allowed: a mapping "
+        raise ConfigError(f"obstacles[{k}] = {shown(box)} is invalid; allowed: a mapping "
                           f"{{min: [x, y, z], max: [x, y, z]}} or a pair of corners") from None
 
 
@@ -359,7 +359,7 @@ def check_entry(base: Any, overrides: Any, where: str) -> tuple[str, dict]:
     non-empty string) and ``overrides`` as :func:`check_overrides` wants them.  Returns
     ``(base, dict(overrides))``; errors start with ``where``."""
     if not isinstance(base, str) or not base:
-        raise ConfigError(f"{where}: base = {base!r} is invalid; allowed: a config name "
+        raise ConfigError(f"{where}: base = {shown(base)} is invalid; allowed: a config name "
                           f"{sorted(p.stem for p in CONFIG_DIR.glob('*.yaml'))} or a path to a "
                           f".yaml file")
     return base, check_overrides(overrides, where)
@@ -369,11 +369,11 @@ def check_overrides(overrides: Any, where: str) -> dict:
     """``overrides`` that another file gives for :func:`load_config`, as a dict: a mapping of
     dotted paths or aliases (strings) to values; errors start with ``where``."""
     if not isinstance(overrides, dict):
-        raise ConfigError(f"{where}: overrides = {overrides!r} is invalid; allowed: a mapping "
+        raise ConfigError(f"{where}: overrides = {shown(overrides)} is invalid; allowed: a mapping "
                           f"of dotted paths to values, e.g. {{payload.mass: 2.5}}")
     for key in overrides:
         if not isinstance(key, str):
-            raise ConfigError(f"{where}: overrides key {key!r} is invalid; allowed: a string "
+            raise ConfigError(f"{where}: overrides key {shown(key)} is invalid; allowed: a string "
                               f"(a dotted path such as payload.mass)")
     return dict(overrides)
 

@@ -69,6 +69,19 @@ class ConfigError(ValueError):
     """An invalid configuration value; the message names the field and the allowed range."""
 
 
+SHOWN_CHARACTERS = 60
+"""Longest quotation of a bad value in an error message: a ``base:`` linked to ``/etc/passwd``
+put about 300 characters of that file in one."""
+
+
+def shown(value: object) -> str:
+    """``repr(value)`` (escaped), cut to :data:`SHOWN_CHARACTERS` with its length said."""
+    text = repr(value)
+    if len(text) <= SHOWN_CHARACTERS:
+        return text
+    return f"{text[:SHOWN_CHARACTERS]}... ({len(text)} characters)"
+
+
 def check_num_envs(num_envs: object, num_robots: int) -> int:
     """``num_envs`` (B) as an int if it is an integer >= 1 with ``B * num_robots`` at most
     :data:`MAX_ROBOT_ROWS`; a ``ValueError`` naming it, the range and the memory it would
@@ -103,7 +116,7 @@ def qp_solvers() -> tuple[str, ...]:
 
 def _require(ok: bool, name: str, value: object, allowed: str) -> None:
     if not ok:
-        raise ConfigError(f"{name} = {value!r} is invalid; allowed: {allowed}")
+        raise ConfigError(f"{name} = {shown(value)} is invalid; allowed: {allowed}")
 
 
 def _positive(name: str, value: float) -> None:

@@ -284,3 +284,18 @@ def test_a_key_that_is_not_a_string_is_named(tmp_path, text, where):
                                           rf"one of \["):
         load_config(path)
     assert evaluate.cli(["--scenario", str(path), "--out", str(tmp_path / "o")]) == 2
+
+
+def test_a_base_linked_to_another_file_quotes_only_a_short_prefix(tmp_path):
+    """A ``base:`` linked to ``/etc/passwd`` put about 300 characters of it in the message."""
+    from cotransport_env.validation import SHOWN_CHARACTERS
+
+    secret = tmp_path / "secret.txt"
+    secret.write_text("".join(f"user{k}:x:{k}:{k}:/home/user{k}:/bin/sh\n" for k in range(50)))
+    (tmp_path / "link.yaml").symlink_to(secret)
+    (tmp_path / "s.yaml").write_text("base: link.yaml\n")
+    with pytest.raises(ConfigError, match=r"must be a mapping of sections, got str 'user0:x.*"
+                                          r"\.\.\. \(\d+ characters\)$") as err:
+        load_config(tmp_path / "s.yaml")
+    quoted = str(err.value).split(" got str ")[1]
+    assert len(quoted) < SHOWN_CHARACTERS + 30 and "user9:" not in quoted

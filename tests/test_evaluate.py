@@ -193,3 +193,18 @@ def test_cli_flies_the_centralised_rows_and_tables_the_gap(tmp_path):
     assert "learned gap closed" in table and max(len(x) for x in table.splitlines()) < 120
     rows = (out / "gap_closed.csv").read_text().splitlines()
     assert rows[0].startswith("cell,policy,metric,share") and len(rows) == 3
+
+
+def test_plots_are_named_by_the_scenario_inside_out(tmp_path, monkeypatch):
+    """``--scenario ../../x.yaml`` wrote its plot outside ``--out``, and an absolute scenario
+    path made nested ``errors_<absolute path>`` folders."""
+    (tmp_path / "x.yaml").write_text("base: paper_robust\n")
+    work = tmp_path / "a" / "b"
+    work.mkdir(parents=True)
+    monkeypatch.chdir(work)
+    evaluate.main(["--scenario", "../../x.yaml", "--scenario", str(tmp_path / "x.yaml"),
+                   "--policy", "controller", "--episodes", "1", "--steps", "5",
+                   "--no-progress-bar", "--out", "out"])
+    plots = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*.png"))
+    assert plots == [Path("a/b/out/errors_x.png"), Path("a/b/out/errors_x_2.png")]
+    assert not [p for p in (work / "out").iterdir() if p.is_dir()]

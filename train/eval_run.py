@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import re
 import tempfile
 from collections.abc import Callable
 from contextlib import ExitStack
@@ -234,6 +235,21 @@ def hard_gif(cfg: Config, policies: dict[str, object], seed: int, path: Path,
     return n
 
 
+def plot_name(cell: str, taken: set[str]) -> str:
+    """``errors_<name>.png`` for ``cell``, added to ``taken``: the scenario's name (a path's
+    stem), anything but letters, digits, ``-``, ``_`` and ``.`` replaced by ``_`` so that the
+    plot lands inside ``--out`` (``--scenario ../../x.yaml`` once wrote outside it), and a
+    number added to a name already taken."""
+    stem = Path(cell).stem if Path(cell).suffix in (".yaml", ".yml") else cell
+    name = re.sub(r"[^\w.-]", "_", stem).lstrip(".") or "cell"
+    unique, k = name, 1
+    while unique in taken:
+        k += 1
+        unique = f"{name}_{k}"
+    taken.add(unique)
+    return f"errors_{unique}.png"
+
+
 RESULT_FILES = ("table.txt", "results.csv", "comparisons.csv", "gap_closed.csv", "results.json",
                 "hard_episode.gif", "errors_*.png")  # what evaluate writes into --out
 
@@ -266,7 +282,7 @@ def evaluate(args: Args) -> dict:
     Returns ``{cell: {summary, compare, ...}}`` over all suites run."""
     suites, policies, models, records = prepare(args)
     out = results_folder(args)
-    results, suite_meta = {}, {}
+    results, suite_meta, plotted = {}, {}, set()
     jobs = resolve_jobs(args.jobs, evaluation_work(args, suites, len(policies)),
                         sum(len(s.cells) for s in suites) * len(policies))
     with ExitStack() as stack:
@@ -281,7 +297,7 @@ def evaluate(args: Args) -> dict:
                                       "episodes": args.episodes or suite.episodes}
             if args.plots:
                 for cell, cr in runs.items():
-                    plot_errors(cell, cr, out / f"errors_{cell}.png")
+                    plot_errors(cell, cr, out / plot_name(cell, plotted))
     text = format_table(results, BASELINES)
     print(text)
     write_text(out / "table.txt", text + "\n")
