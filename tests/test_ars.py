@@ -114,13 +114,18 @@ SMALL = ["--iterations", "2", "--directions", "2", "--top", "1", "--scenarios", 
          "--steps", "20"]
 
 
-def test_resume_continues_the_same_run(tmp_path):
+def test_resume_continues_the_same_run(tmp_path, capsys):
     straight = ars_residual.main(SMALL + ["--run-dir", str(tmp_path / "a")])
     ars_residual.main(SMALL[:1] + ["1"] + SMALL[2:] + ["--run-dir", str(tmp_path / "b")])
     (tmp_path / "b" / ".last.zip.k9x2.tmp").write_text("a kill -9 during the write")
     (tmp_path / "b" / ".backup.tmp").write_text("not ours")
     resumed = ars_residual.main(["--resume", str(tmp_path / "b"), "--iterations", "2"])
     assert not (resumed / ".last.zip.k9x2.tmp").exists() and (resumed / ".backup.tmp").exists()
+    assert "to iteration 2 (--iterations)" in capsys.readouterr().out
+    before = (resumed / "state.json").read_text()
+    ars_residual.main(["--resume", str(resumed)])  # once ran on to the default 50
+    assert "at iteration 2, to iteration 2 (its own target)" in capsys.readouterr().out
+    assert (resumed / "state.json").read_text() == before
     a, b = (json.loads((d / "state.json").read_text()) for d in (straight, resumed))
     assert a["iteration"] == b["iteration"] == 2
     np.testing.assert_array_equal(a["theta"], b["theta"])
@@ -128,6 +133,59 @@ def test_resume_continues_the_same_run(tmp_path):
     rows = (resumed / "curve.csv").read_text().splitlines()
     assert [r.split(",")[0] for r in rows[1:]] == ["0", "1"]
     assert all((resumed / f).is_file() for f in ("best.zip", "last.zip", "curve.png"))
+
+
+def _run_folder(path):
+    """A run folder as ``ars_residual.py`` leaves it after its start (no training needed)."""
+    from dataclasses import asdict
+
+    from train.ars_options import parse_args
+
+    path.mkdir()
+    (path / "args.json").write_text(json.dumps(asdict(parse_args(SMALL))))
+    theta = np.zeros((4, FEATURE_DIM)).tolist()
+    (path / "state.json").write_text(json.dumps({"iteration": 1, "theta": theta, "best": -0.5,
+                                                 "best_theta": theta, "wall_s": 3.0}))
+    (path / "curve.csv").write_text(ars.CURVE_HEADER + "\n0,1.0,0.1,0.2\n")
+    return path
+
+
+def _edited(path, name, edit):
+    record = json.loads((path / name).read_text())
+    edit(record)
+    (path / name).write_text(json.dumps(record))
+
+
+@pytest.mark.parametrize("name, edit, needle", [
+    ("state.json", lambda s: s["theta"][2].__setitem__(7, float("nan")),
+     r"state.json: theta = .*; allowed: finite weights of shape \(4, 54\)"),
+    ("state.json", lambda s: s.__setitem__("theta", [[0.0] * 50] * 4),
+     r"state.json: theta = .*; allowed: finite weights of shape \(4, 54\)"),
+    ("state.json", lambda s: s.__setitem__("iteration", -5),
+     r"state.json: iteration = -5; allowed: an integer in \[0, 100000\]"),
+    ("state.json", lambda s: s.__setitem__("wall_s", "soon"),
+     r"state.json: wall_s = 'soon'; allowed: a finite number >= 0"),
+    ("args.json", lambda a: a.__setitem__("colour", "red"),
+     r"args.json: unknown option\(s\) \['colour'\]; allowed: the options of"),
+    ("args.json", lambda a: a.__setitem__("top", 20),
+     r"args.json: --top 20 is invalid; allowed: 1 .. --directions"),
+])
+def test_a_corrupt_run_folder_is_refused_when_it_opens(tmp_path, name, edit, needle):
+    """A NaN theta gave a ModelFileError after the run started, a theta of the wrong width
+    'cannot reshape', an extra key in args.json a TypeError, iteration -5 numpy's seeding
+    error: each is now one message naming the file and the field, before anything flies."""
+    from train import run_folder
+    from train.ars_options import Args
+
+    good = _run_folder(tmp_path / "good")
+    assert ars.open_run(Args(resume=str(good)))[2]["iteration"] == 1  # the folder is sound
+    run_folder.release_run_locks()
+    bad = _run_folder(tmp_path / "bad")
+    _edited(bad, name, edit)
+    curve = (bad / "curve.csv").read_text()
+    with pytest.raises(UsageError, match=needle):
+        ars_residual.main(["--resume", str(bad)])
+    assert (bad / "curve.csv").read_text() == curve and not (bad / "last.zip").exists()
 
 
 @pytest.mark.parametrize("flag, value, needle", [

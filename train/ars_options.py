@@ -14,6 +14,7 @@ from train.common import (
     SEED_BLOCK,
     check_integers,
     dataclass_parser,
+    explicit_flags,
     option_error,
     parse_overrides,
 )
@@ -79,12 +80,18 @@ def check_args(args: Args) -> None:
     parse_overrides(args.override)
 
 
+_PARSER = dict(types={"steps": int, "run_dir": str, "resume": str, "init": str},
+               list_help="key=value, repeatable", choices={"features": FEATURES})
+
+
 def parse_args(argv: list[str] | None = None, description: str | None = None) -> Args:
     """Parse ``argv`` into :class:`Args` (``description``: the command's, for ``--help``)."""
-    parser = dataclass_parser(Args, description,
-                              types={"steps": int, "run_dir": str, "resume": str, "init": str},
-                              list_help="key=value, repeatable", choices={"features": FEATURES})
-    return Args(**vars(parser.parse_args(argv)))
+    return Args(**vars(dataclass_parser(Args, description, **_PARSER).parse_args(argv)))
+
+
+def given_options(argv: list[str] | None) -> frozenset[str]:
+    """The options ``argv`` gives explicitly (``{"iterations"}``)."""
+    return frozenset(explicit_flags(Args, argv, description=None, **_PARSER))
 
 
 if __name__ == "__main__":

@@ -54,7 +54,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from train.ars_options import check_args, parse_args
+from train.ars_options import check_args, given_options, parse_args
 from train.common import cli
 
 
@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> Path:
     check_args(args)
     from train.ars_run import train
 
-    return train(args)
+    return train(args, given_options(argv))
 
 
 def console() -> None:

@@ -29,6 +29,7 @@ from cotransport_env.files import atomic_write, save_figure
 from cotransport_env.rollout import Episodes, run_episodes
 from train.ars_options import Args, check_args
 from train.common import (
+    SEED_BLOCK,
     VALIDATION_SEED,
     UsageError,
     parse_overrides,
@@ -217,8 +218,60 @@ def save_state(run_dir: Path, state: dict) -> None:
     atomic_write(run_dir / "state.json", lambda f: f.write(json.dumps(state, indent=1).encode()))
 
 
-def open_run(args: Args) -> tuple[Args, Path, dict]:
-    """The run folder, the (resumed) arguments and the state to continue from."""
+def resumed_args(path: Path, saved: object, iterations: object) -> Args:
+    """The options a run folder's ``args.json`` (``saved``) records, with ``iterations``;
+    a :class:`UsageError` naming the file and the option unless they are this command's,
+    each in its range."""
+    known = {f for f in asdict(Args())}
+    if not isinstance(saved, dict) or set(saved) - known:
+        extra = sorted(set(saved) - known) if isinstance(saved, dict) else saved
+        raise UsageError(f"{path}: unknown option(s) {extra}; allowed: the options of "
+                         f"train/ars_residual.py")
+    args = Args(**{**saved, "resume": str(path.parent), "iterations": iterations})
+    try:
+        check_args(args)
+    except UsageError as err:
+        raise UsageError(f"{path}: {err}") from None
+    return args
+
+
+def check_state(path: Path, state: object, args: Args) -> None:
+    """A :class:`UsageError` naming ``path`` and the field unless ``state`` is an ARS
+    checkpoint of a run with options ``args``: ``iteration`` an integer >= 0 whose episodes
+    stay in the run seed's block (``check_args``), ``theta`` and
+    ``best_theta`` finite (4, FEATURE_DIM) weights, ``best`` None or finite, ``wall_s`` (and
+    ``cpu_s``) finite >= 0.  Checked when the run opens, before anything is flown."""
+    def bad(field: str, allowed: str) -> UsageError:
+        shown = repr(state[field])[:60] if isinstance(state, dict) and field in state else "absent"
+        return UsageError(f"{path}: {field} = {shown}; allowed: {allowed}")
+
+    if not isinstance(state, dict):
+        raise UsageError(f"{path} is a {type(state).__name__}; allowed: an ARS checkpoint")
+    it, most = state.get("iteration"), SEED_BLOCK // (args.episodes * args.scenarios)
+    if isinstance(it, bool) or not isinstance(it, int) or not 0 <= it <= most:
+        raise bad("iteration", f"an integer in [0, {most}]")
+    for field in ("theta", "best_theta"):
+        try:
+            w = np.asarray(state.get(field), float)
+        except (TypeError, ValueError):
+            w = np.zeros(0)
+        if w.shape != (4, FEATURE_DIM) or not np.isfinite(w).all():
+            raise bad(field, f"finite weights of shape (4, {FEATURE_DIM})")
+    best = state.get("best")
+    if best is not None and (isinstance(best, bool) or not isinstance(best, int | float)
+                             or not np.isfinite(best)):
+        raise bad("best", "null or a finite number")
+    for field in ("wall_s", "cpu_s")[: 1 + ("cpu_s" in state)]:
+        value = state.get(field)
+        if isinstance(value, bool) or not isinstance(value, int | float) \
+                or not 0 <= value < np.inf:
+            raise bad(field, "a finite number >= 0")
+
+
+def open_run(args: Args, given: frozenset[str] = frozenset()) -> tuple[Args, Path, dict]:
+    """The run folder, the (resumed) arguments and the state to continue from.  A resume
+    runs to ``--iterations`` when ``given`` (the options given explicitly) holds it, else to
+    the run's own recorded target."""
     if args.resume is None:
         run_dir = Path(args.run_dir or f"runs/ars_s{args.seed}_{time.strftime('%Y%m%d_%H%M%S')}")
         lock_run_dir(run_dir)
@@ -237,8 +290,15 @@ def open_run(args: Args) -> tuple[Args, Path, dict]:
     remove_stale_temporaries(run_dir)
     saved = read_run_file(run_dir / "args.json", json.load, "the run's options")
     state = read_run_file(run_dir / "state.json", json.load, "the checkpoint")
-    iterations = args.iterations
-    args = Args(**{**saved, "resume": str(run_dir), "iterations": iterations})
+    target = args.iterations if "iterations" in given else saved.get("iterations")
+    args = resumed_args(run_dir / "args.json", saved, target)
+    check_state(run_dir / "state.json", state, args)
+    print(f"resuming {run_dir} at iteration {state['iteration']}, to iteration "
+          f"{args.iterations} ({'--iterations' if 'iterations' in given else 'its own target'})",
+          flush=True)
+    if saved.get("iterations") != args.iterations:  # the run's target from now on
+        record = json.dumps(asdict(args) | {"resume": saved.get("resume")}, indent=1)
+        atomic_write(run_dir / "args.json", lambda f: f.write(record.encode()))
     lines = (run_dir / "curve.csv").read_text().splitlines()
     kept = [ln for ln in lines[1:] if ln.split(",")[0].isdigit()
             and int(ln.split(",")[0]) < state["iteration"] and len(ln.split(",")) == 4]
@@ -273,10 +333,11 @@ def plot_curve(run_dir: Path) -> None:
 
 
 @releases_run_locks
-def train(args: Args) -> Path:
-    """Train (or resume) with the checked options ``args`` and return the run folder (locked
-    for the run's life)."""
-    args, run_dir, state = open_run(args)
+def train(args: Args, given: frozenset[str] = frozenset()) -> Path:
+    """Train (or resume) with the checked options ``args`` (``given``: those given
+    explicitly, see :func:`open_run`) and return the run folder (locked for the run's
+    life)."""
+    args, run_dir, state = open_run(args, given)
     check_args(args)  # a resumed run: its saved options with the new --iterations
     mixture = load_mixture(args.mixture).with_overrides(parse_overrides(args.override))
     base = load_gains()
