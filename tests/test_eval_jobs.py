@@ -2,6 +2,7 @@
 the auto rule that decides when to start them."""
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -131,3 +132,46 @@ def test_workers_exit_when_the_evaluation_is_killed():
     while any(alive(p) for p in workers) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert not any(alive(p) for p in workers)
+
+
+def _workers(pid: int) -> list[int]:
+    """The spawned pool workers of process ``pid`` (not multiprocessing's resource tracker)."""
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as f:
+            children = [int(c) for c in f.read().split()]
+        return [c for c in children if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
+    except FileNotFoundError:
+        return []
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_an_evaluation_with_workers_in_one_line(tmp_path):
+    """SIGINT to the terminal's process group on ``--jobs 2`` took 79 s to exit and ended in
+    a KeyboardInterrupt traceback (rc -2).  Here the runs left would fly for many minutes;
+    the bound below is a safety stop of the test, not a measured speed."""
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.Popen(
+        [sys.executable, "train/evaluate.py", "--scenario", "paper_8quad", "--scenario",
+         "paper_robust", "--policy", "controller", "--policy", "integral", "--episodes", "400",
+         "--jobs", "2", "--no-plots", "--no-progress-bar", "--out", str(tmp_path / "o")],
+        cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True, env=dict(os.environ, PYTHONPATH=str(root)))
+    try:
+        deadline = time.monotonic() + 300
+        while len(_workers(proc.pid)) < 2:  # the workers are up (everything was checked)
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+            time.sleep(0.2)
+        workers = _workers(proc.pid)
+        time.sleep(5.0)  # inside their first runs
+        os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C does: the whole foreground group
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == ("evaluate.py: interrupted (SIGINT); no table or "
+                                            "results were written")
+    assert "Traceback" not in err
+    assert not any(os.path.exists(f"/proc/{w}") and open(f"/proc/{w}/stat").read().split()[2]
+                   != "Z" for w in workers)

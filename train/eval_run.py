@@ -27,7 +27,7 @@ from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.files import WriteError, write_json, write_text
 from train.common import SEED_BLOCK, model_seeds, parse_overrides
 from train.eval_options import BASELINES, DEFAULT_SUITES, POLICIES, REFERENCES, ROOT, Args
-from train.flights import resolve_jobs, worker_pool
+from train.flights import resolve_jobs, running, worker_pool
 from train.report import format_table, jsonable, plot_errors, write_csvs
 from train.scoring import evaluate_suite
 from train.suite import Suite, check_flyable, check_seeds, load_suite, scenario_suite
@@ -286,7 +286,7 @@ def evaluate(args: Args) -> dict:
     jobs = resolve_jobs(args.jobs, evaluation_work(args, suites, len(policies)),
                         sum(len(s.cells) for s in suites) * len(policies))
     with ExitStack() as stack:
-        pool = stack.enter_context(worker_pool(jobs, partial(policy_factories, args))) \
+        pool = stack.enter_context(running(worker_pool(jobs, partial(policy_factories, args)))) \
             if jobs > 1 else None
         for suite in suites:
             res, runs = evaluate_suite(suite, policies, args.episodes, args.seed, args.steps,

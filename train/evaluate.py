@@ -61,9 +61,14 @@ def main(argv: list[str] | None = None) -> dict:
 
 def cli(argv: list[str] | None = None) -> int:
     """:func:`main` with bad input reported as one line and exit status 2: a ``ValueError``
-    (``ConfigError`` among them), a missing file, or one that could not be written."""
+    (``ConfigError`` among them), a missing file, or one that could not be written; a Ctrl-C
+    as one line and status 130 (the shell's 128 + SIGINT, as the trainers exit)."""
     try:
         main(argv)
+    except KeyboardInterrupt:
+        print("evaluate.py: interrupted (SIGINT); no table or results were written",
+              file=sys.stderr)
+        return 130
     except Exception as err:
         files = sys.modules.get("cotransport_env.files")  # loaded if anything was written
         if not isinstance(err, (ValueError, FileNotFoundError)

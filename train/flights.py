@@ -15,12 +15,14 @@ loading the cells, so the workers do not repeat them.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
+import signal
 import threading
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 
 AUTO_MAX_JOBS = 4
@@ -53,9 +55,11 @@ def exit_with_parent(parent: int, poll: float = PARENT_POLL_S) -> threading.Thre
 
 def start_worker(build: Callable[[], dict[str, Callable]], parent: int | None = None) -> None:
     """A worker's initializer: hold ``build()``'s factories (and show no warnings again), and
-    exit when ``parent`` (the evaluation's process id) dies."""
+    exit when ``parent`` (the evaluation's process id) dies.  A Ctrl-C reaches the whole
+    process group: workers ignore it, and the evaluation ends them (:func:`running`)."""
     if parent is not None:
         exit_with_parent(parent)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     warnings.simplefilter("ignore")  # the parent has shown each warning once
     _POLICIES.update(build())
 
@@ -90,6 +94,24 @@ def worker_pool(jobs: int, build: Callable[[], dict[str, Callable]]) -> ProcessP
     """``jobs`` spawned workers, each holding ``build()``'s policy factories (see module)."""
     return ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"),
                                initializer=start_worker, initargs=(build, os.getpid()))
+
+
+@contextlib.contextmanager
+def running(pool: ProcessPoolExecutor) -> Iterator[ProcessPoolExecutor]:
+    """``pool`` for the block, shut down after it.  When the block raises (a Ctrl-C among
+    others), the queued runs are cancelled and the workers terminated at once: a plain
+    shutdown flies every queued run first (SIGINT took 79 s to end an evaluation)."""
+    try:
+        yield pool
+    except BaseException:
+        workers = list(pool._processes.values())  # no public way to stop a running task
+        pool.shutdown(wait=False, cancel_futures=True)
+        for worker in workers:
+            worker.terminate()
+        for worker in workers:
+            worker.join(5.0)
+        raise
+    pool.shutdown()
 
 
 if __name__ == "__main__":
