@@ -58,6 +58,10 @@ row takes about :data:`BYTES_PER_ROBOT_ROW` of memory, so the largest batch need
 BYTES_PER_ROBOT_ROW = 4096
 """Bytes of memory per robot row of a batch, measured (``tracemalloc`` peak over construction,
 reset and a step: 3.9-4.0 KB at N = 16 and 64)."""
+MAX_OBSTACLES = 4096
+"""Most ``obstacles`` boxes: every step tests the assembly's disc against each box in every
+environment, so the count sets the work of a step as the substeps do (the shipped scenarios
+have at most 3, the random worlds tens)."""
 MAX_PHYSICS_SUBSTEPS = 1000
 """Largest ``sim.physics_substeps``: the RK4 steps of one control step, the work of a step
 (about 0.8 us each at N = 8, so 1000 take about a millisecond; 10**7 validated and took 8.2 s
@@ -193,7 +197,10 @@ def validate(cfg: Config) -> Config:
 
 
 def _validate_obstacles(boxes: tuple) -> None:
-    """Every box: finite corners (m) with ``min < max`` in each of x, y, z."""
+    """At most :data:`MAX_OBSTACLES` boxes, each with finite corners (m) and ``min < max`` in
+    each of x, y, z."""
+    _require(len(boxes) <= MAX_OBSTACLES, "obstacles", f"{len(boxes)} boxes",
+             f"at most {MAX_OBSTACLES} boxes")
     for k, box in enumerate(boxes):
         for end in ("min", "max"):
             corner = getattr(box, end)

@@ -14,6 +14,7 @@ from cotransport_env.sim.broadcast import BroadcastReference
 from cotransport_env.trajectory import reference_from_config, waypoint_course
 from cotransport_env.validation import (
     MAX_EPISODE_SECONDS,
+    MAX_OBSTACLES,
     MAX_PHYSICS_SUBSTEPS,
     MAX_QUADROTORS,
     MAX_STEPS,
@@ -109,6 +110,11 @@ def test_the_work_of_one_step_is_bounded():
             load_config(**{"sim.physics_substeps": n})
     assert load_config(**{"sim.physics_substeps": MAX_PHYSICS_SUBSTEPS}).sim.physics_substeps \
         == MAX_PHYSICS_SUBSTEPS
+    far = {"min": [50.0, 50.0, -1.0], "max": [51.0, 51.0, 0.0]}  # clear of every start
+    assert len(load_config(obstacles=[far] * MAX_OBSTACLES).obstacles) == MAX_OBSTACLES
+    with pytest.raises(ConfigError, match=rf"obstacles = '{MAX_OBSTACLES + 1} boxes' is "
+                                          rf"invalid; allowed: at most {MAX_OBSTACLES} boxes"):
+        load_config(obstacles=[far] * (MAX_OBSTACLES + 1))
 
 
 def test_unknown_reference_name():
