@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import math
+import numbers
 from dataclasses import fields, is_dataclass
 from types import SimpleNamespace
 from typing import TYPE_CHECKING
@@ -52,10 +53,55 @@ tabulates the reference at every control step and integrates its yaw over the wh
 when it is built (measured: 18 s and 0.43 GB for 200 000 steps of ``figure_eight`` at 100 Hz,
 about linear in both), so an hour at 100 Hz is the largest episode whose setup stays under a
 minute and a gigabyte."""
+MAX_ROBOT_ROWS = 2**22
+"""Largest ``num_envs * num_quadrotors`` of one batch (simulator, task, environments): a robot
+row takes about :data:`BYTES_PER_ROBOT_ROW` of memory, so the largest batch needs about 16 GiB.
+``num_envs = 10**9`` once failed with a bare ``MemoryError`` for 134 GiB at its first array."""
+BYTES_PER_ROBOT_ROW = 4096
+"""Bytes of memory per robot row of a batch, measured (``tracemalloc`` peak over construction,
+reset and a step: 3.9-4.0 KB at N = 16 and 64)."""
+MAX_OBSTACLES = 4096
+"""Most ``obstacles`` boxes: every step tests the assembly's disc against each box in every
+environment, so the count sets the work of a step as the substeps do (the shipped scenarios
+have at most 3, the random worlds tens)."""
+MAX_PHYSICS_SUBSTEPS = 1000
+"""Largest ``sim.physics_substeps``: the RK4 steps of one control step, the work of a step
+(about 0.8 us each at N = 8, so 1000 take about a millisecond; 10**7 validated and took 8.2 s
+per control step).  At 100 Hz that is a physics step of 10 us, far below the fastest time
+constant of the model."""
 
 
 class ConfigError(ValueError):
     """An invalid configuration value; the message names the field and the allowed range."""
+
+
+SHOWN_CHARACTERS = 60
+"""Longest quotation of a bad value in an error message: a ``base:`` linked to ``/etc/passwd``
+put about 300 characters of that file in one."""
+
+
+def shown(value: object) -> str:
+    """``repr(value)`` (escaped), cut to :data:`SHOWN_CHARACTERS` with its length said."""
+    text = repr(value)
+    if len(text) <= SHOWN_CHARACTERS:
+        return text
+    return f"{text[:SHOWN_CHARACTERS]}... ({len(text)} characters)"
+
+
+def check_num_envs(num_envs: object, num_robots: int) -> int:
+    """``num_envs`` (B) as an int if it is an integer >= 1 with ``B * num_robots`` at most
+    :data:`MAX_ROBOT_ROWS`; a ``ValueError`` naming it, the range and the memory it would
+    need otherwise."""
+    if isinstance(num_envs, bool) or not isinstance(num_envs, numbers.Integral) or num_envs < 1:
+        raise ValueError(f"num_envs = {num_envs!r} is invalid; allowed: an integer >= 1")
+    most = MAX_ROBOT_ROWS // num_robots
+    if num_envs > most:
+        need = num_envs * num_robots * BYTES_PER_ROBOT_ROW / 2**30
+        raise ValueError(f"num_envs = {num_envs} is invalid; allowed: at most {most} with "
+                         f"{num_robots} robots (num_envs * N <= {MAX_ROBOT_ROWS} robot rows, "
+                         f"about {BYTES_PER_ROBOT_ROW} bytes each): this batch would need about "
+                         f"{need:.4g} GiB of memory")
+    return int(num_envs)
 
 
 def reference_names() -> tuple[str, ...]:
@@ -76,7 +122,7 @@ def qp_solvers() -> tuple[str, ...]:
 
 def _require(ok: bool, name: str, value: object, allowed: str) -> None:
     if not ok:
-        raise ConfigError(f"{name} = {value!r} is invalid; allowed: {allowed}")
+        raise ConfigError(f"{name} = {shown(value)} is invalid; allowed: {allowed}")
 
 
 def _positive(name: str, value: float) -> None:
@@ -152,7 +198,10 @@ def validate(cfg: Config) -> Config:
 
 
 def _validate_obstacles(boxes: tuple) -> None:
-    """Every box: finite corners (m) with ``min < max`` in each of x, y, z."""
+    """At most :data:`MAX_OBSTACLES` boxes, each with finite corners (m) and ``min < max`` in
+    each of x, y, z."""
+    _require(len(boxes) <= MAX_OBSTACLES, "obstacles", f"{len(boxes)} boxes",
+             f"at most {MAX_OBSTACLES} boxes")
     for k, box in enumerate(boxes):
         for end in ("min", "max"):
             corner = getattr(box, end)
@@ -253,8 +302,9 @@ def _validate_points(points: tuple, num_quadrotors: int) -> None:
 def _validate_sim(cfg: Config) -> None:
     sim = cfg.sim
     _positive("sim.control_dt", sim.control_dt)
-    _require(isinstance(sim.physics_substeps, int) and sim.physics_substeps >= 1,
-             "sim.physics_substeps", sim.physics_substeps, "an integer >= 1")
+    _require(isinstance(sim.physics_substeps, int)
+             and 1 <= sim.physics_substeps <= MAX_PHYSICS_SUBSTEPS, "sim.physics_substeps",
+             sim.physics_substeps, f"an integer in [1, {MAX_PHYSICS_SUBSTEPS}]")
     _require(isinstance(sim.max_steps, int) and 1 <= sim.max_steps <= MAX_STEPS,
              "sim.max_steps", sim.max_steps, f"an integer in [1, {MAX_STEPS}]")
     duration = sim.max_steps * sim.control_dt

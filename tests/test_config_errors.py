@@ -14,6 +14,8 @@ from cotransport_env.sim.broadcast import BroadcastReference
 from cotransport_env.trajectory import reference_from_config, waypoint_course
 from cotransport_env.validation import (
     MAX_EPISODE_SECONDS,
+    MAX_OBSTACLES,
+    MAX_PHYSICS_SUBSTEPS,
     MAX_QUADROTORS,
     MAX_STEPS,
     MIN_PERIOD_STEPS,
@@ -98,6 +100,21 @@ def test_episode_length_is_bounded():
         load_config(max_steps=40_000, **{"sim.control_dt": 0.1, "reference": "hover"})
     cfg = load_config(max_steps=MAX_STEPS, **{"sim.control_dt": 0.01})
     assert cfg.sim.max_steps * cfg.sim.control_dt == MAX_EPISODE_SECONDS
+
+
+def test_the_work_of_one_step_is_bounded():
+    """``sim.physics_substeps`` 10**9 validated; at 10**7 one control step took 8.2 s."""
+    for n in (MAX_PHYSICS_SUBSTEPS + 1, 10**9):
+        with pytest.raises(ConfigError, match=rf"sim.physics_substeps = {n} is invalid; allowed: "
+                                              rf"an integer in \[1, {MAX_PHYSICS_SUBSTEPS}\]"):
+            load_config(**{"sim.physics_substeps": n})
+    assert load_config(**{"sim.physics_substeps": MAX_PHYSICS_SUBSTEPS}).sim.physics_substeps \
+        == MAX_PHYSICS_SUBSTEPS
+    far = {"min": [50.0, 50.0, -1.0], "max": [51.0, 51.0, 0.0]}  # clear of every start
+    assert len(load_config(obstacles=[far] * MAX_OBSTACLES).obstacles) == MAX_OBSTACLES
+    with pytest.raises(ConfigError, match=rf"obstacles = '{MAX_OBSTACLES + 1} boxes' is "
+                                          rf"invalid; allowed: at most {MAX_OBSTACLES} boxes"):
+        load_config(obstacles=[far] * (MAX_OBSTACLES + 1))
 
 
 def test_unknown_reference_name():
@@ -242,3 +259,49 @@ def test_tilt_limit_pi_is_the_largest_allowed():
     assert load_config(**{"env.tilt_limit": math.pi}).env.tilt_limit == math.pi
     with pytest.raises(ConfigError, match=r"env\.tilt_limit.*\(0, pi\]"):
         load_config(**{"env.tilt_limit": math.nextafter(math.pi, 4.0)})
+
+
+def test_yaml_nesting_is_bounded_with_the_line_named(tmp_path):
+    """5000 levels raised a ``RecursionError``; the limit holds at exactly its depth."""
+    from cotransport_env.config import MAX_YAML_DEPTH
+
+    assert parse_yaml("[" * MAX_YAML_DEPTH + "]" * MAX_YAML_DEPTH, "x.yaml") is not None
+    with pytest.raises(ConfigError, match=rf"^x.yaml, line 1, column {MAX_YAML_DEPTH + 1}: "
+                                          rf"invalid YAML, nested more than {MAX_YAML_DEPTH} "
+                                          rf"levels deep"):
+        parse_yaml("[" * (MAX_YAML_DEPTH + 1) + "]" * (MAX_YAML_DEPTH + 1), "x.yaml")
+    path = tmp_path / "deep.yaml"
+    path.write_text("payload:\n  mass: " + "[" * 5000 + "]" * 5000 + "\n")
+    with pytest.raises(ConfigError, match=r"deep.yaml, line 2, .*nested more than"):
+        load_config(path)
+
+
+@pytest.mark.parametrize("text, where", [("1: 2\n", "the config"),
+                                         ("payload:\n  mass: 2.0\n  3: 4\n", "payload")])
+def test_a_key_that_is_not_a_string_is_named(tmp_path, text, where):
+    """``1: 2`` raised ``TypeError: can only concatenate str`` (config.py), also through
+    ``evaluate.py --scenario``."""
+    from train import evaluate
+
+    path = tmp_path / "int_key.yaml"
+    path.write_text(text)
+    key = text.split(":")[-2].split()[-1]
+    with pytest.raises(ConfigError, match=rf"key {key} \(int\) in {where} is invalid; allowed: "
+                                          rf"one of \["):
+        load_config(path)
+    assert evaluate.cli(["--scenario", str(path), "--out", str(tmp_path / "o")]) == 2
+
+
+def test_a_base_linked_to_another_file_quotes_only_a_short_prefix(tmp_path):
+    """A ``base:`` linked to ``/etc/passwd`` put about 300 characters of it in the message."""
+    from cotransport_env.validation import SHOWN_CHARACTERS
+
+    secret = tmp_path / "secret.txt"
+    secret.write_text("".join(f"user{k}:x:{k}:{k}:/home/user{k}:/bin/sh\n" for k in range(50)))
+    (tmp_path / "link.yaml").symlink_to(secret)
+    (tmp_path / "s.yaml").write_text("base: link.yaml\n")
+    with pytest.raises(ConfigError, match=r"must be a mapping of sections, got str 'user0:x.*"
+                                          r"\.\.\. \(\d+ characters\)$") as err:
+        load_config(tmp_path / "s.yaml")
+    quoted = str(err.value).split(" got str ")[1]
+    assert len(quoted) < SHOWN_CHARACTERS + 30 and "user9:" not in quoted

@@ -38,7 +38,9 @@ Writes into ``--out``: ``table.txt`` (printed too), ``results.csv``, ``compariso
 ``gap_closed.csv``,
 ``results.json`` (or ``--json``; models recorded as repository-relative path or file name plus
 sha256), ``errors_<cell>.png`` (``--plots``) and ``hard_episode.gif`` (``--gif``, off by
-default: about 10 s per policy).  ``controller`` and ``integral`` never import torch.
+default: about 10 s per policy).  An ``--out`` (or ``--json``) holding the results of an
+earlier evaluation is refused unless ``--overwrite``.  ``controller`` and ``integral`` never
+import torch.
 """
 
 from __future__ import annotations
@@ -60,9 +62,14 @@ def main(argv: list[str] | None = None) -> dict:
 
 def cli(argv: list[str] | None = None) -> int:
     """:func:`main` with bad input reported as one line and exit status 2: a ``ValueError``
-    (``ConfigError`` among them), a missing file, or one that could not be written."""
+    (``ConfigError`` among them), a missing file, or one that could not be written; a Ctrl-C
+    as one line and status 130 (the shell's 128 + SIGINT, as the trainers exit)."""
     try:
         main(argv)
+    except KeyboardInterrupt:
+        print("evaluate.py: interrupted (SIGINT); no table or results were written",
+              file=sys.stderr)
+        return 130
     except Exception as err:
         files = sys.modules.get("cotransport_env.files")  # loaded if anything was written
         if not isinstance(err, (ValueError, FileNotFoundError)
