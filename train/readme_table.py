@@ -3,7 +3,7 @@
 
     python train/evaluate.py --suite paper --suite generalisation --policy controller \\
         --policy integral_tuned --policy residual --no-plots \\
-        --out cotransport_env/data/models/residual_eval
+        --overwrite --out cotransport_env/data/models/residual_eval
     python train/readme_table.py cotransport_env/data/models/residual_eval/results.json \\
         --update README.md docs/results.md
 
