@@ -232,6 +232,23 @@ def disc_touches(centres: np.ndarray, corners: np.ndarray, radius: float, thickn
     return disc_clearance(centres, corners, radius, thickness, rotations, axes) <= margin
 
 
+@kernel
+def _polyline_distance_rows(p: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
+    """``out[i]``: distance (m) from ``p[i]`` (N, 3) to the polyline ``v`` (n+1, 3), n >= 1:
+    the nearest point of each segment is the projection clamped to it."""
+    for i in range(p.shape[0]):
+        best = math.inf
+        for k in range(v.shape[0] - 1):
+            ab0, ab1, ab2 = v[k + 1, 0] - v[k, 0], v[k + 1, 1] - v[k, 1], v[k + 1, 2] - v[k, 2]
+            ap0, ap1, ap2 = p[i, 0] - v[k, 0], p[i, 1] - v[k, 1], p[i, 2] - v[k, 2]
+            s = (ap0 * ab0 + ap1 * ab1 + ap2 * ab2) / max(ab0 * ab0 + ab1 * ab1 + ab2 * ab2,
+                                                          1e-300)
+            s = min(max(s, 0.0), 1.0)
+            d0, d1, d2 = ap0 - s * ab0, ap1 - s * ab1, ap2 - s * ab2
+            best = min(best, d0 * d0 + d1 * d1 + d2 * d2)
+        out[i] = math.sqrt(best)
+
+
 def polyline_distance(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
     """Euclidean distance from points to a polyline, m.
 
@@ -242,15 +259,14 @@ def polyline_distance(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
     Returns:
         Shape (...,).
     """
-    p = np.asarray(points, float)[..., None, :]
-    v = np.asarray(vertices, float)
-    a, b = v[:-1], v[1:]
-    if len(a) == 0:
-        return np.linalg.norm(p[..., 0, :] - v[0], axis=-1)
-    ab = b - a
-    length2 = np.maximum(np.sum(ab * ab, axis=-1), 1e-300)
-    s = np.clip(np.sum((p - a) * ab, axis=-1) / length2, 0.0, 1.0)
-    return np.min(np.linalg.norm(p - (a + s[..., None] * ab), axis=-1), axis=-1)
+    p = np.asarray(points, float)
+    v = np.ascontiguousarray(vertices, dtype=float)
+    if len(v) == 1:
+        return np.linalg.norm(p - v[0], axis=-1)
+    rows = np.ascontiguousarray(p.reshape(-1, 3))
+    out = np.empty(len(rows))
+    _polyline_distance_rows(rows, v, out)
+    return out.reshape(p.shape[:-1])
 
 
 def segment_clear(a: np.ndarray, b: np.ndarray, corners: np.ndarray, radius: float,
