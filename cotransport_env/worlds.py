@@ -128,3 +128,52 @@ def maneuvers_world() -> dict:
         "bounds": np.array([[-1.0, -3.5, -4.0], [16.0, 3.5, -0.5]]),
         "maneuvers": ("over", "under", "around"),
     }
+
+
+def slot_world(width: float = 1.95, *, payload_radius: float = 0.7, clearance: float = 0.1,
+               corridor: float = 0.15) -> dict:
+    """One floor-to-ceiling wall across the hall at x = 5 m with a slot ``width`` m wide (the
+    disc needs ``2 (R + clearance + corridor)``, 1.90 m by default: 1.95 m leaves 5 cm of
+    slack, 1.90 m none).  Start (0, 0, -2) and goal (10, 0, -2); the keys of
+    :func:`random_world` (``slack`` the slot's, ``blocked`` when it is below zero)."""
+    slack = width - 2.0 * (payload_radius + clearance + corridor)
+    boxes = _wall(np.random.default_rng(1), 5.0, "slot", slack, payload_radius, 0.1,
+                  clearance + corridor)
+    return {"start": np.array([0.0, 0.0, -2.0]), "goal": np.array([10.0, 0.0, -2.0]),
+            "obstacles": np.array(boxes), "bounds": np.array([[-1.0, -HALL_Y, HALL_Z[0]],
+                                                              [11.0, HALL_Y, HALL_Z[1]]]),
+            "blocked": bool(slack < 0), "slack": np.array([slack]), "kinds": ["slot"]}
+
+
+def s_bend_world() -> dict:
+    """Two floor-to-ceiling walls 4 m apart, the first open on the +y side of the hall and the
+    second on the -y side (2.4 m openings), so the path bends twice; start (0, 0, -2), goal
+    (12, 0, -2).  The keys of :func:`random_world`."""
+    far = (HALL_Z[0] - 2.0, 0.0)
+    boxes = [[[4.0, -HALL_Y - 2.0, far[0]], [4.3, HALL_Y - 2.4, far[1]]],
+             [[8.0, -HALL_Y + 2.4, far[0]], [8.3, HALL_Y + 2.0, far[1]]]]
+    return {"start": np.array([0.0, 0.0, -2.0]), "goal": np.array([12.0, 0.0, -2.0]),
+            "obstacles": np.array(boxes, float),
+            "bounds": np.array([[-1.0, -HALL_Y, HALL_Z[0]], [13.0, HALL_Y, HALL_Z[1]]]),
+            "blocked": False, "slack": np.array([2.4 - 1.9] * 2), "kinds": ["slot", "slot"]}
+
+
+def clutter_world(seed: int, n_boxes: int = 40, length: float = 30.0, half_width: float = 5.0,
+                  ) -> dict:
+    """``n_boxes`` floor-to-ceiling pillars (0.3-0.6 m square) drawn uniformly by
+    :func:`numpy.random.default_rng` (``seed``) in a ``length`` x ``2 half_width`` m hall,
+    none within 2 m of the start (0, 0, -2) or the goal (``length``, 0, -2).  The keys of
+    :func:`random_world`; ``blocked`` is ``False`` (not by construction: the certificate
+    decides)."""
+    rng = np.random.default_rng(seed)
+    start, goal = np.array([0.0, 0.0, -2.0]), np.array([length, 0.0, -2.0])
+    boxes = []
+    while len(boxes) < n_boxes:
+        x, y = rng.uniform(0.0, length), rng.uniform(-half_width, half_width)
+        w = rng.uniform(0.3, 0.6)
+        if min(np.hypot(x - start[0], y), np.hypot(x - goal[0], y)) > 2.0 + w:
+            boxes.append([[x, y - 0.5 * w, HALL_Z[0] - 2.0], [x + w, y + 0.5 * w, 0.0]])
+    return {"start": start, "goal": goal, "obstacles": np.array(boxes, float),
+            "bounds": np.array([[-1.0, -half_width, HALL_Z[0]],
+                                [length + 1.0, half_width, HALL_Z[1]]]),
+            "blocked": False, "slack": np.zeros(0), "kinds": []}

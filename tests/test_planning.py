@@ -235,10 +235,11 @@ def test_the_safety_stop_reports_itself():
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", range(50))
 def test_random_world_family_is_solved_or_certified_blocked(seed):
-    """Issue 20 acceptance, one world per case (``benchmarks/bench_planner.py`` runs all 50 and
-    writes the times): on the seeded worlds (passages 5-40 cm wider than needed, about 30 %
-    blocked by construction) the planner certifies exactly the blocked ones and flies every
-    other one (clearance, corridor and wrench on dense grids); the times are the benchmark's."""
+    """Issue 20 acceptance, one world per case (``benchmarks/bench_planner.py --family`` runs
+    all 50 and writes the times): on the seeded worlds (passages 5-40 cm wider than needed,
+    about 30 % blocked by construction) the planner certifies exactly the blocked ones and
+    flies every other one (clearance, corridor and wrench on dense grids); the times are the
+    benchmark's."""
     w = planning.random_world(seed)
     res = planning.plan_path(w["start"], w["goal"], w["obstacles"], bounds=w["bounds"],
                              seed=seed)
@@ -307,3 +308,38 @@ def test_fmt_star_uses_the_seed_points():
     path = fmt_star(start, goal, free, 3, np.random.default_rng(0), seeds=seeds)
     assert path is not None
     assert _length(path) == pytest.approx(float(np.linalg.norm(goal - start)), rel=1e-9)
+
+
+_DIGEST = """
+import hashlib, sys
+import numpy as np
+from cotransport_env import planning
+c = planning.fig10_course()
+res = planning.plan_path(c["start"], c["goal"], c["obstacles"], bounds=c["bounds"])
+h = hashlib.sha256(np.ascontiguousarray(res.trajectory.durations).tobytes())
+h.update(np.ascontiguousarray(res.waypoints).tobytes())
+print(h.hexdigest())
+"""
+
+
+@pytest.mark.slow
+def test_a_plan_repeats_exactly_in_one_process_and_in_two():
+    """Issue 30: every budget is a count, so the same world gives the same bytes (waypoints
+    and segment times) twice in one process and in a fresh one."""
+    import hashlib
+    import os
+    import subprocess
+    import sys
+
+    course = planning.fig10_course()
+    digests = []
+    for _ in range(2):
+        res = planning.plan_path(course["start"], course["goal"], course["obstacles"],
+                                 bounds=course["bounds"])
+        assert res.success and res.status == "found"
+        h = hashlib.sha256(np.ascontiguousarray(res.trajectory.durations).tobytes())
+        h.update(np.ascontiguousarray(res.waypoints).tobytes())
+        digests.append(h.hexdigest())
+    child = subprocess.run([sys.executable, "-c", _DIGEST], capture_output=True, text=True,
+                           env=dict(os.environ), check=True)
+    assert digests[0] == digests[1] == child.stdout.strip()
