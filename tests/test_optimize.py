@@ -274,6 +274,7 @@ LINE = np.array([[0.0, 0.0, -2.0], [1.0, 0.0, -2.0], [2.0, 1.0, -2.0]])
     (LINE, {"max_outer": 2.0}, r"max_outer = 2.0 is invalid; allowed: an integer >= 1"),
     (LINE, {"max_rounds": 0}, r"max_rounds = 0 is invalid; allowed: an integer >= 1"),
     (LINE, {"insert": 1}, r"insert = 1 is invalid; allowed: True or False"),
+    (LINE, {"certify": "yes"}, r"certify = 'yes' is invalid; allowed: True or False"),
     (LINE, {"max_seconds": -1.0}, r"max_seconds = -1.0 is invalid"),
     (LINE, {"rtol": np.nan}, r"rtol = nan is invalid"),
     (LINE, {"xatol": 0.0}, r"xatol = 0.0 is invalid; allowed: a finite number > 0 s"),
