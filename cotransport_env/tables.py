@@ -180,7 +180,7 @@ def markdown(result: dict) -> str:
     flags = ", ".join(f"{k} {v}" for k, v in s.items() if isinstance(v, bool))
     return f"""### The planner on random worlds
 
-Made by `{result['command']}` (`planning.plan_path`, defaults, 60 s budget, on
+Made by `{result['command']}` (`planning.plan_path`, defaults, no time limit, on
 `worlds.random_world(seed)`; dense check of 20 001 samples; the disc needs clearance 0.1 m,
 corridor 0.15 m):
 
