@@ -156,12 +156,13 @@ def main() -> None:
     cpu = cpu_model()
     print(f"\nCPU: {cpu}; one thread each; medians of {args.rounds} rounds (second run)")
     print(f"{'world':12s} {'before s':>9s} {'after s':>8s} {'CPU before':>10s} "
-          f"{'CPU after':>9s} {'CPU ratio':>9s}  repeats (one process / across)")
+          f"{'CPU after':>9s} {'CPU ratio':>9s}  repeats before, after (one process/across)")
     for name, r in rows.items():
         b, a = r["before"], r["after"]
         print(f"{name:12s} {b['wall_s']:9.2f} {a['wall_s']:8.2f} {b['cpu_s']:10.2f} "
               f"{a['cpu_s']:9.2f} {r['cpu_ratio_before_over_after']:9.2f}  "
-              f"{a['same_in_one_process']} / {a['same_across_processes']}")
+              f"{b['same_in_one_process']}/{b['same_across_processes']}, "
+              f"{a['same_in_one_process']}/{a['same_across_processes']}")
     path = write_result("planner_named", {"cpu": cpu, "before": str(args.before),
                                           "after": str(args.after), "rounds": args.rounds,
                                           "one_thread": ONE_THREAD, "worlds": rows})
