@@ -22,20 +22,22 @@ from cotransport_env.config import Config
 from cotransport_env.control.distributed import DistributedWrenchController
 from train.common import UsageError
 from train.ppo_options import Args, optional, switches
+from train.ppo_privileged import mask_privileged_inputs, privileged_vec_env
 from train.ppo_recipe import PASS, init_from_linear, log_reward_vec_env, position_reward_config
 from train.scenario_mix import Mixture, base_residual_vec_env, make_mixture_vec_env
 
 
 def make_env(cfg: Config, num_envs: int, seed: int, base: IntegralGains | None = None,
              mixture: Mixture | None = None, features: str = "own", reward: str = "env",
-             gamma: float = 0.99, **switches: bool) -> object:
+             gamma: float = 0.99, privileged: bool = False, **switches: bool) -> object:
     """Feature VecEnv under reward-only VecNormalize (discount ``gamma``): on the controller in
     residual mode (see :func:`feature_vec_env`) or, with an integral ``base`` or a ``mixture``
     (whose copies then replace the ``num_envs`` copies of ``cfg``), other ``features`` or a
     switch on (``baselines.residual.SWITCHES``), on the base run in Python over thrust-mode
     copies: the residual task of ``ResidualPolicy(cfg, base, features, switches)``
     (``train.scenario_mix.base_residual_vec_env``).  ``reward="log"``:
-    ``train.ppo_recipe.log_error_reward`` instead of the env's."""
+    ``train.ppo_recipe.log_error_reward`` instead of the env's; ``privileged``: the team's
+    privileged state appended to every observation (``train.ppo_privileged``)."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     from cotransport_env.envs.sb3 import make_sb3_vec_env
@@ -44,7 +46,8 @@ def make_env(cfg: Config, num_envs: int, seed: int, base: IntegralGains | None =
     task = position_reward_config if shaped else (lambda c: c)
     if base is None and mixture is None and features == "own" and not shaped \
             and not any(switches.values()):
-        venv = feature_vec_env(make_sb3_vec_env(num_envs, cfg, seed=seed), cfg)
+        raw = make_sb3_vec_env(num_envs, cfg, seed=seed)
+        venv = feature_vec_env(raw, cfg)
     else:
         thrust_cfg = task(replace(cfg, env=replace(cfg.env, action_mode="thrust")))
         raw = make_sb3_vec_env(num_envs, thrust_cfg, seed=seed) if mixture is None else \
@@ -54,6 +57,8 @@ def make_env(cfg: Config, num_envs: int, seed: int, base: IntegralGains | None =
         venv = base_residual_vec_env(raw, policy)
         if shaped:
             venv = log_reward_vec_env(venv, cfg.env.tube_radius)
+    if privileged:
+        venv = privileged_vec_env(venv, raw)
     return VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=gamma)
 
 
@@ -61,7 +66,7 @@ def run_env(args: Args, cfg: Config, seed: int, base: IntegralGains | None,
             mixture: Mixture | None) -> object:
     """:func:`make_env` with the run's options."""
     return make_env(cfg, args.num_envs, seed, base, mixture, args.features, args.reward,
-                    args.gamma, **switches(args))
+                    args.gamma, args.privileged_critic, **switches(args))
 
 
 def feature_vec_env(venv: object, cfg: Config) -> object:
@@ -161,8 +166,11 @@ def apply_run_hooks(model: object, args: Args, env: object) -> None:
     """What a zip does not hold, applied to a fresh model and again to a resumed one: the
     actor's biases frozen at zero, the linear part frozen with ``--no-train-linear``
     (:func:`freeze_linear_part`) and the team noise of ``--team-noise``
-    (:func:`share_team_noise`, over ``env.teams``)."""
+    (:func:`share_team_noise`, over ``env.teams``) and the actor's blindness to the privileged
+    inputs (``train.ppo_privileged.mask_privileged_inputs``)."""
     freeze_actor_biases(model.policy)
+    if args.privileged_critic:
+        mask_privileged_inputs(model.policy)
     if optional(args.init) is not None and not args.train_linear:
         freeze_linear_part(model.policy, args.hidden)
     if args.team_noise:

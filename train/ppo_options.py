@@ -48,7 +48,10 @@ class Args:
     team_noise: bool = True  # one gSDE noise draw per team, shared by its robots
     # (train.ppo_model.share_team_noise)
     eval_freq: int = 200_000  # robot-steps between validations
-    eval_episodes: int = 4  # validation episodes (seeds VALIDATION_SEED + k)
+    eval_episodes: int = 4  # validation episodes per cell (seeds VALIDATION_SEED + k): they
+    # choose the leader
+    confirm_episodes: int = 16  # confirmation episodes per cell (seeds CONFIRM_SEED + k, train.
+    # ppo_callbacks): the leader replaces the start only if it beats it on them beyond the noise
     eval_steps: int | None = None  # control steps per validation episode (default max_steps)
     progress_bar: bool = True  # a tqdm bar of the robot-steps
     overwrite: bool = False  # replace the run files of an existing --run-dir
@@ -67,6 +70,8 @@ class Args:
     # back, in a team near saturation (baselines.integral.saturation_gate)
     reward: str = "log"  # log: -log(1 + (|e_p| / 2 mm)^2) per step (ppo_recipe); env: the env's
     critic_warmup: int = 200_000  # robot-steps at the start with the actor frozen
+    privileged_critic: bool = False  # the critic also reads the team's true state, disturbance
+    # and layout (train.ppo_privileged); the actor reads the robot's own features only
 
 
 BASES = ("controller", "integral_tuned", "integral_stress")
@@ -80,14 +85,15 @@ REWARDS = ("log", "env")
 """The rewards ``--reward`` accepts (``train.ppo_recipe``)."""
 NONE = "none"
 """``--mixture none`` and ``--init none``: no mixture (``--config`` alone), a zero start."""
-LEGACY = {"saturation_gated": False, "train_linear": True, "team_noise": False}
+LEGACY = {"saturation_gated": False, "train_linear": True, "team_noise": False,
+          "privileged_critic": False}
 """What a run whose ``args.json`` predates an option ran with (no saturation gate, every
 weight trained)."""
 RESUME_FLAGS = frozenset({"resume", "total_timesteps", "progress_bar"})
 """The options ``--resume`` takes; any other must be left out or equal the run's own."""
 _MIN_INT = {"total_timesteps": 1, "seed": 0, "num_envs": 1, "n_steps": 1, "batch_size": 1,
             "n_epochs": 1, "hidden": 1, "actor_layers": 0, "sde_sample_freq": -1,
-            "eval_freq": 1, "eval_episodes": 1, "critic_warmup": 0}
+            "eval_freq": 1, "eval_episodes": 1, "confirm_episodes": 2, "critic_warmup": 0}
 """Smallest value of each integer option (``seed >= 0`` keeps the training seeds above the
 validation seeds, see ``train.common``; ``sde_sample_freq = -1`` means once per rollout)."""
 _PARSER = dict(types={"run_dir": str, "resume": str, "eval_steps": int, "mixture": str},
@@ -137,6 +143,9 @@ def check_args(args: Args, source: str = "") -> None:
                   f"{NONE})")
     if optional(args.init) is not None and args.actor_layers < 1:
         raise bad("actor_layers", f"an integer >= 1 with --init (or --init {NONE})")
+    if args.privileged_critic and args.actor_layers < 1:
+        raise bad("privileged_critic", "False with --actor-layers 0 (a linear actor's gSDE noise "
+                  "would read the privileged inputs)")
     if args.resume and args.overwrite:
         raise UsageError("--overwrite cannot be combined with --resume (which continues a run)")
     parse_overrides(args.override)

@@ -26,10 +26,10 @@ makes the steady state worth a tenth of the transient.  A termination costs
 
 Validation (:func:`relative_validation`): ARS's score ``-(log(rms / rms_base) + log(ss /
 ss_base)) / 2`` per episode against the base alone on the same seeds, loss-averse, averaged
-over the mixture's validation cells, so that ``best.zip`` is chosen by the metric of the
-verdict and not by the error in metres (which the large errors of wind cells dominate).  A
-later checkpoint replaces the start as ``best.zip`` only if it also beats the start on the same
-episodes beyond their noise (:func:`beats_start`).
+over the mixture's validation cells, so that the candidate is chosen by the metric of the
+verdict and not by the error in metres (which the large errors of wind cells dominate).  It
+replaces the start as ``best.zip`` only if it also beats the start beyond the noise on fresh
+episodes (:func:`beats_start`, ``train.ppo_callbacks.settle_result``).
 """
 
 from __future__ import annotations
@@ -110,12 +110,17 @@ def passthrough_layers(linear: np.ndarray, hidden: int, layers: int,
 def init_from_linear(policy: object, linear: np.ndarray, hidden: int, layers: int,
                      seed: int) -> None:
     """Set the actor of an SB3 ``ActorCriticPolicy`` (ReLU, ``layers`` hidden layers of
-    ``hidden + 108`` units) to :func:`passthrough_layers` of ``linear``."""
+    ``hidden + 108`` units) to :func:`passthrough_layers` of ``linear``; inputs after the 54
+    features (``--privileged-critic``'s) get weight zero."""
     import torch
 
     actor = passthrough_layers(linear, hidden, layers, np.random.default_rng(seed))
     linears = [m for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)]
     linears.append(policy.action_net)
+    extra = linears[0].weight.shape[1] - FEATURE_DIM  # inputs beyond the features: weight 0
+    if extra > 0:
+        first = np.pad(actor.weights[0], ((0, 0), (0, extra)))
+        actor = NumpyActor((first,) + actor.weights[1:], actor.biases, actor.activation)
     if [tuple(m.weight.shape) for m in linears] != [w.shape for w in actor.weights]:
         raise ValueError(f"actor layers {[tuple(m.weight.shape) for m in linears]}; expected "
                          f"{[w.shape for w in actor.weights]}")
@@ -136,14 +141,14 @@ def relative_validation(whole: np.ndarray, steady: np.ndarray, whole_base: np.nd
                                         loss_aversion)))
 
 
-def beats_start(runs: list[dict], start: list[dict], confidence: float = 0.95) -> bool:
-    """Whether a candidate is better than the run's starting policy on the same validation
-    episodes, beyond their noise: per episode (every cell's, pooled) ARS's score of the
-    candidate's whole-episode and last-half RMS against the start's
-    (``train.ars_run.relative_score``, no loss aversion), and the lower end of its
-    ``confidence`` t interval above zero.  ``runs``, ``start``: per cell, the
-    ``Episodes.metrics()`` (or their ``rms_pos`` and ``ss_rms_pos`` lists).  Without it a
-    run's ``best.zip`` is whichever update the validation noise favoured most."""
+def paired_gain(runs: list[dict], start: list[dict], confidence: float = 0.95,
+                ) -> tuple[float, float, float, int]:
+    """How much a candidate beats the run's starting policy on the same validation episodes:
+    per episode (every cell's, pooled) ARS's score of the candidate's whole-episode and
+    last-half RMS against the start's (``train.ars_run.relative_score``, no loss aversion:
+    ``log`` of the RMS ratio, so 0.03 is about 3 % lower RMS), as ``(mean, lo, hi, n)`` with
+    the ``confidence`` Student-t interval over the ``n`` episodes.  ``runs``, ``start``: per
+    cell, the ``Episodes.metrics()`` (or their ``rms_pos`` and ``ss_rms_pos`` lists)."""
     from cotransport_env.metrics import t_interval
     from train.ars_run import relative_score
 
@@ -152,7 +157,17 @@ def beats_start(runs: list[dict], start: list[dict], confidence: float = 0.95) -
                                        np.asarray(s["rms_pos"], float),
                                        np.asarray(s["ss_rms_pos"], float))
                         for m, s in zip(runs, start, strict=True)])
-    return len(r) > 1 and t_interval(r, confidence)[1] > 0.0
+    mean, lo, hi = t_interval(r, confidence)
+    return mean, lo, hi, len(r)
+
+
+def beats_start(runs: list[dict], start: list[dict], confidence: float = 0.95) -> bool:
+    """Whether a candidate is better than the run's start beyond the episodes' noise: the
+    lower end of :func:`paired_gain`'s interval above zero (at least two episodes).  On the
+    episodes that chose the candidate this is biased in its favour (the best of many noisy
+    scores); ``train.ppo_callbacks.settle_result`` asks it on fresh episodes."""
+    _, lo, _, n = paired_gain(runs, start, confidence)
+    return n > 1 and lo > 0.0
 
 
 if __name__ == "__main__":

@@ -22,11 +22,24 @@ linear part fixed and trains the correction alone.  ``gamma = 0.999`` (a 10 s
 horizon at 100 Hz, the integral base's slow mode) with GAE; the reward is
 ``-log(1 + (|e_p| / 2 mm)^2)`` per step (``--reward log``), which weighs a relative gain in
 the steady state as much as one in the transient; exploration is gSDE with one noise draw per
-team, shared by its robots (``--team-noise``); ``best.zip`` is chosen by ARS's relative score
-against the base on the validation cells, and replaces the start only where it beats the start
-on the same episodes beyond their noise (``ppo_recipe.beats_start``).  The outcome of the
-default run, and what else was tried: ``models/README.md`` (``residual_ppo.zip``: no update
-beat the start).
+team, shared by its robots (``--team-noise``).  The default run's outcome, and what else was
+tried: ``models/README.md`` (``residual_ppo.zip``).
+
+## The result (``train.ppo_callbacks``)
+Two stages.  The validation episodes (``--eval-episodes`` per cell, seeds 900 000 + k) choose
+the *leader*: the checkpoint with the best score (ARS's relative score against the base with
+``--reward log``; else the RMS).  At the end of the run the leader flies the confirmation
+episodes (``--confirm-episodes`` per cell, seeds 950 000 + k, which chose nothing), paired with
+the start on the same episodes; ``best.zip`` is the leader if the lower end of the paired 95 %
+t interval of ARS's per-episode score (``ppo_recipe.paired_gain``) is above zero, else the
+start.  The run's last line says which, and by how much:
+
+    result: runs/x/best.zip is the update at 1001040 robot-steps: it beats its start (the zero
+    residual) by +0.0312 [+0.0118, +0.0506] (ARS's relative score: ...)
+
+``--privileged-critic``: an asymmetric actor-critic (``train.ppo_privileged``): the critic also
+reads the team's true error, disturbance and layout; the actor, exported and flown, reads the
+robot's own features only.
 
 Other recipes: ``--init none`` starts the actor at zero (tanh layers, by default linear:
 ``--actor-layers``), as the earlier recipes did; ``--base controller`` adds the residual to the
@@ -52,8 +65,9 @@ Run folder (``--run-dir``, default ``runs/<config>_s<seed>_<YYYYmmdd-HHMMSS>``):
 ``args.json``, ``config.yaml`` (the full resolved config), ``tb/`` (TensorBoard: the validation
 scalars of ``train.scalars``, and SB3's own in ``tb/ppo_<k>``), ``curve.csv``
 (validation RMS position error vs timesteps, controller alone alongside), ``last.zip``,
-``best.zip`` (with ``best.npz``, its policy file), ``vecnormalize.npz`` and ``state.json``; all
-checkpoints written atomically.
+``start.zip``, ``leader.zip`` and ``best.zip`` (each with its ``.npz`` policy file; ``best``
+is the start until the run's end settles it), ``vecnormalize.npz`` and ``state.json`` (its
+``result``: the choice and its interval); all checkpoints written atomically.
 ``--resume RUN_DIR`` continues a run (model, reward-normalisation stats, timestep counter) and
 refuses options that disagree with its ``args.json`` (only ``--total-timesteps`` and
 ``--progress-bar`` may change); an existing ``--run-dir`` is refused unless ``--overwrite``.

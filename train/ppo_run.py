@@ -28,7 +28,14 @@ from baselines.residual import base_from_record, base_record
 from cotransport_env.config import Config, ConfigError, load_config, to_dict
 from cotransport_env.files import atomic_write, save_figure
 from train.common import UsageError, parse_overrides, rounding_note, train_seed
-from train.ppo_callbacks import stop_callback, validation_callback, warmup_callback
+from train.ppo_callbacks import (
+    RESULT_FILES,
+    Flights,
+    settle_result,
+    stop_callback,
+    validation_callback,
+    warmup_callback,
+)
 from train.ppo_model import apply_run_hooks, build_model, minibatch_warning_off, run_env
 from train.ppo_options import (
     LEGACY,
@@ -81,6 +88,8 @@ def start_run(args: Args) -> tuple[Config, Path, object, dict, IntegralGains | N
     run_dir = Path(args.run_dir or f"runs/{Path(args.config).stem}_s{args.seed}_{stamp}")
     lock_run_dir(run_dir)
     clear_run_dir(run_dir, args.overwrite)
+    for name in RESULT_FILES:  # not run_folder's files: another run's would pass for this one's
+        (run_dir / name).unlink(missing_ok=True)
     run_dir.mkdir(parents=True, exist_ok=True)
     saved = json.dumps(asdict(args) | {"run_dir": str(run_dir), "overwrite": False}, indent=1)
     atomic_write(run_dir / "args.json", lambda f: f.write(saved.encode()))
@@ -167,14 +176,32 @@ def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object,
     restore_normaliser(run_dir / "vecnormalize.npz", env)
     try:
         with minibatch_warning_off():
-            model = load_ppo(ModelBytes.read(last), env=env, device="cpu",
-                             tensorboard_log=str(run_dir / "tb"))
+            model = resumed_privileged(saved, env, run_dir, base, last, state) \
+                if saved.privileged_critic else \
+                load_ppo(ModelBytes.read(last), env=env, device="cpu",
+                         tensorboard_log=str(run_dir / "tb"))
     except ModelFileError as err:
         raise UsageError(f"{last} is unreadable (the last checkpoint: {err}){hint}") from None
-    apply_run_hooks(model, saved, env)
+    if not saved.privileged_critic:
+        apply_run_hooks(model, saved, env)
     repair_curve(run_dir / "curve.csv", model.num_timesteps, state.get("curve_row"))
     keep = {k: getattr(args, k) for k in ("total_timesteps", "progress_bar") if k in given}
     return replace(saved, **keep), cfg, run_dir, model, state, base, mixture
+
+
+def resumed_privileged(args: Args, env: object, run_dir: Path, base: IntegralGains | None,
+                       last: Path, state: dict) -> object:
+    """A ``--privileged-critic`` run's model from its ``last.zip``: a fresh model of the run's
+    options with the zip's weights and optimiser state (``set_parameters``, which reads the
+    tensors only: ``baselines.model_file.load_ppo`` takes 54-feature models alone) and the
+    counter of ``state.json``."""
+    model = build_model(args, env, run_dir, base)
+    try:
+        model.set_parameters(str(last), exact_match=True, device="cpu")
+    except Exception as err:  # torch, zip and SB3 errors alike: not usable
+        raise ModelFileError(f"{type(err).__name__}: {err}") from None
+    model.num_timesteps = int(state["num_timesteps"])
+    return model
 
 
 def _saved_args(run_dir: Path) -> Args:
@@ -283,6 +310,10 @@ def train(args: Args, given: set[str]) -> Path:
     print(f"run folder: {run_dir} ({model.num_timesteps} robot-steps, {state['wall_s']:.0f} s)")
     if status is not None:
         raise SystemExit(status)
+    if "start_step" in state:
+        line = settle_result(run_dir, state, Flights(args, cfg, base, cells), optional(args.init))
+        save_checkpoint(run_dir, model, state)
+        print(line, flush=True)
     if (run_dir / "curve.csv").exists():
         plot_curve(run_dir / "curve.csv", run_dir / "curve.png")
     return run_dir
