@@ -32,8 +32,8 @@ from train.run_folder import StopRequest, append_row, save_checkpoint
 from train.scalars import ScalarLog, validation_scalars, validation_score
 
 CONFIRM_SEED = VALIDATION_SEED + 50_000
-"""First seed of the confirmation episodes (``CONFIRM_SEED + k``, ``--confirm-episodes`` per
-cell): inside the validation range of ``train.common`` and apart from the selection's
+"""First seed of the confirmation episodes (``CONFIRM_SEED + k``, ``--confirm-episodes`` spread
+over the cells): inside the validation range of ``train.common`` and apart from the selection's
 ``VALIDATION_SEED + k``, so that the candidate is confirmed on episodes that did not choose
 it."""
 RESULT_FILES = ("start.zip", "start.npz", "leader.zip", "leader.npz")
@@ -43,7 +43,8 @@ RESULT_FILES = ("start.zip", "start.npz", "leader.zip", "leader.npz")
 class Flights:
     """The validation flights of a run: its policy on the validation cells (``cfg`` and the
     mixture's ``cells``), seeded ``VALIDATION_SEED + k`` for the selection and
-    ``CONFIRM_SEED + k`` for the confirmation, on the run's base, features and switches."""
+    ``CONFIRM_SEED + k`` for the confirmation (``--confirm-episodes`` spread over the cells), on
+    the run's base, features and switches."""
 
     def __init__(self, args: Args, cfg: Config, base: IntegralGains | None = None,
                  cells: tuple = ()) -> None:
@@ -51,7 +52,8 @@ class Flights:
         self.steps = args.eval_steps
         self.options = {"base": base, "features": args.features} | switches(args)
         self.selection = [VALIDATION_SEED + k for k in range(args.eval_episodes)]
-        self.confirmation = [CONFIRM_SEED + k for k in range(args.confirm_episodes)]
+        per_cell = -(-args.confirm_episodes // len(self.cfgs))
+        self.confirmation = [CONFIRM_SEED + k for k in range(per_cell)]
 
     def fly(self, actor: Callable[[np.ndarray], np.ndarray], seeds: list[int],
             ) -> list[Episodes]:
@@ -177,9 +179,10 @@ def settle_result(run_dir: Path, state: dict, flights: Flights, init: str | None
                        "episodes": n, "confidence": confidence}
     confirm = f"{len(flights.confirmation)} fresh validation episodes per cell x " \
         f"{len(flights.cfgs)} cell{'s' * (len(flights.cfgs) > 1)} (seeds {CONFIRM_SEED} + k)"
-    gain = f"{mean:+.4f} [{lo:+.4f}, {hi:+.4f}] (ARS's relative score: log of the RMS " \
-        f"ratio, {100 * (1 - np.exp(-mean)):+.1f} % RMS; paired {100 * confidence:g} % t " \
-        f"interval over {confirm})"
+    lower = 100 * (1 - np.exp(-mean))
+    gain = f"{mean:+.4f} [{lo:+.4f}, {hi:+.4f}] (ARS's relative score: minus the log of the " \
+        f"RMS ratio, here {abs(lower):.1f} % {'lower' if lower >= 0 else 'higher'} RMS; paired " \
+        f"{100 * confidence:g} % t interval over {confirm})"
     if proven:
         return f"result: {best} is the update at {state['leader_step']} robot-steps: it " \
             f"beats {start} by {gain}"

@@ -29,7 +29,7 @@ tried: ``models/README.md`` (``residual_ppo.zip``).
 Two stages.  The validation episodes (``--eval-episodes`` per cell, seeds 900 000 + k) choose
 the *leader*: the checkpoint with the best score (ARS's relative score against the base with
 ``--reward log``; else the RMS).  At the end of the run the leader flies the confirmation
-episodes (``--confirm-episodes`` per cell, seeds 950 000 + k, which chose nothing), paired with
+episodes (``--confirm-episodes`` in all, spread over the cells, seeds 950 000 + k, which chose nothing), paired with
 the start on the same episodes; ``best.zip`` is the leader if the lower end of the paired 95 %
 t interval of ARS's per-episode score (``ppo_recipe.paired_gain``) is above zero, else the
 start.  The run's last line says which, and by how much:
