@@ -29,13 +29,16 @@ tried: ``models/README.md`` (``residual_ppo.zip``).
 Two stages.  The validation episodes (``--eval-episodes`` per cell, seeds 900 000 + k) choose
 the *leader*: the checkpoint with the best score (ARS's relative score against the base with
 ``--reward log``; else the RMS).  At the end of the run the leader flies the confirmation
-episodes (``--confirm-episodes`` in all, spread over the cells, seeds 950 000 + k, which chose nothing), paired with
-the start on the same episodes; ``best.zip`` is the leader if the lower end of the paired 95 %
-t interval of ARS's per-episode score (``ppo_recipe.paired_gain``) is above zero, else the
-start.  The run's last line says which, and by how much:
+episodes (``--confirm-episodes`` in all, spread over the cells, seeds 950 000 + k, which
+chose nothing), paired with the start on the same episodes; ``best.zip`` is the leader if the
+lower end of the paired 95 % t interval of ARS's per-episode score
+(``ppo_recipe.paired_gain``) is above zero, else the start.  The run's last line says which,
+and by how much (here ``--init none --base controller --mixture none``, 1 M robot-steps):
 
-    result: runs/x/best.zip is the update at 1001040 robot-steps: it beats its start (the zero
-    residual) by +0.0312 [+0.0118, +0.0506] (ARS's relative score: ...)
+    result: runs/x/best.zip is the update at 813184 robot-steps: it beats its start (the zero
+    residual) by +0.0822 [+0.0439, +0.1205] (ARS's relative score: minus the log of the RMS
+    ratio, here 7.9 % lower RMS; paired 95 % t interval over 16 fresh validation episodes per
+    cell x 1 cell (seeds 950000 + k))
 
 ``--privileged-critic``: an asymmetric actor-critic (``train.ppo_privileged``): the critic also
 reads the team's true error, disturbance and layout; the actor, exported and flown, reads the
