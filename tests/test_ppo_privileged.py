@@ -32,10 +32,9 @@ def test_privileged_state_by_hand():
                                rtol=1e-9)
     np.testing.assert_allclose(p[:, 3:6], 0.0, atol=1e-12)
     mg = cfg.payload.mass * cfg.payload.gravity
-    np.testing.assert_allclose(np.linalg.norm(p[:, 19:21], axis=1), mg * 0.03, rtol=1e-9)
-    np.testing.assert_allclose(p[:, 21], 0.0, atol=1e-9)  # thrust along z: no yaw torque
-    np.testing.assert_allclose(p[:, 15], 0.0, atol=1e-9)  # hover thrusts: m g in total
-    np.testing.assert_allclose(p[:, 22:], [[0.0, 8, 0.0]] * 2, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(p[:, 15:17], axis=1), mg * 0.03, rtol=1e-9)
+    np.testing.assert_allclose(p[:, 17], 0.0, atol=1e-9)  # thrust along z: no yaw torque
+    np.testing.assert_allclose(p[:, 18:], [[0.0, 8, 0.0]] * 2, atol=1e-12)
     rows = ppo_privileged.privileged_state(venv)
     assert rows.shape == (16, P) and rows.dtype == np.float32
     np.testing.assert_allclose(rows[8], p[1] / ppo_privileged._SCALE, rtol=1e-6)

@@ -72,7 +72,8 @@ class Args:
     reward: str = "log"  # log: -log(1 + (|e_p| / 2 mm)^2) per step (ppo_recipe); env: the env's
     critic_warmup: int = 200_000  # robot-steps at the start with the actor frozen
     privileged_critic: bool = False  # the critic also reads the team's true state, disturbance
-    # and layout (train.ppo_privileged); the actor reads the robot's own features only
+    # and layout (train.ppo_privileged); the actor reads the robot's own features only; so far
+    # measured worse than without (models/README.md)
 
 
 BASES = ("controller", "integral_tuned", "integral_stress")

@@ -17,12 +17,19 @@ removes from the advantages what a robot's own stream cannot explain (Pinto et a
 | 6-8 | true body rate, body | rad/s (/ 0.5) |
 | 9-11 | true rotation's third column (the body z axis) minus (0, 0, 1) | 1 (/ 0.05) |
 | 12-14 | wind plus the current gust, inertial | N (/ 0.5) |
-| 15 | the team's thrust now over m g, minus 1 | 1 |
-| 16-18 | the team's torque now, body, about the true CoM | N m (/ 0.2) |
-| 19-21 | torque of equal hover thrusts about the true CoM (layout, CoM offset) | N m (/ 0.2) |
-| 22 | true mass over nominal, minus 1 | 1 (/ 0.1) |
-| 23 | team size N | 1 (/ 10) |
-| 24 | time since reset over the episode | 1 |
+| 15-17 | torque of equal hover thrusts about the true CoM (layout, CoM offset) | N m (/ 0.2) |
+| 18 | true mass over nominal, minus 1 | 1 (/ 0.1) |
+| 19 | team size N | 1 (/ 10) |
+| 20 | time since reset over the episode | 1 |
+
+Not the team's wrench or rotor thrusts: they show the exploration noise that gSDE holds for 50
+steps, and a value that sees the current action's noise is no baseline.
+
+**Measured so far, worse than the plain critic** (``models/README.md``, issue 29): from scratch
+on the controller both versions (with the wrench, and without it, as here) made the policy
+worse at every validation where the plain critic's run improved; on the shipped policy it
+drifted below its start as the plain critic does.  Why is not known.  Kept as an option for
+that reason: the lever the issue names, tested, with its measurement.
 
 A finished episode's terminal observation (the critic's bootstrap at a time limit) carries the
 privileged vector of the step before its end: the simulator has already reset that copy.
@@ -34,8 +41,8 @@ import numpy as np
 
 from baselines.model_file import FEATURE_DIM, NumpyActor
 
-PRIVILEGED_DIM = 25
-_SCALE = np.array([0.05] * 3 + [0.2] * 3 + [0.5] * 3 + [0.05] * 3 + [0.5] * 3 + [1.0] + [0.2] * 3
+PRIVILEGED_DIM = 21
+_SCALE = np.array([0.05] * 3 + [0.2] * 3 + [0.5] * 3 + [0.05] * 3 + [0.5] * 3
                   + [0.2] * 3 + [0.1, 10.0, 1.0])
 
 
@@ -47,15 +54,13 @@ def team_privileged(venv: object) -> np.ndarray:
     g = sim.params.gravity
     mg = sim.nominal_mass * g
     mixing = sim.data.mixing  # (M, N, 4, 4): rotor thrusts -> body wrench about the true CoM
-    wrench = np.einsum("mnij,mnj->mi", mixing, sim.data.motor)
-    wrench[:, 0] = wrench[:, 0] / mg - 1
     hover = np.full(mixing.shape[:3], mg / (4 * sim.num_robots))
     imbalance = np.einsum("mnij,mnj->mi", mixing, hover)[:, 1:]
     z_axis = state.rotation[:, :, 2] - np.array([0.0, 0.0, 1.0])
     M = sim.num_envs
     return np.concatenate([
         state.position - ref.position, state.velocity - ref.velocity, state.omega, z_axis,
-        sim.params.wind + sim.data.gust, wrench, imbalance,
+        sim.params.wind + sim.data.gust, imbalance,
         (sim.data.mass / sim.nominal_mass - 1)[:, None], np.full((M, 1), sim.num_robots),
         (sim.data.steps / cfg.sim.max_steps)[:, None]], axis=1)
 

@@ -42,7 +42,8 @@ and by how much (here ``--init none --base controller --mixture none``, 1 M robo
 
 ``--privileged-critic``: an asymmetric actor-critic (``train.ppo_privileged``): the critic also
 reads the team's true error, disturbance and layout; the actor, exported and flown, reads the
-robot's own features only.
+robot's own features only.  So far it trains worse than the plain critic (``models/README.md``);
+its run folder's zips take 75 inputs (resume reads them), its ``.npz`` files the 54 features.
 
 Other recipes: ``--init none`` starts the actor at zero (tanh layers, by default linear:
 ``--actor-layers``), as the earlier recipes did; ``--base controller`` adds the residual to the
