@@ -23,8 +23,9 @@ writes the same TensorBoard scalars under ``<run-dir>/tb`` (``scalars``).
 
 Library modules (running one says so and exits 1): ``common`` (option parsing, seeds), ``suite``
 (the suite files), ``scoring`` (flying and scoring them), ``flights`` (its worker processes),
-``ppo_model`` (what ``ppo_residual`` trains), ``ppo_callbacks`` (its validation and stops),
-``report``, ``scalars``, ``run_folder``, ``scenario_mix``, ``state_checks``, ``marl_common``;
+``ppo_model`` (what ``ppo_residual`` trains), ``ppo_callbacks`` (its validation, the choice
+of its result and stops), ``ppo_privileged`` (its asymmetric critic), ``report``,
+``scalars``, ``run_folder``, ``scenario_mix``, ``state_checks``, ``marl_common``;
 each command's options (standard library only: ``eval_options``, ``ppo_options``,
 ``ars_options``, ``marl_options``, ``rllib_options``, ``outside_options``) and the work behind
 it, imported once the options are checked
