@@ -26,10 +26,10 @@ Not the team's wrench or rotor thrusts: they show the exploration noise that gSD
 steps, and a value that sees the current action's noise is no baseline.
 
 **Measured so far, worse than the plain critic** (``models/README.md``, issue 29): from scratch
-on the controller both versions (with the wrench, and without it, as here) made the policy
-worse at every validation where the plain critic's run improved; on the shipped policy it
-drifted below its start as the plain critic does.  Why is not known.  Kept as an option for
-that reason: the lever the issue names, tested, with its measurement.
+on the controller (seeds 0 and 1) every version (with the wrench, without it as here, with
+only the per-episode entries) made the policy worse where the plain critic's runs improved;
+on the shipped policy it drifted below its start as the plain critic does.  Why is not known.
+Kept as an option for that reason: the lever the issue names, tested, with its measurement.
 
 A finished episode's terminal observation (the critic's bootstrap at a time limit) carries the
 privileged vector of the step before its end: the simulator has already reset that copy.
