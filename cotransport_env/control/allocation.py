@@ -148,8 +148,10 @@ def unit_directions(c: np.ndarray, s: np.ndarray) -> np.ndarray:
 def _segment_rows(w, d, alpha, minv, f_max, f_base, n, bounds):
     for i in range(w.shape[0]):
         ca, sa = math.cos(alpha[i]), math.sin(alpha[i])
-        bounds[i, 0], bounds[i, 1], bounds[i, 2], bounds[i, 3] = segment_row(
-            w[i, 0], w[i, 1], w[i, 2], w[i, 3], d[i], ca, sa, minv, f_max, f_base[i], n[i])
+        bounds[i, 0], bounds[i, 1], bounds[i, 2], bounds[i, 3], fb, nv = segment_row(
+            w[i, 0], w[i, 1], w[i, 2], w[i, 3], d[i], ca, sa, minv, f_max)
+        for k in range(4):
+            f_base[i, k], n[i, k] = fb[k], nv[k]
 
 
 @kernel

@@ -33,49 +33,54 @@ INFO = ("p_min", "p_max", "p_star", "tau_cy_adjusted", "y_torque")
 
 
 @kernel(inline=True)
-def segment_row(wz, tx, ty, tz, d, ca, sa, minv, f_max, fb, nv):
-    """Closed-form feasible segment of (14) for one share; returns ``(y_lo, y_hi, tau_cx,
-    tau_cy)`` (N m; empty when ``y_lo > y_hi``).
+def _bound(lo, hi, fb, nv, f_max):
+    """The segment ``[lo, hi]`` of y cut by one rotor's ``0 <= fb + y nv <= f_max``."""
+    if nv > 0:
+        q = 1.0 / nv
+        return max(lo, -fb * q), min(hi, (f_max - fb) * q)
+    if nv < 0:
+        q = 1.0 / nv
+        return max(lo, (f_max - fb) * q), min(hi, -fb * q)
+    if not (0.0 <= fb <= f_max):
+        return np.inf, -np.inf
+    return lo, hi
 
-    ``fb`` and ``nv`` (4,) receive ``f_base`` and ``n`` with ``f(y) = f_base + y n`` solving
-    ``W_c f = (f_cz, tau_cx, y, tau_cz)``; ``(ca, sa)`` is ``(cos, sin)`` of the attachment
-    angle, ``minv`` (4, 4) the inverse of eq. (1).
+
+@kernel(inline=True)
+def segment_row(wz, tx, ty, tz, d, ca, sa, minv, f_max):
+    """Closed-form feasible segment of (14) for one share; returns ``(y_lo, y_hi, tau_cx,
+    tau_cy, f_base, n)`` (N m; empty when ``y_lo > y_hi``), with ``f_base`` and ``n``
+    4-tuples such that ``f(y) = f_base + y n`` solves ``W_c f = (f_cz, tau_cx, y, tau_cz)``;
+    ``(ca, sa)`` is ``(cos, sin)`` of the attachment angle, ``minv`` (4, 4) the inverse of
+    eq. (1).  Pure (scalars in, a tuple out; its cases are selects): a loop over robots that
+    calls it runs in the CPU's vector registers.
     """
     tcx = ca * tx + sa * ty  # eq. (11)
     tcy = -sa * tx + ca * ty
     # Rc^T (f_cz, tau_cx, y, tau_cz) = q0 + y e_y in the object frame; T^{-1} adds +d(s, -c) F.
     q1, q2 = ca * tcx + d * sa * wz, sa * tcx - d * ca * wz
+    fb = (minv[0, 0] * wz + minv[0, 1] * q1 + minv[0, 2] * q2 + minv[0, 3] * tz,
+          minv[1, 0] * wz + minv[1, 1] * q1 + minv[1, 2] * q2 + minv[1, 3] * tz,
+          minv[2, 0] * wz + minv[2, 1] * q1 + minv[2, 2] * q2 + minv[2, 3] * tz,
+          minv[3, 0] * wz + minv[3, 1] * q1 + minv[3, 2] * q2 + minv[3, 3] * tz)
+    nv = (-minv[0, 1] * sa + minv[0, 2] * ca, -minv[1, 1] * sa + minv[1, 2] * ca,
+          -minv[2, 1] * sa + minv[2, 2] * ca, -minv[3, 1] * sa + minv[3, 2] * ca)
     lo, hi = -np.inf, np.inf
     for k in range(4):
-        fb[k] = minv[k, 0] * wz + minv[k, 1] * q1 + minv[k, 2] * q2 + minv[k, 3] * tz
-        nv[k] = -minv[k, 1] * sa + minv[k, 2] * ca
-    for k in range(4):
-        if nv[k] > 0:
-            q = 1.0 / nv[k]
-            lo = max(lo, -fb[k] * q)
-            hi = min(hi, (f_max - fb[k]) * q)
-        elif nv[k] < 0:
-            q = 1.0 / nv[k]
-            lo = max(lo, (f_max - fb[k]) * q)
-            hi = min(hi, -fb[k] * q)
-        elif not (0.0 <= fb[k] <= f_max):
-            lo, hi = np.inf, -np.inf
-    return lo, hi, tcx, tcy
+        lo, hi = _bound(lo, hi, fb[k], nv[k], f_max)
+    return lo, hi, tcx, tcy, fb, nv
 
 
 @kernel(inline=True)
-def allocate_row(wz, tx, ty, tz, d, ca, sa, minv, f_max, f, info, i, fb, nv):
+def allocate_row(wz, tx, ty, tz, d, ca, sa, minv, f_max):
     """The analytic method for one share ``(wz, tx, ty, tz)`` (N, N m); returns
-    ``(feasible, tau_cx, tau_cy)``: whether (14) is feasible, and the control-frame torques of
-    eq. (11).  When feasible, the thrusts of (24) go to ``f[i]`` (of an (M, 4) array) and
-    ``info[i]`` (of an (M, 5) array) receives ``INFO``: ``p_min, p_max, p_star, tau_cy', y``
-    (eqs. 17, 18, 23, 25, the y torque of the solution).  ``fb``, ``nv`` (4,) are scratch.
-
-    Outputs are rows of whole arrays, written by index (see ``cotransport_env.jit``).
+    ``(feasible, f, info, tau_cx, tau_cy)``: whether (14) is feasible, the thrusts of (24)
+    (a 4-tuple, N; meaningless where infeasible), ``INFO`` but the y torque (``p_min, p_max,
+    p_star, tau_cy'``, eqs. 17, 18, 23, 25, and the y torque of the segment, a 5-tuple) and
+    the control-frame torques of eq. (11).  Pure, as :func:`segment_row`.
     """
-    lo, hi, tcx, tcy = segment_row(wz, tx, ty, tz, d, ca, sa, minv, f_max, fb, nv)
-    if not lo <= hi + FEASIBILITY_TOL:
-        return False, tcx, tcy
+    lo, hi, tcx, tcy, fb, nv = segment_row(wz, tx, ty, tz, d, ca, sa, minv, f_max)
+    feasible = lo <= hi + FEASIBILITY_TOL
     bias = d * wz
     p_min = min(lo, hi) - bias
     p_max = hi - bias
@@ -83,10 +88,9 @@ def allocate_row(wz, tx, ty, tz, d, ca, sa, minv, f_max, f, info, i, fb, nv):
     tau_adj = adjusted_torque(tcy, bias, p_star)  # eq. (25)
     y = min(max(tau_adj, bias - p_star), bias + p_star)  # eq. (24): band, then segment
     y = min(max(y, lo), hi)
-    for k in range(4):
-        f[i, k] = min(max(fb[k] + y * nv[k], 0.0), f_max)
-    info[i, 0], info[i, 1], info[i, 2], info[i, 3], info[i, 4] = p_min, p_max, p_star, tau_adj, y
-    return True, tcx, tcy
+    f = (min(max(fb[0] + y * nv[0], 0.0), f_max), min(max(fb[1] + y * nv[1], 0.0), f_max),
+         min(max(fb[2] + y * nv[2], 0.0), f_max), min(max(fb[3] + y * nv[3], 0.0), f_max))
+    return feasible, f, (p_min, p_max, p_star, tau_adj, y), tcx, tcy
 
 
 @kernel(inline=True)
@@ -104,19 +108,46 @@ def hover_share_row(w0, f_max, f, info, i, w_c):
 
 
 @kernel(inline=True)
+def regular_direction(c, s):
+    """``(c, s) / |(c, s)|`` and whether that is the unit direction of ``atan2(s, c)`` (the
+    norm positive and finite): ``(ca, sa, regular)``; pure, for loops over lanes."""
+    h = math.sqrt(c * c + s * s)
+    return c / h, s / h, 0.0 < h < np.inf
+
+
+@kernel(inline=True)
 def unit_direction(c, s):
     """``(cos a, sin a)`` of ``a = atan2(s, c)``: ``(c, s) / |(c, s)|``, without the three
     transcendental calls (a seventh of the controller's time per robot), and through
     ``atan2`` where the norm is 0, infinite or NaN (so ``(0, 0)`` gives angle 0, as before)."""
-    h = math.sqrt(c * c + s * s)
-    if 0.0 < h < np.inf:
-        return c / h, s / h
+    ca, sa, regular = regular_direction(c, s)
+    if regular:
+        return ca, sa
     a = math.atan2(s, c)
     return math.cos(a), math.sin(a)
 
 
 @kernel(inline=True)
-def allocate_share_row(w0, w1, w2, w3, d, ca, sa, minv, mix, r, f_max, f, info, i, w_c, fb, nv):
+def y_torque(d, ca, sa, mix, f0, f1, f2, f3):
+    """The control-frame y torque (N m) of thrusts ``f`` (N): row 3 of ``W_c`` (eq. 13)."""
+    y = 0.0
+    y += control_mixing_entry(d, ca, sa, mix, 2, 0) * f0
+    y += control_mixing_entry(d, ca, sa, mix, 2, 1) * f1
+    y += control_mixing_entry(d, ca, sa, mix, 2, 2) * f2
+    y += control_mixing_entry(d, ca, sa, mix, 2, 3) * f3
+    return y
+
+
+@kernel(inline=True)
+def share_is_finite(w0, w1, w2, w3, d, ca, sa):
+    """Whether a robot's share and attachment are all finite (else its hover share)."""
+    return (math.isfinite(d) and math.isfinite(ca) and math.isfinite(sa)
+            and math.isfinite(w0) and math.isfinite(w1) and math.isfinite(w2)
+            and math.isfinite(w3))
+
+
+@kernel(inline=True)
+def allocate_share_row(w0, w1, w2, w3, d, ca, sa, minv, mix, r, f_max, f, info, i, w_c):
     """The whole allocation of one robot: the analytic method, the fallback where (14) is
     infeasible, and the hover share for non-finite input (module docstring).
 
@@ -128,7 +159,6 @@ def allocate_share_row(w0, w1, w2, w3, d, ca, sa, minv, mix, r, f_max, f, info, 
             info (M, 5) (``INFO``), the first four NaN where (14) is infeasible and the y torque
             always that of the returned thrusts.
         w_c: (4,) output, the control-frame share of eq. (12).
-        fb, nv: (4,) float scratch.
 
     Returns:
         ``(feasible, finite, residual)``: (14) feasible, input finite, fallback residual (N).
@@ -136,17 +166,17 @@ def allocate_share_row(w0, w1, w2, w3, d, ca, sa, minv, mix, r, f_max, f, info, 
     Every array argument is a whole array, never a view made in the caller's loop: in a hot
     loop each view costs an atomic reference-count pair (see ``cotransport_env.jit``).
     """
-    finite = (math.isfinite(d) and math.isfinite(ca) and math.isfinite(sa)
-              and math.isfinite(w0) and math.isfinite(w1) and math.isfinite(w2)
-              and math.isfinite(w3))
-    if not finite:
+    if not share_is_finite(w0, w1, w2, w3, d, ca, sa):
         hover_share_row(w0, f_max, f, info, i, w_c)
         return False, False, 0.0
-    feasible, tcx, tcy = allocate_row(w0, w1, w2, w3, d, ca, sa, minv, f_max, f, info, i, fb,
-                                      nv)
+    feasible, fa, ia, tcx, tcy = allocate_row(w0, w1, w2, w3, d, ca, sa, minv, f_max)
     w_c[0], w_c[1], w_c[2], w_c[3] = w0, tcx, tcy, w3
     residual = 0.0
-    if not feasible:
+    if feasible:
+        for k in range(4):
+            f[i, k] = fa[k]
+            info[i, k] = ia[k]
+    else:
         f[i, 0], f[i, 1], f[i, 2], f[i, 3], residual = fallback_share(w0, tcx, tcy, w3, d, ca,
                                                                       sa, mix, r, f_max)
         for k in range(4):
@@ -155,10 +185,7 @@ def allocate_share_row(w0, w1, w2, w3, d, ca, sa, minv, mix, r, f_max, f, info, 
         if not math.isfinite(f[i, k]):
             hover_share_row(w0, f_max, f, info, i, w_c)
             return False, False, 0.0
-    y = 0.0
-    for k in range(4):  # the y torque: row 3 of W_c (eq. 13) times the thrusts
-        y += control_mixing_entry(d, ca, sa, mix, 2, k) * f[i, k]
-    info[i, 4] = y
+    info[i, 4] = y_torque(d, ca, sa, mix, f[i, 0], f[i, 1], f[i, 2], f[i, 3])
     return feasible, True, residual
 
 
@@ -169,7 +196,7 @@ def allocation_block(w, d, alpha, direction, minv, mix, r, f_max, thrusts, feasi
     the angle's (cos, sin) as direction (M, 2), or shape (0, 2) to take cos and sin of alpha;
     thrusts (M, 4), feasible, finite, residual (M,) and info (M, 5) (``INFO``) out; w_c (M, 4)
     out, or shape (0, 4) when not wanted."""
-    wc, fb, nv = np.empty(4), np.empty(4), np.empty(4)
+    wc = np.empty(4)
     keep_wc, given = w_c.shape[0] > 0, direction.shape[0] > 0
     for i in range(lo, hi):
         if given:
@@ -178,7 +205,7 @@ def allocation_block(w, d, alpha, direction, minv, mix, r, f_max, thrusts, feasi
             ca, sa = math.cos(alpha[i]), math.sin(alpha[i])
         feasible[i], finite[i], residual[i] = allocate_share_row(
             w[i, 0], w[i, 1], w[i, 2], w[i, 3], d[i], ca, sa, minv, mix, r, f_max, thrusts,
-            info, i, wc, fb, nv)
+            info, i, wc)
         if keep_wc:
             for k in range(4):
                 w_c[i, k] = wc[k]

@@ -6,9 +6,10 @@ gains and the parameters every robot shares (rotor geometry, limits, gravity); t
 attachment, the nominal m, J and N arrive in the observation.  It keeps no per-robot state.
 
 :func:`controller_block` is the whole computation for a block of robots' observation rows,
-compiled: :func:`control.se3.se3_row` on each row's fields (its reference part once per block
-when the rows share a reference), then :func:`control.allocation_rows.allocate_share_row` on its
-share.  :func:`controller_kernel` runs it over chunks of rows (in parallel for large batches)
+compiled: :func:`control.se3.se3_row` on each row's fields (its reference part once per group
+of rows that share a reference), then the allocation of its share
+(:func:`control.allocation_rows.allocate_share_row`), a row per lane of the CPU's vector
+registers.  :func:`controller_kernel` runs it over chunks of rows (in parallel for large batches)
 and the environments' fused step once per environment.
 :meth:`DistributedWrenchController.compute` returns the intermediate results through the
 batched functions of ``se3`` and ``allocation``, which loop the same rows.
@@ -45,11 +46,18 @@ from cotransport_env.control.allocation import (
     mixing_inverse,
     unit_directions,
 )
-from cotransport_env.control.allocation_rows import allocate_share_row, unit_direction
+from cotransport_env.control.allocation_rows import (
+    allocate_row,
+    allocate_share_row,
+    regular_direction,
+    share_is_finite,
+    unit_direction,
+)
 from cotransport_env.control.observation import (
     ATTACHMENT,
     NUM_QUADROTORS,
     OBS_DIM,
+    entry,
     split_observation,
 )
 from cotransport_env.control.policy import AgentObs, act_per_agent, thrust_to_action
@@ -90,49 +98,51 @@ class ControllerParams(NamedTuple):
     f_max: float
 
 
-class ControllerScratch(NamedTuple):
-    """Work arrays of :func:`controller_block` (one set per thread), all whole arrays."""
+ROW_LANES = 64
+"""Robots per block of the controller's vector pass (:func:`controller_block`)."""
 
-    R_des: np.ndarray  # (3, 3)
-    Rn: np.ndarray  # (3, 3)
-    A: np.ndarray  # (3, 3)
-    B: np.ndarray  # (3, 3)
-    F: np.ndarray  # (3,)
-    w_des: np.ndarray  # (3,)
-    dw_des: np.ndarray  # (3,)
-    e_R: np.ndarray  # (3,)
-    e_w: np.ndarray  # (3,)
-    info: np.ndarray  # (1, 5)
+
+class ControllerScratch(NamedTuple):
+    """Work arrays of :func:`controller_block` (one set per thread), all whole arrays; the
+    lane (robot of the block) last."""
+
+    ref: np.ndarray  # (6 ROW_LANES,) w_des, dw_des of each lane's reference (rows of lanes)
+    lane: np.ndarray  # (9 ROW_LANES,) thrusts (4), wrench (4), 1.0: the row's rules
     f: np.ndarray  # (1, 4)
+    info: np.ndarray  # (1, 5)
     w_c: np.ndarray  # (4,)
-    fb: np.ndarray  # (4,)
-    nv: np.ndarray  # (4,)
-    o: np.ndarray  # (OBS_DIM,) one observation row, float64
-    wrench: np.ndarray  # (4,)
 
 
 @kernel(inline=True)
 def new_scratch():
     """A fresh :class:`ControllerScratch`."""
-    m, v = lambda: np.empty((3, 3)), lambda: np.empty(3)
-    return ControllerScratch(m(), m(), m(), m(), v(), v(), v(), v(), v(), np.empty((1, 5)),
-                             np.empty((1, 4)), np.empty(4), np.empty(4), np.empty(4),
-                             np.empty(OBS_DIM), np.empty(4))
+    return ControllerScratch(np.empty(6 * ROW_LANES), np.empty(9 * ROW_LANES),
+                             np.empty((1, 4)), np.empty((1, 5)), np.empty(4))
 
 
 @kernel(inline=True)
 def controller_block(obs, c, s, group, thrusts, feasible, wrench):
-    """Eqs. (7)-(25) for every robot's observation row of ``obs`` (M, OBS_DIM) (any real
-    dtype, computed in float64): thrusts into ``thrusts`` (M, 4) N, ``feasible`` (M,) True
-    where the robot's problem (14) was feasible (False: fallback or non-finite input), and its
-    estimate of the total SE(3) wrench into ``wrench`` (M, 4) (pass shape (0, 4) to skip).
+    """Eqs. (7)-(25) for every robot's observation row of the flat rows ``obs`` (M OBS_DIM,)
+    (``control.observation.entry``; any real dtype, computed in float64): thrusts into
+    ``thrusts`` (M, 4) N, ``feasible`` (M,) True where the robot's problem (14) was feasible
+    (False: fallback or non-finite input), and its estimate of the total SE(3) wrench into
+    ``wrench`` (M, 4) (pass shape (0, 4) to skip).
 
-    Per row: :func:`control.se3.flat_reference_row` and :func:`control.se3.se3_feedback_row`
-    (together ``se3_row``) on the row's fields, then
-    :func:`control.allocation_rows.allocate_share_row` on the robot's share ``w / N``.  Rows come
-    in groups of ``group`` that observe one broadcast reference (the N robots of one
-    environment; 1: every row its own), whose flat attitude is computed once per group, from
-    its first row.
+    Rows come in groups of ``group`` that observe one broadcast reference (the N robots of one
+    environment; 1: every row its own), whose flat attitude
+    (:func:`control.se3.flat_reference_row`) is computed once per group, from its first row.
+    Then, in blocks of ``ROW_LANES`` rows, one pass over the block runs in the CPU's vector
+    registers, a row per lane: :func:`control.se3.se3_feedback_row` and the analytic
+    allocation (:func:`control.allocation_rows.allocate_row`) of the robot's share ``w / N``,
+    pure functions whose cases are selects.  The rows that need a rule of
+    :func:`control.allocation_rows.allocate_share_row` beyond the analytic one (a degenerate
+    attachment direction, non-finite input, an infeasible problem) are marked and solved by it
+    after the pass, one by one; the others equal what it returns (it calls the same
+    functions).
+
+    The lane arrays are flat, row ``k`` of lane ``l`` at ``k * ROW_LANES + l``: with a constant
+    row stride LLVM sees that the rows do not overlap; rows of a 2-D array (a stride known only
+    at run time) needed more overlap checks than it makes, and the pass stayed scalar.
 
     ``c`` is a :class:`ControllerParams`, ``s`` a :class:`ControllerScratch`.  Why a block and
     not a row: the fields of the records are bound once here; read inside the loop over rows,
@@ -140,45 +150,73 @@ def controller_block(obs, c, s, group, thrusts, feasible, wrench):
     """
     kp, kv, kR, kw, g, minv, mix, r, f_max = c.kp, c.kv, c.kR, c.kw, c.gravity, c.minv, c.mix, \
         c.r, c.f_max
-    R_des, Rn, A, B, F, w_des, dw_des, e_R, e_w = s.R_des, s.Rn, s.A, s.B, s.F, s.w_des, \
-        s.dw_des, s.e_R, s.e_w
-    f, info, w_c, fb, nv, o, w = s.f, s.info, s.w_c, s.fb, s.nv, s.o, s.wrench
+    ref, lane, f, info, w_c = s.ref, s.lane, s.f, s.info, s.w_c
     keep = wrench.shape[0] > 0
-    for i in range(obs.shape[0]):
-        for k in range(OBS_DIM):
-            o[k] = obs[i, k]
-        if i % group == 0:
-            flat_reference_row(o, g, B, Rn, w_des, dw_des)
-        se3_feedback_row(o, w_des, dw_des, kp, kv, kR, kw, g, R_des, A, F, w, e_R, e_w)
-        N = o[NUM_QUADROTORS]
-        ca, sa = unit_direction(o[ATTACHMENT + 1], o[ATTACHMENT + 2])
-        q = 1.0 / N  # the robot's share w / N
-        feasible[i], _, _ = allocate_share_row(w[0] * q, w[1] * q, w[2] * q, w[3] * q,
-                                               o[ATTACHMENT], ca, sa, minv, mix, r, f_max, f,
-                                               info, 0, w_c, fb, nv)
-        for k in range(4):
-            thrusts[i, k] = f[0, k]
-        if keep:
-            for k in range(4):
-                wrench[i, k] = w[k]
+    A, L = ATTACHMENT, ROW_LANES
+    w_des = dw_des = (0.0, 0.0, 0.0)
+    M = obs.shape[0] // OBS_DIM
+    for start in range(0, M, ROW_LANES):
+        n = min(ROW_LANES, M - start)
+        for l in range(n):
+            i = start + l
+            if l == 0 or i % group == 0:
+                _, w_des, dw_des = flat_reference_row(obs, i - i % group, g)
+            for k in range(3):
+                ref[k * L + l], ref[(3 + k) * L + l] = w_des[k], dw_des[k]
+        block = obs[start * OBS_DIM:(start + n) * OBS_DIM]  # rows indexed by the lane
+        for l in range(n):  # the vector pass: no calls, no stores but to lane
+            w, _, _, _ = se3_feedback_row(block, l, (ref[l], ref[L + l], ref[2 * L + l]),
+                                          (ref[3 * L + l], ref[4 * L + l], ref[5 * L + l]),
+                                          kp, kv, kR, kw, g)
+            ca, sa, regular = regular_direction(entry(block, l, A + 1), entry(block, l, A + 2))
+            d = entry(block, l, A)
+            q = 1.0 / entry(block, l, NUM_QUADROTORS)  # the robot's share w / N
+            w0, w1, w2, w3 = w[0] * q, w[1] * q, w[2] * q, w[3] * q
+            ok, fa, _, _, _ = allocate_row(w0, w1, w2, w3, d, ca, sa, minv, f_max)
+            ok = ok & regular & share_is_finite(w0, w1, w2, w3, d, ca, sa)
+            ok = ok & share_is_finite(fa[0], fa[1], fa[2], fa[3], 0.0, 0.0, 0.0)
+            # written out, not a loop over k: a tuple indexed in a loop goes through memory,
+            # and LLVM then saw dependences it could not rule out (the pass stayed scalar)
+            lane[l], lane[L + l], lane[2 * L + l], lane[3 * L + l] = fa[0], fa[1], fa[2], fa[3]
+            lane[4 * L + l], lane[5 * L + l], lane[6 * L + l], lane[7 * L + l] = \
+                w[0], w[1], w[2], w[3]
+            lane[8 * L + l] = 0.0 if ok else 1.0
+        for l in range(n):
+            i = start + l
+            if lane[8 * L + l] == 0.0:
+                feasible[i] = True
+                for k in range(4):
+                    thrusts[i, k] = lane[k * L + l]
+            else:
+                ca, sa = unit_direction(entry(obs, i, A + 1), entry(obs, i, A + 2))
+                q = 1.0 / entry(obs, i, NUM_QUADROTORS)
+                feasible[i], _, _ = allocate_share_row(
+                    lane[4 * L + l] * q, lane[5 * L + l] * q, lane[6 * L + l] * q,
+                    lane[7 * L + l] * q,
+                    entry(obs, i, A), ca, sa, minv, mix, r, f_max, f, info, 0, w_c)
+                for k in range(4):
+                    thrusts[i, k] = f[0, k]
+            if keep:
+                for k in range(4):
+                    wrench[i, k] = lane[(4 + k) * L + l]
 
 
 @kernel
 def _controller_chunk(obs, c, lo, hi, thrusts, feasible, wrench):
-    controller_block(obs[lo:hi], c, new_scratch(), 1, thrusts[lo:hi], feasible[lo:hi],
-                     wrench[lo:hi])
+    controller_block(obs[lo * OBS_DIM:hi * OBS_DIM], c, new_scratch(), 1, thrusts[lo:hi],
+                     feasible[lo:hi], wrench[lo:hi])
 
 
 def _controller_rows(obs, c, thrusts, feasible, wrench):
-    M = obs.shape[0]
+    M = obs.shape[0] // OBS_DIM
     for chunk in numba.prange((M + CHUNK - 1) // CHUNK):
         _controller_chunk(obs, c, chunk * CHUNK, min(M, (chunk + 1) * CHUNK), thrusts,
                           feasible, wrench)
 
 
 controller_kernel, controller_kernel_parallel = serial_and_parallel(_controller_rows)
-"""The controller for every row, serial and on all Numba threads: obs (M, OBS_DIM) float64 in;
-thrusts (M, 4) N, feasible (M,) and wrench (M, 4) out."""
+"""The controller for every row, serial and on all Numba threads: the flat rows obs
+(M OBS_DIM,) float64 in; thrusts (M, 4) N, feasible (M,) and wrench (M, 4) out."""
 
 
 def check_observations(obs: object) -> np.ndarray:
@@ -277,7 +315,7 @@ class DistributedWrenchController:
         M = len(rows)
         thrusts, feasible, wrench = np.empty((M, 4)), np.empty(M, bool), np.empty((M, 4))
         run = controller_kernel_parallel if M >= PARALLEL_MIN_ROWS else controller_kernel
-        run(rows, self.params, thrusts, feasible, wrench)
+        run(rows.reshape(-1), self.params, thrusts, feasible, wrench)
         return thrusts.reshape(obs.shape[:-1] + (4,)), ~feasible.reshape(obs.shape[:-1])
 
     def thrusts(self, obs: np.ndarray) -> np.ndarray:

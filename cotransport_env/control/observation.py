@@ -96,6 +96,19 @@ def split_observation(obs: np.ndarray) -> dict[str, np.ndarray]:
 
 
 @kernel(inline=True)
+def entry(obs, i, k):
+    """Entry ``k`` of observation row ``i`` of the flat rows ``obs`` (M OBS_DIM,) (a 2-D
+    array of rows, reshaped), as float64 whatever their dtype.
+
+    Why flat rows and an unsigned index: with the row stride the constant ``OBS_DIM`` and no
+    negative-index wrap, LLVM sees strided loads it can gather into vector registers, and a
+    loop over rows that reads them runs one row per lane; rows of a 2-D array (a stride known
+    only at run time) made it speculate a stride of 1, and the vector code never ran.
+    """
+    return np.float64(obs[np.uint64(i * OBS_DIM + k)])
+
+
+@kernel(inline=True)
 def observation_row(h, v, R, w, ref, d, alpha, mass, inertia6, num_robots, last_thrust, out):
     """One robot's observation into ``out`` (OBS_DIM,), the layout of the module table.
 

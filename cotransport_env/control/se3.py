@@ -18,8 +18,9 @@ derivative ``b3 x d2b3``.
 Frames: inertial z down, body z down, ``R`` body-to-inertial; ``w`` in the body frame.
 
 Each equation is one compiled row function of one robot's (or one assembly's) quantities
-(``*_row``, see ``cotransport_env.jit``) over scalars and whole arrays: a rotation is nine
-consecutive entries of an array, row-major; :func:`se3_row` reads one robot's observation row
+(``*_row``, see ``cotransport_env.jit``): a pure function of scalars that returns tuples (a
+rotation is its nine entries, row-major), so that a loop over rows that calls it runs in the
+CPU's vector registers, one row per lane; :func:`se3_row` reads one robot's observation row
 (``control.observation``), whose inertia is its six entries ``(xx, yy, zz, xy, xz, yz)``.
 The batched functions below are loops over those rows; the distributed controller and the
 simulator's tracking error call the rows.
@@ -46,13 +47,14 @@ from cotransport_env.control.observation import (
     REF_SNAP,
     ROTATION,
     VEL_ERROR,
+    entry,
 )
 from cotransport_env.jit import kernel, rows_kernel
 from cotransport_env.physics.so3 import cross
 
 
 @kernel(inline=True)
-def thrust_direction_row(a0, a1, a2, j0, j1, j2, s0, s1, s2, g, out):
+def thrust_direction_row(a0, a1, a2, j0, j1, j2, s0, s1, s2, g):
     """Nominal body z axis and its first two derivatives from the flat outputs (one row).
 
     ``b3 = u / |u|`` with ``u = g e3 - acc`` (the specific thrust direction, inertial, z down).
@@ -61,7 +63,9 @@ def thrust_direction_row(a0, a1, a2, j0, j1, j2, s0, s1, s2, g, out):
         a0, a1, a2 / j0, j1, j2 / s0, s1, s2: reference acceleration (m/s^2), jerk (m/s^3) and
             snap (m/s^4), inertial.
         g: m/s^2.
-        out: (3, 3) output, rows ``b3``, ``db3`` (1/s) and ``d2b3`` (1/s^2).
+
+    Returns:
+        A 9-tuple: ``b3``, ``db3`` (1/s) and ``d2b3`` (1/s^2).
     """
     u0, u1, u2 = -a0, -a1, g - a2
     du0, du1, du2 = -j0, -j1, -j2
@@ -71,129 +75,144 @@ def thrust_direction_row(a0, a1, a2, j0, j1, j2, s0, s1, s2, g, out):
     dn = b0 * du0 + b1 * du1 + b2 * du2
     d0, d1, d2 = (du0 - b0 * dn) / n, (du1 - b1 * dn) / n, (du2 - b2 * dn) / n
     ddn = d0 * du0 + d1 * du1 + d2 * du2 + b0 * dd0 + b1 * dd1 + b2 * dd2
-    out[0, 0], out[0, 1], out[0, 2] = b0, b1, b2
-    out[1, 0], out[1, 1], out[1, 2] = d0, d1, d2
-    out[2, 0] = (dd0 - 2.0 * d0 * dn - b0 * ddn) / n
-    out[2, 1] = (dd1 - 2.0 * d1 * dn - b1 * ddn) / n
-    out[2, 2] = (dd2 - 2.0 * d2 * dn - b2 * ddn) / n
+    return (b0, b1, b2, d0, d1, d2, (dd0 - 2.0 * d0 * dn - b0 * ddn) / n,
+            (dd1 - 2.0 * d1 * dn - b1 * ddn) / n, (dd2 - 2.0 * d2 * dn - b2 * ddn) / n)
 
 
 @kernel(inline=True)
-def attitude_row(b30, b31, b32, h0, h1, R):
-    """Rotation ``R`` (3, 3) with body z axis ``b3`` and x axis in the plane of ``b3`` and
-    ``b1c = (cos psi, sin psi, 0)``, heading ``(h0, h1) = (cos psi, sin psi)``:
-    ``b2 = b3 x b1c / |.|``, ``b1 = b2 x b3``."""
+def attitude_row(b30, b31, b32, h0, h1):
+    """Rotation with body z axis ``b3`` and x axis in the plane of ``b3`` and ``b1c = (cos psi,
+    sin psi, 0)``, heading ``(h0, h1) = (cos psi, sin psi)``: ``b2 = b3 x b1c / |.|``,
+    ``b1 = b2 x b3``; returns its nine entries, row-major."""
     c0, c1, c2 = cross(b30, b31, b32, h0, h1, 0.0)
     nrm = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
     c0, c1, c2 = c0 / nrm, c1 / nrm, c2 / nrm
     a0, a1, a2 = cross(c0, c1, c2, b30, b31, b32)
-    R[0, 0], R[1, 0], R[2, 0] = a0, a1, a2
-    R[0, 1], R[1, 1], R[2, 1] = c0, c1, c2
-    R[0, 2], R[1, 2], R[2, 2] = b30, b31, b32
+    return a0, c0, b30, a1, c1, b31, a2, c2, b32
 
 
 @kernel(inline=True)
-def flat_attitude_row(a0, a1, a2, j0, j1, j2, s0, s1, s2, h0, h1, g, B, R, w_des, dw_des):
-    """Nominal desired attitude ``R`` (3, 3), angular velocity ``w_des`` (3,) rad/s and
-    acceleration ``dw_des`` (3,) rad/s^2 (desired body frame) from flatness, for the reference
-    derivatives of :func:`thrust_direction_row` and the heading ``(h0, h1)``; ``B`` (3, 3)
-    scratch.  With zero body-z rate, ``w`` is ``b3 x db3`` and ``dw`` is ``b3 x d2b3``
-    (inertial), rotated into the desired body frame."""
-    thrust_direction_row(a0, a1, a2, j0, j1, j2, s0, s1, s2, g, B)
-    attitude_row(B[0, 0], B[0, 1], B[0, 2], h0, h1, R)
-    wi = cross(B[0, 0], B[0, 1], B[0, 2], B[1, 0], B[1, 1], B[1, 2])
-    dwi = cross(B[0, 0], B[0, 1], B[0, 2], B[2, 0], B[2, 1], B[2, 2])
-    for i in range(3):
-        w_des[i] = R[0, i] * wi[0] + R[1, i] * wi[1] + R[2, i] * wi[2]
-        dw_des[i] = R[0, i] * dwi[0] + R[1, i] * dwi[1] + R[2, i] * dwi[2]
+def flat_attitude_row(a0, a1, a2, j0, j1, j2, s0, s1, s2, h0, h1, g):
+    """Nominal desired attitude ``R`` (nine entries, row-major), angular velocity ``w_des``
+    rad/s and acceleration ``dw_des`` rad/s^2 (3-tuples, desired body frame) from flatness,
+    for the reference derivatives of :func:`thrust_direction_row` and the heading
+    ``(h0, h1)``; returns ``(R, w_des, dw_des)``.  With zero body-z rate, ``w`` is
+    ``b3 x db3`` and ``dw`` is ``b3 x d2b3`` (inertial), rotated into the desired body frame."""
+    B = thrust_direction_row(a0, a1, a2, j0, j1, j2, s0, s1, s2, g)
+    R = attitude_row(B[0], B[1], B[2], h0, h1)
+    wi = cross(B[0], B[1], B[2], B[3], B[4], B[5])
+    dwi = cross(B[0], B[1], B[2], B[6], B[7], B[8])
+    w = (R[0] * wi[0] + R[3] * wi[1] + R[6] * wi[2],  # R^T wi
+         R[1] * wi[0] + R[4] * wi[1] + R[7] * wi[2],
+         R[2] * wi[0] + R[5] * wi[1] + R[8] * wi[2])
+    dw = (R[0] * dwi[0] + R[3] * dwi[1] + R[6] * dwi[2],
+          R[1] * dwi[0] + R[4] * dwi[1] + R[7] * dwi[2],
+          R[2] * dwi[0] + R[5] * dwi[1] + R[8] * dwi[2])
+    return R, w, dw
 
 
 @kernel(inline=True)
-def desired_force_row(e0, e1, e2, v0, v1, v2, a0, a1, a2, m, kp, kv, g, F):
-    """Eq. (7): ``F = -k_p e_p - k_v e_v - m g e3 + m acc`` into ``F`` (3,), N, inertial, for
+def desired_force_row(e0, e1, e2, v0, v1, v2, a0, a1, a2, m, kp, kv, g):
+    """Eq. (7): ``F = -k_p e_p - k_v e_v - m g e3 + m acc``, N, inertial (a 3-tuple), for
     the position error ``(e0, e1, e2)`` m, velocity error ``(v0, v1, v2)`` m/s and reference
     acceleration ``(a0, a1, a2)`` m/s^2."""
-    F[0] = -kp * e0 - kv * v0 + m * a0
-    F[1] = -kp * e1 - kv * v1 + m * a1
-    F[2] = -kp * e2 - kv * v2 + m * a2 - m * g
+    return (-kp * e0 - kv * v0 + m * a0, -kp * e1 - kv * v1 + m * a1,
+            -kp * e2 - kv * v2 + m * a2 - m * g)
 
 
 @kernel(inline=True)
-def attitude_error_row(F, h0, h1, R, i, R_des, A, e_R):
-    """Desired attitude ``R_des`` (3, 3) from ``b3_des = -F / |F|`` and the heading
-    ``(h0, h1)``, and eq. (9)'s ``e_R`` (3,) for the attitude stored row-major in
-    ``R[i:i+9]``; ``A`` (3, 3) gets ``R^T R_des``."""
-    nF = math.sqrt(F[0] * F[0] + F[1] * F[1] + F[2] * F[2])
-    attitude_row(-F[0] / nF, -F[1] / nF, -F[2] / nF, h0, h1, R_des)
-    for r in range(3):
-        for c in range(3):
-            A[r, c] = (R[i + r] * R_des[0, c] + R[i + 3 + r] * R_des[1, c]
-                       + R[i + 6 + r] * R_des[2, c])
-    e_R[0] = 0.5 * (A[1, 2] - A[2, 1])  # vee(R_des^T R - R^T R_des) / 2
-    e_R[1] = 0.5 * (A[2, 0] - A[0, 2])
-    e_R[2] = 0.5 * (A[0, 1] - A[1, 0])
+def attitude_error_row(F0, F1, F2, h0, h1, R):
+    """Desired attitude ``R_des`` from ``b3_des = -F / |F|`` and the heading ``(h0, h1)``,
+    and eq. (9)'s ``e_R`` for the attitude ``R`` (nine entries, row-major); returns
+    ``(R_des, A, e_R)`` with ``A = R^T R_des`` (row-major 9-tuples) and ``e_R`` a 3-tuple."""
+    nF = math.sqrt(F0 * F0 + F1 * F1 + F2 * F2)
+    Rd = attitude_row(-F0 / nF, -F1 / nF, -F2 / nF, h0, h1)
+    # R^T R_des entry by entry, constant indices only: a tuple indexed by a variable keeps
+    # an IndexError path, a call in a cached kernel, and the loop over lanes stays scalar
+    A = (R[0] * Rd[0] + R[3] * Rd[3] + R[6] * Rd[6], R[0] * Rd[1] + R[3] * Rd[4] + R[6] * Rd[7],
+         R[0] * Rd[2] + R[3] * Rd[5] + R[6] * Rd[8], R[1] * Rd[0] + R[4] * Rd[3] + R[7] * Rd[6],
+         R[1] * Rd[1] + R[4] * Rd[4] + R[7] * Rd[7], R[1] * Rd[2] + R[4] * Rd[5] + R[7] * Rd[8],
+         R[2] * Rd[0] + R[5] * Rd[3] + R[8] * Rd[6], R[2] * Rd[1] + R[5] * Rd[4] + R[8] * Rd[7],
+         R[2] * Rd[2] + R[5] * Rd[5] + R[8] * Rd[8])
+    e_R = (0.5 * (A[5] - A[7]), 0.5 * (A[6] - A[2]), 0.5 * (A[1] - A[3]))  # vee(Rd^T R - A) / 2
+    return Rd, A, e_R
 
 
 @kernel(inline=True)
-def se3_row(o, kp, kv, kR, kw, g, R_des, Rn, A, B, F, w_des, dw_des, wrench, e_R, e_w):
-    """Eqs. (7)-(10) for one robot's observation ``o`` (OBS_DIM,) (``control.observation``):
-    the total wrench into ``wrench`` (4,) ``(f_z, tau)``, N and N m, ``e_R``, ``e_w`` (3,)
-    of eqs. (9)-(10) and the desired attitude ``R_des`` (3, 3).
+def rotation_entries(y, i):
+    """The nine entries ``y[i:i+9]`` of a rotation stored row-major, as a tuple."""
+    return (y[i], y[i + 1], y[i + 2], y[i + 3], y[i + 4], y[i + 5], y[i + 6], y[i + 7],
+            y[i + 8])
 
-    ``kp, kv, kR, kw`` are the gains and ``g`` gravity; ``Rn``, ``A``, ``B`` (3, 3) and ``F``,
-    ``w_des``, ``dw_des`` (3,) are scratch.  Every array is a whole array (no views; see
-    ``cotransport_env.jit``).  It is :func:`flat_reference_row` (what depends only on the
-    broadcast reference) followed by :func:`se3_feedback_row` (what depends on the robot's
-    measurement).
+
+@kernel(inline=True)
+def _o3(obs, i, k):
+    """Entries ``k .. k+2`` of row ``i`` of the flat rows ``obs`` as a 3-tuple of float64."""
+    return entry(obs, i, k), entry(obs, i, k + 1), entry(obs, i, k + 2)
+
+
+@kernel(inline=True)
+def se3_row(obs, i, kp, kv, kR, kw, g):
+    """Eqs. (7)-(10) for the observation row ``i`` of one robot (``control.observation``) of
+    the flat rows ``obs`` (M OBS_DIM,) (any real dtype, computed in float64): returns
+    ``(wrench, R_des, e_R, e_w)``, the total wrench ``(f_z, tau)`` N and N m, the desired
+    attitude (row-major) and the errors of eqs. (9)-(10).  ``kp, kv, kR, kw`` are the gains
+    and ``g`` gravity.
+
+    It is :func:`flat_reference_row` (what depends only on the broadcast reference) followed
+    by :func:`se3_feedback_row` (what depends on the robot's measurement).
     """
-    flat_reference_row(o, g, B, Rn, w_des, dw_des)
-    se3_feedback_row(o, w_des, dw_des, kp, kv, kR, kw, g, R_des, A, F, wrench, e_R, e_w)
+    _, w_des, dw_des = flat_reference_row(obs, i, g)
+    return se3_feedback_row(obs, i, w_des, dw_des, kp, kv, kR, kw, g)
 
 
 @kernel(inline=True)
-def flat_reference_row(o, g, B, Rn, w_des, dw_des):
+def flat_reference_row(obs, i, g):
     """The part of eqs. (7)-(10) that depends on the broadcast reference only: the nominal
-    ``Rn`` (3, 3), ``w_des`` and ``dw_des`` (3,) of :func:`flat_attitude_row` from the
-    reference fields of the observation row ``o`` (OBS_DIM,); ``B`` (3, 3) scratch.  The same
-    for every robot that observes the same reference."""
-    flat_attitude_row(o[REF_ACC], o[REF_ACC + 1], o[REF_ACC + 2], o[REF_JERK], o[REF_JERK + 1],
-                      o[REF_JERK + 2], o[REF_SNAP], o[REF_SNAP + 1], o[REF_SNAP + 2], o[HEADING],
-                      o[HEADING + 1], g, B, Rn, w_des, dw_des)
+    ``(R, w_des, dw_des)`` of :func:`flat_attitude_row` from the reference fields of the
+    observation row ``i`` of the flat rows ``obs``.  The same for every robot that observes the
+    same reference."""
+    a, j, s = _o3(obs, i, REF_ACC), _o3(obs, i, REF_JERK), _o3(obs, i, REF_SNAP)
+    return flat_attitude_row(a[0], a[1], a[2], j[0], j[1], j[2], s[0], s[1], s[2],
+                             entry(obs, i, HEADING), entry(obs, i, HEADING + 1), g)
 
 
 @kernel(inline=True)
-def se3_feedback_row(o, w_des, dw_des, kp, kv, kR, kw, g, R_des, A, F, wrench, e_R, e_w):
-    """Eqs. (7)-(10) for one robot's observation ``o`` (OBS_DIM,) given the nominal
-    ``w_des``, ``dw_des`` (3,) of its reference (:func:`flat_reference_row`): the total wrench
-    into ``wrench`` (4,), ``e_R``, ``e_w`` (3,) and ``R_des`` (3, 3); ``A`` (3, 3) gets
-    ``R^T R_des`` and ``F`` (3,) eq. (7)'s force."""
-    m = o[MASS]
-    desired_force_row(o[POS_ERROR], o[POS_ERROR + 1], o[POS_ERROR + 2], o[VEL_ERROR],
-                      o[VEL_ERROR + 1], o[VEL_ERROR + 2], o[REF_ACC], o[REF_ACC + 1],
-                      o[REF_ACC + 2], m, kp, kv, g, F)
-    R = ROTATION
-    f_z = -(F[0] * o[R + 2] + F[1] * o[R + 5] + F[2] * o[R + 8])  # -F_des . R e3
-    attitude_error_row(F, o[HEADING], o[HEADING + 1], o, R, R_des, A, e_R)
-    w0, w1, w2 = o[OMEGA], o[OMEGA + 1], o[OMEGA + 2]
-    r0 = A[0, 0] * w_des[0] + A[0, 1] * w_des[1] + A[0, 2] * w_des[2]  # w_ref = R^T R_des w_des
-    r1 = A[1, 0] * w_des[0] + A[1, 1] * w_des[1] + A[1, 2] * w_des[2]
-    r2 = A[2, 0] * w_des[0] + A[2, 1] * w_des[1] + A[2, 2] * w_des[2]
-    e_w[0], e_w[1], e_w[2] = w0 - r0, w1 - r1, w2 - r2
+def se3_feedback_row(obs, i, w_des, dw_des, kp, kv, kR, kw, g):
+    """Eqs. (7)-(10) for the observation row ``i`` of the flat rows ``obs`` given the nominal
+    ``w_des``, ``dw_des`` (3-tuples) of its reference (:func:`flat_reference_row`); returns
+    ``(wrench, R_des, e_R, e_w)`` as :func:`se3_row`.
+
+    A pure function of scalars (the row is read, in float64, never copied): a loop over rows
+    that calls it runs in the CPU's vector registers, one row per lane."""
+    m = entry(obs, i, MASS)
+    e, v, a = _o3(obs, i, POS_ERROR), _o3(obs, i, VEL_ERROR), _o3(obs, i, REF_ACC)
+    F = desired_force_row(e[0], e[1], e[2], v[0], v[1], v[2], a[0], a[1], a[2], m, kp, kv, g)
+    R = _o3(obs, i, ROTATION) + _o3(obs, i, ROTATION + 3) + _o3(obs, i, ROTATION + 6)
+    f_z = -(F[0] * R[2] + F[1] * R[5] + F[2] * R[8])  # -F_des . R e3
+    R_des, A, e_R = attitude_error_row(F[0], F[1], F[2], entry(obs, i, HEADING),
+                                       entry(obs, i, HEADING + 1), R)
+    w0, w1, w2 = _o3(obs, i, OMEGA)
+    r0 = A[0] * w_des[0] + A[1] * w_des[1] + A[2] * w_des[2]  # w_ref = R^T R_des w_des
+    r1 = A[3] * w_des[0] + A[4] * w_des[1] + A[5] * w_des[2]
+    r2 = A[6] * w_des[0] + A[7] * w_des[1] + A[8] * w_des[2]
+    e_w = (w0 - r0, w1 - r1, w2 - r2)
     c0, c1, c2 = cross(w0, w1, w2, r0, r1, r2)
     # hat(w) R^T R_des w_des - R^T R_des dw_des, the bracket of eq. (8)'s last term
-    ff0 = c0 - (A[0, 0] * dw_des[0] + A[0, 1] * dw_des[1] + A[0, 2] * dw_des[2])
-    ff1 = c1 - (A[1, 0] * dw_des[0] + A[1, 1] * dw_des[1] + A[1, 2] * dw_des[2])
-    ff2 = c2 - (A[2, 0] * dw_des[0] + A[2, 1] * dw_des[1] + A[2, 2] * dw_des[2])
+    ff0 = c0 - (A[0] * dw_des[0] + A[1] * dw_des[1] + A[2] * dw_des[2])
+    ff1 = c1 - (A[3] * dw_des[0] + A[4] * dw_des[1] + A[5] * dw_des[2])
+    ff2 = c2 - (A[6] * dw_des[0] + A[7] * dw_des[1] + A[8] * dw_des[2])
     J = INERTIA
-    Jxx, Jyy, Jzz, Jxy, Jxz, Jyz = o[J], o[J + 1], o[J + 2], o[J + 3], o[J + 4], o[J + 5]
+    (Jxx, Jyy, Jzz), (Jxy, Jxz, Jyz) = _o3(obs, i, J), _o3(obs, i, J + 3)
     jw0 = Jxx * w0 + Jxy * w1 + Jxz * w2
     jw1 = Jxy * w0 + Jyy * w1 + Jyz * w2
     jw2 = Jxz * w0 + Jyz * w1 + Jzz * w2
     g0, g1, g2 = cross(w0, w1, w2, jw0, jw1, jw2)
-    wrench[0] = f_z
-    wrench[1] = -kR * e_R[0] - kw * e_w[0] + g0 - (Jxx * ff0 + Jxy * ff1 + Jxz * ff2)
-    wrench[2] = -kR * e_R[1] - kw * e_w[1] + g1 - (Jxy * ff0 + Jyy * ff1 + Jyz * ff2)
-    wrench[3] = -kR * e_R[2] - kw * e_w[2] + g2 - (Jxz * ff0 + Jyz * ff1 + Jzz * ff2)
+    wrench = (f_z,
+              -kR * e_R[0] - kw * e_w[0] + g0 - (Jxx * ff0 + Jxy * ff1 + Jxz * ff2),
+              -kR * e_R[1] - kw * e_w[1] + g1 - (Jxy * ff0 + Jyy * ff1 + Jyz * ff2),
+              -kR * e_R[2] - kw * e_w[2] + g2 - (Jxz * ff0 + Jyz * ff1 + Jzz * ff2))
+    return wrench, R_des, e_R, e_w
 
 
 @dataclass(frozen=True)
@@ -223,48 +242,62 @@ class WrenchCommand:
     e_w: np.ndarray
 
 
-# The rows below write into views of the outputs: ``out[i] = B`` (an array assignment) made
-# Numba compile its shape-mismatch error message, 7 s of a first run.
+@kernel(inline=True)
+def _put(out, i, values):
+    """The entries of ``values`` (a tuple) into the row ``out[i]`` of out (M, k)."""
+    for k in range(len(values)):
+        out[i, k] = values[k]
+
+
+@kernel(inline=True)
+def _put3(out, i, values):
+    """The nine entries of ``values`` (row-major) into the matrix ``out[i]`` of out (M, 3, 3)."""
+    for k in range(9):
+        out[i, k // 3, k % 3] = values[k]
+
+
 @kernel
 def _thrust_direction_rows(acc, jerk, snap, g, out):
     for i in range(acc.shape[0]):
-        thrust_direction_row(acc[i, 0], acc[i, 1], acc[i, 2], jerk[i, 0], jerk[i, 1],
-                             jerk[i, 2], snap[i, 0], snap[i, 1], snap[i, 2], g, out[i])
+        _put3(out, i, thrust_direction_row(acc[i, 0], acc[i, 1], acc[i, 2], jerk[i, 0],
+                                          jerk[i, 1], jerk[i, 2], snap[i, 0], snap[i, 1],
+                                          snap[i, 2], g))
 
 
 @kernel
 def _attitude_rows(b3, heading, out):
     for i in range(b3.shape[0]):
-        attitude_row(b3[i, 0], b3[i, 1], b3[i, 2], heading[i, 0], heading[i, 1], out[i])
+        _put3(out, i, attitude_row(b3[i, 0], b3[i, 1], b3[i, 2], heading[i, 0], heading[i, 1]))
 
 
 @kernel
 def _flat_attitude_rows(acc, jerk, snap, heading, g, R, w, dw):
-    B = np.empty((3, 3))
     for i in range(acc.shape[0]):
-        flat_attitude_row(acc[i, 0], acc[i, 1], acc[i, 2], jerk[i, 0], jerk[i, 1], jerk[i, 2],
-                          snap[i, 0], snap[i, 1], snap[i, 2], heading[i, 0], heading[i, 1], g,
-                          B, R[i], w[i], dw[i])
+        Ri, wi, dwi = flat_attitude_row(acc[i, 0], acc[i, 1], acc[i, 2], jerk[i, 0], jerk[i, 1],
+                                        jerk[i, 2], snap[i, 0], snap[i, 1], snap[i, 2],
+                                        heading[i, 0], heading[i, 1], g)
+        _put3(R, i, Ri)
+        _put(w, i, wi)
+        _put(dw, i, dwi)
 
 
 @kernel
 def _attitude_error_rows(F, heading, R, R_des, e_R):
-    Fi, Rd, A, e = np.empty(3), np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
     for i in range(F.shape[0]):
-        Fi[:] = F[i]
-        attitude_error_row(Fi, heading[i, 0], heading[i, 1], R, 9 * i, Rd, A, e)
-        R_des[i], e_R[i] = Rd, e
+        Rd, _, e = attitude_error_row(F[i, 0], F[i, 1], F[i, 2], heading[i, 0], heading[i, 1],
+                                      rotation_entries(R, 9 * i))
+        _put3(R_des, i, Rd)
+        _put(e_R, i, e)
 
 
 @kernel
 def _se3_rows(obs, kp, kv, kR, kw, g, wrench, R_des, e_R, e_w):
-    Rd, Rn, A, B = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
-    F, w_des, dw_des = np.empty(3), np.empty(3), np.empty(3)
-    o, W, eR, ew = np.empty(obs.shape[1]), np.empty(4), np.empty(3), np.empty(3)
-    for i in range(obs.shape[0]):
-        o[:] = obs[i]
-        se3_row(o, kp, kv, kR, kw, g, Rd, Rn, A, B, F, w_des, dw_des, W, eR, ew)
-        wrench[i], R_des[i], e_R[i], e_w[i] = W, Rd, eR, ew
+    for i in range(obs.shape[0] // OBS_DIM):
+        W, Rd, eR, ew = se3_row(obs, i, kp, kv, kR, kw, g)
+        _put(wrench, i, W)
+        _put3(R_des, i, Rd)
+        _put(e_R, i, eR)
+        _put(e_w, i, ew)
 
 
 def _rows(batch: tuple, *arrays: tuple[np.ndarray, tuple]) -> list[np.ndarray]:
@@ -404,7 +437,7 @@ def se3_wrench(
         obs[:, OBS_SLICES[name]] = _rows(batch, (value, tail))[0].reshape(M, -1)
     wrench, R_des, e_R, e_w = np.empty((M, 4)), np.empty((M, 3, 3)), np.empty((M, 3)), \
         np.empty((M, 3))
-    _se3_rows(obs, float(gains.kp), float(gains.kv), float(gains.kR), float(gains.kw),
+    _se3_rows(obs.reshape(-1), float(gains.kp), float(gains.kv), float(gains.kR), float(gains.kw),
               float(gravity), wrench, R_des, e_R, e_w)
     return WrenchCommand(wrench=wrench.reshape(batch + (4,)), R_des=R_des.reshape(batch + (3, 3)),
                          e_R=e_R.reshape(batch + (3,)), e_w=e_w.reshape(batch + (3,)))

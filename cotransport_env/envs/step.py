@@ -21,6 +21,7 @@ import numpy as np
 
 from cotransport_env.control.actions import residual_thrust, thrust_of_action
 from cotransport_env.control.distributed import controller_block, new_scratch
+from cotransport_env.control.observation import OBS_DIM
 from cotransport_env.envs.outcome import outcome_row
 from cotransport_env.jit import kernel
 from cotransport_env.sim.record import (
@@ -63,11 +64,11 @@ class StepOutputs(NamedTuple):
 
 @kernel
 def _controller_envs(rows, cp, group, r0, r1, f_ctrl, feasible):
-    """The controller on observation rows ``r0 .. r1-1`` of ``rows`` (B N, OBS_DIM) float32,
-    in groups of ``group`` robots sharing a reference: thrusts into ``f_ctrl`` (B N, 4) N,
-    flags into ``feasible`` (B N,)."""
-    controller_block(rows[r0:r1], cp, new_scratch(), group, f_ctrl[r0:r1], feasible[r0:r1],
-                     np.empty((0, 4)))
+    """The controller on observation rows ``r0 .. r1-1`` of the flat rows ``rows``
+    (B N OBS_DIM,) float32, in groups of ``group`` robots sharing a reference: thrusts into
+    ``f_ctrl`` (B N, 4) N, flags into ``feasible`` (B N,)."""
+    controller_block(rows[r0 * OBS_DIM:r1 * OBS_DIM], cp, new_scratch(), group, f_ctrl[r0:r1],
+                     feasible[r0:r1], np.empty((0, 4)))
 
 
 @kernel
@@ -130,7 +131,7 @@ over all environments, ``lo, hi = 0, B``); arguments: the simulator's ``SimData`
 (residual mode), or None (thrust mode, or ``out.f_ctrl`` is given), actions (B, N, 4) float64,
 sensor noise (B, N, 12) or (B, N, 0), gust normals (B, 3), ``obs`` (B, N, OBS_DIM) float32
 (read by the controller, then overwritten with the new observations), ``rows``, the same
-array viewed as (B N, OBS_DIM), and :class:`StepOutputs`; returns the
+array viewed flat, (B N OBS_DIM,), and :class:`StepOutputs`; returns the
 number of environments that terminated."""
 
 

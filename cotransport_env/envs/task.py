@@ -135,7 +135,7 @@ class StepRunner:
         noise = sim.sensor_noise(task.rngs)
         obs = task.obs
         args = (sim.data, sim.params, task.params, self.ctrl_params, self.actions, noise, xi,
-                obs, obs.reshape(obs.shape[0] * obs.shape[1], obs.shape[2]), out) + self.block
+                obs, obs.reshape(-1), out) + self.block
         if self.call is None:
             self.call = entry_point(self.kernel, *args)
         ended = self.call(*args)

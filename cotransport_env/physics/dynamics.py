@@ -7,23 +7,27 @@ independent assemblies (environments); ``N`` robots of four rotors each act on e
 Frames: inertial z down (gravity ``+g e3``), body z down, ``R`` body-to-inertial.  All rotor
 thrusts act along ``-R e3``.
 
-Each equation is one compiled row function over one assembly's flat state vector ``y`` (18,):
-:func:`rhs` (eqs. 3-6), :func:`rk4_substep`, :func:`advance` (one control period with motor lag);
-:func:`step_kernel` loops :func:`advance` over a batch, and :func:`derivatives` and :func:`step`
-are the batched NumPy-facing functions over the same rows.
+Each equation is one compiled lane function over a block of assemblies laid out as structure
+of arrays, the assembly (lane) index last, so that the loops over lanes run in the CPU's
+vector registers (:class:`Lanes`; a state is the column ``y[:, l]`` (18,)): :func:`rhs_lanes`
+(eqs. 3-6), :func:`rk4_lanes`, :func:`advance_lanes` (one control period with motor lag).
+:func:`step_kernel` runs :func:`advance_lanes` over the blocks of a batch, and
+:func:`derivatives`, :func:`body_wrench` and :func:`step` are the batched NumPy-facing
+functions over the same lanes.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
 from cotransport_env.jit import kernel
 from cotransport_env.physics.geometry import object_mixing
-from cotransport_env.physics.so3 import orthonormalize_row
+from cotransport_env.physics.so3 import orthonormalize_lanes
 
 # The state vector ``y`` (18,) of one assembly, ``[h(3), v(3), R row-major(9), w(3)]``
 # (``RigidState.to_vector``): where each part starts, for the compiled row functions (Numba
@@ -132,99 +136,206 @@ def assembly_mixing(
     return G
 
 
+LANES = 64
+"""Assemblies per block of the lane functions below (the lane axis, last, of every work
+array): enough for the vector loops over lanes (8 doubles per AVX-512 register, unrolled
+four times) to run their full width; fewer are still correct, more cost cache."""
+
+
+class Lanes(NamedTuple):
+    """Work arrays of :func:`advance_lanes` for a block of up to ``L = LANES`` assemblies of N
+    robots, structure of arrays with the lane (assembly) last.
+
+    Attributes:
+        y: (18, L) states (``STATE_*`` rows); cmd, thrust: (N, 4, L) commands and rotor
+            thrusts, N; mixing: (N, 4, 4, L); m: (L,) kg; J, Jinv: (3, 3, L) kg m^2 and its
+            inverse; fext: (3, L) N, inertial; W: (4, L) the body wrench ``(f_z, tau)``;
+            work: (5, 18, L) the RK4 stages.
+    """
+
+    y: np.ndarray
+    cmd: np.ndarray
+    thrust: np.ndarray
+    mixing: np.ndarray
+    m: np.ndarray
+    J: np.ndarray
+    Jinv: np.ndarray
+    fext: np.ndarray
+    W: np.ndarray
+    work: np.ndarray
+
+
 @kernel(inline=True)
-def total_wrench(mixing, f, out):
-    """Sum over robots of ``mixing[n] @ f[n]``: mixing (N, 4, 4), f (N, 4) N -> out (4,)."""
-    for i in range(4):
-        out[i] = 0.0
-    for n in range(f.shape[0]):
-        for i in range(4):
-            s = 0.0
+def new_lanes(N):
+    """A fresh :class:`Lanes` for N robots per assembly."""
+    L = LANES
+    return Lanes(np.empty((STATE_DIM, L)), np.empty((N, 4, L)), np.empty((N, 4, L)),
+                 np.empty((N, 4, 4, L)), np.empty(L), np.empty((3, 3, L)), np.empty((3, 3, L)),
+                 np.empty((3, L)), np.empty((4, L)), np.empty((5, STATE_DIM, L)))
+
+
+@kernel(inline=True)
+def load_lanes(s, x, cmd, thrust, mixing, mass, inertia, inertia_inv, lo, n):
+    """Assemblies ``lo .. lo+n-1`` of the batch arrays (``step_kernel``'s) into lanes
+    ``0 .. n-1`` of ``s`` (:class:`Lanes`; ``fext`` is the caller's)."""
+    y, c, f, G, m, J, Ji = s.y, s.cmd, s.thrust, s.mixing, s.m, s.J, s.Jinv
+    for l in range(n):
+        b = lo + l
+        for k in range(STATE_DIM):
+            y[k, l] = x[b, k]
+        for r in range(cmd.shape[1]):
             for j in range(4):
-                s += mixing[n, i, j] * f[n, j]
-            out[i] += s
+                c[r, j, l] = cmd[b, r, j]
+                f[r, j, l] = thrust[b, r, j]
+                for k in range(4):
+                    G[r, j, k, l] = mixing[b, r, j, k]
+        m[l] = mass[b]
+        for i in range(3):
+            for j in range(3):
+                J[i, j, l] = inertia[b, i, j]
+                Ji[i, j, l] = inertia_inv[b, i, j]
 
 
 @kernel(inline=True)
-def rhs(y, F, tau, m, J, Jinv, g, fext, out):
-    """Eqs. (3)-(6) for one assembly: ``out = dy/dt`` (18,) for the state ``y`` (18,).
+def store_lanes(s, x, thrust, lo, n):
+    """The states and rotor thrusts of lanes ``0 .. n-1`` of ``s`` back to assemblies
+    ``lo .. lo+n-1`` of ``x`` (B, 18) and ``thrust`` (B, N, 4)."""
+    y, f = s.y, s.thrust
+    for l in range(n):
+        for k in range(STATE_DIM):
+            x[lo + l, k] = y[k, l]
+        for r in range(thrust.shape[1]):
+            for j in range(4):
+                thrust[lo + l, r, j] = f[r, j, l]
+
+
+@kernel(inline=True)
+def total_wrench_lanes(mixing, f, out, n):
+    """Sum over robots of ``mixing[r] @ f[r]`` for lanes ``l < n``: mixing (N, 4, 4, L),
+    f (N, 4, L) N -> out (4, L)."""
+    for i in range(4):
+        for l in range(n):
+            out[i, l] = 0.0
+    for r in range(f.shape[0]):
+        for i in range(4):
+            for l in range(n):
+                s = 0.0
+                for j in range(4):
+                    s += mixing[r, i, j, l] * f[r, j, l]
+                out[i, l] += s
+
+
+@kernel(inline=True)
+def rhs_lanes(y, W, m, J, Jinv, g, fext, out, n):
+    """Eqs. (3)-(6) for the assemblies of lanes ``l < n``: ``out = dy/dt`` (18, L) for the
+    states ``y`` (18, L).
 
     Args:
-        y: ``[h(3) m, v(3) m/s, R row-major(9), w(3) rad/s]``, inertial z down, w in body.
-        F: thrust magnitude ``f_z``, N (along ``-R e3``); tau: (3,) body torque, N m.
-        m: mass, kg; J, Jinv: (3, 3) inertia and its inverse, kg m^2, body frame.
-        g: m/s^2 (along ``+e3``); fext: (3,) external force, N, inertial.
+        y: rows ``[h(3) m, v(3) m/s, R row-major(9), w(3) rad/s]``, inertial z down, w in body.
+        W: (4, L) body wrench: thrust magnitude ``f_z``, N (along ``-R e3``), and torque, N m.
+        m: (L,) mass, kg; J, Jinv: (3, 3, L) inertia and its inverse, kg m^2, body frame.
+        g: m/s^2 (along ``+e3``); fext: (3, L) external force, N, inertial.
     """
-    w0, w1, w2 = y[15], y[16], y[17]
-    out[0], out[1], out[2] = y[3], y[4], y[5]
-    a = F / m
-    out[3] = -y[8] * a + fext[0] / m  # dv = g e3 - R e3 F / m + fext / m
-    out[4] = -y[11] * a + fext[1] / m
-    out[5] = g - y[14] * a + fext[2] / m
-    for i in range(3):  # dR = R hat(w): row i of R hat(w) is r_i x w
-        r0, r1, r2 = y[6 + 3 * i], y[7 + 3 * i], y[8 + 3 * i]
-        out[6 + 3 * i] = r1 * w2 - r2 * w1
-        out[7 + 3 * i] = r2 * w0 - r0 * w2
-        out[8 + 3 * i] = r0 * w1 - r1 * w0
-    jw0 = J[0, 0] * w0 + J[0, 1] * w1 + J[0, 2] * w2
-    jw1 = J[1, 0] * w0 + J[1, 1] * w1 + J[1, 2] * w2
-    jw2 = J[2, 0] * w0 + J[2, 1] * w1 + J[2, 2] * w2
-    m0 = tau[0] - (w1 * jw2 - w2 * jw1)  # J dw = tau - w x J w
-    m1 = tau[1] - (w2 * jw0 - w0 * jw2)
-    m2 = tau[2] - (w0 * jw1 - w1 * jw0)
-    for i in range(3):
-        out[15 + i] = Jinv[i, 0] * m0 + Jinv[i, 1] * m1 + Jinv[i, 2] * m2
+    for l in range(n):
+        w0, w1, w2 = y[15, l], y[16, l], y[17, l]
+        out[0, l], out[1, l], out[2, l] = y[3, l], y[4, l], y[5, l]
+        ml = m[l]
+        a = W[0, l] / ml
+        out[3, l] = -y[8, l] * a + fext[0, l] / ml  # dv = g e3 - R e3 F / m + fext / m
+        out[4, l] = -y[11, l] * a + fext[1, l] / ml
+        out[5, l] = g - y[14, l] * a + fext[2, l] / ml
+        for i in range(3):  # dR = R hat(w): row i of R hat(w) is r_i x w
+            r0, r1, r2 = y[6 + 3 * i, l], y[7 + 3 * i, l], y[8 + 3 * i, l]
+            out[6 + 3 * i, l] = r1 * w2 - r2 * w1
+            out[7 + 3 * i, l] = r2 * w0 - r0 * w2
+            out[8 + 3 * i, l] = r0 * w1 - r1 * w0
+        jw0 = J[0, 0, l] * w0 + J[0, 1, l] * w1 + J[0, 2, l] * w2
+        jw1 = J[1, 0, l] * w0 + J[1, 1, l] * w1 + J[1, 2, l] * w2
+        jw2 = J[2, 0, l] * w0 + J[2, 1, l] * w1 + J[2, 2, l] * w2
+        m0 = W[1, l] - (w1 * jw2 - w2 * jw1)  # J dw = tau - w x J w
+        m1 = W[2, l] - (w2 * jw0 - w0 * jw2)
+        m2 = W[3, l] - (w0 * jw1 - w1 * jw0)
+        for i in range(3):
+            out[15 + i, l] = Jinv[i, 0, l] * m0 + Jinv[i, 1, l] * m1 + Jinv[i, 2, l] * m2
 
 
 @kernel(inline=True)
-def rk4_substep(y, F, tau, m, J, Jinv, g, fext, h, work):
-    """One classical RK4 step of :func:`rhs` of length ``h`` (s) with the wrench held, then R
-    projected back onto SO(3); ``y`` (18,) in place, ``work`` (5, 18) scratch."""
+def rk4_lanes(y, W, m, J, Jinv, g, fext, h, work, n):
+    """One classical RK4 step of :func:`rhs_lanes` of length ``h`` (s) with the wrench held,
+    then R projected back onto SO(3); ``y`` (18, L) in place, ``work`` (5, 18, L) scratch."""
     # One call of rhs in a loop over the stages, not four: each inlined copy of rhs costs
     # Numba seconds of compile time, and the loop runs as fast.
-    k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
-    for i in range(18):
-        tmp[i] = y[i]
+    tmp = work[4]
+    for i in range(STATE_DIM):
+        for l in range(n):
+            tmp[i, l] = y[i, l]
     for stage in range(4):  # k_s = rhs(y + c_s h k_{s-1}), c = 0, 1/2, 1/2, 1
         k = work[stage]
-        rhs(tmp, F, tau, m, J, Jinv, g, fext, k)
+        rhs_lanes(tmp, W, m, J, Jinv, g, fext, k, n)
         if stage < 3:
             c = h if stage == 2 else 0.5 * h
-            for i in range(18):
-                tmp[i] = y[i] + c * k[i]
-    for i in range(18):
-        y[i] += (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) * (h / 6.0)
-    orthonormalize_row(y, 6, 2)
+            for i in range(STATE_DIM):
+                for l in range(n):
+                    tmp[i, l] = y[i, l] + c * k[i, l]
+    k1, k2, k3, k4 = work[0], work[1], work[2], work[3]
+    for i in range(STATE_DIM):
+        for l in range(n):
+            y[i, l] += (k1[i, l] + 2.0 * k2[i, l] + 2.0 * k3[i, l] + k4[i, l]) * (h / 6.0)
+    orthonormalize_lanes(y, STATE_ROT, 2, n)
 
 
 @kernel(inline=True)
-def advance(y, cmd, thrust, mixing, m, J, Jinv, g, lag, dt, substeps, fext, work, W):
-    """One control period ``dt`` (s) of one assembly in ``substeps`` RK4 steps (in place).
+def lagged_thrust(thrust, cmd, decay):
+    """A rotor thrust (N) after one substep of the first-order motor response to the held
+    command ``cmd`` (N), ``decay = exp(-h / lag)``."""
+    return cmd + (thrust - cmd) * decay
 
-    The commands ``cmd`` (N, 4) N are held; with a motor time constant ``lag`` (s) the rotor
-    thrusts ``thrust`` (N, 4) follow them by the exact first-order response, updated at every
-    substep, else they equal the commands.  ``work`` (5, 18) and ``W`` (4,) are scratch.
+
+@kernel(inline=True)
+def advance_lanes(s, g, lag, dt, substeps, n):
+    """One control period ``dt`` (s) of the assemblies of lanes ``l < n`` of ``s``
+    (:class:`Lanes`) in ``substeps`` RK4 steps (in place).
+
+    The commands ``s.cmd`` are held; with a motor time constant ``lag`` (s) the rotor
+    thrusts ``s.thrust`` follow them by the exact first-order response, updated at every
+    substep (:func:`lagged_thrust`), else they equal the commands.
     """
+    y, cmd, thrust, W, work = s.y, s.cmd, s.thrust, s.W, s.work
     h = dt / substeps
+    N = cmd.shape[0]
     if lag <= 0:
-        for n in range(cmd.shape[0]):
+        for r in range(N):
             for j in range(4):
-                thrust[n, j] = cmd[n, j]
+                for l in range(n):
+                    thrust[r, j, l] = cmd[r, j, l]
     decay = math.exp(-h / lag) if lag > 0 else 0.0
     for sub in range(substeps):
         if lag > 0:
-            for n in range(cmd.shape[0]):
+            for r in range(N):
                 for j in range(4):
-                    thrust[n, j] = cmd[n, j] + (thrust[n, j] - cmd[n, j]) * decay
+                    for l in range(n):
+                        thrust[r, j, l] = lagged_thrust(thrust[r, j, l], cmd[r, j, l], decay)
         if lag > 0 or sub == 0:  # without lag the wrench is held (one inlined copy)
-            total_wrench(mixing, thrust, W)
-        rk4_substep(y, W[0], W[1:], m, J, Jinv, g, fext, h, work)
+            total_wrench_lanes(s.mixing, thrust, W, n)
+        rk4_lanes(y, W, s.m, s.J, s.Jinv, g, s.fext, h, work, n)
+
+
+@kernel
+def _step_block(x, cmd, thrust, mixing, mass, inertia, inertia_inv, g, lag, dt, substeps, fext,
+                lo, n):
+    s = new_lanes(cmd.shape[1])
+    load_lanes(s, x, cmd, thrust, mixing, mass, inertia, inertia_inv, lo, n)
+    for k in range(3):
+        for l in range(n):
+            s.fext[k, l] = fext[lo + l, k]
+    advance_lanes(s, g, lag, dt, substeps, n)
+    store_lanes(s, x, thrust, lo, n)
 
 
 @kernel(parallel=True)
 def step_kernel(x, cmd, thrust, mixing, mass, inertia, inertia_inv, g, lag, dt, substeps,
                 fext):
-    """:func:`advance` for every assembly of a batch, in parallel over the batch.
+    """:func:`advance_lanes` for every assembly of a batch, blocks of ``LANES`` in parallel.
 
     Args:
         x: (B, 18) states, updated in place.
@@ -234,23 +345,10 @@ def step_kernel(x, cmd, thrust, mixing, mass, inertia, inertia_inv, g, lag, dt, 
         g: m/s^2; lag: motor time constant, s (0: none); dt: control period, s;
         substeps: RK4 steps per period; fext: (B, 3) external force, N, inertial.
     """
-    for b in numba.prange(x.shape[0]):
-        work, W = np.empty((5, 18)), np.empty(4)
-        advance(x[b], cmd[b], thrust[b], mixing[b], mass[b], inertia[b], inertia_inv[b], g, lag,
-                dt, substeps, fext[b], work, W)
-
-
-@kernel
-def _wrench_rows(mixing, thrusts, out):
-    for b in range(thrusts.shape[0]):
-        total_wrench(mixing[b], thrusts[b], out[b])
-
-
-@kernel
-def _rhs_rows(x, wrench, mass, inertia, inertia_inv, g, fext, out):
-    for b in range(x.shape[0]):
-        rhs(x[b], wrench[b, 0], wrench[b, 1:], mass[b], inertia[b], inertia_inv[b], g, fext[b],
-            out[b])
+    B = x.shape[0]
+    for c in numba.prange((B + LANES - 1) // LANES):  # a call: see sim.record on prange
+        _step_block(x, cmd, thrust, mixing, mass, inertia, inertia_inv, g, lag, dt, substeps,
+                    fext, c * LANES, min(LANES, B - c * LANES))
 
 
 def _rows(a: np.ndarray, batch: tuple, tail: tuple) -> np.ndarray:
@@ -268,9 +366,27 @@ def body_wrench(mixing: np.ndarray, thrusts: np.ndarray) -> np.ndarray:
     """
     thrusts = np.asarray(thrusts, float)
     batch, N = thrusts.shape[:-2], thrusts.shape[-2]
-    out = np.empty((int(np.prod(batch)), 4))
-    _wrench_rows(_rows(mixing, batch, (N, 4, 4)), _rows(thrusts, batch, (N, 4)), out)
-    return out.reshape(batch + (4,))
+    M = int(np.prod(batch))
+    out = np.empty((4, M))
+    _wrench_lanes(_lanes(mixing, batch, (N, 4, 4)), _lanes(thrusts, batch, (N, 4)), out)
+    return out.T.reshape(batch + (4,))
+
+
+def _lanes(a: np.ndarray, batch: tuple, tail: tuple) -> np.ndarray:
+    """``a`` broadcast to ``batch + tail`` as a new C-contiguous float64 ``tail + (M,)``
+    array: the lane layout (:class:`Lanes`) of all M assemblies at once."""
+    rows = _rows(a, batch, tail)
+    return np.ascontiguousarray(np.moveaxis(rows, 0, -1))
+
+
+@kernel
+def _wrench_lanes(mixing, thrusts, out):
+    total_wrench_lanes(mixing, thrusts, out, thrusts.shape[-1])
+
+
+@kernel
+def _rhs_all(y, W, m, J, Jinv, g, fext, out):
+    rhs_lanes(y, W, m, J, Jinv, g, fext, out, y.shape[1])
 
 
 def _body_rows(body: BodyParams, batch: tuple) -> tuple:
@@ -281,8 +397,8 @@ def derivatives(
     state: RigidState, wrench: np.ndarray, body: BodyParams, external_force: np.ndarray,
     inertia_inv: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Right-hand side of eqs. (3)-(6) (:func:`rhs`): ``(dh, dv, dR, dw)`` with the shapes of
-    the state.
+    """Right-hand side of eqs. (3)-(6) (:func:`rhs_lanes`): ``(dh, dv, dR, dw)`` with the
+    shapes of the state.
 
     Args:
         wrench: (..., 4) body wrench ``(f_z, tau)`` about the centre of mass, N and N m.
@@ -290,12 +406,12 @@ def derivatives(
         inertia_inv: (..., 3, 3) inverse of ``body.inertia``.
     """
     batch = state.position.shape[:-1]
-    x = _rows(state.to_vector(), batch, (STATE_DIM,))
-    out = np.empty_like(x)
-    mass, inertia = _body_rows(body, batch)
-    _rhs_rows(x, _rows(wrench, batch, (4,)), mass, inertia, _rows(inertia_inv, batch, (3, 3)),
-              float(body.gravity), _rows(external_force, batch, (3,)), out)
-    d = RigidState.from_vector(out.reshape(batch + (STATE_DIM,)))
+    y = _lanes(state.to_vector(), batch, (STATE_DIM,))
+    out = np.empty_like(y)
+    _rhs_all(y, _lanes(wrench, batch, (4,)), _lanes(body.mass, batch, ()),
+             _lanes(body.inertia, batch, (3, 3)), _lanes(inertia_inv, batch, (3, 3)),
+             float(body.gravity), _lanes(external_force, batch, (3,)), out)
+    d = RigidState.from_vector(out.T.reshape(batch + (STATE_DIM,)))
     return d.position, d.velocity, d.rotation, d.omega
 
 
@@ -304,7 +420,7 @@ def step(
     dt: float, substeps: int, external_force: np.ndarray | None = None,
 ) -> tuple[RigidState, np.ndarray]:
     """Advance the assemblies by one control period ``dt`` in ``substeps`` RK4 steps
-    (:func:`advance` on each).
+    (:func:`advance_lanes` on each).
 
     The command is saturated to ``[0, f_max]``; with a motor time constant the rotor thrusts
     follow it by the exact first-order response, updated at every substep (zero-order hold

@@ -6,7 +6,8 @@ Rx(phi)``, returned and accepted in the order ``(phi, theta, psi)`` as the paper
 
 Row functions (compiled, see ``cotransport_env.jit``) work on a rotation stored row-major in
 nine consecutive entries ``y[i:i + 9]`` of a flat vector, as in the simulator's state; the
-batched functions below are loops over them.
+batched functions below are loops over them.  The simulator's projection works on lanes of
+assemblies (:func:`orthonormalize_lanes`, the rotation down the first axis of ``y[:, l]``).
 """
 
 from __future__ import annotations
@@ -30,33 +31,36 @@ def cross(a0, a1, a2, b0, b1, b2):
 
 
 @kernel(inline=True)
-def orthonormalize_row(y, i, iterations):
-    """Newton's iteration for the polar factor on the rotation ``y[i:i+9]`` (in place).
+def orthonormalize_lanes(y, i, iterations, n):
+    """Newton's iteration for the polar factor on the rotations ``y[i:i+9, l]`` of lanes
+    ``l < n`` (``y`` (..., L), a rotation row-major down the first axis; in place).
 
     ``R <- R (3 I - R^T R) / 2`` converges quadratically while ``||R^T R - I|| < 1``; after an
     RK4 step the defect is about 1e-12, so two iterations reach machine precision.
     Scalars, not (3, 3) work arrays: two allocations per call were a third of the dynamics
-    step.  ``S = 3 I - R^T R`` is symmetric (products commute exactly).
+    step.  ``S = 3 I - R^T R`` is symmetric (products commute exactly).  Lanes innermost: the
+    loop over them runs in the CPU's vector registers.
     """
     for _ in range(iterations):
-        r00, r01, r02 = y[i], y[i + 1], y[i + 2]
-        r10, r11, r12 = y[i + 3], y[i + 4], y[i + 5]
-        r20, r21, r22 = y[i + 6], y[i + 7], y[i + 8]
-        s00 = -(r00 * r00 + r10 * r10 + r20 * r20) + 3.0
-        s11 = -(r01 * r01 + r11 * r11 + r21 * r21) + 3.0
-        s22 = -(r02 * r02 + r12 * r12 + r22 * r22) + 3.0
-        s01 = -(r00 * r01 + r10 * r11 + r20 * r21)
-        s02 = -(r00 * r02 + r10 * r12 + r20 * r22)
-        s12 = -(r01 * r02 + r11 * r12 + r21 * r22)
-        y[i], y[i + 1], y[i + 2] = (0.5 * (r00 * s00 + r01 * s01 + r02 * s02),
-                                    0.5 * (r00 * s01 + r01 * s11 + r02 * s12),
-                                    0.5 * (r00 * s02 + r01 * s12 + r02 * s22))
-        y[i + 3], y[i + 4], y[i + 5] = (0.5 * (r10 * s00 + r11 * s01 + r12 * s02),
-                                        0.5 * (r10 * s01 + r11 * s11 + r12 * s12),
-                                        0.5 * (r10 * s02 + r11 * s12 + r12 * s22))
-        y[i + 6], y[i + 7], y[i + 8] = (0.5 * (r20 * s00 + r21 * s01 + r22 * s02),
-                                        0.5 * (r20 * s01 + r21 * s11 + r22 * s12),
-                                        0.5 * (r20 * s02 + r21 * s12 + r22 * s22))
+        for l in range(n):
+            r00, r01, r02 = y[i, l], y[i + 1, l], y[i + 2, l]
+            r10, r11, r12 = y[i + 3, l], y[i + 4, l], y[i + 5, l]
+            r20, r21, r22 = y[i + 6, l], y[i + 7, l], y[i + 8, l]
+            s00 = -(r00 * r00 + r10 * r10 + r20 * r20) + 3.0
+            s11 = -(r01 * r01 + r11 * r11 + r21 * r21) + 3.0
+            s22 = -(r02 * r02 + r12 * r12 + r22 * r22) + 3.0
+            s01 = -(r00 * r01 + r10 * r11 + r20 * r21)
+            s02 = -(r00 * r02 + r10 * r12 + r20 * r22)
+            s12 = -(r01 * r02 + r11 * r12 + r21 * r22)
+            y[i, l] = 0.5 * (r00 * s00 + r01 * s01 + r02 * s02)
+            y[i + 1, l] = 0.5 * (r00 * s01 + r01 * s11 + r02 * s12)
+            y[i + 2, l] = 0.5 * (r00 * s02 + r01 * s12 + r02 * s22)
+            y[i + 3, l] = 0.5 * (r10 * s00 + r11 * s01 + r12 * s02)
+            y[i + 4, l] = 0.5 * (r10 * s01 + r11 * s11 + r12 * s12)
+            y[i + 5, l] = 0.5 * (r10 * s02 + r11 * s12 + r12 * s22)
+            y[i + 6, l] = 0.5 * (r20 * s00 + r21 * s01 + r22 * s02)
+            y[i + 7, l] = 0.5 * (r20 * s01 + r21 * s11 + r22 * s12)
+            y[i + 8, l] = 0.5 * (r20 * s02 + r21 * s12 + r22 * s22)
 
 
 @kernel(inline=True)

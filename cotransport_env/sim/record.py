@@ -27,15 +27,23 @@ from cotransport_env.control.observation import (
     REF_ROW_VEL,
     observation_row,
 )
-from cotransport_env.control.se3 import attitude_error_row, desired_force_row
+from cotransport_env.control.se3 import (
+    attitude_error_row,
+    desired_force_row,
+    rotation_entries,
+)
 from cotransport_env.jit import kernel
 from cotransport_env.physics.dynamics import (
+    LANES,
     STATE_DIM,
     STATE_OMEGA,
     STATE_POS,
     STATE_ROT,
     STATE_VEL,
-    advance,
+    advance_lanes,
+    load_lanes,
+    new_lanes,
+    store_lanes,
 )
 from cotransport_env.physics.so3 import euler_zyx_row, from_euler_zyx_row
 
@@ -111,12 +119,13 @@ class SimParams(NamedTuple):
 
 
 @kernel(inline=True)
-def advance_envs(data, p, lo, hi, cmd, xi, work, W, fext):
+def advance_envs(data, p, lo, hi, cmd, xi, s):
     """One control period of environments ``lo .. hi-1``: the commands ``cmd[b]`` (of (B, N,
     4), N), saturated to ``[0, f_max]`` in place, held over the period with the wind and the
     current gust; then the gust update with the standard normals ``xi[b]`` (of (B, 3);
-    ignored when ``gust_gain`` is 0) and the clock.  ``work`` (5, 18), ``W`` (4,) and ``fext``
-    (3,) are scratch.
+    ignored when ``gust_gain`` is 0) and the clock.  ``s`` is a
+    :class:`~cotransport_env.physics.dynamics.Lanes`: the environments run in blocks of up to
+    ``LANES`` lanes (:func:`~cotransport_env.physics.dynamics.advance_lanes`).
 
     A block of environments, not one: the record's fields are bound once here (each read of
     a field is an atomic reference-count pair; per environment they cost a fifth of the step).
@@ -127,15 +136,21 @@ def advance_envs(data, p, lo, hi, cmd, xi, work, W, fext):
     wind, f_max, gravity, lag, dt = p.wind, p.f_max, p.gravity, p.motor_time_constant, \
         p.control_dt
     substeps, decay, gain = p.substeps, p.gust_decay, p.gust_gain
+    fext = s.fext
     for b in range(lo, hi):
         for n in range(cmd.shape[1]):
             for k in range(4):
                 c = cmd[b, n, k]
                 cmd[b, n, k] = c if c != c else min(max(c, 0.0), f_max)  # np.clip: NaN stays
+    for start in range(lo, hi, LANES):
+        n = min(LANES, hi - start)
+        load_lanes(s, x, cmd, motor, mixing, mass, inertia, inertia_inv, start, n)
         for k in range(3):
-            fext[k] = wind[k] + gust[b, k]
-        advance(x[b], cmd[b], motor[b], mixing[b], mass[b], inertia[b], inertia_inv[b], gravity,
-                lag, dt, substeps, fext, work, W)
+            for l in range(n):
+                fext[k, l] = wind[k] + gust[start + l, k]
+        advance_lanes(s, gravity, lag, dt, substeps, n)
+        store_lanes(s, x, motor, start, n)
+    for b in range(lo, hi):
         if gain > 0:
             for k in range(3):
                 gust[b, k] = decay * gust[b, k] + gain * xi[b, k]
@@ -185,10 +200,10 @@ def observe_envs(data, p, lo, hi, noise, out, finite_only, meas, row):
 
 
 @kernel(inline=True)
-def tracking_envs(data, p, lo, hi, e_p, e_R, F, R_des, A):
+def tracking_envs(data, p, lo, hi, e_p, e_R):
     """True position errors ``e_p[b]`` (of (B, 3)) m and eq. (9)'s ``e_R[b]`` (of (B, 3)) of
     environments ``lo .. hi-1``, against the SE(3) desired attitude of the true state (nominal
-    mass, ``kp``, ``kv``); ``F`` (3,), ``R_des`` and ``A`` (3, 3) scratch."""
+    mass, ``kp``, ``kv``)."""
     x, ref, steps = data.x, p.reference, data.steps
     mass, kp, kv, g = p.nominal_mass, p.kp, p.kv, p.gravity
     for b in range(lo, hi):
@@ -196,20 +211,23 @@ def tracking_envs(data, p, lo, hi, e_p, e_R, F, R_des, A):
         for k in range(3):
             e_p[b, k] = x[b, STATE_POS + k] - ref[s, REF_ROW_POS + k]
         v, rv, ra, rh = STATE_VEL, REF_ROW_VEL, REF_ROW_ACC, REF_ROW_HEADING
-        desired_force_row(e_p[b, 0], e_p[b, 1], e_p[b, 2], x[b, v] - ref[s, rv],
-                          x[b, v + 1] - ref[s, rv + 1], x[b, v + 2] - ref[s, rv + 2],
-                          ref[s, ra], ref[s, ra + 1], ref[s, ra + 2], mass, kp, kv, g, F)
-        attitude_error_row(F, ref[s, rh], ref[s, rh + 1], x[b], STATE_ROT, R_des, A, e_R[b])
+        F = desired_force_row(e_p[b, 0], e_p[b, 1], e_p[b, 2], x[b, v] - ref[s, rv],
+                              x[b, v + 1] - ref[s, rv + 1], x[b, v + 2] - ref[s, rv + 2],
+                              ref[s, ra], ref[s, ra + 1], ref[s, ra + 2], mass, kp, kv, g)
+        _, _, e = attitude_error_row(F[0], F[1], F[2], ref[s, rh], ref[s, rh + 1],
+                                     rotation_entries(x[b], STATE_ROT))
+        for k in range(3):
+            e_R[b, k] = e[k]
 
 
-CHUNK_ENVS = 8
-"""Environments per task of the loops over environments (scratch is allocated per chunk)."""
+CHUNK_ENVS = LANES
+"""Environments per task of the loops over environments (scratch is allocated per chunk): one
+block of lanes of the dynamics (``physics.dynamics.LANES``)."""
 
 
 @kernel
 def advance_chunk(data, p, lo, hi, cmd, xi):
-    advance_envs(data, p, lo, hi, cmd, xi, np.empty((5, STATE_DIM)), np.empty(4),
-                 np.empty(3))
+    advance_envs(data, p, lo, hi, cmd, xi, new_lanes(cmd.shape[1]))
 
 
 @kernel
@@ -224,7 +242,7 @@ def observe_chunk(data, p, lo, hi, noise, out):
 
 @kernel
 def tracking_chunk(data, p, lo, hi, e_p, e_R):
-    tracking_envs(data, p, lo, hi, e_p, e_R, np.empty(3), np.empty((3, 3)), np.empty((3, 3)))
+    tracking_envs(data, p, lo, hi, e_p, e_R)
 
 
 # The bodies of the loops over chunks are calls of non-inlined functions: inlined into a
