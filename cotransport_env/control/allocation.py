@@ -67,11 +67,12 @@ Fallback (``feasible`` False, ``fallback`` True; never an exception, never NaN t
 
 Implementation
     Each step is one compiled row function (``cotransport_env.jit``) in
-    ``control.allocation_rows`` (``segment_row``, ``allocate_row``, ``allocate_share_row``, all
-    of it for one robot) and ``control.fallback`` (``box_lsq_row``, ``fallback_row``); the
-    distributed controller calls ``allocate_share_row`` for each robot, and this module's
-    batched functions loop the same rows (``allocation_kernel``, on all Numba threads for
-    large batches).
+    ``control.allocation_rows`` (``segment_row`` and ``allocate_row``, pure functions of
+    scalars whose cases are selects, and ``allocate_share_row``, all of it for one robot) and
+    ``control.fallback`` (``box_lsq_row``, ``fallback_row``); the distributed controller calls
+    ``allocate_row`` once per lane of a vector pass over its robots and ``allocate_share_row``
+    for the rows that need more, and this module's batched functions loop the same rows
+    (``allocation_kernel``, on all Numba threads for large batches).
 """
 
 from __future__ import annotations

@@ -52,8 +52,8 @@ def segment_row(wz, tx, ty, tz, d, ca, sa, minv, f_max):
     tau_cy, f_base, n)`` (N m; empty when ``y_lo > y_hi``), with ``f_base`` and ``n``
     4-tuples such that ``f(y) = f_base + y n`` solves ``W_c f = (f_cz, tau_cx, y, tau_cz)``;
     ``(ca, sa)`` is ``(cos, sin)`` of the attachment angle, ``minv`` (4, 4) the inverse of
-    eq. (1).  Pure (scalars in, a tuple out; its cases are selects): a loop over robots that
-    calls it runs in the CPU's vector registers.
+    eq. (1).  Pure (scalars in, a tuple out; its cases are selects), so that a loop over robots
+    that calls it can run in the CPU's vector registers.
     """
     tcx = ca * tx + sa * ty  # eq. (11)
     tcy = -sa * tx + ca * ty

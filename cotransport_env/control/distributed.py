@@ -8,9 +8,9 @@ attachment, the nominal m, J and N arrive in the observation.  It keeps no per-r
 :func:`controller_block` is the whole computation for a block of robots' observation rows,
 compiled: :func:`control.se3.se3_row` on each row's fields (its reference part once per group
 of rows that share a reference), then the allocation of its share
-(:func:`control.allocation_rows.allocate_share_row`), a row per lane of the CPU's vector
-registers.  :func:`controller_kernel` runs it over chunks of rows (in parallel for large batches)
-and the environments' fused step once per environment.
+(:func:`control.allocation_rows.allocate_share_row`), in a pass over blocks of rows written
+for the CPU's vector registers.  :func:`controller_kernel` runs it over chunks of rows (in
+parallel for large batches) and the environments' fused step once per environment.
 :meth:`DistributedWrenchController.compute` returns the intermediate results through the
 batched functions of ``se3`` and ``allocation``, which loop the same rows.
 
@@ -131,8 +131,9 @@ def controller_block(obs, c, s, group, thrusts, feasible, wrench):
     Rows come in groups of ``group`` that observe one broadcast reference (the N robots of one
     environment; 1: every row its own), whose flat attitude
     (:func:`control.se3.flat_reference_row`) is computed once per group, from its first row.
-    Then, in blocks of ``ROW_LANES`` rows, one pass over the block runs in the CPU's vector
-    registers, a row per lane: :func:`control.se3.se3_feedback_row` and the analytic
+    Then, in blocks of ``ROW_LANES`` rows, one pass over the block, written for the CPU's
+    vector registers (a row per lane; whether LLVM vectorises it: ``control.observation.entry``
+    and ``benchmarks/bench_vector.py``): :func:`control.se3.se3_feedback_row` and the analytic
     allocation (:func:`control.allocation_rows.allocate_row`) of the robot's share ``w / N``,
     pure functions whose cases are selects.  The rows that need a rule of
     :func:`control.allocation_rows.allocate_share_row` beyond the analytic one (a degenerate

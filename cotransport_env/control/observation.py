@@ -100,10 +100,13 @@ def entry(obs, i, k):
     """Entry ``k`` of observation row ``i`` of the flat rows ``obs`` (M OBS_DIM,) (a 2-D
     array of rows, reshaped), as float64 whatever their dtype.
 
-    Why flat rows and an unsigned index: with the row stride the constant ``OBS_DIM`` and no
-    negative-index wrap, LLVM sees strided loads it can gather into vector registers, and a
-    loop over rows that reads them runs one row per lane; rows of a 2-D array (a stride known
-    only at run time) made it speculate a stride of 1, and the vector code never ran.
+    Why flat rows and an unsigned index: a constant row stride (``OBS_DIM``) and no
+    negative-index wrap are what LLVM needs to gather the entries of a block of rows into
+    vector registers.  Rows of a 2-D array (a stride known only at run time) gave the
+    controller's pass vector code in the IR that ran no faster (LLVM speculates a row stride
+    of 1 and versions the loop on it); with flat rows the pass measured 0.65 against
+    0.70-0.73 ms per 8192 robots on one thread, though Numba 0.68 still compiles it scalar
+    (``benchmarks/bench_vector.py`` counts its ``zmm`` registers).
     """
     return np.float64(obs[np.uint64(i * OBS_DIM + k)])
 

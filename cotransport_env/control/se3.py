@@ -19,11 +19,11 @@ Frames: inertial z down, body z down, ``R`` body-to-inertial; ``w`` in the body 
 
 Each equation is one compiled row function of one robot's (or one assembly's) quantities
 (``*_row``, see ``cotransport_env.jit``): a pure function of scalars that returns tuples (a
-rotation is its nine entries, row-major), so that a loop over rows that calls it runs in the
-CPU's vector registers, one row per lane; :func:`se3_row` reads one robot's observation row
-(``control.observation``), whose inertia is its six entries ``(xx, yy, zz, xy, xz, yz)``.
-The batched functions below are loops over those rows; the distributed controller and the
-simulator's tracking error call the rows.
+rotation is its nine entries, row-major), so that LLVM can run a loop over rows that calls it in
+the CPU's vector registers, one row per lane (``control.distributed.controller_block``);
+:func:`se3_row` reads one robot's observation row (``control.observation``), whose inertia is
+its six entries ``(xx, yy, zz, xy, xz, yz)``. The batched functions below are loops over those
+rows; the distributed controller and the simulator's tracking error call the rows.
 """
 
 from __future__ import annotations
@@ -183,8 +183,8 @@ def se3_feedback_row(obs, i, w_des, dw_des, kp, kv, kR, kw, g):
     ``w_des``, ``dw_des`` (3-tuples) of its reference (:func:`flat_reference_row`); returns
     ``(wrench, R_des, e_R, e_w)`` as :func:`se3_row`.
 
-    A pure function of scalars (the row is read, in float64, never copied): a loop over rows
-    that calls it runs in the CPU's vector registers, one row per lane."""
+    A pure function of scalars (the row is read, in float64, never copied), so that a loop
+    over rows that calls it can run in the CPU's vector registers, one row per lane."""
     m = entry(obs, i, MASS)
     e, v, a = _o3(obs, i, POS_ERROR), _o3(obs, i, VEL_ERROR), _o3(obs, i, REF_ACC)
     F = desired_force_row(e[0], e[1], e[2], v[0], v[1], v[2], a[0], a[1], a[2], m, kp, kv, g)
