@@ -4,8 +4,9 @@ Made with the scalar per-environment step (commit 65eb010, before the step ran i
 environments): the fused task step in residual mode with zero residual (the distributed
 controller flying the paper's reference), one environment (the serial path) for a whole
 episode and 70 (the parallel path, a batch that is not a multiple of the lane block) for 300
-steps with the authors' sensor noise, model errors, wind and gusts.  Run ``python tests/data/make_nominal_flight.py`` only to
-re-record after an intended change of behaviour.
+steps with the authors' sensor noise, model errors, wind and gusts.  Run
+``python tests/data/make_nominal_flight.py`` only to re-record after an intended change of
+behaviour.
 """
 
 from pathlib import Path
