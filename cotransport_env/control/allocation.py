@@ -67,11 +67,12 @@ Fallback (``feasible`` False, ``fallback`` True; never an exception, never NaN t
 
 Implementation
     Each step is one compiled row function (``cotransport_env.jit``) in
-    ``control.allocation_rows`` (``segment_row``, ``allocate_row``, ``allocate_share_row``, all
-    of it for one robot) and ``control.fallback`` (``box_lsq_row``, ``fallback_row``); the
-    distributed controller calls ``allocate_share_row`` for each robot, and this module's
-    batched functions loop the same rows (``allocation_kernel``, on all Numba threads for
-    large batches).
+    ``control.allocation_rows`` (``segment_row`` and ``allocate_row``, pure functions of
+    scalars whose cases are selects, and ``allocate_share_row``, all of it for one robot) and
+    ``control.fallback`` (``box_lsq_row``, ``fallback_row``); the distributed controller calls
+    ``allocate_row`` once per lane of a vector pass over its robots and ``allocate_share_row``
+    for the rows that need more, and this module's batched functions loop the same rows
+    (``allocation_kernel``, on all Numba threads for large batches).
 """
 
 from __future__ import annotations
@@ -148,8 +149,10 @@ def unit_directions(c: np.ndarray, s: np.ndarray) -> np.ndarray:
 def _segment_rows(w, d, alpha, minv, f_max, f_base, n, bounds):
     for i in range(w.shape[0]):
         ca, sa = math.cos(alpha[i]), math.sin(alpha[i])
-        bounds[i, 0], bounds[i, 1], bounds[i, 2], bounds[i, 3] = segment_row(
-            w[i, 0], w[i, 1], w[i, 2], w[i, 3], d[i], ca, sa, minv, f_max, f_base[i], n[i])
+        bounds[i, 0], bounds[i, 1], bounds[i, 2], bounds[i, 3], fb, nv = segment_row(
+            w[i, 0], w[i, 1], w[i, 2], w[i, 3], d[i], ca, sa, minv, f_max)
+        for k in range(4):
+            f_base[i, k], n[i, k] = fb[k], nv[k]
 
 
 @kernel

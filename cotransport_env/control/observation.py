@@ -96,6 +96,22 @@ def split_observation(obs: np.ndarray) -> dict[str, np.ndarray]:
 
 
 @kernel(inline=True)
+def entry(obs, i, k):
+    """Entry ``k`` of observation row ``i`` of the flat rows ``obs`` (M OBS_DIM,) (a 2-D
+    array of rows, reshaped), as float64 whatever their dtype.
+
+    Why flat rows and an unsigned index: a constant row stride (``OBS_DIM``) and no
+    negative-index wrap are what LLVM needs to gather the entries of a block of rows into
+    vector registers.  Rows of a 2-D array (a stride known only at run time) gave the
+    controller's pass vector code in the IR that ran no faster (LLVM speculates a row stride
+    of 1 and versions the loop on it); with flat rows the pass measured 0.65 against
+    0.70-0.73 ms per 8192 robots on one thread, though Numba 0.68 still compiles it scalar
+    (``benchmarks/bench_vector.py`` counts its ``zmm`` registers).
+    """
+    return np.float64(obs[np.uint64(i * OBS_DIM + k)])
+
+
+@kernel(inline=True)
 def observation_row(h, v, R, w, ref, d, alpha, mass, inertia6, num_robots, last_thrust, out):
     """One robot's observation into ``out`` (OBS_DIM,), the layout of the module table.
 
