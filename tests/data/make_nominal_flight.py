@@ -4,9 +4,9 @@ Made with the scalar per-environment step (commit d863775, before the step ran i
 environments, with the motor lag at RK4's stage times): the fused task step in residual mode
 with zero residual (the distributed controller flying the paper's reference), one environment
 (the serial path) for a whole episode and 70 (the parallel path, a batch that is not a
-multiple of the lane block) for 300 steps with the authors' sensor noise, model errors, wind, gusts and a 20 ms motor lag.  Run
-``python tests/data/make_nominal_flight.py`` only to re-record after an intended change of
-behaviour.
+multiple of the lane block) for 300 steps with the authors' sensor noise, model errors,
+wind, gusts and a 20 ms motor lag.  Run ``python tests/data/make_nominal_flight.py`` only to
+re-record after an intended change of behaviour.
 """
 
 from pathlib import Path
