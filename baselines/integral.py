@@ -170,10 +170,15 @@ class IntegralWrenchController:
             gains[..., 2] = g.kip_z + (g.kip - g.kip_z) * band_gate(h, VERTICAL_GAIN_BAND)
         return gains
 
-    def wrench(self, obs: np.ndarray) -> np.ndarray:
+    def wrench(self, obs: np.ndarray, bias: np.ndarray | None = None) -> np.ndarray:
         """Total desired wrench (..., 4) ``(f_z, tau)`` in N and N m, body frame, of each row's
         observation: eqs. (7)-(10) with the integral terms of the module docstring.  Advances
-        the integrators by one control period (one state per row, see the module)."""
+        the integrators by one control period (one state per row, see the module).
+
+        ``bias`` (..., 6), optional: a wrench the team should cancel, ``(force (3) N,
+        inertial; torque (3) N m, body)``; the force is taken off eq. (7)'s ``F_des`` (so the
+        desired attitude tilts with it, as with the integral force), the torque off eq. (8)'s
+        ``tau`` (``baselines.observer``)."""
         obs = np.asarray(obs, float)
         self.rows.check(obs)
         if self._ip is None:
@@ -185,6 +190,8 @@ class IntegralWrenchController:
         self._ip = np.clip(self._ip + o["pos_error"] * self.dt,
                            -g.force_limit / kip, g.force_limit / kip)
         shifted = o["pos_error"] + (kip / b.gains.kp) * self._ip
+        if bias is not None:  # F_des - b = -k_p (e_p + b / k_p) - ...
+            shifted = shifted + bias[..., :3] / b.gains.kp
         cmd = se3_wrench(shifted, o["vel_error"], o["rotation"], o["omega"], o["ref_acc"],
                          o["ref_jerk"], o["ref_snap"], o["heading"], o["mass"], o["inertia"],
                          b.gains, b.gravity)
@@ -194,6 +201,8 @@ class IntegralWrenchController:
                            -g.torque_limit / g.kiR, g.torque_limit / g.kiR)
         wrench = cmd.wrench.copy()
         wrench[..., 1:] -= g.kiR * self._iR
+        if bias is not None:
+            wrench[..., 1:] -= bias[..., 3:]
         if self.saturation_gain != 1.0:  # eq. (8)'s feedback terms, scaled per row
             extra = (self.saturation_gain - 1.0) * band_gate(h, SATURATION_GATE)
             wrench[..., 1:] -= extra[..., None] * (b.gains.kR * self.attitude_errors[0]

@@ -11,7 +11,7 @@ from cotransport_env.config import Config
 MODEL = Path(__file__).resolve().parent.parent / "models" / "residual_hard.npz"
 MIX_MODEL = Path(__file__).resolve().parent.parent / "models" / "residual.npz"
 MAPPO_MODEL = Path(__file__).resolve().parent.parent / "models" / "marl" / "mappo_thrust.pt"
-NAMES = ("distributed", "integral", "residual", "residual_mix", "mappo")
+NAMES = ("distributed", "integral", "observer", "residual", "residual_mix", "mappo")
 """``mappo``: thrust from scratch (``train/mappo.py``); the IPPO row is not here, as it does not
 fly paper_robust to the time limit (``models/marl/README.md``)."""
 
@@ -39,6 +39,10 @@ def make_policy(name: str, cfg: Config) -> object:
         return DistributedWrenchController.from_config(cfg)
     if name == "integral":
         return IntegralWrenchController.from_config(cfg)
+    if name == "observer":
+        from baselines.observer import ObserverWrenchController
+
+        return ObserverWrenchController.from_config(cfg)
     if name == "residual":
         from baselines.residual import ResidualPolicy
 

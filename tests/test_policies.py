@@ -10,7 +10,7 @@ from cotransport_env.control.observation import OBS_DIM, OBS_SLICES
 from cotransport_env.sim.simulator import TransportSim
 from tests.shipped import NAMES, make_policy
 
-STATEFUL = ("integral", "residual", "residual_mix")
+STATEFUL = ("integral", "observer", "residual", "residual_mix")
 
 
 @pytest.fixture(scope="module")

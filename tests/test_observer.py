@@ -1,0 +1,146 @@
+"""The wrench observer (``baselines.observer``) against hand-computed truth: a constant external
+force and torque on the payload, the closed-form share of its leak, the team's shares."""
+
+import numpy as np
+import pytest
+
+from baselines.observer import (
+    NO_INTEGRAL,
+    ObserverGains,
+    ObserverWrenchController,
+    measured_disturbance,
+    observer_step,
+)
+from cotransport_env.config import load_config
+from cotransport_env.control.observation import OBS_DIM, split_observation
+from cotransport_env.physics.geometry import object_mixing
+from cotransport_env.sim.simulator import TransportSim
+
+WIND = (0.3, -0.2, 0.25)  # N, inertial, z down
+
+
+def _hover(**over):
+    """paper_8quad (no noise, the ring) hovering, with a constant wind and a 2 cm CoM offset."""
+    return load_config("paper_8quad", **{"reference.name": "hover", "sim.max_steps": 1500,
+                                         "disturbances.wind_force": list(WIND),
+                                         "disturbances.com_offset": 0.02,
+                                         "disturbances.com_offset_mode": "circle"} | over)
+
+
+def _fly(cfg, policy, steps):
+    """Fly one episode of ``cfg``; returns the sim and the true torque (3,) N m (body) that
+    the CoM offset adds to the thrusts' torque about the object centre at the last step."""
+    sim = TransportSim(cfg, 1)
+    rngs = [np.random.default_rng(4)]
+    sim.reset(rngs)
+    for _ in range(steps):
+        sim.step(policy.thrusts(sim.observe(rngs)[0])[None], rngs)
+    q = cfg.quadrotor
+    ep = sim.episode
+    nominal = object_mixing(ep.d[0], ep.alpha[0], q.rotor_layout, q.moment_arm,
+                            q.yaw_coefficient)
+    f = sim.thrust[0]  # (N, 4) the thrusts of the last step
+    true_w = np.einsum("nij,nj->i", ep.body.mixing[0], f)
+    return sim, true_w[1:] - np.einsum("nij,nj->i", nominal, f)[1:]
+
+
+def test_constant_force_and_torque_are_estimated_within_one_percent():
+    cfg = _hover()
+    policy = ObserverWrenchController.from_config(
+        cfg, NO_INTEGRAL, observer=ObserverGains(cutoff_hz=2.0, leak=0.0))
+    sim, torque = _fly(cfg, policy, 1500)
+    assert np.linalg.norm(torque) > 0.3, "the 2 cm offset under 19.6 N is a 0.39 N m torque"
+    truth = np.r_[WIND, torque]
+    assert abs(torque[2]) < 1e-12, "an offset in the plane leaves the yaw torque alone"
+    d_hat = policy.estimates  # (N, 6), one per robot
+    np.testing.assert_allclose(d_hat[:, :5], np.broadcast_to(truth[:5], (len(d_hat), 5)),
+                               rtol=0.01)
+    np.testing.assert_allclose(d_hat[:, 5], 0.0, atol=1e-3)
+    e_p, _ = sim.tracking_errors()
+    assert np.linalg.norm(e_p) < 1e-3, "with the estimate subtracted, no steady offset"
+
+
+def test_the_leak_keeps_its_closed_form_share_of_the_disturbance():
+    """With leak ``lam`` the team's estimate settles at ``l / (l + lam dt)`` of ``d``."""
+    cfg = _hover()
+    g = ObserverGains(cutoff_hz=2.0, leak=2.0)
+    policy = ObserverWrenchController.from_config(cfg, NO_INTEGRAL, observer=g)
+    _, torque = _fly(cfg, policy, 1500)
+    dt = cfg.sim.control_dt
+    share = g.gain(dt) / (g.gain(dt) + g.leak * dt)
+    assert 0.5 < share < 0.9
+    d_hat = policy.estimates.mean(0)
+    np.testing.assert_allclose(d_hat[:3], share * np.asarray(WIND), rtol=0.01)
+    np.testing.assert_allclose(d_hat[3:5], share * torque[:2], rtol=0.01)
+
+
+def test_a_constant_measurement_is_reached_at_the_low_pass_rate():
+    """``observer_step`` by hand: ``d_k = d_{k-1} + l (r - d_{k-1})`` gives ``r (1 - (1-l)^k)``."""
+    r = np.array([1.0, -2.0, 0.5, 0.1, -0.2, 0.01])
+    d, l = np.zeros(6), 0.1
+    for _ in range(30):
+        d = observer_step(d, r, l, 0.0, np.full(6, 10.0))
+    np.testing.assert_allclose(d, r * (1 - 0.9 ** 30), rtol=1e-12)
+    clipped = observer_step(np.zeros(6), r, 1.0, 0.0, np.full(6, 0.3))
+    np.testing.assert_array_equal(clipped, np.clip(r, -0.3, 0.3))
+
+
+def test_measured_disturbance_of_a_free_fall_step_by_hand():
+    """A body in free fall with no thrust and no torque: ``r_F = m (a - g e3)`` is zero when
+    ``a = g e3``, and a rate change ``dw`` under no torque is ``J dw + w x J w``."""
+    obs0, obs1 = np.zeros(OBS_DIM), np.zeros(OBS_DIM)
+    for o in (obs0, obs1):
+        o[6:15] = np.eye(3).ravel()
+        o[32], o[33:36] = 2.0, (0.17, 0.17, 0.34)
+    obs1[3:6] = (0.0, 0.0, 9.8 * 0.01)  # the velocity error grew by g dt: free fall
+    obs0[15:18], obs1[15:18] = (0.0, 0.1, 0.0), (0.0, 0.1, 0.02)
+    r = measured_disturbance(split_observation(obs0), split_observation(obs1), np.zeros(4),
+                             0.01, 9.8)
+    np.testing.assert_allclose(r[:3], 0.0, atol=1e-12)
+    J, w = np.diag([0.17, 0.17, 0.34]), np.array([0.0, 0.1, 0.01])
+    np.testing.assert_allclose(r[3:], J @ np.array([0, 0, 2.0]) + np.cross(w, J @ w))
+
+
+def test_the_robots_shares_add_up_to_the_teams_correction():
+    """On the ring (Assumption 1) the summed rotor wrenches change by exactly the correction:
+    thrust by the force estimate along the body z axis, torque by minus the torque estimate."""
+    cfg = load_config("paper_8quad")
+    sim = TransportSim(cfg, 1)
+    rngs = [np.random.default_rng(0)]
+    sim.reset(rngs)
+    obs = sim.observe(rngs)[0]
+    b3 = split_observation(obs)["rotation"][0][:, 2]
+    d_hat = np.r_[-0.4 * b3, 0.05, -0.03, 0.004]  # force along b3: the same desired attitude
+    q = cfg.quadrotor
+    G = object_mixing(sim.episode.d[0], sim.episode.alpha[0], q.rotor_layout, q.moment_arm,
+                      q.yaw_coefficient)
+    totals = []
+    for estimate in (np.zeros(6), d_hat):
+        policy = ObserverWrenchController.from_config(cfg, NO_INTEGRAL)
+        policy.estimates = np.tile(estimate, (len(obs), 1))
+        thrusts, fallback = policy.thrusts_and_fallback(obs)
+        assert not fallback.any()
+        totals.append(np.einsum("nij,nj->i", G, thrusts))
+    change = totals[1] - totals[0]
+    np.testing.assert_allclose(change, [-0.4, -0.05, 0.03, -0.004], atol=1e-9)
+
+
+def test_estimates_are_checked_and_reset_per_row():
+    cfg = load_config("paper_robust")
+    policy = ObserverWrenchController.from_config(cfg)
+    with pytest.raises(ValueError, match=r"estimates must be a finite array \(\.\.\., 6\)"):
+        policy.estimates = np.zeros((8, 5))
+    with pytest.raises(ValueError, match="ObserverGains.leak"):
+        ObserverGains(leak=-1.0)
+    sim = TransportSim(cfg, 2)
+    rngs = [np.random.default_rng(k) for k in range(2)]
+    sim.reset(rngs)
+    for _ in range(3):
+        sim.step(policy.thrusts(sim.observe(rngs)), rngs)
+    mask = np.zeros((2, 8), bool)
+    mask[1] = True
+    before = policy.estimates
+    policy.reset(mask)
+    after = policy.estimates
+    np.testing.assert_array_equal(after[0], before[0])
+    assert not after[1].any() and before[1].any()
