@@ -12,9 +12,9 @@ sys.path.insert(0, str(ROOT))
 from train import readme_table as rt  # noqa: E402
 
 
-def _d(mean, lo, hi, rel=0.0, base="integral_tuned", success=0.0):
+def _d(mean, lo, hi, rel=0.0, base="integral_tuned", success=0.0, det=None):
     return {"mean": mean, "lo": lo, "hi": hi, "relative": rel, "baseline": base,
-            "success_difference": success}
+            "success_difference": success, "deterministic": lo == hi if det is None else det}
 
 
 @pytest.mark.parametrize("whole, ss, want", [
@@ -32,6 +32,24 @@ def _d(mean, lo, hi, rel=0.0, base="integral_tuned", success=0.0):
 ])
 def test_verdicts(whole, ss, want):
     assert rt.verdict("cell", {"rms_pos": whole, "ss_rms_pos": ss}) == want
+
+
+def test_bit_identical_rows_of_a_noisy_cell_are_not_apart():
+    """Two rows that flew alike differ by exactly 0 in every episode: a zero-width interval
+    at 0, which is no win (issue 29 item 5); their own intervals show the cell is noisy."""
+    row = {m: {"mean": 0.02, "lo": 0.018, "hi": 0.022} for m in rt.METRICS}
+    row["success"] = {"mean": 1.0, "lo": 0.93, "hi": 1.0}
+    zero = {"mean": 0.0, "lo": 0.0, "hi": 0.0, "relative": 0.0}
+    res = {"summary": {"controller": row | {m: {"mean": 0.05, "lo": 0.04, "hi": 0.06}
+                                            for m in rt.METRICS},
+                       "integral_tuned": row, "residual": row},
+           "compare": {f"residual - {b}": {m: zero for m in rt.METRICS}
+                       for b in ("integral_tuned", "controller")}}
+    assert rt.verdict("cell", rt.against_best(res, "residual")) == "not apart"
+    fixed = {m: {"mean": 0.02, "lo": 0.02, "hi": 0.02} for m in rt.METRICS}
+    for n in ("integral_tuned", "residual"):  # no randomness at all: the +5 % rule
+        res["summary"][n] = res["summary"][n] | fixed
+    assert rt.verdict("cell", rt.against_best(res, "residual")) == "win (within +5 %)"
 
 
 def test_table_row_by_hand():

@@ -60,11 +60,13 @@ def rate(s: dict) -> str:
 def verdict(cell: str, compare: dict) -> str:
     """``win``/``loss``/``not apart`` of the learned policy against the better baseline, per
     metric ``compare[m]`` (a paired difference with ``success_difference``, the policy's
-    success rate minus that baseline's: :func:`against_best`).  A lower success rate is a
-    loss whatever the errors."""
+    success rate minus that baseline's, and ``deterministic``: both rows without randomness,
+    :func:`against_best`).  A lower success rate is a loss whatever the errors.  A zero-width
+    interval alone is not "no randomness": two bit-identical rows of a noisy cell differ by
+    exactly zero in every episode, and are not apart."""
     if any(compare[m]["success_difference"] < 0 for m in METRICS):
         return "loss (success)"
-    if all(compare[m]["lo"] == compare[m]["hi"] for m in METRICS):  # no randomness
+    if all(compare[m].get("deterministic", False) for m in METRICS):
         ok = all(compare[m]["relative"] <= DETERMINISTIC_TOLERANCE for m in METRICS)
         return "win (within +5 %)" if ok else "loss (over +5 %)"
     if all(compare[m]["hi"] < 0 for m in METRICS):
@@ -92,6 +94,14 @@ def _success_difference(res: dict, policy: str, baseline: str) -> float:
     return _num(s[policy]["success"]["mean"]) - _num(s[baseline]["success"]["mean"])
 
 
+def deterministic(res: dict, policy: str, baseline: str, metric: str) -> bool:
+    """Whether both rows' own intervals of ``metric`` have zero width: every episode of the
+    cell flew alike (``paper_8quad``), the case of :data:`DETERMINISTIC_TOLERANCE`."""
+    s = res["summary"]
+    return all(s[n][metric].get("lo") == s[n][metric].get("hi") is not None
+               for n in (policy, baseline))
+
+
 def against_best(res: dict, policy: str) -> dict:
     """Per metric, the paired difference of ``policy`` to the better (lower mean) of
     :data:`BASELINES` in this cell (``compare["<policy> - <baseline>"]``), with ``baseline``
@@ -100,7 +110,8 @@ def against_best(res: dict, policy: str) -> dict:
     for m in METRICS:
         b = min(BASELINES, key=lambda n: _num(s[n][m]["mean"]))
         out[m] = res["compare"][f"{policy} - {b}"][m] | {
-            "baseline": b, "success_difference": _success_difference(res, policy, b)}
+            "baseline": b, "success_difference": _success_difference(res, policy, b),
+            "deterministic": deterministic(res, policy, b, m)}
     return out
 
 
@@ -108,7 +119,8 @@ def against_all(res: dict, policy: str) -> dict:
     """Per metric, ``compare["<policy> - best"]`` (the better of every baseline run, named in
     its ``baseline``) with ``success_difference`` (:func:`verdict`)."""
     c = res["compare"][f"{policy} - best"]
-    return {m: c[m] | {"success_difference": _success_difference(res, policy, c[m]["baseline"])}
+    return {m: c[m] | {"success_difference": _success_difference(res, policy, c[m]["baseline"]),
+                       "deterministic": deterministic(res, policy, c[m]["baseline"], m)}
             for m in METRICS}
 
 
