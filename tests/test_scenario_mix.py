@@ -305,3 +305,30 @@ def test_other_warnings_of_an_entry_pass_unchanged(monkeypatch):
         make_mixture_vec_env(mix, 0)
     compile_notes = [w for w in caught if issubclass(w.category, NumbaCompileWarning)]
     assert [str(w.message) for w in compile_notes] == ["compiling the kernels"]
+
+
+def test_ppo_validation_flies_the_config_once_when_the_mixture_lists_it(tmp_path, monkeypatch):
+    """``--config paper_robust`` with a mixture whose validation also lists paper_robust: each
+    validation flies it once (issue 29 item 5), and every other cell too."""
+    import train.ppo_callbacks as cb
+    from train.ppo_options import Args
+
+    flown = []
+
+    class _Flown:
+        def metrics(self):
+            return {"rms_pos": np.zeros(1), "ss_rms_pos": np.zeros(1)}
+
+    def fake(cfg, policy, seeds, steps=None):
+        flown.append(cfg)
+        return _Flown()
+
+    monkeypatch.setattr(cb, "run_episodes", fake)
+    monkeypatch.setattr(cb, "validation_score", lambda ep: (0.0, 0.0))
+    mix = load_mixture("ppo_layout_mix")
+    cfg = load_config("paper_robust", action_mode="residual")
+    cb.validation_callback(Args(), cfg, tmp_path, {}, lambda: 0.0, base=IntegralGains(),
+                           cells=mix.validation)
+    thrust = [load_config(c, **{"env.action_mode": "thrust"}) for c in flown]
+    assert len(flown) == len(mix.validation)
+    assert thrust.count(load_config("paper_robust", **{"env.action_mode": "thrust"})) == 1

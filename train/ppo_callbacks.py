@@ -20,6 +20,7 @@ from train.ppo_options import Args, switches
 from train.ppo_recipe import beats_start, relative_validation
 from train.run_folder import StopRequest, append_row, save_checkpoint
 from train.scalars import ScalarLog, validation_scalars, validation_score
+from train.scenario_mix import validation_configs
 
 
 def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
@@ -39,7 +40,7 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
     from stable_baselines3.common.callbacks import BaseCallback
 
     seeds = [VALIDATION_SEED + k for k in range(args.eval_episodes)]
-    cfgs = (cfg,) + tuple(cells)
+    cfgs = validation_configs(cfg, tuple(cells))
     by_steady = base is not None or bool(cells)
     relative = args.reward == "log"
     options = {"base": base, "features": args.features} | switches(args)

@@ -81,6 +81,18 @@ class Mixture:
             validation=tuple(load_config(c, **overrides) for c in self.validation))
 
 
+def validation_configs(cfg: Config, cells: tuple[Config, ...]) -> tuple[Config, ...]:
+    """``cfg`` and the extra validation ``cells``, each scenario once: a cell that flies as
+    ``cfg`` does (equal once both are in thrust mode, as ``run_episodes`` flies them) is left
+    out, so that validation does not fly ``--config`` twice when the mixture lists it too."""
+    thrust = lambda c: load_config(c, **{"env.action_mode": "thrust"})  # noqa: E731
+    out = [cfg]
+    for c in cells:
+        if all(thrust(c) != thrust(o) for o in out):
+            out.append(c)
+    return tuple(out)
+
+
 def mixture_path(name: str | Path) -> Path:
     """A mixture name in ``configs/train/`` or a YAML path."""
     p = Path(name)
