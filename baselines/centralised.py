@@ -43,6 +43,7 @@ import numpy as np
 from scipy.optimize import lsq_linear
 
 from baselines.integral import IntegralGains, IntegralWrenchController
+from baselines.observer import NO_INTEGRAL, ObserverGains, ObserverWrenchController
 from cotransport_env.config import Config
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.control.observation import OBS_DIM, OBS_SLICES, split_observation
@@ -174,25 +175,35 @@ class CentralisedReference:
             gravity); only its SE(3) law is used.
         integral: integral gains and clamps, or None for the SE(3) law alone.
         dt: s, control period (time between calls).
+        observer: the wrench observer of :mod:`baselines.observer` on the fused observation
+            (on top of the integral action), or None.  With it the reference is the
+            observer's limit of information, as without it the integral's.
     """
 
     base: DistributedWrenchController
     integral: IntegralGains | None = None
     dt: float = 0.01
+    observer: ObserverGains | None = None
 
     def __post_init__(self) -> None:
-        self._pi = None if self.integral is None else \
-            IntegralWrenchController(self.base, self.integral, self.dt)
+        if self.observer is not None:  # one observer on the fused stream (baselines.observer)
+            self._pi = ObserverWrenchController(self.base, self.integral or NO_INTEGRAL,
+                                                self.dt, observer=self.observer)
+        else:
+            self._pi = None if self.integral is None else \
+                IntegralWrenchController(self.base, self.integral, self.dt)
         self.allocator: JointAllocator | None = None
         self.shape: tuple[int, int] | None = None
 
     @classmethod
     def from_config(cls, cfg: Config, gains: IntegralGains | None = None,
-                    integral: bool = True) -> CentralisedReference:
+                    integral: bool = True, observer: ObserverGains | None = None,
+                    ) -> CentralisedReference:
         """The reference of a scenario: integral action with ``gains`` (default
-        :class:`IntegralGains`) unless ``integral`` is False."""
+        :class:`IntegralGains`) unless ``integral`` is False, and the ``observer`` on top."""
         return cls(DistributedWrenchController.from_config(cfg),
-                   (gains or IntegralGains()) if integral else None, cfg.sim.control_dt)
+                   (gains or IntegralGains()) if integral else None, cfg.sim.control_dt,
+                   observer)
 
     def bind(self, sim: TransportSim) -> None:
         """Read the true attachments of the batch just reset (``sim.data.d``, ``.alpha``,

@@ -131,3 +131,43 @@ def test_workers_exit_when_the_evaluation_is_killed():
     while any(alive(p) for p in workers) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert not any(alive(p) for p in workers)
+
+
+WORKER = """
+import pickle, sys
+import numpy as np
+build = pickle.loads(sys.stdin.buffer.read())
+policies = build()
+from cotransport_env.config import load_config
+from cotransport_env.control.observation import OBS_DIM
+cfg = load_config("paper_robust")
+obs = np.random.default_rng(0).normal(scale=0.05, size=(8, OBS_DIM))
+obs[:, 6:15] = np.eye(3).ravel()
+obs[:, 29:32], obs[:, 32], obs[:, 33:36], obs[:, 39] = (0.5, 1.0, 0.0), 2.0, (0.17, 0.17, 0.34), 8
+acts = {n: policies[n](cfg).act(obs) for n in ("z", "n")}
+print("torch" in sys.modules, float(np.abs(acts["z"] - acts["n"]).max()))
+"""
+
+
+def test_a_worker_flies_a_zip_as_its_npz_without_torch():
+    """The evaluation's workers get the residual actors the parent read: a worker flying an
+    SB3 zip imports no torch and loads no PPO (issue 29 item 5: a zip evaluated 5-10x slower
+    than its .npz), and acts exactly as the .npz does."""
+    import pickle
+    from functools import partial
+
+    from train.eval_run import policy_factories
+
+    root = Path(__file__).resolve().parents[1]
+    args = parse_args(["--scenario", "paper_robust", "--policy", "controller", "--extra-model",
+                       f"z={root / 'models' / 'residual.zip'}", "--extra-model",
+                       f"n={root / 'models' / 'residual.npz'}"])
+    loaded = {}
+    prepare(args, loaded)
+    assert set(loaded) == {"z", "n"}
+    out = subprocess.run([sys.executable, "-c", WORKER], input=pickle.dumps(
+        partial(policy_factories, args, loaded)), capture_output=True, check=True,
+        env={**__import__("os").environ, "PYTHONPATH": str(root)})
+    torch, diff = out.stdout.decode().split()
+    assert torch == "False", "the worker imported torch to read the zip"
+    assert float(diff) == 0.0

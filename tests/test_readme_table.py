@@ -113,3 +113,29 @@ def test_seeds_table_by_hand():
     lines = rt.seeds_table(results, ["a", "b"]).splitlines()
     assert lines[2] == "| c | whole | 25 (integral_tuned) | 20 | 22 | 21 (20-22) | 2/2 |"
     assert lines[3] == "| c | steady | 4 (integral_tuned) | 3 | 5 | 4 (3-5) | 1/2 |"
+
+
+def test_the_observer_is_a_baseline_and_a_column_when_flown():
+    """With the observer flown, the best column and the verdict are against the better of
+    controller, tuned integral and observer (issue 29 item 2), and the table shows it."""
+    def s(w, ss):
+        return {"rms_pos": {"mean": w, "lo": w - 1e-3, "hi": w + 1e-3},
+                "ss_rms_pos": {"mean": ss, "lo": ss - 1e-4, "hi": ss + 1e-4},
+                "success": {"mean": 1.0, "lo": 0.93, "hi": 1.0}}
+
+    worse = {"rms_pos": _d(0.002, 0.001, 0.003, 0.1, "observer"),
+             "ss_rms_pos": _d(0.0005, 0.0001, 0.0009, 0.2, "observer")}
+    better = {m: _d(-0.005, -0.006, -0.004, -0.2) for m in rt.METRICS}
+    results = {"c": {"summary": {"controller": s(0.06, 0.05), "integral_tuned": s(0.025, 0.004),
+                                 "observer": s(0.018, 0.0025), "residual": s(0.02, 0.003)},
+                     "compare": {"residual - integral_tuned": better,
+                                 "residual - controller": better,
+                                 "residual - observer": worse}}}
+    c = rt.against_best(results["c"], "residual")
+    assert {c[m]["baseline"] for m in rt.METRICS} == {"observer"}
+    assert rt.verdict("c", c) == "loss"
+    lines = rt.table(results).splitlines()
+    assert lines[0].startswith("| cell | controller | tuned integral | observer | learned")
+    assert lines[2].startswith("| c | 60 / 50 | 25 / 4 | 18 / 2.5 | 20 / 3 | +2 [+1, +3] "
+                               "(+10 %, vs observer)")
+    assert lines[2].count("|") == lines[1].count("|")

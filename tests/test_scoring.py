@@ -101,7 +101,7 @@ def test_gap_closed_between_the_best_baseline_and_the_centralised_reference():
     assert set(r["gap_closed"]) == {"learned"}
     for m in ("rms_pos", "ss_rms_pos"):
         mean = {p: np.mean(r["episodes"][p][m]) for p in pols}
-        ref = min(eval_options.REFERENCES, key=mean.get)
+        ref = min((n for n in eval_options.REFERENCES if n in pols), key=mean.get)
         g = r["gap_closed"]["learned"][m]
         assert g["baseline"] == "controller" and g["reference"] == ref
         want = (mean["controller"] - mean["learned"]) / (mean["controller"] - mean[ref])

@@ -15,8 +15,9 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_MODEL = ROOT / "models" / "residual_stress.npz"
 """The shipped learned policy (``models/README.md``): what ``--model`` and the ``residual``
 row fly."""
-BASELINES = ("controller", "integral", "integral_tuned")
-REFERENCES = ("centralised", "centralised_pd")  # the upper row (module docstring)
+BASELINES = ("controller", "integral", "integral_tuned", "observer")
+REFERENCES = ("centralised", "centralised_pd", "centralised_observer")  # the upper rows
+# (train/evaluate.py's docstring)
 POLICIES = BASELINES + ("residual",) + REFERENCES
 DEFAULT_SUITES = ("paper", "generalisation", "stress")  # the default run: every suite
 
@@ -29,8 +30,8 @@ class Args:
     # (default: paper, generalisation and stress)
     scenario: list[str] = field(default_factory=list)  # scenarios as one ad-hoc suite instead
     policy: list[str] = field(default_factory=list)  # policies to fly: controller, integral,
-    # integral_tuned, residual, centralised, centralised_pd, or an --extra-model or --rllib
-    # NAME (default: all six)
+    # integral_tuned, observer, residual, centralised, centralised_pd, centralised_observer,
+    # or an --extra-model or --rllib NAME (default: all eight)
     method: list[str] = field(default_factory=list)  # alias of --policy
     model: str = str(DEFAULT_MODEL)  # residual policy file (.npz, or an SB3 PPO .zip)
     extra_model: list[str] = field(default_factory=list)  # NAME=PATH: residual .zip, IPPO/MAPPO .pt

@@ -20,6 +20,7 @@ import numpy as np
 
 from baselines.centralised import CentralisedReference
 from baselines.integral import IntegralWrenchController
+from baselines.observer import ObserverWrenchController
 from cotransport_env.config import Config, load_config
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.files import write_json, write_text
@@ -30,6 +31,7 @@ from train.report import format_table, jsonable, plot_errors, write_csvs
 from train.scoring import evaluate_suite
 from train.suite import Suite, check_flyable, check_seeds, load_suite, scenario_suite
 from train.tune_integral import TUNE_SEED, TUNED_PATH, load_gains
+from train.tune_observer import OBSERVER_PATH, load_observer
 
 T = TypeVar("T")
 
@@ -62,10 +64,17 @@ def load_residual(path: str | Path) -> tuple[object, dict, dict]:
 
 
 def make_policies(names: list[str], models: dict[str, str],
-                  records: dict[str, dict] | None = None) -> dict[str, object]:
+                  records: dict[str, dict] | None = None,
+                  loaded: dict[str, tuple] | None = None) -> dict[str, object]:
     """Factories ``cfg -> policy`` for the named policies; models are loaded and checked here,
     once, and their :func:`file_record` put in ``records`` at that moment (a residual's is
-    the hash of exactly the bytes loaded)."""
+    the hash of exactly the bytes loaded).
+
+    ``loaded``: residual actors already read, ``{name: (actor, options, record)}``
+    (:func:`load_residual`), used instead of reading the file again; residuals read here are
+    added to it.  An SB3 zip and its ``.npz`` give the same NumPy actor, so with ``loaded``
+    the evaluation's worker processes fly a zip as its ``.npz``: no torch import and no
+    ``PPO.load`` in each worker (issue 29 item 5)."""
     out: dict[str, object] = {}
     records = {} if records is None else records
     for name in names:
@@ -79,6 +88,11 @@ def make_policies(names: list[str], models: dict[str, str],
         elif name == "centralised":
             gains = load_gains(TUNED_PATH)
             out[name] = lambda cfg, g=gains: CentralisedReference.from_config(cfg, g)
+        elif name in ("observer", "centralised_observer"):
+            gains, observer = load_gains(TUNED_PATH), load_observer(OBSERVER_PATH)
+            build = ObserverWrenchController.from_config if name == "observer" else \
+                CentralisedReference.from_config
+            out[name] = lambda cfg, g=gains, o=observer, b=build: b(cfg, g, observer=o)
         elif name == "centralised_pd":
             out[name] = lambda cfg: CentralisedReference.from_config(cfg, integral=False)
         elif str(models[name]).startswith(RLLIB):
@@ -95,7 +109,12 @@ def make_policies(names: list[str], models: dict[str, str],
         else:
             from baselines.residual import ResidualPolicy
 
-            actor, options, records[name] = load_residual(models[name])
+            if loaded is not None and name in loaded:
+                actor, options, records[name] = loaded[name]
+            else:
+                actor, options, records[name] = load_residual(models[name])
+                if loaded is not None:
+                    loaded[name] = (actor, options, records[name])
             out[name] = lambda cfg, a=actor, o=options: ResidualPolicy(a, cfg, **o)
         if name in models and name not in records:  # hashed when checked, before flying
             p = models[name]
@@ -103,7 +122,8 @@ def make_policies(names: list[str], models: dict[str, str],
     return out
 
 
-def prepare(args: Args) -> tuple[list[Suite], dict[str, object], dict[str, str], dict]:
+def prepare(args: Args, loaded: dict[str, tuple] | None = None,
+            ) -> tuple[list[Suite], dict[str, object], dict[str, str], dict]:
     """Check everything named before anything is flown: suites (every cell loaded and
     hover-checked), scenarios, policies, models, episodes, steps and seeds.  Returns the
     suites, the policy factories, the model paths by name and the models' file records."""
@@ -132,7 +152,8 @@ def prepare(args: Args) -> tuple[list[Suite], dict[str, object], dict[str, str],
                              "by another policy")
         models[name] = RLLIB + path
     names = (args.policy + args.method) or [
-        p for p in POLICIES if p not in ("integral_tuned", "centralised") or TUNED_PATH.is_file()]
+        p for p in POLICIES if (p not in TUNED or TUNED_PATH.is_file())
+        and (p not in OBSERVED or OBSERVER_PATH.is_file())]
     names += [n for n in models if n != "residual" and n not in names]
     unknown = [n for n in names if n not in POLICIES and n not in models]
     if unknown:
@@ -140,14 +161,16 @@ def prepare(args: Args) -> tuple[list[Suite], dict[str, object], dict[str, str],
                          "--extra-model name")
     policies, records = {}, {}
     for n in dict.fromkeys(names):
-        policies |= load_model(models[n], lambda n=n: make_policies([n], models, records)) \
+        policies |= load_model(models[n], lambda n=n: make_policies([n], models, records,
+                                                                    loaded)) \
             if n in models else make_policies([n], models, records)
     return suites, policies, models, records
 
 
-def policy_factories(args: Args) -> dict[str, object]:
-    """The policy factories of :func:`prepare` alone (what each worker process builds)."""
-    return prepare(args)[1]
+def policy_factories(args: Args, loaded: dict[str, tuple] | None = None) -> dict[str, object]:
+    """The policy factories of :func:`prepare` alone (what each worker process builds, from
+    the residual actors the parent ``loaded``)."""
+    return prepare(args, loaded)[1]
 
 
 def evaluation_work(args: Args, suites: list[Suite], policies: int) -> int:
@@ -182,7 +205,10 @@ def load_model(model: str, load: Callable[[], T]) -> T:
 
 
 RLLIB = "rllib:"  # marks a --rllib run folder among the models
-TUNED = ("integral_tuned", "centralised")  # the policies that fly the tuned integral gains
+TUNED = ("integral_tuned", "centralised", "observer", "centralised_observer")
+"""The policies that fly the tuned integral gains."""
+OBSERVED = ("observer", "centralised_observer")
+"""The policies that fly the tuned observer (``train/tune_observer.py``)."""
 
 
 def seen_seeds(names: list[str], models: dict[str, str]) -> dict[str, dict[str, range]]:
@@ -234,14 +260,15 @@ def evaluate(args: Args) -> dict:
     """Evaluate every policy on every cell; write table, CSVs, JSON, plots (and GIF).
 
     Returns ``{cell: {summary, compare, ...}}`` over all suites run."""
-    suites, policies, models, records = prepare(args)
+    loaded: dict[str, tuple] = {}
+    suites, policies, models, records = prepare(args, loaded)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results, suite_meta = {}, {}
     jobs = resolve_jobs(args.jobs, evaluation_work(args, suites, len(policies)),
                         sum(len(s.cells) for s in suites) * len(policies))
     with ExitStack() as stack:
-        pool = stack.enter_context(worker_pool(jobs, partial(policy_factories, args))) \
+        pool = stack.enter_context(worker_pool(jobs, partial(policy_factories, args, loaded))) \
             if jobs > 1 else None
         for suite in suites:
             res, runs = evaluate_suite(suite, policies, args.episodes, args.seed, args.steps,
@@ -260,6 +287,8 @@ def evaluate(args: Args) -> dict:
     used = {n: r for n, r in records.items() if n in policies}
     if "integral_tuned" in policies:
         used["integral_tuned"] = file_record(TUNED_PATH)
+    if "observer" in policies:
+        used["observer"] = file_record(OBSERVER_PATH)
     rllib = [n for n in used if str(models.get(n, "")).startswith(RLLIB)]
     meta = {"models": used, "suites": suite_meta, "jobs": jobs,
             "args": asdict(args) | {"model": used.get("residual", {}).get("path"),

@@ -5,16 +5,20 @@
 
 Policies: ``controller`` (``baselines.DistributedWrenchController``), ``integral``
 (``baselines.IntegralWrenchController`` with its default gains), ``integral_tuned`` (the gains
-of ``configs/baselines/integral_tuned.yaml``, from ``train/tune_integral.py``), ``residual``
+of ``configs/baselines/integral_tuned.yaml``, from ``train/tune_integral.py``), ``observer``
+(``baselines.observer.ObserverWrenchController``: the wrench observer of
+``configs/baselines/observer_tuned.yaml``, from ``train/tune_observer.py``, on the tuned
+integral), ``residual``
 (``--model``, default ``models/residual_stress.npz``) and any ``--extra-model NAME=PATH``
 (residual policy files, ``.npz`` or SB3 ``.zip``, or ``.pt`` policies of ``train/ippo.py`` and
 ``train/mappo.py`` through ``train.marl_common.MarlPolicy``) and any ``--rllib NAME=RUN_DIR``
 (runs of ``train/rllib_ppo.py``, through ``train.rllib_run.RLlibPolicy``; needs the ``rllib``
 extra).
-The first three are the baselines every other policy is compared with.
+The first four are the baselines every other policy is compared with.
 
-The upper row: ``centralised`` (``baselines.CentralisedReference`` with the tuned integral
-gains) and ``centralised_pd`` (the same without integral action) are NOT policies of the
+The upper rows: ``centralised`` (``baselines.CentralisedReference`` with the tuned integral
+gains), ``centralised_pd`` (the same without integral action) and ``centralised_observer``
+(the tuned integral and the tuned observer on the fused stream) are NOT policies of the
 environment's no-communication setting: they fuse all robots' measurements and allocate all
 4N rotors jointly with the true attachments (``baselines/centralised.py``).  For every other
 non-baseline policy the table gives its share of the gap closed per cell and metric,

@@ -23,12 +23,13 @@ from train.report import format_table, jsonable
 from train.scoring import evaluate_suite
 from train.suite import Cell, Suite, check_flyable
 from train.tune_integral import TUNED_PATH
+from train.tune_observer import OBSERVER_PATH
 
 if TYPE_CHECKING:
     from train.outside_options import Args
 
-POLICIES = ("controller", "integral_tuned", "residual")
-BASELINES = ("controller", "integral_tuned")
+POLICIES = ("controller", "integral_tuned", "observer", "residual")
+BASELINES = ("controller", "integral_tuned", "observer")
 
 
 def _mass(m: float) -> dict:
@@ -117,7 +118,8 @@ def run(args: Args) -> dict:
     markdown = table(results)
     print(markdown)
     out = Path(args.out)
-    meta = {"models": records | {"integral_tuned": file_record(TUNED_PATH)},
+    meta = {"models": records | {"integral_tuned": file_record(TUNED_PATH),
+                                 "observer": file_record(OBSERVER_PATH)},
             "args": asdict(args) | {"model": portable(args.model), "out": portable(out)},
             "scenarios": {c.name: {"base": c.base, "overrides": c.overrides}
                           | ({"course": "authors (train/outside.py)"} if c.name in courses

@@ -5,8 +5,9 @@
     python train/readme_table.py models/residual_eval/results.json --update README.md
 
 One row per suite cell: whole-episode / steady-state (last half) RMS position error in mm of
-the controller, the tuned integral and the learned policy; the learned policy's paired
-difference to the better of these two baselines (per metric, mean [95 % t interval over every
+the controller, the tuned integral, the wrench observer (when the run flew it) and the learned
+policy; the learned policy's paired difference to the better of these baselines (per metric,
+mean [95 % t interval over every
 episode], as issue 9 asks); the learned policy's success rate [Wilson 95 % interval]; the
 verdict (:func:`verdict`): ``win`` when both intervals lie below zero (on ``paper_8quad``,
 which has no randomness: both means within +5 % of the better baseline) and the success rate
@@ -31,7 +32,11 @@ from cotransport_env.files import one_line_errors, write_text
 from train.eval_options import DEFAULT_MODEL, ROOT
 
 START, END = "<!-- results-table:start -->", "<!-- results-table:end -->"
-BASELINES = ("controller", "integral_tuned")
+BASELINES = ("controller", "integral_tuned", "observer")
+"""The analytic rows the learned policy is held against: the better of those a run flew (the
+observer, ``baselines.observer``, joined later: a run without it compares with the other two
+and its table has no observer column)."""
+REQUIRED = BASELINES[:2]
 METRICS = ("rms_pos", "ss_rms_pos")
 DETERMINISTIC_TOLERANCE = 0.05  # paper_8quad: within +5 % of the better baseline
 
@@ -108,11 +113,16 @@ def against_best(res: dict, policy: str) -> dict:
     and ``success_difference`` (:func:`verdict`)."""
     s, out = res["summary"], {}
     for m in METRICS:
-        b = min(BASELINES, key=lambda n: _num(s[n][m]["mean"]))
+        b = min(flown_baselines(res), key=lambda n: _num(s[n][m]["mean"]))
         out[m] = res["compare"][f"{policy} - {b}"][m] | {
             "baseline": b, "success_difference": _success_difference(res, policy, b),
             "deterministic": deterministic(res, policy, b, m)}
     return out
+
+
+def flown_baselines(res: dict) -> tuple[str, ...]:
+    """The :data:`BASELINES` a cell's results hold."""
+    return tuple(n for n in BASELINES if n in res["summary"])
 
 
 def against_all(res: dict, policy: str) -> dict:
@@ -127,10 +137,11 @@ def against_all(res: dict, policy: str) -> dict:
 def table(results: dict, policy: str = "residual") -> str:
     """The markdown table (see the module docstring) of ``results`` (``results.json``'s
     ``results``: ``{cell: {summary, compare, gap_closed}}``)."""
-    head = ("| cell | controller | tuned integral | learned residual | "
-            "residual - best, whole | residual - best, steady | success % | verdict | "
-            "communication limit | gap closed |")
-    lines = [head, "|---|---|---|---|---|---|---|---|---|---|"]
+    observed = all("observer" in r["summary"] for r in results.values())
+    head = ("| cell | controller | tuned integral | " + ("observer | " if observed else "")
+            + "learned residual | residual - best, whole | residual - best, steady | "
+            "success % | verdict | communication limit | gap closed |")
+    lines = [head, "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if observed else "")]
     for cell, res in results.items():
         s, c = res["summary"], against_best(res, policy)
         diffs = []
@@ -141,8 +152,9 @@ def table(results: dict, policy: str = "residual") -> str:
                 f" [{1e3 * d['lo']:+.2g}, {1e3 * d['hi']:+.2g}]"
             diffs.append(f"{1e3 * d['mean']:+.2g}{interval} ({rel}, vs {d['baseline']})")
         limit, share = _limit(res, policy)
+        observer = f"{_pair(s['observer'])} | " if observed else ""
         lines.append(f"| {cell} | {_pair(s['controller'])} | {_pair(s['integral_tuned'])} | "
-                     f"{_pair(s[policy])} | {diffs[0]} | {diffs[1]} | "
+                     f"{observer}{_pair(s[policy])} | {diffs[0]} | {diffs[1]} | "
                      f"{rate(s[policy]['success'])} | {verdict(cell, c)} | "
                      f"{limit} | {share} |")
     strict = [cell for cell, res in results.items()
@@ -216,7 +228,7 @@ def main(argv: list[str] | None = None) -> str:
         text = seeds_table(results, a.seeds)
         print(text)
         return text
-    missing = [n for n in BASELINES + (a.policy,)
+    missing = [n for n in REQUIRED + (a.policy,)
                if any(n not in r["summary"] for r in results.values())]
     if missing:
         p.error(f"{a.results} has no results for {missing}; run evaluate.py with "

@@ -25,6 +25,7 @@ from __future__ import annotations
 import csv
 import io
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -89,8 +90,10 @@ def tuning_cells() -> list:
     return [Cell("paper_robust", "paper_robust"), gen["n6"], gen["wind"]]
 
 
-def score(gains: IntegralGains, cells: list, seeds: list[int]) -> dict[str, float]:
-    """Per-cell ``(rms + steady rms) / 2`` (m) and their mean ``objective``."""
+def score(gains: IntegralGains, cells: list, seeds: list[int],
+          make: Callable[[object], object] | None = None) -> dict[str, float]:
+    """Per-cell ``(rms + steady rms) / 2`` (m) and their mean ``objective``; ``make(cfg)``
+    builds the policy (default: the integral controller with ``gains``)."""
     import numpy as np
 
     from baselines.integral import IntegralWrenchController
@@ -99,7 +102,8 @@ def score(gains: IntegralGains, cells: list, seeds: list[int]) -> dict[str, floa
     out = {}
     for cell in cells:
         cfg = cell.config()
-        m = run_episodes(cfg, IntegralWrenchController.from_config(cfg, gains), seeds).metrics()
+        policy = IntegralWrenchController.from_config(cfg, gains) if make is None else make(cfg)
+        m = run_episodes(cfg, policy, seeds).metrics()
         out[f"{cell.name}_rms"] = float(np.mean(m["rms_pos"]))
         out[f"{cell.name}_ss_rms"] = float(np.mean(m["ss_rms_pos"]))
     per_cell = [(out[f"{c.name}_rms"] + out[f"{c.name}_ss_rms"]) / 2 for c in cells]

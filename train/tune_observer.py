@@ -1,0 +1,186 @@
+"""Tune the wrench observer (``baselines.observer.ObserverGains``) on training seeds only.
+
+    nice -n 10 python train/tune_observer.py
+
+The observer sits on the tuned integral controller (``configs/baselines/integral_tuned.yaml``,
+kept as it is).  Two stages: a grid over the cut-off ``cutoff_hz`` (Hz) x the leak ``leak``
+(1/s) x the x/y torque clamp ``torque_limit`` (N m); then, at the best of it, the leak
+(x1, x2, x4) x ``integral_seen`` (whether the command the observer subtracts holds the robot's
+own integral terms) x the force clamp ``force_limit`` (N).  Every candidate flies the same
+episodes, seeds
+``TUNE_SEED + k`` (the training range, as ``train/tune_integral.py``), in the cells
+``paper_robust``, ``n6`` and ``wind`` the integral was tuned on, plus ``ring_jitter`` of
+``configs/suites/stress.yaml`` (layouts off the ring, where the observer's measured shortfall
+matters most).  Objective: ``train.tune_integral.score``'s, the mean over cells of
+``(whole-episode RMS + last-half RMS) / 2`` of ``|e_p|``.
+
+Writes ``configs/baselines/observer_tuned.yaml`` (loaded by :func:`load_observer`) and
+``configs/baselines/observer_sweep.csv`` (every candidate).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import itertools
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from train.common import cli, dataclass_parser
+from train.tune_integral import ROOT, TUNE_SEED, TUNED_PATH
+
+if TYPE_CHECKING:
+    from baselines.observer import ObserverGains
+
+OBSERVER_PATH = ROOT / "configs" / "baselines" / "observer_tuned.yaml"
+CUTOFFS = (2.0, 3.0, 5.0)
+LEAKS = (0.5, 1.0, 2.0)
+TORQUE_LIMITS = (0.5, 1.0)
+LEAK_FACTORS = (1.0, 2.0, 4.0)
+FORCE_LIMITS = (2.0, 4.0)
+
+
+def load_observer(path: str | Path = OBSERVER_PATH) -> ObserverGains:
+    """The ``observer`` section of a tuned-observer YAML as :class:`ObserverGains`."""
+    import yaml
+
+    from baselines.observer import ObserverGains
+    from cotransport_env.config import ConfigError
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"tuned observer gains {str(path)!r}: no such file (run "
+                                "train/tune_observer.py)")
+    data = yaml.safe_load(path.read_text()) or {}
+    gains = data.get("observer") if isinstance(data, dict) else None
+    names = {f.name for f in fields(ObserverGains)}
+    if not isinstance(gains, dict) or not set(gains) <= names:
+        raise ConfigError(f"{path}: 'observer' must map some of {sorted(names)} to values, got "
+                          f"{gains!r}")
+    try:
+        return ObserverGains(**gains)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"{path}: {err}") from None
+
+
+@dataclass
+class Args:
+    """Command-line arguments."""
+
+    episodes: int = 8  # per cell and candidate
+    out: str = str(OBSERVER_PATH)  # the tuned YAML (the sweep CSV goes beside it)
+    progress_bar: bool = True  # a tqdm bar of the candidates
+
+
+def tuning_cells() -> list:
+    """The cells the observer is tuned on (module docstring)."""
+    from train.suite import load_suite
+    from train.tune_integral import tuning_cells as integral_cells
+
+    stress = {c.name: c for c in load_suite("stress").cells}
+    return integral_cells() + [stress["ring_jitter"]]
+
+
+def candidates() -> list[ObserverGains]:
+    """The first stage's grid (module docstring)."""
+    from baselines.observer import ObserverGains
+
+    return [ObserverGains(cutoff_hz=c, leak=lk, torque_limit=t)
+            for c, lk, t in itertools.product(CUTOFFS, LEAKS, TORQUE_LIMITS)]
+
+
+def refinements(best: ObserverGains) -> list[ObserverGains]:
+    """The second stage's grid around the first stage's ``best`` (module docstring)."""
+    return [dataclasses.replace(best, leak=best.leak * a, integral_seen=seen, force_limit=f)
+            for a, seen, f in itertools.product(LEAK_FACTORS, (True, False), FORCE_LIMITS)]
+
+
+def sweep(args: Args) -> tuple[ObserverGains, list[dict]]:
+    """Every candidate scored; returns the best and every row."""
+    from tqdm.auto import tqdm
+
+    from baselines.observer import ObserverWrenchController
+    from train.tune_integral import load_gains, score
+
+    integral = load_gains(TUNED_PATH)
+    cells, seeds = tuning_cells(), [TUNE_SEED + k for k in range(args.episodes)]
+    rows: list[dict] = []
+    bar = tqdm(total=len(candidates()) + len(LEAK_FACTORS) * 2 * len(FORCE_LIMITS),
+               desc="tune observer", disable=not args.progress_bar)
+
+    def run(stage: int, g: ObserverGains) -> None:
+        if not any(r["gains"] == g for r in rows):
+            make = lambda cfg: ObserverWrenchController.from_config(  # noqa: E731
+                cfg, integral, observer=g)
+            rows.append({"stage": stage, "gains": g} | score(integral, cells, seeds, make))
+        bar.update()
+
+    best = lambda: min(rows, key=lambda r: r["objective"])["gains"]  # noqa: E731
+    for g in candidates():
+        run(1, g)
+    for g in refinements(best()):
+        run(2, g)
+    bar.close()
+    return best(), rows
+
+
+def write(args: Args, gains: ObserverGains, rows: list[dict], wall: float) -> None:
+    """The tuned YAML and the sweep CSV (see the module docstring)."""
+    import yaml
+
+    from cotransport_env.files import write_text
+
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tuned = next(r for r in rows if r["gains"] == gains)
+    doc = {
+        "observer": asdict(gains),
+        "sweep": {
+            "command": "nice -n 10 python train/tune_observer.py"
+                       + (f" --episodes {args.episodes}" if args.episodes != 8 else ""),
+            "integral": "configs/baselines/integral_tuned.yaml",
+            "cells": [c.name for c in tuning_cells()],
+            "seeds": f"{TUNE_SEED} .. {TUNE_SEED + args.episodes - 1}",
+            "objective": "mean over cells of (whole-episode RMS + last-half RMS) / 2 of |e_p|, m",
+            "candidates": len(rows), "wall_s": round(wall, 1),
+            "tuned": {k: round(v, 6) for k, v in tuned.items() if k not in ("stage", "gains")},
+        },
+    }
+    head = ("# ObserverGains tuned by train/tune_observer.py on training seeds only (see its\n"
+            "# docstring); loaded by train.tune_observer.load_observer. Regenerate, do not edit.\n")
+    write_text(out, head + yaml.safe_dump(doc, sort_keys=False))
+    keys = [k for k in rows[0] if k not in ("stage", "gains")]
+    names = list(asdict(rows[0]["gains"]))
+    f = io.StringIO(newline="")
+    w = csv.writer(f)
+    w.writerow(["stage"] + names + keys)
+    for r in rows:
+        w.writerow([r["stage"]] + [asdict(r["gains"])[n] for n in names]
+                   + [f"{r[k]:.6g}" for k in keys])
+    write_text(out.with_name("observer_sweep.csv"), f.getvalue())
+
+
+def main(argv: list[str] | None = None) -> ObserverGains:
+    """Run the sweep and write its results; returns the tuned gains."""
+    p = dataclass_parser(Args, __doc__.split("\n")[0])
+    args = Args(**vars(p.parse_args(argv)))
+    if args.episodes < 1:
+        p.error(f"--episodes {args.episodes}; allowed: an integer >= 1")
+    start = time.perf_counter()
+    gains, rows = sweep(args)
+    write(args, gains, rows, time.perf_counter() - start)
+    print(f"tuned {gains} (objective {1e3 * min(r['objective'] for r in rows):.3f} mm); "
+          f"wrote {args.out}")
+    return gains
+
+
+def console() -> None:
+    """The command: ``python train/tune_observer.py``."""
+    cli(main)
+
+
+if __name__ == "__main__":
+    console()
