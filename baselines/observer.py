@@ -58,6 +58,12 @@ The fix is the leak ``lam``: with it the deviations decay at ``lam`` (stationary
 disturbances still leave no steady offset.  Without noise and with every share realised,
 ``delta_i`` stays zero and ``lam = 0`` estimates ``d`` exactly (``tests/test_observer.py``).
 
+The same holds for anything private in ``W_i``: the integrators below the observer are
+per robot, and their own drift (small: ``k_ip`` is small) enters ``delta_i`` amplified by
+``l / (lam dt)``.  With ``integral_seen`` False the robot subtracts its SE(3) command without
+its own integral terms (``r_i - I_i``), so that the integrators' drift no longer feeds the
+deviations; the team's estimate then holds what the integrators have not yet taken.
+
 Still decentralised: robot ``i`` uses only its own observations (its own measured state, the
 broadcast reference and the nominal ``m``, ``J``, ``N``) and its own previous command; no
 robot sees another's estimate.  State is kept per row, as in
@@ -89,6 +95,8 @@ class ObserverGains:
         torque_limit: N m, largest estimated torque about body x and y.
         yaw_limit: N m, largest estimated torque about body z (0: the yaw channel is off; the
             team's yaw authority is the rotors' drag torque, and spending it costs thrust).
+        integral_seen: whether the command the estimate is measured against holds the
+            robot's own integral terms (module docstring).
     """
 
     cutoff_hz: float = 2.0

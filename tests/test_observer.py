@@ -144,3 +144,23 @@ def test_estimates_are_checked_and_reset_per_row():
     after = policy.estimates
     np.testing.assert_array_equal(after[0], before[0])
     assert not after[1].any() and before[1].any()
+
+
+def test_the_centralised_observer_row_flies_one_estimate_per_environment():
+    """``CentralisedReference`` with the observer: one estimate per environment on the fused
+    stream; without noise it settles on the constant wind as the decentralised one does."""
+    from baselines.centralised import CentralisedReference
+
+    cfg = _hover(**{"disturbances.com_offset": 0.0})
+    ref = CentralisedReference.from_config(cfg, integral=False,
+                                           observer=ObserverGains(cutoff_hz=2.0, leak=0.0))
+    sim = TransportSim(cfg, 2)
+    rngs = [np.random.default_rng(k) for k in range(2)]
+    sim.reset(rngs)
+    ref.bind(sim)
+    ref.reset()
+    for _ in range(800):
+        sim.step(ref.thrusts_and_fallback(sim.observe(rngs))[0], rngs)
+    d_hat = ref._pi.estimates
+    assert d_hat.shape == (2, 6)
+    np.testing.assert_allclose(d_hat[:, :3], np.broadcast_to(WIND, (2, 3)), rtol=0.01)
