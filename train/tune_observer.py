@@ -3,11 +3,10 @@
     nice -n 10 python train/tune_observer.py
 
 The observer sits on the tuned integral controller (``configs/baselines/integral_tuned.yaml``,
-kept as it is).  Two stages: a grid over the cut-off ``cutoff_hz`` (Hz) x the leak ``leak``
-(1/s) x the x/y torque clamp ``torque_limit`` (N m); then, at the best of it, the leak
-(x1, x2, x4) x ``integral_seen`` (whether the command the observer subtracts holds the robot's
-own integral terms) x the force clamp ``force_limit`` (N).  Every candidate flies the same
-episodes, seeds
+kept as it is).  A grid over the cut-off ``cutoff_hz`` (Hz) x the leak ``leak`` (1/s) x the
+x/y torque clamp ``torque_limit`` (N m), the other fields at their defaults
+(``integral_seen`` True, ``force_limit`` 2 N, ``yaw_limit`` 0.05 N m).  Every candidate flies
+the same episodes, seeds
 ``TUNE_SEED + k`` (the training range, as ``train/tune_integral.py``), in the cells
 ``paper_robust``, ``n6`` and ``wind`` the integral was tuned on, plus ``ring_jitter`` of
 ``configs/suites/stress.yaml`` (layouts off the ring, where the observer's measured shortfall
@@ -21,7 +20,6 @@ Writes ``configs/baselines/observer_tuned.yaml`` (loaded by :func:`load_observer
 from __future__ import annotations
 
 import csv
-import dataclasses
 import io
 import itertools
 import time
@@ -39,8 +37,6 @@ OBSERVER_PATH = ROOT / "configs" / "baselines" / "observer_tuned.yaml"
 CUTOFFS = (2.0, 3.0, 5.0)
 LEAKS = (0.5, 1.0, 2.0)
 TORQUE_LIMITS = (0.5, 1.0)
-LEAK_FACTORS = (1.0, 2.0, 4.0)
-FORCE_LIMITS = (2.0, 4.0)
 
 
 def load_observer(path: str | Path = OBSERVER_PATH) -> ObserverGains:
@@ -85,17 +81,11 @@ def tuning_cells() -> list:
 
 
 def candidates() -> list[ObserverGains]:
-    """The first stage's grid (module docstring)."""
+    """The grid of the module docstring."""
     from baselines.observer import ObserverGains
 
     return [ObserverGains(cutoff_hz=c, leak=lk, torque_limit=t)
             for c, lk, t in itertools.product(CUTOFFS, LEAKS, TORQUE_LIMITS)]
-
-
-def refinements(best: ObserverGains) -> list[ObserverGains]:
-    """The second stage's grid around the first stage's ``best`` (module docstring)."""
-    return [dataclasses.replace(best, leak=best.leak * a, integral_seen=seen, force_limit=f)
-            for a, seen, f in itertools.product(LEAK_FACTORS, (True, False), FORCE_LIMITS)]
 
 
 def sweep(args: Args) -> tuple[ObserverGains, list[dict]]:
@@ -108,8 +98,7 @@ def sweep(args: Args) -> tuple[ObserverGains, list[dict]]:
     integral = load_gains(TUNED_PATH)
     cells, seeds = tuning_cells(), [TUNE_SEED + k for k in range(args.episodes)]
     rows: list[dict] = []
-    bar = tqdm(total=len(candidates()) + len(LEAK_FACTORS) * 2 * len(FORCE_LIMITS),
-               desc="tune observer", disable=not args.progress_bar)
+    bar = tqdm(total=len(candidates()), desc="tune observer", disable=not args.progress_bar)
 
     def run(stage: int, g: ObserverGains) -> None:
         if not any(r["gains"] == g for r in rows):
@@ -121,8 +110,6 @@ def sweep(args: Args) -> tuple[ObserverGains, list[dict]]:
     best = lambda: min(rows, key=lambda r: r["objective"])["gains"]  # noqa: E731
     for g in candidates():
         run(1, g)
-    for g in refinements(best()):
-        run(2, g)
     bar.close()
     return best(), rows
 
