@@ -25,6 +25,7 @@ COMMANDS = {  # name -> the command line before the options
     "rllib_ppo": ["train/rllib_ppo.py"],
     "sweep": ["train/sweep.py"],
     "tune_integral": ["train/tune_integral.py"],
+    "tune_observer": ["train/tune_observer.py"],
     "outside": ["train/outside.py"],
     "readme_table": ["train/readme_table.py"],
     "demo": ["-m", "cotransport_env.demo"],

@@ -13,6 +13,7 @@ at once; ``python train/<name>.py`` or the console script of ``pyproject.toml``)
 | ``rllib_ppo.py``       | ``cotransport-train-rllib`` | multi-agent PPO on Ray RLlib          |
 | ``sweep.py``           | ``cotransport-sweep``       | a Ray Tune grid of ``ppo_residual``   |
 | ``tune_integral.py``   | ``cotransport-tune-integral`` | the integral baseline's gains     |
+| ``tune_observer.py``   |                             | the wrench observer's gains           |
 | ``view.py``            | ``cotransport-view``        | a 3D replay in the browser (viser)    |
 | ``outside.py``         |                             | scenarios outside the suites          |
 | ``readme_table.py``    |                             | the README's results table            |
