@@ -164,3 +164,33 @@ def test_the_centralised_observer_row_flies_one_estimate_per_environment():
     d_hat = ref._pi.estimates
     assert d_hat.shape == (2, 6)
     np.testing.assert_allclose(d_hat[:, :3], np.broadcast_to(WIND, (2, 3)), rtol=0.01)
+
+
+@pytest.mark.parametrize("seen", [True, False])
+def test_observer_and_integrators_together_cancel_the_wind(seen):
+    """On an integral base, at rest eq. (7)'s ``k_p e_p`` plus the integrators' force plus the
+    estimate is the wind.  Measured against the whole command (``integral_seen``) the estimate
+    keeps its closed-form share ``l / (l + lam dt)`` and the integrators take the rest;
+    measured without the robot's own integral terms, the integrators take it all in time
+    (the estimate decays) and ``e_p`` shrinks as they fill."""
+    from baselines.integral import IntegralGains
+
+    cfg = _hover(**{"disturbances.com_offset": 0.0, "sim.max_steps": 3000})
+    policy = ObserverWrenchController.from_config(
+        cfg, IntegralGains(kip=2.0, force_limit=2.0),
+        observer=ObserverGains(cutoff_hz=2.0, leak=2.0, integral_seen=seen))
+    sim, _ = _fly(cfg, policy, 3000)
+    i_p, _ = policy.integrals
+    obs = sim.observe()[0]
+    e_p = split_observation(obs)["pos_error"]
+    total = policy.estimates[:, :3] + policy.position_gains(obs) * i_p + cfg.gains.kp * e_p
+    np.testing.assert_allclose(total, np.broadcast_to(WIND, total.shape), rtol=0.01)
+    g = policy.observer
+    share = g.gain(cfg.sim.control_dt) / (g.gain(cfg.sim.control_dt) + g.leak * cfg.sim.control_dt)
+    if seen:
+        np.testing.assert_allclose(policy.estimates[:, :3],
+                                   np.broadcast_to(share * np.asarray(WIND), (8, 3)), rtol=0.01)
+        assert np.linalg.norm(e_p, axis=-1).max() < 1e-4
+    else:
+        assert np.abs(policy.estimates[:, :3]).max() < 0.2 * share * np.abs(WIND).max()
+        assert np.linalg.norm(e_p, axis=-1).max() < 3e-3, "within 3 mm after 30 s"
