@@ -3,10 +3,12 @@
     nice -n 10 python train/tune_observer.py
 
 The observer sits on the tuned integral controller (``configs/baselines/integral_tuned.yaml``,
-kept as it is).  A grid over the cut-off ``cutoff_hz`` (Hz) x the leak ``leak`` (1/s) x the
-x/y torque clamp ``torque_limit`` (N m), the other fields at their defaults
-(``integral_seen`` True, ``force_limit`` 2 N, ``yaw_limit`` 0.05 N m).  Every candidate flies
-the same episodes, seeds
+kept as it is).  Two stages: a grid over the cut-off ``cutoff_hz`` (Hz) x the leak ``leak``
+(1/s) x the x/y torque clamp ``torque_limit`` (N m), the other fields at their defaults
+(``integral_seen`` True, ``force_limit`` 2 N, ``yaw_limit`` 0.05 N m); then, at the best of
+it, the leak (x0.5, x1, x2) x ``integral_seen`` (whether the command the observer subtracts
+holds the robot's own integral terms; ``baselines.observer``).  Every candidate flies the same
+episodes, seeds
 ``TUNE_SEED + k`` (the training range, as ``train/tune_integral.py``), in the cells
 ``paper_robust``, ``n6`` and ``wind`` the integral was tuned on, plus ``ring_jitter`` of
 ``configs/suites/stress.yaml`` (layouts off the ring, where the observer's measured shortfall
@@ -20,6 +22,7 @@ Writes ``configs/baselines/observer_tuned.yaml`` (loaded by :func:`load_observer
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import itertools
 import time
@@ -37,6 +40,7 @@ OBSERVER_PATH = ROOT / "configs" / "baselines" / "observer_tuned.yaml"
 CUTOFFS = (2.0, 3.0, 5.0)
 LEAKS = (0.5, 1.0, 2.0)
 TORQUE_LIMITS = (0.5, 1.0)
+LEAK_FACTORS = (0.5, 1.0, 2.0)
 
 
 def load_observer(path: str | Path = OBSERVER_PATH) -> ObserverGains:
@@ -88,6 +92,12 @@ def candidates() -> list[ObserverGains]:
             for c, lk, t in itertools.product(CUTOFFS, LEAKS, TORQUE_LIMITS)]
 
 
+def refinements(best: ObserverGains) -> list[ObserverGains]:
+    """The second stage's grid around the first stage's ``best`` (module docstring)."""
+    return [dataclasses.replace(best, leak=best.leak * a, integral_seen=seen)
+            for a, seen in itertools.product(LEAK_FACTORS, (True, False))]
+
+
 def sweep(args: Args) -> tuple[ObserverGains, list[dict]]:
     """Every candidate scored; returns the best and every row."""
     from tqdm.auto import tqdm
@@ -98,7 +108,8 @@ def sweep(args: Args) -> tuple[ObserverGains, list[dict]]:
     integral = load_gains(TUNED_PATH)
     cells, seeds = tuning_cells(), [TUNE_SEED + k for k in range(args.episodes)]
     rows: list[dict] = []
-    bar = tqdm(total=len(candidates()), desc="tune observer", disable=not args.progress_bar)
+    bar = tqdm(total=len(candidates()) + 2 * len(LEAK_FACTORS), desc="tune observer",
+               disable=not args.progress_bar)
 
     def run(stage: int, g: ObserverGains) -> None:
         if not any(r["gains"] == g for r in rows):
@@ -110,6 +121,8 @@ def sweep(args: Args) -> tuple[ObserverGains, list[dict]]:
     best = lambda: min(rows, key=lambda r: r["objective"])["gains"]  # noqa: E731
     for g in candidates():
         run(1, g)
+    for g in refinements(best()):
+        run(2, g)
     bar.close()
     return best(), rows
 

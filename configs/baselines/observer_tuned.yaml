@@ -2,11 +2,11 @@
 # docstring); loaded by train.tune_observer.load_observer. Regenerate, do not edit.
 observer:
   cutoff_hz: 2.0
-  leak: 2.0
+  leak: 1.0
   force_limit: 2.0
   torque_limit: 1.0
   yaw_limit: 0.05
-  integral_seen: true
+  integral_seen: false
 sweep:
   command: nice -n 10 python train/tune_observer.py
   integral: configs/baselines/integral_tuned.yaml
@@ -18,15 +18,15 @@ sweep:
   seeds: 1000000 .. 1000007
   objective: mean over cells of (whole-episode RMS + last-half RMS) / 2 of |e_p|,
     m
-  candidates: 18
-  wall_s: 663.1
+  candidates: 22
+  wall_s: 489.6
   tuned:
-    paper_robust_rms: 0.023212
-    paper_robust_ss_rms: 0.002737
-    n6_rms: 0.026915
-    n6_ss_rms: 0.013728
-    wind_rms: 0.09399
-    wind_ss_rms: 0.094436
-    ring_jitter_rms: 0.02426
-    ring_jitter_ss_rms: 0.003977
-    objective: 0.035407
+    paper_robust_rms: 0.022147
+    paper_robust_ss_rms: 0.002829
+    n6_rms: 0.022592
+    n6_ss_rms: 0.005176
+    wind_rms: 0.084296
+    wind_ss_rms: 0.081952
+    ring_jitter_rms: 0.023522
+    ring_jitter_ss_rms: 0.00439
+    objective: 0.030863
