@@ -16,6 +16,7 @@ import pytest
 import train.flights as flights
 from baselines.integral import IntegralWrenchController
 from cotransport_env.control.distributed import DistributedWrenchController
+from cotransport_env.package_data import MODEL_DIR
 from train.eval_options import parse_args
 from train.eval_run import evaluation_work, prepare
 from train.evaluate import main
@@ -175,3 +176,43 @@ def test_ctrl_c_stops_an_evaluation_with_workers_in_one_line(tmp_path):
     assert "Traceback" not in err
     assert not any(os.path.exists(f"/proc/{w}") and open(f"/proc/{w}/stat").read().split()[2]
                    != "Z" for w in workers)
+
+
+WORKER = """
+import pickle, sys
+import numpy as np
+build = pickle.loads(sys.stdin.buffer.read())
+policies = build()
+from cotransport_env.config import load_config
+from cotransport_env.control.observation import OBS_DIM
+cfg = load_config("paper_robust")
+obs = np.random.default_rng(0).normal(scale=0.05, size=(8, OBS_DIM))
+obs[:, 6:15] = np.eye(3).ravel()
+obs[:, 29:32], obs[:, 32], obs[:, 33:36], obs[:, 39] = (0.5, 1.0, 0.0), 2.0, (0.17, 0.17, 0.34), 8
+acts = {n: policies[n](cfg).act(obs) for n in ("z", "n")}
+print("torch" in sys.modules, float(np.abs(acts["z"] - acts["n"]).max()))
+"""
+
+
+def test_a_worker_flies_a_zip_as_its_npz_without_torch():
+    """The evaluation's workers get the residual actors the parent read: a worker flying an
+    SB3 zip imports no torch and loads no PPO (issue 29 item 5: a zip evaluated 5-10x slower
+    than its .npz), and acts exactly as the .npz does."""
+    import pickle
+    from functools import partial
+
+    from train.eval_run import policy_factories
+
+    root = Path(__file__).resolve().parents[1]
+    args = parse_args(["--scenario", "paper_robust", "--policy", "controller", "--extra-model",
+                       f"z={MODEL_DIR / 'residual.zip'}", "--extra-model",
+                       f"n={MODEL_DIR / 'residual.npz'}"])
+    loaded = {}
+    prepare(args, loaded)
+    assert set(loaded) == {"z", "n"}
+    out = subprocess.run([sys.executable, "-c", WORKER], input=pickle.dumps(
+        partial(policy_factories, args, loaded)), capture_output=True, check=True,
+        env={**__import__("os").environ, "PYTHONPATH": str(root)})
+    torch, diff = out.stdout.decode().split()
+    assert torch == "False", "the worker imported torch to read the zip"
+    assert float(diff) == 0.0

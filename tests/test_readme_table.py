@@ -13,9 +13,9 @@ from cotransport_env.package_data import MODEL_DIR  # noqa: E402
 from train import readme_table as rt  # noqa: E402
 
 
-def _d(mean, lo, hi, rel=0.0, base="integral_tuned", success=0.0):
+def _d(mean, lo, hi, rel=0.0, base="integral_tuned", success=0.0, det=None):
     return {"mean": mean, "lo": lo, "hi": hi, "relative": rel, "baseline": base,
-            "success_difference": success}
+            "success_difference": success, "deterministic": lo == hi if det is None else det}
 
 
 @pytest.mark.parametrize("whole, ss, want", [
@@ -33,6 +33,24 @@ def _d(mean, lo, hi, rel=0.0, base="integral_tuned", success=0.0):
 ])
 def test_verdicts(whole, ss, want):
     assert rt.verdict("cell", {"rms_pos": whole, "ss_rms_pos": ss}) == want
+
+
+def test_bit_identical_rows_of_a_noisy_cell_are_not_apart():
+    """Two rows that flew alike differ by exactly 0 in every episode: a zero-width interval
+    at 0, which is no win (issue 29 item 5); their own intervals show the cell is noisy."""
+    row = {m: {"mean": 0.02, "lo": 0.018, "hi": 0.022} for m in rt.METRICS}
+    row["success"] = {"mean": 1.0, "lo": 0.93, "hi": 1.0}
+    zero = {"mean": 0.0, "lo": 0.0, "hi": 0.0, "relative": 0.0}
+    res = {"summary": {"controller": row | {m: {"mean": 0.05, "lo": 0.04, "hi": 0.06}
+                                            for m in rt.METRICS},
+                       "integral_tuned": row, "residual": row},
+           "compare": {f"residual - {b}": {m: zero for m in rt.METRICS}
+                       for b in ("integral_tuned", "controller")}}
+    assert rt.verdict("cell", rt.against_best(res, "residual")) == "not apart"
+    fixed = {m: {"mean": 0.02, "lo": 0.02, "hi": 0.02} for m in rt.METRICS}
+    for n in ("integral_tuned", "residual"):  # no randomness at all: the +5 % rule
+        res["summary"][n] = res["summary"][n] | fixed
+    assert rt.verdict("cell", rt.against_best(res, "residual")) == "win (within +5 %)"
 
 
 def test_table_row_by_hand():
@@ -129,3 +147,29 @@ def test_seeds_table_by_hand():
     lines = rt.seeds_table(results, ["a", "b"]).splitlines()
     assert lines[2] == "| c | whole | 25 (integral_tuned) | 20 | 22 | 21 (20-22) | 2/2 |"
     assert lines[3] == "| c | steady | 4 (integral_tuned) | 3 | 5 | 4 (3-5) | 1/2 |"
+
+
+def test_the_observer_is_a_baseline_and_a_column_when_flown():
+    """With the observer flown, the best column and the verdict are against the better of
+    controller, tuned integral and observer (issue 29 item 2), and the table shows it."""
+    def s(w, ss):
+        return {"rms_pos": {"mean": w, "lo": w - 1e-3, "hi": w + 1e-3},
+                "ss_rms_pos": {"mean": ss, "lo": ss - 1e-4, "hi": ss + 1e-4},
+                "success": {"mean": 1.0, "lo": 0.93, "hi": 1.0}}
+
+    worse = {"rms_pos": _d(0.002, 0.001, 0.003, 0.1, "observer"),
+             "ss_rms_pos": _d(0.0005, 0.0001, 0.0009, 0.2, "observer")}
+    better = {m: _d(-0.005, -0.006, -0.004, -0.2) for m in rt.METRICS}
+    results = {"c": {"summary": {"controller": s(0.06, 0.05), "integral_tuned": s(0.025, 0.004),
+                                 "observer": s(0.018, 0.0025), "residual": s(0.02, 0.003)},
+                     "compare": {"residual - integral_tuned": better,
+                                 "residual - controller": better,
+                                 "residual - observer": worse}}}
+    c = rt.against_best(results["c"], "residual")
+    assert {c[m]["baseline"] for m in rt.METRICS} == {"observer"}
+    assert rt.verdict("c", c) == "loss"
+    lines = rt.table(results).splitlines()
+    assert lines[0].startswith("| cell | controller | tuned integral | observer | learned")
+    assert lines[2].startswith("| c | 60 / 50 | 25 / 4 | 18 / 2.5 | 20 / 3 | +2 [+1, +3] "
+                               "(+10 %, vs observer)")
+    assert lines[2].count("|") == lines[1].count("|")

@@ -30,6 +30,7 @@ from train.ppo_privileged import deployed_actor
 from train.ppo_recipe import paired_gain, relative_validation
 from train.run_folder import StopRequest, append_row, save_checkpoint
 from train.scalars import ScalarLog, validation_scalars, validation_score
+from train.scenario_mix import validation_configs
 
 CONFIRM_SEED = VALIDATION_SEED + 50_000
 """First seed of the confirmation episodes (``CONFIRM_SEED + k``, ``--confirm-episodes`` spread
@@ -48,7 +49,7 @@ class Flights:
 
     def __init__(self, args: Args, cfg: Config, base: IntegralGains | None = None,
                  cells: tuple = ()) -> None:
-        self.cfgs = (cfg,) + tuple(cells)
+        self.cfgs = validation_configs(cfg, tuple(cells))
         self.steps = args.eval_steps
         self.options = {"base": base, "features": args.features} | switches(args)
         self.selection = [VALIDATION_SEED + k for k in range(args.eval_episodes)]

@@ -10,8 +10,9 @@
 The full table (:func:`table`, docs/results.md):
 
 One row per suite cell: whole-episode / steady-state (last half) RMS position error in mm of
-the controller, the tuned integral and the learned policy; the learned policy's paired
-difference to the better of these two baselines (per metric, mean [95 % t interval over every
+the controller, the tuned integral, the wrench observer (when the run flew it) and the learned
+policy; the learned policy's paired difference to the better of these baselines (per metric,
+mean [95 % t interval over every
 episode], as issue 9 asks); the learned policy's success rate [Wilson 95 % interval]; the
 verdict (:func:`verdict`): ``win`` when both intervals lie below zero (on ``paper_8quad``,
 which has no randomness: both means within +5 % of the better baseline) and the success rate
@@ -40,7 +41,11 @@ from train.eval_options import DEFAULT_MODEL
 START, END = "<!-- results-table:start -->", "<!-- results-table:end -->"
 SUMMARY = ("<!-- results-summary:start -->", "<!-- results-summary:end -->")
 TABLE = (START, END)
-BASELINES = ("controller", "integral_tuned")
+BASELINES = ("controller", "integral_tuned", "observer")
+"""The analytic rows the learned policy is held against: the better of those a run flew (the
+observer, ``baselines.observer``, joined later: a run without it compares with the other two
+and its table has no observer column)."""
+REQUIRED = BASELINES[:2]
 METRICS = ("rms_pos", "ss_rms_pos")
 DETERMINISTIC_TOLERANCE = 0.05  # paper_8quad: within +5 % of the better baseline
 
@@ -69,11 +74,13 @@ def rate(s: dict) -> str:
 def verdict(cell: str, compare: dict) -> str:
     """``win``/``loss``/``not apart`` of the learned policy against the better baseline, per
     metric ``compare[m]`` (a paired difference with ``success_difference``, the policy's
-    success rate minus that baseline's: :func:`against_best`).  A lower success rate is a
-    loss whatever the errors."""
+    success rate minus that baseline's, and ``deterministic``: both rows without randomness,
+    :func:`against_best`).  A lower success rate is a loss whatever the errors.  A zero-width
+    interval alone is not "no randomness": two bit-identical rows of a noisy cell differ by
+    exactly zero in every episode, and are not apart."""
     if any(compare[m]["success_difference"] < 0 for m in METRICS):
         return "loss (success)"
-    if all(compare[m]["lo"] == compare[m]["hi"] for m in METRICS):  # no randomness
+    if all(compare[m].get("deterministic", False) for m in METRICS):
         ok = all(compare[m]["relative"] <= DETERMINISTIC_TOLERANCE for m in METRICS)
         return "win (within +5 %)" if ok else "loss (over +5 %)"
     if all(compare[m]["hi"] < 0 for m in METRICS):
@@ -101,33 +108,49 @@ def _success_difference(res: dict, policy: str, baseline: str) -> float:
     return _num(s[policy]["success"]["mean"]) - _num(s[baseline]["success"]["mean"])
 
 
+def deterministic(res: dict, policy: str, baseline: str, metric: str) -> bool:
+    """Whether both rows' own intervals of ``metric`` have zero width: every episode of the
+    cell flew alike (``paper_8quad``), the case of :data:`DETERMINISTIC_TOLERANCE`."""
+    s = res["summary"]
+    return all(s[n][metric].get("lo") == s[n][metric].get("hi") is not None
+               for n in (policy, baseline))
+
+
 def against_best(res: dict, policy: str) -> dict:
     """Per metric, the paired difference of ``policy`` to the better (lower mean) of
     :data:`BASELINES` in this cell (``compare["<policy> - <baseline>"]``), with ``baseline``
     and ``success_difference`` (:func:`verdict`)."""
     s, out = res["summary"], {}
     for m in METRICS:
-        b = min(BASELINES, key=lambda n: _num(s[n][m]["mean"]))
+        b = min(flown_baselines(res), key=lambda n: _num(s[n][m]["mean"]))
         out[m] = res["compare"][f"{policy} - {b}"][m] | {
-            "baseline": b, "success_difference": _success_difference(res, policy, b)}
+            "baseline": b, "success_difference": _success_difference(res, policy, b),
+            "deterministic": deterministic(res, policy, b, m)}
     return out
+
+
+def flown_baselines(res: dict) -> tuple[str, ...]:
+    """The :data:`BASELINES` a cell's results hold."""
+    return tuple(n for n in BASELINES if n in res["summary"])
 
 
 def against_all(res: dict, policy: str) -> dict:
     """Per metric, ``compare["<policy> - best"]`` (the better of every baseline run, named in
     its ``baseline``) with ``success_difference`` (:func:`verdict`)."""
     c = res["compare"][f"{policy} - best"]
-    return {m: c[m] | {"success_difference": _success_difference(res, policy, c[m]["baseline"])}
+    return {m: c[m] | {"success_difference": _success_difference(res, policy, c[m]["baseline"]),
+                       "deterministic": deterministic(res, policy, c[m]["baseline"], m)}
             for m in METRICS}
 
 
 def table(results: dict, policy: str = "residual") -> str:
     """The markdown table (see the module docstring) of ``results`` (``results.json``'s
     ``results``: ``{cell: {summary, compare, gap_closed}}``)."""
-    head = ("| cell | controller | tuned integral | learned residual | "
-            "residual - best, whole | residual - best, steady | success % | verdict | "
-            "communication limit | gap closed |")
-    lines = [head, "|---|---|---|---|---|---|---|---|---|---|"]
+    observed = all("observer" in r["summary"] for r in results.values())
+    head = ("| cell | controller | tuned integral | " + ("observer | " if observed else "")
+            + "learned residual | residual - best, whole | residual - best, steady | "
+            "success % | verdict | communication limit | gap closed |")
+    lines = [head, "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if observed else "")]
     for cell, res in results.items():
         s, c = res["summary"], against_best(res, policy)
         diffs = []
@@ -138,8 +161,9 @@ def table(results: dict, policy: str = "residual") -> str:
                 f" [{1e3 * d['lo']:+.2g}, {1e3 * d['hi']:+.2g}]"
             diffs.append(f"{1e3 * d['mean']:+.2g}{interval} ({rel}, vs {d['baseline']})")
         limit, share = _limit(res, policy)
+        observer = f"{_pair(s['observer'])} | " if observed else ""
         lines.append(f"| {cell} | {_pair(s['controller'])} | {_pair(s['integral_tuned'])} | "
-                     f"{_pair(s[policy])} | {diffs[0]} | {diffs[1]} | "
+                     f"{observer}{_pair(s[policy])} | {diffs[0]} | {diffs[1]} | "
                      f"{rate(s[policy]['success'])} | {verdict(cell, c)} | "
                      f"{limit} | {share} |")
     strict = [cell for cell, res in results.items()
@@ -255,7 +279,7 @@ def main(argv: list[str] | None = None) -> str:
         text = seeds_table(results, a.seeds)
         print(text)
         return text
-    missing = [n for n in BASELINES + (a.policy,)
+    missing = [n for n in REQUIRED + (a.policy,)
                if any(n not in r["summary"] for r in results.values())]
     if missing:
         p.error(f"{a.results} has no results for {missing}; run evaluate.py with "
