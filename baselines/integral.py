@@ -73,6 +73,8 @@ def band_gate(h: np.ndarray, band: tuple[float, float]) -> np.ndarray:
 
 
 OPTIONAL_GAINS = frozenset({"kip_z"})
+CLAMPS = frozenset({"force_limit", "torque_limit"})
+"""The fields that are clamps (N, N m): 0 is allowed, as integral action off."""
 """``IntegralGains`` fields that records and YAML files may leave out (added later)."""
 
 
@@ -103,12 +105,17 @@ class IntegralGains:
     def __post_init__(self) -> None:
         # Gains come from files too (a model's residual_base record, a tuned-gains YAML): a
         # NaN force_limit loaded and flew out of the tube after 47 steps, and "1e400" was inf.
+        # A clamp of 0 keeps its integrators at zero (the observer alone, baselines.observer);
+        # a gain of 0 is no controller.
         for name, value in vars(self).items():
             if value is None and name in OPTIONAL_GAINS:
                 continue
+            low = name in CLAMPS
             if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) \
-                    or not 0.0 < float(value) < np.inf:
-                raise ValueError(f"{name} = {value!r}; allowed: a finite number > 0")
+                    or not (0.0 <= float(value) if low else 0.0 < float(value)) \
+                    or not float(value) < np.inf:
+                raise ValueError(f"{name} = {value!r}; allowed: a finite number "
+                                 f"{'>= 0' if low else '> 0'}")
             setattr(self, name, float(value))
 
     @property

@@ -261,7 +261,8 @@ def _with_gain(record: dict, value: object) -> dict:
 
 
 BAD_GAINS = [(float("nan"), "nan"), (-50.0, "-50.0"), ("1e400", "'1e400'"),
-             (float("inf"), "inf"), (0, "0"), (True, "True"), ([1.0], "[1.0]")]
+             (float("inf"), "inf"), (-1e-9, "-1e-09"), (True, "True"), ([1.0], "[1.0]")]
+"""Values of the clamp ``force_limit`` (0, integral action off, is allowed)."""
 
 
 @pytest.mark.parametrize("value, shown", BAD_GAINS)
@@ -271,8 +272,17 @@ def test_every_gain_of_a_policy_file_is_checked(tmp_path, value, shown):
     record = _with_gain(json.loads(str(entries["options"])), value)
     path = _npz(tmp_path, entries | {"options": np.array(json.dumps(record))})
     with pytest.raises(ModelFileError, match=rf"{path}.*residual_base gains.force_limit = "
-                                             rf"{re.escape(shown)}; allowed: a finite number > 0"):
+                                             rf"{re.escape(shown)}; allowed: a finite number >= 0"):
         load_actor_and_options(path)
+
+
+@pytest.mark.parametrize("name", ["kip", "kiR", "kip_z"])
+def test_a_zero_gain_is_refused_and_a_zero_clamp_is_not(name):
+    from baselines.integral import IntegralGains
+
+    with pytest.raises(ValueError, match=rf"{name} = 0.0; allowed: a finite number > 0"):
+        IntegralGains(**{name: 0.0})
+    assert IntegralGains(force_limit=0.0, torque_limit=0).torque_limit == 0.0
 
 
 def test_every_gain_of_a_zip_is_checked(tmp_path):
@@ -300,7 +310,7 @@ def test_the_tuned_gains_yaml_has_the_same_ranges(tmp_path, text, shown):
     path.write_text("integral: {kip: 1.0, kiR: 14.0, torque_limit: 0.6, force_limit: "
                     f"{text}}}\n")
     with pytest.raises(ConfigError, match=rf"integral.force_limit = {re.escape(shown)}; "
-                                          rf"allowed: a finite number > 0"):
+                                          rf"allowed: a finite number >= 0"):
         load_gains(path)
 
 
