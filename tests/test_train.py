@@ -40,8 +40,9 @@ def test_smoke_train_resume_evaluate(tmp_path):
     res = evaluate.main(["--model", str(run / "last.zip"), "--scenario", "paper_robust",
                          "--episodes", "2", "--steps", "40", "--out", str(out), "--no-gif"])
     summary = res["paper_robust"]["summary"]
-    assert set(summary) == {"controller", "residual", "integral", "integral_tuned",
-                            "centralised", "centralised_pd"}  # default: all, the upper row too
+    assert set(summary) == {"controller", "residual", "integral", "integral_tuned", "observer",
+                            "centralised", "centralised_pd", "centralised_observer"}
+    # default: all, the upper rows too
     assert set(res["paper_robust"]["gap_closed"]) == {"residual"}
     assert (out / "results.csv").exists() and (out / "results.json").exists()
     assert "rms_pos" in (out / "table.txt").read_text()
