@@ -173,15 +173,21 @@ def write(args: Args, gains: IntegralGains, rows: list[dict], wall: float) -> No
     head = ("# IntegralGains tuned by train/tune_integral.py on training seeds only (see its\n"
             "# docstring); loaded by train.tune_integral.load_gains. Regenerate, do not edit.\n")
     write_text(out, head + yaml.safe_dump(doc, sort_keys=False))
+    write_text(out.with_name("integral_sweep.csv"),
+               sweep_csv(rows, ["kip", "kiR", "force_limit", "torque_limit"]))
+
+
+def sweep_csv(rows: list[dict], names: list[str]) -> str:
+    """A sweep's candidates as CSV: the stage, the gains ``names`` of each candidate's
+    ``gains``, then its measured columns (6 significant digits)."""
     keys = [k for k in rows[0] if k not in ("stage", "gains")]
     f = io.StringIO(newline="")
     w = csv.writer(f)
-    w.writerow(["stage", "kip", "kiR", "force_limit", "torque_limit"] + keys)
+    w.writerow(["stage"] + names + keys)
     for r in rows:
-        g = r["gains"]
-        w.writerow([r["stage"], g.kip, g.kiR, g.force_limit, g.torque_limit]
+        w.writerow([r["stage"]] + [getattr(r["gains"], n) for n in names]
                    + [f"{r[k]:.6g}" for k in keys])
-    write_text(out.with_name("integral_sweep.csv"), f.getvalue())
+    return f.getvalue()
 
 
 def main(argv: list[str] | None = None) -> IntegralGains:

@@ -21,9 +21,7 @@ Writes ``cotransport_env/data/configs/baselines/observer_tuned.yaml`` (loaded by
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import io
 import itertools
 import time
 from dataclasses import asdict, dataclass, fields
@@ -32,7 +30,7 @@ from typing import TYPE_CHECKING
 
 from cotransport_env.package_data import CONFIG_DIR
 from train.common import cli, dataclass_parser
-from train.tune_integral import TUNE_SEED, TUNED_PATH
+from train.tune_integral import TUNE_SEED, TUNED_PATH, sweep_csv
 
 if TYPE_CHECKING:
     from baselines.observer import ObserverGains
@@ -153,15 +151,8 @@ def write(args: Args, gains: ObserverGains, rows: list[dict], wall: float) -> No
     head = ("# ObserverGains tuned by train/tune_observer.py on training seeds only (see its\n"
             "# docstring); loaded by train.tune_observer.load_observer. Regenerate, do not edit.\n")
     write_text(out, head + yaml.safe_dump(doc, sort_keys=False))
-    keys = [k for k in rows[0] if k not in ("stage", "gains")]
-    names = list(asdict(rows[0]["gains"]))
-    f = io.StringIO(newline="")
-    w = csv.writer(f)
-    w.writerow(["stage"] + names + keys)
-    for r in rows:
-        w.writerow([r["stage"]] + [asdict(r["gains"])[n] for n in names]
-                   + [f"{r[k]:.6g}" for k in keys])
-    write_text(out.with_name("observer_sweep.csv"), f.getvalue())
+    write_text(out.with_name("observer_sweep.csv"),
+               sweep_csv(rows, list(asdict(rows[0]["gains"]))))
 
 
 def main(argv: list[str] | None = None) -> ObserverGains:
