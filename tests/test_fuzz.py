@@ -21,7 +21,7 @@ from cotransport_env.control.allocation import allocate
 from cotransport_env.control.distributed import PARALLEL_MIN_ROWS, DistributedWrenchController
 from cotransport_env.control.fallback import fallback_weights
 from cotransport_env.control.observation import NUM_QUADROTORS, OBS_FIELDS
-from cotransport_env.package_data import CONFIG_DIR
+from cotransport_env.package_data import CONFIG_DIR, MODEL_DIR
 from cotransport_env.physics.geometry import mixing_matrix
 
 pytestmark = pytest.mark.slow
@@ -386,7 +386,7 @@ def test_random_policy_files_load_or_name_the_fault(tmp_path):
     from baselines.model_file import ModelFileError
     from baselines.residual import load_actor_and_options
 
-    with np.load(ROOT / "models" / "residual_stress.npz", allow_pickle=False) as z:
+    with np.load(MODEL_DIR / "residual_stress.npz", allow_pickle=False) as z:
         shipped = {k: z[k] for k in z.files}
     record = json.loads(str(shipped["options"]))
     rng = np.random.default_rng(31)
@@ -400,7 +400,7 @@ def test_random_policy_files_load_or_name_the_fault(tmp_path):
         elif kind == 1:
             _policy_file(path, *_mutated_arrays(rng, shipped))
         else:
-            data = bytearray((ROOT / "models" / "residual_stress.npz").read_bytes())
+            data = bytearray((MODEL_DIR / "residual_stress.npz").read_bytes())
             if rng.random() < 0.5:
                 data = data[: rng.integers(len(data))]
             else:
