@@ -16,6 +16,7 @@ import json
 import pytest
 
 pytestmark = pytest.mark.slow
+pytest.importorskip("ray.rllib")  # the rllib venv only (docs/rllib.md), as the docstring says
 
 
 def _cluster(head_cpus: int, worker_cpus: int):
