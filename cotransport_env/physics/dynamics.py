@@ -311,9 +311,20 @@ def motor_stages_lanes(mixing, cmd, thrust, lag, h, W, n):
     order), holding the substep mean 6.4e-5 m (second order, 4x less per halving), the exact
     response at RK4's stage times 2.5e-7 m (fourth order, 16x; ``benchmarks/bench_motor_lag.py``).
     """
-    start = 1.0 if lag > 0 else 0.0
-    mid = math.exp(-0.5 * h / lag) if lag > 0 else 0.0
-    end = math.exp(-h / lag) if lag > 0 else 0.0
+    if lag <= 0:  # the thrusts are the commands: one wrench for the three stage times
+        for q in range(cmd.shape[0]):
+            for j in range(4):
+                for l in range(n):
+                    thrust[q, j, l] = cmd[q, j, l]
+        total_wrench_lanes(mixing, thrust, W[0], n)
+        for r in range(1, 3):
+            for i in range(4):
+                for l in range(n):
+                    W[r, i, l] = W[0, i, l]
+        return
+    start = 1.0
+    mid = math.exp(-0.5 * h / lag)
+    end = math.exp(-h / lag)
     for r in range(3):
         for i in range(4):
             for l in range(n):
@@ -324,7 +335,7 @@ def motor_stages_lanes(mixing, cmd, thrust, lag, h, W, n):
                 s0, s1, s2 = 0.0, 0.0, 0.0
                 for j in range(4):
                     c, a = cmd[q, j, l], mixing[q, i, j, l]
-                    f0 = thrust[q, j, l] - c if lag > 0 else 0.0
+                    f0 = thrust[q, j, l] - c
                     s0 += a * (c + f0 * start)
                     s1 += a * (c + f0 * mid)
                     s2 += a * (c + f0 * end)
@@ -334,7 +345,7 @@ def motor_stages_lanes(mixing, cmd, thrust, lag, h, W, n):
         for j in range(4):
             for l in range(n):
                 c = cmd[q, j, l]
-                thrust[q, j, l] = c + (thrust[q, j, l] - c) * end if lag > 0 else c
+                thrust[q, j, l] = c + (thrust[q, j, l] - c) * end
 
 
 @kernel(inline=True)
