@@ -27,7 +27,7 @@ from scipy.integrate import solve_ivp
 from cotransport_env.config import load_config
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the tests' replay helper
-from tests.replay import Recording, record, replay  # noqa: E402
+from tests.replay import Recording, record, replay
 
 REFERENCE_SUBSTEPS = 320
 SUBSTEPS = (5, 10, 20, 40, 80, 160)

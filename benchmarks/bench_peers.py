@@ -39,12 +39,12 @@ import numba
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_speed import DictFloor  # noqa: E402
-from common import cpu_info, write_result  # noqa: E402
+from bench_speed import DictFloor
+from common import cpu_info, write_result
 
-import cotransport_env  # noqa: E402
-from cotransport_env.config import load_config  # noqa: E402
-from cotransport_env.envs.task import TransportTask  # noqa: E402
+import cotransport_env
+from cotransport_env.config import load_config
+from cotransport_env.envs.task import TransportTask
 
 AGENTS = 8
 
@@ -57,7 +57,7 @@ def set_threads(threads: int) -> None:
         torch.set_num_threads(threads)
 
 
-def vmas_entry(copies: int, threads: int):  # noqa: ANN201 (a step closure or None)
+def vmas_entry(copies: int, threads: int):
     try:
         import torch
         import vmas
@@ -70,7 +70,7 @@ def vmas_entry(copies: int, threads: int):  # noqa: ANN201 (a step closure or No
     return lambda: (set_threads(threads), env.step(acts))
 
 
-def torchrl_step(env, threads: int):  # noqa: ANN201 (a step closure)
+def torchrl_step(env, threads: int):
     """``step_and_maybe_reset`` of zero actions, the collectors' call."""
     td = env.reset()
     zero = env.full_action_spec.zero()
@@ -83,7 +83,7 @@ def torchrl_step(env, threads: int):  # noqa: ANN201 (a step closure)
     return step
 
 
-def vmas_torchrl_entry(copies: int, threads: int):  # noqa: ANN201
+def vmas_torchrl_entry(copies: int, threads: int):
     try:
         from torchrl.envs.libs.vmas import VmasEnv
     except ImportError:
@@ -96,7 +96,7 @@ def vmas_torchrl_entry(copies: int, threads: int):  # noqa: ANN201
     return torchrl_step(env, threads)
 
 
-def ours_torchrl_entry(copies: int, threads: int):  # noqa: ANN201
+def ours_torchrl_entry(copies: int, threads: int):
     try:
         from cotransport_env.integrations.torchrl import CoTransportTorchEnv
     except ImportError:
@@ -106,7 +106,7 @@ def ours_torchrl_entry(copies: int, threads: int):  # noqa: ANN201
     return torchrl_step(env, threads)
 
 
-def task_entry(copies: int, threads: int):  # noqa: ANN201
+def task_entry(copies: int, threads: int):
     cfg = load_config("paper_8quad", action_mode="residual", max_steps=100_000)
     task = TransportTask(cfg, copies)
     task.reset([np.random.default_rng(k) for k in range(copies)])
@@ -114,7 +114,7 @@ def task_entry(copies: int, threads: int):  # noqa: ANN201
     return lambda: (set_threads(threads), task.step(zero))
 
 
-def vec_entry(copies: int, threads: int):  # noqa: ANN201
+def vec_entry(copies: int, threads: int):
     venv = cotransport_env.make_sb3_vec_env(num_envs=copies, config="paper_8quad",
                                             action_mode="residual", max_steps=100_000)
     venv.seed(0)

@@ -26,7 +26,7 @@ from cotransport_env.envs.raster import RasterRenderer
 from cotransport_env.envs.render import MatplotlibRenderer
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import write_result  # noqa: E402
+from common import write_result
 
 RENDERERS = {"raster": RasterRenderer, "matplotlib": MatplotlibRenderer}
 SIZE = (480, 480)

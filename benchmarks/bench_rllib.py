@@ -21,8 +21,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.common import write_result  # noqa: E402
-from train import rllib_options, rllib_run  # noqa: E402
+from benchmarks.common import write_result
+from train import rllib_options, rllib_run
 
 
 def measure(runners: int, iterations: int, batch: int) -> dict:

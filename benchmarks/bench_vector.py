@@ -22,7 +22,7 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import cpu_info, write_result  # noqa: E402
+from common import cpu_info, write_result
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -243,7 +243,7 @@ def parse_yaml(text: str, source: str) -> Any:
     """``text`` parsed with :class:`UniqueKeyLoader`; any YAML error becomes a
     :class:`ConfigError` that starts with ``source`` (a file name, or ``--override x``)."""
     try:
-        return yaml.load(text, Loader=UniqueKeyLoader)  # noqa: S506 (a SafeLoader subclass)
+        return yaml.load(text, Loader=UniqueKeyLoader)
     except yaml.MarkedYAMLError as err:
         mark = err.problem_mark or err.context_mark
         where = f", line {mark.line + 1}, column {mark.column + 1}" if mark else ""

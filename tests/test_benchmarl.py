@@ -12,8 +12,8 @@ import pytest
 
 pytest.importorskip("benchmarl")
 
-from cotransport_env.envs.parallel import INFO_KEYS, TERMINATION_KEYS  # noqa: E402
-from cotransport_env.integrations.benchmarl import (  # noqa: E402
+from cotransport_env.envs.parallel import INFO_KEYS, TERMINATION_KEYS
+from cotransport_env.integrations.benchmarl import (
     TASK_DIR,
     CoTransportTask,
     build_experiment,
@@ -84,7 +84,7 @@ def test_mappo_critic_reads_the_state(tmp_path):
     assert "state" in critic.in_keys
 
 
-def _compose(*overrides: str):  # noqa: ANN202 (an omegaconf DictConfig)
+def _compose(*overrides: str):
     """BenchMARL's run.py config (its ``conf/``, as ``python -m benchmarl.run`` composes it)."""
     from hydra import compose, initialize_config_module
 

@@ -32,7 +32,7 @@ def test_page_snippets_run(page, tmp_path, monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for block in blocks:
-            exec(compile(block, str(page), "exec"), namespace)  # noqa: S102
+            exec(compile(block, str(page), "exec"), namespace)
 
 
 def test_no_page_calls_a_policy_robot_by_robot():

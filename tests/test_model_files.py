@@ -15,9 +15,9 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-import cloudpickle  # noqa: E402
+import cloudpickle
 
-from baselines.model_file import (  # noqa: E402
+from baselines.model_file import (
     FORMAT,
     ModelBytes,
     ModelFileError,
@@ -25,11 +25,11 @@ from baselines.model_file import (  # noqa: E402
     policy_file_bytes,
     read_policy_file,
 )
-from baselines.residual import ResidualPolicy, load_actor_and_options, policy_actor  # noqa: E402
-from cotransport_env.config import load_config  # noqa: E402
+from baselines.residual import ResidualPolicy, load_actor_and_options, policy_actor
+from cotransport_env.config import load_config
 from cotransport_env.package_data import MODEL_DIR
-from train import ars_run, eval_run, evaluate  # noqa: E402
-from train.common import UsageError  # noqa: E402
+from train import ars_run, eval_run, evaluate
+from train.common import UsageError
 
 MODELS = MODEL_DIR
 

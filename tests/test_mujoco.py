@@ -10,8 +10,8 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from tests.mujoco_replay import com_offset, replay_mujoco  # noqa: E402
-from tests.replay import record, replay  # noqa: E402
+from tests.mujoco_replay import com_offset, replay_mujoco
+from tests.replay import record, replay
 
 STEPS = 500  # 5 s at 100 Hz
 

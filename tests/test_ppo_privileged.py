@@ -6,10 +6,10 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from baselines.model_file import FEATURE_DIM, actor_of_policy  # noqa: E402
-from baselines.residual import policy_actor  # noqa: E402
-from cotransport_env.envs.sb3 import make_sb3_vec_env  # noqa: E402
-from train import ppo_model, ppo_options, ppo_privileged, ppo_run  # noqa: E402
+from baselines.model_file import FEATURE_DIM, actor_of_policy
+from baselines.residual import policy_actor
+from cotransport_env.envs.sb3 import make_sb3_vec_env
+from train import ppo_model, ppo_options, ppo_privileged, ppo_run
 
 P = ppo_privileged.PRIVILEGED_DIM
 

@@ -8,16 +8,16 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from baselines.model_file import FEATURE_DIM  # noqa: E402
-from baselines.residual import (  # noqa: E402
+from baselines.model_file import FEATURE_DIM
+from baselines.residual import (
     ResidualPolicy,
     load_actor,
     load_actor_and_options,
 )
-from cotransport_env.config import load_config  # noqa: E402
+from cotransport_env.config import load_config
 from cotransport_env.package_data import MODEL_DIR
-from cotransport_env.rollout import run_episodes  # noqa: E402
-from train import ppo_model, ppo_options, ppo_recipe, ppo_residual, ppo_run  # noqa: E402
+from cotransport_env.rollout import run_episodes
+from train import ppo_model, ppo_options, ppo_recipe, ppo_residual, ppo_run
 
 ARS = MODEL_DIR / "residual.npz"
 

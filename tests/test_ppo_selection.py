@@ -11,7 +11,7 @@ from scipy import stats
 
 pytest.importorskip("stable_baselines3")
 
-from train import ppo_callbacks, ppo_recipe, ppo_residual  # noqa: E402
+from train import ppo_callbacks, ppo_recipe, ppo_residual
 
 
 def _runs(start, gains):

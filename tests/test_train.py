@@ -10,9 +10,9 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from cotransport_env.files import atomic_write  # noqa: E402
-from cotransport_env.metrics import t_interval  # noqa: E402
-from train import evaluate, ppo_residual, ppo_run  # noqa: E402
+from cotransport_env.files import atomic_write
+from cotransport_env.metrics import t_interval
+from train import evaluate, ppo_residual, ppo_run
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ["--config", "hard", "--mixture", "none", "--num-envs", "2", "--n-steps", "64",

@@ -7,8 +7,8 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from train import eval_options, ppo_options, ppo_residual  # noqa: E402
-from train.common import dataclass_parser  # noqa: E402
+from train import eval_options, ppo_options, ppo_residual
+from train.common import dataclass_parser
 
 
 def test_help_shows_every_flag_with_its_description_and_default():

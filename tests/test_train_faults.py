@@ -15,9 +15,9 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from cotransport_env.config import ConfigError  # noqa: E402
-from train import ppo_options, ppo_residual, run_folder  # noqa: E402
-from train.common import UsageError  # noqa: E402
+from cotransport_env.config import ConfigError
+from train import ppo_options, ppo_residual, run_folder
+from train.common import UsageError
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ["--config", "hard", "--mixture", "none", "--num-envs", "2", "--n-steps", "64",

@@ -51,7 +51,7 @@ UNRECORDED = range(VALIDATION_SEED, 2 ** 63)  # what a model without an args rec
 class _OneLineErrors(argparse.ArgumentParser):
     """argparse, but a bad option is one line (``prog: error: ...``, exit 2), no usage dump."""
 
-    def error(self, message: str) -> None:  # noqa: D102 (argparse's hook)
+    def error(self, message: str) -> None:
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 

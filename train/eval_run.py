@@ -208,7 +208,7 @@ def load_model(model: str, load: Callable[[], T]) -> T:
     shown = model[len(RLLIB):] if model.startswith(RLLIB) else model
     try:
         return load()
-    except Exception as err:  # noqa: BLE001 (torch, SB3, zip and Ray errors share no base)
+    except Exception as err:
         text = " ".join(str(err).split())
         if shown not in text:
             text = f"model {shown!r}: {type(err).__name__}: {text}"

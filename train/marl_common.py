@@ -161,7 +161,7 @@ class ValueNet(nn.Module):
         super().__init__()
         self.net = mlp(dim, 1, hidden, 1.0)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:  # noqa: D102
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x).squeeze(-1)
 
 
@@ -363,7 +363,7 @@ class MarlPolicy:
             raise FileNotFoundError(f"model {str(path)!r}: no such file")
         try:
             record = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as err:  # noqa: BLE001 (any failure means: not a policy file)
+        except Exception as err:
             raise ValueError(f"model {str(path)!r}: not a loadable torch file "
                              f"({one_line(err)})") from None
         record = record.get("policy", record) if isinstance(record, dict) else record

@@ -266,7 +266,7 @@ class RLlibPolicy:
 
         try:
             module = RLModule.from_checkpoint(str(path.resolve()))
-        except Exception as err:  # noqa: BLE001 (any failure means: not a loadable module)
+        except Exception as err:
             raise ValueError(f"{path}: not a loadable RLlib module ({type(err).__name__}: "
                              f"{' '.join(str(err).split())})") from None
         return cls(module, cfg or run_config(Args(config=saved["config"],
