@@ -316,6 +316,18 @@ def test_a_configured_cache_folder_others_can_write_is_refused(cache_env, monkey
     assert root != planted and _private_to_me(root)
 
 
+@pytest.mark.parametrize("mode", [0o770, 0o707])
+def test_a_cache_folder_the_group_or_others_alone_can_write_is_refused(cache_env, monkeypatch,
+                                                                       mode):
+    """Either write bit is enough to plant an index file (a mutant that checked only the
+    other-write bit survived the tests above)."""
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(cache_env / "cache"))
+    planted = _planted(cache_env / "cache" / "cotransport_env-numba", mode)
+    with pytest.warns(RuntimeWarning, match=f"{planted} is writable by other users"):
+        root = jit.cache_root()
+    assert root != planted and _private_to_me(root)
+
+
 def test_a_new_cache_folder_is_made_private(cache_env, monkeypatch):
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(cache_env / "cache"))
     assert jit.cache_root() == cache_env / "cache" / "cotransport_env-numba"

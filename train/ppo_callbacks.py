@@ -27,7 +27,7 @@ from cotransport_env.rollout import Episodes, run_episodes
 from train.common import VALIDATION_SEED
 from train.ppo_options import Args, switches
 from train.ppo_privileged import deployed_actor
-from train.ppo_recipe import paired_gain, relative_validation
+from train.ppo_recipe import paired_gain, proves_gain, relative_validation
 from train.run_folder import StopRequest, append_row, save_checkpoint
 from train.scalars import ScalarLog, validation_scalars, validation_score
 from train.scenario_mix import validation_configs
@@ -170,7 +170,7 @@ def settle_result(run_dir: Path, state: dict, flights: Flights, init: str | None
     runs = episode_errors(flights.fly(load_actor(run_dir / "leader.npz"),
                                       flights.confirmation))
     mean, lo, hi, n = paired_gain(runs, state["start_confirm"], confidence)
-    proven = n > 1 and lo > 0.0
+    proven = proves_gain(lo, n)
     for suffix in (".zip", ".npz"):
         source = run_dir / f"{'leader' if proven else 'start'}{suffix}"
         data = source.read_bytes()

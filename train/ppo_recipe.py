@@ -167,6 +167,11 @@ def beats_start(runs: list[dict], start: list[dict], confidence: float = 0.95) -
     episodes that chose the candidate this is biased in its favour (the best of many noisy
     scores); ``train.ppo_callbacks.settle_result`` asks it on fresh episodes."""
     _, lo, _, n = paired_gain(runs, start, confidence)
+    return proves_gain(lo, n)
+
+
+def proves_gain(lo: float, n: int) -> bool:
+    """The selection's rule on :func:`paired_gain`'s lower end ``lo`` over ``n`` episodes."""
     return n > 1 and lo > 0.0
 
 
