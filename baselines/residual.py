@@ -153,7 +153,7 @@ class ResidualPolicy:
         of ``actions`` (..., 4) under the switches (``fallback`` (...): the base's
         allocation-fallback flags, read by ``saturation_gated``), clipped to [0, f_max].
         The one place the switches act: evaluation (:meth:`thrusts_and_fallback`) and the
-        PPO training env (``train.scenario_mix.base_residual_vec_env``) both call it."""
+        PPO training env (``train.runs.scenario_mix.base_residual_vec_env``) both call it."""
         r, f_max = self.residual(obs, actions), self.controller.f_max
         if self.saturation_gated:
             gate = saturation_gate(obs, f_max, self.controller.gravity)

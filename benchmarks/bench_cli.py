@@ -34,7 +34,7 @@ COMMANDS = {
     "train/outside.py": ["train/outside.py"],
     "train/readme_table.py": ["train/readme_table.py"],
     "python -m cotransport_env.demo": ["-m", "cotransport_env.demo"],
-    "python -m cotransport_env.reproduce": ["-m", "cotransport_env.reproduce"],
+    "python -m cotransport_env.report.reproduce": ["-m", "cotransport_env.report.reproduce"],
     "python -m cotransport_env.trajectory.fig5_7": ["-m", "cotransport_env.trajectory.fig5_7"],
 }
 

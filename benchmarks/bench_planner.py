@@ -16,7 +16,7 @@ results repeat exactly: within one process (the two runs) and across processes (
 writes ``benchmarks/results/planner_named.json``.
 
 ``--family`` plans ``planning.random_world(seed)`` (walls with passages 5-40 cm wider than the
-disc needs, about 30 % blocked) in this process with ``cotransport_env.tables.planner_world``
+disc needs, about 30 % blocked) in this process with ``cotransport_env.report.tables.planner_world``
 and writes ``results/planner_worlds.json``, with the time distribution of the feasible and the
 blocked worlds.
 """
@@ -38,7 +38,7 @@ HERE = Path(__file__).resolve().parents[1]
 PROBE = r"""
 import hashlib, json, pickle, sys, time
 import numpy as np
-from cotransport_env import planning
+from cotransport_env.planning import planner as planning
 
 w = pickle.loads(sys.stdin.buffer.read())
 runs = []
@@ -61,7 +61,8 @@ ONE_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THRE
 
 def named_worlds() -> dict[str, dict]:
     """The worlds of the module docstring, by name (this checkout's definitions)."""
-    from cotransport_env import planning, worlds
+    from cotransport_env.planning import planner as planning
+    from cotransport_env.planning import worlds
 
     out = {"slot 1.95 m": worlds.slot_world(1.95), "slot 1.90 m": worlds.slot_world(1.90),
            "S-bend": worlds.s_bend_world()}
@@ -118,7 +119,7 @@ def cpu_model() -> str:
 
 
 def family(first: int, count: int) -> None:
-    from cotransport_env.tables import planner_summary, planner_world
+    from cotransport_env.report.tables import planner_summary, planner_world
 
     rows = []
     for seed in range(first, first + count):

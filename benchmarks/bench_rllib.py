@@ -22,7 +22,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.common import write_result
-from train import rllib_options, rllib_run
+from train.rllib import options as rllib_options
+from train.rllib import run as rllib_run
 
 
 def measure(runners: int, iterations: int, batch: int) -> dict:

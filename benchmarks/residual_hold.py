@@ -5,7 +5,7 @@
 Issue 18 item 4 lists "a residual acting at a lower rate, or action repeat" as a lever for PPO,
 so that gamma covers the integral base's ~10 s slow mode in fewer decisions.  A PPO run with
 action repeat k starts from its ``--init`` flown at rate 100 / k Hz, so this measures that
-start before any training: the shipped policy (``train.eval_options.DEFAULT_MODEL``) with its
+start before any training: the shipped policy (``train.evaluation.options.DEFAULT_MODEL``) with its
 actor's output recomputed every k steps and held in between (the features and the base still
 run at 100 Hz), on three cells (paper_robust, hard, a constant wind of the mixture's
 validation) and fresh seeds (``SEED``, never trained or validated on).  Each row: mean
@@ -31,7 +31,7 @@ from cotransport_env.config import load_config  # noqa: E402
 from cotransport_env.metrics import paired_difference  # noqa: E402
 from cotransport_env.package_data import data_relative  # noqa: E402
 from cotransport_env.rollout import run_episodes  # noqa: E402
-from train.eval_options import DEFAULT_MODEL  # noqa: E402
+from train.evaluation.options import DEFAULT_MODEL  # noqa: E402
 
 SEED = 2_500_000  # beyond every training and validation block of train.common
 CELLS = {"paper_robust": {}, "hard": None,

@@ -5,8 +5,8 @@ the same files.
 | folder                          | what                                                     |
 |---------------------------------|----------------------------------------------------------|
 | ``data/configs/*.yaml``         | the scenarios (:data:`CONFIG_DIR`, ``load_config(name)``) |
-| ``data/configs/suites/``        | the evaluation suites (``train/suite.py``)               |
-| ``data/configs/train/``         | the training mixtures (``train/scenario_mix.py``)         |
+| ``data/configs/suites/``        | the evaluation suites (``train/evaluation/suite.py``)     |
+| ``data/configs/train/``         | the training mixtures (``train/runs/scenario_mix.py``)    |
 | ``data/configs/baselines/``     | the tuned integral gains (``train/tune_integral.py``)     |
 | ``data/models/``                | the shipped policy files (:data:`MODEL_DIR`) and, in the  |
 |                                 | repository only, their curves and evaluation runs         |

@@ -39,9 +39,9 @@ import numpy as np
 
 from cotransport_env import metrics
 from cotransport_env.config import Config, with_overrides
+from cotransport_env.config.schema import hover_thrust
 from cotransport_env.envs.task import TransportTask
 from cotransport_env.physics.so3 import euler_zyx
-from cotransport_env.schema import hover_thrust
 from cotransport_env.sim.broadcast import Trajectory
 
 ThrustPolicy = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]

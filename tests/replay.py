@@ -8,9 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from cotransport_env.config import load_config
+from cotransport_env.config.schema import Config
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.physics.dynamics import BodyParams, RigidState, step
-from cotransport_env.schema import Config
 from cotransport_env.sim.simulator import TransportSim
 
 

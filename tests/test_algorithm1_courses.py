@@ -4,7 +4,7 @@ construction, and T_max does not change the result (issue 20, item 2)."""
 import numpy as np
 import pytest
 
-from cotransport_env import obstacles as ob
+from cotransport_env.planning import obstacles as ob
 from cotransport_env.trajectory import (
     bounds,
     fig5_box,
@@ -177,8 +177,8 @@ def test_what_algorithm1_returns_is_certified_and_without_it_is_not(seed):
 
 def test_the_certificate_is_out_of_scope_in_closed_loop():
     """Closed loop (and an anisotropic J) is outside the certificate: ``None``, fine grid."""
-    from cotransport_env.feasibility import ClosedLoopParams
     from cotransport_env.trajectory import FIG5_WAYPOINTS, WrenchBox
+    from cotransport_env.trajectory.feasibility import ClosedLoopParams
 
     res = optimize_durations(FIG5_WAYPOINTS, box=WrenchBox(16.0, 23.2, 0.08), mode="closed_loop",
                              closed_loop=ClosedLoopParams(psi1=1e-7, e_p_max=0.01),

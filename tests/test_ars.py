@@ -13,7 +13,7 @@ from baselines.residual import FEATURE_DIM, ResidualPolicy
 from cotransport_env.config import load_config
 from cotransport_env.rollout import run_episodes
 from train import ars_residual
-from train import ars_run as ars
+from train.ars import run as ars
 from train.common import UsageError
 from train.tune_integral import load_gains
 
@@ -139,7 +139,7 @@ def _run_folder(path):
     """A run folder as ``ars_residual.py`` leaves it after its start (no training needed)."""
     from dataclasses import asdict
 
-    from train.ars_options import parse_args
+    from train.ars.options import parse_args
 
     path.mkdir()
     (path / "args.json").write_text(json.dumps(asdict(parse_args(SMALL))))
@@ -174,8 +174,8 @@ def test_a_corrupt_run_folder_is_refused_when_it_opens(tmp_path, name, edit, nee
     """A NaN theta gave a ModelFileError after the run started, a theta of the wrong width
     'cannot reshape', an extra key in args.json a TypeError, iteration -5 numpy's seeding
     error: each is now one message naming the file and the field, before anything flies."""
-    from train import run_folder
-    from train.ars_options import Args
+    from train.ars.options import Args
+    from train.runs import folder as run_folder
 
     good = _run_folder(tmp_path / "good")
     assert ars.open_run(Args(resume=str(good)))[2]["iteration"] == 1  # the folder is sound

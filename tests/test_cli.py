@@ -80,8 +80,9 @@ def command_parser(name: str, monkeypatch: pytest.MonkeyPatch) -> argparse.Argum
 
 def _choices() -> dict:
     from baselines.features import FEATURE_KINDS
-    from train import ppo_options, rllib_options
-    from train.marl_common import MODES
+    from train.marl.common import MODES
+    from train.ppo import options as ppo_options
+    from train.rllib import options as rllib_options
 
     return {("ppo_residual", "--base"): ppo_options.BASES,
             ("ppo_residual", "--features"): FEATURE_KINDS,
@@ -106,7 +107,7 @@ def test_every_option_has_a_description_and_fixed_sets_their_choices(name, monke
             assert tuple(action.choices or ()) == tuple(choices[flag]), (name, flag)
             assert f"{{{','.join(choices[flag])}}}" in parser.format_help()
     if name == "evaluate":
-        from train.eval_options import POLICIES
+        from train.evaluation.options import POLICIES
 
         policy = next(a for a in parser._actions if "--policy" in a.option_strings)
         assert all(p in policy.help for p in POLICIES), policy.help
@@ -142,13 +143,13 @@ def test_every_console_script_names_itself_in_its_usage(name):
 
 
 def test_train_scripts_edit_no_sys_path():
-    for path in sorted((ROOT / "train").glob("*.py")):
+    for path in sorted((ROOT / "train").rglob("*.py")):
         text = path.read_text()
         assert "sys.path" not in text, path.name
         assert "noqa: E402" not in text, path.name
 
 
-@pytest.mark.parametrize("name", ["report", "common", "ppo_run"])
+@pytest.mark.parametrize("name", ["evaluation/report", "common", "ppo/run"])
 def test_library_modules_do_not_pretend_to_be_commands(name):
     out = subprocess.run([sys.executable, f"train/{name}.py"], cwd=ROOT, env=_env(),
                          capture_output=True, text=True, timeout=300)

@@ -5,10 +5,10 @@ robustness conditions (noise, 5 cm attachment errors, 0.1 m initial error)."""
 import numpy as np
 import pytest
 
-from cotransport_env import obstacles as ob
-from cotransport_env import planning
 from cotransport_env.config import load_config, with_overrides
 from cotransport_env.control.distributed import DistributedWrenchController
+from cotransport_env.planning import obstacles as ob
+from cotransport_env.planning import planner as planning
 from cotransport_env.rollout import run_episodes
 from cotransport_env.trajectory import nominal_wrench, waypoint_course
 from cotransport_env.trajectory.references import CLUTTERED_DURATIONS, CLUTTERED_WAYPOINTS

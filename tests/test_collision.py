@@ -6,10 +6,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cotransport_env import obstacles as ob
 from cotransport_env.config import BoxConfig, ConfigError, load_config
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.envs.outcome import TaskParams, termination_flags
+from cotransport_env.planning import obstacles as ob
 from cotransport_env.rollout import run_episodes
 from tests.test_obstacles import disc_surface
 
@@ -189,7 +189,7 @@ def test_bad_boxes_name_the_field(box, field):
 
 def test_array_form_and_round_trip():
     from cotransport_env.config import from_dict, to_dict
-    from cotransport_env.planning import fig10_course
+    from cotransport_env.planning.planner import fig10_course
 
     corners = fig10_course()["obstacles"]
     cfg = load_config("paper_8quad", obstacles=corners)

@@ -72,7 +72,7 @@ def test_a_scenario_file_states_only_what_differs(name):
 NOMINAL_DEFAULTS = {
     "cotransport_env.trajectory.constraints": ("fig5_box", "Constraints", "violation"),
     "cotransport_env.trajectory.optimize": ("optimize_durations",),
-    "cotransport_env.planning": ("plan_path",),
+    "cotransport_env.planning.planner": ("plan_path",),
 }
 NOMINAL = ("mass", "inertia", "gravity")
 
@@ -112,7 +112,7 @@ def test_nominal_assembly_defaults_read_the_schema(module):
 
     import numpy as np
 
-    from cotransport_env.schema import PayloadConfig
+    from cotransport_env.config.schema import PayloadConfig
 
     nodes = _default_nodes(module)
     owners = {owner for owner, _ in nodes}
@@ -141,7 +141,7 @@ def test_nominal_assembly_defaults_read_the_schema(module):
 def test_fig5_reproduction_flies_the_nominal_assembly():
     import numpy as np
 
-    from cotransport_env.schema import PayloadConfig
+    from cotransport_env.config.schema import PayloadConfig
     from cotransport_env.trajectory import fig5_7_run
 
     p = PayloadConfig()

@@ -10,9 +10,7 @@ import numpy as np
 import pytest
 
 from cotransport_env.config import ConfigError, load_config, parse_yaml
-from cotransport_env.sim.broadcast import BroadcastReference
-from cotransport_env.trajectory import reference_from_config, waypoint_course
-from cotransport_env.validation import (
+from cotransport_env.config.validation import (
     MAX_EPISODE_SECONDS,
     MAX_OBSTACLES,
     MAX_PHYSICS_SUBSTEPS,
@@ -20,6 +18,8 @@ from cotransport_env.validation import (
     MAX_STEPS,
     MIN_PERIOD_STEPS,
 )
+from cotransport_env.sim.broadcast import BroadcastReference
+from cotransport_env.trajectory import reference_from_config, waypoint_course
 
 
 def _slowest_circle_period(cfg):
@@ -294,7 +294,7 @@ def test_a_key_that_is_not_a_string_is_named(tmp_path, text, where):
 
 def test_a_base_linked_to_another_file_quotes_only_a_short_prefix(tmp_path):
     """A ``base:`` linked to ``/etc/passwd`` put about 300 characters of it in the message."""
-    from cotransport_env.validation import SHOWN_CHARACTERS
+    from cotransport_env.config.validation import SHOWN_CHARACTERS
 
     secret = tmp_path / "secret.txt"
     secret.write_text("".join(f"user{k}:x:{k}:{k}:/home/user{k}:/bin/sh\n" for k in range(50)))

@@ -5,9 +5,10 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from cotransport_env import connectivity as cn
-from cotransport_env import obstacles as ob
-from cotransport_env import planning, worlds
+from cotransport_env.planning import connectivity as cn
+from cotransport_env.planning import obstacles as ob
+from cotransport_env.planning import planner as planning
+from cotransport_env.planning import worlds
 
 R, H, MARGIN = 0.3, 0.1, 0.1
 BOUNDS = np.array([[0.0, 0.0, -1.2], [3.0, 2.0, -0.2]])

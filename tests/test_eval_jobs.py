@@ -1,5 +1,5 @@
-"""The evaluation's worker processes (``train.flights``): the same numbers as one process, and
-the auto rule that decides when to start them."""
+"""The evaluation's worker processes (``train.evaluation.flights``): the same numbers as one
+process, and the auto rule that decides when to start them."""
 
 import json
 import os
@@ -13,22 +13,22 @@ from pathlib import Path
 
 import pytest
 
-import train.flights as flights
+import train.evaluation.flights as flights
 from baselines.integral import IntegralWrenchController
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.package_data import MODEL_DIR
-from train.eval_options import parse_args
-from train.eval_run import evaluation_work, prepare
 from train.evaluate import main
-from train.flights import (
+from train.evaluation.flights import (
     AUTO_MAX_JOBS,
     AUTO_MIN_WORK,
     available_cpus,
     resolve_jobs,
     start_worker,
 )
-from train.scoring import evaluate_suite
-from train.suite import scenario_suite
+from train.evaluation.options import parse_args
+from train.evaluation.run import evaluation_work, prepare
+from train.evaluation.scoring import evaluate_suite
+from train.evaluation.suite import scenario_suite
 
 
 def test_two_workers_give_the_results_of_one_process(tmp_path):
@@ -103,7 +103,7 @@ def test_runs_keep_the_callers_order_whatever_order_they_finish_in():
 
 KILLED_PROBE = """
 import sys, time
-from train.flights import worker_pool
+from train.evaluation.flights import worker_pool
 pool = worker_pool(2, dict)
 futures = [pool.submit(time.sleep, 120) for _ in range(2)]
 time.sleep(3)  # both workers started and busy
@@ -201,7 +201,7 @@ def test_a_worker_flies_a_zip_as_its_npz_without_torch():
     import pickle
     from functools import partial
 
-    from train.eval_run import policy_factories
+    from train.evaluation.run import policy_factories
 
     root = Path(__file__).resolve().parents[1]
     args = parse_args(["--scenario", "paper_robust", "--policy", "controller", "--extra-model",

@@ -14,8 +14,9 @@ sys.path.insert(0, str(ROOT))
 
 from cotransport_env.config import ConfigError  # noqa: E402
 from cotransport_env.package_data import MODEL_DIR  # noqa: E402
-from train import eval_run, evaluate  # noqa: E402
+from train import evaluate  # noqa: E402
 from train.common import UNRECORDED, model_seeds  # noqa: E402
+from train.evaluation import run as eval_run  # noqa: E402
 
 FAST = ["--episodes", "2", "--steps", "20", "--no-plots", "--no-progress-bar"]
 

@@ -5,7 +5,8 @@ import pytest
 from scipy.optimize import linprog
 
 from cotransport_env.control import allocation
-from cotransport_env.feasibility import (
+from cotransport_env.physics.geometry import control_mixing, perturb_layout, ring_layout
+from cotransport_env.trajectory.feasibility import (
     ClosedLoopParams,
     Robot,
     achievable,
@@ -19,7 +20,6 @@ from cotransport_env.feasibility import (
     p_star,
     tracking_error_bounds,
 )
-from cotransport_env.physics.geometry import control_mixing, perturb_layout, ring_layout
 
 J = np.array([0.17, 0.17, 0.34])
 

@@ -4,14 +4,15 @@ error bands over 20 seeds with peers in a second panel, and snapshots of the ass
 import numpy as np
 import pytest
 
-from cotransport_env import figures, planning
-from cotransport_env import obstacles as ob
 from cotransport_env.config import load_config
 from cotransport_env.control.distributed import DistributedWrenchController
+from cotransport_env.planning import obstacles as ob
+from cotransport_env.planning import planner as planning
+from cotransport_env.planning.worlds import maneuvers_world
+from cotransport_env.report import figures
 from cotransport_env.rollout import Episodes
 from cotransport_env.trajectory import nominal_wrench, waypoint_course
 from cotransport_env.trajectory.references import MANEUVERS_DURATIONS, MANEUVERS_WAYPOINTS
-from cotransport_env.worlds import maneuvers_world
 
 CLEARANCE = planning.CLUTTERED_PLAN["clearance"]
 

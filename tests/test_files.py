@@ -117,7 +117,7 @@ def test_training_on_a_full_disk_ends_in_one_line(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2, r.stderr
     assert len(lines) == 1 and lines[0].startswith("ars_residual.py: error: could not write ")
-    # the first file a run writes: the marker of its folder (train/run_folder.py)
+    # the first file a run writes: the marker of its folder (train/runs/folder.py)
     assert ".cotransport_env-run" in lines[0] and "No space left on device" in lines[0]
 
 

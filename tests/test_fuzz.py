@@ -293,7 +293,7 @@ def fuzz(rng, text, load, source, anchors, count):
 
 def test_random_suite_files_load_or_name_the_field(tmp_path):
     sys.path.insert(0, str(ROOT))
-    from train.suite import Suite, load_suite
+    from train.evaluation.suite import Suite, load_suite
 
     gen = yaml.safe_load((CONFIG_DIR / "suites" / "generalisation.yaml").read_text())
     gen["cells"] = {k: gen["cells"][k] for k in ("n6", "waypoints", "random")}
@@ -314,7 +314,7 @@ def test_random_suite_files_load_or_name_the_field(tmp_path):
 def test_random_mixture_files_load_or_name_the_field():
     sys.path.insert(0, str(ROOT))
     pytest.importorskip("stable_baselines3")
-    from train.scenario_mix import Mixture, parse_mixture
+    from train.runs.scenario_mix import Mixture, parse_mixture
 
     mix = yaml.safe_load((CONFIG_DIR / "train" / "residual_mix.yaml").read_text())
     mix["copies"] = mix["copies"][:3] + mix["copies"][-1:]

@@ -371,8 +371,8 @@ def test_a_batch_size_must_be_a_positive_integer(num_envs):
 
 def test_a_batch_too_large_for_memory_names_the_memory_it_would_need():
     """B = 10**9 gave a bare ``MemoryError`` for 134 GiB (its first array)."""
+    from cotransport_env.config.validation import MAX_ROBOT_ROWS, check_num_envs
     from cotransport_env.envs.task import TransportTask
-    from cotransport_env.validation import MAX_ROBOT_ROWS, check_num_envs
 
     with pytest.raises(ValueError, match=r"num_envs = 1000000000 is invalid; allowed: at most "
                                          r"524288 with 8 robots .*would need about 3.052e\+04 GiB"):

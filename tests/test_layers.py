@@ -21,24 +21,23 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "cotransport_env"
 
 LAYERS = (
-    ("files", "jit", "metrics", "package_data", "schema"),  # files, Numba, statistics, data
-    # folder, the config dataclasses
+    ("files", "jit", "metrics", "package_data", "config.schema"),  # files, Numba, statistics,
+    # the data folder, the config dataclasses
     # the numerical core: plain functions over arrays, never reading a Config
     ("physics",),
-    ("obstacles", "connectivity", "sampling", "worlds"),  # boxes, free space, sampled paths
+    # boxes, free space, sampled paths
+    ("planning.obstacles", "planning.connectivity", "planning.sampling", "planning.worlds"),
     ("control",),  # without control.distributed (below)
-    ("feasibility",),
     ("sim",),  # without sim.simulator (below)
-    ("trajectory",),
+    ("trajectory",),  # with the wrench feasibility analysis, trajectory.feasibility
     # the allowed ranges (using the core where a range depends on the world) and the loader
-    ("validation",),
+    ("config.validation",),
     ("config",),
     # built from a config
     ("control.distributed", "sim.layouts", "sim.simulator"),
     ("envs",),
     ("rollout",),  # the episode runner
-    ("demo", "precompile", "planning", "reproduce", "reproduce_run", "figures", "tables",
-     "integrations", "view"),
+    ("demo", "precompile", "planning", "report", "integrations"),
 )
 """Bottom first; names relative to the package."""
 
@@ -164,8 +163,8 @@ def test_importing_the_config_loads_no_numerics():
     heavy = {"scipy.optimize", "qpsolvers", "numba", "torch", "cotransport_env.jit"}
     assert not heavy & loaded, sorted(heavy & loaded)
     ours = {m for m in loaded if m.startswith(PACKAGE)}
-    assert ours <= {PACKAGE, f"{PACKAGE}.config", f"{PACKAGE}.package_data", f"{PACKAGE}.schema",
-                    f"{PACKAGE}.validation"}, sorted(ours)
+    assert ours <= {PACKAGE, f"{PACKAGE}.config", f"{PACKAGE}.package_data",
+                    f"{PACKAGE}.config.schema", f"{PACKAGE}.config.validation"}, sorted(ours)
 
 
 def test_every_module_has_a_layer():

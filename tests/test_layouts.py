@@ -9,13 +9,13 @@ import pytest
 
 from cotransport_env.config import ConfigError, load_config
 from cotransport_env.envs.checks import check_layout
-from cotransport_env.feasibility import Robot, hover_imbalance, min_hover_fraction
-from cotransport_env.obstacles import assembly_disc
 from cotransport_env.physics.dynamics import assembly_mixing
 from cotransport_env.physics.geometry import object_mixing, perturb_layout, ring_layout
+from cotransport_env.planning.obstacles import assembly_disc
 from cotransport_env.sim import layouts
 from cotransport_env.sim.layouts import draw_attachments
 from cotransport_env.sim.simulator import TransportSim
+from cotransport_env.trajectory.feasibility import Robot, hover_imbalance, min_hover_fraction
 
 JITTER = {"attachments.angle_jitter": 0.3}
 SPREAD = {"attachments.radius_spread": [0.3, 0.8]}

@@ -20,9 +20,10 @@ from cotransport_env.config import load_config  # noqa: E402
 from cotransport_env.control.observation import OBS_SLICES  # noqa: E402
 from cotransport_env.envs.task import TransportTask  # noqa: E402
 from cotransport_env.rollout import run_episodes  # noqa: E402
-from train import eval_run, ippo, mappo  # noqa: E402
+from train import ippo, mappo  # noqa: E402
 from train.common import UsageError  # noqa: E402
-from train.marl_common import (  # noqa: E402
+from train.evaluation import run as eval_run  # noqa: E402
+from train.marl.common import (  # noqa: E402
     CENTRAL_DIM,
     Actor,
     MarlPolicy,
@@ -263,7 +264,7 @@ def test_learns_hover_recovery_from_scratch(tmp_path, script, steps, factor):
     cfg = load_config(run / "config.yaml")
     assert json.loads((run / "args.json").read_text())["mode"] == "thrust"
     seeds = list(range(900_100, 900_116))  # not the validation seeds best.pt was chosen on
-    torch.manual_seed(0)  # the run's initial actor (train.marl_run.Trainer), fresh statistics
+    torch.manual_seed(0)  # the run's initial actor (train.marl.run.Trainer), fresh statistics
     start = MarlPolicy(policy_record(Actor(64), Normaliser(44), "ippo", "thrust", 64), cfg)
     initial, learned, ctrl = (run_episodes(cfg, p, seeds) for p in (
         start, MarlPolicy.load(run / "best.pt", cfg), DistributedWrenchController.from_config(cfg)))

@@ -11,9 +11,11 @@ torch = pytest.importorskip("torch")
 
 from cotransport_env.config import load_config  # noqa: E402
 from cotransport_env.envs.task import TransportTask  # noqa: E402
-from train import eval_run, evaluate, marl_run  # noqa: E402
+from train import evaluate  # noqa: E402
 from train.common import UsageError  # noqa: E402
-from train.marl_common import (  # noqa: E402
+from train.evaluation import run as eval_run  # noqa: E402
+from train.marl import run as marl_run  # noqa: E402
+from train.marl.common import (  # noqa: E402
     Actor,
     MarlPolicy,
     Normaliser,
@@ -117,7 +119,7 @@ def test_evaluate_turns_any_model_load_failure_into_one_line(tmp_path, capsys, m
                                                              suffix, loader):
     """Whatever a loader raises (here a multi-line RuntimeError or a KeyError that does not
     name the file), evaluate.py reports one line that names the model file, exit status 2."""
-    from train import marl_common
+    from train.marl import common as marl_common
 
     def boom(*args, **kwargs):
         raise RuntimeError("size mismatch\n\tfor mean.0.weight") if suffix == ".pt" \

@@ -28,8 +28,10 @@ from baselines.model_file import (
 from baselines.residual import ResidualPolicy, load_actor_and_options, policy_actor
 from cotransport_env.config import load_config
 from cotransport_env.package_data import MODEL_DIR
-from train import ars_run, eval_run, evaluate
+from train import evaluate
+from train.ars import run as ars_run
 from train.common import UsageError
+from train.evaluation import run as eval_run
 
 MODELS = MODEL_DIR
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from cotransport_env import obstacles as ob
+from cotransport_env.planning import obstacles as ob
 
 
 def random_boxes(rng: np.random.Generator, k: int) -> np.ndarray:

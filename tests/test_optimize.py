@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 from numpy.polynomial import Polynomial
 
-from cotransport_env import obstacles as ob
-from cotransport_env.feasibility import ClosedLoopParams, closed_loop_wrench_bounds
+from cotransport_env.planning import obstacles as ob
 from cotransport_env.trajectory import (
     CLUTTERED_DURATIONS,
     CLUTTERED_WAYPOINTS,
@@ -22,6 +21,7 @@ from cotransport_env.trajectory import (
     violation,
     waypoint_course,
 )
+from cotransport_env.trajectory.feasibility import ClosedLoopParams, closed_loop_wrench_bounds
 from cotransport_env.trajectory.flatness import body_frames
 
 M, J, G = 2.0, np.array([0.17, 0.17, 0.34]), 9.8

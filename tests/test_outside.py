@@ -12,10 +12,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from cotransport_env.trajectory import ORIGIN  # noqa: E402
-from train import outside, outside_run  # noqa: E402
+from train import outside  # noqa: E402
 from train.common import UsageError  # noqa: E402
-from train.scoring import evaluate_suite  # noqa: E402
-from train.suite import hover_fraction  # noqa: E402
+from train.evaluation import outside_run  # noqa: E402
+from train.evaluation.scoring import evaluate_suite  # noqa: E402
+from train.evaluation.suite import hover_fraction  # noqa: E402
 
 
 def test_every_scenario_loads_and_is_flyable():

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from cotransport_env import obstacles as ob
-from cotransport_env import planning
+from cotransport_env.planning import obstacles as ob
+from cotransport_env.planning import planner as planning
 from cotransport_env.trajectory import WrenchBox, bounds, fig5_box, nominal_wrench
 
 M, J, G = 2.0, np.array([0.17, 0.17, 0.34]), 9.8
@@ -188,7 +188,7 @@ def test_ompl_is_repeatable_for_a_seed():
     hit; and its seed takes effect only before its first RNG exists.  Each call now runs to
     the end of its samples in a fresh process: same seed, same path."""
     pytest.importorskip("ompl")
-    from cotransport_env.sampling import ompl_fmt
+    from cotransport_env.planning.sampling import ompl_fmt
 
     course = planning.fig10_course()
     free = planning.FreeSpace(ob.as_corners(course["obstacles"][:2]), course["bounds"], R, H,
@@ -272,7 +272,7 @@ def test_start_trajectory_is_refined_for_the_clearance_alone():
 
 
 def _empty_box():
-    from cotransport_env.connectivity import FreeSpace
+    from cotransport_env.planning.connectivity import FreeSpace
 
     bounds = np.array([[0.0, 0.0, -2.0], [4.0, 2.0, -1.0]])
     free = FreeSpace(np.zeros((0, 2, 3)), bounds, 0.3, 0.1, 0.1)
@@ -287,7 +287,7 @@ def test_fmt_star_in_free_space_is_near_the_straight_line():
     """Without obstacles the optimum is the straight segment: FMT* (asymptotically optimal)
     comes within a few per cent of it at 800 samples, and finds a path with only 30
     (issue 21 mutants: the parent of largest cost, the connection radius halved)."""
-    from cotransport_env.sampling import fmt_star
+    from cotransport_env.planning.sampling import fmt_star
 
     free, start, goal = _empty_box()
     straight = float(np.linalg.norm(goal - start))
@@ -301,7 +301,7 @@ def test_fmt_star_in_free_space_is_near_the_straight_line():
 def test_fmt_star_uses_the_seed_points():
     """Seed points on the straight segment join the samples: with 3 samples of its own FMT*
     then follows them (issue 21 mutant: the seeds dropped)."""
-    from cotransport_env.sampling import fmt_star
+    from cotransport_env.planning.sampling import fmt_star
 
     free, start, goal = _empty_box()
     seeds = np.linspace(start, goal, 40)[1:-1]
@@ -313,7 +313,7 @@ def test_fmt_star_uses_the_seed_points():
 _DIGEST = """
 import hashlib, sys
 import numpy as np
-from cotransport_env import planning
+from cotransport_env.planning import planner as planning
 c = planning.fig10_course()
 res = planning.plan_path(c["start"], c["goal"], c["obstacles"], bounds=c["bounds"])
 h = hashlib.sha256(np.ascontiguousarray(res.trajectory.durations).tobytes())

@@ -1,5 +1,5 @@
 """The asymmetric actor-critic of train/ppo_residual.py --privileged-critic
-(train/ppo_privileged.py): what the critic reads, by hand, and an actor that never reads it."""
+(train/ppo/privileged.py): what the critic reads, by hand, and an actor that never reads it."""
 
 import numpy as np
 import pytest
@@ -9,7 +9,10 @@ pytest.importorskip("stable_baselines3")
 from baselines.model_file import FEATURE_DIM, actor_of_policy
 from baselines.residual import policy_actor
 from cotransport_env.envs.sb3 import make_sb3_vec_env
-from train import ppo_model, ppo_options, ppo_privileged, ppo_run
+from train.ppo import model as ppo_model
+from train.ppo import options as ppo_options
+from train.ppo import privileged as ppo_privileged
+from train.ppo import run as ppo_run
 
 P = ppo_privileged.PRIVILEGED_DIM
 

@@ -1,5 +1,5 @@
 """The default recipe of train/ppo_residual.py: PPO on top of the ARS residual
-(train/ppo_recipe.py)."""
+(train/ppo/recipe.py)."""
 
 import json
 
@@ -17,7 +17,11 @@ from baselines.residual import (
 from cotransport_env.config import load_config
 from cotransport_env.package_data import MODEL_DIR
 from cotransport_env.rollout import run_episodes
-from train import ppo_model, ppo_options, ppo_recipe, ppo_residual, ppo_run
+from train import ppo_residual
+from train.ppo import model as ppo_model
+from train.ppo import options as ppo_options
+from train.ppo import recipe as ppo_recipe
+from train.ppo import run as ppo_run
 
 ARS = MODEL_DIR / "residual.npz"
 
@@ -104,7 +108,7 @@ def test_training_env_applies_the_residual_as_the_policy_does(init):
     the same actions, on a team near saturation (N = 6) where every switch acts; the env of
     session 8 applied no saturation gate, so a PPO start on the shipped policy flew another
     policy than the one it was initialised from."""
-    from train.scenario_mix import base_residual_vec_env
+    from train.runs.scenario_mix import base_residual_vec_env
 
     cfg = _team("n6")
     actor, options = load_actor_and_options(init)

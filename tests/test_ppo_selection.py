@@ -1,4 +1,4 @@
-"""How train/ppo_residual.py chooses its result (train.ppo_callbacks.settle_result): the
+"""How train/ppo_residual.py chooses its result (train.ppo.callbacks.settle_result): the
 leader, chosen on the validation episodes, replaces the start only if it beats the start on
 fresh episodes beyond their noise; the run's last line says which and by how much."""
 
@@ -11,7 +11,9 @@ from scipy import stats
 
 pytest.importorskip("stable_baselines3")
 
-from train import ppo_callbacks, ppo_recipe, ppo_residual
+from train import ppo_residual
+from train.ppo import callbacks as ppo_callbacks
+from train.ppo import recipe as ppo_recipe
 
 
 def _runs(start, gains):
@@ -73,7 +75,7 @@ def test_choosing_and_proving_on_the_same_episodes_keeps_noise():
 
 
 class _Flights:
-    """Stands in for ``ppo_callbacks.Flights``: the confirmation flights give ``runs``."""
+    """Stands in for ``train.ppo.callbacks.Flights``: the confirmation flights give ``runs``."""
 
     def __init__(self, runs):
         self.cfgs, self.confirmation = (None,) * len(runs), list(range(len(runs[0]["rms_pos"])))

@@ -90,8 +90,8 @@ def test_readme_and_results_page_show_the_committed_suite_run(tmp_path):
     """docs/results.md's table and the README's short one are exactly what readme_table.py
     makes of the shipped results.json, and --update writes each between its markers."""
     run = json.loads((MODEL_DIR / "residual_eval" / "results.json").read_text())
-    from train.eval_options import DEFAULT_MODEL
-    from train.eval_run import portable
+    from train.evaluation.options import DEFAULT_MODEL
+    from train.evaluation.run import portable
 
     assert rt.SHIPPED == "models/residual_stress.npz" == portable(DEFAULT_MODEL)
     policy = rt.shipped_policy(run)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cotransport_env.reproduce import main
+from cotransport_env.report.reproduce import main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -44,9 +44,9 @@ def test_reduced_reproduction(tmp_path):
         assert name in report["figures"]
     md = (tmp_path / "report.md").read_text()
     assert broken_links(tmp_path / "report.md") == []  # issue 30: tables/tables.md was one
-    assert "python -m cotransport_env.reproduce --out" in md
+    assert "python -m cotransport_env.report.reproduce --out" in md
     assert "| nominal | paper's controller | 2/2 |" in md
-    assert "python -m cotransport_env.tables --out" in md and "| 2 | under |" in md
+    assert "python -m cotransport_env.report.tables --out" in md and "| 2 | under |" in md
     assert json.loads((tmp_path / "report.json").read_text())["command"] == report["command"]
     bands = np.load(tmp_path / "bands.npz")
     assert {"fig9/paper's controller/pos_error/mean", "fig11/paper's controller/att_error/high"

@@ -10,7 +10,7 @@ import pytest
 
 from tests.test_cli import HEAVY, ROOT, _env, imported_modules
 
-COMMANDS = ("cotransport_env.reproduce", "cotransport_env.trajectory.fig5_7")
+COMMANDS = ("cotransport_env.report.reproduce", "cotransport_env.trajectory.fig5_7")
 
 
 @pytest.mark.parametrize("module", COMMANDS)

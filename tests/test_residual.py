@@ -84,9 +84,9 @@ def test_deployment_matches_the_training_env():
 @pytest.mark.parametrize("name", ["hard"])
 def test_fresh_ppo_policy_is_the_controller(name, tmp_path):
     pytest.importorskip("stable_baselines3")
-    from train.ppo_model import build_model, make_env
-    from train.ppo_options import parse_args
-    from train.ppo_run import resolve_config
+    from train.ppo.model import build_model, make_env
+    from train.ppo.options import parse_args
+    from train.ppo.run import resolve_config
 
     args = parse_args(["--num-envs", "1", "--n-steps", "8", "--batch-size", "8", "--config",
                        name, "--base", "controller", "--mixture", "none", "--init", "none",

@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 pytest.importorskip("stable_baselines3")
 
 from cotransport_env.package_data import CONFIG_DIR
-from train.suite import load_suite
+from train.evaluation.suite import load_suite
 from train.tune_integral import TUNED_PATH, load_gains
 
 SCENARIOS = sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))

@@ -14,8 +14,10 @@ import pytest
 
 import cotransport_env
 from cotransport_env.control.policy import Policy
-from train import rllib_options, rllib_ppo, rllib_run
+from train import rllib_ppo
 from train.common import UsageError
+from train.rllib import options as rllib_options
+from train.rllib import run as rllib_run
 
 TINY = ["--config", "paper_robust", "--max-cycles", "40", "--train-batch-size", "200",
         "--minibatch-size", "100", "--num-epochs", "1", "--hidden", "16", "--checkpoint-every",
@@ -60,11 +62,11 @@ def _progress(run_dir):
 
 @pytest.mark.slow
 def test_validation_scalars_at_each_checkpoint(run):
-    """``train.scalars`` in ``<run>/tb`` at the env steps of each checkpoint (every
+    """``train.runs.scalars`` in ``<run>/tb`` at the env steps of each checkpoint (every
     iteration here), read back with TensorBoard's reader (before the resume adds more)."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    from train.scalars import TAGS
+    from train.runs.scalars import TAGS
 
     acc = EventAccumulator(str(run / "tb"))
     acc.Reload()
@@ -123,7 +125,8 @@ def test_policy_flies_as_the_envs_residual_mode(run):
 
 
 def test_sweep_trials_are_ppo_residual_command_lines():
-    from train import ppo_options, sweep
+    from train import sweep
+    from train.ppo import options as ppo_options
 
     args = sweep.parse_args(["--seeds", "4", "--learning-rate", "2e-4", "--total-timesteps", "64"])
     assert (args.seeds, args.learning_rate) == ([4], [2e-4])
@@ -158,8 +161,8 @@ def test_sweep_two_trials_one_table(run, tmp_path):
 def test_policy_runs_in_the_evaluation_suite(run):
     """The RLlib policy flies the suite's paired episodes beside the controller baseline."""
     from cotransport_env.control.distributed import DistributedWrenchController
-    from train.scoring import evaluate_suite
-    from train.suite import scenario_suite
+    from train.evaluation.scoring import evaluate_suite
+    from train.evaluation.suite import scenario_suite
 
     policies = {"controller": DistributedWrenchController.from_config,
                 "rllib": lambda cfg: rllib_run.RLlibPolicy.load(run, cfg)}

@@ -10,13 +10,13 @@ from pathlib import Path
 
 import pytest
 
-from train import run_folder
 from train.common import UsageError
+from train.runs import folder as run_folder
 
 ROOT = Path(__file__).resolve().parents[1]
 HOLD = ("import sys, time\n"
         "from pathlib import Path\n"
-        "from train.run_folder import lock_run_dir\n"
+        "from train.runs.folder import lock_run_dir\n"
         "lock_run_dir(Path(sys.argv[1]))\n"
         "print('locked', flush=True)\n"
         "time.sleep(600)\n")

@@ -1,5 +1,5 @@
 """One logging and override convention for the trainers (issue 22 item 3): the TensorBoard
-scalars of ``train.scalars`` under ``<run-dir>/tb``, read back with TensorBoard's own reader
+scalars of ``train.runs.scalars`` under ``<run-dir>/tb``, read back with TensorBoard's own reader
 and checked against the run's ``curve.csv`` and an independent flight; ``--override
 key=value`` on every trainer and on the evaluation."""
 
@@ -13,7 +13,7 @@ from baselines import DistributedWrenchController
 from cotransport_env.config import load_config
 from cotransport_env.rollout import run_episodes
 from train.common import VALIDATION_SEED
-from train.scalars import TAGS
+from train.runs.scalars import TAGS
 
 PLAIN = ["--mixture", "none", "--base", "controller", "--init", "none", "--actor-layers", "0",
          "--reward", "env", "--no-team-scaled", "--no-margin-clipped", "--features", "own",
@@ -129,7 +129,9 @@ def test_ars_writes_the_scalars_at_each_validation(tmp_path):
 
 
 def test_evaluate_applies_overrides_to_every_cell(capsys, tmp_path):
-    from train import eval_options, eval_run, evaluate
+    from train import evaluate
+    from train.evaluation import options as eval_options
+    from train.evaluation import run as eval_run
 
     args = eval_options.parse_args(["--scenario", "paper_8quad", "paper_robust", "--policy",
                                 "controller", "--override", "payload.mass=1.8",
@@ -145,9 +147,9 @@ def test_evaluate_applies_overrides_to_every_cell(capsys, tmp_path):
 
 
 def test_ars_applies_overrides_to_every_scenario_and_cell():
-    from train import ars_options
+    from train.ars import options as ars_options
     from train.common import parse_overrides
-    from train.scenario_mix import load_mixture
+    from train.runs.scenario_mix import load_mixture
 
     args = ars_options.parse_args(["--override", "payload.mass=1.8"])
     mixture = load_mixture(args.mixture).with_overrides(parse_overrides(args.override))
@@ -159,7 +161,8 @@ def test_ars_applies_overrides_to_every_scenario_and_cell():
 def test_ppo_applies_overrides_to_every_scenario_and_cell():
     """The default recipe trains on a mixture: ``--override`` reaches its every entry and
     validation cell (not only ``--config``, the first cell)."""
-    from train import ppo_options, ppo_run
+    from train.ppo import options as ppo_options
+    from train.ppo import run as ppo_run
 
     args = ppo_options.parse_args(["--override", "payload.mass=1.8"])
     mixture = ppo_run.run_mixture(args)
@@ -170,8 +173,8 @@ def test_ppo_applies_overrides_to_every_scenario_and_cell():
 
 def test_rllib_env_config_carries_overrides():
     import cotransport_env
-    from train import rllib_options
-    from train.rllib_run import env_config, run_config
+    from train.rllib import options as rllib_options
+    from train.rllib.run import env_config, run_config
 
     args = rllib_options.parse_args(["--override", "payload.mass=1.8", "--override",
                                  "num_quadrotors=12"])

@@ -8,8 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from train import ars_residual, run_folder
+from train import ars_residual
 from train.common import UsageError
+from train.runs import folder as run_folder
 
 
 def _tree(folder: Path) -> dict[str, bytes | None]:

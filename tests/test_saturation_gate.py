@@ -101,8 +101,8 @@ def test_the_gated_robot_acts_from_its_own_observation_only():
 
 def test_an_ars_run_records_the_gate_in_its_policy_files(tmp_path):
     """``--saturation-gated`` reaches the zip and the .npz beside it, and both load gated."""
-    from train import ars_run as ars
-    from train.ars_options import parse_args
+    from train.ars import run as ars
+    from train.ars.options import parse_args
 
     args = parse_args(["--saturation-gated", "--features", "equilibrium"])
     theta = np.random.default_rng(2).standard_normal((4, FEATURE_DIM))

@@ -1,4 +1,4 @@
-"""The training layers of train/scenario_mix.py against the environment's own paths, and the
+"""The training layers of train/runs/scenario_mix.py against the environment's own paths, and the
 residual-on-a-base record that ResidualPolicy.load reads back."""
 
 import sys
@@ -16,7 +16,7 @@ from cotransport_env.control.distributed import DistributedWrenchController
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 pytest.importorskip("stable_baselines3")
 
-from train.scenario_mix import (
+from train.runs.scenario_mix import (
     base_residual_vec_env,
     load_mixture,
     make_mixture_vec_env,
@@ -195,7 +195,7 @@ def test_training_env_survives_episode_ends_with_terminal_features(base):
     """All robots of a copy end together; their terminal features come from the episode's
     integrators (the per-row peek of the first version was refused by RobotRows at the first
     episode end, i.e. at step 2000 of every full-length training run)."""
-    from train.ppo_model import make_env
+    from train.ppo.model import make_env
 
     cfg = load_config("hard", action_mode="residual", **{"sim.max_steps": 5})
     env = make_env(cfg, 2, 0, base)
@@ -310,8 +310,8 @@ def test_other_warnings_of_an_entry_pass_unchanged(monkeypatch):
 def test_ppo_validation_flies_the_config_once_when_the_mixture_lists_it(tmp_path, monkeypatch):
     """``--config paper_robust`` with a mixture whose validation also lists paper_robust: each
     validation flies it once (issue 29 item 5), and every other cell too."""
-    import train.ppo_callbacks as cb
-    from train.ppo_options import Args
+    import train.ppo.callbacks as cb
+    from train.ppo.options import Args
 
     flown = []
 

@@ -1,15 +1,15 @@
-"""Flying and scoring a suite (``train/scoring.py``): policies paired on the same seeds, the
-comparison against the better baseline, a crash losing every verdict, and the share of the gap
+"""Flying and scoring a suite (``train/evaluation/scoring.py``): policies paired on the same seeds,
+the comparison against the better baseline, a crash losing every verdict, and the share of the gap
 closed towards the centralised reference."""
 
 import numpy as np
 import pytest
 
-from train import eval_options
 from train.common import SUITE_SEED
-from train.report import format_table
-from train.scoring import COMPARED, evaluate_suite
-from train.suite import Cell, Suite
+from train.evaluation import options as eval_options
+from train.evaluation.report import format_table
+from train.evaluation.scoring import COMPARED, evaluate_suite
+from train.evaluation.suite import Cell, Suite
 
 
 def test_evaluate_suite_pairs_policies_on_the_same_seeds():
@@ -35,7 +35,7 @@ def test_evaluate_suite_pairs_policies_on_the_same_seeds():
 def test_compare_against_best_picks_the_lower_mean_baseline():
     """Two baselines with different means per metric: ``best`` is, per metric, the one with
     the lower mean, and the paired difference is taken against it."""
-    from train.scoring import CellRun, compare
+    from train.evaluation.scoring import CellRun, compare
 
     def run(**values):
         t = np.zeros(2)

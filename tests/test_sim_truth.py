@@ -181,8 +181,8 @@ def test_sensor_noise_has_the_configured_standard_deviation_per_field():
 def test_reward_terms_equal_their_formulas():
     """Each reward term of ``envs.outcome``'s formula, recomputed by hand for random errors and
     thrusts (the effort term is a penalty: never positive)."""
+    from cotransport_env.config.schema import hover_thrust
     from cotransport_env.envs.outcome import outcome
-    from cotransport_env.schema import hover_thrust
 
     cfg = load_config("paper_robust")
     e, rng, B, N = cfg.env, np.random.default_rng(3), 16, cfg.attachments.num_quadrotors

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cotransport_env.config import ConfigError, load_config, with_overrides
-from train.suite import HOVER_LIMIT, check_flyable, hover_fraction, load_suite
+from train.evaluation.suite import HOVER_LIMIT, check_flyable, hover_fraction, load_suite
 
 
 @pytest.fixture(scope="module")

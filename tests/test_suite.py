@@ -1,6 +1,6 @@
-"""The suite files (``train/suite.py``): the shipped suites load and every cell is flyable, every
-field is checked with its range before anything flies, a random cell's course groups, and the
-suite seeds with the warning on seeds a model has seen."""
+"""The suite files (``train/evaluation/suite.py``): the shipped suites load and every cell is
+flyable, every field is checked with its range before anything flies, a random cell's course
+groups, and the suite seeds with the warning on seeds a model has seen."""
 
 import warnings
 
@@ -10,8 +10,8 @@ import pytest
 from cotransport_env.config import ConfigError
 from cotransport_env.sim.simulator import TransportSim
 from train.common import SUITE_SEED
-from train.scoring import evaluate_suite
-from train.suite import (
+from train.evaluation.scoring import evaluate_suite
+from train.evaluation.suite import (
     Cell,
     SeenSeedWarning,
     Suite,
@@ -96,7 +96,8 @@ def test_every_suite_field_is_checked_with_its_range_before_anything_flies(
         tmp_path, monkeypatch, text, match):
     path = tmp_path / "s.yaml"
     path.write_text(text)
-    monkeypatch.setattr("train.scoring.run_episodes", lambda *a, **k: pytest.fail("flown"))
+    monkeypatch.setattr("train.evaluation.scoring.run_episodes",
+                        lambda *a, **k: pytest.fail("flown"))
     with pytest.raises(ConfigError, match=match) as err:
         evaluate_suite(path, {"c": lambda cfg: None}, progress=False)
     assert str(err.value).startswith(f"suite file {path}") and "\n" not in str(err.value)

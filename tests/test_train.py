@@ -12,7 +12,8 @@ pytest.importorskip("stable_baselines3")
 
 from cotransport_env.files import atomic_write
 from cotransport_env.metrics import t_interval
-from train import evaluate, ppo_residual, ppo_run
+from train import evaluate, ppo_residual
+from train.ppo import run as ppo_run
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ["--config", "hard", "--mixture", "none", "--num-envs", "2", "--n-steps", "64",

@@ -7,8 +7,10 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from train import eval_options, ppo_options, ppo_residual
+from train import ppo_residual
 from train.common import dataclass_parser
+from train.evaluation import options as eval_options
+from train.ppo import options as ppo_options
 
 
 def test_help_shows_every_flag_with_its_description_and_default():

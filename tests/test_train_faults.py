@@ -16,8 +16,10 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from cotransport_env.config import ConfigError
-from train import ppo_options, ppo_residual, run_folder
+from train import ppo_residual
 from train.common import UsageError
+from train.ppo import options as ppo_options
+from train.runs import folder as run_folder
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ["--config", "hard", "--mixture", "none", "--num-envs", "2", "--n-steps", "64",

@@ -1,5 +1,5 @@
-"""The browser viewer (``cotransport_env.view``): the replay data, its frame conversion, and the
-served scene in headless Chromium.
+"""The browser viewer (``cotransport_env.report.view``): the replay data, its frame conversion, and
+the served scene in headless Chromium.
 
 The replay tests need only NumPy and SciPy.  The browser test needs the ``view`` extra (viser,
 in its own venv: docs/viewer.md), selenium, and the Debian packages ``chromium`` and
@@ -19,7 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from cotransport_env.config import load_config
 from cotransport_env.envs.raster import FLIP
-from cotransport_env.view import record_replay
+from cotransport_env.report.view import record_replay
 from train.view import make_policy, parse_args
 
 
@@ -47,7 +47,7 @@ def test_replay_keeps_every_kth_step_of_a_rigid_assembly(replay):
 
 def test_shown_pose_maps_body_points_to_flipped_world_points(replay):
     """A node at ``F p`` with rotation ``wxyz`` shows body point ``F b`` at ``F (p + R b)``."""
-    from cotransport_env.view import _wxyz
+    from cotransport_env.report.view import _wxyz
 
     rng = np.random.default_rng(0)
     for j in (0, len(replay.time) - 1):
@@ -99,7 +99,7 @@ def test_headless_chromium_shows_the_scene(replay, tmp_path):
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
-    from cotransport_env.view import serve
+    from cotransport_env.report.view import serve
 
     scene = serve(replay, port=8097)
     options = webdriver.ChromeOptions()

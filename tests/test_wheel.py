@@ -27,8 +27,8 @@ import json
 import numpy as np
 import cotransport_env
 from cotransport_env.package_data import CONFIG_DIR, MODEL_DIR
-from train.eval_options import DEFAULT_MODEL
-from train.suite import suite_names
+from train.evaluation.options import DEFAULT_MODEL
+from train.evaluation.suite import suite_names
 from train.tune_integral import load_gains
 from baselines.residual import ResidualPolicy
 

@@ -22,13 +22,16 @@ at once; ``python train/<name>.py`` or the console script of ``pyproject.toml``)
 Every trainer takes ``--override key=value`` (config entries, as ``evaluate.py`` does) and
 writes the same TensorBoard scalars under ``<run-dir>/tb`` (``scalars``).
 
-Library modules (running one says so and exits 1): ``common`` (option parsing, seeds), ``suite``
-(the suite files), ``scoring`` (flying and scoring them), ``flights`` (its worker processes),
-``ppo_model`` (what ``ppo_residual`` trains), ``ppo_callbacks`` (its validation, the choice
-of its result and stops), ``ppo_privileged`` (its asymmetric critic), ``report``,
-``scalars``, ``run_folder``, ``scenario_mix``, ``state_checks``, ``marl_common``;
-each command's options (standard library only: ``eval_options``, ``ppo_options``,
-``ars_options``, ``marl_options``, ``rllib_options``, ``outside_options``) and the work behind
-it, imported once the options are checked
-(``eval_run``, ``ppo_run``, ``ars_run``, ``marl_run``, ``rllib_run``, ``outside_run``).
+The work behind the commands lives in packages by domain (running one of their modules says
+so and exits 1); each command parses its options (standard library only) before importing the
+rest:
+
+- ``train.ppo``: ``options``, ``run``, ``model``, ``recipe``, ``callbacks``, ``privileged``;
+- ``train.ars`` and ``train.rllib``: ``options``, ``run``;
+- ``train.marl``: ``options``, ``common`` (networks, GAE, the PPO update), ``run``;
+- ``train.evaluation``: ``options``, ``run``, ``suite``, ``scoring``, ``flights``, ``report``,
+  ``outside_options``, ``outside_run``;
+- ``train.runs``: ``folder`` (run folders), ``scalars``, ``scenario_mix``, ``state_checks``.
+
+``common`` (option parsing, seeds) is shared by every command.
 """

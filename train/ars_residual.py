@@ -41,7 +41,7 @@ atomically after every iteration, the commit point of ``--resume``), ``curve.csv
 iteration) and ``curve.png`` (at the end), ``best.npz``/``last.npz`` (policy files, weights
 only, whose linear actor is ``W``; ``baselines.model_file``) with ``best.zip``/``last.zip`` (the
 same as SB3 PPO zips), each loadable by ``baselines.residual.ResidualPolicy.load``,
-``args.json`` and ``tb/`` (TensorBoard: the scalars of ``train.scalars`` at each validation,
+``args.json`` and ``tb/`` (TensorBoard: the scalars of ``train.runs.scalars`` at each validation,
 by iteration).  Validation every ``--validate-every`` iterations on the mixture's validation
 cells (seeds 900 000 + k); the best ``W`` by validation score is ``best.npz``.  SIGINT/SIGTERM
 stop after the current iteration (exit 130/143).
@@ -55,16 +55,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from train.ars_options import check_args, given_options, parse_args
+from train.ars.options import check_args, given_options, parse_args
 from train.common import cli
 
 
 def main(argv: list[str] | None = None) -> Path:
-    """Train (or resume) and return the run folder (``train.ars_run.train``); the options are
+    """Train (or resume) and return the run folder (``train.ars.run.train``); the options are
     parsed and checked before the numerical core is imported."""
     args = parse_args(argv, __doc__.splitlines()[0])
     check_args(args)
-    from train.ars_run import train
+    from train.ars.run import train
 
     return train(args, given_options(argv))
 

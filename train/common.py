@@ -41,7 +41,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-SUITE_SEED = 100_000  # first evaluation seed (``train/evaluate.py --seed``, ``train.suite``)
+SUITE_SEED = 100_000  # first evaluation seed (``train/evaluate.py --seed``, ``evaluation.suite``)
 VALIDATION_SEED = 900_000
 TRAIN_SEED_BASE = 1_000_000
 SEED_BLOCK = 100_000  # training seeds of one run seed: train_seed(s) + [0, SEED_BLOCK)

@@ -11,8 +11,8 @@ Policies: ``controller`` (``baselines.DistributedWrenchController``), ``integral
 on the tuned integral), ``residual`` (``--model``, default
 ``cotransport_env/data/models/residual_stress.npz``) and any ``--extra-model NAME=PATH``
 (residual policy files, ``.npz`` or SB3 ``.zip``, or ``.pt`` policies of ``train/ippo.py`` and
-``train/mappo.py`` through ``train.marl_common.MarlPolicy``) and any ``--rllib NAME=RUN_DIR``
-(runs of ``train/rllib_ppo.py``, through ``train.rllib_run.RLlibPolicy``; needs the ``rllib``
+``train/mappo.py`` through ``train.marl.common.MarlPolicy``) and any ``--rllib NAME=RUN_DIR``
+(runs of ``train/rllib_ppo.py``, through ``train.rllib.run.RLlibPolicy``; needs the ``rllib``
 extra).
 The first four are the baselines every other policy is compared with.
 
@@ -25,8 +25,8 @@ non-baseline policy the table gives its share of the gap closed per cell and met
 ``(best baseline - policy) / (best baseline - best reference)`` of the means
 (``cotransport_env.metrics.gap_closed``; "n/a" where the gap is not positive).
 
-Suites (``cotransport_env/data/configs/suites``, see ``train/suite.py`` for the format and the seed
-table; by default all of :data:`DEFAULT_SUITES`): every
+Suites (``cotransport_env/data/configs/suites``, see ``train/evaluation/suite.py`` for the format
+and the seed table; by default all of :data:`DEFAULT_SUITES`): every
 policy flies the same K episodes (default 50, seeds 100 000 + k; ``--seed`` any integer >= 0)
 in each cell.  Where those seeds overlap what a model was trained, tuned or validated on
 (:func:`seen_seeds`), a ``SeenSeedWarning`` says so.  Metrics per episode
@@ -50,15 +50,15 @@ from __future__ import annotations
 
 import sys
 
-from train.eval_options import parse_args
+from train.evaluation.options import parse_args
 
 
 def main(argv: list[str] | None = None) -> dict:
     """Evaluate every policy on every cell; write table, CSVs, JSON, plots (and GIF); returns
-    ``{cell: {summary, compare, ...}}`` over all suites run (``train.eval_run.evaluate``).
+    ``{cell: {summary, compare, ...}}`` over all suites run (``train.evaluation.run.evaluate``).
     The options are parsed before the numerical core is imported."""
     args = parse_args(argv, __doc__.split("\n")[0])
-    from train.eval_run import evaluate
+    from train.evaluation.run import evaluate
 
     return evaluate(args)
 

@@ -12,7 +12,7 @@ thrust, a in [-1, 1] -> f in [0, f_max]); ``--mode residual`` learns a correctio
 ``env.residual_scale`` N per rotor at most on top of the distributed controller.
 
 Options, run folder, seeds, checkpoints, ``--resume``, ``--overwrite`` and signals: see
-``train/marl_run.py``; the saved policy (``best.pt``) flies in the evaluation suite with
+``train/marl/run.py``; the saved policy (``best.pt``) flies in the evaluation suite with
 ``python train/evaluate.py --suite paper --extra-model ippo=RUN_DIR/best.pt``.
 """
 
@@ -21,15 +21,15 @@ from __future__ import annotations
 from pathlib import Path
 
 from train.common import cli
-from train.marl_options import parse_args
+from train.marl.options import parse_args
 
 
 def main(argv: list[str] | None = None) -> Path:
     """Train (or resume) IPPO; returns the run folder.  The options are parsed and
     checked before torch and the numerical core are imported."""
     args, given = parse_args(argv, __doc__.split("\n")[0])
-    from train.marl_common import OwnObservationCritic
-    from train.marl_run import train
+    from train.marl.common import OwnObservationCritic
+    from train.marl.run import train
 
     return train(args, given, "ippo", OwnObservationCritic)
 

@@ -9,8 +9,8 @@ Flies the controller, the tuned integral and a learned residual (``--model``, de
 ``cotransport_env/data/models/residual_stress.npz``) on :data:`SCENARIOS`, none of which is in
 ``cotransport_env/data/configs/``, each on the same fresh seeds (default 5 000 000 + k: in no
 training block of run seeds below 40, and far from the suites' and the validation seeds;
-``train.common``), through the suite machinery (``train.scoring.evaluate_suite``: crashes counted,
-paired by seed, every episode a pair).
+``train.common``), through the suite machinery (``train.evaluation.scoring.evaluate_suite``:
+crashes counted, paired by seed, every episode a pair).
  Scenarios (every one is ``paper_robust`` or ``hard`` with one or two things changed; payload
 inertias scale with the mass as in ``cotransport_env/data/configs/suites/generalisation.yaml``):
 
@@ -34,17 +34,17 @@ Writes into ``--out`` (default ``outputs/outside``), each file atomically
 from __future__ import annotations
 
 from train.common import cli, dataclass_parser
-from train.outside_options import OUTSIDE_SEED, Args
+from train.evaluation.outside_options import OUTSIDE_SEED, Args
 
 __all__ = ["OUTSIDE_SEED", "Args", "main"]
 
 
 def main(argv: list[str] | None = None) -> dict:
-    """Parse ``argv`` and fly (``train.outside_run.run``); the options are parsed before the
-    numerical core is imported."""
+    """Parse ``argv`` and fly (``train.evaluation.outside_run.run``); the options are parsed
+    before the numerical core is imported."""
     p = dataclass_parser(Args, __doc__.splitlines()[0], {"steps": int})
     args = Args(**vars(p.parse_args(argv)))
-    from train.outside_run import run
+    from train.evaluation.outside_run import run
 
     return run(args)
 

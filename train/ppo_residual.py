@@ -7,7 +7,7 @@
         --learning-rate 1e-3 --batch-size 4096 --eval-freq 400000 --critic-warmup 0 \
         --total-timesteps 12000000                # models/residual_hard.zip (the first recipe)
 
-## The default recipe (``train/ppo_recipe.py``)
+## The default recipe (``train/ppo/recipe.py``)
 PPO fine-tunes the shipped residual (``--init cotransport_env/data/models/residual_stress.npz``) on
 its own base, features and switches: the tuned integral controller with the vertical gain ``kip_z``
 and its attitude gains scheduled near saturation (``--base integral_stress``), equilibrium features
@@ -16,7 +16,7 @@ mixture it was trained on (``--mixture ars_stress_mix``).  The training env appl
 residual through ``ResidualPolicy.combine``, the function evaluation flies, so a run starts
 exactly at the policy of its ``--init``.  The actor is that linear map plus a
 ReLU correction whose output layer starts at zero (one bias-free ReLU MLP,
-``ppo_recipe.passthrough_layers``), so training starts exactly at the ARS residual; for the
+``train.ppo.recipe.passthrough_layers``), so training starts exactly at the ARS residual; for the
 first ``--critic-warmup`` robot-steps only the critic learns; ``--no-train-linear`` keeps the
 linear part fixed and trains the correction alone.  ``gamma = 0.999`` (a 10 s
 horizon at 100 Hz, the integral base's slow mode) with GAE; the reward is
@@ -25,14 +25,14 @@ the steady state as much as one in the transient; exploration is gSDE with one n
 team, shared by its robots (``--team-noise``).  The default run's outcome, and what else was
 tried: ``cotransport_env/data/models/README.md`` (``residual_ppo.zip``).
 
-## The result (``train.ppo_callbacks``)
+## The result (``train.ppo.callbacks``)
 Two stages.  The validation episodes (``--eval-episodes`` per cell, seeds 900 000 + k) choose
 the *leader*: the checkpoint with the best score (ARS's relative score against the base with
 ``--reward log``; else the RMS).  At the end of the run the leader flies the confirmation
 episodes (``--confirm-episodes`` in all, spread over the cells, seeds 950 000 + k, which
 chose nothing), paired with the start on the same episodes; ``best.zip`` is the leader if the
 lower end of the paired 95 % t interval of ARS's per-episode score
-(``ppo_recipe.paired_gain``) is above zero, else the start.  The run's last line says which,
+(``train.ppo.recipe.paired_gain``) is above zero, else the start.  The run's last line says which,
 and by how much (here ``--init none --base controller --mixture none``, 1 M robot-steps):
 
     result: runs/x/best.zip is the update at 813184 robot-steps: it beats its start (the zero
@@ -40,7 +40,7 @@ and by how much (here ``--init none --base controller --mixture none``, 1 M robo
     ratio, here 7.9 % lower RMS; paired 95 % t interval over 16 fresh validation episodes per
     cell x 1 cell (seeds 950000 + k))
 
-``--privileged-critic``: an asymmetric actor-critic (``train.ppo_privileged``): the critic also
+``--privileged-critic``: an asymmetric actor-critic (``train.ppo.privileged``): the critic also
 reads the team's true error, disturbance and layout; the actor, exported and flown, reads the
 robot's own features only.  So far it trains worse than the plain critic
 (``cotransport_env/data/models/README.md``); its run folder's zips take 75 inputs (resume
@@ -52,11 +52,11 @@ plain controller, ``--base integral_tuned`` to the tuned integral controller
 (``cotransport_env/data/configs/baselines/integral_tuned.yaml``) without ``kip_z`` and the schedule;
 ``--mixture NAME`` trains across the scenario distribution of
 ``cotransport_env/data/configs/train/NAME.yaml`` (team sizes, radii, masses, references, wind;
-``train/scenario_mix.py``), ``--mixture none`` on ``--config`` alone; ``--features own`` or
+``train/runs/scenario_mix.py``), ``--mixture none`` on ``--config`` alone; ``--features own`` or
 ``gated`` (``baselines.features.FEATURE_KINDS``).
 With the plain controller, no mixture, own features, no switch and ``--reward env`` the env is
 the compiled residual mode (``action_mode="residual"``); otherwise the base runs in Python on
-thrust-mode copies (``train.scenario_mix.base_residual_vec_env``).  The saved models record
+thrust-mode copies (``train.runs.scenario_mix.base_residual_vec_env``).  The saved models record
 their base, features and switches (``baselines.residual.base_record``) so that
 ``ResidualPolicy.load`` rebuilds them; run folders also hold ``base.json`` (and
 ``mixture.yaml``), which ``--resume`` reads.
@@ -69,7 +69,7 @@ biases, so the residual vanishes with the robot's features; it is bounded by
 
 Run folder (``--run-dir``, default ``runs/<config>_s<seed>_<YYYYmmdd-HHMMSS>``):
 ``args.json``, ``config.yaml`` (the full resolved config), ``tb/`` (TensorBoard: the validation
-scalars of ``train.scalars``, and SB3's own in ``tb/ppo_<k>``), ``curve.csv``
+scalars of ``train.runs.scalars``, and SB3's own in ``tb/ppo_<k>``), ``curve.csv``
 (validation RMS position error vs timesteps, controller alone alongside), ``last.zip``,
 ``start.zip``, ``leader.zip`` and ``best.zip`` (each with its ``.npz`` policy file; ``best``
 is the start until the run's end settles it), ``vecnormalize.npz`` and ``state.json`` (its
@@ -89,15 +89,15 @@ from __future__ import annotations
 from pathlib import Path
 
 from train.common import cli
-from train.ppo_options import check_args, given_options, parse_args
+from train.ppo.options import check_args, given_options, parse_args
 
 
 def main(argv: list[str] | None = None) -> Path:
-    """Train (or resume) and return the run folder (``train.ppo_run.train``); the options are
+    """Train (or resume) and return the run folder (``train.ppo.run.train``); the options are
     parsed and checked before the numerical core is imported."""
     args, given = parse_args(argv, __doc__.split("\n")[0]), given_options(argv)
     check_args(args)
-    from train.ppo_run import train
+    from train.ppo.run import train
 
     return train(args, given)
 

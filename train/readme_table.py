@@ -36,7 +36,7 @@ from pathlib import Path
 
 from cotransport_env.files import one_line_errors, write_text
 from cotransport_env.package_data import data_relative
-from train.eval_options import DEFAULT_MODEL
+from train.evaluation.options import DEFAULT_MODEL
 
 START, END = "<!-- results-table:start -->", "<!-- results-table:end -->"
 SUMMARY = ("<!-- results-summary:start -->", "<!-- results-summary:end -->")
@@ -92,7 +92,7 @@ def verdict(cell: str, compare: dict) -> str:
 
 def _limit(res: dict, policy: str) -> tuple[str, str]:
     """The better centralised row (whole / steady, mm) and the policy's share of the gap
-    closed (``res["gap_closed"]``, see ``train.scoring.gap_table``)."""
+    closed (``res["gap_closed"]``, see ``train.evaluation.scoring.gap_table``)."""
     gap = res.get("gap_closed", {}).get(policy)
     if not gap:
         return "n/a", "n/a"

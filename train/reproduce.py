@@ -2,13 +2,13 @@
 
     python -m train.reproduce --out DIR [--quick] [--seeds K]
 
-runs :func:`cotransport_env.reproduce.main` (same options, same files) with two peers in the
+runs :func:`cotransport_env.report.reproduce.main` (same options, same files) with two peers in the
 second panel of Figs. 9 and 11 and in the course table: the integral controller with the tuned gains
 of ``cotransport_env/data/configs/baselines/integral_tuned.yaml`` (``train/tune_integral.py``) and
 the learned residual ``cotransport_env/data/models/residual_stress.npz``
 (``baselines.residual.ResidualPolicy``).  The package never imports ``baselines``, so it takes the
 policies as factories and this command, which may, hands them in (as ``train.view`` does for
-``cotransport_env.view``).
+``cotransport_env.report.view``).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from cotransport_env.files import one_line_errors
-from train.eval_options import DEFAULT_MODEL
+from train.evaluation.options import DEFAULT_MODEL
 
 COMMAND = "python -m train.reproduce --out {out}"
 TUNED = "tuned integral"
@@ -38,10 +38,10 @@ def peers(model: str | Path = DEFAULT_MODEL) -> dict:
 def main(argv: list[str] | None = None) -> dict:
     """Run the reproduction with :func:`peers`; returns the numbers of ``report.json``.  The
     options are parsed before anything numerical is imported (``--help`` answers at once)."""
-    from cotransport_env.reproduce import parser
+    from cotransport_env.report.reproduce import parser
 
     args = parser().parse_args(argv)
-    from cotransport_env.reproduce_run import run
+    from cotransport_env.report.reproduce_run import run
 
     return run(args, peers(), COMMAND)
 

@@ -15,7 +15,7 @@ N per rotor at |a| = 1), ``thrust`` learns the rotor thrusts from scratch.
 Run folder (``--run-dir``, default ``runs/rllib_<config>_s<seed>_<YYYYmmdd-HHMMSS>``):
 ``args.json``, ``progress.csv`` (one row per iteration: env steps, mean episode return, wall
 clock), ``checkpoint/`` (``Algorithm.save_to_path``, replaced after every ``--checkpoint-every``
-iterations and at the end), ``tb/`` (TensorBoard: the scalars of ``train.scalars``, from
+iterations and at the end), ``tb/`` (TensorBoard: the scalars of ``train.runs.scalars``, from
 ``--eval-episodes`` validation episodes at each checkpoint) and ``state.json`` (written last:
 iterations, env steps, wall time, the Ray nodes the env runners sampled on).
 ``--resume RUN_DIR`` restores the algorithm from its checkpoint and trains on until
@@ -34,16 +34,16 @@ from __future__ import annotations
 from pathlib import Path
 
 from train.common import cli
-from train.rllib_options import given_options, parse_args, require_rllib
+from train.rllib.options import given_options, parse_args, require_rllib
 
 
 def main(argv: list[str] | None = None) -> Path:
     """Train until ``--total-timesteps`` env steps; returns the run folder
-    (``train.rllib_run.train``).  The options are parsed and checked, and Ray looked for,
+    (``train.rllib.run.train``).  The options are parsed and checked, and Ray looked for,
     before the numerical core is imported."""
     args, given = parse_args(argv, __doc__.split("\n")[0]), given_options(argv)
     require_rllib("train/rllib_ppo.py")
-    from train.rllib_run import train
+    from train.rllib.run import train
 
     return train(args, given)
 

@@ -132,8 +132,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     """Run the grid; write and print the table; return its rows.  The options are parsed
     and checked before Ray and the numerical core are imported."""
     args = parse_args(argv)
-    from train import ppo_options
-    from train.run_folder import releases_run_locks
+    from train.ppo import options as ppo_options
+    from train.runs.folder import releases_run_locks
 
     ppo_options.parse_args(trial_argv(args, 0, 1e-3, Path("x")))  # bad trial flags fail here
     return releases_run_locks(run_grid)(args)
@@ -146,7 +146,7 @@ def run_grid(args: Args) -> list[dict]:
     from ray import tune
 
     from cotransport_env.files import write_text
-    from train.run_folder import lock_run_dir
+    from train.runs.folder import lock_run_dir
 
     out = Path(args.out or f"runs/sweep_{time.strftime('%Y%m%d-%H%M%S')}").resolve()
     lock_run_dir(out, "--out")

@@ -85,7 +85,7 @@ class Args:
 
 def tuning_cells() -> list:
     """The cells the gains are tuned on (module docstring)."""
-    from train.suite import Cell, load_suite
+    from train.evaluation.suite import Cell, load_suite
 
     gen = {c.name: c for c in load_suite("generalisation").cells}
     return [Cell("paper_robust", "paper_robust"), gen["n6"], gen["wind"]]

@@ -76,7 +76,7 @@ class Args:
 
 def tuning_cells() -> list:
     """The cells the observer is tuned on (module docstring)."""
-    from train.suite import load_suite
+    from train.evaluation.suite import load_suite
     from train.tune_integral import tuning_cells as integral_cells
 
     stress = {c.name: c for c in load_suite("stress").cells}

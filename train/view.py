@@ -1,9 +1,9 @@
-"""A 3D replay of one episode in the browser: the command of ``cotransport_env.view``.
+"""A 3D replay of one episode in the browser: the command of ``cotransport_env.report.view``.
 
     python -m train.view --config cluttered --policy residual    # or: cotransport-view ...
 
 flies one episode with the chosen policy and serves the replay of
-:mod:`cotransport_env.view` at http://127.0.0.1:8080 until Ctrl-C (or ``--duration``).  The
+:mod:`cotransport_env.report.view` at http://127.0.0.1:8080 until Ctrl-C (or ``--duration``).  The
 policies come from ``baselines/``, which the package itself never imports; hence the command
 lives here.  Needs the ``view`` extra (docs/viewer.md).
 """
@@ -14,7 +14,7 @@ import argparse
 import time
 from pathlib import Path
 
-from train.eval_options import DEFAULT_MODEL
+from train.evaluation.options import DEFAULT_MODEL
 
 POLICIES = ("controller", "integral", "residual", "centralised")
 
@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.fps <= 0:
         raise SystemExit(f"--fps {args.fps}; allowed: a number > 0")
     from cotransport_env.config import load_config
-    from cotransport_env.view import record_replay, serve
+    from cotransport_env.report.view import record_replay, serve
 
     cfg = load_config(args.config)
     policy = make_policy(args.policy, cfg, args.model)

@@ -39,10 +39,10 @@ from typing import NamedTuple
 import numpy as np
 
 from cotransport_env.config import Config
+from cotransport_env.config.schema import hover_thrust
 from cotransport_env.jit import kernel
-from cotransport_env.obstacles import assembly_disc, config_corners, disc_clearance_row
 from cotransport_env.physics.dynamics import STATE_DIM, STATE_POS, STATE_ROT, STATE_RZZ
-from cotransport_env.schema import hover_thrust
+from cotransport_env.planning.obstacles import assembly_disc, config_corners, disc_clearance_row
 
 SO3_DEFECT = 1e-6
 """The ``nonfinite`` termination also ends an episode whose rotation has left SO(3) by more

@@ -24,8 +24,8 @@ import functools
 
 import numpy as np
 
-from cotransport_env.obstacles import config_corners
 from cotransport_env.physics.geometry import rotor_geometry
+from cotransport_env.planning.obstacles import config_corners
 
 FLIP = np.array([1.0, 1.0, -1.0])  # inertial z down -> plot z up
 AZIMUTH, ELEVATION = -60.0, 30.0  # deg, matplotlib's default 3D view

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from cotransport_env.envs.raster import RasterRenderer
-from cotransport_env.obstacles import config_corners
 from cotransport_env.physics.geometry import rotor_geometry
+from cotransport_env.planning.obstacles import config_corners
 
 FLIP = np.array([1.0, 1.0, -1.0])  # inertial z down -> plot z up
 # The six faces of a box as indices into its corners, corner j = (x_j&1, y_j&2, z_j&4).

@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from cotransport_env.config import Config
-from cotransport_env.feasibility import Robot, min_hover_fraction
 from cotransport_env.physics.geometry import perturb_layout, ring_layout, wrap_angle
+from cotransport_env.trajectory.feasibility import Robot, min_hover_fraction
 
 
 def nominal_attachments(cfg: Config) -> tuple[np.ndarray, np.ndarray]:

@@ -36,6 +36,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from cotransport_env.config import Config, ReferenceConfig
+from cotransport_env.config.schema import broken_triangle_inequality, hover_thrust
+from cotransport_env.config.validation import check_num_envs
 from cotransport_env.control.observation import OBS_DIM, REF_ROW
 from cotransport_env.control.se3 import Gains, flat_attitude, inertia_entries
 from cotransport_env.physics.dynamics import (
@@ -45,7 +47,6 @@ from cotransport_env.physics.dynamics import (
     RigidState,
     assembly_mixing,
 )
-from cotransport_env.schema import broken_triangle_inequality, hover_thrust
 from cotransport_env.sim.broadcast import BroadcastReference, ReferenceSample, Trajectory
 from cotransport_env.sim.layouts import draw_attachments
 from cotransport_env.sim.record import (
@@ -61,7 +62,6 @@ from cotransport_env.sim.record import (
 )
 from cotransport_env.sim.streams import NormalStream
 from cotransport_env.trajectory.references import reference_from_config
-from cotransport_env.validation import check_num_envs
 
 __all__ = ["MAX_INERTIA_DRAWS", "TABLE_CHUNK", "Episode", "TransportSim", "check_states",
            "draw_inertia", "gust_coefficients", "make_reference"]
@@ -141,7 +141,7 @@ class TransportSim:
     Args:
         cfg: a validated config.
         num_envs: ``B``, an integer >= 1 with ``B * N`` at most
-            :data:`cotransport_env.validation.MAX_ROBOT_ROWS` (the memory bound).
+            :data:`cotransport_env.config.validation.MAX_ROBOT_ROWS` (the memory bound).
         trajectory: a trajectory object to follow instead of ``cfg.reference``.
 
     There is one implementation, compiled by Numba; ``NUMBA_DISABLE_JIT=1`` runs it as plain

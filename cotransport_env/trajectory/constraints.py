@@ -10,7 +10,7 @@ dimensionless and ``<= 0`` where met:
   waypoint polyline;
 - clearance (geometric): ``(margin - c) / R`` with ``c`` the distance of the payload disc
   (radius ``R``, tilted along the flatness ``b3``) from the boxes
-  (:mod:`cotransport_env.obstacles`).
+  (:mod:`cotransport_env.planning.obstacles`).
 
 The penalty of Algorithm 1 is ``P = max(max_t delta(t), 0)`` (:func:`penalty_of`).  A min-snap
 trajectory keeps its path under a uniform time scaling (eq. 34 is invariant to it), so the
@@ -27,10 +27,10 @@ from typing import Any
 import numpy as np
 from scipy.optimize import brentq
 
-from .. import obstacles as obst
+from ..config.schema import PayloadConfig
 from ..control.se3 import thrust_direction_derivatives
-from ..feasibility import ClosedLoopParams, closed_loop_wrench_bounds
-from ..schema import PayloadConfig
+from ..planning import obstacles as obst
+from .feasibility import ClosedLoopParams, closed_loop_wrench_bounds
 from .flatness import NominalWrench, is_isotropic_about_z, nominal_wrench
 from .polynomial import PiecewisePolynomial
 
@@ -140,7 +140,7 @@ def violation(traj: PiecewisePolynomial, box: WrenchBox, mass: float, inertia: n
         box: net-wrench bounds.
         mass, inertia, gravity: assembly mass (kg), ``J`` (kg m^2), g (m/s^2).
         mode: ``"open_loop"`` (nominal wrench from flatness) or ``"closed_loop"`` (eqs. 29-31).
-        closed_loop: :class:`cotransport_env.feasibility.ClosedLoopParams` for closed loop.
+        closed_loop: :class:`.feasibility.ClosedLoopParams` for closed loop.
         per_segment: samples per segment.
 
     Returns:

@@ -55,8 +55,8 @@ import numpy as np
 from scipy.optimize import OptimizeResult, minimize_scalar
 from tqdm.auto import tqdm
 
-from .. import obstacles as obst
-from ..schema import PayloadConfig
+from ..config.schema import PayloadConfig
+from ..planning import obstacles as obst
 from .arguments import check_algorithm1
 from .bounds import certified_stretch, wrench_certified
 from .constraints import (
@@ -206,11 +206,11 @@ def optimize_durations(
         mass, inertia, gravity: assembly mass (kg, > 0), ``J`` diagonal (3,) or (3, 3) kg m^2
             (positive definite), g (m/s^2, > 0).
         mode: ``"open_loop"`` or ``"closed_loop"`` (see :func:`.constraints.violation`).
-        closed_loop: :class:`cotransport_env.feasibility.ClosedLoopParams` for closed loop.
+        closed_loop: :class:`.feasibility.ClosedLoopParams` for closed loop.
         t_max: largest segment time ``T_max`` (s), ``None`` for none.
         t_min: smallest segment time (s), > 0 (the paper's 0).
         corridor: largest distance from the waypoint polyline (m), ``None`` for none.
-        obstacles: boxes, see :func:`cotransport_env.obstacles.as_corners`.
+        obstacles: boxes, see :func:`cotransport_env.planning.obstacles.as_corners`.
         payload_radius, payload_thickness: the payload disc for the clearance, m.
         clearance: smallest allowed distance from the disc to a box, m, >= 0.
         objective: ``"time"`` (``J = sum T``) or ``"snap_time"`` (``J = snap + rho sum T``).

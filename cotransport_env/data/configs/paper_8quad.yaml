@@ -1,7 +1,7 @@
 # The paper's nominal scenario (Wang et al., ICRA 2018, Sec. VI): 8 quadrotors on a 2 kg
 # assembly, centro-symmetric ring, perfect sensing, no disturbances.
 #
-# Every field not listed here has the default of its config dataclass (cotransport_env/config.py),
+# Every field not listed here has the default of its config dataclass (cotransport_env/config/__init__.py),
 # which documents its unit and source; this file states only what differs from those defaults
 # (tests/test_config_defaults.py checks that it does), so that each value has one home.
 # Sources of defaults beyond the dataclass comments:

@@ -11,7 +11,7 @@
 #   default "disc" (uniform in the disc), so that every episode carries the same torque; with
 #   "disc" a tenth of the episodes would have less than a third of it.
 #
-# Saturation: hover_fraction = m g (1 + mass_error) / (4 N f_max) (train/suite.py) must stay
+# Saturation: hover_fraction = m g (1 + mass_error) / (4 N f_max) (train/evaluation/suite.py) must stay
 # below HOVER_LIMIT = 0.95.  The smallest f_max that validates (bisection on check_flyable):
 # N = 5: 1.0316 N, N = 6: 0.8596 N; rounded up to 0.01 N: 1.04 N (hover 94.2 %) and 0.86 N
 # (94.96 %).  tests/test_stress_suite.py checks that f_max - 0.01 N no longer validates.
@@ -26,7 +26,7 @@
 #   random_layout: d_i ~ U(0.3, 0.8) m and alpha_i ~ U(-pi, pi), all independent, drawn again
 #                 until the assembly can hold a level hover with no rotor above 0.9 f_max
 #                 (attachments.random_hover_limit; a linear program over all 32 rotors,
-#                 cotransport_env.feasibility.min_hover_fraction).  About half of the
+#                 cotransport_env.trajectory.feasibility.min_hover_fraction).  About half of the
 #                 independent draws cannot hover at all, whatever the controller: in a first
 #                 run without the condition the centralised row crashed in exactly the episodes
 #                 whose layout needs more than f_max (10 of 20) and flew all the others.  The

@@ -1,5 +1,5 @@
 # The training distribution of cotransport_env/data/models/residual.zip (train/ars_residual.py; format: see
-# train/scenario_mix.py).  Every entry is paper_robust (sensor noise, 5 cm attachment
+# train/runs/scenario_mix.py).  Every entry is paper_robust (sensor noise, 5 cm attachment
 # perturbation, 0.1 m initial error) with another team size (N 6-16), attachment radius,
 # payload mass, reference or disturbance.  Where the evaluation suites (cotransport_env/data/configs/suites) test a
 # value, the training values sit beside it rather than on it (except the bounds N = 6 and 16),

@@ -2,7 +2,7 @@
 # plus paper_robust's noise, 5 cm attachment perturbation and 0.1 m initial error): other team
 # sizes, radii, masses and references, beside (not on) the values the suites test where they
 # can be; the thin-margin N = 6 team flies paper_robust (hard's wind would saturate it).
-# Format: train/scenario_mix.py.  Like residual_mix.yaml, training on it made the validation error
+# Format: train/runs/scenario_mix.py.  Like residual_mix.yaml, training on it made the validation error
 # worse than the integral base alone in the runs of cotransport_env/data/models/README.md (open problem).
 name: hard_mix
 copies:

@@ -1,4 +1,4 @@
-# A training distribution for the residual (train/scenario_mix.py for the format).  NOT the one
+# A training distribution for the residual (train/runs/scenario_mix.py for the format).  NOT the one
 # of cotransport_env/data/models/residual.zip nor of residual_ppo_gated.zip: in the runs of cotransport_env/data/models/README.md training on it made the validation
 # error worse than the integral base alone (open problem, see there).
 # Every entry is paper_robust (sensor noise, 5 cm attachment perturbation, 0.1 m initial error)

@@ -1,0 +1,2 @@
+"""What ``train/rllib_ppo.py`` runs on Ray RLlib: ``options`` (standard library only) and
+``run``."""
