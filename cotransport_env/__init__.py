@@ -1,6 +1,6 @@
 """cotransport-env: cooperative aerial transport with no peer communication.
 
-The numerical core (``physics``, ``control``, ``sim``, ``trajectory``, ``feasibility``) is plain
+The numerical core (``physics``, ``control``, ``sim``, ``trajectory``) is plain
 functions over NumPy arrays, each equation one compiled row function (``jit``); the
 PettingZoo/Gymnasium environments (``envs``) sit on top of it:
 
