@@ -48,7 +48,7 @@ from cotransport_env.config import Config
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.control.observation import OBS_DIM, OBS_SLICES, split_observation
 from cotransport_env.control.policy import thrust_to_action
-from cotransport_env.control.se3 import se3_wrench
+from cotransport_env.control.se3 import se3_from_observation
 from cotransport_env.physics.geometry import object_mixing
 from cotransport_env.sim.simulator import TransportSim
 
@@ -226,9 +226,7 @@ class CentralisedReference:
         if self._pi is not None:
             return self._pi.wrench(fused)
         o = split_observation(fused)
-        return se3_wrench(o["pos_error"], o["vel_error"], o["rotation"], o["omega"],
-                          o["ref_acc"], o["ref_jerk"], o["ref_snap"], o["heading"], o["mass"],
-                          o["inertia"], self.base.gains, self.base.gravity).wrench
+        return se3_from_observation(o, self.base.gains, self.base.gravity).wrench
 
     def thrusts_and_fallback(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Rotor thrusts (B, N, 4) in N and flags (B, N): every robot of an environment is

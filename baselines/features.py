@@ -34,11 +34,34 @@ import numpy as np
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.control.observation import OBS_SLICES, split_observation
 from cotransport_env.control.policy import RobotRows
-from cotransport_env.control.se3 import se3_wrench
+from cotransport_env.control.se3 import se3_from_observation
 
 SCALES = (0.05, 0.1, 0.1, 0.01, 0.1, 0.02)  # e_p, e_v, I_p, e_R, e_w, I_R (table above)
 IP_LIMIT, IR_LIMIT = 0.5, 0.2  # m s, s: anti-windup clamps of the integrals
 ARM_SCALE = 0.5  # m
+
+
+def to_body(R: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``R^T v`` (..., 3): inertial vectors ``v`` (..., 3) in the body frame of the attitudes
+    ``R`` (..., 3, 3) (body to inertial)."""
+    return np.einsum("...ij,...j->...i", np.swapaxes(R, -1, -2), v)
+
+
+def stack_features(parts: tuple[np.ndarray, ...], attachment: np.ndarray) -> np.ndarray:
+    """The FEATURE_DIM features (..., 54) float32 of the module table.
+
+    Args:
+        parts: the six error parts (..., 3) each, in the table's order and frames, unscaled.
+        attachment: (..., 3) the robot's own ``(d, cos alpha, sin alpha)`` (m, -, -).
+
+    Returns:
+        ``[x, x p_x, x p_y]`` with ``x`` the 18 parts divided by :data:`SCALES` and
+        ``(p_x, p_y) = d (cos alpha, sin alpha) / ARM_SCALE``; a non-finite entry is 0.
+    """
+    x = np.concatenate([p / s for p, s in zip(parts, SCALES, strict=True)], -1)
+    d, cos_a, sin_a = np.moveaxis(attachment, -1, 0)
+    px, py = (d * cos_a / ARM_SCALE)[..., None], (d * sin_a / ARM_SCALE)[..., None]
+    return np.nan_to_num(np.concatenate([x, x * px, x * py], -1)).astype(np.float32)
 
 
 @dataclass
@@ -83,19 +106,14 @@ class OwnErrorFeatures:
         if self._ip is None:
             self._ip, self._iR = np.zeros(shape + (3,)), np.zeros(shape + (3,))
         c = self.controller
-        cmd = se3_wrench(o["pos_error"], o["vel_error"], o["rotation"], o["omega"], o["ref_acc"],
-                         o["ref_jerk"], o["ref_snap"], o["heading"], o["mass"], o["inertia"],
-                         c.gains, c.gravity)
+        cmd = se3_from_observation(o, c.gains, c.gravity)
         e_R, e_w = np.nan_to_num(cmd.e_R), np.nan_to_num(cmd.e_w)
         self._ip = np.clip(self._ip + o["pos_error"] * self.dt, -IP_LIMIT, IP_LIMIT)
         self._iR = np.clip(self._iR + e_R * self.dt, -IR_LIMIT, IR_LIMIT)
-        Rt = np.swapaxes(o["rotation"], -1, -2)
-        body = lambda v: np.einsum("...ij,...j->...i", Rt, v)  # noqa: E731
-        parts = (body(o["pos_error"]), body(o["vel_error"]), body(self._ip), e_R, e_w, self._iR)
-        x = np.concatenate([p / s for p, s in zip(parts, SCALES, strict=True)], -1)
-        d, cos_a, sin_a = np.moveaxis(o["attachment"], -1, 0)
-        px, py = (d * cos_a / ARM_SCALE)[..., None], (d * sin_a / ARM_SCALE)[..., None]
-        return np.nan_to_num(np.concatenate([x, x * px, x * py], -1)).astype(np.float32)
+        R = o["rotation"]
+        parts = (to_body(R, o["pos_error"]), to_body(R, o["vel_error"]), to_body(R, self._ip),
+                 e_R, e_w, self._iR)
+        return stack_features(parts, o["attachment"])
 
 
 GATE_TIME, GATE_SCALE = 0.5, 0.02  # s, m: the gate's low-pass time constant and scale
@@ -185,22 +203,16 @@ class EquilibriumFeatures(OwnErrorFeatures):
             self._ip, self._iR = np.zeros(shape + (3,)), np.zeros(shape + (3,))
         if errors is None:
             c = self.controller
-            cmd = se3_wrench(o["pos_error"], o["vel_error"], o["rotation"], o["omega"],
-                             o["ref_acc"], o["ref_jerk"], o["ref_snap"], o["heading"],
-                             o["mass"], o["inertia"], c.gains, c.gravity)
+            cmd = se3_from_observation(o, c.gains, c.gravity)
             errors = (cmd.e_R, cmd.e_w)
         e_R, e_w = (np.nan_to_num(np.broadcast_to(e, shape + (3,))) for e in errors)
-        Rt = np.swapaxes(o["rotation"], -1, -2)
-        body = lambda v: np.einsum("...ij,...j->...i", Rt, v)  # noqa: E731
-        e_p = body(o["pos_error"])
+        R = o["rotation"]
+        e_p = to_body(R, o["pos_error"])
         leak = self.dt / LEAK_TIME
         self._ip = self._ip * (1.0 - leak) + e_p * self.dt
         self._iR = self._iR * (1.0 - leak) + e_R * self.dt
-        parts = (e_p, body(o["vel_error"]), self._ip, e_R, e_w, self._iR)
-        x = np.concatenate([p / s for p, s in zip(parts, SCALES, strict=True)], -1)
-        d, cos_a, sin_a = np.moveaxis(o["attachment"], -1, 0)
-        px, py = (d * cos_a / ARM_SCALE)[..., None], (d * sin_a / ARM_SCALE)[..., None]
-        return np.nan_to_num(np.concatenate([x, x * px, x * py], -1)).astype(np.float32)
+        parts = (e_p, to_body(R, o["vel_error"]), self._ip, e_R, e_w, self._iR)
+        return stack_features(parts, o["attachment"])
 
 
 FEATURE_KINDS = ("own", "gated", "equilibrium")

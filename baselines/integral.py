@@ -39,7 +39,7 @@ from cotransport_env.control.allocation import allocate
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.control.observation import OBS_SLICES, split_observation
 from cotransport_env.control.policy import AgentObs, RobotRows, thrust_to_action
-from cotransport_env.control.se3 import se3_wrench
+from cotransport_env.control.se3 import se3_from_observation
 
 SATURATION_GATE = (0.91, 0.92)  # nominal hover thrust / f_max where the gate starts and is full
 SATURATION_ATTITUDE_GAIN = 2.0  # the scheduled attitude gains' factor at full gate
@@ -56,11 +56,11 @@ def saturation_gate(obs: np.ndarray, f_max: float, gravity: float,
     (..., OBS_DIM): its nominal hover fraction ``h = m g / (4 N f_max)`` (nominal mass ``m``,
     team size ``N``; every rotor's share of a level hover) mapped linearly from 0 at
     ``band[0]`` to 1 at ``band[1]``.  ``f_max`` in N, ``gravity`` in m/s^2."""
-    return band_gate(hover_fraction(split_observation(np.asarray(obs, float)), f_max, gravity),
-                     band)
+    o = split_observation(np.asarray(obs, float))
+    return band_gate(nominal_hover_fraction(o, f_max, gravity), band)
 
 
-def hover_fraction(o: dict, f_max: float, gravity: float) -> np.ndarray:
+def nominal_hover_fraction(o: dict, f_max: float, gravity: float) -> np.ndarray:
     """(...) the nominal hover fraction ``m g / (4 N f_max)`` of split observations ``o``
     (``split_observation``)."""
     return o["mass"] * gravity / (4.0 * np.maximum(o["num_quadrotors"], 1.0) * f_max)
@@ -177,17 +177,17 @@ class IntegralWrenchController:
     def position_gains(self, obs: np.ndarray) -> np.ndarray:
         """(..., 3) N/(m s): the position integral gains of each row, ``(kip, kip, kip_z)``
         with ``kip_z`` faded back to ``kip`` over :data:`VERTICAL_GAIN_BAND` of the row's own
-        nominal hover fraction (:func:`hover_fraction`)."""
+        nominal hover fraction (:func:`nominal_hover_fraction`)."""
         b = self.base
-        return self._position_gains(hover_fraction(split_observation(np.asarray(obs, float)),
-                                                   b.f_max, b.gravity))
+        o = split_observation(np.asarray(obs, float))
+        return self._position_gains(nominal_hover_fraction(o, b.f_max, b.gravity))
 
     def _position_gains(self, h: np.ndarray) -> np.ndarray:
         """:meth:`position_gains` at hover fractions ``h`` (...)."""
-        g = self.integral
-        gains = np.broadcast_to(g.position_gains, h.shape + (3,)).copy()
-        if g.kip_z is not None and g.kip_z != g.kip:
-            gains[..., 2] = g.kip_z + (g.kip - g.kip_z) * band_gate(h, VERTICAL_GAIN_BAND)
+        ki = self.integral
+        gains = np.broadcast_to(ki.position_gains, h.shape + (3,)).copy()
+        if ki.kip_z is not None and ki.kip_z != ki.kip:
+            gains[..., 2] = ki.kip_z + (ki.kip - ki.kip_z) * band_gate(h, VERTICAL_GAIN_BAND)
         return gains
 
     def wrench(self, obs: np.ndarray, bias: np.ndarray | None = None) -> np.ndarray:
@@ -203,24 +203,22 @@ class IntegralWrenchController:
         self.rows.check(obs)
         if self._ip is None:
             self._ip, self._iR = np.zeros(obs.shape[:-1] + (3,)), np.zeros(obs.shape[:-1] + (3,))
-        g, b = self.integral, self.base
+        ki, b = self.integral, self.base
         o = split_observation(obs)
-        h = hover_fraction(o, b.f_max, b.gravity)  # constant per row; both schedules read it
+        h = nominal_hover_fraction(o, b.f_max, b.gravity)  # constant per row, read by both
         kip = self._position_gains(h)
         self._ip = np.clip(self._ip + o["pos_error"] * self.dt,
-                           -g.force_limit / kip, g.force_limit / kip)
+                           -ki.force_limit / kip, ki.force_limit / kip)
         shifted = o["pos_error"] + (kip / b.gains.kp) * self._ip
         if bias is not None:  # F_des - b = -k_p (e_p + b / k_p) - ...
             shifted = shifted + bias[..., :3] / b.gains.kp
-        cmd = se3_wrench(shifted, o["vel_error"], o["rotation"], o["omega"], o["ref_acc"],
-                         o["ref_jerk"], o["ref_snap"], o["heading"], o["mass"], o["inertia"],
-                         b.gains, b.gravity)
+        cmd = se3_from_observation(o, b.gains, b.gravity, pos_error=shifted)
         e_R = np.nan_to_num(cmd.e_R)
         self.attitude_errors = (e_R, np.nan_to_num(cmd.e_w))
         self._iR = np.clip(self._iR + e_R * self.dt,
-                           -g.torque_limit / g.kiR, g.torque_limit / g.kiR)
+                           -ki.torque_limit / ki.kiR, ki.torque_limit / ki.kiR)
         wrench = cmd.wrench.copy()
-        wrench[..., 1:] -= g.kiR * self._iR
+        wrench[..., 1:] -= ki.kiR * self._iR
         if bias is not None:
             wrench[..., 1:] -= bias[..., 3:]
         if self.saturation_gain != 1.0:  # eq. (8)'s feedback terms, scaled per row

@@ -52,6 +52,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numba
+import numpy as np
 
 # Threads: Numba's default threading layer (OpenMP here) with its default wait policy.  The
 # package sets nothing in the process environment.  It once set ``OMP_WAIT_POLICY=PASSIVE``,
@@ -275,8 +276,9 @@ def kernel(fn: Callable | None = None, *, parallel: bool = False, inline: bool =
 
     Why inline: every array passed to, or viewed in, a compiled call that is not inlined costs
     an atomic reference-count increment and decrement; for the per-robot row functions that
-    made the loops about three times slower (``benchmarks/bench_trees.py``).  Inlined at Numba's
-    level, the pairs are pruned and the views are free.
+    made the loops several times slower (``benchmarks/bench_trees.py``; the figures:
+    ``benchmarks/results/design_measurements.md``).  Inlined at Numba's level, the pairs are
+    pruned and the views are free.
     """
     if fn is None:
         return lambda f: _compile(f, parallel, inline)
@@ -300,7 +302,8 @@ def serial_and_parallel(fn: Callable) -> tuple[Callable, Callable]:
 
 PLAIN_ROWS = 16
 """Batches of at most this many rows may run a kernel as plain Python (:func:`plain`): on a
-first run, compiling a small row kernel costs 0.4-1 s of CPU, a row in Python 20-50 us."""
+first run, compiling a small row kernel costs far more CPU than a few rows in Python
+(``benchmarks/bench_cold_start.py``; the figures: ``benchmarks/results/design_measurements.md``)."""
 
 
 @functools.cache
@@ -328,6 +331,15 @@ def plain(dispatcher: Callable) -> Callable:
     return twin
 
 
+def broadcast_rows(a: object, batch: tuple, tail: tuple = ()) -> np.ndarray:
+    """``a`` broadcast to ``batch + tail``, as a new C-contiguous float64 array (M,) + tail
+    with ``M = prod(batch)``: the rows a batched wrapper hands to its row kernel.  Always a new
+    array, so a kernel may write into it without touching the caller's."""
+    out = np.empty(tuple(batch) + tuple(tail))
+    out[...] = a
+    return out.reshape((-1,) + tuple(tail))
+
+
 def rows_kernel(dispatcher: Callable, rows: int) -> Callable:
     """``dispatcher`` itself, or its :func:`plain` form for at most :data:`PLAIN_ROWS` rows."""
     return plain(dispatcher) if rows <= PLAIN_ROWS else dispatcher
@@ -347,10 +359,10 @@ def is_cached(dispatcher: Callable) -> bool:
 def entry_point(dispatcher: Callable, *args: object) -> Callable:
     """The compiled entry point of ``dispatcher`` for the types of ``args``.
 
-    Why: Numba types every argument on every call; for the record arguments of the fused step
-    (named tuples of arrays) that costs about 2 us per call, against about 1 us for the call
-    itself (measured at B = 1, N = 8).  The entry point skips the typing: callers must pass
-    arguments of exactly these types (the same buffers, or new ones made the same way).
+    Why: Numba types every argument on every call, and for the record arguments of the fused
+    step (named tuples of arrays) that costs more than the call itself at B = 1 (the figures:
+    ``benchmarks/results/design_measurements.md``).  The entry point skips the typing: callers
+    must pass arguments of exactly these types (the same buffers, or new ones made the same way).
     Under ``NUMBA_DISABLE_JIT=1`` this is the plain Python function.
     """
     if not isinstance(dispatcher, numba.core.registry.CPUDispatcher):

@@ -3,13 +3,17 @@
 import numpy as np
 import pytest
 
+from cotransport_env.control.observation import OBS_DIM, OBS_SLICES, split_observation
 from cotransport_env.control.se3 import (
     Gains,
     attitude_from_heading,
     flat_attitude,
+    se3_from_observation,
+    se3_row,
     se3_wrench,
     thrust_direction_derivatives,
 )
+from cotransport_env.jit import plain
 from cotransport_env.physics.so3 import vee
 from cotransport_env.sim.broadcast import BroadcastReference
 from tests.analytic import Hover, Lissajous
@@ -68,6 +72,41 @@ def test_se3_wrench_on_the_nominal_state_is_the_flatness_feedforward():
     np.testing.assert_allclose(cmd.wrench[:, 1:], tau, atol=1e-12)
     np.testing.assert_allclose(cmd.e_R, 0, atol=1e-12)
     np.testing.assert_allclose(cmd.e_w, 0, atol=1e-12)
+
+
+def _random_observations(rng, n):
+    """Observations (n, OBS_DIM) whose fields all differ: a swapped field changes the wrench."""
+    from scipy.spatial.transform import Rotation
+
+    obs = rng.normal(size=(n, OBS_DIM))
+    obs[:, OBS_SLICES["rotation"]] = Rotation.random(n, random_state=rng).as_matrix().reshape(n, 9)
+    psi = rng.uniform(-np.pi, np.pi, n)
+    obs[:, OBS_SLICES["heading"]] = np.stack([np.cos(psi), np.sin(psi)], -1)
+    obs[:, OBS_SLICES["mass"]] = rng.uniform(1.0, 3.0, (n, 1))
+    obs[:, OBS_SLICES["inertia"]] = np.concatenate(
+        [rng.uniform(0.1, 0.4, (n, 3)), rng.uniform(-0.02, 0.02, (n, 3))], -1)
+    return obs
+
+
+@pytest.mark.parametrize("shift", [False, True])
+def test_se3_from_observation_reads_every_field_by_its_name(shift):
+    """The named call equals the compiled row function reading the raw observation by its
+    indices (``control.observation``), row by row in plain Python; with ``pos_error`` given,
+    that error replaces the observed one."""
+    rng = np.random.default_rng(3)
+    obs = _random_observations(rng, 6)
+    gains = Gains(4.0, 6.0, 15.0, 8.0)
+    e_p = rng.normal(size=(6, 3)) if shift else None
+    cmd = se3_from_observation(split_observation(obs), gains, G, pos_error=e_p)
+    if shift:
+        obs[:, OBS_SLICES["pos_error"]] = e_p
+    row = plain(se3_row)
+    for i in range(len(obs)):
+        wrench, R_des, e_R, e_w = row(obs.reshape(-1), i, 4.0, 6.0, 15.0, 8.0, G)
+        np.testing.assert_allclose(cmd.wrench[i], wrench, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(cmd.R_des[i].reshape(9), R_des, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(cmd.e_R[i], e_R, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(cmd.e_w[i], e_w, rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("axis", [0, 1])

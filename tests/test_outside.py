@@ -15,7 +15,7 @@ from cotransport_env.trajectory import ORIGIN  # noqa: E402
 from train import outside, outside_run  # noqa: E402
 from train.common import UsageError  # noqa: E402
 from train.scoring import evaluate_suite  # noqa: E402
-from train.suite import hover_fraction  # noqa: E402
+from train.suite import worst_hover_fraction  # noqa: E402
 
 
 def test_every_scenario_loads_and_is_flyable():
@@ -23,8 +23,8 @@ def test_every_scenario_loads_and_is_flyable():
     cells = {c.name: c for c in suite.cells}
     assert len(cells) == 22 and suite.episodes == 30
     assert cells["n20"].config().attachments.num_quadrotors == 20
-    assert np.isclose(hover_fraction(cells["n5_fmax_min"].config()), 2 * 9.8 / (20 * 1.04))
-    assert 0.94 < hover_fraction(cells["n5_fmax_min"].config()) < 0.95
+    assert np.isclose(worst_hover_fraction(cells["n5_fmax_min"].config()), 2 * 9.8 / (20 * 1.04))
+    assert 0.94 < worst_hover_fraction(cells["n5_fmax_min"].config()) < 0.95
     wind = cells["wind_const_x"].config().disturbances
     assert wind.wind_force == (0.3, 0.0, 0.0) and wind.gust_std == 0.0
     course = outside_run.authors_course()  # starts at our origin, ends 21.4 s later at +(0, 7, -1)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cotransport_env.config import ConfigError, load_config, with_overrides
-from train.suite import HOVER_LIMIT, check_flyable, hover_fraction, load_suite
+from train.suite import HOVER_LIMIT, check_flyable, load_suite, worst_hover_fraction
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +31,7 @@ def test_every_cell_is_paper_robust_plus_one_change_and_flyable(cells):
         assert cfg.noise == robust.noise and cfg.initial == robust.initial, name
         assert cfg.attachments.perturbation_radius == 0.05, name
         assert cfg.disturbances.gust_std == 0.0, name  # constant disturbances only
-        assert hover_fraction(cfg) < HOVER_LIMIT, name
+        assert worst_hover_fraction(cfg) < HOVER_LIMIT, name
 
 
 def test_constant_winds_cover_two_directions_two_magnitudes_and_a_vertical_part(cells):
@@ -65,7 +65,7 @@ def test_saturated_cells_sit_at_the_smallest_f_max_that_validates(cells, name, n
 def test_n8_cell_hovers_at_ninety_percent_with_the_same_shape(cells):
     cfg = cells["n8_hover90"]
     assert cfg.attachments.num_quadrotors == 8
-    assert hover_fraction(cfg) == pytest.approx(0.9, abs=5e-4)
+    assert worst_hover_fraction(cfg) == pytest.approx(0.9, abs=5e-4)
     np.testing.assert_allclose(np.array(cfg.payload.inertia) / cfg.payload.mass,
                                np.array([0.17, 0.17, 0.34]) / 2.0)
 

@@ -16,16 +16,16 @@ from train.suite import (
     SeenSeedWarning,
     Suite,
     check_seeds,
-    hover_fraction,
     load_suite,
     suite_names,
+    worst_hover_fraction,
 )
 
 
 def test_shipped_suites_load_and_every_cell_is_flyable():
     assert {"paper", "generalisation"} <= set(suite_names())
     gen = {c.name: c for c in load_suite("generalisation").cells}
-    assert np.isclose(hover_fraction(gen["n6"].config()), 2.0 * 9.8 / (24 * 0.9))  # 91 %
+    assert np.isclose(worst_hover_fraction(gen["n6"].config()), 2.0 * 9.8 / (24 * 0.9))  # 91 %
     sizes = {gen[k].config().attachments.num_quadrotors for k in ("n6", "n12", "n16")}
     assert sizes == {6, 12, 16}
     refs = {gen[k].config().reference.name for k in ("circle", "waypoints", "random")}
@@ -33,7 +33,7 @@ def test_shipped_suites_load_and_every_cell_is_flyable():
     for cell in gen.values():  # each keeps paper_robust's noise, perturbation, initial error
         cfg = cell.config()
         assert cfg.noise.position == 0.02 and cfg.attachments.perturbation_radius == 0.05
-        assert cfg.initial.position_error == 0.1 and hover_fraction(cfg) < 0.92
+        assert cfg.initial.position_error == 0.1 and worst_hover_fraction(cfg) < 0.92
 
 
 def test_random_cell_flies_one_course_per_group():

@@ -19,7 +19,7 @@ from cotransport_env.rollout import run_episodes
 from cotransport_env.sim.broadcast import Trajectory
 from train.common import SUITE_SEED
 from train.flights import worker_policy
-from train.suite import Cell, Suite, check_seeds, hover_fraction, load_suite
+from train.suite import Cell, Suite, check_seeds, load_suite, worst_hover_fraction
 
 PolicyFactory = Callable[[Config], object]
 
@@ -186,7 +186,7 @@ def evaluate_suite(suite: Suite | str, policies: dict[str, PolicyFactory],
         cr = runs[cell.name]
         results[cell.name] = {
             "base": cell.base, "overrides": cell.overrides, "references": cell.references,
-            "hover_fraction": hover_fraction(cell.config()), "seeds": [seeds[0], seeds[-1]],
+            "hover_fraction": worst_hover_fraction(cell.config()), "seeds": [seeds[0], seeds[-1]],
             "summary": {p: metrics.summarise(r.values) for p, r in cr.items()},
             "compare": compare(cr, baselines),
             "gap_closed": gap_table(cr, baselines, references),

@@ -213,7 +213,7 @@ def scenario_suite(names: list[str], episodes: int = 50) -> Suite:
     return suite
 
 
-def hover_fraction(cfg: Config) -> float:
+def worst_hover_fraction(cfg: Config) -> float:
     """Largest per-rotor hover thrust over ``f_max`` the episodes can draw: the true mass up
     to ``m (1 + mass_error)`` shared by the 4N rotors of a level assembly."""
     worst = hover_thrust(cfg) * (1.0 + cfg.disturbances.mass_error)
@@ -221,10 +221,10 @@ def hover_fraction(cfg: Config) -> float:
 
 
 def check_flyable(cfg: Config, name: str) -> float:
-    """Raise a ConfigError unless hover leaves a control margin (:func:`hover_fraction` below
+    """Raise a ConfigError unless hover leaves a control margin (:func:`worst_hover_fraction` below
     :data:`HOVER_LIMIT`; config validation already rejects 100 %), and warn where the paper's
     controller cannot fly the layout (``envs.checks.check_layout``); returns the fraction."""
-    frac = hover_fraction(cfg)
+    frac = worst_hover_fraction(cfg)
     if frac >= HOVER_LIMIT:
         raise ConfigError(f"suite cell {name!r}: hover needs {frac:.0%} of f_max per rotor "
                           f"(N = {cfg.attachments.num_quadrotors}, m = {cfg.payload.mass} kg); "

@@ -91,7 +91,7 @@ from cotransport_env.control.allocation_rows import (
     unit_direction,
 )
 from cotransport_env.control.fallback import fallback_row
-from cotransport_env.jit import kernel
+from cotransport_env.jit import broadcast_rows, kernel
 from cotransport_env.physics.geometry import control_mixing_entry, mixing_matrix
 
 __all__ = ["AllocationResult", "allocate", "bias_torque_range", "feasible_segment",
@@ -175,10 +175,8 @@ def _broadcast(w_share: np.ndarray, d: np.ndarray, alpha: np.ndarray) -> tuple:
         raise ValueError(f"w_share must have shape (..., 4), got {w.shape}")
     d, alpha = np.asarray(d, float), np.asarray(alpha, float)
     shape = np.broadcast_shapes(w.shape[:-1], d.shape, alpha.shape)
-    rows = (np.ascontiguousarray(np.broadcast_to(w, shape + (4,)).reshape(-1, 4)),
-            np.ascontiguousarray(np.broadcast_to(d, shape).reshape(-1)),
-            np.ascontiguousarray(np.broadcast_to(alpha, shape).reshape(-1)))
-    return (*rows, shape)
+    return (broadcast_rows(w, shape, (4,)), broadcast_rows(d, shape),
+            broadcast_rows(alpha, shape), shape)
 
 
 def _check_params(r: float, c: float, f_max: float) -> tuple[float, float, float]:
@@ -277,8 +275,7 @@ def allocate(
     feasible, finite, residual = np.empty(M, bool), np.empty(M, bool), np.empty(M)
     mix = mixing_matrix(layout, r, c)
     run = allocation_kernel_parallel if M >= PARALLEL_MIN_PROBLEMS else allocation_kernel
-    rows = np.empty((0, 2)) if direction is None else np.ascontiguousarray(
-        np.broadcast_to(np.asarray(direction, float), shape + (2,)).reshape(-1, 2))
+    rows = np.empty((0, 2)) if direction is None else broadcast_rows(direction, shape, (2,))
     run(w, d1, a1, rows, mixing_inverse(layout, r, c), mix, r, f_max, thrusts, feasible, finite,
         info, w_c, residual)
     if method == "qp" and finite.any():

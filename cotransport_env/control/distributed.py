@@ -66,7 +66,7 @@ from cotransport_env.control.se3 import (
     WrenchCommand,
     flat_reference_row,
     se3_feedback_row,
-    se3_wrench,
+    se3_from_observation,
 )
 from cotransport_env.jit import kernel, serial_and_parallel
 from cotransport_env.physics.geometry import mixing_matrix
@@ -291,9 +291,7 @@ class DistributedWrenchController:
         """Thrusts and intermediate results for observations (..., OBS_DIM)."""
         o = split_observation(check_observations(obs))
         N = o["num_quadrotors"]
-        cmd = se3_wrench(o["pos_error"], o["vel_error"], o["rotation"], o["omega"], o["ref_acc"],
-                         o["ref_jerk"], o["ref_snap"], o["heading"], o["mass"], o["inertia"],
-                         self.gains, self.gravity)
+        cmd = se3_from_observation(o, self.gains, self.gravity)
         d, cos_a, sin_a = np.moveaxis(o["attachment"], -1, 0)
         with np.errstate(divide="ignore"):  # N = 0: a non-finite share (the hover share)
             q = 1.0 / N  # the share as w * (1 / N), as controller_block computes it

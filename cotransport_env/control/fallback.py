@@ -13,15 +13,23 @@ import math
 
 import numpy as np
 
-from cotransport_env.jit import kernel
+from cotransport_env.jit import kernel, plain
 from cotransport_env.physics.geometry import control_mixing_entry
 
 BOX_TOL = 1e-12
 """Relative slack of the active-set test of :func:`box_lsq_row` (free variables in the box)."""
 
+
+@kernel(inline=True)
+def fallback_weight(m, r):
+    """Weight of row ``m`` (0-3) of ``S``: 1 for the thrust, ``1/r`` (1/m) for the torques
+    (``r``: rotor arm, m), so that every weighted row is a force, N."""
+    return 1.0 if m == 0 else 1.0 / r
+
+
 def fallback_weights(r: float) -> np.ndarray:
-    """Row weights ``S`` of the fallback, shape (4,): thrust 1, torques ``1/r`` (1/m)."""
-    return np.array([1.0, 1.0 / r, 1.0 / r, 1.0 / r])
+    """Row weights ``S`` of the fallback, shape (4,) (:func:`fallback_weight`)."""
+    return np.array([plain(fallback_weight)(m, float(r)) for m in range(4)])
 
 
 @kernel
@@ -134,7 +142,7 @@ def fallback_row(w_c, d, ca, sa, mix, r, f_max, f, work, free):
     A, G, v = work[0], work[1], work[2]
     b = v[0]
     for m in range(4):
-        wgt = 1.0 if m == 0 else 1.0 / r
+        wgt = fallback_weight(m, r)
         b[m] = wgt * (w_c[m] + (d * w_c[0] if m == 2 else 0.0))
         for k in range(4):
             A[m, k] = control_mixing_entry(d, ca, sa, mix, m, k) * wgt
@@ -148,8 +156,9 @@ def fallback_share(w0, w1, w2, w3, d, ca, sa, mix, r, f_max):
 
     Why scalars in and out: hot loops (the analytic allocation, the controller) call this on
     their rare infeasible rows only, but passing the loop's own scratch arrays to a call that
-    is not inlined let them escape, and the whole loop ran about 20% slower
-    (``benchmarks/bench_speed.py``); allocating here costs only the rows that need it.
+    is not inlined let them escape, and the whole loop ran slower (``benchmarks/bench_speed.py``,
+    the figure: ``benchmarks/results/design_measurements.md``); allocating here costs only the
+    rows that need it.
     """
     w_c, f = np.array([w0, w1, w2, w3]), np.empty(4)
     residual = fallback_row(w_c, d, ca, sa, mix, r, f_max, f, np.empty((4, 4, 4)),

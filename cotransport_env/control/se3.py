@@ -49,7 +49,7 @@ from cotransport_env.control.observation import (
     VEL_ERROR,
     entry,
 )
-from cotransport_env.jit import kernel, rows_kernel
+from cotransport_env.jit import broadcast_rows, kernel, rows_kernel
 from cotransport_env.physics.so3 import cross
 
 
@@ -300,12 +300,6 @@ def _se3_rows(obs, kp, kv, kR, kw, g, wrench, R_des, e_R, e_w):
         _put(e_w, i, ew)
 
 
-def _rows(batch: tuple, *arrays: tuple[np.ndarray, tuple]) -> list[np.ndarray]:
-    """Each ``(array, tail)`` broadcast to ``batch + tail``, as C-contiguous (M,) + tail."""
-    return [np.ascontiguousarray(np.broadcast_to(np.asarray(a, float), batch + tail)
-                                 .reshape((-1,) + tail)) for a, tail in arrays]
-
-
 def _batch(*arrays: tuple[np.ndarray, int]) -> tuple:
     """Broadcast batch shape of arrays whose last ``k`` axes are not batch axes."""
     return np.broadcast_shapes(*(np.shape(a)[:np.ndim(a) - k] for a, k in arrays))
@@ -324,7 +318,7 @@ def thrust_direction_derivatives(
         ``b3``, ``db3`` (1/s), ``d2b3`` (1/s^2), each (..., 3).
     """
     batch = _batch((acc, 1), (jerk, 1), (snap, 1))
-    a, j, s = _rows(batch, (acc, (3,)), (jerk, (3,)), (snap, (3,)))
+    a, j, s = (broadcast_rows(v, batch, (3,)) for v in (acc, jerk, snap))
     out = np.empty((len(a), 3, 3))
     rows_kernel(_thrust_direction_rows, len(a))(a, j, s, float(gravity), out)
     out = out.reshape(batch + (3, 3))
@@ -335,7 +329,7 @@ def attitude_from_heading(b3: np.ndarray, heading: np.ndarray) -> np.ndarray:
     """Rotation (..., 3, 3) with body z axis ``b3`` (..., 3) and x axis in the plane of ``b3`` and
     ``b1c = (cos psi, sin psi, 0)``; ``heading`` is ``(cos psi, sin psi)`` (..., 2)."""
     batch = _batch((b3, 1), (heading, 1))
-    b, h = _rows(batch, (b3, (3,)), (heading, (2,)))
+    b, h = broadcast_rows(b3, batch, (3,)), broadcast_rows(heading, batch, (2,))
     out = np.empty((len(b), 3, 3))
     rows_kernel(_attitude_rows, len(b))(b, h, out)
     return out.reshape(batch + (3, 3))
@@ -372,7 +366,8 @@ def flat_attitude(
         the desired body frame (their z components are zero).
     """
     batch = _batch((acc, 1), (jerk, 1), (snap, 1), (heading, 1))
-    a, j, s, h = _rows(batch, (acc, (3,)), (jerk, (3,)), (snap, (3,)), (heading, (2,)))
+    a, j, s = (broadcast_rows(v, batch, (3,)) for v in (acc, jerk, snap))
+    h = broadcast_rows(heading, batch, (2,))
     M = len(a)
     R, w, dw = np.empty((M, 3, 3)), np.empty((M, 3)), np.empty((M, 3))
     rows_kernel(_flat_attitude_rows, M)(a, j, s, h, float(gravity), R, w, dw)
@@ -394,7 +389,8 @@ def attitude_error(
         ``R_des`` (..., 3, 3) and ``e_R`` (..., 3).
     """
     batch = _batch((F_des, 1), (heading, 1), (R, 2))
-    F, h, Rf = _rows(batch, (F_des, (3,)), (heading, (2,)), (R, (3, 3)))
+    F, h = broadcast_rows(F_des, batch, (3,)), broadcast_rows(heading, batch, (2,))
+    Rf = broadcast_rows(R, batch, (3, 3))
     M = len(F)
     R_des, e_R = np.empty((M, 3, 3)), np.empty((M, 3))
     _attitude_error_rows(F, h, Rf.reshape(M * 9), R_des, e_R)
@@ -434,10 +430,24 @@ def se3_wrench(
     M = int(np.prod(batch))
     obs = np.zeros((M, OBS_DIM))
     for name, (value, tail) in fields.items():
-        obs[:, OBS_SLICES[name]] = _rows(batch, (value, tail))[0].reshape(M, -1)
+        obs[:, OBS_SLICES[name]] = broadcast_rows(value, batch, tail).reshape(M, -1)
     wrench, R_des, e_R, e_w = np.empty((M, 4)), np.empty((M, 3, 3)), np.empty((M, 3)), \
         np.empty((M, 3))
     _se3_rows(obs.reshape(-1), float(gains.kp), float(gains.kv), float(gains.kR), float(gains.kw),
               float(gravity), wrench, R_des, e_R, e_w)
     return WrenchCommand(wrench=wrench.reshape(batch + (4,)), R_des=R_des.reshape(batch + (3, 3)),
                          e_R=e_R.reshape(batch + (3,)), e_w=e_w.reshape(batch + (3,)))
+
+
+def se3_from_observation(o: dict[str, np.ndarray], gains: Gains, gravity: float,
+                         pos_error: np.ndarray | None = None) -> WrenchCommand:
+    """:func:`se3_wrench` of observations split by ``control.observation.split_observation``.
+
+    Every field is read by its name, so no caller passes the ten state and reference arguments
+    by position.  ``pos_error``: (..., 3) m, inertial, in place of ``o["pos_error"]`` (an
+    integral controller's shifted error); gravity: m/s^2.
+    """
+    e_p = o["pos_error"] if pos_error is None else pos_error
+    return se3_wrench(e_p, o["vel_error"], o["rotation"], o["omega"], o["ref_acc"],
+                      o["ref_jerk"], o["ref_snap"], o["heading"], o["mass"], o["inertia"],
+                      gains, gravity)

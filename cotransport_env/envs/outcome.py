@@ -39,7 +39,7 @@ from typing import NamedTuple
 import numpy as np
 
 from cotransport_env.config import Config
-from cotransport_env.jit import kernel
+from cotransport_env.jit import broadcast_rows, kernel
 from cotransport_env.obstacles import assembly_disc, config_corners, disc_clearance_row
 from cotransport_env.physics.dynamics import STATE_DIM, STATE_POS, STATE_ROT, STATE_RZZ
 from cotransport_env.schema import hover_thrust
@@ -180,11 +180,11 @@ def outcome(cfg: Config, state_vector: np.ndarray, e_p: np.ndarray, e_R: np.ndar
     """
     x = np.ascontiguousarray(state_vector, dtype=float).reshape(-1, STATE_DIM)
     B = len(x)
-    rows = lambda a, tail: np.ascontiguousarray(np.broadcast_to(a, (B,) + tail), float)  # noqa: E731
     thrust = np.asarray(thrust, float)
     flags = np.empty((B, len(TERMINATIONS)), bool)
     terms, reward = np.empty((len(REWARD_TERMS), B)), np.empty(B)
-    _outcome_rows(x, rows(e_p, (3,)), rows(e_R, (3,)), rows(thrust, thrust.shape[-2:]),
+    _outcome_rows(x, broadcast_rows(e_p, (B,), (3,)), broadcast_rows(e_R, (B,), (3,)),
+                  broadcast_rows(thrust, (B,), thrust.shape[-2:]),
                   TaskParams.from_config(cfg), flags, terms, reward)
     return (dict(zip(TERMINATIONS, flags.T, strict=True)),
             dict(zip(REWARD_TERMS, terms, strict=True)), reward)

@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from cotransport_env.jit import kernel
+from cotransport_env.jit import broadcast_rows, kernel
 from cotransport_env.physics.geometry import object_mixing
 from cotransport_env.physics.so3 import orthonormalize_lanes
 
@@ -396,12 +396,6 @@ def step_kernel(x, cmd, thrust, mixing, mass, inertia, inertia_inv, g, lag, dt, 
                     fext, c * LANES, min(LANES, B - c * LANES))
 
 
-def _rows(a: np.ndarray, batch: tuple, tail: tuple) -> np.ndarray:
-    """``a`` broadcast to ``batch + tail`` as a new C-contiguous float64 (M,) + tail array."""
-    out = np.broadcast_to(np.asarray(a, float), batch + tail)
-    return np.array(out.reshape((-1,) + tail), order="C")
-
-
 def body_wrench(mixing: np.ndarray, thrusts: np.ndarray) -> np.ndarray:
     """Total body wrench ``(f_z, tau)`` of all robots, shape (..., 4).
 
@@ -420,7 +414,7 @@ def body_wrench(mixing: np.ndarray, thrusts: np.ndarray) -> np.ndarray:
 def _lanes(a: np.ndarray, batch: tuple, tail: tuple) -> np.ndarray:
     """``a`` broadcast to ``batch + tail`` as a new C-contiguous float64 ``tail + (M,)``
     array: the lane layout (:class:`Lanes`) of all M assemblies at once."""
-    rows = _rows(a, batch, tail)
+    rows = broadcast_rows(a, batch, tail)
     return np.ascontiguousarray(np.moveaxis(rows, 0, -1))
 
 
@@ -435,7 +429,7 @@ def _rhs_all(y, W, m, J, Jinv, g, fext, out):
 
 
 def _body_rows(body: BodyParams, batch: tuple) -> tuple:
-    return (_rows(body.mass, batch, ()), _rows(body.inertia, batch, (3, 3)))
+    return (broadcast_rows(body.mass, batch), broadcast_rows(body.inertia, batch, (3, 3)))
 
 
 def derivatives(
@@ -484,13 +478,13 @@ def step(
     """
     batch = state.position.shape[:-1]
     N = np.shape(thrust_command)[-2]
-    x = _rows(state.to_vector(), batch, (STATE_DIM,))
-    cmd = _rows(np.clip(thrust_command, 0.0, body.f_max), batch, (N, 4))
-    thrust = _rows(motor_thrust, batch, (N, 4))
+    x = broadcast_rows(state.to_vector(), batch, (STATE_DIM,))
+    cmd = broadcast_rows(np.clip(thrust_command, 0.0, body.f_max), batch, (N, 4))
+    thrust = broadcast_rows(motor_thrust, batch, (N, 4))
     ext = np.zeros(batch + (3,)) if external_force is None else external_force
     mass, inertia = _body_rows(body, batch)
-    step_kernel(x, cmd, thrust, _rows(body.mixing, batch, (N, 4, 4)), mass, inertia,
+    step_kernel(x, cmd, thrust, broadcast_rows(body.mixing, batch, (N, 4, 4)), mass, inertia,
                 np.linalg.inv(inertia), float(body.gravity), float(body.motor_time_constant),
-                float(dt), int(substeps), _rows(ext, batch, (3,)))
+                float(dt), int(substeps), broadcast_rows(ext, batch, (3,)))
     return (RigidState.from_vector(x.reshape(batch + (STATE_DIM,))),
             thrust.reshape(batch + (N, 4)))

@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from cotransport_env.jit import kernel
+from cotransport_env.jit import broadcast_rows, kernel
 
 
 def vee(M: np.ndarray) -> np.ndarray:
@@ -95,25 +95,21 @@ def _from_euler_rows(angles, out):
         from_euler_zyx_row(angles[m, 0], angles[m, 1], angles[m, 2], out[m], 0)
 
 
-def _rows(R: np.ndarray) -> np.ndarray:
+def euler_zyx(R: np.ndarray) -> np.ndarray:
+    """ZYX Euler angles ``(phi, theta, psi)`` in rad of rotations (..., 3, 3); shape (..., 3)."""
     R = np.asarray(R, float)
     if R.shape[-2:] != (3, 3):
         raise ValueError(f"rotations must have shape (..., 3, 3), got {R.shape}")
-    return np.array(R.reshape(-1, 9), dtype=float, order="C")
-
-
-def euler_zyx(R: np.ndarray) -> np.ndarray:
-    """ZYX Euler angles ``(phi, theta, psi)`` in rad of rotations (..., 3, 3); shape (..., 3)."""
-    flat = _rows(R)
+    flat = broadcast_rows(R, R.shape[:-2], (3, 3)).reshape(-1, 9)
     out = np.empty((len(flat), 3))
     _euler_rows(flat, out)
-    return out.reshape(np.shape(R)[:-2] + (3,))
+    return out.reshape(R.shape[:-2] + (3,))
 
 
 def from_euler_zyx(angles: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) from ZYX Euler angles ``(phi, theta, psi)`` (..., 3)."""
     angles = np.asarray(angles, float)
-    flat = np.ascontiguousarray(angles.reshape(-1, 3))
+    flat = broadcast_rows(angles, angles.shape[:-1], (3,))
     out = np.empty((len(flat), 9))
     _from_euler_rows(flat, out)
     return out.reshape(angles.shape[:-1] + (3, 3))
