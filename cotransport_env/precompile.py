@@ -81,12 +81,9 @@ GROUPS: dict[str, Callable[[str, dict], None]] = {
 """Label -> the run that compiles that group's kernels, in the order of a first run (the
 environment's three share one environment through the dictionary they are passed)."""
 COLD_TIME = "about 35 s on an idle core, minutes on a busy machine"
-"""What :data:`GROUPS` take on an empty cache: 35.1 s of CPU (33.2 s user, 1.9 s system) for
-``python -m cotransport_env.precompile`` with an empty ``NUMBA_CACHE_DIR`` on 2 cores of an AMD EPYC
-(family 26, AVX-512; ``lscpu``) at load average 14, where it took 179 s of wall time.  Numba
-compiles on one thread, so an idle core takes about the CPU time
-(``benchmarks/bench_cold_start.py``: ``parallel_env()`` to first step, 15.6 s wall for 15.3 s of
-CPU)."""
+"""What :data:`GROUPS` take on an empty cache (``NUMBA_CACHE_DIR`` empty; Numba compiles on one
+thread, so an idle core takes about the CPU time; ``benchmarks/bench_cold_start.py``, the
+figures: ``benchmarks/results/design_measurements.md``)."""
 COLD_NOTICE = (f"compiling the Numba kernels of the environment, the batched task and the "
                f"controller, once: {COLD_TIME}; later runs load them from the cache in seconds")
 """The line printed before the groups run on an empty cache."""

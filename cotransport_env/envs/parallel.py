@@ -138,6 +138,7 @@ from cotransport_env.envs.outcome import REWARD_TERMS, TERMINATIONS
 from cotransport_env.envs.step import StepResult, task_chunk
 from cotransport_env.envs.task import TransportTask
 from cotransport_env.jit import is_cached
+from cotransport_env.physics.dynamics import STATE_DIM
 
 __all__ = ["ACTION_EXPECTED", "INFO_KEYS", "RESET_OPTIONS", "TERMINATION_FLAGS",
            "TERMINATION_KEYS", "CheckedParallelToAEC", "CoTransportParallelEnv",
@@ -161,10 +162,8 @@ class NumbaCompileWarning(UserWarning):
 
 _compile_notice_given = False
 COMPILE_TIME = "14 s on 2 idle cores, 50-170 s on a busy machine"
-"""``parallel_env()`` to first step on an empty cache, measured by
-``benchmarks/bench_cold_start.py`` on 2 cores: 15.6 s idle (15.3 s of CPU), 48 s wall at load
-average 10 and 170 s at 13 (18-21 s of CPU); before the compile cuts of issue 22, 61.5 s
-idle in the same run and 65-74 s of CPU busy."""
+"""``parallel_env()`` to first step on an empty cache, as ``benchmarks/bench_cold_start.py``
+measures it (the figures: ``benchmarks/results/design_measurements.md``)."""
 
 
 def kernels_cached() -> bool:
@@ -212,7 +211,7 @@ class CoTransportParallelEnv(ParallelEnv):
                                    for a in self.possible_agents}
         self.action_spaces = {a: spaces.Box(-1.0, 1.0, (4,), np.float32)
                               for a in self.possible_agents}
-        self.state_space = spaces.Box(-np.inf, np.inf, (18,), np.float32)
+        self.state_space = spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)
         self._rng = np.random.default_rng()
         self._warned_options: set[str] = set()  # unknown reset-option keys already warned of
         self._renderers: dict[str, object] = {}

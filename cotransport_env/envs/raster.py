@@ -11,9 +11,8 @@ the scenario's box obstacles (translucent grey), the time as title and a legend.
 Drawn with PIL's ``ImageDraw`` at twice the size and box-filtered down (antialiasing); the
 obstacles and the assembly are painted back to front (painter's algorithm on each box's centre
 depth against the payload's).  The panes, grid, labels, legend and reference are one cached
-background per view cube (the cube only moves when the payload leaves it).  Measured by
-``benchmarks/bench_render.py`` at 480 x 480 on a loaded 2-core machine: 120-165 frames/s of one
-core's CPU time, 20-25x matplotlib 3D.
+background per view cube (the cube only moves when the payload leaves it).  Its speed against
+matplotlib 3D: ``benchmarks/bench_render.py`` (``benchmarks/results/render.json``).
 
 The numerical part is plain NumPy: :func:`view_basis` and :func:`project`.
 """

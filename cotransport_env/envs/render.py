@@ -1,9 +1,9 @@
 """Pictures and videos of a flight, GIFs through imageio.
 
 ``TransportRenderer`` (what ``render()`` uses) is the fast 2D rasteriser of ``envs.raster``
-(120-165 frames/s of one core at 480 x 480, ``benchmarks/bench_render.py``);
-:class:`MatplotlibRenderer` draws the same scene with matplotlib 3D (Agg off-screen; 20-25x
-slower), kept for figures that need matplotlib's axes.
+(``benchmarks/bench_render.py`` measures both, ``benchmarks/results/render.json``);
+:class:`MatplotlibRenderer` draws the same scene with matplotlib 3D (Agg off-screen; an order
+of magnitude slower), kept for figures that need matplotlib's axes.
 
 The plot shows altitude up: the inertial frame is z down, so the vertical axis is ``-z``.
 Drawn: the payload outline (the attachment polygon), each quadrotor as a cross of its rotor

@@ -1,8 +1,9 @@
 """Per-environment streams of standard normal draws, drawn in blocks.
 
 Every environment has its own generator so that it evolves the same alone or in a batch.  A
-call per environment and step costs about 4 us of interpreter overhead, which at 1024
-environments is most of a step; drawing ``block`` steps at a time per environment amortises it.
+call per environment and step costs interpreter overhead that, at 1024 environments, is most
+of a step (``benchmarks/results/design_measurements.md``); drawing ``block`` steps at a time per
+environment amortises it.
 The values an environment sees depend only on its own generator and its own step count since its
 reset, never on the batch it is simulated in.
 """

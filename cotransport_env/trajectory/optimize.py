@@ -197,62 +197,45 @@ def optimize_durations(
     certify: bool = True,
     progress: bool = True,
 ) -> OptimizeResult:
-    """Algorithm 1: shortest segment times whose min-snap trajectory meets the constraints.
+    """Algorithm 1: shortest segment times whose min-snap trajectory meets the constraints
+    (the module docstring says how, and where it departs from the paper).
+
+    Every argument is checked first (``trajectory.arguments.check_algorithm1``: a ``ValueError``
+    naming it and the allowed values).
 
     Args:
-        waypoints: shape (n+1, 3) (or 4 with yaw), inertial, m, z down; consecutive positions
-            at least ``arguments.SAME_POINT`` (1e-6 m) apart.
-        box: net-wrench bounds (default :func:`fig5_box` for ``mass``, ``gravity``).
-        mass, inertia, gravity: assembly mass (kg, > 0), ``J`` diagonal (3,) or (3, 3) kg m^2
-            (positive definite), g (m/s^2, > 0).
-        mode: ``"open_loop"`` or ``"closed_loop"`` (see :func:`.constraints.violation`).
-        closed_loop: :class:`cotransport_env.feasibility.ClosedLoopParams` for closed loop.
-        t_max: largest segment time ``T_max`` (s), ``None`` for none.
-        t_min: smallest segment time (s), > 0 (the paper's 0).
-        corridor: largest distance from the waypoint polyline (m), ``None`` for none.
-        obstacles: boxes, see :func:`cotransport_env.obstacles.as_corners`.
-        payload_radius, payload_thickness: the payload disc for the clearance, m.
-        clearance: smallest allowed distance from the disc to a box, m, >= 0.
-        objective: ``"time"`` (``J = sum T``) or ``"snap_time"`` (``J = snap + rho sum T``).
-        rho: time weight of ``"snap_time"``, m^2/s^8 (snap cost per second of flight), > 0.
-        method: ``"projected"`` (default: every trial point of a line search is first stretched
-            uniformly to zero wrench violation, so the penalty carries only the corridor,
-            clearance and ``T_max``) or ``"penalty"`` (the paper's: every constraint in the
-            penalty, line searches clipped to ``T_max``).
-        insert: add waypoints on the legs' straight lines where the corridor or the clearance
-            needs them, and cut segments longer than ``T_max`` in time (module docstring);
-            ``False``: the user's waypoints only, ``T_max`` bounding the search.
-        max_rounds: searches at most (each after a round of insertions), >= 1.
-        max_outer: outer iterations (penalty updates) of one search at most, >= 1.
-        max_seconds: wall-time budget, checked after every line search; ``None`` for none.
-        rtol: relative change of the objective that counts as converged.
-        xatol: line-search tolerance on ``T_i``, s.
-        per_segment: constraint samples per segment during the optimisation, >= 1.
-        fine_factor: the final check uses ``fine_factor * per_segment`` samples, >= 16.
-        order: polynomial order of eq. (34), >= 9.
-        certify: stretch the result until its open-loop wrench is proved inside ``box`` at
-            every time (module docstring); ``False``: the fine grid's stretch only.
-        progress: show a tqdm bar over the line searches.
-
-    Every argument is checked first (``trajectory.arguments.check_algorithm1``): a
-    ``ValueError`` naming it and the allowed values.
+        waypoints: (n+1, 3), or (n+1, 4) with yaw; inertial, m, z down.
+        box: net-wrench bounds (default :func:`fig5_box` of ``mass``, ``gravity``).
+        mass, inertia, gravity: kg; ``J`` (3,) diagonal or (3, 3), kg m^2; m/s^2.
+        mode, closed_loop: ``"open_loop"`` or ``"closed_loop"`` with its
+            :class:`cotransport_env.feasibility.ClosedLoopParams` (:func:`.constraints.violation`).
+        t_max, t_min: largest (``None``: none) and smallest segment time, s.
+        corridor: largest distance from the waypoint polyline, m (``None``: none).
+        obstacles, payload_radius, payload_thickness, clearance: boxes
+            (:func:`cotransport_env.obstacles.as_corners`), the payload disc (m) and the smallest
+            distance from it to a box (m).
+        objective, rho: ``"time"`` (``J = sum T``) or ``"snap_time"`` (``J = snap + rho sum T``,
+            ``rho`` in m^2/s^8).
+        method: ``"projected"`` (trial points stretched to zero wrench violation) or
+            ``"penalty"`` (the paper's).
+        insert: insert waypoints where the corridor or clearance needs them and cut segments
+            longer than ``T_max`` in time; ``False``: the user's waypoints only.
+        max_rounds, max_outer, max_seconds: searches, outer iterations per search, wall budget s.
+        rtol, xatol: convergence of the objective (relative) and of a line search (s).
+        per_segment, fine_factor, order: samples per segment, the final check's refinement,
+            the polynomial order of eq. (34).
+        certify: stretch until the open-loop wrench is proved inside ``box`` (:mod:`.bounds`).
+        progress: a tqdm bar over the line searches.
 
     Returns:
-        ``OptimizeResult`` with ``waypoints`` (m+1, ...) (the user's with the inserted ones:
-        the trajectory passes every one at the segment ends), ``leg`` (m,) (the user's leg
-        of every segment), ``notes`` (legs that need more than ``T_max`` on their own, and
-        insertions that hit the segment budget), ``durations`` (m,) s (also ``x``),
-        ``trajectory``, ``total_time`` s, ``initial_durations`` (m,) s (the scaled start of
-        the last search), ``fun`` (``J``), ``violation`` and ``fine_violation`` (dicts of
-        :func:`.constraints.violations` at the optimisation samples and on the fine grid),
-        ``penalty`` (on the fine grid), ``fine_stretch`` (the last uniform factor),
-        ``history`` (one dict per outer iteration), ``rounds`` (searches run), ``converged``,
-        ``certified_stretch`` (the certificate's factor, ``None`` when not asked or out of its
-        scope), ``wrench_certified`` (``bounds.wrench_certified`` of the returned trajectory,
-        ``None`` likewise), ``success`` (every constraint met on the fine grid, ``T <= T_max``,
-        and the wrench certified when it was asked and in scope), ``status``
-        (0 converged, 1 max_outer, 2 max_seconds), ``message``, ``nit``, ``nfev``,
-        ``wall_time`` s.
+        ``OptimizeResult``: ``durations`` (m,) s (also ``x``), ``trajectory``, ``total_time`` s,
+        ``waypoints`` (m+1, ...) with the inserted ones and ``leg`` (m,) each segment's user leg,
+        ``success`` (every constraint met on the fine grid, ``T <= T_max``, the wrench certified
+        when asked and in scope), ``status`` (0 converged, 1 max_outer, 2 max_seconds),
+        ``message`` and ``notes``; diagnostics ``fun``, ``violation``, ``fine_violation``,
+        ``penalty``, ``fine_stretch``, ``certified_stretch``, ``wrench_certified``,
+        ``initial_durations``, ``history``, ``rounds``, ``converged``, ``nit``, ``nfev``,
+        ``wall_time``.
     """
     check_algorithm1(locals())  # every argument, before any work
     start = time.perf_counter()
