@@ -171,12 +171,14 @@ def test_lagged_vertical_climb_matches_the_closed_form():
 
 def test_motor_lag_keeps_the_step_better_than_second_order_on_hard():
     """Issue 34: the recorded commands of a 5 s ``hard`` episode (20 ms lag, wind, gusts,
-    CoM offset), replayed open loop: the position drift against 320 substeps per period is at
+    CoM offset), replayed open loop: the position drift against 80 substeps per period is at
     most 1e-4 m at the default 5 substeps and falls at least 8x per halving of the substep
-    (the exact lag at RK4's stage times gives 16x)."""
+    (the exact lag at RK4's stage times gives 16x).  At fourth order the reference's own
+    error is 1/256 of the drift at 20 substeps: the ratios against 320 substeps (three times
+    the work) agree with these to 0.4 %."""
     rec = record("hard", 500)
     np.testing.assert_array_equal(replay(rec, 5)[-1], rec.x_end)
-    ref = replay(rec, 320)[:, STATE_SLICES["position"]]
+    ref = replay(rec, 80)[:, STATE_SLICES["position"]]
     drift = [np.linalg.norm(replay(rec, n)[:, STATE_SLICES["position"]] - ref, axis=-1).max()
              for n in (5, 10, 20)]
     assert drift[0] <= 1e-4, drift
