@@ -21,12 +21,16 @@ from __future__ import annotations
 from pathlib import Path
 
 from train.common import cli
-from train.marl_options import run_command
+from train.marl_options import parse_args
 
 
 def main(argv: list[str] | None = None) -> Path:
-    """Train (or resume) IPPO; returns the run folder (``train.marl_options.run_command``)."""
-    return run_command("ippo", argv, __doc__.split("\n")[0])
+    """Train (or resume) IPPO; returns the run folder.  The options are parsed and
+    checked before torch and the numerical core are imported."""
+    args, given = parse_args(argv, __doc__.split("\n")[0])
+    from train.marl_run import train
+
+    return train(args, given, "ippo")
 
 
 def console() -> None:

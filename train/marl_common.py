@@ -192,6 +192,11 @@ class CentralCritic(nn.Module):
         return self.value(central)[..., None].expand(obs.shape[:-1])
 
 
+CRITICS = {"ippo": OwnObservationCritic, "mappo": CentralCritic}
+"""The critic of each of :data:`ALGOS`: the robot's own view (IPPO) or the team's state
+(MAPPO); the two commands differ in nothing else."""
+
+
 def gae(rewards: np.ndarray, values: np.ndarray, next_values: np.ndarray, ended: np.ndarray,
         gamma: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
     """Generalised advantage estimation (Schulman et al. 2016, eq. 16) over a rollout.

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from train.common import (
     UsageError,
@@ -69,18 +68,6 @@ def parse_args(argv: list[str] | None, description: str) -> tuple[Args, set[str]
     """:class:`Args` of ``argv`` and the names of the options it gives explicitly."""
     args = Args(**vars(dataclass_parser(Args, description, **_PARSER).parse_args(argv)))
     return args, explicit_flags(Args, argv, description=description, **_PARSER)
-
-
-def run_command(algo: str, argv: list[str] | None, description: str) -> Path:
-    """The whole of ``train/ippo.py`` and ``train/mappo.py``: train (or resume) ``algo``
-    (``"ippo"``: a critic on each robot's own observation; ``"mappo"``: a centralised critic)
-    with the options of ``argv``; returns the run folder.  The options are parsed before torch
-    and the numerical core are imported."""
-    args, given = parse_args(argv, description)
-    from train import marl_common, marl_run
-
-    critics = {"ippo": marl_common.OwnObservationCritic, "mappo": marl_common.CentralCritic}
-    return marl_run.train(args, given, algo, critics[algo])
 
 
 def check_args(args: Args, source: str = "") -> None:

@@ -49,6 +49,7 @@ from train.common import (
 )
 from train.marl_common import (
     CENTRAL_DIM,
+    CRITICS,
     Actor,
     MarlPolicy,
     Normaliser,
@@ -305,10 +306,11 @@ def validate(args: Args, cfg: object, run_dir: Path, trainer: Trainer, state: di
 
 @releases_run_locks
 def train(args: Args, given: set[str], algo: str,
-          make_critic: Callable[[int], torch.nn.Module]) -> Path:
+          make_critic: Callable[[int], torch.nn.Module] | None = None) -> Path:
     """Train (or resume) ``algo`` with the options ``args`` (``given``: those the command line
-    gave) and the critic ``make_critic(hidden)``; returns the run folder.  A SIGINT or SIGTERM
-    saves ``last`` and exits 130 or 143 (``SystemExit``)."""
+    gave) and the critic ``make_critic(hidden)`` (default ``CRITICS[algo]``); returns the run
+    folder.  A SIGINT or SIGTERM saves ``last`` and exits 130 or 143 (``SystemExit``)."""
+    make_critic = CRITICS[algo] if make_critic is None else make_critic
     torch.set_num_threads(1)
     check_args(args)
     with stop_on_signals() as request:
