@@ -32,8 +32,8 @@ f_max) a linear residual had rare episodes far worse than the base.  Each iterat
 (``cotransport_env/data/configs/train/ars_mix.yaml``) and, for each, flies the unperturbed ``W``,
 the base and ``W +- noise * delta_j`` (j < ``--directions``) on the same ``--episodes`` seeds in one
 batched task (common random numbers; sb3-contrib's
-ARS evaluates one perturbation at a time through a single-agent env, about 60x slower here, and
-its models are not PPO zips).
+ARS evaluates one perturbation at a time through a single-agent env, far slower here
+(``benchmarks/results/design_measurements.md``), and its models are not PPO zips).
 
 ## Run folder (``--run-dir``)
 ``state.json`` (iteration, W, the best W and its validation score, wall and CPU time: written
