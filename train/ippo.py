@@ -28,10 +28,9 @@ def main(argv: list[str] | None = None) -> Path:
     """Train (or resume) IPPO; returns the run folder.  The options are parsed and
     checked before torch and the numerical core are imported."""
     args, given = parse_args(argv, __doc__.split("\n")[0])
-    from train.marl.common import OwnObservationCritic
     from train.marl.run import train
 
-    return train(args, given, "ippo", OwnObservationCritic)
+    return train(args, given, "ippo")
 
 
 def console() -> None:

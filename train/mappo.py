@@ -29,10 +29,9 @@ def main(argv: list[str] | None = None) -> Path:
     """Train (or resume) MAPPO; returns the run folder.  The options are parsed and
     checked before torch and the numerical core are imported."""
     args, given = parse_args(argv, __doc__.split("\n")[0])
-    from train.marl.common import CentralCritic
     from train.marl.run import train
 
-    return train(args, given, "mappo", CentralCritic)
+    return train(args, given, "mappo")
 
 
 def console() -> None:
