@@ -20,6 +20,8 @@ the samples are computed once and rescaled (``d^k sigma / dt^k`` by ``s^-k``).
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
@@ -28,11 +30,17 @@ import numpy as np
 from scipy.optimize import brentq
 
 from .. import obstacles as obst
-from ..control.se3 import thrust_direction_derivatives
+from ..control.se3 import thrust_direction_derivatives, thrust_direction_row
 from ..feasibility import ClosedLoopParams, closed_loop_wrench_bounds
+from ..jit import kernel
 from ..schema import PayloadConfig
-from .flatness import NominalWrench, is_isotropic_about_z, nominal_wrench
-from .polynomial import PiecewisePolynomial
+from .flatness import (
+    NominalWrench,
+    is_isotropic_about_z,
+    nominal_from_derivatives,
+    nominal_wrench,
+)
+from .polynomial import PiecewisePolynomial, falling_factorial
 
 GEOMETRY_MARGIN = 0.005  # m, corridor and clearance tightened while optimising (optimize.py)
 GEOMETRIC = ("corridor", "clearance")  # constraint families a time scaling cannot fix
@@ -108,6 +116,46 @@ def sample_times(traj: PiecewisePolynomial, per_segment: int) -> np.ndarray:
     return np.append(t.reshape(-1), traj.duration)
 
 
+def sampled_derivatives(traj: PiecewisePolynomial, per_segment: int, max_order: int,
+                        ) -> np.ndarray:
+    """Derivatives ``0..max_order`` of ``traj`` at :func:`sample_times`, shape
+    (max_order+1, n_segments per_segment + 1, n_dims), m/s^k.
+
+    The samples sit at fixed fractions of every segment, so one compiled pass evaluates each
+    segment's polynomials by Horner's rule at its own local times (no search for the segment
+    of a time, unlike ``PiecewisePolynomial.derivatives``; the same values to rounding)."""
+    out = np.empty((max_order + 1, traj.n_segments * per_segment + 1, traj.n_dims))
+    factors = _falling_factorials(traj.order, max_order)
+    _sample_rows(np.ascontiguousarray(traj.coefficients), np.ascontiguousarray(traj.durations),
+                 per_segment, factors, out)
+    return out
+
+
+@functools.cache
+def _falling_factorials(order: int, max_order: int) -> np.ndarray:
+    """``j! / (j - k)!`` (max_order+1, order+1) for ``k = 0..max_order``, read-only."""
+    out = np.stack([falling_factorial(order, k) for k in range(max_order + 1)])
+    out.setflags(write=False)
+    return out
+
+
+@kernel
+def _sample_rows(c, T, per_segment, factors, out):
+    """``out[k, i P + p]``: derivative ``k`` of segment ``i`` at ``p T_i / P`` (the last row at
+    the end of the last segment); ``factors[k, j] = j! / (j - k)!``."""
+    n, dims, width = c.shape
+    for i in range(n):
+        for p in range(per_segment + 1 if i == n - 1 else per_segment):
+            t = T[i] * p / per_segment
+            row = i * per_segment + p
+            for k in range(out.shape[0]):
+                for d in range(dims):
+                    acc = 0.0
+                    for j in range(width - 1, k - 1, -1):
+                        acc = acc * t + factors[k, j] * c[i, d, j]
+                    out[k, row, d] = acc
+
+
 def wrench_delta(thrust: np.ndarray, torque_norm: np.ndarray, jerk: np.ndarray,
                  omega_dot: np.ndarray, c: Constraints) -> np.ndarray:
     """Normalised wrench violation (<= 0 where met) from the nominal thrust (N), ``|tau|``
@@ -178,29 +226,49 @@ def segment_violations(traj: PiecewisePolynomial, c: Constraints, per_segment: i
 
     The end sample counts for the last segment; a sample at a junction belongs to the
     segment that starts there.  ``wrench=False`` leaves the wrench out (``-inf``), and with it
-    the flatness evaluation where no obstacle needs the disc's tilt.
+    the flatness evaluation (the disc's tilt needs the acceleration only).
     """
-    t = sample_times(traj, per_segment)
+    d = sampled_derivatives(traj, per_segment, 4 if wrench else 2)
+    return sampled_violations(traj, d, c, per_segment, wrench)
+
+
+def sampled_violations(traj: PiecewisePolynomial, d: np.ndarray, c: Constraints,
+                       per_segment: int, wrench: bool = True, scale: float = 1.0,
+                       ) -> dict[str, np.ndarray]:
+    """:func:`segment_violations` of ``traj.time_scaled(scale)`` from the samples ``d`` of
+    ``traj`` itself (:func:`sampled_derivatives`, orders 0..4, or 0..2 without the wrench):
+    the path is the same at every scale, the derivatives of order ``k`` scale by
+    ``scale^-k``."""
     n = traj.n_segments
-    nom = (nominal_wrench(traj, t, c.mass, c.inertia, c.gravity)
-           if wrench or len(c.obstacles) else None)
 
     def per_seg(x: np.ndarray, reduce: Any = np.max) -> np.ndarray:
         body = reduce(x[:-1].reshape(n, per_segment), axis=1)
         body[-1] = reduce([body[-1], x[-1]])
         return body
 
-    out = {"wrench": per_seg(_nominal_delta(nom, c)) if wrench else np.full(n, -np.inf),
-           "corridor": np.full(n, -np.inf), "clearance": np.full(n, -np.inf),
-           "corridor_m": np.zeros(n), "clearance_m": np.full(n, np.inf)}
-    pos = traj.evaluate(t)[:, :3]
+    acc = d[2, :, :3] / scale**2
+    out = {"wrench": np.full(n, -np.inf), "corridor": np.full(n, -np.inf),
+           "clearance": np.full(n, -np.inf), "corridor_m": np.zeros(n),
+           "clearance_m": np.full(n, np.inf)}
+    if wrench:
+        if c.isotropic:
+            nom = nominal_from_derivatives(acc, d[3, :, :3] / scale**3, d[4, :, :3] / scale**4,
+                                           c.mass, c.inertia, c.gravity)
+        else:
+            scaled = traj.time_scaled(scale) if scale != 1.0 else traj
+            nom = nominal_wrench(scaled, sample_times(scaled, per_segment), c.mass, c.inertia,
+                                 c.gravity)
+        out["wrench"] = per_seg(_nominal_delta(nom, c))
+    pos = d[0, :, :3]
     if c.polyline is not None:
         out["corridor_m"] = per_seg(obst.polyline_distance(pos, c.polyline))
         if c.corridor is not None:
             out["corridor"] = (out["corridor_m"] - c.corridor) / c.corridor
     if len(c.obstacles):
+        up = -acc
+        up[:, 2] += c.gravity  # the thrust direction b3, up to its length
         gap = obst.disc_clearance(pos, c.obstacles, c.payload_radius, c.payload_thickness,
-                                  axes=nom.b3)
+                                  axes=up)
         out["clearance_m"] = per_seg(gap, np.min)
         out["clearance"] = (c.clearance - out["clearance_m"]) / c.payload_radius
     return out
@@ -212,14 +280,15 @@ def penalty_of(v: dict[str, Any], families: tuple[str, ...] = FAMILIES) -> float
 
 
 def scaled_wrench_max(traj: PiecewisePolynomial, c: Constraints, per_segment: int = 64,
-                      ) -> Any:
+                      samples: np.ndarray | None = None) -> Any:
     """``g(s)``: the worst wrench violation of ``traj.time_scaled(s)`` at the samples, for an
     array of factors ``s`` (K,) at once; returns (K,), ``inf`` where not finite.
 
     The samples sit at the same fractions of every segment for any ``s``, so the derivatives
-    are computed once: ``acc / s^2``, ``jerk / s^3``, ``snap / s^4``.  An inertia that is not
-    isotropic about z needs the integrated yaw, which changes with ``s``: that case re-samples
-    the scaled trajectory.
+    are computed once (or given: ``samples``, :func:`sampled_derivatives` of orders 0..4):
+    ``acc / s^2``, ``jerk / s^3``, ``snap / s^4``.  An inertia that is not isotropic about z
+    needs the integrated yaw, which changes with ``s``: that case re-samples the scaled
+    trajectory.
     """
     if not c.isotropic:
         def g_serial(s: np.ndarray) -> np.ndarray:
@@ -227,7 +296,11 @@ def scaled_wrench_max(traj: PiecewisePolynomial, c: Constraints, per_segment: in
                 traj.time_scaled(x), sample_times(traj.time_scaled(x), per_segment), c.mass,
                 c.inertia, c.gravity), c)) for x in np.atleast_1d(s)])
         return g_serial
-    d = traj.derivatives(sample_times(traj, per_segment), 4)[2:, :, :3]  # (3, N, 3)
+    if c.mode == "open_loop":
+        worst = _open_loop_scaled(traj, c, per_segment, samples)
+        return lambda s: np.array([worst(float(x)) for x in np.atleast_1d(s)])
+    d = sampled_derivatives(traj, per_segment, 4) if samples is None else samples
+    d = d[2:5, :, :3]
     a = float(np.asarray(c.inertia, float).reshape(-1)[0])
     up = c.gravity * np.array([0.0, 0.0, 1.0])
 
@@ -244,8 +317,46 @@ def scaled_wrench_max(traj: PiecewisePolynomial, c: Constraints, per_segment: in
     return g
 
 
+def _open_loop_scaled(traj: PiecewisePolynomial, c: Constraints, per_segment: int,
+                      samples: np.ndarray | None) -> Any:
+    """:func:`scaled_wrench_max` for one factor at a time (float to float), open loop and
+    ``J`` isotropic about z: one compiled pass over the samples per call."""
+    d = sampled_derivatives(traj, per_segment, 4) if samples is None else samples
+    d = np.ascontiguousarray(d[2:5, :, :3])
+    a = float(np.asarray(c.inertia, float).reshape(-1)[0])
+    box = c.box
+    return lambda s: _open_loop_worst(d, s, c.mass, a, c.gravity, box.f_lo, box.f_hi,
+                                      box.tau_max)
+
+
+@kernel
+def _open_loop_worst(d, s, mass, a, gravity, f_lo, f_hi, tau_max):
+    """Worst open-loop :func:`wrench_delta` of the samples ``d`` (3, N, 3: acc, jerk, snap at
+    the factor 1) time-scaled by ``s``; ``inf`` if any is not finite.  One compiled pass: the
+    stretch's root finder calls it ten times or so per trial point of Algorithm 1."""
+    half = 0.5 * (f_hi - f_lo)
+    s2 = 1.0 / (s * s)
+    s3, s4 = s2 / s, s2 * s2
+    worst = -math.inf
+    for i in range(d.shape[1]):
+        a0, a1, a2 = d[0, i, 0] * s2, d[0, i, 1] * s2, d[0, i, 2] * s2
+        b0, b1, b2, _, _, _, e0, e1, e2 = thrust_direction_row(
+            a0, a1, a2, d[1, i, 0] * s3, d[1, i, 1] * s3, d[1, i, 2] * s3, d[2, i, 0] * s4,
+            d[2, i, 1] * s4, d[2, i, 2] * s4, gravity)
+        along = b0 * e0 + b1 * e1 + b2 * e2
+        dw = math.sqrt(max(e0 * e0 + e1 * e1 + e2 * e2 - along * along, 0.0))
+        u2 = gravity - a2
+        thrust = mass * math.sqrt(a0 * a0 + a1 * a1 + u2 * u2)
+        delta = max((thrust - f_hi) / half, (f_lo - thrust) / half, (a * dw - tau_max) / tau_max)
+        if not math.isfinite(delta):
+            return math.inf
+        worst = max(worst, delta)
+    return worst
+
+
 def stretch_factor(traj: PiecewisePolynomial, c: Constraints, per_segment: int = 64,
-                   factor_max: float = FACTOR_MAX, guess: float = 1.0) -> float:
+                   factor_max: float = FACTOR_MAX, guess: float = 1.0,
+                   samples: np.ndarray | None = None) -> float:
     """Smallest uniform time factor ``s`` with zero wrench violation at the samples.
 
     ``traj.time_scaled(s)`` is the min-snap trajectory of the durations ``s T`` (eq. 34 is
@@ -253,12 +364,17 @@ def stretch_factor(traj: PiecewisePolynomial, c: Constraints, per_segment: int =
     ``guess`` by factors 1.03, 1.06, 1.12, ... (a good guess, such as the factor of a nearby
     trajectory, brackets in one or two evaluations), then Brent's root finder locates the
     boundary; the returned factor meets the bounds.  ``inf`` if ``factor_max`` does not;
-    ``1 / factor_max`` if that already does.
+    ``1 / factor_max`` if that already does.  ``samples``: :func:`sampled_derivatives` of
+    ``traj`` (orders 0..4) when the caller has them.
     """
-    g = scaled_wrench_max(traj, c, per_segment)
+    if c.isotropic and c.mode == "open_loop":
+        worst = _open_loop_scaled(traj, c, per_segment, samples)
+    else:
+        g = scaled_wrench_max(traj, c, per_segment, samples)
+        worst = lambda s: float(g(np.array([s]))[0])  # noqa: E731
 
-    def g1(s: float) -> float:
-        return min(float(g(np.array([s]))[0]), 1e300)  # brentq needs finite values
+    def g1(s: float) -> float:  # brentq needs finite values
+        return min(worst(s), 1e300)
 
     s0 = float(np.clip(guess, 1.0 / factor_max, factor_max))
     step, ok = 1.03, g1(s0) <= 0.0

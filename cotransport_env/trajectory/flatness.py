@@ -95,15 +95,26 @@ def nominal_wrench(traj: PiecewisePolynomial, t: np.ndarray, mass: float,
     """
     t = np.asarray(t, float).reshape(-1)
     d = traj.derivatives(t, 4)[..., :3]
-    b3, n, w, dw = attitude_rates(d[2], d[3], d[4], gravity)
     J = np.asarray(inertia, float)
     J = np.diag(J) if J.ndim == 1 else J
     if is_isotropic_about_z(J):
-        torque = J[0, 0] * dw
-    else:
-        R = body_frames(traj, t, gravity)
-        wb = np.einsum("nji,nj->ni", R, w)
-        dwb = np.einsum("nji,nj->ni", R, dw)
-        torque = dwb @ J.T + np.cross(wb, wb @ J.T)
+        return nominal_from_derivatives(d[2], d[3], d[4], mass, J, gravity)
+    b3, n, w, dw = attitude_rates(d[2], d[3], d[4], gravity)
+    R = body_frames(traj, t, gravity)
+    wb = np.einsum("nji,nj->ni", R, w)
+    dwb = np.einsum("nji,nj->ni", R, dw)
+    torque = dwb @ J.T + np.cross(wb, wb @ J.T)
     return NominalWrench(thrust=mass * n, torque=torque, b3=b3, omega=w, omega_dot=dw,
                          jerk=d[3], acc=d[2])
+
+
+def nominal_from_derivatives(acc: np.ndarray, jerk: np.ndarray, snap: np.ndarray,
+                             mass: float, inertia: np.ndarray, gravity: float,
+                             ) -> NominalWrench:
+    """:func:`nominal_wrench` from the reference's acc, jerk and snap (n, 3) (m/s^2, m/s^3,
+    m/s^4) for ``J = diag(a, a, b)`` (isotropic about body z: the torque is ``a dw_I``,
+    inertial, and needs no yaw)."""
+    b3, n, w, dw = attitude_rates(acc, jerk, snap, gravity)
+    a = float(np.asarray(inertia, float).reshape(-1)[0])
+    return NominalWrench(thrust=mass * n, torque=a * dw, b3=b3, omega=w, omega_dot=dw,
+                         jerk=jerk, acc=acc)

@@ -134,31 +134,58 @@ def _band_order(n: int, width: int) -> np.ndarray:
     return position
 
 
+@functools.cache
+def _kkt_pattern(n: int, order: int) -> tuple[np.ndarray, ...]:
+    """Where the KKT matrix of :func:`_solve_kkt` has its entries, and how each depends on the
+    durations: entry ``e`` is ``base[e] * T[seg[e]] ** -power[e]`` at band position
+    ``(rows[e], cols[e])`` (the pattern does not depend on ``T > 0``, only the values do), and
+    the band's ``(lower, upper)`` widths.  Built once per ``(n, order)`` from
+    :func:`constraint_array` at unit times."""
+    width = order + 1
+    nx = n * width
+    Q = 2.0 * snap_hessian(order)
+    j, k = np.nonzero(Q)
+    seg_q = np.repeat(np.arange(n), len(j))
+    qi, qj = seg_q * width + np.tile(j, n), seg_q * width + np.tile(k, n)
+    A = constraint_array(np.ones(n), order)
+    ai, aj = np.nonzero(A)
+    # Each row of constraint_array is one derivative order r, its entries carry T_i^-r.
+    base_rows = 2 * n + CONTINUITY * (n - 1)
+    row_power = np.concatenate([np.zeros(2 * n, int),
+                                np.tile(np.arange(1, CONTINUITY + 1), n - 1),
+                                np.repeat(np.arange(1, REST + 1), 2)])
+    assert len(row_power) == len(A) == base_rows + 2 * REST
+    power_a = row_power[ai]
+    rows = np.concatenate([qi, nx + ai, aj])
+    cols = np.concatenate([qj, aj, nx + ai])
+    base = np.concatenate([np.tile(Q[j, k], n), A[ai, aj], A[ai, aj]])
+    seg = np.concatenate([seg_q, aj // width, aj // width])
+    power = np.concatenate([np.full(len(qi), 2 * SNAP - 1), power_a, power_a])
+    position = _band_order(n, width)
+    pi, pj = position[rows], position[cols]
+    lower, upper = int(np.max(pi - pj)), int(np.max(pj - pi))
+    return upper + pi - pj, pj, base, seg, power, np.array([lower, upper])
+
+
 def _solve_kkt(durations: np.ndarray, order: int, b: np.ndarray) -> np.ndarray:
     """Direct solve of ``min x^T H x  s.t.  A x = b`` (every column of ``b``) through the KKT
     system ``[[2H, A^T], [A, 0]]``, reordered by :func:`_band_order` into a band of width
     about 40 and factored by LAPACK's banded LU with partial pivoting (``gbsv``: O(n) and
     single-threaded; a dense ``gesv`` above about 100 unknowns ran multithreaded in OpenBLAS
-    and took 75 ms instead of 0.1 ms on a loaded 2-core machine)."""
+    and took 75 ms instead of 0.1 ms on a loaded 2-core machine).  The band's layout comes
+    from :func:`_kkt_pattern`, so a solve only fills in the values."""
     n, width = len(durations), order + 1
-    nx = n * width
-    Q = 2.0 * snap_hessian(order)[None] * durations[:, None, None] ** -(2 * SNAP - 1)
-    seg, j, k = np.nonzero(Q)
-    A = constraint_array(durations, order)
-    ai, aj = np.nonzero(A)
-    rows = np.concatenate([seg * width + j, nx + ai, aj])
-    cols = np.concatenate([seg * width + k, aj, nx + ai])
-    vals = np.concatenate([Q[seg, j, k], A[ai, aj], A[ai, aj]])
+    nx, m = n * width, 7 * n + 3
+    band_row, band_col, base, seg, power, (lower, upper) = _kkt_pattern(n, order)
+    band = np.zeros((lower + upper + 1, nx + m))
+    inv = durations[:, None] ** -np.arange(2 * SNAP)  # (n, 8): T^-r, r = 0..7
+    band[band_row, band_col] = base * inv[seg, power]
     position = _band_order(n, width)
-    pi, pj = position[rows], position[cols]
-    lower, upper = int(np.max(pi - pj)), int(np.max(pj - pi))
-    band = np.zeros((lower + upper + 1, nx + len(A)))
-    band[upper + pi - pj, pj] = vals
-    rhs = np.zeros((nx + len(A), b.shape[1]))
+    rhs = np.zeros((nx + m, b.shape[1]))
     rhs[position[nx:]] = b
     x = sla.solve_banded((lower, upper), band, rhs, check_finite=False)[position[:nx]]
     if not np.all(np.isfinite(x)):
-        raise RuntimeError(f"min_snap: singular KKT system ({len(A)} constraints)")
+        raise RuntimeError(f"min_snap: singular KKT system ({m} constraints)")
     return x
 
 

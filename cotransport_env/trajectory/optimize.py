@@ -66,6 +66,8 @@ from .constraints import (
     WrenchBox,
     fig5_box,
     penalty_of,
+    sampled_derivatives,
+    sampled_violations,
     segment_violations,
     stretch_factor,
     violations,
@@ -123,24 +125,33 @@ class _Problem:
         wrench boundary may pay off there, faster may not; never below ``t_min``) and the
         stretched trajectory."""
         traj = self.trajectory(T) if traj is None else traj
-        s = stretch_factor(traj, self.c, per_segment or self.per_segment, guess=self.guess)
-        self.guess = s if np.isfinite(s) else 1.0  # trial points of a line search are near
-        s = max(s, 1.0) if self.objective == "snap_time" else s
-        s = max(s, self.t_min / float(np.min(T)))  # no segment below t_min
+        s = self.factor(T, traj, per_segment or self.per_segment)
         return s, (traj.time_scaled(s) if np.isfinite(s) else traj)
 
+    def factor(self, T: np.ndarray, traj: PiecewisePolynomial, per_segment: int,
+               samples: np.ndarray | None = None) -> float:
+        """The factor of :meth:`stretched` (``samples``: ``sampled_derivatives`` of ``traj``
+        at ``per_segment``, orders 0..4, when known)."""
+        s = stretch_factor(traj, self.c, per_segment, guess=self.guess, samples=samples)
+        self.guess = s if np.isfinite(s) else 1.0  # trial points of a line search are near
+        s = max(s, 1.0) if self.objective == "snap_time" else s
+        return max(s, self.t_min / float(np.min(T)))  # no segment below t_min
+
     def merit(self, T: np.ndarray, r: float) -> float:
-        """``J / J(T0) + r P``; projected: measured at the wrench-feasible stretch of ``T``."""
+        """``J / J(T0) + r P``; projected: measured at the wrench-feasible stretch of ``T``
+        (the stretch keeps the path, so one set of samples serves the root and the geometry)."""
         traj = self.trajectory(T)
         if not self.projected:
             return self.cost(T, traj) / self.unit + r * penalty_of(
                 violations(traj, self.c, self.per_segment))
-        s, traj = self.stretched(T, traj)
+        d = sampled_derivatives(traj, self.per_segment, 4)
+        s = self.factor(T, traj, self.per_segment, d)
         if not np.isfinite(s):
             return np.inf
-        P = max(penalty_of(violations(traj, self.c, self.per_segment, wrench=False), GEOMETRIC),
-                float(np.max(s * T)) / self.t_max - 1.0)
-        return self.cost(s * T, traj) / self.unit + r * P
+        v = sampled_violations(traj, d, self.c, self.per_segment, wrench=False, scale=s)
+        P = max(penalty_of(v, GEOMETRIC), float(np.max(s * T)) / self.t_max - 1.0)
+        return self.cost(s * T, traj.time_scaled(s) if self.objective != "time" else None
+                         ) / self.unit + r * P
 
     def line_search(self, T: np.ndarray, idx: np.ndarray, r: float, t_min: float, top: float,
                     xatol: float) -> np.ndarray:

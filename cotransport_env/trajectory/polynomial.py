@@ -62,8 +62,15 @@ class PiecewisePolynomial:
         self._c = c
         self._T = T
         self._breaks = np.concatenate([[0.0], np.cumsum(T)])
-        n_orders = min(MAX_CACHED_ORDER, self.order) + 1
-        self._table = self._derivative_table(n_orders - 1)
+        self._cached_table: np.ndarray | None = None  # built on the first evaluation
+
+    @property
+    def _table(self) -> np.ndarray:
+        """:meth:`_derivative_table` up to :data:`MAX_CACHED_ORDER`, built once (lazily: many
+        trajectories of Algorithm 1's line searches are never evaluated this way)."""
+        if self._cached_table is None:
+            self._cached_table = self._derivative_table(min(MAX_CACHED_ORDER, self.order))
+        return self._cached_table
 
     def _derivative_table(self, max_order: int) -> np.ndarray:
         """Coefficients of derivatives 0..max_order, shape (max_order+1, S, D, order+1).
