@@ -221,6 +221,53 @@ def disc_clearance(centres: np.ndarray, corners: np.ndarray, radius: float, thic
     return np.min(d, axis=-1, initial=np.inf)
 
 
+@kernel
+def _disc_clearance_near_rows(c, cos_tilt, radius, thickness, corners, limit, block, out):
+    reach = radius + 0.5 * thickness + limit
+    for first in range(0, c.shape[0], block):
+        last = min(first + block, c.shape[0])
+        lo0, lo1, lo2 = c[first, 0], c[first, 1], c[first, 2]
+        hi0, hi1, hi2 = lo0, lo1, lo2
+        for i in range(first, last):
+            out[i] = math.inf
+            lo0, lo1, lo2 = min(lo0, c[i, 0]), min(lo1, c[i, 1]), min(lo2, c[i, 2])
+            hi0, hi1, hi2 = max(hi0, c[i, 0]), max(hi1, c[i, 1]), max(hi2, c[i, 2])
+        for k in range(corners.shape[0]):
+            if (corners[k, 0, 0] - hi0 > reach or lo0 - corners[k, 1, 0] > reach
+                    or corners[k, 0, 1] - hi1 > reach or lo1 - corners[k, 1, 1] > reach
+                    or corners[k, 0, 2] - hi2 > reach or lo2 - corners[k, 1, 2] > reach):
+                continue
+            for i in range(first, last):
+                out[i] = min(out[i], disc_box_distance(c[i, 0], c[i, 1], c[i, 2], cos_tilt[i],
+                                                       radius, thickness, corners, k))
+
+
+def disc_clearance_near(centres: np.ndarray, corners: np.ndarray, radius: float,
+                        thickness: float, axes: np.ndarray, limit: float, block: int = 16,
+                        ) -> np.ndarray:
+    """:func:`disc_clearance` where it is ``<= limit`` (m); elsewhere some value ``> limit``
+    (``inf`` or the distance to a nearer box), for tests of ``clearance <= limit`` only.
+
+    Why exact there: a box farther than ``R + h/2 + limit`` along one axis from the bounding
+    box of ``block`` consecutive centres is farther than ``limit`` from each of their discs
+    (a disc tilted any way reaches at most ``R + h/2`` from its centre along every axis), so
+    it is skipped for that block; in a clutter of 40 boxes that skips most of them.
+
+    Args:
+        centres: (N, 3), m, inertial, z down; consecutive rows near each other (samples
+            along a trajectory) for the skipping to pay off.
+        axes: disc axes (N, 3), any length.
+        limit: m.
+    """
+    corners = np.ascontiguousarray(corners, dtype=float).reshape(-1, 2, 3)
+    c = np.ascontiguousarray(centres, dtype=float).reshape(-1, 3)
+    cos = np.ascontiguousarray(tilt_cosine(axes=axes), dtype=float).reshape(-1)
+    out = np.empty(len(c))
+    _disc_clearance_near_rows(c, cos, float(radius), float(thickness), corners, float(limit),
+                              int(block), out)
+    return out
+
+
 def disc_touches(centres: np.ndarray, corners: np.ndarray, radius: float, thickness: float,
                  rotations: np.ndarray | None = None, axes: np.ndarray | None = None,
                  margin: float = 0.0) -> np.ndarray:
@@ -232,21 +279,26 @@ def disc_touches(centres: np.ndarray, corners: np.ndarray, radius: float, thickn
     return disc_clearance(centres, corners, radius, thickness, rotations, axes) <= margin
 
 
+@kernel(inline=True)
+def _segment_distance(p, i, v, k):
+    """Distance (m) from ``p[i]`` to the segment ``v[k]``-``v[k + 1]``: the projection
+    clamped to it."""
+    ab0, ab1, ab2 = v[k + 1, 0] - v[k, 0], v[k + 1, 1] - v[k, 1], v[k + 1, 2] - v[k, 2]
+    ap0, ap1, ap2 = p[i, 0] - v[k, 0], p[i, 1] - v[k, 1], p[i, 2] - v[k, 2]
+    s = (ap0 * ab0 + ap1 * ab1 + ap2 * ab2) / max(ab0 * ab0 + ab1 * ab1 + ab2 * ab2, 1e-300)
+    s = min(max(s, 0.0), 1.0)
+    d0, d1, d2 = ap0 - s * ab0, ap1 - s * ab1, ap2 - s * ab2
+    return math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+
+
 @kernel
 def _polyline_distance_rows(p: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
-    """``out[i]``: distance (m) from ``p[i]`` (N, 3) to the polyline ``v`` (n+1, 3), n >= 1:
-    the nearest point of each segment is the projection clamped to it."""
+    """``out[i]``: distance (m) from ``p[i]`` (N, 3) to the polyline ``v`` (n+1, 3), n >= 1."""
     for i in range(p.shape[0]):
         best = math.inf
         for k in range(v.shape[0] - 1):
-            ab0, ab1, ab2 = v[k + 1, 0] - v[k, 0], v[k + 1, 1] - v[k, 1], v[k + 1, 2] - v[k, 2]
-            ap0, ap1, ap2 = p[i, 0] - v[k, 0], p[i, 1] - v[k, 1], p[i, 2] - v[k, 2]
-            s = (ap0 * ab0 + ap1 * ab1 + ap2 * ab2) / max(ab0 * ab0 + ab1 * ab1 + ab2 * ab2,
-                                                          1e-300)
-            s = min(max(s, 0.0), 1.0)
-            d0, d1, d2 = ap0 - s * ab0, ap1 - s * ab1, ap2 - s * ab2
-            best = min(best, d0 * d0 + d1 * d1 + d2 * d2)
-        out[i] = math.sqrt(best)
+            best = min(best, _segment_distance(p, i, v, k))
+        out[i] = best
 
 
 def polyline_distance(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
@@ -267,6 +319,52 @@ def polyline_distance(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
     out = np.empty(len(rows))
     _polyline_distance_rows(rows, v, out)
     return out.reshape(p.shape[:-1])
+
+
+@kernel
+def _polyline_distance_near_rows(p, v, limit, block, out):
+    for first in range(0, p.shape[0], block):
+        last = min(first + block, p.shape[0])
+        lo0, lo1, lo2 = p[first, 0], p[first, 1], p[first, 2]
+        hi0, hi1, hi2 = lo0, lo1, lo2
+        for i in range(first, last):
+            out[i] = math.inf
+            lo0, lo1, lo2 = min(lo0, p[i, 0]), min(lo1, p[i, 1]), min(lo2, p[i, 2])
+            hi0, hi1, hi2 = max(hi0, p[i, 0]), max(hi1, p[i, 1]), max(hi2, p[i, 2])
+        for k in range(v.shape[0] - 1):
+            if (min(v[k, 0], v[k + 1, 0]) - hi0 > limit or lo0 - max(v[k, 0], v[k + 1, 0]) > limit
+                    or min(v[k, 1], v[k + 1, 1]) - hi1 > limit
+                    or lo1 - max(v[k, 1], v[k + 1, 1]) > limit
+                    or min(v[k, 2], v[k + 1, 2]) - hi2 > limit
+                    or lo2 - max(v[k, 2], v[k + 1, 2]) > limit):
+                continue
+            for i in range(first, last):
+                out[i] = min(out[i], _segment_distance(p, i, v, k))
+        far = False
+        for i in range(first, last):
+            far = far or out[i] > limit
+        if far:  # beyond the limit the exact distance is wanted: every segment
+            for i in range(first, last):
+                best = math.inf
+                for k in range(v.shape[0] - 1):
+                    best = min(best, _segment_distance(p, i, v, k))
+                out[i] = best
+
+
+def polyline_distance_near(points: np.ndarray, vertices: np.ndarray, limit: float,
+                           block: int = 16) -> np.ndarray:
+    """:func:`polyline_distance` of consecutive points (N, 3) (samples along a trajectory) to
+    vertices (n+1, 3), n >= 1, m: the same values, faster when most points are within
+    ``limit`` (m) of the polyline.
+
+    Why the same: a point within ``limit`` has its nearest segment among those whose bounding
+    box comes within ``limit`` of the bounding box of its block of ``block`` points; a block
+    with a point farther than ``limit`` from those is measured against every segment."""
+    rows = np.ascontiguousarray(np.asarray(points, float).reshape(-1, 3))
+    out = np.empty(len(rows))
+    _polyline_distance_near_rows(rows, np.ascontiguousarray(vertices, dtype=float),
+                                 float(limit), int(block), out)
+    return out
 
 
 def segment_clear(a: np.ndarray, b: np.ndarray, corners: np.ndarray, radius: float,

@@ -24,7 +24,10 @@ safety stop only, and a result it cut short says so (``status == "time limit"``)
 2. Greedy shortcutting (keep the farthest visible waypoint) removes the sampling zig-zag.
 3. Algorithm 1 (:func:`cotransport_env.trajectory.optimize_durations`, ``per_segment``
    :data:`PER_SEGMENT` unless given: its geometric constraints carry their own 5 mm margin and
-   step 4 certifies the wrench, so a coarser grid costs little) on those waypoints with
+   step 4 certifies the wrench, so a coarser grid costs little; ``rtol`` :data:`RTOL`: an
+   outer iteration that gains less than 1 % stops it, which on the worlds of
+   ``benchmarks/bench_planner.py`` saves two of its five outer iterations for 0.1-0.3 % of
+   flight time) on those waypoints with
    the corridor radius ``corridor`` about them and the disc clearance (tilted along the
    flatness ``b3``) in its penalty.  A min-snap curve within ``corridor`` of a polyline that
    keeps ``clearance + corridor`` keeps ``clearance`` itself (distance is 1-Lipschitz), so the
@@ -72,6 +75,7 @@ GROUND_CLEARANCE = 0.5  # m, default lowest altitude of the sampled workspace (z
 DOUBLINGS = 3  # FMT* retries with twice the samples, when the voxel check did not connect
 EXTRA_REFINEMENTS = 12  # further insertions after max_refinements, only if Algorithm 1 failed
 PER_SEGMENT = 32  # Algorithm 1's samples per segment here (its own default: 64), see below
+RTOL = 1e-2  # Algorithm 1's convergence test here (its own default: 1e-3), see below
 STATUS = ("found", "no path exists", "none found", "time limit")  # plan_path's result.status
 __all__ = ["CLUTTERED_PLAN", "cluttered_course", "default_bounds", "fig10_course",
            "plan", "plan_path", "random_course", "random_world"]
@@ -270,7 +274,7 @@ def plan_path(start: np.ndarray, goal: np.ndarray, obstacles: Any, box: WrenchBo
                                    {"n_samples": n_samples, "doublings": doublings,
                                     "seed": seed, "max_refinements": max_refinements},
                                    time_limit, resolutions)
-    options = {"progress": False, "per_segment": PER_SEGMENT, **algorithm1}
+    options = {"progress": False, "per_segment": PER_SEGMENT, "rtol": RTOL, **algorithm1}
     check_options(box=box, mass=mass, inertia=inertia, gravity=gravity, corridor=corridor,
                   payload_radius=payload_radius, payload_thickness=payload_thickness,
                   clearance=clearance, **options)

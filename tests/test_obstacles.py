@@ -148,3 +148,39 @@ def test_a_disc_exactly_touching_a_box_touches():
     assert ob.disc_touches(at, box, 0.5, 0.1)
     assert not ob.disc_touches(off, box, 0.5, 0.1)
     assert ob.disc_touches(off, box, 0.5, 0.1, margin=0.25)
+
+
+def _wander(rng: np.random.Generator, n_points: int = 500) -> tuple[np.ndarray, np.ndarray]:
+    """A random polyline (n+1, 3) and points (N, 3) along it with noise of 1 cm to 1 m, in
+    order (as a trajectory's samples are)."""
+    v = np.cumsum(rng.normal(size=(int(rng.integers(2, 30)), 3)), axis=0)
+    x = np.linspace(0.0, len(v) - 1, n_points)
+    i = np.minimum(x.astype(int), len(v) - 2)
+    along = v[i] + (x - i)[:, None] * (v[i + 1] - v[i])
+    return v, along + rng.normal(scale=rng.uniform(0.01, 1.0), size=along.shape)
+
+
+def test_polyline_distance_near_is_the_distance_bit_for_bit():
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        v, p = _wander(rng)
+        limit = rng.uniform(0.05, 0.5)
+        assert np.array_equal(ob.polyline_distance_near(p, v, limit), ob.polyline_distance(p, v))
+
+
+def test_disc_clearance_near_is_exact_within_the_limit_and_above_it_elsewhere():
+    rng = np.random.default_rng(1)
+    counts = np.zeros(2, int)
+    for _ in range(40):
+        _, p = _wander(rng)
+        lo = rng.uniform(p.min(0) - 2.0, p.max(0) + 2.0, (40, 3))
+        boxes = np.stack([lo, lo + rng.uniform(0.1, 1.0, (40, 3))], axis=1)
+        axes = rng.normal(size=p.shape) + [0.0, 0.0, 4.0]
+        limit = rng.uniform(0.0, 0.5)
+        exact = ob.disc_clearance(p, boxes, 0.7, 0.1, axes=axes)
+        near = ob.disc_clearance_near(p, boxes, 0.7, 0.1, axes, limit)
+        within = exact <= limit
+        counts += within.sum(), (~within).sum()
+        assert np.array_equal(near[within], exact[within])
+        assert np.all(near[~within] > limit)
+    assert np.all(counts > 1000)  # both sides of the limit were tested

@@ -234,11 +234,13 @@ def segment_violations(traj: PiecewisePolynomial, c: Constraints, per_segment: i
 
 def sampled_violations(traj: PiecewisePolynomial, d: np.ndarray, c: Constraints,
                        per_segment: int, wrench: bool = True, scale: float = 1.0,
-                       ) -> dict[str, np.ndarray]:
+                       signs_only: bool = False) -> dict[str, np.ndarray]:
     """:func:`segment_violations` of ``traj.time_scaled(scale)`` from the samples ``d`` of
     ``traj`` itself (:func:`sampled_derivatives`, orders 0..4, or 0..2 without the wrench):
     the path is the same at every scale, the derivatives of order ``k`` scale by
-    ``scale^-k``."""
+    ``scale^-k``.  ``signs_only``: the clearance is exact where it is violated (> 0) and
+    some negative value elsewhere (``obstacles.disc_clearance_near``), enough for a
+    penalty."""
     n = traj.n_segments
 
     def per_seg(x: np.ndarray, reduce: Any = np.max) -> np.ndarray:
@@ -261,14 +263,20 @@ def sampled_violations(traj: PiecewisePolynomial, d: np.ndarray, c: Constraints,
         out["wrench"] = per_seg(_nominal_delta(nom, c))
     pos = d[0, :, :3]
     if c.polyline is not None:
-        out["corridor_m"] = per_seg(obst.polyline_distance(pos, c.polyline))
+        out["corridor_m"] = per_seg(obst.polyline_distance(pos, c.polyline)
+                                    if c.corridor is None or len(c.polyline) < 3 else
+                                    obst.polyline_distance_near(pos, c.polyline, c.corridor))
         if c.corridor is not None:
             out["corridor"] = (out["corridor_m"] - c.corridor) / c.corridor
     if len(c.obstacles):
         up = -acc
         up[:, 2] += c.gravity  # the thrust direction b3, up to its length
-        gap = obst.disc_clearance(pos, c.obstacles, c.payload_radius, c.payload_thickness,
-                                  axes=up)
+        if signs_only:
+            gap = obst.disc_clearance_near(pos, c.obstacles, c.payload_radius,
+                                           c.payload_thickness, up, c.clearance)
+        else:
+            gap = obst.disc_clearance(pos, c.obstacles, c.payload_radius, c.payload_thickness,
+                                      axes=up)
         out["clearance_m"] = per_seg(gap, np.min)
         out["clearance"] = (c.clearance - out["clearance_m"]) / c.payload_radius
     return out

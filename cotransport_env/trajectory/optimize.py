@@ -148,7 +148,8 @@ class _Problem:
         s = self.factor(T, traj, self.per_segment, d)
         if not np.isfinite(s):
             return np.inf
-        v = sampled_violations(traj, d, self.c, self.per_segment, wrench=False, scale=s)
+        v = sampled_violations(traj, d, self.c, self.per_segment, wrench=False, scale=s,
+                               signs_only=True)
         P = max(penalty_of(v, GEOMETRIC), float(np.max(s * T)) / self.t_max - 1.0)
         return self.cost(s * T, traj.time_scaled(s) if self.objective != "time" else None
                          ) / self.unit + r * P
