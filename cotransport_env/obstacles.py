@@ -221,17 +221,24 @@ def disc_clearance(centres: np.ndarray, corners: np.ndarray, radius: float, thic
     return np.min(d, axis=-1, initial=np.inf)
 
 
+@kernel(inline=True)
+def _row_bounds(c, first, last):
+    """Bounding box of the rows ``first..last-1`` of ``c`` (N, 3): lower x, y, z, upper."""
+    lo0, lo1, lo2 = c[first, 0], c[first, 1], c[first, 2]
+    hi0, hi1, hi2 = lo0, lo1, lo2
+    for i in range(first + 1, last):
+        lo0, lo1, lo2 = min(lo0, c[i, 0]), min(lo1, c[i, 1]), min(lo2, c[i, 2])
+        hi0, hi1, hi2 = max(hi0, c[i, 0]), max(hi1, c[i, 1]), max(hi2, c[i, 2])
+    return lo0, lo1, lo2, hi0, hi1, hi2
+
+
 @kernel
 def _disc_clearance_near_rows(c, cos_tilt, radius, thickness, corners, limit, block, out):
     reach = radius + 0.5 * thickness + limit
+    out[:] = math.inf
     for first in range(0, c.shape[0], block):
         last = min(first + block, c.shape[0])
-        lo0, lo1, lo2 = c[first, 0], c[first, 1], c[first, 2]
-        hi0, hi1, hi2 = lo0, lo1, lo2
-        for i in range(first, last):
-            out[i] = math.inf
-            lo0, lo1, lo2 = min(lo0, c[i, 0]), min(lo1, c[i, 1]), min(lo2, c[i, 2])
-            hi0, hi1, hi2 = max(hi0, c[i, 0]), max(hi1, c[i, 1]), max(hi2, c[i, 2])
+        lo0, lo1, lo2, hi0, hi1, hi2 = _row_bounds(c, first, last)
         for k in range(corners.shape[0]):
             if (corners[k, 0, 0] - hi0 > reach or lo0 - corners[k, 1, 0] > reach
                     or corners[k, 0, 1] - hi1 > reach or lo1 - corners[k, 1, 1] > reach
@@ -323,14 +330,10 @@ def polyline_distance(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
 
 @kernel
 def _polyline_distance_near_rows(p, v, limit, block, out):
+    out[:] = math.inf
     for first in range(0, p.shape[0], block):
         last = min(first + block, p.shape[0])
-        lo0, lo1, lo2 = p[first, 0], p[first, 1], p[first, 2]
-        hi0, hi1, hi2 = lo0, lo1, lo2
-        for i in range(first, last):
-            out[i] = math.inf
-            lo0, lo1, lo2 = min(lo0, p[i, 0]), min(lo1, p[i, 1]), min(lo2, p[i, 2])
-            hi0, hi1, hi2 = max(hi0, p[i, 0]), max(hi1, p[i, 1]), max(hi2, p[i, 2])
+        lo0, lo1, lo2, hi0, hi1, hi2 = _row_bounds(p, first, last)
         for k in range(v.shape[0] - 1):
             if (min(v[k, 0], v[k + 1, 0]) - hi0 > limit or lo0 - max(v[k, 0], v[k + 1, 0]) > limit
                     or min(v[k, 1], v[k + 1, 1]) - hi1 > limit
