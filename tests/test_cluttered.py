@@ -79,6 +79,7 @@ def test_controller_flies_the_course_without_collision_over_20_seeds(conditions)
 @pytest.mark.slow
 def test_the_stored_course_is_what_the_planner_gives():
     res = planning.cluttered_course()
-    assert res.success
-    np.testing.assert_allclose(res.waypoints, CLUTTERED_WAYPOINTS, atol=1e-6)
-    np.testing.assert_allclose(res.trajectory.durations, CLUTTERED_DURATIONS, atol=1e-6)
+    assert res.success, res.message
+    tr = res.trajectory
+    np.testing.assert_allclose(tr.evaluate(tr.breaks)[:, :3], CLUTTERED_WAYPOINTS, atol=1e-6)
+    np.testing.assert_allclose(tr.durations, CLUTTERED_DURATIONS, atol=1e-6)

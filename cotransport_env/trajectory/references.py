@@ -321,18 +321,21 @@ FIG5_DURATIONS = np.array([4.727776759, 2.025026906, 2.601683783, 2.249450734,
 # The Fig. 10 setting (planning.fig10_course: a corridor between two walls at x 3-7 m, then a
 # wall at x 10-10.3 m to pass under, altitudes 1.6-4.5 m), planned offline by planning.plan
 # (FMT*, shortcuts, Algorithm 1 with 0.3 m disc clearance; planning.cluttered_course() plans it
-# again in about 5 s).  cotransport_env/data/configs/cluttered.yaml lists the same boxes.
+# again in a few seconds): the break points of the planned trajectory (Algorithm 1 added one
+# waypoint, at 6.95 m, to the planner's seven) and its segment times.
+# cotransport_env/data/configs/cluttered.yaml lists the same boxes.  (Issue 30: regenerated.
+# The course stored before, 16.34 s on the same seven waypoints, predates the planner of
+# 2026-12-21, which already gave 20.09 s: Algorithm 1 now halves the third leg before its
+# search, because its stretched start leaves the corridor there, and the search settles in a
+# slower optimum.)
 CLUTTERED_WAYPOINTS = np.array([
     [0.0, 0.0, -2.0], [2.781804009, 0.022327766, -1.687033807],
-    [5.563608019, 0.044655531, -1.374067614], [8.345412028, 0.066983297, -1.06110142],
-    [9.736314033, 0.07814718, -0.904618324], [11.127216038, 0.089311063, -0.748135227],
-    [14.0, 0.0, -2.0],
+    [5.563608019, 0.044655531, -1.374067614], [6.954510024, 0.055819414, -1.217584517],
+    [8.345412028, 0.066983297, -1.06110142], [9.736314033, 0.07814718, -0.904618324],
+    [11.127216038, 0.089311063, -0.748135227], [14.0, 0.0, -2.0],
 ])
-CLUTTERED_DURATIONS = np.array([4.388729641, 1.630730349, 1.573788623, 1.042638015,
-                                2.123667332, 5.582627762])  # s, 16.34 s in all
-# (Issue 20: the planner's last stretch is now certified at every time, a factor 1.0000003
-# here; Algorithm 1's own result had already moved by up to 3.0e-6 s from the values stored
-# before, which the slow test's 1e-6 s tolerance no longer accepted.)
+CLUTTERED_DURATIONS = np.array([4.827186327, 3.305043445, 1.341458305, 1.414089165,
+                                1.550150065, 2.023572948, 5.672369778])  # s, 20.13 s in all
 
 # The reproduction's Fig. 10 course (worlds.maneuvers_world: over a wall, under a wall, around a
 # pillar), planned offline with the same settings (planning.maneuvers_course() plans it again,
@@ -347,9 +350,9 @@ MANEUVERS_WAYPOINTS = np.array([
     [11.916245405, -2.473182377, -0.953796712], [13.458122702, -1.236591188, -1.226898356],
     [15.0, 0.0, -1.5],
 ])
-MANEUVERS_DURATIONS = np.array([6.036973014, 2.146064656, 2.166559917, 2.474518429,
-                                2.185936741, 1.407312728, 1.273242215, 1.581453387,
-                                2.098568047, 4.015327728])  # s, 25.39 s in all
+MANEUVERS_DURATIONS = np.array([6.03771501, 2.145072798, 2.166039125, 2.474057917,
+                                2.186567423, 1.407690317, 1.273931071, 1.580564455,
+                                2.098600263, 4.015848232])  # s, 25.39 s in all
 
 COURSES = {
     "waypoints": (FIG5_WAYPOINTS, FIG5_DURATIONS),

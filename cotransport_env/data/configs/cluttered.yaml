@@ -6,9 +6,9 @@
 # reason "collision"; the robots do not observe the boxes.
 base: paper_8quad
 reference:
-  name: cluttered                # stored planned course, 16.34 s
+  name: cluttered                # stored planned course, 20.13 s
 sim:
-  max_steps: 1950                # 19.5 s: the course and 3 s of hover at its end
+  max_steps: 2320                # 23.2 s: the course and 3 s of hover at its end
 obstacles:                       # m, inertial frame, z down (min z is a box's top)
   - {min: [3.0, 1.3, -4.5], max: [7.0, 3.5, 0.0]}      # corridor wall, +y side
   - {min: [3.0, -3.5, -4.5], max: [7.0, -1.3, 0.0]}    # corridor wall, -y side (2.6 m gap)
