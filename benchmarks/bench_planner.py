@@ -5,15 +5,15 @@
 
 Named worlds (issue 30): ``worlds.slot_world(1.95)`` (5 cm of slack) and ``(1.90)`` (none),
 ``worlds.s_bend_world()``, ``worlds.clutter_world(seed)`` for seeds 0-2 (40 pillars) and
-``planning.fig10_course()``.  Each round runs a fresh interpreter per checkout and world (the
+``planning.fig10_course()``. Each round runs a fresh interpreter per checkout and world (the
 order of the checkouts flips every round, so that neither always runs first on a machine whose
 load drifts), with one BLAS, OpenMP and Numba thread each.  The child plans the world twice
 with ``plan_path``'s defaults and reports the status, the wall and CPU seconds of both runs
-(the first also loads the compiled kernels) and a digest of the result (waypoints and segment
-times, bytes).  Both checkouts get the same world arrays, made by this checkout.  Prints the
-medians per checkout of the second run's seconds, the before/after ratios, and whether the
-results repeat exactly: within one process (the two runs) and across processes (every round);
-writes ``benchmarks/results/planner_named.json``.
+(the first also loads the compiled kernels), the 1-minute load average after each, and a digest
+of the result (waypoints and segment times, bytes). Both checkouts get the same world arrays,
+made by this checkout.  Prints the medians per checkout of the second run's seconds, the
+before/after ratios, and whether the results repeat exactly: within one process (the two runs)
+and across processes (every round); writes ``benchmarks/results/planner_named.json``.
 
 ``--family`` plans ``planning.random_world(seed)`` (walls with passages 5-40 cm wider than the
 disc needs, about 30 % blocked) in this process with ``cotransport_env.tables.planner_world``
@@ -36,7 +36,7 @@ from common import write_result
 
 HERE = Path(__file__).resolve().parents[1]
 PROBE = r"""
-import hashlib, json, pickle, sys, time
+import hashlib, json, os, pickle, sys, time
 import numpy as np
 from cotransport_env import planning
 
@@ -50,7 +50,8 @@ for _ in range(2):
     if res.trajectory is not None:
         h.update(np.ascontiguousarray(res.trajectory.durations).tobytes())
         h.update(np.ascontiguousarray(res.waypoints).tobytes())
-    runs.append({"wall_s": wall, "cpu_s": cpu, "digest": h.hexdigest()[:16],
+    runs.append({"wall_s": wall, "cpu_s": cpu, "load_1min": os.getloadavg()[0],
+                 "digest": h.hexdigest()[:16],
                  "success": bool(res.success), "message": res.message[:160],
                  "total_s": None if res.trajectory is None else float(res.trajectory.duration)})
 print(json.dumps(runs))
@@ -97,6 +98,7 @@ def compare(before: Path, after: Path, rounds: int) -> dict:
             seconds = [p[1] for p in runs[which]]
             row[which] = {"wall_s": statistics.median(s["wall_s"] for s in seconds),
                           "cpu_s": statistics.median(s["cpu_s"] for s in seconds),
+                          "load_1min": statistics.median(s["load_1min"] for s in seconds),
                           "success": seconds[0]["success"], "total_s": seconds[0]["total_s"],
                           "same_in_one_process": all(p[0]["digest"] == p[1]["digest"]
                                                      for p in runs[which]),
@@ -154,7 +156,9 @@ def main() -> None:
         p.error("--before DIR is required (or --family)")
     rows = compare(args.before.resolve(), args.after.resolve(), args.rounds)
     cpu = cpu_model()
-    print(f"\nCPU: {cpu}; one thread each; medians of {args.rounds} rounds (second run)")
+    load = statistics.median(r[w]["load_1min"] for r in rows.values() for w in ("before", "after"))
+    print(f"\nCPU: {cpu}; one thread each; medians of {args.rounds} rounds (second run); "
+          f"1-minute load average {load:.1f} (median of the runs)")
     print(f"{'world':12s} {'before s':>9s} {'after s':>8s} {'CPU before':>10s} "
           f"{'CPU after':>9s} {'CPU ratio':>9s}  repeats before, after (one process/across)")
     for name, r in rows.items():
@@ -163,7 +167,8 @@ def main() -> None:
               f"{a['cpu_s']:9.2f} {r['cpu_ratio_before_over_after']:9.2f}  "
               f"{b['same_in_one_process']}/{b['same_across_processes']}, "
               f"{a['same_in_one_process']}/{a['same_across_processes']}")
-    path = write_result("planner_named", {"cpu": cpu, "before": str(args.before),
+    path = write_result("planner_named", {"cpu": cpu, "load_1min": load,
+                                          "before": str(args.before),
                                           "after": str(args.after), "rounds": args.rounds,
                                           "one_thread": ONE_THREAD, "worlds": rows})
     print(f"wrote {path}")
