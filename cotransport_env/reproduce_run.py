@@ -274,7 +274,7 @@ Means over the seeds of per-seed RMS; "steady" is the last half:
 ## The planner and Algorithm 1 on random families
 
 The first worlds and courses of the seeded families, in this run. The full families (50
-worlds, 10 courses) take about an hour, so they have their own command,
+worlds, 10 courses) take several minutes, so they have their own command,
 `{tables.FULL_COMMAND}`, and a precomputed copy in the repository,
 `docs/reproduce/tables/tables.md` (named, not linked: this report may be in any folder).
 Seconds depend on the machine and its load; the other columns do not (every budget is a
