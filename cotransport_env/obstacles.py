@@ -375,12 +375,46 @@ def segment_clear(a: np.ndarray, b: np.ndarray, corners: np.ndarray, radius: flo
     """Whether straight moves of the horizontal disc from ``a`` to ``b`` stay ``> margin`` m
     from every box, sampled every ``step`` m (plus both ends); bool, shape (...,).
 
+    Every move has the same number of samples, ``ceil(longest / step) + 1``, at the fractions
+    of ``numpy.linspace``; one compiled pass tests them box by box, skipping the boxes that
+    stay more than ``radius + thickness / 2 + margin`` from the move's bounding box along an
+    axis (farther than ``margin`` from every disc of the move), and stops at the first
+    sample that is not clear.
+
     Args:
         a, b: segment ends, shape (..., 3), m, inertial.
     """
-    a, b = np.asarray(a, float), np.asarray(b, float)
+    a, b = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
     n = int(np.ceil(np.max(np.linalg.norm(b - a, axis=-1), initial=0.0) / step)) + 1
-    s = np.linspace(0.0, 1.0, max(n, 2)).reshape((-1,) + (1,) * a.ndim)
-    pts = a + s * (b - a)  # (n_samples, ..., 3)
-    clear = disc_clearance(pts, corners, radius, thickness) > margin
-    return np.all(clear, axis=0)
+    out = np.empty(a.shape[:-1], bool)
+    _segments_clear_rows(np.ascontiguousarray(a.reshape(-1, 3)),
+                         np.ascontiguousarray(b.reshape(-1, 3)), max(n, 2),
+                         np.ascontiguousarray(corners, dtype=float).reshape(-1, 2, 3),
+                         float(radius), float(thickness), float(margin), out.reshape(-1))
+    return out
+
+
+@kernel
+def _segments_clear_rows(a, b, n, corners, radius, thickness, margin, out):
+    reach = radius + 0.5 * thickness + margin
+    step = 1.0 / (n - 1)
+    for i in range(a.shape[0]):
+        d0, d1, d2 = b[i, 0] - a[i, 0], b[i, 1] - a[i, 1], b[i, 2] - a[i, 2]
+        clear = True
+        for k in range(corners.shape[0]):
+            if (corners[k, 0, 0] - max(a[i, 0], b[i, 0]) > reach
+                    or min(a[i, 0], b[i, 0]) - corners[k, 1, 0] > reach
+                    or corners[k, 0, 1] - max(a[i, 1], b[i, 1]) > reach
+                    or min(a[i, 1], b[i, 1]) - corners[k, 1, 1] > reach
+                    or corners[k, 0, 2] - max(a[i, 2], b[i, 2]) > reach
+                    or min(a[i, 2], b[i, 2]) - corners[k, 1, 2] > reach):
+                continue
+            for j in range(n):
+                s = 1.0 if j == n - 1 else j * step  # numpy.linspace(0, 1, n)
+                if not disc_box_distance(a[i, 0] + s * d0, a[i, 1] + s * d1, a[i, 2] + s * d2,
+                                         1.0, radius, thickness, corners, k) > margin:
+                    clear = False
+                    break
+            if not clear:
+                break
+        out[i] = clear

@@ -184,3 +184,23 @@ def test_disc_clearance_near_is_exact_within_the_limit_and_above_it_elsewhere():
         assert np.array_equal(near[within], exact[within])
         assert np.all(near[~within] > limit)
     assert np.all(counts > 1000)  # both sides of the limit were tested
+
+
+def test_segment_clear_is_the_sampled_definition():
+    """The compiled test (boxes skipped, early exit) against its definition: every sample of
+    ``numpy.linspace`` along the move, ``disc_clearance > margin``."""
+    rng = np.random.default_rng(2)
+    counts = np.zeros(2, int)
+    for _ in range(100):
+        lo = rng.uniform(-5.0, 5.0, (40, 3))
+        boxes = np.stack([lo, lo + rng.uniform(0.1, 1.5, (40, 3))], axis=1)
+        a = rng.uniform(-6.0, 6.0, (50, 3))
+        b = a + rng.normal(scale=rng.uniform(0.05, 3.0), size=a.shape)
+        margin = rng.uniform(0.0, 0.4)
+        n = int(np.ceil(np.max(np.linalg.norm(b - a, axis=-1)) / 0.02)) + 1
+        pts = a + np.linspace(0.0, 1.0, n)[:, None, None] * (b - a)
+        expected = np.all(ob.disc_clearance(pts, boxes, 0.7, 0.1) > margin, axis=0)
+        got = ob.segment_clear(a, b, boxes, 0.7, 0.1, margin)
+        assert np.array_equal(got, expected)
+        counts += expected.sum(), (~expected).sum()
+    assert np.all(counts > 500)  # clear and blocked moves both tested
