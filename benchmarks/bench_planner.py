@@ -1,6 +1,6 @@
 """The planner's wall and CPU time per world, two checkouts interleaved, and its repeatability.
 
-    python benchmarks/bench_planner.py --before DIR [--after DIR] [--rounds 2]
+    python benchmarks/bench_planner.py --before DIR [--after DIR] [--rounds 2] [--name NAME]
     python benchmarks/bench_planner.py --family [--worlds 50] [--first 0]
 
 Named worlds (issue 30): ``worlds.slot_world(1.95)`` (5 cm of slack) and ``(1.90)`` (none),
@@ -13,7 +13,8 @@ with ``plan_path``'s defaults and reports the status, the wall and CPU seconds o
 of the result (waypoints and segment times, bytes). Both checkouts get the same world arrays,
 made by this checkout.  Prints the medians per checkout of the second run's seconds, the
 before/after ratios, and whether the results repeat exactly: within one process (the two runs)
-and across processes (every round); writes ``benchmarks/results/planner_named.json``.
+and across processes (every round); writes ``benchmarks/results/planner_named.json``
+(``--name``).
 
 ``--family`` plans ``planning.random_world(seed)`` (walls with passages 5-40 cm wider than the
 disc needs, about 30 % blocked) in this process with ``cotransport_env.tables.planner_world``
@@ -145,6 +146,8 @@ def main() -> None:
     p.add_argument("--after", type=Path, default=HERE, help="checkout measured as after "
                    "(default: this one)")
     p.add_argument("--rounds", type=int, default=2, help="rounds (each runs both checkouts)")
+    p.add_argument("--name", default="planner_named", help="result file name (without .json) "
+                   "under benchmarks/results/")
     p.add_argument("--family", action="store_true", help="the random-world family instead")
     p.add_argument("--worlds", type=int, default=50, help="--family: number of worlds")
     p.add_argument("--first", type=int, default=0, help="--family: first seed")
@@ -167,7 +170,7 @@ def main() -> None:
               f"{a['cpu_s']:9.2f} {r['cpu_ratio_before_over_after']:9.2f}  "
               f"{b['same_in_one_process']}/{b['same_across_processes']}, "
               f"{a['same_in_one_process']}/{a['same_across_processes']}")
-    path = write_result("planner_named", {"cpu": cpu, "load_1min": load,
+    path = write_result(args.name, {"cpu": cpu, "load_1min": load,
                                           "before": str(args.before),
                                           "after": str(args.after), "rounds": args.rounds,
                                           "one_thread": ONE_THREAD, "worlds": rows})

@@ -144,15 +144,21 @@ def _sample_rows(c, T, per_segment, factors, out):
     """``out[k, i P + p]``: derivative ``k`` of segment ``i`` at ``p T_i / P`` (the last row at
     the end of the last segment); ``factors[k, j] = j! / (j - k)!``."""
     n, dims, width = c.shape
+    orders = out.shape[0]
+    scaled = np.empty((orders, dims, width))  # one segment's derivative coefficients
     for i in range(n):
+        for k in range(orders):
+            for d in range(dims):
+                for j in range(width):
+                    scaled[k, d, j] = factors[k, j] * c[i, d, j]
         for p in range(per_segment + 1 if i == n - 1 else per_segment):
             t = T[i] * p / per_segment
             row = i * per_segment + p
-            for k in range(out.shape[0]):
+            for k in range(orders):
                 for d in range(dims):
                     acc = 0.0
                     for j in range(width - 1, k - 1, -1):
-                        acc = acc * t + factors[k, j] * c[i, d, j]
+                        acc = acc * t + scaled[k, d, j]
                     out[k, row, d] = acc
 
 
