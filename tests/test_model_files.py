@@ -374,3 +374,96 @@ def test_a_zip_data_entry_is_bounded_before_it_is_read(tmp_path):
                                              rf"{len(files['data'])} bytes; allowed: at most "
                                              rf"{MAX_DATA_BYTES}"):
         load_actor_and_options(path)
+
+
+SHIPPED_ZIPS = sorted(p.relative_to(MODELS) for p in MODELS.rglob("*.zip"))
+
+
+@pytest.mark.parametrize("name", SHIPPED_ZIPS, ids=str)
+def test_a_zip_read_without_torch_is_what_sb3_loads(name):
+    """Every shipped zip: the actor read from its arrays alone (``read_zip_actor``) is the
+    one ``PPO.load`` builds, bit for bit, with the same record (issue 29 item 5)."""
+    from baselines.model_file import actor_of_policy, load_ppo, read_zip_actor
+
+    model = ModelBytes.read(MODELS / name)
+    fast, record = read_zip_actor(model)
+    ppo = load_ppo(model, device="cpu")
+    sb3 = actor_of_policy(ppo.policy)
+    assert fast.activation == sb3.activation and len(fast.weights) == len(sb3.weights)
+    for a, b in zip(fast.weights + fast.biases, sb3.weights + sb3.biases, strict=True):
+        assert a.dtype == b.dtype == np.float32
+        np.testing.assert_array_equal(a, b)
+    assert record == getattr(ppo, "residual_base", None)
+
+
+def test_a_tanh_mlp_zip_read_without_torch_acts_as_sb3_does(tmp_path):
+    """A two-hidden-layer tanh actor saved by SB3 (zero-width layers nowhere, a bias on every
+    layer): the arrays' forward pass against SB3's own deterministic ``predict``."""
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    from baselines.model_file import read_zip_actor
+
+    class Features(gym.Env):
+        observation_space = gym.spaces.Box(-np.inf, np.inf, (54,), np.float32)
+        action_space = gym.spaces.Box(-1e6, 1e6, (4,), np.float32)  # predict clips to it
+
+        def reset(self, *, seed=None, options=None):
+            return np.zeros(54, np.float32), {}
+
+        def step(self, action):
+            return np.zeros(54, np.float32), 0.0, True, False, {}
+
+    ppo = PPO("MlpPolicy", Features(), n_steps=64, device="cpu", seed=1,
+              policy_kwargs={"net_arch": {"pi": [16, 8], "vf": [8]}})
+    ppo.save(tmp_path / "tanh.zip")
+    actor, record = read_zip_actor(ModelBytes.read(tmp_path / "tanh.zip"))
+    assert [w.shape for w in actor.weights] == [(16, 54), (8, 16), (4, 8)]
+    assert actor.activation == "tanh" and record is None
+    x = np.random.default_rng(0).standard_normal((32, 54)).astype(np.float32)
+    want = np.stack([ppo.predict(row, deterministic=True)[0] for row in x])
+    np.testing.assert_allclose(actor(x), want, rtol=1e-5, atol=1e-6)
+
+
+def test_reading_a_zip_imports_neither_torch_nor_sb3():
+    """Evaluating a zip cost 15-50 s more than its .npz: importing torch and SB3 for
+    ``PPO.load`` (issue 29 item 5).  Read in a fresh interpreter, the actor needs neither."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom baselines.residual import load_actor_and_options\n"
+            f"load_actor_and_options({str(MODELS / 'residual_ppo.zip')!r})\n"
+            "print(sorted(m for m in ('torch', 'stable_baselines3') if m in sys.modules))")
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=root, env={**__import__("os").environ,
+                                                    "PYTHONPATH": str(root)})
+    assert out.stdout.strip() == "[]"
+
+
+def _with_policy_pickle(src: Path, dst: Path, payload: bytes) -> Path:
+    """A copy of the zip ``src`` whose ``policy.pth`` has ``payload`` as its ``data.pkl``."""
+    with zipfile.ZipFile(src) as z:
+        files = {n: z.read(n) for n in z.namelist()}
+    with zipfile.ZipFile(io.BytesIO(files["policy.pth"])) as pth:
+        inner = {n: pth.read(n) for n in pth.namelist()}
+    name = next(n for n in inner if n.endswith("data.pkl"))
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as pth:
+        for n, content in (inner | {name: payload}).items():
+            pth.writestr(n, content)
+    return _zip_of(dst, files | {"policy.pth": buf.getvalue()})
+
+
+def test_a_payload_in_the_policy_weights_never_runs(tmp_path):
+    """The tensors are unpickled by an unpickler that resolves no global but the rebuild of a
+    tensor: a payload in ``policy.pth`` is refused, in one line naming the file."""
+    import pickle
+
+    marker = tmp_path / "PWNED"
+    path = _with_policy_pickle(MODELS / "residual.zip", tmp_path / "evil_pth.zip",
+                               pickle.dumps({"action_net.weight": _Payload(marker)}))
+    with pytest.raises(ModelFileError, match=r"evil_pth.zip.*policy.pth is not a readable "
+                                             r"state dict .*global pathlib.*refused") as err:
+        load_actor_and_options(path)
+    assert not marker.exists() and "\n" not in str(err.value)

@@ -80,9 +80,9 @@ def make_policies(names: list[str], models: dict[str, str],
 
     ``loaded``: residual actors already read, ``{name: (actor, options, record)}``
     (:func:`load_residual`), used instead of reading the file again; residuals read here are
-    added to it.  An SB3 zip and its ``.npz`` give the same NumPy actor, so with ``loaded``
-    the evaluation's worker processes fly a zip as its ``.npz``: no torch import and no
-    ``PPO.load`` in each worker (issue 29 item 5)."""
+    added to it: the evaluation's worker processes reuse the parent's actors.  An SB3 zip is
+    read to the same NumPy actor as its ``.npz``, without torch or ``PPO.load``
+    (``baselines.model_file.read_zip_actor``), so the two fly alike (issue 29 item 5)."""
     out: dict[str, object] = {}
     records = {} if records is None else records
     for name in names:

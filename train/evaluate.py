@@ -42,8 +42,8 @@ Writes into ``--out``: ``table.txt`` (printed too), ``results.csv``, ``compariso
 ``results.json`` (or ``--json``; models recorded as repository-relative path or file name plus
 sha256), ``errors_<cell>.png`` (``--plots``) and ``hard_episode.gif`` (``--gif``, off by
 default: about 10 s per policy).  An ``--out`` (or ``--json``) holding the results of an
-earlier evaluation is refused unless ``--overwrite``.  ``controller`` and ``integral`` never
-import torch.
+earlier evaluation is refused unless ``--overwrite``.  No policy but the ``.pt`` and
+``--rllib`` ones imports torch: a residual SB3 zip is read as arrays, as its ``.npz``.
 """
 
 from __future__ import annotations
