@@ -173,3 +173,27 @@ def test_the_observer_is_a_baseline_and_a_column_when_flown():
     assert lines[2].startswith("| c | 60 / 50 | 25 / 4 | 18 / 2.5 | 20 / 3 | +2 [+1, +3] "
                                "(+10 %, vs observer)")
     assert lines[2].count("|") == lines[1].count("|")
+
+
+def test_the_readme_summary_has_the_observer_column_when_flown():
+    """The short table shows the observer beside the other two baselines, and its line names
+    the three it counts wins against (issue 29 item 2)."""
+    def s(w, ss):
+        return {"rms_pos": {"mean": w, "lo": w - 1e-3, "hi": w + 1e-3},
+                "ss_rms_pos": {"mean": ss, "lo": ss - 1e-4, "hi": ss + 1e-4},
+                "success": {"mean": 1.0, "lo": 0.93, "hi": 1.0}}
+
+    win = {m: _d(-1e-3, -2e-3, -5e-4) for m in rt.METRICS}
+    lose = {m: _d(1e-3, 5e-4, 2e-3, base="observer") for m in rt.METRICS}
+    cell = {"summary": {"controller": s(0.06, 0.05), "integral_tuned": s(0.025, 0.004),
+                        "observer": s(0.018, 0.0025), "residual": s(0.02, 0.003)},
+            "compare": {"residual - integral_tuned": win, "residual - controller": win,
+                        "residual - observer": lose}}
+    run = {"suites": {"paper": {"cells": ["a"]}}, "results": {"a": cell}}
+    lines = rt.summary(run).splitlines()
+    assert lines[0] == ("| cell | the paper's controller | tuned integral | observer | learned "
+                        "residual | success % | verdict |")
+    assert lines[2] == "| a | 60 / 50 | 25 / 4 | 18 / 2.5 | 20 / 3 | 100 [93, 100] | loss |"
+    assert lines[1].count("|") == lines[0].count("|") == lines[2].count("|")
+    assert lines[-1].startswith("Wins in 0 of 1 cells against the better of the controller, "
+                                "the tuned integral and the observer (paper 0 of 1)")

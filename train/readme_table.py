@@ -1,8 +1,8 @@
 """The results tables of the README and of docs/results.md, made from a suite run's
 ``results.json``.
 
-    python train/evaluate.py --suite paper --suite generalisation --policy controller \\
-        --policy integral_tuned --policy residual --no-plots \\
+    python train/evaluate.py --policy controller integral_tuned observer residual \\
+        centralised centralised_observer --no-plots \\
         --overwrite --out cotransport_env/data/models/residual_eval
     python train/readme_table.py cotransport_env/data/models/residual_eval/results.json \\
         --update README.md docs/results.md
@@ -20,10 +20,11 @@ is no lower than that baseline's (issue 18: a crash never wins); then the better
 centralised rows (``baselines.centralised``: the limit with communication) and the learned
 policy's share of the gap closed between the better baseline and it (n/a where the gap is not
 positive).
-The README's short table (:func:`summary`) has the paper suite's cells and the count of cells
-won per suite.  With ``--update`` each file's tables are replaced between their markers
-(``<!-- results-table -->`` for the full table, ``<!-- results-summary -->`` for the short one),
-so both show exactly what the suite command measured (``tests/test_readme_table.py`` checks it).
+The README's short table (:func:`summary`) has the paper suite's cells (the same baselines'
+columns) and the count of cells won per suite.  With ``--update`` each file's tables are
+replaced between their markers (``<!-- results-table -->`` for the full table,
+``<!-- results-summary -->`` for the short one), so both show exactly what the suite command
+measured (``tests/test_readme_table.py`` checks it).
 """
 
 from __future__ import annotations
@@ -143,10 +144,15 @@ def against_all(res: dict, policy: str) -> dict:
             for m in METRICS}
 
 
+def observer_flown(results: dict) -> bool:
+    """Whether every cell of ``results`` flew the observer (its column is shown then)."""
+    return all("observer" in r["summary"] for r in results.values())
+
+
 def table(results: dict, policy: str = "residual") -> str:
     """The markdown table (see the module docstring) of ``results`` (``results.json``'s
     ``results``: ``{cell: {summary, compare, gap_closed}}``)."""
-    observed = all("observer" in r["summary"] for r in results.values())
+    observed = observer_flown(results)
     head = ("| cell | controller | tuned integral | " + ("observer | " if observed else "")
             + "learned residual | residual - best, whole | residual - best, steady | "
             "success % | verdict | communication limit | gap closed |")
@@ -179,12 +185,16 @@ def summary(run: dict, policy: str = "residual", suite: str = "paper") -> str:
     whole / steady RMS (mm) of the controller, the tuned integral and ``policy``, its success
     rate and :func:`verdict`; then the cells ``policy`` wins in each suite."""
     results = run["results"]
-    lines = ["| cell | the paper's controller | tuned integral | learned residual | success % | "
-             "verdict |", "|---|---|---|---|---|---|"]
+    observed = observer_flown(results)
+    lines = ["| cell | the paper's controller | tuned integral | " + ("observer | " if observed
+                                                                    else "")
+             + "learned residual | success % | verdict |",
+             "|---|---|---|---|---|---|" + ("---|" if observed else "")]
     for cell in run["suites"][suite]["cells"]:
         s = results[cell]["summary"]
+        observer = f"{_pair(s['observer'])} | " if observed else ""
         lines.append(f"| {cell} | {_pair(s['controller'])} | {_pair(s['integral_tuned'])} | "
-                     f"{_pair(s[policy])} | {rate(s[policy]['success'])} | "
+                     f"{observer}{_pair(s[policy])} | {rate(s[policy]['success'])} | "
                      f"{verdict(cell, against_best(results[cell], policy))} |")
 
     def wins(cells: list[str]) -> int:
@@ -194,8 +204,10 @@ def summary(run: dict, policy: str = "residual", suite: str = "paper") -> str:
     every = list(results)
     per_suite = ", ".join(f"{name} {wins(v['cells'])} of {len(v['cells'])}"
                           for name, v in run["suites"].items())
-    lines.append(f"\nWins in {wins(every)} of {len(every)} cells against the better of the two "
-                 f"baselines ({per_suite}); every cell, with its intervals: "
+    against = "the controller, the tuned integral and the observer" if observed else \
+        "the two baselines"
+    lines.append(f"\nWins in {wins(every)} of {len(every)} cells against the better of {against} "
+                 f"({per_suite}); every cell, with its intervals: "
                  "[docs/results.md](docs/results.md).")
     return "\n".join(lines)
 
