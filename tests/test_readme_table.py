@@ -51,6 +51,11 @@ def test_bit_identical_rows_of_a_noisy_cell_are_not_apart():
     for n in ("integral_tuned", "residual"):  # no randomness at all: the +5 % rule
         res["summary"][n] = res["summary"][n] | fixed
     assert rt.verdict("cell", rt.against_best(res, "residual")) == "win (within +5 %)"
+    # 50 equal values: a standard deviation of 1e-20, bounds a last digit apart (the suite
+    # run's paper_8quad) are still no randomness
+    res["summary"]["integral_tuned"]["rms_pos"] = {"mean": 0.02, "lo": 0.019999999999999997,
+                                                   "hi": 0.020000000000000004}
+    assert rt.verdict("cell", rt.against_best(res, "residual")) == "win (within +5 %)"
 
 
 def test_table_row_by_hand():
@@ -75,10 +80,22 @@ def test_table_row_by_hand():
                         " | -1 [-1.5, -0.5] (-25 %, vs integral_tuned) | 100 [93, 100] | win | "
                         "n/a | n/a |")
     assert lines[-1].endswith("wins in 0 of 1 cells.")
-    gap = {m: {"reference_mean": r, "share": sh}
-           for m, r, sh in (("rms_pos", 0.015, 0.5), ("ss_rms_pos", 0.001, None))}
+    gap = {m: {"reference_mean": r, "share": sh, "baseline": "integral_tuned",
+               "baseline_mean": b, "reference": "centralised"}
+           for m, r, b, sh in (("rms_pos", 0.015, 0.025, 0.5), ("ss_rms_pos", 0.001, 0.004,
+                                                                 None))}
     results["c"]["gap_closed"] = {"residual": gap}
+    below = {m: _d(-0.01, -0.011, -0.009) for m in rt.METRICS}
+    results["c"]["compare"]["centralised - integral_tuned"] = below
     assert rt.table(results).splitlines()[2].endswith("| win | 15 / 1 | 50 % / n/a |")
+    # a limit 4 % below the baseline (issue 29: the observer's centralised row in hard is
+    # 0.3 % below it): no gap to close, not a share of thousands of percent
+    gap["rms_pos"] |= {"reference_mean": 0.024, "share": -166.0}
+    assert rt.table(results).splitlines()[2].endswith("| win | 24 / 1 | no gap / n/a |")
+    gap["rms_pos"] |= {"reference_mean": 0.015, "share": 0.5}  # material, but not apart:
+    results["c"]["compare"]["centralised - integral_tuned"]["rms_pos"] = _d(-0.01, -0.02, 0.001)
+    assert rt.table(results).splitlines()[2].endswith("| win | 15 / 1 | no gap / n/a |")
+    results["c"]["compare"]["centralised - integral_tuned"] = below
     results["c"]["summary"]["controller"] = s(0.06, 0.002)  # now the better in steady state
     assert "-47 [-50, -40] (-90 %, vs controller) | 100 [93, 100] | win" in rt.table(results)
     # one episode of 50 lost: 98 [89, 100] %, below the baselines' 100 %: a loss

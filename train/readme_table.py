@@ -91,14 +91,32 @@ def verdict(cell: str, compare: dict) -> str:
     return "not apart"
 
 
+MATERIAL_GAP = 0.05
+"""Smallest gap between the better baseline and the better centralised row, as a share of the
+baseline's mean, for which the gap closed is shown: where the centralised row is no better
+than the decentralised one (``hard``, ``wind``: the observer on the fused stream is within
+0.3 % of the observer), any difference of the policy is a share of thousands of percent."""
+
+
+def material_gap(res: dict, gap: dict, metric: str) -> bool:
+    """Whether a cell's gap in ``metric`` (``gap = gap_closed[policy][metric]``,
+    ``train.scoring.gap_table``) is real: the centralised row beats the baseline by at least
+    :data:`MATERIAL_GAP` of the baseline's mean, with the paired interval below zero."""
+    b, c = _num(gap["baseline_mean"]), _num(gap["reference_mean"])
+    paired = res["compare"].get(f"{gap['reference']} - {gap['baseline']}", {}).get(metric)
+    return b - c >= MATERIAL_GAP * b and paired is not None and _num(paired["hi"]) < 0
+
+
 def _limit(res: dict, policy: str) -> tuple[str, str]:
     """The better centralised row (whole / steady, mm) and the policy's share of the gap
-    closed (``res["gap_closed"]``, see ``train.scoring.gap_table``)."""
+    closed (``res["gap_closed"]``, see ``train.scoring.gap_table``; ``no gap`` where the gap
+    is not material, :func:`material_gap`)."""
     gap = res.get("gap_closed", {}).get(policy)
     if not gap:
         return "n/a", "n/a"
     limit = " / ".join(_mm(gap[m]["reference_mean"]) for m in METRICS)
     share = " / ".join("n/a" if not math.isfinite(_num(gap[m]["share"])) else
+                       "no gap" if not material_gap(res, gap[m], m) else
                        f"{100 * gap[m]['share']:.0f} %" for m in METRICS)
     return limit, share
 
@@ -109,12 +127,22 @@ def _success_difference(res: dict, policy: str, baseline: str) -> float:
     return _num(s[policy]["success"]["mean"]) - _num(s[baseline]["success"]["mean"])
 
 
+ROUNDING = 1e-9
+"""Relative width of an interval that is zero but for rounding: the standard deviation of 50
+equal values comes out at 1e-20, not 0, so ``paper_8quad``'s bounds differ in the last digit
+(a noisy cell's interval is at least 1e-3 of its mean wide)."""
+
+
 def deterministic(res: dict, policy: str, baseline: str, metric: str) -> bool:
-    """Whether both rows' own intervals of ``metric`` have zero width: every episode of the
-    cell flew alike (``paper_8quad``), the case of :data:`DETERMINISTIC_TOLERANCE`."""
-    s = res["summary"]
-    return all(s[n][metric].get("lo") == s[n][metric].get("hi") is not None
-               for n in (policy, baseline))
+    """Whether both rows' own intervals of ``metric`` have zero width (up to
+    :data:`ROUNDING`): every episode of the cell flew alike (``paper_8quad``), the case of
+    :data:`DETERMINISTIC_TOLERANCE`."""
+    def zero_width(row: dict) -> bool:
+        lo, hi = row.get("lo"), row.get("hi")
+        return lo is not None and hi is not None and \
+            abs(_num(hi) - _num(lo)) <= ROUNDING * max(abs(_num(lo)), abs(_num(hi)))
+
+    return all(zero_width(res["summary"][n][metric]) for n in (policy, baseline))
 
 
 def against_best(res: dict, policy: str) -> dict:
