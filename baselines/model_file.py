@@ -34,7 +34,8 @@ an entry beyond its declared size, so these bound the memory and time of a load.
 Flying a zip needs only its actor: :func:`read_zip_actor` reads ``data`` as JSON (checked as
 below) and the policy's ``policy.pth`` with an unpickler that builds nothing but arrays and
 dicts (:class:`_StateDictUnpickler`), without torch or SB3, so a zip loads as fast as its
-``.npz`` (0.03 s against 15-50 s for importing torch and ``PPO.load``) and to the same arrays.
+``.npz`` (milliseconds, against 8-33 s for importing torch and ``PPO.load`` at a load
+average of 6-12 on 2 cores: ``benchmarks/bench_model_load.py``) and to the same arrays.
 Training from a zip (``--resume``) needs the whole model: :func:`load_ppo` reads ``data`` as
 JSON first.  Each ``:serialized:`` entry a PPO model of this
 project has is rebuilt from the readable fields SB3 writes beside it (spaces from their bounds,
@@ -607,7 +608,7 @@ def read_zip_actor(model: ModelBytes) -> tuple[NumpyActor, dict | None]:
     its ``data`` read as JSON (checked as :func:`load_ppo` checks it) and its policy's state
     dict as arrays (:func:`read_state_dict`).  The same arrays as ``PPO.load`` then
     :func:`actor_of_policy`, bit for bit (``tests/test_model_files.py``), without importing
-    torch (15-50 s of an evaluation's start, issue 29 item 5)."""
+    torch (8-33 s of an evaluation's start, issue 29 item 5)."""
     where = f"model {str(model.path)!r}"
     data = read_zip_data(model)
     check_spaces(data, where)
