@@ -577,10 +577,15 @@ def read_state_dict(model: ModelBytes, entry: str = "policy.pth") -> dict[str, n
 
 
 POLICY_NET = re.compile(r"mlp_extractor\.policy_net\.(\d+)\.(weight|bias)")
-POLICY_PARAMETERS = re.compile(r"(mlp_extractor\.(policy|value)_net\.\d+|action_net|value_net)"
-                               r"\.(weight|bias)|log_std")
-"""The parameters of SB3's ``ActorCriticPolicy`` with an MLP extractor (features extractors
-without weights, as ``FlattenExtractor``); the actor is the policy net and the action net."""
+ACTOR_PARAMETERS = re.compile(r"(mlp_extractor\.policy_net\.\d+|action_net)\.(weight|bias)")
+"""The actor's parameters in SB3's ``ActorCriticPolicy`` with an MLP extractor: the policy net,
+then the action net (features extractors without weights, as ``FlattenExtractor``)."""
+ACTOR_SIDE = re.compile(r"mlp_extractor\.(policy|shared)_net\.|action_net\.|"
+                        r"(pi_)?features_extractor\.")
+"""Where a parameter could feed the actor; one there that is not an :data:`ACTOR_PARAMETERS`
+one (a shared net, a features extractor with weights) is refused rather than misread.  The
+critic's parameters (``value_net``, ``mlp_extractor.value_net``, ``vf_features_extractor``)
+and ``log_std`` are not read."""
 
 
 def actor_of_state_dict(state: dict[str, np.ndarray], activation: str,
@@ -588,10 +593,10 @@ def actor_of_state_dict(state: dict[str, np.ndarray], activation: str,
     """The deterministic actor of an ``ActorCriticPolicy``'s state dict: the Linear layers of
     ``mlp_extractor.policy_net`` in order, then ``action_net`` (:func:`actor_of_policy` of
     the same policy, from the arrays alone)."""
-    other = sorted(k for k in state if not POLICY_PARAMETERS.fullmatch(k))
+    other = sorted(k for k in state if ACTOR_SIDE.match(k) and not ACTOR_PARAMETERS.fullmatch(k))
     if other:
-        raise ModelFileError(f"{where}: policy parameters {other[:3]}; allowed: an MLP "
-                             f"actor-critic's ({POLICY_PARAMETERS.pattern})")
+        raise ModelFileError(f"{where}: actor parameters {other[:3]}; allowed: an MLP "
+                             f"actor's ({ACTOR_PARAMETERS.pattern})")
     hidden = sorted({int(m.group(1)) for k in state if (m := POLICY_NET.fullmatch(k))})
     layers = [f"mlp_extractor.policy_net.{i}" for i in hidden] + ["action_net"]
     missing = [f"{n}.weight" for n in layers if f"{n}.weight" not in state]

@@ -467,3 +467,24 @@ def test_a_payload_in_the_policy_weights_never_runs(tmp_path):
                                              r"state dict .*global pathlib.*refused") as err:
         load_actor_and_options(path)
     assert not marker.exists() and "\n" not in str(err.value)
+
+
+def test_the_actor_of_a_state_dict_reads_the_actor_side_only():
+    """By hand: the policy net's layers in order, then the action net; the critic's and
+    ``log_std`` are not read, and a parameter that could feed the actor but is not one of
+    those (a shared net) is refused, not dropped."""
+    from baselines.model_file import actor_of_state_dict
+
+    rng = np.random.default_rng(5)
+    w0, w2 = rng.standard_normal((6, 54)), rng.standard_normal((3, 6))
+    wa, ba = rng.standard_normal((4, 3)), rng.standard_normal(4)
+    state = {"mlp_extractor.policy_net.2.weight": w2, "mlp_extractor.policy_net.0.weight": w0,
+             "action_net.weight": wa, "action_net.bias": ba, "log_std": np.zeros(4),
+             "mlp_extractor.value_net.0.weight": rng.standard_normal((5, 54)),
+             "value_net.weight": rng.standard_normal((1, 5)), "critic_extra.weight": np.ones(1)}
+    actor = actor_of_state_dict(state, "relu", "m")
+    x = rng.standard_normal((7, 54)).astype(np.float32)
+    want = np.maximum(np.maximum(x @ w0.T, 0) @ w2.T, 0) @ wa.T + ba
+    np.testing.assert_allclose(actor(x), want, rtol=1e-4, atol=1e-5)
+    with pytest.raises(ModelFileError, match=r"m: actor parameters \['mlp_extractor.shared_net"):
+        actor_of_state_dict(state | {"mlp_extractor.shared_net.0.weight": w0}, "relu", "m")
