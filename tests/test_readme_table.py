@@ -51,6 +51,11 @@ def test_bit_identical_rows_of_a_noisy_cell_are_not_apart():
     for n in ("integral_tuned", "residual"):  # no randomness at all: the +5 % rule
         res["summary"][n] = res["summary"][n] | fixed
     assert rt.verdict("cell", rt.against_best(res, "residual")) == "win (within +5 %)"
+    # 50 equal values: a standard deviation of 1e-20, bounds a last digit apart (the suite
+    # run's paper_8quad) are still no randomness
+    res["summary"]["integral_tuned"]["rms_pos"] = {"mean": 0.02, "lo": 0.019999999999999997,
+                                                   "hi": 0.020000000000000004}
+    assert rt.verdict("cell", rt.against_best(res, "residual")) == "win (within +5 %)"
 
 
 def test_table_row_by_hand():
@@ -75,10 +80,22 @@ def test_table_row_by_hand():
                         " | -1 [-1.5, -0.5] (-25 %, vs integral_tuned) | 100 [93, 100] | win | "
                         "n/a | n/a |")
     assert lines[-1].endswith("wins in 0 of 1 cells.")
-    gap = {m: {"reference_mean": r, "share": sh}
-           for m, r, sh in (("rms_pos", 0.015, 0.5), ("ss_rms_pos", 0.001, None))}
+    gap = {m: {"reference_mean": r, "share": sh, "baseline": "integral_tuned",
+               "baseline_mean": b, "reference": "centralised"}
+           for m, r, b, sh in (("rms_pos", 0.015, 0.025, 0.5), ("ss_rms_pos", 0.001, 0.004,
+                                                                 None))}
     results["c"]["gap_closed"] = {"residual": gap}
+    below = {m: _d(-0.01, -0.011, -0.009) for m in rt.METRICS}
+    results["c"]["compare"]["centralised - integral_tuned"] = below
     assert rt.table(results).splitlines()[2].endswith("| win | 15 / 1 | 50 % / n/a |")
+    # a limit 4 % below the baseline (issue 29: the observer's centralised row in hard is
+    # 0.3 % below it): no gap to close, not a share of thousands of percent
+    gap["rms_pos"] |= {"reference_mean": 0.024, "share": -166.0}
+    assert rt.table(results).splitlines()[2].endswith("| win | 24 / 1 | no gap / n/a |")
+    gap["rms_pos"] |= {"reference_mean": 0.015, "share": 0.5}  # material, but not apart:
+    results["c"]["compare"]["centralised - integral_tuned"]["rms_pos"] = _d(-0.01, -0.02, 0.001)
+    assert rt.table(results).splitlines()[2].endswith("| win | 15 / 1 | no gap / n/a |")
+    results["c"]["compare"]["centralised - integral_tuned"] = below
     results["c"]["summary"]["controller"] = s(0.06, 0.002)  # now the better in steady state
     assert "-47 [-50, -40] (-90 %, vs controller) | 100 [93, 100] | win" in rt.table(results)
     # one episode of 50 lost: 98 [89, 100] %, below the baselines' 100 %: a loss
@@ -173,3 +190,27 @@ def test_the_observer_is_a_baseline_and_a_column_when_flown():
     assert lines[2].startswith("| c | 60 / 50 | 25 / 4 | 18 / 2.5 | 20 / 3 | +2 [+1, +3] "
                                "(+10 %, vs observer)")
     assert lines[2].count("|") == lines[1].count("|")
+
+
+def test_the_readme_summary_has_the_observer_column_when_flown():
+    """The short table shows the observer beside the other two baselines, and its line names
+    the three it counts wins against (issue 29 item 2)."""
+    def s(w, ss):
+        return {"rms_pos": {"mean": w, "lo": w - 1e-3, "hi": w + 1e-3},
+                "ss_rms_pos": {"mean": ss, "lo": ss - 1e-4, "hi": ss + 1e-4},
+                "success": {"mean": 1.0, "lo": 0.93, "hi": 1.0}}
+
+    win = {m: _d(-1e-3, -2e-3, -5e-4) for m in rt.METRICS}
+    lose = {m: _d(1e-3, 5e-4, 2e-3, base="observer") for m in rt.METRICS}
+    cell = {"summary": {"controller": s(0.06, 0.05), "integral_tuned": s(0.025, 0.004),
+                        "observer": s(0.018, 0.0025), "residual": s(0.02, 0.003)},
+            "compare": {"residual - integral_tuned": win, "residual - controller": win,
+                        "residual - observer": lose}}
+    run = {"suites": {"paper": {"cells": ["a"]}}, "results": {"a": cell}}
+    lines = rt.summary(run).splitlines()
+    assert lines[0] == ("| cell | the paper's controller | tuned integral | observer | learned "
+                        "residual | success % | verdict |")
+    assert lines[2] == "| a | 60 / 50 | 25 / 4 | 18 / 2.5 | 20 / 3 | 100 [93, 100] | loss |"
+    assert lines[1].count("|") == lines[0].count("|") == lines[2].count("|")
+    assert lines[-1].startswith("Wins in 0 of 1 cells against the better of the controller, "
+                                "the tuned integral and the observer (paper 0 of 1)")

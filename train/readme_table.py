@@ -1,8 +1,8 @@
 """The results tables of the README and of docs/results.md, made from a suite run's
 ``results.json``.
 
-    python train/evaluate.py --suite paper --suite generalisation --policy controller \\
-        --policy integral_tuned --policy residual --no-plots \\
+    python train/evaluate.py --policy controller integral_tuned observer residual \\
+        centralised centralised_observer --no-plots \\
         --overwrite --out cotransport_env/data/models/residual_eval
     python train/readme_table.py cotransport_env/data/models/residual_eval/results.json \\
         --update README.md docs/results.md
@@ -20,10 +20,11 @@ is no lower than that baseline's (issue 18: a crash never wins); then the better
 centralised rows (``baselines.centralised``: the limit with communication) and the learned
 policy's share of the gap closed between the better baseline and it (n/a where the gap is not
 positive).
-The README's short table (:func:`summary`) has the paper suite's cells and the count of cells
-won per suite.  With ``--update`` each file's tables are replaced between their markers
-(``<!-- results-table -->`` for the full table, ``<!-- results-summary -->`` for the short one),
-so both show exactly what the suite command measured (``tests/test_readme_table.py`` checks it).
+The README's short table (:func:`summary`) has the paper suite's cells (the same baselines'
+columns) and the count of cells won per suite.  With ``--update`` each file's tables are
+replaced between their markers (``<!-- results-table -->`` for the full table,
+``<!-- results-summary -->`` for the short one), so both show exactly what the suite command
+measured (``tests/test_readme_table.py`` checks it).
 """
 
 from __future__ import annotations
@@ -90,14 +91,32 @@ def verdict(cell: str, compare: dict) -> str:
     return "not apart"
 
 
+MATERIAL_GAP = 0.05
+"""Smallest gap between the better baseline and the better centralised row, as a share of the
+baseline's mean, for which the gap closed is shown: where the centralised row is no better
+than the decentralised one (``hard``, ``wind``: the observer on the fused stream is within
+0.3 % of the observer), any difference of the policy is a share of thousands of percent."""
+
+
+def material_gap(res: dict, gap: dict, metric: str) -> bool:
+    """Whether a cell's gap in ``metric`` (``gap = gap_closed[policy][metric]``,
+    ``train.evaluation.scoring.gap_table``) is real: the centralised row beats the baseline by at
+    least :data:`MATERIAL_GAP` of the baseline's mean, with the paired interval below zero."""
+    b, c = _num(gap["baseline_mean"]), _num(gap["reference_mean"])
+    paired = res["compare"].get(f"{gap['reference']} - {gap['baseline']}", {}).get(metric)
+    return b - c >= MATERIAL_GAP * b and paired is not None and _num(paired["hi"]) < 0
+
+
 def _limit(res: dict, policy: str) -> tuple[str, str]:
     """The better centralised row (whole / steady, mm) and the policy's share of the gap
-    closed (``res["gap_closed"]``, see ``train.evaluation.scoring.gap_table``)."""
+    closed (``res["gap_closed"]``, see ``train.evaluation.scoring.gap_table``; ``no gap`` where
+    the gap is not material, :func:`material_gap`)."""
     gap = res.get("gap_closed", {}).get(policy)
     if not gap:
         return "n/a", "n/a"
     limit = " / ".join(_mm(gap[m]["reference_mean"]) for m in METRICS)
     share = " / ".join("n/a" if not math.isfinite(_num(gap[m]["share"])) else
+                       "no gap" if not material_gap(res, gap[m], m) else
                        f"{100 * gap[m]['share']:.0f} %" for m in METRICS)
     return limit, share
 
@@ -108,12 +127,22 @@ def _success_difference(res: dict, policy: str, baseline: str) -> float:
     return _num(s[policy]["success"]["mean"]) - _num(s[baseline]["success"]["mean"])
 
 
+ROUNDING = 1e-9
+"""Relative width of an interval that is zero but for rounding: the standard deviation of 50
+equal values comes out at 1e-20, not 0, so ``paper_8quad``'s bounds differ in the last digit
+(a noisy cell's interval is at least 1e-3 of its mean wide)."""
+
+
 def deterministic(res: dict, policy: str, baseline: str, metric: str) -> bool:
-    """Whether both rows' own intervals of ``metric`` have zero width: every episode of the
-    cell flew alike (``paper_8quad``), the case of :data:`DETERMINISTIC_TOLERANCE`."""
-    s = res["summary"]
-    return all(s[n][metric].get("lo") == s[n][metric].get("hi") is not None
-               for n in (policy, baseline))
+    """Whether both rows' own intervals of ``metric`` have zero width (up to
+    :data:`ROUNDING`): every episode of the cell flew alike (``paper_8quad``), the case of
+    :data:`DETERMINISTIC_TOLERANCE`."""
+    def zero_width(row: dict) -> bool:
+        lo, hi = row.get("lo"), row.get("hi")
+        return lo is not None and hi is not None and \
+            abs(_num(hi) - _num(lo)) <= ROUNDING * max(abs(_num(lo)), abs(_num(hi)))
+
+    return all(zero_width(res["summary"][n][metric]) for n in (policy, baseline))
 
 
 def against_best(res: dict, policy: str) -> dict:
@@ -143,10 +172,15 @@ def against_all(res: dict, policy: str) -> dict:
             for m in METRICS}
 
 
+def observer_flown(results: dict) -> bool:
+    """Whether every cell of ``results`` flew the observer (its column is shown then)."""
+    return all("observer" in r["summary"] for r in results.values())
+
+
 def table(results: dict, policy: str = "residual") -> str:
     """The markdown table (see the module docstring) of ``results`` (``results.json``'s
     ``results``: ``{cell: {summary, compare, gap_closed}}``)."""
-    observed = all("observer" in r["summary"] for r in results.values())
+    observed = observer_flown(results)
     head = ("| cell | controller | tuned integral | " + ("observer | " if observed else "")
             + "learned residual | residual - best, whole | residual - best, steady | "
             "success % | verdict | communication limit | gap closed |")
@@ -179,12 +213,16 @@ def summary(run: dict, policy: str = "residual", suite: str = "paper") -> str:
     whole / steady RMS (mm) of the controller, the tuned integral and ``policy``, its success
     rate and :func:`verdict`; then the cells ``policy`` wins in each suite."""
     results = run["results"]
-    lines = ["| cell | the paper's controller | tuned integral | learned residual | success % | "
-             "verdict |", "|---|---|---|---|---|---|"]
+    observed = observer_flown(results)
+    lines = ["| cell | the paper's controller | tuned integral | " + ("observer | " if observed
+                                                                    else "")
+             + "learned residual | success % | verdict |",
+             "|---|---|---|---|---|---|" + ("---|" if observed else "")]
     for cell in run["suites"][suite]["cells"]:
         s = results[cell]["summary"]
+        observer = f"{_pair(s['observer'])} | " if observed else ""
         lines.append(f"| {cell} | {_pair(s['controller'])} | {_pair(s['integral_tuned'])} | "
-                     f"{_pair(s[policy])} | {rate(s[policy]['success'])} | "
+                     f"{observer}{_pair(s[policy])} | {rate(s[policy]['success'])} | "
                      f"{verdict(cell, against_best(results[cell], policy))} |")
 
     def wins(cells: list[str]) -> int:
@@ -194,8 +232,10 @@ def summary(run: dict, policy: str = "residual", suite: str = "paper") -> str:
     every = list(results)
     per_suite = ", ".join(f"{name} {wins(v['cells'])} of {len(v['cells'])}"
                           for name, v in run["suites"].items())
-    lines.append(f"\nWins in {wins(every)} of {len(every)} cells against the better of the two "
-                 f"baselines ({per_suite}); every cell, with its intervals: "
+    against = "the controller, the tuned integral and the observer" if observed else \
+        "the two baselines"
+    lines.append(f"\nWins in {wins(every)} of {len(every)} cells against the better of {against} "
+                 f"({per_suite}); every cell, with its intervals: "
                  "[docs/results.md](docs/results.md).")
     return "\n".join(lines)
 
