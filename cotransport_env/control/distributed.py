@@ -65,7 +65,7 @@ from cotransport_env.control.se3 import (
     Gains,
     WrenchCommand,
     flat_reference_row,
-    se3_feedback_row,
+    se3_feedback_at,
     se3_wrench,
 )
 from cotransport_env.jit import kernel, serial_and_parallel
@@ -100,14 +100,19 @@ class ControllerParams(NamedTuple):
 
 ROW_LANES = 64
 """Robots per block of the controller's vector pass (:func:`controller_block`)."""
+LANE_W_DES = OBS_DIM
+"""Rows of :class:`ControllerScratch`'s ``lanes`` (lane last) after the observation's
+``OBS_DIM``: ``w_des`` (3) and ``dw_des`` (3) of each lane's reference, then the pass's
+results, thrusts (4) and wrench (4), and 0.0 where they are final (1.0: a rare row)."""
+LANE_DW_DES, LANE_THRUST, LANE_WRENCH, LANE_RARE = OBS_DIM + 3, OBS_DIM + 6, OBS_DIM + 10, \
+    OBS_DIM + 14
+LANE_ROWS = OBS_DIM + 15
 
 
 class ControllerScratch(NamedTuple):
-    """Work arrays of :func:`controller_block` (one set per thread), all whole arrays; the
-    lane (robot of the block) last."""
+    """Work arrays of :func:`controller_block` (one set per thread), all whole arrays."""
 
-    ref: np.ndarray  # (6 ROW_LANES,) w_des, dw_des of each lane's reference (rows of lanes)
-    lane: np.ndarray  # (9 ROW_LANES,) thrusts (4), wrench (4), 1.0: the row's rules
+    lanes: np.ndarray  # (LANE_ROWS ROW_LANES,) row k of lane l at k ROW_LANES + l (LANE_*)
     f: np.ndarray  # (1, 4)
     info: np.ndarray  # (1, 5)
     w_c: np.ndarray  # (4,)
@@ -116,8 +121,8 @@ class ControllerScratch(NamedTuple):
 @kernel(inline=True)
 def new_scratch():
     """A fresh :class:`ControllerScratch`."""
-    return ControllerScratch(np.empty(6 * ROW_LANES), np.empty(9 * ROW_LANES),
-                             np.empty((1, 4)), np.empty((1, 5)), np.empty(4))
+    return ControllerScratch(np.empty(LANE_ROWS * ROW_LANES), np.empty((1, 4)),
+                             np.empty((1, 5)), np.empty(4))
 
 
 @kernel(inline=True)
@@ -131,19 +136,22 @@ def controller_block(obs, c, s, group, thrusts, feasible, wrench):
     Rows come in groups of ``group`` that observe one broadcast reference (the N robots of one
     environment; 1: every row its own), whose flat attitude
     (:func:`control.se3.flat_reference_row`) is computed once per group, from its first row.
-    Then, in blocks of ``ROW_LANES`` rows, one pass over the block, written for the CPU's
-    vector registers (a row per lane; whether LLVM vectorises it: ``control.observation.entry``
-    and ``benchmarks/bench_vector.py``): :func:`control.se3.se3_feedback_row` and the analytic
-    allocation (:func:`control.allocation_rows.allocate_row`) of the robot's share ``w / N``,
-    pure functions whose cases are selects.  The rows that need a rule of
+    Then, in blocks of ``ROW_LANES`` rows: the block's observations are copied into
+    ``s.lanes`` transposed, in float64, one lane per row (the lane index innermost), and one
+    pass over the lanes, written for the CPU's vector registers (``benchmarks/bench_vector.py``
+    counts them), computes :func:`control.se3.se3_feedback_at` and the analytic allocation
+    (:func:`control.allocation_rows.allocate_row`) of the robot's share ``w / N``, pure
+    functions whose cases are selects.  The rows that need a rule of
     :func:`control.allocation_rows.allocate_share_row` beyond the analytic one (a degenerate
     attachment direction, non-finite input, an infeasible problem) are marked and solved by it
     after the pass, one by one; the others equal what it returns (it calls the same
     functions).
 
-    The lane arrays are flat, row ``k`` of lane ``l`` at ``k * ROW_LANES + l``: with a constant
-    row stride LLVM sees that the rows do not overlap; rows of a 2-D array (a stride known only
-    at run time) needed more overlap checks than it makes, and the pass stayed scalar.
+    Why one flat array for the pass's inputs and outputs, row ``k`` of lane ``l`` at
+    ``k * ROW_LANES + l``: with constant offsets into one array LLVM proves that the rows do
+    not overlap; reading the observation rows and writing another array, it needed more
+    run-time overlap checks than it makes ("too many memory checks"), and the pass stayed
+    scalar (16 ``zmm`` registers, against more than 600 now).
 
     ``c`` is a :class:`ControllerParams`, ``s`` a :class:`ControllerScratch`.  Why a block and
     not a row: the fields of the records are bound once here; read inside the loop over rows,
@@ -151,55 +159,58 @@ def controller_block(obs, c, s, group, thrusts, feasible, wrench):
     """
     kp, kv, kR, kw, g, minv, mix, r, f_max = c.kp, c.kv, c.kR, c.kw, c.gravity, c.minv, c.mix, \
         c.r, c.f_max
-    ref, lane, f, info, w_c = s.ref, s.lane, s.f, s.info, s.w_c
+    S, f, info, w_c = s.lanes, s.f, s.info, s.w_c
     keep = wrench.shape[0] > 0
     A, L = ATTACHMENT, ROW_LANES
+    W, DW, T, WR, RARE = LANE_W_DES, LANE_DW_DES, LANE_THRUST, LANE_WRENCH, LANE_RARE
     w_des = dw_des = (0.0, 0.0, 0.0)
     M = obs.shape[0] // OBS_DIM
     for start in range(0, M, ROW_LANES):
         n = min(ROW_LANES, M - start)
+        for k in range(NUM_QUADROTORS + 1):  # the fields the controller reads
+            for l in range(n):
+                S[k * L + l] = entry(obs, start + l, k)
         for l in range(n):
             i = start + l
             if l == 0 or i % group == 0:
                 _, w_des, dw_des = flat_reference_row(obs, i - i % group, g)
-            for k in range(3):
-                ref[k * L + l], ref[(3 + k) * L + l] = w_des[k], dw_des[k]
-        block = obs[start * OBS_DIM:(start + n) * OBS_DIM]  # rows indexed by the lane
-        for l in range(n):  # the vector pass: no calls, no stores but to lane
-            w, _, _, _ = se3_feedback_row(block, l, (ref[l], ref[L + l], ref[2 * L + l]),
-                                          (ref[3 * L + l], ref[4 * L + l], ref[5 * L + l]),
-                                          kp, kv, kR, kw, g)
-            ca, sa, regular = regular_direction(entry(block, l, A + 1), entry(block, l, A + 2))
-            d = entry(block, l, A)
-            q = 1.0 / entry(block, l, NUM_QUADROTORS)  # the robot's share w / N
+            S[W * L + l], S[(W + 1) * L + l], S[(W + 2) * L + l] = w_des
+            S[DW * L + l], S[(DW + 1) * L + l], S[(DW + 2) * L + l] = dw_des
+        for l in range(n):  # the vector pass: no calls, no stores but to S
+            w, _, _, _ = se3_feedback_at(S, l, L, (S[W * L + l], S[(W + 1) * L + l],
+                                                   S[(W + 2) * L + l]),
+                                         (S[DW * L + l], S[(DW + 1) * L + l],
+                                          S[(DW + 2) * L + l]), kp, kv, kR, kw, g)
+            ca, sa, regular = regular_direction(S[(A + 1) * L + l], S[(A + 2) * L + l])
+            d = S[A * L + l]
+            q = 1.0 / S[NUM_QUADROTORS * L + l]  # the robot's share w / N
             w0, w1, w2, w3 = w[0] * q, w[1] * q, w[2] * q, w[3] * q
             ok, fa, _, _, _ = allocate_row(w0, w1, w2, w3, d, ca, sa, minv, f_max)
             ok = ok & regular & share_is_finite(w0, w1, w2, w3, d, ca, sa)
             ok = ok & share_is_finite(fa[0], fa[1], fa[2], fa[3], 0.0, 0.0, 0.0)
             # written out, not a loop over k: a tuple indexed in a loop goes through memory,
             # and LLVM then saw dependences it could not rule out (the pass stayed scalar)
-            lane[l], lane[L + l], lane[2 * L + l], lane[3 * L + l] = fa[0], fa[1], fa[2], fa[3]
-            lane[4 * L + l], lane[5 * L + l], lane[6 * L + l], lane[7 * L + l] = \
-                w[0], w[1], w[2], w[3]
-            lane[8 * L + l] = 0.0 if ok else 1.0
+            S[T * L + l], S[(T + 1) * L + l], S[(T + 2) * L + l], S[(T + 3) * L + l] = fa
+            S[WR * L + l], S[(WR + 1) * L + l], S[(WR + 2) * L + l], S[(WR + 3) * L + l] = w
+            S[RARE * L + l] = 0.0 if ok else 1.0
         for l in range(n):
             i = start + l
-            if lane[8 * L + l] == 0.0:
+            if S[RARE * L + l] == 0.0:
                 feasible[i] = True
                 for k in range(4):
-                    thrusts[i, k] = lane[k * L + l]
+                    thrusts[i, k] = S[(T + k) * L + l]
             else:
                 ca, sa = unit_direction(entry(obs, i, A + 1), entry(obs, i, A + 2))
                 q = 1.0 / entry(obs, i, NUM_QUADROTORS)
                 feasible[i], _, _ = allocate_share_row(
-                    lane[4 * L + l] * q, lane[5 * L + l] * q, lane[6 * L + l] * q,
-                    lane[7 * L + l] * q,
+                    S[WR * L + l] * q, S[(WR + 1) * L + l] * q, S[(WR + 2) * L + l] * q,
+                    S[(WR + 3) * L + l] * q,
                     entry(obs, i, A), ca, sa, minv, mix, r, f_max, f, info, 0, w_c)
                 for k in range(4):
                     thrusts[i, k] = f[0, k]
             if keep:
                 for k in range(4):
-                    wrench[i, k] = lane[(4 + k) * L + l]
+                    wrench[i, k] = S[(WR + k) * L + l]
 
 
 @kernel

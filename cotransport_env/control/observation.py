@@ -108,7 +108,16 @@ def entry(obs, i, k):
     0.70-0.73 ms per 8192 robots on one thread, though Numba 0.68 still compiles it scalar
     (``benchmarks/bench_vector.py`` counts its ``zmm`` registers).
     """
-    return np.float64(obs[np.uint64(i * OBS_DIM + k)])
+    return strided_entry(obs, i * OBS_DIM, 1, k)
+
+
+@kernel(inline=True)
+def strided_entry(x, base, step, k):
+    """Entry ``k`` of an observation laid out at ``x[base + j * step]`` (entry ``j``), as
+    float64: a row of flat rows (``base = i * OBS_DIM``, ``step = 1``: :func:`entry`), or
+    lane ``l`` of a block of observations transposed, lane last (``base = l``, ``step`` the
+    block's lanes: ``control.distributed.controller_block``)."""
+    return np.float64(x[np.uint64(base + k * step)])
 
 
 @kernel(inline=True)

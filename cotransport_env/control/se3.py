@@ -48,6 +48,7 @@ from cotransport_env.control.observation import (
     ROTATION,
     VEL_ERROR,
     entry,
+    strided_entry,
 )
 from cotransport_env.jit import kernel, rows_kernel
 from cotransport_env.physics.so3 import cross
@@ -146,9 +147,11 @@ def rotation_entries(y, i):
 
 
 @kernel(inline=True)
-def _o3(obs, i, k):
-    """Entries ``k .. k+2`` of row ``i`` of the flat rows ``obs`` as a 3-tuple of float64."""
-    return entry(obs, i, k), entry(obs, i, k + 1), entry(obs, i, k + 2)
+def _o3(x, base, step, k):
+    """Entries ``k .. k+2`` of the observation at ``x[base + j * step]``
+    (``control.observation.strided_entry``) as a 3-tuple of float64."""
+    return (strided_entry(x, base, step, k), strided_entry(x, base, step, k + 1),
+            strided_entry(x, base, step, k + 2))
 
 
 @kernel(inline=True)
@@ -172,7 +175,8 @@ def flat_reference_row(obs, i, g):
     ``(R, w_des, dw_des)`` of :func:`flat_attitude_row` from the reference fields of the
     observation row ``i`` of the flat rows ``obs``.  The same for every robot that observes the
     same reference."""
-    a, j, s = _o3(obs, i, REF_ACC), _o3(obs, i, REF_JERK), _o3(obs, i, REF_SNAP)
+    b = i * OBS_DIM
+    a, j, s = _o3(obs, b, 1, REF_ACC), _o3(obs, b, 1, REF_JERK), _o3(obs, b, 1, REF_SNAP)
     return flat_attitude_row(a[0], a[1], a[2], j[0], j[1], j[2], s[0], s[1], s[2],
                              entry(obs, i, HEADING), entry(obs, i, HEADING + 1), g)
 
@@ -181,18 +185,29 @@ def flat_reference_row(obs, i, g):
 def se3_feedback_row(obs, i, w_des, dw_des, kp, kv, kR, kw, g):
     """Eqs. (7)-(10) for the observation row ``i`` of the flat rows ``obs`` given the nominal
     ``w_des``, ``dw_des`` (3-tuples) of its reference (:func:`flat_reference_row`); returns
-    ``(wrench, R_des, e_R, e_w)`` as :func:`se3_row`.
+    ``(wrench, R_des, e_R, e_w)`` as :func:`se3_row` (:func:`se3_feedback_at` on the row)."""
+    return se3_feedback_at(obs, i * OBS_DIM, 1, w_des, dw_des, kp, kv, kR, kw, g)
 
-    A pure function of scalars (the row is read, in float64, never copied), so that a loop
-    over rows that calls it can run in the CPU's vector registers, one row per lane."""
-    m = entry(obs, i, MASS)
-    e, v, a = _o3(obs, i, POS_ERROR), _o3(obs, i, VEL_ERROR), _o3(obs, i, REF_ACC)
+
+@kernel(inline=True)
+def se3_feedback_at(x, base, step, w_des, dw_des, kp, kv, kR, kw, g):
+    """:func:`se3_feedback_row` for the observation laid out at ``x[base + j * step]``
+    (entry ``j``; ``control.observation.strided_entry``): a row (``step = 1``) or one lane
+    of a block of observations transposed, lane last (``base`` the lane, ``step`` the
+    block's lanes), the layout in which a loop over lanes runs in the CPU's vector registers
+    (``control.distributed.controller_block``).
+
+    A pure function of scalars (the observation is read, in float64, never copied)."""
+    m = strided_entry(x, base, step, MASS)
+    e, v = _o3(x, base, step, POS_ERROR), _o3(x, base, step, VEL_ERROR)
+    a = _o3(x, base, step, REF_ACC)
     F = desired_force_row(e[0], e[1], e[2], v[0], v[1], v[2], a[0], a[1], a[2], m, kp, kv, g)
-    R = _o3(obs, i, ROTATION) + _o3(obs, i, ROTATION + 3) + _o3(obs, i, ROTATION + 6)
+    R = (_o3(x, base, step, ROTATION) + _o3(x, base, step, ROTATION + 3)
+         + _o3(x, base, step, ROTATION + 6))
     f_z = -(F[0] * R[2] + F[1] * R[5] + F[2] * R[8])  # -F_des . R e3
-    R_des, A, e_R = attitude_error_row(F[0], F[1], F[2], entry(obs, i, HEADING),
-                                       entry(obs, i, HEADING + 1), R)
-    w0, w1, w2 = _o3(obs, i, OMEGA)
+    R_des, A, e_R = attitude_error_row(F[0], F[1], F[2], strided_entry(x, base, step, HEADING),
+                                       strided_entry(x, base, step, HEADING + 1), R)
+    w0, w1, w2 = _o3(x, base, step, OMEGA)
     r0 = A[0] * w_des[0] + A[1] * w_des[1] + A[2] * w_des[2]  # w_ref = R^T R_des w_des
     r1 = A[3] * w_des[0] + A[4] * w_des[1] + A[5] * w_des[2]
     r2 = A[6] * w_des[0] + A[7] * w_des[1] + A[8] * w_des[2]
@@ -203,7 +218,7 @@ def se3_feedback_row(obs, i, w_des, dw_des, kp, kv, kR, kw, g):
     ff1 = c1 - (A[3] * dw_des[0] + A[4] * dw_des[1] + A[5] * dw_des[2])
     ff2 = c2 - (A[6] * dw_des[0] + A[7] * dw_des[1] + A[8] * dw_des[2])
     J = INERTIA
-    (Jxx, Jyy, Jzz), (Jxy, Jxz, Jyz) = _o3(obs, i, J), _o3(obs, i, J + 3)
+    (Jxx, Jyy, Jzz), (Jxy, Jxz, Jyz) = _o3(x, base, step, J), _o3(x, base, step, J + 3)
     jw0 = Jxx * w0 + Jxy * w1 + Jxz * w2
     jw1 = Jxy * w0 + Jyy * w1 + Jyz * w2
     jw2 = Jxz * w0 + Jyz * w1 + Jzz * w2
