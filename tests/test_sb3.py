@@ -61,6 +61,20 @@ def test_vec_env_view_shapes_and_sb3_expectations():
         venv.step(np.where(np.arange(16)[:, None] == 10, np.nan, np.zeros((16, 4))))
 
 
+def test_vec_env_infos_of_running_copies_are_distinct_empty_dicts_every_step():
+    """The empty infos are reused across steps: one that a caller wrote into is not."""
+    venv = _venv(2)
+    venv.reset()
+    zero = np.zeros((16, 4), np.float32)
+    _, _, _, infos = venv.step(zero)
+    assert all(type(i) is dict and i == {} for i in infos)
+    assert len({id(i) for i in infos}) == 16, "one dict per sub-env"
+    infos[3]["mine"] = 1
+    _, _, _, again = venv.step(zero)
+    assert all(i == {} for i in again) and again is not infos
+    assert infos[3] == {"mine": 1}, "what the caller kept is not emptied"
+
+
 def test_each_copy_equals_the_parallel_env_with_its_seed_across_auto_reset():
     """Copy m with seed s + m N flies as parallel_env reset(seed=s + m N), then reset()."""
     M, N, steps = 3, 8, 25

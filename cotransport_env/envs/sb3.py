@@ -92,6 +92,7 @@ class CoTransportVecEnv(VecEnv):
         self._renderers: dict[int, object] = {}
         self._trails: list[list[np.ndarray]] = [[] for _ in range(self.num_copies)]
         self._warned_options: set[str] = set()  # unknown reset-option keys already warned of
+        self._flying: list[dict] = []  # the empty infos of the robots of running copies
         super().__init__(self.num_copies * self.num_robots,
                          spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32),
                          spaces.Box(-1.0, 1.0, (4,), np.float32))
@@ -138,7 +139,13 @@ class CoTransportVecEnv(VecEnv):
         self._actions = None
         obs = res.obs.reshape(self.num_envs, OBS_DIM)
         done_copy = res.terminated | res.truncated
-        infos: list[dict] = [{} for _ in range(self.num_envs)]
+        # The empty infos are handed out again at every step (a fresh dict for each of
+        # M N sub-envs was a third of the VecEnv's own time per step at 1024 x 8), and made
+        # anew when a caller has written into one, so that each step's infos of running
+        # copies are empty dicts as SB3's own VecEnvs give.
+        if len(self._flying) != self.num_envs or any(self._flying):
+            self._flying = [{} for _ in range(self.num_envs)]
+        infos = self._flying.copy()
         ended = np.flatnonzero(done_copy)
         for m in ended:
             for k in range(m * N, (m + 1) * N):
