@@ -5,8 +5,10 @@
 
 Each run is a fresh ``python`` process with ``PYTHONPATH`` set to the checkout and
 ``NUMBA_CACHE_DIR`` and ``XDG_CACHE_HOME`` pointing to a new empty temporary folder, so every
-kernel compiles.  The child times, in wall and user CPU seconds (the CPU time is the fairer figure
-on a loaded machine), ``import cotransport_env.envs.parallel``, ``parallel_env()``, ``reset`` and
+kernel compiles.  The child times, in wall and user CPU seconds (the CPU time is the fairer
+figure on a loaded machine), ``import cotransport_env.envs.parallel``, ``parallel_env()``
+(``--action-mode`` thrust or residual, whose first step compiles the distributed controller
+too), ``reset`` and
 the first ``step`` (zero actions), records every Numba compilation (``numba.core.event``,
 ``numba:compile``: the dispatcher, its signature, inclusive seconds and seconds excluding the
 compilations nested in it), and counts the compiled signatures per dispatcher of the package.
@@ -53,7 +55,7 @@ class Listener(ev.Listener):
 ev.register("numba:compile", Listener())
 import cotransport_env.envs.parallel as par
 marks.append(("import", time.perf_counter(), cpu()))
-env = par.parallel_env(CONFIG)
+env = par.parallel_env(CONFIG, action_mode=MODE)
 marks.append(("parallel_env", time.perf_counter(), cpu()))
 env.reset(seed=0)
 marks.append(("reset", time.perf_counter(), cpu()))
@@ -90,14 +92,14 @@ print(json.dumps({"phases": phases, "compiles": compiles, "signatures": signatur
 '''
 
 
-def one_run(checkout: Path, config: str) -> dict:
+def one_run(checkout: Path, config: str, mode: str = "thrust") -> dict:
     """One cold process of ``checkout``: its phases, compilations and signature counts."""
     with tempfile.TemporaryDirectory(prefix="cold-start-") as tmp:
         env = {**os.environ, "PYTHONPATH": str(checkout), "NUMBA_CACHE_DIR": tmp,
                "XDG_CACHE_HOME": tmp}
         load = os.getloadavg()[0]
         out = subprocess.run([sys.executable, "-W", "ignore", "-c",
-                              CHILD.replace("CONFIG", repr(config))],
+                              CHILD.replace("CONFIG", repr(config)).replace("MODE", repr(mode))],
                              capture_output=True, text=True, cwd=checkout, env=env)
         if out.returncode:
             raise RuntimeError(f"child failed in {checkout}:\n{out.stderr}")
@@ -136,6 +138,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("checkouts", nargs="*", default=["."], help="project roots")
     parser.add_argument("--config", default="paper_8quad", help="scenario (default: %(default)s)")
+    parser.add_argument("--action-mode", default="thrust", choices=("thrust", "residual"),
+                        help="residual: the first step compiles the controller too "
+                             "(default: %(default)s)")
     parser.add_argument("--runs", type=int, default=1, help="runs per checkout")
     parser.add_argument("--top", type=int, default=12, help="slowest compilations to print")
     parser.add_argument("--out", type=Path, default=RESULTS, help="result file")
@@ -144,7 +149,7 @@ def main(argv: list[str] | None = None) -> dict:
     runs: dict[str, list[dict]] = {str(r): [] for r in roots}
     for _ in range(args.runs):
         for r in roots:
-            row = one_run(r, args.config)
+            row = one_run(r, args.config, args.action_mode)
             runs[str(r)].append(row)
             report(str(r), row, args.top)
             result = write(args, runs)  # after every run: a long session keeps what it has
@@ -161,8 +166,9 @@ def write(args: argparse.Namespace, runs: dict[str, list[dict]]) -> dict:
     """The result so far (medians over the runs done), written to ``args.out``."""
     summary = {r: {k: statistics.median(totals(row)[k] for row in rows)
                    for k in totals(rows[0])} for r, rows in runs.items() if rows}
-    result = {"config": args.config, "runs": args.runs, "cpus": os.cpu_count(),
-              "date": time.strftime("%Y-%m-%d %H:%M:%S"), "summary": summary, "raw": runs}
+    result = {"config": args.config, "action_mode": args.action_mode, "runs": args.runs,
+              "cpus": os.cpu_count(), "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+              "summary": summary, "raw": runs}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     return result
