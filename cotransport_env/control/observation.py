@@ -28,8 +28,6 @@ robot knows where it is attached, never where the others are.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from cotransport_env.jit import kernel
@@ -121,14 +119,15 @@ def strided_entry(x, base, step, k):
 
 
 @kernel(inline=True)
-def observation_row(h, v, R, w, ref, d, alpha, mass, inertia6, num_robots, last_thrust, out):
+def observation_row(h, v, R, w, ref, d, ca, sa, mass, inertia6, num_robots, last_thrust, out):
     """One robot's observation into ``out`` (OBS_DIM,), the layout of the module table.
 
     Args:
         h, v: (3,) the robot's measured position (m) and velocity (m/s), inertial.
         R: (9,) its measured attitude, row-major; w: (3,) its measured body rates, rad/s.
         ref: (REF_ROW,) the broadcast reference row (``REF_ROW_FIELDS``).
-        d, alpha: its own attachment, m and rad; mass: nominal kg; inertia6: (6,) nominal J
+        d, ca, sa: its own attachment, m, and ``(cos, sin)`` of its angle (the simulator's
+            ``math.cos`` and ``math.sin`` of it); mass: nominal kg; inertia6: (6,) nominal J
             entries (``INERTIA6``); num_robots: N; last_thrust: (4,) its own, N.
     """
     for k in range(3):
@@ -142,7 +141,7 @@ def observation_row(h, v, R, w, ref, d, alpha, mass, inertia6, num_robots, last_
         out[ROTATION + k] = R[k]
     out[HEADING], out[HEADING + 1] = ref[REF_ROW_HEADING], ref[REF_ROW_HEADING + 1]
     out[ATTACHMENT] = d
-    out[ATTACHMENT + 1], out[ATTACHMENT + 2] = math.cos(alpha), math.sin(alpha)
+    out[ATTACHMENT + 1], out[ATTACHMENT + 2] = ca, sa
     out[MASS] = mass
     for k in range(6):
         out[INERTIA + k] = inertia6[k]

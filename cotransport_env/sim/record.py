@@ -64,6 +64,9 @@ class SimData(NamedTuple):
         time: (B,) s, ``steps * control_dt``.
         gust: (B, 3) N, current gust force, inertial.
         d, alpha: (B, N) true attachment distance (m) and angle (rad); each robot knows its own.
+        direction: (B, N, 2) ``(cos alpha, sin alpha)``, set with ``alpha`` at reset (each
+            robot's observation carries it: two libm calls per robot and step were a third of
+            the observation's time at 1024 x 8).
         mass: (B,) kg, true mass.
         inertia, inertia_inv: (B, 3, 3) kg m^2, true inertia about the true centre of mass.
         mixing: (B, N, 4, 4) rotor thrusts of each robot -> body wrench about the true centre of
@@ -77,6 +80,7 @@ class SimData(NamedTuple):
     gust: np.ndarray
     d: np.ndarray
     alpha: np.ndarray
+    direction: np.ndarray
     mass: np.ndarray
     inertia: np.ndarray
     inertia_inv: np.ndarray
@@ -183,7 +187,7 @@ def observe_envs(data, p, lo, hi, noise, out, finite_only, meas, row):
     ``finite_only``, replaced by 0 where that is not finite), with its own sensor noise
     ``noise[b]`` (of (B, N, 12); shape (B, N, 0) for none); ``meas`` (18,) and ``row``
     (OBS_DIM,) float64 scratch.  Fields bound once per block (see :func:`advance_envs`)."""
-    x, d, alpha, motor, steps = data.x, data.d, data.alpha, data.motor, data.steps
+    x, d, direction, motor, steps = data.x, data.d, data.direction, data.motor, data.steps
     std, reference, J6 = p.noise_std, p.reference, p.nominal_inertia6
     mass, N = p.nominal_mass, p.num_robots
     for b in range(lo, hi):
@@ -192,7 +196,8 @@ def observe_envs(data, p, lo, hi, noise, out, finite_only, meas, row):
             sense_row(xb, noise[b, n], std, meas)
             observation_row(meas[STATE_POS:STATE_POS + 3], meas[STATE_VEL:STATE_VEL + 3],
                             meas[STATE_ROT:STATE_ROT + 9], meas[STATE_OMEGA:STATE_OMEGA + 3],
-                            ref, d[b, n], alpha[b, n], mass, J6, N, motor[b, n], row)
+                            ref, d[b, n], direction[b, n, 0], direction[b, n, 1], mass, J6, N,
+                            motor[b, n], row)
             for k in range(OBS_DIM):
                 out[b, n, k] = row[k]
                 if finite_only and not math.isfinite(out[b, n, k]):

@@ -131,6 +131,15 @@ def draw_inertia(nominal: tuple[float, float, float], error: float,
                      f"{MAX_INERTIA_DRAWS} draws; lower inertia_error")
 
 
+def attachment_directions(alpha: np.ndarray) -> np.ndarray:
+    """``(cos alpha, sin alpha)`` (..., 2) of attachment angles (...) rad, each through
+    ``math.cos`` and ``math.sin``, the C library's functions that compiled code calls (NumPy's
+    own vectorised ones may differ in the last bit)."""
+    a = np.asarray(alpha, float)
+    flat = [(math.cos(v), math.sin(v)) for v in a.ravel().tolist()]
+    return np.array(flat, float).reshape(a.shape + (2,))
+
+
 class TransportSim:
     """``B`` independent assemblies following one broadcast reference.
 
@@ -163,7 +172,9 @@ class TransportSim:
         eye = np.tile(np.eye(3), (B, 1, 1))
         self.data = SimData(x=x, motor=np.zeros((B, N, 4)), steps=np.zeros(B, np.int64),
                             time=np.zeros(B), gust=np.zeros((B, 3)), d=np.zeros((B, N)),
-                            alpha=np.zeros((B, N)), mass=np.full(B, cfg.payload.mass),
+                            alpha=np.zeros((B, N)),
+                            direction=attachment_directions(np.zeros((B, N))),
+                            mass=np.full(B, cfg.payload.mass),
                             inertia=eye.copy(), inertia_inv=eye.copy(),
                             mixing=np.zeros((B, N, 4, 4)))
         q, nz = cfg.quadrotor, cfg.noise
@@ -284,6 +295,7 @@ class TransportSim:
         inertia = np.einsum("bi,ij->bij", stack["J"], np.eye(3))
         data = self.data
         data.d[ids], data.alpha[ids], data.gust[ids] = stack["d"], stack["alpha"], stack["gust"]
+        data.direction[ids] = attachment_directions(stack["alpha"])
         data.mass[ids], data.inertia[ids] = stack["mass"], inertia
         data.inertia_inv[ids] = np.linalg.inv(inertia)
         data.mixing[ids] = mixing
