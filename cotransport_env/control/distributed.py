@@ -151,7 +151,7 @@ def controller_block(obs, c, s, group, thrusts, feasible, wrench):
     ``k * ROW_LANES + l``: with constant offsets into one array LLVM proves that the rows do
     not overlap; reading the observation rows and writing another array, it needed more
     run-time overlap checks than it makes ("too many memory checks"), and the pass stayed
-    scalar (16 ``zmm`` registers, against more than 600 now).
+    scalar (its assembly named ``zmm`` registers 16 times, against 1357 now).
 
     ``c`` is a :class:`ControllerParams`, ``s`` a :class:`ControllerScratch`.  Why a block and
     not a row: the fields of the records are bound once here; read inside the loop over rows,

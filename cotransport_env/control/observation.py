@@ -99,12 +99,10 @@ def entry(obs, i, k):
     array of rows, reshaped), as float64 whatever their dtype.
 
     Why flat rows and an unsigned index: a constant row stride (``OBS_DIM``) and no
-    negative-index wrap are what LLVM needs to gather the entries of a block of rows into
-    vector registers.  Rows of a 2-D array (a stride known only at run time) gave the
-    controller's pass vector code in the IR that ran no faster (LLVM speculates a row stride
-    of 1 and versions the loop on it); with flat rows the pass measured 0.65 against
-    0.70-0.73 ms per 8192 robots on one thread, though Numba 0.68 still compiles it scalar
-    (``benchmarks/bench_vector.py`` counts its ``zmm`` registers).
+    negative-index wrap let LLVM compute the entries' addresses without bounds or wrap
+    checks.  The controller's vector pass does not read rows in place, though: it copies a
+    block of them, transposed, into its own scratch first (``control.distributed.
+    controller_block`` says why).
     """
     return strided_entry(obs, i * OBS_DIM, 1, k)
 
