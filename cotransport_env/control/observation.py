@@ -28,8 +28,6 @@ robot knows where it is attached, never where the others are.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from cotransport_env.jit import kernel
@@ -101,25 +99,33 @@ def entry(obs, i, k):
     array of rows, reshaped), as float64 whatever their dtype.
 
     Why flat rows and an unsigned index: a constant row stride (``OBS_DIM``) and no
-    negative-index wrap are what LLVM needs to gather the entries of a block of rows into
-    vector registers.  Rows of a 2-D array (a stride known only at run time) gave the
-    controller's pass vector code in the IR that ran no faster (LLVM speculates a row stride
-    of 1 and versions the loop on it); with flat rows the pass measured 0.65 against
-    0.70-0.73 ms per 8192 robots on one thread, though Numba 0.68 still compiles it scalar
-    (``benchmarks/bench_vector.py`` counts its ``zmm`` registers).
+    negative-index wrap let LLVM compute the entries' addresses without bounds or wrap
+    checks.  The controller's vector pass does not read rows in place, though: it copies a
+    block of them, transposed, into its own scratch first (``control.distributed.
+    controller_block`` says why).
     """
-    return np.float64(obs[np.uint64(i * OBS_DIM + k)])
+    return strided_entry(obs, i * OBS_DIM, 1, k)
 
 
 @kernel(inline=True)
-def observation_row(h, v, R, w, ref, d, alpha, mass, inertia6, num_robots, last_thrust, out):
+def strided_entry(x, base, step, k):
+    """Entry ``k`` of an observation laid out at ``x[base + j * step]`` (entry ``j``), as
+    float64: a row of flat rows (``base = i * OBS_DIM``, ``step = 1``: :func:`entry`), or
+    lane ``l`` of a block of observations transposed, lane last (``base = l``, ``step`` the
+    block's lanes: ``control.distributed.controller_block``)."""
+    return np.float64(x[np.uint64(base + k * step)])
+
+
+@kernel(inline=True)
+def observation_row(h, v, R, w, ref, d, ca, sa, mass, inertia6, num_robots, last_thrust, out):
     """One robot's observation into ``out`` (OBS_DIM,), the layout of the module table.
 
     Args:
         h, v: (3,) the robot's measured position (m) and velocity (m/s), inertial.
         R: (9,) its measured attitude, row-major; w: (3,) its measured body rates, rad/s.
         ref: (REF_ROW,) the broadcast reference row (``REF_ROW_FIELDS``).
-        d, alpha: its own attachment, m and rad; mass: nominal kg; inertia6: (6,) nominal J
+        d, ca, sa: its own attachment, m, and ``(cos, sin)`` of its angle (the simulator's
+            ``math.cos`` and ``math.sin`` of it); mass: nominal kg; inertia6: (6,) nominal J
             entries (``INERTIA6``); num_robots: N; last_thrust: (4,) its own, N.
     """
     for k in range(3):
@@ -133,7 +139,7 @@ def observation_row(h, v, R, w, ref, d, alpha, mass, inertia6, num_robots, last_
         out[ROTATION + k] = R[k]
     out[HEADING], out[HEADING + 1] = ref[REF_ROW_HEADING], ref[REF_ROW_HEADING + 1]
     out[ATTACHMENT] = d
-    out[ATTACHMENT + 1], out[ATTACHMENT + 2] = math.cos(alpha), math.sin(alpha)
+    out[ATTACHMENT + 1], out[ATTACHMENT + 2] = ca, sa
     out[MASS] = mass
     for k in range(6):
         out[INERTIA + k] = inertia6[k]
