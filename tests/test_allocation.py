@@ -346,3 +346,39 @@ def test_box_lsq_with_an_interior_optimum_matches_lsq_linear():
         ref = lsq_linear(a[k], b_out[k], bounds=(0, F_MAX), method="bvls", tol=1e-14)
         cost = 0.5 * np.sum((a[k] @ x[k] - b_out[k]) ** 2)
         assert abs(cost - ref.cost) < 1e-8 * max(1.0, ref.cost)
+
+
+def test_plus_layout_at_zero_angle_has_rotors_free_of_y_torque():
+    """A "+" quadrotor at attachment angle 0: rotors 3 and 4 sit on the control frame's y axis,
+    so their thrusts do not depend on the y torque (``n = 0`` exactly) and (14) is feasible
+    only if their fixed thrusts lie in ``[0, f_max]``.  A sweep of ``(f_z, tau_x)`` that
+    crosses those limits, against HiGHS's LPs and the QP route."""
+    r = 0.2
+    # off the exact boundaries, where a fixed thrust of -1e-16 is refused (no tolerance there)
+    fz, tx = np.meshgrid(np.linspace(0.23, 3.47, 13), np.linspace(-0.237, 0.261, 13))
+    w = np.column_stack([fz.ravel(), tx.ravel(), np.full(fz.size, 0.02),
+                         np.full(fz.size, 0.004)])
+    d = np.where(np.arange(len(w)) % 2, 0.3, 0.7)
+    seg = al.feasible_segment(w, d, 0.0, r, C_YAW, F_MAX, "+")
+    assert np.all(seg["n"][:, 2:] == 0.0) and np.all(seg["n"][:, :2] != 0.0)
+    fixed_out = np.any((seg["f_base"][:, 2:] < 0) | (seg["f_base"][:, 2:] > F_MAX), axis=1)
+    ends = np.stack([-seg["f_base"], F_MAX - seg["f_base"]])[..., :2] / seg["n"][:, :2]
+    x_pair_has_room = ends.min(0).max(1) <= ends.max(0).min(1)  # the y segment of rotors 1, 2
+    res = al.allocate(w, d, 0.0, r, C_YAW, F_MAX, layout="+")
+    qp = al.allocate(w[::4], d[::4], 0.0, r, C_YAW, F_MAX, method="qp", layout="+")
+    for k in range(len(w)):
+        mat = wc_independent(d[k], 0.0, "+", r)
+        ref = lp_reference(mat, w[k], d[k])
+        assert res.feasible[k] == (ref is not None), k
+        if k % 4 == 0:
+            assert qp.feasible[k // 4] == (ref is not None), k
+        if ref is None:
+            continue
+        assert not fixed_out[k]
+        f = res.thrusts[k]
+        assert np.all((f >= 0) & (f <= F_MAX))
+        np.testing.assert_allclose((mat @ f - w[k])[[0, 1, 3]], 0.0, atol=1e-9)
+        assert abs(res.p_min[k] - ref[0]) < 1e-6 and abs(res.p_max[k] - ref[1]) < 1e-6
+        assert abs(abs(mat[2] @ f - res.tau_cy_adjusted[k]) - ref[2]) < 1e-6
+    assert 40 <= res.feasible.sum() <= len(w) - 40
+    assert np.sum(fixed_out & x_pair_has_room) >= 10  # the branch decides these alone

@@ -359,3 +359,24 @@ def test_random_world_passages_have_their_stated_slack(seed):
         extent = float(along.max() - along.min())
         assert slack - 2 * step - 1e-9 <= extent <= slack + 1e-9, (kind, slack, extent)
     assert closed == int(w["blocked"])
+
+
+def test_grid_index_holds_the_point_on_every_face():
+    """``Grid.index`` names a cell whose closed box holds the point, for points strewn through
+    the bounds and on their lower and upper faces (where ``floor`` gives ``shape``, one past
+    the last cell); points outside are clipped onto the nearest cell."""
+    grid = cn.Grid.tiling(BOUNDS, 0.13)
+    rng = np.random.default_rng(0)
+    inside = rng.uniform(BOUNDS[0], BOUNDS[1], (300, 3))
+    faces = np.repeat(inside[:60], 2, axis=0)
+    for k, p in enumerate(faces):
+        p[k % 3] = BOUNDS[(k // 3) % 2, k % 3]
+    corners = np.stack(np.meshgrid(*BOUNDS.T, indexing="ij"), -1).reshape(-1, 3)
+    for p in np.concatenate([inside, faces, corners]):
+        idx = np.array(grid.index(p))
+        assert np.all((idx >= 0) & (idx < grid.shape)), (p, idx)
+        lo = grid.lo + idx * grid.cell
+        assert np.all((lo - 1e-12 <= p) & (p <= lo + grid.cell + 1e-12)), (p, idx)
+    assert grid.index(BOUNDS[1]) == tuple(s - 1 for s in grid.shape)
+    assert grid.index(BOUNDS[1] + 5.0) == tuple(s - 1 for s in grid.shape)
+    assert grid.index(BOUNDS[0] - 5.0) == (0, 0, 0)

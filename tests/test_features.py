@@ -132,6 +132,47 @@ def test_own_and_gated_features_match_their_documented_definitions():
         np.testing.assert_allclose(got, expected, rtol=2e-6, atol=1e-6, err_msg=kind.__name__)
 
 
+
+def test_equilibrium_features_match_their_documented_definition():
+    """The 54 features after 30 steps of a constant observation, computed here from the class
+    table of ``EquilibriumFeatures``: the leaky integrals ``L' = x - L / 2 s`` stepped from zero
+    are ``L_n = x dt (1 - (1 - dt / 2)^n) / (dt / 2)`` of the body-frame ``R^T e_p`` and of
+    ``e_R``; ``e_R``, ``e_w`` those of eqs. (9)-(10) without a base, the base's own
+    ``attitude_errors`` with one."""
+    from types import SimpleNamespace
+
+    from baselines.features import EquilibriumFeatures
+    from cotransport_env.control.distributed import DistributedWrenchController
+    from cotransport_env.control.observation import split_observation
+    from cotransport_env.control.se3 import se3_wrench
+
+    cfg = load_config("paper_8quad")
+    obs, dt, n = hand_observations(), 0.02, 30
+    o = split_observation(obs)
+    c = DistributedWrenchController.from_config(cfg)
+    cmd = se3_wrench(o["pos_error"], o["vel_error"], o["rotation"], o["omega"], o["ref_acc"],
+                     o["ref_jerk"], o["ref_snap"], o["heading"], o["mass"], o["inertia"],
+                     c.gains, c.gravity)
+    Rt = np.swapaxes(o["rotation"], -1, -2)
+    body = lambda v: np.einsum("kij,kj->ki", Rt, v)  # noqa: E731
+    assert np.abs(body(o["pos_error"]) - o["pos_error"]).max() > 0.005  # the frames differ
+    gain = dt * (1 - (1 - dt / 2.0) ** n) / (dt / 2.0)
+    d, alpha = np.array([0.5, 0.4]), np.array([0.3, 2.0])
+    px, py = (d * np.cos(alpha) / 0.5)[:, None], (d * np.sin(alpha) / 0.5)[:, None]
+    tilted = (np.array([[0.02, -0.01, 0.005]] * 2), np.array([[0.1, 0.0, -0.2]] * 2))
+    for base, (e_R, e_w) in ((None, (cmd.e_R, cmd.e_w)),
+                             (SimpleNamespace(attitude_errors=tilted), tilted)):
+        x = np.concatenate([body(o["pos_error"]) / 0.05, body(o["vel_error"]) / 0.1,
+                            gain * body(o["pos_error"]) / 0.1, e_R / 0.01, e_w / 0.1,
+                            gain * e_R / 0.02], -1)
+        want = np.concatenate([x, x * px, x * py], -1)
+        f = EquilibriumFeatures(c, dt, base=base)
+        for _ in range(n):
+            got = f(obs)
+        assert got.shape == (2, 54)
+        np.testing.assert_allclose(got, want, rtol=2e-6, atol=1e-6, err_msg=str(base))
+
+
 @pytest.mark.slow
 def test_the_stress_residual_holds_height_under_a_vertical_wind():
     """The features vanish at the base's equilibrium, but a residual adds its own stiffness, and the

@@ -203,6 +203,29 @@ def test_obstacle_clearance_respected():
         assert res.fine_violation["clearance_m"] >= margin
 
 
+def test_a_binding_clearance_holds_between_the_samples():
+    """Two legs round a corner with a wall 0.3 m beyond the disc there (radius 0.7 m) and the
+    user's waypoints only: the fastest times swing the disc into the wall, so the optimum
+    sits on the clearance asked.  Met at the optimiser's samples alone, it would be breached
+    between them (by 0.1-0.2 mm); the tightened clearance keeps it on a dense grid."""
+    W = np.array([[0.0, 0.0, -2.0], [3.0, 0.0, -2.0], [3.0, 3.0, -2.0]])
+    wall = ob.as_corners([{"min": [4.0, -2.0, -3.0], "max": [5.0, 2.0, -1.0]}])
+    t = np.linspace(0, 1, 20011)
+
+    def clearance(res):
+        traj = res.trajectory
+        return ob.disc_clearance(traj.evaluate(t * traj.duration), wall, 0.7, 0.1,
+                                 axes=dense_wrench(traj).b3).min()
+
+    blind = optimize_durations(W, per_segment=32, insert=False, progress=False)
+    assert clearance(blind) < 0.0
+    for asked in (0.0, 0.05):
+        res = optimize_durations(W, obstacles=wall, clearance=asked, per_segment=32,
+                                 insert=False, progress=False)
+        assert res.success and asked <= clearance(res) < asked + 0.01, clearance(res)
+        assert res.total_time < 1.05 * blind.total_time
+
+
 def test_infeasible_geometry_is_reported():
     # two segments round a corner, a box 5 cm beyond the disc at the corner: no choice of
     # ratios keeps the min-snap overshoot out, and the result says so

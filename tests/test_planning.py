@@ -343,3 +343,27 @@ def test_a_plan_repeats_exactly_in_one_process_and_in_two():
     child = subprocess.run([sys.executable, "-c", _DIGEST], capture_output=True, text=True,
                            env=dict(os.environ), check=True)
     assert digests[0] == digests[1] == child.stdout.strip()
+
+
+def test_refine_halves_the_leg_that_strays_farthest_from_its_chord():
+    """``_refine`` against its definition, distances computed here: the curve of each leg
+    sampled densely, its largest distance from the leg's straight segment (projection clipped
+    to the segment), and the midpoint of the worst leg inserted after it."""
+    from cotransport_env.trajectory import min_snap
+
+    rng = np.random.default_rng(5)
+    for _ in range(6):
+        w = np.cumsum(rng.normal(0, 1.0, (5, 3)), axis=0)
+        traj = min_snap(w, rng.uniform(0.5, 3.0, 4))
+        t = np.linspace(0, 1, 2001)
+        stray = []
+        for i, (t0, T) in enumerate(zip(traj.breaks[:-1], traj.durations, strict=True)):
+            p = traj.evaluate(t0 + t * T)[:, :3]
+            a, b = w[i], w[i + 1]
+            s = np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)), 0, 1)
+            stray.append(np.linalg.norm(p - (a + s[:, None] * (b - a)), axis=1).max())
+        worst = int(np.argmax(stray))
+        assert max(stray) > 1.05 * sorted(stray)[-2]  # no near tie: the sampling cannot decide
+        got = planning._refine(w, traj)
+        want = np.insert(w, worst + 1, 0.5 * (w[worst] + w[worst + 1]), axis=0)
+        np.testing.assert_allclose(got, want, atol=1e-15)

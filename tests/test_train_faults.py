@@ -122,6 +122,27 @@ def test_curve_repair_after_a_kill(tmp_path):
     assert curve.read_text().splitlines()[1:] == ["1000,1.0,0.5,0.6", "2000,2.0,0.4,0.6"]
 
 
+def test_curve_repair_keeps_the_checkpoints_own_timestep(tmp_path):
+    """The contract at its boundary: only *later* timesteps than the checkpoint go, so a row
+    at the checkpoint's step stays when ``state.json`` kept no row (a run folder from before
+    ``curve_row``), and the kept row, when there is one, replaces it; the first of repeated
+    rows is kept, a missing file starts from the header, and a clean file is not rewritten."""
+    curve = tmp_path / "curve.csv"
+    rows = ["1000,1.0,0.5,0.6", "2000,2.0,0.4,0.6", "2000,2.5,0.1,0.1", "2001,2.1,0.4,0.6"]
+    curve.write_text("\n".join([run_folder.CURVE_HEADER, *rows, "1500,1.5,0.4"]) + "\n")
+    run_folder.repair_curve(curve, 2000, None)
+    assert curve.read_text().splitlines() == [run_folder.CURVE_HEADER, *rows[:2]]
+    run_folder.repair_curve(curve, 2000, "2000,2.2,0.3,0.6")
+    assert curve.read_text().splitlines()[1:] == [rows[0], "2000,2.2,0.3,0.6"]
+    mtime = curve.stat().st_mtime_ns
+    os.utime(curve, ns=(mtime - 10**9, mtime - 10**9))
+    run_folder.repair_curve(curve, 2000, "2000,2.2,0.3,0.6")
+    assert curve.stat().st_mtime_ns == mtime - 10**9
+    fresh = tmp_path / "new.csv"
+    run_folder.repair_curve(fresh, 0, None)
+    assert fresh.read_text() == run_folder.CURVE_HEADER + "\n"
+
+
 # --- the run folder ---------------------------------------------------------------------------
 
 def test_existing_run_dir_needs_resume_or_overwrite(run_copy):
