@@ -135,3 +135,19 @@ def test_figures_are_written_atomically(tmp_path, full_disk):
         files.save_figure(fig, path, dpi=50)
     plt.close(fig)
     assert path.read_bytes() == b"previous"
+
+
+def test_a_shipped_file_has_one_name_however_its_path_is_written(tmp_path, monkeypatch):
+    """``package_data.data_relative``: the shipped model named from its absolute path, from a
+    path relative to the working folder and through a link is ``models/<name>``; a file
+    elsewhere has no such name."""
+    from cotransport_env.package_data import DATA_DIR, MODEL_DIR, data_relative
+
+    model = MODEL_DIR / "residual_stress.npz"
+    assert data_relative(model) == "models/residual_stress.npz"
+    monkeypatch.chdir(DATA_DIR)
+    assert data_relative(Path("models") / "residual_stress.npz") == "models/residual_stress.npz"
+    link = tmp_path / "link.npz"
+    link.symlink_to(model)
+    assert data_relative(link) == "models/residual_stress.npz"
+    assert data_relative(tmp_path / "other.npz") is None

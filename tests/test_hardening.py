@@ -440,3 +440,16 @@ def test_a_step_from_a_second_thread_during_a_step_is_refused(monkeypatch):
         first.join()
     monkeypatch.undo()
     env.step(act)  # the flag is down again after the first step ended
+
+
+@pytest.mark.parametrize("robots", [1, 3, 16, 64])
+def test_the_batch_bound_counts_robot_rows_for_any_team_size(robots):
+    """``num_envs * N <= MAX_ROBOT_ROWS`` exactly: the largest batch of ``robots`` robots is
+    accepted, one more environment is refused with that bound named."""
+    from cotransport_env.validation import MAX_ROBOT_ROWS, check_num_envs
+
+    most = MAX_ROBOT_ROWS // robots
+    assert most * robots <= MAX_ROBOT_ROWS < (most + 1) * robots
+    assert check_num_envs(most, robots) == most
+    with pytest.raises(ValueError, match=rf"allowed: at most {most} with {robots} robots"):
+        check_num_envs(most + 1, robots)

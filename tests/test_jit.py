@@ -176,8 +176,9 @@ def test_import_deletes_only_the_packages_own_stale_cache_folders(tmp_path):
     (sub / "so3.rotation-1.py311.nbi").write_bytes(b"")
     (sub / "so3.rotation-1.py311.1.nbc").write_bytes(b"")
     _aged(stale)
-    mixed = ours / "aaaaaaaaaaaaaaaa"  # digest-named but holding a user's file: kept
+    mixed = ours / "aaaaaaaaaaaaaaaa"  # digest-named, cache files and a user's file: kept
     mixed.mkdir()
+    (mixed / "so3.rotation-1.py311.nbi").write_bytes(b"")
     (mixed / "notes.txt").write_text("not a cache file")
     _aged(mixed)
     fresh = ours / "bbbbbbbbbbbbbbbb"  # ours, used yesterday: kept
@@ -345,3 +346,20 @@ def test_an_empty_home_falls_back_as_an_unwritable_folder_does(cache_env, monkey
     with pytest.warns(RuntimeWarning, match="HOME .* is not an absolute path"):
         root = jit.cache_root()
     assert root.parent == cache_env / "tmp" and _private_to_me(root)
+
+
+def test_a_file_named_like_the_tag_without_its_signature_makes_nothing_ours(tmp_path):
+    """``CACHEDIR.TAG`` counts only when it starts with the tag's signature line (the Cache
+    Directory Tagging Specification): a file of that name holding anything else leaves the
+    folder somebody else's, never pruned; with the signature, its stale digest folder goes."""
+    theirs = tmp_path / "cotransport_env-numba"
+    old = theirs / "fedcba9876543210"
+    (old / "physics_x").mkdir(parents=True)
+    (old / "physics_x" / "so3.rotation-1.py311.nbi").write_bytes(b"")
+    _aged(old)
+    (theirs / jit.CACHE_TAG).write_text("notes about my caches\n")
+    jit._prune(theirs, set())
+    assert (old / "physics_x" / "so3.rotation-1.py311.nbi").exists()
+    (theirs / jit.CACHE_TAG).write_text(jit.CACHE_TAG_TEXT)
+    jit._prune(theirs, set())
+    assert not old.exists()

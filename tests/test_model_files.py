@@ -374,3 +374,18 @@ def test_a_zip_data_entry_is_bounded_before_it_is_read(tmp_path):
                                              rf"{len(files['data'])} bytes; allowed: at most "
                                              rf"{MAX_DATA_BYTES}"):
         load_actor_and_options(path)
+
+
+def test_a_zip_data_entry_of_exactly_the_bound_loads(tmp_path):
+    """At most :data:`MAX_DATA_BYTES`, the bound included: the same file with its ``data``
+    entry padded to exactly that many bytes loads as the original does."""
+    from baselines.model_file import MAX_DATA_BYTES
+
+    with zipfile.ZipFile(MODELS / "residual.zip") as z:
+        files = {n: z.read(n) for n in z.namelist()}
+    original = load_actor_and_options(MODELS / "residual.zip")[0]
+    files["data"] = b" " * (MAX_DATA_BYTES - len(files["data"])) + files["data"]
+    assert len(files["data"]) == MAX_DATA_BYTES
+    actor = load_actor_and_options(_zip_of(tmp_path / "padded.zip", files))[0]
+    for a, b in zip(actor.weights, original.weights, strict=True):
+        np.testing.assert_array_equal(a, b)

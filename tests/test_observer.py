@@ -144,6 +144,11 @@ def test_estimates_are_checked_and_reset_per_row():
     after = policy.estimates
     np.testing.assert_array_equal(after[0], before[0])
     assert not after[1].any() and before[1].any()
+    # the reset row's next observation is a new episode's: no previous step, nothing updated
+    sim.reset([np.random.default_rng(0), np.random.default_rng(7)])  # row 0: the same robots
+    policy.thrusts(sim.observe(rngs))
+    assert not policy.estimates[1].any()
+    assert np.abs(policy.estimates[0] - after[0]).max() > 1e-6
 
 
 def test_the_centralised_observer_row_flies_one_estimate_per_environment():
@@ -194,3 +199,94 @@ def test_observer_and_integrators_together_cancel_the_wind(seen):
     else:
         assert np.abs(policy.estimates[:, :3]).max() < 0.2 * share * np.abs(WIND).max()
         assert np.linalg.norm(e_p, axis=-1).max() < 3e-3, "within 3 mm after 30 s"
+
+
+def test_measured_disturbance_of_a_turning_body_against_its_exact_motion():
+    """A body spinning at 2 rad/s about body x under 20 N of thrust and a constant force
+    ``d_F``, following a reference of constant jerk: its velocity change over 10 ms from the
+    closed form (``R(t) e3 = (0, -sin wt, cos wt)``, integrated exactly).  ``r_F`` recovers
+    ``d_F`` to the trapezoid rule's error ``f (w h)^2 / 12`` (0.7 mN); the end rotation alone
+    would be off by ``f w h / 2`` (0.2 N), the end reference acceleration by ``m j h / 2``."""
+    from scipy.spatial.transform import Rotation
+
+    m, f, w, h, g = 2.0, 20.0, 2.0, 0.01, 9.8
+    d_F = np.array([0.3, -0.2, 0.5])
+    a0, jerk = np.array([0.5, -1.0, 0.2]), np.array([10.0, 5.0, -8.0])
+    thrust_dv = -f / m * np.array([0.0, -(1 - np.cos(w * h)) / w, np.sin(w * h) / w])
+    dv = g * h * np.eye(3)[2] + thrust_dv + d_F * h / m
+    dv_ref = a0 * h + 0.5 * jerk * h**2
+    obs = np.zeros((2, OBS_DIM))
+    obs[:, 32], obs[:, 33:36] = m, (0.17, 0.17, 0.34)
+    obs[:, 15:18] = (w, 0.0, 0.0)
+    obs[0, 6:15] = np.eye(3).ravel()
+    obs[1, 6:15] = Rotation.from_rotvec([w * h, 0, 0]).as_matrix().ravel()
+    obs[0, 18:21], obs[1, 18:21] = a0, a0 + jerk * h
+    obs[0, 3:6], obs[1, 3:6] = (0.1, 0.0, -0.1), np.array([0.1, 0.0, -0.1]) + dv - dv_ref
+    r = measured_disturbance(split_observation(obs[0]), split_observation(obs[1]),
+                             np.array([f, 0.0, 0.0, 0.0]), h, g)
+    assert np.abs(r[:3] - d_F).max() < 2e-3, r[:3] - d_F
+    np.testing.assert_allclose(r[3:], 0.0, atol=1e-12)  # w along a principal axis: no torque
+
+
+def test_the_yaw_clamp_is_its_own():
+    """``limits``: the force clamp per inertial axis, the torque clamp about body x and y,
+    the yaw clamp about z; a yaw clamp of 0 keeps the yaw estimate at zero."""
+    g = ObserverGains(force_limit=1.5, torque_limit=0.4, yaw_limit=0.0)
+    np.testing.assert_array_equal(g.limits, [1.5, 1.5, 1.5, 0.4, 0.4, 0.0])
+    d = observer_step(np.zeros(6), np.full(6, 3.0), 0.5, 0.0, g.limits)
+    np.testing.assert_array_equal(d, [1.5, 1.5, 1.5, 0.4, 0.4, 0.0])
+
+
+def test_the_second_tuning_stage_scales_the_first_stages_leak():
+    """``train/tune_observer.py``'s second stage: at the first stage's best, the leak times
+    0.5, 1 and 2, each with and without the integral terms seen; nothing else changes."""
+    import dataclasses
+
+    from train.tune_observer import LEAK_FACTORS, refinements
+
+    best = ObserverGains(cutoff_hz=3.0, leak=2.0, torque_limit=1.0)
+    got = refinements(best)
+    assert LEAK_FACTORS == (0.5, 1.0, 2.0)
+    want = {(lk, seen) for lk in (1.0, 2.0, 4.0) for seen in (True, False)}
+    assert {(r.leak, r.integral_seen) for r in got} == want and len(got) == 6
+    assert all(dataclasses.replace(r, leak=best.leak, integral_seen=True) == best for r in got)
+
+
+def test_the_integral_terms_not_seen_are_taken_out_of_the_measurement():
+    """``integral_seen`` False measures the estimate against the command without the robot's
+    own integral terms: after two calls from zero, the two settings' estimates differ by
+    exactly ``l (k_ip I_p, k_iR I_R)``, the integrators after the first call computed here
+    (``I_p = e_p dt``; ``I_R = e_R dt`` of eq. (9) at the shifted error ``e_p + k_ip / k_p
+    I_p``, from ``se3_wrench``)."""
+    from baselines.integral import IntegralGains
+    from cotransport_env.control.se3 import se3_wrench
+
+    cfg = load_config("paper_8quad")
+    sim = TransportSim(cfg, 1)
+    rngs = [np.random.default_rng(0)]
+    sim.reset(rngs)
+    obs0 = sim.observe(rngs)[0].copy()
+    obs0[:, 0:3] = (0.05, -0.03, 0.02)  # a position error, so that the integrators move
+    obs1 = obs0.copy()
+    obs1[:, 3:6] += (0.01, 0.02, -0.01)
+    integral = IntegralGains(kip=3.0, kiR=2.0, force_limit=10.0, torque_limit=10.0)
+    wide = dict(force_limit=100.0, torque_limit=100.0, yaw_limit=100.0)
+    est = {}
+    for seen in (True, False):
+        policy = ObserverWrenchController.from_config(
+            cfg, integral, observer=ObserverGains(integral_seen=seen, **wide))
+        policy.wrench(obs0)
+        policy.wrench(obs1)
+        est[seen] = policy.estimates
+    dt = cfg.sim.control_dt
+    o = split_observation(obs0)
+    i_p = o["pos_error"] * dt
+    c = policy.base
+    cmd = se3_wrench(o["pos_error"] + 3.0 / c.gains.kp * i_p, o["vel_error"], o["rotation"],
+                     o["omega"], o["ref_acc"], o["ref_jerk"], o["ref_snap"], o["heading"],
+                     o["mass"], o["inertia"], c.gains, c.gravity)
+    i_R = cmd.e_R * dt
+    assert np.abs(i_R).max() > 1e-6
+    l = ObserverGains().gain(dt)
+    np.testing.assert_allclose(est[True] - est[False], l * np.c_[3.0 * i_p, 2.0 * i_R],
+                               rtol=1e-9, atol=1e-15)

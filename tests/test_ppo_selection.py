@@ -138,3 +138,15 @@ def test_a_run_ends_with_its_result_line(tmp_path, capsys):
     assert (" is its start (the zero residual)" in last) == (state["result"]["file"] == "start")
     source = run / f"{state['result']['file']}.npz"
     assert (run / "best.npz").read_bytes() == source.read_bytes()
+
+
+def test_one_episode_proves_no_gain():
+    """A single paired episode has no spread, so its t interval is the point itself (lower
+    end = the score): however large, it proves nothing; two episodes of equal gain do."""
+    start = _start(1, 1)
+    mean, lo, hi, n = ppo_recipe.paired_gain(_runs(start, [0.5]), start)
+    assert n == 1 and lo > 0.0
+    assert not ppo_recipe.proves_gain(lo, n)
+    assert not ppo_recipe.beats_start(_runs(start, [0.5]), start)
+    start2 = _start(1, 2)
+    assert ppo_recipe.beats_start(_runs(start2, [0.5, 0.5]), start2)

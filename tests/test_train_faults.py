@@ -50,7 +50,9 @@ def _temporaries(run):
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory):
     run = tmp_path_factory.mktemp("runs") / "run"
-    ppo_residual.main(["--total-timesteps", "2500", "--run-dir", str(run)] + SMALL)
+    # no critic warm-up: the actor trains from the first update, so the checkpoints differ
+    ppo_residual.main(["--total-timesteps", "2500", "--run-dir", str(run), "--critic-warmup",
+                       "0"] + SMALL)
     return run
 
 
@@ -248,3 +250,14 @@ def test_a_non_integer_num_envs_is_one_line(value, capsys):
     assert capsys.readouterr().err.splitlines() == [
         f"{Path(sys.argv[0]).name}: error: argument --num-envs: invalid int value: '{value}' "
         "(see --help)"]
+
+
+def test_the_leader_is_the_first_lowest_validation_score(finished_run):
+    """``state.json``'s leader is the checkpoint of the lowest score kept in ``scores`` (lower is
+    better; the first of equal ones), and ``leader.npz`` is a policy file of it."""
+    state = _state(finished_run)
+    steps, scores = zip(*state["scores"], strict=True)
+    assert len(scores) >= 3 and len(set(scores)) > 1
+    first_min = steps[scores.index(min(scores))]
+    assert state["leader_step"] == first_min and state["leader_score"] == min(scores)
+    assert state["start_step"] == steps[0]
