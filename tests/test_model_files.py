@@ -341,6 +341,23 @@ def test_an_archive_is_bounded_before_it_is_expanded(tmp_path, monkeypatch):
         load_actor_and_options(big)
 
 
+def test_an_archive_bomb_spread_over_many_entries_is_bounded_by_their_sum(tmp_path,
+                                                                         monkeypatch):
+    """Five entries of 0.3 MiB each stay below the (lowered) 1 MiB bound one by one; together
+    they expand to 1.5 MiB, and that sum is what is refused, before anything is read."""
+    from baselines import model_file
+
+    monkeypatch.setattr(model_file, "MAX_MODEL_BYTES", 2**20)
+    files = {f"{k}.npy": _npy(v) for k, v in _entries().items()}
+    files |= {f"pad_{i}.npy": _npy(np.zeros(300 * 2**10, np.uint8)) for i in range(5)}
+    path = _zip_of(tmp_path / "spread.npz", files)
+    total = sum(len(b) for b in files.values())
+    assert total > 2**20 > max(len(b) for b in files.values())
+    monkeypatch.setattr(np, "load", lambda *a, **k: pytest.fail("read before it was bounded"))
+    with pytest.raises(ModelFileError, match=rf"spread.npz.*expand to {total} bytes"):
+        load_actor_and_options(path)
+
+
 def _npy(array: np.ndarray) -> bytes:
     buf = io.BytesIO()
     np.save(buf, array)
