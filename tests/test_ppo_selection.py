@@ -93,7 +93,8 @@ def _run_dir(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("gains, proven", [([0.02, 0.06] * 8, True),
-                                           ([0.05, -0.05] * 8, False)])
+                                           ([0.05, -0.05] * 8, False),
+                                           ([0.10, -0.06] * 8, False)])  # mean > 0 > lo
 def test_settle_result_keeps_the_leader_only_if_fresh_episodes_prove_it(
         tmp_path, monkeypatch, gains, proven):
     """best.zip and best.npz become the leader's bytes when the fresh episodes' interval lies
