@@ -130,3 +130,22 @@ def test_a_run_folder_that_cannot_be_written_is_one_line(tmp_path, monkeypatch, 
         assert capsys.readouterr().err.splitlines() == [
             f"ars_residual.py: error: --run-dir {run} cannot be written ({why}); allowed: a "
             f"folder this user can write to"]
+
+
+def test_overwrite_never_deletes_through_a_linked_tensorboard_subfolder(tmp_path):
+    """``tb/<run>`` a link to the user's own TensorBoard folder: the event files seen through
+    it are not ours, and neither the link's target nor its files are touched."""
+    run = tmp_path / "run"
+    run_folder.lock_run_dir(run)
+    run_folder.clear_run_dir(run, overwrite=False)
+    (run / "tb").mkdir()
+    (run / "tb" / "events.out.tfevents.1.host").write_text("ours")
+    theirs = tmp_path / "their_logs"
+    theirs.mkdir()
+    (theirs / "events.out.tfevents.9.host").write_text("the user's")
+    (run / "tb" / "PPO_1").symlink_to(theirs, target_is_directory=True)
+    assert run / "tb" / "PPO_1" / "events.out.tfevents.9.host" not in run_folder.overwritten(run)
+    run_folder.clear_run_dir(run, overwrite=True)
+    assert (theirs / "events.out.tfevents.9.host").read_text() == "the user's"
+    assert not (run / "tb" / "events.out.tfevents.1.host").exists()
+    assert (run / "tb" / "PPO_1").is_symlink()
