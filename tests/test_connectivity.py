@@ -380,3 +380,24 @@ def test_grid_index_holds_the_point_on_every_face():
     assert grid.index(BOUNDS[1]) == tuple(s - 1 for s in grid.shape)
     assert grid.index(BOUNDS[1] + 5.0) == tuple(s - 1 for s in grid.shape)
     assert grid.index(BOUNDS[0] - 5.0) == (0, 0, 0)
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_sets_that_touch_exactly_cover_the_cell_by_the_sweep_alone(axis, monkeypatch):
+    """Two walls whose sets ``d <= margin + EPS`` meet in exactly one plane, ``x = 0.0`` in
+    floating point too (the faces at ``-+sigma``, ``sigma`` as the cover test computes it):
+    the second set's interval starts exactly where the first ends, and the sweep goes on
+    through it, so the cell is covered without splitting it."""
+    import math
+
+    sigma = R4 + math.sqrt((M8 + cn.EPS) * (M8 + cn.EPS))
+    lo, hi = np.full((2, 3), -5.0), np.full((2, 3), 5.0)
+    hi[0, axis], lo[1, axis] = -sigma, sigma
+    free = cn.FreeSpace(np.stack([lo, hi], axis=1), np.array([[-0.1] * 3, [0.1] * 3]), R4,
+                        0.1, M8)
+    grid = cn.Grid.tiling(free.bounds, 0.2)
+    a = cn._line_interval(free.corners[0], axis, 0.05, 0.05, R4, 0.05, M8 + cn.EPS)
+    b = cn._line_interval(free.corners[1], axis, 0.05, 0.05, R4, 0.05, M8 + cn.EPS)
+    assert a[1] == 0.0 == b[0]
+    monkeypatch.setattr(cn, "SPLITS", 0)
+    assert not cn.cell_states(free, grid)[0][0, 0, 0]
