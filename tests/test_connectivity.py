@@ -360,3 +360,45 @@ def test_random_world_passages_have_their_stated_slack(seed):
         extent = float(along.max() - along.min())
         assert slack - 2 * step - 1e-9 <= extent <= slack + 1e-9, (kind, slack, extent)
     assert closed == int(w["blocked"])
+
+
+def test_grid_index_holds_the_point_on_every_face():
+    """``Grid.index`` names a cell whose closed box holds the point, for points strewn through
+    the bounds and on their lower and upper faces (where ``floor`` gives ``shape``, one past
+    the last cell); points outside are clipped onto the nearest cell."""
+    grid = cn.Grid.tiling(BOUNDS, 0.13)
+    rng = np.random.default_rng(0)
+    inside = rng.uniform(BOUNDS[0], BOUNDS[1], (300, 3))
+    faces = np.repeat(inside[:60], 2, axis=0)
+    for k, p in enumerate(faces):
+        p[k % 3] = BOUNDS[(k // 3) % 2, k % 3]
+    corners = np.stack(np.meshgrid(*BOUNDS.T, indexing="ij"), -1).reshape(-1, 3)
+    for p in np.concatenate([inside, faces, corners]):
+        idx = np.array(grid.index(p))
+        assert np.all((idx >= 0) & (idx < grid.shape)), (p, idx)
+        lo = grid.lo + idx * grid.cell
+        assert np.all((lo - 1e-12 <= p) & (p <= lo + grid.cell + 1e-12)), (p, idx)
+    assert grid.index(BOUNDS[1]) == tuple(s - 1 for s in grid.shape)
+    assert grid.index(BOUNDS[1] + 5.0) == tuple(s - 1 for s in grid.shape)
+    assert grid.index(BOUNDS[0] - 5.0) == (0, 0, 0)
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_sets_that_touch_exactly_cover_the_cell_by_the_sweep_alone(axis, monkeypatch):
+    """Two walls whose sets ``d <= margin + EPS`` meet in exactly one plane, ``x = 0.0`` in
+    floating point too (the faces at ``-+sigma``, ``sigma`` as the cover test computes it):
+    the second set's interval starts exactly where the first ends, and the sweep goes on
+    through it, so the cell is covered without splitting it."""
+    import math
+
+    sigma = R4 + math.sqrt((M8 + cn.EPS) * (M8 + cn.EPS))
+    lo, hi = np.full((2, 3), -5.0), np.full((2, 3), 5.0)
+    hi[0, axis], lo[1, axis] = -sigma, sigma
+    free = cn.FreeSpace(np.stack([lo, hi], axis=1), np.array([[-0.1] * 3, [0.1] * 3]), R4,
+                        0.1, M8)
+    grid = cn.Grid.tiling(free.bounds, 0.2)
+    a = cn._line_interval(free.corners[0], axis, 0.05, 0.05, R4, 0.05, M8 + cn.EPS)
+    b = cn._line_interval(free.corners[1], axis, 0.05, 0.05, R4, 0.05, M8 + cn.EPS)
+    assert a[1] == 0.0 == b[0]
+    monkeypatch.setattr(cn, "SPLITS", 0)
+    assert not cn.cell_states(free, grid)[0][0, 0, 0]

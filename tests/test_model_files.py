@@ -343,6 +343,23 @@ def test_an_archive_is_bounded_before_it_is_expanded(tmp_path, monkeypatch):
         load_actor_and_options(big)
 
 
+def test_an_archive_bomb_spread_over_many_entries_is_bounded_by_their_sum(tmp_path,
+                                                                         monkeypatch):
+    """Five entries of 0.3 MiB each stay below the (lowered) 1 MiB bound one by one; together
+    they expand to 1.5 MiB, and that sum is what is refused, before anything is read."""
+    from baselines import model_file
+
+    monkeypatch.setattr(model_file, "MAX_MODEL_BYTES", 2**20)
+    files = {f"{k}.npy": _npy(v) for k, v in _entries().items()}
+    files |= {f"pad_{i}.npy": _npy(np.zeros(300 * 2**10, np.uint8)) for i in range(5)}
+    path = _zip_of(tmp_path / "spread.npz", files)
+    total = sum(len(b) for b in files.values())
+    assert total > 2**20 > max(len(b) for b in files.values())
+    monkeypatch.setattr(np, "load", lambda *a, **k: pytest.fail("read before it was bounded"))
+    with pytest.raises(ModelFileError, match=rf"spread.npz.*expand to {total} bytes"):
+        load_actor_and_options(path)
+
+
 def _npy(array: np.ndarray) -> bytes:
     buf = io.BytesIO()
     np.save(buf, array)
@@ -490,3 +507,18 @@ def test_the_actor_of_a_state_dict_reads_the_actor_side_only():
     np.testing.assert_allclose(actor(x), want, rtol=1e-4, atol=1e-5)
     with pytest.raises(ModelFileError, match=r"m: actor parameters \['mlp_extractor.shared_net"):
         actor_of_state_dict(state | {"mlp_extractor.shared_net.0.weight": w0}, "relu", "m")
+
+
+def test_a_zip_data_entry_of_exactly_the_bound_loads(tmp_path):
+    """At most :data:`MAX_DATA_BYTES`, the bound included: the same file with its ``data``
+    entry padded to exactly that many bytes loads as the original does."""
+    from baselines.model_file import MAX_DATA_BYTES
+
+    with zipfile.ZipFile(MODELS / "residual.zip") as z:
+        files = {n: z.read(n) for n in z.namelist()}
+    original = load_actor_and_options(MODELS / "residual.zip")[0]
+    files["data"] = b" " * (MAX_DATA_BYTES - len(files["data"])) + files["data"]
+    assert len(files["data"]) == MAX_DATA_BYTES
+    actor = load_actor_and_options(_zip_of(tmp_path / "padded.zip", files))[0]
+    for a, b in zip(actor.weights, original.weights, strict=True):
+        np.testing.assert_array_equal(a, b)
