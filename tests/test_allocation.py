@@ -354,7 +354,7 @@ def test_plus_layout_at_zero_angle_has_rotors_free_of_y_torque():
     only if their fixed thrusts lie in ``[0, f_max]``.  A sweep of ``(f_z, tau_x)`` that
     crosses those limits, against HiGHS's LPs and the QP route."""
     r = 0.2
-    # off the exact boundaries, where a fixed thrust of -1e-16 is refused (no tolerance there)
+    # off the exact boundaries (the next test is on one)
     fz, tx = np.meshgrid(np.linspace(0.23, 3.47, 13), np.linspace(-0.237, 0.261, 13))
     w = np.column_stack([fz.ravel(), tx.ravel(), np.full(fz.size, 0.02),
                          np.full(fz.size, 0.004)])
@@ -382,3 +382,20 @@ def test_plus_layout_at_zero_angle_has_rotors_free_of_y_torque():
         assert abs(abs(mat[2] @ f - res.tau_cy_adjusted[k]) - ref[2]) < 1e-6
     assert 40 <= res.feasible.sum() <= len(w) - 40
     assert np.sum(fixed_out & x_pair_has_room) >= 10  # the branch decides these alone
+
+
+def test_a_fixed_thrust_at_zero_up_to_rounding_keeps_the_share_feasible():
+    """On that branch's boundary: rotor 4's fixed thrust is exactly 0 (rounding gives
+    -6e-17), and HiGHS finds (14) feasible; the analytic route must too, not fall back."""
+    w, d = np.array([[1.7, -0.15, 0.02, 0.004]]), np.array([0.3])
+    seg = al.feasible_segment(w, d, 0.0, 0.2, C_YAW, F_MAX, "+")
+    assert seg["n"][0, 3] == 0.0 and abs(seg["f_base"][0, 3]) < 1e-15
+    mat = wc_independent(0.3, 0.0, "+", 0.2)
+    ref = lp_reference(mat, w[0], 0.3)
+    assert ref is not None
+    res = al.allocate(w, d, 0.0, 0.2, C_YAW, F_MAX, layout="+")
+    assert res.feasible[0]
+    f = res.thrusts[0]
+    assert np.all((f >= 0) & (f <= F_MAX))
+    np.testing.assert_allclose((mat @ f - w[0])[[0, 1, 3]], 0.0, atol=1e-9)
+    assert abs(res.p_min[0] - ref[0]) < 1e-6 and abs(res.p_max[0] - ref[1]) < 1e-6

@@ -28,6 +28,9 @@ PARALLEL_MIN_PROBLEMS = 8192
 (``numba.set_num_threads``); smaller ones serially (thread start-up would cost more)."""
 FEASIBILITY_TOL = 1e-12
 """N m: the analytic route calls (14) feasible when ``y_lo <= y_hi + FEASIBILITY_TOL``."""
+FIXED_THRUST_TOL = 1e-12
+"""N: a rotor whose thrust does not depend on y keeps (14) feasible while its fixed thrust is
+within this of ``[0, f_max]`` (rounding leaves ``-6e-17`` where the exact value is 0)."""
 INFO = ("p_min", "p_max", "p_star", "tau_cy_adjusted", "y_torque")
 """Columns of the ``info`` rows of :func:`allocate_row` and :func:`allocation_kernel`."""
 
@@ -41,7 +44,7 @@ def _bound(lo, hi, fb, nv, f_max):
     if nv < 0:
         q = 1.0 / nv
         return max(lo, (f_max - fb) * q), min(hi, -fb * q)
-    if not (0.0 <= fb <= f_max):
+    if not (-FIXED_THRUST_TOL <= fb <= f_max + FIXED_THRUST_TOL):
         return np.inf, -np.inf
     return lo, hi
 
