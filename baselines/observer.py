@@ -73,7 +73,7 @@ robot sees another's estimate.  State is kept per row, as in
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
@@ -124,6 +124,40 @@ class ObserverGains:
         """(6,) the clamps: force (N) per inertial axis, torque (N m) per body axis."""
         f, t = self.force_limit, self.torque_limit
         return np.array([f, f, f, t, t, self.yaw_limit])
+
+
+@dataclass(frozen=True)
+class ObserverBase:
+    """The observer as the base of a learned residual (``baselines.residual``): the integral
+    gains below it and its own (the ``observer`` row of ``train/evaluate.py`` flies the tuned
+    pair)."""
+
+    integral: IntegralGains
+    observer: ObserverGains
+
+    def controller(self, cfg: Config, saturation_gain: float = 1.0) -> ObserverWrenchController:
+        """The :class:`ObserverWrenchController` of these gains on scenario ``cfg``."""
+        return ObserverWrenchController.from_config(cfg, self.integral, saturation_gain,
+                                                    observer=self.observer)
+
+    def record(self) -> dict:
+        """The JSON-ready gains (``baselines.residual.base_record``)."""
+        return {"gains": {k: float(v) for k, v in vars(self.integral).items() if v is not None},
+                "observer": asdict(self.observer)}
+
+    @classmethod
+    def from_record(cls, gains: dict, observer: object) -> ObserverBase:
+        """Inverse of :meth:`record` (a bad entry: ``ValueError`` naming it)."""
+        names = {f.name for f in fields(ObserverGains)}
+        if not isinstance(observer, dict) or set(observer) != names \
+                or not isinstance(observer["integral_seen"], bool):
+            raise ValueError(f"residual_base observer {observer!r}; allowed: a mapping of "
+                             f"exactly {sorted(names)} (integral_seen true or false)")
+        try:
+            watched = ObserverGains(**observer)
+        except ValueError as err:
+            raise ValueError(f"residual_base observer: {err}") from None
+        return cls(IntegralGains(**gains), watched)
 
 
 NO_INTEGRAL = IntegralGains(kip=1.0, kiR=1.0, force_limit=0.0, torque_limit=0.0)

@@ -13,7 +13,9 @@ own errors and their integrals, 54 entries, and the gated and equilibrium varian
 controller of eqs. (7)-(25).  ``base=IntegralGains(...)``: the integral controller of
 ``baselines.integral`` with those gains, so that the residual starts from its steady state (about
 3-4 mm on paper_robust) and has only to learn what integral action misses (transients, gusts,
-band-edge torques).  A model trained on a base records it in its zip (the model attribute
+band-edge torques).  ``base=ObserverBase(...)``: the wrench observer of ``baselines.observer``
+on that integral controller (the ``observer`` row; a zero residual flies it exactly).  A model
+trained on a base records it in its zip (the model attribute
 ``residual_base``, see :func:`base_record`), and :meth:`ResidualPolicy.load` rebuilds it; zips
 without it (trained before) are on the plain controller.
 
@@ -58,6 +60,7 @@ from baselines.model_file import (
     NumpyActor,
     read_actor_and_record,
 )
+from baselines.observer import ObserverBase
 from cotransport_env.config import Config
 from cotransport_env.control.actions import margin_clip
 from cotransport_env.control.distributed import DistributedWrenchController
@@ -77,8 +80,9 @@ class ResidualPolicy:
         residual_scale: N per rotor at |a| = 1 (default ``cfg.env.residual_scale``).
         features: ``"own"`` (:class:`OwnErrorFeatures`), ``"gated"``
             (:class:`GatedErrorFeatures`) or ``"equilibrium"`` (:class:`EquilibriumFeatures`).
-        base: None (the distributed controller) or the gains of the integral controller the
-            residual is added to (see the module docstring).
+        base: None (the distributed controller), the gains of the integral controller the
+            residual is added to, or an ``ObserverBase`` (the wrench observer on the integral
+            controller, ``baselines.observer``; see the module docstring).
         team_scaled: multiply each robot's residual by ``TEAM_SIZE_REFERENCE / N`` (N from
             the robot's own observation), so that the team's summed residual wrench does not
             grow with the team size.
@@ -94,16 +98,19 @@ class ResidualPolicy:
     """
 
     def __init__(self, actor: object, cfg: Config, residual_scale: float | None = None,
-                 base: IntegralGains | None = None, features: str = "own",
+                 base: IntegralGains | ObserverBase | None = None, features: str = "own",
                  team_scaled: bool = False, margin_clipped: bool = False,
                  saturation_gated: bool = False, saturation_scheduled: bool = False):
         if saturation_scheduled and base is None:
             raise ValueError("saturation_scheduled True needs an integral base; allowed: "
-                             "base=IntegralGains(...) or saturation_scheduled False")
+                             "base=IntegralGains(...) or ObserverBase(...), or "
+                             "saturation_scheduled False")
         self.actor = actor
         self.controller = DistributedWrenchController.from_config(cfg)
-        self.base = self.controller if base is None else IntegralWrenchController.from_config(
-            cfg, base, SATURATION_ATTITUDE_GAIN if saturation_scheduled else 1.0)
+        gain = SATURATION_ATTITUDE_GAIN if saturation_scheduled else 1.0
+        self.base = self.controller if base is None else base.controller(cfg, gain) \
+            if isinstance(base, ObserverBase) else \
+            IntegralWrenchController.from_config(cfg, base, gain)
         self.features = make_features(features, self.controller, cfg.sim.control_dt, self.base)
         self.scale = cfg.env.residual_scale if residual_scale is None else residual_scale
         self.team_scaled = bool(team_scaled)
@@ -197,13 +204,14 @@ SWITCHES = ("team_scaled", "margin_clipped", "saturation_gated", "saturation_sch
 """The boolean options a record may hold."""
 
 
-def base_record(base: IntegralGains | None, features: str = "own", team_scaled: bool = False,
-                margin_clipped: bool = False, saturation_gated: bool = False,
-                saturation_scheduled: bool = False) -> dict:
+def base_record(base: IntegralGains | ObserverBase | None, features: str = "own",
+                team_scaled: bool = False, margin_clipped: bool = False,
+                saturation_gated: bool = False, saturation_scheduled: bool = False) -> dict:
     """What a model stores as ``residual_base`` (JSON): the base controller's name and gains,
     the feature kind and the :data:`SWITCHES` (each left out at its default, as in zips from
     before it existed)."""
     out = {"name": "controller"} if base is None else \
+        {"name": "observer"} | base.record() if isinstance(base, ObserverBase) else \
         {"name": "integral", "gains": {k: float(v) for k, v in vars(base).items()
                                        if v is not None}}
     out = out if features == "own" else out | {"features": features}
@@ -233,20 +241,25 @@ def features_from_record(record: dict | None) -> str:
     return kind
 
 
-def base_from_record(record: dict | None) -> IntegralGains | None:
+def base_from_record(record: dict | None) -> IntegralGains | ObserverBase | None:
     """Inverse of :func:`base_record` for the base; ``None`` (no record) is the controller."""
     if isinstance(record, dict):
         record = {k: v for k, v in record.items() if k not in ("features",) + SWITCHES}
     if record is None or record == {"name": "controller"}:
         return None
     names, optional = set(vars(IntegralGains())), OPTIONAL_GAINS
-    if (not isinstance(record, dict) or record.get("name") != "integral"
+    observed = isinstance(record, dict) and record.get("name") == "observer"
+    if (not isinstance(record, dict) or record.get("name") not in ("integral", "observer")
+            or set(record) != {"name", "gains"} | ({"observer"} if observed else set())
             or not isinstance(record.get("gains"), dict)
             or not names - optional <= set(record["gains"]) <= names):
-        raise ValueError(f"residual_base {record!r}; allowed: {{'name': 'controller'}} or "
+        raise ValueError(f"residual_base {record!r}; allowed: {{'name': 'controller'}}, "
                          f"{{'name': 'integral', 'gains': {{{', '.join(sorted(names))}}}}} "
-                         f"({', '.join(sorted(optional))} optional)")
+                         f"({', '.join(sorted(optional))} optional) or {{'name': 'observer', "
+                         f"'gains': ..., 'observer': {{ObserverGains' fields}}}}")
     try:
+        if observed:
+            return ObserverBase.from_record(record["gains"], record["observer"])
         return IntegralGains(**record["gains"])
     except ValueError as err:
         raise ValueError(f"residual_base gains.{err}") from None

@@ -48,6 +48,63 @@ def test_base_record_round_trip_and_errors():
         policy_options({"name": "controller", "team_scaled": "yes"})
 
 
+def test_observer_base_record_round_trip_and_errors():
+    """An observer base (``--base observer``) records its integral gains and its observer's
+    and reads them back; a record with a field missing, an unknown field, a non-boolean
+    ``integral_seen`` or a bad value is refused with the field named."""
+    from baselines.observer import ObserverBase, ObserverGains
+    from baselines.residual import policy_options
+
+    g = ObserverBase(IntegralGains(kip=1.0, kiR=14.0, force_limit=1.0, torque_limit=0.6),
+                     ObserverGains(cutoff_hz=3.0, leak=0.5, integral_seen=False))
+    record = base_record(g, "equilibrium", team_scaled=True)
+    assert record["name"] == "observer" and record["observer"]["cutoff_hz"] == 3.0
+    assert base_from_record(record) == g
+    assert policy_options(record)["base"] == g
+    good = base_record(g)
+    for bad, match in [({**good, "observer": {**good["observer"], "gain": 1.0}}, "exactly"),
+                       ({k: v for k, v in good.items() if k != "observer"}, "'observer'"),
+                       ({**good, "observer": {**good["observer"], "integral_seen": 1}},
+                        "integral_seen true or false"),
+                       ({**good, "observer": {**good["observer"], "leak": -1.0}},
+                        "ObserverGains.leak = -1.0; allowed: a finite number >= 0"),
+                       ({**good, "gains": {**good["gains"], "kip": 0.0}}, "kip = 0.0")]:
+        with pytest.raises(ValueError, match=match):
+            base_from_record(bad)
+    with pytest.raises(ValueError, match="allowed: .*'name': 'integral'"):
+        base_from_record({**base_record(g.integral), "observer": good["observer"]})
+
+
+def test_zero_residual_on_the_observer_base_flies_the_observer_row():
+    """``ResidualPolicy`` with a zero actor on the observer base gives, step by step, the rotor
+    thrusts of the tuned ``ObserverWrenchController`` that ``train/evaluate.py``'s
+    ``observer`` row flies (built by its own code path, ``train.eval_run``), on a jittered
+    ring where the observer's estimate is far from zero: a PPO run on ``--base observer``
+    starts exactly at that row."""
+    from baselines.observer import ObserverBase
+    from cotransport_env.control.policy import thrust_to_action
+    from cotransport_env.envs.task import TransportTask
+    from train.eval_run import make_policies
+    from train.tune_integral import TUNED_PATH, load_gains
+    from train.tune_observer import load_observer
+
+    cfg = load_config("paper_robust", **{"attachments.angle_jitter": 0.3})
+    row = make_policies(["observer"], {})["observer"](cfg)
+    zero = ResidualPolicy(lambda x: np.zeros((len(x), 4)), cfg,
+                          base=ObserverBase(load_gains(TUNED_PATH), load_observer()),
+                          features="equilibrium", team_scaled=True, margin_clipped=True,
+                          saturation_gated=True)
+    task = TransportTask(cfg, 2)
+    obs = task.reset([np.random.default_rng(s) for s in (3, 4)])
+    row.reset(), zero.reset()
+    for _ in range(150):
+        f_row, _ = row.thrusts_and_fallback(obs)
+        f_zero, _ = zero.thrusts_and_fallback(obs)
+        np.testing.assert_array_equal(f_zero, f_row)
+        obs = task.step(thrust_to_action(f_row, zero.controller.f_max)).obs
+    assert np.abs(zero.base.estimates[..., 3:5]).max() > 0.05  # N m: the observer is at work
+
+
 def test_residual_on_the_controller_equals_the_compiled_residual_mode():
     """The Python wrapper on the plain controller over thrust-mode copies flies exactly the
     trajectory of the environment's own residual mode (compiled controller) for the same

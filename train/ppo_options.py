@@ -76,7 +76,7 @@ class Args:
     # measured worse than without (models/README.md)
 
 
-BASES = ("controller", "integral_tuned", "integral_stress")
+BASES = ("controller", "integral_tuned", "integral_stress", "observer")
 """The base controllers ``--base`` accepts."""
 STRESS_KIP_Z = 8.0
 """N/(m s): the vertical position integral gain of the ``integral_stress`` base (the shipped

@@ -24,6 +24,7 @@ from baselines.model_file import (
     ModelFileError,
     load_ppo,
 )
+from baselines.observer import ObserverBase
 from baselines.residual import base_from_record, base_record
 from cotransport_env.config import Config, ConfigError, load_config, to_dict
 from cotransport_env.files import atomic_write, save_figure
@@ -61,6 +62,7 @@ from train.run_folder import (
 )
 from train.scenario_mix import Mixture, load_mixture, parse_mixture
 from train.tune_integral import TUNED_PATH, load_gains
+from train.tune_observer import OBSERVER_PATH, load_observer
 
 
 def resolve_config(args: Args) -> Config:
@@ -68,13 +70,17 @@ def resolve_config(args: Args) -> Config:
     return load_config(args.config, action_mode="residual", **parse_overrides(args.override))
 
 
-def base_gains(name: str) -> IntegralGains | None:
-    """The gains of ``--base`` ``name``: None (the controller), the tuned integral gains, or
+def base_gains(name: str) -> IntegralGains | ObserverBase | None:
+    """The gains of ``--base`` ``name``: None (the controller), the tuned integral gains,
     those with the vertical gain ``STRESS_KIP_Z`` (``integral_stress``, whose attitude-gain
-    schedule is the switch ``saturation_scheduled``, ``train.ppo_options.switches``)."""
+    schedule is the switch ``saturation_scheduled``, ``train.ppo_options.switches``), or the
+    tuned observer on the tuned integral gains (``observer``: ``train/evaluate.py``'s
+    ``observer`` row)."""
     if name == "controller":
         return None
     gains = load_gains(TUNED_PATH)
+    if name == "observer":
+        return ObserverBase(gains, load_observer(OBSERVER_PATH))
     return replace(gains, kip_z=STRESS_KIP_Z) if name == "integral_stress" else gains
 
 
