@@ -1,5 +1,5 @@
-"""The default recipe of train/ppo_residual.py: PPO on top of the ARS residual
-(train/ppo_recipe.py)."""
+"""The recipes of train/ppo_residual.py: by default a residual on the wrench observer from a
+zero start; with --init, PPO on top of the ARS residual (train/ppo_recipe.py)."""
 
 import json
 
@@ -63,6 +63,8 @@ def _observations(cfg, steps=60):
 
 
 SHIPPED = MODEL_DIR / "residual_stress.npz"
+STRESS_OPTIONS = ["--init", str(SHIPPED), "--base", "integral_stress"]
+"""The options of a run on the shipped ARS residual (the default recipe until issue 29)."""
 ARS_OPTIONS = ["--init", str(ARS), "--features", "own", "--base", "integral_tuned",
                "--no-saturation-gated"]
 """The options of a run on cotransport_env/data/models/residual.npz (own features, no vertical
@@ -74,24 +76,30 @@ def _team(scenario):
         if scenario == "n6" else load_config(scenario)
 
 
-@pytest.mark.parametrize("start", ["shipped", "ars"])
+@pytest.mark.parametrize("start", ["default", "shipped", "ars"])
 @pytest.mark.parametrize("scenario", ["paper_robust", "n6"])
 def test_recipe_starts_exactly_at_its_init(scenario, start, tmp_path):
-    """At initialisation the actor's thrusts are those of its ``--init`` file (by default
-    the shipped policy, with its base, features and saturation switches), through
-    ResidualPolicy on the options the zip records, on a saturated team (N = 6: the margin
-    clip, the saturation gate and the gain schedule act) and the paper's team."""
-    init = SHIPPED if start == "shipped" else ARS
+    """At initialisation the actor's thrusts are those of its start, through ResidualPolicy
+    on the options the zip records: by default (a zero residual on ``--base observer``) the
+    ``observer`` row of train/evaluate.py, built by its own code; with ``--init`` the policy
+    file (the shipped policy, with its base, features and saturation switches, or the first
+    ARS residual); on a saturated team (N = 6: the margin clip, the saturation gate and the
+    gain schedule act) and the paper's team."""
+    from train.eval_run import make_policies
+
     args = ppo_options.parse_args(["--mixture", "none", "--n-steps", "4", "--batch-size", "32",
-                                   "--num-envs", "1"] + ([] if start == "shipped" else
-                                                          ARS_OPTIONS))
+                                   "--num-envs", "1"] + {"default": [],
+                                                         "shipped": STRESS_OPTIONS,
+                                                         "ars": ARS_OPTIONS}[start])
     cfg = _team(scenario)
     base = ppo_run.base_gains(args.base)
     env = ppo_model.run_env(args, ppo_run.resolve_config(args), 0, base, None)
     model = ppo_model.build_model(args, env, tmp_path, base)
     model.save(tmp_path / "m.zip")
-    ppo, ref = ResidualPolicy.load(tmp_path / "m.zip", cfg), ResidualPolicy.load(init, cfg)
-    assert ppo.saturation_gated == ref.saturation_gated == (start == "shipped")
+    ppo = ResidualPolicy.load(tmp_path / "m.zip", cfg)
+    ref = make_policies(["observer"], {})["observer"](cfg) if start == "default" else \
+        ResidualPolicy.load(SHIPPED if start == "shipped" else ARS, cfg)
+    assert ppo.saturation_gated == (start != "ars")
     ppo.reset(), ref.reset()
     for obs in _observations(cfg):
         f_ppo, f_ref = ppo.thrusts_and_fallback(obs)[0], ref.thrusts_and_fallback(obs)[0]
@@ -155,7 +163,8 @@ def test_frozen_linear_part_moves_only_the_correction(tmp_path):
     every weight of the linear part W x (pass-through units, output [W, -W]) as it was."""
     args = ppo_options.parse_args(["--mixture", "none", "--n-steps", "8", "--batch-size", "64",
                                    "--num-envs", "1", "--n-epochs", "2", "--no-train-linear",
-                                   "--learning-rate", "1e-2", "--hidden", "8"])
+                                   "--learning-rate", "1e-2", "--hidden", "8"]
+                                  + STRESS_OPTIONS)
     base = ppo_run.base_gains(args.base)
     env = ppo_model.run_env(args, ppo_run.resolve_config(args), 0, base, None)
     model = ppo_model.build_model(args, env, tmp_path, base)
@@ -175,24 +184,34 @@ def _saved(model, path):
 
 
 @pytest.mark.slow
-def test_default_recipe_trains_a_few_hundred_steps_and_resumes(tmp_path):
-    """The plain command's recipe (mixture, ARS start, log reward, critic warm-up), shrunk:
-    it trains, validates against the base by the relative score, resumes, and its best.npz
-    is the ReLU actor that starts at the ARS residual."""
+def test_default_recipe_trains_a_few_hundred_steps_and_resumes(tmp_path, capsys):
+    """The plain command's recipe (the observer mixture, a zero start on the observer, log
+    reward, critic warm-up), shrunk: it trains, validates against the base by the relative
+    score, resumes, and its best.npz is a tanh actor whose record rebuilds the tuned
+    observer base, flyable by ResidualPolicy.load."""
+    from baselines.observer import ObserverBase
+    from train.tune_observer import load_observer
+
     run = tmp_path / "run"
     small = ["--n-steps", "2", "--batch-size", "167", "--n-epochs", "1", "--eval-freq", "300",
              "--eval-episodes", "1", "--eval-steps", "30", "--critic-warmup", "300",
-             "--no-progress-bar"]
+             "--confirm-episodes", "8", "--no-progress-bar"]
     ppo_residual.main(["--total-timesteps", "300", "--run-dir", str(run)] + small)
     state = json.loads((run / "state.json").read_text())
     assert state["num_timesteps"] >= 300 and len(state["scores"]) >= 1
+    capsys.readouterr()
     ppo_residual.main(["--resume", str(run), "--total-timesteps", "700", "--no-progress-bar"])
     state = json.loads((run / "state.json").read_text())
     assert state["num_timesteps"] >= 700 and state["resumes"] == 1
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last.startswith(f"result: {run / 'best.zip'} is ")
+    assert (" is its start (the zero residual)" in last) == (state["result"]["file"] == "start")
     steps = [s for s, _ in state["scores"]]
     assert steps == sorted(set(steps))
-    actor = load_actor(run / "best.npz")
-    assert actor.activation == "relu" and len(actor.weights) == 2
+    actor, options = load_actor_and_options(run / "best.npz")
+    assert actor.activation == "tanh" and len(actor.weights) == 2
+    assert isinstance(options["base"], ObserverBase) and options["saturation_gated"]
+    assert options["base"].observer == load_observer()
     cfg = load_config("paper_robust")
     ep = run_episodes(cfg, ResidualPolicy.load(run / "best.npz", cfg), [3], 20)
     assert not ep.terminated.any()
@@ -257,7 +276,7 @@ def test_a_resumed_run_keeps_what_its_zip_does_not_hold(tmp_path):
     run = tmp_path / "run"
     small = ["--mixture", "none", "--num-envs", "2", "--n-steps", "4", "--batch-size", "32",
              "--eval-episodes", "1", "--eval-steps", "5", "--critic-warmup", "0", "--hidden",
-             "8", "--no-train-linear", "--no-progress-bar"]
+             "8", "--no-train-linear", "--no-progress-bar"] + STRESS_OPTIONS
     ppo_residual.main(["--total-timesteps", "64", "--run-dir", str(run)] + small)
     argv = ["--resume", str(run)]
     model = ppo_run.resume_run(ppo_options.parse_args(argv), ppo_options.given_options(argv))[3]

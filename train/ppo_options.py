@@ -18,7 +18,9 @@ from train.common import (
     option_error,
     parse_overrides,
 )
-from train.eval_options import DEFAULT_MODEL
+
+NONE = "none"
+"""``--mixture none`` and ``--init none``: no mixture (``--config`` alone), a zero start."""
 
 
 @dataclass
@@ -26,7 +28,7 @@ class Args:
     """Command-line arguments (``--total-timesteps`` etc.)."""
 
     config: str = "paper_robust"  # scenario name in cotransport_env/data/configs/ or a YAML path
-    total_timesteps: int = 3_000_000  # robot-steps in total: one control step of the batch is
+    total_timesteps: int = 2_000_000  # robot-steps in total: one control step of the batch is
     # num_envs x N robot-steps; rounded up to whole rollouts (printed at the start)
     seed: int = 0  # run seed: torch/PPO seed and training env seeds (train.common table)
     run_dir: str | None = None  # output folder (default runs/<config>_s<seed>_<time>)
@@ -37,17 +39,17 @@ class Args:
     n_steps: int = 128  # rollout length per sub-env
     batch_size: int = 8192  # minibatch size of the PPO updates (robot-steps)
     n_epochs: int = 5  # passes over each rollout
-    learning_rate: float = 1e-4  # Adam step size
+    learning_rate: float = 1e-3  # Adam step size
     gamma: float = 0.999  # discount per control step (100 Hz): 10 s, the integral base's slow mode
     gae_lambda: float = 0.95  # GAE lambda
-    log_std_init: float = -3.0  # initial log exploration std (of the gSDE weights with use_sde)
+    log_std_init: float = -2.5  # initial log exploration std (of the gSDE weights with use_sde)
     hidden: int = 64  # actor and critic widths (with --init: free actor units, see ppo_recipe)
     actor_layers: int = 1  # hidden layers of the actor (0: linear; bias-free either way)
     use_sde: bool = True  # gSDE: exploration noise held for sde_sample_freq steps per robot
     sde_sample_freq: int = 50  # control steps (0.5 s) between noise draws; -1: once per rollout
     team_noise: bool = True  # one gSDE noise draw per team, shared by its robots
     # (train.ppo_model.share_team_noise)
-    eval_freq: int = 200_000  # robot-steps between validations
+    eval_freq: int = 250_000  # robot-steps between validations
     eval_episodes: int = 4  # validation episodes per cell (seeds VALIDATION_SEED + k): they
     # choose the leader
     confirm_episodes: int = 64  # confirmation episodes in all, spread evenly over the cells
@@ -56,13 +58,15 @@ class Args:
     eval_steps: int | None = None  # control steps per validation episode (default max_steps)
     progress_bar: bool = True  # a tqdm bar of the robot-steps
     overwrite: bool = False  # replace the run files of an existing --run-dir
-    base: str = "integral_stress"  # base of the residual (BASES): controller, integral_tuned
-    # or integral_stress (the shipped policy's: integral_tuned with kip_z = STRESS_KIP_Z and
-    # its attitude gains scheduled near saturation)
-    mixture: str = "ars_stress_mix"  # training scenarios in data/configs/train/ or a path; none:
-    # --config alone
+    base: str = "observer"  # base of the residual (BASES): controller, integral_tuned,
+    # integral_stress (the ARS residual's: integral_tuned with kip_z = STRESS_KIP_Z and its
+    # attitude gains scheduled near saturation) or observer (the tuned wrench observer on
+    # integral_tuned: train/evaluate.py's observer row)
+    mixture: str = "ppo_observer_mix"  # training scenarios in data/configs/train/ or a path;
+    # none: --config alone
     features: str = "equilibrium"  # residual features (baselines.features.FEATURE_KINDS)
-    init: str = str(DEFAULT_MODEL)  # linear residual to start from (+ ReLU part); none: 0
+    init: str = NONE  # linear residual to start from (+ ReLU part), e.g. the shipped
+    # cotransport_env/data/models/residual_stress.npz with --base integral_stress; none: 0
     train_linear: bool = True  # PPO also trains the --init linear part (else only the ReLU
     # correction on top of it)
     team_scaled: bool = True  # residual x 8 / N per robot (as the ARS residual)
@@ -86,8 +90,6 @@ FEATURES = ("own", "gated", "equilibrium")
 """``baselines.features.FEATURE_KINDS`` (tests check they agree), here without its imports."""
 REWARDS = ("log", "env")
 """The rewards ``--reward`` accepts (``train.ppo_recipe``)."""
-NONE = "none"
-"""``--mixture none`` and ``--init none``: no mixture (``--config`` alone), a zero start."""
 LEGACY = {"saturation_gated": False, "train_linear": True, "team_noise": False,
           "privileged_critic": False}
 """What a run whose ``args.json`` predates an option ran with (no saturation gate, every

@@ -1,10 +1,12 @@
-"""The pieces of ``train/ppo_residual.py``'s default recipe: PPO on top of the shipped residual.
+"""The pieces of ``train/ppo_residual.py``'s recipes: the log reward and the validation score of
+every run, and the start on a linear residual of ``--init``.
 
 The shipped residual (``cotransport_env/data/models/residual_stress.npz``: a linear map ``a = W x``
 of the robot's own equilibrium features, trained by ARS, on the tuned integral base with ``kip_z``
-and the saturation switches) wins all three suites; PPO at 100 Hz from zero did not
-(``cotransport_env/data/models/README.md``).  Here PPO starts from it (or from any bias-free linear
-policy file, ``--init``) and learns a nonlinear correction:
+and the saturation switches) wins all three suites; PPO at 100 Hz from zero on that base did not
+(``cotransport_env/data/models/README.md``).  With ``--init`` PPO starts from it (or from any
+bias-free linear policy file) and learns a nonlinear correction (the default recipe instead
+starts at zero on the wrench observer, ``train/ppo_residual.py``):
 
     a(x) = W x + V relu(U x)            (W: 4 x 54 from ARS; U: H x 54; V: 4 x H, V = 0 at start)
 

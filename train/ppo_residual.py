@@ -1,29 +1,38 @@
-"""Train the decentralised residual (one PPO policy shared by all robots) on the controller.
+"""Train the decentralised residual (one PPO policy shared by all robots) on a base controller.
 
     python train/ppo_residual.py                   # models/residual_ppo.zip (the default recipe)
+    python train/ppo_residual.py --init cotransport_env/data/models/residual_stress.npz \
+        --base integral_stress --mixture ars_stress_mix   # PPO on the shipped ARS residual
     python train/ppo_residual.py --config hard --mixture none --base controller --init none \
         --actor-layers 0 --reward env --no-team-scaled --no-margin-clipped --features own \
         --no-saturation-gated --gamma 0.99 \
         --learning-rate 1e-3 --batch-size 4096 --eval-freq 400000 --critic-warmup 0 \
         --total-timesteps 12000000                # models/residual_hard.zip (the first recipe)
 
-## The default recipe (``train/ppo_recipe.py``)
-PPO fine-tunes the shipped residual (``--init cotransport_env/data/models/residual_stress.npz``) on
-its own base, features and switches: the tuned integral controller with the vertical gain ``kip_z``
-and its attitude gains scheduled near saturation (``--base integral_stress``), equilibrium features
-(``--features equilibrium``), team-scaled, margin-clipped and saturation-gated, across the
-mixture it was trained on (``--mixture ars_stress_mix``).  The training env applies the
-residual through ``ResidualPolicy.combine``, the function evaluation flies, so a run starts
-exactly at the policy of its ``--init``.  The actor is that linear map plus a
-ReLU correction whose output layer starts at zero (one bias-free ReLU MLP,
-``ppo_recipe.passthrough_layers``), so training starts exactly at the ARS residual; for the
-first ``--critic-warmup`` robot-steps only the critic learns; ``--no-train-linear`` keeps the
-linear part fixed and trains the correction alone.  ``gamma = 0.999`` (a 10 s
-horizon at 100 Hz, the integral base's slow mode) with GAE; the reward is
-``-log(1 + (|e_p| / 2 mm)^2)`` per step (``--reward log``), which weighs a relative gain in
-the steady state as much as one in the transient; exploration is gSDE with one noise draw per
-team, shared by its robots (``--team-noise``).  The default run's outcome, and what else was
-tried: ``cotransport_env/data/models/README.md`` (``residual_ppo.zip``).
+## The default recipe
+A residual on the decentralised wrench observer (``--base observer``: the tuned observer of
+``baselines.observer`` on the tuned integral controller, the ``observer`` row of
+``train/evaluate.py`` and the strongest analytic row), from a zero start (``--init none``), so a
+run starts exactly at that row (``tests/test_ppo_recipe.py``) and learns only what it misses.
+It trains across ``--mixture ppo_observer_mix`` (``cotransport_env/data/configs/train/``):
+where the observer is weakest (jittered rings, spread radii, random layouts, heavy teams near
+saturation) and enough ring cells that it flies well for the residual to learn to leave them
+alone.  The actor is one bias-free tanh layer of ``--hidden`` units on the robot's own
+equilibrium features (``--features equilibrium``), its output layer at zero; the residual is
+team-scaled, margin-clipped and saturation-gated, applied through ``ResidualPolicy.combine``,
+the function evaluation flies.  For the first ``--critic-warmup`` robot-steps only the critic
+learns.  ``gamma = 0.999`` (a 10 s horizon at 100 Hz) with GAE; the reward is ``-log(1 +
+(|e_p| / 2 mm)^2)`` per step (``--reward log``, ``train.ppo_recipe``), which weighs a relative
+gain in the steady state as much as one in the transient; exploration is gSDE with one noise
+draw per team, shared by its robots (``--team-noise``).  The default run's outcome, and what
+else was tried: ``cotransport_env/data/models/README.md`` (``residual_ppo.zip``).
+
+``--init FILE`` starts instead from a bias-free linear policy file on the run's base, features
+and switches (the shipped ARS residual with ``--base integral_stress``): the actor is that
+linear map plus a ReLU correction whose output layer starts at zero (one bias-free ReLU MLP,
+``ppo_recipe.passthrough_layers``), so training starts exactly at it; ``--no-train-linear``
+keeps the linear part fixed and trains the correction alone.  On the shipped residual no run
+beat its start (``cotransport_env/data/models/README.md``).
 
 ## The result (``train.ppo_callbacks``)
 Two stages.  The validation episodes (``--eval-episodes`` per cell, seeds 900 000 + k) choose
@@ -46,10 +55,10 @@ robot's own features only.  So far it trains worse than the plain critic
 (``cotransport_env/data/models/README.md``); its run folder's zips take 75 inputs (resume
 reads them), its ``.npz`` files the 54 features.
 
-Other recipes: ``--init none`` starts the actor at zero (tanh layers, by default linear:
-``--actor-layers``), as the earlier recipes did; ``--base controller`` adds the residual to the
-plain controller, ``--base integral_tuned`` to the tuned integral controller
-(``cotransport_env/data/configs/baselines/integral_tuned.yaml``) without ``kip_z`` and the schedule;
+Other recipes: ``--actor-layers 0`` makes the zero-start actor linear; ``--base controller``
+adds the residual to the plain controller, ``--base integral_tuned`` to the tuned integral
+controller (``cotransport_env/data/configs/baselines/integral_tuned.yaml``) without ``kip_z``
+and the schedule, ``--base integral_stress`` with them (the shipped ARS residual's base);
 ``--mixture NAME`` trains across the scenario distribution of
 ``cotransport_env/data/configs/train/NAME.yaml`` (team sizes, radii, masses, references, wind;
 ``train/scenario_mix.py``), ``--mixture none`` on ``--config`` alone; ``--features own`` or
