@@ -1,8 +1,10 @@
 """Train the decentralised residual (one PPO policy shared by all robots) on a base controller.
 
-    python train/ppo_residual.py                   # models/residual_ppo.zip (the default recipe)
+    python train/ppo_residual.py                   # the default recipe (below)
     python train/ppo_residual.py --init cotransport_env/data/models/residual_stress.npz \
-        --base integral_stress --mixture ars_stress_mix   # PPO on the shipped ARS residual
+        --base integral_stress --mixture ars_stress_mix --learning-rate 1e-4 \
+        --log-std-init -3 --total-timesteps 3000000 --eval-freq 200000   # residual_ppo.zip
+        # (PPO on the shipped ARS residual: the default recipe until session 11)
     python train/ppo_residual.py --config hard --mixture none --base controller --init none \
         --actor-layers 0 --reward env --no-team-scaled --no-margin-clipped --features own \
         --no-saturation-gated --gamma 0.99 \
@@ -24,8 +26,10 @@ the function evaluation flies.  For the first ``--critic-warmup`` robot-steps on
 learns.  ``gamma = 0.999`` (a 10 s horizon at 100 Hz) with GAE; the reward is ``-log(1 +
 (|e_p| / 2 mm)^2)`` per step (``--reward log``, ``train.ppo_recipe``), which weighs a relative
 gain in the steady state as much as one in the transient; exploration is gSDE with one noise
-draw per team, shared by its robots (``--team-noise``).  The default run's outcome, and what
-else was tried: ``cotransport_env/data/models/README.md`` (``residual_ppo.zip``).
+draw per team, shared by its robots (``--team-noise``); ``lr 1e-3``, log std -2.5, 2 M
+robot-steps (about 5 min of CPU).  So far no run of it has beaten its start beyond the
+validation noise (its result is the observer itself): the runs, and what else was tried, are
+in ``cotransport_env/data/models/README.md`` (``residual_ppo.zip``).
 
 ``--init FILE`` starts instead from a bias-free linear policy file on the run's base, features
 and switches (the shipped ARS residual with ``--base integral_stress``): the actor is that
@@ -42,7 +46,8 @@ episodes (``--confirm-episodes`` in all, spread over the cells, seeds 950 000 + 
 chose nothing), paired with the start on the same episodes; ``best.zip`` is the leader if the
 lower end of the paired 95 % t interval of ARS's per-episode score
 (``ppo_recipe.paired_gain``) is above zero, else the start.  The run's last line says which,
-and by how much (here ``--init none --base controller --mixture none``, 1 M robot-steps):
+and by how much (here ``--init none --base controller --mixture none --learning-rate 1e-4
+--log-std-init -3 --eval-freq 200000``, 1 M robot-steps):
 
     result: runs/x/best.zip is the update at 813184 robot-steps: it beats its start (the zero
     residual) by +0.0822 [+0.0439, +0.1205] (ARS's relative score: minus the log of the RMS
