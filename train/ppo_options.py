@@ -28,7 +28,7 @@ class Args:
     """Command-line arguments (``--total-timesteps`` etc.)."""
 
     config: str = "paper_robust"  # scenario name in cotransport_env/data/configs/ or a YAML path
-    total_timesteps: int = 2_000_000  # robot-steps in total: one control step of the batch is
+    total_timesteps: int = 4_000_000  # robot-steps in total: one control step of the batch is
     # num_envs x N robot-steps; rounded up to whole rollouts (printed at the start)
     seed: int = 0  # run seed: torch/PPO seed and training env seeds (train.common table)
     run_dir: str | None = None  # output folder (default runs/<config>_s<seed>_<time>)
@@ -36,12 +36,13 @@ class Args:
     num_envs: int = 16  # environment copies (x N robots = SB3 sub-envs) of --config; with a
     # --mixture its copies instead (then unused)
     override: list[str] = field(default_factory=list)  # config overrides key=value
-    n_steps: int = 128  # rollout length per sub-env
-    batch_size: int = 8192  # minibatch size of the PPO updates (robot-steps)
+    n_steps: int = 512  # rollout length per sub-env (5.12 s)
+    batch_size: int = 30592  # minibatch size of the PPO updates (robot-steps): a quarter of
+    # a rollout of the default mixture (512 x 239 robots)
     n_epochs: int = 5  # passes over each rollout
-    learning_rate: float = 1e-3  # Adam step size
+    learning_rate: float = 3e-4  # Adam step size
     gamma: float = 0.999  # discount per control step (100 Hz): 10 s, the integral base's slow mode
-    gae_lambda: float = 0.95  # GAE lambda
+    gae_lambda: float = 0.99  # GAE lambda
     log_std_init: float = -2.5  # initial log exploration std (of the gSDE weights with use_sde)
     hidden: int = 64  # actor and critic widths (with --init: free actor units, see ppo_recipe)
     actor_layers: int = 1  # hidden layers of the actor (0: linear; bias-free either way)

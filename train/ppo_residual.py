@@ -26,10 +26,12 @@ the function evaluation flies.  For the first ``--critic-warmup`` robot-steps on
 learns.  ``gamma = 0.999`` (a 10 s horizon at 100 Hz) with GAE; the reward is ``-log(1 +
 (|e_p| / 2 mm)^2)`` per step (``--reward log``, ``train.ppo_recipe``), which weighs a relative
 gain in the steady state as much as one in the transient; exploration is gSDE with one noise
-draw per team, shared by its robots (``--team-noise``); ``lr 1e-3``, log std -2.5, 2 M
-robot-steps (about 5 min of CPU).  So far no run of it has beaten its start beyond the
-validation noise (its result is the observer itself): the runs, and what else was tried, are
-in ``cotransport_env/data/models/README.md`` (``residual_ppo.zip``).
+draw per team, shared by its robots (``--team-noise``).  Long rollouts and large batches
+(512 control steps per sub-env, 4 minibatches of a quarter rollout, GAE lambda 0.99, lr 3e-4):
+with rollouts of 128 steps and minibatches of 8192 no run beat its start.  4 M robot-steps,
+311 s of CPU.  The default run beats its start, by little (below); the runs, the held-out
+check and what else was tried are in ``cotransport_env/data/models/README.md``
+(``residual_ppo.zip``).
 
 ``--init FILE`` starts instead from a bias-free linear policy file on the run's base, features
 and switches (the shipped ARS residual with ``--base integral_stress``): the actor is that
@@ -46,13 +48,12 @@ episodes (``--confirm-episodes`` in all, spread over the cells, seeds 950 000 + 
 chose nothing), paired with the start on the same episodes; ``best.zip`` is the leader if the
 lower end of the paired 95 % t interval of ARS's per-episode score
 (``ppo_recipe.paired_gain``) is above zero, else the start.  The run's last line says which,
-and by how much (here ``--init none --base controller --mixture none --learning-rate 1e-4
---log-std-init -3 --eval-freq 200000``, 1 M robot-steps):
+and by how much; the default run's:
 
-    result: runs/x/best.zip is the update at 813184 robot-steps: it beats its start (the zero
-    residual) by +0.0822 [+0.0439, +0.1205] (ARS's relative score: minus the log of the RMS
-    ratio, here 7.9 % lower RMS; paired 95 % t interval over 16 fresh validation episodes per
-    cell x 1 cell (seeds 950000 + k))
+    result: runs/x/best.zip is the update at 250472 robot-steps: it beats its start (the zero
+    residual) by +0.0022 [+0.0007, +0.0037] (ARS's relative score: minus the log of the RMS
+    ratio, here 0.2 % lower RMS; paired 95 % t interval over 10 fresh validation episodes per
+    cell x 7 cells (seeds 950000 + k))
 
 ``--privileged-critic``: an asymmetric actor-critic (``train.ppo_privileged``): the critic also
 reads the team's true error, disturbance and layout; the actor, exported and flown, reads the
