@@ -214,3 +214,13 @@ def test_the_readme_summary_has_the_observer_column_when_flown():
     assert lines[1].count("|") == lines[0].count("|") == lines[2].count("|")
     assert lines[-1].startswith("Wins in 0 of 1 cells against the better of the controller, "
                                 "the tuned integral and the observer (paper 0 of 1)")
+
+
+def test_the_shipped_row_is_found_under_whatever_name_the_run_flew_it():
+    """A run that flew the shipped file as an ``--extra-model`` (and another file as
+    ``residual``) shows the shipped row; a run that did not fly it falls back to ``residual``."""
+    extra = {"models": {"residual": {"path": "models/residual_other.npz"},
+                        "stress": {"path": rt.SHIPPED}}}
+    assert rt.shipped_policy(extra) == "stress"
+    assert rt.shipped_policy({"models": {"residual": {"path": rt.SHIPPED}}}) == "residual"
+    assert rt.shipped_policy({"models": {"x": {"path": "models/x.npz"}}}) == "residual"
