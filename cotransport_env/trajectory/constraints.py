@@ -142,24 +142,27 @@ def _falling_factorials(order: int, max_order: int) -> np.ndarray:
 @kernel
 def _sample_rows(c, T, per_segment, factors, out):
     """``out[k, i P + p]``: derivative ``k`` of segment ``i`` at ``p T_i / P`` (the last row at
-    the end of the last segment); ``factors[k, j] = j! / (j - k)!``."""
+    the end of the last segment); ``factors[k, j] = j! / (j - k)!``.  Horner's rule runs over
+    all samples of a segment at once (the samples innermost: independent, so LLVM vectorises
+    them; each sample sees the same operations in the same order as a scalar Horner loop)."""
     n, dims, width = c.shape
     orders = out.shape[0]
-    scaled = np.empty((orders, dims, width))  # one segment's derivative coefficients
+    t = np.empty(per_segment + 1)
+    acc = np.empty(per_segment + 1)
     for i in range(n):
+        count = per_segment + 1 if i == n - 1 else per_segment
+        for p in range(count):
+            t[p] = T[i] * p / per_segment
         for k in range(orders):
             for d in range(dims):
-                for j in range(width):
-                    scaled[k, d, j] = factors[k, j] * c[i, d, j]
-        for p in range(per_segment + 1 if i == n - 1 else per_segment):
-            t = T[i] * p / per_segment
-            row = i * per_segment + p
-            for k in range(orders):
-                for d in range(dims):
-                    acc = 0.0
-                    for j in range(width - 1, k - 1, -1):
-                        acc = acc * t + scaled[k, d, j]
-                    out[k, row, d] = acc
+                for p in range(count):
+                    acc[p] = 0.0
+                for j in range(width - 1, k - 1, -1):
+                    coefficient = factors[k, j] * c[i, d, j]
+                    for p in range(count):
+                        acc[p] = acc[p] * t[p] + coefficient
+                for p in range(count):
+                    out[k, i * per_segment + p, d] = acc[p]
 
 
 def wrench_delta(thrust: np.ndarray, torque_norm: np.ndarray, jerk: np.ndarray,
@@ -336,35 +339,41 @@ def _open_loop_scaled(traj: PiecewisePolynomial, c: Constraints, per_segment: in
     """:func:`scaled_wrench_max` for one factor at a time (float to float), open loop and
     ``J`` isotropic about z: one compiled pass over the samples per call."""
     d = sampled_derivatives(traj, per_segment, 4) if samples is None else samples
-    d = np.ascontiguousarray(d[2:5, :, :3])
+    d = np.ascontiguousarray(d[2:5, :, :3].transpose(0, 2, 1)).reshape(9, -1)
     a = float(np.asarray(c.inertia, float).reshape(-1)[0])
     box = c.box
+    scratch = np.empty(d.shape[1])
     return lambda s: _open_loop_worst(d, s, c.mass, a, c.gravity, box.f_lo, box.f_hi,
-                                      box.tau_max)
+                                      box.tau_max, scratch)
 
 
 @kernel
-def _open_loop_worst(d, s, mass, a, gravity, f_lo, f_hi, tau_max):
-    """Worst open-loop :func:`wrench_delta` of the samples ``d`` (3, N, 3: acc, jerk, snap at
-    the factor 1) time-scaled by ``s``; ``inf`` if any is not finite.  One compiled pass: the
-    stretch's root finder calls it ten times or so per trial point of Algorithm 1."""
+def _open_loop_worst(d, s, mass, a, gravity, f_lo, f_hi, tau_max, scratch):
+    """Worst open-loop :func:`wrench_delta` of the samples ``d`` (9, N: acc, jerk and snap
+    along x, y, z at the factor 1, each row contiguous) time-scaled by ``s``; ``inf`` if any
+    is not finite.  The stretch's root finder calls it ten times or so per trial point of
+    Algorithm 1.  The deltas go to ``scratch`` (N,) first and are reduced after: without a
+    reduction or an exit in it, LLVM vectorises the first loop (about five times faster, the
+    same operations in the same order, so the same bits)."""
     half = 0.5 * (f_hi - f_lo)
     s2 = 1.0 / (s * s)
     s3, s4 = s2 / s, s2 * s2
-    worst = -math.inf
     for i in range(d.shape[1]):
-        a0, a1, a2 = d[0, i, 0] * s2, d[0, i, 1] * s2, d[0, i, 2] * s2
+        a0, a1, a2 = d[0, i] * s2, d[1, i] * s2, d[2, i] * s2
         b0, b1, b2, _, _, _, e0, e1, e2 = thrust_direction_row(
-            a0, a1, a2, d[1, i, 0] * s3, d[1, i, 1] * s3, d[1, i, 2] * s3, d[2, i, 0] * s4,
-            d[2, i, 1] * s4, d[2, i, 2] * s4, gravity)
+            a0, a1, a2, d[3, i] * s3, d[4, i] * s3, d[5, i] * s3, d[6, i] * s4,
+            d[7, i] * s4, d[8, i] * s4, gravity)
         along = b0 * e0 + b1 * e1 + b2 * e2
         dw = math.sqrt(max(e0 * e0 + e1 * e1 + e2 * e2 - along * along, 0.0))
         u2 = gravity - a2
         thrust = mass * math.sqrt(a0 * a0 + a1 * a1 + u2 * u2)
-        delta = max((thrust - f_hi) / half, (f_lo - thrust) / half, (a * dw - tau_max) / tau_max)
-        if not math.isfinite(delta):
+        scratch[i] = max((thrust - f_hi) / half, (f_lo - thrust) / half,
+                         (a * dw - tau_max) / tau_max)
+    worst = -math.inf
+    for i in range(d.shape[1]):
+        if not math.isfinite(scratch[i]):
             return math.inf
-        worst = max(worst, delta)
+        worst = max(worst, scratch[i])
     return worst
 
 

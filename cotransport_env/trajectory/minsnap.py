@@ -21,8 +21,8 @@ import math
 
 import numpy as np
 import qpsolvers
-import scipy.linalg as sla
 import scipy.sparse as sp
+from scipy.linalg.lapack import dgbsv
 
 from .polynomial import PiecewisePolynomial, falling_factorial
 
@@ -138,9 +138,10 @@ def _band_order(n: int, width: int) -> np.ndarray:
 def _kkt_pattern(n: int, order: int) -> tuple[np.ndarray, ...]:
     """Where the KKT matrix of :func:`_solve_kkt` has its entries, and how each depends on the
     durations: entry ``e`` is ``base[e] * T[seg[e]] ** -power[e]`` at band position
-    ``(rows[e], cols[e])`` (the pattern does not depend on ``T > 0``, only the values do), and
-    the band's ``(lower, upper)`` widths.  Built once per ``(n, order)`` from
-    :func:`constraint_array` at unit times."""
+    ``(rows[e], cols[e])`` in LAPACK's ``gbsv`` layout (``lower`` rows of room for the
+    factorisation's fill above the band's ``lower + upper + 1``; the pattern does not depend
+    on ``T > 0``, only the values do), and the band's ``(lower, upper)`` widths.
+    Built once per ``(n, order)`` from :func:`constraint_array` at unit times."""
     width = order + 1
     nx = n * width
     Q = 2.0 * snap_hessian(order)
@@ -164,7 +165,7 @@ def _kkt_pattern(n: int, order: int) -> tuple[np.ndarray, ...]:
     position = _band_order(n, width)
     pi, pj = position[rows], position[cols]
     lower, upper = int(np.max(pi - pj)), int(np.max(pj - pi))
-    return upper + pi - pj, pj, base, seg, power, np.array([lower, upper])
+    return lower + upper + pi - pj, pj, base, seg, power, np.array([lower, upper])
 
 
 def _solve_kkt(durations: np.ndarray, order: int, b: np.ndarray) -> np.ndarray:
@@ -177,14 +178,16 @@ def _solve_kkt(durations: np.ndarray, order: int, b: np.ndarray) -> np.ndarray:
     n, width = len(durations), order + 1
     nx, m = n * width, 7 * n + 3
     band_row, band_col, base, seg, power, (lower, upper) = _kkt_pattern(n, order)
-    band = np.zeros((lower + upper + 1, nx + m))
+    band = np.zeros((2 * lower + upper + 1, nx + m))
     inv = durations[:, None] ** -np.arange(2 * SNAP)  # (n, 8): T^-r, r = 0..7
     band[band_row, band_col] = base * inv[seg, power]
     position = _band_order(n, width)
     rhs = np.zeros((nx + m, b.shape[1]))
     rhs[position[nx:]] = b
-    x = sla.solve_banded((lower, upper), band, rhs, check_finite=False)[position[:nx]]
-    if not np.all(np.isfinite(x)):
+    # LAPACK directly: solve_banded's checks and copy into this layout cost a tenth of a solve.
+    _, _, x, info = dgbsv(lower, upper, band, rhs, overwrite_ab=1, overwrite_b=1)
+    x = x[position[:nx]]
+    if info != 0 or not np.all(np.isfinite(x)):
         raise RuntimeError(f"min_snap: singular KKT system ({m} constraints)")
     return x
 
