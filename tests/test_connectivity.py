@@ -70,12 +70,31 @@ def test_breadth_first_search_against_scipy_labels(seed):
             a, b = (tuple(int(v) for v in cells[rng.integers(len(cells))]) for _ in range(2))
             path = cn.cell_path(mask, a, b, diagonal)
             assert (path is not None) == (labels[a] == labels[b])
+            assert cn.connected(mask, a, b, diagonal) == (labels[a] == labels[b])
             if path is not None:
                 assert tuple(path[0]) == a and tuple(path[-1]) == b
                 assert np.all(mask[tuple(path.T)])
                 steps = np.abs(np.diff(path, axis=0))
                 assert np.all(steps.max(1) == 1) and (diagonal or np.all(steps.sum(1) == 1))
     assert cn.cell_path(mask, (0, 0, 0), (0, 0, 0), False) is None or mask[0, 0, 0]
+
+
+@pytest.mark.parametrize("density", [0.3, 0.45, 0.6, 0.75])
+def test_goal_directed_search_against_scipy_labels(density):
+    """The search that only answers whether a chain exists, on grids large and sparse enough
+    for its preference of moves towards the goal to lead it into dead ends and around walls."""
+    rng = np.random.default_rng(int(100 * density))
+    mask = rng.random((40, 30, 20)) < density
+    mask[20, :, :] = False
+    mask[20, rng.integers(30), rng.integers(20)] = density > 0.5  # one hole in a wall, or none
+    cells = np.argwhere(mask)
+    for diagonal, structure in ((False, ndimage.generate_binary_structure(3, 1)),
+                                (True, np.ones((3, 3, 3)))):
+        labels, _ = ndimage.label(mask, structure)
+        for _ in range(30):
+            a, b = (tuple(int(v) for v in cells[rng.integers(len(cells))]) for _ in range(2))
+            assert cn.connected(mask, a, b, diagonal) == (labels[a] == labels[b])
+    assert not cn.connected(mask, (0, 0, 0), (0, 0, 0), False) or mask[0, 0, 0]
 
 
 def lattice_connected(free: cn.FreeSpace, start: np.ndarray, goal: np.ndarray,
