@@ -137,11 +137,14 @@ def _band_order(n: int, width: int) -> np.ndarray:
 @functools.cache
 def _kkt_pattern(n: int, order: int) -> tuple[np.ndarray, ...]:
     """Where the KKT matrix of :func:`_solve_kkt` has its entries, and how each depends on the
-    durations: entry ``e`` is ``base[e] * T[seg[e]] ** -power[e]`` at band position
-    ``(rows[e], cols[e])`` in LAPACK's ``gbsv`` layout (``lower`` rows of room for the
-    factorisation's fill above the band's ``lower + upper + 1``; the pattern does not depend
-    on ``T > 0``, only the values do), and the band's ``(lower, upper)`` widths.
-    Built once per ``(n, order)`` from :func:`constraint_array` at unit times."""
+    durations: entry ``e`` is ``base[e] * T[seg[e]] ** -power[e]``, that is
+    ``base[e] * inv.flat[scale[e]]`` with ``inv[i, r] = T_i^-r`` (n, 2 SNAP), at
+    ``band.flat[flat[e]]`` of a band in LAPACK's ``gbsv`` layout, shape
+    ``(2 lower + upper + 1, unknowns)`` (``lower`` rows of room for the factorisation's fill;
+    flat indices because they fill the band in a third of the time of a pair of index arrays).
+    The pattern does not depend on ``T > 0``, only the values do.  Returns ``flat``,
+    ``scale``, ``base`` and ``(lower, upper)``; built once per ``(n, order)`` from
+    :func:`constraint_array` at unit times."""
     width = order + 1
     nx = n * width
     Q = 2.0 * snap_hessian(order)
@@ -165,7 +168,8 @@ def _kkt_pattern(n: int, order: int) -> tuple[np.ndarray, ...]:
     position = _band_order(n, width)
     pi, pj = position[rows], position[cols]
     lower, upper = int(np.max(pi - pj)), int(np.max(pj - pi))
-    return lower + upper + pi - pj, pj, base, seg, power, np.array([lower, upper])
+    flat = (lower + upper + pi - pj) * (nx + len(A)) + pj
+    return flat, seg * 2 * SNAP + power, base, np.array([lower, upper])
 
 
 def _solve_kkt(durations: np.ndarray, order: int, b: np.ndarray) -> np.ndarray:
@@ -177,12 +181,12 @@ def _solve_kkt(durations: np.ndarray, order: int, b: np.ndarray) -> np.ndarray:
     from :func:`_kkt_pattern`, so a solve only fills in the values."""
     n, width = len(durations), order + 1
     nx, m = n * width, 7 * n + 3
-    band_row, band_col, base, seg, power, (lower, upper) = _kkt_pattern(n, order)
+    flat, scale, base, (lower, upper) = _kkt_pattern(n, order)
     band = np.zeros((2 * lower + upper + 1, nx + m))
     inv = durations[:, None] ** -np.arange(2 * SNAP)  # (n, 8): T^-r, r = 0..7
-    band[band_row, band_col] = base * inv[seg, power]
+    band.ravel()[flat] = base * inv.ravel()[scale]
     position = _band_order(n, width)
-    rhs = np.zeros((nx + m, b.shape[1]))
+    rhs = np.zeros((nx + m, b.shape[1]), order="F")  # LAPACK's layout: no copy
     rhs[position[nx:]] = b
     # LAPACK directly: solve_banded's checks and copy into this layout cost a tenth of a solve.
     _, _, x, info = dgbsv(lower, upper, band, rhs, overwrite_ab=1, overwrite_b=1)
