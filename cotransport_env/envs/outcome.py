@@ -1,5 +1,6 @@
-"""Reward terms and termination rules of the transport task, for one environment at a time:
-:func:`outcome_row` codes the formula and the table below (``envs.task`` steps it).
+"""Reward terms and termination rules of the transport task, per environment:
+:func:`outcome_block` codes the formula and the table below over a block of environments
+(``envs.step`` steps it).
 
 Reward (shared by the team, per environment and step; weights in ``cfg.env``)::
 
@@ -41,7 +42,7 @@ import numpy as np
 from cotransport_env.config import Config
 from cotransport_env.config.schema import hover_thrust
 from cotransport_env.jit import broadcast_rows, kernel
-from cotransport_env.physics.dynamics import STATE_DIM, STATE_POS, STATE_ROT, STATE_RZZ
+from cotransport_env.physics.dynamics import LANES, STATE_DIM, STATE_POS, STATE_ROT, STATE_RZZ
 from cotransport_env.planning.obstacles import assembly_disc, config_corners, disc_clearance_row
 
 SO3_DEFECT = 1e-6
@@ -93,59 +94,108 @@ class TaskParams(NamedTuple):
                    int(cfg.sim.max_steps), config_corners(cfg), *assembly_disc(cfg))
 
 
+# Rows of the lane scratch of :func:`outcome_block` (row ``k`` of lane ``l`` at ``k LANES + l``):
+# the state, the errors, the effort, the collision flag, then the results.
+_X, _EP, _ER = 0, STATE_DIM, STATE_DIM + 3
+_EFFORT, _COLLISION = STATE_DIM + 6, STATE_DIM + 7
+_FLAGS = STATE_DIM + 8  # TERMINATIONS, 1.0 where set
+_TERMS = _FLAGS + len(TERMINATIONS)  # REWARD_TERMS
+_REWARD = _TERMS + len(REWARD_TERMS)
+OUTCOME_ROWS = _REWARD + 1
+"""Rows of the scratch of :func:`outcome_block`: pass ``np.empty(OUTCOME_ROWS * LANES)``."""
+
+
 @kernel(inline=True)
-def outcome_row(x, b, e_p, e_R, thrust, tp, flags, terms):
-    """Termination flags ``flags[b]`` (5,) in ``TERMINATIONS`` order and the reward terms
-    ``terms[:, b]`` (5,) in ``REWARD_TERMS`` order of environment ``b``; returns the reward
-    (their sum).
+def outcome_block(x, lo, hi, e_p, e_R, thrust, tp, flags, terms, reward, S):
+    """Termination flags ``flags[b]`` (5,) in ``TERMINATIONS`` order, the reward terms
+    ``terms[:, b]`` (5,) in ``REWARD_TERMS`` order and the reward ``reward[b]`` (their sum) of
+    environments ``lo .. hi-1``.
 
     Args:
-        x: (B, 18) true states; e_p, e_R: (3,) errors (m, -) of environment ``b``;
-        thrust: (N, 4) its applied commands, N; tp: :class:`TaskParams`.
-        flags: (B, 5) bool and terms: (5, B) outputs.
+        x: (B, 18) true states; e_p, e_R: (B, 3) errors (m, -);
+        thrust: (B, N, 4) applied commands, N; tp: :class:`TaskParams`.
+        flags: (B, 5) bool, terms: (5, B) and reward: (B,) outputs.
+        S: (OUTCOME_ROWS LANES,) float64 scratch.
 
     ``"collision"``: the assembly's disc, centred on the state's position with the body z axis
     ``R e3`` (so ``cos tilt = |R_zz|``), touches a box (``obstacles.disc_clearance_row <= 0``).
+
+    Why lanes: in blocks of ``LANES`` environments, the inputs are copied into ``S`` with the
+    environment (lane) innermost, and one pass over the lanes that reads and writes ``S`` alone
+    at constant offsets runs in the vector registers (the reasons of
+    ``control.distributed.controller_block``).  Row by row, the effort's sum over 4N thrusts
+    was one chain of dependent additions per environment; over lanes, each lane keeps its own
+    chain, in the same order, so the sums are bitwise those of a row.
     """
-    finite = True
-    for k in range(STATE_DIM):
-        finite = finite and math.isfinite(x[b, k])
-    defect = 0.0  # max |R^T R - I|: the integrator has diverged when R leaves SO(3)
-    for i in range(3):
-        for j in range(3):
-            dot = 0.0  # (R^T R)[i, j]
-            for r in range(3):
-                dot += x[b, STATE_ROT + 3 * r + i] * x[b, STATE_ROT + 3 * r + j]
-            defect = max(defect, abs(dot - (1.0 if i == j else 0.0)))
-    finite = finite and defect <= SO3_DEFECT
-    ep = math.sqrt(e_p[0] ** 2 + e_p[1] ** 2 + e_p[2] ** 2)
-    eR = math.sqrt(e_R[0] ** 2 + e_R[1] ** 2 + e_R[2] ** 2)
-    flags[b, 0] = not finite
-    h = STATE_POS
-    flags[b, 1] = x[b, h + 2] >= tp.ground_z  # z down: at or below the ground
-    flags[b, 2] = x[b, STATE_RZZ] < tp.cos_tilt  # R_zz = cos(tilt): tilt > tilt_limit
-    flags[b, 3] = ep > tp.tube
-    # no call without boxes (the clearance is then inf): the step's common case pays nothing
-    flags[b, 4] = tp.obstacles.shape[0] > 0 and disc_clearance_row(
-        x[b, h], x[b, h + 1], x[b, h + 2], abs(x[b, STATE_RZZ]), tp.disc_radius,
-        tp.disc_thickness, tp.obstacles) <= 0.0
-    done = 1.0 if (flags[b, 0] or flags[b, 1] or flags[b, 2] or flags[b, 3]
-                   or flags[b, 4]) else 0.0
-    ep = ep if math.isfinite(ep) else 0.0
-    eR = eR if math.isfinite(eR) else 0.0
-    effort = 0.0
-    for n in range(thrust.shape[0]):
-        for k in range(4):
-            u = (thrust[n, k] - tp.f_hover) / tp.f_max
-            effort += u * u
-    effort /= 4 * thrust.shape[0]
+    L, N = LANES, thrust.shape[1]
+    f_hover, f_max, ground_z, cos_tilt, tube = tp.f_hover, tp.f_max, tp.ground_z, tp.cos_tilt, \
+        tp.tube
     w = tp.weights
-    terms[0, b] = w[0] * (1.0 - done)
-    terms[1, b] = -w[1] * ep
-    terms[2, b] = -w[2] * eR
-    terms[3, b] = -w[3] * effort
-    terms[4, b] = -w[4] * done
-    return terms[0, b] + terms[1, b] + terms[2, b] + terms[3, b] + terms[4, b]
+    w0, w1, w2, w3, w4 = w[0], w[1], w[2], w[3], w[4]
+    boxes, radius, thickness, corners = tp.obstacles.shape[0] > 0, tp.disc_radius, \
+        tp.disc_thickness, tp.obstacles
+    h, rzz = STATE_POS, STATE_RZZ
+    for start in range(lo, hi, L):
+        n = min(L, hi - start)
+        for l in range(n):
+            b = start + l
+            for k in range(STATE_DIM):
+                S[(_X + k) * L + l] = x[b, k]
+            for k in range(3):
+                S[(_EP + k) * L + l] = e_p[b, k]
+                S[(_ER + k) * L + l] = e_R[b, k]
+            S[_EFFORT * L + l] = 0.0
+            # no call without boxes (the clearance is then inf): the common case pays nothing
+            S[_COLLISION * L + l] = 1.0 if boxes and disc_clearance_row(
+                x[b, h], x[b, h + 1], x[b, h + 2], abs(x[b, rzz]), radius, thickness,
+                corners) <= 0.0 else 0.0
+        for r in range(N):
+            for k in range(4):
+                for l in range(n):
+                    u = (thrust[start + l, r, k] - f_hover) / f_max
+                    S[_EFFORT * L + l] += u * u
+        for l in range(n):  # the vector pass: no calls, no stores but to S
+            finite = True
+            for k in range(STATE_DIM):
+                finite = finite & math.isfinite(S[(_X + k) * L + l])
+            defect = 0.0  # max |R^T R - I|: the integrator has diverged when R leaves SO(3)
+            for i in range(3):
+                for j in range(3):
+                    dot = 0.0  # (R^T R)[i, j]
+                    for q in range(3):
+                        dot += S[(_X + STATE_ROT + 3 * q + i) * L + l] * \
+                            S[(_X + STATE_ROT + 3 * q + j) * L + l]
+                    defect = max(defect, abs(dot - (1.0 if i == j else 0.0)))
+            finite = finite & (defect <= SO3_DEFECT)
+            e0, e1, e2 = S[_EP * L + l], S[(_EP + 1) * L + l], S[(_EP + 2) * L + l]
+            ep = math.sqrt(e0 ** 2 + e1 ** 2 + e2 ** 2)
+            e0, e1, e2 = S[_ER * L + l], S[(_ER + 1) * L + l], S[(_ER + 2) * L + l]
+            eR = math.sqrt(e0 ** 2 + e1 ** 2 + e2 ** 2)
+            nonfinite = not finite
+            ground = S[(_X + h + 2) * L + l] >= ground_z  # z down: at or below the ground
+            tilt = S[(_X + rzz) * L + l] < cos_tilt  # R_zz = cos(tilt): tilt > tilt_limit
+            off_tube = ep > tube
+            collision = S[_COLLISION * L + l] != 0.0
+            S[_FLAGS * L + l] = 1.0 if nonfinite else 0.0
+            S[(_FLAGS + 1) * L + l] = 1.0 if ground else 0.0
+            S[(_FLAGS + 2) * L + l] = 1.0 if tilt else 0.0
+            S[(_FLAGS + 3) * L + l] = 1.0 if off_tube else 0.0
+            done = 1.0 if (nonfinite or ground or tilt or off_tube or collision) else 0.0
+            ep = ep if math.isfinite(ep) else 0.0
+            eR = eR if math.isfinite(eR) else 0.0
+            effort = S[_EFFORT * L + l] / (4 * N)
+            t0, t1, t2, t3, t4 = w0 * (1.0 - done), -w1 * ep, -w2 * eR, -w3 * effort, -w4 * done
+            S[_TERMS * L + l], S[(_TERMS + 1) * L + l], S[(_TERMS + 2) * L + l] = t0, t1, t2
+            S[(_TERMS + 3) * L + l], S[(_TERMS + 4) * L + l] = t3, t4
+            S[_REWARD * L + l] = t0 + t1 + t2 + t3 + t4
+        for l in range(n):
+            b = start + l
+            for k in range(4):
+                flags[b, k] = S[(_FLAGS + k) * L + l] != 0.0
+            flags[b, 4] = S[_COLLISION * L + l] != 0.0
+            for k in range(len(REWARD_TERMS)):
+                terms[k, b] = S[(_TERMS + k) * L + l]
+            reward[b] = S[_REWARD * L + l]
 
 
 def termination_reasons(flags: np.ndarray) -> np.ndarray:
@@ -162,13 +212,13 @@ def termination_reasons(flags: np.ndarray) -> np.ndarray:
 
 @kernel
 def _outcome_rows(x, e_p, e_R, thrust, tp, flags, terms, reward):
-    for b in range(x.shape[0]):
-        reward[b] = outcome_row(x, b, e_p[b], e_R[b], thrust[b], tp, flags, terms)
+    outcome_block(x, 0, x.shape[0], e_p, e_R, thrust, tp, flags, terms, reward,
+                  np.empty(OUTCOME_ROWS * LANES))
 
 
 def outcome(cfg: Config, state_vector: np.ndarray, e_p: np.ndarray, e_R: np.ndarray,
             thrust: np.ndarray) -> tuple[dict, dict, np.ndarray]:
-    """Terminations, reward terms and reward of a batch (:func:`outcome_row` on each).
+    """Terminations, reward terms and reward of a batch (:func:`outcome_block`).
 
     Args:
         cfg: scenario (its ``env`` section, the rotor limit and the nominal hover thrust).

@@ -7,7 +7,7 @@ small batch; chunks of ``CHUNK_ENVS`` in parallel for large batches,
 (``control.actions``), the simulator's step (:func:`sim.record.advance_chunk`), the true
 tracking error and the observations (:func:`sim.record.tracking_chunk`,
 :func:`sim.record.observe_chunk`) and the reward and terminations
-(:func:`envs.outcome.outcome_row`).  :class:`envs.task.StepRunner` draws the noise, checks the
+(:func:`envs.outcome.outcome_block`).  :class:`envs.task.StepRunner` draws the noise, checks the
 actions and packs the result; it is the only caller.
 """
 
@@ -22,8 +22,9 @@ import numpy as np
 from cotransport_env.control.actions import residual_thrust, thrust_of_action
 from cotransport_env.control.distributed import controller_block, new_scratch
 from cotransport_env.control.observation import OBS_DIM
-from cotransport_env.envs.outcome import outcome_row
+from cotransport_env.envs.outcome import OUTCOME_ROWS, outcome_block
 from cotransport_env.jit import kernel
+from cotransport_env.physics.dynamics import LANES
 from cotransport_env.sim.record import (
     CHUNK_ENVS,
     advance_chunk,
@@ -103,11 +104,11 @@ def task_chunk(data, sp, tp, cp, actions, noise, xi, obs, rows, out, lo, hi):
     e_p, e_R = out.e_p, out.e_R
     tracking_chunk(data, sp, lo, hi, e_p, e_R)
     observe_chunk(data, sp, lo, hi, noise, obs)  # float32: non-finite -> 0
-    x, steps, flags, terms, reward, done = data.x, data.steps, out.flags, out.terms, \
-        out.reward, out.done
+    steps, flags, done = data.steps, out.flags, out.done
+    outcome_block(data.x, lo, hi, e_p, e_R, cmd, tp, flags, out.terms, out.reward,
+                  np.empty(OUTCOME_ROWS * LANES))
     max_steps, ended = tp.max_steps, 0
     for b in range(lo, hi):
-        reward[b] = outcome_row(x, b, e_p[b], e_R[b], cmd[b], tp, flags, terms)
         term = flags[b, 0] or flags[b, 1] or flags[b, 2] or flags[b, 3] or flags[b, 4]
         done[0, b] = term
         done[1, b] = steps[b] >= max_steps and not term

@@ -7,12 +7,12 @@ generator per copy drives its episode draws, sensor noise and gusts, in the orde
 ``rollout.fly``).
 
 The reward and the terminations are documented where they are coded: the formula and the
-table in :mod:`cotransport_env.envs.outcome` (:func:`~cotransport_env.envs.outcome.outcome_row`).
+table in :mod:`cotransport_env.envs.outcome` (:func:`~cotransport_env.envs.outcome.outcome_block`).
 Truncation: ``steps >= sim.max_steps`` without termination.
 
 One step is one compiled call, :func:`cotransport_env.envs.step.task_chunk`: the controller
 (residual mode), the action mapping (``control.actions``), the simulator's own step, sensing and
-tracking error (``sim.simulator``), and :func:`~cotransport_env.envs.outcome.outcome_row`.
+tracking error (``sim.simulator``), and :func:`~cotransport_env.envs.outcome.outcome_block`.
 """
 
 from __future__ import annotations
