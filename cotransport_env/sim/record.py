@@ -30,7 +30,6 @@ from cotransport_env.control.observation import (
 from cotransport_env.control.se3 import (
     attitude_error_row,
     desired_force_row,
-    rotation_entries,
 )
 from cotransport_env.jit import kernel
 from cotransport_env.physics.dynamics import (
@@ -204,25 +203,69 @@ def observe_envs(data, p, lo, hi, noise, out, finite_only, meas, row):
                     out[b, n, k] = 0.0
 
 
+# Rows of the lane scratch of :func:`tracking_envs` (row ``k`` of lane ``l`` at ``k LANES + l``):
+# the true state, the reference's position, velocity, acceleration and heading, the errors.
+_T_X, _T_POS, _T_VEL, _T_ACC, _T_HEADING = 0, STATE_DIM, STATE_DIM + 3, STATE_DIM + 6, \
+    STATE_DIM + 9
+_T_EP, _T_ER = STATE_DIM + 11, STATE_DIM + 14
+TRACKING_ROWS = STATE_DIM + 17
+"""Rows of the scratch of :func:`tracking_envs`: ``np.empty(TRACKING_ROWS * LANES)``."""
+
+
 @kernel(inline=True)
-def tracking_envs(data, p, lo, hi, e_p, e_R):
+def _lane(k, l):
+    """Index of row ``k`` of lane ``l`` in a flat lane scratch, unsigned: no negative-index
+    wrap, so that LLVM can bound the addresses of a loop over lanes and vectorise it."""
+    return np.uint64(k * LANES + l)
+
+
+@kernel(inline=True)
+def tracking_envs(data, p, lo, hi, e_p, e_R, S):
     """True position errors ``e_p[b]`` (of (B, 3)) m and eq. (9)'s ``e_R[b]`` (of (B, 3)) of
     environments ``lo .. hi-1``, against the SE(3) desired attitude of the true state (nominal
-    mass, ``kp``, ``kv``)."""
+    mass, ``kp``, ``kv``); ``S`` (TRACKING_ROWS LANES,) float64 scratch.
+
+    In blocks of ``LANES`` environments: the state and reference copied into ``S``, the
+    environment (lane) innermost, then one pass over the lanes that reads and writes ``S``
+    alone at constant offsets, so that it runs in the vector registers (the reasons of
+    ``control.distributed.controller_block``)."""
     x, ref, steps = data.x, p.reference, data.steps
     mass, kp, kv, g = p.nominal_mass, p.kp, p.kv, p.gravity
-    for b in range(lo, hi):
-        s = steps[b]
-        for k in range(3):
-            e_p[b, k] = x[b, STATE_POS + k] - ref[s, REF_ROW_POS + k]
-        v, rv, ra, rh = STATE_VEL, REF_ROW_VEL, REF_ROW_ACC, REF_ROW_HEADING
-        F = desired_force_row(e_p[b, 0], e_p[b, 1], e_p[b, 2], x[b, v] - ref[s, rv],
-                              x[b, v + 1] - ref[s, rv + 1], x[b, v + 2] - ref[s, rv + 2],
-                              ref[s, ra], ref[s, ra + 1], ref[s, ra + 2], mass, kp, kv, g)
-        _, _, e = attitude_error_row(F[0], F[1], F[2], ref[s, rh], ref[s, rh + 1],
-                                     rotation_entries(x[b], STATE_ROT))
-        for k in range(3):
-            e_R[b, k] = e[k]
+    L, X = LANES, _T_X
+    for start in range(lo, hi, L):
+        n = min(L, hi - start)
+        for l in range(n):
+            b = start + l
+            t = steps[b]
+            for k in range(STATE_DIM):
+                S[_lane(X + k, l)] = x[b, k]
+            for k in range(3):
+                S[_lane(_T_POS + k, l)] = ref[t, REF_ROW_POS + k]
+                S[_lane(_T_VEL + k, l)] = ref[t, REF_ROW_VEL + k]
+                S[_lane(_T_ACC + k, l)] = ref[t, REF_ROW_ACC + k]
+            for k in range(2):
+                S[_lane(_T_HEADING + k, l)] = ref[t, REF_ROW_HEADING + k]
+        for l in range(n):  # the vector pass: no calls, no stores but to S
+            for k in range(3):
+                hk, rk = S[_lane(X + STATE_POS + k, l)], S[_lane(_T_POS + k, l)]
+                S[_lane(_T_EP + k, l)] = hk - rk
+            v, rv, ra = X + STATE_VEL, _T_VEL, _T_ACC
+            F = desired_force_row(
+                S[_lane(_T_EP, l)], S[_lane(_T_EP + 1, l)], S[_lane(_T_EP + 2, l)],
+                S[_lane(v, l)] - S[_lane(rv, l)], S[_lane(v + 1, l)] - S[_lane(rv + 1, l)],
+                S[_lane(v + 2, l)] - S[_lane(rv + 2, l)], S[_lane(ra, l)], S[_lane(ra + 1, l)],
+                S[_lane(ra + 2, l)], mass, kp, kv, g)
+            r = X + STATE_ROT
+            R = (S[_lane(r, l)], S[_lane(r + 1, l)], S[_lane(r + 2, l)], S[_lane(r + 3, l)],
+                 S[_lane(r + 4, l)], S[_lane(r + 5, l)], S[_lane(r + 6, l)],
+                 S[_lane(r + 7, l)], S[_lane(r + 8, l)])
+            _, _, e = attitude_error_row(F[0], F[1], F[2], S[_lane(_T_HEADING, l)],
+                                         S[_lane(_T_HEADING + 1, l)], R)
+            S[_lane(_T_ER, l)], S[_lane(_T_ER + 1, l)], S[_lane(_T_ER + 2, l)] = e
+        for l in range(n):
+            for k in range(3):
+                e_p[start + l, k] = S[_lane(_T_EP + k, l)]
+                e_R[start + l, k] = S[_lane(_T_ER + k, l)]
 
 
 CHUNK_ENVS = LANES
@@ -247,7 +290,7 @@ def observe_chunk(data, p, lo, hi, noise, out):
 
 @kernel
 def tracking_chunk(data, p, lo, hi, e_p, e_R):
-    tracking_envs(data, p, lo, hi, e_p, e_R)
+    tracking_envs(data, p, lo, hi, e_p, e_R, np.empty(TRACKING_ROWS * LANES))
 
 
 # The bodies of the loops over chunks are calls of non-inlined functions: inlined into a
