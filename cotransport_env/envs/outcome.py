@@ -42,7 +42,14 @@ import numpy as np
 from cotransport_env.config import Config
 from cotransport_env.config.schema import hover_thrust
 from cotransport_env.jit import broadcast_rows, kernel
-from cotransport_env.physics.dynamics import LANES, STATE_DIM, STATE_POS, STATE_ROT, STATE_RZZ
+from cotransport_env.physics.dynamics import (
+    LANES,
+    STATE_DIM,
+    STATE_POS,
+    STATE_ROT,
+    STATE_RZZ,
+    lane_index,
+)
 from cotransport_env.planning.obstacles import assembly_disc, config_corners, disc_clearance_row
 
 SO3_DEFECT = 1e-6
@@ -140,62 +147,63 @@ def outcome_block(x, lo, hi, e_p, e_R, thrust, tp, flags, terms, reward, S):
         for l in range(n):
             b = start + l
             for k in range(STATE_DIM):
-                S[(_X + k) * L + l] = x[b, k]
+                S[lane_index(_X + k, l)] = x[b, k]
             for k in range(3):
-                S[(_EP + k) * L + l] = e_p[b, k]
-                S[(_ER + k) * L + l] = e_R[b, k]
-            S[_EFFORT * L + l] = 0.0
+                S[lane_index(_EP + k, l)] = e_p[b, k]
+                S[lane_index(_ER + k, l)] = e_R[b, k]
+            S[lane_index(_EFFORT, l)] = 0.0
             # no call without boxes (the clearance is then inf): the common case pays nothing
-            S[_COLLISION * L + l] = 1.0 if boxes and disc_clearance_row(
+            S[lane_index(_COLLISION, l)] = 1.0 if boxes and disc_clearance_row(
                 x[b, h], x[b, h + 1], x[b, h + 2], abs(x[b, rzz]), radius, thickness,
                 corners) <= 0.0 else 0.0
         for r in range(N):
             for k in range(4):
                 for l in range(n):
                     u = (thrust[start + l, r, k] - f_hover) / f_max
-                    S[_EFFORT * L + l] += u * u
+                    S[lane_index(_EFFORT, l)] += u * u
         for l in range(n):  # the vector pass: no calls, no stores but to S
             finite = True
             for k in range(STATE_DIM):
-                finite = finite & math.isfinite(S[(_X + k) * L + l])
+                finite = finite & math.isfinite(S[lane_index(_X + k, l)])
             defect = 0.0  # max |R^T R - I|: the integrator has diverged when R leaves SO(3)
             for i in range(3):
                 for j in range(3):
                     dot = 0.0  # (R^T R)[i, j]
                     for q in range(3):
-                        dot += S[(_X + STATE_ROT + 3 * q + i) * L + l] * \
-                            S[(_X + STATE_ROT + 3 * q + j) * L + l]
+                        dot += S[lane_index(_X + STATE_ROT + 3 * q + i, l)] * \
+                            S[lane_index(_X + STATE_ROT + 3 * q + j, l)]
                     defect = max(defect, abs(dot - (1.0 if i == j else 0.0)))
             finite = finite & (defect <= SO3_DEFECT)
-            e0, e1, e2 = S[_EP * L + l], S[(_EP + 1) * L + l], S[(_EP + 2) * L + l]
+            e0, e1, e2 = S[lane_index(_EP, l)], S[lane_index(_EP + 1, l)], S[lane_index(_EP + 2, l)]
             ep = math.sqrt(e0 ** 2 + e1 ** 2 + e2 ** 2)
-            e0, e1, e2 = S[_ER * L + l], S[(_ER + 1) * L + l], S[(_ER + 2) * L + l]
+            e0, e1, e2 = S[lane_index(_ER, l)], S[lane_index(_ER + 1, l)], S[lane_index(_ER + 2, l)]
             eR = math.sqrt(e0 ** 2 + e1 ** 2 + e2 ** 2)
             nonfinite = not finite
-            ground = S[(_X + h + 2) * L + l] >= ground_z  # z down: at or below the ground
-            tilt = S[(_X + rzz) * L + l] < cos_tilt  # R_zz = cos(tilt): tilt > tilt_limit
+            ground = S[lane_index(_X + h + 2, l)] >= ground_z  # z down: at or below the ground
+            tilt = S[lane_index(_X + rzz, l)] < cos_tilt  # R_zz = cos(tilt): tilt > tilt_limit
             off_tube = ep > tube
-            collision = S[_COLLISION * L + l] != 0.0
-            S[_FLAGS * L + l] = 1.0 if nonfinite else 0.0
-            S[(_FLAGS + 1) * L + l] = 1.0 if ground else 0.0
-            S[(_FLAGS + 2) * L + l] = 1.0 if tilt else 0.0
-            S[(_FLAGS + 3) * L + l] = 1.0 if off_tube else 0.0
+            collision = S[lane_index(_COLLISION, l)] != 0.0
+            S[lane_index(_FLAGS, l)] = 1.0 if nonfinite else 0.0
+            S[lane_index(_FLAGS + 1, l)] = 1.0 if ground else 0.0
+            S[lane_index(_FLAGS + 2, l)] = 1.0 if tilt else 0.0
+            S[lane_index(_FLAGS + 3, l)] = 1.0 if off_tube else 0.0
             done = 1.0 if (nonfinite or ground or tilt or off_tube or collision) else 0.0
             ep = ep if math.isfinite(ep) else 0.0
             eR = eR if math.isfinite(eR) else 0.0
-            effort = S[_EFFORT * L + l] / (4 * N)
+            effort = S[lane_index(_EFFORT, l)] / (4 * N)
             t0, t1, t2, t3, t4 = w0 * (1.0 - done), -w1 * ep, -w2 * eR, -w3 * effort, -w4 * done
-            S[_TERMS * L + l], S[(_TERMS + 1) * L + l], S[(_TERMS + 2) * L + l] = t0, t1, t2
-            S[(_TERMS + 3) * L + l], S[(_TERMS + 4) * L + l] = t3, t4
-            S[_REWARD * L + l] = t0 + t1 + t2 + t3 + t4
+            S[lane_index(_TERMS, l)], S[lane_index(_TERMS + 1, l)] = t0, t1
+            S[lane_index(_TERMS + 2, l)], S[lane_index(_TERMS + 3, l)] = t2, t3
+            S[lane_index(_TERMS + 4, l)] = t4
+            S[lane_index(_REWARD, l)] = t0 + t1 + t2 + t3 + t4
         for l in range(n):
             b = start + l
             for k in range(4):
-                flags[b, k] = S[(_FLAGS + k) * L + l] != 0.0
-            flags[b, 4] = S[_COLLISION * L + l] != 0.0
+                flags[b, k] = S[lane_index(_FLAGS + k, l)] != 0.0
+            flags[b, 4] = S[lane_index(_COLLISION, l)] != 0.0
             for k in range(len(REWARD_TERMS)):
-                terms[k, b] = S[(_TERMS + k) * L + l]
-            reward[b] = S[_REWARD * L + l]
+                terms[k, b] = S[lane_index(_TERMS + k, l)]
+            reward[b] = S[lane_index(_REWARD, l)]
 
 
 def termination_reasons(flags: np.ndarray) -> np.ndarray:

@@ -146,6 +146,14 @@ array): enough for the vector loops over lanes (8 doubles per AVX-512 register, 
 four times) to run their full width; fewer are still correct, more cost cache."""
 
 
+@kernel(inline=True)
+def lane_index(k, l):
+    """Index of row ``k`` of lane ``l`` in a flat lane scratch (``k LANES + l``), unsigned: no
+    negative-index wrap, so that LLVM can bound the addresses of a loop over lanes and
+    vectorise it (signed, it "cannot identify array bounds")."""
+    return np.uint64(k * LANES + l)
+
+
 class Lanes(NamedTuple):
     """Work arrays of :func:`advance_lanes` for a block of up to ``L = LANES`` assemblies of N
     robots, structure of arrays with the lane (assembly) last.

@@ -40,6 +40,7 @@ from cotransport_env.physics.dynamics import (
     STATE_ROT,
     STATE_VEL,
     advance_lanes,
+    lane_index,
     load_lanes,
     new_lanes,
     store_lanes,
@@ -213,13 +214,6 @@ TRACKING_ROWS = STATE_DIM + 17
 
 
 @kernel(inline=True)
-def _lane(k, l):
-    """Index of row ``k`` of lane ``l`` in a flat lane scratch, unsigned: no negative-index
-    wrap, so that LLVM can bound the addresses of a loop over lanes and vectorise it."""
-    return np.uint64(k * LANES + l)
-
-
-@kernel(inline=True)
 def tracking_envs(data, p, lo, hi, e_p, e_R, S):
     """True position errors ``e_p[b]`` (of (B, 3)) m and eq. (9)'s ``e_R[b]`` (of (B, 3)) of
     environments ``lo .. hi-1``, against the SE(3) desired attitude of the true state (nominal
@@ -238,34 +232,36 @@ def tracking_envs(data, p, lo, hi, e_p, e_R, S):
             b = start + l
             t = steps[b]
             for k in range(STATE_DIM):
-                S[_lane(X + k, l)] = x[b, k]
+                S[lane_index(X + k, l)] = x[b, k]
             for k in range(3):
-                S[_lane(_T_POS + k, l)] = ref[t, REF_ROW_POS + k]
-                S[_lane(_T_VEL + k, l)] = ref[t, REF_ROW_VEL + k]
-                S[_lane(_T_ACC + k, l)] = ref[t, REF_ROW_ACC + k]
+                S[lane_index(_T_POS + k, l)] = ref[t, REF_ROW_POS + k]
+                S[lane_index(_T_VEL + k, l)] = ref[t, REF_ROW_VEL + k]
+                S[lane_index(_T_ACC + k, l)] = ref[t, REF_ROW_ACC + k]
             for k in range(2):
-                S[_lane(_T_HEADING + k, l)] = ref[t, REF_ROW_HEADING + k]
+                S[lane_index(_T_HEADING + k, l)] = ref[t, REF_ROW_HEADING + k]
         for l in range(n):  # the vector pass: no calls, no stores but to S
             for k in range(3):
-                hk, rk = S[_lane(X + STATE_POS + k, l)], S[_lane(_T_POS + k, l)]
-                S[_lane(_T_EP + k, l)] = hk - rk
+                hk, rk = S[lane_index(X + STATE_POS + k, l)], S[lane_index(_T_POS + k, l)]
+                S[lane_index(_T_EP + k, l)] = hk - rk
             v, rv, ra = X + STATE_VEL, _T_VEL, _T_ACC
+            x0, x1, x2 = S[lane_index(v, l)], S[lane_index(v + 1, l)], S[lane_index(v + 2, l)]
+            r0, r1, r2 = S[lane_index(rv, l)], S[lane_index(rv + 1, l)], \
+                S[lane_index(rv + 2, l)]
             F = desired_force_row(
-                S[_lane(_T_EP, l)], S[_lane(_T_EP + 1, l)], S[_lane(_T_EP + 2, l)],
-                S[_lane(v, l)] - S[_lane(rv, l)], S[_lane(v + 1, l)] - S[_lane(rv + 1, l)],
-                S[_lane(v + 2, l)] - S[_lane(rv + 2, l)], S[_lane(ra, l)], S[_lane(ra + 1, l)],
-                S[_lane(ra + 2, l)], mass, kp, kv, g)
-            r = X + STATE_ROT
-            R = (S[_lane(r, l)], S[_lane(r + 1, l)], S[_lane(r + 2, l)], S[_lane(r + 3, l)],
-                 S[_lane(r + 4, l)], S[_lane(r + 5, l)], S[_lane(r + 6, l)],
-                 S[_lane(r + 7, l)], S[_lane(r + 8, l)])
-            _, _, e = attitude_error_row(F[0], F[1], F[2], S[_lane(_T_HEADING, l)],
-                                         S[_lane(_T_HEADING + 1, l)], R)
-            S[_lane(_T_ER, l)], S[_lane(_T_ER + 1, l)], S[_lane(_T_ER + 2, l)] = e
+                S[lane_index(_T_EP, l)], S[lane_index(_T_EP + 1, l)],
+                S[lane_index(_T_EP + 2, l)], x0 - r0, x1 - r1, x2 - r2, S[lane_index(ra, l)],
+                S[lane_index(ra + 1, l)], S[lane_index(ra + 2, l)], mass, kp, kv, g)
+            q = X + STATE_ROT
+            R = (S[lane_index(q, l)], S[lane_index(q + 1, l)], S[lane_index(q + 2, l)],
+                 S[lane_index(q + 3, l)], S[lane_index(q + 4, l)], S[lane_index(q + 5, l)],
+                 S[lane_index(q + 6, l)], S[lane_index(q + 7, l)], S[lane_index(q + 8, l)])
+            _, _, e = attitude_error_row(F[0], F[1], F[2], S[lane_index(_T_HEADING, l)],
+                                         S[lane_index(_T_HEADING + 1, l)], R)
+            S[lane_index(_T_ER, l)], S[lane_index(_T_ER + 1, l)], S[lane_index(_T_ER + 2, l)] = e
         for l in range(n):
             for k in range(3):
-                e_p[start + l, k] = S[_lane(_T_EP + k, l)]
-                e_R[start + l, k] = S[_lane(_T_ER + k, l)]
+                e_p[start + l, k] = S[lane_index(_T_EP + k, l)]
+                e_R[start + l, k] = S[lane_index(_T_ER + k, l)]
 
 
 CHUNK_ENVS = LANES
