@@ -4,7 +4,7 @@ Run ``python benchmarks/bench_obstacles.py``; prints microseconds per batched ta
 (residual mode, zero residual: the distributed controller runs in the kernel) for B = 1 and
 B = 1024 environments with K = 0, 3 (the Fig. 10 walls) and 30 boxes, all placed 100 m away so
 that no episode ends, and the termination-and-reward rows alone (``envs.outcome.outcome``,
-the same compiled ``outcome_row``) over 100 000 environments, in ns per environment; writes
+the same compiled ``outcome_block``) over 100 000 environments, in ns per environment; writes
 ``benchmarks/results/obstacles.json``.  On a loaded machine single runs scatter by +-30 %,
 hence the interleaved medians; the outcome rows isolate the box test (about 5 ns per box and
 environment).  Measured here: ``math.hypot`` made the test 4x slower (15 ns per box alone,
