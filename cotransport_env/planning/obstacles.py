@@ -141,7 +141,7 @@ def disc_box_distance(cx, cy, cz, cos_tilt, radius, thickness, corners, k):
     """Signed distance (m) from the disc to box ``k``: the formula of the module docstring.
 
     The one implementation of the disc-box test: the batched functions below and the
-    environments' ``"collision"`` termination (``envs.outcome.outcome_row``) both call it.
+    environments' ``"collision"`` termination (``envs.outcome.outcome_block``) both call it.
 
     Args:
         cx, cy, cz: disc centre, m, inertial, z down.
