@@ -1,5 +1,8 @@
 """Algorithm 1 (eq. 35) and the flatness quantities it constrains."""
 
+import itertools
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from numpy.polynomial import Polynomial
@@ -21,6 +24,7 @@ from cotransport_env.trajectory import (
     violation,
     waypoint_course,
 )
+from cotransport_env.trajectory import optimize as opt_module
 from cotransport_env.trajectory.feasibility import ClosedLoopParams, closed_loop_wrench_bounds
 from cotransport_env.trajectory.flatness import body_frames
 
@@ -236,10 +240,14 @@ def test_infeasible_geometry_is_reported():
     assert not res.success and "NOT feasible" in res.message and "clearance" in res.message
 
 
-def test_anytime_budget_returns_a_result():
+def test_anytime_budget_returns_a_result(monkeypatch):
     res = optimize_durations(FIG5_WAYPOINTS, max_outer=1, progress=False)
     assert res.nit == 1 and res.status == 1 and not res.converged and res.success
-    res = optimize_durations(FIG5_WAYPOINTS, max_seconds=0.0, progress=False)
+    # The wall-clock stop is a safety stop: its clock here is a counter (one second a read),
+    # so it fires at the first check on an idle machine and on a loaded one alike.
+    ticks = itertools.count()
+    monkeypatch.setattr(opt_module, "time", SimpleNamespace(perf_counter=lambda: next(ticks)))
+    res = optimize_durations(FIG5_WAYPOINTS, max_seconds=0.5, progress=False)
     assert res.status == 2 and res.nit == 1 and not res.converged
     assert res.total_time <= res.initial_total_time * (1 + 1e-9) and res.success
     assert "max_seconds" in res.message
