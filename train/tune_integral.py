@@ -30,7 +30,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from cotransport_env.package_data import CONFIG_DIR
 from train.common import TRAIN_SEED_BASE, cli, dataclass_parser
@@ -190,15 +190,24 @@ def sweep_csv(rows: list[dict], names: list[str]) -> str:
     return f.getvalue()
 
 
-def main(argv: list[str] | None = None) -> IntegralGains:
-    """Run the sweep and write its results; returns the tuned gains."""
-    p = dataclass_parser(Args, __doc__.split("\n")[0])
-    args = Args(**vars(p.parse_args(argv)))
+def run_tuner(args_type: type, doc: str, sweep: Callable, write: Callable,
+              argv: list[str] | None) -> tuple[Any, Any, list[dict]]:
+    """Parse ``argv`` into ``args_type`` (``--episodes`` >= 1), run ``sweep(args)`` and
+    ``write(args, gains, rows, seconds)``; returns ``(args, gains, rows)``.  Both tuners'
+    command."""
+    p = dataclass_parser(args_type, doc.split("\n")[0])
+    args = args_type(**vars(p.parse_args(argv)))
     if args.episodes < 1:
         p.error(f"--episodes {args.episodes}; allowed: an integer >= 1")
     start = time.perf_counter()
     gains, rows = sweep(args)
     write(args, gains, rows, time.perf_counter() - start)
+    return args, gains, rows
+
+
+def main(argv: list[str] | None = None) -> IntegralGains:
+    """Run the sweep and write its results; returns the tuned gains."""
+    args, gains, rows = run_tuner(Args, __doc__, sweep, write, argv)
     print(f"tuned {gains} (objective {1e3 * min(r['objective'] for r in rows):.3f} mm, default "
           f"{1e3 * rows[0]['objective']:.3f} mm); wrote {args.out}")
     return gains

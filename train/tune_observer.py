@@ -23,14 +23,13 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from cotransport_env.package_data import CONFIG_DIR
-from train.common import cli, dataclass_parser
-from train.tune_integral import TUNE_SEED, TUNED_PATH, sweep_csv
+from train.common import cli
+from train.tune_integral import TUNE_SEED, TUNED_PATH, run_tuner, sweep_csv
 
 if TYPE_CHECKING:
     from baselines.observer import ObserverGains
@@ -157,13 +156,7 @@ def write(args: Args, gains: ObserverGains, rows: list[dict], wall: float) -> No
 
 def main(argv: list[str] | None = None) -> ObserverGains:
     """Run the sweep and write its results; returns the tuned gains."""
-    p = dataclass_parser(Args, __doc__.split("\n")[0])
-    args = Args(**vars(p.parse_args(argv)))
-    if args.episodes < 1:
-        p.error(f"--episodes {args.episodes}; allowed: an integer >= 1")
-    start = time.perf_counter()
-    gains, rows = sweep(args)
-    write(args, gains, rows, time.perf_counter() - start)
+    args, gains, rows = run_tuner(Args, __doc__, sweep, write, argv)
     print(f"tuned {gains} (objective {1e3 * min(r['objective'] for r in rows):.3f} mm); "
           f"wrote {args.out}")
     return gains
