@@ -6,10 +6,13 @@ time of each group and the total: one line per group, and a progress bar while i
 output is a terminal (a file gets the lines alone).  It does so by running what a user runs,
 once each: a ``parallel_env()`` built, reset and stepped (one copy: the serial step; a tick
 each), a batched task of ``PARALLEL_MIN_ENVS`` copies (the parallel step, as
-``make_sb3_vec_env`` and the trainers use it), and the distributed controller on one and on
-many rows.  Running the code paths, rather than listing signatures, compiles exactly the types
-they pass.  A second run only loads the cache and takes seconds.  The demo runs the same groups
-(:func:`warm_up`) before it flies, so that a user's next step finds them built.
+``make_sb3_vec_env`` and the trainers use it), the distributed controller on one and on
+many rows, and residual mode's step (``action_mode="residual"``: the controller runs inside the
+compiled step, as ``train/ppo_residual.py`` and the RLlib trainer use it), on one copy and on
+many.  Running the code paths, rather than listing signatures, compiles exactly the types they
+pass.  A second run only loads the cache and takes seconds.  The demo runs the same groups but
+residual mode (:func:`warm_up` with :data:`GROUPS`) before it flies, so that a user's next
+step finds them built.
 """
 
 from __future__ import annotations
@@ -55,6 +58,20 @@ def _batched_task(config: str, made: dict) -> None:
     task.step(np.zeros((PARALLEL_MIN_ENVS, task.num_robots, 4)))
 
 
+def _residual_task(config: str, made: dict) -> None:
+    import numpy as np
+
+    from cotransport_env.config import load_config
+    from cotransport_env.envs.task import TransportTask
+    from cotransport_env.sim.record import PARALLEL_MIN_ENVS
+
+    cfg = load_config(config, action_mode="residual")
+    for copies in (1, PARALLEL_MIN_ENVS):  # the step with the controller inside: a second type
+        task = TransportTask(cfg, copies)
+        task.reset([np.random.default_rng(k) for k in range(copies)])
+        task.step(np.zeros((copies, task.num_robots, 4)))
+
+
 def _controller(config: str, made: dict) -> None:
     import numpy as np
 
@@ -79,14 +96,28 @@ GROUPS: dict[str, Callable[[str, dict], None]] = {
     "distributed controller (serial and parallel)": _controller,
 }
 """Label -> the run that compiles that group's kernels, in the order of a first run (the
-environment's three share one environment through the dictionary they are passed)."""
+environment's three share one environment through the dictionary they are passed): what the
+demo flies, so the demo runs these."""
+RESIDUAL_GROUPS: dict[str, Callable[[str, dict], None]] = {
+    "residual mode (the controller in the step)": _residual_task,
+}
+"""What precompile builds beyond :data:`GROUPS`: the step with the controller inside it, a
+second compile of the fused step that the demo does not fly (a third of precompile's time)."""
 COLD_TIME = "about 45 s on an idle core, minutes on a busy machine"
 """What :data:`GROUPS` take on an empty cache (``NUMBA_CACHE_DIR`` empty; Numba compiles on one
 thread, so an idle core takes about the CPU time; ``benchmarks/bench_cold_start.py``, the
 figures: ``benchmarks/results/design_measurements.md``)."""
 COLD_NOTICE = (f"compiling the Numba kernels of the environment, the batched task and the "
                f"controller, once: {COLD_TIME}; later runs load them from the cache in seconds")
-"""The line printed before the groups run on an empty cache."""
+"""The line the demo prints before :data:`GROUPS` run on an empty cache."""
+PRECOMPILE_COLD_TIME = "about 65 s on an idle core, minutes on a busy machine"
+"""What :data:`GROUPS` and :data:`RESIDUAL_GROUPS` take on an empty cache: 1.38 times the
+demo's CPU time (70 s against 51 s, each a median of two cold runs interleaved at a load of 7,
+session 13) applied to the demo's 44-46 s on an idle core."""
+PRECOMPILE_NOTICE = (f"compiling the Numba kernels of the environment, the batched task, the "
+                     f"controller and residual mode, once: {PRECOMPILE_COLD_TIME}; later runs "
+                     f"load them from the cache in seconds")
+"""The line precompile prints before its groups run on an empty cache."""
 
 
 def _line(label: str, seconds: float) -> str:
@@ -137,10 +168,10 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
 
     cold = not parallel.kernels_cached()
     times = {"import": time.perf_counter() - start}
-    print(f"cotransport_env: {COLD_NOTICE if cold else 'loading the Numba kernels'} "
+    print(f"cotransport_env: {PRECOMPILE_NOTICE if cold else 'loading the Numba kernels'} "
           f"(cache: {CACHE_ROOT})", flush=True)
     print(_line("import", times["import"]), flush=True)
-    times |= warm_up(args.config)
+    times |= warm_up(args.config, groups=GROUPS | RESIDUAL_GROUPS)
     times["total"] = time.perf_counter() - start
     print(f"{_line('total (with the import)', times['total'])}; "
           f"kernels cached: {parallel.kernels_cached()}")

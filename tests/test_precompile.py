@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from cotransport_env.precompile import GROUPS
+from cotransport_env.precompile import GROUPS, RESIDUAL_GROUPS
 
 ROOT = Path(__file__).resolve().parents[1]
 HEAVY = {"numba", "scipy", "torch", "stable_baselines3"}
@@ -23,10 +23,11 @@ CACHED = """
 import json
 from cotransport_env.control.distributed import controller_kernel, controller_kernel_parallel
 from cotransport_env.envs.parallel import kernels_cached
-from cotransport_env.envs.step import task_step_parallel
+from cotransport_env.envs.step import _controller_envs, task_step_parallel
 from cotransport_env.jit import is_cached
 print(json.dumps({"kernels_cached": kernels_cached(),
                   "task_step_parallel": is_cached(task_step_parallel),
+                  "residual_mode": is_cached(_controller_envs),
                   "controller_kernel": is_cached(controller_kernel),
                   "controller_kernel_parallel": is_cached(controller_kernel_parallel)}))
 """
@@ -60,7 +61,8 @@ def test_help_parses_before_the_numerical_core():
 @pytest.mark.slow
 def test_precompile_fills_an_empty_cache(tmp_path):
     """On an empty ``NUMBA_CACHE_DIR`` nothing is cached; after precompile, a new process finds
-    the serial step (``kernels_cached``), the parallel step and both controller kernels."""
+    the serial step (``kernels_cached``), the parallel step, both controller kernels and
+    residual mode's step."""
     env = {"NUMBA_CACHE_DIR": str(tmp_path)}
     before = _run(["-c", CACHED], env)
     assert before.returncode == 0, before.stderr[-2000:]
@@ -71,7 +73,7 @@ def test_precompile_fills_an_empty_cache(tmp_path):
     assert out.stdout.startswith("cotransport_env: compiling the Numba kernels"), out.stdout
     assert re.search(r"total \(with the import\)\s+[\d.]+ s; kernels cached: True", out.stdout)
     timed = re.findall(r"^  (\S.*?) +[\d.]+ s$", out.stdout, flags=re.M)
-    assert timed == ["import", *GROUPS], out.stdout
+    assert timed == ["import", *GROUPS, *RESIDUAL_GROUPS], out.stdout
     after = _run(["-c", CACHED], env)
     assert after.returncode == 0, after.stderr[-2000:]
     assert all(json.loads(after.stdout).values()), after.stdout
@@ -82,7 +84,8 @@ def test_a_cold_demo_says_so_first_and_leaves_what_precompile_would(tmp_path):
     """On an empty cache, run as ``python -m cotransport_env.demo > file 2>&1`` from an empty
     folder: its first line comes before Numba is imported, the compile notice (with its
     duration) before the first kernel group, the lines are clean, and afterwards a new process
-    finds every kernel that precompile builds."""
+    finds every kernel that precompile builds but residual mode's, which the demo does not fly
+    (and so does not compile)."""
     env = {"NUMBA_CACHE_DIR": str(tmp_path / "cache")}
     (tmp_path / "work").mkdir()
     out = _run(["-X", "importtime", "-m", "cotransport_env.demo", "--steps", "5", "--no-plot",
@@ -102,7 +105,8 @@ def test_a_cold_demo_says_so_first_and_leaves_what_precompile_would(tmp_path):
     assert summary["kernels_were_cached"] is False
     after = _run(["-c", CACHED], env)
     assert after.returncode == 0, after.stderr[-2000:]
-    assert all(json.loads(after.stdout).values()), after.stdout
+    cached = json.loads(after.stdout)
+    assert cached.pop("residual_mode") is False and all(cached.values()), after.stdout
 
 
 def test_demo_timers_add_up_on_one_clock(tmp_path, capsys):
