@@ -63,9 +63,9 @@ from baselines.model_file import (
     ModelBytes,
     ModelFileError,
     NumpyActor,
-    read_actor_and_record,
 )
 from baselines.observer import ObserverBase
+from baselines.zip_actor import read_actor_and_record
 from cotransport_env.config import Config
 from cotransport_env.control.actions import margin_clip
 from cotransport_env.control.distributed import DistributedWrenchController

@@ -7,7 +7,7 @@ Each measurement is a fresh interpreter (the cost is imports, so it must start c
 ``baselines.residual`` and reads the model the way named, and reports the seconds of that read
 (imports it triggers included) and whether torch got imported.  ``npz``: the policy file;
 ``zip``: the zip as ``ResidualPolicy.load`` and ``train/evaluate.py`` read it now
-(``baselines.model_file.read_zip_actor``, no torch); ``zip via SB3``: ``PPO.load`` and the torch
+(``baselines.zip_actor.read_zip_actor``, no torch); ``zip via SB3``: ``PPO.load`` and the torch
 modules, what they did before.  Then the whole command, ``train/evaluate.py`` on one cell with
 ``--jobs 1``, for the zip and the ``.npz``.  The runs go round-robin, so that the machine's load
 affects all alike.  Prints medians and ratios and writes ``benchmarks/results/model_load.json``
@@ -29,7 +29,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 READ = """
 import json, sys, time
-from baselines.model_file import ModelBytes, actor_of_policy, load_ppo, read_actor_and_record
+from baselines.model_file import ModelBytes, actor_of_policy
+from baselines.sb3_zip import load_ppo
+from baselines.zip_actor import read_actor_and_record
 t = time.perf_counter()
 model = ModelBytes.read(sys.argv[1])
 if sys.argv[2] == "sb3":

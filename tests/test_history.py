@@ -12,12 +12,12 @@ from baselines.model_file import (
     ModelBytes,
     ModelFileError,
     NumpyActor,
-    export_npz,
-    load_ppo,
     policy_file_bytes,
     read_policy_file,
 )
 from baselines.residual import ResidualPolicy, base_record, load_actor_and_options, policy_actor
+from baselines.sb3_zip import load_ppo
+from baselines.zip_actor import export_npz
 from cotransport_env.config import load_config
 from cotransport_env.control.observation import OBS_DIM, OBS_SLICES
 from tests.shipped import controller_stream

@@ -402,7 +402,9 @@ SHIPPED_ZIPS = sorted(p.relative_to(MODELS) for p in MODELS.rglob("*.zip"))
 def test_a_zip_read_without_torch_is_what_sb3_loads(name):
     """Every shipped zip: the actor read from its arrays alone (``read_zip_actor``) is the
     one ``PPO.load`` builds, bit for bit, with the same record (issue 29 item 5)."""
-    from baselines.model_file import actor_of_policy, load_ppo, read_zip_actor
+    from baselines.model_file import actor_of_policy
+    from baselines.sb3_zip import load_ppo
+    from baselines.zip_actor import read_zip_actor
 
     model = ModelBytes.read(MODELS / name)
     fast, record = read_zip_actor(model)
@@ -421,7 +423,7 @@ def test_a_tanh_mlp_zip_read_without_torch_acts_as_sb3_does(tmp_path):
     import gymnasium as gym
     from stable_baselines3 import PPO
 
-    from baselines.model_file import read_zip_actor
+    from baselines.zip_actor import read_zip_actor
 
     class Features(gym.Env):
         observation_space = gym.spaces.Box(-np.inf, np.inf, (54,), np.float32)
@@ -492,7 +494,7 @@ def test_the_actor_of_a_state_dict_reads_the_actor_side_only():
     """By hand: the policy net's layers in order, then the action net; the critic's and
     ``log_std`` are not read, and a parameter that could feed the actor but is not one of
     those (a shared net) is refused, not dropped."""
-    from baselines.model_file import actor_of_state_dict
+    from baselines.zip_actor import actor_of_state_dict
 
     rng = np.random.default_rng(5)
     w0, w2 = rng.standard_normal((6, 54)), rng.standard_normal((3, 6))

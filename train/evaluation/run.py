@@ -82,7 +82,7 @@ def make_policies(names: list[str], models: dict[str, str],
     (:func:`load_residual`), used instead of reading the file again; residuals read here are
     added to it: the evaluation's worker processes reuse the parent's actors.  An SB3 zip is
     read to the same NumPy actor as its ``.npz``, without torch or ``PPO.load``
-    (``baselines.model_file.read_zip_actor``), so the two fly alike (issue 29 item 5)."""
+    (``baselines.zip_actor.read_zip_actor``), so the two fly alike (issue 29 item 5)."""
     out: dict[str, object] = {}
     records = {} if records is None else records
     for name in names:

@@ -22,10 +22,10 @@ from baselines.integral import IntegralGains
 from baselines.model_file import (
     ModelBytes,
     ModelFileError,
-    load_ppo,
 )
 from baselines.observer import ObserverBase
 from baselines.residual import base_from_record, base_record
+from baselines.sb3_zip import load_ppo
 from cotransport_env.config import Config, ConfigError, load_config, to_dict
 from cotransport_env.files import atomic_write, save_figure
 from train.common import UsageError, parse_overrides, rounding_note, train_seed
@@ -201,7 +201,7 @@ def resumed_privileged(args: Args, env: object, run_dir: Path, base: IntegralGai
                        last: Path, state: dict) -> object:
     """A ``--privileged-critic`` run's model from its ``last.zip``: a fresh model of the run's
     options with the zip's weights and optimiser state (``set_parameters``, which reads the
-    tensors only: ``baselines.model_file.load_ppo`` takes 54-feature models alone) and the
+    tensors only: ``baselines.sb3_zip.load_ppo`` takes 54-feature models alone) and the
     counter of ``state.json``."""
     model = build_model(args, env, run_dir, base)
     try:
