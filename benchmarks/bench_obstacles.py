@@ -24,7 +24,7 @@ from cotransport_env.config import load_config
 from cotransport_env.envs.outcome import outcome
 from cotransport_env.envs.task import TransportTask
 from cotransport_env.files import write_json
-from cotransport_env.physics.dynamics import RigidState
+from cotransport_env.physics.state import RigidState
 from cotransport_env.planning.worlds import fig10_course
 
 OUT = Path(__file__).resolve().parent / "results" / "obstacles.json"

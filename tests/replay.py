@@ -10,7 +10,8 @@ import numpy as np
 from cotransport_env.config import load_config
 from cotransport_env.config.schema import Config
 from cotransport_env.control.distributed import DistributedWrenchController
-from cotransport_env.physics.dynamics import BodyParams, RigidState, step
+from cotransport_env.physics.dynamics import step
+from cotransport_env.physics.state import BodyParams, RigidState
 from cotransport_env.sim.simulator import TransportSim
 
 

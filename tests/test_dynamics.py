@@ -3,7 +3,10 @@
 import numpy as np
 import pytest
 
-from cotransport_env.physics.dynamics import (
+from cotransport_env.physics.dynamics import body_wrench, step
+from cotransport_env.physics.geometry import ring_layout
+from cotransport_env.physics.so3 import from_euler_zyx
+from cotransport_env.physics.state import (
     STATE_DIM,
     STATE_OMEGA,
     STATE_POS,
@@ -14,11 +17,7 @@ from cotransport_env.physics.dynamics import (
     BodyParams,
     RigidState,
     assembly_mixing,
-    body_wrench,
-    step,
 )
-from cotransport_env.physics.geometry import ring_layout
-from cotransport_env.physics.so3 import from_euler_zyx
 from tests.replay import record, replay
 
 G = 9.8

@@ -8,7 +8,7 @@ import pytest
 from scipy import stats
 
 from cotransport_env.config import ConfigError, load_config
-from cotransport_env.physics.dynamics import STATE_SLICES
+from cotransport_env.physics.state import STATE_SLICES
 from cotransport_env.sim.simulator import TransportSim
 
 B, R = 400, 0.1

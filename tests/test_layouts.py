@@ -9,8 +9,8 @@ import pytest
 
 from cotransport_env.config import ConfigError, load_config
 from cotransport_env.envs.checks import check_layout
-from cotransport_env.physics.dynamics import assembly_mixing
 from cotransport_env.physics.geometry import object_mixing, perturb_layout, ring_layout
+from cotransport_env.physics.state import assembly_mixing
 from cotransport_env.planning.obstacles import assembly_disc
 from cotransport_env.sim import layouts
 from cotransport_env.sim.layouts import draw_attachments

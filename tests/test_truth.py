@@ -22,9 +22,10 @@ from cotransport_env.control.allocation import allocate
 from cotransport_env.control.observation import OBS_DIM, OBS_SLICES
 from cotransport_env.control.se3 import Gains, se3_wrench
 from cotransport_env.envs.outcome import termination_flags
-from cotransport_env.physics.dynamics import BodyParams, RigidState, derivatives, step
+from cotransport_env.physics.dynamics import derivatives, step
 from cotransport_env.physics.geometry import object_mixing
 from cotransport_env.physics.so3 import from_euler_zyx
+from cotransport_env.physics.state import BodyParams, RigidState
 from cotransport_env.sim.simulator import TransportSim
 
 GAINS = Gains(kp=4.0, kv=3.0, kR=2.0, kw=0.7)

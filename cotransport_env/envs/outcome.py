@@ -42,7 +42,7 @@ import numpy as np
 from cotransport_env.config import Config
 from cotransport_env.config.schema import hover_thrust
 from cotransport_env.jit import broadcast_rows, kernel
-from cotransport_env.physics.dynamics import (
+from cotransport_env.physics.state import (
     LANES,
     STATE_DIM,
     STATE_POS,

@@ -138,7 +138,7 @@ from cotransport_env.envs.outcome import REWARD_TERMS, TERMINATIONS
 from cotransport_env.envs.step import StepResult, task_chunk
 from cotransport_env.envs.task import TransportTask
 from cotransport_env.jit import is_cached
-from cotransport_env.physics.dynamics import STATE_DIM
+from cotransport_env.physics.state import STATE_DIM
 
 __all__ = ["ACTION_EXPECTED", "INFO_KEYS", "RESET_OPTIONS", "TERMINATION_FLAGS",
            "TERMINATION_KEYS", "CheckedParallelToAEC", "CoTransportParallelEnv",

@@ -29,7 +29,7 @@ from cotransport_env.control.distributed import (
 from cotransport_env.control.observation import OBS_DIM
 from cotransport_env.envs.outcome import OUTCOME_ROWS, outcome_block
 from cotransport_env.jit import kernel
-from cotransport_env.physics.dynamics import LANES
+from cotransport_env.physics.state import LANES
 from cotransport_env.sim.record import (
     CHUNK_ENVS,
     TRACKING_ROWS,

@@ -61,7 +61,7 @@ from cotransport_env.envs.parallel import (
     notify_first_compile,
 )
 from cotransport_env.envs.task import TransportTask
-from cotransport_env.physics.dynamics import STATE_DIM
+from cotransport_env.physics.state import STATE_DIM
 
 __all__ = ["CoTransportTorchEnv", "make_torchrl_env"]
 

@@ -32,20 +32,20 @@ from cotransport_env.control.se3 import (
     desired_force_row,
 )
 from cotransport_env.jit import kernel
-from cotransport_env.physics.dynamics import (
+from cotransport_env.physics.dynamics import advance_lanes
+from cotransport_env.physics.so3 import euler_zyx_row, from_euler_zyx_row
+from cotransport_env.physics.state import (
     LANES,
     STATE_DIM,
     STATE_OMEGA,
     STATE_POS,
     STATE_ROT,
     STATE_VEL,
-    advance_lanes,
     lane_index,
     load_lanes,
     new_lanes,
     store_lanes,
 )
-from cotransport_env.physics.so3 import euler_zyx_row, from_euler_zyx_row
 
 PARALLEL_MIN_ENVS = 64
 """Batches of at least this many environments run the compiled loops over environments on all
@@ -226,7 +226,7 @@ def tracking_envs(data, p, lo, hi, e_p, e_R, S):
 
 CHUNK_ENVS = LANES
 """Environments per task of the loops over environments (scratch is allocated per chunk): one
-block of lanes of the dynamics (``physics.dynamics.LANES``)."""
+block of lanes of the dynamics (``physics.state.LANES``)."""
 
 
 @kernel
@@ -235,7 +235,7 @@ def advance_chunk(data, p, lo, hi, cmd, xi):
     4), N), saturated to ``[0, f_max]`` in place, held over the period with the wind and the
     current gust; then the gust update with the standard normals ``xi[b]`` (of (B, 3);
     ignored when ``gust_gain`` is 0) and the clock.  The environments run in blocks of up to
-    ``LANES`` lanes of one :class:`~cotransport_env.physics.dynamics.Lanes`
+    ``LANES`` lanes of one :class:`~cotransport_env.physics.state.Lanes`
     (:func:`~cotransport_env.physics.dynamics.advance_lanes`).
 
     A block of environments, not one: the record's fields are bound once here (each read of

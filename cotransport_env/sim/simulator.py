@@ -40,7 +40,7 @@ from cotransport_env.config.schema import broken_triangle_inequality, hover_thru
 from cotransport_env.config.validation import check_num_envs
 from cotransport_env.control.observation import OBS_DIM, REF_ROW
 from cotransport_env.control.se3 import Gains, flat_attitude, inertia_entries
-from cotransport_env.physics.dynamics import (
+from cotransport_env.physics.state import (
     LANES,
     STATE_DIM,
     STATE_SLICES,
