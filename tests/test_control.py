@@ -9,10 +9,10 @@ from cotransport_env.control.se3 import (
     attitude_from_heading,
     flat_attitude,
     se3_from_observation,
-    se3_row,
     se3_wrench,
     thrust_direction_derivatives,
 )
+from cotransport_env.control.se3_rows import se3_row
 from cotransport_env.jit import plain
 from cotransport_env.physics.so3 import vee
 from cotransport_env.sim.broadcast import BroadcastReference

@@ -233,13 +233,13 @@ def test_plain_form_matches_the_compiled_kernel_and_calls_no_kernel():
 
 SMALL_ROWS_PROBE = """
 import json, numpy as np
-from cotransport_env.control import se3
+from cotransport_env.control import se3, se3_rows
 R, w, dw = se3.flat_attitude(np.array([0.1, -0.2, 0.3]), np.zeros(3), np.zeros(3),
                              np.array([1.0, 0.0]), 9.8)
 se3.thrust_direction_derivatives(np.ones(3), np.zeros(3), np.zeros(3), 9.8)
 se3.attitude_from_heading(np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0]))
 kernels = [se3._flat_attitude_rows, se3._thrust_direction_rows, se3._attitude_rows,
-           se3.flat_attitude_row, se3.thrust_direction_row, se3.attitude_row]
+           se3_rows.flat_attitude_row, se3_rows.thrust_direction_row, se3_rows.attitude_row]
 print(json.dumps({"compiled": sum(len(k.signatures) for k in kernels), "R": R.tolist()}))
 """
 

@@ -6,8 +6,8 @@ gains and the parameters every robot shares (rotor geometry, limits, gravity); t
 attachment, the nominal m, J and N arrive in the observation.  It keeps no per-robot state.
 
 :func:`controller_block` is the whole computation for a block of robots' observation rows,
-compiled: :func:`control.se3.se3_row` on each row's fields (its reference part once per group
-of rows that share a reference), then the allocation of its share
+compiled: :func:`control.se3_rows.se3_row` on each row's fields (its reference part once per
+group of rows that share a reference), then the allocation of its share
 (:func:`control.allocation_rows.allocate_share_row`), in a pass over blocks of rows written
 for the CPU's vector registers.  :func:`controller_kernel` runs it over chunks of rows (in
 parallel for large batches) and the environments' fused step once per environment.
@@ -62,13 +62,8 @@ from cotransport_env.control.observation import (
     split_observation,
 )
 from cotransport_env.control.policy import AgentObs, act_per_agent, thrust_to_action
-from cotransport_env.control.se3 import (
-    Gains,
-    WrenchCommand,
-    flat_reference_row,
-    se3_feedback_at,
-    se3_from_observation,
-)
+from cotransport_env.control.se3 import Gains, WrenchCommand, se3_from_observation
+from cotransport_env.control.se3_rows import flat_reference_row, se3_feedback_at
 from cotransport_env.jit import kernel, serial_and_parallel
 from cotransport_env.physics.geometry import mixing_matrix
 
@@ -143,11 +138,11 @@ def controller_block(obs, c, s, group, thrusts, feasible, wrench):
 
     Rows come in groups of ``group`` that observe one broadcast reference (the N robots of one
     environment; 1: every row its own), whose flat attitude
-    (:func:`control.se3.flat_reference_row`) is computed once per group, from its first row.
+    (:func:`control.se3_rows.flat_reference_row`) is computed once per group, from its first row.
     Then, in blocks of ``ROW_LANES`` rows: the block's observations are copied into
     ``s.lanes`` transposed, in float64, one lane per row (the lane index innermost), and one
     pass over the lanes, written for the CPU's vector registers (``benchmarks/bench_vector.py``
-    counts them), computes :func:`control.se3.se3_feedback_at` and the analytic allocation
+    counts them), computes :func:`control.se3_rows.se3_feedback_at` and the analytic allocation
     (:func:`control.allocation_rows.allocate_row`) of the robot's share ``w / N``, pure
     functions whose cases are selects.  The pass gives what
     :func:`control.allocation_rows.allocate_share_row` returns, case by case (``CASE_*``): a

@@ -27,7 +27,7 @@ from cotransport_env.control.observation import (
     REF_ROW_VEL,
     observation_row,
 )
-from cotransport_env.control.se3 import (
+from cotransport_env.control.se3_rows import (
     attitude_error_row,
     desired_force_row,
 )

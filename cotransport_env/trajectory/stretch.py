@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 from scipy.optimize import brentq
 
-from ..control.se3 import thrust_direction_derivatives, thrust_direction_row
+from ..control.se3 import thrust_direction_derivatives
+from ..control.se3_rows import thrust_direction_row
 from ..jit import kernel
 from .constraints import (
     Constraints,
