@@ -35,7 +35,7 @@ LAYERS = (
     ("config.validation",),
     ("config",),
     # built from a config
-    ("control.distributed", "sim.layouts", "sim.simulator"),
+    ("control.distributed", "sim.layouts", "sim.episodes", "sim.simulator"),
     ("envs",),
     ("rollout",),  # the episode runner
     ("demo", "precompile", "planning", "report", "integrations"),

@@ -9,8 +9,9 @@ from scipy import stats
 from cotransport_env.config import load_config
 from cotransport_env.control.observation import split_observation
 from cotransport_env.envs.task import TransportTask
+from cotransport_env.sim.episodes import draw_inertia
 from cotransport_env.sim.record import CHUNK_ENVS, PARALLEL_MIN_ENVS
-from cotransport_env.sim.simulator import TransportSim, draw_inertia
+from cotransport_env.sim.simulator import TransportSim
 
 
 def test_noiseless_observation_fields_equal_the_state_and_the_reference():

@@ -17,8 +17,8 @@ import numpy as np
 from cotransport_env.config import Config, load_config
 from cotransport_env.physics.geometry import centro_symmetry
 from cotransport_env.sim.broadcast import Trajectory
+from cotransport_env.sim.episodes import check_states
 from cotransport_env.sim.layouts import draw_attachments, drawn_layout, nominal_attachments
-from cotransport_env.sim.simulator import check_states
 from cotransport_env.trajectory.feasibility import Robot, hover_imbalance
 
 RESET_OPTIONS = ("state",)

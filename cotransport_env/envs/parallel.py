@@ -88,7 +88,7 @@ draws every perturbation, sensor-noise sample and gust of the episodes that foll
 without a seed continues it).  ``options``: ``{"state": x}`` starts from the 18-vector ``x`` of
 ``state()`` instead of the sampled initial error (other episode draws are unchanged); unknown
 keys are ignored with a warning.  ``seed`` must be None or an integer >= 0, ``options`` None or a
-dict, and ``x`` finite with a proper rotation block (``sim.simulator.check_states``); a bad one
+dict, and ``x`` finite with a proper rotation block (``sim.episodes.check_states``); a bad one
 raises ValueError before anything changes.  A finite but huge state (``|x| = 1e160``) is
 accepted and ends the first step cleanly (``terminated_tube``, or ``terminated_nonfinite``).
 

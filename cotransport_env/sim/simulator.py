@@ -7,7 +7,7 @@ unit), and the constants of the scenario as another, :class:`SimParams`.  It han
 per-robot observations (see ``observation``) and takes rotor thrusts.  Randomness comes only
 from the generators passed in, one per environment, so that an environment evolves identically
 whether it is simulated alone or in a batch.  Each episode's attachment layout is drawn by
-``sim.layouts``.
+``sim.layouts``, the rest of what it draws (true body, gust, initial error) by ``sim.episodes``.
 
 The functions :func:`advance_chunk`, :func:`observe_envs` and :func:`tracking_envs` (over a
 block of environments, in ``sim.record`` with the record itself) are the simulator's step,
@@ -36,7 +36,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from cotransport_env.config import Config, ReferenceConfig
-from cotransport_env.config.schema import broken_triangle_inequality, hover_thrust
+from cotransport_env.config.schema import hover_thrust
 from cotransport_env.config.validation import check_num_envs
 from cotransport_env.control.observation import OBS_DIM, REF_ROW
 from cotransport_env.control.se3 import Gains, flat_attitude, inertia_entries
@@ -49,7 +49,7 @@ from cotransport_env.physics.state import (
     assembly_mixing,
 )
 from cotransport_env.sim.broadcast import BroadcastReference, ReferenceSample, Trajectory
-from cotransport_env.sim.layouts import draw_attachments
+from cotransport_env.sim.episodes import check_states, draw_episode
 from cotransport_env.sim.record import (
     PARALLEL_MIN_ENVS,
     TRACKING_ROWS,
@@ -65,8 +65,7 @@ from cotransport_env.sim.record import (
 from cotransport_env.sim.streams import NormalStream
 from cotransport_env.trajectory.references import reference_from_config
 
-__all__ = ["MAX_INERTIA_DRAWS", "TABLE_CHUNK", "Episode", "TransportSim", "check_states",
-           "draw_inertia", "gust_coefficients", "make_reference"]
+__all__ = ["TABLE_CHUNK", "Episode", "TransportSim", "gust_coefficients", "make_reference"]
 
 TABLE_CHUNK = 4096
 """The reference is tabulated at the control steps in chunks of this many rows as episodes
@@ -98,39 +97,6 @@ def gust_coefficients(cfg: Config) -> tuple[float, float]:
         return 1.0, 0.0
     a = math.exp(-cfg.sim.control_dt / dist.gust_time_constant)
     return a, dist.gust_std * math.sqrt(1.0 - a * a)
-
-
-MAX_INERTIA_DRAWS = 1000
-"""Draws of :func:`draw_inertia` before it gives up (a budget, not a clock)."""
-
-
-def draw_inertia(nominal: tuple[float, float, float], error: float,
-                 rng: np.random.Generator) -> np.ndarray:
-    """True principal moments (3,) kg m^2 of one episode, body frame: a body that can exist.
-
-    Modelling choice: ``J`` is about the true centre of mass as drawn, with no parallel-axis
-    shift for the centre-of-mass offset (``docs/physics.md``).
-
-    Rejection: ``J_k = nominal_k (1 + error u_k)`` with ``u ~ U(-1, 1)^3`` independent, drawn
-    again until ``J`` obeys the triangle inequalities (:func:`broken_triangle_inequality`).
-    The result is the independent uniform law conditioned on them: uniform on the part of the
-    box of +-``error`` that a mass distribution can have.  For the flat nominal disc (0.17,
-    0.17, 0.34), on ``J_x + J_y = J_z``, that is half the box (for ``error <= 1/2`` the other
-    two inequalities cannot break): ``u_z`` has density ``1 - (1 + z)^2 / 2`` on [-1, 0] and
-    ``(1 - z)^2 / 2`` on [0, 1], mean -5/12 (``J_z`` 4.2 % light at ``error`` 0.1), and
-    ``u_x``, ``u_y`` mean +1/6 each.  Each redraw takes three more numbers from ``rng``, so
-    the episode's later draws depend on how many there were; with ``error = 0`` there is none.
-    Raises ValueError after :data:`MAX_INERTIA_DRAWS` draws (a nominal close to a rod, a large
-    error).
-    """
-    J0 = np.asarray(nominal, float)
-    for _ in range(MAX_INERTIA_DRAWS):
-        J = J0 * (1 + error * rng.uniform(-1, 1, 3))
-        if broken_triangle_inequality(J) is None:
-            return J
-    raise ValueError(f"disturbances.inertia_error = {error:g}: no inertia within it of "
-                     f"payload.inertia = {tuple(nominal)} obeyed the triangle inequalities in "
-                     f"{MAX_INERTIA_DRAWS} draws; lower inertia_error")
 
 
 def attachment_directions(alpha: np.ndarray) -> np.ndarray:
@@ -251,28 +217,6 @@ class TransportSim:
         self.params = self.params._replace(reference=np.ascontiguousarray(table))
 
     # ------------------------------------------------------------------ episode sampling
-    def _draw(self, rng: np.random.Generator) -> dict:
-        """One environment's random episode parameters, in a fixed order of draws."""
-        cfg, N = self.cfg, self.num_robots
-        d, alpha = draw_attachments(cfg, rng)
-        dist = cfg.disturbances
-        mass = self.nominal_mass * (1 + dist.mass_error * rng.uniform(-1, 1))
-        J = draw_inertia(cfg.payload.inertia, dist.inertia_error, rng)
-        u = rng.uniform()  # drawn in both modes, so the later draws do not move
-        # The offset lies in the body x-y plane (module docstring).
-        rho = dist.com_offset * (np.sqrt(u) if dist.com_offset_mode == "disc" else 1.0)
-        phi = rng.uniform(-np.pi, np.pi)
-        com = rho * np.array([np.cos(phi), np.sin(phi)])
-        gust = dist.gust_std * rng.standard_normal(3)
-        e0 = rng.standard_normal(3)
-        e0 *= cfg.initial.position_error / max(np.linalg.norm(e0), 1e-12)
-        axis = rng.uniform(-np.pi, np.pi)
-        tilt = cfg.initial.attitude_error * np.array([np.cos(axis), np.sin(axis), 0.0])
-        if cfg.initial.position_error_mode == "ball":  # drawn last: no other draw moves
-            e0 *= rng.uniform() ** (1 / 3)  # P(|e0| <= s r) = s^3, uniform in the ball
-        return dict(d=d, alpha=alpha, mass=mass, J=J, com=com, gust=gust, e0=e0, tilt=tilt,
-                    N=N)
-
     def reset(self, rngs: list[np.random.Generator], env_ids: np.ndarray | None = None,
               state: np.ndarray | None = None) -> None:
         """Start new episodes in ``env_ids`` (all by default), one generator each.
@@ -289,7 +233,7 @@ class TransportSim:
             raise ValueError(f"need one generator per environment: {len(ids)}, got {len(rngs)}")
         if state is not None:
             state = check_states(state, len(ids))
-        draws = [self._draw(rng) for rng in rngs]
+        draws = [draw_episode(self.cfg, rng) for rng in rngs]
         stack = {k: np.stack([dr[k] for dr in draws]) for k in draws[0]}
         q = self.cfg.quadrotor
         mixing = assembly_mixing(stack["d"], stack["alpha"], q.rotor_layout, q.moment_arm,
@@ -394,28 +338,6 @@ class Episode:
     body: BodyParams  # true mass, inertia, centre of mass (in the mixing)
     gust: np.ndarray  # (B, 3) N, current gust force, inertial
 
-
-def check_states(state: np.ndarray, count: int) -> np.ndarray:
-    """``state`` as (count, 18) float64 true initial states, or a ValueError naming the entry:
-    every entry finite, and the rotation block (entries 6-14) a proper rotation
-    (``|R^T R - I| <= 1e-6`` and ``det R > 0``)."""
-    try:
-        x = np.asarray(state, float)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"state must be an array of numbers, got {type(state).__name__}") from err
-    if x.size != count * STATE_DIM:
-        raise ValueError(f"state must have {STATE_DIM} entries per environment "
-                         f"({count} environment(s)), got shape {x.shape}")
-    x = x.reshape(count, STATE_DIM)
-    if not np.isfinite(x).all():
-        raise ValueError("state entries must be finite (position, velocity, R, omega)")
-    R = x[:, STATE_SLICES["rotation"]].reshape(-1, 3, 3)
-    with np.errstate(over="ignore", invalid="ignore"):  # |R| ~ 1e300: inf, then rejected
-        defect = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2))
-    if (defect > 1e-6).any() or (np.linalg.det(R) <= 0).any():
-        raise ValueError("state entries 6-14 must be a rotation matrix (row-major, R^T R = I "
-                         f"to 1e-6, det R = +1); largest |R^T R - I| is {defect.max():.3g}")
-    return x
 
 
 def _rotvec_matrix(v: np.ndarray) -> np.ndarray:
