@@ -27,7 +27,7 @@ if "cotransport_env/CoTransport-v0" not in gymnasium.registry:
 # Imported on first use, so that ``import cotransport_env.<module>`` (a command's ``--help``
 # among them) loads only that module and not the compiled core.
 _LAZY = {"Config": "cotransport_env.config", "ConfigError": "cotransport_env.config",
-         "load_config": "cotransport_env.config", "env": "cotransport_env.envs.parallel",
+         "load_config": "cotransport_env.config", "env": "cotransport_env.envs.aec",
          "parallel_env": "cotransport_env.envs.parallel",
          "make_sb3_vec_env": "cotransport_env.envs.sb3"}
 

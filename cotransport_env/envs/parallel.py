@@ -95,10 +95,9 @@ accepted and ends the first step cleanly (``terminated_tube``, or ``terminated_n
 ## Errors
 Bad input raises ValueError naming the input and what is allowed, before any state changes:
 the config (``parallel_env(5)``), seeds, options, actions (shape, dtype, non-finite entries,
-Python ints beyond float64, torch tensors that require grad or are bfloat16).  ``render()``
-before the first ``reset()`` raises RuntimeError.  The AEC env (:func:`env`) checks each action
-at its own agent's turn.  ``render()`` and ``state()`` before the first ``reset()`` raise
-RuntimeError, as ``step()`` does.
+Python ints beyond float64, torch tensors that require grad or are bfloat16).  The AEC env
+(``envs.aec.env``) checks each action at its own agent's turn.  ``render()`` and ``state()``
+before the first ``reset()`` raise RuntimeError, as ``step()`` does.
 
 ## Threads and pickling
 An env is not thread-safe: step it from one thread at a time (one env per thread).  A
@@ -117,22 +116,18 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from pettingzoo import AECEnv, ParallelEnv
-from pettingzoo.utils.conversions import parallel_to_aec_wrapper
-from pettingzoo.utils.wrappers import OrderEnforcingWrapper
+from pettingzoo import ParallelEnv
 
 from cotransport_env.config import Config
 from cotransport_env.control.observation import OBS_DIM
 from cotransport_env.envs.checks import (
     ACTION_EXPECTED,
-    RESET_OPTIONS,
     action_row,
     build_config,
     check_layout,
     check_reset_options,
     check_seed,
     nonfinite_message,
-    real_array,
 )
 from cotransport_env.envs.outcome import REWARD_TERMS, TERMINATIONS
 from cotransport_env.envs.step import StepResult, task_chunk
@@ -140,11 +135,9 @@ from cotransport_env.envs.task import TransportTask
 from cotransport_env.jit import is_cached
 from cotransport_env.physics.state import STATE_DIM
 
-__all__ = ["ACTION_EXPECTED", "INFO_KEYS", "RESET_OPTIONS", "TERMINATION_FLAGS",
-           "TERMINATION_KEYS", "CheckedParallelToAEC", "CoTransportParallelEnv",
-           "NumbaCompileWarning", "action_row", "build_config", "check_layout",
-           "check_reset_options", "check_seed", "env", "frames_per_second", "kernels_cached",
-           "nonfinite_message", "notify_first_compile", "parallel_env", "real_array"]
+__all__ = ["INFO_KEYS", "TERMINATION_FLAGS", "TERMINATION_KEYS", "CoTransportParallelEnv",
+           "NumbaCompileWarning", "frames_per_second", "kernels_cached", "notify_first_compile",
+           "parallel_env"]
 RENDER_MODES = ("human", "rgb_array")
 REWARD_KEYS = tuple(f"reward_{k}" for k in REWARD_TERMS)
 TERMINATION_KEYS = tuple(f"terminated_{k}" for k in TERMINATIONS)
@@ -388,20 +381,6 @@ class CoTransportParallelEnv(ParallelEnv):
         self._renderers.clear()
 
 
-class CheckedParallelToAEC(parallel_to_aec_wrapper):
-    """PettingZoo's ``parallel_to_aec`` wrapper that checks each action at its agent's own turn
-    (the parallel env only sees them at the last agent's turn): a rejected action raises the
-    parallel env's ValueError, is not stored, and the same agent is asked again."""
-
-    def step(self, action: Any) -> None:
-        """Store ``action`` for the current agent after checking it (see the class)."""
-        agent = self.agent_selection
-        live = not (self.terminations.get(agent) or self.truncations.get(agent))
-        if live and agent in self.env.agents:
-            self.env.check_action(agent, action)
-        super().step(action)
-
-
 def frames_per_second(cfg: Config) -> int | float:
     """``render_fps`` of one frame per control step, ``1 / sim.control_dt`` (an int if whole)."""
     fps = 1.0 / cfg.sim.control_dt
@@ -412,11 +391,3 @@ def parallel_env(config: str | Path | Config | None = "paper_8quad",
                  render_mode: str | None = None, **overrides: Any) -> CoTransportParallelEnv:
     """The PettingZoo parallel environment (see the module docstring for the arguments)."""
     return CoTransportParallelEnv(config, render_mode, **overrides)
-
-
-def env(config: str | Path | Config | None = "paper_8quad", render_mode: str | None = None,
-        **overrides: Any) -> AECEnv:
-    """The AEC version of :func:`parallel_env` (PettingZoo's ``parallel_to_aec``, with each
-    action checked at its agent's own turn: :class:`CheckedParallelToAEC`)."""
-    return OrderEnforcingWrapper(CheckedParallelToAEC(parallel_env(config, render_mode,
-                                                                   **overrides)))
