@@ -1,6 +1,6 @@
 # paper_robust plus what the robots do not know (our choices, moderate so that the paper's
 # controller still flies; measured in tests/test_env_scenarios.py): +-5 % mass, +-10 % per
-# principal inertia (redrawn until J can exist: sim.simulator.draw_inertia), centre of mass up to 2 cm off, a 0.2 N mean wind with 0.3 N (1 s)
+# principal inertia (redrawn until J can exist: sim.episodes.draw_inertia), centre of mass up to 2 cm off, a 0.2 N mean wind with 0.3 N (1 s)
 # Ornstein-Uhlenbeck gusts per axis, and 20 ms first-order motor lag.
 base: paper_robust
 quadrotor:
