@@ -95,7 +95,7 @@ class SimParams(NamedTuple):
         control_dt: s; substeps: RK4 steps per control period.
         wind: (3,) constant wind force, N, inertial.
         gust_decay, gust_gain: ``a`` and ``c`` of the gust update (module docstring).
-        nominal_mass: kg; nominal_inertia6: (6,) kg m^2 (``control.se3.INERTIA6``): what the
+        nominal_mass: kg; nominal_inertia6: (6,) kg m^2 (``control.observation.INERTIA6``): what the
             robots are told (observation) and what the tracking error uses.
         noise_std: (4,) sensor noise of position (m), velocity (m/s), Euler angles (rad) and
             body rates (rad/s).
