@@ -128,6 +128,11 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
                 atomic_write(run_dir / f"{name}.zip", self.model.save)
                 atomic_write(run_dir / f"{name}.npz", lambda f: f.write(policy_file))
 
+        def validate(self) -> None:
+            """Validate now, outside ``learn`` (the teacher stage, ``train.ppo.run.teach``)."""
+            self.num_timesteps = self.model.num_timesteps
+            self._validate()
+
         def _validate(self) -> None:
             actor = deployed_actor(actor_of_policy(self.model.policy)) \
                 if args.privileged_critic else policy_actor(self.model.policy)

@@ -86,6 +86,15 @@ class Args:
     history: int = 1  # the actor reads the robot's last K feature vectors, newest first
     # (baselines.history, train.ppo.history); 1: today's actor, the features alone
     history_stride: int = 1  # control steps between the --history vectors
+    teacher: str = NONE  # allocation: before PPO, DAgger of the actor onto a privileged teacher
+    # (train.ppo.teacher: the team's wrench realised with the true layout); none: no teacher
+    teacher_iterations: int = 4  # DAgger rounds: roll the student out, label, aggregate, refit
+    teacher_steps: int = 2500  # control steps of the training mixture per round (its robot-steps
+    # count in --total-timesteps)
+    teacher_keep: float = 0.05  # fraction of each round's labelled robot-steps kept for the fit
+    teacher_epochs: int = 10  # passes of the fit over the aggregated labels per round
+    teacher_batch: int = 4096  # minibatch of the fit (robot-steps)
+    teacher_lr: float = 1e-3  # Adam step size of the fit
 
 
 BASES = ("controller", "integral_tuned", "integral_stress", "observer")
@@ -96,11 +105,13 @@ STRESS_KIP_Z = 8.0
 ``baselines.integral.IntegralGains.kip_z``)."""
 FEATURES = ("own", "gated", "equilibrium")
 """``baselines.features.FEATURE_KINDS`` (tests check they agree), here without its imports."""
+TEACHERS = (NONE, "allocation")
+"""The teachers ``--teacher`` accepts (``train.ppo.teacher``)."""
 REWARDS = ("log", "env")
 """The rewards ``--reward`` accepts (``train.ppo.recipe``)."""
 LEGACY = {"saturation_gated": False, "train_linear": True, "team_noise": False,
           "privileged_critic": False, "saturation_scheduled": False, "history": 1,
-          "history_stride": 1}
+          "history_stride": 1, "teacher": NONE}
 """What a run whose ``args.json`` predates an option ran with (no saturation gate, every
 weight trained)."""
 RESUME_FLAGS = frozenset({"resume", "total_timesteps", "progress_bar"})
@@ -108,12 +119,14 @@ RESUME_FLAGS = frozenset({"resume", "total_timesteps", "progress_bar"})
 _MIN_INT = {"total_timesteps": 1, "seed": 0, "num_envs": 1, "n_steps": 1, "batch_size": 1,
             "n_epochs": 1, "hidden": 1, "actor_layers": 0, "sde_sample_freq": -1,
             "eval_freq": 1, "eval_episodes": 1, "confirm_episodes": 2, "critic_warmup": 0,
-            "history": 1, "history_stride": 1}
+            "history": 1, "history_stride": 1, "teacher_iterations": 1, "teacher_steps": 1,
+            "teacher_epochs": 1, "teacher_batch": 1}
 """Smallest value of each integer option (``seed >= 0`` keeps the training seeds above the
 validation seeds, see ``train.common``; ``sde_sample_freq = -1`` means once per rollout)."""
 _PARSER = dict(types={"run_dir": str, "resume": str, "eval_steps": int, "mixture": str},
                list_help="key=value, repeatable",
-               choices={"base": BASES, "features": FEATURES, "reward": REWARDS})
+               choices={"base": BASES, "features": FEATURES, "reward": REWARDS,
+                        "teacher": TEACHERS})
 
 
 def parse_args(argv: list[str] | None = None, description: str | None = None) -> Args:
@@ -141,7 +154,9 @@ def check_args(args: Args, source: str = "") -> None:
     for name, ok, allowed in (("learning_rate", lambda v: 0 < v < math.inf, "a number > 0"),
                               ("gamma", lambda v: 0 < v <= 1, "a number in (0, 1]"),
                               ("gae_lambda", lambda v: 0 <= v <= 1, "a number in [0, 1]"),
-                              ("log_std_init", math.isfinite, "a finite number")):
+                              ("log_std_init", math.isfinite, "a finite number"),
+                              ("teacher_keep", lambda v: 0 < v <= 1, "a number in (0, 1]"),
+                              ("teacher_lr", lambda v: 0 < v < math.inf, "a number > 0")):
         v = getattr(args, name)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not ok(v):
             raise bad(name, allowed)
@@ -151,6 +166,14 @@ def check_args(args: Args, source: str = "") -> None:
         raise bad("features", " or ".join(FEATURES))
     if args.reward not in REWARDS:
         raise bad("reward", " or ".join(REWARDS))
+    if args.teacher not in TEACHERS:
+        raise bad("teacher", " or ".join(TEACHERS))
+    if args.teacher != NONE and args.base == "controller":
+        raise bad("teacher", f"{NONE} with --base controller (the teacher reads the base's "
+                  f"wrench, which the plain controller keeps inside its compiled kernel)")
+    if args.teacher != NONE and args.privileged_critic:
+        raise bad("teacher", f"{NONE} with --privileged-critic (the student is fitted on the "
+                  f"robot's own inputs alone)")
     if args.team_noise and not args.use_sde:
         raise bad("team_noise", "False without --use-sde (the shared draw is gSDE's)")
     if optional(args.init) is None and not args.train_linear:

@@ -22,10 +22,12 @@ from baselines.integral import IntegralGains
 from baselines.model_file import (
     ModelBytes,
     ModelFileError,
+    actor_of_policy,
     load_ppo,
+    policy_file_bytes,
 )
 from baselines.observer import ObserverBase
-from baselines.residual import base_from_record, base_record
+from baselines.residual import ResidualPolicy, base_from_record, base_record
 from cotransport_env.config import Config, ConfigError, load_config, to_dict
 from cotransport_env.files import atomic_write, save_figure
 from train.common import UsageError, parse_overrides, rounding_note, train_seed
@@ -40,6 +42,7 @@ from train.ppo.callbacks import (
 from train.ppo.model import apply_run_hooks, build_model, minibatch_warning_off, run_env
 from train.ppo.options import (
     LEGACY,
+    NONE,
     RESUME_FLAGS,
     STRESS_KIP_Z,
     Args,
@@ -64,6 +67,12 @@ from train.runs.folder import (
 from train.runs.scenario_mix import Mixture, load_mixture, parse_mixture
 from train.tune_integral import TUNED_PATH, load_gains
 from train.tune_observer import OBSERVER_PATH, load_observer
+
+TEACHER_SEED_OFFSET = 50_000
+"""The teacher stage's rollouts are seeded ``train_seed(seed) + TEACHER_SEED_OFFSET``: inside
+the run seed's training block, apart from the training env's (and its resumes', ``+ 1000 k``)."""
+DISTILLED_FILES = ("distilled.zip", "distilled.npz")
+"""The actor at the end of the teacher stage, kept whatever the selection decides."""
 
 
 def resolve_config(args: Args) -> Config:
@@ -95,8 +104,8 @@ def start_run(args: Args) -> tuple[Config, Path, object, dict, IntegralGains | N
     run_dir = Path(args.run_dir or f"runs/{Path(args.config).stem}_s{args.seed}_{stamp}")
     lock_run_dir(run_dir)
     clear_run_dir(run_dir, args.overwrite)
-    for name in RESULT_FILES:  # not run_folder's files: another run's would pass for this one's
-        (run_dir / name).unlink(missing_ok=True)
+    for name in RESULT_FILES + DISTILLED_FILES:  # not run_folder's files: another run's would
+        (run_dir / name).unlink(missing_ok=True)  # pass for this one's
     run_dir.mkdir(parents=True, exist_ok=True)
     saved = json.dumps(asdict(args) | {"run_dir": str(run_dir), "overwrite": False}, indent=1)
     atomic_write(run_dir / "args.json", lambda f: f.write(saved.encode()))
@@ -247,6 +256,38 @@ def _check_resume_options(args: Args, given: set[str], saved: Args, cfg: Config,
                 f"{theirs!r}")
 
 
+def teach(args: Args, cfg: Config, run_dir: Path, model: object, state: dict,
+          base: IntegralGains | ObserverBase | None, mixture: Mixture | None,
+          validation: object) -> None:
+    """The teacher stage of ``--teacher`` before PPO: the zero start validated first (the start
+    the run's result is measured against), then the DAgger fit of the actor
+    (``train.ppo.teacher.distil``), its robot-steps added to the counter, the distilled actor
+    saved (``distilled.zip``/``.npz``) and validated (the leader if it scores above the start),
+    and a checkpoint; ``state["teacher"]`` records it, so a resume does not repeat it."""
+    from stable_baselines3.common.logger import configure
+
+    from train.ppo.teacher import distil, teacher_vec_env
+
+    model.set_logger(configure(str(run_dir / "tb" / "teacher"), ["tensorboard"]))
+    validation.init_callback(model)
+    if "start_step" not in state:
+        validation.validate()
+    policy = ResidualPolicy(None, cfg, base=base, features=args.features, **switches(args),
+                            **history_options(args))
+    venv = teacher_vec_env(cfg, args.num_envs, train_seed(args.seed) + TEACHER_SEED_OFFSET,
+                           mixture)
+    record = distil(model, policy, venv, args.teacher_iterations, args.teacher_steps,
+                    args.teacher_keep, args.teacher_epochs, args.teacher_batch,
+                    args.teacher_lr, args.seed)
+    venv.close()
+    model.num_timesteps += record["robot_steps"]
+    state["teacher"] = record
+    policy_file = policy_file_bytes(actor_of_policy(model.policy), model.residual_base)
+    atomic_write(run_dir / DISTILLED_FILES[0], model.save)
+    atomic_write(run_dir / DISTILLED_FILES[1], lambda f: f.write(policy_file))
+    validation.validate()
+
+
 def plot_curve(csv_path: Path, png_path: Path) -> None:
     """Validation RMS position error vs robot-steps, controller alone as a reference line."""
     import matplotlib
@@ -290,6 +331,15 @@ def train(args: Args, given: set[str]) -> Path:
         # SB3 collects whole rollouts, so learn exactly the whole rollouts it will run (the
         # progress bar's total), and validate at least 10 times (at most once per update).
         rollout = args.n_steps * model.get_env().num_envs
+        teaching = args.teacher != NONE and "teacher" not in state
+        taught = args.teacher_iterations * args.teacher_steps * model.get_env().num_envs \
+            if teaching else state.get("teacher", {}).get("robot_steps", 0)
+        remaining = -(-(args.total_timesteps - model.num_timesteps - taught * teaching)
+                      // rollout) * rollout
+        every = min(args.eval_freq, max(rollout, remaining // 10))
+        validation = validation_callback(args, cfg, run_dir, state, wall, every, base, cells)
+        if teaching and not request:
+            teach(args, cfg, run_dir, model, state, base, mixture, validation)
         remaining = -(-(args.total_timesteps - model.num_timesteps) // rollout) * rollout
         print(rounding_note(args.total_timesteps, model.num_timesteps, args.n_steps,
                             model.get_env().num_envs), flush=True)
@@ -297,12 +347,9 @@ def train(args: Args, given: set[str]) -> Path:
         if rest:
             print(f"--batch-size {args.batch_size}: {batches} minibatches of {args.batch_size} "
                   f"and one of {rest} robot-steps per epoch of each rollout", flush=True)
-        every = min(args.eval_freq, max(rollout, remaining // 10))
         status = None
         try:
-            callback = CallbackList([validation_callback(args, cfg, run_dir, state, wall, every,
-                                                         base, cells),
-                                     warmup_callback(args.critic_warmup),
+            callback = CallbackList([validation, warmup_callback(args.critic_warmup + taught),
                                      stop_callback(request)])
             if remaining > 0 and not request:
                 model.learn(remaining, callback=callback, progress_bar=args.progress_bar,
