@@ -76,6 +76,17 @@ layout, the team's shortfall); still decentralised.  The models record it, and
 per episode.  ``--history 1`` (the default) is today's actor.  Measured in
 ``cotransport_env/data/models/README.md`` (issue 29 item 3, the history).
 
+``--teacher allocation``: before PPO, the actor is fitted by DAgger onto a privileged teacher
+(``train.ppo.teacher``): the team's wrench realised with the true layout, by the least correction
+of the base's thrusts, as a residual action through the deployed switches.  The student is the
+actor on the robot's own inputs, still decentralised; ``--teacher-iterations`` rounds of
+``--teacher-steps`` control steps of the mixture (counted in ``--total-timesteps``), the actor
+refitted by MSE on all rounds' labels; then PPO continues from it, and the selection (against
+the zero start) decides.  ``distilled.zip``/``.npz`` keep the fitted actor.  With
+``--no-saturation-gated`` as well it beat its start by +0.1074 [+0.0610, +0.1538] in 4 M
+robot-steps and the observer held out in five of the six weak cells
+(``cotransport_env/data/models/README.md``, session 13).
+
 Other recipes: ``--actor-layers 0`` makes the zero-start actor linear; ``--base controller``
 adds the residual to the plain controller, ``--base integral_tuned`` to the tuned integral
 controller (``cotransport_env/data/configs/baselines/integral_tuned.yaml``) without ``kip_z``
