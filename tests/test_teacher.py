@@ -43,7 +43,7 @@ def test_the_teacher_realises_the_mean_wrench_by_the_least_correction():
     A = joint_mixing(d, alpha, LAYOUT, ARM, YAW)
     f_base, wrench = rng.uniform(0, 0.9, (B, N, 4)), rng.normal(0, 1, (B, N, 4))
     wrench[..., 0] += 15.0
-    f = T.teacher_thrusts(A, T.joint_pinv(d, alpha, LAYOUT, ARM, YAW), f_base, wrench)
+    f = T.teacher_thrusts(A, np.linalg.pinv(A), f_base, wrench)
     np.testing.assert_allclose(np.einsum("bim,bm->bi", A, f.reshape(B, -1)), wrench.mean(1),
                                atol=1e-9)
     for b in range(B):

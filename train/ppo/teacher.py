@@ -46,17 +46,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from baselines.centralised import joint_mixing
+from baselines.integral import saturation_gate
 from cotransport_env.control.actions import margin_clip
-
-
-def joint_pinv(d: np.ndarray, alpha: np.ndarray, layout: str, r: float, c: float,
-               ) -> np.ndarray:
-    """``A^+`` (B, 4N, 4): the pseudo-inverse of each team's joint mixing map ``A`` (4, 4N)
-    (all rotor thrusts -> payload body wrench ``(f_z, tau)`` about the object origin,
-    ``baselines.centralised.joint_mixing``), from the true attachment distances ``d`` (m) and
-    angles ``alpha`` (rad), (B, N); rotor ``layout``, moment arm ``r`` (m), yaw coefficient
-    ``c`` (m)."""
-    return np.linalg.pinv(joint_mixing(d, alpha, layout, r, c))
 
 
 def teacher_thrusts(mixing: np.ndarray, pinv: np.ndarray, f_base: np.ndarray,
@@ -66,7 +57,7 @@ def teacher_thrusts(mixing: np.ndarray, pinv: np.ndarray, f_base: np.ndarray,
 
     Args:
         mixing: (B, 4, 4N) the true ``A`` (``baselines.centralised.joint_mixing``).
-        pinv: (B, 4N, 4) its pseudo-inverse (:func:`joint_pinv`).
+        pinv: (B, 4N, 4) its pseudo-inverse.
         f_base: (B, N, 4) N, the base's rotor thrusts.
         wrench: (B, N, 4) each robot's desired team wrench ``(f_z, tau)``, N and N m, body
             frame, about the object origin; the team's target is their mean.
@@ -198,10 +189,8 @@ class AllocationTeacher:
         ``f_base`` (n, 4) and fallbacks (n,) ``policy.base_and_features(obs)`` just computed
         (``obs`` (n, OBS_DIM), the simulators' robots in order)."""
         obs, f_base = np.reshape(obs, (-1, np.shape(obs)[-1])), np.reshape(f_base, (-1, 4))
-        fallback = np.reshape(fallback, -1)
-        from baselines.integral import saturation_gate
-
-        c, wrench, parts, lo = self.policy.controller, self.seen["wrench"], [], 0
+        fallback, wrench = np.reshape(fallback, -1), np.reshape(self.seen["wrench"], (-1, 4))
+        c, parts, lo = self.policy.controller, [], 0
         for sim in self.sims:
             B, N, data = sim.num_envs, sim.num_robots, sim.data
             A = joint_mixing(data.d, data.alpha, c.rotor_layout, c.moment_arm,
