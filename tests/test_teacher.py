@@ -155,7 +155,8 @@ def test_a_teacher_run_records_its_stage_resumes_past_it_and_keeps_the_zero_star
     np.testing.assert_array_equal(start(x), 0.0)
     distilled, options = load_actor_and_options(run / "distilled.npz")
     assert np.abs(distilled(x)).max() > 0 and options["base"] == base_gains("observer")
-    from baselines.model_file import ModelBytes, load_ppo
+    from baselines.model_file import ModelBytes
+    from baselines.sb3_zip import load_ppo
 
     model = load_ppo(ModelBytes.read(run / "distilled.zip"), device="cpu")
     np.testing.assert_allclose(policy_actor(model.policy)(x), distilled(x), atol=1e-6)
