@@ -80,7 +80,8 @@ def test_a_privileged_run_resumes_with_its_actor_still_blind(tmp_path):
     small = ["--mixture", "none", "--num-envs", "1", "--n-steps", "16", "--batch-size", "64",
              "--n-epochs", "1", "--eval-episodes", "1", "--confirm-episodes", "2",
              "--eval-steps", "10", "--critic-warmup", "0", "--learning-rate", "0.01",
-             "--privileged-critic", "--no-progress-bar"]
+             "--privileged-critic", "--teacher", "none", "--saturation-gated",
+             "--no-progress-bar"]
     ppo_residual.main(["--total-timesteps", "128", "--run-dir", str(run)] + small)
     ppo_residual.main(["--resume", str(run), "--total-timesteps", "384", "--no-progress-bar"])
     state = json.loads((run / "state.json").read_text())

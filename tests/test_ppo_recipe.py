@@ -66,17 +66,19 @@ def _observations(cfg, steps=60):
     return out
 
 
+PPO_ALONE = ["--teacher", "none", "--saturation-gated"]
+"""PPO without the teacher stage, saturation-gated: the default until session 13."""
 SHIPPED = MODEL_DIR / "residual_stress.npz"
-STRESS_OPTIONS = ["--init", str(SHIPPED), "--base", "integral_stress"]
+STRESS_OPTIONS = ["--init", str(SHIPPED), "--base", "integral_stress", *PPO_ALONE]
 """The options of a run on the shipped ARS residual (the default recipe until issue 29)."""
 ARS_OPTIONS = ["--init", str(ARS), "--features", "own", "--base", "integral_tuned",
-               "--no-saturation-gated"]
+               "--no-saturation-gated", "--teacher", "none"]
 """The options of a run on cotransport_env/data/models/residual.npz (own features, no vertical
 gain or switches)."""
-SCHEDULED = ["--saturation-scheduled"]
+SCHEDULED = ["--saturation-scheduled", *PPO_ALONE]
 """A zero start on the observer base with its attitude gains scheduled near saturation."""
 REBASED = MODEL_DIR / "residual_stress_observer.npz"
-OBSERVER_ARS = ["--init", str(REBASED), "--saturation-scheduled"]
+OBSERVER_ARS = ["--init", str(REBASED), "--saturation-scheduled", *PPO_ALONE]
 """Session 12's recipe (models/README.md): the shipped ARS residual's W on the scheduled
 observer base."""
 
@@ -125,7 +127,7 @@ def test_recipe_starts_exactly_at_its_init(scenario, start, tmp_path):
            "shipped": ResidualPolicy.load(SHIPPED, cfg) if start == "shipped" else None,
            "ars": ResidualPolicy.load(ARS, cfg) if start == "ars" else None,
            "observer_ars": ResidualPolicy.load(REBASED, cfg)}[start]
-    assert ppo.saturation_gated == (start != "ars")
+    assert ppo.saturation_gated == (start not in ("ars", "default"))  # the default: no gate
     ppo.reset(), ref.reset(), observer.reset()
     moved = 0.0
     for obs in _observations(cfg):
@@ -246,7 +248,8 @@ def test_default_recipe_trains_a_few_hundred_steps_and_resumes(tmp_path, capsys)
     run = tmp_path / "run"
     small = ["--n-steps", "2", "--batch-size", "167", "--n-epochs", "1", "--eval-freq", "300",
              "--eval-episodes", "1", "--eval-steps", "30", "--critic-warmup", "300",
-             "--confirm-episodes", "8", "--no-progress-bar"]
+             "--confirm-episodes", "8", "--teacher-iterations", "1", "--teacher-steps", "2",
+             "--no-progress-bar"]
     ppo_residual.main(["--total-timesteps", "300", "--run-dir", str(run)] + small)
     state = json.loads((run / "state.json").read_text())
     assert state["num_timesteps"] >= 300 and len(state["scores"]) >= 1
@@ -261,7 +264,7 @@ def test_default_recipe_trains_a_few_hundred_steps_and_resumes(tmp_path, capsys)
     assert steps == sorted(set(steps))
     actor, options = load_actor_and_options(run / "best.npz")
     assert actor.activation == "tanh" and len(actor.weights) == 2
-    assert isinstance(options["base"], ObserverBase) and options["saturation_gated"]
+    assert isinstance(options["base"], ObserverBase) and not options["saturation_gated"]
     assert options["base"].observer == load_observer()
     cfg = load_config("paper_robust")
     ep = run_episodes(cfg, ResidualPolicy.load(run / "best.npz", cfg), [3], 20)
@@ -350,8 +353,8 @@ def test_saturation_schedule_needs_an_integral_base():
 
     with pytest.raises(UsageError, match=r"--saturation-scheduled True is invalid; allowed: "
                                          r"False with --base controller"):
-        ppo_options.check_args(ppo_options.parse_args(["--base", "controller",
-                                                       "--saturation-scheduled"]))
+        ppo_options.check_args(ppo_options.parse_args(["--base", "controller", "--teacher",
+                                                       "none", "--saturation-scheduled"]))
     for base in ("integral_tuned", "observer"):
         args = ppo_options.parse_args(["--base", base, "--saturation-scheduled"])
         ppo_options.check_args(args)

@@ -134,6 +134,7 @@ def test_a_run_ends_with_its_result_line(tmp_path, capsys):
                        "--batch-size", "256", "--n-epochs", "1", "--eval-freq", "1000",
                        "--eval-episodes", "1", "--confirm-episodes", "2", "--eval-steps",
                        "30", "--no-progress-bar", "--init", "none", "--base", "controller",
+                       "--teacher", "none",
                        "--critic-warmup", "0", "--learning-rate", "0.01"])
     last = capsys.readouterr().out.strip().splitlines()[-1]
     state = json.loads((run / "state.json").read_text())

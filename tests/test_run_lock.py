@@ -102,7 +102,8 @@ def test_two_runs_started_together_on_one_folder(tmp_path):
     cmd = [sys.executable, "train/ppo_residual.py", "--run-dir", str(run), "--config", "hard",
            "--mixture", "none", "--num-envs", "1",
            "--n-steps", "32", "--batch-size", "32", "--n-epochs", "1", "--eval-episodes", "1",
-           "--eval-steps", "10", "--total-timesteps", "64", "--no-progress-bar"]
+           "--eval-steps", "10", "--total-timesteps", "64", "--teacher", "none",
+           "--no-progress-bar"]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     procs = [subprocess.Popen(cmd + ["--seed", str(s)], cwd=ROOT, env=env, text=True,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE) for s in (0, 1)]

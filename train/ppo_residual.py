@@ -2,20 +2,31 @@
 
     python train/ppo_residual.py                   # the default recipe (below)
     python train/ppo_residual.py --init cotransport_env/data/models/residual_stress.npz \
+        --teacher none --saturation-gated \
         --base integral_stress --mixture ars_stress_mix --learning-rate 1e-4 \
         --log-std-init -3 --total-timesteps 3000000 --eval-freq 200000   # residual_ppo.zip
         # (PPO on the shipped ARS residual: the default recipe until session 11)
-    python train/ppo_residual.py --saturation-scheduled \
+    python train/ppo_residual.py --saturation-scheduled --teacher none --saturation-gated \
         --init cotransport_env/data/models/residual_stress_observer.npz   # session 12: PPO on
         # the shipped ARS residual's weights on the scheduled observer (no proved gain)
+    python train/ppo_residual.py --teacher none --saturation-gated   # session 11-12's default
+        # (PPO alone: +0.0022 over its start)
     python train/ppo_residual.py --config hard --mixture none --base controller --init none \
+        --teacher none \
         --actor-layers 0 --reward env --no-team-scaled --no-margin-clipped --features own \
         --no-saturation-gated --gamma 0.99 \
         --learning-rate 1e-3 --batch-size 4096 --eval-freq 400000 --critic-warmup 0 \
         --total-timesteps 12000000                # models/residual_hard.zip (the first recipe)
 
 ## The default recipe
-A residual on the decentralised wrench observer (``--base observer``: the tuned observer of
+A teacher-student stage, then PPO (session 13; ``--teacher allocation``, below): before PPO the
+actor is fitted by DAgger onto a privileged teacher that knows the true layout, and the actor
+stays a function of the robot's own features.  The residual is not saturation-gated
+(``--no-saturation-gated``): the teacher's labels near saturation are the allocation's
+correction, and they gain there.  The default run beats its start by +0.1074 [+0.0610,
++0.1538] (10.2 % lower RMS) in 4 M robot-steps, 309 s of CPU (below).  Everything else is
+session 11's recipe:
+a residual on the decentralised wrench observer (``--base observer``: the tuned observer of
 ``baselines.observer`` on the tuned integral controller, the ``observer`` row of
 ``train/evaluate.py`` and the strongest analytic row), from a zero start (``--init none``), so a
 run starts exactly at that row (``tests/test_ppo_recipe.py``) and learns only what it misses.
@@ -24,17 +35,18 @@ where the observer is weakest (jittered rings, spread radii, random layouts, hea
 saturation) and enough ring cells that it flies well for the residual to learn to leave them
 alone.  The actor is one bias-free tanh layer of ``--hidden`` units on the robot's own
 equilibrium features (``--features equilibrium``), its output layer at zero; the residual is
-team-scaled, margin-clipped and saturation-gated, applied through ``ResidualPolicy.combine``,
+team-scaled and margin-clipped (and saturation-gated with ``--saturation-gated``, session 11's
+default), applied through ``ResidualPolicy.combine``,
 the function evaluation flies.  For the first ``--critic-warmup`` robot-steps only the critic
 learns.  ``gamma = 0.999`` (a 10 s horizon at 100 Hz) with GAE; the reward is ``-log(1 +
 (|e_p| / 2 mm)^2)`` per step (``--reward log``, ``train.ppo.recipe``), which weighs a relative
 gain in the steady state as much as one in the transient; exploration is gSDE with one noise
 draw per team, shared by its robots (``--team-noise``).  Long rollouts and large batches
 (512 control steps per sub-env, 4 minibatches of a quarter rollout, GAE lambda 0.99, lr 3e-4):
-with rollouts of 128 steps and minibatches of 8192 no run beat its start.  4 M robot-steps,
-311 s of CPU.  The default run beats its start, by little (below); the runs, the held-out
-check and what else was tried are in ``cotransport_env/data/models/README.md``
-(``residual_ppo.zip``).
+with rollouts of 128 steps and minibatches of 8192 no run beat its start.  Without the
+teacher (``--teacher none --saturation-gated``, the default of sessions 11-12) the run beats its
+start by little, +0.0022 [+0.0007, +0.0037]; the runs, the held-out checks and what else was
+tried are in ``cotransport_env/data/models/README.md``.
 
 ``--init FILE`` starts instead from a bias-free linear policy file on the run's base, features
 and switches (the shipped ARS residual with ``--base integral_stress``): the actor is that
@@ -55,11 +67,11 @@ episodes (``--confirm-episodes`` in all, spread over the cells, seeds 950 000 + 
 chose nothing), paired with the start on the same episodes; ``best.zip`` is the leader if the
 lower end of the paired 95 % t interval of ARS's per-episode score
 (``train.ppo.recipe.paired_gain``) is above zero, else the start.  The run's last line says which,
-and by how much; the default run's:
+and by how much; the default run's (session 13, run TU of the models README):
 
-    result: runs/x/best.zip is the update at 250472 robot-steps: it beats its start (the zero
-    residual) by +0.0022 [+0.0007, +0.0037] (ARS's relative score: minus the log of the RMS
-    ratio, here 0.2 % lower RMS; paired 95 % t interval over 10 fresh validation episodes per
+    result: runs/x/best.zip is the update at 2390000 robot-steps: it beats its start (the zero
+    residual) by +0.1074 [+0.0610, +0.1538] (ARS's relative score: minus the log of the RMS
+    ratio, here 10.2 % lower RMS; paired 95 % t interval over 10 fresh validation episodes per
     cell x 7 cells (seeds 950000 + k))
 
 ``--privileged-critic``: an asymmetric actor-critic (``train.ppo.privileged``): the critic also
@@ -82,10 +94,12 @@ of the base's thrusts, as a residual action through the deployed switches.  The 
 actor on the robot's own inputs, still decentralised; ``--teacher-iterations`` rounds of
 ``--teacher-steps`` control steps of the mixture (counted in ``--total-timesteps``), the actor
 refitted by MSE on all rounds' labels; then PPO continues from it, and the selection (against
-the zero start) decides.  ``distilled.zip``/``.npz`` keep the fitted actor.  With
-``--no-saturation-gated`` as well it beat its start by +0.1074 [+0.0610, +0.1538] in 4 M
-robot-steps and the observer held out in five of the six weak cells
-(``cotransport_env/data/models/README.md``, session 13).
+the zero start) decides.  ``distilled.zip``/``.npz`` keep the fitted actor.  The default:
+with ``--no-saturation-gated`` it beat its start by +0.1074 [+0.0610, +0.1538] in 4 M
+robot-steps (seed 1: +0.1143 [+0.0663, +0.1622]) and the observer held out in five of the six
+weak cells, not yet proven in ring_spread (``cotransport_env/data/models/README.md``, session
+13).  ``--teacher none`` is PPO alone (needed with ``--base controller`` and
+``--privileged-critic``).
 
 Other recipes: ``--actor-layers 0`` makes the zero-start actor linear; ``--base controller``
 adds the residual to the plain controller, ``--base integral_tuned`` to the tuned integral

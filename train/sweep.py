@@ -34,7 +34,8 @@ from train.common import UsageError, cli, dataclass_parser
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_TRIAL = ["--num-envs", "2", "--n-steps", "64", "--batch-size", "256", "--n-epochs", "2",
-              "--eval-episodes", "1", "--eval-steps", "200", "--no-progress-bar"]
+              "--eval-episodes", "1", "--eval-steps", "200", "--teacher", "none",
+              "--no-progress-bar"]
 COLUMNS = ["trial", "seed", "learning_rate", "rms_pos_final_m", "rms_pos_best_m",
            "rms_pos_controller_m", "timesteps", "wall_s", "node_id", "run_dir"]
 

@@ -74,8 +74,9 @@ class Args:
     # correction on top of it)
     team_scaled: bool = True  # residual x 8 / N per robot (as the ARS residual)
     margin_clipped: bool = True  # residual clipped to the base thrust's margin both ways
-    saturation_gated: bool = True  # residual zeroed where the robot's own allocation falls
-    # back, in a team near saturation (baselines.integral.saturation_gate)
+    saturation_gated: bool = False  # residual zeroed where the robot's own allocation falls
+    # back, in a team near saturation (baselines.integral.saturation_gate); off since the
+    # teacher: its labels there are the allocation's correction (models/README.md, session 13)
     saturation_scheduled: bool = False  # the base's attitude gains raised near saturation on
     # that gate (baselines.integral.SATURATION_ATTITUDE_GAIN); always on with integral_stress
     reward: str = "log"  # log: -log(1 + (|e_p| / 2 mm)^2) per step (ppo_recipe); env: the env's
@@ -86,8 +87,9 @@ class Args:
     history: int = 1  # the actor reads the robot's last K feature vectors, newest first
     # (baselines.history, train.ppo.history); 1: today's actor, the features alone
     history_stride: int = 1  # control steps between the --history vectors
-    teacher: str = NONE  # allocation: before PPO, DAgger of the actor onto a privileged teacher
+    teacher: str = "allocation"  # before PPO, DAgger of the actor onto a privileged teacher
     # (train.ppo.teacher: the team's wrench realised with the true layout); none: no teacher
+    # (needed with --base controller and --privileged-critic)
     teacher_iterations: int = 4  # DAgger rounds: roll the student out, label, aggregate, refit
     teacher_steps: int = 2500  # control steps of the training mixture per round (its robot-steps
     # count in --total-timesteps)
