@@ -49,13 +49,19 @@ no gain over it (the same README, session 12).
 
 ## The result (``train.ppo.callbacks``)
 Two stages.  The validation episodes (``--eval-episodes`` per cell, seeds 900 000 + k) choose
-the *leader*: the checkpoint with the best score (ARS's relative score against the base with
-``--reward log``; else the RMS).  At the end of the run the leader flies the confirmation
-episodes (``--confirm-episodes`` in all, spread over the cells, seeds 950 000 + k, which
-chose nothing), paired with the start on the same episodes; ``best.zip`` is the leader if the
-lower end of the paired 95 % t interval of ARS's per-episode score
-(``train.ppo.recipe.paired_gain``) is above zero, else the start.  The run's last line says which,
-and by how much; the default run's:
+the *candidates*: the three checkpoints with the best scores above the start's
+(``train.ppo.recipe.CANDIDATES``; ARS's relative score against the base with ``--reward
+log``; else the RMS), the first of them the *leader*.  At the end of the run each candidate
+flies the confirmation episodes once (``--confirm-episodes`` in all, spread over the cells,
+seeds 950 000 + k, which chose nothing), paired with the start on the same episodes; a
+candidate is proven if the lower end of the paired t interval of ARS's per-episode score
+(``train.ppo.recipe.paired_gain``) is above zero, each interval at the Bonferroni level of all
+the updates confirmed in the run folder (97.5 % for two, 98.3 % for three), so that together
+they hold at 95 %.  ``best.zip`` is the proven candidate with the largest gain, else the start;
+a resumed run confirms its new candidates alongside the update an earlier end proved (which it
+keeps if still proven) and counts every test.  The run's last line says which, and by how much,
+with the other candidates' intervals and the confirmation flights; the default run's (session
+11, when only the leader was confirmed):
 
     result: runs/x/best.zip is the update at 250472 robot-steps: it beats its start (the zero
     residual) by +0.0022 [+0.0007, +0.0037] (ARS's relative score: minus the log of the RMS
@@ -101,9 +107,10 @@ Run folder (``--run-dir``, default ``runs/<config>_s<seed>_<YYYYmmdd-HHMMSS>``):
 ``args.json``, ``config.yaml`` (the full resolved config), ``tb/`` (TensorBoard: the validation
 scalars of ``train.runs.scalars``, and SB3's own in ``tb/ppo_<k>``), ``curve.csv``
 (validation RMS position error vs timesteps, controller alone alongside), ``last.zip``,
-``start.zip``, ``leader.zip`` and ``best.zip`` (each with its ``.npz`` policy file; ``best``
-is the start until the run's end settles it), ``vecnormalize.npz`` and ``state.json`` (its
-``result``: the choice and its interval); all checkpoints written atomically.
+``start.zip``, ``leader.zip``, ``candidate_<robot-steps>.zip`` and ``best.zip`` (each with
+its ``.npz`` policy file; ``best`` is the start until the run's end settles it), ``vecnormalize.npz`` and ``state.json`` (its
+``result``: the choice and its interval; ``confirmed``: the confirmation errors of every
+candidate flown); all checkpoints written atomically.
 ``--resume RUN_DIR`` continues a run (model, reward-normalisation stats, timestep counter) and
 refuses options that disagree with its ``args.json`` (only ``--total-timesteps`` and
 ``--progress-bar`` may change); an existing ``--run-dir`` is refused unless ``--overwrite``.

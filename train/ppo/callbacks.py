@@ -8,7 +8,11 @@ noisy draws: asked on those episodes, "does it beat the start?" is biased in its
 winner's curse), and a strict interval on them instead keeps nothing that a few episodes
 cannot show (issue 29: a from-scratch run's last policy beat the controller by 2.6 [0.9,
 4.3] mm on fresh seeds, and its best.zip was the zero residual).  Fresh episodes answer it
-without the bias, for the one candidate.
+without the bias.  The run keeps the few best-scoring checkpoints (``recipe.CANDIDATES``), not
+only the leader, and confirms each on the fresh episodes, every interval at the Bonferroni level
+of all the updates ever confirmed on them in this run folder, so that the proven one it keeps is
+proven jointly with the others it tried (session 12: a resumed run chose an unproven leader and
+lost the update it had proven).
 """
 
 from __future__ import annotations
@@ -27,7 +31,13 @@ from cotransport_env.rollout import Episodes, run_episodes
 from train.common import VALIDATION_SEED
 from train.ppo.options import Args, history_options, switches
 from train.ppo.privileged import deployed_actor
-from train.ppo.recipe import paired_gain, proves_gain, relative_validation
+from train.ppo.recipe import (
+    choose_proven,
+    family_confidence,
+    paired_gain,
+    rank_candidates,
+    relative_validation,
+)
 from train.runs.folder import StopRequest, append_row, save_checkpoint
 from train.runs.scalars import ScalarLog, validation_scalars, validation_score
 from train.runs.scenario_mix import validation_configs
@@ -38,7 +48,30 @@ over the cells): inside the validation range of ``train.common`` and apart from 
 ``VALIDATION_SEED + k``, so that the candidate is confirmed on episodes that did not choose
 it."""
 RESULT_FILES = ("start.zip", "start.npz", "leader.zip", "leader.npz")
-"""The run files of the selection: the start and the best-scoring checkpoint so far."""
+"""The run files of the selection: the start and the best-scoring checkpoint so far (and the
+candidates, :func:`candidate_name`)."""
+
+
+def candidate_name(step: int) -> str:
+    """The stem of the run files of the candidate validated at ``step`` robot-steps."""
+    return f"candidate_{int(step)}"
+
+
+def remove_stale_candidates(run_dir: Path, state: dict) -> None:
+    """Delete candidate files that ``state.json`` does not list (a kill between the files and
+    the state, or an earlier run in an overwritten folder)."""
+    keep = {candidate_name(step) for step, _ in state.get("candidates", [])}
+    for path in run_dir.glob("candidate_*.*"):
+        if path.suffix in (".zip", ".npz") and path.stem not in keep:
+            path.unlink(missing_ok=True)
+
+
+def start_score(state: dict) -> float:
+    """The start's validation score (runs from before ``start_score`` was kept: its entry in
+    ``scores``)."""
+    if "start_score" in state:
+        return float(state["start_score"])
+    return float(next(s for step, s in state["scores"] if step == state["start_step"]))
 
 
 class Flights:
@@ -87,7 +120,9 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
     The first validation is the run's start: ``start.zip``/``.npz`` and, until the run's end
     settles it (:func:`settle_result`), ``best.zip``/``.npz``; the start is also flown on the
     confirmation episodes (``state["start_confirm"]``).  A later checkpoint with a lower score
-    than every earlier one is the leader (``leader.zip``/``.npz``, ``state["leader_step"]``)."""
+    than every earlier one is the leader (``leader.zip``/``.npz``, ``state["leader_step"]``);
+    the ``recipe.CANDIDATES`` lowest scores below the start's are the candidates
+    (``candidate_<step>.zip``/``.npz``, ``state["candidates"]``, best first)."""
     every = args.eval_freq if every is None else every
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -109,6 +144,7 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
     reference = float(np.mean([validation_score(ep)[0] for ep in base_flown]))
     curve = run_dir / "curve.csv"
     log = ScalarLog(run_dir)
+    remove_stale_candidates(run_dir, state)
 
     class Validation(BaseCallback):
         def _on_step(self) -> bool:
@@ -145,11 +181,18 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
                                                                     flights.confirmation))
                 self._save("start", "best", "leader")
                 state.update(start_step=self.num_timesteps, leader_step=self.num_timesteps,
-                             leader_score=score)
+                             leader_score=score, start_score=score, candidates=[])
             elif score < state["leader_score"]:
                 self._save("leader")
                 state.update(leader_step=self.num_timesteps, leader_score=score)
+            before = state.get("candidates", [])
+            if self.num_timesteps != state["start_step"]:
+                state["candidates"] = rank_candidates(before, self.num_timesteps, score,
+                                                      start_score(state))
+                if any(step == self.num_timesteps for step, _ in state["candidates"]):
+                    self._save(candidate_name(self.num_timesteps))
             save_checkpoint(run_dir, self.model, state)
+            remove_stale_candidates(run_dir, state)
             append_row(curve, row)
 
     return Validation()
@@ -157,40 +200,68 @@ def validation_callback(args: Args, cfg: Config, run_dir: Path, state: dict,
 
 def settle_result(run_dir: Path, state: dict, flights: Flights, init: str | None,
                   confidence: float = 0.95) -> str:
-    """Decide the run's result and return its one-line report: the leader (the checkpoint
-    with the best validation score, ``validation_callback``) flown on the confirmation
-    episodes, which did not choose it, paired with the start on the same episodes
-    (``train.ppo.recipe.paired_gain``); ``best.zip``/``.npz`` become the leader's if the
-    lower end of the ``confidence`` interval is above zero, else the start's.  The figures go
-    to ``state["result"]``; ``init``: the start's policy file, for the line (None: zero)."""
+    """Decide the run's result and return its one-line report.  The candidates (the
+    best-scoring checkpoints, ``validation_callback``; runs from before them: the leader) and
+    the result of an earlier settlement, if proven, each fly the confirmation episodes once (a
+    candidate already flown reuses ``state["confirmed"]``), paired with the start on the same
+    episodes (``train.ppo.recipe.paired_gain``) at the Bonferroni level of all the updates
+    ever confirmed in the run (``family_confidence``), so that the intervals hold together at
+    ``confidence``; ``best.zip``/``.npz`` become the proven candidate's with the largest gain
+    (``choose_proven``), else the start's.  The figures go to ``state["result"]``, the
+    flights to ``state["confirm_flights"]``; ``init``: the start's policy file, for the line
+    (None: zero)."""
     start = f"its start ({init})" if init else "its start (the zero residual)"
     best = run_dir / "best.zip"
-    if state["leader_step"] == state["start_step"]:
+    stems = {int(step): candidate_name(step) for step, _ in state["candidates"]} \
+        if "candidates" in state else {}
+    if "candidates" not in state and state["leader_step"] != state["start_step"]:
+        stems[int(state["leader_step"])] = "leader"
+    earlier = state.get("result") or {}
+    if earlier.get("file", "start") != "start":
+        stems.setdefault(int(earlier.get("step", earlier["leader_step"])), "best")
+    if not stems:
         state["result"] = {"file": "start", "leader_step": None}
         return f"result: {best} is {start}: no update scored above it on the validation " \
             f"episodes"
-    runs = episode_errors(flights.fly(load_actor(run_dir / "leader.npz"),
-                                      flights.confirmation))
-    mean, lo, hi, n = paired_gain(runs, state["start_confirm"], confidence)
-    proven = proves_gain(lo, n)
+    confirmed = state.setdefault("confirmed", {})
+    for step, stem in stems.items():
+        if str(step) not in confirmed:
+            flown = flights.fly(load_actor(run_dir / f"{stem}.npz"), flights.confirmation)
+            confirmed[str(step)] = episode_errors(flown)
+            state["confirm_flights"] = state.get("confirm_flights", 0) + \
+                len(flights.confirmation) * len(flights.cfgs)
+    tests = len(confirmed)
+    level = family_confidence(confidence, tests)
+    gains = {step: paired_gain(confirmed[str(step)], state["start_confirm"], level)
+             for step in stems}
+    chosen = choose_proven(gains)
+    source = "start" if chosen is None else stems[chosen]
     for suffix in (".zip", ".npz"):
-        source = run_dir / f"{'leader' if proven else 'start'}{suffix}"
-        data = source.read_bytes()
+        data = (run_dir / f"{source}{suffix}").read_bytes()
         atomic_write(run_dir / f"best{suffix}", lambda f, data=data: f.write(data))
-    state["result"] = {"file": "leader" if proven else "start",
-                       "leader_step": state["leader_step"], "gain": mean, "lo": lo, "hi": hi,
-                       "episodes": n, "confidence": confidence}
+    shown = state["leader_step"] if chosen is None and state["leader_step"] in gains \
+        else chosen if chosen is not None else min(gains)
+    mean, lo, hi, n = gains[shown]
+    state["result"] = {"file": source,
+                       "step": chosen, "leader_step": state["leader_step"], "gain": mean,
+                       "lo": lo, "hi": hi, "episodes": n, "confidence": level, "tests": tests,
+                       "candidates": {str(k): list(v[:3]) for k, v in gains.items()}}
     confirm = f"{len(flights.confirmation)} fresh validation episodes per cell x " \
         f"{len(flights.cfgs)} cell{'s' * (len(flights.cfgs) > 1)} (seeds {CONFIRM_SEED} + k)"
+    others = ", ".join(f"at {k}: {g[0]:+.4f} [{g[1]:+.4f}, {g[2]:+.4f}]"
+                       for k, g in sorted(gains.items()) if k != shown)
+    family = f"{tests} update{'s' * (tests > 1)} confirmed on these episodes in this run" + \
+        (f", so the intervals hold together at {100 * confidence:g} % (Bonferroni)"
+         if tests > 1 else "") + (f"; the others here {others}" if others else "") + \
+        f"; {state['confirm_flights']} confirmation flights of updates in all"
     lower = 100 * (1 - np.exp(-mean))
     gain = f"{mean:+.4f} [{lo:+.4f}, {hi:+.4f}] (ARS's relative score: minus the log of the " \
         f"RMS ratio, here {abs(lower):.1f} % {'lower' if lower >= 0 else 'higher'} RMS; paired " \
-        f"{100 * confidence:g} % t interval over {confirm})"
-    if proven:
-        return f"result: {best} is the update at {state['leader_step']} robot-steps: it " \
-            f"beats {start} by {gain}"
-    return f"result: {best} is {start}: the best-scoring update (at {state['leader_step']} " \
-        f"robot-steps) differs from it by {gain}, within the validation noise"
+        f"{100 * level:.3g} % t interval over {confirm}; {family})"
+    if chosen is not None:
+        return f"result: {best} is the update at {chosen} robot-steps: it beats {start} by {gain}"
+    return f"result: {best} is {start}: the best-scoring update (at {shown} robot-steps) " \
+        f"differs from it by {gain}, within the validation noise"
 
 
 def warmup_callback(steps: int) -> object:

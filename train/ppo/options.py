@@ -56,7 +56,7 @@ class Args:
     eval_episodes: int = 4  # validation episodes per cell (seeds VALIDATION_SEED + k): they
     # choose the leader
     confirm_episodes: int = 64  # confirmation episodes in all, spread evenly over the cells
-    # (rounded up; seeds CONFIRM_SEED + k, train.ppo.callbacks): the leader replaces the start
+    # (rounded up; seeds CONFIRM_SEED + k, train.ppo.callbacks): a candidate replaces the start
     # only if it beats it on them beyond the noise
     eval_steps: int | None = None  # control steps per validation episode (default max_steps)
     progress_bar: bool = True  # a tqdm bar of the robot-steps

@@ -31,7 +31,10 @@ ss_base)) / 2`` per episode against the base alone on the same seeds, loss-avers
 over the mixture's validation cells, so that the candidate is chosen by the metric of the
 verdict and not by the error in metres (which the large errors of wind cells dominate).  It
 replaces the start as ``best.zip`` only if it also beats the start beyond the noise on fresh
-episodes (:func:`beats_start`, ``train.ppo.callbacks.settle_result``).
+episodes (:func:`beats_start`, ``train.ppo.callbacks.settle_result``); the run keeps the
+:data:`CANDIDATES` best-scoring checkpoints (:func:`rank_candidates`), confirms each at the
+family's level (:func:`family_confidence`) and keeps the best proven one
+(:func:`choose_proven`).
 """
 
 from __future__ import annotations
@@ -175,6 +178,39 @@ def beats_start(runs: list[dict], start: list[dict], confidence: float = 0.95) -
 def proves_gain(lo: float, n: int) -> bool:
     """The selection's rule on :func:`paired_gain`'s lower end ``lo`` over ``n`` episodes."""
     return n > 1 and lo > 0.0
+
+
+CANDIDATES = 3
+"""How many checkpoints the run keeps on disk to confirm (the best validation scores above the
+start's).  More than one because the choosing episodes rank near-equal updates by noise (issue 29
+session 12: seed 1's 3.45 M leader scored +0.0148 there and was not proven, the 2.08 M update it
+displaced was); three, because Bonferroni over three widens a 64-episode interval by a quarter
+(t 2.45 against 2.00) and costs three confirmation blocks, where ten would widen it by half."""
+
+
+def rank_candidates(candidates: list, step: int, score: float, start_score: float,
+                    k: int = CANDIDATES) -> list:
+    """The candidates ``[[step, score], ...]`` (best first; lower score is better) after a
+    validation of ``step`` with ``score``: it enters only if it scores below the start's
+    ``start_score``, and only the ``k`` best stay (among equal scores the earlier)."""
+    if not score < start_score:
+        return [list(c) for c in candidates]
+    ranked = sorted([*map(list, candidates), [int(step), float(score)]], key=lambda c: c[1])
+    return ranked[:k]
+
+
+def family_confidence(confidence: float, tests: int) -> float:
+    """The level of each interval so that ``tests`` of them hold together at ``confidence``
+    (Bonferroni: each misses with probability ``(1 - confidence) / tests``)."""
+    return 1.0 - (1.0 - confidence) / max(int(tests), 1)
+
+
+def choose_proven(gains: dict) -> int | None:
+    """Of ``{step: (mean, lo, hi, n)}`` (:func:`paired_gain` at the family's level), the
+    proven candidate (:func:`proves_gain`) with the largest mean gain, or None.  Choosing among
+    intervals that hold jointly keeps the chosen one's interval honest."""
+    proven = [s for s, (_, lo, _, n) in gains.items() if proves_gain(lo, n)]
+    return max(proven, key=lambda s: (gains[s][0], -s)) if proven else None
 
 
 if __name__ == "__main__":
