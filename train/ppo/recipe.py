@@ -184,7 +184,7 @@ CANDIDATES = 3
 """How many checkpoints the run keeps on disk to confirm (the best validation scores above the
 start's).  More than one because the choosing episodes rank near-equal updates by noise (issue 29
 session 12: seed 1's 3.45 M leader scored +0.0148 there and was not proven, the 2.08 M update it
-displaced was); three, because Bonferroni over three widens a 64-episode interval by a quarter
+displaced was); three, because Bonferroni over three widens the confirmation interval by a quarter
 (t 2.45 against 1.99 over 70 episodes) and costs three confirmation blocks, where ten would
 widen it by half."""
 
