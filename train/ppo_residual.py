@@ -108,7 +108,8 @@ Run folder (``--run-dir``, default ``runs/<config>_s<seed>_<YYYYmmdd-HHMMSS>``):
 scalars of ``train.runs.scalars``, and SB3's own in ``tb/ppo_<k>``), ``curve.csv``
 (validation RMS position error vs timesteps, controller alone alongside), ``last.zip``,
 ``start.zip``, ``leader.zip``, ``candidate_<robot-steps>.zip`` and ``best.zip`` (each with
-its ``.npz`` policy file; ``best`` is the start until the run's end settles it), ``vecnormalize.npz`` and ``state.json`` (its
+its ``.npz`` policy file; ``best`` is the start until the run's end settles it),
+``vecnormalize.npz`` and ``state.json`` (its
 ``result``: the choice and its interval; ``confirmed``: the confirmation errors of every
 candidate flown); all checkpoints written atomically.
 ``--resume RUN_DIR`` continues a run (model, reward-normalisation stats, timestep counter) and
