@@ -36,6 +36,13 @@ gate (``SATURATION_ATTITUDE_GAIN`` times at full gate; ``baselines.integral``).
 robot, ``history_stride`` steps apart, newest first (``baselines.history``; recorded in the
 model, 1 without one).
 
+``residual_scale``: N per rotor at |a| = 1.  A model trained at another scale than the default
+``DEFAULT_RESIDUAL_SCALE`` (``train/ppo_residual.py --residual-scale``, or ``--override
+env.residual_scale=X``) records it (:func:`scale_from_record`), and :meth:`ResidualPolicy.load`
+and every loader of :func:`load_actor_and_options` fly it whatever the scenario's
+``env.residual_scale``; a file without it (every file trained at the default, and all from
+before) flies the scenario's, as before.
+
 Per-robot internal state (the integrators and the history): ``act`` takes the dict ``{agent:
 obs}`` of all agents (state per agent name) or observations (..., OBS_DIM) with one robot per
 row (state per row: the same robots in the same order on every call of an episode); call
@@ -67,12 +74,15 @@ from baselines.model_file import (
 from baselines.observer import ObserverBase
 from baselines.zip_actor import read_actor_and_record
 from cotransport_env.config import Config
+from cotransport_env.config.schema import EnvConfig
 from cotransport_env.control.actions import margin_clip
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.control.observation import OBS_SLICES
 from cotransport_env.control.policy import AgentObs, thrust_to_action
 
 TEAM_SIZE_REFERENCE = 8  # robots: a team-scaled residual is as strong as trained at this N
+DEFAULT_RESIDUAL_SCALE = EnvConfig.residual_scale
+"""N per rotor: the scale a model flies without a recorded one (the scenarios' default)."""
 
 
 class ResidualPolicy:
@@ -132,9 +142,19 @@ class ResidualPolicy:
     def load(cls, path: str | Path, cfg: Config, residual_scale: float | None = None,
              ) -> ResidualPolicy:
         """The policy of a policy file with the options it records: an ``.npz`` (NumPy only),
-        or an SB3 PPO ``.zip`` (imports torch; nothing in it is unpickled)."""
+        or an SB3 PPO ``.zip`` (read without torch; nothing in it is unpickled).
+
+        The scale: the file's recorded one, else ``residual_scale``, else the scenario's.  A
+        ``residual_scale`` that disagrees with the recorded one is refused (``ValueError``
+        naming both): flying a model at another scale than it was trained at is a different
+        policy; build it with ``ResidualPolicy(actor, cfg, s, **options)`` on purpose."""
         actor, options = load_actor_and_options(path)
-        return cls(actor, cfg, residual_scale, **options)
+        recorded = options.pop("residual_scale", None)
+        if recorded is not None and residual_scale is not None and residual_scale != recorded:
+            raise ValueError(f"residual_scale {residual_scale!r} disagrees with the "
+                             f"residual_scale {recorded!r} that model {str(path)!r} records "
+                             f"(the scale it was trained at); allowed: None or {recorded!r}")
+        return cls(actor, cfg, recorded if recorded is not None else residual_scale, **options)
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Zero the integrators (and the history) of all rows or of the rows of ``mask``
@@ -222,10 +242,12 @@ SWITCHES = ("team_scaled", "margin_clipped", "saturation_gated", "saturation_sch
 def base_record(base: IntegralGains | ObserverBase | None, features: str = "own",
                 team_scaled: bool = False, margin_clipped: bool = False,
                 saturation_gated: bool = False, saturation_scheduled: bool = False,
-                history: int = 1, history_stride: int = 1) -> dict:
+                history: int = 1, history_stride: int = 1,
+                residual_scale: float | None = None) -> dict:
     """What a model stores as ``residual_base`` (JSON): the base controller's name and gains,
-    the feature kind, the :data:`SWITCHES` and the history (each left out at its default, as
-    in zips from before it existed)."""
+    the feature kind, the :data:`SWITCHES`, the history and the residual scale it was trained
+    at (each left out at its default, as in zips from before it existed; None: the default
+    scale)."""
     out = {"name": "controller"} if base is None else \
         {"name": "observer"} | base.record() if isinstance(base, ObserverBase) else \
         {"name": "integral", "gains": {k: float(v) for k, v in vars(base).items()
@@ -233,23 +255,41 @@ def base_record(base: IntegralGains | ObserverBase | None, features: str = "own"
     out = out if features == "own" else out | {"features": features}
     on = {"team_scaled": team_scaled, "margin_clipped": margin_clipped,
           "saturation_gated": saturation_gated, "saturation_scheduled": saturation_scheduled}
-    return out | {k: True for k, v in on.items() if v} | history_record(history, history_stride)
+    scale = {} if residual_scale is None or residual_scale == DEFAULT_RESIDUAL_SCALE else \
+        {"residual_scale": float(residual_scale)}
+    return out | {k: True for k, v in on.items() if v} | history_record(history, history_stride) \
+        | scale
 
 
 def policy_options(record: dict | None) -> dict:
     """The :class:`ResidualPolicy` keyword options (``base``, ``features``, the
-    :data:`SWITCHES` and, if it has one, the history) of a ``residual_base`` record (None: a
-    zip from before the record, on the controller)."""
+    :data:`SWITCHES` and, if it has them, the history and ``residual_scale``) of a
+    ``residual_base`` record (None: a zip from before the record, on the controller)."""
     out = {"base": base_from_record(record), "features": features_from_record(record)}
     frames, stride = history_from_record(record)
     if frames > 1:
         out |= {"history": frames, "history_stride": stride}
+    scale = scale_from_record(record)
+    if scale is not None:
+        out["residual_scale"] = scale
     for name in SWITCHES:
         value = record.get(name, False) if isinstance(record, dict) else False
         if not isinstance(value, bool):
             raise ValueError(f"residual_base {name} {value!r}; allowed: true or false")
         out[name] = value
     return out
+
+
+def scale_from_record(record: dict | None) -> float | None:
+    """The ``residual_scale`` (N per rotor) a ``residual_base`` record holds (None when absent:
+    the model flies the scenario's); a ``ValueError`` naming it unless a finite number >= 0."""
+    if not isinstance(record, dict) or "residual_scale" not in record:
+        return None
+    v = record["residual_scale"]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < np.inf:
+        raise ValueError(f"residual_base residual_scale {v!r}; allowed: a finite number >= 0 "
+                         f"(N per rotor at |a| = 1)")
+    return float(v)
 
 
 def features_from_record(record: dict | None) -> str:
@@ -264,7 +304,7 @@ def base_from_record(record: dict | None) -> IntegralGains | ObserverBase | None
     """Inverse of :func:`base_record` for the base; ``None`` (no record) is the controller."""
     if isinstance(record, dict):
         record = {k: v for k, v in record.items()
-                  if k not in ("features", "history") + SWITCHES}
+                  if k not in ("features", "history", "residual_scale") + SWITCHES}
     if record is None or record == {"name": "controller"}:
         return None
     names, optional = set(vars(IntegralGains())), OPTIONAL_GAINS

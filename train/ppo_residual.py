@@ -98,15 +98,17 @@ and the schedule, ``--base integral_stress`` with them (the shipped ARS residual
 With the plain controller, no mixture, own features, no switch and ``--reward env`` the env is
 the compiled residual mode (``action_mode="residual"``); otherwise the base runs in Python on
 thrust-mode copies (``train.runs.scenario_mix.base_residual_vec_env``).  The saved models record
-their base, features and switches (``baselines.residual.base_record``) so that
+their base, features, switches and scale (``baselines.residual.base_record``) so that
 ``ResidualPolicy.load`` rebuilds them; run folders also hold ``base.json`` (and
 ``mixture.yaml``), which ``--resume`` reads.
 
 Every robot of every environment copy is one SB3 sub-env (``make_sb3_vec_env``, parameter
 sharing), and each robot's features come from its own observation stream.  The actor has no
 biases, so the residual vanishes with the robot's features; it is bounded by
-``env.residual_scale``.  gSDE holds its noise for ``--sde-sample-freq`` steps: white noise at
-100 Hz barely moves the payload.
+``--residual-scale`` N per rotor (default the scenario's ``env.residual_scale``, 0.1; ``--override
+env.residual_scale=X`` alike).  A scale off the default is recorded in the model, which then
+flies it in any scenario (``ResidualPolicy.load``, ``train/evaluate.py --extra-model``).  gSDE
+holds its noise for ``--sde-sample-freq`` steps: white noise at 100 Hz barely moves the payload.
 
 Run folder (``--run-dir``, default ``runs/<config>_s<seed>_<YYYYmmdd-HHMMSS>``):
 ``args.json``, ``config.yaml`` (the full resolved config), ``tb/`` (TensorBoard: the validation

@@ -45,14 +45,14 @@ class Flights:
     """The validation flights of a run: its policy on the validation cells (``cfg`` and the
     mixture's ``cells``), seeded ``VALIDATION_SEED + k`` for the selection and
     ``CONFIRM_SEED + k`` for the confirmation (``--confirm-episodes`` spread over the cells), on
-    the run's base, features and switches."""
+    the run's base, features, switches and residual scale."""
 
     def __init__(self, args: Args, cfg: Config, base: IntegralGains | None = None,
                  cells: tuple = ()) -> None:
         self.cfgs = validation_configs(cfg, tuple(cells))
         self.steps = args.eval_steps
         self.options = {"base": base, "features": args.features} | switches(args) \
-            | history_options(args)
+            | history_options(args) | {"residual_scale": cfg.env.residual_scale}
         self.selection = [VALIDATION_SEED + k for k in range(args.eval_episodes)]
         per_cell = -(-args.confirm_episodes // len(self.cfgs))
         self.confirmation = [CONFIRM_SEED + k for k in range(per_cell)]

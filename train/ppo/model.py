@@ -213,8 +213,9 @@ def linear_init(args: Args, base: IntegralGains | None) -> np.ndarray | None:
 
 
 def build_model(args: Args, env: object, run_dir: Path, base: IntegralGains | None = None,
-                ) -> object:
-    """A fresh PPO recording its ``base`` (None: the controller): with ``--init``, the actor
+                residual_scale: float | None = None) -> object:
+    """A fresh PPO recording its ``base`` (None: the controller) and the ``residual_scale`` of
+    its scenario (N per rotor; None: the default): with ``--init``, the actor
     is that linear residual plus a zero-initialised ReLU correction
     (``train.ppo.recipe.init_from_linear``); else the zero-start actor (tanh layers)."""
     import torch
@@ -237,7 +238,8 @@ def build_model(args: Args, env: object, run_dir: Path, base: IntegralGains | No
         init_from_linear(model.policy, linear, args.hidden, args.actor_layers, args.seed)
     apply_run_hooks(model, args, env)
     model.residual_base = base_record(base, args.features, **switches(args),
-                                      **history_options(args))  # in every zip
+                                      **history_options(args),
+                                      residual_scale=residual_scale)  # in every zip
     return model
 
 

@@ -86,6 +86,8 @@ class Args:
     history: int = 1  # the actor reads the robot's last K feature vectors, newest first
     # (baselines.history, train.ppo.history); 1: today's actor, the features alone
     history_stride: int = 1  # control steps between the --history vectors
+    residual_scale: float | None = None  # N per rotor at |a| = 1, recorded in the model (which
+    # then flies it in any scenario); default: the scenario's env.residual_scale (0.1)
     teacher: str = NONE  # allocation: before PPO, DAgger of the actor onto a privileged teacher
     # (train.ppo.teacher: the team's wrench realised with the true layout); none: no teacher
     teacher_iterations: int = 4  # DAgger rounds: roll the student out, label, aggregate, refit
@@ -123,7 +125,8 @@ _MIN_INT = {"total_timesteps": 1, "seed": 0, "num_envs": 1, "n_steps": 1, "batch
             "teacher_epochs": 1, "teacher_batch": 1}
 """Smallest value of each integer option (``seed >= 0`` keeps the training seeds above the
 validation seeds, see ``train.common``; ``sde_sample_freq = -1`` means once per rollout)."""
-_PARSER = dict(types={"run_dir": str, "resume": str, "eval_steps": int, "mixture": str},
+_PARSER = dict(types={"run_dir": str, "resume": str, "eval_steps": int, "mixture": str,
+                      "residual_scale": float},
                list_help="key=value, repeatable",
                choices={"base": BASES, "features": FEATURES, "reward": REWARDS,
                         "teacher": TEACHERS})
@@ -195,7 +198,15 @@ def check_args(args: Args, source: str = "") -> None:
             raise bad(name, f"an integer in [1, {top}]")
     if args.resume and args.overwrite:
         raise UsageError("--overwrite cannot be combined with --resume (which continues a run)")
-    parse_overrides(args.override)
+    overrides = parse_overrides(args.override)
+    if args.residual_scale is not None:
+        v = args.residual_scale
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < math.inf:
+            raise bad("residual_scale", "a finite number >= 0 (N per rotor), or leave it out "
+                      "for the scenario's")
+        if {"env.residual_scale", "residual_scale"} & set(overrides):
+            raise bad("residual_scale", "left out with --override env.residual_scale (give "
+                      "the scale once)")
 
 
 def optional(value: str | None) -> str | None:

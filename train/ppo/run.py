@@ -75,9 +75,16 @@ DISTILLED_FILES = ("distilled.zip", "distilled.npz")
 """The actor at the end of the teacher stage, kept whatever the selection decides."""
 
 
+def run_overrides(args: Args) -> dict:
+    """The ``--override`` entries, with ``--residual-scale`` as ``env.residual_scale``."""
+    scale = {} if args.residual_scale is None else {"env.residual_scale": args.residual_scale}
+    return parse_overrides(args.override) | scale
+
+
 def resolve_config(args: Args) -> Config:
-    """The scenario with ``action_mode="residual"`` and the ``--override`` entries."""
-    return load_config(args.config, action_mode="residual", **parse_overrides(args.override))
+    """The scenario with ``action_mode="residual"``, the ``--override`` entries and
+    ``--residual-scale``."""
+    return load_config(args.config, action_mode="residual", **run_overrides(args))
 
 
 def base_gains(name: str) -> IntegralGains | ObserverBase | None:
@@ -114,12 +121,13 @@ def start_run(args: Args) -> tuple[Config, Path, object, dict, IntegralGains | N
     atomic_write(run_dir / "curve.csv", lambda f: f.write((CURVE_HEADER + "\n").encode()))
     base, mixture = base_gains(args.base), run_mixture(args)
     base_text = json.dumps(base_record(base, args.features, **switches(args),
-                                       **history_options(args)), indent=1)
+                                       **history_options(args),
+                                       residual_scale=cfg.env.residual_scale), indent=1)
     atomic_write(run_dir / "base.json", lambda f: f.write(base_text.encode()))
     if mixture is not None:
         atomic_write(run_dir / "mixture.yaml", lambda f: f.write(mixture.text.encode()))
     env = run_env(args, cfg, train_seed(args.seed), base, mixture)
-    model = build_model(args, env, run_dir, base)
+    model = build_model(args, env, run_dir, base, cfg.env.residual_scale)
     state = {"wall_s": 0.0, "resumes": 0}
     save_checkpoint(run_dir, model, state)
     return cfg, run_dir, model, state, base, mixture
@@ -127,12 +135,12 @@ def start_run(args: Args) -> tuple[Config, Path, object, dict, IntegralGains | N
 
 def run_mixture(args: Args) -> Mixture | None:
     """The training mixture of ``--mixture`` (None for ``none``) with the ``--override``
-    entries applied to every training entry and validation cell, as ``train/ars_residual.py``
-    does (a bad one: ``ConfigError`` naming it)."""
+    entries (and ``--residual-scale``) applied to every training entry and validation cell, as
+    ``train/ars_residual.py`` does (a bad one: ``ConfigError`` naming it)."""
     name = optional(args.mixture)
     if name is None:
         return None
-    return load_mixture(name).with_overrides(parse_overrides(args.override))
+    return load_mixture(name).with_overrides(run_overrides(args))
 
 
 def run_base_and_mixture(run_dir: Path, saved: Args) -> tuple[IntegralGains | None,
@@ -153,7 +161,7 @@ def run_base_and_mixture(run_dir: Path, saved: Args) -> tuple[IntegralGains | No
             raise UsageError(f"{path} not found (the run's scenario mixture)")
         try:
             mixture = parse_mixture(path.read_text(), str(path)).with_overrides(
-                parse_overrides(saved.override))
+                run_overrides(saved))
         except ConfigError as err:
             raise UsageError(str(err)) from None
     return base, mixture
@@ -193,7 +201,8 @@ def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object,
     restore_normaliser(run_dir / "vecnormalize.npz", env)
     try:
         with minibatch_warning_off():
-            model = resumed_privileged(saved, env, run_dir, base, last, state) \
+            model = resumed_privileged(saved, env, run_dir, base, last, state,
+                                       cfg.env.residual_scale) \
                 if saved.privileged_critic else \
                 load_ppo(ModelBytes.read(last), env=env, device="cpu",
                          tensorboard_log=str(run_dir / "tb"))
@@ -207,12 +216,12 @@ def resume_run(args: Args, given: set[str]) -> tuple[Args, Config, Path, object,
 
 
 def resumed_privileged(args: Args, env: object, run_dir: Path, base: IntegralGains | None,
-                       last: Path, state: dict) -> object:
+                       last: Path, state: dict, residual_scale: float | None = None) -> object:
     """A ``--privileged-critic`` run's model from its ``last.zip``: a fresh model of the run's
     options with the zip's weights and optimiser state (``set_parameters``, which reads the
     tensors only: ``baselines.sb3_zip.load_ppo`` takes 54-feature models alone) and the
     counter of ``state.json``."""
-    model = build_model(args, env, run_dir, base)
+    model = build_model(args, env, run_dir, base, residual_scale)
     try:
         model.set_parameters(str(last), exact_match=True, device="cpu")
     except Exception as err:  # torch, zip and SB3 errors alike: not usable
