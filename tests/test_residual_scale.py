@@ -196,3 +196,24 @@ def test_an_override_run_records_its_scale_and_resume_keeps_it(tmp_path):
         assert load_actor_and_options(run / name)[1]["residual_scale"] == SCALE, name
     with pytest.raises(UsageError, match="--residual-scale 0.2 does not match"):
         ppo_residual.main(["--resume", str(run), "--residual-scale", "0.2"])
+
+
+def test_an_init_file_must_be_at_the_runs_scale(tmp_path):
+    """``--init``: a linear residual recorded at 0.3 starts a run at 0.3 and is refused by a run
+    at the default (and a file at the default by a run at 0.3)."""
+    from train.common import UsageError
+    from train.ppo import model as ppo_model
+    from train.ppo import options as ppo_options
+    from train.ppo import run as ppo_run
+
+    w = np.random.default_rng(5).normal(0, 0.1, (4, FEATURE_DIM)).astype(np.float32)
+    linear = NumpyActor((w,), (np.zeros(4, np.float32),))
+    args = ppo_options.parse_args(["--init", str(tmp_path / "w.npz"), "--base", "integral_tuned"])
+    base = ppo_run.base_gains(args.base)
+    rest = ppo_model.switches(args)
+    for scale, other in ((SCALE, None), (None, SCALE)):
+        (tmp_path / "w.npz").write_bytes(policy_file_bytes(
+            linear, base_record(base, args.features, **rest, residual_scale=scale)))
+        np.testing.assert_array_equal(ppo_model.linear_init(args, base, scale), w)
+        with pytest.raises(UsageError, match="--residual-scale"):
+            ppo_model.linear_init(args, base, other)

@@ -17,7 +17,13 @@ import numpy as np
 from baselines.features import OwnErrorFeatures
 from baselines.integral import IntegralGains
 from baselines.model_file import ModelFileError
-from baselines.residual import FEATURE_DIM, ResidualPolicy, base_record, load_actor_and_options
+from baselines.residual import (
+    FEATURE_DIM,
+    ResidualPolicy,
+    base_record,
+    load_actor_and_options,
+    scale_from_record,
+)
 from cotransport_env.config import Config
 from cotransport_env.control.distributed import DistributedWrenchController
 from train.common import UsageError
@@ -193,9 +199,11 @@ def minibatch_warning_off() -> Iterator[None]:
         yield
 
 
-def linear_init(args: Args, base: IntegralGains | None) -> np.ndarray | None:
+def linear_init(args: Args, base: IntegralGains | None, residual_scale: float | None = None,
+                ) -> np.ndarray | None:
     """The linear residual W (4, 54) of ``--init`` (None for ``none``), which must be a
-    bias-free linear policy file on the run's base, features and switches."""
+    bias-free linear policy file on the run's base, features, switches and ``residual_scale``
+    (N per rotor; None: the default)."""
     path = optional(args.init)
     if path is None:
         return None
@@ -203,12 +211,14 @@ def linear_init(args: Args, base: IntegralGains | None) -> np.ndarray | None:
         actor, options = load_actor_and_options(path)
     except ModelFileError as err:
         raise UsageError(f"--init {path}: {err}") from None
-    mine = {"base": base, "features": args.features} | switches(args)
+    recorded = scale_from_record(base_record(None, residual_scale=residual_scale))
+    mine = {"base": base, "features": args.features} | switches(args) \
+        | ({} if recorded is None else {"residual_scale": recorded})
     if len(actor.weights) != 1 or np.any(actor.biases[0]) or options != mine:
         raise UsageError(f"--init {path}: a {len(actor.weights)}-layer actor with options "
                          f"{options}; allowed: a bias-free linear residual with the run's "
                          f"options {mine} (--base, --features, --team-scaled, "
-                         f"--margin-clipped)")
+                         f"--margin-clipped, --residual-scale)")
     return actor.weights[0]
 
 
@@ -221,7 +231,7 @@ def build_model(args: Args, env: object, run_dir: Path, base: IntegralGains | No
     import torch
     from stable_baselines3 import PPO
 
-    linear = linear_init(args, base)
+    linear = linear_init(args, base, residual_scale)
     width = args.hidden if linear is None else args.hidden + PASS
     kwargs = dict(net_arch=dict(pi=[width] * args.actor_layers, vf=[args.hidden] * 2),
                   activation_fn=torch.nn.Tanh if linear is None else torch.nn.ReLU,
