@@ -217,3 +217,16 @@ def test_an_init_file_must_be_at_the_runs_scale(tmp_path):
         np.testing.assert_array_equal(ppo_model.linear_init(args, base, scale), w)
         with pytest.raises(UsageError, match="--residual-scale"):
             ppo_model.linear_init(args, base, other)
+
+
+def test_an_ars_run_with_an_override_records_its_scale(tmp_path):
+    """``train/ars_residual.py --override env.residual_scale=0.3``: its zip and ``.npz`` record
+    0.3 (its episodes flew the mixture's copies at 0.3)."""
+    from train import ars_residual
+
+    run = ars_residual.main(["--iterations", "1", "--directions", "2", "--top", "1",
+                             "--scenarios", "1", "--episodes", "1", "--validate-every", "1",
+                             "--validation-episodes", "1", "--steps", "20", "--override",
+                             f"env.residual_scale={SCALE}", "--run-dir", str(tmp_path / "a")])
+    for name in ("best.zip", "best.npz", "last.zip", "last.npz"):
+        assert load_actor_and_options(run / name)[1]["residual_scale"] == SCALE, name

@@ -341,6 +341,8 @@ def train(args: Args, given: frozenset[str] = frozenset()) -> Path:
     check_args(args)  # a resumed run: its saved options with the new --iterations
     mixture = load_mixture(args.mixture).with_overrides(parse_overrides(args.override))
     base = load_gains()
+    scales = {c.env.residual_scale for c in mixture.configs + mixture.validation}
+    recorded = switches(args) | ({"residual_scale": scales.pop()} if len(scales) == 1 else {})
     theta = np.asarray(state["theta"], float)
     start = time.time() - state["wall_s"]
     cpu0 = time.process_time() - state.get("cpu_s", 0.0)
@@ -355,8 +357,8 @@ def train(args: Args, given: frozenset[str] = frozenset()) -> Path:
                 log.write(scalars, t + 1)
                 if state["best"] is None or val > state["best"]:
                     state["best"], state["best_theta"] = val, theta.tolist()
-                    ppo_zip(theta, base, run_dir / "best.zip", switches(args))
-            ppo_zip(theta, base, run_dir / "last.zip", switches(args))
+                    ppo_zip(theta, base, run_dir / "best.zip", recorded)
+            ppo_zip(theta, base, run_dir / "last.zip", recorded)
             state.update(iteration=t + 1, theta=theta.tolist(), wall_s=time.time() - start,
                          cpu_s=time.process_time() - cpu0)
             with (run_dir / "curve.csv").open("a") as f:
