@@ -140,7 +140,8 @@ def test_a_model_trained_at_0_3_records_it_in_its_zip_npz_and_resume(tmp_path):
     args = ppo_options.parse_args(["--mixture", "none", "--num-envs", "1", "--n-steps", "16",
                                    "--batch-size", "64", "--n-epochs", "1", "--critic-warmup",
                                    "0", "--learning-rate", "0.01", "--base", "controller",
-                                   "--features", "own", "--residual-scale", str(SCALE)])
+                                   "--features", "own", "--teacher", "none",
+                                   "--residual-scale", str(SCALE)])
     ppo_options.check_args(args)
     cfg = ppo_run.resolve_config(args)
     assert cfg.env.residual_scale == SCALE
