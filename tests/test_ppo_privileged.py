@@ -81,7 +81,7 @@ def test_a_privileged_run_resumes_with_its_actor_still_blind(tmp_path):
              "--n-epochs", "1", "--eval-episodes", "1", "--confirm-episodes", "2",
              "--eval-steps", "10", "--critic-warmup", "0", "--learning-rate", "0.01",
              "--privileged-critic", "--teacher", "none", "--saturation-gated",
-             "--no-progress-bar"]
+             "--residual-scale", "0.1", "--no-progress-bar"]
     ppo_residual.main(["--total-timesteps", "128", "--run-dir", str(run)] + small)
     ppo_residual.main(["--resume", str(run), "--total-timesteps", "384", "--no-progress-bar"])
     state = json.loads((run / "state.json").read_text())

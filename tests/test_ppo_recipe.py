@@ -66,13 +66,14 @@ def _observations(cfg, steps=60):
     return out
 
 
-PPO_ALONE = ["--teacher", "none", "--saturation-gated"]
-"""PPO without the teacher stage, saturation-gated: the default until session 13."""
+PPO_ALONE = ["--teacher", "none", "--saturation-gated", "--residual-scale", "0.1"]
+"""PPO without the teacher stage, saturation-gated, at the scenario's scale: the default until
+session 13."""
 SHIPPED = MODEL_DIR / "residual_stress.npz"
 STRESS_OPTIONS = ["--init", str(SHIPPED), "--base", "integral_stress", *PPO_ALONE]
 """The options of a run on the shipped ARS residual (the default recipe until issue 29)."""
 ARS_OPTIONS = ["--init", str(ARS), "--features", "own", "--base", "integral_tuned",
-               "--no-saturation-gated", "--teacher", "none"]
+               "--no-saturation-gated", "--teacher", "none", "--residual-scale", "0.1"]
 """The options of a run on cotransport_env/data/models/residual.npz (own features, no vertical
 gain or switches)."""
 SCHEDULED = ["--saturation-scheduled", *PPO_ALONE]

@@ -173,16 +173,19 @@ def test_both_ways_of_giving_the_scale_at_once_and_bad_values_are_refused():
                         (["--residual-scale", "0.3", "--override", "env.residual_scale=0.3"],
                          r"--residual-scale.*--override env.residual_scale"),
                         (["--residual-scale", "0.3", "--override", "residual_scale=0.2"],
-                         r"--residual-scale")):
+                         r"--residual-scale"),
+                        (["--override", "env.residual_scale=0.2"],  # the default is given
+                         r"--residual-scale.*its default is 0.3")):
         with pytest.raises(UsageError, match=match):
             ppo_options.check_args(ppo_options.parse_args(argv))
-    assert ppo_options.parse_args([]).residual_scale is None
+    assert ppo_options.parse_args([]).residual_scale == 0.3
+    ppo_options.check_args(ppo_options.parse_args(["--residual-scale", "0.1"]))
 
 
-def test_an_override_run_records_its_scale_and_resume_keeps_it(tmp_path):
-    """``--override env.residual_scale=0.3`` (how S3U was trained) end to end: ``base.json``
-    and the run's files record 0.3, and a resume with another ``--residual-scale`` is
-    refused."""
+def test_a_default_run_records_its_scale_and_resume_keeps_it(tmp_path):
+    """The default ``--residual-scale`` (0.3; S3U was trained with ``--override
+    env.residual_scale=0.3``, which is the same scenario) end to end: ``base.json`` and the
+    run's files record 0.3, and a resume with another ``--residual-scale`` is refused."""
     from train import ppo_residual
     from train.common import UsageError
 
@@ -190,7 +193,7 @@ def test_an_override_run_records_its_scale_and_resume_keeps_it(tmp_path):
     ppo_residual.main(["--mixture", "none", "--num-envs", "1", "--n-steps", "16",
                        "--batch-size", "64", "--n-epochs", "1", "--eval-episodes", "1",
                        "--confirm-episodes", "2", "--eval-steps", "10", "--critic-warmup", "0",
-                       "--override", f"env.residual_scale={SCALE}", "--no-progress-bar",
+                       "--no-progress-bar",
                        "--total-timesteps", "128", "--run-dir", str(run)])
     assert json.loads((run / "base.json").read_text())["residual_scale"] == SCALE
     for name in ("best.npz", "best.zip", "last.zip", "start.npz"):

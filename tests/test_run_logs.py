@@ -17,7 +17,7 @@ from train.runs.scalars import TAGS
 
 PLAIN = ["--mixture", "none", "--base", "controller", "--init", "none", "--actor-layers", "0",
          "--reward", "env", "--no-team-scaled", "--no-margin-clipped", "--features", "own",
-         "--no-saturation-gated", "--teacher", "none"]
+         "--no-saturation-gated", "--teacher", "none", "--residual-scale", "0.1"]
 """``train/ppo_residual.py``'s plain recipe: the residual on the controller alone, zero start."""
 
 pytest.importorskip("torch")

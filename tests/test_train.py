@@ -16,7 +16,7 @@ from train import evaluate, ppo_residual
 from train.ppo import run as ppo_run
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = ["--teacher", "none", "--saturation-gated",  # PPO alone: session 12's default
+SMALL = ["--teacher", "none", "--saturation-gated", "--residual-scale", "0.1",  # session 12's
          "--config", "hard", "--mixture", "none", "--num-envs", "2", "--n-steps", "64",
          "--batch-size", "256", "--n-epochs", "2",
          "--eval-freq", "2000", "--eval-episodes", "1", "--eval-steps", "40",

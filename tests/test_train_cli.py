@@ -51,7 +51,7 @@ def test_short_run_validates_each_update_and_the_bar_ends_at_its_total(tmp_path,
                        "--mixture", "none", "--num-envs", "2",
                        "--n-steps", "64", "--batch-size", "256", "--n-epochs", "1",
                        "--eval-episodes", "1", "--eval-steps", "20", "--progress-bar",
-                       "--teacher", "none", "--saturation-gated"])
+                       "--teacher", "none", "--saturation-gated", "--residual-scale", "0.1"])
     assert seen == {"total": 3072, "n": 3072}
     with (run / "curve.csv").open() as f:
         steps = [int(row["timesteps"]) for row in csv.DictReader(f)]

@@ -22,7 +22,7 @@ from train.ppo import options as ppo_options
 from train.runs import folder as run_folder
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = ["--teacher", "none", "--saturation-gated",  # PPO alone: session 12's default
+SMALL = ["--teacher", "none", "--saturation-gated", "--residual-scale", "0.1",  # session 12's
          "--config", "hard", "--mixture", "none", "--num-envs", "2", "--n-steps", "64",
          "--batch-size", "256", "--n-epochs", "2",
          "--eval-freq", "1000", "--eval-episodes", "1", "--eval-steps", "40",

@@ -2,17 +2,19 @@
 
     python train/ppo_residual.py                   # the default recipe (below)
     python train/ppo_residual.py --init cotransport_env/data/models/residual_stress.npz \
-        --teacher none --saturation-gated \
+        --teacher none --saturation-gated --residual-scale 0.1 \
         --base integral_stress --mixture ars_stress_mix --learning-rate 1e-4 \
         --log-std-init -3 --total-timesteps 3000000 --eval-freq 200000   # residual_ppo.zip
         # (PPO on the shipped ARS residual: the default recipe until session 11)
     python train/ppo_residual.py --saturation-scheduled --teacher none --saturation-gated \
+        --residual-scale 0.1 \
         --init cotransport_env/data/models/residual_stress_observer.npz   # session 12: PPO on
         # the shipped ARS residual's weights on the scheduled observer (no proved gain)
-    python train/ppo_residual.py --teacher none --saturation-gated   # session 11-12's default
+    python train/ppo_residual.py --teacher none --saturation-gated --residual-scale 0.1
+        # session 11-12's default
         # (PPO alone: +0.0022 over its start)
     python train/ppo_residual.py --config hard --mixture none --base controller --init none \
-        --teacher none \
+        --teacher none --residual-scale 0.1 \
         --actor-layers 0 --reward env --no-team-scaled --no-margin-clipped --features own \
         --no-saturation-gated --gamma 0.99 \
         --learning-rate 1e-3 --batch-size 4096 --eval-freq 400000 --critic-warmup 0 \
@@ -23,9 +25,11 @@ A teacher-student stage, then PPO (session 13; ``--teacher allocation``, below):
 actor is fitted by DAgger onto a privileged teacher that knows the true layout, and the actor
 stays a function of the robot's own features.  The residual is not saturation-gated
 (``--no-saturation-gated``): the teacher's labels near saturation are the allocation's
-correction, and they gain there.  The default run beats its start by +0.1074 [+0.0610,
-+0.1538] (10.2 % lower RMS) in 4 M robot-steps, 309 s of CPU (below).  Everything else is
-session 11's recipe:
+correction, and they gain there.  The residual's bound is 0.3 N per rotor (``--residual-scale
+0.3``, recorded in the model), three times the scenario's: with the true layout, the teacher
+itself needs it in random layouts.  The default run beats its start by +0.1244 [+0.0587,
++0.1900] (11.7 % lower RMS, seed 1; seed 0: +0.1108) in 4 M robot-steps, 321-377 s of CPU
+(below).  Everything else is session 11's recipe:
 a residual on the decentralised wrench observer (``--base observer``: the tuned observer of
 ``baselines.observer`` on the tuned integral controller, the ``observer`` row of
 ``train/evaluate.py`` and the strongest analytic row), from a zero start (``--init none``), so a
@@ -72,8 +76,9 @@ the updates confirmed in the run folder (97.5 % for two, 98.3 % for three), so t
 they hold at 95 %.  ``best.zip`` is the proven candidate with the largest gain, else the start;
 a resumed run confirms its new candidates alongside the update an earlier end proved (which it
 keeps if still proven) and counts every test.  The run's last line says which, and by how much,
-with the other candidates' intervals and the confirmation flights; the default run's (session
-13, run TU of the models README, when only the leader was confirmed):
+with the other candidates' intervals and the confirmation flights; the default run's at
+``--residual-scale 0.1`` (session 13, run TU of the models README, when only the leader was
+confirmed):
 
     result: runs/x/best.zip is the update at 2390000 robot-steps: it beats its start (the zero
     residual) by +0.1074 [+0.0610, +0.1538] (ARS's relative score: minus the log of the RMS
@@ -100,12 +105,12 @@ of the base's thrusts, as a residual action through the deployed switches.  The 
 actor on the robot's own inputs, still decentralised; ``--teacher-iterations`` rounds of
 ``--teacher-steps`` control steps of the mixture (counted in ``--total-timesteps``), the actor
 refitted by MSE on all rounds' labels; then PPO continues from it, and the selection (against
-the zero start) decides.  ``distilled.zip``/``.npz`` keep the fitted actor.  The default:
-with ``--no-saturation-gated`` it beat its start by +0.1074 [+0.0610, +0.1538] in 4 M
-robot-steps (seed 1: +0.1143 [+0.0663, +0.1622]) and the observer held out in five of the six
-weak cells, not yet proven in ring_spread (``cotransport_env/data/models/README.md``, session
-13).  ``--teacher none`` is PPO alone (needed with ``--base controller`` and
-``--privileged-critic``).
+the zero start) decides.  ``distilled.zip``/``.npz`` keep the fitted actor.  The default
+(with ``--no-saturation-gated --residual-scale 0.3``) beat its start by +0.1108 and +0.1244 in
+4 M robot-steps on two seeds and, held out on 50 episodes per cell, the observer in
+paper_robust, both saturated teams and random layouts at no lower success rate; ring_spread on
+one seed of two (``cotransport_env/data/models/README.md``, session 13).  ``--teacher none``
+is PPO alone (needed with ``--base controller`` and ``--privileged-critic``).
 
 Other recipes: ``--actor-layers 0`` makes the zero-start actor linear; ``--base controller``
 adds the residual to the plain controller, ``--base integral_tuned`` to the tuned integral
@@ -125,10 +130,11 @@ their base, features, switches and scale (``baselines.residual.base_record``) so
 Every robot of every environment copy is one SB3 sub-env (``make_sb3_vec_env``, parameter
 sharing), and each robot's features come from its own observation stream.  The actor has no
 biases, so the residual vanishes with the robot's features; it is bounded by
-``--residual-scale`` N per rotor (default the scenario's ``env.residual_scale``, 0.1; ``--override
-env.residual_scale=X`` alike).  A scale off the default is recorded in the model, which then
-flies it in any scenario (``ResidualPolicy.load``, ``train/evaluate.py --extra-model``).  gSDE
-holds its noise for ``--sde-sample-freq`` steps: white noise at 100 Hz barely moves the payload.
+``--residual-scale`` N per rotor (default 0.3, three times the scenario's ``env.residual_scale``:
+measured better held out, session 13; ``--override env.residual_scale`` is refused beside it).
+A scale off the scenario's 0.1 is recorded in the model, which then flies it in any scenario
+(``ResidualPolicy.load``, ``train/evaluate.py --extra-model``).  gSDE holds its noise for
+``--sde-sample-freq`` steps: white noise at 100 Hz barely moves the payload.
 
 Run folder (``--run-dir``, default ``runs/<config>_s<seed>_<YYYYmmdd-HHMMSS>``):
 ``args.json``, ``config.yaml`` (the full resolved config), ``tb/`` (TensorBoard: the validation

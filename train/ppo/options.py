@@ -87,8 +87,10 @@ class Args:
     history: int = 1  # the actor reads the robot's last K feature vectors, newest first
     # (baselines.history, train.ppo.history); 1: today's actor, the features alone
     history_stride: int = 1  # control steps between the --history vectors
-    residual_scale: float | None = None  # N per rotor at |a| = 1, recorded in the model (which
-    # then flies it in any scenario); default: the scenario's env.residual_scale (0.1)
+    residual_scale: float | None = 0.3  # N per rotor at |a| = 1, recorded in the model (which
+    # then flies it in any scenario); three times the scenario's env.residual_scale (0.1) since
+    # session 13: the teacher's student gains more in random layouts and the saturated teams
+    # (models/README.md); None: the scenario's
     teacher: str = "allocation"  # before PPO, DAgger of the actor onto a privileged teacher
     # (train.ppo.teacher: the team's wrench realised with the true layout); none: no teacher
     # (needed with --base controller and --privileged-critic)
@@ -115,7 +117,7 @@ REWARDS = ("log", "env")
 """The rewards ``--reward`` accepts (``train.ppo.recipe``)."""
 LEGACY = {"saturation_gated": False, "train_linear": True, "team_noise": False,
           "privileged_critic": False, "saturation_scheduled": False, "history": 1,
-          "history_stride": 1, "teacher": NONE}
+          "history_stride": 1, "teacher": NONE, "residual_scale": None}
 """What a run whose ``args.json`` predates an option ran with (no saturation gate, every
 weight trained)."""
 RESUME_FLAGS = frozenset({"resume", "total_timesteps", "progress_bar"})
@@ -208,7 +210,7 @@ def check_args(args: Args, source: str = "") -> None:
                       "for the scenario's")
         if {"env.residual_scale", "residual_scale"} & set(overrides):
             raise bad("residual_scale", "left out with --override env.residual_scale (give "
-                      "the scale once)")
+                      "the scale once, as --residual-scale: its default is 0.3)")
 
 
 def optional(value: str | None) -> str | None:
