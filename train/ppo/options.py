@@ -209,8 +209,9 @@ def check_args(args: Args, source: str = "") -> None:
             raise bad("residual_scale", "a finite number >= 0 (N per rotor), or leave it out "
                       "for the scenario's")
         if {"env.residual_scale", "residual_scale"} & set(overrides):
-            raise bad("residual_scale", "left out with --override env.residual_scale (give "
-                      "the scale once, as --residual-scale: its default is 0.3)")
+            raise UsageError("--residual-scale and --override env.residual_scale both set the "
+                             "residual's scale: give it once, as --residual-scale X (its "
+                             "default is 0.3, which the model records)")
 
 
 def optional(value: str | None) -> str | None:
