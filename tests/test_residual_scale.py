@@ -193,7 +193,7 @@ def test_a_default_run_records_its_scale_and_resume_keeps_it(tmp_path):
     ppo_residual.main(["--mixture", "none", "--num-envs", "1", "--n-steps", "16",
                        "--batch-size", "64", "--n-epochs", "1", "--eval-episodes", "1",
                        "--confirm-episodes", "2", "--eval-steps", "10", "--critic-warmup", "0",
-                       "--no-progress-bar",
+                       "--teacher", "none", "--no-progress-bar",
                        "--total-timesteps", "128", "--run-dir", str(run)])
     assert json.loads((run / "base.json").read_text())["residual_scale"] == SCALE
     for name in ("best.npz", "best.zip", "last.zip", "start.npz"):
