@@ -350,7 +350,8 @@ def test_a_history_run_trains_resumes_and_writes_history_files(tmp_path):
     small = ["--mixture", "none", "--num-envs", "1", "--n-steps", "16", "--batch-size", "64",
              "--n-epochs", "1", "--eval-episodes", "1", "--confirm-episodes", "2",
              "--eval-steps", "10", "--critic-warmup", "0", "--learning-rate", "0.01",
-             "--history", "2", "--history-stride", "3", "--no-progress-bar"]
+             "--history", "2", "--history-stride", "3", "--no-progress-bar",
+             "--teacher", "none", "--saturation-gated", "--residual-scale", "0.1"]
     ppo_residual.main(["--total-timesteps", "128", "--run-dir", str(run)] + small)
     with pytest.raises(UsageError, match="--history 3 does not match"):
         ppo_residual.main(["--resume", str(run), "--history", "3"])

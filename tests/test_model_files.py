@@ -119,7 +119,8 @@ def test_ppo_resume_refuses_a_payload_in_last_zip_and_a_pickled_normaliser(tmp_p
     small = ["--config", "hard", "--mixture", "none", "--num-envs", "1", "--n-steps", "32",
              "--batch-size", "32", "--n-epochs", "1",
              "--eval-freq", "1000", "--eval-episodes", "1", "--eval-steps", "10",
-             "--no-progress-bar"]
+             "--no-progress-bar", "--teacher", "none", "--saturation-gated",
+             "--residual-scale", "0.1"]
     ppo_residual.main(["--total-timesteps", "40", "--run-dir", str(run)] + small)
     good = (run / "last.zip").read_bytes()
     marker = tmp_path / "PWNED"

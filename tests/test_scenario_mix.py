@@ -308,7 +308,8 @@ def test_mixture_run_on_the_integral_resumes_with_its_base_and_mixture(tmp_path)
                    "  - {base: paper_robust, overrides: {attachments.num_quadrotors: 6}}\n")
     run = tmp_path / "run"
     small = ["--n-steps", "32", "--batch-size", "224", "--n-epochs", "1", "--eval-freq", "2000",
-             "--eval-episodes", "1", "--eval-steps", "30", "--no-progress-bar"]
+             "--eval-episodes", "1", "--eval-steps", "30", "--no-progress-bar",
+             "--teacher", "none", "--saturation-gated", "--residual-scale", "0.1"]
     ppo_residual.main(["--config", "paper_robust", "--base", "integral_tuned", "--features",
                        "gated", "--init", "none", "--mixture", str(mix), "--total-timesteps", "900",
                        "--run-dir", str(run)] + small)
