@@ -189,6 +189,15 @@ class ResidualPolicy:
             scale = self.scale * TEAM_SIZE_REFERENCE / np.maximum(n, 1.0)
         return scale * np.clip(a, -1.0, 1.0)
 
+    def gate_factor(self, obs: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+        """The factor (...) on each robot's residual: ``1 - g * fallback`` under
+        ``saturation_gated`` (``g`` the :func:`saturation_gate` of its observation, ``fallback``
+        (...) the base's allocation-fallback flags), else 1."""
+        if not self.saturation_gated:
+            return np.ones(np.shape(fallback))
+        gate = saturation_gate(obs, self.controller.f_max, self.controller.gravity)
+        return 1.0 - gate * np.asarray(fallback, float)
+
     def combine(self, obs: np.ndarray, f_base: np.ndarray, fallback: np.ndarray,
                 actions: np.ndarray) -> np.ndarray:
         """Rotor thrusts (..., 4) in N: the base's ``f_base`` (..., 4) N plus the residual
@@ -198,8 +207,7 @@ class ResidualPolicy:
         PPO training env (``train.runs.scenario_mix.base_residual_vec_env``) both call it."""
         r, f_max = self.residual(obs, actions), self.controller.f_max
         if self.saturation_gated:
-            gate = saturation_gate(obs, f_max, self.controller.gravity)
-            r = r * (1.0 - gate * np.asarray(fallback, float))[..., None]
+            r = r * self.gate_factor(obs, fallback)[..., None]
         if self.margin_clipped:
             r = margin_clip(r, f_base, f_max)
         return np.clip(f_base + r, 0.0, f_max)

@@ -46,7 +46,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from baselines.centralised import joint_mixing
-from baselines.integral import saturation_gate
 from cotransport_env.control.actions import margin_clip
 
 
@@ -200,10 +199,8 @@ class AllocationTeacher:
                                          wrench[rows].reshape(B, N, 4)).reshape(B * N, 4))
             lo += B * N
         scale = self.policy.residual(obs, np.ones((len(obs), 4)))[:, 0]
-        gate = np.ones(len(obs))
-        if self.policy.saturation_gated:
-            gate = 1.0 - saturation_gate(obs, c.f_max, c.gravity) * np.asarray(fallback, float)
-        return residual_target(np.concatenate(parts), f_base, scale, gate, c.f_max)
+        return residual_target(np.concatenate(parts), f_base, scale,
+                               self.policy.gate_factor(obs, fallback), c.f_max)
 
 
 def label_rollout(venv: object, policy: object, teacher: AllocationTeacher, steps: int,
