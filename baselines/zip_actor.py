@@ -170,7 +170,7 @@ def read_zip_actor(model: ModelBytes) -> tuple[NumpyActor, dict | None]:
     """The actor and ``residual_base`` record of an SB3 residual zip without torch or SB3:
     its ``data`` read as JSON (checked as :func:`load_ppo` checks it) and its policy's state
     dict as arrays (:func:`read_state_dict`).  The same arrays as ``PPO.load`` then
-    :func:`actor_of_policy`, bit for bit (``tests/test_model_files.py``), without importing
+    :func:`actor_of_policy`, bit for bit (``tests/test_model_files_zip.py``), without importing
     torch (8-33 s of an evaluation's start, issue 29 item 5)."""
     where = f"model {str(model.path)!r}"
     data = read_zip_data(model)
