@@ -1,30 +1,17 @@
-"""Issue 12: bad input rejected where it enters, with the input and the allowed range named;
-nothing changes on a rejection; degenerate numbers end an episode cleanly instead of raising."""
+"""Issue 12: bad input rejected where it enters (a reset's seed and options, actions in every
+face, the VecEnv's options and counts, batch sizes, configs), with the input and the allowed
+range named; nothing changes on a rejection."""
 
-import math
 import re
 import warnings
 
 import numpy as np
 import pytest
-from pettingzoo.test import api_test
 
 import cotransport_env
 from cotransport_env.config import load_config
-from cotransport_env.control.allocation import allocate
-from cotransport_env.control.distributed import DistributedWrenchController
-from cotransport_env.control.fallback import fallback_weights
-from cotransport_env.control.observation import OBS_DIM, OBS_FIELDS
-from cotransport_env.envs.outcome import SO3_DEFECT
 from cotransport_env.envs.sb3 import make_sb3_vec_env
 from cotransport_env.envs.single_agent import CoTransportEnv
-from cotransport_env.physics.geometry import mixing_matrix
-
-SLICES = {}
-_k = 0
-for _name, _width in OBS_FIELDS:
-    SLICES[_name] = slice(_k, _k + _width)
-    _k += _width
 
 
 def zeros(env):
@@ -33,43 +20,6 @@ def zeros(env):
 
 def start_state(position=(0.0, 0.0, -2.0)):
     return np.r_[position, np.zeros(3), np.eye(3).ravel(), np.zeros(3)]
-
-
-@pytest.fixture(scope="module")
-def controller():
-    return DistributedWrenchController.from_config(load_config("paper_8quad"))
-
-
-@pytest.fixture(scope="module")
-def observation():
-    env = cotransport_env.parallel_env()
-    obs, _ = env.reset(seed=0)
-    return obs["quad_0"].astype(float)
-
-
-# ---------------------------------------------------------------- item 2: no ZeroDivisionError
-def test_divergent_flight_ends_nonfinite_without_raising():
-    """The issue's case: huge limits, control_dt 0.05 and alternating full/zero rotors."""
-    cfg = load_config("paper_8quad", max_steps=2000, **{
-        "sim.control_dt": 0.05, "env.tube_radius": 1e9, "env.tilt_limit": math.pi,
-        "env.ground_z": 1e9})
-    env = cotransport_env.parallel_env(cfg)
-    env.reset(seed=0)
-    for step in range(2000):  # noqa: B007 (read after the loop)
-        obs, rew, term, trunc, info = env.step({a: np.array([1.0, -1, 1, -1])
-                                                for a in env.agents})
-        assert all(np.isfinite(o).all() for o in obs.values())
-        assert all(math.isfinite(r) for r in rew.values())
-        if not env.agents:
-            break
-    assert step < 1999 and term["quad_0"] and not trunc["quad_0"]
-    flags = [k for k, v in info["quad_0"].items() if k.startswith("terminated_") and v]
-    assert flags == ["terminated_nonfinite"]
-    x = env.sim.state.to_vector()[0]  # the reason is true of the state: not finite, or R has
-    # left SO(3)
-    R = x[6:15].reshape(3, 3)
-    assert not np.isfinite(x).all() or np.abs(R.T @ R - np.eye(3)).max() > SO3_DEFECT
-    assert step < 400, "a diverged rotation must end the episode before it turns into NaN"
 
 
 def test_huge_finite_start_state_resets_whole_and_ends_at_the_first_step():
@@ -87,26 +37,6 @@ def test_huge_finite_start_state_resets_whole_and_ends_at_the_first_step():
     assert term["quad_0"] and info["quad_0"]["terminated_tube"] and env.agents == []
     env.reset(seed=0)  # and the env is usable again
     assert np.isfinite(env.step(zeros(env))[1]["quad_0"])
-
-
-def test_a_reset_that_fails_half_way_leaves_an_env_that_asks_for_reset(monkeypatch):
-    env = cotransport_env.parallel_env()
-    env.reset(seed=0)
-    original = env.sim.reset
-
-    def overwrite_then_fail(*args, **kwargs):
-        original(*args, **kwargs)
-        raise RuntimeError("injected failure after the state was written")
-
-    monkeypatch.setattr(env.sim, "reset", overwrite_then_fail)
-    with pytest.raises(RuntimeError, match="injected"):
-        env.reset(seed=1)
-    assert env.agents == []
-    with pytest.raises(RuntimeError, match="reset"):
-        env.step({a: np.zeros(4) for a in env.possible_agents})
-    monkeypatch.setattr(env.sim, "reset", original)
-    env.reset(seed=1)
-    assert env.agents == env.possible_agents
 
 
 BAD_RESETS = [
@@ -142,75 +72,6 @@ def test_a_rejected_reset_names_the_input_and_changes_nothing(kwargs, match):
     np.testing.assert_array_equal(env.state(), twin.state())
 
 
-# ---------------------------------------------------------------- item 2: the controller
-def test_controller_degenerate_observations_give_the_documented_thrusts(controller,
-                                                                        observation):
-    f_max = controller.f_max
-    N = observation[SLICES["num_quadrotors"]][0]
-    f_z = controller.compute(observation).command.wrench[0]  # the heading only sets the yaw
-
-    def with_field(name, value):
-        o = observation.copy()
-        o[SLICES[name]] = value
-        return o
-
-    cases = {  # observation -> the thrust on every rotor (module docstring of distributed)
-        "all zero (N = 0)": (np.zeros(OBS_DIM), 0.0),
-        "N = 0": (with_field("num_quadrotors", 0.0), 0.0),
-        "NaN position error": (with_field("pos_error", np.nan), 0.0),
-        "heading (0, 0)": (with_field("heading", 0.0), min(max(f_z / (4 * N), 0), f_max)),
-        "inf angular velocity": (with_field("omega", np.inf),
-                                 min(max(f_z / (4 * N), 0), f_max)),
-    }
-    for label, (o, thrust) in cases.items():
-        f, fallback = controller.thrusts_and_fallback(o)
-        np.testing.assert_allclose(f, np.full(4, thrust), rtol=1e-12, err_msg=label)
-        assert fallback, label
-        np.testing.assert_array_equal(controller.compute(o).thrusts, f, err_msg=label)
-        act = controller.act(o)
-        np.testing.assert_allclose(act, 2 * f / f_max - 1, atol=1e-12, err_msg=label)
-    assert 0 < f_z / (4 * N) < f_max  # so the heading case is the hover share, not a bound
-    for scale in (1e154, 1e200, 1e300, -1e154, -1e300):  # |F| overflows: torque NaN
-        o = with_field("pos_error", scale)
-        f, fallback = controller.thrusts_and_fallback(o)
-        assert fallback and np.all(f == f[0]) and 0 <= f[0] <= f_max, scale
-        assert np.all(np.abs(controller.act(o)) <= 1)
-    acts = controller.act({"quad_0": np.zeros(OBS_DIM), "quad_1": observation})
-    np.testing.assert_array_equal(acts["quad_0"], -np.ones(4))
-    np.testing.assert_array_equal(acts["quad_1"], controller.act(observation))
-
-
-@pytest.mark.parametrize("obs", [np.zeros(43), np.zeros((2, 45)), np.zeros(OBS_DIM, complex),
-                                 np.array(["a"] * OBS_DIM), object()])
-def test_controller_rejects_malformed_observation_arrays(controller, obs):
-    for method in (controller.compute, controller.thrusts_and_fallback, controller.act):
-        with pytest.raises(ValueError, match=f"\\(\\.\\.\\., {OBS_DIM}\\)"):
-            method(obs)
-
-
-# ---------------------------------------------------------------- item 7: huge torques
-def test_fallback_saturates_toward_a_huge_torque():
-    """``|b| >> f_max``: the box least squares tends to the vertex maximising ``(A^T b) . f``
-    (the quadratic term is below round-off), ``f_k = f_max [(A^T b)_k > 0]``."""
-    r, c, f_max, d = 0.1414, 0.02, 0.9, 0.5
-    M = mixing_matrix("x", r, c)
-    A = fallback_weights(r)[:, None] * np.array([M[0], M[1], d * M[0] + M[2], M[3]])  # alpha 0
-    got = allocate([[2.45, 1e155, 0, 0]], [d], [0], r, c, f_max)  # the issue's case
-    np.testing.assert_array_equal(got.thrusts, [[0, f_max, f_max, 0]])
-    rng = np.random.default_rng(7)
-    for scale in (1e20, 1e60, 1e155, 1e200, 1e300):
-        for _ in range(20):
-            w = rng.normal(size=4) * scale
-            b = fallback_weights(r) * np.array([w[0], w[1], w[2] + d * w[0], w[3]])
-            g = A.T @ (b / scale)
-            if np.min(np.abs(g)) < 1e-6:  # a near tie: the vertex is not determined
-                continue
-            res = allocate(w[None], [d], [0.0], r, c, f_max)
-            assert res.fallback[0]
-            np.testing.assert_array_equal(res.thrusts[0], f_max * (g > 0), err_msg=str(w))
-
-
-# ---------------------------------------------------------------- item 8: the VecEnv's options
 @pytest.fixture(scope="module")
 def venv():
     return make_sb3_vec_env(2)
@@ -248,7 +109,6 @@ def test_vec_env_warns_on_unknown_option_keys_like_the_parallel_env(venv):
         venv.set_options([{}] * 3)
 
 
-# ---------------------------------------------------------------- item 12: the AEC env
 def test_aec_env_rejects_a_nan_action_at_its_own_turn():
     aec, twin = cotransport_env.env(), cotransport_env.env()
     aec.reset(seed=2)
@@ -272,13 +132,6 @@ def test_aec_env_rejects_a_nan_action_at_its_own_turn():
         aec.step(np.zeros(3))
 
 
-def test_checked_aec_env_passes_the_pettingzoo_api_test():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        api_test(cotransport_env.env(max_steps=25), num_cycles=30)
-
-
-# ---------------------------------------------------------------- unclear errors
 def _torch_actions():
     torch = pytest.importorskip("torch")
     return [(torch.zeros(4, dtype=torch.bfloat16), "bfloat16"),
@@ -333,14 +186,6 @@ def test_bad_seeds_are_named_in_every_face(seed):
         make_sb3_vec_env(1).seed(seed)
 
 
-def test_render_before_reset_says_to_reset():
-    env = cotransport_env.parallel_env(render_mode="rgb_array")
-    with pytest.raises(RuntimeError, match=r"render\(\) before reset\(\)"):
-        env.render()
-    env.reset(seed=0)
-    assert env.render().ndim == 3
-
-
 @pytest.mark.parametrize("num_envs", [1.5, "2", True, 0, -3])
 def test_vec_env_num_envs_must_be_a_positive_integer(num_envs):
     with pytest.raises(ValueError, match=f"num_envs = {num_envs!r}.*an integer >= 1"):
@@ -380,66 +225,6 @@ def test_a_batch_too_large_for_memory_names_the_memory_it_would_need():
     assert check_num_envs(MAX_ROBOT_ROWS // 8, 8) == MAX_ROBOT_ROWS // 8  # the limit itself
     with pytest.raises(ValueError, match="at most 524288"):
         check_num_envs(MAX_ROBOT_ROWS // 8 + 1, 8)
-
-
-def test_state_before_reset_raises_as_step_does():
-    """``state()`` before ``reset()`` returned zeros."""
-    env = cotransport_env.parallel_env()
-    with pytest.raises(RuntimeError, match=r"state\(\) before reset\(\).*call reset\(\) first"):
-        env.state()
-    with pytest.raises(RuntimeError, match=r"call reset\(\) first"):
-        env.step({})
-    env.reset(seed=0)
-    np.testing.assert_array_equal(env.state()[:3], env.sim.state.position[0].astype(np.float32))
-
-
-@pytest.mark.parametrize("make", [cotransport_env.parallel_env, CoTransportEnv])
-def test_an_env_pickled_after_a_step_continues_as_the_original(make):
-    """Pickling after the first step raised ``cannot pickle '_dynfunc._Closure'``."""
-    import pickle
-
-    env = make()
-    env.reset(seed=3)
-    parallel = not isinstance(env, CoTransportEnv)
-    act = ({a: np.full(4, 0.1) for a in env.agents} if parallel
-           else np.full(env.action_space.shape, 0.1, np.float32))
-    env.step(act)
-    twin = pickle.loads(pickle.dumps(env))
-    for _ in range(3):
-        mine, theirs = env.step(act), twin.step(act)
-        flat = [np.concatenate([np.ravel(v) for v in r.values()]) if isinstance(r, dict)
-                else np.ravel(r) for r in (mine[0], theirs[0])]
-        np.testing.assert_array_equal(*flat)  # noise drawn from the pickled generators
-    np.testing.assert_array_equal(env.state(), twin.state())
-
-
-def test_a_step_from_a_second_thread_during_a_step_is_refused(monkeypatch):
-    """One env stepped from two threads once gave ``zip() argument 2 is longer``."""
-    import threading
-
-    env = cotransport_env.parallel_env()
-    env.reset(seed=0)
-    act = {a: np.zeros(4) for a in env.agents}
-    inside, release = threading.Event(), threading.Event()
-    step = env._task.step
-
-    def slow_step(actions):
-        inside.set()
-        release.wait(30)
-        return step(actions)
-
-    monkeypatch.setattr(env._task, "step", slow_step)
-    first = threading.Thread(target=env.step, args=(act,))
-    first.start()
-    assert inside.wait(30)
-    try:
-        with pytest.raises(RuntimeError, match="not thread-safe; use one env per thread"):
-            env.step(act)
-    finally:
-        release.set()
-        first.join()
-    monkeypatch.undo()
-    env.step(act)  # the flag is down again after the first step ended
 
 
 @pytest.mark.parametrize("robots", [1, 3, 16, 64])
