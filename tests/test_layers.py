@@ -31,8 +31,10 @@ LAYERS = (
     ("control",),  # without control.distributed (below)
     ("sim",),  # without sim.simulator (below)
     ("trajectory",),  # with the wrench feasibility analysis, trajectory.feasibility
-    # the allowed ranges (using the core where a range depends on the world) and the loader
+    # the allowed ranges, the checks against them (using the core where a range depends on
+    # the world) and the loader
     ("config.validation",),
+    ("config.checks",),
     ("config",),
     # built from a config
     ("control.distributed", "sim.layouts", "sim.episodes", "sim.simulator"),
@@ -165,7 +167,8 @@ def test_importing_the_config_loads_no_numerics():
     assert not heavy & loaded, sorted(heavy & loaded)
     ours = {m for m in loaded if m.startswith(PACKAGE)}
     assert ours <= {PACKAGE, f"{PACKAGE}.config", f"{PACKAGE}.package_data",
-                    f"{PACKAGE}.config.schema", f"{PACKAGE}.config.validation"}, sorted(ours)
+                    f"{PACKAGE}.config.schema", f"{PACKAGE}.config.validation",
+                    f"{PACKAGE}.config.checks"}, sorted(ours)
 
 
 def test_every_module_has_a_layer():

@@ -2,10 +2,10 @@
 
 A config is a tree of frozen dataclasses (defined in :mod:`.schema`, re-exported
 here).  Every field has a docstring-style comment with its unit; :func:`validate` (in
-``validation``) checks every value against its allowed range and raises :class:`ConfigError`
-naming the field (``payload.mass``) and that range.  Unknown YAML keys are errors.  Overrides
-use dotted paths (``payload.mass=2.5``) or the short aliases of :data:`ALIASES`
-(``num_quadrotors=16``), and pass through the same validation.
+``checks``) checks every value against its allowed range (``validation``) and raises
+:class:`ConfigError` naming the field (``payload.mass``) and that range.  Unknown YAML keys
+are errors.  Overrides use dotted paths (``payload.mass=2.5``) or the short aliases of
+:data:`ALIASES` (``num_quadrotors=16``), and pass through the same validation.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from typing import Any, get_args, get_origin, get_type_hints
 import numpy as np
 import yaml
 
+from cotransport_env.config.checks import validate
 from cotransport_env.config.schema import (
     AllocationConfig,
     AttachmentConfig,
@@ -35,7 +36,7 @@ from cotransport_env.config.schema import (
     ReferenceConfig,
     SimConfig,
 )
-from cotransport_env.config.validation import ConfigError, shown, validate
+from cotransport_env.config.validation import ConfigError, shown
 from cotransport_env.package_data import CONFIG_DIR
 
 ALIASES = {
