@@ -22,8 +22,10 @@ times the Nyquist rate of the controller that samples it."""
 LAYOUTS = ("ring", "explicit", "random")
 """``attachments.layout``: evenly spaced, given points, or drawn per episode."""
 COM_OFFSET_MODES = ("disc", "circle")
-POSITION_ERROR_MODES = ("sphere", "ball")
 """``disturbances.com_offset_mode``: uniform in the disc, or on its circle (fixed magnitude)."""
+POSITION_ERROR_MODES = ("sphere", "ball")
+"""``initial.position_error_mode``: exactly ``position_error`` long in a uniform direction, or
+uniform in the ball of that radius (``config.InitialConfig``)."""
 COINCIDENT_POINTS = 1e-6
 """m: two attachment points closer than this are the same point (two robots in one place)."""
 MAX_QUADROTORS = 4096
