@@ -21,13 +21,17 @@ residual is exactly zero when a robot's errors are (see ``train/ppo_residual.py`
 
 Two more maps in the same slots: :class:`GatedErrorFeatures` (gated by the robot's
 low-passed own position error) and :class:`EquilibriumFeatures` (zero at the equilibrium that
-the integral base reaches under a constant disturbance); :func:`make_features` builds one by
-name (:data:`FEATURE_KINDS`).  The policy that uses them: ``baselines.residual``.
+the integral base reaches under a constant disturbance); and one wider map,
+:class:`WrenchFeatures` (the equilibrium features, then the base's own command, estimate and
+thrusts: :data:`WRENCH_FEATURE_DIM` entries); :func:`make_features` builds one by name
+(:data:`FEATURE_KINDS`), :func:`feature_dim` gives its width.  The policy that uses them:
+``baselines.residual``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
@@ -39,6 +43,8 @@ from cotransport_env.control.se3 import se3_from_observation
 SCALES = (0.05, 0.1, 0.1, 0.01, 0.1, 0.02)  # e_p, e_v, I_p, e_R, e_w, I_R (table above)
 IP_LIMIT, IR_LIMIT = 0.5, 0.2  # m s, s: anti-windup clamps of the integrals
 ARM_SCALE = 0.5  # m
+FEATURE_DIM = 3 * 3 * len(SCALES)
+"""Entries of the error features: the 18 scaled parts and their products by ``(p_x, p_y)``."""
 
 
 def to_body(R: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -59,6 +65,13 @@ def stack_features(parts: tuple[np.ndarray, ...], attachment: np.ndarray) -> np.
         ``(p_x, p_y) = d (cos alpha, sin alpha) / ARM_SCALE``; a non-finite entry is 0.
     """
     x = np.concatenate([p / s for p, s in zip(parts, SCALES, strict=True)], -1)
+    return attachment_products(x, attachment)
+
+
+def attachment_products(x: np.ndarray, attachment: np.ndarray) -> np.ndarray:
+    """``[x, x p_x, x p_y]`` (..., 3 k) float32 of entries ``x`` (..., k), with ``(p_x, p_y) =
+    d (cos alpha, sin alpha) / ARM_SCALE`` of the robot's own ``attachment`` (..., 3)
+    ``(d, cos alpha, sin alpha)`` (m, -, -); a non-finite entry is 0."""
     d, cos_a, sin_a = np.moveaxis(attachment, -1, 0)
     px, py = (d * cos_a / ARM_SCALE)[..., None], (d * sin_a / ARM_SCALE)[..., None]
     return np.nan_to_num(np.concatenate([x, x * px, x * py], -1)).astype(np.float32)
@@ -75,6 +88,7 @@ class OwnErrorFeatures:
 
     controller: DistributedWrenchController
     dt: float
+    dim: ClassVar[int] = FEATURE_DIM  # entries per robot
     _ip: np.ndarray | None = field(default=None, repr=False)  # (..., 3) m s, inertial
     _iR: np.ndarray | None = field(default=None, repr=False)  # (..., 3) s, body
     rows: RobotRows = field(default_factory=RobotRows, init=False, repr=False)
@@ -215,15 +229,104 @@ class EquilibriumFeatures(OwnErrorFeatures):
         return stack_features(parts, o["attachment"])
 
 
-FEATURE_KINDS = ("own", "gated", "equilibrium")
+WRENCH_SCALES = (1.0, 0.5, 1.0, 0.5, 1.0, 0.5, 0.1)
+"""Divisors of :class:`WrenchFeatures`' parts, in its table's order: N, N m, N, N m, N, N m, N."""
+WRENCH_PARTS = 20  # entries of wrench_parts: 4 + 3 + 3 + 3 + 3 + 4
+
+
+def wrench_parts(obs: np.ndarray, wrench: np.ndarray, estimate: np.ndarray,
+                 integral: np.ndarray, thrusts: np.ndarray, gravity: float) -> np.ndarray:
+    """The 20 scaled entries (..., 20) that :class:`WrenchFeatures` adds (before the products
+    with the attachment), in its table's order.
+
+    Args:
+        obs: (..., OBS_DIM) the robot's observations (attitude, nominal m and N).
+        wrench: (..., 4) ``(f_z, tau)`` N and N m, body: its base's commanded team wrench.
+        estimate: (..., 6) its observer's ``d_hat``: force (3) N, inertial; torque (3) N m,
+            body (zeros without an observer).
+        integral: (..., 6) its integral terms ``(k_ip I_p, k_iR I_R)``: N, inertial; N m, body.
+        thrusts: (..., 4) N, its base's rotor thrusts on this step.
+        gravity: m/s^2.
+    """
+    o = split_observation(np.asarray(obs, float))
+    R, m, n = o["rotation"], o["mass"][..., None], o["num_quadrotors"][..., None]
+    wrench, estimate, integral = (np.asarray(v, float) for v in (wrench, estimate, integral))
+    parts = (wrench[..., :1] - m * gravity, wrench[..., 1:],
+             to_body(R, estimate[..., :3]), estimate[..., 3:],
+             to_body(R, integral[..., :3]), integral[..., 3:],
+             np.asarray(thrusts, float) - m * gravity / (4.0 * n))
+    return np.concatenate([p / s for p, s in zip(parts, WRENCH_SCALES, strict=True)], -1)
+
+
+@dataclass
+class WrenchFeatures(EquilibriumFeatures):
+    """The equilibrium features, then what the base itself commanded on this step, each scaled
+    entry stacked with its products by the robot's own attachment as the error features are:
+    ``[x_eq (54), y, y p_x, y p_y]``, :data:`WRENCH_FEATURE_DIM` (114) entries.
+
+    | entries | name     | frame    | scale (divided by) | meaning                             |
+    |---------|----------|----------|--------------------|-------------------------------------|
+    | 0       | f_z      | body     | 1 N                | commanded collective thrust - m g   |
+    | 1:4     | tau      | body     | 0.5 N m            | commanded torque                    |
+    | 4:7     | d_F      | body     | 1 N                | ``R^T`` observer force estimate     |
+    | 7:10    | d_tau    | body     | 0.5 N m            | observer torque estimate            |
+    | 10:13   | I_F      | body     | 1 N                | ``R^T k_ip I_p``, integral force    |
+    | 13:16   | I_tau    | body     | 0.5 N m            | ``k_iR I_R``, integral torque       |
+    | 16:20   | f_b      | rotor    | 0.1 N              | base rotor thrusts - m g / (4 N)    |
+
+    Why: the allocation teacher's label (``train.ppo.teacher``) is, for a fixed layout, close
+    to linear in the team's commanded wrench and in its shortfall, which the robot's own
+    command and estimate measure; the error features vanish with the errors, and the default
+    actor fitted on them explains 0.10-0.28 of its variance on fresh layouts, on these
+    0.38-0.58 (``benchmarks/bench_features.py``).  Unlike the error features these do not vanish at
+    hover (the base's thrusts and its estimate hold the layout's static imbalance), so a
+    zero actor is still the zero residual but a nonzero one acts at the equilibrium too.
+
+    Still the robot's own stream only: the command, estimate, integrators and thrusts are the
+    base's state of that robot's row, computed from its own observations (``base``: an
+    integral or observer controller stepped on the same observations first, as
+    ``ResidualPolicy`` does; its ``last_wrench`` and ``last_thrusts`` are read).
+    """
+
+    dim: ClassVar[int] = FEATURE_DIM + 3 * WRENCH_PARTS
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """Features (..., WRENCH_FEATURE_DIM) float32; advances the leaky integrals."""
+        x, b = super().__call__(obs), self.base
+        shape = np.shape(obs)[:-1]
+        estimate = getattr(b, "estimates", None)
+        estimate = np.zeros(shape + (6,)) if estimate is None else estimate
+        I_p, I_R = b.integrals
+        integral = np.concatenate([b.position_gains(obs) * I_p, b.integral.kiR * I_R], -1)
+        y = wrench_parts(obs, b.last_wrench, estimate, integral, b.last_thrusts,
+                         self.controller.gravity)
+        return np.concatenate([x, attachment_products(y, np.asarray(obs, float)
+                                                      [..., OBS_SLICES["attachment"]])], -1)
+
+
+WRENCH_FEATURE_DIM = WrenchFeatures.dim
+FEATURE_KINDS = ("own", "gated", "equilibrium", "wrench")
+_MAPS = {"own": OwnErrorFeatures, "gated": GatedErrorFeatures,
+         "equilibrium": EquilibriumFeatures, "wrench": WrenchFeatures}
+
+
+def feature_dim(kind: str) -> int:
+    """Entries per robot of the feature map ``kind`` (one of :data:`FEATURE_KINDS`)."""
+    if kind not in FEATURE_KINDS:
+        raise ValueError(f"features {kind!r}; allowed: {FEATURE_KINDS}")
+    return _MAPS[kind].dim
 
 
 def make_features(kind: str, controller: DistributedWrenchController, dt: float,
                   base: object | None = None) -> OwnErrorFeatures:
     """The feature map ``kind`` (one of :data:`FEATURE_KINDS`); ``base``: the controller the
-    residual is added to (used by ``"equilibrium"``)."""
-    if kind not in FEATURE_KINDS:
-        raise ValueError(f"features {kind!r}; allowed: {FEATURE_KINDS}")
-    if kind == "equilibrium":
-        return EquilibriumFeatures(controller, dt, base=base)
-    return (OwnErrorFeatures if kind == "own" else GatedErrorFeatures)(controller, dt)
+    residual is added to (used by ``"equilibrium"`` and ``"wrench"``; the latter needs an
+    integral or observer base, whose command and thrusts it reads)."""
+    feature_dim(kind)
+    if kind == "wrench" and not hasattr(base, "integrals"):
+        raise ValueError("features 'wrench' read the base's own command, integrators and "
+                         "thrusts; allowed: an integral or observer base (not the plain "
+                         "controller)")
+    if kind in ("equilibrium", "wrench"):
+        return _MAPS[kind](controller, dt, base=base)
+    return _MAPS[kind](controller, dt)

@@ -146,6 +146,11 @@ class IntegralWrenchController:
     attitude_errors: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
     """``(e_R, e_w)`` (..., 3) of the last :meth:`wrench` call: eqs. (9)-(10) against this
     controller's own desired attitude (tilted by the integral force), body frame."""
+    last_wrench: np.ndarray | None = field(default=None, repr=False)
+    """(..., 4) ``(f_z, tau)`` N and N m, body: the team wrench the last :meth:`wrench` call
+    returned (with an observer on top, its corrected command)."""
+    last_thrusts: np.ndarray | None = field(default=None, repr=False)
+    """(..., 4) N: the rotor thrusts of the last :meth:`thrusts_and_fallback` call."""
 
     @classmethod
     def from_config(cls, cfg: Config, integral: IntegralGains | None = None,
@@ -225,6 +230,7 @@ class IntegralWrenchController:
             extra = (self.saturation_gain - 1.0) * band_gate(h, SATURATION_GATE)
             wrench[..., 1:] -= extra[..., None] * (b.gains.kR * self.attitude_errors[0]
                                                    + b.gains.kw * self.attitude_errors[1])
+        self.last_wrench = wrench
         return wrench
 
     def thrusts_and_fallback(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -237,6 +243,7 @@ class IntegralWrenchController:
         alloc = allocate(wrench / N, d, np.arctan2(sin_a, cos_a), b.moment_arm,
                          b.yaw_coefficient, b.f_max, method=b.method, layout=b.rotor_layout,
                          solver=b.solver)
+        self.last_thrusts = alloc.thrusts
         return alloc.thrusts, alloc.fallback
 
     def thrusts(self, obs: np.ndarray) -> np.ndarray:

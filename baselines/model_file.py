@@ -14,13 +14,14 @@ A NumPy archive read with ``allow_pickle=False`` (strings and numbers only):
 | ``options``  | str     | ()                    | JSON: the ``residual_base`` record of the    |
 |              |         |                       | model (``baselines.residual.base_record``)   |
 | ``activation`` | str   | ()                    | hidden-layer activation, one of ACTIVATIONS  |
-| ``weight_k`` | float32 | (out_k, in_k)         | layer k, ``k = 0 .. L``; ``in_0 = 54 K``     |
+| ``weight_k`` | float32 | (out_k, in_k)         | layer k, ``k = 0 .. L``; ``in_0 = D K``      |
 | ``bias_k``   | float32 | (out_k,)              | ``out_L = 4`` (the four rotor residuals)     |
 
-``K`` is the record's history (``baselines.history``: 1 without one).  The actor is
+``K`` is the record's history (``baselines.history``: 1 without one), ``D`` the width of its
+feature kind (``baselines.features.feature_dim``: 54, or 114 for ``"wrench"``).  The actor is
 ``a = W_L h_L + b_L`` with ``h_0 = x`` (the features, or their history) and ``h_{k+1} =
 act(W_k h_k + b_k)``: the deterministic output of SB3's ``ActorCriticPolicy`` (mean action,
-before clipping).  Every array is checked at load (names, shapes chaining from 54 to 4,
+before clipping).  Every array is checked at load (names, shapes chaining from D K to 4,
 finiteness), and so is every gain of the record (``baselines.integral.IntegralGains``: the
 ranges of the tuned-gains YAML).  ``baselines.zip_actor.export_npz`` writes one from an SB3 zip.
 
@@ -47,10 +48,11 @@ from pathlib import Path
 
 import numpy as np
 
+from baselines.features import FEATURE_DIM, feature_dim
 from baselines.history import history_from_record
 
 FORMAT = "cotransport_env.residual_policy.v1"
-FEATURE_DIM, ACTION_DIM = 54, 4  # features per robot (baselines.features); rotor residuals
+ACTION_DIM = 4  # rotor residuals
 ACTIVATIONS = ("tanh", "relu")
 
 
@@ -131,10 +133,12 @@ class NumpyActor:
 
 
 def actor_inputs(record: dict | None, where: str) -> int:
-    """The actor's input width of a ``residual_base`` record: 54 features times its history's
-    frames (``baselines.history``)."""
+    """The actor's input width of a ``residual_base`` record: the width of its feature kind
+    (``baselines.features.feature_dim``: 54, 114 for ``"wrench"``) times its history's frames
+    (``baselines.history``)."""
+    kind = record.get("features", "own") if isinstance(record, dict) else "own"
     try:
-        return FEATURE_DIM * history_from_record(record)[0]
+        return feature_dim(kind) * history_from_record(record)[0]
     except ValueError as err:
         raise ModelFileError(f"{where}: {err}") from None
 

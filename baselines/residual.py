@@ -6,7 +6,9 @@ shared by all robots (an SB3 zip) evaluated on that robot's features only.
 
 ## Features
 Each robot's features come from its own observation stream only (``baselines.features``: the
-own errors and their integrals, 54 entries, and the gated and equilibrium variants).
+own errors and their integrals, 54 entries, and the gated and equilibrium variants; or the
+``"wrench"`` map, 114 entries: the equilibrium features and its base's own command, estimate,
+integral terms and thrusts).
 
 ## Base controller
 ``base=None`` (the shipped ``cotransport_env/data/models/residual_hard.zip``): the distributed
@@ -66,7 +68,7 @@ from baselines.integral import (
     saturation_gate,
 )
 from baselines.model_file import (
-    FEATURE_DIM,  # noqa: F401  (imported from here by train.ppo.model and scenario_mix)
+    FEATURE_DIM,  # noqa: F401  (imported from here by train.ppo.model and the tests)
     ModelBytes,
     ModelFileError,
     NumpyActor,
@@ -89,12 +91,14 @@ class ResidualPolicy:
     """Controller plus a learned residual, one robot per observation row (Policy protocol).
 
     Args:
-        actor: maps features (n, FEATURE_DIM) float32 to actions (n, 4) (the deterministic
-            PPO output, clipped here to [-1, 1]).
+        actor: maps features (n, D) float32 to actions (n, 4) (the deterministic PPO output,
+            clipped here to [-1, 1]); ``D = self.features.dim`` (FEATURE_DIM, 54, except for
+            ``"wrench"``).
         cfg: the scenario (controller, ``env.residual_scale``, ``sim.control_dt``).
         residual_scale: N per rotor at |a| = 1 (default ``cfg.env.residual_scale``).
         features: ``"own"`` (:class:`OwnErrorFeatures`), ``"gated"``
-            (:class:`GatedErrorFeatures`) or ``"equilibrium"`` (:class:`EquilibriumFeatures`).
+            (:class:`GatedErrorFeatures`), ``"equilibrium"`` (:class:`EquilibriumFeatures`)
+            or ``"wrench"`` (:class:`WrenchFeatures`, with an integral or observer base).
         base: None (the distributed controller), the gains of the integral controller the
             residual is added to, or an ``ObserverBase`` (the wrench observer on the integral
             controller, ``baselines.observer``; see the module docstring).
@@ -112,7 +116,7 @@ class ResidualPolicy:
             needs an integral ``base``.
         history: the actor reads this many feature vectors of the robot's own
             (``baselines.history.FeatureHistory``, newest first): ``actor`` maps
-            (n, history * FEATURE_DIM) to (n, 4); 1, the features alone.
+            (n, history * D) to (n, 4); 1, the features alone.
         history_stride: control steps between them.
     """
 
@@ -167,13 +171,13 @@ class ResidualPolicy:
     def base_and_features(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One step of the base and then of the features (in that order: the equilibrium
         features read the errors the base computed on this step): the base's thrusts
-        (..., 4) N, its fallback flags (...) and the features (..., FEATURE_DIM)."""
+        (..., 4) N, its fallback flags (...) and the features (..., D)."""
         f_base, fallback = self.base.thrusts_and_fallback(obs)
         return f_base, fallback, self.features(obs)
 
     def actions(self, x: np.ndarray) -> np.ndarray:
-        """The actor's raw actions (..., 4) on its inputs ``x`` (..., FEATURE_DIM), or
-        (..., history * FEATURE_DIM) with a history."""
+        """The actor's raw actions (..., 4) on its inputs ``x`` (..., D), or
+        (..., history * D) with a history."""
         a = np.asarray(self.actor(np.reshape(x, (-1, np.shape(x)[-1]))), float)
         return a.reshape(np.shape(x)[:-1] + (4,))
 
@@ -226,7 +230,7 @@ class ResidualPolicy:
 
 
 def load_actor(path: str | Path) -> NumpyActor:
-    """The deterministic actor ``features (n, 54) -> actions (n, 4)`` of a policy file."""
+    """The deterministic actor ``features (n, D) -> actions (n, 4)`` of a policy file."""
     return load_actor_and_options(path)[0]
 
 

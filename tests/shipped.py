@@ -76,3 +76,32 @@ def controller_stream(cfg: Config, steps: int = 4, copies: int = 1, seed: int = 
         obs.append(o.reshape(-1, OBS_DIM))
         sim.step(ctrl.thrusts(o), rngs)
     return obs
+
+
+def peer_scrambled(stream: list, seed: int = 0) -> list:
+    """``(obs, scrambled)`` per step of a stream of (n, OBS_DIM) observations: ``scrambled``
+    keeps row 0 and adds noise of 0.05 to every entry of the other rows at every step (their
+    attachments by one offset per row held over the stream, so their layout stays one layout):
+    what a peer-independence test feeds a twin policy."""
+    from cotransport_env.control.observation import OBS_SLICES
+
+    rng = np.random.default_rng(seed)
+    att = OBS_SLICES["attachment"]
+    other = rng.normal(scale=0.05, size=(len(stream[0]) - 1, 3))
+    out = []
+    for obs in stream:
+        scrambled = obs + np.r_[np.zeros((1, OBS_DIM)),
+                                rng.normal(scale=0.05, size=(len(obs) - 1, OBS_DIM))]
+        scrambled[1:, att] = obs[1:, att] + other
+        out.append((obs, scrambled))
+    return out
+
+
+def random_actor(inputs: int, seed: int = 0, hidden: int = 16) -> object:
+    """A bias-free tanh actor ``inputs -> hidden -> 4`` (``NumpyActor``) with random weights."""
+    from baselines.model_file import NumpyActor
+
+    rng = np.random.default_rng(seed)
+    w0 = rng.normal(0, 1 / np.sqrt(inputs), (hidden, inputs)).astype(np.float32)
+    w1 = rng.normal(0, 1.0, (4, hidden)).astype(np.float32)
+    return NumpyActor((w0, w1), (np.zeros(hidden, np.float32), np.zeros(4, np.float32)), "tanh")

@@ -79,7 +79,7 @@ def command_parser(name: str, monkeypatch: pytest.MonkeyPatch) -> argparse.Argum
 
 
 def _choices() -> dict:
-    from baselines.features import FEATURE_KINDS
+    from baselines.features import FEATURE_DIM, FEATURE_KINDS, feature_dim
     from train.marl.options import MODES
     from train.ppo import options as ppo_options
     from train.rllib import options as rllib_options
@@ -87,7 +87,8 @@ def _choices() -> dict:
     return {("ppo_residual", "--base"): ppo_options.BASES,
             ("ppo_residual", "--features"): FEATURE_KINDS,
             ("ppo_residual", "--reward"): ppo_options.REWARDS,
-            ("ars_residual", "--features"): FEATURE_KINDS,
+            ("ars_residual", "--features"): tuple(k for k in FEATURE_KINDS
+                                                  if feature_dim(k) == FEATURE_DIM),
             ("ippo", "--mode"): MODES, ("mappo", "--mode"): MODES,
             ("rllib_ppo", "--action-mode"): rllib_options.ACTION_MODES}
 

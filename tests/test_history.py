@@ -19,21 +19,14 @@ from baselines.residual import ResidualPolicy, base_record, load_actor_and_optio
 from baselines.sb3_zip import load_ppo
 from baselines.zip_actor import export_npz
 from cotransport_env.config import load_config
-from cotransport_env.control.observation import OBS_DIM, OBS_SLICES
-from tests.shipped import controller_stream
+from tests.shipped import controller_stream, peer_scrambled
+from tests.shipped import random_actor as _actor
 
 D = 5  # feature width of the hand-made streams
 
 
 def _stream(cfg, steps, seed=0):
     return controller_stream(cfg, steps, 2, seed)
-
-
-def _actor(inputs, seed=0, hidden=16):
-    rng = np.random.default_rng(seed)
-    w0 = rng.normal(0, 1 / np.sqrt(inputs), (hidden, inputs)).astype(np.float32)
-    w1 = rng.normal(0, 1.0, (4, hidden)).astype(np.float32)
-    return NumpyActor((w0, w1), (np.zeros(hidden, np.float32), np.zeros(4, np.float32)), "tanh")
 
 
 def test_the_stack_by_hand_with_zeros_before_the_start_and_per_row_resets():
@@ -186,14 +179,7 @@ def test_another_robots_observation_leaves_this_robots_action_unchanged():
 
     options["base"] = load_gains(TUNED_PATH)
     pol, twin = ResidualPolicy(actor, cfg, **options), ResidualPolicy(actor, cfg, **options)
-    rng = np.random.default_rng(0)
-    att = OBS_SLICES["attachment"]
-    stream = _stream(cfg, 15)
-    other = rng.normal(scale=0.05, size=(len(stream[0]) - 1, 3))
-    for obs in stream:
-        scrambled = obs + np.r_[np.zeros((1, OBS_DIM)),
-                                rng.normal(scale=0.05, size=(len(obs) - 1, OBS_DIM))]
-        scrambled[1:, att] = obs[1:, att] + other
+    for obs, scrambled in peer_scrambled(_stream(cfg, 15)):
         np.testing.assert_array_equal(twin.act(scrambled)[0], pol.act(obs)[0])
 
 

@@ -119,7 +119,9 @@ and the schedule, ``--base integral_stress`` with them (the shipped ARS residual
 ``--mixture NAME`` trains across the scenario distribution of
 ``cotransport_env/data/configs/train/NAME.yaml`` (team sizes, radii, masses, references, wind;
 ``train/runs/scenario_mix.py``), ``--mixture none`` on ``--config`` alone; ``--features own`` or
-``gated`` (``baselines.features.FEATURE_KINDS``).
+``gated`` (``baselines.features.FEATURE_KINDS``), or ``wrench`` (the equilibrium features and the
+base's own command, observer estimate, integral terms and thrusts: 114 entries,
+``baselines.features.WrenchFeatures``).
 With the plain controller, no mixture, own features, no switch and ``--reward env`` the env is
 the compiled residual mode (``action_mode="residual"``); otherwise the base runs in Python on
 thrust-mode copies (``train.runs.scenario_mix.base_residual_vec_env``).  The saved models record

@@ -20,7 +20,8 @@ from train.common import (
 )
 
 FEATURES = ("own", "gated", "equilibrium")
-"""``baselines.features.FEATURE_KINDS`` (tests check they agree), here without its imports."""
+"""The kinds of ``baselines.features.FEATURE_KINDS`` of width ``FEATURE_DIM`` (54; tests check
+they agree), here without its imports: the linear residual's weights are (4, 54)."""
 
 
 @dataclass

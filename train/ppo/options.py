@@ -67,7 +67,8 @@ class Args:
     # integral_tuned: train/evaluate.py's observer row)
     mixture: str = "ppo_observer_mix"  # training scenarios in data/configs/train/ or a path;
     # none: --config alone
-    features: str = "equilibrium"  # residual features (baselines.features.FEATURE_KINDS)
+    features: str = "equilibrium"  # residual features (baselines.features.FEATURE_KINDS;
+    # wrench: also the base's own command, estimate, integral terms and thrusts)
     init: str = NONE  # linear residual to start from (+ ReLU part), e.g. the shipped
     # cotransport_env/data/models/residual_stress.npz with --base integral_stress; none: 0
     train_linear: bool = True  # PPO also trains the --init linear part (else only the ReLU
@@ -109,8 +110,11 @@ STRESS_KIP_Z = 8.0
 """N/(m s): the vertical position integral gain of the ``integral_stress`` base (the shipped
 ``cotransport_env/data/models/residual_stress.npz``'s,
 ``baselines.integral.IntegralGains.kip_z``)."""
-FEATURES = ("own", "gated", "equilibrium")
+FEATURES = ("own", "gated", "equilibrium", "wrench")
 """``baselines.features.FEATURE_KINDS`` (tests check they agree), here without its imports."""
+WIDE_FEATURES = ("wrench",)
+"""The kinds wider than the 54 error features (``baselines.features.feature_dim``): no
+``--init`` linear part or privileged critic is built for them."""
 TEACHERS = (NONE, "allocation")
 """The teachers ``--teacher`` accepts (``train.ppo.teacher``)."""
 REWARDS = ("log", "env")
@@ -171,6 +175,14 @@ def check_args(args: Args, source: str = "") -> None:
         raise bad("base", " or ".join(BASES))
     if args.features not in FEATURES:
         raise bad("features", " or ".join(FEATURES))
+    if args.features in WIDE_FEATURES and args.base == "controller":
+        raise bad("features", "own, gated or equilibrium with --base controller (wrench reads "
+                  "the base's command and integrators)")
+    if args.features in WIDE_FEATURES and (optional(args.init) is not None
+                                           or args.privileged_critic):
+        raise bad("features", f"own, gated or equilibrium with --init or --privileged-critic "
+                  f"(both are built on the 54 error features; or --init {NONE} and no "
+                  f"--privileged-critic)")
     if args.reward not in REWARDS:
         raise bad("reward", " or ".join(REWARDS))
     if args.teacher not in TEACHERS:

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.residual import FEATURE_DIM, ResidualPolicy
+from baselines.residual import ResidualPolicy
 from cotransport_env.config import (
     Config,
     ConfigError,
@@ -288,7 +288,7 @@ def base_residual_vec_env(venv: object, policy: ResidualPolicy) -> object:
 
     class BaseResidualVecEnv(VecEnvWrapper):
         def __init__(self) -> None:
-            box = spaces.Box(-np.inf, np.inf, (FEATURE_DIM,), np.float32)
+            box = spaces.Box(-np.inf, np.inf, (policy.features.dim,), np.float32)
             super().__init__(venv, observation_space=box)
             self.policy, self.features = policy, policy.features
             self._obs = self._f = self._fallback = None
