@@ -282,6 +282,10 @@ class WrenchFeatures(EquilibriumFeatures):
     hover (the base's thrusts and its estimate hold the layout's static imbalance), so a
     zero actor is still the zero residual but a nonzero one acts at the equilibrium too.
 
+    Flown (``train/ppo_residual.py --features wrench``, two seeds, ``models/README.md``,
+    session 14): closer to the teacher in the layouts it survives, the same crashes, and on
+    one seed a lost steady state in paper_robust; not the default.
+
     Still the robot's own stream only: the command, estimate, integrators and thrusts are the
     base's state of that robot's row, computed from its own observations (``base``: an
     integral or observer controller stepped on the same observations first, as
