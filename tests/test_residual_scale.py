@@ -2,7 +2,8 @@
 ``residual_base`` record, ``baselines.residual``): a file written at 0.3 flies 0.3 through
 every loader (``ResidualPolicy.load``, ``train/evaluate.py --extra-model``, the zip and its
 ``.npz``, the PPO validation flights) in a scenario at the default 0.1; files without it (every
-shipped one) fly the scenario's, as before; a bad recorded scale is refused by name."""
+shipped one but the default PPO run's) fly the scenario's, as before; a bad recorded scale is
+refused by name."""
 
 import json
 
@@ -104,25 +105,31 @@ def test_a_bad_recorded_scale_is_refused_naming_the_field(tmp_path, value):
         ResidualPolicy.load(path, load_config("paper_8quad"))
 
 
-def test_every_shipped_file_records_no_scale_and_flies_the_scenarios():
-    """The shipped files are read as before: no scale in their options, the scenario's flown
-    (here 0.1 and an override 0.2), and their records are what ``base_record`` writes today
-    for their options at the default scale (a file written now at 0.1 is the same file)."""
+RECORDED = {"residual_teacher.npz": SCALE, "residual_teacher.zip": SCALE}
+"""The shipped files trained off the default scale: the default PPO run's (session 13's s1)."""
+
+
+def test_every_shipped_file_flies_its_recorded_scale_or_the_scenarios():
+    """The shipped files are read as before: those without a scale in their options fly the
+    scenario's (here 0.1 and an override 0.2), and their records are what ``base_record``
+    writes today for their options at the default scale (a file written now at 0.1 is the same
+    file); those of :data:`RECORDED` fly their own scale in both scenarios."""
     files = sorted(p for p in MODELS.iterdir() if p.suffix in (".npz", ".zip"))
-    assert len(files) >= 10
+    assert len(files) >= 10 and set(RECORDED) <= {p.name for p in files}
     plain, wider = load_config("paper_8quad"), load_config("paper_8quad", residual_scale=0.2)
     from baselines.model_file import ModelBytes
 
     for path in files:
         record = read_actor_and_record(ModelBytes.read(path))[1]
         options = load_actor_and_options(path)[1]
-        assert "residual_scale" not in options, path.name
+        scale = options.pop("residual_scale", None)
+        assert scale == RECORDED.get(path.name), path.name
         if record is not None:
             rest = {k: v for k, v in options.items() if k not in ("base", "features")}
             assert base_record(options["base"], options["features"], **rest,
-                               residual_scale=DEFAULT_RESIDUAL_SCALE) == record, path.name
-        assert ResidualPolicy.load(path, plain).scale == 0.1
-        assert ResidualPolicy.load(path, wider).scale == 0.2
+                               residual_scale=scale or DEFAULT_RESIDUAL_SCALE) == record, path.name
+        assert ResidualPolicy.load(path, plain).scale == (scale or 0.1)
+        assert ResidualPolicy.load(path, wider).scale == (scale or 0.2)
 
 
 def test_a_model_trained_at_0_3_records_it_in_its_zip_npz_and_resume(tmp_path):
