@@ -224,3 +224,27 @@ def test_the_shipped_row_is_found_under_whatever_name_the_run_flew_it():
     assert rt.shipped_policy(extra) == "stress"
     assert rt.shipped_policy({"models": {"residual": {"path": rt.SHIPPED}}}) == "residual"
     assert rt.shipped_policy({"models": {"x": {"path": "models/x.npz"}}}) == "residual"
+
+
+def test_readme_sb3_table_is_the_committed_held_out_run_and_every_run_beats_its_start():
+    """The README's SB3 table is what ``--against-start`` makes of the committed 200-episode
+    held-out run (``models/residual_teacher_heldout``), that run flew the shipped
+    ``residual_teacher.npz`` as s1, and what the README says of it holds in the data: every
+    run's whole-episode interval against the observer lies below zero, in every cell, at no
+    lower success rate."""
+    path = MODEL_DIR / "residual_teacher_heldout" / "results.json"
+    run = json.loads(path.read_text())
+    runs = ["s0", "s1", "s2"]
+    text = rt.start_table(run["results"], "observer", runs)
+    assert rt.readme_table(ROOT / "README.md", rt.AGAINST_START) == text
+    assert rt.main([str(path), "--against-start", "observer", *runs]) == text
+    assert run["models"]["s1"]["path"] == "models/residual_teacher.npz"
+    for cell, res in run["results"].items():
+        assert res["seeds"] == [3_100_000, 3_100_199], cell
+        for p in runs:
+            d = res["compare"][f"{p} - observer"]["rms_pos"]
+            assert d["hi"] < 0 and d["n"] == 200, (cell, p, d)
+            success = {q: res["summary"][q]["success"]["mean"] for q in (p, "observer")}
+            assert success[p] >= success["observer"], (cell, p, success)
+    with pytest.raises(SystemExit):
+        rt.main([str(path), "--against-start", "observer"])

@@ -25,6 +25,10 @@ columns) and the count of cells won per suite.  With ``--update`` each file's ta
 replaced between their markers (``<!-- results-table -->`` for the full table,
 ``<!-- results-summary -->`` for the short one), so both show exactly what the suite command
 measured (``tests/test_readme_table.py`` checks it).
+
+``--against-start START POLICY...`` makes instead the README's SB3 table (:func:`start_table`,
+``<!-- against-start -->``): learned runs against the policy they started from, on the
+held-out run of ``cotransport_env/data/models/residual_teacher_heldout``.
 """
 
 from __future__ import annotations
@@ -41,6 +45,7 @@ from train.evaluation.options import DEFAULT_MODEL
 
 START, END = "<!-- results-table:start -->", "<!-- results-table:end -->"
 SUMMARY = ("<!-- results-summary:start -->", "<!-- results-summary:end -->")
+AGAINST_START = ("<!-- against-start:start -->", "<!-- against-start:end -->")
 TABLE = (START, END)
 BASELINES = ("controller", "integral_tuned", "observer")
 """The analytic rows the learned policy is held against: the better of those a run flew (the
@@ -260,6 +265,31 @@ def seeds_table(results: dict, policies: list[str]) -> str:
     return "\n".join(lines)
 
 
+def _signed(x: float) -> str:
+    """A difference in m as signed mm: three significant digits, two decimals below 1 mm."""
+    mm = 1e3 * _num(x)
+    return f"{mm:+.3g}" if abs(mm) >= 1 else f"{mm:+.2f}"
+
+
+def start_table(results: dict, start: str, policies: list[str]) -> str:
+    """Learned runs against the policy they started from (the README's SB3 table): per cell the
+    start's whole-episode mean (mm) and success, then each run's paired whole-episode
+    difference to it, mean [95 % t interval] in mm, and the run's success (percent of
+    episodes not terminated)."""
+    lines = ["| cell | " + start + " | " + " | ".join(policies) + " |",
+             "|---|---|" + "---|" * len(policies)]
+    for cell, res in results.items():
+        s = res["summary"]
+        success = 100 * s[start]["success"]["mean"]
+        row = [cell, f"{_mm(s[start]['rms_pos']['mean'])} ({success:g} %)"]
+        for p in policies:
+            d = res["compare"][f"{p} - {start}"]["rms_pos"]
+            row.append(f"{_signed(d['mean'])} [{_signed(d['lo'])}, {_signed(d['hi'])}] "
+                       f"({100 * s[p]['success']['mean']:g} %)")
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
 def update(readme: Path, text: str, markers: tuple[str, str] = TABLE) -> bool:
     """Replace the text between ``markers`` in ``readme``; True if it changed."""
     start, end = markers
@@ -312,9 +342,20 @@ def main(argv: list[str] | None = None) -> str:
                         "(README.md: the short table; docs/results.md: the full one)")
     p.add_argument("--seeds", nargs="+", metavar="POLICY",
                    help="instead: the training-seed table of these policies")
+    p.add_argument("--against-start", nargs="+", metavar="NAME",
+                   help="instead: START POLICY...: each policy against the start it was "
+                        "trained from (the README's SB3 table; --update writes it between "
+                        f"{AGAINST_START[0]} markers)")
     a = p.parse_args(argv)
     run = json.loads(Path(a.results).read_text())
     results, a.policy = run["results"], a.policy or shipped_policy(run)
+    if a.against_start:
+        if len(a.against_start) < 2:
+            p.error("--against-start takes the start and at least one policy")
+        text = start_table(results, a.against_start[0], a.against_start[1:])
+        print(text)
+        update_files([Path(f) for f in a.update], {AGAINST_START: text})
+        return text
     if a.seeds:
         text = seeds_table(results, a.seeds)
         print(text)
