@@ -183,3 +183,41 @@ def test_the_options_refuse_what_the_wide_features_cannot_build():
                          (["--privileged-critic", "--teacher", "none"], "--privileged-critic")):
         with pytest.raises(UsageError, match=match):
             check_args(parse_args(["--features", "wrench"] + extra))
+
+
+def test_an_sb3_zip_trained_on_the_wrench_features_reads_without_torch_and_flies_its_actor(
+        tmp_path):
+    """A PPO model built with ``--features wrench`` saves a zip whose record names the kind;
+    the zip read without torch, its ``.npz`` export and the torch actor give the same thrusts
+    (float32 sums aside) on a flown observer stream of a spread ring."""
+    from baselines.residual import policy_actor
+    from baselines.zip_actor import export_npz
+    from train.ppo import model as ppo_model
+    from train.ppo import options as ppo_options
+    from train.ppo import run as ppo_run
+
+    args = ppo_options.parse_args(["--mixture", "none", "--num-envs", "1", "--n-steps", "16",
+                                   "--batch-size", "64", "--n-epochs", "1", "--critic-warmup",
+                                   "0", "--learning-rate", "0.01", "--features", "wrench",
+                                   "--teacher", "none"])
+    ppo_options.check_args(args)
+    cfg = ppo_run.resolve_config(args)
+    base = ppo_run.base_gains(args.base)
+    env = ppo_model.run_env(args, cfg, 0, base, None)
+    model = ppo_model.build_model(args, env, tmp_path, base, cfg.env.residual_scale)
+    model.learn(64)
+    zip_path, npz_path = tmp_path / "m.zip", tmp_path / "m.npz"
+    model.save(zip_path)
+    export_npz(zip_path, npz_path)
+    options = load_actor_and_options(zip_path)[1]
+    assert options["base"] == base
+    assert options["features"] == "wrench" == load_actor_and_options(npz_path)[1]["features"]
+    flown = load_config("paper_robust", action_mode="residual",
+                        **{"attachments.radius_spread": [0.3, 0.8]})
+    torch_policy = ResidualPolicy(policy_actor(model.policy), flown, **options)
+    from_zip, from_npz = (ResidualPolicy.load(p, flown) for p in (zip_path, npz_path))
+    for obs in controller_stream(flown, 10, 1, seed=2):
+        expected, zipped = torch_policy.act(obs), from_zip.act(obs)  # each steps its state once
+        np.testing.assert_allclose(zipped, expected, rtol=0, atol=1e-6)
+        np.testing.assert_array_equal(from_npz.act(obs), zipped)
+    assert from_zip.features.dim == WRENCH_FEATURE_DIM
