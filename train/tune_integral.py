@@ -191,14 +191,21 @@ def sweep_csv(rows: list[dict], names: list[str]) -> str:
 
 
 def run_tuner(args_type: type, doc: str, sweep: Callable, write: Callable,
-              argv: list[str] | None) -> tuple[Any, Any, list[dict]]:
-    """Parse ``argv`` into ``args_type`` (``--episodes`` >= 1), run ``sweep(args)`` and
+              argv: list[str] | None, check: Callable[[Any], None] | None = None,
+              ) -> tuple[Any, Any, list[dict]]:
+    """Parse ``argv`` into ``args_type`` (``--episodes`` >= 1; ``check(args)`` raises
+    ValueError on the tuner's own bad options), run ``sweep(args)`` and
     ``write(args, gains, rows, seconds)``; returns ``(args, gains, rows)``.  Both tuners'
     command."""
     p = dataclass_parser(args_type, doc.split("\n")[0])
     args = args_type(**vars(p.parse_args(argv)))
     if args.episodes < 1:
         p.error(f"--episodes {args.episodes}; allowed: an integer >= 1")
+    if check is not None:
+        try:
+            check(args)
+        except ValueError as err:
+            p.error(str(err))
     start = time.perf_counter()
     gains, rows = sweep(args)
     write(args, gains, rows, time.perf_counter() - start)

@@ -17,13 +17,21 @@ mean over cells of ``(whole-episode RMS + last-half RMS) / 2`` of ``|e_p|``.
 
 Writes ``cotransport_env/data/configs/baselines/observer_tuned.yaml`` (loaded by
 :func:`load_observer`) and ``observer_sweep.csv`` beside it (every candidate).
+
+Options beyond the shipped tuning (none of them given: the sweep above, unchanged):
+``--cutoffs``, ``--leaks``, ``--torque-limits`` replace the first stage's grids;
+``--integral-torque-limits`` crosses them with the integral's own torque clamp
+(``IntegralGains.torque_limit``, N m, the other integral gains as tuned; the tuned YAML then
+records the chosen ``integral`` too); ``--cells`` adds cells of the stress suite.  With any of
+them ``--out`` must name a file other than the shipped YAML.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import itertools
-from dataclasses import asdict, dataclass, fields
+import math
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -32,6 +40,7 @@ from train.common import cli
 from train.tune_integral import TUNE_SEED, TUNED_PATH, run_tuner, sweep_csv
 
 if TYPE_CHECKING:
+    from baselines.integral import IntegralGains
     from baselines.observer import ObserverGains
 
 OBSERVER_PATH = CONFIG_DIR / "baselines" / "observer_tuned.yaml"
@@ -39,6 +48,7 @@ CUTOFFS = (2.0, 3.0, 5.0)
 LEAKS = (0.5, 1.0, 2.0)
 TORQUE_LIMITS = (0.5, 1.0)
 LEAK_FACTORS = (0.5, 1.0, 2.0)
+BASE_CELLS = ("paper_robust", "n6", "wind", "ring_jitter")
 
 
 def load_observer(path: str | Path = OBSERVER_PATH) -> ObserverGains:
@@ -71,23 +81,102 @@ class Args:
     episodes: int = 8  # per cell and candidate
     out: str = str(OBSERVER_PATH)  # the tuned YAML (the sweep CSV goes beside it)
     progress_bar: bool = True  # a tqdm bar of the candidates
+    cutoffs: list[str] = field(default_factory=list)  # Hz, the first stage's cut-offs (2 3 5)
+    leaks: list[str] = field(default_factory=list)  # 1/s, the first stage's leaks (0.5 1 2)
+    torque_limits: list[str] = field(default_factory=list)
+    """N m, the first stage's x/y torque clamps of the estimate (default 0.5 1)"""
+    integral_torque_limits: list[str] = field(default_factory=list)
+    """N m, the integral's torque clamps crossed with the first stage (default: the tuned
+    integral's 0.6 only)"""
+    cells: list[str] = field(default_factory=list)
+    """stress-suite cells tuned on besides paper_robust, n6, wind, ring_jitter (default none)"""
 
 
-def tuning_cells() -> list:
-    """The cells the observer is tuned on (module docstring)."""
+@dataclass(frozen=True)
+class Grid:
+    """The first stage's grids and the added cells; the defaults are the shipped tuning's
+    (module docstring).  ``integral_torque_limits`` empty: the tuned integral as it is."""
+
+    cutoffs: tuple[float, ...] = CUTOFFS
+    leaks: tuple[float, ...] = LEAKS
+    torque_limits: tuple[float, ...] = TORQUE_LIMITS
+    integral_torque_limits: tuple[float, ...] = ()
+    cells: tuple[str, ...] = ()
+
+    @property
+    def is_default(self) -> bool:
+        return self == Grid()
+
+
+def _numbers(flag: str, values: list, low: float, strict: bool) -> tuple[float, ...]:
+    """``values`` as floats, each finite and > ``low`` (``strict``) or >= ``low``; a
+    ValueError names ``flag`` and the range otherwise."""
+    allowed = f"allowed: finite numbers {'>' if strict else '>='} {low:g}"
+    out = []
+    for v in values:
+        try:
+            x = float(v)
+        except (TypeError, ValueError):
+            raise ValueError(f"{flag} {v!r}; {allowed}") from None
+        if not math.isfinite(x) or not (x > low if strict else x >= low):
+            raise ValueError(f"{flag} {v!r}; {allowed}")
+        out.append(x)
+    return tuple(out)
+
+
+def make_grid(args: Args) -> Grid:
+    """The :class:`Grid` of ``args``' options (an empty option keeps its default); a
+    ValueError names the option and its allowed values."""
+    from train.evaluation.suite import load_suite
+
+    stress = [c.name for c in load_suite("stress").cells if c.name not in BASE_CELLS]
+    for name in args.cells:
+        if name not in stress:
+            raise ValueError(f"--cells {name!r}; allowed: cells of the stress suite not tuned "
+                             f"on already, {stress}")
+    given = {
+        "cutoffs": _numbers("--cutoffs", args.cutoffs, 0.0, strict=True),
+        "leaks": _numbers("--leaks", args.leaks, 0.0, strict=False),
+        "torque_limits": _numbers("--torque-limits", args.torque_limits, 0.0, strict=False),
+        "integral_torque_limits": _numbers("--integral-torque-limits",
+                                           args.integral_torque_limits, 0.0, strict=False),
+        "cells": tuple(dict.fromkeys(args.cells)),
+    }
+    grid = Grid(**{k: v for k, v in given.items() if v})
+    if not grid.is_default and Path(args.out).resolve() == OBSERVER_PATH.resolve():
+        raise ValueError(f"--out {args.out}: the shipped observer YAML is the default grid's; "
+                         "allowed with a changed grid: any other path")
+    return grid
+
+
+def check_args(args: Args) -> None:
+    """``run_tuner``'s check of the options beyond ``--episodes`` (see :func:`make_grid`)."""
+    make_grid(args)
+
+
+def tuning_cells(extra: tuple[str, ...] = ()) -> list:
+    """The cells the observer is tuned on (module docstring), then the stress-suite cells
+    ``extra``."""
     from train.evaluation.suite import load_suite
     from train.tune_integral import tuning_cells as integral_cells
 
     stress = {c.name: c for c in load_suite("stress").cells}
-    return integral_cells() + [stress["ring_jitter"]]
+    return integral_cells() + [stress["ring_jitter"]] + [stress[n] for n in extra]
 
 
-def candidates() -> list[ObserverGains]:
-    """The grid of the module docstring."""
+def candidates(grid: Grid = Grid()) -> list[ObserverGains]:
+    """The first stage's grid (module docstring)."""
     from baselines.observer import ObserverGains
 
     return [ObserverGains(cutoff_hz=c, leak=lk, torque_limit=t)
-            for c, lk, t in itertools.product(CUTOFFS, LEAKS, TORQUE_LIMITS)]
+            for c, lk, t in itertools.product(grid.cutoffs, grid.leaks, grid.torque_limits)]
+
+
+def integrals(grid: Grid, tuned: IntegralGains) -> list[IntegralGains]:
+    """The integral gains under the observer: ``tuned`` with each of the grid's torque clamps,
+    or ``tuned`` alone."""
+    return [dataclasses.replace(tuned, torque_limit=t)
+            for t in grid.integral_torque_limits] or [tuned]
 
 
 def refinements(best: ObserverGains) -> list[ObserverGains]:
@@ -103,26 +192,47 @@ def sweep(args: Args) -> tuple[ObserverGains, list[dict]]:
     from baselines.observer import ObserverWrenchController
     from train.tune_integral import load_gains, score
 
-    integral = load_gains(TUNED_PATH)
-    cells, seeds = tuning_cells(), [TUNE_SEED + k for k in range(args.episodes)]
+    grid = make_grid(args)
+    bases = integrals(grid, load_gains(TUNED_PATH))
+    first = list(itertools.product(candidates(grid), bases))
+    cells, seeds = tuning_cells(grid.cells), [TUNE_SEED + k for k in range(args.episodes)]
     rows: list[dict] = []
-    bar = tqdm(total=len(candidates()) + 2 * len(LEAK_FACTORS), desc="tune observer",
+    bar = tqdm(total=len(first) + 2 * len(LEAK_FACTORS), desc="tune observer",
                disable=not args.progress_bar)
 
-    def run(stage: int, g: ObserverGains) -> None:
-        if not any(r["gains"] == g for r in rows):
+    def run(stage: int, g: ObserverGains, integral: IntegralGains) -> None:
+        if not any(r["gains"] == g and r["integral"] == integral for r in rows):
             make = lambda cfg: ObserverWrenchController.from_config(  # noqa: E731
                 cfg, integral, observer=g)
-            rows.append({"stage": stage, "gains": g} | score(integral, cells, seeds, make))
+            rows.append({"stage": stage, "gains": g, "integral": integral}
+                        | score(integral, cells, seeds, make))
         bar.update()
+        bar.set_postfix(best=f"{1e3 * min(r['objective'] for r in rows):.2f} mm")
 
-    best = lambda: min(rows, key=lambda r: r["objective"])["gains"]  # noqa: E731
-    for g in candidates():
-        run(1, g)
-    for g in refinements(best()):
-        run(2, g)
+    best = lambda: min(rows, key=lambda r: r["objective"])  # noqa: E731
+    for g, integral in first:
+        run(1, g, integral)
+    top = best()
+    for g in refinements(top["gains"]):
+        run(2, g, top["integral"])
     bar.close()
-    return best(), rows
+    return best()["gains"], rows
+
+
+def _measured(row: dict) -> dict:
+    """A sweep row's measured columns."""
+    return {k: v for k, v in row.items() if k not in ("stage", "gains", "integral")}
+
+
+def _command(args: Args) -> str:
+    """The command line that reproduces ``args``' sweep (the output file aside)."""
+    words = ["nice -n 10 python train/tune_observer.py"]
+    if args.episodes != 8:
+        words.append(f"--episodes {args.episodes}")
+    for name in ("cutoffs", "leaks", "torque_limits", "integral_torque_limits", "cells"):
+        if getattr(args, name):
+            words.append(f"--{name.replace('_', '-')} " + " ".join(getattr(args, name)))
+    return " ".join(words)
 
 
 def write(args: Args, gains: ObserverGains, rows: list[dict], wall: float) -> None:
@@ -131,22 +241,31 @@ def write(args: Args, gains: ObserverGains, rows: list[dict], wall: float) -> No
 
     from cotransport_env.files import write_text
 
+    grid = make_grid(args)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tuned = next(r for r in rows if r["gains"] == gains)
+    tuned = min(rows, key=lambda r: r["objective"])
+    assert tuned["gains"] == gains
     doc = {
         "observer": asdict(gains),
         "sweep": {
-            "command": "nice -n 10 python train/tune_observer.py"
-                       + (f" --episodes {args.episodes}" if args.episodes != 8 else ""),
+            "command": _command(args),
             "integral": "configs/baselines/integral_tuned.yaml",  # relative to the data folder
-            "cells": [c.name for c in tuning_cells()],
+            "cells": [c.name for c in tuning_cells(grid.cells)],
             "seeds": f"{TUNE_SEED} .. {TUNE_SEED + args.episodes - 1}",
             "objective": "mean over cells of (whole-episode RMS + last-half RMS) / 2 of |e_p|, m",
             "candidates": len(rows), "wall_s": round(wall, 1),
-            "tuned": {k: round(v, 6) for k, v in tuned.items() if k not in ("stage", "gains")},
+            "tuned": {k: round(v, 6) for k, v in _measured(tuned).items()},
         },
     }
+    if grid.integral_torque_limits:
+        doc = {"observer": doc["observer"], "integral": asdict(tuned["integral"])} | doc
+        doc["sweep"]["integral"] += ", its torque_limit from --integral-torque-limits"
+        rows = [{"stage": r["stage"], "gains": r["gains"],
+                 "integral_torque_limit": r["integral"].torque_limit} | _measured(r)
+                for r in rows]
+    else:
+        rows = [{"stage": r["stage"], "gains": r["gains"]} | _measured(r) for r in rows]
     head = ("# ObserverGains tuned by train/tune_observer.py on training seeds only (see its\n"
             "# docstring); loaded by train.tune_observer.load_observer. Regenerate, do not edit.\n")
     write_text(out, head + yaml.safe_dump(doc, sort_keys=False))
@@ -156,7 +275,7 @@ def write(args: Args, gains: ObserverGains, rows: list[dict], wall: float) -> No
 
 def main(argv: list[str] | None = None) -> ObserverGains:
     """Run the sweep and write its results; returns the tuned gains."""
-    args, gains, rows = run_tuner(Args, __doc__, sweep, write, argv)
+    args, gains, rows = run_tuner(Args, __doc__, sweep, write, argv, check=check_args)
     print(f"tuned {gains} (objective {1e3 * min(r['objective'] for r in rows):.3f} mm); "
           f"wrote {args.out}")
     return gains
