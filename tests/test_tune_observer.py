@@ -100,3 +100,22 @@ def test_the_wide_grid_reaches_the_flown_controllers(tmp_path, monkeypatch):
     assert [(float(r["torque_limit"]), float(r["integral_torque_limit"])) for r in rows[:4]] \
         == first
     assert "integral" not in rows[0]
+
+
+def test_the_benchmark_flies_the_candidates_integral(tmp_path):
+    """``benchmarks/observer_clamps.py`` reads a tuner YAML's ``integral`` section when it has
+    one (else the tuned integral) and refuses a bad one naming the file and the field."""
+    from benchmarks.observer_clamps import candidate_gains
+    from cotransport_env.config import ConfigError
+
+    tuned = load_gains(TUNED_PATH)
+    shipped = candidate_gains(str(to.OBSERVER_PATH))
+    assert shipped == (tuned, to.load_observer())
+    wide = tmp_path / "wide.yaml"
+    wide.write_text(yaml.safe_dump({"observer": {"torque_limit": 2.0},
+                                    "integral": {"kip": 1.0, "kiR": 14.0, "torque_limit": 2.0}}))
+    ki, g = candidate_gains(str(wide))
+    assert ki == IntegralGains(kip=1.0, kiR=14.0, torque_limit=2.0) and g.torque_limit == 2.0
+    wide.write_text(yaml.safe_dump({"observer": {}, "integral": {"kip": 1.0, "torque": 2}}))
+    with pytest.raises(ConfigError, match="wide.yaml: integral: .*torque"):
+        candidate_gains(str(wide))
