@@ -12,9 +12,9 @@ paired difference candidate - shipped with its Student t 95 % interval
 (``metrics.paired_difference``), and success (not terminated).
 
     python benchmarks/observer_clamps.py CANDIDATE.yaml --suite SUITE.yaml [--episodes 50]
-        [--seed 3100000] [--cells a b]
+        [--seed 3100000] [--cells a b] [--tag T]
 
-Writes ``benchmarks/results/observer_clamps.json``.
+Writes ``benchmarks/results/observer_clamps.json`` (``observer_clamps_T.json`` with a tag).
 """
 
 from __future__ import annotations
@@ -61,6 +61,7 @@ def main() -> None:
     p.add_argument("--cells", nargs="+", help="cells of the suite (default: all)")
     p.add_argument("--episodes", type=int, default=50, help="per cell (default 50)")
     p.add_argument("--seed", type=int, default=3_100_000, help="episode k flies seed + k")
+    p.add_argument("--tag", default="", help="suffix of the result file's name")
     args = p.parse_args()
     if args.episodes < 2:
         p.error(f"--episodes {args.episodes}; allowed: an integer >= 2 (a paired interval)")
@@ -102,7 +103,8 @@ def main() -> None:
         span = {k: f"{d.mean:+.1f} [{d.lo:+.1f}, {d.hi:+.1f}]" for k, d in diffs.items()}
         print(f"| {cell.name} | {text['shipped']} | {text['candidate']} | {span['rms_pos']} | "
               f"{span['ss_rms_pos']} |", flush=True)
-    print(f"wrote {write_result('observer_clamps', out)}")
+    name = f"observer_clamps_{args.tag}" if args.tag else "observer_clamps"
+    print(f"wrote {write_result(name, out)}")
 
 
 if __name__ == "__main__":
