@@ -9,8 +9,9 @@ integral's ``torque_limit``).  This prints the episodes sorted by the larger per
 imbalance, with the crashes (``X``) of:
 - the observer flown here on the same 50 episodes (seeds 3 100 000 + k, the held-out block),
   with its tuned clamps and with both torque clamps widened;
-- the policies of a ``train/evaluate.py`` results file of ``cotransport_env/data/models/residual_teacher_heldout/heldout.yaml``
-  (``--results``; its random_layout cell, same seeds).
+- the policies of a ``train/evaluate.py`` results file of the held-out suite
+  ``cotransport_env/data/models/residual_teacher_heldout/heldout.yaml`` (``--results``; its
+  random_layout cell, same seeds).
 
 Run ``python benchmarks/layout_crashes.py [--results R.json] [--wide 2 4]``; writes
 ``benchmarks/results/layout_crashes.json``.
