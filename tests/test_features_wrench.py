@@ -58,13 +58,17 @@ def test_the_map_on_a_flown_observer_base():
     """On a flown stream: the first 54 entries are the equilibrium features bit for bit, the
     next 20 the base's own command (as the allocation teacher captures it), estimate, integral
     terms and thrusts of this step, then those times ``p_x`` and ``p_y`` of the attachment."""
-    from train.ppo.teacher import captured_wrench
-
     cfg = load_config("paper_robust", **{"attachments.angle_jitter": 0.3})
     base = _observer_base()
     pol = ResidualPolicy(None, cfg, base=base, features="wrench")
     twin = ResidualPolicy(None, cfg, base=base, features="equilibrium")
-    seen = captured_wrench(pol.base)
+    seen, inner = {}, pol.base.wrench
+
+    def wrench(obs, bias=None):  # an independent record of what the base commands
+        seen["wrench"] = np.nan_to_num(out := inner(obs, bias))
+        return out
+
+    pol.base.wrench = wrench
     for obs in controller_stream(cfg, 30, 2):
         f_base, _, x = pol.base_and_features(obs)
         _, _, x_eq = twin.base_and_features(obs)

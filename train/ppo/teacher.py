@@ -145,21 +145,6 @@ def fit_actor(module: object, x: np.ndarray, y: np.ndarray, epochs: int, batch: 
     return FitResult(tm, hm, tr2, hr2)
 
 
-def captured_wrench(controller: object) -> dict:
-    """Make ``controller.wrench`` (an integral or observer base) keep its last output: the
-    returned dict's ``"wrench"`` is each row's desired team wrench (..., 4) of the latest
-    call (the one ``thrusts_and_fallback`` allocates).  The controller computes as before."""
-    seen, inner = {}, controller.wrench
-
-    def wrench(obs: np.ndarray, bias: np.ndarray | None = None) -> np.ndarray:
-        out = inner(obs, bias)
-        seen["wrench"] = np.nan_to_num(out)
-        return out
-
-    controller.wrench = wrench
-    return seen
-
-
 def venv_sims(venv: object) -> list:
     """The simulators of a thrust-mode VecEnv (a ``CoTransportVecEnv`` or a
     ``MixtureVecEnv`` of them), in the order of its sub-envs."""
@@ -169,10 +154,10 @@ def venv_sims(venv: object) -> list:
 class AllocationTeacher:
     """The ``allocation`` teacher of the module docstring for the robots of the simulators
     ``sims`` (``TransportSim``, their rows in order: B x N robots each, copy-major) flown by
-    ``policy`` (a ``ResidualPolicy`` on an integral or observer base, whose ``wrench`` it
-    watches).  Reads each team's true attachments from its simulator's public record
-    (``sim.data``) at every call, so copies reset in between are labelled with their new
-    layout."""
+    ``policy`` (a ``ResidualPolicy`` on an integral or observer base, whose last commanded
+    wrench, ``last_wrench``, it reads).  Reads each team's true attachments from its
+    simulator's public record (``sim.data``) at every call, so copies reset in between are
+    labelled with their new layout."""
 
     def __init__(self, sims: list, policy: object):
         self.sims = list(sims)
@@ -180,7 +165,6 @@ class AllocationTeacher:
         if not hasattr(policy.base, "wrench"):
             raise ValueError("the allocation teacher needs an integral or observer base (the "
                              "plain controller's wrench is inside its compiled kernel)")
-        self.seen = captured_wrench(policy.base)
 
     def targets(self, obs: np.ndarray, f_base: np.ndarray, fallback: np.ndarray,
                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -188,7 +172,8 @@ class AllocationTeacher:
         ``f_base`` (n, 4) and fallbacks (n,) ``policy.base_and_features(obs)`` just computed
         (``obs`` (n, OBS_DIM), the simulators' robots in order)."""
         obs, f_base = np.reshape(obs, (-1, np.shape(obs)[-1])), np.reshape(f_base, (-1, 4))
-        fallback, wrench = np.reshape(fallback, -1), np.reshape(self.seen["wrench"], (-1, 4))
+        fallback = np.reshape(fallback, -1)
+        wrench = np.reshape(np.nan_to_num(self.policy.base.last_wrench), (-1, 4))
         c, parts, lo = self.policy.controller, [], 0
         for sim in self.sims:
             B, N, data = sim.num_envs, sim.num_robots, sim.data
