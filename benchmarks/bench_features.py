@@ -23,7 +23,7 @@ its own stream (its base's state, never a peer's):
 Data: the zero start (the observer base, DAgger's round 1) flown on the default training
 mixture (``ppo_observer_mix``) for ``E`` episodes (1250 control steps, 5 % of the labelled
 robot-steps kept) to fit on; fresh episodes of other seeds (other layouts) to score on: two of
-the mixture and one of 16 copies of each of four held-out cells (``/work/wt/heldout.yaml``'s
+the mixture and one of 16 copies of each of four held-out cells (the held-out suite's
 paper_robust, ring_jitter, ring_spread, random_layout, 20 % of the robot-steps kept).  Fits: a
 bias-free linear map by least squares (a ridge of 1e-6 relative), and the default actor (one
 bias-free tanh layer of 64) by ``train.ppo.teacher.fit_actor`` with the run's defaults (10
@@ -49,11 +49,14 @@ CELLS = {"paper_robust": {},
          "ring_spread": {"attachments.radius_spread": [0.3, 0.8]},
          "random_layout": {"attachments.layout": "random",
                            "attachments.radius_spread": [0.3, 0.8]}}
-"""The four held-out cells scored (``/work/wt/heldout.yaml``'s overrides of paper_robust)."""
-FORCE_SCALE, TORQUE_SCALE = 1.0, 0.5  # N, N m
+"""The four held-out cells scored (the held-out suite's overrides of paper_robust:
+``cotransport_env/data/models/residual_teacher_heldout/heldout.yaml``)."""
 CANDIDATES = ("equilibrium", "+wrench", "+d_hat", "+wrench+d_hat", "+integral", "+thrust",
               "+all", "+one")
-THRUST_SCALE = 0.1  # N
+GROUPS = {"wrench": slice(0, 4), "d_hat": slice(4, 10), "integral": slice(10, 16),
+          "thrust": slice(16, 20)}
+"""The candidates' parts as columns of ``baselines.features.wrench_parts`` (its table's order
+and scales)."""
 
 
 def record_rollout(venv: object, policy: object, teacher: object, steps: int, keep: float,
@@ -71,9 +74,9 @@ def record_rollout(venv: object, policy: object, teacher: object, steps: int, ke
         f_base, fallback, x = policy.base_and_features(obs)
         target, labelled = teacher.targets(obs, f_base, fallback)
         pick = labelled & (rng.random(len(obs)) < keep)
-        integral = np.concatenate([base.position_gains(obs) * base._ip,
-                                   base.integral.kiR * base._iR], -1)
-        for name, v in (("x", x), ("y", target), ("obs", obs), ("wrench", teacher.seen["wrench"]),
+        I_p, I_R = base.integrals
+        integral = np.concatenate([base.position_gains(obs) * I_p, base.integral.kiR * I_R], -1)
+        for name, v in (("x", x), ("y", target), ("obs", obs), ("wrench", base.last_wrench),
                         ("d_hat", base.estimates), ("integral", integral),
                         ("f_base", f_base)):
             out[name].append(np.asarray(v, float)[pick])
@@ -86,18 +89,11 @@ def record_rollout(venv: object, policy: object, teacher: object, steps: int, ke
 def candidate(name: str, d: dict, g: float) -> np.ndarray:
     """The inputs (n, D) float32 of candidate ``name`` (module table) on recorded rows ``d``
     (``g``: gravity, m/s^2)."""
-    from baselines.features import ARM_SCALE, to_body
+    from baselines.features import attachment_products, wrench_parts
     from cotransport_env.control.observation import split_observation
 
-    o = split_observation(d["obs"])
-    R = o["rotation"]
-    wrench = np.concatenate([(d["wrench"][:, :1] - o["mass"][:, None] * g) / FORCE_SCALE,
-                             d["wrench"][:, 1:] / TORQUE_SCALE], -1)
-    d_hat = np.concatenate([to_body(R, d["d_hat"][:, :3]) / FORCE_SCALE,
-                            d["d_hat"][:, 3:] / TORQUE_SCALE], -1)
-    integral = np.concatenate([to_body(R, d["integral"][:, :3]) / FORCE_SCALE,
-                               d["integral"][:, 3:] / TORQUE_SCALE], -1)
-    thrust = (d["f_base"] - (o["mass"] * g / (4 * o["num_quadrotors"]))[:, None]) / THRUST_SCALE
+    y = wrench_parts(d["obs"], d["wrench"], d["d_hat"], d["integral"], d["f_base"], g)
+    wrench, d_hat, integral, thrust = (y[:, GROUPS[k]] for k in GROUPS)
     parts = {"equilibrium": [], "+wrench": [wrench], "+d_hat": [d_hat],
              "+wrench+d_hat": [wrench, d_hat], "+integral": [wrench, d_hat, integral],
              "+thrust": [thrust], "+all": [wrench, d_hat, integral, thrust],
@@ -105,9 +101,8 @@ def candidate(name: str, d: dict, g: float) -> np.ndarray:
     if not parts:
         return d["x"].astype(np.float32)
     extra = np.concatenate(parts, -1)
-    dd, cos_a, sin_a = np.moveaxis(o["attachment"], -1, 0)
-    px, py = (dd * cos_a / ARM_SCALE)[:, None], (dd * sin_a / ARM_SCALE)[:, None]
-    return np.concatenate([d["x"], extra, extra * px, extra * py], -1).astype(np.float32)
+    attachment = split_observation(d["obs"])["attachment"]
+    return np.concatenate([d["x"], attachment_products(extra, attachment)], -1).astype(np.float32)
 
 
 def main() -> None:
