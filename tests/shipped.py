@@ -105,3 +105,27 @@ def random_actor(inputs: int, seed: int = 0, hidden: int = 16) -> object:
     w0 = rng.normal(0, 1 / np.sqrt(inputs), (hidden, inputs)).astype(np.float32)
     w1 = rng.normal(0, 1.0, (4, hidden)).astype(np.float32)
     return NumpyActor((w0, w1), (np.zeros(hidden, np.float32), np.zeros(4, np.float32)), "tanh")
+
+
+def tiny_ppo(tmp_path, *argv: str) -> tuple:
+    """A PPO residual of ``train/ppo_residual.py``'s machinery on one copy, its options the
+    tiny ones below plus ``argv``, learned for 64 robot-steps and saved: ``(args, cfg, model,
+    zip_path, npz_path)`` (the ``.npz`` exported from the zip)."""
+    from baselines.zip_actor import export_npz
+    from train.ppo import model as ppo_model
+    from train.ppo import options as ppo_options
+    from train.ppo import run as ppo_run
+
+    args = ppo_options.parse_args(["--mixture", "none", "--num-envs", "1", "--n-steps", "16",
+                                   "--batch-size", "64", "--n-epochs", "1", "--critic-warmup",
+                                   "0", "--learning-rate", "0.01", *argv])
+    ppo_options.check_args(args)
+    cfg = ppo_run.resolve_config(args)
+    base = ppo_run.base_gains(args.base)
+    env = ppo_model.run_env(args, cfg, 0, base, None)
+    model = ppo_model.build_model(args, env, tmp_path, base, cfg.env.residual_scale)
+    model.learn(64)
+    zip_path, npz_path = tmp_path / "m.zip", tmp_path / "m.npz"
+    model.save(zip_path)
+    export_npz(zip_path, npz_path)
+    return args, cfg, model, zip_path, npz_path

@@ -20,7 +20,7 @@ from baselines.residual import ResidualPolicy, base_record, load_actor_and_optio
 from cotransport_env.config import load_config
 from cotransport_env.control.distributed import DistributedWrenchController
 from cotransport_env.control.observation import OBS_DIM, OBS_SLICES
-from tests.shipped import controller_stream, peer_scrambled, random_actor
+from tests.shipped import controller_stream, peer_scrambled, random_actor, tiny_ppo
 
 
 def _observer_base():
@@ -195,24 +195,11 @@ def test_an_sb3_zip_trained_on_the_wrench_features_reads_without_torch_and_flies
     the zip read without torch, its ``.npz`` export and the torch actor give the same thrusts
     (float32 sums aside) on a flown observer stream of a spread ring."""
     from baselines.residual import policy_actor
-    from baselines.zip_actor import export_npz
-    from train.ppo import model as ppo_model
-    from train.ppo import options as ppo_options
-    from train.ppo import run as ppo_run
+    from train.ppo.run import base_gains
 
-    args = ppo_options.parse_args(["--mixture", "none", "--num-envs", "1", "--n-steps", "16",
-                                   "--batch-size", "64", "--n-epochs", "1", "--critic-warmup",
-                                   "0", "--learning-rate", "0.01", "--features", "wrench",
-                                   "--teacher", "none"])
-    ppo_options.check_args(args)
-    cfg = ppo_run.resolve_config(args)
-    base = ppo_run.base_gains(args.base)
-    env = ppo_model.run_env(args, cfg, 0, base, None)
-    model = ppo_model.build_model(args, env, tmp_path, base, cfg.env.residual_scale)
-    model.learn(64)
-    zip_path, npz_path = tmp_path / "m.zip", tmp_path / "m.npz"
-    model.save(zip_path)
-    export_npz(zip_path, npz_path)
+    args, _, model, zip_path, npz_path = tiny_ppo(tmp_path, "--features", "wrench",
+                                                  "--teacher", "none")
+    base = base_gains(args.base)
     options = load_actor_and_options(zip_path)[1]
     assert options["base"] == base
     assert options["features"] == "wrench" == load_actor_and_options(npz_path)[1]["features"]

@@ -20,10 +20,10 @@ from baselines.residual import (
     policy_options,
     scale_from_record,
 )
-from baselines.zip_actor import export_npz, read_actor_and_record
+from baselines.zip_actor import read_actor_and_record
 from cotransport_env.config import load_config
 from cotransport_env.package_data import MODEL_DIR as MODELS
-from tests.shipped import controller_stream
+from tests.shipped import controller_stream, tiny_ppo
 
 SCALE = 0.3  # three times the default: S3U's (cotransport_env/data/models/README.md)
 
@@ -139,25 +139,12 @@ def test_a_model_trained_at_0_3_records_it_in_its_zip_npz_and_resume(tmp_path):
     at 0.3."""
     from baselines.model_file import ModelBytes
     from baselines.sb3_zip import load_ppo
-    from train.ppo import model as ppo_model
-    from train.ppo import options as ppo_options
-    from train.ppo import run as ppo_run
     from train.ppo.callbacks import Flights
 
-    args = ppo_options.parse_args(["--mixture", "none", "--num-envs", "1", "--n-steps", "16",
-                                   "--batch-size", "64", "--n-epochs", "1", "--critic-warmup",
-                                   "0", "--learning-rate", "0.01", "--base", "controller",
-                                   "--features", "own", "--teacher", "none",
-                                   "--residual-scale", str(SCALE)])
-    ppo_options.check_args(args)
-    cfg = ppo_run.resolve_config(args)
+    args, cfg, model, zip_path, npz_path = tiny_ppo(
+        tmp_path, "--base", "controller", "--features", "own", "--teacher", "none",
+        "--residual-scale", str(SCALE))
     assert cfg.env.residual_scale == SCALE
-    env = ppo_model.run_env(args, cfg, 0, None, None)
-    model = ppo_model.build_model(args, env, tmp_path, None, cfg.env.residual_scale)
-    model.learn(64)
-    zip_path, npz_path = tmp_path / "m.zip", tmp_path / "m.npz"
-    model.save(zip_path)
-    export_npz(zip_path, npz_path)
     for path in (zip_path, npz_path):
         assert load_actor_and_options(path)[1]["residual_scale"] == SCALE
     assert load_ppo(ModelBytes.read(zip_path), device="cpu").residual_base["residual_scale"] \
