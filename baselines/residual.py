@@ -58,7 +58,11 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.features import FEATURE_KINDS, make_features
+from baselines.features import (
+    FEATURE_DIM,  # noqa: F401  (imported from here by the tests)
+    FEATURE_KINDS,
+    make_features,
+)
 from baselines.history import FeatureHistory, history_from_record, history_record
 from baselines.integral import (
     OPTIONAL_GAINS,
@@ -68,7 +72,6 @@ from baselines.integral import (
     saturation_gate,
 )
 from baselines.model_file import (
-    FEATURE_DIM,  # noqa: F401  (imported from here by train.ppo.model and the tests)
     ModelBytes,
     ModelFileError,
     NumpyActor,

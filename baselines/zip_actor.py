@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from baselines.features import FEATURE_DIM
 from baselines.model_file import (
-    FEATURE_DIM,
     ModelBytes,
     ModelFileError,
     NumpyActor,

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
+from baselines.features import FEATURE_DIM
 from baselines.integral import IntegralGains
 from baselines.model_file import ModelFileError, NumpyActor, policy_file_bytes
 from baselines.residual import (
-    FEATURE_DIM,
     SWITCHES,
     ResidualPolicy,
     base_record,

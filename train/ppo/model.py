@@ -14,11 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.features import OwnErrorFeatures
+from baselines.features import FEATURE_DIM, OwnErrorFeatures
 from baselines.integral import IntegralGains
 from baselines.model_file import ModelFileError
 from baselines.residual import (
-    FEATURE_DIM,
     ResidualPolicy,
     base_record,
     load_actor_and_options,

@@ -39,7 +39,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from baselines.model_file import FEATURE_DIM, NumpyActor
+from baselines.features import FEATURE_DIM
+from baselines.model_file import NumpyActor
 
 PRIVILEGED_DIM = 21
 _SCALE = np.array([0.05] * 3 + [0.2] * 3 + [0.5] * 3 + [0.05] * 3 + [0.5] * 3

@@ -43,7 +43,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from baselines.model_file import FEATURE_DIM, NumpyActor
+from baselines.features import FEATURE_DIM
+from baselines.model_file import NumpyActor
 from cotransport_env.config import Config
 
 E0 = 0.002  # m: the error below which the log reward turns quadratic
