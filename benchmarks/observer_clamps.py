@@ -1,11 +1,10 @@
 """The shipped observer against a retuned one (``train/tune_observer.py --out``), paired on
 the same episodes of every cell of a suite.
 
-``train/evaluate.py``'s ``observer`` row always flies the shipped
-``observer_tuned.yaml`` on ``integral_tuned.yaml``; this flies a candidate YAML beside it
-without touching either.  The candidate's ``observer`` section is read by
-``train.tune_observer.load_observer``; its ``integral`` section (written when the tuner
-crossed ``--integral-torque-limits``), if any, replaces the tuned integral gains.  Both fly
+``train/evaluate.py``'s ``observer`` row always flies the shipped ``observer_tuned.yaml``;
+this flies a candidate YAML beside it without touching it.  Both are read by
+``train.tune_observer.load_observer_base`` (the ``observer`` section on the ``integral``
+section's gains, or on ``integral_tuned.yaml``'s for a YAML without one).  Both fly
 ``run_episodes`` on seeds ``--seed + k``, one process, one thread.  Per cell: whole-episode
 and steady-state RMS of ``|e_p|`` (mm, crashes charged at the tube radius as everywhere), the
 paired difference candidate - shipped with its Student t 95 % interval
@@ -27,33 +26,13 @@ import numpy as np
 from benchmarks.common import write_result
 
 
-def candidate_gains(path: str) -> tuple:
-    """``(IntegralGains, ObserverGains)`` of a tuner YAML (the tuned integral unless the file
-    has an ``integral`` section)."""
-    import yaml
-
-    from baselines.integral import IntegralGains
-    from cotransport_env.config import ConfigError
-    from train.tune_integral import TUNED_PATH, load_gains
-    from train.tune_observer import load_observer
-
-    section = (yaml.safe_load(open(path)) or {}).get("integral")
-    if section is None:
-        return load_gains(TUNED_PATH), load_observer(path)
-    try:
-        return IntegralGains(**section), load_observer(path)
-    except (TypeError, ValueError) as err:
-        raise ConfigError(f"{path}: integral: {err}") from None
-
-
 def main() -> None:
     from baselines.observer import ObserverWrenchController
     from cotransport_env.envs.checks import LayoutWarning
     from cotransport_env.metrics import paired_difference
     from cotransport_env.rollout import run_episodes
     from train.evaluation.suite import load_suite
-    from train.tune_integral import TUNED_PATH, load_gains
-    from train.tune_observer import OBSERVER_PATH, load_observer
+    from train.tune_observer import OBSERVER_PATH, load_observer_base
 
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("candidate", help="a train/tune_observer.py YAML (--out)")
@@ -73,8 +52,9 @@ def main() -> None:
     cells = [c for c in suite.cells if not args.cells or c.name in args.cells]
     warnings.simplefilter("ignore", LayoutWarning)
     seeds = [args.seed + k for k in range(args.episodes)]
-    rows = {"shipped": (load_gains(TUNED_PATH), load_observer(OBSERVER_PATH)),
-            "candidate": candidate_gains(args.candidate)}
+    rows = {name: (base.integral, base.observer) for name, base in
+            (("shipped", load_observer_base(OBSERVER_PATH)),
+             ("candidate", load_observer_base(args.candidate)))}
     for name, (ki, g) in rows.items():
         print(f"{name}: observer {g}; integral torque_limit {ki.torque_limit:g} N m")
     out: dict = {"candidate": args.candidate, "suite": args.suite, "seeds":

@@ -105,8 +105,7 @@ def test_recipe_starts_exactly_at_its_init(scenario, start, tmp_path):
     from baselines.integral import SATURATION_ATTITUDE_GAIN
     from baselines.observer import ObserverWrenchController
     from train.evaluation.run import make_policies
-    from train.tune_integral import load_gains
-    from train.tune_observer import load_observer
+    from train.tune_observer import load_observer_base
 
     args = ppo_options.parse_args(["--mixture", "none", "--n-steps", "4", "--batch-size", "32",
                                    "--num-envs", "1"] + {"default": [],
@@ -124,7 +123,8 @@ def test_recipe_starts_exactly_at_its_init(scenario, start, tmp_path):
     observer = row(cfg)  # the unscheduled row, flown beside the reference
     ref = {"default": row(cfg),
            "scheduled": ObserverWrenchController.from_config(
-               cfg, load_gains(), SATURATION_ATTITUDE_GAIN, observer=load_observer()),
+               cfg, load_observer_base().integral, SATURATION_ATTITUDE_GAIN,
+               observer=load_observer_base().observer),
            "shipped": ResidualPolicy.load(SHIPPED, cfg) if start == "shipped" else None,
            "ars": ResidualPolicy.load(ARS, cfg) if start == "ars" else None,
            "observer_ars": ResidualPolicy.load(REBASED, cfg)}[start]
@@ -143,16 +143,14 @@ def test_rebased_file_is_the_shipped_ars_residual_on_the_scheduled_observer():
     """residual_stress_observer.npz holds residual_stress.npz's weights unchanged and the
     record of a run with --saturation-scheduled on the default (observer) base, so that
     --init accepts it there; its base is the tuned observer row's, scheduled."""
-    from baselines.observer import ObserverBase
-    from train.tune_integral import load_gains
-    from train.tune_observer import load_observer
+    from train.tune_observer import load_observer_base
 
     rebased, options = load_actor_and_options(REBASED)
     shipped = load_actor(SHIPPED)
     assert len(rebased.weights) == 1
     np.testing.assert_array_equal(rebased.weights[0], shipped.weights[0])
     np.testing.assert_array_equal(rebased.biases[0], 0.0)
-    assert options == {"base": ObserverBase(load_gains(), load_observer()),
+    assert options == {"base": load_observer_base(),
                        "features": "equilibrium", "team_scaled": True, "margin_clipped": True,
                        "saturation_gated": True, "saturation_scheduled": True}
     args = ppo_options.parse_args(OBSERVER_ARS)
@@ -244,7 +242,7 @@ def test_default_recipe_trains_a_few_hundred_steps_and_resumes(tmp_path, capsys)
     score, resumes, and its best.npz is a tanh actor whose record rebuilds the tuned
     observer base, flyable by ResidualPolicy.load."""
     from baselines.observer import ObserverBase
-    from train.tune_observer import load_observer
+    from train.tune_observer import load_observer_base
 
     run = tmp_path / "run"
     small = ["--n-steps", "2", "--batch-size", "167", "--n-epochs", "1", "--eval-freq", "300",
@@ -266,7 +264,7 @@ def test_default_recipe_trains_a_few_hundred_steps_and_resumes(tmp_path, capsys)
     actor, options = load_actor_and_options(run / "best.npz")
     assert actor.activation == "tanh" and len(actor.weights) == 2
     assert isinstance(options["base"], ObserverBase) and not options["saturation_gated"]
-    assert options["base"].observer == load_observer()
+    assert options["base"] == load_observer_base()
     cfg = load_config("paper_robust")
     ep = run_episodes(cfg, ResidualPolicy.load(run / "best.npz", cfg), [3], 20)
     assert not ep.terminated.any()

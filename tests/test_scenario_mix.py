@@ -81,17 +81,15 @@ def test_zero_residual_on_the_observer_base_flies_the_observer_row():
     ``observer`` row flies (built by its own code path, ``train.evaluation.run``), on a jittered
     ring where the observer's estimate is far from zero: a PPO run on ``--base observer``
     starts exactly at that row."""
-    from baselines.observer import ObserverBase
     from cotransport_env.control.policy import thrust_to_action
     from cotransport_env.envs.task import TransportTask
     from train.evaluation.run import make_policies
-    from train.tune_integral import TUNED_PATH, load_gains
-    from train.tune_observer import load_observer
+    from train.tune_observer import load_observer_base
 
     cfg = load_config("paper_robust", **{"attachments.angle_jitter": 0.3})
     row = make_policies(["observer"], {})["observer"](cfg)
     zero = ResidualPolicy(lambda x: np.zeros((len(x), 4)), cfg,
-                          base=ObserverBase(load_gains(TUNED_PATH), load_observer()),
+                          base=load_observer_base(),
                           features="equilibrium", team_scaled=True, margin_clipped=True,
                           saturation_gated=True)
     task = TransportTask(cfg, 2)

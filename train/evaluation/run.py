@@ -34,7 +34,7 @@ from train.evaluation.report import format_table, jsonable, plot_errors, write_c
 from train.evaluation.scoring import evaluate_suite
 from train.evaluation.suite import Suite, check_flyable, check_seeds, load_suite, scenario_suite
 from train.tune_integral import TUNE_SEED, TUNED_PATH, load_gains
-from train.tune_observer import OBSERVER_PATH, load_observer
+from train.tune_observer import OBSERVER_PATH, load_observer_base
 
 T = TypeVar("T")
 
@@ -97,10 +97,11 @@ def make_policies(names: list[str], models: dict[str, str],
             gains = load_gains(TUNED_PATH)
             out[name] = lambda cfg, g=gains: CentralisedReference.from_config(cfg, g)
         elif name in ("observer", "centralised_observer"):
-            gains, observer = load_gains(TUNED_PATH), load_observer(OBSERVER_PATH)
+            base = load_observer_base(OBSERVER_PATH)
             build = ObserverWrenchController.from_config if name == "observer" else \
                 CentralisedReference.from_config
-            out[name] = lambda cfg, g=gains, o=observer, b=build: b(cfg, g, observer=o)
+            out[name] = lambda cfg, g=base.integral, o=base.observer, b=build: \
+                b(cfg, g, observer=o)
         elif name == "centralised_pd":
             out[name] = lambda cfg: CentralisedReference.from_config(cfg, integral=False)
         elif str(models[name]).startswith(RLLIB):

@@ -66,7 +66,7 @@ from train.runs.folder import (
 )
 from train.runs.scenario_mix import Mixture, load_mixture, parse_mixture
 from train.tune_integral import TUNED_PATH, load_gains
-from train.tune_observer import OBSERVER_PATH, load_observer
+from train.tune_observer import OBSERVER_PATH, load_observer_base
 
 TEACHER_SEED_OFFSET = 50_000
 """The teacher stage's rollouts are seeded ``train_seed(seed) + TEACHER_SEED_OFFSET``: inside
@@ -91,13 +91,13 @@ def base_gains(name: str) -> IntegralGains | ObserverBase | None:
     """The gains of ``--base`` ``name``: None (the controller), the tuned integral gains,
     those with the vertical gain ``STRESS_KIP_Z`` (``integral_stress``, whose attitude-gain
     schedule is the switch ``saturation_scheduled``, ``train.ppo.options.switches``), or the
-    tuned observer on the tuned integral gains (``observer``: ``train/evaluate.py``'s
+    tuned observer on its integral gains (``observer``: ``train/evaluate.py``'s
     ``observer`` row)."""
     if name == "controller":
         return None
-    gains = load_gains(TUNED_PATH)
     if name == "observer":
-        return ObserverBase(gains, load_observer(OBSERVER_PATH))
+        return load_observer_base(OBSERVER_PATH)
+    gains = load_gains(TUNED_PATH)
     return replace(gains, kip_z=STRESS_KIP_Z) if name == "integral_stress" else gains
 
 
