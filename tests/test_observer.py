@@ -237,19 +237,20 @@ def test_the_yaw_clamp_is_its_own():
     np.testing.assert_array_equal(d, [1.5, 1.5, 1.5, 0.4, 0.4, 0.0])
 
 
-def test_the_second_tuning_stage_scales_the_first_stages_leak():
+def test_the_second_tuning_stage_scales_the_first_stages_leak_and_clamp():
     """``train/tune_observer.py``'s second stage: at the first stage's best, the leak times
-    0.5, 1 and 2, each with and without the integral terms seen; nothing else changes."""
+    0.5, 1 and 2 crossed with the estimate's torque clamp times 0.75, 1 and 1.25; nothing else
+    changes."""
     import dataclasses
 
-    from train.tune_observer import LEAK_FACTORS, refinements
+    from train.tune_observer import CLAMP_FACTORS, LEAK_FACTORS, refinements
 
-    best = ObserverGains(cutoff_hz=3.0, leak=2.0, torque_limit=1.0)
+    best = ObserverGains(cutoff_hz=3.0, leak=2.0, torque_limit=2.0, integral_seen=False)
     got = refinements(best)
-    assert LEAK_FACTORS == (0.5, 1.0, 2.0)
-    want = {(lk, seen) for lk in (1.0, 2.0, 4.0) for seen in (True, False)}
-    assert {(r.leak, r.integral_seen) for r in got} == want and len(got) == 6
-    assert all(dataclasses.replace(r, leak=best.leak, integral_seen=True) == best for r in got)
+    assert (LEAK_FACTORS, CLAMP_FACTORS) == ((0.5, 1.0, 2.0), (0.75, 1.0, 1.25))
+    want = {(lk, t) for lk in (1.0, 2.0, 4.0) for t in (1.5, 2.0, 2.5)}
+    assert {(r.leak, r.torque_limit) for r in got} == want and len(got) == 9
+    assert all(dataclasses.replace(r, leak=best.leak, torque_limit=2.0) == best for r in got)
 
 
 def test_the_integral_terms_not_seen_are_taken_out_of_the_measurement():

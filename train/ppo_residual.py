@@ -31,9 +31,10 @@ itself needs it in random layouts.  The default run beats its start by +0.1244 [
 +0.1900] (11.7 % lower RMS, seed 1; seed 0: +0.1108) in 4 M robot-steps, 321-377 s of CPU
 (below).  Everything else is session 11's recipe:
 a residual on the decentralised wrench observer (``--base observer``: the tuned observer of
-``baselines.observer`` on the tuned integral controller, the ``observer`` row of
-``train/evaluate.py`` and the strongest analytic row), from a zero start (``--init none``), so a
-run starts exactly at that row (``tests/test_ppo_recipe.py``) and learns only what it misses.
+``baselines.observer`` on the tuned integral controller, ``observer_tuned.yaml``, the
+``observer`` row of ``train/evaluate.py`` and the strongest analytic row), from a zero start
+(``--init none``), so a run starts exactly at that row (``tests/test_ppo_recipe.py``) and
+learns only what it misses.
 It trains across ``--mixture ppo_observer_mix`` (``cotransport_env/data/configs/train/``):
 where the observer is weakest (jittered rings, spread radii, random layouts, heavy teams near
 saturation) and enough ring cells that it flies well for the residual to learn to leave them
