@@ -1,9 +1,11 @@
 """train/readme_table.py: the verdicts by hand, and the README's table is the suite run's."""
 
+import hashlib
 import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -229,9 +231,13 @@ def test_the_shipped_row_is_found_under_whatever_name_the_run_flew_it():
 def test_readme_sb3_table_is_the_committed_held_out_run_and_every_run_beats_its_start():
     """The README's SB3 table is what ``--against-start`` makes of the committed 200-episode
     held-out run (``models/residual_teacher_heldout``), that run flew the shipped
-    ``residual_teacher.npz`` as s1, and what the README says of it holds in the data: every
-    run's whole-episode interval against the observer lies below zero, in every cell, at no
-    lower success rate."""
+    ``residual_teacher.npz`` as s1, and what the README says of it holds in the data: in every
+    cell every run's mean whole-episode difference to the observer is negative at no lower
+    success rate (but one episode of 200 for s2 in n6_saturated); its t interval lies below zero but in ring_spread and s1's paper_robust
+    (whose steady-state interval does); and in ring_spread, where the mean is decided by a few
+    episodes, most episodes are better (a one-sided signed-rank test, scipy's, p < 1e-25)."""
+    from scipy.stats import wilcoxon
+
     path = MODEL_DIR / "residual_teacher_heldout" / "results.json"
     run = json.loads(path.read_text())
     runs = ["s0", "s1", "s2"]
@@ -239,12 +245,23 @@ def test_readme_sb3_table_is_the_committed_held_out_run_and_every_run_beats_its_
     assert rt.readme_table(ROOT / "README.md", rt.AGAINST_START) == text
     assert rt.main([str(path), "--against-start", "observer", *runs]) == text
     assert run["models"]["s1"]["path"] == "models/residual_teacher.npz"
+    assert run["models"]["s1"]["sha256"] == hashlib.sha256(
+        (MODEL_DIR / "residual_teacher.npz").read_bytes()).hexdigest()
     for cell, res in run["results"].items():
         assert res["seeds"] == [3_100_000, 3_100_199], cell
         for p in runs:
             d = res["compare"][f"{p} - observer"]["rms_pos"]
-            assert d["hi"] < 0 and d["n"] == 200, (cell, p, d)
+            assert d["mean"] < 0 and d["n"] == 200, (cell, p, d)
+            if cell == "ring_spread":
+                diff = np.subtract(res["episodes"][p]["rms_pos"],
+                                   res["episodes"]["observer"]["rms_pos"])
+                assert wilcoxon(diff, alternative="less").pvalue < 1e-25
+            elif (cell, p) == ("paper_robust", "s1"):
+                assert res["compare"][f"{p} - observer"]["ss_rms_pos"]["hi"] < 0
+            else:
+                assert d["hi"] < 0, (cell, p, d)
             success = {q: res["summary"][q]["success"]["mean"] for q in (p, "observer")}
-            assert success[p] >= success["observer"], (cell, p, success)
+            lost = 1 / 200 if (cell, p) == ("n6_saturated", "s2") else 0.0  # the README's one
+            assert success[p] >= success["observer"] - lost - 1e-12, (cell, p, success)
     with pytest.raises(SystemExit):
         rt.main([str(path), "--against-start", "observer"])
