@@ -193,7 +193,7 @@ def test_the_stored_course_is_what_the_planner_gives():
 def test_train_reproduce_hands_in_the_tuned_integral_and_the_shipped_residual():
     """The peers of the second panel are what the README says: the integral controller with the
     gains of cotransport_env/data/configs/baselines/integral_tuned.yaml (not the defaults) and the
-    residual of cotransport_env/data/models/residual_stress.npz, each built for the scenario it is
+    residual of cotransport_env/data/models/residual_teacher.npz, each built for the scenario it is
     given."""
     from baselines import IntegralWrenchController
     from baselines.integral import IntegralGains
@@ -210,4 +210,4 @@ def test_train_reproduce_hands_in_the_tuned_integral_and_the_shipped_residual():
     assert tuned.dt == cfg.sim.control_dt
     assert isinstance(made[reproduce.RESIDUAL], ResidualPolicy)
     shipped = reproduce.DEFAULT_MODEL
-    assert shipped.name == "residual_stress.npz" and shipped.is_file()
+    assert shipped.name == "residual_teacher.npz" and shipped.is_file()

@@ -49,7 +49,7 @@ def test_smoke_run_prints_and_writes_the_table(tmp_path, capsys):
     assert table.strip() in capsys.readouterr().out and f"| {cell} |" in table
     data = json.loads((tmp_path / "results.json").read_text())  # strict JSON
     assert data["args"]["episodes"] == 2 and data["args"]["steps"] == 50
-    assert data["models"]["residual"]["path"] == "models/residual_stress.npz"
+    assert data["models"]["residual"]["path"] == "models/residual_teacher.npz"
     assert data["models"]["integral_tuned"]["path"] == "configs/baselines/integral_tuned.yaml"
     assert "success %" in (tmp_path / "table.txt").read_text()
     assert not list(tmp_path.glob(".*.tmp"))  # atomic writes leave no temporary file

@@ -58,6 +58,12 @@ def test_bit_identical_rows_of_a_noisy_cell_are_not_apart():
     res["summary"]["integral_tuned"]["rms_pos"] = {"mean": 0.02, "lo": 0.019999999999999997,
                                                    "hi": 0.020000000000000004}
     assert rt.verdict("cell", rt.against_best(res, "residual")) == "win (within +5 %)"
+    # an SB3 student's float32 network: its equal episodes spread by 1.6e-7 of the mean
+    # (the shipped residual_teacher.npz in paper_8quad); a spread of 1e-4 is randomness
+    for spread, want in ((1.6e-7, "win (within +5 %)"), (1e-4, "not apart")):
+        res["summary"]["residual"]["rms_pos"] = {"mean": 0.02, "lo": 0.02 * (1 - spread / 2),
+                                                 "hi": 0.02 * (1 + spread / 2)}
+        assert rt.verdict("cell", rt.against_best(res, "residual")) == want
 
 
 def test_table_row_by_hand():
@@ -112,7 +118,7 @@ def test_readme_and_results_page_show_the_committed_suite_run(tmp_path):
     from train.evaluation.options import DEFAULT_MODEL
     from train.evaluation.run import portable
 
-    assert rt.SHIPPED == "models/residual_stress.npz" == portable(DEFAULT_MODEL)
+    assert rt.SHIPPED == "models/residual_teacher.npz" == portable(DEFAULT_MODEL)
     policy = rt.shipped_policy(run)
     full, short = rt.table(run["results"], policy), rt.summary(run, policy)
     assert rt.readme_table(ROOT / "docs" / "results.md") == full
@@ -233,9 +239,10 @@ def test_readme_sb3_table_is_the_committed_held_out_run_and_every_run_beats_its_
     held-out run (``models/residual_teacher_heldout``), that run flew the shipped
     ``residual_teacher.npz`` as s1, and what the README says of it holds in the data: in every
     cell every run's mean whole-episode difference to the observer is negative at no lower
-    success rate (but one episode of 200 for s2 in n6_saturated); its t interval lies below zero but in ring_spread and s1's paper_robust
-    (whose steady-state interval does); and in ring_spread, where the mean is decided by a few
-    episodes, most episodes are better (a one-sided signed-rank test, scipy's, p < 1e-25)."""
+    success rate (but one episode of 200 for s2 in n6_saturated); its t interval lies below
+    zero but in ring_spread and s1's paper_robust (whose steady-state interval does); and in
+    ring_spread, where the mean is decided by a few episodes, most episodes are better (a
+    one-sided signed-rank test, scipy's, p < 1e-25)."""
     from scipy.stats import wilcoxon
 
     path = MODEL_DIR / "residual_teacher_heldout" / "results.json"

@@ -9,7 +9,7 @@ Policies: ``controller`` (``baselines.DistributedWrenchController``), ``integral
 ``observer`` (``baselines.observer.ObserverWrenchController``: the wrench observer of
 ``cotransport_env/data/configs/baselines/observer_tuned.yaml``, from ``train/tune_observer.py``,
 on the tuned integral with the torque clamp tuned there), ``residual`` (``--model``, default
-``cotransport_env/data/models/residual_stress.npz``) and any ``--extra-model NAME=PATH``
+``cotransport_env/data/models/residual_teacher.npz``) and any ``--extra-model NAME=PATH``
 (residual policy files, ``.npz`` or SB3 ``.zip``, or ``.pt`` policies of ``train/ippo.py`` and
 ``train/mappo.py`` through ``train.marl.policy.MarlPolicy``) and any ``--rllib NAME=RUN_DIR``
 (runs of ``train/rllib_ppo.py``, through ``train.rllib.run.RLlibPolicy``; needs the ``rllib``

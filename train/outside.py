@@ -6,7 +6,7 @@
     python train/outside.py --smoke                       # 2 episodes of one scenario, 50 steps
 
 Flies the controller, the tuned integral and a learned residual (``--model``, default
-``cotransport_env/data/models/residual_stress.npz``) on :data:`SCENARIOS`, none of which is in
+``cotransport_env/data/models/residual_teacher.npz``) on :data:`SCENARIOS`, none of which is in
 ``cotransport_env/data/configs/``, each on the same fresh seeds (default 5 000 000 + k: in no
 training block of run seeds below 40, and far from the suites' and the validation seeds;
 ``train.common``), through the suite machinery (``train.evaluation.scoring.evaluate_suite``:

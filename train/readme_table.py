@@ -132,10 +132,12 @@ def _success_difference(res: dict, policy: str, baseline: str) -> float:
     return _num(s[policy]["success"]["mean"]) - _num(s[baseline]["success"]["mean"])
 
 
-ROUNDING = 1e-9
+ROUNDING = 1e-6
 """Relative width of an interval that is zero but for rounding: the standard deviation of 50
-equal values comes out at 1e-20, not 0, so ``paper_8quad``'s bounds differ in the last digit
-(a noisy cell's interval is at least 1e-3 of its mean wide)."""
+equal values comes out at 1e-20, not 0, so ``paper_8quad``'s bounds differ in the last digit,
+and an SB3 student's float32 network flies its 50 equal episodes within 2e-7 of their mean
+(its sums' order follows the batch it is evaluated in); a noisy cell's interval is at least
+1e-3 of its mean wide."""
 
 
 def deterministic(res: dict, policy: str, baseline: str, metric: str) -> bool:

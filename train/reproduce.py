@@ -5,10 +5,10 @@
 runs :func:`cotransport_env.report.reproduce.main` (same options, same files) with two peers in the
 second panel of Figs. 9 and 11 and in the course table: the integral controller with the tuned gains
 of ``cotransport_env/data/configs/baselines/integral_tuned.yaml`` (``train/tune_integral.py``) and
-the learned residual ``cotransport_env/data/models/residual_stress.npz``
-(``baselines.residual.ResidualPolicy``).  The package never imports ``baselines``, so it takes the
-policies as factories and this command, which may, hands them in (as ``train.view`` does for
-``cotransport_env.report.view``).
+the shipped learned residual (``train.evaluation.options.DEFAULT_MODEL``,
+``cotransport_env/data/models/residual_teacher.npz``; ``baselines.residual.ResidualPolicy``).
+The package never imports ``baselines``, so it takes the policies as factories and this
+command, which may, hands them in (as ``train.view`` does for ``cotransport_env.report.view``).
 """
 
 from __future__ import annotations

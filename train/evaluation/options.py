@@ -13,9 +13,10 @@ from cotransport_env.package_data import MODEL_DIR
 from train.common import SUITE_SEED, dataclass_parser
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_MODEL = MODEL_DIR / "residual_stress.npz"
+DEFAULT_MODEL = MODEL_DIR / "residual_teacher.npz"
 """The shipped learned policy (``cotransport_env/data/models/README.md``): what ``--model`` and the
-``residual`` row fly."""
+``residual`` row fly.  The default ``python train/ppo_residual.py``'s product since session 15
+(the SB3 student on the wrench observer); the ARS residual before it is ``residual_stress.npz``."""
 BASELINES = ("controller", "integral", "integral_tuned", "observer")
 REFERENCES = ("centralised", "centralised_pd", "centralised_observer")  # the upper rows
 # (train/evaluate.py's docstring)
