@@ -240,9 +240,10 @@ def test_readme_sb3_table_is_the_committed_held_out_run_and_every_run_beats_its_
     ``residual_teacher.npz`` as s1, and what the README says of it holds in the data: in every
     cell every run's mean whole-episode difference to the observer is negative at no lower
     success rate (but one episode of 200 for s2 in n6_saturated); its t interval lies below
-    zero but in ring_spread and s1's paper_robust (whose steady-state interval does); and in
+    zero but in ring_spread and s1's paper_robust (whose steady-state interval does); in
     ring_spread, where the mean is decided by a few episodes, most episodes are better (a
-    one-sided signed-rank test, scipy's, p < 1e-25)."""
+    one-sided signed-rank test, scipy's, p < 1e-25), and on a second block of 400 episodes
+    every run's intervals lie below zero on both metrics."""
     from scipy.stats import wilcoxon
 
     path = MODEL_DIR / "residual_teacher_heldout" / "results.json"
@@ -270,5 +271,14 @@ def test_readme_sb3_table_is_the_committed_held_out_run_and_every_run_beats_its_
             success = {q: res["summary"][q]["success"]["mean"] for q in (p, "observer")}
             lost = 1 / 200 if (cell, p) == ("n6_saturated", "s2") else 0.0  # the README's one
             assert success[p] >= success["observer"] - lost - 1e-12, (cell, p, success)
+    # ring_spread's second, independent block (400 episodes, seeds 3 100 200 + k): apart
+    spread = json.loads((path.parent / "spread_400" / "results.json").read_text())
+    res = spread["results"]["ring_spread"]
+    assert res["seeds"] == [3_100_200, 3_100_599] and spread["models"]["s1"] == run["models"]["s1"]
+    for p in runs:
+        for metric in ("rms_pos", "ss_rms_pos"):
+            d = res["compare"][f"{p} - observer"][metric]
+            assert d["hi"] < 0 and d["n"] == 400, (p, metric, d)
+        assert res["summary"][p]["success"]["mean"] >= res["summary"]["observer"]["success"]["mean"]
     with pytest.raises(SystemExit):
         rt.main([str(path), "--against-start", "observer"])
