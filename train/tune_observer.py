@@ -273,11 +273,6 @@ def score(g: ObserverGains, integral: IntegralGains, grid: Grid) -> dict[str, fl
     return out | {"objective": objective(out, [c.name for c in cells])}
 
 
-def _scored(job: tuple) -> dict[str, float]:
-    """:func:`score` of one ``(g, integral, grid)``: a worker process's task."""
-    return score(*job)
-
-
 def sweep(args: Args) -> tuple[ObserverGains, list[dict]]:
     """Every candidate scored, stage by stage (``--jobs`` processes fly a stage's candidates
     at once); returns the best and every row."""
@@ -302,8 +297,8 @@ def sweep(args: Args) -> tuple[ObserverGains, list[dict]]:
         for p in pairs:
             if p not in new and not any((r["gains"], r["integral"]) == p for r in rows):
                 new.append(p)
-        jobs = [(g, integral, grid) for g, integral in new]
-        results = map(_scored, jobs) if pool is None else pool.map(_scored, jobs)
+        flights = ([g for g, _ in new], [integral for _, integral in new], [grid] * len(new))
+        results = (map if pool is None else pool.map)(score, *flights)
         for (g, integral), measured in zip(new, results, strict=True):
             rows.append({"stage": stage, "gains": g, "integral": integral} | measured)
             bar.update()
